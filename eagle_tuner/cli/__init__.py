@@ -1,0 +1,69 @@
+"""`eagle-tuner`: one entry point, one module per subcommand.
+
+Each module in COMMANDS defines ``register(subparsers)`` (adds its parser and sets
+``func=run``) and ``run(args) -> int``. Modules import their heavy dependencies inside ``run``
+so that ``eagle-tuner --help`` and argument errors answer at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["main", "ArgumentError", "Parser"]
+
+# Subcommand modules, in the order `--help` lists them. Without a subcommand the app starts.
+COMMANDS = (
+    "app", "design", "export", "simulate", "vehicle", "push", "vehicles", "telemetry", "router",
+    "autotune", "fit", "presets",
+)
+DEFAULT_COMMAND = "app"
+
+
+class ArgumentError(Exception):
+    """A bad argument: printed as one line, exit code 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage dump, no traceback) and exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise ArgumentError(f"{self.prog}: error: {message}")
+
+
+def _available_commands():
+    for name in COMMANDS:
+        try:
+            yield name, importlib.import_module(f"eagle_tuner.cli.{name}")
+        except ModuleNotFoundError as e:
+            # A subcommand whose module is not written yet is simply not offered.
+            if e.name != f"eagle_tuner.cli.{name}":
+                raise
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog="eagle-tuner", description="LQR gain tuning, simulation and telemetry for the EAGLE quadcopter.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    for _, module in _available_commands():
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    names = set(parser._subparsers._group_actions[0].choices)  # type: ignore[union-attr]
+    if (not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help")) and DEFAULT_COMMAND in names:
+        argv = [DEFAULT_COMMAND] + argv
+    try:
+        args = parser.parse_args(argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return 2
+        return int(args.func(args) or 0)
+    except ArgumentError as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,351 @@
+"""Discrete LQR and Kalman observer design for the linearised attitude model (2.15), (2.16).
+
+Pipeline (one call of `design`, fast enough to run on every slider event):
+
+1. ZOH discretisation at fs: ``[Ad Bd; 0 I] = expm([A B; 0 0] Ts)``, Ts = 1/fs.
+2. Controllability of (Ad, Bd) and observability of (Cd, Ad), which the seed claims below (2.15)
+   and (2.16).
+3. LQR: X = Ad' X Ad - Ad' X Bd (R + Bd' X Bd)^-1 Bd' X Ad + Q,  K = (R + Bd' X Bd)^-1 Bd' X Ad,
+   so that u = -K (x - x_ref) minimises sum x'Qx + u'Ru.
+4. Kalman observer, process noise through the input (G = Bd, covariance W = diag(process)) and
+   sensor noise V = diag(sensor) on y = (q1, q2, q3, wx, wy, wz):
+   S = Ad S Ad' - Ad S Cd' (Cd S Cd' + V)^-1 Cd S Ad' + Bd W Bd'  (a-priori covariance), and
+   - ``predictor`` gain  L = Ad S Cd' (Cd S Cd' + V)^-1  (python-control's `dlqe` returns this one),
+     error dynamics Ad - L Cd;
+   - ``current`` (filter) gain  L = S Cd' (Cd S Cd' + V)^-1, error dynamics (I - L Cd) Ad.
+   The forms are those of docs/protocol.md.
+
+With diagonal weights the model is three independent axes, so both Riccati equations split into six
+3x3 problems, solved together by one batched symplectic eigendecomposition (`solve_dare_stack`):
+about 0.1 ms where two calls of `scipy.linalg.solve_discrete_are` take 1.4 ms, agreeing with them
+to ~1e-12 (tests/test_design.py). A pair that is not stabilisable, or weights that are not positive
+(semi)definite, raise `DesignError` rather than return a NaN gain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+
+from .model import C_D, linearise
+from .params import Derived, Parameters
+
+__all__ = [
+    "DesignError", "Weights", "ObserverSpec", "ControlSpec", "Design", "design",
+    "discretise", "solve_dare_stack", "is_controllable", "is_observable",
+]
+
+ObserverForm = Literal["predictor", "current"]
+OBSERVER_FORMS: tuple[str, ...] = ("predictor", "current")
+
+
+class DesignError(ValueError):
+    """The design cannot be made: carries the field, the value and what was expected."""
+
+    def __init__(self, field: str, value, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field} = {value!r}: expected {expected}")
+
+
+def _vector(name: str, value, n: int, *, positive: bool, allow_zero: bool = False) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise DesignError(name, value, f"{n} numbers") from None
+    if arr.shape != (n,):
+        raise DesignError(name, value, f"{n} numbers (got {arr.size})")
+    what = "finite numbers >= 0" if allow_zero else "finite numbers > 0"
+    for i, v in enumerate(arr):
+        if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
+            raise DesignError(f"{name}[{i}]", float(v), what)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Diagonal LQR weights: Q (9,) on (q1..q3, wx..wz, nx..nz), positive semidefinite; R (3,), positive."""
+
+    Q: np.ndarray
+    R: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "Q", _vector("control.Q", self.Q, 9, positive=True, allow_zero=True))
+        object.__setattr__(self, "R", _vector("control.R", self.R, 3, positive=True))
+        if not np.any(self.Q[:3] > 0.0):
+            raise DesignError("control.Q", self.Q.tolist(), "a positive weight on at least one attitude state q1..q3")
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Sampling rate fs (Hz), LQR weights and the symmetric input limits u_max (3,) the vehicle saturates to."""
+
+    fs: float = 238.0
+    weights: Weights = field(default_factory=lambda: Weights(np.ones(9), np.ones(3)))
+    u_max: np.ndarray = field(default_factory=lambda: np.array([0.2, 0.2, 0.1]))
+
+    def __post_init__(self) -> None:
+        fs = self.fs
+        if isinstance(fs, bool) or not isinstance(fs, (int, float, np.floating)) or not math.isfinite(fs) or not 1.0 <= fs <= 10000.0:
+            raise DesignError("control.fs", fs, "a sample rate in [1, 10000] Hz")
+        object.__setattr__(self, "fs", float(fs))
+        u_max = _vector("control.u_max", self.u_max, 3, positive=True)
+        if np.any(u_max > 1.0):
+            raise DesignError("control.u_max", u_max.tolist(), "limits in (0, 1] (fractions of full throttle)")
+        object.__setattr__(self, "u_max", u_max)
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """Kalman variances: process (3,) on the inputs (through G = Bd), sensor (6,) on q1..q3, wx..wz."""
+
+    process: np.ndarray = field(default_factory=lambda: np.array([1e-4, 1e-4, 1e-6]))
+    sensor: np.ndarray = field(default_factory=lambda: np.array([7.6e-5] * 3 + [0.005] * 3))
+    form: ObserverForm = "predictor"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "process", _vector("observer.process", self.process, 3, positive=True, allow_zero=True))
+        object.__setattr__(self, "sensor", _vector("observer.sensor", self.sensor, 6, positive=True))
+        if self.form not in OBSERVER_FORMS:
+            raise DesignError("observer.form", self.form, f"one of {OBSERVER_FORMS}")
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation by the matrix exponential of the augmented system."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def _rank(M: np.ndarray) -> int:
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > s[0] * max(M.shape) * 1e-12))
+
+
+def is_controllable(A: np.ndarray, B: np.ndarray) -> bool:
+    """Kalman rank test on [B, AB, ..., A^(n-1) B], columns scaled per block for conditioning."""
+    n = A.shape[0]
+    blocks, blk = [], B
+    for _ in range(n):
+        blocks.append(blk / max(np.linalg.norm(blk), 1e-300))
+        blk = A @ blk
+    return _rank(np.hstack(blocks)) == n
+
+
+def is_observable(C: np.ndarray, A: np.ndarray) -> bool:
+    return is_controllable(A.T, C.T)
+
+
+def solve_dare_stack(A: np.ndarray, G: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """Stabilising solutions of stacked DAREs  X = A' X (I + G X)^-1 A + H.
+
+    ``A, G, H`` have shape (k, n, n), with G = B R^-1 B' and H = Q symmetric positive semidefinite
+    and A invertible (always so for a ZOH ``Ad = expm(A Ts)``). Uses the symplectic matrix
+
+        Z = [[A + G A^-T H, -G A^-T], [-A^-T H, A^-T]],
+
+    whose eigenvalues come in pairs (lambda, 1/lambda); the eigenvectors [U1; U2] of the n stable
+    ones give X = U2 U1^-1 (Pappas, Laub and Sandell 1980). One batched eigendecomposition for all
+    k problems costs about as much as a single small numpy call chain, which is what makes the
+    design fast enough for every slider event. RuntimeError if an eigenvalue lies on the unit
+    circle (the pair is not stabilisable or detectable) or the result is not finite.
+    """
+    k, n, _ = A.shape
+    Ait = np.swapaxes(np.linalg.inv(A), 1, 2)
+    GAit = G @ Ait
+    Z = np.empty((k, 2 * n, 2 * n))
+    Z[:, :n, :n] = A + GAit @ H
+    Z[:, :n, n:] = -GAit
+    Z[:, n:, :n] = -Ait @ H
+    Z[:, n:, n:] = Ait
+    lam, U = np.linalg.eig(Z)
+    mag = np.abs(lam)
+    order = np.argsort(mag, axis=1)
+    inner = np.take_along_axis(mag, order[:, n - 1:n + 1], axis=1)
+    if not np.all((inner[:, 0] < 1.0 - 1e-10) & (inner[:, 1] > 1.0 + 1e-10)):
+        raise RuntimeError("a closed-loop eigenvalue lies on the unit circle")
+    Us = np.take_along_axis(U, order[:, None, :n], axis=2)
+    U1, U2 = Us[:, :n, :], Us[:, n:, :]
+    # X = U2 U1^-1  <=>  U1' X' = U2'
+    X = np.swapaxes(np.linalg.solve(np.swapaxes(U1, 1, 2), np.swapaxes(U2, 1, 2)), 1, 2).real
+    if not np.isfinite(X).all():
+        raise RuntimeError("the Riccati solution is not finite")
+    return 0.5 * (X + np.swapaxes(X, 1, 2))
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """One immutable design: the discrete model, the gains and what a user reads off them."""
+
+    params: Parameters
+    control: ControlSpec
+    observer_spec: ObserverSpec
+    A: np.ndarray  #: continuous (2.15), 9x9
+    B: np.ndarray  #: continuous (2.15), 9x3
+    Ad: np.ndarray  #: ZOH at fs, 9x9
+    Bd: np.ndarray  #: ZOH at fs, 9x3
+    Cd: np.ndarray  #: (2.16), 6x9
+    K: np.ndarray  #: LQR gain 3x9, u = -K (xhat - x_ref)
+    L: np.ndarray  #: observer gain 9x6 in the form `observer`
+    L_predictor: np.ndarray
+    L_current: np.ndarray
+    P: np.ndarray  #: control Riccati solution
+    S: np.ndarray  #: estimator a-priori covariance
+    poles: np.ndarray  #: eigenvalues of Ad - Bd K
+    observer_poles: np.ndarray  #: eigenvalues of the estimator error dynamics
+    controllable: bool
+    observable: bool
+
+    @property
+    def derived(self) -> Derived:
+        return self.params.derived
+
+    @property
+    def fs(self) -> float:
+        return self.control.fs
+
+    @property
+    def Ts(self) -> float:
+        return 1.0 / self.control.fs
+
+    @property
+    def observer(self) -> str:
+        return self.observer_spec.form
+
+    @property
+    def u_max(self) -> np.ndarray:
+        return self.control.u_max
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.poles)))
+
+    @property
+    def observer_spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.observer_poles)))
+
+    def controller(self):
+        """The numbers a vehicle runs (`gainset.Controller`)."""
+        from .gainset import Controller
+
+        return Controller(fs=self.fs, Ad=self.Ad, Bd=self.Bd, Cd=self.Cd, K=self.K, L=self.L,
+                          observer=self.observer, u_max=self.u_max)
+
+
+def _axis_blocks(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per-axis blocks (3, 3, 3) and (3, 3, 1) of (Ad, Bd) in the order (q_j, w_j, n_j), or None.
+
+    With diagonal inertia, Gamma_n, Gamma_u (2.7) and diagonal weights, (2.15) is three independent
+    3-state chains q_j <- w_j <- n_j <- u_j, and so are both Riccati equations. Solving them as six
+    stacked 3x3 problems is exact and several times faster than the coupled 9x9 pair. The matrix
+    exponential keeps the off-block entries exactly zero, which is what is checked here.
+    """
+    a = Ad[_AXES[:, :, None], _AXES[:, None, :]]  # (3 axes, 3, 3)
+    b = Bd[_AXES[:, :, None], np.arange(3)[None, None, :]]  # (3 axes, 3, 3 inputs)
+    mask = np.zeros((3, 3, 3), dtype=bool)
+    mask[np.arange(3), :, np.arange(3)] = True
+    if np.count_nonzero(Ad) != np.count_nonzero(a) or np.count_nonzero(b[~mask]) != 0:
+        return None
+    return a, b[np.arange(3), :, np.arange(3)][:, :, None]
+
+
+_AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])
+_C_AXIS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # y_j = (q_j, w_j) of one axis, from (2.16)
+
+
+def _scatter_axes(X: np.ndarray) -> np.ndarray:
+    out = np.zeros((9, 9))
+    out[_AXES[:, :, None], _AXES[:, None, :]] = X
+    return out
+
+
+def _riccati(Ad, Bd, Cd, Q, R, W, V):
+    """(P, S, controllable, observable): control and estimator Riccati solutions (module doc)."""
+    blocks = _axis_blocks(Ad, Bd)
+    if blocks is not None and np.array_equal(Cd, C_D):
+        a, b = blocks
+        c = np.broadcast_to(_C_AXIS, (3, 2, 3))
+        at = np.swapaxes(a, 1, 2)
+        ctrb = np.concatenate([b, a @ b, a @ a @ b], axis=2)
+        obsv = np.concatenate([c, c @ a, c @ a @ a], axis=1)
+        s_c = np.linalg.svd(ctrb / np.linalg.norm(ctrb, axis=1, keepdims=True), compute_uv=False)
+        s_o = np.linalg.svd(obsv, compute_uv=False)
+        controllable = bool(np.all(s_c[:, -1] > s_c[:, 0] * 1e-11))
+        observable = bool(np.all(s_o[:, -1] > s_o[:, 0] * 1e-11))
+        if not (controllable and observable):
+            return None, None, controllable, observable
+        qa = Q.reshape(3, 3).T  # per axis: (q_j, w_j, n_j) weights
+        va = V.reshape(2, 3).T
+        eye3 = np.eye(3)
+        G = np.concatenate([b @ np.swapaxes(b, 1, 2) / R[:, None, None],
+                            (np.swapaxes(c, 1, 2) / va[:, None, :]) @ c])
+        H = np.concatenate([qa[:, :, None] * eye3, b @ np.swapaxes(b, 1, 2) * W[:, None, None]])
+        X = solve_dare_stack(np.concatenate([a, at]), G, H)
+        return _scatter_axes(X[:3]), _scatter_axes(X[3:]), True, True
+    controllable = is_controllable(Ad, Bd)
+    observable = is_observable(Cd, Ad)
+    if not (controllable and observable):
+        return None, None, controllable, observable
+    X = solve_dare_stack(np.stack([Ad, Ad.T]), np.stack([(Bd / R) @ Bd.T, (Cd.T / V) @ Cd]),
+                        np.stack([np.diag(Q), (Bd * W) @ Bd.T]))
+    return X[0], X[1], True, True
+
+
+def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | None = None) -> Design:
+    """Discretise (2.15) at ``control.fs`` and design the LQR gain and the Kalman observer gain."""
+    observer = observer if observer is not None else ObserverSpec()
+    A, B = linearise(params.derived)
+    Ad, Bd = discretise(A, B, 1.0 / control.fs)
+    Cd = np.array(C_D)
+    Q, R = control.weights.Q, control.weights.R
+    V = observer.sensor
+    try:
+        P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
+    except RuntimeError as e:
+        raise DesignError("control.Q", Q.tolist(),
+                          f"weights for which the Riccati equations have a stabilising solution ({e})") from None
+    if not controllable:
+        raise DesignError("params", "(Ad, Bd)", "a controllable pair (2.15): check inertias and motor constants")
+    if not observable:
+        raise DesignError("params", "(Cd, Ad)", "an observable pair (2.16)")
+    BtP = Bd.T @ P
+    K = np.linalg.solve(np.diag(R) + BtP @ Bd, BtP @ Ad)
+    innov = Cd @ S @ Cd.T + np.diag(V)
+    L_current = np.linalg.solve(innov, Cd @ S).T  # S Cd' innov^-1 (innov and S symmetric)
+    L_predictor = Ad @ L_current
+    if observer.form == "predictor":
+        L = L_predictor
+        err = Ad - L_predictor @ Cd
+    else:
+        L = L_current
+        err = (np.eye(9) - L_current @ Cd) @ Ad
+    if not (np.isfinite(K).all() and np.isfinite(L).all()):
+        raise DesignError("control.Q", Q.tolist(), "weights that give finite gains")
+    poles = np.linalg.eigvals(Ad - Bd @ K)
+    observer_poles = np.linalg.eigvals(err)
+    if np.max(np.abs(poles)) >= 1.0:
+        raise DesignError("control.Q", Q.tolist(), "weights that give a stable closed loop")
+    if np.max(np.abs(observer_poles)) >= 1.0:
+        raise DesignError("observer.sensor", V.tolist(), "variances that give a stable observer")
+    return Design(
+        params=params, control=control, observer_spec=observer,
+        A=_frozen(A), B=_frozen(B), Ad=_frozen(Ad), Bd=_frozen(Bd), Cd=_frozen(Cd),
+        K=_frozen(K), L=_frozen(L), L_predictor=_frozen(L_predictor), L_current=_frozen(L_current),
+        P=_frozen(P), S=_frozen(S), poles=_frozen(poles), observer_poles=_frozen(observer_poles),
+        controllable=controllable, observable=observable,
+    )

@@ -1,0 +1,87 @@
+"""Continuous-time attitude dynamics of the seed, full and reduced, and the linearisation at hover.
+
+Full model, state (q0, q1, q2, q3, wx, wy, wz, nx, ny, nz), input u = (ux, uy, uz):
+
+    qdot = 1/2 q (x) (0, w)                                        (2.8a)
+    wdot = Gamma_n n + Gamma_u u - I^-1 (w x (I w))                (2.9)
+    ndot = k2 k1 u - k2 n                                           (2.6a)
+
+Reduced model (2.14), state x = (q, w, n) with q the vector part and q0 = +sqrt(1 - |q|^2) (2.12):
+
+    qdot = 1/2 M(q) w,  M(q) = q0 I + [q]x^T  ...as in (2.13)
+
+Linearisation at q = 0, w = 0, n = 0, u = 0 (2.15) and the measurement matrix (2.16):
+
+    A = [[0, I/2, 0], [0, 0, Gamma_n], [0, 0, -k2 I]],  B = [[0], [Gamma_u], [k2 k1 I]],  C = [I6 0]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import Derived
+from .quaternion import multiply
+
+__all__ = ["STATE_NAMES", "FULL_STATE_NAMES", "full_dynamics", "reduced_dynamics", "M_matrix",
+           "linearise", "C_D", "reduce_state", "expand_state"]
+
+STATE_NAMES = ("q1", "q2", "q3", "wx", "wy", "wz", "nx", "ny", "nz")
+FULL_STATE_NAMES = ("q0",) + STATE_NAMES
+
+C_D = np.hstack([np.eye(6), np.zeros((6, 3))])  # (2.16)
+C_D.setflags(write=False)
+
+
+def full_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
+    """Right-hand side of (2.8a), (2.9), (2.6a) for the 10-state full model."""
+    q, w, n = x[0:4], x[4:7], x[7:10]
+    u = np.asarray(u, dtype=float)
+    I = d.inertia
+    qdot = 0.5 * multiply(q, np.concatenate([[0.0], w]))
+    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, I * w) / I
+    ndot = d.k2 * d.k1 * u - d.k2 * n
+    return np.concatenate([qdot, wdot, ndot])
+
+
+def M_matrix(q: np.ndarray) -> np.ndarray:
+    """M(q) of (2.13)."""
+    q1, q2, q3 = q
+    q0 = np.sqrt(max(0.0, 1.0 - q1 * q1 - q2 * q2 - q3 * q3))
+    return np.array([[q0, -q3, q2], [q3, q0, -q1], [-q2, q1, q0]])
+
+
+def reduced_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
+    """Right-hand side of the reduced 9-state model (2.14)."""
+    q, w, n = x[0:3], x[3:6], x[6:9]
+    u = np.asarray(u, dtype=float)
+    I = d.inertia
+    qdot = 0.5 * M_matrix(q) @ w
+    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, I * w) / I
+    ndot = d.k2 * d.k1 * u - d.k2 * n
+    return np.concatenate([qdot, wdot, ndot])
+
+
+def linearise(d: Derived) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of (2.15): the Jacobians of (2.14) at the hover equilibrium."""
+    A = np.zeros((9, 9))
+    A[0:3, 3:6] = 0.5 * np.eye(3)
+    A[3:6, 6:9] = np.diag(d.Gamma_n)
+    A[6:9, 6:9] = -d.k2 * np.eye(3)
+    B = np.zeros((9, 3))
+    B[3:6, :] = np.diag(d.Gamma_u)
+    B[6:9, :] = d.k2 * d.k1 * np.eye(3)
+    return A, B
+
+
+def reduce_state(x_full: np.ndarray) -> np.ndarray:
+    """(q0, q, w, n) -> (q, w, n), flipping q to the q0 >= 0 hemisphere (2.12)."""
+    x_full = np.asarray(x_full, dtype=float)
+    sign = -1.0 if x_full[0] < 0.0 else 1.0
+    return np.concatenate([sign * x_full[1:4], x_full[4:10]])
+
+
+def expand_state(x: np.ndarray) -> np.ndarray:
+    """(q, w, n) -> (q0, q, w, n) with the positive root q0 of (2.12)."""
+    x = np.asarray(x, dtype=float)
+    q0 = np.sqrt(max(0.0, 1.0 - float(x[0:3] @ x[0:3])))
+    return np.concatenate([[q0], x])

@@ -1,0 +1,329 @@
+"""Preset files: one TOML file per preset, `presets/<group>/<name>.toml`.
+
+Sections: ``[meta]`` (name, group, author, description, created), ``[airframe]``, ``[propeller]``,
+``[motor]`` (the fields of `params`, SI units), ``[control]`` (fs, Q, R, u_max) and ``[observer]``
+(process, sensor, form). The modelled inertias are written as ``"thin-rod"`` (I_prop = m_p D^2/12)
+and ``"thin-ring"`` (I_m = m_r R_r^2), since TOML has no null.
+
+Loading names the file and the field of any error and refuses unknown keys; saving is atomic
+(temporary file + rename) and refuses names that could leave the presets folder. Loading a saved
+preset gives back the same preset (floats are written with Python's shortest round-trip repr).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import os
+import re
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
+from .params import ParameterError, Parameters
+
+__all__ = [
+    "PresetError", "PresetMeta", "Preset", "PresetStore", "load", "loads", "dumps", "save",
+    "list_presets", "builtin_root", "user_root", "default_store", "check_name",
+]
+
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_MODELLED = {"propeller.inertia": "thin-rod", "motor.rotor_inertia": "thin-ring"}
+_SECTIONS = ("meta", "airframe", "propeller", "motor", "control", "observer")
+_META_KEYS = ("name", "group", "author", "description", "created")
+_CONTROL_KEYS = ("fs", "Q", "R", "u_max")
+_OBSERVER_KEYS = ("process", "sensor", "form")
+
+
+class PresetError(ValueError):
+    """A preset file or name is not acceptable: names the file, the field, the value and what was expected."""
+
+    def __init__(self, path: str | os.PathLike | None, field: str, value: Any, expected: str):
+        self.path = str(path) if path is not None else None
+        self.field = field
+        self.value = value
+        self.expected = expected
+        where = f"{self.path}: " if self.path else ""
+        super().__init__(f"{where}{field} = {value!r}: expected {expected}")
+
+
+def check_name(kind: str, value: Any) -> str:
+    """A preset or group name: 1-64 of [A-Za-z0-9_.-], not starting with a dot (cannot leave the folder)."""
+    if not isinstance(value, str) or not _NAME.match(value) or ".." in value:
+        raise PresetError(None, f"meta.{kind}", value, "1-64 characters of A-Z a-z 0-9 _ . - starting with a letter or digit")
+    return value
+
+
+@dataclass(frozen=True)
+class PresetMeta:
+    name: str = "untitled"
+    group: str = "default"
+    author: str = ""
+    description: str = ""
+    created: str = ""
+
+    def __post_init__(self) -> None:
+        check_name("name", self.name)
+        check_name("group", self.group)
+        for key in ("author", "description", "created"):
+            if not isinstance(getattr(self, key), str):
+                raise PresetError(None, f"meta.{key}", getattr(self, key), "a string")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named set of parameters, LQR weights and observer variances."""
+
+    meta: PresetMeta = field(default_factory=PresetMeta)
+    params: Parameters = field(default_factory=Parameters)
+    control: ControlSpec = field(default_factory=ControlSpec)
+    observer: ObserverSpec = field(default_factory=ObserverSpec)
+
+    def design(self) -> Design:
+        return design(self.params, self.control, self.observer)
+
+    def with_meta(self, **changes: Any) -> "Preset":
+        return dataclasses.replace(self, meta=dataclasses.replace(self.meta, **changes))
+
+    def same_meaning(self, other: "Preset") -> bool:
+        """Equal parameters, weights and observer (numbers compared exactly) and metadata."""
+        return _as_data(self) == _as_data(other)
+
+
+# -- reading ----------------------------------------------------------------------------------
+
+
+def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
+    sec = data.get(name, {})
+    if not isinstance(sec, dict):
+        raise PresetError(path, name, sec, "a [section] table")
+    for key in sec:
+        if key not in allowed:
+            raise PresetError(path, f"{name}.{key}", sec[key], f"one of {name}.{{{', '.join(allowed)}}} (unknown key)")
+    return sec
+
+
+def _from_data(data: dict, path=None) -> Preset:
+    for key in data:
+        if key not in _SECTIONS:
+            raise PresetError(path, key, data[key], f"one of the sections {', '.join(_SECTIONS)} (unknown section)")
+    meta = _section(data, "meta", _META_KEYS, path)
+    phys: dict[str, dict] = {}
+    for sec in ("airframe", "propeller", "motor"):
+        kind = {"airframe": Parameters().airframe, "propeller": Parameters().propeller, "motor": Parameters().motor}[sec]
+        names = tuple(f.name for f in dataclasses.fields(kind))
+        values = dict(_section(data, sec, names, path))
+        for dotted, word in _MODELLED.items():
+            s, _, k = dotted.partition(".")
+            if s == sec and k in values:
+                if values[k] == word:
+                    values[k] = None
+                elif isinstance(values[k], str):
+                    raise PresetError(path, dotted, values[k], f"a number in kg m^2 or \"{word}\"")
+        phys[sec] = values
+    control = _section(data, "control", _CONTROL_KEYS, path)
+    observer = _section(data, "observer", _OBSERVER_KEYS, path)
+    try:
+        if "created" in meta and isinstance(meta["created"], (_dt.datetime, _dt.date)):
+            meta = {**meta, "created": meta["created"].isoformat()}
+        pmeta = PresetMeta(**meta)
+        params = Parameters.from_dict(phys)
+        defaults = ControlSpec()
+        weights = Weights(control.get("Q", defaults.weights.Q), control.get("R", defaults.weights.R))
+        cspec = ControlSpec(fs=control.get("fs", defaults.fs), weights=weights, u_max=control.get("u_max", defaults.u_max))
+        ospec = ObserverSpec(**observer)
+    except (ParameterError, DesignError, PresetError) as e:
+        raise PresetError(path, e.field, e.value, e.expected) from None
+    except TypeError as e:  # a wrong type that the dataclasses did not catch by name
+        raise PresetError(path, "preset", data, f"well-typed values ({e})") from None
+    return Preset(meta=pmeta, params=params, control=cspec, observer=ospec)
+
+
+def loads(text: str, *, path=None) -> Preset:
+    """Parse preset TOML text; `path` only names the source in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise PresetError(path, "toml", str(e), "valid TOML") from None
+    return _from_data(data, path)
+
+
+# -- writing ----------------------------------------------------------------------------------
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # shortest round-trip form, valid TOML for finite floats
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON strings are TOML basic strings
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(float(x) if isinstance(x, np.floating) else x) for x in list(v)) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _as_data(p: Preset) -> dict:
+    phys = p.params.as_dict()
+    for dotted, word in _MODELLED.items():
+        s, _, k = dotted.partition(".")
+        if phys[s][k] is None:
+            phys[s][k] = word
+    return {
+        "meta": dataclasses.asdict(p.meta),
+        **phys,
+        "control": {"fs": p.control.fs, "Q": [float(x) for x in p.control.weights.Q],
+                    "R": [float(x) for x in p.control.weights.R], "u_max": [float(x) for x in p.control.u_max]},
+        "observer": {"process": [float(x) for x in p.observer.process],
+                     "sensor": [float(x) for x in p.observer.sensor], "form": p.observer.form},
+    }
+
+
+_UNITS = {
+    "airframe": {"mass": "kg", "arm_length": "m", "Ixx": "kg m^2", "Iyy": "kg m^2", "Izz": "kg m^2", "rho": "kg/m^3", "g": "m/s^2"},
+    "propeller": {"mass": "kg", "diameter": "m", "inertia": "kg m^2"},
+    "motor": {"Kv": "rpm/V", "tau": "s", "rotor_mass": "kg", "rotor_radius": "m", "mass": "kg", "V_max": "V",
+              "V_min": "V", "rotor_inertia": "kg m^2"},
+    "control": {"fs": "Hz", "Q": "on q1 q2 q3 wx wy wz nx ny nz", "R": "on ux uy uz", "u_max": "fraction of full throttle"},
+    "observer": {"process": "variances on ux uy uz (through G = Bd)", "sensor": "variances on q1 q2 q3 wx wy wz",
+                 "form": "predictor | current"},
+}
+
+
+def dumps(p: Preset) -> str:
+    """The preset as TOML text, with units as comments."""
+    lines = []
+    for sec, values in _as_data(p).items():
+        lines.append(f"[{sec}]")
+        for k, v in values.items():
+            unit = _UNITS.get(sec, {}).get(k)
+            lines.append(f"{k} = {_toml_value(v)}" + (f"  # {unit}" if unit else ""))
+        lines.append("")
+    return "\n".join(lines)
+
+
+# -- where presets live -----------------------------------------------------------------------
+
+
+def builtin_root() -> Path:
+    """The shipped presets: the repository's presets/ in a checkout, the packaged copy when installed."""
+    here = Path(__file__).resolve().parent.parent  # eagle_tuner/
+    packaged = here / "_data" / "presets"
+    if packaged.is_dir():
+        return packaged
+    return here.parent / "presets"
+
+
+def user_root() -> Path:
+    """Where presets are saved: $EAGLE_TUNER_PRESETS, else ~/.local/share/eagle_tuner/presets."""
+    env = os.environ.get("EAGLE_TUNER_PRESETS")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "eagle_tuner" / "presets"
+
+
+@dataclass(frozen=True)
+class PresetEntry:
+    group: str
+    name: str
+    path: Path
+    builtin: bool
+
+
+class PresetStore:
+    """Presets found under a writable root (saved ones) and read-only roots (shipped ones)."""
+
+    def __init__(self, root: Path | str | None = None, readonly: tuple[Path | str, ...] | None = None):
+        self.root = Path(root) if root is not None else user_root()
+        self.readonly = tuple(Path(r) for r in (readonly if readonly is not None else (builtin_root(),)))
+
+    def entries(self) -> list[PresetEntry]:
+        seen: dict[tuple[str, str], PresetEntry] = {}
+        for root, builtin in [(self.root, False)] + [(r, True) for r in self.readonly]:
+            if not root.is_dir():
+                continue
+            for path in sorted(root.glob("*/*.toml")):
+                key = (path.parent.name, path.stem)
+                seen.setdefault(key, PresetEntry(key[0], key[1], path, builtin))
+        return sorted(seen.values(), key=lambda e: (e.group, e.name))
+
+    def find(self, ref: str) -> Path:
+        """A preset by "name", "group/name" or a path to a .toml file."""
+        if not isinstance(ref, str) or not ref:
+            raise PresetError(None, "preset", ref, "a preset name, group/name or a path to a .toml file")
+        p = Path(ref)
+        if ref.endswith(".toml") or os.sep in ref and p.exists():
+            if not p.is_file():
+                raise PresetError(ref, "preset", ref, "an existing .toml file")
+            return p
+        group, _, name = ref.rpartition("/")
+        matches = [e for e in self.entries() if e.name == name and (not group or e.group == group)]
+        if not matches:
+            known = ", ".join(f"{e.group}/{e.name}" for e in self.entries()) or "none"
+            raise PresetError(None, "preset", ref, f"one of the known presets ({known})")
+        if len(matches) > 1:
+            raise PresetError(None, "preset", ref, "a group/name, since several groups have it: "
+                              + ", ".join(f"{e.group}/{e.name}" for e in matches))
+        return matches[0].path
+
+    def load(self, ref: str) -> Preset:
+        path = self.find(ref)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise PresetError(path, "file", str(path), f"a readable UTF-8 file ({e})") from None
+        return loads(text, path=path)
+
+    def save(self, preset: Preset, *, overwrite: bool = False) -> Path:
+        """Write `preset` to root/<group>/<name>.toml atomically; refuses to overwrite unless asked."""
+        group, name = check_name("group", preset.meta.group), check_name("name", preset.meta.name)
+        folder = self.root / group
+        target = folder / f"{name}.toml"
+        # Names are checked above; resolving as well guards against a symlinked group folder.
+        folder.mkdir(parents=True, exist_ok=True)
+        if self.root.resolve() not in target.resolve().parents:
+            raise PresetError(target, "meta.group", group, "a folder inside the presets folder")
+        if target.exists() and not overwrite:
+            raise PresetError(target, "meta.name", name, "a name not used yet in this group (or overwrite)")
+        if not preset.meta.created:
+            now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+            preset = preset.with_meta(created=now)
+        text = dumps(preset)
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return target
+
+
+def default_store() -> PresetStore:
+    return PresetStore()
+
+
+def load(ref: str, store: PresetStore | None = None) -> Preset:
+    """Load a preset by name ("eagle-2018"), "group/name" or path."""
+    return (store or default_store()).load(ref)
+
+
+def save(preset: Preset, store: PresetStore | None = None, *, overwrite: bool = False) -> Path:
+    return (store or default_store()).save(preset, overwrite=overwrite)
+
+
+def list_presets(store: PresetStore | None = None) -> list[PresetEntry]:
+    return (store or default_store()).entries()
