@@ -1,0 +1,343 @@
+"""Compiled (numba) sampled-data loop: one control sample, a whole run, and a parallel batch.
+
+The readable twin of this file is `sim/reference.py` (numpy, `core.model.full_dynamics`); the tests
+hold the two to 1e-9 on the same inputs. Everything here is written out in scalars because that is
+what makes it ~1000x faster than numpy per step (docs/simulator.md).
+
+One control sample k (plant state x = (q0..q3, w, n) at t_k, vectors of `sim/plant.py`):
+
+1. Measure y[k] = (s q1, s q2, s q3, w) + v[k], s = sign(q0) so q0 >= 0 as in (2.12), v ~ N(0, sensor).
+2. Estimate: full-state uses the true reduced state; ``predictor`` uses xhat[k|k-1];
+   ``current`` uses xhat[k|k] = xhat[k|k-1] + L (y[k] - Cd xhat[k|k-1])       (docs/protocol.md)
+3. Error e = (vec(q_e), w_hat, n_hat), q_e = q_ref* (x) q_hat, sign so q_e0 >= 0 (core.quaternion.error),
+   q_hat = (sqrt(1 - |q|^2), q) from the estimate (2.12); u[k] = -K e.
+4. Saturate: ``u_max`` clips each axis to +-u_max; ``physical`` clips each motor's throttle
+   u_h + MOTOR_MIX @ u to [0, 1] and recovers u = MOTOR_MIX' (throttle - u_h) / 4 (the columns of the
+   X mix are orthogonal with norm 2, so this is the least-squares inverse and exact when nothing clips).
+5. Observer update: predictor xhat[k+1] = Ad xhat + Bd u + L (y - Cd xhat); current
+   xhat[k+1|k] = Ad xhat[k|k] + Bd u. The observer is fed the saturated u, the command really sent.
+6. Apply u (or u[k-1] with the one-sample computation delay) plus process noise w[k], held (ZOH) over
+   [t_k, t_k+1) with the torque disturbance; RK4 with `substeps` fixed steps on (2.8a), (2.9), (2.6a);
+   renormalise q.
+7. Diverged if any state or estimate is not finite or |w| exceeds the limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "rpy_deg", "N_METRICS", "WS_SIZE"]
+
+N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
+WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages, y, xe, temporaries
+_CACHE = True
+
+
+@njit(cache=_CACHE, fastmath=False)
+def rhs(x, u0, u1, u2, tq, pc, dx):
+    """(2.8a) qdot = 1/2 q (x) (0, w); (2.9) wdot = Gn n + Gu u - I^-1 (w x I w) + I^-1 tau; (2.6a)."""
+    q0, q1, q2, q3 = x[0], x[1], x[2], x[3]
+    wx, wy, wz = x[4], x[5], x[6]
+    dx[0] = 0.5 * (-(q1 * wx + q2 * wy + q3 * wz))
+    dx[1] = 0.5 * (q0 * wx + (q2 * wz - q3 * wy))
+    dx[2] = 0.5 * (q0 * wy + (q3 * wx - q1 * wz))
+    dx[3] = 0.5 * (q0 * wz + (q1 * wy - q2 * wx))
+    ix, iy, iz = pc[6], pc[7], pc[8]
+    hx, hy, hz = ix * wx, iy * wy, iz * wz
+    k21 = pc[10] * pc[9]
+    k2 = pc[10]
+    dx[4] = pc[0] * x[7] + pc[3] * u0 - (wy * hz - wz * hy) / ix + tq[0] / ix
+    dx[5] = pc[1] * x[8] + pc[4] * u1 - (wz * hx - wx * hz) / iy + tq[1] / iy
+    dx[6] = pc[2] * x[9] + pc[5] * u2 - (wx * hy - wy * hx) / iz + tq[2] / iz
+    dx[7] = k21 * u0 - k2 * x[7]
+    dx[8] = k21 * u1 - k2 * x[8]
+    dx[9] = k21 * u2 - k2 * x[9]
+
+
+@njit(cache=_CACHE)
+def _integrate(x, u0, u1, u2, tq, pc, Ts, substeps, ws):
+    """Classical RK4, `substeps` fixed steps over Ts with u held (ZOH); q renormalised at the end."""
+    h = Ts / substeps
+    k1 = ws[0:10]
+    k2 = ws[10:20]
+    k3 = ws[20:30]
+    k4 = ws[30:40]
+    xt = ws[40:50]
+    for _ in range(substeps):
+        rhs(x, u0, u1, u2, tq, pc, k1)
+        for i in range(10):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        rhs(xt, u0, u1, u2, tq, pc, k2)
+        for i in range(10):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        rhs(xt, u0, u1, u2, tq, pc, k3)
+        for i in range(10):
+            xt[i] = x[i] + h * k3[i]
+        rhs(xt, u0, u1, u2, tq, pc, k4)
+        for i in range(10):
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    nq = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+    for i in range(4):
+        x[i] = x[i] / nq
+
+
+@njit(cache=_CACHE)
+def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, rec, ws):
+    """One control sample (module doc, steps 1-7). Updates x, xh, up in place.
+
+    rec (13,) receives: the estimate used (9), u after saturation (3), saturation bits (bit j = axis j
+    was limited). Returns True if the loop diverged during this sample.
+    """
+    y = ws[50:56]
+    xe = ws[56:65]
+    xn = ws[65:74]
+    thr = ws[74:78]
+    s = 1.0 if x[0] >= 0.0 else -1.0
+    for i in range(3):
+        y[i] = s * x[1 + i] + noise[i]
+        y[3 + i] = x[4 + i] + noise[3 + i]
+    # 2. estimate. ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189], u_max [189:192]
+    if obs == 0:
+        for i in range(3):
+            xe[i] = s * x[1 + i]
+        for i in range(3, 9):
+            xe[i] = x[1 + i]
+    elif obs == 1:
+        for i in range(9):
+            xe[i] = xh[i]
+    else:
+        for i in range(9):
+            acc = 0.0
+            for j in range(6):
+                acc += ctrl[135 + 6 * i + j] * (y[j] - xh[j])
+            xe[i] = xh[i] + acc
+    # 3. error quaternion q_e = q_ref* (x) q_hat, vector part, q_e0 >= 0
+    p1, p2, p3 = xe[0], xe[1], xe[2]
+    p0 = math.sqrt(max(0.0, 1.0 - (p1 * p1 + p2 * p2 + p3 * p3)))
+    r0, r1, r2, r3 = qref[0], qref[1], qref[2], qref[3]
+    e0 = r0 * p0 + (r1 * p1 + r2 * p2 + r3 * p3)
+    e1 = r0 * p1 - p0 * r1 - (r2 * p3 - r3 * p2)
+    e2 = r0 * p2 - p0 * r2 - (r3 * p1 - r1 * p3)
+    e3 = r0 * p3 - p0 * r3 - (r1 * p2 - r2 * p1)
+    if e0 < 0.0:
+        e1, e2, e3 = -e1, -e2, -e3
+    u = rec[9:12]
+    for a in range(3):
+        acc = ctrl[108 + 9 * a] * e1 + ctrl[108 + 9 * a + 1] * e2 + ctrl[108 + 9 * a + 2] * e3
+        for j in range(3, 9):
+            acc += ctrl[108 + 9 * a + j] * xe[j]
+        u[a] = -acc
+    # 4. saturation: sat 0 none, 1 u_max, 2 physical, 3 both (u_max first, then the motors)
+    bits = 0
+    if sat == 1 or sat == 3:
+        for a in range(3):
+            lim = ctrl[189 + a]
+            if u[a] > lim:
+                u[a] = lim
+                bits |= 1 << a
+            elif u[a] < -lim:
+                u[a] = -lim
+                bits |= 1 << a
+    if sat == 2 or sat == 3:
+        uh = pc[12]
+        clipped = False
+        for m in range(4):
+            t = uh + pc[13 + 3 * m] * u[0] + pc[14 + 3 * m] * u[1] + pc[15 + 3 * m] * u[2]
+            if t > 1.0:
+                t = 1.0
+                clipped = True
+            elif t < 0.0:
+                t = 0.0
+                clipped = True
+            thr[m] = t
+        if clipped:
+            for a in range(3):
+                acc = 0.0
+                for m in range(4):
+                    acc += pc[13 + 3 * m + a] * (thr[m] - uh)
+                acc = 0.25 * acc
+                if abs(acc - u[a]) > 1e-12:
+                    bits |= 1 << a
+                u[a] = acc
+    rec[12] = bits
+    for i in range(9):
+        rec[i] = xe[i]
+    # 5. observer update for the next sample
+    if obs != 0:
+        base = xh if obs == 1 else xe
+        for i in range(9):
+            acc = 0.0
+            for j in range(9):
+                acc += ctrl[9 * i + j] * base[j]
+            acc += ctrl[81 + 3 * i] * u[0] + ctrl[82 + 3 * i] * u[1] + ctrl[83 + 3 * i] * u[2]
+            if obs == 1:
+                for j in range(6):
+                    acc += ctrl[135 + 6 * i + j] * (y[j] - xh[j])
+            xn[i] = acc
+        for i in range(9):
+            xh[i] = xn[i]
+    else:
+        for i in range(9):
+            xh[i] = xe[i]
+    # 6. applied input (optionally one sample late) plus process noise, held over the sample
+    if delay:
+        a0, a1, a2 = up[0], up[1], up[2]
+    else:
+        a0, a1, a2 = u[0], u[1], u[2]
+    up[0], up[1], up[2] = u[0], u[1], u[2]
+    _integrate(x, a0 + noise[6], a1 + noise[7], a2 + noise[8], tq, pc, Ts, substeps, ws)
+    # 7. divergence
+    for i in range(10):
+        if not math.isfinite(x[i]):
+            return True
+    for i in range(9):
+        if not math.isfinite(xh[i]):
+            return True
+    return x[4] * x[4] + x[5] * x[5] + x[6] * x[6] > wlim * wlim
+
+
+@njit(cache=_CACHE)
+def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S):
+    """Samples k = 0..N-1 (N = len(qref)); rows of X, XH, U, S at t_k. Returns (rows, diverged)."""
+    n = qref.shape[0]
+    x = x0.copy()
+    xh = xh0.copy()
+    up = np.zeros(3)
+    rec = np.empty(13)
+    ws = np.empty(WS_SIZE)
+    for k in range(n):
+        for i in range(10):
+            X[k, i] = x[i]
+        bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
+                          qref[k], noise[k], torque[k], rec, ws)
+        for i in range(9):
+            XH[k, i] = rec[i]
+        for i in range(3):
+            U[k, i] = rec[9 + i]
+        S[k] = np.uint8(rec[12])
+        if bad:
+            return k + 1, True
+    return n, False
+
+
+@njit(cache=_CACHE)
+def rpy_deg(q0, q1, q2, q3, out):
+    """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit)."""
+    out[0] = math.degrees(math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)))
+    out[1] = math.degrees(math.asin(min(1.0, max(-1.0, 2.0 * (q0 * q2 - q3 * q1)))))
+    out[2] = math.degrees(math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)))
+
+
+@njit(cache=_CACHE)
+def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
+    """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
+
+    y, r: attitude and reference angle (deg); u: input of the axis; sbits: saturation bits.
+    out (7,): rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated; NaN marks
+    a metric that is not defined (no step on this axis, never reached 90 %, not settled).
+    """
+    ke = 0
+    for k in range(1, n):
+        if r[k] != r[k - 1]:
+            ke = k
+    y0 = y[ke]
+    r1 = r[n - 1]
+    step = r1 - y0
+    nan = np.nan
+    peak_u = 0.0
+    satd = 0.0
+    for k in range(n):
+        a = abs(u[k])
+        if a > peak_u:
+            peak_u = a
+        if (int(sbits[k]) >> axis) & 1:
+            satd = 1.0
+    peak_err = 0.0
+    for k in range(ke, n):
+        e = abs(r[k] - y[k])
+        if e > peak_err:
+            peak_err = e
+    tail = max(1, (n - ke) // 10)
+    acc = 0.0
+    for k in range(n - tail, n):
+        acc += r1 - y[k]
+    out[3] = acc / tail
+    out[4] = peak_err
+    out[5] = peak_u
+    out[6] = satd
+    if abs(step) < 1e-3:
+        out[0] = nan
+        out[1] = nan
+        out[2] = nan
+        return
+    k10 = -1
+    k90 = -1
+    over = 0.0
+    klast = -1
+    band = 0.02 * abs(step)
+    for k in range(ke, n):
+        f = (y[k] - y0) / step
+        if k10 < 0 and f >= 0.1:
+            k10 = k
+        if k90 < 0 and f >= 0.9:
+            k90 = k
+        o = (y[k] - r1) / step
+        if o > over:
+            over = o
+        if abs(y[k] - r1) > band:
+            klast = k
+    out[0] = (k90 - k10) * Ts if (k10 >= 0 and k90 >= 0) else nan
+    out[1] = 100.0 * over
+    if klast == n - 1:
+        out[2] = nan
+    elif klast < 0:
+        out[2] = 0.0
+    else:
+        out[2] = (klast + 1 - ke) * Ts
+    return
+
+
+@njit(cache=_CACHE, parallel=True)
+def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, ref_deg, noise, torque,
+              metrics, rows, diverged):
+    """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
+
+    ctrls (P, 192), pcs (P, 25); ref_deg (N, 3) the reference roll/pitch/yaw; metrics (P, 3, 7),
+    rows (P,), diverged (P,) are outputs. Noise and torque are shared by all sets (common random
+    numbers: differences between sets come from the sets, not from the draws).
+    """
+    P = ctrls.shape[0]
+    n = qref.shape[0]
+    for p in prange(P):
+        x = x0.copy()
+        xh = xh0.copy()
+        up = np.zeros(3)
+        rec = np.empty(13)
+        ws = np.empty(WS_SIZE)
+        Y = np.empty((3, n))
+        U = np.empty((3, n))
+        Sb = np.empty(n)
+        ang = np.empty(3)
+        ctrl = ctrls[p]
+        pc = pcs[p]
+        m = n
+        bad = False
+        for k in range(n):
+            rpy_deg(x[0], x[1], x[2], x[3], ang)
+            for a in range(3):
+                Y[a, k] = ang[a]
+            bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
+                              qref[k], noise[k], torque[k], rec, ws)
+            for a in range(3):
+                U[a, k] = rec[9 + a]
+            Sb[k] = rec[12]
+            if bad:
+                m = k + 1
+                break
+        rows[p] = m
+        diverged[p] = bad
+        for a in range(3):
+            axis_metrics(Y[a], ref_deg[:, a], U[a], Sb, a, m, Ts, metrics[p, a])

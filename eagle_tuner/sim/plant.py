@@ -1,0 +1,98 @@
+"""Flat float vectors the compiled kernels read: plant constants, controller numbers, option codes.
+
+The kernels take a few contiguous float64 vectors instead of many objects, which keeps numba's
+dispatch cheap (the live stepper calls a kernel once per sample) and makes a controller swap a single
+reference assignment.
+
+Plant vector (25,), from `core.params.Derived` (seed (2.2), (2.4), (2.7)) and the motor layout:
+    [Gamma_n (3), Gamma_u (3), I_xx I_yy I_zz, k1, k2, n_h, u_h = n_h / k1, MOTOR_MIX 4x3 (12)]
+The mix travels with the plant (rather than as a numba global) so a cached kernel can never keep
+a stale copy of `core.params.MOTOR_MIX`.
+Controller vector (192,), from `core.gainset.Controller`, row-major:
+    [Ad 9x9 (81), Bd 9x3 (27), K 3x9 (27), L 9x6 (54), u_max (3)]
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from ..core.params import MOTOR_MIX, Parameters
+
+__all__ = [
+    "PLANT_SIZE", "CTRL_SIZE", "pack_plant", "pack_controller", "observer_code", "saturation_code",
+    "ObserverMode", "SaturationMode", "SATURATION_MODES", "SimError",
+]
+
+PLANT_SIZE = 25
+CTRL_SIZE = 192
+
+ObserverMode = Literal["full-state", "predictor", "current"]
+SaturationMode = Literal["physical", "u_max", "both", "none"]
+SATURATION_MODES: tuple[str, ...] = ("none", "u_max", "physical", "both")  # index = kernel code
+_OBSERVER_CODES = {"full-state": 0, "predictor": 1, "current": 2}
+
+
+class SimError(ValueError):
+    """Bad simulator input: carries the field, the value and what was expected (like core errors)."""
+
+    def __init__(self, field: str, value, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field} = {value!r}: expected {expected}")
+
+
+def pack_plant(params: Parameters) -> np.ndarray:
+    """The 25 plant constants of the module doc, from `params.derived`."""
+    if not isinstance(params, Parameters):
+        raise SimError("params", type(params).__name__, "a core.params.Parameters")
+    d = params.derived
+    v = np.empty(PLANT_SIZE)
+    v[0:3] = d.Gamma_n
+    v[3:6] = d.Gamma_u
+    v[6:9] = d.inertia
+    v[9] = d.k1
+    v[10] = d.k2
+    v[11] = d.n_h
+    v[12] = d.u_hover
+    v[13:25] = MOTOR_MIX.reshape(-1)
+    return v
+
+
+_SHAPES = (("Ad", (9, 9)), ("Bd", (9, 3)), ("K", (3, 9)), ("L", (9, 6)), ("u_max", (3,)))
+
+
+def pack_controller(controller) -> np.ndarray:
+    """The 192 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry."""
+    parts = []
+    for name, shape in _SHAPES:
+        try:
+            a = np.asarray(getattr(controller, name), dtype=float)
+        except (AttributeError, TypeError, ValueError):
+            raise SimError(f"controller.{name}", getattr(controller, name, None),
+                           f"a {'x'.join(map(str, shape))} array (a core.gainset.Controller)") from None
+        if a.shape != shape:
+            raise SimError(f"controller.{name}", list(a.shape), f"shape {list(shape)}")
+        if not np.isfinite(a).all():
+            raise SimError(f"controller.{name}", "non-finite entries", "finite numbers")
+        parts.append(a.reshape(-1))
+    if np.any(parts[-1] <= 0.0):
+        raise SimError("controller.u_max", parts[-1].tolist(), "positive limits")
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+def observer_code(observer: bool, form: str) -> int:
+    """0 = full-state feedback (the true state), 1 = predictor observer, 2 = current observer."""
+    if not observer:
+        return 0
+    if form not in ("predictor", "current"):
+        raise SimError("controller.observer", form, "'predictor' or 'current'")
+    return _OBSERVER_CODES[form]
+
+
+def saturation_code(mode: str) -> int:
+    if mode not in SATURATION_MODES:
+        raise SimError("saturation", mode, f"one of {SATURATION_MODES}")
+    return SATURATION_MODES.index(mode)

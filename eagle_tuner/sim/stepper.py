@@ -1,0 +1,235 @@
+"""LoopStepper: the closed loop one control sample at a time, for the live view and the simulated vehicle.
+
+Each `step(q_ref)` runs exactly one sample of the loop of `sim/kernel.py` (measure, estimate,
+u[k] = -K (xhat - xref), saturate, observer update, integrate the nonlinear plant over Ts) in one
+call of the compiled `sample_step`, about 10 us. Thread safety: one lock guards the state; a new
+controller or parameter set is only *posted* by `set_controller` / `set_params` and taken at the
+start of the next `step`, so a swap always happens at a sample boundary, never mid-sample.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.design import ObserverSpec
+from ..core.params import Parameters
+from . import kernel
+from .plant import (SimError, SaturationMode, observer_code, pack_controller, pack_plant,
+                    saturation_code)
+
+__all__ = ["LoopStepper", "Sample"]
+
+_NOISE_CHUNK = 512  # samples of noise drawn at once: one numpy call per ~2 s of flight at 238 Hz
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One control sample k at time t = k Ts (the state *before* the sample's integration).
+
+    q (4,) wxyz and omega (3,) rad/s: the true plant; n_hat (3,) rps: the estimate the controller
+    used; u (3,): the command sent (after saturation); motor_speeds (4,) rps: n_h + MOTOR_MIX @ n;
+    thrust: the hover throttle u_h (the collective this attitude loop holds); saturated: any axis
+    limited; diverged: the loop left the finite / |omega| <= omega_limit region (state held).
+    """
+
+    k: int
+    t: float
+    q: np.ndarray
+    omega: np.ndarray
+    n_hat: np.ndarray
+    u: np.ndarray
+    q_ref: np.ndarray
+    motor_speeds: np.ndarray
+    thrust: float
+    saturated: bool
+    diverged: bool = False
+
+
+def _unit_quaternion(field: str, q) -> np.ndarray:
+    try:
+        a = np.asarray(q, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SimError(field, q, "4 numbers (w, x, y, z)") from None
+    if a.shape == (3,):
+        # A vector part alone: q0 = +sqrt(1 - |q|^2) as in (2.12).
+        s = float(a @ a)
+        if not math.isfinite(s) or s > 1.0:
+            raise SimError(field, a.tolist(), "a vector part with |q| <= 1")
+        return np.concatenate([[math.sqrt(1.0 - s)], a])
+    if a.shape != (4,):
+        raise SimError(field, a.tolist(), "4 numbers (w, x, y, z) or a vector part (x, y, z)")
+    nrm = float(np.sqrt(a @ a))
+    if not math.isfinite(nrm) or nrm < 1e-6:
+        raise SimError(field, a.tolist(), "a finite, non-zero quaternion (w, x, y, z)")
+    return a / nrm
+
+
+class LoopStepper:
+    """The sampled-data loop stepped by the caller; see the module doc.
+
+    Options (keyword-only): substeps (RK4 steps per sample), observer (False = full-state feedback on
+    the true state), noise (measurement noise at `sensor_var`), process_noise (on the input, at
+    `process_var`), saturation, delay (one-sample computation delay), seed, omega_limit (rad/s).
+    The variances default to core.design.ObserverSpec()'s (eagle-2018's).
+    """
+
+    def __init__(self, params: Parameters, controller, *, substeps: int = 4, observer: bool = True,
+                 noise: bool = True, process_noise: bool = False, saturation: SaturationMode = "physical",
+                 delay: bool = False, seed: int = 0, sensor_var=None, process_var=None,
+                 omega_limit: float = 200.0, q0=None):
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or not 1 <= substeps <= 1000:
+            raise SimError("substeps", substeps, "an integer in [1, 1000]")
+        self._sat = saturation_code(saturation)
+        self.saturation = saturation
+        self._observer_on = bool(observer)
+        self._substeps = int(substeps)
+        self._delay = bool(delay)
+        if not (isinstance(omega_limit, (int, float)) and omega_limit > 0):
+            raise SimError("omega_limit", omega_limit, "a positive number of rad/s")
+        self._wlim = float(omega_limit)
+        spec = ObserverSpec()
+        sv = np.asarray(spec.sensor if sensor_var is None else sensor_var, dtype=float)
+        pv = np.asarray(spec.process if process_var is None else process_var, dtype=float)
+        if sv.shape != (6,) or not np.all(np.isfinite(sv)) or np.any(sv < 0):
+            raise SimError("sensor_var", sensor_var, "6 variances >= 0 (q1 q2 q3 wx wy wz)")
+        if pv.shape != (3,) or not np.all(np.isfinite(pv)) or np.any(pv < 0):
+            raise SimError("process_var", process_var, "3 variances >= 0 (ux uy uz)")
+        self._std = np.concatenate([np.sqrt(sv) if noise else np.zeros(6),
+                                    np.sqrt(pv) if process_noise else np.zeros(3)])
+        self._noisy = bool(np.any(self._std > 0))
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros((_NOISE_CHUNK, 9))
+        self._ni = _NOISE_CHUNK
+        self._lock = threading.Lock()
+        self._pending_ctrl = None
+        self._pending_params = None
+        self._install_controller(controller)
+        self._install_params(params)
+        self._rec = np.empty(13)
+        self._ws = np.empty(kernel.WS_SIZE)
+        self._zero_tq = np.zeros(3)
+        self._kick_tq = np.zeros(3)
+        self._kick_left = 0
+        self.reset(q0)
+
+    # -- configuration, posted and taken at the next sample boundary ---------------------------------
+    def _packed_controller(self, c):
+        ctrl = pack_controller(c)
+        obs = observer_code(self._observer_on, getattr(c, "observer", None))
+        fs = getattr(c, "fs", None)
+        if not isinstance(fs, (int, float)) or not math.isfinite(fs) or fs <= 0:
+            raise SimError("controller.fs", fs, "a positive sample rate in Hz")
+        return ctrl, obs, float(fs)
+
+    def _install_controller(self, c) -> None:
+        self._ctrl, self._obs, self.fs = self._packed_controller(c)
+        self.Ts = 1.0 / self.fs
+        self.controller = c
+
+    def _install_params(self, p) -> None:
+        self._pc = pack_plant(p)
+        self.params = p
+        self._mix = self._pc[13:25].reshape(4, 3)
+
+    def set_controller(self, controller) -> None:
+        """Validate now (SimError, nothing changes), swap at the start of the next step."""
+        ctrl, obs, fs = self._packed_controller(controller)
+        if abs(fs - self.fs) > 1e-9 * self.fs:
+            raise SimError("controller.fs", fs, f"the loop's rate {self.fs:g} Hz")
+        with self._lock:
+            self._pending_ctrl = (ctrl, obs, controller)
+
+    def set_params(self, params: Parameters) -> None:
+        """A new plant (e.g. a changed inertia): validated now, taken at the next sample boundary."""
+        pc = pack_plant(params)
+        with self._lock:
+            self._pending_params = (pc, params)
+
+    def kick(self, torque_Nm, duration_s: float) -> None:
+        """Add a body torque (3,) N m for duration_s (rounded up to whole samples) from the next step."""
+        tq = np.asarray(torque_Nm, dtype=float).reshape(-1) if np.ndim(torque_Nm) else None
+        if tq is None or tq.shape != (3,) or not np.all(np.isfinite(tq)):
+            raise SimError("torque_Nm", torque_Nm, "3 finite numbers (N m about body x, y, z)")
+        if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not 0 < duration_s <= 60:
+            raise SimError("duration_s", duration_s, "a duration in (0, 60] s")
+        with self._lock:
+            self._kick_tq = tq.copy()
+            self._kick_left = max(1, int(math.ceil(duration_s * self.fs - 1e-9)))
+
+    def reset(self, q0=None, omega0=None) -> None:
+        """Restart at attitude q0 ((4,) wxyz or a (3,) vector part; default upright) at rest, t = 0."""
+        q = np.array([1.0, 0.0, 0.0, 0.0]) if q0 is None else _unit_quaternion("q0", q0)
+        w = np.zeros(3) if omega0 is None else np.asarray(omega0, dtype=float).reshape(-1)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            raise SimError("omega0", omega0, "3 finite numbers in rad/s")
+        with self._lock:
+            self._x = np.concatenate([q, w, np.zeros(3)])
+            s = 1.0 if q[0] >= 0 else -1.0
+            # The estimate starts at the true state: a live view should not open with an observer transient.
+            self._xh = np.concatenate([s * q[1:], w, np.zeros(3)])
+            self._up = np.zeros(3)
+            self._k = 0
+            self._kick_left = 0
+            self.diverged = False
+
+    # -- the sample ---------------------------------------------------------------------------------
+    def _next_noise(self) -> np.ndarray:
+        if self._ni >= _NOISE_CHUNK:
+            self._noise = self._rng.standard_normal((_NOISE_CHUNK, 9)) * self._std
+            self._ni = 0
+        row = self._noise[self._ni]
+        self._ni += 1
+        return row
+
+    def step(self, q_ref=None) -> Sample:
+        """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it."""
+        qr = _IDENTITY if q_ref is None else _unit_quaternion("q_ref", q_ref)
+        with self._lock:
+            if self._pending_ctrl is not None:
+                self._ctrl, self._obs, self.controller = self._pending_ctrl
+                self._pending_ctrl = None
+            if self._pending_params is not None:
+                self._pc, self.params = self._pending_params
+                self._mix = self._pc[13:25].reshape(4, 3)
+                self._pending_params = None
+            x = self._x
+            q, w, n = x[0:4].copy(), x[4:7].copy(), x[7:10].copy()
+            k = self._k
+            if self.diverged:
+                rec = self._rec
+            else:
+                noise = self._next_noise() if self._noisy else _ZERO9
+                if self._kick_left > 0:
+                    tq = self._kick_tq
+                    self._kick_left -= 1
+                else:
+                    tq = self._zero_tq
+                backup = (x.copy(), self._xh.copy(), self._up.copy())
+                bad = kernel.sample_step(x, self._xh, self._up, self._ctrl, self._pc, self._obs,
+                                         self._sat, self._delay, self._substeps, self.Ts, self._wlim,
+                                         qr, noise, tq, self._rec, self._ws)
+                rec = self._rec
+                if bad:
+                    # Hold the last good state: NaN never leaves the stepper; reset() recovers.
+                    self._x, self._xh, self._up = backup
+                    self.diverged = True
+                self._k = k + 1
+            return Sample(
+                k=k, t=k * self.Ts, q=q, omega=w, n_hat=rec[6:9].copy(), u=rec[9:12].copy(), q_ref=qr.copy(),
+                motor_speeds=self._pc[11] + self._mix @ n, thrust=float(self._pc[12]),
+                saturated=bool(int(rec[12])), diverged=self.diverged,
+            )
+
+    @property
+    def t(self) -> float:
+        """Time of the next sample, s."""
+        return self._k * self.Ts
+
+
+# Kept writable: numba compiles a separate specialisation for read-only arrays. Never handed out.
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+_ZERO9 = np.zeros(9)

@@ -1,0 +1,62 @@
+"""Compile or load the numba kernels off the request path: `warm_up()`.
+
+With ``cache=True`` numba stores machine code next to the sources (``eagle_tuner/sim/__pycache__``)
+or, when the installed package directory is not writable (a non-editable install into a system
+or read-only site-packages), in its user-wide cache: ``$NUMBA_CACHE_DIR`` if set, else the user
+cache directory (``~/.cache/numba`` on Linux). Either way a fresh process loads instead of
+compiling: about 0.2-0.6 s here instead of 3-10 s. The app calls `warm_up` in a background thread
+after the page is up; the first `simulate` then costs what every later one costs.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+__all__ = ["warm_up", "warm_up_async"]
+
+_lock = threading.Lock()
+_done: dict[str, float] = {}
+
+
+def warm_up(*, batch: bool = True) -> dict[str, float]:
+    """Compile (first ever) or load (cached) every kernel specialisation the package calls.
+
+    Returns the seconds each took, e.g. ``{"run": 0.2, "sample_step": 0.05, "batch": 0.3}``;
+    a second call returns the same numbers at once. Thread-safe.
+    """
+    with _lock:
+        if _done and ("batch" in _done or not batch):
+            return dict(_done)
+        from ..core.design import ControlSpec, design
+        from ..core.params import Parameters
+        from .batch import simulate_batch
+        from .scenario import Scenario
+        from .simulate import simulate
+        from .stepper import LoopStepper
+
+        p = Parameters()
+        c = design(p, ControlSpec()).controller()
+        sc = Scenario(duration=0.05)
+        if "run" not in _done:
+            t0 = time.perf_counter()
+            simulate(p, c, sc)
+            _done["run"] = time.perf_counter() - t0
+        if "sample_step" not in _done:
+            t0 = time.perf_counter()
+            LoopStepper(p, c).step(np.array([1.0, 0.0, 0.0, 0.0]))
+            _done["sample_step"] = time.perf_counter() - t0
+        if batch and "batch" not in _done:
+            t0 = time.perf_counter()
+            simulate_batch([p, p], c, sc)
+            _done["batch"] = time.perf_counter() - t0
+        return dict(_done)
+
+
+def warm_up_async(*, batch: bool = True) -> threading.Thread:
+    """`warm_up` in a daemon thread (started); join it if you need to wait."""
+    t = threading.Thread(target=warm_up, kwargs={"batch": batch}, name="eagle-sim-warm-up", daemon=True)
+    t.start()
+    return t
