@@ -130,17 +130,16 @@ def _matrix(gs: Mapping[str, Any], key: str, gid: str) -> np.ndarray:
     except (TypeError, ValueError):
         # Ragged lists and non-numbers are shape errors; a string inside a matrix as well.
         raise Rejected("shape", f"{key} is not a {'x'.join(map(str, shape))} matrix of numbers", gid) from None
-    if arr.shape != shape or _has_bool(value):
+    if arr.shape != shape or not _all_numbers(value):
         raise Rejected("shape", f"{key} has shape {list(arr.shape)}, expected {list(shape)}", gid)
     return arr
 
 
-def _has_bool(value: Any) -> bool:
-    if isinstance(value, bool):
-        return True
+def _all_numbers(value: Any) -> bool:
+    """Nested lists of JSON numbers only (numpy would quietly turn "1" or true into 1.0)."""
     if isinstance(value, list):
-        return any(_has_bool(v) for v in value)
-    return False
+        return all(_all_numbers(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:

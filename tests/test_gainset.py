@@ -1,0 +1,118 @@
+"""GainSet schema, canonical id and every validation rule of docs/protocol.md."""
+
+import copy
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from eagle_tuner.core import gainset
+from eagle_tuner.core.gainset import Rejected, VehicleRules, validate
+from eagle_tuner.core.presets import load
+
+
+@pytest.fixture(scope="module")
+def gs():
+    return gainset.build(load("eagle-2018").design(), preset="eagle-2018", author="group-3")
+
+
+def _reid(g):
+    g["id"] = gainset.gainset_id(g)
+    return g
+
+
+def test_schema_shapes_and_id(gs):
+    assert gs["schema"] == "eagle.gains/1"
+    assert gs["state"] == ["q1", "q2", "q3", "wx", "wy", "wz", "nx", "ny", "nz"]
+    shapes = {k: np.array(gs[k]).shape for k in ("Ad", "Bd", "Cd", "K", "L")}
+    assert shapes == {"Ad": (9, 9), "Bd": (9, 3), "Cd": (6, 9), "K": (3, 9), "L": (9, 6)}
+    body = {k: v for k, v in gs.items() if k not in ("id", "created", "author")}
+    canon = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    assert gs["id"] == hashlib.sha256(canon.encode()).hexdigest()[:16]
+    # JSON round trip keeps the id valid; created/author do not enter it; a changed number does
+    again = json.loads(json.dumps(gs))
+    again["author"], again["created"] = "someone-else", "2030-01-01T00:00:00Z"
+    assert gainset.gainset_id(again) == gs["id"]
+    again["K"][0][0] += 1e-12
+    assert gainset.gainset_id(again) != gs["id"]
+
+
+def test_same_design_same_id():
+    a = gainset.build(load("eagle-2018").design(), preset="eagle-2018", created="2026-01-01T00:00:00Z")
+    b = gainset.build(load("eagle-2018").design(), preset="eagle-2018", created="2027-01-01T00:00:00Z")
+    assert a["id"] == b["id"]
+
+
+def test_valid_set_gives_a_controller(gs):
+    c = validate(json.loads(json.dumps(gs)), VehicleRules())
+    assert c.id == gs["id"] and c.observer == "predictor"
+    np.testing.assert_array_equal(c.K, np.array(gs["K"]))
+
+
+def _expect(g, code, rules=VehicleRules()):
+    with pytest.raises(Rejected) as e:
+        validate(g, rules)
+    assert e.value.code == code, e.value
+    assert e.value.reason
+    return e.value
+
+
+def test_schema_errors(gs):
+    _expect("not an object", "schema")
+    _expect([1, 2], "schema")
+    g = copy.deepcopy(gs); g["schema"] = "eagle.gains/2"; _expect(g, "schema")
+    g = copy.deepcopy(gs); del g["K"]; _expect(g, "schema")
+    g = copy.deepcopy(gs); g["observer"] = "luenberger"; _expect(_reid(g), "schema")
+    g = copy.deepcopy(gs); g["id"] = "XYZ"; _expect(g, "schema")
+    g = copy.deepcopy(gs); g["fs"] = "238"; _expect(_reid(g), "schema")
+    g = copy.deepcopy(gs); g["state"] = ["a"]; _expect(_reid(g), "schema")
+
+
+def test_shape_errors(gs):
+    g = copy.deepcopy(gs); g["K"] = g["K"][:2]; _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs); g["L"][0] = g["L"][0][:5]; _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs); g["Ad"] = "matrix"; _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs); g["K"][0][0] = "1"; _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs); g["u_max"] = [0.1, 0.1]; _expect(_reid(g), "shape")
+
+
+def test_non_finite(gs):
+    # NaN cannot be in canonical JSON; a vehicle parses it from Python's json (which accepts NaN)
+    g = json.loads(json.dumps(gs).replace(str(gs["K"][0][0]), "NaN", 1))
+    _expect(g, "non_finite")
+    g = copy.deepcopy(gs); g["L"][3][1] = float("inf"); _expect(g, "non_finite")
+
+
+def test_integrity(gs):
+    g = copy.deepcopy(gs); g["K"][0][0] *= 1.01; _expect(g, "integrity")
+    g = copy.deepcopy(gs); g["id"] = "0" * 16; _expect(g, "integrity")
+
+
+def test_rate(gs):
+    _expect(copy.deepcopy(gs), "rate", VehicleRules(fs=500.0))
+
+
+def test_limit(gs):
+    _expect(copy.deepcopy(gs), "limit", VehicleRules(k_limit=1.0))
+
+
+def test_unstable(gs):
+    g = copy.deepcopy(gs)
+    g["K"] = (-np.array(g["K"])).tolist()  # positive feedback
+    _expect(_reid(g), "unstable")
+
+
+def test_observer_unstable(gs):
+    g = copy.deepcopy(gs)
+    g["L"] = (np.array(g["L"]) * 200).tolist()
+    _expect(_reid(g), "observer_unstable")
+
+
+def test_armed_policy(gs):
+    _expect(copy.deepcopy(gs), "armed", VehicleRules(armed=True, policy="disarmed_only"))
+    _expect(copy.deepcopy(gs), "armed", VehicleRules(armed=True, policy="in_flight"))  # set does not allow
+    g = _reid(dict(copy.deepcopy(gs), allow_in_flight=True))
+    _expect(g, "armed", VehicleRules(armed=True, policy="disarmed_only"))
+    assert validate(g, VehicleRules(armed=True, policy="in_flight")).allow_in_flight
+    assert validate(copy.deepcopy(gs), VehicleRules(armed=False)).id == gs["id"]
