@@ -1,0 +1,74 @@
+"""The tunable fields of a session: key, label with unit, group and how the UI edits them.
+
+Keys use the `--set` syntax of cli/_common.py (``motor.tau``, ``control.Q[0]``) so a value read
+off the page can be typed on the command line unchanged. This module knows nothing about viser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["Field", "FIELDS", "BY_KEY", "GROUPS", "LINKED"]
+
+
+@dataclass(frozen=True)
+class Field:
+    key: str
+    label: str  #: shown on the page, unit included
+    group: Literal["weights", "observer", "airframe", "motor", "propeller", "sampling"]
+    scale: Literal["log", "linear"]
+    lo: float  #: slider range (log: of log10 value); typed entry is checked by the core, not by this
+    hi: float
+    step: float
+
+
+_STATES = ("q1 roll", "q2 pitch", "q3 yaw", "wx", "wy", "wz", "nx", "ny", "nz")
+
+
+def _weights() -> list[Field]:
+    out = []
+    for i, s in enumerate(_STATES):
+        lo, hi = (-12.0, 6.0) if i >= 6 else (-6.0, 6.0)
+        out.append(Field(f"control.Q[{i}]", f"Q {s} (log10)", "weights", "log", lo, hi, 0.01))
+    for i, s in enumerate(("ux", "uy", "uz")):
+        out.append(Field(f"control.R[{i}]", f"R {s} (log10)", "weights", "log", -4.0, 6.0, 0.01))
+    return out
+
+
+def _observer() -> list[Field]:
+    out = [Field(f"observer.process[{i}]", f"process var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
+           for i, s in enumerate(("ux", "uy", "uz"))]
+    out += [Field(f"observer.sensor[{i}]", f"sensor var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
+            for i, s in enumerate(("q1", "q2", "q3", "wx rad^2/s^2", "wy rad^2/s^2", "wz rad^2/s^2"))]
+    return out
+
+
+FIELDS: tuple[Field, ...] = tuple(_weights() + _observer() + [
+    Field("airframe.mass", "mass (kg)", "airframe", "linear", 0.1, 10.0, 0.01),
+    Field("airframe.arm_length", "arm L (m)", "airframe", "linear", 0.05, 1.0, 0.001),
+    Field("airframe.Ixx", "Ixx (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+    Field("airframe.Iyy", "Iyy (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+    Field("airframe.Izz", "Izz (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+    Field("motor.Kv", "Kv (rpm/V)", "motor", "linear", 100.0, 5000.0, 1.0),
+    Field("motor.tau", "tau (s)", "motor", "linear", 0.001, 0.5, 0.001),
+    Field("motor.V_max", "V_max (V)", "motor", "linear", 1.0, 60.0, 0.01),
+    Field("motor.V_min", "V_min (V)", "motor", "linear", 0.0, 30.0, 0.01),
+    Field("propeller.CT", "C_T (-)", "propeller", "linear", 0.001, 1.0, 0.001),
+    Field("propeller.CP", "C_P (-)", "propeller", "linear", 0.001, 1.0, 0.001),
+    Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
+    Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
+    Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
+])
+
+BY_KEY = {f.key: f for f in FIELDS}
+GROUPS = ("weights", "observer", "airframe", "motor", "propeller", "sampling")
+
+#: Roll and pitch are the same physics on a near-symmetric frame: by default a change to one weight
+#: moves its twin, so a user tunes "tilt" with one slider and the two axes never drift apart unnoticed.
+LINKED = {
+    "control.Q[0]": "control.Q[1]", "control.Q[1]": "control.Q[0]",
+    "control.Q[3]": "control.Q[4]", "control.Q[4]": "control.Q[3]",
+    "control.Q[6]": "control.Q[7]", "control.Q[7]": "control.Q[6]",
+    "control.R[0]": "control.R[1]", "control.R[1]": "control.R[0]",
+}

@@ -1,0 +1,93 @@
+"""A tab's live simulation: `sim.LoopStepper` stepped in real time at fs by one owning thread.
+
+The thread keeps a fixed schedule (sample k at start + k Ts); if it falls more than 0.25 s behind
+(a stalled machine) it skips ahead rather than running fast to catch up, so the view stays real
+time. Readers get the newest sample and a bounded history; new gains are posted and taken at the
+next sample boundary by the stepper itself.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+__all__ = ["LiveSim", "KICK_TORQUE", "KICK_SECONDS"]
+
+KICK_TORQUE = (0.8, 0.5, 0.1)  # N m about body x, y, z: roughly a 15 degree upset on eagle-2018
+KICK_SECONDS = 0.08
+HISTORY_S = 6.0
+
+
+class LiveSim:
+    def __init__(self, sim, design, *, seed: int = 0):
+        self._sim = sim
+        self._lock = threading.Lock()
+        self._stepper = sim.LoopStepper(design.params, design.controller(), seed=seed)
+        self._design = design
+        self._q_ref = np.array([1.0, 0.0, 0.0, 0.0])
+        self._hist = deque(maxlen=int(HISTORY_S * design.fs))
+        self.latest = None
+        self.steps = 0
+        self.armed = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="eagle-live-sim", daemon=True)
+        self._thread.start()
+
+    def set_design(self, design) -> None:
+        """Take a new design at the next sample; a new fs needs a new stepper (the loop rate changes)."""
+        with self._lock:
+            if design is self._design:
+                return
+            if design.fs != self._stepper.fs:
+                q = self.latest.q if self.latest is not None else None
+                self._stepper = self._sim.LoopStepper(design.params, design.controller(), q0=q)
+                self._hist = deque(maxlen=int(HISTORY_S * design.fs))
+            else:
+                if design.params is not self._design.params:
+                    self._stepper.set_params(design.params)
+                self._stepper.set_controller(design.controller())
+            self._design = design
+
+    def set_reference(self, q_ref) -> None:
+        with self._lock:
+            self._q_ref = np.asarray(q_ref, dtype=float).copy()
+
+    def kick(self, torque=KICK_TORQUE, duration: float = KICK_SECONDS) -> None:
+        with self._lock:
+            self._stepper.kick(np.asarray(torque, dtype=float), duration)
+
+    def reset(self) -> None:
+        with self._lock:
+            self._stepper.reset()
+            self._hist.clear()
+
+    def history(self) -> list:
+        with self._lock:
+            return list(self._hist)
+
+    def _run(self) -> None:
+        start = time.perf_counter()
+        k = 0
+        while not self._stop.is_set():
+            with self._lock:
+                stepper, q_ref = self._stepper, self._q_ref
+                s = stepper.step(q_ref)
+                self._hist.append(s)
+                self.latest = s
+                Ts = stepper.Ts
+            self.steps += 1
+            k += 1
+            due = start + k * Ts
+            now = time.perf_counter()
+            if now - due > 0.25:
+                start, k = now, 0  # fell behind: re-anchor instead of sprinting
+            elif due > now:
+                time.sleep(due - now)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)

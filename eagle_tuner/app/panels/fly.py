@@ -1,0 +1,134 @@
+"""The "Fly" panel: reference attitude (sliders in degrees and the scene's rotation gizmo), kick,
+restart, and the live charts; owns the tab's scene and its render loop (30 fps scene, 10 Hz charts).
+
+What the scene shows: the tab's own live simulation, or, when a vehicle is selected in the
+Vehicle panel, that vehicle's measured attitude from telemetry (`tab.scene_source`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from ...core import quaternion as quat
+from ..plots import TimePlots
+from ..scene import QuadScene
+
+__all__ = ["FlyPanel", "FPS"]
+
+FPS = 30.0
+PLOT_HZ = 10.0
+
+
+class FlyPanel:
+    def __init__(self, tab):
+        self.tab = tab
+        gui = tab.client.gui
+        self._lock = threading.Lock()
+        self.q_ref = quat.IDENTITY.copy()
+        self.frames = 0
+        self.scene = QuadScene(tab.client.scene, on_gizmo=self._on_gizmo)
+        self.state = gui.add_markdown("⏳ warming up the simulator…")
+        self.sliders = [gui.add_slider(f"{name} ref (deg)", min=-lim, max=lim, step=0.5, initial_value=0.0)
+                        for name, lim in (("roll", 45.0), ("pitch", 45.0), ("yaw", 180.0))]
+        for s in self.sliders:
+            s.on_update(self._on_slider)
+        row = gui.add_button_group("actions", ("Kick", "Level", "Restart sim"))
+        row.on_click(self._on_action)
+        self.actions = row
+        self.plots = TimePlots(gui, "Live sim", height=150)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
+        self._thread.start()
+
+    # -- reference ---------------------------------------------------------------------------
+    def _rpy_deg(self) -> np.ndarray:
+        return np.array([float(s.value) for s in self.sliders])
+
+    def set_reference_rpy(self, rpy_deg, *, from_gizmo: bool = False) -> None:
+        q = quat.from_rpy(*np.radians(rpy_deg))
+        with self._lock:
+            self.q_ref = q
+        self.scene.set_reference(q, move_gizmo=not from_gizmo)
+        live = self.tab.live
+        if live is not None:
+            live.set_reference(q)
+
+    def _on_slider(self, event) -> None:
+        if event.client is None:
+            return
+        self.set_reference_rpy(self._rpy_deg())
+
+    def _on_gizmo(self, event) -> None:
+        rpy = np.degrees(quat.to_rpy(np.asarray(event.target.wxyz)))
+        rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
+        for s, v in zip(self.sliders, rpy):
+            s.value = float(round(v * 2.0) / 2.0)  # programmatic: _on_slider ignores it
+        self.set_reference_rpy(rpy, from_gizmo=True)
+
+    def _on_action(self, event) -> None:
+        live = self.tab.live
+        which = event.target.value
+        if which == "Level":
+            for s in self.sliders:
+                s.value = 0.0
+            self.set_reference_rpy(np.zeros(3))
+        elif live is None:
+            self.tab.client.add_notification("Not ready", "the simulator is still warming up", auto_close_seconds=3.0)
+        elif which == "Kick":
+            live.kick()
+        elif which == "Restart sim":
+            live.reset()
+
+    def on_ready(self, error: str | None) -> None:
+        self.state.content = ("✅ live simulation at %g Hz" % self.tab.session.design.fs if error is None
+                              else f"⚠️ live simulation unavailable: {error}")
+
+    # -- render loop -------------------------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / FPS
+        last_plot = 0.0
+        last = time.perf_counter()
+        while not self._stop.wait(max(0.0, period - (time.perf_counter() - last))):
+            now = time.perf_counter()
+            dt, last = now - last, now
+            try:
+                self._frame(dt)
+                if now - last_plot >= 1.0 / PLOT_HZ:
+                    last_plot = now
+                    self._plots()
+            except Exception:  # a closing websocket must not kill the loop before stop() is seen
+                if self._stop.is_set():
+                    return
+                time.sleep(0.2)
+
+    def _frame(self, dt: float) -> None:
+        src = self.tab.scene_source()
+        if src is None:
+            return
+        q, motors = src
+        with self.tab.client.atomic():
+            self.scene.update(q, motors, dt)
+        self.frames += 1
+
+    def _plots(self) -> None:
+        live = self.tab.live
+        if live is None:
+            return
+        h = live.history()
+        if len(h) < 2:
+            return
+        t = np.array([s.t for s in h])
+        q = np.array([s.q for s in h])
+        qr = np.array([s.q_ref for s in h])
+        self.plots.update(t, np.degrees(quat.to_rpy(q)), np.degrees(quat.to_rpy(qr)), np.array([s.omega for s in h]),
+                          np.array([s.motor_speeds for s in h]), np.array([s.u for s in h]),
+                          self.tab.session.design.u_max)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)

@@ -1,0 +1,84 @@
+"""The tuning panel of one tab: a control per field, the design readout and the preview plots.
+
+Log-scale fields are sliders on log10 of the value (with the slider's own typed entry); physical
+parameters are typed number fields with their units. The panel only builds handles and renders;
+`Tab` decides what a change means.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..fields import FIELDS, Field
+from ..plots import TimePlots
+from ..render import gains_markdown, metrics_markdown, poles_image, summary_markdown
+
+__all__ = ["TuningPanel", "to_widget", "from_widget"]
+
+_TITLES = {"weights": "LQR weights", "observer": "Observer variances", "airframe": "Airframe",
+           "motor": "Motor", "propeller": "Propeller", "sampling": "Sampling"}
+
+
+def to_widget(f: Field, value: float) -> float:
+    """What the control shows for a value: log10 (clamped to the slider) or the value itself."""
+    if f.scale == "log":
+        return float(min(f.hi, max(f.lo, round(math.log10(value), 4)))) if value > 0 else f.lo
+    return float(value)
+
+
+def from_widget(f: Field, shown) -> float:
+    return float(10.0 ** float(shown)) if f.scale == "log" else float(shown)
+
+
+class TuningPanel:
+    def __init__(self, gui, values: dict[str, float], *, on_field, on_link, on_reset):
+        self.gui = gui
+        self.warming = gui.add_markdown("⏳ **warming up** the simulator and the link (numba JIT)…")
+        self.summary = gui.add_markdown("")
+        self.status = gui.add_markdown("")
+        self.preview = TimePlots(gui, "Preview step", height=160)
+        self.handles: dict[str, object] = {}
+        self.link = None
+        for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
+            with gui.add_folder(_TITLES[group], expand_by_default=group == "weights"):
+                if group == "weights":
+                    self.link = gui.add_checkbox("link roll/pitch", True, hint="move the roll and pitch weights together")
+                    self.link.on_update(on_link)
+                for f in (f for f in FIELDS if f.group == group):
+                    self.handles[f.key] = self._control(gui, f, values[f.key], on_field)
+        self.reset = gui.add_button("Reset to loaded preset", icon=None)
+        self.reset.on_click(on_reset)
+        with gui.add_folder("Design: K, L, poles, metrics"):
+            self.metrics = gui.add_markdown("")
+            self.poles = gui.add_image(np.full((220, 220, 3), 255, np.uint8), label="closed-loop poles (blue), observer (orange)",
+                                       format="png")
+            self.gains = gui.add_markdown("")
+
+    @staticmethod
+    def _control(gui, f: Field, value: float, on_field):
+        hint = f"{f.key}; current value {value:.6g}"
+        if f.scale == "log":
+            h = gui.add_slider(f.label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint)
+        else:
+            h = gui.add_number(f.label, initial_value=float(value), step=f.step, hint=hint)
+        h.on_update(lambda event, key=f.key: on_field(event, key))
+        return h
+
+    def show_values(self, values: dict[str, float], keys) -> None:
+        """Put values into the controls (programmatic: callbacks see client None and ignore it)."""
+        by_key = {f.key: f for f in FIELDS}
+        for k in keys:
+            h = self.handles[k]
+            f = by_key[k]
+            h.value = to_widget(f, values[k])
+            h.hint = f"{k}; current value {values[k]:.6g}"
+
+    def show_design(self, design, preview) -> None:
+        self.summary.content = summary_markdown(design, preview)
+        self.gains.content = gains_markdown(design)
+        self.metrics.content = metrics_markdown(preview)
+        self.poles.image = poles_image(design.poles, design.observer_poles)
+        self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
+                            preview.u, preview.u_max)

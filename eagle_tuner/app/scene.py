@@ -1,0 +1,63 @@
+"""The 3D view of one tab: the quadcopter (body, spinning props, body axes), the reference ghost,
+a rotation gizmo for the reference, the ground grid and the camera.
+
+The vehicle hovers at a fixed point: the model is attitude only (seed section 2), so only the
+orientation moves. Props spin at a visual fraction of the simulated speed, since the real 60-90
+rps would alias at 30-60 fps; faster motors still visibly spin faster.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import quaternion as quat
+from ..core.params import MOTOR_SPIN
+from .assets import read_asset
+
+__all__ = ["QuadScene", "HOVER_Z", "VISUAL_SPIN"]
+
+HOVER_Z = 0.6  # m above the grid
+VISUAL_SPIN = 1.0 / 25.0  # displayed rev/s per simulated rps
+_ARM = 0.27 / math.sqrt(2.0)
+_MOTOR_XY = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]) * _ARM
+_PROP_Z = 0.038
+
+
+class QuadScene:
+    """Scene nodes of one tab (client.scene); `update` is called by the tab's render loop."""
+
+    def __init__(self, scene, *, on_gizmo=None):
+        self._scene = scene
+        self._angles = np.zeros(4)
+        scene.set_up_direction("+z")
+        scene.add_grid("/grid", width=4.0, height=4.0, plane="xy", cell_size=0.25, section_size=1.0)
+        self.root = scene.add_frame("/quad", show_axes=True, axes_length=0.35, axes_radius=0.008,
+                                    position=(0.0, 0.0, HOVER_Z))
+        scene.add_glb("/quad/body", read_asset("quadcopter_body.glb"))
+        self.props = []
+        for i, (x, y) in enumerate(_MOTOR_XY):
+            frame = scene.add_frame(f"/quad/prop{i}", show_axes=False, position=(x, y, _PROP_Z))
+            hand = "prop_ccw.glb" if MOTOR_SPIN[i] > 0 else "prop_cw.glb"
+            scene.add_glb(f"/quad/prop{i}/blades", read_asset(hand))
+            self.props.append(frame)
+        self.ghost = scene.add_glb("/ghost", read_asset("quadcopter_ghost.glb"), position=(0.0, 0.0, HOVER_Z),
+                                   cast_shadow=False, receive_shadow=False)
+        self.gizmo = scene.add_transform_controls(
+            "/ref_gizmo", scale=0.45, disable_axes=True, disable_sliders=True, depth_test=False,
+            position=(0.0, 0.0, HOVER_Z))
+        if on_gizmo is not None:
+            self.gizmo.on_update(on_gizmo)
+
+    def update(self, q: np.ndarray, motor_rps: np.ndarray, dt: float) -> None:
+        """Attitude q (w, x, y, z) and the four absolute motor speeds (rps) of the last sample."""
+        self.root.wxyz = np.asarray(q, dtype=float)
+        self._angles = (self._angles + MOTOR_SPIN * 2.0 * math.pi * VISUAL_SPIN * np.asarray(motor_rps) * dt) % (2 * math.pi)
+        for frame, a in zip(self.props, self._angles):
+            frame.wxyz = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), float(a))
+
+    def set_reference(self, q_ref: np.ndarray, *, move_gizmo: bool = True) -> None:
+        self.ghost.wxyz = np.asarray(q_ref, dtype=float)
+        if move_gizmo:
+            self.gizmo.wxyz = np.asarray(q_ref, dtype=float)

@@ -1,0 +1,144 @@
+"""One browser tab: its tuning session, panels, scene and live simulation, and their wiring.
+
+Threading: viser runs this tab's callbacks concurrently on a pool. Every change goes through
+`self._lock` (session update and rendering together), so two slider events can never render out
+of order or half-apply. Values set from Python fire the callbacks synchronously with
+``event.client is None``; those are ignored, which is what keeps a preset load or a refused value
+from feeding back into the session.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from ..core.presets import Preset
+from .fields import BY_KEY
+from .panels.tuning import TuningPanel, from_widget
+from .session import TuningSession, Update
+
+__all__ = ["Tab"]
+
+
+class Tab:
+    def __init__(self, client, shared, preset: Preset):
+        self.client = client
+        self.shared = shared
+        self._lock = threading.RLock()
+        self.session = TuningSession(preset, previewer=shared.previewer())
+        self.closed = False
+        gui = client.gui
+        gui.configure_theme(control_width="large", dark_mode=False)
+        self.tabs = gui.add_tab_group()
+        self.live = None
+        self.scene = None
+        self.panels = {}
+        with self.tabs.add_tab("Tune"):
+            self.tuning = TuningPanel(gui, self.session.values(), on_field=self._on_field,
+                                      on_link=self._on_link, on_reset=self._on_reset)
+        for name, builder in shared.extra_panels():
+            with self.tabs.add_tab(name):
+                self.panels[name] = builder(self)
+        self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
+
+    # -- callbacks (pool threads) ------------------------------------------------------------
+
+    def _on_field(self, event, key: str) -> None:
+        if event.client is None or self.closed:
+            return  # programmatic set: not a user edit
+        f = BY_KEY[key]
+        try:
+            value = from_widget(f, event.target.value)
+        except (TypeError, ValueError, OverflowError):
+            value = event.target.value
+        self.apply(key, value)
+
+    def _on_link(self, event) -> None:
+        if event.client is None:
+            return
+        with self._lock:
+            self.session.link_roll_pitch = bool(event.target.value)
+
+    def _on_reset(self, event) -> None:
+        with self._lock:
+            self.render(self.session.reset())
+
+    # -- actions -----------------------------------------------------------------------------
+
+    def apply(self, key: str, value) -> Update:
+        with self._lock:
+            update = self.session.set(key, value)
+            self.render(update, edited=key)
+            return update
+
+    def load(self, preset: Preset) -> Update:
+        with self._lock:
+            update = self.session.load(preset)
+            self.render(update)
+            return update
+
+    def render(self, update: Update, *, edited: str | None = None) -> None:
+        with self._lock:
+            if not update.ok:
+                err = update.error
+                # Put the field back to the last valid value, say why at the field and in a notification.
+                self.tuning.show_values(update.values, [err.field])
+                self.tuning.status.content = f"❌ **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
+                self.client.add_notification("Value refused", err.message, color="red", auto_close_seconds=6.0)
+                return
+            others = [k for k in update.changed if k != edited]
+            if others:
+                self.tuning.show_values(update.values, others)
+            if edited is not None:
+                self.tuning.status.content = ""
+            self.tuning.show_design(update.design, update.preview)
+            if self.live is not None:
+                self.live.set_design(update.design)
+            for panel in self.panels.values():
+                hook = getattr(panel, "on_design", None)
+                if hook is not None:
+                    hook(update.design)
+
+    # -- live parts ---------------------------------------------------------------------------
+
+    def on_ready(self) -> None:
+        """Warm-up finished (pool or warm-up thread): start this tab's live simulation."""
+        with self._lock:
+            if self.closed:
+                return
+            error = self.shared.warm_error
+            if error is None and self.shared.sim is not None and self.live is None and self.shared.options.live_sim:
+                from .live import LiveSim
+
+                self.live = LiveSim(self.shared.sim, self.session.design, seed=self.client.client_id)
+                fly = self.panels.get("Fly")
+                if fly is not None:
+                    self.live.set_reference(fly.q_ref)
+            self.tuning.warming.content = "" if error is None else f"⚠️ warm-up failed: {error}"
+            for panel in self.panels.values():
+                hook = getattr(panel, "on_ready", None)
+                if hook is not None:
+                    hook(error)
+
+    def scene_source(self):
+        """(q, motor speeds rps) the scene shows now: a selected vehicle's telemetry, else the live sim."""
+        vehicle = self.panels.get("Vehicle")
+        if vehicle is not None:
+            src = vehicle.scene_source()
+            if src is not None:
+                return src
+        live = self.live
+        s = live.latest if live is not None else None
+        if s is None:
+            return None
+        return s.q, s.motor_speeds
+
+    def close(self) -> None:
+        with self._lock:
+            self.closed = True
+            live, self.live = self.live, None
+        if live is not None:
+            live.stop()
+        for panel in self.panels.values():
+            hook = getattr(panel, "close", None)
+            if hook is not None:
+                hook()

@@ -1,0 +1,63 @@
+"""`eagle-tuner app` (also plain `eagle-tuner`): the tuning page in the browser."""
+
+from __future__ import annotations
+
+import argparse
+
+from . import ArgumentError
+from ._common import add_preset_args, load_preset
+
+__all__ = ["register", "run"]
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {port}")
+    return port
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("app", help="start the tuning page (the default command)",
+                              description="Serve the browser tuning page; by default with an embedded simulated vehicle.")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)")
+    add_preset_args(p)
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint of a router or vehicle, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--no-sim-vehicle", dest="sim_vehicle", action="store_false",
+                   help="do not start the embedded simulated vehicle")
+    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
+    p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    preset = load_preset(args)
+    endpoints = tuple(args.connect)
+    if endpoints:
+        try:
+            from ..link.config import check_endpoint, LinkConfigError
+        except ImportError:  # pragma: no cover - link layer absent
+            pass
+        else:
+            for e in endpoints:
+                try:
+                    check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
+                except LinkConfigError as err:
+                    raise ArgumentError(f"eagle-tuner app: error: {err}") from None
+    from ..app.server import AppOptions, serve_forever, start_app
+
+    try:
+        handle = start_app(preset, options=AppOptions(host=args.host, port=args.port, connect=endpoints,
+                                                      sim_vehicle=args.sim_vehicle, presets_root=args.presets_dir,
+                                                      allow_remote=args.allow_remote))
+    except OSError as e:
+        raise ArgumentError(f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
+    print(f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
+          flush=True)
+    serve_forever(handle)
+    return 0
