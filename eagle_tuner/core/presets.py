@@ -215,11 +215,9 @@ def dumps(p: Preset) -> str:
 
 def builtin_root() -> Path:
     """The shipped presets: the repository's presets/ in a checkout, the packaged copy when installed."""
-    here = Path(__file__).resolve().parent.parent  # eagle_tuner/
-    packaged = here / "_data" / "presets"
-    if packaged.is_dir():
-        return packaged
-    return here.parent / "presets"
+    from ..resources import presets_dir
+
+    return presets_dir()
 
 
 def user_root() -> Path:
