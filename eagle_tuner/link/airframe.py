@@ -1,0 +1,243 @@
+"""The airframe behind a vehicle node: an interface a real companion computer implements, and a simulation.
+
+`VehicleNode` (link/vehicle.py) speaks the protocol; an `Airframe` flies. The node only ever
+hands the airframe *validated* controllers (`core.gainset.Controller`), so an implementation needs
+no protocol knowledge. What an implementation must guarantee:
+
+- `apply(controller)` is atomic at a sample boundary: sample k runs entirely on the old gains or
+  entirely on the new ones, and `AirframeSample.gains_id` says which.
+- `start(on_sample)` calls ``on_sample`` once per control sample, from the airframe's own thread,
+  with ``seq`` increasing by one per sample. ``on_sample`` is quick and never raises.
+- `arm`, `disarm`, `set_reference` take effect at the next sample; `armed` reads the current state.
+- `kick` and `reset` are optional (the default raises `Unsupported`: a real vehicle is not kicked
+  over the network).
+
+A hardware airframe typically forwards `apply` to the flight controller over its serial link,
+and calls ``on_sample`` from the thread that reads the flight controller's state stream.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import numpy as np
+
+from ..core.gainset import Controller
+from ..core.params import Parameters
+from .realtime import ClockStats, FixedRateClock
+
+__all__ = ["Airframe", "AirframeSample", "SimulatedAirframe", "Unsupported"]
+
+
+class Unsupported(NotImplementedError):
+    """This airframe cannot do that (e.g. `kick` on hardware)."""
+
+
+@dataclass(frozen=True)
+class AirframeSample:
+    """One control sample as the node publishes it (vectors are tuples of floats, q in (w, x, y, z))."""
+
+    seq: int
+    t: float  #: the vehicle's clock, s
+    q: tuple
+    w: tuple
+    n_hat: tuple
+    u: tuple
+    q_ref: tuple
+    gains_id: str
+    armed: bool
+    thrust: float
+    saturated: bool = False
+    missed: int = 0
+
+
+class Airframe(abc.ABC):
+    """What a vehicle node drives (module doc). ``kind`` is reported in VehicleInfo."""
+
+    kind: Literal["simulated", "hardware"] = "hardware"
+
+    @property
+    @abc.abstractmethod
+    def fs(self) -> float:
+        """The control loop's rate (Hz); GainSets must be discretised at it."""
+
+    @property
+    @abc.abstractmethod
+    def armed(self) -> bool: ...
+
+    @abc.abstractmethod
+    def start(self, on_sample: Callable[[AirframeSample], None]) -> None: ...
+
+    @abc.abstractmethod
+    def stop(self) -> None: ...
+
+    @abc.abstractmethod
+    def apply(self, controller: Controller) -> None:
+        """Run ``controller`` from the next sample boundary on (atomically)."""
+
+    @abc.abstractmethod
+    def arm(self) -> None: ...
+
+    @abc.abstractmethod
+    def disarm(self) -> None: ...
+
+    @abc.abstractmethod
+    def set_reference(self, q_ref) -> None:
+        """Attitude reference (w, x, y, z), unit, already checked by the node."""
+
+    @property
+    def q_ref(self) -> tuple:
+        return (1.0, 0.0, 0.0, 0.0)
+
+    @property
+    def missed(self) -> int:
+        """Control deadlines missed so far (0 if the airframe does not know)."""
+        return 0
+
+    def kick(self, torque, duration: float) -> None:
+        raise Unsupported(f"a {self.kind} airframe cannot be kicked")
+
+    def reset(self) -> None:
+        raise Unsupported(f"a {self.kind} airframe cannot be reset")
+
+
+def _t(a) -> tuple:
+    return tuple(float(x) for x in a)
+
+
+class SimulatedAirframe(Airframe):
+    """The nonlinear model (sim.LoopStepper: RK4 on (2.8a), (2.9), (2.6a), sensor noise, the pushed
+    observer and controller, saturation) run in real time by one thread at ``fs``.
+
+    Disarmed, the motors are off and the vehicle sits upright on the ground (telemetry keeps flowing
+    with u = 0, thrust = 0); arming restarts the plant upright at rest and closes the loop.
+    """
+
+    kind = "simulated"
+
+    def __init__(self, params: Parameters, *, fs: float = 238.0, seed: int = 0, noise: bool = True,
+                 substeps: int = 4, saturation: Literal["physical", "u_max", "none"] = "physical"):
+        self._params = params
+        self._fs = float(fs)
+        self._opts = dict(seed=seed, noise=noise, substeps=substeps, saturation=saturation)
+        self._lock = threading.Lock()
+        self._pending: Controller | None = None
+        self._controller: Controller | None = None
+        self._armed = False
+        self._arm_changed = False
+        self._q_ref = (1.0, 0.0, 0.0, 0.0)
+        self._kick: tuple | None = None
+        self._reset = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._clock = FixedRateClock(self._fs)
+        self._stepper = None
+        self.errors = 0
+
+    # -- interface ---------------------------------------------------------------------------------
+    @property
+    def fs(self) -> float:
+        return self._fs
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def q_ref(self) -> tuple:
+        return self._q_ref
+
+    @property
+    def missed(self) -> int:
+        return self._clock.missed
+
+    @property
+    def clock(self) -> ClockStats:
+        return self._clock.stats
+
+    def apply(self, controller: Controller) -> None:
+        with self._lock:
+            if self._controller is None:
+                self._controller = controller
+            else:
+                self._pending = controller
+
+    def arm(self) -> None:
+        with self._lock:
+            if not self._armed:
+                self._armed = True
+                self._arm_changed = True
+
+    def disarm(self) -> None:
+        with self._lock:
+            self._armed = False
+
+    def set_reference(self, q_ref) -> None:
+        with self._lock:
+            self._q_ref = _t(q_ref)
+
+    def kick(self, torque, duration: float) -> None:
+        with self._lock:
+            self._kick = (_t(torque), float(duration))
+
+    def reset(self) -> None:
+        with self._lock:
+            self._reset = True
+
+    def start(self, on_sample: Callable[[AirframeSample], None]) -> None:
+        if self._controller is None:
+            raise RuntimeError("apply() a controller before start()")
+        from ..sim import LoopStepper  # numba: loaded here, not at import
+
+        o = self._opts
+        self._stepper = LoopStepper(self._params, self._controller, substeps=o["substeps"], noise=o["noise"],
+                                    saturation=o["saturation"], seed=o["seed"])
+        self._stepper.step()  # load/compile the kernel before the clock starts
+        self._stepper.reset()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, args=(on_sample,), name="eagle-sim-airframe", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._thread = None
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def _run(self, on_sample) -> None:
+        st = self._stepper
+        seq = 0
+        Ts = 1.0 / self._fs
+        zero3 = (0.0, 0.0, 0.0)
+        ground_q = (1.0, 0.0, 0.0, 0.0)
+        while self._clock.wait(self._stop):
+            try:
+                with self._lock:  # take everything posted since the last sample, at the boundary
+                    if self._pending is not None:
+                        st.set_controller(self._pending)
+                        self._controller, self._pending = self._pending, None
+                    gains_id = self._controller.id
+                    armed, q_ref = self._armed, self._q_ref
+                    if self._arm_changed or self._reset:
+                        st.reset()
+                        self._arm_changed = self._reset = False
+                    kick, self._kick = self._kick, None
+                if armed:
+                    if kick is not None:
+                        st.kick(kick[0], kick[1])
+                    s = st.step(np.array(q_ref))
+                    sample = AirframeSample(seq=seq, t=seq * Ts, q=_t(s.q), w=_t(s.omega), n_hat=_t(s.n_hat),
+                                            u=_t(s.u), q_ref=q_ref, gains_id=gains_id, armed=True,
+                                            thrust=s.thrust, saturated=s.saturated, missed=self._clock.missed)
+                else:
+                    sample = AirframeSample(seq=seq, t=seq * Ts, q=ground_q, w=zero3, n_hat=zero3, u=zero3,
+                                            q_ref=q_ref, gains_id=gains_id, armed=False, thrust=0.0,
+                                            missed=self._clock.missed)
+                on_sample(sample)
+            except Exception:  # the loop never dies of one bad sample; count it instead
+                self.errors += 1
+            seq += 1

@@ -1,0 +1,152 @@
+"""TelemetryStream: one vehicle's telemetry handed from Zenoh's thread to the app through a bounded ring.
+
+The subscriber callback (Zenoh's thread) parses, counts and appends to a `collections.deque` with
+``maxlen``: O(1), never blocks, and when the consumer is slow the *oldest* samples fall out (counted
+in ``overflowed``), so the newest state is always there. Consumers `drain()` or read `latest()`.
+
+Counting, per the protocol's ``seq`` (one per control sample):
+- ``lost``: seq jumped forward (seq - expected samples never arrived);
+- ``restarts``: seq went backwards (the vehicle restarted); counting continues from the new seq;
+- ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread).
+Rate is measured over the last ``rate_window`` s of arrivals; latency is recv - stamp (the
+vehicle's wall clock at publication, an extension of this project), kept for the last
+``latency_window`` samples.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .messages import MessageError, Telemetry, parse_telemetry
+
+__all__ = ["TelemetryStream", "StreamStats"]
+
+
+@dataclass(frozen=True)
+class StreamStats:
+    received: int
+    lost: int
+    restarts: int
+    bad: int
+    overflowed: int
+    last_seq: int | None
+    rate_hz: float
+    latency_p50: float | None  #: s
+    latency_p99: float | None  #: s
+
+
+class TelemetryStream:
+    """Created by `TunerClient.subscribe_telemetry`; see the module doc. Close it when done."""
+
+    def __init__(self, name: str, *, capacity: int = 4096, rate_window: float = 1.0, latency_window: int = 4096):
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or not 1 <= capacity <= 10_000_000:
+            raise ValueError(f"capacity = {capacity!r}: expected an integer in [1, 10000000]")
+        self.name = name
+        self._ring: collections.deque[Telemetry] = collections.deque(maxlen=capacity)
+        self._arrivals: collections.deque[float] = collections.deque(maxlen=8192)  # > rate_window x 238 Hz
+        self._latency: collections.deque[float] = collections.deque(maxlen=latency_window)
+        self._cond = threading.Condition()
+        self._rate_window = rate_window
+        self.received = 0
+        self.lost = 0
+        self.restarts = 0
+        self.bad = 0
+        self.overflowed = 0
+        self._last: Telemetry | None = None
+        self._subscriber = None
+        self._closed = False
+
+    # -- producer side (Zenoh's thread) --------------------------------------------------------------
+    def _on_sample(self, sample) -> None:
+        recv = time.time()
+        try:
+            tm = parse_telemetry(sample.payload.to_bytes(), recv=recv)
+        except (MessageError, Exception):
+            self.bad += 1
+            return
+        if tm.vehicle != self.name:
+            self.bad += 1
+            return
+        self.feed(tm, mono=time.monotonic())
+
+    def feed(self, tm: Telemetry, *, mono: float | None = None) -> None:
+        """Count and store one parsed sample (what the subscriber does; public for other transports)."""
+        with self._cond:
+            last = self._last
+            if last is not None:
+                expected = last.seq + 1
+                if tm.seq > expected:
+                    self.lost += tm.seq - expected
+                elif tm.seq < expected:
+                    self.restarts += 1
+            if len(self._ring) == self._ring.maxlen:
+                self.overflowed += 1
+            self._ring.append(tm)
+            self._arrivals.append(time.monotonic() if mono is None else mono)
+            lat = tm.latency
+            if lat is not None:
+                self._latency.append(lat)
+            self._last = tm
+            self.received += 1
+            self._cond.notify_all()
+
+    # -- consumer side -------------------------------------------------------------------------------
+    def drain(self, max_items: int | None = None) -> list[Telemetry]:
+        """Take (and remove) the buffered samples, oldest first. Never blocks on the producer."""
+        with self._cond:
+            n = len(self._ring) if max_items is None else min(max_items, len(self._ring))
+            return [self._ring.popleft() for _ in range(n)]
+
+    def latest(self) -> Telemetry | None:
+        return self._last
+
+    def wait_for(self, count: int, timeout: float) -> bool:
+        """Block the *caller* until ``received >= count`` or ``timeout`` s passed."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self.received < count:
+                left = end - time.monotonic()
+                if left <= 0 or self._closed:
+                    return self.received >= count
+                self._cond.wait(left)
+            return True
+
+    def stats(self) -> StreamStats:
+        with self._cond:
+            now = time.monotonic()
+            recent = [t for t in self._arrivals if t >= now - self._rate_window]
+            rate = len(recent) / self._rate_window if recent else 0.0
+            lat = np.array(self._latency) if self._latency else None
+            last_seq = self._last.seq if self._last is not None else None
+            return StreamStats(
+                received=self.received, lost=self.lost, restarts=self.restarts, bad=self.bad,
+                overflowed=self.overflowed, last_seq=last_seq, rate_hz=rate,
+                latency_p50=float(np.percentile(lat, 50)) if lat is not None else None,
+                latency_p99=float(np.percentile(lat, 99)) if lat is not None else None,
+            )
+
+    def latencies(self) -> np.ndarray:
+        with self._cond:
+            return np.array(self._latency)
+
+    def close(self) -> None:
+        sub, self._subscriber = self._subscriber, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def __enter__(self) -> "TelemetryStream":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,350 @@
+"""The tuner end of docs/protocol.md: `TunerClient`, used by the app and the CLI.
+
+Push semantics: `push(name, gainset, timeout=T, retries=R)` sends the same bytes (so the same id)
+up to R + 1 times within T seconds in total, each attempt waiting T / (R + 1) for the reply. The
+vehicle's idempotency (re-sending the active id is `applied` again) makes a retry after a lost ack
+safe. The outcome is exactly one of
+
+- ``applied``: the vehicle acked (``id``, ``previous_id`` as the vehicle reported them);
+- ``rejected``: the vehicle's reject, with its ``code`` and ``reason`` (never retried: it would
+  be rejected again);
+- ``unreachable``: no vehicle answered within T (not alive, killed mid-push, link down).
+
+Last known good: before a push is applied the client remembers the set that was active on the
+vehicle; `revert(name)` pushes that one back (a stack, so repeated reverts walk back in history).
+
+Callbacks (`on_gains_changed`, `on_vehicles_changed`) run on Zenoh's threads: keep them quick and
+thread-safe (post to your own queue).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Literal
+
+from .config import DEFAULT_ENDPOINT, LinkConfig, is_connected, open_session, wait_connected
+from .messages import (Ack, Keys, MessageError, VehicleInfo, check_vehicle_name, cmd_message, decode, encode,
+                       parse_info, parse_push_reply)
+from .stream import TelemetryStream
+
+__all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected"]
+
+_JSON = "application/json"
+
+
+class Unreachable(ConnectionError):
+    """No vehicle of that name answered in time."""
+
+
+class CommandRejected(ValueError):
+    def __init__(self, code: str, reason: str):
+        self.code = code
+        self.reason = reason
+        super().__init__(f"{code}: {reason}")
+
+
+@dataclass(frozen=True)
+class PushResult:
+    status: Literal["applied", "rejected", "unreachable"]
+    id: str
+    code: str = ""
+    reason: str = ""
+    previous_id: str = ""
+    attempts: int = 0
+    rtt: float | None = None  #: s, send to reply of the answered attempt
+
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit code: 0 applied, 1 rejected, 3 unreachable."""
+        return {"applied": 0, "rejected": 1, "unreachable": 3}[self.status]
+
+
+class TunerClient:
+    """A tuner's session on the link. ``link`` defaults to connecting to tcp/127.0.0.1:7447.
+
+    Keeps, from liveliness and ``gains/active``, the set of alive vehicles and each one's active
+    GainSet, so several tuners (or app tabs) learn of each other's pushes.
+    """
+
+    def __init__(self, link: LinkConfig | None = None):
+        import zenoh
+
+        self.link = link if link is not None else LinkConfig(connect=(DEFAULT_ENDPOINT,))
+        self.prefix = self.link.prefix
+        self._all = Keys(self.prefix, "*")
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._active: dict[str, dict] = {}
+        self._history: dict[str, list[dict]] = {}
+        self._gains_cbs: list[Callable[[str, dict], None]] = []
+        self._vehicle_cbs: list[Callable[[str, bool], None]] = []
+        self._streams: list[TelemetryStream] = []
+        self._alive_event = threading.Condition(self._lock)
+        self.session = open_session(self.link)
+        self._zenoh = zenoh
+        self._entities = [
+            self.session.liveliness().declare_subscriber(self._all.alive, self._on_alive, history=True),
+            self.session.declare_subscriber(self._all.gains_active, self._on_gains_active),
+        ]
+
+    # -- lifecycle -----------------------------------------------------------------------------------
+    def close(self) -> None:
+        for st in list(self._streams):
+            st.close()
+        for e in self._entities:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        self._entities = []
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "TunerClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def connected(self) -> bool:
+        """True only when a peer or router is actually linked (not merely configured)."""
+        return is_connected(self.session)
+
+    def wait_connected(self, timeout: float = 5.0) -> bool:
+        return wait_connected(self.session, timeout)
+
+    # -- who is alive --------------------------------------------------------------------------------
+    def _on_alive(self, sample) -> None:
+        name = self._all.vehicle_of(str(sample.key_expr))
+        if name is None:
+            return
+        up = sample.kind == self._zenoh.SampleKind.PUT
+        with self._lock:
+            changed = (name in self._alive) != up
+            (self._alive.add if up else self._alive.discard)(name)
+            self._alive_event.notify_all()
+            cbs = list(self._vehicle_cbs)
+        if changed:
+            for cb in cbs:
+                _safe(cb, name, up)
+
+    def vehicles(self) -> list[str]:
+        """Names of the vehicles whose liveliness token is present, sorted."""
+        with self._lock:
+            return sorted(self._alive)
+
+    def query_vehicles(self, timeout: float = 1.0) -> list[str]:
+        """A fresh liveliness query (for one-shot tools that just opened their session)."""
+        names = set()
+        for reply in self.session.liveliness().get(self._all.alive, timeout=timeout):
+            if reply.ok is not None:
+                n = self._all.vehicle_of(str(reply.ok.key_expr))
+                if n:
+                    names.add(n)
+        return sorted(names)
+
+    def wait_for_vehicle(self, name: str, timeout: float = 5.0, *, alive: bool = True) -> bool:
+        """Wait until ``name`` is alive (or, with ``alive=False``, gone). True if it happened."""
+        end = time.monotonic() + timeout
+        with self._lock:
+            while (name in self._alive) != alive:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._alive_event.wait(left)
+            return True
+
+    def on_vehicles_changed(self, callback: Callable[[str, bool], None]) -> None:
+        """``callback(name, alive)`` on every change (Zenoh's thread)."""
+        with self._lock:
+            self._vehicle_cbs.append(callback)
+
+    # -- queries -------------------------------------------------------------------------------------
+    def _get(self, key: str, *, payload: bytes | None, timeout: float):
+        """First reply (ok, bytes) or None if nobody answered within timeout."""
+        kwargs: dict[str, Any] = {"timeout": timeout}
+        if payload is not None:
+            kwargs.update(payload=payload, encoding=_JSON)
+        for reply in self.session.get(key, **kwargs):
+            if reply.ok is not None:
+                return True, reply.ok.payload.to_bytes()
+            err = reply.err.payload.to_bytes()
+            if err == b"Timeout":  # Zenoh's own reply when the queryable was too slow
+                continue
+            return False, err
+        return None
+
+    def info(self, name: str, *, timeout: float = 1.0) -> VehicleInfo:
+        """The vehicle's VehicleInfo; `Unreachable` if nobody answers."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        r = self._get(keys.info, payload=None, timeout=timeout)
+        if r is None or not r[0]:
+            raise Unreachable(f"vehicle {name!r} did not answer on {keys.info} within {timeout:g} s")
+        return parse_info(r[1])
+
+    def active_gains(self, name: str, *, timeout: float = 1.0, refresh: bool = True) -> dict | None:
+        """The vehicle's active GainSet (asked afresh, or from the gains/active cache); None if unknown."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        if refresh:
+            r = self._get(keys.gains, payload=None, timeout=timeout)
+            if r is not None and r[0]:
+                try:
+                    gs = decode(r[1])
+                except MessageError:
+                    return None
+                self._remember_active(name, gs, notify=False)
+                return gs
+            if r is None:
+                return None
+        with self._lock:
+            return self._active.get(name)
+
+    # -- gains ---------------------------------------------------------------------------------------
+    def _remember_active(self, name: str, gs: Any, *, notify: bool) -> None:
+        if not isinstance(gs, dict) or not isinstance(gs.get("id"), str):
+            return
+        with self._lock:
+            old = self._active.get(name)
+            self._active[name] = gs
+            cbs = list(self._gains_cbs) if (old is None or old.get("id") != gs["id"]) and notify else []
+        for cb in cbs:
+            _safe(cb, name, gs)
+
+    def _on_gains_active(self, sample) -> None:
+        name = self._all.vehicle_of(str(sample.key_expr))
+        if name is None:
+            return
+        try:
+            gs = decode(sample.payload.to_bytes())
+        except MessageError:
+            return
+        self._remember_active(name, gs, notify=True)
+
+    def on_gains_changed(self, callback: Callable[[str, dict], None]) -> None:
+        """``callback(name, gainset)`` whenever a vehicle publishes a new active set (Zenoh's thread)."""
+        with self._lock:
+            self._gains_cbs.append(callback)
+
+    def push(self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2,
+             _record: bool = True) -> PushResult:
+        """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        if not isinstance(gainset, dict):
+            raise TypeError(f"gainset = {type(gainset).__name__}: expected a GainSet dict")
+        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 100:
+            raise ValueError(f"retries = {retries!r}: expected an integer in [0, 100]")
+        if not (isinstance(timeout, (int, float)) and 0 < timeout <= 600):
+            raise ValueError(f"timeout = {timeout!r}: expected seconds in (0, 600]")
+        try:
+            payload = encode(gainset)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"gainset: not JSON-serialisable ({e})") from None
+        gid = gainset.get("id", "") if isinstance(gainset.get("id"), str) else ""
+        before = None
+        if _record:
+            with self._lock:
+                before = self._active.get(name)
+            if before is None:  # a late joiner missed gains/active: ask once
+                before = self.active_gains(name, timeout=min(0.5, timeout))
+        end = time.monotonic() + timeout
+        per_try = timeout / (retries + 1)
+        attempts = 0
+        while attempts <= retries:
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            attempts += 1
+            t0 = time.perf_counter()
+            r = self._get(keys.gains, payload=payload, timeout=min(per_try, left))
+            rtt = time.perf_counter() - t0
+            if r is None:
+                # No queryable matched (get returns at once) or the attempt timed out: the vehicle may
+                # be reconnecting; wait out the rest of this attempt's slot before trying again.
+                rest = per_try - rtt
+                if rest > 0 and attempts <= retries:
+                    time.sleep(min(rest, max(0.0, end - time.monotonic()), 0.1))
+                continue
+            ok, body = r
+            try:
+                verdict = parse_push_reply(body, ok=ok)
+            except MessageError as e:
+                return PushResult("rejected", gid, code="schema", reason=f"unreadable reply from the vehicle: {e}",
+                                  attempts=attempts, rtt=rtt)
+            if isinstance(verdict, Ack):
+                if _record and before is not None and before.get("id") != verdict.id:
+                    with self._lock:
+                        self._history.setdefault(name, []).append(before)
+                self._remember_active(name, gainset, notify=True)
+                return PushResult("applied", verdict.id, previous_id=verdict.previous_id, attempts=attempts, rtt=rtt)
+            return PushResult("rejected", verdict.id or gid, code=verdict.code, reason=verdict.reason,
+                              attempts=attempts, rtt=rtt)
+        return PushResult("unreachable", gid, reason=f"vehicle {name!r} did not answer within {timeout:g} s",
+                          attempts=attempts)
+
+    def last_known_good(self, name: str) -> dict | None:
+        """The set that was active before this client's last applied push (what `revert` sends)."""
+        with self._lock:
+            hist = self._history.get(name)
+            return hist[-1] if hist else None
+
+    def revert(self, name: str, *, timeout: float = 2.0, retries: int = 2) -> PushResult:
+        """Push the last known good set back; ``rejected`` with code ``none`` if there is none."""
+        good = self.last_known_good(name)
+        if good is None:
+            return PushResult("rejected", "", code="none", reason=f"no earlier GainSet known for {name!r}")
+        result = self.push(name, good, timeout=timeout, retries=retries, _record=False)
+        if result.status == "applied":
+            with self._lock:
+                hist = self._history.get(name)
+                if hist and hist[-1] is good:
+                    hist.pop()
+        return result
+
+    # -- commands (extension) ------------------------------------------------------------------------
+    def command(self, name: str, cmd: str, *, timeout: float = 1.0, **fields: Any) -> dict:
+        """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        r = self._get(keys.cmd, payload=encode(cmd_message(cmd, **fields)), timeout=timeout)
+        if r is None:
+            raise Unreachable(f"vehicle {name!r} did not answer on {keys.cmd} within {timeout:g} s")
+        ok, body = r
+        obj = decode(body)
+        if not ok:
+            raise CommandRejected(str(obj.get("code")), str(obj.get("reason")))
+        return obj
+
+    def arm(self, name: str, **kw) -> dict:
+        return self.command(name, "arm", **kw)
+
+    def disarm(self, name: str, **kw) -> dict:
+        return self.command(name, "disarm", **kw)
+
+    def set_reference(self, name: str, q_ref, **kw) -> dict:
+        """Attitude reference, a unit quaternion (w, x, y, z)."""
+        return self.command(name, "set_ref", q_ref=[float(x) for x in q_ref], **kw)
+
+    def kick(self, name: str, torque, duration: float, **kw) -> dict:
+        return self.command(name, "kick", torque=[float(x) for x in torque], duration=float(duration), **kw)
+
+    # -- telemetry -----------------------------------------------------------------------------------
+    def subscribe_telemetry(self, name: str, *, capacity: int = 4096) -> TelemetryStream:
+        """A `TelemetryStream` fed by a subscriber on ``<prefix>/<name>/telemetry`` (close it when done)."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        stream = TelemetryStream(name, capacity=capacity)
+        stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
+        self._streams.append(stream)
+        return stream
+
+
+def _safe(cb, *args) -> None:
+    try:
+        cb(*args)
+    except Exception:  # a subscriber's bug must not kill Zenoh's callback thread
+        import logging
+
+        logging.getLogger(__name__).exception("callback %r failed", cb)
+

@@ -1,0 +1,276 @@
+"""The vehicle end of docs/protocol.md: a Zenoh node in front of an `Airframe`.
+
+Declares, under ``<prefix>/<name>/``: the liveliness token ``alive``; queryables ``info``, ``gains``
+and ``cmd`` (extension); publishers ``telemetry`` (one message per control sample) and
+``gains/active`` (put at start and after every change).
+
+Applying gains (the ``gains`` queryable), in this order, all under one lock so that arming and
+applying never interleave:
+
+1. payload over MAX_PAYLOAD bytes -> reject ``schema`` unread; not UTF-8 JSON -> reject ``schema``;
+2. ``core.gainset.validate(obj, VehicleRules(fs, k_limit, policy, armed))`` -> the protocol's codes;
+3. the id equals the active id -> ``applied`` again with the same previous_id, nothing changes
+   (a retry whose ack was lost; also when only the ``armed`` rule failed, since nothing would change);
+4. otherwise hand the Controller to the airframe (taken at the next sample boundary), put the set on
+   ``gains/active``, answer ``applied``.
+
+Every handler catches everything: a bad message is answered with a reject and never reaches the
+control loop, which runs on the airframe's own thread and only reads what the lock hands it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any, Literal
+
+from ..core import gainset as gs_mod
+from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+from .messages import (MAX_PAYLOAD, Keys, MessageError, ack_message, check_vehicle_name, cmd_ack_message,
+                       decode, encode, info_message, parse_cmd, reject_message, telemetry_bytes)
+
+__all__ = ["VehicleNode", "VERSION"]
+
+VERSION = "eagle_tuner-link/1"
+_JSON = "application/json"
+log = logging.getLogger(__name__)
+
+
+class VehicleNode:
+    """A vehicle on the link. In-process use (the app, tests)::
+
+        node = VehicleNode.simulated("sim-1", link=LinkConfig(listen=("tcp/127.0.0.1:0",)))
+        node.start()          # returns once the token, queryables and publishers are declared
+        ...
+        node.close()          # or: with VehicleNode.simulated(...) as node: ...
+
+    ``initial`` is the GainSet dict the airframe starts with; it must pass the vehicle's own rules.
+    """
+
+    def __init__(self, airframe: Airframe, initial: dict, *, name: str = "sim-1",
+                 link: LinkConfig | None = None, policy: Literal["disarmed_only", "in_flight"] = "disarmed_only",
+                 k_limit: float = 1000.0, decimation: int = 1):
+        self.name = check_vehicle_name(name)
+        if policy not in ("disarmed_only", "in_flight"):
+            raise ValueError(f"policy = {policy!r}: expected 'disarmed_only' or 'in_flight'")
+        if isinstance(decimation, bool) or not isinstance(decimation, int) or not 1 <= decimation <= 1000:
+            raise ValueError(f"decimation = {decimation!r}: expected an integer in [1, 1000]")
+        self.airframe = airframe
+        self.link = link if link is not None else LinkConfig(listen=(DEFAULT_ENDPOINT,))
+        self.policy = policy
+        self.k_limit = float(k_limit)
+        self.decimation = decimation
+        self.keys = Keys(self.link.prefix, self.name)
+        controller = gs_mod.validate(initial, self._rules(armed=False))
+        self._lock = threading.RLock()
+        self._active = dict(initial)
+        self._active_bytes = encode(initial)
+        self._previous_id = ""
+        self._t0 = time.monotonic()
+        self.airframe.apply(controller)
+        self._session = None
+        self._entities: list = []
+        self._telemetry_pub = None
+        self._active_pub = None
+        self.stats = {"applied": 0, "rejected": 0, "idempotent": 0, "published": 0, "publish_errors": 0,
+                      "handler_errors": 0}
+        self.rejects: dict[str, int] = {}
+
+    @classmethod
+    def simulated(cls, name: str = "sim-1", *, preset: str = "eagle-2018", link: LinkConfig | None = None,
+                  policy: Literal["disarmed_only", "in_flight"] = "disarmed_only", k_limit: float = 1000.0,
+                  seed: int = 0, noise: bool = True, decimation: int = 1) -> "VehicleNode":
+        """A node with a SimulatedAirframe flying ``preset``'s design (its params and its gains)."""
+        from ..core import presets
+
+        p = presets.load(preset)
+        d = p.design()
+        initial = gs_mod.build(d, preset=p.meta.name, author="vehicle")
+        return cls(SimulatedAirframe(p.params, fs=d.fs, seed=seed, noise=noise), initial, name=name, link=link,
+                   policy=policy, k_limit=k_limit, decimation=decimation)
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> "VehicleNode":
+        import zenoh
+
+        self._session = open_session(self.link)
+        s, k = self._session, self.keys
+        self._active_pub = s.declare_publisher(k.gains_active, encoding=_JSON,
+                                               congestion_control=zenoh.CongestionControl.BLOCK)
+        # Telemetry must never hold up the control loop: DROP under congestion (counted by the
+        # receiver's seq gaps); express so that a sample leaves at once instead of waiting for a batch.
+        self._telemetry_pub = s.declare_publisher(k.telemetry, encoding=_JSON,
+                                                  congestion_control=zenoh.CongestionControl.DROP, express=True)
+        self._entities = [
+            s.declare_queryable(k.info, self._guard(self._on_info), complete=True),
+            s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),
+            s.declare_queryable(k.cmd, self._guard(self._on_cmd), complete=True),
+        ]
+        self._active_pub.put(self._active_bytes)
+        self.airframe.start(self._on_sample)
+        # Liveliness last: a tuner that sees the vehicle alive can use every key at once.
+        self._entities.append(s.liveliness().declare_token(k.alive))
+        return self
+
+    def close(self) -> None:
+        try:
+            self.airframe.stop()
+        finally:
+            for e in reversed(self._entities):
+                try:
+                    e.undeclare()
+                except Exception:
+                    pass
+            self._entities = []
+            if self._session is not None:
+                try:
+                    self._session.close()
+                finally:
+                    self._session = None
+
+    def __enter__(self) -> "VehicleNode":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def session(self):
+        return self._session
+
+    @property
+    def active(self) -> dict:
+        """The active GainSet (a copy)."""
+        with self._lock:
+            return dict(self._active)
+
+    @property
+    def active_id(self) -> str:
+        return self._active["id"]
+
+    @property
+    def vehicle_time(self) -> float:
+        return time.monotonic() - self._t0
+
+    # -- local control (CLI, app) -------------------------------------------------------------------
+    def arm(self) -> None:
+        with self._lock:
+            self.airframe.arm()
+
+    def disarm(self) -> None:
+        with self._lock:
+            self.airframe.disarm()
+
+    def set_reference(self, q_ref) -> None:
+        with self._lock:
+            self.airframe.set_reference(q_ref)
+
+    # -- handlers ----------------------------------------------------------------------------------
+    def _rules(self, *, armed: bool) -> gs_mod.VehicleRules:
+        return gs_mod.VehicleRules(fs=self.airframe.fs, k_limit=self.k_limit, policy=self.policy, armed=armed)
+
+    def _guard(self, handler):
+        def run(query):
+            try:
+                handler(query)
+            except Exception as e:  # a handler bug must not leave a query unanswered
+                self.stats["handler_errors"] += 1
+                log.exception("%s: handler failed", self.name)
+                try:
+                    query.reply_err(encode(reject_message(code="schema", reason=f"internal error: {type(e).__name__}")),
+                                    encoding=_JSON)
+                except Exception:
+                    pass
+        return run
+
+    def _reject(self, query, code: str, reason: str, gid: str = "") -> None:
+        self.stats["rejected"] += 1
+        self.rejects[code] = self.rejects.get(code, 0) + 1
+        query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
+
+    def _payload(self, query) -> Any:
+        payload = query.payload
+        if payload is None:
+            return None
+        n = len(payload)
+        if n > MAX_PAYLOAD:
+            raise MessageError("payload", f"<{n} bytes>", f"at most {MAX_PAYLOAD} bytes")
+        return decode(payload.to_bytes())
+
+    def _on_info(self, query) -> None:
+        a = self.airframe
+        msg = info_message(vehicle=self.name, fs=a.fs, apply_policy=self.policy, k_limit=self.k_limit, kind=a.kind,
+                           version=VERSION, armed=a.armed, gains_id=self.active_id, q_ref=list(a.q_ref),
+                           missed=a.missed, decimation=self.decimation, uptime=self.vehicle_time)
+        query.reply(self.keys.info, encode(msg), encoding=_JSON)
+
+    def _on_gains(self, query) -> None:
+        try:
+            obj = self._payload(query)
+        except MessageError as e:
+            return self._reject(query, "schema", str(e))
+        if obj is None:  # a plain get: the active set
+            with self._lock:
+                data = self._active_bytes
+            return query.reply(self.keys.gains, data, encoding=_JSON)
+        with self._lock:
+            try:
+                controller = gs_mod.validate(obj, self._rules(armed=self.airframe.armed))
+            except gs_mod.Rejected as r:
+                if r.code == "armed" and r.id == self._active["id"]:
+                    controller = None  # everything but the armed rule passed, and nothing would change
+                else:
+                    return self._reject(query, r.code, r.reason, r.id)
+            if controller is None or controller.id == self._active["id"]:
+                self.stats["idempotent"] += 1
+                ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
+                return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
+            self.airframe.apply(controller)
+            self._previous_id = self._active["id"]
+            self._active = dict(obj)
+            self._active_bytes = encode(obj)
+            self.stats["applied"] += 1
+            ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
+            self._active_pub.put(self._active_bytes)
+        query.reply(self.keys.gains, encode(ack), encoding=_JSON)
+
+    def _on_cmd(self, query) -> None:
+        try:
+            raw = self._payload(query)
+            if raw is None:
+                raise MessageError("payload", None, "an eagle.cmd/1 request")
+            cmd = parse_cmd(raw)
+        except MessageError as e:
+            return self._reject(query, e.code, str(e))
+        a = self.airframe
+        with self._lock:
+            try:
+                if cmd.cmd == "arm":
+                    a.arm()
+                elif cmd.cmd == "disarm":
+                    a.disarm()
+                elif cmd.cmd == "set_ref":
+                    a.set_reference(cmd.q_ref)
+                elif cmd.cmd == "kick":
+                    a.kick(cmd.torque, cmd.duration)
+                elif cmd.cmd == "reset":
+                    a.reset()
+            except Unsupported as e:
+                return self._reject(query, "unsupported", str(e))
+            reply = cmd_ack_message(cmd=cmd.cmd, armed=a.armed, q_ref=a.q_ref, t=self.vehicle_time)
+        query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
+
+    def _on_sample(self, s: AirframeSample) -> None:
+        """Called by the airframe's loop thread once per sample: publish, never raise, never block."""
+        if s.seq % self.decimation:
+            return
+        try:
+            self._telemetry_pub.put(telemetry_bytes(
+                vehicle=self.name, seq=s.seq // self.decimation, t=s.t, q=s.q, w=s.w, n_hat=s.n_hat, u=s.u,
+                q_ref=s.q_ref, gains_id=s.gains_id, armed=s.armed, thrust=s.thrust, stamp=time.time(),
+                missed=s.missed, saturated=s.saturated))
+            self.stats["published"] += 1
+        except Exception:
+            self.stats["publish_errors"] += 1
