@@ -69,3 +69,69 @@ def wait_for(predicate, timeout_s: float = 10.0, interval: float = 0.05):
         if time.monotonic() > deadline:
             raise TimeoutError(f"condition not met within {timeout_s} s")
         time.sleep(interval)
+
+
+class ViserSocket:
+    """A headless "browser": viser's websocket protocol driven from Python (field notes).
+
+    Connects with subprotocol ``viser-v<version>``, sends a first ViewerCameraMessage (the server
+    counts the client as connected, building its tab, after it), decodes every window of messages
+    the server sends (zstd msgpack + binary buffers) into `self.messages`, and sends GUI updates
+    as a browser does, which fire the handles' on_update callbacks.
+    """
+
+    def __init__(self, port: int):
+        import threading
+
+        import msgspec.msgpack
+        import viser
+        import zstandard
+        from websockets.sync.client import connect
+
+        self._msgpack = msgspec.msgpack
+        self._zstd = zstandard.ZstdDecompressor()
+        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
+                          max_size=None, open_timeout=10)
+        self.messages: list[dict] = []
+        self._lock = threading.Lock()
+        self._closed = False
+        self._rx = threading.Thread(target=self._receive, daemon=True)
+        self._rx.start()
+        self.send({"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (1.0, -1.0, 1.0),
+                   "fov": 1.3, "near": 0.01, "far": 100.0, "image_height": 800, "image_width": 1200,
+                   "look_at": (0.0, 0.0, 0.6), "up_direction": (0.0, 0.0, 1.0)})
+
+    def _receive(self) -> None:
+        while not self._closed:
+            try:
+                raw = self.ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            n_inner = int.from_bytes(raw[0:8], "little")
+            n_comp = int.from_bytes(raw[8:16], "little")
+            inner = self._zstd.decompress(raw[16:16 + n_comp], max_output_size=n_inner)
+            batch = self._msgpack.decode(inner)
+            with self._lock:
+                self.messages.extend(batch["messages"])
+
+    def send(self, message: dict) -> None:
+        self.ws.send(self._msgpack.encode(message))
+
+    def set_value(self, uuid: str, value) -> None:
+        self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
+
+    def of_type(self, kind: str) -> list[dict]:
+        with self._lock:
+            return [m for m in self.messages if m.get("type") == kind]
+
+    def updates_of(self, uuid: str) -> list[dict]:
+        return [m["updates"] for m in self.of_type("GuiUpdateMessage") if m.get("uuid") == uuid]
+
+    def close(self) -> None:
+        self._closed = True
+        try:
+            self.ws.close()
+        finally:
+            self._rx.join(timeout=2.0)

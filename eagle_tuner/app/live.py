@@ -16,7 +16,7 @@ import numpy as np
 
 __all__ = ["LiveSim", "KICK_TORQUE", "KICK_SECONDS"]
 
-KICK_TORQUE = (0.8, 0.5, 0.1)  # N m about body x, y, z: roughly a 15 degree upset on eagle-2018
+KICK_TORQUE = (2.4, 1.5, 0.3)  # N m about body x, y, z: a 10-15 degree upset on eagle-2018
 KICK_SECONDS = 0.08
 HISTORY_S = 6.0
 

@@ -20,6 +20,10 @@ def decimate(n: int, limit: int = 1000) -> slice:
     return slice(None, None, max(1, -(-n // limit)))
 
 
+_SCALES = {"x": {"time": False}}  # seconds since the start, not wall-clock dates
+_LEGEND = {"live": False}
+
+
 def _s(label, colour, *, dash=None, width=1.5):
     s = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
     if dash:
@@ -48,16 +52,19 @@ class TimePlots:
             first = 7 + (3 if overlay else 0)
             bands = tuple({"series": (first + 2 * j + 1, first + 2 * j), "fill": _RGB[j] + "22"} for j in range(3))
         self.attitude = gui.add_uplot(tuple([t] + [z] * (len(att) - 1)), tuple(att), title=f"{title}: attitude (deg)",
-                                      height=height, bands=bands, aspect=2.0)
+                                      height=height, bands=bands, aspect=2.0,
+                                      scales=_SCALES, legend=_LEGEND)
         self.rates = gui.add_uplot((t, z, z, z), tuple([_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)]),
-                                   title=f"{title}: body rates (rad/s)", height=height, aspect=2.0)
+                                   title=f"{title}: body rates (rad/s)", height=height, aspect=2.0,
+                                   scales=_SCALES, legend=_LEGEND)
         self.motors = gui.add_uplot((t, z, z, z, z), tuple([_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)]),
-                                    title=f"{title}: motor speeds (rps)", height=height, aspect=2.0)
+                                    title=f"{title}: motor speeds (rps)", height=height, aspect=2.0,
+                                    scales=_SCALES, legend=_LEGEND)
         useries = [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s(f"±{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s("", c, dash=(3, 3), width=0.8) for c in _RGB[:3]]
         self.inputs = gui.add_uplot(tuple([t] + [z] * 9), tuple(useries), title=f"{title}: inputs (-)",
-                                    height=height, aspect=2.0)
+                                    height=height, aspect=2.0, scales=_SCALES, legend=_LEGEND)
 
     def update(self, t, angles_deg, ref_deg, omega, motor_rps, u, u_max, *, model_deg=None, band=None) -> None:
         """Arrays (n,), (n,3), (n,3), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min (n,3), max (n,3))."""

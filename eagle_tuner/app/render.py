@@ -68,7 +68,7 @@ def summary_markdown(design, preview) -> str:
     w = warnings(design, preview)
     lines = [f"spectral radius **{design.spectral_radius:.5f}** (observer {design.observer_spectral_radius:.5f}), "
              f"fs {design.fs:g} Hz"]
-    lines += [f"⚠️ {x}" for x in w] or ["✅ stable, no saturation on the preview step"]
+    lines += [f"⚠️ {x}" for x in w] or ["stable, no saturation on the preview step"]
     return "\n\n".join(lines)
 
 
@@ -76,15 +76,15 @@ def poles_image(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, 
                 zoom: bool = True) -> np.ndarray:
     """RGB image of the unit circle with closed-loop poles (blue) and observer poles (orange).
 
-    With ``zoom`` the view is centred near z = 1 where stable fast-sampled poles crowd, so that a
-    change of weight is visible; the visible window is printed nowhere, the circle arc shows scale.
+    With ``zoom`` the view is a window near z = 1, where the poles of a fast-sampled loop crowd, so
+    that a change of weight is visible; the unit-circle arc through the window shows the margin.
     """
     img = np.full((size, size, 3), 255, dtype=np.uint8)
     allp = np.concatenate([poles, observer_poles if observer_poles is not None else []])
     if zoom:
         half = max(0.05, float(np.max(np.abs(allp - 1.0))) * 1.15)
         half = min(half, 1.1)
-        cx, cy = 1.0 - half, 0.0
+        cx, cy = 1.0 - 0.8 * half, 0.0  # z = 1 sits just inside the right edge
     else:
         half, cx, cy = 1.1, 0.0, 0.0
     span = 2.0 * half

@@ -115,8 +115,8 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     from .tab import Tab
 
     server = viser.ViserServer(host=options.host, port=options.port, label="eagle_tuner", verbose=options.verbose)
-    server.initial_camera.position = (1.3, -1.5, 1.4)
-    server.initial_camera.look_at = (0.0, 0.0, 0.55)
+    server.initial_camera.position = (0.75, -0.95, 1.05)
+    server.initial_camera.look_at = (0.0, 0.0, 0.6)
     shared = Shared(server, preset, options)
 
     @server.on_client_connect

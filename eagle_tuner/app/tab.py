@@ -82,7 +82,7 @@ class Tab:
                 err = update.error
                 # Put the field back to the last valid value, say why at the field and in a notification.
                 self.tuning.show_values(update.values, [err.field])
-                self.tuning.status.content = f"❌ **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
+                self.tuning.status.content = f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
                 self.client.add_notification("Value refused", err.message, color="red", auto_close_seconds=6.0)
                 return
             others = [k for k in update.changed if k != edited]

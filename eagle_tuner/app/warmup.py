@@ -5,12 +5,21 @@ from __future__ import annotations
 __all__ = ["warm_up"]
 
 
+def _warm_stepper(sim) -> None:
+    """Compile the one kernel the live view needs by stepping a throw-away loop once."""
+    from ..core.presets import Preset
+
+    d = Preset().design()
+    sim.LoopStepper(d.params, d.controller()).step()
+
+
 def warm_up(shared) -> None:
     from .. import sim
 
-    warm = getattr(sim, "warm_up", None)
-    if warm is not None:
-        warm()
+    try:
+        sim.warm_up()
+    except ImportError:  # simulate/batch not importable: the live view still works
+        _warm_stepper(sim)
     shared.sim = sim
     if shared.stopping.is_set():
         return

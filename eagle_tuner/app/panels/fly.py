@@ -84,7 +84,7 @@ class FlyPanel:
             live.reset()
 
     def on_ready(self, error: str | None) -> None:
-        self.state.content = ("✅ live simulation at %g Hz" % self.tab.session.design.fs if error is None
+        self.state.content = ("**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)" % self.tab.session.design.fs if error is None
                               else f"⚠️ live simulation unavailable: {error}")
 
     # -- render loop -------------------------------------------------------------------------

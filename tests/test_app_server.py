@@ -1,0 +1,139 @@
+"""The real viser server of the app, driven through its websocket like a browser (no Chromium)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from browser_helpers import ViserSocket, wait_for
+from eagle_tuner.app.server import AppOptions, start_app
+from eagle_tuner.core import presets
+
+pytestmark = pytest.mark.timeout(90)
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    handle = start_app(presets.load("eagle-2018"),
+                       options=AppOptions(port=0, sim_vehicle=False, presets_root=str(tmp_path_factory.mktemp("presets"))))
+    try:
+        yield handle
+    finally:
+        handle.stop()
+
+
+@pytest.fixture
+def sock(app):
+    before = set(app.shared.tabs)
+    s = ViserSocket(app.port)
+    try:
+        cid = wait_for(lambda: (set(app.shared.tabs) - before) or None, 10.0).pop()
+        s.tab = app.shared.tabs[cid]
+        yield s
+    finally:
+        s.close()
+
+
+def _uuid(handle) -> str:
+    return handle._impl.uuid
+
+
+def _contents(sock, handle) -> list[str]:
+    # Markdown travels as its rendered source in the "_markdown" property.
+    return [u["_markdown"] for u in sock.updates_of(_uuid(handle)) if "_markdown" in u]
+
+
+def test_the_page_is_served_on_loopback(app):
+    assert app.shared.options.host == "127.0.0.1"
+    html = urllib.request.urlopen(f"http://127.0.0.1:{app.port}/", timeout=5).read().decode()
+    assert "<html" in html.lower()
+
+
+def test_a_weight_update_from_the_socket_redesigns_and_reaches_the_client(app, sock):
+    tab = sock.tab
+    slider = tab.tuning.handles["control.Q[0]"]
+    K_before = tab.session.design.K[0, 0]
+    sock.set_value(_uuid(slider), 3.0)  # log10: Q roll = 1000
+    wait_for(lambda: tab.session.values()["control.Q[0]"] == pytest.approx(1000.0), 10.0)
+    assert tab.session.values()["control.Q[1]"] == pytest.approx(1000.0)  # linked by default
+    K_after = tab.session.design.K[0, 0]
+    assert K_after > K_before
+    # The K table the browser receives carries the new gain, and the pitch slider moved too.
+    expected = f"{K_after:.4g}"
+    wait_for(lambda: any(expected in c for c in _contents(sock, tab.tuning.gains)), 10.0)
+    twin = tab.tuning.handles["control.Q[1]"]
+    wait_for(lambda: any(u.get("value") == pytest.approx(3.0) for u in sock.updates_of(_uuid(twin))), 10.0)
+
+
+def test_an_invalid_value_is_refused_at_the_field_and_the_design_stays(app, sock):
+    tab = sock.tab
+    design = tab.session.design
+    tau = tab.tuning.handles["motor.tau"]
+    sock.set_value(_uuid(tau), -0.5)
+    wait_for(lambda: any("motor.tau" in c and "Refused" in c for c in _contents(sock, tab.tuning.status)), 10.0)
+    assert tab.session.design is design
+    assert tab.session.values()["motor.tau"] == 0.035
+    # The field is put back to the last valid value, and a notification says why.
+    wait_for(lambda: any(u.get("value") == 0.035 for u in sock.updates_of(_uuid(tau))), 10.0)
+    notes = sock.of_type("NotificationShowMessage")
+    assert any("motor.tau" in n["props"]["body"] for n in notes)
+
+
+def test_garbage_from_the_socket_does_not_break_the_tab(app, sock):
+    tab = sock.tab
+    mass = tab.tuning.handles["airframe.mass"]
+    for bad in ("heavy", None, [1, 2], 1e308 * 10):
+        sock.set_value(_uuid(mass), bad)
+    sock.set_value(_uuid(mass), 1.9)
+    wait_for(lambda: tab.session.values()["airframe.mass"] == 1.9, 10.0)
+    assert math.isfinite(tab.session.design.spectral_radius)
+
+
+def test_each_tab_has_its_own_session(app, sock):
+    other = ViserSocket(app.port)
+    try:
+        known = {id(sock.tab)}
+        tab2 = wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0)
+        sock.set_value(_uuid(sock.tab.tuning.handles["control.R[2]"]), 1.5)
+        wait_for(lambda: sock.tab.session.values()["control.R[2]"] == pytest.approx(10 ** 1.5), 10.0)
+        assert tab2.session.values()["control.R[2]"] == 8.0
+    finally:
+        other.close()
+    wait_for(lambda: tab2.closed, 10.0)  # a closed tab stops its threads
+
+
+def test_the_live_simulation_follows_the_reference_slider(app, sock):
+    assert app.wait_ready(60.0), app.shared.warm_error
+    assert app.shared.warm_error is None
+    tab = sock.tab
+    wait_for(lambda: tab.live is not None and tab.live.latest is not None, 20.0)
+    fly = tab.panels["Fly"]
+    sock.set_value(_uuid(fly.sliders[0]), 10.0)  # roll 10 degrees
+    from eagle_tuner.core import quaternion as quat
+
+    def roll():
+        return math.degrees(quat.to_rpy(tab.live.latest.q)[0])
+
+    wait_for(lambda: abs(roll() - 10.0) < 2.0, 10.0)
+    n0 = tab.live.steps
+    time.sleep(0.5)
+    rate = (tab.live.steps - n0) / 0.5
+    assert 150 < rate < 330  # real time at 238 Hz, loosely (shared machine)
+    # The scene's quadcopter is posed from the simulation.
+    frames = [m for m in sock.of_type("SetOrientationMessage") if m.get("name") == "/quad"]
+    assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_cli_refuses_bad_arguments_with_one_line():
+    for args, needle in ((["app", "--port", "99999"], "port"), (["app", "--preset", "no-such"], "no-such"),
+                         (["app", "--connect", "tcp/10.0.0.1:7447"], "loopback")):
+        r = subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2, (args, r.stderr)
+        assert needle in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1

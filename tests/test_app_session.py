@@ -1,0 +1,143 @@
+"""The tab's tuning session without a browser: edits, refusals, linking, reset, concurrency, preview."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from eagle_tuner.app import render
+from eagle_tuner.app.fields import BY_KEY, FIELDS
+from eagle_tuner.app.panels.tuning import from_widget, to_widget
+from eagle_tuner.app.preview import axis_metrics, linear_step
+from eagle_tuner.app.session import TuningSession, get_value, with_value
+from eagle_tuner.core import presets
+
+
+@pytest.fixture(scope="module")
+def preset():
+    return presets.load("eagle-2018")
+
+
+def test_every_field_reads_the_preset(preset):
+    s = TuningSession(preset)
+    values = s.values()
+    assert set(values) == set(BY_KEY)
+    assert values["control.Q[0]"] == pytest.approx(139.6245112700232)
+    assert values["airframe.Izz"] == pytest.approx(0.0575)
+    assert values["control.fs"] == 238.0
+
+
+def test_a_weight_change_redesigns_and_moves_its_linked_twin(preset):
+    s = TuningSession(preset)
+    K0 = s.design.K.copy()
+    up = s.set("control.Q[0]", 600.0)
+    assert up.ok and set(up.changed) == {"control.Q[0]", "control.Q[1]"}
+    assert up.values["control.Q[1]"] == 600.0
+    assert up.design.K[0, 0] > K0[0, 0] and up.design.K[1, 1] > K0[1, 1]
+    s.link_roll_pitch = False
+    up = s.set("control.Q[0]", 50.0)
+    assert up.changed == ("control.Q[0]",) and up.values["control.Q[1]"] == 600.0
+
+
+@pytest.mark.parametrize("key,value,field", [
+    ("motor.tau", -0.01, "motor.tau"),
+    ("motor.V_min", 20.0, "motor.V_min"),
+    ("control.R[2]", 0.0, "control.R[2]"),
+    ("airframe.mass", float("nan"), "airframe.mass"),
+    ("airframe.mass", "heavy", "airframe.mass"),
+    ("control.fs", 0.5, "control.fs"),
+])
+def test_a_refused_value_changes_nothing_and_says_why(preset, key, value, field):
+    s = TuningSession(preset)
+    before, design = s.values(), s.design
+    up = s.set(key, value)
+    assert not up.ok
+    assert up.error.field == key and up.error.core_field == field
+    assert up.error.expected and key in up.error.message
+    assert s.values() == before and s.design is design and up.design is design
+
+
+def test_reset_returns_to_the_loaded_preset(preset):
+    s = TuningSession(preset)
+    s.set("motor.tau", 0.05)
+    s.set("control.R[2]", 2.0)
+    assert {k for k, _, _ in s.diff_from_loaded()} == {"motor.tau", "control.R[2]"}
+    up = s.reset()
+    assert up.ok and s.values() == TuningSession(preset).values() and s.diff_from_loaded() == []
+
+
+def test_concurrent_edits_never_mix_two_designs(preset):
+    """Eight threads editing at once: the final design is exactly the design of the final values."""
+    s = TuningSession(preset)
+    errors = []
+
+    def worker(i):
+        try:
+            for j in range(15):
+                s.set("control.Q[2]" if i % 2 else "motor.tau", (1.0 + j + i) if i % 2 else 0.02 + 0.001 * j)
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    current, d, _ = s.snapshot()
+    again = current.design()
+    np.testing.assert_array_equal(d.K, again.K)
+    assert get_value(current, "motor.tau") == s.values()["motor.tau"]
+
+
+def test_with_value_round_trips_every_field(preset):
+    for f in FIELDS:
+        v = get_value(preset, f.key)
+        assert get_value(with_value(preset, f.key, v), f.key) == v
+
+
+def test_log_widgets_round_trip():
+    f = BY_KEY["control.Q[0]"]
+    assert from_widget(f, to_widget(f, 139.6)) == pytest.approx(139.6, rel=1e-3)
+    assert to_widget(f, 1e30) == f.hi  # clamped to the slider, never outside it
+    lin = BY_KEY["motor.tau"]
+    assert to_widget(lin, 0.035) == 0.035 == from_widget(lin, 0.035)
+
+
+def test_preview_reaches_the_step_and_reports_saturation(preset):
+    d = preset.design()
+    p = linear_step(d, step_deg=(10.0, 10.0, 10.0), duration=2.0)
+    assert p.angles_deg.shape == (len(p.t), 3)
+    np.testing.assert_allclose(p.angles_deg[-1], 10.0, atol=0.2)
+    assert np.all(np.abs(p.u) <= d.u_max + 1e-12)
+    small = linear_step(d, step_deg=(0.5, 0.5, 0.5), duration=2.0)
+    assert not small.saturating and p.saturating
+    for m in p.metrics:
+        assert 0.0 < m.rise < m.settling < 2.0
+
+
+def test_axis_metrics_on_a_known_response():
+    t = np.linspace(0.0, 1.0, 101)
+    y = np.where(t < 0.5, t * 2.4, 1.0)  # ramps through 10 % and 90 % at 1/24 s and 9/24 s, peaks 1.2
+    y[t >= 0.5] = 1.0
+    y[(t > 0.4) & (t < 0.5)] = 1.2
+    m = axis_metrics(t, y, 1.0, np.full(101, 0.3), 0.3)
+    assert m.rise == pytest.approx(0.33, abs=0.02)
+    assert m.overshoot == pytest.approx(20.0)
+    assert m.settling == pytest.approx(0.5)
+    assert m.peak_u == 0.3 and m.saturation == 1.0
+
+
+def test_renderings_show_gains_poles_and_warnings(preset):
+    d = preset.design()
+    p = linear_step(d)
+    md = render.gains_markdown(d)
+    assert render._fmt(float(d.K[0, 0])) in md and "L'" in md
+    summary = render.summary_markdown(d, p)
+    assert f"{d.spectral_radius:.5f}" in summary and "saturating" in summary
+    img = render.poles_image(d.poles, d.observer_poles)
+    assert img.shape == (220, 220, 3) and img.dtype == np.uint8
+    blue = np.all(img == (30, 90, 220), axis=-1)
+    assert blue.sum() > 20  # the poles are drawn
