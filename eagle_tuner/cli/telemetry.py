@@ -1,0 +1,84 @@
+"""`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record MCAP."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    from ..link.options import add_link_args
+
+    p = sub.add_parser("telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap")
+    p.add_argument("--vehicle", required=True, help="vehicle name")
+    p.add_argument("--record", metavar="FILE.mcap", default=None, help="record telemetry and gain changes to MCAP")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="only the summary at the end")
+    add_link_args(p, role="tuner")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import time
+
+    from . import ArgumentError
+    from ..link.cli_util import stop_on_signals
+    from ..link.messages import MessageError, check_vehicle_name
+    from ..link.options import link_config
+    from ..link.recorder import Recorder
+    from ..link.tuner import TunerClient
+
+    try:
+        check_vehicle_name(args.vehicle)
+    except MessageError as e:
+        raise ArgumentError(f"eagle-tuner telemetry: error: --vehicle: {e}") from None
+    if args.duration is not None and not args.duration > 0:
+        raise ArgumentError("eagle-tuner telemetry: error: --duration: expected seconds > 0")
+    lc = link_config(args, role="tuner", error=ArgumentError)
+    rec = None
+    if args.record is not None:
+        try:
+            rec = Recorder(args.record, prefix=lc.prefix, metadata={"vehicle": args.vehicle})
+        except ValueError as e:
+            raise ArgumentError(f"eagle-tuner telemetry: error: --record: {e}") from None
+    stop = stop_on_signals()
+    pending_gains: list = []
+    with TunerClient(lc) as client:
+        client.on_gains_changed(lambda name, gs: pending_gains.append((time.time(), name, gs)) if name == args.vehicle else None)
+        stream = client.subscribe_telemetry(args.vehicle, capacity=65536)
+        t0 = time.monotonic()
+        end = None if args.duration is None else t0 + args.duration
+        next_print = t0 + 1.0
+        try:
+            if rec is not None:
+                gs = client.active_gains(args.vehicle, timeout=1.0)
+                if gs is not None:
+                    rec.write_gains(args.vehicle, gs)
+            while not stop.wait(0.05):
+                now = time.monotonic()
+                batch = stream.drain()
+                if rec is not None:
+                    while pending_gains:
+                        t, name, gs = pending_gains.pop(0)
+                        rec.write_gains(name, gs, t=t)
+                    for tm in batch:
+                        rec.write_telemetry(tm)
+                    rec.tick()
+                if not args.quiet and now >= next_print:
+                    next_print += 1.0
+                    s = stream.stats()
+                    last = stream.latest()
+                    lat = f"{s.latency_p50 * 1e3:.2f}/{s.latency_p99 * 1e3:.2f} ms" if s.latency_p50 is not None else "-"
+                    armed = "-" if last is None else ("armed" if last.armed else "disarmed")
+                    print(f"{args.vehicle}: {s.rate_hz:6.1f} Hz, received {s.received}, lost {s.lost}, "
+                          f"latency p50/p99 {lat}, {armed}, gains {last.gains_id if last else '-'}", flush=True)
+                if end is not None and now >= end:
+                    break
+        finally:
+            for tm in stream.drain():
+                if rec is not None:
+                    rec.write_telemetry(tm)
+            if rec is not None:
+                rec.close()
+        s = stream.stats()
+    lat = f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms" if s.latency_p50 is not None else "-"
+    print(f"summary {args.vehicle}: received {s.received}, lost {s.lost}, restarts {s.restarts}, bad {s.bad}, "
+          f"latency p50/p99 {lat}" + (f", recorded {rec.messages} messages to {args.record}" if rec else ""), flush=True)
+    return 0 if s.received else 3

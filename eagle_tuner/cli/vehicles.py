@@ -1,0 +1,104 @@
+"""`eagle-tuner vehicles`: who is alive on the link; with --vehicle, arm/disarm/set its reference."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    from ..link.options import add_link_args
+
+    p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
+    p.add_argument("--wait", type=float, default=1.5, help="seconds to listen for vehicles (default 1.5)")
+    p.add_argument("--json", action="store_true", help="one JSON object per vehicle")
+    p.add_argument("--vehicle", default=None, help="the vehicle to command (with --arm, --disarm, --ref, --kick)")
+    act = p.add_mutually_exclusive_group()
+    act.add_argument("--arm", action="store_true")
+    act.add_argument("--disarm", action="store_true")
+    act.add_argument("--ref", metavar="R,P,Y", default=None, help="attitude reference roll,pitch,yaw in degrees")
+    act.add_argument("--kick", metavar="TX,TY,TZ,S", default=None, help="torque kick (N m) for S seconds (simulated only)")
+    add_link_args(p, role="tuner")
+    p.set_defaults(func=run)
+
+
+def _numbers(text: str, n: int, flag: str) -> list[float]:
+    from . import ArgumentError
+
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != n:
+        raise ArgumentError(f"eagle-tuner vehicles: error: {flag} {text!r}: expected {n} comma-separated numbers")
+    return vals
+
+
+def run(args) -> int:
+    import json
+    import math
+    import time
+
+    from . import ArgumentError
+    from ..link.messages import MessageError, check_vehicle_name
+    from ..link.options import link_config
+    from ..link.tuner import CommandRejected, TunerClient, Unreachable
+
+    acting = args.arm or args.disarm or args.ref is not None or args.kick is not None
+    if acting and args.vehicle is None:
+        raise ArgumentError("eagle-tuner vehicles: error: --arm/--disarm/--ref/--kick need --vehicle NAME")
+    if args.vehicle is not None:
+        try:
+            check_vehicle_name(args.vehicle)
+        except MessageError as e:
+            raise ArgumentError(f"eagle-tuner vehicles: error: --vehicle: {e}") from None
+    if not 0 < args.wait <= 60:
+        raise ArgumentError("eagle-tuner vehicles: error: --wait: expected seconds in (0, 60]")
+    fields = {}
+    if args.ref is not None:
+        from ..core import quaternion
+
+        r, p, y = (math.radians(v) for v in _numbers(args.ref, 3, "--ref"))
+        fields = {"q_ref": [float(x) for x in quaternion.from_rpy(r, p, y)]}
+    if args.kick is not None:
+        k = _numbers(args.kick, 4, "--kick")
+        fields = {"torque": k[:3], "duration": k[3]}
+    lc = link_config(args, role="tuner", error=ArgumentError)
+    with TunerClient(lc) as client:
+        if acting:
+            cmd = "arm" if args.arm else "disarm" if args.disarm else "set_ref" if args.ref is not None else "kick"
+            if not client.wait_for_vehicle(args.vehicle, timeout=args.wait):
+                print(f"unreachable: vehicle {args.vehicle!r} is not alive")
+                return 3
+            try:
+                ack = client.command(args.vehicle, cmd, **fields)
+            except CommandRejected as e:
+                print(f"rejected: {e}")
+                return 1
+            except Unreachable as e:
+                print(f"unreachable: {e}")
+                return 3
+            print(json.dumps(ack) if args.json else f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}")
+            return 0
+        if args.vehicle is not None:
+            client.wait_for_vehicle(args.vehicle, timeout=args.wait)
+            names = [args.vehicle] if args.vehicle in client.vehicles() else []
+        else:
+            client.wait_connected(args.wait)
+            time.sleep(min(0.3, args.wait))  # liveliness history arrives just after the link
+            names = sorted(set(client.vehicles()) | set(client.query_vehicles(timeout=0.5)))
+        for name in names:
+            try:
+                info = client.info(name)
+                row = {"vehicle": name, "kind": info.kind, "fs": info.fs, "apply_policy": info.apply_policy,
+                       "k_limit": info.k_limit, **(info.extra or {})}
+            except (Unreachable, MessageError) as e:
+                row = {"vehicle": name, "error": str(e)}
+            if args.json:
+                print(json.dumps(row))
+            else:
+                extra = f"armed={row.get('armed')} gains={row.get('gains_id')} missed={row.get('missed')}" \
+                    if "error" not in row else row["error"]
+                print(f"{name:16s} {row.get('kind', '?'):9s} {row.get('fs', 0):6.1f} Hz "
+                      f"{row.get('apply_policy', '?'):13s} {extra}")
+        if not names:
+            print("no vehicles alive" if args.vehicle is None else f"vehicle {args.vehicle!r} is not alive")
+            return 3 if args.vehicle is not None else 0
+    return 0

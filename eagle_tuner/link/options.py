@@ -1,0 +1,54 @@
+"""The Zenoh options every link subcommand shares, in one place.
+
+``--listen EP`` / ``--connect EP`` (repeatable), ``--mode peer|client``, ``--zenoh-config FILE``
+(a json5 Zenoh config, e.g. docs/lab/tuner.json5), ``--prefix P``, ``--allow-remote``.
+Defaults by role: a vehicle or router listens on tcp/127.0.0.1:7447, a tuner connects to it;
+with ``--zenoh-config`` the file's endpoints are used unless ``--listen``/``--connect`` are given.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Literal
+
+from .config import DEFAULT_ENDPOINT, DEFAULT_PREFIX, LinkConfig, LinkConfigError
+
+__all__ = ["add_link_args", "link_config"]
+
+Role = Literal["vehicle", "tuner", "router"]
+
+
+def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
+    g = parser.add_argument_group("zenoh link")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help=f"accept connections on ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role != 'tuner' else 'default none'})")
+    if role != "router":
+        g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help=f"connect to ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role == 'tuner' else 'default none'})")
+        g.add_argument("--mode", choices=("peer", "client"), default="peer",
+                       help="peer (default) or client of a router (then give --connect ROUTER)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None, help="a json5 Zenoh config to start from")
+    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
+    g.add_argument("--allow-remote", action="store_true",
+                   help="allow endpoints that are not on 127.0.0.1 (leave this machine)")
+
+
+def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] = ValueError) -> LinkConfig:
+    """The LinkConfig of parsed args; a bad value raises ``error`` with one line."""
+    listen = tuple(args.listen)
+    connect = tuple(getattr(args, "connect", []) or [])
+    if args.zenoh_config is None and not listen and not connect:
+        if role == "tuner":
+            connect = (DEFAULT_ENDPOINT,)
+        else:
+            listen = (DEFAULT_ENDPOINT,)
+    mode = "router" if role == "router" else args.mode
+    try:
+        lc = LinkConfig(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config,
+                        prefix=args.prefix, allow_remote=args.allow_remote)
+        from .config import build_config
+
+        build_config(lc)  # reads and checks the json5 file now, not later in a thread
+        return lc
+    except LinkConfigError as e:
+        raise error(f"eagle-tuner: error: {e}") from None

@@ -1,0 +1,154 @@
+"""MCAP recording of telemetry and gain changes, readable by Foxglove Studio and PlotJuggler.
+
+Channels use the Zenoh keys as topics (``eagle/sim-1/telemetry``, ``eagle/sim-1/gains/active``),
+message encoding ``json`` and a JSON Schema per message type (schema encoding ``jsonschema``),
+which is what both viewers need to plot fields by name.
+
+Crash safety: MCAP writes messages into chunks and an index at the end. A chunk is finished and
+written (and the file fsync'ed) at least every ``flush_interval`` s (default 0.5 s), so a process
+killed mid-flight loses at most that much; the truncated file's finished chunks are still read by
+stream readers and ``mcap recover``. `close()` writes the summary (index) for fast seeking.
+Not thread-safe: one thread writes (the telemetry CLI's consumer loop).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import Any, Mapping
+
+from .messages import Telemetry
+
+__all__ = ["Recorder", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
+
+_VEC = lambda n: {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}  # noqa: E731
+_MATRIX = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
+
+TELEMETRY_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "eagle.telemetry/1",
+    "type": "object",
+    "properties": {
+        "schema": {"const": "eagle.telemetry/1"}, "vehicle": {"type": "string"}, "seq": {"type": "integer"},
+        "t": {"type": "number", "description": "vehicle clock, s"},
+        "q": {**_VEC(4), "description": "attitude quaternion (w, x, y, z)"},
+        "w": {**_VEC(3), "description": "body rates, rad/s"},
+        "n_hat": {**_VEC(3), "description": "estimated motor-speed deviations, rps"},
+        "u": {**_VEC(3), "description": "command after saturation"},
+        "q_ref": {**_VEC(4), "description": "reference quaternion (w, x, y, z)"},
+        "gains_id": {"type": "string"}, "armed": {"type": "boolean"}, "thrust": {"type": "number"},
+        "stamp": {"type": "number", "description": "vehicle Unix time at publication, s"},
+        "recv": {"type": "number", "description": "tuner Unix time at reception, s"},
+        "missed": {"type": "integer"}, "saturated": {"type": "boolean"},
+    },
+    "required": ["schema", "vehicle", "seq", "t", "q", "w", "n_hat", "u", "q_ref", "gains_id", "armed", "thrust"],
+}
+
+GAINS_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "eagle.gains/1",
+    "type": "object",
+    "properties": {
+        "schema": {"const": "eagle.gains/1"}, "id": {"type": "string"}, "fs": {"type": "number"},
+        "Ad": _MATRIX, "Bd": _MATRIX, "Cd": _MATRIX, "K": _MATRIX, "L": _MATRIX,
+        "observer": {"enum": ["predictor", "current"]}, "u_max": _VEC(3), "allow_in_flight": {"type": "boolean"},
+    },
+    "required": ["schema", "id", "fs", "Ad", "Bd", "Cd", "K", "L", "observer", "u_max"],
+}
+
+
+def telemetry_dict(tm: Telemetry) -> dict:
+    d = {"schema": "eagle.telemetry/1", "vehicle": tm.vehicle, "seq": tm.seq, "t": tm.t, "q": list(tm.q),
+         "w": list(tm.w), "n_hat": list(tm.n_hat), "u": list(tm.u), "q_ref": list(tm.q_ref),
+         "gains_id": tm.gains_id, "armed": tm.armed, "thrust": tm.thrust, "recv": tm.recv}
+    for k in ("stamp", "missed", "saturated"):
+        v = getattr(tm, k)
+        if v is not None:
+            d[k] = v
+    return d
+
+
+class Recorder:
+    """``with Recorder("flight.mcap", prefix="eagle") as rec: rec.write_telemetry(tm)``."""
+
+    def __init__(self, path: str | os.PathLike, *, prefix: str = "eagle", flush_interval: float = 0.5,
+                 metadata: Mapping[str, str] | None = None):
+        from mcap.writer import CompressionType, Writer
+
+        if not 0.01 <= flush_interval <= 1.0:
+            raise ValueError(f"flush_interval = {flush_interval!r}: expected (0.01, 1] s (a crash loses at most 1 s)")
+        self.path = os.fspath(path)
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as e:
+            raise ValueError(f"record = {self.path!r}: expected a writable file path ({e.strerror})") from None
+        self.prefix = prefix
+        self.flush_interval = flush_interval
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="eagle_tuner")
+        if metadata:
+            self._writer.add_metadata("eagle_tuner", {str(k): str(v) for k, v in metadata.items()})
+        self._schemas = {
+            "telemetry": self._writer.register_schema("eagle.telemetry/1", "jsonschema",
+                                                      json.dumps(TELEMETRY_SCHEMA).encode()),
+            "gains": self._writer.register_schema("eagle.gains/1", "jsonschema", json.dumps(GAINS_SCHEMA).encode()),
+        }
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._last_flush = time.monotonic()
+        self.messages = 0
+        self.flushes = 0
+        self._closed = False
+
+    def _channel(self, topic: str, kind: str) -> int:
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._writer.register_channel(topic, "json", self._schemas[kind])
+            self._channels[topic] = ch
+        return ch
+
+    def _add(self, topic: str, kind: str, obj: Any, log_ns: int, pub_ns: int) -> None:
+        ch = self._channel(topic, kind)
+        seq = self._seq.get(ch, 0)
+        self._seq[ch] = seq + 1
+        self._writer.add_message(ch, log_time=log_ns, data=json.dumps(obj, separators=(",", ":")).encode(),
+                                 publish_time=pub_ns, sequence=seq)
+        self.messages += 1
+        self.tick()
+
+    def write_telemetry(self, tm: Telemetry) -> None:
+        log_ns = int((tm.recv or time.time()) * 1e9)
+        pub_ns = int(tm.stamp * 1e9) if tm.stamp is not None else log_ns
+        self._add(f"{self.prefix}/{tm.vehicle}/telemetry", "telemetry", telemetry_dict(tm), log_ns, pub_ns)
+
+    def write_gains(self, vehicle: str, gainset: Mapping[str, Any], *, t: float | None = None) -> None:
+        ns = int((time.time() if t is None else t) * 1e9)
+        self._add(f"{self.prefix}/{vehicle}/gains/active", "gains", dict(gainset), ns, ns)
+
+    def tick(self) -> None:
+        """Flush if ``flush_interval`` passed since the last flush; call it also when nothing arrives."""
+        if not self._closed and time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        self._writer.flush()  # finishes the chunk in progress and writes it
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._last_flush = time.monotonic()
+        self.flushes += 1
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
