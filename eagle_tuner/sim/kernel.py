@@ -29,14 +29,15 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "rpy_deg", "N_METRICS", "WS_SIZE"]
+__all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "run_metrics", "rpy_deg", "N_METRICS", "WS_SIZE"]
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
 WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages, y, xe, temporaries
-_CACHE = True
+# error_model="numpy": no zero-division checks (and branches) on every division of the RK4 stages.
+_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})
 
 
-@njit(cache=_CACHE, fastmath=False)
+@njit(**_JIT)
 def rhs(x, u0, u1, u2, tq, pc, dx):
     """(2.8a) qdot = 1/2 q (x) (0, w); (2.9) wdot = Gn n + Gu u - I^-1 (w x I w) + I^-1 tau; (2.6a)."""
     q0, q1, q2, q3 = x[0], x[1], x[2], x[3]
@@ -45,19 +46,19 @@ def rhs(x, u0, u1, u2, tq, pc, dx):
     dx[1] = 0.5 * (q0 * wx + (q2 * wz - q3 * wy))
     dx[2] = 0.5 * (q0 * wy + (q3 * wx - q1 * wz))
     dx[3] = 0.5 * (q0 * wz + (q1 * wy - q2 * wx))
-    ix, iy, iz = pc[6], pc[7], pc[8]
-    hx, hy, hz = ix * wx, iy * wy, iz * wz
+    hx, hy, hz = pc[6] * wx, pc[7] * wy, pc[8] * wz
     k21 = pc[10] * pc[9]
     k2 = pc[10]
-    dx[4] = pc[0] * x[7] + pc[3] * u0 - (wy * hz - wz * hy) / ix + tq[0] / ix
-    dx[5] = pc[1] * x[8] + pc[4] * u1 - (wz * hx - wx * hz) / iy + tq[1] / iy
-    dx[6] = pc[2] * x[9] + pc[5] * u2 - (wx * hy - wy * hx) / iz + tq[2] / iz
+    # pc[25:28] = 1 / I: a multiply instead of six divisions per stage (~30 % of the kernel's time)
+    dx[4] = pc[0] * x[7] + pc[3] * u0 + (tq[0] - (wy * hz - wz * hy)) * pc[25]
+    dx[5] = pc[1] * x[8] + pc[4] * u1 + (tq[1] - (wz * hx - wx * hz)) * pc[26]
+    dx[6] = pc[2] * x[9] + pc[5] * u2 + (tq[2] - (wx * hy - wy * hx)) * pc[27]
     dx[7] = k21 * u0 - k2 * x[7]
     dx[8] = k21 * u1 - k2 * x[8]
     dx[9] = k21 * u2 - k2 * x[9]
 
 
-@njit(cache=_CACHE)
+@njit(**_JIT)
 def _integrate(x, u0, u1, u2, tq, pc, Ts, substeps, ws):
     """Classical RK4, `substeps` fixed steps over Ts with u held (ZOH); q renormalised at the end."""
     h = Ts / substeps
@@ -84,7 +85,7 @@ def _integrate(x, u0, u1, u2, tq, pc, Ts, substeps, ws):
         x[i] = x[i] / nq
 
 
-@njit(cache=_CACHE)
+@njit(**_JIT)
 def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, rec, ws):
     """One control sample (module doc, steps 1-7). Updates x, xh, up in place.
 
@@ -199,7 +200,7 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
     return x[4] * x[4] + x[5] * x[5] + x[6] * x[6] > wlim * wlim
 
 
-@njit(cache=_CACHE)
+@njit(**_JIT)
 def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S):
     """Samples k = 0..N-1 (N = len(qref)); rows of X, XH, U, S at t_k. Returns (rows, diverged)."""
     n = qref.shape[0]
@@ -223,7 +224,7 @@ def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tor
     return n, False
 
 
-@njit(cache=_CACHE)
+@njit(**_JIT)
 def rpy_deg(q0, q1, q2, q3, out):
     """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit)."""
     out[0] = math.degrees(math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)))
@@ -231,7 +232,7 @@ def rpy_deg(q0, q1, q2, q3, out):
     out[2] = math.degrees(math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)))
 
 
-@njit(cache=_CACHE)
+@njit(**_JIT)
 def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
 
@@ -241,7 +242,8 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     """
     ke = 0
     for k in range(1, n):
-        if r[k] != r[k - 1]:
+        # a tolerance, not !=: changing one axis's setpoint moves the others' angles by rounding
+        if abs(r[k] - r[k - 1]) > 1e-6:
             ke = k
     y0 = y[ke]
     r1 = r[n - 1]
@@ -300,12 +302,12 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     return
 
 
-@njit(cache=_CACHE, parallel=True)
+@njit(parallel=True, **_JIT)
 def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, ref_deg, noise, torque,
               metrics, rows, diverged):
     """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
 
-    ctrls (P, 192), pcs (P, 25); ref_deg (N, 3) the reference roll/pitch/yaw; metrics (P, 3, 7),
+    ctrls (P, 192), pcs (P, 28); ref_deg (3, N) the reference roll/pitch/yaw; metrics (P, 3, 7),
     rows (P,), diverged (P,) are outputs. Noise and torque are shared by all sets (common random
     numbers: differences between sets come from the sets, not from the draws).
     """
@@ -340,4 +342,26 @@ def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, re
         rows[p] = m
         diverged[p] = bad
         for a in range(3):
-            axis_metrics(Y[a], ref_deg[:, a], U[a], Sb, a, m, Ts, metrics[p, a])
+            axis_metrics(Y[a], ref_deg[a], U[a], Sb, a, m, Ts, metrics[p, a])
+
+
+@njit(**_JIT)
+def run_metrics(q, qref, U, S, Ts, out):
+    """Metrics (3, 7) of a run's rows: q, qref (n, 4) wxyz, U (n, 3), S (n,) saturation bits."""
+    n = q.shape[0]
+    Y = np.empty((3, n))
+    R = np.empty((3, n))
+    Uc = np.empty((3, n))
+    Sb = np.empty(n)
+    ang = np.empty(3)
+    for k in range(n):
+        rpy_deg(q[k, 0], q[k, 1], q[k, 2], q[k, 3], ang)
+        for a in range(3):
+            Y[a, k] = ang[a]
+        rpy_deg(qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3], ang)
+        for a in range(3):
+            R[a, k] = ang[a]
+            Uc[a, k] = U[k, a]
+        Sb[k] = S[k]
+    for a in range(3):
+        axis_metrics(Y[a], R[a], Uc[a], Sb, a, n, Ts, out[a])

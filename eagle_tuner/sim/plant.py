@@ -4,8 +4,8 @@ The kernels take a few contiguous float64 vectors instead of many objects, which
 dispatch cheap (the live stepper calls a kernel once per sample) and makes a controller swap a single
 reference assignment.
 
-Plant vector (25,), from `core.params.Derived` (seed (2.2), (2.4), (2.7)) and the motor layout:
-    [Gamma_n (3), Gamma_u (3), I_xx I_yy I_zz, k1, k2, n_h, u_h = n_h / k1, MOTOR_MIX 4x3 (12)]
+Plant vector (28,), from `core.params.Derived` (seed (2.2), (2.4), (2.7)) and the motor layout:
+    [Gamma_n (3), Gamma_u (3), I_xx I_yy I_zz, k1, k2, n_h, u_h = n_h / k1, MOTOR_MIX 4x3 (12), 1/I_xx 1/I_yy 1/I_zz]
 The mix travels with the plant (rather than as a numba global) so a cached kernel can never keep
 a stale copy of `core.params.MOTOR_MIX`.
 Controller vector (192,), from `core.gainset.Controller`, row-major:
@@ -25,7 +25,7 @@ __all__ = [
     "ObserverMode", "SaturationMode", "SATURATION_MODES", "SimError",
 ]
 
-PLANT_SIZE = 25
+PLANT_SIZE = 28
 CTRL_SIZE = 192
 
 ObserverMode = Literal["full-state", "predictor", "current"]
@@ -45,7 +45,7 @@ class SimError(ValueError):
 
 
 def pack_plant(params: Parameters) -> np.ndarray:
-    """The 25 plant constants of the module doc, from `params.derived`."""
+    """The 28 plant constants of the module doc, from `params.derived`."""
     if not isinstance(params, Parameters):
         raise SimError("params", type(params).__name__, "a core.params.Parameters")
     d = params.derived
@@ -58,6 +58,7 @@ def pack_plant(params: Parameters) -> np.ndarray:
     v[11] = d.n_h
     v[12] = d.u_hover
     v[13:25] = MOTOR_MIX.reshape(-1)
+    v[25:28] = 1.0 / d.inertia
     return v
 
 

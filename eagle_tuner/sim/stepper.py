@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.design import ObserverSpec
+from ..core.design import Design, ObserverSpec
 from ..core.params import Parameters
 from . import kernel
 from .plant import (SimError, SaturationMode, observer_code, pack_controller, pack_plant,
@@ -74,7 +74,8 @@ class LoopStepper:
     Options (keyword-only): substeps (RK4 steps per sample), observer (False = full-state feedback on
     the true state), noise (measurement noise at `sensor_var`), process_noise (on the input, at
     `process_var`), saturation, delay (one-sample computation delay), seed, omega_limit (rad/s).
-    The variances default to core.design.ObserverSpec()'s (eagle-2018's).
+    controller: a core.gainset.Controller, or a Design (whose ObserverSpec then gives the default
+    variances; otherwise they default to core.design.ObserverSpec()'s). set_controller also takes either.
     """
 
     def __init__(self, params: Parameters, controller, *, substeps: int = 4, observer: bool = True,
@@ -91,7 +92,10 @@ class LoopStepper:
         if not (isinstance(omega_limit, (int, float)) and omega_limit > 0):
             raise SimError("omega_limit", omega_limit, "a positive number of rad/s")
         self._wlim = float(omega_limit)
-        spec = ObserverSpec()
+        # A Design brings its own variances (its ObserverSpec); a bare Controller carries none.
+        spec = controller.observer_spec if isinstance(controller, Design) else ObserverSpec()
+        if isinstance(controller, Design):
+            controller = controller.controller()
         sv = np.asarray(spec.sensor if sensor_var is None else sensor_var, dtype=float)
         pv = np.asarray(spec.process if process_var is None else process_var, dtype=float)
         if sv.shape != (6,) or not np.all(np.isfinite(sv)) or np.any(sv < 0):
@@ -118,6 +122,8 @@ class LoopStepper:
 
     # -- configuration, posted and taken at the next sample boundary ---------------------------------
     def _packed_controller(self, c):
+        if isinstance(c, Design):
+            c = c.controller()
         ctrl = pack_controller(c)
         obs = observer_code(self._observer_on, getattr(c, "observer", None))
         fs = getattr(c, "fs", None)
@@ -127,6 +133,7 @@ class LoopStepper:
 
     def _install_controller(self, c) -> None:
         self._ctrl, self._obs, self.fs = self._packed_controller(c)
+        c = c.controller() if isinstance(c, Design) else c
         self.Ts = 1.0 / self.fs
         self.controller = c
 
@@ -140,6 +147,8 @@ class LoopStepper:
         ctrl, obs, fs = self._packed_controller(controller)
         if abs(fs - self.fs) > 1e-9 * self.fs:
             raise SimError("controller.fs", fs, f"the loop's rate {self.fs:g} Hz")
+        if isinstance(controller, Design):
+            controller = controller.controller()
         with self._lock:
             self._pending_ctrl = (ctrl, obs, controller)
 

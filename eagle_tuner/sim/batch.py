@@ -1,0 +1,224 @@
+"""Batches: one scenario over many parameter sets at once (robustness of a controller to the plant).
+
+Two uses (`mode`):
+- ``"fixed"`` (the main one): the same gains on every plant: how one controller copes with
+  plant uncertainty (inertia, tau, battery voltage, C_T within their ranges);
+- ``"redesign"``: each parameter set gets its own core.design.design with the same weights: how
+  the tuned behaviour itself varies with the plant.
+
+The sets run in parallel in `kernel.run_batch` (numba prange over the cores); only the metrics of
+each run are kept (3 axes x 7 metrics), so 1000 runs of 5 s need no trajectory memory. Noise and
+kicks are shared by all sets (common random numbers), so the spread reflects the plants.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import Literal, Mapping, Sequence
+
+import numpy as np
+
+from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, design
+from ..core.params import ParameterError, Parameters
+from ..core.quaternion import to_rpy
+from . import kernel
+from .metrics import METRIC_FIELDS, from_array
+from .options import SimOptions
+from .plant import CTRL_SIZE, PLANT_SIZE, SimError, observer_code, pack_controller, pack_plant, saturation_code
+from .scenario import AXES, Scenario, sample_scenario
+from .simulate import as_controller, noise_block
+
+__all__ = ["simulate_batch", "sample_params", "BatchResult"]
+
+# numba's default "workqueue" threading layer aborts the process if two threads launch parallel
+# kernels at once (the app's callbacks run on a thread pool): one batch at a time.
+_batch_lock = threading.Lock()
+
+# Worst case per metric: the largest value (|sse_deg| by magnitude); an undefined rise or settling
+# time (never reached / never settled) is worse than any number.
+_WORST_ABS = {"sse_deg"}
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """metrics (P, 3, 7) in the order METRIC_FIELDS per axis (roll, pitch, yaw), NaN = not defined;
+    verdict per set ("stable", "diverged", or "design_failed" in redesign mode with the reason in
+    errors); diverged_at_s (P,) NaN when stable."""
+
+    params: tuple
+    metrics: np.ndarray
+    verdict: tuple
+    diverged_at_s: np.ndarray
+    errors: tuple
+    mode: str
+
+    def __len__(self) -> int:
+        return len(self.params)
+
+    def metric(self, name: str, axis: str) -> np.ndarray:
+        if name not in METRIC_FIELDS or axis not in AXES:
+            raise SimError("metric", f"{name}/{axis}", f"a field of {METRIC_FIELDS} and an axis of {AXES}")
+        return self.metrics[:, AXES.index(axis), METRIC_FIELDS.index(name)]
+
+    def run_metrics(self, i: int):
+        return from_array(self.metrics[i])
+
+    def spread(self) -> dict:
+        """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran."""
+        ok = np.array([v != "design_failed" for v in self.verdict])
+        out = {}
+        for a, axis in enumerate(AXES):
+            out[axis] = {}
+            for f, name in enumerate(METRIC_FIELDS):
+                v = self.metrics[ok, a, f]
+                fin = v[np.isfinite(v)]
+                out[axis][name] = {
+                    "min": float(fin.min()) if fin.size else None,
+                    "median": float(np.median(fin)) if fin.size else None,
+                    "max": float(fin.max()) if fin.size else None,
+                    "undefined": int(v.size - fin.size),
+                }
+        return out
+
+    def worst(self) -> dict:
+        """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants)."""
+        ok = np.array([v != "design_failed" for v in self.verdict])
+        out = {}
+        for a, axis in enumerate(AXES):
+            out[axis] = {}
+            for f, name in enumerate(METRIC_FIELDS):
+                v = self.metrics[:, a, f].copy()
+                score = np.abs(v) if name in _WORST_ABS else v.copy()
+                score[np.isnan(score)] = np.inf
+                score[~ok] = -np.inf
+                if not ok.any():
+                    out[axis][name] = {"value": None, "index": None}
+                    continue
+                i = int(np.argmax(score))
+                out[axis][name] = {"value": None if math.isnan(v[i]) else float(v[i]), "index": i}
+        return out
+
+    @property
+    def n_diverged(self) -> int:
+        return sum(v == "diverged" for v in self.verdict)
+
+
+def sample_params(base: Parameters, ranges: Mapping[str, tuple[float, float]], n: int, *, seed: int = 0,
+                  include_nominal: bool = True) -> list[Parameters]:
+    """n parameter sets with each key of `ranges` ("airframe.Ixx": (lo, hi)) drawn uniformly.
+
+    With include_nominal the first set is `base` itself. ParameterError (field, value, expected)
+    if a key or a range is invalid; SimError if a range is empty or reversed.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 1_000_000:
+        raise SimError("n", n, "an integer in [1, 1000000]")
+    rng = np.random.default_rng(seed)
+    keys = list(ranges)
+    lows, highs = [], []
+    for key in keys:
+        lo, hi = ranges[key]
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise SimError(f"ranges[{key!r}]", (lo, hi), "finite (lo, hi) with lo <= hi")
+        base.replace(key, float(lo))  # validates the key and the bounds now, before drawing
+        base.replace(key, float(hi))
+        lows.append(lo)
+        highs.append(hi)
+    draws = rng.uniform(np.array(lows), np.array(highs), size=(n, len(keys))) if keys else np.zeros((n, 0))
+    out = []
+    for i in range(n):
+        if include_nominal and i == 0:
+            out.append(base)
+            continue
+        p = base
+        for key, v in zip(keys, draws[i]):
+            p = p.replace(key, float(v))
+        out.append(p)
+    return out
+
+
+def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scenario | None = None,
+                   options: SimOptions | None = None, *, mode: Literal["fixed", "redesign"] = "fixed",
+                   control: ControlSpec | None = None, observer: ObserverSpec | None = None) -> BatchResult:
+    """The same scenario for every parameter set (module doc).
+
+    controller: a Controller or Design (fixed: the gains every plant gets; redesign: a Design whose
+    ControlSpec/ObserverSpec are reused unless control/observer are given), or a sequence of one
+    Controller per set.
+    """
+    scenario = Scenario() if scenario is None else scenario
+    options = SimOptions() if options is None else options
+    if mode not in ("fixed", "redesign"):
+        raise SimError("mode", mode, "'fixed' or 'redesign'")
+    params_list = tuple(params_list)
+    P = len(params_list)
+    if P == 0:
+        raise SimError("params_list", [], "at least one Parameters")
+    errors: list[str] = [""] * P
+    ok = np.ones(P, dtype=bool)
+    pcs = np.empty((P, PLANT_SIZE))
+    ctrls = np.empty((P, CTRL_SIZE))
+    for i, p in enumerate(params_list):
+        pcs[i] = pack_plant(p)
+    if mode == "fixed":
+        if isinstance(controller, (list, tuple)):
+            if len(controller) != P:
+                raise SimError("controller", f"{len(controller)} controllers", f"one per parameter set ({P})")
+            pairs = [as_controller(c) for c in controller]
+        else:
+            pairs = [as_controller(controller)] * P
+        c0, spec = pairs[0]
+        for i, (c, _) in enumerate(pairs):
+            ctrls[i] = pack_controller(c)
+            if abs(c.fs - c0.fs) > 1e-9 * c0.fs or c.observer != c0.observer:
+                raise SimError(f"controller[{i}]", (c.fs, c.observer), f"the same fs and observer form as the first ({c0.fs}, {c0.observer})")
+    else:
+        if control is None or observer is None:
+            if not isinstance(controller, Design):
+                raise SimError("controller", type(controller).__name__, "a Design (or control= and observer=) in redesign mode")
+            control = controller.control if control is None else control
+            observer = controller.observer_spec if observer is None else observer
+        spec = observer
+        c0 = None
+        for i, p in enumerate(params_list):
+            try:
+                c = design(p, control, observer).controller()
+            except (DesignError, ParameterError) as e:
+                errors[i] = str(e)
+                ok[i] = False
+                ctrls[i] = 0.0
+                continue
+            ctrls[i] = pack_controller(c)
+            c0 = c0 or c
+        if c0 is None:
+            c0 = as_controller(controller)[0] if isinstance(controller, Design) else None
+        if c0 is None:
+            raise SimError("params_list", "every design failed", "at least one designable parameter set")
+    fs = float(c0.fs)
+    Ts = 1.0 / fs
+    t, qref, torque = sample_scenario(scenario, fs)
+    n = t.size
+    noise = noise_block(options, spec, n)
+    ref_deg = np.ascontiguousarray(np.degrees(to_rpy(qref)).T)
+    q0 = np.array(scenario.q0)
+    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
+    s = 1.0 if q0[0] >= 0 else -1.0
+    xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)]) if options.observer_init == "true" else np.zeros(9)
+    metrics = np.full((P, 3, kernel.N_METRICS), np.nan)
+    rows = np.zeros(P, dtype=np.int64)
+    diverged = np.zeros(P, dtype=np.bool_)
+    idx = np.flatnonzero(ok)
+    sub_m = np.empty((idx.size, 3, kernel.N_METRICS))
+    sub_r = np.zeros(idx.size, dtype=np.int64)
+    sub_d = np.zeros(idx.size, dtype=np.bool_)
+    with _batch_lock:
+        kernel.run_batch(x0, xh0, np.ascontiguousarray(ctrls[idx]), np.ascontiguousarray(pcs[idx]),
+                         observer_code(options.observer, c0.observer), saturation_code(options.saturation),
+                         bool(options.delay), options.substeps, Ts, float(options.omega_limit),
+                         qref, ref_deg, noise, torque, sub_m, sub_r, sub_d)
+    metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
+    verdict = tuple("design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P))
+    div_at = np.where(diverged, rows * Ts, np.nan)
+    return BatchResult(params=params_list, metrics=metrics, verdict=verdict, diverged_at_s=div_at,
+                       errors=tuple(errors), mode=mode)

@@ -1,0 +1,97 @@
+"""The readable twin of sim/kernel.py: the same sampled-data loop in plain numpy, for the tests.
+
+It uses core.model.full_dynamics for (2.8a), (2.9), (2.6a) (plus the disturbance torque I^-1 tau),
+core.quaternion.error for the attitude error and core.params.MOTOR_MIX for the physical limit, and
+takes the very same `simulate.Prepared` inputs (noise drawn outside), so the compiled path can be
+held to it at 1e-9. About 1000x slower: never used on a hot path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.model import C_D, full_dynamics
+from ..core.params import MOTOR_MIX
+from ..core.quaternion import error
+from .plant import SATURATION_MODES
+from .result import SimResult
+from .simulate import Prepared, make_result
+
+__all__ = ["simulate_reference", "saturate"]
+
+
+def saturate(u: np.ndarray, mode: str, u_max: np.ndarray, u_hover: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u limited, per-axis bool 'was limited'): u_max clips per axis; physical clips motor throttles."""
+    u = np.array(u, dtype=float)
+    hit = np.zeros(3, dtype=bool)
+    if mode in ("u_max", "both"):
+        limited = np.clip(u, -u_max, u_max)
+        hit |= limited != u
+        u = limited
+    if mode in ("physical", "both"):
+        throttle = u_hover + MOTOR_MIX @ u
+        clipped = np.clip(throttle, 0.0, 1.0)
+        if np.any(clipped != throttle):
+            # The X mix's columns are orthogonal with norm 2: MOTOR_MIX' / 4 is its left inverse.
+            back = MOTOR_MIX.T @ (clipped - u_hover) / 4.0
+            hit |= np.abs(back - u) > 1e-12
+            u = back
+    return u, hit
+
+
+def _rk4(x, u, tau, d, Ts, substeps):
+    inv_i = 1.0 / d.inertia
+
+    def f(z):
+        dz = full_dynamics(z, u, d)
+        dz[4:7] += tau * inv_i  # a torque disturbance on (2.9)
+        return dz
+
+    h = Ts / substeps
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    x[0:4] /= np.linalg.norm(x[0:4])
+    return x
+
+
+def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
+    """The loop of sim/kernel.py's module doc, written for reading."""
+    d = pr.params.derived
+    c = pr.controller
+    Ad, Bd, K, L = (np.asarray(a, dtype=float) for a in (c.Ad, c.Bd, c.K, c.L))
+    u_max = np.asarray(c.u_max, dtype=float)
+    mode = SATURATION_MODES[pr.sat]
+    n = pr.t.size
+    X, XH, U, S = np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.zeros(n, dtype=np.uint8)
+    x, xh, u_prev = pr.x0.copy(), pr.xh0.copy(), np.zeros(3)
+    for k in range(n):
+        X[k] = x
+        s = 1.0 if x[0] >= 0.0 else -1.0
+        y = np.concatenate([s * x[1:4], x[4:7]]) + pr.noise[k, :6]
+        if pr.obs == 0:
+            xe = np.concatenate([s * x[1:4], x[4:10]])
+        elif pr.obs == 1:
+            xe = xh
+        else:
+            xe = xh + L @ (y - C_D @ xh)
+        q_hat = np.concatenate([[np.sqrt(max(0.0, 1.0 - xe[0:3] @ xe[0:3]))], xe[0:3]])
+        e = np.concatenate([error(pr.qref[k], q_hat)[1:], xe[3:9]])
+        u, hit = saturate(-K @ e, mode, u_max, d.u_hover)
+        XH[k], U[k], S[k] = xe, u, int(np.sum(hit * (1 << np.arange(3))))
+        if pr.obs == 1:
+            xh = Ad @ xh + Bd @ u + L @ (y - C_D @ xh)
+        elif pr.obs == 2:
+            xh = Ad @ xe + Bd @ u
+        else:
+            xh = xe
+        applied = u_prev if pr.delay else u
+        u_prev = u
+        x = _rk4(x, applied + pr.noise[k, 6:9], pr.torque[k], d, pr.Ts, pr.substeps)
+        bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(xh)))
+        if bad or (omega_check and np.linalg.norm(x[4:7]) > pr.omega_limit):
+            return make_result(pr, X[:k + 1], XH[:k + 1], U[:k + 1], S[:k + 1], True)
+    return make_result(pr, X, XH, U, S, False)

@@ -1,0 +1,166 @@
+"""Scenarios: initial attitude, timed reference setpoints (steps, sequences) and torque kicks.
+
+A scenario is sampled onto the control grid t_k = k Ts, k = 0..N (N = round(duration fs)): the
+reference q_ref[k] is the last setpoint with t <= t_k (upright before the first), and a kick adds
+its torque on the whole samples from ceil(t fs) for ceil(duration fs) samples (at least one), the
+same rounding as LoopStepper.kick. Steps are absolute per axis: "roll to 10 deg at 1 s" keeps the
+pitch and yaw set so far, and the setpoint is the Z-Y-X quaternion of the three angles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Literal
+
+import numpy as np
+
+from ..core.quaternion import from_rpy
+from .plant import SimError
+
+__all__ = ["Scenario", "Setpoint", "Kick", "Axis", "AXES", "sample_scenario"]
+
+Axis = Literal["roll", "pitch", "yaw"]
+AXES: tuple[str, ...] = ("roll", "pitch", "yaw")
+
+
+def _time(field_name: str, v, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) \
+            or v < 0 or (positive and v == 0):
+        raise SimError(field_name, v, "a finite time " + ("> 0 s" if positive else ">= 0 s"))
+    return float(v)
+
+
+def _quaternion(field_name: str, q) -> np.ndarray:
+    try:
+        a = np.array(q, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SimError(field_name, q, "4 numbers (w, x, y, z) or a vector part (x, y, z)") from None
+    if a.shape == (3,):
+        s = float(a @ a)
+        if not math.isfinite(s) or s > 1.0:
+            raise SimError(field_name, a.tolist(), "a quaternion vector part with |q| <= 1")
+        a = np.concatenate([[math.sqrt(1.0 - s)], a])
+    if a.shape != (4,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-6:
+        raise SimError(field_name, a.tolist(), "a finite non-zero quaternion (w, x, y, z)")
+    a = a / np.linalg.norm(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Setpoint:
+    """From time t (s) on, the reference attitude is q (w, x, y, z; a (3,) vector part is accepted)."""
+
+    t: float
+    q: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", _time("setpoint.t", self.t))
+        object.__setattr__(self, "q", _quaternion("setpoint.q", self.q))
+
+
+@dataclass(frozen=True, eq=False)
+class Kick:
+    """A body torque (3,) N m held from t for duration s (a push, a gust, a knock)."""
+
+    t: float
+    duration: float
+    torque: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", _time("kick.t", self.t))
+        object.__setattr__(self, "duration", _time("kick.duration", self.duration, positive=True))
+        tq = np.array(self.torque, dtype=float).reshape(-1) if np.ndim(self.torque) else np.zeros(0)
+        if tq.shape != (3,) or not np.all(np.isfinite(tq)):
+            raise SimError("kick.torque", self.torque, "3 finite numbers (N m about body x, y, z)")
+        tq.setflags(write=False)
+        object.__setattr__(self, "torque", tq)
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """duration (s), initial attitude q0 and rate omega0 (rad/s), reference setpoints, kicks."""
+
+    duration: float = 5.0
+    q0: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    omega0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    setpoints: tuple = ()
+    kicks: tuple = ()
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        d = _time("duration", self.duration, positive=True)
+        if d > 3600.0:
+            raise SimError("duration", d, "at most 3600 s")
+        object.__setattr__(self, "duration", d)
+        object.__setattr__(self, "q0", _quaternion("q0", self.q0))
+        w = np.array(self.omega0, dtype=float).reshape(-1)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            raise SimError("omega0", self.omega0, "3 finite numbers in rad/s")
+        w.setflags(write=False)
+        object.__setattr__(self, "omega0", w)
+        sps = tuple(self.setpoints)
+        for s in sps:
+            if not isinstance(s, Setpoint):
+                raise SimError("setpoints", s, "Setpoint(t, q) items")
+        object.__setattr__(self, "setpoints", tuple(sorted(sps, key=lambda s: s.t)))
+        ks = tuple(self.kicks)
+        for k in ks:
+            if not isinstance(k, Kick):
+                raise SimError("kicks", k, "Kick(t, duration, torque) items")
+        object.__setattr__(self, "kicks", ks)
+
+    # -- constructors for the common cases ------------------------------------------------------------
+    @classmethod
+    def tilt(cls, q_vec, *, duration: float = 5.0) -> "Scenario":
+        """Release from the attitude with vector part q_vec (q0 = +sqrt(1 - |q|^2)) towards upright."""
+        return cls(duration=duration, q0=q_vec, name="tilt")
+
+    @classmethod
+    def steps(cls, steps: Iterable[tuple[str, float, float]], *, duration: float = 5.0, q0=None) -> "Scenario":
+        """Reference steps (axis, degrees, at_s): the axis's reference angle becomes `degrees` at `at_s`."""
+        angles = {a: 0.0 for a in AXES}
+        setpoints = []
+        for i, item in enumerate(sorted(steps, key=lambda s: _time("step.t", s[2]))):
+            axis, deg, at = item
+            if axis not in AXES:
+                raise SimError(f"steps[{i}].axis", axis, f"one of {AXES}")
+            if isinstance(deg, bool) or not isinstance(deg, (int, float)) or not math.isfinite(deg) or abs(deg) > 180:
+                raise SimError(f"steps[{i}].degrees", deg, "an angle in [-180, 180] deg")
+            angles[axis] = float(deg)
+            setpoints.append(Setpoint(at, from_rpy(*(math.radians(angles[a]) for a in AXES))))
+        kw = {} if q0 is None else {"q0": q0}
+        return cls(duration=duration, setpoints=tuple(setpoints), name="steps", **kw)
+
+    @classmethod
+    def step(cls, axis: Axis, degrees: float, *, at: float = 0.5, duration: float = 5.0) -> "Scenario":
+        return cls.steps([(axis, degrees, at)], duration=duration)
+
+    @classmethod
+    def sequence(cls, setpoints: Iterable[tuple[float, object]], *, duration: float = 5.0) -> "Scenario":
+        """Timed setpoints [(t_s, q wxyz), ...]."""
+        return cls(duration=duration, setpoints=tuple(Setpoint(t, q) for t, q in setpoints), name="sequence")
+
+    def with_kick(self, t: float, duration: float, torque) -> "Scenario":
+        return Scenario(duration=self.duration, q0=self.q0, omega0=self.omega0, setpoints=self.setpoints,
+                        kicks=self.kicks + (Kick(t, duration, torque),), name=self.name or "kick")
+
+
+def sample_scenario(sc: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (N+1,), q_ref (N+1, 4), torque (N+1, 3)) on the control grid (module doc)."""
+    n = int(round(sc.duration * fs))
+    t = np.arange(n + 1) / fs
+    qref = np.zeros((n + 1, 4))
+    qref[:, 0] = 1.0
+    for s in sc.setpoints:
+        k0 = int(math.ceil(s.t * fs - 1e-9))
+        if k0 <= n:
+            qref[k0:] = s.q
+    torque = np.zeros((n + 1, 3))
+    for kick in sc.kicks:
+        k0 = int(math.ceil(kick.t * fs - 1e-9))
+        k1 = k0 + max(1, int(math.ceil(kick.duration * fs - 1e-9)))
+        if k0 <= n:
+            torque[k0:min(k1, n + 1)] += kick.torque
+    return t, qref, torque

@@ -1,0 +1,138 @@
+"""simulate(): one closed-loop run of a Scenario in the compiled kernel.
+
+`prepare` turns (params, controller, scenario, options) into the flat inputs of `kernel.run`,
+noise included (drawn here, outside the kernel, from ``numpy.random.default_rng(seed)`` as one
+(N, 9) standard-normal block scaled by the standard deviations: columns 0-5 measurement noise on
+y = (q1..q3, w), 6-8 process noise on u). The same `Prepared` feeds `sim/reference.py`, so the
+fast and the readable paths see identical inputs. LoopStepper draws the same stream in chunks, so a
+stepper and `simulate` with the same seed fly the same flight.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.design import Design, ObserverSpec
+from ..core.gainset import Controller
+from ..core.params import Parameters
+from . import kernel
+from .metrics import from_array, metric_array
+from .options import SimOptions
+from .plant import SimError, observer_code, pack_controller, pack_plant, saturation_code
+from .result import SimResult
+from .scenario import Scenario, sample_scenario
+
+__all__ = ["simulate", "prepare", "Prepared", "as_controller", "noise_block"]
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """Everything one run needs, as the kernel takes it (module doc)."""
+
+    params: Parameters
+    controller: Controller
+    x0: np.ndarray  # (10,) q0..q3, w, n
+    xh0: np.ndarray  # (9,)
+    ctrl: np.ndarray  # (192,)
+    pc: np.ndarray  # (25,)
+    obs: int
+    sat: int
+    delay: bool
+    substeps: int
+    Ts: float
+    omega_limit: float
+    t: np.ndarray
+    qref: np.ndarray
+    noise: np.ndarray  # (N, 9), already scaled
+    torque: np.ndarray
+
+
+def as_controller(controller) -> tuple[Controller, ObserverSpec]:
+    """A Controller and the ObserverSpec whose variances the noise uses (a Design's own, else defaults)."""
+    if isinstance(controller, Design):
+        return controller.controller(), controller.observer_spec
+    if isinstance(controller, Controller):
+        return controller, ObserverSpec()
+    raise SimError("controller", type(controller).__name__, "a core.gainset.Controller or a core.design.Design")
+
+
+@functools.lru_cache(maxsize=8)
+def _standard_normal(seed: int, n: int) -> np.ndarray:
+    # Cached: a slider drag re-simulates with the same seed and length many times a second.
+    z = np.random.default_rng(seed).standard_normal((n, 9))
+    z.setflags(write=False)
+    return z
+
+
+def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
+    """(n, 9) noise: the seeded standard-normal block times the standard deviations (module doc)."""
+    sv = np.asarray(options.sensor_var if options.sensor_var is not None else spec.sensor, dtype=float)
+    pv = np.asarray(options.process_var if options.process_var is not None else spec.process, dtype=float)
+    std = np.concatenate([np.sqrt(sv) if options.noise else np.zeros(6),
+                          np.sqrt(pv) if options.process_noise else np.zeros(3)])
+    if not np.any(std > 0):
+        return np.zeros((n, 9))
+    return _standard_normal(int(options.seed), int(n)) * std
+
+
+def prepare(params: Parameters, controller, scenario: Scenario | None = None,
+            options: SimOptions | None = None) -> Prepared:
+    scenario = Scenario() if scenario is None else scenario
+    options = SimOptions() if options is None else options
+    if not isinstance(scenario, Scenario):
+        raise SimError("scenario", type(scenario).__name__, "a sim.Scenario")
+    if not isinstance(options, SimOptions):
+        raise SimError("options", type(options).__name__, "a sim.SimOptions")
+    c, spec = as_controller(controller)
+    pc = pack_plant(params)
+    ctrl = pack_controller(c)
+    fs = float(c.fs)
+    t, qref, torque = sample_scenario(scenario, fs)
+    q0 = np.array(scenario.q0)
+    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
+    if options.observer_init == "true":
+        s = 1.0 if q0[0] >= 0 else -1.0
+        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
+    else:
+        xh0 = np.zeros(9)
+    return Prepared(
+        params=params, controller=c, x0=x0, xh0=xh0, ctrl=ctrl, pc=pc,
+        obs=observer_code(options.observer, c.observer), sat=saturation_code(options.saturation),
+        delay=bool(options.delay), substeps=options.substeps, Ts=1.0 / fs, omega_limit=float(options.omega_limit),
+        t=t, qref=qref, noise=noise_block(options, spec, t.size), torque=torque,
+    )
+
+
+def run_prepared(pr: Prepared) -> SimResult:
+    n = pr.t.size
+    X = np.empty((n, 10))
+    XH = np.empty((n, 9))
+    U = np.empty((n, 3))
+    S = np.empty(n, dtype=np.uint8)
+    rows, diverged = kernel.run(pr.x0, pr.xh0, pr.ctrl, pr.pc, pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
+                                pr.omega_limit, pr.qref, pr.noise, pr.torque, X, XH, U, S)
+    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], bool(diverged))
+
+
+def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
+    rows = X.shape[0]
+    q = X[:, 0:4]
+    n = X[:, 7:10]
+    mix = pr.pc[13:25].reshape(4, 3)
+    sat = (S[:, None].astype(np.int64) >> np.arange(3)) & 1
+    m = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
+    return SimResult(
+        t=pr.t[:rows], q=q, omega=X[:, 4:7], n=n, xhat=XH, u=U, q_ref=pr.qref[:rows],
+        motor_speeds=pr.pc[11] + n @ mix.T, saturated=sat.astype(bool), metrics=from_array(m),
+        verdict="diverged" if diverged else "stable",
+        diverged_at_s=float(rows * pr.Ts) if diverged else None, Ts=pr.Ts,
+    )
+
+
+def simulate(params: Parameters, controller, scenario: Scenario | None = None,
+             options: SimOptions | None = None) -> SimResult:
+    """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design."""
+    return run_prepared(prepare(params, controller, scenario, options))
