@@ -129,9 +129,9 @@ def build_config(lc: LinkConfig):
     # The network rule: never scout by multicast, never gossip other peers' addresses around.
     ins("scouting/multicast/enabled", "false")
     ins("scouting/gossip/enabled", "false")
-    if lc.listen or lc.config_file is None:
-        # Without an explicit listen endpoint a default peer would listen on tcp/[::]:0 (all
-        # interfaces); an empty list keeps it a pure connector.
+    if lc.listen or lc.config_file is None or isinstance(json.loads(cfg.get_json("listen/endpoints")), dict):
+        # Without an explicit listen endpoint Zenoh's per-mode default applies: tcp/[::]:0 or
+        # tcp/[::]:7447, every interface. An empty list keeps the session a pure connector.
         ins("listen/endpoints", json.dumps(list(lc.listen)))
     if lc.connect or lc.config_file is None:
         ins("connect/endpoints", json.dumps(list(lc.connect)))

@@ -100,9 +100,12 @@ class VehicleNode:
         self._active_pub = s.declare_publisher(k.gains_active, encoding=_JSON,
                                                congestion_control=zenoh.CongestionControl.BLOCK)
         # Telemetry must never hold up the control loop: DROP under congestion (counted by the
-        # receiver's seq gaps); express so that a sample leaves at once instead of waiting for a batch.
+        # receiver's seq gaps). Not `express`: an express message takes a whole tx batch of its own,
+        # so a receiver stalled for a few ms (GIL, a busy core) overflows the queue of 4 batches and
+        # samples are lost; batched, the same queue holds seconds of telemetry. On an idle link
+        # Zenoh sends a batch at once, so latency is the same (benchmarks/bench_link.py).
         self._telemetry_pub = s.declare_publisher(k.telemetry, encoding=_JSON,
-                                                  congestion_control=zenoh.CongestionControl.DROP, express=True)
+                                                  congestion_control=zenoh.CongestionControl.DROP)
         self._entities = [
             s.declare_queryable(k.info, self._guard(self._on_info), complete=True),
             s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),

@@ -1,0 +1,220 @@
+"""Shared pieces of the link tests: loopback endpoints, real vehicle nodes and processes, cleanup.
+
+Everything binds 127.0.0.1 on ports picked at runtime; every process started here is ended by its
+pid in a ``finally``. Run as a script it is a small fleet of vehicles in one process (the load test
+spreads 8 vehicles over two of them)::
+
+    python tests/link_helpers.py fleet --connect tcp/127.0.0.1:PORT --names a,b,c,d --duration 25
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint  # noqa: E402
+
+__all__ = ["free_loopback_endpoint", "gainset", "vehicle_node", "tuner", "Proc", "spawn", "spawn_cli",
+           "raw_session", "REPO"]
+
+
+@functools.lru_cache(maxsize=None)
+def _design(preset: str):
+    from eagle_tuner.core import presets
+
+    p = presets.load(preset)
+    return p, p.design()
+
+
+def gainset(preset: str = "eagle-2018", **kw) -> dict:
+    """A fresh GainSet dict of a shipped preset (``kw`` go to core.gainset.build)."""
+    from eagle_tuner.core import gainset as g
+
+    p, d = _design(preset)
+    kw.setdefault("preset", p.meta.name)
+    return g.build(d, **kw)
+
+
+def rehash(gs: dict) -> dict:
+    """The same set with its id recomputed (so that a deliberately bad number is not an integrity error)."""
+    from eagle_tuner.core import gainset as g
+
+    gs = dict(gs)
+    gs["id"] = g.gainset_id(gs)
+    return gs
+
+
+@contextlib.contextmanager
+def vehicle_node(endpoint: str | None = None, *, name: str = "sim-1", connect: bool = False, **kw):
+    """A started in-process simulated VehicleNode listening (or, connect=True, connecting) on endpoint."""
+    from eagle_tuner.link.vehicle import VehicleNode
+
+    endpoint = endpoint or free_loopback_endpoint()
+    link = kw.pop("link", None) or (LinkConfig(connect=(endpoint,)) if connect else LinkConfig(listen=(endpoint,)))
+    node = VehicleNode.simulated(name, link=link, **kw)
+    node.start()
+    try:
+        yield node
+    finally:
+        node.close()
+
+
+@contextlib.contextmanager
+def tuner(endpoint: str | None = None, *, listen: bool = False, link: LinkConfig | None = None):
+    from eagle_tuner.link.tuner import TunerClient
+
+    if link is None:
+        link = LinkConfig(listen=(endpoint,)) if listen else LinkConfig(connect=(endpoint,))
+    client = TunerClient(link)
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+@contextlib.contextmanager
+def raw_session(*, connect=(), listen=(), extra: dict | None = None):
+    """A plain zenoh session configured by hand, as an independent client would (network rule applied)."""
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps((extra or {}).pop("mode", "peer")))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    for k, v in (extra or {}).items():
+        cfg.insert_json5(k, json.dumps(v))
+    s = zenoh.open(cfg)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+class Proc:
+    """A subprocess we started, ended by its pid (SIGTERM, then SIGKILL) when the test is done."""
+
+    def __init__(self, args: list[str], **kw):
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.args = args
+        self.p = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, env=env, cwd=str(REPO), **kw)
+        self.lines: list[str] = []
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    def wait_line(self, text: str, timeout: float = 30.0) -> str:
+        """Read stdout until a line containing ``text`` (the process prints it once it is up)."""
+        import selectors
+
+        sel = selectors.DefaultSelector()
+        sel.register(self.p.stdout, selectors.EVENT_READ)
+        end = time.monotonic() + timeout
+        try:
+            while time.monotonic() < end:
+                if not sel.select(timeout=max(0.0, end - time.monotonic())):
+                    continue
+                line = self.p.stdout.readline()
+                if not line:
+                    break
+                self.lines.append(line)
+                if text in line:
+                    return line
+        finally:
+            sel.close()
+        raise AssertionError(f"{text!r} not seen from {self.args[:4]}...; output so far:\n{''.join(self.lines)}")
+
+    def kill(self) -> None:
+        """SIGKILL by pid: the abrupt end the offline tests need."""
+        if self.p.poll() is None:
+            os.kill(self.p.pid, signal.SIGKILL)
+        self.p.wait(timeout=10)
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.p.poll() is None:
+            os.kill(self.p.pid, signal.SIGTERM)
+            try:
+                self.p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.kill(self.p.pid, signal.SIGKILL)
+                self.p.wait(timeout=10)
+        rest = self.p.stdout.read() if self.p.stdout else ""
+        self.lines.append(rest)
+        return self.p.returncode
+
+    def output(self) -> str:
+        return "".join(self.lines)
+
+
+@contextlib.contextmanager
+def spawn(args: list[str], *, ready: str | None = None, timeout: float = 30.0):
+    proc = Proc(args)
+    try:
+        if ready is not None:
+            proc.wait_line(ready, timeout)
+        yield proc
+    finally:
+        proc.stop()
+
+
+def spawn_cli(*args: str, ready: str | None = None, timeout: float = 30.0):
+    return spawn([sys.executable, "-m", "eagle_tuner", *args], ready=ready, timeout=timeout)
+
+
+def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=str(REPO), stdin=subprocess.DEVNULL)
+
+
+# -- fleet: several simulated vehicles in one process (load test) -----------------------------------
+
+def _fleet(argv: list[str]) -> int:
+    import argparse
+    import threading
+
+    from eagle_tuner.link.vehicle import VehicleNode
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--names", required=True)
+    ap.add_argument("--duration", type=float, required=True)
+    ap.add_argument("--arm", action="store_true")
+    a = ap.parse_args(argv)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    nodes = [VehicleNode.simulated(n, link=LinkConfig(connect=(a.connect,)), seed=i)
+             for i, n in enumerate(a.names.split(","))]
+    try:
+        for n in nodes:
+            n.start()
+            if a.arm:
+                n.arm()
+        print("fleet up", flush=True)
+        stop.wait(a.duration)
+    finally:
+        for n in nodes:
+            n.close()
+    report = {n.name: {"published": n.stats["published"], "missed": n.airframe.missed,
+                       "publish_errors": n.stats["publish_errors"]} for n in nodes}
+    print("fleet report " + json.dumps(report), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["fleet"]:
+        sys.exit(_fleet(sys.argv[2:]))
+    sys.exit(f"usage: {sys.argv[0]} fleet --connect EP --names a,b --duration S")

@@ -1,0 +1,353 @@
+"""link/vehicle.py on real Zenoh sessions: every reject code, bad bytes, idempotency, atomic swaps, commands.
+
+One simulated vehicle per module (a node costs ~0.4 s to start); each test leaves it disarmed with
+its initial gains, which the `vehicle` fixture checks and restores.
+"""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, vehicle_node
+
+from eagle_tuner.core import gainset as core_gainset
+from eagle_tuner.link.airframe import Airframe, AirframeSample
+from eagle_tuner.link.vehicle import VehicleNode
+from eagle_tuner.link.config import LinkConfig
+from eagle_tuner.link.stream import TelemetryStream
+
+
+@pytest.fixture(scope="module")
+def endpoint():
+    return free_loopback_endpoint()
+
+
+@pytest.fixture(scope="module")
+def node(endpoint):
+    with vehicle_node(endpoint, name="veh-t", k_limit=500.0) as n:
+        yield n
+
+
+@pytest.fixture(scope="module")
+def raw(endpoint, node):
+    with raw_session(connect=(endpoint,)) as s:
+        deadline = time.monotonic() + 5
+        while not list(s.info.peers_zid()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        yield s
+
+
+@pytest.fixture()
+def vehicle(node, raw):
+    initial = node.active
+    yield node
+    node.disarm()
+    if node.active_id != initial["id"]:
+        assert _push(raw, node, json.dumps(initial).encode())[0] is True
+
+
+def _get(raw, key, payload=None, timeout=2.0):
+    kw = {"timeout": timeout}
+    if payload is not None:
+        kw.update(payload=payload, encoding="application/json")
+    replies = list(raw.get(key, **kw))
+    assert len(replies) == 1, f"exactly one reply expected, got {len(replies)}"
+    r = replies[0]
+    if r.ok is not None:
+        return True, json.loads(r.ok.payload.to_bytes())
+    return False, json.loads(r.err.payload.to_bytes())
+
+
+def _push(raw, node, payload: bytes):
+    return _get(raw, node.keys.gains, payload)
+
+
+def _rejected(raw, node, payload: bytes, code: str):
+    before = node.active_id
+    ok, body = _push(raw, node, payload)
+    assert ok is False, body
+    assert body["schema"] == "eagle.reject/1" and body["code"] == code, body
+    assert isinstance(body["reason"], str) and body["reason"]
+    assert node.active_id == before  # validation before anything changes
+    return body
+
+
+def _subscribe(raw, node):
+    st = TelemetryStream(node.name)
+    st._subscriber = raw.declare_subscriber(node.keys.telemetry, st._on_sample)
+    return st
+
+
+def test_plain_get_returns_the_active_set_and_info(vehicle, raw):
+    ok, gs = _get(raw, vehicle.keys.gains)
+    assert ok and gs["id"] == vehicle.active_id and core_gainset.gainset_id(gs) == gs["id"]
+    ok, info = _get(raw, vehicle.keys.info)
+    assert ok and info["schema"] == "eagle.info/1" and info["fs"] == 238.0
+    assert info["apply_policy"] == "disarmed_only" and info["k_limit"] == 500.0 and info["kind"] == "simulated"
+
+
+def test_apply_then_idempotent_resend(vehicle, raw):
+    new = gainset("aggressive")
+    first_active = vehicle.active_id
+    ok, ack = _push(raw, vehicle, json.dumps(new).encode())
+    assert ok and ack == {**ack, "schema": "eagle.ack/1", "status": "applied", "id": new["id"], "previous_id": first_active}
+    applied = vehicle.stats["applied"]
+    ok, again = _push(raw, vehicle, json.dumps(new).encode())
+    assert ok and again["status"] == "applied" and again["previous_id"] == first_active
+    assert vehicle.stats["applied"] == applied and vehicle.active_id == new["id"]
+
+
+@pytest.mark.parametrize("payload", [b"\x00\xff\xfegarbage", b"{\"schema\": ", b"[1, 2, 3]", b"42", b"\"gains\"",
+                                     b'{"schema": "eagle.gains/1", "id": NaN}'])
+def test_garbage_is_a_schema_reject(vehicle, raw, payload):
+    _rejected(raw, vehicle, payload, "schema")
+
+
+def test_wrong_schema_and_missing_fields(vehicle, raw):
+    gs = gainset()
+    _rejected(raw, vehicle, json.dumps({**gs, "schema": "eagle.gains/2"}).encode(), "schema")
+    for key in ("K", "L", "fs", "observer", "id"):
+        body = {k: v for k, v in gs.items() if k != key}
+        _rejected(raw, vehicle, json.dumps(body).encode(), "schema")
+    _rejected(raw, vehicle, json.dumps({**gs, "observer": "kalman"}).encode(), "schema")
+
+
+def test_huge_payload_is_refused_unread(vehicle, raw):
+    gs = gainset()
+    huge = dict(gs, provenance={"padding": "x" * (300 * 1024)})
+    body = _rejected(raw, vehicle, json.dumps(rehash(huge)).encode(), "schema")
+    assert "262144" in body["reason"]
+
+
+@pytest.mark.parametrize("key,value", [("K", [[0.0] * 9] * 2), ("L", [[0.0] * 5] * 9), ("Ad", [[1, 2], [3]]),
+                                       ("u_max", [0.2, 0.2]), ("K", [["a"] * 9] * 3), ("Bd", [[True] * 3] * 9)])
+def test_wrong_shapes(vehicle, raw, key, value):
+    _rejected(raw, vehicle, json.dumps(rehash({**gainset(), key: value})).encode(), "shape")
+
+
+def test_non_finite_numbers(vehicle, raw):
+    # JSON has no NaN, but 1e400 parses to inf: a vehicle must not take it
+    obj = gainset()
+    obj["K"][0][0] = "__INF__"
+    text = json.dumps(obj).replace('"__INF__"', "1e400")
+    _rejected(raw, vehicle, text.encode(), "non_finite")
+
+
+def test_integrity(vehicle, raw):
+    gs = gainset()
+    gs["K"][0][0] *= 1.001  # a changed number must change the id
+    _rejected(raw, vehicle, json.dumps(gs).encode(), "integrity")
+
+
+def test_rate(vehicle, raw):
+    _rejected(raw, vehicle, json.dumps(rehash({**gainset(), "fs": 200.0})).encode(), "rate")
+
+
+def test_limit(vehicle, raw):
+    gs = gainset()
+    K = np.array(gs["K"])
+    K[0, 0] = 600.0  # beyond this vehicle's k_limit of 500
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "K": K.tolist()})).encode(), "limit")
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "u_max": [0.2, -0.1, 0.1]})).encode(), "limit")
+
+
+def test_unstable_and_observer_unstable(vehicle, raw):
+    gs = gainset()
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "K": [[0.0] * 9] * 3})).encode(), "unstable")
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "L": [[0.0] * 6] * 9})).encode(), "observer_unstable")
+
+
+def test_armed_vehicle_refuses_new_gains_but_answers_a_retry_of_the_active_set(vehicle, raw):
+    active = vehicle.active
+    _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", "cmd": "arm"}).encode())
+    assert vehicle.airframe.armed
+    _rejected(raw, vehicle, json.dumps(gainset("aggressive", allow_in_flight=True)).encode(), "armed")
+    ok, ack = _push(raw, vehicle, json.dumps(active).encode())
+    assert ok and ack["id"] == active["id"]  # idempotent: nothing would change
+
+
+def test_in_flight_policy_needs_the_sets_permission_too(endpoint):
+    with vehicle_node(free_loopback_endpoint(), name="veh-f", policy="in_flight") as n:
+        with raw_session(connect=(n.link.listen[0],)) as raw:
+            _wait_peer(raw)
+            n.arm()
+            _rejected(raw, n, json.dumps(gainset("aggressive")).encode(), "armed")
+            ok, ack = _push(raw, n, json.dumps(gainset("aggressive", allow_in_flight=True)).encode())
+            assert ok and ack["status"] == "applied"
+
+
+def test_bad_messages_never_stall_the_loop(vehicle, raw):
+    st = _subscribe(raw, vehicle)
+    try:
+        assert st.wait_for(20, 3.0)
+        start = st.received
+        t0 = time.monotonic()
+        bad = [b"\xff" * 100, b"{", json.dumps({"schema": "eagle.gains/1"}).encode(), b" " * (400 * 1024)]
+        threads = [threading.Thread(target=lambda p=p: [_push(raw, vehicle, p) for _ in range(15)]) for p in bad]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        elapsed = time.monotonic() - t0
+        time.sleep(0.3)
+        s = st.stats()
+        assert s.lost == 0 and s.bad == 0
+        # the loop kept its rate through 60 bad requests
+        assert s.received - start >= 0.8 * 238 * (elapsed + 0.3)
+        assert vehicle.stats["handler_errors"] == 0
+    finally:
+        st.close()
+
+
+class CheckedNode(VehicleNode):
+    """A node that checks, on the loop thread, each sample's gains_id against the controller the stepper ran."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.seen, self.mismatches = [], []
+
+    def _on_sample(self, sample):
+        ran = self.airframe._stepper.controller
+        if ran.id != sample.gains_id:
+            self.mismatches.append((sample.seq, ran.id, sample.gains_id))
+        self.seen.append(sample.gains_id)
+        super()._on_sample(sample)
+
+
+def test_swap_is_atomic_at_a_sample_boundary():
+    """During 40 alternating pushes, every sample ran entirely on the set its telemetry names."""
+    from eagle_tuner.core import presets
+    from eagle_tuner.link.airframe import SimulatedAirframe
+
+    ep = free_loopback_endpoint()
+    p = presets.load("eagle-2018")
+    node = CheckedNode(SimulatedAirframe(p.params), gainset(), name="veh-a", policy="in_flight",
+                       link=LinkConfig(listen=(ep,)))
+    node.start()
+    try:
+        node.arm()  # the stepper only runs armed
+        a, b = gainset("aggressive", allow_in_flight=True), gainset("first-flight", allow_in_flight=True)
+        with raw_session(connect=(ep,)) as raw:
+            _wait_peer(raw)
+            for i in range(40):
+                ok, _ = _push(raw, node, json.dumps(a if i % 2 == 0 else b).encode())
+                assert ok
+                time.sleep(0.002 * (i % 5))
+            time.sleep(0.05)
+    finally:
+        node.close()
+    assert not node.mismatches
+    switches = sum(1 for x, y in zip(node.seen, node.seen[1:]) if x != y)
+    assert switches >= 10  # the pushes really landed between samples
+
+
+def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
+    st = _subscribe(raw, vehicle)
+    try:
+        cmd = lambda **c: _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", **c}).encode())
+        ok, r = cmd(cmd="arm")
+        assert ok and r["schema"] == "eagle.cmd_ack/1" and r["armed"] is True
+        q = [0.9961947, 0.0871557, 0.0, 0.0]  # 10 degrees of roll
+        ok, r = cmd(cmd="set_ref", q_ref=q)
+        assert ok and r["q_ref"] == pytest.approx(q, abs=1e-6)
+        time.sleep(1.2)
+        last = st.latest()
+        assert last.armed and last.q_ref == pytest.approx(q, abs=1e-6)
+        assert last.q[1] == pytest.approx(q[1], abs=0.02)  # the simulated vehicle followed the reference
+        ok, r = cmd(cmd="kick", torque=[0.3, 0, 0], duration=0.05)
+        assert ok
+        ok, r = cmd(cmd="reset")
+        assert ok
+        for bad, code in [({"cmd": "fly"}, "schema"), ({"cmd": "set_ref", "q_ref": [3, 0, 0, 0]}, "value"),
+                          ({"cmd": "kick", "torque": [0, 0, 0], "duration": -1}, "value")]:
+            ok, r = cmd(**bad)
+            assert not ok and r["schema"] == "eagle.reject/1" and r["code"] == code
+        ok, r = _get(raw, vehicle.keys.cmd, b"\xff\x00")
+        assert not ok and r["code"] == "schema"
+        ok, r = cmd(cmd="disarm")
+        assert ok and r["armed"] is False
+        time.sleep(0.05)
+        assert st.latest().armed is False and st.latest().u == (0.0, 0.0, 0.0)
+        assert st.stats().lost == 0
+    finally:
+        st.close()
+
+
+class FixedAirframe(Airframe):
+    """The smallest real `Airframe` a companion computer could write: a fixed-rate thread reporting a
+    constant attitude, applying whatever it is given. Used to show the node needs nothing else."""
+
+    kind = "hardware"
+
+    def __init__(self):
+        self.applied = []
+        self._armed = False
+        self._stop = threading.Event()
+
+    fs = property(lambda self: 238.0)
+    armed = property(lambda self: self._armed)
+
+    def start(self, on_sample):
+        def loop():
+            seq = 0
+            while not self._stop.wait(1 / 238):
+                on_sample(AirframeSample(seq=seq, t=seq / 238, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0),
+                                         u=(0, 0, 0), q_ref=(1, 0, 0, 0), gains_id=self.applied[-1].id,
+                                         armed=self._armed, thrust=0.0))
+                seq += 1
+        self._t = threading.Thread(target=loop, daemon=True)
+        self._t.start()
+
+    def stop(self):
+        self._stop.set()
+        self._t.join(2)
+
+    def apply(self, controller):
+        self.applied.append(controller)
+
+    def arm(self):
+        self._armed = True
+
+    def disarm(self):
+        self._armed = False
+
+    def set_reference(self, q_ref):
+        pass
+
+
+def test_a_hardware_airframe_plugs_in_and_refuses_kicks():
+    ep = free_loopback_endpoint()
+    af = FixedAirframe()
+    node = VehicleNode(af, gainset(), name="hw-1", link=LinkConfig(listen=(ep,)))
+    node.start()
+    try:
+        with raw_session(connect=(ep,)) as raw:
+            _wait_peer(raw)
+            ok, info = _get(raw, node.keys.info)
+            assert ok and info["kind"] == "hardware"
+            ok, r = _get(raw, node.keys.cmd, json.dumps({"schema": "eagle.cmd/1", "cmd": "kick", "torque": [0.1, 0, 0],
+                                                         "duration": 0.1}).encode())
+            assert not ok and r["code"] == "unsupported"
+            new = gainset("aggressive")
+            ok, _ = _push(raw, node, json.dumps(new).encode())
+            assert ok and af.applied[-1].id == new["id"]
+            assert isinstance(af.applied[-1], core_gainset.Controller)
+    finally:
+        node.close()
+
+
+def test_the_initial_set_must_pass_the_vehicles_rules():
+    with pytest.raises(core_gainset.Rejected) as e:
+        VehicleNode(FixedAirframe(), gainset(), name="hw-2", k_limit=1.0)
+    assert e.value.code == "limit"
+
+
+def _wait_peer(raw, timeout=5.0):
+    end = time.monotonic() + timeout
+    while not list(raw.info.peers_zid()):
+        assert time.monotonic() < end, "no peer"
+        time.sleep(0.02)
+    time.sleep(0.1)
