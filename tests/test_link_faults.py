@@ -1,0 +1,95 @@
+"""Online/offline and faults with real vehicle processes on loopback, each ended by its pid."""
+
+import sys
+import threading
+import time
+
+from link_helpers import Proc, free_loopback_endpoint, gainset, tuner
+
+from eagle_tuner.link.config import LinkConfig
+
+
+def _vehicle(ep: str, name: str) -> Proc:
+    p = Proc([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", name, "--listen", ep, "--duration", "60"])
+    p.wait_line(f"vehicle {name} up", 30)
+    return p
+
+
+def _wait(pred, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+def test_killed_vehicle_is_offline_within_2s_and_comes_back_by_itself():
+    ep = free_loopback_endpoint()
+    with tuner(link=LinkConfig(connect=(ep,))) as client:
+        events = []
+        client.on_vehicles_changed(lambda name, alive: events.append((time.monotonic(), name, alive)))
+        proc = _vehicle(ep, "kill-1")
+        try:
+            assert client.wait_for_vehicle("kill-1", 5.0)
+            t_kill = time.monotonic()
+            proc.kill()
+            assert client.wait_for_vehicle("kill-1", 2.0, alive=False)
+            gone = [t for t, n, a in events if n == "kill-1" and not a]
+            assert gone and gone[0] - t_kill <= 2.0
+            assert client.push("kill-1", gainset(), timeout=0.5).status == "unreachable"
+            # a new process under the same name and endpoint: the tuner reconnects with no help
+            proc = _vehicle(ep, "kill-1")
+            assert client.wait_for_vehicle("kill-1", 5.0)
+            assert client.push("kill-1", gainset("aggressive")).status == "applied"
+        finally:
+            proc.kill()
+
+
+def test_frozen_vehicle_goes_offline_by_lease_and_returns_when_it_resumes():
+    """A stopped process keeps its socket open: only the lease (1 s) can tell, as with a pulled cable."""
+    import os
+    import signal
+
+    ep = free_loopback_endpoint()
+    proc = _vehicle(ep, "frozen-1")
+    try:
+        with tuner(link=LinkConfig(connect=(ep,))) as client:
+            assert client.wait_for_vehicle("frozen-1", 5.0)
+            os.kill(proc.pid, signal.SIGSTOP)
+            assert client.wait_for_vehicle("frozen-1", 2.0, alive=False)
+            os.kill(proc.pid, signal.SIGCONT)
+            assert client.wait_for_vehicle("frozen-1", 5.0)
+            assert client.push("frozen-1", gainset("aggressive")).status == "applied"
+    finally:
+        proc.kill()
+
+
+def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_succeeds():
+    import os
+    import signal
+
+    ep = free_loopback_endpoint()
+    proc = _vehicle(ep, "kill-2")
+    try:
+        with tuner(link=LinkConfig(connect=(ep,))) as client:
+            assert client.wait_for_vehicle("kill-2", 5.0)
+            # Freeze the vehicle so the push is certainly in flight, then kill it during the push.
+            os.kill(proc.pid, signal.SIGSTOP)
+            result = {}
+            t0 = time.monotonic()
+            th = threading.Thread(target=lambda: result.update(r=client.push("kill-2", gainset("aggressive"),
+                                                                              timeout=1.5, retries=2)))
+            th.start()
+            time.sleep(0.3)
+            proc.kill()  # SIGKILL also ends a stopped process
+            th.join(5)
+            elapsed = time.monotonic() - t0
+            assert result["r"].status == "unreachable"
+            assert elapsed < 1.5 + 0.5
+            proc = _vehicle(ep, "kill-2")
+            assert client.wait_for_vehicle("kill-2", 5.0)
+            r = client.push("kill-2", gainset("aggressive"), timeout=2.0)
+            assert r.status == "applied" and r.id == gainset("aggressive")["id"]
+    finally:
+        proc.kill()

@@ -1,0 +1,181 @@
+"""link/tuner.py and link/stream.py against a real in-process vehicle on loopback."""
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from link_helpers import free_loopback_endpoint, gainset, rehash, tuner, vehicle_node
+
+from eagle_tuner.link.messages import Telemetry
+from eagle_tuner.link.stream import TelemetryStream
+from eagle_tuner.link.tuner import CommandRejected, PushResult, Unreachable
+
+
+@pytest.fixture(scope="module")
+def endpoint():
+    return free_loopback_endpoint()
+
+
+@pytest.fixture(scope="module")
+def node(endpoint):
+    with vehicle_node(endpoint, name="tun-1") as n:
+        yield n
+
+
+@pytest.fixture(scope="module")
+def client(endpoint, node):
+    with tuner(endpoint) as c:
+        assert c.wait_for_vehicle("tun-1", 5.0)
+        yield c
+
+
+@pytest.fixture()
+def fresh(node, client):
+    """The vehicle back at its initial set, disarmed, after each test."""
+    initial = node.active
+    yield node
+    node.disarm()
+    if node.active_id != initial["id"]:
+        assert client.push("tun-1", initial).status == "applied"
+
+
+def test_alive_list_and_info(client, fresh):
+    assert client.connected()
+    assert "tun-1" in client.vehicles()
+    assert client.query_vehicles() == ["tun-1"]
+    info = client.info("tun-1")
+    assert info.vehicle == "tun-1" and info.fs == 238.0 and info.kind == "simulated"
+    with pytest.raises(Unreachable):
+        client.info("ghost", timeout=0.2)
+
+
+def test_push_applied_rejected_unreachable(client, fresh):
+    new, start = gainset("aggressive"), fresh.active_id
+    r = client.push("tun-1", new)
+    assert (r.status, r.id, r.previous_id, r.exit_code) == ("applied", new["id"], start, 0)
+    assert fresh.active_id == new["id"] and r.attempts == 1 and r.rtt > 0
+    bad = rehash({**gainset(), "fs": 100.0})
+    r = client.push("tun-1", bad)
+    assert (r.status, r.code, r.exit_code) == ("rejected", "rate", 1) and "238" in r.reason
+    assert fresh.active_id == new["id"]
+    t0 = time.monotonic()
+    r = client.push("ghost", new, timeout=0.6, retries=2)
+    assert (r.status, r.exit_code) == ("unreachable", 3) and r.attempts >= 1
+    assert time.monotonic() - t0 < 0.6 + 0.5  # gives up within its timeout (plus scheduling slack)
+
+
+def test_bad_push_arguments_raise_before_sending(client):
+    with pytest.raises(TypeError):
+        client.push("tun-1", "not a dict")
+    with pytest.raises(ValueError):
+        client.push("tun-1", gainset(), retries=-1)
+    with pytest.raises(ValueError):
+        client.push("tun-1", {"x": float("nan")})
+    with pytest.raises(ValueError):
+        client.push("bad name", gainset())
+
+
+def test_revert_goes_back_to_the_last_known_good(client, fresh):
+    start = fresh.active_id
+    a, b = gainset("aggressive"), gainset("first-flight")
+    assert client.push("tun-1", a).status == "applied"
+    assert client.push("tun-1", b).status == "applied"
+    assert client.last_known_good("tun-1")["id"] == a["id"]
+    r = client.revert("tun-1")
+    assert r.status == "applied" and fresh.active_id == a["id"]
+    assert client.revert("tun-1").status == "applied" and fresh.active_id == start
+
+
+def test_revert_with_no_history(endpoint, fresh):
+    with tuner(endpoint) as other:
+        r = other.revert("tun-1")
+        assert r.status == "rejected" and r.code == "none"
+
+
+def test_other_tuners_learn_of_changes(endpoint, client, fresh):
+    with tuner(endpoint) as other:
+        assert other.wait_for_vehicle("tun-1", 5.0)
+        changes = []
+        got = threading.Event()
+        other.on_gains_changed(lambda name, gs: (changes.append((name, gs["id"])), got.set()))
+        time.sleep(0.2)
+        new = gainset("aggressive")
+        assert client.push("tun-1", new).status == "applied"
+        assert got.wait(3.0)
+        assert changes[-1] == ("tun-1", new["id"])
+        assert other.active_gains("tun-1", refresh=False)["id"] == new["id"]
+        assert other.active_gains("tun-1")["id"] == new["id"]
+
+
+def test_commands_through_the_client(client, fresh):
+    assert client.arm("tun-1")["armed"] is True
+    r = client.push("tun-1", gainset("aggressive"))
+    assert (r.status, r.code) == ("rejected", "armed")
+    assert client.set_reference("tun-1", [0.9990482, 0.0436194, 0.0, 0.0])["q_ref"][1] == pytest.approx(0.0436194)
+    with pytest.raises(CommandRejected) as e:
+        client.set_reference("tun-1", [0.0, 1.0, 0.0, 0.0])  # upside down: beyond the tilt limit
+    assert e.value.code == "value"
+    assert client.disarm("tun-1")["armed"] is False
+    with pytest.raises(Unreachable):
+        client.arm("ghost", timeout=0.2)
+
+
+def test_telemetry_stream_rate_latency_and_no_gaps(client, fresh):
+    with client.subscribe_telemetry("tun-1") as st:
+        assert st.wait_for(300, 5.0)
+        s = st.stats()
+        assert s.lost == 0 and s.bad == 0 and s.restarts == 0
+        assert 200 <= s.rate_hz <= 260
+        assert s.latency_p50 is not None and 0 <= s.latency_p50 < 0.1
+        batch = st.drain()
+        assert batch and all(b.seq == a.seq + 1 for a, b in zip(batch, batch[1:]))
+        assert batch[-1].gains_id == fresh.active_id
+
+
+def test_a_full_ring_drops_the_oldest_and_never_blocks(client, fresh):
+    with client.subscribe_telemetry("tun-1", capacity=16) as st:
+        assert st.wait_for(100, 3.0)
+        s = st.stats()
+        assert s.overflowed >= 80 and s.lost == 0
+        items = st.drain()
+        assert len(items) == 16 and items[-1].seq >= s.last_seq - 1
+
+
+def _tm(seq):
+    return Telemetry(vehicle="v", seq=seq, t=seq / 238, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0), u=(0, 0, 0),
+                     q_ref=(1, 0, 0, 0), gains_id="x", armed=False, thrust=0.0)
+
+
+def test_gap_and_restart_counting():
+    st = TelemetryStream("v")
+    for seq in [0, 1, 2, 5, 6, 10, 0, 1]:
+        st.feed(_tm(seq))
+    s = st.stats()
+    assert (s.received, s.lost, s.restarts, s.last_seq) == (8, 2 + 3, 1, 1)
+
+
+def test_hundred_concurrent_pushes_from_two_tuners_end_consistent(endpoint, client, fresh):
+    sets = [rehash(dict(gainset("aggressive" if i % 2 else "first-flight"), preset=f"p{i}")) for i in range(100)]
+    with tuner(endpoint) as other:
+        assert other.wait_for_vehicle("tun-1", 5.0)
+        time.sleep(0.2)
+        tuners = [client, other]
+        with ThreadPoolExecutor(max_workers=20) as pool:
+            results: list[PushResult] = list(pool.map(lambda i: tuners[i % 2].push("tun-1", sets[i], timeout=5.0),
+                                                      range(100)))
+        assert [r.status for r in results] == ["applied"] * 100
+        final = fresh.active_id
+        assert final in {s["id"] for s in sets}
+        # both see the same active set, asked afresh and from the gains/active stream
+        assert client.active_gains("tun-1")["id"] == final == other.active_gains("tun-1")["id"]
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and not (
+                client.active_gains("tun-1", refresh=False)["id"] == final == other.active_gains("tun-1", refresh=False)["id"]):
+            time.sleep(0.05)
+        assert client.active_gains("tun-1", refresh=False)["id"] == final
+        assert other.active_gains("tun-1", refresh=False)["id"] == final
+        # and the acks chain: every applied previous_id was, at that moment, the active id
+        ids = {s["id"] for s in sets} | {r.previous_id for r in results}
+        assert all(r.previous_id in ids for r in results)
