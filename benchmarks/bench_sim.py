@@ -37,12 +37,17 @@ from eagle_tuner.core.quaternion import error  # noqa: E402
 Q0 = [0.02, -0.01, 0.005]
 
 
-def median_time(f, repeat: int) -> float:
+MINIMA: dict[str, float] = {}
+
+
+def median_time(f, repeat: int, name: str = "") -> float:
     ts = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         f()
         ts.append(time.perf_counter() - t0)
+    if name:
+        MINIMA[name] = min(ts)
     return statistics.median(ts)
 
 
@@ -145,9 +150,10 @@ def main() -> int:
     d = p.design()
     sc = sim.Scenario.tilt(Q0)
     opts = sim.SimOptions()  # observer in the loop, noise, physical saturation, 4 substeps
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work skews medians)")
     print("warm-up in this process:", {k: round(v, 3) for k, v in sim.warm_up().items()}, "s")
 
-    ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200)
+    ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200, "ours")
     pr = prepare(p.params, d, sc, opts)
     n = pr.t.size
     bufs = (np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, np.uint8))
@@ -156,7 +162,7 @@ def main() -> int:
     t_pc = median_time(peer_python_control(d), args.repeat)
     t_ivp = median_time(peer_solve_ivp(d), args.repeat)
     print("\n== one 5 s closed loop, 238 Hz, 4 RK4 substeps, observer + noise (median) ==")
-    print(f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms")
+    print(f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)")
     print(f"  of which kernel.run              {1e3 * kern:9.3f} ms")
     print(f"python-control nlsys + io_response {1e3 * t_pc:9.1f} ms   ratio {t_pc / ours:7.0f}x  (target >= 300x)")
     print(f"solve_ivp restarted per sample     {1e3 * t_ivp:9.1f} ms   ratio {t_ivp / ours:7.0f}x  (target >= 300x)")
@@ -165,11 +171,12 @@ def main() -> int:
                                       "motor.tau": (0.03, 0.04), "propeller.CT": (0.095, 0.105),
                                       "motor.V_max": (10.5, 12.6)}, 1000, seed=0)
     sim.simulate_batch(ps, d, sc, opts)
-    t_batch = median_time(lambda: sim.simulate_batch(ps, d, sc, opts), 7)
+    t_batch = median_time(lambda: sim.simulate_batch(ps, d, sc, opts), 7, "batch")
     t_red = median_time(lambda: sim.simulate_batch(ps, d, sc, opts, mode="redesign"), 3)
     print("\n== 1000 parameter sets x 5 s (Ixx, Iyy, tau, CT, V_max sampled; median) ==")
     print(f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.3 s; "
-          f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate")
+          f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate "
+          f"(fastest {MINIMA['batch']:.3f} s)")
     print(f"simulate_batch redesign (1000 designs + runs) {t_red:6.3f} s")
     print(f"serial estimate from the peers: python-control {1000 * t_pc:7.0f} s, solve_ivp {1000 * t_ivp:7.0f} s")
 
@@ -188,6 +195,8 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             pkg = Path(tmp) / "site"
             shutil.copytree(ROOT / "eagle_tuner", pkg / "eagle_tuner", ignore=shutil.ignore_patterns("__pycache__"))
+            # what a wheel carries (pyproject force-include): the shipped presets inside the package
+            shutil.copytree(ROOT / "presets", pkg / "eagle_tuner" / "_data" / "presets")
             for path in (pkg).rglob("*"):
                 path.chmod(path.stat().st_mode & ~0o222)  # like a root-owned site-packages
             cache = Path(tmp) / "numba-cache"

@@ -18,6 +18,7 @@ import threading
 from dataclasses import dataclass
 from typing import Literal, Mapping, Sequence
 
+import numba
 import numpy as np
 
 from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, design
@@ -213,10 +214,16 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
     sub_r = np.zeros(idx.size, dtype=np.int64)
     sub_d = np.zeros(idx.size, dtype=np.bool_)
     with _batch_lock:
-        kernel.run_batch(x0, xh0, np.ascontiguousarray(ctrls[idx]), np.ascontiguousarray(pcs[idx]),
-                         observer_code(options.observer, c0.observer), saturation_code(options.saturation),
-                         bool(options.delay), options.substeps, Ts, float(options.omega_limit),
-                         qref, ref_deg, noise, torque, sub_m, sub_r, sub_d)
+        # Chunks of 16 sets handed out on demand rather than one static half per core: when another
+        # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.
+        old_chunk = numba.set_parallel_chunksize(16)
+        try:
+            kernel.run_batch(x0, xh0, np.ascontiguousarray(ctrls[idx]), np.ascontiguousarray(pcs[idx]),
+                             observer_code(options.observer, c0.observer), saturation_code(options.saturation),
+                             bool(options.delay), options.substeps, Ts, float(options.omega_limit),
+                             qref, ref_deg, noise, torque, sub_m, sub_r, sub_d)
+        finally:
+            numba.set_parallel_chunksize(old_chunk)
     metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
     verdict = tuple("design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P))
     div_at = np.where(diverged, rows * Ts, np.nan)
