@@ -1,0 +1,221 @@
+"""Derivative-free minimisers of a batch cost f(X (P, d)) -> (P,) inside a box, with one driver.
+
+- ``cmaes``: (mu/mu_w, lambda)-CMA-ES (Hansen, "The CMA Evolution Strategy: A Tutorial", 2016,
+  eqs. of the "purecma" reference) with IPOP restarts (population doubled after stagnation). Each
+  generation's lambda points go to f in one batch. Points outside the box are evaluated at their
+  projection plus the squared distance to it (a smooth boundary penalty).
+- ``nelder-mead``: scipy.optimize.minimize(method="Nelder-Mead") with bounds; one point per call.
+- ``ga``: a real-coded genetic algorithm with the original EAGLE team's settings, population 1024
+  and 50 generations, operators as MATLAB's ``ga`` defaults: 5 % elite, crossover fraction 0.8
+  (scattered crossover), tournament selection of 2, Gaussian mutation shrinking linearly to zero
+  over the generations (initial scale 10 % of the box).
+
+`minimise` runs one of them under a budget (wall time, evaluations), a target cost (stops as soon
+as a point reaches it), a stop flag (threading.Event) and a progress callback; it always returns
+the best point seen, and the history (evaluations, seconds, best cost) for benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Literal
+
+import numpy as np
+
+__all__ = ["Method", "METHODS", "OptResult", "minimise", "GA_POPULATION", "GA_GENERATIONS"]
+
+Method = Literal["cmaes", "nelder-mead", "ga"]
+METHODS: tuple[str, ...] = ("cmaes", "nelder-mead", "ga")
+GA_POPULATION = 1024
+GA_GENERATIONS = 50
+#: IPOP stops doubling here so one generation stays short (a stop button answers within ~0.2 s)
+_LAMBDA_CAP = 128
+
+
+@dataclass(frozen=True, eq=False)
+class OptResult:
+    x: np.ndarray
+    f: float
+    evals: int
+    iterations: int
+    reason: Literal["target", "time", "evals", "stopped", "finished"]
+    seconds: float
+    history: tuple = field(default=())  #: (evals, seconds, best cost) after each batch that improved
+
+
+class _Stop(Exception):
+    pass
+
+
+class _Driver:
+    def __init__(self, f, *, max_time, max_evals, target, stop, on_iter, min_interval):
+        self.f, self.max_time, self.max_evals, self.target = f, max_time, max_evals, target
+        self.stop, self.on_iter, self.min_interval = stop, on_iter, min_interval
+        self.t0 = time.perf_counter()
+        self.evals = 0
+        self.calls = 0
+        self.best_x = None
+        self.best_f = math.inf
+        self.history: list[tuple[int, float, float]] = []
+        self.reason = "finished"
+        self._last_cb = -math.inf
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def check(self) -> None:
+        if self.stop is not None and self.stop.is_set():
+            self.reason = "stopped"
+            raise _Stop
+        if self.max_time is not None and self.elapsed() >= self.max_time:
+            self.reason = "time"
+            raise _Stop
+        if self.max_evals is not None and self.evals >= self.max_evals:
+            self.reason = "evals"
+            raise _Stop
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        self.check()
+        X = np.atleast_2d(X)
+        F = np.asarray(self.f(X), dtype=float).reshape(-1)
+        F = np.where(np.isfinite(F), F, np.inf)
+        self.evals += X.shape[0]
+        self.calls += 1
+        i = int(np.argmin(F))
+        if F[i] < self.best_f:
+            self.best_f, self.best_x = float(F[i]), X[i].copy()
+            self.history.append((self.evals, self.elapsed(), self.best_f))
+        now = self.elapsed()
+        hit = self.target is not None and self.best_f <= self.target
+        if self.on_iter is not None and (hit or now - self._last_cb >= self.min_interval):
+            self._last_cb = now
+            self.on_iter(self.calls, self.best_x, self.best_f, self.evals)
+        if hit:
+            self.reason = "target"
+            raise _Stop
+        return F
+
+
+def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+    n = x0.size
+    lam0 = popsize or max(16, 4 + int(3 * math.log(n)))
+    lam = lam0
+    start = x0.copy()
+    while True:
+        mu = lam // 2
+        w = math.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+        w /= w.sum()
+        mueff = 1.0 / np.sum(w**2)
+        cc = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
+        cs = (mueff + 2) / (n + mueff + 5)
+        c1 = 2 / ((n + 1.3) ** 2 + mueff)
+        cmu = min(1 - c1, 2 * (mueff - 2 + 1 / mueff) / ((n + 2) ** 2 + mueff))
+        damps = 1 + 2 * max(0.0, math.sqrt((mueff - 1) / (n + 1)) - 1) + cs
+        chin = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n * n))
+        m, sigma = start.copy(), float(sigma0)
+        C, pc, ps = np.eye(n), np.zeros(n), np.zeros(n)
+        best_here, stall, g = math.inf, 0, 0
+        while True:
+            d2, B = np.linalg.eigh(C)
+            D = np.sqrt(np.maximum(d2, 1e-20))
+            Z = rng.standard_normal((lam, n))
+            Y = (Z * D) @ B.T
+            X = m + sigma * Y
+            Xc = np.clip(X, lo, hi)
+            F = f(Xc) + np.sum((X - Xc) ** 2, axis=1)
+            order = np.argsort(F)
+            sel = Y[order[:mu]]
+            yw = w @ sel
+            m = m + sigma * yw
+            inv_sqrt = B @ np.diag(1 / D) @ B.T
+            ps = (1 - cs) * ps + math.sqrt(cs * (2 - cs) * mueff) * (inv_sqrt @ yw)
+            g += 1
+            hsig = np.linalg.norm(ps) / math.sqrt(1 - (1 - cs) ** (2 * g)) / chin < 1.4 + 2 / (n + 1)
+            pc = (1 - cc) * pc + hsig * math.sqrt(cc * (2 - cc) * mueff) * yw
+            C = ((1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hsig) * cc * (2 - cc) * C)
+                 + cmu * (sel.T * w) @ sel)
+            C = 0.5 * (C + C.T)
+            sigma *= math.exp(min(1.0, (cs / damps) * (np.linalg.norm(ps) / chin - 1)))
+            fbest = float(F[order[0]])
+            if not math.isfinite(best_here) or fbest < best_here - 1e-12 * max(1e-300, abs(best_here)):
+                best_here, stall = fbest, 0
+            else:
+                stall += 1
+            if sigma * D.max() < 1e-6 or stall > 10 + int(30 * n / lam) or sigma > 1e3:
+                break
+        lam = min(2 * lam, max(lam0, _LAMBDA_CAP))  # IPOP restart from a random point of the box
+        start = lo + (hi - lo) * rng.random(n)
+
+
+def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+    import scipy.optimize
+
+    n = x0.size
+    while True:
+        simplex = np.vstack([x0] + [np.clip(x0 + sigma0 * np.eye(n)[i], lo, hi) for i in range(n)])
+        scipy.optimize.minimize(lambda x: float(f(x[None, :])[0]), x0, method="Nelder-Mead",
+                                bounds=list(zip(lo, hi)),
+                                options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9,
+                                         "maxfev": 100000, "adaptive": True})
+        x0 = lo + (hi - lo) * rng.random(n)  # converged without reaching the target: restart
+
+
+def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS):
+    N = popsize or GA_POPULATION
+    n = x0.size
+    pop = lo + (hi - lo) * rng.random((N, n))
+    pop[0] = x0
+    n_elite = int(math.ceil(0.05 * N))
+    n_cross = int(round(0.8 * (N - n_elite)))
+    n_mut = N - n_elite - n_cross
+    for g in range(generations):
+        F = f(pop)
+        order = np.argsort(F)
+
+        def pick(k):
+            a, b = rng.integers(0, N, k), rng.integers(0, N, k)
+            return pop[np.where(F[a] <= F[b], a, b)]
+
+        elite = pop[order[:n_elite]]
+        p1, p2 = pick(n_cross), pick(n_cross)
+        mask = rng.random((n_cross, n)) < 0.5
+        kids = np.where(mask, p1, p2)
+        scale = 0.1 * (hi - lo) * (1.0 - g / generations)
+        mutants = np.clip(pick(n_mut) + rng.standard_normal((n_mut, n)) * scale, lo, hi)
+        pop = np.vstack([elite, kids, mutants])
+
+
+_IMPLS = {"cmaes": _cmaes, "nelder-mead": _nelder_mead, "ga": _ga}
+
+
+def minimise(f: Callable[[np.ndarray], np.ndarray], x0, bounds, *, method: Method = "cmaes",
+             sigma0: float = 1.0, popsize: int | None = None, seed: int = 0, max_time: float | None = 10.0,
+             max_evals: int | None = None, target: float | None = 0.0, stop: threading.Event | None = None,
+             on_iter: Callable[[int, np.ndarray, float, int], None] | None = None,
+             min_interval: float = 0.1) -> OptResult:
+    """Minimise the batch cost f over the box `bounds` = (lo, hi) from x0 (module doc).
+
+    on_iter(iteration, best_x, best_f, evals) is called at most every `min_interval` seconds and
+    when the target is reached; it runs on the caller's thread.
+    """
+    if method not in _IMPLS:
+        from .spec import AutotuneError
+
+        raise AutotuneError("method", method, f"one of {METHODS}")
+    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    rng = np.random.default_rng(seed)
+    drv = _Driver(f, max_time=max_time, max_evals=max_evals, target=target, stop=stop, on_iter=on_iter,
+                  min_interval=min_interval)
+    try:
+        drv(x0[None, :])
+        _IMPLS[method](drv, x0, sigma0, lo, hi, rng, popsize)
+    except _Stop:
+        pass
+    if on_iter is not None and drv.best_x is not None:
+        on_iter(drv.calls, drv.best_x, drv.best_f, drv.evals)
+    return OptResult(x=drv.best_x, f=drv.best_f, evals=drv.evals, iterations=drv.calls, reason=drv.reason,
+                     seconds=drv.elapsed(), history=tuple(drv.history))

@@ -1,0 +1,229 @@
+"""What an auto-tune run has to achieve: a step-response specification per axis, and robustness ranges.
+
+Each axis j (roll, pitch, yaw) gets a reference step of ``step_deg`` degrees from upright and the
+closed loop (nonlinear plant (2.8a), (2.9), (2.6a) under the sampled LQR + observer, `sim.kernel`)
+must satisfy, with the metrics of `sim.kernel.axis_metrics`:
+
+    rise time (10 % -> 90 % of the step)          t_r   <= rise      [s]
+    overshoot  max_t (y - r) / step                 OS    <= overshoot [%]
+    settling time (last exit from the 2 % band)     t_s   <= settling  [s]
+    peak input  max_t |u_j| / u_max_j               PU    <= peak_u    [fraction of u_max]
+
+A limit set to None is not constrained. `Robustness` asks the spec to hold for the worst case over
+`samples` plants drawn over parameter ranges (default: the seed's I_xx, I_yy in 0.032-0.034 kg m^2,
+Table 1; `core.params.INERTIA_RANGE_XY`).
+
+Spec files are TOML::
+
+    margin = 0.05            # aim 5 % inside every limit
+    [all]                    # defaults for every axis
+    rise = 0.25              # s
+    overshoot = 5.0          # %
+    settling = 0.5           # s
+    peak_u = 1.0             # fraction of u_max
+    step_deg = 10.0          # deg
+    [yaw]                    # per-axis overrides: [roll], [pitch], [yaw]
+    rise = 0.5
+    [robust]
+    samples = 8
+    ranges = { "airframe.Ixx" = [0.032, 0.034], "airframe.Iyy" = [0.032, 0.034] }
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..core.params import INERTIA_RANGE_XY, Parameters
+
+__all__ = ["AutotuneError", "AxisSpec", "Spec", "Robustness", "AXES", "METRICS", "load_spec", "spec_from_dict"]
+
+AXES = ("roll", "pitch", "yaw")
+#: Constrained metrics, their units and what they mean (one place for tables and the app).
+METRICS = {
+    "rise": ("s", "rise time 10-90 %"),
+    "overshoot": ("%", "overshoot"),
+    "settling": ("s", "settling time, 2 % band"),
+    "peak_u": ("x u_max", "peak input / u_max"),
+}
+
+
+class AutotuneError(ValueError):
+    """Bad auto-tune input: carries the field, the value and what was expected."""
+
+    def __init__(self, field: str, value: Any, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field} = {value!r}: expected {expected}")
+
+
+def _limit(name: str, value: Any, lo: float, hi: float, unit: str, *, optional: bool = True) -> float | None:
+    if value is None and optional:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or not lo < value <= hi:
+        raise AutotuneError(name, value, f"a number in ({lo:g}, {hi:g}] {unit}" + (" or none" if optional else ""))
+    return float(value)
+
+
+@dataclass(frozen=True)
+class AxisSpec:
+    """Limits for one axis' step response (module doc); None = not constrained."""
+
+    rise: float | None = None
+    overshoot: float | None = None
+    settling: float | None = None
+    peak_u: float | None = None
+    step_deg: float = 10.0
+    axis: str = "axis"  #: only names the axis in error messages
+
+    def __post_init__(self) -> None:
+        a = self.axis
+        object.__setattr__(self, "rise", _limit(f"{a}.rise", self.rise, 0.0, 10.0, "s"))
+        object.__setattr__(self, "overshoot", _limit(f"{a}.overshoot", self.overshoot, 0.0, 100.0, "%"))
+        object.__setattr__(self, "settling", _limit(f"{a}.settling", self.settling, 0.0, 20.0, "s"))
+        object.__setattr__(self, "peak_u", _limit(f"{a}.peak_u", self.peak_u, 0.0, 5.0, "(fraction of u_max)"))
+        object.__setattr__(self, "step_deg", _limit(f"{a}.step_deg", self.step_deg, 0.0, 45.0, "deg", optional=False))
+
+    def limits(self) -> dict[str, float | None]:
+        return {k: getattr(self, k) for k in METRICS}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Per-axis specification; `margin` makes the search aim that fraction inside every limit."""
+
+    roll: AxisSpec = field(default_factory=lambda: AxisSpec(axis="roll"))
+    pitch: AxisSpec = field(default_factory=lambda: AxisSpec(axis="pitch"))
+    yaw: AxisSpec = field(default_factory=lambda: AxisSpec(axis="yaw"))
+    margin: float = 0.05
+    #: simulated seconds per step response; None: per axis, see sim_duration
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in AXES:
+            if not isinstance(getattr(self, name), AxisSpec):
+                raise AutotuneError(f"spec.{name}", getattr(self, name), "an AxisSpec")
+        m = self.margin
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m < 0.5:
+            raise AutotuneError("spec.margin", m, "a fraction in [0, 0.5)")
+        object.__setattr__(self, "margin", float(m))
+        if self.duration is not None:
+            object.__setattr__(self, "duration", _limit("spec.duration", self.duration, 0.2, 30.0, "s"))
+        if not any(v is not None for a in self.axes for v in a.limits().values()):
+            raise AutotuneError("spec", "no limits", "at least one limit (rise, overshoot, settling or peak_u)")
+
+    @property
+    def axes(self) -> tuple[AxisSpec, AxisSpec, AxisSpec]:
+        return (self.roll, self.pitch, self.yaw)
+
+    def sim_duration(self, axis: int) -> float:
+        """Simulated seconds of axis' step response: `duration`, else 1.6 x its settling limit
+        (at least 1 s; 1.5 s without one) - long enough to see the response stay in its band."""
+        if self.duration is not None:
+            return self.duration
+        s = self.axes[axis].settling
+        return 1.5 if s is None else max(1.0, 1.6 * s)
+
+    @classmethod
+    def uniform(cls, *, rise=None, overshoot=None, settling=None, peak_u=None, step_deg=10.0,
+                margin: float = 0.05) -> "Spec":
+        """The same limits on every axis (what the CLI's --rise/--overshoot/... options build)."""
+        kw = dict(rise=rise, overshoot=overshoot, settling=settling, peak_u=peak_u, step_deg=step_deg)
+        return cls(*(AxisSpec(axis=a, **kw) for a in AXES), margin=margin)
+
+    def as_dict(self) -> dict:
+        return {"margin": self.margin, "duration": self.duration,
+                **{name: {k: v for k, v in dataclasses.asdict(a).items() if k != "axis"}
+                   for name, a in zip(AXES, self.axes)}}
+
+
+_SECTIONS = ("airframe", "propeller", "motor")
+_AXIS_KEYS = ("rise", "overshoot", "settling", "peak_u", "step_deg")
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """Worst case over `samples` plants: the nominal one plus samples - 1 Latin-hypercube draws."""
+
+    samples: int = 8
+    ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: {
+        "airframe.Ixx": INERTIA_RANGE_XY, "airframe.Iyy": INERTIA_RANGE_XY})
+
+    def __post_init__(self) -> None:
+        n = self.samples
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256:
+            raise AutotuneError("robust.samples", n, "an integer in [1, 256]")
+        if not isinstance(self.ranges, Mapping) or not self.ranges:
+            raise AutotuneError("robust.ranges", self.ranges, 'a table of "section.field" = [lo, hi]')
+        clean = {}
+        base = Parameters()
+        for key, rng in self.ranges.items():
+            try:
+                lo, hi = (float(v) for v in rng)
+            except (TypeError, ValueError):
+                raise AutotuneError(f"robust.ranges.{key}", rng, "[lo, hi], two numbers") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise AutotuneError(f"robust.ranges.{key}", list(rng), "[lo, hi] finite with lo <= hi")
+            section, _, name = str(key).partition(".")
+            if section not in _SECTIONS or name not in {f.name for f in dataclasses.fields(getattr(base, section))}:
+                raise AutotuneError(f"robust.ranges.{key}", list(rng),
+                                    'a parameter "section.field", e.g. "airframe.Ixx" or "motor.tau"')
+            if not lo > 0.0:
+                raise AutotuneError(f"robust.ranges.{key}", list(rng), "a positive range")
+            clean[key] = (lo, hi)
+        object.__setattr__(self, "ranges", dict(clean))
+
+
+def spec_from_dict(data: Mapping[str, Any], *, where: str = "") -> tuple[Spec, Robustness | None]:
+    """Parse the TOML structure of the module doc; unknown keys are errors (never dropped)."""
+    allowed = {"margin", "duration", "all", "robust", *AXES}
+    for key in data:
+        if key not in allowed:
+            raise AutotuneError(f"{where}{key}", data[key], f"one of {sorted(allowed)} (unknown key)")
+    common = dict(data.get("all", {}))
+    axes = []
+    for name in AXES:
+        own = dict(data.get(name, {}))
+        for src, table in (("all", common), (name, own)):
+            if not isinstance(table, dict):
+                raise AutotuneError(f"{where}{src}", table, "a [table]")
+            for key in table:
+                if key not in _AXIS_KEYS:
+                    raise AutotuneError(f"{where}{src}.{key}", table[key], f"one of {list(_AXIS_KEYS)}")
+        merged = {**common, **own}
+        try:
+            axes.append(AxisSpec(axis=name, **merged))
+        except AutotuneError as e:
+            raise AutotuneError(where + e.field, e.value, e.expected) from None
+    try:
+        spec = Spec(*axes, margin=data.get("margin", 0.05), duration=data.get("duration"))
+    except AutotuneError as e:
+        raise AutotuneError(where + e.field, e.value, e.expected) from None
+    robust = None
+    if "robust" in data:
+        r = data["robust"]
+        if not isinstance(r, dict) or any(k not in ("samples", "ranges") for k in r):
+            raise AutotuneError(f"{where}robust", r, "a [robust] table with samples and ranges")
+        try:
+            robust = Robustness(**r)
+        except AutotuneError as e:
+            raise AutotuneError(where + e.field, e.value, e.expected) from None
+    return spec, robust
+
+
+def load_spec(path: str | Path) -> tuple[Spec, Robustness | None]:
+    """Read a spec TOML file (module doc); errors name the file and the field."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise AutotuneError("spec", str(path), f"a readable file ({e.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise AutotuneError("spec", str(path), f"valid TOML ({e})") from None
+    return spec_from_dict(data, where=f"{path}: ")

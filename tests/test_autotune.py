@@ -1,0 +1,191 @@
+"""Auto-tune (eagle_tuner/autotune): batched gains, spec parsing, the search, its result and CLI."""
+
+import json
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from eagle_tuner.autotune import (AutotuneError, AxisSpec, Evaluator, Robustness, Spec, WeightSpace, autotune,
+                                  load_spec, spec_from_dict)
+from eagle_tuner.autotune import cost as cost_mod
+from eagle_tuner.autotune.optimisers import minimise
+from eagle_tuner.core import presets
+from eagle_tuner.core.design import ControlSpec, Weights, design
+from eagle_tuner.sim import Scenario, SimOptions, simulate
+
+RP = dict(rise=0.2, overshoot=5.0, settling=0.4, peak_u=1.0)
+YAW = dict(rise=0.5, overshoot=5.0, settling=1.0, peak_u=1.0)
+SPEC = Spec(AxisSpec(axis="roll", **RP), AxisSpec(axis="pitch", **RP), AxisSpec(axis="yaw", **YAW))
+
+
+@pytest.fixture(scope="module")
+def eagle():
+    return presets.load("eagle-2018")
+
+
+@pytest.fixture(scope="module")
+def tuned(eagle):
+    return autotune(eagle, SPEC, seed=0, max_time=10.0)
+
+
+def test_batched_gains_equal_core_design(eagle):
+    ev = Evaluator(eagle, SPEC)
+    space = WeightSpace(eagle.control.weights, tie_roll_pitch=False)
+    X = np.random.default_rng(1).uniform(*space.bounds, size=(5, space.dim))
+    K, ok = ev.gains(space.axis_weights(X))
+    assert ok.all()
+    for x, k in zip(X, K):
+        w = space.weights(x)
+        ref = design(eagle.params, ControlSpec(fs=eagle.control.fs, weights=w, u_max=eagle.control.u_max),
+                     eagle.observer).K
+        assert np.max(np.abs(k - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_weight_space_roundtrip_and_tie(eagle):
+    tied = WeightSpace(eagle.control.weights)
+    assert tied.dim == 4 and tied.names[0] == "log10_q_roll_pitch"
+    w = tied.weights(tied.x0())
+    assert np.allclose(w.Q, eagle.control.weights.Q, rtol=1e-12)  # eagle-2018 has equal roll/pitch weights
+    assert np.array_equal(w.R, eagle.control.weights.R)
+    Q = tied.weights(np.array([1.0, -1.0, 2.0, 0.5])).Q
+    assert Q[0] == Q[1] == 10.0 and Q[3] == Q[4] == 0.1 and Q[2] == 100.0
+
+
+def test_metrics_with_two_and_four_substeps_agree(eagle):
+    K = eagle.design().K[None]
+    a = Evaluator(eagle, SPEC, substeps=2).evaluate(K).metrics
+    b = Evaluator(eagle, SPEC, substeps=4).evaluate(K).metrics
+    assert np.allclose(a[..., [0, 2]], b[..., [0, 2]], atol=1.5 / 238)  # within a sample or so
+    assert np.allclose(a[..., 5], b[..., 5], rtol=1e-3)
+
+
+def test_cost_zero_only_inside_the_margin():
+    r = np.full((1, 3, 4), np.nan)
+    r[0, 0, 0] = 0.94
+    assert cost_mod.cost(r, 0.05)[0] == 0.0
+    r[0, 0, 0] = 0.97  # met, but inside the margin band: a small cost and it binds
+    assert 0.0 < cost_mod.cost(r, 0.05)[0] < 1e-3
+    assert cost_mod.binding(r[0], 0.05) == ["roll.rise"]
+
+
+def test_spec_errors_carry_field_value_expected(tmp_path):
+    with pytest.raises(AutotuneError) as e:
+        AxisSpec(axis="yaw", rise=-0.1)
+    assert (e.value.field, e.value.value) == ("yaw.rise", -0.1) and "(0, 10] s" in e.value.expected
+    with pytest.raises(AutotuneError, match="at least one limit"):
+        Spec()
+    with pytest.raises(AutotuneError) as e:
+        spec_from_dict({"all": {"rise": 0.2, "risetime": 1}})
+    assert e.value.field == "all.risetime"
+    with pytest.raises(AutotuneError) as e:
+        Robustness(samples=4, ranges={"airframe.Jxx": (0.03, 0.04)})
+    assert e.value.field == "robust.ranges.airframe.Jxx"
+    f = tmp_path / "spec.toml"
+    f.write_text('margin = 0.1\n[all]\nrise = 0.2\nsettling = 0.4\n[yaw]\nrise = 0.5\n[robust]\nsamples = 4\n'
+                 'ranges = { "motor.tau" = [0.03, 0.04] }\n')
+    spec, robust = load_spec(f)
+    assert spec.roll.rise == 0.2 and spec.yaw.rise == 0.5 and spec.yaw.settling == 0.4 and spec.margin == 0.1
+    assert robust.samples == 4 and robust.ranges == {"motor.tau": (0.03, 0.04)}
+    f.write_text("[all]\nrise = 'fast'\n")
+    with pytest.raises(AutotuneError) as e:
+        load_spec(f)
+    assert e.value.field.endswith("roll.rise") and str(f) in e.value.field
+
+
+def test_autotune_meets_the_spec_and_the_simulator_agrees(eagle, tuned):
+    assert tuned.met and tuned.cost == 0.0 and tuned.reason == "target"
+    assert tuned.elapsed_s < 30  # generous: the <= 10 s goal is measured in benchmarks/
+    assert np.all(np.nan_to_num(tuned.ratios, nan=0) <= 0.95 + 1e-9)
+    assert set(tuned.binding) <= {f"{a}.{m}" for a in ("roll", "pitch", "yaw")
+                                   for m in ("rise", "overshoot", "settling", "peak_u")}
+    # The eagle-2018 weights themselves do not meet it (rise 0.4 s, peak input 1.56 u_max on roll)
+    ev = Evaluator(eagle, SPEC)
+    r0, _ = cost_mod.ratios(ev.evaluate(eagle.design().K[None]), SPEC, ev.u_max)
+    assert cost_mod.cost(r0, SPEC.margin)[0] > 0.1
+    # Independent check through the public simulator, from the saved weights' own design
+    d = design(eagle.params, ControlSpec(fs=238.0, weights=tuned.weights, u_max=eagle.control.u_max), eagle.observer)
+    assert np.allclose(d.K, tuned.K, atol=1e-9)
+    for j, (axis, a) in enumerate(zip(("roll", "pitch", "yaw"), SPEC.axes)):
+        m = simulate(eagle.params, d, Scenario.step(axis, 10.0, at=0.0, duration=SPEC.sim_duration(j)),
+                     SimOptions(noise=False)).metrics.axes[j]
+        assert m.rise_s <= a.rise and m.settling_s <= a.settling and m.overshoot_pct <= a.overshoot
+        assert m.peak_u <= a.peak_u * eagle.control.u_max[j]
+    text = tuned.table()
+    assert "MET" in text and "x u_max" in text and "roll   rise" in text
+
+
+def test_result_saves_as_a_preset(tuned, tmp_path):
+    store = presets.PresetStore(tmp_path, readonly=())
+    path = store.save(tuned.to_preset("tuned-1", group="g3"))
+    back = store.load("g3/tuned-1")
+    assert path.name == "tuned-1.toml"
+    assert np.array_equal(back.control.weights.Q, tuned.weights.Q)
+    assert back.params == tuned.preset.params and "auto-tuned from eagle/eagle-2018" in back.meta.description
+    assert json.loads(json.dumps(tuned.as_dict()))["met"] is True
+
+
+def test_progress_and_stop_flag(eagle):
+    stop = threading.Event()
+    seen = []
+
+    def progress(p):
+        seen.append(p)
+        if p.sims > 300:
+            stop.set()
+
+    hard = Spec.uniform(rise=0.05, settling=0.1)  # not reachable: only the stop flag ends it
+    r = autotune(eagle, hard, max_time=30.0, progress=progress, stop=stop)
+    assert r.reason == "stopped" and not r.met and r.elapsed_s < 10
+    assert len(seen) >= 2 and all(b.sims >= a.sims for a, b in zip(seen, seen[1:]))
+    assert seen[-1].best_K.shape == (3, 9) and seen[-1].best_cost == pytest.approx(min(s.best_cost for s in seen))
+    assert "roll.rise" in r.binding and "VIOLATED" in r.table()
+
+
+def test_robust_worst_case_is_no_better_than_nominal(eagle):
+    K = eagle.design().K[None]
+    nominal = Evaluator(eagle, SPEC)
+    robust = Evaluator(eagle, SPEC, robust=Robustness(samples=6))
+    assert len(robust.plants) == 6 and robust.plants[0] == eagle.params
+    ixx = [p.airframe.Ixx for p in robust.plants[1:]]
+    assert min(ixx) >= 0.032 and max(ixx) <= 0.034 and len(set(ixx)) == 5
+    rn, _ = cost_mod.ratios(nominal.evaluate(K), SPEC, nominal.u_max)
+    rr, _ = cost_mod.ratios(robust.evaluate(K), SPEC, robust.u_max)
+    assert np.all(np.nan_to_num(rr) >= np.nan_to_num(rn) - 1e-12)
+
+
+@pytest.mark.parametrize("method", ["nelder-mead", "ga"])
+def test_other_optimisers_improve_on_a_quadratic(method):
+    f = lambda X: np.sum((X - 1.5) ** 2, axis=1)  # noqa: E731
+    r = minimise(f, np.zeros(4), (np.full(4, -3.0), np.full(4, 3.0)), method=method, target=1e-4,
+                 max_time=5.0, popsize=64 if method == "ga" else None)
+    assert r.f < 0.05 and np.allclose(r.x, 1.5, atol=0.2)
+    r = minimise(f, np.zeros(4), (np.full(4, -3.0), np.full(4, 3.0)), method="cmaes", target=1e-8, max_time=5.0)
+    assert r.reason == "target" and r.f <= 1e-8
+
+
+def _cli(*args, env_root):
+    import os
+
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(env_root))
+    return subprocess.run([sys.executable, "-m", "eagle_tuner", "autotune", *args], capture_output=True,
+                          text=True, env=env, timeout=60)
+
+
+def test_cli_bad_arguments_exit_2_with_one_line(tmp_path):
+    for args in (["--rise", "0.2,0.3"], [], ["--rise", "-1"], ["--rise", "0.2", "--group", "g"],
+                 ["--rise", "0.2", "--save", "../x"]):
+        p = _cli(*args, env_root=tmp_path)
+        assert p.returncode == 2, (args, p.stderr)
+        assert p.stderr.startswith("eagle-tuner: error:") and p.stderr.count("\n") == 1
+
+
+def test_cli_json_and_save(tmp_path):
+    p = _cli("--rise", "0.2,0.2,0.5", "--overshoot", "5", "--settling", "0.4,0.4,1.0", "--peak-u", "1",
+             "--save", "cli-tuned", "--group", "t", "--json", env_root=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["met"] and (tmp_path / "t" / "cli-tuned.toml").is_file()
+    assert {r["unit"] for r in out["rows"]} == {"s", "%", "x u_max"}
