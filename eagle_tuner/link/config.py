@@ -14,6 +14,7 @@ connect is retried every ``retry_ms`` so a restarted vehicle comes back by itsel
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from dataclasses import dataclass, replace
@@ -66,7 +67,7 @@ class LinkConfig:
     user, password  usrpwd credentials (docs/lab/): authenticate, do not encrypt; pair with TLS.
     """
 
-    mode: Literal["peer", "client", "router"] = "peer"
+    mode: Literal["peer", "client", "router"] | None = None  #: None: the config file's, else peer
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     config_file: str | None = None
@@ -79,7 +80,7 @@ class LinkConfig:
     allow_remote: bool = False
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client", "router"):
+        if self.mode not in (None, "peer", "client", "router"):
             raise LinkConfigError("mode", self.mode, "one of 'peer', 'client', 'router'")
         for name in ("listen", "connect"):
             value = getattr(self, name)
@@ -113,6 +114,19 @@ def _endpoints_in(cfg, key: str) -> list[str]:
     return list(raw or [])
 
 
+_FILE_KEYS = ("transport/auth/usrpwd/dictionary_file", "transport/link/tls/root_ca_certificate",
+              "transport/link/tls/listen_private_key", "transport/link/tls/listen_certificate",
+              "transport/link/tls/connect_private_key", "transport/link/tls/connect_certificate")
+
+
+def _resolve_relative(cfg, base: str) -> None:
+    """Paths in a config file (credentials, TLS keys) are relative to that file, not to the cwd."""
+    for key in _FILE_KEYS:
+        value = json.loads(cfg.get_json(key))
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            cfg.insert_json5(key, json.dumps(os.path.join(base, value)))
+
+
 def build_config(lc: LinkConfig):
     """A `zenoh.Config` for ``lc`` (see the module doc for what is forced and why)."""
     import zenoh
@@ -125,7 +139,10 @@ def build_config(lc: LinkConfig):
     else:
         cfg = zenoh.Config()
     ins = cfg.insert_json5
-    ins("mode", json.dumps(lc.mode))
+    if lc.mode is not None or lc.config_file is None or json.loads(cfg.get_json("mode")) is None:
+        ins("mode", json.dumps(lc.mode or "peer"))
+    if lc.config_file is not None:
+        _resolve_relative(cfg, os.path.dirname(os.path.abspath(lc.config_file)))
     # The network rule: never scout by multicast, never gossip other peers' addresses around.
     ins("scouting/multicast/enabled", "false")
     ins("scouting/gossip/enabled", "false")

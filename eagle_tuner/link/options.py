@@ -25,8 +25,8 @@ def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
     if role != "router":
         g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                        help=f"connect to ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role == 'tuner' else 'default none'})")
-        g.add_argument("--mode", choices=("peer", "client"), default="peer",
-                       help="peer (default) or client of a router (then give --connect ROUTER)")
+        g.add_argument("--mode", choices=("peer", "client"), default=None,
+                       help="peer (default, or the config file's) or client of a router (then give --connect ROUTER)")
     g.add_argument("--zenoh-config", metavar="FILE", default=None, help="a json5 Zenoh config to start from")
     g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
     g.add_argument("--allow-remote", action="store_true",

@@ -1,0 +1,127 @@
+"""`eagle-tuner router` (Zenoh's router in a real process) with vehicles and tuners, and the lab's
+authentication and access control (docs/lab/*.json5)."""
+
+import time
+
+import pytest
+
+from link_helpers import REPO, free_loopback_endpoint, gainset, spawn_cli, tuner, vehicle_node
+
+from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
+from eagle_tuner.link.messages import telemetry_bytes
+
+LAB = REPO / "docs" / "lab"
+
+
+def _fake_telemetry(name: str, gains_id: str) -> bytes:
+    return telemetry_bytes(vehicle=name, seq=10**9, t=0.0, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0), u=(0, 0, 0),
+                           q_ref=(1, 0, 0, 0), gains_id=gains_id, armed=True, thrust=0.0)
+
+
+def test_two_vehicles_and_two_tuners_meet_at_a_router():
+    ep = free_loopback_endpoint()
+    client = lambda: LinkConfig(mode="client", connect=(ep,))  # noqa: E731
+    with spawn_cli("router", "--listen", ep, ready="router"):
+        with vehicle_node(name="r-1", link=client()) as v1, vehicle_node(name="r-2", link=client(), seed=1) as v2:
+            with tuner(link=client()) as t1, tuner(link=client()) as t2:
+                for t in (t1, t2):
+                    assert t.wait_for_vehicle("r-1", 5) and t.wait_for_vehicle("r-2", 5)
+                    assert t.vehicles() == ["r-1", "r-2"]
+                streams = [t.subscribe_telemetry(n) for t in (t1, t2) for n in ("r-1", "r-2")]
+                seen = []
+                t2.on_gains_changed(lambda name, gs: seen.append((name, gs["id"])))
+                time.sleep(0.3)
+                a, b = gainset("aggressive"), gainset("first-flight")
+                assert t1.push("r-1", a).status == "applied"
+                assert t2.push("r-2", b).status == "applied"
+                assert (v1.active_id, v2.active_id) == (a["id"], b["id"])
+                assert all(s.wait_for(100, 5) for s in streams)
+                assert all(s.stats().lost == 0 for s in streams)
+                deadline = time.monotonic() + 3
+                while ("r-1", a["id"]) not in seen and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                assert ("r-1", a["id"]) in seen  # t2 learned of t1's push through the router
+                assert t2.active_gains("r-1")["id"] == a["id"]
+
+
+@pytest.fixture(scope="module")
+def lab():
+    """A router with docs/lab/router.json5 (usrpwd + access control) and one vehicle logged in as `vehicle`."""
+    ep = free_loopback_endpoint()
+    with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
+        vehicle_link = LinkConfig(config_file=str(LAB / "vehicle.json5"), connect=(ep,))
+        with vehicle_node(name="lab-1", link=vehicle_link) as node:
+            yield ep, node
+
+
+def _role(ep, role):
+    return LinkConfig(config_file=str(LAB / f"{role}.json5"), connect=(ep,))
+
+
+def test_a_tuner_user_pushes_and_receives_telemetry(lab):
+    ep, node = lab
+    with tuner(link=_role(ep, "tuner")) as t:
+        assert t.wait_for_vehicle("lab-1", 5)
+        with t.subscribe_telemetry("lab-1") as st:
+            new = gainset("aggressive")
+            assert t.push("lab-1", new).status == "applied" and node.active_id == new["id"]
+            assert st.wait_for(50, 5) and st.stats().lost == 0
+            assert t.push("lab-1", gainset()).status == "applied"
+
+
+def test_without_credentials_no_push(lab):
+    ep, node = lab
+    before = node.active_id
+    # client mode: the router refuses the login, so the session does not even open
+    with pytest.raises(LinkConfigError):
+        open_session(LinkConfig(mode="client", connect=(ep,)))
+    # peer mode opens (Zenoh keeps retrying) but is never linked: nothing can be pushed
+    with tuner(link=LinkConfig(connect=(ep,))) as anon:
+        assert not anon.wait_connected(1.0)
+        assert anon.push("lab-1", gainset("aggressive"), timeout=0.5).status == "unreachable"
+    # wrong password: the same
+    with tuner(link=LinkConfig(connect=(ep,), user="tuner", password="wrong")) as wrong:
+        assert not wrong.wait_connected(1.0)
+        assert wrong.push("lab-1", gainset("aggressive"), timeout=0.5).status == "unreachable"
+    assert node.active_id == before
+
+
+def test_a_vehicle_user_cannot_query_gains(lab):
+    ep, node = lab
+    before = node.active_id
+    with tuner(link=_role(ep, "vehicle")) as other:
+        assert other.wait_connected(3)  # logged in ...
+        time.sleep(0.2)
+        r = other.push("lab-1", gainset("aggressive"), timeout=0.5)
+        assert r.status == "unreachable"  # ... but its query never reaches the vehicle
+    assert node.active_id == before
+
+
+def test_only_vehicles_publish_telemetry(lab):
+    ep, node = lab
+    with tuner(link=_role(ep, "tuner")) as watcher:
+        assert watcher.wait_for_vehicle("lab-1", 5)
+        with watcher.subscribe_telemetry("lab-1") as st:
+            assert st.wait_for(20, 5)
+            forgers = {}
+            for role in ("tuner", "vehicle"):
+                s = open_session(_role(ep, role))
+                forgers[role] = s
+            try:
+                time.sleep(0.5)  # the forgers learn of the watcher's subscription
+                for role, s in forgers.items():
+                    for _ in range(20):
+                        s.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", f"fake-{role}"))
+                        time.sleep(0.005)
+                time.sleep(0.3)
+                ids = {tm.gains_id for tm in st.drain()}
+            finally:
+                for s in forgers.values():
+                    s.close()
+        # a tuner (and a session without credentials, which is not even linked) cannot inject
+        # telemetry; the control shows the path works for a `vehicle` login
+        assert "fake-tuner" not in ids
+        assert "fake-vehicle" in ids
+        with tuner(link=LinkConfig(connect=(ep,))) as anon:
+            anon.session.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", "fake-anon"))
+            assert not anon.connected()
