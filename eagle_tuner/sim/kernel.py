@@ -33,8 +33,10 @@ __all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "run_metric
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
 WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages, y, xe, temporaries
-# error_model="numpy": no zero-division checks (and branches) on every division of the RK4 stages.
-_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})
+# nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
+# threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
+# limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
+_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 @njit(**_JIT)
