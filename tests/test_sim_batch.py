@@ -85,3 +85,18 @@ def test_bad_batch_inputs(eagle):
         simulate_batch([params], d, mode="both")
     with pytest.raises(SimError, match="controller"):
         simulate_batch([params, params], [d.controller()], SC)
+
+
+def test_keep_angles_matches_single_runs(eagle):
+    params, d = eagle
+    from eagle_tuner.core.quaternion import to_rpy
+
+    ps = [params, params.replace("airframe.Iyy", 0.033)]
+    br = simulate_batch(ps, d, SC, SimOptions(noise=False), keep="angles")
+    assert br.angles_deg.shape == (2, 477, 3) and br.u.shape == (2, 477, 3) and br.t.shape == (477,)
+    one = simulate(ps[1], d, SC, SimOptions(noise=False))
+    np.testing.assert_allclose(br.angles_deg[1], np.degrees(to_rpy(one.q)), atol=1e-9)
+    np.testing.assert_allclose(br.u[1], one.u, atol=1e-12)
+    assert simulate_batch(ps, d, SC).angles_deg is None
+    with pytest.raises(SimError, match="keep"):
+        simulate_batch(ps, d, SC, keep="all")

@@ -46,7 +46,7 @@ _WORST_ABS = {"sse_deg"}
 class BatchResult:
     """metrics (P, 3, 7) in the order METRIC_FIELDS per axis (roll, pitch, yaw), NaN = not defined;
     verdict per set ("stable", "diverged", or "design_failed" in redesign mode with the reason in
-    errors); diverged_at_s (P,) NaN when stable."""
+    errors); diverged_at_s (P,) NaN when stable; angles_deg and u only with keep="angles"."""
 
     params: tuple
     metrics: np.ndarray
@@ -54,6 +54,9 @@ class BatchResult:
     diverged_at_s: np.ndarray
     errors: tuple
     mode: str
+    t: np.ndarray | None = None  #: (N,) s, the control grid
+    angles_deg: np.ndarray | None = None  #: (P, N, 3) roll/pitch/yaw with keep="angles", else None
+    u: np.ndarray | None = None  #: (P, N, 3) with keep="angles", else None
 
     def __len__(self) -> int:
         return len(self.params)
@@ -141,13 +144,17 @@ def sample_params(base: Parameters, ranges: Mapping[str, tuple[float, float]], n
 
 def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scenario | None = None,
                    options: SimOptions | None = None, *, mode: Literal["fixed", "redesign"] = "fixed",
-                   control: ControlSpec | None = None, observer: ObserverSpec | None = None) -> BatchResult:
+                   control: ControlSpec | None = None, observer: ObserverSpec | None = None,
+                   keep: Literal["metrics", "angles"] = "metrics") -> BatchResult:
     """The same scenario for every parameter set (module doc).
 
     controller: a Controller or Design (fixed: the gains every plant gets; redesign: a Design whose
     ControlSpec/ObserverSpec are reused unless control/observer are given), or a sequence of one
-    Controller per set.
+    Controller per set. keep="angles" also returns every set's roll/pitch/yaw (deg) and u, (P, N, 3)
+    each, NaN after a divergence (for envelopes in a plot; 8 bytes x 6 x N per set).
     """
+    if keep not in ("metrics", "angles"):
+        raise SimError("keep", keep, "'metrics' or 'angles'")
     scenario = Scenario() if scenario is None else scenario
     options = SimOptions() if options is None else options
     if mode not in ("fixed", "redesign"):
@@ -213,6 +220,9 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
     sub_m = np.empty((idx.size, 3, kernel.N_METRICS))
     sub_r = np.zeros(idx.size, dtype=np.int64)
     sub_d = np.zeros(idx.size, dtype=np.bool_)
+    keep_all = keep == "angles"
+    Yall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
+    Uall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
     with _batch_lock:
         # Chunks of 16 sets handed out on demand rather than one static half per core: when another
         # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.
@@ -221,11 +231,19 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
             kernel.run_batch(x0, xh0, np.ascontiguousarray(ctrls[idx]), np.ascontiguousarray(pcs[idx]),
                              observer_code(options.observer, c0.observer), saturation_code(options.saturation),
                              bool(options.delay), options.substeps, Ts, float(options.omega_limit),
-                             qref, ref_deg, noise, torque, sub_m, sub_r, sub_d)
+                             qref, ref_deg, noise, torque, sub_m, sub_r, sub_d, keep_all, Yall, Uall)
         finally:
             numba.set_parallel_chunksize(old_chunk)
     metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
     verdict = tuple("design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P))
     div_at = np.where(diverged, rows * Ts, np.nan)
+    angles = u = None
+    if keep_all:
+        angles = np.full((P, n, 3), np.nan)
+        u = np.full((P, n, 3), np.nan)
+        for j, i in enumerate(idx):
+            m = sub_r[j]
+            angles[i, :m] = Yall[j, :, :m].T
+            u[i, :m] = Uall[j, :, :m].T
     return BatchResult(params=params_list, metrics=metrics, verdict=verdict, diverged_at_s=div_at,
-                       errors=tuple(errors), mode=mode)
+                       errors=tuple(errors), mode=mode, t=t, angles_deg=angles, u=u)

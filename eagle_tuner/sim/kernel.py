@@ -306,12 +306,13 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
 
 @njit(parallel=True, **_JIT)
 def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, ref_deg, noise, torque,
-              metrics, rows, diverged):
+              metrics, rows, diverged, keep, Yall, Uall):
     """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
 
     ctrls (P, 192), pcs (P, 28); ref_deg (3, N) the reference roll/pitch/yaw; metrics (P, 3, 7),
     rows (P,), diverged (P,) are outputs. Noise and torque are shared by all sets (common random
-    numbers: differences between sets come from the sets, not from the draws).
+    numbers: differences between sets come from the sets, not from the draws). With keep, the
+    roll/pitch/yaw angles (deg) and inputs of every set are also written to Yall, Uall (P, 3, N).
     """
     P = ctrls.shape[0]
     n = qref.shape[0]
@@ -321,8 +322,12 @@ def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, re
         up = np.zeros(3)
         rec = np.empty(13)
         ws = np.empty(WS_SIZE)
-        Y = np.empty((3, n))
-        U = np.empty((3, n))
+        if keep:
+            Y = Yall[p]
+            U = Uall[p]
+        else:
+            Y = np.empty((3, n))
+            U = np.empty((3, n))
         Sb = np.empty(n)
         ang = np.empty(3)
         ctrl = ctrls[p]
