@@ -1,0 +1,104 @@
+"""The link subcommands as a user runs them: a vehicle process and push / vehicles / telemetry / router."""
+
+import json
+
+import pytest
+
+from link_helpers import free_loopback_endpoint, gainset, rehash, run_cli, spawn_cli
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    ep = free_loopback_endpoint()
+    with spawn_cli("vehicle", "--name", "cli-1", "--listen", ep, "--duration", "60", ready="vehicle cli-1 up") as p:
+        yield ep, p
+
+
+def test_push_exit_codes(vehicle, tmp_path):
+    ep, _ = vehicle
+    r = run_cli("push", "--vehicle", "cli-1", "--preset", "aggressive", "--connect", ep)
+    assert r.returncode == 0 and r.stdout.startswith("applied "), r.stdout + r.stderr
+    r = run_cli("push", "--vehicle", "cli-1", "--preset", "aggressive", "--set", "control.fs=200", "--connect", ep)
+    assert r.returncode == 1 and "rate" in r.stdout
+    r = run_cli("push", "--vehicle", "ghost", "--connect", ep, "--timeout", "0.5", "--connect-wait", "0.5")
+    assert r.returncode == 3 and r.stdout.startswith("unreachable")
+    f = tmp_path / "gs.json"
+    f.write_text(json.dumps(gainset("first-flight")))
+    r = run_cli("push", "--vehicle", "cli-1", "--gains", str(f), "--connect", ep)
+    assert r.returncode == 0, r.stdout + r.stderr
+    bad = gainset()
+    bad["L"] = [[0.0] * 6] * 9
+    f.write_text(json.dumps(rehash(bad)))
+    r = run_cli("push", "--vehicle", "cli-1", "--gains", str(f), "--connect", ep)
+    assert r.returncode == 1 and "observer_unstable" in r.stdout
+
+
+@pytest.mark.parametrize("args", [
+    ["push", "--vehicle", "a b"],
+    ["push", "--vehicle", "x", "--connect", "tcp/10.1.2.3:7447"],
+    ["push", "--vehicle", "x", "--connect", "nonsense"],
+    ["push", "--vehicle", "x", "--gains", "/nonexistent.json"],
+    ["push", "--vehicle", "x", "--gains", "f.json", "--preset", "aggressive"],
+    ["push", "--vehicle", "x", "--timeout", "-1"],
+    ["vehicles", "--arm"],
+    ["vehicles", "--vehicle", "x", "--ref", "1,2"],
+    ["telemetry", "--vehicle", "x", "--duration", "0"],
+    ["vehicle", "--name", "no/slash"],
+    ["vehicle", "--zenoh-config", "/nonexistent.json5"],
+    ["router", "--listen", "tcp/0.0.0.0:7447"],
+])
+def test_bad_arguments_exit_2_with_one_line(args):
+    r = run_cli(*args)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_vehicles_lists_and_commands(vehicle):
+    ep, proc = vehicle
+    r = run_cli("vehicles", "--connect", ep, "--json")
+    assert r.returncode == 0, r.stderr
+    rows = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [row["vehicle"] for row in rows] == ["cli-1"] and rows[0]["kind"] == "simulated"
+    r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--arm")
+    assert r.returncode == 0 and "armed=True" in r.stdout
+    r = run_cli("push", "--vehicle", "cli-1", "--preset", "eagle-2018", "--connect", ep)
+    assert r.returncode == 1 and "armed" in r.stdout
+    r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--ref", "5,0,0")
+    assert r.returncode == 0 and "set_ref ok" in r.stdout
+    r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--ref", "90,0,0")
+    assert r.returncode == 1 and "value" in r.stdout
+    r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--disarm")
+    assert r.returncode == 0 and "armed=False" in r.stdout
+    r = run_cli("vehicles", "--connect", ep, "--vehicle", "ghost", "--arm", "--wait", "0.5")
+    assert r.returncode == 3
+
+
+def test_telemetry_records_mcap(vehicle, tmp_path):
+    from mcap.reader import make_reader
+
+    ep, _ = vehicle
+    out = tmp_path / "flight.mcap"
+    r = run_cli("telemetry", "--vehicle", "cli-1", "--connect", ep, "--duration", "1.5", "--record", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "lost 0" in r.stdout.splitlines()[-1]
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert topics == {"eagle/cli-1/telemetry", "eagle/cli-1/gains/active"}
+        assert {s.name: s.encoding for s in summary.schemas.values()} == {
+            "eagle.telemetry/1": "jsonschema", "eagle.gains/1": "jsonschema"}
+        n = sum(1 for _ in reader.iter_messages(topics=["eagle/cli-1/telemetry"]))
+        assert n > 200
+
+
+def test_telemetry_from_nobody_exits_3():
+    r = run_cli("telemetry", "--vehicle", "ghost", "--connect", free_loopback_endpoint(), "--duration", "0.5", "--quiet")
+    assert r.returncode == 3 and "received 0" in r.stdout
+
+
+def test_vehicle_stops_cleanly_on_sigterm(vehicle):
+    ep, proc = vehicle
+    proc.stop()
+    assert proc.p.returncode == 0
+    assert "stopped:" in proc.output()
