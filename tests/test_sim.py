@@ -11,7 +11,7 @@ from eagle_tuner.core.model import reduce_state
 from eagle_tuner.core.quaternion import from_rpy, to_rpy
 from eagle_tuner.sim import LoopStepper, Scenario, SimError, SimOptions, simulate
 from eagle_tuner.sim.reference import simulate_reference
-from eagle_tuner.sim.simulate import prepare, run_prepared
+from eagle_tuner.sim.runner import prepare, run_prepared
 
 
 @pytest.fixture(scope="module")

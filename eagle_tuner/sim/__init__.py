@@ -17,7 +17,7 @@ from .options import SimOptions
 from .plant import SimError
 from .result import SimResult
 from .scenario import AXES, Kick, Scenario, Setpoint
-from .simulate import simulate
+from .runner import simulate
 from .stepper import LoopStepper, Sample
 from .warm import warm_up, warm_up_async
 

@@ -29,7 +29,7 @@ from .metrics import METRIC_FIELDS, from_array
 from .options import SimOptions
 from .plant import CTRL_SIZE, PLANT_SIZE, SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .scenario import AXES, Scenario, sample_scenario
-from .simulate import as_controller, noise_block
+from .runner import as_controller, noise_block
 
 __all__ = ["simulate_batch", "sample_params", "BatchResult"]
 

@@ -40,158 +40,165 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 @njit(**_JIT)
-def rhs(x, u0, u1, u2, tq, pc, dx):
-    """(2.8a) qdot = 1/2 q (x) (0, w); (2.9) wdot = Gn n + Gu u - I^-1 (w x I w) + I^-1 tau; (2.6a)."""
-    q0, q1, q2, q3 = x[0], x[1], x[2], x[3]
-    wx, wy, wz = x[4], x[5], x[6]
-    dx[0] = 0.5 * (-(q1 * wx + q2 * wy + q3 * wz))
-    dx[1] = 0.5 * (q0 * wx + (q2 * wz - q3 * wy))
-    dx[2] = 0.5 * (q0 * wy + (q3 * wx - q1 * wz))
-    dx[3] = 0.5 * (q0 * wz + (q1 * wy - q2 * wx))
+def rhs(x, xo, u0, u1, u2, t0, t1, t2, pc, dx, do):
+    """(2.8a) qdot = 1/2 q (x) (0, w); (2.9) wdot = Gn n + Gu u - I^-1 (w x I w) + I^-1 tau; (2.6a).
+
+    Reads the state at x[xo:xo+10] and writes the derivative to dx[do:do+10]: offsets into one
+    scratch vector rather than slices, since each slice (a new array view) costs atomic
+    reference-count updates.
+    """
+    q0, q1, q2, q3 = x[xo], x[xo + 1], x[xo + 2], x[xo + 3]
+    wx, wy, wz = x[xo + 4], x[xo + 5], x[xo + 6]
+    dx[do] = 0.5 * (-(q1 * wx + q2 * wy + q3 * wz))
+    dx[do + 1] = 0.5 * (q0 * wx + (q2 * wz - q3 * wy))
+    dx[do + 2] = 0.5 * (q0 * wy + (q3 * wx - q1 * wz))
+    dx[do + 3] = 0.5 * (q0 * wz + (q1 * wy - q2 * wx))
     hx, hy, hz = pc[6] * wx, pc[7] * wy, pc[8] * wz
     k21 = pc[10] * pc[9]
     k2 = pc[10]
-    # pc[25:28] = 1 / I: a multiply instead of six divisions per stage (~30 % of the kernel's time)
-    dx[4] = pc[0] * x[7] + pc[3] * u0 + (tq[0] - (wy * hz - wz * hy)) * pc[25]
-    dx[5] = pc[1] * x[8] + pc[4] * u1 + (tq[1] - (wz * hx - wx * hz)) * pc[26]
-    dx[6] = pc[2] * x[9] + pc[5] * u2 + (tq[2] - (wx * hy - wy * hx)) * pc[27]
-    dx[7] = k21 * u0 - k2 * x[7]
-    dx[8] = k21 * u1 - k2 * x[8]
-    dx[9] = k21 * u2 - k2 * x[9]
+    # pc[25:28] = 1 / I: a multiply instead of six divisions per stage
+    dx[do + 4] = pc[0] * x[xo + 7] + pc[3] * u0 + (t0 - (wy * hz - wz * hy)) * pc[25]
+    dx[do + 5] = pc[1] * x[xo + 8] + pc[4] * u1 + (t1 - (wz * hx - wx * hz)) * pc[26]
+    dx[do + 6] = pc[2] * x[xo + 9] + pc[5] * u2 + (t2 - (wx * hy - wy * hx)) * pc[27]
+    dx[do + 7] = k21 * u0 - k2 * x[xo + 7]
+    dx[do + 8] = k21 * u1 - k2 * x[xo + 8]
+    dx[do + 9] = k21 * u2 - k2 * x[xo + 9]
 
 
 @njit(**_JIT)
-def _integrate(x, u0, u1, u2, tq, pc, Ts, substeps, ws):
-    """Classical RK4, `substeps` fixed steps over Ts with u held (ZOH); q renormalised at the end."""
+def _integrate(x, u0, u1, u2, t0, t1, t2, pc, Ts, substeps, ws):
+    """Classical RK4, `substeps` fixed steps over Ts with u held (ZOH); q renormalised at the end.
+
+    Scratch ws: stages k1..k4 at offsets 0, 10, 20, 30, the stage state at 40.
+    """
     h = Ts / substeps
-    k1 = ws[0:10]
-    k2 = ws[10:20]
-    k3 = ws[20:30]
-    k4 = ws[30:40]
-    xt = ws[40:50]
     for _ in range(substeps):
-        rhs(x, u0, u1, u2, tq, pc, k1)
+        rhs(x, 0, u0, u1, u2, t0, t1, t2, pc, ws, 0)
         for i in range(10):
-            xt[i] = x[i] + 0.5 * h * k1[i]
-        rhs(xt, u0, u1, u2, tq, pc, k2)
+            ws[40 + i] = x[i] + 0.5 * h * ws[i]
+        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 10)
         for i in range(10):
-            xt[i] = x[i] + 0.5 * h * k2[i]
-        rhs(xt, u0, u1, u2, tq, pc, k3)
+            ws[40 + i] = x[i] + 0.5 * h * ws[10 + i]
+        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 20)
         for i in range(10):
-            xt[i] = x[i] + h * k3[i]
-        rhs(xt, u0, u1, u2, tq, pc, k4)
+            ws[40 + i] = x[i] + h * ws[20 + i]
+        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 30)
         for i in range(10):
-            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            x[i] = x[i] + h / 6.0 * (ws[i] + 2.0 * ws[10 + i] + 2.0 * ws[20 + i] + ws[30 + i])
     nq = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
     for i in range(4):
         x[i] = x[i] / nq
 
 
-@njit(**_JIT)
-def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, rec, ws):
-    """One control sample (module doc, steps 1-7). Updates x, xh, up in place.
+# Scratch offsets in ws (after the RK4 block 0:50): measurement y, estimate used, next estimate, throttles
+_Y, _XE, _XN, _THR = 50, 56, 65, 74
 
-    rec (13,) receives: the estimate used (9), u after saturation (3), saturation bits (bit j = axis j
-    was limited). Returns True if the loop diverged during this sample.
+
+@njit(**_JIT)
+def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, k, rec, ws):
+    """One control sample (module doc, steps 1-7) with row k of qref (., 4), noise (., 9), tq (., 3).
+
+    Updates x, xh, up in place. rec (13,) receives: the estimate used (9), u after saturation (3),
+    saturation bits (bit j = axis j was limited). Returns True if the loop diverged in this sample.
+    ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189], u_max [189:192] (sim/plant.py).
     """
-    y = ws[50:56]
-    xe = ws[56:65]
-    xn = ws[65:74]
-    thr = ws[74:78]
+    # 1. measurement, on the q0 >= 0 side (2.12)
     s = 1.0 if x[0] >= 0.0 else -1.0
     for i in range(3):
-        y[i] = s * x[1 + i] + noise[i]
-        y[3 + i] = x[4 + i] + noise[3 + i]
-    # 2. estimate. ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189], u_max [189:192]
+        ws[_Y + i] = s * x[1 + i] + noise[k, i]
+        ws[_Y + 3 + i] = x[4 + i] + noise[k, 3 + i]
+    # 2. the estimate the controller uses
     if obs == 0:
         for i in range(3):
-            xe[i] = s * x[1 + i]
+            ws[_XE + i] = s * x[1 + i]
         for i in range(3, 9):
-            xe[i] = x[1 + i]
+            ws[_XE + i] = x[1 + i]
     elif obs == 1:
         for i in range(9):
-            xe[i] = xh[i]
+            ws[_XE + i] = xh[i]
     else:
         for i in range(9):
             acc = 0.0
             for j in range(6):
-                acc += ctrl[135 + 6 * i + j] * (y[j] - xh[j])
-            xe[i] = xh[i] + acc
-    # 3. error quaternion q_e = q_ref* (x) q_hat, vector part, q_e0 >= 0
-    p1, p2, p3 = xe[0], xe[1], xe[2]
+                acc += ctrl[135 + 6 * i + j] * (ws[_Y + j] - xh[j])
+            ws[_XE + i] = xh[i] + acc
+    # 3. error quaternion q_e = q_ref* (x) q_hat, vector part, q_e0 >= 0; u = -K e
+    p1, p2, p3 = ws[_XE], ws[_XE + 1], ws[_XE + 2]
     p0 = math.sqrt(max(0.0, 1.0 - (p1 * p1 + p2 * p2 + p3 * p3)))
-    r0, r1, r2, r3 = qref[0], qref[1], qref[2], qref[3]
+    r0, r1, r2, r3 = qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3]
     e0 = r0 * p0 + (r1 * p1 + r2 * p2 + r3 * p3)
     e1 = r0 * p1 - p0 * r1 - (r2 * p3 - r3 * p2)
     e2 = r0 * p2 - p0 * r2 - (r3 * p1 - r1 * p3)
     e3 = r0 * p3 - p0 * r3 - (r1 * p2 - r2 * p1)
     if e0 < 0.0:
         e1, e2, e3 = -e1, -e2, -e3
-    u = rec[9:12]
     for a in range(3):
         acc = ctrl[108 + 9 * a] * e1 + ctrl[108 + 9 * a + 1] * e2 + ctrl[108 + 9 * a + 2] * e3
         for j in range(3, 9):
-            acc += ctrl[108 + 9 * a + j] * xe[j]
-        u[a] = -acc
+            acc += ctrl[108 + 9 * a + j] * ws[_XE + j]
+        rec[9 + a] = -acc
     # 4. saturation: sat 0 none, 1 u_max, 2 physical, 3 both (u_max first, then the motors)
     bits = 0
     if sat == 1 or sat == 3:
         for a in range(3):
             lim = ctrl[189 + a]
-            if u[a] > lim:
-                u[a] = lim
+            if rec[9 + a] > lim:
+                rec[9 + a] = lim
                 bits |= 1 << a
-            elif u[a] < -lim:
-                u[a] = -lim
+            elif rec[9 + a] < -lim:
+                rec[9 + a] = -lim
                 bits |= 1 << a
     if sat == 2 or sat == 3:
         uh = pc[12]
         clipped = False
         for m in range(4):
-            t = uh + pc[13 + 3 * m] * u[0] + pc[14 + 3 * m] * u[1] + pc[15 + 3 * m] * u[2]
+            t = uh + pc[13 + 3 * m] * rec[9] + pc[14 + 3 * m] * rec[10] + pc[15 + 3 * m] * rec[11]
             if t > 1.0:
                 t = 1.0
                 clipped = True
             elif t < 0.0:
                 t = 0.0
                 clipped = True
-            thr[m] = t
+            ws[_THR + m] = t
         if clipped:
             for a in range(3):
                 acc = 0.0
                 for m in range(4):
-                    acc += pc[13 + 3 * m + a] * (thr[m] - uh)
+                    acc += pc[13 + 3 * m + a] * (ws[_THR + m] - uh)
                 acc = 0.25 * acc
-                if abs(acc - u[a]) > 1e-12:
+                if abs(acc - rec[9 + a]) > 1e-12:
                     bits |= 1 << a
-                u[a] = acc
+                rec[9 + a] = acc
     rec[12] = bits
     for i in range(9):
-        rec[i] = xe[i]
-    # 5. observer update for the next sample
+        rec[i] = ws[_XE + i]
+    u0, u1, u2 = rec[9], rec[10], rec[11]
+    # 5. observer update for the next sample (predictor from xhat[k|k-1], current from xhat[k|k])
     if obs != 0:
-        base = xh if obs == 1 else xe
         for i in range(9):
             acc = 0.0
-            for j in range(9):
-                acc += ctrl[9 * i + j] * base[j]
-            acc += ctrl[81 + 3 * i] * u[0] + ctrl[82 + 3 * i] * u[1] + ctrl[83 + 3 * i] * u[2]
             if obs == 1:
+                for j in range(9):
+                    acc += ctrl[9 * i + j] * xh[j]
                 for j in range(6):
-                    acc += ctrl[135 + 6 * i + j] * (y[j] - xh[j])
-            xn[i] = acc
+                    acc += ctrl[135 + 6 * i + j] * (ws[_Y + j] - xh[j])
+            else:
+                for j in range(9):
+                    acc += ctrl[9 * i + j] * ws[_XE + j]
+            ws[_XN + i] = acc + ctrl[81 + 3 * i] * u0 + ctrl[82 + 3 * i] * u1 + ctrl[83 + 3 * i] * u2
         for i in range(9):
-            xh[i] = xn[i]
+            xh[i] = ws[_XN + i]
     else:
         for i in range(9):
-            xh[i] = xe[i]
+            xh[i] = ws[_XE + i]
     # 6. applied input (optionally one sample late) plus process noise, held over the sample
     if delay:
         a0, a1, a2 = up[0], up[1], up[2]
     else:
-        a0, a1, a2 = u[0], u[1], u[2]
-    up[0], up[1], up[2] = u[0], u[1], u[2]
-    _integrate(x, a0 + noise[6], a1 + noise[7], a2 + noise[8], tq, pc, Ts, substeps, ws)
+        a0, a1, a2 = u0, u1, u2
+    up[0], up[1], up[2] = u0, u1, u2
+    _integrate(x, a0 + noise[k, 6], a1 + noise[k, 7], a2 + noise[k, 8], tq[k, 0], tq[k, 1], tq[k, 2],
+               pc, Ts, substeps, ws)
     # 7. divergence
     for i in range(10):
         if not math.isfinite(x[i]):
@@ -215,7 +222,7 @@ def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tor
         for i in range(10):
             X[k, i] = x[i]
         bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
-                          qref[k], noise[k], torque[k], rec, ws)
+                          qref, noise, torque, k, rec, ws)
         for i in range(9):
             XH[k, i] = rec[i]
         for i in range(3):
@@ -339,7 +346,7 @@ def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, re
             for a in range(3):
                 Y[a, k] = ang[a]
             bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
-                              qref[k], noise[k], torque[k], rec, ws)
+                              qref, noise, torque, k, rec, ws)
             for a in range(3):
                 U[a, k] = rec[9 + a]
             Sb[k] = rec[12]

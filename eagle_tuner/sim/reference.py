@@ -15,7 +15,7 @@ from ..core.params import MOTOR_MIX
 from ..core.quaternion import error
 from .plant import SATURATION_MODES
 from .result import SimResult
-from .simulate import Prepared, make_result
+from .runner import Prepared, make_result
 
 __all__ = ["simulate_reference", "saturate"]
 

@@ -115,8 +115,11 @@ class LoopStepper:
         self._install_params(params)
         self._rec = np.empty(13)
         self._ws = np.empty(kernel.WS_SIZE)
-        self._zero_tq = np.zeros(3)
-        self._kick_tq = np.zeros(3)
+        # The kernel reads row k of 2-D inputs (no per-sample array views): 1-row buffers here.
+        self._qref = np.zeros((1, 4))
+        self._noise_row = np.zeros((1, 9))
+        self._zero_tq = np.zeros((1, 3))
+        self._kick_tq = np.zeros((1, 3))
         self._kick_left = 0
         self.reset(q0)
 
@@ -166,7 +169,7 @@ class LoopStepper:
         if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not 0 < duration_s <= 60:
             raise SimError("duration_s", duration_s, "a duration in (0, 60] s")
         with self._lock:
-            self._kick_tq = tq.copy()
+            self._kick_tq = tq.reshape(1, 3).copy()
             self._kick_left = max(1, int(math.ceil(duration_s * self.fs - 1e-9)))
 
     def reset(self, q0=None, omega0=None) -> None:
@@ -187,12 +190,15 @@ class LoopStepper:
 
     # -- the sample ---------------------------------------------------------------------------------
     def _next_noise(self) -> np.ndarray:
+        """The next noise row, as a (1, 9) buffer (the kernel reads row 0 of 2-D inputs)."""
+        if not self._noisy:
+            return _ZERO_NOISE
         if self._ni >= _NOISE_CHUNK:
             self._noise = self._rng.standard_normal((_NOISE_CHUNK, 9)) * self._std
             self._ni = 0
-        row = self._noise[self._ni]
+        self._noise_row[0] = self._noise[self._ni]
         self._ni += 1
-        return row
+        return self._noise_row
 
     def step(self, q_ref=None) -> Sample:
         """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it."""
@@ -211,16 +217,17 @@ class LoopStepper:
             if self.diverged:
                 rec = self._rec
             else:
-                noise = self._next_noise() if self._noisy else _ZERO9
+                noise = self._next_noise()
                 if self._kick_left > 0:
                     tq = self._kick_tq
                     self._kick_left -= 1
                 else:
                     tq = self._zero_tq
+                self._qref[0] = qr
                 backup = (x.copy(), self._xh.copy(), self._up.copy())
                 bad = kernel.sample_step(x, self._xh, self._up, self._ctrl, self._pc, self._obs,
                                          self._sat, self._delay, self._substeps, self.Ts, self._wlim,
-                                         qr, noise, tq, self._rec, self._ws)
+                                         self._qref, noise, tq, 0, self._rec, self._ws)
                 rec = self._rec
                 if bad:
                     # Hold the last good state: NaN never leaves the stepper; reset() recovers.
@@ -241,4 +248,4 @@ class LoopStepper:
 
 # Kept writable: numba compiles a separate specialisation for read-only arrays. Never handed out.
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-_ZERO9 = np.zeros(9)
+_ZERO_NOISE = np.zeros((1, 9))

@@ -34,7 +34,7 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
         from ..core.params import Parameters
         from .batch import simulate_batch
         from .scenario import Scenario
-        from .simulate import simulate
+        from .runner import simulate
         from .stepper import LoopStepper
 
         p = Parameters()
