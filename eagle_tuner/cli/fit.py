@@ -1,0 +1,81 @@
+"""`eagle-tuner fit`: estimate tau, Gamma_n, Gamma_u and the implied inertias from a recorded flight."""
+
+from __future__ import annotations
+
+import json
+
+from . import ArgumentError
+from ._common import add_preset_args, load_preset
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to an MCAP recording")
+    p.add_argument("recording", metavar="FLIGHT.mcap", help="telemetry recorded by `eagle-tuner telemetry --record`")
+    add_preset_args(p)
+    p.add_argument("--vehicle", metavar="NAME", help="the vehicle to fit when the recording has several")
+    p.add_argument("--prefix", default="eagle", metavar="P", help="key prefix of the topics (default eagle)")
+    p.add_argument("--model", choices=("seed", "free"), default="seed",
+                   help="seed: Gamma_u,x = Gamma_u,y = 0 as (2.2f); free: fit them too")
+    p.add_argument("--holdout", type=float, default=0.25, metavar="FRAC", help="fraction held out for the check (default 0.25)")
+    p.add_argument("--plot", metavar="FILE.png", help="write the fit-quality figure (held-out prediction)")
+    p.add_argument("--save", metavar="NAME", help="save the preset with the fitted tau and inertias as NAME")
+    p.add_argument("--group", metavar="G", help="preset group for --save (default: the preset's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _err(msg: str) -> ArgumentError:
+    return ArgumentError(f"eagle-tuner: error: {msg}")
+
+
+def run(args) -> int:
+    from ..core.presets import PresetError, PresetStore, check_name
+    from ..fit import FitError, fit, load_mcap, plot, proposal, table
+
+    preset = load_preset(args)
+    if args.save is not None:
+        try:
+            check_name("name", args.save)
+            if args.group is not None:
+                check_name("group", args.group)
+        except PresetError as e:
+            raise _err(f"--save/--group: {e}") from None
+    elif args.group is not None:
+        raise _err("--group needs --save NAME")
+    if args.plot is not None and not args.plot.lower().endswith(".png"):
+        raise _err(f"--plot {args.plot}: expected a .png file name")
+    try:
+        flight = load_mcap(args.recording, vehicle=args.vehicle, prefix=args.prefix)
+        result = fit(flight, preset.params, model=args.model, holdout=args.holdout)
+    except FitError as e:
+        raise _err(f"fit: {e}") from None
+    prop = proposal(result, preset)
+    out = result.as_dict()
+    out["proposal"] = {"changes": prop.changes, "kept": prop.kept}
+    if args.plot:
+        try:
+            plot(result, args.plot)
+        except OSError as e:
+            raise _err(f"--plot {args.plot}: {e.strerror}") from None
+        out["plot"] = args.plot
+    if args.save:
+        group = args.group or preset.meta.group
+        updated = prop.preset.with_meta(name=args.save, group=group, author="eagle-tuner fit")
+        try:
+            out["saved"] = str(PresetStore().save(updated))
+        except PresetError as e:
+            raise _err(f"--save: {e}") from None
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"{flight.source}: vehicle {flight.vehicle}, {flight.duration:.1f} s; preset {preset.meta.group}/{preset.meta.name}")
+    print(table(result))
+    if prop.changes:
+        print("proposed preset update: " + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items()))
+    for k, why in prop.kept.items():
+        print(f"kept {k}: {why}")
+    if args.plot:
+        print(f"figure: {args.plot}")
+    if args.save:
+        print(f"saved {out['saved']}")
+    return 0

@@ -1,0 +1,320 @@
+"""Fit the motor time constant tau and Gamma_n, Gamma_u per axis to recorded telemetry.
+
+Model (seed 2.6a, 2.9), per axis j, with u held over each sample (ZOH, as the vehicle does):
+
+    ndot_j = k2 (k1 u_j - n_j),  k2 = 1 / tau                                         (2.6a)
+    wdot_j = Gamma_n,j n_j + Gamma_u,j u_j - [I^-1 (w x I w)]_j                      (2.9)
+
+n is not measured (n_hat comes from an observer built on the *preset's* tau), so it is rebuilt from
+the recorded input for a trial tau by the exact ZOH solution of (2.6a), a = exp(-Ts / tau):
+
+    n[k+1] = a n[k] + (1 - a) k1 u[k],
+    integral of n over sample k:  N[k] = k1 u[k] Ts + (n[k] - k1 u[k]) tau (1 - a),
+
+starting from n_hat[0]. Integrating (2.9) over a window of m samples from k makes the model linear
+in the Gammas and exact for any m (no differentiated gyro noise):
+
+    w[k+m] - w[k] + sum_l G[l] Ts  =  Gamma_n,j sum_l N_j[l]  +  Gamma_u,j sum_l u_j[l] Ts,
+
+G the gyroscopic term (trapezoid on the measured rates, preset inertias). For each tau the three
+axes are ordinary least squares; tau minimises the summed residual (variable projection: a log grid
+over [5, 500] ms, then a bounded scalar search). Windows do not overlap (default m = 50 ms).
+With model="seed" Gamma_u,x = Gamma_u,y = 0 as (2.2f) says; "free" fits them too.
+
+Confidence intervals (95 %): delete-one-block jackknife over `blocks` contiguous blocks of windows,
+tau re-fitted in every replicate, t quantile with blocks - 1 degrees of freedom; robust to the
+correlation of neighbouring windows and to misfit. Inertias implied by inverting (2.2c)-(2.2e),
+(2.7) with the preset's propeller and airframe (n_h, dT/dn = 2 C_T rho n_h D^4, dQ/dn):
+
+    I_xx = dT/dn N_m L / (sqrt 2 Gamma_n,x),   I_yy likewise with Gamma_n,y,
+    k4_z = Gamma_u,z / (k2 k1),  k3_z = Gamma_n,z + k4_z k2,  I_zz = dQ/dn N_m / k3_z,
+
+and a second I_zz from k4_z = 2 pi N_m (I_prop + I_m) / I_zz (2.2g). Only the products Gamma k1 are
+seen by the data: a wrong K_v or battery voltage in the preset shows up as a wrong Gamma_n.
+
+Fit quality: the first 1 - holdout of the record is fitted; on the rest, the h-step-ahead
+prediction of w (h = 0.1 s, from each measured w[k] and the recorded inputs) is compared with the
+measurement for the fitted model, the preset's model and the naive w[k+h] = w[k].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.optimize
+import scipy.signal
+import scipy.stats
+
+from ..core.params import Parameters
+from .data import FitError, Flight
+
+__all__ = ["Estimate", "Prediction", "FitResult", "fit", "implied_inertia"]
+
+AXES = ("x", "y", "z")
+TAU_BOUNDS = (0.005, 0.5)
+_MIN_U_STD = 1e-4  # below this the axis' input carries no information (a vehicle at rest)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A value with its 95 % confidence interval and jackknife standard error."""
+
+    value: float
+    lo: float
+    hi: float
+    se: float
+    unit: str = ""
+
+    @property
+    def rel_halfwidth(self) -> float:
+        return 0.5 * (self.hi - self.lo) / abs(self.value) if self.value else math.inf
+
+    def as_dict(self) -> dict:
+        return {"value": self.value, "ci95": [self.lo, self.hi], "se": self.se, "unit": self.unit}
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """h-step-ahead prediction RMS errors of w per axis (rad/s) on held-out data, and the traces."""
+
+    horizon_s: float
+    rms_fit: np.ndarray
+    rms_preset: np.ndarray
+    rms_hold: np.ndarray
+    t: np.ndarray  #: times of the predicted samples
+    measured: np.ndarray  #: (n, 3)
+    fit: np.ndarray
+    preset: np.ndarray
+
+    @property
+    def improvement(self) -> np.ndarray:
+        """1 - rms_fit / rms_preset per axis (positive: the fit predicts better than the preset)."""
+        return 1.0 - self.rms_fit / self.rms_preset
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    tau: Estimate
+    Gamma_n: tuple[Estimate, Estimate, Estimate]
+    Gamma_u: tuple[Estimate, Estimate, Estimate]
+    inertia: tuple[Estimate, Estimate, Estimate]  #: I_xx, I_yy, I_zz implied (module doc)
+    Izz_from_k4: Estimate | None
+    prediction: Prediction
+    residual_std: np.ndarray  #: per axis, of the window equation (rad/s)
+    params: Parameters  #: the preset's parameters the fit started from
+    model: str
+    samples: int
+    train_samples: int
+    test_samples: int
+    windows: int
+    window_s: float
+    flight: Flight
+
+    def as_dict(self) -> dict:
+        p = self.prediction
+        return {
+            "tau": self.tau.as_dict(), "model": self.model,
+            "Gamma_n": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_n)},
+            "Gamma_u": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_u)},
+            "inertia": {f"I{a}{a}": e.as_dict() for a, e in zip(AXES, self.inertia)},
+            "Izz_from_k4": None if self.Izz_from_k4 is None else self.Izz_from_k4.as_dict(),
+            "prediction": {"horizon_s": p.horizon_s, "rms_fit": p.rms_fit.tolist(),
+                           "rms_preset": p.rms_preset.tolist(), "rms_hold": p.rms_hold.tolist(), "unit": "rad/s"},
+            "preset_values": {"tau": self.params.motor.tau, "Gamma_n": self.params.derived.Gamma_n.tolist(),
+                              "Gamma_u": self.params.derived.Gamma_u.tolist(),
+                              "inertia": self.params.derived.inertia.tolist()},
+            "samples": self.samples, "train_samples": self.train_samples, "test_samples": self.test_samples,
+            "windows": self.windows, "window_s": self.window_s, "vehicle": self.flight.vehicle,
+            "source": self.flight.source, "fs": self.flight.fs,
+        }
+
+
+def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n (N, 3), N (N, 3) the integral of n over each sample) for trial tau (module doc)."""
+    a = math.exp(-Ts / tau)
+    n = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], u, axis=0, zi=np.asarray(n0, float)[None, :])[0]
+    integral = k1 * u * Ts + (n - k1 * u) * tau * (1.0 - a)
+    return n, integral
+
+
+def _gyro(w: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """I^-1 (w x I w) per sample (N, 3)."""
+    return np.cross(w, w * inertia) / inertia
+
+
+class _Problem:
+    """The window regression of one flight segment for trial taus (module doc)."""
+
+    def __init__(self, fl: Flight, params: Parameters, start: int, stop: int, m: int, model: str, stride: int):
+        d = params.derived
+        self.k1, self.Ts, self.m, self.model = d.k1, 1.0 / fl.fs, m, model
+        self.u = np.asarray(fl.u[:stop])
+        self.n0 = np.asarray(fl.n_hat[0])
+        w = np.asarray(fl.w[:stop])
+        g = _gyro(w, d.inertia)
+        gi = 0.5 * (g[:-1] + g[1:]) * self.Ts
+        cg = np.vstack([np.zeros(3), np.cumsum(gi, axis=0)])
+        self.ks = np.arange(start, stop - m, stride)
+        if self.ks.size < 10:
+            raise FitError("t", f"{fl.duration:.3g} s", "a longer record (fewer than 10 fitting windows)")
+        self.y = w[self.ks + m] - w[self.ks] + (cg[self.ks + m] - cg[self.ks])
+        cu = np.vstack([np.zeros(3), np.cumsum(self.u * self.Ts, axis=0)])
+        self.su = cu[self.ks + m] - cu[self.ks]
+
+    def design(self, tau: float) -> np.ndarray:
+        """Regressors (windows, 3 axes, 2): sum of N and sum of u Ts per window."""
+        _, integral = _motor(self.u, tau, self.k1, self.Ts, self.n0)
+        ci = np.vstack([np.zeros(3), np.cumsum(integral, axis=0)])
+        sn = ci[self.ks + self.m] - ci[self.ks]
+        return np.stack([sn, self.su], axis=2)
+
+    def solve(self, tau: float, mask: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+        """(total RSS, Gamma_n (3,), Gamma_u (3,)) for tau over the windows in mask."""
+        X = self.design(tau)
+        y = self.y
+        if mask is not None:
+            X, y = X[mask], y[mask]
+        rss, gn, gu = 0.0, np.zeros(3), np.zeros(3)
+        for j in range(3):
+            cols = [0] if (self.model == "seed" and j < 2) else [0, 1]
+            A = X[:, j, cols]
+            coef, *_ = np.linalg.lstsq(A, y[:, j], rcond=None)
+            r = y[:, j] - A @ coef
+            rss += float(r @ r)
+            gn[j] = coef[0]
+            gu[j] = coef[1] if len(cols) == 2 else 0.0
+        return rss, gn, gu
+
+    def best_tau(self, mask=None, around: float | None = None) -> float:
+        f = lambda lt: self.solve(math.exp(lt), mask)[0]  # noqa: E731
+        lo, hi = math.log(TAU_BOUNDS[0]), math.log(TAU_BOUNDS[1])
+        if around is None:
+            grid = np.linspace(lo, hi, 41)
+            vals = np.array([f(g) for g in grid])
+            i = int(np.argmin(vals))
+            if i == 0 or i == grid.size - 1:
+                raise FitError("tau", f"{math.exp(grid[i]) * 1e3:.3g} ms",
+                               f"a minimum inside [{TAU_BOUNDS[0] * 1e3:g}, {TAU_BOUNDS[1] * 1e3:g}] ms: the input "
+                               "does not excite the motor dynamics (use steps or a chirp up to ~10 Hz)")
+            a, b = grid[i - 1], grid[i + 1]
+        else:
+            a, b = math.log(around) - 0.7, math.log(around) + 0.7
+        r = scipy.optimize.minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-5})
+        return math.exp(r.x)
+
+
+def implied_inertia(params: Parameters, gamma_n: np.ndarray, gamma_u: np.ndarray, tau: float) -> tuple[np.ndarray, float]:
+    """(I_xx, I_yy, I_zz) from (2.2c)-(2.2e), (2.7) and I_zz from (2.2g) (module doc)."""
+    a, pr, mo = params.airframe, params.propeller, params.motor
+    d = params.derived
+    N, D = float(a.motors), pr.diameter
+    dthrust = 2.0 * pr.CT * a.rho * d.n_h * D**4
+    ddrag = 2.0 * pr.CP * a.rho * d.n_h * D**5 / (2.0 * math.pi)
+    k2 = 1.0 / tau
+    ixx = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[0])
+    iyy = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[1])
+    k4z = gamma_u[2] / (k2 * d.k1)
+    k3z = gamma_n[2] + k4z * k2
+    izz = ddrag * N / k3z
+    izz_k4 = 2.0 * math.pi * N * (pr.inertia_value + mo.rotor_inertia_value) / k4z if k4z != 0 else math.nan
+    return np.array([ixx, iyy, izz]), izz_k4
+
+
+def _predict(fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """h-step predictions of w[k+h] for k >= start from w[k] and the inputs (module doc)."""
+    Ts = 1.0 / fl.fs
+    u, w = np.asarray(fl.u), np.asarray(fl.w)
+    _, integral = _motor(u, tau, k1, Ts, fl.n_hat[0])
+    g = _gyro(w, inertia)
+    inc = integral * gn + u * Ts * gu - 0.5 * (g + np.vstack([g[1:], g[-1:]])) * Ts
+    ci = np.vstack([np.zeros(3), np.cumsum(inc, axis=0)])
+    ks = np.arange(start, len(fl) - h)
+    return ks + h, w[ks] + ci[ks + h] - ci[ks]
+
+
+def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, se) 95 % intervals around `full` from leave-one-block-out replicates (B, ...)."""
+    B = values.shape[0]
+    se = np.sqrt((B - 1) / B * np.sum((values - values.mean(axis=0)) ** 2, axis=0))
+    t = scipy.stats.t.ppf(0.975, B - 1)
+    return full - t * se, full + t * se, se
+
+
+def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: float = 0.05,
+        model: Literal["seed", "free"] = "seed", blocks: int = 10, horizon_s: float = 0.1,
+        burn_s: float = 0.5, stride: Literal["sample", "window"] = "sample") -> FitResult:
+    """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc)."""
+    if not isinstance(flight, Flight):
+        raise FitError("flight", type(flight).__name__, "a fit.Flight (fit.from_arrays or fit.load_mcap)")
+    if not isinstance(params, Parameters):
+        raise FitError("params", type(params).__name__, "a core.params.Parameters")
+    if model not in ("seed", "free"):
+        raise FitError("model", model, "'seed' or 'free'")
+    for name, v, lo, hi in (("holdout", holdout, 0.05, 0.5), ("window_s", window_s, 0.0, 1.0),
+                            ("horizon_s", horizon_s, 0.0, 2.0), ("burn_s", burn_s, 0.0, 10.0)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi or (name != "burn_s" and v == 0):
+            raise FitError(name, v, f"a number in ({lo:g}, {hi:g}]")
+    if isinstance(blocks, bool) or not isinstance(blocks, int) or not 3 <= blocks <= 100:
+        raise FitError("blocks", blocks, "an integer in [3, 100]")
+    fs = flight.fs
+    N = len(flight)
+    split = int(round(N * (1.0 - holdout)))
+    burn = int(round(burn_s * fs))
+    m = max(1, int(round(window_s * fs)))
+    h = max(1, int(round(horizon_s * fs)))
+    u_train = np.asarray(flight.u[burn:split])
+    for j, ax in enumerate(AXES):
+        s = float(np.std(u_train[:, j])) if u_train.size else 0.0
+        if not s > _MIN_U_STD:
+            raise FitError(f"u[{ax}]", f"std {s:.3g}", f"excitation: an input std > {_MIN_U_STD:g} on every axis "
+                           "(fly steps, a chirp or a multi-sine on roll, pitch and yaw)")
+    if N - split < h + 10:
+        raise FitError("t", f"{flight.duration:.3g} s", "a record long enough to hold out data for the prediction check")
+    prob = _Problem(flight, params, burn, split, m, model, m if stride == "window" else 1)
+    tau = prob.best_tau()
+    _, gn, gu = prob.solve(tau)
+    inertia, izz_k4 = implied_inertia(params, gn, gu, tau)
+    # jackknife over contiguous blocks of windows
+    nw = prob.ks.size
+    edges = np.linspace(0, nw, blocks + 1).astype(int)
+    reps = []
+    for b in range(blocks):
+        mask = np.ones(nw, dtype=bool)
+        mask[edges[b]:edges[b + 1]] = False
+        tb = prob.best_tau(mask, around=tau)
+        _, gnb, gub = prob.solve(tb, mask)
+        ib, izb = implied_inertia(params, gnb, gub, tb)
+        reps.append(np.concatenate([[tb], gnb, gub, ib, [izb]]))
+    reps = np.array(reps)
+    full = np.concatenate([[tau], gn, gu, inertia, [izz_k4]])
+    lo, hi, se = _jackknife(reps, full)
+    est = [Estimate(float(full[i]), float(lo[i]), float(hi[i]), float(se[i])) for i in range(full.size)]
+    units = ["s"] + ["rad/s^2/rps"] * 3 + ["rad/s^2"] * 3 + ["kg m^2"] * 4
+    est = [Estimate(e.value, e.lo, e.hi, e.se, u) for e, u in zip(est, units)]
+    fixed = [j for j in range(3) if model == "seed" and j < 2]
+    for j in fixed:
+        est[4 + j] = Estimate(0.0, 0.0, 0.0, 0.0, "rad/s^2 (fixed by 2.2f)")
+    rss_axes = []
+    X = prob.design(tau)
+    for j in range(3):
+        r = prob.y[:, j] - X[:, j, 0] * gn[j] - X[:, j, 1] * gu[j]
+        rss_axes.append(float(np.std(r)))
+    # held-out prediction
+    d = params.derived
+    start = max(split, 0)
+    idx, p_fit = _predict(flight, tau, gn, gu, d.inertia, d.k1, start, h)
+    _, p_pre = _predict(flight, params.motor.tau, d.Gamma_n, d.Gamma_u, d.inertia, d.k1, start, h)
+    meas = np.asarray(flight.w)[idx]
+    hold = np.asarray(flight.w)[idx - h]
+    rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
+    pred = Prediction(horizon_s=h / fs, rms_fit=rms(p_fit - meas), rms_preset=rms(p_pre - meas),
+                      rms_hold=rms(hold - meas), t=np.asarray(flight.t)[idx], measured=meas, fit=p_fit, preset=p_pre)
+    return FitResult(
+        tau=est[0], Gamma_n=tuple(est[1:4]), Gamma_u=tuple(est[4:7]), inertia=tuple(est[7:10]),
+        Izz_from_k4=est[10] if math.isfinite(est[10].value) else None, prediction=pred,
+        residual_std=np.array(rss_axes), params=params, model=model, samples=N, train_samples=split - burn,
+        test_samples=N - split, windows=nw, window_s=m / fs, flight=flight,
+    )

@@ -1,0 +1,189 @@
+"""Model fit (eagle_tuner/fit): a simulated vehicle whose true tau and I_xx differ from the preset."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eagle_tuner.core import presets
+from eagle_tuner.core.quaternion import from_rpy
+from eagle_tuner.fit import FitError, fit, from_arrays, load_mcap, plot, proposal, table
+from eagle_tuner.sim import Scenario, SimOptions, simulate
+
+TRUE_TAU, TRUE_IXX = 0.045, 0.034  # the preset says 0.035 s and 0.0321 kg m^2
+GYRO_STD = np.sqrt(0.005)  # the preset's gyro variance
+
+
+def _random_steps(rng, duration, every=0.25):
+    """A new setpoint every 0.25 s; each axis moves with probability 1/2 (+-10, +-10, +-15 deg)."""
+    ang, sps = np.zeros(3), []
+    for k in range(int(duration / every)):
+        ang = np.where(rng.random(3) < 0.5, rng.uniform(-1, 1, 3) * [10.0, 10.0, 15.0], ang)
+        sps.append((k * every, from_rpy(*np.radians(ang))))
+    return Scenario.sequence(sps, duration=duration)
+
+
+@pytest.fixture(scope="module")
+def eagle():
+    return presets.load("eagle-2018")
+
+
+@pytest.fixture(scope="module")
+def recorded(eagle):
+    """30 s of flight of the true vehicle under the preset's controller, with sensor noise in the loop
+    and independent gyro noise on the recorded rates."""
+    true = eagle.params.replace("motor.tau", TRUE_TAU).replace("airframe.Ixx", TRUE_IXX)
+    rng = np.random.default_rng(0)
+    r = simulate(true, eagle.design(), _random_steps(rng, 30.0), SimOptions(noise=True, seed=0))
+    assert r.verdict == "stable"
+    w = r.omega + rng.standard_normal(r.omega.shape) * GYRO_STD
+    return {"t": r.t, "u": r.u, "q": r.q, "w": w, "n_hat": r.xhat[:, 6:9], "q_ref": r.q_ref, "true": true}
+
+
+@pytest.fixture(scope="module")
+def result(eagle, recorded):
+    fl = from_arrays(*(recorded[k] for k in ("t", "u", "q", "w", "n_hat")))
+    return fit(fl, eagle.params)
+
+
+def test_fit_recovers_tau_and_inertias_within_5_percent(result, recorded):
+    assert result.tau.value == pytest.approx(TRUE_TAU, rel=0.05)
+    assert result.inertia[0].value == pytest.approx(TRUE_IXX, rel=0.05)
+    assert result.inertia[1].value == pytest.approx(0.0340, rel=0.05)
+    assert result.inertia[2].value == pytest.approx(0.0575, rel=0.05)
+    # the intervals are honest here (sensor noise only) and exclude the preset's wrong values
+    assert result.tau.lo <= TRUE_TAU <= result.tau.hi and not result.tau.lo <= 0.035 <= result.tau.hi
+    assert result.inertia[0].lo <= TRUE_IXX <= result.inertia[0].hi and result.inertia[0].lo > 0.0321
+    true_gn = recorded["true"].derived.Gamma_n
+    for j in range(3):
+        assert result.Gamma_n[j].value == pytest.approx(true_gn[j], rel=0.05)
+    assert result.Gamma_u[0].value == 0.0 and result.Gamma_u[2].value == pytest.approx(
+        recorded["true"].derived.Gamma_u[2], rel=0.05)
+
+
+def test_held_out_prediction_beats_the_preset_and_the_hold(result):
+    p = result.prediction
+    assert p.horizon_s == pytest.approx(24 / 238)
+    assert np.all(p.rms_fit < p.rms_preset) and np.all(p.rms_fit < 0.5 * p.rms_hold)
+    # at the noise floor: two independent gyro samples' noise
+    assert np.all(p.rms_fit < 1.2 * np.sqrt(2) * GYRO_STD)
+    assert result.test_samples > 1500 and p.measured.shape == p.fit.shape
+
+
+def test_proposal_table_and_plot(result, eagle, tmp_path):
+    prop = proposal(result, eagle)
+    assert set(prop.changes) == {"motor.tau", "airframe.Ixx", "airframe.Iyy", "airframe.Izz"}
+    assert prop.preset.params.motor.tau == pytest.approx(TRUE_TAU, rel=0.05)
+    assert prop.preset.params.airframe.Ixx == pytest.approx(TRUE_IXX, rel=0.05)
+    tight = proposal(result, eagle, max_rel_ci=1e-6)
+    assert not tight.changes and "motor.tau" in tight.kept and tight.preset.params == eagle.params
+    store = presets.PresetStore(tmp_path, readonly=())
+    store.save(prop.preset.with_meta(name="fitted", group="g"))
+    assert store.load("g/fitted").params.motor.tau == prop.preset.params.motor.tau
+    text = table(result)
+    assert "tau" in text and "ms" in text and "kg m^2" in text and "held-out" in text
+    png = tmp_path / "fit.png"
+    plot(result, png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
+    json.dumps(result.as_dict())
+
+
+def test_bad_data_gives_clear_errors_not_numbers(eagle, recorded):
+    r = recorded
+    args = [r[k] for k in ("t", "u", "q", "w", "n_hat")]
+    short = [a[: int(3 * 238)] for a in args]
+    with pytest.raises(FitError) as e:
+        from_arrays(*short)
+    assert e.value.field == "t" and "at least 5 s" in e.value.expected
+    w = r["w"].copy()
+    w[100, 1] = np.nan
+    with pytest.raises(FitError) as e:
+        from_arrays(r["t"], r["u"], r["q"], w, r["n_hat"])
+    assert e.value.field == "w[100]" and "finite" in e.value.expected
+    seq = np.arange(len(r["t"]))
+    seq[500:] += 3
+    with pytest.raises(FitError) as e:
+        from_arrays(*args, seq=seq)
+    assert e.value.field == "seq[500]" and "3 sample(s) lost" in e.value.expected
+    t = r["t"].copy()
+    t[200:] += 0.05
+    with pytest.raises(FitError) as e:
+        from_arrays(t, *args[1:])
+    assert e.value.field == "t[200]" and "uniform" in e.value.expected
+    with pytest.raises(FitError) as e:
+        from_arrays(r["t"], r["u"][:, :2], r["q"], r["w"], r["n_hat"])
+    assert e.value.field == "u.shape"
+    hover = from_arrays(r["t"], np.zeros_like(r["u"]), r["q"], r["w"], r["n_hat"])
+    with pytest.raises(FitError) as e:
+        fit(hover, eagle.params)
+    assert e.value.field == "u[x]" and "excitation" in e.value.expected
+    with pytest.raises(FitError) as e:
+        fit(from_arrays(*args), eagle.params, model="magic")
+    assert e.value.field == "model"
+
+
+def _record(path, recorded, vehicles=("sim-1",), drop=None):
+    from eagle_tuner.link.messages import Telemetry
+    from eagle_tuner.link.recorder import Recorder
+
+    r = recorded
+    with Recorder(path, prefix="eagle") as rec:
+        for k in range(len(r["t"])):
+            if drop is not None and k == drop:
+                continue
+            for v in vehicles:
+                rec.write_telemetry(Telemetry(
+                    vehicle=v, seq=1000 + k, t=float(r["t"][k]), q=tuple(r["q"][k]), w=tuple(r["w"][k]),
+                    n_hat=tuple(r["n_hat"][k]), u=tuple(r["u"][k]), q_ref=tuple(r["q_ref"][k]), gains_id="abc",
+                    armed=True, thrust=0.56, recv=1.7e9 + float(r["t"][k])))
+
+
+def test_mcap_from_the_link_recorder_end_to_end(eagle, recorded, result, tmp_path):
+    pytest.importorskip("eagle_tuner.link.recorder")
+    path = tmp_path / "flight.mcap"
+    _record(path, recorded)
+    fl = load_mcap(path)
+    assert fl.vehicle == "sim-1" and len(fl) == len(recorded["t"]) and fl.seq[0] == 1000
+    assert np.array_equal(fl.w, recorded["w"])
+    again = fit(fl, eagle.params)
+    assert again.tau.value == pytest.approx(result.tau.value, rel=1e-9)
+    # the CLI on the same file, with the figure and a saved preset
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path / "presets"))
+    png = tmp_path / "q.png"
+    p = subprocess.run([sys.executable, "-m", "eagle_tuner", "fit", str(path), "--preset", "eagle-2018",
+                        "--plot", str(png), "--save", "fitted", "--group", "t", "--json"],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["tau"]["value"] == pytest.approx(result.tau.value, rel=1e-9)
+    assert png.is_file() and (tmp_path / "presets" / "t" / "fitted.toml").is_file()
+    assert out["proposal"]["changes"]["motor.tau"]["old"] == 0.035
+
+
+def test_mcap_errors(recorded, tmp_path):
+    pytest.importorskip("eagle_tuner.link.recorder")
+    two = tmp_path / "two.mcap"
+    sub = {k: v[:1300] for k, v in recorded.items() if k != "true"}
+    _record(two, sub, vehicles=("a", "b"))
+    with pytest.raises(FitError) as e:
+        load_mcap(two)
+    assert e.value.field == "vehicle" and "['a', 'b']" in e.value.expected
+    assert load_mcap(two, vehicle="b").vehicle == "b"
+    gap = tmp_path / "gap.mcap"
+    _record(gap, sub, drop=700)
+    with pytest.raises(FitError) as e:
+        load_mcap(gap)
+    assert e.value.field == "seq[700]"
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(FitError) as e:
+        load_mcap(junk)
+    assert e.value.field == "recording"
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path))
+    p = subprocess.run([sys.executable, "-m", "eagle_tuner", "fit", str(gap)], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert p.returncode == 2 and p.stderr.startswith("eagle-tuner: error: fit: seq[700]")
+    assert p.stderr.count("\n") == 1
