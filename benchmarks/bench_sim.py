@@ -143,7 +143,7 @@ def main() -> int:
     args = ap.parse_args()
 
     import eagle_tuner.sim as sim
-    from eagle_tuner.sim.simulate import prepare
+    from eagle_tuner.sim.runner import prepare
     from eagle_tuner.sim import kernel
 
     p = presets.load("eagle-2018")
@@ -171,12 +171,15 @@ def main() -> int:
                                       "motor.tau": (0.03, 0.04), "propeller.CT": (0.095, 0.105),
                                       "motor.V_max": (10.5, 12.6)}, 1000, seed=0)
     sim.simulate_batch(ps, d, sc, opts)
+    c0 = time.process_time()
     t_batch = median_time(lambda: sim.simulate_batch(ps, d, sc, opts), 7, "batch")
+    cpu_batch = (time.process_time() - c0) / 7  # CPU seconds of all threads: what contention does not change
     t_red = median_time(lambda: sim.simulate_batch(ps, d, sc, opts, mode="redesign"), 3)
     print("\n== 1000 parameter sets x 5 s (Ixx, Iyy, tau, CT, V_max sampled; median) ==")
     print(f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.3 s; "
           f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate "
           f"(fastest {MINIMA['batch']:.3f} s)")
+    print(f"  CPU time per batch (all threads) {cpu_batch:9.3f} s    -> on 2 idle cores about {cpu_batch / 2:.3f} s wall")
     print(f"simulate_batch redesign (1000 designs + runs) {t_red:6.3f} s")
     print(f"serial estimate from the peers: python-control {1000 * t_pc:7.0f} s, solve_ivp {1000 * t_ivp:7.0f} s")
 
