@@ -21,7 +21,7 @@ pytestmark = pytest.mark.timeout(90)
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
     handle = start_app(presets.load("eagle-2018"),
-                       options=AppOptions(port=0, sim_vehicle=False, presets_root=str(tmp_path_factory.mktemp("presets"))))
+                       options=AppOptions(port=0, sim_vehicle=False, connect=(), presets_root=str(tmp_path_factory.mktemp("presets"))))
     try:
         yield handle
     finally:

@@ -4,13 +4,21 @@ One `TimePlots` set exists per data source (preview, live simulation, vehicle te
 resends every point on each update (field notes), so callers decimate to about 1000 points per
 series and update at 30 Hz or less. Optional overlays: the model's prediction on the attitude
 chart and a min-max band (robustness) drawn with uPlot bands.
+
+Axis ranges are chosen here, not by uPlot: with the 3D scene animating, the browser's uPlot was
+seen (headless Chromium, software WebGL) to keep the scales of a chart's first data forever while
+its data moved on, so lines left the plot. The x range is fixed per chart and the y range is
+refitted here with hysteresis (`fit_range`); a changed range is sent as new scales, which makes the
+client rebuild the chart with the current data.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["TimePlots", "decimate"]
+__all__ = ["TimePlots", "decimate", "fit_range"]
 
 _RGB = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
 _AXES = ("roll", "pitch", "yaw")
@@ -20,8 +28,34 @@ def decimate(n: int, limit: int = 1000) -> slice:
     return slice(None, None, max(1, -(-n // limit)))
 
 
-_SCALES = {"x": {"time": False}}  # seconds since the start, not wall-clock dates
-_LEGEND = {"live": False}
+def _nice(v: float, up: bool) -> float:
+    if v == 0.0:
+        return 0.0
+    e = 10.0 ** (math.floor(math.log10(abs(v))) - 1)
+    return (math.ceil if up else math.floor)(v / e) * e
+
+
+def fit_range(current: tuple[float, float] | None, columns, min_span: float) -> tuple[float, float] | None:
+    """A new (lo, hi) for the data, or None to keep `current`.
+
+    Kept while the data fits inside and fills at least a quarter of it (no flicker on noise);
+    otherwise the data's extent plus 10 %, at least `min_span` wide, rounded outward.
+    """
+    vals = [np.asarray(c, dtype=float) for c in columns]
+    vals = [v[np.isfinite(v)] for v in vals]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return None
+    lo = min(float(v.min()) for v in vals)
+    hi = max(float(v.max()) for v in vals)
+    span = max(hi - lo, min_span)
+    if current is not None:
+        clo, chi = current
+        if clo <= lo and hi <= chi and (chi - clo) <= 4.0 * span:
+            return None
+    mid = 0.5 * (lo + hi)
+    half = 0.55 * span
+    return _nice(mid - half, up=False), _nice(mid + half, up=True)
 
 
 def _s(label, colour, *, dash=None, width=1.5):
@@ -32,46 +66,70 @@ def _s(label, colour, *, dash=None, width=1.5):
 
 
 class TimePlots:
-    """Four charts in the current GUI container of `gui` (client.gui)."""
+    """Four charts in the current GUI container of `gui` (client.gui).
 
-    def __init__(self, gui, title: str, *, overlay: bool = False, band: bool = False, height: int = 170):
-        self._gui = gui
+    ``window``: the x range in s; with ``relative`` x is "seconds before the newest sample"
+    (rolling views), so the range is (-window, 0); otherwise (0, window).
+    """
+
+    def __init__(self, gui, title: str, *, window: float, overlay: bool = False, band: bool = False,
+                 relative: bool = False, height: int = 170):
         self._overlay = overlay
         self._band = band
+        self._relative = relative
+        self._x = (-float(window), 0.0) if relative else (0.0, float(window))
+        self._y: dict[str, tuple[float, float] | None] = {}
         z = np.zeros(2)
-        t = np.array([0.0, 1.0])
+        t = np.array(self._x)
         att = [_s("t (s)", "#000")] + [_s(a, c) for a, c in zip(_AXES, _RGB)]
         att += [_s(f"{a} ref", c, dash=(6, 4), width=1.0) for a, c in zip(_AXES, _RGB)]
         if overlay:
             att += [_s(f"{a} model", c, dash=(2, 3), width=1.0) for a, c in zip(_AXES, _RGB)]
         bands = None
         if band:
-            # Min and max of the batch for roll, pitch, yaw, drawn as filled bands between pairs.
+            # Min and max of the plant set for roll, pitch, yaw, drawn as filled bands between pairs.
             for a, c in zip(_AXES, _RGB):
                 att += [_s(f"{a} min", c + "55", width=0.5), _s(f"{a} max", c + "55", width=0.5)]
             first = 7 + (3 if overlay else 0)
             bands = tuple({"series": (first + 2 * j + 1, first + 2 * j), "fill": _RGB[j] + "22"} for j in range(3))
-        self.attitude = gui.add_uplot(tuple([t] + [z] * (len(att) - 1)), tuple(att), title=f"{title}: attitude (deg)",
-                                      height=height, bands=bands, aspect=2.0,
-                                      scales=_SCALES, legend=_LEGEND)
-        self.rates = gui.add_uplot((t, z, z, z), tuple([_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)]),
-                                   title=f"{title}: body rates (rad/s)", height=height, aspect=2.0,
-                                   scales=_SCALES, legend=_LEGEND)
-        self.motors = gui.add_uplot((t, z, z, z, z), tuple([_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)]),
-                                    title=f"{title}: motor speeds (rps)", height=height, aspect=2.0,
-                                    scales=_SCALES, legend=_LEGEND)
+
+        def chart(name, series, unit, **kw):
+            self._y[name] = None
+            return gui.add_uplot(tuple([t] + [z] * (len(series) - 1)), tuple(series), title=f"{title}: {unit}",
+                                 height=height, aspect=2.0, scales=self._scales(None), **kw)
+
+        self.attitude = chart("attitude", att, "attitude (deg)", bands=bands)
+        self.rates = chart("rates", [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)],
+                           "body rates (rad/s)")
+        self.motors = chart("motors", [_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
+                            "motor speeds (rps)")
         useries = [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s(f"±{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s("", c, dash=(3, 3), width=0.8) for c in _RGB[:3]]
-        self.inputs = gui.add_uplot(tuple([t] + [z] * 9), tuple(useries), title=f"{title}: inputs (-)",
-                                    height=height, aspect=2.0, scales=_SCALES, legend=_LEGEND)
+        self.inputs = chart("inputs", useries, "inputs (-)")
+
+    def _scales(self, y: tuple[float, float] | None) -> dict:
+        scales = {"x": {"time": False, "range": self._x}}
+        if y is not None:
+            scales["y"] = {"range": y}
+        return scales
+
+    def _set(self, name: str, handle, cols, min_span: float) -> None:
+        handle.data = tuple(np.ascontiguousarray(c, dtype=float) for c in cols)
+        new = fit_range(self._y[name], cols[1:], min_span)
+        if new is not None:
+            self._y[name] = new
+            handle.scales = self._scales(new)
 
     def update(self, t, angles_deg, ref_deg, omega, motor_rps, u, u_max, *, model_deg=None, band=None) -> None:
-        """Arrays (n,), (n,3), (n,3), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min (n,3), max (n,3))."""
-        sl = decimate(len(t))
+        """Arrays (n,), (n,3), (n,3) or (3,), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min, max)."""
+        n = len(t)
+        sl = decimate(n)
         t = np.asarray(t, dtype=float)[sl]
+        if self._relative and len(t):
+            t = t - t[-1]
         a = np.asarray(angles_deg)[sl]
-        r = np.broadcast_to(np.asarray(ref_deg, dtype=float), (len(np.asarray(angles_deg)), 3))[sl]
+        r = np.broadcast_to(np.asarray(ref_deg, dtype=float), (n, 3))[sl]
         cols = [t] + [a[:, j] for j in range(3)] + [r[:, j] for j in range(3)]
         if self._overlay:
             m = np.asarray(model_deg)[sl] if model_deg is not None else np.full_like(a, np.nan)
@@ -80,13 +138,13 @@ class TimePlots:
             lo, hi = (np.asarray(band[0])[sl], np.asarray(band[1])[sl]) if band is not None else (a, a)
             for j in range(3):
                 cols += [lo[:, j], hi[:, j]]
-        self.attitude.data = tuple(np.ascontiguousarray(c, dtype=float) for c in cols)
+        self._set("attitude", self.attitude, cols, 1.0)
         w = np.asarray(omega)[sl]
-        self.rates.data = (t, w[:, 0].copy(), w[:, 1].copy(), w[:, 2].copy())
+        self._set("rates", self.rates, [t] + [w[:, j] for j in range(3)], 0.05)
         mo = np.asarray(motor_rps)[sl]
-        self.motors.data = (t,) + tuple(mo[:, j].copy() for j in range(4))
+        self._set("motors", self.motors, [t] + [mo[:, j] for j in range(4)], 1.0)
         uu = np.asarray(u)[sl]
         lim = np.asarray(u_max, dtype=float)
         ones = np.ones_like(t)
-        self.inputs.data = ((t,) + tuple(uu[:, j].copy() for j in range(3)) + tuple(lim[j] * ones for j in range(3))
-                            + tuple(-lim[j] * ones for j in range(3)))
+        self._set("inputs", self.inputs, [t] + [uu[:, j] for j in range(3)] + [lim[j] * ones for j in range(3)]
+                  + [-lim[j] * ones for j in range(3)], 0.05)

@@ -1,10 +1,17 @@
 """Step-response preview of a design: fast enough to run on every slider event (a few ms).
 
-`linear_step` runs the sampled closed loop of the design's own discrete model (Ad, Bd) with
-state feedback u = sat(-K (x - x_ref)) clipped to u_max. Without noise or model mismatch the
-Kalman estimate equals the state, so the observer does not enter this preview (its gain and
-poles are shown beside it); the nonlinear simulator (eagle_tuner.sim) is used for the preview
-when it is available, see `nonlinear_step`. Metrics follow the usual step-response definitions.
+Two previewers with one result type:
+
+- `linear_step`: the sampled closed loop of the design's own discrete model (Ad, Bd) with state
+  feedback u = sat(-K (x - x_ref)) clipped to u_max, in numpy (~3 ms). Without noise or model
+  mismatch the Kalman estimate equals the state, so the observer does not enter it. Used while
+  the simulator is still compiling.
+- `NonlinearPreview`: eagle_tuner.sim.simulate (nonlinear plant, observer in the loop, no noise,
+  ~0.3 ms) plus a robustness band: the same gains on `BAND_SETS` plants drawn (fixed seed, so the
+  band does not flicker) from `BAND_RANGES` around the current parameters, min-max per sample.
+  The simulator's batch mode keeps only metrics, so the band runs `simulate` per set (~5 ms).
+
+Metrics follow the usual step-response definitions (`axis_metrics`).
 """
 
 from __future__ import annotations
@@ -14,12 +21,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX
 
-__all__ = ["Preview", "AxisMetrics", "linear_step", "axis_metrics", "STEP_DEG", "DURATION"]
+__all__ = ["Preview", "AxisMetrics", "linear_step", "NonlinearPreview", "axis_metrics", "STEP_DEG", "DURATION",
+           "BAND_RANGES", "BAND_SETS"]
 
 STEP_DEG = (10.0, 10.0, 10.0)  # roll, pitch, yaw step of the preview (degrees)
 DURATION = 1.5  # s
+BAND_SETS = 12
+#: Relative ranges of the robustness band: the seed's I_xx/I_yy spread (0.032-0.034 is +-3 %),
+#: and what a lab group typically does not know better than this (tau, C_T, battery sag).
+BAND_RANGES = {"airframe.Ixx": (0.97, 1.03), "airframe.Iyy": (0.97, 1.03), "airframe.Izz": (0.9, 1.1),
+               "motor.tau": (0.8, 1.2), "propeller.CT": (0.9, 1.1), "motor.V_max": (0.94, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -37,11 +51,12 @@ class Preview:
     angles_deg: np.ndarray  #: (n, 3) roll, pitch, yaw
     ref_deg: np.ndarray  #: (3,)
     omega: np.ndarray  #: (n, 3) rad/s
-    motor_rps: np.ndarray  #: (n, 4) motor speed deviations from hover, rps
+    motor_rps: np.ndarray  #: (n, 4) absolute motor speeds, rps
     u: np.ndarray  #: (n, 3)
     u_max: np.ndarray  #: (3,)
     metrics: tuple[AxisMetrics, AxisMetrics, AxisMetrics]
     source: str  #: "linear" or "nonlinear"
+    band: tuple[np.ndarray, np.ndarray] | None = None  #: (min (n, 3), max (n, 3)) attitude over the plant set
 
     @property
     def saturating(self) -> bool:
@@ -68,6 +83,10 @@ def axis_metrics(t: np.ndarray, y: np.ndarray, ref: float, u: np.ndarray, u_max:
     return AxisMetrics(rise, overshoot, settling, float(np.max(np.abs(u))), sat)
 
 
+def _metrics(t, angles, ref_deg, U, u_max):
+    return tuple(axis_metrics(t, angles[:, j], ref_deg[j], U[:, j], u_max[j]) for j in range(3))
+
+
 def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Preview:
     """Closed loop of (Ad, Bd, K) with input saturation, from hover to a step in roll/pitch/yaw."""
     Ad, Bd, K, u_max = design.Ad, design.Bd, design.K, np.asarray(design.u_max)
@@ -86,6 +105,47 @@ def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Pre
     t = np.arange(n) / design.fs
     angles = np.degrees(2.0 * np.arcsin(np.clip(X[:, :3], -1.0, 1.0)))
     ref_deg = np.degrees(ref)
-    metrics = tuple(axis_metrics(t, angles[:, j], ref_deg[j], U[:, j], u_max[j]) for j in range(3))
-    return Preview(t=t, angles_deg=angles, ref_deg=ref_deg, omega=X[:, 3:6], motor_rps=X[:, 6:9] @ MOTOR_MIX.T,
-                   u=U, u_max=u_max, metrics=metrics, source="linear")
+    motors = design.params.derived.n_h + X[:, 6:9] @ MOTOR_MIX.T
+    return Preview(t=t, angles_deg=angles, ref_deg=ref_deg, omega=X[:, 3:6], motor_rps=motors,
+                   u=U, u_max=u_max, metrics=_metrics(t, angles, ref_deg, U, u_max), source="linear")
+
+
+class NonlinearPreview:
+    """Callable previewer on the simulator (module doc); `band_sets=0` turns the band off."""
+
+    def __init__(self, sim, *, step_deg=STEP_DEG, duration: float = DURATION, band_sets: int = BAND_SETS):
+        self.sim = sim
+        self.step_deg = tuple(float(v) for v in step_deg)
+        self.scenario = sim.Scenario.steps([(a, v, 0.0) for a, v in zip(sim.AXES, self.step_deg)], duration=duration)
+        self.options = sim.SimOptions(noise=False, saturation="both")
+        self.band_sets = band_sets
+
+    def _plants(self, params):
+        ranges = {}
+        for key, (lo, hi) in BAND_RANGES.items():
+            section, _, name = key.partition(".")
+            v = getattr(getattr(params, section), name)
+            ranges[key] = (v * lo, v * hi)
+        try:
+            return self.sim.sample_params(params, ranges, self.band_sets, seed=1, include_nominal=False)
+        except ValueError:  # a range leaves the valid region (e.g. V_max near V_min): no band
+            return []
+
+    def __call__(self, design) -> Preview:
+        sim = self.sim
+        r = sim.simulate(design.params, design, self.scenario, self.options)
+        angles = np.degrees(quat.to_rpy(r.q))
+        ref_deg = np.asarray(self.step_deg)
+        u_max = np.asarray(design.u_max)
+        band = None
+        if self.band_sets:
+            runs = []
+            for p in self._plants(design.params):
+                rb = sim.simulate(p, design, self.scenario, self.options)
+                if rb.verdict == "stable" and len(rb.t) == len(r.t):
+                    runs.append(np.degrees(quat.to_rpy(rb.q)))
+            if runs:
+                stack = np.stack(runs + [angles])
+                band = (stack.min(axis=0), stack.max(axis=0))
+        return Preview(t=r.t, angles_deg=angles, ref_deg=ref_deg, omega=r.omega, motor_rps=r.motor_speeds, u=r.u,
+                       u_max=u_max, metrics=_metrics(r.t, angles, ref_deg, r.u, u_max), source="nonlinear", band=band)

@@ -22,7 +22,9 @@ __all__ = ["AppOptions", "AppHandle", "start_app"]
 class AppOptions:
     host: str = "127.0.0.1"
     port: int = 8080  #: 0 picks a free port (tests)
-    connect: tuple[str, ...] = ()  #: Zenoh endpoints of vehicles/routers to reach
+    #: Zenoh endpoints of vehicles/routers to reach; None = tcp/127.0.0.1:7447, where a separately
+    #: started `eagle-tuner vehicle` listens by default.
+    connect: tuple[str, ...] | None = None
     sim_vehicle: bool = True  #: start the embedded simulated vehicle
     live_sim: bool = True  #: run a live simulation per tab
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
@@ -47,7 +49,12 @@ class Shared:
         self.stopping = threading.Event()
 
     def previewer(self) -> Callable:
-        return linear_step
+        """The nonlinear simulator once warm (one per tab: it holds no state but its options), else linear."""
+        if self.sim is None:
+            return linear_step
+        from .preview import NonlinearPreview
+
+        return NonlinearPreview(self.sim)
 
     def extra_panels(self):
         from .panels import extra_panels

@@ -106,6 +106,9 @@ class Tab:
             if self.closed:
                 return
             error = self.shared.warm_error
+            if self.shared.sim is not None:
+                self.session.set_previewer(self.shared.previewer())
+                self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
             if error is None and self.shared.sim is not None and self.live is None and self.shared.options.live_sim:
                 from .live import LiveSim
 
@@ -118,6 +121,14 @@ class Tab:
                 hook = getattr(panel, "on_ready", None)
                 if hook is not None:
                     hook(error)
+
+    def on_link_event(self, kind: str, name: str, data) -> None:
+        """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
+        if self.closed:
+            return
+        panel = self.panels.get("Vehicle")
+        if panel is not None:
+            panel.on_link_event(kind, name, data)
 
     def scene_source(self):
         """(q, motor speeds rps) the scene shows now: a selected vehicle's telemetry, else the live sim."""

@@ -37,14 +37,14 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     preset = load_preset(args)
-    endpoints = tuple(args.connect)
+    endpoints = tuple(args.connect) or None
     if endpoints:
         try:
             from ..link.config import check_endpoint, LinkConfigError
         except ImportError:  # pragma: no cover - link layer absent
             pass
         else:
-            for e in endpoints:
+            for e in endpoints or ():
                 try:
                     check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
                 except LinkConfigError as err:

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from ...core import quaternion as quat
+from ..live import HISTORY_S
 from ..plots import TimePlots
 from ..scene import QuadScene
 
@@ -39,7 +40,7 @@ class FlyPanel:
         row = gui.add_button_group("actions", ("Kick", "Level", "Restart sim"))
         row.on_click(self._on_action)
         self.actions = row
-        self.plots = TimePlots(gui, "Live sim", height=150)
+        self.plots = TimePlots(gui, "Live sim", window=HISTORY_S, relative=True, height=150)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
         self._thread.start()
@@ -110,7 +111,7 @@ class FlyPanel:
         if src is None:
             return
         q, motors = src
-        with self.tab.client.atomic():
+        with self.tab.client.atomic():  # body and props move together
             self.scene.update(q, motors, dt)
         self.frames += 1
 

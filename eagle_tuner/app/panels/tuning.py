@@ -13,6 +13,7 @@ import numpy as np
 
 from ..fields import FIELDS, Field
 from ..plots import TimePlots
+from ..preview import DURATION
 from ..render import gains_markdown, metrics_markdown, poles_image, summary_markdown
 
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
@@ -38,7 +39,7 @@ class TuningPanel:
         self.warming = gui.add_markdown("⏳ **warming up** the simulator and the link (numba JIT)…")
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
-        self.preview = TimePlots(gui, "Preview step", height=160)
+        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, height=160)
         self.handles: dict[str, object] = {}
         self.link = None
         for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
@@ -81,4 +82,4 @@ class TuningPanel:
         self.metrics.content = metrics_markdown(preview)
         self.poles.image = poles_image(design.poles, design.observer_poles)
         self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
-                            preview.u, preview.u_max)
+                            preview.u, preview.u_max, band=preview.band)

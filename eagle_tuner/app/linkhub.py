@@ -1,0 +1,141 @@
+"""What all tabs share on the Zenoh link: one TunerClient, the embedded simulated vehicle, and one
+telemetry feed per vehicle (history ring + MCAP recorders), pumped by one thread.
+
+Zenoh's callback threads only post: liveliness and gains/active changes are forwarded to the tabs
+(whose handlers only set GUI values), and telemetry goes through the link's bounded ring
+(`TelemetryStream`), drained here every `PUMP_S` into a shared history that tabs copy from.
+Network rule: the embedded vehicle listens on a free 127.0.0.1 port and the client connects to it
+and to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link/config.py).
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+
+from ..core import gainset as gs_mod
+
+__all__ = ["LinkHub", "Feed", "start_link", "SIM_VEHICLE"]
+
+SIM_VEHICLE = "sim-1"
+PUMP_S = 0.03
+HISTORY_S = 6.0
+
+
+class Feed:
+    """One vehicle's telemetry as every tab sees it."""
+
+    def __init__(self, stream, fs: float = 238.0):
+        self.stream = stream
+        self.history: collections.deque = collections.deque(maxlen=int(HISTORY_S * fs))
+        self.recorders: set = set()
+        self.lock = threading.Lock()
+
+    def snapshot(self) -> list:
+        with self.lock:
+            return list(self.history)
+
+    def latest(self):
+        return self.stream.latest()
+
+
+class LinkHub:
+    def __init__(self, shared):
+        from ..link import LinkConfig, TunerClient, VehicleNode, free_loopback_endpoint
+        from ..link.airframe import SimulatedAirframe
+        from ..link.config import DEFAULT_ENDPOINT
+
+        opts = shared.options
+        self.shared = shared
+        self.node = None
+        connect = list(opts.connect if opts.connect is not None else (DEFAULT_ENDPOINT,))
+        if opts.sim_vehicle:
+            ep = free_loopback_endpoint()
+            p = shared.preset
+            d = p.design()
+            initial = gs_mod.build(d, preset=p.meta.name, author="embedded vehicle")
+            self.node = VehicleNode(SimulatedAirframe(p.params, fs=d.fs, seed=0), initial, name=SIM_VEHICLE,
+                                    link=LinkConfig(listen=(ep,)))
+            self.node.start()
+            connect.insert(0, ep)
+        self.client = TunerClient(LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote))
+        self._feeds: dict[str, Feed] = {}
+        self._infos: dict[str, object] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.client.on_vehicles_changed(self._on_vehicles)
+        self.client.on_gains_changed(self._on_gains)
+        self._pump = threading.Thread(target=self._run, name="eagle-telemetry-pump", daemon=True)
+        self._pump.start()
+
+    # -- Zenoh threads: forward only -------------------------------------------------------------
+    def _on_vehicles(self, name: str, alive: bool) -> None:
+        if not alive:
+            with self._lock:
+                self._infos.pop(name, None)
+        for tab in self.shared.each_tab():
+            tab.on_link_event("vehicles", name, alive)
+
+    def _on_gains(self, name: str, gainset: dict) -> None:
+        for tab in self.shared.each_tab():
+            tab.on_link_event("gains", name, gainset)
+
+    # -- queries (pool threads) --------------------------------------------------------------------
+    def vehicles(self) -> list[str]:
+        return self.client.vehicles()
+
+    def info(self, name: str):
+        """The vehicle's VehicleInfo (cached while it stays alive); None if it does not answer."""
+        from ..link import tuner
+
+        with self._lock:
+            cached = self._infos.get(name)
+        if cached is not None:
+            return cached
+        try:
+            info = self.client.info(name, timeout=1.0)
+        except (tuner.Unreachable, ValueError):
+            return None
+        with self._lock:
+            self._infos[name] = info
+        return info
+
+    def feed(self, name: str) -> Feed:
+        with self._lock:
+            f = self._feeds.get(name)
+            if f is None:
+                f = Feed(self.client.subscribe_telemetry(name, capacity=4096))
+                self._feeds[name] = f
+            return f
+
+    # -- the pump --------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.wait(PUMP_S):
+            with self._lock:
+                feeds = list(self._feeds.values())
+            for f in feeds:
+                items = f.stream.drain()
+                if not items:
+                    continue
+                with f.lock:  # under the lock: a tab closing its recorder waits for this write
+                    f.history.extend(items)
+                    for rec in list(f.recorders):
+                        try:
+                            for tm in items:
+                                rec.write_telemetry(tm)
+                        except Exception:  # a failed recorder is dropped, telemetry goes on
+                            f.recorders.discard(rec)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._pump.join(timeout=2.0)
+        try:
+            self.client.close()
+        finally:
+            if self.node is not None:
+                self.node.close()
+
+
+def start_link(shared) -> LinkHub:
+    return LinkHub(shared)

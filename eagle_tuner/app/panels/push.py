@@ -1,0 +1,88 @@
+"""What the Push confirmation shows, and the model prediction of a vehicle's flight (pure functions)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...core import gainset as gs_mod
+from ...core import quaternion as quat
+from ..render import matrix_markdown
+from ...core.model import STATE_NAMES
+
+__all__ = ["diff_markdown", "checks_markdown", "predict", "CHECKS"]
+
+#: The vehicle's checks in the protocol's order (docs/protocol.md, "Applying gains").
+CHECKS = (
+    ("schema", "schema eagle.gains/1 and every field present"),
+    ("shape", "Ad 9x9, Bd 9x3, Cd 6x9, K 3x9, L 9x6, u_max 3"),
+    ("non_finite", "every number finite"),
+    ("integrity", "id = SHA-256 of the content"),
+    ("rate", "fs equals the vehicle's loop rate"),
+    ("limit", "every |K|, |L| entry within the vehicle's bound"),
+    ("unstable", "spectral radius of Ad - Bd K < 1"),
+    ("observer_unstable", "estimator error dynamics strictly stable"),
+    ("armed", "not armed, or policy in_flight and allow_in_flight"),
+)
+
+
+def _rho(gs: dict) -> float:
+    Ad, Bd, K = (np.asarray(gs[k], dtype=float) for k in ("Ad", "Bd", "K"))
+    return float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
+
+
+def diff_markdown(new: dict, active: dict | None) -> str:
+    """The change a push makes: ids, fs, observer, spectral radius, and K with its change."""
+    if active is None:
+        head = f"The vehicle's active set is **unknown**; pushing `{new['id']}`.\n\n"
+        return head + "**K** (new)\n\n" + matrix_markdown(np.asarray(new["K"]), ("ux", "uy", "uz"), STATE_NAMES)
+    if active.get("id") == new["id"]:
+        return f"The vehicle already runs `{new['id']}`: pushing it again changes nothing."
+    K1, K0 = np.asarray(new["K"], dtype=float), np.asarray(active["K"], dtype=float)
+    L1, L0 = np.asarray(new["L"], dtype=float), np.asarray(active["L"], dtype=float)
+    rows = [("id", active.get("id"), new["id"]), ("preset", active.get("preset"), new.get("preset")),
+            ("fs (Hz)", active.get("fs"), new["fs"]), ("observer", active.get("observer"), new["observer"]),
+            ("spectral radius", f"{_rho(active):.5f}", f"{_rho(new):.5f}"),
+            ("max abs K", f"{np.max(np.abs(K0)):.4g}", f"{np.max(np.abs(K1)):.4g}"),
+            ("max abs L", f"{np.max(np.abs(L0)):.4g}", f"{np.max(np.abs(L1)):.4g}"),
+            ("allow in flight", active.get("allow_in_flight"), new.get("allow_in_flight"))]
+    table = "|  | active | new |\n|---|---|---|\n" + "".join(f"|{a}|{b}|{c}|\n" for a, b, c in rows)
+    dK = matrix_markdown(K1 - K0, ("ux", "uy", "uz"), STATE_NAMES)
+    return f"{table}\n**K new - K active**\n\n{dK}\nmax abs change of L: {np.max(np.abs(L1 - L0)):.4g}"
+
+
+def checks_markdown(gs: dict, info, armed: bool) -> str:
+    """The vehicle's checks and how this set fares against them with what we know of the vehicle."""
+    lines = ["**The vehicle will check, in order:**"] + [f"{i + 1}. `{c}`: {d}" for i, (c, d) in enumerate(CHECKS)]
+    if info is None:
+        lines.append("\nThe vehicle did not answer its info query: its rules are unknown.")
+        return "\n".join(lines)
+    rules = gs_mod.VehicleRules(fs=info.fs, k_limit=info.k_limit, policy=info.apply_policy, armed=armed)
+    try:
+        gs_mod.validate(gs, rules)
+        verdict = "passes every check"
+    except gs_mod.Rejected as r:
+        verdict = f"⚠️ expected **rejected `{r.code}`**: {r.reason}"
+    lines.append(f"\nVehicle: {info.kind}, fs {info.fs:g} Hz, bound {info.k_limit:g}, policy `{info.apply_policy}`, "
+                 f"{'armed' if armed else 'disarmed'}.\n\nChecked here against those rules: {verdict}")
+    return "\n".join(lines)
+
+
+def predict(params, active: dict | None, history: list):
+    """(t, attitude deg (n, 3)) of the model flying the vehicle's active gains through the same
+    reference history, from the first telemetry sample's attitude and rate; None if not possible."""
+    if active is None or len(history) < 2:
+        return None
+    try:
+        from ... import sim
+
+        c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
+        stepper = sim.LoopStepper(params, c, noise=False)
+        first = history[0]
+        stepper.reset(np.asarray(first.q), np.asarray(first.w))
+        t = np.array([tm.t for tm in history])
+        q = np.empty((len(history), 4))
+        for i, tm in enumerate(history):
+            q[i] = stepper.step(np.asarray(tm.q_ref)).q
+    except (gs_mod.Rejected, ValueError, KeyError, TypeError):
+        return None
+    return t, np.degrees(quat.to_rpy(q))
