@@ -200,6 +200,9 @@ def main() -> int:
             shutil.copytree(ROOT / "eagle_tuner", pkg / "eagle_tuner", ignore=shutil.ignore_patterns("__pycache__"))
             # what a wheel carries (pyproject force-include): the shipped presets inside the package
             shutil.copytree(ROOT / "presets", pkg / "eagle_tuner" / "_data" / "presets")
+            # root ignores permissions: a plain file where numba would create sim/__pycache__ makes
+            # the in-tree cache fail the same way (numba then falls back, as for a read-only dir)
+            (pkg / "eagle_tuner" / "sim" / "__pycache__").write_text("not a directory\n")
             for path in (pkg).rglob("*"):
                 path.chmod(path.stat().st_mode & ~0o222)  # like a root-owned site-packages
             cache = Path(tmp) / "numba-cache"
@@ -208,6 +211,13 @@ def main() -> int:
             print("read-only package, second process (loads the cache):", fresh_process(WARM_CODE, env=env2, cwd=tmp))
             n_files = sum(1 for _ in cache.rglob("*.nbi"))
             print(f"cache index files written to NUMBA_CACHE_DIR: {n_files}")
+            # No NUMBA_CACHE_DIR at all: numba falls back to the user cache ($XDG_CACHE_HOME/numba).
+            xdg = Path(tmp) / "xdg-cache"
+            env3 = {k: v for k, v in env2.items() if k != "NUMBA_CACHE_DIR"}
+            env3["XDG_CACHE_HOME"] = str(xdg)
+            print("read-only package, no NUMBA_CACHE_DIR, first process: ", fresh_process(WARM_CODE, env=env3, cwd=tmp))
+            print("read-only package, no NUMBA_CACHE_DIR, second process:", fresh_process(WARM_CODE, env=env3, cwd=tmp))
+            print(f"cache index files in the user cache {xdg.name}/numba: {sum(1 for _ in xdg.rglob('*.nbi'))}")
             for path in pkg.rglob("*"):
                 path.chmod(path.stat().st_mode | 0o200)
     return 0
