@@ -155,12 +155,21 @@ def _num(obj: Mapping[str, Any], key: str, *, integer: bool = False) -> float:
     return v
 
 
+_NUMBER_TYPES = (int, float)
+
+
 def _vec(obj: Mapping[str, Any], key: str, n: int) -> tuple[float, ...]:
+    # Hot path (8 vehicles x 238 Hz at one tuner): exact type checks (bool is not a number here) and one
+    # isfinite on the sum (a non-finite entry makes it non-finite; JSON has no NaN, but 1e400 is inf).
     v = obj.get(key)
-    if (not isinstance(v, list) or len(v) != n
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+    if type(v) is not list or len(v) != n:
         raise MessageError(key, v, f"a list of {n} finite numbers")
-    return tuple(float(x) for x in v)
+    for x in v:
+        if type(x) not in _NUMBER_TYPES:
+            raise MessageError(key, v, f"a list of {n} finite numbers")
+    if not math.isfinite(sum(v)):
+        raise MessageError(key, v, f"a list of {n} finite numbers")
+    return tuple(map(float, v))
 
 
 def _str(obj: Mapping[str, Any], key: str) -> str:

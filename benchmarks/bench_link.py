@@ -1,0 +1,268 @@
+"""Speed of the Zenoh link on loopback, against a raw zenoh peer measured in the same run.
+
+    python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10]
+
+1. push-to-ack round trip (target p99 <= 5 ms): TunerClient.push to a vehicle process (validation,
+   swap, gains/active put, ack) vs a raw `get` with the same payload to a raw queryable process that
+   answers a fixed ack.
+2. telemetry end-to-end latency (target p99 <= 5 ms): vehicle process -> TelemetryStream, from the
+   message's "stamp" (publisher wall clock) to reception, vs raw `put` of a same-sized JSON with a
+   stamp -> raw subscriber.
+3. CPU share of the tuner while it receives 8 x 238 Hz (two fleet processes of 4 simulated vehicles)
+   through 8 TelemetryStreams, vs raw subscribers that only count.
+
+Everything binds 127.0.0.1 on ports picked at runtime; every process started is ended by its pid.
+Medians/percentiles are printed with ratios ours/raw; on a shared 2-core machine compare ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint, open_session, wait_connected  # noqa: E402
+
+
+def pct(a, q):
+    return float(np.percentile(np.asarray(a), q)) * 1e3
+
+
+def spawn(args):
+    p = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                         cwd=str(REPO), env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    line = p.stdout.readline()
+    if "up" not in line:
+        raise SystemExit(f"helper did not start: {line!r}")
+    return p
+
+
+def stop(p):
+    if p.poll() is None:
+        os.kill(p.pid, signal.SIGTERM)
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            os.kill(p.pid, signal.SIGKILL)
+            p.wait(10)
+
+
+# -- helper processes --------------------------------------------------------------------------------
+
+def serve_raw(ep: str, size: int) -> None:
+    """A raw queryable answering a fixed ack, and a raw 238 Hz publisher of `size`-byte JSON with a stamp."""
+    s = open_session(LinkConfig(listen=(ep,)))
+    ack = json.dumps({"schema": "eagle.ack/1", "status": "applied", "id": "0" * 16, "previous_id": "1" * 16,
+                      "t": 0.0}).encode()
+    q = s.declare_queryable("raw/gains", lambda query: query.reply("raw/gains", ack))
+    pub = s.declare_publisher("raw/telemetry")
+    stopped = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stopped.set())
+    print("raw up", flush=True)
+    pad = "x" * max(0, size - 60)
+    k, t0 = 0, time.monotonic()
+    while not stopped.is_set():
+        pub.put(json.dumps({"seq": k, "stamp": time.time(), "pad": pad}).encode())
+        k += 1
+        left = t0 + k / 238.0 - time.monotonic()
+        if left > 0:
+            stopped.wait(left)
+    q.undeclare()
+    s.close()
+
+
+def fleet(ep: str, names: list[str], *, raw: bool) -> None:
+    """Simulated vehicles (or raw 238 Hz publishers of the same size) connecting to the tuner at ep."""
+    stopped = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stopped.set())
+    if raw:
+        s = open_session(LinkConfig(connect=(ep,)))
+        pubs = [s.declare_publisher(f"raw/{n}/telemetry") for n in names]
+        print("fleet up", flush=True)
+        pad = "x" * 380
+        k, t0 = 0, time.monotonic()
+        while not stopped.is_set():
+            for p in pubs:
+                p.put(json.dumps({"seq": k, "stamp": time.time(), "pad": pad}).encode())
+            k += 1
+            left = t0 + k / 238.0 - time.monotonic()
+            if left > 0:
+                stopped.wait(left)
+        s.close()
+        return
+    from eagle_tuner.link.vehicle import VehicleNode
+
+    nodes = [VehicleNode.simulated(n, link=LinkConfig(connect=(ep,)), seed=i) for i, n in enumerate(names)]
+    for n in nodes:
+        n.start()
+        n.arm()
+    print("fleet up", flush=True)
+    stopped.wait()
+    for n in nodes:
+        n.close()
+
+
+# -- measurements ------------------------------------------------------------------------------------
+
+def bench_push(n: int) -> tuple[list[float], list[float]]:
+    from eagle_tuner.core import gainset, presets
+    from eagle_tuner.link.tuner import TunerClient
+
+    ep_v, ep_r = free_loopback_endpoint(), free_loopback_endpoint()
+    sets = [gainset.build(presets.load(p).design(), preset=p) for p in ("aggressive", "first-flight")]
+    size = len(json.dumps(sets[0]).encode())
+    veh = spawn(["-m", "eagle_tuner", "vehicle", "--name", "bench-1", "--listen", ep_v])
+    raw = spawn([__file__, "--serve-raw", ep_r, "--size", str(size)])
+    try:
+        ours, theirs = [], []
+        with TunerClient(LinkConfig(connect=(ep_v,))) as c:
+            assert c.wait_for_vehicle("bench-1", 10)
+            for i in range(n + 20):
+                r = c.push("bench-1", sets[i % 2], timeout=2.0, retries=0)
+                assert r.status == "applied", r
+                if i >= 20:  # warm-up
+                    ours.append(r.rtt)
+        s = open_session(LinkConfig(connect=(ep_r,)))
+        try:
+            wait_connected(s, 5)
+            time.sleep(0.3)
+            payload = json.dumps(sets[0]).encode()
+            for i in range(n + 20):
+                t0 = time.perf_counter()
+                replies = list(s.get("raw/gains", payload=payload, timeout=2.0))
+                dt = time.perf_counter() - t0
+                assert replies and replies[0].ok is not None
+                if i >= 20:
+                    theirs.append(dt)
+        finally:
+            s.close()
+        return ours, theirs
+    finally:
+        stop(veh)
+        stop(raw)
+
+
+def bench_latency(seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    from eagle_tuner.link.tuner import TunerClient
+
+    ep_v, ep_r = free_loopback_endpoint(), free_loopback_endpoint()
+    veh = spawn(["-m", "eagle_tuner", "vehicle", "--name", "bench-2", "--listen", ep_v, "--arm"])
+    raw = spawn([__file__, "--serve-raw", ep_r, "--size", "420"])
+    try:
+        with TunerClient(LinkConfig(connect=(ep_v,))) as c:
+            assert c.wait_for_vehicle("bench-2", 10)
+            with c.subscribe_telemetry("bench-2", capacity=100_000) as st:
+                time.sleep(seconds)
+                ours = st.latencies()
+                lost = st.stats().lost
+        lat: list[float] = []
+        s = open_session(LinkConfig(connect=(ep_r,)))
+        try:
+            sub = s.declare_subscriber("raw/telemetry", lambda smp: lat.append(
+                time.time() - json.loads(smp.payload.to_bytes())["stamp"]))
+            time.sleep(seconds)
+            sub.undeclare()
+        finally:
+            s.close()
+        print(f"   (telemetry samples: ours {len(ours)} with {lost} lost, raw {len(lat)})")
+        return ours, np.array(lat)
+    finally:
+        stop(veh)
+        stop(raw)
+
+
+def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
+    from eagle_tuner.link.tuner import TunerClient
+
+    names = [f"cpu-{i}" for i in range(8)]
+    # ours: TelemetryStreams (parse, count, ring) for 8 simulated vehicles
+    ep = free_loopback_endpoint()
+    with TunerClient(LinkConfig(listen=(ep,))) as c:
+        streams = [c.subscribe_telemetry(n, capacity=100_000) for n in names]
+        fleets = [spawn([__file__, "--fleet", ep, "--names", ",".join(part)]) for part in (names[:4], names[4:])]
+        try:
+            assert all(c.wait_for_vehicle(n, 15) for n in names)
+            time.sleep(1.0)
+            r0 = sum(s.received for s in streams)
+            c0, w0 = time.process_time(), time.monotonic()
+            time.sleep(seconds)
+            ours = (time.process_time() - c0) / (time.monotonic() - w0)
+            n_ours = sum(s.received for s in streams) - r0
+        finally:
+            for f in fleets:
+                stop(f)
+    # raw: subscribers that only count, for 8 raw publishers of the same size and rate
+    ep = free_loopback_endpoint()
+    s = open_session(LinkConfig(listen=(ep,)))
+    count = [0]
+
+    def on(_):
+        count[0] += 1
+
+    subs = [s.declare_subscriber(f"raw/{n}/telemetry", on) for n in names]
+    fleets = [spawn([__file__, "--fleet", ep, "--names", ",".join(part), "--raw"]) for part in (names[:4], names[4:])]
+    try:
+        time.sleep(1.5)
+        r0 = count[0]
+        c0, w0 = time.process_time(), time.monotonic()
+        time.sleep(seconds)
+        theirs = (time.process_time() - c0) / (time.monotonic() - w0)
+        n_raw = count[0] - r0
+    finally:
+        for f in fleets:
+            stop(f)
+        for x in subs:
+            x.undeclare()
+        s.close()
+    return ours, theirs, n_ours, n_raw
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--pushes", type=int, default=400)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--cpu-seconds", type=float, default=10.0)
+    ap.add_argument("--serve-raw", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--size", type=int, default=400, help=argparse.SUPPRESS)
+    ap.add_argument("--fleet", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--names", default="", help=argparse.SUPPRESS)
+    ap.add_argument("--raw", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.serve_raw:
+        return serve_raw(a.serve_raw, a.size)
+    if a.fleet:
+        return fleet(a.fleet, a.names.split(","), raw=a.raw)
+
+    print(f"bench_link: loopback, {os.cpu_count()} cores (shared); ratios = ours / raw zenoh peer")
+    ours, theirs = bench_push(a.pushes)
+    print(f"1. push-to-ack RTT ({a.pushes} pushes, alternating two real sets, vehicle in its own process)")
+    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
+    print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw get -> fixed reply)")
+    print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
+
+    ours, theirs = bench_latency(a.seconds)
+    print(f"2. telemetry end-to-end latency ({a.seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
+    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
+    print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)")
+    print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
+
+    cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(a.cpu_seconds)
+    print(f"3. tuner CPU share receiving 8 x 238 Hz for {a.cpu_seconds:g} s (share of one core)")
+    print(f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / a.cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)")
+    print(f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / a.cpu_seconds:.0f} msg/s, counting callback)")
+    print(f"   ratio {cpu_ours / max(cpu_raw, 1e-9):.2f}x")
+
+
+if __name__ == "__main__":
+    main()
