@@ -59,6 +59,9 @@ def as_controller(controller) -> tuple[Controller, ObserverSpec]:
     raise SimError("controller", type(controller).__name__, "a core.gainset.Controller or a core.design.Design")
 
 
+_CACHE_ROWS = 24_000  # 100 s at 238 Hz: 1.7 MB per cached block, at most 8 blocks
+
+
 @functools.lru_cache(maxsize=8)
 def _standard_normal(seed: int, n: int) -> np.ndarray:
     # Cached: a slider drag re-simulates with the same seed and length many times a second.
@@ -75,6 +78,8 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
                           np.sqrt(pv) if options.process_noise else np.zeros(3)])
     if not np.any(std > 0):
         return np.zeros((n, 9))
+    if n > _CACHE_ROWS:  # long runs: draw afresh rather than keep megabytes in the cache
+        return np.random.default_rng(options.seed).standard_normal((n, 9)) * std
     return _standard_normal(int(options.seed), int(n)) * std
 
 
