@@ -20,6 +20,7 @@ from .plant import SimError
 
 __all__ = ["Scenario", "Setpoint", "Kick", "Axis", "AXES", "sample_scenario"]
 
+MAX_SAMPLES = 2_000_001  # about 2.3 h at 238 Hz; a SimResult row is ~40 floats
 Axis = Literal["roll", "pitch", "yaw"]
 AXES: tuple[str, ...] = ("roll", "pitch", "yaw")
 
@@ -150,6 +151,9 @@ class Scenario:
 def sample_scenario(sc: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t (N+1,), q_ref (N+1, 4), torque (N+1, 3)) on the control grid (module doc)."""
     n = int(round(sc.duration * fs))
+    if n + 1 > MAX_SAMPLES:
+        raise SimError("duration", sc.duration, f"at most {MAX_SAMPLES - 1} samples at {fs:g} Hz "
+                       f"({(MAX_SAMPLES - 1) / fs:g} s): the arrays would not fit comfortably in memory")
     t = np.arange(n + 1) / fs
     qref = np.zeros((n + 1, 4))
     qref[:, 0] = 1.0
