@@ -34,14 +34,15 @@ def test_killed_vehicle_is_offline_within_2s_and_comes_back_by_itself():
             assert client.wait_for_vehicle("kill-1", 5.0)
             t_kill = time.monotonic()
             proc.kill()
-            assert client.wait_for_vehicle("kill-1", 2.0, alive=False)
+            assert client.wait_for_vehicle("kill-1", 2.0, alive=False), events
             gone = [t for t, n, a in events if n == "kill-1" and not a]
-            assert gone and gone[0] - t_kill <= 2.0
+            assert gone and gone[0] - t_kill <= 2.0, events
             assert client.push("kill-1", gainset(), timeout=0.5).status == "unreachable"
             # a new process under the same name and endpoint: the tuner reconnects with no help
             proc = _vehicle(ep, "kill-1")
-            assert client.wait_for_vehicle("kill-1", 5.0)
-            assert client.push("kill-1", gainset("aggressive")).status == "applied"
+            assert client.wait_for_vehicle("kill-1", 5.0), (events, proc.output())
+            r = client.push("kill-1", gainset("aggressive"))
+            assert r.status == "applied", r
         finally:
             proc.kill()
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .messages import MessageError, Telemetry, parse_telemetry
+from .messages import Telemetry, parse_telemetry
 
 __all__ = ["TelemetryStream", "StreamStats"]
 
@@ -66,7 +66,7 @@ class TelemetryStream:
         recv = time.time()
         try:
             tm = parse_telemetry(sample.payload.to_bytes(), recv=recv)
-        except (MessageError, Exception):
+        except Exception:  # MessageError, or a payload Zenoh could not hand over: never raise into Zenoh
             self.bad += 1
             return
         if tm.vehicle != self.name:
@@ -117,18 +117,17 @@ class TelemetryStream:
             return True
 
     def stats(self) -> StreamStats:
-        with self._cond:
+        with self._cond:  # copy under the lock, compute outside: the producer waits only for the copy
             now = time.monotonic()
-            recent = [t for t in self._arrivals if t >= now - self._rate_window]
-            rate = len(recent) / self._rate_window if recent else 0.0
-            lat = np.array(self._latency) if self._latency else None
+            arrivals = list(self._arrivals)
+            lat = list(self._latency)
+            counts = (self.received, self.lost, self.restarts, self.bad, self.overflowed)
             last_seq = self._last.seq if self._last is not None else None
-            return StreamStats(
-                received=self.received, lost=self.lost, restarts=self.restarts, bad=self.bad,
-                overflowed=self.overflowed, last_seq=last_seq, rate_hz=rate,
-                latency_p50=float(np.percentile(lat, 50)) if lat is not None else None,
-                latency_p99=float(np.percentile(lat, 99)) if lat is not None else None,
-            )
+        since = now - self._rate_window
+        rate = sum(1 for t in arrivals if t >= since) / self._rate_window
+        p50, p99 = (float(x) for x in np.percentile(lat, [50, 99])) if lat else (None, None)
+        return StreamStats(received=counts[0], lost=counts[1], restarts=counts[2], bad=counts[3],
+                           overflowed=counts[4], last_seq=last_seq, rate_hz=rate, latency_p50=p50, latency_p99=p99)
 
     def latencies(self) -> np.ndarray:
         with self._cond:
