@@ -69,18 +69,17 @@ class TimePlots:
     """Four charts in the current GUI container of `gui` (client.gui).
 
     ``window``: the x range in s; with ``relative`` x is "seconds before the newest sample"
-    (rolling views), so the range is (-window, 0); otherwise (0, window).
+    (rolling views), so the range is (-window, 0); otherwise (0, window). With ``split`` only the
+    attitude chart is built here and `add_secondary` places the other three.
     """
 
     def __init__(self, gui, title: str, *, window: float, overlay: bool = False, band: bool = False,
-                 relative: bool = False, height: int = 170):
+                 relative: bool = False, split: bool = False, height: int = 170):
         self._overlay = overlay
         self._band = band
         self._relative = relative
         self._x = (-float(window), 0.0) if relative else (0.0, float(window))
         self._y: dict[str, tuple[float, float] | None] = {}
-        z = np.zeros(2)
-        t = np.array(self._x)
         att = [_s("t (s)", "#000")] + [_s(a, c) for a, c in zip(_AXES, _RGB)]
         att += [_s(f"{a} ref", c, dash=(6, 4), width=1.0) for a, c in zip(_AXES, _RGB)]
         if overlay:
@@ -93,20 +92,30 @@ class TimePlots:
             first = 7 + (3 if overlay else 0)
             bands = tuple({"series": (first + 2 * j + 1, first + 2 * j), "fill": _RGB[j] + "22"} for j in range(3))
 
-        def chart(name, series, unit, **kw):
-            self._y[name] = None
-            return gui.add_uplot(tuple([t] + [z] * (len(series) - 1)), tuple(series), title=f"{title}: {unit}",
-                                 height=height, aspect=2.0, scales=self._scales(None), **kw)
+        self._title, self._height = title, height
+        self._gui = gui
+        self.attitude = self._chart(gui, "attitude", att, "attitude (deg)", bands=bands)
+        self.rates = self.motors = self.inputs = None
+        if not split:
+            self.add_secondary(gui)
 
-        self.attitude = chart("attitude", att, "attitude (deg)", bands=bands)
-        self.rates = chart("rates", [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)],
-                           "body rates (rad/s)")
-        self.motors = chart("motors", [_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
-                            "motor speeds (rps)")
+    def _chart(self, gui, name, series, unit, **kw):
+        self._y[name] = None
+        t = np.array(self._x)
+        z = np.zeros(2)
+        return gui.add_uplot(tuple([t] + [z] * (len(series) - 1)), tuple(series), title=f"{self._title}: {unit}",
+                             height=self._height, aspect=2.0, scales=self._scales(None), **kw)
+
+    def add_secondary(self, gui) -> None:
+        """Rates, motor speeds and inputs, in `gui`'s current container (e.g. a folder further down)."""
+        self.rates = self._chart(gui, "rates", [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)],
+                                 "body rates (rad/s)")
+        self.motors = self._chart(gui, "motors", [_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
+                                  "motor speeds (rps)")
         useries = [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s(f"±{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s("", c, dash=(3, 3), width=0.8) for c in _RGB[:3]]
-        self.inputs = chart("inputs", useries, "inputs (-)")
+        self.inputs = self._chart(gui, "inputs", useries, "inputs (-)")
 
     def _scales(self, y: tuple[float, float] | None) -> dict:
         scales = {"x": {"time": False, "range": self._x}}
@@ -139,6 +148,8 @@ class TimePlots:
             for j in range(3):
                 cols += [lo[:, j], hi[:, j]]
         self._set("attitude", self.attitude, cols, 1.0)
+        if self.rates is None:
+            return
         w = np.asarray(omega)[sl]
         self._set("rates", self.rates, [t] + [w[:, j] for j in range(3)], 0.05)
         mo = np.asarray(motor_rps)[sl]

@@ -35,11 +35,13 @@ def from_widget(f: Field, shown) -> float:
 
 class TuningPanel:
     def __init__(self, gui, values: dict[str, float], *, on_field, on_link, on_reset):
+        # Layout: what a slider changes (attitude preview, summary) sits above the sliders; the
+        # gains, poles and remaining charts follow. K, L and poles are open by default.
         self.gui = gui
         self.warming = gui.add_markdown("⏳ **warming up** the simulator and the link (numba JIT)…")
+        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, split=True, height=170)
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
-        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, height=160)
         self.handles: dict[str, object] = {}
         self.link = None
         for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
@@ -49,13 +51,15 @@ class TuningPanel:
                     self.link.on_update(on_link)
                 for f in (f for f in FIELDS if f.group == group):
                     self.handles[f.key] = self._control(gui, f, values[f.key], on_field)
-        self.reset = gui.add_button("Reset to loaded preset", icon=None)
+        self.reset = gui.add_button("Reset to loaded preset")
         self.reset.on_click(on_reset)
         with gui.add_folder("Design: K, L, poles, metrics"):
             self.metrics = gui.add_markdown("")
-            self.poles = gui.add_image(np.full((220, 220, 3), 255, np.uint8), label="closed-loop poles (blue), observer (orange)",
-                                       format="png")
+            self.poles = gui.add_image(np.full((220, 220, 3), 255, np.uint8),
+                                       label="closed-loop poles (blue), observer (orange), near z = 1", format="png")
             self.gains = gui.add_markdown("")
+        with gui.add_folder("Preview: rates, motors, inputs", expand_by_default=False):
+            self.preview.add_secondary(gui)
 
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):

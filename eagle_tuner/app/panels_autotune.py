@@ -1,0 +1,220 @@
+"""Auto-tune panel: a spec form, Start/Stop, a progress bar, a live best-so-far preview, Apply/Save.
+
+    panel = build_autotune_panel(client.gui, get_preset=tab.current_preset, apply_weights=tab.apply_weights,
+                                 save_preset=tab.save_preset)          # in on_client_connect
+    ...  panel.close()                                                  # in on_client_disconnect
+
+Self-contained: the search (eagle_tuner.autotune.autotune) runs on one daemon thread per panel; its
+progress callback (about 10 per second) moves the progress bar and, at most every 0.3 s, re-simulates
+the best-so-far gains' roll and yaw steps for the preview plot. Stop sets the search's stop flag; the
+best found so far is kept. Callbacks from the browser run on viser's thread pool, so the panel's
+state sits behind one lock, and a second Start while a search runs is ignored.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["AutotunePanel", "build_autotune_panel"]
+
+_PREVIEW_EVERY = 0.3  # s between preview re-simulations
+
+
+class AutotunePanel:
+    def __init__(self, gui, *, get_preset: Callable[[], object], apply_weights: Callable[[object], None],
+                 save_preset: Callable[[object], object] | None = None, folder: str = "Auto-tune"):
+        self.gui = gui
+        self._get_preset = get_preset
+        self._apply_weights = apply_weights
+        self._save_preset = save_preset
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._last_preview = 0.0
+        self._evaluator = None
+        self.result = None
+        self.error: str | None = None
+        with gui.add_folder(folder, expand_by_default=False):
+            gui.add_markdown("Limits for 10 deg steps, worst case over the plants when robust.")
+            self.rise_rp = gui.add_number("rise roll/pitch (s)", 0.2, min=0.01, max=10.0, step=0.01)
+            self.rise_y = gui.add_number("rise yaw (s)", 0.5, min=0.01, max=10.0, step=0.01)
+            self.settle_rp = gui.add_number("settling roll/pitch (s)", 0.4, min=0.01, max=20.0, step=0.01)
+            self.settle_y = gui.add_number("settling yaw (s)", 1.0, min=0.01, max=20.0, step=0.01)
+            self.overshoot = gui.add_number("overshoot (%)", 5.0, min=0.1, max=100.0, step=0.1)
+            self.peak_u = gui.add_number("peak input (x u_max)", 1.0, min=0.05, max=5.0, step=0.05)
+            self.step = gui.add_number("step (deg)", 10.0, min=0.5, max=45.0, step=0.5)
+            self.robust = gui.add_checkbox("robust (Ixx, Iyy 0.032-0.034)", False)
+            self.samples = gui.add_number("robust plants", 8, min=2, max=64, step=1)
+            self.method = gui.add_dropdown("optimiser", ("cmaes", "nelder-mead", "ga"), initial_value="cmaes")
+            self.max_time = gui.add_number("time budget (s)", 10.0, min=0.5, max=300.0, step=0.5)
+            self.start_button = gui.add_button("Start auto-tune")
+            self.stop_button = gui.add_button("Stop", disabled=True, color="red")
+            self.progress = gui.add_progress_bar(0.0, animated=False)
+            self.status = gui.add_markdown("idle")
+            t = np.zeros(2)
+            self.plot = gui.add_uplot(
+                (t, t, t, t, t), _series(), title="best so far: roll and yaw steps (deg)", aspect=2.0)
+            self.table = gui.add_markdown("")
+            self.apply_button = gui.add_button("Apply best weights", disabled=True)
+            self.name = gui.add_text("preset name", "autotuned")
+            self.save_button = gui.add_button("Save as preset", disabled=True, visible=save_preset is not None)
+        self.start_button.on_click(lambda _e: self.start())
+        self.stop_button.on_click(lambda _e: self.stop())
+        self.apply_button.on_click(lambda _e: self.apply())
+        self.save_button.on_click(lambda _e: self.save())
+
+    # -- what the buttons do ----------------------------------------------------------------------
+    def spec(self):
+        from ..autotune import AxisSpec, Robustness, Spec
+
+        rp = dict(rise=float(self.rise_rp.value), settling=float(self.settle_rp.value),
+                  overshoot=float(self.overshoot.value), peak_u=float(self.peak_u.value), step_deg=float(self.step.value))
+        yaw = dict(rp, rise=float(self.rise_y.value), settling=float(self.settle_y.value))
+        spec = Spec(AxisSpec(axis="roll", **rp), AxisSpec(axis="pitch", **rp), AxisSpec(axis="yaw", **yaw))
+        robust = Robustness(samples=int(self.samples.value)) if self.robust.value else None
+        return spec, robust
+
+    def start(self) -> bool:
+        """Start a search on the panel's thread; False if one is running or the inputs are bad."""
+        from ..autotune import AutotuneError, Evaluator
+
+        with self._lock:
+            if self._thread is not None and self._thread.is_alive():
+                return False
+            try:
+                spec, robust = self.spec()
+                preset = self._get_preset()
+                self._evaluator = Evaluator(preset, spec)
+            except (AutotuneError, ValueError) as e:
+                self.error = str(e)
+                self.status.content = f"**cannot start:** {e}"
+                return False
+            self.error = None
+            self.result = None
+            self._stop.clear()
+            self._last_preview = 0.0
+            budget = float(self.max_time.value)
+            method = str(self.method.value)
+            self.start_button.disabled = True
+            self.stop_button.disabled = False
+            self.apply_button.disabled = True
+            self.save_button.disabled = True
+            self.progress.value = 0.0
+            self.status.content = "starting…"
+            self._thread = threading.Thread(target=self._run, args=(preset, spec, robust, method, budget),
+                                            name="autotune-panel", daemon=True)
+            self._thread.start()
+            return True
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Join the search thread (tests, shutdown); True when no search is running."""
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+        return t is None or not t.is_alive()
+
+    def close(self) -> None:
+        self.stop()
+        self.wait(5.0)
+
+    def apply(self) -> bool:
+        r = self.result
+        if r is None:
+            return False
+        self._apply_weights(r.weights)
+        self.status.content = f"applied the tuned weights ({'spec met' if r.met else 'spec NOT met'})"
+        return True
+
+    def save(self):
+        r = self.result
+        if r is None or self._save_preset is None:
+            return None
+        try:
+            out = self._save_preset(r.to_preset(str(self.name.value).strip() or "autotuned"))
+        except ValueError as e:
+            self.status.content = f"**not saved:** {e}"
+            return None
+        self.status.content = f"saved {out}"
+        return out
+
+    # -- the search thread --------------------------------------------------------------------------
+    def _run(self, preset, spec, robust, method, budget) -> None:
+        from ..autotune import AutotuneError, autotune
+
+        try:
+            r = autotune(preset, spec, robust=robust, method=method, max_time=budget, progress=self._progress,
+                         stop=self._stop)
+        except (AutotuneError, ValueError) as e:
+            self.error = str(e)
+            self.status.content = f"**failed:** {e}"
+            r = None
+        with self._lock:
+            self.result = r
+            self.start_button.disabled = False
+            self.stop_button.disabled = True
+            if r is not None:
+                self.progress.value = 100.0
+                self._preview(r.K)
+                self.table.content = _markdown(r)
+                self.status.content = (f"**{'spec met' if r.met else 'spec NOT met'}** - cost {r.cost:.3g}, "
+                                       f"{r.sims} simulations, {r.elapsed_s:.1f} s ({r.reason})")
+                self.apply_button.disabled = False
+                self.save_button.disabled = self._save_preset is None
+
+    def _progress(self, p) -> None:
+        frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
+        self.progress.value = round(100.0 * frac, 1)
+        self.status.content = (f"iteration {p.iteration}, best cost {p.best_cost:.4g}, {p.sims} simulations, "
+                               f"{p.elapsed_s:.1f} s")
+        now = time.monotonic()
+        if now - self._last_preview >= _PREVIEW_EVERY:
+            self._last_preview = now
+            self._preview(p.best_K)
+
+    def _preview(self, K) -> None:
+        ev = self._evaluator
+        if ev is None:
+            return
+        roll, yaw = ev.response(K, 0), ev.response(K, 2)
+        n = min(roll["t"].size, yaw["t"].size)
+        self.plot.data = (roll["t"][:n], roll["angle_deg"][:n], roll["ref_deg"][:n], yaw["angle_deg"][:n],
+                          yaw["ref_deg"][:n])
+
+
+def _series():
+    import viser.uplot as uplot
+
+    return (uplot.Series(label="t (s)"), uplot.Series(label="roll", stroke="#1f77b4", width=2),
+            uplot.Series(label="roll ref", stroke="#1f77b4", dash=(4, 4), width=1),
+            uplot.Series(label="yaw", stroke="#2ca02c", width=2),
+            uplot.Series(label="yaw ref", stroke="#2ca02c", dash=(4, 4), width=1))
+
+
+def _markdown(r) -> str:
+    lines = ["| axis | metric | value | limit | ratio | |", "|---|---|---|---|---|---|"]
+    for row in r.rows():
+        mark = ("ok" if row["ok"] else "**violated**") + (", binds" if row["binding"] else "")
+        lines.append(f"| {row['axis']} | {row['metric']} | {row['value']:.3g} {row['unit']} | {row['limit']:.3g} | "
+                     f"{row['ratio']:.2f} | {mark} |")
+    lines.append("")
+    lines.append("Q = diag(" + ", ".join(f"{v:.4g}" for v in r.weights.Q) + "), R = diag("
+                 + ", ".join(f"{v:.4g}" for v in r.weights.R) + ")")
+    return "\n".join(lines)
+
+
+def build_autotune_panel(gui, *, get_preset, apply_weights, save_preset=None, folder: str = "Auto-tune") -> AutotunePanel:
+    """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
+
+    get_preset() -> core.presets.Preset: the tab's current preset (parameters, weights, u_max).
+    apply_weights(core.design.Weights): put the tuned weights into the tab (redesign, preview).
+    save_preset(Preset) -> path or str, optional: store it (e.g. PresetStore().save); shows the button.
+    """
+    return AutotunePanel(gui, get_preset=get_preset, apply_weights=apply_weights, save_preset=save_preset,
+                         folder=folder)

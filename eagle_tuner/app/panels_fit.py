@@ -1,0 +1,134 @@
+"""Model-fit panel: fit tau, Gamma_n, Gamma_u (and inertias) to the latest recording; offer the update.
+
+    panel = build_fit_panel(client.gui, get_preset=tab.current_preset,
+                            get_recording_path=app.latest_recording, apply_preset=tab.load_preset)
+
+"Fit latest recording" asks get_recording_path() for an MCAP file of the link's recorder, fits it on
+a daemon thread (eagle_tuner.fit: a fraction of a second for a minute of telemetry) and shows the
+estimates with their 95 % intervals, the held-out prediction figure and the proposed preset update;
+"Apply proposed update" hands the updated Preset to apply_preset. Bad data (too short, no
+excitation, gaps in seq, NaN) shows the FitError's one line and changes nothing.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["FitPanel", "build_fit_panel"]
+
+
+class FitPanel:
+    def __init__(self, gui, *, get_preset: Callable[[], object], get_recording_path: Callable[[], object],
+                 apply_preset: Callable[[object], None] | None = None, folder: str = "Model fit"):
+        self.gui = gui
+        self._get_preset = get_preset
+        self._get_path = get_recording_path
+        self._apply = apply_preset
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self.result = None
+        self.proposal = None
+        self.error: str | None = None
+        with gui.add_folder(folder, expand_by_default=False):
+            gui.add_markdown("Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
+                             "flight with steps or a chirp on every axis.")
+            self.vehicle = gui.add_text("vehicle (if several)", "")
+            self.fit_button = gui.add_button("Fit latest recording")
+            self.status = gui.add_markdown("no fit yet")
+            self.table = gui.add_markdown("")
+            self.image = gui.add_image(np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png")
+            self.apply_button = gui.add_button("Apply proposed update", disabled=True, visible=apply_preset is not None)
+        self.fit_button.on_click(lambda _e: self.start())
+        self.apply_button.on_click(lambda _e: self.apply())
+
+    def start(self) -> bool:
+        with self._lock:
+            if self._thread is not None and self._thread.is_alive():
+                return False
+            path = self._get_path()
+            if not path:
+                self.status.content = "**no recording yet**: record telemetry first"
+                return False
+            self.fit_button.disabled = True
+            self.apply_button.disabled = True
+            self.status.content = f"fitting `{path}`…"
+            self._thread = threading.Thread(target=self._run, args=(str(path), self._get_preset(),
+                                                                   str(self.vehicle.value).strip() or None),
+                                            name="fit-panel", daemon=True)
+            self._thread.start()
+            return True
+
+    def wait(self, timeout: float | None = None) -> bool:
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+        return t is None or not t.is_alive()
+
+    def close(self) -> None:
+        self.wait(10.0)
+
+    def apply(self) -> bool:
+        if self.proposal is None or self._apply is None or not self.proposal.changes:
+            return False
+        self._apply(self.proposal.preset)
+        self.status.content = "applied: " + ", ".join(f"{k} -> {v['new']:.4g}" for k, v in self.proposal.changes.items())
+        return True
+
+    def _run(self, path: str, preset, vehicle) -> None:
+        from ..fit import FitError, fit, image, load_mcap, proposal
+
+        try:
+            flight = load_mcap(path, vehicle=vehicle)
+            r = fit(flight, preset.params)
+            prop = proposal(r, preset)
+            img = image(r)
+        except FitError as e:
+            with self._lock:
+                self.error, self.result, self.proposal = str(e), None, None
+                self.status.content = f"**cannot fit:** {e}"
+                self.table.content = ""
+                self.fit_button.disabled = False
+            return
+        with self._lock:
+            self.error, self.result, self.proposal = None, r, prop
+            self.table.content = _markdown(r, prop)
+            self.image.image = img
+            self.status.content = (f"fitted {flight.duration:.1f} s of `{flight.vehicle}` "
+                                   f"({r.train_samples} samples, {r.test_samples} held out)")
+            self.fit_button.disabled = False
+            self.apply_button.disabled = not prop.changes
+
+
+def _markdown(r, prop) -> str:
+    d = r.params.derived
+    rows = [("tau (ms)", r.tau, 1e3, r.params.motor.tau)]
+    rows += [(f"Gamma_n,{a}", e, 1.0, d.Gamma_n[j]) for j, (a, e) in enumerate(zip("xyz", r.Gamma_n))]
+    rows += [("Gamma_u,z", r.Gamma_u[2], 1.0, d.Gamma_u[2])]
+    rows += [(f"I{a}{a} (kg m^2)", e, 1.0, d.inertia[j]) for j, (a, e) in enumerate(zip("xyz", r.inertia))]
+    lines = ["| | fitted | 95 % interval | preset |", "|---|---|---|---|"]
+    for name, e, s, pv in rows:
+        lines.append(f"| {name} | {e.value * s:.4g} | {e.lo * s:.4g} .. {e.hi * s:.4g} | {pv * s:.4g} |")
+    p = r.prediction
+    lines.append("")
+    lines.append(f"{p.horizon_s * 1e3:.0f} ms-ahead RMS of w (rad/s), fitted / preset: "
+                 + ", ".join(f"{a} {f:.3f} / {q:.3f}" for a, f, q in zip("xyz", p.rms_fit, p.rms_preset)))
+    if prop.changes:
+        lines.append("")
+        lines.append("**proposed:** " + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items()))
+    for k, why in prop.kept.items():
+        lines.append(f"\nkept {k}: {why}")
+    return "\n".join(lines)
+
+
+def build_fit_panel(gui, *, get_preset, get_recording_path, apply_preset=None, folder: str = "Model fit") -> FitPanel:
+    """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
+
+    get_preset() -> core.presets.Preset: the tab's current preset (the fit's starting parameters).
+    get_recording_path() -> str | Path | None: the latest MCAP recording (None: nothing recorded yet).
+    apply_preset(Preset), optional: load the proposed preset into the tab (shows the Apply button).
+    """
+    return FitPanel(gui, get_preset=get_preset, get_recording_path=get_recording_path, apply_preset=apply_preset,
+                    folder=folder)
