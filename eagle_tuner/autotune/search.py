@@ -65,6 +65,7 @@ class AutotuneResult:
     iterations: int
     elapsed_s: float
     history: tuple  #: (sims, seconds, best cost) at each improvement
+    first_met: tuple | None = None  #: (sims, seconds) when a candidate first met every limit (no margin)
 
     def to_preset(self, name: str, *, group: str | None = None, author: str = "eagle-tuner autotune",
                   description: str | None = None) -> Preset:
@@ -158,10 +159,16 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
     space = WeightSpace(preset.control.weights, tie_roll_pitch=bool(tie_roll_pitch))
     sims_per_point = 3 * len(ev.plants)
 
+    first_met: list = []
+    counted = [0]
+
     def f(X: np.ndarray) -> np.ndarray:
         K, ok = ev.gains(space.axis_weights(X))
         r, _ = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
         c = _cost.cost(r, spec.margin)
+        counted[0] += X.shape[0]
+        if not first_met and np.any(ok & np.all(np.nan_to_num(r, nan=0.0) <= 1.0, axis=(1, 2))):
+            first_met.append((counted[0] * sims_per_point, time.perf_counter() - t0))
         return np.where(ok, c, np.inf)
 
     def on_iter(it, x, fbest, evals):
@@ -190,4 +197,5 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
         sims=res.evals * sims_per_point + check.sims, iterations=res.iterations,
         elapsed_s=time.perf_counter() - t0,
         history=tuple((e * sims_per_point, s, b) for e, s, b in res.history),
+        first_met=first_met[0] if first_met else None,
     )

@@ -16,7 +16,7 @@ from ..core.params import ParameterError
 from ..core.presets import Preset
 from .estimate import AXES, FitResult
 
-__all__ = ["Proposal", "proposal", "table", "plot"]
+__all__ = ["Proposal", "proposal", "table", "plot", "figure", "image"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,14 +80,26 @@ def table(result: FitResult) -> str:
 
 def plot(result: FitResult, path, *, seconds: float = 4.0) -> None:
     """PNG: held-out w per axis, measured against the fitted and the preset model's predictions."""
-    import matplotlib
+    figure(result, seconds=seconds).savefig(path, format="png")
 
-    matplotlib.use("Agg", force=False)
+
+def image(result: FitResult, *, seconds: float = 4.0, dpi: int = 70) -> np.ndarray:
+    """The same figure as an (H, W, 3) uint8 array (for viser's add_image)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = figure(result, seconds=seconds, dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
+
+
+def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100):
+    """The fit-quality figure (a matplotlib Figure, no pyplot state, Agg-safe)."""
     from matplotlib.figure import Figure
 
     p = result.prediction
     sel = p.t <= p.t[0] + seconds
-    fig = Figure(figsize=(9, 7), dpi=100)
+    fig = Figure(figsize=(9, 7), dpi=dpi)
     axs = fig.subplots(4, 1, gridspec_kw={"height_ratios": [1, 1, 1, 0.8]})
     for j, a in enumerate(AXES):
         ax = axs[j]
@@ -111,4 +123,4 @@ def plot(result: FitResult, path, *, seconds: float = 4.0) -> None:
     fig.suptitle(f"{p.horizon_s * 1e3:.0f} ms-ahead prediction on held-out data; tau = "
                  f"{result.tau.value * 1e3:.1f} ms [{result.tau.lo * 1e3:.1f}, {result.tau.hi * 1e3:.1f}]", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, format="png")
+    return fig

@@ -1,0 +1,71 @@
+"""The auto-tune panel (eagle_tuner/app/panels_autotune.py) on a real viser server bound to 127.0.0.1."""
+
+import threading
+
+import numpy as np
+import pytest
+
+viser = pytest.importorskip("viser")
+
+from eagle_tuner.app.panels_autotune import build_autotune_panel  # noqa: E402
+from eagle_tuner.core import presets  # noqa: E402
+from eagle_tuner.core.design import Weights  # noqa: E402
+
+
+@pytest.fixture()
+def server():
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
+    preset = presets.load("eagle-2018")
+    applied, saved = [], []
+    store = presets.PresetStore(tmp_path, readonly=())
+    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=applied.append,
+                                 save_preset=lambda p: saved.append(store.save(p)) or saved[-1])
+    assert panel.stop_button.disabled and panel.apply_button.disabled
+    assert panel.start()
+    assert not panel.start()  # a second Start while running is ignored
+    assert panel.wait(30.0)
+    r = panel.result
+    assert r is not None and r.met and panel.progress.value == 100.0
+    assert "spec met" in panel.status.content and "| roll | rise |" in panel.table.content
+    t, roll, roll_ref, yaw, yaw_ref = panel.plot.data
+    assert t.size > 200 and roll_ref[-1] == pytest.approx(10.0) and abs(roll[-1] - 10.0) < 0.5
+    assert not panel.apply_button.disabled and panel.stop_button.disabled and not panel.start_button.disabled
+    assert panel.apply() and isinstance(applied[0], Weights) and np.array_equal(applied[0].Q, r.weights.Q)
+    panel.name.value = "panel-tuned"
+    path = panel.save()
+    assert path == saved[0] and store.load("eagle/panel-tuned").control.weights.Q.tolist() == r.weights.Q.tolist()
+
+
+def test_stop_button_ends_the_search_with_the_best_so_far(server):
+    preset = presets.load("eagle-2018")
+    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
+    panel.rise_rp.value = 0.03  # unreachable: only Stop ends it before the budget
+    panel.max_time.value = 60.0
+    seen = threading.Event()
+    orig = panel._progress
+
+    def spy(p):
+        orig(p)
+        seen.set()
+
+    panel._progress = spy
+    assert panel.start()
+    assert seen.wait(20.0)
+    panel.stop()
+    assert panel.wait(10.0)
+    assert panel.result.reason == "stopped" and not panel.result.met
+    assert "NOT met" in panel.status.content and "(stopped)" in panel.status.content
+
+
+def test_bad_input_shows_an_error_and_changes_nothing(server):
+    preset = presets.load("eagle-2018")
+    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
+    panel.step.value = 0.0  # viser clamps to min on the client; Python may still set it
+    assert not panel.start()
+    assert panel.error and "step_deg" in panel.error and "cannot start" in panel.status.content
+    assert panel.result is None and not panel.apply()

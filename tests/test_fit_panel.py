@@ -1,0 +1,66 @@
+"""The model-fit panel (eagle_tuner/app/panels_fit.py) on a real viser server and a real MCAP file."""
+
+import numpy as np
+import pytest
+
+viser = pytest.importorskip("viser")
+pytest.importorskip("eagle_tuner.link.recorder")
+
+from eagle_tuner.app.panels_fit import build_fit_panel  # noqa: E402
+from eagle_tuner.core import presets  # noqa: E402
+from eagle_tuner.core.quaternion import from_rpy  # noqa: E402
+from eagle_tuner.link.messages import Telemetry  # noqa: E402
+from eagle_tuner.link.recorder import Recorder  # noqa: E402
+from eagle_tuner.sim import Scenario, SimOptions, simulate  # noqa: E402
+
+
+@pytest.fixture()
+def server():
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+def _flight(path, preset, *, duration=20.0, excite=True):
+    true = preset.params.replace("motor.tau", 0.045)
+    rng = np.random.default_rng(5)
+    ang, sps = np.zeros(3), []
+    for k in range(int(duration / 0.25)):
+        if excite:
+            ang = np.where(rng.random(3) < 0.5, rng.uniform(-1, 1, 3) * [10.0, 10.0, 15.0], ang)
+        sps.append((k * 0.25, from_rpy(*np.radians(ang))))
+    r = simulate(true, preset.design(), Scenario.sequence(sps, duration=duration), SimOptions(noise=excite, seed=1))
+    with Recorder(path) as rec:
+        for k in range(r.t.size):
+            rec.write_telemetry(Telemetry(vehicle="sim-1", seq=k, t=float(r.t[k]), q=tuple(r.q[k]),
+                                          w=tuple(r.omega[k]), n_hat=tuple(r.xhat[k, 6:9]), u=tuple(r.u[k]),
+                                          q_ref=tuple(r.q_ref[k]), gains_id="x", armed=True, thrust=0.56))
+
+
+def test_fit_panel_fits_the_latest_recording_and_applies(server, tmp_path):
+    preset = presets.load("eagle-2018")
+    path = tmp_path / "flight.mcap"
+    _flight(path, preset)
+    latest = [None]
+    applied = []
+    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: latest[0],
+                            apply_preset=applied.append)
+    assert not panel.start() and "no recording" in panel.status.content
+    latest[0] = path
+    assert panel.start()
+    assert panel.wait(30.0)
+    assert panel.error is None and panel.result.tau.value == pytest.approx(0.045, rel=0.05)
+    assert "tau (ms)" in panel.table.content and "proposed" in panel.table.content
+    assert panel.image.image.shape[2] == 3 and panel.image.image.shape[0] > 200
+    assert not panel.apply_button.disabled and panel.apply()
+    assert applied[0].params.motor.tau == pytest.approx(0.045, rel=0.05)
+
+
+def test_fit_panel_reports_bad_data(server, tmp_path):
+    preset = presets.load("eagle-2018")
+    path = tmp_path / "hover.mcap"
+    _flight(path, preset, duration=8.0, excite=False)
+    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: path)
+    assert panel.start() and panel.wait(30.0)
+    assert panel.result is None and "cannot fit" in panel.status.content and "excitation" in panel.error
+    assert panel.apply_button.disabled and not panel.apply()
