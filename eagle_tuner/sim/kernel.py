@@ -32,7 +32,7 @@ from numba import njit, prange
 __all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "run_metrics", "rpy_deg", "N_METRICS", "WS_SIZE"]
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
-WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages, y, xe, temporaries
+WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages (50), y, xe, next xhat, throttles (28)
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
@@ -379,3 +379,18 @@ def run_metrics(q, qref, U, S, Ts, out):
         Sb[k] = S[k]
     for a in range(3):
         axis_metrics(Y[a], R[a], Uc[a], Sb, a, n, Ts, out[a])
+
+
+# One float buffer for LoopStepper: dispatching a numba call costs ~0.3 us per argument, so the
+# live path passes 4 arrays instead of 17 arguments. Offsets of the state buffer st:
+ST_X, ST_XH, ST_UP, ST_QREF, ST_NOISE, ST_TQ, ST_REC, ST_WS = 0, 10, 19, 22, 26, 35, 38, 51
+ST_SIZE = ST_WS + WS_SIZE
+
+
+@njit(**_JIT)
+def step_packed(st, ctrl, pc, cfg):
+    """sample_step on the packed buffer st (offsets ST_*); cfg = (obs, sat, delay, substeps, Ts, wlim)."""
+    return sample_step(st[ST_X:ST_XH], st[ST_XH:ST_UP], st[ST_UP:ST_QREF], ctrl, pc,
+                       int(cfg[0]), int(cfg[1]), cfg[2] != 0.0, int(cfg[3]), cfg[4], cfg[5],
+                       st[ST_QREF:ST_NOISE].reshape((1, 4)), st[ST_NOISE:ST_TQ].reshape((1, 9)),
+                       st[ST_TQ:ST_REC].reshape((1, 3)), 0, st[ST_REC:ST_WS], st[ST_WS:ST_SIZE])

@@ -2,7 +2,7 @@
 
 Each `step(q_ref)` runs exactly one sample of the loop of `sim/kernel.py` (measure, estimate,
 u[k] = -K (xhat - xref), saturate, observer update, integrate the nonlinear plant over Ts) in one
-call of the compiled `sample_step`, about 10 us. Thread safety: one lock guards the state; a new
+call of the compiled `kernel.step_packed` (one buffer, 4 arguments), 5-15 us in all. Thread safety: one lock guards the state; a new
 controller or parameter set is only *posted* by `set_controller` / `set_params` and taken at the
 start of the next `step`, so a swap always happens at a sample boundary, never mid-sample.
 """
@@ -113,13 +113,18 @@ class LoopStepper:
         self._pending_params = None
         self._install_controller(controller)
         self._install_params(params)
-        self._rec = np.empty(13)
-        self._ws = np.empty(kernel.WS_SIZE)
-        # The kernel reads row k of 2-D inputs (no per-sample array views): 1-row buffers here.
-        self._qref = np.zeros((1, 4))
-        self._noise_row = np.zeros((1, 9))
-        self._zero_tq = np.zeros((1, 3))
-        self._kick_tq = np.zeros((1, 3))
+        # Everything the kernel touches lives in one buffer (kernel.step_packed); these are views.
+        K = kernel
+        self._st = np.zeros(K.ST_SIZE)
+        self._x = self._st[K.ST_X:K.ST_XH]
+        self._xh = self._st[K.ST_XH:K.ST_UP]
+        self._up = self._st[K.ST_UP:K.ST_QREF]
+        self._qref = self._st[K.ST_QREF:K.ST_NOISE]
+        self._noise_row = self._st[K.ST_NOISE:K.ST_TQ]
+        self._tq = self._st[K.ST_TQ:K.ST_REC]
+        self._rec = self._st[K.ST_REC:K.ST_WS]
+        self._cfg = np.array([self._obs, self._sat, float(self._delay), self._substeps, self.Ts, self._wlim])
+        self._kick_tq = np.zeros(3)
         self._kick_left = 0
         self.reset(q0)
 
@@ -169,7 +174,7 @@ class LoopStepper:
         if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not 0 < duration_s <= 60:
             raise SimError("duration_s", duration_s, "a duration in (0, 60] s")
         with self._lock:
-            self._kick_tq = tq.reshape(1, 3).copy()
+            self._kick_tq = tq.copy()
             self._kick_left = max(1, int(math.ceil(duration_s * self.fs - 1e-9)))
 
     def reset(self, q0=None, omega0=None) -> None:
@@ -179,33 +184,42 @@ class LoopStepper:
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise SimError("omega0", omega0, "3 finite numbers in rad/s")
         with self._lock:
-            self._x = np.concatenate([q, w, np.zeros(3)])
+            self._x[:] = np.concatenate([q, w, np.zeros(3)])
             s = 1.0 if q[0] >= 0 else -1.0
             # The estimate starts at the true state: a live view should not open with an observer transient.
-            self._xh = np.concatenate([s * q[1:], w, np.zeros(3)])
-            self._up = np.zeros(3)
+            self._xh[:] = np.concatenate([s * q[1:], w, np.zeros(3)])
+            self._up[:] = 0.0
             self._k = 0
             self._kick_left = 0
             self.diverged = False
 
     # -- the sample ---------------------------------------------------------------------------------
-    def _next_noise(self) -> np.ndarray:
-        """The next noise row, as a (1, 9) buffer (the kernel reads row 0 of 2-D inputs)."""
+    def _next_noise(self) -> None:
+        """Put the next noise row into the kernel's buffer (left at zero when there is no noise)."""
         if not self._noisy:
-            return _ZERO_NOISE
+            return
         if self._ni >= _NOISE_CHUNK:
             self._noise = self._rng.standard_normal((_NOISE_CHUNK, 9)) * self._std
             self._ni = 0
-        self._noise_row[0] = self._noise[self._ni]
+        self._noise_row[:] = self._noise[self._ni]
         self._ni += 1
-        return self._noise_row
 
     def step(self, q_ref=None) -> Sample:
         """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it."""
-        qr = _IDENTITY if q_ref is None else _unit_quaternion("q_ref", q_ref)
+        if q_ref is None:
+            qr = _IDENTITY
+        elif type(q_ref) is np.ndarray and q_ref.shape == (4,) and q_ref.dtype == np.float64:
+            # the common case on the 238 Hz path: a float array; checked without building new arrays
+            nrm = math.sqrt(float(q_ref @ q_ref))
+            if not (math.isfinite(nrm) and nrm >= 1e-6):
+                raise SimError("q_ref", q_ref.tolist(), "a finite, non-zero quaternion (w, x, y, z)")
+            qr = q_ref / nrm
+        else:
+            qr = _unit_quaternion("q_ref", q_ref)
         with self._lock:
             if self._pending_ctrl is not None:
                 self._ctrl, self._obs, self.controller = self._pending_ctrl
+                self._cfg[0] = self._obs
                 self._pending_ctrl = None
             if self._pending_params is not None:
                 self._pc, self.params = self._pending_params
@@ -217,21 +231,19 @@ class LoopStepper:
             if self.diverged:
                 rec = self._rec
             else:
-                noise = self._next_noise()
+                self._next_noise()
                 if self._kick_left > 0:
-                    tq = self._kick_tq
+                    self._tq[:] = self._kick_tq
                     self._kick_left -= 1
                 else:
-                    tq = self._zero_tq
-                self._qref[0] = qr
-                backup = (x.copy(), self._xh.copy(), self._up.copy())
-                bad = kernel.sample_step(x, self._xh, self._up, self._ctrl, self._pc, self._obs,
-                                         self._sat, self._delay, self._substeps, self.Ts, self._wlim,
-                                         self._qref, noise, tq, 0, self._rec, self._ws)
+                    self._tq[:] = 0.0
+                self._qref[:] = qr
+                bad = kernel.step_packed(self._st, self._ctrl, self._pc, self._cfg)
                 rec = self._rec
                 if bad:
-                    # Hold the last good state: NaN never leaves the stepper; reset() recovers.
-                    self._x, self._xh, self._up = backup
+                    # Hold the last good state (the one returned now): NaN never leaves the stepper;
+                    # the estimate is re-initialised by reset(), which is the only way on.
+                    x[0:4], x[4:7], x[7:10] = q, w, n
                     self.diverged = True
                 self._k = k + 1
             return Sample(
@@ -248,4 +260,3 @@ class LoopStepper:
 
 # Kept writable: numba compiles a separate specialisation for read-only arrays. Never handed out.
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-_ZERO_NOISE = np.zeros((1, 9))
