@@ -102,3 +102,32 @@ def test_vehicle_stops_cleanly_on_sigterm(vehicle):
     proc.stop()
     assert proc.p.returncode == 0
     assert "stopped:" in proc.output()
+
+
+def test_vehicle_takes_commands_on_stdin():
+    import subprocess
+    import sys
+
+    ep = free_loopback_endpoint()
+    p = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", "cli-2", "--listen", ep,
+                          "--duration", "30"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    try:
+        assert "vehicle cli-2 up" in p.stdout.readline()
+        p.stdin.write("arm\n")
+        p.stdin.flush()
+        assert "armed=True" in p.stdout.readline()
+        p.stdin.write("ref 10 0 0\n")
+        p.stdin.flush()
+        line = p.stdout.readline()
+        assert "armed=True" in line and "0.0872" in line  # sin(5 degrees): a 10 degree roll reference
+        p.stdin.write("fly\n")
+        p.stdin.flush()
+        assert "commands:" in p.stdout.readline()
+        p.stdin.write("quit\n")
+        p.stdin.flush()
+        assert p.wait(15) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
