@@ -2,9 +2,10 @@
 
 Each `step(q_ref)` runs exactly one sample of the loop of `sim/kernel.py` (measure, estimate,
 u[k] = -K (xhat - xref), saturate, observer update, integrate the nonlinear plant over Ts) in one
-call of the compiled `kernel.step_packed` (one buffer, 4 arguments), 5-15 us in all. Thread safety: one lock guards the state; a new
-controller or parameter set is only *posted* by `set_controller` / `set_params` and taken at the
-start of the next `step`, so a swap always happens at a sample boundary, never mid-sample.
+call of the compiled `kernel.step_packed` (one buffer, 4 arguments), 5-15 us in all. Thread safety:
+one lock guards the state; a new controller or parameter set is only *posted* by `set_controller` /
+`set_params` and taken at the start of the next `step`, so a swap always happens at a sample
+boundary, never mid-sample.
 """
 
 from __future__ import annotations
