@@ -244,7 +244,8 @@ def main() -> None:
     if a.fleet:
         return fleet(a.fleet, a.names.split(","), raw=a.raw)
 
-    print(f"bench_link: loopback, {os.cpu_count()} cores (shared); ratios = ours / raw zenoh peer")
+    print(f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
+          "ratios = ours / raw zenoh peer")
     ours, theirs = bench_push(a.pushes)
     print(f"1. push-to-ack RTT ({a.pushes} pushes, alternating two real sets, vehicle in its own process)")
     print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
@@ -253,8 +254,8 @@ def main() -> None:
 
     ours, theirs = bench_latency(a.seconds)
     print(f"2. telemetry end-to-end latency ({a.seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
-    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
-    print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)")
+    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
+    print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p90 {pct(theirs, 90):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)")
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
     cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(a.cpu_seconds)

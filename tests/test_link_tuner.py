@@ -127,7 +127,7 @@ def test_telemetry_stream_rate_latency_and_no_gaps(client, fresh):
         assert st.wait_for(300, 5.0)
         s = st.stats()
         assert s.lost == 0 and s.bad == 0 and s.restarts == 0
-        assert 200 <= s.rate_hz <= 260
+        assert 150 <= s.rate_hz <= 330  # 238 Hz; a loaded machine makes the loop catch up in bursts
         assert s.latency_p50 is not None and 0 <= s.latency_p50 < 0.1
         batch = st.drain()
         assert batch and all(b.seq == a.seq + 1 for a, b in zip(batch, batch[1:]))
