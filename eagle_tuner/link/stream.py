@@ -59,6 +59,7 @@ class TelemetryStream:
         self.overflowed = 0
         self._last: Telemetry | None = None
         self._subscriber = None
+        self._on_close = None
         self._closed = False
 
     # -- producer side (Zenoh's thread) --------------------------------------------------------------
@@ -143,6 +144,9 @@ class TelemetryStream:
         with self._cond:
             self._closed = True
             self._cond.notify_all()
+        cb, self._on_close = self._on_close, None
+        if cb is not None:
+            cb()
 
     def __enter__(self) -> "TelemetryStream":
         return self

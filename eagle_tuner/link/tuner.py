@@ -92,7 +92,7 @@ class TunerClient:
     # -- lifecycle -----------------------------------------------------------------------------------
     def close(self) -> None:
         for st in list(self._streams):
-            st.close()
+            st.close()  # removes itself from _streams
         for e in self._entities:
             try:
                 e.undeclare()
@@ -337,6 +337,7 @@ class TunerClient:
         stream = TelemetryStream(name, capacity=capacity)
         stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
         self._streams.append(stream)
+        stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
         return stream
 
 
