@@ -1,6 +1,8 @@
 """`eagle-tuner router` (Zenoh's router in a real process) with vehicles and tuners, and the lab's
 authentication and access control (docs/lab/*.json5)."""
 
+import shutil
+import subprocess
 import time
 
 import pytest
@@ -21,7 +23,7 @@ def _fake_telemetry(name: str, gains_id: str) -> bytes:
 def test_two_vehicles_and_two_tuners_meet_at_a_router():
     ep = free_loopback_endpoint()
     client = lambda: LinkConfig(mode="client", connect=(ep,))  # noqa: E731
-    with spawn_cli("router", "--listen", ep, ready="router"):
+    with spawn_cli("router", "--listen", ep, ready="router") as router:
         with vehicle_node(name="r-1", link=client()) as v1, vehicle_node(name="r-2", link=client(), seed=1) as v2:
             with tuner(link=client()) as t1, tuner(link=client()) as t2:
                 for t in (t1, t2):
@@ -42,6 +44,39 @@ def test_two_vehicles_and_two_tuners_meet_at_a_router():
                     time.sleep(0.02)
                 assert ("r-1", a["id"]) in seen  # t2 learned of t1's push through the router
                 assert t2.active_gains("r-1")["id"] == a["id"]
+    assert router.p.returncode == 0  # SIGTERM: a clean close
+
+
+def _openssl(*args, cwd):
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make a test CA")
+def test_tls_as_documented_in_the_lab_readme(tmp_path):
+    """docs/lab/README.md's TLS settings, on loopback: a client that trusts the lab CA gets through,
+    one that does not (no CA configured) is never linked."""
+    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
+             "-subj", "/CN=EAGLE test CA", cwd=tmp_path)
+    _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "router-key.pem", "-out", "router.csr",
+             "-subj", "/CN=localhost", cwd=tmp_path)
+    (tmp_path / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    _openssl("x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
+             "-out", "router.pem", "-days", "2", "-extfile", "san.ext", cwd=tmp_path)
+    # relative paths: resolved against the config file's folder (link/config.py)
+    (tmp_path / "router.json5").write_text('{ mode: "router", transport: { link: { tls: { root_ca_certificate: '
+                                           '"ca.pem", listen_certificate: "router.pem", listen_private_key: '
+                                           '"router-key.pem" } } } }')
+    (tmp_path / "client.json5").write_text('{ mode: "client", transport: { link: { tls: { root_ca_certificate: '
+                                           '"ca.pem", verify_name_on_connect: true } } } }')
+    ep = "tls/localhost:" + free_loopback_endpoint().rsplit(":", 1)[1]
+    client = lambda: LinkConfig(config_file=str(tmp_path / "client.json5"), connect=(ep,))  # noqa: E731
+    with spawn_cli("router", "--config", str(tmp_path / "router.json5"), "--listen", ep, ready="router"):
+        with vehicle_node(name="tls-1", link=client()) as node, tuner(link=client()) as t:
+            assert t.wait_for_vehicle("tls-1", 5)
+            assert t.push("tls-1", gainset("aggressive")).status == "applied"
+            assert node.active_id == gainset("aggressive")["id"]
+        with tuner(link=LinkConfig(connect=(ep,))) as untrusting:  # no CA: the handshake fails
+            assert not untrusting.wait_connected(1.0)
 
 
 @pytest.fixture(scope="module")
