@@ -189,3 +189,10 @@ def test_cli_json_and_save(tmp_path):
     out = json.loads(p.stdout)
     assert out["met"] and (tmp_path / "t" / "cli-tuned.toml").is_file()
     assert {r["unit"] for r in out["rows"]} == {"s", "%", "x u_max"}
+
+
+def test_importing_autotune_and_fit_loads_no_ui_network_or_plotting():
+    code = ("import sys, eagle_tuner.autotune, eagle_tuner.fit, eagle_tuner.cli.autotune, eagle_tuner.cli.fit; "
+            "print(sorted(m for m in ('viser', 'zenoh', 'matplotlib', 'control') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.strip() == "[]"

@@ -4,8 +4,9 @@ One run: build the `Evaluator` (nominal design, robust plant batch), map the opt
 through the `WeightSpace` (log10 weights) to per-axis weights, solve all Riccati equations of a
 population at once, simulate the population's step responses in batch, score them with `cost`,
 and stop when the cost reaches 0 (every limit met with the spec's margin), the time or simulation
-budget is spent, or the stop flag is set. The best point is then re-simulated with the simulator's
-default 4 RK4 substeps (the search uses 2; tests/test_autotune.py checks they agree) and reported.
+budget is spent, or the stop flag is set. The simulations use the simulator's default 4 RK4
+substeps, so what the search sees is what is reported (2 substeps agree to a sample and are ~1.5x
+faster: ``substeps=2``).
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ def _check_budget(name, value, lo, kind):
 def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, method: Method = DEFAULT_METHOD,
              seed: int = 0, max_time: float | None = 10.0, max_sims: int | None = None,
              tie_roll_pitch: bool = True, popsize: int | None = None, sigma0: float = 1.0,
-             substeps: int = 2, progress: Callable[[Progress], None] | None = None,
+             substeps: int = 4, progress: Callable[[Progress], None] | None = None,
              stop: threading.Event | None = None, x0: np.ndarray | None = None) -> AutotuneResult:
     """Search log10 weights (space.py) from the preset's weights until `spec` is met (module doc).
 
@@ -160,6 +161,7 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
     sims_per_point = 3 * len(ev.plants)
 
     first_met: list = []
+    best_met: list = [np.inf, None]  # the lowest-cost candidate that met every limit (no margin)
     counted = [0]
 
     def f(X: np.ndarray) -> np.ndarray:
@@ -167,8 +169,13 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
         r, _ = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
         c = _cost.cost(r, spec.margin)
         counted[0] += X.shape[0]
-        if not first_met and np.any(ok & np.all(np.nan_to_num(r, nan=0.0) <= 1.0, axis=(1, 2))):
-            first_met.append((counted[0] * sims_per_point, time.perf_counter() - t0))
+        met = ok & np.all(np.nan_to_num(r, nan=0.0) <= 1.0, axis=(1, 2))
+        if met.any():
+            if not first_met:
+                first_met.append((counted[0] * sims_per_point, time.perf_counter() - t0))
+            i = int(np.argmin(np.where(met, c, np.inf)))
+            if c[i] < best_met[0]:
+                best_met[:] = [float(c[i]), np.array(X[i])]
         return np.where(ok, c, np.inf)
 
     def on_iter(it, x, fbest, evals):
@@ -185,16 +192,23 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
     res = minimise(f, start, space.bounds, method=method, sigma0=sigma0, popsize=popsize, seed=seed,
                    max_time=remaining, max_evals=None if max_sims is None else max(1, max_sims // sims_per_point),
                    target=0.0, stop=stop, on_iter=on_iter)
-    # Verify the best with the simulator's default integration.
-    check = Evaluator(preset, spec, robust=robust, seed=seed, substeps=4)
-    K, _ = check.gains(space.axis_weights(res.x))
-    r, v = _cost.ratios(check.evaluate(K), spec, check.u_max)
+    # The best point's report (the optimiser keeps only its cost): one more evaluation. The summed
+    # cost can rank a point with one slight violation above one that meets every limit inside the
+    # margin band; a candidate that met the spec is preferred.
+    sims_before = ev.sims
+    x_best = res.x
+    K, _ = ev.gains(space.axis_weights(x_best))
+    r, v = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
+    if not np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0) and best_met[1] is not None:
+        x_best = best_met[1]
+        K, _ = ev.gains(space.axis_weights(x_best))
+        r, v = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
     c = float(_cost.cost(r, spec.margin)[0])
     return AutotuneResult(
-        preset=preset, spec=spec, robust=robust, weights=space.weights(res.x), K=K[0], cost=c,
+        preset=preset, spec=spec, robust=robust, weights=space.weights(x_best), K=K[0], cost=c,
         ratios=r[0], values=v[0], met=bool(np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0)),
         binding=tuple(_cost.binding(r[0], spec.margin)), method=method, reason=res.reason,
-        sims=res.evals * sims_per_point + check.sims, iterations=res.iterations,
+        sims=res.evals * sims_per_point + (ev.sims - sims_before), iterations=res.iterations,
         elapsed_s=time.perf_counter() - t0,
         history=tuple((e * sims_per_point, s, b) for e, s, b in res.history),
         first_met=first_met[0] if first_met else None,
