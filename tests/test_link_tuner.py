@@ -179,3 +179,29 @@ def test_hundred_concurrent_pushes_from_two_tuners_end_consistent(endpoint, clie
         # and the acks chain: every applied previous_id was, at that moment, the active id
         ids = {s["id"] for s in sets} | {r.previous_id for r in results}
         assert all(r.previous_id in ids for r in results)
+
+
+def test_garbage_from_the_network_is_counted_never_raised():
+    from link_helpers import raw_session
+
+    ep = free_loopback_endpoint()  # the tuner listens; a vehicle and a garbage source connect to it
+    with tuner(ep, listen=True) as c, vehicle_node(ep, name="gbg-1", connect=True):
+        assert c.wait_for_vehicle("gbg-1", 5.0)
+        with c.subscribe_telemetry("gbg-1") as st:
+            assert st.wait_for(10, 3.0)
+            active = c.active_gains("gbg-1")["id"]
+            with raw_session(connect=(ep,)) as raw:
+                time.sleep(0.5)  # the raw session learns of the client's subscriptions
+                for payload in (b"\xff\xfe", b"{", b'{"schema": "eagle.telemetry/1", "seq": "x"}', b"[]" * 1000):
+                    raw.put("eagle/gbg-1/telemetry", payload)
+                    raw.put("eagle/gbg-1/gains/active", payload)
+                raw.put("eagle/gbg-1/gains/active", b'{"no": "id"}')
+                token = raw.liveliness().declare_token("eagle/not a name/alive")
+                time.sleep(0.5)
+                token.undeclare()
+            s = st.stats()
+            assert s.bad == 4
+            assert c.active_gains("gbg-1", refresh=False)["id"] == active  # the cache was not corrupted
+            assert c.vehicles() == ["gbg-1"]
+            n = st.received
+            assert st.wait_for(n + 20, 3.0)  # and telemetry keeps flowing
