@@ -86,11 +86,36 @@ def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_suc
             proc.kill()  # SIGKILL also ends a stopped process
             th.join(5)
             elapsed = time.monotonic() - t0
-            assert result["r"].status == "unreachable"
+            assert result["r"].status == "unreachable" and result["r"].attempts >= 2  # it did retry
             assert elapsed < 1.5 + 0.5
             proc = _vehicle(ep, "kill-2")
             assert client.wait_for_vehicle("kill-2", 5.0)
             r = client.push("kill-2", gainset("aggressive"), timeout=2.0)
             assert r.status == "applied" and r.id == gainset("aggressive")["id"]
+    finally:
+        proc.kill()
+
+
+def test_a_push_whose_first_attempt_times_out_is_retried_with_the_same_id():
+    """The vehicle freezes for 0.7 s (shorter than the 1 s lease): attempt 1 times out, attempt 2
+    (same bytes, same id) is answered, and the late first request changes nothing."""
+    import os
+    import signal
+
+    ep = free_loopback_endpoint()
+    proc = _vehicle(ep, "retry-1")
+    try:
+        with tuner(link=LinkConfig(connect=(ep,))) as client:
+            assert client.wait_for_vehicle("retry-1", 5.0)
+            new = gainset("aggressive")
+            before = client.active_gains("retry-1")["id"]
+            os.kill(proc.pid, signal.SIGSTOP)
+            threading.Timer(0.7, lambda: os.kill(proc.pid, signal.SIGCONT)).start()
+            r = client.push("retry-1", new, timeout=1.5, retries=2)
+            assert r.status == "applied" and r.attempts >= 2, r
+            assert r.id == new["id"] and r.previous_id == before
+            assert client.active_gains("retry-1")["id"] == new["id"]
+            info = client.info("retry-1")
+            assert info.extra["gains_id"] == new["id"]
     finally:
         proc.kill()
