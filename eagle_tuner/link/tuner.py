@@ -77,6 +77,7 @@ class TunerClient:
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._active: dict[str, dict] = {}
+        self._gen: dict[str, int] = {}  # bumped on every cache update, to order acks against gains/active
         self._history: dict[str, list[dict]] = {}
         self._gains_cbs: list[Callable[[str, dict], None]] = []
         self._vehicle_cbs: list[Callable[[str, bool], None]] = []
@@ -190,13 +191,15 @@ class TunerClient:
         """The vehicle's active GainSet (asked afresh, or from the gains/active cache); None if unknown."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         if refresh:
+            with self._lock:
+                gen = self._gen.get(name, 0)
             r = self._get(keys.gains, payload=None, timeout=timeout)
             if r is not None and r[0]:
                 try:
                     gs = decode(r[1])
                 except MessageError:
                     return None
-                self._remember_active(name, gs, notify=False)
+                self._remember_active(name, gs, notify=False, unless_newer_since=gen)
                 return gs
             if r is None:
                 return None
@@ -204,10 +207,15 @@ class TunerClient:
             return self._active.get(name)
 
     # -- gains ---------------------------------------------------------------------------------------
-    def _remember_active(self, name: str, gs: Any, *, notify: bool) -> None:
+    def _remember_active(self, name: str, gs: Any, *, notify: bool, unless_newer_since: int | None = None) -> None:
+        """Cache ``gs`` as the vehicle's active set. ``unless_newer_since``: a generation taken before a
+        push; if gains/active brought anything since, that is at least as new as our ack, so keep it."""
         if not isinstance(gs, dict) or not isinstance(gs.get("id"), str):
             return
         with self._lock:
+            if unless_newer_since is not None and self._gen.get(name, 0) != unless_newer_since:
+                return
+            self._gen[name] = self._gen.get(name, 0) + 1
             old = self._active.get(name)
             self._active[name] = gs
             cbs = list(self._gains_cbs) if (old is None or old.get("id") != gs["id"]) and notify else []
@@ -250,6 +258,8 @@ class TunerClient:
                 before = self._active.get(name)
             if before is None:  # a late joiner missed gains/active: ask once
                 before = self.active_gains(name, timeout=min(0.5, timeout))
+        with self._lock:
+            gen = self._gen.get(name, 0)
         end = time.monotonic() + timeout
         per_try = timeout / (retries + 1)
         attempts = 0
@@ -278,7 +288,8 @@ class TunerClient:
                 if _record and before is not None and before.get("id") != verdict.id:
                     with self._lock:
                         self._history.setdefault(name, []).append(before)
-                self._remember_active(name, gainset, notify=True)
+                # Not blindly: another tuner's later push may already have arrived on gains/active.
+                self._remember_active(name, gainset, notify=True, unless_newer_since=gen)
                 return PushResult("applied", verdict.id, previous_id=verdict.previous_id, attempts=attempts, rtt=rtt)
             return PushResult("rejected", verdict.id or gid, code=verdict.code, reason=verdict.reason,
                               attempts=attempts, rtt=rtt)
