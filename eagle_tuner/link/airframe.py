@@ -190,6 +190,8 @@ class SimulatedAirframe(Airframe):
     def start(self, on_sample: Callable[[AirframeSample], None]) -> None:
         if self._controller is None:
             raise RuntimeError("apply() a controller before start()")
+        if self._thread is not None:
+            raise RuntimeError("the simulated airframe is already running")
         from ..sim import LoopStepper  # numba: loaded here, not at import
 
         o = self._opts

@@ -95,6 +95,8 @@ class VehicleNode:
     def start(self) -> "VehicleNode":
         import zenoh
 
+        if self._session is not None:
+            raise RuntimeError(f"vehicle {self.name!r} is already started")
         self._session = open_session(self.link)
         s, k = self._session, self.keys
         self._active_pub = s.declare_publisher(k.gains_active, encoding=_JSON,
