@@ -108,6 +108,9 @@ def test_bad_data_gives_clear_errors_not_numbers(eagle, recorded):
     with pytest.raises(FitError) as e:
         from_arrays(*args, seq=seq)
     assert e.value.field == "seq[500]" and "3 sample(s) lost" in e.value.expected
+    with pytest.raises(FitError) as e:
+        from_arrays(*args, seq=4 * np.arange(len(r["t"])))
+    assert e.value.field == "seq" and "decimated" in e.value.expected
     t = r["t"].copy()
     t[200:] += 0.05
     with pytest.raises(FitError) as e:

@@ -1,5 +1,7 @@
 """The model-fit panel (eagle_tuner/app/panels_fit.py) on a real viser server and a real MCAP file."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -64,3 +66,18 @@ def test_fit_panel_reports_bad_data(server, tmp_path):
     assert panel.start() and panel.wait(30.0)
     assert panel.result is None and "cannot fit" in panel.status.content and "excitation" in panel.error
     assert panel.apply_button.disabled and not panel.apply()
+
+
+def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path):
+    import tempfile
+
+    preset = presets.load("eagle-2018")
+    path = tmp_path / "flight.mcap"
+    _flight(path, preset, duration=12.0)
+    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: None)
+    before = set(os.listdir(tempfile.gettempdir()))
+    assert panel.fit_bytes("flight.mcap", path.read_bytes())
+    assert panel.wait(30.0) and panel.error is None and panel.result.flight.vehicle == "sim-1"
+    left = {n for n in set(os.listdir(tempfile.gettempdir())) - before if n.startswith("eagle-upload-")}
+    assert not left
+    assert not panel.fit_bytes("junk.mcap", b"junk") or (panel.wait(10.0) and "cannot fit" in panel.status.content)

@@ -3,7 +3,8 @@
     panel = build_fit_panel(client.gui, get_preset=tab.current_preset,
                             get_recording_path=app.latest_recording, apply_preset=tab.load_preset)
 
-"Fit latest recording" asks get_recording_path() for an MCAP file of the link's recorder, fits it on
+"Fit latest recording" asks get_recording_path() for an MCAP file of the link's recorder ("Fit an
+.mcap file" takes an upload from the browser instead), fits it on
 a daemon thread (eagle_tuner.fit: a fraction of a second for a minute of telemetry) and shows the
 estimates with their 95 % intervals, the held-out prediction figure and the proposed preset update;
 "Apply proposed update" hands the updated Preset to apply_preset. Bad data (too short, no
@@ -12,6 +13,8 @@ excitation, gaps in seq, NaN) shows the FitError's one line and changes nothing.
 
 from __future__ import annotations
 
+import os
+import tempfile
 import threading
 from typing import Callable
 
@@ -37,18 +40,23 @@ class FitPanel:
                              "flight with steps or a chirp on every axis.")
             self.vehicle = gui.add_text("vehicle (if several)", "")
             self.fit_button = gui.add_button("Fit latest recording")
+            self.upload = gui.add_upload_button("Fit an .mcap file", mime_type="*/*",
+                                                hint="a recording of `eagle-tuner telemetry --record` or the Vehicle tab")
             self.status = gui.add_markdown("no fit yet")
             self.table = gui.add_markdown("")
             self.image = gui.add_image(np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png")
             self.apply_button = gui.add_button("Apply proposed update", disabled=True, visible=apply_preset is not None)
         self.fit_button.on_click(lambda _e: self.start())
+        self.upload.on_upload(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
         self.apply_button.on_click(lambda _e: self.apply())
 
-    def start(self) -> bool:
+    def start(self, path=None, *, cleanup: bool = False) -> bool:
+        """Fit `path` (default: get_recording_path()) on the panel's thread; False if busy or no file.
+        cleanup: delete the file when done (an upload's temporary copy)."""
         with self._lock:
             if self._thread is not None and self._thread.is_alive():
                 return False
-            path = self._get_path()
+            path = self._get_path() if path is None else path
             if not path:
                 self.status.content = "**no recording yet**: record telemetry first"
                 return False
@@ -56,10 +64,21 @@ class FitPanel:
             self.apply_button.disabled = True
             self.status.content = f"fitting `{path}`…"
             self._thread = threading.Thread(target=self._run, args=(str(path), self._get_preset(),
-                                                                   str(self.vehicle.value).strip() or None),
+                                                                   str(self.vehicle.value).strip() or None, cleanup),
                                             name="fit-panel", daemon=True)
             self._thread.start()
             return True
+
+    def fit_bytes(self, name: str, content: bytes) -> bool:
+        """Fit an uploaded recording: written to a temporary file that is deleted after the fit."""
+        fd, tmp = tempfile.mkstemp(prefix="eagle-upload-", suffix=".mcap")
+        with os.fdopen(fd, "wb") as f:
+            f.write(content)
+        if not self.start(tmp, cleanup=True):
+            os.unlink(tmp)
+            return False
+        self.status.content = f"fitting uploaded `{name}`…"
+        return True
 
     def wait(self, timeout: float | None = None) -> bool:
         t = self._thread
@@ -77,7 +96,7 @@ class FitPanel:
         self.status.content = "applied: " + ", ".join(f"{k} -> {v['new']:.4g}" for k, v in self.proposal.changes.items())
         return True
 
-    def _run(self, path: str, preset, vehicle) -> None:
+    def _run(self, path: str, preset, vehicle, cleanup: bool) -> None:
         from ..fit import FitError, fit, image, load_mcap, proposal
 
         try:
@@ -85,13 +104,17 @@ class FitPanel:
             r = fit(flight, preset.params)
             prop = proposal(r, preset)
             img = image(r)
-        except FitError as e:
+        except Exception as e:  # noqa: BLE001 - a FitError is the expected case; anything else is shown too
+            msg = str(e) if isinstance(e, FitError) else f"{type(e).__name__}: {e}"
             with self._lock:
-                self.error, self.result, self.proposal = str(e), None, None
-                self.status.content = f"**cannot fit:** {e}"
+                self.error, self.result, self.proposal = msg, None, None
+                self.status.content = f"**cannot fit:** {msg}"
                 self.table.content = ""
                 self.fit_button.disabled = False
             return
+        finally:
+            if cleanup and os.path.exists(path):
+                os.unlink(path)
         with self._lock:
             self.error, self.result, self.proposal = None, r, prop
             self.table.content = _markdown(r, prop)

@@ -95,6 +95,9 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
             raise FitError("seq", list(s.shape), f"(N,) integers with N = {n}")
         seq_a = s.astype(np.int64)
         ds = np.diff(seq_a)
+        if ds.size and np.all(ds == ds[0]) and ds[0] > 1:
+            raise FitError("seq", f"every {int(ds[0])}th sample", "telemetry at the full loop rate (seq increasing "
+                           "by one): decimated telemetry hides the inputs between samples")
         if np.any(ds != 1):
             k = int(np.argmax(ds != 1)) + 1
             raise FitError(f"seq[{k}]", int(seq_a[k]),
