@@ -195,14 +195,16 @@ class VehicleNode:
         self.rejects[code] = self.rejects.get(code, 0) + 1
         query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
 
-    def _payload(self, query) -> Any:
+    def _payload(self, query) -> tuple[Any, bytes]:
+        """(decoded JSON, raw bytes), (None, b"") for a get without payload; MessageError if bad."""
         payload = query.payload
         if payload is None:
-            return None
+            return None, b""
         n = len(payload)
         if n > MAX_PAYLOAD:
             raise MessageError("payload", f"<{n} bytes>", f"at most {MAX_PAYLOAD} bytes")
-        return decode(payload.to_bytes())
+        raw = payload.to_bytes()
+        return decode(raw), raw
 
     def _on_info(self, query) -> None:
         a = self.airframe
@@ -213,7 +215,7 @@ class VehicleNode:
 
     def _on_gains(self, query) -> None:
         try:
-            obj = self._payload(query)
+            obj, _ = self._payload(query)
         except MessageError as e:
             return self._reject(query, "schema", str(e))
         if obj is None:  # a plain get: the active set
@@ -235,6 +237,8 @@ class VehicleNode:
             self.airframe.apply(controller)
             self._previous_id = self._active["id"]
             self._active = dict(obj)
+            # Re-encoded, not the bytes as received: a payload with duplicate keys would otherwise
+            # reach other parsers (which may keep the first) with numbers we never validated.
             self._active_bytes = encode(obj)
             self.stats["applied"] += 1
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
@@ -243,10 +247,10 @@ class VehicleNode:
 
     def _on_cmd(self, query) -> None:
         try:
-            raw = self._payload(query)
-            if raw is None:
+            obj, _ = self._payload(query)
+            if obj is None:
                 raise MessageError("payload", None, "an eagle.cmd/1 request")
-            cmd = parse_cmd(raw)
+            cmd = parse_cmd(obj)
         except MessageError as e:
             return self._reject(query, e.code, str(e))
         a = self.airframe
