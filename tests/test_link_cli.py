@@ -131,3 +131,14 @@ def test_vehicle_takes_commands_on_stdin():
         if p.poll() is None:
             p.kill()
             p.wait(10)
+
+
+def test_no_router_and_taken_port_are_one_line_errors():
+    from link_helpers import raw_session
+
+    r = run_cli("push", "--vehicle", "x", "--mode", "client", "--connect", free_loopback_endpoint())
+    assert r.returncode == 3 and r.stdout.startswith("unreachable") and "Traceback" not in r.stderr
+    ep = free_loopback_endpoint()
+    with raw_session(listen=(ep,)):  # the port is taken
+        r = run_cli("vehicle", "--name", "dup", "--listen", ep, "--duration", "1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

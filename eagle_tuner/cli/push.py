@@ -66,6 +66,7 @@ def _gainset(args) -> dict:
 def run(args) -> int:
     from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
+    from ..link.config import LinkConfigError
     from ..link.options import link_config
     from ..link.tuner import TunerClient
 
@@ -79,7 +80,12 @@ def run(args) -> int:
         raise ArgumentError("eagle-tuner push: error: --retries: expected an integer in [0, 100]")
     gs = _gainset(args)
     lc = link_config(args, role="tuner", error=ArgumentError)
-    with TunerClient(lc) as client:
+    try:
+        client = TunerClient(lc)
+    except LinkConfigError as e:  # e.g. client mode and no router answers
+        print(f"unreachable: {e}")
+        return 3
+    with client:
         # A fresh session needs its link (and the vehicle's liveliness) before the first get.
         client.wait_for_vehicle(args.vehicle, timeout=args.connect_wait)
         r = client.push(args.vehicle, gs, timeout=args.timeout, retries=args.retries)

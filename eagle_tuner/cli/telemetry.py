@@ -21,6 +21,7 @@ def run(args) -> int:
     from . import ArgumentError
     from ..link.cli_util import stop_on_signals
     from ..link.messages import MessageError, check_vehicle_name
+    from ..link.config import LinkConfigError
     from ..link.options import link_config
     from ..link.recorder import Recorder
     from ..link.tuner import TunerClient
@@ -32,15 +33,21 @@ def run(args) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ArgumentError("eagle-tuner telemetry: error: --duration: expected seconds > 0")
     lc = link_config(args, role="tuner", error=ArgumentError)
+    try:
+        client = TunerClient(lc)
+    except LinkConfigError as e:  # e.g. client mode and no router answers
+        print(f"unreachable: {e}")
+        return 3
     rec = None
     if args.record is not None:
         try:
             rec = Recorder(args.record, prefix=lc.prefix, metadata={"vehicle": args.vehicle})
         except ValueError as e:
+            client.close()
             raise ArgumentError(f"eagle-tuner telemetry: error: --record: {e}") from None
     stop = stop_on_signals()
     pending_gains: list = []
-    with TunerClient(lc) as client:
+    with client:
         client.on_gains_changed(lambda name, gs: pending_gains.append((time.time(), name, gs)) if name == args.vehicle else None)
         stream = client.subscribe_telemetry(args.vehicle, capacity=65536)
         t0 = time.monotonic()

@@ -71,6 +71,7 @@ def run(args) -> int:
     from ..link.airframe import SimulatedAirframe
     from ..link.cli_util import stop_on_signals
     from ..link.messages import MessageError, check_vehicle_name
+    from ..link.config import LinkConfigError
     from ..link.options import link_config
     from ..link.vehicle import VehicleNode
 
@@ -96,7 +97,11 @@ def run(args) -> int:
     except (gainset.Rejected, ValueError) as e:
         raise ArgumentError(f"eagle-tuner vehicle: error: the preset's own gains fail this vehicle's rules: {e}") from None
     stop = stop_on_signals()
-    node.start()
+    try:
+        node.start()
+    except LinkConfigError as e:  # e.g. the listen port is taken
+        node.close()
+        raise ArgumentError(f"eagle-tuner vehicle: error: {e}") from None
     try:
         if args.arm:
             node.arm()

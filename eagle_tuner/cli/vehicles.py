@@ -38,6 +38,7 @@ def run(args) -> int:
 
     from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
+    from ..link.config import LinkConfigError
     from ..link.options import link_config
     from ..link.tuner import CommandRejected, TunerClient, Unreachable
 
@@ -61,7 +62,12 @@ def run(args) -> int:
         k = _numbers(args.kick, 4, "--kick")
         fields = {"torque": k[:3], "duration": k[3]}
     lc = link_config(args, role="tuner", error=ArgumentError)
-    with TunerClient(lc) as client:
+    try:
+        client = TunerClient(lc)
+    except LinkConfigError as e:  # e.g. client mode and no router answers
+        print(f"unreachable: {e}")
+        return 3
+    with client:
         if acting:
             cmd = "arm" if args.arm else "disarm" if args.disarm else "set_ref" if args.ref is not None else "kick"
             if not client.wait_for_vehicle(args.vehicle, timeout=args.wait):
