@@ -69,3 +69,39 @@ def test_bad_input_shows_an_error_and_changes_nothing(server):
     assert not panel.start()
     assert panel.error and "step_deg" in panel.error and "cannot start" in panel.status.content
     assert panel.result is None and not panel.apply()
+
+
+def test_a_headless_browser_click_starts_it_and_sees_progress(server):
+    """viser's websocket protocol from Python: Start clicked as a browser does; updates reach it."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from browser_helpers import ViserSocket, wait_for
+
+    preset = presets.load("eagle-2018")
+    built = []
+
+    def on_connect(client):
+        built.append(build_autotune_panel(client.gui, get_preset=lambda: preset, apply_weights=lambda w: None))
+
+    server.on_client_connect(on_connect)
+    sock = ViserSocket(server.get_port())
+    try:
+        wait_for(lambda: built, 10.0)
+        panel = built[0]
+        start_uuid = panel.start_button._impl.uuid
+        wait_for(lambda: any(m.get("uuid") == start_uuid for m in sock.of_type("GuiButtonMessage")), 5.0)
+        sock.set_value(start_uuid, True)
+        wait_for(lambda: panel.result is not None, 30.0)
+        assert panel.result.met
+        bar = panel.progress._impl.uuid
+        wait_for(lambda: [u["value"] for u in sock.updates_of(bar) if "value" in u][-1:] == [100.0], 5.0)
+        status = panel.status._impl.uuid
+        wait_for(lambda: any("spec met" in str(u.get("_markdown", "")) for u in sock.updates_of(status)), 5.0)
+        plot = panel.plot._impl.uuid
+        assert sock.updates_of(plot)  # the preview's data reached the browser
+    finally:
+        sock.close()
+        for p in built:
+            p.close()
