@@ -351,3 +351,21 @@ def _wait_peer(raw, timeout=5.0):
         assert time.monotonic() < end, "no peer"
         time.sleep(0.02)
     time.sleep(0.1)
+
+
+def test_decimated_telemetry_keeps_seq_contiguous():
+    ep = free_loopback_endpoint()
+    with vehicle_node(ep, name="veh-d", decimation=4) as n:
+        with raw_session(connect=(ep,)) as raw:
+            _wait_peer(raw)
+            st = _subscribe(raw, n)
+            try:
+                assert st.wait_for(60, 3.0)
+                s = st.stats()
+                assert s.lost == 0 and 40 <= s.rate_hz <= 80  # 238 / 4 = 59.5 Hz
+            finally:
+                st.close()
+            ok, info = _get(raw, n.keys.info)
+            assert ok and info["decimation"] == 4
+    with pytest.raises(ValueError, match="decimation"):
+        VehicleNode(FixedAirframe(), gainset(), name="veh-e", decimation=0)
