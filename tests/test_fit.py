@@ -126,6 +126,19 @@ def test_bad_data_gives_clear_errors_not_numbers(eagle, recorded):
     with pytest.raises(FitError) as e:
         fit(from_arrays(*args), eagle.params, model="magic")
     assert e.value.field == "model"
+    every4 = from_arrays(*(a[::4] for a in args))  # decimated by 4 with seq renumbered, as a decimating vehicle does
+    with pytest.raises(FitError) as e:
+        fit(every4, eagle.params, fs=238.0)
+    assert e.value.field == "fs" and e.value.value == pytest.approx(59.5) and "238 Hz" in e.value.expected
+
+
+def test_free_model_finds_no_roll_pitch_feedthrough(eagle, recorded):
+    fl = from_arrays(*(recorded[k] for k in ("t", "u", "q", "w", "n_hat")))
+    r = fit(fl, eagle.params, model="free")
+    for j in (0, 1):  # (2.2f): k4 = 0 on x and y, so Gamma_u,x = Gamma_u,y = 0 should be inside the intervals
+        g = r.Gamma_u[j]
+        assert g.lo <= 0.0 <= g.hi and g.hi - g.lo < 20.0
+    assert r.tau.value == pytest.approx(TRUE_TAU, rel=0.05)
 
 
 def _record(path, recorded, vehicles=("sim-1",), drop=None):

@@ -101,7 +101,7 @@ class FitPanel:
 
         try:
             flight = load_mcap(path, vehicle=vehicle)
-            r = fit(flight, preset.params)
+            r = fit(flight, preset.params, fs=preset.control.fs)
             prop = proposal(r, preset)
             img = image(r)
         except Exception as e:  # noqa: BLE001 - a FitError is the expected case; anything else is shown too

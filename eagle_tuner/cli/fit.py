@@ -46,7 +46,7 @@ def run(args) -> int:
         raise _err(f"--plot {args.plot}: expected a .png file name")
     try:
         flight = load_mcap(args.recording, vehicle=args.vehicle, prefix=args.prefix)
-        result = fit(flight, preset.params, model=args.model, holdout=args.holdout)
+        result = fit(flight, preset.params, model=args.model, holdout=args.holdout, fs=preset.control.fs)
     except FitError as e:
         raise _err(f"fit: {e}") from None
     prop = proposal(result, preset)

@@ -245,8 +245,13 @@ def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.nda
 
 def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: float = 0.05,
         model: Literal["seed", "free"] = "seed", blocks: int = 10, horizon_s: float = 0.1,
-        burn_s: float = 0.5, stride: Literal["sample", "window"] = "sample") -> FitResult:
-    """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc)."""
+        burn_s: float = 0.5, stride: Literal["sample", "window"] = "sample",
+        fs: float | None = None) -> FitResult:
+    """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
+
+    fs: the vehicle's loop rate (Hz, e.g. the preset's control.fs); a recording whose sample rate
+    differs by more than 1 % is refused (decimated telemetry: the inputs between samples are unknown).
+    """
     if not isinstance(flight, Flight):
         raise FitError("flight", type(flight).__name__, "a fit.Flight (fit.from_arrays or fit.load_mcap)")
     if not isinstance(params, Parameters):
@@ -259,6 +264,9 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
             raise FitError(name, v, f"a number in ({lo:g}, {hi:g}]")
     if isinstance(blocks, bool) or not isinstance(blocks, int) or not 3 <= blocks <= 100:
         raise FitError("blocks", blocks, "an integer in [3, 100]")
+    if fs is not None and abs(flight.fs - fs) > 0.01 * fs:
+        raise FitError("fs", round(flight.fs, 3), f"the loop rate {fs:g} Hz: one telemetry sample per control "
+                       "sample (decimated or resampled telemetry hides the inputs between samples)")
     fs = flight.fs
     N = len(flight)
     split = int(round(N * (1.0 - holdout)))
