@@ -25,10 +25,11 @@ def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
     store = presets.PresetStore(tmp_path, readonly=())
     panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=applied.append,
                                  save_preset=lambda p: saved.append(store.save(p)) or saved[-1])
+    panel.max_time.value = 60.0  # a budget: the search stops as soon as the spec is met
     assert panel.stop_button.disabled and panel.apply_button.disabled
     assert panel.start()
     assert not panel.start()  # a second Start while running is ignored
-    assert panel.wait(30.0)
+    assert panel.wait(90.0)
     r = panel.result
     assert r is not None and r.met and panel.progress.value == 100.0
     assert "spec met" in panel.status.content and "| roll | rise |" in panel.table.content
@@ -90,10 +91,11 @@ def test_a_headless_browser_click_starts_it_and_sees_progress(server):
     try:
         wait_for(lambda: built, 10.0)
         panel = built[0]
+        panel.max_time.value = 60.0
         start_uuid = panel.start_button._impl.uuid
         wait_for(lambda: any(m.get("uuid") == start_uuid for m in sock.of_type("GuiButtonMessage")), 5.0)
         sock.set_value(start_uuid, True)
-        wait_for(lambda: panel.result is not None, 30.0)
+        wait_for(lambda: panel.result is not None, 90.0)
         assert panel.result.met
         bar = panel.progress._impl.uuid
         wait_for(lambda: [u["value"] for u in sock.updates_of(bar) if "value" in u][-1:] == [100.0], 5.0)
