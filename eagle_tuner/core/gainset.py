@@ -136,10 +136,24 @@ def _matrix(gs: Mapping[str, Any], key: str, gid: str) -> np.ndarray:
 
 
 def _all_numbers(value: Any) -> bool:
-    """Nested lists of JSON numbers only (numpy would quietly turn "1" or true into 1.0)."""
-    if isinstance(value, list):
-        return all(_all_numbers(v) for v in value)
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    """A list (of lists) of JSON numbers only: numpy would quietly turn "1" or true into 1.0.
+
+    Written as flat loops over exact types (JSON gives int and float, and bool is not int here)
+    because this runs on every push inside the vehicle's reply path.
+    """
+    if not isinstance(value, list):
+        return False
+    for row in value:
+        if type(row) is list:
+            for v in row:
+                t = type(v)
+                if t is not float and t is not int:
+                    return False
+        else:
+            t = type(row)
+            if t is not float and t is not int:
+                return False
+    return True
 
 
 def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
