@@ -141,7 +141,7 @@ def test_free_model_finds_no_roll_pitch_feedthrough(eagle, recorded):
     assert r.tau.value == pytest.approx(TRUE_TAU, rel=0.05)
 
 
-def _record(path, recorded, vehicles=("sim-1",), drop=None):
+def _record(path, recorded, vehicles=("sim-1",), drop=None, armed=True):
     from eagle_tuner.link.messages import Telemetry
     from eagle_tuner.link.recorder import Recorder
 
@@ -154,7 +154,7 @@ def _record(path, recorded, vehicles=("sim-1",), drop=None):
                 rec.write_telemetry(Telemetry(
                     vehicle=v, seq=1000 + k, t=float(r["t"][k]), q=tuple(r["q"][k]), w=tuple(r["w"][k]),
                     n_hat=tuple(r["n_hat"][k]), u=tuple(r["u"][k]), q_ref=tuple(r["q_ref"][k]), gains_id="abc",
-                    armed=True, thrust=0.56, recv=1.7e9 + float(r["t"][k])))
+                    armed=armed, thrust=0.56, recv=1.7e9 + float(r["t"][k])))
 
 
 def test_mcap_from_the_link_recorder_end_to_end(eagle, recorded, result, tmp_path):
@@ -193,6 +193,11 @@ def test_mcap_errors(recorded, tmp_path):
     with pytest.raises(FitError) as e:
         load_mcap(gap)
     assert e.value.field == "seq[700]"
+    ground = tmp_path / "ground.mcap"
+    _record(ground, sub, armed=False)
+    with pytest.raises(FitError) as e:
+        load_mcap(ground)
+    assert e.value.field == "armed" and e.value.value == "0 of 1300 samples"
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all")
     with pytest.raises(FitError) as e:

@@ -118,8 +118,13 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
     return Flight(t=t, seq=seq_a, u=u, q=q, w=w, n_hat=n_hat, fs=1.0 / step, vehicle=vehicle, source=source)
 
 
-def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: str = "eagle") -> Flight:
-    """The telemetry of one vehicle from an MCAP recording (module doc), validated by `from_arrays`."""
+def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: str = "eagle",
+              armed_only: bool = True) -> Flight:
+    """The telemetry of one vehicle from an MCAP recording (module doc), validated by `from_arrays`.
+
+    armed_only: keep the longest stretch of consecutive armed samples (on the ground the motors are
+    off and the model, deviations from hover, does not hold).
+    """
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
@@ -162,7 +167,18 @@ def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: st
                 raise FitError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
             cols[k].append(m[k])
     order = np.argsort(np.asarray(cols["seq"], dtype=np.int64), kind="stable")
+    source = path
+    if armed_only:
+        armed = np.array([msgs[i].get("armed") is True for i in order])
+        if not armed.any():
+            raise FitError("armed", f"0 of {armed.size} samples", "armed samples (a flight, not the vehicle on the ground)")
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], armed.astype(int), [0]])))
+        starts, stops = edges[::2], edges[1::2]
+        i = int(np.argmax(stops - starts))
+        if starts[i] > 0 or stops[i] < armed.size:
+            source = f"{path} (armed samples {starts[i]}..{stops[i] - 1} of {armed.size})"
+        order = order[starts[i]:stops[i]]
     pick = lambda k: [cols[k][i] for i in order]  # noqa: E731
     seq = np.asarray(pick("seq"), dtype=np.int64)
     return from_arrays(pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=name,
-                       source=path)
+                       source=source)
