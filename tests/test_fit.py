@@ -208,3 +208,18 @@ def test_mcap_errors(recorded, tmp_path):
                        env=env, timeout=60)
     assert p.returncode == 2 and p.stderr.startswith("eagle-tuner: error: fit: seq[700]")
     assert p.stderr.count("\n") == 1
+
+
+def test_a_one_sample_computation_delay_is_found_not_absorbed_into_tau(eagle, recorded):
+    rng = np.random.default_rng(2)
+    r = simulate(recorded["true"], eagle.design(), _random_steps(rng, 30.0), SimOptions(noise=True, seed=2, delay=True))
+    fl = from_arrays(r.t, r.u, r.q, r.omega + rng.standard_normal(r.omega.shape) * GYRO_STD, r.xhat[:, 6:9])
+    auto = fit(fl, eagle.params)
+    assert auto.delay_samples == 1
+    assert auto.tau.value == pytest.approx(TRUE_TAU, rel=0.05)
+    assert auto.inertia[0].value == pytest.approx(TRUE_IXX, rel=0.05)
+    blind = fit(fl, eagle.params, delay=0)  # unmodelled, the delay lands in tau (about +20 % here)
+    assert blind.tau.value > 1.1 * TRUE_TAU
+    with pytest.raises(FitError) as e:
+        fit(fl, eagle.params, delay=-1)
+    assert e.value.field == "delay"

@@ -99,7 +99,7 @@ def run(args) -> int:
     try:
         result = autotune(preset, spec, robust=robust, method=args.method or DEFAULT_METHOD, seed=args.seed,
                           max_time=args.max_time, tie_roll_pitch=not args.untied, progress=show)
-    except AutotuneError as e:
+    except (AutotuneError, ValueError) as e:  # ValueError: e.g. the preset does not design (DesignError)
         raise _err(str(e)) from None
     if not args.json:
         print(file=sys.stderr)

@@ -32,6 +32,9 @@ correlation of neighbouring windows and to misfit. Inertias implied by inverting
 and a second I_zz from k4_z = 2 pi N_m (I_prop + I_m) / I_zz (2.2g). Only the products Gamma k1 are
 seen by the data: a wrong K_v or battery voltage in the preset shows up as a wrong Gamma_n.
 
+A computation delay (the vehicle applies u[k - d]) is found by fitting d = 0, 1, 2 and keeping the
+smallest residual; left unmodelled, one sample (4.2 ms) would be absorbed into tau.
+
 Fit quality: the first 1 - holdout of the record is fitted; on the rest, the h-step-ahead
 prediction of w (h = 0.1 s, from each measured w[k] and the recorded inputs) is compared with the
 measurement for the fitted model, the preset's model and the naive w[k+h] = w[k].
@@ -106,6 +109,7 @@ class FitResult:
     residual_std: np.ndarray  #: per axis, of the window equation (rad/s)
     params: Parameters  #: the preset's parameters the fit started from
     model: str
+    delay_samples: int  #: input delay found (or given), control samples
     samples: int
     train_samples: int
     test_samples: int
@@ -116,7 +120,7 @@ class FitResult:
     def as_dict(self) -> dict:
         p = self.prediction
         return {
-            "tau": self.tau.as_dict(), "model": self.model,
+            "tau": self.tau.as_dict(), "model": self.model, "delay_samples": self.delay_samples,
             "Gamma_n": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_n)},
             "Gamma_u": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_u)},
             "inertia": {f"I{a}{a}": e.as_dict() for a, e in zip(AXES, self.inertia)},
@@ -140,6 +144,13 @@ def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> t
     return n, integral
 
 
+def _delayed(u: np.ndarray, d: int) -> np.ndarray:
+    """The input that acted over sample k when the vehicle applies u[k - d] (d samples of delay)."""
+    if d == 0:
+        return u
+    return np.vstack([np.repeat(u[:1], d, axis=0), u[:-d]])
+
+
 def _gyro(w: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     """I^-1 (w x I w) per sample (N, 3)."""
     return np.cross(w, w * inertia) / inertia
@@ -148,10 +159,11 @@ def _gyro(w: np.ndarray, inertia: np.ndarray) -> np.ndarray:
 class _Problem:
     """The window regression of one flight segment for trial taus (module doc)."""
 
-    def __init__(self, fl: Flight, params: Parameters, start: int, stop: int, m: int, model: str, stride: int):
+    def __init__(self, fl: Flight, params: Parameters, start: int, stop: int, m: int, model: str, stride: int,
+                 delay: int = 0):
         d = params.derived
         self.k1, self.Ts, self.m, self.model = d.k1, 1.0 / fl.fs, m, model
-        self.u = np.asarray(fl.u[:stop])
+        self.u = _delayed(np.asarray(fl.u), delay)[:stop]
         self.n0 = np.asarray(fl.n_hat[0])
         w = np.asarray(fl.w[:stop])
         g = _gyro(w, d.inertia)
@@ -223,10 +235,11 @@ def implied_inertia(params: Parameters, gamma_n: np.ndarray, gamma_u: np.ndarray
     return np.array([ixx, iyy, izz]), izz_k4
 
 
-def _predict(fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+def _predict(fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int,
+             delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """h-step predictions of w[k+h] for k >= start from w[k] and the inputs (module doc)."""
     Ts = 1.0 / fl.fs
-    u, w = np.asarray(fl.u), np.asarray(fl.w)
+    u, w = _delayed(np.asarray(fl.u), delay), np.asarray(fl.w)
     _, integral = _motor(u, tau, k1, Ts, fl.n_hat[0])
     g = _gyro(w, inertia)
     inc = integral * gn + u * Ts * gu - 0.5 * (g + np.vstack([g[1:], g[-1:]])) * Ts
@@ -246,11 +259,13 @@ def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.nda
 def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: float = 0.05,
         model: Literal["seed", "free"] = "seed", blocks: int = 10, horizon_s: float = 0.1,
         burn_s: float = 0.5, stride: Literal["sample", "window"] = "sample",
-        fs: float | None = None) -> FitResult:
+        fs: float | None = None, delay: int | Literal["auto"] = "auto") -> FitResult:
     """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
 
     fs: the vehicle's loop rate (Hz, e.g. the preset's control.fs); a recording whose sample rate
     differs by more than 1 % is refused (decimated telemetry: the inputs between samples are unknown).
+    delay: samples between a command and its effect (a computation delay); "auto" picks the one of
+    0, 1, 2 with the smallest residual.
     """
     if not isinstance(flight, Flight):
         raise FitError("flight", type(flight).__name__, "a fit.Flight (fit.from_arrays or fit.load_mcap)")
@@ -281,8 +296,16 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
                            "(fly steps, a chirp or a multi-sine on roll, pitch and yaw)")
     if N - split < h + 10:
         raise FitError("t", f"{flight.duration:.3g} s", "a record long enough to hold out data for the prediction check")
-    prob = _Problem(flight, params, burn, split, m, model, m if stride == "window" else 1)
-    tau = prob.best_tau()
+    if delay != "auto" and (isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 10):
+        raise FitError("delay", delay, "'auto' or an integer number of samples in [0, 10]")
+    best = None
+    for dl in ((0, 1, 2) if delay == "auto" else (delay,)):
+        pr = _Problem(flight, params, burn, split, m, model, m if stride == "window" else 1, dl)
+        tau_d = pr.best_tau()
+        rss = pr.solve(tau_d)[0]
+        if best is None or rss < best[0]:
+            best = (rss, dl, pr, tau_d)
+    _, delay_samples, prob, tau = best
     _, gn, gu = prob.solve(tau)
     inertia, izz_k4 = implied_inertia(params, gn, gu, tau)
     # jackknife over contiguous blocks of windows
@@ -313,7 +336,7 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
     # held-out prediction
     d = params.derived
     start = max(split, 0)
-    idx, p_fit = _predict(flight, tau, gn, gu, d.inertia, d.k1, start, h)
+    idx, p_fit = _predict(flight, tau, gn, gu, d.inertia, d.k1, start, h, delay_samples)
     _, p_pre = _predict(flight, params.motor.tau, d.Gamma_n, d.Gamma_u, d.inertia, d.k1, start, h)
     meas = np.asarray(flight.w)[idx]
     hold = np.asarray(flight.w)[idx - h]
@@ -323,6 +346,7 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
     return FitResult(
         tau=est[0], Gamma_n=tuple(est[1:4]), Gamma_u=tuple(est[4:7]), inertia=tuple(est[7:10]),
         Izz_from_k4=est[10] if math.isfinite(est[10].value) else None, prediction=pred,
-        residual_std=np.array(rss_axes), params=params, model=model, samples=N, train_samples=split - burn,
+        residual_std=np.array(rss_axes), params=params, model=model, delay_samples=delay_samples,
+        samples=N, train_samples=split - burn,
         test_samples=N - split, windows=nw, window_s=m / fs, flight=flight,
     )

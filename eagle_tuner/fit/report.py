@@ -74,7 +74,8 @@ def table(result: FitResult) -> str:
     for name, v in (("fitted", p.rms_fit), ("preset", p.rms_preset), ("hold w[k]", p.rms_hold)):
         lines.append(f"  {name:10} " + "  ".join(f"{x:.4f}" for x in v))
     lines.append(f"{result.samples} samples at {result.flight.fs:g} Hz ({result.train_samples} fitted, "
-                 f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}")
+                 f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}, "
+                 f"input delay {result.delay_samples} sample(s)")
     return "\n".join(lines)
 
 
