@@ -195,3 +195,11 @@ def test_importing_autotune_and_fit_loads_no_ui_network_or_plotting():
             "print(sorted(m for m in ('viser', 'zenoh', 'matplotlib', 'control') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "[]"
+
+
+def test_delay_option_simulates_the_computation_delay(eagle):
+    K = eagle.design().K[None]
+    a = Evaluator(eagle, SPEC).evaluate(K).metrics[0, 0]
+    b = Evaluator(eagle, SPEC, delay=True).evaluate(K).metrics[0, 0]
+    assert Evaluator(eagle, SPEC, delay=True).options.delay
+    assert not np.allclose(a, b) and np.all(b[:, 1] >= a[:, 1] - 1e-9)  # no less overshoot one sample late

@@ -13,7 +13,8 @@ are solved by one call of `core.design.solve_dare_stack`; tests/test_autotune.py
 Responses. Each axis' step (spec.AxisSpec.step_deg) is one call of the simulator's batch mode
 `sim.simulate_batch` (compiled, parallel over the cores) over every (candidate, plant) pair: the nonlinear plant (2.8a), (2.9),
 (2.6a) with RK4, the sampled LQR, the observer in the preset's form, saturation as on the vehicle.
-No noise by default, so a candidate's cost is a deterministic function of its weights.
+No noise, so a candidate's cost is a deterministic function of its weights; `delay` simulates the
+vehicle's one-sample computation delay (what `fit` reports as delay_samples = 1).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class Evaluator:
     """Gains and step-response metrics for many weight candidates of one preset (module doc)."""
 
     def __init__(self, preset: Preset, spec: Spec, *, robust: Robustness | None = None, seed: int = 0,
-                 substeps: int = 4, observer: bool = True):
+                 substeps: int = 4, observer: bool = True, delay: bool = False):
         self.preset = preset
         self.spec = spec
         d = preset.design()
@@ -100,7 +101,7 @@ class Evaluator:
         # Within u_max the vehicle's "both" and the motors-only "physical" saturation coincide; above
         # it, measure the motors-only peak so that peak_u can exceed 1 and be penalised by its size.
         sat = "physical" if (not peak or max(peak) <= 1.0) else "both"
-        self.options = SimOptions(substeps=substeps, observer=observer, noise=False, saturation=sat)
+        self.options = SimOptions(substeps=substeps, observer=observer, noise=False, saturation=sat, delay=bool(delay))
         self.scenarios = tuple(Scenario.step(name, a.step_deg, at=0.0, duration=spec.sim_duration(j))
                                for j, (name, a) in enumerate(zip(AXES, spec.axes)))
         self.sims = 0

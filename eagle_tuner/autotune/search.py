@@ -135,11 +135,13 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
              seed: int = 0, max_time: float | None = 10.0, max_sims: int | None = None,
              tie_roll_pitch: bool = True, popsize: int | None = None, sigma0: float = 1.0,
              substeps: int = 4, progress: Callable[[Progress], None] | None = None,
-             stop: threading.Event | None = None, x0: np.ndarray | None = None) -> AutotuneResult:
+             stop: threading.Event | None = None, x0: np.ndarray | None = None,
+             delay: bool = False) -> AutotuneResult:
     """Search log10 weights (space.py) from the preset's weights until `spec` is met (module doc).
 
     progress(Progress) runs on this thread about 10 times a second; setting `stop` ends the search
-    at the next evaluation with the best found so far. Raises AutotuneError on bad options.
+    at the next evaluation with the best found so far. delay: simulate a one-sample computation
+    delay. Raises AutotuneError on bad options.
     """
     if not isinstance(preset, Preset):
         raise AutotuneError("preset", type(preset).__name__, "a core.presets.Preset")
@@ -156,7 +158,7 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise AutotuneError("seed", seed, "an integer >= 0")
     t0 = time.perf_counter()
-    ev = Evaluator(preset, spec, robust=robust, seed=seed, substeps=substeps)
+    ev = Evaluator(preset, spec, robust=robust, seed=seed, substeps=substeps, delay=delay)
     space = WeightSpace(preset.control.weights, tie_roll_pitch=bool(tie_roll_pitch))
     sims_per_point = 3 * len(ev.plants)
 

@@ -23,6 +23,7 @@ def register(sub) -> None:
     p.add_argument("--robust", type=int, metavar="N", help="worst case over N plants with I_xx, I_yy in 0.032-0.034 kg m^2")
     p.add_argument("--method", choices=_METHODS, default=None, help="optimiser (default: cmaes, see benchmarks/bench_autotune.py)")
     p.add_argument("--untied", action="store_true", help="search roll and pitch weights separately")
+    p.add_argument("--delay", action="store_true", help="simulate a one-sample computation delay (see `fit`)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     p.add_argument("--max-time", type=float, default=10.0, metavar="S", help="time budget, s (default 10)")
     p.add_argument("--save", metavar="NAME", help="save the result as preset NAME")
@@ -98,7 +99,8 @@ def run(args) -> int:
     warm_up()
     try:
         result = autotune(preset, spec, robust=robust, method=args.method or DEFAULT_METHOD, seed=args.seed,
-                          max_time=args.max_time, tie_roll_pitch=not args.untied, progress=show)
+                          max_time=args.max_time, tie_roll_pitch=not args.untied, progress=show,
+                          delay=args.delay)
     except (AutotuneError, ValueError) as e:  # ValueError: e.g. the preset does not design (DesignError)
         raise _err(str(e)) from None
     if not args.json:
