@@ -25,7 +25,7 @@ def have_chromium() -> bool:
 
 
 @contextlib.contextmanager
-def chromium_context(*, width: int = 1500, height: int = 950):
+def chromium_context(*, width: int = 1280, height: int = 820):
     """A persistent Playwright context on a fresh profile; everything is closed and removed after."""
     from playwright.sync_api import sync_playwright
 
@@ -55,9 +55,9 @@ def open_app(ctx, url: str, *, timeout_s: float = 30.0):
 def dismiss_notices(page) -> None:
     """Close viser's "Software WebGL rendering detected" notice if it is shown."""
     with contextlib.suppress(Exception):
-        note = page.get_by_text("Software WebGL", exact=False)
+        note = page.locator(".mantine-Notification-root").filter(has_text="Software WebGL")
         if note.count():
-            page.locator(".mantine-Notification-closeButton").first.click(timeout=1000)
+            note.first.locator("button").first.click(timeout=2000)
 
 
 def wait_for(predicate, timeout_s: float = 10.0, interval: float = 0.05):
@@ -135,3 +135,32 @@ class ViserSocket:
             self.ws.close()
         finally:
             self._rx.join(timeout=2.0)
+
+
+def field_input(page, uuid: str):
+    """The typed-entry <input> of a viser control: the element itself (number, text) or, for a
+    slider, the number box viser puts beside it."""
+    el = page.locator(f"[id='{uuid}']")
+    if el.count() == 0:
+        # Text fields carry the uuid only on their label: take the input of the label's row.
+        row = page.locator(f"label[for='{uuid}']").locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
+        return row.locator("input, textarea").first
+    if el.evaluate("e => e.tagName") in ("INPUT", "TEXTAREA"):
+        return el
+    return el.locator("xpath=..").locator("input.mantine-NumberInput-input, input:not([type=hidden])").first
+
+
+def type_value(page, uuid: str, value) -> None:
+    """Type a value into a control as a user does: select all, type, Enter."""
+    box = field_input(page, uuid)
+    box.click()
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def uplot_state(page, uuid: str) -> dict | None:
+    """What the browser's uPlot chart holds (viser's __viserTestpoints): points and x/y scales."""
+    return page.evaluate("""(u) => { const tp = window.__viserTestpoints && window.__viserTestpoints.uplots;
+        const c = tp && tp[u] && tp[u].chart; if (!c) return null;
+        return {n: c.data[0].length, last: Array.from(c.data.map(s => s[s.length - 1])),
+                xmin: c.scales.x.min, xmax: c.scales.x.max}; }""", uuid)

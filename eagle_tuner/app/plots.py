@@ -2,7 +2,7 @@
 
 One `TimePlots` set exists per data source (preview, live simulation, vehicle telemetry). uPlot
 resends every point on each update (field notes), so callers decimate to about 1000 points per
-series and update at 30 Hz or less. Optional overlays: the model's prediction on the attitude
+series and update at 30 Hz or less; 400 points per chart keep a software-rendered browser fluid. Optional overlays: the model's prediction on the attitude
 chart and a min-max band (robustness) drawn with uPlot bands.
 
 Axis ranges are chosen here, not by uPlot: with the 3D scene animating, the browser's uPlot was
@@ -24,7 +24,7 @@ _RGB = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
 _AXES = ("roll", "pitch", "yaw")
 
 
-def decimate(n: int, limit: int = 1000) -> slice:
+def decimate(n: int, limit: int = 400) -> slice:
     return slice(None, None, max(1, -(-n // limit)))
 
 

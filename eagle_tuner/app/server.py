@@ -27,6 +27,7 @@ class AppOptions:
     connect: tuple[str, ...] | None = None
     sim_vehicle: bool = True  #: start the embedded simulated vehicle
     live_sim: bool = True  #: run a live simulation per tab
+    scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
     allow_remote: bool = False  #: allow non-loopback Zenoh endpoints in `connect`
     verbose: bool = False

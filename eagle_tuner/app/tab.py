@@ -89,6 +89,8 @@ class Tab:
             if others:
                 self.tuning.show_values(update.values, others)
             if edited is not None:
+                self.tuning.show_hint(update.values, edited)
+            if edited is not None:
                 self.tuning.status.content = ""
             self.tuning.show_design(update.design, update.preview)
             if self.live is not None:

@@ -1,5 +1,5 @@
 """The "Fly" panel: reference attitude (sliders in degrees and the scene's rotation gizmo), kick,
-restart, and the live charts; owns the tab's scene and its render loop (30 fps scene, 10 Hz charts).
+restart, and the live charts; owns the tab's scene and its render loop (AppOptions.scene_fps, default 30; charts at 5 Hz).
 
 What the scene shows: the tab's own live simulation, or, when a vehicle is selected in the
 Vehicle panel, that vehicle's measured attitude from telemetry (`tab.scene_source`).
@@ -18,10 +18,9 @@ from ..live import HISTORY_S
 from ..plots import TimePlots
 from ..scene import QuadScene
 
-__all__ = ["FlyPanel", "FPS"]
+__all__ = ["FlyPanel"]
 
-FPS = 30.0
-PLOT_HZ = 10.0
+PLOT_HZ = 5.0
 
 
 class FlyPanel:
@@ -90,7 +89,7 @@ class FlyPanel:
 
     # -- render loop -------------------------------------------------------------------------
     def _loop(self) -> None:
-        period = 1.0 / FPS
+        period = 1.0 / self.tab.shared.options.scene_fps
         last_plot = 0.0
         last = time.perf_counter()
         while not self._stop.wait(max(0.0, period - (time.perf_counter() - last))):

@@ -53,7 +53,7 @@ class PresetsPanel:
         self.load = gui.add_button("Load")
         self.load.on_click(self._on_load)
         self.listing = gui.add_markdown("")
-        with gui.add_folder("Save as", expand_by_default=False):
+        with gui.add_folder("Save as"):
             meta = tab.session.current.meta
             self.name = gui.add_text("name", f"{meta.name}-tuned")
             self.group = gui.add_text("lab group", meta.group)

@@ -80,6 +80,9 @@ class TuningPanel:
             h.value = to_widget(f, values[k])
             h.hint = f"{k}; current value {values[k]:.6g}"
 
+    def show_hint(self, values: dict[str, float], key: str) -> None:
+        self.handles[key].hint = f"{key}; current value {values[key]:.6g}"
+
     def show_design(self, design, preview) -> None:
         self.summary.content = summary_markdown(design, preview)
         self.gains.content = gains_markdown(design)
