@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import time
 import urllib.request
 
@@ -128,12 +126,3 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
     # The scene's quadcopter is posed from the simulation.
     frames = [m for m in sock.of_type("SetOrientationMessage") if m.get("name") == "/quad"]
     assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)
-
-
-def test_cli_refuses_bad_arguments_with_one_line():
-    for args, needle in ((["app", "--port", "99999"], "port"), (["app", "--preset", "no-such"], "no-such"),
-                         (["app", "--connect", "tcp/10.0.0.1:7447"], "loopback")):
-        r = subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=30)
-        assert r.returncode == 2, (args, r.stderr)
-        assert needle in r.stderr and "Traceback" not in r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1

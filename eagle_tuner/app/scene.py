@@ -32,15 +32,19 @@ class QuadScene:
         self._scene = scene
         self._angles = np.zeros(4)
         scene.set_up_direction("+z")
-        scene.add_grid("/grid", width=4.0, height=4.0, plane="xy", cell_size=0.25, section_size=1.0)
+        # No shadow maps: they roughly double the cost of every frame, which is what decides the
+        # page's frame rate in a software-rendered browser (benchmarks/bench_app.py).
+        scene.configure_default_lights(cast_shadow=False)
+        scene.add_grid("/grid", width=4.0, height=4.0, plane="xy", cell_size=0.25, section_size=1.0,
+                       shadow_opacity=0.0)
         self.root = scene.add_frame("/quad", show_axes=True, axes_length=0.35, axes_radius=0.008,
                                     position=(0.0, 0.0, HOVER_Z))
-        scene.add_glb("/quad/body", read_asset("quadcopter_body.glb"))
+        scene.add_glb("/quad/body", read_asset("quadcopter_body.glb"), cast_shadow=False, receive_shadow=False)
         self.props = []
         for i, (x, y) in enumerate(_MOTOR_XY):
             frame = scene.add_frame(f"/quad/prop{i}", show_axes=False, position=(x, y, _PROP_Z))
             hand = "prop_ccw.glb" if MOTOR_SPIN[i] > 0 else "prop_cw.glb"
-            scene.add_glb(f"/quad/prop{i}/blades", read_asset(hand))
+            scene.add_glb(f"/quad/prop{i}/blades", read_asset(hand), cast_shadow=False, receive_shadow=False)
             self.props.append(frame)
         self.ghost = scene.add_glb("/ghost", read_asset("quadcopter_ghost.glb"), position=(0.0, 0.0, HOVER_Z),
                                    cast_shadow=False, receive_shadow=False)

@@ -82,7 +82,7 @@ class AppHandle:
     @property
     def url(self) -> str:
         host = self.shared.options.host
-        return f"http://{'localhost' if host in ('127.0.0.1', 'localhost') else host}:{self.port}"
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
         return self.shared.ready.wait(timeout)

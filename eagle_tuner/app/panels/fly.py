@@ -39,6 +39,14 @@ class FlyPanel:
         row = gui.add_button_group("actions", ("Kick", "Level", "Restart sim"))
         row.on_click(self._on_action)
         self.actions = row
+        # A browser without a GPU renders every pose change in software (~50-100 ms a frame here):
+        # the user can trade animation smoothness for a snappier panel.
+        fps = tab.shared.options.scene_fps
+        choices = ("0", "5", "10", "20", "30", "60")
+        self.rate = gui.add_dropdown("scene updates (Hz)", choices if f"{fps:g}" in choices else choices + (f"{fps:g}",),
+                                     initial_value=f"{fps:g}", hint="0 pauses the 3D view; lower it on a slow browser")
+        self._fps = float(fps)
+        self.rate.on_update(self._on_rate)
         self.plots = TimePlots(gui, "Live sim", window=HISTORY_S, relative=True, height=150)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
@@ -83,20 +91,29 @@ class FlyPanel:
         elif which == "Restart sim":
             live.reset()
 
+    def _on_rate(self, event) -> None:
+        try:
+            self._fps = max(0.0, min(60.0, float(event.target.value)))
+        except (TypeError, ValueError):
+            pass  # not one of the choices: keep the current rate
+
     def on_ready(self, error: str | None) -> None:
         self.state.content = ("**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)" % self.tab.session.design.fs if error is None
                               else f"⚠️ live simulation unavailable: {error}")
 
     # -- render loop -------------------------------------------------------------------------
     def _loop(self) -> None:
-        period = 1.0 / self.tab.shared.options.scene_fps
         last_plot = 0.0
         last = time.perf_counter()
-        while not self._stop.wait(max(0.0, period - (time.perf_counter() - last))):
+        while True:
+            period = 1.0 / self._fps if self._fps > 0 else 0.2
+            if self._stop.wait(max(0.0, period - (time.perf_counter() - last))):
+                return
             now = time.perf_counter()
             dt, last = now - last, now
             try:
-                self._frame(dt)
+                if self._fps > 0:
+                    self._frame(dt)
                 if now - last_plot >= 1.0 / PLOT_HZ:
                     last_plot = now
                     self._plots()

@@ -1,0 +1,181 @@
+"""Responsiveness of the tuning page in a real browser (issue 5, item 8). Prints medians, p95 and ratios.
+
+What is timed: a user types a new log10 weight into the "Q q1 roll" slider box of a real headless
+Chromium page (the 3D scene animating from the live simulation meanwhile), from the browser's
+``input`` event to the moment the page holds both the new K[0, 0] in the gains table and the new
+preview in the attitude chart (checked every animation frame in the page). Target: p95 <= 100 ms.
+
+Peers measured in the same run, to read the browser figure against:
+- ``design``: core.design.design alone (the numerical floor);
+- ``session``: TuningSession.set (design + nonlinear preview + robustness band), what a change costs
+  the server;
+- ``socket``: the same change sent over viser's websocket by a Python client, until the new K
+  table arrives (server + transport, no browser rendering).
+Also reported: the page's frame rate (requestAnimationFrame callbacks per second) and the scene
+pose updates the server sent per second while the changes were made.
+
+Configurations (`CONFIGS`): the default 30 Hz scene, the same with viser's ``?fixedDpr=0.5`` (a
+quarter of the pixels to render in software), a 10 Hz scene, and the scene paused; on these
+machines the browser renders WebGL in software, so the scene's update rate decides the latency.
+
+Run: python benchmarks/bench_app.py [--changes 40] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+
+from browser_helpers import ViserSocket, chromium_context, field_input, open_app, wait_for  # noqa: E402
+
+KEY = "control.Q[0]"
+
+_WATCH = """([markdownText, chartUuid, expectedLast, timeoutMs]) => new Promise((resolve) => {
+    const t0 = window.__benchInputAt;
+    const check = () => {
+        const md = document.body.innerText.includes(markdownText);
+        const tp = window.__viserTestpoints && window.__viserTestpoints.uplots && window.__viserTestpoints.uplots[chartUuid];
+        let chart = false;
+        if (tp) { const d = tp.chart.data[1]; chart = Math.abs(d[d.length - 1] - expectedLast) < 1e-9; }
+        const now = performance.now();
+        if (md && chart && t0 !== undefined) return resolve(now - t0);
+        if (now - (t0 || now) > timeoutMs) return resolve(-1);
+        requestAnimationFrame(check);
+    };
+    requestAnimationFrame(check);
+})"""
+
+_ARM_INPUT_CLOCK = """() => { window.__benchInputAt = undefined;
+    if (!window.__benchListening) { window.__benchListening = true;
+        document.addEventListener('input', () => { if (window.__benchInputAt === undefined) window.__benchInputAt = performance.now(); }, true); } }"""
+
+_FPS = """(ms) => new Promise((resolve) => { let n = 0; const t0 = performance.now();
+    const tick = () => { n++; if (performance.now() - t0 < ms) requestAnimationFrame(tick); else resolve(n * 1000 / (performance.now() - t0)); };
+    requestAnimationFrame(tick); })"""
+
+
+#: (label, scene pose updates per second, page URL query). fixedDpr is viser's own URL option.
+CONFIGS = (
+    ("scene 30 Hz (default)", 30.0, ""),
+    ("scene 30 Hz, ?fixedDpr=0.5", 30.0, "?fixedDpr=0.5"),
+    ("scene 10 Hz", 10.0, ""),
+    ("scene paused", 0.0, ""),
+)
+
+
+def _browser(app, preset, values, fps, query):
+    """Latencies (s), misses, page fps and scene update rate for one configuration."""
+    from eagle_tuner.app.session import TuningSession
+
+    with chromium_context() as ctx:
+        page = open_app(ctx, app.url + "/" + query, timeout_s=60)
+        tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
+        fly = tab.panels["Fly"]
+        fly.rate.value = f"{fps:g}"
+        wait_for(lambda: tab.live is not None, 30.0)
+        time.sleep(2.0)
+        chart = tab.tuning.preview.attitude._impl.uuid
+        box = field_input(page, tab.tuning.handles[KEY]._impl.uuid)
+        lat, misses = [], 0
+        frames0, tf0 = fly.frames, time.perf_counter()
+        for v in values:
+            up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10 ** v)
+            k_text = f"{up.design.K[0, 0]:.4g}"
+            last = float(np.asarray(up.preview.angles_deg)[-1, 0])
+            page.evaluate(_ARM_INPUT_CLOCK)
+            box.fill(f"{v:g}")
+            box.press("Enter")
+            ms = page.evaluate(_WATCH, [k_text, chart, last, 5000])
+            if ms < 0:
+                misses += 1
+            else:
+                lat.append(ms / 1e3)
+            time.sleep(0.2)
+        scene_rate = (fly.frames - frames0) / (time.perf_counter() - tf0)
+        page_fps = page.evaluate(_FPS, 3000)
+        page.close()
+    wait_for(lambda: len(app.shared.each_tab()) == 0, 10.0)
+    return lat, misses, page_fps, scene_rate
+
+
+def pct(xs, q):
+    return float(np.percentile(np.asarray(xs), q))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--changes", type=int, default=40)
+    ap.add_argument("--quick", action="store_true", help="only the default configuration")
+    args = ap.parse_args()
+
+    from eagle_tuner.app.server import AppOptions, start_app
+    from eagle_tuner.app.session import TuningSession, with_value
+    from eagle_tuner.core import presets
+    from eagle_tuner.core.design import design
+
+    preset = presets.load("eagle-2018")
+    values = [2.0 + 0.05 * (i % 20) for i in range(args.changes)]  # log10 Q roll, all distinct in a cycle
+    with start_app(preset, options=AppOptions(port=0, connect=(), sim_vehicle=False)) as app:
+        assert app.wait_ready(120), app.shared.warm_error
+        # -- peers without the browser ----------------------------------------------------------------
+        t_design, t_session = [], []
+        sess = TuningSession(preset, previewer=app.shared.previewer())
+        for v in values:
+            cand = with_value(with_value(preset, KEY, 10 ** v), "control.Q[1]", 10 ** v)
+            t0 = time.perf_counter()
+            design(cand.params, cand.control, cand.observer)
+            t_design.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            sess.set(KEY, 10 ** v)
+            t_session.append(time.perf_counter() - t0)
+        t_socket = []
+        sock = ViserSocket(app.port)
+        try:
+            tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
+            uuid_s, uuid_md = tab.tuning.handles[KEY]._impl.uuid, tab.tuning.gains._impl.uuid
+            for v in values[: max(10, args.changes // 2)]:
+                n0 = len(sock.updates_of(uuid_md))
+                t0 = time.perf_counter()
+                sock.set_value(uuid_s, v)
+                wait_for(lambda: len(sock.updates_of(uuid_md)) > n0, 10.0, interval=0.0005)
+                t_socket.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+        finally:
+            sock.close()
+        wait_for(lambda: len(app.shared.each_tab()) == 0, 10.0)
+
+        # -- the browser, per configuration -----------------------------------------------------------
+        results = []
+        for label, fps, query in CONFIGS:
+            if args.quick and results:
+                break
+            results.append((label, *_browser(app, preset, values, fps, query)))
+
+    def line(name, xs):
+        return f"{name:<10} n={len(xs):3d}  median {statistics.median(xs) * 1e3:8.2f} ms   p95 {pct(xs, 95) * 1e3:8.2f} ms"
+
+    print(line("design", t_design))
+    print(line("session", t_session))
+    print(line("socket", t_socket))
+    for label, lat, misses, page_fps, scene_rate in results:
+        print(f"-- browser, {label}")
+        if lat:
+            print(line("browser", lat) + "   (target p95 <= 100 ms)")
+            print(f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
+                  f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x")
+        print(f"   misses (no update within 5 s): {misses}; page frame rate {page_fps:.1f} fps "
+              f"(requestAnimationFrame); scene pose updates sent {scene_rate:.1f} /s")
+    print(f"session/design {statistics.median(t_session) / statistics.median(t_design):.1f}x, "
+          f"socket/session {statistics.median(t_socket) / statistics.median(t_session):.1f}x (medians)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
