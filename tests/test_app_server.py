@@ -126,3 +126,100 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
     # The scene's quadcopter is posed from the simulation.
     frames = [m for m in sock.of_type("SetOrientationMessage") if m.get("name") == "/quad"]
     assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_the_gizmo_sets_the_reference_sliders(app, sock):
+    tab = sock.tab
+    fly = tab.panels["Fly"]
+    from eagle_tuner.core import quaternion as quat
+
+    q = quat.from_rpy(np.radians(12.0), np.radians(-8.0), 0.0)
+    # The browser echoes the owner stamped on the gizmo it received (this tab's scene scope).
+    gizmo = wait_for(lambda: next((m for m in sock.of_type("TransformControlsMessage") if m["name"] == "/ref_gizmo"), None), 10.0)
+    sock.send({"type": "TransformControlsUpdateMessage", "name": "/ref_gizmo", "wxyz": tuple(float(x) for x in q),
+               "position": (0.0, 0.0, 0.6), "owner": gizmo.get("owner", "")})
+    wait_for(lambda: abs(fly.sliders[0].value - 12.0) < 0.6 and abs(fly.sliders[1].value + 8.0) < 0.6, 10.0)
+    np.testing.assert_allclose(fly.q_ref, q, atol=1e-9)
+
+
+# -- with the embedded simulated vehicle ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def vapp(tmp_path_factory):
+    handle = start_app(presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), scene_fps=10.0))
+    try:
+        assert handle.wait_ready(60.0) and handle.shared.link is not None, handle.shared.warm_error
+        yield handle
+    finally:
+        handle.stop()
+
+
+def _click(sock, handle, value=True):
+    sock.set_value(_uuid(handle), value)
+
+
+def _confirm_push(sock, tab, n_before: int, gid: str) -> None:
+    """Press the confirmation's "Push <id> to sim-1" button, found in what the page received."""
+    label = f"Push {gid} to sim-1"
+    msg = wait_for(lambda: next((m for m in sock.of_type("GuiButtonMessage")[n_before:] if m["props"]["label"] == label), None), 10.0)
+    sock.set_value(msg["uuid"], True)
+
+
+def _notes(sock) -> list[str]:
+    return [f"{n['props']['title']}: {n['props']['body']}" for n in sock.of_type("NotificationShowMessage")]
+
+
+def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
+    import io
+
+    from mcap.reader import make_reader
+
+    before = set(vapp.shared.tabs)
+    sock = ViserSocket(vapp.port)
+    try:
+        tab = vapp.shared.tabs[wait_for(lambda: (set(vapp.shared.tabs) - before) or None, 10.0).pop()]
+        panel = tab.panels["Vehicle"]
+        wait_for(lambda: panel.vehicle() == "sim-1", 20.0)
+        node = vapp.shared.link.node
+        first_id = node.active_id
+        # Armed, a new set is refused with the protocol's code, and nothing changes on the vehicle.
+        _click(sock, panel.arming, "Arm")
+        wait_for(lambda: node.airframe.armed, 10.0)
+        sock.set_value(_uuid(tab.tuning.handles["control.Q[2]"]), 1.5)
+        wait_for(lambda: tab.session.values()["control.Q[2]"] == pytest.approx(10 ** 1.5), 10.0)
+        gid = panel.gainset()["id"]
+        assert gid != first_id
+        n = len(sock.of_type("GuiButtonMessage"))
+        _click(sock, panel.push)
+        _confirm_push(sock, tab, n, gid)
+        wait_for(lambda: any("rejected (armed)" in x for x in _notes(sock)), 10.0)
+        assert node.active_id == first_id
+        # Disarmed, the same push is applied and the telemetry reports the new id.
+        _click(sock, panel.arming, "Disarm")
+        wait_for(lambda: not node.airframe.armed, 10.0)
+        n = len(sock.of_type("GuiButtonMessage"))
+        _click(sock, panel.push)
+        _confirm_push(sock, tab, n, gid)
+        wait_for(lambda: any("sim-1: applied" in x for x in _notes(sock)), 10.0)
+        assert node.active_id == gid
+        feed = vapp.shared.link.feed("sim-1")
+        wait_for(lambda: feed.latest() is not None and feed.latest().gains_id == gid, 10.0)
+        # Revert puts the last known good set back.
+        _click(sock, panel.revert)
+        wait_for(lambda: node.active_id == first_id, 10.0)
+        # Record about half a second of telemetry and download it as MCAP.
+        _click(sock, panel.record, "Start")
+        wait_for(lambda: panel._recorder is not None, 10.0)
+        time.sleep(0.6)
+        _click(sock, panel.record, "Stop + download")
+        start = wait_for(lambda: next(iter(sock.of_type("FileTransferStartDownload")), None), 10.0)
+        assert start["filename"].startswith("eagle-sim-1-") and start["filename"].endswith(".mcap")
+        parts = wait_for(lambda: (p := [m for m in sock.of_type("FileTransferPart") if m["transfer_uuid"] == start["transfer_uuid"]])
+                         and len(p) == start["part_count"] and p, 10.0)
+        data = b"".join(bytes(p["content"]) for p in sorted(parts, key=lambda p: p["part_index"]))
+        topics = [ch.topic for _, ch, _ in make_reader(io.BytesIO(data)).iter_messages()]
+        assert topics.count("eagle/sim-1/telemetry") > 50  # ~140 at 238 Hz
+        assert "eagle/sim-1/gains/active" in topics
+    finally:
+        sock.close()
