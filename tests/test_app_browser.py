@@ -127,6 +127,19 @@ def test_save_and_reload_a_preset(app, first):
     assert tab.session.values()["motor.tau"] == 0.05
     page.get_by_text("loaded: group-7/slow-motors").first.wait_for(timeout=10_000)
 
+    # Upload: a broken file is refused with the field that is wrong; a good one is loaded in this tab.
+    upload = page.locator("input[type=file]").first
+    bad = presets.dumps(presets.load("eagle-2018")).replace("tau = 0.035", "tau = -3.0")
+    upload.set_input_files({"name": "broken.toml", "mimeType": "text/plain", "buffer": bad.encode()})
+    page.get_by_text("motor.tau").first.wait_for(timeout=10_000)
+    page.get_by_text("Upload refused").first.wait_for(timeout=10_000)
+    assert tab.session.values()["motor.tau"] == 0.05
+    good = presets.dumps(presets.load("eagle-2018").with_meta(name="uploaded", group="group-8"))
+    upload.set_input_files({"name": "uploaded.toml", "mimeType": "text/plain",
+                            "buffer": good.replace("tau = 0.035", "tau = 0.06").encode()})
+    wait_for(lambda: tab.session.loaded.meta.name == "uploaded", 15.0)
+    assert tab.session.values()["motor.tau"] == 0.06
+
 
 def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     p1, t1 = first["page"], first["tab"]

@@ -59,6 +59,9 @@ FIELDS: tuple[Field, ...] = tuple(_weights() + _observer() + [
     Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
     Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
     Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
+    Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+    Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+    Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.0, 1.0, 0.01),
 ])
 
 BY_KEY = {f.key: f for f in FIELDS}

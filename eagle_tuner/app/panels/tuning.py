@@ -19,7 +19,7 @@ from ..render import gains_markdown, metrics_markdown, poles_image, summary_mark
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
 
 _TITLES = {"weights": "LQR weights", "observer": "Observer variances", "airframe": "Airframe",
-           "motor": "Motor", "propeller": "Propeller", "sampling": "Sampling"}
+           "motor": "Motor", "propeller": "Propeller", "sampling": "Sampling and input limits"}
 
 
 def to_widget(f: Field, value: float) -> float:
