@@ -37,24 +37,29 @@ from browser_helpers import ViserSocket, chromium_context, field_input, open_app
 
 KEY = "control.Q[0]"
 
-_WATCH = """([markdownText, chartUuid, expectedLast, timeoutMs]) => new Promise((resolve) => {
-    const t0 = window.__benchInputAt;
-    const check = () => {
-        const md = document.body.innerText.includes(markdownText);
-        const tp = window.__viserTestpoints && window.__viserTestpoints.uplots && window.__viserTestpoints.uplots[chartUuid];
-        let chart = false;
-        if (tp) { const d = tp.chart.data[1]; chart = Math.abs(d[d.length - 1] - expectedLast) < 1e-9; }
-        const now = performance.now();
-        if (md && chart && t0 !== undefined) return resolve(now - t0);
-        if (now - (t0 || now) > timeoutMs) return resolve(-1);
-        requestAnimationFrame(check);
-    };
-    requestAnimationFrame(check);
-})"""
-
-_ARM_INPUT_CLOCK = """() => { window.__benchInputAt = undefined;
+# Armed before the value is typed, so that Playwright's own actionability waits after typing are
+# not counted: the clock starts at the page's first `input` event and stops, polled every 4 ms by a
+# timer (not by animation frames, which a busy software renderer delays), when the page's DOM holds
+# the new K entry and the browser's uPlot chart holds the new preview.
+_ARM = """([markdownText, chartUuid, expectedLast, timeoutMs]) => {
+    window.__benchInputAt = undefined; window.__benchResult = undefined;
     if (!window.__benchListening) { window.__benchListening = true;
-        document.addEventListener('input', () => { if (window.__benchInputAt === undefined) window.__benchInputAt = performance.now(); }, true); } }"""
+        document.addEventListener('input', () => { if (window.__benchInputAt === undefined) window.__benchInputAt = performance.now(); }, true); }
+    const armed = performance.now();
+    const check = () => {
+        const t0 = window.__benchInputAt, now = performance.now();
+        if (t0 !== undefined) {
+            const md = document.body.textContent.includes(markdownText);
+            const tp = window.__viserTestpoints && window.__viserTestpoints.uplots && window.__viserTestpoints.uplots[chartUuid];
+            let chart = false;
+            if (tp) { const d = tp.chart.data[1]; chart = Math.abs(d[d.length - 1] - expectedLast) < 1e-9; }
+            if (md && chart) { window.__benchResult = now - t0; return; }
+        }
+        if (now - armed > timeoutMs) { window.__benchResult = -1; return; }
+        setTimeout(check, 4);
+    };
+    setTimeout(check, 4);
+}"""
 
 _FPS = """(ms) => new Promise((resolve) => { let n = 0; const t0 = performance.now();
     const tick = () => { n++; if (performance.now() - t0 < ms) requestAnimationFrame(tick); else resolve(n * 1000 / (performance.now() - t0)); };
@@ -89,10 +94,10 @@ def _browser(app, preset, values, fps, query):
             up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10 ** v)
             k_text = f"{up.design.K[0, 0]:.4g}"
             last = float(np.asarray(up.preview.angles_deg)[-1, 0])
-            page.evaluate(_ARM_INPUT_CLOCK)
-            box.fill(f"{v:g}")
-            box.press("Enter")
-            ms = page.evaluate(_WATCH, [k_text, chart, last, 5000])
+            page.evaluate(_ARM, [k_text, chart, last, 5000])
+            box.fill(f"{v:g}")  # the box sends on every input event, as a user's typing does
+            page.wait_for_function("window.__benchResult !== undefined", timeout=10_000)
+            ms = page.evaluate("window.__benchResult")
             if ms < 0:
                 misses += 1
             else:
