@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import collections
 import threading
-import time
 
 from ..core import gainset as gs_mod
 

@@ -91,7 +91,7 @@ class AppHandle:
         self.shared.stopping.set()
         for tab in self.shared.each_tab():
             tab.close()
-        self._warm.join(timeout=30.0)
+        self._warm.join(timeout=5.0)  # a daemon thread: a compile in progress does not hold up Ctrl-C
         if self.shared.link is not None:
             self.shared.link.close()
         self.server.stop()

@@ -27,4 +27,8 @@ def warm_up(shared) -> None:
         from .linkhub import start_link
     except ImportError:  # the link layer is not there yet: the tuner works without vehicles
         return
-    shared.link = start_link(shared)
+    link = start_link(shared)
+    if shared.stopping.is_set():  # the app was stopped while the link came up: do not leak it
+        link.close()
+        return
+    shared.link = link

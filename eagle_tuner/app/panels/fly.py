@@ -7,7 +7,6 @@ Vehicle panel, that vehicle's measured attitude from telemetry (`tab.scene_sourc
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
