@@ -11,7 +11,8 @@ Peers measured in the same run, to read the browser figure against:
   the server;
 - ``socket``: the same change sent over viser's websocket by a Python client, until the new K
   table arrives (server + transport, no browser rendering).
-Also reported: the page's frame rate (requestAnimationFrame callbacks per second) and the scene
+Also reported: start-up (command -> first HTTP answer, with the embedded simulated vehicle; peer:
+``python -c "import viser"``), the page's frame rate (requestAnimationFrame callbacks per second) and the scene
 pose updates the server sent per second while the changes were made.
 
 Configurations (`CONFIGS`): the default 30 Hz scene, the same with viser's ``?fixedDpr=0.5`` (a
@@ -110,6 +111,41 @@ def _browser(app, preset, values, fps, query):
     return lat, misses, page_fps, scene_rate
 
 
+def _startup(runs: int = 3) -> tuple[list[float], list[float]]:
+    """Seconds from launching `python -m eagle_tuner` to its first HTTP answer, and, as the peer,
+    to the end of `python -c "import viser"` (the import floor)."""
+    import re
+    import signal
+    import subprocess
+    import urllib.request
+
+    from eagle_tuner.link import free_loopback_endpoint
+
+    app, floor = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import viser"], check=True)
+        floor.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "--port", "0", "--connect", free_loopback_endpoint()],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            for line in p.stdout:
+                m = re.search(r"tuning page at (http://\S+)", line)
+                if m:
+                    urllib.request.urlopen(m.group(1), timeout=10).read()
+                    app.append(time.perf_counter() - t0)
+                    break
+        finally:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    return app, floor
+
+
 def pct(xs, q):
     return float(np.percentile(np.asarray(xs), q))
 
@@ -166,6 +202,9 @@ def main() -> int:
     def line(name, xs):
         return f"{name:<10} n={len(xs):3d}  median {statistics.median(xs) * 1e3:8.2f} ms   p95 {pct(xs, 95) * 1e3:8.2f} ms"
 
+    up, floor = _startup()
+    print(f"start-up to first page: median {statistics.median(up):.2f} s (max {max(up):.2f} s, target <= 3 s); "
+          f"'import viser' alone {statistics.median(floor):.2f} s; ratio {statistics.median(up) / statistics.median(floor):.1f}x")
     print(line("design", t_design))
     print(line("session", t_session))
     print(line("socket", t_socket))

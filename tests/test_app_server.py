@@ -223,3 +223,47 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         assert "eagle/sim-1/gains/active" in topics
     finally:
         sock.close()
+
+
+def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
+    """Three sockets fire bursts of edits concurrently; each tab ends on exactly the design of its own
+    last values (the pool runs callbacks concurrently: the tab lock must serialise them)."""
+    import threading
+
+    socks, tabs = [], []
+    try:
+        for _ in range(3):
+            known = {id(t) for t in app.shared.each_tab()}
+            s = ViserSocket(app.port)
+            socks.append(s)
+            tabs.append(wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0))
+        plans = [("control.Q[2]", [0.5 + 0.05 * i for i in range(25)]),
+                 ("control.R[0]", [0.2 + 0.05 * i for i in range(25)]),
+                 ("motor.tau", [0.02 + 0.001 * i for i in range(25)])]
+
+        def burst(sock, tab, key, values):
+            for v in values:
+                sock.set_value(_uuid(tab.tuning.handles[key]), v)
+
+        threads = [threading.Thread(target=burst, args=(s, t, k, vs)) for s, t, (k, vs) in zip(socks, tabs, plans)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        from eagle_tuner.app.fields import BY_KEY
+        from eagle_tuner.app.panels.tuning import from_widget
+
+        for tab, (key, vs) in zip(tabs, plans):
+            want = from_widget(BY_KEY[key], vs[-1])
+            wait_for(lambda: tab.session.values()[key] == pytest.approx(want), 10.0)
+            current, d, _ = tab.session.snapshot()
+            np.testing.assert_array_equal(d.K, current.design().K)
+            others = [k for k, _ in plans if k != key and not (key == "control.R[0]" and k == "control.R[1]")]
+            base = presets.load("eagle-2018")
+            for k in others:
+                from eagle_tuner.app.session import get_value
+
+                assert tab.session.values()[k] == get_value(base, k)  # untouched by the other tabs
+    finally:
+        for s in socks:
+            s.close()
