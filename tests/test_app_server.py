@@ -267,3 +267,47 @@ def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
     finally:
         for s in socks:
             s.close()
+
+
+def test_a_separately_started_vehicle_is_listed_pushed_and_streams(tmp_path):
+    """`eagle-tuner vehicle` in its own process, the app with --no-sim-vehicle connecting to it."""
+    import signal
+    import subprocess
+    import sys
+
+    from eagle_tuner.link import free_loopback_endpoint
+
+    ep = free_loopback_endpoint()
+    proc = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", "ext-1", "--listen", ep,
+                             "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    handle = None
+    try:
+        handle = start_app(presets.load("eagle-2018"), options=AppOptions(port=0, sim_vehicle=False, connect=(ep,),
+                                                                          scene_fps=5.0, presets_root=str(tmp_path)))
+        assert handle.wait_ready(60.0) and handle.shared.link is not None
+        hub = handle.shared.link
+        wait_for(lambda: "ext-1" in hub.vehicles(), 20.0)
+        sock = ViserSocket(handle.port)
+        try:
+            tab = wait_for(lambda: next(iter(handle.shared.each_tab()), None), 10.0)
+            panel = tab.panels["Vehicle"]
+            wait_for(lambda: panel.vehicle() == "ext-1", 10.0)
+            sock.set_value(_uuid(tab.tuning.handles["control.R[2]"]), 1.0)
+            wait_for(lambda: tab.session.values()["control.R[2]"] == pytest.approx(10.0), 10.0)
+            gid = panel.gainset()["id"]
+            r = hub.client.push("ext-1", panel.gainset(), timeout=3.0)
+            assert r.status == "applied" and r.id == gid
+            feed = hub.feed("ext-1")
+            wait_for(lambda: feed.latest() is not None and feed.latest().gains_id == gid, 10.0)
+            wait_for(lambda: "ext-1" in tab.panels["Vehicle"].status.content and "online" in panel.status.content, 10.0)
+        finally:
+            sock.close()
+    finally:
+        if handle is not None:
+            handle.stop()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
