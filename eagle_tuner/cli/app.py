@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import threading
 
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
@@ -35,6 +36,20 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _announce_ready(handle) -> None:
+    """One line once the simulator and the link are up: where other tools find the embedded vehicle."""
+    if not handle.wait_ready(300.0):
+        return
+    shared = handle.shared
+    if shared.warm_error:
+        print(f"eagle_tuner: warm-up failed ({shared.warm_error}); tuning works, live parts are off", flush=True)
+        return
+    link = shared.link
+    node = getattr(link, "node", None)
+    where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
+    print(f"eagle_tuner: simulator and link ready{where}", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     preset = load_preset(args)
     endpoints = tuple(args.connect) or None
@@ -59,5 +74,6 @@ def run(args: argparse.Namespace) -> int:
         raise ArgumentError(f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
     print(f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
           flush=True)
+    threading.Thread(target=_announce_ready, args=(handle,), daemon=True).start()
     serve_forever(handle)
     return 0
