@@ -123,6 +123,10 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
     time.sleep(0.5)
     rate = (tab.live.steps - n0) / 0.5
     assert 150 < rate < 330  # real time at 238 Hz, loosely (shared machine)
+    # Kick: the live vehicle is knocked off the reference and comes back.
+    sock.set_value(_uuid(fly.actions), "Kick")
+    wait_for(lambda: abs(roll() - 10.0) > 3.0, 5.0, interval=0.005)
+    wait_for(lambda: abs(roll() - 10.0) < 2.0, 10.0)
     # The scene's quadcopter is posed from the simulation.
     frames = [m for m in sock.of_type("SetOrientationMessage") if m.get("name") == "/quad"]
     assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)

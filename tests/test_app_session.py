@@ -141,3 +141,13 @@ def test_renderings_show_gains_poles_and_warnings(preset):
     assert img.shape == (220, 220, 3) and img.dtype == np.uint8
     blue = np.all(img == (30, 90, 220), axis=-1)
     assert blue.sum() > 20  # the poles are drawn
+
+
+def test_the_observer_form_switches_and_bad_forms_are_refused(preset):
+    s = TuningSession(preset)
+    L_pred = s.design.L.copy()
+    up = s.set_observer_form("current")
+    assert up.ok and s.design.observer == "current"
+    np.testing.assert_allclose(L_pred, s.design.Ad @ s.design.L, atol=1e-12)  # predictor = Ad x current
+    bad = s.set_observer_form("kalman-ish")
+    assert not bad.ok and bad.error.field == "observer.form" and s.design.observer == "current"

@@ -150,6 +150,21 @@ class TuningSession:
             changed = tuple(k for k in after if after[k] != before[k])
             return Update(True, after, changed, d, p)
 
+    def set_observer_form(self, form) -> Update:
+        """Predictor or current observer (docs/protocol.md); refused like any field if not one of them."""
+        with self._lock:
+            o = self.current.observer
+            try:
+                spec = ObserverSpec(process=o.process, sensor=o.sensor, form=form)
+                candidate = dataclasses.replace(self.current, observer=spec)
+                d = design(candidate.params, candidate.control, candidate.observer)
+                p = self._previewer(d)
+            except (ParameterError, DesignError) as e:
+                return Update(False, self.values(), (), self.design, self.preview,
+                              FieldError("observer.form", form, e.expected, e.field))
+            self.current, self.design, self.preview = candidate, d, p
+            return Update(True, self.values(), (), d, p)
+
     def snapshot(self) -> tuple[Preset, Design, Preview]:
         with self._lock:
             return self.current, self.design, self.preview

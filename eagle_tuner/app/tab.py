@@ -34,7 +34,8 @@ class Tab:
         self.panels = {}
         with self.tabs.add_tab("Tune"):
             self.tuning = TuningPanel(gui, self.session.values(), on_field=self._on_field,
-                                      on_link=self._on_link, on_reset=self._on_reset)
+                                      on_link=self._on_link, on_reset=self._on_reset, on_form=self._on_form,
+                                      form=self.session.current.observer.form)
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
@@ -57,6 +58,12 @@ class Tab:
             return
         with self._lock:
             self.session.link_roll_pitch = bool(event.target.value)
+
+    def _on_form(self, event) -> None:
+        if event.client is None:
+            return
+        with self._lock:
+            self.render(self.session.set_observer_form(event.target.value), edited="observer.form")
 
     def _on_reset(self, event) -> None:
         with self._lock:
@@ -81,15 +88,20 @@ class Tab:
             if not update.ok:
                 err = update.error
                 # Put the field back to the last valid value, say why at the field and in a notification.
-                self.tuning.show_values(update.values, [err.field])
+                if err.field in BY_KEY:
+                    self.tuning.show_values(update.values, [err.field])
+                else:
+                    self.tuning.form.value = self.session.current.observer.form
                 self.tuning.status.content = f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
                 self.client.add_notification("Value refused", err.message, color="red", auto_close_seconds=6.0)
                 return
             others = [k for k in update.changed if k != edited]
             if others:
                 self.tuning.show_values(update.values, others)
-            if edited is not None:
+            if edited in BY_KEY:
                 self.tuning.show_hint(update.values, edited)
+            if edited is None:  # a load or reset: the form may have changed too
+                self.tuning.form.value = self.session.current.observer.form
             if edited is not None:
                 self.tuning.status.content = ""
             self.tuning.show_design(update.design, update.preview)

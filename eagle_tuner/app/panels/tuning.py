@@ -34,7 +34,7 @@ def from_widget(f: Field, shown) -> float:
 
 
 class TuningPanel:
-    def __init__(self, gui, values: dict[str, float], *, on_field, on_link, on_reset):
+    def __init__(self, gui, values: dict[str, float], *, on_field, on_link, on_reset, on_form=None, form="predictor"):
         # Layout: what a slider changes (attitude preview, summary) sits above the sliders; the
         # gains, poles and remaining charts follow. K, L and poles are open by default.
         self.gui = gui
@@ -49,6 +49,11 @@ class TuningPanel:
                 if group == "weights":
                     self.link = gui.add_checkbox("link roll/pitch", True, hint="move the roll and pitch weights together")
                     self.link.on_update(on_link)
+                if group == "observer":
+                    self.form = gui.add_dropdown("observer form", ("predictor", "current"), initial_value=form,
+                                                 hint="docs/protocol.md: predictor xhat[k+1|k] or current xhat[k|k]")
+                    if on_form is not None:
+                        self.form.on_update(on_form)
                 for f in (f for f in FIELDS if f.group == group):
                     self.handles[f.key] = self._control(gui, f, values[f.key], on_field)
         self.reset = gui.add_button("Reset to loaded preset")
