@@ -94,7 +94,10 @@ class TimePlots:
 
         self._title, self._height = title, height
         self._gui = gui
-        self.attitude = self._chart(gui, "attitude", att, "attitude (deg)", bands=bands)
+        # With a band the legend would list 16 series: the title says what the colours mean instead.
+        unit = "attitude (deg): roll red, pitch green, yaw blue; band: plant spread" if band else "attitude (deg)"
+        self.attitude = self._chart(gui, "attitude", att, unit, bands=bands,
+                                    legend={"show": False} if band else None)
         self.rates = self.motors = self.inputs = None
         if not split:
             self.add_secondary(gui)
