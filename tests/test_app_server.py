@@ -315,3 +315,11 @@ def test_a_separately_started_vehicle_is_listed_pushed_and_streams(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def test_margins_are_computed_on_request(app, sock):
+    tab = sock.tab
+    sock.set_value(_uuid(tab.tuning.margins_button), True)
+    wait_for(lambda: any("gain margin" in c and "disk margin" in c for c in _contents(sock, tab.tuning.margins)), 10.0)
+    sock.set_value(_uuid(tab.tuning.handles["control.R[2]"]), 1.2)  # a new design clears the old margins
+    wait_for(lambda: tab.tuning.margins.content == "", 10.0)

@@ -8,7 +8,8 @@ import numpy as np
 
 from ..core.model import STATE_NAMES
 
-__all__ = ["matrix_markdown", "gains_markdown", "metrics_markdown", "warnings", "poles_image", "summary_markdown"]
+__all__ = ["matrix_markdown", "gains_markdown", "metrics_markdown", "warnings", "poles_image", "summary_markdown",
+           "margins_markdown"]
 
 _Y = ("q1", "q2", "q3", "wx", "wy", "wz")
 
@@ -107,3 +108,17 @@ def poles_image(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, 
             m = (xx - xi) ** 2 + (yy - yi) ** 2 <= 9.0
             img[m] = colour
     return img
+
+
+def margins_markdown(m) -> str:
+    """core.margins.Margins as a table: per input channel (others closed) and the disk margin."""
+    def f(v, unit=""):
+        return "inf" if v == math.inf else ("-" if isinstance(v, float) and math.isnan(v) else f"{v:.3g}{unit}")
+
+    rows = "".join(f"|{ch}|{f(c.gain_margin_db, ' dB')}|{f(c.phase_margin_deg, ' deg')}|{f(c.crossover_hz, ' Hz')}|"
+                   f"{f(c.delay_margin_ms, ' ms')}|\n" for ch, c in zip(("ux", "uy", "uz"), m.channels))
+    lo, hi = m.disk_gain_db
+    return (f"Margins of the {m.loop} loop, broken at the plant input\n\n"
+            "|input|gain margin|phase margin|crossover|delay margin|\n|---|---|---|---|---|\n" + rows +
+            f"\ndisk margin {m.disk_alpha:.3g}: all inputs at once tolerate {lo:.3g} to {hi:.3g} dB and "
+            f"{m.disk_phase_deg:.3g} deg")

@@ -36,6 +36,7 @@ class Tab:
             self.tuning = TuningPanel(gui, self.session.values(), on_field=self._on_field,
                                       on_link=self._on_link, on_reset=self._on_reset, on_form=self._on_form,
                                       form=self.session.current.observer.form)
+        self.tuning.margins_button.on_click(self._on_margins)
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
@@ -64,6 +65,10 @@ class Tab:
             return
         with self._lock:
             self.render(self.session.set_observer_form(event.target.value), edited="observer.form")
+
+    def _on_margins(self, event) -> None:
+        with self._lock:
+            self.tuning.show_margins(self.session.design)
 
     def _on_reset(self, event) -> None:
         with self._lock:

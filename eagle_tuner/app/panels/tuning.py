@@ -14,7 +14,7 @@ import numpy as np
 from ..fields import FIELDS, Field
 from ..plots import TimePlots
 from ..preview import DURATION
-from ..render import gains_markdown, metrics_markdown, poles_image, summary_markdown
+from ..render import gains_markdown, margins_markdown, metrics_markdown, poles_image, summary_markdown
 
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
 
@@ -63,6 +63,9 @@ class TuningPanel:
             self.poles = gui.add_image(np.full((220, 220, 3), 255, np.uint8),
                                        label="closed-loop poles (blue), observer (orange), near z = 1", format="png")
             self.gains = gui.add_markdown("")
+            # core.margins costs ~8 ms: on request, not on every slider event.
+            self.margins_button = gui.add_button("Compute stability margins")
+            self.margins = gui.add_markdown("")
         with gui.add_folder("Preview: rates, motors, inputs", expand_by_default=False):
             self.preview.add_secondary(gui)
 
@@ -88,7 +91,13 @@ class TuningPanel:
     def show_hint(self, values: dict[str, float], key: str) -> None:
         self.handles[key].hint = f"{key}; current value {values[key]:.6g}"
 
+    def show_margins(self, design) -> None:
+        from ...core.margins import margins
+
+        self.margins.content = margins_markdown(margins(design))
+
     def show_design(self, design, preview) -> None:
+        self.margins.content = ""  # belonged to the previous design
         self.summary.content = summary_markdown(design, preview)
         self.gains.content = gains_markdown(design)
         self.metrics.content = metrics_markdown(preview)
