@@ -225,8 +225,25 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         topics = [ch.topic for _, ch, _ in make_reader(io.BytesIO(data)).iter_messages()]
         assert topics.count("eagle/sim-1/telemetry") > 50  # ~140 at 238 Hz
         assert "eagle/sim-1/gains/active" in topics
+        # The newest recording stays on disk for the Fit tab, with the same bytes.
+        fit = tab.panels["Fit"]
+        path = fit._get_path()
+        assert path == panel.last_recording and open(path, "rb").read() == data
     finally:
         sock.close()
+
+
+def test_the_auto_tune_tab_applies_its_result_to_the_tab(app, sock):
+    tab = sock.tab
+    panel = tab.panels["Auto-tune"]
+    k_before = tab.session.design.K.copy()
+    panel.max_time.value = 60.0
+    assert panel.start() and panel.wait(90.0)
+    assert panel.result is not None and panel.result.met
+    assert panel.apply()
+    wait_for(lambda: not np.allclose(tab.session.design.K, k_before) or None, 10.0)
+    np.testing.assert_allclose(tab.session.design.K, panel.result.K, rtol=1e-9, atol=1e-12)
+    assert "Fit" in tab.panels
 
 
 def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):

@@ -36,6 +36,7 @@ class VehiclePanel:
         self.gui = gui
         self._lock = threading.Lock()
         self._recorder = None
+        self.last_recording: str | None = None  # newest finished MCAP file, kept for the Fit tab
         self._modal = None
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
@@ -305,13 +306,19 @@ class VehiclePanel:
         rec.close()
         with open(path, "rb") as f:
             data = f.read()
-        os.unlink(path)
+        # Keep the newest recording (only) so the Fit tab can identify the model from it.
+        previous, self.last_recording = self.last_recording, path
+        if previous and previous != path and os.path.exists(previous):
+            os.unlink(previous)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(t0))
         self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data)
         self.record_state.content = f"recorded {rec.messages} messages ({len(data)} bytes)"
 
     def close(self) -> None:
         self._stop.set()
+        if self.last_recording and os.path.exists(self.last_recording):
+            os.unlink(self.last_recording)
+        self.last_recording = None
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         if self._recorder is not None:
