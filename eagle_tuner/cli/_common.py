@@ -101,3 +101,29 @@ def load_preset(args: argparse.Namespace):
     except PresetError as e:
         raise ArgumentError(f"eagle-tuner: error: --preset: {e}") from None
     return apply_overrides(preset, getattr(args, "overrides", []))
+
+
+def load_design(args: argparse.Namespace):
+    """(preset, design) for ``--preset``/``--set``; a design that cannot be made is one error line."""
+    from ..core.design import DesignError
+
+    preset = load_preset(args)
+    try:
+        return preset, preset.design()
+    except DesignError as e:
+        raise ArgumentError(f"eagle-tuner: error: design failed: {e}") from None
+
+
+def check_save_target(args: argparse.Namespace) -> None:
+    """Validate ``--save NAME [--group G]`` before any long work starts."""
+    from ..core.presets import PresetError, check_name
+
+    if args.save is not None:
+        try:
+            check_name("name", args.save)
+            if args.group is not None:
+                check_name("group", args.group)
+        except PresetError as e:
+            raise ArgumentError(f"eagle-tuner: error: --save/--group: {e}") from None
+    elif args.group is not None:
+        raise ArgumentError("eagle-tuner: error: --group needs --save NAME")

@@ -6,7 +6,7 @@ import json
 import sys
 
 from . import ArgumentError
-from ._common import add_preset_args, load_preset
+from ._common import add_preset_args, check_save_target, load_preset
 
 _METHODS = ("cmaes", "nelder-mead", "ga")
 
@@ -52,22 +52,14 @@ def _triple(flag: str, text: str | None) -> list[float] | None:
 def run(args) -> int:
     from ..autotune import AutotuneError, AxisSpec, Robustness, Spec, autotune, load_spec
     from ..autotune.search import DEFAULT_METHOD
-    from ..core.presets import PresetError, PresetStore, check_name
+    from ..core.presets import PresetError, PresetStore
 
     preset = load_preset(args)
     if args.max_time is not None and not args.max_time > 0:
         raise _err(f"--max-time {args.max_time}: expected a positive number of seconds")
     if args.seed < 0:
         raise _err(f"--seed {args.seed}: expected an integer >= 0")
-    if args.save is not None:
-        try:
-            check_name("name", args.save)
-            if args.group is not None:
-                check_name("group", args.group)
-        except PresetError as e:
-            raise _err(f"--save/--group: {e}") from None
-    elif args.group is not None:
-        raise _err("--group needs --save NAME")
+    check_save_target(args)
     robust = None
     try:
         if args.spec:

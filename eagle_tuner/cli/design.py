@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from ._common import add_preset_args, load_preset
+from ._common import add_preset_args, load_design
 
 
 def register(sub) -> None:
@@ -51,15 +51,7 @@ def _matrix(name: str, a) -> str:
 
 
 def run(args) -> int:
-    from ..core.design import DesignError
-
-    preset = load_preset(args)
-    try:
-        d = preset.design()
-    except DesignError as e:
-        from . import ArgumentError
-
-        raise ArgumentError(f"eagle-tuner: error: design failed: {e}") from None
+    preset, d = load_design(args)
     r = design_report(d)
     r["preset"] = preset.meta.name
     if args.json:

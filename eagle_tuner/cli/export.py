@@ -6,7 +6,7 @@ import os
 import sys
 
 from . import ArgumentError
-from ._common import add_preset_args, load_preset
+from ._common import add_preset_args, load_design
 
 
 def register(sub) -> None:
@@ -21,14 +21,9 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..core import gainset
-    from ..core.design import DesignError
     from ..core.export import c_header, gainset_json
 
-    preset = load_preset(args)
-    try:
-        d = preset.design()
-    except DesignError as e:
-        raise ArgumentError(f"eagle-tuner: error: design failed: {e}") from None
+    preset, d = load_design(args)
     gs = gainset.build(d, preset=preset.meta.name, author=args.author, allow_in_flight=args.allow_in_flight)
     text = gainset_json(gs) if args.format == "json" else c_header(gs)
     if args.output:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from . import ArgumentError
-from ._common import add_preset_args, load_preset
+from ._common import add_preset_args, check_save_target, load_preset
 
 
 def register(sub) -> None:
@@ -29,19 +29,11 @@ def _err(msg: str) -> ArgumentError:
 
 
 def run(args) -> int:
-    from ..core.presets import PresetError, PresetStore, check_name
+    from ..core.presets import PresetError, PresetStore
     from ..fit import FitError, fit, load_mcap, plot, proposal, table
 
     preset = load_preset(args)
-    if args.save is not None:
-        try:
-            check_name("name", args.save)
-            if args.group is not None:
-                check_name("group", args.group)
-        except PresetError as e:
-            raise _err(f"--save/--group: {e}") from None
-    elif args.group is not None:
-        raise _err("--group needs --save NAME")
+    check_save_target(args)
     if args.plot is not None and not args.plot.lower().endswith(".png"):
         raise _err(f"--plot {args.plot}: expected a .png file name")
     try:
