@@ -13,7 +13,7 @@ from eagle_tuner.autotune import (AutotuneError, AxisSpec, Evaluator, Robustness
 from eagle_tuner.autotune import cost as cost_mod
 from eagle_tuner.autotune.optimisers import minimise
 from eagle_tuner.core import presets
-from eagle_tuner.core.design import ControlSpec, Weights, design
+from eagle_tuner.core.design import ControlSpec, design
 from eagle_tuner.sim import Scenario, SimOptions, simulate
 
 RP = dict(rise=0.2, overshoot=5.0, settling=0.4, peak_u=1.0)

@@ -16,7 +16,6 @@ encoding ``json``, one ``eagle.telemetry/1`` object per message; read with the `
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass
 from typing import Any
