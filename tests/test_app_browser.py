@@ -81,7 +81,7 @@ def test_tune_push_and_watch_telemetry(app, first):
     assert tab.session.values()["motor.tau"] == 0.035
 
     # Push to the embedded simulated vehicle through the confirmation.
-    page.get_by_role("tab", name="Vehicle").click()
+    page.get_by_role("tab", name="Vehicle", exact=True).click()
     vehicle = tab.panels["Vehicle"]
     wait_for(lambda: vehicle.vehicle() == "sim-1", 20.0)
     page.get_by_text("telemetry", exact=False).first.wait_for(timeout=10_000)
@@ -104,10 +104,10 @@ def test_tune_push_and_watch_telemetry(app, first):
 
 def test_save_and_reload_a_preset(app, first):
     page, tab = first["page"], first["tab"]
-    page.get_by_role("tab", name="Tune").click()
+    page.get_by_role("tab", name="Tune", exact=True).click()
     type_value(page, _uuid(tab.tuning.handles["motor.tau"]), "0.05")
     wait_for(lambda: tab.session.values()["motor.tau"] == 0.05, 10.0)
-    page.get_by_role("tab", name="Presets").click()
+    page.get_by_role("tab", name="Presets", exact=True).click()
     panel = tab.panels["Presets"]
     type_value(page, _uuid(panel.name), "slow-motors")
     type_value(page, _uuid(panel.group), "group-7")
@@ -142,7 +142,7 @@ def test_save_and_reload_a_preset(app, first):
 
 def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     p1, t1 = first["page"], first["tab"]
-    p1.get_by_role("tab", name="Tune").click()
+    p1.get_by_role("tab", name="Tune", exact=True).click()
     known = {id(t) for t in app.shared.each_tab()}
     p2 = open_app(browser, app.url)
     t2 = _tab_of(app, known)
