@@ -224,25 +224,18 @@ class Parameters:
     motor: Motor = field(default_factory=Motor)
 
     def __post_init__(self) -> None:
-        if self.u_hover_check() >= 1.0:
+        d = derive(self)
+        if d.u_hover >= 1.0:
             raise ParameterError(
                 "airframe.mass", self.airframe.mass,
-                f"light enough to hover below full throttle (hover needs u_h = {self.u_hover_check():.3g} >= 1)",
+                f"light enough to hover below full throttle (hover needs u_h = n_h / k1 = {d.u_hover:.3g} >= 1)",
             )
-
-    def u_hover_check(self) -> float:
-        a, pr, m = self.airframe, self.propeller, self.motor
-        n_h = math.sqrt(a.mass * a.g / (a.motors * pr.CT * a.rho * pr.diameter**4))
-        return n_h / ((m.V_max - m.V_min) / 60.0 * m.Kv)
+        # Parameters are immutable, so the derived constants are computed once, here.
+        object.__setattr__(self, "_derived", d)
 
     @property
     def derived(self) -> Derived:
-        # Cached on first use: Parameters are immutable, and the design pipeline asks for it often.
-        d = self.__dict__.get("_derived")
-        if d is None:
-            d = derive(self)
-            object.__setattr__(self, "_derived", d)
-        return d
+        return self.__dict__["_derived"]
 
     def replace(self, key: str, value: Any) -> "Parameters":
         """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result."""
