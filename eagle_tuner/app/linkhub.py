@@ -58,7 +58,8 @@ class LinkHub:
                                     link=LinkConfig(listen=(ep,)))
             self.node.start()
             connect.insert(0, ep)
-        self.client = TunerClient(LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote))
+        self.client = TunerClient(LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote,
+                                             config_file=opts.zenoh_config))
         self._feeds: dict[str, Feed] = {}
         self._infos: dict[str, object] = {}
         self._lock = threading.Lock()

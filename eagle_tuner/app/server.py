@@ -30,6 +30,8 @@ class AppOptions:
     scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
     allow_remote: bool = False  #: allow non-loopback Zenoh endpoints in `connect`
+    #: a json5 Zenoh config for the tuner's session (lab logins, TLS: docs/lab/tuner.json5)
+    zenoh_config: str | None = None
     verbose: bool = False
 
 

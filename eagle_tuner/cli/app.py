@@ -32,6 +32,8 @@ def register(subparsers) -> None:
     p.add_argument("--no-sim-vehicle", dest="sim_vehicle", action="store_false",
                    help="do not start the embedded simulated vehicle")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="json5 Zenoh config for the tuner's session, e.g. a lab login (docs/lab/tuner.json5)")
     p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
     p.set_defaults(func=run)
 
@@ -64,12 +66,18 @@ def run(args: argparse.Namespace) -> int:
                     check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
                 except LinkConfigError as err:
                     raise ArgumentError(f"eagle-tuner app: error: {err}") from None
+    if args.zenoh_config is not None:
+        import os
+
+        if not os.path.isfile(args.zenoh_config):
+            raise ArgumentError(f"eagle-tuner app: error: --zenoh-config {args.zenoh_config}: no such file")
     from ..app.server import AppOptions, serve_forever, start_app
 
     try:
         handle = start_app(preset, options=AppOptions(host=args.host, port=args.port, connect=endpoints,
                                                       sim_vehicle=args.sim_vehicle, presets_root=args.presets_dir,
-                                                      allow_remote=args.allow_remote))
+                                                      allow_remote=args.allow_remote,
+                                                      zenoh_config=args.zenoh_config))
     except OSError as e:
         raise ArgumentError(f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
     print(f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
