@@ -8,7 +8,7 @@ Body frame as in docs/architecture.md: x forward, y left, z up; X configuration 
   (the nose points along +x so a user can tell roll from pitch at a glance);
 - ``prop_ccw.glb`` / ``prop_cw.glb``  one two-blade propeller each, centred on its hub, blades
   twisted the way a real prop of that hand is, so the scene spins them as separate nodes;
-- ``quadcopter_ghost.glb``  a single translucent silhouette (body, arms, prop discs) for the
+- ``quadcopter_ghost.glb``  a single translucent silhouette (body, arms, prop circles as thin rings) for the
   reference attitude.
 
 The geometry is a script rather than a binary made by hand so that a changed arm length or
@@ -107,9 +107,11 @@ def ghost_scene() -> trimesh.Scene:
     parts = [trimesh.creation.box(extents=(0.16, 0.11, 0.03))]
     for xy in MOTOR_XY:
         parts.append(_arm(xy))
-        disc = trimesh.creation.cylinder(radius=PROP_D / 2.0, height=0.004, sections=32)
-        disc.apply_translation((xy[0], xy[1], MOTOR_Z + 0.01))
-        parts.append(disc)
+        # A thin ring marks each prop's circle: a full translucent disc per prop was the costliest
+        # thing to draw in a browser without a GPU (blended, over a large part of the view).
+        ring = trimesh.creation.annulus(r_min=PROP_D / 2.0 - 0.008, r_max=PROP_D / 2.0, height=0.004, sections=24)
+        ring.apply_translation((xy[0], xy[1], MOTOR_Z + 0.01))
+        parts.append(ring)
     nose = trimesh.creation.cone(radius=0.022, height=0.06, sections=24)
     nose.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2.0, (0, 1, 0)))
     nose.apply_translation((0.08, 0.0, 0.0))

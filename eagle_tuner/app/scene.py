@@ -16,13 +16,27 @@ from ..core import quaternion as quat
 from ..core.params import MOTOR_SPIN
 from .assets import read_asset
 
-__all__ = ["QuadScene", "HOVER_Z", "VISUAL_SPIN"]
+__all__ = ["QuadScene", "HOVER_Z", "VISUAL_SPIN", "grid_mesh"]
 
 HOVER_Z = 0.6  # m above the grid
 VISUAL_SPIN = 1.0 / 25.0  # displayed rev/s per simulated rps
 _ARM = 0.27 / math.sqrt(2.0)
 _MOTOR_XY = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]) * _ARM
 _PROP_Z = 0.038
+
+
+def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006):
+    """Vertices and faces of a square ground grid (2 m either side, a line every `cell`) as thin
+    flat strips: a few hundred opaque pixels to draw, where viser's shader grid computes every pixel
+    of its plane and cost about a third of a frame in a browser without a GPU (bench_app.py)."""
+    ticks = np.arange(-half, half + 1e-9, cell)
+    verts, faces = [], []
+    for v in ticks:
+        for a, b in (((v - width / 2, -half), (v + width / 2, half)), ((-half, v - width / 2), (half, v + width / 2))):
+            k = len(verts)
+            verts += [(a[0], a[1], 0.0), (b[0], a[1], 0.0), (b[0], b[1], 0.0), (a[0], b[1], 0.0)]
+            faces += [(k, k + 1, k + 2), (k, k + 2, k + 3)]
+    return np.array(verts, dtype=np.float32), np.array(faces, dtype=np.uint32)
 
 
 class QuadScene:
@@ -35,8 +49,13 @@ class QuadScene:
         # No shadow maps: they roughly double the cost of every frame, which is what decides the
         # page's frame rate in a software-rendered browser (benchmarks/bench_app.py).
         scene.configure_default_lights(cast_shadow=False)
-        scene.add_grid("/grid", width=4.0, height=4.0, plane="xy", cell_size=0.25, section_size=1.0,
-                       shadow_opacity=0.0)
+        # No image-based lighting either (viser's default HDRI costs a quarter of a software frame);
+        # an ambient light fills in the sides the two directional lights leave dark.
+        scene.configure_environment_map(hdri=None)
+        scene.add_light_ambient("/ambient", intensity=1.2)
+        verts, faces = grid_mesh()
+        scene.add_mesh_simple("/grid", verts, faces, color=(150, 150, 150), side="double",
+                              cast_shadow=False, receive_shadow=False)
         self.root = scene.add_frame("/quad", show_axes=True, axes_length=0.35, axes_radius=0.008,
                                     position=(0.0, 0.0, HOVER_Z))
         scene.add_glb("/quad/body", read_asset("quadcopter_body.glb"), cast_shadow=False, receive_shadow=False)

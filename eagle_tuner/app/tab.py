@@ -10,13 +10,20 @@ from feeding back into the session.
 from __future__ import annotations
 
 import threading
+import time
 
 from ..core.presets import Preset
 from .fields import BY_KEY
 from .panels.tuning import TuningPanel, from_widget
 from .session import TuningSession, Update
 
-__all__ = ["Tab"]
+__all__ = ["Tab", "SCENE_HOLD_S"]
+
+#: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
+#: this long: viser's client applies a GUI-only batch at once when nothing else is queued, but a
+#: batch behind pose updates waits for the next rendered frame, which costs 50-70 ms in a browser
+#: without a GPU (benchmarks/bench_app.py). A typing user sees the scene pause briefly.
+SCENE_HOLD_S = 0.3
 
 
 class Tab:
@@ -26,8 +33,12 @@ class Tab:
         self._lock = threading.RLock()
         self.session = TuningSession(preset, previewer=shared.previewer())
         self.closed = False
+        self.scene_hold_until = 0.0  # perf_counter time before which the render loop sends nothing
         gui = client.gui
         gui.configure_theme(control_width="large", dark_mode=False)
+        # Docked beside the 3D view rather than floating over it: the view then has about 30 % fewer
+        # pixels to render, which is what a frame costs in a browser without a GPU (bench_app.py).
+        gui.main_panel.dock_right()
         self.tabs = gui.add_tab_group()
         self.live = None
         self.scene = None
@@ -44,15 +55,24 @@ class Tab:
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
+    def hold_scene(self, seconds: float = SCENE_HOLD_S) -> None:
+        """Keep the scene's pose updates off the websocket for `seconds` from now (see SCENE_HOLD_S)."""
+        self.scene_hold_until = max(self.scene_hold_until, time.perf_counter() + seconds)
+
+    def scene_held(self) -> bool:
+        return time.perf_counter() < self.scene_hold_until
+
     def _on_field(self, event, key: str) -> None:
         if event.client is None or self.closed:
             return  # programmatic set: not a user edit
+        self.hold_scene()  # from the moment the edit arrives: no pose update queued ahead of the answer
         f = BY_KEY[key]
         try:
             value = from_widget(f, event.target.value)
         except (TypeError, ValueError, OverflowError):
             value = event.target.value
         self.apply(key, value)
+        self.hold_scene()  # and for a while after the answer was queued
 
     def _on_link(self, event) -> None:
         if event.client is None:
@@ -63,16 +83,20 @@ class Tab:
     def _on_form(self, event) -> None:
         if event.client is None:
             return
+        self.hold_scene()
         with self._lock:
             self.render(self.session.set_observer_form(event.target.value), edited="observer.form")
+        self.hold_scene()
 
     def _on_margins(self, event) -> None:
         with self._lock:
             self.tuning.show_margins(self.session.design)
 
     def _on_reset(self, event) -> None:
+        self.hold_scene()
         with self._lock:
             self.render(self.session.reset())
+        self.hold_scene()
 
     # -- actions -----------------------------------------------------------------------------
 

@@ -111,6 +111,8 @@ class FlyPanel:
             now = time.perf_counter()
             dt, last = now - last, now
             try:
+                if self.tab.scene_held():
+                    continue  # a Tune edit's answer is on its way to the browser (tab.SCENE_HOLD_S)
                 if self._fps > 0:
                     self._frame(dt)
                 if now - last_plot >= 1.0 / PLOT_HZ:

@@ -97,10 +97,12 @@ class TuningPanel:
         self.margins.content = margins_markdown(margins(design))
 
     def show_design(self, design, preview) -> None:
+        # What the user watches first (summary, K, the step preview) goes out first; the pole chart
+        # (a PNG, ~6 ms to draw) last, so it does not hold the rest back.
         self.margins.content = ""  # belonged to the previous design
         self.summary.content = summary_markdown(design, preview)
         self.gains.content = gains_markdown(design)
-        self.metrics.content = metrics_markdown(preview)
-        self.poles.image = poles_image(design.poles, design.observer_poles)
         self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
                             preview.u, preview.u_max, band=preview.band)
+        self.metrics.content = metrics_markdown(preview)
+        self.poles.image = poles_image(design.poles, design.observer_poles)
