@@ -66,9 +66,7 @@ def _gainset(args) -> dict:
 def run(args) -> int:
     from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
-    from ..link.config import LinkConfigError
-    from ..link.options import link_config
-    from ..link.tuner import TunerClient
+    from ..link.options import open_tuner
 
     try:
         check_vehicle_name(args.vehicle)
@@ -79,11 +77,8 @@ def run(args) -> int:
     if not 0 <= args.retries <= 100:
         raise ArgumentError("eagle-tuner push: error: --retries: expected an integer in [0, 100]")
     gs = _gainset(args)
-    lc = link_config(args, role="tuner", error=ArgumentError)
-    try:
-        client = TunerClient(lc)
-    except LinkConfigError as e:  # e.g. client mode and no router answers
-        print(f"unreachable: {e}")
+    client, lc = open_tuner(args, error=ArgumentError)
+    if client is None:
         return 3
     with client:
         # A fresh session needs its link (and the vehicle's liveliness) before the first get.

@@ -21,10 +21,8 @@ def run(args) -> int:
     from . import ArgumentError
     from ..link.cli_util import stop_on_signals
     from ..link.messages import MessageError, check_vehicle_name
-    from ..link.config import LinkConfigError
-    from ..link.options import link_config
+    from ..link.options import open_tuner
     from ..link.recorder import Recorder
-    from ..link.tuner import TunerClient
 
     try:
         check_vehicle_name(args.vehicle)
@@ -32,11 +30,8 @@ def run(args) -> int:
         raise ArgumentError(f"eagle-tuner telemetry: error: --vehicle: {e}") from None
     if args.duration is not None and not args.duration > 0:
         raise ArgumentError("eagle-tuner telemetry: error: --duration: expected seconds > 0")
-    lc = link_config(args, role="tuner", error=ArgumentError)
-    try:
-        client = TunerClient(lc)
-    except LinkConfigError as e:  # e.g. client mode and no router answers
-        print(f"unreachable: {e}")
+    client, lc = open_tuner(args, error=ArgumentError)
+    if client is None:
         return 3
     rec = None
     if args.record is not None:

@@ -38,9 +38,8 @@ def run(args) -> int:
 
     from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
-    from ..link.config import LinkConfigError
-    from ..link.options import link_config
-    from ..link.tuner import CommandRejected, TunerClient, Unreachable
+    from ..link.options import open_tuner
+    from ..link.tuner import CommandRejected, Unreachable
 
     acting = args.arm or args.disarm or args.ref is not None or args.kick is not None
     if acting and args.vehicle is None:
@@ -61,11 +60,8 @@ def run(args) -> int:
     if args.kick is not None:
         k = _numbers(args.kick, 4, "--kick")
         fields = {"torque": k[:3], "duration": k[3]}
-    lc = link_config(args, role="tuner", error=ArgumentError)
-    try:
-        client = TunerClient(lc)
-    except LinkConfigError as e:  # e.g. client mode and no router answers
-        print(f"unreachable: {e}")
+    client, lc = open_tuner(args, error=ArgumentError)
+    if client is None:
         return 3
     with client:
         if acting:

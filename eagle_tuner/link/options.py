@@ -52,3 +52,16 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         return lc
     except LinkConfigError as e:
         raise error(f"eagle-tuner: error: {e}") from None
+
+
+def open_tuner(args: argparse.Namespace, *, error: type[Exception] = ValueError):
+    """(TunerClient or None, LinkConfig) for a tuner-side command; None after printing "unreachable"
+    when the session cannot open (e.g. client mode with no router answering): the caller exits 3."""
+    from .tuner import TunerClient
+
+    lc = link_config(args, role="tuner", error=error)
+    try:
+        return TunerClient(lc), lc
+    except LinkConfigError as e:
+        print(f"unreachable: {e}")
+        return None, lc
