@@ -19,6 +19,8 @@ from typing import Callable
 
 import numpy as np
 
+from ._job import BackgroundJob
+
 __all__ = ["AutotunePanel", "build_autotune_panel"]
 
 _PREVIEW_EVERY = 0.3  # s between preview re-simulations
@@ -32,7 +34,7 @@ class AutotunePanel:
         self._apply_weights = apply_weights
         self._save_preset = save_preset
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
+        self._job = BackgroundJob("autotune-panel")
         self._stop = threading.Event()
         self._last_preview = 0.0
         self._evaluator = None
@@ -83,7 +85,7 @@ class AutotunePanel:
         from ..autotune import AutotuneError, Evaluator
 
         with self._lock:
-            if self._thread is not None and self._thread.is_alive():
+            if self._job.running:
                 return False
             try:
                 spec, robust = self.spec()
@@ -105,9 +107,7 @@ class AutotunePanel:
             self.save_button.disabled = True
             self.progress.value = 0.0
             self.status.content = "starting…"
-            self._thread = threading.Thread(target=self._run, args=(preset, spec, robust, method, budget),
-                                            name="autotune-panel", daemon=True)
-            self._thread.start()
+            self._job.start(self._run, preset, spec, robust, method, budget)
             return True
 
     def stop(self) -> None:
@@ -115,10 +115,7 @@ class AutotunePanel:
 
     def wait(self, timeout: float | None = None) -> bool:
         """Join the search thread (tests, shutdown); True when no search is running."""
-        t = self._thread
-        if t is not None:
-            t.join(timeout)
-        return t is None or not t.is_alive()
+        return self._job.wait(timeout)
 
     def close(self) -> None:
         self.stop()

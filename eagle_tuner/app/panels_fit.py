@@ -20,6 +20,8 @@ from typing import Callable
 
 import numpy as np
 
+from ._job import BackgroundJob
+
 __all__ = ["FitPanel", "build_fit_panel"]
 
 
@@ -31,7 +33,7 @@ class FitPanel:
         self._get_path = get_recording_path
         self._apply = apply_preset
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
+        self._job = BackgroundJob("fit-panel")
         self.result = None
         self.proposal = None
         self.error: str | None = None
@@ -54,7 +56,7 @@ class FitPanel:
         """Fit `path` (default: get_recording_path()) on the panel's thread; False if busy or no file.
         cleanup: delete the file when done (an upload's temporary copy)."""
         with self._lock:
-            if self._thread is not None and self._thread.is_alive():
+            if self._job.running:
                 return False
             path = self._get_path() if path is None else path
             if not path:
@@ -63,10 +65,7 @@ class FitPanel:
             self.fit_button.disabled = True
             self.apply_button.disabled = True
             self.status.content = f"fitting `{path}`…"
-            self._thread = threading.Thread(target=self._run, args=(str(path), self._get_preset(),
-                                                                   str(self.vehicle.value).strip() or None, cleanup),
-                                            name="fit-panel", daemon=True)
-            self._thread.start()
+            self._job.start(self._run, str(path), self._get_preset(), str(self.vehicle.value).strip() or None, cleanup)
             return True
 
     def fit_bytes(self, name: str, content: bytes) -> bool:
@@ -81,10 +80,7 @@ class FitPanel:
         return True
 
     def wait(self, timeout: float | None = None) -> bool:
-        t = self._thread
-        if t is not None:
-            t.join(timeout)
-        return t is None or not t.is_alive()
+        return self._job.wait(timeout)
 
     def close(self) -> None:
         self.wait(10.0)

@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-__all__ = ["main", "ArgumentError", "Parser"]
+__all__ = ["main", "ArgumentError", "Parser", "usage_error"]
 
 # Subcommand modules, in the order `--help` lists them. Without a subcommand the app starts.
 COMMANDS = (
@@ -23,6 +23,11 @@ DEFAULT_COMMAND = "app"
 
 class ArgumentError(Exception):
     """A bad argument: printed as one line, exit code 2."""
+
+
+def usage_error(message: str) -> ArgumentError:
+    """The one-line ``eagle-tuner: error: ...`` for a subcommand to raise."""
+    return ArgumentError(f"eagle-tuner: error: {message}")
 
 
 class Parser(argparse.ArgumentParser):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from . import ArgumentError
+from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
 _METHODS = ("cmaes", "nelder-mead", "ga")
@@ -32,10 +32,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _err(msg: str) -> ArgumentError:
-    return ArgumentError(f"eagle-tuner: error: {msg}")
-
-
 def _triple(flag: str, text: str | None) -> list[float] | None:
     """"0.2" -> [0.2, 0.2, 0.2]; "0.2,0.2,0.5" -> per axis (roll, pitch, yaw)."""
     if text is None:
@@ -43,9 +39,9 @@ def _triple(flag: str, text: str | None) -> list[float] | None:
     try:
         vals = [float(v) for v in str(text).split(",")]
     except ValueError:
-        raise _err(f"{flag} {text}: expected a number or three comma-separated numbers (roll,pitch,yaw)") from None
+        raise usage_error(f"{flag} {text}: expected a number or three comma-separated numbers (roll,pitch,yaw)") from None
     if len(vals) not in (1, 3):
-        raise _err(f"{flag} {text}: expected 1 or 3 comma-separated numbers, got {len(vals)}")
+        raise usage_error(f"{flag} {text}: expected 1 or 3 comma-separated numbers, got {len(vals)}")
     return vals * 3 if len(vals) == 1 else vals
 
 
@@ -56,9 +52,9 @@ def run(args) -> int:
 
     preset = load_preset(args)
     if args.max_time is not None and not args.max_time > 0:
-        raise _err(f"--max-time {args.max_time}: expected a positive number of seconds")
+        raise usage_error(f"--max-time {args.max_time}: expected a positive number of seconds")
     if args.seed < 0:
-        raise _err(f"--seed {args.seed}: expected an integer >= 0")
+        raise usage_error(f"--seed {args.seed}: expected an integer >= 0")
     check_save_target(args)
     robust = None
     try:
@@ -68,7 +64,7 @@ def run(args) -> int:
             limits = {k: _triple(f"--{k.replace('_', '-')}", getattr(args, k))
                       for k in ("rise", "overshoot", "settling", "peak_u")}
             if all(v is None for v in limits.values()):
-                raise _err("give --spec FILE.toml or at least one of --rise, --overshoot, --settling, --peak-u")
+                raise usage_error("give --spec FILE.toml or at least one of --rise, --overshoot, --settling, --peak-u")
             steps = _triple("--step", args.step)
             spec = Spec(*(AxisSpec(axis=name, step_deg=steps[j],
                                    **{k: None if v is None else v[j] for k, v in limits.items()})
@@ -76,7 +72,7 @@ def run(args) -> int:
         if args.robust is not None:
             robust = Robustness(samples=args.robust, **({"ranges": robust.ranges} if robust else {}))
     except AutotuneError as e:
-        raise _err(f"spec: {e}") from None
+        raise usage_error(f"spec: {e}") from None
 
     def show(pr):
         if args.json:
@@ -94,7 +90,7 @@ def run(args) -> int:
                           max_time=args.max_time, tie_roll_pitch=not args.untied, progress=show,
                           delay=args.delay)
     except (AutotuneError, ValueError) as e:  # ValueError: e.g. the preset does not design (DesignError)
-        raise _err(str(e)) from None
+        raise usage_error(str(e)) from None
     if not args.json:
         print(file=sys.stderr)
     out = result.as_dict()
@@ -103,7 +99,7 @@ def run(args) -> int:
         try:
             path = PresetStore().save(tuned)
         except PresetError as e:
-            raise _err(f"--save: {e}") from None
+            raise usage_error(f"--save: {e}") from None
         out["saved"] = str(path)
     if args.json:
         print(json.dumps(out, indent=1))

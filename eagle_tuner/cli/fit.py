@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from . import ArgumentError
+from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
 
@@ -24,10 +24,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _err(msg: str) -> ArgumentError:
-    return ArgumentError(f"eagle-tuner: error: {msg}")
-
-
 def run(args) -> int:
     from ..core.presets import PresetError, PresetStore
     from ..fit import FitError, fit, load_mcap, plot, proposal, table
@@ -35,12 +31,12 @@ def run(args) -> int:
     preset = load_preset(args)
     check_save_target(args)
     if args.plot is not None and not args.plot.lower().endswith(".png"):
-        raise _err(f"--plot {args.plot}: expected a .png file name")
+        raise usage_error(f"--plot {args.plot}: expected a .png file name")
     try:
         flight = load_mcap(args.recording, vehicle=args.vehicle, prefix=args.prefix)
         result = fit(flight, preset.params, model=args.model, holdout=args.holdout, fs=preset.control.fs)
     except FitError as e:
-        raise _err(f"fit: {e}") from None
+        raise usage_error(f"fit: {e}") from None
     prop = proposal(result, preset)
     out = result.as_dict()
     out["proposal"] = {"changes": prop.changes, "kept": prop.kept}
@@ -48,7 +44,7 @@ def run(args) -> int:
         try:
             plot(result, args.plot)
         except OSError as e:
-            raise _err(f"--plot {args.plot}: {e.strerror}") from None
+            raise usage_error(f"--plot {args.plot}: {e.strerror}") from None
         out["plot"] = args.plot
     if args.save:
         group = args.group or preset.meta.group
@@ -56,7 +52,7 @@ def run(args) -> int:
         try:
             out["saved"] = str(PresetStore().save(updated))
         except PresetError as e:
-            raise _err(f"--save: {e}") from None
+            raise usage_error(f"--save: {e}") from None
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
