@@ -3,7 +3,7 @@
 What is timed: a user types a new log10 weight into the "Q q1 roll" slider box of a real headless
 Chromium page (the 3D scene animating from the live simulation meanwhile), from the browser's
 ``input`` event to the moment the page holds both the new K[0, 0] in the gains table and the new
-preview in the attitude chart (checked every animation frame in the page). Target: p95 <= 100 ms.
+preview in the attitude chart (polled every 4 ms by a timer in the page). Target: p95 <= 100 ms.
 
 Peers measured in the same run, to read the browser figure against:
 - ``design``: core.design.design alone (the numerical floor);
@@ -12,12 +12,15 @@ Peers measured in the same run, to read the browser figure against:
 - ``socket``: the same change sent over viser's websocket by a Python client, until the new K
   table arrives (server + transport, no browser rendering).
 Also reported: start-up (command -> first HTTP answer, with the embedded simulated vehicle; peer:
-``python -c "import viser"``), the page's frame rate (requestAnimationFrame callbacks per second) and the scene
-pose updates the server sent per second while the changes were made.
+``python -c "import viser"``), the 3D view's frame rate (three.js renders per second, and
+requestAnimationFrame callbacks per second) and the scene pose updates the server sent per second
+while the changes were made.
 
-Configurations (`CONFIGS`): the default 30 Hz scene, the same with viser's ``?fixedDpr=0.5`` (a
-quarter of the pixels to render in software), a 10 Hz scene, and the scene paused; on these
-machines the browser renders WebGL in software, so the scene's update rate decides the latency.
+Configurations (`CONFIGS`): the 30 Hz scene with the page's 3D frame cap on "auto" (the default:
+on a GPU-less WebGL renderer, as here, 30 fps at half resolution; web_assets/frame_cap.js), the
+same with the cap off (viser renders as fast as it can while the scene moves), and the scene
+paused. Here the browser renders WebGL in software (SwiftShader) on the same two cores as the
+server, so how much the 3D view renders decides the latency.
 
 Run: python benchmarks/bench_app.py [--changes 40] [--quick]
 """
@@ -67,26 +70,32 @@ _FPS = """(ms) => new Promise((resolve) => { let n = 0; const t0 = performance.n
     requestAnimationFrame(tick); })"""
 
 
-#: (label, scene pose updates per second, page URL query). fixedDpr is viser's own URL option.
+#: (label, scene pose updates per second, page URL query, the page's 3D frame cap: app/frame_cap.py).
 CONFIGS = (
-    ("scene 30 Hz (default)", 30.0, ""),
-    ("scene 30 Hz, ?fixedDpr=0.5", 30.0, "?fixedDpr=0.5"),
-    ("scene 10 Hz", 10.0, ""),
-    ("scene paused", 0.0, ""),
+    ("scene 30 Hz, frame cap auto (default)", 30.0, "", "auto"),
+    ("scene 30 Hz, frame cap off (viser's own rendering)", 30.0, "", "off"),
+    ("scene paused", 0.0, "", "auto"),
 )
 
+_RENDERS = "() => window.__viserTestpoints ? window.__viserTestpoints.rendererInfo.render.frame : -1"
 
-def _browser(app, preset, values, fps, query):
-    """Latencies (s), misses, page fps and scene update rate for one configuration."""
+
+def _browser(app, preset, values, fps, query, cap):
+    """Latencies (s), misses, page fps, 3D renders per second, scene update rate and the cap's state."""
+    from eagle_tuner.app import frame_cap
     from eagle_tuner.app.session import TuningSession
+    from eagle_tuner.app.tab import SCENE_HOLD_S
 
     with chromium_context() as ctx:
         page = open_app(ctx, app.url + "/" + query, timeout_s=60)
         tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
         fly = tab.panels["Fly"]
         fly.rate.value = f"{fps:g}"
+        frame_cap.set_cap(tab.client, cap)
+        wait_for(lambda: page.evaluate("() => window.__eagleFrameCap && window.__eagleFrameCap.mode") == cap, 20.0)
         wait_for(lambda: tab.live is not None, 30.0)
         time.sleep(2.0)
+        cap_state = page.evaluate("() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }")
         chart = tab.tuning.preview.attitude._impl.uuid
         box = field_input(page, tab.tuning.handles[KEY]._impl.uuid)
         lat, misses = [], 0
@@ -103,12 +112,17 @@ def _browser(app, preset, values, fps, query):
                 misses += 1
             else:
                 lat.append(ms / 1e3)
-            time.sleep(0.2)
+            # Let the scene resume (the tab holds poses SCENE_HOLD_S after an edit): each edit then
+            # lands on an animating scene, as a user's first change after watching it does.
+            time.sleep(SCENE_HOLD_S + 0.4)
         scene_rate = (fly.frames - frames0) / (time.perf_counter() - tf0)
         page_fps = page.evaluate(_FPS, 3000)
+        r0, t0 = page.evaluate(_RENDERS), time.perf_counter()
+        time.sleep(3.0)
+        renders = (page.evaluate(_RENDERS) - r0) / (time.perf_counter() - t0)
         page.close()
     wait_for(lambda: len(app.shared.each_tab()) == 0, 10.0)
-    return lat, misses, page_fps, scene_rate
+    return lat, misses, page_fps, renders, scene_rate, cap_state
 
 
 def _startup(runs: int = 3) -> tuple[list[float], list[float]]:
@@ -194,10 +208,10 @@ def main() -> int:
 
         # -- the browser, per configuration -----------------------------------------------------------
         results = []
-        for label, fps, query in CONFIGS:
+        for label, fps, query, cap in CONFIGS:
             if args.quick and results:
                 break
-            results.append((label, *_browser(app, preset, values, fps, query)))
+            results.append((label, *_browser(app, preset, values, fps, query, cap)))
 
     def line(name, xs):
         return f"{name:<10} n={len(xs):3d}  median {statistics.median(xs) * 1e3:8.2f} ms   p95 {pct(xs, 95) * 1e3:8.2f} ms"
@@ -208,14 +222,16 @@ def main() -> int:
     print(line("design", t_design))
     print(line("session", t_session))
     print(line("socket", t_socket))
-    for label, lat, misses, page_fps, scene_rate in results:
-        print(f"-- browser, {label}")
+    renderer = results[0][-1][2] if results else "?"
+    print(f"browser WebGL renderer: {renderer}")
+    for label, lat, misses, page_fps, renders, scene_rate, (cap_fps, cap_dpr, _) in results:
+        print(f"-- browser, {label}: cap {cap_fps:g} fps, fixed DPR {cap_dpr}")
         if lat:
             print(line("browser", lat) + "   (target p95 <= 100 ms)")
             print(f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
                   f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x")
-        print(f"   misses (no update within 5 s): {misses}; page frame rate {page_fps:.1f} fps "
-              f"(requestAnimationFrame); scene pose updates sent {scene_rate:.1f} /s")
+        print(f"   misses (no update within 5 s): {misses}; 3D view {renders:.1f} renders/s (three.js, 3 s idle "
+              f"after the edits); requestAnimationFrame {page_fps:.1f} /s; scene pose updates sent {scene_rate:.1f} /s")
     print(f"session/design {statistics.median(t_session) / statistics.median(t_design):.1f}x, "
           f"socket/session {statistics.median(t_socket) / statistics.median(t_session):.1f}x (medians)")
     return 0

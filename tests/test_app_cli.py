@@ -47,6 +47,8 @@ def test_the_default_command_serves_the_page_on_loopback_and_stops_on_ctrl_c():
     (["app", "--connect", "tcp/10.0.0.1:7447"], "loopback"),
     (["app", "--set", "motor.tau=-1"], "motor.tau"),
     (["app", "--zenoh-config", "no/such/tuner.json5"], "zenoh-config"),
+    (["app", "--frame-cap", "fast"], "frame cap 'fast'"),
+    (["app", "--frame-cap", "0"], "1..240"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(args, needle):
     r = subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=30)

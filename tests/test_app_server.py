@@ -43,8 +43,9 @@ def _uuid(handle) -> str:
 
 
 def _contents(sock, handle) -> list[str]:
-    # Markdown travels as its rendered source in the "_markdown" property.
-    return [u["_markdown"] for u in sock.updates_of(_uuid(handle)) if "_markdown" in u]
+    # Markdown travels as its rendered source in the "_markdown" property, HTML as "content".
+    return [u.get("_markdown", u.get("content")) for u in sock.updates_of(_uuid(handle))
+            if "_markdown" in u or "content" in u]
 
 
 def test_the_page_is_served_on_loopback(app):

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import threading
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from eagle_tuner.app.panels.tuning import from_widget, to_widget
 from eagle_tuner.app.preview import axis_metrics, linear_step
 from eagle_tuner.app.session import TuningSession, get_value, with_value
 from eagle_tuner.core import presets
+from eagle_tuner.core.model import STATE_NAMES
 
 
 @pytest.fixture(scope="module")
@@ -133,14 +136,27 @@ def test_axis_metrics_on_a_known_response():
 def test_renderings_show_gains_poles_and_warnings(preset):
     d = preset.design()
     p = linear_step(d)
-    md = render.gains_markdown(d)
-    assert render._fmt(float(d.K[0, 0])) in md and "L'" in md
+    html = ET.fromstring("<root>" + render.gains_html(d) + "</root>")
+    k_table, l_table = html.findall("table")
+    cells = [[c.text for c in tr] for tr in k_table.findall("tr")]
+    assert cells[0][1:] == list(STATE_NAMES) and [r[0] for r in cells[1:]] == ["ux", "uy", "uz"]
+    assert cells[1][1] == render._fmt(float(d.K[0, 0])) and cells[3][9] == render._fmt(float(d.K[2, 8]))
+    assert len(l_table.findall("tr")) == 1 + 6 and "L'" in "".join(html.itertext())
     summary = render.summary_markdown(d, p)
     assert f"{d.spectral_radius:.5f}" in summary and "saturating" in summary
-    img = render.poles_image(d.poles, d.observer_poles)
-    assert img.shape == (220, 220, 3) and img.dtype == np.uint8
-    blue = np.all(img == (30, 90, 220), axis=-1)
-    assert blue.sum() > 20  # the poles are drawn
+    svg = ET.fromstring(render.poles_svg(d.poles, d.observer_poles))
+    circles = svg.findall("{http://www.w3.org/2000/svg}circle")
+    poles = [c for c in circles if c.get("class") == "pole"]
+    observer = [c for c in circles if c.get("class") == "observer"]
+    assert len(poles) == len(d.poles) and len(observer) == len(d.observer_poles)
+    # The unit circle is the one without a class; every stable pole is drawn inside it.
+    (unit,) = [c for c in circles if c.get("class") is None]
+    cx, cy, r = (float(unit.get(k)) for k in ("cx", "cy", "r"))
+    for c in poles + observer:
+        assert math.hypot(float(c.get("cx")) - cx, float(c.get("cy")) - cy) < r
+    # Zoomed near z = 1: z = 1 (the circle's rightmost point) lies inside the 220 px view.
+    assert 0 < cx + r < 220
+    assert "|z| = " in poles[0].find("{http://www.w3.org/2000/svg}title").text
 
 
 def test_the_observer_form_switches_and_bad_forms_are_refused(preset):

@@ -6,7 +6,7 @@ import pytest
 from eagle_tuner.core import presets
 from eagle_tuner.core.gainset import Controller
 from eagle_tuner.core.params import INERTIA_RANGE_XY, ParameterError
-from eagle_tuner.sim import Scenario, SimError, SimOptions, sample_params, simulate, simulate_batch
+from eagle_tuner.sim import Scenario, SimError, SimOptions, sample_params, simulate, simulate_attitudes, simulate_batch
 
 
 @pytest.fixture(scope="module")
@@ -100,3 +100,30 @@ def test_keep_angles_matches_single_runs(eagle):
     assert simulate_batch(ps, d, SC).angles_deg is None
     with pytest.raises(SimError, match="keep"):
         simulate_batch(ps, d, SC, keep="all")
+
+
+def test_attitudes_of_one_controller_on_many_plants_equal_single_runs(eagle):
+    params, d = eagle
+    ps = sample_params(params, {"airframe.Ixx": INERTIA_RANGE_XY, "motor.tau": (0.03, 0.05)}, 5, seed=4)
+    opts = SimOptions(noise=True, seed=3)
+    Q, diverged = simulate_attitudes(ps, d, SC, opts)
+    assert Q.shape == (5, 477, 4) and not diverged.any()
+    for i, p in enumerate(ps):
+        np.testing.assert_allclose(Q[i], simulate(p, d, SC, opts).q, rtol=0, atol=1e-12)
+    assert np.ptp(Q[:, -1, 1]) > 0  # the plants differ, so do their flights
+
+
+def test_attitudes_are_nan_after_a_divergence(eagle):
+    params, d = eagle
+    c = d.controller()
+    bad = Controller(fs=c.fs, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=-c.K, L=c.L, observer=c.observer, u_max=c.u_max)
+    sc, opts = Scenario.tilt([0.01, 0, 0]), SimOptions(noise=False, saturation="none")
+    Q, diverged = simulate_attitudes([params], bad, sc, opts)
+    single = simulate(params, bad, sc, opts)
+    rows = single.t.size
+    assert diverged.tolist() == [True] and rows < Q.shape[1]
+    np.testing.assert_allclose(Q[0, :rows], single.q, atol=1e-12)
+    assert np.isnan(Q[0, rows:]).all()
+    with pytest.raises(SimError) as e:
+        simulate_attitudes([], d)
+    assert e.value.field == "params_list"

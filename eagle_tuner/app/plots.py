@@ -15,17 +15,25 @@ client rebuild the chart with the current data.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 
-__all__ = ["TimePlots", "decimate", "fit_range"]
+__all__ = ["TimePlots", "decimate", "fit_range", "LIVE_POINTS"]
+
+#: Points per series of the rolling 6 s charts (one per 25 ms): each update resends them all, five
+#: times a second, and the page applies them even while their tab is hidden.
+LIVE_POINTS = 240
 
 _RGB = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
 _AXES = ("roll", "pitch", "yaw")
 
 
 def decimate(n: int, limit: int = 400) -> slice:
-    return slice(None, None, max(1, -(-n // limit)))
+    """Every k-th of n samples, at most `limit`, counted back from the newest so that it is kept
+    (a rolling chart's x = 0, a preview's final value)."""
+    k = max(1, -(-n // limit))
+    return slice((n - 1) % k if n else 0, None, k)
 
 
 def _nice(v: float, up: bool) -> float:
@@ -69,14 +77,16 @@ class TimePlots:
     """Four charts in the current GUI container of `gui` (client.gui).
 
     ``window``: the x range in s; with ``relative`` x is "seconds before the newest sample"
-    (rolling views), so the range is (-window, 0); otherwise (0, window). With ``split`` only the
+    (rolling views), so the range is (-window, 0); otherwise (0, window). ``points``: at most this
+    many points per series are sent (every k-th sample). With ``split`` only the
     attitude chart is built here and `add_secondary` places the other three.
     """
 
     def __init__(self, gui, title: str, *, window: float, overlay: bool = False, band: bool = False,
-                 relative: bool = False, split: bool = False, height: int = 170):
+                 relative: bool = False, split: bool = False, height: int = 170, points: int = 400):
         self._overlay = overlay
         self._band = band
+        self._points = int(points)
         self._relative = relative
         self._x = (-float(window), 0.0) if relative else (0.0, float(window))
         self._y: dict[str, tuple[float, float] | None] = {}
@@ -133,13 +143,33 @@ class TimePlots:
             self._y[name] = new
             handle.scales = self._scales(new)
 
-    def update(self, t, angles_deg, ref_deg, omega, motor_rps, u, u_max, *, model_deg=None, band=None) -> None:
-        """Arrays (n,), (n,3), (n,3) or (3,), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min, max)."""
+    def update(self, t, angles_deg, ref_deg, omega, motor_rps, u, u_max, *, model_deg=None, band=None,
+               part: Literal["all", "attitude", "secondary"] = "all") -> None:
+        """Arrays (n,), (n,3), (n,3) or (3,), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min, max).
+
+        ``part`` updates only the attitude chart or only the other three (the page sends the
+        attitude chart of a slider edit ahead of the rest, see TuningPanel.show_design).
+        """
         n = len(t)
-        sl = decimate(n)
+        sl = decimate(n, self._points)
         t = np.asarray(t, dtype=float)[sl]
         if self._relative and len(t):
             t = t - t[-1]
+        if part != "secondary":
+            self._attitude(t, sl, n, angles_deg, ref_deg, model_deg, band)
+        if self.rates is None or part == "attitude":
+            return
+        w = np.asarray(omega)[sl]
+        self._set("rates", self.rates, [t] + [w[:, j] for j in range(3)], 0.05)
+        mo = np.asarray(motor_rps)[sl]
+        self._set("motors", self.motors, [t] + [mo[:, j] for j in range(4)], 1.0)
+        uu = np.asarray(u)[sl]
+        lim = np.asarray(u_max, dtype=float)
+        ones = np.ones_like(t)
+        self._set("inputs", self.inputs, [t] + [uu[:, j] for j in range(3)] + [lim[j] * ones for j in range(3)]
+                  + [-lim[j] * ones for j in range(3)], 0.05)
+
+    def _attitude(self, t, sl, n, angles_deg, ref_deg, model_deg, band) -> None:
         a = np.asarray(angles_deg)[sl]
         r = np.broadcast_to(np.asarray(ref_deg, dtype=float), (n, 3))[sl]
         cols = [t] + [a[:, j] for j in range(3)] + [r[:, j] for j in range(3)]
@@ -151,14 +181,3 @@ class TimePlots:
             for j in range(3):
                 cols += [lo[:, j], hi[:, j]]
         self._set("attitude", self.attitude, cols, 1.0)
-        if self.rates is None:
-            return
-        w = np.asarray(omega)[sl]
-        self._set("rates", self.rates, [t] + [w[:, j] for j in range(3)], 0.05)
-        mo = np.asarray(motor_rps)[sl]
-        self._set("motors", self.motors, [t] + [mo[:, j] for j in range(4)], 1.0)
-        uu = np.asarray(u)[sl]
-        lim = np.asarray(u_max, dtype=float)
-        ones = np.ones_like(t)
-        self._set("inputs", self.inputs, [t] + [uu[:, j] for j in range(3)] + [lim[j] * ones for j in range(3)]
-                  + [-lim[j] * ones for j in range(3)], 0.05)

@@ -9,7 +9,7 @@ Two previewers with one result type:
 - `NonlinearPreview`: eagle_tuner.sim.simulate (nonlinear plant, observer in the loop, no noise,
   ~0.3 ms) plus a robustness band: the same gains on `BAND_SETS` plants drawn (fixed seed, so the
   band does not flicker) from `BAND_RANGES` around the current parameters, min-max per sample.
-  The simulator's batch mode keeps only metrics, so the band runs `simulate` per set (~5 ms).
+  The band's runs come from `sim.simulate_attitudes` (~2 ms for the set).
 
 Metrics follow the usual step-response definitions (`axis_metrics`).
 """
@@ -119,8 +119,19 @@ class NonlinearPreview:
         self.scenario = sim.Scenario.steps([(a, v, 0.0) for a, v in zip(sim.AXES, self.step_deg)], duration=duration)
         self.options = sim.SimOptions(noise=False, saturation="both")
         self.band_sets = band_sets
+        self._cache = None  # (params, plants) of the last band
 
     def _plants(self, params):
+        # Drawing the set builds BAND_SETS validated Parameters (~2 ms); a weight edit keeps the
+        # airframe, so the set of the last parameters is kept (Parameters is frozen and compares by value).
+        cached = self._cache
+        if cached is not None and cached[0] == params:
+            return cached[1]
+        plants = self._draw_plants(params)
+        self._cache = (params, plants)
+        return plants
+
+    def _draw_plants(self, params):
         ranges = {}
         for key, (lo, hi) in BAND_RANGES.items():
             section, _, name = key.partition(".")
@@ -138,14 +149,12 @@ class NonlinearPreview:
         ref_deg = np.asarray(self.step_deg)
         u_max = np.asarray(design.u_max)
         band = None
-        if self.band_sets:
-            runs = []
-            for p in self._plants(design.params):
-                rb = sim.simulate(p, design, self.scenario, self.options)
-                if rb.verdict == "stable" and len(rb.t) == len(r.t):
-                    runs.append(np.degrees(quat.to_rpy(rb.q)))
-            if runs:
-                stack = np.stack(runs + [angles])
+        plants = self._plants(design.params) if self.band_sets else []
+        if plants:
+            Q, diverged = sim.simulate_attitudes(plants, design, self.scenario, self.options)
+            runs = np.degrees(quat.to_rpy(Q[~diverged]))
+            if len(runs) and runs.shape[1] == len(r.t):
+                stack = np.concatenate([runs, angles[None]])
                 band = (stack.min(axis=0), stack.max(axis=0))
         return Preview(t=r.t, angles_deg=angles, ref_deg=ref_deg, omega=r.omega, motor_rps=r.motor_speeds, u=r.u,
                        u_max=u_max, metrics=_metrics(r.t, angles, ref_deg, r.u, u_max), source="nonlinear", band=band)

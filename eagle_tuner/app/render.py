@@ -1,4 +1,4 @@
-"""Pure renderings of a design for the page: markdown tables, warnings and the pole chart image."""
+"""Pure renderings of a design for the page: markdown tables, warnings and the pole chart (SVG)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core.model import STATE_NAMES
 
-__all__ = ["matrix_markdown", "gains_markdown", "metrics_markdown", "warnings", "poles_image", "summary_markdown",
+__all__ = ["matrix_markdown", "matrix_html", "gains_html", "metrics_markdown", "warnings", "poles_svg", "summary_markdown",
            "margins_markdown"]
 
 _Y = ("q1", "q2", "q3", "wx", "wy", "wz")
@@ -27,11 +27,29 @@ def matrix_markdown(M: np.ndarray, rows, cols) -> str:
     return head + body
 
 
-def gains_markdown(design) -> str:
+_TABLE = ('<table style="border-collapse: collapse; font-size: 0.72em; font-variant-numeric: tabular-nums; '
+          'margin-bottom: 0.6em">')
+_CELL = 'style="border: 1px solid #dee2e6; padding: 1px 4px; text-align: right"'
+
+
+def matrix_html(M: np.ndarray, rows, cols) -> str:
+    """A matrix as a plain HTML table (what the browser shows of K and L on every slider event).
+
+    HTML rather than markdown: viser's page parses markdown and builds a component per cell on each
+    update, ~10 ms for K and L in a browser without a GPU; an HTML string is set as it is.
+    """
+    head = "<tr><th></th>" + "".join(f"<th {_CELL}>{c}</th>" for c in cols) + "</tr>"
+    body = "".join(f"<tr><th {_CELL}>{r}</th>" + "".join(f"<td {_CELL}>{_fmt(float(x))}</td>" for x in row) + "</tr>"
+                   for r, row in zip(rows, M))
+    return _TABLE + head + body + "</table>"
+
+
+def gains_html(design) -> str:
     """K (3x9) and L (9x6, transposed to 6 rows so it fits the panel) as tables."""
-    k = matrix_markdown(design.K, ("ux", "uy", "uz"), STATE_NAMES)
-    lt = matrix_markdown(design.L.T, _Y, STATE_NAMES)
-    return f"**K** (u = -K (x̂ - x_ref))\n\n{k}\n**L'** ({design.observer} form, rows = measurement)\n\n{lt}"
+    k = matrix_html(design.K, ("ux", "uy", "uz"), STATE_NAMES)
+    lt = matrix_html(design.L.T, _Y, STATE_NAMES)
+    return (f"<div><b>K</b> (u = -K (x̂ - x_ref))</div>{k}"
+            f"<div><b>L'</b> ({design.observer} form, rows = measurement)</div>{lt}")
 
 
 def metrics_markdown(preview) -> str:
@@ -73,41 +91,45 @@ def summary_markdown(design, preview) -> str:
     return "\n\n".join(lines)
 
 
-def poles_image(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, size: int = 220,
-                zoom: bool = True) -> np.ndarray:
-    """RGB image of the unit circle with closed-loop poles (blue) and observer poles (orange).
+def _pole_window(allp: np.ndarray, zoom: bool) -> tuple[float, float, float]:
+    """(centre x, centre y, half width) of the z-plane window the pole chart shows."""
+    if not zoom:
+        return 0.0, 0.0, 1.1
+    half = min(1.1, max(0.05, float(np.max(np.abs(allp - 1.0))) * 1.15)) if allp.size else 1.1
+    return 1.0 - 0.8 * half, 0.0, half  # z = 1 sits just inside the right edge
+
+
+def poles_svg(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, size: int = 220,
+              zoom: bool = True) -> str:
+    """An inline SVG of the unit circle with closed-loop poles (blue) and observer poles (orange).
 
     With ``zoom`` the view is a window near z = 1, where the poles of a fast-sampled loop crowd, so
     that a change of weight is visible; the unit-circle arc through the window shows the margin.
+    SVG rather than a PNG: building it costs ~0.1 ms where drawing and encoding an image cost ~5 ms
+    on every slider event, and the browser draws it crisply at any zoom.
     """
-    img = np.full((size, size, 3), 255, dtype=np.uint8)
-    allp = np.concatenate([poles, observer_poles if observer_poles is not None else []])
-    if zoom:
-        half = max(0.05, float(np.max(np.abs(allp - 1.0))) * 1.15)
-        half = min(half, 1.1)
-        cx, cy = 1.0 - 0.8 * half, 0.0  # z = 1 sits just inside the right edge
-    else:
-        half, cx, cy = 1.1, 0.0, 0.0
-    span = 2.0 * half
+    poles = np.asarray(poles, dtype=complex)
+    obs = np.asarray(observer_poles, dtype=complex) if observer_poles is not None else np.zeros(0, complex)
+    cx, cy, half = _pole_window(np.concatenate([poles, obs]), zoom)
+    scale = size / (2.0 * half)  # px per unit of z
 
-    def to_px(z):
-        x = ((np.real(z) - (cx - half)) / span * (size - 1))
-        y = ((cy + half - np.imag(z)) / span * (size - 1))
-        return x, y
+    def px(z: complex) -> tuple[float, float]:
+        return (z.real - (cx - half)) * scale, (cy + half - z.imag) * scale
 
-    yy, xx = np.mgrid[0:size, 0:size]
-    re = (cx - half) + xx / (size - 1) * span
-    im = (cy + half) - yy / (size - 1) * span
-    px = span / size
-    ring = np.abs(np.hypot(re, im) - 1.0) < 1.2 * px
-    img[(np.abs(re) < 0.6 * px) | (np.abs(im) < 0.6 * px)] = (200, 200, 200)
-    img[ring] = (60, 60, 60)
-    for z, colour in [(poles, (30, 90, 220))] + ([(observer_poles, (240, 140, 20))] if observer_poles is not None else []):
-        x, y = to_px(np.asarray(z))
-        for xi, yi in zip(x, y):
-            m = (xx - xi) ** 2 + (yy - yi) ** 2 <= 9.0
-            img[m] = colour
-    return img
+    ox, oy = px(0j)
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" '
+             'role="img" aria-label="closed-loop poles in the z-plane">',
+             f'<rect width="{size}" height="{size}" fill="#fff" stroke="#ccc"/>',
+             f'<line x1="0" y1="{oy:.1f}" x2="{size}" y2="{oy:.1f}" stroke="#c8c8c8"/>',
+             f'<line x1="{ox:.1f}" y1="0" x2="{ox:.1f}" y2="{size}" stroke="#c8c8c8"/>',
+             f'<circle cx="{ox:.1f}" cy="{oy:.1f}" r="{scale:.1f}" fill="none" stroke="#3c3c3c" stroke-width="1.5"/>']
+    for zs, colour, kind in ((poles, "#1e5adc", "pole"), (obs, "#f08c14", "observer")):
+        for z in zs:
+            x, y = px(complex(z))
+            parts.append(f'<circle class="{kind}" cx="{x:.1f}" cy="{y:.1f}" r="3" fill="{colour}">'
+                         f'<title>{kind} z = {z.real:.5f}{z.imag:+.5f}j, |z| = {abs(z):.5f}</title></circle>')
+    parts.append("</svg>")
+    return "".join(parts)
 
 
 def margins_markdown(m) -> str:

@@ -28,6 +28,8 @@ class AppOptions:
     sim_vehicle: bool = True  #: start the embedded simulated vehicle
     live_sim: bool = True  #: run a live simulation per tab
     scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
+    #: the browser's 3D frame cap (app/frame_cap.py): "auto" (30 fps on a GPU-less renderer), "off", or fps
+    frame_cap: str | int = "auto"
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
     allow_remote: bool = False  #: allow non-loopback Zenoh endpoints in `connect`
     #: a json5 Zenoh config for the tuner's session (lab logins, TLS: docs/lab/tuner.json5)
@@ -52,7 +54,7 @@ class Shared:
         self.stopping = threading.Event()
 
     def previewer(self) -> Callable:
-        """The nonlinear simulator once warm (one per tab: it holds no state but its options), else linear."""
+        """The nonlinear simulator once warm (one per tab: it keeps the last band's plant set), else linear."""
         if self.sim is None:
             return linear_step
         from .preview import NonlinearPreview

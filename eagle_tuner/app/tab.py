@@ -133,7 +133,14 @@ class Tab:
                 self.tuning.form.value = self.session.current.observer.form
             if edited is not None:
                 self.tuning.status.content = ""
-            self.tuning.show_design(update.design, update.preview)
+            # The answer to an edit in two messages windows: K, L and the attitude preview as one
+            # batch sent at once (flush skips viser's ~16 ms windowing), then the details. A browser
+            # without a GPU applies the first batch ~20 ms sooner than the whole (bench_app.py).
+            with self.client.atomic():
+                self.tuning.show_design(update.design, update.preview)
+            self.client.flush()
+            self.tuning.show_details(update.design, update.preview)
+            self.client.flush()
             if self.live is not None:
                 self.live.set_design(update.design)
             for panel in self.panels.values():

@@ -21,6 +21,15 @@ def _port(text: str) -> int:
     return port
 
 
+def _frame_cap(text: str):
+    from ..app.frame_cap import parse_cap
+
+    try:
+        return parse_cap(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("app", help="start the tuning page (the default command)",
                               description="Serve the browser tuning page; by default with an embedded simulated vehicle.")
@@ -35,6 +44,9 @@ def register(subparsers) -> None:
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="json5 Zenoh config for the tuner's session, e.g. a lab login (docs/lab/tuner.json5)")
     p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
+    p.add_argument("--frame-cap", type=_frame_cap, default="auto", metavar="auto|off|FPS",
+                   help="cap the browser's 3D frame rate: auto (default) caps at 30 fps only where WebGL runs "
+                        "without a GPU, so the panel stays responsive; off; or frames per second")
     p.set_defaults(func=run)
 
 
@@ -77,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         handle = start_app(preset, options=AppOptions(host=args.host, port=args.port, connect=endpoints,
                                                       sim_vehicle=args.sim_vehicle, presets_root=args.presets_dir,
                                                       allow_remote=args.allow_remote,
-                                                      zenoh_config=args.zenoh_config))
+                                                      zenoh_config=args.zenoh_config, frame_cap=args.frame_cap))
     except OSError as e:
         raise ArgumentError(f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
     print(f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",

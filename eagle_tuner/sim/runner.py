@@ -25,7 +25,7 @@ from .plant import SimError, observer_code, pack_controller, pack_plant, saturat
 from .result import SimResult
 from .scenario import Scenario, sample_scenario
 
-__all__ = ["simulate", "prepare", "Prepared", "as_controller", "noise_block"]
+__all__ = ["simulate", "simulate_attitudes", "prepare", "Prepared", "as_controller", "noise_block"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,3 +141,31 @@ def simulate(params: Parameters, controller, scenario: Scenario | None = None,
              options: SimOptions | None = None) -> SimResult:
     """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design."""
     return run_prepared(prepare(params, controller, scenario, options))
+
+
+def simulate_attitudes(params_list, controller, scenario: Scenario | None = None,
+                       options: SimOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The attitude trajectories of one controller on several plants: what a robustness band needs.
+
+    Returns ``q`` (k, N, 4), (w, x, y, z) at t_k for each of the k parameter sets, NaN from the
+    sample a run diverged at, and ``diverged`` (k,) bool. Each row equals ``simulate(p, ...).q``;
+    the scenario, noise and controller are prepared once and only the plant constants change, so k
+    runs cost k kernel calls (~0.1 ms each for 1.5 s at 238 Hz) and little Python.
+    """
+    params_list = list(params_list)
+    if not params_list:
+        raise SimError("params_list", params_list, "at least one core.params.Parameters")
+    pr = prepare(params_list[0], controller, scenario, options)
+    n = pr.t.size
+    Q = np.full((len(params_list), n, 4), np.nan)
+    diverged = np.zeros(len(params_list), dtype=bool)
+    X = np.empty((n, 10))
+    XH = np.empty((n, 9))
+    U = np.empty((n, 3))
+    S = np.empty(n, dtype=np.uint8)
+    for i, p in enumerate(params_list):
+        rows, div = kernel.run(pr.x0, pr.xh0, pr.ctrl, pack_plant(p), pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
+                               pr.omega_limit, pr.qref, pr.noise, pr.torque, X, XH, U, S)
+        Q[i, :rows] = X[:rows, 0:4]
+        diverged[i] = bool(div)
+    return Q, diverged

@@ -13,8 +13,9 @@ import time
 import numpy as np
 
 from ...core import quaternion as quat
+from .. import frame_cap
 from ..live import HISTORY_S
-from ..plots import TimePlots
+from ..plots import LIVE_POINTS, TimePlots
 from ..scene import QuadScene
 
 __all__ = ["FlyPanel"]
@@ -46,7 +47,13 @@ class FlyPanel:
                                      initial_value=f"{fps:g}", hint="0 pauses the 3D view; lower it on a slow browser")
         self._fps = float(fps)
         self.rate.on_update(self._on_rate)
-        self.plots = TimePlots(gui, "Live sim", window=HISTORY_S, relative=True, height=150)
+        cap = tab.shared.options.frame_cap
+        choices = frame_cap.CAP_CHOICES if str(cap) in frame_cap.CAP_CHOICES else frame_cap.CAP_CHOICES + (str(cap),)
+        self.cap = gui.add_dropdown("3D frame cap (fps)", choices, initial_value=str(cap),
+                                    hint="auto: 30 fps only where WebGL runs without a GPU (web_assets/frame_cap.js)")
+        self.cap.on_update(self._on_cap)
+        frame_cap.install(tab.client, cap)
+        self.plots = TimePlots(gui, "Live sim", window=HISTORY_S, relative=True, height=150, points=LIVE_POINTS)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
         self._thread.start()
@@ -95,6 +102,16 @@ class FlyPanel:
             self._fps = max(0.0, min(60.0, float(event.target.value)))
         except (TypeError, ValueError):
             pass  # not one of the choices: keep the current rate
+
+    def _on_cap(self, event) -> None:
+        if event.client is None:
+            return
+        try:
+            mode = frame_cap.parse_cap(event.target.value)
+        except ValueError as e:  # not one of the choices (a hand-made message): keep the current cap
+            self.tab.client.add_notification("Frame cap refused", str(e), color="red", auto_close_seconds=6.0)
+            return
+        frame_cap.set_cap(self.tab.client, mode)
 
     def on_ready(self, error: str | None) -> None:
         self.state.content = ("**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)" % self.tab.session.design.fs if error is None

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from ..fields import FIELDS, Field
 from ..plots import TimePlots
 from ..preview import DURATION
-from ..render import gains_markdown, margins_markdown, metrics_markdown, poles_image, summary_markdown
+from ..render import gains_html, margins_markdown, metrics_markdown, poles_svg, summary_markdown
 
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
 
@@ -39,7 +38,9 @@ class TuningPanel:
         # gains, poles and remaining charts follow. K, L and poles are open by default.
         self.gui = gui
         self.warming = gui.add_markdown("⏳ **warming up** the simulator and the link (numba JIT)…")
-        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, split=True, height=170)
+        # 180 points per series (every 2nd sample, 8 ms apart) draw a 1.5 s step smoothly at this
+        # width; every point is resent and redrawn on each slider event.
+        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, split=True, height=170, points=180)
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
         self.handles: dict[str, object] = {}
@@ -60,9 +61,8 @@ class TuningPanel:
         self.reset.on_click(on_reset)
         with gui.add_folder("Design: K, L, poles, metrics"):
             self.metrics = gui.add_markdown("")
-            self.poles = gui.add_image(np.full((220, 220, 3), 255, np.uint8),
-                                       label="closed-loop poles (blue), observer (orange), near z = 1", format="png")
-            self.gains = gui.add_markdown("")
+            self.poles = gui.add_html("")
+            self.gains = gui.add_html("")
             # core.margins costs ~8 ms: on request, not on every slider event.
             self.margins_button = gui.add_button("Compute stability margins")
             self.margins = gui.add_markdown("")
@@ -97,12 +97,25 @@ class TuningPanel:
         self.margins.content = margins_markdown(margins(design))
 
     def show_design(self, design, preview) -> None:
-        # What the user watches first (summary, K, the step preview) goes out first; the pole chart
-        # (a PNG, ~6 ms to draw) last, so it does not hold the rest back.
+        """What a slider edit is for, sent first: the summary, K and L, and the attitude preview.
+
+        `Tab.render` flushes these to the browser before `show_details`: the rest (metrics, pole
+        chart, the three secondary charts) costs as much again to build and to apply in the page.
+        """
         self.margins.content = ""  # belonged to the previous design
         self.summary.content = summary_markdown(design, preview)
-        self.gains.content = gains_markdown(design)
-        self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
-                            preview.u, preview.u_max, band=preview.band)
+        self.gains.content = gains_html(design)
+        self._preview(preview, "attitude")
+
+    def show_details(self, design, preview) -> None:
         self.metrics.content = metrics_markdown(preview)
-        self.poles.image = poles_image(design.poles, design.observer_poles)
+        self.poles.content = _POLES_CAPTION + poles_svg(design.poles, design.observer_poles)
+        self._preview(preview, "secondary")
+
+    def _preview(self, preview, part) -> None:
+        self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
+                            preview.u, preview.u_max, band=preview.band, part=part)
+
+
+_POLES_CAPTION = ('<div style="font-size: 0.8em; margin: 0.2em 0">closed-loop poles (blue), observer (orange), '
+                  'near z = 1; hover a pole for its value</div>')

@@ -19,7 +19,7 @@ import numpy as np
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ..linkhub import HISTORY_S
-from ..plots import TimePlots
+from ..plots import LIVE_POINTS, TimePlots
 from .push import checks_markdown, diff_markdown, predict
 
 __all__ = ["VehiclePanel"]
@@ -60,7 +60,7 @@ class VehiclePanel:
         self.record.on_click(self._on_record)
         self.record_state = gui.add_markdown("")
         self.plots = TimePlots(gui, "Vehicle telemetry", window=HISTORY_S, overlay=True, relative=True,
-                               height=150)
+                               height=150, points=LIVE_POINTS)
         self._prediction = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-vehicle-panel", daemon=True)
