@@ -44,22 +44,29 @@ KEY = "control.Q[0]"
 # Armed before the value is typed, so that Playwright's own actionability waits after typing are
 # not counted: the clock starts at the page's first `input` event and stops, polled every 4 ms by a
 # timer (not by animation frames, which a busy software renderer delays), when the page's DOM holds
-# the new K entry and the browser's uPlot chart holds the new preview.
-_ARM = """([markdownText, chartUuid, expectedLast, timeoutMs]) => {
-    window.__benchInputAt = undefined; window.__benchResult = undefined;
+# the new K entry and the browser's uPlot chart holds the new preview; a second time is taken when
+# the details (the pole chart, sent tab.DETAILS_DELAY_S later) show the new design too.
+_ARM = """([markdownText, chartUuid, expectedLast, detailsText, timeoutMs]) => {
+    window.__benchInputAt = undefined; window.__benchResult = undefined; window.__benchDetails = undefined;
     if (!window.__benchListening) { window.__benchListening = true;
         document.addEventListener('input', () => { if (window.__benchInputAt === undefined) window.__benchInputAt = performance.now(); }, true); }
     const armed = performance.now();
     const check = () => {
         const t0 = window.__benchInputAt, now = performance.now();
         if (t0 !== undefined) {
-            const md = document.body.textContent.includes(markdownText);
-            const tp = window.__viserTestpoints && window.__viserTestpoints.uplots && window.__viserTestpoints.uplots[chartUuid];
-            let chart = false;
-            if (tp) { const d = tp.chart.data[1]; chart = Math.abs(d[d.length - 1] - expectedLast) < 1e-9; }
-            if (md && chart) { window.__benchResult = now - t0; return; }
+            const text = document.body.textContent;
+            if (window.__benchResult === undefined) {
+                const tp = window.__viserTestpoints && window.__viserTestpoints.uplots && window.__viserTestpoints.uplots[chartUuid];
+                let chart = false;
+                if (tp) { const d = tp.chart.data[1]; chart = Math.abs(d[d.length - 1] - expectedLast) < 1e-9; }
+                if (text.includes(markdownText) && chart) window.__benchResult = now - t0;
+            }
+            if (window.__benchResult !== undefined && text.includes(detailsText)) { window.__benchDetails = now - t0; return; }
         }
-        if (now - armed > timeoutMs) { window.__benchResult = -1; return; }
+        if (now - armed > timeoutMs) {
+            if (window.__benchResult === undefined) window.__benchResult = -1;
+            window.__benchDetails = -1; return;
+        }
         setTimeout(check, 4);
     };
     setTimeout(check, 4);
@@ -84,6 +91,7 @@ def _browser(app, preset, values, fps, query, cap):
     """Latencies (s), misses, page fps, 3D renders per second, scene update rate and the cap's state."""
     from eagle_tuner.app import frame_cap
     from eagle_tuner.app.session import TuningSession
+    from eagle_tuner.app import render
     from eagle_tuner.app.tab import SCENE_HOLD_S
 
     with chromium_context() as ctx:
@@ -98,20 +106,24 @@ def _browser(app, preset, values, fps, query, cap):
         cap_state = page.evaluate("() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }")
         chart = tab.tuning.preview.attitude._impl.uuid
         box = field_input(page, tab.tuning.handles[KEY]._impl.uuid)
-        lat, misses = [], 0
+        lat, details, misses = [], [], 0
         frames0, tf0 = fly.frames, time.perf_counter()
         for v in values:
             up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10 ** v)
             k_text = f"{up.design.K[0, 0]:.4g}"
             last = float(np.asarray(up.preview.angles_deg)[-1, 0])
-            page.evaluate(_ARM, [k_text, chart, last, 5000])
+            svg = render.poles_svg(up.design.poles, up.design.observer_poles)
+            pole_title = svg.split("<title>", 1)[1].split("</title>", 1)[0]
+            page.evaluate(_ARM, [k_text, chart, last, pole_title, 5000])
             box.fill(f"{v:g}")  # the box sends on every input event, as a user's typing does
-            page.wait_for_function("window.__benchResult !== undefined", timeout=10_000)
-            ms = page.evaluate("window.__benchResult")
+            page.wait_for_function("window.__benchDetails !== undefined", timeout=10_000)
+            ms, ms_details = page.evaluate("[window.__benchResult, window.__benchDetails]")
             if ms < 0:
                 misses += 1
             else:
                 lat.append(ms / 1e3)
+                if ms_details >= 0:
+                    details.append(ms_details / 1e3)
             # Let the scene resume (the tab holds poses SCENE_HOLD_S after an edit): each edit then
             # lands on an animating scene, as a user's first change after watching it does.
             time.sleep(SCENE_HOLD_S + 0.4)
@@ -122,7 +134,7 @@ def _browser(app, preset, values, fps, query, cap):
         renders = (page.evaluate(_RENDERS) - r0) / (time.perf_counter() - t0)
         page.close()
     wait_for(lambda: len(app.shared.each_tab()) == 0, 10.0)
-    return lat, misses, page_fps, renders, scene_rate, cap_state
+    return lat, details, misses, page_fps, renders, scene_rate, cap_state
 
 
 def _startup(runs: int = 3) -> tuple[list[float], list[float]]:
@@ -224,10 +236,12 @@ def main() -> int:
     print(line("socket", t_socket))
     renderer = results[0][-1][2] if results else "?"
     print(f"browser WebGL renderer: {renderer}")
-    for label, lat, misses, page_fps, renders, scene_rate, (cap_fps, cap_dpr, _) in results:
+    for label, lat, details, misses, page_fps, renders, scene_rate, (cap_fps, cap_dpr, _) in results:
         print(f"-- browser, {label}: cap {cap_fps:g} fps, fixed DPR {cap_dpr}")
         if lat:
             print(line("browser", lat) + "   (target p95 <= 100 ms)")
+            if details:
+                print(line("details", details) + "   (metrics and pole chart shown too)")
             print(f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
                   f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x")
         print(f"   misses (no update within 5 s): {misses}; 3D view {renders:.1f} renders/s (three.js, 3 s idle "

@@ -4,7 +4,9 @@ Threading: viser runs this tab's callbacks concurrently on a pool. Every change 
 `self._lock` (session update and rendering together), so two slider events can never render out
 of order or half-apply. Values set from Python fire the callbacks synchronously with
 ``event.client is None``; those are ignored, which is what keeps a preset load or a refused value
-from feeding back into the session.
+from feeding back into the session. The details of a design (metrics, pole chart, secondary
+charts) are sent by a timer thread DETAILS_DELAY_S after its K, under the same lock, only if no
+newer design was rendered meanwhile.
 """
 
 from __future__ import annotations
@@ -17,13 +19,19 @@ from .fields import BY_KEY
 from .panels.tuning import TuningPanel, from_widget
 from .session import TuningSession, Update
 
-__all__ = ["Tab", "SCENE_HOLD_S"]
+__all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
 #: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
 #: this long: viser's client applies a GUI-only batch at once when nothing else is queued, but a
 #: batch behind pose updates waits for the next rendered frame, which costs 50-70 ms in a browser
 #: without a GPU (benchmarks/bench_app.py). A typing user sees the scene pause briefly.
 SCENE_HOLD_S = 0.3
+
+#: The metrics table, the pole chart and the secondary preview charts follow an edit's K and
+#: attitude preview by this long, and only for the newest edit: sent together, a browser without a
+#: GPU applies all of it before showing K (bench_app.py); during a slider drag only what the drag
+#: is for is redrawn, and the details settle when it pauses.
+DETAILS_DELAY_S = 0.06
 
 
 class Tab:
@@ -34,6 +42,8 @@ class Tab:
         self.session = TuningSession(preset, previewer=shared.previewer())
         self.closed = False
         self.scene_hold_until = 0.0  # perf_counter time before which the render loop sends nothing
+        self._details_gen = 0  # the newest render's number: older pending details are dropped
+        self._details_timer: threading.Timer | None = None
         gui = client.gui
         gui.configure_theme(control_width="large", dark_mode=False)
         # Docked beside the 3D view rather than floating over it: the view then has about 30 % fewer
@@ -133,20 +143,34 @@ class Tab:
                 self.tuning.form.value = self.session.current.observer.form
             if edited is not None:
                 self.tuning.status.content = ""
-            # The answer to an edit in two messages windows: K, L and the attitude preview as one
-            # batch sent at once (flush skips viser's ~16 ms windowing), then the details. A browser
-            # without a GPU applies the first batch ~20 ms sooner than the whole (bench_app.py).
+            # K, L and the attitude preview as one batch sent at once (flush skips viser's ~16 ms
+            # windowing); the details DETAILS_DELAY_S later.
             with self.client.atomic():
                 self.tuning.show_design(update.design, update.preview)
             self.client.flush()
-            self.tuning.show_details(update.design, update.preview)
-            self.client.flush()
+            self._schedule_details(update.design, update.preview)
             if self.live is not None:
                 self.live.set_design(update.design)
             for panel in self.panels.values():
                 hook = getattr(panel, "on_design", None)
                 if hook is not None:
                     hook(update.design)
+
+    def _schedule_details(self, design, preview) -> None:
+        self._details_gen += 1
+        timer = threading.Timer(DETAILS_DELAY_S, self._show_details, args=(self._details_gen, design, preview))
+        timer.daemon = True
+        previous, self._details_timer = self._details_timer, timer
+        if previous is not None:
+            previous.cancel()
+        timer.start()
+
+    def _show_details(self, generation: int, design, preview) -> None:
+        with self._lock:
+            if self.closed or generation != self._details_gen:
+                return  # the tab closed, or a newer edit scheduled its own details
+            self.tuning.show_details(design, preview)
+        self.client.flush()
 
     # -- live parts ---------------------------------------------------------------------------
 
@@ -197,6 +221,8 @@ class Tab:
         with self._lock:
             self.closed = True
             live, self.live = self.live, None
+            if self._details_timer is not None:
+                self._details_timer.cancel()
         if live is not None:
             live.stop()
         for panel in self.panels.values():

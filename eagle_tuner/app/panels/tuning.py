@@ -99,8 +99,8 @@ class TuningPanel:
     def show_design(self, design, preview) -> None:
         """What a slider edit is for, sent first: the summary, K and L, and the attitude preview.
 
-        `Tab.render` flushes these to the browser before `show_details`: the rest (metrics, pole
-        chart, the three secondary charts) costs as much again to build and to apply in the page.
+        `Tab.render` flushes these to the browser at once and `show_details` (metrics, pole chart,
+        the three secondary charts: as much again to apply in the page) tab.DETAILS_DELAY_S later.
         """
         self.margins.content = ""  # belonged to the previous design
         self.summary.content = summary_markdown(design, preview)
