@@ -70,26 +70,28 @@ def test_a_weight_update_from_the_socket_redesigns_and_reaches_the_client(app, s
     wait_for(lambda: any(u.get("value") == pytest.approx(3.0) for u in sock.updates_of(_uuid(twin))), 10.0)
 
 
-def test_details_follow_the_newest_edit_only(app, sock):
+def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
     """K goes out for every edit; the metrics and the pole chart once a burst pauses, for its last design."""
     from eagle_tuner.app import render
-    from eagle_tuner.app.tab import DETAILS_DELAY_S
+    from eagle_tuner.app import tab as tab_module
 
+    # A longer pause than the page's 60 ms, so that a loaded machine cannot split the burst.
+    monkeypatch.setattr(tab_module, "DETAILS_DELAY_S", 1.0)
     tab = sock.tab
     slider = _uuid(tab.tuning.handles["control.R[2]"])
-    time.sleep(3 * DETAILS_DELAY_S)
+    time.sleep(0.2)
     gains0, poles0 = len(_contents(sock, tab.tuning.gains)), len(_contents(sock, tab.tuning.poles))
     values = [0.1 + 0.02 * i for i in range(12)]
-    for v in values:  # back to back: each arrives well within DETAILS_DELAY_S of the previous one
+    for v in values:  # back to back
         sock.set_value(slider, v)
     wait_for(lambda: tab.session.values()["control.R[2]"] == pytest.approx(10 ** values[-1]), 10.0)
     final_svg = render.poles_svg(tab.session.design.poles, tab.session.design.observer_poles)
     wait_for(lambda: any(final_svg in c for c in _contents(sock, tab.tuning.poles)), 10.0)
-    time.sleep(3 * DETAILS_DELAY_S)
+    time.sleep(0.3)
     gains = _contents(sock, tab.tuning.gains)[gains0:]
     poles = _contents(sock, tab.tuning.poles)[poles0:]
-    assert len(gains) >= len(set(gains)) > 1  # K was answered edit by edit
-    assert 1 <= len(poles) < len(values) and final_svg in poles[-1]
+    assert len(set(gains)) > 1  # K was answered edit by edit, not once at the end
+    assert poles == [poles[-1]] and final_svg in poles[-1]  # the details once, for the last design
 
 
 def test_an_invalid_value_is_refused_at_the_field_and_the_design_stays(app, sock):
