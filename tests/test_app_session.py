@@ -137,7 +137,7 @@ def test_renderings_show_gains_poles_and_warnings(preset):
     d = preset.design()
     p = linear_step(d)
     html = ET.fromstring("<root>" + render.gains_html(d) + "</root>")
-    k_table, l_table = html.findall("table")
+    k_table, l_table = html.findall("div/table")
     cells = [[c.text for c in tr] for tr in k_table.findall("tr")]
     assert cells[0][1:] == list(STATE_NAMES) and [r[0] for r in cells[1:]] == ["ux", "uy", "uz"]
     assert cells[1][1] == render._fmt(float(d.K[0, 0])) and cells[3][9] == render._fmt(float(d.K[2, 8]))

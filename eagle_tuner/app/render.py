@@ -27,9 +27,9 @@ def matrix_markdown(M: np.ndarray, rows, cols) -> str:
     return head + body
 
 
-_TABLE = ('<table style="border-collapse: collapse; font-size: 0.72em; font-variant-numeric: tabular-nums; '
-          'margin-bottom: 0.6em">')
-_CELL = 'style="border: 1px solid #dee2e6; padding: 1px 4px; text-align: right"'
+_TABLE = ('<table style="border-collapse: collapse; font-size: 0.68em; font-variant-numeric: tabular-nums; '
+          'white-space: nowrap">')
+_CELL = 'style="border: 1px solid #dee2e6; padding: 1px 3px; text-align: right"'
 
 
 def matrix_html(M: np.ndarray, rows, cols) -> str:
@@ -41,7 +41,8 @@ def matrix_html(M: np.ndarray, rows, cols) -> str:
     head = "<tr><th></th>" + "".join(f"<th {_CELL}>{c}</th>" for c in cols) + "</tr>"
     body = "".join(f"<tr><th {_CELL}>{r}</th>" + "".join(f"<td {_CELL}>{_fmt(float(x))}</td>" for x in row) + "</tr>"
                    for r, row in zip(rows, M))
-    return _TABLE + head + body + "</table>"
+    # Nine columns do not always fit the panel: the table scrolls sideways rather than wrap.
+    return ('<div style="overflow-x: auto; margin-bottom: 0.6em">' + _TABLE + head + body + "</table></div>")
 
 
 def gains_html(design) -> str:
