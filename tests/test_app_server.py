@@ -70,6 +70,21 @@ def test_a_weight_update_from_the_socket_redesigns_and_reaches_the_client(app, s
     wait_for(lambda: any(u.get("value") == pytest.approx(3.0) for u in sock.updates_of(_uuid(twin))), 10.0)
 
 
+def test_a_fast_burst_on_one_slider_ends_on_its_last_value(app, sock):
+    """viser runs a client's callbacks on a pool in any order; the session must still end where the
+    user left the control (the tab reads the handle's value under its lock)."""
+    tab = sock.tab
+    slider = _uuid(tab.tuning.handles["control.Q[5]"])
+    values = [-1.0 + 0.03 * i for i in range(60)]
+    for v in values:
+        sock.set_value(slider, v)
+    want = 10 ** values[-1]
+    wait_for(lambda: tab.session.values()["control.Q[5]"] == pytest.approx(want), 10.0)
+    time.sleep(0.3)  # any straggling callback has run by now
+    assert tab.session.values()["control.Q[5]"] == pytest.approx(want)
+    np.testing.assert_array_equal(tab.session.design.K, tab.session.snapshot()[0].design().K)
+
+
 def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
     """K goes out for every edit; the metrics and the pole chart once a burst pauses, for its last design."""
     from eagle_tuner.app import render
@@ -155,6 +170,23 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
     # The scene's quadcopter is posed from the simulation.
     frames = [m for m in sock.of_type("SetOrientationMessage") if m.get("name") == "/quad"]
     assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_fast_burst_on_the_reference_slider_ends_on_its_last_value(app, sock):
+    from eagle_tuner.core import quaternion as quat
+
+    tab = sock.tab
+    wait_for(lambda: tab.live is not None, 20.0)
+    fly = tab.panels["Fly"]
+    values = [-20.0 + 0.5 * i for i in range(60)]  # roll, degrees
+    for v in values:
+        sock.set_value(_uuid(fly.sliders[0]), v)
+    want = quat.from_rpy(math.radians(values[-1]), 0.0, 0.0)
+    wait_for(lambda: np.allclose(fly.q_ref, want), 10.0)
+    time.sleep(0.3)  # any straggling callback has run by now
+    np.testing.assert_allclose(fly.q_ref, want)
+    np.testing.assert_allclose(fly.scene.ghost.wxyz, want, atol=1e-12)  # the ghost shows it too
+    sock.set_value(_uuid(fly.sliders[0]), 0.0)
 
 
 def test_the_gizmo_sets_the_reference_sliders(app, sock):

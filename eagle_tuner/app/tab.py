@@ -77,11 +77,16 @@ class Tab:
             return  # programmatic set: not a user edit
         self.hold_scene()  # from the moment the edit arrives: no pose update queued ahead of the answer
         f = BY_KEY[key]
-        try:
-            value = from_widget(f, event.target.value)
-        except (TypeError, ValueError, OverflowError):
-            value = event.target.value
-        self.apply(key, value)
+        with self._lock:
+            # Read under the lock: viser sets the handle's value in arrival order, then runs the
+            # callbacks on a pool in any order, so the callback that applies last reads the newest
+            # value and a fast burst always ends on what the user left the control at.
+            shown = event.target.value
+            try:
+                value = from_widget(f, shown)
+            except (TypeError, ValueError, OverflowError):
+                value = shown
+            self.apply(key, value)
         self.hold_scene()  # and for a while after the answer was queued
 
     def _on_link(self, event) -> None:

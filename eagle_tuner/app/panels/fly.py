@@ -27,7 +27,7 @@ class FlyPanel:
     def __init__(self, tab):
         self.tab = tab
         gui = tab.client.gui
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entered if a gizmo update fires while the reference is set
         self.q_ref = quat.IDENTITY.copy()
         self.frames = 0
         self.scene = QuadScene(tab.client.scene, on_gizmo=self._on_gizmo)
@@ -62,26 +62,31 @@ class FlyPanel:
     def _rpy_deg(self) -> np.ndarray:
         return np.array([float(s.value) for s in self.sliders])
 
-    def set_reference_rpy(self, rpy_deg, *, from_gizmo: bool = False) -> None:
-        q = quat.from_rpy(*np.radians(rpy_deg))
+    def set_reference_rpy(self, rpy_deg=None, *, from_gizmo: bool = False) -> None:
+        """Fly `rpy_deg` (deg), or what the three sliders show now (read under the lock: see
+        Tab._on_field; callbacks of one burst run in any order)."""
         with self._lock:
+            if rpy_deg is None:
+                rpy_deg = self._rpy_deg()
+            q = quat.from_rpy(*np.radians(rpy_deg))
             self.q_ref = q
-        self.scene.set_reference(q, move_gizmo=not from_gizmo)
-        live = self.tab.live
-        if live is not None:
-            live.set_reference(q)
+            self.scene.set_reference(q, move_gizmo=not from_gizmo)
+            live = self.tab.live
+            if live is not None:
+                live.set_reference(q)
 
     def _on_slider(self, event) -> None:
         if event.client is None:
             return
-        self.set_reference_rpy(self._rpy_deg())
+        self.set_reference_rpy()
 
     def _on_gizmo(self, event) -> None:
-        rpy = np.degrees(quat.to_rpy(np.asarray(event.target.wxyz)))
-        rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
-        for s, v in zip(self.sliders, rpy):
-            s.value = float(round(v * 2.0) / 2.0)  # programmatic: _on_slider ignores it
-        self.set_reference_rpy(rpy, from_gizmo=True)
+        with self._lock:  # the gizmo's newest pose, as for the sliders
+            rpy = np.degrees(quat.to_rpy(np.asarray(event.target.wxyz)))
+            rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
+            for s, v in zip(self.sliders, rpy):
+                s.value = float(round(v * 2.0) / 2.0)  # programmatic: _on_slider ignores it
+            self.set_reference_rpy(rpy, from_gizmo=True)
 
     def _on_action(self, event) -> None:
         live = self.tab.live
