@@ -111,15 +111,21 @@ def prepare(params: Parameters, controller, scenario: Scenario | None = None,
     )
 
 
-def run_prepared(pr: Prepared) -> SimResult:
+def _run_kernel(pr: Prepared, pc: np.ndarray) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """kernel.run on fresh output rows (X, XH, U, S) for plant constants `pc`: (rows, diverged, X, XH, U, S)."""
     n = pr.t.size
     X = np.empty((n, 10))
     XH = np.empty((n, 9))
     U = np.empty((n, 3))
     S = np.empty(n, dtype=np.uint8)
-    rows, diverged = kernel.run(pr.x0, pr.xh0, pr.ctrl, pr.pc, pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
+    rows, diverged = kernel.run(pr.x0, pr.xh0, pr.ctrl, pc, pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
                                 pr.omega_limit, pr.qref, pr.noise, pr.torque, X, XH, U, S)
-    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], bool(diverged))
+    return int(rows), bool(diverged), X, XH, U, S
+
+
+def run_prepared(pr: Prepared) -> SimResult:
+    rows, diverged, X, XH, U, S = _run_kernel(pr, pr.pc)
+    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
 
 
 def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
@@ -156,16 +162,9 @@ def simulate_attitudes(params_list, controller, scenario: Scenario | None = None
     if not params_list:
         raise SimError("params_list", params_list, "at least one core.params.Parameters")
     pr = prepare(params_list[0], controller, scenario, options)
-    n = pr.t.size
-    Q = np.full((len(params_list), n, 4), np.nan)
+    Q = np.full((len(params_list), pr.t.size, 4), np.nan)
     diverged = np.zeros(len(params_list), dtype=bool)
-    X = np.empty((n, 10))
-    XH = np.empty((n, 9))
-    U = np.empty((n, 3))
-    S = np.empty(n, dtype=np.uint8)
     for i, p in enumerate(params_list):
-        rows, div = kernel.run(pr.x0, pr.xh0, pr.ctrl, pack_plant(p), pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
-                               pr.omega_limit, pr.qref, pr.noise, pr.torque, X, XH, U, S)
+        rows, diverged[i], X, *_ = _run_kernel(pr, pack_plant(p))
         Q[i, :rows] = X[:rows, 0:4]
-        diverged[i] = bool(div)
     return Q, diverged
