@@ -86,12 +86,12 @@ def test_a_fast_burst_on_one_slider_ends_on_its_last_value(app, sock):
 
 
 def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
-    """K goes out for every edit; the metrics and the pole chart once a burst pauses, for its last design."""
+    """K goes out at once; the metrics and the pole chart once a burst pauses, for its last design."""
     from eagle_tuner.app import render
     from eagle_tuner.app import tab as tab_module
 
     # A longer pause than the page's 60 ms, so that a loaded machine cannot split the burst.
-    monkeypatch.setattr(tab_module, "DETAILS_DELAY_S", 1.0)
+    monkeypatch.setattr(tab_module, "DETAILS_DELAY_S", 2.0)
     tab = sock.tab
     slider = _uuid(tab.tuning.handles["control.R[2]"])
     time.sleep(0.2)
@@ -100,12 +100,14 @@ def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
     for v in values:  # back to back
         sock.set_value(slider, v)
     wait_for(lambda: tab.session.values()["control.R[2]"] == pytest.approx(10 ** values[-1]), 10.0)
-    final_svg = render.poles_svg(tab.session.design.poles, tab.session.design.observer_poles)
+    final = tab.session.design
+    k_text = render.gains_html(final)
+    wait_for(lambda: k_text in _contents(sock, tab.tuning.gains)[gains0:], 10.0)
+    assert len(_contents(sock, tab.tuning.poles)) == poles0  # K is on the page before any detail
+    final_svg = render.poles_svg(final.poles, final.observer_poles)
     wait_for(lambda: any(final_svg in c for c in _contents(sock, tab.tuning.poles)), 10.0)
     time.sleep(0.3)
-    gains = _contents(sock, tab.tuning.gains)[gains0:]
     poles = _contents(sock, tab.tuning.poles)[poles0:]
-    assert len(set(gains)) > 1  # K was answered edit by edit, not once at the end
     assert poles == [poles[-1]] and final_svg in poles[-1]  # the details once, for the last design
 
 
