@@ -17,10 +17,12 @@ requestAnimationFrame callbacks per second) and the scene pose updates the serve
 while the changes were made.
 
 Configurations (`CONFIGS`): the 30 Hz scene with the page's 3D frame cap on "auto" (the default:
-on a GPU-less WebGL renderer, as here, 30 fps at half resolution; web_assets/frame_cap.js), the
-same with the cap off (viser renders as fast as it can while the scene moves), and the scene
-paused. Here the browser renders WebGL in software (SwiftShader) on the same two cores as the
-server, so how much the 3D view renders decides the latency.
+on a GPU-less WebGL renderer, as here, 30 fps at half resolution, and an edit of a tuning field
+holds frames until its answer is applied; web_assets/frame_cap.js), the same with the cap off
+(viser renders as fast as it can while the scene moves, nothing is held; GUI updates are still
+applied without waiting for a frame), and the scene paused. Here the browser renders WebGL in
+software (SwiftShader) on the same two cores as the server, so how much the 3D view renders, and
+when, decides the latency.
 
 Run: python benchmarks/bench_app.py [--changes 40] [--quick]
 """
@@ -80,7 +82,7 @@ _FPS = """(ms) => new Promise((resolve) => { let n = 0; const t0 = performance.n
 #: (label, scene pose updates per second, page URL query, the page's 3D frame cap: app/frame_cap.py).
 CONFIGS = (
     ("scene 30 Hz, frame cap auto (default)", 30.0, "", "auto"),
-    ("scene 30 Hz, frame cap off (viser's own rendering)", 30.0, "", "off"),
+    ("scene 30 Hz, frame cap off (no cap, no frame hold; GUI updates still first)", 30.0, "", "off"),
     ("scene paused", 0.0, "", "auto"),
 )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
@@ -64,3 +65,114 @@ def test_auto_caps_a_software_renderer_and_the_user_can_change_it():
         assert page.evaluate(_STATE)["mode"] == "off"
         assert _renders_per_s(page, 2.0) >= 1.0
         page.close()
+
+
+# Records, in the page, the three.js render count at the moment `text` first appears in the DOM
+# (a MutationObserver runs in the same task as React's commit, so no frame can slip in between).
+_WATCH = """(text) => { window.__seen = undefined;
+    const renders = () => window.__viserTestpoints.rendererInfo.render.frame;
+    const obs = new MutationObserver(() => {
+        if (window.__seen === undefined && document.body.textContent.includes(text)) { window.__seen = renders(); obs.disconnect(); } });
+    obs.observe(document.body, {childList: true, subtree: true, characterData: true}); }"""
+
+
+@contextlib.contextmanager
+def _app_in_browser(preset=None):
+    """The app (no embedded vehicle), one Chromium page on it with the script running, its tab."""
+    with start_app(preset or presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), sim_vehicle=False)) as app, \
+            chromium_context() as ctx:
+        assert app.wait_ready(60.0)
+        page = open_app(ctx, app.url, timeout_s=60)
+        tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
+        wait_for(lambda: page.evaluate("() => !!(window.__eagleFrameCap && window.__viserMutable && window.__viserTestpoints)"), 20.0)
+        yield app, page, tab
+        page.close()
+
+
+@pytest.mark.browser
+@pytest.mark.timeout(150)
+@pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")
+def test_gui_updates_queued_behind_a_pose_are_applied_before_the_next_frame():
+    # viser alone applies such a batch in the next frame (and shows it after that frame's render).
+    with _app_in_browser() as (app, page, tab):
+        tab.panels["Fly"].rate.value = "0"  # no pose stream: this test sends its own pose
+        probe = tab.client.scene.add_frame("/eagle_test_probe", show_axes=False)
+        page.evaluate("() => window.__eagleFrameCap.set(0.2)")  # frames at least 5 s apart
+        for n in range(3):
+            # Right after a frame, the next one is >= 5 s away: anything applied before then was
+            # applied without a frame.
+            r0 = page.evaluate(_STATE)["renders"]
+            wait_for(lambda: page.evaluate(_STATE)["renders"] > r0, 20.0, interval=0.01)
+            rendered = page.evaluate(_STATE)["renders"]
+            first = page.evaluate("() => window.__eagleFrameCap.guiFirst")
+            page.evaluate(_WATCH, f"probe answer {n}")
+            with tab.client.atomic():
+                probe.wxyz = (0.0, 1.0, 0.0, 0.0) if n % 2 == 0 else (1.0, 0.0, 0.0, 0.0)
+                tab.tuning.status.content = f"probe answer {n}"
+            tab.client.flush()
+            wait_for(lambda: page.evaluate("() => window.__seen") is not None, 10.0, interval=0.01)
+            assert page.evaluate("() => window.__seen") == rendered, f"round {n}: the GUI update waited for a frame"
+            assert page.evaluate("() => window.__eagleFrameCap.guiFirst") > first
+        # The pose is still rendered, in the next frame the cap allows.
+        page.evaluate("() => window.__eagleFrameCap.set('auto')")
+        r1 = page.evaluate(_STATE)["renders"]
+        wait_for(lambda: page.evaluate(_STATE)["renders"] > r1, 10.0)
+
+
+@pytest.mark.browser
+@pytest.mark.timeout(180)
+@pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")
+def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_inputs_do_not():
+    from browser_helpers import field_input
+    from eagle_tuner.app.session import TuningSession
+
+    preset = presets.load("eagle-2018")
+    with _app_in_browser(preset) as (app, page, tab):
+        wait_for(lambda: tab.live is not None, 30.0)
+        assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(tab.tuning.handles)
+        # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
+        page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
+        box = field_input(page, tab.tuning.handles["control.Q[0]"]._impl.uuid)
+        for n, log_q in enumerate((2.3, 2.6)):
+            k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', 10 ** log_q).design.K[0, 0]:.4g}"
+            wait_for(lambda: _renders_per_s(page, 0.5) > 2.0, 20.0)  # the scene is animating again
+            held0 = page.evaluate("() => window.__eagleFrameCap.held")
+            page.evaluate(_WATCH, k_text)
+            page.evaluate("() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; }, {capture: true, once: true}); }")
+            box.fill(f"{log_q:g}")
+            wait_for(lambda: page.evaluate("() => window.__seen") is not None, 30.0)
+            at_input, at_answer = page.evaluate("() => [window.__atInput, window.__seen]")
+            assert at_answer == at_input, f"edit {n}: {at_answer - at_input} frames rendered before the answer"
+            assert page.evaluate("() => window.__eagleFrameCap.held") > held0  # frames were requested and held
+            assert not page.evaluate("() => window.__eagleFrameCap.holding()")
+        # Frames go on after the answer (the scene resumes after tab.SCENE_HOLD_S).
+        assert wait_for(lambda: _renders_per_s(page, 1.0) > 5.0, 20.0)
+
+        # An edit the server does not answer with a design (the roll reference moves the ghost) holds nothing.
+        page.get_by_role("tab", name="Fly").click()
+        held0 = page.evaluate("() => window.__eagleFrameCap.held")
+        field_input(page, tab.panels["Fly"].sliders[0]._impl.uuid).fill("5")
+        wait_for(lambda: tab.panels["Fly"].sliders[0].value == 5.0, 10.0)
+        assert not page.evaluate("() => window.__eagleFrameCap.holding()")
+        assert page.evaluate("() => window.__eagleFrameCap.held") == held0
+
+
+@pytest.mark.browser
+@pytest.mark.timeout(150)
+@pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")
+def test_a_hold_without_an_answer_ends_after_the_wait():
+    with _app_in_browser() as (app, page, tab):
+        wait_for(lambda: tab.live is not None, 30.0)
+        # An input the page is told the server answers, which the server never hears of: only the
+        # wait can end its hold, and the 3D view must not stay frozen.
+        page.evaluate("""() => { const c = window.__eagleFrameCap; c.answerWaitMs = 1500;
+            const el = document.createElement('input'); el.id = 'eagle-test-unanswered'; document.body.appendChild(el);
+            c.answerInputs(['eagle-test-unanswered']); }""")
+        held_since = page.evaluate("""() => { document.getElementById('eagle-test-unanswered').dispatchEvent(new Event('input', {bubbles: true}));
+            return [window.__eagleFrameCap.holding(), window.__eagleFrameCap.held]; }""")
+        t0 = time.perf_counter()
+        assert held_since[0] is True
+        wait_for(lambda: not page.evaluate("() => window.__eagleFrameCap.holding()"), 10.0, interval=0.02)
+        assert time.perf_counter() - t0 >= 0.5  # held for the wait, not dropped at once
+        assert page.evaluate("() => window.__eagleFrameCap.held") > held_since[1]  # the scene's frames waited
+        assert _renders_per_s(page, 1.0) > 2.0  # and the 3D view animates again

@@ -10,6 +10,17 @@
 // dropped. "auto" acts only when the WebGL renderer is a software one: 30 fps, and half the
 // pixels (viser's own "fixed DPR" dev setting, unless the user set one), which halves the
 // cost of a software frame again.
+//
+// Two more rules put the tuning panel's answer before 3D frames (docs/app.md, "Performance"):
+// - GUI first: viser applies a batch of GUI updates at once only when nothing is queued ahead
+//   of it; behind a pose update it waits for the next frame, and its DOM update then comes
+//   after that frame's render. Here a queue that holds GUI updates is applied at once, in
+//   order (viser's own drain, as it does for a hidden tab); poses still render in a frame.
+// - Answer before frames: while the cap is on, an edit of an input the server answers with a
+//   new design holds frames until that answer (an update of one of the answer elements) has
+//   been applied, at most state.answerWaitMs (150 ms); the tab names both with `answerInputs`.
+//   The server sends no poses meanwhile (tab.SCENE_HOLD_S), so the frames held would have shown
+//   an unchanged scene.
 (() => {
   if (window.__eagleFrameCap) return;
   const raf = window.requestAnimationFrame.bind(window);
@@ -25,8 +36,12 @@
   } catch (e) { /* no WebGL: nothing to cap */ }
   const software = /swiftshader|llvmpipe|softpipe|software/i.test(renderer);
 
-  const state = { mode: "auto", fps: 0, renderer, software, deferred: 0, dpr: null };
+  const state = { mode: "auto", fps: 0, renderer, software, deferred: 0, dpr: null, held: 0, guiFirst: 0, hooked: false };
   let gapMs = 0;
+  state.answerWaitMs = 150; // the longest a hold waits for its answer
+  let answerIds = new Set(); // inputs whose edits are answered with a design
+  let answerMarks = new Set(); // elements every such answer updates (the gains table, the status line)
+  let holdUntil = 0; // performance.now() before which frames wait for an answer
   let frameT = -Infinity; // timestamp of the last browser frame whose callbacks ran
   let nextId = 1;
   const pending = new Map(); // our id -> the browser's current rAF id
@@ -68,11 +83,16 @@
     const tick = (t) => {
       if (!pending.has(id)) return;
       // All callbacks of one browser frame share t: a frame that is allowed runs them all.
-      if (gapMs > 0 && t !== frameT && t - frameT < gapMs - 2 && !document.hidden) {
-        state.deferred++;
-        pending.set(id, raf(tick));
-        return;
+      if (t !== frameT && !document.hidden) {
+        const early = gapMs > 0 && t - frameT < gapMs - 2;
+        const held = performance.now() < holdUntil;
+        if (early || held) {
+          if (held) state.held++; else state.deferred++;
+          pending.set(id, raf(tick));
+          return;
+        }
       }
+      hook();
       frameT = t;
       pending.delete(id);
       cb(t);
@@ -87,6 +107,76 @@
       pending.delete(id);
     }
   };
+
+  // -- GUI first ------------------------------------------------------------------------------
+  // viser's viewer state (exposed by viser for its own browser tests): its message queue, the
+  // drain that applies it and the request for a frame. Both functions are looked up by name at
+  // each use, so wrapping them is enough; they are re-wrapped if viser installs new ones.
+  const isGuiUpdate = (msg) => msg.type === "GuiUpdateMessage" || msg.type.startsWith("Notification");
+  let draining = false;
+  const hook = () => {
+    const m = window.__viserMutable;
+    if (!m || !Array.isArray(m.messageQueue)) return;
+    if (typeof m.drainMessageQueue === "function" && !m.drainMessageQueue.__eagle) {
+      const drain = m.drainMessageQueue;
+      const wrapped = () => {
+        const answered = holdUntil > 0 && m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && answerMarks.has(msg.uuid));
+        drain();
+        // The answer's React commit runs in this task's microtasks: frames may go on after it.
+        if (answered) {
+          const hold = holdUntil; // a newer edit's hold is its own
+          setTimeout(() => { if (holdUntil === hold) holdUntil = 0; }, 0);
+        }
+      };
+      wrapped.__eagle = true;
+      m.drainMessageQueue = wrapped;
+    }
+    state.hooked = typeof m.drainMessageQueue === "function" && m.drainMessageQueue.__eagle === true;
+    if (typeof m.requestRender === "function" && !m.requestRender.__eagle) {
+      const request = m.requestRender;
+      const wrapped = () => {
+        if (!draining && m.getRenderRequestState === "ready" && typeof m.drainMessageQueue === "function"
+            && m.messageQueue.some(isGuiUpdate)) {
+          draining = true;
+          try { m.drainMessageQueue(); state.guiFirst++; } finally { draining = false; }
+        }
+        request();
+      };
+      wrapped.__eagle = true;
+      m.requestRender = wrapped;
+    }
+  };
+
+  // -- answer before frames -------------------------------------------------------------------
+  // viser puts a control's id on its element (the slider's root for a slider, whose number box
+  // is a sibling): look a few levels up from the event's target.
+  const isAnswerInput = (el) => {
+    for (let depth = 0; el && depth < 5; depth++, el = el.parentElement) {
+      if (el.id && answerIds.has(el.id)) return true;
+      for (const child of el.children) if (child.id && answerIds.has(child.id)) return true;
+    }
+    return false;
+  };
+  const onEdit = (event) => {
+    if (gapMs <= 0 || answerIds.size === 0) return;
+    if (event.type === "pointermove" && !event.buttons) return;
+    hook();
+    if (!state.hooked) return; // without viser's drain hooked no answer could end a hold
+    if (isAnswerInput(event.target)) holdUntil = performance.now() + state.answerWaitMs;
+  };
+  for (const type of ["input", "keydown", "pointerdown", "pointermove"]) {
+    document.addEventListener(type, onEdit, true);
+  }
+  state.answerInputs = (inputs, marks) => {
+    answerIds = new Set(inputs);
+    answerMarks = new Set(marks);
+    state.answerIdCount = answerIds.size;
+    hook();
+  };
+  state.answerIdCount = 0;
+  state.holding = () => performance.now() < holdUntil;
+
+  hook();
   state.set("auto");
   window.__eagleFrameCap = state;
 })();

@@ -1,9 +1,13 @@
-"""The 3D frame cap of a page (web_assets/frame_cap.js explains why it exists).
+"""How a page schedules its 3D frames against the tuning panel (web_assets/frame_cap.js explains why).
 
-viser has no public call that runs code in a browser; this module uses its `RunJavascriptMessage`,
-the message viser itself sends to load plotly's script, through the client's message queue. Both
-are private to viser 1.1 (pinned in pyproject.toml); if they move, `install` says so in one line
-and the page works without a cap.
+The script caps the 3D view's frame rate (30 fps on a software WebGL renderer by default), applies
+GUI updates without waiting for a frame, and holds frames while an edit of a tuning field waits for
+its answer. viser has no public call that runs code in a browser; this module uses its
+`RunJavascriptMessage`, the message viser itself sends to load plotly's script, through the
+client's message queue, and the script uses the viewer state viser exposes for its own browser
+tests (`window.__viserMutable`). Both are private to viser 1.1 (pinned in pyproject.toml): if the
+message moves, `install` says so in one line and the page runs without the script; if the viewer
+state moves, the script keeps the cap and skips the other two rules.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from typing import Literal, Union
 
 from .assets import read_asset
 
-__all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap"]
+__all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs"]
 
 CapMode = Union[Literal["auto", "off"], int]
 #: What the Fly panel offers: auto caps at 30 fps only on a software (GPU-less) WebGL renderer.
@@ -52,3 +56,11 @@ def install(client, mode: CapMode = "auto") -> bool:
 
 def set_cap(client, mode: CapMode) -> bool:
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.set({json.dumps(mode)});")
+
+
+def answer_inputs(client, inputs, marks) -> bool:
+    """Tell the page which controls (`inputs`, viser element ids) the server answers with a new
+    design, and which elements every answer updates (`marks`): while the cap is on, an edit of one
+    holds 3D frames until the answer is applied (frame_cap.js, "answer before frames")."""
+    args = f"{json.dumps(list(inputs))}, {json.dumps(list(marks))}"
+    return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.answerInputs({args});")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Callable
 
@@ -126,6 +127,9 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
 
     from .tab import Tab
 
+    # A tab's render loop or details timer may send once more while its browser closes; viser then
+    # warns that the message will not be delivered, which for a closed tab is what should happen.
+    warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
     server = viser.ViserServer(host=options.host, port=options.port, label="eagle_tuner", verbose=options.verbose)
     server.initial_camera.position = (0.75, -0.95, 1.05)
     server.initial_camera.look_at = (0.0, 0.0, 0.6)

@@ -15,6 +15,7 @@ import threading
 import time
 
 from ..core.presets import Preset
+from . import frame_cap
 from .fields import BY_KEY
 from .panels.tuning import TuningPanel, from_widget
 from .session import TuningSession, Update
@@ -61,6 +62,7 @@ class Tab:
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
+        frame_cap.answer_inputs(client, self.tuning.input_ids(), self.tuning.answer_ids())
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
 
     # -- callbacks (pool threads) ------------------------------------------------------------

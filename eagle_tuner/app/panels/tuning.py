@@ -69,6 +69,14 @@ class TuningPanel:
         with gui.add_folder("Preview: rates, motors, inputs", expand_by_default=False):
             self.preview.add_secondary(gui)
 
+    def input_ids(self) -> list[str]:
+        """viser's element ids of the controls whose edits are answered with a new design."""
+        return [h._impl.uuid for h in self.handles.values()]
+
+    def answer_ids(self) -> list[str]:
+        """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
+        return [h._impl.uuid for h in (self.gains, self.summary, self.status)]
+
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):
         hint = f"{f.key}; current value {value:.6g}"
