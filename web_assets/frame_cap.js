@@ -18,7 +18,8 @@
 //   order (viser's own drain, as it does for a hidden tab); poses still render in a frame.
 // - Answer before frames: while the cap is on, an edit of an input the server answers with a
 //   new design holds frames until that answer (an update of one of the answer elements) has
-//   been applied, at most state.answerWaitMs (150 ms); the tab names both with `answerInputs`.
+//   been applied and painted, at most state.answerWaitMs (150 ms); the tab names both with
+//   `answerInputs`.
 //   The server sends no poses meanwhile (tab.SCENE_HOLD_S), so the frames held would have shown
 //   an unchanged scene.
 (() => {
@@ -42,6 +43,8 @@
   let answerIds = new Set(); // inputs whose edits are answered with a design
   let answerMarks = new Set(); // elements every such answer updates (the gains table, the status line)
   let holdUntil = 0; // performance.now() before which frames wait for an answer
+  let answeredAt = 0; // when the answer was applied (0: not yet)
+  let paintT = null; // the browser frame that paints it
   let frameT = -Infinity; // timestamp of the last browser frame whose callbacks ran
   let nextId = 1;
   const pending = new Map(); // our id -> the browser's current rAF id
@@ -85,7 +88,13 @@
       // All callbacks of one browser frame share t: a frame that is allowed runs them all.
       if (t !== frameT && !document.hidden) {
         const early = gapMs > 0 && t - frameT < gapMs - 2;
-        const held = performance.now() < holdUntil;
+        let held = performance.now() < holdUntil;
+        if (held && answeredAt > 0 && t > answeredAt) {
+          // The first browser frame after the answer paints it, with no 3D render ahead of it;
+          // the 3D view goes on from the next one.
+          if (paintT === null) paintT = t;
+          else if (t !== paintT) { holdUntil = 0; answeredAt = 0; paintT = null; held = false; }
+        }
         if (early || held) {
           if (held) state.held++; else state.deferred++;
           pending.set(id, raf(tick));
@@ -120,13 +129,10 @@
     if (typeof m.drainMessageQueue === "function" && !m.drainMessageQueue.__eagle) {
       const drain = m.drainMessageQueue;
       const wrapped = () => {
-        const answered = holdUntil > 0 && m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && answerMarks.has(msg.uuid));
+        const answered = performance.now() < holdUntil && m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && answerMarks.has(msg.uuid));
         drain();
         // The answer's React commit runs in this task's microtasks: frames may go on after it.
-        if (answered) {
-          const hold = holdUntil; // a newer edit's hold is its own
-          setTimeout(() => { if (holdUntil === hold) holdUntil = 0; }, 0);
-        }
+        if (answered) answeredAt = performance.now();
       };
       wrapped.__eagle = true;
       m.drainMessageQueue = wrapped;
@@ -162,7 +168,11 @@
     if (event.type === "pointermove" && !event.buttons) return;
     hook();
     if (!state.hooked) return; // without viser's drain hooked no answer could end a hold
-    if (isAnswerInput(event.target)) holdUntil = performance.now() + state.answerWaitMs;
+    if (isAnswerInput(event.target)) {
+      holdUntil = performance.now() + state.answerWaitMs;
+      answeredAt = 0; // a newer edit waits for its own answer
+      paintT = null;
+    }
   };
   for (const type of ["input", "keydown", "pointerdown", "pointermove"]) {
     document.addEventListener(type, onEdit, true);
