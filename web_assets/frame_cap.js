@@ -1,15 +1,16 @@
-// eagle_tuner's 3D frame cap (eagle_tuner/app/frame_cap.py sends this file to each page).
+// eagle_tuner's 3D frame scheduling: a frame cap, GUI updates first, frames held for an edit's
+// answer (eagle_tuner/app/frame_cap.py sends this file to each page).
 //
 // Why: viser renders on demand, but every pose update keeps its canvas rendering continuously
 // for 250 ms, so a scene animating at 30 Hz renders as fast as the browser can. With a GPU a
 // frame costs ~1 ms and that is fine. Without one (a VM, a remote desktop, headless Chromium
 // with SwiftShader) a frame costs 20-40 ms of CPU and continuous rendering starves everything
-// else on the machine: the tuning panel then answers a slider in ~150 ms instead of ~60 ms
-// (benchmarks/bench_app.py). The cap spaces animation frames at least 1000/cap ms apart:
-// requestAnimationFrame callbacks of a too-early frame are handed to the next one, nothing is
-// dropped. "auto" acts only when the WebGL renderer is a software one: 30 fps, and half the
-// pixels (viser's own "fixed DPR" dev setting, unless the user set one), which halves the
-// cost of a software frame again.
+// else on the machine: the tuning panel then answers a slider in ~120 ms at the median, ~45 ms
+// with the cap and the two rules below (benchmarks/bench_app.py). The cap spaces frames at
+// least 1000/cap ms apart: requestAnimationFrame callbacks of a too-early frame are handed to
+// the next one, nothing is dropped. "auto" acts only when the WebGL renderer is a software one:
+// 30 fps, and half the pixels (viser's own "fixed DPR" dev setting, unless the user set one),
+// which halves the cost of a software frame again.
 //
 // Two more rules put the tuning panel's answer before 3D frames (docs/app.md, "Performance"):
 // - GUI first: viser applies a batch of GUI updates at once only when nothing is queued ahead

@@ -23,9 +23,10 @@ from .session import TuningSession, Update
 __all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
 #: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
-#: this long: viser's client applies a GUI-only batch at once when nothing else is queued, but a
-#: batch behind pose updates waits for the next rendered frame, which costs 50-70 ms in a browser
-#: without a GPU (benchmarks/bench_app.py). A typing user sees the scene pause briefly.
+#: this long: every pose asks the page for frames, and in a browser without a GPU each costs
+#: 20-40 ms of the page's main thread, which the answer would wait behind. The page meanwhile holds
+#: its frames until the answer is painted (web_assets/frame_cap.js), which is why sending none
+#: loses nothing. A typing user sees the scene pause briefly (benchmarks/bench_app.py).
 SCENE_HOLD_S = 0.3
 
 #: The metrics table, the pole chart and the secondary preview charts follow an edit's K and
