@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import re
 
-from . import ArgumentError
+from . import usage_error
 
 __all__ = ["add_preset_args", "load_preset", "apply_overrides", "DEFAULT_PRESET"]
 
@@ -26,11 +26,11 @@ def _number(text: str, key: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise ArgumentError(f"eagle-tuner: error: --set {key}={text}: expected a number") from None
+        raise usage_error(f"--set {key}={text}: expected a number") from None
 
 
 def apply_overrides(preset, overrides: list[str]):
-    """The preset with each ``section.key=value`` applied; every error is one ArgumentError line."""
+    """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
     from ..core.design import ControlSpec, DesignError, ObserverSpec, Weights
     from ..core.params import ParameterError
 
@@ -38,20 +38,20 @@ def apply_overrides(preset, overrides: list[str]):
         key, eq, text = item.partition("=")
         m = _INDEXED.match(key.strip())
         if not eq or not m:
-            raise ArgumentError(f"eagle-tuner: error: --set {item!r}: expected SECTION.KEY=VALUE or SECTION.KEY[i]=VALUE")
+            raise usage_error(f"--set {item!r}: expected SECTION.KEY=VALUE or SECTION.KEY[i]=VALUE")
         section, name, index = m.group(1), m.group(2), m.group(3)
         text = text.strip()
         try:
             if section in ("airframe", "propeller", "motor"):
                 if index is not None:
-                    raise ArgumentError(f"eagle-tuner: error: --set {key}: {section}.{name} is not a vector")
+                    raise usage_error(f"--set {key}: {section}.{name} is not a vector")
                 value = int(text) if name == "motors" and text.isdigit() else _number(text, key)
                 preset = dataclasses.replace(preset, params=preset.params.replace(f"{section}.{name}", value))
             elif section == "control":
                 c = preset.control
                 current = {"fs": c.fs, "Q": c.weights.Q, "R": c.weights.R, "u_max": c.u_max}
                 if name not in current:
-                    raise ArgumentError(f"eagle-tuner: error: --set {key}: expected one of control.{{fs, Q, R, u_max}}")
+                    raise usage_error(f"--set {key}: expected one of control.{{fs, Q, R, u_max}}")
                 value = _vector_value(current[name], name in _VECTORS["control"], index, text, key)
                 current[name] = value
                 preset = dataclasses.replace(preset, control=ControlSpec(
@@ -60,27 +60,27 @@ def apply_overrides(preset, overrides: list[str]):
                 o = preset.observer
                 current = {"process": o.process, "sensor": o.sensor, "form": o.form}
                 if name not in current:
-                    raise ArgumentError(f"eagle-tuner: error: --set {key}: expected one of observer.{{process, sensor, form}}")
+                    raise usage_error(f"--set {key}: expected one of observer.{{process, sensor, form}}")
                 current[name] = text if name == "form" else _vector_value(current[name], True, index, text, key)
                 preset = dataclasses.replace(preset, observer=ObserverSpec(**current))
             else:
-                raise ArgumentError(f"eagle-tuner: error: --set {key}: unknown section {section!r}, expected "
+                raise usage_error(f"--set {key}: unknown section {section!r}, expected "
                                     "airframe, propeller, motor, control or observer")
         except (ParameterError, DesignError) as e:
-            raise ArgumentError(f"eagle-tuner: error: --set {item}: {e}") from None
+            raise usage_error(f"--set {item}: {e}") from None
     return preset
 
 
 def _vector_value(current, is_vector: bool, index: str | None, text: str, key: str):
     if not is_vector:
         if index is not None:
-            raise ArgumentError(f"eagle-tuner: error: --set {key}: not a vector")
+            raise usage_error(f"--set {key}: not a vector")
         return _number(text, key)
     arr = [float(x) for x in current]
     if index is not None:
         i = int(index)
         if i >= len(arr):
-            raise ArgumentError(f"eagle-tuner: error: --set {key}: index {i} out of range 0..{len(arr) - 1}")
+            raise usage_error(f"--set {key}: index {i} out of range 0..{len(arr) - 1}")
         arr[i] = _number(text, key)
         return arr
     parts = [p for p in text.split(",") if p.strip()]
@@ -88,7 +88,7 @@ def _vector_value(current, is_vector: bool, index: str | None, text: str, key: s
     if len(values) == 1:
         return [values[0]] * len(arr)
     if len(values) != len(arr):
-        raise ArgumentError(f"eagle-tuner: error: --set {key}: expected 1 or {len(arr)} comma-separated numbers, got {len(values)}")
+        raise usage_error(f"--set {key}: expected 1 or {len(arr)} comma-separated numbers, got {len(values)}")
     return values
 
 
@@ -99,7 +99,7 @@ def load_preset(args: argparse.Namespace):
     try:
         preset = load(args.preset)
     except PresetError as e:
-        raise ArgumentError(f"eagle-tuner: error: --preset: {e}") from None
+        raise usage_error(f"--preset: {e}") from None
     return apply_overrides(preset, getattr(args, "overrides", []))
 
 
@@ -111,7 +111,7 @@ def load_design(args: argparse.Namespace):
     try:
         return preset, preset.design()
     except DesignError as e:
-        raise ArgumentError(f"eagle-tuner: error: design failed: {e}") from None
+        raise usage_error(f"design failed: {e}") from None
 
 
 def check_save_target(args: argparse.Namespace) -> None:
@@ -124,6 +124,6 @@ def check_save_target(args: argparse.Namespace) -> None:
             if args.group is not None:
                 check_name("group", args.group)
         except PresetError as e:
-            raise ArgumentError(f"eagle-tuner: error: --save/--group: {e}") from None
+            raise usage_error(f"--save/--group: {e}") from None
     elif args.group is not None:
-        raise ArgumentError("eagle-tuner: error: --group needs --save NAME")
+        raise usage_error("--group needs --save NAME")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
-from . import ArgumentError
+from . import usage_error
 from ._common import add_preset_args, load_design
 
 
@@ -31,7 +31,7 @@ def run(args) -> int:
             with open(args.output, "w", encoding="utf-8") as f:
                 f.write(text)
         except OSError as e:
-            raise ArgumentError(f"eagle-tuner: error: -o {args.output}: {e.strerror}") from None
+            raise usage_error(f"-o {args.output}: {e.strerror}") from None
         print(f"wrote {args.format} for GainSet {gs['id']} to {args.output}", file=sys.stderr)
     else:
         sys.stdout.write(text)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from . import ArgumentError
+from . import usage_error
 
 
 def register(sub) -> None:
@@ -33,7 +33,7 @@ def run(args) -> int:
             print(f"  {e.name:<20} {'shipped' if e.builtin else 'saved  '}  {desc}")
         return 0
     if not args.name:
-        raise ArgumentError(f"eagle-tuner: error: presets {args.action} needs a preset name or path")
+        raise usage_error(f"presets {args.action} needs a preset name or path")
     try:
         preset = store.load(args.name)
         d = preset.design()

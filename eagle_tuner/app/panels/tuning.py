@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 
-
 from ..fields import FIELDS, Field
 from ..plots import TimePlots
 from ..preview import DURATION
