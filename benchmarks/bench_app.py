@@ -91,9 +91,8 @@ _RENDERS = "() => window.__viserTestpoints ? window.__viserTestpoints.rendererIn
 
 def _browser(app, preset, values, fps, query, cap):
     """Latencies (s), misses, page fps, 3D renders per second, scene update rate and the cap's state."""
-    from eagle_tuner.app import frame_cap
+    from eagle_tuner.app import frame_cap, render
     from eagle_tuner.app.session import TuningSession
-    from eagle_tuner.app import render
     from eagle_tuner.app.tab import SCENE_HOLD_S
 
     with chromium_context() as ctx:
@@ -102,16 +101,20 @@ def _browser(app, preset, values, fps, query, cap):
         fly = tab.panels["Fly"]
         fly.rate.value = f"{fps:g}"
         frame_cap.set_cap(tab.client, cap)
-        wait_for(lambda: page.evaluate("() => window.__eagleFrameCap && window.__eagleFrameCap.mode") == cap, 20.0)
+        wait_for(
+            lambda: page.evaluate("() => window.__eagleFrameCap && window.__eagleFrameCap.mode") == cap, 20.0
+        )
         wait_for(lambda: tab.live is not None, 30.0)
         time.sleep(2.0)
-        cap_state = page.evaluate("() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }")
+        cap_state = page.evaluate(
+            "() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }"
+        )
         chart = tab.tuning.preview.attitude._impl.uuid
         box = field_input(page, tab.tuning.handles[KEY]._impl.uuid)
         lat, details, misses = [], [], 0
         frames0, tf0 = fly.frames, time.perf_counter()
         for v in values:
-            up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10 ** v)
+            up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10**v)
             k_text = f"{up.design.K[0, 0]:.4g}"
             last = float(np.asarray(up.preview.angles_deg)[-1, 0])
             svg = render.poles_svg(up.design.poles, up.design.observer_poles)
@@ -155,8 +158,12 @@ def _startup(runs: int = 3) -> tuple[list[float], list[float]]:
         subprocess.run([sys.executable, "-c", "import viser"], check=True)
         floor.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        p = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "--port", "0", "--connect", free_loopback_endpoint()],
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "eagle_tuner", "--port", "0", "--connect", free_loopback_endpoint()],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             for line in p.stdout:
                 m = re.search(r"tuning page at (http://\S+)", line)
@@ -197,12 +204,12 @@ def main() -> int:
         t_design, t_session = [], []
         sess = TuningSession(preset, previewer=app.shared.previewer())
         for v in values:
-            cand = with_value(with_value(preset, KEY, 10 ** v), "control.Q[1]", 10 ** v)
+            cand = with_value(with_value(preset, KEY, 10**v), "control.Q[1]", 10**v)
             t0 = time.perf_counter()
             design(cand.params, cand.control, cand.observer)
             t_design.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            sess.set(KEY, 10 ** v)
+            sess.set(KEY, 10**v)
             t_session.append(time.perf_counter() - t0)
         t_socket = []
         sock = ViserSocket(app.port)
@@ -231,8 +238,10 @@ def main() -> int:
         return f"{name:<10} n={len(xs):3d}  median {statistics.median(xs) * 1e3:8.2f} ms   p95 {pct(xs, 95) * 1e3:8.2f} ms"
 
     up, floor = _startup()
-    print(f"start-up to first page: median {statistics.median(up):.2f} s (max {max(up):.2f} s, target <= 3 s); "
-          f"'import viser' alone {statistics.median(floor):.2f} s; ratio {statistics.median(up) / statistics.median(floor):.1f}x")
+    print(
+        f"start-up to first page: median {statistics.median(up):.2f} s (max {max(up):.2f} s, target <= 3 s); "
+        f"'import viser' alone {statistics.median(floor):.2f} s; ratio {statistics.median(up) / statistics.median(floor):.1f}x"
+    )
     print(line("design", t_design))
     print(line("session", t_session))
     print(line("socket", t_socket))
@@ -244,12 +253,18 @@ def main() -> int:
             print(line("browser", lat) + "   (target p95 <= 100 ms)")
             if details:
                 print(line("details", details) + "   (metrics and pole chart shown too)")
-            print(f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
-                  f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x")
-        print(f"   misses (no update within 5 s): {misses}; 3D view {renders:.1f} renders/s (three.js, 3 s idle "
-              f"after the edits); requestAnimationFrame {page_fps:.1f} /s; scene pose updates sent {scene_rate:.1f} /s")
-    print(f"session/design {statistics.median(t_session) / statistics.median(t_design):.1f}x, "
-          f"socket/session {statistics.median(t_socket) / statistics.median(t_session):.1f}x (medians)")
+            print(
+                f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
+                f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x"
+            )
+        print(
+            f"   misses (no update within 5 s): {misses}; 3D view {renders:.1f} renders/s (three.js, 3 s idle "
+            f"after the edits); requestAnimationFrame {page_fps:.1f} /s; scene pose updates sent {scene_rate:.1f} /s"
+        )
+    print(
+        f"session/design {statistics.median(t_session) / statistics.median(t_design):.1f}x, "
+        f"socket/session {statistics.median(t_socket) / statistics.median(t_session):.1f}x (medians)"
+    )
     return 0
 
 

@@ -32,10 +32,14 @@ LEVELS = ("met", 0.01, 0.0)
 
 
 SPECS = {
-    "standard": (dict(rise=0.2, overshoot=5.0, settling=0.4, peak_u=1.0),
-                 dict(rise=0.5, overshoot=5.0, settling=1.0, peak_u=1.0)),
-    "tight": (dict(rise=0.15, overshoot=2.0, settling=0.3, peak_u=1.0),
-              dict(rise=0.45, overshoot=2.0, settling=0.8, peak_u=1.0)),
+    "standard": (
+        dict(rise=0.2, overshoot=5.0, settling=0.4, peak_u=1.0),
+        dict(rise=0.5, overshoot=5.0, settling=1.0, peak_u=1.0),
+    ),
+    "tight": (
+        dict(rise=0.15, overshoot=2.0, settling=0.3, peak_u=1.0),
+        dict(rise=0.45, overshoot=2.0, settling=0.8, peak_u=1.0),
+    ),
 }
 
 
@@ -61,7 +65,9 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--budget", type=float, default=10.0, help="seconds for cmaes and nelder-mead")
     ap.add_argument("--ga-budget", type=float, default=40.0, help="seconds for the EAGLE GA")
-    ap.add_argument("--robust", type=int, default=None, help="worst case over N plants (I_xx, I_yy 0.032-0.034)")
+    ap.add_argument(
+        "--robust", type=int, default=None, help="worst case over N plants (I_xx, I_yy 0.032-0.034)"
+    )
     ap.add_argument("--spec", choices=sorted(SPECS), default="standard")
     args = ap.parse_args()
 
@@ -74,11 +80,16 @@ def main() -> int:
     preset = load("eagle-2018")
     sp = spec(args.spec)
     robust = Robustness(samples=args.robust) if args.robust else None
-    peers = [("cmaes", "cmaes", {}, args.budget), ("nelder-mead", "nelder-mead", {}, args.budget),
-             ("ga-eagle", "ga", {"popsize": GA_POPULATION}, args.ga_budget)]
+    peers = [
+        ("cmaes", "cmaes", {}, args.budget),
+        ("nelder-mead", "nelder-mead", {}, args.budget),
+        ("ga-eagle", "ga", {"popsize": GA_POPULATION}, args.ga_budget),
+    ]
     print(f"spec {args.spec}: roll/pitch {SPECS[args.spec][0]}, yaw {SPECS[args.spec][1]}")
-    print(f"eagle-2018, {'robust over %d plants' % args.robust if robust else 'nominal plant'}, "
-          f"seeds 0..{args.seeds - 1}; GA: population {GA_POPULATION}, {GA_GENERATIONS} generations")
+    print(
+        f"eagle-2018, {'robust over %d plants' % args.robust if robust else 'nominal plant'}, "
+        f"seeds 0..{args.seeds - 1}; GA: population {GA_POPULATION}, {GA_GENERATIONS} generations"
+    )
     rows = {}
     for name, method, kw, budget in peers:
         runs = []
@@ -87,11 +98,16 @@ def main() -> int:
             r = autotune(preset, sp, robust=robust, method=method, seed=seed, max_time=budget, **kw)
             wall = time.perf_counter() - t0
             runs.append((r, wall))
-            print(f"  {name:12} seed {seed}: cost {r.cost:.4g} ({'met' if r.met else 'NOT met'}), {r.sims} sims, "
-                  f"{wall:.2f} s, stopped: {r.reason}, {r.sims / max(wall, 1e-9):.0f} sims/s", flush=True)
+            print(
+                f"  {name:12} seed {seed}: cost {r.cost:.4g} ({'met' if r.met else 'NOT met'}), {r.sims} sims, "
+                f"{wall:.2f} s, stopped: {r.reason}, {r.sims / max(wall, 1e-9):.0f} sims/s",
+                flush=True,
+            )
         rows[name] = runs
     print()
-    print(f"{'peer':12} {'level':>6} {'median s':>10} {'median sims':>12} {'s / cmaes':>10} {'sims / cmaes':>13}  reached")
+    print(
+        f"{'peer':12} {'level':>6} {'median s':>10} {'median sims':>12} {'s / cmaes':>10} {'sims / cmaes':>13}  reached"
+    )
     base = {}
     for name, runs in rows.items():
         budget = dict((p[0], p[3]) for p in peers)[name]
@@ -111,15 +127,21 @@ def main() -> int:
             if name == "cmaes":
                 base[level] = (ms, mn)
             b = base.get(level, (math.nan, math.nan))
-            print(f"{name:12} {level!s:>6} {mark}{ms:9.2f} {mark}{mn:11.0f} {ms / b[0]:10.1f} {mn / b[1]:13.1f}  "
-                  f"{hit}/{len(runs)}")
+            print(
+                f"{name:12} {level!s:>6} {mark}{ms:9.2f} {mark}{mn:11.0f} {ms / b[0]:10.1f} {mn / b[1]:13.1f}  "
+                f"{hit}/{len(runs)}"
+            )
         best = statistics.median(r.cost for r, _ in runs)
-        print(f"{'':12} median final cost {best:.4g}, median wall {statistics.median(w for _, w in runs):.2f} s")
+        print(
+            f"{'':12} median final cost {best:.4g}, median wall {statistics.median(w for _, w in runs):.2f} s"
+        )
     met = [reach(r, "met") for r, _ in rows["cmaes"]]
     ok = all(m is not None and m[1] <= 10.0 for m in met)
     print()
-    print(f"target: cmaes meets the spec in <= 10 s: median {base['met'][0]:.2f} s, "
-          f"{sum(m is not None for m in met)}/{len(met)} seeds met -> {'OK' if ok else 'MISSED'}")
+    print(
+        f"target: cmaes meets the spec in <= 10 s: median {base['met'][0]:.2f} s, "
+        f"{sum(m is not None for m in met)}/{len(met)} seeds met -> {'OK' if ok else 'MISSED'}"
+    )
     return 0
 
 

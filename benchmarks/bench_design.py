@@ -53,6 +53,7 @@ def main() -> None:
             K, _, _ = control.dlqr(sysd.A, sysd.B, Q, R, **kw)
             L, _, _ = control.dlqe(sysd.A, sysd.B, sysd.C, W, V, **kw)
             return K, L
+
         return run
 
     K_ref, L_ref = python_control("scipy")()
@@ -61,6 +62,7 @@ def main() -> None:
 
     try:
         import slycot  # noqa: F401
+
         default_name = "python-control default (slycot)"
     except ImportError:
         default_name = "python-control default (no slycot: scipy)"
@@ -68,7 +70,9 @@ def main() -> None:
     t_default = median_seconds(python_control(None), repeat=max(20, args.repeat // 5), warmup=2)
     t_scipy = median_seconds(python_control("scipy"), repeat=max(20, args.repeat // 5), warmup=2)
     print(f"design pipeline, eagle-2018, median of {args.repeat} (same inputs, gains agree to 1e-8)")
-    print(f"  eagle_tuner core.design            {fmt(t_ours)}   1.0x   (target <= 1 ms: {'met' if t_ours <= 1e-3 else 'MISSED'})")
+    print(
+        f"  eagle_tuner core.design            {fmt(t_ours)}   1.0x   (target <= 1 ms: {'met' if t_ours <= 1e-3 else 'MISSED'})"
+    )
     print(f"  {default_name:<34} {fmt(t_default)}  {t_default / t_ours:5.1f}x slower")
     print(f"  python-control method='scipy'      {fmt(t_scipy)}  {t_scipy / t_ours:5.1f}x slower")
 

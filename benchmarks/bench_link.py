@@ -40,8 +40,14 @@ def pct(a, q):
 
 
 def spawn(args):
-    p = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                         cwd=str(REPO), env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    p = subprocess.Popen(
+        [sys.executable, *args],
+        stdout=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+        cwd=str(REPO),
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     line = p.stdout.readline()
     if "up" not in line:
         raise SystemExit(f"helper did not start: {line!r}")
@@ -60,11 +66,13 @@ def stop(p):
 
 # -- helper processes --------------------------------------------------------------------------------
 
+
 def serve_raw(ep: str, size: int) -> None:
     """A raw queryable answering a fixed ack, and a raw 238 Hz publisher of `size`-byte JSON with a stamp."""
     s = open_session(LinkConfig(listen=(ep,)))
-    ack = json.dumps({"schema": "eagle.ack/1", "status": "applied", "id": "0" * 16, "previous_id": "1" * 16,
-                      "t": 0.0}).encode()
+    ack = json.dumps(
+        {"schema": "eagle.ack/1", "status": "applied", "id": "0" * 16, "previous_id": "1" * 16, "t": 0.0}
+    ).encode()
     q = s.declare_queryable("raw/gains", lambda query: query.reply("raw/gains", ack))
     pub = s.declare_publisher("raw/telemetry")
     stopped = threading.Event()
@@ -114,6 +122,7 @@ def fleet(ep: str, names: list[str], *, raw: bool) -> None:
 
 
 # -- measurements ------------------------------------------------------------------------------------
+
 
 def bench_push(n: int) -> tuple[list[float], list[float]]:
     from eagle_tuner.core import gainset, presets
@@ -169,8 +178,10 @@ def bench_latency(seconds: float) -> tuple[np.ndarray, np.ndarray]:
         lat: list[float] = []
         s = open_session(LinkConfig(connect=(ep_r,)))
         try:
-            sub = s.declare_subscriber("raw/telemetry", lambda smp: lat.append(
-                time.time() - json.loads(smp.payload.to_bytes())["stamp"]))
+            sub = s.declare_subscriber(
+                "raw/telemetry",
+                lambda smp: lat.append(time.time() - json.loads(smp.payload.to_bytes())["stamp"]),
+            )
             time.sleep(seconds)
             sub.undeclare()
         finally:
@@ -190,7 +201,9 @@ def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
     ep = free_loopback_endpoint()
     with TunerClient(LinkConfig(listen=(ep,))) as c:
         streams = [c.subscribe_telemetry(n, capacity=100_000) for n in names]
-        fleets = [spawn([__file__, "--fleet", ep, "--names", ",".join(part)]) for part in (names[:4], names[4:])]
+        fleets = [
+            spawn([__file__, "--fleet", ep, "--names", ",".join(part)]) for part in (names[:4], names[4:])
+        ]
         try:
             assert all(c.wait_for_vehicle(n, 15) for n in names)
             time.sleep(1.0)
@@ -211,7 +224,10 @@ def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
         count[0] += 1
 
     subs = [s.declare_subscriber(f"raw/{n}/telemetry", on) for n in names]
-    fleets = [spawn([__file__, "--fleet", ep, "--names", ",".join(part), "--raw"]) for part in (names[:4], names[4:])]
+    fleets = [
+        spawn([__file__, "--fleet", ep, "--names", ",".join(part), "--raw"])
+        for part in (names[:4], names[4:])
+    ]
     try:
         time.sleep(1.5)
         r0 = count[0]
@@ -244,8 +260,10 @@ def main() -> None:
     if a.fleet:
         return fleet(a.fleet, a.names.split(","), raw=a.raw)
 
-    print(f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
-          "ratios = ours / raw zenoh peer")
+    print(
+        f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
+        "ratios = ours / raw zenoh peer"
+    )
     ours, theirs = bench_push(a.pushes)
     print(f"1. push-to-ack RTT ({a.pushes} pushes, alternating two real sets, vehicle in its own process)")
     print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
@@ -254,13 +272,19 @@ def main() -> None:
 
     ours, theirs = bench_latency(a.seconds)
     print(f"2. telemetry end-to-end latency ({a.seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
-    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
-    print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p90 {pct(theirs, 90):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)")
+    print(
+        f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)"
+    )
+    print(
+        f"   raw   p50 {pct(theirs, 50):.3f} ms  p90 {pct(theirs, 90):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)"
+    )
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
     cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(a.cpu_seconds)
     print(f"3. tuner CPU share receiving 8 x 238 Hz for {a.cpu_seconds:g} s (share of one core)")
-    print(f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / a.cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)")
+    print(
+        f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / a.cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)"
+    )
     print(f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / a.cpu_seconds:.0f} msg/s, counting callback)")
     print(f"   ratio {cpu_ours / max(cpu_raw, 1e-9):.2f}x")
 

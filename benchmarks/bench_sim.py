@@ -98,6 +98,7 @@ def peer_python_control(d):
 
     def run():
         return ct.input_output_response(sys_, T, 0, X0=np.concatenate([x0, xh0]))
+
     return run
 
 
@@ -114,11 +115,14 @@ def peer_solve_ivp(d):
             x = sol.y[:, -1]
             x[:4] /= np.linalg.norm(x[:4])
         return x
+
     return run
 
 
 def fresh_process(code: str, env=None, cwd=None) -> str:
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
+    )
     if out.returncode != 0:
         raise RuntimeError(out.stderr)
     return out.stdout.strip()
@@ -138,50 +142,92 @@ print(f"import {t1-t0:.3f} s, warm_up {t2-t1:.3f} s ({', '.join(f'{k} {v:.3f}' f
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cold", action="store_true", help="also time compiling from scratch and a read-only install")
+    ap.add_argument(
+        "--cold", action="store_true", help="also time compiling from scratch and a read-only install"
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs of each slow peer (default 3)")
     args = ap.parse_args()
 
     import eagle_tuner.sim as sim
-    from eagle_tuner.sim.runner import prepare
     from eagle_tuner.sim import kernel
+    from eagle_tuner.sim.runner import prepare
 
     p = presets.load("eagle-2018")
     d = p.design()
     sc = sim.Scenario.tilt(Q0)
     opts = sim.SimOptions()  # observer in the loop, noise, physical saturation, 4 substeps
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work skews medians)")
+    print(
+        f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work skews medians)"
+    )
     print("warm-up in this process:", {k: round(v, 3) for k, v in sim.warm_up().items()}, "s")
 
     ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200, "ours")
     pr = prepare(p.params, d, sc, opts)
     n = pr.t.size
     bufs = (np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, np.uint8))
-    kern = median_time(lambda: kernel.run(pr.x0, pr.xh0, pr.ctrl, pr.pc, pr.obs, pr.sat, pr.delay, pr.substeps,
-                                          pr.Ts, pr.omega_limit, pr.qref, pr.noise, pr.torque, *bufs), 200)
+    kern = median_time(
+        lambda: kernel.run(
+            pr.x0,
+            pr.xh0,
+            pr.ctrl,
+            pr.pc,
+            pr.obs,
+            pr.sat,
+            pr.delay,
+            pr.substeps,
+            pr.Ts,
+            pr.omega_limit,
+            pr.qref,
+            pr.noise,
+            pr.torque,
+            *bufs,
+        ),
+        200,
+    )
     t_pc = median_time(peer_python_control(d), args.repeat)
     t_ivp = median_time(peer_solve_ivp(d), args.repeat)
     print("\n== one 5 s closed loop, 238 Hz, 4 RK4 substeps, observer + noise (median) ==")
-    print(f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)")
+    print(
+        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)"
+    )
     print(f"  of which kernel.run              {1e3 * kern:9.3f} ms")
-    print(f"python-control nlsys + io_response {1e3 * t_pc:9.1f} ms   ratio {t_pc / ours:7.0f}x  (target >= 300x)")
-    print(f"solve_ivp restarted per sample     {1e3 * t_ivp:9.1f} ms   ratio {t_ivp / ours:7.0f}x  (target >= 300x)")
+    print(
+        f"python-control nlsys + io_response {1e3 * t_pc:9.1f} ms   ratio {t_pc / ours:7.0f}x  (target >= 300x)"
+    )
+    print(
+        f"solve_ivp restarted per sample     {1e3 * t_ivp:9.1f} ms   ratio {t_ivp / ours:7.0f}x  (target >= 300x)"
+    )
 
-    ps = sim.sample_params(p.params, {"airframe.Ixx": INERTIA_RANGE_XY, "airframe.Iyy": INERTIA_RANGE_XY,
-                                      "motor.tau": (0.03, 0.04), "propeller.CT": (0.095, 0.105),
-                                      "motor.V_max": (10.5, 12.6)}, 1000, seed=0)
+    ps = sim.sample_params(
+        p.params,
+        {
+            "airframe.Ixx": INERTIA_RANGE_XY,
+            "airframe.Iyy": INERTIA_RANGE_XY,
+            "motor.tau": (0.03, 0.04),
+            "propeller.CT": (0.095, 0.105),
+            "motor.V_max": (10.5, 12.6),
+        },
+        1000,
+        seed=0,
+    )
     sim.simulate_batch(ps, d, sc, opts)
     c0 = time.process_time()
     t_batch = median_time(lambda: sim.simulate_batch(ps, d, sc, opts), 7, "batch")
     cpu_batch = (time.process_time() - c0) / 7  # CPU seconds of all threads: what contention does not change
     t_red = median_time(lambda: sim.simulate_batch(ps, d, sc, opts, mode="redesign"), 3)
     print("\n== 1000 parameter sets x 5 s (Ixx, Iyy, tau, CT, V_max sampled; median) ==")
-    print(f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.3 s; "
-          f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate "
-          f"(fastest {MINIMA['batch']:.3f} s)")
-    print(f"  CPU time per batch (all threads) {cpu_batch:9.3f} s    -> on 2 idle cores about {cpu_batch / 2:.3f} s wall")
+    print(
+        f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.3 s; "
+        f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate "
+        f"(fastest {MINIMA['batch']:.3f} s)"
+    )
+    print(
+        f"  CPU time per batch (all threads) {cpu_batch:9.3f} s    -> on 2 idle cores about {cpu_batch / 2:.3f} s wall"
+    )
     print(f"simulate_batch redesign (1000 designs + runs) {t_red:6.3f} s")
-    print(f"serial estimate from the peers: python-control {1000 * t_pc:7.0f} s, solve_ivp {1000 * t_ivp:7.0f} s")
+    print(
+        f"serial estimate from the peers: python-control {1000 * t_pc:7.0f} s, solve_ivp {1000 * t_ivp:7.0f} s"
+    )
 
     st = sim.LoopStepper(p.params, d, q0=Q0)
     for _ in range(100):
@@ -189,7 +235,9 @@ def main() -> int:
     n_steps = 2000
     t_step = median_time(lambda: [st.step() for _ in range(n_steps)], 5) / n_steps
     print("\n== LoopStepper.step (one sample, Sample built) ==")
-    print(f"per sample {1e6 * t_step:7.2f} us; 8 vehicles x 238 Hz use {100 * 8 * 238 * t_step:5.2f} % of one core")
+    print(
+        f"per sample {1e6 * t_step:7.2f} us; 8 vehicles x 238 Hz use {100 * 8 * 238 * t_step:5.2f} % of one core"
+    )
 
     print("\n== fresh process (kernels cached on disk) ==")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -197,7 +245,9 @@ def main() -> int:
     if args.cold:
         with tempfile.TemporaryDirectory() as tmp:
             pkg = Path(tmp) / "site"
-            shutil.copytree(ROOT / "eagle_tuner", pkg / "eagle_tuner", ignore=shutil.ignore_patterns("__pycache__"))
+            shutil.copytree(
+                ROOT / "eagle_tuner", pkg / "eagle_tuner", ignore=shutil.ignore_patterns("__pycache__")
+            )
             # what a wheel carries (pyproject force-include): the shipped presets inside the package
             shutil.copytree(ROOT / "presets", pkg / "eagle_tuner" / "_data" / "presets")
             # root ignores permissions: a plain file where numba would create sim/__pycache__ makes
@@ -206,18 +256,34 @@ def main() -> int:
             for path in (pkg).rglob("*"):
                 path.chmod(path.stat().st_mode & ~0o222)  # like a root-owned site-packages
             cache = Path(tmp) / "numba-cache"
-            env2 = dict(os.environ, PYTHONPATH=str(pkg), NUMBA_CACHE_DIR=str(cache), PYTHONDONTWRITEBYTECODE="1")
-            print("read-only package, empty NUMBA_CACHE_DIR (compiles):", fresh_process(WARM_CODE, env=env2, cwd=tmp))
-            print("read-only package, second process (loads the cache):", fresh_process(WARM_CODE, env=env2, cwd=tmp))
+            env2 = dict(
+                os.environ, PYTHONPATH=str(pkg), NUMBA_CACHE_DIR=str(cache), PYTHONDONTWRITEBYTECODE="1"
+            )
+            print(
+                "read-only package, empty NUMBA_CACHE_DIR (compiles):",
+                fresh_process(WARM_CODE, env=env2, cwd=tmp),
+            )
+            print(
+                "read-only package, second process (loads the cache):",
+                fresh_process(WARM_CODE, env=env2, cwd=tmp),
+            )
             n_files = sum(1 for _ in cache.rglob("*.nbi"))
             print(f"cache index files written to NUMBA_CACHE_DIR: {n_files}")
             # No NUMBA_CACHE_DIR at all: numba falls back to the user cache ($XDG_CACHE_HOME/numba).
             xdg = Path(tmp) / "xdg-cache"
             env3 = {k: v for k, v in env2.items() if k != "NUMBA_CACHE_DIR"}
             env3["XDG_CACHE_HOME"] = str(xdg)
-            print("read-only package, no NUMBA_CACHE_DIR, first process: ", fresh_process(WARM_CODE, env=env3, cwd=tmp))
-            print("read-only package, no NUMBA_CACHE_DIR, second process:", fresh_process(WARM_CODE, env=env3, cwd=tmp))
-            print(f"cache index files in the user cache {xdg.name}/numba: {sum(1 for _ in xdg.rglob('*.nbi'))}")
+            print(
+                "read-only package, no NUMBA_CACHE_DIR, first process: ",
+                fresh_process(WARM_CODE, env=env3, cwd=tmp),
+            )
+            print(
+                "read-only package, no NUMBA_CACHE_DIR, second process:",
+                fresh_process(WARM_CODE, env=env3, cwd=tmp),
+            )
+            print(
+                f"cache index files in the user cache {xdg.name}/numba: {sum(1 for _ in xdg.rglob('*.nbi'))}"
+            )
             for path in pkg.rglob("*"):
                 path.chmod(path.stat().st_mode | 0o200)
     return 0

@@ -14,9 +14,16 @@ import time
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
 ]
 
 
@@ -33,8 +40,13 @@ def chromium_context(*, width: int = 1280, height: int = 820):
     try:
         with sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(
-                profile, executable_path=CHROMIUM, args=ARGS, headless=True,
-                viewport={"width": width, "height": height}, accept_downloads=True)
+                profile,
+                executable_path=CHROMIUM,
+                args=ARGS,
+                headless=True,
+                viewport={"width": width, "height": height},
+                accept_downloads=True,
+            )
             try:
                 yield ctx
             finally:
@@ -90,16 +102,31 @@ class ViserSocket:
 
         self._msgpack = msgspec.msgpack
         self._zstd = zstandard.ZstdDecompressor()
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
-                          max_size=None, open_timeout=10)
+        self.ws = connect(
+            f"ws://127.0.0.1:{port}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+            open_timeout=10,
+        )
         self.messages: list[dict] = []
         self._lock = threading.Lock()
         self._closed = False
         self._rx = threading.Thread(target=self._receive, daemon=True)
         self._rx.start()
-        self.send({"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (1.0, -1.0, 1.0),
-                   "fov": 1.3, "near": 0.01, "far": 100.0, "image_height": 800, "image_width": 1200,
-                   "look_at": (0.0, 0.0, 0.6), "up_direction": (0.0, 0.0, 1.0)})
+        self.send(
+            {
+                "type": "ViewerCameraMessage",
+                "wxyz": (1.0, 0.0, 0.0, 0.0),
+                "position": (1.0, -1.0, 1.0),
+                "fov": 1.3,
+                "near": 0.01,
+                "far": 100.0,
+                "image_height": 800,
+                "image_width": 1200,
+                "look_at": (0.0, 0.0, 0.6),
+                "up_direction": (0.0, 0.0, 1.0),
+            }
+        )
 
     def _receive(self) -> None:
         while not self._closed:
@@ -111,7 +138,7 @@ class ViserSocket:
                 return
             n_inner = int.from_bytes(raw[0:8], "little")
             n_comp = int.from_bytes(raw[8:16], "little")
-            inner = self._zstd.decompress(raw[16:16 + n_comp], max_output_size=n_inner)
+            inner = self._zstd.decompress(raw[16 : 16 + n_comp], max_output_size=n_inner)
             batch = self._msgpack.decode(inner)
             with self._lock:
                 self.messages.extend(batch["messages"])
@@ -143,7 +170,9 @@ def field_input(page, uuid: str):
     el = page.locator(f"[id='{uuid}']")
     if el.count() == 0:
         # Text fields carry the uuid only on their label: take the input of the label's row.
-        row = page.locator(f"label[for='{uuid}']").locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
+        row = page.locator(f"label[for='{uuid}']").locator(
+            "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+        )
         return row.locator("input, textarea").first
     if el.evaluate("e => e.tagName") in ("INPUT", "TEXTAREA"):
         return el
@@ -160,7 +189,10 @@ def type_value(page, uuid: str, value) -> None:
 
 def uplot_state(page, uuid: str) -> dict | None:
     """What the browser's uPlot chart holds (viser's __viserTestpoints): points and x/y scales."""
-    return page.evaluate("""(u) => { const tp = window.__viserTestpoints && window.__viserTestpoints.uplots;
+    return page.evaluate(
+        """(u) => { const tp = window.__viserTestpoints && window.__viserTestpoints.uplots;
         const c = tp && tp[u] && tp[u].chart; if (!c) return null;
         return {n: c.data[0].length, last: Array.from(c.data.map(s => s[s.length - 1])),
-                xmin: c.scales.x.min, xmax: c.scales.x.max}; }""", uuid)
+                xmin: c.scales.x.min, xmax: c.scales.x.max}; }""",
+        uuid,
+    )

@@ -25,11 +25,20 @@ if str(REPO) not in sys.path:
 
 from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint  # noqa: E402
 
-__all__ = ["free_loopback_endpoint", "gainset", "vehicle_node", "tuner", "Proc", "spawn", "spawn_cli",
-           "raw_session", "REPO"]
+__all__ = [
+    "free_loopback_endpoint",
+    "gainset",
+    "vehicle_node",
+    "tuner",
+    "Proc",
+    "spawn",
+    "spawn_cli",
+    "raw_session",
+    "REPO",
+]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _design(preset: str):
     from eagle_tuner.core import presets
 
@@ -61,7 +70,9 @@ def vehicle_node(endpoint: str | None = None, *, name: str = "sim-1", connect: b
     from eagle_tuner.link.vehicle import VehicleNode
 
     endpoint = endpoint or free_loopback_endpoint()
-    link = kw.pop("link", None) or (LinkConfig(connect=(endpoint,)) if connect else LinkConfig(listen=(endpoint,)))
+    link = kw.pop("link", None) or (
+        LinkConfig(connect=(endpoint,)) if connect else LinkConfig(listen=(endpoint,))
+    )
     node = VehicleNode.simulated(name, link=link, **kw)
     node.start()
     try:
@@ -109,8 +120,16 @@ class Proc:
     def __init__(self, args: list[str], **kw):
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.args = args
-        self.p = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, env=env, cwd=str(REPO), **kw)
+        self.p = subprocess.Popen(
+            args,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+            cwd=str(REPO),
+            **kw,
+        )
         self.lines: list[str] = []
 
     @property
@@ -136,7 +155,9 @@ class Proc:
                     return line
         finally:
             sel.close()
-        raise AssertionError(f"{text!r} not seen from {self.args[:4]}...; output so far:\n{''.join(self.lines)}")
+        raise AssertionError(
+            f"{text!r} not seen from {self.args[:4]}...; output so far:\n{''.join(self.lines)}"
+        )
 
     def kill(self) -> None:
         """SIGKILL by pid: the abrupt end the offline tests need."""
@@ -176,11 +197,18 @@ def spawn_cli(*args: str, ready: str | None = None, timeout: float = 30.0):
 
 
 def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=str(REPO), stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=str(REPO),
+        stdin=subprocess.DEVNULL,
+    )
 
 
 # -- fleet: several simulated vehicles in one process (load test) -----------------------------------
+
 
 def _fleet(argv: list[str]) -> int:
     import argparse
@@ -196,8 +224,10 @@ def _fleet(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    nodes = [VehicleNode.simulated(n, link=LinkConfig(connect=(a.connect,)), seed=i)
-             for i, n in enumerate(a.names.split(","))]
+    nodes = [
+        VehicleNode.simulated(n, link=LinkConfig(connect=(a.connect,)), seed=i)
+        for i, n in enumerate(a.names.split(","))
+    ]
     try:
         for n in nodes:
             n.start()
@@ -208,8 +238,14 @@ def _fleet(argv: list[str]) -> int:
     finally:
         for n in nodes:
             n.close()
-    report = {n.name: {"published": n.stats["published"], "missed": n.airframe.missed,
-                       "publish_errors": n.stats["publish_errors"]} for n in nodes}
+    report = {
+        n.name: {
+            "published": n.stats["published"],
+            "missed": n.airframe.missed,
+            "publish_errors": n.stats["publish_errors"],
+        }
+        for n in nodes
+    }
     print("fleet report " + json.dumps(report), flush=True)
     return 0
 

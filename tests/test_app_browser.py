@@ -5,21 +5,36 @@ from __future__ import annotations
 import os
 
 import pytest
+from browser_helpers import (
+    chromium_context,
+    dismiss_notices,
+    have_chromium,
+    open_app,
+    type_value,
+    uplot_state,
+    wait_for,
+)
 
-from browser_helpers import chromium_context, dismiss_notices, have_chromium, open_app, type_value, uplot_state, wait_for
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(120),
-              pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")]
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.timeout(120),
+    pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)"),
+]
 
 SHOTS = os.path.join(os.path.dirname(__file__), "..", "docs", "screenshots")
 
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    handle = start_app(presets.load("eagle-2018"),
-                       options=AppOptions(port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))))
+    handle = start_app(
+        presets.load("eagle-2018"),
+        options=AppOptions(
+            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
+        ),
+    )
     try:
         assert handle.wait_ready(60.0) and handle.shared.warm_error is None, handle.shared.warm_error
         yield handle
@@ -68,7 +83,9 @@ def test_tune_push_and_watch_telemetry(app, first):
     page.get_by_text(k_new, exact=True).first.wait_for(timeout=10_000)
     chart = _uuid(tab.tuning.preview.attitude)
     final_roll = float(tab.session.preview.angles_deg[-1, 0])
-    wait_for(lambda: (s := uplot_state(page, chart)) is not None and abs(s["last"][1] - final_roll) < 1e-6, 10.0)
+    wait_for(
+        lambda: (s := uplot_state(page, chart)) is not None and abs(s["last"][1] - final_roll) < 1e-6, 10.0
+    )
     os.makedirs(SHOTS, exist_ok=True)
     page.mouse.move(10, 400)  # no tooltip in the picture
     dismiss_notices(page)
@@ -114,7 +131,12 @@ def test_save_and_reload_a_preset(app, first):
     wait_for(lambda: panel.name.value == "slow-motors" and panel.group.value == "group-7", 10.0)
     page.get_by_role("button", name="Save preset").click()
     page.get_by_text("Preset saved").first.wait_for(timeout=10_000)
-    assert presets.PresetStore(app.shared.options.presets_root, readonly=()).load("group-7/slow-motors").params.motor.tau == 0.05
+    assert (
+        presets.PresetStore(app.shared.options.presets_root, readonly=())
+        .load("group-7/slow-motors")
+        .params.motor.tau
+        == 0.05
+    )
 
     # Back to the shipped preset, then load the saved one from the list: tau comes back.
     tab.panels["Presets"].choice.value = "eagle/eagle-2018"  # what picking it in the list sends
@@ -134,8 +156,13 @@ def test_save_and_reload_a_preset(app, first):
     page.get_by_text("Upload refused").first.wait_for(timeout=10_000)
     assert tab.session.values()["motor.tau"] == 0.05
     good = presets.dumps(presets.load("eagle-2018").with_meta(name="uploaded", group="group-8"))
-    upload.set_input_files({"name": "uploaded.toml", "mimeType": "text/plain",
-                            "buffer": good.replace("tau = 0.035", "tau = 0.06").encode()})
+    upload.set_input_files(
+        {
+            "name": "uploaded.toml",
+            "mimeType": "text/plain",
+            "buffer": good.replace("tau = 0.035", "tau = 0.06").encode(),
+        }
+    )
     wait_for(lambda: tab.session.loaded.meta.name == "uploaded", 15.0)
     assert tab.session.values()["motor.tau"] == 0.06
 
@@ -147,7 +174,7 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     p2 = open_app(browser, app.url)
     t2 = _tab_of(app, known)
     type_value(p1, _uuid(t1.tuning.handles["control.R[2]"]), "1.5")
-    wait_for(lambda: t1.session.values()["control.R[2]"] == pytest.approx(10 ** 1.5), 10.0)
+    wait_for(lambda: t1.session.values()["control.R[2]"] == pytest.approx(10**1.5), 10.0)
     assert t2.session.values()["control.R[2]"] == 8.0
     k2 = f"{t2.session.design.K[2, 2]:.4g}"
     p2.get_by_text(k2, exact=True).first.wait_for(timeout=10_000)

@@ -21,8 +21,21 @@ def _free_endpoint() -> str:
 
 def test_the_default_command_serves_the_page_on_loopback_and_stops_on_ctrl_c():
     # --connect to a free port nobody listens on: never reach someone else's vehicle on 7447.
-    p = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "--port", "0", "--no-sim-vehicle",
-                          "--connect", _free_endpoint()], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "eagle_tuner",
+            "--port",
+            "0",
+            "--no-sim-vehicle",
+            "--connect",
+            _free_endpoint(),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         url = None
         for line in p.stdout:
@@ -41,17 +54,22 @@ def test_the_default_command_serves_the_page_on_loopback_and_stops_on_ctrl_c():
             p.wait()
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["app", "--port", "99999"], "port"),
-    (["app", "--preset", "no-such"], "no-such"),
-    (["app", "--connect", "tcp/10.0.0.1:7447"], "loopback"),
-    (["app", "--set", "motor.tau=-1"], "motor.tau"),
-    (["app", "--zenoh-config", "no/such/tuner.json5"], "zenoh-config"),
-    (["app", "--frame-cap", "fast"], "frame cap 'fast'"),
-    (["app", "--frame-cap", "0"], "1..240"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["app", "--port", "99999"], "port"),
+        (["app", "--preset", "no-such"], "no-such"),
+        (["app", "--connect", "tcp/10.0.0.1:7447"], "loopback"),
+        (["app", "--set", "motor.tau=-1"], "motor.tau"),
+        (["app", "--zenoh-config", "no/such/tuner.json5"], "zenoh-config"),
+        (["app", "--frame-cap", "fast"], "frame cap 'fast'"),
+        (["app", "--frame-cap", "0"], "1..240"),
+    ],
+)
 def test_bad_arguments_are_one_line_and_exit_2(args, needle):
-    r = subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=30)
+    r = subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=30
+    )
     assert r.returncode == 2, (args, r.stderr)
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1

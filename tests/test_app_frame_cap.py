@@ -6,8 +6,8 @@ import contextlib
 import time
 
 import pytest
-
 from browser_helpers import chromium_context, have_chromium, open_app, wait_for
+
 from eagle_tuner.app.frame_cap import CAP_CHOICES, parse_cap
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -42,8 +42,12 @@ def _choose(page, label: str, option: str) -> None:
 @pytest.mark.timeout(150)
 @pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")
 def test_auto_caps_a_software_renderer_and_the_user_can_change_it():
-    with start_app(presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), sim_vehicle=False)) as app, \
-            chromium_context() as ctx:
+    with (
+        start_app(
+            presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), sim_vehicle=False)
+        ) as app,
+        chromium_context() as ctx,
+    ):
         assert app.wait_ready(60.0)
         page = open_app(ctx, app.url, timeout_s=60)
         st = wait_for(lambda: (s := page.evaluate(_STATE)) and s["viserDpr"] is not None and s, 20.0)
@@ -79,12 +83,21 @@ _WATCH = """(text) => { window.__seen = undefined;
 @contextlib.contextmanager
 def _app_in_browser(preset=None):
     """The app (no embedded vehicle), one Chromium page on it with the script running, its tab."""
-    with start_app(preset or presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), sim_vehicle=False)) as app, \
-            chromium_context() as ctx:
+    with (
+        start_app(
+            preset or presets.load("eagle-2018"), options=AppOptions(port=0, connect=(), sim_vehicle=False)
+        ) as app,
+        chromium_context() as ctx,
+    ):
         assert app.wait_ready(60.0)
         page = open_app(ctx, app.url, timeout_s=60)
         tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
-        wait_for(lambda: page.evaluate("() => !!(window.__eagleFrameCap && window.__viserMutable && window.__viserTestpoints)"), 20.0)
+        wait_for(
+            lambda: page.evaluate(
+                "() => !!(window.__eagleFrameCap && window.__viserMutable && window.__viserTestpoints)"
+            ),
+            20.0,
+        )
         yield app, page, tab
         page.close()
 
@@ -111,7 +124,9 @@ def test_gui_updates_queued_behind_a_pose_are_applied_before_the_next_frame():
                 tab.tuning.status.content = f"probe answer {n}"
             tab.client.flush()
             wait_for(lambda: page.evaluate("() => window.__seen") is not None, 10.0, interval=0.01)
-            assert page.evaluate("() => window.__seen") == rendered, f"round {n}: the GUI update waited for a frame"
+            assert page.evaluate("() => window.__seen") == rendered, (
+                f"round {n}: the GUI update waited for a frame"
+            )
             assert page.evaluate("() => window.__eagleFrameCap.guiFirst") > first
         # The pose is still rendered, in the next frame the cap allows.
         page.evaluate("() => window.__eagleFrameCap.set('auto')")
@@ -124,6 +139,7 @@ def test_gui_updates_queued_behind_a_pose_are_applied_before_the_next_frame():
 @pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)")
 def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_inputs_do_not():
     from browser_helpers import field_input
+
     from eagle_tuner.app.session import TuningSession
 
     preset = presets.load("eagle-2018")
@@ -134,16 +150,22 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
         box = field_input(page, tab.tuning.handles["control.Q[0]"]._impl.uuid)
         for n, log_q in enumerate((2.3, 2.6)):
-            k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', 10 ** log_q).design.K[0, 0]:.4g}"
+            k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', 10**log_q).design.K[0, 0]:.4g}"
             wait_for(lambda: _renders_per_s(page, 0.5) > 2.0, 20.0)  # the scene is animating again
             held0 = page.evaluate("() => window.__eagleFrameCap.held")
             page.evaluate(_WATCH, k_text)
-            page.evaluate("() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; }, {capture: true, once: true}); }")
+            page.evaluate(
+                "() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; }, {capture: true, once: true}); }"
+            )
             box.fill(f"{log_q:g}")
             wait_for(lambda: page.evaluate("() => window.__seen") is not None, 30.0)
             at_input, at_answer = page.evaluate("() => [window.__atInput, window.__seen]")
-            assert at_answer == at_input, f"edit {n}: {at_answer - at_input} frames rendered before the answer"
-            assert page.evaluate("() => window.__eagleFrameCap.held") > held0  # frames were requested and held
+            assert at_answer == at_input, (
+                f"edit {n}: {at_answer - at_input} frames rendered before the answer"
+            )
+            assert (
+                page.evaluate("() => window.__eagleFrameCap.held") > held0
+            )  # frames were requested and held
             # and the hold ends once the answer is painted (a browser frame later), not by the wait
             wait_for(lambda: not page.evaluate("() => window.__eagleFrameCap.holding()"), 5.0, interval=0.01)
         # Frames go on after the answer (the scene resumes after tab.SCENE_HOLD_S).

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
 from link_helpers import REPO, free_loopback_endpoint, gainset, spawn_cli, vehicle_node
-from browser_helpers import wait_for
+
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import LinkConfig
@@ -19,8 +18,16 @@ def test_the_app_logs_in_to_the_lab_router_and_pushes():
     with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
         vlink = LinkConfig(config_file=str(LAB / "vehicle.json5"), connect=(ep,))
         with vehicle_node(name="lab-7", link=vlink) as node:
-            handle = start_app(presets.load("eagle-2018"), options=AppOptions(
-                port=0, sim_vehicle=False, live_sim=False, connect=(ep,), zenoh_config=str(LAB / "tuner.json5")))
+            handle = start_app(
+                presets.load("eagle-2018"),
+                options=AppOptions(
+                    port=0,
+                    sim_vehicle=False,
+                    live_sim=False,
+                    connect=(ep,),
+                    zenoh_config=str(LAB / "tuner.json5"),
+                ),
+            )
             try:
                 assert handle.wait_ready(60.0) and handle.shared.link is not None, handle.shared.warm_error
                 client = handle.shared.link.client
@@ -35,8 +42,10 @@ def test_the_app_logs_in_to_the_lab_router_and_pushes():
 def test_without_the_login_the_app_never_links():
     ep = free_loopback_endpoint()
     with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
-        handle = start_app(presets.load("eagle-2018"), options=AppOptions(
-            port=0, sim_vehicle=False, live_sim=False, connect=(ep,)))
+        handle = start_app(
+            presets.load("eagle-2018"),
+            options=AppOptions(port=0, sim_vehicle=False, live_sim=False, connect=(ep,)),
+        )
         try:
             assert handle.wait_ready(60.0)
             client = handle.shared.link.client

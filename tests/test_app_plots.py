@@ -6,7 +6,9 @@ import pytest
 from eagle_tuner.app.plots import decimate, fit_range
 
 
-@pytest.mark.parametrize("n,limit", [(0, 10), (1, 10), (10, 10), (11, 10), (358, 180), (1428, 240), (1429, 240)])
+@pytest.mark.parametrize(
+    "n,limit", [(0, 10), (1, 10), (10, 10), (11, 10), (358, 180), (1428, 240), (1429, 240)]
+)
 def test_decimation_keeps_the_newest_sample_at_even_spacing_within_the_limit(n, limit):
     idx = np.arange(n)[decimate(n, limit)]
     assert len(idx) <= limit

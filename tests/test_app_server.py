@@ -8,8 +8,8 @@ import urllib.request
 
 import numpy as np
 import pytest
-
 from browser_helpers import ViserSocket, wait_for
+
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -18,8 +18,12 @@ pytestmark = pytest.mark.timeout(90)
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    handle = start_app(presets.load("eagle-2018"),
-                       options=AppOptions(port=0, sim_vehicle=False, connect=(), presets_root=str(tmp_path_factory.mktemp("presets"))))
+    handle = start_app(
+        presets.load("eagle-2018"),
+        options=AppOptions(
+            port=0, sim_vehicle=False, connect=(), presets_root=str(tmp_path_factory.mktemp("presets"))
+        ),
+    )
     try:
         yield handle
     finally:
@@ -44,8 +48,11 @@ def _uuid(handle) -> str:
 
 def _contents(sock, handle) -> list[str]:
     # Markdown travels as its rendered source in the "_markdown" property, HTML as "content".
-    return [u.get("_markdown", u.get("content")) for u in sock.updates_of(_uuid(handle))
-            if "_markdown" in u or "content" in u]
+    return [
+        u.get("_markdown", u.get("content"))
+        for u in sock.updates_of(_uuid(handle))
+        if "_markdown" in u or "content" in u
+    ]
 
 
 def test_the_page_is_served_on_loopback(app):
@@ -116,7 +123,9 @@ def test_an_invalid_value_is_refused_at_the_field_and_the_design_stays(app, sock
     design = tab.session.design
     tau = tab.tuning.handles["motor.tau"]
     sock.set_value(_uuid(tau), -0.5)
-    wait_for(lambda: any("motor.tau" in c and "Refused" in c for c in _contents(sock, tab.tuning.status)), 10.0)
+    wait_for(
+        lambda: any("motor.tau" in c and "Refused" in c for c in _contents(sock, tab.tuning.status)), 10.0
+    )
     assert tab.session.design is design
     assert tab.session.values()["motor.tau"] == 0.035
     # The field is put back to the last valid value, and a notification says why.
@@ -141,7 +150,7 @@ def test_each_tab_has_its_own_session(app, sock):
         known = {id(sock.tab)}
         tab2 = wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0)
         sock.set_value(_uuid(sock.tab.tuning.handles["control.R[2]"]), 1.5)
-        wait_for(lambda: sock.tab.session.values()["control.R[2]"] == pytest.approx(10 ** 1.5), 10.0)
+        wait_for(lambda: sock.tab.session.values()["control.R[2]"] == pytest.approx(10**1.5), 10.0)
         assert tab2.session.values()["control.R[2]"] == 8.0
     finally:
         other.close()
@@ -198,9 +207,21 @@ def test_the_gizmo_sets_the_reference_sliders(app, sock):
 
     q = quat.from_rpy(np.radians(12.0), np.radians(-8.0), 0.0)
     # The browser echoes the owner stamped on the gizmo it received (this tab's scene scope).
-    gizmo = wait_for(lambda: next((m for m in sock.of_type("TransformControlsMessage") if m["name"] == "/ref_gizmo"), None), 10.0)
-    sock.send({"type": "TransformControlsUpdateMessage", "name": "/ref_gizmo", "wxyz": tuple(float(x) for x in q),
-               "position": (0.0, 0.0, 0.6), "owner": gizmo.get("owner", "")})
+    gizmo = wait_for(
+        lambda: next(
+            (m for m in sock.of_type("TransformControlsMessage") if m["name"] == "/ref_gizmo"), None
+        ),
+        10.0,
+    )
+    sock.send(
+        {
+            "type": "TransformControlsUpdateMessage",
+            "name": "/ref_gizmo",
+            "wxyz": tuple(float(x) for x in q),
+            "position": (0.0, 0.0, 0.6),
+            "owner": gizmo.get("owner", ""),
+        }
+    )
     wait_for(lambda: abs(fly.sliders[0].value - 12.0) < 0.6 and abs(fly.sliders[1].value + 8.0) < 0.6, 10.0)
     np.testing.assert_allclose(fly.q_ref, q, atol=1e-9)
 
@@ -225,7 +246,12 @@ def _click(sock, handle, value=True):
 def _confirm_push(sock, tab, n_before: int, gid: str) -> None:
     """Press the confirmation's "Push <id> to sim-1" button, found in what the page received."""
     label = f"Push {gid} to sim-1"
-    msg = wait_for(lambda: next((m for m in sock.of_type("GuiButtonMessage")[n_before:] if m["props"]["label"] == label), None), 10.0)
+    msg = wait_for(
+        lambda: next(
+            (m for m in sock.of_type("GuiButtonMessage")[n_before:] if m["props"]["label"] == label), None
+        ),
+        10.0,
+    )
     sock.set_value(msg["uuid"], True)
 
 
@@ -250,7 +276,7 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         _click(sock, panel.arming, "Arm")
         wait_for(lambda: node.airframe.armed, 10.0)
         sock.set_value(_uuid(tab.tuning.handles["control.Q[2]"]), 1.5)
-        wait_for(lambda: tab.session.values()["control.Q[2]"] == pytest.approx(10 ** 1.5), 10.0)
+        wait_for(lambda: tab.session.values()["control.Q[2]"] == pytest.approx(10**1.5), 10.0)
         gid = panel.gainset()["id"]
         assert gid != first_id
         n = len(sock.of_type("GuiButtonMessage"))
@@ -278,8 +304,20 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         _click(sock, panel.record, "Stop + download")
         start = wait_for(lambda: next(iter(sock.of_type("FileTransferStartDownload")), None), 10.0)
         assert start["filename"].startswith("eagle-sim-1-") and start["filename"].endswith(".mcap")
-        parts = wait_for(lambda: (p := [m for m in sock.of_type("FileTransferPart") if m["transfer_uuid"] == start["transfer_uuid"]])
-                         and len(p) == start["part_count"] and p, 10.0)
+        parts = wait_for(
+            lambda: (
+                (
+                    p := [
+                        m
+                        for m in sock.of_type("FileTransferPart")
+                        if m["transfer_uuid"] == start["transfer_uuid"]
+                    ]
+                )
+                and len(p) == start["part_count"]
+                and p
+            ),
+            10.0,
+        )
         data = b"".join(bytes(p["content"]) for p in sorted(parts, key=lambda p: p["part_index"]))
         topics = [ch.topic for _, ch, _ in make_reader(io.BytesIO(data)).iter_messages()]
         assert topics.count("eagle/sim-1/telemetry") > 50  # ~140 at 238 Hz
@@ -316,16 +354,22 @@ def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
             known = {id(t) for t in app.shared.each_tab()}
             s = ViserSocket(app.port)
             socks.append(s)
-            tabs.append(wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0))
-        plans = [("control.Q[2]", [0.5 + 0.05 * i for i in range(25)]),
-                 ("control.R[0]", [0.2 + 0.05 * i for i in range(25)]),
-                 ("motor.tau", [0.02 + 0.001 * i for i in range(25)])]
+            tabs.append(
+                wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0)
+            )
+        plans = [
+            ("control.Q[2]", [0.5 + 0.05 * i for i in range(25)]),
+            ("control.R[0]", [0.2 + 0.05 * i for i in range(25)]),
+            ("motor.tau", [0.02 + 0.001 * i for i in range(25)]),
+        ]
 
         def burst(sock, tab, key, values):
             for v in values:
                 sock.set_value(_uuid(tab.tuning.handles[key]), v)
 
-        threads = [threading.Thread(target=burst, args=(s, t, k, vs)) for s, t, (k, vs) in zip(socks, tabs, plans)]
+        threads = [
+            threading.Thread(target=burst, args=(s, t, k, vs)) for s, t, (k, vs) in zip(socks, tabs, plans)
+        ]
         for th in threads:
             th.start()
         for th in threads:
@@ -358,12 +402,30 @@ def test_a_separately_started_vehicle_is_listed_pushed_and_streams(tmp_path):
     from eagle_tuner.link import free_loopback_endpoint
 
     ep = free_loopback_endpoint()
-    proc = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", "ext-1", "--listen", ep,
-                             "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "eagle_tuner",
+            "vehicle",
+            "--name",
+            "ext-1",
+            "--listen",
+            ep,
+            "--duration",
+            "60",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     handle = None
     try:
-        handle = start_app(presets.load("eagle-2018"), options=AppOptions(port=0, sim_vehicle=False, connect=(ep,),
-                                                                          scene_fps=5.0, presets_root=str(tmp_path)))
+        handle = start_app(
+            presets.load("eagle-2018"),
+            options=AppOptions(
+                port=0, sim_vehicle=False, connect=(ep,), scene_fps=5.0, presets_root=str(tmp_path)
+            ),
+        )
         assert handle.wait_ready(60.0) and handle.shared.link is not None
         hub = handle.shared.link
         wait_for(lambda: "ext-1" in hub.vehicles(), 20.0)
@@ -379,7 +441,10 @@ def test_a_separately_started_vehicle_is_listed_pushed_and_streams(tmp_path):
             assert r.status == "applied" and r.id == gid
             feed = hub.feed("ext-1")
             wait_for(lambda: feed.latest() is not None and feed.latest().gains_id == gid, 10.0)
-            wait_for(lambda: "ext-1" in tab.panels["Vehicle"].status.content and "online" in panel.status.content, 10.0)
+            wait_for(
+                lambda: "ext-1" in tab.panels["Vehicle"].status.content and "online" in panel.status.content,
+                10.0,
+            )
         finally:
             sock.close()
     finally:
@@ -396,6 +461,9 @@ def test_a_separately_started_vehicle_is_listed_pushed_and_streams(tmp_path):
 def test_margins_are_computed_on_request(app, sock):
     tab = sock.tab
     sock.set_value(_uuid(tab.tuning.margins_button), True)
-    wait_for(lambda: any("gain margin" in c and "disk margin" in c for c in _contents(sock, tab.tuning.margins)), 10.0)
+    wait_for(
+        lambda: any("gain margin" in c and "disk margin" in c for c in _contents(sock, tab.tuning.margins)),
+        10.0,
+    )
     sock.set_value(_uuid(tab.tuning.handles["control.R[2]"]), 1.2)  # a new design clears the old margins
     wait_for(lambda: tab.tuning.margins.content == "", 10.0)

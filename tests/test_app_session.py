@@ -44,14 +44,17 @@ def test_a_weight_change_redesigns_and_moves_its_linked_twin(preset):
     assert up.changed == ("control.Q[0]",) and up.values["control.Q[1]"] == 600.0
 
 
-@pytest.mark.parametrize("key,value,field", [
-    ("motor.tau", -0.01, "motor.tau"),
-    ("motor.V_min", 20.0, "motor.V_min"),
-    ("control.R[2]", 0.0, "control.R[2]"),
-    ("airframe.mass", float("nan"), "airframe.mass"),
-    ("airframe.mass", "heavy", "airframe.mass"),
-    ("control.fs", 0.5, "control.fs"),
-])
+@pytest.mark.parametrize(
+    "key,value,field",
+    [
+        ("motor.tau", -0.01, "motor.tau"),
+        ("motor.V_min", 20.0, "motor.V_min"),
+        ("control.R[2]", 0.0, "control.R[2]"),
+        ("airframe.mass", float("nan"), "airframe.mass"),
+        ("airframe.mass", "heavy", "airframe.mass"),
+        ("control.fs", 0.5, "control.fs"),
+    ],
+)
 def test_a_refused_value_changes_nothing_and_says_why(preset, key, value, field):
     s = TuningSession(preset)
     before, design = s.values(), s.design

@@ -22,8 +22,10 @@ def test_core_sources_do_not_import_ui_or_network():
 
 
 def test_importing_the_core_loads_neither():
-    code = ("import sys, eagle_tuner.core.presets, eagle_tuner.core.design, eagle_tuner.core.gainset, "
-            "eagle_tuner.core.margins, eagle_tuner.core.export; "
-            "print(sorted(m for m in ('viser', 'zenoh') if m in sys.modules))")
+    code = (
+        "import sys, eagle_tuner.core.presets, eagle_tuner.core.design, eagle_tuner.core.gainset, "
+        "eagle_tuner.core.margins, eagle_tuner.core.export; "
+        "print(sorted(m for m in ('viser', 'zenoh') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "[]"

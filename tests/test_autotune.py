@@ -8,8 +8,17 @@ import threading
 import numpy as np
 import pytest
 
-from eagle_tuner.autotune import (AutotuneError, AxisSpec, Evaluator, Robustness, Spec, WeightSpace, autotune,
-                                  load_spec, spec_from_dict)
+from eagle_tuner.autotune import (
+    AutotuneError,
+    AxisSpec,
+    Evaluator,
+    Robustness,
+    Spec,
+    WeightSpace,
+    autotune,
+    load_spec,
+    spec_from_dict,
+)
 from eagle_tuner.autotune import cost as cost_mod
 from eagle_tuner.autotune.optimisers import minimise
 from eagle_tuner.core import presets
@@ -39,8 +48,11 @@ def test_batched_gains_equal_core_design(eagle):
     assert ok.all()
     for x, k in zip(X, K):
         w = space.weights(x)
-        ref = design(eagle.params, ControlSpec(fs=eagle.control.fs, weights=w, u_max=eagle.control.u_max),
-                     eagle.observer).K
+        ref = design(
+            eagle.params,
+            ControlSpec(fs=eagle.control.fs, weights=w, u_max=eagle.control.u_max),
+            eagle.observer,
+        ).K
         assert np.max(np.abs(k - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
 
 
@@ -84,8 +96,10 @@ def test_spec_errors_carry_field_value_expected(tmp_path):
         Robustness(samples=4, ranges={"airframe.Jxx": (0.03, 0.04)})
     assert e.value.field == "robust.ranges.airframe.Jxx"
     f = tmp_path / "spec.toml"
-    f.write_text('margin = 0.1\n[all]\nrise = 0.2\nsettling = 0.4\n[yaw]\nrise = 0.5\n[robust]\nsamples = 4\n'
-                 'ranges = { "motor.tau" = [0.03, 0.04] }\n')
+    f.write_text(
+        "margin = 0.1\n[all]\nrise = 0.2\nsettling = 0.4\n[yaw]\nrise = 0.5\n[robust]\nsamples = 4\n"
+        'ranges = { "motor.tau" = [0.03, 0.04] }\n'
+    )
     spec, robust = load_spec(f)
     assert spec.roll.rise == 0.2 and spec.yaw.rise == 0.5 and spec.yaw.settling == 0.4 and spec.margin == 0.1
     assert robust.samples == 4 and robust.ranges == {"motor.tau": (0.03, 0.04)}
@@ -98,18 +112,25 @@ def test_spec_errors_carry_field_value_expected(tmp_path):
 def test_autotune_meets_the_spec_and_the_simulator_agrees(eagle, tuned):
     assert tuned.met and tuned.cost == 0.0 and tuned.reason == "target"
     assert np.all(np.nan_to_num(tuned.ratios, nan=0) <= 0.95 + 1e-9)
-    assert set(tuned.binding) <= {f"{a}.{m}" for a in ("roll", "pitch", "yaw")
-                                   for m in ("rise", "overshoot", "settling", "peak_u")}
+    assert set(tuned.binding) <= {
+        f"{a}.{m}" for a in ("roll", "pitch", "yaw") for m in ("rise", "overshoot", "settling", "peak_u")
+    }
     # The eagle-2018 weights themselves do not meet it (rise 0.4 s, peak input 1.56 u_max on roll)
     ev = Evaluator(eagle, SPEC)
     r0, _ = cost_mod.ratios(ev.evaluate(eagle.design().K[None]), SPEC, ev.u_max)
     assert cost_mod.cost(r0, SPEC.margin)[0] > 0.1
     # Independent check through the public simulator, from the saved weights' own design
-    d = design(eagle.params, ControlSpec(fs=238.0, weights=tuned.weights, u_max=eagle.control.u_max), eagle.observer)
+    d = design(
+        eagle.params, ControlSpec(fs=238.0, weights=tuned.weights, u_max=eagle.control.u_max), eagle.observer
+    )
     assert np.allclose(d.K, tuned.K, atol=1e-9)
     for j, (axis, a) in enumerate(zip(("roll", "pitch", "yaw"), SPEC.axes)):
-        m = simulate(eagle.params, d, Scenario.step(axis, 10.0, at=0.0, duration=SPEC.sim_duration(j)),
-                     SimOptions(noise=False)).metrics.axes[j]
+        m = simulate(
+            eagle.params,
+            d,
+            Scenario.step(axis, 10.0, at=0.0, duration=SPEC.sim_duration(j)),
+            SimOptions(noise=False),
+        ).metrics.axes[j]
         assert m.rise_s <= a.rise and m.settling_s <= a.settling and m.overshoot_pct <= a.overshoot
         assert m.peak_u <= a.peak_u * eagle.control.u_max[j]
     text = tuned.table()
@@ -139,7 +160,9 @@ def test_progress_and_stop_flag(eagle):
     r = autotune(eagle, hard, max_time=30.0, progress=progress, stop=stop)
     assert r.reason == "stopped" and not r.met
     assert len(seen) >= 2 and all(b.sims >= a.sims for a, b in zip(seen, seen[1:]))
-    assert seen[-1].best_K.shape == (3, 9) and seen[-1].best_cost == pytest.approx(min(s.best_cost for s in seen))
+    assert seen[-1].best_K.shape == (3, 9) and seen[-1].best_cost == pytest.approx(
+        min(s.best_cost for s in seen)
+    )
     assert "roll.rise" in r.binding and "VIOLATED" in r.table()
 
 
@@ -158,10 +181,19 @@ def test_robust_worst_case_is_no_better_than_nominal(eagle):
 @pytest.mark.parametrize("method", ["nelder-mead", "ga"])
 def test_other_optimisers_improve_on_a_quadratic(method):
     f = lambda X: np.sum((X - 1.5) ** 2, axis=1)  # noqa: E731
-    r = minimise(f, np.zeros(4), (np.full(4, -3.0), np.full(4, 3.0)), method=method, target=1e-4,
-                 max_time=5.0, popsize=64 if method == "ga" else None)
+    r = minimise(
+        f,
+        np.zeros(4),
+        (np.full(4, -3.0), np.full(4, 3.0)),
+        method=method,
+        target=1e-4,
+        max_time=5.0,
+        popsize=64 if method == "ga" else None,
+    )
     assert r.f < 0.05 and np.allclose(r.x, 1.5, atol=0.2)
-    r = minimise(f, np.zeros(4), (np.full(4, -3.0), np.full(4, 3.0)), method="cmaes", target=1e-8, max_time=5.0)
+    r = minimise(
+        f, np.zeros(4), (np.full(4, -3.0), np.full(4, 3.0)), method="cmaes", target=1e-8, max_time=5.0
+    )
     assert r.reason == "target" and r.f <= 1e-8
 
 
@@ -169,21 +201,47 @@ def _cli(*args, env_root):
     import os
 
     env = dict(os.environ, EAGLE_TUNER_PRESETS=str(env_root))
-    return subprocess.run([sys.executable, "-m", "eagle_tuner", "autotune", *args], capture_output=True,
-                          text=True, env=env, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "autotune", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
 
 
 def test_cli_bad_arguments_exit_2_with_one_line(tmp_path):
-    for args in (["--rise", "0.2,0.3"], [], ["--rise", "-1"], ["--rise", "0.2", "--group", "g"],
-                 ["--rise", "0.2", "--save", "../x"]):
+    for args in (
+        ["--rise", "0.2,0.3"],
+        [],
+        ["--rise", "-1"],
+        ["--rise", "0.2", "--group", "g"],
+        ["--rise", "0.2", "--save", "../x"],
+    ):
         p = _cli(*args, env_root=tmp_path)
         assert p.returncode == 2, (args, p.stderr)
         assert p.stderr.startswith("eagle-tuner: error:") and p.stderr.count("\n") == 1
 
 
 def test_cli_json_and_save(tmp_path):
-    p = _cli("--rise", "0.2,0.2,0.5", "--overshoot", "5", "--settling", "0.4,0.4,1.0", "--peak-u", "1",
-             "--max-time", "60", "--save", "cli-tuned", "--group", "t", "--json", env_root=tmp_path)
+    p = _cli(
+        "--rise",
+        "0.2,0.2,0.5",
+        "--overshoot",
+        "5",
+        "--settling",
+        "0.4,0.4,1.0",
+        "--peak-u",
+        "1",
+        "--max-time",
+        "60",
+        "--save",
+        "cli-tuned",
+        "--group",
+        "t",
+        "--json",
+        env_root=tmp_path,
+    )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert out["met"] and (tmp_path / "t" / "cli-tuned.toml").is_file()
@@ -191,8 +249,10 @@ def test_cli_json_and_save(tmp_path):
 
 
 def test_importing_autotune_and_fit_loads_no_ui_network_or_plotting():
-    code = ("import sys, eagle_tuner.autotune, eagle_tuner.fit, eagle_tuner.cli.autotune, eagle_tuner.cli.fit; "
-            "print(sorted(m for m in ('viser', 'zenoh', 'matplotlib', 'control') if m in sys.modules))")
+    code = (
+        "import sys, eagle_tuner.autotune, eagle_tuner.fit, eagle_tuner.cli.autotune, eagle_tuner.cli.fit; "
+        "print(sorted(m for m in ('viser', 'zenoh', 'matplotlib', 'control') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "[]"
 

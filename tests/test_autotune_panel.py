@@ -23,8 +23,12 @@ def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
     preset = presets.load("eagle-2018")
     applied, saved = [], []
     store = presets.PresetStore(tmp_path, readonly=())
-    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=applied.append,
-                                 save_preset=lambda p: saved.append(store.save(p)) or saved[-1])
+    panel = build_autotune_panel(
+        server.gui,
+        get_preset=lambda: preset,
+        apply_weights=applied.append,
+        save_preset=lambda p: saved.append(store.save(p)) or saved[-1],
+    )
     panel.max_time.value = 60.0  # a budget: the search stops as soon as the spec is met
     assert panel.stop_button.disabled and panel.apply_button.disabled
     assert panel.start()
@@ -39,7 +43,10 @@ def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
     assert panel.apply() and isinstance(applied[0], Weights) and np.array_equal(applied[0].Q, r.weights.Q)
     panel.name.value = "panel-tuned"
     path = panel.save()
-    assert path == saved[0] and store.load("eagle/panel-tuned").control.weights.Q.tolist() == r.weights.Q.tolist()
+    assert (
+        path == saved[0]
+        and store.load("eagle/panel-tuned").control.weights.Q.tolist() == r.weights.Q.tolist()
+    )
 
 
 def test_stop_button_ends_the_search_with_the_best_so_far(server):
@@ -84,7 +91,9 @@ def test_a_headless_browser_click_starts_it_and_sees_progress(server):
     built = []
 
     def on_connect(client):
-        built.append(build_autotune_panel(client.gui, get_preset=lambda: preset, apply_weights=lambda w: None))
+        built.append(
+            build_autotune_panel(client.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
+        )
 
     server.on_client_connect(on_connect)
     sock = ViserSocket(server.get_port())

@@ -11,14 +11,29 @@ from eagle_tuner.core import gainset
 
 
 def run(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_design_json_has_the_documented_keys():
     r = run("design", "--preset", "eagle-2018", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    for key in ("n_h", "k1", "k2", "Gamma_n", "Gamma_u", "Ad", "Bd", "Cd", "K", "L", "observer", "spectral_radius"):
+    for key in (
+        "n_h",
+        "k1",
+        "k2",
+        "Gamma_n",
+        "Gamma_u",
+        "Ad",
+        "Bd",
+        "Cd",
+        "K",
+        "L",
+        "observer",
+        "spectral_radius",
+    ):
         assert key in d
     assert d["k1"] == pytest.approx(116.55)
     assert np.array(d["K"]).shape == (3, 9) and np.array(d["L"]).shape == (9, 6)
@@ -27,7 +42,9 @@ def test_design_json_has_the_documented_keys():
 
 def test_set_overrides_change_the_design():
     base = json.loads(run("design", "--json").stdout)
-    r = run("design", "--json", "--set", "motor.tau=0.045", "--set", "control.Q[0]=500", "--set", "control.R=4")
+    r = run(
+        "design", "--json", "--set", "motor.tau=0.045", "--set", "control.Q[0]=500", "--set", "control.R=4"
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["k2"] == pytest.approx(1 / 0.045)
@@ -41,17 +58,20 @@ def test_human_output_has_units():
         assert text in r.stdout
 
 
-@pytest.mark.parametrize("args", [
-    ["design", "--set", "motor.tau=-1"],
-    ["design", "--set", "motor.tau=abc"],
-    ["design", "--set", "nonsense"],
-    ["design", "--set", "control.Q=1,2"],
-    ["design", "--set", "warp.drive=9"],
-    ["design", "--preset", "no-such-preset"],
-    ["export", "--format", "pdf"],
-    ["no-such-command"],
-    ["design", "--bogus-flag"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["design", "--set", "motor.tau=-1"],
+        ["design", "--set", "motor.tau=abc"],
+        ["design", "--set", "nonsense"],
+        ["design", "--set", "control.Q=1,2"],
+        ["design", "--set", "warp.drive=9"],
+        ["design", "--preset", "no-such-preset"],
+        ["export", "--format", "pdf"],
+        ["no-such-command"],
+        ["design", "--bogus-flag"],
+    ],
+)
 def test_bad_arguments_give_one_line_and_exit_2(args):
     r = run(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)

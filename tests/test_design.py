@@ -65,18 +65,27 @@ def test_kalman_gains_both_forms(preset, d):
     Lf = St @ d.Cd.T @ np.linalg.inv(d.Cd @ St @ d.Cd.T + V)
     np.testing.assert_allclose(d.L_current, Lf, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(d.L_predictor, d.Ad @ d.L_current, atol=1e-14)
-    cur = design(preset.params, preset.control, ObserverSpec(preset.observer.process, preset.observer.sensor, "current"))
+    cur = design(
+        preset.params,
+        preset.control,
+        ObserverSpec(preset.observer.process, preset.observer.sensor, "current"),
+    )
     assert cur.observer == "current"
     np.testing.assert_allclose(cur.L, Lf, rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(np.sort(np.abs(cur.observer_poles)),
-                               np.sort(np.abs(np.linalg.eigvals((np.eye(9) - Lf @ d.Cd) @ d.Ad))), rtol=1e-8)
+    np.testing.assert_allclose(
+        np.sort(np.abs(cur.observer_poles)),
+        np.sort(np.abs(np.linalg.eigvals((np.eye(9) - Lf @ d.Cd) @ d.Ad))),
+        rtol=1e-8,
+    )
     assert d.observer_spectral_radius < 1 and cur.observer_spectral_radius < 1
 
 
 def test_coupled_fallback_agrees_with_axis_split(d):
     # the general 9x9 path (used when the model does not split per axis) gives the same solutions
     Q = np.diag(d.control.weights.Q)
-    X = dm.solve_dare_stack(np.stack([d.Ad]), np.stack([(d.Bd / d.control.weights.R) @ d.Bd.T]), np.stack([Q]))[0]
+    X = dm.solve_dare_stack(
+        np.stack([d.Ad]), np.stack([(d.Bd / d.control.weights.R) @ d.Bd.T]), np.stack([Q])
+    )[0]
     np.testing.assert_allclose(X, d.P, rtol=1e-9, atol=1e-9 * np.abs(X).max())
     Ad = d.Ad.copy()
     Ad[0, 1] = 1e-9  # a tiny coupling: no axis split any more
@@ -90,15 +99,18 @@ def test_design_is_immutable(d):
         d.K = None  # type: ignore[misc]
 
 
-@pytest.mark.parametrize("Q,R,field", [
-    ([-1] + [1] * 8, [1, 1, 1], "control.Q[0]"),
-    ([1] * 9, [0, 1, 1], "control.R[0]"),
-    ([1] * 9, [1, -1, 1], "control.R[1]"),
-    ([np.nan] + [1] * 8, [1, 1, 1], "control.Q[0]"),
-    ([1] * 8, [1, 1, 1], "control.Q"),
-    ([0, 0, 0] + [1] * 6, [1, 1, 1], "control.Q"),
-    ([1] * 9, [np.inf, 1, 1], "control.R[0]"),
-])
+@pytest.mark.parametrize(
+    "Q,R,field",
+    [
+        ([-1] + [1] * 8, [1, 1, 1], "control.Q[0]"),
+        ([1] * 9, [0, 1, 1], "control.R[0]"),
+        ([1] * 9, [1, -1, 1], "control.R[1]"),
+        ([np.nan] + [1] * 8, [1, 1, 1], "control.Q[0]"),
+        ([1] * 8, [1, 1, 1], "control.Q"),
+        ([0, 0, 0] + [1] * 6, [1, 1, 1], "control.Q"),
+        ([1] * 9, [np.inf, 1, 1], "control.R[0]"),
+    ],
+)
 def test_weights_that_are_not_definite_are_refused(Q, R, field):
     with pytest.raises(DesignError) as e:
         Weights(Q, R)
@@ -135,8 +147,12 @@ def test_bad_sample_rate_and_limits():
 
 
 def test_faster_sampling_moves_poles_towards_one(preset):
-    slow = design(preset.params, ControlSpec(100.0, preset.control.weights, preset.control.u_max), preset.observer)
-    fast = design(preset.params, ControlSpec(1000.0, preset.control.weights, preset.control.u_max), preset.observer)
+    slow = design(
+        preset.params, ControlSpec(100.0, preset.control.weights, preset.control.u_max), preset.observer
+    )
+    fast = design(
+        preset.params, ControlSpec(1000.0, preset.control.weights, preset.control.u_max), preset.observer
+    )
     assert slow.spectral_radius < fast.spectral_radius < 1
     # the same continuous closed loop: log(z) fs agrees roughly for the dominant pole
     assert np.log(slow.spectral_radius) * 100 == pytest.approx(np.log(fast.spectral_radius) * 1000, rel=0.15)

@@ -61,7 +61,8 @@ def test_fit_recovers_tau_and_inertias_within_5_percent(result, recorded):
     for j in range(3):
         assert result.Gamma_n[j].value == pytest.approx(true_gn[j], rel=0.05)
     assert result.Gamma_u[0].value == 0.0 and result.Gamma_u[2].value == pytest.approx(
-        recorded["true"].derived.Gamma_u[2], rel=0.05)
+        recorded["true"].derived.Gamma_u[2], rel=0.05
+    )
 
 
 def test_held_out_prediction_beats_the_preset_and_the_hold(result):
@@ -126,7 +127,9 @@ def test_bad_data_gives_clear_errors_not_numbers(eagle, recorded):
     with pytest.raises(FitError) as e:
         fit(from_arrays(*args), eagle.params, model="magic")
     assert e.value.field == "model"
-    every4 = from_arrays(*(a[::4] for a in args))  # decimated by 4 with seq renumbered, as a decimating vehicle does
+    every4 = from_arrays(
+        *(a[::4] for a in args)
+    )  # decimated by 4 with seq renumbered, as a decimating vehicle does
     with pytest.raises(FitError) as e:
         fit(every4, eagle.params, fs=238.0)
     assert e.value.field == "fs" and e.value.value == pytest.approx(59.5) and "238 Hz" in e.value.expected
@@ -151,10 +154,22 @@ def _record(path, recorded, vehicles=("sim-1",), drop=None, armed=True):
             if drop is not None and k == drop:
                 continue
             for v in vehicles:
-                rec.write_telemetry(Telemetry(
-                    vehicle=v, seq=1000 + k, t=float(r["t"][k]), q=tuple(r["q"][k]), w=tuple(r["w"][k]),
-                    n_hat=tuple(r["n_hat"][k]), u=tuple(r["u"][k]), q_ref=tuple(r["q_ref"][k]), gains_id="abc",
-                    armed=armed, thrust=0.56, recv=1.7e9 + float(r["t"][k])))
+                rec.write_telemetry(
+                    Telemetry(
+                        vehicle=v,
+                        seq=1000 + k,
+                        t=float(r["t"][k]),
+                        q=tuple(r["q"][k]),
+                        w=tuple(r["w"][k]),
+                        n_hat=tuple(r["n_hat"][k]),
+                        u=tuple(r["u"][k]),
+                        q_ref=tuple(r["q_ref"][k]),
+                        gains_id="abc",
+                        armed=armed,
+                        thrust=0.56,
+                        recv=1.7e9 + float(r["t"][k]),
+                    )
+                )
 
 
 def test_mcap_from_the_link_recorder_end_to_end(eagle, recorded, result, tmp_path):
@@ -169,9 +184,28 @@ def test_mcap_from_the_link_recorder_end_to_end(eagle, recorded, result, tmp_pat
     # the CLI on the same file, with the figure and a saved preset
     env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path / "presets"))
     png = tmp_path / "q.png"
-    p = subprocess.run([sys.executable, "-m", "eagle_tuner", "fit", str(path), "--preset", "eagle-2018",
-                        "--plot", str(png), "--save", "fitted", "--group", "t", "--json"],
-                       capture_output=True, text=True, env=env, timeout=60)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "eagle_tuner",
+            "fit",
+            str(path),
+            "--preset",
+            "eagle-2018",
+            "--plot",
+            str(png),
+            "--save",
+            "fitted",
+            "--group",
+            "t",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert out["tau"]["value"] == pytest.approx(result.tau.value, rel=1e-9)
@@ -204,15 +238,22 @@ def test_mcap_errors(recorded, tmp_path):
         load_mcap(junk)
     assert e.value.field == "recording"
     env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path))
-    p = subprocess.run([sys.executable, "-m", "eagle_tuner", "fit", str(gap)], capture_output=True, text=True,
-                       env=env, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "fit", str(gap)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert p.returncode == 2 and p.stderr.startswith("eagle-tuner: error: fit: seq[700]")
     assert p.stderr.count("\n") == 1
 
 
 def test_a_one_sample_computation_delay_is_found_not_absorbed_into_tau(eagle, recorded):
     rng = np.random.default_rng(2)
-    r = simulate(recorded["true"], eagle.design(), _random_steps(rng, 30.0), SimOptions(noise=True, seed=2, delay=True))
+    r = simulate(
+        recorded["true"], eagle.design(), _random_steps(rng, 30.0), SimOptions(noise=True, seed=2, delay=True)
+    )
     fl = from_arrays(r.t, r.u, r.q, r.omega + rng.standard_normal(r.omega.shape) * GYRO_STD, r.xhat[:, 6:9])
     auto = fit(fl, eagle.params)
     assert auto.delay_samples == 1

@@ -35,9 +35,12 @@ def test_fit_from_a_recording_of_the_simulated_vehicle_over_zenoh(tmp_path):
     true = preset.params.replace("motor.tau", 0.045).replace("airframe.Ixx", 0.034)
     d = preset.design()
     ep = free_loopback_endpoint()
-    node = VehicleNode(SimulatedAirframe(true, fs=d.fs, seed=0, noise=True),
-                       gs_mod.build(d, preset="eagle-2018", author="test"), name="sim-1",
-                       link=LinkConfig(listen=(ep,)))
+    node = VehicleNode(
+        SimulatedAirframe(true, fs=d.fs, seed=0, noise=True),
+        gs_mod.build(d, preset="eagle-2018", author="test"),
+        name="sim-1",
+        link=LinkConfig(listen=(ep,)),
+    )
     node.start()
     client = stream = None
     path = tmp_path / "flight.mcap"

@@ -31,12 +31,26 @@ def _flight(path, preset, *, duration=20.0, excite=True):
         if excite:
             ang = np.where(rng.random(3) < 0.5, rng.uniform(-1, 1, 3) * [10.0, 10.0, 15.0], ang)
         sps.append((k * 0.25, from_rpy(*np.radians(ang))))
-    r = simulate(true, preset.design(), Scenario.sequence(sps, duration=duration), SimOptions(noise=excite, seed=1))
+    r = simulate(
+        true, preset.design(), Scenario.sequence(sps, duration=duration), SimOptions(noise=excite, seed=1)
+    )
     with Recorder(path) as rec:
         for k in range(r.t.size):
-            rec.write_telemetry(Telemetry(vehicle="sim-1", seq=k, t=float(r.t[k]), q=tuple(r.q[k]),
-                                          w=tuple(r.omega[k]), n_hat=tuple(r.xhat[k, 6:9]), u=tuple(r.u[k]),
-                                          q_ref=tuple(r.q_ref[k]), gains_id="x", armed=True, thrust=0.56))
+            rec.write_telemetry(
+                Telemetry(
+                    vehicle="sim-1",
+                    seq=k,
+                    t=float(r.t[k]),
+                    q=tuple(r.q[k]),
+                    w=tuple(r.omega[k]),
+                    n_hat=tuple(r.xhat[k, 6:9]),
+                    u=tuple(r.u[k]),
+                    q_ref=tuple(r.q_ref[k]),
+                    gains_id="x",
+                    armed=True,
+                    thrust=0.56,
+                )
+            )
 
 
 def test_fit_panel_fits_the_latest_recording_and_applies(server, tmp_path):
@@ -45,8 +59,12 @@ def test_fit_panel_fits_the_latest_recording_and_applies(server, tmp_path):
     _flight(path, preset)
     latest = [None]
     applied = []
-    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: latest[0],
-                            apply_preset=applied.append)
+    panel = build_fit_panel(
+        server.gui,
+        get_preset=lambda: preset,
+        get_recording_path=lambda: latest[0],
+        apply_preset=applied.append,
+    )
     assert not panel.start() and "no recording" in panel.status.content
     latest[0] = path
     assert panel.start()
@@ -80,4 +98,6 @@ def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path):
     assert panel.wait(30.0) and panel.error is None and panel.result.flight.vehicle == "sim-1"
     left = {n for n in set(os.listdir(tempfile.gettempdir())) - before if n.startswith("eagle-upload-")}
     assert not left
-    assert not panel.fit_bytes("junk.mcap", b"junk") or (panel.wait(10.0) and "cannot fit" in panel.status.content)
+    assert not panel.fit_bytes("junk.mcap", b"junk") or (
+        panel.wait(10.0) and "cannot fit" in panel.status.content
+    )

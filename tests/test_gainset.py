@@ -61,32 +61,60 @@ def _expect(g, code, rules=VehicleRules()):
 def test_schema_errors(gs):
     _expect("not an object", "schema")
     _expect([1, 2], "schema")
-    g = copy.deepcopy(gs); g["schema"] = "eagle.gains/2"; _expect(g, "schema")
-    g = copy.deepcopy(gs); del g["K"]; _expect(g, "schema")
-    g = copy.deepcopy(gs); g["observer"] = "luenberger"; _expect(_reid(g), "schema")
-    g = copy.deepcopy(gs); g["id"] = "XYZ"; _expect(g, "schema")
-    g = copy.deepcopy(gs); g["fs"] = "238"; _expect(_reid(g), "schema")
-    g = copy.deepcopy(gs); g["state"] = ["a"]; _expect(_reid(g), "schema")
+    g = copy.deepcopy(gs)
+    g["schema"] = "eagle.gains/2"
+    _expect(g, "schema")
+    g = copy.deepcopy(gs)
+    del g["K"]
+    _expect(g, "schema")
+    g = copy.deepcopy(gs)
+    g["observer"] = "luenberger"
+    _expect(_reid(g), "schema")
+    g = copy.deepcopy(gs)
+    g["id"] = "XYZ"
+    _expect(g, "schema")
+    g = copy.deepcopy(gs)
+    g["fs"] = "238"
+    _expect(_reid(g), "schema")
+    g = copy.deepcopy(gs)
+    g["state"] = ["a"]
+    _expect(_reid(g), "schema")
 
 
 def test_shape_errors(gs):
-    g = copy.deepcopy(gs); g["K"] = g["K"][:2]; _expect(_reid(g), "shape")
-    g = copy.deepcopy(gs); g["L"][0] = g["L"][0][:5]; _expect(_reid(g), "shape")
-    g = copy.deepcopy(gs); g["Ad"] = "matrix"; _expect(_reid(g), "shape")
-    g = copy.deepcopy(gs); g["K"][0][0] = "1"; _expect(_reid(g), "shape")
-    g = copy.deepcopy(gs); g["u_max"] = [0.1, 0.1]; _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs)
+    g["K"] = g["K"][:2]
+    _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs)
+    g["L"][0] = g["L"][0][:5]
+    _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs)
+    g["Ad"] = "matrix"
+    _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs)
+    g["K"][0][0] = "1"
+    _expect(_reid(g), "shape")
+    g = copy.deepcopy(gs)
+    g["u_max"] = [0.1, 0.1]
+    _expect(_reid(g), "shape")
 
 
 def test_non_finite(gs):
     # NaN cannot be in canonical JSON; a vehicle parses it from Python's json (which accepts NaN)
     g = json.loads(json.dumps(gs).replace(str(gs["K"][0][0]), "NaN", 1))
     _expect(g, "non_finite")
-    g = copy.deepcopy(gs); g["L"][3][1] = float("inf"); _expect(g, "non_finite")
+    g = copy.deepcopy(gs)
+    g["L"][3][1] = float("inf")
+    _expect(g, "non_finite")
 
 
 def test_integrity(gs):
-    g = copy.deepcopy(gs); g["K"][0][0] *= 1.01; _expect(g, "integrity")
-    g = copy.deepcopy(gs); g["id"] = "0" * 16; _expect(g, "integrity")
+    g = copy.deepcopy(gs)
+    g["K"][0][0] *= 1.01
+    _expect(g, "integrity")
+    g = copy.deepcopy(gs)
+    g["id"] = "0" * 16
+    _expect(g, "integrity")
 
 
 def test_rate(gs):

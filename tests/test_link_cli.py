@@ -3,14 +3,15 @@
 import json
 
 import pytest
-
 from link_helpers import free_loopback_endpoint, gainset, rehash, run_cli, spawn_cli
 
 
 @pytest.fixture(scope="module")
 def vehicle():
     ep = free_loopback_endpoint()
-    with spawn_cli("vehicle", "--name", "cli-1", "--listen", ep, "--duration", "60", ready="vehicle cli-1 up") as p:
+    with spawn_cli(
+        "vehicle", "--name", "cli-1", "--listen", ep, "--duration", "60", ready="vehicle cli-1 up"
+    ) as p:
         yield ep, p
 
 
@@ -18,7 +19,9 @@ def test_push_exit_codes(vehicle, tmp_path):
     ep, _ = vehicle
     r = run_cli("push", "--vehicle", "cli-1", "--preset", "aggressive", "--connect", ep)
     assert r.returncode == 0 and r.stdout.startswith("applied "), r.stdout + r.stderr
-    r = run_cli("push", "--vehicle", "cli-1", "--preset", "aggressive", "--set", "control.fs=200", "--connect", ep)
+    r = run_cli(
+        "push", "--vehicle", "cli-1", "--preset", "aggressive", "--set", "control.fs=200", "--connect", ep
+    )
     assert r.returncode == 1 and "rate" in r.stdout
     r = run_cli("push", "--vehicle", "ghost", "--connect", ep, "--timeout", "0.5", "--connect-wait", "0.5")
     assert r.returncode == 3 and r.stdout.startswith("unreachable")
@@ -33,20 +36,23 @@ def test_push_exit_codes(vehicle, tmp_path):
     assert r.returncode == 1 and "observer_unstable" in r.stdout
 
 
-@pytest.mark.parametrize("args", [
-    ["push", "--vehicle", "a b"],
-    ["push", "--vehicle", "x", "--connect", "tcp/10.1.2.3:7447"],
-    ["push", "--vehicle", "x", "--connect", "nonsense"],
-    ["push", "--vehicle", "x", "--gains", "/nonexistent.json"],
-    ["push", "--vehicle", "x", "--gains", "f.json", "--preset", "aggressive"],
-    ["push", "--vehicle", "x", "--timeout", "-1"],
-    ["vehicles", "--arm"],
-    ["vehicles", "--vehicle", "x", "--ref", "1,2"],
-    ["telemetry", "--vehicle", "x", "--duration", "0"],
-    ["vehicle", "--name", "no/slash"],
-    ["vehicle", "--zenoh-config", "/nonexistent.json5"],
-    ["router", "--listen", "tcp/0.0.0.0:7447"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["push", "--vehicle", "a b"],
+        ["push", "--vehicle", "x", "--connect", "tcp/10.1.2.3:7447"],
+        ["push", "--vehicle", "x", "--connect", "nonsense"],
+        ["push", "--vehicle", "x", "--gains", "/nonexistent.json"],
+        ["push", "--vehicle", "x", "--gains", "f.json", "--preset", "aggressive"],
+        ["push", "--vehicle", "x", "--timeout", "-1"],
+        ["vehicles", "--arm"],
+        ["vehicles", "--vehicle", "x", "--ref", "1,2"],
+        ["telemetry", "--vehicle", "x", "--duration", "0"],
+        ["vehicle", "--name", "no/slash"],
+        ["vehicle", "--zenoh-config", "/nonexistent.json5"],
+        ["router", "--listen", "tcp/0.0.0.0:7447"],
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(args):
     r = run_cli(*args)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -87,13 +93,24 @@ def test_telemetry_records_mcap(vehicle, tmp_path):
         topics = {c.topic for c in summary.channels.values()}
         assert topics == {"eagle/cli-1/telemetry", "eagle/cli-1/gains/active"}
         assert {s.name: s.encoding for s in summary.schemas.values()} == {
-            "eagle.telemetry/1": "jsonschema", "eagle.gains/1": "jsonschema"}
+            "eagle.telemetry/1": "jsonschema",
+            "eagle.gains/1": "jsonschema",
+        }
         n = sum(1 for _ in reader.iter_messages(topics=["eagle/cli-1/telemetry"]))
         assert n > 200
 
 
 def test_telemetry_from_nobody_exits_3():
-    r = run_cli("telemetry", "--vehicle", "ghost", "--connect", free_loopback_endpoint(), "--duration", "0.5", "--quiet")
+    r = run_cli(
+        "telemetry",
+        "--vehicle",
+        "ghost",
+        "--connect",
+        free_loopback_endpoint(),
+        "--duration",
+        "0.5",
+        "--quiet",
+    )
     assert r.returncode == 3 and "received 0" in r.stdout
 
 
@@ -109,9 +126,24 @@ def test_vehicle_takes_commands_on_stdin():
     import sys
 
     ep = free_loopback_endpoint()
-    p = subprocess.Popen([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", "cli-2", "--listen", ep,
-                          "--duration", "30"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "eagle_tuner",
+            "vehicle",
+            "--name",
+            "cli-2",
+            "--listen",
+            ep,
+            "--duration",
+            "30",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         assert "vehicle cli-2 up" in p.stdout.readline()
         p.stdin.write("arm\n")
@@ -141,4 +173,6 @@ def test_no_router_and_taken_port_are_one_line_errors():
     ep = free_loopback_endpoint()
     with raw_session(listen=(ep,)):  # the port is taken
         r = run_cli("vehicle", "--name", "dup", "--listen", ep, "--duration", "1")
-    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (
+        r.stderr
+    )

@@ -3,11 +3,17 @@
 import json
 
 import pytest
-
 from link_helpers import free_loopback_endpoint, raw_session
 
-from eagle_tuner.link.config import (LinkConfig, LinkConfigError, build_config, check_endpoint, is_connected,
-                                     open_session, wait_connected)
+from eagle_tuner.link.config import (
+    LinkConfig,
+    LinkConfigError,
+    build_config,
+    check_endpoint,
+    is_connected,
+    open_session,
+    wait_connected,
+)
 
 
 def _get(cfg, key):
@@ -32,7 +38,9 @@ def test_endpoints_and_mode_reach_the_zenoh_config():
     assert _get(cfg, "connect/endpoints") == [ep]
 
 
-@pytest.mark.parametrize("bad", ["tcp/10.0.0.5:7447", "tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/example.org:1"])
+@pytest.mark.parametrize(
+    "bad", ["tcp/10.0.0.5:7447", "tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/example.org:1"]
+)
 def test_non_loopback_endpoints_are_refused_unless_allowed(bad):
     with pytest.raises(LinkConfigError) as e:
         LinkConfig(listen=(bad,))
@@ -47,8 +55,17 @@ def test_malformed_endpoints_name_the_field(bad):
     assert e.value.field == "connect"
 
 
-@pytest.mark.parametrize("field,value", [("prefix", "a b"), ("prefix", ""), ("mode", "broker"), ("lease_ms", 5),
-                                         ("keep_alive", 0), ("retry_ms", 10**9)])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("prefix", "a b"),
+        ("prefix", ""),
+        ("mode", "broker"),
+        ("lease_ms", 5),
+        ("keep_alive", 0),
+        ("retry_ms", 10**9),
+    ],
+)
 def test_bad_options(field, value):
     with pytest.raises(LinkConfigError) as e:
         LinkConfig(**{field: value})

@@ -10,7 +10,9 @@ from eagle_tuner.link.config import LinkConfig
 
 
 def _vehicle(ep: str, name: str) -> Proc:
-    p = Proc([sys.executable, "-m", "eagle_tuner", "vehicle", "--name", name, "--listen", ep, "--duration", "60"])
+    p = Proc(
+        [sys.executable, "-m", "eagle_tuner", "vehicle", "--name", name, "--listen", ep, "--duration", "60"]
+    )
     p.wait_line(f"vehicle {name} up", 30)
     return p
 
@@ -79,8 +81,11 @@ def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_suc
             os.kill(proc.pid, signal.SIGSTOP)
             result = {}
             t0 = time.monotonic()
-            th = threading.Thread(target=lambda: result.update(r=client.push("kill-2", gainset("aggressive"),
-                                                                              timeout=1.5, retries=2)))
+            th = threading.Thread(
+                target=lambda: result.update(
+                    r=client.push("kill-2", gainset("aggressive"), timeout=1.5, retries=2)
+                )
+            )
             th.start()
             time.sleep(0.3)
             proc.kill()  # SIGKILL also ends a stopped process

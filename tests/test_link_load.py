@@ -10,7 +10,6 @@ import sys
 import time
 
 import pytest
-
 from link_helpers import REPO, Proc, free_loopback_endpoint, tuner
 
 from eagle_tuner.link.config import LinkConfig
@@ -24,9 +23,23 @@ def test_eight_vehicles_at_238_hz_for_20_s_lose_nothing():
     ep = free_loopback_endpoint()
     with tuner(link=LinkConfig(listen=(ep,))) as client:
         streams = {n: client.subscribe_telemetry(n, capacity=8192) for n in NAMES}
-        fleets = [Proc([sys.executable, str(REPO / "tests" / "link_helpers.py"), "fleet", "--connect", ep,
-                        "--names", ",".join(names), "--duration", str(SECONDS + 2.0), "--arm"])
-                  for names in (NAMES[:4], NAMES[4:])]
+        fleets = [
+            Proc(
+                [
+                    sys.executable,
+                    str(REPO / "tests" / "link_helpers.py"),
+                    "fleet",
+                    "--connect",
+                    ep,
+                    "--names",
+                    ",".join(names),
+                    "--duration",
+                    str(SECONDS + 2.0),
+                    "--arm",
+                ]
+            )
+            for names in (NAMES[:4], NAMES[4:])
+        ]
         try:
             for f in fleets:
                 f.wait_line("fleet up", 60)
@@ -42,10 +55,14 @@ def test_eight_vehicles_at_238_hz_for_20_s_lose_nothing():
         for n in NAMES:
             s = streams[n].stats()
             published = reports[n]["published"]
-            print(f"{n}: received {s.received}, lost {s.lost}, published {published}, "
-                  f"missed deadlines {reports[n]['missed']}, latency p99 {s.latency_p99 * 1e3:.2f} ms")
+            print(
+                f"{n}: received {s.received}, lost {s.lost}, published {published}, "
+                f"missed deadlines {reports[n]['missed']}, latency p99 {s.latency_p99 * 1e3:.2f} ms"
+            )
             assert s.bad == 0 and s.restarts == 0
             assert s.lost == 0, f"{n} lost {s.lost} samples"
-            assert s.last_seq == published - 1, f"{n}: the last {published - 1 - s.last_seq} samples never arrived"
+            assert s.last_seq == published - 1, (
+                f"{n}: the last {published - 1 - s.last_seq} samples never arrived"
+            )
             assert s.received >= SECONDS * 238
             assert reports[n]["publish_errors"] == 0

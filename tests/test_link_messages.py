@@ -9,8 +9,21 @@ from eagle_tuner.link import messages as m
 
 
 def _telemetry(**over):
-    kw = dict(vehicle="sim-1", seq=7, t=0.5, q=(1, 0, 0, 0), w=(0.1, 0.2, 0.3), n_hat=(0, 0, 0), u=(0.01, 0, 0),
-              q_ref=(1, 0, 0, 0), gains_id="0123456789abcdef", armed=True, thrust=0.56, stamp=123.0, missed=2)
+    kw = dict(
+        vehicle="sim-1",
+        seq=7,
+        t=0.5,
+        q=(1, 0, 0, 0),
+        w=(0.1, 0.2, 0.3),
+        n_hat=(0, 0, 0),
+        u=(0.01, 0, 0),
+        q_ref=(1, 0, 0, 0),
+        gains_id="0123456789abcdef",
+        armed=True,
+        thrust=0.56,
+        stamp=123.0,
+        missed=2,
+    )
     kw.update(over)
     return m.telemetry_bytes(**kw)
 
@@ -18,8 +31,13 @@ def _telemetry(**over):
 def test_keys_follow_the_protocol_table():
     k = m.Keys("eagle", "sim-1")
     assert (k.alive, k.info, k.telemetry, k.gains, k.gains_active, k.cmd) == (
-        "eagle/sim-1/alive", "eagle/sim-1/info", "eagle/sim-1/telemetry", "eagle/sim-1/gains",
-        "eagle/sim-1/gains/active", "eagle/sim-1/cmd")
+        "eagle/sim-1/alive",
+        "eagle/sim-1/info",
+        "eagle/sim-1/telemetry",
+        "eagle/sim-1/gains",
+        "eagle/sim-1/gains/active",
+        "eagle/sim-1/cmd",
+    )
     assert m.Keys("eagle", "*").vehicle_of("eagle/sim-2/alive") == "sim-2"
     assert m.Keys("eagle", "*").vehicle_of("other/sim-2/alive") is None
 
@@ -35,16 +53,37 @@ def test_telemetry_round_trip_has_the_protocol_fields():
     raw = _telemetry()
     obj = json.loads(raw)
     assert obj["schema"] == "eagle.telemetry/1"
-    assert set(obj) >= {"schema", "vehicle", "seq", "t", "q", "w", "n_hat", "u", "q_ref", "gains_id", "armed", "thrust"}
+    assert set(obj) >= {
+        "schema",
+        "vehicle",
+        "seq",
+        "t",
+        "q",
+        "w",
+        "n_hat",
+        "u",
+        "q_ref",
+        "gains_id",
+        "armed",
+        "thrust",
+    }
     tm = m.parse_telemetry(raw, recv=123.004)
     assert tm.seq == 7 and tm.q == (1.0, 0.0, 0.0, 0.0) and tm.armed is True and tm.missed == 2
     assert tm.latency == pytest.approx(0.004)
 
 
-@pytest.mark.parametrize("field,value,expect", [
-    ("seq", 1.5, "seq"), ("q", [1, 0, 0], "q"), ("w", [0, "x", 0], "w"), ("armed", 1, "armed"),
-    ("vehicle", "a b", "vehicle"), ("thrust", None, "thrust"), ("schema", "eagle.telemetry/2", "schema"),
-])
+@pytest.mark.parametrize(
+    "field,value,expect",
+    [
+        ("seq", 1.5, "seq"),
+        ("q", [1, 0, 0], "q"),
+        ("w", [0, "x", 0], "w"),
+        ("armed", 1, "armed"),
+        ("vehicle", "a b", "vehicle"),
+        ("thrust", None, "thrust"),
+        ("schema", "eagle.telemetry/2", "schema"),
+    ],
+)
 def test_bad_telemetry_names_the_field(field, value, expect):
     obj = json.loads(_telemetry())
     obj[field] = value
@@ -66,8 +105,15 @@ def test_decode_refuses_huge_payloads_unread():
 
 
 def test_info_and_push_replies_parse_back():
-    info = m.info_message(vehicle="sim-1", fs=238, apply_policy="in_flight", k_limit=500, kind="simulated",
-                          version="x", armed=False)
+    info = m.info_message(
+        vehicle="sim-1",
+        fs=238,
+        apply_policy="in_flight",
+        k_limit=500,
+        kind="simulated",
+        version="x",
+        armed=False,
+    )
     vi = m.parse_info(m.encode(info))
     assert (vi.fs, vi.apply_policy, vi.kind, vi.extra) == (238.0, "in_flight", "simulated", {"armed": False})
     ack = m.parse_push_reply(m.encode(m.ack_message(id="a" * 16, previous_id="b" * 16, t=1.0)), ok=True)

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import zenoh
-
 from link_helpers import free_loopback_endpoint, vehicle_node
 
 
@@ -36,7 +35,11 @@ def ask(s, key, payload=None):
     replies = list(s.get(key, **kw))
     assert len(replies) == 1
     r = replies[0]
-    return (True, json.loads(r.ok.payload.to_bytes())) if r.ok is not None else (False, json.loads(r.err.payload.to_bytes()))
+    return (
+        (True, json.loads(r.ok.payload.to_bytes()))
+        if r.ok is not None
+        else (False, json.loads(r.err.payload.to_bytes()))
+    )
 
 
 def test_an_independent_client_pushes_and_receives_telemetry():
@@ -46,8 +49,9 @@ def test_an_independent_client_pushes_and_receives_telemetry():
         try:
             seen = threading.Event()
             alive = []
-            s.liveliness().declare_subscriber("eagle/*/alive", lambda smp: (alive.append(str(smp.key_expr)), seen.set()),
-                                              history=True)
+            s.liveliness().declare_subscriber(
+                "eagle/*/alive", lambda smp: (alive.append(str(smp.key_expr)), seen.set()), history=True
+            )
             assert seen.wait(5) and "eagle/indep-1/alive" in alive
 
             ok, info = ask(s, "eagle/indep-1/info")
@@ -67,15 +71,23 @@ def test_an_independent_client_pushes_and_receives_telemetry():
             assert new["fs"] == fs
 
             actives = []
-            s.declare_subscriber("eagle/indep-1/gains/active", lambda smp: actives.append(json.loads(smp.payload.to_bytes())))
+            s.declare_subscriber(
+                "eagle/indep-1/gains/active", lambda smp: actives.append(json.loads(smp.payload.to_bytes()))
+            )
             samples = []
-            s.declare_subscriber("eagle/indep-1/telemetry", lambda smp: samples.append(json.loads(smp.payload.to_bytes())))
+            s.declare_subscriber(
+                "eagle/indep-1/telemetry", lambda smp: samples.append(json.loads(smp.payload.to_bytes()))
+            )
             time.sleep(0.3)
 
             ok, ack = ask(s, "eagle/indep-1/gains", new)
             assert ok, ack
             assert ack["schema"] == "eagle.ack/1" and ack["status"] == "applied"
-            assert ack["id"] == new["id"] and ack["previous_id"] == active["id"] and isinstance(ack["t"], (int, float))
+            assert (
+                ack["id"] == new["id"]
+                and ack["previous_id"] == active["id"]
+                and isinstance(ack["t"], (int, float))
+            )
 
             ok, again = ask(s, "eagle/indep-1/gains", new)  # idempotent retry
             assert ok and again["status"] == "applied" and again["id"] == new["id"]
@@ -83,7 +95,12 @@ def test_an_independent_client_pushes_and_receives_telemetry():
             bad = dict(new, fs=fs / 2)
             bad["id"] = canonical_id(bad)
             ok, rej = ask(s, "eagle/indep-1/gains", bad)
-            assert not ok and rej["schema"] == "eagle.reject/1" and rej["code"] == "rate" and rej["id"] == bad["id"]
+            assert (
+                not ok
+                and rej["schema"] == "eagle.reject/1"
+                and rej["code"] == "rate"
+                and rej["id"] == bad["id"]
+            )
 
             tampered = dict(new, K=(0.8 * np.array(active["K"])).tolist())  # content changed, id not
             ok, rej = ask(s, "eagle/indep-1/gains", tampered)
@@ -93,7 +110,20 @@ def test_an_independent_client_pushes_and_receives_telemetry():
             assert actives and actives[-1]["id"] == new["id"]
             assert len(samples) > 50
             last = samples[-1]
-            for key in ("schema", "vehicle", "seq", "t", "q", "w", "n_hat", "u", "q_ref", "gains_id", "armed", "thrust"):
+            for key in (
+                "schema",
+                "vehicle",
+                "seq",
+                "t",
+                "q",
+                "w",
+                "n_hat",
+                "u",
+                "q_ref",
+                "gains_id",
+                "armed",
+                "thrust",
+            ):
                 assert key in last
             assert last["schema"] == "eagle.telemetry/1" and last["gains_id"] == new["id"]
             assert len(last["q"]) == 4 and len(last["w"]) == 3 and len(last["u"]) == 3

@@ -6,7 +6,6 @@ import signal
 import time
 
 import pytest
-
 from link_helpers import Proc, free_loopback_endpoint, gainset, vehicle_node
 
 from eagle_tuner.link.messages import Telemetry
@@ -14,9 +13,21 @@ from eagle_tuner.link.recorder import Recorder
 
 
 def _tm(seq):
-    return Telemetry(vehicle="rec-1", seq=seq, t=seq / 238, q=(1, 0, 0, 0), w=(0.1, 0, 0), n_hat=(0, 0, 0),
-                     u=(0.01, 0, 0), q_ref=(1, 0, 0, 0), gains_id="abc", armed=True, thrust=0.5,
-                     stamp=1e9 + seq / 238, recv=1e9 + seq / 238 + 0.001)
+    return Telemetry(
+        vehicle="rec-1",
+        seq=seq,
+        t=seq / 238,
+        q=(1, 0, 0, 0),
+        w=(0.1, 0, 0),
+        n_hat=(0, 0, 0),
+        u=(0.01, 0, 0),
+        q_ref=(1, 0, 0, 0),
+        gains_id="abc",
+        armed=True,
+        thrust=0.5,
+        stamp=1e9 + seq / 238,
+        recv=1e9 + seq / 238 + 0.001,
+    )
 
 
 def _messages_of_truncated(path):
@@ -53,7 +64,11 @@ def test_round_trip_with_schemas(tmp_path):
         assert channel.topic == "eagle/rec-1/telemetry" and channel.message_encoding == "json"
         assert schema.encoding == "jsonschema" and json.loads(schema.data)["title"] == "eagle.telemetry/1"
         body = json.loads(message.data)
-        assert body["seq"] == 499 and body["q"] == [1, 0, 0, 0] and message.log_time == int((1e9 + 499 / 238 + 0.001) * 1e9)
+        assert (
+            body["seq"] == 499
+            and body["q"] == [1, 0, 0, 0]
+            and message.log_time == int((1e9 + 499 / 238 + 0.001) * 1e9)
+        )
         assert [m.sequence for _, c, m in msgs if c.topic.endswith("telemetry")] == list(range(500))
 
 
@@ -83,8 +98,20 @@ def test_a_killed_recording_loses_at_most_one_second(tmp_path):
     ep = free_loopback_endpoint()
     path = tmp_path / "crash.mcap"
     with vehicle_node(ep, name="rec-1"):
-        proc = Proc([sys.executable, "-m", "eagle_tuner", "telemetry", "--vehicle", "rec-1", "--connect", ep,
-                     "--record", str(path)])
+        proc = Proc(
+            [
+                sys.executable,
+                "-m",
+                "eagle_tuner",
+                "telemetry",
+                "--vehicle",
+                "rec-1",
+                "--connect",
+                ep,
+                "--record",
+                str(path),
+            ]
+        )
         try:
             proc.wait_line("rec-1:", 15)  # the first once-a-second status line: samples are flowing
             time.sleep(1.7)

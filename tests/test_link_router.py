@@ -6,7 +6,6 @@ import subprocess
 import time
 
 import pytest
-
 from link_helpers import REPO, free_loopback_endpoint, gainset, spawn_cli, tuner, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
@@ -16,15 +15,29 @@ LAB = REPO / "docs" / "lab"
 
 
 def _fake_telemetry(name: str, gains_id: str) -> bytes:
-    return telemetry_bytes(vehicle=name, seq=10**9, t=0.0, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0), u=(0, 0, 0),
-                           q_ref=(1, 0, 0, 0), gains_id=gains_id, armed=True, thrust=0.0)
+    return telemetry_bytes(
+        vehicle=name,
+        seq=10**9,
+        t=0.0,
+        q=(1, 0, 0, 0),
+        w=(0, 0, 0),
+        n_hat=(0, 0, 0),
+        u=(0, 0, 0),
+        q_ref=(1, 0, 0, 0),
+        gains_id=gains_id,
+        armed=True,
+        thrust=0.0,
+    )
 
 
 def test_two_vehicles_and_two_tuners_meet_at_a_router():
     ep = free_loopback_endpoint()
     client = lambda: LinkConfig(mode="client", connect=(ep,))  # noqa: E731
     with spawn_cli("router", "--listen", ep, ready="router") as router:
-        with vehicle_node(name="r-1", link=client()) as v1, vehicle_node(name="r-2", link=client(), seed=1) as v2:
+        with (
+            vehicle_node(name="r-1", link=client()) as v1,
+            vehicle_node(name="r-2", link=client(), seed=1) as v2,
+        ):
             with tuner(link=client()) as t1, tuner(link=client()) as t2:
                 for t in (t1, t2):
                     assert t.wait_for_vehicle("r-1", 5) and t.wait_for_vehicle("r-2", 5)
@@ -55,19 +68,64 @@ def _openssl(*args, cwd):
 def test_tls_as_documented_in_the_lab_readme(tmp_path):
     """docs/lab/README.md's TLS settings, on loopback: a client that trusts the lab CA gets through,
     one that does not (no CA configured) is never linked."""
-    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
-             "-subj", "/CN=EAGLE test CA", cwd=tmp_path)
-    _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "router-key.pem", "-out", "router.csr",
-             "-subj", "/CN=localhost", cwd=tmp_path)
+    _openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=EAGLE test CA",
+        cwd=tmp_path,
+    )
+    _openssl(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "router-key.pem",
+        "-out",
+        "router.csr",
+        "-subj",
+        "/CN=localhost",
+        cwd=tmp_path,
+    )
     (tmp_path / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    _openssl("x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
-             "-out", "router.pem", "-days", "2", "-extfile", "san.ext", cwd=tmp_path)
+    _openssl(
+        "x509",
+        "-req",
+        "-in",
+        "router.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca-key.pem",
+        "-CAcreateserial",
+        "-out",
+        "router.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "san.ext",
+        cwd=tmp_path,
+    )
     # relative paths: resolved against the config file's folder (link/config.py)
-    (tmp_path / "router.json5").write_text('{ mode: "router", transport: { link: { tls: { root_ca_certificate: '
-                                           '"ca.pem", listen_certificate: "router.pem", listen_private_key: '
-                                           '"router-key.pem" } } } }')
-    (tmp_path / "client.json5").write_text('{ mode: "client", transport: { link: { tls: { root_ca_certificate: '
-                                           '"ca.pem", verify_name_on_connect: true } } } }')
+    (tmp_path / "router.json5").write_text(
+        '{ mode: "router", transport: { link: { tls: { root_ca_certificate: '
+        '"ca.pem", listen_certificate: "router.pem", listen_private_key: '
+        '"router-key.pem" } } } }'
+    )
+    (tmp_path / "client.json5").write_text(
+        '{ mode: "client", transport: { link: { tls: { root_ca_certificate: '
+        '"ca.pem", verify_name_on_connect: true } } } }'
+    )
     ep = "tls/localhost:" + free_loopback_endpoint().rsplit(":", 1)[1]
     client = lambda: LinkConfig(config_file=str(tmp_path / "client.json5"), connect=(ep,))  # noqa: E731
     with spawn_cli("router", "--config", str(tmp_path / "router.json5"), "--listen", ep, ready="router"):

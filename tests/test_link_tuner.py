@@ -5,7 +5,6 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-
 from link_helpers import free_loopback_endpoint, gainset, rehash, tuner, vehicle_node
 
 from eagle_tuner.link.messages import Telemetry
@@ -113,7 +112,9 @@ def test_commands_through_the_client(client, fresh):
     assert client.arm("tun-1")["armed"] is True
     r = client.push("tun-1", gainset("aggressive"))
     assert (r.status, r.code) == ("rejected", "armed")
-    assert client.set_reference("tun-1", [0.9990482, 0.0436194, 0.0, 0.0])["q_ref"][1] == pytest.approx(0.0436194)
+    assert client.set_reference("tun-1", [0.9990482, 0.0436194, 0.0, 0.0])["q_ref"][1] == pytest.approx(
+        0.0436194
+    )
     with pytest.raises(CommandRejected) as e:
         client.set_reference("tun-1", [0.0, 1.0, 0.0, 0.0])  # upside down: beyond the tilt limit
     assert e.value.code == "value"
@@ -144,8 +145,19 @@ def test_a_full_ring_drops_the_oldest_and_never_blocks(client, fresh):
 
 
 def _tm(seq):
-    return Telemetry(vehicle="v", seq=seq, t=seq / 238, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0), u=(0, 0, 0),
-                     q_ref=(1, 0, 0, 0), gains_id="x", armed=False, thrust=0.0)
+    return Telemetry(
+        vehicle="v",
+        seq=seq,
+        t=seq / 238,
+        q=(1, 0, 0, 0),
+        w=(0, 0, 0),
+        n_hat=(0, 0, 0),
+        u=(0, 0, 0),
+        q_ref=(1, 0, 0, 0),
+        gains_id="x",
+        armed=False,
+        thrust=0.0,
+    )
 
 
 def test_gap_and_restart_counting():
@@ -157,14 +169,17 @@ def test_gap_and_restart_counting():
 
 
 def test_hundred_concurrent_pushes_from_two_tuners_end_consistent(endpoint, client, fresh):
-    sets = [rehash(dict(gainset("aggressive" if i % 2 else "first-flight"), preset=f"p{i}")) for i in range(100)]
+    sets = [
+        rehash(dict(gainset("aggressive" if i % 2 else "first-flight"), preset=f"p{i}")) for i in range(100)
+    ]
     with tuner(endpoint) as other:
         assert other.wait_for_vehicle("tun-1", 5.0)
         time.sleep(0.2)
         tuners = [client, other]
         with ThreadPoolExecutor(max_workers=20) as pool:
-            results: list[PushResult] = list(pool.map(lambda i: tuners[i % 2].push("tun-1", sets[i], timeout=5.0),
-                                                      range(100)))
+            results: list[PushResult] = list(
+                pool.map(lambda i: tuners[i % 2].push("tun-1", sets[i], timeout=5.0), range(100))
+            )
         assert [r.status for r in results] == ["applied"] * 100
         final = fresh.active_id
         assert final in {s["id"] for s in sets}
@@ -172,7 +187,10 @@ def test_hundred_concurrent_pushes_from_two_tuners_end_consistent(endpoint, clie
         assert client.active_gains("tun-1")["id"] == final == other.active_gains("tun-1")["id"]
         deadline = time.monotonic() + 3
         while time.monotonic() < deadline and not (
-                client.active_gains("tun-1", refresh=False)["id"] == final == other.active_gains("tun-1", refresh=False)["id"]):
+            client.active_gains("tun-1", refresh=False)["id"]
+            == final
+            == other.active_gains("tun-1", refresh=False)["id"]
+        ):
             time.sleep(0.05)
         assert client.active_gains("tun-1", refresh=False)["id"] == final
         assert other.active_gains("tun-1", refresh=False)["id"] == final
@@ -192,7 +210,12 @@ def test_garbage_from_the_network_is_counted_never_raised():
             active = c.active_gains("gbg-1")["id"]
             with raw_session(connect=(ep,)) as raw:
                 time.sleep(0.5)  # the raw session learns of the client's subscriptions
-                for payload in (b"\xff\xfe", b"{", b'{"schema": "eagle.telemetry/1", "seq": "x"}', b"[]" * 1000):
+                for payload in (
+                    b"\xff\xfe",
+                    b"{",
+                    b'{"schema": "eagle.telemetry/1", "seq": "x"}',
+                    b"[]" * 1000,
+                ):
                     raw.put("eagle/gbg-1/telemetry", payload)
                     raw.put("eagle/gbg-1/gains/active", payload)
                 raw.put("eagle/gbg-1/gains/active", b'{"no": "id"}')

@@ -10,14 +10,13 @@ import time
 
 import numpy as np
 import pytest
-
 from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, vehicle_node
 
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample
-from eagle_tuner.link.vehicle import VehicleNode
 from eagle_tuner.link.config import LinkConfig
 from eagle_tuner.link.stream import TelemetryStream
+from eagle_tuner.link.vehicle import VehicleNode
 
 
 @pytest.fixture(scope="module")
@@ -86,22 +85,39 @@ def test_plain_get_returns_the_active_set_and_info(vehicle, raw):
     assert ok and gs["id"] == vehicle.active_id and core_gainset.gainset_id(gs) == gs["id"]
     ok, info = _get(raw, vehicle.keys.info)
     assert ok and info["schema"] == "eagle.info/1" and info["fs"] == 238.0
-    assert info["apply_policy"] == "disarmed_only" and info["k_limit"] == 500.0 and info["kind"] == "simulated"
+    assert (
+        info["apply_policy"] == "disarmed_only" and info["k_limit"] == 500.0 and info["kind"] == "simulated"
+    )
 
 
 def test_apply_then_idempotent_resend(vehicle, raw):
     new = gainset("aggressive")
     first_active = vehicle.active_id
     ok, ack = _push(raw, vehicle, json.dumps(new).encode())
-    assert ok and ack == {**ack, "schema": "eagle.ack/1", "status": "applied", "id": new["id"], "previous_id": first_active}
+    assert ok and ack == {
+        **ack,
+        "schema": "eagle.ack/1",
+        "status": "applied",
+        "id": new["id"],
+        "previous_id": first_active,
+    }
     applied = vehicle.stats["applied"]
     ok, again = _push(raw, vehicle, json.dumps(new).encode())
     assert ok and again["status"] == "applied" and again["previous_id"] == first_active
     assert vehicle.stats["applied"] == applied and vehicle.active_id == new["id"]
 
 
-@pytest.mark.parametrize("payload", [b"\x00\xff\xfegarbage", b"{\"schema\": ", b"[1, 2, 3]", b"42", b"\"gains\"",
-                                     b'{"schema": "eagle.gains/1", "id": NaN}'])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"\x00\xff\xfegarbage",
+        b'{"schema": ',
+        b"[1, 2, 3]",
+        b"42",
+        b'"gains"',
+        b'{"schema": "eagle.gains/1", "id": NaN}',
+    ],
+)
 def test_garbage_is_a_schema_reject(vehicle, raw, payload):
     _rejected(raw, vehicle, payload, "schema")
 
@@ -122,8 +138,17 @@ def test_huge_payload_is_refused_unread(vehicle, raw):
     assert "262144" in body["reason"]
 
 
-@pytest.mark.parametrize("key,value", [("K", [[0.0] * 9] * 2), ("L", [[0.0] * 5] * 9), ("Ad", [[1, 2], [3]]),
-                                       ("u_max", [0.2, 0.2]), ("K", [["a"] * 9] * 3), ("Bd", [[True] * 3] * 9)])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("K", [[0.0] * 9] * 2),
+        ("L", [[0.0] * 5] * 9),
+        ("Ad", [[1, 2], [3]]),
+        ("u_max", [0.2, 0.2]),
+        ("K", [["a"] * 9] * 3),
+        ("Bd", [[True] * 3] * 9),
+    ],
+)
 def test_wrong_shapes(vehicle, raw, key, value):
     _rejected(raw, vehicle, json.dumps(rehash({**gainset(), key: value})).encode(), "shape")
 
@@ -186,7 +211,9 @@ def test_bad_messages_never_stall_the_loop(vehicle, raw):
         start = st.received
         t0 = time.monotonic()
         bad = [b"\xff" * 100, b"{", json.dumps({"schema": "eagle.gains/1"}).encode(), b" " * (400 * 1024)]
-        threads = [threading.Thread(target=lambda p=p: [_push(raw, vehicle, p) for _ in range(15)]) for p in bad]
+        threads = [
+            threading.Thread(target=lambda p=p: [_push(raw, vehicle, p) for _ in range(15)]) for p in bad
+        ]
         for t in threads:
             t.start()
         for t in threads:
@@ -224,8 +251,13 @@ def test_swap_is_atomic_at_a_sample_boundary():
 
     ep = free_loopback_endpoint()
     p = presets.load("eagle-2018")
-    node = CheckedNode(SimulatedAirframe(p.params), gainset(), name="veh-a", policy="in_flight",
-                       link=LinkConfig(listen=(ep,)))
+    node = CheckedNode(
+        SimulatedAirframe(p.params),
+        gainset(),
+        name="veh-a",
+        policy="in_flight",
+        link=LinkConfig(listen=(ep,)),
+    )
     node.start()
     try:
         node.arm()  # the stepper only runs armed
@@ -261,8 +293,11 @@ def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
         assert ok
         ok, r = cmd(cmd="reset")
         assert ok
-        for bad, code in [({"cmd": "fly"}, "schema"), ({"cmd": "set_ref", "q_ref": [3, 0, 0, 0]}, "value"),
-                          ({"cmd": "kick", "torque": [0, 0, 0], "duration": -1}, "value")]:
+        for bad, code in [
+            ({"cmd": "fly"}, "schema"),
+            ({"cmd": "set_ref", "q_ref": [3, 0, 0, 0]}, "value"),
+            ({"cmd": "kick", "torque": [0, 0, 0], "duration": -1}, "value"),
+        ]:
             ok, r = cmd(**bad)
             assert not ok and r["schema"] == "eagle.reject/1" and r["code"] == code
         ok, r = _get(raw, vehicle.keys.cmd, b"\xff\x00")
@@ -294,10 +329,22 @@ class FixedAirframe(Airframe):
         def loop():
             seq = 0
             while not self._stop.wait(1 / 238):
-                on_sample(AirframeSample(seq=seq, t=seq / 238, q=(1, 0, 0, 0), w=(0, 0, 0), n_hat=(0, 0, 0),
-                                         u=(0, 0, 0), q_ref=(1, 0, 0, 0), gains_id=self.applied[-1].id,
-                                         armed=self._armed, thrust=0.0))
+                on_sample(
+                    AirframeSample(
+                        seq=seq,
+                        t=seq / 238,
+                        q=(1, 0, 0, 0),
+                        w=(0, 0, 0),
+                        n_hat=(0, 0, 0),
+                        u=(0, 0, 0),
+                        q_ref=(1, 0, 0, 0),
+                        gains_id=self.applied[-1].id,
+                        armed=self._armed,
+                        thrust=0.0,
+                    )
+                )
                 seq += 1
+
         self._t = threading.Thread(target=loop, daemon=True)
         self._t.start()
 
@@ -328,8 +375,13 @@ def test_a_hardware_airframe_plugs_in_and_refuses_kicks():
             _wait_peer(raw)
             ok, info = _get(raw, node.keys.info)
             assert ok and info["kind"] == "hardware"
-            ok, r = _get(raw, node.keys.cmd, json.dumps({"schema": "eagle.cmd/1", "cmd": "kick", "torque": [0.1, 0, 0],
-                                                         "duration": 0.1}).encode())
+            ok, r = _get(
+                raw,
+                node.keys.cmd,
+                json.dumps(
+                    {"schema": "eagle.cmd/1", "cmd": "kick", "torque": [0.1, 0, 0], "duration": 0.1}
+                ).encode(),
+            )
             assert not ok and r["code"] == "unsupported"
             new = gainset("aggressive")
             ok, _ = _push(raw, node, json.dumps(new).encode())

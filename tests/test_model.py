@@ -6,7 +6,13 @@ from scipy.integrate import solve_ivp
 
 from eagle_tuner.core import quaternion as qt
 from eagle_tuner.core.model import (
-    C_D, M_matrix, expand_state, full_dynamics, linearise, reduce_state, reduced_dynamics,
+    C_D,
+    M_matrix,
+    expand_state,
+    full_dynamics,
+    linearise,
+    reduce_state,
+    reduced_dynamics,
 )
 from eagle_tuner.core.params import Parameters
 
@@ -54,9 +60,17 @@ def test_quaternion_rate_matches_2_10_and_2_13():
 def test_full_and_reduced_models_agree_while_unit():
     x0 = np.r_[qt.from_rpy(0.2, -0.1, 0.3), 0.3, -0.2, 0.2, 0.2, -0.3, 0.1]
     u = lambda t: 0.001 * np.array([np.sin(3 * t), np.cos(2 * t), np.sin(t)])
-    full = solve_ivp(lambda t, x: full_dynamics(x, u(t), D), (0, 2), x0, rtol=1e-11, atol=1e-12, dense_output=True)
-    red = solve_ivp(lambda t, x: reduced_dynamics(x, u(t), D), (0, 2), reduce_state(x0), rtol=1e-11, atol=1e-12,
-                    dense_output=True)
+    full = solve_ivp(
+        lambda t, x: full_dynamics(x, u(t), D), (0, 2), x0, rtol=1e-11, atol=1e-12, dense_output=True
+    )
+    red = solve_ivp(
+        lambda t, x: reduced_dynamics(x, u(t), D),
+        (0, 2),
+        reduce_state(x0),
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=True,
+    )
     for t in np.linspace(0, 2, 21):
         xf = full.sol(t)
         assert xf[0] > 0.3  # stays on the q0 > 0 branch of (2.12)
@@ -66,8 +80,14 @@ def test_full_and_reduced_models_agree_while_unit():
 
 def test_unit_norm_is_preserved_over_a_long_integration():
     x0 = np.r_[qt.from_rpy(0.5, 0.4, -1.0), 2.0, -1.0, 3.0, 0.0, 0.0, 0.0]
-    sol = solve_ivp(lambda t, x: full_dynamics(x, np.zeros(3), D), (0, 60), x0, rtol=1e-10, atol=1e-12,
-                    t_eval=np.linspace(0, 60, 200))
+    sol = solve_ivp(
+        lambda t, x: full_dynamics(x, np.zeros(3), D),
+        (0, 60),
+        x0,
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=np.linspace(0, 60, 200),
+    )
     norms = np.linalg.norm(sol.y[0:4], axis=0)
     assert np.max(np.abs(norms - 1)) < 1e-7
     # torque-free rotation conserves the angular momentum magnitude |I w|

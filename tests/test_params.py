@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from eagle_tuner.core.params import (
-    MOTOR_MIX, MOTOR_SPIN, Airframe, Motor, ParameterError, Parameters, Propeller, derive,
+    MOTOR_MIX,
+    MOTOR_SPIN,
+    Airframe,
+    Motor,
+    ParameterError,
+    Parameters,
+    Propeller,
+    derive,
 )
 
 
@@ -34,7 +41,11 @@ def test_derived_constants_follow_the_seed_equations():
     # (2.2c-e): derivatives at n_h, checked by finite differences of (2.3) and the torque of (2.2e)
     h = 1e-4
     dT = (pr.CT * a.rho * (n_h + h) ** 2 * D**4 - pr.CT * a.rho * (n_h - h) ** 2 * D**4) / (2 * h)
-    dQ = (pr.CP * a.rho * (n_h + h) ** 2 * D**5 - pr.CP * a.rho * (n_h - h) ** 2 * D**5) / (2 * h) / (2 * math.pi)
+    dQ = (
+        (pr.CP * a.rho * (n_h + h) ** 2 * D**5 - pr.CP * a.rho * (n_h - h) ** 2 * D**5)
+        / (2 * h)
+        / (2 * math.pi)
+    )
     assert d.k3[0] == pytest.approx(dT * 4 * a.arm_length / (math.sqrt(2) * a.Ixx), rel=1e-8)
     assert d.k3[1] == pytest.approx(dT * 4 * a.arm_length / (math.sqrt(2) * a.Iyy), rel=1e-8)
     assert d.k3[2] == pytest.approx(dQ * 4 / a.Izz, rel=1e-8)
@@ -54,12 +65,21 @@ def test_explicit_inertia_models_override_the_modelled_ones():
     assert p.derived.k4[2] == pytest.approx(2 * math.pi * 4 * (2e-4 + 1e-5) / p.airframe.Izz)
 
 
-@pytest.mark.parametrize("section,field,value", [
-    ("airframe", "mass", 0.0), ("airframe", "mass", -1.0), ("airframe", "Ixx", float("nan")),
-    ("airframe", "Izz", float("inf")), ("motor", "tau", 0.0), ("motor", "tau", -0.01),
-    ("propeller", "CT", float("nan")), ("propeller", "diameter", 0.0), ("motor", "Kv", "700"),
-    ("airframe", "g", True),
-])
+@pytest.mark.parametrize(
+    "section,field,value",
+    [
+        ("airframe", "mass", 0.0),
+        ("airframe", "mass", -1.0),
+        ("airframe", "Ixx", float("nan")),
+        ("airframe", "Izz", float("inf")),
+        ("motor", "tau", 0.0),
+        ("motor", "tau", -0.01),
+        ("propeller", "CT", float("nan")),
+        ("propeller", "diameter", 0.0),
+        ("motor", "Kv", "700"),
+        ("airframe", "g", True),
+    ],
+)
 def test_invalid_values_name_field_value_and_range(section, field, value):
     with pytest.raises(ParameterError) as e:
         Parameters().replace(f"{section}.{field}", value)

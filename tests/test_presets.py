@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from eagle_tuner.core.presets import (
-    Preset, PresetError, PresetMeta, PresetStore, builtin_root, dumps, loads,
+    Preset,
+    PresetError,
+    PresetMeta,
+    PresetStore,
+    builtin_root,
+    dumps,
+    loads,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,20 +104,31 @@ def test_unknown_and_ambiguous_names(store):
 
 
 def test_presets_ship_inside_a_non_editable_wheel(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     wheel = next(tmp_path.glob("eagle_tuner-*.whl"))
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
         assert "eagle_tuner/_data/presets/eagle/eagle-2018.toml" in names
         # the page's assets too: the quadcopter GLBs and the frame cap script
-        assert {"eagle_tuner/_data/web_assets/quadcopter_body.glb", "eagle_tuner/_data/web_assets/frame_cap.js"} <= set(names)
+        assert {
+            "eagle_tuner/_data/web_assets/quadcopter_body.glb",
+            "eagle_tuner/_data/web_assets/frame_cap.js",
+        } <= set(names)
         z.extractall(tmp_path / "site")
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "site"), EAGLE_TUNER_PRESETS=str(tmp_path / "user"))
-    code = ("import eagle_tuner.core.presets as p; r = p.builtin_root(); assert '_data' in str(r), r; "
-            "from eagle_tuner.app.assets import read_asset; assert b'__eagleFrameCap' in read_asset('frame_cap.js'); "
-            "print(p.load('eagle-2018').design().spectral_radius)")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    code = (
+        "import eagle_tuner.core.presets as p; r = p.builtin_root(); assert '_data' in str(r), r; "
+        "from eagle_tuner.app.assets import read_asset; assert b'__eagleFrameCap' in read_asset('frame_cap.js'); "
+        "print(p.load('eagle-2018').design().spectral_radius)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120
+    )
     assert res.returncode == 0, res.stderr
     assert 0 < float(res.stdout) < 1

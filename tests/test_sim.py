@@ -26,16 +26,21 @@ def _with(c: Controller, **kw) -> Controller:
     return Controller(**f)
 
 
-BUSY = (Scenario.steps([("roll", 8.0, 0.1), ("yaw", -5.0, 0.4)], duration=1.0, q0=[0.03, -0.02, 0.01])
-        .with_kick(0.6, 0.05, [0.3, -0.2, 0.05]))
+BUSY = Scenario.steps(
+    [("roll", 8.0, 0.1), ("yaw", -5.0, 0.4)], duration=1.0, q0=[0.03, -0.02, 0.01]
+).with_kick(0.6, 0.05, [0.3, -0.2, 0.05])
 
 
-@pytest.mark.parametrize("opts", [
-    SimOptions(process_noise=True),  # predictor observer, both noises, physical limits
-    SimOptions(observer=False, saturation="both", delay=True, substeps=2),
-    SimOptions(saturation="u_max", seed=7, observer_init="zero"),
-    SimOptions(saturation="none", noise=False),
-], ids=["predictor-noise", "full-state-both-delay", "u_max-zero-init", "none-clean"])
+@pytest.mark.parametrize(
+    "opts",
+    [
+        SimOptions(process_noise=True),  # predictor observer, both noises, physical limits
+        SimOptions(observer=False, saturation="both", delay=True, substeps=2),
+        SimOptions(saturation="u_max", seed=7, observer_init="zero"),
+        SimOptions(saturation="none", noise=False),
+    ],
+    ids=["predictor-noise", "full-state-both-delay", "u_max-zero-init", "none-clean"],
+)
 def test_fast_path_matches_reference(eagle, opts):
     params, d = eagle
     pr = prepare(params, d, BUSY, opts)
@@ -83,7 +88,9 @@ def test_seed_claim_tilt_decays_without_saturating(eagle):
 
 def test_large_tilt_saturates_reports_and_recovers(eagle):
     params, d = eagle
-    r = simulate(params, d, Scenario.tilt(from_rpy(math.radians(60), math.radians(-30), 0)), SimOptions(noise=False))
+    r = simulate(
+        params, d, Scenario.tilt(from_rpy(math.radians(60), math.radians(-30), 0)), SimOptions(noise=False)
+    )
     assert r.verdict == "stable"
     assert r.metrics.roll.saturated and r.saturated[:10, 0].all()
     assert r.metrics.roll.peak_u == pytest.approx(0.5)  # both sides of the X clipped: the physical limit
@@ -116,8 +123,12 @@ def _linear_prediction(d, x0, k, observer):
 def test_linear_model_predicts_small_tilts(eagle, observer):
     params, d = eagle
     q_vec = np.array([0.002, -0.001, 0.0005])
-    r = simulate(params, d, Scenario.tilt(q_vec, duration=1.5),
-                 SimOptions(noise=False, saturation="none", observer=observer))
+    r = simulate(
+        params,
+        d,
+        Scenario.tilt(q_vec, duration=1.5),
+        SimOptions(noise=False, saturation="none", observer=observer),
+    )
     x0 = reduce_state(r.q[0].tolist() + r.omega[0].tolist() + r.n[0].tolist())
     lin = _linear_prediction(d, x0, r.t.size, observer)
     nonlin = np.hstack([r.q[:, 1:], r.omega, r.n])
@@ -136,22 +147,32 @@ def test_divergence_stops_early_and_says_when(eagle):
     assert r.t.size < 1191 and r.diverged_at_s == pytest.approx(r.t[-1] + r.Ts)
     assert np.isfinite(r.q).all() and np.isfinite(r.u).all()
     assert np.linalg.norm(r.omega[-1]) <= 50.0
-    blown = simulate(params, _with(d.controller(), K=d.K * 1e6), Scenario.tilt([0.01, 0, 0]),
-                     SimOptions(noise=False, saturation="none", omega_limit=1e300))
+    blown = simulate(
+        params,
+        _with(d.controller(), K=d.K * 1e6),
+        Scenario.tilt([0.01, 0, 0]),
+        SimOptions(noise=False, saturation="none", omega_limit=1e300),
+    )
     assert blown.verdict == "diverged" and np.isfinite(blown.q).all()
 
 
 def test_reference_steps_and_sequences(eagle):
     params, d = eagle
-    r = simulate(params, d, Scenario.steps([("roll", 10.0, 0.5), ("pitch", -5.0, 2.0)]), SimOptions(noise=False))
+    r = simulate(
+        params, d, Scenario.steps([("roll", 10.0, 0.5), ("pitch", -5.0, 2.0)]), SimOptions(noise=False)
+    )
     m = r.metrics
     assert 0.1 < m.roll.rise_s < 1.0 and m.roll.settling_s < 4.0 and abs(m.roll.sse_deg) < 0.05
     assert 0.1 < m.pitch.rise_s < 1.0 and m.pitch.overshoot_pct < 20
     assert m.yaw.rise_s is None and m.yaw.overshoot_pct is None  # no yaw step: undefined, not NaN
     rpy = np.degrees(to_rpy(r.q_ref))
     assert np.allclose(rpy[r.t < 0.5], 0.0) and np.allclose(rpy[-1], [10.0, -5.0, 0.0])
-    seq = simulate(params, d, Scenario.sequence([(0.2, from_rpy(0, 0, math.radians(20))), (3.0, [1, 0, 0, 0])]),
-                   SimOptions(noise=False))
+    seq = simulate(
+        params,
+        d,
+        Scenario.sequence([(0.2, from_rpy(0, 0, math.radians(20))), (3.0, [1, 0, 0, 0])]),
+        SimOptions(noise=False),
+    )
     yaw = np.degrees(to_rpy(seq.q))[:, 2]
     assert yaw[seq.t.searchsorted(2.9)] == pytest.approx(20.0, abs=0.5)
     assert abs(yaw[-1]) < 1.0
@@ -160,7 +181,9 @@ def test_reference_steps_and_sequences(eagle):
 
 def test_kick_scenario(eagle):
     params, d = eagle
-    r = simulate(params, d, Scenario(duration=3.0).with_kick(1.0, 0.1, [0.0, 0.4, 0.0]), SimOptions(noise=False))
+    r = simulate(
+        params, d, Scenario(duration=3.0).with_kick(1.0, 0.1, [0.0, 0.4, 0.0]), SimOptions(noise=False)
+    )
     pitch = np.degrees(to_rpy(r.q))[:, 1]
     assert np.all(pitch[r.t < 1.0] == 0.0)
     assert r.metrics.pitch.peak_err_deg > 1.0 and abs(pitch[-1]) < 0.05
@@ -183,13 +206,17 @@ def test_options_change_the_flight(eagle):
     assert not np.allclose(proc.q, base.q, atol=1e-6)
     fine = simulate(params, d, sc, SimOptions(noise=False, substeps=16))
     np.testing.assert_allclose(fine.q, base.q, atol=1e-8)  # RK4 at 4 substeps is converged
-    assert np.allclose(base.motor_speeds, params.derived.n_h + base.n @ np.array(
-        [[1, -1, 1], [1, 1, -1], [-1, 1, 1], [-1, -1, -1]]).T)
+    assert np.allclose(
+        base.motor_speeds,
+        params.derived.n_h + base.n @ np.array([[1, -1, 1], [1, 1, -1], [-1, 1, 1], [-1, -1, -1]]).T,
+    )
 
 
 def test_stepper_and_simulate_fly_the_same_flight(eagle):
     params, d = eagle
-    r = simulate(params, d, Scenario.tilt([0.02, 0.0, 0.0], duration=1.0), SimOptions(seed=4, process_noise=True))
+    r = simulate(
+        params, d, Scenario.tilt([0.02, 0.0, 0.0], duration=1.0), SimOptions(seed=4, process_noise=True)
+    )
     s = LoopStepper(params, d, q0=[0.02, 0.0, 0.0], seed=4, process_noise=True, omega_limit=50.0)
     qs = np.array([s.step().q for _ in range(r.t.size)])
     np.testing.assert_allclose(qs, r.q, atol=1e-12)

@@ -6,7 +6,15 @@ import pytest
 from eagle_tuner.core import presets
 from eagle_tuner.core.gainset import Controller
 from eagle_tuner.core.params import INERTIA_RANGE_XY, ParameterError
-from eagle_tuner.sim import Scenario, SimError, SimOptions, sample_params, simulate, simulate_attitudes, simulate_batch
+from eagle_tuner.sim import (
+    Scenario,
+    SimError,
+    SimOptions,
+    sample_params,
+    simulate,
+    simulate_attitudes,
+    simulate_batch,
+)
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +34,17 @@ def _close(a, b):
 
 def test_batch_matches_single_runs_fixed_gains(eagle):
     params, d = eagle
-    ps = sample_params(params, {"airframe.Ixx": INERTIA_RANGE_XY, "airframe.Iyy": INERTIA_RANGE_XY,
-                                "motor.tau": (0.03, 0.04), "propeller.CT": (0.09, 0.11)}, 40, seed=2)
+    ps = sample_params(
+        params,
+        {
+            "airframe.Ixx": INERTIA_RANGE_XY,
+            "airframe.Iyy": INERTIA_RANGE_XY,
+            "motor.tau": (0.03, 0.04),
+            "propeller.CT": (0.09, 0.11),
+        },
+        40,
+        seed=2,
+    )
     assert ps[0] is params and len({p.airframe.Ixx for p in ps}) == 40
     assert all(INERTIA_RANGE_XY[0] <= p.airframe.Iyy <= INERTIA_RANGE_XY[1] for p in ps[1:])
     br = simulate_batch(ps, d, SC, SimOptions(seed=5))
@@ -63,8 +80,9 @@ def test_divergence_in_a_batch_is_per_set(eagle):
     params, d = eagle
     c = d.controller()
     bad = Controller(fs=c.fs, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=-c.K, L=c.L, observer=c.observer, u_max=c.u_max)
-    br = simulate_batch([params, params], [c, bad], Scenario.tilt([0.01, 0, 0]),
-                        SimOptions(noise=False, saturation="none"))
+    br = simulate_batch(
+        [params, params], [c, bad], Scenario.tilt([0.01, 0, 0]), SimOptions(noise=False, saturation="none")
+    )
     assert br.verdict == ("stable", "diverged")
     assert np.isnan(br.diverged_at_s[0]) and 0 < br.diverged_at_s[1] < 5.0
     single = simulate(params, bad, Scenario.tilt([0.01, 0, 0]), SimOptions(noise=False, saturation="none"))

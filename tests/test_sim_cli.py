@@ -21,8 +21,24 @@ def test_metrics_table_and_exit_code(capsys):
 
 
 def test_json_keys_and_shapes(capsys):
-    assert main(["simulate", "--json", "--duration", "1", "--full-state", "--seed", "3",
-                 "--set", "motor.tau=0.04", "--step", "yaw:5@0.1"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--json",
+                "--duration",
+                "1",
+                "--full-state",
+                "--seed",
+                "3",
+                "--set",
+                "motor.tau=0.04",
+                "--step",
+                "yaw:5@0.1",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     for key in ("t", "q", "omega", "n", "u", "metrics", "verdict"):
         assert key in data
@@ -40,15 +56,18 @@ def test_csv_and_kick(tmp_path, capsys):
     assert np.abs(data[data[:, 0] < 1.0, 2:4]).max() == 0.0 and np.abs(data[:, 3]).max() > 1e-3
 
 
-@pytest.mark.parametrize("argv, text", [
-    (["--step", "heave:1@2"], "--step"),
-    (["--q0", "1,2"], "--q0"),
-    (["--duration", "-1"], "duration"),
-    (["--substeps", "0"], "substeps"),
-    (["--kick", "1,2@x"], "--kick"),
-    (["--saturation", "soft"], "saturation"),
-    (["--json", "--csv", "x.csv"], "not allowed"),
-])
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["--step", "heave:1@2"], "--step"),
+        (["--q0", "1,2"], "--q0"),
+        (["--duration", "-1"], "duration"),
+        (["--substeps", "0"], "substeps"),
+        (["--kick", "1,2@x"], "--kick"),
+        (["--saturation", "soft"], "saturation"),
+        (["--json", "--csv", "x.csv"], "not allowed"),
+    ],
+)
 def test_bad_arguments_one_line_exit_2(capsys, argv, text):
     assert main(["simulate", *argv]) == 2
     err = capsys.readouterr().err.strip()
@@ -56,6 +75,10 @@ def test_bad_arguments_one_line_exit_2(capsys, argv, text):
 
 
 def test_real_process_bad_argument():
-    out = subprocess.run([sys.executable, "-m", "eagle_tuner", "simulate", "--step", "roll:ten@1"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "simulate", "--step", "roll:ten@1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1

@@ -41,7 +41,9 @@ def test_second_order_overshoot():
     wd = wn * math.sqrt(1 - zeta**2)
     y = 5.0 * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)))
     m = _roll_signal(y, np.full(t.size, 5.0)).roll  # reference constant: the event is t = 0, y0 = 0
-    assert m.overshoot_pct == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=1e-3)
+    assert m.overshoot_pct == pytest.approx(
+        100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=1e-3
+    )
 
 
 def test_regulation_from_a_tilt_and_undefined_cases():

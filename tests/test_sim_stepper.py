@@ -19,7 +19,9 @@ def eagle():
 
 
 def _zero_gain(c: Controller) -> Controller:
-    return Controller(fs=c.fs, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=np.zeros((3, 9)), L=c.L, observer=c.observer, u_max=c.u_max)
+    return Controller(
+        fs=c.fs, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=np.zeros((3, 9)), L=c.L, observer=c.observer, u_max=c.u_max
+    )
 
 
 def test_tilt_decays_and_sample_fields(eagle):
@@ -100,11 +102,21 @@ def test_bad_inputs_raise_and_change_nothing(eagle):
     s = LoopStepper(params, c, noise=False, q0=[0.01, 0, 0])
     s.step()
     before = (s.t, s.controller)
-    bad_rate = Controller(fs=100.0, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=c.K, L=c.L, observer=c.observer, u_max=c.u_max)
+    bad_rate = Controller(
+        fs=100.0, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=c.K, L=c.L, observer=c.observer, u_max=c.u_max
+    )
     with pytest.raises(SimError, match="controller.fs"):
         s.set_controller(bad_rate)
-    bad_k = Controller(fs=c.fs, Ad=c.Ad, Bd=c.Bd, Cd=c.Cd, K=np.full((3, 9), np.nan), L=c.L,
-                       observer=c.observer, u_max=c.u_max)
+    bad_k = Controller(
+        fs=c.fs,
+        Ad=c.Ad,
+        Bd=c.Bd,
+        Cd=c.Cd,
+        K=np.full((3, 9), np.nan),
+        L=c.L,
+        observer=c.observer,
+        u_max=c.u_max,
+    )
     with pytest.raises(SimError, match="controller.K"):
         s.set_controller(bad_k)
     with pytest.raises(SimError, match="q_ref"):
@@ -135,17 +147,27 @@ def test_kick_disturbs_then_recovers(eagle):
 
 def test_physical_saturation_reported_and_u_max_mode(eagle):
     params, d = eagle
-    s = LoopStepper(params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="physical")
+    s = LoopStepper(
+        params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="physical"
+    )
     smp = s.step()
     assert smp.saturated
     # u_x = -3.6 * sin(30 deg) drives the left motors to 0 and the right ones to 1: the differential
     # part of the clipped throttles, MOTOR_MIX' (thr - u_h) / 4, is -0.5 whatever u_h is.
     thr = np.clip(params.derived.u_hover + MOTOR_MIX @ np.array([-1.8, 0.0, 0.0]), 0.0, 1.0)
-    assert smp.u[0] == pytest.approx((MOTOR_MIX.T @ (thr - params.derived.u_hover) / 4)[0]) == pytest.approx(-0.5)
-    s2 = LoopStepper(params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="u_max")
+    assert (
+        smp.u[0]
+        == pytest.approx((MOTOR_MIX.T @ (thr - params.derived.u_hover) / 4)[0])
+        == pytest.approx(-0.5)
+    )
+    s2 = LoopStepper(
+        params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="u_max"
+    )
     smp2 = s2.step()
     assert smp2.saturated and abs(smp2.u[0]) == pytest.approx(d.u_max[0])
-    s3 = LoopStepper(params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="none")
+    s3 = LoopStepper(
+        params, d.controller(), q0=from_rpy(np.radians(60), 0, 0), noise=False, saturation="none"
+    )
     assert not s3.step().saturated
 
 

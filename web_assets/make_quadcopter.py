@@ -33,9 +33,13 @@ MOTOR_XY = ARM / math.sqrt(2.0) * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0
 
 
 def _material(rgba, *, metallic=0.1, roughness=0.6, blend=False) -> PBRMaterial:
-    return PBRMaterial(baseColorFactor=[int(c) for c in rgba], metallicFactor=metallic,
-                       roughnessFactor=roughness, alphaMode="BLEND" if blend else "OPAQUE",
-                       doubleSided=blend)
+    return PBRMaterial(
+        baseColorFactor=[int(c) for c in rgba],
+        metallicFactor=metallic,
+        roughnessFactor=roughness,
+        alphaMode="BLEND" if blend else "OPAQUE",
+        doubleSided=blend,
+    )
 
 
 def _paint(mesh: trimesh.Trimesh, rgba, **kw) -> trimesh.Trimesh:
@@ -65,8 +69,11 @@ def body_scene() -> trimesh.Scene:
         scene.add_geometry(arm, node_name=f"arm{i}", geom_name=f"arm{i}")
         motor = trimesh.creation.cylinder(radius=0.019, height=0.032, sections=24)
         motor.apply_translation((xy[0], xy[1], MOTOR_Z / 2.0))
-        scene.add_geometry(_paint(motor, (170, 170, 180, 255), metallic=0.8, roughness=0.3),
-                           node_name=f"motor{i}", geom_name=f"motor{i}")
+        scene.add_geometry(
+            _paint(motor, (170, 170, 180, 255), metallic=0.8, roughness=0.3),
+            node_name=f"motor{i}",
+            geom_name=f"motor{i}",
+        )
         leg = trimesh.creation.cylinder(radius=0.006, height=0.09, sections=8)
         leg.apply_translation((0.55 * xy[0], 0.55 * xy[1], -0.045))
         scene.add_geometry(_paint(leg, (30, 30, 30, 255)), node_name=f"leg{i}", geom_name=f"leg{i}")
@@ -109,7 +116,9 @@ def ghost_scene() -> trimesh.Scene:
         parts.append(_arm(xy))
         # A thin ring marks each prop's circle: a full translucent disc per prop was the costliest
         # thing to draw in a browser without a GPU (blended, over a large part of the view).
-        ring = trimesh.creation.annulus(r_min=PROP_D / 2.0 - 0.008, r_max=PROP_D / 2.0, height=0.004, sections=24)
+        ring = trimesh.creation.annulus(
+            r_min=PROP_D / 2.0 - 0.008, r_max=PROP_D / 2.0, height=0.004, sections=24
+        )
         ring.apply_translation((xy[0], xy[1], MOTOR_Z + 0.01))
         parts.append(ring)
     nose = trimesh.creation.cone(radius=0.022, height=0.06, sections=24)
@@ -117,8 +126,11 @@ def ghost_scene() -> trimesh.Scene:
     nose.apply_translation((0.08, 0.0, 0.0))
     parts.append(nose)
     scene = trimesh.Scene()
-    scene.add_geometry(_paint(trimesh.util.concatenate(parts), (80, 200, 120, 70), blend=True),
-                       node_name="ghost", geom_name="ghost")
+    scene.add_geometry(
+        _paint(trimesh.util.concatenate(parts), (80, 200, 120, 70), blend=True),
+        node_name="ghost",
+        geom_name="ghost",
+    )
     return scene
 
 

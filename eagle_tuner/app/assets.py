@@ -15,7 +15,7 @@ def asset_root() -> Path:
     return packaged if packaged.is_dir() else pkg.parent / "web_assets"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def read_asset(name: str) -> bytes:
     path = asset_root() / name
     if not path.is_file():

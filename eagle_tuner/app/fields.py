@@ -37,32 +37,40 @@ def _weights() -> list[Field]:
 
 
 def _observer() -> list[Field]:
-    out = [Field(f"observer.process[{i}]", f"process var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
-           for i, s in enumerate(("ux", "uy", "uz"))]
-    out += [Field(f"observer.sensor[{i}]", f"sensor var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
-            for i, s in enumerate(("q1", "q2", "q3", "wx rad^2/s^2", "wy rad^2/s^2", "wz rad^2/s^2"))]
+    out = [
+        Field(f"observer.process[{i}]", f"process var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
+        for i, s in enumerate(("ux", "uy", "uz"))
+    ]
+    out += [
+        Field(f"observer.sensor[{i}]", f"sensor var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
+        for i, s in enumerate(("q1", "q2", "q3", "wx rad^2/s^2", "wy rad^2/s^2", "wz rad^2/s^2"))
+    ]
     return out
 
 
-FIELDS: tuple[Field, ...] = tuple(_weights() + _observer() + [
-    Field("airframe.mass", "mass (kg)", "airframe", "linear", 0.1, 10.0, 0.01),
-    Field("airframe.arm_length", "arm L (m)", "airframe", "linear", 0.05, 1.0, 0.001),
-    Field("airframe.Ixx", "Ixx (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-    Field("airframe.Iyy", "Iyy (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-    Field("airframe.Izz", "Izz (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-    Field("motor.Kv", "Kv (rpm/V)", "motor", "linear", 100.0, 5000.0, 1.0),
-    Field("motor.tau", "tau (s)", "motor", "linear", 0.001, 0.5, 0.001),
-    Field("motor.V_max", "V_max (V)", "motor", "linear", 1.0, 60.0, 0.01),
-    Field("motor.V_min", "V_min (V)", "motor", "linear", 0.0, 30.0, 0.01),
-    Field("propeller.CT", "C_T (-)", "propeller", "linear", 0.001, 1.0, 0.001),
-    Field("propeller.CP", "C_P (-)", "propeller", "linear", 0.001, 1.0, 0.001),
-    Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
-    Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
-    Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
-    Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.0, 1.0, 0.01),
-    Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.0, 1.0, 0.01),
-    Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.0, 1.0, 0.01),
-])
+FIELDS: tuple[Field, ...] = tuple(
+    _weights()
+    + _observer()
+    + [
+        Field("airframe.mass", "mass (kg)", "airframe", "linear", 0.1, 10.0, 0.01),
+        Field("airframe.arm_length", "arm L (m)", "airframe", "linear", 0.05, 1.0, 0.001),
+        Field("airframe.Ixx", "Ixx (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+        Field("airframe.Iyy", "Iyy (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+        Field("airframe.Izz", "Izz (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
+        Field("motor.Kv", "Kv (rpm/V)", "motor", "linear", 100.0, 5000.0, 1.0),
+        Field("motor.tau", "tau (s)", "motor", "linear", 0.001, 0.5, 0.001),
+        Field("motor.V_max", "V_max (V)", "motor", "linear", 1.0, 60.0, 0.01),
+        Field("motor.V_min", "V_min (V)", "motor", "linear", 0.0, 30.0, 0.01),
+        Field("propeller.CT", "C_T (-)", "propeller", "linear", 0.001, 1.0, 0.001),
+        Field("propeller.CP", "C_P (-)", "propeller", "linear", 0.001, 1.0, 0.001),
+        Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
+        Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
+        Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
+        Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+        Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+        Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+    ]
+)
 
 BY_KEY = {f.key: f for f in FIELDS}
 GROUPS = ("weights", "observer", "airframe", "motor", "propeller", "sampling")
@@ -70,8 +78,12 @@ GROUPS = ("weights", "observer", "airframe", "motor", "propeller", "sampling")
 #: Roll and pitch are the same physics on a near-symmetric frame: by default a change to one weight
 #: moves its twin, so a user tunes "tilt" with one slider and the two axes never drift apart unnoticed.
 LINKED = {
-    "control.Q[0]": "control.Q[1]", "control.Q[1]": "control.Q[0]",
-    "control.Q[3]": "control.Q[4]", "control.Q[4]": "control.Q[3]",
-    "control.Q[6]": "control.Q[7]", "control.Q[7]": "control.Q[6]",
-    "control.R[0]": "control.R[1]", "control.R[1]": "control.R[0]",
+    "control.Q[0]": "control.Q[1]",
+    "control.Q[1]": "control.Q[0]",
+    "control.Q[3]": "control.Q[4]",
+    "control.Q[4]": "control.Q[3]",
+    "control.Q[6]": "control.Q[7]",
+    "control.Q[7]": "control.Q[6]",
+    "control.R[0]": "control.R[1]",
+    "control.R[1]": "control.R[0]",
 }

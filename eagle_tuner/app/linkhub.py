@@ -54,12 +54,17 @@ class LinkHub:
             p = shared.preset
             d = p.design()
             initial = gs_mod.build(d, preset=p.meta.name, author="embedded vehicle")
-            self.node = VehicleNode(SimulatedAirframe(p.params, fs=d.fs, seed=0), initial, name=SIM_VEHICLE,
-                                    link=LinkConfig(listen=(ep,)))
+            self.node = VehicleNode(
+                SimulatedAirframe(p.params, fs=d.fs, seed=0),
+                initial,
+                name=SIM_VEHICLE,
+                link=LinkConfig(listen=(ep,)),
+            )
             self.node.start()
             connect.insert(0, ep)
-        self.client = TunerClient(LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote,
-                                             config_file=opts.zenoh_config))
+        self.client = TunerClient(
+            LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config)
+        )
         self._feeds: dict[str, Feed] = {}
         self._infos: dict[str, object] = {}
         self._lock = threading.Lock()

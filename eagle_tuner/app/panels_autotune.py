@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,8 +27,15 @@ _PREVIEW_EVERY = 0.3  # s between preview re-simulations
 
 
 class AutotunePanel:
-    def __init__(self, gui, *, get_preset: Callable[[], object], apply_weights: Callable[[object], None],
-                 save_preset: Callable[[object], object] | None = None, folder: str = "Auto-tune"):
+    def __init__(
+        self,
+        gui,
+        *,
+        get_preset: Callable[[], object],
+        apply_weights: Callable[[object], None],
+        save_preset: Callable[[object], object] | None = None,
+        folder: str = "Auto-tune",
+    ):
         self.gui = gui
         self._get_preset = get_preset
         self._apply_weights = apply_weights
@@ -59,11 +66,14 @@ class AutotunePanel:
             self.status = gui.add_markdown("idle")
             t = np.zeros(2)
             self.plot = gui.add_uplot(
-                (t, t, t, t, t), _series(), title="best so far: roll and yaw steps (deg)", aspect=2.0)
+                (t, t, t, t, t), _series(), title="best so far: roll and yaw steps (deg)", aspect=2.0
+            )
             self.table = gui.add_markdown("")
             self.apply_button = gui.add_button("Apply best weights", disabled=True)
             self.name = gui.add_text("preset name", "autotuned")
-            self.save_button = gui.add_button("Save as preset", disabled=True, visible=save_preset is not None)
+            self.save_button = gui.add_button(
+                "Save as preset", disabled=True, visible=save_preset is not None
+            )
         self.start_button.on_click(lambda _e: self.start())
         self.stop_button.on_click(lambda _e: self.stop())
         self.apply_button.on_click(lambda _e: self.apply())
@@ -73,8 +83,13 @@ class AutotunePanel:
     def spec(self):
         from ..autotune import AxisSpec, Robustness, Spec
 
-        rp = dict(rise=float(self.rise_rp.value), settling=float(self.settle_rp.value),
-                  overshoot=float(self.overshoot.value), peak_u=float(self.peak_u.value), step_deg=float(self.step.value))
+        rp = dict(
+            rise=float(self.rise_rp.value),
+            settling=float(self.settle_rp.value),
+            overshoot=float(self.overshoot.value),
+            peak_u=float(self.peak_u.value),
+            step_deg=float(self.step.value),
+        )
         yaw = dict(rp, rise=float(self.rise_y.value), settling=float(self.settle_y.value))
         spec = Spec(AxisSpec(axis="roll", **rp), AxisSpec(axis="pitch", **rp), AxisSpec(axis="yaw", **yaw))
         robust = Robustness(samples=int(self.samples.value)) if self.robust.value else None
@@ -146,8 +161,15 @@ class AutotunePanel:
         from ..autotune import AutotuneError, autotune
 
         try:
-            r = autotune(preset, spec, robust=robust, method=method, max_time=budget, progress=self._progress,
-                         stop=self._stop)
+            r = autotune(
+                preset,
+                spec,
+                robust=robust,
+                method=method,
+                max_time=budget,
+                progress=self._progress,
+                stop=self._stop,
+            )
         except (AutotuneError, ValueError) as e:
             self.error = str(e)
             self.status.content = f"**failed:** {e}"
@@ -160,16 +182,19 @@ class AutotunePanel:
                 self.progress.value = 100.0
                 self._preview(r.K)
                 self.table.content = _markdown(r)
-                self.status.content = (f"**{'spec met' if r.met else 'spec NOT met'}** - cost {r.cost:.3g}, "
-                                       f"{r.sims} simulations, {r.elapsed_s:.1f} s ({r.reason})")
+                self.status.content = (
+                    f"**{'spec met' if r.met else 'spec NOT met'}** - cost {r.cost:.3g}, "
+                    f"{r.sims} simulations, {r.elapsed_s:.1f} s ({r.reason})"
+                )
                 self.apply_button.disabled = False
                 self.save_button.disabled = self._save_preset is None
 
     def _progress(self, p) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
         self.progress.value = round(100.0 * frac, 1)
-        self.status.content = (f"iteration {p.iteration}, best cost {p.best_cost:.4g}, {p.sims} simulations, "
-                               f"{p.elapsed_s:.1f} s")
+        self.status.content = (
+            f"iteration {p.iteration}, best cost {p.best_cost:.4g}, {p.sims} simulations, {p.elapsed_s:.1f} s"
+        )
         now = time.monotonic()
         if now - self._last_preview >= _PREVIEW_EVERY:
             self._last_preview = now
@@ -181,37 +206,55 @@ class AutotunePanel:
             return
         roll, yaw = ev.response(K, 0), ev.response(K, 2)
         n = min(roll["t"].size, yaw["t"].size)
-        self.plot.data = (roll["t"][:n], roll["angle_deg"][:n], roll["ref_deg"][:n], yaw["angle_deg"][:n],
-                          yaw["ref_deg"][:n])
+        self.plot.data = (
+            roll["t"][:n],
+            roll["angle_deg"][:n],
+            roll["ref_deg"][:n],
+            yaw["angle_deg"][:n],
+            yaw["ref_deg"][:n],
+        )
 
 
 def _series():
     import viser.uplot as uplot
 
-    return (uplot.Series(label="t (s)"), uplot.Series(label="roll", stroke="#1f77b4", width=2),
-            uplot.Series(label="roll ref", stroke="#1f77b4", dash=(4, 4), width=1),
-            uplot.Series(label="yaw", stroke="#2ca02c", width=2),
-            uplot.Series(label="yaw ref", stroke="#2ca02c", dash=(4, 4), width=1))
+    return (
+        uplot.Series(label="t (s)"),
+        uplot.Series(label="roll", stroke="#1f77b4", width=2),
+        uplot.Series(label="roll ref", stroke="#1f77b4", dash=(4, 4), width=1),
+        uplot.Series(label="yaw", stroke="#2ca02c", width=2),
+        uplot.Series(label="yaw ref", stroke="#2ca02c", dash=(4, 4), width=1),
+    )
 
 
 def _markdown(r) -> str:
     lines = ["| axis | metric | value | limit | ratio | |", "|---|---|---|---|---|---|"]
     for row in r.rows():
         mark = ("ok" if row["ok"] else "**violated**") + (", binds" if row["binding"] else "")
-        lines.append(f"| {row['axis']} | {row['metric']} | {row['value']:.3g} {row['unit']} | {row['limit']:.3g} | "
-                     f"{row['ratio']:.2f} | {mark} |")
+        lines.append(
+            f"| {row['axis']} | {row['metric']} | {row['value']:.3g} {row['unit']} | {row['limit']:.3g} | "
+            f"{row['ratio']:.2f} | {mark} |"
+        )
     lines.append("")
-    lines.append("Q = diag(" + ", ".join(f"{v:.4g}" for v in r.weights.Q) + "), R = diag("
-                 + ", ".join(f"{v:.4g}" for v in r.weights.R) + ")")
+    lines.append(
+        "Q = diag("
+        + ", ".join(f"{v:.4g}" for v in r.weights.Q)
+        + "), R = diag("
+        + ", ".join(f"{v:.4g}" for v in r.weights.R)
+        + ")"
+    )
     return "\n".join(lines)
 
 
-def build_autotune_panel(gui, *, get_preset, apply_weights, save_preset=None, folder: str = "Auto-tune") -> AutotunePanel:
+def build_autotune_panel(
+    gui, *, get_preset, apply_weights, save_preset=None, folder: str = "Auto-tune"
+) -> AutotunePanel:
     """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
 
     get_preset() -> core.presets.Preset: the tab's current preset (parameters, weights, u_max).
     apply_weights(core.design.Weights): put the tuned weights into the tab (redesign, preview).
     save_preset(Preset) -> path or str, optional: store it (e.g. PresetStore().save); shows the button.
     """
-    return AutotunePanel(gui, get_preset=get_preset, apply_weights=apply_weights, save_preset=save_preset,
-                         folder=folder)
+    return AutotunePanel(
+        gui, get_preset=get_preset, apply_weights=apply_weights, save_preset=save_preset, folder=folder
+    )

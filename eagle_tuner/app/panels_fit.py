@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import tempfile
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,8 +26,15 @@ __all__ = ["FitPanel", "build_fit_panel"]
 
 
 class FitPanel:
-    def __init__(self, gui, *, get_preset: Callable[[], object], get_recording_path: Callable[[], object],
-                 apply_preset: Callable[[object], None] | None = None, folder: str = "Model fit"):
+    def __init__(
+        self,
+        gui,
+        *,
+        get_preset: Callable[[], object],
+        get_recording_path: Callable[[], object],
+        apply_preset: Callable[[object], None] | None = None,
+        folder: str = "Model fit",
+    ):
         self.gui = gui
         self._get_preset = get_preset
         self._get_path = get_recording_path
@@ -38,16 +45,25 @@ class FitPanel:
         self.proposal = None
         self.error: str | None = None
         with gui.add_folder(folder, expand_by_default=False):
-            gui.add_markdown("Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
-                             "flight with steps or a chirp on every axis.")
+            gui.add_markdown(
+                "Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
+                "flight with steps or a chirp on every axis."
+            )
             self.vehicle = gui.add_text("vehicle (if several)", "")
             self.fit_button = gui.add_button("Fit latest recording")
-            self.upload = gui.add_upload_button("Fit an .mcap file", mime_type="*/*",
-                                                hint="a recording of `eagle-tuner telemetry --record` or the Vehicle tab")
+            self.upload = gui.add_upload_button(
+                "Fit an .mcap file",
+                mime_type="*/*",
+                hint="a recording of `eagle-tuner telemetry --record` or the Vehicle tab",
+            )
             self.status = gui.add_markdown("no fit yet")
             self.table = gui.add_markdown("")
-            self.image = gui.add_image(np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png")
-            self.apply_button = gui.add_button("Apply proposed update", disabled=True, visible=apply_preset is not None)
+            self.image = gui.add_image(
+                np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png"
+            )
+            self.apply_button = gui.add_button(
+                "Apply proposed update", disabled=True, visible=apply_preset is not None
+            )
         self.fit_button.on_click(lambda _e: self.start())
         self.upload.on_upload(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
         self.apply_button.on_click(lambda _e: self.apply())
@@ -65,7 +81,9 @@ class FitPanel:
             self.fit_button.disabled = True
             self.apply_button.disabled = True
             self.status.content = f"fitting `{path}`…"
-            self._job.start(self._run, str(path), self._get_preset(), str(self.vehicle.value).strip() or None, cleanup)
+            self._job.start(
+                self._run, str(path), self._get_preset(), str(self.vehicle.value).strip() or None, cleanup
+            )
             return True
 
     def fit_bytes(self, name: str, content: bytes) -> bool:
@@ -89,7 +107,9 @@ class FitPanel:
         if self.proposal is None or self._apply is None or not self.proposal.changes:
             return False
         self._apply(self.proposal.preset)
-        self.status.content = "applied: " + ", ".join(f"{k} -> {v['new']:.4g}" for k, v in self.proposal.changes.items())
+        self.status.content = "applied: " + ", ".join(
+            f"{k} -> {v['new']:.4g}" for k, v in self.proposal.changes.items()
+        )
         return True
 
     def _run(self, path: str, preset, vehicle, cleanup: bool) -> None:
@@ -115,8 +135,10 @@ class FitPanel:
             self.error, self.result, self.proposal = None, r, prop
             self.table.content = _markdown(r, prop)
             self.image.image = img
-            self.status.content = (f"fitted {flight.duration:.1f} s of `{flight.vehicle}` "
-                                   f"({r.train_samples} samples, {r.test_samples} held out)")
+            self.status.content = (
+                f"fitted {flight.duration:.1f} s of `{flight.vehicle}` "
+                f"({r.train_samples} samples, {r.test_samples} held out)"
+            )
             self.fit_button.disabled = False
             self.apply_button.disabled = not prop.changes
 
@@ -132,22 +154,34 @@ def _markdown(r, prop) -> str:
         lines.append(f"| {name} | {e.value * s:.4g} | {e.lo * s:.4g} .. {e.hi * s:.4g} | {pv * s:.4g} |")
     p = r.prediction
     lines.append("")
-    lines.append(f"{p.horizon_s * 1e3:.0f} ms-ahead RMS of w (rad/s), fitted / preset: "
-                 + ", ".join(f"{a} {f:.3f} / {q:.3f}" for a, f, q in zip("xyz", p.rms_fit, p.rms_preset)))
+    lines.append(
+        f"{p.horizon_s * 1e3:.0f} ms-ahead RMS of w (rad/s), fitted / preset: "
+        + ", ".join(f"{a} {f:.3f} / {q:.3f}" for a, f, q in zip("xyz", p.rms_fit, p.rms_preset))
+    )
     if prop.changes:
         lines.append("")
-        lines.append("**proposed:** " + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items()))
+        lines.append(
+            "**proposed:** "
+            + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items())
+        )
     for k, why in prop.kept.items():
         lines.append(f"\nkept {k}: {why}")
     return "\n".join(lines)
 
 
-def build_fit_panel(gui, *, get_preset, get_recording_path, apply_preset=None, folder: str = "Model fit") -> FitPanel:
+def build_fit_panel(
+    gui, *, get_preset, get_recording_path, apply_preset=None, folder: str = "Model fit"
+) -> FitPanel:
     """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
 
     get_preset() -> core.presets.Preset: the tab's current preset (the fit's starting parameters).
     get_recording_path() -> str | Path | None: the latest MCAP recording (None: nothing recorded yet).
     apply_preset(Preset), optional: load the proposed preset into the tab (shows the Apply button).
     """
-    return FitPanel(gui, get_preset=get_preset, get_recording_path=get_recording_path, apply_preset=apply_preset,
-                    folder=folder)
+    return FitPanel(
+        gui,
+        get_preset=get_preset,
+        get_recording_path=get_recording_path,
+        apply_preset=apply_preset,
+        folder=folder,
+    )

@@ -82,8 +82,19 @@ class TimePlots:
     attitude chart is built here and `add_secondary` places the other three.
     """
 
-    def __init__(self, gui, title: str, *, window: float, overlay: bool = False, band: bool = False,
-                 relative: bool = False, split: bool = False, height: int = 170, points: int = 400):
+    def __init__(
+        self,
+        gui,
+        title: str,
+        *,
+        window: float,
+        overlay: bool = False,
+        band: bool = False,
+        relative: bool = False,
+        split: bool = False,
+        height: int = 170,
+        points: int = 400,
+    ):
         self._overlay = overlay
         self._band = band
         self._points = int(points)
@@ -100,14 +111,21 @@ class TimePlots:
             for a, c in zip(_AXES, _RGB):
                 att += [_s(f"{a} min", c + "55", width=0.5), _s(f"{a} max", c + "55", width=0.5)]
             first = 7 + (3 if overlay else 0)
-            bands = tuple({"series": (first + 2 * j + 1, first + 2 * j), "fill": _RGB[j] + "22"} for j in range(3))
+            bands = tuple(
+                {"series": (first + 2 * j + 1, first + 2 * j), "fill": _RGB[j] + "22"} for j in range(3)
+            )
 
         self._title, self._height = title, height
         self._gui = gui
         # With a band the legend would list 16 series: the title says what the colours mean instead.
-        unit = "attitude (deg): roll red, pitch green, yaw blue; band: plant spread" if band else "attitude (deg)"
-        self.attitude = self._chart(gui, "attitude", att, unit, bands=bands,
-                                    legend={"show": False} if band else None)
+        unit = (
+            "attitude (deg): roll red, pitch green, yaw blue; band: plant spread"
+            if band
+            else "attitude (deg)"
+        )
+        self.attitude = self._chart(
+            gui, "attitude", att, unit, bands=bands, legend={"show": False} if band else None
+        )
         self.rates = self.motors = self.inputs = None
         if not split:
             self.add_secondary(gui)
@@ -116,15 +134,30 @@ class TimePlots:
         self._y[name] = None
         t = np.array(self._x)
         z = np.zeros(2)
-        return gui.add_uplot(tuple([t] + [z] * (len(series) - 1)), tuple(series), title=f"{self._title}: {unit}",
-                             height=self._height, aspect=2.0, scales=self._scales(None), **kw)
+        return gui.add_uplot(
+            tuple([t] + [z] * (len(series) - 1)),
+            tuple(series),
+            title=f"{self._title}: {unit}",
+            height=self._height,
+            aspect=2.0,
+            scales=self._scales(None),
+            **kw,
+        )
 
     def add_secondary(self, gui) -> None:
         """Rates, motor speeds and inputs, in `gui`'s current container (e.g. a folder further down)."""
-        self.rates = self._chart(gui, "rates", [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)],
-                                 "body rates (rad/s)")
-        self.motors = self._chart(gui, "motors", [_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
-                                  "motor speeds (rps)")
+        self.rates = self._chart(
+            gui,
+            "rates",
+            [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)],
+            "body rates (rad/s)",
+        )
+        self.motors = self._chart(
+            gui,
+            "motors",
+            [_s("t (s)", "#000")] + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
+            "motor speeds (rps)",
+        )
         useries = [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s(f"±{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         useries += [_s("", c, dash=(3, 3), width=0.8) for c in _RGB[:3]]
@@ -143,8 +176,20 @@ class TimePlots:
             self._y[name] = new
             handle.scales = self._scales(new)
 
-    def update(self, t, angles_deg, ref_deg, omega, motor_rps, u, u_max, *, model_deg=None, band=None,
-               part: Literal["all", "attitude", "secondary"] = "all") -> None:
+    def update(
+        self,
+        t,
+        angles_deg,
+        ref_deg,
+        omega,
+        motor_rps,
+        u,
+        u_max,
+        *,
+        model_deg=None,
+        band=None,
+        part: Literal["all", "attitude", "secondary"] = "all",
+    ) -> None:
         """Arrays (n,), (n,3), (n,3) or (3,), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min, max).
 
         ``part`` updates only the attitude chart or only the other three (the page sends the
@@ -166,8 +211,15 @@ class TimePlots:
         uu = np.asarray(u)[sl]
         lim = np.asarray(u_max, dtype=float)
         ones = np.ones_like(t)
-        self._set("inputs", self.inputs, [t] + [uu[:, j] for j in range(3)] + [lim[j] * ones for j in range(3)]
-                  + [-lim[j] * ones for j in range(3)], 0.05)
+        self._set(
+            "inputs",
+            self.inputs,
+            [t]
+            + [uu[:, j] for j in range(3)]
+            + [lim[j] * ones for j in range(3)]
+            + [-lim[j] * ones for j in range(3)],
+            0.05,
+        )
 
     def _attitude(self, t, sl, n, angles_deg, ref_deg, model_deg, band) -> None:
         a = np.asarray(angles_deg)[sl]

@@ -24,16 +24,31 @@ import numpy as np
 from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX
 
-__all__ = ["Preview", "AxisMetrics", "linear_step", "NonlinearPreview", "axis_metrics", "STEP_DEG", "DURATION",
-           "BAND_RANGES", "BAND_SETS"]
+__all__ = [
+    "Preview",
+    "AxisMetrics",
+    "linear_step",
+    "NonlinearPreview",
+    "axis_metrics",
+    "STEP_DEG",
+    "DURATION",
+    "BAND_RANGES",
+    "BAND_SETS",
+]
 
 STEP_DEG = (10.0, 10.0, 10.0)  # roll, pitch, yaw step of the preview (degrees)
 DURATION = 1.5  # s
 BAND_SETS = 12
 #: Relative ranges of the robustness band: the seed's I_xx/I_yy spread (0.032-0.034 is +-3 %),
 #: and what a lab group typically does not know better than this (tau, C_T, battery sag).
-BAND_RANGES = {"airframe.Ixx": (0.97, 1.03), "airframe.Iyy": (0.97, 1.03), "airframe.Izz": (0.9, 1.1),
-               "motor.tau": (0.8, 1.2), "propeller.CT": (0.9, 1.1), "motor.V_max": (0.94, 1.0)}
+BAND_RANGES = {
+    "airframe.Ixx": (0.97, 1.03),
+    "airframe.Iyy": (0.97, 1.03),
+    "airframe.Izz": (0.9, 1.1),
+    "motor.tau": (0.8, 1.2),
+    "propeller.CT": (0.9, 1.1),
+    "motor.V_max": (0.94, 1.0),
+}
 
 
 @dataclass(frozen=True)
@@ -106,8 +121,17 @@ def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Pre
     angles = np.degrees(2.0 * np.arcsin(np.clip(X[:, :3], -1.0, 1.0)))
     ref_deg = np.degrees(ref)
     motors = design.params.derived.n_h + X[:, 6:9] @ MOTOR_MIX.T
-    return Preview(t=t, angles_deg=angles, ref_deg=ref_deg, omega=X[:, 3:6], motor_rps=motors,
-                   u=U, u_max=u_max, metrics=_metrics(t, angles, ref_deg, U, u_max), source="linear")
+    return Preview(
+        t=t,
+        angles_deg=angles,
+        ref_deg=ref_deg,
+        omega=X[:, 3:6],
+        motor_rps=motors,
+        u=U,
+        u_max=u_max,
+        metrics=_metrics(t, angles, ref_deg, U, u_max),
+        source="linear",
+    )
 
 
 class NonlinearPreview:
@@ -116,7 +140,9 @@ class NonlinearPreview:
     def __init__(self, sim, *, step_deg=STEP_DEG, duration: float = DURATION, band_sets: int = BAND_SETS):
         self.sim = sim
         self.step_deg = tuple(float(v) for v in step_deg)
-        self.scenario = sim.Scenario.steps([(a, v, 0.0) for a, v in zip(sim.AXES, self.step_deg)], duration=duration)
+        self.scenario = sim.Scenario.steps(
+            [(a, v, 0.0) for a, v in zip(sim.AXES, self.step_deg)], duration=duration
+        )
         self.options = sim.SimOptions(noise=False, saturation="both")
         self.band_sets = band_sets
         self._cache = None  # (params, plants) of the last band
@@ -156,5 +182,15 @@ class NonlinearPreview:
             if len(runs) and runs.shape[1] == len(r.t):
                 stack = np.concatenate([runs, angles[None]])
                 band = (stack.min(axis=0), stack.max(axis=0))
-        return Preview(t=r.t, angles_deg=angles, ref_deg=ref_deg, omega=r.omega, motor_rps=r.motor_speeds, u=r.u,
-                       u_max=u_max, metrics=_metrics(r.t, angles, ref_deg, r.u, u_max), source="nonlinear", band=band)
+        return Preview(
+            t=r.t,
+            angles_deg=angles,
+            ref_deg=ref_deg,
+            omega=r.omega,
+            motor_rps=r.motor_speeds,
+            u=r.u,
+            u_max=u_max,
+            metrics=_metrics(r.t, angles, ref_deg, r.u, u_max),
+            source="nonlinear",
+            band=band,
+        )

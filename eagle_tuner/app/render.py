@@ -8,8 +8,16 @@ import numpy as np
 
 from ..core.model import STATE_NAMES
 
-__all__ = ["matrix_markdown", "matrix_html", "gains_html", "metrics_markdown", "warnings", "poles_svg", "summary_markdown",
-           "margins_markdown"]
+__all__ = [
+    "matrix_markdown",
+    "matrix_html",
+    "gains_html",
+    "metrics_markdown",
+    "warnings",
+    "poles_svg",
+    "summary_markdown",
+    "margins_markdown",
+]
 
 _Y = ("q1", "q2", "q3", "wx", "wy", "wz")
 
@@ -27,8 +35,10 @@ def matrix_markdown(M: np.ndarray, rows, cols) -> str:
     return head + body
 
 
-_TABLE = ('<table style="border-collapse: collapse; font-size: 0.68em; font-variant-numeric: tabular-nums; '
-          'white-space: nowrap">')
+_TABLE = (
+    '<table style="border-collapse: collapse; font-size: 0.68em; font-variant-numeric: tabular-nums; '
+    'white-space: nowrap">'
+)
 _CELL = 'style="border: 1px solid #dee2e6; padding: 1px 3px; text-align: right"'
 
 
@@ -39,18 +49,22 @@ def matrix_html(M: np.ndarray, rows, cols) -> str:
     update, ~10 ms for K and L in a browser without a GPU; an HTML string is set as it is.
     """
     head = "<tr><th></th>" + "".join(f"<th {_CELL}>{c}</th>" for c in cols) + "</tr>"
-    body = "".join(f"<tr><th {_CELL}>{r}</th>" + "".join(f"<td {_CELL}>{_fmt(float(x))}</td>" for x in row) + "</tr>"
-                   for r, row in zip(rows, M))
+    body = "".join(
+        f"<tr><th {_CELL}>{r}</th>" + "".join(f"<td {_CELL}>{_fmt(float(x))}</td>" for x in row) + "</tr>"
+        for r, row in zip(rows, M)
+    )
     # Nine columns do not always fit the panel: the table scrolls sideways rather than wrap.
-    return ('<div style="overflow-x: auto; margin-bottom: 0.6em">' + _TABLE + head + body + "</table></div>")
+    return '<div style="overflow-x: auto; margin-bottom: 0.6em">' + _TABLE + head + body + "</table></div>"
 
 
 def gains_html(design) -> str:
     """K (3x9) and L (9x6, transposed to 6 rows so it fits the panel) as tables."""
     k = matrix_html(design.K, ("ux", "uy", "uz"), STATE_NAMES)
     lt = matrix_html(design.L.T, _Y, STATE_NAMES)
-    return (f"<div><b>K</b> (u = -K (x̂ - x_ref))</div>{k}"
-            f"<div><b>L'</b> ({design.observer} form, rows = measurement)</div>{lt}")
+    return (
+        f"<div><b>K</b> (u = -K (x̂ - x_ref))</div>{k}"
+        f"<div><b>L'</b> ({design.observer} form, rows = measurement)</div>{lt}"
+    )
 
 
 def metrics_markdown(preview) -> str:
@@ -59,10 +73,13 @@ def metrics_markdown(preview) -> str:
 
     rows = "".join(
         f"|{axis}|{f(m.rise, ' s')}|{f(m.overshoot, ' %')}|{f(m.settling, ' s')}|{f(m.peak_u)}|{f(100 * m.saturation, ' %')}|\n"
-        for axis, m in zip(("roll", "pitch", "yaw"), preview.metrics))
+        for axis, m in zip(("roll", "pitch", "yaw"), preview.metrics)
+    )
     step = ", ".join(f"{v:g}" for v in preview.ref_deg)
-    return (f"Step ({step}) deg, {preview.source} model\n\n|axis|rise|overshoot|settling|peak abs u|saturated|\n"
-            "|---|---|---|---|---|---|\n" + rows)
+    return (
+        f"Step ({step}) deg, {preview.source} model\n\n|axis|rise|overshoot|settling|peak abs u|saturated|\n"
+        "|---|---|---|---|---|---|\n" + rows
+    )
 
 
 def warnings(design, preview) -> list[str]:
@@ -86,8 +103,10 @@ def warnings(design, preview) -> list[str]:
 
 def summary_markdown(design, preview) -> str:
     w = warnings(design, preview)
-    lines = [f"spectral radius **{design.spectral_radius:.5f}** (observer {design.observer_spectral_radius:.5f}), "
-             f"fs {design.fs:g} Hz"]
+    lines = [
+        f"spectral radius **{design.spectral_radius:.5f}** (observer {design.observer_spectral_radius:.5f}), "
+        f"fs {design.fs:g} Hz"
+    ]
     lines += [f"⚠️ {x}" for x in w] or ["stable, no saturation on the preview step"]
     return "\n\n".join(lines)
 
@@ -100,8 +119,9 @@ def _pole_window(allp: np.ndarray, zoom: bool) -> tuple[float, float, float]:
     return 1.0 - 0.8 * half, 0.0, half  # z = 1 sits just inside the right edge
 
 
-def poles_svg(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, size: int = 220,
-              zoom: bool = True) -> str:
+def poles_svg(
+    poles: np.ndarray, observer_poles: np.ndarray | None = None, *, size: int = 220, zoom: bool = True
+) -> str:
     """An inline SVG of the unit circle with closed-loop poles (blue) and observer poles (orange).
 
     With ``zoom`` the view is a window near z = 1, where the poles of a fast-sampled loop crowd, so
@@ -118,30 +138,43 @@ def poles_svg(poles: np.ndarray, observer_poles: np.ndarray | None = None, *, si
         return (z.real - (cx - half)) * scale, (cy + half - z.imag) * scale
 
     ox, oy = px(0j)
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" '
-             'role="img" aria-label="closed-loop poles in the z-plane">',
-             f'<rect width="{size}" height="{size}" fill="#fff" stroke="#ccc"/>',
-             f'<line x1="0" y1="{oy:.1f}" x2="{size}" y2="{oy:.1f}" stroke="#c8c8c8"/>',
-             f'<line x1="{ox:.1f}" y1="0" x2="{ox:.1f}" y2="{size}" stroke="#c8c8c8"/>',
-             f'<circle cx="{ox:.1f}" cy="{oy:.1f}" r="{scale:.1f}" fill="none" stroke="#3c3c3c" stroke-width="1.5"/>']
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" '
+        'role="img" aria-label="closed-loop poles in the z-plane">',
+        f'<rect width="{size}" height="{size}" fill="#fff" stroke="#ccc"/>',
+        f'<line x1="0" y1="{oy:.1f}" x2="{size}" y2="{oy:.1f}" stroke="#c8c8c8"/>',
+        f'<line x1="{ox:.1f}" y1="0" x2="{ox:.1f}" y2="{size}" stroke="#c8c8c8"/>',
+        f'<circle cx="{ox:.1f}" cy="{oy:.1f}" r="{scale:.1f}" fill="none" stroke="#3c3c3c" stroke-width="1.5"/>',
+    ]
     for zs, colour, kind in ((poles, "#1e5adc", "pole"), (obs, "#f08c14", "observer")):
         for z in zs:
             x, y = px(complex(z))
-            parts.append(f'<circle class="{kind}" cx="{x:.1f}" cy="{y:.1f}" r="3" fill="{colour}">'
-                         f'<title>{kind} z = {z.real:.5f}{z.imag:+.5f}j, |z| = {abs(z):.5f}</title></circle>')
+            parts.append(
+                f'<circle class="{kind}" cx="{x:.1f}" cy="{y:.1f}" r="3" fill="{colour}">'
+                f"<title>{kind} z = {z.real:.5f}{z.imag:+.5f}j, |z| = {abs(z):.5f}</title></circle>"
+            )
     parts.append("</svg>")
     return "".join(parts)
 
 
 def margins_markdown(m) -> str:
     """core.margins.Margins as a table: per input channel (others closed) and the disk margin."""
-    def f(v, unit=""):
-        return "inf" if v == math.inf else ("-" if isinstance(v, float) and math.isnan(v) else f"{v:.3g}{unit}")
 
-    rows = "".join(f"|{ch}|{f(c.gain_margin_db, ' dB')}|{f(c.phase_margin_deg, ' deg')}|{f(c.crossover_hz, ' Hz')}|"
-                   f"{f(c.delay_margin_ms, ' ms')}|\n" for ch, c in zip(("ux", "uy", "uz"), m.channels))
+    def f(v, unit=""):
+        return (
+            "inf" if v == math.inf else ("-" if isinstance(v, float) and math.isnan(v) else f"{v:.3g}{unit}")
+        )
+
+    rows = "".join(
+        f"|{ch}|{f(c.gain_margin_db, ' dB')}|{f(c.phase_margin_deg, ' deg')}|{f(c.crossover_hz, ' Hz')}|"
+        f"{f(c.delay_margin_ms, ' ms')}|\n"
+        for ch, c in zip(("ux", "uy", "uz"), m.channels)
+    )
     lo, hi = m.disk_gain_db
-    return (f"Margins of the {m.loop} loop, broken at the plant input\n\n"
-            "|input|gain margin|phase margin|crossover|delay margin|\n|---|---|---|---|---|\n" + rows +
-            f"\ndisk margin {m.disk_alpha:.3g}: all inputs at once tolerate {lo:.3g} to {hi:.3g} dB and "
-            f"{m.disk_phase_deg:.3g} deg")
+    return (
+        f"Margins of the {m.loop} loop, broken at the plant input\n\n"
+        "|input|gain margin|phase margin|crossover|delay margin|\n|---|---|---|---|---|\n"
+        + rows
+        + f"\ndisk margin {m.disk_alpha:.3g}: all inputs at once tolerate {lo:.3g} to {hi:.3g} dB and "
+        f"{m.disk_phase_deg:.3g} deg"
+    )

@@ -32,7 +32,10 @@ def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006):
     ticks = np.arange(-half, half + 1e-9, cell)
     verts, faces = [], []
     for v in ticks:
-        for a, b in (((v - width / 2, -half), (v + width / 2, half)), ((-half, v - width / 2), (half, v + width / 2))):
+        for a, b in (
+            ((v - width / 2, -half), (v + width / 2, half)),
+            ((-half, v - width / 2), (half, v + width / 2)),
+        ):
             k = len(verts)
             verts += [(a[0], a[1], 0.0), (b[0], a[1], 0.0), (b[0], b[1], 0.0), (a[0], b[1], 0.0)]
             faces += [(k, k + 1, k + 2), (k, k + 2, k + 3)]
@@ -54,29 +57,51 @@ class QuadScene:
         scene.configure_environment_map(hdri=None)
         scene.add_light_ambient("/ambient", intensity=1.2)
         verts, faces = grid_mesh()
-        scene.add_mesh_simple("/grid", verts, faces, color=(150, 150, 150), side="double",
-                              cast_shadow=False, receive_shadow=False)
-        self.root = scene.add_frame("/quad", show_axes=True, axes_length=0.35, axes_radius=0.008,
-                                    position=(0.0, 0.0, HOVER_Z))
-        scene.add_glb("/quad/body", read_asset("quadcopter_body.glb"), cast_shadow=False, receive_shadow=False)
+        scene.add_mesh_simple(
+            "/grid",
+            verts,
+            faces,
+            color=(150, 150, 150),
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self.root = scene.add_frame(
+            "/quad", show_axes=True, axes_length=0.35, axes_radius=0.008, position=(0.0, 0.0, HOVER_Z)
+        )
+        scene.add_glb(
+            "/quad/body", read_asset("quadcopter_body.glb"), cast_shadow=False, receive_shadow=False
+        )
         self.props = []
         for i, (x, y) in enumerate(_MOTOR_XY):
             frame = scene.add_frame(f"/quad/prop{i}", show_axes=False, position=(x, y, _PROP_Z))
             hand = "prop_ccw.glb" if MOTOR_SPIN[i] > 0 else "prop_cw.glb"
             scene.add_glb(f"/quad/prop{i}/blades", read_asset(hand), cast_shadow=False, receive_shadow=False)
             self.props.append(frame)
-        self.ghost = scene.add_glb("/ghost", read_asset("quadcopter_ghost.glb"), position=(0.0, 0.0, HOVER_Z),
-                                   cast_shadow=False, receive_shadow=False)
+        self.ghost = scene.add_glb(
+            "/ghost",
+            read_asset("quadcopter_ghost.glb"),
+            position=(0.0, 0.0, HOVER_Z),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
         self.gizmo = scene.add_transform_controls(
-            "/ref_gizmo", scale=0.45, disable_axes=True, disable_sliders=True, depth_test=False,
-            position=(0.0, 0.0, HOVER_Z))
+            "/ref_gizmo",
+            scale=0.45,
+            disable_axes=True,
+            disable_sliders=True,
+            depth_test=False,
+            position=(0.0, 0.0, HOVER_Z),
+        )
         if on_gizmo is not None:
             self.gizmo.on_update(on_gizmo)
 
     def update(self, q: np.ndarray, motor_rps: np.ndarray, dt: float) -> None:
         """Attitude q (w, x, y, z) and the four absolute motor speeds (rps) of the last sample."""
         self.root.wxyz = np.asarray(q, dtype=float)
-        self._angles = (self._angles + MOTOR_SPIN * 2.0 * math.pi * VISUAL_SPIN * np.asarray(motor_rps) * dt) % (2 * math.pi)
+        self._angles = (
+            self._angles + MOTOR_SPIN * 2.0 * math.pi * VISUAL_SPIN * np.asarray(motor_rps) * dt
+        ) % (2 * math.pi)
         for frame, a in zip(self.props, self._angles):
             frame.wxyz = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), float(a))
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import threading
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from ..core.presets import Preset, PresetStore
 from .preview import linear_step
@@ -101,7 +101,7 @@ class AppHandle:
             self.shared.link.close()
         self.server.stop()
 
-    def __enter__(self) -> "AppHandle":
+    def __enter__(self) -> AppHandle:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -130,7 +130,9 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     # A tab's render loop or details timer may send once more while its browser closes; viser then
     # warns that the message will not be delivered, which for a closed tab is what should happen.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
-    server = viser.ViserServer(host=options.host, port=options.port, label="eagle_tuner", verbose=options.verbose)
+    server = viser.ViserServer(
+        host=options.host, port=options.port, label="eagle_tuner", verbose=options.verbose
+    )
     server.initial_camera.position = (0.75, -0.95, 1.05)
     server.initial_camera.look_at = (0.0, 0.0, 0.6)
     shared = Shared(server, preset, options)

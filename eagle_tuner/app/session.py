@@ -11,8 +11,8 @@ from __future__ import annotations
 import dataclasses
 import re
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -54,7 +54,11 @@ def get_value(preset: Preset, key: str) -> float:
     if m:
         section, name, i = m.group(1), m.group(2), int(m.group(3))
         if section == "control":
-            vec = {"Q": preset.control.weights.Q, "R": preset.control.weights.R, "u_max": preset.control.u_max}[name]
+            vec = {
+                "Q": preset.control.weights.Q,
+                "R": preset.control.weights.R,
+                "u_max": preset.control.u_max,
+            }[name]
         else:
             vec = {"process": preset.observer.process, "sensor": preset.observer.sensor}[name]
         return float(vec[i])
@@ -78,13 +82,17 @@ def with_value(preset: Preset, key: str, value: float) -> Preset:
             vec = np.array(cur[name], dtype=float)
             vec[i] = value
             cur[name] = vec
-            return dataclasses.replace(preset, control=ControlSpec(fs=c.fs, weights=Weights(cur["Q"], cur["R"]), u_max=cur["u_max"]))
+            return dataclasses.replace(
+                preset, control=ControlSpec(fs=c.fs, weights=Weights(cur["Q"], cur["R"]), u_max=cur["u_max"])
+            )
         o = preset.observer
         cur = {"process": o.process, "sensor": o.sensor}
         vec = np.array(cur[name], dtype=float)
         vec[i] = value
         cur[name] = vec
-        return dataclasses.replace(preset, observer=ObserverSpec(process=cur["process"], sensor=cur["sensor"], form=o.form))
+        return dataclasses.replace(
+            preset, observer=ObserverSpec(process=cur["process"], sensor=cur["sensor"], form=o.form)
+        )
     return dataclasses.replace(preset, params=preset.params.replace(key, value))
 
 
@@ -160,8 +168,14 @@ class TuningSession:
                 d = design(candidate.params, candidate.control, candidate.observer)
                 p = self._previewer(d)
             except (ParameterError, DesignError) as e:
-                return Update(False, self.values(), (), self.design, self.preview,
-                              FieldError("observer.form", form, e.expected, e.field))
+                return Update(
+                    False,
+                    self.values(),
+                    (),
+                    self.design,
+                    self.preview,
+                    FieldError("observer.form", form, e.expected, e.field),
+                )
             self.current, self.design, self.preview = candidate, d, p
             return Update(True, self.values(), (), d, p)
 
@@ -172,5 +186,8 @@ class TuningSession:
     def diff_from_loaded(self) -> list[tuple[str, float, float]]:
         """(key, loaded value, current value) for every field that differs from the loaded preset."""
         with self._lock:
-            return [(k, get_value(self.loaded, k), get_value(self.current, k))
-                    for k in BY_KEY if get_value(self.loaded, k) != get_value(self.current, k)]
+            return [
+                (k, get_value(self.loaded, k), get_value(self.current, k))
+                for k in BY_KEY
+                if get_value(self.loaded, k) != get_value(self.current, k)
+            ]

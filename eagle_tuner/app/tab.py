@@ -56,9 +56,15 @@ class Tab:
         self.scene = None
         self.panels = {}
         with self.tabs.add_tab("Tune"):
-            self.tuning = TuningPanel(gui, self.session.values(), on_field=self._on_field,
-                                      on_link=self._on_link, on_reset=self._on_reset, on_form=self._on_form,
-                                      form=self.session.current.observer.form)
+            self.tuning = TuningPanel(
+                gui,
+                self.session.values(),
+                on_field=self._on_field,
+                on_link=self._on_link,
+                on_reset=self._on_reset,
+                on_form=self._on_form,
+                form=self.session.current.observer.form,
+            )
         self.tuning.margins_button.on_click(self._on_margins)
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
@@ -139,8 +145,12 @@ class Tab:
                     self.tuning.show_values(update.values, [err.field])
                 else:
                     self.tuning.form.value = self.session.current.observer.form
-                self.tuning.status.content = f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
-                self.client.add_notification("Value refused", err.message, color="red", auto_close_seconds=6.0)
+                self.tuning.status.content = (
+                    f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
+                )
+                self.client.add_notification(
+                    "Value refused", err.message, color="red", auto_close_seconds=6.0
+                )
                 return
             others = [k for k in update.changed if k != edited]
             if others:
@@ -166,7 +176,9 @@ class Tab:
 
     def _schedule_details(self, design, preview) -> None:
         self._details_gen += 1
-        timer = threading.Timer(DETAILS_DELAY_S, self._show_details, args=(self._details_gen, design, preview))
+        timer = threading.Timer(
+            DETAILS_DELAY_S, self._show_details, args=(self._details_gen, design, preview)
+        )
         timer.daemon = True
         previous, self._details_timer = self._details_timer, timer
         if previous is not None:
@@ -190,8 +202,15 @@ class Tab:
             error = self.shared.warm_error
             if self.shared.sim is not None:
                 self.session.set_previewer(self.shared.previewer())
-                self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
-            if error is None and self.shared.sim is not None and self.live is None and self.shared.options.live_sim:
+                self.render(
+                    Update(True, self.session.values(), (), self.session.design, self.session.preview)
+                )
+            if (
+                error is None
+                and self.shared.sim is not None
+                and self.live is None
+                and self.shared.options.live_sim
+            ):
                 from .live import LiveSim
 
                 self.live = LiveSim(self.shared.sim, self.session.design, seed=self.client.client_id)

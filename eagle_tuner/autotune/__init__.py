@@ -16,6 +16,18 @@ from .space import WeightSpace
 from .spec import AutotuneError, AxisSpec, Robustness, Spec, load_spec, spec_from_dict
 
 __all__ = [
-    "autotune", "AutotuneResult", "Progress", "DEFAULT_METHOD", "Spec", "AxisSpec", "Robustness",
-    "load_spec", "spec_from_dict", "AutotuneError", "Evaluator", "WeightSpace", "minimise", "METHODS",
+    "autotune",
+    "AutotuneResult",
+    "Progress",
+    "DEFAULT_METHOD",
+    "Spec",
+    "AxisSpec",
+    "Robustness",
+    "load_spec",
+    "spec_from_dict",
+    "AutotuneError",
+    "Evaluator",
+    "WeightSpace",
+    "minimise",
+    "METHODS",
 ]

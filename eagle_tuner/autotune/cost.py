@@ -48,8 +48,9 @@ def measured(ev: Evaluation, u_max: np.ndarray, duration: np.ndarray) -> np.ndar
 def ratios(ev: Evaluation, spec: Spec, u_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(ratios (P, 3, 4), worst values (P, 3, 4)) over the plants; NaN ratio = unconstrained."""
     vals = measured(ev, u_max, np.array([spec.sim_duration(j) for j in range(3)]))  # (P, M, 3, 4)
-    limits = np.array([[np.nan if a.limits()[k] is None else a.limits()[k] for k in METRIC_NAMES]
-                       for a in spec.axes])  # (3, 4)
+    limits = np.array(
+        [[np.nan if a.limits()[k] is None else a.limits()[k] for k in METRIC_NAMES] for a in spec.axes]
+    )  # (3, 4)
     r = vals / limits[None, None]
     bad = ev.diverged[..., None] | ~np.isfinite(vals)
     r = np.where(bad & np.isfinite(limits)[None, None], DIVERGED_RATIO, r)

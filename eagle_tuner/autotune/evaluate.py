@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.design import solve_dare_stack
+from ..core.gainset import Controller
 from ..core.params import Parameters
 from ..core.presets import Preset
-from ..core.gainset import Controller
 from ..core.quaternion import to_rpy
 from ..sim import Scenario, SimOptions, simulate, simulate_batch
 from .spec import AXES, AutotuneError, Robustness, Spec
@@ -84,8 +84,17 @@ class Evaluation:
 class Evaluator:
     """Gains and step-response metrics for many weight candidates of one preset (module doc)."""
 
-    def __init__(self, preset: Preset, spec: Spec, *, robust: Robustness | None = None, seed: int = 0,
-                 substeps: int = 4, observer: bool = True, delay: bool = False):
+    def __init__(
+        self,
+        preset: Preset,
+        spec: Spec,
+        *,
+        robust: Robustness | None = None,
+        seed: int = 0,
+        substeps: int = 4,
+        observer: bool = True,
+        delay: bool = False,
+    ):
         self.preset = preset
         self.spec = spec
         d = preset.design()
@@ -101,9 +110,13 @@ class Evaluator:
         # Within u_max the vehicle's "both" and the motors-only "physical" saturation coincide; above
         # it, measure the motors-only peak so that peak_u can exceed 1 and be penalised by its size.
         sat = "physical" if (not peak or max(peak) <= 1.0) else "both"
-        self.options = SimOptions(substeps=substeps, observer=observer, noise=False, saturation=sat, delay=bool(delay))
-        self.scenarios = tuple(Scenario.step(name, a.step_deg, at=0.0, duration=spec.sim_duration(j))
-                               for j, (name, a) in enumerate(zip(AXES, spec.axes)))
+        self.options = SimOptions(
+            substeps=substeps, observer=observer, noise=False, saturation=sat, delay=bool(delay)
+        )
+        self.scenarios = tuple(
+            Scenario.step(name, a.step_deg, at=0.0, duration=spec.sim_duration(j))
+            for j, (name, a) in enumerate(zip(AXES, spec.axes))
+        )
         self.sims = 0
 
     # -- gains ---------------------------------------------------------------------------------
@@ -143,8 +156,16 @@ class Evaluator:
     def controller(self, K: np.ndarray) -> Controller:
         """The preset's controller (Ad, Bd, Cd, L, u_max) with the gain K (3, 9)."""
         d = self.design
-        return Controller(fs=d.fs, Ad=d.Ad, Bd=d.Bd, Cd=d.Cd, K=np.asarray(K, dtype=float), L=d.L,
-                          observer=d.observer, u_max=d.u_max)
+        return Controller(
+            fs=d.fs,
+            Ad=d.Ad,
+            Bd=d.Bd,
+            Cd=d.Cd,
+            K=np.asarray(K, dtype=float),
+            L=d.L,
+            observer=d.observer,
+            u_max=d.u_max,
+        )
 
     def evaluate(self, K: np.ndarray) -> Evaluation:
         """Step-response metrics of every gain K (P, 3, 9) on every plant: one `sim.simulate_batch`
@@ -162,24 +183,39 @@ class Evaluator:
                 for i, (pl, c) in enumerate(zip(plants, ctrls)):
                     r = simulate(pl, c, self.scenarios[j], self.options)
                     a = r.metrics.axes[j]
-                    out[i, j, :] = [np.nan if v is None else float(v) for v in
-                                    (a.rise_s, a.overshoot_pct, a.settling_s, a.sse_deg, a.peak_err_deg,
-                                     a.peak_u, a.saturated)]
+                    out[i, j, :] = [
+                        np.nan if v is None else float(v)
+                        for v in (
+                            a.rise_s,
+                            a.overshoot_pct,
+                            a.settling_s,
+                            a.sse_deg,
+                            a.peak_err_deg,
+                            a.peak_u,
+                            a.saturated,
+                        )
+                    ]
                     div[i, j] = r.verdict == "diverged"
                 continue
             res = simulate_batch(plants, ctrls, self.scenarios[j], self.options)
             out[:, j, :] = res.metrics[:, j, :]
             div[:, j] = [v == "diverged" for v in res.verdict]
         self.sims += 3 * P * M
-        return Evaluation(metrics=out.reshape(P, M, 3, 7), diverged=div.reshape(P, M, 3),
-                          seconds=time.perf_counter() - t0)
+        return Evaluation(
+            metrics=out.reshape(P, M, 3, 7), diverged=div.reshape(P, M, 3), seconds=time.perf_counter() - t0
+        )
 
     def response(self, K: np.ndarray, axis: int, *, plant: int = 0) -> dict[str, np.ndarray]:
         """One axis' step response as time series (previews): t, angle_deg, ref_deg, u, u_max."""
         r = simulate(self.plants[plant], self.controller(K), self.scenarios[axis], self.options)
         ang = np.degrees(to_rpy(r.q))
-        return {"t": r.t, "angle_deg": ang[:, axis], "ref_deg": np.degrees(to_rpy(r.q_ref))[:, axis],
-                "u": r.u[:, axis], "u_max": float(self.u_max[axis])}
+        return {
+            "t": r.t,
+            "angle_deg": ang[:, axis],
+            "ref_deg": np.degrees(to_rpy(r.q_ref))[:, axis],
+            "u": r.u[:, axis],
+            "u_max": float(self.u_max[axis]),
+        }
 
 
 AXIS_NAMES = AXES

@@ -20,8 +20,9 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -135,8 +136,11 @@ def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
             g += 1
             hsig = np.linalg.norm(ps) / math.sqrt(1 - (1 - cs) ** (2 * g)) / chin < 1.4 + 2 / (n + 1)
             pc = (1 - cc) * pc + hsig * math.sqrt(cc * (2 - cc) * mueff) * yw
-            C = ((1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hsig) * cc * (2 - cc) * C)
-                 + cmu * (sel.T * w) @ sel)
+            C = (
+                (1 - c1 - cmu) * C
+                + c1 * (np.outer(pc, pc) + (1 - hsig) * cc * (2 - cc) * C)
+                + cmu * (sel.T * w) @ sel
+            )
             C = 0.5 * (C + C.T)
             sigma *= math.exp(min(1.0, (cs / damps) * (np.linalg.norm(ps) / chin - 1)))
             fbest = float(F[order[0]])
@@ -156,10 +160,19 @@ def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
     n = x0.size
     while True:
         simplex = np.vstack([x0] + [np.clip(x0 + sigma0 * np.eye(n)[i], lo, hi) for i in range(n)])
-        scipy.optimize.minimize(lambda x: float(f(x[None, :])[0]), x0, method="Nelder-Mead",
-                                bounds=list(zip(lo, hi)),
-                                options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9,
-                                         "maxfev": 100000, "adaptive": True})
+        scipy.optimize.minimize(
+            lambda x: float(f(x[None, :])[0]),
+            x0,
+            method="Nelder-Mead",
+            bounds=list(zip(lo, hi)),
+            options={
+                "initial_simplex": simplex,
+                "xatol": 1e-4,
+                "fatol": 1e-9,
+                "maxfev": 100000,
+                "adaptive": True,
+            },
+        )
         x0 = lo + (hi - lo) * rng.random(n)  # converged without reaching the target: restart
 
 
@@ -191,11 +204,22 @@ def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS
 _IMPLS = {"cmaes": _cmaes, "nelder-mead": _nelder_mead, "ga": _ga}
 
 
-def minimise(f: Callable[[np.ndarray], np.ndarray], x0, bounds, *, method: Method = "cmaes",
-             sigma0: float = 1.0, popsize: int | None = None, seed: int = 0, max_time: float | None = 10.0,
-             max_evals: int | None = None, target: float | None = 0.0, stop: threading.Event | None = None,
-             on_iter: Callable[[int, np.ndarray, float, int], None] | None = None,
-             min_interval: float = 0.1) -> OptResult:
+def minimise(
+    f: Callable[[np.ndarray], np.ndarray],
+    x0,
+    bounds,
+    *,
+    method: Method = "cmaes",
+    sigma0: float = 1.0,
+    popsize: int | None = None,
+    seed: int = 0,
+    max_time: float | None = 10.0,
+    max_evals: int | None = None,
+    target: float | None = 0.0,
+    stop: threading.Event | None = None,
+    on_iter: Callable[[int, np.ndarray, float, int], None] | None = None,
+    min_interval: float = 0.1,
+) -> OptResult:
     """Minimise the batch cost f over the box `bounds` = (lo, hi) from x0 (module doc).
 
     on_iter(iteration, best_x, best_f, evals) is called at most every `min_interval` seconds and
@@ -208,8 +232,15 @@ def minimise(f: Callable[[np.ndarray], np.ndarray], x0, bounds, *, method: Metho
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
     rng = np.random.default_rng(seed)
-    drv = _Driver(f, max_time=max_time, max_evals=max_evals, target=target, stop=stop, on_iter=on_iter,
-                  min_interval=min_interval)
+    drv = _Driver(
+        f,
+        max_time=max_time,
+        max_evals=max_evals,
+        target=target,
+        stop=stop,
+        on_iter=on_iter,
+        min_interval=min_interval,
+    )
     try:
         drv(x0[None, :])
         _IMPLS[method](drv, x0, sigma0, lo, hi, rng, popsize)
@@ -217,5 +248,12 @@ def minimise(f: Callable[[np.ndarray], np.ndarray], x0, bounds, *, method: Metho
         pass
     if on_iter is not None and drv.best_x is not None:
         on_iter(drv.calls, drv.best_x, drv.best_f, drv.evals)
-    return OptResult(x=drv.best_x, f=drv.best_f, evals=drv.evals, iterations=drv.calls, reason=drv.reason,
-                     seconds=drv.elapsed(), history=tuple(drv.history))
+    return OptResult(
+        x=drv.best_x,
+        f=drv.best_f,
+        evals=drv.evals,
+        iterations=drv.calls,
+        reason=drv.reason,
+        seconds=drv.elapsed(),
+        history=tuple(drv.history),
+    )

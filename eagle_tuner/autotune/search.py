@@ -14,8 +14,8 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from ..core.design import ControlSpec, Weights
 from ..core.presets import Preset
 from . import cost as _cost
 from .evaluate import Evaluator
-from .optimisers import Method, METHODS, minimise
+from .optimisers import METHODS, Method, minimise
 from .space import WeightSpace
 from .spec import AXES, METRICS, AutotuneError, Robustness, Spec
 
@@ -68,16 +68,28 @@ class AutotuneResult:
     history: tuple  #: (sims, seconds, best cost) at each improvement
     first_met: tuple | None = None  #: (sims, seconds) when a candidate first met every limit (no margin)
 
-    def to_preset(self, name: str, *, group: str | None = None, author: str = "eagle-tuner autotune",
-                  description: str | None = None) -> Preset:
+    def to_preset(
+        self,
+        name: str,
+        *,
+        group: str | None = None,
+        author: str = "eagle-tuner autotune",
+        description: str | None = None,
+    ) -> Preset:
         """The starting preset with the tuned weights and new metadata (save with PresetStore.save)."""
         p = self.preset
         control = ControlSpec(fs=p.control.fs, weights=self.weights, u_max=p.control.u_max)
-        desc = description if description is not None else (
-            f"auto-tuned from {p.meta.group}/{p.meta.name} ({self.method}, cost {self.cost:.3g}, "
-            f"{'met' if self.met else 'NOT met'}; binding: {', '.join(self.binding) or 'none'})")
-        meta = dataclasses.replace(p.meta, name=name, group=group or p.meta.group, author=author,
-                                   description=desc, created="")
+        desc = (
+            description
+            if description is not None
+            else (
+                f"auto-tuned from {p.meta.group}/{p.meta.name} ({self.method}, cost {self.cost:.3g}, "
+                f"{'met' if self.met else 'NOT met'}; binding: {', '.join(self.binding) or 'none'})"
+            )
+        )
+        meta = dataclasses.replace(
+            p.meta, name=name, group=group or p.meta.group, author=author, description=desc, created=""
+        )
         return dataclasses.replace(p, meta=meta, control=control)
 
     def rows(self) -> list[dict]:
@@ -89,10 +101,18 @@ class AutotuneResult:
                 if lim[name] is None:
                     continue
                 key = f"{axis}.{name}"
-                out.append({"axis": axis, "metric": name, "unit": METRICS[name][0],
-                            "value": float(self.values[j, i]), "limit": lim[name],
-                            "ratio": float(self.ratios[j, i]), "binding": key in self.binding,
-                            "ok": bool(self.ratios[j, i] <= 1.0)})
+                out.append(
+                    {
+                        "axis": axis,
+                        "metric": name,
+                        "unit": METRICS[name][0],
+                        "value": float(self.values[j, i]),
+                        "limit": lim[name],
+                        "ratio": float(self.ratios[j, i]),
+                        "binding": key in self.binding,
+                        "ok": bool(self.ratios[j, i] <= 1.0),
+                    }
+                )
         return out
 
     def table(self) -> str:
@@ -100,26 +120,43 @@ class AutotuneResult:
         lines = [f"{'axis':6} {'metric':10} {'value':>9} {'limit':>9} {'unit':8} {'ratio':>6}  status"]
         for r in self.rows():
             status = ("ok" if r["ok"] else "VIOLATED") + (", binds" if r["binding"] else "")
-            lines.append(f"{r['axis']:6} {r['metric']:10} {r['value']:9.4g} {r['limit']:9.4g} {r['unit']:8} "
-                         f"{r['ratio']:6.3f}  {status}")
+            lines.append(
+                f"{r['axis']:6} {r['metric']:10} {r['value']:9.4g} {r['limit']:9.4g} {r['unit']:8} "
+                f"{r['ratio']:6.3f}  {status}"
+            )
         Q, R = self.weights.Q, self.weights.R
         lines.append("Q = diag(" + ", ".join(f"{v:.6g}" for v in Q) + ")")
         lines.append("R = diag(" + ", ".join(f"{v:.6g}" for v in R) + ")")
-        lines.append(f"cost {self.cost:.4g}; spec {'MET' if self.met else 'NOT met'}"
-                     f"{' (worst of %d plants)' % self.robust.samples if self.robust else ''}; "
-                     f"{self.method}, {self.sims} simulations, {self.iterations} iterations, "
-                     f"{self.elapsed_s:.2f} s, stopped: {self.reason}")
+        lines.append(
+            f"cost {self.cost:.4g}; spec {'MET' if self.met else 'NOT met'}"
+            f"{' (worst of %d plants)' % self.robust.samples if self.robust else ''}; "
+            f"{self.method}, {self.sims} simulations, {self.iterations} iterations, "
+            f"{self.elapsed_s:.2f} s, stopped: {self.reason}"
+        )
         return "\n".join(lines)
 
     def as_dict(self) -> dict:
         return {
-            "preset": f"{self.preset.meta.group}/{self.preset.meta.name}", "spec": self.spec.as_dict(),
-            "robust": None if self.robust is None else {"samples": self.robust.samples,
-                                                         "ranges": {k: list(v) for k, v in self.robust.ranges.items()}},
-            "Q": [float(v) for v in self.weights.Q], "R": [float(v) for v in self.weights.R],
-            "K": np.asarray(self.K).tolist(), "cost": self.cost, "met": self.met,
-            "binding": list(self.binding), "rows": self.rows(), "method": self.method, "reason": self.reason,
-            "sims": self.sims, "iterations": self.iterations, "elapsed_s": self.elapsed_s,
+            "preset": f"{self.preset.meta.group}/{self.preset.meta.name}",
+            "spec": self.spec.as_dict(),
+            "robust": None
+            if self.robust is None
+            else {
+                "samples": self.robust.samples,
+                "ranges": {k: list(v) for k, v in self.robust.ranges.items()},
+            },
+            "Q": [float(v) for v in self.weights.Q],
+            "R": [float(v) for v in self.weights.R],
+            "K": np.asarray(self.K).tolist(),
+            "cost": self.cost,
+            "met": self.met,
+            "binding": list(self.binding),
+            "rows": self.rows(),
+            "method": self.method,
+            "reason": self.reason,
+            "sims": self.sims,
+            "iterations": self.iterations,
+            "elapsed_s": self.elapsed_s,
         }
 
 
@@ -131,12 +168,24 @@ def _check_budget(name, value, lo, kind):
     return value
 
 
-def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, method: Method = DEFAULT_METHOD,
-             seed: int = 0, max_time: float | None = 10.0, max_sims: int | None = None,
-             tie_roll_pitch: bool = True, popsize: int | None = None, sigma0: float = 1.0,
-             substeps: int = 4, progress: Callable[[Progress], None] | None = None,
-             stop: threading.Event | None = None, x0: np.ndarray | None = None,
-             delay: bool = False) -> AutotuneResult:
+def autotune(
+    preset: Preset,
+    spec: Spec,
+    *,
+    robust: Robustness | None = None,
+    method: Method = DEFAULT_METHOD,
+    seed: int = 0,
+    max_time: float | None = 10.0,
+    max_sims: int | None = None,
+    tie_roll_pitch: bool = True,
+    popsize: int | None = None,
+    sigma0: float = 1.0,
+    substeps: int = 4,
+    progress: Callable[[Progress], None] | None = None,
+    stop: threading.Event | None = None,
+    x0: np.ndarray | None = None,
+    delay: bool = False,
+) -> AutotuneResult:
     """Search log10 weights (space.py) from the preset's weights until `spec` is met (module doc).
 
     progress(Progress) runs on this thread about 10 times a second; setting `stop` ends the search
@@ -184,16 +233,36 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
         if progress is None:
             return
         K, _ = ev.gains(space.axis_weights(x))
-        progress(Progress(iteration=it, best_cost=fbest, best_weights=space.weights(x), best_K=K[0],
-                          sims=evals * sims_per_point, elapsed_s=time.perf_counter() - t0, max_time_s=max_time))
+        progress(
+            Progress(
+                iteration=it,
+                best_cost=fbest,
+                best_weights=space.weights(x),
+                best_K=K[0],
+                sims=evals * sims_per_point,
+                elapsed_s=time.perf_counter() - t0,
+                max_time_s=max_time,
+            )
+        )
 
     start = space.x0() if x0 is None else np.asarray(x0, dtype=float)
     if start.shape != (space.dim,):
         raise AutotuneError("x0", start.tolist(), f"{space.dim} log10 weights {space.names}")
     remaining = None if max_time is None else max(1e-3, max_time - (time.perf_counter() - t0))
-    res = minimise(f, start, space.bounds, method=method, sigma0=sigma0, popsize=popsize, seed=seed,
-                   max_time=remaining, max_evals=None if max_sims is None else max(1, max_sims // sims_per_point),
-                   target=0.0, stop=stop, on_iter=on_iter)
+    res = minimise(
+        f,
+        start,
+        space.bounds,
+        method=method,
+        sigma0=sigma0,
+        popsize=popsize,
+        seed=seed,
+        max_time=remaining,
+        max_evals=None if max_sims is None else max(1, max_sims // sims_per_point),
+        target=0.0,
+        stop=stop,
+        on_iter=on_iter,
+    )
     # The best point's report (the optimiser keeps only its cost): one more evaluation. The summed
     # cost can rank a point with one slight violation above one that meets every limit inside the
     # margin band; a candidate that met the spec is preferred.
@@ -207,10 +276,20 @@ def autotune(preset: Preset, spec: Spec, *, robust: Robustness | None = None, me
         r, v = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
     c = float(_cost.cost(r, spec.margin)[0])
     return AutotuneResult(
-        preset=preset, spec=spec, robust=robust, weights=space.weights(x_best), K=K[0], cost=c,
-        ratios=r[0], values=v[0], met=bool(np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0)),
-        binding=tuple(_cost.binding(r[0], spec.margin)), method=method, reason=res.reason,
-        sims=res.evals * sims_per_point + (ev.sims - sims_before), iterations=res.iterations,
+        preset=preset,
+        spec=spec,
+        robust=robust,
+        weights=space.weights(x_best),
+        K=K[0],
+        cost=c,
+        ratios=r[0],
+        values=v[0],
+        met=bool(np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0)),
+        binding=tuple(_cost.binding(r[0], spec.margin)),
+        method=method,
+        reason=res.reason,
+        sims=res.evals * sims_per_point + (ev.sims - sims_before),
+        iterations=res.iterations,
         elapsed_s=time.perf_counter() - t0,
         history=tuple((e * sims_per_point, s, b) for e, s, b in res.history),
         first_met=first_met[0] if first_met else None,

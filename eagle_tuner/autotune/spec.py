@@ -34,13 +34,23 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..core.params import INERTIA_RANGE_XY, Parameters
 
-__all__ = ["AutotuneError", "AxisSpec", "Spec", "Robustness", "AXES", "METRICS", "load_spec", "spec_from_dict"]
+__all__ = [
+    "AutotuneError",
+    "AxisSpec",
+    "Spec",
+    "Robustness",
+    "AXES",
+    "METRICS",
+    "load_spec",
+    "spec_from_dict",
+]
 
 AXES = ("roll", "pitch", "yaw")
 #: Constrained metrics, their units and what they mean (one place for tables and the app).
@@ -65,9 +75,15 @@ class AutotuneError(ValueError):
 def _limit(name: str, value: Any, lo: float, hi: float, unit: str, *, optional: bool = True) -> float | None:
     if value is None and optional:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or not lo < value <= hi:
-        raise AutotuneError(name, value, f"a number in ({lo:g}, {hi:g}] {unit}" + (" or none" if optional else ""))
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not lo < value <= hi
+    ):
+        raise AutotuneError(
+            name, value, f"a number in ({lo:g}, {hi:g}] {unit}" + (" or none" if optional else "")
+        )
     return float(value)
 
 
@@ -87,8 +103,12 @@ class AxisSpec:
         object.__setattr__(self, "rise", _limit(f"{a}.rise", self.rise, 0.0, 10.0, "s"))
         object.__setattr__(self, "overshoot", _limit(f"{a}.overshoot", self.overshoot, 0.0, 100.0, "%"))
         object.__setattr__(self, "settling", _limit(f"{a}.settling", self.settling, 0.0, 20.0, "s"))
-        object.__setattr__(self, "peak_u", _limit(f"{a}.peak_u", self.peak_u, 0.0, 5.0, "(fraction of u_max)"))
-        object.__setattr__(self, "step_deg", _limit(f"{a}.step_deg", self.step_deg, 0.0, 45.0, "deg", optional=False))
+        object.__setattr__(
+            self, "peak_u", _limit(f"{a}.peak_u", self.peak_u, 0.0, 5.0, "(fraction of u_max)")
+        )
+        object.__setattr__(
+            self, "step_deg", _limit(f"{a}.step_deg", self.step_deg, 0.0, 45.0, "deg", optional=False)
+        )
 
     def limits(self) -> dict[str, float | None]:
         return {k: getattr(self, k) for k in METRICS}
@@ -116,7 +136,9 @@ class Spec:
         if self.duration is not None:
             object.__setattr__(self, "duration", _limit("spec.duration", self.duration, 0.2, 30.0, "s"))
         if not any(v is not None for a in self.axes for v in a.limits().values()):
-            raise AutotuneError("spec", "no limits", "at least one limit (rise, overshoot, settling or peak_u)")
+            raise AutotuneError(
+                "spec", "no limits", "at least one limit (rise, overshoot, settling or peak_u)"
+            )
 
     @property
     def axes(self) -> tuple[AxisSpec, AxisSpec, AxisSpec]:
@@ -131,16 +153,22 @@ class Spec:
         return 1.5 if s is None else max(1.0, 1.6 * s)
 
     @classmethod
-    def uniform(cls, *, rise=None, overshoot=None, settling=None, peak_u=None, step_deg=10.0,
-                margin: float = 0.05) -> "Spec":
+    def uniform(
+        cls, *, rise=None, overshoot=None, settling=None, peak_u=None, step_deg=10.0, margin: float = 0.05
+    ) -> Spec:
         """The same limits on every axis (what the CLI's --rise/--overshoot/... options build)."""
         kw = dict(rise=rise, overshoot=overshoot, settling=settling, peak_u=peak_u, step_deg=step_deg)
         return cls(*(AxisSpec(axis=a, **kw) for a in AXES), margin=margin)
 
     def as_dict(self) -> dict:
-        return {"margin": self.margin, "duration": self.duration,
-                **{name: {k: v for k, v in dataclasses.asdict(a).items() if k != "axis"}
-                   for name, a in zip(AXES, self.axes)}}
+        return {
+            "margin": self.margin,
+            "duration": self.duration,
+            **{
+                name: {k: v for k, v in dataclasses.asdict(a).items() if k != "axis"}
+                for name, a in zip(AXES, self.axes)
+            },
+        }
 
 
 _SECTIONS = ("airframe", "propeller", "motor")
@@ -152,8 +180,9 @@ class Robustness:
     """Worst case over `samples` plants: the nominal one plus samples - 1 Latin-hypercube draws."""
 
     samples: int = 8
-    ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: {
-        "airframe.Ixx": INERTIA_RANGE_XY, "airframe.Iyy": INERTIA_RANGE_XY})
+    ranges: Mapping[str, tuple[float, float]] = field(
+        default_factory=lambda: {"airframe.Ixx": INERTIA_RANGE_XY, "airframe.Iyy": INERTIA_RANGE_XY}
+    )
 
     def __post_init__(self) -> None:
         n = self.samples
@@ -171,9 +200,14 @@ class Robustness:
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
                 raise AutotuneError(f"robust.ranges.{key}", list(rng), "[lo, hi] finite with lo <= hi")
             section, _, name = str(key).partition(".")
-            if section not in _SECTIONS or name not in {f.name for f in dataclasses.fields(getattr(base, section))}:
-                raise AutotuneError(f"robust.ranges.{key}", list(rng),
-                                    'a parameter "section.field", e.g. "airframe.Ixx" or "motor.tau"')
+            if section not in _SECTIONS or name not in {
+                f.name for f in dataclasses.fields(getattr(base, section))
+            }:
+                raise AutotuneError(
+                    f"robust.ranges.{key}",
+                    list(rng),
+                    'a parameter "section.field", e.g. "airframe.Ixx" or "motor.tau"',
+                )
             if not lo > 0.0:
                 raise AutotuneError(f"robust.ranges.{key}", list(rng), "a positive range")
             clean[key] = (lo, hi)

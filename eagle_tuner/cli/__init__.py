@@ -15,8 +15,18 @@ __all__ = ["main", "ArgumentError", "Parser", "usage_error"]
 
 # Subcommand modules, in the order `--help` lists them. Without a subcommand the app starts.
 COMMANDS = (
-    "app", "design", "export", "simulate", "vehicle", "push", "vehicles", "telemetry", "router",
-    "autotune", "fit", "presets",
+    "app",
+    "design",
+    "export",
+    "simulate",
+    "vehicle",
+    "push",
+    "vehicles",
+    "telemetry",
+    "router",
+    "autotune",
+    "fit",
+    "presets",
 )
 DEFAULT_COMMAND = "app"
 
@@ -48,7 +58,9 @@ def _available_commands():
 
 
 def build_parser() -> Parser:
-    parser = Parser(prog="eagle-tuner", description="LQR gain tuning, simulation and telemetry for the EAGLE quadcopter.")
+    parser = Parser(
+        prog="eagle-tuner", description="LQR gain tuning, simulation and telemetry for the EAGLE quadcopter."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for _, module in _available_commands():
         module.register(sub)

@@ -16,10 +16,20 @@ _VECTORS = {"control": ("Q", "R", "u_max"), "observer": ("process", "sensor")}
 
 
 def add_preset_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default=DEFAULT_PRESET, metavar="NAME|PATH",
-                        help=f"preset name, group/name or .toml path (default: {DEFAULT_PRESET})")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override one value, e.g. motor.tau=0.04, control.Q[0]=200, control.R=4,4,4 (repeatable)")
+    parser.add_argument(
+        "--preset",
+        default=DEFAULT_PRESET,
+        metavar="NAME|PATH",
+        help=f"preset name, group/name or .toml path (default: {DEFAULT_PRESET})",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one value, e.g. motor.tau=0.04, control.Q[0]=200, control.R=4,4,4 (repeatable)",
+    )
 
 
 def _number(text: str, key: str) -> float:
@@ -54,18 +64,26 @@ def apply_overrides(preset, overrides: list[str]):
                     raise usage_error(f"--set {key}: expected one of control.{{fs, Q, R, u_max}}")
                 value = _vector_value(current[name], name in _VECTORS["control"], index, text, key)
                 current[name] = value
-                preset = dataclasses.replace(preset, control=ControlSpec(
-                    fs=current["fs"], weights=Weights(current["Q"], current["R"]), u_max=current["u_max"]))
+                preset = dataclasses.replace(
+                    preset,
+                    control=ControlSpec(
+                        fs=current["fs"], weights=Weights(current["Q"], current["R"]), u_max=current["u_max"]
+                    ),
+                )
             elif section == "observer":
                 o = preset.observer
                 current = {"process": o.process, "sensor": o.sensor, "form": o.form}
                 if name not in current:
                     raise usage_error(f"--set {key}: expected one of observer.{{process, sensor, form}}")
-                current[name] = text if name == "form" else _vector_value(current[name], True, index, text, key)
+                current[name] = (
+                    text if name == "form" else _vector_value(current[name], True, index, text, key)
+                )
                 preset = dataclasses.replace(preset, observer=ObserverSpec(**current))
             else:
-                raise usage_error(f"--set {key}: unknown section {section!r}, expected "
-                                    "airframe, propeller, motor, control or observer")
+                raise usage_error(
+                    f"--set {key}: unknown section {section!r}, expected "
+                    "airframe, propeller, motor, control or observer"
+                )
         except (ParameterError, DesignError) as e:
             raise usage_error(f"--set {item}: {e}") from None
     return preset

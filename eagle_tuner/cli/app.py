@@ -31,22 +31,47 @@ def _frame_cap(text: str):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("app", help="start the tuning page (the default command)",
-                              description="Serve the browser tuning page; by default with an embedded simulated vehicle.")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)")
+    p = subparsers.add_parser(
+        "app",
+        help="start the tuning page (the default command)",
+        description="Serve the browser tuning page; by default with an embedded simulated vehicle.",
+    )
+    p.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+    )
+    p.add_argument(
+        "--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)"
+    )
     add_preset_args(p)
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint of a router or vehicle, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--no-sim-vehicle", dest="sim_vehicle", action="store_false",
-                   help="do not start the embedded simulated vehicle")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of a router or vehicle, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "--no-sim-vehicle",
+        dest="sim_vehicle",
+        action="store_false",
+        help="do not start the embedded simulated vehicle",
+    )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
-    p.add_argument("--zenoh-config", default=None, metavar="FILE",
-                   help="json5 Zenoh config for the tuner's session, e.g. a lab login (docs/lab/tuner.json5)")
+    p.add_argument(
+        "--zenoh-config",
+        default=None,
+        metavar="FILE",
+        help="json5 Zenoh config for the tuner's session, e.g. a lab login (docs/lab/tuner.json5)",
+    )
     p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
-    p.add_argument("--frame-cap", type=_frame_cap, default="auto", metavar="auto|off|FPS",
-                   help="cap the browser's 3D frame rate: auto (default) caps at 30 fps only where WebGL runs "
-                        "without a GPU, so the panel stays responsive; off; or frames per second")
+    p.add_argument(
+        "--frame-cap",
+        type=_frame_cap,
+        default="auto",
+        metavar="auto|off|FPS",
+        help="cap the browser's 3D frame rate: auto (default) caps at 30 fps only where WebGL runs "
+        "without a GPU, so the panel stays responsive; off; or frames per second",
+    )
     p.set_defaults(func=run)
 
 
@@ -56,7 +81,9 @@ def _announce_ready(handle) -> None:
         return
     shared = handle.shared
     if shared.warm_error:
-        print(f"eagle_tuner: warm-up failed ({shared.warm_error}); tuning works, live parts are off", flush=True)
+        print(
+            f"eagle_tuner: warm-up failed ({shared.warm_error}); tuning works, live parts are off", flush=True
+        )
         return
     link = shared.link
     node = getattr(link, "node", None)
@@ -69,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     endpoints = tuple(args.connect) or None
     if endpoints:
         try:
-            from ..link.config import check_endpoint, LinkConfigError
+            from ..link.config import LinkConfigError, check_endpoint
         except ImportError:  # pragma: no cover - link layer absent
             pass
         else:
@@ -86,14 +113,27 @@ def run(args: argparse.Namespace) -> int:
     from ..app.server import AppOptions, serve_forever, start_app
 
     try:
-        handle = start_app(preset, options=AppOptions(host=args.host, port=args.port, connect=endpoints,
-                                                      sim_vehicle=args.sim_vehicle, presets_root=args.presets_dir,
-                                                      allow_remote=args.allow_remote,
-                                                      zenoh_config=args.zenoh_config, frame_cap=args.frame_cap))
+        handle = start_app(
+            preset,
+            options=AppOptions(
+                host=args.host,
+                port=args.port,
+                connect=endpoints,
+                sim_vehicle=args.sim_vehicle,
+                presets_root=args.presets_dir,
+                allow_remote=args.allow_remote,
+                zenoh_config=args.zenoh_config,
+                frame_cap=args.frame_cap,
+            ),
+        )
     except OSError as e:
-        raise ArgumentError(f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
-    print(f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
-          flush=True)
+        raise ArgumentError(
+            f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}"
+        ) from None
+    print(
+        f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
+        flush=True,
+    )
     threading.Thread(target=_announce_ready, args=(handle,), daemon=True).start()
     serve_forever(handle)
     return 0

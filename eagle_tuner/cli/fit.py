@@ -9,14 +9,28 @@ from ._common import add_preset_args, check_save_target, load_preset
 
 
 def register(sub) -> None:
-    p = sub.add_parser("fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to an MCAP recording")
-    p.add_argument("recording", metavar="FLIGHT.mcap", help="telemetry recorded by `eagle-tuner telemetry --record`")
+    p = sub.add_parser(
+        "fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to an MCAP recording"
+    )
+    p.add_argument(
+        "recording", metavar="FLIGHT.mcap", help="telemetry recorded by `eagle-tuner telemetry --record`"
+    )
     add_preset_args(p)
     p.add_argument("--vehicle", metavar="NAME", help="the vehicle to fit when the recording has several")
     p.add_argument("--prefix", default="eagle", metavar="P", help="key prefix of the topics (default eagle)")
-    p.add_argument("--model", choices=("seed", "free"), default="seed",
-                   help="seed: Gamma_u,x = Gamma_u,y = 0 as (2.2f); free: fit them too")
-    p.add_argument("--holdout", type=float, default=0.25, metavar="FRAC", help="fraction held out for the check (default 0.25)")
+    p.add_argument(
+        "--model",
+        choices=("seed", "free"),
+        default="seed",
+        help="seed: Gamma_u,x = Gamma_u,y = 0 as (2.2f); free: fit them too",
+    )
+    p.add_argument(
+        "--holdout",
+        type=float,
+        default=0.25,
+        metavar="FRAC",
+        help="fraction held out for the check (default 0.25)",
+    )
     p.add_argument("--plot", metavar="FILE.png", help="write the fit-quality figure (held-out prediction)")
     p.add_argument("--save", metavar="NAME", help="save the preset with the fitted tau and inertias as NAME")
     p.add_argument("--group", metavar="G", help="preset group for --save (default: the preset's)")
@@ -56,10 +70,15 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    print(f"{flight.source}: vehicle {flight.vehicle}, {flight.duration:.1f} s; preset {preset.meta.group}/{preset.meta.name}")
+    print(
+        f"{flight.source}: vehicle {flight.vehicle}, {flight.duration:.1f} s; preset {preset.meta.group}/{preset.meta.name}"
+    )
     print(table(result))
     if prop.changes:
-        print("proposed preset update: " + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items()))
+        print(
+            "proposed preset update: "
+            + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in prop.changes.items())
+        )
     for k, why in prop.kept.items():
         print(f"kept {k}: {why}")
     if args.plot:

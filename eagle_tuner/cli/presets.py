@@ -42,6 +42,9 @@ def run(args) -> int:
         return 1
     if args.action == "show":
         sys.stdout.write(dumps(preset))
-    print(f"ok: {preset.meta.group}/{preset.meta.name} designs with spectral radius {d.spectral_radius:.6f} "
-          f"(observer {d.observer_spectral_radius:.6f})", file=sys.stderr if args.action == "show" else sys.stdout)
+    print(
+        f"ok: {preset.meta.group}/{preset.meta.name} designs with spectral radius {d.spectral_radius:.6f} "
+        f"(observer {d.observer_spectral_radius:.6f})",
+        file=sys.stderr if args.action == "show" else sys.stdout,
+    )
     return 0

@@ -7,19 +7,33 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ._common import add_preset_args
     from ..link.options import add_link_args
+    from ._common import add_preset_args
 
     p = sub.add_parser("push", help="push gains (from a preset or a GainSet file) to a vehicle; exit 0/1/3")
     p.add_argument("--vehicle", required=True, help="vehicle name")
-    p.add_argument("--gains", metavar="FILE", default=None, help="a GainSet JSON file (eagle.gains/1) instead of a preset")
-    p.add_argument("--allow-in-flight", action="store_true",
-                   help="mark the set as applicable while armed (the vehicle's policy must allow it too)")
+    p.add_argument(
+        "--gains",
+        metavar="FILE",
+        default=None,
+        help="a GainSet JSON file (eagle.gains/1) instead of a preset",
+    )
+    p.add_argument(
+        "--allow-in-flight",
+        action="store_true",
+        help="mark the set as applicable while armed (the vehicle's policy must allow it too)",
+    )
     p.add_argument("--author", default="", help="recorded in the GainSet (not part of its id)")
-    p.add_argument("--timeout", type=float, default=2.0, help="total seconds to wait for the verdict (default 2)")
+    p.add_argument(
+        "--timeout", type=float, default=2.0, help="total seconds to wait for the verdict (default 2)"
+    )
     p.add_argument("--retries", type=int, default=2, help="re-sends of the same id on timeout (default 2)")
-    p.add_argument("--connect-wait", type=float, default=3.0,
-                   help="seconds to wait for the link to come up before pushing (default 3)")
+    p.add_argument(
+        "--connect-wait",
+        type=float,
+        default=3.0,
+        help="seconds to wait for the link to come up before pushing (default 3)",
+    )
     add_preset_args(p)
     p.set_defaults(preset=None)  # None = not given, so that --gains and --preset exclude each other
     add_link_args(p, role="tuner")
@@ -29,13 +43,15 @@ def register(sub) -> None:
 def _gainset(args) -> dict:
     import json
 
+    from ..core import gainset
     from . import ArgumentError
     from ._common import DEFAULT_PRESET, load_preset
-    from ..core import gainset
 
     if args.gains is not None:
         if args.preset is not None or args.overrides:
-            raise ArgumentError("eagle-tuner push: error: give either --gains FILE or --preset/--set, not both")
+            raise ArgumentError(
+                "eagle-tuner push: error: give either --gains FILE or --preset/--set, not both"
+            )
         try:
             with open(args.gains, encoding="utf-8") as f:
                 gs = json.load(f)
@@ -44,7 +60,9 @@ def _gainset(args) -> dict:
         except ValueError as e:
             raise ArgumentError(f"eagle-tuner push: error: --gains {args.gains}: not JSON ({e})") from None
         if not isinstance(gs, dict):
-            raise ArgumentError(f"eagle-tuner push: error: --gains {args.gains}: expected a JSON object (eagle.gains/1)")
+            raise ArgumentError(
+                f"eagle-tuner push: error: --gains {args.gains}: expected a JSON object (eagle.gains/1)"
+            )
         if args.allow_in_flight and gs.get("allow_in_flight") is not True:
             gs = dict(gs, allow_in_flight=True)
             gs["id"] = gainset.gainset_id(gs)  # the flag is part of the content, so of the id
@@ -64,9 +82,9 @@ def _gainset(args) -> dict:
 
 
 def run(args) -> int:
-    from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
+    from . import ArgumentError
 
     try:
         check_vehicle_name(args.vehicle)
@@ -85,8 +103,10 @@ def run(args) -> int:
         client.wait_for_vehicle(args.vehicle, timeout=args.connect_wait)
         r = client.push(args.vehicle, gs, timeout=args.timeout, retries=args.retries)
     if r.status == "applied":
-        print(f"applied {r.id} on {args.vehicle} (previous {r.previous_id or '-'}, "
-              f"{r.attempts} attempt(s), {r.rtt * 1e3:.2f} ms)")
+        print(
+            f"applied {r.id} on {args.vehicle} (previous {r.previous_id or '-'}, "
+            f"{r.attempts} attempt(s), {r.rtt * 1e3:.2f} ms)"
+        )
     elif r.status == "rejected":
         print(f"rejected {r.id or '-'} by {args.vehicle}: {r.code}: {r.reason}")
     else:

@@ -6,9 +6,16 @@ from __future__ import annotations
 def register(sub) -> None:
     from ..link.options import add_link_args
 
-    p = sub.add_parser("router", help="run a Zenoh router (default tcp/127.0.0.1:7447; --config docs/lab/router.json5)")
-    p.add_argument("--config", dest="router_config", metavar="FILE", default=None,
-                   help="a json5 router config (auth, access control, TLS); same as --zenoh-config")
+    p = sub.add_parser(
+        "router", help="run a Zenoh router (default tcp/127.0.0.1:7447; --config docs/lab/router.json5)"
+    )
+    p.add_argument(
+        "--config",
+        dest="router_config",
+        metavar="FILE",
+        default=None,
+        help="a json5 router config (auth, access control, TLS); same as --zenoh-config",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S seconds")
     add_link_args(p, role="router")
     p.set_defaults(func=run)
@@ -17,10 +24,10 @@ def register(sub) -> None:
 def run(args) -> int:
     import time
 
-    from . import ArgumentError
     from ..link.cli_util import stop_on_signals
     from ..link.config import LinkConfigError, open_session
     from ..link.options import link_config
+    from . import ArgumentError
 
     if args.router_config is not None:
         if args.zenoh_config is not None:

@@ -20,20 +20,46 @@ _KICK = re.compile(r"^([^@]+)@([0-9.eE+-]+)$")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="simulate the closed loop (nonlinear plant, sampled controller) and print metrics")
+    p = sub.add_parser(
+        "simulate", help="simulate the closed loop (nonlinear plant, sampled controller) and print metrics"
+    )
     add_preset_args(p)
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time in s (default 5)")
-    p.add_argument("--q0", metavar="A,B,C", help="initial attitude as a quaternion vector part q1,q2,q3 (q0 >= 0)")
-    p.add_argument("--step", action="append", default=[], metavar="AXIS:DEG@T",
-                   help="reference step, e.g. roll:10@0.5 (the axis's reference becomes DEG at T s; repeatable)")
-    p.add_argument("--kick", action="append", default=[], metavar="TX,TY,TZ@T",
-                   help="body torque kick in N m at T s, held for --kick-duration (repeatable)")
-    p.add_argument("--kick-duration", type=float, default=0.05, metavar="S", help="duration of each kick (default 0.05 s)")
-    p.add_argument("--full-state", action="store_true", help="feed back the true state instead of the Kalman estimate")
+    p.add_argument(
+        "--q0", metavar="A,B,C", help="initial attitude as a quaternion vector part q1,q2,q3 (q0 >= 0)"
+    )
+    p.add_argument(
+        "--step",
+        action="append",
+        default=[],
+        metavar="AXIS:DEG@T",
+        help="reference step, e.g. roll:10@0.5 (the axis's reference becomes DEG at T s; repeatable)",
+    )
+    p.add_argument(
+        "--kick",
+        action="append",
+        default=[],
+        metavar="TX,TY,TZ@T",
+        help="body torque kick in N m at T s, held for --kick-duration (repeatable)",
+    )
+    p.add_argument(
+        "--kick-duration",
+        type=float,
+        default=0.05,
+        metavar="S",
+        help="duration of each kick (default 0.05 s)",
+    )
+    p.add_argument(
+        "--full-state", action="store_true", help="feed back the true state instead of the Kalman estimate"
+    )
     p.add_argument("--no-noise", action="store_true", help="no measurement noise")
     p.add_argument("--process-noise", action="store_true", help="add process noise on the input")
-    p.add_argument("--saturation", choices=("physical", "u_max", "both", "none"), default="physical",
-                   help="input limits (default physical: motor throttles in [0, 1])")
+    p.add_argument(
+        "--saturation",
+        choices=("physical", "u_max", "both", "none"),
+        default="physical",
+        help="input limits (default physical: motor throttles in [0, 1])",
+    )
     p.add_argument("--delay", action="store_true", help="one-sample computation delay")
     p.add_argument("--substeps", type=int, default=4, help="RK4 substeps per sample (default 4)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
@@ -49,7 +75,9 @@ def _floats(text: str, what: str, n: int) -> list[float]:
     except ValueError:
         vals = []
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise ArgumentError(f"eagle-tuner simulate: error: {what} {text!r}: expected {n} comma-separated numbers")
+        raise ArgumentError(
+            f"eagle-tuner simulate: error: {what} {text!r}: expected {n} comma-separated numbers"
+        )
     return vals
 
 
@@ -60,18 +88,24 @@ def _scenario(args):
     for s in args.step:
         m = _STEP.match(s.strip())
         if not m:
-            raise ArgumentError(f"eagle-tuner simulate: error: --step {s!r}: expected roll|pitch|yaw:DEG@T, e.g. roll:10@0.5")
+            raise ArgumentError(
+                f"eagle-tuner simulate: error: --step {s!r}: expected roll|pitch|yaw:DEG@T, e.g. roll:10@0.5"
+            )
         try:
             steps.append((m.group(1), float(m.group(2)), float(m.group(3))))
         except ValueError:
-            raise ArgumentError(f"eagle-tuner simulate: error: --step {s!r}: DEG and T must be numbers") from None
+            raise ArgumentError(
+                f"eagle-tuner simulate: error: --step {s!r}: DEG and T must be numbers"
+            ) from None
     q0 = _floats(args.q0, "--q0", 3) if args.q0 is not None else None
     try:
         sc = Scenario.steps(steps, duration=args.duration, q0=q0)
         for k in args.kick:
             m = _KICK.match(k.strip())
             if not m:
-                raise ArgumentError(f"eagle-tuner simulate: error: --kick {k!r}: expected TX,TY,TZ@T (N m, s)")
+                raise ArgumentError(
+                    f"eagle-tuner simulate: error: --kick {k!r}: expected TX,TY,TZ@T (N m, s)"
+                )
             sc = sc.with_kick(float(m.group(2)), args.kick_duration, _floats(m.group(1), "--kick", 3))
     except (SimError, ValueError) as e:
         if isinstance(e, ArgumentError):
@@ -103,8 +137,30 @@ def metrics_table(result, header: str) -> str:
 def _write_csv(path: str, r) -> None:
     import numpy as np
 
-    cols = ["t", "q0", "q1", "q2", "q3", "wx", "wy", "wz", "nx", "ny", "nz", "ux", "uy", "uz",
-            "qref0", "qref1", "qref2", "qref3", "motor0", "motor1", "motor2", "motor3"]
+    cols = [
+        "t",
+        "q0",
+        "q1",
+        "q2",
+        "q3",
+        "wx",
+        "wy",
+        "wz",
+        "nx",
+        "ny",
+        "nz",
+        "ux",
+        "uy",
+        "uz",
+        "qref0",
+        "qref1",
+        "qref2",
+        "qref3",
+        "motor0",
+        "motor1",
+        "motor2",
+        "motor3",
+    ]
     data = np.column_stack([r.t, r.q, r.omega, r.n, r.u, r.q_ref, r.motor_speeds])
     np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
 
@@ -116,9 +172,15 @@ def run(args) -> int:
     preset = load_preset(args)
     sc = _scenario(args)
     try:
-        opts = SimOptions(substeps=args.substeps, observer=not args.full_state, noise=not args.no_noise,
-                          process_noise=args.process_noise, saturation=args.saturation, delay=args.delay,
-                          seed=args.seed)
+        opts = SimOptions(
+            substeps=args.substeps,
+            observer=not args.full_state,
+            noise=not args.no_noise,
+            process_noise=args.process_noise,
+            saturation=args.saturation,
+            delay=args.delay,
+            seed=args.seed,
+        )
         d = preset.design()
         r = simulate(preset.params, d, sc, opts)
     except (SimError, DesignError) as e:
@@ -135,8 +197,10 @@ def run(args) -> int:
             except OSError as e:
                 raise ArgumentError(f"eagle-tuner simulate: error: --csv {args.csv}: {e.strerror}") from None
         fb = "full-state" if args.full_state else f"{d.observer} observer"
-        head = (f"{preset.meta.name}: {r.t[-1]:.3f} s at {d.fs:g} Hz, {fb}, noise {'off' if args.no_noise else 'on'}, "
-                f"saturation {args.saturation}, {args.substeps} RK4 substeps -> {r.verdict}")
+        head = (
+            f"{preset.meta.name}: {r.t[-1]:.3f} s at {d.fs:g} Hz, {fb}, noise {'off' if args.no_noise else 'on'}, "
+            f"saturation {args.saturation}, {args.substeps} RK4 substeps -> {r.verdict}"
+        )
         print(metrics_table(r, head))
         if args.csv:
             print(f"trajectory: {args.csv} ({r.t.size} rows)")

@@ -6,10 +6,20 @@ from __future__ import annotations
 def register(sub) -> None:
     from ..link.options import add_link_args
 
-    p = sub.add_parser("telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap")
+    p = sub.add_parser(
+        "telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap"
+    )
     p.add_argument("--vehicle", required=True, help="vehicle name")
-    p.add_argument("--record", metavar="FILE.mcap", default=None, help="record telemetry and gain changes to MCAP")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument(
+        "--record", metavar="FILE.mcap", default=None, help="record telemetry and gain changes to MCAP"
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: until Ctrl-C)",
+    )
     p.add_argument("--quiet", action="store_true", help="only the summary at the end")
     add_link_args(p, role="tuner")
     p.set_defaults(func=run)
@@ -18,11 +28,11 @@ def register(sub) -> None:
 def run(args) -> int:
     import time
 
-    from . import ArgumentError
     from ..link.cli_util import stop_on_signals
     from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
     from ..link.recorder import Recorder
+    from . import ArgumentError
 
     try:
         check_vehicle_name(args.vehicle)
@@ -43,7 +53,9 @@ def run(args) -> int:
     stop = stop_on_signals()
     pending_gains: list = []
     with client:
-        client.on_gains_changed(lambda name, gs: pending_gains.append((time.time(), name, gs)) if name == args.vehicle else None)
+        client.on_gains_changed(
+            lambda name, gs: pending_gains.append((time.time(), name, gs)) if name == args.vehicle else None
+        )
         stream = client.subscribe_telemetry(args.vehicle, capacity=65536)
         t0 = time.monotonic()
         end = None if args.duration is None else t0 + args.duration
@@ -67,10 +79,17 @@ def run(args) -> int:
                     next_print += 1.0
                     s = stream.stats()
                     last = stream.latest()
-                    lat = f"{s.latency_p50 * 1e3:.2f}/{s.latency_p99 * 1e3:.2f} ms" if s.latency_p50 is not None else "-"
+                    lat = (
+                        f"{s.latency_p50 * 1e3:.2f}/{s.latency_p99 * 1e3:.2f} ms"
+                        if s.latency_p50 is not None
+                        else "-"
+                    )
                     armed = "-" if last is None else ("armed" if last.armed else "disarmed")
-                    print(f"{args.vehicle}: {s.rate_hz:6.1f} Hz, received {s.received}, lost {s.lost}, "
-                          f"latency p50/p99 {lat}, {armed}, gains {last.gains_id if last else '-'}", flush=True)
+                    print(
+                        f"{args.vehicle}: {s.rate_hz:6.1f} Hz, received {s.received}, lost {s.lost}, "
+                        f"latency p50/p99 {lat}, {armed}, gains {last.gains_id if last else '-'}",
+                        flush=True,
+                    )
                 if end is not None and now >= end:
                     break
         finally:
@@ -81,6 +100,9 @@ def run(args) -> int:
                 rec.close()
         s = stream.stats()
     lat = f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms" if s.latency_p50 is not None else "-"
-    print(f"summary {args.vehicle}: received {s.received}, lost {s.lost}, restarts {s.restarts}, bad {s.bad}, "
-          f"latency p50/p99 {lat}" + (f", recorded {rec.messages} messages to {args.record}" if rec else ""), flush=True)
+    print(
+        f"summary {args.vehicle}: received {s.received}, lost {s.lost}, restarts {s.restarts}, bad {s.bad}, "
+        f"latency p50/p99 {lat}" + (f", recorded {rec.messages} messages to {args.record}" if rec else ""),
+        flush=True,
+    )
     return 0 if s.received else 3

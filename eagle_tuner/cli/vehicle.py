@@ -12,19 +12,33 @@ import time
 
 
 def register(sub) -> None:
-    from ._common import add_preset_args
     from ..link.options import add_link_args
+    from ._common import add_preset_args
 
     p = sub.add_parser("vehicle", help="run a simulated vehicle that speaks the link protocol")
-    p.add_argument("--name", default="sim-1", help="vehicle name, one key chunk of [A-Za-z0-9_-] (default sim-1)")
-    p.add_argument("--policy", choices=("disarmed_only", "in_flight"), default="disarmed_only",
-                   help="when pushed gains may be applied (default disarmed_only)")
-    p.add_argument("--k-limit", type=float, default=1000.0, help="largest |entry| of K or L accepted (default 1000)")
+    p.add_argument(
+        "--name", default="sim-1", help="vehicle name, one key chunk of [A-Za-z0-9_-] (default sim-1)"
+    )
+    p.add_argument(
+        "--policy",
+        choices=("disarmed_only", "in_flight"),
+        default="disarmed_only",
+        help="when pushed gains may be applied (default disarmed_only)",
+    )
+    p.add_argument(
+        "--k-limit", type=float, default=1000.0, help="largest |entry| of K or L accepted (default 1000)"
+    )
     p.add_argument("--decimation", type=int, default=1, help="publish every Nth sample (default 1: 238 Hz)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument("--arm", action="store_true", help="start armed")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S seconds (default: run until stopped)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="exit after S seconds (default: run until stopped)",
+    )
     add_preset_args(p)
     add_link_args(p, role="vehicle")
     p.set_defaults(func=run)
@@ -44,6 +58,7 @@ def _stdin_commands(node, stop: threading.Event) -> None:
                 node.disarm()
             elif words[0] == "ref" and len(words) == 4:
                 import math
+
                 r, p, y = (math.radians(float(w)) for w in words[1:])
                 node.set_reference(tuple(quaternion.from_rpy(r, p, y)))
             elif words[0] == "kick" and len(words) == 5:
@@ -54,26 +69,32 @@ def _stdin_commands(node, stop: threading.Event) -> None:
                 stop.set()
                 return
             else:
-                print("commands: arm | disarm | ref ROLL PITCH YAW (deg) | kick TX TY TZ S | status | quit", flush=True)
+                print(
+                    "commands: arm | disarm | ref ROLL PITCH YAW (deg) | kick TX TY TZ S | status | quit",
+                    flush=True,
+                )
                 continue
             a = node.airframe
-            print(f"armed={a.armed} q_ref={[round(x, 4) for x in a.q_ref]} gains={node.active_id} "
-                  f"missed={a.missed}", flush=True)
+            print(
+                f"armed={a.armed} q_ref={[round(x, 4) for x in a.q_ref]} gains={node.active_id} "
+                f"missed={a.missed}",
+                flush=True,
+            )
         except (ValueError, NotImplementedError) as e:
             print(f"error: {e}", flush=True)
 
 
 def run(args) -> int:
-    from . import ArgumentError
-    from ._common import load_preset
     from ..core import gainset
     from ..core.design import DesignError
     from ..link.airframe import SimulatedAirframe
     from ..link.cli_util import stop_on_signals
-    from ..link.messages import MessageError, check_vehicle_name
     from ..link.config import LinkConfigError
+    from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import link_config
     from ..link.vehicle import VehicleNode
+    from . import ArgumentError
+    from ._common import load_preset
 
     try:
         check_vehicle_name(args.name)
@@ -92,10 +113,19 @@ def run(args) -> int:
     initial = gainset.build(d, preset=preset.meta.name, author=f"vehicle {args.name}")
     airframe = SimulatedAirframe(preset.params, fs=d.fs, seed=args.seed, noise=not args.no_noise)
     try:
-        node = VehicleNode(airframe, initial, name=args.name, link=lc, policy=args.policy, k_limit=args.k_limit,
-                           decimation=args.decimation)
+        node = VehicleNode(
+            airframe,
+            initial,
+            name=args.name,
+            link=lc,
+            policy=args.policy,
+            k_limit=args.k_limit,
+            decimation=args.decimation,
+        )
     except (gainset.Rejected, ValueError) as e:
-        raise ArgumentError(f"eagle-tuner vehicle: error: the preset's own gains fail this vehicle's rules: {e}") from None
+        raise ArgumentError(
+            f"eagle-tuner vehicle: error: the preset's own gains fail this vehicle's rules: {e}"
+        ) from None
     stop = stop_on_signals()
     try:
         node.start()
@@ -106,8 +136,11 @@ def run(args) -> int:
         if args.arm:
             node.arm()
         where = ", ".join(lc.listen) or "(config file)"
-        print(f"vehicle {args.name} up: prefix {lc.prefix}, listen {where}, connect {', '.join(lc.connect) or '-'}, "
-              f"policy {args.policy}, gains {node.active_id}", flush=True)
+        print(
+            f"vehicle {args.name} up: prefix {lc.prefix}, listen {where}, connect {', '.join(lc.connect) or '-'}, "
+            f"policy {args.policy}, gains {node.active_id}",
+            flush=True,
+        )
         threading.Thread(target=_stdin_commands, args=(node, stop), daemon=True).start()
         end = None if args.duration is None else time.monotonic() + args.duration
         while not stop.wait(0.2):
@@ -116,6 +149,9 @@ def run(args) -> int:
     finally:
         node.close()
     c = airframe.clock
-    print(f"vehicle {args.name} stopped: {c.samples} samples, {c.missed} missed deadlines, "
-          f"{node.stats['applied']} pushes applied, {node.stats['rejected']} rejected", flush=True)
+    print(
+        f"vehicle {args.name} stopped: {c.samples} samples, {c.missed} missed deadlines, "
+        f"{node.stats['applied']} pushes applied, {node.stats['rejected']} rejected",
+        flush=True,
+    )
     return 0

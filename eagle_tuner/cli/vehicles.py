@@ -9,12 +9,18 @@ def register(sub) -> None:
     p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
     p.add_argument("--wait", type=float, default=1.5, help="seconds to listen for vehicles (default 1.5)")
     p.add_argument("--json", action="store_true", help="one JSON object per vehicle")
-    p.add_argument("--vehicle", default=None, help="the vehicle to command (with --arm, --disarm, --ref, --kick)")
+    p.add_argument(
+        "--vehicle", default=None, help="the vehicle to command (with --arm, --disarm, --ref, --kick)"
+    )
     act = p.add_mutually_exclusive_group()
     act.add_argument("--arm", action="store_true")
     act.add_argument("--disarm", action="store_true")
-    act.add_argument("--ref", metavar="R,P,Y", default=None, help="attitude reference roll,pitch,yaw in degrees")
-    act.add_argument("--kick", metavar="TX,TY,TZ,S", default=None, help="torque kick (N m) for S seconds (simulated only)")
+    act.add_argument(
+        "--ref", metavar="R,P,Y", default=None, help="attitude reference roll,pitch,yaw in degrees"
+    )
+    act.add_argument(
+        "--kick", metavar="TX,TY,TZ,S", default=None, help="torque kick (N m) for S seconds (simulated only)"
+    )
     add_link_args(p, role="tuner")
     p.set_defaults(func=run)
 
@@ -27,7 +33,9 @@ def _numbers(text: str, n: int, flag: str) -> list[float]:
     except ValueError:
         vals = []
     if len(vals) != n:
-        raise ArgumentError(f"eagle-tuner vehicles: error: {flag} {text!r}: expected {n} comma-separated numbers")
+        raise ArgumentError(
+            f"eagle-tuner vehicles: error: {flag} {text!r}: expected {n} comma-separated numbers"
+        )
     return vals
 
 
@@ -36,10 +44,10 @@ def run(args) -> int:
     import math
     import time
 
-    from . import ArgumentError
     from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
     from ..link.tuner import CommandRejected, Unreachable
+    from . import ArgumentError
 
     acting = args.arm or args.disarm or args.ref is not None or args.kick is not None
     if acting and args.vehicle is None:
@@ -65,7 +73,15 @@ def run(args) -> int:
         return 3
     with client:
         if acting:
-            cmd = "arm" if args.arm else "disarm" if args.disarm else "set_ref" if args.ref is not None else "kick"
+            cmd = (
+                "arm"
+                if args.arm
+                else "disarm"
+                if args.disarm
+                else "set_ref"
+                if args.ref is not None
+                else "kick"
+            )
             if not client.wait_for_vehicle(args.vehicle, timeout=args.wait):
                 print(f"unreachable: vehicle {args.vehicle!r} is not alive")
                 return 3
@@ -77,7 +93,11 @@ def run(args) -> int:
             except Unreachable as e:
                 print(f"unreachable: {e}")
                 return 3
-            print(json.dumps(ack) if args.json else f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}")
+            print(
+                json.dumps(ack)
+                if args.json
+                else f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}"
+            )
             return 0
         if args.vehicle is not None:
             client.wait_for_vehicle(args.vehicle, timeout=args.wait)
@@ -89,17 +109,28 @@ def run(args) -> int:
         for name in names:
             try:
                 info = client.info(name)
-                row = {"vehicle": name, "kind": info.kind, "fs": info.fs, "apply_policy": info.apply_policy,
-                       "k_limit": info.k_limit, **(info.extra or {})}
+                row = {
+                    "vehicle": name,
+                    "kind": info.kind,
+                    "fs": info.fs,
+                    "apply_policy": info.apply_policy,
+                    "k_limit": info.k_limit,
+                    **(info.extra or {}),
+                }
             except (Unreachable, MessageError) as e:
                 row = {"vehicle": name, "error": str(e)}
             if args.json:
                 print(json.dumps(row))
             else:
-                extra = f"armed={row.get('armed')} gains={row.get('gains_id')} missed={row.get('missed')}" \
-                    if "error" not in row else row["error"]
-                print(f"{name:16s} {row.get('kind', '?'):9s} {row.get('fs', 0):6.1f} Hz "
-                      f"{row.get('apply_policy', '?'):13s} {extra}")
+                extra = (
+                    f"armed={row.get('armed')} gains={row.get('gains_id')} missed={row.get('missed')}"
+                    if "error" not in row
+                    else row["error"]
+                )
+                print(
+                    f"{name:16s} {row.get('kind', '?'):9s} {row.get('fs', 0):6.1f} Hz "
+                    f"{row.get('apply_policy', '?'):13s} {extra}"
+                )
         if not names:
             print("no vehicles alive" if args.vehicle is None else f"vehicle {args.vehicle!r} is not alive")
             return 3 if args.vehicle is not None else 0

@@ -35,8 +35,16 @@ from .model import C_D, linearise
 from .params import Derived, Parameters
 
 __all__ = [
-    "DesignError", "Weights", "ObserverSpec", "ControlSpec", "Design", "design",
-    "discretise", "solve_dare_stack", "is_controllable", "is_observable",
+    "DesignError",
+    "Weights",
+    "ObserverSpec",
+    "ControlSpec",
+    "Design",
+    "design",
+    "discretise",
+    "solve_dare_stack",
+    "is_controllable",
+    "is_observable",
 ]
 
 ObserverForm = Literal["predictor", "current"]
@@ -79,7 +87,9 @@ class Weights:
         object.__setattr__(self, "Q", _vector("control.Q", self.Q, 9, positive=True, allow_zero=True))
         object.__setattr__(self, "R", _vector("control.R", self.R, 3, positive=True))
         if not np.any(self.Q[:3] > 0.0):
-            raise DesignError("control.Q", self.Q.tolist(), "a positive weight on at least one attitude state q1..q3")
+            raise DesignError(
+                "control.Q", self.Q.tolist(), "a positive weight on at least one attitude state q1..q3"
+            )
 
 
 @dataclass(frozen=True)
@@ -92,12 +102,19 @@ class ControlSpec:
 
     def __post_init__(self) -> None:
         fs = self.fs
-        if isinstance(fs, bool) or not isinstance(fs, (int, float, np.floating)) or not math.isfinite(fs) or not 1.0 <= fs <= 10000.0:
+        if (
+            isinstance(fs, bool)
+            or not isinstance(fs, (int, float, np.floating))
+            or not math.isfinite(fs)
+            or not 1.0 <= fs <= 10000.0
+        ):
             raise DesignError("control.fs", fs, "a sample rate in [1, 10000] Hz")
         object.__setattr__(self, "fs", float(fs))
         u_max = _vector("control.u_max", self.u_max, 3, positive=True)
         if np.any(u_max > 1.0):
-            raise DesignError("control.u_max", u_max.tolist(), "limits in (0, 1] (fractions of full throttle)")
+            raise DesignError(
+                "control.u_max", u_max.tolist(), "limits in (0, 1] (fractions of full throttle)"
+            )
         object.__setattr__(self, "u_max", u_max)
 
 
@@ -110,7 +127,9 @@ class ObserverSpec:
     form: ObserverForm = "predictor"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "process", _vector("observer.process", self.process, 3, positive=True, allow_zero=True))
+        object.__setattr__(
+            self, "process", _vector("observer.process", self.process, 3, positive=True, allow_zero=True)
+        )
         object.__setattr__(self, "sensor", _vector("observer.sensor", self.sensor, 6, positive=True))
         if self.form not in OBSERVER_FORMS:
             raise DesignError("observer.form", self.form, f"one of {OBSERVER_FORMS}")
@@ -176,7 +195,7 @@ def solve_dare_stack(A: np.ndarray, G: np.ndarray, H: np.ndarray) -> np.ndarray:
     lam, U = np.linalg.eig(Z)
     mag = np.abs(lam)
     order = np.argsort(mag, axis=1)
-    inner = np.take_along_axis(mag, order[:, n - 1:n + 1], axis=1)
+    inner = np.take_along_axis(mag, order[:, n - 1 : n + 1], axis=1)
     if not np.all((inner[:, 0] < 1.0 - 1e-10) & (inner[:, 1] > 1.0 + 1e-10)):
         raise RuntimeError("a closed-loop eigenvalue lies on the unit circle")
     Us = np.take_along_axis(U, order[:, None, :n], axis=2)
@@ -243,8 +262,16 @@ class Design:
         """The numbers a vehicle runs (`gainset.Controller`)."""
         from .gainset import Controller
 
-        return Controller(fs=self.fs, Ad=self.Ad, Bd=self.Bd, Cd=self.Cd, K=self.K, L=self.L,
-                          observer=self.observer, u_max=self.u_max)
+        return Controller(
+            fs=self.fs,
+            Ad=self.Ad,
+            Bd=self.Bd,
+            Cd=self.Cd,
+            K=self.K,
+            L=self.L,
+            observer=self.observer,
+            u_max=self.u_max,
+        )
 
 
 def _axis_blocks(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -292,8 +319,9 @@ def _riccati(Ad, Bd, Cd, Q, R, W, V):
         qa = Q.reshape(3, 3).T  # per axis: (q_j, w_j, n_j) weights
         va = V.reshape(2, 3).T
         eye3 = np.eye(3)
-        G = np.concatenate([b @ np.swapaxes(b, 1, 2) / R[:, None, None],
-                            (np.swapaxes(c, 1, 2) / va[:, None, :]) @ c])
+        G = np.concatenate(
+            [b @ np.swapaxes(b, 1, 2) / R[:, None, None], (np.swapaxes(c, 1, 2) / va[:, None, :]) @ c]
+        )
         H = np.concatenate([qa[:, :, None] * eye3, b @ np.swapaxes(b, 1, 2) * W[:, None, None]])
         X = solve_dare_stack(np.concatenate([a, at]), G, H)
         return _scatter_axes(X[:3]), _scatter_axes(X[3:]), True, True
@@ -301,8 +329,11 @@ def _riccati(Ad, Bd, Cd, Q, R, W, V):
     observable = is_observable(Cd, Ad)
     if not (controllable and observable):
         return None, None, controllable, observable
-    X = solve_dare_stack(np.stack([Ad, Ad.T]), np.stack([(Bd / R) @ Bd.T, (Cd.T / V) @ Cd]),
-                        np.stack([np.diag(Q), (Bd * W) @ Bd.T]))
+    X = solve_dare_stack(
+        np.stack([Ad, Ad.T]),
+        np.stack([(Bd / R) @ Bd.T, (Cd.T / V) @ Cd]),
+        np.stack([np.diag(Q), (Bd * W) @ Bd.T]),
+    )
     return X[0], X[1], True, True
 
 
@@ -317,10 +348,15 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
     try:
         P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
     except RuntimeError as e:
-        raise DesignError("control.Q", Q.tolist(),
-                          f"weights for which the Riccati equations have a stabilising solution ({e})") from None
+        raise DesignError(
+            "control.Q",
+            Q.tolist(),
+            f"weights for which the Riccati equations have a stabilising solution ({e})",
+        ) from None
     if not controllable:
-        raise DesignError("params", "(Ad, Bd)", "a controllable pair (2.15): check inertias and motor constants")
+        raise DesignError(
+            "params", "(Ad, Bd)", "a controllable pair (2.15): check inertias and motor constants"
+        )
     if not observable:
         raise DesignError("params", "(Cd, Ad)", "an observable pair (2.16)")
     BtP = Bd.T @ P
@@ -343,9 +379,22 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
     if np.max(np.abs(observer_poles)) >= 1.0:
         raise DesignError("observer.sensor", V.tolist(), "variances that give a stable observer")
     return Design(
-        params=params, control=control, observer_spec=observer,
-        A=_frozen(A), B=_frozen(B), Ad=_frozen(Ad), Bd=_frozen(Bd), Cd=_frozen(Cd),
-        K=_frozen(K), L=_frozen(L), L_predictor=_frozen(L_predictor), L_current=_frozen(L_current),
-        P=_frozen(P), S=_frozen(S), poles=_frozen(poles), observer_poles=_frozen(observer_poles),
-        controllable=controllable, observable=observable,
+        params=params,
+        control=control,
+        observer_spec=observer,
+        A=_frozen(A),
+        B=_frozen(B),
+        Ad=_frozen(Ad),
+        Bd=_frozen(Bd),
+        Cd=_frozen(Cd),
+        K=_frozen(K),
+        L=_frozen(L),
+        L_predictor=_frozen(L_predictor),
+        L_current=_frozen(L_current),
+        P=_frozen(P),
+        S=_frozen(S),
+        poles=_frozen(poles),
+        observer_poles=_frozen(observer_poles),
+        controllable=controllable,
+        observable=observable,
     )

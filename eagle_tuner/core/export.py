@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 import re
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from .. import __version__
 
@@ -39,9 +40,14 @@ def c_header(gs: Mapping[str, Any]) -> str:
         f" * GainSet id {gid} (protocol eagle.gains/1), preset {gs.get('preset', '')!s}, created {gs.get('created', '')!s}.",
         " * State x = (q1, q2, q3, wx, wy, wz, nx, ny, nz), measurement y = (q1, q2, q3, wx, wy, wz).",
         " * Control: u = -K (xhat - xref), each u_j saturated to [-EAGLE_U_MAX[j], EAGLE_U_MAX[j]].",
-        " * Observer (" + observer + "): " + (
-            "xhat[k+1] = Ad xhat[k] + Bd u[k] + L (y[k] - Cd xhat[k])." if observer == "predictor" else
-            "xhat[k|k] = xhat[k|k-1] + L (y[k] - Cd xhat[k|k-1]); xhat[k+1|k] = Ad xhat[k|k] + Bd u[k]."),
+        " * Observer ("
+        + observer
+        + "): "
+        + (
+            "xhat[k+1] = Ad xhat[k] + Bd u[k] + L (y[k] - Cd xhat[k])."
+            if observer == "predictor"
+            else "xhat[k|k] = xhat[k|k-1] + L (y[k] - Cd xhat[k|k-1]); xhat[k+1|k] = Ad xhat[k|k] + Bd u[k]."
+        ),
         " */",
         f"#ifndef {guard}",
         f"#define {guard}",
@@ -59,7 +65,9 @@ def c_header(gs: Mapping[str, Any]) -> str:
         "#define EAGLE_NY 6",
         f"#define EAGLE_OBSERVER_{observer.upper()} 1",
         "",
-        "static const eagle_real_t EAGLE_U_MAX[3] = {" + ", ".join(repr(float(v)) for v in gs["u_max"]) + "};",
+        "static const eagle_real_t EAGLE_U_MAX[3] = {"
+        + ", ".join(repr(float(v)) for v in gs["u_max"])
+        + "};",
         "",
     ]
     out = "\n".join(lines) + "\n"

@@ -12,21 +12,38 @@ import datetime as _dt
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 
 from .model import STATE_NAMES
 
 __all__ = [
-    "SCHEMA", "REJECT_CODES", "Controller", "Rejected", "VehicleRules",
-    "build", "gainset_id", "validate", "canonical_json",
+    "SCHEMA",
+    "REJECT_CODES",
+    "Controller",
+    "Rejected",
+    "VehicleRules",
+    "build",
+    "gainset_id",
+    "validate",
+    "canonical_json",
 ]
 
 SCHEMA = "eagle.gains/1"
-REJECT_CODES = ("schema", "shape", "non_finite", "integrity", "rate", "limit", "unstable",
-                "observer_unstable", "armed")
+REJECT_CODES = (
+    "schema",
+    "shape",
+    "non_finite",
+    "integrity",
+    "rate",
+    "limit",
+    "unstable",
+    "observer_unstable",
+    "armed",
+)
 _SHAPES = {"Ad": (9, 9), "Bd": (9, 3), "Cd": (6, 9), "K": (3, 9), "L": (9, 6), "u_max": (3,)}
 _REQUIRED = ("schema", "id", "fs", "state", "Ad", "Bd", "Cd", "K", "L", "observer", "u_max")
 _ID_EXCLUDED = ("id", "created", "author")
@@ -84,11 +101,18 @@ def _rows(a: np.ndarray) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
-def build(design, *, preset: str = "", author: str = "", allow_in_flight: bool = False,
-          provenance: Mapping[str, Any] | None = None, created: str | None = None) -> dict:
+def build(
+    design,
+    *,
+    preset: str = "",
+    author: str = "",
+    allow_in_flight: bool = False,
+    provenance: Mapping[str, Any] | None = None,
+    created: str | None = None,
+) -> dict:
     """A GainSet dict per docs/protocol.md from a `core.design.Design`, id included."""
     if created is None:
-        created = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
     gs = {
         "schema": SCHEMA,
         "created": created,
@@ -129,7 +153,9 @@ def _matrix(gs: Mapping[str, Any], key: str, gid: str) -> np.ndarray:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         # Ragged lists and non-numbers are shape errors; a string inside a matrix as well.
-        raise Rejected("shape", f"{key} is not a {'x'.join(map(str, shape))} matrix of numbers", gid) from None
+        raise Rejected(
+            "shape", f"{key} is not a {'x'.join(map(str, shape))} matrix of numbers", gid
+        ) from None
     if arr.shape != shape or not _all_numbers(value):
         raise Rejected("shape", f"{key} has shape {list(arr.shape)}, expected {list(shape)}", gid)
     return arr
@@ -169,7 +195,11 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     missing = [k for k in _REQUIRED if k not in gs]
     if missing:
         raise Rejected("schema", f"missing field(s): {', '.join(missing)}", gid)
-    if not isinstance(gs["id"], str) or len(gs["id"]) != 16 or any(c not in "0123456789abcdef" for c in gs["id"]):
+    if (
+        not isinstance(gs["id"], str)
+        or len(gs["id"]) != 16
+        or any(c not in "0123456789abcdef" for c in gs["id"])
+    ):
         raise Rejected("schema", "id must be 16 lowercase hex digits", gid)
     if gs["observer"] not in ("predictor", "current"):
         raise Rejected("schema", f"observer must be 'predictor' or 'current', got {gs['observer']!r}", gid)
@@ -194,7 +224,9 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     for key in ("K", "L"):
         peak = float(np.max(np.abs(mats[key])))
         if peak > rules.k_limit:
-            raise Rejected("limit", f"|{key}| reaches {peak:.4g}, beyond the vehicle's bound {rules.k_limit:g}", gid)
+            raise Rejected(
+                "limit", f"|{key}| reaches {peak:.4g}, beyond the vehicle's bound {rules.k_limit:g}", gid
+            )
     Ad, Bd, Cd, K, L = (mats[k] for k in ("Ad", "Bd", "Cd", "K", "L"))
     rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
     if rho >= 1.0:
@@ -202,12 +234,29 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     err = Ad - L @ Cd if gs["observer"] == "predictor" else (np.eye(9) - L @ Cd) @ Ad
     rho_o = float(np.max(np.abs(np.linalg.eigvals(err))))
     if rho_o >= 1.0:
-        raise Rejected("observer_unstable", f"spectral radius of the estimator error dynamics is {rho_o:.6f} (must be < 1)", gid)
+        raise Rejected(
+            "observer_unstable",
+            f"spectral radius of the estimator error dynamics is {rho_o:.6f} (must be < 1)",
+            gid,
+        )
     if rules.armed and not (rules.policy == "in_flight" and aif):
-        why = ("the vehicle's policy is disarmed_only" if rules.policy != "in_flight"
-               else "the set does not allow_in_flight")
+        why = (
+            "the vehicle's policy is disarmed_only"
+            if rules.policy != "in_flight"
+            else "the set does not allow_in_flight"
+        )
         raise Rejected("armed", f"the vehicle is armed and {why}", gid)
     for m in mats.values():
         m.setflags(write=False)
-    return Controller(fs=float(fs), Ad=Ad, Bd=Bd, Cd=Cd, K=K, L=L, observer=gs["observer"],
-                      u_max=mats["u_max"], id=gs["id"], allow_in_flight=aif)
+    return Controller(
+        fs=float(fs),
+        Ad=Ad,
+        Bd=Bd,
+        Cd=Cd,
+        K=K,
+        L=L,
+        observer=gs["observer"],
+        u_max=mats["u_max"],
+        id=gs["id"],
+        allow_in_flight=aif,
+    )

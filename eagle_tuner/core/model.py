@@ -22,8 +22,17 @@ import numpy as np
 from .params import Derived
 from .quaternion import multiply
 
-__all__ = ["STATE_NAMES", "FULL_STATE_NAMES", "full_dynamics", "reduced_dynamics", "M_matrix",
-           "linearise", "C_D", "reduce_state", "expand_state"]
+__all__ = [
+    "STATE_NAMES",
+    "FULL_STATE_NAMES",
+    "full_dynamics",
+    "reduced_dynamics",
+    "M_matrix",
+    "linearise",
+    "C_D",
+    "reduce_state",
+    "expand_state",
+]
 
 STATE_NAMES = ("q1", "q2", "q3", "wx", "wy", "wz", "nx", "ny", "nz")
 FULL_STATE_NAMES = ("q0",) + STATE_NAMES

@@ -99,7 +99,9 @@ class Airframe:
     """Table 1: general properties of the EAGLE quadcopter."""
 
     mass: float = field(default=1.85, metadata=_meta("kg", 0.0, 100.0, "total mass m"))
-    arm_length: float = field(default=0.27, metadata=_meta("m", 0.0, 5.0, "arm length L, centre to motor axis"))
+    arm_length: float = field(
+        default=0.27, metadata=_meta("m", 0.0, 5.0, "arm length L, centre to motor axis")
+    )
     Ixx: float = field(default=0.0321, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body x"))
     Iyy: float = field(default=0.0340, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body y"))
     Izz: float = field(default=0.0575, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body z"))
@@ -117,7 +119,8 @@ class Airframe:
             others = i[(k + 1) % 3] + i[(k + 2) % 3]
             if i[k] > others:
                 raise ParameterError(
-                    f"airframe.{name}", i[k],
+                    f"airframe.{name}",
+                    i[k],
                     f"at most the sum of the other two principal inertias ({others:g} kg m^2; triangle inequality)",
                 )
 
@@ -131,7 +134,9 @@ class Propeller:
     mass: float = field(default=0.020, metadata=_meta("kg", 0.0, 1.0, "propeller mass m_p"))
     diameter: float = field(default=0.3048, metadata=_meta("m", 0.0, 2.0, "propeller diameter D (12 in)"))
     #: None: modelled as a thin rod, m_p D^2 / 12.
-    inertia: float | None = field(default=None, metadata=_meta("kg m^2", 0.0, 1.0, "propeller inertia I_prop"))
+    inertia: float | None = field(
+        default=None, metadata=_meta("kg m^2", 0.0, 1.0, "propeller inertia I_prop")
+    )
 
     def __post_init__(self) -> None:
         _check_ranges(self, "propeller")
@@ -152,7 +157,9 @@ class Motor:
     rotor_radius: float = field(default=0.019, metadata=_meta("m", 0.0, 1.0, "rotor radius R_r"))
     mass: float = field(default=0.102, metadata=_meta("kg", 0.0, 10.0, "total motor mass m_m"))
     V_max: float = field(default=11.1, metadata=_meta("V", 0.0, 1000.0, "voltage at full throttle (3S)"))
-    V_min: float = field(default=1.11, metadata=_meta("V", 0.0, 1000.0, "voltage at zero throttle", lo_open=False))
+    V_min: float = field(
+        default=1.11, metadata=_meta("V", 0.0, 1000.0, "voltage at zero throttle", lo_open=False)
+    )
     #: None: modelled as a thin ring, m_r R_r^2.
     rotor_inertia: float | None = field(default=None, metadata=_meta("kg m^2", 0.0, 1.0, "rotor inertia I_m"))
 
@@ -161,12 +168,16 @@ class Motor:
         if self.V_min >= self.V_max:
             raise ParameterError("motor.V_min", self.V_min, f"less than motor.V_max = {self.V_max:g} V")
         if self.rotor_mass > self.mass:
-            raise ParameterError("motor.rotor_mass", self.rotor_mass, f"at most motor.mass = {self.mass:g} kg")
+            raise ParameterError(
+                "motor.rotor_mass", self.rotor_mass, f"at most motor.mass = {self.mass:g} kg"
+            )
 
     @property
     def rotor_inertia_value(self) -> float:
         """I_m in kg m^2: the given value, or the thin-ring model m_r R_r^2."""
-        return self.rotor_inertia if self.rotor_inertia is not None else self.rotor_mass * self.rotor_radius**2
+        return (
+            self.rotor_inertia if self.rotor_inertia is not None else self.rotor_mass * self.rotor_radius**2
+        )
 
 
 @dataclass(frozen=True)
@@ -188,7 +199,7 @@ class Derived:
         return self.n_h / self.k1
 
 
-def derive(p: "Parameters") -> Derived:
+def derive(p: Parameters) -> Derived:
     """Derived constants (2.2), (2.4), (2.7) of the seed from the physical parameters."""
     a, pr, m = p.airframe, p.propeller, p.motor
     N, D = float(a.motors), pr.diameter
@@ -197,11 +208,13 @@ def derive(p: "Parameters") -> Derived:
     n_h = math.sqrt(a.mass * a.g / (N * pr.CT * a.rho * D**4))
     dthrust = 2.0 * pr.CT * a.rho * n_h * D**4  # d/dn C_T rho n^2 D^4 at n_h, N per rps
     ddrag = 2.0 * pr.CP * a.rho * n_h * D**5 / (2.0 * math.pi)  # d/dn C_P rho n^2 D^5 / 2pi, N m per rps
-    k3 = np.array([
-        dthrust * N * a.arm_length / (math.sqrt(2.0) * a.Ixx),
-        dthrust * N * a.arm_length / (math.sqrt(2.0) * a.Iyy),
-        ddrag * N / a.Izz,
-    ])
+    k3 = np.array(
+        [
+            dthrust * N * a.arm_length / (math.sqrt(2.0) * a.Ixx),
+            dthrust * N * a.arm_length / (math.sqrt(2.0) * a.Iyy),
+            ddrag * N / a.Izz,
+        ]
+    )
     k4 = np.array([0.0, 0.0, 2.0 * math.pi * N * (pr.inertia_value + m.rotor_inertia_value) / a.Izz])
     gamma_n = k3 - k4 * k2
     gamma_u = k4 * k2 * k1
@@ -227,7 +240,8 @@ class Parameters:
         d = derive(self)
         if d.u_hover >= 1.0:
             raise ParameterError(
-                "airframe.mass", self.airframe.mass,
+                "airframe.mass",
+                self.airframe.mass,
                 f"light enough to hover below full throttle (hover needs u_h = n_h / k1 = {d.u_hover:.3g} >= 1)",
             )
         # Parameters are immutable, so the derived constants are computed once, here.
@@ -237,7 +251,7 @@ class Parameters:
     def derived(self) -> Derived:
         return self.__dict__["_derived"]
 
-    def replace(self, key: str, value: Any) -> "Parameters":
+    def replace(self, key: str, value: Any) -> Parameters:
         """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result."""
         section, _, name = key.partition(".")
         if section not in _SECTIONS or not name:
@@ -253,7 +267,7 @@ class Parameters:
         return {s: dataclasses.asdict(getattr(self, s)) for s in _SECTIONS}
 
     @classmethod
-    def from_dict(cls, data: dict[str, dict[str, Any]], *, where: str = "") -> "Parameters":
+    def from_dict(cls, data: dict[str, dict[str, Any]], *, where: str = "") -> Parameters:
         """Build from sections of plain values; unknown keys raise ParameterError (never dropped)."""
         kinds = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
         parts = {}
@@ -262,7 +276,9 @@ class Parameters:
             names = {f.name for f in dataclasses.fields(kind)}
             for key in values:
                 if key not in names:
-                    raise ParameterError(f"{where}{s}.{key}", values[key], f"one of {s}.{{{', '.join(sorted(names))}}}")
+                    raise ParameterError(
+                        f"{where}{s}.{key}", values[key], f"one of {s}.{{{', '.join(sorted(names))}}}"
+                    )
             try:
                 parts[s] = kind(**values)
             except ParameterError as e:

@@ -29,8 +29,19 @@ from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, des
 from .params import ParameterError, Parameters
 
 __all__ = [
-    "PresetError", "PresetMeta", "Preset", "PresetStore", "load", "loads", "dumps", "save",
-    "list_presets", "builtin_root", "user_root", "default_store", "check_name",
+    "PresetError",
+    "PresetMeta",
+    "Preset",
+    "PresetStore",
+    "load",
+    "loads",
+    "dumps",
+    "save",
+    "list_presets",
+    "builtin_root",
+    "user_root",
+    "default_store",
+    "check_name",
 ]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -56,7 +67,12 @@ class PresetError(ValueError):
 def check_name(kind: str, value: Any) -> str:
     """A preset or group name: 1-64 of [A-Za-z0-9_.-], not starting with a dot (cannot leave the folder)."""
     if not isinstance(value, str) or not _NAME.match(value) or ".." in value:
-        raise PresetError(None, f"meta.{kind}", value, "1-64 characters of A-Z a-z 0-9 _ . - starting with a letter or digit")
+        raise PresetError(
+            None,
+            f"meta.{kind}",
+            value,
+            "1-64 characters of A-Z a-z 0-9 _ . - starting with a letter or digit",
+        )
     return value
 
 
@@ -88,10 +104,10 @@ class Preset:
     def design(self) -> Design:
         return design(self.params, self.control, self.observer)
 
-    def with_meta(self, **changes: Any) -> "Preset":
+    def with_meta(self, **changes: Any) -> Preset:
         return dataclasses.replace(self, meta=dataclasses.replace(self.meta, **changes))
 
-    def same_meaning(self, other: "Preset") -> bool:
+    def same_meaning(self, other: Preset) -> bool:
         """Equal parameters, weights and observer (numbers compared exactly) and metadata."""
         return _as_data(self) == _as_data(other)
 
@@ -105,18 +121,26 @@ def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
         raise PresetError(path, name, sec, "a [section] table")
     for key in sec:
         if key not in allowed:
-            raise PresetError(path, f"{name}.{key}", sec[key], f"one of {name}.{{{', '.join(allowed)}}} (unknown key)")
+            raise PresetError(
+                path, f"{name}.{key}", sec[key], f"one of {name}.{{{', '.join(allowed)}}} (unknown key)"
+            )
     return sec
 
 
 def _from_data(data: dict, path=None) -> Preset:
     for key in data:
         if key not in _SECTIONS:
-            raise PresetError(path, key, data[key], f"one of the sections {', '.join(_SECTIONS)} (unknown section)")
+            raise PresetError(
+                path, key, data[key], f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
+            )
     meta = _section(data, "meta", _META_KEYS, path)
     phys: dict[str, dict] = {}
     for sec in ("airframe", "propeller", "motor"):
-        kind = {"airframe": Parameters().airframe, "propeller": Parameters().propeller, "motor": Parameters().motor}[sec]
+        kind = {
+            "airframe": Parameters().airframe,
+            "propeller": Parameters().propeller,
+            "motor": Parameters().motor,
+        }[sec]
         names = tuple(f.name for f in dataclasses.fields(kind))
         values = dict(_section(data, sec, names, path))
         for dotted, word in _MODELLED.items():
@@ -125,7 +149,7 @@ def _from_data(data: dict, path=None) -> Preset:
                 if values[k] == word:
                     values[k] = None
                 elif isinstance(values[k], str):
-                    raise PresetError(path, dotted, values[k], f"a number in kg m^2 or \"{word}\"")
+                    raise PresetError(path, dotted, values[k], f'a number in kg m^2 or "{word}"')
         phys[sec] = values
     control = _section(data, "control", _CONTROL_KEYS, path)
     observer = _section(data, "observer", _OBSERVER_KEYS, path)
@@ -136,7 +160,9 @@ def _from_data(data: dict, path=None) -> Preset:
         params = Parameters.from_dict(phys)
         defaults = ControlSpec()
         weights = Weights(control.get("Q", defaults.weights.Q), control.get("R", defaults.weights.R))
-        cspec = ControlSpec(fs=control.get("fs", defaults.fs), weights=weights, u_max=control.get("u_max", defaults.u_max))
+        cspec = ControlSpec(
+            fs=control.get("fs", defaults.fs), weights=weights, u_max=control.get("u_max", defaults.u_max)
+        )
         ospec = ObserverSpec(**observer)
     except (ParameterError, DesignError, PresetError) as e:
         raise PresetError(path, e.field, e.value, e.expected) from None
@@ -167,7 +193,9 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)  # JSON strings are TOML basic strings
     if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(float(x) if isinstance(x, np.floating) else x) for x in list(v)) + "]"
+        return (
+            "[" + ", ".join(_toml_value(float(x) if isinstance(x, np.floating) else x) for x in list(v)) + "]"
+        )
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -180,21 +208,52 @@ def _as_data(p: Preset) -> dict:
     return {
         "meta": dataclasses.asdict(p.meta),
         **phys,
-        "control": {"fs": p.control.fs, "Q": [float(x) for x in p.control.weights.Q],
-                    "R": [float(x) for x in p.control.weights.R], "u_max": [float(x) for x in p.control.u_max]},
-        "observer": {"process": [float(x) for x in p.observer.process],
-                     "sensor": [float(x) for x in p.observer.sensor], "form": p.observer.form},
+        "control": {
+            "fs": p.control.fs,
+            "Q": [float(x) for x in p.control.weights.Q],
+            "R": [float(x) for x in p.control.weights.R],
+            "u_max": [float(x) for x in p.control.u_max],
+        },
+        "observer": {
+            "process": [float(x) for x in p.observer.process],
+            "sensor": [float(x) for x in p.observer.sensor],
+            "form": p.observer.form,
+        },
     }
 
 
 _UNITS = {
-    "airframe": {"mass": "kg", "arm_length": "m", "Ixx": "kg m^2", "Iyy": "kg m^2", "Izz": "kg m^2", "rho": "kg/m^3", "g": "m/s^2"},
+    "airframe": {
+        "mass": "kg",
+        "arm_length": "m",
+        "Ixx": "kg m^2",
+        "Iyy": "kg m^2",
+        "Izz": "kg m^2",
+        "rho": "kg/m^3",
+        "g": "m/s^2",
+    },
     "propeller": {"mass": "kg", "diameter": "m", "inertia": "kg m^2"},
-    "motor": {"Kv": "rpm/V", "tau": "s", "rotor_mass": "kg", "rotor_radius": "m", "mass": "kg", "V_max": "V",
-              "V_min": "V", "rotor_inertia": "kg m^2"},
-    "control": {"fs": "Hz", "Q": "on q1 q2 q3 wx wy wz nx ny nz", "R": "on ux uy uz", "u_max": "fraction of full throttle"},
-    "observer": {"process": "variances on ux uy uz (through G = Bd)", "sensor": "variances on q1 q2 q3 wx wy wz",
-                 "form": "predictor | current"},
+    "motor": {
+        "Kv": "rpm/V",
+        "tau": "s",
+        "rotor_mass": "kg",
+        "rotor_radius": "m",
+        "mass": "kg",
+        "V_max": "V",
+        "V_min": "V",
+        "rotor_inertia": "kg m^2",
+    },
+    "control": {
+        "fs": "Hz",
+        "Q": "on q1 q2 q3 wx wy wz nx ny nz",
+        "R": "on ux uy uz",
+        "u_max": "fraction of full throttle",
+    },
+    "observer": {
+        "process": "variances on ux uy uz (through G = Bd)",
+        "sensor": "variances on q1 q2 q3 wx wy wz",
+        "form": "predictor | current",
+    },
 }
 
 
@@ -269,8 +328,13 @@ class PresetStore:
             known = ", ".join(f"{e.group}/{e.name}" for e in self.entries()) or "none"
             raise PresetError(None, "preset", ref, f"one of the known presets ({known})")
         if len(matches) > 1:
-            raise PresetError(None, "preset", ref, "a group/name, since several groups have it: "
-                              + ", ".join(f"{e.group}/{e.name}" for e in matches))
+            raise PresetError(
+                None,
+                "preset",
+                ref,
+                "a group/name, since several groups have it: "
+                + ", ".join(f"{e.group}/{e.name}" for e in matches),
+            )
         return matches[0].path
 
     def load(self, ref: str) -> Preset:
@@ -293,7 +357,7 @@ class PresetStore:
         if target.exists() and not overwrite:
             raise PresetError(target, "meta.name", name, "a name not used yet in this group (or overwrite)")
         if not preset.meta.created:
-            now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+            now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
             preset = preset.with_meta(created=now)
         text = dumps(preset)
         fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)

@@ -13,8 +13,16 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "Q_left", "Q_right", "multiply", "conjugate", "error", "normalise",
-    "from_rpy", "to_rpy", "from_axis_angle", "IDENTITY",
+    "Q_left",
+    "Q_right",
+    "multiply",
+    "conjugate",
+    "error",
+    "normalise",
+    "from_rpy",
+    "to_rpy",
+    "from_axis_angle",
+    "IDENTITY",
 ]
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
@@ -24,23 +32,27 @@ IDENTITY.setflags(write=False)
 def Q_left(p: np.ndarray) -> np.ndarray:
     """Q(p) of (1.1a): p (x) q = Q(p) q."""
     p0, p1, p2, p3 = p
-    return np.array([
-        [p0, -p1, -p2, -p3],
-        [p1, p0, -p3, p2],
-        [p2, p3, p0, -p1],
-        [p3, -p2, p1, p0],
-    ])
+    return np.array(
+        [
+            [p0, -p1, -p2, -p3],
+            [p1, p0, -p3, p2],
+            [p2, p3, p0, -p1],
+            [p3, -p2, p1, p0],
+        ]
+    )
 
 
 def Q_right(q: np.ndarray) -> np.ndarray:
     """Qbar(q) of (1.1b): p (x) q = Qbar(q) p."""
     q0, q1, q2, q3 = q
-    return np.array([
-        [q0, -q1, -q2, -q3],
-        [q1, q0, q3, -q2],
-        [q2, -q3, q0, q1],
-        [q3, q2, -q1, q0],
-    ])
+    return np.array(
+        [
+            [q0, -q1, -q2, -q3],
+            [q1, q0, q3, -q2],
+            [q2, -q3, q0, q1],
+            [q3, q2, -q1, q0],
+        ]
+    )
 
 
 def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -86,12 +98,14 @@ def from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = np.cos(roll / 2.0), np.sin(roll / 2.0)
     cp, sp = np.cos(pitch / 2.0), np.sin(pitch / 2.0)
     cy, sy = np.cos(yaw / 2.0), np.sin(yaw / 2.0)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def to_rpy(q: np.ndarray) -> np.ndarray:

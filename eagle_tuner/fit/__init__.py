@@ -12,6 +12,20 @@ from .estimate import Estimate, FitResult, Prediction, fit, implied_inertia
 from .report import Proposal, figure, image, plot, proposal, table
 
 __all__ = [
-    "Flight", "from_arrays", "load_mcap", "MIN_SECONDS", "FitError", "fit", "FitResult", "Estimate",
-    "Prediction", "implied_inertia", "Proposal", "proposal", "table", "plot", "figure", "image",
+    "Flight",
+    "from_arrays",
+    "load_mcap",
+    "MIN_SECONDS",
+    "FitError",
+    "fit",
+    "FitResult",
+    "Estimate",
+    "Prediction",
+    "implied_inertia",
+    "Proposal",
+    "proposal",
+    "table",
+    "plot",
+    "figure",
+    "image",
 ]

@@ -57,9 +57,18 @@ class Flight:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0]) if len(self) else 0.0
 
-    def slice(self, start: int, stop: int) -> "Flight":
-        return Flight(self.t[start:stop], self.seq[start:stop], self.u[start:stop], self.q[start:stop],
-                      self.w[start:stop], self.n_hat[start:stop], self.fs, self.vehicle, self.source)
+    def slice(self, start: int, stop: int) -> Flight:
+        return Flight(
+            self.t[start:stop],
+            self.seq[start:stop],
+            self.u[start:stop],
+            self.q[start:stop],
+            self.w[start:stop],
+            self.n_hat[start:stop],
+            self.fs,
+            self.vehicle,
+            self.source,
+        )
 
 
 def _array(name: str, value, cols: int | None, n: int | None) -> np.ndarray:
@@ -68,7 +77,11 @@ def _array(name: str, value, cols: int | None, n: int | None) -> np.ndarray:
     except (TypeError, ValueError):
         raise FitError(name, type(value).__name__, "an array of numbers") from None
     shape = (n,) if cols is None else (n, cols)
-    if a.ndim != len(shape) or (cols is not None and a.shape[1] != cols) or (n is not None and a.shape[0] != n):
+    if (
+        a.ndim != len(shape)
+        or (cols is not None and a.shape[1] != cols)
+        or (n is not None and a.shape[0] != n)
+    ):
         want = "(N,)" if cols is None else f"(N, {cols})"
         raise FitError(f"{name}.shape", list(a.shape), f"{want} with N = {n if n is not None else 'len(t)'}")
     bad = ~np.isfinite(a)
@@ -83,7 +96,9 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
     """Validate plain arrays (module doc) into a Flight; seq defaults to 0..N-1."""
     t = _array("t", t, None, None)
     n = t.size
-    u, q, w, n_hat = (_array(k, v, c, n) for k, v, c in (("u", u, 3), ("q", q, 4), ("w", w, 3), ("n_hat", n_hat, 3)))
+    u, q, w, n_hat = (
+        _array(k, v, c, n) for k, v, c in (("u", u, 3), ("q", q, 4), ("w", w, 3), ("n_hat", n_hat, 3))
+    )
     if n < 3:
         raise FitError("t", f"{n} samples", f"at least {MIN_SECONDS:g} s of samples")
     if seq is None:
@@ -95,13 +110,20 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
         seq_a = s.astype(np.int64)
         ds = np.diff(seq_a)
         if ds.size and np.all(ds == ds[0]) and ds[0] > 1:
-            raise FitError("seq", f"every {int(ds[0])}th sample", "telemetry at the full loop rate (seq increasing "
-                           "by one): decimated telemetry hides the inputs between samples")
+            raise FitError(
+                "seq",
+                f"every {int(ds[0])}th sample",
+                "telemetry at the full loop rate (seq increasing "
+                "by one): decimated telemetry hides the inputs between samples",
+            )
         if np.any(ds != 1):
             k = int(np.argmax(ds != 1)) + 1
-            raise FitError(f"seq[{k}]", int(seq_a[k]),
-                           f"{int(seq_a[k - 1]) + 1} (seq increasing by one; {int(np.sum(ds != 1))} gap(s), "
-                           f"{int(np.sum(np.maximum(ds - 1, 0)))} sample(s) lost)")
+            raise FitError(
+                f"seq[{k}]",
+                int(seq_a[k]),
+                f"{int(seq_a[k - 1]) + 1} (seq increasing by one; {int(np.sum(ds != 1))} gap(s), "
+                f"{int(np.sum(np.maximum(ds - 1, 0)))} sample(s) lost)",
+            )
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0)) + 1
@@ -110,15 +132,20 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
     off = np.abs(dt - step) > 0.25 * step
     if off.any():
         k = int(np.argmax(off)) + 1
-        raise FitError(f"t[{k}]", float(t[k]), f"a uniform sample grid (step {step:.6g} s, here {float(dt[k - 1]):.6g} s)")
+        raise FitError(
+            f"t[{k}]",
+            float(t[k]),
+            f"a uniform sample grid (step {step:.6g} s, here {float(dt[k - 1]):.6g} s)",
+        )
     if t[-1] - t[0] < MIN_SECONDS - 1.5 * step:
         raise FitError("t", f"{t[-1] - t[0]:.3g} s", f"at least {MIN_SECONDS:g} s of samples")
     seq_a.setflags(write=False)
     return Flight(t=t, seq=seq_a, u=u, q=q, w=w, n_hat=n_hat, fs=1.0 / step, vehicle=vehicle, source=source)
 
 
-def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: str = "eagle",
-              armed_only: bool = True) -> Flight:
+def load_mcap(
+    path: str | os.PathLike, *, vehicle: str | None = None, prefix: str = "eagle", armed_only: bool = True
+) -> Flight:
     """The telemetry of one vehicle from an MCAP recording (module doc), validated by `from_arrays`.
 
     armed_only: keep the longest stretch of consecutive armed samples (on the ground the motors are
@@ -143,7 +170,9 @@ def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: st
                 try:
                     obj = json.loads(message.data)
                 except (ValueError, UnicodeDecodeError):
-                    raise FitError(f"{channel.topic}[{message.sequence}]", message.data[:40], "a JSON object") from None
+                    raise FitError(
+                        f"{channel.topic}[{message.sequence}]", message.data[:40], "a JSON object"
+                    ) from None
                 rows.setdefault(parts[1], []).append(obj)
     except OSError as e:
         raise FitError("recording", path, f"a readable MCAP file ({e.strerror})") from None
@@ -160,7 +189,9 @@ def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: st
     cols: dict[str, list] = {k: [] for k in ("seq", "t", "u", "q", "w", "n_hat")}
     for i, m in enumerate(msgs):
         if not isinstance(m, dict) or m.get("schema") != "eagle.telemetry/1":
-            raise FitError(f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1")
+            raise FitError(
+                f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1"
+            )
         for k in cols:
             if k not in m:
                 raise FitError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
@@ -170,14 +201,19 @@ def load_mcap(path: str | os.PathLike, *, vehicle: str | None = None, prefix: st
     if armed_only:
         armed = np.array([msgs[i].get("armed") is True for i in order])
         if not armed.any():
-            raise FitError("armed", f"0 of {armed.size} samples", "armed samples (a flight, not the vehicle on the ground)")
+            raise FitError(
+                "armed",
+                f"0 of {armed.size} samples",
+                "armed samples (a flight, not the vehicle on the ground)",
+            )
         edges = np.flatnonzero(np.diff(np.concatenate([[0], armed.astype(int), [0]])))
         starts, stops = edges[::2], edges[1::2]
         i = int(np.argmax(stops - starts))
         if starts[i] > 0 or stops[i] < armed.size:
             source = f"{path} (armed samples {starts[i]}..{stops[i] - 1} of {armed.size})"
-        order = order[starts[i]:stops[i]]
+        order = order[starts[i] : stops[i]]
     pick = lambda k: [cols[k][i] for i in order]  # noqa: E731
     seq = np.asarray(pick("seq"), dtype=np.int64)
-    return from_arrays(pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=name,
-                       source=source)
+    return from_arrays(
+        pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=name, source=source
+    )

@@ -120,26 +120,43 @@ class FitResult:
     def as_dict(self) -> dict:
         p = self.prediction
         return {
-            "tau": self.tau.as_dict(), "model": self.model, "delay_samples": self.delay_samples,
+            "tau": self.tau.as_dict(),
+            "model": self.model,
+            "delay_samples": self.delay_samples,
             "Gamma_n": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_n)},
             "Gamma_u": {a: e.as_dict() for a, e in zip(AXES, self.Gamma_u)},
             "inertia": {f"I{a}{a}": e.as_dict() for a, e in zip(AXES, self.inertia)},
             "Izz_from_k4": None if self.Izz_from_k4 is None else self.Izz_from_k4.as_dict(),
-            "prediction": {"horizon_s": p.horizon_s, "rms_fit": p.rms_fit.tolist(),
-                           "rms_preset": p.rms_preset.tolist(), "rms_hold": p.rms_hold.tolist(), "unit": "rad/s"},
-            "preset_values": {"tau": self.params.motor.tau, "Gamma_n": self.params.derived.Gamma_n.tolist(),
-                              "Gamma_u": self.params.derived.Gamma_u.tolist(),
-                              "inertia": self.params.derived.inertia.tolist()},
-            "samples": self.samples, "train_samples": self.train_samples, "test_samples": self.test_samples,
-            "windows": self.windows, "window_s": self.window_s, "vehicle": self.flight.vehicle,
-            "source": self.flight.source, "fs": self.flight.fs,
+            "prediction": {
+                "horizon_s": p.horizon_s,
+                "rms_fit": p.rms_fit.tolist(),
+                "rms_preset": p.rms_preset.tolist(),
+                "rms_hold": p.rms_hold.tolist(),
+                "unit": "rad/s",
+            },
+            "preset_values": {
+                "tau": self.params.motor.tau,
+                "Gamma_n": self.params.derived.Gamma_n.tolist(),
+                "Gamma_u": self.params.derived.Gamma_u.tolist(),
+                "inertia": self.params.derived.inertia.tolist(),
+            },
+            "samples": self.samples,
+            "train_samples": self.train_samples,
+            "test_samples": self.test_samples,
+            "windows": self.windows,
+            "window_s": self.window_s,
+            "vehicle": self.flight.vehicle,
+            "source": self.flight.source,
+            "fs": self.flight.fs,
         }
 
 
 def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n (N, 3), N (N, 3) the integral of n over each sample) for trial tau (module doc)."""
     a = math.exp(-Ts / tau)
-    n = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], u, axis=0, zi=np.asarray(n0, float)[None, :])[0]
+    n = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], u, axis=0, zi=np.asarray(n0, float)[None, :])[
+        0
+    ]
     integral = k1 * u * Ts + (n - k1 * u) * tau * (1.0 - a)
     return n, integral
 
@@ -159,8 +176,17 @@ def _gyro(w: np.ndarray, inertia: np.ndarray) -> np.ndarray:
 class _Problem:
     """The window regression of one flight segment for trial taus (module doc)."""
 
-    def __init__(self, fl: Flight, params: Parameters, start: int, stop: int, m: int, model: str, stride: int,
-                 delay: int = 0):
+    def __init__(
+        self,
+        fl: Flight,
+        params: Parameters,
+        start: int,
+        stop: int,
+        m: int,
+        model: str,
+        stride: int,
+        delay: int = 0,
+    ):
         d = params.derived
         self.k1, self.Ts, self.m, self.model = d.k1, 1.0 / fl.fs, m, model
         self.u = _delayed(np.asarray(fl.u), delay)[:stop]
@@ -208,9 +234,12 @@ class _Problem:
             vals = np.array([f(g) for g in grid])
             i = int(np.argmin(vals))
             if i == 0 or i == grid.size - 1:
-                raise FitError("tau", f"{math.exp(grid[i]) * 1e3:.3g} ms",
-                               f"a minimum inside [{TAU_BOUNDS[0] * 1e3:g}, {TAU_BOUNDS[1] * 1e3:g}] ms: the input "
-                               "does not excite the motor dynamics (use steps or a chirp up to ~10 Hz)")
+                raise FitError(
+                    "tau",
+                    f"{math.exp(grid[i]) * 1e3:.3g} ms",
+                    f"a minimum inside [{TAU_BOUNDS[0] * 1e3:g}, {TAU_BOUNDS[1] * 1e3:g}] ms: the input "
+                    "does not excite the motor dynamics (use steps or a chirp up to ~10 Hz)",
+                )
             a, b = grid[i - 1], grid[i + 1]
         else:
             a, b = math.log(around) - 0.7, math.log(around) + 0.7
@@ -218,7 +247,9 @@ class _Problem:
         return math.exp(r.x)
 
 
-def implied_inertia(params: Parameters, gamma_n: np.ndarray, gamma_u: np.ndarray, tau: float) -> tuple[np.ndarray, float]:
+def implied_inertia(
+    params: Parameters, gamma_n: np.ndarray, gamma_u: np.ndarray, tau: float
+) -> tuple[np.ndarray, float]:
     """(I_xx, I_yy, I_zz) from (2.2c)-(2.2e), (2.7) and I_zz from (2.2g) (module doc)."""
     a, pr, mo = params.airframe, params.propeller, params.motor
     d = params.derived
@@ -235,8 +266,9 @@ def implied_inertia(params: Parameters, gamma_n: np.ndarray, gamma_u: np.ndarray
     return np.array([ixx, iyy, izz]), izz_k4
 
 
-def _predict(fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int,
-             delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _predict(
+    fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int, delay: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """h-step predictions of w[k+h] for k >= start from w[k] and the inputs (module doc)."""
     Ts = 1.0 / fl.fs
     u, w = _delayed(np.asarray(fl.u), delay), np.asarray(fl.w)
@@ -256,10 +288,20 @@ def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.nda
     return full - t * se, full + t * se, se
 
 
-def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: float = 0.05,
-        model: Literal["seed", "free"] = "seed", blocks: int = 10, horizon_s: float = 0.1,
-        burn_s: float = 0.5, stride: Literal["sample", "window"] = "sample",
-        fs: float | None = None, delay: int | Literal["auto"] = "auto") -> FitResult:
+def fit(
+    flight: Flight,
+    params: Parameters,
+    *,
+    holdout: float = 0.25,
+    window_s: float = 0.05,
+    model: Literal["seed", "free"] = "seed",
+    blocks: int = 10,
+    horizon_s: float = 0.1,
+    burn_s: float = 0.5,
+    stride: Literal["sample", "window"] = "sample",
+    fs: float | None = None,
+    delay: int | Literal["auto"] = "auto",
+) -> FitResult:
     """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
 
     fs: the vehicle's loop rate (Hz, e.g. the preset's control.fs); a recording whose sample rate
@@ -273,15 +315,28 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
         raise FitError("params", type(params).__name__, "a core.params.Parameters")
     if model not in ("seed", "free"):
         raise FitError("model", model, "'seed' or 'free'")
-    for name, v, lo, hi in (("holdout", holdout, 0.05, 0.5), ("window_s", window_s, 0.0, 1.0),
-                            ("horizon_s", horizon_s, 0.0, 2.0), ("burn_s", burn_s, 0.0, 10.0)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi or (name != "burn_s" and v == 0):
+    for name, v, lo, hi in (
+        ("holdout", holdout, 0.05, 0.5),
+        ("window_s", window_s, 0.0, 1.0),
+        ("horizon_s", horizon_s, 0.0, 2.0),
+        ("burn_s", burn_s, 0.0, 10.0),
+    ):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not lo <= v <= hi
+            or (name != "burn_s" and v == 0)
+        ):
             raise FitError(name, v, f"a number in ({lo:g}, {hi:g}]")
     if isinstance(blocks, bool) or not isinstance(blocks, int) or not 3 <= blocks <= 100:
         raise FitError("blocks", blocks, "an integer in [3, 100]")
     if fs is not None and abs(flight.fs - fs) > 0.01 * fs:
-        raise FitError("fs", round(flight.fs, 3), f"the loop rate {fs:g} Hz: one telemetry sample per control "
-                       "sample (decimated or resampled telemetry hides the inputs between samples)")
+        raise FitError(
+            "fs",
+            round(flight.fs, 3),
+            f"the loop rate {fs:g} Hz: one telemetry sample per control "
+            "sample (decimated or resampled telemetry hides the inputs between samples)",
+        )
     fs = flight.fs
     N = len(flight)
     split = int(round(N * (1.0 - holdout)))
@@ -292,14 +347,20 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
     for j, ax in enumerate(AXES):
         s = float(np.std(u_train[:, j])) if u_train.size else 0.0
         if not s > _MIN_U_STD:
-            raise FitError(f"u[{ax}]", f"std {s:.3g}", f"excitation: an input std > {_MIN_U_STD:g} on every axis "
-                           "(fly steps, a chirp or a multi-sine on roll, pitch and yaw)")
+            raise FitError(
+                f"u[{ax}]",
+                f"std {s:.3g}",
+                f"excitation: an input std > {_MIN_U_STD:g} on every axis "
+                "(fly steps, a chirp or a multi-sine on roll, pitch and yaw)",
+            )
     if N - split < h + 10:
-        raise FitError("t", f"{flight.duration:.3g} s", "a record long enough to hold out data for the prediction check")
+        raise FitError(
+            "t", f"{flight.duration:.3g} s", "a record long enough to hold out data for the prediction check"
+        )
     if delay != "auto" and (isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 10):
         raise FitError("delay", delay, "'auto' or an integer number of samples in [0, 10]")
     best = None
-    for dl in ((0, 1, 2) if delay == "auto" else (delay,)):
+    for dl in (0, 1, 2) if delay == "auto" else (delay,):
         pr = _Problem(flight, params, burn, split, m, model, m if stride == "window" else 1, dl)
         tau_d = pr.best_tau()
         rss = pr.solve(tau_d)[0]
@@ -314,7 +375,7 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
     reps = []
     for b in range(blocks):
         mask = np.ones(nw, dtype=bool)
-        mask[edges[b]:edges[b + 1]] = False
+        mask[edges[b] : edges[b + 1]] = False
         tb = prob.best_tau(mask, around=tau)
         _, gnb, gub = prob.solve(tb, mask)
         ib, izb = implied_inertia(params, gnb, gub, tb)
@@ -341,12 +402,31 @@ def fit(flight: Flight, params: Parameters, *, holdout: float = 0.25, window_s: 
     meas = np.asarray(flight.w)[idx]
     hold = np.asarray(flight.w)[idx - h]
     rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
-    pred = Prediction(horizon_s=h / fs, rms_fit=rms(p_fit - meas), rms_preset=rms(p_pre - meas),
-                      rms_hold=rms(hold - meas), t=np.asarray(flight.t)[idx], measured=meas, fit=p_fit, preset=p_pre)
+    pred = Prediction(
+        horizon_s=h / fs,
+        rms_fit=rms(p_fit - meas),
+        rms_preset=rms(p_pre - meas),
+        rms_hold=rms(hold - meas),
+        t=np.asarray(flight.t)[idx],
+        measured=meas,
+        fit=p_fit,
+        preset=p_pre,
+    )
     return FitResult(
-        tau=est[0], Gamma_n=tuple(est[1:4]), Gamma_u=tuple(est[4:7]), inertia=tuple(est[7:10]),
-        Izz_from_k4=est[10] if math.isfinite(est[10].value) else None, prediction=pred,
-        residual_std=np.array(rss_axes), params=params, model=model, delay_samples=delay_samples,
-        samples=N, train_samples=split - burn,
-        test_samples=N - split, windows=nw, window_s=m / fs, flight=flight,
+        tau=est[0],
+        Gamma_n=tuple(est[1:4]),
+        Gamma_u=tuple(est[4:7]),
+        inertia=tuple(est[7:10]),
+        Izz_from_k4=est[10] if math.isfinite(est[10].value) else None,
+        prediction=pred,
+        residual_std=np.array(rss_axes),
+        params=params,
+        model=model,
+        delay_samples=delay_samples,
+        samples=N,
+        train_samples=split - burn,
+        test_samples=N - split,
+        windows=nw,
+        window_s=m / fs,
+        flight=flight,
     )

@@ -34,7 +34,9 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
     changes, kept = {}, {}
     for key, est, old in candidates:
         if not est.rel_halfwidth <= max_rel_ci:
-            kept[key] = f"95 % interval +-{100 * est.rel_halfwidth:.1f} % is wider than +-{100 * max_rel_ci:g} %"
+            kept[key] = (
+                f"95 % interval +-{100 * est.rel_halfwidth:.1f} % is wider than +-{100 * max_rel_ci:g} %"
+            )
             continue
         try:
             params = params.replace(key, float(est.value))
@@ -42,17 +44,21 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
             kept[key] = str(e)
             continue
         changes[key] = {"old": old, "new": float(est.value), "ci95": [est.lo, est.hi]}
-    desc = (f"{preset.meta.description} | fitted to {result.flight.source or 'telemetry'}: "
-            + ", ".join(f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in changes.items()))
-    updated = dataclasses.replace(preset, params=params, meta=dataclasses.replace(preset.meta, description=desc.strip(" |"),
-                                                                                   created=""))
+    desc = f"{preset.meta.description} | fitted to {result.flight.source or 'telemetry'}: " + ", ".join(
+        f"{k} {v['old']:.4g} -> {v['new']:.4g}" for k, v in changes.items()
+    )
+    updated = dataclasses.replace(
+        preset, params=params, meta=dataclasses.replace(preset.meta, description=desc.strip(" |"), created="")
+    )
     return Proposal(preset=updated, changes=changes, kept=kept)
 
 
 def _row(name: str, est, unit: str, preset_value: float | None, scale: float = 1.0) -> str:
     pv = "" if preset_value is None else f"{preset_value * scale:10.4g}"
-    return (f"{name:12} {est.value * scale:10.4g}  [{est.lo * scale:9.4g}, {est.hi * scale:9.4g}]  {unit:12} "
-            f"{pv:>10}")
+    return (
+        f"{name:12} {est.value * scale:10.4g}  [{est.lo * scale:9.4g}, {est.hi * scale:9.4g}]  {unit:12} "
+        f"{pv:>10}"
+    )
 
 
 def table(result: FitResult) -> str:
@@ -73,9 +79,11 @@ def table(result: FitResult) -> str:
     lines.append(f"held-out prediction of w, {p.horizon_s * 1e3:.0f} ms ahead, RMS rad/s (x, y, z):")
     for name, v in (("fitted", p.rms_fit), ("preset", p.rms_preset), ("hold w[k]", p.rms_hold)):
         lines.append(f"  {name:10} " + "  ".join(f"{x:.4f}" for x in v))
-    lines.append(f"{result.samples} samples at {result.flight.fs:g} Hz ({result.train_samples} fitted, "
-                 f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}, "
-                 f"input delay {result.delay_samples} sample(s)")
+    lines.append(
+        f"{result.samples} samples at {result.flight.fs:g} Hz ({result.train_samples} fitted, "
+        f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}, "
+        f"input delay {result.delay_samples} sample(s)"
+    )
     return "\n".join(lines)
 
 
@@ -108,20 +116,30 @@ def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100):
         ax.plot(p.t[sel], p.fit[sel, j], color="tab:blue", lw=1.2, label="fitted model")
         ax.plot(p.t[sel], p.preset[sel, j], color="tab:orange", lw=1.0, ls="--", label="preset model")
         ax.set_ylabel(f"w{a} (rad/s)")
-        ax.set_title(f"{a}: RMS {p.rms_fit[j]:.3f} fitted, {p.rms_preset[j]:.3f} preset, {p.rms_hold[j]:.3f} hold",
-                     fontsize=9)
+        ax.set_title(
+            f"{a}: RMS {p.rms_fit[j]:.3f} fitted, {p.rms_preset[j]:.3f} preset, {p.rms_hold[j]:.3f} hold",
+            fontsize=9,
+        )
         if j == 0:
             ax.legend(loc="upper right", fontsize=8, ncol=3)
     axs[2].set_xlabel("t (s), held-out data")
     ax = axs[3]
     x = np.arange(3)
-    for k, (name, v, c) in enumerate((("fitted", p.rms_fit, "tab:blue"), ("preset", p.rms_preset, "tab:orange"),
-                                      ("hold", p.rms_hold, "0.6"))):
+    for k, (name, v, c) in enumerate(
+        (
+            ("fitted", p.rms_fit, "tab:blue"),
+            ("preset", p.rms_preset, "tab:orange"),
+            ("hold", p.rms_hold, "0.6"),
+        )
+    ):
         ax.bar(x + (k - 1) * 0.27, v, width=0.25, color=c, label=name)
     ax.set_xticks(x, [f"w{a}" for a in AXES])
     ax.set_ylabel("RMS (rad/s)")
     ax.legend(fontsize=8, ncol=3)
-    fig.suptitle(f"{p.horizon_s * 1e3:.0f} ms-ahead prediction on held-out data; tau = "
-                 f"{result.tau.value * 1e3:.1f} ms [{result.tau.lo * 1e3:.1f}, {result.tau.hi * 1e3:.1f}]", fontsize=10)
+    fig.suptitle(
+        f"{p.horizon_s * 1e3:.0f} ms-ahead prediction on held-out data; tau = "
+        f"{result.tau.value * 1e3:.1f} ms [{result.tau.lo * 1e3:.1f}, {result.tau.hi * 1e3:.1f}]",
+        fontsize=10,
+    )
     fig.tight_layout()
     return fig

@@ -14,13 +14,26 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "LinkConfig": "config", "LinkConfigError": "config", "open_session": "config", "wait_connected": "config",
-    "free_loopback_endpoint": "config", "DEFAULT_ENDPOINT": "config",
-    "TunerClient": "tuner", "PushResult": "tuner", "Unreachable": "tuner", "CommandRejected": "tuner",
-    "TelemetryStream": "stream", "StreamStats": "stream",
-    "Telemetry": "messages", "VehicleInfo": "messages", "MessageError": "messages",
+    "LinkConfig": "config",
+    "LinkConfigError": "config",
+    "open_session": "config",
+    "wait_connected": "config",
+    "free_loopback_endpoint": "config",
+    "DEFAULT_ENDPOINT": "config",
+    "TunerClient": "tuner",
+    "PushResult": "tuner",
+    "Unreachable": "tuner",
+    "CommandRejected": "tuner",
+    "TelemetryStream": "stream",
+    "StreamStats": "stream",
+    "Telemetry": "messages",
+    "VehicleInfo": "messages",
+    "MessageError": "messages",
     "VehicleNode": "vehicle",
-    "Airframe": "airframe", "AirframeSample": "airframe", "SimulatedAirframe": "airframe", "Unsupported": "airframe",
+    "Airframe": "airframe",
+    "AirframeSample": "airframe",
+    "SimulatedAirframe": "airframe",
+    "Unsupported": "airframe",
     "Recorder": "recorder",
 }
 __all__ = sorted(_EXPORTS)

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import abc
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -118,8 +119,16 @@ class SimulatedAirframe(Airframe):
 
     kind = "simulated"
 
-    def __init__(self, params: Parameters, *, fs: float = 238.0, seed: int = 0, noise: bool = True,
-                 substeps: int = 4, saturation: Literal["physical", "u_max", "none"] = "physical"):
+    def __init__(
+        self,
+        params: Parameters,
+        *,
+        fs: float = 238.0,
+        seed: int = 0,
+        noise: bool = True,
+        substeps: int = 4,
+        saturation: Literal["physical", "u_max", "none"] = "physical",
+    ):
         self._params = params
         self._fs = float(fs)
         self._opts = dict(seed=seed, noise=noise, substeps=substeps, saturation=saturation)
@@ -195,12 +204,20 @@ class SimulatedAirframe(Airframe):
         from ..sim import LoopStepper  # numba: loaded here, not at import
 
         o = self._opts
-        self._stepper = LoopStepper(self._params, self._controller, substeps=o["substeps"], noise=o["noise"],
-                                    saturation=o["saturation"], seed=o["seed"])
+        self._stepper = LoopStepper(
+            self._params,
+            self._controller,
+            substeps=o["substeps"],
+            noise=o["noise"],
+            saturation=o["saturation"],
+            seed=o["seed"],
+        )
         self._stepper.step()  # load/compile the kernel before the clock starts
         self._stepper.reset()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, args=(on_sample,), name="eagle-sim-airframe", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(on_sample,), name="eagle-sim-airframe", daemon=True
+        )
         self._thread.start()
 
     def stop(self) -> None:
@@ -232,13 +249,34 @@ class SimulatedAirframe(Airframe):
                     if kick is not None:
                         st.kick(kick[0], kick[1])
                     s = st.step(np.array(q_ref))
-                    sample = AirframeSample(seq=seq, t=seq * Ts, q=_t(s.q), w=_t(s.omega), n_hat=_t(s.n_hat),
-                                            u=_t(s.u), q_ref=q_ref, gains_id=gains_id, armed=True,
-                                            thrust=s.thrust, saturated=s.saturated, missed=self._clock.missed)
+                    sample = AirframeSample(
+                        seq=seq,
+                        t=seq * Ts,
+                        q=_t(s.q),
+                        w=_t(s.omega),
+                        n_hat=_t(s.n_hat),
+                        u=_t(s.u),
+                        q_ref=q_ref,
+                        gains_id=gains_id,
+                        armed=True,
+                        thrust=s.thrust,
+                        saturated=s.saturated,
+                        missed=self._clock.missed,
+                    )
                 else:
-                    sample = AirframeSample(seq=seq, t=seq * Ts, q=ground_q, w=zero3, n_hat=zero3, u=zero3,
-                                            q_ref=q_ref, gains_id=gains_id, armed=False, thrust=0.0,
-                                            missed=self._clock.missed)
+                    sample = AirframeSample(
+                        seq=seq,
+                        t=seq * Ts,
+                        q=ground_q,
+                        w=zero3,
+                        n_hat=zero3,
+                        u=zero3,
+                        q_ref=q_ref,
+                        gains_id=gains_id,
+                        armed=False,
+                        thrust=0.0,
+                        missed=self._clock.missed,
+                    )
                 on_sample(sample)
             except Exception:  # the loop never dies of one bad sample; count it instead
                 self.errors += 1

@@ -21,14 +21,24 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 __all__ = [
-    "LinkConfigError", "LinkConfig", "DEFAULT_ENDPOINT", "DEFAULT_PREFIX", "build_config",
-    "open_session", "free_loopback_endpoint", "is_connected", "wait_connected", "check_endpoint",
+    "LinkConfigError",
+    "LinkConfig",
+    "DEFAULT_ENDPOINT",
+    "DEFAULT_PREFIX",
+    "build_config",
+    "open_session",
+    "free_loopback_endpoint",
+    "is_connected",
+    "wait_connected",
+    "check_endpoint",
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PREFIX = "eagle"
 _LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
-_ENDPOINT_RE = re.compile(r"^(?P<proto>tcp|udp|tls|quic|ws)/(?P<host>\[[0-9a-fA-F:.]+\]|[^:/\[\]#?]+):(?P<port>\d{1,5})(?P<rest>[#?].*)?$")
+_ENDPOINT_RE = re.compile(
+    r"^(?P<proto>tcp|udp|tls|quic|ws)/(?P<host>\[[0-9a-fA-F:.]+\]|[^:/\[\]#?]+):(?P<port>\d{1,5})(?P<rest>[#?].*)?$"
+)
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -50,7 +60,11 @@ def check_endpoint(endpoint: str, *, field: str = "endpoint", allow_remote: bool
     if not 0 <= int(m["port"]) <= 65535:
         raise LinkConfigError(field, endpoint, "a port in 0..65535")
     if m["host"] not in _LOOPBACK_HOSTS and not allow_remote:
-        raise LinkConfigError(field, endpoint, "a loopback host (127.0.0.1); pass allow_remote / --allow-remote to leave this machine")
+        raise LinkConfigError(
+            field,
+            endpoint,
+            "a loopback host (127.0.0.1); pass allow_remote / --allow-remote to leave this machine",
+        )
     return endpoint
 
 
@@ -103,7 +117,7 @@ class LinkConfig:
         if not (isinstance(self.retry_ms, int) and 50 <= self.retry_ms <= 60_000):
             raise LinkConfigError("retry_ms", self.retry_ms, "an integer in [50, 60000] ms")
 
-    def with_(self, **changes) -> "LinkConfig":
+    def with_(self, **changes) -> LinkConfig:
         return replace(self, **changes)
 
 
@@ -114,9 +128,14 @@ def _endpoints_in(cfg, key: str) -> list[str]:
     return list(raw or [])
 
 
-_FILE_KEYS = ("transport/auth/usrpwd/dictionary_file", "transport/link/tls/root_ca_certificate",
-              "transport/link/tls/listen_private_key", "transport/link/tls/listen_certificate",
-              "transport/link/tls/connect_private_key", "transport/link/tls/connect_certificate")
+_FILE_KEYS = (
+    "transport/auth/usrpwd/dictionary_file",
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+)
 
 
 def _resolve_relative(cfg, base: str) -> None:
@@ -135,7 +154,9 @@ def build_config(lc: LinkConfig):
         try:
             cfg = zenoh.Config.from_file(lc.config_file)
         except Exception as e:  # zenoh raises ZError for both unreadable and invalid files
-            raise LinkConfigError("config_file", lc.config_file, f"a readable json5 Zenoh config ({e})") from None
+            raise LinkConfigError(
+                "config_file", lc.config_file, f"a readable json5 Zenoh config ({e})"
+            ) from None
     else:
         cfg = zenoh.Config()
     ins = cfg.insert_json5
@@ -174,8 +195,11 @@ def open_session(lc: LinkConfig):
     try:
         return zenoh.open(cfg)
     except Exception as e:  # e.g. the listen port is taken, or a client finds no router
-        raise LinkConfigError("listen" if lc.listen else "connect", list(lc.listen or lc.connect),
-                              f"endpoints Zenoh can open ({e})") from None
+        raise LinkConfigError(
+            "listen" if lc.listen else "connect",
+            list(lc.listen or lc.connect),
+            f"endpoints Zenoh can open ({e})",
+        ) from None
 
 
 def free_loopback_endpoint() -> str:

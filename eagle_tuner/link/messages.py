@@ -17,15 +17,40 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 __all__ = [
-    "MessageError", "MAX_PAYLOAD", "VEHICLE_RE", "Keys", "check_vehicle_name",
-    "TELEMETRY", "INFO", "ACK", "REJECT", "CMD", "CMD_ACK", "CMD_CODES", "CMD_NAMES",
-    "Telemetry", "VehicleInfo", "Ack", "Reject", "Command",
-    "encode", "decode", "telemetry_bytes", "parse_telemetry", "info_message", "parse_info",
-    "ack_message", "reject_message", "parse_push_reply", "cmd_message", "parse_cmd",
+    "MessageError",
+    "MAX_PAYLOAD",
+    "VEHICLE_RE",
+    "Keys",
+    "check_vehicle_name",
+    "TELEMETRY",
+    "INFO",
+    "ACK",
+    "REJECT",
+    "CMD",
+    "CMD_ACK",
+    "CMD_CODES",
+    "CMD_NAMES",
+    "Telemetry",
+    "VehicleInfo",
+    "Ack",
+    "Reject",
+    "Command",
+    "encode",
+    "decode",
+    "telemetry_bytes",
+    "parse_telemetry",
+    "info_message",
+    "parse_info",
+    "ack_message",
+    "reject_message",
+    "parse_push_reply",
+    "cmd_message",
+    "parse_cmd",
     "cmd_ack_message",
 ]
 
@@ -109,11 +134,12 @@ class Keys:
         head = self.prefix + "/"
         if not key.startswith(head):
             return None
-        rest = key[len(head):].split("/", 1)[0]
+        rest = key[len(head) :].split("/", 1)[0]
         return rest if VEHICLE_RE.match(rest) else None
 
 
 # -- bytes <-> JSON --------------------------------------------------------------------------------
+
 
 def encode(obj: Mapping[str, Any]) -> bytes:
     """Compact UTF-8 JSON; NaN/inf are not JSON and are refused."""
@@ -124,8 +150,9 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not JSON")
 
 
-def decode(payload: bytes | bytearray | memoryview | None, *, field: str = "payload",
-           max_bytes: int = MAX_PAYLOAD) -> Any:
+def decode(
+    payload: bytes | bytearray | memoryview | None, *, field: str = "payload", max_bytes: int = MAX_PAYLOAD
+) -> Any:
     """Parse a payload as strict JSON (no NaN/Infinity), refusing anything over ``max_bytes`` unread."""
     if payload is None:
         raise MessageError(field, None, "a JSON payload")
@@ -181,6 +208,7 @@ def _str(obj: Mapping[str, Any], key: str) -> str:
 
 # -- telemetry -------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Telemetry:
     """One control sample as the tuner receives it. ``recv`` is the receiver's Unix time (s)."""
@@ -211,13 +239,38 @@ def _r(v) -> list[float]:
     return [float(x) for x in v]
 
 
-def telemetry_bytes(*, vehicle: str, seq: int, t: float, q, w, n_hat, u, q_ref, gains_id: str,
-                    armed: bool, thrust: float, stamp: float | None = None, missed: int | None = None,
-                    saturated: bool | None = None) -> bytes:
+def telemetry_bytes(
+    *,
+    vehicle: str,
+    seq: int,
+    t: float,
+    q,
+    w,
+    n_hat,
+    u,
+    q_ref,
+    gains_id: str,
+    armed: bool,
+    thrust: float,
+    stamp: float | None = None,
+    missed: int | None = None,
+    saturated: bool | None = None,
+) -> bytes:
     """An ``eagle.telemetry/1`` payload (hot path: one per sample, so no validation here)."""
-    msg = {"schema": TELEMETRY, "vehicle": vehicle, "seq": int(seq), "t": float(t), "q": _r(q), "w": _r(w),
-           "n_hat": _r(n_hat), "u": _r(u), "q_ref": _r(q_ref), "gains_id": gains_id, "armed": bool(armed),
-           "thrust": float(thrust)}
+    msg = {
+        "schema": TELEMETRY,
+        "vehicle": vehicle,
+        "seq": int(seq),
+        "t": float(t),
+        "q": _r(q),
+        "w": _r(w),
+        "n_hat": _r(n_hat),
+        "u": _r(u),
+        "q_ref": _r(q_ref),
+        "gains_id": gains_id,
+        "armed": bool(armed),
+        "thrust": float(thrust),
+    }
     if stamp is not None:
         msg["stamp"] = float(stamp)
     if missed is not None:
@@ -237,16 +290,26 @@ def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
     missed = o.get("missed")
     sat = o.get("saturated")
     return Telemetry(
-        vehicle=check_vehicle_name(o.get("vehicle")), seq=int(_num(o, "seq", integer=True)), t=float(_num(o, "t")),
-        q=_vec(o, "q", 4), w=_vec(o, "w", 3), n_hat=_vec(o, "n_hat", 3), u=_vec(o, "u", 3),
-        q_ref=_vec(o, "q_ref", 4), gains_id=_str(o, "gains_id"), armed=armed, thrust=float(_num(o, "thrust")),
+        vehicle=check_vehicle_name(o.get("vehicle")),
+        seq=int(_num(o, "seq", integer=True)),
+        t=float(_num(o, "t")),
+        q=_vec(o, "q", 4),
+        w=_vec(o, "w", 3),
+        n_hat=_vec(o, "n_hat", 3),
+        u=_vec(o, "u", 3),
+        q_ref=_vec(o, "q_ref", 4),
+        gains_id=_str(o, "gains_id"),
+        armed=armed,
+        thrust=float(_num(o, "thrust")),
         stamp=float(_num(o, "stamp")) if stamp is not None else None,
         missed=int(_num(o, "missed", integer=True)) if missed is not None else None,
-        saturated=sat if isinstance(sat, bool) else None, recv=recv,
+        saturated=sat if isinstance(sat, bool) else None,
+        recv=recv,
     )
 
 
 # -- vehicle info ----------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class VehicleInfo:
@@ -262,10 +325,19 @@ class VehicleInfo:
 _INFO_FIELDS = ("schema", "vehicle", "fs", "apply_policy", "k_limit", "kind", "version")
 
 
-def info_message(*, vehicle: str, fs: float, apply_policy: str, k_limit: float, kind: str, version: str,
-                 **extra: Any) -> dict:
-    return {"schema": INFO, "vehicle": vehicle, "fs": float(fs), "apply_policy": apply_policy,
-            "k_limit": float(k_limit), "kind": kind, "version": version, **extra}
+def info_message(
+    *, vehicle: str, fs: float, apply_policy: str, k_limit: float, kind: str, version: str, **extra: Any
+) -> dict:
+    return {
+        "schema": INFO,
+        "vehicle": vehicle,
+        "fs": float(fs),
+        "apply_policy": apply_policy,
+        "k_limit": float(k_limit),
+        "kind": kind,
+        "version": version,
+        **extra,
+    }
 
 
 def parse_info(payload: bytes) -> VehicleInfo:
@@ -276,12 +348,19 @@ def parse_info(payload: bytes) -> VehicleInfo:
     kind = o.get("kind")
     if kind not in ("simulated", "hardware"):
         raise MessageError("kind", kind, "'simulated' or 'hardware'")
-    return VehicleInfo(vehicle=check_vehicle_name(o.get("vehicle")), fs=float(_num(o, "fs")), apply_policy=policy,
-                       k_limit=float(_num(o, "k_limit")), kind=kind, version=_str(o, "version"),
-                       extra={k: v for k, v in o.items() if k not in _INFO_FIELDS})
+    return VehicleInfo(
+        vehicle=check_vehicle_name(o.get("vehicle")),
+        fs=float(_num(o, "fs")),
+        apply_policy=policy,
+        k_limit=float(_num(o, "k_limit")),
+        kind=kind,
+        version=_str(o, "version"),
+        extra={k: v for k, v in o.items() if k not in _INFO_FIELDS},
+    )
 
 
 # -- push replies ----------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Ack:
@@ -311,14 +390,19 @@ def parse_push_reply(payload: bytes, *, ok: bool) -> Ack | Reject:
         o = _obj(decode(payload), ACK)
         if o.get("status") != "applied":
             raise MessageError("status", o.get("status"), "'applied'")
-        return Ack(id=_str(o, "id"), previous_id=_str(o, "previous_id") if o.get("previous_id") is not None else "",
-                   t=float(_num(o, "t")))
+        return Ack(
+            id=_str(o, "id"),
+            previous_id=_str(o, "previous_id") if o.get("previous_id") is not None else "",
+            t=float(_num(o, "t")),
+        )
     o = _obj(decode(payload), REJECT)
-    return Reject(id=o.get("id") if isinstance(o.get("id"), str) else "", code=_str(o, "code"),
-                  reason=_str(o, "reason"))
+    return Reject(
+        id=o.get("id") if isinstance(o.get("id"), str) else "", code=_str(o, "code"), reason=_str(o, "reason")
+    )
 
 
 # -- commands (extension) --------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Command:
@@ -348,14 +432,17 @@ def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
         q = _vec(o, "q_ref", 4)
         norm = math.sqrt(sum(x * x for x in q))
         if abs(norm - 1.0) > 1e-3:
-            raise MessageError("q_ref", list(q), "a unit quaternion (w, x, y, z), |q| = 1 within 1e-3", code="value")
+            raise MessageError(
+                "q_ref", list(q), "a unit quaternion (w, x, y, z), |q| = 1 within 1e-3", code="value"
+            )
         q = tuple(x / norm for x in q)
         if q[0] < 0:  # q and -q are one rotation; keep w >= 0 like the reduced state (2.12)
             q = tuple(-x for x in q)
         tilt = 2.0 * math.acos(min(1.0, math.sqrt(q[0] ** 2 + q[3] ** 2)))
         if tilt > MAX_REF_TILT:
-            raise MessageError("q_ref", list(q), f"a tilt of at most {math.degrees(MAX_REF_TILT):.0f} degrees",
-                               code="value")
+            raise MessageError(
+                "q_ref", list(q), f"a tilt of at most {math.degrees(MAX_REF_TILT):.0f} degrees", code="value"
+            )
         return Command(cmd=cmd, q_ref=q)
     if cmd == "kick":
         torque = _vec(o, "torque", 3)
@@ -363,7 +450,9 @@ def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
             raise MessageError("torque", list(torque), f"|entries| <= {MAX_KICK_TORQUE} N m", code="value")
         duration = float(_num(o, "duration"))
         if not 0.0 < duration <= MAX_KICK_DURATION:
-            raise MessageError("duration", duration, f"a duration in (0, {MAX_KICK_DURATION}] s", code="value")
+            raise MessageError(
+                "duration", duration, f"a duration in (0, {MAX_KICK_DURATION}] s", code="value"
+            )
         return Command(cmd=cmd, torque=torque, duration=duration)
     return Command(cmd=cmd)
 

@@ -20,17 +20,34 @@ Role = Literal["vehicle", "tuner", "router"]
 
 def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
     g = parser.add_argument_group("zenoh link")
-    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help=f"accept connections on ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role != 'tuner' else 'default none'})")
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"accept connections on ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role != 'tuner' else 'default none'})",
+    )
     if role != "router":
-        g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                       help=f"connect to ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role == 'tuner' else 'default none'})")
-        g.add_argument("--mode", choices=("peer", "client"), default=None,
-                       help="peer (default, or the config file's) or client of a router (then give --connect ROUTER)")
+        g.add_argument(
+            "--connect",
+            action="append",
+            default=[],
+            metavar="ENDPOINT",
+            help=f"connect to ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role == 'tuner' else 'default none'})",
+        )
+        g.add_argument(
+            "--mode",
+            choices=("peer", "client"),
+            default=None,
+            help="peer (default, or the config file's) or client of a router (then give --connect ROUTER)",
+        )
     g.add_argument("--zenoh-config", metavar="FILE", default=None, help="a json5 Zenoh config to start from")
     g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX})")
-    g.add_argument("--allow-remote", action="store_true",
-                   help="allow endpoints that are not on 127.0.0.1 (leave this machine)")
+    g.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow endpoints that are not on 127.0.0.1 (leave this machine)",
+    )
 
 
 def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] = ValueError) -> LinkConfig:
@@ -44,8 +61,14 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
             listen = (DEFAULT_ENDPOINT,)
     mode = "router" if role == "router" else args.mode
     try:
-        lc = LinkConfig(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config,
-                        prefix=args.prefix, allow_remote=args.allow_remote)
+        lc = LinkConfig(
+            mode=mode,
+            listen=listen,
+            connect=connect,
+            config_file=args.zenoh_config,
+            prefix=args.prefix,
+            allow_remote=args.allow_remote,
+        )
         from .config import build_config
 
         build_config(lc)  # reads and checks the json5 file now, not later in a thread

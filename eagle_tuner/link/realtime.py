@@ -70,7 +70,9 @@ class FixedRateClock:
 
     @property
     def stats(self) -> ClockStats:
-        return ClockStats(samples=self._k, missed=self._missed, max_late=self._max_late, resyncs=self._resyncs)
+        return ClockStats(
+            samples=self._k, missed=self._missed, max_late=self._max_late, resyncs=self._resyncs
+        )
 
     @property
     def missed(self) -> int:

@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from .messages import Telemetry
 
@@ -30,19 +31,37 @@ TELEMETRY_SCHEMA = {
     "title": "eagle.telemetry/1",
     "type": "object",
     "properties": {
-        "schema": {"const": "eagle.telemetry/1"}, "vehicle": {"type": "string"}, "seq": {"type": "integer"},
+        "schema": {"const": "eagle.telemetry/1"},
+        "vehicle": {"type": "string"},
+        "seq": {"type": "integer"},
         "t": {"type": "number", "description": "vehicle clock, s"},
         "q": {**_VEC(4), "description": "attitude quaternion (w, x, y, z)"},
         "w": {**_VEC(3), "description": "body rates, rad/s"},
         "n_hat": {**_VEC(3), "description": "estimated motor-speed deviations, rps"},
         "u": {**_VEC(3), "description": "command after saturation"},
         "q_ref": {**_VEC(4), "description": "reference quaternion (w, x, y, z)"},
-        "gains_id": {"type": "string"}, "armed": {"type": "boolean"}, "thrust": {"type": "number"},
+        "gains_id": {"type": "string"},
+        "armed": {"type": "boolean"},
+        "thrust": {"type": "number"},
         "stamp": {"type": "number", "description": "vehicle Unix time at publication, s"},
         "recv": {"type": "number", "description": "tuner Unix time at reception, s"},
-        "missed": {"type": "integer"}, "saturated": {"type": "boolean"},
+        "missed": {"type": "integer"},
+        "saturated": {"type": "boolean"},
     },
-    "required": ["schema", "vehicle", "seq", "t", "q", "w", "n_hat", "u", "q_ref", "gains_id", "armed", "thrust"],
+    "required": [
+        "schema",
+        "vehicle",
+        "seq",
+        "t",
+        "q",
+        "w",
+        "n_hat",
+        "u",
+        "q_ref",
+        "gains_id",
+        "armed",
+        "thrust",
+    ],
 }
 
 GAINS_SCHEMA = {
@@ -50,18 +69,38 @@ GAINS_SCHEMA = {
     "title": "eagle.gains/1",
     "type": "object",
     "properties": {
-        "schema": {"const": "eagle.gains/1"}, "id": {"type": "string"}, "fs": {"type": "number"},
-        "Ad": _MATRIX, "Bd": _MATRIX, "Cd": _MATRIX, "K": _MATRIX, "L": _MATRIX,
-        "observer": {"enum": ["predictor", "current"]}, "u_max": _VEC(3), "allow_in_flight": {"type": "boolean"},
+        "schema": {"const": "eagle.gains/1"},
+        "id": {"type": "string"},
+        "fs": {"type": "number"},
+        "Ad": _MATRIX,
+        "Bd": _MATRIX,
+        "Cd": _MATRIX,
+        "K": _MATRIX,
+        "L": _MATRIX,
+        "observer": {"enum": ["predictor", "current"]},
+        "u_max": _VEC(3),
+        "allow_in_flight": {"type": "boolean"},
     },
     "required": ["schema", "id", "fs", "Ad", "Bd", "Cd", "K", "L", "observer", "u_max"],
 }
 
 
 def telemetry_dict(tm: Telemetry) -> dict:
-    d = {"schema": "eagle.telemetry/1", "vehicle": tm.vehicle, "seq": tm.seq, "t": tm.t, "q": list(tm.q),
-         "w": list(tm.w), "n_hat": list(tm.n_hat), "u": list(tm.u), "q_ref": list(tm.q_ref),
-         "gains_id": tm.gains_id, "armed": tm.armed, "thrust": tm.thrust, "recv": tm.recv}
+    d = {
+        "schema": "eagle.telemetry/1",
+        "vehicle": tm.vehicle,
+        "seq": tm.seq,
+        "t": tm.t,
+        "q": list(tm.q),
+        "w": list(tm.w),
+        "n_hat": list(tm.n_hat),
+        "u": list(tm.u),
+        "q_ref": list(tm.q_ref),
+        "gains_id": tm.gains_id,
+        "armed": tm.armed,
+        "thrust": tm.thrust,
+        "recv": tm.recv,
+    }
     for k in ("stamp", "missed", "saturated"):
         v = getattr(tm, k)
         if v is not None:
@@ -72,17 +111,27 @@ def telemetry_dict(tm: Telemetry) -> dict:
 class Recorder:
     """``with Recorder("flight.mcap", prefix="eagle") as rec: rec.write_telemetry(tm)``."""
 
-    def __init__(self, path: str | os.PathLike, *, prefix: str = "eagle", flush_interval: float = 0.5,
-                 metadata: Mapping[str, str] | None = None):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        prefix: str = "eagle",
+        flush_interval: float = 0.5,
+        metadata: Mapping[str, str] | None = None,
+    ):
         from mcap.writer import CompressionType, Writer
 
         if not 0.01 <= flush_interval <= 1.0:
-            raise ValueError(f"flush_interval = {flush_interval!r}: expected (0.01, 1] s (a crash loses at most 1 s)")
+            raise ValueError(
+                f"flush_interval = {flush_interval!r}: expected (0.01, 1] s (a crash loses at most 1 s)"
+            )
         self.path = os.fspath(path)
         try:
             self._file = open(self.path, "wb")
         except OSError as e:
-            raise ValueError(f"record = {self.path!r}: expected a writable file path ({e.strerror})") from None
+            raise ValueError(
+                f"record = {self.path!r}: expected a writable file path ({e.strerror})"
+            ) from None
         self.prefix = prefix
         self.flush_interval = flush_interval
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
@@ -90,9 +139,12 @@ class Recorder:
         if metadata:
             self._writer.add_metadata("eagle_tuner", {str(k): str(v) for k, v in metadata.items()})
         self._schemas = {
-            "telemetry": self._writer.register_schema("eagle.telemetry/1", "jsonschema",
-                                                      json.dumps(TELEMETRY_SCHEMA).encode()),
-            "gains": self._writer.register_schema("eagle.gains/1", "jsonschema", json.dumps(GAINS_SCHEMA).encode()),
+            "telemetry": self._writer.register_schema(
+                "eagle.telemetry/1", "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode()
+            ),
+            "gains": self._writer.register_schema(
+                "eagle.gains/1", "jsonschema", json.dumps(GAINS_SCHEMA).encode()
+            ),
         }
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
@@ -112,8 +164,13 @@ class Recorder:
         ch = self._channel(topic, kind)
         seq = self._seq.get(ch, 0)
         self._seq[ch] = seq + 1
-        self._writer.add_message(ch, log_time=log_ns, data=json.dumps(obj, separators=(",", ":")).encode(),
-                                 publish_time=pub_ns, sequence=seq)
+        self._writer.add_message(
+            ch,
+            log_time=log_ns,
+            data=json.dumps(obj, separators=(",", ":")).encode(),
+            publish_time=pub_ns,
+            sequence=seq,
+        )
         self.messages += 1
         self.tick()
 
@@ -147,7 +204,7 @@ class Recorder:
         finally:
             self._file.close()
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:

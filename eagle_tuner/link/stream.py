@@ -43,7 +43,9 @@ class StreamStats:
 class TelemetryStream:
     """Created by `TunerClient.subscribe_telemetry`; see the module doc. Close it when done."""
 
-    def __init__(self, name: str, *, capacity: int = 4096, rate_window: float = 1.0, latency_window: int = 4096):
+    def __init__(
+        self, name: str, *, capacity: int = 4096, rate_window: float = 1.0, latency_window: int = 4096
+    ):
         if isinstance(capacity, bool) or not isinstance(capacity, int) or not 1 <= capacity <= 10_000_000:
             raise ValueError(f"capacity = {capacity!r}: expected an integer in [1, 10000000]")
         self.name = name
@@ -127,8 +129,17 @@ class TelemetryStream:
         since = now - self._rate_window
         rate = sum(1 for t in arrivals if t >= since) / self._rate_window
         p50, p99 = (float(x) for x in np.percentile(lat, [50, 99])) if lat else (None, None)
-        return StreamStats(received=counts[0], lost=counts[1], restarts=counts[2], bad=counts[3],
-                           overflowed=counts[4], last_seq=last_seq, rate_hz=rate, latency_p50=p50, latency_p99=p99)
+        return StreamStats(
+            received=counts[0],
+            lost=counts[1],
+            restarts=counts[2],
+            bad=counts[3],
+            overflowed=counts[4],
+            last_seq=last_seq,
+            rate_hz=rate,
+            latency_p50=p50,
+            latency_p99=p99,
+        )
 
     def latencies(self) -> np.ndarray:
         with self._cond:
@@ -148,7 +159,7 @@ class TelemetryStream:
         if cb is not None:
             cb()
 
-    def __enter__(self) -> "TelemetryStream":
+    def __enter__(self) -> TelemetryStream:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -21,12 +21,23 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 from .config import DEFAULT_ENDPOINT, LinkConfig, is_connected, open_session, wait_connected
-from .messages import (Ack, Keys, MessageError, VehicleInfo, check_vehicle_name, cmd_message, decode, encode,
-                       parse_info, parse_push_reply)
+from .messages import (
+    Ack,
+    Keys,
+    MessageError,
+    VehicleInfo,
+    check_vehicle_name,
+    cmd_message,
+    decode,
+    encode,
+    parse_info,
+    parse_push_reply,
+)
 from .stream import TelemetryStream
 
 __all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected"]
@@ -105,7 +116,7 @@ class TunerClient:
         except Exception:
             pass
 
-    def __enter__(self) -> "TunerClient":
+    def __enter__(self) -> TunerClient:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -207,7 +218,9 @@ class TunerClient:
             return self._active.get(name)
 
     # -- gains ---------------------------------------------------------------------------------------
-    def _remember_active(self, name: str, gs: Any, *, notify: bool, unless_newer_since: int | None = None) -> None:
+    def _remember_active(
+        self, name: str, gs: Any, *, notify: bool, unless_newer_since: int | None = None
+    ) -> None:
         """Cache ``gs`` as the vehicle's active set. ``unless_newer_since``: a generation taken before a
         push; if gains/active brought anything since, that is at least as new as our ack, so keep it."""
         if not isinstance(gs, dict) or not isinstance(gs.get("id"), str):
@@ -237,8 +250,9 @@ class TunerClient:
         with self._lock:
             self._gains_cbs.append(callback)
 
-    def push(self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2,
-             _record: bool = True) -> PushResult:
+    def push(
+        self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2, _record: bool = True
+    ) -> PushResult:
         """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not isinstance(gainset, dict):
@@ -282,19 +296,37 @@ class TunerClient:
             try:
                 verdict = parse_push_reply(body, ok=ok)
             except MessageError as e:
-                return PushResult("rejected", gid, code="schema", reason=f"unreadable reply from the vehicle: {e}",
-                                  attempts=attempts, rtt=rtt)
+                return PushResult(
+                    "rejected",
+                    gid,
+                    code="schema",
+                    reason=f"unreadable reply from the vehicle: {e}",
+                    attempts=attempts,
+                    rtt=rtt,
+                )
             if isinstance(verdict, Ack):
                 if _record and before is not None and before.get("id") != verdict.id:
                     with self._lock:
                         self._history.setdefault(name, []).append(before)
                 # Not blindly: another tuner's later push may already have arrived on gains/active.
                 self._remember_active(name, gainset, notify=True, unless_newer_since=gen)
-                return PushResult("applied", verdict.id, previous_id=verdict.previous_id, attempts=attempts, rtt=rtt)
-            return PushResult("rejected", verdict.id or gid, code=verdict.code, reason=verdict.reason,
-                              attempts=attempts, rtt=rtt)
-        return PushResult("unreachable", gid, reason=f"vehicle {name!r} did not answer within {timeout:g} s",
-                          attempts=attempts)
+                return PushResult(
+                    "applied", verdict.id, previous_id=verdict.previous_id, attempts=attempts, rtt=rtt
+                )
+            return PushResult(
+                "rejected",
+                verdict.id or gid,
+                code=verdict.code,
+                reason=verdict.reason,
+                attempts=attempts,
+                rtt=rtt,
+            )
+        return PushResult(
+            "unreachable",
+            gid,
+            reason=f"vehicle {name!r} did not answer within {timeout:g} s",
+            attempts=attempts,
+        )
 
     def last_known_good(self, name: str) -> dict | None:
         """The set that was active before this client's last applied push (what `revert` sends)."""
@@ -359,4 +391,3 @@ def _safe(cb, *args) -> None:
         import logging
 
         logging.getLogger(__name__).exception("callback %r failed", cb)
-

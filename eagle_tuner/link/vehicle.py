@@ -28,8 +28,20 @@ from typing import Any, Literal
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
-from .messages import (MAX_PAYLOAD, Keys, MessageError, ack_message, check_vehicle_name, cmd_ack_message,
-                       decode, encode, info_message, parse_cmd, reject_message, telemetry_bytes)
+from .messages import (
+    MAX_PAYLOAD,
+    Keys,
+    MessageError,
+    ack_message,
+    check_vehicle_name,
+    cmd_ack_message,
+    decode,
+    encode,
+    info_message,
+    parse_cmd,
+    reject_message,
+    telemetry_bytes,
+)
 
 __all__ = ["VehicleNode", "VERSION"]
 
@@ -49,9 +61,17 @@ class VehicleNode:
     ``initial`` is the GainSet dict the airframe starts with; it must pass the vehicle's own rules.
     """
 
-    def __init__(self, airframe: Airframe, initial: dict, *, name: str = "sim-1",
-                 link: LinkConfig | None = None, policy: Literal["disarmed_only", "in_flight"] = "disarmed_only",
-                 k_limit: float = 1000.0, decimation: int = 1):
+    def __init__(
+        self,
+        airframe: Airframe,
+        initial: dict,
+        *,
+        name: str = "sim-1",
+        link: LinkConfig | None = None,
+        policy: Literal["disarmed_only", "in_flight"] = "disarmed_only",
+        k_limit: float = 1000.0,
+        decimation: int = 1,
+    ):
         self.name = check_vehicle_name(name)
         if policy not in ("disarmed_only", "in_flight"):
             raise ValueError(f"policy = {policy!r}: expected 'disarmed_only' or 'in_flight'")
@@ -74,40 +94,64 @@ class VehicleNode:
         self._entities: list = []
         self._telemetry_pub = None
         self._active_pub = None
-        self.stats = {"applied": 0, "rejected": 0, "idempotent": 0, "published": 0, "publish_errors": 0,
-                      "handler_errors": 0}
+        self.stats = {
+            "applied": 0,
+            "rejected": 0,
+            "idempotent": 0,
+            "published": 0,
+            "publish_errors": 0,
+            "handler_errors": 0,
+        }
         self.rejects: dict[str, int] = {}
 
     @classmethod
-    def simulated(cls, name: str = "sim-1", *, preset: str = "eagle-2018", link: LinkConfig | None = None,
-                  policy: Literal["disarmed_only", "in_flight"] = "disarmed_only", k_limit: float = 1000.0,
-                  seed: int = 0, noise: bool = True, decimation: int = 1) -> "VehicleNode":
+    def simulated(
+        cls,
+        name: str = "sim-1",
+        *,
+        preset: str = "eagle-2018",
+        link: LinkConfig | None = None,
+        policy: Literal["disarmed_only", "in_flight"] = "disarmed_only",
+        k_limit: float = 1000.0,
+        seed: int = 0,
+        noise: bool = True,
+        decimation: int = 1,
+    ) -> VehicleNode:
         """A node with a SimulatedAirframe flying ``preset``'s design (its params and its gains)."""
         from ..core import presets
 
         p = presets.load(preset)
         d = p.design()
         initial = gs_mod.build(d, preset=p.meta.name, author="vehicle")
-        return cls(SimulatedAirframe(p.params, fs=d.fs, seed=seed, noise=noise), initial, name=name, link=link,
-                   policy=policy, k_limit=k_limit, decimation=decimation)
+        return cls(
+            SimulatedAirframe(p.params, fs=d.fs, seed=seed, noise=noise),
+            initial,
+            name=name,
+            link=link,
+            policy=policy,
+            k_limit=k_limit,
+            decimation=decimation,
+        )
 
     # -- lifecycle ---------------------------------------------------------------------------------
-    def start(self) -> "VehicleNode":
+    def start(self) -> VehicleNode:
         import zenoh
 
         if self._session is not None:
             raise RuntimeError(f"vehicle {self.name!r} is already started")
         self._session = open_session(self.link)
         s, k = self._session, self.keys
-        self._active_pub = s.declare_publisher(k.gains_active, encoding=_JSON,
-                                               congestion_control=zenoh.CongestionControl.BLOCK)
+        self._active_pub = s.declare_publisher(
+            k.gains_active, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         # Telemetry must never hold up the control loop: DROP under congestion (counted by the
         # receiver's seq gaps). Not `express`: an express message takes a whole tx batch of its own,
         # so a receiver stalled for a few ms (GIL, a busy core) overflows the queue of 4 batches and
         # samples are lost; batched, the same queue holds seconds of telemetry. On an idle link
         # Zenoh sends a batch at once, so latency is the same (benchmarks/bench_link.py).
-        self._telemetry_pub = s.declare_publisher(k.telemetry, encoding=_JSON,
-                                                  congestion_control=zenoh.CongestionControl.DROP)
+        self._telemetry_pub = s.declare_publisher(
+            k.telemetry, encoding=_JSON, congestion_control=zenoh.CongestionControl.DROP
+        )
         self._entities = [
             s.declare_queryable(k.info, self._guard(self._on_info), complete=True),
             s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),
@@ -135,7 +179,7 @@ class VehicleNode:
                 finally:
                     self._session = None
 
-    def __enter__(self) -> "VehicleNode":
+    def __enter__(self) -> VehicleNode:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -184,10 +228,13 @@ class VehicleNode:
                 self.stats["handler_errors"] += 1
                 log.exception("%s: handler failed", self.name)
                 try:
-                    query.reply_err(encode(reject_message(code="schema", reason=f"internal error: {type(e).__name__}")),
-                                    encoding=_JSON)
+                    query.reply_err(
+                        encode(reject_message(code="schema", reason=f"internal error: {type(e).__name__}")),
+                        encoding=_JSON,
+                    )
                 except Exception:
                     pass
+
         return run
 
     def _reject(self, query, code: str, reason: str, gid: str = "") -> None:
@@ -208,9 +255,20 @@ class VehicleNode:
 
     def _on_info(self, query) -> None:
         a = self.airframe
-        msg = info_message(vehicle=self.name, fs=a.fs, apply_policy=self.policy, k_limit=self.k_limit, kind=a.kind,
-                           version=VERSION, armed=a.armed, gains_id=self.active_id, q_ref=list(a.q_ref),
-                           missed=a.missed, decimation=self.decimation, uptime=self.vehicle_time)
+        msg = info_message(
+            vehicle=self.name,
+            fs=a.fs,
+            apply_policy=self.policy,
+            k_limit=self.k_limit,
+            kind=a.kind,
+            version=VERSION,
+            armed=a.armed,
+            gains_id=self.active_id,
+            q_ref=list(a.q_ref),
+            missed=a.missed,
+            decimation=self.decimation,
+            uptime=self.vehicle_time,
+        )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 
     def _on_gains(self, query) -> None:
@@ -276,10 +334,24 @@ class VehicleNode:
         if s.seq % self.decimation:
             return
         try:
-            self._telemetry_pub.put(telemetry_bytes(
-                vehicle=self.name, seq=s.seq // self.decimation, t=s.t, q=s.q, w=s.w, n_hat=s.n_hat, u=s.u,
-                q_ref=s.q_ref, gains_id=s.gains_id, armed=s.armed, thrust=s.thrust, stamp=time.time(),
-                missed=s.missed, saturated=s.saturated))
+            self._telemetry_pub.put(
+                telemetry_bytes(
+                    vehicle=self.name,
+                    seq=s.seq // self.decimation,
+                    t=s.t,
+                    q=s.q,
+                    w=s.w,
+                    n_hat=s.n_hat,
+                    u=s.u,
+                    q_ref=s.q_ref,
+                    gains_id=s.gains_id,
+                    armed=s.armed,
+                    thrust=s.thrust,
+                    stamp=time.time(),
+                    missed=s.missed,
+                    saturated=s.saturated,
+                )
+            )
             self.stats["published"] += 1
         except Exception:
             self.stats["publish_errors"] += 1

@@ -18,14 +18,30 @@ from .metrics import METRIC_FIELDS, METRIC_UNITS, AxisMetrics, Metrics
 from .options import SimOptions
 from .plant import SimError
 from .result import SimResult
-from .scenario import AXES, Kick, Scenario, Setpoint
 from .runner import simulate, simulate_attitudes
+from .scenario import AXES, Kick, Scenario, Setpoint
 from .stepper import LoopStepper, Sample
 from .warm import warm_up, warm_up_async
 
 __all__ = [
-    "simulate", "simulate_attitudes", "SimResult", "SimOptions", "Scenario", "Setpoint", "Kick", "AXES",
-    "Metrics", "AxisMetrics", "METRIC_FIELDS", "METRIC_UNITS",
-    "simulate_batch", "sample_params", "BatchResult",
-    "LoopStepper", "Sample", "warm_up", "warm_up_async", "SimError",
+    "simulate",
+    "simulate_attitudes",
+    "SimResult",
+    "SimOptions",
+    "Scenario",
+    "Setpoint",
+    "Kick",
+    "AXES",
+    "Metrics",
+    "AxisMetrics",
+    "METRIC_FIELDS",
+    "METRIC_UNITS",
+    "simulate_batch",
+    "sample_params",
+    "BatchResult",
+    "LoopStepper",
+    "Sample",
+    "warm_up",
+    "warm_up_async",
+    "SimError",
 ]

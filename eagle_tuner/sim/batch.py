@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal, Mapping, Sequence
+from typing import Literal
 
 import numba
 import numpy as np
@@ -27,9 +28,17 @@ from ..core.quaternion import to_rpy
 from . import kernel
 from .metrics import METRIC_FIELDS, from_array
 from .options import SimOptions
-from .plant import CTRL_SIZE, PLANT_SIZE, SimError, observer_code, pack_controller, pack_plant, saturation_code
-from .scenario import AXES, Scenario, sample_scenario
+from .plant import (
+    CTRL_SIZE,
+    PLANT_SIZE,
+    SimError,
+    observer_code,
+    pack_controller,
+    pack_plant,
+    saturation_code,
+)
 from .runner import as_controller, noise_block
+from .scenario import AXES, Scenario, sample_scenario
 
 __all__ = ["simulate_batch", "sample_params", "BatchResult"]
 
@@ -109,8 +118,14 @@ class BatchResult:
         return sum(v == "diverged" for v in self.verdict)
 
 
-def sample_params(base: Parameters, ranges: Mapping[str, tuple[float, float]], n: int, *, seed: int = 0,
-                  include_nominal: bool = True) -> list[Parameters]:
+def sample_params(
+    base: Parameters,
+    ranges: Mapping[str, tuple[float, float]],
+    n: int,
+    *,
+    seed: int = 0,
+    include_nominal: bool = True,
+) -> list[Parameters]:
     """n parameter sets with each key of `ranges` ("airframe.Ixx": (lo, hi)) drawn uniformly.
 
     With include_nominal the first set is `base` itself. ParameterError (field, value, expected)
@@ -142,10 +157,17 @@ def sample_params(base: Parameters, ranges: Mapping[str, tuple[float, float]], n
     return out
 
 
-def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scenario | None = None,
-                   options: SimOptions | None = None, *, mode: Literal["fixed", "redesign"] = "fixed",
-                   control: ControlSpec | None = None, observer: ObserverSpec | None = None,
-                   keep: Literal["metrics", "angles"] = "metrics") -> BatchResult:
+def simulate_batch(
+    params_list: Sequence[Parameters],
+    controller,
+    scenario: Scenario | None = None,
+    options: SimOptions | None = None,
+    *,
+    mode: Literal["fixed", "redesign"] = "fixed",
+    control: ControlSpec | None = None,
+    observer: ObserverSpec | None = None,
+    keep: Literal["metrics", "angles"] = "metrics",
+) -> BatchResult:
     """The same scenario for every parameter set (module doc).
 
     controller: a Controller or Design (fixed: the gains every plant gets; redesign: a Design whose
@@ -180,11 +202,19 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
         for i, (c, _) in enumerate(pairs):
             ctrls[i] = pack_controller(c)
             if abs(c.fs - c0.fs) > 1e-9 * c0.fs or c.observer != c0.observer:
-                raise SimError(f"controller[{i}]", (c.fs, c.observer), f"the same fs and observer form as the first ({c0.fs}, {c0.observer})")
+                raise SimError(
+                    f"controller[{i}]",
+                    (c.fs, c.observer),
+                    f"the same fs and observer form as the first ({c0.fs}, {c0.observer})",
+                )
     else:
         if control is None or observer is None:
             if not isinstance(controller, Design):
-                raise SimError("controller", type(controller).__name__, "a Design (or control= and observer=) in redesign mode")
+                raise SimError(
+                    "controller",
+                    type(controller).__name__,
+                    "a Design (or control= and observer=) in redesign mode",
+                )
             control = controller.control if control is None else control
             observer = controller.observer_spec if observer is None else observer
         spec = observer
@@ -212,7 +242,11 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
     q0 = np.array(scenario.q0)
     x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
     s = 1.0 if q0[0] >= 0 else -1.0
-    xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)]) if options.observer_init == "true" else np.zeros(9)
+    xh0 = (
+        np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
+        if options.observer_init == "true"
+        else np.zeros(9)
+    )
     metrics = np.full((P, 3, kernel.N_METRICS), np.nan)
     rows = np.zeros(P, dtype=np.int64)
     diverged = np.zeros(P, dtype=np.bool_)
@@ -228,14 +262,34 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
         # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.
         old_chunk = numba.set_parallel_chunksize(16)
         try:
-            kernel.run_batch(x0, xh0, np.ascontiguousarray(ctrls[idx]), np.ascontiguousarray(pcs[idx]),
-                             observer_code(options.observer, c0.observer), saturation_code(options.saturation),
-                             bool(options.delay), options.substeps, Ts, float(options.omega_limit),
-                             qref, ref_deg, noise, torque, sub_m, sub_r, sub_d, keep_all, Yall, Uall)
+            kernel.run_batch(
+                x0,
+                xh0,
+                np.ascontiguousarray(ctrls[idx]),
+                np.ascontiguousarray(pcs[idx]),
+                observer_code(options.observer, c0.observer),
+                saturation_code(options.saturation),
+                bool(options.delay),
+                options.substeps,
+                Ts,
+                float(options.omega_limit),
+                qref,
+                ref_deg,
+                noise,
+                torque,
+                sub_m,
+                sub_r,
+                sub_d,
+                keep_all,
+                Yall,
+                Uall,
+            )
         finally:
             numba.set_parallel_chunksize(old_chunk)
     metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
-    verdict = tuple("design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P))
+    verdict = tuple(
+        "design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P)
+    )
     div_at = np.where(diverged, rows * Ts, np.nan)
     angles = u = None
     if keep_all:
@@ -245,5 +299,14 @@ def simulate_batch(params_list: Sequence[Parameters], controller, scenario: Scen
             m = sub_r[j]
             angles[i, :m] = Yall[j, :, :m].T
             u[i, :m] = Uall[j, :, :m].T
-    return BatchResult(params=params_list, metrics=metrics, verdict=verdict, diverged_at_s=div_at,
-                       errors=tuple(errors), mode=mode, t=t, angles_deg=angles, u=u)
+    return BatchResult(
+        params=params_list,
+        metrics=metrics,
+        verdict=verdict,
+        diverged_at_s=div_at,
+        errors=tuple(errors),
+        mode=mode,
+        t=t,
+        angles_deg=angles,
+        u=u,
+    )

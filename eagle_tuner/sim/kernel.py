@@ -29,7 +29,17 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["rhs", "sample_step", "run", "run_batch", "axis_metrics", "run_metrics", "rpy_deg", "N_METRICS", "WS_SIZE"]
+__all__ = [
+    "rhs",
+    "sample_step",
+    "run",
+    "run_batch",
+    "axis_metrics",
+    "run_metrics",
+    "rpy_deg",
+    "N_METRICS",
+    "WS_SIZE",
+]
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
 WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages (50), y, xe, next xhat, throttles (28)
@@ -197,8 +207,19 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
     else:
         a0, a1, a2 = u0, u1, u2
     up[0], up[1], up[2] = u0, u1, u2
-    _integrate(x, a0 + noise[k, 6], a1 + noise[k, 7], a2 + noise[k, 8], tq[k, 0], tq[k, 1], tq[k, 2],
-               pc, Ts, substeps, ws)
+    _integrate(
+        x,
+        a0 + noise[k, 6],
+        a1 + noise[k, 7],
+        a2 + noise[k, 8],
+        tq[k, 0],
+        tq[k, 1],
+        tq[k, 2],
+        pc,
+        Ts,
+        substeps,
+        ws,
+    )
     # 7. divergence
     for i in range(10):
         if not math.isfinite(x[i]):
@@ -221,8 +242,9 @@ def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tor
     for k in range(n):
         for i in range(10):
             X[k, i] = x[i]
-        bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
-                          qref, noise, torque, k, rec, ws)
+        bad = sample_step(
+            x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, k, rec, ws
+        )
         for i in range(9):
             XH[k, i] = rec[i]
         for i in range(3):
@@ -312,8 +334,28 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
 
 
 @njit(parallel=True, **_JIT)
-def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, ref_deg, noise, torque,
-              metrics, rows, diverged, keep, Yall, Uall):
+def run_batch(
+    x0,
+    xh0,
+    ctrls,
+    pcs,
+    obs,
+    sat,
+    delay,
+    substeps,
+    Ts,
+    wlim,
+    qref,
+    ref_deg,
+    noise,
+    torque,
+    metrics,
+    rows,
+    diverged,
+    keep,
+    Yall,
+    Uall,
+):
     """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
 
     ctrls (P, 192), pcs (P, 28); ref_deg (3, N) the reference roll/pitch/yaw; metrics (P, 3, 7),
@@ -345,8 +387,9 @@ def run_batch(x0, xh0, ctrls, pcs, obs, sat, delay, substeps, Ts, wlim, qref, re
             rpy_deg(x[0], x[1], x[2], x[3], ang)
             for a in range(3):
                 Y[a, k] = ang[a]
-            bad = sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim,
-                              qref, noise, torque, k, rec, ws)
+            bad = sample_step(
+                x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, k, rec, ws
+            )
             for a in range(3):
                 U[a, k] = rec[9 + a]
             Sb[k] = rec[12]
@@ -390,7 +433,22 @@ ST_SIZE = ST_WS + WS_SIZE
 @njit(**_JIT)
 def step_packed(st, ctrl, pc, cfg):
     """sample_step on the packed buffer st (offsets ST_*); cfg = (obs, sat, delay, substeps, Ts, wlim)."""
-    return sample_step(st[ST_X:ST_XH], st[ST_XH:ST_UP], st[ST_UP:ST_QREF], ctrl, pc,
-                       int(cfg[0]), int(cfg[1]), cfg[2] != 0.0, int(cfg[3]), cfg[4], cfg[5],
-                       st[ST_QREF:ST_NOISE].reshape((1, 4)), st[ST_NOISE:ST_TQ].reshape((1, 9)),
-                       st[ST_TQ:ST_REC].reshape((1, 3)), 0, st[ST_REC:ST_WS], st[ST_WS:ST_SIZE])
+    return sample_step(
+        st[ST_X:ST_XH],
+        st[ST_XH:ST_UP],
+        st[ST_UP:ST_QREF],
+        ctrl,
+        pc,
+        int(cfg[0]),
+        int(cfg[1]),
+        cfg[2] != 0.0,
+        int(cfg[3]),
+        cfg[4],
+        cfg[5],
+        st[ST_QREF:ST_NOISE].reshape((1, 4)),
+        st[ST_NOISE:ST_TQ].reshape((1, 9)),
+        st[ST_TQ:ST_REC].reshape((1, 3)),
+        0,
+        st[ST_REC:ST_WS],
+        st[ST_WS:ST_SIZE],
+    )

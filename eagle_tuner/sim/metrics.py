@@ -30,8 +30,15 @@ from .scenario import AXES
 __all__ = ["AxisMetrics", "Metrics", "METRIC_FIELDS", "METRIC_UNITS", "compute_metrics", "from_array"]
 
 METRIC_FIELDS = ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
-METRIC_UNITS = {"rise_s": "s", "overshoot_pct": "%", "settling_s": "s", "sse_deg": "deg",
-                "peak_err_deg": "deg", "peak_u": "1 (throttle)", "saturated": "bool"}
+METRIC_UNITS = {
+    "rise_s": "s",
+    "overshoot_pct": "%",
+    "settling_s": "s",
+    "sse_deg": "deg",
+    "peak_err_deg": "deg",
+    "peak_u": "1 (throttle)",
+    "saturated": "bool",
+}
 
 
 @dataclass(frozen=True)
@@ -75,20 +82,29 @@ def _opt(v: float) -> float | None:
 
 def from_array(m: np.ndarray) -> Metrics:
     """Metrics from the kernel's (3, 7) array (NaN -> None for the undefined ones)."""
-    axes = [AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), float(r[3]), float(r[4]), float(r[5]), bool(r[6]))
-            for r in m]
+    axes = [
+        AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), float(r[3]), float(r[4]), float(r[5]), bool(r[6]))
+        for r in m
+    ]
     return Metrics(*axes)
 
 
-def metric_array(q: np.ndarray, q_ref: np.ndarray, u: np.ndarray, sat_bits: np.ndarray, Ts: float) -> np.ndarray:
+def metric_array(
+    q: np.ndarray, q_ref: np.ndarray, u: np.ndarray, sat_bits: np.ndarray, Ts: float
+) -> np.ndarray:
     """The (3, 7) array of the module doc, from rows of q, q_ref (wxyz), u and saturation bits.
 
     Angles by kernel.rpy_deg, the formulas of core.quaternion.to_rpy, compiled (numpy costs 0.2 ms).
     """
     out = np.empty((3, kernel.N_METRICS))
-    kernel.run_metrics(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(q_ref, dtype=float),
-                       np.ascontiguousarray(u, dtype=float), np.ascontiguousarray(sat_bits, dtype=np.uint8),
-                       float(Ts), out)
+    kernel.run_metrics(
+        np.ascontiguousarray(q, dtype=float),
+        np.ascontiguousarray(q_ref, dtype=float),
+        np.ascontiguousarray(u, dtype=float),
+        np.ascontiguousarray(sat_bits, dtype=np.uint8),
+        float(Ts),
+        out,
+    )
     return out
 
 

@@ -21,8 +21,16 @@ import numpy as np
 from ..core.params import MOTOR_MIX, Parameters
 
 __all__ = [
-    "PLANT_SIZE", "CTRL_SIZE", "pack_plant", "pack_controller", "observer_code", "saturation_code",
-    "ObserverMode", "SaturationMode", "SATURATION_MODES", "SimError",
+    "PLANT_SIZE",
+    "CTRL_SIZE",
+    "pack_plant",
+    "pack_controller",
+    "observer_code",
+    "saturation_code",
+    "ObserverMode",
+    "SaturationMode",
+    "SATURATION_MODES",
+    "SimError",
 ]
 
 PLANT_SIZE = 28
@@ -72,8 +80,11 @@ def pack_controller(controller) -> np.ndarray:
         try:
             a = np.asarray(getattr(controller, name), dtype=float)
         except (AttributeError, TypeError, ValueError):
-            raise SimError(f"controller.{name}", getattr(controller, name, None),
-                           f"a {'x'.join(map(str, shape))} array (a core.gainset.Controller)") from None
+            raise SimError(
+                f"controller.{name}",
+                getattr(controller, name, None),
+                f"a {'x'.join(map(str, shape))} array (a core.gainset.Controller)",
+            ) from None
         if a.shape != shape:
             raise SimError(f"controller.{name}", list(a.shape), f"shape {list(shape)}")
         if not np.isfinite(a).all():

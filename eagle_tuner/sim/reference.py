@@ -93,5 +93,5 @@ def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
         x = _rk4(x, applied + pr.noise[k, 6:9], pr.torque[k], d, pr.Ts, pr.substeps)
         bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(xh)))
         if bad or (omega_check and np.linalg.norm(x[4:7]) > pr.omega_limit):
-            return make_result(pr, X[:k + 1], XH[:k + 1], U[:k + 1], S[:k + 1], True)
+            return make_result(pr, X[: k + 1], XH[: k + 1], U[: k + 1], S[: k + 1], True)
     return make_result(pr, X, XH, U, S, False)

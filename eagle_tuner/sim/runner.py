@@ -56,7 +56,9 @@ def as_controller(controller) -> tuple[Controller, ObserverSpec]:
         return controller.controller(), controller.observer_spec
     if isinstance(controller, Controller):
         return controller, ObserverSpec()
-    raise SimError("controller", type(controller).__name__, "a core.gainset.Controller or a core.design.Design")
+    raise SimError(
+        "controller", type(controller).__name__, "a core.gainset.Controller or a core.design.Design"
+    )
 
 
 _CACHE_ROWS = 24_000  # 100 s at 238 Hz: 1.7 MB per cached block, at most 8 blocks
@@ -74,8 +76,9 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
     """(n, 9) noise: the seeded standard-normal block times the standard deviations (module doc)."""
     sv = np.asarray(options.sensor_var if options.sensor_var is not None else spec.sensor, dtype=float)
     pv = np.asarray(options.process_var if options.process_var is not None else spec.process, dtype=float)
-    std = np.concatenate([np.sqrt(sv) if options.noise else np.zeros(6),
-                          np.sqrt(pv) if options.process_noise else np.zeros(3)])
+    std = np.concatenate(
+        [np.sqrt(sv) if options.noise else np.zeros(6), np.sqrt(pv) if options.process_noise else np.zeros(3)]
+    )
     if not np.any(std > 0):
         return np.zeros((n, 9))
     if n > _CACHE_ROWS:  # long runs: draw afresh rather than keep megabytes in the cache
@@ -83,8 +86,9 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
     return _standard_normal(int(options.seed), int(n)) * std
 
 
-def prepare(params: Parameters, controller, scenario: Scenario | None = None,
-            options: SimOptions | None = None) -> Prepared:
+def prepare(
+    params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+) -> Prepared:
     scenario = Scenario() if scenario is None else scenario
     options = SimOptions() if options is None else options
     if not isinstance(scenario, Scenario):
@@ -104,22 +108,53 @@ def prepare(params: Parameters, controller, scenario: Scenario | None = None,
     else:
         xh0 = np.zeros(9)
     return Prepared(
-        params=params, controller=c, x0=x0, xh0=xh0, ctrl=ctrl, pc=pc,
-        obs=observer_code(options.observer, c.observer), sat=saturation_code(options.saturation),
-        delay=bool(options.delay), substeps=options.substeps, Ts=1.0 / fs, omega_limit=float(options.omega_limit),
-        t=t, qref=qref, noise=noise_block(options, spec, t.size), torque=torque,
+        params=params,
+        controller=c,
+        x0=x0,
+        xh0=xh0,
+        ctrl=ctrl,
+        pc=pc,
+        obs=observer_code(options.observer, c.observer),
+        sat=saturation_code(options.saturation),
+        delay=bool(options.delay),
+        substeps=options.substeps,
+        Ts=1.0 / fs,
+        omega_limit=float(options.omega_limit),
+        t=t,
+        qref=qref,
+        noise=noise_block(options, spec, t.size),
+        torque=torque,
     )
 
 
-def _run_kernel(pr: Prepared, pc: np.ndarray) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _run_kernel(
+    pr: Prepared, pc: np.ndarray
+) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """kernel.run on fresh output rows (X, XH, U, S) for plant constants `pc`: (rows, diverged, X, XH, U, S)."""
     n = pr.t.size
     X = np.empty((n, 10))
     XH = np.empty((n, 9))
     U = np.empty((n, 3))
     S = np.empty(n, dtype=np.uint8)
-    rows, diverged = kernel.run(pr.x0, pr.xh0, pr.ctrl, pc, pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts,
-                                pr.omega_limit, pr.qref, pr.noise, pr.torque, X, XH, U, S)
+    rows, diverged = kernel.run(
+        pr.x0,
+        pr.xh0,
+        pr.ctrl,
+        pc,
+        pr.obs,
+        pr.sat,
+        pr.delay,
+        pr.substeps,
+        pr.Ts,
+        pr.omega_limit,
+        pr.qref,
+        pr.noise,
+        pr.torque,
+        X,
+        XH,
+        U,
+        S,
+    )
     return int(rows), bool(diverged), X, XH, U, S
 
 
@@ -136,21 +171,32 @@ def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
     sat = (S[:, None].astype(np.int64) >> np.arange(3)) & 1
     m = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
     return SimResult(
-        t=pr.t[:rows], q=q, omega=X[:, 4:7], n=n, xhat=XH, u=U, q_ref=pr.qref[:rows],
-        motor_speeds=pr.pc[11] + n @ mix.T, saturated=sat.astype(bool), metrics=from_array(m),
+        t=pr.t[:rows],
+        q=q,
+        omega=X[:, 4:7],
+        n=n,
+        xhat=XH,
+        u=U,
+        q_ref=pr.qref[:rows],
+        motor_speeds=pr.pc[11] + n @ mix.T,
+        saturated=sat.astype(bool),
+        metrics=from_array(m),
         verdict="diverged" if diverged else "stable",
-        diverged_at_s=float(rows * pr.Ts) if diverged else None, Ts=pr.Ts,
+        diverged_at_s=float(rows * pr.Ts) if diverged else None,
+        Ts=pr.Ts,
     )
 
 
-def simulate(params: Parameters, controller, scenario: Scenario | None = None,
-             options: SimOptions | None = None) -> SimResult:
+def simulate(
+    params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+) -> SimResult:
     """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design."""
     return run_prepared(prepare(params, controller, scenario, options))
 
 
-def simulate_attitudes(params_list, controller, scenario: Scenario | None = None,
-                       options: SimOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
+def simulate_attitudes(
+    params_list, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The attitude trajectories of one controller on several plants: what a robustness band needs.
 
     Returns ``q`` (k, N, 4), (w, x, y, z) at t_k for each of the k parameter sets, NaN from the

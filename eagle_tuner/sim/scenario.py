@@ -10,8 +10,9 @@ pitch and yaw set so far, and the setpoint is the Z-Y-X quaternion of the three 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -26,8 +27,13 @@ AXES: tuple[str, ...] = ("roll", "pitch", "yaw")
 
 
 def _time(field_name: str, v, *, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) \
-            or v < 0 or (positive and v == 0):
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float, np.floating, np.integer))
+        or not math.isfinite(v)
+        or v < 0
+        or (positive and v == 0)
+    ):
         raise SimError(field_name, v, "a finite time " + ("> 0 s" if positive else ">= 0 s"))
     return float(v)
 
@@ -114,12 +120,12 @@ class Scenario:
 
     # -- constructors for the common cases ------------------------------------------------------------
     @classmethod
-    def tilt(cls, q_vec, *, duration: float = 5.0) -> "Scenario":
+    def tilt(cls, q_vec, *, duration: float = 5.0) -> Scenario:
         """Release from the attitude with vector part q_vec (q0 = +sqrt(1 - |q|^2)) towards upright."""
         return cls(duration=duration, q0=q_vec, name="tilt")
 
     @classmethod
-    def steps(cls, steps: Iterable[tuple[str, float, float]], *, duration: float = 5.0, q0=None) -> "Scenario":
+    def steps(cls, steps: Iterable[tuple[str, float, float]], *, duration: float = 5.0, q0=None) -> Scenario:
         """Reference steps (axis, degrees, at_s): the axis's reference angle becomes `degrees` at `at_s`."""
         angles = {a: 0.0 for a in AXES}
         setpoints = []
@@ -127,7 +133,12 @@ class Scenario:
             axis, deg, at = item
             if axis not in AXES:
                 raise SimError(f"steps[{i}].axis", axis, f"one of {AXES}")
-            if isinstance(deg, bool) or not isinstance(deg, (int, float)) or not math.isfinite(deg) or abs(deg) > 180:
+            if (
+                isinstance(deg, bool)
+                or not isinstance(deg, (int, float))
+                or not math.isfinite(deg)
+                or abs(deg) > 180
+            ):
                 raise SimError(f"steps[{i}].degrees", deg, "an angle in [-180, 180] deg")
             angles[axis] = float(deg)
             setpoints.append(Setpoint(at, from_rpy(*(math.radians(angles[a]) for a in AXES))))
@@ -135,25 +146,35 @@ class Scenario:
         return cls(duration=duration, setpoints=tuple(setpoints), name="steps", **kw)
 
     @classmethod
-    def step(cls, axis: Axis, degrees: float, *, at: float = 0.5, duration: float = 5.0) -> "Scenario":
+    def step(cls, axis: Axis, degrees: float, *, at: float = 0.5, duration: float = 5.0) -> Scenario:
         return cls.steps([(axis, degrees, at)], duration=duration)
 
     @classmethod
-    def sequence(cls, setpoints: Iterable[tuple[float, object]], *, duration: float = 5.0) -> "Scenario":
+    def sequence(cls, setpoints: Iterable[tuple[float, object]], *, duration: float = 5.0) -> Scenario:
         """Timed setpoints [(t_s, q wxyz), ...]."""
         return cls(duration=duration, setpoints=tuple(Setpoint(t, q) for t, q in setpoints), name="sequence")
 
-    def with_kick(self, t: float, duration: float, torque) -> "Scenario":
-        return Scenario(duration=self.duration, q0=self.q0, omega0=self.omega0, setpoints=self.setpoints,
-                        kicks=self.kicks + (Kick(t, duration, torque),), name=self.name or "kick")
+    def with_kick(self, t: float, duration: float, torque) -> Scenario:
+        return Scenario(
+            duration=self.duration,
+            q0=self.q0,
+            omega0=self.omega0,
+            setpoints=self.setpoints,
+            kicks=self.kicks + (Kick(t, duration, torque),),
+            name=self.name or "kick",
+        )
 
 
 def sample_scenario(sc: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t (N+1,), q_ref (N+1, 4), torque (N+1, 3)) on the control grid (module doc)."""
     n = int(round(sc.duration * fs))
     if n + 1 > MAX_SAMPLES:
-        raise SimError("duration", sc.duration, f"at most {MAX_SAMPLES - 1} samples at {fs:g} Hz "
-                       f"({(MAX_SAMPLES - 1) / fs:g} s): the arrays would not fit comfortably in memory")
+        raise SimError(
+            "duration",
+            sc.duration,
+            f"at most {MAX_SAMPLES - 1} samples at {fs:g} Hz "
+            f"({(MAX_SAMPLES - 1) / fs:g} s): the arrays would not fit comfortably in memory",
+        )
     t = np.arange(n + 1) / fs
     qref = np.zeros((n + 1, 4))
     qref[:, 0] = 1.0
@@ -166,5 +187,5 @@ def sample_scenario(sc: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np
         k0 = int(math.ceil(kick.t * fs - 1e-9))
         k1 = k0 + max(1, int(math.ceil(kick.duration * fs - 1e-9)))
         if k0 <= n:
-            torque[k0:min(k1, n + 1)] += kick.torque
+            torque[k0 : min(k1, n + 1)] += kick.torque
     return t, qref, torque

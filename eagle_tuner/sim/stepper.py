@@ -19,8 +19,7 @@ import numpy as np
 from ..core.design import Design, ObserverSpec
 from ..core.params import Parameters
 from . import kernel
-from .plant import (SimError, SaturationMode, observer_code, pack_controller, pack_plant,
-                    saturation_code)
+from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
 
 __all__ = ["LoopStepper", "Sample"]
 
@@ -79,11 +78,28 @@ class LoopStepper:
     variances; otherwise they default to core.design.ObserverSpec()'s). set_controller also takes either.
     """
 
-    def __init__(self, params: Parameters, controller, *, substeps: int = 4, observer: bool = True,
-                 noise: bool = True, process_noise: bool = False, saturation: SaturationMode = "physical",
-                 delay: bool = False, seed: int = 0, sensor_var=None, process_var=None,
-                 omega_limit: float = 200.0, q0=None):
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or not 1 <= substeps <= 1000:
+    def __init__(
+        self,
+        params: Parameters,
+        controller,
+        *,
+        substeps: int = 4,
+        observer: bool = True,
+        noise: bool = True,
+        process_noise: bool = False,
+        saturation: SaturationMode = "physical",
+        delay: bool = False,
+        seed: int = 0,
+        sensor_var=None,
+        process_var=None,
+        omega_limit: float = 200.0,
+        q0=None,
+    ):
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or not 1 <= substeps <= 1000
+        ):
             raise SimError("substeps", substeps, "an integer in [1, 1000]")
         self._sat = saturation_code(saturation)
         self.saturation = saturation
@@ -103,8 +119,9 @@ class LoopStepper:
             raise SimError("sensor_var", sensor_var, "6 variances >= 0 (q1 q2 q3 wx wy wz)")
         if pv.shape != (3,) or not np.all(np.isfinite(pv)) or np.any(pv < 0):
             raise SimError("process_var", process_var, "3 variances >= 0 (ux uy uz)")
-        self._std = np.concatenate([np.sqrt(sv) if noise else np.zeros(6),
-                                    np.sqrt(pv) if process_noise else np.zeros(3)])
+        self._std = np.concatenate(
+            [np.sqrt(sv) if noise else np.zeros(6), np.sqrt(pv) if process_noise else np.zeros(3)]
+        )
         self._noisy = bool(np.any(self._std > 0))
         self._rng = np.random.default_rng(seed)
         self._noise = np.zeros((_NOISE_CHUNK, 9))
@@ -117,13 +134,13 @@ class LoopStepper:
         # Everything the kernel touches lives in one buffer (kernel.step_packed); these are views.
         K = kernel
         self._st = np.zeros(K.ST_SIZE)
-        self._x = self._st[K.ST_X:K.ST_XH]
-        self._xh = self._st[K.ST_XH:K.ST_UP]
-        self._up = self._st[K.ST_UP:K.ST_QREF]
-        self._qref = self._st[K.ST_QREF:K.ST_NOISE]
-        self._noise_row = self._st[K.ST_NOISE:K.ST_TQ]
-        self._tq = self._st[K.ST_TQ:K.ST_REC]
-        self._rec = self._st[K.ST_REC:K.ST_WS]
+        self._x = self._st[K.ST_X : K.ST_XH]
+        self._xh = self._st[K.ST_XH : K.ST_UP]
+        self._up = self._st[K.ST_UP : K.ST_QREF]
+        self._qref = self._st[K.ST_QREF : K.ST_NOISE]
+        self._noise_row = self._st[K.ST_NOISE : K.ST_TQ]
+        self._tq = self._st[K.ST_TQ : K.ST_REC]
+        self._rec = self._st[K.ST_REC : K.ST_WS]
         self._cfg = np.array([self._obs, self._sat, float(self._delay), self._substeps, self.Ts, self._wlim])
         self._kick_tq = np.zeros(3)
         self._kick_left = 0
@@ -172,7 +189,11 @@ class LoopStepper:
         tq = np.asarray(torque_Nm, dtype=float).reshape(-1) if np.ndim(torque_Nm) else None
         if tq is None or tq.shape != (3,) or not np.all(np.isfinite(tq)):
             raise SimError("torque_Nm", torque_Nm, "3 finite numbers (N m about body x, y, z)")
-        if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not 0 < duration_s <= 60:
+        if (
+            isinstance(duration_s, bool)
+            or not isinstance(duration_s, (int, float))
+            or not 0 < duration_s <= 60
+        ):
             raise SimError("duration_s", duration_s, "a duration in (0, 60] s")
         with self._lock:
             self._kick_tq = tq.copy()
@@ -248,9 +269,17 @@ class LoopStepper:
                     self.diverged = True
                 self._k = k + 1
             return Sample(
-                k=k, t=k * self.Ts, q=q, omega=w, n_hat=rec[6:9].copy(), u=rec[9:12].copy(), q_ref=qr.copy(),
-                motor_speeds=self._pc[11] + self._mix @ n, thrust=float(self._pc[12]),
-                saturated=bool(int(rec[12])), diverged=self.diverged,
+                k=k,
+                t=k * self.Ts,
+                q=q,
+                omega=w,
+                n_hat=rec[6:9].copy(),
+                u=rec[9:12].copy(),
+                q_ref=qr.copy(),
+                motor_speeds=self._pc[11] + self._mix @ n,
+                thrust=float(self._pc[12]),
+                saturated=bool(int(rec[12])),
+                diverged=self.diverged,
             )
 
     @property

@@ -33,8 +33,8 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
         from ..core.design import ControlSpec, design
         from ..core.params import Parameters
         from .batch import simulate_batch
-        from .scenario import Scenario
         from .runner import simulate
+        from .scenario import Scenario
         from .stepper import LoopStepper
 
         p = Parameters()

@@ -16,18 +16,29 @@ def _autotune(tab):
 
     def apply_weights(weights):
         p = current()
-        tab.load(dataclasses.replace(p, control=ControlSpec(fs=p.control.fs, weights=weights, u_max=p.control.u_max)))
+        tab.load(
+            dataclasses.replace(
+                p, control=ControlSpec(fs=p.control.fs, weights=weights, u_max=p.control.u_max)
+            )
+        )
 
-    return build_autotune_panel(tab.client.gui, get_preset=current, apply_weights=apply_weights,
-                                save_preset=lambda preset: tab.shared.store.save(preset))
+    return build_autotune_panel(
+        tab.client.gui,
+        get_preset=current,
+        apply_weights=apply_weights,
+        save_preset=lambda preset: tab.shared.store.save(preset),
+    )
 
 
 def _fit(tab):
     from ..panels_fit import build_fit_panel
 
-    return build_fit_panel(tab.client.gui, get_preset=lambda: tab.session.snapshot()[0],
-                           get_recording_path=lambda: getattr(tab.panels.get("Vehicle"), "last_recording", None),
-                           apply_preset=tab.load)
+    return build_fit_panel(
+        tab.client.gui,
+        get_preset=lambda: tab.session.snapshot()[0],
+        get_recording_path=lambda: getattr(tab.panels.get("Vehicle"), "last_recording", None),
+        apply_preset=tab.load,
+    )
 
 
 def extra_panels():
@@ -35,5 +46,10 @@ def extra_panels():
     from .presets import PresetsPanel
     from .vehicle import VehiclePanel
 
-    return [("Fly", FlyPanel), ("Vehicle", VehiclePanel), ("Presets", PresetsPanel),
-            ("Auto-tune", _autotune), ("Fit", _fit)]
+    return [
+        ("Fly", FlyPanel),
+        ("Vehicle", VehiclePanel),
+        ("Presets", PresetsPanel),
+        ("Auto-tune", _autotune),
+        ("Fit", _fit),
+    ]

@@ -32,8 +32,10 @@ class FlyPanel:
         self.frames = 0
         self.scene = QuadScene(tab.client.scene, on_gizmo=self._on_gizmo)
         self.state = gui.add_markdown("⏳ warming up the simulator…")
-        self.sliders = [gui.add_slider(f"{name} ref (deg)", min=-lim, max=lim, step=0.5, initial_value=0.0)
-                        for name, lim in (("roll", 45.0), ("pitch", 45.0), ("yaw", 180.0))]
+        self.sliders = [
+            gui.add_slider(f"{name} ref (deg)", min=-lim, max=lim, step=0.5, initial_value=0.0)
+            for name, lim in (("roll", 45.0), ("pitch", 45.0), ("yaw", 180.0))
+        ]
         for s in self.sliders:
             s.on_update(self._on_slider)
         row = gui.add_button_group("actions", ("Kick", "Level", "Restart sim"))
@@ -43,17 +45,31 @@ class FlyPanel:
         # the user can trade animation smoothness for a snappier panel.
         fps = tab.shared.options.scene_fps
         choices = ("0", "5", "10", "20", "30", "60")
-        self.rate = gui.add_dropdown("scene updates (Hz)", choices if f"{fps:g}" in choices else choices + (f"{fps:g}",),
-                                     initial_value=f"{fps:g}", hint="0 pauses the 3D view; lower it on a slow browser")
+        self.rate = gui.add_dropdown(
+            "scene updates (Hz)",
+            choices if f"{fps:g}" in choices else choices + (f"{fps:g}",),
+            initial_value=f"{fps:g}",
+            hint="0 pauses the 3D view; lower it on a slow browser",
+        )
         self._fps = float(fps)
         self.rate.on_update(self._on_rate)
         cap = tab.shared.options.frame_cap
-        choices = frame_cap.CAP_CHOICES if str(cap) in frame_cap.CAP_CHOICES else frame_cap.CAP_CHOICES + (str(cap),)
-        self.cap = gui.add_dropdown("3D frame cap (fps)", choices, initial_value=str(cap),
-                                    hint="auto: 30 fps only where WebGL runs without a GPU (web_assets/frame_cap.js)")
+        choices = (
+            frame_cap.CAP_CHOICES
+            if str(cap) in frame_cap.CAP_CHOICES
+            else frame_cap.CAP_CHOICES + (str(cap),)
+        )
+        self.cap = gui.add_dropdown(
+            "3D frame cap (fps)",
+            choices,
+            initial_value=str(cap),
+            hint="auto: 30 fps only where WebGL runs without a GPU (web_assets/frame_cap.js)",
+        )
         self.cap.on_update(self._on_cap)
         frame_cap.install(tab.client, cap)
-        self.plots = TimePlots(gui, "Live sim", window=HISTORY_S, relative=True, height=150, points=LIVE_POINTS)
+        self.plots = TimePlots(
+            gui, "Live sim", window=HISTORY_S, relative=True, height=150, points=LIVE_POINTS
+        )
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
         self._thread.start()
@@ -96,7 +112,9 @@ class FlyPanel:
                 s.value = 0.0
             self.set_reference_rpy(np.zeros(3))
         elif live is None:
-            self.tab.client.add_notification("Not ready", "the simulator is still warming up", auto_close_seconds=3.0)
+            self.tab.client.add_notification(
+                "Not ready", "the simulator is still warming up", auto_close_seconds=3.0
+            )
         elif which == "Kick":
             live.kick()
         elif which == "Restart sim":
@@ -119,8 +137,12 @@ class FlyPanel:
         frame_cap.set_cap(self.tab.client, mode)
 
     def on_ready(self, error: str | None) -> None:
-        self.state.content = ("**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)" % self.tab.session.design.fs if error is None
-                              else f"⚠️ live simulation unavailable: {error}")
+        self.state.content = (
+            "**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)"
+            % self.tab.session.design.fs
+            if error is None
+            else f"⚠️ live simulation unavailable: {error}"
+        )
 
     # -- render loop -------------------------------------------------------------------------
     def _loop(self) -> None:
@@ -164,9 +186,15 @@ class FlyPanel:
         t = np.array([s.t for s in h])
         q = np.array([s.q for s in h])
         qr = np.array([s.q_ref for s in h])
-        self.plots.update(t, np.degrees(quat.to_rpy(q)), np.degrees(quat.to_rpy(qr)), np.array([s.omega for s in h]),
-                          np.array([s.motor_speeds for s in h]), np.array([s.u for s in h]),
-                          self.tab.session.design.u_max)
+        self.plots.update(
+            t,
+            np.degrees(quat.to_rpy(q)),
+            np.degrees(quat.to_rpy(qr)),
+            np.array([s.omega for s in h]),
+            np.array([s.motor_speeds for s in h]),
+            np.array([s.u for s in h]),
+            self.tab.session.design.u_max,
+        )
 
     def close(self) -> None:
         self._stop.set()

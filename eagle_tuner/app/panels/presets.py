@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from ...core import export, gainset as gs_mod
+from ...core import export
+from ...core import gainset as gs_mod
 from ...core import presets as presets_mod
 from ...core.design import DesignError
 from ...core.model import STATE_NAMES
@@ -39,8 +40,10 @@ def compare_markdown(session) -> str:
     rows = "".join(f"|{BY_KEY[k].label}|{a:.6g}|{b:.6g}|\n" for k, a, b in diff)
     d0, d1 = loaded.design(), session.design
     dK = matrix_markdown(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
-    return (f"Changed from **{name}**:\n\n|field|loaded|current|\n|---|---|---|\n{rows}\n"
-            f"spectral radius {d0.spectral_radius:.5f} -> {d1.spectral_radius:.5f}\n\n**K current - K loaded**\n\n{dK}")
+    return (
+        f"Changed from **{name}**:\n\n|field|loaded|current|\n|---|---|---|\n{rows}\n"
+        f"spectral radius {d0.spectral_radius:.5f} -> {d1.spectral_radius:.5f}\n\n**K current - K loaded**\n\n{dK}"
+    )
 
 
 class PresetsPanel:
@@ -64,7 +67,9 @@ class PresetsPanel:
         self.compare = gui.add_button("Compare with loaded preset")
         self.compare.on_click(self._on_compare)
         self.comparison = gui.add_markdown("")
-        self.upload = gui.add_upload_button("Upload preset (.toml)", mime_type=".toml,text/plain,application/toml")
+        self.upload = gui.add_upload_button(
+            "Upload preset (.toml)", mime_type=".toml,text/plain,application/toml"
+        )
         self.upload.on_upload(self._on_upload)
         self.downloads = gui.add_button_group("download", ("Preset .toml", "GainSet .json", "C header .h"))
         self.downloads.on_click(self._on_download)
@@ -99,8 +104,12 @@ class PresetsPanel:
     def _on_save(self, event) -> None:
         current = self.tab.session.current
         try:
-            meta = presets_mod.PresetMeta(name=self.name.value.strip(), group=self.group.value.strip(),
-                                          author=self.author.value.strip(), description=self.description.value.strip())
+            meta = presets_mod.PresetMeta(
+                name=self.name.value.strip(),
+                group=self.group.value.strip(),
+                author=self.author.value.strip(),
+                description=self.description.value.strip(),
+            )
             path = self.store.save(dataclasses.replace(current, meta=meta))
         except (presets_mod.PresetError, OSError) as e:
             self._notify("Preset not saved", str(e), "red")
@@ -127,7 +136,9 @@ class PresetsPanel:
             self._notify("Upload refused", str(e), "red")
             return
         self.refresh()
-        self._notify("Preset uploaded", f"{f.name}: {preset.meta.group}/{preset.meta.name} loaded in this tab", "green")
+        self._notify(
+            "Preset uploaded", f"{f.name}: {preset.meta.group}/{preset.meta.name} loaded in this tab", "green"
+        )
 
     def _on_download(self, event) -> None:
         which = event.target.value
@@ -138,6 +149,10 @@ class PresetsPanel:
             return
         gs = gs_mod.build(self.tab.session.design, preset=name, author=current.meta.author)
         if which == "GainSet .json":
-            self.tab.client.send_file_download(f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8"))
+            self.tab.client.send_file_download(
+                f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8")
+            )
         else:
-            self.tab.client.send_file_download(f"eagle_gains_{gs['id']}.h", export.c_header(gs).encode("utf-8"))
+            self.tab.client.send_file_download(
+                f"eagle_gains_{gs['id']}.h", export.c_header(gs).encode("utf-8")
+            )

@@ -6,8 +6,8 @@ import numpy as np
 
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
-from ..render import matrix_markdown
 from ...core.model import STATE_NAMES
+from ..render import matrix_markdown
 
 __all__ = ["diff_markdown", "checks_markdown", "predict", "CHECKS"]
 
@@ -34,17 +34,23 @@ def diff_markdown(new: dict, active: dict | None) -> str:
     """The change a push makes: ids, fs, observer, spectral radius, and K with its change."""
     if active is None:
         head = f"The vehicle's active set is **unknown**; pushing `{new['id']}`.\n\n"
-        return head + "**K** (new)\n\n" + matrix_markdown(np.asarray(new["K"]), ("ux", "uy", "uz"), STATE_NAMES)
+        return (
+            head + "**K** (new)\n\n" + matrix_markdown(np.asarray(new["K"]), ("ux", "uy", "uz"), STATE_NAMES)
+        )
     if active.get("id") == new["id"]:
         return f"The vehicle already runs `{new['id']}`: pushing it again changes nothing."
     K1, K0 = np.asarray(new["K"], dtype=float), np.asarray(active["K"], dtype=float)
     L1, L0 = np.asarray(new["L"], dtype=float), np.asarray(active["L"], dtype=float)
-    rows = [("id", active.get("id"), new["id"]), ("preset", active.get("preset"), new.get("preset")),
-            ("fs (Hz)", active.get("fs"), new["fs"]), ("observer", active.get("observer"), new["observer"]),
-            ("spectral radius", f"{_rho(active):.5f}", f"{_rho(new):.5f}"),
-            ("max abs K", f"{np.max(np.abs(K0)):.4g}", f"{np.max(np.abs(K1)):.4g}"),
-            ("max abs L", f"{np.max(np.abs(L0)):.4g}", f"{np.max(np.abs(L1)):.4g}"),
-            ("allow in flight", active.get("allow_in_flight"), new.get("allow_in_flight"))]
+    rows = [
+        ("id", active.get("id"), new["id"]),
+        ("preset", active.get("preset"), new.get("preset")),
+        ("fs (Hz)", active.get("fs"), new["fs"]),
+        ("observer", active.get("observer"), new["observer"]),
+        ("spectral radius", f"{_rho(active):.5f}", f"{_rho(new):.5f}"),
+        ("max abs K", f"{np.max(np.abs(K0)):.4g}", f"{np.max(np.abs(K1)):.4g}"),
+        ("max abs L", f"{np.max(np.abs(L0)):.4g}", f"{np.max(np.abs(L1)):.4g}"),
+        ("allow in flight", active.get("allow_in_flight"), new.get("allow_in_flight")),
+    ]
     table = "|  | active | new |\n|---|---|---|\n" + "".join(f"|{a}|{b}|{c}|\n" for a, b, c in rows)
     dK = matrix_markdown(K1 - K0, ("ux", "uy", "uz"), STATE_NAMES)
     return f"{table}\n**K new - K active**\n\n{dK}\nmax abs change of L: {np.max(np.abs(L1 - L0)):.4g}"
@@ -52,7 +58,9 @@ def diff_markdown(new: dict, active: dict | None) -> str:
 
 def checks_markdown(gs: dict, info, armed: bool) -> str:
     """The vehicle's checks and how this set fares against them with what we know of the vehicle."""
-    lines = ["**The vehicle will check, in order:**"] + [f"{i + 1}. `{c}`: {d}" for i, (c, d) in enumerate(CHECKS)]
+    lines = ["**The vehicle will check, in order:**"] + [
+        f"{i + 1}. `{c}`: {d}" for i, (c, d) in enumerate(CHECKS)
+    ]
     if info is None:
         lines.append("\nThe vehicle did not answer its info query: its rules are unknown.")
         return "\n".join(lines)
@@ -62,8 +70,10 @@ def checks_markdown(gs: dict, info, armed: bool) -> str:
         verdict = "passes every check"
     except gs_mod.Rejected as r:
         verdict = f"⚠️ expected **rejected `{r.code}`**: {r.reason}"
-    lines.append(f"\nVehicle: {info.kind}, fs {info.fs:g} Hz, bound {info.k_limit:g}, policy `{info.apply_policy}`, "
-                 f"{'armed' if armed else 'disarmed'}.\n\nChecked here against those rules: {verdict}")
+    lines.append(
+        f"\nVehicle: {info.kind}, fs {info.fs:g} Hz, bound {info.k_limit:g}, policy `{info.apply_policy}`, "
+        f"{'armed' if armed else 'disarmed'}.\n\nChecked here against those rules: {verdict}"
+    )
     return "\n".join(lines)
 
 

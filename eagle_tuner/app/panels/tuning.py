@@ -16,8 +16,14 @@ from ..render import gains_html, margins_markdown, metrics_markdown, poles_svg, 
 
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
 
-_TITLES = {"weights": "LQR weights", "observer": "Observer variances", "airframe": "Airframe",
-           "motor": "Motor", "propeller": "Propeller", "sampling": "Sampling and input limits"}
+_TITLES = {
+    "weights": "LQR weights",
+    "observer": "Observer variances",
+    "airframe": "Airframe",
+    "motor": "Motor",
+    "propeller": "Propeller",
+    "sampling": "Sampling and input limits",
+}
 
 
 def to_widget(f: Field, value: float) -> float:
@@ -32,14 +38,18 @@ def from_widget(f: Field, shown) -> float:
 
 
 class TuningPanel:
-    def __init__(self, gui, values: dict[str, float], *, on_field, on_link, on_reset, on_form=None, form="predictor"):
+    def __init__(
+        self, gui, values: dict[str, float], *, on_field, on_link, on_reset, on_form=None, form="predictor"
+    ):
         # Layout: what a slider changes (attitude preview, summary) sits above the sliders; the
         # gains, poles and remaining charts follow. K, L and poles are open by default.
         self.gui = gui
         self.warming = gui.add_markdown("⏳ **warming up** the simulator and the link (numba JIT)…")
         # 180 points per series (every 2nd sample, 8 ms apart) draw a 1.5 s step smoothly at this
         # width; every point is resent and redrawn on each slider event.
-        self.preview = TimePlots(gui, "Preview step", window=DURATION, band=True, split=True, height=170, points=180)
+        self.preview = TimePlots(
+            gui, "Preview step", window=DURATION, band=True, split=True, height=170, points=180
+        )
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
         self.handles: dict[str, object] = {}
@@ -47,11 +57,17 @@ class TuningPanel:
         for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
             with gui.add_folder(_TITLES[group], expand_by_default=group == "weights"):
                 if group == "weights":
-                    self.link = gui.add_checkbox("link roll/pitch", True, hint="move the roll and pitch weights together")
+                    self.link = gui.add_checkbox(
+                        "link roll/pitch", True, hint="move the roll and pitch weights together"
+                    )
                     self.link.on_update(on_link)
                 if group == "observer":
-                    self.form = gui.add_dropdown("observer form", ("predictor", "current"), initial_value=form,
-                                                 hint="docs/protocol.md: predictor xhat[k+1|k] or current xhat[k|k]")
+                    self.form = gui.add_dropdown(
+                        "observer form",
+                        ("predictor", "current"),
+                        initial_value=form,
+                        hint="docs/protocol.md: predictor xhat[k+1|k] or current xhat[k|k]",
+                    )
                     if on_form is not None:
                         self.form.on_update(on_form)
                 for f in (f for f in FIELDS if f.group == group):
@@ -80,7 +96,9 @@ class TuningPanel:
     def _control(gui, f: Field, value: float, on_field):
         hint = f"{f.key}; current value {value:.6g}"
         if f.scale == "log":
-            h = gui.add_slider(f.label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint)
+            h = gui.add_slider(
+                f.label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint
+            )
         else:
             h = gui.add_number(f.label, initial_value=float(value), step=f.step, hint=hint)
         h.on_update(lambda event, key=f.key: on_field(event, key))
@@ -120,9 +138,20 @@ class TuningPanel:
         self._preview(preview, "secondary")
 
     def _preview(self, preview, part) -> None:
-        self.preview.update(preview.t, preview.angles_deg, preview.ref_deg, preview.omega, preview.motor_rps,
-                            preview.u, preview.u_max, band=preview.band, part=part)
+        self.preview.update(
+            preview.t,
+            preview.angles_deg,
+            preview.ref_deg,
+            preview.omega,
+            preview.motor_rps,
+            preview.u,
+            preview.u_max,
+            band=preview.band,
+            part=part,
+        )
 
 
-_POLES_CAPTION = ('<div style="font-size: 0.8em; margin: 0.2em 0">closed-loop poles (blue), observer (orange), '
-                  'near z = 1; hover a pole for its value</div>')
+_POLES_CAPTION = (
+    '<div style="font-size: 0.8em; margin: 0.2em 0">closed-loop poles (blue), observer (orange), '
+    "near z = 1; hover a pole for its value</div>"
+)

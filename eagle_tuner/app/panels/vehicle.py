@@ -41,15 +41,19 @@ class VehiclePanel:
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
         self.select.on_update(lambda e: self.refresh_status())
-        self.follow = gui.add_checkbox("show it in the 3D scene", False,
-                                       hint="pose the scene's quadcopter from this vehicle's telemetry")
+        self.follow = gui.add_checkbox(
+            "show it in the 3D scene", False, hint="pose the scene's quadcopter from this vehicle's telemetry"
+        )
         self.status = gui.add_markdown("")
         self.arming = gui.add_button_group("motors", ("Arm", "Disarm"))
         self.arming.on_click(self._on_arming)
         self.commands = gui.add_button_group("reference", ("Send Fly reference", "Kick"))
         self.commands.on_click(self._on_command)
-        self.allow = gui.add_checkbox("allow in flight", False,
-                                      hint="let the vehicle apply this set while armed, if its own policy allows")
+        self.allow = gui.add_checkbox(
+            "allow in flight",
+            False,
+            hint="let the vehicle apply this set while armed, if its own policy allows",
+        )
         self.allow.on_update(self._on_allow)
         self.allow_warning = gui.add_markdown("")
         self.push = gui.add_button("Push current design…", color="red")
@@ -59,8 +63,15 @@ class VehiclePanel:
         self.record = gui.add_button_group("record MCAP", ("Start", "Stop + download"))
         self.record.on_click(self._on_record)
         self.record_state = gui.add_markdown("")
-        self.plots = TimePlots(gui, "Vehicle telemetry", window=HISTORY_S, overlay=True, relative=True,
-                               height=150, points=LIVE_POINTS)
+        self.plots = TimePlots(
+            gui,
+            "Vehicle telemetry",
+            window=HISTORY_S,
+            overlay=True,
+            relative=True,
+            height=150,
+            points=LIVE_POINTS,
+        )
         self._prediction = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-vehicle-panel", daemon=True)
@@ -81,16 +92,21 @@ class VehiclePanel:
     def _need(self) -> str | None:
         name = self.vehicle()
         if self.hub is None or name is None:
-            self._notify("No vehicle", "select an alive vehicle first (the link may still be starting)", "yellow")
+            self._notify(
+                "No vehicle", "select an alive vehicle first (the link may still be starting)", "yellow"
+            )
             return None
         return name
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
         meta = self.tab.session.current.meta
-        return gs_mod.build(self.tab.session.design, preset=meta.name,
-                            author=meta.author or f"tab-{self.tab.client.client_id}",
-                            allow_in_flight=bool(self.allow.value))
+        return gs_mod.build(
+            self.tab.session.design,
+            preset=meta.name,
+            author=meta.author or f"tab-{self.tab.client.client_id}",
+            allow_in_flight=bool(self.allow.value),
+        )
 
     def active(self, name: str) -> dict | None:
         """The vehicle's active set: from the link's cache, asked for once when a late joiner lacks it."""
@@ -110,16 +126,21 @@ class VehiclePanel:
 
     # -- link events (Zenoh threads via the hub; quick) ----------------------------------------
     def on_ready(self, error) -> None:
-        self.link_state.content = ("link up" if self.hub is not None else
-                                   f"⚠️ link unavailable: {error or 'not started'}")
+        self.link_state.content = (
+            "link up" if self.hub is not None else f"⚠️ link unavailable: {error or 'not started'}"
+        )
         self._refresh_choices()
 
     def on_link_event(self, kind: str, name: str, data) -> None:
         if kind == "vehicles":
             self._refresh_choices()
         elif kind == "gains":
-            self._notify(f"{name}: new active gains", f"GainSet {data.get('id')} (by {data.get('author') or '?'}, "
-                         f"preset {data.get('preset') or '?'})", "blue")
+            self._notify(
+                f"{name}: new active gains",
+                f"GainSet {data.get('id')} (by {data.get('author') or '?'}, "
+                f"preset {data.get('preset') or '?'})",
+                "blue",
+            )
 
     def _refresh_choices(self) -> None:
         if self.hub is None:
@@ -151,7 +172,8 @@ class VehiclePanel:
         self.status.content = (
             f"**{name}**: {'online' if alive else 'OFFLINE'}, {'ARMED' if tm is not None and tm.armed else 'disarmed'}\n\n"
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
-            f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}")
+            f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}"
+        )
 
     def _loop(self) -> None:
         last_predict = 0.0
@@ -185,18 +207,30 @@ class VehiclePanel:
         pred = self._prediction
         if pred is not None:
             pt, pdeg = pred
-            model = np.column_stack([np.interp(t, pt, pdeg[:, j], left=np.nan, right=np.nan) for j in range(3)])
+            model = np.column_stack(
+                [np.interp(t, pt, pdeg[:, j], left=np.nan, right=np.nan) for j in range(3)]
+            )
         active = self.hub.client.active_gains(self.vehicle(), refresh=False)
         u_max = active.get("u_max", [0.2, 0.2, 0.1]) if active else [0.2, 0.2, 0.1]
-        self.plots.update(t, np.degrees(quat.to_rpy(q)), np.degrees(quat.to_rpy(qr)), np.array([tm.w for tm in h]),
-                          n_h + np.array([tm.n_hat for tm in h]) @ MOTOR_MIX.T, np.array([tm.u for tm in h]), u_max,
-                          model_deg=model)
+        self.plots.update(
+            t,
+            np.degrees(quat.to_rpy(q)),
+            np.degrees(quat.to_rpy(qr)),
+            np.array([tm.w for tm in h]),
+            n_h + np.array([tm.n_hat for tm in h]) @ MOTOR_MIX.T,
+            np.array([tm.u for tm in h]),
+            u_max,
+            model_deg=model,
+        )
 
     # -- actions (pool threads) --------------------------------------------------------------
     def _on_allow(self, event) -> None:
-        self.allow_warning.content = ("⚠️ **allow in flight is on**: the vehicle may swap gains while flying "
-                                      "(if its policy is `in_flight`). Stand clear and keep a hand on the kill switch."
-                                      if self.allow.value else "")
+        self.allow_warning.content = (
+            "⚠️ **allow in flight is on**: the vehicle may swap gains while flying "
+            "(if its policy is `in_flight`). Stand clear and keep a hand on the kill switch."
+            if self.allow.value
+            else ""
+        )
 
     def _on_arming(self, event) -> None:
         name = self._need()
@@ -258,7 +292,9 @@ class VehiclePanel:
     def _do_push(self, name: str, gs: dict) -> None:
         r = self.hub.client.push(name, gs, timeout=2.0, retries=2)
         if r.status == "applied":
-            self._notify(f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green")
+            self._notify(
+                f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green"
+            )
         elif r.status == "rejected":
             self._notify(f"{name}: rejected ({r.code})", r.reason, "red")
         else:
