@@ -40,12 +40,12 @@ Q0 = [0.02, -0.01, 0.005]
 MINIMA: dict[str, float] = {}
 
 
-def median_time(f, repeat: int, name: str = "") -> float:
+def median_time(f, repeat: int, name: str = "", clock=time.perf_counter) -> float:
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         f()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     if name:
         MINIMA[name] = min(ts)
     return statistics.median(ts)
@@ -190,7 +190,26 @@ def main() -> int:
     print(
         f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)"
     )
-    print(f"  of which kernel.run              {1e3 * kern:9.3f} ms")
+    print(
+        f"  of which kernel.run              {1e3 * kern:9.3f} ms   ({100 * kern / ours:.0f} % of the call; "
+        f"the rest: prepare, metrics, result)   target <= 0.4 ms for the whole call"
+    )
+    # Cost per 5 s of flight must not depend on the run's length (issue 13, item 8): a noise-free
+    # full-state run decays towards subnormal floats unless the kernel flushes them (sim/kernel.py).
+    # CPU time of this thread, not wall time: a 0.15 s run is preempted by other processes far more
+    # often than a 0.4 ms one, which skewed the ratio on a loaded machine (5x at load 8, 1.2x idle).
+    nf = sim.SimOptions(noise=False, observer=False)
+    per5 = {}
+    for dur, rep in ((5.0, 100), (500.0, 5)):
+        sc_nf = sim.Scenario(duration=dur, q0=sc.q0)
+        per5[dur] = median_time(lambda: sim.simulate(p.params, d, sc_nf, nf), rep, clock=time.thread_time)
+        per5[dur] *= 5.0 / dur
+    print("\n== noise-free full-state run from the same tilt: CPU cost per 5 s of flight (median) ==")
+    print(f"5 s run                            {1e3 * per5[5.0]:9.3f} ms per 5 s")
+    print(
+        f"500 s run                          {1e3 * per5[500.0]:9.3f} ms per 5 s   ratio {per5[500.0] / per5[5.0]:.2f}x "
+        "(before the subnormal flush: 36x)"
+    )
     print(
         f"python-control nlsys + io_response {1e3 * t_pc:9.1f} ms   ratio {t_pc / ours:7.0f}x  (target >= 300x)"
     )

@@ -243,3 +243,21 @@ def test_bad_inputs_are_clear_errors(eagle):
     with pytest.raises(SimError, match="controller.L"):
         simulate(params, _with(d.controller(), L=np.zeros((6, 9))), Scenario())
     assert issubclass(SimError, ValueError)
+
+
+@pytest.mark.parametrize("observer", [False, True])
+def test_a_long_noise_free_run_never_computes_on_subnormal_floats(eagle, observer):
+    # Found as: a 505 s noise-free run cost 36x per second what a 5 s run did, because the decaying
+    # state reached subnormal floats (below 2.2e-308). Entries below kernel.TINY are flushed to zero.
+    from eagle_tuner.sim.kernel import TINY
+
+    params, d = eagle
+    sc = Scenario(duration=505.0, q0=Scenario.tilt([0.02, -0.01, 0.005]).q0)
+    r = simulate(params, d, sc, SimOptions(noise=False, observer=observer))
+    assert r.verdict == "stable" and r.t[-1] == pytest.approx(505.0, abs=2 / d.fs)
+    for name in ("q", "omega", "n", "xhat"):
+        a = np.abs(getattr(r, name))
+        assert np.all((a == 0.0) | (a >= TINY)), f"{name} holds an entry in (0, {TINY})"
+    # the flush acts only on what is physically zero: the start of the run is untouched
+    short = simulate(params, d, Scenario(duration=5.0, q0=sc.q0), SimOptions(noise=False, observer=observer))
+    np.testing.assert_array_equal(short.q, r.q[: short.t.size])

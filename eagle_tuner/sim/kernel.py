@@ -20,6 +20,12 @@ One control sample k (plant state x = (q0..q3, w, n) at t_k, vectors of `sim/pla
    [t_k, t_k+1) with the torque disturbance; RK4 with `substeps` fixed steps on (2.8a), (2.9), (2.6a);
    renormalise q.
 7. Diverged if any state or estimate is not finite or |w| exceeds the limit.
+8. Flush to zero every state and estimate entry below TINY (1e-100) in magnitude. A noise-free run
+   decays towards the equilibrium geometrically; left alone its entries reach subnormal floats
+   (below 2.2e-308) after a few hundred seconds, and every operation on a subnormal costs ~100x a
+   normal one: a 505 s noise-free run cost 36x per second what a 5 s run did. 1e-100 (of a
+   quaternion component, a rate in rad/s, a motor speed in rps) is physically zero, and the
+   products the next sample forms of two or three such entries stay normal floats.
 """
 
 from __future__ import annotations
@@ -38,11 +44,15 @@ __all__ = [
     "run_metrics",
     "rpy_deg",
     "N_METRICS",
+    "TINY",
     "WS_SIZE",
 ]
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
-WS_SIZE = 80  # scratch floats sample_step needs: RK4 stages (50), y, xe, next xhat, throttles (28)
+TINY = 1e-100  # module doc, step 8
+WS_SIZE = (
+    86  # scratch floats sample_step needs: RK4 stages (50), y, xe, next xhat, throttles, innovation (36)
+)
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
@@ -100,8 +110,9 @@ def _integrate(x, u0, u1, u2, t0, t1, t2, pc, Ts, substeps, ws):
         x[i] = x[i] / nq
 
 
-# Scratch offsets in ws (after the RK4 block 0:50): measurement y, estimate used, next estimate, throttles
-_Y, _XE, _XN, _THR = 50, 56, 65, 74
+# Scratch offsets in ws (after the RK4 block 0:50): measurement y, estimate used, next estimate,
+# throttles, innovation y - Cd xhat[k|k-1] (formed once: both observer forms use it in every row)
+_Y, _XE, _XN, _THR, _INN = 50, 56, 65, 74, 80
 
 
 @njit(**_JIT)
@@ -123,15 +134,18 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
             ws[_XE + i] = s * x[1 + i]
         for i in range(3, 9):
             ws[_XE + i] = x[1 + i]
-    elif obs == 1:
-        for i in range(9):
-            ws[_XE + i] = xh[i]
     else:
-        for i in range(9):
-            acc = 0.0
-            for j in range(6):
-                acc += ctrl[135 + 6 * i + j] * (ws[_Y + j] - xh[j])
-            ws[_XE + i] = xh[i] + acc
+        for j in range(6):
+            ws[_INN + j] = ws[_Y + j] - xh[j]
+        if obs == 1:
+            for i in range(9):
+                ws[_XE + i] = xh[i]
+        else:
+            for i in range(9):
+                acc = 0.0
+                for j in range(6):
+                    acc += ctrl[135 + 6 * i + j] * ws[_INN + j]
+                ws[_XE + i] = xh[i] + acc
     # 3. error quaternion q_e = q_ref* (x) q_hat, vector part, q_e0 >= 0; u = -K e
     p1, p2, p3 = ws[_XE], ws[_XE + 1], ws[_XE + 2]
     p0 = math.sqrt(max(0.0, 1.0 - (p1 * p1 + p2 * p2 + p3 * p3)))
@@ -191,7 +205,7 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
                 for j in range(9):
                     acc += ctrl[9 * i + j] * xh[j]
                 for j in range(6):
-                    acc += ctrl[135 + 6 * i + j] * (ws[_Y + j] - xh[j])
+                    acc += ctrl[135 + 6 * i + j] * ws[_INN + j]
             else:
                 for j in range(9):
                     acc += ctrl[9 * i + j] * ws[_XE + j]
@@ -220,13 +234,17 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
         substeps,
         ws,
     )
-    # 7. divergence
+    # 7. divergence; 8. flush entries that are physically zero (module doc)
     for i in range(10):
         if not math.isfinite(x[i]):
             return True
+        if abs(x[i]) < TINY:
+            x[i] = 0.0
     for i in range(9):
         if not math.isfinite(xh[i]):
             return True
+        if abs(xh[i]) < TINY:
+            xh[i] = 0.0
     return x[4] * x[4] + x[5] * x[5] + x[6] * x[6] > wlim * wlim
 
 
@@ -415,9 +433,22 @@ def run_metrics(q, qref, U, S, Ts, out):
         rpy_deg(q[k, 0], q[k, 1], q[k, 2], q[k, 3], ang)
         for a in range(3):
             Y[a, k] = ang[a]
-        rpy_deg(qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3], ang)
+        # References are held for many samples: convert a row only when it differs from the last
+        # (the same angles either way; it halves the trigonometry of a step run)
+        if (
+            k == 0
+            or qref[k, 0] != qref[k - 1, 0]
+            or qref[k, 1] != qref[k - 1, 1]
+            or qref[k, 2] != qref[k - 1, 2]
+            or qref[k, 3] != qref[k - 1, 3]
+        ):
+            rpy_deg(qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3], ang)
+            for a in range(3):
+                R[a, k] = ang[a]
+        else:
+            for a in range(3):
+                R[a, k] = R[a, k - 1]
         for a in range(3):
-            R[a, k] = ang[a]
             Uc[a, k] = U[k, a]
         Sb[k] = S[k]
     for a in range(3):

@@ -87,12 +87,14 @@ def pack_controller(controller) -> np.ndarray:
             ) from None
         if a.shape != shape:
             raise SimError(f"controller.{name}", list(a.shape), f"shape {list(shape)}")
-        if not np.isfinite(a).all():
-            raise SimError(f"controller.{name}", "non-finite entries", "finite numbers")
         parts.append(a.reshape(-1))
+    ctrl = np.concatenate(parts)
+    if not np.isfinite(ctrl).all():  # one check on the packed vector; name the part only on failure
+        name = next(n for (n, _), a in zip(_SHAPES, parts) if not np.isfinite(a).all())
+        raise SimError(f"controller.{name}", "non-finite entries", "finite numbers")
     if np.any(parts[-1] <= 0.0):
         raise SimError("controller.u_max", parts[-1].tolist(), "positive limits")
-    return np.ascontiguousarray(np.concatenate(parts))
+    return ctrl
 
 
 def observer_code(observer: bool, form: str) -> int:

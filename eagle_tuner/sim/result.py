@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -21,6 +22,10 @@ class SimResult:
     feedback); u (N, 3) the command after saturation; q_ref (N, 4); motor_speeds (N, 4) rps =
     n_h + MOTOR_MIX @ n; saturated (N, 3) bool per axis; metrics per axis; verdict "stable" or
     "diverged", with diverged_at_s the first time the state left the finite / |w| <= omega_limit set.
+
+    motor_speeds and saturated are formed from the kernel's rows on first access: most callers (a
+    slider's preview, auto-tune, a batch) read only q, u and the metrics, and building both arrays
+    cost a quarter of the Python work around a 0.35 ms run.
     """
 
     t: np.ndarray
@@ -30,16 +35,29 @@ class SimResult:
     xhat: np.ndarray
     u: np.ndarray
     q_ref: np.ndarray
-    motor_speeds: np.ndarray
-    saturated: np.ndarray
+    saturation_bits: np.ndarray  # (N,) uint8: bit j set = axis j was limited at t_k
     metrics: Metrics
     verdict: Literal["stable", "diverged"]
     diverged_at_s: float | None
     Ts: float
+    n_hover: float = field(default=0.0, repr=False)  # rps, hover speed of the plant flown
+    motor_mix: np.ndarray = field(
+        default_factory=lambda: np.zeros((4, 3)), repr=False
+    )  # core.params.MOTOR_MIX
+
+    @cached_property
+    def motor_speeds(self) -> np.ndarray:
+        """(N, 4) rps: n_h + MOTOR_MIX @ n per row."""
+        return self.n_hover + self.n @ self.motor_mix.T
+
+    @cached_property
+    def saturated(self) -> np.ndarray:
+        """(N, 3) bool: axis j's input was limited at t_k."""
+        return ((self.saturation_bits[:, None] >> np.arange(3, dtype=np.uint8)) & 1).astype(bool)
 
     @property
     def any_saturated(self) -> bool:
-        return bool(self.saturated.any())
+        return bool(self.saturation_bits.any())
 
     def to_dict(self, *, arrays: bool = True) -> dict:
         """JSON-ready: t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict."""

@@ -166,24 +166,22 @@ def run_prepared(pr: Prepared) -> SimResult:
 def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
     rows = X.shape[0]
     q = X[:, 0:4]
-    n = X[:, 7:10]
-    mix = pr.pc[13:25].reshape(4, 3)
-    sat = (S[:, None].astype(np.int64) >> np.arange(3)) & 1
     m = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
     return SimResult(
         t=pr.t[:rows],
         q=q,
         omega=X[:, 4:7],
-        n=n,
+        n=X[:, 7:10],
         xhat=XH,
         u=U,
         q_ref=pr.qref[:rows],
-        motor_speeds=pr.pc[11] + n @ mix.T,
-        saturated=sat.astype(bool),
+        saturation_bits=S,
         metrics=from_array(m),
         verdict="diverged" if diverged else "stable",
         diverged_at_s=float(rows * pr.Ts) if diverged else None,
         Ts=pr.Ts,
+        n_hover=float(pr.pc[11]),
+        motor_mix=pr.pc[13:25].reshape(4, 3),
     )
 
 
