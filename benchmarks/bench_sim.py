@@ -111,7 +111,7 @@ def peer_solve_ivp(d):
         x, xh = x0.copy(), xh0.copy()
         for k in range(1190):
             u, xh = ctrl(x, xh, k)
-            sol = solve_ivp(lambda t, z: full_dynamics(z, u, der), (k * Ts, (k + 1) * Ts), x)
+            sol = solve_ivp(lambda t, z, u=u: full_dynamics(z, u, der), (k * Ts, (k + 1) * Ts), x)
             x = sol.y[:, -1]
             x[:4] /= np.linalg.norm(x[:4])
         return x
@@ -202,7 +202,7 @@ def main() -> int:
     per5 = {}
     for dur, rep in ((5.0, 100), (500.0, 5)):
         sc_nf = sim.Scenario(duration=dur, q0=sc.q0)
-        per5[dur] = median_time(lambda: sim.simulate(p.params, d, sc_nf, nf), rep, clock=time.thread_time)
+        per5[dur] = median_time(lambda s=sc_nf: sim.simulate(p.params, d, s, nf), rep, clock=time.thread_time)
         per5[dur] *= 5.0 / dur
     print("\n== noise-free full-state run from the same tilt: CPU cost per 5 s of flight (median) ==")
     print(f"5 s run                            {1e3 * per5[5.0]:9.3f} ms per 5 s")
