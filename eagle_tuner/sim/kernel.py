@@ -31,6 +31,7 @@ One control sample k (plant state x = (q0..q3, w, n) at t_k, vectors of `sim/pla
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -56,7 +57,7 @@ WS_SIZE = (
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
-_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 @njit(**_JIT)
