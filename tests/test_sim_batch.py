@@ -145,3 +145,15 @@ def test_attitudes_are_nan_after_a_divergence(eagle):
     with pytest.raises(SimError) as e:
         simulate_attitudes([], d)
     assert e.value.field == "params_list"
+
+
+def test_latin_sampling_puts_one_draw_in_each_stratum():
+    # One sampler for batches and auto-tune (issue 13, item 3): method="latin" stratifies each key.
+    base = presets.load("eagle-2018").params
+    ps = sample_params(base, {"motor.tau": (0.03, 0.04)}, 11, seed=5, method="latin")
+    assert ps[0] is base
+    taus = np.array([p.motor.tau for p in ps[1:]])
+    strata = np.floor((taus - 0.03) / 0.001).astype(int)
+    assert sorted(strata.tolist()) == list(range(10))
+    with pytest.raises(SimError, match="method"):
+        sample_params(base, {"motor.tau": (0.03, 0.04)}, 3, method="sobol")

@@ -26,10 +26,10 @@ import numpy as np
 
 from ..core.design import solve_dare_stack
 from ..core.gainset import Controller
-from ..core.params import Parameters
+from ..core.params import ParameterError, Parameters
 from ..core.presets import Preset
 from ..core.quaternion import to_rpy
-from ..sim import Scenario, SimOptions, simulate, simulate_batch
+from ..sim import Scenario, SimOptions, sample_params, simulate, simulate_batch
 from .spec import AXES, AutotuneError, Robustness, Spec
 
 __all__ = ["Evaluator", "sample_plants", "axis_weights"]
@@ -47,29 +47,19 @@ def axis_weights(Q: np.ndarray) -> np.ndarray:
 
 
 def sample_plants(base: Parameters, robust: Robustness | None, *, seed: int = 0) -> list[Parameters]:
-    """The nominal plant, then robust.samples - 1 Latin-hypercube draws over robust.ranges."""
+    """The nominal plant, then robust.samples - 1 Latin-hypercube draws over robust.ranges.
+
+    The draws are sim.sample_params's (method="latin"): one sampler for the page's band, batches
+    and auto-tune. A key or bound the parameters refuse is an AutotuneError on robust.ranges.<key>.
+    """
     if robust is None or robust.samples == 1:
         return [base]
-    rng = np.random.default_rng(seed)
-    n = robust.samples - 1
-    keys = list(robust.ranges)
-    plants = [base]
-    cols = {}
-    for key in keys:
-        lo, hi = robust.ranges[key]
-        strata = (rng.permutation(n) + rng.random(n)) / n
-        cols[key] = lo + (hi - lo) * strata
-    from ..core.params import ParameterError
-
-    for i in range(n):
-        p = base
-        for key in keys:
-            try:
-                p = p.replace(key, float(cols[key][i]))
-            except ParameterError as e:
-                raise AutotuneError(f"robust.ranges.{key}", list(robust.ranges[key]), e.expected) from None
-        plants.append(p)
-    return plants
+    try:
+        return sample_params(base, robust.ranges, robust.samples, seed=seed, method="latin")
+    except ParameterError as e:
+        raise AutotuneError(
+            f"robust.ranges.{e.field}", list(robust.ranges.get(e.field, ())), e.expected
+        ) from None
 
 
 @dataclass(frozen=True)

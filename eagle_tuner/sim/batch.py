@@ -37,7 +37,7 @@ from .plant import (
     pack_plant,
     saturation_code,
 )
-from .runner import as_controller, noise_block
+from .runner import as_controller, initial_states, noise_block
 from .scenario import AXES, Scenario, sample_scenario
 
 __all__ = ["simulate_batch", "sample_params", "BatchResult"]
@@ -125,11 +125,33 @@ def sample_params(
     *,
     seed: int = 0,
     include_nominal: bool = True,
+    method: Literal["uniform", "latin"] = "uniform",
 ) -> list[Parameters]:
-    """n parameter sets with each key of `ranges` ("airframe.Ixx": (lo, hi)) drawn uniformly.
+    """n parameter sets with each key of `ranges` ("airframe.Ixx": (lo, hi)) drawn from its range.
 
-    With include_nominal the first set is `base` itself. ParameterError (field, value, expected)
-    if a key or a range is invalid; SimError if a range is empty or reversed.
+    Parameters
+    ----------
+    base : Parameters
+        The nominal plant; every drawn set is `base` with the keys of `ranges` replaced.
+    ranges : mapping of str to (float, float)
+        "section.field" -> (lo, hi) in the field's own unit (kg m^2, s, V, ...).
+    n : int
+        Number of sets returned, the nominal one included when `include_nominal`.
+    seed : int
+        Seed of ``numpy.random.default_rng``; the same seed gives the same sets.
+    include_nominal : bool
+        The first set is `base` itself.
+    method : {"uniform", "latin"}
+        "uniform": independent uniform draws (n rows are drawn; with include_nominal the first is
+        replaced by `base`). "latin": a Latin hypercube over the drawn sets (one draw in each of
+        m equal strata per key, m = the number of drawn sets), so a few samples cover each range;
+        auto-tune's robust plants use it.
+
+    Returns
+    -------
+    list of Parameters
+        n sets. ParameterError (field, value, expected) if a key or a range is invalid; SimError
+        if a range is empty or reversed.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 1_000_000:
         raise SimError("n", n, "an integer in [1, 1000000]")
@@ -144,7 +166,18 @@ def sample_params(
         base.replace(key, float(hi))
         lows.append(lo)
         highs.append(hi)
-    draws = rng.uniform(np.array(lows), np.array(highs), size=(n, len(keys))) if keys else np.zeros((n, 0))
+    if method == "latin":
+        m = n - 1 if include_nominal else n
+        draws = np.zeros((n, len(keys)))
+        for j, (lo, hi) in enumerate(zip(lows, highs)):
+            strata = (rng.permutation(m) + rng.random(m)) / m if m else np.zeros(0)
+            draws[n - m :, j] = lo + (hi - lo) * strata
+    elif method == "uniform":
+        draws = (
+            rng.uniform(np.array(lows), np.array(highs), size=(n, len(keys))) if keys else np.zeros((n, 0))
+        )
+    else:
+        raise SimError("method", method, '"uniform" or "latin"')
     out = []
     for i in range(n):
         if include_nominal and i == 0:
@@ -239,14 +272,7 @@ def simulate_batch(
     n = t.size
     noise = noise_block(options, spec, n)
     ref_deg = np.ascontiguousarray(np.degrees(to_rpy(qref)).T)
-    q0 = np.array(scenario.q0)
-    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
-    s = 1.0 if q0[0] >= 0 else -1.0
-    xh0 = (
-        np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
-        if options.observer_init == "true"
-        else np.zeros(9)
-    )
+    x0, xh0 = initial_states(scenario, options)
     metrics = np.full((P, 3, kernel.N_METRICS), np.nan)
     rows = np.zeros(P, dtype=np.int64)
     diverged = np.zeros(P, dtype=np.bool_)

@@ -25,7 +25,15 @@ from .plant import SimError, observer_code, pack_controller, pack_plant, saturat
 from .result import SimResult
 from .scenario import Scenario, sample_scenario
 
-__all__ = ["simulate", "simulate_attitudes", "prepare", "Prepared", "as_controller", "noise_block"]
+__all__ = [
+    "simulate",
+    "simulate_attitudes",
+    "prepare",
+    "Prepared",
+    "as_controller",
+    "initial_states",
+    "noise_block",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +94,34 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
     return _standard_normal(int(options.seed), int(n)) * std
 
 
+def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's and the observer's state at t = 0, for every run (simulate, batches).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its q0 (w, x, y, z) and omega0 (rad/s); the motors start at hover (n = 0, rps).
+    options : SimOptions
+        observer_init "true": the estimate starts at the true reduced state, on the q0 >= 0 side
+        of (2.12); "zero": at the equilibrium.
+
+    Returns
+    -------
+    x0 : ndarray (10,)
+        (q0, q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    xh0 : ndarray (9,)
+        (q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    """
+    q0 = np.array(scenario.q0, dtype=float)
+    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
+    if options.observer_init == "true":
+        s = 1.0 if q0[0] >= 0 else -1.0
+        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
+    else:
+        xh0 = np.zeros(9)
+    return x0, xh0
+
+
 def prepare(
     params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
 ) -> Prepared:
@@ -100,13 +136,7 @@ def prepare(
     ctrl = pack_controller(c)
     fs = float(c.fs)
     t, qref, torque = sample_scenario(scenario, fs)
-    q0 = np.array(scenario.q0)
-    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
-    if options.observer_init == "true":
-        s = 1.0 if q0[0] >= 0 else -1.0
-        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
-    else:
-        xh0 = np.zeros(9)
+    x0, xh0 = initial_states(scenario, options)
     return Prepared(
         params=params,
         controller=c,
