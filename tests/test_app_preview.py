@@ -49,3 +49,14 @@ def test_nonlinear_and_linear_previews_agree_on_a_small_step(preset):
     assert nl.band is None and nl.source == "nonlinear"
     n = min(len(nl.t), len(lin.t))
     assert np.max(np.abs(nl.angles_deg[:n] - lin.angles_deg[:n])) < 0.1  # degrees, on a 2-degree step
+
+
+def test_the_preview_shows_what_simulate_returned_and_names_its_scenario(preset):
+    """Issue 13 item 1: the app's metrics are sim.simulate()'s, its verdict sim.judge()'s."""
+    d = preset.design()
+    pv = NonlinearPreview(sim, band_sets=0)
+    p = pv(d)
+    r = sim.simulate(d.params, d, sim.tune_step().scenario, sim.tune_step().options)
+    assert p.metrics == r.metrics and p.verdict == sim.judge(r)
+    assert p.scenario == sim.tune_step().describe(d.observer)
+    assert p.scenario.startswith("tune-step: step to roll 10, pitch 10, yaw 10 deg at 0 s; 1.5 s; noise off")

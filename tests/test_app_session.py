@@ -12,7 +12,7 @@ import pytest
 from eagle_tuner.app import render
 from eagle_tuner.app.fields import BY_KEY, FIELDS
 from eagle_tuner.app.panels.tuning import from_widget, to_widget
-from eagle_tuner.app.preview import axis_metrics, linear_step
+from eagle_tuner.app.preview import linear_step
 from eagle_tuner.app.session import TuningSession, get_value, with_value
 from eagle_tuner.core import presets
 from eagle_tuner.core.model import STATE_NAMES
@@ -112,28 +112,15 @@ def test_log_widgets_round_trip():
     assert to_widget(lin, 0.035) == 0.035 == from_widget(lin, 0.035)
 
 
-def test_preview_reaches_the_step_and_reports_saturation(preset):
+def test_linear_preview_reaches_the_step_and_leaves_metrics_to_the_simulator(preset):
     d = preset.design()
     p = linear_step(d, step_deg=(10.0, 10.0, 10.0), duration=2.0)
     assert p.angles_deg.shape == (len(p.t), 3)
     np.testing.assert_allclose(p.angles_deg[-1], 10.0, atol=0.2)
-    assert np.all(np.abs(p.u) <= d.u_max + 1e-12)
-    small = linear_step(d, step_deg=(0.5, 0.5, 0.5), duration=2.0)
-    assert not small.saturating and p.saturating
-    for m in p.metrics:
-        assert 0.0 < m.rise < m.settling < 2.0
-
-
-def test_axis_metrics_on_a_known_response():
-    t = np.linspace(0.0, 1.0, 101)
-    y = np.where(t < 0.5, t * 2.4, 1.0)  # ramps through 10 % and 90 % at 1/24 s and 9/24 s, peaks 1.2
-    y[t >= 0.5] = 1.0
-    y[(t > 0.4) & (t < 0.5)] = 1.2
-    m = axis_metrics(t, y, 1.0, np.full(101, 0.3), 0.3)
-    assert m.rise == pytest.approx(0.33, abs=0.02)
-    assert m.overshoot == pytest.approx(20.0)
-    assert m.settling == pytest.approx(0.5)
-    assert m.peak_u == 0.3 and m.saturation == 1.0
+    assert np.all(np.abs(p.u) <= d.u_max + 1e-12) and np.any(np.abs(p.u) >= d.u_max * (1 - 1e-9))
+    # One owner of metrics (sim.metrics): the linear stand-in has none of its own, and says so.
+    assert p.metrics is None and p.verdict is None and "simulator is warm" in p.scenario
+    assert "simulator is warm" in render.metrics_markdown(p)
 
 
 def test_renderings_show_gains_poles_and_warnings(preset):
@@ -146,7 +133,7 @@ def test_renderings_show_gains_poles_and_warnings(preset):
     assert cells[1][1] == render._fmt(float(d.K[0, 0])) and cells[3][9] == render._fmt(float(d.K[2, 8]))
     assert len(l_table.findall("tr")) == 1 + 6 and "L'" in "".join(html.itertext())
     summary = render.summary_markdown(d, p)
-    assert f"{d.spectral_radius:.5f}" in summary and "saturating" in summary
+    assert f"{d.spectral_radius:.5f}" in summary and "verdict: pending" in summary
     svg = ET.fromstring(render.poles_svg(d.poles, d.observer_poles))
     circles = svg.findall("{http://www.w3.org/2000/svg}circle")
     poles = [c for c in circles if c.get("class") == "pole"]

@@ -23,7 +23,7 @@ from eagle_tuner.autotune import cost as cost_mod
 from eagle_tuner.autotune.optimisers import minimise
 from eagle_tuner.core import presets
 from eagle_tuner.core.design import ControlSpec, design
-from eagle_tuner.sim import Scenario, SimOptions, simulate
+from eagle_tuner.sim import tune_step
 
 RP = dict(rise=0.2, overshoot=5.0, settling=0.4, peak_u=1.0)
 YAW = dict(rise=0.5, overshoot=5.0, settling=1.0, peak_u=1.0)
@@ -124,15 +124,14 @@ def test_autotune_meets_the_spec_and_the_simulator_agrees(eagle, tuned):
         eagle.params, ControlSpec(fs=238.0, weights=tuned.weights, u_max=eagle.control.u_max), eagle.observer
     )
     assert np.allclose(d.K, tuned.K, atol=1e-9)
-    for j, (axis, a) in enumerate(zip(("roll", "pitch", "yaw"), SPEC.axes)):
-        m = simulate(
-            eagle.params,
-            d,
-            Scenario.step(axis, 10.0, at=0.0, duration=SPEC.sim_duration(j)),
-            SimOptions(noise=False),
-        ).metrics.axes[j]
+    # ... in the Tune page's scenario with the vehicle's limits (sim.tune_step), as the Tune table shows it
+    tune = tune_step().run(eagle.params, d)
+    for j, a in enumerate(SPEC.axes):
+        m = tune.metrics.axes[j]
         assert m.rise_s <= a.rise and m.settling_s <= a.settling and m.overshoot_pct <= a.overshoot
         assert m.peak_u <= a.peak_u * eagle.control.u_max[j]
+    assert tune.verdict.kind == "fine"
+    assert tuned.scenario.startswith("tune-step: step to roll 10, pitch 10, yaw 10 deg at 0 s; 1.6 s")
     text = tuned.table()
     assert "MET" in text and "x u_max" in text and "roll   rise" in text
 

@@ -1,5 +1,6 @@
 """simulate(): the compiled loop against the readable reference, the linear model and the seed's claims."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -45,6 +46,12 @@ def test_fast_path_matches_reference(eagle, opts):
     params, d = eagle
     pr = prepare(params, d, BUSY, opts)
     fast, ref = run_prepared(pr), simulate_reference(pr)
+    if fast.twin is not None:  # a noisy run's metrics are its noise-free twin's (sim/metrics.py)
+        quiet = dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False)
+        assert fast.metrics == fast.twin.metrics
+        np.testing.assert_allclose(fast.twin.q, simulate_reference(quiet).q, rtol=0, atol=1e-9)
+        _same_metrics(fast.twin.metrics, simulate_reference(quiet).metrics)
+        fast = run_prepared(dataclasses.replace(pr, twin=False))
     assert fast.t.size == ref.t.size == 239
     for name in ("q", "omega", "n", "xhat", "u", "motor_speeds"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0, atol=1e-9, err_msg=name)

@@ -1,18 +1,19 @@
 """A tab's live simulation: `sim.LoopStepper` stepped in real time at fs by one owning thread.
 
-The thread keeps a fixed schedule (sample k at start + k Ts); if it falls more than 0.25 s behind
-(a stalled machine) it skips ahead rather than running fast to catch up, so the view stays real
-time. Readers get the newest sample and a bounded history; new gains are posted and taken at the
-next sample boundary by the stepper itself.
+The thread runs on `sim.clock.FixedRateClock`, the same clock as the simulated vehicles (its module
+doc states the one catch-up rule: late samples back to back, a stall beyond 0.25 s moves the
+schedule instead). Readers get the newest sample and a bounded history; new gains are posted and
+taken at the next sample boundary by the stepper itself.
 """
 
 from __future__ import annotations
 
 import threading
-import time
 from collections import deque
 
 import numpy as np
+
+from ..sim.clock import ClockStats, FixedRateClock
 
 __all__ = ["LiveSim", "KICK_TORQUE", "KICK_SECONDS"]
 
@@ -33,6 +34,7 @@ class LiveSim:
         self.steps = 0
         self.armed = True
         self._stop = threading.Event()
+        self._clock: FixedRateClock | None = None
         self._thread = threading.Thread(target=self._run, name="eagle-live-sim", daemon=True)
         self._thread.start()
 
@@ -68,24 +70,29 @@ class LiveSim:
         with self._lock:
             return list(self._hist)
 
+    @property
+    def clock(self) -> ClockStats | None:
+        """Samples, missed deadlines and resyncs of the loop's clock (None before the first sample)."""
+        c = self._clock
+        return c.stats if c is not None else None
+
     def _run(self) -> None:
-        start = time.perf_counter()
-        k = 0
-        while not self._stop.is_set():
+        clock, fs = None, None
+        while True:
+            with self._lock:
+                stepper = self._stepper
+            if clock is None or stepper.fs != fs:  # a new fs (set_design): a new schedule
+                fs = stepper.fs
+                clock = FixedRateClock(fs)
+                self._clock = clock
+            if not clock.wait(self._stop):
+                return
             with self._lock:
                 stepper, q_ref = self._stepper, self._q_ref
                 s = stepper.step(q_ref)
                 self._hist.append(s)
                 self.latest = s
-                Ts = stepper.Ts
             self.steps += 1
-            k += 1
-            due = start + k * Ts
-            now = time.perf_counter()
-            if now - due > 0.25:
-                start, k = now, 0  # fell behind: re-anchor instead of sprinting
-            elif due > now:
-                time.sleep(due - now)
 
     def stop(self) -> None:
         self._stop.set()

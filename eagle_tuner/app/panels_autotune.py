@@ -228,7 +228,16 @@ def _series():
 
 
 def _markdown(r) -> str:
-    lines = ["| axis | metric | value | limit | ratio | |", "|---|---|---|---|---|---|"]
+    lines = (
+        [
+            f"**Scenario** {r.scenario}. The Tune table flies these steps for 1.5 s with the vehicle's limits: "
+            "the same numbers whenever every limit here is met.",
+            "",
+        ]
+        if r.scenario
+        else []
+    )
+    lines += ["| axis | metric | value | limit | ratio | |", "|---|---|---|---|---|---|"]
     for row in r.rows():
         mark = ("ok" if row["ok"] else "**violated**") + (", binds" if row["binding"] else "")
         lines.append(

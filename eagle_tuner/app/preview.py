@@ -5,37 +5,41 @@ Two previewers with one result type:
 - `linear_step`: the sampled closed loop of the design's own discrete model (Ad, Bd) with state
   feedback u = sat(-K (x - x_ref)) clipped to u_max, in numpy (~3 ms). Without noise or model
   mismatch the Kalman estimate equals the state, so the observer does not enter it. Used while
-  the simulator is still compiling.
-- `NonlinearPreview`: eagle_tuner.sim.simulate (nonlinear plant, observer in the loop, no noise,
-  ~0.3 ms) plus a robustness band: the same gains on `BAND_SETS` plants drawn (fixed seed, so the
-  band does not flicker) from `BAND_RANGES` around the current parameters, min-max per sample.
-  The band's runs come from `sim.simulate_attitudes` (~2 ms for the set).
-
-Metrics follow the usual step-response definitions (`axis_metrics`).
+  the simulator is still compiling: curves only, no metrics and no verdict (those are the
+  simulator's, and the page says they follow once it is warm).
+- `NonlinearPreview`: the Tune scenario `sim.tune_step()` flown by `NamedScenario.run` (nonlinear
+  plant, observer in the loop, no noise, ~0.3 ms): its metrics are `sim.simulate()`'s own and its
+  verdict `sim.judge()`'s, never recomputed here; plus a robustness band: the same gains on
+  `BAND_SETS` plants drawn (fixed seed, so the band does not flicker) from `BAND_RANGES` around
+  the current parameters, min-max per sample (`sim.simulate_attitudes`, ~2 ms for the set).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX
 
+if TYPE_CHECKING:  # types only: importing sim loads numba (0.4-0.7 s), which the page must not wait for
+    from ..sim.metrics import Metrics
+    from ..sim.verdict import Verdict
+
 __all__ = [
     "Preview",
-    "AxisMetrics",
     "linear_step",
     "NonlinearPreview",
-    "axis_metrics",
     "STEP_DEG",
     "DURATION",
     "BAND_RANGES",
     "BAND_SETS",
 ]
 
+# The Tune scenario's steps and length (sim.named; repeated here so the page does not import the
+# simulator, which compiles, before it is warm).
 STEP_DEG = (10.0, 10.0, 10.0)  # roll, pitch, yaw step of the preview (degrees)
 DURATION = 1.5  # s
 BAND_SETS = 12
@@ -51,15 +55,6 @@ BAND_RANGES = {
 }
 
 
-@dataclass(frozen=True)
-class AxisMetrics:
-    rise: float  #: s, 10 % -> 90 % of the step (nan if never reached)
-    overshoot: float  #: % of the step
-    settling: float  #: s, last entry into the 2 % band (nan if never settled)
-    peak_u: float  #: max |u| on this axis' input
-    saturation: float  #: fraction of samples with |u| at its limit
-
-
 @dataclass(frozen=True, eq=False)
 class Preview:
     t: np.ndarray  #: (n,) s
@@ -69,37 +64,11 @@ class Preview:
     motor_rps: np.ndarray  #: (n, 4) absolute motor speeds, rps
     u: np.ndarray  #: (n, 3)
     u_max: np.ndarray  #: (3,)
-    metrics: tuple[AxisMetrics, AxisMetrics, AxisMetrics]
+    metrics: Metrics | None  #: sim.simulate()'s metrics of the run; None for the linear preview
+    verdict: Verdict | None  #: sim.judge() of the run; None for the linear preview
+    scenario: str  #: what the curves and the metrics are of (NamedScenario.describe())
     source: str  #: "linear" or "nonlinear"
     band: tuple[np.ndarray, np.ndarray] | None = None  #: (min (n, 3), max (n, 3)) attitude over the plant set
-
-    @property
-    def saturating(self) -> bool:
-        return any(m.saturation > 0.0 for m in self.metrics)
-
-
-def axis_metrics(t: np.ndarray, y: np.ndarray, ref: float, u: np.ndarray, u_max: float) -> AxisMetrics:
-    """Rise, overshoot, settling of y (step from 0 to ref) and the input's peak and saturation."""
-    if ref == 0.0:
-        return AxisMetrics(math.nan, 0.0, 0.0, float(np.max(np.abs(u))), 0.0)
-    r = y / ref
-    i10 = np.argmax(r >= 0.1) if np.any(r >= 0.1) else None
-    i90 = np.argmax(r >= 0.9) if np.any(r >= 0.9) else None
-    rise = float(t[i90] - t[i10]) if i10 is not None and i90 is not None else math.nan
-    overshoot = max(0.0, float(np.max(r) - 1.0) * 100.0)
-    outside = np.nonzero(np.abs(r - 1.0) > 0.02)[0]
-    if outside.size == 0:
-        settling = 0.0
-    elif outside[-1] == r.size - 1:
-        settling = math.nan
-    else:
-        settling = float(t[outside[-1] + 1])
-    sat = float(np.mean(np.abs(u) >= u_max * (1.0 - 1e-9)))
-    return AxisMetrics(rise, overshoot, settling, float(np.max(np.abs(u))), sat)
-
-
-def _metrics(t, angles, ref_deg, U, u_max):
-    return tuple(axis_metrics(t, angles[:, j], ref_deg[j], U[:, j], u_max[j]) for j in range(3))
 
 
 def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Preview:
@@ -129,7 +98,12 @@ def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Pre
         motor_rps=motors,
         u=U,
         u_max=u_max,
-        metrics=_metrics(t, angles, ref_deg, U, u_max),
+        metrics=None,
+        verdict=None,
+        scenario=(
+            f"linear model: step to roll {ref_deg[0]:g}, pitch {ref_deg[1]:g}, yaw {ref_deg[2]:g} deg at 0 s; "
+            f"{duration:g} s; u_max limits (metrics and the verdict follow when the simulator is warm)"
+        ),
         source="linear",
     )
 
@@ -140,10 +114,9 @@ class NonlinearPreview:
     def __init__(self, sim, *, step_deg=STEP_DEG, duration: float = DURATION, band_sets: int = BAND_SETS):
         self.sim = sim
         self.step_deg = tuple(float(v) for v in step_deg)
-        self.scenario = sim.Scenario.steps(
-            [(a, v, 0.0) for a, v in zip(sim.AXES, self.step_deg)], duration=duration
-        )
-        self.options = sim.SimOptions(noise=False, saturation="both")
+        self.named = sim.tune_step(self.step_deg, duration=duration)
+        self.scenario = self.named.scenario
+        self.options = self.named.options
         self.band_sets = band_sets
         self._cache = None  # (params, plants) of the last band
 
@@ -170,7 +143,8 @@ class NonlinearPreview:
 
     def __call__(self, design) -> Preview:
         sim = self.sim
-        r = sim.simulate(design.params, design, self.scenario, self.options)
+        out = self.named.run(design.params, design)
+        r = out.result
         angles = np.degrees(quat.to_rpy(r.q))
         ref_deg = np.asarray(self.step_deg)
         u_max = np.asarray(design.u_max)
@@ -190,7 +164,9 @@ class NonlinearPreview:
             motor_rps=r.motor_speeds,
             u=r.u,
             u_max=u_max,
-            metrics=_metrics(r.t, angles, ref_deg, r.u, u_max),
+            metrics=r.metrics,
+            verdict=out.verdict,
+            scenario=self.named.describe(design.observer),
             source="nonlinear",
             band=band,
         )

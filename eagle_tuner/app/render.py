@@ -17,6 +17,7 @@ __all__ = [
     "poles_svg",
     "summary_markdown",
     "margins_markdown",
+    "verdict_line",
 ]
 
 _Y = ("q1", "q2", "q3", "wx", "wy", "wz")
@@ -67,22 +68,30 @@ def gains_html(design) -> str:
     )
 
 
-def metrics_markdown(preview) -> str:
-    def f(v, unit=""):
-        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g}{unit}"
+def _num(v, unit: str = "") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g}{unit}"
 
+
+def metrics_markdown(preview) -> str:
+    """The Tune table: sim.simulate()'s metrics of the preview run, under the line naming its scenario."""
+    head = f"**Scenario** {preview.scenario}\n\n"
+    if preview.metrics is None:
+        return head + "Metrics and the nonlinear verdict appear when the simulator is warm."
     rows = "".join(
-        f"|{axis}|{f(m.rise, ' s')}|{f(m.overshoot, ' %')}|{f(m.settling, ' s')}|{f(m.peak_u)}|{f(100 * m.saturation, ' %')}|\n"
-        for axis, m in zip(("roll", "pitch", "yaw"), preview.metrics)
+        f"|{axis}|{_num(m.rise_s, ' s')}|{_num(m.overshoot_pct, ' %')}|{_num(m.settling_s, ' s')}|"
+        f"{_num(m.peak_u)}|{_num(100 * s.share, ' %')}|{_num(1000 * s.longest_s, ' ms')}|\n"
+        for axis, m, s in zip(("roll", "pitch", "yaw"), preview.metrics.axes, preview.verdict.saturation)
     )
-    step = ", ".join(f"{v:g}" for v in preview.ref_deg)
     return (
-        f"Step ({step}) deg, {preview.source} model\n\n|axis|rise|overshoot|settling|peak abs u|saturated|\n"
-        "|---|---|---|---|---|---|\n" + rows
+        head + "|axis|rise|overshoot|settling|peak abs u|limited|longest limited|\n"
+        "|---|---|---|---|---|---|---|\n" + rows + f"\nnonlinear verdict: **{preview.verdict.kind}** - "
+        f"{preview.verdict.detail}\n\n(- = not defined: no step on the axis, 90 % never reached, or not settled; "
+        "definitions in docs/simulator.md)"
     )
 
 
 def warnings(design, preview) -> list[str]:
+    """What is wrong with a design: the linear checks, then the nonlinear verdict when it is not fine."""
     out = []
     rho = design.spectral_radius
     if rho >= 1.0:
@@ -95,10 +104,21 @@ def warnings(design, preview) -> list[str]:
         out.append("not controllable")
     if not design.observable:
         out.append("not observable")
-    sat = [axis for axis, m in zip(("roll", "pitch", "yaw"), preview.metrics) if m.saturation > 0.0]
-    if sat:
-        out.append("saturating on the preview step: " + ", ".join(sat) + " (inputs hit u_max)")
+    v = preview.verdict
+    if v is not None and not v.fine:
+        out.append(f"nonlinear preview **{v.headline}**: {v.detail}")
     return out
+
+
+def verdict_line(preview) -> str:
+    """The summary's verdict line for a design whose preview is fine (or not yet simulated)."""
+    v = preview.verdict
+    if v is None:
+        return "nonlinear verdict: pending (the simulator is warming up; linear preview shown)"
+    brief = v.brief_saturation()
+    return f"nonlinear preview **{v.headline}**" + (
+        f"; brief saturation (share of samples, longest), tracking kept: {brief}" if brief else ""
+    )
 
 
 def summary_markdown(design, preview) -> str:
@@ -107,7 +127,10 @@ def summary_markdown(design, preview) -> str:
         f"spectral radius **{design.spectral_radius:.5f}** (observer {design.observer_spectral_radius:.5f}), "
         f"fs {design.fs:g} Hz"
     ]
-    lines += [f"⚠️ {x}" for x in w] or ["stable, no saturation on the preview step"]
+    v = preview.verdict
+    if v is None or v.fine:
+        lines.append(verdict_line(preview))
+    lines += [f"⚠️ {x}" for x in w]
     return "\n\n".join(lines)
 
 

@@ -10,17 +10,24 @@ For P candidates the 3P per-axis control Riccati equations
 are solved by one call of `core.design.solve_dare_stack`; tests/test_autotune.py holds the result to
 `core.design.design(...).K` to 1e-9.
 
-Responses. Each axis' step (spec.AxisSpec.step_deg) is one call of the simulator's batch mode
-`sim.simulate_batch` (compiled, parallel over the cores) over every (candidate, plant) pair: the nonlinear plant (2.8a), (2.9),
-(2.6a) with RK4, the sampled LQR, the observer in the preset's form, saturation as on the vehicle.
-No noise, so a candidate's cost is a deterministic function of its weights; `delay` simulates the
-vehicle's one-sample computation delay (what `fit` reports as delay_samples = 1).
+Responses. The scenario is the Tune page's, `sim.tune_step()`: roll, pitch and yaw stepped together
+(each by its spec.AxisSpec.step_deg) at t = 0, so a design "met" here is "met" in the Tune table
+after Apply (sim/named.py). One call of the simulator's batch mode `sim.simulate_batch` (compiled,
+parallel over the cores) flies it for every (candidate, plant) pair: the nonlinear plant (2.8a),
+(2.9), (2.6a) with RK4, the sampled LQR, the observer in the preset's form. No noise, so a
+candidate's cost is a deterministic function of its weights; `delay` simulates the vehicle's
+one-sample computation delay (what `fit` reports as delay_samples = 1).
+
+Limits: the vehicle's ("both": u_max, then the motors), as on the Tune page. When every axis has a
+peak_u limit <= 1 the motors-only limit ("physical") is flown instead, so that a demand above
+u_max shows in peak_u and is penalised by its size; a candidate that meets those limits never
+reaches u_max, so both modes fly it the same and the Tune table shows the same numbers.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 
 import numpy as np
 
@@ -29,15 +36,19 @@ from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.presets import Preset
 from ..core.quaternion import to_rpy
-from ..sim import Scenario, SimOptions, sample_params, simulate, simulate_batch
+from ..sim import METRIC_FIELDS, sample_params, simulate, simulate_batch, tune_step
 from .spec import AXES, AutotuneError, Robustness, Spec
 
 __all__ = ["Evaluator", "sample_plants", "axis_weights"]
 
 _AX = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])  # per axis: indices of (q_j, w_j, n_j) in x
-#: metric columns of sim.kernel.axis_metrics
-_SERIAL_MAX = 4  # at most this many runs per axis go through sim.simulate instead of the batch
-M_RISE, M_OVERSHOOT, M_SETTLING, M_SSE, M_PEAK_ERR, M_PEAK_U, M_SATURATED = range(7)
+_SERIAL_MAX = 4  # at most this many runs go through sim.simulate instead of the batch
+#: columns of the metric arrays: sim.metrics.METRIC_FIELDS's order (the one definition), not restated
+N_M = len(METRIC_FIELDS)
+M_RISE, M_OVERSHOOT, M_SETTLING, M_SSE, M_PEAK_ERR, M_PEAK_U, M_SATURATED = (
+    METRIC_FIELDS.index(f)
+    for f in ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
+)
 
 
 def axis_weights(Q: np.ndarray) -> np.ndarray:
@@ -64,7 +75,8 @@ def sample_plants(base: Parameters, robust: Robustness | None, *, seed: int = 0)
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Metrics (P, M plants, 3 axes, 7) of the kernel's axis_metrics, and which runs diverged (P, M, 3)."""
+    """Metrics (P, M plants, 3 axes, METRIC_FIELDS), and which runs diverged (P, M, 3; the same for
+    the three axes, which share one run)."""
 
     metrics: np.ndarray
     diverged: np.ndarray
@@ -96,17 +108,18 @@ class Evaluator:
         self._a = d.Ad[_AX[:, :, None], _AX[:, None, :]]  # (3, 3, 3)
         self._b = d.Bd[_AX, np.arange(3)[:, None]][:, :, None]  # (3, 3, 1): Bd[(q_j, w_j, n_j), j]
         self.plants = sample_plants(preset.params, robust, seed=seed)
-        peak = [a.peak_u for a in spec.axes if a.peak_u is not None]
-        # Within u_max the vehicle's "both" and the motors-only "physical" saturation coincide; above
-        # it, measure the motors-only peak so that peak_u can exceed 1 and be penalised by its size.
-        sat = "physical" if (not peak or max(peak) <= 1.0) else "both"
-        self.options = SimOptions(
-            substeps=substeps, observer=observer, noise=False, saturation=sat, delay=bool(delay)
+        # The limits of the module doc: "physical" only where meeting the spec keeps |u| <= u_max.
+        capped = all(a.peak_u is not None and a.peak_u <= 1.0 for a in spec.axes)
+        self.named = tune_step(
+            tuple(a.step_deg for a in spec.axes),
+            duration=spec.sim_duration(),
+            saturation="physical" if capped else "both",
+            observer=observer,
+            delay=delay,
+            substeps=substeps,
         )
-        self.scenarios = tuple(
-            Scenario.step(name, a.step_deg, at=0.0, duration=spec.sim_duration(j))
-            for j, (name, a) in enumerate(zip(AXES, spec.axes))
-        )
+        self.scenario = self.named.scenario
+        self.options = self.named.options
         self.sims = 0
 
     # -- gains ---------------------------------------------------------------------------------
@@ -159,45 +172,38 @@ class Evaluator:
 
     def evaluate(self, K: np.ndarray) -> Evaluation:
         """Step-response metrics of every gain K (P, 3, 9) on every plant: one `sim.simulate_batch`
-        call per axis over all P x M (candidate, plant) pairs."""
+        call over all P x M (candidate, plant) pairs, all three axes from the one run."""
         t0 = time.perf_counter()
         K = np.asarray(K, dtype=float)
         P, M = K.shape[0], len(self.plants)
         ctrls = [self.controller(k) for k in K for _ in range(M)]
         plants = self.plants * P
-        out = np.full((P * M, 3, 7), np.nan)
-        div = np.zeros((P * M, 3), dtype=bool)
-        for j in range(3):
-            if P * M <= _SERIAL_MAX:
-                # A parallel launch costs ~1-3 ms here; a few single runs are cheaper one by one.
-                for i, (pl, c) in enumerate(zip(plants, ctrls)):
-                    r = simulate(pl, c, self.scenarios[j], self.options)
-                    a = r.metrics.axes[j]
-                    out[i, j, :] = [
-                        np.nan if v is None else float(v)
-                        for v in (
-                            a.rise_s,
-                            a.overshoot_pct,
-                            a.settling_s,
-                            a.sse_deg,
-                            a.peak_err_deg,
-                            a.peak_u,
-                            a.saturated,
-                        )
-                    ]
-                    div[i, j] = r.verdict == "diverged"
-                continue
-            res = simulate_batch(plants, ctrls, self.scenarios[j], self.options)
-            out[:, j, :] = res.metrics[:, j, :]
-            div[:, j] = [v == "diverged" for v in res.verdict]
-        self.sims += 3 * P * M
+        if P * M <= _SERIAL_MAX:
+            # A parallel launch costs ~1-3 ms here; a few single runs are cheaper one by one.
+            out = np.full((P * M, 3, N_M), np.nan)
+            div = np.zeros(P * M, dtype=bool)
+            for i, (pl, c) in enumerate(zip(plants, ctrls)):
+                r = simulate(pl, c, self.scenario, self.options)
+                out[i] = [[np.nan if v is None else float(v) for v in astuple(a)] for a in r.metrics.axes]
+                div[i] = r.verdict == "diverged"
+        else:
+            res = simulate_batch(plants, ctrls, self.scenario, self.options)
+            out = res.metrics
+            div = np.array([v == "diverged" for v in res.verdict])
+        self.sims += P * M
         return Evaluation(
-            metrics=out.reshape(P, M, 3, 7), diverged=div.reshape(P, M, 3), seconds=time.perf_counter() - t0
+            metrics=out.reshape(P, M, 3, N_M),
+            diverged=np.repeat(div.reshape(P, M, 1), 3, axis=2),
+            seconds=time.perf_counter() - t0,
         )
+
+    def describe(self) -> str:
+        """The line naming the scenario of this evaluator's metrics (sim.NamedScenario.describe)."""
+        return self.named.describe(self.design.observer)
 
     def response(self, K: np.ndarray, axis: int, *, plant: int = 0) -> dict[str, np.ndarray]:
         """One axis' step response as time series (previews): t, angle_deg, ref_deg, u, u_max."""
-        r = simulate(self.plants[plant], self.controller(K), self.scenarios[axis], self.options)
+        r = simulate(self.plants[plant], self.controller(K), self.scenario, self.options)
         ang = np.degrees(to_rpy(r.q))
         return {
             "t": r.t,

@@ -41,7 +41,7 @@ class Progress:
     best_cost: float
     best_weights: Weights
     best_K: np.ndarray  #: (3, 9) gain of the best weights on the nominal design
-    sims: int  #: closed-loop simulations so far (3 step responses x plants per candidate)
+    sims: int  #: closed-loop simulations so far (one step run x plants per candidate)
     elapsed_s: float
     max_time_s: float | None
 
@@ -67,6 +67,7 @@ class AutotuneResult:
     elapsed_s: float
     history: tuple  #: (sims, seconds, best cost) at each improvement
     first_met: tuple | None = None  #: (sims, seconds) when a candidate first met every limit (no margin)
+    scenario: str = ""  #: the line naming what the metrics were measured on (sim.NamedScenario.describe)
 
     def to_preset(
         self,
@@ -117,7 +118,8 @@ class AutotuneResult:
 
     def table(self) -> str:
         """The result as a text table with units."""
-        lines = [f"{'axis':6} {'metric':10} {'value':>9} {'limit':>9} {'unit':8} {'ratio':>6}  status"]
+        lines = [f"scenario {self.scenario}"] if self.scenario else []
+        lines.append(f"{'axis':6} {'metric':10} {'value':>9} {'limit':>9} {'unit':8} {'ratio':>6}  status")
         for r in self.rows():
             status = ("ok" if r["ok"] else "VIOLATED") + (", binds" if r["binding"] else "")
             lines.append(
@@ -129,7 +131,7 @@ class AutotuneResult:
         lines.append("R = diag(" + ", ".join(f"{v:.6g}" for v in R) + ")")
         lines.append(
             f"cost {self.cost:.4g}; spec {'MET' if self.met else 'NOT met'}"
-            f"{' (worst of %d plants)' % self.robust.samples if self.robust else ''}; "
+            f"{f' (worst of {self.robust.samples} plants)' if self.robust else ''}; "
             f"{self.method}, {self.sims} simulations, {self.iterations} iterations, "
             f"{self.elapsed_s:.2f} s, stopped: {self.reason}"
         )
@@ -157,6 +159,7 @@ class AutotuneResult:
             "sims": self.sims,
             "iterations": self.iterations,
             "elapsed_s": self.elapsed_s,
+            "scenario": self.scenario,
         }
 
 
@@ -209,7 +212,7 @@ def autotune(
     t0 = time.perf_counter()
     ev = Evaluator(preset, spec, robust=robust, seed=seed, substeps=substeps, delay=delay)
     space = WeightSpace(preset.control.weights, tie_roll_pitch=bool(tie_roll_pitch))
-    sims_per_point = 3 * len(ev.plants)
+    sims_per_point = len(ev.plants)
 
     first_met: list = []
     best_met: list = [np.inf, None]  # the lowest-cost candidate that met every limit (no margin)
@@ -293,4 +296,5 @@ def autotune(
         elapsed_s=time.perf_counter() - t0,
         history=tuple((e * sims_per_point, s, b) for e, s, b in res.history),
         first_met=first_met[0] if first_met else None,
+        scenario=ev.describe(),
     )

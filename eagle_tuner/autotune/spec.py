@@ -1,13 +1,14 @@
 """What an auto-tune run has to achieve: a step-response specification per axis, and robustness ranges.
 
-Each axis j (roll, pitch, yaw) gets a reference step of ``step_deg`` degrees from upright and the
-closed loop (nonlinear plant (2.8a), (2.9), (2.6a) under the sampled LQR + observer, `sim.kernel`)
-must satisfy, with the metrics of `sim.kernel.axis_metrics`:
+The three axes (roll, pitch, yaw) are stepped together from upright, each by its ``step_deg``
+degrees, in the Tune page's scenario `sim.tune_step()` (sim/named.py), and the closed loop (nonlinear
+plant (2.8a), (2.9), (2.6a) under the sampled LQR + observer) must satisfy per axis, with the
+metrics of `sim.metrics` (the one definition; docs/simulator.md):
 
-    rise time (10 % -> 90 % of the step)          t_r   <= rise      [s]
-    overshoot  max_t (y - r) / step                 OS    <= overshoot [%]
-    settling time (last exit from the 2 % band)     t_s   <= settling  [s]
-    peak input  max_t |u_j| / u_max_j               PU    <= peak_u    [fraction of u_max]
+    rise time (10 % -> 90 % of the step)          rise_s          <= rise      [s]
+    overshoot  max_t (y - r) / step               overshoot_pct   <= overshoot [%]
+    settling time (last exit from the 2 % band)   settling_s      <= settling  [s]
+    peak input  max_t |u_j| / u_max_j             peak_u / u_max  <= peak_u    [fraction of u_max]
 
 A limit set to None is not constrained. `Robustness` asks the spec to hold for the worst case over
 `samples` plants drawn over parameter ranges (default: the seed's I_xx, I_yy in 0.032-0.034 kg m^2,
@@ -40,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.params import INERTIA_RANGE_XY, Parameters
+from ..sim.named import TUNE_DURATION_S
 
 __all__ = [
     "AutotuneError",
@@ -55,10 +57,10 @@ __all__ = [
 AXES = ("roll", "pitch", "yaw")
 #: Constrained metrics, their units and what they mean (one place for tables and the app).
 METRICS = {
-    "rise": ("s", "rise time 10-90 %"),
-    "overshoot": ("%", "overshoot"),
-    "settling": ("s", "settling time, 2 % band"),
-    "peak_u": ("x u_max", "peak input / u_max"),
+    "rise": ("s", "rise time 10-90 % (sim.metrics rise_s)"),
+    "overshoot": ("%", "overshoot (sim.metrics overshoot_pct)"),
+    "settling": ("s", "settling time, 2 % band (sim.metrics settling_s)"),
+    "peak_u": ("x u_max", "peak input / u_max (sim.metrics peak_u / u_max)"),
 }
 
 
@@ -122,7 +124,7 @@ class Spec:
     pitch: AxisSpec = field(default_factory=lambda: AxisSpec(axis="pitch"))
     yaw: AxisSpec = field(default_factory=lambda: AxisSpec(axis="yaw"))
     margin: float = 0.05
-    #: simulated seconds per step response; None: per axis, see sim_duration
+    #: simulated seconds of the step run; None: see sim_duration
     duration: float | None = None
 
     def __post_init__(self) -> None:
@@ -144,13 +146,16 @@ class Spec:
     def axes(self) -> tuple[AxisSpec, AxisSpec, AxisSpec]:
         return (self.roll, self.pitch, self.yaw)
 
-    def sim_duration(self, axis: int) -> float:
-        """Simulated seconds of axis' step response: `duration`, else 1.6 x its settling limit
-        (at least 1 s; 1.5 s without one) - long enough to see the response stay in its band."""
+    def sim_duration(self, axis: int | None = None) -> float:
+        """Simulated seconds of the step run (all axes at once; `axis` is accepted and ignored):
+        `duration`, else the Tune scenario's 1.5 s or 1.6 x the largest settling limit if longer -
+        long enough to see every response stay in its band. The Tune table's 1.5 s run is then the
+        same run or its beginning, so its metrics equal these whenever the settling limits hold
+        within 1.5 s."""
         if self.duration is not None:
             return self.duration
-        s = self.axes[axis].settling
-        return 1.5 if s is None else max(1.0, 1.6 * s)
+        s = [a.settling for a in self.axes if a.settling is not None]
+        return max([TUNE_DURATION_S] + [1.6 * v for v in s])
 
     @classmethod
     def uniform(

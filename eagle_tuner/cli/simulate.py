@@ -1,8 +1,11 @@
 """`eagle-tuner simulate`: one closed-loop run of a preset's design in the nonlinear simulator.
 
-Prints the per-axis metrics table (units in the column names); --json prints one JSON object with
-t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict; --csv FILE also
-writes the trajectory. Exit code 0 for a stable run, 1 for a diverged one, 2 for bad arguments.
+Prints the line naming the scenario (sim.NamedScenario.describe), the per-axis metrics table
+(units in the column names; sim/metrics.py defines them, with noise on they are the noise-free
+twin's), how each input was limited, and the nonlinear verdict (sim.judge); --json prints one JSON
+object with t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict,
+scenario and nonlinear_verdict; --csv FILE also writes the trajectory. Exit code 0 unless the
+nonlinear verdict is "diverged" (1), 2 for bad arguments.
 """
 
 from __future__ import annotations
@@ -122,15 +125,26 @@ def _fmt(v) -> str:
     return f"{v:.4g}"
 
 
-def metrics_table(result, header: str) -> str:
+def metrics_table(result, header: str, verdict=None, scenario: str = "") -> str:
+    """The header, the scenario line, the metrics (and with a verdict the saturation) per axis."""
     from ..sim import AXES, METRIC_FIELDS
 
-    lines = [header, "axis   " + "".join(f"{f:>15}" for f in METRIC_FIELDS)]
-    for name, m in zip(AXES, result.metrics.axes):
-        lines.append(f"{name:<7}" + "".join(f"{_fmt(getattr(m, f)):>15}" for f in METRIC_FIELDS))
+    lines = [header] + ([f"scenario {scenario}"] if scenario else [])
+    sat_cols = ("limited_pct", "longest_s", "lost_at_s") if verdict is not None else ()
+    lines.append("axis   " + "".join(f"{f:>15}" for f in METRIC_FIELDS + sat_cols))
+    for j, (name, m) in enumerate(zip(AXES, result.metrics.axes)):
+        row = [getattr(m, f) for f in METRIC_FIELDS]
+        if verdict is not None:
+            s = verdict.saturation[j]
+            row += [100.0 * s.share, s.longest_s, s.lost_at_s]
+        lines.append(f"{name:<7}" + "".join(f"{_fmt(v):>15}" for v in row))
     lines.append("(- = not defined: no step on that axis, 90 % never reached, or not settled by the end)")
+    if verdict is not None:
+        lines.append("(limited_pct, longest_s: samples with the input limited; lost_at_s - = tracking kept)")
     if result.verdict == "diverged":
         lines.append(f"DIVERGED at t = {result.diverged_at_s:.3f} s (run stopped there)")
+    if verdict is not None:
+        lines.append(f"nonlinear verdict: {verdict.kind} - {verdict.detail}")
     return "\n".join(lines)
 
 
@@ -167,7 +181,7 @@ def _write_csv(path: str, r) -> None:
 
 def run(args) -> int:
     from ..core.design import DesignError
-    from ..sim import SimError, SimOptions, simulate
+    from ..sim import NamedScenario, SimError, SimOptions, judge, simulate
 
     preset = load_preset(args)
     sc = _scenario(args)
@@ -185,9 +199,13 @@ def run(args) -> int:
         r = simulate(preset.params, d, sc, opts)
     except (SimError, DesignError) as e:
         raise ArgumentError(f"eagle-tuner simulate: error: {e}") from None
+    verdict = judge(r)
+    scenario = NamedScenario("cli", sc, opts).describe(None if args.full_state else d.observer)
     if args.json:
         out = r.to_dict()
         out["preset"] = preset.meta.name
+        out["scenario"] = scenario
+        out["nonlinear_verdict"] = verdict.as_dict()
         json.dump(out, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
@@ -201,7 +219,7 @@ def run(args) -> int:
             f"{preset.meta.name}: {r.t[-1]:.3f} s at {d.fs:g} Hz, {fb}, noise {'off' if args.no_noise else 'on'}, "
             f"saturation {args.saturation}, {args.substeps} RK4 substeps -> {r.verdict}"
         )
-        print(metrics_table(r, head))
+        print(metrics_table(r, head, verdict, scenario))
         if args.csv:
             print(f"trajectory: {args.csv} ({r.t.size} rows)")
-    return 0 if r.verdict == "stable" else 1
+    return 1 if verdict.kind == "diverged" else 0

@@ -9,18 +9,26 @@ Imports only the core and numba (never viser or zenoh). Public API:
   the attitude of one controller on several plants (robustness bands).
 - `simulate_batch(params_list, controller, scenario=None, options=None, *, mode="fixed"|"redesign")
   -> BatchResult`, `sample_params(base, ranges, n, *, seed=0)`.
+- `judge(result) -> Verdict`: the nonlinear verdict (fine / slow / saturation-limited /
+  oscillating / diverged, with the time); `AxisSaturation` (brief saturation vs tracking lost).
+- `NamedScenario`, `tune_step()`: what a metrics table was measured on, with `describe()`; `run()`
+  flies and judges it (the Tune page's and auto-tune's scenario is `tune_step()`).
+- `FixedRateClock` (sim.clock): the fixed-rate loop of the live view and the simulated vehicles.
 - `warm_up()` / `warm_up_async()`: compile or load the kernels off the request path.
 - `SimError(ValueError)`: bad input, with .field, .value, .expected.
 """
 
 from .batch import BatchResult, sample_params, simulate_batch
-from .metrics import METRIC_FIELDS, METRIC_UNITS, AxisMetrics, Metrics
+from .clock import ClockStats, FixedRateClock
+from .metrics import METRIC_FIELDS, METRIC_UNITS, AxisMetrics, AxisSaturation, Metrics
+from .named import TUNE_DURATION_S, TUNE_STEP_DEG, NamedScenario, Outcome, tune_step
 from .options import SimOptions
 from .plant import SimError
 from .result import SimResult
 from .runner import simulate, simulate_attitudes
 from .scenario import AXES, Kick, Scenario, Setpoint
 from .stepper import LoopStepper, Sample
+from .verdict import VERDICTS, Verdict, judge
 from .warm import warm_up, warm_up_async
 
 __all__ = [
@@ -44,4 +52,15 @@ __all__ = [
     "warm_up",
     "warm_up_async",
     "SimError",
+    "AxisSaturation",
+    "judge",
+    "Verdict",
+    "VERDICTS",
+    "NamedScenario",
+    "Outcome",
+    "tune_step",
+    "TUNE_STEP_DEG",
+    "TUNE_DURATION_S",
+    "FixedRateClock",
+    "ClockStats",
 ]

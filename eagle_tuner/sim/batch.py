@@ -283,35 +283,43 @@ def simulate_batch(
     keep_all = keep == "angles"
     Yall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
     Uall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
-    with _batch_lock:
-        # Chunks of 16 sets handed out on demand rather than one static half per core: when another
-        # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.
-        old_chunk = numba.set_parallel_chunksize(16)
-        try:
-            kernel.run_batch(
-                x0,
-                xh0,
-                np.ascontiguousarray(ctrls[idx]),
-                np.ascontiguousarray(pcs[idx]),
-                observer_code(options.observer, c0.observer),
-                saturation_code(options.saturation),
-                bool(options.delay),
-                options.substeps,
-                Ts,
-                float(options.omega_limit),
-                qref,
-                ref_deg,
-                noise,
-                torque,
-                sub_m,
-                sub_r,
-                sub_d,
-                keep_all,
-                Yall,
-                Uall,
-            )
-        finally:
-            numba.set_parallel_chunksize(old_chunk)
+
+    def launch(noise, keep_all, Yall, Uall, sub_m, sub_r, sub_d) -> None:
+        with _batch_lock:
+            # Chunks of 16 sets handed out on demand rather than one static half per core: when another
+            # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.
+            old_chunk = numba.set_parallel_chunksize(16)
+            try:
+                kernel.run_batch(
+                    x0,
+                    xh0,
+                    np.ascontiguousarray(ctrls[idx]),
+                    np.ascontiguousarray(pcs[idx]),
+                    observer_code(options.observer, c0.observer),
+                    saturation_code(options.saturation),
+                    bool(options.delay),
+                    options.substeps,
+                    Ts,
+                    float(options.omega_limit),
+                    qref,
+                    ref_deg,
+                    noise,
+                    torque,
+                    sub_m,
+                    sub_r,
+                    sub_d,
+                    keep_all,
+                    Yall,
+                    Uall,
+                )
+            finally:
+                numba.set_parallel_chunksize(old_chunk)
+
+    launch(noise, keep_all, Yall, Uall, sub_m, sub_r, sub_d)
+    if options.metrics_on == "twin" and np.any(noise):
+        # The metrics of the noise-free twins, as `simulate` takes them (sim/metrics.py).
+        one = np.full((1, 3, 1), np.nan)
+        launch(np.zeros_like(noise), False, one, one, sub_m, np.zeros_like(sub_r), np.zeros_like(sub_d))
     metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
     verdict = tuple(
         "design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P)

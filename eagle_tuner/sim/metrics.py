@@ -1,5 +1,7 @@
-"""Step-response metrics per axis, with their units in the field names.
+"""Every metric of a run, defined once, with its unit in its name (the page, the CLI and auto-tune
+all read these; docs/simulator.md has the same table).
 
+Step-response metrics (`AxisMetrics`, computed in the compiled kernel, sim.kernel.axis_metrics).
 The response of an axis is its Z-Y-X Euler angle (deg, core.quaternion.to_rpy) against the
 reference's. The event is the last change of that axis's reference (t = 0 if it never changes, so
 an initial tilt is a "step" from the tilt to zero); y0 is the angle then, r1 the final reference and
@@ -15,6 +17,26 @@ step = r1 - y0. Over the samples from the event on:
 
 rise_s, overshoot_pct and settling_s are None when not defined: |step| < 1e-3 deg (nothing to
 respond to), 90 % never reached (rise_s), still outside the band at the end (settling_s).
+
+Which response they are taken on: with measurement or process noise on, `simulate` also flies the
+run's noise-free twin (same scenario, gains, options and plant, noise off) and every metric is the
+twin's (SimOptions.metrics_on = "twin", the default). Noise makes the true attitude jitter by
+~0.13 deg (1 sigma) on eagle-2018, so a 2 % band round a 10 deg step (0.2 deg) is left again and
+again and a noisy settling time says when the last jitter happened (4.4 s where the response
+settles at 0.74 s). The metrics describe the design's response; the noisy trajectory is the
+flight. metrics_on = "flight" takes them on the noisy run instead (then compare settling times
+noise-free only).
+
+Saturation metrics (`AxisSaturation`, `saturation_profile`, numpy, from a run's arrays), which tell
+brief saturation from tracking lost:
+
+- share: fraction of the samples on which the axis's input was limited                  [1]
+- longest_s: the longest stretch of consecutive limited samples                         [s]
+- lost_at_s: tracking lost: the start of the first limited stretch during which the axis's
+  |r - y| rose by more than the run's band (2 % of its largest axis step, at least
+  0.05 deg) above its smallest value so far in the stretch: the limited input could not
+  stop the axis moving away from (or through) its reference. None: every limited
+  stretch was brief saturation, the error kept shrinking.                             [s]
 """
 
 from __future__ import annotations
@@ -24,10 +46,25 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..core.quaternion import to_rpy
 from . import kernel
 from .scenario import AXES
 
-__all__ = ["AxisMetrics", "Metrics", "METRIC_FIELDS", "METRIC_UNITS", "compute_metrics", "from_array"]
+__all__ = [
+    "AxisMetrics",
+    "Metrics",
+    "METRIC_FIELDS",
+    "METRIC_UNITS",
+    "compute_metrics",
+    "from_array",
+    "AxisSaturation",
+    "SATURATION_FIELDS",
+    "saturation_profile",
+    "angle_errors_deg",
+    "band_deg",
+    "BAND_FRACTION",
+    "MIN_BAND_DEG",
+]
 
 METRIC_FIELDS = ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
 METRIC_UNITS = {
@@ -110,3 +147,80 @@ def metric_array(
 
 def compute_metrics(q, q_ref, u, sat_bits, Ts) -> Metrics:
     return from_array(metric_array(q, q_ref, u, sat_bits, Ts))
+
+
+BAND_FRACTION = 0.02  #: the settling band: 2 % of the step
+MIN_BAND_DEG = 0.05  #: a band for runs without a step (kicks): below the preview's resolution
+SATURATION_FIELDS = ("share", "longest_s", "lost_at_s")
+
+
+@dataclass(frozen=True)
+class AxisSaturation:
+    """How an axis's input was limited over a run (module doc): share [1], longest_s [s], lost_at_s [s]."""
+
+    share: float
+    longest_s: float
+    lost_at_s: float | None
+
+    @property
+    def brief(self) -> bool:
+        """Limited at times, but tracking was never lost."""
+        return self.share > 0.0 and self.lost_at_s is None
+
+
+def angle_errors_deg(q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(errors (N, 3), steps (3,)) in degrees: reference minus attitude per Z-Y-X axis, wrapped to
+    [-180, 180), and each axis's step r1 - y0 as the step metrics define it (its error at the
+    axis's last reference change, sample 0 if it never changes)."""
+    r = np.degrees(to_rpy(q_ref))
+    e = (r - np.degrees(to_rpy(q)) + 180.0) % 360.0 - 180.0
+    steps = np.zeros(3)
+    if len(e):
+        for j in range(3):
+            moved = np.flatnonzero(np.abs(np.diff(r[:, j])) > 1e-6)
+            steps[j] = e[moved[-1] + 1 if moved.size else 0, j]
+    return e, steps
+
+
+def band_deg(steps: np.ndarray, errors: np.ndarray) -> float:
+    """The run's band (deg): 2 % of its largest axis step; without a step (a kick), 2 % of the
+    largest error; at least MIN_BAND_DEG."""
+    peak = float(np.max(np.abs(steps))) if len(steps) else 0.0
+    if peak < 1e-3 and errors.size:
+        peak = float(np.max(np.abs(errors)))
+    return max(BAND_FRACTION * peak, MIN_BAND_DEG)
+
+
+def _stretches(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends exclusive) of the runs of True in a 1-d bool array."""
+    d = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def saturation_profile(
+    saturated: np.ndarray, errors: np.ndarray, Ts: float, band: float
+) -> tuple[AxisSaturation, AxisSaturation, AxisSaturation]:
+    """Per axis: AxisSaturation of the (N, 3) limited flags and (N, 3) errors (deg) (module doc).
+
+    A stretch's error growth is the largest rise of |e| above its running minimum from the
+    stretch's first sample to the first sample after it (where the last limited input has acted):
+    an error that shrinks, then grows again while the input is still limited (an overshoot the
+    limited brake could not stop) counts, as does one that grows from the start.
+    """
+    out = []
+    n = saturated.shape[0]
+    for j in range(3):
+        flags = np.asarray(saturated[:, j], dtype=bool)
+        if n == 0 or not flags.any():
+            out.append(AxisSaturation(0.0, 0.0, None))
+            continue
+        starts, ends = _stretches(flags)
+        a = np.abs(errors[:, j])
+        lost = None
+        for k0, k1 in zip(starts, ends):
+            seg = a[k0 : min(k1, n - 1) + 1]
+            if np.max(seg - np.minimum.accumulate(seg)) > band:
+                lost = float(k0 * Ts)
+                break
+        out.append(AxisSaturation(float(flags.mean()), float((ends - starts).max() * Ts), lost))
+    return (out[0], out[1], out[2])

@@ -38,6 +38,8 @@ class SimOptions:
     "diverged" and stops; observer_init: "true" starts the estimate at the true initial state,
     "zero" at hover. sensor_var (6,) / process_var (3,): None takes them from the Design's
     ObserverSpec when a Design is simulated, else core.design.ObserverSpec()'s defaults.
+    metrics_on: "twin" (default) takes a noisy run's metrics on its noise-free twin, which
+    `simulate` flies alongside (sim/metrics.py says why); "flight" on the noisy run itself.
     """
 
     substeps: int = 4
@@ -51,6 +53,7 @@ class SimOptions:
     observer_init: Literal["true", "zero"] = "true"
     sensor_var: tuple | None = None
     process_var: tuple | None = None
+    metrics_on: Literal["twin", "flight"] = "twin"
 
     def __post_init__(self) -> None:
         s = self.substeps
@@ -69,5 +72,7 @@ class SimOptions:
             raise SimError("omega_limit", w, "a positive number of rad/s")
         if self.observer_init not in ("true", "zero"):
             raise SimError("observer_init", self.observer_init, "'true' or 'zero'")
+        if self.metrics_on not in ("twin", "flight"):
+            raise SimError("metrics_on", self.metrics_on, "'twin' or 'flight'")
         object.__setattr__(self, "sensor_var", _variances("sensor_var", self.sensor_var, 6))
         object.__setattr__(self, "process_var", _variances("process_var", self.process_var, 3))

@@ -22,6 +22,8 @@ class SimResult:
     feedback); u (N, 3) the command after saturation; q_ref (N, 4); motor_speeds (N, 4) rps =
     n_h + MOTOR_MIX @ n; saturated (N, 3) bool per axis; metrics per axis; verdict "stable" or
     "diverged", with diverged_at_s the first time the state left the finite / |w| <= omega_limit set.
+    twin: with noise on (and SimOptions.metrics_on "twin"), the noise-free twin run whose metrics
+    `metrics` are (sim/metrics.py); None when the run is noise-free or metrics_on is "flight".
 
     motor_speeds and saturated are formed from the kernel's rows on first access: most callers (a
     slider's preview, auto-tune, a batch) read only q, u and the metrics, and building both arrays
@@ -44,6 +46,7 @@ class SimResult:
     motor_mix: np.ndarray = field(
         default_factory=lambda: np.zeros((4, 3)), repr=False
     )  # core.params.MOTOR_MIX
+    twin: SimResult | None = None
 
     @cached_property
     def motor_speeds(self) -> np.ndarray:
@@ -67,6 +70,7 @@ class SimResult:
             "Ts_s": self.Ts,
             "metrics": self.metrics.as_dict(),
             "metric_units": dict(METRIC_UNITS),
+            "metrics_on": "flight" if self.twin is None else "noise-free twin",
         }
         if arrays:
             for name in ("t", "q", "omega", "n", "u", "xhat", "q_ref", "motor_speeds"):

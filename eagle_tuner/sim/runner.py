@@ -10,6 +10,7 @@ stepper and `simulate` with the same seed fly the same flight.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -56,6 +57,7 @@ class Prepared:
     qref: np.ndarray
     noise: np.ndarray  # (N, 9), already scaled
     torque: np.ndarray
+    twin: bool = False  # fly the noise-free twin too and take the metrics on it (SimOptions.metrics_on)
 
 
 def as_controller(controller) -> tuple[Controller, ObserverSpec]:
@@ -154,6 +156,7 @@ def prepare(
         qref=qref,
         noise=noise_block(options, spec, t.size),
         torque=torque,
+        twin=options.metrics_on == "twin" and (options.noise or options.process_noise),
     )
 
 
@@ -190,7 +193,11 @@ def _run_kernel(
 
 def run_prepared(pr: Prepared) -> SimResult:
     rows, diverged, X, XH, U, S = _run_kernel(pr, pr.pc)
-    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
+    r = make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
+    if pr.twin:  # metrics on the noise-free twin (sim/metrics.py: noise makes settling meaningless)
+        twin = run_prepared(dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False))
+        r = dataclasses.replace(r, metrics=twin.metrics, twin=twin)
+    return r
 
 
 def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:

@@ -9,7 +9,7 @@ from ...core import quaternion as quat
 from ...core.model import STATE_NAMES
 from ..render import matrix_markdown
 
-__all__ = ["diff_markdown", "checks_markdown", "predict", "CHECKS"]
+__all__ = ["diff_markdown", "checks_markdown", "predict", "CHECKS", "verdict_markdown"]
 
 #: The vehicle's checks in the protocol's order (docs/protocol.md, "Applying gains").
 CHECKS = (
@@ -75,6 +75,19 @@ def checks_markdown(gs: dict, info, armed: bool) -> str:
         f"{'armed' if armed else 'disarmed'}.\n\nChecked here against those rules: {verdict}"
     )
     return "\n".join(lines)
+
+
+def verdict_markdown(verdict) -> str | None:
+    """The push dialog's line on the design's nonlinear verdict (sim.judge of the Tune preview):
+    None when it is fine (nothing to confirm), else a warning the user must acknowledge."""
+    if verdict is None:
+        return "The nonlinear preview has not run yet (the simulator is warming up): its verdict is unknown."
+    if verdict.fine:
+        return None
+    return (
+        f"⚠️ **The vehicle's checks are linear; the nonlinear preview {verdict.headline}.** "
+        f"{verdict.detail}. Tick the box to push it anyway."
+    )
 
 
 def predict(params, active: dict | None, history: list):

@@ -20,7 +20,7 @@ from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ..linkhub import HISTORY_S
 from ..plots import LIVE_POINTS, TimePlots
-from .push import checks_markdown, diff_markdown, predict
+from .push import checks_markdown, diff_markdown, predict, verdict_markdown
 
 __all__ = ["VehiclePanel"]
 
@@ -276,12 +276,26 @@ class VehiclePanel:
         with modal:
             self.tab.client.gui.add_markdown(diff_markdown(gs, active))
             self.tab.client.gui.add_markdown(checks_markdown(gs, info, armed))
-            go = self.tab.client.gui.add_button(f"Push {gs['id']} to {name}", color="red")
+            # The nonlinear verdict (h6): a design that is not "fine" needs a tick before Push.
+            verdict = self.tab.session.snapshot()[2].verdict
+            warn = verdict_markdown(verdict)
+            if warn is not None:
+                self.tab.client.gui.add_markdown(warn)
+            ack = None
+            if verdict is not None and not verdict.fine:
+                ack = self.tab.client.gui.add_checkbox("push anyway", False)
+            go = self.tab.client.gui.add_button(
+                f"Push {gs['id']} to {name}", color="red", disabled=ack is not None
+            )
+            if ack is not None:
+                ack.on_update(lambda _e: setattr(go, "disabled", not ack.value))
             cancel = self.tab.client.gui.add_button("Cancel")
         self._modal = modal
 
         @go.on_click
         def _(_e) -> None:
+            if ack is not None and not ack.value:
+                return
             modal.close()
             self._do_push(name, gs)
 
