@@ -82,3 +82,13 @@ def test_real_process_bad_argument():
         timeout=60,
     )
     assert out.returncode == 2 and "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_noise_does_not_make_settling_meaningless(capsys):
+    """Issue 12 item 3: noise on (the default) reported settling 4.38 s; the response settles at ~0.74 s."""
+    assert main(["simulate", "--step", "roll:10@0.5"]) == 0
+    out = capsys.readouterr().out
+    roll = next(line for line in out.splitlines() if line.startswith("roll")).split()
+    assert float(roll[3]) == pytest.approx(0.74, abs=0.02)  # settling_s, as without noise
+    assert "metrics on the noise-free twin" in out and "scenario cli: step to roll 10 deg at 0.5 s" in out
+    assert "nonlinear verdict: fine" in out

@@ -30,6 +30,7 @@ class ClockStats:
     missed: int  #: samples started more than Ts/2 late, plus slots skipped after a stall
     max_late: float  #: worst lateness seen (s)
     resyncs: int  #: stalls longer than max_lag that moved the schedule
+    period: float = 0.0  #: s between deadlines (1 / fs)
 
 
 class FixedRateClock:
@@ -78,7 +79,11 @@ class FixedRateClock:
     @property
     def stats(self) -> ClockStats:
         return ClockStats(
-            samples=self._k, missed=self._missed, max_late=self._max_late, resyncs=self._resyncs
+            samples=self._k,
+            missed=self._missed,
+            max_late=self._max_late,
+            resyncs=self._resyncs,
+            period=self.period,
         )
 
     @property
