@@ -172,13 +172,17 @@ def angle_errors_deg(q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.n
     """(errors (N, 3), steps (3,)) in degrees: reference minus attitude per Z-Y-X axis, wrapped to
     [-180, 180), and each axis's step r1 - y0 as the step metrics define it (its error at the
     axis's last reference change, sample 0 if it never changes)."""
-    r = np.degrees(to_rpy(q_ref))
-    e = (r - np.degrees(to_rpy(q)) + 180.0) % 360.0 - 180.0
+    n = len(q)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(3)
+    ang = np.degrees(to_rpy(np.concatenate([q_ref, q])))  # one call: ~half the cost of two
+    r = ang[:n]
+    e = (r - ang[n:] + 180.0) % 360.0 - 180.0
+    moved = np.abs(np.diff(r, axis=0)) > 1e-6  # (N-1, 3); the same tolerance as the kernel's
     steps = np.zeros(3)
-    if len(e):
-        for j in range(3):
-            moved = np.flatnonzero(np.abs(np.diff(r[:, j])) > 1e-6)
-            steps[j] = e[moved[-1] + 1 if moved.size else 0, j]
+    for j in range(3):
+        k = np.flatnonzero(moved[:, j])
+        steps[j] = e[k[-1] + 1 if k.size else 0, j]
     return e, steps
 
 
@@ -209,9 +213,10 @@ def saturation_profile(
     """
     out = []
     n = saturated.shape[0]
+    hit = saturated.any(axis=0) if n else np.zeros(3, dtype=bool)
     for j in range(3):
         flags = np.asarray(saturated[:, j], dtype=bool)
-        if n == 0 or not flags.any():
+        if not hit[j]:
             out.append(AxisSaturation(0.0, 0.0, None))
             continue
         starts, ends = _stretches(flags)

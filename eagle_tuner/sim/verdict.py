@@ -132,10 +132,12 @@ def judge(result: SimResult) -> Verdict:
     end = float(r.t[-1]) if n else 0.0
     tail = max(1, n // 10)
     outside = np.abs(errors) > band
-    last_out = [int(np.flatnonzero(outside[:, j])[-1]) if outside[:, j].any() else -1 for j in range(3)]
-    for j in range(3):
+    # last sample outside the band per axis (-1: never): argmax of the reversed rows
+    rev = outside[::-1]
+    last_out = np.where(rev.any(axis=0), n - 1 - np.argmax(rev, axis=0), -1) if n else np.full(3, -1)
+    for j in np.flatnonzero(last_out >= n - tail):  # sign changes only where the tail is still out
         flips = _sign_changes(errors[:, j], band)
-        if np.count_nonzero(flips >= n // 2) >= 2 and last_out[j] >= n - tail:
+        if np.count_nonzero(flips >= n // 2) >= 2:
             amp = float(np.max(np.abs(errors[n // 2 :, j])))
             return verdict(
                 "oscillating",
