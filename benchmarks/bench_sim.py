@@ -155,13 +155,16 @@ def main() -> int:
     p = presets.load("eagle-2018")
     d = p.design()
     sc = sim.Scenario.tilt(Q0)
-    opts = sim.SimOptions()  # observer in the loop, noise, physical saturation, 4 substeps
+    # observer in the loop, noise, physical saturation, 4 substeps; metrics on this run itself: the
+    # default ("twin") flies the noise-free twin too for its metrics, timed separately below
+    opts = sim.SimOptions(metrics_on="flight")
     print(
         f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work skews medians)"
     )
     print("warm-up in this process:", {k: round(v, 3) for k, v in sim.warm_up().items()}, "s")
 
     ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200, "ours")
+    twin = median_time(lambda: sim.simulate(p.params, d, sc, sim.SimOptions()), 200)
     pr = prepare(p.params, d, sc, opts)
     n = pr.t.size
     bufs = (np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, np.uint8))
@@ -193,6 +196,10 @@ def main() -> int:
     print(
         f"  of which kernel.run              {1e3 * kern:9.3f} ms   ({100 * kern / ours:.0f} % of the call; "
         f"the rest: prepare, metrics, result)   target <= 0.4 ms for the whole call"
+    )
+    print(
+        f"  default metrics_on='twin'        {1e3 * twin:9.3f} ms   ({twin / ours:.2f}x: the noise-free twin "
+        "flown for the metrics, docs/simulator.md)"
     )
     # Cost per 5 s of flight must not depend on the run's length (issue 13, item 8): a noise-free
     # full-state run decays towards subnormal floats unless the kernel flushes them (sim/kernel.py).
