@@ -213,7 +213,8 @@ def saturation_profile(
     """
     out = []
     n = saturated.shape[0]
-    hit = saturated.any(axis=0) if n else np.zeros(3, dtype=bool)
+    hit = np.zeros(3, dtype=bool)
+    np.any(np.asarray(saturated, dtype=bool).reshape(n, 3), axis=0, out=hit)
     for j in range(3):
         flags = np.asarray(saturated[:, j], dtype=bool)
         if not hit[j]:

@@ -135,7 +135,7 @@ def judge(result: SimResult) -> Verdict:
     # last sample outside the band per axis (-1: never): argmax of the reversed rows
     rev = outside[::-1]
     last_out = np.where(rev.any(axis=0), n - 1 - np.argmax(rev, axis=0), -1) if n else np.full(3, -1)
-    for j in np.flatnonzero(last_out >= n - tail):  # sign changes only where the tail is still out
+    for j in (int(k) for k in np.flatnonzero(last_out >= n - tail)):  # only where the tail is still out
         flips = _sign_changes(errors[:, j], band)
         if np.count_nonzero(flips >= n // 2) >= 2:
             amp = float(np.max(np.abs(errors[n // 2 :, j])))
@@ -145,20 +145,20 @@ def judge(result: SimResult) -> Verdict:
                 AXES[j],
                 f"{AXES[j]} still swings +-{amp:.1f} deg in the second half of the run (to {end:.2f} s)",
             )
-    lost = [(s.lost_at_s, j) for j, s in enumerate(sat) if s.lost_at_s is not None]
+    lost = [(s.lost_at_s, i) for i, s in enumerate(sat) if s.lost_at_s is not None]
     if lost:
-        at, j = min(lost)
-        s = sat[j]
+        at, i = min(lost)
+        s = sat[i]
         return verdict(
             "saturation-limited",
             at,
-            AXES[j],
-            f"{AXES[j]} input limited for up to {1000 * s.longest_s:.0f} ms ({100 * s.share:.1f} % of samples) "
+            AXES[i],
+            f"{AXES[i]} input limited for up to {1000 * s.longest_s:.0f} ms ({100 * s.share:.1f} % of samples) "
             f"and its error grew at {at:.2f} s: the limits, not the design, shape the response",
         )
-    unsettled = [j for j in range(3) if n and last_out[j] == n - 1]
+    unsettled = [a for a in range(3) if n and last_out[a] == n - 1]
     if unsettled:
-        j = max(unsettled, key=lambda j: abs(errors[-1, j]))
+        j = max(unsettled, key=lambda a: abs(errors[-1, a]))
         return verdict(
             "slow",
             end,
