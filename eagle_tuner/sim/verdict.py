@@ -2,7 +2,8 @@
 
 The vehicle's checks (docs/protocol.md) are linear: a stable Ad - Bd K says nothing about what the
 limited inputs and the quaternion plant do with a 10 deg step. `judge` says it, from one run (the
-noise-free twin when the run had noise, like the metrics), in this order, the first that holds:
+noise-free twin when the run had noise, like the metrics; the noisy flight stopping counts too), in
+this order, the first that holds:
 
 - **diverged** at t: the simulator stopped the run (a state not finite or |w| > omega_limit), or the
   attitude error angle 2 acos |<q_ref, q>| passed LOST_DEG = 90 deg: the loop has lost the attitude
@@ -113,11 +114,15 @@ def judge(result: SimResult) -> Verdict:
     def verdict(kind, at, axis, detail) -> Verdict:
         return Verdict(kind, at, axis, detail, band, sat)
 
-    if r.verdict == "diverged":
-        at = r.diverged_at_s
-        return verdict(
-            "diverged", at, None, f"the simulator stopped the run at {at:.2f} s (|w| beyond its limit)"
-        )
+    for run, what in ((result, "the run"), (r, "its noise-free twin")):  # the flight stopping counts too
+        if run.verdict == "diverged":
+            at = run.diverged_at_s
+            return verdict(
+                "diverged",
+                at,
+                None,
+                f"the simulator stopped {what} at {at:.2f} s (a state not finite or |w| beyond omega_limit)",
+            )
     dot = np.abs(np.sum(r.q * r.q_ref, axis=1))
     err = np.degrees(2.0 * np.arccos(np.minimum(1.0, dot)))
     over = np.flatnonzero(err > LOST_DEG)
