@@ -60,3 +60,7 @@ def test_the_preview_shows_what_simulate_returned_and_names_its_scenario(preset)
     assert p.metrics == r.metrics and p.verdict == sim.judge(r)
     assert p.scenario == sim.tune_step().describe(d.observer)
     assert p.scenario.startswith("tune-step: step to roll 10, pitch 10, yaw 10 deg at 0 s; 1.5 s; noise off")
+    # The page's copies of the Tune step (kept so the page starts without importing the simulator)
+    from eagle_tuner.app import preview
+
+    assert preview.STEP_DEG == sim.TUNE_STEP_DEG and preview.DURATION == sim.TUNE_DURATION_S
