@@ -1,0 +1,626 @@
+"""A recorded flight as arrays: the original EAGLE firmware's binary log or the project's MCAP.
+
+`FlightLog` holds the samples of one vehicle, in time order, that carry a rotation (unit measured
+quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders give the same API:
+
+- `load_dat(path_or_bytes)`: the original firmware's log, a flat array of 208-byte records (52
+  little-endian four-byte words, ``../shared/flights/README.md``; `RECORD_DTYPE` names every field).
+  A record becomes a sample when its measured quaternion is a rotation (| |q| - 1 | < 1e-3) and its
+  numbers are finite; the others are counted in `FlightLog.skipped` with the reason. The file is
+  refused (`FlightError`, naming the record) when its size is not a multiple of 208 bytes, when a
+  frametime is not finite, or when frametime runs backwards.
+- `load_mcap(path_or_bytes)`: ``eagle.telemetry/1`` messages (docs/protocol.md) on
+  ``<prefix>/<vehicle>/telemetry``, as the link's recorder and ``eagle-tuner import`` write them;
+  motor commands from ``<prefix>/<vehicle>/eagle_log`` when the recording was imported from a log.
+- `load(path_or_bytes)`: either, by the MCAP magic bytes.
+- `from_arrays(...)`: plain arrays (a live recording as it grows).
+
+Armed: in a log, the attitude loop running (some u != 0; the firmware holds u = 0 on the ground
+with the motors off); in telemetry, the message's ``armed``. A flight is an armed stretch of at
+least `MIN_FLIGHT_S` that, when motor commands are known, reaches flight throttle (a motor command
+>= `FLIGHT_MOTOR`): spinning the props up on the ground is not a flight.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "FlightError",
+    "FlightLog",
+    "FlightSpan",
+    "RECORD_SIZE",
+    "RECORD_DTYPE",
+    "RECORD_FIELDS",
+    "LOOP_HZ",
+    "MIN_FLIGHT_S",
+    "FLIGHT_MOTOR",
+    "UNIT_TOL",
+    "read_records",
+    "load_dat",
+    "load_mcap",
+    "load",
+    "from_arrays",
+    "find_flights",
+]
+
+Source = str | os.PathLike | bytes | bytearray | memoryview
+
+#: Bytes per record of the firmware's log (52 four-byte words).
+RECORD_SIZE = 208
+#: The firmware's control loop rate, Hz: seq counts its samples.
+LOOP_HZ = 238.0
+#: Shortest armed stretch that counts as a flight, s.
+MIN_FLIGHT_S = 1.0
+#: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
+FLIGHT_MOTOR = 0.3
+#: A measured quaternion is a rotation when | |q| - 1 | < UNIT_TOL.
+UNIT_TOL = 1e-3
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+#: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
+RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
+    ("mode", "u", 1),
+    ("frametime", "f", 1),
+    ("tuning", "f", 1),
+    ("size", "u", 1),
+    ("q_ref", "f", 4),
+    ("q", "f", 4),
+    ("w", "f", 3),
+    ("u", "f", 3),
+    ("q_hat", "f", 4),
+    ("w_hat", "f", 3),
+    ("n_hat", "f", 3),
+    ("motors", "f", 4),
+    ("h_ref", "f", 1),
+    ("h", "f", 1),
+    ("u_t", "f", 1),
+    ("n_hat_alt", "f", 1),
+    ("h_hat", "f", 1),
+    ("v_hat", "f", 1),
+    ("thrust", "f", 1),
+    ("yaw_offset", "f", 1),
+    ("rc", "f", 4),
+    ("configuration", "u", 1),
+    ("counters", "u", 7),
+)
+RECORD_DTYPE = np.dtype(
+    [(name, f"<{kind}4", (n,)) if n > 1 else (name, f"<{kind}4") for name, kind, n in RECORD_FIELDS]
+)
+assert RECORD_DTYPE.itemsize == RECORD_SIZE
+
+
+class FlightError(ValueError):
+    """A log or recording that cannot be read: carries the field, the value and what was expected."""
+
+    def __init__(self, field: str, value: Any, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field} = {value!r}: expected {expected}")
+
+
+@dataclass(frozen=True)
+class FlightSpan:
+    """One flight: samples start..stop-1 of its FlightLog, from start_s to end_s (s, the log's clock)."""
+
+    index: int  #: 0-based number of the flight in its log
+    start: int  #: first sample (index into the FlightLog's arrays)
+    stop: int  #: one past the last sample
+    start_s: float  #: t of the first sample, s
+    end_s: float  #: t of the last sample, s
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def samples(self) -> int:
+        return self.stop - self.start
+
+    def as_dict(self) -> dict:
+        return {
+            "index": self.index,
+            "start": self.start,
+            "stop": self.stop,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "duration_s": self.duration_s,
+            "samples": self.samples,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class FlightLog:
+    """The samples of one recorded vehicle, k = 0..N-1, in time order (read-only arrays).
+
+    t (N,) s on the vehicle's clock (a log: seconds since the flight controller booted);
+    q (N, 4) measured attitude (w, x, y, z), unit; w (N, 3) measured body rates, rad/s;
+    u (N, 3) attitude control signals as applied (fractions of full throttle);
+    n_hat (N, 3) the vehicle observer's motor-speed deviations, rps (the seed's model);
+    q_ref (N, 4) reference attitude (w, x, y, z); armed (N,) bool (module doc);
+    thrust (N,) total thrust signal (0 where the log has none); motors (N, 4) motor commands
+    (PWM duty 0..1) or None when not recorded; seq (N,) int64 the control sample index at
+    `fs` (a log: round((t - t[0]) * 238), so gaps of ~7 samples between records are visible).
+    flights: the armed stretches (FlightSpan, module doc). record (N,) int64: the sample's record
+    (a log) or message (MCAP) index in the source. records: records/messages read; skipped:
+    reason -> how many records were not made samples.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    w: np.ndarray
+    u: np.ndarray
+    n_hat: np.ndarray
+    q_ref: np.ndarray
+    armed: np.ndarray
+    thrust: np.ndarray
+    motors: np.ndarray | None
+    seq: np.ndarray
+    flights: tuple[FlightSpan, ...] = ()
+    vehicle: str = ""
+    source: str = ""
+    fs: float = LOOP_HZ
+    record: np.ndarray | None = None
+    records: int = 0
+    skipped: Mapping[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def span_s(self) -> float:
+        """Time from the first to the last sample, s."""
+        return float(self.t[-1] - self.t[0]) if len(self) else 0.0
+
+    @property
+    def median_step_s(self) -> float:
+        """Median time between samples, s (a log: ~29 ms, one record per ~7 control samples)."""
+        return float(np.median(np.diff(self.t))) if len(self) > 1 else 0.0
+
+    def slice(self, start: int, stop: int) -> FlightLog:
+        """Samples start..stop-1 as a FlightLog of their own (flights found again)."""
+        n = len(self)
+        start, stop, _ = slice(start, stop).indices(n)
+        return _make(
+            t=self.t[start:stop],
+            q=self.q[start:stop],
+            w=self.w[start:stop],
+            u=self.u[start:stop],
+            n_hat=self.n_hat[start:stop],
+            q_ref=self.q_ref[start:stop],
+            armed=self.armed[start:stop],
+            thrust=self.thrust[start:stop],
+            motors=None if self.motors is None else self.motors[start:stop],
+            seq=self.seq[start:stop],
+            record=None if self.record is None else self.record[start:stop],
+            vehicle=self.vehicle,
+            source=self.source,
+            fs=self.fs,
+            records=stop - start,
+            skipped={},
+        )
+
+    def flight(self, index: int) -> FlightLog:
+        """The samples of flight `index` (0-based), FlightError if there is no such flight."""
+        if (
+            isinstance(index, bool)
+            or not isinstance(index, (int, np.integer))
+            or not (0 <= index < len(self.flights))
+        ):
+            raise FlightError(
+                "flight",
+                index,
+                f"a flight number in 0..{len(self.flights) - 1}"
+                if self.flights
+                else "a log with a flight (none found: no armed stretch reaches flight throttle)",
+            )
+        f = self.flights[int(index)]
+        return self.slice(f.start, f.stop)
+
+    def summary(self) -> dict:
+        """JSON-ready description: vehicle, source, samples, records, skipped, span, flights."""
+        return {
+            "vehicle": self.vehicle,
+            "source": self.source,
+            "samples": len(self),
+            "records": self.records,
+            "skipped": dict(self.skipped),
+            "start_s": float(self.t[0]) if len(self) else None,
+            "end_s": float(self.t[-1]) if len(self) else None,
+            "span_s": self.span_s,
+            "median_step_s": self.median_step_s,
+            "motors": self.motors is not None,
+            "flights": [f.as_dict() for f in self.flights],
+        }
+
+
+def find_flights(
+    t: np.ndarray, armed: np.ndarray, motors: np.ndarray | None = None
+) -> tuple[FlightSpan, ...]:
+    """The flights of the module doc: armed stretches >= MIN_FLIGHT_S reaching FLIGHT_MOTOR."""
+    a = np.asarray(armed, dtype=bool)
+    if a.size == 0:
+        return ()
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], a.astype(np.int8), [0]])))
+    out: list[FlightSpan] = []
+    for s, e in zip(edges[::2], edges[1::2]):
+        s, e = int(s), int(e)
+        if t[e - 1] - t[s] < MIN_FLIGHT_S:
+            continue
+        if motors is not None and not np.max(motors[s:e]) >= FLIGHT_MOTOR:
+            continue
+        out.append(FlightSpan(len(out), s, e, float(t[s]), float(t[e - 1])))
+    return tuple(out)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _make(**kw) -> FlightLog:
+    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record")
+    for k in arrays:
+        if kw.get(k) is not None:
+            kw[k] = _ro(np.ascontiguousarray(kw[k]))
+    kw["flights"] = find_flights(kw["t"], kw["armed"], kw.get("motors"))
+    return FlightLog(**kw)
+
+
+# -- plain arrays ------------------------------------------------------------------------------------
+
+
+def _array(name: str, value, cols: int | None, n: int | None, dtype=float) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=dtype)
+    except (TypeError, ValueError):
+        raise FlightError(name, type(value).__name__, "an array of numbers") from None
+    want = (n,) if cols is None else (n, cols)
+    if (
+        a.ndim != len(want)
+        or (cols is not None and a.shape[1] != cols)
+        or (n is not None and a.shape[0] != n)
+    ):
+        shape = "(N,)" if cols is None else f"(N, {cols})"
+        raise FlightError(f"{name}.shape", list(a.shape), f"{shape} with N = len(t)")
+    if dtype is float:
+        bad = ~np.isfinite(a)
+        if bad.any():
+            k = int(np.argwhere(bad)[0][0])
+            raise FlightError(f"{name}[{k}]", a[k].tolist(), "finite numbers")
+    return a
+
+
+def from_arrays(
+    t,
+    q,
+    w,
+    u,
+    n_hat,
+    q_ref,
+    armed,
+    *,
+    thrust=None,
+    motors=None,
+    seq=None,
+    fs: float = LOOP_HZ,
+    vehicle: str = "",
+    source: str = "arrays",
+) -> FlightLog:
+    """A FlightLog from plain arrays (shapes and units as FlightLog's), validated.
+
+    t must not decrease; q must be unit (| |q| - 1 | < UNIT_TOL) and finite; seq defaults to
+    round((t - t[0]) fs). FlightError names the first offending field and sample.
+    """
+    t = _array("t", t, None, None)
+    n = t.size
+    q = _array("q", q, 4, n)
+    w, u, n_hat = (_array(k, v, 3, n) for k, v in (("w", w), ("u", u), ("n_hat", n_hat)))
+    q_ref = _array("q_ref", q_ref, 4, n)
+    armed_a = _array("armed", armed, None, n, dtype=bool)
+    thrust_a = np.zeros(n) if thrust is None else _array("thrust", thrust, None, n)
+    motors_a = None if motors is None else _array("motors", motors, 4, n)
+    dt = np.diff(t)
+    if np.any(dt < 0):
+        k = int(np.argmax(dt < 0)) + 1
+        raise FlightError(f"t[{k}]", float(t[k]), f"times not decreasing (t[{k - 1}] = {float(t[k - 1])!r})")
+    off = np.abs(np.linalg.norm(q, axis=1) - 1.0) >= UNIT_TOL
+    if off.any():
+        k = int(np.argmax(off))
+        raise FlightError(f"q[{k}]", q[k].tolist(), f"a unit quaternion (| |q| - 1 | < {UNIT_TOL:g})")
+    if seq is None:
+        seq_a = np.round((t - t[0]) * fs).astype(np.int64) if n else np.zeros(0, np.int64)
+    else:
+        seq_a = _array("seq", seq, None, n, dtype=np.int64)
+    return _make(
+        t=t,
+        q=q,
+        w=w,
+        u=u,
+        n_hat=n_hat,
+        q_ref=q_ref,
+        armed=armed_a,
+        thrust=thrust_a,
+        motors=motors_a,
+        seq=seq_a,
+        record=np.arange(n, dtype=np.int64),
+        vehicle=vehicle,
+        source=source,
+        fs=float(fs),
+        records=n,
+        skipped={},
+    )
+
+
+# -- the firmware's binary log ------------------------------------------------------------------------
+
+
+def _read_bytes(src: Source, what: str) -> tuple[bytes | memoryview, str]:
+    if isinstance(src, (bytes, bytearray, memoryview)):
+        return memoryview(src).cast("B"), f"<{len(src)} bytes>"
+    path = os.fspath(src)
+    try:
+        with open(path, "rb") as f:
+            return f.read(), str(path)
+    except OSError as e:
+        raise FlightError(what, str(path), f"a readable file ({e.strerror})") from None
+
+
+def read_records(src: Source) -> np.ndarray:
+    """The log's records as a structured array of RECORD_DTYPE (N,) (no check beyond the size)."""
+    data, name = _read_bytes(src, "log")
+    size = len(data)
+    if size % RECORD_SIZE:
+        raise FlightError(
+            "log size",
+            f"{size} bytes ({name})",
+            f"a multiple of {RECORD_SIZE} bytes (whole records; {size // RECORD_SIZE} records and "
+            f"{size % RECORD_SIZE} bytes left over: a truncated or different file)",
+        )
+    return np.frombuffer(data, dtype=RECORD_DTYPE)
+
+
+def check_time(frametime: np.ndarray) -> None:
+    """Refuse a non-finite frametime or one that runs backwards, naming the record (FlightError)."""
+    t = np.asarray(frametime, dtype=np.float64)
+    bad = ~np.isfinite(t)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise FlightError(f"record {k} frametime", float(t[k]), "a finite time in s")
+    back = np.diff(t) < 0
+    if back.any():
+        k = int(np.argmax(back)) + 1
+        raise FlightError(
+            f"record {k} frametime",
+            float(t[k]),
+            f">= {float(t[k - 1])!r} s of record {k - 1} (frametime running forwards; byte offset "
+            f"{k * RECORD_SIZE})",
+        )
+
+
+def record_validity(rec: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """(valid (N,) bool, reason -> count) for records that become samples (module doc)."""
+    q = rec["q"].astype(np.float64)
+    nq = np.sqrt(np.einsum("ij,ij->i", q, q))
+    zero = nq == 0.0
+    off = ~zero & ~(np.abs(nq - 1.0) < UNIT_TOL)  # NaN compares False: counted as not unit
+    finite = np.ones(rec.size, dtype=bool)
+    for name in ("q_ref", "w", "u", "n_hat", "motors", "thrust"):
+        v = rec[name]
+        finite &= np.isfinite(v).all(axis=1) if v.ndim == 2 else np.isfinite(v)
+    t = rec["frametime"].astype(np.float64)
+    repeat = np.zeros(rec.size, dtype=bool)
+    repeat[1:] = t[1:] == t[:-1]
+    valid = ~zero & ~off & finite & ~repeat
+    skipped: dict[str, int] = {}
+    for reason, mask in (
+        ("q = (0, 0, 0, 0): IMU not ready", zero),
+        (f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})", off),
+        ("non-finite q_ref, w, u, n_hat, motors or thrust", ~zero & ~off & ~finite),
+        ("same frametime as the record before", ~zero & ~off & finite & repeat),
+    ):
+        c = int(np.count_nonzero(mask))
+        if c:
+            skipped[reason] = c
+    return valid, skipped
+
+
+def load_dat(src: Source, *, vehicle: str | None = None) -> FlightLog:
+    """A FlightLog from the original firmware's binary log (module doc); vehicle defaults to the stem."""
+    rec = read_records(src)
+    name = "" if isinstance(src, (bytes, bytearray, memoryview)) else os.fspath(src)
+    if vehicle is None:
+        vehicle = os.path.splitext(os.path.basename(name))[0] if name else "eagle"
+    if rec.size == 0:
+        raise FlightError("log", name or "<0 bytes>", "at least one record")
+    check_time(rec["frametime"])
+    valid, skipped = record_validity(rec)
+    idx = np.flatnonzero(valid)
+    r = rec[idx]
+    f64 = lambda k: r[k].astype(np.float64)  # noqa: E731
+    t = f64("frametime")
+    u = f64("u")
+    seq = np.round((t - t[0]) * LOOP_HZ).astype(np.int64) if t.size else np.zeros(0, np.int64)
+    return _make(
+        t=t,
+        q=f64("q"),
+        w=f64("w"),
+        u=u,
+        n_hat=f64("n_hat"),
+        q_ref=f64("q_ref"),
+        armed=np.any(u != 0.0, axis=1),
+        thrust=f64("thrust"),
+        motors=f64("motors"),
+        seq=seq,
+        record=idx.astype(np.int64),
+        vehicle=vehicle,
+        source=name or f"<{rec.size * RECORD_SIZE} bytes>",
+        fs=LOOP_HZ,
+        records=int(rec.size),
+        skipped=skipped,
+    )
+
+
+# -- the project's MCAP -------------------------------------------------------------------------------
+
+_TELEMETRY_KEYS = ("t", "q", "w", "u", "n_hat", "q_ref", "armed")
+
+
+def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
+    """A FlightLog from the telemetry of one vehicle in an MCAP recording (module doc).
+
+    Samples are ordered by t; messages whose q is not a unit quaternion are counted in `skipped`.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    if isinstance(src, (bytes, bytearray, memoryview)):
+        stream: Any = io.BytesIO(bytes(src))
+        name = f"<{len(src)} bytes>"
+    else:
+        name = os.fspath(src)
+        try:
+            stream = open(name, "rb")
+        except OSError as e:
+            raise FlightError("recording", name, f"a readable MCAP file ({e.strerror})") from None
+    tele: dict[str, list[bytes]] = {}
+    logs: dict[str, list[bytes]] = {}
+    try:
+        with stream:
+            for _schema, channel, message in make_reader(stream).iter_messages():
+                parts = channel.topic.split("/")
+                if len(parts) != 3 or parts[0] != prefix or parts[2] not in ("telemetry", "eagle_log"):
+                    continue
+                if vehicle is not None and parts[1] != vehicle:
+                    continue
+                if channel.message_encoding != "json":
+                    raise FlightError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
+                (tele if parts[2] == "telemetry" else logs).setdefault(parts[1], []).append(message.data)
+    except (McapError, ValueError, KeyError, EOFError, OSError) as e:
+        if isinstance(e, FlightError):
+            raise
+        raise FlightError("recording", name, f"an MCAP file ({type(e).__name__}: {e})") from None
+    if not tele:
+        raise FlightError(
+            "recording", name, f"telemetry messages on {prefix}/{vehicle or '<vehicle>'}/telemetry"
+        )
+    if len(tele) > 1:
+        raise FlightError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
+    vname, raw = next(iter(tele.items()))
+    try:
+        msgs = [json.loads(b) for b in raw]
+    except (ValueError, UnicodeDecodeError):
+        raise FlightError(
+            f"{prefix}/{vname}/telemetry", "not JSON", "eagle.telemetry/1 JSON objects"
+        ) from None
+    n = len(msgs)
+    cols: dict[str, list] = {k: [] for k in (*_TELEMETRY_KEYS, "thrust", "seq")}
+    for i, m in enumerate(msgs):
+        if not isinstance(m, dict) or m.get("schema") != "eagle.telemetry/1":
+            raise FlightError(
+                f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1"
+            )
+        for k in _TELEMETRY_KEYS:
+            if k not in m:
+                raise FlightError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
+            cols[k].append(m[k])
+        cols["thrust"].append(m.get("thrust", 0.0))
+        cols["seq"].append(m.get("seq", i))
+    try:
+        t = np.array(cols["t"], dtype=float)
+        arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
+        seq = np.array(cols["seq"], dtype=np.int64)
+    except (TypeError, ValueError):
+        raise FlightError(
+            f"{prefix}/{vname}/telemetry", "ragged or non-numeric fields", "eagle.telemetry/1"
+        ) from None
+    armed = np.array([a is True for a in cols["armed"]], dtype=bool)
+    for k, c in (("q", 4), ("w", 3), ("u", 3), ("n_hat", 3), ("q_ref", 4)):
+        if arr[k].shape != (n, c):
+            raise FlightError(f"telemetry.{k}", list(arr[k].shape), f"({n}, {c})")
+    order = np.lexsort((seq, t))
+    nq = np.linalg.norm(arr["q"], axis=1)
+    finite = np.isfinite(t) & np.all(
+        [np.isfinite(v).reshape(n, -1).all(axis=1) for v in arr.values()], axis=0
+    )
+    unit = finite & (np.abs(nq - 1.0) < UNIT_TOL)
+    skipped: dict[str, int] = {}
+    if (~finite).any():
+        skipped["non-finite numbers"] = int(np.count_nonzero(~finite))
+    if (finite & ~unit).any():
+        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(
+            np.count_nonzero(finite & ~unit)
+        )
+    order = order[unit[order]]
+    motors = _log_motors(logs.get(vname), t[order])
+    return _make(
+        t=t[order],
+        q=arr["q"][order],
+        w=arr["w"][order],
+        u=arr["u"][order],
+        n_hat=arr["n_hat"][order],
+        q_ref=arr["q_ref"][order],
+        armed=armed[order],
+        thrust=arr["thrust"][order],
+        motors=motors,
+        seq=seq[order],
+        record=order.astype(np.int64),
+        vehicle=vname,
+        source=name,
+        fs=_loop_rate(seq[order], t[order]),
+        records=n,
+        skipped=skipped,
+    )
+
+
+def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:
+    """Control samples per second from seq against t (238 Hz when it cannot be told)."""
+    if seq.size < 2 or t[-1] <= t[0] or seq[-1] <= seq[0]:
+        return LOOP_HZ
+    fs = float((seq[-1] - seq[0]) / (t[-1] - t[0]))
+    return fs if math.isfinite(fs) and fs > 0 else LOOP_HZ
+
+
+def _log_motors(raw: list[bytes] | None, t: np.ndarray) -> np.ndarray | None:
+    """Motor commands (N, 4) from imported eagle_log messages at the samples' times, or None."""
+    if not raw:
+        return None
+    try:
+        rows = [json.loads(b) for b in raw]
+        lt = np.array([r["frametime"] for r in rows], dtype=float)
+        lm = np.array([r["motors"] for r in rows], dtype=float)
+    except (ValueError, KeyError, TypeError):
+        return None
+    if lm.ndim != 2 or lm.shape[1] != 4:
+        return None
+    order = np.argsort(lt, kind="stable")
+    lt, lm = lt[order], lm[order]
+    i = np.clip(np.searchsorted(lt, t), 0, lt.size - 1)
+    if not np.all(lt[i] == t):
+        return None  # not the log these samples were imported from
+    return lm[i]
+
+
+def load(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
+    """load_mcap for an MCAP recording (by its magic bytes, or a .mcap name), else load_dat."""
+    if isinstance(src, (bytes, bytearray, memoryview)):
+        head = bytes(memoryview(src)[: len(MCAP_MAGIC)])
+    else:
+        path = os.fspath(src)
+        try:
+            with open(path, "rb") as f:
+                head = f.read(len(MCAP_MAGIC))
+        except OSError as e:
+            raise FlightError("flight", str(path), f"a readable .dat or .mcap file ({e.strerror})") from None
+    if head == MCAP_MAGIC:
+        return load_mcap(src, vehicle=vehicle, prefix=prefix)
+    return load_dat(src, vehicle=vehicle)
