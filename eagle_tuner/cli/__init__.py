@@ -26,6 +26,8 @@ COMMANDS = (
     "router",
     "autotune",
     "fit",
+    "import_dat",
+    "review",
     "presets",
 )
 DEFAULT_COMMAND = "app"

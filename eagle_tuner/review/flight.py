@@ -443,6 +443,11 @@ def load_dat(src: Source, *, vehicle: str | None = None) -> FlightLog:
     if rec.size == 0:
         raise FlightError("log", name or "<0 bytes>", "at least one record")
     check_time(rec["frametime"])
+    return log_from_records(rec, vehicle=vehicle, source=name or f"<{rec.size * RECORD_SIZE} bytes>")
+
+
+def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog:
+    """The FlightLog of time-checked records (module doc): the samples load_dat and the import share."""
     valid, skipped = record_validity(rec)
     idx = np.flatnonzero(valid)
     r = rec[idx]
@@ -463,7 +468,7 @@ def load_dat(src: Source, *, vehicle: str | None = None) -> FlightLog:
         seq=seq,
         record=idx.astype(np.int64),
         vehicle=vehicle,
-        source=name or f"<{rec.size * RECORD_SIZE} bytes>",
+        source=source,
         fs=LOOP_HZ,
         records=int(rec.size),
         skipped=skipped,

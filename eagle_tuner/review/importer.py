@@ -1,0 +1,249 @@
+"""The original firmware's binary log to the project's MCAP (``eagle-tuner import``, docs/review.md).
+
+Two channels per vehicle, message encoding ``json``, a JSON Schema each (Foxglove and PlotJuggler
+plot fields by name):
+
+- ``<prefix>/<vehicle>/telemetry``: one ``eagle.telemetry/1`` message (docs/protocol.md) per record
+  whose measured quaternion is a rotation (review.flight's rules): t = frametime (s), q, w (rad/s),
+  u, n_hat, q_ref, armed (the attitude loop running), thrust, seq = round((t - t_first) 238) the
+  238 Hz sample index, gains_id ``firmware-<configuration word>``.
+- ``<prefix>/<vehicle>/eagle_log``: every record, valid or not, whole: its index ``record`` and all
+  52 words by the names of the format table (RECORD_FIELDS; uint32 words as integers, float32 words
+  as the exact float, a non-finite float as the string "NaN", "Infinity" or "-Infinity").
+
+Log and publish times are frametime in ns (the flight controller's clock since boot). The records
+are turned into text column-wise (numpy -> lists once, then one %-format per record): about 20x
+faster than a dict and json.dumps per message.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from .flight import (
+    RECORD_DTYPE,
+    RECORD_FIELDS,
+    RECORD_SIZE,
+    FlightError,
+    FlightLog,
+    Source,
+    check_time,
+    log_from_records,
+    read_records,
+)
+
+__all__ = ["ImportReport", "import_dat", "EAGLE_LOG_SCHEMA", "default_vehicle"]
+
+_VEHICLE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # one key chunk (docs/protocol.md)
+
+
+def _field_schema(kind: str, n: int) -> dict:
+    one: dict = (
+        {"type": "integer", "minimum": 0, "maximum": 2**32 - 1}
+        if kind == "u"
+        else {"type": ["number", "string"], "description": "float32; NaN/Infinity/-Infinity as strings"}
+    )
+    return one if n == 1 else {"type": "array", "items": one, "minItems": n, "maxItems": n}
+
+
+EAGLE_LOG_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "eagle.eagle_log/1",
+    "description": "one record of the original EAGLE firmware's 208-byte log, every word by its name",
+    "type": "object",
+    "properties": {
+        "schema": {"const": "eagle.eagle_log/1"},
+        "record": {"type": "integer", "description": "0-based record index in the log"},
+        **{name: _field_schema(kind, n) for name, kind, n in RECORD_FIELDS},
+    },
+    "required": ["schema", "record", *(name for name, _, _ in RECORD_FIELDS)],
+}
+
+
+@dataclass(frozen=True, eq=False)
+class ImportReport:
+    """What an import read and wrote (counts, the flights, the span in s of the vehicle clock)."""
+
+    source: str
+    output: str
+    vehicle: str
+    records: int
+    telemetry: int  #: telemetry messages written (records with a unit quaternion)
+    skipped: dict  #: reason -> records not made telemetry (still on eagle_log)
+    log: FlightLog  #: the samples as review.load_dat gives them
+    first_s: float  #: frametime of the first record, s
+    last_s: float  #: frametime of the last record, s
+
+    def as_dict(self) -> dict:
+        s = self.log.summary()
+        return {
+            "source": self.source,
+            "output": self.output,
+            "vehicle": self.vehicle,
+            "records": self.records,
+            "telemetry_messages": self.telemetry,
+            "eagle_log_messages": self.records,
+            "skipped": dict(self.skipped),
+            "start_s": self.first_s,
+            "end_s": self.last_s,
+            "span_s": self.last_s - self.first_s,
+            "telemetry_start_s": s["start_s"],
+            "telemetry_end_s": s["end_s"],
+            "flights": s["flights"],
+        }
+
+
+def default_vehicle(path: str) -> str:
+    """The file's stem as a vehicle name: characters outside [A-Za-z0-9_-] become '-'."""
+    stem = os.path.splitext(os.path.basename(path))[0] or "eagle"
+    return re.sub(r"[^A-Za-z0-9_-]", "-", stem)[:64]
+
+
+def _columns(rec: np.ndarray) -> list[list]:
+    """One Python list per word (52) of all records: float32 words as floats, uint32 as ints."""
+    words = np.ascontiguousarray(rec).view(np.uint32).reshape(rec.size, 52)
+    floats = words.view(np.float32).astype(np.float64)
+    out = []
+    w = 0
+    for _name, kind, n in RECORD_FIELDS:
+        for i in range(n):
+            out.append(words[:, w + i].tolist() if kind == "u" else floats[:, w + i].tolist())
+        w += n
+    return out
+
+
+def _log_template() -> str:
+    parts = ['{"schema":"eagle.eagle_log/1","record":%d']
+    for name, kind, n in RECORD_FIELDS:
+        one = "%d" if kind == "u" else "%r"
+        parts.append(f',"{name}":' + (one if n == 1 else "[" + ",".join([one] * n) + "]"))
+    return "".join(parts) + "}"
+
+
+_LOG_TEMPLATE = _log_template()
+_TELEMETRY_TEMPLATE = (
+    '{"schema":"eagle.telemetry/1","vehicle":%s,"seq":%d,"t":%r,"q":[%r,%r,%r,%r],"w":[%r,%r,%r],'
+    '"n_hat":[%r,%r,%r],"u":[%r,%r,%r],"q_ref":[%r,%r,%r,%r],"gains_id":%s,"armed":%s,"thrust":%r}'
+)
+
+
+def _json_float(x: float):
+    if math.isfinite(x):
+        return x
+    return "NaN" if math.isnan(x) else ("Infinity" if x > 0 else "-Infinity")
+
+
+def _log_json(k: int, row: tuple) -> bytes:
+    """A record with a non-finite word, the slow and careful way (json.dumps, strings for non-finite)."""
+    obj: dict = {"schema": "eagle.eagle_log/1", "record": k}
+    w = 0
+    for name, kind, n in RECORD_FIELDS:
+        vals = [v if kind == "u" else _json_float(v) for v in row[w : w + n]]
+        obj[name] = vals[0] if n == 1 else vals
+        w += n
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def import_dat(
+    src: Source,
+    output: str | os.PathLike,
+    *,
+    vehicle: str | None = None,
+    prefix: str = "eagle",
+) -> ImportReport:
+    """Convert a firmware log to MCAP at `output` (module doc); FlightError before anything is written
+    when the log is refused (size not a multiple of 208 bytes, frametime not finite or backwards)."""
+    from mcap.writer import CompressionType, Writer
+
+    from ..link.recorder import TELEMETRY_SCHEMA
+
+    name = "" if isinstance(src, (bytes, bytearray, memoryview)) else os.fspath(src)
+    rec = read_records(src)
+    if rec.size == 0:
+        raise FlightError("log", name or "<0 bytes>", "at least one record")
+    check_time(rec["frametime"])
+    vehicle = default_vehicle(name or "eagle") if vehicle is None else vehicle
+    if not _VEHICLE_RE.match(vehicle):
+        raise FlightError("vehicle", vehicle, "1 to 64 characters of [A-Za-z0-9_-] (one key chunk)")
+    log = log_from_records(rec, vehicle=vehicle, source=name or f"<{rec.size * RECORD_SIZE} bytes>")
+
+    cols = _columns(rec)
+    rows = list(zip(*cols))
+    words = np.ascontiguousarray(rec).view(np.uint32).reshape(rec.size, 52)
+    fl = words.view(np.float32)
+    float_words = [
+        w for w, kind in enumerate(k for _, k, n in RECORD_FIELDS for _ in range(n)) if kind == "f"
+    ]
+    nonfinite = ~np.isfinite(fl[:, float_words]).all(axis=1)
+    t_ns = np.round(rec["frametime"].astype(np.float64) * 1e9).astype(np.int64)
+    t_ns = np.maximum(t_ns, 0).tolist()
+
+    vjson = json.dumps(vehicle)
+    assert log.record is not None
+    gid = {c: json.dumps(f"firmware-{c}") for c in np.unique(rec["configuration"]).tolist()}
+    cfg = [gid[c] for c in rec["configuration"][log.record].tolist()]
+    out_path = os.fspath(output)
+    try:
+        f = open(out_path, "wb")
+    except OSError as e:
+        raise FlightError("output", out_path, f"a writable file path ({e.strerror})") from None
+    with f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="eagle_tuner import")
+        writer.add_metadata(
+            "eagle_tuner",
+            {
+                "source": os.path.basename(name) if name else "bytes",
+                "vehicle": vehicle,
+                "format": "EAGLE firmware log",
+            },
+        )
+        sch_t = writer.register_schema(
+            "eagle.telemetry/1", "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode()
+        )
+        sch_l = writer.register_schema(
+            "eagle.eagle_log/1", "jsonschema", json.dumps(EAGLE_LOG_SCHEMA).encode()
+        )
+        ch_t = writer.register_channel(f"{prefix}/{vehicle}/telemetry", "json", sch_t)
+        ch_l = writer.register_channel(f"{prefix}/{vehicle}/eagle_log", "json", sch_l)
+        # telemetry, from the FlightLog's float64 columns (the same numbers review.load_dat gives)
+        tq = np.column_stack([log.t, log.q, log.w, log.n_hat, log.u, log.q_ref]).tolist()
+        thrust, seq, armed = log.thrust.tolist(), log.seq.tolist(), log.armed.tolist()
+        tele_ns = [t_ns[k] for k in log.record.tolist()]
+        for i, row in enumerate(tq):
+            data = _TELEMETRY_TEMPLATE % (
+                vjson,
+                seq[i],
+                *row,
+                cfg[i],
+                "true" if armed[i] else "false",
+                thrust[i],
+            )
+            writer.add_message(
+                ch_t, log_time=tele_ns[i], data=data.encode(), publish_time=tele_ns[i], sequence=i
+            )
+        bad = [bool(b) for b in nonfinite]
+        for k, row in enumerate(rows):
+            data_b = _log_json(k, row) if bad[k] else (_LOG_TEMPLATE % (k, *row)).encode()
+            writer.add_message(ch_l, log_time=t_ns[k], data=data_b, publish_time=t_ns[k], sequence=k)
+        writer.finish()
+    return ImportReport(
+        source=name or "<bytes>",
+        output=out_path,
+        vehicle=vehicle,
+        records=int(rec.size),
+        telemetry=len(log),
+        skipped=dict(log.skipped),
+        log=log,
+        first_s=float(rec["frametime"][0]),
+        last_s=float(rec["frametime"][-1]),
+    )
+
+
+assert RECORD_DTYPE.itemsize == RECORD_SIZE
