@@ -180,7 +180,7 @@ def import_dat(
     float_words = [
         w for w, kind in enumerate(k for _, k, n in RECORD_FIELDS for _ in range(n)) if kind == "f"
     ]
-    nonfinite = ~np.isfinite(fl[:, float_words]).all(axis=1)
+    nonfinite = np.asarray(~np.isfinite(fl[:, float_words]).all(axis=1), dtype=bool)
     t_ns = np.round(rec["frametime"].astype(np.float64) * 1e9).astype(np.int64)
     t_ns = np.maximum(t_ns, 0).tolist()
 
