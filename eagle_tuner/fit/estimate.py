@@ -42,6 +42,7 @@ measurement for the fitted model, the preset's model and the naive w[k+h] = w[k]
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -54,7 +55,20 @@ import scipy.stats
 from ..core.params import Parameters
 from .data import FitError, Flight
 
-__all__ = ["Estimate", "Prediction", "FitResult", "fit", "implied_inertia"]
+__all__ = [
+    "Estimate",
+    "Prediction",
+    "FitResult",
+    "fit",
+    "implied_inertia",
+    "honest_intervals",
+    "K1_TOLERANCE",
+]
+
+#: |n_hat / rebuilt n - 1| beyond which the preset's k1 is said to disagree with the vehicle's.
+K1_TOLERANCE = 0.03
+#: Held-out over fitted residual RMS beyond which the model is said not to generalise.
+HELDOUT_RATIO = 1.25
 
 AXES = ("x", "y", "z")
 TAU_BOUNDS = (0.005, 0.5)
@@ -76,7 +90,9 @@ class Estimate:
         return 0.5 * (self.hi - self.lo) / abs(self.value) if self.value else math.inf
 
     def as_dict(self) -> dict:
-        return {"value": self.value, "ci95": [self.lo, self.hi], "se": self.se, "unit": self.unit}
+        """JSON-ready; an interval that does not exist (not identifiable, unbounded) is None."""
+        f = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
+        return {"value": f(self.value), "ci95": [f(self.lo), f(self.hi)], "se": f(self.se), "unit": self.unit}
 
 
 @dataclass(frozen=True)
@@ -116,6 +132,14 @@ class FitResult:
     windows: int
     window_s: float
     flight: Flight
+    #: constant disturbance per axis (rad/s^2), fitted on decimated flights; None when not fitted
+    disturbance: tuple[Estimate, Estimate, Estimate] | None = None
+    #: what the checks found, each with its reason (model mismatch, what could not be identified)
+    notes: tuple[str, ...] = ()
+    tau_identified: bool = True
+    decimated: bool = False  #: fitted on records of a decimated log (fit.decimated)
+    checks: dict = dataclasses.field(default_factory=dict)  #: the numbers behind the notes
+    k1_mismatch: bool = False  #: n_hat disagrees with the preset's k1 (module doc): inertias unreliable
 
     def as_dict(self) -> dict:
         p = self.prediction
@@ -148,7 +172,28 @@ class FitResult:
             "vehicle": self.flight.vehicle,
             "source": self.flight.source,
             "fs": self.flight.fs,
+            "disturbance": None
+            if self.disturbance is None
+            else {a: e.as_dict() for a, e in zip(AXES, self.disturbance)},
+            "notes": list(self.notes),
+            "tau_identified": self.tau_identified,
+            "decimated": self.decimated,
+            "k1_mismatch": self.k1_mismatch,
+            "checks": _finite(self.checks),
         }
+
+
+def _finite(obj):
+    """JSON-ready copy with NaN/inf as None (intervals that do not exist)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
 
 
 def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -389,6 +434,9 @@ def fit(
     fixed = [j for j in range(3) if model == "seed" and j < 2]
     for j in fixed:
         est[4 + j] = Estimate(0.0, 0.0, 0.0, 0.0, "rad/s^2 (fixed by 2.2f)")
+    notes, checks, k1_mismatch = _full_rate_checks(
+        flight, params, prob, est, tau, gn, gu, split, m, model, delay_samples
+    )
     rss_axes = []
     X = prob.design(tau)
     for j in range(3):
@@ -429,4 +477,169 @@ def fit(
         windows=nw,
         window_s=m / fs,
         flight=flight,
+        notes=tuple(notes),
+        checks=checks,
+        k1_mismatch=k1_mismatch,
     )
+
+
+def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay):
+    """Honest intervals for the full-rate fit (module doc of honest_intervals, and the k1 check):
+    widens `est` in place; returns (notes, checks, k1_mismatch).
+
+    k1: the vehicle's observer n_hat is built on the k1 (Kv, V_max) its gains were designed with; the
+    fit rebuilds n with the preset's k1 and tau. Their ratio s (pooled over the axes, intercepts free) is k1_vehicle /
+    k1_preset: the data only see Gamma_n k1, so a preset k1 off by s makes Gamma_n off by 1/s and
+    the inertias by s, with residuals as small as ever (a noise-free recording fits exactly).
+    """
+    notes: list[str] = []
+    N = len(flight)
+    res_train = prob.y - np.einsum("kjc,jc->kj", prob.design(tau), np.stack([gn, gu], axis=1))
+    try:
+        pt = _Problem(flight, params, split, N, m, model, 1, delay)
+        res_test = pt.y - np.einsum("kjc,jc->kj", pt.design(tau), np.stack([gn, gu], axis=1))
+    except FitError:
+        res_test = np.zeros((0, 3))
+    res = np.vstack([res_train, res_test])
+    train = np.arange(res.shape[0]) < res_train.shape[0]
+    coef = np.array([[est[1 + j].value, est[4 + j].value] for j in range(3)])
+    lo0 = np.array([[est[1 + j].lo, est[4 + j].lo] for j in range(3)])
+    hi0 = np.array([[est[1 + j].hi, est[4 + j].hi] for j in range(3)])
+    lo, hi, info = honest_intervals(coef, lo0, hi0, res, train, ~train, stride=m)
+    notes += info["notes"]
+    checks = {k: v for k, v in info.items() if k != "notes"}
+    widen = []
+    for j in range(3):
+        w0 = hi0[j, 0] - lo0[j, 0]
+        widen.append((hi[j, 0] - lo[j, 0]) / w0 if w0 > 0 else 1.0)
+        for c, i in ((0, 1 + j), (1, 4 + j)):
+            e = est[i]
+            est[i] = Estimate(e.value, float(lo[j, c]), float(hi[j, c]), e.se, e.unit)
+    for j in range(3):  # the inertias follow their Gamma_n's widening
+        _scale(est, 7 + j, widen[j])
+    _scale(est, 0, max(widen))
+    # k1: n_hat against n rebuilt with the preset's k1 and tau (the observer's own model, when the
+    # vehicle's gains were designed from this preset; with the fitted tau a 45 ms motor under a
+    # 35 ms observer alone gives 1.04)
+    d = params.derived
+    n_re, _ = _motor(prob.u, params.motor.tau, d.k1, prob.Ts, prob.n0)
+    nh = np.asarray(flight.n_hat[: prob.u.shape[0]])
+    xs, ys = [], []
+    for j in range(3):
+        xs.append(n_re[:, j] - n_re[:, j].mean())
+        ys.append(nh[:, j] - nh[:, j].mean())
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    s = float(x @ y / (x @ x)) if x @ x > 0 else 1.0
+    checks["n_hat_over_rebuilt_n"] = s
+    k1_mismatch = abs(s - 1.0) > K1_TOLERANCE
+    if k1_mismatch:
+        mo = params.motor
+        notes.append(
+            f"the preset's k1 disagrees with the flight: the vehicle's n_hat is {s:.3f} x the motor speed "
+            f"rebuilt with the preset's k1 = {d.k1:.4g} rps (the vehicle's observer implies k1 = "
+            f"{s * d.k1:.4g} rps): fit k1 too, or check Kv ({mo.Kv:g} rpm/V) and V_max ({mo.V_max:g} V). "
+            "Gamma_n and the inertias are widened to cover the values with the vehicle's k1"
+        )
+        for j in range(3):
+            e = est[1 + j]
+            alt = e.value / s
+            est[1 + j] = Estimate(e.value, min(e.lo, alt), max(e.hi, alt), e.se, e.unit)
+            e = est[7 + j]
+            alt = e.value * s
+            est[7 + j] = Estimate(e.value, min(e.lo, alt), max(e.hi, alt), e.se, e.unit)
+    return notes, checks, k1_mismatch
+
+
+def _scale(est: list, i: int, factor: float) -> None:
+    e = est[i]
+    if factor > 1.0 and math.isfinite(factor):
+        est[i] = Estimate(
+            e.value, e.value - factor * (e.value - e.lo), e.value + factor * (e.hi - e.value), e.se, e.unit
+        )
+
+
+def _ljung_box(e: np.ndarray, lags: int = 10) -> tuple[float, float]:
+    """(lag-1 autocorrelation, Ljung-Box p-value over `lags` lags) of a residual series."""
+    e = np.asarray(e, dtype=float) - np.mean(e)
+    n = e.size
+    den = float(e @ e)
+    if n <= lags + 5 or den <= 0:
+        return 0.0, 1.0
+    r = np.array([float(e[:-k] @ e[k:]) / den for k in range(1, lags + 1)])
+    q = n * (n + 2) * float(np.sum(r**2 / (n - np.arange(1, lags + 1))))
+    return float(r[0]), float(scipy.stats.chi2.sf(q, lags))
+
+
+def honest_intervals(
+    coef: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    res: np.ndarray,
+    train: np.ndarray,
+    test: np.ndarray,
+    *,
+    stride: int,
+    alternative: np.ndarray | None = None,
+    alt_label: str = "",
+    names: tuple[str, ...] = ("Gamma_n", "Gamma_u", "d"),
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Widen the jackknife intervals (lo, hi (3 axes, P)) of `coef` where the residuals show model
+    mismatch, and say why (issue 12 item 6). res (K, 3): window residuals of the fitted model on every
+    window; train/test (K,) masks. Per axis:
+
+    - held-out residual RMS over fitted > HELDOUT_RATIO: the half-width is multiplied by the ratio;
+    - residuals of windows sharing no sample (every 2 `stride`-th: neighbouring windows share an end
+      point, whose noise alone gives -0.5) not white (Ljung-Box p < 0.01 over 10 lags) with lag-1
+      autocorrelation rho > 0: multiplied by sqrt((1 + rho) / (1 - rho)), the
+      variance inflation of an AR(1) error (the jackknife's blocks cover part of it);
+    - `alternative` (same shape as coef, e.g. fitted with longer windows) outside the interval:
+      the interval is widened to cover it (a model that holds gives the same numbers).
+
+    Returns (lo, hi, info) with info["notes"] the reasons and the numbers per axis.
+    """
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    notes: list[str] = []
+    ratios, rhos, pvals = [], [], []
+    for j in range(3):
+        r_in = float(np.sqrt(np.mean(res[train, j] ** 2))) if train.any() else 0.0
+        r_out = float(np.sqrt(np.mean(res[test, j] ** 2))) if test.any() else r_in
+        ratio = r_out / r_in if r_in > 0 else (1.0 if r_out == 0 else math.inf)
+        rho, p = _ljung_box(res[train, j][:: 2 * stride])
+        ratios.append(ratio)
+        rhos.append(rho)
+        pvals.append(p)
+        factor = 1.0
+        why = []
+        if ratio > HELDOUT_RATIO and math.isfinite(ratio):
+            factor = max(factor, ratio)
+            why.append(f"held-out residuals {ratio:.2f} x the fitted ones")
+        if p < 0.01 and rho > 0:
+            f = math.sqrt((1 + min(rho, 0.98)) / (1 - min(rho, 0.98)))
+            factor = max(factor, f)
+            why.append(f"residuals not white (lag-1 autocorrelation {rho:.2f}, Ljung-Box p = {p:.1g})")
+        if r_in == 0 or r_in < 1e-12 * max(1.0, float(np.max(np.abs(coef[j])))):
+            notes.append(
+                f"{AXES[j]}: the residual is zero (noise-free data): the intervals show numerical error "
+                "only, not what the data cannot separate (only Gamma k1 is seen, not Gamma and k1)"
+            )
+        if factor > 1.0:
+            c = coef[j]
+            lo[j] = c - factor * (c - lo[j])
+            hi[j] = c + factor * (hi[j] - c)
+            notes.append(f"{AXES[j]}: {'; '.join(why)}: intervals widened x{factor:.2f} (model mismatch)")
+        if alternative is not None:
+            moved = []
+            for c in range(coef.shape[1]):
+                a = float(alternative[j, c])
+                if a == coef[j, c] == 0.0:
+                    continue
+                if not lo[j, c] <= a <= hi[j, c]:
+                    moved.append(f"{names[c]},{AXES[j]} {coef[j, c]:.4g} -> {a:.4g}")
+                    lo[j, c] = min(lo[j, c], a)
+                    hi[j, c] = max(hi[j, c], a)
+            if moved:
+                notes.append(
+                    f"{AXES[j]}: the estimates depend on the window ({', '.join(moved)} with {alt_label}): "
+                    "the model does not hold at this rate; intervals widened to cover both"
+                )
+    return lo, hi, {"notes": notes, "heldout_ratio": ratios, "residual_acf1": rhos, "ljung_box_p": pvals}

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,15 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
         candidates.append((f"airframe.{name}", est, getattr(params.airframe, name)))
     changes, kept = {}, {}
     for key, est, old in candidates:
+        if key == "motor.tau" and not result.tau_identified:
+            kept[key] = "not identifiable from this flight (see the notes)"
+            continue
+        if key.startswith("airframe.") and result.k1_mismatch:
+            kept[key] = "the preset's k1 disagrees with the flight: fit k1 too, or check Kv"
+            continue
+        if not (math.isfinite(est.lo) and math.isfinite(est.hi)):
+            kept[key] = "no finite 95 % interval (the data do not bound it)"
+            continue
         if not est.rel_halfwidth <= max_rel_ci:
             kept[key] = (
                 f"95 % interval +-{100 * est.rel_halfwidth:.1f} % is wider than +-{100 * max_rel_ci:g} %"
@@ -55,10 +65,11 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
 
 def _row(name: str, est, unit: str, preset_value: float | None, scale: float = 1.0) -> str:
     pv = "" if preset_value is None else f"{preset_value * scale:10.4g}"
-    return (
-        f"{name:12} {est.value * scale:10.4g}  [{est.lo * scale:9.4g}, {est.hi * scale:9.4g}]  {unit:12} "
-        f"{pv:>10}"
-    )
+    if math.isnan(est.lo) or math.isnan(est.hi):
+        ci = f"{'(no interval)':>22}"
+    else:
+        ci = f"[{est.lo * scale:9.4g}, {est.hi * scale:9.4g}]"
+    return f"{name:12} {est.value * scale:10.4g}  {ci}  {unit:12} {pv:>10}"
 
 
 def table(result: FitResult) -> str:
@@ -75,15 +86,26 @@ def table(result: FitResult) -> str:
         lines.append(_row(f"I{a}{a}", result.inertia[j], "kg m^2", d.inertia[j]))
     if result.Izz_from_k4 is not None:
         lines.append(_row("Izz (2.2g)", result.Izz_from_k4, "kg m^2", d.inertia[2]))
+    if result.disturbance is not None:
+        for j, a in enumerate(AXES):
+            lines.append(_row(f"d,{a}", result.disturbance[j], "rad/s^2", 0.0))
     p = result.prediction
     lines.append(f"held-out prediction of w, {p.horizon_s * 1e3:.0f} ms ahead, RMS rad/s (x, y, z):")
     for name, v in (("fitted", p.rms_fit), ("preset", p.rms_preset), ("hold w[k]", p.rms_hold)):
         lines.append(f"  {name:10} " + "  ".join(f"{x:.4f}" for x in v))
-    lines.append(
-        f"{result.samples} samples at {result.flight.fs:g} Hz ({result.train_samples} fitted, "
-        f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}, "
-        f"input delay {result.delay_samples} sample(s)"
-    )
+    if result.decimated:
+        lines.append(
+            f"{result.samples} records at ~{result.flight.fs:.0f} Hz ({result.train_samples} windows fitted, "
+            f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model {result.model}"
+        )
+    else:
+        lines.append(
+            f"{result.samples} samples at {result.flight.fs:g} Hz ({result.train_samples} fitted, "
+            f"{result.test_samples} held out), windows of {result.window_s * 1e3:.0f} ms, model "
+            f"{result.model}, input delay {result.delay_samples} sample(s)"
+        )
+    for note in result.notes:
+        lines.append(f"note: {note}")
     return "\n".join(lines)
 
 
