@@ -328,12 +328,12 @@ def fit_decimated(
     ihi, _ = implied_inertia(params, lo[:, 0], coef[:, 1], tau_fit)
     inertia_est = []
     for j in range(3):
-        a, b = float(min(ilo[j], ihi[j])), float(max(ilo[j], ihi[j]))
+        i_lo, i_hi = float(min(ilo[j], ihi[j])), float(max(ilo[j], ihi[j]))
         ok = coef[j, 0] != 0 and (lo[j, 0] > 0 or hi[j, 0] < 0) and math.isfinite(inertia[j])
         if j == 2 or not ok or inertia[j] <= 0:
             # Izz needs Gamma_u,z and tau too; a Gamma_n interval through 0 leaves I unbounded
-            a, b = -math.inf, math.inf
-        inertia_est.append(Estimate(float(inertia[j]), a, b, math.nan, "kg m^2"))
+            i_lo, i_hi = -math.inf, math.inf
+        inertia_est.append(Estimate(float(inertia[j]), i_lo, i_hi, math.nan, "kg m^2"))
     # 4. held-out prediction against the two baselines
     fitted = RateModel(coef[:, 0], coef[:, 1], coef[:, 2], np.array(d.inertia), "fitted")
     preset = RateModel.from_params(params)
