@@ -26,9 +26,10 @@ whiteness (lag-1 autocorrelation and Ljung-Box of non-overlapping windows), and 
 dependence on the window length (refit with windows twice as long: a model that holds gives the
 same numbers). Failing checks widen the intervals and say why.
 
-Held-out check: the last `holdout` of the windows; the `horizon_s`-ahead prediction of w from each
-measured w[k] with the recorded inputs, for the fitted model, the preset's model (no disturbance)
-and "rates stay as they are" (w[k+h] = w[k]).
+Held-out check: the last `holdout` of the windows; the `horizon_s`-ahead open-loop prediction of w
+(`predict_rates`: from the measured w[k] and the vehicle's n_hat[k], driven by the recorded inputs)
+for the fitted model, the preset's model (no disturbance) and "rates stay as they are"
+(w[k+h] = w[k]).
 """
 
 from __future__ import annotations
@@ -61,18 +62,47 @@ _TAU_GRID = np.exp(np.linspace(math.log(0.005), math.log(0.5), 41))
 
 @dataclass(frozen=True)
 class RateModel:
-    """wdot = Gamma_n n + Gamma_u u + d - I^-1 (w x I w) per axis (n: the vehicle's n_hat)."""
+    """The rate model of one axis triple (seed 2.6a, 2.9 plus a constant disturbance):
+
+    ndot = (k1 u - n) / tau,   wdot = Gamma_n n + Gamma_u u + d - I^-1 (w x I w)
+    """
 
     Gamma_n: np.ndarray  #: (3,) rad/s^2 per rps
     Gamma_u: np.ndarray  #: (3,) rad/s^2 per unit input
     disturbance: np.ndarray  #: (3,) rad/s^2, constant
     inertia: np.ndarray  #: (3,) kg m^2, for the gyroscopic term
+    tau: float  #: motor time constant, s
+    k1: float  #: motor gain, rps per unit input
     name: str = ""
 
     @classmethod
     def from_params(cls, params: Parameters, name: str = "preset") -> RateModel:
+        """The preset's model: its Gammas, no disturbance."""
         d = params.derived
-        return cls(np.array(d.Gamma_n), np.array(d.Gamma_u), np.zeros(3), np.array(d.inertia), name)
+        return cls(
+            np.array(d.Gamma_n),
+            np.array(d.Gamma_u),
+            np.zeros(3),
+            np.array(d.inertia),
+            params.motor.tau,
+            d.k1,
+            name,
+        )
+
+    @classmethod
+    def from_fit(cls, result: FitResult, name: str = "fitted") -> RateModel:
+        """The model of a FitResult (its disturbance when it has one, the preset's inertias and k1)."""
+        d = result.params.derived
+        dist = np.zeros(3) if result.disturbance is None else np.array([e.value for e in result.disturbance])
+        return cls(
+            np.array([e.value for e in result.Gamma_n]),
+            np.array([e.value for e in result.Gamma_u]),
+            dist,
+            np.array(d.inertia),
+            float(result.tau.value),
+            d.k1,
+            name,
+        )
 
 
 def _cumtrapz(x: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -180,16 +210,34 @@ def predict_rates(
     segments: list[tuple[int, int]] | None = None,
     start: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(idx, predicted (K, 3), held (K, 3)): w at record k + h predicted from w[k] with the recorded
-    inputs and n_hat (trapezoid between records) by `model`, and the "rates stay" baseline w[k],
-    for every k >= start whose k + h stays inside its segment. Rad/s."""
+    """Open-loop prediction of the rates h records ahead from the recorded inputs.
+
+    From every record k >= start whose k + h stays inside its segment: the motor state starts at the
+    vehicle's n_hat[k] and follows ndot = (k1 u - n) / tau exactly for u linear between records; the
+    rates start at the measured w[k] and integrate Gamma_n n + Gamma_u u + d minus the gyroscopic
+    term (on the measured rates, trapezoid). Returns (idx = k + h, predicted w[idx] (K, 3), held w[k]
+    (K, 3): the "rates stay as they are" baseline), rad/s. Vectorised over k, h steps.
+    """
     segments = [(0, len(t))] if segments is None else segments
-    ints = _Integrals(t, u, w, n_hat, model.inertia)
     ks = _starts([(max(s, start), e) for s, e in segments], h)
-    _, XN, XU, XT = ints.windows(ks, h)
-    gyro = ints.cG[ks + h] - ints.cG[ks]
-    pred = w[ks] + XN * model.Gamma_n + XU * model.Gamma_u + XT[:, None] * model.disturbance - gyro
-    return ks + h, pred, w[ks]
+    g = np.cross(w, w * model.inertia) / model.inertia
+    n = np.array(n_hat[ks], dtype=float)
+    pred = np.array(w[ks], dtype=float)
+    T, k1 = float(model.tau), float(model.k1)
+    for i in range(h):
+        a, b = ks + i, ks + i + 1
+        dt = (t[b] - t[a])[:, None]
+        u0, u1 = u[a], u[b]
+        slope = (u1 - u0) / dt
+        p0 = k1 * (u0 - slope * T)
+        decay = np.exp(-dt / T)
+        n_int = k1 * (u0 * dt + 0.5 * slope * dt**2) - k1 * slope * T * dt + (n - p0) * T * (1.0 - decay)
+        u_int = 0.5 * (u0 + u1) * dt
+        pred += (
+            model.Gamma_n * n_int + model.Gamma_u * u_int + model.disturbance * dt - 0.5 * (g[a] + g[b]) * dt
+        )
+        n = k1 * (u1 - slope * T) + (n - p0) * decay
+    return ks + h, pred, np.asarray(w[ks])
 
 
 def fit_decimated(
@@ -335,7 +383,7 @@ def fit_decimated(
             i_lo, i_hi = -math.inf, math.inf
         inertia_est.append(Estimate(float(inertia[j]), i_lo, i_hi, math.nan, "kg m^2"))
     # 4. held-out prediction against the two baselines
-    fitted = RateModel(coef[:, 0], coef[:, 1], coef[:, 2], np.array(d.inertia), "fitted")
+    fitted = RateModel(coef[:, 0], coef[:, 1], coef[:, 2], np.array(d.inertia), tau_fit, d.k1, "fitted")
     preset = RateModel.from_params(params)
     start = int(split_at)
     idx, p_fit, hold = predict_rates(t, u, w, n_hat, fitted, h, segments, start)
