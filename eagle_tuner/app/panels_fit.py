@@ -113,11 +113,12 @@ class FitPanel:
         return True
 
     def _run(self, path: str, preset, vehicle, cleanup: bool) -> None:
-        from ..fit import FitError, fit, image, load_mcap, proposal
+        from ..fit import FitError, image, proposal
+        from ..review.fitting import fit_file  # .mcap (full rate) or a firmware .dat log
 
         try:
-            flight = load_mcap(path, vehicle=vehicle)
-            r = fit(flight, preset.params, fs=preset.control.fs)
+            r = fit_file(path, preset.params, vehicle=vehicle, fs=preset.control.fs)
+            flight = r.flight
             prop = proposal(r, preset)
             img = image(r)
         except Exception as e:  # noqa: BLE001 - a FitError is the expected case; anything else is shown too
@@ -166,6 +167,8 @@ def _markdown(r, prop) -> str:
         )
     for k, why in prop.kept.items():
         lines.append(f"\nkept {k}: {why}")
+    for note in getattr(r, "notes", ()):
+        lines.append(f"\nnote: {note}")
     return "\n".join(lines)
 
 

@@ -1,4 +1,9 @@
-"""`eagle-tuner fit`: estimate tau, Gamma_n, Gamma_u and the implied inertias from a recorded flight."""
+"""`eagle-tuner fit`: estimate tau, Gamma_n, Gamma_u and the implied inertias from a recorded flight.
+
+The flight is an MCAP recording of the link (full rate) or an original EAGLE firmware log (.dat,
+~34 Hz: eagle_tuner.fit.decimated, with a constant disturbance and tau only when identifiable);
+eagle_tuner.review.fitting picks the method (docs/fit.md).
+"""
 
 from __future__ import annotations
 
@@ -10,10 +15,12 @@ from ._common import add_preset_args, check_save_target, load_preset
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to an MCAP recording"
+        "fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to a recorded flight"
     )
     p.add_argument(
-        "recording", metavar="FLIGHT.mcap", help="telemetry recorded by `eagle-tuner telemetry --record`"
+        "recording",
+        metavar="FLIGHT",
+        help="telemetry recorded by `eagle-tuner telemetry --record` (.mcap), or a firmware log (.dat)",
     )
     add_preset_args(p)
     p.add_argument("--vehicle", metavar="NAME", help="the vehicle to fit when the recording has several")
@@ -40,17 +47,26 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..core.presets import PresetError, PresetStore
-    from ..fit import FitError, fit, load_mcap, plot, proposal, table
+    from ..fit import FitError, plot, proposal, table
+    from ..review.fitting import fit_file
 
     preset = load_preset(args)
     check_save_target(args)
     if args.plot is not None and not args.plot.lower().endswith(".png"):
         raise usage_error(f"--plot {args.plot}: expected a .png file name")
     try:
-        flight = load_mcap(args.recording, vehicle=args.vehicle, prefix=args.prefix)
-        result = fit(flight, preset.params, model=args.model, holdout=args.holdout, fs=preset.control.fs)
+        result = fit_file(
+            args.recording,
+            preset.params,
+            vehicle=args.vehicle,
+            prefix=args.prefix,
+            model=args.model,
+            holdout=args.holdout,
+            fs=preset.control.fs,
+        )
     except FitError as e:
         raise usage_error(f"fit: {e}") from None
+    flight = result.flight
     prop = proposal(result, preset)
     out = result.as_dict()
     out["proposal"] = {"changes": prop.changes, "kept": prop.kept}
@@ -71,7 +87,9 @@ def run(args) -> int:
         print(json.dumps(out, indent=1))
         return 0
     print(
-        f"{flight.source}: vehicle {flight.vehicle}, {flight.duration:.1f} s; preset {preset.meta.group}/{preset.meta.name}"
+        f"{flight.source}: vehicle {flight.vehicle}, {flight.duration:.1f} s"
+        + (" (decimated records, fit.decimated)" if result.decimated else "")
+        + f"; preset {preset.meta.group}/{preset.meta.name}"
     )
     print(table(result))
     if prop.changes:

@@ -105,22 +105,24 @@ class RateModel:
         )
 
 
-def _cumtrapz(x: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Running trapezoid integral of x (N, ...) over the record steps dt (N-1,), starting at 0."""
-    inc = 0.5 * (x[1:] + x[:-1]) * (dt[:, None] if x.ndim > 1 else dt)
+def _cumtrapz(x: np.ndarray, dt: np.ndarray, rule: str = "trapezoid") -> np.ndarray:
+    """Running integral of x (N, ...) over the record steps dt (N-1,), starting at 0: trapezoid, or
+    the left- / right-point sum (their spread says how much the unknown values between records matter)."""
+    mid = {"trapezoid": 0.5 * (x[1:] + x[:-1]), "left": x[:-1], "right": x[1:]}[rule]
+    inc = mid * (dt[:, None] if x.ndim > 1 else dt)
     return np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(inc, axis=0)])
 
 
 class _Integrals:
     """Running integrals of one concatenation of segments (indices never cross a segment's end)."""
 
-    def __init__(self, t, u, w, n_hat, inertia):
+    def __init__(self, t, u, w, n_hat, inertia, rule: str = "trapezoid"):
         dt = np.diff(t)
         self.t = t
         self.w = w
         self.cT = np.concatenate([[0.0], np.cumsum(dt)])
-        self.cU = _cumtrapz(u, dt)
-        self.cN = _cumtrapz(n_hat, dt)
+        self.cU = _cumtrapz(u, dt, rule)
+        self.cN = _cumtrapz(n_hat, dt, rule)
         g = np.cross(w, w * inertia) / inertia
         self.cG = _cumtrapz(g, dt)
 
@@ -354,6 +356,28 @@ def fit_decimated(
     )
     notes += hn["notes"]
     checks.update({k: v for k, v in hn.items() if k != "notes"})
+    # the unknown n_hat and u between records: left- and right-point sums instead of the trapezoid
+    spread = []
+    for rule in ("left", "right"):
+        alt = _Integrals(t, u, w, n_hat, d.inertia, rule)
+        ya, XNa, XUa, XTa = alt.windows(ks, m)
+        ca, _ = _solve(ya, XNa, XUa, XTa, model, train)
+        spread.append(ca)
+        lo, hi = np.minimum(lo, ca), np.maximum(hi, ca)
+    checks["coef_left_right"] = [c.tolist() for c in spread]
+    acf_n = _acf1(n_hat, segments)
+    checks["n_hat_acf1"] = acf_n.tolist()
+    for j in range(3):
+        if acf_n[j] < MIN_INPUT_ACF:
+            lo[j, :2], hi[j, :2] = -math.inf, math.inf
+            notes.append(
+                f"{AXES[j]}: Gamma_n,{AXES[j]}{' and Gamma_u,' + AXES[j] if 1 in _columns(j, model) else ''}"
+                " not identifiable at this rate: n_hat decorrelates between records (lag-1 "
+                f"autocorrelation {acf_n[j]:.2f} < {MIN_INPUT_ACF:g}), so its integral between records is "
+                "unknown and least squares is biased (left/right-point sums give "
+                + "/".join(f"{c[j, 0]:.3g}" for c in spread)
+                + f" against {coef[j, 0]:.3g}); shown as fitted, interval unbounded"
+            )
 
     names = (("Gamma_n", "rad/s^2/rps"), ("Gamma_u", "rad/s^2"), ("disturbance", "rad/s^2"))
     est: dict[str, Any] = {

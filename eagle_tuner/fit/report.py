@@ -158,10 +158,11 @@ def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100):
     ax.set_xticks(x, [f"w{a}" for a in AXES])
     ax.set_ylabel("RMS (rad/s)")
     ax.legend(fontsize=8, ncol=3)
-    fig.suptitle(
-        f"{p.horizon_s * 1e3:.0f} ms-ahead prediction on held-out data; tau = "
-        f"{result.tau.value * 1e3:.1f} ms [{result.tau.lo * 1e3:.1f}, {result.tau.hi * 1e3:.1f}]",
-        fontsize=10,
+    tau = (
+        f"tau = {result.tau.value * 1e3:.1f} ms [{result.tau.lo * 1e3:.1f}, {result.tau.hi * 1e3:.1f}]"
+        if math.isfinite(result.tau.lo)
+        else f"tau = {result.tau.value * 1e3:.1f} ms (not fitted: not identifiable)"
     )
+    fig.suptitle(f"{p.horizon_s * 1e3:.0f} ms-ahead prediction on held-out data; {tau}", fontsize=10)
     fig.tight_layout()
     return fig
