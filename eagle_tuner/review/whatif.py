@@ -165,9 +165,11 @@ class WhatIf:
 
 def reference_on_grid(flight: FlightLog, t_grid: np.ndarray) -> np.ndarray:
     """q_ref (M, 4) at times t_grid (s, the flight's clock): the last record's at or before each."""
+    q = np.asarray(flight.q_ref)
+    q = q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]  # on the records: ~7x fewer rows than the grid
     i = np.searchsorted(flight.t, t_grid, side="right") - 1
-    q = np.asarray(flight.q_ref)[np.clip(i, 0, len(flight) - 1)]
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    np.clip(i, 0, len(flight) - 1, out=i)
+    return q[i]
 
 
 def what_if(
@@ -198,7 +200,7 @@ def what_if(
     sc = Scenario(duration=flight.span_s, q0=flight.q[0], omega0=flight.w[0], name="what-if")
     pr = prepare(params, controller, sc, options)
     qref = reference_on_grid(flight, t0 + pr.t)
-    torque = pr.torque + tau[None, :]
+    torque = pr.torque + tau[None, :] if np.any(tau) else pr.torque
     res = run_prepared(dataclasses.replace(pr, qref=qref, torque=torque))
     c, _ = as_controller(controller)
     rec_sat = recorded_saturation(flight, np.asarray(c.u_max))

@@ -1,0 +1,190 @@
+"""Flight review speed: the import of a firmware log, the what-if of a whole flight, the review.
+
+    python benchmarks/bench_review.py [--repeat N] [--log FLIGHT.dat]
+
+The log is ../shared/flights/eagle1.dat (12,738 records, 364 s) when present, else a synthetic log
+of the same size. Peers, measured in the same run:
+
+- import (`review.importer.import_dat`, target < 1 s): the straightforward import, one
+  struct.unpack, dict and json.dumps per record and message into the same MCAP writer;
+- what-if (`review.whatif.what_if` of the whole log's span, ~81,000 control samples, target < 0.2 s):
+  `sim.simulate` of a Scenario with the same number of samples and no reference (the simulator's
+  own cost), and the flight's references as a `Scenario.sequence` of one setpoint per record
+  (measured on the shortest flight only: it costs O(setpoints x samples));
+- `review_log` of the whole log (fit, and a what-if and prediction per flight).
+Prints medians and ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import struct
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _timing import fmt, median_seconds  # noqa: E402
+
+SHARED = (
+    Path(
+        os.environ.get("EAGLE_SHARED_FLIGHTS")
+        or Path(__file__).resolve().parents[1].parent / "shared" / "flights"
+    )
+    / "eagle1.dat"
+)
+
+
+def synthetic_log(n: int = 12738) -> bytes:
+    """n records: 30 s on the ground, then hand-flown-like wobbles with motors at flight throttle."""
+    from eagle_tuner.review.flight import RECORD_DTYPE
+
+    rec = np.zeros(n, dtype=RECORD_DTYPE)
+    rng = np.random.default_rng(0)
+    t = 35.9 + np.cumsum(rng.choice([5, 6, 7, 8], n) / 238.0)
+    rec["frametime"] = t
+    a = 0.05 * np.sin(0.7 * t) + 0.01 * rng.standard_normal(n)
+    rec["q"] = np.column_stack([np.cos(a / 2), np.sin(a / 2), np.zeros(n), np.zeros(n)])
+    rec["q"][:800] = 0.0
+    rec["q_ref"][:, 0] = 1.0
+    on = t > t[0] + 30
+    rec["u"] = np.where(on[:, None], 0.03 * rng.standard_normal((n, 3)), 0.0)
+    rec["w"] = 0.2 * rng.standard_normal((n, 3))
+    rec["n_hat"] = rng.standard_normal((n, 3))
+    rec["motors"] = np.where(on[:, None], 0.6, 0.0)
+    rec["size"] = 48
+    return rec.tobytes()
+
+
+def naive_import(data: bytes, out: str, vehicle: str = "eagle1") -> None:
+    """The straightforward import (the peer): struct, dict and json.dumps per record."""
+    from mcap.writer import CompressionType, Writer
+
+    from eagle_tuner.review.flight import RECORD_FIELDS
+
+    fmt_ = "<" + "".join(("I" if k == "u" else "f") * n for _, k, n in RECORD_FIELDS)
+    with open(out, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library="naive")
+        s_t = w.register_schema("eagle.telemetry/1", "jsonschema", b"{}")
+        s_l = w.register_schema("eagle.eagle_log/1", "jsonschema", b"{}")
+        c_t = w.register_channel(f"eagle/{vehicle}/telemetry", "json", s_t)
+        c_l = w.register_channel(f"eagle/{vehicle}/eagle_log", "json", s_l)
+        t_first = None
+        for k in range(len(data) // 208):
+            words = struct.unpack_from(fmt_, data, k * 208)
+            rec, i = {"record": k}, 0
+            for name, _, n in RECORD_FIELDS:
+                rec[name] = words[i] if n == 1 else list(words[i : i + n])
+                i += n
+            ns = int(rec["frametime"] * 1e9)
+            w.add_message(c_l, log_time=ns, data=json.dumps(rec).encode(), publish_time=ns)
+            q = rec["q"]
+            if abs(sum(x * x for x in q) ** 0.5 - 1) < 1e-3:
+                t = rec["frametime"]
+                t_first = t if t_first is None else t_first
+                msg = {
+                    "schema": "eagle.telemetry/1",
+                    "vehicle": vehicle,
+                    "seq": round((t - t_first) * 238),
+                    "t": t,
+                    "q": q,
+                    "w": rec["w"],
+                    "n_hat": rec["n_hat"],
+                    "u": rec["u"],
+                    "q_ref": rec["q_ref"],
+                    "gains_id": "firmware",
+                    "armed": any(x != 0 for x in rec["u"]),
+                    "thrust": rec["thrust"],
+                }
+                w.add_message(c_t, log_time=ns, data=json.dumps(msg).encode(), publish_time=ns)
+        w.finish()
+
+
+def cpu_seconds(fn, *, repeat: int) -> float:
+    """Median CPU time of this process (what contention on a shared machine does not change)."""
+    import statistics
+    import time
+
+    fn()
+    out = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        out.append(time.process_time() - t0)
+    return statistics.median(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--log", default=None, help="a firmware log (default: the shared eagle1.dat)")
+    args = ap.parse_args()
+
+    from eagle_tuner.core.presets import load as load_preset
+    from eagle_tuner.review import load_dat
+    from eagle_tuner.review.importer import import_dat
+    from eagle_tuner.review.report import review_log
+    from eagle_tuner.review.whatif import reference_on_grid, what_if
+    from eagle_tuner.sim import Scenario, simulate, warm_up
+
+    path = args.log or (str(SHARED) if SHARED.exists() else None)
+    data = Path(path).read_bytes() if path else synthetic_log()
+    print(f"log: {path or 'synthetic'}, {len(data) // 208} records; load average {os.getloadavg()[0]:.1f}")
+    warm_up()
+    preset = load_preset("eagle-2018")
+    design = preset.design()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "x.mcap")
+        t_imp = median_seconds(lambda: import_dat(data, out, vehicle="eagle1"), repeat=args.repeat)
+        t_naive = median_seconds(lambda: naive_import(data, out), repeat=max(1, args.repeat // 2))
+        t_load = median_seconds(lambda: load_dat(data), repeat=args.repeat)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "x.mcap")
+        c_imp = cpu_seconds(lambda: import_dat(data, out, vehicle="eagle1"), repeat=args.repeat)
+        c_naive = cpu_seconds(lambda: naive_import(data, out), repeat=max(1, args.repeat // 2))
+    print(f"import, {len(data) // 208} records to MCAP    {fmt(t_imp)}   (CPU {fmt(c_imp)}; target < 1 s)")
+    print(
+        f"  peer: struct + dict + json.dumps per record {fmt(t_naive)}   (CPU {fmt(c_naive)}; "
+        f"{t_naive / t_imp:.1f}x wall, {c_naive / c_imp:.1f}x CPU)"
+    )
+    print(f"  load_dat alone (FlightLog)                 {fmt(t_load)}")
+
+    log = load_dat(data, vehicle="eagle1")
+    t_wi = median_seconds(lambda: what_if(log, preset.params, design), repeat=args.repeat)
+    wi = what_if(log, preset.params, design)
+    n = wi.t.size
+    sc = Scenario(duration=log.span_s, q0=log.q[0], omega0=log.w[0])
+    t_sim = median_seconds(lambda: simulate(preset.params, design, sc), repeat=args.repeat)
+    c_wi = cpu_seconds(lambda: what_if(log, preset.params, design), repeat=args.repeat)
+    c_sim = cpu_seconds(lambda: simulate(preset.params, design, sc), repeat=args.repeat)
+    print(
+        f"what-if, whole log ({log.span_s:.0f} s, {n} samples)    {fmt(t_wi)}   (CPU {fmt(c_wi)}; target < 0.2 s)"
+    )
+    print(
+        f"  peer: sim.simulate, same samples, no reference {fmt(t_sim)}   (CPU {fmt(c_sim)}; what-if / simulate "
+        f"{t_wi / t_sim:.2f} wall, {c_wi / c_sim:.2f} CPU)"
+    )
+    if log.flights:
+        short = min(log.flights, key=lambda f: f.samples)
+        fl = log.flight(short.index)
+        t_fl = median_seconds(lambda: what_if(fl, preset.params, design), repeat=args.repeat)
+        seq = Scenario.sequence([(float(t - fl.t[0]), q) for t, q in zip(fl.t, fl.q_ref)], duration=fl.span_s)
+        t_seq = median_seconds(lambda: simulate(preset.params, design, seq), repeat=1, warmup=0)
+        grid = fl.t[0] + np.arange(int(round(fl.span_s * 238)) + 1) / 238.0
+        assert reference_on_grid(fl, grid).shape[0] == grid.size
+        print(f"what-if, flight #{short.index} ({fl.span_s:.0f} s, {len(fl)} records)       {fmt(t_fl)}")
+        print(
+            f"  peer: Scenario.sequence of its {len(fl)} records {fmt(t_seq)}   ({t_seq / t_fl:.0f}x; "
+            "O(setpoints x samples))"
+        )
+        t_rev = median_seconds(lambda: review_log(log, preset), repeat=max(1, args.repeat // 2))
+        print(f"review_log, {len(log.flights)} flights (fit + what-if + prediction)  {fmt(t_rev)}")
+
+
+if __name__ == "__main__":
+    main()
