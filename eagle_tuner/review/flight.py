@@ -382,7 +382,7 @@ def read_records(src: Source) -> np.ndarray:
     if size % RECORD_SIZE:
         raise FlightError(
             "log size",
-            f"{size} bytes ({name})",
+            f"{size} bytes" + ("" if name.startswith("<") else f" ({name})"),
             f"a multiple of {RECORD_SIZE} bytes (whole records; {size // RECORD_SIZE} records and "
             f"{size % RECORD_SIZE} bytes left over: a truncated or different file)",
         )
@@ -395,16 +395,21 @@ def check_time(frametime: np.ndarray) -> None:
     bad = ~np.isfinite(t)
     if bad.any():
         k = int(np.argmax(bad))
-        raise FlightError(f"record {k} frametime", float(t[k]), "a finite time in s")
+        raise FlightError(f"record {k} frametime", float(t[k]), "a finite time in s (a float32 word)")
     back = np.diff(t) < 0
     if back.any():
         k = int(np.argmax(back)) + 1
         raise FlightError(
             f"record {k} frametime",
-            float(t[k]),
-            f">= {float(t[k - 1])!r} s of record {k - 1} (frametime running forwards; byte offset "
+            _f32(t[k]),
+            f">= {_f32(t[k - 1])!r} s of record {k - 1} (frametime running forwards; byte offset "
             f"{k * RECORD_SIZE})",
         )
+
+
+def _f32(x) -> float:
+    """A float32 word as the shortest decimal that reads back to it (4.36, not 4.360000133514404)."""
+    return float(np.format_float_positional(np.float32(x), unique=True, trim="-"))
 
 
 def record_validity(rec: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
