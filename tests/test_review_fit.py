@@ -112,3 +112,19 @@ def test_the_fit_command_takes_a_firmware_log(tmp_path, capsys):
     assert main(["fit", str(FLIGHTS / "eagle3.dat"), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["decimated"] is True and d["tau_identified"] is False and d["notes"]
+
+
+@pytest.mark.skipif(not FLIGHTS.is_dir(), reason="../shared/flights not present")
+def test_the_fit_tab_takes_an_uploaded_firmware_log(eagle):
+    viser = pytest.importorskip("viser")
+    from eagle_tuner.app.panels_fit import build_fit_panel
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panel = build_fit_panel(server.gui, get_preset=lambda: eagle, get_recording_path=lambda: None)
+        assert panel.fit_bytes("eagle3.dat", (FLIGHTS / "eagle3.dat").read_bytes())
+        assert panel.wait(60.0) and panel.error is None, panel.error
+        assert panel.result.decimated and "note: tau not identifiable" in panel.table.content
+        assert panel.apply_button.disabled  # nothing proposed from a 34 Hz log
+    finally:
+        server.stop()
