@@ -115,3 +115,38 @@ def test_the_shared_logs_load_with_their_flights(name, records, flights):
     assert 0.025 < fl.median_step_s < 0.035
     for f in fl.flights:
         assert f.duration_s > 20 and fl.armed[f.start : f.stop].all()
+
+
+def test_a_recording_of_the_link_recorder_loads_with_its_flights(tmp_path):
+    """What the page's Vehicle tab and `eagle-tuner telemetry --record` write (full rate, no motors)."""
+    from eagle_tuner.link.messages import Telemetry
+    from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.review import load_mcap
+
+    path = tmp_path / "rec.mcap"
+    n = 238 * 4
+    with Recorder(path) as rec:
+        for k in range(n):
+            a = 0.02 * np.sin(k / 50)
+            rec.write_telemetry(
+                Telemetry(
+                    vehicle="sim-1",
+                    seq=1000 + k,
+                    t=12.0 + k / 238,
+                    q=(float(np.cos(a)), float(np.sin(a)), 0.0, 0.0),
+                    w=(0.1, 0.0, 0.0),
+                    n_hat=(0.0, 0.0, 0.0),
+                    u=(0.01, 0.0, 0.0),
+                    q_ref=(1.0, 0.0, 0.0, 0.0),
+                    gains_id="g",
+                    armed=238 <= k < 238 * 3,
+                    thrust=0.56,
+                )
+            )
+    fl = load(path)
+    assert fl.vehicle == "sim-1" and len(fl) == n and fl.motors is None
+    assert fl.fs == pytest.approx(238.0) and fl.seq[0] == 1000
+    assert len(fl.flights) == 1 and (fl.flights[0].start, fl.flights[0].stop) == (238, 714)
+    assert load_mcap(path.read_bytes()).t.tolist() == fl.t.tolist()
+    with pytest.raises(FlightError, match="telemetry messages on eagle/other/telemetry"):
+        load_mcap(path, vehicle="other")
