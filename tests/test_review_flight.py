@@ -150,3 +150,39 @@ def test_a_recording_of_the_link_recorder_loads_with_its_flights(tmp_path):
     assert load_mcap(path.read_bytes()).t.tolist() == fl.t.tolist()
     with pytest.raises(FlightError, match="telemetry messages on eagle/other/telemetry"):
         load_mcap(path, vehicle="other")
+
+
+def test_a_recording_still_being_written_reads_up_to_its_last_finished_chunk(tmp_path):
+    from eagle_tuner.link.messages import Telemetry
+    from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.review import load_mcap
+
+    def tm(k):
+        return Telemetry(
+            vehicle="sim-1",
+            seq=k,
+            t=k / 238,
+            q=(1.0, 0.0, 0.0, 0.0),
+            w=(0.0, 0.0, 0.0),
+            n_hat=(0.0, 0.0, 0.0),
+            u=(0.0, 0.0, 0.0),
+            q_ref=(1.0, 0.0, 0.0, 0.0),
+            gains_id="g",
+            armed=True,
+            thrust=0.5,
+        )
+
+    path = tmp_path / "live.mcap"
+    rec = Recorder(path)
+    try:
+        for k in range(700):
+            rec.write_telemetry(tm(k))
+        rec.flush()  # what the recorder does every 0.5 s
+        for k in range(700, 800):
+            rec.write_telemetry(tm(k))
+        assert len(load_mcap(path)) == 700  # no summary yet: read as a stream
+    finally:
+        rec.close()
+    assert len(load_mcap(path)) == 800
+    with pytest.raises(FlightError, match="an MCAP file"):
+        load_mcap(b"not an mcap file at all")

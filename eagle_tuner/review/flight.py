@@ -29,6 +29,7 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from struct import error as struct_error
 from typing import Any
 
 import numpy as np
@@ -490,35 +491,27 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
 
     Samples are ordered by t; messages whose q is not a unit quaternion are counted in `skipped`.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
     if isinstance(src, (bytes, bytearray, memoryview)):
-        stream: Any = io.BytesIO(bytes(src))
+        data = bytes(src)
         name = f"<{len(src)} bytes>"
     else:
         name = os.fspath(src)
         try:
-            stream = open(name, "rb")
+            with open(name, "rb") as f:
+                data = f.read()
         except OSError as e:
             raise FlightError("recording", name, f"a readable MCAP file ({e.strerror})") from None
     tele: dict[str, list[bytes]] = {}
     logs: dict[str, list[bytes]] = {}
-    try:
-        with stream:
-            for _schema, channel, message in make_reader(stream).iter_messages():
-                parts = channel.topic.split("/")
-                if len(parts) != 3 or parts[0] != prefix or parts[2] not in ("telemetry", "eagle_log"):
-                    continue
-                if vehicle is not None and parts[1] != vehicle:
-                    continue
-                if channel.message_encoding != "json":
-                    raise FlightError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
-                (tele if parts[2] == "telemetry" else logs).setdefault(parts[1], []).append(message.data)
-    except (McapError, ValueError, KeyError, EOFError, OSError) as e:
-        if isinstance(e, FlightError):
-            raise
-        raise FlightError("recording", name, f"an MCAP file ({type(e).__name__}: {e})") from None
+    for topic, encoding, payload in _mcap_messages(data, name):
+        parts = topic.split("/")
+        if len(parts) != 3 or parts[0] != prefix or parts[2] not in ("telemetry", "eagle_log"):
+            continue
+        if vehicle is not None and parts[1] != vehicle:
+            continue
+        if encoding != "json":
+            raise FlightError(f"{topic}.message_encoding", encoding, "json")
+        (tele if parts[2] == "telemetry" else logs).setdefault(parts[1], []).append(payload)
     if not tele:
         raise FlightError(
             "recording", name, f"telemetry messages on {prefix}/{vehicle or '<vehicle>'}/telemetry"
@@ -590,6 +583,38 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         records=n,
         skipped=skipped,
     )
+
+
+def _mcap_messages(data: bytes, name: str) -> list[tuple[str, str, bytes]]:
+    """(topic, message encoding, data) of every message. A recording still being written (no summary
+    yet, a chunk cut off) is read as a stream up to its last complete record: the link's recorder
+    finishes a chunk at least every 0.5 s, so a live recording is readable while it grows."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    try:
+        return [
+            (ch.topic, ch.message_encoding, m.data)
+            for _s, ch, m in make_reader(io.BytesIO(data)).iter_messages()
+        ]
+    except (McapError, ValueError, KeyError, EOFError, struct_error) as e:
+        first = e
+    if not data.startswith(MCAP_MAGIC):
+        raise FlightError("recording", name, f"an MCAP file ({type(first).__name__}: {first})") from None
+    channels: dict[int, Channel] = {}
+    out: list[tuple[str, str, bytes]] = []
+    try:
+        for rec in StreamReader(io.BytesIO(data), emit_chunks=False).records:
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message) and rec.channel_id in channels:
+                ch = channels[rec.channel_id]
+                out.append((ch.topic, ch.message_encoding, rec.data))
+    except (McapError, ValueError, KeyError, EOFError, struct_error):
+        pass  # the cut-off end of a recording in progress
+    return out
 
 
 def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:
