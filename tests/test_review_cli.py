@@ -98,3 +98,52 @@ def test_review_of_the_shared_eagle1_log(capsys):
     assert main(["review", str(FLIGHTS / "eagle1.dat"), "--flight", "2"]) == 0
     out = capsys.readouterr().out
     assert "flight #2: 273.27 .. 300.50 s" in out and "flight #0:" not in out
+
+
+def test_review_of_a_full_rate_recording_of_the_simulated_vehicle(tmp_path, capsys):
+    """The project's own telemetry (238 Hz, the link's recorder): full-rate fit, the what-if of the
+    vehicle's own design tracks as the recording did."""
+    import numpy as np
+
+    from eagle_tuner.core import presets
+    from eagle_tuner.core.quaternion import from_rpy
+    from eagle_tuner.link.messages import Telemetry
+    from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.sim import Scenario, SimOptions, simulate
+
+    eagle = presets.load("eagle-2018")
+    rng = np.random.default_rng(3)
+    sps, ang = [], np.zeros(3)
+    for k in range(40):
+        ang = np.where(rng.random(3) < 0.5, rng.uniform(-1, 1, 3) * [10.0, 10.0, 15.0], ang)
+        sps.append((k * 0.25, from_rpy(*np.radians(ang))))
+    r = simulate(eagle.params, eagle.design(), Scenario.sequence(sps, duration=10.0), SimOptions(seed=4))
+    path = tmp_path / "sim.mcap"
+    with Recorder(path) as rec:
+        for k in range(r.t.size):
+            rec.write_telemetry(
+                Telemetry(
+                    vehicle="sim-1",
+                    seq=k,
+                    t=float(r.t[k]),
+                    q=tuple(r.q[k]),
+                    w=tuple(r.omega[k]),
+                    n_hat=tuple(r.xhat[k, 6:9]),
+                    u=tuple(r.u[k]),
+                    q_ref=tuple(r.q_ref[k]),
+                    gains_id="g",
+                    armed=True,
+                    thrust=0.56,
+                )
+            )
+    assert main(["review", str(path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    _finite_only(d)
+    assert d["decimated"] is False and len(d["flights"]) == 1 and d["fit"] is not None
+    wi = d["flights"][0]["what_if"]
+    for a in ("roll", "pitch", "yaw"):
+        rec_e, sim_e = wi["recorded"][a]["rms_err_deg"], wi["simulated"][a]["rms_err_deg"]
+        assert sim_e == pytest.approx(rec_e, rel=0.1)  # same design, plant and references
+    pr = d["flights"][0]["prediction"]
+    for a in ("roll", "pitch", "yaw"):  # at the full rate the model predicts far better than "rates stay"
+        assert pr["models"]["preset"][a] < 0.5 * pr["hold"][a]
