@@ -12,8 +12,9 @@ plot fields by name):
   as the exact float, a non-finite float as the string "NaN", "Infinity" or "-Infinity").
 
 Log and publish times are frametime in ns (the flight controller's clock since boot). The records
-are turned into text column-wise (numpy -> lists once, then one %-format per record): about 20x
-faster than a dict and json.dumps per message.
+are decoded with one numpy structured dtype and turned into text column-wise (numpy -> lists once,
+then one %-format per message); most of the remaining time is the mcap writer's own per-message
+work (benchmarks/bench_review.py).
 """
 
 from __future__ import annotations
