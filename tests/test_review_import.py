@@ -134,6 +134,7 @@ def test_import_loads_neither_zenoh_nor_viser(tmp_path):
     log.write_bytes(flight_records(40))
     code = (
         "import sys; from eagle_tuner.review.importer import import_dat; import eagle_tuner.review; "
+        "import eagle_tuner.review.whatif, eagle_tuner.review.report, eagle_tuner.review.fitting; "
         f"import_dat({str(log)!r}, {str(tmp_path / 'z.mcap')!r}); "
         "print(sorted(m for m in ('viser', 'zenoh') if m in sys.modules))"
     )
@@ -153,3 +154,21 @@ def test_the_shared_eagle1_log_imports_with_its_flights(tmp_path, capsys):
     assert "3 flights" in out and "#2: 273.27 .. 300.50 s" in out
     fl = load_mcap(out_path)
     assert fl.vehicle == "e1" and len(fl) == 11941 and len(fl.flights) == 3 and fl.motors is not None
+
+
+def test_review_sources_import_neither_the_app_nor_the_network():
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "eagle_tuner" / "review"
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [("." * node.level) + node.module]
+            for n in names:
+                assert n.split(".")[0] not in ("viser", "zenoh"), f"{path.name} imports {n}"
+                # below app and cli: nothing of theirs is imported
+                assert not (n.startswith("..") and n[2:].split(".")[0] in ("app", "cli")), (path.name, n)
