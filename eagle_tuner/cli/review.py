@@ -59,6 +59,8 @@ def run(args) -> int:
     try:
         log = load(args.recording, vehicle=args.vehicle, prefix=args.prefix)
     except FlightError as e:
+        if e.field == "vehicle":  # several vehicles: an argument is missing, not a bad file
+            raise usage_error(f"--vehicle: {e}") from None
         print(f"eagle-tuner: error: review {args.recording}: {e}", file=sys.stderr)
         return 1
     if args.flight is not None and args.flight >= len(log.flights):
