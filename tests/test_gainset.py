@@ -50,7 +50,8 @@ def test_valid_set_gives_a_controller(gs):
     np.testing.assert_array_equal(c.K, np.array(gs["K"]))
 
 
-def _expect(g, code, rules=VehicleRules()):
+def _expect(g, code, rules=None):
+    rules = rules if rules is not None else VehicleRules()
     with pytest.raises(Rejected) as e:
         validate(g, rules)
     assert e.value.code == code, e.value
@@ -144,3 +145,85 @@ def test_armed_policy(gs):
     _expect(g, "armed", VehicleRules(armed=True, policy="disarmed_only"))
     assert validate(g, VehicleRules(armed=True, policy="in_flight")).allow_in_flight
     assert validate(copy.deepcopy(gs), VehicleRules(armed=False)).id == gs["id"]
+
+
+# -- issue 11: the vehicle judges a set on its own model, u_max within its physical limit, sane text
+
+
+@pytest.fixture(scope="module")
+def own_model():
+    p = load("eagle-2018")
+    return gainset.VehicleModel.from_params(p.params, p.control.fs)
+
+
+def test_forged_model_is_refused_on_the_vehicles_own_model(gs, own_model):
+    """The attack of issue 11: Ad = 0.99 Ad, Bd = 0, K = -K_good passes on its own matrices."""
+    g = copy.deepcopy(gs)
+    g["Ad"] = (0.99 * np.array(g["Ad"])).tolist()
+    g["Bd"] = np.zeros((9, 3)).tolist()
+    g["K"] = (-np.array(g["K"])).tolist()
+    g = _reid(g)
+    validate(copy.deepcopy(g))  # judged on the set's own model (a tuner's preview) it looks fine
+    r = _expect(g, "model", VehicleRules(model=own_model))
+    assert "Ad" in r.reason or "Bd" in r.reason
+
+
+def test_big_gains_are_judged_on_the_vehicles_model(gs, own_model):
+    g = copy.deepcopy(gs)
+    rng = np.random.default_rng(1)
+    g["K"] = (999.0 * rng.choice([-1.0, 1.0], size=(3, 9))).tolist()  # under k_limit 1000
+    _expect(_reid(g), "unstable", VehicleRules(model=own_model))
+
+
+def test_model_tolerance_and_the_controller_carries_the_vehicles_matrices(gs, own_model):
+    g = copy.deepcopy(gs)
+    Ad = np.array(g["Ad"])
+    g["Ad"] = (Ad * (1 + 1e-9)).tolist()  # another implementation's rounding: accepted
+    c = validate(_reid(g), VehicleRules(model=own_model))
+    assert np.array_equal(c.Ad, own_model.Ad)  # what flies is what was checked
+    g["Ad"] = (Ad * (1 + 1e-5)).tolist()  # beyond MODEL_TOL = 1e-6
+    _expect(_reid(g), "model", VehicleRules(model=own_model))
+
+
+def test_u_max_beyond_the_physical_limit(gs):
+    for bad in ([1e300, 0.2, 0.1], [0.2, 1.5, 0.1]):
+        r = _expect(_reid(dict(copy.deepcopy(gs), u_max=bad)), "limit")
+        assert "physical limit" in r.reason
+    assert validate(_reid(dict(copy.deepcopy(gs), u_max=[1.0, 0.01, 0.5]))).u_max[1] == 0.01
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("author", "\ud800"),
+        ("preset", "\ud800"),
+        ("created", "\udfff"),
+        ("author", "x" * 201),
+        ("preset", "a\nb"),
+        ("author", "bell\x07"),
+        ("author", 42),
+        ("provenance", {"note": "\ud800"}),
+        ("provenance", {"\ud800": 1}),
+        ("provenance", {"note": "y" * 5000}),
+    ],
+)
+def test_strings_that_are_not_sane_text_are_schema_errors(gs, key, value):
+    g = copy.deepcopy(gs)
+    g[key] = value
+    raw = json.dumps(_reid(g))  # ensure_ascii: a lone surrogate travels as the JSON escape "\ud800"
+    r = _expect(json.loads(raw), "schema")
+    assert r.reason.isascii() and len(r.reason) < 200  # a short line, safe for any encoder
+
+
+def test_deep_provenance_is_a_schema_error(gs):
+    g = copy.deepcopy(gs)
+    deep: list = []
+    for _ in range(50):
+        deep = [deep]
+    g["provenance"] = {"x": deep}
+    _expect(_reid(g), "schema")
+
+
+def test_good_text_passes(gs):
+    g = _reid(dict(copy.deepcopy(gs), author="Gruppe 3 (Zürich) ✓", preset="eagle-2018"))
+    assert validate(g).id == g["id"]

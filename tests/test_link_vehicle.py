@@ -279,7 +279,10 @@ def test_swap_is_atomic_at_a_sample_boundary():
 def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
     st = _subscribe(raw, vehicle)
     try:
-        cmd = lambda **c: _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", **c}).encode())
+
+        def cmd(**c):
+            return _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", **c}).encode())
+
         ok, r = cmd(cmd="arm")
         assert ok and r["schema"] == "eagle.cmd_ack/1" and r["armed"] is True
         q = [0.9961947, 0.0871557, 0.0, 0.0]  # 10 degrees of roll
@@ -421,3 +424,108 @@ def test_decimated_telemetry_keeps_seq_contiguous():
             assert ok and info["decimation"] == 4
     with pytest.raises(ValueError, match="decimation"):
         VehicleNode(FixedAirframe(), gainset(), name="veh-e", decimation=0)
+
+
+# -- issue 11: a vehicle that cannot be talked into flipping ---------------------------------------
+
+
+def _cmd(raw, node, cmd, **fields):
+    return _get(raw, node.keys.cmd, json.dumps({"schema": "eagle.cmd/1", "cmd": cmd, **fields}).encode())
+
+
+def test_a_forged_model_is_refused_model(vehicle, raw):
+    """Ad = 0.99 Ad, Bd = 0, K = -K_good (id recomputed) was `applied` and flipped the armed vehicle."""
+    gs = gainset()
+    forged = rehash(
+        {
+            **gs,
+            "Ad": (0.99 * np.array(gs["Ad"])).tolist(),
+            "Bd": np.zeros((9, 3)).tolist(),
+            "K": (-np.array(gs["K"])).tolist(),
+        }
+    )
+    body = _rejected(raw, vehicle, json.dumps(forged).encode(), "model")
+    assert body["id"] == forged["id"] and "own model" in body["reason"]
+    assert vehicle.rejects.get("model", 0) >= 1
+
+
+def test_gains_of_999_on_the_vehicles_own_matrices_are_unstable():
+    gs = gainset()
+    K = 999.0 * np.random.default_rng(2).choice([-1.0, 1.0], size=(3, 9))
+    with vehicle_node(free_loopback_endpoint(), name="veh-999", k_limit=1000.0) as n:
+        with raw_session(connect=(n.link.listen[0],)) as raw:
+            _wait_peer(raw)
+            _rejected(raw, n, json.dumps(rehash({**gs, "K": K.tolist()})).encode(), "unstable")
+
+
+def test_u_max_is_applied_every_sample_and_bounded_by_the_physical_limit(vehicle, raw):
+    gs = gainset()
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "u_max": [1e300, 0.2, 0.1]})).encode(), "limit")
+    tight = rehash({**gs, "u_max": [0.01, 0.01, 0.01]})
+    ok, ack = _push(raw, vehicle, json.dumps(tight).encode())
+    assert ok, ack
+    st = _subscribe(raw, vehicle)
+    try:
+        assert _cmd(raw, vehicle, "arm")[0]
+        # 30 degrees of roll: the unclamped loop asks for |u| of about 0.3 here
+        ok, _ = _cmd(
+            raw, vehicle, "set_ref", q_ref=[float(np.cos(np.pi / 12)), float(np.sin(np.pi / 12)), 0, 0]
+        )
+        assert ok
+        time.sleep(1.5)
+        samples = [tm for tm in st.drain() if tm.armed and tm.gains_id == tight["id"]]
+        assert len(samples) > 200
+        peak = max(max(abs(u) for u in tm.u) for tm in samples)
+        assert peak <= 0.01 + 1e-12, peak
+        assert peak > 0.009  # the loop did push against the limit
+        assert vehicle.stats["u_max_violations"] == 0
+    finally:
+        st.close()
+        _cmd(raw, vehicle, "set_ref", q_ref=[1.0, 0.0, 0.0, 0.0])
+        _cmd(raw, vehicle, "disarm")
+
+
+@pytest.mark.parametrize("key", ["author", "preset"])
+def test_a_lone_surrogate_or_long_text_is_refused_schema(vehicle, raw, key):
+    gs = gainset()
+    for value in ("\ud800", "x" * 201):
+        payload = json.dumps(rehash({**gs, key: value})).encode()  # "\ud800" as a JSON escape
+        assert b"\\ud800" in payload or value != "\ud800"
+        body = _rejected(raw, vehicle, payload, "schema")
+        assert key in body["reason"]
+
+
+def test_a_model_update_is_explicit_refused_armed_and_logged():
+    from eagle_tuner.core import presets
+    from eagle_tuner.core.design import design
+
+    p = presets.load("eagle-2018")
+    heavier = p.params.as_dict()
+    heavier["airframe"]["Ixx"] *= 1.2
+    from eagle_tuner.core.params import Parameters
+
+    new_params = Parameters.from_dict(heavier)
+    redesigned = core_gainset.build(design(new_params, p.control, p.observer), preset="after-fit")
+    with vehicle_node(free_loopback_endpoint(), name="veh-m") as n:
+        with raw_session(connect=(n.link.listen[0],)) as raw:
+            _wait_peer(raw)
+            old_model = n.model.id
+            # a set designed on other parameters is not a model update
+            _rejected(raw, n, json.dumps(redesigned).encode(), "model")
+            n.arm()
+            ok, body = _cmd(raw, n, "set_model", params=heavier, source="fit of flight 3")
+            assert not ok and body["code"] == "armed"
+            assert n.model.id == old_model
+            n.disarm()
+            ok, body = _cmd(raw, n, "set_model", params={"airframe": {"Ixx": -1.0}})
+            assert not ok and body["code"] == "value"
+            ok, ack = _cmd(raw, n, "set_model", params=heavier, source="fit of flight 3")
+            assert ok, ack
+            assert ack["previous_model_id"] == old_model and ack["model_id"] == n.model.id != old_model
+            assert n.stats["model_updates"] == 1 and n.model_log[-1]["source"] == "set_model: fit of flight 3"
+            ok, info = _get(raw, n.keys.info)
+            assert info["model_id"] == n.model.id and info["model_updates"] == 1
+            ok, ack = _push(raw, n, json.dumps(redesigned).encode())
+            assert ok and ack["id"] == redesigned["id"]
+            # the old design no longer matches this vehicle's model
+            _rejected(raw, n, json.dumps(gainset()).encode(), "model")

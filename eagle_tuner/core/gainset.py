@@ -4,6 +4,12 @@ One definition serves all three. `build` makes the JSON-ready dict (``eagle.gain
 `Design`; `gainset_id` is its integrity hash; `validate` applies every rule of the protocol in order,
 before anything changes, and returns the `Controller` (the numbers a vehicle runs) or raises
 `Rejected` with the protocol's reject code.
+
+A vehicle judges a set on its OWN model (`VehicleModel`: its airframe's parameters or a model it
+was configured with), never on the set's matrices: a set cannot vouch for itself. A set whose Ad,
+Bd or Cd differ from the vehicle's model by more than `MODEL_TOL` (relative Frobenius norm, per
+matrix) is refused with code ``model``; stability and observer stability are computed with the
+vehicle's matrices, and the returned Controller carries them, so what flies is what was checked.
 """
 
 from __future__ import annotations
@@ -25,7 +31,11 @@ __all__ = [
     "REJECT_CODES",
     "Controller",
     "Rejected",
+    "VehicleModel",
     "VehicleRules",
+    "MODEL_TOL",
+    "U_LIMIT",
+    "TEXT_MAX",
     "build",
     "gainset_id",
     "validate",
@@ -40,6 +50,7 @@ REJECT_CODES = (
     "integrity",
     "rate",
     "limit",
+    "model",
     "unstable",
     "observer_unstable",
     "armed",
@@ -47,6 +58,20 @@ REJECT_CODES = (
 _SHAPES = {"Ad": (9, 9), "Bd": (9, 3), "Cd": (6, 9), "K": (3, 9), "L": (9, 6), "u_max": (3,)}
 _REQUIRED = ("schema", "id", "fs", "state", "Ad", "Bd", "Cd", "K", "L", "observer", "u_max")
 _ID_EXCLUDED = ("id", "created", "author")
+
+#: Largest relative difference ||X_set - X_vehicle||_F / ||X_vehicle||_F accepted for X = Ad, Bd, Cd.
+#: The same parameters discretised by another implementation agree to ~1e-12; 1e-6 of ||Ad||_F
+#: (about 3e-6 absolute) is far below any physical change a fit would make (percent), so a set
+#: designed on other parameters, or a forged model, is refused rather than judged on its own terms.
+MODEL_TOL = 1e-6
+#: The vehicle's physical input limit: u is a fraction of full throttle per axis (core.design), so
+#: a u_max above 1 could never be honoured and is refused (code ``limit``).
+U_LIMIT = 1.0
+#: Longest author / preset / created string (characters); other strings (provenance) get TEXT_LONG.
+TEXT_MAX = 200
+TEXT_LONG = 2000
+_TEXT_FIELDS = ("author", "preset", "created")
+_MAX_DEPTH = 16  # nesting of provenance: ours is 3 deep
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,14 +101,76 @@ class Rejected(ValueError):
         super().__init__(f"{code}: {reason}")
 
 
+def _frobenius_rel(x: np.ndarray, ref: np.ndarray) -> float:
+    scale = float(np.linalg.norm(ref))
+    return float(np.linalg.norm(x - ref)) / (scale if scale > 0 else 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleModel:
+    """The discrete model a vehicle believes in (Ad 9x9, Bd 9x3, Cd 6x9 at its loop rate fs, Hz).
+
+    ``source`` says where it came from (shown in VehicleInfo and the log); ``id`` is a short hash
+    of the numbers, so a tuner can tell that a vehicle's model changed.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Cd: np.ndarray
+    fs: float
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        for key, shape in (("Ad", (9, 9)), ("Bd", (9, 3)), ("Cd", (6, 9))):
+            a = np.array(getattr(self, key), dtype=float)
+            if a.shape != shape or not np.isfinite(a).all():
+                raise ValueError(f"model.{key} has shape {list(a.shape)}: expected finite {list(shape)}")
+            a.setflags(write=False)
+            object.__setattr__(self, key, a)
+        if not (isinstance(self.fs, (int, float)) and math.isfinite(self.fs) and self.fs > 0):
+            raise ValueError(f"model.fs = {self.fs!r}: expected a positive loop rate in Hz")
+
+    @classmethod
+    def from_params(cls, params, fs: float, *, source: str = "airframe parameters") -> VehicleModel:
+        """The linearised model (2.15), (2.16) of ``params`` (core.params.Parameters), ZOH at ``fs`` Hz."""
+        from .design import discretise
+        from .model import C_D, linearise
+
+        A, B = linearise(params.derived)
+        Ad, Bd = discretise(A, B, 1.0 / float(fs))
+        return cls(Ad=Ad, Bd=Bd, Cd=np.array(C_D), fs=float(fs), source=source)
+
+    @classmethod
+    def from_gainset(cls, gs: Mapping[str, Any], *, source: str = "configured GainSet") -> VehicleModel:
+        """The matrices of a GainSet the vehicle was configured with locally (never one pushed to it)."""
+        return cls(Ad=gs["Ad"], Bd=gs["Bd"], Cd=gs["Cd"], fs=float(gs["fs"]), source=source)
+
+    @property
+    def id(self) -> str:
+        body = {k: _rows(getattr(self, k)) for k in ("Ad", "Bd", "Cd")} | {"fs": self.fs}
+        return hashlib.sha256(canonical_json(body).encode()).hexdigest()[:16]
+
+    def mismatch(self, mats: Mapping[str, np.ndarray]) -> dict[str, float]:
+        """Relative Frobenius difference of the set's Ad, Bd, Cd from this model (0 = identical)."""
+        return {k: _frobenius_rel(np.asarray(mats[k]), getattr(self, k)) for k in ("Ad", "Bd", "Cd")}
+
+
 @dataclass(frozen=True)
 class VehicleRules:
-    """What a vehicle checks a GainSet against (its loop rate, gain bound, policy and armed state)."""
+    """What a vehicle checks a GainSet against: loop rate (Hz), gain bound, policy, armed state, its own
+    model and tolerance, and its physical input limit (fraction of full throttle).
+
+    ``model = None`` is only for a tuner's preview of a set (the page's pre-check): the set's own
+    matrices are then used. A vehicle always passes its model.
+    """
 
     fs: float = 238.0
     k_limit: float = 1000.0
     policy: Literal["disarmed_only", "in_flight"] = "disarmed_only"
     armed: bool = False
+    model: VehicleModel | None = None
+    model_tol: float = MODEL_TOL
+    u_limit: float = U_LIMIT
 
 
 def canonical_json(obj: Any) -> str:
@@ -182,6 +269,75 @@ def _all_numbers(value: Any) -> bool:
     return True
 
 
+def _bad_text(value: str, limit: int, *, multiline: bool) -> str | None:
+    """Why ``value`` is not sane text (None if it is): UTF-8 encodable, no control characters, short."""
+    if len(value) > limit:
+        return f"{len(value)} characters (at most {limit})"
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        # JSON's "\ud800" escape decodes to a lone surrogate: not text, and it breaks encoders downstream.
+        return "not valid UTF-8 text (a lone surrogate)"
+    allowed = "\t\n" if multiline else ""
+    for c in value:
+        if (c < " " and c not in allowed) or "\x7f" <= c <= "\x9f":
+            return f"a control character U+{ord(c):04X}"
+    return None
+
+
+def _is_id(v: Any) -> bool:
+    return isinstance(v, str) and len(v) == 16 and all(c in "0123456789abcdef" for c in v)
+
+
+def _short(v: Any) -> str:
+    """repr of a received value, ASCII only and at most ~60 characters (reasons stay one short line)."""
+    r = ascii(v) if not isinstance(v, (list, dict)) else f"<{type(v).__name__}>"
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def _shown(value: str) -> str:
+    """A short, safe rendering of a bad string for a reason sentence."""
+    r = value[:40].encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+    return repr(r) + ("..." if len(value) > 40 else "")
+
+
+def _check_text(gs: Mapping[str, Any], gid: str) -> None:
+    """Every string in the set (keys and values, nested) is sane text (module rules); schema otherwise."""
+    for key in _TEXT_FIELDS:
+        if key in gs:
+            v = gs[key]
+            if not isinstance(v, str):
+                raise Rejected("schema", f"{key} must be a string", gid)
+            why = _bad_text(v, TEXT_MAX, multiline=False)
+            if why:
+                raise Rejected("schema", f"{key} = {_shown(v)}: {why}", gid)
+    # Everything else, iteratively (no recursion on untrusted depth).
+    stack: list[tuple[str, Any, int]] = [("", gs, 0)]
+    while stack:
+        where, node, depth = stack.pop()
+        if depth > _MAX_DEPTH:
+            raise Rejected("schema", f"{where or 'the set'} is nested deeper than {_MAX_DEPTH} levels", gid)
+        if isinstance(node, str):
+            why = _bad_text(node, TEXT_LONG, multiline=True)
+            if why:
+                raise Rejected("schema", f"{where} = {_shown(node)}: {why}", gid)
+        elif isinstance(node, Mapping):
+            for k, v in node.items():
+                if isinstance(k, str):
+                    why = _bad_text(k, TEXT_MAX, multiline=False)
+                    if why:
+                        raise Rejected("schema", f"a key {_shown(k)} in {where or 'the set'}: {why}", gid)
+                if depth == 0 and k in _TEXT_FIELDS:
+                    continue
+                name = f"{where}.{k}" if where else str(k)
+                if isinstance(v, (str, list, Mapping)):
+                    stack.append((name[:80], v, depth + 1))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                if isinstance(v, (str, list, Mapping)):
+                    stack.append((f"{where}[{i}]", v, depth + 1))
+
+
 def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     """Check a received GainSet against every protocol rule, in the protocol's order; nothing changes.
 
@@ -189,20 +345,20 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     """
     if not isinstance(gs, Mapping):
         raise Rejected("schema", "the payload is not a JSON object")
-    gid = gs.get("id") if isinstance(gs.get("id"), str) else ""
+    raw_id = gs.get("id")
+    gid = str(raw_id) if _is_id(raw_id) else ""  # echoed in the reject: only a well-formed id
     if gs.get("schema") != SCHEMA:
-        raise Rejected("schema", f"schema must be {SCHEMA!r}, got {gs.get('schema')!r}", gid)
+        raise Rejected("schema", f"schema must be {SCHEMA!r}, got {_short(gs.get('schema'))}", gid)
     missing = [k for k in _REQUIRED if k not in gs]
     if missing:
         raise Rejected("schema", f"missing field(s): {', '.join(missing)}", gid)
-    if (
-        not isinstance(gs["id"], str)
-        or len(gs["id"]) != 16
-        or any(c not in "0123456789abcdef" for c in gs["id"])
-    ):
+    _check_text(gs, gid)
+    if not _is_id(gs["id"]):
         raise Rejected("schema", "id must be 16 lowercase hex digits", gid)
     if gs["observer"] not in ("predictor", "current"):
-        raise Rejected("schema", f"observer must be 'predictor' or 'current', got {gs['observer']!r}", gid)
+        raise Rejected(
+            "schema", f"observer must be 'predictor' or 'current', got {_short(gs['observer'])}", gid
+        )
     if not isinstance(gs["state"], list) or gs["state"] != list(STATE_NAMES):
         raise Rejected("schema", f"state must be {list(STATE_NAMES)}", gid)
     fs = gs["fs"]
@@ -221,12 +377,34 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
         raise Rejected("rate", f"fs = {fs} Hz, but the vehicle's loop runs at {rules.fs} Hz", gid)
     if np.any(mats["u_max"] <= 0):
         raise Rejected("limit", "u_max entries must be positive", gid)
+    u_peak = float(np.max(mats["u_max"]))
+    if u_peak > rules.u_limit:
+        raise Rejected(
+            "limit",
+            f"u_max reaches {u_peak:.4g}, beyond the vehicle's physical limit {rules.u_limit:g} "
+            "(fraction of full throttle)",
+            gid,
+        )
     for key in ("K", "L"):
         peak = float(np.max(np.abs(mats[key])))
         if peak > rules.k_limit:
             raise Rejected(
                 "limit", f"|{key}| reaches {peak:.4g}, beyond the vehicle's bound {rules.k_limit:g}", gid
             )
+    model = rules.model
+    if model is not None:
+        diff = model.mismatch(mats)
+        worst = max(diff, key=lambda k: diff[k])
+        if diff[worst] > rules.model_tol:
+            raise Rejected(
+                "model",
+                f"{worst} differs from the vehicle's own model by {diff[worst]:.3g} (relative Frobenius "
+                f"norm), beyond {rules.model_tol:g}; the vehicle changes its model only by an explicit "
+                "model update",
+                gid,
+            )
+        # Judge and run on the vehicle's matrices, never the set's (within the tolerance they agree).
+        mats["Ad"], mats["Bd"], mats["Cd"] = model.Ad.copy(), model.Bd.copy(), model.Cd.copy()
     Ad, Bd, Cd, K, L = (mats[k] for k in ("Ad", "Bd", "Cd", "K", "L"))
     rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
     if rho >= 1.0:

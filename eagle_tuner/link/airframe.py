@@ -6,6 +6,11 @@ no protocol knowledge. What an implementation must guarantee:
 
 - `apply(controller)` is atomic at a sample boundary: sample k runs entirely on the old gains or
   entirely on the new ones, and `AirframeSample.gains_id` says which.
+- Every sample, u is clamped to +-``controller.u_max`` (per axis) before it reaches the motors: the
+  node refuses a u_max beyond the physical limit, the airframe honours the rest. The node also
+  checks each sample's u against the active u_max and counts violations (`VehicleNode.stats`).
+- `model` (optional) is the airframe's own discrete model (`core.gainset.VehicleModel`), from its
+  parameters; pushed sets are judged on it. None: the node uses the model it was configured with.
 - `start(on_sample)` calls ``on_sample`` once per control sample, from the airframe's own thread,
   with ``seq`` increasing by one per sample. ``on_sample`` is quick and never raises.
 - `arm`, `disarm`, `set_reference` take effect at the next sample; `armed` reads the current state.
@@ -26,7 +31,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..core.gainset import Controller
+from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
 from .realtime import ClockStats, FixedRateClock
 
@@ -98,6 +103,11 @@ class Airframe(abc.ABC):
         """Control deadlines missed so far (0 if the airframe does not know)."""
         return 0
 
+    @property
+    def model(self) -> VehicleModel | None:
+        """The airframe's own model from its parameters, or None (module doc)."""
+        return None
+
     def kick(self, torque, duration: float) -> None:
         raise Unsupported(f"a {self.kind} airframe cannot be kicked")
 
@@ -115,6 +125,10 @@ class SimulatedAirframe(Airframe):
 
     Disarmed, the motors are off and the vehicle sits upright on the ground (telemetry keeps flowing
     with u = 0, thrust = 0); arming restarts the plant upright at rest and closes the loop.
+
+    ``saturation``: ``both`` (default: the set's u_max, then each motor's throttle range, as a real
+    flight controller does) or ``u_max``. Modes that skip u_max are refused: the protocol promises
+    that a vehicle applies u_max every sample.
     """
 
     kind = "simulated"
@@ -127,8 +141,12 @@ class SimulatedAirframe(Airframe):
         seed: int = 0,
         noise: bool = True,
         substeps: int = 4,
-        saturation: Literal["physical", "u_max", "none"] = "physical",
+        saturation: Literal["both", "u_max"] = "both",
     ):
+        if saturation not in ("both", "u_max"):
+            raise ValueError(
+                f"saturation = {saturation!r}: expected 'both' or 'u_max' (u_max is always applied)"
+            )
         self._params = params
         self._fs = float(fs)
         self._opts = dict(seed=seed, noise=noise, substeps=substeps, saturation=saturation)
@@ -162,6 +180,10 @@ class SimulatedAirframe(Airframe):
     @property
     def missed(self) -> int:
         return self._clock.missed
+
+    @property
+    def model(self) -> VehicleModel:
+        return VehicleModel.from_params(self._params, self._fs, source="simulated airframe parameters")
 
     @property
     def clock(self) -> ClockStats:

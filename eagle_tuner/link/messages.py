@@ -9,7 +9,7 @@ Extensions of this project (all documented in docs/protocol.md, all optional for
 - Telemetry may carry ``"stamp"`` (the vehicle's Unix wall clock at publication, s, for latency),
   ``"missed"`` (deadlines the vehicle's loop missed so far) and ``"saturated"`` (bool).
 - ``<prefix>/<vehicle>/cmd``: a queryable taking ``eagle.cmd/1`` requests (arm, disarm, set_ref,
-  kick, reset) and answering ``eagle.cmd_ack/1`` or an ``eagle.reject/1`` with codes of CMD_CODES.
+  kick, reset, set_model) and answering ``eagle.cmd_ack/1`` or an ``eagle.reject/1`` with codes of CMD_CODES.
 """
 
 from __future__ import annotations
@@ -60,14 +60,26 @@ ACK = "eagle.ack/1"
 REJECT = "eagle.reject/1"
 CMD = "eagle.cmd/1"
 CMD_ACK = "eagle.cmd_ack/1"
-CMD_NAMES = ("arm", "disarm", "set_ref", "kick", "reset")
+CMD_NAMES = ("arm", "disarm", "set_ref", "kick", "reset", "set_model")
 #: reject codes of the cmd extension: `schema` (unparseable / wrong fields), `value` (a number out of
 #: range), `unsupported` (this airframe cannot do it, e.g. `kick` on hardware).
-CMD_CODES = ("schema", "value", "unsupported")
+CMD_CODES = ("schema", "value", "unsupported", "armed")
 
 #: Largest payload a vehicle reads (a GainSet is ~3-8 KiB): anything bigger is rejected unread.
 MAX_PAYLOAD = 256 * 1024
 VEHICLE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def _shown(value: Any, limit: int = 80) -> str:
+    """An ASCII repr of a received value, at most ``limit`` characters, that cannot itself fail
+    (deep lists, 5000-digit integers and lone surrogates are all received from the network)."""
+    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
+        return f"<{type(value).__name__} of {len(value)}>"
+    try:
+        shown = ascii(value)
+    except (ValueError, RecursionError):
+        shown = f"<{type(value).__name__}>"
+    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
 
 
 class MessageError(ValueError):
@@ -78,9 +90,7 @@ class MessageError(ValueError):
         self.value = value
         self.expected = expected
         self.code = code
-        shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        shown = _shown(value)
         super().__init__(f"{field} = {shown}: expected {expected}")
 
 
@@ -206,6 +216,21 @@ def _str(obj: Mapping[str, Any], key: str) -> str:
     return v
 
 
+def _printable(v: str) -> bool:
+    """UTF-8 encodable (no lone surrogate from a JSON "\\ud800" escape) and free of control characters."""
+    try:
+        v.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return v.isprintable() or not v
+
+
+#: Telemetry ``stamp`` (Unix time, s) outside this range is refused: an MCAP time is an unsigned
+#: 64-bit count of ns, 0 to about 1.8e10 s (the year 2554). 0 is allowed (a clock without RTC).
+STAMP_RANGE = (0.0, 1.8e10)
+_GAINS_ID_MAX = 64
+
+
 # -- telemetry -------------------------------------------------------------------------------------
 
 
@@ -280,6 +305,27 @@ def telemetry_bytes(
     return encode(msg)
 
 
+def _count(o: Mapping[str, Any], key: str) -> int:
+    """A non-negative integer below 2^63 (seq, missed): what an int64 array and an MCAP field hold."""
+    v = o.get(key)
+    if type(v) is not int or not 0 <= v < 2**63:
+        raise MessageError(key, v, "an integer in [0, 2^63)")
+    return v
+
+
+def _stamp(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not STAMP_RANGE[0] <= v <= STAMP_RANGE[1]:
+        raise MessageError("stamp", v, f"a Unix time in s in [{STAMP_RANGE[0]:g}, {STAMP_RANGE[1]:g}]")
+    return float(v)
+
+
+def _gains_id(o: Mapping[str, Any]) -> str:
+    v = o.get("gains_id")
+    if not isinstance(v, str) or len(v) > _GAINS_ID_MAX or not _printable(v):
+        raise MessageError("gains_id", v, f"printable text of at most {_GAINS_ID_MAX} characters")
+    return v
+
+
 def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
     """Validate and convert a telemetry payload; `MessageError` names the first bad field."""
     o = _obj(decode(payload), TELEMETRY)
@@ -291,18 +337,18 @@ def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
     sat = o.get("saturated")
     return Telemetry(
         vehicle=check_vehicle_name(o.get("vehicle")),
-        seq=int(_num(o, "seq", integer=True)),
+        seq=_count(o, "seq"),
         t=float(_num(o, "t")),
         q=_vec(o, "q", 4),
         w=_vec(o, "w", 3),
         n_hat=_vec(o, "n_hat", 3),
         u=_vec(o, "u", 3),
         q_ref=_vec(o, "q_ref", 4),
-        gains_id=_str(o, "gains_id"),
+        gains_id=_gains_id(o),
         armed=armed,
         thrust=float(_num(o, "thrust")),
-        stamp=float(_num(o, "stamp")) if stamp is not None else None,
-        missed=int(_num(o, "missed", integer=True)) if missed is not None else None,
+        stamp=_stamp(stamp) if stamp is not None else None,
+        missed=_count(o, "missed") if missed is not None else None,
         saturated=sat if isinstance(sat, bool) else None,
         recv=recv,
     )
@@ -406,10 +452,12 @@ def parse_push_reply(payload: bytes, *, ok: bool) -> Ack | Reject:
 
 @dataclass(frozen=True)
 class Command:
-    cmd: Literal["arm", "disarm", "set_ref", "kick", "reset"]
+    cmd: Literal["arm", "disarm", "set_ref", "kick", "reset", "set_model"]
     q_ref: tuple[float, float, float, float] | None = None
     torque: tuple[float, float, float] | None = None
     duration: float | None = None
+    params: Mapping[str, Any] | None = None  #: set_model: core.params sections (SI units)
+    source: str = ""  #: set_model: what the new parameters come from (a fit, a preset), for the log
 
 
 #: Largest tilt of a reference the vehicle accepts (rad): a tuning rig, not aerobatics.
@@ -454,6 +502,16 @@ def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
                 "duration", duration, f"a duration in (0, {MAX_KICK_DURATION}] s", code="value"
             )
         return Command(cmd=cmd, torque=torque, duration=duration)
+    if cmd == "set_model":
+        params = o.get("params")
+        if not isinstance(params, Mapping) or not all(isinstance(v, Mapping) for v in params.values()):
+            raise MessageError(
+                "params", params, "an object of parameter sections (airframe, propeller, motor)"
+            )
+        source = o.get("source", "")
+        if not isinstance(source, str) or len(source) > 200 or not _printable(source):
+            raise MessageError("source", source, "printable text of at most 200 characters")
+        return Command(cmd=cmd, params=params, source=source)
     return Command(cmd=cmd)
 
 

@@ -7,8 +7,10 @@ and ``cmd`` (extension); publishers ``telemetry`` (one message per control sampl
 Applying gains (the ``gains`` queryable), in this order, all under one lock so that arming and
 applying never interleave:
 
-1. payload over MAX_PAYLOAD bytes -> reject ``schema`` unread; not UTF-8 JSON -> reject ``schema``;
-2. ``core.gainset.validate(obj, VehicleRules(fs, k_limit, policy, armed))`` -> the protocol's codes;
+1. payload over MAX_PAYLOAD bytes -> reject ``schema`` unread; not UTF-8 JSON -> reject ``schema``
+   (Zenoh itself drops any message over ``link.config.MAX_MESSAGE_BYTES`` before it is buffered);
+2. ``core.gainset.validate(obj, VehicleRules(fs, k_limit, policy, armed, model))`` -> the protocol's
+   codes, judged on the vehicle's OWN model (``model``), never on the set's matrices;
 3. the id equals the active id -> ``applied`` again with the same previous_id, nothing changes
    (a retry whose ack was lost; also when only the ``armed`` rule failed, since nothing would change);
 4. otherwise hand the Controller to the airframe (taken at the next sample boundary), put the set on
@@ -16,6 +18,11 @@ applying never interleave:
 
 Every handler catches everything: a bad message is answered with a reject and never reaches the
 control loop, which runs on the airframe's own thread and only reads what the lock hands it.
+
+The vehicle's model (`core.gainset.VehicleModel`) is, in this order: the ``model`` given to the
+node, the airframe's own (`Airframe.model`, from its parameters), or the matrices of the initial
+GainSet the vehicle was configured with. It changes only by `update_model` (the ``set_model``
+command, or the vehicle's own CLI): refused while armed, logged, counted, and shown in VehicleInfo.
 """
 
 from __future__ import annotations
@@ -43,11 +50,19 @@ from .messages import (
     telemetry_bytes,
 )
 
-__all__ = ["VehicleNode", "VERSION"]
+__all__ = ["VehicleNode", "VERSION", "ModelUpdateRefused"]
 
 VERSION = "eagle_tuner-link/1"
 _JSON = "application/json"
 log = logging.getLogger(__name__)
+
+
+class ModelUpdateRefused(ValueError):
+    """A model update the vehicle does not take: ``code`` is ``armed`` or ``value``."""
+
+    def __init__(self, code: str, reason: str):
+        self.code = code
+        super().__init__(reason)
 
 
 class VehicleNode:
@@ -71,6 +86,7 @@ class VehicleNode:
         policy: Literal["disarmed_only", "in_flight"] = "disarmed_only",
         k_limit: float = 1000.0,
         decimation: int = 1,
+        model: gs_mod.VehicleModel | None = None,
     ):
         self.name = check_vehicle_name(name)
         if policy not in ("disarmed_only", "in_flight"):
@@ -83,10 +99,21 @@ class VehicleNode:
         self.k_limit = float(k_limit)
         self.decimation = decimation
         self.keys = Keys(self.link.prefix, self.name)
+        if model is None:
+            model = airframe.model
+        if model is None:
+            # The set the vehicle's operator configured it with, checked on its own terms first.
+            c = gs_mod.validate(initial, self._static_rules())
+            model = gs_mod.VehicleModel(c.Ad, c.Bd, c.Cd, c.fs, source="the configured initial GainSet")
+        if abs(model.fs - airframe.fs) > 1e-9 * airframe.fs:
+            raise ValueError(f"model.fs = {model.fs} Hz: expected the airframe's loop rate {airframe.fs} Hz")
+        self._model = model
+        self.model_log: list[dict] = []  #: every model update: time, origin, old and new model id
         controller = gs_mod.validate(initial, self._rules(armed=False))
         self._lock = threading.RLock()
         self._active = dict(initial)
         self._active_bytes = encode(initial)
+        self._u_max: dict[str, tuple] = {controller.id: tuple(controller.u_max.tolist())}
         self._previous_id = ""
         self._t0 = time.monotonic()
         self.airframe.apply(controller)
@@ -101,6 +128,8 @@ class VehicleNode:
             "published": 0,
             "publish_errors": 0,
             "handler_errors": 0,
+            "model_updates": 0,
+            "u_max_violations": 0,
         }
         self.rejects: dict[str, int] = {}
 
@@ -217,8 +246,56 @@ class VehicleNode:
             self.airframe.set_reference(q_ref)
 
     # -- handlers ----------------------------------------------------------------------------------
+    def _static_rules(self) -> gs_mod.VehicleRules:
+        return gs_mod.VehicleRules(fs=self.airframe.fs, k_limit=self.k_limit, policy=self.policy)
+
     def _rules(self, *, armed: bool) -> gs_mod.VehicleRules:
-        return gs_mod.VehicleRules(fs=self.airframe.fs, k_limit=self.k_limit, policy=self.policy, armed=armed)
+        return gs_mod.VehicleRules(
+            fs=self.airframe.fs, k_limit=self.k_limit, policy=self.policy, armed=armed, model=self._model
+        )
+
+    @property
+    def model(self) -> gs_mod.VehicleModel:
+        """The model pushed sets are judged on (module doc)."""
+        return self._model
+
+    def update_model(self, model: gs_mod.VehicleModel, *, origin: str = "local") -> dict:
+        """Replace the vehicle's model: the explicit, logged action after a fit (never a push's side
+        effect). Refused while armed. The active set keeps running; a set designed on the new model
+        must be pushed next (re-sending the old one is then refused ``model``). Returns the log entry.
+        """
+        if not isinstance(model, gs_mod.VehicleModel):
+            raise ModelUpdateRefused("value", "expected a core.gainset.VehicleModel")
+        if abs(model.fs - self.airframe.fs) > 1e-9 * self.airframe.fs:
+            raise ModelUpdateRefused(
+                "value", f"model.fs = {model.fs} Hz, but the vehicle's loop runs at {self.airframe.fs} Hz"
+            )
+        with self._lock:
+            if self.airframe.armed:
+                raise ModelUpdateRefused(
+                    "armed", "the vehicle is armed: the model changes only on the ground"
+                )
+            entry = {
+                "t": self.vehicle_time,
+                "wall": time.time(),
+                "origin": origin,
+                "source": model.source,
+                "old_id": self._model.id,
+                "new_id": model.id,
+            }
+            self._model = model
+            self.model_log.append(entry)
+            del self.model_log[:-100]
+            self.stats["model_updates"] += 1
+        log.warning(
+            "%s: model updated by %s (%s): %s -> %s",
+            self.name,
+            origin,
+            model.source,
+            entry["old_id"],
+            model.id,
+        )
+        return entry
 
     def _guard(self, handler):
         def run(query):
@@ -268,6 +345,9 @@ class VehicleNode:
             missed=a.missed,
             decimation=self.decimation,
             uptime=self.vehicle_time,
+            model_id=self._model.id,
+            model_source=self._model.source,
+            model_updates=self.stats["model_updates"],
         )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 
@@ -293,6 +373,10 @@ class VehicleNode:
                 ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
                 return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
             self.airframe.apply(controller)
+            self._u_max = {
+                self._active["id"]: self._u_max.get(self._active["id"], ()),
+                controller.id: tuple(controller.u_max.tolist()),
+            }
             self._previous_id = self._active["id"]
             self._active = dict(obj)
             # Re-encoded, not the bytes as received: a payload with duplicate keys would otherwise
@@ -324,13 +408,46 @@ class VehicleNode:
                     a.kick(cmd.torque, cmd.duration)
                 elif cmd.cmd == "reset":
                     a.reset()
+                elif cmd.cmd == "set_model":
+                    entry = self._set_model_from(cmd, query)
             except Unsupported as e:
                 return self._reject(query, "unsupported", str(e))
+            except ModelUpdateRefused as e:
+                return self._reject(query, e.code, str(e))
             reply = cmd_ack_message(cmd=cmd.cmd, armed=a.armed, q_ref=a.q_ref, t=self.vehicle_time)
+            if cmd.cmd == "set_model":
+                reply.update(model_id=entry["new_id"], previous_model_id=entry["old_id"])
         query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
+
+    def _set_model_from(self, cmd, query) -> dict:
+        """The ``set_model`` command: parameters -> the vehicle's new model (update_model)."""
+        from ..core.design import is_controllable, is_observable
+        from ..core.params import ParameterError, Parameters
+
+        try:
+            params = Parameters.from_dict(dict(cmd.params))
+            model = gs_mod.VehicleModel.from_params(
+                params, self.airframe.fs, source=f"set_model: {cmd.source or 'parameters'}"
+            )
+        except (ParameterError, ValueError, TypeError) as e:
+            raise ModelUpdateRefused("value", str(e)[:200]) from None
+        A = model.Ad
+        if not (is_controllable(A, model.Bd) and is_observable(model.Cd, A)):
+            raise ModelUpdateRefused("value", "params give an uncontrollable or unobservable model")
+        origin = "cmd"
+        try:
+            zid = query.source_info.source_id if query.source_info is not None else None
+            if zid is not None:
+                origin = f"cmd from {zid}"
+        except Exception:
+            pass
+        return self.update_model(model, origin=origin)
 
     def _on_sample(self, s: AirframeSample) -> None:
         """Called by the airframe's loop thread once per sample: publish, never raise, never block."""
+        lim = self._u_max.get(s.gains_id)
+        if lim and s.armed and any(abs(u) > m * (1 + 1e-9) for u, m in zip(s.u, lim, strict=False)):
+            self.stats["u_max_violations"] += 1  # an airframe that breaks its contract: counted
         if s.seq % self.decimation:
             return
         try:
