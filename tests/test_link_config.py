@@ -127,3 +127,16 @@ def _eventually(pred, timeout):
             return True
         time.sleep(0.02)
     return pred()
+
+
+def test_every_session_caps_the_message_size_zenoh_reassembles(tmp_path):
+    from eagle_tuner.link.config import MAX_MESSAGE_BYTES
+
+    key = "transport/link/rx/max_message_size"
+    assert _get(build_config(LinkConfig()), key) == MAX_MESSAGE_BYTES  # Zenoh's default is 1 GiB
+    big = tmp_path / "big.json5"
+    big.write_text("{transport: {link: {rx: {max_message_size: 1073741824}}}}")
+    assert _get(build_config(LinkConfig(config_file=str(big))), key) == MAX_MESSAGE_BYTES
+    small = tmp_path / "small.json5"
+    small.write_text("{transport: {link: {rx: {max_message_size: 300000}}}}")
+    assert _get(build_config(LinkConfig(config_file=str(small))), key) == 300000

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, vehicle_node
+from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, spawn_cli, vehicle_node
 
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample
@@ -529,3 +529,29 @@ def test_a_model_update_is_explicit_refused_armed_and_logged():
             assert ok and ack["id"] == redesigned["id"]
             # the old design no longer matches this vehicle's model
             _rejected(raw, n, json.dumps(gainset()).encode(), "model")
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+def test_an_oversized_get_is_never_buffered_by_the_vehicle():
+    """Three 40 MB gets once left the vehicle process ~47 MB bigger (1000 MB ones: 2.2 GB): Zenoh
+    buffered each whole message before the handler's 256 KiB check. Now the session drops it."""
+    ep = free_loopback_endpoint()
+    with spawn_cli("vehicle", "--name", "big-1", "--listen", ep, "--no-noise", ready="up") as proc:
+        with raw_session(connect=(ep,)) as raw:
+            _wait_peer(raw)
+            time.sleep(0.5)
+            before = _rss_mb(proc.pid)
+            for _ in range(3):
+                replies = list(raw.get("eagle/big-1/gains", payload=b"x" * (40 << 20), timeout=1.0))
+                assert all(r.ok is None for r in replies)  # never applied; dropped unread
+            grown = _rss_mb(proc.pid) - before
+            assert grown < 10.0, f"the vehicle grew {grown:.1f} MB"
+            ok, ack = _get(raw, "eagle/big-1/gains", json.dumps(gainset("aggressive")).encode())
+            assert ok and ack["status"] == "applied"

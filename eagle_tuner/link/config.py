@@ -9,6 +9,13 @@ keep-alive is sent ``keep_alive`` times per lease. A killed process closes its T
 at once; the lease covers a pulled cable or a frozen process. ``lease_ms = 1000`` puts a vanished
 vehicle's liveliness token away within about 1 s, inside the 2 s the issue asks for, and a failed
 connect is retried every ``retry_ms`` so a restarted vehicle comes back by itself.
+
+Memory: Zenoh reassembles a fragmented message in full before the application sees it (its
+default limit is 1 GiB), so a check of the payload size in a handler comes too late. Every session
+caps ``transport/link/rx/max_message_size`` at `MAX_MESSAGE_BYTES`; Zenoh drops a larger message
+while defragmenting, without buffering the rest. The protocol's largest message, a GainSet, is
+about 20 KB (the vehicle refuses over 256 KiB), so 1 MiB leaves room and bounds what any query or
+put can cost a vehicle. A config file may set a smaller value, never a larger one.
 """
 
 from __future__ import annotations
@@ -31,9 +38,11 @@ __all__ = [
     "is_connected",
     "wait_connected",
     "check_endpoint",
+    "MAX_MESSAGE_BYTES",
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MAX_MESSAGE_BYTES = 1 << 20  #: largest message a session reassembles (module doc)
 DEFAULT_PREFIX = "eagle"
 _LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 _ENDPOINT_RE = re.compile(
@@ -176,6 +185,9 @@ def build_config(lc: LinkConfig):
     for key in ("listen/endpoints", "connect/endpoints"):
         for ep in _endpoints_in(cfg, key):
             check_endpoint(ep, field=f"{lc.config_file or 'config'}: {key}", allow_remote=lc.allow_remote)
+    limit = json.loads(cfg.get_json("transport/link/rx/max_message_size"))
+    if not isinstance(limit, int) or not 0 < limit <= MAX_MESSAGE_BYTES:
+        ins("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
     ins("transport/link/tx/lease", str(lc.lease_ms))
     ins("transport/link/tx/keep_alive", str(lc.keep_alive))
     # Retry absent peers quickly and forever, so a restarted vehicle is found again by itself.
