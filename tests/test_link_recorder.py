@@ -126,3 +126,98 @@ def test_a_killed_recording_loses_at_most_one_second(tmp_path):
     assert t_kill - last <= 1.0, f"lost {t_kill - last:.2f} s"
     seqs = [m[2]["seq"] for m in msgs]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+
+
+def test_times_that_do_not_fit_mcap_are_skipped_and_the_file_stays_valid(tmp_path):
+    import dataclasses
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "bad.mcap"
+    with Recorder(path) as rec:
+        assert rec.write_telemetry(_tm(0))
+        assert not rec.write_telemetry(dataclasses.replace(_tm(1), stamp=1e12))  # struct.error before
+        assert not rec.write_telemetry(dataclasses.replace(_tm(2), stamp=-5.0))
+        assert not rec.write_telemetry(dataclasses.replace(_tm(3), gains_id="\ud800"))
+        assert not rec.write_gains("rec-1", {**gainset(), "K": float("inf")})
+        assert rec.write_telemetry(_tm(4))
+        assert rec.skipped == 4 and "stamp" in rec.last_skip
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None  # the index was written
+        seqs = [json.loads(m.data)["seq"] for _s, _c, m in reader.iter_messages()]
+    assert seqs == [0, 4]
+
+
+def _telemetry(n, **over):
+    msg = {
+        "schema": "eagle.telemetry/1",
+        "vehicle": "spoof-1",
+        "seq": n,
+        "t": n / 238,
+        "q": [1.0, 0.0, 0.0, 0.0],
+        "w": [0.0, 0.0, 0.0],
+        "n_hat": [0.0, 0.0, 0.0],
+        "u": [0.0, 0.0, 0.0],
+        "q_ref": [1.0, 0.0, 0.0, 0.0],
+        "gains_id": "0123456789abcdef",
+        "armed": True,
+        "thrust": 0.5,
+        "stamp": time.time(),
+    }
+    msg.update(over)
+    return json.dumps(msg).encode()
+
+
+BAD_TELEMETRY = [
+    {"stamp": 1e12},
+    {"stamp": -5},
+    {"gains_id": "\ud800"},  # sent as the JSON escape
+    {"gains_id": "x" * 5000},
+    {"seq": "12"},
+    {"seq": [1]},
+    {"seq": 1e30},
+    {"seq": 10**400},
+    {"t": 1e400},
+    {"q": [1, 0, 0, "0"]},
+    {"armed": "yes"},
+    {"vehicle": "\ud800"},
+]
+
+
+def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_path):
+    """`eagle-tuner telemetry --record` once died of "stamp": 1e12 (struct.error, no index) and of a
+    gains_id "\\ud800" in its status line. Every bad message is now counted; the MCAP stays valid."""
+    import zenoh
+    from link_helpers import raw_session, spawn_cli
+    from mcap.reader import make_reader
+
+    ep = free_loopback_endpoint()
+    path = tmp_path / "spoof.mcap"
+    with raw_session(listen=(ep,)) as pub_s:
+        pub = pub_s.declare_publisher("eagle/spoof-1/telemetry", encoding=zenoh.Encoding.APPLICATION_JSON)
+        with spawn_cli(
+            "telemetry", "--vehicle", "spoof-1", "--record", str(path), "--duration", "3", "--connect", ep
+        ) as proc:
+            end = time.monotonic() + 2.5
+            seq = 0
+            while time.monotonic() < end and proc.p.poll() is None:
+                pub.put(_telemetry(seq))
+                seq += 1
+                for over in BAD_TELEMETRY:
+                    pub.put(_telemetry(seq, **over))
+                pub.put(b"\xff\xfe not json")
+                time.sleep(0.01)
+            rc = proc.p.wait(timeout=20)
+            out = proc.p.stdout.read()
+    assert rc == 0, out
+    summary = [line for line in out.splitlines() if line.startswith("summary spoof-1")]
+    assert summary, out
+    received = int(summary[0].split("received ")[1].split(",")[0])
+    bad = int(summary[0].split("bad ")[1].split(",")[0])
+    assert received > 20 and bad >= 10 * received, summary[0]  # 13 bad per good one, minus start-up loss
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        msgs = [json.loads(m.data) for _s, c, m in reader.iter_messages() if c.topic.endswith("telemetry")]
+    assert len(msgs) == received and all(m["gains_id"] == "0123456789abcdef" for m in msgs)

@@ -1,4 +1,9 @@
-"""`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record MCAP."""
+"""`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record MCAP.
+
+Every field from the network is checked before use (link.messages.parse_telemetry): a bad message
+is counted ("bad" in the summary) and skipped, never fatal; one the recorder cannot store is counted
+as "skipped". Text from the network is printed ASCII-escaped, so no string can break the terminal.
+"""
 
 from __future__ import annotations
 
@@ -23,6 +28,12 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="only the summary at the end")
     add_link_args(p, role="tuner")
     p.set_defaults(func=run)
+
+
+def _safe_text(v: str, limit: int = 64) -> str:
+    """Network text for a terminal: ASCII with escapes, at most ``limit`` characters."""
+    shown = v.encode("ascii", "backslashreplace").decode("ascii") if isinstance(v, str) else ascii(v)
+    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
 
 
 def run(args) -> int:
@@ -85,9 +96,10 @@ def run(args) -> int:
                         else "-"
                     )
                     armed = "-" if last is None else ("armed" if last.armed else "disarmed")
+                    gid = _safe_text(last.gains_id) if last else "-"
                     print(
                         f"{args.vehicle}: {s.rate_hz:6.1f} Hz, received {s.received}, lost {s.lost}, "
-                        f"latency p50/p99 {lat}, {armed}, gains {last.gains_id if last else '-'}",
+                        f"bad {s.bad}, latency p50/p99 {lat}, {armed}, gains {gid}",
                         flush=True,
                     )
                 if end is not None and now >= end:
@@ -102,7 +114,13 @@ def run(args) -> int:
     lat = f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms" if s.latency_p50 is not None else "-"
     print(
         f"summary {args.vehicle}: received {s.received}, lost {s.lost}, restarts {s.restarts}, bad {s.bad}, "
-        f"latency p50/p99 {lat}" + (f", recorded {rec.messages} messages to {args.record}" if rec else ""),
+        f"latency p50/p99 {lat}"
+        + (
+            f", recorded {rec.messages} messages to {args.record}"
+            + (f", skipped {rec.skipped} ({_safe_text(rec.last_skip)})" if rec.skipped else "")
+            if rec
+            else ""
+        ),
         flush=True,
     )
     return 0 if s.received else 3

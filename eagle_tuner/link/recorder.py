@@ -9,6 +9,10 @@ written (and the file fsync'ed) at least every ``flush_interval`` s (default 0.5
 killed mid-flight loses at most that much; the truncated file's finished chunks are still read by
 stream readers and ``mcap recover``. `close()` writes the summary (index) for fast seeking.
 Not thread-safe: one thread writes (the telemetry CLI's consumer loop).
+
+Bad input is never fatal: a message whose times do not fit MCAP's unsigned 64-bit nanoseconds, or
+that is not strict JSON text (a non-finite number, a lone surrogate), is counted in ``skipped``
+(with the first reason in ``last_skip``) and left out; the file stays valid.
 """
 
 from __future__ import annotations
@@ -21,7 +25,42 @@ from typing import Any
 
 from .messages import Telemetry
 
-__all__ = ["Recorder", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
+__all__ = ["Recorder", "RecordError", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
+
+_NS_MAX = 2**64 - 1  # MCAP log_time / publish_time: uint64 nanoseconds
+
+
+class RecordError(ValueError):
+    """One message that cannot be recorded: the field, the value and what was expected."""
+
+    def __init__(self, field: str, value: Any, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        shown = ascii(value)
+        super().__init__(f"{field} = {shown[:60]}: expected {expected}")
+
+
+def _ns(field: str, seconds: float) -> int:
+    """Unix seconds as MCAP nanoseconds, or RecordError (1e12 s or -5 s do not fit a uint64)."""
+    try:
+        ns = int(seconds * 1e9)
+    except (OverflowError, ValueError, TypeError):
+        raise RecordError(field, seconds, "a finite time in s") from None
+    if not 0 <= ns <= _NS_MAX:
+        raise RecordError(field, seconds, f"a time in [0, {_NS_MAX / 1e9:.4g}] s")
+    return ns
+
+
+def _json_bytes(obj: Any) -> bytes:
+    try:
+        # ensure_ascii=False so that a lone surrogate fails the UTF-8 encoding here instead of being
+        # written as a "\\ud800" escape that a viewer's decoder may refuse.
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+        return text.encode("utf-8")
+    except (ValueError, TypeError, RecursionError) as e:
+        raise RecordError("message", type(obj).__name__, f"strict JSON ({type(e).__name__})") from None
+
 
 _VEC = lambda n: {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}  # noqa: E731
 _MATRIX = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
@@ -150,6 +189,8 @@ class Recorder:
         self._seq: dict[int, int] = {}
         self._last_flush = time.monotonic()
         self.messages = 0
+        self.skipped = 0
+        self.last_skip = ""
         self.flushes = 0
         self._closed = False
 
@@ -160,28 +201,41 @@ class Recorder:
             self._channels[topic] = ch
         return ch
 
-    def _add(self, topic: str, kind: str, obj: Any, log_ns: int, pub_ns: int) -> None:
+    def _add(self, topic: str, kind: str, data: bytes, log_ns: int, pub_ns: int) -> None:
         ch = self._channel(topic, kind)
         seq = self._seq.get(ch, 0)
         self._seq[ch] = seq + 1
-        self._writer.add_message(
-            ch,
-            log_time=log_ns,
-            data=json.dumps(obj, separators=(",", ":")).encode(),
-            publish_time=pub_ns,
-            sequence=seq,
-        )
+        self._writer.add_message(ch, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq)
         self.messages += 1
         self.tick()
 
-    def write_telemetry(self, tm: Telemetry) -> None:
-        log_ns = int((tm.recv or time.time()) * 1e9)
-        pub_ns = int(tm.stamp * 1e9) if tm.stamp is not None else log_ns
-        self._add(f"{self.prefix}/{tm.vehicle}/telemetry", "telemetry", telemetry_dict(tm), log_ns, pub_ns)
+    def _skip(self, e: Exception) -> bool:
+        self.skipped += 1
+        if not self.last_skip:
+            self.last_skip = str(e)[:200]
+        self.tick()
+        return False
 
-    def write_gains(self, vehicle: str, gainset: Mapping[str, Any], *, t: float | None = None) -> None:
-        ns = int((time.time() if t is None else t) * 1e9)
-        self._add(f"{self.prefix}/{vehicle}/gains/active", "gains", dict(gainset), ns, ns)
+    def write_telemetry(self, tm: Telemetry) -> bool:
+        """Record one sample; False (counted in ``skipped``) if it cannot be recorded (module doc)."""
+        try:
+            log_ns = _ns("recv", tm.recv or time.time())
+            pub_ns = _ns("stamp", tm.stamp) if tm.stamp is not None else log_ns
+            data = _json_bytes(telemetry_dict(tm))
+        except RecordError as e:
+            return self._skip(e)
+        self._add(f"{self.prefix}/{tm.vehicle}/telemetry", "telemetry", data, log_ns, pub_ns)
+        return True
+
+    def write_gains(self, vehicle: str, gainset: Mapping[str, Any], *, t: float | None = None) -> bool:
+        """Record an active GainSet; False (counted in ``skipped``) if it cannot be recorded."""
+        try:
+            ns = _ns("t", time.time() if t is None else t)
+            data = _json_bytes(dict(gainset))
+        except RecordError as e:
+            return self._skip(e)
+        self._add(f"{self.prefix}/{vehicle}/gains/active", "gains", data, ns, ns)
+        return True
 
     def tick(self) -> None:
         """Flush if ``flush_interval`` passed since the last flush; call it also when nothing arrives."""
