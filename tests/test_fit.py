@@ -245,7 +245,7 @@ def test_mcap_errors(recorded, tmp_path):
         env=env,
         timeout=60,
     )
-    assert p.returncode == 2 and p.stderr.startswith("eagle-tuner: error: fit: seq[700]")
+    assert p.returncode == 2 and p.stderr.startswith(f"eagle-tuner: error: fit: {gap}: seq[700]")
     assert p.stderr.count("\n") == 1
 
 
@@ -264,3 +264,171 @@ def test_a_one_sample_computation_delay_is_found_not_absorbed_into_tau(eagle, re
     with pytest.raises(FitError) as e:
         fit(fl, eagle.params, delay=-1)
     assert e.value.field == "delay"
+
+
+# -- issue 11 items 7 and 10: a recording is untrusted input --------------------------------------
+
+
+def _fit_cli(path, tmp_path):
+    """`eagle-tuner fit PATH` in a child: (exit code, stderr, stdout)."""
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path))
+    p = subprocess.Popen(
+        [sys.executable, "-m", "eagle_tuner", "fit", str(path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    out, err = p.communicate(timeout=120)
+    return p.returncode, err, out
+
+
+def _raw_mcap(path, records):
+    """A complete MCAP file of hand-made records (magic, header, records, data end, footer, magic)."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import DataEnd, Footer, Header
+    from mcap.writer import MCAP0_MAGIC
+
+    b = RecordBuilder()
+    Header(profile="", library="test").write(b)
+    for r in records:
+        r.write(b)
+    DataEnd(data_section_crc=0).write(b)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+    path.write_bytes(MCAP0_MAGIC + b.end() + MCAP0_MAGIC)
+
+
+def _bomb_chunk(declared):
+    """1 GiB of zeros through zstd (about 33 KB), in a chunk that declares ``declared`` bytes."""
+    import zstandard
+    from mcap.records import Chunk
+
+    c = zstandard.ZstdCompressor(level=3).compressobj()
+    zero = bytes(1 << 20)
+    data = b"".join(c.compress(zero) for _ in range(1024)) + c.flush()
+    assert len(data) < 64 << 10
+    return Chunk(
+        compression="zstd",
+        data=data,
+        message_start_time=0,
+        message_end_time=0,
+        uncompressed_crc=0,
+        uncompressed_size=declared,
+    )
+
+
+def test_a_zip_bomb_is_refused_quickly_in_small_memory(tmp_path):
+    """A 33 KB MCAP inflating to 1 GiB made `fit` run > 90 s at 1.1 GB."""
+    import resource
+    import time
+
+    honest = tmp_path / "bomb.mcap"
+    _raw_mcap(honest, [_bomb_chunk(1 << 30)])
+    liar = tmp_path / "liar.mcap"
+    _raw_mcap(liar, [_bomb_chunk(1000)])  # declares 1000 bytes, inflates to 1 GiB
+    for path in (honest, liar):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t0 = time.monotonic()
+        with pytest.raises(FitError) as e:
+            load_mcap(path)
+        elapsed = time.monotonic() - t0
+        grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+        assert e.value.field == "recording" and "declare" in str(e.value), e.value
+        assert grown < 50, f"peak RSS grew {grown:.0f} MB"  # a full inflate would add 1024 MB
+        print(f"{path.name}: refused in {elapsed * 1e3:.1f} ms, peak RSS +{grown:.1f} MB")
+    rc, err, _ = _fit_cli(honest, tmp_path)
+    assert rc == 2 and err.count("\n") == 1 and "bomb.mcap" in err, err
+
+
+def _mcap_of_messages(path, datas):
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start()
+        sid = w.register_schema("eagle.telemetry/1", "jsonschema", b"{}")
+        ch = w.register_channel("eagle/sim-1/telemetry", "json", sid)
+        for i, d in enumerate(datas):
+            w.add_message(ch, log_time=i, publish_time=i, data=d, sequence=i)
+        w.finish()
+
+
+def _good(k, **over):
+    m = {
+        "schema": "eagle.telemetry/1",
+        "seq": k,
+        "t": k / 238,
+        "u": [0.0, 0.0, 0.0],
+        "q": [1.0, 0.0, 0.0, 0.0],
+        "w": [0.0, 0.0, 0.0],
+        "n_hat": [0.0, 0.0, 0.0],
+        "armed": True,
+    }
+    m.update(over)
+    return json.dumps(m).encode()
+
+
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        (b"[" * 30_000 + b"]" * 30_000, "eagle/sim-1/telemetry[5]"),  # deep JSON
+        (_good(5, seq="5"), "eagle/sim-1/telemetry[5].seq"),
+        (_good(5, seq=[5]), "eagle/sim-1/telemetry[5].seq"),
+        (_good(5, seq=1e30), "eagle/sim-1/telemetry[5].seq"),
+        (_good(5, seq=10**400), "eagle/sim-1/telemetry[5].seq"),
+        (_good(5, u=[10**400, 0, 0]), "u"),
+    ],
+    ids=["deep-json", "seq-string", "seq-list", "seq-1e30", "seq-400-digits", "u-400-digits"],
+)
+def test_bad_messages_are_one_line_errors_naming_the_field(tmp_path, bad, field):
+    path = tmp_path / "bad.mcap"
+    _mcap_of_messages(path, [_good(k) for k in range(5)] + [bad] + [_good(k) for k in range(6, 2000)])
+    with pytest.raises(FitError) as e:
+        load_mcap(path)
+    assert e.value.field == field and len(str(e.value)) < 300
+    rc, err, _ = _fit_cli(path, tmp_path)
+    assert rc == 2 and err.count("\n") == 1 and "bad.mcap" in err and "Traceback" not in err, err
+
+
+def test_a_bit_flipped_chunk_is_a_one_line_error(recorded, tmp_path):
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "flip.mcap"
+    _record(path, {k: v[:2500] for k, v in recorded.items() if k != "true"})
+    ends = []
+    with open(path, "rb") as f:
+        for rec in StreamReader(f, emit_chunks=True).records:
+            if isinstance(rec, Chunk):
+                ends.append(f.tell())
+    data = bytearray(path.read_bytes())
+    for k in range(200, 260):  # inside the first chunk's compressed data
+        data[ends[0] - k] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(FitError) as e:
+        load_mcap(path)
+    assert len(str(e.value)) < 300
+    rc, err, _ = _fit_cli(path, tmp_path)
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+
+
+def test_a_recording_cut_short_gives_the_recovered_part_with_a_note(recorded, tmp_path):
+    """What kill -9 of the recorder leaves: finished chunks, a torn last one, no index."""
+    full = tmp_path / "full.mcap"
+    _record(full, recorded)
+    cut = tmp_path / "cut.mcap"
+    data = full.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    fl = load_mcap(cut)
+    assert "cut short" in fl.source and "recovered" in fl.source
+    assert 5.0 <= fl.duration < 30.0 and fl.seq[0] == 1000
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(tmp_path))
+    p = subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "fit", str(cut)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "cut short" in p.stdout.splitlines()[0]

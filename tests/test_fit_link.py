@@ -40,6 +40,8 @@ def test_fit_from_a_recording_of_the_simulated_vehicle_over_zenoh(tmp_path):
         gs_mod.build(d, preset="eagle-2018", author="test"),
         name="sim-1",
         link=LinkConfig(listen=(ep,)),
+        # the vehicle believes the preset (its configured model); the plant it flies is the truth
+        model=gs_mod.VehicleModel.from_params(preset.params, d.fs, source="preset eagle-2018"),
     )
     node.start()
     client = stream = None

@@ -49,8 +49,9 @@ def run(args) -> int:
     try:
         flight = load_mcap(args.recording, vehicle=args.vehicle, prefix=args.prefix)
         result = fit(flight, preset.params, model=args.model, holdout=args.holdout, fs=preset.control.fs)
-    except FitError as e:
-        raise usage_error(f"fit: {e}") from None
+    except FitError as e:  # one line naming the file (unless the error is about the file itself)
+        where = "" if e.field == "recording" else f"{args.recording}: "
+        raise usage_error(f"fit: {where}{e}") from None
     prop = proposal(result, preset)
     out = result.as_dict()
     out["proposal"] = {"changes": prop.changes, "kept": prop.kept}

@@ -10,11 +10,23 @@ body rates rad/s, n_hat (N, 3) the observer's motor-speed estimates rps. Every c
 - t increasing, with steps within 25 % of the median step (the loop rate, fs = 1 / median step).
 
 MCAP files (eagle_tuner/link/recorder.py): channel topic ``<prefix>/<vehicle>/telemetry``, message
-encoding ``json``, one ``eagle.telemetry/1`` object per message; read with the ``mcap`` package.
+encoding ``json``, one ``eagle.telemetry/1`` object per message; read with the ``mcap`` package's
+stream reader, chunk by chunk, under bounds (a file is untrusted input, e.g. a page upload):
+
+- a chunk declaring more than `MAX_CHUNK_BYTES` decompressed, or a file whose chunks add up to more
+  than ``max_bytes`` (default `MAX_DECOMPRESSED_BYTES`), is refused before it is inflated; a chunk
+  is inflated through a bounded stream, so one that lies about its size cannot grow past it
+  (a 33 KB file that inflates to 1 GiB is refused in milliseconds);
+- at most `MAX_MESSAGES` telemetry messages of at most `MAX_MESSAGE_BYTES` each;
+- corrupt data (a bit-flipped chunk, deep or broken JSON, a seq that is not an integer) is a
+  `FitError` naming the field; nothing raises anything else;
+- a file cut short (a recorder killed with kill -9 writes no index) gives the messages before the
+  cut, and `Flight.source` says so.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from dataclasses import dataclass
@@ -22,10 +34,27 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FitError", "Flight", "from_arrays", "load_mcap", "MIN_SECONDS"]
+__all__ = [
+    "FitError",
+    "Flight",
+    "from_arrays",
+    "load_mcap",
+    "MIN_SECONDS",
+    "MAX_DECOMPRESSED_BYTES",
+    "MAX_CHUNK_BYTES",
+    "MAX_MESSAGES",
+    "MAX_MESSAGE_BYTES",
+]
 
 #: Shortest record accepted: the motor time constant needs many input changes to be seen.
 MIN_SECONDS = 5.0
+#: Reading bounds (module doc). A telemetry message is ~450 bytes, so 256 MiB is ~10 h at 238 Hz;
+#: the message cap (about 70 min at 238 Hz) bounds the arrays and the work of a fit.
+MAX_DECOMPRESSED_BYTES = 256 << 20
+MAX_CHUNK_BYTES = 32 << 20  # our recorder writes a chunk at least every 0.5 s: ~60 KB
+MAX_MESSAGES = 1_000_000
+MAX_MESSAGE_BYTES = 64 << 10
+_INT64 = 2**63
 
 
 class FitError(ValueError):
@@ -35,7 +64,18 @@ class FitError(ValueError):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
+        super().__init__(f"{field} = {_shown(value)}: expected {expected}")
+
+
+def _shown(value: Any, limit: int = 80) -> str:
+    """A short ASCII repr that cannot fail (huge integers, deep lists, bytes from a corrupt file)."""
+    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
+        return f"<{type(value).__name__} of {len(value)}>"
+    try:
+        shown = ascii(value)
+    except (ValueError, RecursionError):
+        shown = f"<{type(value).__name__}>"
+    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,8 +114,8 @@ class Flight:
 def _array(name: str, value, cols: int | None, n: int | None) -> np.ndarray:
     try:
         a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise FitError(name, type(value).__name__, "an array of numbers") from None
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        raise FitError(name, type(value).__name__, "an array of finite numbers") from None
     shape = (n,) if cols is None else (n, cols)
     if (
         a.ndim != len(shape)
@@ -143,63 +183,164 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
     return Flight(t=t, seq=seq_a, u=u, q=q, w=w, n_hat=n_hat, fs=1.0 / step, vehicle=vehicle, source=source)
 
 
+class _Budget:
+    """What a recording may still cost: decompressed bytes and messages (module doc)."""
+
+    def __init__(self, max_bytes: int):
+        self.left = max_bytes
+        self.max_bytes = max_bytes
+
+
+def _inflate(chunk, budget: _Budget, path: str) -> list:
+    """The records of one chunk, decompressed through a bounded stream (module doc)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import breakup_chunk
+
+    size = chunk.uncompressed_size
+    if size > MAX_CHUNK_BYTES or size > budget.left:
+        raise FitError(
+            "recording",
+            path,
+            f"an MCAP file of at most {budget.max_bytes >> 20} MiB decompressed, chunks of at most "
+            f"{MAX_CHUNK_BYTES >> 20} MiB (a chunk declares {size} bytes: refused before inflating it)",
+        )
+    if chunk.compression == "zstd":
+        import zstandard
+
+        try:
+            with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as r:
+                data = r.read(size + 1)  # never more than declared (+1 to see a lie)
+        except zstandard.ZstdError as e:
+            raise FitError("recording", path, f"intact zstd chunks (corrupt chunk: {str(e)[:60]})") from None
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise FitError("recording.compression", chunk.compression, "zstd or none (what eagle-tuner writes)")
+    if len(data) != size:
+        raise FitError("recording", path, f"chunks of their declared size ({size} bytes, got {len(data)})")
+    budget.left -= size
+    plain = Chunk(
+        compression="",
+        data=data,
+        message_end_time=chunk.message_end_time,
+        message_start_time=chunk.message_start_time,
+        uncompressed_crc=0,
+        uncompressed_size=size,
+    )
+    return breakup_chunk(plain)
+
+
+def _records(f, path: str, budget: _Budget, notes: list[str]):
+    """Every record of the file, chunks opened under the budget; a cut-short file ends with a note."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    reader = StreamReader(f, emit_chunks=True, record_size_limit=MAX_CHUNK_BYTES + (1 << 16))
+    it = iter(reader.records)
+    while True:
+        try:
+            rec = next(it)
+        except StopIteration:
+            return
+        except Exception as e:  # mcap raises EndOfFile, struct.error, ValueError, ... for a cut file
+            notes.append(f"{type(e).__name__} at byte {f.tell()}")
+            return
+        if isinstance(rec, Chunk):
+            yield from _inflate(rec, budget, path)
+        else:
+            yield rec
+
+
+def _telemetry_row(obj: Any, where: str) -> dict:
+    """The fields a fit uses, checked (seq an integer) or a FitError naming the message and field."""
+    if not isinstance(obj, dict) or obj.get("schema") != "eagle.telemetry/1":
+        raise FitError(
+            f"{where}.schema", obj.get("schema") if isinstance(obj, dict) else obj, "eagle.telemetry/1"
+        )
+    row = {}
+    for k in ("seq", "t", "u", "q", "w", "n_hat"):
+        if k not in obj:
+            raise FitError(f"{where}.{k}", None, "present (eagle.telemetry/1)")
+        row[k] = obj[k]
+    seq = row["seq"]
+    if type(seq) is not int or not 0 <= seq < _INT64:
+        raise FitError(f"{where}.seq", seq, "an integer in [0, 2^63)")
+    row["armed"] = obj.get("armed") is True
+    return row
+
+
 def load_mcap(
-    path: str | os.PathLike, *, vehicle: str | None = None, prefix: str = "eagle", armed_only: bool = True
+    path: str | os.PathLike,
+    *,
+    vehicle: str | None = None,
+    prefix: str = "eagle",
+    armed_only: bool = True,
+    max_bytes: int = MAX_DECOMPRESSED_BYTES,
 ) -> Flight:
     """The telemetry of one vehicle from an MCAP recording (module doc), validated by `from_arrays`.
 
     armed_only: keep the longest stretch of consecutive armed samples (on the ground the motors are
-    off and the model, deviations from hover, does not hold).
+    off and the model, deviations from hover, does not hold). max_bytes: decompressed bytes at most.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.records import Channel, Message
 
     path = os.fspath(path)
     rows: dict[str, list[dict]] = {}
+    notes: list[str] = []
+    budget = _Budget(max_bytes)
+    count = 0
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages():
+            channels: dict[int, Channel] = {}
+            for rec in _records(f, path, budget, notes):
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    continue
+                if not isinstance(rec, Message):
+                    continue
+                channel = channels.get(rec.channel_id)
+                if channel is None:
+                    continue
                 parts = channel.topic.split("/")
                 if len(parts) != 3 or parts[0] != prefix or parts[2] != "telemetry":
                     continue
                 if vehicle is not None and parts[1] != vehicle:
                     continue
+                where = f"{channel.topic}[{rec.sequence}]"
                 if channel.message_encoding != "json":
                     raise FitError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
+                if len(rec.data) > MAX_MESSAGE_BYTES:
+                    raise FitError(where, f"<{len(rec.data)} bytes>", f"at most {MAX_MESSAGE_BYTES} bytes")
+                count += 1
+                if count > MAX_MESSAGES:
+                    raise FitError("recording", path, f"at most {MAX_MESSAGES} telemetry messages")
                 try:
-                    obj = json.loads(message.data)
-                except (ValueError, UnicodeDecodeError):
+                    obj = json.loads(rec.data)
+                except (ValueError, UnicodeDecodeError, RecursionError) as e:
                     raise FitError(
-                        f"{channel.topic}[{message.sequence}]", message.data[:40], "a JSON object"
+                        where, bytes(rec.data[:40]), f"a JSON object ({type(e).__name__})"
                     ) from None
-                rows.setdefault(parts[1], []).append(obj)
+                rows.setdefault(parts[1], []).append(_telemetry_row(obj, where))
     except OSError as e:
         raise FitError("recording", path, f"a readable MCAP file ({e.strerror})") from None
-    except (McapError, ValueError, KeyError, EOFError) as e:
-        if isinstance(e, FitError):
-            raise
-        raise FitError("recording", path, f"an MCAP file ({type(e).__name__}: {e})") from None
+    except FitError:
+        raise
+    except Exception as e:  # anything else a corrupt file provokes: one line, never a traceback
+        raise FitError("recording", path, f"an MCAP file ({type(e).__name__}: {str(e)[:80]})") from None
     if not rows:
+        if notes:
+            raise FitError("recording", path, f"an MCAP file ({notes[0]}, before any telemetry)")
         want = f"{prefix}/{vehicle or '<vehicle>'}/telemetry"
         raise FitError("recording", path, f"telemetry messages on {want}")
     if len(rows) > 1:
         raise FitError("vehicle", None, f"one of {sorted(rows)} (the recording has several; pick one)")
     name, msgs = next(iter(rows.items()))
-    cols: dict[str, list] = {k: [] for k in ("seq", "t", "u", "q", "w", "n_hat")}
-    for i, m in enumerate(msgs):
-        if not isinstance(m, dict) or m.get("schema") != "eagle.telemetry/1":
-            raise FitError(
-                f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1"
-            )
-        for k in cols:
-            if k not in m:
-                raise FitError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
-            cols[k].append(m[k])
-    order = np.argsort(np.asarray(cols["seq"], dtype=np.int64), kind="stable")
+    order = np.argsort(np.array([m["seq"] for m in msgs], dtype=np.int64), kind="stable")
     source = path
+    if notes:
+        source = f"{path} (recovered {len(msgs)} messages of a file cut short: {notes[0]})"
     if armed_only:
-        armed = np.array([msgs[i].get("armed") is True for i in order])
+        armed = np.array([msgs[i]["armed"] for i in order])
         if not armed.any():
             raise FitError(
                 "armed",
@@ -210,9 +351,9 @@ def load_mcap(
         starts, stops = edges[::2], edges[1::2]
         i = int(np.argmax(stops - starts))
         if starts[i] > 0 or stops[i] < armed.size:
-            source = f"{path} (armed samples {starts[i]}..{stops[i] - 1} of {armed.size})"
+            source = f"{source} (armed samples {starts[i]}..{stops[i] - 1} of {armed.size})"
         order = order[starts[i] : stops[i]]
-    pick = lambda k: [cols[k][i] for i in order]  # noqa: E731
+    pick = lambda k: [msgs[i][k] for i in order]  # noqa: E731
     seq = np.asarray(pick("seq"), dtype=np.int64)
     return from_arrays(
         pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=name, source=source
