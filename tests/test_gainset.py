@@ -227,3 +227,15 @@ def test_deep_provenance_is_a_schema_error(gs):
 def test_good_text_passes(gs):
     g = _reid(dict(copy.deepcopy(gs), author="Gruppe 3 (Zürich) ✓", preset="eagle-2018"))
     assert validate(g).id == g["id"]
+
+
+def test_string_entries_and_huge_integers_get_messages_that_say_so(gs):
+    g = copy.deepcopy(gs)
+    K = [list(r) for r in g["K"]]
+    K[1][4] = "1.5"  # numpy would read it as 1.5, so the shape looked right
+    r = _expect(_reid(dict(g, K=K)), "shape")
+    assert "string" in r.reason and "[3, 9], expected [3, 9]" not in r.reason
+    K[1][4] = 10**400  # OverflowError before ("internal error" on the vehicle)
+    r = _expect(_reid(dict(g, K=K)), "non_finite")
+    assert "K" in r.reason
+    _expect(_reid(dict(copy.deepcopy(gs), fs=10**400)), "non_finite")

@@ -555,3 +555,12 @@ def test_an_oversized_get_is_never_buffered_by_the_vehicle():
             assert grown < 10.0, f"the vehicle grew {grown:.1f} MB"
             ok, ack = _get(raw, "eagle/big-1/gains", json.dumps(gainset("aggressive")).encode())
             assert ok and ack["status"] == "applied"
+
+
+def test_a_400_digit_integer_is_a_reject_not_an_internal_error(vehicle, raw):
+    gs = gainset()
+    K = [list(r) for r in gs["K"]]
+    K[0][0] = 10**400
+    body = _rejected(raw, vehicle, json.dumps(rehash({**gs, "K": K})).encode(), "non_finite")
+    assert "internal error" not in body["reason"]
+    assert vehicle.stats["handler_errors"] == 0

@@ -132,3 +132,85 @@ def test_presets_ship_inside_a_non_editable_wheel(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert 0 < float(res.stdout) < 1
+
+
+# -- issue 11 item 10: a preset file is untrusted input -------------------------------------------
+
+SECRET = "hunter2-do-not-print"
+
+
+def _cli_design(env_root, ref):
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(env_root))
+    return subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "design", "--preset", ref],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        cwd=str(ROOT),
+    )
+
+
+def test_symlinks_out_of_the_presets_folder_are_refused_without_echoing_the_target(tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "secret.toml").write_text(f'token = "{SECRET}"\n')
+    root = tmp_path / "presets"
+    (root / "g").mkdir(parents=True)
+    (root / "g" / "leak.toml").symlink_to(outside / "secret.toml")
+    (root / "linked").symlink_to(outside, target_is_directory=True)
+    store = PresetStore(root, readonly=())
+    for ref in ("g/leak", "linked/secret"):
+        with pytest.raises(PresetError) as e:
+            store.load(ref)
+        assert e.value.field == "file" and SECRET not in str(e.value) and "outside" not in str(e.value)
+        p = _cli_design(root, ref)
+        assert p.returncode == 2 and SECRET not in p.stderr + p.stdout and p.stderr.count("\n") == 1, p.stderr
+    # even a file that is not a preset never has its values echoed
+    with pytest.raises(PresetError) as e:
+        loads(f'token = "{SECRET}"\n', path="x.toml")
+    assert SECRET not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ("[control]\nQ = " + "[" * 100_000 + "]" * 100_000, "toml"),  # RecursionError before
+        ("[control]\nQ = [" + ", ".join(["1.0"] * 40_000) + "]", "control.Q"),  # 200 KB array
+        ("[control]\nQ = [" + ", ".join(["1.0"] * 2_000_000) + "]", "file"),  # 10 MB: a 12 MB message before
+        ("[airframe]\nmass = " + "9" * 400, "airframe.mass"),  # OverflowError before
+        ("[control]\nR = [" + "9" * 400 + ", 1, 1]", "control.R[0]"),
+        ("[control]\nQ = [[1.0, 2.0]]", "control.Q[0]"),
+        ('[meta]\ndescription = "' + "d" * 5000 + '"', "meta.description"),
+    ],
+    ids=["deep", "long-array", "10MB", "digits", "digits-in-array", "nested", "long-text"],
+)
+def test_hostile_values_are_short_one_line_errors_naming_file_and_field(tmp_path, body, field):
+    root = tmp_path / "presets"
+    (root / "g").mkdir(parents=True)
+    path = root / "g" / "bad.toml"
+    path.write_text(body)
+    with pytest.raises(PresetError) as e:
+        PresetStore(root, readonly=()).load("g/bad")
+    assert e.value.field == field, str(e.value)[:300]
+    assert str(path) in str(e.value) and len(str(e.value)) < 400
+    p = _cli_design(root, "g/bad")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr[-500:]
+    assert len(p.stderr) < 500
+
+
+def test_weights_that_overflow_the_riccati_equations_are_a_design_error(tmp_path):
+    from eagle_tuner.core.design import DesignError
+
+    text = (builtin_root() / "eagle" / "eagle-2018.toml").read_text()
+    q = "Q = [" + ", ".join(["1e308"] * 9) + "]"
+    lines = [q if line.startswith("Q = ") else line for line in text.splitlines()]
+    root = tmp_path / "presets"
+    (root / "g").mkdir(parents=True)
+    (root / "g" / "big.toml").write_text("\n".join(lines))
+    preset = PresetStore(root, readonly=()).load("g/big")
+    with pytest.raises(DesignError) as e:  # LinAlgError before
+        preset.design()
+    assert e.value.field == "control.Q"
+    p = _cli_design(root, "g/big")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "control.Q" in p.stderr, p.stderr[-500:]

@@ -346,8 +346,10 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
     Q, R = control.weights.Q, control.weights.R
     V = observer.sensor
     try:
-        P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
-    except RuntimeError as e:
+        with np.errstate(over="ignore", invalid="ignore"):  # extreme weights: an error below, no warning
+            P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
+    except (RuntimeError, np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+        # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf (issue 11)
         raise DesignError(
             "control.Q",
             Q.tolist(),

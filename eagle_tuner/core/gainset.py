@@ -236,15 +236,18 @@ def default_provenance(design) -> dict:
 def _matrix(gs: Mapping[str, Any], key: str, gid: str) -> np.ndarray:
     value = gs[key]
     shape = _SHAPES[key]
+    what = f"a {'x'.join(map(str, shape))} matrix of numbers" if len(shape) == 2 else "3 numbers"
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
+    except OverflowError:  # a 400-digit integer: beyond the float range, like 1e400
+        raise Rejected("non_finite", f"{key} has an entry beyond the float range", gid) from None
+    except (TypeError, ValueError, RecursionError):
         # Ragged lists and non-numbers are shape errors; a string inside a matrix as well.
-        raise Rejected(
-            "shape", f"{key} is not a {'x'.join(map(str, shape))} matrix of numbers", gid
-        ) from None
-    if arr.shape != shape or not _all_numbers(value):
+        raise Rejected("shape", f"{key} is not {what}", gid) from None
+    if arr.shape != shape:
         raise Rejected("shape", f"{key} has shape {list(arr.shape)}, expected {list(shape)}", gid)
+    if not _all_numbers(value):  # numpy turned "1" or true into 1.0: the shape was right, the type not
+        raise Rejected("shape", f"{key} holds a string or boolean entry: expected {what}", gid)
     return arr
 
 
@@ -368,6 +371,10 @@ def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     if not isinstance(aif, bool):
         raise Rejected("schema", "allow_in_flight must be true or false", gid)
     mats = {k: _matrix(gs, k, gid) for k in _SHAPES}
+    try:
+        fs = float(fs)
+    except OverflowError:
+        raise Rejected("non_finite", "fs is beyond the float range", gid) from None
     if not math.isfinite(fs) or not all(np.isfinite(m).all() for m in mats.values()):
         bad = [k for k, m in mats.items() if not np.isfinite(m).all()]
         raise Rejected("non_finite", f"non-finite entries in {', '.join(bad) or 'fs'}", gid)

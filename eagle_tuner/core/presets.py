@@ -8,6 +8,14 @@ and ``"thin-ring"`` (I_m = m_r R_r^2), since TOML has no null.
 Loading names the file and the field of any error and refuses unknown keys; saving is atomic
 (temporary file + rename) and refuses names that could leave the presets folder. Loading a saved
 preset gives back the same preset (floats are written with Python's shortest round-trip repr).
+
+A preset file is untrusted input (shared between groups, uploaded on the page), so loading is
+bounded and never raises anything but `PresetError`, one short line naming the file and field:
+files over `MAX_FILE_BYTES`, nesting beyond `MAX_DEPTH`, arrays over `MAX_ARRAY`, strings over
+`MAX_TEXT` characters and integers beyond `MAX_INT` are refused before any number is used; an
+echoed value is cut to 80 characters; an unknown key's value is never echoed (a symlink to a
+secret file must not print it), and a preset in a store that is a symlink leading out of its
+presets folder is refused.
 """
 
 from __future__ import annotations
@@ -42,7 +50,14 @@ __all__ = [
     "user_root",
     "default_store",
     "check_name",
+    "MAX_FILE_BYTES",
 ]
+
+MAX_FILE_BYTES = 256 * 1024  #: ours are ~1.5 KB
+MAX_DEPTH = 3  #: table > section > array of numbers
+MAX_ARRAY = 64  #: the longest array of a preset has 9 entries
+MAX_TEXT = 2000  #: characters of a string (description)
+MAX_INT = 10**15  #: |integers| beyond it cannot be a physical value here (and 10**400 is no float)
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _MODELLED = {"propeller.inertia": "thin-rod", "motor.rotor_inertia": "thin-ring"}
@@ -61,7 +76,52 @@ class PresetError(ValueError):
         self.value = value
         self.expected = expected
         where = f"{self.path}: " if self.path else ""
-        super().__init__(f"{where}{field} = {value!r}: expected {expected}")
+        super().__init__(f"{where}{field} = {_shown(value)}: expected {_cut(str(expected), 300)}")
+
+
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _shown(value: Any, limit: int = 80) -> str:
+    """A short ASCII repr that cannot fail (a 10 MB array, a 400-digit integer, a deep list)."""
+    if isinstance(value, (list, tuple, dict)) and len(value) > 9:
+        return f"<{type(value).__name__} of {len(value)} entries>"
+    if isinstance(value, np.ndarray) and value.size > 9:
+        return f"<array of shape {list(value.shape)}>"
+    try:
+        shown = ascii(value.tolist() if isinstance(value, np.ndarray) else value)
+    except (ValueError, RecursionError):  # int -> str beyond 4300 digits, nesting
+        shown = f"<{type(value).__name__}>"
+    return _cut(shown, limit)
+
+
+def _check_values(data: dict, path) -> None:
+    """Bounds on every value of parsed TOML (module doc), walked without recursion."""
+    stack: list[tuple[str, Any, int]] = [(k, v, 1) for k, v in data.items()]
+    while stack:
+        field, v, depth = stack.pop()
+        if isinstance(v, dict):
+            if depth >= MAX_DEPTH - 1:  # sections only
+                raise PresetError(path, field, "<table>", "a number, a string or an array of numbers")
+            stack.extend((f"{field}.{k}", x, depth + 1) for k, x in v.items())
+        elif isinstance(v, list):
+            if depth >= MAX_DEPTH:  # arrays of numbers only, as a section's value
+                raise PresetError(path, field, "<nested array>", "a number (arrays are one level deep)")
+            if len(v) > MAX_ARRAY:
+                raise PresetError(path, field, v, f"an array of at most {MAX_ARRAY} entries")
+            stack.extend((f"{field}[{i}]", x, depth + 1) for i, x in enumerate(v))
+        elif isinstance(v, bool):
+            continue
+        elif isinstance(v, int):
+            if abs(v) > MAX_INT:
+                digits = "many" if abs(v).bit_length() > 10_000 else str(len(str(abs(v))))
+                raise PresetError(
+                    path, field, f"<{digits}-digit integer>", f"a number of magnitude <= {MAX_INT:.0e}"
+                )
+        elif isinstance(v, str):
+            if len(v) > MAX_TEXT:
+                raise PresetError(path, field, f"<{len(v)} characters>", f"at most {MAX_TEXT} characters")
 
 
 def check_name(kind: str, value: Any) -> str:
@@ -118,11 +178,14 @@ class Preset:
 def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
     sec = data.get(name, {})
     if not isinstance(sec, dict):
-        raise PresetError(path, name, sec, "a [section] table")
+        raise PresetError(path, name, f"<{type(sec).__name__}>", "a [section] table")
     for key in sec:
         if key not in allowed:
-            raise PresetError(
-                path, f"{name}.{key}", sec[key], f"one of {name}.{{{', '.join(allowed)}}} (unknown key)"
+            raise PresetError(  # the value is not echoed: it may come from a file that is not a preset
+                path,
+                f"{name}.{_cut(key, 40)}",
+                "...",
+                f"one of {name}.{{{', '.join(allowed)}}} (unknown key)",
             )
     return sec
 
@@ -130,9 +193,10 @@ def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
 def _from_data(data: dict, path=None) -> Preset:
     for key in data:
         if key not in _SECTIONS:
-            raise PresetError(
-                path, key, data[key], f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
+            raise PresetError(  # never echo the value: a symlinked secret would be printed
+                path, _cut(key, 40), "...", f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
             )
+    _check_values(data, path)
     meta = _section(data, "meta", _META_KEYS, path)
     phys: dict[str, dict] = {}
     for sec in ("airframe", "propeller", "motor"):
@@ -166,17 +230,28 @@ def _from_data(data: dict, path=None) -> Preset:
         ospec = ObserverSpec(**observer)
     except (ParameterError, DesignError, PresetError) as e:
         raise PresetError(path, e.field, e.value, e.expected) from None
-    except TypeError as e:  # a wrong type that the dataclasses did not catch by name
-        raise PresetError(path, "preset", data, f"well-typed values ({e})") from None
+    except (TypeError, ValueError, OverflowError, RecursionError) as e:
+        # a wrong type that the dataclasses did not catch by name
+        raise PresetError(
+            path, "preset", "...", f"well-typed values ({type(e).__name__}: {_cut(str(e), 120)})"
+        ) from None
     return Preset(meta=pmeta, params=params, control=cspec, observer=ospec)
 
 
 def loads(text: str, *, path=None) -> Preset:
     """Parse preset TOML text; `path` only names the source in errors."""
+    if len(text) > MAX_FILE_BYTES:
+        raise PresetError(
+            path, "file", f"<{len(text)} characters>", f"a preset of at most {MAX_FILE_BYTES} bytes"
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise PresetError(path, "toml", str(e), "valid TOML") from None
+        raise PresetError(path, "toml", _cut(str(e), 120), "valid TOML") from None
+    except RecursionError:
+        raise PresetError(
+            path, "toml", "<nested too deep>", "valid TOML arrays nested one level deep"
+        ) from None
     return _from_data(data, path)
 
 
@@ -337,12 +412,31 @@ class PresetStore:
             )
         return matches[0].path
 
+    def _inside_a_root(self, path: Path) -> bool:
+        real = path.resolve()
+        return any(real.is_relative_to(r.resolve()) for r in (self.root, *self.readonly) if r.is_dir())
+
     def load(self, ref: str) -> Preset:
         path = self.find(ref)
+        explicit = ref.endswith(".toml") or os.sep in ref and Path(ref).exists()
+        if not explicit and not self._inside_a_root(path):
+            # A group folder or preset that is a symlink out of the presets folder: not followed,
+            # and its target is neither named nor read.
+            raise PresetError(path, "file", "<symlink>", "a preset file inside the presets folder")
         try:
-            text = path.read_text(encoding="utf-8")
+            with open(path, "rb") as f:
+                raw = f.read(MAX_FILE_BYTES + 1)  # never more than the bound into memory
+            if len(raw) > MAX_FILE_BYTES:
+                raise PresetError(
+                    path,
+                    "file",
+                    f"<over {MAX_FILE_BYTES} bytes>",
+                    f"a preset of at most {MAX_FILE_BYTES} bytes",
+                )
+            text = raw.decode("utf-8")
         except (OSError, UnicodeDecodeError) as e:
-            raise PresetError(path, "file", str(path), f"a readable UTF-8 file ({e})") from None
+            why = e.strerror if isinstance(e, OSError) else "not UTF-8"
+            raise PresetError(path, "file", "...", f"a readable UTF-8 file ({why})") from None
         return loads(text, path=path)
 
     def save(self, preset: Preset, *, overwrite: bool = False) -> Path:
