@@ -91,6 +91,30 @@ def _announce_ready(handle) -> None:
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
 
 
+def _refuse_busy_port(host: str, port: int) -> None:
+    """Exit 2 when someone already listens on host:port (viser would quietly take port + 1)."""
+    import errno
+    import socket
+
+    if not port:
+        return
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError:
+        return  # start_app reports an unusable host itself
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: TIME_WAIT is free
+        try:
+            s.bind(addr)
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                raise ArgumentError(
+                    f"eagle-tuner app: error: --port {port}: already in use on {host} "
+                    "(choose another port, or --port 0 for any free one)"
+                ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     preset = load_preset(args)
     endpoints = tuple(args.connect) or None
@@ -112,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
             raise ArgumentError(f"eagle-tuner app: error: --zenoh-config {args.zenoh_config}: no such file")
     from ..app.server import AppOptions, serve_forever, start_app
 
+    _refuse_busy_port(args.host, args.port)
     try:
         handle = start_app(
             preset,
@@ -130,6 +155,12 @@ def run(args: argparse.Namespace) -> int:
         raise ArgumentError(
             f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}"
         ) from None
+    if args.port and handle.port != args.port:  # viser moved to the next free port: never silently
+        handle.stop()
+        raise ArgumentError(
+            f"eagle-tuner app: error: --port {args.port}: already in use on {args.host} "
+            "(choose another port, or --port 0 for any free one)"
+        )
     print(
         f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
         flush=True,
