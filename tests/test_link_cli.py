@@ -176,3 +176,57 @@ def test_no_router_and_taken_port_are_one_line_errors():
     assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (
         r.stderr
     )
+
+
+def test_a_model_update_from_the_cli_is_explicit_refused_armed_and_then_judges_pushes(tmp_path):
+    """After a fit, `vehicles --set-model` is the one way to change what a vehicle judges sets on."""
+    import os
+    import subprocess
+    import sys
+
+    from link_helpers import REPO
+
+    from eagle_tuner.core import presets
+
+    p = presets.load("eagle-2018")
+    fitted = p.with_meta(name="fitted", group="lab")
+    fitted = presets.Preset(
+        meta=fitted.meta,
+        params=p.params.replace("airframe.Ixx", 0.040),
+        control=p.control,
+        observer=p.observer,
+    )
+    store = tmp_path / "presets"
+    presets.PresetStore(store, readonly=()).save(fitted)
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(store))
+
+    def cli(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "eagle_tuner", *args],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=str(REPO),
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
+
+    ep = free_loopback_endpoint()
+    with spawn_cli(
+        "vehicle", "--name", "cm-1", "--listen", ep, "--duration", "60", ready="vehicle cm-1 up"
+    ) as v:
+        r = cli("push", "--vehicle", "cm-1", "--preset", "lab/fitted", "--connect", ep)
+        assert r.returncode == 1 and "model" in r.stdout, r.stdout + r.stderr  # a push never updates it
+        assert cli("vehicles", "--vehicle", "cm-1", "--arm", "--connect", ep).returncode == 0
+        r = cli("vehicles", "--vehicle", "cm-1", "--set-model", "lab/fitted", "--connect", ep)
+        assert r.returncode == 1 and "armed" in r.stdout, r.stdout + r.stderr
+        assert cli("vehicles", "--vehicle", "cm-1", "--disarm", "--connect", ep).returncode == 0
+        r = cli("vehicles", "--vehicle", "cm-1", "--set-model", "lab/fitted", "--connect", ep)
+        assert r.returncode == 0 and "model updated from preset lab/fitted" in r.stdout, r.stdout + r.stderr
+        r = cli("push", "--vehicle", "cm-1", "--preset", "lab/fitted", "--connect", ep)
+        assert r.returncode == 0 and r.stdout.startswith("applied"), r.stdout + r.stderr
+        r = cli("vehicles", "--vehicle", "cm-1", "--json", "--connect", ep)
+        row = json.loads(r.stdout.splitlines()[0])
+        assert row["model_updates"] == 1 and row["model_source"] == "set_model: preset lab/fitted"
+        v.stop()
+    assert "model updated by cmd" in v.output()  # the vehicle's log

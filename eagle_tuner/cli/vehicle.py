@@ -33,6 +33,13 @@ def register(sub) -> None:
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument("--arm", action="store_true", help="start armed")
     p.add_argument(
+        "--model",
+        metavar="PRESET",
+        default=None,
+        help="the model this vehicle judges pushed sets on (default: the airframe's own, --preset's "
+        "parameters); e.g. a preset that differs from the simulated truth",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -84,6 +91,13 @@ def _stdin_commands(node, stop: threading.Event) -> None:
             print(f"error: {e}", flush=True)
 
 
+def _design_on(believed, preset):
+    """--preset's weights and observer designed on the believed model's parameters."""
+    from dataclasses import replace
+
+    return replace(preset, params=believed.params).design()
+
+
 def run(args) -> int:
     from ..core import gainset
     from ..core.design import DesignError
@@ -110,6 +124,22 @@ def run(args) -> int:
         d = preset.design()
     except DesignError as e:
         raise ArgumentError(f"eagle-tuner vehicle: error: {e}") from None
+    model = None
+    if args.model is not None:
+        from ..core.presets import PresetError, load
+
+        try:
+            believed = load(args.model)
+        except PresetError as e:
+            raise ArgumentError(f"eagle-tuner vehicle: error: --model: {e}") from None
+        model = gainset.VehicleModel.from_params(
+            believed.params, d.fs, source=f"preset {believed.meta.group}/{believed.meta.name}"
+        )
+        # the vehicle starts on a design of the model it believes in, flown on --preset's plant
+        try:
+            d = _design_on(believed, preset)
+        except DesignError as e:
+            raise ArgumentError(f"eagle-tuner vehicle: error: --model: {e}") from None
     initial = gainset.build(d, preset=preset.meta.name, author=f"vehicle {args.name}")
     airframe = SimulatedAirframe(preset.params, fs=d.fs, seed=args.seed, noise=not args.no_noise)
     try:
@@ -121,6 +151,7 @@ def run(args) -> int:
             policy=args.policy,
             k_limit=args.k_limit,
             decimation=args.decimation,
+            model=model,
         )
     except (gainset.Rejected, ValueError) as e:
         raise ArgumentError(
@@ -138,7 +169,7 @@ def run(args) -> int:
         where = ", ".join(lc.listen) or "(config file)"
         print(
             f"vehicle {args.name} up: prefix {lc.prefix}, listen {where}, connect {', '.join(lc.connect) or '-'}, "
-            f"policy {args.policy}, gains {node.active_id}",
+            f"policy {args.policy}, gains {node.active_id}, model {node.model.id} ({node.model.source})",
             flush=True,
         )
         threading.Thread(target=_stdin_commands, args=(node, stop), daemon=True).start()

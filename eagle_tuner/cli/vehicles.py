@@ -1,4 +1,5 @@
-"""`eagle-tuner vehicles`: who is alive on the link; with --vehicle, arm/disarm/set its reference."""
+"""`eagle-tuner vehicles`: who is alive on the link; with --vehicle, arm/disarm/set its reference, or
+update its model (``--set-model PRESET``: the explicit, logged action after a fit; refused armed)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,13 @@ def register(sub) -> None:
     )
     act.add_argument(
         "--kick", metavar="TX,TY,TZ,S", default=None, help="torque kick (N m) for S seconds (simulated only)"
+    )
+    act.add_argument(
+        "--set-model",
+        metavar="PRESET",
+        default=None,
+        help="replace the vehicle's own model by PRESET's parameters (e.g. saved by `fit --save`); "
+        "refused while armed, logged by the vehicle",
     )
     add_link_args(p, role="tuner")
     p.set_defaults(func=run)
@@ -49,9 +57,13 @@ def run(args) -> int:
     from ..link.tuner import CommandRejected, Unreachable
     from . import ArgumentError
 
-    acting = args.arm or args.disarm or args.ref is not None or args.kick is not None
+    acting = (
+        args.arm or args.disarm or args.ref is not None or args.kick is not None or args.set_model is not None
+    )
     if acting and args.vehicle is None:
-        raise ArgumentError("eagle-tuner vehicles: error: --arm/--disarm/--ref/--kick need --vehicle NAME")
+        raise ArgumentError(
+            "eagle-tuner vehicles: error: --arm/--disarm/--ref/--kick/--set-model need --vehicle NAME"
+        )
     if args.vehicle is not None:
         try:
             check_vehicle_name(args.vehicle)
@@ -68,6 +80,15 @@ def run(args) -> int:
     if args.kick is not None:
         k = _numbers(args.kick, 4, "--kick")
         fields = {"torque": k[:3], "duration": k[3]}
+    if args.set_model is not None:
+        from ..core.presets import PresetError, load
+
+        try:
+            preset = load(args.set_model)
+        except PresetError as e:
+            raise ArgumentError(f"eagle-tuner vehicles: error: --set-model: {e}") from None
+        source = f"preset {preset.meta.group}/{preset.meta.name}"
+        fields = {"params": preset.params.as_dict(), "source": source}
     client, lc = open_tuner(args, error=ArgumentError)
     if client is None:
         return 3
@@ -81,6 +102,8 @@ def run(args) -> int:
                 else "set_ref"
                 if args.ref is not None
                 else "kick"
+                if args.kick is not None
+                else "set_model"
             )
             if not client.wait_for_vehicle(args.vehicle, timeout=args.wait):
                 print(f"unreachable: vehicle {args.vehicle!r} is not alive")
@@ -93,11 +116,16 @@ def run(args) -> int:
             except Unreachable as e:
                 print(f"unreachable: {e}")
                 return 3
-            print(
-                json.dumps(ack)
-                if args.json
-                else f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}"
-            )
+            if args.json:
+                print(json.dumps(ack))
+            elif cmd == "set_model":
+                print(
+                    f"{args.vehicle}: model updated from {fields['source']}: "
+                    f"{ack.get('previous_model_id')} -> {ack.get('model_id')} "
+                    "(push a set designed on it next; the old design is now refused `model`)"
+                )
+            else:
+                print(f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}")
             return 0
         if args.vehicle is not None:
             client.wait_for_vehicle(args.vehicle, timeout=args.wait)
