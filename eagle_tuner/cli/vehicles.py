@@ -3,6 +3,8 @@ update its model (``--set-model PRESET``: the explicit, logged action after a fi
 
 from __future__ import annotations
 
+from typing import Any
+
 
 def register(sub) -> None:
     from ..link.options import add_link_args
@@ -71,7 +73,7 @@ def run(args) -> int:
             raise ArgumentError(f"eagle-tuner vehicles: error: --vehicle: {e}") from None
     if not 0 < args.wait <= 60:
         raise ArgumentError("eagle-tuner vehicles: error: --wait: expected seconds in (0, 60]")
-    fields = {}
+    fields: dict[str, Any] = {}
     if args.ref is not None:
         from ..core import quaternion
 
