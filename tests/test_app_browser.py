@@ -182,12 +182,10 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     v1 = t1.panels["Vehicle"]
     wait_for(lambda: v1.vehicle() == "sim-1", 20.0)
     # A design on other parameters (tau = 0.06 s) is not the vehicle's own model: refused (issue 11).
-    type_value(p1, _uuid(t1.tuning.handles["motor.tau"]), "0.06")
-    wait_for(lambda: t1.session.values()["motor.tau"] == 0.06, 10.0)
+    assert t1.session.set("motor.tau", 0.06).ok  # the session directly: the field may be folded away
     r = app.shared.link.client.push("sim-1", v1.gainset(), timeout=3.0)
     assert r.status == "rejected" and r.code == "model", r
-    type_value(p1, _uuid(t1.tuning.handles["motor.tau"]), "0.035")
-    wait_for(lambda: t1.session.values()["motor.tau"] == 0.035, 10.0)
+    assert t1.session.set("motor.tau", 0.035).ok
     r = app.shared.link.client.push("sim-1", v1.gainset(), timeout=3.0)
     assert r.status == "applied", r
     p2.get_by_text("sim-1: new active gains").first.wait_for(timeout=10_000)
