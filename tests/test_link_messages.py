@@ -143,3 +143,41 @@ def test_commands_are_validated():
         with pytest.raises(m.MessageError) as e:
             m.parse_cmd(m.encode(msg))
         assert (e.value.field, e.value.code) == (field, code), msg
+
+
+def test_integers_beyond_the_float_range_are_message_errors():
+    """JSON has no limit on integers: 10**400 once raised OverflowError out of the parsers."""
+    import json
+
+    from eagle_tuner.link.messages import MessageError, parse_info, parse_telemetry, telemetry_bytes
+
+    base = json.loads(
+        telemetry_bytes(
+            vehicle="a",
+            seq=1,
+            t=0.0,
+            q=[1, 0, 0, 0],
+            w=[0, 0, 0],
+            n_hat=[0, 0, 0],
+            u=[0, 0, 0],
+            q_ref=[1, 0, 0, 0],
+            gains_id="0123456789abcdef",
+            armed=True,
+            thrust=0.5,
+        )
+    )
+    for over in ({"t": 10**400}, {"u": [10**400, 0, 0]}, {"thrust": -(10**400)}, {"stamp": 10**400}):
+        with pytest.raises(MessageError):
+            parse_telemetry(json.dumps({**base, **over}).encode())
+    info = {
+        "schema": "eagle.info/1",
+        "vehicle": "a",
+        "fs": 10**400,
+        "apply_policy": "in_flight",
+        "k_limit": 1.0,
+        "kind": "simulated",
+        "version": "x",
+    }
+    with pytest.raises(MessageError) as e:
+        parse_info(json.dumps(info).encode())
+    assert e.value.field == "fs"

@@ -187,9 +187,17 @@ def _obj(obj: Any, schema: str) -> Mapping[str, Any]:
 def _num(obj: Mapping[str, Any], key: str, *, integer: bool = False) -> float:
     v = obj.get(key)
     ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok or not math.isfinite(v):
+    if isinstance(v, bool) or not ok or not _finite(v):
         raise MessageError(key, v, "an integer" if integer else "a finite number")
     return v
+
+
+def _finite(v: float) -> bool:
+    """math.isfinite that also says False for an integer beyond the float range (10**400 is JSON)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 _NUMBER_TYPES = (int, float)
@@ -204,7 +212,7 @@ def _vec(obj: Mapping[str, Any], key: str, n: int) -> tuple[float, ...]:
     for x in v:
         if type(x) not in _NUMBER_TYPES:
             raise MessageError(key, v, f"a list of {n} finite numbers")
-    if not math.isfinite(sum(v)):
+    if not _finite(sum(v)):
         raise MessageError(key, v, f"a list of {n} finite numbers")
     return tuple(map(float, v))
 
