@@ -23,7 +23,19 @@ def test_push_exit_codes(vehicle, tmp_path):
         "push", "--vehicle", "cli-1", "--preset", "aggressive", "--set", "control.fs=200", "--connect", ep
     )
     assert r.returncode == 1 and "rate" in r.stdout
-    r = run_cli("push", "--vehicle", "ghost", "--connect", ep, "--timeout", "0.5", "--connect-wait", "0.5")
+    r = run_cli(
+        "push",
+        "--vehicle",
+        "ghost",
+        "--preset",
+        "aggressive",
+        "--connect",
+        ep,
+        "--timeout",
+        "0.5",
+        "--connect-wait",
+        "0.5",
+    )
     assert r.returncode == 3 and r.stdout.startswith("unreachable")
     f = tmp_path / "gs.json"
     f.write_text(json.dumps(gainset("first-flight")))
@@ -34,6 +46,19 @@ def test_push_exit_codes(vehicle, tmp_path):
     f.write_text(json.dumps(rehash(bad)))
     r = run_cli("push", "--vehicle", "cli-1", "--gains", str(f), "--connect", ep)
     assert r.returncode == 1 and "observer_unstable" in r.stdout
+
+
+def test_push_without_preset_or_gains_is_refused_and_changes_nothing(vehicle):
+    # As the issue found it: `push --vehicle v2 --connect ...` with neither flag silently pushed
+    # eagle-2018. Now it is a usage error (exit 2) before any link is opened.
+    ep, _ = vehicle
+    before = json.loads(run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--json").stdout)
+    assert before["gains_id"] != gainset("eagle-2018")["id"]  # so a silent default push would show
+    r = run_cli("push", "--vehicle", "cli-1", "--connect", ep)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "--preset" in r.stderr and "--gains" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    after = json.loads(run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--json").stdout)
+    assert after["gains_id"] == before["gains_id"]
 
 
 @pytest.mark.parametrize(
@@ -168,7 +193,17 @@ def test_vehicle_takes_commands_on_stdin():
 def test_no_router_and_taken_port_are_one_line_errors():
     from link_helpers import raw_session
 
-    r = run_cli("push", "--vehicle", "x", "--mode", "client", "--connect", free_loopback_endpoint())
+    r = run_cli(
+        "push",
+        "--vehicle",
+        "x",
+        "--preset",
+        "aggressive",
+        "--mode",
+        "client",
+        "--connect",
+        free_loopback_endpoint(),
+    )
     assert r.returncode == 3 and r.stdout.startswith("unreachable") and "Traceback" not in r.stderr
     ep = free_loopback_endpoint()
     with raw_session(listen=(ep,)):  # the port is taken

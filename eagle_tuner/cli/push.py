@@ -1,6 +1,7 @@
 """`eagle-tuner push`: send a GainSet to a vehicle and report the verdict.
 
-Exit codes: 0 applied, 1 rejected (code and reason printed), 3 unreachable, 2 bad arguments.
+Exit codes: 0 applied, 1 rejected (code and reason printed), 3 unreachable, 2 bad arguments
+(including neither --preset nor --gains: there is no default set to push).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def register(sub) -> None:
         help="seconds to wait for the link to come up before pushing (default 3)",
     )
     add_preset_args(p)
+    for action in p._actions:  # the shared help names a default; push has none
+        if action.dest == "preset":
+            action.help = "preset name, group/name or .toml path (this or --gains is required)"
     p.set_defaults(preset=None)  # None = not given, so that --gains and --preset exclude each other
     add_link_args(p, role="tuner")
     p.set_defaults(func=run)
@@ -45,7 +49,7 @@ def _gainset(args) -> dict:
 
     from ..core import gainset
     from . import ArgumentError
-    from ._common import DEFAULT_PRESET, load_preset
+    from ._common import load_preset
 
     if args.gains is not None:
         if args.preset is not None or args.overrides:
@@ -70,7 +74,12 @@ def _gainset(args) -> dict:
             gs["author"] = args.author
         return gs
     if args.preset is None:
-        args.preset = DEFAULT_PRESET
+        # Never a silent default: pushing eagle-2018 because a flag was forgotten would replace a
+        # vehicle's gains with a design nobody chose (issue 12 item 11).
+        raise ArgumentError(
+            "eagle-tuner push: error: --preset/--gains: neither given; expected --preset NAME "
+            "(a preset, optionally with --set) or --gains FILE (a GainSet JSON)"
+        )
     preset = load_preset(args)
     from ..core.design import DesignError
 
