@@ -4,8 +4,9 @@ telemetry feed per vehicle (history ring + MCAP recorders), pumped by one thread
 Zenoh's callback threads only post: liveliness and gains/active changes are forwarded to the tabs
 (whose handlers only set GUI values), and telemetry goes through the link's bounded ring
 (`TelemetryStream`), drained here every `PUMP_S` into a shared history that tabs copy from.
-Network rule: the embedded vehicle listens on a free 127.0.0.1 port and the client connects to it
-and to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link/config.py).
+Network rule: the embedded vehicle listens on the CLI's default endpoint tcp/127.0.0.1:7447 when
+that is free (else on a free 127.0.0.1 port: `sim_default_busy`), and the client connects to it and
+to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link/config.py).
 """
 
 from __future__ import annotations
@@ -43,24 +44,44 @@ class LinkHub:
     def __init__(self, shared):
         from ..link import LinkConfig, TunerClient, VehicleNode, free_loopback_endpoint
         from ..link.airframe import SimulatedAirframe
-        from ..link.config import DEFAULT_ENDPOINT
+        from ..link.config import DEFAULT_ENDPOINT, LinkConfigError
 
         opts = shared.options
         self.shared = shared
         self.node = None
         connect = list(opts.connect if opts.connect is not None else (DEFAULT_ENDPOINT,))
+        self.sim_endpoint: str | None = None  #: where the embedded vehicle listens
+        self.sim_default_busy = False  #: the CLI's default endpoint was taken by someone else
         if opts.sim_vehicle:
-            ep = free_loopback_endpoint()
             p = shared.preset
             d = p.design()
             initial = gs_mod.build(d, preset=p.meta.name, author="embedded vehicle")
-            self.node = VehicleNode(
-                SimulatedAirframe(p.params, fs=d.fs, seed=0),
-                initial,
-                name=SIM_VEHICLE,
-                link=LinkConfig(listen=(ep,)),
-            )
-            self.node.start()
+
+            def node_on(ep: str):
+                node = VehicleNode(
+                    SimulatedAirframe(p.params, fs=d.fs, seed=0),
+                    initial,
+                    name=SIM_VEHICLE,
+                    link=LinkConfig(listen=(ep,)),
+                )
+                return node.start()
+
+            # The CLI's default endpoint when it is free, so `eagle-tuner push --vehicle sim-1` and
+            # `eagle-tuner vehicles` reach the embedded vehicle as written (issue 12 item 10); else
+            # (another vehicle, router or app has it) a free port, and the app says so.
+            wanted = opts.sim_listen or DEFAULT_ENDPOINT
+            try:
+                self.node = node_on(wanted)
+                ep = wanted
+            except LinkConfigError:
+                if opts.sim_listen is not None:
+                    raise
+                self.sim_default_busy = True
+                ep = free_loopback_endpoint()
+                self.node = node_on(ep)
+            self.sim_endpoint = ep
+            if ep in connect:
+                connect.remove(ep)  # the tuner reaches it once
             connect.insert(0, ep)
         self.client = TunerClient(
             LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config)

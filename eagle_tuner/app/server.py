@@ -27,6 +27,9 @@ class AppOptions:
     #: started `eagle-tuner vehicle` listens by default.
     connect: tuple[str, ...] | None = None
     sim_vehicle: bool = True  #: start the embedded simulated vehicle
+    #: where the embedded vehicle listens; None = the CLI's default tcp/127.0.0.1:7447 when free,
+    #: else a free loopback port (app/linkhub.py)
+    sim_listen: str | None = None
     live_sim: bool = True  #: run a live simulation per tab
     scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
     #: the browser's 3D frame cap (app/frame_cap.py): "auto" (30 fps on a GPU-less renderer), "off", or fps

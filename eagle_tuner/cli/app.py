@@ -56,6 +56,13 @@ def register(subparsers) -> None:
         action="store_false",
         help="do not start the embedded simulated vehicle",
     )
+    p.add_argument(
+        "--sim-listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="where the embedded vehicle listens (default tcp/127.0.0.1:7447, the CLI's default, "
+        "when free; else a free port, and the app says so)",
+    )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
     p.add_argument(
         "--zenoh-config",
@@ -89,6 +96,16 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
+    if node is not None and getattr(link, "sim_default_busy", False):
+        from ..link.config import DEFAULT_ENDPOINT
+
+        ep = node.link.listen[0]
+        print(
+            f"eagle_tuner: {DEFAULT_ENDPOINT} (the CLI's default) is busy, taken by another vehicle, "
+            f"router or app; reach {node.name} with --connect {ep}, e.g. "
+            f"eagle-tuner vehicles --connect {ep}",
+            flush=True,
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,6 +122,13 @@ def run(args: argparse.Namespace) -> int:
                     check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
                 except LinkConfigError as err:
                     raise ArgumentError(f"eagle-tuner app: error: {err}") from None
+    if args.sim_listen is not None:
+        from ..link.config import LinkConfigError, check_endpoint
+
+        try:
+            check_endpoint(args.sim_listen, field="--sim-listen")
+        except LinkConfigError as err:
+            raise ArgumentError(f"eagle-tuner app: error: {err}") from None
     if args.zenoh_config is not None:
         import os
 
@@ -120,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
                 port=args.port,
                 connect=endpoints,
                 sim_vehicle=args.sim_vehicle,
+                sim_listen=args.sim_listen,
                 presets_root=args.presets_dir,
                 allow_remote=args.allow_remote,
                 zenoh_config=args.zenoh_config,
