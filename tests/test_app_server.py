@@ -294,8 +294,18 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         assert node.active_id == gid
         feed = vapp.shared.link.feed("sim-1")
         wait_for(lambda: feed.latest() is not None and feed.latest().gains_id == gid, 10.0)
-        # Revert puts the last known good set back.
+        # Revert asks first (issue 12 item 14), then puts the last known good set back.
+        n = len(sock.of_type("GuiButtonMessage"))
         _click(sock, panel.revert)
+        label = f"Revert sim-1 to {first_id}"
+        msg = wait_for(
+            lambda: next(
+                (m for m in sock.of_type("GuiButtonMessage")[n:] if m["props"]["label"] == label), None
+            ),
+            10.0,
+        )
+        assert node.active_id == gid  # nothing happened before the confirmation
+        sock.set_value(msg["uuid"], True)
         wait_for(lambda: node.active_id == first_id, 10.0)
         # Record about half a second of telemetry and download it as MCAP.
         _click(sock, panel.record, "Start")

@@ -86,6 +86,9 @@ class LinkHub:
         self.client = TunerClient(
             LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config)
         )
+        from .push_history import PushHistory
+
+        self.history = PushHistory()  #: which set was active on each vehicle when, pushed by whom
         self._feeds: dict[str, Feed] = {}
         self._infos: dict[str, object] = {}
         self._lock = threading.Lock()
@@ -104,6 +107,7 @@ class LinkHub:
             tab.on_link_event("vehicles", name, alive)
 
     def _on_gains(self, name: str, gainset: dict) -> None:
+        self.history.observe(name, gainset)  # before the tabs hear of it, so their refresh shows it
         for tab in self.shared.each_tab():
             tab.on_link_event("gains", name, gainset)
 

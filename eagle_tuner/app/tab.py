@@ -232,12 +232,8 @@ class Tab:
             panel.on_link_event(kind, name, data)
 
     def scene_source(self):
-        """(q, motor speeds rps) the scene shows now: a selected vehicle's telemetry, else the live sim."""
-        vehicle = self.panels.get("Vehicle")
-        if vehicle is not None:
-            src = vehicle.scene_source()
-            if src is not None:
-                return src
+        """(q, motor speeds rps) of the scene's main quadcopter: the live sim, always (a followed
+        vehicle gets its own quadcopter beside it: panels/fly.py)."""
         live = self.live
         s = live.latest if live is not None else None
         if s is None:

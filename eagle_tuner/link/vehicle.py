@@ -29,6 +29,8 @@ from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
 from .messages import (
+    MAX_KICK_DURATION,
+    MAX_KICK_TORQUE,
     MAX_PAYLOAD,
     Keys,
     MessageError,
@@ -268,6 +270,9 @@ class VehicleNode:
             missed=a.missed,
             decimation=self.decimation,
             uptime=self.vehicle_time,
+            # The bounds parse_cmd checks a kick against, so a tuner offers only kicks we accept.
+            max_kick_torque=MAX_KICK_TORQUE,
+            max_kick_duration=MAX_KICK_DURATION,
         )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 

@@ -1,8 +1,10 @@
 """The "Fly" panel: reference attitude (sliders in degrees and the scene's rotation gizmo), kick,
 restart, and the live charts; owns the tab's scene and its render loop (AppOptions.scene_fps, default 30; charts at 5 Hz).
 
-What the scene shows: the tab's own live simulation, or, when a vehicle is selected in the
-Vehicle panel, that vehicle's measured attitude from telemetry (`tab.scene_source`).
+What the scene shows: the tab's own live simulation, always (these charts are of it); when the
+Vehicle tab's "show it in the 3D scene" is on, also that vehicle's measured attitude as a second,
+labelled quadcopter beside it (`scene.VehicleQuad`), and this panel says which is which. Before,
+the vehicle silently took the simulation's place while these charts kept showing the simulation.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ class FlyPanel:
         self.frames = 0
         self.scene = QuadScene(tab.client.scene, on_gizmo=self._on_gizmo)
         self.state = gui.add_markdown("⏳ warming up the simulator…")
+        self.legend = gui.add_markdown("")
+        self._shown_vehicle: str | None = None
         self.sliders = [
             gui.add_slider(f"{name} ref (deg)", min=-lim, max=lim, step=0.5, initial_value=0.0)
             for name, lim in (("roll", 45.0), ("pitch", 45.0), ("yaw", 180.0))
@@ -116,7 +120,9 @@ class FlyPanel:
                 "Not ready", "the simulator is still warming up", auto_close_seconds=3.0
             )
         elif which == "Kick":
-            live.kick()
+            from .kick import KICK_SECONDS, KICK_TORQUE
+
+            live.kick(KICK_TORQUE, KICK_SECONDS)  # the Vehicle tab's default kick, within a vehicle's limit
         elif which == "Restart sim":
             live.reset()
 
@@ -138,8 +144,8 @@ class FlyPanel:
 
     def on_ready(self, error: str | None) -> None:
         self.state.content = (
-            "**live simulation** at %g Hz (your gains; drag the gizmo or the sliders)"
-            % self.tab.session.design.fs
+            f"**live simulation** at {self.tab.session.design.fs:g} Hz (your gains; drag the gizmo "
+            "or the sliders)"
             if error is None
             else f"⚠️ live simulation unavailable: {error}"
         )
@@ -169,11 +175,25 @@ class FlyPanel:
 
     def _frame(self, dt: float) -> None:
         src = self.tab.scene_source()
-        if src is None:
+        vpanel = self.tab.panels.get("Vehicle")
+        vsrc = vpanel.scene_source() if vpanel is not None else None
+        name = vpanel.vehicle() if vsrc is not None else None
+        if name != self._shown_vehicle:
+            self._shown_vehicle = name
+            self.scene.show_vehicle(name)
+            self.legend.content = (
+                ""
+                if name is None
+                else f"**3D view:** the centre quadcopter is **your simulation** (these charts); the "
+                f"one to its right, labelled, is **{name}** from its telemetry (the Vehicle tab's charts)."
+            )
+        if src is None and vsrc is None:
             return
-        q, motors = src
-        with self.tab.client.atomic():  # body and props move together
-            self.scene.update(q, motors, dt)
+        with self.tab.client.atomic():  # bodies and props move together
+            if src is not None:
+                self.scene.update(src[0], src[1], dt)
+            if vsrc is not None and self.scene.vehicle is not None:
+                self.scene.vehicle.update(vsrc[0], vsrc[1], dt)
         self.frames += 1
 
     def _plots(self) -> None:

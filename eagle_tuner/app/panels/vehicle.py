@@ -1,6 +1,8 @@
-"""The "Vehicle" panel: alive vehicles and their state, arm/disarm/reference, Push with a
-confirmation (diff + the vehicle's checks), revert, MCAP recording, and telemetry charts with the
-model's prediction overlaid.
+"""The "Vehicle" panel: alive vehicles and their state (missed deadlines included),
+arm/disarm/reference, a kick within the vehicle's limits, Push with a confirmation (diff + the
+vehicle's checks), revert with the same confirmation, a step on the vehicle against the model's
+prediction (panels/vehicle_step.py), the push history with re-push (panels/vehicle_history.py),
+MCAP recording, and telemetry charts with the model's prediction overlaid.
 
 Network calls (push, info, commands) run on the pool thread of the click that asked for them;
 they are bounded by their timeouts, and every outcome, including an unreachable vehicle, ends as
@@ -20,6 +22,7 @@ from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ..linkhub import HISTORY_S
 from ..plots import LIVE_POINTS, TimePlots
+from . import kick as kick_mod
 from .push import checks_markdown, diff_markdown, predict
 
 __all__ = ["VehiclePanel"]
@@ -27,6 +30,7 @@ __all__ = ["VehiclePanel"]
 NONE = "(none)"
 REFRESH_S = 0.25
 PREDICT_S = 1.0
+MISSED_WINDOW_S = 10.0  #: missed deadlines are shown as a total and as the growth over this window
 
 
 class VehiclePanel:
@@ -40,15 +44,30 @@ class VehiclePanel:
         self._modal = None
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
-        self.select.on_update(lambda e: self.refresh_status())
+        self.select.on_update(self._on_select)
         self.follow = gui.add_checkbox(
-            "show it in the 3D scene", False, hint="pose the scene's quadcopter from this vehicle's telemetry"
+            "show it in the 3D scene",
+            False,
+            hint="a second, labelled quadcopter beside your simulation's, posed from this vehicle's telemetry",
         )
         self.status = gui.add_markdown("")
         self.arming = gui.add_button_group("motors", ("Arm", "Disarm"))
         self.arming.on_click(self._on_arming)
         self.commands = gui.add_button_group("reference", ("Send Fly reference", "Kick"))
         self.commands.on_click(self._on_command)
+        t_max, d_max = kick_mod.limits()
+        self.kick_torque = gui.add_vector3(
+            "kick torque (N m)",
+            kick_mod.KICK_TORQUE,
+            step=0.05,
+            hint=f"body x, y, z; the vehicle accepts |entries| <= {t_max:g} N m (its info says)",
+        )
+        self.kick_duration = gui.add_number(
+            "kick duration (s)",
+            kick_mod.KICK_SECONDS,
+            step=0.01,
+            hint=f"how long the torque is held; at most {d_max:g} s",
+        )
         self.allow = gui.add_checkbox(
             "allow in flight",
             False,
@@ -72,10 +91,21 @@ class VehiclePanel:
             height=150,
             points=LIVE_POINTS,
         )
+        from .vehicle_history import HistorySection
+        from .vehicle_step import StepSection
+
+        self.step = StepSection(self, gui)
+        self.history = HistorySection(self, gui)
+        self._missed: list[tuple[float, int]] = []  # (monotonic s, missed) for the growth window
         self._prediction = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-vehicle-panel", daemon=True)
         self._thread.start()
+
+    def _on_select(self, event) -> None:
+        with self._lock:
+            self._missed = []
+        self.refresh_status()
 
     # -- helpers -----------------------------------------------------------------------------
     @property
@@ -126,9 +156,15 @@ class VehiclePanel:
 
     # -- link events (Zenoh threads via the hub; quick) ----------------------------------------
     def on_ready(self, error) -> None:
-        self.link_state.content = (
-            "link up" if self.hub is not None else f"⚠️ link unavailable: {error or 'not started'}"
-        )
+        hub = self.hub
+        if hub is None:
+            self.link_state.content = f"⚠️ link unavailable: {error or 'not started'}"
+        else:
+            ep = getattr(hub, "sim_endpoint", None)
+            where = f"; embedded vehicle sim-1 listens on `{ep}`" if ep else ""
+            if ep and getattr(hub, "sim_default_busy", False):
+                where += " (the CLI's default tcp/127.0.0.1:7447 was busy: give the CLI `--connect` it)"
+            self.link_state.content = f"link up{where}"
         self._refresh_choices()
 
     def on_link_event(self, kind: str, name: str, data) -> None:
@@ -172,8 +208,30 @@ class VehiclePanel:
         self.status.content = (
             f"**{name}**: {'online' if alive else 'OFFLINE'}, {'ARMED' if tm is not None and tm.armed else 'disarmed'}\n\n"
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
-            f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}"
+            f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}\n\n"
+            f"{self._missed_text(tm)}"
         )
+        if active is not None:
+            self.hub.history.observe(name, active)  # the set a vehicle runs when first seen
+
+    def _missed_text(self, tm) -> str:
+        """The vehicle's missed control deadlines (telemetry extension): total and recent growth."""
+        if tm is None or tm.missed is None:
+            return "missed deadlines: not reported by this vehicle"
+        now = time.monotonic()
+        with self._lock:
+            hist = self._missed
+            if hist and tm.missed < hist[-1][1]:
+                hist.clear()  # the vehicle restarted (or another one was selected)
+            hist.append((now, int(tm.missed)))
+            while len(hist) > 1 and now - hist[0][0] > MISSED_WINDOW_S:
+                hist.pop(0)
+            grew = hist[-1][1] - hist[0][1]
+            span = hist[-1][0] - hist[0][0]
+        recent = f", +{grew} in the last {span:.0f} s" if span >= 1.0 else ""
+        warn = "⚠️ " if grew > 0 else ""
+        late = " (its loop is running late: control at the wrong times)" if grew > 0 else ""
+        return f"{warn}missed deadlines {tm.missed}{recent}{late}"
 
     def _loop(self) -> None:
         last_predict = 0.0
@@ -184,6 +242,7 @@ class VehiclePanel:
                     self.status.content = "no vehicle selected"
                     continue
                 self.refresh_status()
+                self.history.refresh(name)
                 h = self.hub.feed(name).snapshot()
                 if len(h) < 2:
                     continue
@@ -243,9 +302,14 @@ class VehiclePanel:
         if name is None:
             return
         if event.target.value == "Kick":
-            from ..live import KICK_SECONDS, KICK_TORQUE
-
-            self._command(name, "kick", torque=KICK_TORQUE, duration=KICK_SECONDS)
+            try:  # refused here, aloud, with the vehicle's own limits, rather than sent to be refused
+                torque, duration = kick_mod.check_kick(
+                    self.kick_torque.value, self.kick_duration.value, self.hub.info(name)
+                )
+            except kick_mod.KickError as e:
+                self._notify(f"{name}: kick refused", str(e), "red")
+                return
+            self._command(name, "kick", torque=torque, duration=duration)
         else:
             fly = self.tab.panels.get("Fly")
             self._command(name, "set_reference", q_ref=fly.q_ref if fly is not None else quat.IDENTITY)
@@ -267,30 +331,47 @@ class VehiclePanel:
         name = self._need()
         if name is None:
             return
-        gs = self.gainset()
+        self.confirm_push(name, self.gainset())
+
+    def confirm_push(
+        self, name: str, gs: dict, *, title: str = "", button: str = "", note: str = "", on_go=None
+    ) -> None:
+        """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
+        on the confirming click (default: push `gs` from this tab)."""
         active = self.hub.client.active_gains(name, refresh=True)
         info = self.hub.info(name)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
-        modal = self.tab.client.gui.add_modal(f"Push gains to {name}?")
+        gui = self.tab.client.gui
+        modal = gui.add_modal(title or f"Push gains to {name}?")
         with modal:
-            self.tab.client.gui.add_markdown(diff_markdown(gs, active))
-            self.tab.client.gui.add_markdown(checks_markdown(gs, info, armed))
-            go = self.tab.client.gui.add_button(f"Push {gs['id']} to {name}", color="red")
-            cancel = self.tab.client.gui.add_button("Cancel")
+            if note:
+                gui.add_markdown(note)
+            gui.add_markdown(diff_markdown(gs, active))
+            gui.add_markdown(checks_markdown(gs, info, armed))
+            go = gui.add_button(button or f"Push {gs['id']} to {name}", color="red")
+            cancel = gui.add_button("Cancel")
         self._modal = modal
 
         @go.on_click
         def _(_e) -> None:
             modal.close()
-            self._do_push(name, gs)
+            (on_go or (lambda: self._do_push(name, gs)))()
 
         @cancel.on_click
         def _(_e) -> None:
             modal.close()
 
-    def _do_push(self, name: str, gs: dict) -> None:
-        r = self.hub.client.push(name, gs, timeout=2.0, retries=2)
+    def tab_label(self) -> str:
+        return f"tab {self.tab.client.client_id}"
+
+    def _do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
+        history = self.hub.history
+        history.expect(name, gs, by or self.tab_label())
+        try:
+            r = self.hub.client.push(name, gs, timeout=2.0, retries=2)
+        finally:
+            history.done(name, gs)
         if r.status == "applied":
             self._notify(
                 f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green"
@@ -305,7 +386,26 @@ class VehiclePanel:
         name = self._need()
         if name is None:
             return
-        r = self.hub.client.revert(name, timeout=2.0)
+        good = self.hub.client.last_known_good(name)
+        if good is None:
+            self._notify(f"{name}: nothing to revert to", "this app has not replaced a set on it", "yellow")
+            return
+        self.confirm_push(
+            name,
+            good,
+            title=f"Revert {name}?",
+            button=f"Revert {name} to {good['id']}",
+            note=f"Revert **{name}** to the set that was active before this app's last push.",
+            on_go=lambda: self._do_revert(name, good),
+        )
+
+    def _do_revert(self, name: str, good: dict) -> None:
+        history = self.hub.history
+        history.expect(name, good, f"{self.tab_label()} (revert)")
+        try:
+            r = self.hub.client.revert(name, timeout=2.0)
+        finally:
+            history.done(name, good)
         if r.status == "applied":
             self._notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
         else:
@@ -352,6 +452,7 @@ class VehiclePanel:
 
     def close(self) -> None:
         self._stop.set()
+        self.step.close()
         if self.last_recording and os.path.exists(self.last_recording):
             os.unlink(self.last_recording)
         self.last_recording = None

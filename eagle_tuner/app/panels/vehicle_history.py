@@ -1,0 +1,84 @@
+"""The Vehicle tab's push history: which GainSet was active on the selected vehicle when, pushed by
+which tab and author, from which preset (app/push_history.py keeps it for all tabs), with a
+re-push of an earlier set through the same confirmation as Push."""
+
+from __future__ import annotations
+
+import time
+
+__all__ = ["HistorySection", "history_markdown"]
+
+NONE = "(choose an earlier set)"
+
+
+def _when(t: float) -> str:
+    return time.strftime("%H:%M:%S", time.localtime(t))
+
+
+def history_markdown(entries, active_id: str | None, me: str) -> str:
+    """Oldest first, one row per time a set became active; `me` marks this tab's own pushes."""
+    if not entries:
+        return "no push seen yet on this vehicle"
+    rows = []
+    for i, e in enumerate(entries, 1):
+        by = f"{e.by} (this tab)" if e.by.split(" (")[0] == me else e.by
+        now = " ← active" if i == len(entries) and e.id == active_id else ""
+        rows.append(
+            f"| {i} | {_when(e.since)} | `{e.id}`{now} | {e.preset or '-'} | {e.author or '-'} | {by} |"
+        )
+    head = "| # | active since | GainSet | preset | author | pushed by |\n|---|---|---|---|---|---|\n"
+    return head + "\n".join(rows)
+
+
+class HistorySection:
+    def __init__(self, panel, gui):
+        self.panel = panel
+        self._shown: tuple = ()
+        with gui.add_folder("Push history", expand_by_default=True):
+            self.table = gui.add_markdown("no vehicle selected")
+            self.choice = gui.add_dropdown("earlier set", (NONE,), initial_value=NONE)
+            self.repush = gui.add_button("Re-push selected set…")
+        self.repush.on_click(self._on_repush)
+
+    def _key(self, e, i: int) -> str:
+        return f"#{i} {e.id} ({e.preset or '-'}, {e.by})"
+
+    def refresh(self, name: str | None) -> None:
+        """Called by the panel's loop (4 Hz): redraw only when the history or the active set changed."""
+        hub = self.panel.hub
+        if hub is None or name is None:
+            return
+        entries = hub.history.entries(name)
+        active = hub.client.active_gains(name, refresh=False)
+        aid = active.get("id") if active else None
+        shown = (name, aid, tuple((e.id, e.since) for e in entries))
+        if shown == self._shown:
+            return
+        self._shown = shown
+        self.table.content = history_markdown(entries, aid, self.panel.tab_label())
+        keys = [self._key(e, i) for i, e in enumerate(entries, 1)]
+        current = self.choice.value
+        self.choice.options = (NONE, *reversed(keys))  # newest first: the likely choice is recent
+        if current in keys:
+            self.choice.value = current
+
+    def _on_repush(self, event) -> None:
+        panel = self.panel
+        name = panel._need()
+        if name is None:
+            return
+        entries = panel.hub.history.entries(name)
+        pick = next((e for i, e in enumerate(entries, 1) if self._key(e, i) == self.choice.value), None)
+        if pick is None:
+            panel._notify("Choose a set first", "pick an earlier set in the history's list", "yellow")
+            return
+        gs = pick.gainset
+        panel.confirm_push(
+            name,
+            gs,
+            title=f"Re-push gains to {name}?",
+            button=f"Re-push {gs['id']} to {name}",
+            note=f"Re-push the set made active at {_when(pick.since)} by {pick.by} "
+            f"(preset {pick.preset or '-'}, author {pick.author or '-'}).",
+            on_go=lambda: panel._do_push(name, gs, by=f"{panel.tab_label()} (re-push)"),
+        )

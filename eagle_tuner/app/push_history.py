@@ -1,0 +1,81 @@
+"""Which GainSet was active on each vehicle, when, and who put it there: the page's push history.
+
+Built from what this app knows (issue 12 item 17): pushes made through it (`expect` before a push,
+with the tab that made it) and every active set the vehicles announce (`observe`, from
+`gains/active` and from queries). A set the app did not push is attributed to "elsewhere" (the
+CLI or another tuner); the set a vehicle already ran when first seen says so. Entries are in the
+order the sets became active; the same set made active again is a new entry. Thread-safe: Zenoh
+callbacks and tab threads call it. A lab-wide audit log (link/audit.py, when present) is the
+vehicle-side record; this one is what the page saw, which needs no support from the vehicle.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+__all__ = ["HistoryEntry", "PushHistory", "FIRST_SEEN", "ELSEWHERE"]
+
+FIRST_SEEN = "already active when this app first saw the vehicle"
+ELSEWHERE = "elsewhere (the CLI or another tuner)"
+
+
+@dataclass(frozen=True)
+class HistoryEntry:
+    since: float  #: Unix time (s) this app learned the set became active
+    gainset: dict
+    by: str  #: "tab 3", FIRST_SEEN or ELSEWHERE
+
+    @property
+    def id(self) -> str:
+        return str(self.gainset.get("id", ""))
+
+    @property
+    def preset(self) -> str:
+        return str(self.gainset.get("preset") or "")
+
+    @property
+    def author(self) -> str:
+        return str(self.gainset.get("author") or "")
+
+
+class PushHistory:
+    """Per-vehicle history, oldest first, at most `limit` entries a vehicle."""
+
+    def __init__(self, limit: int = 100, clock=time.time):
+        self._limit = int(limit)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._entries: dict[str, list[HistoryEntry]] = {}
+        self._pending: dict[tuple[str, str], str] = {}
+
+    def expect(self, vehicle: str, gainset: dict, by: str) -> None:
+        """A push of `gainset` by `by` is about to be sent: attribute its announcement to it."""
+        with self._lock:
+            self._pending[(vehicle, str(gainset.get("id", "")))] = by
+
+    def done(self, vehicle: str, gainset: dict) -> None:
+        """The push is over (applied, rejected or unreachable): drop an unused expectation."""
+        with self._lock:
+            self._pending.pop((vehicle, str(gainset.get("id", ""))), None)
+
+    def observe(self, vehicle: str, gainset: dict | None) -> bool:
+        """`gainset` is the vehicle's active set now; True if that is a change (a new entry)."""
+        if not isinstance(gainset, dict) or not isinstance(gainset.get("id"), str):
+            return False
+        gid = gainset["id"]
+        with self._lock:
+            entries = self._entries.setdefault(vehicle, [])
+            if entries and entries[-1].id == gid:
+                return False
+            by = self._pending.pop((vehicle, gid), None)
+            if by is None:
+                by = ELSEWHERE if entries else FIRST_SEEN
+            entries.append(HistoryEntry(self._clock(), dict(gainset), by))
+            del entries[: -self._limit]
+            return True
+
+    def entries(self, vehicle: str) -> list[HistoryEntry]:
+        with self._lock:
+            return list(self._entries.get(vehicle, ()))
