@@ -131,7 +131,13 @@ def run(args) -> int:
         node.start()
     except LinkConfigError as e:  # e.g. the listen port is taken
         node.close()
-        raise ArgumentError(f"eagle-tuner vehicle: error: {e}") from None
+        hint = (
+            "; the port is busy (a running `eagle-tuner app` puts its sim-1 on tcp/127.0.0.1:7447): "
+            "pick another --listen and start the app with --connect to it"
+            if "in use" in str(e)
+            else ""
+        )
+        raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
     try:
         if args.arm:
             node.arm()
