@@ -21,11 +21,15 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
+
+if TYPE_CHECKING:  # sim.metrics loads numba kernels: not at import
+    from ...sim.metrics import AxisMetrics
 
 __all__ = [
     "AXES",
@@ -118,8 +122,8 @@ class StepResult:
     ref_deg: np.ndarray  #: (n,) the axis's reference angle
     measured_deg: np.ndarray  #: (n,) the axis's measured angle
     predicted_deg: np.ndarray | None  #: (n,) the model's, None if it could not be computed
-    measured: object  #: sim.AxisMetrics of the stepped axis
-    predicted: object | None
+    measured: AxisMetrics  #: of the stepped axis
+    predicted: AxisMetrics | None
     notes: tuple[str, ...] = ()
 
 
