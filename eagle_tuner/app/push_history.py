@@ -76,6 +76,15 @@ class PushHistory:
             del entries[: -self._limit]
             return True
 
+    def seed(self, vehicle: str, gainset: dict | None) -> bool:
+        """The vehicle's active set as a tab learned it by query: recorded only as the first entry.
+        (Later changes come through `observe` in the order the link delivers them; a value a tab
+        read a moment ago could otherwise land after a newer announcement.)"""
+        with self._lock:
+            if self._entries.get(vehicle):
+                return False
+        return self.observe(vehicle, gainset)
+
     def entries(self, vehicle: str) -> list[HistoryEntry]:
         with self._lock:
             return list(self._entries.get(vehicle, ()))

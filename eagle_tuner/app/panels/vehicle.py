@@ -212,7 +212,7 @@ class VehiclePanel:
             f"{self._missed_text(tm)}"
         )
         if active is not None:
-            self.hub.history.observe(name, active)  # the set a vehicle runs when first seen
+            self.hub.history.seed(name, active)  # the set a vehicle runs when first seen
 
     def _missed_text(self, tm) -> str:
         """The vehicle's missed control deadlines (telemetry extension): total and recent growth."""
