@@ -74,21 +74,20 @@ def _note(page, text: str, timeout_s: float = 10.0) -> None:
     page.get_by_text(text).first.wait_for(timeout=timeout_s * 1000)
 
 
-def _arm(page, node) -> None:
-    page.get_by_role("button", name="Arm", exact=True).click()
-    wait_for(lambda: node.airframe.armed, 10.0)
-
-
-def _disarm(page, node) -> None:
-    page.get_by_role("button", name="Disarm", exact=True).click()
-    wait_for(lambda: not node.airframe.armed, 10.0)
+def _set_armed(page, app, armed: bool) -> None:
+    """Press Arm or Disarm; return once the telemetry the page reads says so too (it lags the
+    vehicle by a sample or more, and the page decides on it)."""
+    node, feed = app.shared.link.node, app.shared.link.feed("sim-1")
+    page.get_by_role("button", name="Arm" if armed else "Disarm", exact=True).click()
+    wait_for(lambda: node.airframe.armed == armed, 10.0)
+    wait_for(lambda: (tm := feed.latest()) is not None and tm.armed == armed, 10.0)
 
 
 def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     # As the issue found it: Arm, then Kick, was always "kick rejected | torque = [2.4, 1.5, 0.3]".
     page, tab = first
-    node, feed = app.shared.link.node, app.shared.link.feed("sim-1")
-    _arm(page, node)
+    feed = app.shared.link.feed("sim-1")
+    _set_armed(page, app, True)
     wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
     wait_for(lambda: len(feed.snapshot()) > 400, 10.0)
     quiet = max(np.linalg.norm(tm.w) for tm in feed.snapshot()[-200:] if tm.armed)
@@ -119,7 +118,7 @@ def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     _note(page, "sim-1: kick refused")
     page.get_by_text("<= 2 N m (the vehicle's limit)", exact=False).first.wait_for(timeout=10_000)
     # Missed control deadlines are on the page (the vehicle reports them in its telemetry).
-    page.get_by_text("missed deadlines", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(re.compile(r"missed deadlines \d+")).first.wait_for(timeout=10_000)
 
 
 def test_the_vehicle_is_shown_beside_the_simulation_not_instead(app, first):
@@ -128,7 +127,7 @@ def test_the_vehicle_is_shown_beside_the_simulation_not_instead(app, first):
     page, tab = first
     node = app.shared.link.node
     if not node.airframe.armed:
-        _arm(page, node)
+        _set_armed(page, app, True)
     app.shared.link.client.set_reference("sim-1", quat.from_rpy(0.0, np.radians(20.0), 0.0))
     feed = app.shared.link.feed("sim-1")
     wait_for(lambda: abs(np.degrees(quat.to_rpy(np.asarray(feed.latest().q))[1]) - 20.0) < 2.0, 10.0)
@@ -189,13 +188,12 @@ def _check_step(page, tab, name: str) -> None:
 
 def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     page, tab = first
-    node = app.shared.link.node
     page.get_by_role("tab", name="Vehicle", exact=True).click()
-    _disarm(page, node)
+    _set_armed(page, app, False)
     _step(page, tab)
     _note(page, "sim-1: step refused")
     page.get_by_text("is disarmed: a step needs the loop closed", exact=False).first.wait_for(timeout=10_000)
-    _arm(page, node)
+    _set_armed(page, app, True)
     wait_for(lambda: app.shared.link.feed("sim-1").latest().armed, 10.0)
     page.wait_for_timeout(1500)  # settle after arming
     _step(page, tab)
@@ -208,7 +206,7 @@ def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     vehicle = tab.panels["Vehicle"]
     page.get_by_role("tab", name="Vehicle", exact=True).click()
     if node.airframe.armed:
-        _disarm(page, node)
+        _set_armed(page, app, False)
     ids = []
     for value in ("2.5", "3"):  # two designs: Q roll 10^2.5, then 10^3
         page.get_by_role("tab", name="Tune", exact=True).click()
@@ -243,6 +241,13 @@ def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     wait_for(lambda: table.content.count(ids[0]) == 2, 10.0)
     last = [r for r in table.content.splitlines() if r.startswith("| ")][-1]
     assert ids[0] in last and "(re-push)" in last and "← active" in last, last
+    # Revert asks too, and puts back the set the re-push replaced.
+    page.get_by_role("button", name="Revert to last known good").click()
+    page.get_by_role("button", name=f"Revert sim-1 to {ids[1]}").wait_for(timeout=10_000)
+    assert node.active_id == ids[0]
+    page.get_by_role("button", name=f"Revert sim-1 to {ids[1]}").click()
+    wait_for(lambda: node.active_id == ids[1], 10.0)
+    wait_for(lambda: "(revert)" in table.content.splitlines()[-1], 10.0)
 
 
 def test_step_on_a_separately_started_vehicle(browser, tmp_path):
