@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 __all__ = ["HistoryEntry", "PushHistory", "FIRST_SEEN", "ELSEWHERE"]
 
-FIRST_SEEN = "already active when this app first saw the vehicle"
-ELSEWHERE = "elsewhere (the CLI or another tuner)"
+FIRST_SEEN = "already active when first seen"
+ELSEWHERE = "elsewhere (CLI or another tuner)"
 
 
 @dataclass(frozen=True)
