@@ -113,6 +113,9 @@ class StepSection:
             except (Unreachable, ValueError) as e:
                 self._refused(name, str(e))
                 return
+            except Exception as e:  # e.g. the link closing under us: said, never a dead thread
+                self._refused(name, f"{type(e).__name__}: {e}")
+                return
             if self._stop.wait(step_mod.TAIL_S):
                 return
         finally:
@@ -124,7 +127,10 @@ class StepSection:
                 except Exception:
                     pass
             self._busy.release()
-        self._finish(name, req, cap.samples(), q_step)
+        try:
+            self._finish(name, req, cap.samples(), q_step)
+        except Exception as e:  # a bug in the analysis must not leave the page saying "stepping…"
+            self.state.content = f"**Step not analysed:** {type(e).__name__}: {e}"
 
     def _refused(self, name: str, reason: str) -> None:
         self.panel._notify(f"{name}: step refused", reason, "red")
