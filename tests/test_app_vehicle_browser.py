@@ -194,8 +194,17 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     _note(page, "sim-1: step refused")
     page.get_by_text("is disarmed: a step needs the loop closed", exact=False).first.wait_for(timeout=10_000)
     _set_armed(page, app, True)
-    wait_for(lambda: app.shared.link.feed("sim-1").latest().armed, 10.0)
-    page.wait_for_timeout(1500)  # settle after arming
+    feed = app.shared.link.feed("sim-1")
+    # Beyond the vehicle's own tilt bound (60 deg): its refusal and reason reach the page.
+    q40 = quat.from_rpy(np.radians(40.0), 0.0, 0.0)
+    app.shared.link.client.set_reference("sim-1", q40)
+    wait_for(lambda: np.allclose(feed.latest().q_ref, q40, atol=1e-9), 10.0)
+    _step(page, tab, size="25")
+    _note(page, "step refused by sim-1", 15.0)
+    page.get_by_text("a tilt of at most 60 degrees", exact=False).first.wait_for(timeout=10_000)
+    assert np.allclose(app.shared.link.node.airframe.q_ref, q40, atol=1e-9)  # nothing changed
+    app.shared.link.client.set_reference("sim-1", quat.IDENTITY)
+    page.wait_for_timeout(1500)  # settle
     _step(page, tab)
     _check_step(page, tab, "sim-1")
 
