@@ -36,6 +36,8 @@ from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
 from .messages import (
+    MAX_KICK_DURATION,
+    MAX_KICK_TORQUE,
     MAX_PAYLOAD,
     Keys,
     MessageError,
@@ -348,6 +350,9 @@ class VehicleNode:
             model_id=self._model.id,
             model_source=self._model.source,
             model_updates=self.stats["model_updates"],
+            # The bounds parse_cmd checks a kick against, so a tuner offers only kicks we accept.
+            max_kick_torque=MAX_KICK_TORQUE,
+            max_kick_duration=MAX_KICK_DURATION,
         )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 
