@@ -29,6 +29,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,6 +45,7 @@ __all__ = [
     "MAX_CHUNK_BYTES",
     "MAX_MESSAGES",
     "MAX_MESSAGE_BYTES",
+    "mcap_messages",
 ]
 
 #: Shortest record accepted: the motor time constant needs many input changes to be seen.
@@ -251,6 +253,41 @@ def _records(f, path: str, budget: _Budget, notes: list[str]):
             yield rec
 
 
+def mcap_messages(
+    f, path: str, *, max_bytes: int = MAX_DECOMPRESSED_BYTES, notes: list[str] | None = None
+) -> Iterator[tuple[Any, Any]]:
+    """(channel, message) of every message of the MCAP stream `f`, read under the module's bounds.
+
+    The one way this project reads a recording it did not write itself (fit, review, the page's
+    uploads): chunks are inflated through a bounded stream, never beyond their declared size, and
+    at most `max_bytes` in all; a message larger than MAX_MESSAGE_BYTES or more than MAX_MESSAGES
+    messages are a FitError naming the file. A file cut short (kill -9 while recording) ends with
+    a note appended to `notes` instead of an error.
+    """
+    from mcap.records import Channel, Message
+
+    budget = _Budget(max_bytes)
+    notes = [] if notes is None else notes
+    channels: dict[int, Channel] = {}
+    count = 0
+    for rec in _records(f, path, budget, notes):
+        if isinstance(rec, Channel):
+            channels[rec.id] = rec
+            continue
+        if not isinstance(rec, Message):
+            continue
+        channel = channels.get(rec.channel_id)
+        if channel is None:
+            continue
+        if len(rec.data) > MAX_MESSAGE_BYTES:
+            where = f"{channel.topic}[{rec.sequence}]"
+            raise FitError(where, f"<{len(rec.data)} bytes>", f"at most {MAX_MESSAGE_BYTES} bytes")
+        count += 1
+        if count > MAX_MESSAGES:
+            raise FitError("recording", path, f"at most {MAX_MESSAGES} messages")
+        yield channel, rec
+
+
 def _telemetry_row(obj: Any, where: str) -> dict:
     """The fields a fit uses, checked (seq an integer) or a FitError naming the message and field."""
     if not isinstance(obj, dict) or obj.get("schema") != "eagle.telemetry/1":
@@ -282,25 +319,12 @@ def load_mcap(
     armed_only: keep the longest stretch of consecutive armed samples (on the ground the motors are
     off and the model, deviations from hover, does not hold). max_bytes: decompressed bytes at most.
     """
-    from mcap.records import Channel, Message
-
     path = os.fspath(path)
     rows: dict[str, list[dict]] = {}
     notes: list[str] = []
-    budget = _Budget(max_bytes)
-    count = 0
     try:
         with open(path, "rb") as f:
-            channels: dict[int, Channel] = {}
-            for rec in _records(f, path, budget, notes):
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                    continue
-                if not isinstance(rec, Message):
-                    continue
-                channel = channels.get(rec.channel_id)
-                if channel is None:
-                    continue
+            for channel, rec in mcap_messages(f, path, max_bytes=max_bytes, notes=notes):
                 parts = channel.topic.split("/")
                 if len(parts) != 3 or parts[0] != prefix or parts[2] != "telemetry":
                     continue
@@ -309,11 +333,6 @@ def load_mcap(
                 where = f"{channel.topic}[{rec.sequence}]"
                 if channel.message_encoding != "json":
                     raise FitError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
-                if len(rec.data) > MAX_MESSAGE_BYTES:
-                    raise FitError(where, f"<{len(rec.data)} bytes>", f"at most {MAX_MESSAGE_BYTES} bytes")
-                count += 1
-                if count > MAX_MESSAGES:
-                    raise FitError("recording", path, f"at most {MAX_MESSAGES} telemetry messages")
                 try:
                     obj = json.loads(rec.data)
                 except (ValueError, UnicodeDecodeError, RecursionError) as e:

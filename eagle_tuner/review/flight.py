@@ -29,10 +29,11 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from struct import error as struct_error
 from typing import Any
 
 import numpy as np
+
+from ..fit.data import FitError, mcap_messages
 
 __all__ = [
     "FlightError",
@@ -106,7 +107,13 @@ class FlightError(ValueError):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
+        try:
+            shown = repr(value)
+        except ValueError:  # an integer too long to print
+            shown = f"<{type(value).__name__}>"
+        if len(shown) > 80:  # the value came from a file: never echo megabytes of it
+            shown = shown[:77] + "..."
+        super().__init__(f"{field} = {shown}: expected {expected}")
 
 
 @dataclass(frozen=True)
@@ -519,12 +526,14 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     if len(tele) > 1:
         raise FlightError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
     vname, raw = next(iter(tele.items()))
-    try:
-        msgs = [json.loads(b) for b in raw]
-    except (ValueError, UnicodeDecodeError):
-        raise FlightError(
-            f"{prefix}/{vname}/telemetry", "not JSON", "eagle.telemetry/1 JSON objects"
-        ) from None
+    msgs = []
+    for i, b in enumerate(raw):
+        try:
+            msgs.append(json.loads(b))
+        except (ValueError, UnicodeDecodeError, RecursionError) as e:  # deep nesting: RecursionError
+            raise FlightError(
+                f"{prefix}/{vname}/telemetry[{i}]", bytes(b[:40]), f"a JSON object ({type(e).__name__})"
+            ) from None
     n = len(msgs)
     cols: dict[str, list] = {k: [] for k in (*_TELEMETRY_KEYS, "thrust", "seq")}
     for i, m in enumerate(msgs):
@@ -537,14 +546,17 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
                 raise FlightError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
             cols[k].append(m[k])
         cols["thrust"].append(m.get("thrust", 0.0))
-        cols["seq"].append(m.get("seq", i))
+        seq_i = m.get("seq", i)
+        if type(seq_i) is not int or not 0 <= seq_i < 1 << 63:
+            raise FlightError(f"{prefix}/{vname}/telemetry[{i}].seq", seq_i, "an integer in [0, 2^63)")
+        cols["seq"].append(seq_i)
     try:
         t = np.array(cols["t"], dtype=float)
         arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
         seq = np.array(cols["seq"], dtype=np.int64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise FlightError(
-            f"{prefix}/{vname}/telemetry", "ragged or non-numeric fields", "eagle.telemetry/1"
+            f"{prefix}/{vname}/telemetry", "ragged, non-numeric or out-of-range fields", "eagle.telemetry/1"
         ) from None
     armed = np.array([a is True for a in cols["armed"]], dtype=bool)
     for k, c in (("q", 4), ("w", 3), ("u", 3), ("n_hat", 3), ("q_ref", 4)):
@@ -586,35 +598,17 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
 
 
 def _mcap_messages(data: bytes, name: str) -> list[tuple[str, str, bytes]]:
-    """(topic, message encoding, data) of every message. A recording still being written (no summary
-    yet, a chunk cut off) is read as a stream up to its last complete record: the link's recorder
-    finishes a chunk at least every 0.5 s, so a live recording is readable while it grows."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
-
-    try:
-        return [
-            (ch.topic, ch.message_encoding, m.data)
-            for _s, ch, m in make_reader(io.BytesIO(data)).iter_messages()
-        ]
-    except (McapError, ValueError, KeyError, EOFError, struct_error) as e:
-        first = e
+    """(topic, message encoding, data) of every message, read under fit.data's bounds (decompressed
+    size, chunk size, message count and size: a zip bomb is refused before it is inflated). A
+    recording still being written (no summary yet, a chunk cut off) is read up to its last complete
+    record: the link's recorder finishes a chunk at least every 0.5 s, so a live recording is
+    readable while it grows."""
     if not data.startswith(MCAP_MAGIC):
-        raise FlightError("recording", name, f"an MCAP file ({type(first).__name__}: {first})") from None
-    channels: dict[int, Channel] = {}
-    out: list[tuple[str, str, bytes]] = []
+        raise FlightError("recording", name, "an MCAP file (it does not start with the MCAP magic)")
     try:
-        for rec in StreamReader(io.BytesIO(data), emit_chunks=False).records:
-            if isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                ch = channels[rec.channel_id]
-                out.append((ch.topic, ch.message_encoding, rec.data))
-    except (McapError, ValueError, KeyError, EOFError, struct_error):
-        pass  # the cut-off end of a recording in progress
-    return out
+        return [(ch.topic, ch.message_encoding, m.data) for ch, m in mcap_messages(io.BytesIO(data), name)]
+    except FitError as e:
+        raise FlightError(e.field, e.value, e.expected) from None
 
 
 def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:
