@@ -110,17 +110,19 @@ def _browser(app, preset, values, fps, query, cap):
             "() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }"
         )
         chart = tab.tuning.preview.attitude._impl.uuid
-        box = field_input(page, tab.tuning.handles[KEY]._impl.uuid)
+        box = field_input(page, tab.tuning.typed[KEY]._impl.uuid)  # a typed value, committed on Enter
         lat, details, misses = [], [], 0
         frames0, tf0 = fly.frames, time.perf_counter()
         for v in values:
-            up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, 10**v)
+            text = f"{10**v:g}"
+            up = TuningSession(preset, previewer=app.shared.previewer()).set(KEY, text)
             k_text = f"{up.design.K[0, 0]:.4g}"
             last = float(np.asarray(up.preview.angles_deg)[-1, 0])
             svg = render.poles_svg(up.design.poles, up.design.observer_poles)
             pole_title = svg.split("<title>", 1)[1].split("</title>", 1)[0]
             page.evaluate(_ARM, [k_text, chart, last, pole_title, 5000])
-            box.fill(f"{v:g}")  # the box sends on every input event, as a user's typing does
+            box.fill(text)
+            box.press("Enter")  # the page sends the typed value when it is committed
             page.wait_for_function("window.__benchDetails !== undefined", timeout=10_000)
             ms, ms_details = page.evaluate("[window.__benchResult, window.__benchDetails]")
             if ms < 0:
@@ -192,7 +194,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from eagle_tuner.app.server import AppOptions, start_app
-    from eagle_tuner.app.session import TuningSession, with_value
+    from eagle_tuner.app.session import TuningSession
     from eagle_tuner.core import presets
     from eagle_tuner.core.design import design
 
@@ -204,7 +206,7 @@ def main() -> int:
         t_design, t_session = [], []
         sess = TuningSession(preset, previewer=app.shared.previewer())
         for v in values:
-            cand = with_value(with_value(preset, KEY, 10**v), "control.Q[1]", 10**v)
+            cand = preset.with_value(KEY, 10**v).with_value("control.Q[1]", 10**v)
             t0 = time.perf_counter()
             design(cand.params, cand.control, cand.observer)
             t_design.append(time.perf_counter() - t0)

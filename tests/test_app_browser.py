@@ -24,7 +24,15 @@ pytestmark = [
     pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)"),
 ]
 
-SHOTS = os.path.join(os.path.dirname(__file__), "..", "docs", "screenshots")
+#: Screenshots go to a temporary folder: the test suite never rewrites the tracked
+#: docs/screenshots/*.png. `python benchmarks/screenshots.py` refreshes those on purpose by
+#: setting this variable to docs/screenshots.
+SHOTS_ENV = "EAGLE_TUNER_SCREENSHOTS"
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> str:
+    return os.environ.get(SHOTS_ENV) or str(tmp_path_factory.mktemp("screenshots"))
 
 
 @pytest.fixture(scope="module")
@@ -68,15 +76,15 @@ def _uuid(h) -> str:
     return h._impl.uuid
 
 
-def test_tune_push_and_watch_telemetry(app, first):
+def test_tune_push_and_watch_telemetry(app, first, shots):
     page, tab = first["page"], first["tab"]
     # The live simulation animates the scene; the first page shows the tuned preset.
     wait_for(lambda: tab.live is not None and tab.panels["Fly"].frames > 10, 20.0)
     k_old = f"{tab.session.design.K[0, 0]:.4g}"
     page.get_by_text(k_old, exact=True).first.wait_for(timeout=10_000)
 
-    # Change the roll weight by typing its log10 value: K and the preview change on the page.
-    type_value(page, _uuid(tab.tuning.handles["control.Q[0]"]), "3")
+    # Change the roll weight by typing its value: K and the preview change on the page.
+    type_value(page, _uuid(tab.tuning.typed["control.Q[0]"]), "1000")
     wait_for(lambda: tab.session.values()["control.Q[0]"] == pytest.approx(1000.0), 10.0)
     k_new = f"{tab.session.design.K[0, 0]:.4g}"
     assert k_new != k_old
@@ -86,10 +94,9 @@ def test_tune_push_and_watch_telemetry(app, first):
     wait_for(
         lambda: (s := uplot_state(page, chart)) is not None and abs(s["last"][1] - final_roll) < 1e-6, 10.0
     )
-    os.makedirs(SHOTS, exist_ok=True)
     page.mouse.move(10, 400)  # no tooltip in the picture
     dismiss_notices(page)
-    page.screenshot(path=os.path.join(SHOTS, "app.png"))
+    page.screenshot(path=os.path.join(shots, "app.png"))
 
     # An invalid typed value is refused at the field with the reason.
     page.get_by_text("Motor", exact=True).first.click()  # open the folder
@@ -114,9 +121,8 @@ def test_tune_push_and_watch_telemetry(app, first):
     tchart = _uuid(vehicle.plots.attitude)
     wait_for(lambda: (s := uplot_state(page, tchart)) is not None and s["n"] > 100, 10.0)
     page.get_by_text(f"active gains {want} (= this tab)", exact=False).first.wait_for(timeout=10_000)
-    os.makedirs(SHOTS, exist_ok=True)
     dismiss_notices(page)
-    page.screenshot(path=os.path.join(SHOTS, "vehicle.png"))
+    page.screenshot(path=os.path.join(shots, "vehicle.png"))
 
 
 def test_save_and_reload_a_preset(app, first):
@@ -173,8 +179,8 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     known = {id(t) for t in app.shared.each_tab()}
     p2 = open_app(browser, app.url)
     t2 = _tab_of(app, known)
-    type_value(p1, _uuid(t1.tuning.handles["control.R[2]"]), "1.5")
-    wait_for(lambda: t1.session.values()["control.R[2]"] == pytest.approx(10**1.5), 10.0)
+    type_value(p1, _uuid(t1.tuning.typed["control.R[2]"]), "31.6")
+    wait_for(lambda: t1.session.values()["control.R[2]"] == 31.6, 10.0)
     assert t2.session.values()["control.R[2]"] == 8.0
     k2 = f"{t2.session.design.K[2, 2]:.4g}"
     p2.get_by_text(k2, exact=True).first.wait_for(timeout=10_000)

@@ -145,19 +145,21 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
     preset = presets.load("eagle-2018")
     with _app_in_browser(preset) as (app, page, tab):
         wait_for(lambda: tab.live is not None, 30.0)
-        assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(tab.tuning.handles)
+        assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(tab.tuning.input_ids())
         # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
-        box = field_input(page, tab.tuning.handles["control.Q[0]"]._impl.uuid)
+        box = field_input(page, tab.tuning.typed["control.Q[0]"]._impl.uuid)  # committed on Enter
         for n, log_q in enumerate((2.3, 2.6)):
-            k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', 10**log_q).design.K[0, 0]:.4g}"
+            text = f"{10**log_q:g}"
+            k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', text).design.K[0, 0]:.4g}"
             wait_for(lambda: _renders_per_s(page, 0.5) > 2.0, 20.0)  # the scene is animating again
             held0 = page.evaluate("() => window.__eagleFrameCap.held")
             page.evaluate(_WATCH, k_text)
             page.evaluate(
                 "() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; }, {capture: true, once: true}); }"
             )
-            box.fill(f"{log_q:g}")
+            box.fill(text)
+            box.press("Enter")
             wait_for(lambda: page.evaluate("() => window.__seen") is not None, 30.0)
             at_input, at_answer = page.evaluate("() => [window.__atInput, window.__seen]")
             assert at_answer == at_input, (

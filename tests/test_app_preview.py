@@ -5,7 +5,6 @@ import pytest
 
 from eagle_tuner import sim
 from eagle_tuner.app.preview import BAND_SETS, NonlinearPreview, linear_step
-from eagle_tuner.app.session import with_value
 from eagle_tuner.core import presets
 from eagle_tuner.core import quaternion as quat
 
@@ -34,9 +33,9 @@ def test_the_plant_set_is_kept_for_weight_edits_and_redrawn_for_physics(preset):
     pv = NonlinearPreview(sim)
     d = preset.design()
     first = pv._plants(d.params)
-    heavier_q = with_value(preset, "control.Q[0]", 2.0 * preset.control.weights.Q[0])
+    heavier_q = preset.with_value("control.Q[0]", 2.0 * preset.control.weights.Q[0])
     assert pv._plants(heavier_q.params) is first
-    slower = with_value(preset, "motor.tau", preset.params.motor.tau * 1.2)
+    slower = preset.with_value("motor.tau", preset.params.motor.tau * 1.2)
     redrawn = pv._plants(slower.params)
     assert redrawn is not first
     assert all(q.motor.tau != p.motor.tau for q, p in zip(redrawn, first))

@@ -385,9 +385,7 @@ def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
             others = [k for k, _ in plans if k != key and not (key == "control.R[0]" and k == "control.R[1]")]
             base = presets.load("eagle-2018")
             for k in others:
-                from eagle_tuner.app.session import get_value
-
-                assert tab.session.values()[k] == get_value(base, k)  # untouched by the other tabs
+                assert tab.session.values()[k] == base.get(k)  # untouched by the other tabs
     finally:
         for s in socks:
             s.close()

@@ -13,7 +13,7 @@ from eagle_tuner.app import render
 from eagle_tuner.app.fields import BY_KEY, FIELDS
 from eagle_tuner.app.panels.tuning import from_widget, to_widget
 from eagle_tuner.app.preview import axis_metrics, linear_step
-from eagle_tuner.app.session import TuningSession, get_value, with_value
+from eagle_tuner.app.session import TuningSession
 from eagle_tuner.core import presets
 from eagle_tuner.core.model import STATE_NAMES
 
@@ -95,13 +95,13 @@ def test_concurrent_edits_never_mix_two_designs(preset):
     current, d, _ = s.snapshot()
     again = current.design()
     np.testing.assert_array_equal(d.K, again.K)
-    assert get_value(current, "motor.tau") == s.values()["motor.tau"]
+    assert current.get("motor.tau") == s.values()["motor.tau"]
 
 
 def test_with_value_round_trips_every_field(preset):
     for f in FIELDS:
-        v = get_value(preset, f.key)
-        assert get_value(with_value(preset, f.key, v), f.key) == v
+        v = preset.get(f.key)
+        assert preset.with_value(f.key, v).get(f.key) == v
 
 
 def test_log_widgets_round_trip():

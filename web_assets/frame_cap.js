@@ -155,11 +155,14 @@
 
   // -- answer before frames -------------------------------------------------------------------
   // viser puts a control's id on its element (the slider's root for a slider, whose number box
-  // is a sibling): look a few levels up from the event's target.
+  // is a sibling; a text field's label): look a few levels up from the event's target.
   const isAnswerInput = (el) => {
-    for (let depth = 0; el && depth < 5; depth++, el = el.parentElement) {
+    for (let depth = 0; el && depth < 7; depth++, el = el.parentElement) {
       if (el.id && answerIds.has(el.id)) return true;
       for (const child of el.children) if (child.id && answerIds.has(child.id)) return true;
+      // A text field has its id only on the label of its row: the first ancestor with a label.
+      const label = el.querySelector && el.querySelector("label[for]");
+      if (label) return answerIds.has(label.htmlFor);
     }
     return false;
   };

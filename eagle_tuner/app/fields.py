@@ -6,10 +6,18 @@ off the page can be typed on the command line unchanged. This module knows nothi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["Field", "FIELDS", "BY_KEY", "GROUPS", "LINKED"]
+from ..core.params import ParameterError
+
+__all__ = ["Field", "FIELDS", "BY_KEY", "GROUPS", "LINKED", "format_value"]
+
+
+def format_value(v: float) -> str:
+    """How a typed field shows a value it was not typed as: 6 significant digits (139.625, 1e-07)."""
+    return f"{v:.6g}"
 
 
 @dataclass(frozen=True)
@@ -18,9 +26,38 @@ class Field:
     label: str  #: shown on the page, unit included
     group: Literal["weights", "observer", "airframe", "motor", "propeller", "sampling"]
     scale: Literal["log", "linear"]
-    lo: float  #: slider range (log: of log10 value); typed entry is checked by the core, not by this
+    lo: float  #: slider range (log: of log10 value); linear fields' typed entry is checked by the core
     hi: float
     step: float
+    zero_ok: bool = False  #: a log field that also takes 0 (a state with no weight, a noiseless input)
+
+    @property
+    def name(self) -> str:
+        """The label without the slider's "(log10)"."""
+        return self.label.removesuffix(" (log10)")
+
+    def expected(self) -> str:
+        """What a typed value of a log field must be (the slider's range: outside it the design's
+        numbers stop meaning anything a user can see, and the slider could not show it)."""
+        rng = f"a number in [{10.0**self.lo:g}, {10.0**self.hi:g}]"
+        return rng + (" or 0" if self.zero_ok else "")
+
+    def parse(self, text) -> float:
+        """A typed value of this field as a float, exactly as typed (``1e2``, `` 1000 ``, ``12``);
+        ParameterError naming the key, the text and the accepted range otherwise. Never clamps."""
+        try:
+            v = float(str(text).strip())
+        except ValueError:
+            raise ParameterError(
+                self.key, text, self.expected() if self.scale == "log" else "a number"
+            ) from None
+        if not math.isfinite(v):
+            raise ParameterError(
+                self.key, text, self.expected() if self.scale == "log" else "a finite number"
+            )
+        if self.scale == "log" and not ((v == 0.0 and self.zero_ok) or 10.0**self.lo <= v <= 10.0**self.hi):
+            raise ParameterError(self.key, text, self.expected())
+        return v
 
 
 _STATES = ("q1 roll", "q2 pitch", "q3 yaw", "wx", "wy", "wz", "nx", "ny", "nz")
@@ -30,7 +67,7 @@ def _weights() -> list[Field]:
     out = []
     for i, s in enumerate(_STATES):
         lo, hi = (-12.0, 6.0) if i >= 6 else (-6.0, 6.0)
-        out.append(Field(f"control.Q[{i}]", f"Q {s} (log10)", "weights", "log", lo, hi, 0.01))
+        out.append(Field(f"control.Q[{i}]", f"Q {s} (log10)", "weights", "log", lo, hi, 0.01, zero_ok=True))
     for i, s in enumerate(("ux", "uy", "uz")):
         out.append(Field(f"control.R[{i}]", f"R {s} (log10)", "weights", "log", -4.0, 6.0, 0.01))
     return out
@@ -38,7 +75,16 @@ def _weights() -> list[Field]:
 
 def _observer() -> list[Field]:
     out = [
-        Field(f"observer.process[{i}]", f"process var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
+        Field(
+            f"observer.process[{i}]",
+            f"process var {s} (log10)",
+            "observer",
+            "log",
+            -12.0,
+            2.0,
+            0.01,
+            zero_ok=True,
+        )
         for i, s in enumerate(("ux", "uy", "uz"))
     ]
     out += [

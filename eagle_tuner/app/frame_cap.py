@@ -17,7 +17,7 @@ from typing import Literal, Union
 
 from .assets import read_asset
 
-__all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs"]
+__all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs", "run_script"]
 
 CapMode = Union[Literal["auto", "off"], int]
 #: What the Fly panel offers: auto caps at 30 fps only on a software (GPU-less) WebGL renderer.
@@ -46,6 +46,11 @@ def _run(client, source: str) -> bool:
         print(f"eagle-tuner: 3D frame cap unavailable with this viser ({e})")
         return False
     return True
+
+
+def run_script(client, source: str) -> bool:
+    """Run a script in one browser tab (viser's RunJavascriptMessage; False if this viser lacks it)."""
+    return _run(client, source)
 
 
 def install(client, mode: CapMode = "auto") -> bool:

@@ -47,7 +47,7 @@ class AutotunePanel:
         self._evaluator = None
         self.result = None
         self.error: str | None = None
-        with gui.add_folder(folder, expand_by_default=False):
+        with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
             gui.add_markdown("Limits for 10 deg steps, worst case over the plants when robust.")
             self.rise_rp = gui.add_number("rise roll/pitch (s)", 0.2, min=0.01, max=10.0, step=0.01)
             self.rise_y = gui.add_number("rise yaw (s)", 0.5, min=0.01, max=10.0, step=0.01)
@@ -65,8 +65,14 @@ class AutotunePanel:
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.status = gui.add_markdown("idle")
             t = np.zeros(2)
+            # x is seconds into the step: uPlot's default time axis showed it as dates ("1970").
             self.plot = gui.add_uplot(
-                (t, t, t, t, t), _series(), title="best so far: roll and yaw steps (deg)", aspect=2.0
+                (t, t, t, t, t),
+                _series(),
+                title="best so far: roll and yaw steps (deg) against t (s)",
+                aspect=2.0,
+                scales={"x": {"time": False}},
+                axes=({"label": "t (s)"}, {"label": "deg"}),
             )
             self.table = gui.add_markdown("")
             self.apply_button = gui.add_button("Apply best weights", disabled=True)

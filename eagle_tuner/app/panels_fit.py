@@ -44,7 +44,7 @@ class FitPanel:
         self.result = None
         self.proposal = None
         self.error: str | None = None
-        with gui.add_folder(folder, expand_by_default=False):
+        with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
             gui.add_markdown(
                 "Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
                 "flight with steps or a chirp on every axis."

@@ -36,10 +36,11 @@ def matrix_markdown(M: np.ndarray, rows, cols) -> str:
 
 
 _TABLE = (
-    '<table style="border-collapse: collapse; font-size: 0.68em; font-variant-numeric: tabular-nums; '
+    '<table style="border-collapse: collapse; font-size: 0.6em; font-variant-numeric: tabular-nums; '
     'white-space: nowrap">'
 )
-_CELL = 'style="border: 1px solid #dee2e6; padding: 1px 3px; text-align: right"'
+# Narrow cells: ten columns of K and L' fit the docked panel without scrolling (issue 12 item 14).
+_CELL = 'style="border: 1px solid #dee2e6; padding: 1px 2px; text-align: right"'
 
 
 def matrix_html(M: np.ndarray, rows, cols) -> str:

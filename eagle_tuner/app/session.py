@@ -9,22 +9,19 @@ reason. One lock per session: viser runs callbacks of one tab concurrently on a 
 from __future__ import annotations
 
 import dataclasses
-import re
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
+from ..core.design import Design, DesignError, ObserverSpec, design
 from ..core.params import ParameterError
 from ..core.presets import Preset
 from .fields import BY_KEY, LINKED
 from .preview import Preview, linear_step
 
-__all__ = ["FieldError", "Update", "TuningSession", "get_value", "with_value"]
-
-_VEC = re.compile(r"^(control|observer)\.(\w+)\[(\d)\]$")
+__all__ = ["FieldError", "Update", "TuningSession"]
 
 
 @dataclass(frozen=True)
@@ -49,70 +46,32 @@ class Update:
     error: FieldError | None = None
 
 
-def get_value(preset: Preset, key: str) -> float:
-    m = _VEC.match(key)
-    if m:
-        section, name, i = m.group(1), m.group(2), int(m.group(3))
-        if section == "control":
-            vec = {
-                "Q": preset.control.weights.Q,
-                "R": preset.control.weights.R,
-                "u_max": preset.control.u_max,
-            }[name]
-        else:
-            vec = {"process": preset.observer.process, "sensor": preset.observer.sensor}[name]
-        return float(vec[i])
-    if key == "control.fs":
-        return float(preset.control.fs)
-    section, _, name = key.partition(".")
-    return float(getattr(getattr(preset.params, section), name))
-
-
-def with_value(preset: Preset, key: str, value: float) -> Preset:
-    """The preset with one field changed; raises the core's ParameterError / DesignError."""
-    m = _VEC.match(key)
-    if key == "control.fs":
-        c = preset.control
-        return dataclasses.replace(preset, control=ControlSpec(fs=value, weights=c.weights, u_max=c.u_max))
-    if m:
-        section, name, i = m.group(1), m.group(2), int(m.group(3))
-        if section == "control":
-            c = preset.control
-            cur = {"Q": c.weights.Q, "R": c.weights.R, "u_max": c.u_max}
-            vec = np.array(cur[name], dtype=float)
-            vec[i] = value
-            cur[name] = vec
-            return dataclasses.replace(
-                preset, control=ControlSpec(fs=c.fs, weights=Weights(cur["Q"], cur["R"]), u_max=cur["u_max"])
-            )
-        o = preset.observer
-        cur = {"process": o.process, "sensor": o.sensor}
-        vec = np.array(cur[name], dtype=float)
-        vec[i] = value
-        cur[name] = vec
-        return dataclasses.replace(
-            preset, observer=ObserverSpec(process=cur["process"], sensor=cur["sensor"], form=o.form)
-        )
-    return dataclasses.replace(preset, params=preset.params.replace(key, value))
-
-
 class TuningSession:
-    """Edits on top of a loaded preset; thread-safe; the design is always the last valid one."""
+    """Edits on top of a loaded preset; thread-safe; the design is always the last valid one.
+
+    `loaded` is the preset as it came from its file (what "Reset" returns to and "Compare" compares
+    with); `current` is what the tab designs with. `load` replaces both; `apply` (auto-tune's best
+    weights, the fit's proposed update) and `set` change only `current`.
+    """
 
     def __init__(self, preset: Preset, *, previewer: Callable[[Design], Preview] = linear_step):
         self._lock = threading.RLock()
         self._previewer = previewer
         self.link_roll_pitch = True
+        #: The "responsiveness" master: Q is this many times the Q the user last set entry by entry.
+        self.responsiveness = 1.0
         self._load(preset)
 
-    def _load(self, preset: Preset) -> Update:
-        d = preset.design()  # a preset that does not design is refused by whoever loads it
+    def _load(self, preset: Preset, current: Preset | None = None) -> Update:
+        cur = current if current is not None else preset
+        d = cur.design()  # a preset that does not design is refused by whoever loads it
         p = self._previewer(d)
         with self._lock:
             self.loaded = preset
-            self.current = preset
+            self.current = cur
             self.design = d
             self.preview = p
+            self.responsiveness = 1.0
             self.generation = getattr(self, "generation", 0) + 1
             return Update(True, self.values(), tuple(BY_KEY), d, p)
 
@@ -120,8 +79,37 @@ class TuningSession:
         """Replace the session by a preset (raises the core's DesignError if it does not design)."""
         return self._load(preset)
 
+    def restore(self, loaded: Preset, current: Preset, responsiveness: float = 1.0) -> Update:
+        """Back to a draft kept from before a reload: its file's preset and the edits on top."""
+        with self._lock:
+            up = self._load(loaded, current)
+            self.responsiveness = float(responsiveness)
+            return up
+
     def reset(self) -> Update:
+        """Back to the loaded preset's file values (not to weights applied since)."""
         return self._load(self.loaded)
+
+    def apply(self, preset: Preset) -> Update:
+        """Design with `preset`'s numbers (keeping the loaded preset and the current metadata);
+        raises the core's DesignError if it does not design."""
+        with self._lock:
+            candidate = dataclasses.replace(preset, meta=self.current.meta)
+            d = candidate.design()
+            p = self._previewer(d)
+            before = self.values()
+            self.current, self.design, self.preview = candidate, d, p
+            self.responsiveness = 1.0
+            after = self.values()
+            changed = tuple(k for k in after if after[k] != before[k])
+            return Update(True, after, changed, d, p)
+
+    def saved_as(self, preset: Preset) -> None:
+        """The current design was saved as `preset` (same numbers, new metadata): it is now the
+        loaded preset, so Compare and Reset refer to the saved file."""
+        with self._lock:
+            self.loaded = self.current = dataclasses.replace(self.current, meta=preset.meta)
+            self.responsiveness = 1.0
 
     def set_previewer(self, previewer: Callable[[Design], Preview]) -> None:
         with self._lock:
@@ -130,10 +118,14 @@ class TuningSession:
 
     def values(self) -> dict[str, float]:
         with self._lock:
-            return {k: get_value(self.current, k) for k in BY_KEY}
+            return {k: self.current.get(k) for k in BY_KEY}
 
     def set(self, key: str, value) -> Update:
-        """Change one field (and its linked twin); on refusal nothing changes."""
+        """Change one field (and its linked twin); on refusal nothing changes.
+
+        `value` is a number, or the text a user typed (parsed by `Field.parse`: exactly as typed,
+        or refused naming the accepted range; never clamped).
+        """
         if key not in BY_KEY:
             raise KeyError(key)
         with self._lock:
@@ -142,21 +134,43 @@ class TuningSession:
             if self.link_roll_pitch and twin is not None:
                 keys.append(twin)
             try:
+                if isinstance(value, str):  # typed text: parsed as typed, refused outside the range
+                    value = BY_KEY[key].parse(value)
                 if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
                     raise ParameterError(key, value, "a number")
                 candidate = self.current
                 for k in keys:
-                    candidate = with_value(candidate, k, float(value))
-                d = design(candidate.params, candidate.control, candidate.observer)
-                p = self._previewer(d)
+                    candidate = candidate.with_value(k, float(value))
+                return self._commit(candidate)
             except (ParameterError, DesignError) as e:
                 err = FieldError(key, value, e.expected, e.field)
                 return Update(False, self.values(), (), self.design, self.preview, err)
-            before = self.values()
-            self.current, self.design, self.preview = candidate, d, p
-            after = self.values()
-            changed = tuple(k for k in after if after[k] != before[k])
-            return Update(True, after, changed, d, p)
+
+    def set_responsiveness(self, factor) -> Update:
+        """The master: Q scaled by factor / the current factor (R kept), so Q weighs against R
+        `factor` times as much as the entries the user set; refused like a field if not in [0.01, 100]."""
+        with self._lock:
+            try:
+                f = float(factor)
+                if not (0.01 <= f <= 100.0):
+                    raise ParameterError("responsiveness", factor, "a factor in [0.01, 100]")
+                Q = np.asarray(self.current.control.weights.Q) * (f / self.responsiveness)
+                up = self._commit(self.current.with_value("control.Q", Q))
+                self.responsiveness = f
+                return up
+            except (ParameterError, DesignError, TypeError, ValueError) as e:
+                expected = getattr(e, "expected", "a factor in [0.01, 100]")
+                err = FieldError("responsiveness", factor, expected, getattr(e, "field", "responsiveness"))
+                return Update(False, self.values(), (), self.design, self.preview, err)
+
+    def _commit(self, candidate: Preset) -> Update:
+        d = design(candidate.params, candidate.control, candidate.observer)
+        p = self._previewer(d)
+        before = self.values()
+        self.current, self.design, self.preview = candidate, d, p
+        after = self.values()
+        changed = tuple(k for k in after if after[k] != before[k])
+        return Update(True, after, changed, d, p)
 
     def set_observer_form(self, form) -> Update:
         """Predictor or current observer (docs/protocol.md); refused like any field if not one of them."""
@@ -183,11 +197,16 @@ class TuningSession:
         with self._lock:
             return self.current, self.design, self.preview
 
+    def modified(self) -> bool:
+        """The current design differs from the loaded preset's file (any field or the observer form)."""
+        with self._lock:
+            return bool(self.diff_from_loaded()) or self.current.observer.form != self.loaded.observer.form
+
     def diff_from_loaded(self) -> list[tuple[str, float, float]]:
         """(key, loaded value, current value) for every field that differs from the loaded preset."""
         with self._lock:
             return [
-                (k, get_value(self.loaded, k), get_value(self.current, k))
+                (k, self.loaded.get(k), self.current.get(k))
                 for k in BY_KEY
-                if get_value(self.loaded, k) != get_value(self.current, k)
+                if self.loaded.get(k) != self.current.get(k)
             ]

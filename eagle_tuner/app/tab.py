@@ -11,14 +11,18 @@ newer design was rendered meanwhile.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
+from ..core.design import DesignError
+from ..core.params import ParameterError
 from ..core.presets import Preset
-from . import frame_cap
+from . import drafts, frame_cap, typed
+from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY
 from .panels.tuning import TuningPanel, from_widget
-from .session import TuningSession, Update
+from .session import FieldError, TuningSession, Update
 
 __all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
@@ -46,6 +50,9 @@ class Tab:
         self.scene_hold_until = 0.0  # perf_counter time before which the render loop sends nothing
         self._details_gen = 0  # the newest render's number: older pending details are dropped
         self._details_timer: threading.Timer | None = None
+        self.browser_id: str | None = None  #: this browser tab's id (drafts.py), once the page sent it
+        self.author = ""  #: who this browser last saved as; the author of its modified designs
+        self.restored = False  #: the tab's tuning came back from a draft after a reload
         gui = client.gui
         gui.configure_theme(control_width="large", dark_mode=False)
         # Docked beside the 3D view rather than floating over it: the view then has about 30 % fewer
@@ -64,13 +71,20 @@ class Tab:
                 on_reset=self._on_reset,
                 on_form=self._on_form,
                 form=self.session.current.observer.form,
+                on_typed=self._on_typed,
+                on_bryson=self._on_bryson,
+                on_master=self._on_master,
             )
         self.tuning.margins_button.on_click(self._on_margins)
+        typed.install(client, self.tuning.text_ids(), self.tuning.slider_ids())
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
         frame_cap.answer_inputs(client, self.tuning.input_ids(), self.tuning.answer_ids())
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
+        self._identity = gui.add_text("browser tab", "", visible=False)
+        self._identity.on_update(self._on_identity)
+        drafts.install_identity(client, self._identity._impl.uuid)
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
@@ -95,8 +109,84 @@ class Tab:
                 value = from_widget(f, shown)
             except (TypeError, ValueError, OverflowError):
                 value = shown
-            self.apply(key, value)
+            self.apply(key, value, via="slider")
         self.hold_scene()  # and for a while after the answer was queued
+
+    def _on_typed(self, event, key: str) -> None:
+        """A committed typed value (app/typed.py): applied exactly as typed or refused aloud."""
+        if event.client is None or self.closed:
+            return
+        self.hold_scene()
+        with self._lock:
+            self.apply(key, str(event.target.value), via="typed")
+        self.hold_scene()
+
+    def _on_bryson(self, event, key: str) -> None:
+        """A committed Bryson entry: the weight it means, or refused naming the entry and range."""
+        if event.client is None or self.closed:
+            return
+        self.hold_scene()
+        with self._lock:
+            text = str(event.target.value)
+            try:
+                weight = BRYSON_BY_KEY[key].parse(text, self.session.current.control.u_max)
+            except ParameterError as e:
+                s = self.session
+                err = FieldError(e.field, text, e.expected, key)
+                self.render(Update(False, s.values(), (), s.design, s.preview, err), edited=key, via="bryson")
+            else:
+                self.render(self.session.set(key, weight), edited=key, via="bryson")
+        self.hold_scene()
+
+    def _on_master(self, event) -> None:
+        if event.client is None or self.closed:
+            return
+        self.hold_scene()
+        with self._lock:
+            factor = 10.0 ** float(event.target.value)
+            self.render(self.session.set_responsiveness(factor), edited="responsiveness", via="slider")
+        self.hold_scene()
+
+    def _on_identity(self, event) -> None:
+        """The page's tab id (and remembered author, group): restore a draft kept before a reload."""
+        if event.client is None or self.closed:
+            return
+        tab_id, author, group = drafts.parse_identity(event.target.value)
+        with self._lock:
+            if self.browser_id is not None or tab_id is None:
+                return  # once per page load
+            self.browser_id, self.author = tab_id, author
+            draft = drafts.store_for(self.shared).get(tab_id)
+            if draft is not None:
+                try:
+                    update = self.session.restore(draft.loaded, draft.current, draft.responsiveness)
+                except (ParameterError, DesignError):
+                    update = None  # e.g. a draft that no longer designs: the preset as loaded
+                if update is not None:
+                    self.restored = True
+                    self.render(update)
+            self._keep_draft()
+            for panel in self.panels.values():
+                hook = getattr(panel, "on_identity", None)
+                if hook is not None:
+                    hook(author, group)
+
+    def _keep_draft(self) -> None:
+        if self.browser_id is not None:
+            s = self.session
+            drafts.store_for(self.shared).put(
+                self.browser_id, drafts.Draft(s.loaded, s.current, s.responsiveness)
+            )
+
+    def provenance(self) -> tuple[str, str]:
+        """(preset, author) to announce with this tab's design: a modified design is the user's
+        ("eagle-2018 (modified)", by the author this tab saved as, else "tab-<id>")."""
+        s = self.session
+        meta = s.loaded.meta
+        mine = self.author or f"tab-{self.client.client_id}"
+        if s.modified():
+            return f"{meta.name} (modified)", mine
+        return meta.name, meta.author or mine
 
     def _on_link(self, event) -> None:
         if event.client is None:
@@ -124,10 +214,18 @@ class Tab:
 
     # -- actions -----------------------------------------------------------------------------
 
-    def apply(self, key: str, value) -> Update:
+    def apply(self, key: str, value, *, via: str = "slider") -> Update:
         with self._lock:
             update = self.session.set(key, value)
-            self.render(update, edited=key)
+            self.render(update, edited=key, via=via)
+            return update
+
+    def apply_preset(self, preset: Preset) -> Update:
+        """Design with another preset's numbers (auto-tune's weights, the fit's update), keeping
+        the loaded preset: Compare and Reset still refer to the file."""
+        with self._lock:
+            update = self.session.apply(preset)
+            self.render(update)
             return update
 
     def load(self, preset: Preset) -> Update:
@@ -136,15 +234,32 @@ class Tab:
             self.render(update)
             return update
 
-    def render(self, update: Update, *, edited: str | None = None) -> None:
+    def saved_as(self, preset: Preset) -> None:
+        """Presets → Save as wrote the current design as `preset`; its author is this tab's."""
         with self._lock:
+            self.session.saved_as(preset)
+            self.author = preset.meta.author or self.author
+            drafts.remember(self.client, preset.meta.author, preset.meta.group)
+            self._show_provenance()
+            self._keep_draft()
+
+    def render(self, update: Update, *, edited: str | None = None, via: str | None = None) -> None:
+        """Show an update; `via` is the view the user edited (slider, typed, bryson): a typed field
+        keeps the text that was applied, the others show the value."""
+        with self._lock:
+            current = self.session.current
             if not update.ok:
                 err = update.error
-                # Put the field back to the last valid value, say why at the field and in a notification.
-                if err.field in BY_KEY:
-                    self.tuning.show_values(update.values, [err.field])
+                # Put the field back to the last valid value in every view of it, say why at the
+                # field and in a notification.
+                key = edited if edited in BY_KEY else err.field
+                if key in BY_KEY:
+                    self.tuning.show_values(update.values, [key])
+                elif key == "responsiveness":
+                    self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
                 else:
-                    self.tuning.form.value = self.session.current.observer.form
+                    self.tuning.form.value = current.observer.form
+                self.tuning.show_weights(current, self.session.responsiveness)
                 self.tuning.status.content = (
                     f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
                 )
@@ -156,7 +271,16 @@ class Tab:
             if others:
                 self.tuning.show_values(update.values, others)
             if edited in BY_KEY:
+                if via == "slider":  # the slider is where it was dragged; its typed value follows
+                    self.tuning.typed_value(update.values, edited)
+                else:  # a typed field keeps the text applied as typed; the slider follows
+                    self.tuning.show_values(update.values, [edited], typed=via != "typed")
                 self.tuning.show_hint(update.values, edited)
+            self.tuning.show_weights(
+                current, self.session.responsiveness, skip=edited if via == "bryson" else None
+            )
+            if edited is None:
+                self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
             if edited is None:  # a load or reset: the form may have changed too
                 self.tuning.form.value = self.session.current.observer.form
             if edited is not None:
@@ -167,12 +291,28 @@ class Tab:
                 self.tuning.show_design(update.design, update.preview)
             self.client.flush()
             self._schedule_details(update.design, update.preview)
+            self._show_provenance()
+            self._keep_draft()
             if self.live is not None:
                 self.live.set_design(update.design)
             for panel in self.panels.values():
                 hook = getattr(panel, "on_design", None)
                 if hook is not None:
                     hook(update.design)
+
+    def _show_provenance(self) -> None:
+        s = self.session
+        m = s.loaded.meta
+        ref = f"{m.group}/{m.name}"
+        kept = " (kept if you reload this tab)" if self.browser_id is not None else ""
+        if s.modified():
+            again = "restored after the reload; " if self.restored else ""
+            text = f"✎ **modified from {ref}**, not saved: {again}yours{kept}. Presets → Save as keeps it."
+        else:
+            text = f"preset **{ref}** as in its file" + (
+                " (restored after the reload)" if self.restored else ""
+            )
+        self.tuning.draft.content = text
 
     def _schedule_details(self, design, preview) -> None:
         self._details_gen += 1

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import re
 
+from ..core import keypath
+from ..core.design import DesignError
+from ..core.params import ParameterError
 from . import usage_error
 
 __all__ = ["add_preset_args", "load_preset", "apply_overrides", "DEFAULT_PRESET"]
 
 DEFAULT_PRESET = "eagle-2018"
-_INDEXED = re.compile(r"^(\w+)\.(\w+)(?:\[(\d+)\])?$")
-_VECTORS = {"control": ("Q", "R", "u_max"), "observer": ("process", "sensor")}
 
 
 def add_preset_args(parser: argparse.ArgumentParser) -> None:
@@ -39,75 +38,32 @@ def _number(text: str, key: str) -> float:
         raise usage_error(f"--set {key}={text}: expected a number") from None
 
 
+def _parse(key: str, text: str):
+    """The typed text as the value `Preset.with_value` takes for `key` (core/keypath.py owns the keys)."""
+    section, name, index = keypath.parse_key(key, text)
+    if (section, name) == ("observer", "form"):
+        return text
+    if (section, name) == ("airframe", "motors") and text.isdigit():
+        return int(text)
+    if name in keypath.VECTORS.get(section, {}) and index is None:
+        parts = [p for p in text.split(",") if p.strip()]
+        values = [_number(p, key) for p in parts]
+        return values[0] if len(values) == 1 else values
+    return _number(text, key)
+
+
 def apply_overrides(preset, overrides: list[str]):
     """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
-    from ..core.design import ControlSpec, DesignError, ObserverSpec, Weights
-    from ..core.params import ParameterError
-
     for item in overrides:
         key, eq, text = item.partition("=")
-        m = _INDEXED.match(key.strip())
-        if not eq or not m:
+        key, text = key.strip(), text.strip()
+        if not eq:
             raise usage_error(f"--set {item!r}: expected SECTION.KEY=VALUE or SECTION.KEY[i]=VALUE")
-        section, name, index = m.group(1), m.group(2), m.group(3)
-        text = text.strip()
         try:
-            if section in ("airframe", "propeller", "motor"):
-                if index is not None:
-                    raise usage_error(f"--set {key}: {section}.{name} is not a vector")
-                value = int(text) if name == "motors" and text.isdigit() else _number(text, key)
-                preset = dataclasses.replace(preset, params=preset.params.replace(f"{section}.{name}", value))
-            elif section == "control":
-                c = preset.control
-                current = {"fs": c.fs, "Q": c.weights.Q, "R": c.weights.R, "u_max": c.u_max}
-                if name not in current:
-                    raise usage_error(f"--set {key}: expected one of control.{{fs, Q, R, u_max}}")
-                value = _vector_value(current[name], name in _VECTORS["control"], index, text, key)
-                current[name] = value
-                preset = dataclasses.replace(
-                    preset,
-                    control=ControlSpec(
-                        fs=current["fs"], weights=Weights(current["Q"], current["R"]), u_max=current["u_max"]
-                    ),
-                )
-            elif section == "observer":
-                o = preset.observer
-                current = {"process": o.process, "sensor": o.sensor, "form": o.form}
-                if name not in current:
-                    raise usage_error(f"--set {key}: expected one of observer.{{process, sensor, form}}")
-                current[name] = (
-                    text if name == "form" else _vector_value(current[name], True, index, text, key)
-                )
-                preset = dataclasses.replace(preset, observer=ObserverSpec(**current))
-            else:
-                raise usage_error(
-                    f"--set {key}: unknown section {section!r}, expected "
-                    "airframe, propeller, motor, control or observer"
-                )
+            preset = preset.with_value(key, _parse(key, text))
         except (ParameterError, DesignError) as e:
             raise usage_error(f"--set {item}: {e}") from None
     return preset
-
-
-def _vector_value(current, is_vector: bool, index: str | None, text: str, key: str):
-    if not is_vector:
-        if index is not None:
-            raise usage_error(f"--set {key}: not a vector")
-        return _number(text, key)
-    arr = [float(x) for x in current]
-    if index is not None:
-        i = int(index)
-        if i >= len(arr):
-            raise usage_error(f"--set {key}: index {i} out of range 0..{len(arr) - 1}")
-        arr[i] = _number(text, key)
-        return arr
-    parts = [p for p in text.split(",") if p.strip()]
-    values = [_number(p, key) for p in parts]
-    if len(values) == 1:
-        return [values[0]] * len(arr)
-    if len(values) != len(arr):
-        raise usage_error(f"--set {key}: expected 1 or {len(arr)} comma-separated numbers, got {len(values)}")
-    return values
 
 
 def load_preset(args: argparse.Namespace):

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
 from .params import ParameterError, Parameters
 
@@ -106,6 +107,14 @@ class Preset:
 
     def with_meta(self, **changes: Any) -> Preset:
         return dataclasses.replace(self, meta=dataclasses.replace(self.meta, **changes))
+
+    def get(self, key: str) -> Any:
+        """The value at a key path (``motor.tau``, ``control.Q[0]``; core/keypath.py)."""
+        return keypath.get_value(self, key)
+
+    def with_value(self, key: str, value: Any) -> Preset:
+        """A copy with one key path changed, validated (ParameterError / DesignError; core/keypath.py)."""
+        return keypath.with_value(self, key, value)
 
     def same_meaning(self, other: Preset) -> bool:
         """Equal parameters, weights and observer (numbers compared exactly) and metadata."""

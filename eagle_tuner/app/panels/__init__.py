@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 __all__ = ["extra_panels"]
 
 
 def _autotune(tab):
-    from ...core.design import ControlSpec
     from ..panels_autotune import build_autotune_panel
 
     def current():
         return tab.session.snapshot()[0]
 
     def apply_weights(weights):
-        p = current()
-        tab.load(
-            dataclasses.replace(
-                p, control=ControlSpec(fs=p.control.fs, weights=weights, u_max=p.control.u_max)
-            )
-        )
+        # Applied on top of the loaded preset, not loaded as a new one: Compare and Reset still
+        # refer to the file (issue 12 item 7).
+        tab.apply_preset(current().with_value("control.Q", weights.Q).with_value("control.R", weights.R))
 
     return build_autotune_panel(
         tab.client.gui,
@@ -37,7 +31,7 @@ def _fit(tab):
         tab.client.gui,
         get_preset=lambda: tab.session.snapshot()[0],
         get_recording_path=lambda: getattr(tab.panels.get("Vehicle"), "last_recording", None),
-        apply_preset=tab.load,
+        apply_preset=tab.apply_preset,  # on top of the loaded preset, as auto-tune's weights
     )
 
 

@@ -16,9 +16,9 @@ from ...core.design import DesignError
 from ...core.model import STATE_NAMES
 from ...core.params import ParameterError
 from ..fields import BY_KEY
-from ..render import matrix_markdown
+from ..render import matrix_html, matrix_markdown
 
-__all__ = ["PresetsPanel", "compare_markdown", "listing_markdown"]
+__all__ = ["PresetsPanel", "compare_markdown", "compare_parts", "listing_markdown"]
 
 
 def listing_markdown(entries) -> str:
@@ -31,19 +31,44 @@ def listing_markdown(entries) -> str:
 
 
 def compare_markdown(session) -> str:
-    """Current design against the loaded preset: changed fields, spectral radius, K difference."""
+    """The comparison as markdown with the K difference as a markdown table (text only)."""
+    text, d0, d1 = _compare(session)
+    if d0 is None:
+        return text
+    return (
+        text
+        + "\n\n**K current - K loaded**\n\n"
+        + matrix_markdown(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
+    )
+
+
+def compare_parts(session) -> tuple[str, str]:
+    """(markdown, HTML of the K difference): the page shows the matrix as an HTML table that fits."""
+    text, d0, d1 = _compare(session)
+    if d0 is None:
+        return text, ""
+    dK = matrix_html(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
+    return text, "<div><b>K current - K loaded</b></div>" + dK
+
+
+def _compare(session):
+    """Current design against the loaded preset's file: changed fields (values, not log10),
+    observer form, spectral radius, K difference."""
     loaded = session.loaded
     diff = session.diff_from_loaded()
     name = f"{loaded.meta.group}/{loaded.meta.name}"
-    if not diff:
-        return f"The current design equals the loaded preset **{name}**."
-    rows = "".join(f"|{BY_KEY[k].label}|{a:.6g}|{b:.6g}|\n" for k, a, b in diff)
+    form0, form1 = loaded.observer.form, session.current.observer.form
+    if not diff and form0 == form1:
+        return f"The current design equals the loaded preset **{name}**.", None, None
+    rows = "".join(f"|{BY_KEY[k].name} (`{k}`)|{a:.6g}|{b:.6g}|\n" for k, a, b in diff)
+    if form0 != form1:
+        rows += f"|observer form|{form0}|{form1}|\n"
     d0, d1 = loaded.design(), session.design
-    dK = matrix_markdown(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
-    return (
-        f"Changed from **{name}**:\n\n|field|loaded|current|\n|---|---|---|\n{rows}\n"
-        f"spectral radius {d0.spectral_radius:.5f} -> {d1.spectral_radius:.5f}\n\n**K current - K loaded**\n\n{dK}"
+    text = (
+        f"Changed from **{name}** (its file):\n\n|field|loaded|current|\n|---|---|---|\n{rows}\n"
+        f"spectral radius {d0.spectral_radius:.5f} -> {d1.spectral_radius:.5f}"
     )
+    return text, d0, d1
 
 
 class PresetsPanel:
@@ -57,16 +82,21 @@ class PresetsPanel:
         self.load.on_click(self._on_load)
         self.listing = gui.add_markdown("")
         with gui.add_folder("Save as"):
-            meta = tab.session.current.meta
+            # Not the loaded preset's author and group: a modified design is the user's. The
+            # page fills in the author and group this browser last saved with (on_identity).
+            meta = tab.session.loaded.meta
             self.name = gui.add_text("name", f"{meta.name}-tuned")
-            self.group = gui.add_text("lab group", meta.group)
-            self.author = gui.add_text("author", meta.author)
-            self.description = gui.add_text("description", meta.description, multiline=True)
+            self.group = gui.add_text("lab group", "", hint="your lab group, e.g. group-3")
+            self.author = gui.add_text("author", "", hint="you: remembered by this browser")
+            self.description = gui.add_text(
+                "description", f"modified from {meta.group}/{meta.name}", multiline=True
+            )
             self.save = gui.add_button("Save preset")
             self.save.on_click(self._on_save)
         self.compare = gui.add_button("Compare with loaded preset")
         self.compare.on_click(self._on_compare)
         self.comparison = gui.add_markdown("")
+        self.comparison_k = gui.add_html("")
         self.upload = gui.add_upload_button(
             "Upload preset (.toml)", mime_type=".toml,text/plain,application/toml"
         )
@@ -74,6 +104,20 @@ class PresetsPanel:
         self.downloads = gui.add_button_group("download", ("Preset .toml", "GainSet .json", "C header .h"))
         self.downloads.on_click(self._on_download)
         self.refresh()
+
+    def on_design(self, design) -> None:
+        """After every edit (tab.py): say in the "loaded" line once the design is modified."""
+        modified = self.tab.session.modified()
+        if modified != getattr(self, "_modified", None):
+            self._modified = modified
+            self.refresh()
+
+    def on_identity(self, author: str, group: str) -> None:
+        """The author and group this browser last saved with (tab.py): prefill what is still empty."""
+        if author and not self.author.value:
+            self.author.value = author
+        if group and not self.group.value:
+            self.group.value = group
 
     def _notify(self, title: str, body: str, color: str | None = None) -> None:
         self.tab.client.add_notification(title, body, color=color, auto_close_seconds=8.0)
@@ -87,7 +131,8 @@ class PresetsPanel:
         mine = f"{m.group}/{m.name}"
         self.choice.value = current if current in refs else (mine if mine in refs else refs[0])
         self.listing.content = listing_markdown(entries)
-        self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}"
+        mod = " - **modified** in this tab (not saved)" if self.tab.session.modified() else ""
+        self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}{mod}"
 
     # -- actions (pool threads) --------------------------------------------------------------
     def _on_load(self, event) -> None:
@@ -110,18 +155,56 @@ class PresetsPanel:
                 author=self.author.value.strip(),
                 description=self.description.value.strip(),
             )
-            path = self.store.save(dataclasses.replace(current, meta=meta))
+        except presets_mod.PresetError as e:
+            self._notify("Preset not saved", str(e), "red")
+            return
+        preset = dataclasses.replace(current, meta=meta)
+        existing = self.store.root / meta.group / f"{meta.name}.toml"
+        if existing.exists():
+            self._confirm_overwrite(preset, existing, event.client)
+            return
+        self._save(preset, overwrite=False)
+
+    def _confirm_overwrite(self, preset, path, client) -> None:
+        """Saving over an existing name: ask first, with what is there now."""
+        try:
+            old = presets_mod.loads(path.read_text(encoding="utf-8"), path=path).meta
+            what = f"by {old.author or 'no author'}, saved {old.created or 'at an unknown time'}"
+        except (OSError, UnicodeDecodeError, presets_mod.PresetError) as e:
+            what = f"unreadable: {e}"
+        ref = f"{preset.meta.group}/{preset.meta.name}"
+        gui = client.gui if client is not None else self.tab.client.gui
+        with gui.add_modal(f"Overwrite {ref}?") as modal:
+            gui.add_markdown(f"**{ref}** exists ({what}).\n\nReplace it with the current design?")
+            yes = gui.add_button(f"Overwrite {ref}", color="red")
+            no = gui.add_button("Cancel")
+
+        def _yes(_e) -> None:
+            modal.close()
+            self._save(preset, overwrite=True)
+
+        yes.on_click(_yes)
+        no.on_click(lambda _e: modal.close())
+
+    def _save(self, preset, *, overwrite: bool) -> None:
+        meta = preset.meta
+        try:
+            path = self.store.save(preset, overwrite=overwrite)
         except (presets_mod.PresetError, OSError) as e:
             self._notify("Preset not saved", str(e), "red")
             return
+        # The saved design is now the loaded preset of this tab (Compare and Reset refer to it),
+        # and this browser remembers who saved it and for which group.
+        self.tab.saved_as(preset)
         for tab in self.tab.shared.each_tab():  # presets on disk are shared: every tab's list changes
             panel = tab.panels.get("Presets")
             if panel is not None:
                 panel.refresh()
-        self._notify("Preset saved", f"{meta.group}/{meta.name} -> {path}", "green")
+        verb = "overwritten" if overwrite else "saved"
+        self._notify(f"Preset {verb}", f"{meta.group}/{meta.name} -> {path}", "green")
 
     def _on_compare(self, event) -> None:
-        self.comparison.content = compare_markdown(self.tab.session)
+        self.comparison.content, self.comparison_k.content = compare_parts(self.tab.session)
 
     def _on_upload(self, event) -> None:
         f = event.target.value
@@ -144,15 +227,15 @@ class PresetsPanel:
         which = event.target.value
         current = self.tab.session.current
         name = current.meta.name
+        # save_immediately: the browser saves the file and the toast closes itself (viser's
+        # default leaves a link in a toast that never closes, stacking over the 3D view).
+        send = self.tab.client.send_file_download
         if which == "Preset .toml":
-            self.tab.client.send_file_download(f"{name}.toml", presets_mod.dumps(current).encode("utf-8"))
+            send(f"{name}.toml", presets_mod.dumps(current).encode("utf-8"), save_immediately=True)
             return
-        gs = gs_mod.build(self.tab.session.design, preset=name, author=current.meta.author)
+        preset, author = self.tab.provenance()
+        gs = gs_mod.build(self.tab.session.design, preset=preset, author=author)
         if which == "GainSet .json":
-            self.tab.client.send_file_download(
-                f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8")
-            )
+            send(f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8"), save_immediately=True)
         else:
-            self.tab.client.send_file_download(
-                f"eagle_gains_{gs['id']}.h", export.c_header(gs).encode("utf-8")
-            )
+            send(f"eagle_gains_{gs['id']}.h", export.c_header(gs).encode("utf-8"), save_immediately=True)

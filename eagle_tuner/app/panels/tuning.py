@@ -1,15 +1,20 @@
 """The tuning panel of one tab: a control per field, the design readout and the preview plots.
 
-Log-scale fields are sliders on log10 of the value (with the slider's own typed entry); physical
-parameters are typed number fields with their units. The panel only builds handles and renders;
-`Tab` decides what a change means.
+A log-scale field (weights, variances) is a typed value, the source of truth, with a log10 slider
+under it for dragging: `typed[key]` is a text field committed on Enter, Tab or clicking away
+(app/typed.py) that takes ``12``, ``1e2``, ``1000`` exactly as typed; `handles[key]` is the
+slider, whose own number box is hidden because viser's clamps silently to the slider's range.
+The weights also have Bryson entries (`bryson[key]`, app/bryson.py) and one "responsiveness"
+master. Physical parameters are typed number fields with their units. The panel only builds
+handles and renders; `Tab` decides what a change means.
 """
 
 from __future__ import annotations
 
 import math
 
-from ..fields import FIELDS, Field
+from ..bryson import BRYSON
+from ..fields import FIELDS, Field, format_value
 from ..plots import TimePlots
 from ..preview import DURATION
 from ..render import gains_html, margins_markdown, metrics_markdown, poles_svg, summary_markdown
@@ -39,7 +44,18 @@ def from_widget(f: Field, shown) -> float:
 
 class TuningPanel:
     def __init__(
-        self, gui, values: dict[str, float], *, on_field, on_link, on_reset, on_form=None, form="predictor"
+        self,
+        gui,
+        values: dict[str, float],
+        *,
+        on_field,
+        on_link,
+        on_reset,
+        on_form=None,
+        form="predictor",
+        on_typed=None,
+        on_bryson=None,
+        on_master=None,
     ):
         # Layout: what a slider changes (attitude preview, summary) sits above the sliders; the
         # gains, poles and remaining charts follow. K, L and poles are open by default.
@@ -52,7 +68,10 @@ class TuningPanel:
         )
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
+        self.draft = gui.add_markdown("")  # modified from which preset; kept across a reload
         self.handles: dict[str, object] = {}
+        self.typed: dict[str, object] = {}
+        self.bryson: dict[str, object] = {}
         self.link = None
         for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
             with gui.add_folder(_TITLES[group], expand_by_default=group == "weights"):
@@ -61,6 +80,7 @@ class TuningPanel:
                         "link roll/pitch", True, hint="move the roll and pitch weights together"
                     )
                     self.link.on_update(on_link)
+                    self._weights_header(gui, values, on_bryson, on_master)
                 if group == "observer":
                     self.form = gui.add_dropdown(
                         "observer form",
@@ -71,8 +91,12 @@ class TuningPanel:
                     if on_form is not None:
                         self.form.on_update(on_form)
                 for f in (f for f in FIELDS if f.group == group):
+                    if f.scale == "log":
+                        self.typed[f.key] = self._typed(gui, f, values[f.key], on_typed)
                     self.handles[f.key] = self._control(gui, f, values[f.key], on_field)
-        self.reset = gui.add_button("Reset to loaded preset")
+        self.reset = gui.add_button(
+            "Reset to loaded preset", hint="back to the values in the loaded preset's file"
+        )
         self.reset.on_click(on_reset)
         with gui.add_folder("Design: K, L, poles, metrics"):
             self.metrics = gui.add_markdown("")
@@ -84,9 +108,65 @@ class TuningPanel:
         with gui.add_folder("Preview: rates, motors, inputs", expand_by_default=False):
             self.preview.add_secondary(gui)
 
+    def _weights_header(self, gui, values, on_bryson, on_master) -> None:
+        # Betaflight's master multiplier is the model: one control for a first tuning.
+        self.master = gui.add_slider(
+            "responsiveness",
+            min=-1.0,
+            max=1.0,
+            step=0.01,
+            initial_value=0.0,
+            marks=((-1.0, "x0.1"), (0.0, "x1"), (1.0, "x10")),
+            hint="scales every Q against R (log10 of the factor); K grows about as its square root",
+        )
+        if on_master is not None:
+            self.master.on_update(on_master)
+        self.master_text = gui.add_markdown("")
+        with gui.add_folder("Bryson: largest acceptable error per state and input"):
+            gui.add_markdown(
+                "Q_ii = 1/x_max², R_jj = 1/u_max² (roll error: q1 ≈ roll/2; inputs as a fraction of u_max)."
+            )
+            for b in BRYSON:
+                h = gui.add_text(b.label, "", hint=f"sets {b.key}")
+                if on_bryson is not None:
+                    h.on_update(lambda event, key=b.key: on_bryson(event, key))
+                self.bryson[b.key] = h
+            self.weights_text = gui.add_markdown("")
+
+    @staticmethod
+    def _typed(gui, f: Field, value: float, on_typed):
+        h = gui.add_text(f.name, format_value(value), hint=f"{f.key}; {f.expected()}; Enter applies")
+        if on_typed is not None:
+            h.on_update(lambda event, key=f.key: on_typed(event, key))
+        return h
+
+    def slider_ids(self) -> list[str]:
+        """The log10 sliders (their own number boxes are hidden on the page)."""
+        return [self.handles[k]._impl.uuid for k in self.typed] + [self.master._impl.uuid]
+
+    def text_ids(self) -> list[str]:
+        """The typed fields committed on Enter/Tab/blur."""
+        return [h._impl.uuid for h in (*self.typed.values(), *self.bryson.values())]
+
     def input_ids(self) -> list[str]:
         """viser's element ids of the controls whose edits are answered with a new design."""
-        return [h._impl.uuid for h in self.handles.values()]
+        return [h._impl.uuid for h in self.handles.values()] + self.text_ids() + [self.master._impl.uuid]
+
+    def show_weights(self, preset, responsiveness: float, skip: str | None = None) -> None:
+        """Bryson entries, the resulting Q and R, and the master's factor, from the current preset."""
+        u_max = preset.control.u_max
+        for b in BRYSON:
+            if b.key != skip:
+                self.bryson[b.key].value = format_value(b.x_max(preset.get(b.key), u_max))
+        Q, R = preset.control.weights.Q, preset.control.weights.R
+        self.weights_text.content = (
+            "Q = diag("
+            + ", ".join(format_value(v) for v in Q)
+            + ")  \nR = diag("
+            + ", ".join(format_value(v) for v in R)
+            + ")"
+        )
+        self.master_text.content = f"responsiveness: Q x {responsiveness:.3g} against R"
 
     def answer_ids(self) -> list[str]:
         """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
@@ -104,14 +184,21 @@ class TuningPanel:
         h.on_update(lambda event, key=f.key: on_field(event, key))
         return h
 
-    def show_values(self, values: dict[str, float], keys) -> None:
-        """Put values into the controls (programmatic: callbacks see client None and ignore it)."""
+    def show_values(self, values: dict[str, float], keys, *, typed: bool = True) -> None:
+        """Put values into the controls (programmatic: callbacks see client None and ignore it);
+        with ``typed=False`` a typed field keeps what the user typed (it was applied as typed)."""
         by_key = {f.key: f for f in FIELDS}
         for k in keys:
             h = self.handles[k]
             f = by_key[k]
             h.value = to_widget(f, values[k])
             h.hint = f"{k}; current value {values[k]:.6g}"
+            if typed and k in self.typed:
+                self.typed[k].value = format_value(values[k])
+
+    def typed_value(self, values: dict[str, float], key: str) -> None:
+        if key in self.typed:
+            self.typed[key].value = format_value(values[key])
 
     def show_hint(self, values: dict[str, float], key: str) -> None:
         self.handles[key].hint = f"{key}; current value {values[key]:.6g}"

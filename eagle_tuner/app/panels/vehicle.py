@@ -100,11 +100,11 @@ class VehiclePanel:
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
-        meta = self.tab.session.current.meta
+        preset, author = self.tab.provenance()  # a modified design is the user's (issue 12 item 12)
         return gs_mod.build(
             self.tab.session.design,
-            preset=meta.name,
-            author=meta.author or f"tab-{self.tab.client.client_id}",
+            preset=preset,
+            author=author,
             allow_in_flight=bool(self.allow.value),
         )
 
@@ -347,7 +347,8 @@ class VehiclePanel:
         if previous and previous != path and os.path.exists(previous):
             os.unlink(previous)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(t0))
-        self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data)
+        # save_immediately: a real download, and its toast closes itself (issue 12 item 14)
+        self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data, save_immediately=True)
         self.record_state.content = f"recorded {rec.messages} messages ({len(data)} bytes)"
 
     def close(self) -> None:

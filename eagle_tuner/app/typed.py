@@ -1,0 +1,21 @@
+"""Typed fields that commit on Enter, Tab or clicking away (web_assets/typed_fields.js says why).
+
+`install(client, text_ids, slider_ids)` sends the script to one tab and registers the text fields
+whose keystrokes are held until committed, and the sliders whose own number box is hidden (it
+clamps to the slider's range without saying so; the typed field beside it is the source of truth).
+"""
+
+from __future__ import annotations
+
+import json
+
+from . import frame_cap
+from .assets import read_asset
+
+__all__ = ["install"]
+
+
+def install(client, text_ids, slider_ids=()) -> bool:
+    script = read_asset("typed_fields.js").decode("utf-8")
+    args = f"{json.dumps(list(text_ids))}, {json.dumps(list(slider_ids))}"
+    return frame_cap.run_script(client, script + f"\nwindow.__eagleTyped.register({args});")
