@@ -69,5 +69,43 @@
     style.textContent = Array.from(state.sliders)
       .map((id) => `[id="${id}"] ~ * { display: none !important; }`).join("\n");
   };
+  // Keep a chart in view while the fields under it scroll (the Tune tab's step preview while a
+  // student edits the airframe or motor, issue 12 item 14): the chart's row (the ancestor of its
+  // uPlot title that sits among the tab's controls) sticks to the top of the scrolling panel.
+  // viser gives a chart no element id, so the row is found by the chart's title; React keeps
+  // the row's element while the chart's data changes, and the check repeats for a rebuilt one.
+  state.sticky = [];
+  state.keepInView = (titlePrefix) => {
+    state.sticky.push(titlePrefix);
+    const apply = () => {
+      for (const prefix of state.sticky) {
+        const title = Array.from(document.querySelectorAll(".u-title")).find((t) => t.textContent.startsWith(prefix));
+        let row = title;
+        while (row && row.parentElement && row.parentElement.children.length < 4) row = row.parentElement;
+        if (!row || row.parentElement === null || row.__eagleSticky) continue;
+        // Sticky sticks within the nearest clipping ancestor: viser nests the tab's controls in
+        // boxes that clip (overflow hidden) but do not scroll, inside the panel's scroller. Those
+        // between the row and the scroller clip sideways only, so the row sticks to the scroller.
+        const between = [];
+        let n = row.parentElement;
+        while (n && !(n.scrollHeight > n.clientHeight + 1 && /auto|scroll/.test(getComputedStyle(n).overflowY))) {
+          between.push(n);
+          n = n.parentElement;
+        }
+        if (!n) continue; // the panel does not scroll (yet): nothing to keep in view, try later
+        for (const b of between) {
+          const cs = getComputedStyle(b);
+          // clip (not hidden) is no scroll container; min-width 0 keeps a flex item as narrow as
+          // hidden did (a flex item that does not clip is at least as wide as its content).
+          if (cs.overflowX !== "visible" || cs.overflowY !== "visible") Object.assign(b.style, { overflowX: "clip", overflowY: "visible", minWidth: "0" });
+        }
+        Object.assign(row.style, { position: "sticky", top: "0", zIndex: "20", background: "white",
+          boxShadow: "0 2px 4px rgba(0, 0, 0, 0.08)" });
+        row.__eagleSticky = true;
+      }
+    };
+    apply();
+    if (!state.stickyTimer) state.stickyTimer = setInterval(apply, 500);
+  };
   window.__eagleTyped = state;
 })();

@@ -76,7 +76,9 @@ class Tab:
                 on_master=self._on_master,
             )
         self.tuning.margins_button.on_click(self._on_margins)
-        typed.install(client, self.tuning.text_ids(), self.tuning.slider_ids())
+        typed.install(
+            client, self.tuning.text_ids(), self.tuning.slider_ids(), keep_in_view=("Preview step",)
+        )
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)

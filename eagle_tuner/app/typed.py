@@ -15,7 +15,10 @@ from .assets import read_asset
 __all__ = ["install"]
 
 
-def install(client, text_ids, slider_ids=()) -> bool:
+def install(client, text_ids, slider_ids=(), keep_in_view=()) -> bool:
+    """Also keeps the charts whose titles start with one of `keep_in_view` at the top of the
+    panel while the fields under them scroll."""
     script = read_asset("typed_fields.js").decode("utf-8")
     args = f"{json.dumps(list(text_ids))}, {json.dumps(list(slider_ids))}"
-    return frame_cap.run_script(client, script + f"\nwindow.__eagleTyped.register({args});")
+    sticky = "".join(f"\nwindow.__eagleTyped.keepInView({json.dumps(t)});" for t in keep_in_view)
+    return frame_cap.run_script(client, script + f"\nwindow.__eagleTyped.register({args});" + sticky)
