@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.design import ControlSpec, Weights
+from ..core.design import Weights
 from ..core.presets import Preset
 from . import cost as _cost
 from .evaluate import Evaluator
@@ -78,7 +78,6 @@ class AutotuneResult:
     ) -> Preset:
         """The starting preset with the tuned weights and new metadata (save with PresetStore.save)."""
         p = self.preset
-        control = ControlSpec(fs=p.control.fs, weights=self.weights, u_max=p.control.u_max)
         desc = (
             description
             if description is not None
@@ -90,7 +89,9 @@ class AutotuneResult:
         meta = dataclasses.replace(
             p.meta, name=name, group=group or p.meta.group, author=author, description=desc, created=""
         )
-        return dataclasses.replace(p, meta=meta, control=control)
+        # The key paths of core/keypath.py, as the CLI's --set and the page use them.
+        tuned = p.with_value("control.Q", self.weights.Q).with_value("control.R", self.weights.R)
+        return dataclasses.replace(tuned, meta=meta)
 
     def rows(self) -> list[dict]:
         """One row per constrained (axis, metric): value, limit, unit, ratio, binding, ok."""

@@ -1,0 +1,61 @@
+"""Key paths into a preset (core/keypath.py): one owner for ``control.Q[0]``-style keys, used by
+the CLI's --set, the page's fields and auto-tune (issue 13 item 2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eagle_tuner.app.fields import FIELDS
+from eagle_tuner.cli._common import apply_overrides
+from eagle_tuner.core import presets
+from eagle_tuner.core.design import DesignError
+from eagle_tuner.core.params import ParameterError
+
+
+@pytest.fixture(scope="module")
+def preset():
+    return presets.load("eagle-2018")
+
+
+def test_every_page_field_reads_and_writes_through_the_preset(preset):
+    for f in FIELDS:
+        v = preset.get(f.key)
+        assert isinstance(v, float)
+        changed = preset.with_value(f.key, v * 1.01 if v else 0.5)
+        assert changed.get(f.key) == pytest.approx(v * 1.01 if v else 0.5)
+
+
+def test_vectors_scalars_and_the_observer_form(preset):
+    p = preset.with_value("control.Q", 3.0).with_value("control.R", [1.0, 2.0, 3.0])
+    assert list(p.get("control.Q")) == [3.0] * 9 and list(p.get("control.R")) == [1.0, 2.0, 3.0]
+    assert preset.with_value("observer.form", "current").get("observer.form") == "current"
+    assert preset.with_value("control.fs", 200).get("control.fs") == 200.0
+    assert preset.get("control.Q[0]") == preset.control.weights.Q[0]
+
+
+@pytest.mark.parametrize(
+    "key,value,field,expected",
+    [
+        ("control.Q[9]", 1.0, "control.Q[9]", "an index of control.Q in 0..8"),
+        ("warp.drive", 1.0, "warp.drive", "a section among"),
+        ("motor.tau[0]", 1.0, "motor.tau[0]", "without an index"),
+        ("control.Q[0]", "x", "control.Q[0]", "a number"),
+        ("control.R", [1.0, 2.0], "control.R", "1 or 3 numbers"),
+        ("motor.nope", 1.0, "motor.nope", "one of motor."),
+        ("motor.tau", -1.0, "motor.tau", "(0, 10] s"),
+    ],
+)
+def test_a_bad_key_or_value_names_the_key_and_what_was_expected(preset, key, value, field, expected):
+    with pytest.raises((ParameterError, DesignError)) as e:
+        preset.with_value(key, value)
+    assert e.value.field == field and expected in e.value.expected
+
+
+def test_the_cli_and_the_page_agree_on_every_key(preset):
+    for f in FIELDS:
+        v = preset.get(f.key) * 1.01 or 1.0
+        via_cli = apply_overrides(preset, [f"{f.key}={v!r}"])
+        assert via_cli.same_meaning(preset.with_value(f.key, v))
+    whole = apply_overrides(preset, ["control.R=4,5,6"])
+    np.testing.assert_array_equal(whole.control.weights.R, [4.0, 5.0, 6.0])
