@@ -170,3 +170,60 @@ def test_the_observer_form_switches_and_bad_forms_are_refused(preset):
     np.testing.assert_allclose(L_pred, s.design.Ad @ s.design.L, atol=1e-12)  # predictor = Ad x current
     bad = s.set_observer_form("kalman-ish")
     assert not bad.ok and bad.error.field == "observer.form" and s.design.observer == "current"
+
+
+def test_apply_keeps_the_loaded_file_for_compare_and_reset(preset):
+    """The fit's "Apply proposed update" and auto-tune's Apply change the design, not the loaded
+    preset: Compare lists what changed against the file, Reset returns to the file (issue 12 item 7)."""
+    from eagle_tuner.app.panels.presets import compare_parts
+
+    s = TuningSession(preset)
+    proposed = preset.with_value("airframe.Ixx", 0.0344).with_value("motor.tau", 0.04)
+    up = s.apply(proposed.with_meta(name="fitted"))
+    assert up.ok and set(up.changed) == {"airframe.Ixx", "motor.tau"}
+    assert s.loaded is preset and s.current.meta == preset.meta and s.modified()
+    text, k_html = compare_parts(s)
+    assert "|Ixx (kg m^2) (`airframe.Ixx`)|0.0321|0.0344|" in text and "K current - K loaded" in k_html
+    s.set("control.Q[0]", 1000.0)
+    assert "|Q q1 roll (`control.Q[0]`)|139.625|1000|" in compare_parts(s)[0]  # values, not log10
+    s.reset()
+    assert s.values() == {k: preset.get(k) for k in BY_KEY} and not s.modified()
+
+
+@pytest.mark.parametrize("text,want", [("12", 12.0), ("1e2", 100.0), (" 1000 ", 1000.0), ("0", 0.0)])
+def test_typed_text_is_applied_exactly(preset, text, want):
+    s = TuningSession(preset)
+    up = s.set("control.Q[0]", text)
+    assert up.ok and up.values["control.Q[0]"] == want == up.values["control.Q[1]"]
+
+
+@pytest.mark.parametrize("text", ["abc", "-7", "", "1e7", "nan"])
+def test_typed_text_outside_the_range_is_refused_not_clamped(preset, text):
+    s = TuningSession(preset)
+    before = s.values()
+    up = s.set("control.Q[0]", text)
+    assert not up.ok and s.values() == before
+    assert up.error.message == f"control.Q[0] = {text!r} refused: expected a number in [1e-06, 1e+06] or 0"
+
+
+def test_responsiveness_scales_q_against_r_and_refuses_nonsense(preset):
+    s = TuningSession(preset)
+    Q0, R0 = s.current.control.weights.Q.copy(), s.current.control.weights.R.copy()
+    assert s.set_responsiveness(4.0).ok
+    np.testing.assert_allclose(s.current.control.weights.Q, 4.0 * Q0, rtol=1e-12)
+    np.testing.assert_array_equal(s.current.control.weights.R, R0)
+    assert s.set_responsiveness(2.0).ok  # relative to the entries, not compounding
+    np.testing.assert_allclose(s.current.control.weights.Q, 2.0 * Q0, rtol=1e-12)
+    up = s.set_responsiveness(1e6)
+    assert not up.ok and "responsiveness" in up.error.message and s.responsiveness == 2.0
+
+
+def test_bryson_entries_invert_their_weights(preset):
+    from eagle_tuner.app.bryson import BRYSON
+
+    u_max = preset.control.u_max
+    for b in BRYSON:
+        w = preset.get(b.key)
+        assert b.weight(b.x_max(w, u_max), u_max) == pytest.approx(w, rel=1e-12)
+    roll = BRYSON[0]
+    assert roll.weight(10.0, u_max) == pytest.approx(1.0 / math.radians(5.0) ** 2)

@@ -21,7 +21,7 @@ from ..core.presets import Preset
 from . import drafts, frame_cap, typed
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY
-from .panels.tuning import TuningPanel, from_widget
+from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
 
 __all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
@@ -314,7 +314,7 @@ class Tab:
             text = f"preset **{ref}** as in its file" + (
                 " (restored after the reload)" if self.restored else ""
             )
-        self.tuning.draft.content = text
+        set_content(self.tuning.draft, text)
 
     def _schedule_details(self, design, preview) -> None:
         self._details_gen += 1

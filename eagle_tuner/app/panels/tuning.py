@@ -159,14 +159,10 @@ class TuningPanel:
             if b.key != skip:
                 self.bryson[b.key].value = format_value(b.x_max(preset.get(b.key), u_max))
         Q, R = preset.control.weights.Q, preset.control.weights.R
-        self.weights_text.content = (
-            "Q = diag("
-            + ", ".join(format_value(v) for v in Q)
-            + ")  \nR = diag("
-            + ", ".join(format_value(v) for v in R)
-            + ")"
-        )
-        self.master_text.content = f"responsiveness: Q x {responsiveness:.3g} against R"
+        text = "Q = diag(" + ", ".join(format_value(v) for v in Q) + ")  \nR = diag("
+        text += ", ".join(format_value(v) for v in R) + ")"
+        set_content(self.weights_text, text)
+        set_content(self.master_text, f"responsiveness: Q x {responsiveness:.3g} against R")
 
     def answer_ids(self) -> list[str]:
         """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
@@ -236,6 +232,13 @@ class TuningPanel:
             band=preview.band,
             part=part,
         )
+
+
+def set_content(handle, text: str) -> None:
+    """Set a markdown's content only when it changes: viser resends a content on every assignment,
+    and these lines are set after every edit, ahead of the answer the user waits for."""
+    if handle.content != text:
+        handle.content = text
 
 
 _POLES_CAPTION = (
