@@ -1,8 +1,8 @@
 """Responsiveness of the tuning page in a real browser (issue 5, item 8). Prints medians, p95 and ratios.
 
-What is timed: a user types a new log10 weight into the "Q q1 roll" slider box of a real headless
-Chromium page (the 3D scene animating from the live simulation meanwhile), from the browser's
-``input`` event to the moment the page holds both the new K[0, 0] in the gains table and the new
+What is timed: a user types a new weight into the typed "Q q1 roll" field of a real headless
+Chromium page and presses Enter (the 3D scene animating from the live simulation meanwhile), from
+the browser's ``input`` event of the commit (web_assets/typed_fields.js) to the moment the page holds both the new K[0, 0] in the gains table and the new
 preview in the attitude chart (polled every 4 ms by a timer in the page). Target: p95 <= 100 ms.
 
 Peers measured in the same run, to read the browser figure against:

@@ -190,7 +190,7 @@ def test_apply_keeps_the_loaded_file_for_compare_and_reset(preset):
     assert s.values() == {k: preset.get(k) for k in BY_KEY} and not s.modified()
 
 
-@pytest.mark.parametrize("text,want", [("12", 12.0), ("1e2", 100.0), (" 1000 ", 1000.0), ("0", 0.0)])
+@pytest.mark.parametrize("text,want", [("12", 12.0), ("1e2", 100.0), (" 1000 ", 1000.0), ("0.5", 0.5)])
 def test_typed_text_is_applied_exactly(preset, text, want):
     s = TuningSession(preset)
     up = s.set("control.Q[0]", text)
