@@ -1,11 +1,27 @@
-"""One background job at a time for a panel (auto-tune search, model fit): never on viser's pool."""
+"""Background work for a panel (auto-tune search, model fit): never on viser's pool.
+
+`BackgroundJob` runs one job at a time on a daemon thread. `run_in_worker` runs a function in a
+separate, limited process: what a file from the browser makes us do (an uploaded MCAP's
+decompression and fit) must not take the memory, the GIL or the cores the other tabs' answers
+need (issue 11 item 7: a 33 KB upload that inflates to 1 GiB added 1 GB to the app and other tabs'
+round trips rose from 13 ms to 90-350 ms). The worker is a fresh interpreter (spawn), niced,
+with an address-space and a CPU-time limit, killed at a wall-clock limit; at most `MAX_WORKERS`
+run at once in the app, so uploads from many tabs queue nowhere: the next is refused at once.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
 import threading
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
-__all__ = ["BackgroundJob"]
+__all__ = ["BackgroundJob", "WorkerLimits", "WorkerFailed", "run_in_worker", "MAX_WORKERS"]
+
+#: Limited worker processes running at once in one app (two cores: one stays for the tabs).
+MAX_WORKERS = 1
+_slots = threading.BoundedSemaphore(MAX_WORKERS)
 
 
 class BackgroundJob:
@@ -29,3 +45,99 @@ class BackgroundJob:
         if t is not None:
             t.join(timeout)
         return t is None or not t.is_alive()
+
+
+@dataclass(frozen=True)
+class WorkerLimits:
+    memory_bytes: int = 1536 * 2**20  #: address space of the worker (numpy and matplotlib need ~0.6 GiB)
+    cpu_s: int = 120  #: CPU seconds before the kernel stops it
+    wall_s: float = 180.0  #: seconds before it is killed
+    nice: int = 10  #: scheduling: the app's own threads (the tabs) come first
+
+
+class WorkerFailed(RuntimeError):
+    """The worker could not finish: a one-line reason for the page (limit hit, busy, crashed, or
+    the target raised: then `kind` is its exception's class name, e.g. "FitError")."""
+
+    def __init__(self, message: str, kind: str = ""):
+        super().__init__(message)
+        self.kind = kind
+
+
+def _child(conn, target, args, limits: WorkerLimits) -> None:
+    import os
+    import resource
+
+    try:
+        os.nice(limits.nice)
+        resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
+        resource.setrlimit(resource.RLIMIT_CPU, (limits.cpu_s, limits.cpu_s + 5))
+    except (OSError, ValueError):  # a platform without these limits: the wall limit still holds
+        pass
+    try:
+        conn.send(("ok", target(*args)))
+    except MemoryError:
+        conn.send(("memory", f"more than {limits.memory_bytes // 2**20} MiB of memory needed"))
+    except BaseException as e:  # noqa: BLE001 - everything reaches the page as one line
+        conn.send(("error", (type(e).__name__, str(e).splitlines()[0] if str(e) else "")))
+    finally:
+        conn.close()
+
+
+def run_in_worker(
+    target: Callable[..., object],
+    *args,
+    limits: WorkerLimits = WorkerLimits(),
+    progress: Callable[[float], None] | None = None,
+):
+    """`target(*args)` in a limited worker process (module doc); its result, or its exception
+    re-raised here, or WorkerFailed with a one-line reason. `target` and `args` must pickle
+    (a module-level function). `progress(seconds)` is called about once a second while it runs."""
+    if not _slots.acquire(blocking=False):
+        raise WorkerFailed("another upload or fit is being processed in this app; try again when it ends")
+    try:
+        ctx = multiprocessing.get_context("spawn")
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_child, args=(child, target, args, limits), daemon=True)
+        proc.start()
+        child.close()
+        t0 = time.monotonic()
+        try:
+            while not parent.poll(1.0):
+                elapsed = time.monotonic() - t0
+                if not proc.is_alive():
+                    raise WorkerFailed(_died(proc.exitcode, limits))
+                if elapsed > limits.wall_s:
+                    raise WorkerFailed(f"stopped after {limits.wall_s:.0f} s (the limit for one job)")
+                if progress is not None:
+                    progress(elapsed)
+            try:
+                kind, value = parent.recv()
+            except EOFError:
+                proc.join(5.0)
+                raise WorkerFailed(_died(proc.exitcode, limits)) from None
+        finally:
+            if proc.is_alive():
+                proc.kill()
+            proc.join(5.0)
+            parent.close()
+    finally:
+        _slots.release()
+    if kind == "ok":
+        return value
+    if kind == "memory":
+        raise WorkerFailed(value, "MemoryError")
+    raise WorkerFailed(value[1], value[0])
+
+
+def _died(code, limits: WorkerLimits) -> str:
+    if code is not None and code < 0:
+        import signal
+
+        sig = -code
+        if sig in (signal.SIGXCPU, signal.SIGKILL):
+            return (
+                f"stopped: more than {limits.cpu_s} s of CPU or {limits.memory_bytes // 2**20} MiB of memory"
+            )
+        return f"the worker died ({signal.Signals(sig).name})"
+    return f"the worker ended without an answer (exit code {code}; memory limit {limits.memory_bytes // 2**20} MiB)"

@@ -4,7 +4,7 @@ The script caps the 3D view's frame rate (30 fps on a software WebGL renderer by
 GUI updates without waiting for a frame, and holds frames while an edit of a tuning field waits for
 its answer. viser has no public call that runs code in a browser; this module uses its
 `RunJavascriptMessage`, the message viser itself sends to load plotly's script, through the
-client's message queue, and the script uses the viewer state viser exposes for its own browser
+client's message queue (app/_viser_private.py, where every viser internal is fenced), and the script uses the viewer state viser exposes for its own browser
 tests (`window.__viserMutable`). Both are private to viser 1.1 (pinned in pyproject.toml): if the
 message moves, `install` says so in one line and the page runs without the script; if the viewer
 state moves, the script keeps the cap and skips the other two rules.
@@ -13,13 +13,13 @@ state moves, the script keeps the cap and skips the other two rules.
 from __future__ import annotations
 
 import json
-from typing import Literal, Union
+from typing import Literal
 
 from .assets import read_asset
 
 __all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs"]
 
-CapMode = Union[Literal["auto", "off"], int]
+CapMode = Literal["auto", "off"] | int
 #: What the Fly panel offers: auto caps at 30 fps only on a software (GPU-less) WebGL renderer.
 CAP_CHOICES = ("auto", "off", "15", "20", "30", "60")
 
@@ -38,14 +38,9 @@ def parse_cap(text: str) -> CapMode:
 
 
 def _run(client, source: str) -> bool:
-    try:
-        from viser import _messages
+    from ._viser_private import run_javascript
 
-        client.gui._websock_interface.queue_message(_messages.RunJavascriptMessage(source=source))
-    except (ImportError, AttributeError) as e:  # a viser without these internals: no cap
-        print(f"eagle-tuner: 3D frame cap unavailable with this viser ({e})")
-        return False
-    return True
+    return run_javascript(client, source)
 
 
 def install(client, mode: CapMode = "auto") -> bool:

@@ -4,6 +4,9 @@ telemetry feed per vehicle (history ring + MCAP recorders), pumped by one thread
 Zenoh's callback threads only post: liveliness and gains/active changes are forwarded to the tabs
 (whose handlers only set GUI values), and telemetry goes through the link's bounded ring
 (`TelemetryStream`), drained here every `PUMP_S` into a shared history that tabs copy from.
+Text from the network reaches the tabs only through app/text.py's `clean` (issue 11 item 6): the
+tabs see the client through `PageClient`, which cleans every answer, exception and callback,
+and vehicle names that are not clean text are not listed (they could not be shown or addressed).
 Network rule: the embedded vehicle listens on a free 127.0.0.1 port and the client connects to it
 and to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link/config.py).
 """
@@ -14,8 +17,9 @@ import collections
 import threading
 
 from ..core import gainset as gs_mod
+from .text import clean_obj, is_clean
 
-__all__ = ["LinkHub", "Feed", "start_link", "SIM_VEHICLE"]
+__all__ = ["LinkHub", "Feed", "PageClient", "start_link", "SIM_VEHICLE"]
 
 SIM_VEHICLE = "sim-1"
 PUMP_S = 0.03
@@ -36,7 +40,53 @@ class Feed:
             return list(self.history)
 
     def latest(self):
-        return self.stream.latest()
+        return clean_obj(self.stream.latest())
+
+
+class PageClient:
+    """The hub's `TunerClient` as the tabs use it: every answer, error and event with its network
+    text cleaned (app/text.py), and vehicles whose names are not clean text left out."""
+
+    _CLEANED = (
+        "info",
+        "active_gains",
+        "push",
+        "revert",
+        "last_known_good",
+        "command",
+        "arm",
+        "disarm",
+        "set_reference",
+        "kick",
+    )
+
+    def __init__(self, client):
+        self._client = client
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._client, name)
+        if name not in self._CLEANED:
+            return attr
+
+        def cleaned(*args, **kwargs):
+            try:
+                return clean_obj(attr(*args, **kwargs))
+            except Exception as e:
+                raise clean_obj(e)  # noqa: B904 - the same exception, its text made safe
+
+        return cleaned
+
+    def vehicles(self) -> list[str]:
+        return [n for n in self._client.vehicles() if is_clean(n)]
+
+    def query_vehicles(self, *args, **kwargs) -> list[str]:
+        return [n for n in self._client.query_vehicles(*args, **kwargs) if is_clean(n)]
+
+    def on_vehicles_changed(self, callback) -> None:
+        self._client.on_vehicles_changed(lambda name, alive: is_clean(name) and callback(name, alive))
+
+    def on_gains_changed(self, callback) -> None:
+        self._client.on_gains_changed(lambda name, gs: is_clean(name) and callback(name, clean_obj(gs)))
 
 
 class LinkHub:
@@ -62,8 +112,12 @@ class LinkHub:
             )
             self.node.start()
             connect.insert(0, ep)
-        self.client = TunerClient(
-            LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config)
+        self.client = PageClient(
+            TunerClient(
+                LinkConfig(
+                    connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config
+                )
+            )
         )
         self._feeds: dict[str, Feed] = {}
         self._infos: dict[str, object] = {}
@@ -123,6 +177,7 @@ class LinkHub:
                 items = f.stream.drain()
                 if not items:
                     continue
+                items = [clean_obj(tm) for tm in items]  # the same objects unless a string was bad
                 with f.lock:  # under the lock: a tab closing its recorder waits for this write
                     f.history.extend(items)
                     for rec in list(f.recorders):

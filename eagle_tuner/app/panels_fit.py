@@ -4,8 +4,10 @@
                             get_recording_path=app.latest_recording, apply_preset=tab.load_preset)
 
 "Fit latest recording" asks get_recording_path() for an MCAP file of the link's recorder ("Fit an
-.mcap file" takes an upload from the browser instead), fits it on
-a daemon thread (eagle_tuner.fit: a fraction of a second for a minute of telemetry) and shows the
+.mcap file" takes an upload from the browser instead, at most MAX_UPLOAD_BYTES), fits it in a
+limited worker process (app/_job.py: a file from the browser may be a decompression bomb, and its
+work must not slow the other tabs; eagle_tuner.fit takes a fraction of a second for a minute of
+telemetry, the worker's start about a second), shows its progress, and shows the
 estimates with their 95 % intervals, the held-out prediction figure and the proposed preset update;
 "Apply proposed update" hands the updated Preset to apply_preset. Bad data (too short, no
 excitation, gaps in seq, NaN) shows the FitError's one line and changes nothing.
@@ -20,9 +22,25 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ._job import BackgroundJob
+from ._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
+from .text import clean
 
-__all__ = ["FitPanel", "build_fit_panel"]
+__all__ = ["FitPanel", "build_fit_panel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
+
+#: Largest MCAP accepted from the browser: an hour of 238 Hz telemetry records to about 200 MB
+#: uncompressed, far less with zstd; viser holds an upload in memory until it is complete.
+MAX_UPLOAD_BYTES = 64 * 2**20  # the same as app/server.py's limit for every upload
+#: The fit worker's limits (app/_job.py): memory, CPU seconds, wall seconds.
+FIT_LIMITS = WorkerLimits()
+
+
+def _fit_file(path: str, preset, vehicle):
+    """The worker's job: load, fit, propose, draw (all of it in the limited process)."""
+    from ..fit import fit, image, load_mcap, proposal
+
+    flight = load_mcap(path, vehicle=vehicle)
+    r = fit(flight, preset.params, fs=preset.control.fs)
+    return flight.duration, flight.vehicle, r, proposal(r, preset), image(r)
 
 
 class FitPanel:
@@ -87,14 +105,21 @@ class FitPanel:
             return True
 
     def fit_bytes(self, name: str, content: bytes) -> bool:
-        """Fit an uploaded recording: written to a temporary file that is deleted after the fit."""
+        """Fit an uploaded recording: written to a temporary file that is deleted after the fit.
+        An upload over MAX_UPLOAD_BYTES is refused with a message and changes nothing."""
+        if len(content) > MAX_UPLOAD_BYTES:
+            self.status.content = (
+                f"**upload refused:** `{clean(name, 80)}` is {len(content) / 2**20:.1f} MiB; "
+                f"expected at most {MAX_UPLOAD_BYTES // 2**20} MiB"
+            )
+            return False
         fd, tmp = tempfile.mkstemp(prefix="eagle-upload-", suffix=".mcap")
         with os.fdopen(fd, "wb") as f:
             f.write(content)
         if not self.start(tmp, cleanup=True):
             os.unlink(tmp)
             return False
-        self.status.content = f"fitting uploaded `{name}`…"
+        self.status.content = f"fitting uploaded `{clean(name, 80)}`…"
         return True
 
     def wait(self, timeout: float | None = None) -> bool:
@@ -113,19 +138,28 @@ class FitPanel:
         return True
 
     def _run(self, path: str, preset, vehicle, cleanup: bool) -> None:
-        from ..fit import FitError, fit, image, load_mcap, proposal
+        what = self.status.content
+
+        def progress(seconds: float) -> None:
+            self.status.content = f"{what} ({seconds:.0f} s, in a worker process)"
 
         try:
-            flight = load_mcap(path, vehicle=vehicle)
-            r = fit(flight, preset.params, fs=preset.control.fs)
-            prop = proposal(r, preset)
-            img = image(r)
-        except Exception as e:  # noqa: BLE001 - a FitError is the expected case; anything else is shown too
-            msg = str(e) if isinstance(e, FitError) else f"{type(e).__name__}: {e}"
+            duration, name, r, prop, img = run_in_worker(
+                _fit_file, path, preset, vehicle, limits=FIT_LIMITS, progress=progress
+            )
+        except WorkerFailed as e:  # a FitError is the expected case; limits and anything else are shown too
+            msg = clean(str(e) if e.kind in ("FitError", "") else f"{e.kind}: {e}")
             with self._lock:
                 self.error, self.result, self.proposal = msg, None, None
                 self.status.content = f"**cannot fit:** {msg}"
                 self.table.content = ""
+                self.fit_button.disabled = False
+            return
+        except Exception as e:  # noqa: BLE001 - e.g. the worker could not start: the tab goes on
+            msg = clean(f"{type(e).__name__}: {e}")
+            with self._lock:
+                self.error, self.result, self.proposal = msg, None, None
+                self.status.content = f"**cannot fit:** {msg}"
                 self.fit_button.disabled = False
             return
         finally:
@@ -136,7 +170,7 @@ class FitPanel:
             self.table.content = _markdown(r, prop)
             self.image.image = img
             self.status.content = (
-                f"fitted {flight.duration:.1f} s of `{flight.vehicle}` "
+                f"fitted {duration:.1f} s of `{clean(name, 80)}` "
                 f"({r.train_samples} samples, {r.test_samples} held out)"
             )
             self.fit_button.disabled = False

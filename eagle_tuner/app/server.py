@@ -36,6 +36,13 @@ class AppOptions:
     #: a json5 Zenoh config for the tuner's session (lab logins, TLS: docs/lab/tuner.json5)
     zenoh_config: str | None = None
     verbose: bool = False
+    #: require the per-launch login token (app/access.py): None = only when `host` is not loopback
+    login: bool | None = None
+    #: extra page origins the websocket accepts, e.g. ("https://lab-pc:8443",) behind a TLS proxy
+    allow_origins: tuple[str, ...] = ()
+    #: PEM certificate chain and key: serve https/wss on `port` (docs/app.md, "Security")
+    tls_cert: str | None = None
+    tls_key: str | None = None
 
 
 class Shared:
@@ -47,6 +54,8 @@ class Shared:
         self.options = options
         self.store = PresetStore(options.presets_root) if options.presets_root else PresetStore()
         self.tabs: dict[int, object] = {}
+        #: clients whose disconnect ran before their tab was registered: the tab is closed at once
+        self.gone: set[int] = set()
         self.tabs_lock = threading.Lock()
         self.ready = threading.Event()
         self.warm_error: str | None = None
@@ -75,10 +84,11 @@ class Shared:
 class AppHandle:
     """A running app; `stop()` (or leaving the `with` block) ends the server and every thread."""
 
-    def __init__(self, server, shared: Shared, warm: threading.Thread):
+    def __init__(self, server, shared: Shared, warm: threading.Thread, gate):
         self.server = server
         self.shared = shared
         self._warm = warm
+        self.gate = gate  #: the access rules (app/access.py); gate.token is the login token or None
 
     @property
     def port(self) -> int:
@@ -87,7 +97,17 @@ class AppHandle:
     @property
     def url(self) -> str:
         host = self.shared.options.host
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        scheme = "https" if self.shared.options.tls_cert else "http"
+        if host in ("0.0.0.0", "", "::"):
+            host = "127.0.0.1"
+        elif ":" in host:
+            host = f"[{host}]"
+        return f"{scheme}://{host}:{self.port}"
+
+    @property
+    def login_url(self) -> str:
+        """The URL to open: with the login token when one is required (app/access.py)."""
+        return self.url + (self.gate.login_path() if self.gate.token else "")
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
         return self.shared.ready.wait(timeout)
@@ -122,30 +142,100 @@ def _warm_up(shared: Shared) -> None:
             tab.on_ready()
 
 
-def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandle:
-    import viser
+def _tls_context(options: AppOptions):
+    if options.tls_cert is None and options.tls_key is None:
+        return None
+    if not (options.tls_cert and options.tls_key):
+        raise ValueError("tls: expected both a certificate (--tls-cert) and a key (--tls-key), got one")
+    import ssl
 
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    try:
+        ctx.load_cert_chain(options.tls_cert, options.tls_key)
+    except (OSError, ssl.SSLError) as e:
+        raise ValueError(
+            f"tls: cannot load certificate {options.tls_cert!r} with key {options.tls_key!r}: {e}"
+        ) from None
+    return ctx
+
+
+#: Largest upload any control accepts (the Fit tab's MCAP is the big one: app/panels_fit.py). An
+#: upload declaring more is dropped before viser buffers any of it.
+MAX_UPLOAD_BYTES = 64 * 2**20
+
+
+def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> None:
+    from .text import clean
+
+    with shared.tabs_lock:
+        tab = shared.tabs.get(client_id)
+    if tab is None:
+        return
+    threading.Thread(
+        target=tab.client.add_notification,
+        args=(
+            "Upload refused",
+            f"{clean(name, 80)} is {size / 2**20:.1f} MiB; expected at most {MAX_UPLOAD_BYTES // 2**20} MiB",
+        ),
+        kwargs={"color": "red", "auto_close_seconds": 10.0},
+        daemon=True,
+    ).start()
+
+
+def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandle:
+    """Serve the page; ValueError for bad access/TLS options, OSError if the port is taken."""
+    from ._viser_private import start_server
+    from .access import Gate
     from .tab import Tab
 
     # A tab's render loop or details timer may send once more while its browser closes; viser then
     # warns that the message will not be delivered, which for a closed tab is what should happen.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
-    server = viser.ViserServer(
-        host=options.host, port=options.port, label="eagle_tuner", verbose=options.verbose
+    gate = Gate.for_host(options.host, login=options.login, origins=options.allow_origins)
+    server = start_server(
+        host=options.host,
+        port=options.port,
+        label="eagle_tuner",
+        verbose=options.verbose,
+        gate=gate,
+        ssl_context=_tls_context(options),
+        max_upload_bytes=MAX_UPLOAD_BYTES,
+        on_upload_refused=lambda cid, name, size: _upload_refused(shared, cid, name, size),
     )
+    if options.port != 0 and server.get_port() != options.port:
+        # viser moves to the next free port on its own; a lab's bookmarks and proxy would then miss.
+        moved = server.get_port()
+        server.stop()
+        raise OSError(98, f"port {options.port} is in use (viser would have moved to {moved})")
     server.initial_camera.position = (0.75, -0.95, 1.05)
     server.initial_camera.look_at = (0.0, 0.0, 0.6)
     shared = Shared(server, preset, options)
 
     @server.on_client_connect
     def _(client) -> None:
+        cid = client.client_id
+        with shared.tabs_lock:
+            if cid in shared.gone:  # closed before its tab was even started
+                shared.gone.discard(cid)
+                return
         try:
             tab = Tab(client, shared, shared.preset)
         except Exception as e:  # never let one tab's failure take the server down
+            with shared.tabs_lock:
+                shared.gone.discard(cid)
             client.add_notification("This tab could not be built", f"{type(e).__name__}: {e}", color="red")
             raise
         with shared.tabs_lock:
-            shared.tabs[client.client_id] = tab
+            # The disconnect may have run while the tab was built (a socket closed within ~0.2 s):
+            # then nobody would ever close this tab, its live simulation would run on (issue 11 item 5).
+            orphan = cid in shared.gone
+            shared.gone.discard(cid)
+            if not orphan:
+                shared.tabs[cid] = tab
+        if orphan:
+            tab.close()
+            return
         if shared.ready.is_set():
             tab.on_ready()
 
@@ -153,12 +243,14 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     def _(client) -> None:
         with shared.tabs_lock:
             tab = shared.tabs.pop(client.client_id, None)
+            if tab is None:
+                shared.gone.add(client.client_id)
         if tab is not None:
             tab.close()
 
     warm = threading.Thread(target=_warm_up, args=(shared,), name="eagle-warmup", daemon=True)
     warm.start()
-    return AppHandle(server, shared, warm)
+    return AppHandle(server, shared, warm, gate)
 
 
 def serve_forever(handle: AppHandle) -> None:

@@ -37,7 +37,10 @@ def register(subparsers) -> None:
         description="Serve the browser tuning page; by default with an embedded simulated vehicle.",
     )
     p.add_argument(
-        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default 127.0.0.1: this machine only); any other needs the login URL "
+        "printed at start",
     )
     p.add_argument(
         "--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)"
@@ -63,6 +66,24 @@ def register(subparsers) -> None:
         metavar="FILE",
         help="json5 Zenoh config for the tuner's session, e.g. a lab login (docs/lab/tuner.json5)",
     )
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="another page origin the websocket accepts, e.g. https://lab-pc:8443 for a TLS proxy "
+        "in front (repeatable; docs/app.md, Security)",
+    )
+    p.add_argument(
+        "--login",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="require the per-launch login token (default: only when --host is not loopback)",
+    )
+    p.add_argument(
+        "--tls-cert", default=None, metavar="PEM", help="serve https/wss with this certificate chain"
+    )
+    p.add_argument("--tls-key", default=None, metavar="PEM", help="the private key of --tls-cert")
     p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
     p.add_argument(
         "--frame-cap",
@@ -89,6 +110,30 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
+
+
+def _announce_page(handle, preset, args) -> None:
+    """Where the page is; beyond loopback a warning and the login URL (the token is in it)."""
+    from ..app.access import is_loopback
+
+    print(
+        f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
+        flush=True,
+    )
+    if not is_loopback(args.host):
+        plain = not args.tls_cert
+        print(
+            f"eagle_tuner: WARNING: the page is served on {args.host}, beyond this machine: whoever "
+            "has the login URL can arm and push to vehicles"
+            + (
+                "; traffic is NOT encrypted (use --tls-cert/--tls-key or a TLS proxy, docs/app.md)"
+                if plain
+                else ""
+            ),
+            flush=True,
+        )
+    if handle.gate.token:
+        print(f"eagle_tuner: login URL (keep it private): {handle.login_url}", flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -124,16 +169,19 @@ def run(args: argparse.Namespace) -> int:
                 allow_remote=args.allow_remote,
                 zenoh_config=args.zenoh_config,
                 frame_cap=args.frame_cap,
+                login=args.login,
+                allow_origins=tuple(args.allow_origin),
+                tls_cert=args.tls_cert,
+                tls_key=args.tls_key,
             ),
         )
+    except ValueError as e:
+        raise ArgumentError(f"eagle-tuner app: error: {e}") from None
     except OSError as e:
         raise ArgumentError(
             f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}"
         ) from None
-    print(
-        f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
-        flush=True,
-    )
+    _announce_page(handle, preset, args)
     threading.Thread(target=_announce_ready, args=(handle,), daemon=True).start()
     serve_forever(handle)
     return 0

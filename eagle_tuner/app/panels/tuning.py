@@ -86,11 +86,15 @@ class TuningPanel:
 
     def input_ids(self) -> list[str]:
         """viser's element ids of the controls whose edits are answered with a new design."""
-        return [h._impl.uuid for h in self.handles.values()]
+        from .._viser_private import element_id
+
+        return [element_id(h) for h in self.handles.values()]
 
     def answer_ids(self) -> list[str]:
         """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
-        return [h._impl.uuid for h in (self.gains, self.summary, self.status)]
+        from .._viser_private import element_id
+
+        return [element_id(h) for h in (self.gains, self.summary, self.status)]
 
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):
