@@ -92,7 +92,7 @@ class ViserSocket:
     as a browser does, which fire the handles' on_update callbacks.
     """
 
-    def __init__(self, port: int):
+    def __init__(self, port: int, *, path: str = "", origin: str | None = None, headers=None, ssl=None):
         import threading
 
         import msgspec.msgpack
@@ -103,12 +103,16 @@ class ViserSocket:
         self._msgpack = msgspec.msgpack
         self._zstd = zstandard.ZstdDecompressor()
         self.ws = connect(
-            f"ws://127.0.0.1:{port}",
+            f"{'wss' if ssl is not None else 'ws'}://127.0.0.1:{port}{path}",
             subprotocols=[f"viser-v{viser.__version__}"],
             max_size=None,
             open_timeout=10,
+            origin=origin,
+            additional_headers=headers,
+            ssl=ssl,
         )
         self.messages: list[dict] = []
+        self.closed_by: Exception | None = None
         self._lock = threading.Lock()
         self._closed = False
         self._rx = threading.Thread(target=self._receive, daemon=True)
@@ -134,7 +138,8 @@ class ViserSocket:
                 raw = self.ws.recv(timeout=0.5)
             except TimeoutError:
                 continue
-            except Exception:
+            except Exception as e:
+                self.closed_by = e  # e.g. ConnectionClosedError(1011) when the server dropped us
                 return
             n_inner = int.from_bytes(raw[0:8], "little")
             n_comp = int.from_bytes(raw[8:16], "little")
@@ -145,6 +150,11 @@ class ViserSocket:
 
     def send(self, message: dict) -> None:
         self.ws.send(self._msgpack.encode(message))
+
+    @property
+    def alive(self) -> bool:
+        """The server has not closed this connection."""
+        return self.closed_by is None and self._rx.is_alive()
 
     def set_value(self, uuid: str, value) -> None:
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
