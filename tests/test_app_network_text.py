@@ -1,0 +1,135 @@
+"""One string from the network must not kick everyone (issue 11 item 6).
+
+The attack: a GainSet with ``"author": "\\ud800"`` (a lone surrogate, valid JSON) was applied; the
+notification of the new active set made viser's encoder raise and every tab was disconnected
+(1011); with ``"preset": "\\ud800"`` every Push click disconnected that tab. Here a foreign
+"vehicle" that checks nothing (a raw Zenoh session: liveliness token, a gains queryable, puts on
+gains/active and telemetry) sends those strings to an app with two tabs (viser's websocket driven
+from Python); both tabs stay connected and show the text cleaned (U+FFFD).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from browser_helpers import ViserSocket, wait_for
+from link_helpers import gainset, raw_session
+
+from eagle_tuner.app.server import AppOptions, start_app
+from eagle_tuner.core import presets
+from eagle_tuner.link.config import free_loopback_endpoint
+
+pytestmark = pytest.mark.timeout(120)
+
+VEHICLE = "evil-1"
+
+
+def _bad_gainset(n: int) -> bytes:
+    """A GainSet whose text fields are lone surrogates, as JSON escapes (what a foreign vehicle sends)."""
+    gs = gainset()
+    gs["author"] = "\ud800"
+    gs["preset"] = "\ud800<style>*{display:none}</style>"
+    gs["id"] = f"{n:016x}"  # a new id each time: the tuner notifies only a change
+    return json.dumps(gs).encode()  # ensure_ascii: "\ud800" goes out as the escape sequence
+
+
+def _telemetry(seq: int) -> bytes:
+    return json.dumps(
+        {
+            "schema": "eagle.telemetry/1",
+            "vehicle": VEHICLE,
+            "seq": seq,
+            "t": seq / 238.0,
+            "q": [1.0, 0.0, 0.0, 0.0],
+            "w": [0.0, 0.0, 0.0],
+            "n_hat": [0.0, 0.0, 0.0],
+            "u": [0.0, 0.0, 0.0],
+            "q_ref": [1.0, 0.0, 0.0, 0.0],
+            "gains_id": "\ud800\x1b[2J",
+            "armed": False,
+            "thrust": 0.0,
+        }
+    ).encode()
+
+
+def _notes(sock) -> list[str]:
+    return [f"{n['props']['title']}: {n['props']['body']}" for n in sock.of_type("NotificationShowMessage")]
+
+
+def _markdowns(sock) -> list[str]:
+    out = [m["props"].get("_markdown", "") for m in sock.of_type("GuiMarkdownMessage")]
+    out += [u.get("_markdown", "") for u in (m["updates"] for m in sock.of_type("GuiUpdateMessage"))]
+    return out
+
+
+def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
+    ep = free_loopback_endpoint()
+    with raw_session(listen=[ep]) as z:
+        token = z.liveliness().declare_token(f"eagle/{VEHICLE}/alive")
+        current = {"payload": _bad_gainset(1)}
+        queryable = z.declare_queryable(
+            f"eagle/{VEHICLE}/gains", lambda q: q.reply(q.key_expr, current["payload"])
+        )
+        handle = start_app(
+            presets.load("eagle-2018"),
+            options=AppOptions(port=0, connect=(ep,), sim_vehicle=False, live_sim=False),
+        )
+        socks = []
+        try:
+            assert handle.wait_ready(60.0) and handle.shared.link is not None, handle.shared.warm_error
+            for _ in range(2):
+                before = set(handle.shared.tabs)
+                s = ViserSocket(handle.port)
+                s.tab = handle.shared.tabs[wait_for(lambda b=before: set(handle.shared.tabs) - b, 10.0).pop()]
+                socks.append(s)
+            for s in socks:
+                wait_for(lambda s=s: s.tab.panels["Vehicle"].vehicle() == VEHICLE, 20.0)
+            # The new active set is announced to every tab.
+            n = 2
+            while not all(any("new active gains" in x for x in _notes(s)) for s in socks):
+                current["payload"] = _bad_gainset(n)
+                z.put(f"eagle/{VEHICLE}/gains/active", current["payload"])
+                n += 1
+                time.sleep(0.3)
+                assert n < 40, "no notification of the new active set"
+            for i in range(20):
+                z.put(f"eagle/{VEHICLE}/telemetry", _telemetry(i))
+            time.sleep(1.0)
+            for s in socks:
+                assert s.alive, f"a tab was disconnected: {s.closed_by!r}"
+                note = next(x for x in _notes(s) if "new active gains" in x)
+                assert "by \ufffd" in note and "\ud800" not in note
+                assert "<style" not in note  # a tag from the network is never markup on the page
+            # Push on one tab: the confirmation shows the vehicle's preset; the tab stays.
+            tab = socks[0].tab
+            socks[0].set_value(tab.panels["Vehicle"].push._impl.uuid, True)
+            wait_for(lambda: any("|preset|\ufffd" in m for m in _markdowns(socks[0])), 10.0)
+            time.sleep(0.5)
+            assert all(s.alive for s in socks)
+            # Telemetry's text reaches the tabs cleaned as well.
+            tm = handle.shared.link.feed(VEHICLE).latest()
+            assert tm is not None and tm.gains_id == "\ufffd [2J"
+        finally:
+            for s in socks:
+                s.close()
+            handle.stop()
+            queryable.undeclare()
+            token.undeclare()
+
+
+def test_clean_rules():
+    from eagle_tuner.app.text import MAX_CHARS, clean, clean_obj
+
+    assert clean("sim-1") == "sim-1"
+    assert clean("\ud800x") == "\ufffdx"
+    assert clean("😀") == "😀"  # a real character outside the BMP is kept
+    assert clean("a\nb\x00c\x1b\u202ed") == "a b c  d"
+    assert clean("<img src=x onerror=alert(1)>") == "\u2039img src=x onerror=alert(1)>"
+    assert clean("|u| <= 1000 and a < b") == "|u| <= 1000 and a < b"
+    assert len(clean("x" * 10**7)) == MAX_CHARS
+    gs = {"id": "ab", "K": [[1.0, 2.0]], "author": "ok"}
+    assert clean_obj(gs) is gs  # nothing to change: no copy
+    bad = clean_obj({"id": "ab", "meta": {"who": ["\udfff"]}})
+    assert bad == {"id": "ab", "meta": {"who": ["\ufffd"]}}
