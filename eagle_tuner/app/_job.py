@@ -75,13 +75,22 @@ def _child(conn, target, args, limits: WorkerLimits) -> None:
     except (OSError, ValueError):  # a platform without these limits: the wall limit still holds
         pass
     try:
-        conn.send(("ok", target(*args)))
+        outcome = ("ok", target(*args))
     except MemoryError:
-        conn.send(("memory", f"more than {limits.memory_bytes // 2**20} MiB of memory needed"))
+        outcome = ("memory", f"more than {limits.memory_bytes // 2**20} MiB of memory needed")
     except BaseException as e:  # noqa: BLE001 - everything reaches the page as one line
-        conn.send(("error", (type(e).__name__, str(e).splitlines()[0] if str(e) else "")))
+        outcome = ("error", (type(e).__name__, str(e).splitlines()[0] if str(e) else ""))
+    # Out of the except blocks: the failed job's frames (and the memory they hold) are released.
+    try:
+        conn.send(outcome)
+    except MemoryError:
+        os._exit(_NO_MEMORY)
     finally:
         conn.close()
+
+
+#: The worker's exit code when even its answer did not fit in its memory limit.
+_NO_MEMORY = 3
 
 
 def run_in_worker(
@@ -140,4 +149,6 @@ def _died(code, limits: WorkerLimits) -> str:
                 f"stopped: more than {limits.cpu_s} s of CPU or {limits.memory_bytes // 2**20} MiB of memory"
             )
         return f"the worker died ({signal.Signals(sig).name})"
-    return f"the worker ended without an answer (exit code {code}; memory limit {limits.memory_bytes // 2**20} MiB)"
+    if code == _NO_MEMORY:
+        return f"more than {limits.memory_bytes // 2**20} MiB of memory needed"
+    return f"the worker ended without an answer (exit code {code})"
