@@ -30,7 +30,7 @@ PROTO = [f"viser-v{viser.__version__}"]
 
 
 def _options(**kw) -> AppOptions:
-    return AppOptions(port=0, sim_vehicle=False, connect=(), live_sim=False, **kw)
+    return AppOptions(**{"port": 0, "sim_vehicle": False, "connect": (), "live_sim": False, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -215,3 +215,22 @@ def test_bad_tls_options_are_refused_in_one_line(tmp_path):
     bad.write_text("not a certificate")
     with pytest.raises(ValueError, match="cannot load certificate"):
         start_app(presets.load("eagle-2018"), options=_options(tls_cert=str(bad), tls_key=str(bad)))
+
+
+def test_a_busy_port_is_refused_not_moved(app):
+    with pytest.raises(OSError, match=f"port {app.port} is in use"):
+        start_app(presets.load("eagle-2018"), options=_options(port=app.port))
+
+
+def test_the_command_prints_the_warning_and_the_login_url(login_app, capsys):
+    import argparse
+
+    from eagle_tuner.cli.app import _announce_page
+
+    preset = presets.load("eagle-2018")
+    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert=None))
+    out = capsys.readouterr().out
+    assert "WARNING: the page is served on lab-pc" in out and "NOT encrypted" in out
+    assert f"login URL (keep it private): {login_app.login_url}" in out
+    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert="c.pem"))
+    assert "NOT encrypted" not in capsys.readouterr().out
