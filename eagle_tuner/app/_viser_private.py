@@ -144,27 +144,44 @@ def refusals() -> int:
 # -- text that msgpack cannot encode -------------------------------------------------------------
 
 
+_PLAIN = (int, float, bool, bytes, type(None))
+
+
 def _clean(obj: Any, depth: int = 0) -> Any:
-    """`obj` with lone surrogates in its strings replaced by U+FFFD; the same object if none."""
+    """`obj` with lone surrogates in its strings replaced by U+FFFD; the same object if none.
+    Cheap on what the page gets most (poses, arrays, ASCII text): about 2-10 us a message."""
     if isinstance(obj, str):
         return obj if obj.isascii() or not _SURROGATE.search(obj) else _SURROGATE.sub("\ufffd", obj)
-    if depth > 6:
+    if isinstance(obj, _PLAIN) or depth > 6:
         return obj
     if isinstance(obj, dict):
-        out = {k: _clean(v, depth + 1) for k, v in obj.items()}
-        return obj if all(out[k] is v for k, v in obj.items()) else out
+        changed = None
+        for k, v in obj.items():
+            c = _clean(v, depth + 1)
+            if c is not v:
+                changed = changed or dict(obj)
+                changed[k] = c
+        return obj if changed is None else changed
     if isinstance(obj, (list, tuple)):
+        if not obj or isinstance(obj[0], _PLAIN):  # numbers (a pose, a color): nothing to clean
+            if all(isinstance(v, _PLAIN) for v in obj):
+                return obj
         items = [_clean(v, depth + 1) for v in obj]
         if all(a is b for a, b in zip(items, obj)):
             return obj
-        return type(obj)(items) if isinstance(obj, list) else tuple(items)
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return items if isinstance(obj, list) else tuple(items)
+    fields = getattr(type(obj), "__dataclass_fields__", None)
+    if fields is not None:
         changes = {}
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
+        for name, f in fields.items():
+            if not f.init:
+                continue
+            v = getattr(obj, name)
+            if isinstance(v, _PLAIN):
+                continue
             c = _clean(v, depth + 1)
             if c is not v:
-                changes[f.name] = c
+                changes[name] = c
         return dataclasses.replace(obj, **changes) if changes else obj
     return obj
 

@@ -12,6 +12,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from ..core.presets import Preset, PresetStore
 from .preview import linear_step
@@ -53,7 +54,7 @@ class Shared:
         self.preset = preset
         self.options = options
         self.store = PresetStore(options.presets_root) if options.presets_root else PresetStore()
-        self.tabs: dict[int, object] = {}
+        self.tabs: dict[int, Any] = {}  #: client id -> Tab
         #: clients whose disconnect ran before their tab was registered: the tab is closed at once
         self.gone: set[int] = set()
         self.tabs_lock = threading.Lock()

@@ -81,7 +81,7 @@ def clean_obj(obj: T, depth: int = 0) -> T:
             c = clean_obj(v, depth + 1)
             if c is not v:
                 changes[f.name] = c
-        return dataclasses.replace(obj, **changes) if changes else obj  # type: ignore[type-var]
+        return dataclasses.replace(obj, **changes) if changes else obj
     if isinstance(obj, BaseException):
         for name in ("code", "reason"):
             v = getattr(obj, name, None)
