@@ -133,3 +133,34 @@ def test_clean_rules():
     assert clean_obj(gs) is gs  # nothing to change: no copy
     bad = clean_obj({"id": "ab", "meta": {"who": ["\udfff"]}})
     assert bad == {"id": "ab", "meta": {"who": ["\ufffd"]}}
+
+
+def test_a_message_viser_cannot_encode_never_drops_the_tab():
+    """The last line (app/_viser_private.guard_text): whatever path a bad string or a huge integer
+    takes to a tab, that tab and the others stay connected."""
+    handle = start_app(
+        presets.load("eagle-2018"),
+        options=AppOptions(port=0, connect=(), sim_vehicle=False, live_sim=False),
+    )
+    socks = []
+    try:
+        for _ in range(2):
+            before = set(handle.shared.tabs)
+            s = ViserSocket(handle.port)
+            s.tab = handle.shared.tabs[wait_for(lambda b=before: set(handle.shared.tabs) - b, 10.0).pop()]
+            socks.append(s)
+        tab = socks[0].tab
+        tab.client.add_notification("bad \ud800 title", "body \udfff")
+        md = tab.client.gui.add_markdown("a \ud800 b")
+        n = tab.client.gui.add_number("n", initial_value=1)
+        n.value = 10**30  # beyond msgpack's 64-bit integers
+        handle.server.gui.add_markdown("to everyone \ud800")  # the broadcast
+        wait_for(lambda: any("\ufffd" in x for x in _notes(socks[0])), 10.0)
+        wait_for(lambda: any("to everyone \ufffd" in m for m in _markdowns(socks[1])), 10.0)
+        time.sleep(0.5)
+        assert all(s.alive for s in socks), [s.closed_by for s in socks]
+        assert any(m.get("uuid") == md._impl.uuid for m in socks[0].of_type("GuiMarkdownMessage"))
+    finally:
+        for s in socks:
+            s.close()
+        handle.stop()

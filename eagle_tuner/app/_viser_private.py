@@ -10,11 +10,13 @@ Why they are needed, each a thing viser 1.1 has no public call for:
   lock, restored at once; viser's constructor returns only once bound), and the wrapper puts our
   `Gate` in front of viser's own handler and adds ``ssl=`` for built-in TLS. If viser stops calling
   ``serve`` that way the wrapper is never used, and `start_server` refuses to run (fails closed).
-- `guard_text`: every message to a tab passes ``WebsockClientConnection.queue_message``; a string
+- `guard_text`: every message to a tab is turned into plain data by
+  ``viser.infra._messages.Message.as_serializable_dict`` just before msgpack encodes it; a string
   there that msgpack cannot encode (a lone surrogate) made viser's sender raise and drop the
   connection, and as every tab got the same notification, every tab. app/text.py cleans network
-  text at its sources; this is the last line, on each connection and the broadcast, so one bad
-  string is replaced rather than disconnecting anyone.
+  text at its sources; this is the last line, installed once on that method (at send time, since
+  viser mutates a queued message's props in place when a handle changes), so one bad string is
+  replaced rather than disconnecting anyone. Integers beyond msgpack's 64 bits become floats.
 - `limit_uploads`: viser buffers an upload's parts in memory until the declared size arrived, with
   no limit; the app drops a ``FileTransferStartUpload`` declaring more than its limit, at the
   connection's incoming-message dispatch, so the parts that follow are ignored (viser drops parts
@@ -152,6 +154,8 @@ def _clean(obj: Any, depth: int = 0) -> Any:
     Cheap on what the page gets most (poses, arrays, ASCII text): about 2-10 us a message."""
     if isinstance(obj, str):
         return obj if obj.isascii() or not _SURROGATE.search(obj) else _SURROGATE.sub("\ufffd", obj)
+    if type(obj) is int and not -(2**63) <= obj < 2**64:  # msgpack's integers end there
+        return float(obj) if obj.bit_length() < 1000 else (float("inf") if obj > 0 else float("-inf"))
     if isinstance(obj, _PLAIN) or depth > 6:
         return obj
     if isinstance(obj, dict):
@@ -163,8 +167,8 @@ def _clean(obj: Any, depth: int = 0) -> Any:
                 changed[k] = c
         return obj if changed is None else changed
     if isinstance(obj, (list, tuple)):
-        if not obj or isinstance(obj[0], _PLAIN):  # numbers (a pose, a color): nothing to clean
-            if all(isinstance(v, _PLAIN) for v in obj):
+        if not obj or type(obj[0]) is float:  # a pose, a color: nothing to clean
+            if all(type(v) is float for v in obj):
                 return obj
         items = [_clean(v, depth + 1) for v in obj]
         if all(a is b for a, b in zip(items, obj)):
@@ -177,7 +181,7 @@ def _clean(obj: Any, depth: int = 0) -> Any:
             if not f.init:
                 continue
             v = getattr(obj, name)
-            if isinstance(v, _PLAIN):
+            if isinstance(v, _PLAIN) and type(v) is not int:
                 continue
             c = _clean(v, depth + 1)
             if c is not v:
@@ -186,18 +190,28 @@ def _clean(obj: Any, depth: int = 0) -> Any:
     return obj
 
 
-def guard_text(queue_message: Callable[[Any], None]) -> Callable[[Any], None]:
-    """`queue_message` that first replaces strings msgpack cannot encode (see the module doc)."""
+_guard_lock = threading.Lock()
 
-    def guarded(message) -> None:
-        try:
-            cleaned = _clean(message)
-        except Exception:  # noqa: BLE001 - never lose a message to the guard itself
-            cleaned = message
-        queue_message(cleaned)
 
-    guarded.__eagle_guarded__ = True  # type: ignore[attr-defined]
-    return guarded
+def guard_text() -> None:
+    """Install the send-time guard (module doc) once per process; idempotent."""
+    from viser.infra import _messages as infra_messages
+
+    with _guard_lock:
+        original = infra_messages.Message.as_serializable_dict
+        if getattr(original, "__eagle_guarded__", False):
+            return
+
+        def as_serializable_dict(self, binary_buffers=None):
+            out = original(self, binary_buffers)
+            try:
+                return _clean(out)
+            except Exception:  # noqa: BLE001 - never lose a message to the guard itself
+                return out
+
+        as_serializable_dict.__eagle_guarded__ = True  # type: ignore[attr-defined]
+        as_serializable_dict.__wrapped__ = original  # type: ignore[attr-defined]
+        infra_messages.Message.as_serializable_dict = as_serializable_dict  # type: ignore[method-assign]
 
 
 def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):
@@ -219,19 +233,20 @@ def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):
 
 def _guard_connections(server, max_upload_bytes, on_upload_refused) -> None:
     ws = server._websock_server
-    ws.queue_message = guard_text(ws.queue_message)
+    guard_text()
     if max_upload_bytes is not None:
         ws._handle_incoming_message = limit_uploads(
             ws._handle_incoming_message, max_upload_bytes, on_upload_refused
         )
 
+    if max_upload_bytes is None:
+        return
+
     async def on_connect(conn) -> None:
         # First of viser's own connect callbacks: before its ClientHandle (and our Tab) exist.
-        conn.queue_message = guard_text(conn.queue_message)
-        if max_upload_bytes is not None:
-            conn._handle_incoming_message = limit_uploads(
-                conn._handle_incoming_message, max_upload_bytes, on_upload_refused
-            )
+        conn._handle_incoming_message = limit_uploads(
+            conn._handle_incoming_message, max_upload_bytes, on_upload_refused
+        )
 
     ws._client_connect_cb.insert(0, on_connect)
 
