@@ -196,3 +196,16 @@ def test_an_upload_declaring_more_than_the_limit_is_dropped_with_a_notice(app):
         assert fit.status.content == status and not fit._job.running  # nothing was fitted
     finally:
         sock.close()
+
+
+def test_closing_the_tab_ends_its_upload_worker(app):
+    import multiprocessing
+
+    sock = _tab(app)
+    fit = sock.tab.panels["Fit"]
+    _upload(sock, fit.upload._impl.uuid, "bomb.mcap", bomb_mcap())
+    wait_for(lambda: fit._job.running and multiprocessing.active_children(), 20.0)
+    sock.close()
+    wait_for(lambda: not fit._job.running, 20.0)
+    wait_for(lambda: not multiprocessing.active_children(), 10.0)
+    assert "cancelled" in fit.status.content

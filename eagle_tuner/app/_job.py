@@ -4,7 +4,7 @@
 separate, limited process: what a file from the browser makes us do (an uploaded MCAP's
 decompression and fit) must not take the memory, the GIL or the cores the other tabs' answers
 need (issue 11 item 7: a 33 KB upload that inflates to 1 GiB added 1 GB to the app and other tabs'
-round trips rose from 13 ms to 90-350 ms). The worker is a fresh interpreter (spawn), niced,
+round trips rose from 13 ms to 90-350 ms). The worker is a fresh interpreter (spawn), at the lowest priority,
 with an address-space and a CPU-time limit, killed at a wall-clock limit; at most `MAX_WORKERS`
 run at once in the app, so uploads from many tabs queue nowhere: the next is refused at once.
 """
@@ -52,7 +52,7 @@ class WorkerLimits:
     memory_bytes: int = 1536 * 2**20  #: address space of the worker (numpy and matplotlib need ~0.6 GiB)
     cpu_s: int = 120  #: CPU seconds before the kernel stops it
     wall_s: float = 180.0  #: seconds before it is killed
-    nice: int = 10  #: scheduling: the app's own threads (the tabs) come first
+    nice: int = 19  #: scheduling: the lowest priority, the app's own threads (the tabs) come first
 
 
 class WorkerFailed(RuntimeError):
@@ -98,10 +98,12 @@ def run_in_worker(
     *args,
     limits: WorkerLimits = WorkerLimits(),
     progress: Callable[[float], None] | None = None,
+    cancel: threading.Event | None = None,
 ):
     """`target(*args)` in a limited worker process (module doc); its result, or its exception
     re-raised here, or WorkerFailed with a one-line reason. `target` and `args` must pickle
-    (a module-level function). `progress(seconds)` is called about once a second while it runs."""
+    (a module-level function). `progress(seconds)` is called about once a second while it runs;
+    `cancel` set (the tab closed) kills the worker within about a second (WorkerFailed)."""
     if not _slots.acquire(blocking=False):
         raise WorkerFailed("another upload or fit is being processed in this app; try again when it ends")
     try:
@@ -112,8 +114,10 @@ def run_in_worker(
         child.close()
         t0 = time.monotonic()
         try:
-            while not parent.poll(1.0):
+            while not parent.poll(0.5):
                 elapsed = time.monotonic() - t0
+                if cancel is not None and cancel.is_set():
+                    raise WorkerFailed("cancelled")
                 if not proc.is_alive():
                     raise WorkerFailed(_died(proc.exitcode, limits))
                 if elapsed > limits.wall_s:

@@ -59,6 +59,7 @@ class FitPanel:
         self._apply = apply_preset
         self._lock = threading.Lock()
         self._job = BackgroundJob("fit-panel")
+        self._cancel = threading.Event()  # set when the tab closes: its worker is killed
         self.result = None
         self.proposal = None
         self.error: str | None = None
@@ -126,6 +127,7 @@ class FitPanel:
         return self._job.wait(timeout)
 
     def close(self) -> None:
+        self._cancel.set()
         self.wait(10.0)
 
     def apply(self) -> bool:
@@ -145,7 +147,7 @@ class FitPanel:
 
         try:
             duration, name, r, prop, img = run_in_worker(
-                _fit_file, path, preset, vehicle, limits=FIT_LIMITS, progress=progress
+                _fit_file, path, preset, vehicle, limits=FIT_LIMITS, progress=progress, cancel=self._cancel
             )
         except WorkerFailed as e:  # a FitError is the expected case; limits and anything else are shown too
             msg = clean(str(e) if e.kind in ("FitError", "") else f"{e.kind}: {e}")
