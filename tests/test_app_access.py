@@ -234,3 +234,11 @@ def test_the_command_prints_the_warning_and_the_login_url(login_app, capsys):
     assert f"login URL (keep it private): {login_app.login_url}" in out
     _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert="c.pem"))
     assert "NOT encrypted" not in capsys.readouterr().out
+
+
+def test_a_bad_allow_origin_is_one_line_and_exit_2():
+    from link_helpers import run_cli
+
+    r = run_cli("app", "--port", "0", "--no-sim-vehicle", "--allow-origin", "lab-pc")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].startswith("eagle-tuner app: error: --allow-origin 'lab-pc'")

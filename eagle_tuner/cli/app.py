@@ -133,7 +133,16 @@ def _announce_page(handle, preset, args) -> None:
             flush=True,
         )
     if handle.gate.token:
-        print(f"eagle_tuner: login URL (keep it private): {handle.login_url}", flush=True)
+        url = handle.login_url
+        if args.host in (
+            "0.0.0.0",
+            "",
+            "::",
+        ):  # every interface: the address others use is this machine's name
+            import socket
+
+            url = url.replace("127.0.0.1", socket.gethostname(), 1)
+        print(f"eagle_tuner: login URL (keep it private): {url}", flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
