@@ -32,8 +32,9 @@ def have_chromium() -> bool:
 
 
 @contextlib.contextmanager
-def chromium_context(*, width: int = 1280, height: int = 820):
-    """A persistent Playwright context on a fresh profile; everything is closed and removed after."""
+def chromium_context(*, width: int = 1280, height: int = 820, **options):
+    """A persistent Playwright context on a fresh profile; everything is closed and removed after.
+    `options` go to Playwright's launch_persistent_context (e.g. ignore_https_errors=True)."""
     from playwright.sync_api import sync_playwright
 
     profile = tempfile.mkdtemp(prefix="eagle-chromium-")
@@ -46,6 +47,7 @@ def chromium_context(*, width: int = 1280, height: int = 820):
                 headless=True,
                 viewport={"width": width, "height": height},
                 accept_downloads=True,
+                **options,
             )
             try:
                 yield ctx

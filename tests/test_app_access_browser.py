@@ -136,3 +136,35 @@ def test_with_the_login_the_page_shows_nothing_without_the_token():
             wait_for(lambda: len(handle.shared.tabs) == 2, 10.0)
     finally:
         handle.stop()
+
+
+def test_over_tls_the_page_logs_in_and_works_in_chromium(tmp_path):
+    import subprocess
+
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=127.0.0.1",
+         "-addext", "subjectAltName=IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
+        check=True,
+        capture_output=True,
+    )  # fmt: skip
+    handle = start_app(
+        presets.load("eagle-2018"),
+        options=AppOptions(
+            port=0,
+            connect=(),
+            sim_vehicle=False,
+            live_sim=False,
+            login=True,
+            tls_cert=str(cert),
+            tls_key=str(key),
+        ),
+    )
+    try:
+        assert handle.login_url.startswith("https://127.0.0.1:")
+        with chromium_context(ignore_https_errors=True) as ctx:  # a self-signed certificate
+            page = open_app(ctx, handle.login_url)  # https, then viser's client opens wss
+            assert page.url.startswith("https://") and "token" not in page.url
+            wait_for(lambda: len(handle.shared.tabs) == 1, 10.0)
+    finally:
+        handle.stop()
