@@ -32,8 +32,9 @@ def have_chromium() -> bool:
 
 
 @contextlib.contextmanager
-def chromium_context(*, width: int = 1280, height: int = 820):
-    """A persistent Playwright context on a fresh profile; everything is closed and removed after."""
+def chromium_context(*, width: int = 1280, height: int = 820, **options):
+    """A persistent Playwright context on a fresh profile; everything is closed and removed after.
+    `options` go to Playwright's launch_persistent_context (e.g. ignore_https_errors=True)."""
     from playwright.sync_api import sync_playwright
 
     profile = tempfile.mkdtemp(prefix="eagle-chromium-")
@@ -46,6 +47,7 @@ def chromium_context(*, width: int = 1280, height: int = 820):
                 headless=True,
                 viewport={"width": width, "height": height},
                 accept_downloads=True,
+                **options,
             )
             try:
                 yield ctx
@@ -92,7 +94,7 @@ class ViserSocket:
     as a browser does, which fire the handles' on_update callbacks.
     """
 
-    def __init__(self, port: int):
+    def __init__(self, port: int, *, path: str = "", origin: str | None = None, headers=None, ssl=None):
         import threading
 
         import msgspec.msgpack
@@ -103,12 +105,16 @@ class ViserSocket:
         self._msgpack = msgspec.msgpack
         self._zstd = zstandard.ZstdDecompressor()
         self.ws = connect(
-            f"ws://127.0.0.1:{port}",
+            f"{'wss' if ssl is not None else 'ws'}://127.0.0.1:{port}{path}",
             subprotocols=[f"viser-v{viser.__version__}"],
             max_size=None,
             open_timeout=10,
+            origin=origin,
+            additional_headers=headers,
+            ssl=ssl,
         )
         self.messages: list[dict] = []
+        self.closed_by: Exception | None = None
         self._lock = threading.Lock()
         self._closed = False
         self._rx = threading.Thread(target=self._receive, daemon=True)
@@ -134,7 +140,8 @@ class ViserSocket:
                 raw = self.ws.recv(timeout=0.5)
             except TimeoutError:
                 continue
-            except Exception:
+            except Exception as e:
+                self.closed_by = e  # e.g. ConnectionClosedError(1011) when the server dropped us
                 return
             n_inner = int.from_bytes(raw[0:8], "little")
             n_comp = int.from_bytes(raw[8:16], "little")
@@ -145,6 +152,11 @@ class ViserSocket:
 
     def send(self, message: dict) -> None:
         self.ws.send(self._msgpack.encode(message))
+
+    @property
+    def alive(self) -> bool:
+        """The server has not closed this connection."""
+        return self.closed_by is None and self._rx.is_alive()
 
     def set_value(self, uuid: str, value) -> None:
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})

@@ -19,6 +19,7 @@ from ..core.design import DesignError
 from ..core.params import ParameterError
 from ..core.presets import Preset
 from . import drafts, frame_cap, typed
+from ._viser_private import element_id
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY
 from .panels.tuning import TuningPanel, from_widget, set_content
@@ -86,7 +87,7 @@ class Tab:
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
         self._identity = gui.add_text("browser tab", "", visible=False)
         self._identity.on_update(self._on_identity)
-        drafts.install_identity(client, self._identity._impl.uuid)
+        drafts.install_identity(client, element_id(self._identity))
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from .._viser_private import element_id
 from ..bryson import BRYSON
 from ..fields import FIELDS, Field, format_value
 from ..plots import TimePlots
@@ -142,15 +143,15 @@ class TuningPanel:
 
     def slider_ids(self) -> list[str]:
         """The log10 sliders (their own number boxes are hidden on the page)."""
-        return [self.handles[k]._impl.uuid for k in self.typed] + [self.master._impl.uuid]
+        return [element_id(self.handles[k]) for k in self.typed] + [element_id(self.master)]
 
     def text_ids(self) -> list[str]:
         """The typed fields committed on Enter/Tab/blur."""
-        return [h._impl.uuid for h in (*self.typed.values(), *self.bryson.values())]
+        return [element_id(h) for h in (*self.typed.values(), *self.bryson.values())]
 
     def input_ids(self) -> list[str]:
         """viser's element ids of the controls whose edits are answered with a new design."""
-        return [h._impl.uuid for h in self.handles.values()] + self.text_ids() + [self.master._impl.uuid]
+        return [element_id(h) for h in self.handles.values()] + self.text_ids() + [element_id(self.master)]
 
     def show_weights(self, preset, responsiveness: float, skip: str | None = None) -> None:
         """Bryson entries, the resulting Q and R, and the master's factor, from the current preset."""
@@ -166,7 +167,7 @@ class TuningPanel:
 
     def answer_ids(self) -> list[str]:
         """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
-        return [h._impl.uuid for h in (self.gains, self.summary, self.status)]
+        return [element_id(h) for h in (self.gains, self.summary, self.status)]
 
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):
