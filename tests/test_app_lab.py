@@ -1,22 +1,30 @@
-"""The app joins a lab router with a tuner login (docs/lab/), sees a vehicle logged in there and pushes to it."""
+"""The app joins a lab router with a group's login (`eagle-tuner lab init`, docs/lab/), sees a vehicle logged in there and pushes to it."""
 
 from __future__ import annotations
 
 import pytest
-from link_helpers import REPO, free_loopback_endpoint, gainset, spawn_cli, vehicle_node
+from link_helpers import free_loopback_endpoint, gainset, run_cli, spawn_cli, vehicle_node
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import LinkConfig
 
-LAB = REPO / "docs" / "lab"
 pytestmark = pytest.mark.timeout(120)
 
 
-def test_the_app_logs_in_to_the_lab_router_and_pushes():
+def _lab_init(tmp_path, ep):
+    """A lab written by `eagle-tuner lab init`: group g1 with vehicle lab-7 (usrpwd + access control)."""
+    d = tmp_path / "lab"
+    r = run_cli("lab", "init", "--groups", "g1", "--vehicles", "g1:lab-7", "-o", str(d), "--router", ep)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
+def test_the_app_logs_in_to_the_lab_router_and_pushes(tmp_path):
     ep = free_loopback_endpoint()
-    with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
-        vlink = LinkConfig(config_file=str(LAB / "vehicle.json5"), connect=(ep,))
+    lab = _lab_init(tmp_path, ep)
+    with spawn_cli("router", "--config", str(lab / "router.json5"), ready="router"):
+        vlink = LinkConfig(config_file=str(lab / "vehicles" / "lab-7.json5"))
         with vehicle_node(name="lab-7", link=vlink) as node:
             handle = start_app(
                 presets.load("eagle-2018"),
@@ -25,7 +33,7 @@ def test_the_app_logs_in_to_the_lab_router_and_pushes():
                     sim_vehicle=False,
                     live_sim=False,
                     connect=(ep,),
-                    zenoh_config=str(LAB / "tuner.json5"),
+                    zenoh_config=str(lab / "tuners" / "g1.json5"),
                 ),
             )
             try:
@@ -39,9 +47,10 @@ def test_the_app_logs_in_to_the_lab_router_and_pushes():
                 handle.stop()
 
 
-def test_without_the_login_the_app_never_links():
+def test_without_the_login_the_app_never_links(tmp_path):
     ep = free_loopback_endpoint()
-    with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
+    lab = _lab_init(tmp_path, ep)
+    with spawn_cli("router", "--config", str(lab / "router.json5"), ready="router"):
         handle = start_app(
             presets.load("eagle-2018"),
             options=AppOptions(port=0, sim_vehicle=False, live_sim=False, connect=(ep,)),

@@ -6,7 +6,7 @@ import subprocess
 import time
 
 import pytest
-from link_helpers import REPO, free_loopback_endpoint, gainset, spawn_cli, tuner, vehicle_node
+from link_helpers import REPO, free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
 from eagle_tuner.link.messages import telemetry_bytes
@@ -137,18 +137,26 @@ def test_tls_as_documented_in_the_lab_readme(tmp_path):
             assert not untrusting.wait_connected(1.0)
 
 
+_LAB_DIRS: dict = {}  # router endpoint -> the folder `lab init` wrote for it
+
+
 @pytest.fixture(scope="module")
-def lab():
-    """A router with docs/lab/router.json5 (usrpwd + access control) and one vehicle logged in as `vehicle`."""
+def lab(tmp_path_factory):
+    """A router with a lab written by `eagle-tuner lab init` (group g1 with vehicle lab-1: usrpwd +
+    access control) and the vehicle lab-1 logged in with its own login."""
+    d = tmp_path_factory.mktemp("lab") / "lab"
     ep = free_loopback_endpoint()
-    with spawn_cli("router", "--config", str(LAB / "router.json5"), "--listen", ep, ready="router"):
-        vehicle_link = LinkConfig(config_file=str(LAB / "vehicle.json5"), connect=(ep,))
-        with vehicle_node(name="lab-1", link=vehicle_link) as node:
+    r = run_cli("lab", "init", "--groups", "g1", "--vehicles", "g1:lab-1", "-o", str(d), "--router", ep)
+    assert r.returncode == 0, r.stderr
+    _LAB_DIRS[ep] = d
+    with spawn_cli("router", "--config", str(d / "router.json5"), ready="router"):
+        with vehicle_node(name="lab-1", link=_role(ep, "vehicle")) as node:
             yield ep, node
 
 
 def _role(ep, role):
-    return LinkConfig(config_file=str(LAB / f"{role}.json5"), connect=(ep,))
+    path = {"vehicle": "vehicles/lab-1.json5", "tuner": "tuners/g1.json5"}[role]
+    return LinkConfig(config_file=str(_LAB_DIRS[ep] / path), connect=(ep,))
 
 
 def test_a_tuner_user_pushes_and_receives_telemetry(lab):
@@ -173,7 +181,7 @@ def test_without_credentials_no_push(lab):
         assert not anon.wait_connected(1.0)
         assert anon.push("lab-1", gainset("aggressive"), timeout=0.5).status == "unreachable"
     # wrong password: the same
-    with tuner(link=LinkConfig(connect=(ep,), user="tuner", password="wrong")) as wrong:
+    with tuner(link=LinkConfig(connect=(ep,), user="tuner-g1", password="wrong-" * 4)) as wrong:
         assert not wrong.wait_connected(1.0)
         assert wrong.push("lab-1", gainset("aggressive"), timeout=0.5).status == "unreachable"
     assert node.active_id == before
@@ -218,3 +226,65 @@ def test_only_vehicles_publish_telemetry(lab):
         with tuner(link=LinkConfig(connect=(ep,))) as anon:
             anon.session.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", "fake-anon"))
             assert not anon.connected()
+
+
+def test_the_shipped_lab_files_cannot_authenticate(lab):
+    """docs/lab/*.json5 are templates: the router refuses to start on them, and their logins are
+    refused by a generated router."""
+    ep, _ = lab
+    r = run_cli(
+        "router",
+        "--config",
+        str(LAB / "router.json5"),
+        "--listen",
+        free_loopback_endpoint(),
+        "--duration",
+        "1",
+    )
+    assert r.returncode == 2 and "lab init" in r.stderr and "credentials" in r.stderr, r.stderr
+    for role in ("tuner", "vehicle"):  # client mode: the router refuses the login, the session does not open
+        with pytest.raises(LinkConfigError):
+            open_session(LinkConfig(config_file=str(LAB / f"{role}.json5"), connect=(ep,)))
+
+
+def test_the_router_refuses_placeholder_and_short_passwords(tmp_path):
+    (tmp_path / "router.json5").write_text((LAB / "router.json5").read_text())
+    for line in ("tuner-g1:CHANGE-ME-tuner-password", "tuner-g1:tuner", "no-colon-here"):
+        (tmp_path / "credentials.txt").write_text(line + "\n")
+        r = run_cli(
+            "router",
+            "--config",
+            str(tmp_path / "router.json5"),
+            "--listen",
+            free_loopback_endpoint(),
+            "--duration",
+            "1",
+        )
+        assert r.returncode == 2 and "credentials.txt:1" in r.stderr, r.stderr
+        assert "tuner-password" not in r.stderr  # the message names the line, never the password
+
+
+def test_the_router_template_is_what_lab_init_writes():
+    """docs/lab/router.json5 shows the rules `lab init` generates (for g1 with sim-1), not older ones."""
+    import json
+
+    import zenoh
+
+    from eagle_tuner.link.lab import parse_plan, router_config
+
+    shipped = json.loads(zenoh.Config.from_file(str(LAB / "router.json5")).get_json("access_control"))
+    made = router_config(
+        parse_plan("g1", ["g1:sim-1"]), listen="tcp/127.0.0.1:7447", router_password="x", dictionary_file="c"
+    )["access_control"]
+
+    def key(r):
+        return (r["id"], r["permission"], tuple(r["flows"]), tuple(r["messages"]), tuple(r["key_exprs"]))
+
+    assert [key(r) for r in shipped["rules"]] == [key(r) for r in made["rules"]]
+    assert [(s["id"], s["usernames"]) for s in shipped["subjects"]] == [
+        (s["id"], s["usernames"]) for s in made["subjects"]
+    ]
+    assert [(p["rules"], p["subjects"]) for p in shipped["policies"]] == [
+        (p["rules"], p["subjects"]) for p in made["policies"]
+    ]
+    assert shipped["default_permission"] == "deny" and shipped["enabled"] is True

@@ -24,6 +24,7 @@ COMMANDS = (
     "vehicles",
     "telemetry",
     "router",
+    "lab",
     "autotune",
     "fit",
     "presets",

@@ -34,6 +34,9 @@ def run(args) -> int:
             raise ArgumentError("eagle-tuner router: error: give --config or --zenoh-config, not both")
         args.zenoh_config = args.router_config
     lc = link_config(args, role="router", error=ArgumentError)
+    problem = weak_dictionary(lc)
+    if problem is not None:
+        raise ArgumentError(f"eagle-tuner router: error: {problem}")
     stop = stop_on_signals()
     try:
         session = open_session(lc)
@@ -48,3 +51,40 @@ def run(args) -> int:
     finally:
         session.close()
     return 0
+
+
+#: a password shorter than this in the router's dictionary is refused (generated ones have 22)
+MIN_PASSWORD_CHARS = 16
+
+
+def weak_dictionary(lc) -> str | None:
+    """Why the router's usrpwd dictionary must not be used (missing, a placeholder, a short password), or None.
+
+    A router that accepted ``CHANGE-ME`` or ``tuner:tuner`` would let anyone who read the docs in;
+    passwords come from `eagle-tuner lab init`. The message names the line, never the password.
+    """
+    import json
+    import os
+
+    from ..link.config import build_config
+
+    path = json.loads(build_config(lc).get_json("transport/auth/usrpwd/dictionary_file"))
+    if not path:
+        return None  # no usrpwd: a loopback router without logins (the default)
+    if not os.path.isfile(path):
+        return (
+            f"dictionary_file = {path!r}: expected a credentials file (write one with `eagle-tuner lab init`)"
+        )
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for n, line in enumerate(f, 1):
+            user, sep, password = line.rstrip("\n").partition(":")
+            if not line.strip():
+                continue
+            if not sep or not user:
+                return f"{path}:{n}: expected user:password"
+            if len(password) < MIN_PASSWORD_CHARS or "CHANGE-ME" in password.upper():
+                return (
+                    f"{path}:{n}: the password of {user!r} is a placeholder or shorter than "
+                    f"{MIN_PASSWORD_CHARS} characters (generate logins with `eagle-tuner lab init`)"
+                )
+    return None
