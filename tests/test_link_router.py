@@ -216,13 +216,15 @@ def test_only_vehicles_publish_telemetry(lab):
                         time.sleep(0.005)
                 time.sleep(0.3)
                 ids = {tm.gains_id for tm in st.drain()}
+                spoofed = st.stats().spoofed
             finally:
                 for s in forgers.values():
                     s.close()
         # a tuner (and a session without credentials, which is not even linked) cannot inject
-        # telemetry; the control shows the path works for a `vehicle` login
-        assert "fake-tuner" not in ids
-        assert "fake-vehicle" in ids
+        # telemetry: the router drops it. The vehicle's own login gets through the router (the
+        # control: the path works), and the stream drops those 20 as unsigned (link/identity.py).
+        assert "fake-tuner" not in ids and "fake-vehicle" not in ids
+        assert spoofed == 20
         with tuner(link=LinkConfig(connect=(ep,))) as anon:
             anon.session.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", "fake-anon"))
             assert not anon.connected()

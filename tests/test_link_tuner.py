@@ -223,7 +223,8 @@ def test_garbage_from_the_network_is_counted_never_raised():
                 time.sleep(0.5)
                 token.undeclare()
             s = st.stats()
-            assert s.bad == 4
+            # unsigned (link/identity.py): dropped as spoofed before they are even parsed
+            assert (s.spoofed, s.bad) == (4, 0)
             assert c.active_gains("gbg-1", refresh=False)["id"] == active  # the cache was not corrupted
             assert c.vehicles() == ["gbg-1"]
             n = st.received

@@ -15,6 +15,7 @@ from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, v
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample
 from eagle_tuner.link.config import LinkConfig
+from eagle_tuner.link.identity import Verifier
 from eagle_tuner.link.stream import TelemetryStream
 from eagle_tuner.link.vehicle import VehicleNode
 
@@ -76,6 +77,7 @@ def _rejected(raw, node, payload: bytes, code: str):
 
 def _subscribe(raw, node):
     st = TelemetryStream(node.name)
+    st.set_identity("verified", Verifier(node._signer.public))  # believe what this node signed
     st._subscriber = raw.declare_subscriber(node.keys.telemetry, st._on_sample)
     return st
 

@@ -7,7 +7,18 @@ in ``overflowed``), so the newest state is always there. Consumers `drain()` or 
 Counting, per the protocol's ``seq`` (one per control sample):
 - ``lost``: seq jumped forward (seq - expected samples never arrived);
 - ``restarts``: seq went backwards (the vehicle restarted); counting continues from the new seq;
-- ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread).
+- ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread);
+- ``spoofed``: samples not from the vehicle's own session (link/identity.py `SampleGate`): no
+  signature by the key the vehicle announced covers them, or a replay (a seq not after the last one
+  believed). They are dropped: never in the ring, never ``latest()``;
+- ``unverified``: samples that could not be judged: two sessions announced different keys
+  (``identity == "conflict"``), or more arrived before a key was known than the gate keeps.
+``identity`` is ``"verified"``, ``"ended"`` (the vehicle's liveliness token left; its key still
+covers its last samples), ``"unsigned"`` (the vehicle announces no key: a base-protocol vehicle;
+samples are believed as before and the page says they cannot be told from forgeries),
+``"conflict"`` or ``"unknown"`` (samples are kept, bounded, until the key is known).
+Signed telemetry comes in batches (one signature per 8 samples or 20 ms), so a sample is believed
+up to about 20 ms (+ one sample period) after it arrived; ``latency`` includes that wait.
 Rate is measured over the last ``rate_window`` s of arrivals; latency is recv - stamp (the
 vehicle's wall clock at publication, an extension of this project), kept for the last
 ``latency_window`` samples.
@@ -22,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .identity import SampleGate, Verifier, attachment_bytes
 from .messages import Telemetry, parse_telemetry
 
 __all__ = ["TelemetryStream", "StreamStats"]
@@ -38,6 +50,21 @@ class StreamStats:
     rate_hz: float
     latency_p50: float | None  #: s
     latency_p99: float | None  #: s
+    spoofed: int = 0  #: samples dropped as not from the vehicle's session (module doc)
+    unverified: int = 0  #: samples dropped while the vehicle's key was unknown or contested
+    identity: str = "unknown"  #: "verified", "ended", "unsigned", "conflict" or "unknown"
+
+    @property
+    def identity_note(self) -> str:
+        """One line for a page or a CLI: empty when all is well, else what is wrong with the sender."""
+        parts = []
+        if self.spoofed:
+            parts.append(f"{self.spoofed} spoofed message(s) dropped (not from the vehicle's session)")
+        if self.identity == "conflict":
+            parts.append("two sessions claim this vehicle's name: no telemetry believed")
+        elif self.identity == "unsigned":
+            parts.append("telemetry unsigned: forgeries cannot be told apart")
+        return "; ".join(parts)
 
 
 class TelemetryStream:
@@ -59,23 +86,59 @@ class TelemetryStream:
         self.restarts = 0
         self.bad = 0
         self.overflowed = 0
+        self._gate = SampleGate(self._believe)  # link/identity.py: which samples to believe
+        self._signed_seq: int | None = None  # last seq believed under the key of generation _seq_gen
+        self._seq_gen = -1
         self._last: Telemetry | None = None
         self._subscriber = None
         self._on_close = None
         self._closed = False
 
     # -- producer side (Zenoh's thread) --------------------------------------------------------------
+    def set_identity(self, state: str, verifier: Verifier | None) -> None:
+        """What the tuner learnt from the vehicle's info (link/tuner.py). Samples kept while the key was
+        unknown are judged now, on the caller's thread."""
+        self._gate.set_identity(state, verifier)
+
+    @property
+    def identity(self) -> str:
+        return self._gate.state
+
+    @property
+    def spoofed(self) -> int:
+        return self._gate.spoofed
+
+    @property
+    def unverified(self) -> int:
+        return self._gate.unverified
+
     def _on_sample(self, sample) -> None:
-        recv = time.time()
         try:
-            tm = parse_telemetry(sample.payload.to_bytes(), recv=recv)
-        except Exception:  # MessageError, or a payload Zenoh could not hand over: never raise into Zenoh
+            raw = sample.payload.to_bytes()
+        except Exception:  # a payload Zenoh could not hand over: never raise into Zenoh
             self.bad += 1
             return
+        self._gate.offer(raw, attachment_bytes(sample))
+
+    def _believe(self, raw: bytes) -> bool:
+        """A sample the gate lets through (under its lock, in order); False if it is a replay."""
+        try:
+            tm = parse_telemetry(raw, recv=time.time())  # latency counts until it could be believed
+        except Exception:  # MessageError: never raise into Zenoh
+            self.bad += 1
+            return True
         if tm.vehicle != self.name:
             self.bad += 1
-            return
+            return True
+        gate = self._gate
+        if gate.state != "unsigned":
+            # A verbatim replay of a real sample verifies; its seq gives it away (one session's seq
+            # only grows, and a restarted vehicle signs with a new key).
+            if self._seq_gen == gate.gen and self._signed_seq is not None and tm.seq <= self._signed_seq:
+                return False
+            self._seq_gen, self._signed_seq = gate.gen, tm.seq
         self.feed(tm, mono=time.monotonic())
+        return True
 
     def feed(self, tm: Telemetry, *, mono: float | None = None) -> None:
         """Count and store one parsed sample (what the subscriber does; public for other transports)."""
@@ -125,6 +188,7 @@ class TelemetryStream:
             arrivals = list(self._arrivals)
             lat = list(self._latency)
             counts = (self.received, self.lost, self.restarts, self.bad, self.overflowed)
+            more = (self._gate.spoofed, self._gate.unverified, self._gate.state)
             last_seq = self._last.seq if self._last is not None else None
         since = now - self._rate_window
         rate = sum(1 for t in arrivals if t >= since) / self._rate_window
@@ -139,6 +203,9 @@ class TelemetryStream:
             rate_hz=rate,
             latency_p50=p50,
             latency_p99=p99,
+            spoofed=more[0],
+            unverified=more[1],
+            identity=more[2],
         )
 
     def latencies(self) -> np.ndarray:

@@ -15,6 +15,11 @@ vehicle; `revert(name)` pushes that one back (a stack, so repeated reverts walk 
 
 Callbacks (`on_gains_changed`, `on_vehicles_changed`) run on Zenoh's threads: keep them quick and
 thread-safe (post to your own queue).
+
+Identity (link/identity.py): for every vehicle that comes alive the client asks ``info`` (all
+answers, not one) for the key the vehicle announced, and hands it to that vehicle's telemetry
+streams, which then drop what that key did not sign (counted as spoofed). A ``gains/active`` put
+that the known key did not sign is ignored too (counted in `spoofed_gains`).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from .config import DEFAULT_ENDPOINT, LinkConfig, is_connected, open_session, wait_connected
+from .identity import Verifier, attachment_bytes, identity_of
 from .messages import (
     Ack,
     Keys,
@@ -93,6 +99,12 @@ class TunerClient:
         self._gains_cbs: list[Callable[[str, dict], None]] = []
         self._vehicle_cbs: list[Callable[[str, bool], None]] = []
         self._streams: list[TelemetryStream] = []
+        self._idents: dict[str, tuple[str, Verifier | None]] = {}  # name -> (state, verifier)
+        self._ident_busy: set[str] = set()  # names with a refresh running
+        self._ident_last: dict[str, float] = {}  # name -> monotonic time of the last refresh
+        self.spoofed_gains: dict[str, int] = {}  # name -> gains/active puts ignored (bad signature)
+        self._closed = False
+        self._ident_threads: list[threading.Thread] = []
         self._alive_event = threading.Condition(self._lock)
         self.session = open_session(self.link)
         self._zenoh = zenoh
@@ -103,6 +115,11 @@ class TunerClient:
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def close(self) -> None:
+        self._closed = True
+        with self._lock:
+            pending = list(self._ident_threads)
+        for t in pending:  # a thread inside a Zenoh get when the interpreter exits aborts the process
+            t.join(timeout=2.0)
         for st in list(self._streams):
             st.close()  # removes itself from _streams
         for e in self._entities:
@@ -140,9 +157,90 @@ class TunerClient:
             (self._alive.add if up else self._alive.discard)(name)
             self._alive_event.notify_all()
             cbs = list(self._vehicle_cbs)
+        if up:
+            with self._lock:  # only where it is used: one-shot tools (push, vehicles) start no thread
+                wanted = name in self._idents or any(st.name == name for st in self._streams)
+            if wanted:
+                self._refresh_identity_soon(name)  # a (re)started vehicle: a new session, a new key
+        else:
+            # Keep the key for the samples still in flight from the session that left; what it did
+            # not sign now counts as unverified, not spoofed (a restarted vehicle has a new key).
+            with self._lock:
+                state, verifier = self._idents.get(name, ("unknown", None))
+            if state == "verified":
+                self._set_identity(name, ("ended", verifier))
         if changed:
             for cb in cbs:
                 _safe(cb, name, up)
+
+    # -- identity (module doc) -----------------------------------------------------------------------
+    def identity(self, name: str) -> str:
+        """``verified``, ``ended`` (its token left), ``unsigned``, ``conflict`` or ``unknown`` (link/stream.py)."""
+        with self._lock:
+            return self._idents.get(name, ("unknown", None))[0]
+
+    def _set_identity(self, name: str, ident: tuple[str, Verifier | None]) -> None:
+        with self._lock:
+            self._idents[name] = ident
+            streams = [st for st in self._streams if st.name == name]
+        for st in streams:
+            st.set_identity(*ident)
+
+    def refresh_identity(self, name: str, *, timeout: float = 0.5) -> str:
+        """Ask every ``info`` queryable of ``name`` for its announced key (blocking: not on Zenoh's thread)."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        self._ident_last[name] = time.monotonic()
+        found: set[str | None] = set()
+        try:
+            replies = self.session.get(
+                keys.info,
+                timeout=timeout,
+                target=self._zenoh.QueryTarget.ALL,
+                consolidation=self._zenoh.ConsolidationMode.NONE,  # two answers must both be seen
+            )
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    info = parse_info(reply.ok.payload.to_bytes())
+                except MessageError:
+                    continue
+                if info.vehicle == name:
+                    found.add(identity_of(dict(info.extra or {})))
+        except Exception:  # a closed session, a link fault: nothing learnt
+            return self.identity(name)
+        if not found:
+            ident: tuple[str, Verifier | None] = ("unknown", None)
+        elif len(found) > 1:
+            ident = ("conflict", None)
+        else:
+            key = next(iter(found))
+            ident = ("unsigned", None) if key is None else ("verified", Verifier(key))
+        self._set_identity(name, ident)
+        return ident[0]
+
+    def _refresh_identity_soon(self, name: str, *, min_interval: float = 0.0) -> None:
+        """`refresh_identity` on a thread of its own (called from Zenoh's threads), one at a time per name."""
+        with self._lock:
+            if self._closed or name in self._ident_busy:
+                return
+            if time.monotonic() - self._ident_last.get(name, -1e9) < min_interval:
+                return
+            self._ident_busy.add(name)
+            self._ident_last[name] = time.monotonic()
+
+        def run():
+            try:
+                if not self._closed:
+                    self.refresh_identity(name)
+            finally:
+                with self._lock:
+                    self._ident_busy.discard(name)
+
+        t = threading.Thread(target=run, name=f"identity-{name}", daemon=True)
+        with self._lock:
+            self._ident_threads = [x for x in self._ident_threads if x.is_alive()] + [t]
+        t.start()
 
     def vehicles(self) -> list[str]:
         """Names of the vehicles whose liveliness token is present, sorted."""
@@ -239,8 +337,15 @@ class TunerClient:
         name = self._all.vehicle_of(str(sample.key_expr))
         if name is None:
             return
+        with self._lock:
+            _, verifier = self._idents.get(name, ("unknown", None))
+        raw = sample.payload.to_bytes()
+        if verifier is not None and not verifier.verify(raw, attachment_bytes(sample)):
+            with self._lock:
+                self.spoofed_gains[name] = self.spoofed_gains.get(name, 0) + 1
+            return
         try:
-            gs = decode(sample.payload.to_bytes())
+            gs = decode(raw)
         except MessageError:
             return
         self._remember_active(name, gs, notify=True)
@@ -378,8 +483,18 @@ class TunerClient:
         """A `TelemetryStream` fed by a subscriber on ``<prefix>/<name>/telemetry`` (close it when done)."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         stream = TelemetryStream(name, capacity=capacity)
+        # A failed signature may mean the vehicle restarted unseen: look again, at most once a second.
+        stream._gate.on_spoof = lambda: self._refresh_identity_soon(name, min_interval=1.0)
+        with self._lock:
+            self._streams.append(stream)
+            known = self._idents.get(name)
+        if known is not None:
+            stream.set_identity(*known)
+        if known is None or known[0] != "verified":
+            # On a thread: this may be called from a Zenoh callback, where a blocking get could stall
+            # the session. Until it answers (ms) the stream counts samples as unverified.
+            self._refresh_identity_soon(name)
         stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
-        self._streams.append(stream)
         stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
         return stream
 

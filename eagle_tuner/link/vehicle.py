@@ -28,6 +28,7 @@ from typing import Any, Literal
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+from .identity import Signer
 from .messages import (
     MAX_PAYLOAD,
     Keys,
@@ -140,6 +141,7 @@ class VehicleNode:
         if self._session is not None:
             raise RuntimeError(f"vehicle {self.name!r} is already started")
         self._session = open_session(self.link)
+        self._signer = Signer()  # a new key per session (link/identity.py)
         s, k = self._session, self.keys
         self._active_pub = s.declare_publisher(
             k.gains_active, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK
@@ -152,12 +154,13 @@ class VehicleNode:
         self._telemetry_pub = s.declare_publisher(
             k.telemetry, encoding=_JSON, congestion_control=zenoh.CongestionControl.DROP
         )
+        self._signed_telemetry = self._signer.stream(self._telemetry_pub)  # one signature per few samples
         self._entities = [
             s.declare_queryable(k.info, self._guard(self._on_info), complete=True),
             s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),
             s.declare_queryable(k.cmd, self._guard(self._on_cmd), complete=True),
         ]
-        self._active_pub.put(self._active_bytes)
+        self._signer.put(self._active_pub, self._active_bytes)
         self.airframe.start(self._on_sample)
         # Liveliness last: a tuner that sees the vehicle alive can use every key at once.
         self._entities.append(s.liveliness().declare_token(k.alive))
@@ -166,6 +169,8 @@ class VehicleNode:
     def close(self) -> None:
         try:
             self.airframe.stop()
+            if self._session is not None:
+                self._signed_telemetry.seal()  # the last samples stay believable (link/identity.py)
         finally:
             for e in reversed(self._entities):
                 try:
@@ -268,6 +273,7 @@ class VehicleNode:
             missed=a.missed,
             decimation=self.decimation,
             uptime=self.vehicle_time,
+            identity=self._signer.announcement(),
         )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 
@@ -300,7 +306,7 @@ class VehicleNode:
             self._active_bytes = encode(obj)
             self.stats["applied"] += 1
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
-            self._active_pub.put(self._active_bytes)
+            self._signer.put(self._active_pub, self._active_bytes)
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
     def _on_cmd(self, query) -> None:
@@ -334,7 +340,7 @@ class VehicleNode:
         if s.seq % self.decimation:
             return
         try:
-            self._telemetry_pub.put(
+            self._signed_telemetry.put(
                 telemetry_bytes(
                     vehicle=self.name,
                     seq=s.seq // self.decimation,
@@ -350,7 +356,7 @@ class VehicleNode:
                     stamp=time.time(),
                     missed=s.missed,
                     saturated=s.saturated,
-                )
+                ),
             )
             self.stats["published"] += 1
         except Exception:

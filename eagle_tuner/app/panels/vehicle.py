@@ -173,6 +173,7 @@ class VehiclePanel:
             f"**{name}**: {'online' if alive else 'OFFLINE'}, {'ARMED' if tm is not None and tm.armed else 'disarmed'}\n\n"
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
             f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}"
+            + (f"\n\n**{st.identity_note}**" if st.identity_note else "")  # spoofing (link/identity.py)
         )
 
     def _loop(self) -> None:

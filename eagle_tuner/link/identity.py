@@ -1,0 +1,309 @@
+"""Who really sent a telemetry sample: per-session Ed25519 signatures (docs/protocol.md, "Identity").
+
+Zenoh does not tell a subscriber who published a sample: ``Sample.source_info`` is ``None`` unless
+the publisher fills it, and when it does it is whatever the publisher chose (zenoh-python 1.10.2
+lets any session build a ``SourceInfo`` from any ``EntityGlobalId``); liveliness samples carry no
+session id at all. So a vehicle proves its samples itself:
+
+- at every session start it makes a fresh Ed25519 key pair (`Signer`);
+- its ``info`` reply carries the public key: ``"identity": {"alg": "ed25519", "key": <64 hex>}``;
+- every put carries a Zenoh *attachment* (the payload itself is unchanged: the protocol's parsers
+  and recorders see the same bytes):
+
+  ``E1`` + sig(64)                        this payload, signed alone (``gains/active``);
+  ``E0``                                  held: covered by the next ``E2`` of the same publisher;
+  ``E2`` + n(1) + n x SHA-256(32) + sig   signs the n held payloads' digests and this payload's:
+                                          sig = Ed25519(``E2`` + n + digests + SHA-256(payload)).
+
+  Telemetry is signed in batches (`SignedStream`): one signature per ``batch`` samples, or sooner
+  when the oldest held sample is ``max_hold`` s old, so signing and verifying cost a fraction of a
+  signature per sample, and a sample is believed at most ``max_hold`` (+ one period) after it was
+  sent. An ``E2`` with an empty payload seals the last held samples when the vehicle stops.
+
+A tuner takes the key from ``info`` (`Verifier`) and believes a sample only when a signature by that
+key covers it; what no signature covers is counted as spoofed and dropped (link/stream.py). A
+verbatim replay is caught by ``seq``: one session's seq never goes back (a restarted vehicle has a
+new key). What this does not give: the key is only as trustworthy as the ``info`` reply. In a lab
+the router's access control (docs/lab/) lets only vehicle v's login answer on ``eagle/v/info``; on an
+open peer network whoever answers ``info`` could announce a key (the tuner asks all and reports a
+``conflict`` when two keys answer).
+
+Cost: benchmarks/bench_identity.py.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = [
+    "Signer",
+    "SignedStream",
+    "Verifier",
+    "SampleGate",
+    "ALG",
+    "SIG_LEN",
+    "identity_of",
+    "attachment_bytes",
+    "digest",
+]
+
+ALG = "ed25519"
+SIG_LEN = 64
+SINGLE, HELD, BATCH = b"E1", b"E0", b"E2"
+MAX_BATCH = 255  #: n fits one byte
+
+
+def digest(payload: bytes) -> bytes:
+    return hashlib.sha256(payload).digest()
+
+
+class Signer:
+    """A vehicle session's key pair (new for every session: a restart cannot be replayed into)."""
+
+    def __init__(self) -> None:
+        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+        from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+
+        self._key = Ed25519PrivateKey.generate()
+        self.public = self._key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw).hex()
+
+    def announcement(self) -> dict:
+        """The ``identity`` field of the vehicle's info reply."""
+        return {"alg": ALG, "key": self.public}
+
+    def sign(self, payload: bytes) -> bytes:
+        """The ``E1`` attachment for ``payload`` (66 bytes)."""
+        return SINGLE + self._key.sign(payload)
+
+    def put(self, publisher, payload: bytes) -> None:
+        """``publisher.put(payload)`` signed alone (rare puts: ``gains/active``)."""
+        publisher.put(payload, attachment=self.sign(payload))
+
+    def stream(self, publisher, *, batch: int = 8, max_hold: float = 0.020) -> SignedStream:
+        """Batched signing for a high-rate publisher (telemetry); see the module doc."""
+        return SignedStream(self, publisher, batch=batch, max_hold=max_hold)
+
+    def _sign_raw(self, data: bytes) -> bytes:
+        return self._key.sign(data)
+
+
+class SignedStream:
+    """One publisher's batched signatures. ``put`` is called from one thread (the control loop);
+    ``seal`` when it has stopped. A lock makes a late put and the seal safe anyway."""
+
+    def __init__(self, signer: Signer, publisher, *, batch: int, max_hold: float):
+        if not 1 <= batch <= MAX_BATCH:
+            raise ValueError(f"batch = {batch!r}: expected an integer in [1, {MAX_BATCH}]")
+        self._signer = signer
+        self._pub = publisher
+        self.batch = batch
+        self.max_hold = max_hold
+        self._held: list[bytes] = []
+        self._t_first = 0.0
+        self._lock = threading.Lock()
+
+    def put(self, payload: bytes) -> None:
+        with self._lock:
+            now = time.monotonic()
+            if len(self._held) + 1 >= self.batch or (self._held and now - self._t_first >= self.max_hold):
+                att = self._batch_attachment(payload)
+            else:
+                if not self._held:
+                    self._t_first = now
+                self._held.append(digest(payload))
+                att = HELD
+            self._pub.put(payload, attachment=att)
+
+    def seal(self) -> None:
+        """Sign what is held with an empty payload (the vehicle stops: its last samples stay believable)."""
+        with self._lock:
+            if self._held:
+                self._pub.put(b"", attachment=self._batch_attachment(b""))
+
+    def _batch_attachment(self, payload: bytes) -> bytes:
+        head = BATCH + bytes([len(self._held)]) + b"".join(self._held)
+        self._held = []
+        return head + self._signer._sign_raw(head + digest(payload))
+
+
+@dataclass(frozen=True)
+class Verifier:
+    """Checks attachments against one announced public key (hex)."""
+
+    key: str
+
+    def __post_init__(self) -> None:
+        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
+        object.__setattr__(self, "_pub", Ed25519PublicKey.from_public_bytes(bytes.fromhex(self.key)))
+
+    def _ok(self, sig: bytes, data: bytes) -> bool:
+        from cryptography.exceptions import InvalidSignature
+
+        try:
+            self._pub.verify(sig, data)  # type: ignore[attr-defined]
+        except InvalidSignature:
+            return False
+        return True
+
+    def verify(self, payload: bytes, attachment: bytes | None) -> bool:
+        """True only if ``attachment`` is ``E1`` + a valid signature of ``payload`` by this key."""
+        if attachment is None or len(attachment) != 2 + SIG_LEN or not attachment.startswith(SINGLE):
+            return False  # cheap refusals first: a forger without the key usually sends nothing
+        return self._ok(attachment[2:], payload)
+
+    def covered(self, payload: bytes, attachment: bytes | None) -> list[bytes] | None:
+        """For an ``E2`` attachment with a valid signature: the digests of the held payloads it covers
+        (oldest first); None if it is not a valid ``E2`` by this key."""
+        if attachment is None or len(attachment) < 3 + SIG_LEN or not attachment.startswith(BATCH):
+            return None
+        n = attachment[2]
+        if len(attachment) != 3 + 32 * n + SIG_LEN:
+            return None
+        head = attachment[: 3 + 32 * n]
+        if not self._ok(attachment[3 + 32 * n :], head + digest(payload)):
+            return None
+        return [head[3 + 32 * i : 3 + 32 * (i + 1)] for i in range(n)]
+
+
+def identity_of(info_extra: Any) -> str | None:
+    """The announced public key (hex) in an info reply's extra fields; None if there is none or it is malformed."""
+    ident = info_extra.get("identity") if isinstance(info_extra, Mapping) else None
+    if not isinstance(ident, Mapping) or ident.get("alg") != ALG:
+        return None
+    key = ident.get("key")
+    if not isinstance(key, str) or len(key) != 2 * 32:
+        return None
+    try:
+        bytes.fromhex(key)
+    except ValueError:
+        return None
+    return key
+
+
+def attachment_bytes(sample) -> bytes | None:
+    """A Zenoh sample's attachment as bytes, or None."""
+    att = sample.attachment
+    if att is None:
+        return None
+    try:
+        return att.to_bytes()
+    except Exception:
+        return None
+
+
+class SampleGate:
+    """Decides which samples of one vehicle's stream to believe (module doc); counts the rest.
+
+    ``believe(raw)`` is called, in order, for each sample a signature by the current key covers (or
+    for every sample when the vehicle is ``unsigned``); it returns False for a replay, which is then
+    counted as spoofed. States (set by the tuner from the vehicle's info): ``unknown`` (samples are
+    kept, bounded, until a key is known), ``verified``, ``ended`` (the vehicle's token left: a
+    sample its key does not cover is kept for the restarted vehicle's key), ``unsigned``,
+    ``conflict`` (two keys announced: nothing is believed).
+    """
+
+    def __init__(self, believe, *, hold_max: int = 256, early_max: int = 1024):
+        import collections
+
+        self._believe = believe
+        self.state = "unknown"
+        self.verifier: Verifier | None = None
+        self.gen = 0  #: bumped on every new key
+        self.spoofed = 0
+        self.unverified = 0
+        self.on_spoof = None  #: called (Zenoh's thread) when a sample was refused under a known key
+        # digest -> [payload, key generation, copies]: identical bytes are held once, counted each
+        self._held: collections.OrderedDict[bytes, list] = collections.OrderedDict()
+        self._hold_max = hold_max
+        self._early: collections.deque[tuple[bytes, bytes | None]] = collections.deque()
+        self._early_max = early_max
+        self._lock = threading.RLock()
+
+    def set_identity(self, state: str, verifier: Verifier | None) -> None:
+        with self._lock:
+            if verifier != self.verifier:
+                self.gen += 1
+            self.state, self.verifier = state, verifier
+            if state in ("verified", "unsigned") and self._early:
+                early = list(self._early)
+                self._early.clear()
+                for raw, att in early:
+                    self._take(raw, att)
+
+    def offer(self, raw: bytes, att: bytes | None) -> None:
+        with self._lock:
+            self._take(raw, att)
+
+    def _take(self, raw: bytes, att: bytes | None) -> None:
+        state, v = self.state, self.verifier
+        if state == "unsigned":
+            self._believe(raw)
+            return
+        if state == "conflict":
+            self.unverified += 1
+            return
+        if state == "unknown" or v is None:
+            return self._stash(raw, att)
+        kind = att[:2] if att else b""
+        if kind == SINGLE:
+            if v.verify(raw, att):
+                self._accept(raw)
+            else:
+                self._refused(raw, att)
+        elif kind == BATCH:
+            cover = v.covered(raw, att)
+            if cover is None:
+                return self._refused(raw, att)
+            for d in cover:
+                entry = self._held.pop(d, None)
+                if entry is not None:
+                    self._accept(entry[0])
+                    self.spoofed += entry[2] - 1  # copies of a real sample: replays
+            # Held before this signature and not covered by it: the vehicle's samples arrive in the
+            # order it sent them, so no later signature will cover these. Forgeries.
+            for _, gen, copies in self._held.values():
+                if gen == self.gen and state == "verified":
+                    self.spoofed += copies - 1
+                    self._spoof()
+                else:  # from before a key change: not provably anyone's
+                    self.unverified += copies
+            self._held.clear()
+            if raw:  # an empty payload only seals what was held (the vehicle stopped)
+                self._accept(raw)
+        else:
+            d = digest(raw)
+            entry = self._held.get(d)
+            if entry is not None:
+                entry[2] += 1
+            else:
+                self._held[d] = [raw, self.gen, 1]
+                if len(self._held) > self._hold_max:
+                    self.unverified += self._held.popitem(last=False)[1][2]
+
+    def _accept(self, raw: bytes) -> None:
+        if not self._believe(raw):
+            self._spoof()
+
+    def _refused(self, raw: bytes, att: bytes | None) -> None:
+        if self.state == "ended":  # perhaps the restarted vehicle's: tried again with its key
+            self._stash(raw, att)
+        else:
+            self._spoof()
+
+    def _stash(self, raw: bytes, att: bytes | None) -> None:
+        if len(self._early) >= self._early_max:
+            self._early.popleft()
+            self.unverified += 1
+        self._early.append((raw, att))
+
+    def _spoof(self) -> None:
+        self.spoofed += 1
+        cb = self.on_spoof
+        if cb is not None:
+            cb()
