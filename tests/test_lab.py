@@ -16,6 +16,7 @@ import time
 import pytest
 from link_helpers import free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
 
+from eagle_tuner.link.audit import AuditLog
 from eagle_tuner.link.config import LinkConfig, open_session
 from eagle_tuner.link.messages import ack_message, encode, telemetry_bytes
 from eagle_tuner.link.tuner import Unreachable
@@ -76,13 +77,18 @@ def test_init_writes_random_private_logins(lab):
 
 def test_a_group_pushes_to_its_own_vehicle(lab):
     with tuner(link=lab["login"]("tuners/g1.json5")) as t:
+        t.audit = AuditLog(None)
         assert t.wait_for_vehicle("v1", 5)
         with t.subscribe_telemetry("v1") as st:
             new = gainset("aggressive")
             assert t.push("v1", new).status == "applied" and lab["v1"].active_id == new["id"]
-            assert st.wait_for(20, 5)
+            assert st.wait_for(20, 5) and st.stats().identity == "verified" and st.stats().spoofed == 0
             assert t.push("v1", gainset()).status == "applied"
         assert t.vehicles() == ["v1"]  # v3 belongs to g2: g1 does not even see it
+        # the audit names the group by its login
+        assert [(r.action, r.login, r.result) for r in t.audit.recent()] == [
+            ("push", "tuner-g1", "applied")
+        ] * 2
 
 
 def test_another_group_cannot_push(lab):

@@ -43,6 +43,7 @@ class LinkHub:
     def __init__(self, shared):
         from ..link import LinkConfig, TunerClient, VehicleNode, free_loopback_endpoint
         from ..link.airframe import SimulatedAirframe
+        from ..link.audit import AuditLog, default_path
         from ..link.config import DEFAULT_ENDPOINT
 
         opts = shared.options
@@ -63,7 +64,9 @@ class LinkHub:
             self.node.start()
             connect.insert(0, ep)
         self.client = TunerClient(
-            LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config)
+            LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config),
+            audit=AuditLog(default_path("app")),  # the page's push history: client.audit.recent(vehicle=...)
+            source="app",
         )
         self._feeds: dict[str, Feed] = {}
         self._infos: dict[str, object] = {}

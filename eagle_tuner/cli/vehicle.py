@@ -91,7 +91,7 @@ def run(args) -> int:
     from ..link.cli_util import stop_on_signals
     from ..link.config import LinkConfigError
     from ..link.messages import MessageError, check_vehicle_name
-    from ..link.options import link_config
+    from ..link.options import audit_log, link_config
     from ..link.vehicle import VehicleNode
     from . import ArgumentError
     from ._common import load_preset
@@ -126,6 +126,7 @@ def run(args) -> int:
         raise ArgumentError(
             f"eagle-tuner vehicle: error: the preset's own gains fail this vehicle's rules: {e}"
         ) from None
+    node.audit = audit_log(args, role=f"vehicle-{args.name}", error=ArgumentError)  # link/audit.py
     stop = stop_on_signals()
     try:
         node.start()

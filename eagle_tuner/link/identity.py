@@ -36,7 +36,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -217,7 +217,9 @@ class SampleGate:
         self.gen = 0  #: bumped on every new key
         self.spoofed = 0
         self.unverified = 0
-        self.on_spoof = None  #: called (Zenoh's thread) when a sample was refused under a known key
+        self.on_spoof: Callable[[], None] | None = (
+            None  #: called (Zenoh's thread) when a sample was refused under a known key
+        )
         # digest -> [payload, key generation, copies]: identical bytes are held once, counted each
         self._held: collections.OrderedDict[bytes, list] = collections.OrderedDict()
         self._hold_max = hold_max

@@ -1,7 +1,8 @@
 """The Zenoh options every link subcommand shares, in one place.
 
 ``--listen EP`` / ``--connect EP`` (repeatable), ``--mode peer|client``, ``--zenoh-config FILE``
-(a json5 Zenoh config, e.g. docs/lab/tuner.json5), ``--prefix P``, ``--allow-remote``.
+(a json5 Zenoh config, e.g. docs/lab/tuner.json5), ``--prefix P``, ``--allow-remote``, and for
+vehicles and tuners ``--audit FILE`` / ``--no-audit`` (link/audit.py).
 Defaults by role: a vehicle or router listens on tcp/127.0.0.1:7447, a tuner connects to it;
 with ``--zenoh-config`` the file's endpoints are used unless ``--listen``/``--connect`` are given.
 """
@@ -48,6 +49,16 @@ def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
         action="store_true",
         help="allow endpoints that are not on 127.0.0.1 (leave this machine)",
     )
+    if role != "router":
+        a = parser.add_argument_group("audit log (link/audit.py)")
+        a.add_argument(
+            "--audit",
+            metavar="FILE",
+            default=None,
+            help="append a JSON line per push, revert, arm, disarm... to FILE (default "
+            f"$EAGLE_TUNER_AUDIT/{role}*.jsonl, else ~/.local/share/eagle_tuner/audit/)",
+        )
+        a.add_argument("--no-audit", action="store_true", help="keep no audit log")
 
 
 def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] = ValueError) -> LinkConfig:
@@ -77,14 +88,30 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         raise error(f"eagle-tuner: error: {e}") from None
 
 
+def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = ValueError):
+    """The AuditLog the command writes to (``--audit FILE``, else link/audit.py's default), or None with ``--no-audit``."""
+    from .audit import AuditLog, default_path
+
+    if getattr(args, "no_audit", False):
+        return None
+    path = getattr(args, "audit", None) or default_path(role)
+    try:
+        return AuditLog(path)
+    except OSError as e:
+        raise error(
+            f"eagle-tuner: error: --audit = {str(path)!r}: expected a writable file ({e.strerror})"
+        ) from None
+
+
 def open_tuner(args: argparse.Namespace, *, error: type[Exception] = ValueError):
     """(TunerClient or None, LinkConfig) for a tuner-side command; None after printing "unreachable"
     when the session cannot open (e.g. client mode with no router answering): the caller exits 3."""
     from .tuner import TunerClient
 
     lc = link_config(args, role="tuner", error=error)
+    audit = audit_log(args, role="tuner", error=error)
     try:
-        return TunerClient(lc), lc
+        return TunerClient(lc, audit=audit, source="cli"), lc
     except LinkConfigError as e:
         print(f"unreachable: {e}")
         return None, lc

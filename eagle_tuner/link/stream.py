@@ -29,7 +29,9 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -90,8 +92,8 @@ class TelemetryStream:
         self._signed_seq: int | None = None  # last seq believed under the key of generation _seq_gen
         self._seq_gen = -1
         self._last: Telemetry | None = None
-        self._subscriber = None
-        self._on_close = None
+        self._subscriber: Any = None
+        self._on_close: Callable[[], None] | None = None
         self._closed = False
 
     # -- producer side (Zenoh's thread) --------------------------------------------------------------

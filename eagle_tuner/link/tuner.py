@@ -30,7 +30,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .config import DEFAULT_ENDPOINT, LinkConfig, is_connected, open_session, wait_connected
+from .audit import AUDITED_COMMANDS, AuditLog
+from .config import DEFAULT_ENDPOINT, LinkConfig, build_config, is_connected, open_session, wait_connected
 from .identity import Verifier, attachment_bytes, identity_of
 from .messages import (
     Ack,
@@ -85,7 +86,9 @@ class TunerClient:
     GainSet, so several tuners (or app tabs) learn of each other's pushes.
     """
 
-    def __init__(self, link: LinkConfig | None = None):
+    def __init__(self, link: LinkConfig | None = None, *, audit: AuditLog | None = None, source: str = "api"):
+        """``audit``: where push, revert and command results are recorded (link/audit.py);
+        ``source``: who drives this client, recorded with each ("cli", "api"; a tab passes its own)."""
         import zenoh
 
         self.link = link if link is not None else LinkConfig(connect=(DEFAULT_ENDPOINT,))
@@ -108,6 +111,9 @@ class TunerClient:
         self._alive_event = threading.Condition(self._lock)
         self.session = open_session(self.link)
         self._zenoh = zenoh
+        self.audit = audit
+        self.source = source
+        self.login = _login_of(self.link)
         self._entities = [
             self.session.liveliness().declare_subscriber(self._all.alive, self._on_alive, history=True),
             self.session.declare_subscriber(self._all.gains_active, self._on_gains_active),
@@ -356,9 +362,53 @@ class TunerClient:
             self._gains_cbs.append(callback)
 
     def push(
-        self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2, _record: bool = True
+        self,
+        name: str,
+        gainset: dict,
+        *,
+        timeout: float = 2.0,
+        retries: int = 2,
+        source: str | None = None,
+        _record: bool = True,
     ) -> PushResult:
-        """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer."""
+        """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer.
+        The result is recorded on `audit` (``source`` defaults to the client's)."""
+        result = self._push(name, gainset, timeout=timeout, retries=retries, _record=_record)
+        self._audit("push" if _record else "revert", name, result.id, result, gainset, source)
+        return result
+
+    def _audit(self, action: str, name: str, gid: str, result, gainset: Any, source: str | None) -> None:
+        if self.audit is None:
+            return
+        author = gainset.get("author", "") if isinstance(gainset, dict) else ""
+        status, code, detail = (
+            (
+                result.status,
+                result.code,
+                result.reason or (f"previous {result.previous_id}" if result.previous_id else ""),
+            )
+            if isinstance(result, PushResult)
+            else result
+        )
+        try:
+            self.audit.record(
+                side="tuner",
+                action=action,
+                vehicle=name,
+                gainset_id=gid,
+                result=status,
+                code=code,
+                login=self.login,
+                author=author,
+                source=source or self.source,
+                detail=detail,
+            )
+        except Exception:  # the audit must never fail the push it records
+            import logging
+
+            logging.getLogger(__name__).exception("audit record failed")
+
+    def _push(self, name: str, gainset: dict, *, timeout: float, retries: int, _record: bool) -> PushResult:
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not isinstance(gainset, dict):
             raise TypeError(f"gainset = {type(gainset).__name__}: expected a GainSet dict")
@@ -439,12 +489,16 @@ class TunerClient:
             hist = self._history.get(name)
             return hist[-1] if hist else None
 
-    def revert(self, name: str, *, timeout: float = 2.0, retries: int = 2) -> PushResult:
+    def revert(
+        self, name: str, *, timeout: float = 2.0, retries: int = 2, source: str | None = None
+    ) -> PushResult:
         """Push the last known good set back; ``rejected`` with code ``none`` if there is none."""
         good = self.last_known_good(name)
         if good is None:
-            return PushResult("rejected", "", code="none", reason=f"no earlier GainSet known for {name!r}")
-        result = self.push(name, good, timeout=timeout, retries=retries, _record=False)
+            r = PushResult("rejected", "", code="none", reason=f"no earlier GainSet known for {name!r}")
+            self._audit("revert", name, "", r, None, source)
+            return r
+        result = self.push(name, good, timeout=timeout, retries=retries, source=source, _record=False)
         if result.status == "applied":
             with self._lock:
                 hist = self._history.get(name)
@@ -453,16 +507,32 @@ class TunerClient:
         return result
 
     # -- commands (extension) ------------------------------------------------------------------------
-    def command(self, name: str, cmd: str, *, timeout: float = 1.0, **fields: Any) -> dict:
-        """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable."""
+    def command(
+        self, name: str, cmd: str, *, timeout: float = 1.0, source: str | None = None, **fields: Any
+    ) -> dict:
+        """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable.
+        arm, disarm, reset, kick (and model) are recorded on `audit`; set_ref, a stream, is not."""
         keys = Keys(self.prefix, check_vehicle_name(name))
+        logged = cmd in AUDITED_COMMANDS
+        with self._lock:
+            gid = (self._active.get(name) or {}).get("id", "")
         r = self._get(keys.cmd, payload=encode(cmd_message(cmd, **fields)), timeout=timeout)
         if r is None:
+            if logged:
+                self._audit(
+                    cmd, name, gid, ("unreachable", "", f"no answer within {timeout:g} s"), None, source
+                )
             raise Unreachable(f"vehicle {name!r} did not answer on {keys.cmd} within {timeout:g} s")
         ok, body = r
         obj = decode(body)
         if not ok:
+            if logged:
+                self._audit(
+                    cmd, name, gid, ("rejected", str(obj.get("code")), str(obj.get("reason"))), None, source
+                )
             raise CommandRejected(str(obj.get("code")), str(obj.get("reason")))
+        if logged:
+            self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, source)
         return obj
 
     def arm(self, name: str, **kw) -> dict:
@@ -497,6 +567,16 @@ class TunerClient:
         stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
         stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
         return stream
+
+
+def _login_of(lc: LinkConfig) -> str:
+    """The usrpwd user this session logs in as (a lab group's login), "" without one."""
+    import json
+
+    try:
+        return json.loads(build_config(lc).get_json("transport/auth/usrpwd/user")) or ""
+    except Exception:
+        return ""
 
 
 def _safe(cb, *args) -> None:

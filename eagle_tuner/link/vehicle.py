@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .audit import vehicle_event
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
 from .identity import Signer
 from .messages import (
@@ -104,6 +105,7 @@ class VehicleNode:
             "handler_errors": 0,
         }
         self.rejects: dict[str, int] = {}
+        self.audit = None  #: an AuditLog (link/audit.py) recording pushes and commands, or None
 
     @classmethod
     def simulated(
@@ -212,10 +214,12 @@ class VehicleNode:
     def arm(self) -> None:
         with self._lock:
             self.airframe.arm()
+        vehicle_event(self, "arm", self.active_id, "ok", source="local")
 
     def disarm(self) -> None:
         with self._lock:
             self.airframe.disarm()
+        vehicle_event(self, "disarm", self.active_id, "ok", source="local")
 
     def set_reference(self, q_ref) -> None:
         with self._lock:
@@ -242,7 +246,8 @@ class VehicleNode:
 
         return run
 
-    def _reject(self, query, code: str, reason: str, gid: str = "") -> None:
+    def _reject(self, query, code: str, reason: str, gid: str = "", action: str = "push") -> None:
+        vehicle_event(self, action, gid, "rejected", code=code, detail=reason)
         self.stats["rejected"] += 1
         self.rejects[code] = self.rejects.get(code, 0) + 1
         query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
@@ -296,6 +301,7 @@ class VehicleNode:
                     return self._reject(query, r.code, r.reason, r.id)
             if controller is None or controller.id == self._active["id"]:
                 self.stats["idempotent"] += 1
+                vehicle_event(self, "push", self._active["id"], "applied", author=obj.get("author"))
                 ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
                 return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
             self.airframe.apply(controller)
@@ -305,6 +311,7 @@ class VehicleNode:
             # reach other parsers (which may keep the first) with numbers we never validated.
             self._active_bytes = encode(obj)
             self.stats["applied"] += 1
+            vehicle_event(self, "push", controller.id, "applied", author=obj.get("author"))
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
             self._signer.put(self._active_pub, self._active_bytes)
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
@@ -316,7 +323,7 @@ class VehicleNode:
                 raise MessageError("payload", None, "an eagle.cmd/1 request")
             cmd = parse_cmd(obj)
         except MessageError as e:
-            return self._reject(query, e.code, str(e))
+            return self._reject(query, e.code, str(e), action="cmd")
         a = self.airframe
         with self._lock:
             try:
@@ -331,8 +338,9 @@ class VehicleNode:
                 elif cmd.cmd == "reset":
                     a.reset()
             except Unsupported as e:
-                return self._reject(query, "unsupported", str(e))
+                return self._reject(query, "unsupported", str(e), action=cmd.cmd)
             reply = cmd_ack_message(cmd=cmd.cmd, armed=a.armed, q_ref=a.q_ref, t=self.vehicle_time)
+        vehicle_event(self, cmd.cmd, self.active_id, "ok", detail=f"armed={a.armed}")
         query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
 
     def _on_sample(self, s: AirframeSample) -> None:
