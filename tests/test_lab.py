@@ -17,7 +17,7 @@ import pytest
 from link_helpers import free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
 
 from eagle_tuner.link.audit import AuditLog
-from eagle_tuner.link.config import LinkConfig, open_session
+from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
 from eagle_tuner.link.messages import ack_message, encode, telemetry_bytes
 from eagle_tuner.link.tuner import Unreachable
 
@@ -188,3 +188,23 @@ def test_init_refuses_to_overwrite(tmp_path):
     r = run_cli("lab", "init", "--groups", "g1", "--vehicles", "g1:v1", "-o", str(tmp_path))
     assert r.returncode == 2 and "new or empty folder" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+def test_fifty_wrong_passwords_are_refused_and_the_router_still_serves(lab):
+    """Issue 11 item 12, bounded: 50 guesses in a row at a group's login (loopback). None gets in;
+    the router neither falls over nor locks the real login out (benchmarks/bench_login.py measures
+    the rate; docs/lab/README.md gives what it means for a 128-bit generated password)."""
+    refused = 0
+    for i in range(50):
+        try:
+            open_session(
+                LinkConfig(mode="client", connect=(lab["ep"],), user="tuner-g1", password=f"guess-{i:012d}")
+            ).close()
+        except LinkConfigError:
+            refused += 1
+    assert refused == 50
+    assert lab["router"].p.poll() is None
+    with tuner(link=lab["login"]("tuners/g1.json5")) as t:
+        assert t.wait_for_vehicle("v1", 5)
+        assert t.push("v1", gainset("aggressive")).status == "applied"
+        assert t.push("v1", gainset()).status == "applied"
