@@ -149,7 +149,7 @@ def test_an_impostor_with_v1s_login_cannot_pass_for_another_vehicle(lab):
 
 
 def test_a_vehicle_login_cannot_run_under_another_name(lab):
-    """v1's login starting a vehicle named v3-bis: the router drops its token and queryables."""
+    """v1's login starting a vehicle named v2: the router drops its token, queryables and telemetry."""
     with tuner(link=lab["login"]("viewer.json5")) as viewer:
         with vehicle_node(name="v2", link=lab["login"]("vehicles/v1.json5"), seed=2):
             assert not viewer.wait_for_vehicle("v2", 1.5)

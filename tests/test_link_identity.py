@@ -248,3 +248,44 @@ def test_the_vehicle_signs_with_the_key_it_announces():
     assert tampered[0] != got[0]
     seqs2, gate2 = believed(tampered)
     assert seqs2 == seqs[1:] and gate2.spoofed == 1
+
+
+def test_a_vehicle_whose_first_info_goes_unanswered_is_asked_again():
+    """Under load an info reply can miss its timeout; the stream must not stay 'unknown' for good."""
+    ep = free_loopback_endpoint()
+    veh = open_session(LinkConfig(listen=(ep,)))
+    signer, asked = Signer(), []
+    info = info_message(
+        vehicle="slow-1",
+        fs=238.0,
+        apply_policy="disarmed_only",
+        k_limit=1000.0,
+        kind="simulated",
+        version="x",
+        identity=signer.announcement(),
+    )
+
+    def on_info(q):
+        asked.append(1)
+        if len(asked) > 1:  # the first query is left unanswered
+            q.reply(q.key_expr, encode(info))
+
+    pub = veh.declare_publisher("eagle/slow-1/telemetry")
+    entities = [
+        veh.declare_queryable("eagle/slow-1/info", on_info),
+        veh.liveliness().declare_token("eagle/slow-1/alive"),
+    ]
+    try:
+        with TunerClient(LinkConfig(connect=(ep,))) as client:
+            assert client.wait_for_vehicle("slow-1", 5)
+            st = client.subscribe_telemetry("slow-1")
+            stream = signer.stream(pub, batch=1)
+            for i in range(20):
+                stream.put(_armed("slow-1", i, gains_id="real"))
+            assert _wait(lambda: st.stats().identity == "verified", 10)
+            assert st.wait_for(20, 5)  # kept while unknown, believed once the key came
+            assert len(asked) >= 2 and st.stats().spoofed == 0
+    finally:
+        for e in entities:
+            e.undeclare()
+        veh.close()

@@ -107,6 +107,7 @@ class TunerClient:
         self._ident_last: dict[str, float] = {}  # name -> monotonic time of the last refresh
         self.spoofed_gains: dict[str, int] = {}  # name -> gains/active puts ignored (bad signature)
         self._closed = False
+        self._closing = threading.Event()
         self._ident_threads: list[threading.Thread] = []
         self._alive_event = threading.Condition(self._lock)
         self.session = open_session(self.link)
@@ -122,6 +123,7 @@ class TunerClient:
     # -- lifecycle -----------------------------------------------------------------------------------
     def close(self) -> None:
         self._closed = True
+        self._closing.set()
         with self._lock:
             pending = list(self._ident_threads)
         for t in pending:  # a thread inside a Zenoh get when the interpreter exits aborts the process
@@ -237,8 +239,15 @@ class TunerClient:
 
         def run():
             try:
-                if not self._closed:
-                    self.refresh_identity(name)
+                # An alive vehicle that did not answer (a busy machine, a link coming up) is asked
+                # again: until then its stream keeps its samples and shows none.
+                for _ in range(_IDENTITY_TRIES):
+                    if self._closed or self.refresh_identity(name, timeout=1.0) != "unknown":
+                        break
+                    with self._lock:
+                        alive = name in self._alive
+                    if not alive or self._closing.wait(0.5):
+                        break
             finally:
                 with self._lock:
                     self._ident_busy.discard(name)
@@ -567,6 +576,9 @@ class TunerClient:
         stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
         stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
         return stream
+
+
+_IDENTITY_TRIES = 20  #: info queries for a vehicle that is alive but has not answered yet
 
 
 def _login_of(lc: LinkConfig) -> str:
