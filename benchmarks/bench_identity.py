@@ -68,10 +68,10 @@ def main() -> int:
         sent.append(sink.last)
 
     def gate_all():
-        gate = SampleGate(lambda raw: True)
+        gate = SampleGate(lambda raw, recv: True)
         gate.set_identity("verified", ver)
         for p, a in sent:
-            gate.offer(p, a)
+            gate.offer(p, a, 0.0)
 
     per = {}
     per["encode"] = median_seconds(lambda: [encode() for _ in range(n)], repeat=5) / n

@@ -234,10 +234,10 @@ def test_the_vehicle_signs_with_the_key_it_announces():
 
     def believed(samples):
         out = []
-        gate = SampleGate(lambda raw: out.append(json.loads(raw)["seq"]) or True)
+        gate = SampleGate(lambda raw, recv: out.append(json.loads(raw)["seq"]) or True)
         gate.set_identity("verified", Verifier(info.extra["identity"]["key"]))
         for p, a in samples:
-            gate.offer(p, a)
+            gate.offer(p, a, 0.0)
         return out, gate
 
     seqs, gate = believed(got)

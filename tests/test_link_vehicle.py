@@ -306,7 +306,10 @@ def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
         assert not ok and r["code"] == "schema"
         ok, r = cmd(cmd="disarm")
         assert ok and r["armed"] is False
-        time.sleep(0.05)
+        # a sample is believed once its batch's signature arrived (link/identity.py: up to ~20 ms)
+        end = time.monotonic() + 2.0
+        while st.latest().armed and time.monotonic() < end:
+            time.sleep(0.01)
         assert st.latest().armed is False and st.latest().u == (0.0, 0.0, 0.0)
         assert st.stats().lost == 0
     finally:

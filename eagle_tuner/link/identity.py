@@ -200,7 +200,7 @@ def attachment_bytes(sample) -> bytes | None:
 class SampleGate:
     """Decides which samples of one vehicle's stream to believe (module doc); counts the rest.
 
-    ``believe(raw)`` is called, in order, for each sample a signature by the current key covers (or
+    ``believe(raw, recv)`` is called, in order, for each sample a signature by the current key covers (or
     for every sample when the vehicle is ``unsigned``); it returns False for a replay, which is then
     counted as spoofed. States (set by the tuner from the vehicle's info): ``unknown`` (samples are
     kept, bounded, until a key is known), ``verified``, ``ended`` (the vehicle's token left: a
@@ -220,10 +220,10 @@ class SampleGate:
         self.on_spoof: Callable[[], None] | None = (
             None  #: called (Zenoh's thread) when a sample was refused under a known key
         )
-        # digest -> [payload, key generation, copies]: identical bytes are held once, counted each
+        # digest -> [payload, key generation, copies, arrival]: identical bytes are held once, counted each
         self._held: collections.OrderedDict[bytes, list] = collections.OrderedDict()
         self._hold_max = hold_max
-        self._early: collections.deque[tuple[bytes, bytes | None]] = collections.deque()
+        self._early: collections.deque[tuple[bytes, bytes | None, float]] = collections.deque()
         self._early_max = early_max
         self._lock = threading.RLock()
 
@@ -235,41 +235,42 @@ class SampleGate:
             if state in ("verified", "unsigned") and self._early:
                 early = list(self._early)
                 self._early.clear()
-                for raw, att in early:
-                    self._take(raw, att)
+                for raw, att, recv in early:
+                    self._take(raw, att, recv)
 
-    def offer(self, raw: bytes, att: bytes | None) -> None:
+    def offer(self, raw: bytes, att: bytes | None, recv: float) -> None:
+        """One sample as it arrived (``recv``: its arrival time, handed on to ``believe``)."""
         with self._lock:
-            self._take(raw, att)
+            self._take(raw, att, recv)
 
-    def _take(self, raw: bytes, att: bytes | None) -> None:
+    def _take(self, raw: bytes, att: bytes | None, recv: float) -> None:
         state, v = self.state, self.verifier
         if state == "unsigned":
-            self._believe(raw)
+            self._believe(raw, recv)
             return
         if state == "conflict":
             self.unverified += 1
             return
         if state == "unknown" or v is None:
-            return self._stash(raw, att)
+            return self._stash(raw, att, recv)
         kind = att[:2] if att else b""
         if kind == SINGLE:
             if v.verify(raw, att):
-                self._accept(raw)
+                self._accept(raw, recv)
             else:
-                self._refused(raw, att)
+                self._refused(raw, att, recv)
         elif kind == BATCH:
             cover = v.covered(raw, att)
             if cover is None:
-                return self._refused(raw, att)
+                return self._refused(raw, att, recv)
             for d in cover:
                 entry = self._held.pop(d, None)
                 if entry is not None:
-                    self._accept(entry[0])
+                    self._accept(entry[0], entry[3])
                     self.spoofed += entry[2] - 1  # copies of a real sample: replays
             # Held before this signature and not covered by it: the vehicle's samples arrive in the
             # order it sent them, so no later signature will cover these. Forgeries.
-            for _, gen, copies in self._held.values():
+            for _, gen, copies, _ in self._held.values():
                 if gen == self.gen and state == "verified":
                     self.spoofed += copies - 1
                     self._spoof()
@@ -277,32 +278,32 @@ class SampleGate:
                     self.unverified += copies
             self._held.clear()
             if raw:  # an empty payload only seals what was held (the vehicle stopped)
-                self._accept(raw)
+                self._accept(raw, recv)
         else:
             d = digest(raw)
             entry = self._held.get(d)
             if entry is not None:
                 entry[2] += 1
             else:
-                self._held[d] = [raw, self.gen, 1]
+                self._held[d] = [raw, self.gen, 1, recv]
                 if len(self._held) > self._hold_max:
                     self.unverified += self._held.popitem(last=False)[1][2]
 
-    def _accept(self, raw: bytes) -> None:
-        if not self._believe(raw):
+    def _accept(self, raw: bytes, recv: float) -> None:
+        if not self._believe(raw, recv):
             self._spoof()
 
-    def _refused(self, raw: bytes, att: bytes | None) -> None:
+    def _refused(self, raw: bytes, att: bytes | None, recv: float) -> None:
         if self.state == "ended":  # perhaps the restarted vehicle's: tried again with its key
-            self._stash(raw, att)
+            self._stash(raw, att, recv)
         else:
             self._spoof()
 
-    def _stash(self, raw: bytes, att: bytes | None) -> None:
+    def _stash(self, raw: bytes, att: bytes | None, recv: float) -> None:
         if len(self._early) >= self._early_max:
             self._early.popleft()
             self.unverified += 1
-        self._early.append((raw, att))
+        self._early.append((raw, att, recv))
 
     def _spoof(self) -> None:
         self.spoofed += 1

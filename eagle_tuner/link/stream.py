@@ -6,7 +6,8 @@ in ``overflowed``), so the newest state is always there. Consumers `drain()` or 
 
 Counting, per the protocol's ``seq`` (one per control sample):
 - ``lost``: seq jumped forward (seq - expected samples never arrived);
-- ``restarts``: seq went backwards (the vehicle restarted); counting continues from the new seq;
+- ``restarts``: seq went backwards, or the samples come under a new key (the vehicle restarted);
+  counting continues from the new seq;
 - ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread);
 - ``spoofed``: samples not from the vehicle's own session (link/identity.py `SampleGate`): no
   signature by the key the vehicle announced covers them, or a replay (a seq not after the last one
@@ -18,7 +19,8 @@ covers its last samples), ``"unsigned"`` (the vehicle announces no key: a base-p
 samples are believed as before and the page says they cannot be told from forgeries),
 ``"conflict"`` or ``"unknown"`` (samples are kept, bounded, until the key is known).
 Signed telemetry comes in batches (one signature per 8 samples or 20 ms), so a sample is believed
-up to about 20 ms (+ one sample period) after it arrived; ``latency`` includes that wait.
+up to about 20 ms (+ one sample period) after it arrived: ``hold_p99``. ``latency`` stays
+publication to arrival (the transport), as before.
 Rate is measured over the last ``rate_window`` s of arrivals; latency is recv - stamp (the
 vehicle's wall clock at publication, an extension of this project), kept for the last
 ``latency_window`` samples.
@@ -55,6 +57,7 @@ class StreamStats:
     spoofed: int = 0  #: samples dropped as not from the vehicle's session (module doc)
     unverified: int = 0  #: samples dropped while the vehicle's key was unknown or contested
     identity: str = "unknown"  #: "verified", "ended", "unsigned", "conflict" or "unknown"
+    hold_p99: float | None = None  #: s, arrival to believed (waiting for the signature covering it)
 
     @property
     def identity_note(self) -> str:
@@ -81,6 +84,7 @@ class TelemetryStream:
         self._ring: collections.deque[Telemetry] = collections.deque(maxlen=capacity)
         self._arrivals: collections.deque[float] = collections.deque(maxlen=8192)  # > rate_window x 238 Hz
         self._latency: collections.deque[float] = collections.deque(maxlen=latency_window)
+        self._hold: collections.deque[float] = collections.deque(maxlen=latency_window)  # arrival -> believed
         self._cond = threading.Condition()
         self._rate_window = rate_window
         self.received = 0
@@ -91,6 +95,7 @@ class TelemetryStream:
         self._gate = SampleGate(self._believe)  # link/identity.py: which samples to believe
         self._signed_seq: int | None = None  # last seq believed under the key of generation _seq_gen
         self._seq_gen = -1
+        self._session_start = False  # the next sample starts a new session: no gap counted to it
         self._last: Telemetry | None = None
         self._subscriber: Any = None
         self._on_close: Callable[[], None] | None = None
@@ -120,12 +125,12 @@ class TelemetryStream:
         except Exception:  # a payload Zenoh could not hand over: never raise into Zenoh
             self.bad += 1
             return
-        self._gate.offer(raw, attachment_bytes(sample))
+        self._gate.offer(raw, attachment_bytes(sample), time.time())
 
-    def _believe(self, raw: bytes) -> bool:
+    def _believe(self, raw: bytes, recv: float) -> bool:
         """A sample the gate lets through (under its lock, in order); False if it is a replay."""
         try:
-            tm = parse_telemetry(raw, recv=time.time())  # latency counts until it could be believed
+            tm = parse_telemetry(raw, recv=recv)  # latency: publication to arrival, as before
         except Exception:  # MessageError: never raise into Zenoh
             self.bad += 1
             return True
@@ -138,14 +143,21 @@ class TelemetryStream:
             # only grows, and a restarted vehicle signs with a new key).
             if self._seq_gen == gate.gen and self._signed_seq is not None and tm.seq <= self._signed_seq:
                 return False
+            new_session = self._seq_gen != gate.gen and self._signed_seq is not None
             self._seq_gen, self._signed_seq = gate.gen, tm.seq
+            if new_session:  # a new key is a new vehicle session: a restart, whatever its seq says
+                with self._cond:
+                    self.restarts += 1
+                    self._session_start = True
+        self._hold.append(time.time() - recv)
         self.feed(tm, mono=time.monotonic())
         return True
 
     def feed(self, tm: Telemetry, *, mono: float | None = None) -> None:
         """Count and store one parsed sample (what the subscriber does; public for other transports)."""
         with self._cond:
-            last = self._last
+            last = None if self._session_start else self._last
+            self._session_start = False
             if last is not None:
                 expected = last.seq + 1
                 if tm.seq > expected:
@@ -189,6 +201,7 @@ class TelemetryStream:
             now = time.monotonic()
             arrivals = list(self._arrivals)
             lat = list(self._latency)
+            hold = list(self._hold)
             counts = (self.received, self.lost, self.restarts, self.bad, self.overflowed)
             more = (self._gate.spoofed, self._gate.unverified, self._gate.state)
             last_seq = self._last.seq if self._last is not None else None
@@ -208,6 +221,7 @@ class TelemetryStream:
             spoofed=more[0],
             unverified=more[1],
             identity=more[2],
+            hold_p99=float(np.percentile(hold, 99)) if hold else None,
         )
 
     def latencies(self) -> np.ndarray:
