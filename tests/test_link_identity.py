@@ -168,6 +168,7 @@ def test_a_restarted_vehicle_is_believed_again_with_its_new_key():
             assert st.wait_for(n + 50, 10)
             s = st.stats()
             assert s.identity == "verified" and s.spoofed == 0 and s.restarts == 1
+            assert client.spoofed_gains.get("rst-1", 0) == 0
         st.close()
 
 

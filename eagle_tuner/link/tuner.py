@@ -353,9 +353,15 @@ class TunerClient:
         if name is None:
             return
         with self._lock:
-            _, verifier = self._idents.get(name, ("unknown", None))
+            state, verifier = self._idents.get(name, ("unknown", None))
         raw = sample.payload.to_bytes()
-        if verifier is not None and not verifier.verify(raw, attachment_bytes(sample)):
+        # Only while the key is current: a restarted vehicle's first put (before its token, so before
+        # we know its new key) must not be refused as a forgery.
+        if (
+            state == "verified"
+            and verifier is not None
+            and not verifier.verify(raw, attachment_bytes(sample))
+        ):
             with self._lock:
                 self.spoofed_gains[name] = self.spoofed_gains.get(name, 0) + 1
             return
