@@ -280,6 +280,7 @@ def test_a_vehicle_whose_first_info_goes_unanswered_is_asked_again():
         with TunerClient(LinkConfig(connect=(ep,))) as client:
             assert client.wait_for_vehicle("slow-1", 5)
             st = client.subscribe_telemetry("slow-1")
+            time.sleep(0.5)  # the vehicle's session learns of the subscription
             stream = signer.stream(pub, batch=1)
             for i in range(20):
                 stream.put(_armed("slow-1", i, gains_id="real"))
