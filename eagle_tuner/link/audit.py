@@ -35,7 +35,7 @@ __all__ = ["AuditRecord", "AuditLog", "default_path", "vehicle_event", "AUDITED_
 log = logging.getLogger(__name__)
 
 #: commands that change what the vehicle does; ``set_ref`` is a stream from the Fly tab, not logged
-AUDITED_COMMANDS = frozenset({"arm", "disarm", "reset", "kick", "model"})
+AUDITED_COMMANDS = frozenset({"arm", "disarm", "reset", "kick", "model", "set_model"})
 _TEXT_MAX = 200
 
 
