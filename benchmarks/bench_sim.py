@@ -40,12 +40,12 @@ Q0 = [0.02, -0.01, 0.005]
 MINIMA: dict[str, float] = {}
 
 
-def median_time(f, repeat: int, name: str = "") -> float:
+def median_time(f, repeat: int, name: str = "", clock=time.perf_counter) -> float:
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         f()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     if name:
         MINIMA[name] = min(ts)
     return statistics.median(ts)
@@ -111,7 +111,7 @@ def peer_solve_ivp(d):
         x, xh = x0.copy(), xh0.copy()
         for k in range(1190):
             u, xh = ctrl(x, xh, k)
-            sol = solve_ivp(lambda t, z: full_dynamics(z, u, der), (k * Ts, (k + 1) * Ts), x)
+            sol = solve_ivp(lambda t, z, u=u: full_dynamics(z, u, der), (k * Ts, (k + 1) * Ts), x)
             x = sol.y[:, -1]
             x[:4] /= np.linalg.norm(x[:4])
         return x
@@ -155,13 +155,16 @@ def main() -> int:
     p = presets.load("eagle-2018")
     d = p.design()
     sc = sim.Scenario.tilt(Q0)
-    opts = sim.SimOptions()  # observer in the loop, noise, physical saturation, 4 substeps
+    # observer in the loop, noise, physical saturation, 4 substeps; metrics on this run itself: the
+    # default ("twin") flies the noise-free twin too for its metrics, timed separately below
+    opts = sim.SimOptions(metrics_on="flight")
     print(
         f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work skews medians)"
     )
     print("warm-up in this process:", {k: round(v, 3) for k, v in sim.warm_up().items()}, "s")
 
     ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200, "ours")
+    twin = median_time(lambda: sim.simulate(p.params, d, sc, sim.SimOptions()), 200)
     pr = prepare(p.params, d, sc, opts)
     n = pr.t.size
     bufs = (np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, np.uint8))
@@ -190,7 +193,30 @@ def main() -> int:
     print(
         f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)"
     )
-    print(f"  of which kernel.run              {1e3 * kern:9.3f} ms")
+    print(
+        f"  of which kernel.run              {1e3 * kern:9.3f} ms   ({100 * kern / ours:.0f} % of the call; "
+        f"the rest: prepare, metrics, result)   target <= 0.4 ms for the whole call"
+    )
+    print(
+        f"  default metrics_on='twin'        {1e3 * twin:9.3f} ms   ({twin / ours:.2f}x: the noise-free twin "
+        "flown for the metrics, docs/simulator.md)"
+    )
+    # Cost per 5 s of flight must not depend on the run's length (issue 13, item 8): a noise-free
+    # full-state run decays towards subnormal floats unless the kernel flushes them (sim/kernel.py).
+    # CPU time of this thread, not wall time: a 0.15 s run is preempted by other processes far more
+    # often than a 0.4 ms one, which skewed the ratio on a loaded machine (5x at load 8, 1.2x idle).
+    nf = sim.SimOptions(noise=False, observer=False)
+    per5 = {}
+    for dur, rep in ((5.0, 100), (500.0, 5)):
+        sc_nf = sim.Scenario(duration=dur, q0=sc.q0)
+        per5[dur] = median_time(lambda s=sc_nf: sim.simulate(p.params, d, s, nf), rep, clock=time.thread_time)
+        per5[dur] *= 5.0 / dur
+    print("\n== noise-free full-state run from the same tilt: CPU cost per 5 s of flight (median) ==")
+    print(f"5 s run                            {1e3 * per5[5.0]:9.3f} ms per 5 s")
+    print(
+        f"500 s run                          {1e3 * per5[500.0]:9.3f} ms per 5 s   ratio {per5[500.0] / per5[5.0]:.2f}x "
+        "(before the subnormal flush: 36x)"
+    )
     print(
         f"python-control nlsys + io_response {1e3 * t_pc:9.1f} ms   ratio {t_pc / ours:7.0f}x  (target >= 300x)"
     )

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, vehicle_node
+from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, spawn_cli, vehicle_node
 
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample
@@ -281,7 +281,10 @@ def test_swap_is_atomic_at_a_sample_boundary():
 def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
     st = _subscribe(raw, vehicle)
     try:
-        cmd = lambda **c: _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", **c}).encode())
+
+        def cmd(**c):
+            return _get(raw, vehicle.keys.cmd, json.dumps({"schema": "eagle.cmd/1", **c}).encode())
+
         ok, r = cmd(cmd="arm")
         assert ok and r["schema"] == "eagle.cmd_ack/1" and r["armed"] is True
         q = [0.9961947, 0.0871557, 0.0, 0.0]  # 10 degrees of roll
@@ -426,3 +429,143 @@ def test_decimated_telemetry_keeps_seq_contiguous():
             assert ok and info["decimation"] == 4
     with pytest.raises(ValueError, match="decimation"):
         VehicleNode(FixedAirframe(), gainset(), name="veh-e", decimation=0)
+
+
+# -- issue 11: a vehicle that cannot be talked into flipping ---------------------------------------
+
+
+def _cmd(raw, node, cmd, **fields):
+    return _get(raw, node.keys.cmd, json.dumps({"schema": "eagle.cmd/1", "cmd": cmd, **fields}).encode())
+
+
+def test_a_forged_model_is_refused_model(vehicle, raw):
+    """Ad = 0.99 Ad, Bd = 0, K = -K_good (id recomputed) was `applied` and flipped the armed vehicle."""
+    gs = gainset()
+    forged = rehash(
+        {
+            **gs,
+            "Ad": (0.99 * np.array(gs["Ad"])).tolist(),
+            "Bd": np.zeros((9, 3)).tolist(),
+            "K": (-np.array(gs["K"])).tolist(),
+        }
+    )
+    body = _rejected(raw, vehicle, json.dumps(forged).encode(), "model")
+    assert body["id"] == forged["id"] and "own model" in body["reason"]
+    assert vehicle.rejects.get("model", 0) >= 1
+
+
+def test_gains_of_999_on_the_vehicles_own_matrices_are_unstable():
+    gs = gainset()
+    K = 999.0 * np.random.default_rng(2).choice([-1.0, 1.0], size=(3, 9))
+    with vehicle_node(free_loopback_endpoint(), name="veh-999", k_limit=1000.0) as n:
+        with raw_session(connect=(n.link.listen[0],)) as raw:
+            _wait_peer(raw)
+            _rejected(raw, n, json.dumps(rehash({**gs, "K": K.tolist()})).encode(), "unstable")
+
+
+def test_u_max_is_applied_every_sample_and_bounded_by_the_physical_limit(vehicle, raw):
+    gs = gainset()
+    _rejected(raw, vehicle, json.dumps(rehash({**gs, "u_max": [1e300, 0.2, 0.1]})).encode(), "limit")
+    tight = rehash({**gs, "u_max": [0.01, 0.01, 0.01]})
+    ok, ack = _push(raw, vehicle, json.dumps(tight).encode())
+    assert ok, ack
+    st = _subscribe(raw, vehicle)
+    try:
+        assert _cmd(raw, vehicle, "arm")[0]
+        # 30 degrees of roll: the unclamped loop asks for |u| of about 0.3 here
+        ok, _ = _cmd(
+            raw, vehicle, "set_ref", q_ref=[float(np.cos(np.pi / 12)), float(np.sin(np.pi / 12)), 0, 0]
+        )
+        assert ok
+        time.sleep(1.5)
+        samples = [tm for tm in st.drain() if tm.armed and tm.gains_id == tight["id"]]
+        assert len(samples) > 200
+        peak = max(max(abs(u) for u in tm.u) for tm in samples)
+        assert peak <= 0.01 + 1e-12, peak
+        assert peak > 0.009  # the loop did push against the limit
+        assert vehicle.stats["u_max_violations"] == 0
+    finally:
+        st.close()
+        _cmd(raw, vehicle, "set_ref", q_ref=[1.0, 0.0, 0.0, 0.0])
+        _cmd(raw, vehicle, "disarm")
+
+
+@pytest.mark.parametrize("key", ["author", "preset"])
+def test_a_lone_surrogate_or_long_text_is_refused_schema(vehicle, raw, key):
+    gs = gainset()
+    for value in ("\ud800", "x" * 201):
+        payload = json.dumps(rehash({**gs, key: value})).encode()  # "\ud800" as a JSON escape
+        assert b"\\ud800" in payload or value != "\ud800"
+        body = _rejected(raw, vehicle, payload, "schema")
+        assert key in body["reason"]
+
+
+def test_a_model_update_is_explicit_refused_armed_and_logged():
+    from eagle_tuner.core import presets
+    from eagle_tuner.core.design import design
+
+    p = presets.load("eagle-2018")
+    heavier = p.params.as_dict()
+    heavier["airframe"]["Ixx"] *= 1.2
+    from eagle_tuner.core.params import Parameters
+
+    new_params = Parameters.from_dict(heavier)
+    redesigned = core_gainset.build(design(new_params, p.control, p.observer), preset="after-fit")
+    with vehicle_node(free_loopback_endpoint(), name="veh-m") as n:
+        with raw_session(connect=(n.link.listen[0],)) as raw:
+            _wait_peer(raw)
+            old_model = n.model.id
+            # a set designed on other parameters is not a model update
+            _rejected(raw, n, json.dumps(redesigned).encode(), "model")
+            n.arm()
+            ok, body = _cmd(raw, n, "set_model", params=heavier, source="fit of flight 3")
+            assert not ok and body["code"] == "armed"
+            assert n.model.id == old_model
+            n.disarm()
+            ok, body = _cmd(raw, n, "set_model", params={"airframe": {"Ixx": -1.0}})
+            assert not ok and body["code"] == "value"
+            ok, ack = _cmd(raw, n, "set_model", params=heavier, source="fit of flight 3")
+            assert ok, ack
+            assert ack["previous_model_id"] == old_model and ack["model_id"] == n.model.id != old_model
+            assert n.stats["model_updates"] == 1 and n.model_log[-1]["source"] == "set_model: fit of flight 3"
+            ok, info = _get(raw, n.keys.info)
+            assert info["model_id"] == n.model.id and info["model_updates"] == 1
+            ok, ack = _push(raw, n, json.dumps(redesigned).encode())
+            assert ok and ack["id"] == redesigned["id"]
+            # the old design no longer matches this vehicle's model
+            _rejected(raw, n, json.dumps(gainset()).encode(), "model")
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+def test_an_oversized_get_is_never_buffered_by_the_vehicle():
+    """Three 40 MB gets once left the vehicle process ~47 MB bigger (1000 MB ones: 2.2 GB): Zenoh
+    buffered each whole message before the handler's 256 KiB check. Now the session drops it."""
+    ep = free_loopback_endpoint()
+    with spawn_cli("vehicle", "--name", "big-1", "--listen", ep, "--no-noise", ready="up") as proc:
+        with raw_session(connect=(ep,)) as raw:
+            _wait_peer(raw)
+            time.sleep(0.5)
+            before = _rss_mb(proc.pid)
+            for _ in range(3):
+                replies = list(raw.get("eagle/big-1/gains", payload=b"x" * (40 << 20), timeout=1.0))
+                assert all(r.ok is None for r in replies)  # never applied; dropped unread
+            grown = _rss_mb(proc.pid) - before
+            assert grown < 10.0, f"the vehicle grew {grown:.1f} MB"
+            ok, ack = _get(raw, "eagle/big-1/gains", json.dumps(gainset("aggressive")).encode())
+            assert ok and ack["status"] == "applied"
+
+
+def test_a_400_digit_integer_is_a_reject_not_an_internal_error(vehicle, raw):
+    gs = gainset()
+    K = [list(r) for r in gs["K"]]
+    K[0][0] = 10**400
+    body = _rejected(raw, vehicle, json.dumps(rehash({**gs, "K": K})).encode(), "non_finite")
+    assert "internal error" not in body["reason"]
+    assert vehicle.stats["handler_errors"] == 0

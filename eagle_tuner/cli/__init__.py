@@ -27,6 +27,8 @@ COMMANDS = (
     "lab",
     "autotune",
     "fit",
+    "import_dat",
+    "review",
     "presets",
 )
 DEFAULT_COMMAND = "app"

@@ -56,6 +56,13 @@ def register(subparsers) -> None:
         action="store_false",
         help="do not start the embedded simulated vehicle",
     )
+    p.add_argument(
+        "--sim-listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="where the embedded vehicle listens (default tcp/127.0.0.1:7447, the CLI's default, "
+        "when free; else a free port, and the app says so)",
+    )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
     p.add_argument(
         "--zenoh-config",
@@ -89,6 +96,40 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
+    if node is not None and getattr(link, "sim_default_busy", False):
+        from ..link.config import DEFAULT_ENDPOINT
+
+        ep = node.link.listen[0]
+        print(
+            f"eagle_tuner: {DEFAULT_ENDPOINT} (the CLI's default) is busy, taken by another vehicle, "
+            f"router or app; reach {node.name} with --connect {ep}, e.g. "
+            f"eagle-tuner vehicles --connect {ep}",
+            flush=True,
+        )
+
+
+def _refuse_busy_port(host: str, port: int) -> None:
+    """Exit 2 when someone already listens on host:port (viser would quietly take port + 1)."""
+    import errno
+    import socket
+
+    if not port:
+        return
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError:
+        return  # start_app reports an unusable host itself
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: TIME_WAIT is free
+        try:
+            s.bind(addr)
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                raise ArgumentError(
+                    f"eagle-tuner app: error: --port {port}: already in use on {host} "
+                    "(choose another port, or --port 0 for any free one)"
+                ) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,6 +146,13 @@ def run(args: argparse.Namespace) -> int:
                     check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
                 except LinkConfigError as err:
                     raise ArgumentError(f"eagle-tuner app: error: {err}") from None
+    if args.sim_listen is not None:
+        from ..link.config import LinkConfigError, check_endpoint
+
+        try:
+            check_endpoint(args.sim_listen, field="--sim-listen")
+        except LinkConfigError as err:
+            raise ArgumentError(f"eagle-tuner app: error: {err}") from None
     if args.zenoh_config is not None:
         import os
 
@@ -112,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
             raise ArgumentError(f"eagle-tuner app: error: --zenoh-config {args.zenoh_config}: no such file")
     from ..app.server import AppOptions, serve_forever, start_app
 
+    _refuse_busy_port(args.host, args.port)
     try:
         handle = start_app(
             preset,
@@ -120,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
                 port=args.port,
                 connect=endpoints,
                 sim_vehicle=args.sim_vehicle,
+                sim_listen=args.sim_listen,
                 presets_root=args.presets_dir,
                 allow_remote=args.allow_remote,
                 zenoh_config=args.zenoh_config,
@@ -130,6 +180,12 @@ def run(args: argparse.Namespace) -> int:
         raise ArgumentError(
             f"eagle-tuner app: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}"
         ) from None
+    if args.port and handle.port != args.port:  # viser moved to the next free port: never silently
+        handle.stop()
+        raise ArgumentError(
+            f"eagle-tuner app: error: --port {args.port}: already in use on {args.host} "
+            "(choose another port, or --port 0 for any free one)"
+        )
     print(
         f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
         flush=True,

@@ -168,6 +168,8 @@ def vehicle_event(node, action: str, gainset_id: str, result: str, **kw: Any) ->
     audit = getattr(node, "audit", None)
     if audit is None or (action not in AUDITED_COMMANDS and action not in ("push", "model", "cmd")):
         return
+    if action == "set_model" and result == "ok":
+        return  # update_model records it as "model", with the old and new model ids
     try:
         kw.setdefault("source", "link")
         audit.record(

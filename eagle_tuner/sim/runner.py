@@ -10,6 +10,7 @@ stepper and `simulate` with the same seed fly the same flight.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -25,7 +26,15 @@ from .plant import SimError, observer_code, pack_controller, pack_plant, saturat
 from .result import SimResult
 from .scenario import Scenario, sample_scenario
 
-__all__ = ["simulate", "simulate_attitudes", "prepare", "Prepared", "as_controller", "noise_block"]
+__all__ = [
+    "simulate",
+    "simulate_attitudes",
+    "prepare",
+    "Prepared",
+    "as_controller",
+    "initial_states",
+    "noise_block",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,6 +57,7 @@ class Prepared:
     qref: np.ndarray
     noise: np.ndarray  # (N, 9), already scaled
     torque: np.ndarray
+    twin: bool = False  # fly the noise-free twin too and take the metrics on it (SimOptions.metrics_on)
 
 
 def as_controller(controller) -> tuple[Controller, ObserverSpec]:
@@ -86,6 +96,34 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
     return _standard_normal(int(options.seed), int(n)) * std
 
 
+def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's and the observer's state at t = 0, for every run (simulate, batches).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its q0 (w, x, y, z) and omega0 (rad/s); the motors start at hover (n = 0, rps).
+    options : SimOptions
+        observer_init "true": the estimate starts at the true reduced state, on the q0 >= 0 side
+        of (2.12); "zero": at the equilibrium.
+
+    Returns
+    -------
+    x0 : ndarray (10,)
+        (q0, q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    xh0 : ndarray (9,)
+        (q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    """
+    q0 = np.array(scenario.q0, dtype=float)
+    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
+    if options.observer_init == "true":
+        s = 1.0 if q0[0] >= 0 else -1.0
+        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
+    else:
+        xh0 = np.zeros(9)
+    return x0, xh0
+
+
 def prepare(
     params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
 ) -> Prepared:
@@ -100,13 +138,7 @@ def prepare(
     ctrl = pack_controller(c)
     fs = float(c.fs)
     t, qref, torque = sample_scenario(scenario, fs)
-    q0 = np.array(scenario.q0)
-    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
-    if options.observer_init == "true":
-        s = 1.0 if q0[0] >= 0 else -1.0
-        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
-    else:
-        xh0 = np.zeros(9)
+    x0, xh0 = initial_states(scenario, options)
     return Prepared(
         params=params,
         controller=c,
@@ -124,6 +156,7 @@ def prepare(
         qref=qref,
         noise=noise_block(options, spec, t.size),
         torque=torque,
+        twin=options.metrics_on == "twin" and (options.noise or options.process_noise),
     )
 
 
@@ -160,30 +193,32 @@ def _run_kernel(
 
 def run_prepared(pr: Prepared) -> SimResult:
     rows, diverged, X, XH, U, S = _run_kernel(pr, pr.pc)
-    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
+    r = make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
+    if pr.twin:  # metrics on the noise-free twin (sim/metrics.py: noise makes settling meaningless)
+        twin = run_prepared(dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False))
+        r = dataclasses.replace(r, metrics=twin.metrics, twin=twin)
+    return r
 
 
 def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
     rows = X.shape[0]
     q = X[:, 0:4]
-    n = X[:, 7:10]
-    mix = pr.pc[13:25].reshape(4, 3)
-    sat = (S[:, None].astype(np.int64) >> np.arange(3)) & 1
     m = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
     return SimResult(
         t=pr.t[:rows],
         q=q,
         omega=X[:, 4:7],
-        n=n,
+        n=X[:, 7:10],
         xhat=XH,
         u=U,
         q_ref=pr.qref[:rows],
-        motor_speeds=pr.pc[11] + n @ mix.T,
-        saturated=sat.astype(bool),
+        saturation_bits=S,
         metrics=from_array(m),
         verdict="diverged" if diverged else "stable",
         diverged_at_s=float(rows * pr.Ts) if diverged else None,
         Ts=pr.Ts,
+        n_hover=float(pr.pc[11]),
+        motor_mix=pr.pc[13:25].reshape(4, 3),
     )
 
 
