@@ -159,7 +159,9 @@ def test_the_cli_writes_its_audit_where_it_says(tmp_path):
         ("vehicle", "arm", "ok"),
         ("vehicle", "disarm", "ok"),
     ]
-    r = run_cli("push", "--vehicle", "aud-2", "--connect", ep, "--audit", str(tmp_path))  # a folder
+    r = run_cli(
+        "push", "--vehicle", "aud-2", "--preset", "aggressive", "--connect", ep, "--audit", str(tmp_path)
+    )  # a folder
     assert r.returncode == 2 and "--audit" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 

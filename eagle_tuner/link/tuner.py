@@ -523,10 +523,11 @@ class TunerClient:
 
     # -- commands (extension) ------------------------------------------------------------------------
     def command(
-        self, name: str, cmd: str, *, timeout: float = 1.0, source: str | None = None, **fields: Any
+        self, name: str, cmd: str, *, timeout: float = 1.0, audit_source: str | None = None, **fields: Any
     ) -> dict:
         """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable.
-        arm, disarm, reset, kick (and model) are recorded on `audit`; set_ref, a stream, is not."""
+        arm, disarm, reset, kick, set_model are recorded on `audit` (``audit_source`` names the tab;
+        not ``source``, which is a field of set_model); set_ref, a stream, is not."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         logged = cmd in AUDITED_COMMANDS
         with self._lock:
@@ -535,7 +536,7 @@ class TunerClient:
         if r is None:
             if logged:
                 self._audit(
-                    cmd, name, gid, ("unreachable", "", f"no answer within {timeout:g} s"), None, source
+                    cmd, name, gid, ("unreachable", "", f"no answer within {timeout:g} s"), None, audit_source
                 )
             raise Unreachable(f"vehicle {name!r} did not answer on {keys.cmd} within {timeout:g} s")
         ok, body = r
@@ -543,11 +544,16 @@ class TunerClient:
         if not ok:
             if logged:
                 self._audit(
-                    cmd, name, gid, ("rejected", str(obj.get("code")), str(obj.get("reason"))), None, source
+                    cmd,
+                    name,
+                    gid,
+                    ("rejected", str(obj.get("code")), str(obj.get("reason"))),
+                    None,
+                    audit_source,
                 )
             raise CommandRejected(str(obj.get("code")), str(obj.get("reason")))
         if logged:
-            self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, source)
+            self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, audit_source)
         return obj
 
     def arm(self, name: str, **kw) -> dict:
