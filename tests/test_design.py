@@ -1,5 +1,7 @@
 """Discrete design: ZOH at fs, controllability/observability, LQR (dlqr) and Kalman (dlqe) gains."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.linalg as sl
@@ -93,9 +95,9 @@ def test_coupled_fallback_agrees_with_axis_split(d):
 
 
 def test_design_is_immutable(d):
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match="read-only"):
         d.K[0, 0] = 1.0
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         d.K = None  # type: ignore[misc]
 
 

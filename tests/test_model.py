@@ -31,10 +31,16 @@ def _numeric_jacobian(f, x, u, eps=1e-7):
 
 def test_analytic_linearisation_matches_numerical_jacobian_at_hover():
     A, B = linearise(D)  # (2.15)
-    f = lambda x, u: reduced_dynamics(x, u, D)
+
+    def f(x, u):
+        return reduced_dynamics(x, u, D)
+
     x0, u0 = np.zeros(9), np.zeros(3)
     np.testing.assert_allclose(_numeric_jacobian(f, x0, u0), A, atol=1e-7)
-    g = lambda u, x: reduced_dynamics(x, u, D)
+
+    def g(u, x):
+        return reduced_dynamics(x, u, D)
+
     Bn = np.column_stack([(g(u0 + e, x0) - g(u0 - e, x0)) / 2e-7 for e in np.eye(3) * 1e-7])
     np.testing.assert_allclose(Bn, B, rtol=1e-6, atol=1e-6)
     assert np.allclose(A[0:3, 3:6], 0.5 * np.eye(3)) and np.allclose(A[6:9, 6:9], -D.k2 * np.eye(3))
@@ -59,7 +65,10 @@ def test_quaternion_rate_matches_2_10_and_2_13():
 
 def test_full_and_reduced_models_agree_while_unit():
     x0 = np.r_[qt.from_rpy(0.2, -0.1, 0.3), 0.3, -0.2, 0.2, 0.2, -0.3, 0.1]
-    u = lambda t: 0.001 * np.array([np.sin(3 * t), np.cos(2 * t), np.sin(t)])
+
+    def u(t):
+        return 0.001 * np.array([np.sin(3 * t), np.cos(2 * t), np.sin(t)])
+
     full = solve_ivp(
         lambda t, x: full_dynamics(x, u(t), D), (0, 2), x0, rtol=1e-11, atol=1e-12, dense_output=True
     )

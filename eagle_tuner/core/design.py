@@ -26,13 +26,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import scipy.linalg
 
 from .model import C_D, linearise
 from .params import Derived, Parameters
+
+if TYPE_CHECKING:  # for the annotation only; gainset imports design lazily, so the import stays lazy too
+    from .gainset import Controller
 
 __all__ = [
     "DesignError",
@@ -243,7 +246,7 @@ class Design:
         return 1.0 / self.control.fs
 
     @property
-    def observer(self) -> str:
+    def observer(self) -> ObserverForm:
         return self.observer_spec.form
 
     @property
@@ -258,7 +261,7 @@ class Design:
     def observer_spectral_radius(self) -> float:
         return float(np.max(np.abs(self.observer_poles)))
 
-    def controller(self):
+    def controller(self) -> Controller:
         """The numbers a vehicle runs (`gainset.Controller`)."""
         from .gainset import Controller
 

@@ -51,9 +51,9 @@ def _frequency_response(A, B, C, D_feed, z):
     return C[None] @ X + (D_feed if D_feed is not None else 0.0)
 
 
-def _channel(l: np.ndarray, f: np.ndarray) -> ChannelMargins:
-    mag = np.abs(l)
-    phase = np.unwrap(np.angle(l))
+def _channel(loop_tf: np.ndarray, f: np.ndarray) -> ChannelMargins:
+    mag = np.abs(loop_tf)
+    phase = np.unwrap(np.angle(loop_tf))
     gm = math.inf
     for i in range(len(f) - 1):
         # Crossings of -180 degrees (mod 360) of the unwrapped phase.
@@ -97,10 +97,10 @@ def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
         Lz = Cz @ Pz
     else:
         raise ValueError(f"loop = {loop!r}: expected 'state' or 'observer'")
-    I = np.eye(3)[None]
-    S = np.linalg.inv(I + Lz)
+    eye = np.eye(3)[None]
+    S = np.linalg.inv(eye + Lz)
     chans = tuple(_channel(1.0 / S[:, j, j] - 1.0, f) for j in range(3))
-    alpha = float(np.min(np.linalg.svd(I + Lz, compute_uv=False)[:, -1]))
+    alpha = float(np.min(np.linalg.svd(eye + Lz, compute_uv=False)[:, -1]))
     a = min(alpha, 0.999999)
     gain = (20 * math.log10(1 / (1 + a)), 20 * math.log10(1 / (1 - a)))
     phase = math.degrees(2 * math.asin(min(a / 2, 1.0)))

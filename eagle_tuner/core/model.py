@@ -45,9 +45,9 @@ def full_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
     """Right-hand side of (2.8a), (2.9), (2.6a) for the 10-state full model."""
     q, w, n = x[0:4], x[4:7], x[7:10]
     u = np.asarray(u, dtype=float)
-    I = d.inertia
+    J = d.inertia  # the seed's I: principal inertias (kg m^2)
     qdot = 0.5 * multiply(q, np.concatenate([[0.0], w]))
-    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, I * w) / I
+    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, J * w) / J
     ndot = d.k2 * d.k1 * u - d.k2 * n
     return np.concatenate([qdot, wdot, ndot])
 
@@ -63,9 +63,9 @@ def reduced_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
     """Right-hand side of the reduced 9-state model (2.14)."""
     q, w, n = x[0:3], x[3:6], x[6:9]
     u = np.asarray(u, dtype=float)
-    I = d.inertia
+    J = d.inertia  # the seed's I: principal inertias (kg m^2)
     qdot = 0.5 * M_matrix(q) @ w
-    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, I * w) / I
+    wdot = d.Gamma_n * n + d.Gamma_u * u - np.cross(w, J * w) / J
     ndot = d.k2 * d.k1 * u - d.k2 * n
     return np.concatenate([qdot, wdot, ndot])
 
