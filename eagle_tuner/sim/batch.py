@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, design
+from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.quaternion import to_rpy
 from . import kernel
@@ -81,7 +82,7 @@ class BatchResult:
     def spread(self) -> dict:
         """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran."""
         ok = np.array([v != "design_failed" for v in self.verdict])
-        out = {}
+        out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
             out[axis] = {}
             for f, name in enumerate(METRIC_FIELDS):
@@ -98,7 +99,7 @@ class BatchResult:
     def worst(self) -> dict:
         """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants)."""
         ok = np.array([v != "design_failed" for v in self.verdict])
-        out = {}
+        out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
             out[axis] = {}
             for f, name in enumerate(METRIC_FIELDS):
@@ -224,6 +225,7 @@ def simulate_batch(
     ctrls = np.empty((P, CTRL_SIZE))
     for i, p in enumerate(params_list):
         pcs[i] = pack_plant(p)
+    c0: Controller | None  # the first controller: its fs and observer form hold for the whole batch
     if mode == "fixed":
         if isinstance(controller, (list, tuple)):
             if len(controller) != P:
@@ -329,10 +331,10 @@ def simulate_batch(
     if keep_all:
         angles = np.full((P, n, 3), np.nan)
         u = np.full((P, n, 3), np.nan)
-        for j, i in enumerate(idx):
-            m = sub_r[j]
-            angles[i, :m] = Yall[j, :, :m].T
-            u[i, :m] = Uall[j, :, :m].T
+        for j, i in enumerate(idx.tolist()):
+            ran = int(sub_r[j])  # samples this set flew before it ended or diverged
+            angles[i, :ran] = Yall[j, :, :ran].T
+            u[i, :ran] = Uall[j, :, :ran].T
     return BatchResult(
         params=params_list,
         metrics=metrics,

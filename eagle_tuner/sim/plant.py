@@ -97,7 +97,7 @@ def pack_controller(controller) -> np.ndarray:
     return ctrl
 
 
-def observer_code(observer: bool, form: str) -> int:
+def observer_code(observer: bool, form: str | None) -> int:
     """0 = full-state feedback (the true state), 1 = predictor observer, 2 = current observer."""
     if not observer:
         return 0

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -152,7 +152,9 @@ class Scenario:
     @classmethod
     def sequence(cls, setpoints: Iterable[tuple[float, object]], *, duration: float = 5.0) -> Scenario:
         """Timed setpoints [(t_s, q wxyz), ...]."""
-        return cls(duration=duration, setpoints=tuple(Setpoint(t, q) for t, q in setpoints), name="sequence")
+        # Setpoint.__post_init__ turns any array-like q into the validated (4,) ndarray its field holds.
+        points = tuple(Setpoint(t, cast(np.ndarray, q)) for t, q in setpoints)
+        return cls(duration=duration, setpoints=points, name="sequence")
 
     def with_kick(self, t: float, duration: float, torque) -> Scenario:
         return Scenario(

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.design import Design, ObserverSpec
+from ..core.gainset import Controller
 from ..core.params import Parameters
 from . import kernel
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
@@ -127,8 +128,9 @@ class LoopStepper:
         self._noise = np.zeros((_NOISE_CHUNK, 9))
         self._ni = _NOISE_CHUNK
         self._lock = threading.Lock()
-        self._pending_ctrl = None
-        self._pending_params = None
+        # Posted by set_controller / set_params, taken under the lock at the next sample boundary.
+        self._pending_ctrl: tuple[np.ndarray, int, Controller] | None = None
+        self._pending_params: tuple[np.ndarray, Parameters] | None = None
         self._install_controller(controller)
         self._install_params(params)
         # Everything the kernel touches lives in one buffer (kernel.step_packed); these are views.
