@@ -262,3 +262,13 @@ def test_delay_option_simulates_the_computation_delay(eagle):
     b = Evaluator(eagle, SPEC, delay=True).evaluate(K).metrics[0, 0]
     assert Evaluator(eagle, SPEC, delay=True).options.delay
     assert not np.allclose(a, b) and np.all(b[:, 1] >= a[:, 1] - 1e-9)  # no less overshoot one sample late
+
+
+def test_stop_set_before_the_search_reports_the_start_point(eagle):
+    # A stop flag already set when the search starts (the page's Stop pressed as Run is): the
+    # optimiser evaluates nothing, and the result is the starting weights' report, not a ValueError from reshaping None.
+    stop = threading.Event()
+    stop.set()
+    r = autotune(eagle, Spec.uniform(rise=0.05, settling=0.1), max_time=30.0, stop=stop)
+    assert r.reason == "stopped" and r.iterations == 0
+    assert r.K.shape == (3, 9) and np.all(np.isfinite(r.K))

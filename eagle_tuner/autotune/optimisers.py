@@ -35,14 +35,18 @@ GA_GENERATIONS = 50
 #: IPOP stops doubling here so one generation stays short (a stop button answers within ~0.2 s)
 _LAMBDA_CAP = 128
 
+StopReason = Literal["target", "time", "evals", "stopped", "finished"]
+
 
 @dataclass(frozen=True, eq=False)
 class OptResult:
-    x: np.ndarray
+    #: the best point; None when nothing finite was evaluated (stopped before the first batch, or
+    #: every cost was inf/NaN)
+    x: np.ndarray | None
     f: float
     evals: int
     iterations: int
-    reason: Literal["target", "time", "evals", "stopped", "finished"]
+    reason: StopReason
     seconds: float
     history: tuple = field(default=())  #: (evals, seconds, best cost) after each batch that improved
 
@@ -58,10 +62,10 @@ class _Driver:
         self.t0 = time.perf_counter()
         self.evals = 0
         self.calls = 0
-        self.best_x = None
+        self.best_x: np.ndarray | None = None
         self.best_f = math.inf
         self.history: list[tuple[int, float, float]] = []
-        self.reason = "finished"
+        self.reason: StopReason = "finished"
         self._last_cb = -math.inf
 
     def elapsed(self) -> float:
@@ -188,7 +192,8 @@ def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS
         F = f(pop)
         order = np.argsort(F)
 
-        def pick(k):
+        # pop and F are this generation's: bound as defaults so pick never sees a later generation.
+        def pick(k, pop=pop, F=F):
             a, b = rng.integers(0, N, k), rng.integers(0, N, k)
             return pop[np.where(F[a] <= F[b], a, b)]
 

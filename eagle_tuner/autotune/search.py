@@ -270,7 +270,8 @@ def autotune(
     # cost can rank a point with one slight violation above one that meets every limit inside the
     # margin band; a candidate that met the spec is preferred.
     sims_before = ev.sims
-    x_best = res.x
+    # Nothing evaluated (the stop flag was already set): the report is the starting point's.
+    x_best = start if res.x is None else res.x
     K, _ = ev.gains(space.axis_weights(x_best))
     r, v = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
     if not np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0) and best_met[1] is not None:

@@ -163,7 +163,8 @@ class Spec:
     ) -> Spec:
         """The same limits on every axis (what the CLI's --rise/--overshoot/... options build)."""
         kw = dict(rise=rise, overshoot=overshoot, settling=settling, peak_u=peak_u, step_deg=step_deg)
-        return cls(*(AxisSpec(axis=a, **kw) for a in AXES), margin=margin)
+        roll, pitch, yaw = (AxisSpec(axis=a, **kw) for a in AXES)
+        return cls(roll, pitch, yaw, margin=margin)
 
     def as_dict(self) -> dict:
         return {
@@ -241,7 +242,8 @@ def spec_from_dict(data: Mapping[str, Any], *, where: str = "") -> tuple[Spec, R
         except AutotuneError as e:
             raise AutotuneError(where + e.field, e.value, e.expected) from None
     try:
-        spec = Spec(*axes, margin=data.get("margin", 0.05), duration=data.get("duration"))
+        roll, pitch, yaw = axes  # one per name of AXES, in that order
+        spec = Spec(roll, pitch, yaw, margin=data.get("margin", 0.05), duration=data.get("duration"))
     except AutotuneError as e:
         raise AutotuneError(where + e.field, e.value, e.expected) from None
     robust = None

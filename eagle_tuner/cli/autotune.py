@@ -93,17 +93,16 @@ def run(args) -> int:
                 raise usage_error(
                     "give --spec FILE.toml or at least one of --rise, --overshoot, --settling, --peak-u"
                 )
-            steps = _triple("--step", args.step)
-            spec = Spec(
-                *(
-                    AxisSpec(
-                        axis=name,
-                        step_deg=steps[j],
-                        **{k: None if v is None else v[j] for k, v in limits.items()},
-                    )
-                    for j, name in enumerate(("roll", "pitch", "yaw"))
+            steps = _triple("--step", args.step) or [10.0] * 3  # --step defaults to "10"
+            roll, pitch, yaw = (
+                AxisSpec(
+                    axis=name,
+                    step_deg=steps[j],
+                    **{k: None if v is None else v[j] for k, v in limits.items()},
                 )
+                for j, name in enumerate(("roll", "pitch", "yaw"))
             )
+            spec = Spec(roll, pitch, yaw)
         if args.robust is not None:
             robust = Robustness(samples=args.robust, **({"ranges": robust.ranges} if robust else {}))
     except AutotuneError as e:
