@@ -69,10 +69,18 @@ def build_parser() -> Parser:
     return parser
 
 
+def _command_names(parser: argparse.ArgumentParser) -> set[str]:
+    """The subcommand names ``parser`` offers (argparse keeps them on its one subparsers action)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return set(action.choices)
+    return set()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    names = set(parser._subparsers._group_actions[0].choices)  # type: ignore[union-attr]
+    names = _command_names(parser)
     if (not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help")) and DEFAULT_COMMAND in names:
         argv = [DEFAULT_COMMAND] + argv
     try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Iterable
 
 from . import usage_error
 
@@ -30,11 +31,13 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _ranges(idx) -> str:
+def _ranges(idx: Iterable[int]) -> str:
     """'0..796' or '3, 7..9' for sorted record indices (at most a few ranges shown)."""
-    out, start, prev = [], None, None
+    out: list[str] = []
+    start: int | None = None
+    prev: int | None = None
     for k in idx:
-        if start is None:
+        if start is None or prev is None:  # both set together: the first index
             start = prev = k
         elif k == prev + 1:
             prev = k

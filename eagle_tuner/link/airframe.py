@@ -27,13 +27,16 @@ import abc
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
 from .realtime import ClockStats, FixedRateClock
+
+if TYPE_CHECKING:  # numba: the stepper module is imported in start(), not at import
+    from ..sim import LoopStepper
 
 __all__ = ["Airframe", "AirframeSample", "SimulatedAirframe", "Unsupported"]
 
@@ -149,7 +152,7 @@ class SimulatedAirframe(Airframe):
             )
         self._params = params
         self._fs = float(fs)
-        self._opts = dict(seed=seed, noise=noise, substeps=substeps, saturation=saturation)
+        self._seed, self._noise, self._substeps, self._saturation = seed, noise, substeps, saturation
         self._lock = threading.Lock()
         self._pending: Controller | None = None
         self._controller: Controller | None = None
@@ -161,7 +164,7 @@ class SimulatedAirframe(Airframe):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._clock = FixedRateClock(self._fs)
-        self._stepper = None
+        self._stepper: LoopStepper | None = None  # built by start()
         self.errors = 0
 
     # -- interface ---------------------------------------------------------------------------------
@@ -225,17 +228,17 @@ class SimulatedAirframe(Airframe):
             raise RuntimeError("the simulated airframe is already running")
         from ..sim import LoopStepper  # numba: loaded here, not at import
 
-        o = self._opts
-        self._stepper = LoopStepper(
+        stepper = LoopStepper(
             self._params,
             self._controller,
-            substeps=o["substeps"],
-            noise=o["noise"],
-            saturation=o["saturation"],
-            seed=o["seed"],
+            substeps=self._substeps,
+            noise=self._noise,
+            saturation=self._saturation,
+            seed=self._seed,
         )
-        self._stepper.step()  # load/compile the kernel before the clock starts
-        self._stepper.reset()
+        stepper.step()  # load/compile the kernel before the clock starts
+        stepper.reset()
+        self._stepper = stepper
         self._stop.clear()
         self._thread = threading.Thread(
             target=self._run, args=(on_sample,), name="eagle-sim-airframe", daemon=True
@@ -251,6 +254,7 @@ class SimulatedAirframe(Airframe):
     # -- the loop ----------------------------------------------------------------------------------
     def _run(self, on_sample) -> None:
         st = self._stepper
+        assert st is not None, "start() builds the stepper before it starts this thread"
         seq = 0
         Ts = 1.0 / self._fs
         zero3 = (0.0, 0.0, 0.0)
@@ -261,7 +265,9 @@ class SimulatedAirframe(Airframe):
                     if self._pending is not None:
                         st.set_controller(self._pending)
                         self._controller, self._pending = self._pending, None
-                    gains_id = self._controller.id
+                    ctrl = self._controller
+                    assert ctrl is not None, "start() refuses to run without a controller"
+                    gains_id = ctrl.id
                     armed, q_ref = self._armed, self._q_ref
                     if self._arm_changed or self._reset:
                         st.reset()

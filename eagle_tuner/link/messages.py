@@ -19,7 +19,7 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, overload
 
 __all__ = [
     "MessageError",
@@ -186,8 +186,12 @@ def _obj(obj: Any, schema: str) -> Mapping[str, Any]:
 
 def _num(obj: Mapping[str, Any], key: str, *, integer: bool = False) -> float:
     v = obj.get(key)
-    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok or not _finite(v):
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or (integer and not isinstance(v, int))
+        or not _finite(v)
+    ):
         raise MessageError(key, v, "an integer" if integer else "a finite number")
     return v
 
@@ -203,6 +207,10 @@ def _finite(v: float) -> bool:
 _NUMBER_TYPES = (int, float)
 
 
+@overload
+def _vec(obj: Mapping[str, Any], key: str, n: Literal[3]) -> tuple[float, float, float]: ...
+@overload
+def _vec(obj: Mapping[str, Any], key: str, n: Literal[4]) -> tuple[float, float, float, float]: ...
 def _vec(obj: Mapping[str, Any], key: str, n: int) -> tuple[float, ...]:
     # Hot path (8 vehicles x 238 Hz at one tuner): exact type checks (bool is not a number here) and one
     # isfinite on the sum (a non-finite entry makes it non-finite; JSON has no NaN, but 1e400 is inf).
@@ -450,9 +458,8 @@ def parse_push_reply(payload: bytes, *, ok: bool) -> Ack | Reject:
             t=float(_num(o, "t")),
         )
     o = _obj(decode(payload), REJECT)
-    return Reject(
-        id=o.get("id") if isinstance(o.get("id"), str) else "", code=_str(o, "code"), reason=_str(o, "reason")
-    )
+    rid = o.get("id")
+    return Reject(id=rid if isinstance(rid, str) else "", code=_str(o, "code"), reason=_str(o, "reason"))
 
 
 # -- commands (extension) --------------------------------------------------------------------------
@@ -491,9 +498,10 @@ def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
             raise MessageError(
                 "q_ref", list(q), "a unit quaternion (w, x, y, z), |q| = 1 within 1e-3", code="value"
             )
-        q = tuple(x / norm for x in q)
-        if q[0] < 0:  # q and -q are one rotation; keep w >= 0 like the reduced state (2.12)
-            q = tuple(-x for x in q)
+        w, x, y, z = (c / norm for c in q)
+        if w < 0:  # q and -q are one rotation; keep w >= 0 like the reduced state (2.12)
+            w, x, y, z = -w, -x, -y, -z
+        q = (w, x, y, z)
         tilt = 2.0 * math.acos(min(1.0, math.sqrt(q[0] ** 2 + q[3] ** 2)))
         if tilt > MAX_REF_TILT:
             raise MessageError(

@@ -30,11 +30,15 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+
+if TYPE_CHECKING:  # zenoh is imported where a session opens, not at import
+    import zenoh
+
 from .messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
@@ -119,10 +123,11 @@ class VehicleNode:
         self._previous_id = ""
         self._t0 = time.monotonic()
         self.airframe.apply(controller)
-        self._session = None
+        # Opened and declared by start(); the handlers and _on_sample run only after that.
+        self._session: zenoh.Session | None = None
         self._entities: list = []
-        self._telemetry_pub = None
-        self._active_pub = None
+        self._telemetry_pub: zenoh.Publisher | None = None
+        self._active_pub: zenoh.Publisher | None = None
         self.stats = {
             "applied": 0,
             "rejected": 0,
@@ -170,8 +175,8 @@ class VehicleNode:
 
         if self._session is not None:
             raise RuntimeError(f"vehicle {self.name!r} is already started")
-        self._session = open_session(self.link)
-        s, k = self._session, self.keys
+        s = self._session = open_session(self.link)
+        k = self.keys
         self._active_pub = s.declare_publisher(
             k.gains_active, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -389,6 +394,7 @@ class VehicleNode:
             self._active_bytes = encode(obj)
             self.stats["applied"] += 1
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
+            assert self._active_pub is not None, "start() declares it before the queryables"
             self._active_pub.put(self._active_bytes)
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
@@ -410,6 +416,7 @@ class VehicleNode:
                 elif cmd.cmd == "set_ref":
                     a.set_reference(cmd.q_ref)
                 elif cmd.cmd == "kick":
+                    assert cmd.torque is not None and cmd.duration is not None  # parse_cmd sets both
                     a.kick(cmd.torque, cmd.duration)
                 elif cmd.cmd == "reset":
                     a.reset()
@@ -456,6 +463,7 @@ class VehicleNode:
         if s.seq % self.decimation:
             return
         try:
+            assert self._telemetry_pub is not None, "start() declares it before the airframe starts"
             self._telemetry_pub.put(
                 telemetry_bytes(
                     vehicle=self.name,
