@@ -145,7 +145,24 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation by the matrix exponential of the augmented system."""
+    """Zero-order-hold discretisation by the matrix exponential of the augmented system.
+
+    Parameters
+    ----------
+    A : ndarray (n, n)
+        Continuous-time state matrix (1/s), e.g. the A of (2.15).
+    B : ndarray (n, m)
+        Continuous-time input matrix (state units per second per input unit), e.g. the B of (2.15).
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    Ad : ndarray (n, n)
+        expm(A Ts): the state transition over one sample (dimensionless per sample).
+    Bd : ndarray (n, m)
+        The integral of expm(A s) B over one sample, the input held constant (ZOH).
+    """
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
@@ -160,7 +177,20 @@ def _rank(M: np.ndarray) -> int:
 
 
 def is_controllable(A: np.ndarray, B: np.ndarray) -> bool:
-    """Kalman rank test on [B, AB, ..., A^(n-1) B], columns scaled per block for conditioning."""
+    """Kalman rank test on [B, AB, ..., A^(n-1) B], columns scaled per block for conditioning.
+
+    Parameters
+    ----------
+    A : ndarray (n, n)
+        State matrix (continuous or discrete; the test is the same).
+    B : ndarray (n, m)
+        Input matrix.
+
+    Returns
+    -------
+    bool
+        True if the controllability matrix has full rank n (singular values above 1e-12 of the largest).
+    """
     n = A.shape[0]
     blocks, blk = [], B
     for _ in range(n):
@@ -170,6 +200,20 @@ def is_controllable(A: np.ndarray, B: np.ndarray) -> bool:
 
 
 def is_observable(C: np.ndarray, A: np.ndarray) -> bool:
+    """Kalman rank test for observability: (C, A) is observable iff (A', C') is controllable.
+
+    Parameters
+    ----------
+    C : ndarray (p, n)
+        Output matrix, e.g. Cd of (2.16).
+    A : ndarray (n, n)
+        State matrix.
+
+    Returns
+    -------
+    bool
+        True if the observability matrix has full rank n.
+    """
     return is_controllable(A.T, C.T)
 
 
@@ -184,8 +228,27 @@ def solve_dare_stack(A: np.ndarray, G: np.ndarray, H: np.ndarray) -> np.ndarray:
     whose eigenvalues come in pairs (lambda, 1/lambda); the eigenvectors [U1; U2] of the n stable
     ones give X = U2 U1^-1 (Pappas, Laub and Sandell 1980). One batched eigendecomposition for all
     k problems costs about as much as a single small numpy call chain, which is what makes the
-    design fast enough for every slider event. RuntimeError if an eigenvalue lies on the unit
-    circle (the pair is not stabilisable or detectable) or the result is not finite.
+    design fast enough for every slider event.
+
+    Parameters
+    ----------
+    A : ndarray (k, n, n)
+        Discrete state matrices (invertible).
+    G : ndarray (k, n, n)
+        B R^-1 B' for each problem (symmetric positive semidefinite).
+    H : ndarray (k, n, n)
+        State weights Q for each problem (symmetric positive semidefinite).
+
+    Returns
+    -------
+    ndarray (k, n, n)
+        The stabilising solutions X, symmetrised.
+
+    Raises
+    ------
+    RuntimeError
+        If an eigenvalue lies on the unit circle (the pair is not stabilisable or detectable) or the
+        result is not finite.
     """
     k, n, _ = A.shape
     Ait = np.swapaxes(np.linalg.inv(A), 1, 2)
@@ -341,7 +404,32 @@ def _riccati(Ad, Bd, Cd, Q, R, W, V):
 
 
 def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | None = None) -> Design:
-    """Discretise (2.15) at ``control.fs`` and design the LQR gain and the Kalman observer gain."""
+    """Discretise (2.15) at ``control.fs`` and design the LQR gain and the Kalman observer gain.
+
+    Parameters
+    ----------
+    params : Parameters
+        The physical plant (SI units); its derived constants (2.2), (2.4), (2.7) give (2.15).
+    control : ControlSpec
+        Sample rate fs (Hz), LQR weights Q (9,) on (q, w, n) and R (3,) on u, and u_max (3,)
+        (fractions of full throttle).
+    observer : ObserverSpec, optional
+        Kalman variances (process (3,) on u, sensor (6,) on q1..q3 and wx..wz in rad^2 and
+        (rad/s)^2) and the observer form; the defaults of ObserverSpec if None.
+
+    Returns
+    -------
+    Design
+        Ad, Bd, Cd of (2.15), (2.16) at Ts = 1/fs, the gain K (3, 9), the observer gain L (9, 6) in
+        the chosen form, the Riccati solutions and the closed-loop and estimator poles.
+
+    Raises
+    ------
+    DesignError
+        (field, value, expected) if a DARE has no stabilising solution, the pair is not
+        controllable or observable, a gain is not finite, or the closed loop or the observer is
+        not stable.
+    """
     observer = observer if observer is not None else ObserverSpec()
     A, B = linearise(params.derived)
     Ad, Bd = discretise(A, B, 1.0 / control.fs)

@@ -13,7 +13,24 @@ __all__ = ["gainset_json", "c_header"]
 
 
 def gainset_json(gs: Mapping[str, Any]) -> str:
-    """The GainSet as pretty JSON (the id is over the canonical form, so layout does not matter)."""
+    """The GainSet as pretty JSON (the id is over the canonical form, so layout does not matter).
+
+    Parameters
+    ----------
+    gs : mapping
+        A GainSet dict (docs/protocol.md), e.g. from `core.gainset.build`; fs in Hz, u_max as
+        fractions of full throttle.
+
+    Returns
+    -------
+    str
+        JSON with two-space indentation and a trailing newline.
+
+    Raises
+    ------
+    ValueError
+        If a number is NaN or infinite (JSON has neither).
+    """
     return json.dumps(gs, indent=2, allow_nan=False) + "\n"
 
 
@@ -31,6 +48,17 @@ def c_header(gs: Mapping[str, Any]) -> str:
 
     ``eagle_real_t`` is float unless the firmware defines EAGLE_REAL before including it; numbers
     are written with 17 significant digits so a double build loses nothing.
+
+    Parameters
+    ----------
+    gs : mapping
+        A GainSet dict (docs/protocol.md) with id, fs (Hz), Ad, Bd, Cd, K, L, observer and u_max
+        (fractions of full throttle).
+
+    Returns
+    -------
+    str
+        The header text, include guard named after the id.
     """
     gid = str(gs["id"])
     guard = "EAGLE_GAINS_" + re.sub(r"[^A-Z0-9]", "_", gid.upper()) + "_H"

@@ -174,12 +174,34 @@ class VehicleRules:
 
 
 def canonical_json(obj: Any) -> str:
-    """Keys sorted, separators ',' and ':', floats as Python's json writes them."""
+    """Keys sorted, separators ',' and ':', floats as Python's json writes them.
+
+    Parameters
+    ----------
+    obj : JSON-serialisable object
+        Typically a GainSet dict.
+
+    Returns
+    -------
+    str
+        The canonical JSON text the GainSet id is computed over.
+    """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def gainset_id(gs: Mapping[str, Any]) -> str:
-    """First 16 hex digits of SHA-256 over the canonical JSON without id, created and author."""
+    """First 16 hex digits of SHA-256 over the canonical JSON without id, created and author.
+
+    Parameters
+    ----------
+    gs : mapping
+        A GainSet dict (docs/protocol.md); its id, created and author keys are ignored.
+
+    Returns
+    -------
+    str
+        16 lowercase hex digits.
+    """
     body = {k: v for k, v in gs.items() if k not in _ID_EXCLUDED}
     return hashlib.sha256(canonical_json(body).encode("utf-8")).hexdigest()[:16]
 
@@ -197,7 +219,29 @@ def build(
     provenance: Mapping[str, Any] | None = None,
     created: str | None = None,
 ) -> dict:
-    """A GainSet dict per docs/protocol.md from a `core.design.Design`, id included."""
+    """A GainSet dict per docs/protocol.md from a `core.design.Design`, id included.
+
+    Parameters
+    ----------
+    design : Design
+        The designed controller: fs (Hz), Ad, Bd, Cd of (2.15), (2.16), K (3, 9), L (9, 6), the
+        observer form and u_max (fractions of full throttle).
+    preset : str
+        Name of the preset the design came from (recorded, not checked).
+    author : str
+        Who made the set (recorded; not part of the id).
+    allow_in_flight : bool
+        Whether the vehicle may take this set while armed (its policy still decides).
+    provenance : mapping, optional
+        Free-form record of how the gains were made (weights, spec, tool version).
+    created : str, optional
+        ISO 8601 UTC time stamp; now if None (not part of the id).
+
+    Returns
+    -------
+    dict
+        The GainSet, JSON-ready, with its id (`gainset_id`).
+    """
     if created is None:
         created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
     gs = {
@@ -344,7 +388,23 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
 def validate(gs: Any, rules: VehicleRules = VehicleRules()) -> Controller:
     """Check a received GainSet against every protocol rule, in the protocol's order; nothing changes.
 
-    Raises `Rejected` with the code of the first rule that fails; returns the `Controller` otherwise.
+    Parameters
+    ----------
+    gs : object
+        The decoded payload (anything: a non-mapping is a ``schema`` reject).
+    rules : VehicleRules
+        The vehicle's loop rate fs (Hz), gain bound, in-flight policy and armed state, and its
+        model (Ad, Bd, Cd) with tolerance, and the largest u_max it accepts.
+
+    Returns
+    -------
+    Controller
+        The numbers the loop runs, when every rule holds.
+
+    Raises
+    ------
+    Rejected
+        With the code (REJECT_CODES) and one-line reason of the first rule that fails.
     """
     if not isinstance(gs, Mapping):
         raise Rejected("schema", "the payload is not a JSON object")

@@ -80,7 +80,30 @@ def _channel(loop_tf: np.ndarray, f: np.ndarray) -> ChannelMargins:
 
 
 def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
-    """Margins of `design` (a core.design.Design) for the ``state`` or ``observer`` loop."""
+    """Margins of `design` (a core.design.Design) for the ``state`` or ``observer`` loop.
+
+    Parameters
+    ----------
+    design : Design
+        Its Ad, Bd, Cd, K, L and fs (Hz); the loop is broken at the plant input u.
+    loop : {"state", "observer"}
+        "state": u = -K x with the true state (LQR loop); "observer": the loop as flown, through
+        the Kalman observer and the sensors y = Cd x of (2.16).
+    points : int
+        Number of log-spaced frequencies from fs / 1e4 to just below Nyquist (Hz).
+
+    Returns
+    -------
+    Margins
+        Per channel the classical gain margin (dB), phase margin (deg), crossover (Hz) and delay
+        margin (ms); the disk margin alpha = min sigma_min(I + L) with the simultaneous gain range
+        (dB) and phase tolerance (deg) it guarantees.
+
+    Raises
+    ------
+    ValueError
+        If `loop` is neither "state" nor "observer".
+    """
     Ad, Bd, Cd, K = design.Ad, design.Bd, design.Cd, design.K
     fs = design.fs
     f = np.logspace(math.log10(fs / 1e4), math.log10(fs / 2 * 0.999), points)

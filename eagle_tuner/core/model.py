@@ -42,7 +42,24 @@ C_D.setflags(write=False)
 
 
 def full_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
-    """Right-hand side of (2.8a), (2.9), (2.6a) for the 10-state full model."""
+    """Right-hand side of (2.8a), (2.9), (2.6a) for the 10-state full model.
+
+    Parameters
+    ----------
+    x : ndarray (10,)
+        Full state (q0, q1, q2, q3, wx, wy, wz, nx, ny, nz): unit quaternion (w, x, y, z), body
+        rates (rad/s) and motor-speed deviations from hover per axis (rev/s).
+    u : array_like (3,)
+        Inputs (ux, uy, uz), fractions of full throttle (deviation from hover).
+    d : Derived
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), inertia (kg m^2),
+        k1 (rev/s per unit input), k2 (1/s).
+
+    Returns
+    -------
+    ndarray (10,)
+        dx/dt: (qdot (1/s), wdot (rad/s^2), ndot (rev/s^2)).
+    """
     q, w, n = x[0:4], x[4:7], x[7:10]
     u = np.asarray(u, dtype=float)
     J = d.inertia  # the seed's I: principal inertias (kg m^2)
@@ -53,14 +70,42 @@ def full_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
 
 
 def M_matrix(q: np.ndarray) -> np.ndarray:
-    """M(q) of (2.13)."""
+    """M(q) of (2.13).
+
+    Parameters
+    ----------
+    q : array_like (3,)
+        Quaternion vector part (x, y, z), |q| <= 1; q0 = +sqrt(1 - |q|^2) (2.12).
+
+    Returns
+    -------
+    ndarray (3, 3)
+        M(q) = q0 I + [q]x^T, so that qdot = 1/2 M(q) w (2.14a).
+    """
     q1, q2, q3 = q
     q0 = np.sqrt(max(0.0, 1.0 - q1 * q1 - q2 * q2 - q3 * q3))
     return np.array([[q0, -q3, q2], [q3, q0, -q1], [-q2, q1, q0]])
 
 
 def reduced_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
-    """Right-hand side of the reduced 9-state model (2.14)."""
+    """Right-hand side of the reduced 9-state model (2.14).
+
+    Parameters
+    ----------
+    x : ndarray (9,)
+        Reduced state (q1, q2, q3, wx, wy, wz, nx, ny, nz): quaternion vector part, body rates
+        (rad/s) and motor-speed deviations from hover (rev/s).
+    u : array_like (3,)
+        Inputs (ux, uy, uz), fractions of full throttle (deviation from hover).
+    d : Derived
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), inertia (kg m^2),
+        k1 (rev/s per unit input), k2 (1/s).
+
+    Returns
+    -------
+    ndarray (9,)
+        dx/dt: (qdot (1/s), wdot (rad/s^2), ndot (rev/s^2)).
+    """
     q, w, n = x[0:3], x[3:6], x[6:9]
     u = np.asarray(u, dtype=float)
     J = d.inertia  # the seed's I: principal inertias (kg m^2)
@@ -71,7 +116,21 @@ def reduced_dynamics(x: np.ndarray, u: np.ndarray, d: Derived) -> np.ndarray:
 
 
 def linearise(d: Derived) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of (2.15): the Jacobians of (2.14) at the hover equilibrium."""
+    """(A, B) of (2.15): the Jacobians of (2.14) at the hover equilibrium.
+
+    Parameters
+    ----------
+    d : Derived
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), k1 (rev/s per unit
+        input), k2 (1/s).
+
+    Returns
+    -------
+    A : ndarray (9, 9)
+        d(dx/dt)/dx at q = 0, w = 0, n = 0, u = 0 (1/s and the units of Gamma_n).
+    B : ndarray (9, 3)
+        d(dx/dt)/du there (rad/s^2 and rev/s^2 per unit input).
+    """
     A = np.zeros((9, 9))
     A[0:3, 3:6] = 0.5 * np.eye(3)
     A[3:6, 6:9] = np.diag(d.Gamma_n)
@@ -83,14 +142,36 @@ def linearise(d: Derived) -> tuple[np.ndarray, np.ndarray]:
 
 
 def reduce_state(x_full: np.ndarray) -> np.ndarray:
-    """(q0, q, w, n) -> (q, w, n), flipping q to the q0 >= 0 hemisphere (2.12)."""
+    """(q0, q, w, n) -> (q, w, n), flipping q to the q0 >= 0 hemisphere (2.12).
+
+    Parameters
+    ----------
+    x_full : array_like (10,)
+        Full state: quaternion (w, x, y, z), body rates (rad/s), motor-speed deviations (rev/s).
+
+    Returns
+    -------
+    ndarray (9,)
+        (q1, q2, q3, wx, wy, wz, nx, ny, nz), q negated when q0 < 0 (q and -q are one rotation).
+    """
     x_full = np.asarray(x_full, dtype=float)
     sign = -1.0 if x_full[0] < 0.0 else 1.0
     return np.concatenate([sign * x_full[1:4], x_full[4:10]])
 
 
 def expand_state(x: np.ndarray) -> np.ndarray:
-    """(q, w, n) -> (q0, q, w, n) with the positive root q0 of (2.12)."""
+    """(q, w, n) -> (q0, q, w, n) with the positive root q0 of (2.12).
+
+    Parameters
+    ----------
+    x : array_like (9,)
+        Reduced state: quaternion vector part, body rates (rad/s), motor-speed deviations (rev/s).
+
+    Returns
+    -------
+    ndarray (10,)
+        (q0, q1, q2, q3, wx, ...), q0 = sqrt(max(0, 1 - |q|^2)).
+    """
     x = np.asarray(x, dtype=float)
     q0 = np.sqrt(max(0.0, 1.0 - float(x[0:3] @ x[0:3])))
     return np.concatenate([[q0], x])

@@ -200,7 +200,21 @@ class Derived:
 
 
 def derive(p: Parameters) -> Derived:
-    """Derived constants (2.2), (2.4), (2.7) of the seed from the physical parameters."""
+    """Derived constants (2.2), (2.4), (2.7) of the seed from the physical parameters.
+
+    Parameters
+    ----------
+    p : Parameters
+        Airframe (mass kg, arm m, inertia kg m^2), propeller (diameter m, thrust and power
+        coefficients) and motor (voltages V, Kv rpm/V, time constant s), SI units.
+
+    Returns
+    -------
+    Derived
+        k1 (rev/s per unit input) (2.2a), k2 (1/s) (2.2b), k3 (1/s^2 per rev/s) (2.2c-e), k4 (rad
+        per rev) (2.2f-g), the hover speed n_h (rev/s) (2.4), Gamma_n (rad/s^2 per rev/s) and
+        Gamma_u (rad/s^2 per unit input) (2.7), inertia (kg m^2).
+    """
     a, pr, m = p.airframe, p.propeller, p.motor
     N, D = float(a.motors), pr.diameter
     k1 = (m.V_max - m.V_min) / 60.0 * m.Kv
