@@ -404,31 +404,34 @@ def fit(
         )
     if delay != "auto" and (isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 10):
         raise FitError("delay", delay, "'auto' or an integer number of samples in [0, 10]")
-    best = None
+    best: tuple[float, int, _Problem, float] | None = None  # (rss, delay, problem, tau)
     for dl in (0, 1, 2) if delay == "auto" else (delay,):
         pr = _Problem(flight, params, burn, split, m, model, m if stride == "window" else 1, dl)
         tau_d = pr.best_tau()
         rss = pr.solve(tau_d)[0]
         if best is None or rss < best[0]:
             best = (rss, dl, pr, tau_d)
+    assert best is not None  # at least one delay was tried
     _, delay_samples, prob, tau = best
     _, gn, gu = prob.solve(tau)
     inertia, izz_k4 = implied_inertia(params, gn, gu, tau)
     # jackknife over contiguous blocks of windows
     nw = prob.ks.size
     edges = np.linspace(0, nw, blocks + 1).astype(int)
-    reps = []
+    rep_rows: list[np.ndarray] = []
     for b in range(blocks):
         mask = np.ones(nw, dtype=bool)
         mask[edges[b] : edges[b + 1]] = False
         tb = prob.best_tau(mask, around=tau)
         _, gnb, gub = prob.solve(tb, mask)
         ib, izb = implied_inertia(params, gnb, gub, tb)
-        reps.append(np.concatenate([[tb], gnb, gub, ib, [izb]]))
-    reps = np.array(reps)
+        rep_rows.append(np.concatenate([[tb], gnb, gub, ib, [izb]]))
+    reps = np.array(rep_rows)
     full = np.concatenate([[tau], gn, gu, inertia, [izz_k4]])
-    lo, hi, se = _jackknife(reps, full)
-    est = [Estimate(float(full[i]), float(lo[i]), float(hi[i]), float(se[i])) for i in range(full.size)]
+    ci_lo, ci_hi, ci_se = _jackknife(reps, full)
+    est = [
+        Estimate(float(full[i]), float(ci_lo[i]), float(ci_hi[i]), float(ci_se[i])) for i in range(full.size)
+    ]
     units = ["s"] + ["rad/s^2/rps"] * 3 + ["rad/s^2"] * 3 + ["kg m^2"] * 4
     est = [Estimate(e.value, e.lo, e.hi, e.se, u) for e, u in zip(est, units)]
     fixed = [j for j in range(3) if model == "seed" and j < 2]
@@ -462,9 +465,9 @@ def fit(
     )
     return FitResult(
         tau=est[0],
-        Gamma_n=tuple(est[1:4]),
-        Gamma_u=tuple(est[4:7]),
-        inertia=tuple(est[7:10]),
+        Gamma_n=(est[1], est[2], est[3]),
+        Gamma_u=(est[4], est[5], est[6]),
+        inertia=(est[7], est[8], est[9]),
         Izz_from_k4=est[10] if math.isfinite(est[10].value) else None,
         prediction=pred,
         residual_std=np.array(rss_axes),
