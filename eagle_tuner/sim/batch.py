@@ -204,10 +204,39 @@ def simulate_batch(
 ) -> BatchResult:
     """The same scenario for every parameter set (module doc).
 
-    controller: a Controller or Design (fixed: the gains every plant gets; redesign: a Design whose
-    ControlSpec/ObserverSpec are reused unless control/observer are given), or a sequence of one
-    Controller per set. keep="angles" also returns every set's roll/pitch/yaw (deg) and u, (P, N, 3)
-    each, NaN after a divergence (for envelopes in a plot; 8 bytes x 6 x N per set).
+    Parameters
+    ----------
+    params_list : sequence of Parameters
+        The P plants (SI units), at least one.
+    controller : Controller, Design or sequence of Controller
+        Fixed mode: the gains every plant gets (a Design or Controller), or one Controller per set
+        (all of one fs and observer form). Redesign mode: a Design whose ControlSpec/ObserverSpec
+        are reused unless `control` / `observer` are given.
+    scenario : Scenario, optional
+        Setpoints, kicks and duration (s); Scenario() if None.
+    options : SimOptions, optional
+        Noise (common random numbers: every set gets the same draws), observer, saturation, delay;
+        SimOptions() if None.
+    mode : {"fixed", "redesign"}
+        "redesign": each plant gets its own design (a failed design is reported, not raised).
+    control : ControlSpec, optional
+        Redesign mode: the LQR weights, fs (Hz) and u_max to design with.
+    observer : ObserverSpec, optional
+        Redesign mode: the Kalman variances and form.
+    keep : {"metrics", "angles"}
+        "angles" also returns every set's roll/pitch/yaw (deg) and u, (P, N, 3) each, NaN after a
+        divergence (for envelopes in a plot; 8 bytes x 6 x N per set).
+
+    Returns
+    -------
+    BatchResult
+        Per set the step metrics (P, 3, 7) (units of METRIC_UNITS), the verdict ("stable",
+        "diverged", "design_failed"), the divergence time (s) and the design errors.
+
+    Raises
+    ------
+    SimError
+        (field, value, expected) on a bad argument, or if every design failed.
     """
     if keep not in ("metrics", "angles"):
         raise SimError("keep", keep, "'metrics' or 'angles'")

@@ -67,6 +67,28 @@ def rhs(x, xo, u0, u1, u2, t0, t1, t2, pc, dx, do):
     Reads the state at x[xo:xo+10] and writes the derivative to dx[do:do+10]: offsets into one
     scratch vector rather than slices, since each slice (a new array view) costs atomic
     reference-count updates.
+
+    Parameters
+    ----------
+    x : ndarray
+        Holds the full state (q0..q3, w in rad/s, n in rev/s) at x[xo:xo+10].
+    xo : int
+        Offset of the state in `x`.
+    u0, u1, u2 : float
+        Inputs (fractions of full throttle), held over the sample.
+    t0, t1, t2 : float
+        Body disturbance torque (N m).
+    pc : ndarray (28,)
+        Plant vector of sim/plant.py.
+    dx : ndarray
+        Receives the derivative (1/s, rad/s^2, rev/s^2) at dx[do:do+10].
+    do : int
+        Offset of the derivative in `dx`.
+
+    Returns
+    -------
+    None
+        The derivative is written to `dx`.
     """
     q0, q1, q2, q3 = x[xo], x[xo + 1], x[xo + 2], x[xo + 3]
     wx, wy, wz = x[xo + 4], x[xo + 5], x[xo + 6]
@@ -118,11 +140,47 @@ _Y, _XE, _XN, _THR, _INN = 50, 56, 65, 74, 80
 
 @njit(**_JIT)
 def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, k, rec, ws):
-    """One control sample (module doc, steps 1-7) with row k of qref (., 4), noise (., 9), tq (., 3).
+    """One control sample (module doc, steps 1-8) with row k of qref (., 4), noise (., 9), tq (., 3).
 
-    Updates x, xh, up in place. rec (13,) receives: the estimate used (9), u after saturation (3),
-    saturation bits (bit j = axis j was limited). Returns True if the loop diverged in this sample.
-    ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189], u_max [189:192] (sim/plant.py).
+    Updates x, xh, up in place. ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189],
+    u_max [189:192] (sim/plant.py).
+
+    Parameters
+    ----------
+    x : ndarray (10,)
+        Plant state (q0..q3, w in rad/s, n in rev/s) at t_k; becomes the state at t_k+1.
+    xh : ndarray (9,)
+        Observer state; becomes the next estimate.
+    up : ndarray (3,)
+        The previous sample's input (used with `delay`); becomes this sample's.
+    ctrl : ndarray (192,)
+        Controller vector.
+    pc : ndarray (28,)
+        Plant vector.
+    obs, sat : int
+        Observer code (sim/plant.py `observer_code`) and saturation code (`saturation_code`).
+    delay : bool
+        Apply the previous sample's input (one-sample computation delay).
+    substeps : int
+        RK4 steps per sample.
+    Ts : float
+        Sample period (s).
+    wlim : float
+        Body-rate limit |w| (rad/s) beyond which the loop counts as diverged.
+    qref, noise, tq : ndarray
+        Rows (w, x, y, z), (sensor 6, process 3) and torque (N m); row k is used.
+    k : int
+        Sample index.
+    rec : ndarray (13,)
+        Receives the estimate used (9), u after saturation (3, fractions of full throttle) and the
+        saturation bits (bit j = axis j was limited).
+    ws : ndarray (WS_SIZE,)
+        Scratch space.
+
+    Returns
+    -------
+    bool
+        True if the loop diverged in this sample.
     """
     # 1. measurement, on the q0 >= 0 side (2.12)
     s = 1.0 if x[0] >= 0.0 else -1.0
@@ -251,7 +309,28 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
 
 @njit(**_JIT)
 def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S):
-    """Samples k = 0..N-1 (N = len(qref)); rows of X, XH, U, S at t_k. Returns (rows, diverged)."""
+    """Samples k = 0..N-1 (N = len(qref)); rows of X, XH, U, S at t_k.
+
+    Parameters
+    ----------
+    x0, xh0 : ndarray (10,), (9,)
+        Initial plant state and estimate (sim.runner.initial_states).
+    ctrl, pc : ndarray (192,), (28,)
+        Controller and plant vectors (sim/plant.py).
+    obs, sat, delay, substeps, Ts, wlim
+        As for `sample_step` (Ts in s, wlim in rad/s).
+    qref, noise, torque : ndarray (N, 4), (N, 9), (N, 3)
+        Reference (w, x, y, z), noise and torque (N m) per sample.
+    X, XH, U, S : ndarray (N, 10), (N, 9), (N, 3), (N,) uint8
+        Receive the state, estimate, input (fractions of full throttle) and saturation bits.
+
+    Returns
+    -------
+    rows : int
+        Rows written (N, or the sample after the divergence).
+    diverged : bool
+        Whether the loop diverged.
+    """
     n = qref.shape[0]
     x = x0.copy()
     xh = xh0.copy()
@@ -276,7 +355,20 @@ def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tor
 
 @njit(**_JIT)
 def rpy_deg(q0, q1, q2, q3, out):
-    """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit)."""
+    """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit).
+
+    Parameters
+    ----------
+    q0, q1, q2, q3 : float
+        Unit quaternion (w, x, y, z).
+    out : ndarray (3,)
+        Receives (roll, pitch, yaw) in deg.
+
+    Returns
+    -------
+    None
+        The angles are written to `out`.
+    """
     out[0] = math.degrees(math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)))
     out[1] = math.degrees(math.asin(min(1.0, max(-1.0, 2.0 * (q0 * q2 - q3 * q1)))))
     out[2] = math.degrees(math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)))
@@ -286,9 +378,29 @@ def rpy_deg(q0, q1, q2, q3, out):
 def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
 
-    y, r: attitude and reference angle (deg); u: input of the axis; sbits: saturation bits.
-    out (7,): rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated; NaN marks
-    a metric that is not defined (no step on this axis, never reached 90 %, not settled).
+    Parameters
+    ----------
+    y, r : ndarray (N,)
+        The axis's attitude and reference angle (deg).
+    u : ndarray (N,)
+        The axis's input (fraction of full throttle).
+    sbits : ndarray (N,)
+        Saturation bits (bit j = axis j was limited), as floats or uint8.
+    axis : int
+        0 roll, 1 pitch, 2 yaw.
+    n : int
+        Number of rows to use.
+    Ts : float
+        Sample period (s).
+    out : ndarray (7,)
+        Receives rise_s (s), overshoot_pct (%), settling_s (s), sse_deg (deg), peak_err_deg (deg),
+        peak_u (fraction of full throttle), saturated (0/1); NaN marks a metric that is not defined
+        (no step on this axis, never reached 90 %, not settled).
+
+    Returns
+    -------
+    None
+        The metrics are written to `out`.
     """
     ke = 0
     for k in range(1, n):
@@ -377,10 +489,36 @@ def run_batch(
 ):
     """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
 
-    ctrls (P, 192), pcs (P, 28); ref_deg (3, N) the reference roll/pitch/yaw; metrics (P, 3, 7),
-    rows (P,), diverged (P,) are outputs. Noise and torque are shared by all sets (common random
-    numbers: differences between sets come from the sets, not from the draws). With keep, the
-    roll/pitch/yaw angles (deg) and inputs of every set are also written to Yall, Uall (P, 3, N).
+    Noise and torque are shared by all sets (common random numbers: differences between sets come
+    from the sets, not from the draws).
+
+    Parameters
+    ----------
+    x0, xh0 : ndarray (10,), (9,)
+        Initial plant state and estimate, the same for every set.
+    ctrls, pcs : ndarray (P, 192), (P, 28)
+        Controller and plant vectors per set.
+    obs, sat, delay, substeps, Ts, wlim
+        As for `sample_step` (Ts in s, wlim in rad/s).
+    qref : ndarray (N, 4)
+        Reference (w, x, y, z) per sample.
+    ref_deg : ndarray (3, N)
+        The reference roll/pitch/yaw (deg).
+    noise, torque : ndarray (N, 9), (N, 3)
+        Noise and torque (N m) per sample.
+    metrics : ndarray (P, 3, 7)
+        Receives each set's metrics (as `axis_metrics`).
+    rows, diverged : ndarray (P,)
+        Receive each set's rows flown and whether it diverged.
+    keep : bool
+        Also write the angles (deg) and inputs of every set to Yall, Uall (P, 3, N).
+    Yall, Uall : ndarray
+        Outputs with `keep`; unused (any shape) otherwise.
+
+    Returns
+    -------
+    None
+        Everything is written to the output arrays.
     """
     P = ctrls.shape[0]
     n = qref.shape[0]
@@ -423,7 +561,26 @@ def run_batch(
 
 @njit(**_JIT)
 def run_metrics(q, qref, U, S, Ts, out):
-    """Metrics (3, 7) of a run's rows: q, qref (n, 4) wxyz, U (n, 3), S (n,) saturation bits."""
+    """Metrics (3, 7) of a run's rows.
+
+    Parameters
+    ----------
+    q, qref : ndarray (n, 4)
+        Attitude and reference (w, x, y, z).
+    U : ndarray (n, 3)
+        Inputs (fractions of full throttle).
+    S : ndarray (n,) of uint8
+        Saturation bits.
+    Ts : float
+        Sample period (s).
+    out : ndarray (3, 7)
+        Receives the metrics per axis (as `axis_metrics`).
+
+    Returns
+    -------
+    None
+        The metrics are written to `out`.
+    """
     n = q.shape[0]
     Y = np.empty((3, n))
     R = np.empty((3, n))

@@ -118,7 +118,19 @@ def _opt(v: float) -> float | None:
 
 
 def from_array(m: np.ndarray) -> Metrics:
-    """Metrics from the kernel's (3, 7) array (NaN -> None for the undefined ones)."""
+    """Metrics from the kernel's (3, 7) array (NaN -> None for the undefined ones).
+
+    Parameters
+    ----------
+    m : ndarray (3, 7)
+        Per axis (roll, pitch, yaw): rise_s (s), overshoot_pct (%), settling_s (s), sse_deg (deg),
+        peak_err_deg (deg), peak_u (fraction of full throttle), saturated (0 or 1).
+
+    Returns
+    -------
+    Metrics
+        The same numbers per axis, None where the metric is not defined.
+    """
     axes = [
         AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), float(r[3]), float(r[4]), float(r[5]), bool(r[6]))
         for r in m
@@ -146,6 +158,25 @@ def metric_array(
 
 
 def compute_metrics(q, q_ref, u, sat_bits, Ts) -> Metrics:
+    """The step metrics of a run's rows (module doc), as the kernel computes them.
+
+    Parameters
+    ----------
+    q, q_ref : array_like (N, 4)
+        Attitude and reference (w, x, y, z) at each sample.
+    u : array_like (N, 3)
+        Inputs (fractions of full throttle).
+    sat_bits : array_like (N,) of uint8
+        Bit j set: axis j was limited at that sample.
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    Metrics
+        Rise, settling (s), overshoot (%), steady-state and peak error (deg), peak input and
+        saturation per axis; None where undefined.
+    """
     return from_array(metric_array(q, q_ref, u, sat_bits, Ts))
 
 
@@ -169,9 +200,21 @@ class AxisSaturation:
 
 
 def angle_errors_deg(q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(errors (N, 3), steps (3,)) in degrees: reference minus attitude per Z-Y-X axis, wrapped to
-    [-180, 180), and each axis's step r1 - y0 as the step metrics define it (its error at the
-    axis's last reference change, sample 0 if it never changes)."""
+    """Reference minus attitude per Z-Y-X axis, and each axis's step (module doc).
+
+    Parameters
+    ----------
+    q, q_ref : ndarray (N, 4)
+        Attitude and reference (w, x, y, z) at each sample.
+
+    Returns
+    -------
+    errors : ndarray (N, 3)
+        Reference minus attitude (deg) per roll, pitch, yaw, wrapped to [-180, 180).
+    steps : ndarray (3,)
+        Each axis's step r1 - y0 (deg) as the step metrics define it: its error at the axis's last
+        reference change (sample 0 if it never changes).
+    """
     n = len(q)
     if n == 0:
         return np.zeros((0, 3)), np.zeros(3)
@@ -188,7 +231,20 @@ def angle_errors_deg(q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.n
 
 def band_deg(steps: np.ndarray, errors: np.ndarray) -> float:
     """The run's band (deg): 2 % of its largest axis step; without a step (a kick), 2 % of the
-    largest error; at least MIN_BAND_DEG."""
+    largest error; at least MIN_BAND_DEG.
+
+    Parameters
+    ----------
+    steps : ndarray (3,)
+        Each axis's step (deg), from `angle_errors_deg`.
+    errors : ndarray (N, 3)
+        Reference minus attitude (deg).
+
+    Returns
+    -------
+    float
+        The settling band (deg).
+    """
     peak = float(np.max(np.abs(steps))) if len(steps) else 0.0
     if peak < 1e-3 and errors.size:
         peak = float(np.max(np.abs(errors)))
@@ -210,6 +266,23 @@ def saturation_profile(
     stretch's first sample to the first sample after it (where the last limited input has acted):
     an error that shrinks, then grows again while the input is still limited (an overshoot the
     limited brake could not stop) counts, as does one that grows from the start.
+
+    Parameters
+    ----------
+    saturated : ndarray (N, 3) of bool
+        Whether each axis's input was limited at each sample.
+    errors : ndarray (N, 3)
+        Reference minus attitude (deg).
+    Ts : float
+        Sample period (s).
+    band : float
+        The run's band (deg), from `band_deg`.
+
+    Returns
+    -------
+    (AxisSaturation, AxisSaturation, AxisSaturation)
+        For roll, pitch, yaw: share of samples limited [1], longest limited stretch (s), and when
+        tracking was lost while limited (s; None if never).
     """
     out = []
     n = saturated.shape[0]

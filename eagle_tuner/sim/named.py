@@ -102,7 +102,20 @@ def describe_scenario(sc: Scenario) -> str:
 
 
 def describe_options(o: SimOptions, observer_form: str | None = None) -> str:
-    """'noise off; predictor observer in the loop; limits u_max then motors (the vehicle's)'..."""
+    """'noise off; predictor observer in the loop; limits u_max then motors (the vehicle's)'...
+
+    Parameters
+    ----------
+    o : SimOptions
+        The options to describe (noise kinds and seed, observer, saturation, delay).
+    observer_form : str, optional
+        "predictor" or "current", named in the text when the observer is in the loop.
+
+    Returns
+    -------
+    str
+        One line for a person, parts separated by "; ".
+    """
     if o.noise or o.process_noise:
         kinds = " + ".join(k for k, on in (("measurement", o.noise), ("process", o.process_noise)) if on)
         noise = f"{kinds} noise on (seed {o.seed})" + (
@@ -128,7 +141,33 @@ def tune_step(
     delay: bool = False,
     substeps: int = 4,
 ) -> NamedScenario:
-    """The Tune page's and auto-tune's scenario (module doc); steps (roll, pitch, yaw) in deg."""
+    """The Tune page's and auto-tune's scenario (module doc); steps (roll, pitch, yaw) in deg.
+
+    Parameters
+    ----------
+    step_deg : (float, float, float)
+        Step size per axis (roll, pitch, yaw) in deg, all at t = 0; 0 leaves an axis still.
+    duration : float
+        Simulated time (s).
+    saturation : {"both", "u_max", "physical", "none"}
+        Where the input is limited (sim/kernel.py, step 4).
+    observer : bool
+        Fly on the observer's estimate (True) or on the true state.
+    delay : bool
+        Apply u one sample late (the computation delay).
+    substeps : int
+        RK4 steps per control sample.
+
+    Returns
+    -------
+    NamedScenario
+        "tune-step": the scenario and its noise-free options.
+
+    Raises
+    ------
+    SimError
+        If `step_deg` is not three finite angles.
+    """
     steps = tuple(float(v) for v in step_deg)
     if len(steps) != 3 or not all(math.isfinite(v) for v in steps):
         raise SimError("step_deg", step_deg, "three finite angles (roll, pitch, yaw) in deg")

@@ -53,7 +53,20 @@ class SimError(ValueError):
 
 
 def pack_plant(params: Parameters) -> np.ndarray:
-    """The 28 plant constants of the module doc, from `params.derived`."""
+    """The 28 plant constants of the module doc, from `params.derived`.
+
+    Parameters
+    ----------
+    params : Parameters
+        The physical plant (SI units).
+
+    Returns
+    -------
+    ndarray (28,)
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input) (2.7), inertias (kg m^2),
+        k1 (rev/s per unit input), k2 (1/s) (2.2), n_h (rev/s) (2.4), u_h (fraction of full
+        throttle), MOTOR_MIX (4x3) and the inverse inertias (1/(kg m^2)).
+    """
     if not isinstance(params, Parameters):
         raise SimError("params", type(params).__name__, "a core.params.Parameters")
     d = params.derived
@@ -74,7 +87,23 @@ _SHAPES = (("Ad", (9, 9)), ("Bd", (9, 3)), ("K", (3, 9)), ("L", (9, 6)), ("u_max
 
 
 def pack_controller(controller) -> np.ndarray:
-    """The 192 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry."""
+    """The 192 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry.
+
+    Parameters
+    ----------
+    controller : Controller
+        Ad (9, 9), Bd (9, 3), K (3, 9), L (9, 6) and u_max (3,) (fractions of full throttle).
+
+    Returns
+    -------
+    ndarray (192,)
+        [Ad, Bd, K, L, u_max], each row-major.
+
+    Raises
+    ------
+    SimError
+        If a matrix has the wrong shape, an entry is not finite, or a u_max is not positive.
+    """
     parts = []
     for name, shape in _SHAPES:
         try:
@@ -98,7 +127,25 @@ def pack_controller(controller) -> np.ndarray:
 
 
 def observer_code(observer: bool, form: str | None) -> int:
-    """0 = full-state feedback (the true state), 1 = predictor observer, 2 = current observer."""
+    """0 = full-state feedback (the true state), 1 = predictor observer, 2 = current observer.
+
+    Parameters
+    ----------
+    observer : bool
+        Whether the loop runs on the observer's estimate (False: on the true state).
+    form : str or None
+        The controller's observer form, "predictor" or "current" (read only when `observer`).
+
+    Returns
+    -------
+    int
+        The kernel's observer code.
+
+    Raises
+    ------
+    SimError
+        If `observer` and `form` is neither "predictor" nor "current".
+    """
     if not observer:
         return 0
     if form not in ("predictor", "current"):
@@ -107,6 +154,23 @@ def observer_code(observer: bool, form: str | None) -> int:
 
 
 def saturation_code(mode: str) -> int:
+    """The kernel's code of a saturation mode: its index in SATURATION_MODES.
+
+    Parameters
+    ----------
+    mode : {"none", "u_max", "physical", "both"}
+        Where the input is limited (module doc of sim/kernel.py, step 4).
+
+    Returns
+    -------
+    int
+        0 none, 1 u_max, 2 physical, 3 both.
+
+    Raises
+    ------
+    SimError
+        If `mode` is not one of SATURATION_MODES.
+    """
     if mode not in SATURATION_MODES:
         raise SimError("saturation", mode, f"one of {SATURATION_MODES}")
     return SATURATION_MODES.index(mode)

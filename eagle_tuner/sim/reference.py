@@ -21,7 +21,26 @@ __all__ = ["simulate_reference", "saturate"]
 
 
 def saturate(u: np.ndarray, mode: str, u_max: np.ndarray, u_hover: float) -> tuple[np.ndarray, np.ndarray]:
-    """(u limited, per-axis bool 'was limited'): u_max clips per axis; physical clips motor throttles."""
+    """(u limited, per-axis bool 'was limited'): u_max clips per axis; physical clips motor throttles.
+
+    Parameters
+    ----------
+    u : array_like (3,)
+        Commanded inputs (ux, uy, uz), fractions of full throttle (deviation from hover).
+    mode : {"none", "u_max", "physical", "both"}
+        Where to limit (sim/kernel.py, step 4); "both" applies u_max, then the motors' range.
+    u_max : ndarray (3,)
+        Per-axis limits (fractions of full throttle).
+    u_hover : float
+        Hover throttle u_h = n_h / k1 of each motor (fraction of full throttle).
+
+    Returns
+    -------
+    u : ndarray (3,)
+        The inputs after limiting.
+    limited : ndarray (3,) of bool
+        Which axes were changed by a limit.
+    """
     u = np.array(u, dtype=float)
     hit = np.zeros(3, dtype=bool)
     if mode in ("u_max", "both"):
@@ -59,7 +78,22 @@ def _rk4(x, u, tau, d, Ts, substeps):
 
 
 def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
-    """The loop of sim/kernel.py's module doc, written for reading."""
+    """The loop of sim/kernel.py's module doc, written for reading.
+
+    The numpy twin of the compiled kernel: the tests hold the two to 1e-9 on the same inputs.
+
+    Parameters
+    ----------
+    pr : Prepared
+        A run assembled by `sim.runner.prepare` (plant, controller, reference, noise, options).
+    omega_check : bool
+        Count the run as diverged once |w| exceeds the options' rate limit (rad/s), as the kernel does.
+
+    Returns
+    -------
+    SimResult
+        The same fields as `sim.simulate` returns for `pr`.
+    """
     d = pr.params.derived
     c = pr.controller
     Ad, Bd, K, L = (np.asarray(a, dtype=float) for a in (c.Ad, c.Bd, c.K, c.L))

@@ -61,7 +61,25 @@ class Prepared:
 
 
 def as_controller(controller) -> tuple[Controller, ObserverSpec]:
-    """A Controller and the ObserverSpec whose variances the noise uses (a Design's own, else defaults)."""
+    """A Controller and the ObserverSpec whose variances the noise uses (a Design's own, else defaults).
+
+    Parameters
+    ----------
+    controller : Controller or Design
+        The gains to fly.
+
+    Returns
+    -------
+    controller : Controller
+        The numbers the loop runs.
+    spec : ObserverSpec
+        The Design's Kalman variances, or ObserverSpec() for a bare Controller.
+
+    Raises
+    ------
+    SimError
+        If `controller` is neither a Controller nor a Design.
+    """
     if isinstance(controller, Design):
         return controller.controller(), controller.observer_spec
     if isinstance(controller, Controller):
@@ -83,7 +101,23 @@ def _standard_normal(seed: int, n: int) -> np.ndarray:
 
 
 def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
-    """(n, 9) noise: the seeded standard-normal block times the standard deviations (module doc)."""
+    """(n, 9) noise: the seeded standard-normal block times the standard deviations (module doc).
+
+    Parameters
+    ----------
+    options : SimOptions
+        noise / process_noise switches, the seed, and variances that override `spec`'s.
+    spec : ObserverSpec
+        Default variances: sensor (6,) on q1..q3 (1) and wx..wz ((rad/s)^2), process (3,) on u.
+    n : int
+        Number of samples.
+
+    Returns
+    -------
+    ndarray (n, 9)
+        Per sample the sensor noise (q1..q3, rad/s for w) and the process noise on u (fractions
+        of full throttle); zeros when both kinds are off.
+    """
     sv = np.asarray(options.sensor_var if options.sensor_var is not None else spec.sensor, dtype=float)
     pv = np.asarray(options.process_var if options.process_var is not None else spec.process, dtype=float)
     std = np.concatenate(
@@ -127,6 +161,30 @@ def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray,
 def prepare(
     params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
 ) -> Prepared:
+    """Check and assemble everything one run needs (the arrays the kernel reads), without flying it.
+
+    Parameters
+    ----------
+    params : Parameters
+        The plant (SI units).
+    controller : Controller or Design
+        The gains; a Design also brings its Kalman variances for the noise.
+    scenario : Scenario, optional
+        Setpoints, kicks, initial attitude and duration (s); Scenario() if None.
+    options : SimOptions, optional
+        Noise, observer, saturation, delay and substeps; SimOptions() if None.
+
+    Returns
+    -------
+    Prepared
+        The packed plant and controller, the sampled reference, torque and noise, and the initial
+        states, for `simulate` and `sim.reference.simulate_reference`.
+
+    Raises
+    ------
+    SimError
+        (field, value, expected) on a bad scenario, options or controller.
+    """
     scenario = Scenario() if scenario is None else scenario
     options = SimOptions() if options is None else options
     if not isinstance(scenario, Scenario):
@@ -225,7 +283,31 @@ def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
 def simulate(
     params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
 ) -> SimResult:
-    """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design."""
+    """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design.
+
+    Parameters
+    ----------
+    params : Parameters
+        The plant (SI units).
+    controller : Controller or Design
+        The gains flown at the controller's fs (Hz).
+    scenario : Scenario, optional
+        Setpoints (w, x, y, z), kicks (N m, s), initial state and duration (s); Scenario() if None.
+    options : SimOptions, optional
+        Noise, observer, saturation, delay and RK4 substeps; SimOptions() if None.
+
+    Returns
+    -------
+    SimResult
+        Time (s), attitude (w, x, y, z), rates (rad/s), motor speeds (rev/s), estimate, input u
+        (fractions of full throttle), reference and saturation per sample, the step metrics and
+        the verdict.
+
+    Raises
+    ------
+    SimError
+        (field, value, expected) on a bad scenario, options or controller.
+    """
     return run_prepared(prepare(params, controller, scenario, options))
 
 
@@ -234,10 +316,32 @@ def simulate_attitudes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The attitude trajectories of one controller on several plants: what a robustness band needs.
 
-    Returns ``q`` (k, N, 4), (w, x, y, z) at t_k for each of the k parameter sets, NaN from the
-    sample a run diverged at, and ``diverged`` (k,) bool. Each row equals ``simulate(p, ...).q``;
-    the scenario, noise and controller are prepared once and only the plant constants change, so k
-    runs cost k kernel calls (~0.1 ms each for 1.5 s at 238 Hz) and little Python.
+    Each row equals ``simulate(p, ...).q``; the scenario, noise and controller are prepared once and
+    only the plant constants change, so k runs cost k kernel calls (~0.1 ms each for 1.5 s at
+    238 Hz) and little Python.
+
+    Parameters
+    ----------
+    params_list : sequence of Parameters
+        The k plants (SI units).
+    controller : Controller or Design
+        The one set of gains every plant flies.
+    scenario : Scenario, optional
+        As for `simulate`.
+    options : SimOptions, optional
+        As for `simulate`.
+
+    Returns
+    -------
+    q : ndarray (k, N, 4)
+        (w, x, y, z) at t_k for each parameter set, NaN from the sample a run diverged at.
+    diverged : ndarray (k,) of bool
+        Whether each run diverged.
+
+    Raises
+    ------
+    SimError
+        (field, value, expected) on a bad input.
     """
     params_list = list(params_list)
     if not params_list:

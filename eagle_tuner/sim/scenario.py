@@ -121,12 +121,45 @@ class Scenario:
     # -- constructors for the common cases ------------------------------------------------------------
     @classmethod
     def tilt(cls, q_vec, *, duration: float = 5.0) -> Scenario:
-        """Release from the attitude with vector part q_vec (q0 = +sqrt(1 - |q|^2)) towards upright."""
+        """Release from the attitude with vector part q_vec (q0 = +sqrt(1 - |q|^2)) towards upright.
+
+        Parameters
+        ----------
+        q_vec : array_like (3,)
+            Quaternion vector part (x, y, z) of the initial attitude, |q_vec| <= 1 (2.12).
+        duration : float
+            Simulated time (s).
+
+        Returns
+        -------
+        Scenario
+            Named "tilt", reference upright throughout.
+        """
         return cls(duration=duration, q0=q_vec, name="tilt")
 
     @classmethod
     def steps(cls, steps: Iterable[tuple[str, float, float]], *, duration: float = 5.0, q0=None) -> Scenario:
-        """Reference steps (axis, degrees, at_s): the axis's reference angle becomes `degrees` at `at_s`."""
+        """Reference steps (axis, degrees, at_s): the axis's reference angle becomes `degrees` at `at_s`.
+
+        Parameters
+        ----------
+        steps : iterable of (str, float, float)
+            (axis in AXES, angle in deg within [-180, 180], time in s); angles hold until changed.
+        duration : float
+            Simulated time (s).
+        q0 : array_like, optional
+            Initial attitude (w, x, y, z) or its vector part; upright if None.
+
+        Returns
+        -------
+        Scenario
+            Named "steps", one setpoint per step (Z-Y-X angles to a quaternion).
+
+        Raises
+        ------
+        SimError
+            (field, value, expected) on an unknown axis, a bad angle or time.
+        """
         angles = {a: 0.0 for a in AXES}
         setpoints = []
         for i, item in enumerate(sorted(steps, key=lambda s: _time("step.t", s[2]))):
@@ -147,16 +180,68 @@ class Scenario:
 
     @classmethod
     def step(cls, axis: Axis, degrees: float, *, at: float = 0.5, duration: float = 5.0) -> Scenario:
+        """One reference step on one axis.
+
+        Parameters
+        ----------
+        axis : {"roll", "pitch", "yaw"}
+            The axis stepped.
+        degrees : float
+            The new reference angle (deg).
+        at : float
+            When the step happens (s).
+        duration : float
+            Simulated time (s).
+
+        Returns
+        -------
+        Scenario
+            As `steps` with one step.
+        """
         return cls.steps([(axis, degrees, at)], duration=duration)
 
     @classmethod
     def sequence(cls, setpoints: Iterable[tuple[float, object]], *, duration: float = 5.0) -> Scenario:
-        """Timed setpoints [(t_s, q wxyz), ...]."""
+        """Timed setpoints [(t_s, q wxyz), ...].
+
+        Parameters
+        ----------
+        setpoints : iterable of (float, array_like)
+            (time in s, attitude (w, x, y, z) or its vector part).
+        duration : float
+            Simulated time (s).
+
+        Returns
+        -------
+        Scenario
+            Named "sequence".
+
+        Raises
+        ------
+        SimError
+            On a bad time or quaternion.
+        """
         # Setpoint.__post_init__ turns any array-like q into the validated (4,) ndarray its field holds.
         points = tuple(Setpoint(t, cast(np.ndarray, q)) for t, q in setpoints)
         return cls(duration=duration, setpoints=points, name="sequence")
 
     def with_kick(self, t: float, duration: float, torque) -> Scenario:
+        """This scenario with one more torque disturbance.
+
+        Parameters
+        ----------
+        t : float
+            When the kick starts (s).
+        duration : float
+            How long it acts (s).
+        torque : array_like (3,)
+            Torque about body x, y, z (N m).
+
+        Returns
+        -------
+        Scenario
+            A copy with the kick added (named "kick" if it had no name).
+        """
         return Scenario(
             duration=self.duration,
             q0=self.q0,
@@ -168,7 +253,29 @@ class Scenario:
 
 
 def sample_scenario(sc: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t (N+1,), q_ref (N+1, 4), torque (N+1, 3)) on the control grid (module doc)."""
+    """(t (N+1,), q_ref (N+1, 4), torque (N+1, 3)) on the control grid (module doc).
+
+    Parameters
+    ----------
+    sc : Scenario
+        Setpoints (from t in s, attitude (w, x, y, z)), kicks (N m over s) and duration (s).
+    fs : float
+        Control sample rate (Hz); N = round(duration fs).
+
+    Returns
+    -------
+    t : ndarray (N+1,)
+        Sample times k / fs (s).
+    q_ref : ndarray (N+1, 4)
+        The reference attitude (w, x, y, z) at each sample.
+    torque : ndarray (N+1, 3)
+        The body disturbance torque (N m) held over each sample.
+
+    Raises
+    ------
+    SimError
+        If the run would exceed MAX_SAMPLES samples.
+    """
     n = int(round(sc.duration * fs))
     if n + 1 > MAX_SAMPLES:
         raise SimError(

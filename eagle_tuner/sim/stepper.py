@@ -171,7 +171,22 @@ class LoopStepper:
         self._mix = self._pc[13:25].reshape(4, 3)
 
     def set_controller(self, controller) -> None:
-        """Validate now (SimError, nothing changes), swap at the start of the next step."""
+        """Validate now (SimError, nothing changes), swap at the start of the next step.
+
+        Parameters
+        ----------
+        controller : Controller or Design
+            The new gains; its fs (Hz) must equal the loop's.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        SimError
+            On a bad controller or a different sample rate; the running controller stays.
+        """
         ctrl, obs, fs = self._packed_controller(controller)
         if abs(fs - self.fs) > 1e-9 * self.fs:
             raise SimError("controller.fs", fs, f"the loop's rate {self.fs:g} Hz")
@@ -181,13 +196,40 @@ class LoopStepper:
             self._pending_ctrl = (ctrl, obs, controller)
 
     def set_params(self, params: Parameters) -> None:
-        """A new plant (e.g. a changed inertia): validated now, taken at the next sample boundary."""
+        """A new plant (e.g. a changed inertia): validated now, taken at the next sample boundary.
+
+        Parameters
+        ----------
+        params : Parameters
+            The plant to fly from the next sample on (SI units).
+
+        Returns
+        -------
+        None
+        """
         pc = pack_plant(params)
         with self._lock:
             self._pending_params = (pc, params)
 
     def kick(self, torque_Nm, duration_s: float) -> None:
-        """Add a body torque (3,) N m for duration_s (rounded up to whole samples) from the next step."""
+        """Add a body torque (3,) N m for duration_s (rounded up to whole samples) from the next step.
+
+        Parameters
+        ----------
+        torque_Nm : array_like (3,)
+            Torque about body x, y, z (N m).
+        duration_s : float
+            How long it acts (s), in (0, 60].
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        SimError
+            If the torque is not 3 finite numbers or the duration is out of range.
+        """
         tq = np.asarray(torque_Nm, dtype=float).reshape(-1) if np.ndim(torque_Nm) else None
         if tq is None or tq.shape != (3,) or not np.all(np.isfinite(tq)):
             raise SimError("torque_Nm", torque_Nm, "3 finite numbers (N m about body x, y, z)")
@@ -202,7 +244,26 @@ class LoopStepper:
             self._kick_left = max(1, int(math.ceil(duration_s * self.fs - 1e-9)))
 
     def reset(self, q0=None, omega0=None) -> None:
-        """Restart at attitude q0 ((4,) wxyz or a (3,) vector part; default upright) at rest, t = 0."""
+        """Restart at attitude q0 ((4,) wxyz or a (3,) vector part; default upright) at rest, t = 0.
+
+        The estimate starts at the true state and the motors at hover.
+
+        Parameters
+        ----------
+        q0 : array_like (4,) or (3,), optional
+            Initial attitude (w, x, y, z), or its vector part; upright if None.
+        omega0 : array_like (3,), optional
+            Initial body rates (rad/s); zero if None.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        SimError
+            If q0 is not a non-zero quaternion or omega0 not 3 finite numbers.
+        """
         q = np.array([1.0, 0.0, 0.0, 0.0]) if q0 is None else _unit_quaternion("q0", q0)
         w = np.zeros(3) if omega0 is None else np.asarray(omega0, dtype=float).reshape(-1)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
@@ -229,7 +290,25 @@ class LoopStepper:
         self._ni += 1
 
     def step(self, q_ref=None) -> Sample:
-        """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it."""
+        """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it.
+
+        Parameters
+        ----------
+        q_ref : array_like (4,), optional
+            Reference attitude (w, x, y, z), normalised here; upright if None.
+
+        Returns
+        -------
+        Sample
+            The sample at t = k Ts (s), the state before its integration: attitude, rates (rad/s),
+            the estimate's motor speeds (rev/s), the command u (fractions of full throttle), saturation
+            and divergence.
+
+        Raises
+        ------
+        SimError
+            If q_ref is not a non-zero quaternion.
+        """
         if q_ref is None:
             qr = _IDENTITY
         elif type(q_ref) is np.ndarray and q_ref.shape == (4,) and q_ref.dtype == np.float64:

@@ -103,7 +103,19 @@ def _sign_changes(e: np.ndarray, band: float) -> np.ndarray:
 
 
 def judge(result: SimResult) -> Verdict:
-    """The verdict on one run (module doc); uses result.twin when the run had one."""
+    """The verdict on one run (module doc); uses result.twin when the run had one.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run from `simulate`; with noise on, its noise-free twin (if any) is judged.
+
+    Returns
+    -------
+    Verdict
+        The kind (VERDICTS), when (s) and on which axis it applies, a one-line detail, the run's
+        band (deg) and each axis's saturation (share [1], longest_s [s], lost_at_s [s]).
+    """
     r = result.twin if result.twin is not None else result
     n = r.t.size
     Ts = r.Ts

@@ -24,8 +24,17 @@ _done: dict[str, float] = {}
 def warm_up(*, batch: bool = True) -> dict[str, float]:
     """Compile (first ever) or load (cached) every kernel specialisation the package calls.
 
-    Returns the seconds each took, e.g. ``{"run": 0.2, "sample_step": 0.05, "batch": 0.3}``;
-    a second call returns the same numbers at once. Thread-safe.
+    A second call returns the same numbers at once. Thread-safe.
+
+    Parameters
+    ----------
+    batch : bool
+        Also the parallel batch kernel (simulate_batch, auto-tune); it costs the most to load.
+
+    Returns
+    -------
+    dict of str to float
+        The seconds each took (s), e.g. ``{"run": 0.2, "sample_step": 0.05, "batch": 0.3}``.
     """
     with _lock:
         if _done and ("batch" in _done or not batch):
@@ -56,7 +65,18 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
 
 
 def warm_up_async(*, batch: bool = True) -> threading.Thread:
-    """`warm_up` in a daemon thread (started); join it if you need to wait."""
+    """`warm_up` in a daemon thread (started); join it if you need to wait.
+
+    Parameters
+    ----------
+    batch : bool
+        Passed to `warm_up`.
+
+    Returns
+    -------
+    threading.Thread
+        The started thread.
+    """
     t = threading.Thread(target=warm_up, kwargs={"batch": batch}, name="eagle-sim-warm-up", daemon=True)
     t.start()
     return t
