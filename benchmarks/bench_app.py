@@ -220,7 +220,7 @@ def main() -> int:
                 n0 = len(sock.updates_of(uuid_md))
                 t0 = time.perf_counter()
                 sock.set_value(uuid_s, v)
-                wait_for(lambda: len(sock.updates_of(uuid_md)) > n0, 10.0, interval=0.0005)
+                wait_for(lambda n0=n0: len(sock.updates_of(uuid_md)) > n0, 10.0, interval=0.0005)
                 t_socket.append(time.perf_counter() - t0)
                 time.sleep(0.05)
         finally:

@@ -87,7 +87,7 @@ def main() -> int:
     ]
     print(f"spec {args.spec}: roll/pitch {SPECS[args.spec][0]}, yaw {SPECS[args.spec][1]}")
     print(
-        f"eagle-2018, {'robust over %d plants' % args.robust if robust else 'nominal plant'}, "
+        f"eagle-2018, {f'robust over {args.robust} plants' if robust else 'nominal plant'}, "
         f"seeds 0..{args.seeds - 1}; GA: population {GA_POPULATION}, {GA_GENERATIONS} generations"
     )
     rows = {}

@@ -365,7 +365,10 @@ def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
             s = ViserSocket(app.port)
             socks.append(s)
             tabs.append(
-                wait_for(lambda: next((t for t in app.shared.each_tab() if id(t) not in known), None), 10.0)
+                wait_for(
+                    lambda known=known: next((t for t in app.shared.each_tab() if id(t) not in known), None),
+                    10.0,
+                )
             )
         plans = [
             ("control.Q[2]", [0.5 + 0.05 * i for i in range(25)]),
@@ -389,7 +392,9 @@ def test_three_tabs_editing_at_once_stay_separate_and_consistent(app):
 
         for tab, (key, vs) in zip(tabs, plans):
             want = from_widget(BY_KEY[key], vs[-1])
-            wait_for(lambda: tab.session.values()[key] == pytest.approx(want), 10.0)
+            wait_for(
+                lambda tab=tab, key=key, want=want: tab.session.values()[key] == pytest.approx(want), 10.0
+            )
             current, d, _ = tab.session.snapshot()
             np.testing.assert_array_equal(d.K, current.design().K)
             others = [k for k, _ in plans if k != key and not (key == "control.R[0]" and k == "control.R[1]")]

@@ -13,13 +13,13 @@ state moves, the script keeps the cap and skips the other two rules.
 from __future__ import annotations
 
 import json
-from typing import Literal, Union
+from typing import Literal
 
 from .assets import read_asset
 
 __all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs"]
 
-CapMode = Union[Literal["auto", "off"], int]
+CapMode = Literal["auto", "off"] | int
 #: What the Fly panel offers: auto caps at 30 fps only on a software (GPU-less) WebGL renderer.
 CAP_CHOICES = ("auto", "off", "15", "20", "30", "60")
 
