@@ -298,34 +298,47 @@ class Design:
 
     @property
     def derived(self) -> Derived:
+        """The plant's model constants (2.2), (2.4), (2.7)."""
         return self.params.derived
 
     @property
     def fs(self) -> float:
+        """Sample rate of the discrete model and the loop (Hz)."""
         return self.control.fs
 
     @property
     def Ts(self) -> float:
+        """Sample period 1/fs (s)."""
         return 1.0 / self.control.fs
 
     @property
     def observer(self) -> ObserverForm:
+        """The observer form, "predictor" or "current"."""
         return self.observer_spec.form
 
     @property
     def u_max(self) -> np.ndarray:
+        """Per-axis input limits (3,), fractions of full throttle."""
         return self.control.u_max
 
     @property
     def spectral_radius(self) -> float:
+        """Largest |pole| of the state-feedback closed loop Ad - Bd K (< 1: stable)."""
         return float(np.max(np.abs(self.poles)))
 
     @property
     def observer_spectral_radius(self) -> float:
+        """Largest |pole| of the estimator error dynamics (< 1: stable)."""
         return float(np.max(np.abs(self.observer_poles)))
 
     def controller(self) -> Controller:
-        """The numbers a vehicle runs (`gainset.Controller`)."""
+        """The numbers a vehicle runs (`gainset.Controller`).
+
+        Returns
+        -------
+        Controller
+            fs (Hz), Ad, Bd, Cd, K, L, the observer form and u_max (fractions of full throttle).
+        """
         from .gainset import Controller
 
         return Controller(

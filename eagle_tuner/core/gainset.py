@@ -132,7 +132,22 @@ class VehicleModel:
 
     @classmethod
     def from_params(cls, params, fs: float, *, source: str = "airframe parameters") -> VehicleModel:
-        """The linearised model (2.15), (2.16) of ``params`` (core.params.Parameters), ZOH at ``fs`` Hz."""
+        """The linearised model (2.15), (2.16) of ``params`` (core.params.Parameters), ZOH at ``fs`` Hz.
+
+        Parameters
+        ----------
+        params : Parameters
+            The airframe's physical parameters (SI units).
+        fs : float
+            The vehicle's loop rate (Hz).
+        source : str
+            Where the model comes from, for the vehicle's log and rejects.
+
+        Returns
+        -------
+        VehicleModel
+            Ad (9, 9), Bd (9, 3), Cd (6, 9) at Ts = 1/fs.
+        """
         from .design import discretise
         from .model import C_D, linearise
 
@@ -142,16 +157,46 @@ class VehicleModel:
 
     @classmethod
     def from_gainset(cls, gs: Mapping[str, Any], *, source: str = "configured GainSet") -> VehicleModel:
-        """The matrices of a GainSet the vehicle was configured with locally (never one pushed to it)."""
+        """The matrices of a GainSet the vehicle was configured with locally (never one pushed to it).
+
+        Parameters
+        ----------
+        gs : mapping
+            A GainSet with Ad, Bd, Cd and fs (Hz).
+        source : str
+            Where the model comes from, for the vehicle's log and rejects.
+
+        Returns
+        -------
+        VehicleModel
+            Its Ad, Bd, Cd and fs.
+
+        Raises
+        ------
+        ValueError
+            If a matrix has the wrong shape or a non-finite entry, or fs is not positive.
+        """
         return cls(Ad=gs["Ad"], Bd=gs["Bd"], Cd=gs["Cd"], fs=float(gs["fs"]), source=source)
 
     @property
     def id(self) -> str:
+        """16 hex digits of SHA-256 over the canonical JSON of Ad, Bd, Cd and fs: names the model in logs."""
         body = {k: _rows(getattr(self, k)) for k in ("Ad", "Bd", "Cd")} | {"fs": self.fs}
         return hashlib.sha256(canonical_json(body).encode()).hexdigest()[:16]
 
     def mismatch(self, mats: Mapping[str, np.ndarray]) -> dict[str, float]:
-        """Relative Frobenius difference of the set's Ad, Bd, Cd from this model (0 = identical)."""
+        """Relative Frobenius difference of the set's Ad, Bd, Cd from this model (0 = identical).
+
+        Parameters
+        ----------
+        mats : mapping of str to array_like
+            The set's Ad (9, 9), Bd (9, 3), Cd (6, 9).
+
+        Returns
+        -------
+        dict of str to float
+            {"Ad": ..., "Bd": ..., "Cd": ...}, each ||set - model||_F / ||model||_F (dimensionless).
+        """
         return {k: _frobenius_rel(np.asarray(mats[k]), getattr(self, k)) for k in ("Ad", "Bd", "Cd")}
 
 

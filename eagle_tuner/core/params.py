@@ -263,10 +263,29 @@ class Parameters:
 
     @property
     def derived(self) -> Derived:
+        """The model constants (2.2), (2.4), (2.7) of this plant, computed once at construction."""
         return self.__dict__["_derived"]
 
     def replace(self, key: str, value: Any) -> Parameters:
-        """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result."""
+        """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result.
+
+        Parameters
+        ----------
+        key : str
+            "section.field" with section airframe, propeller or motor.
+        value : object
+            The new value, in the field's unit (kg, m, kg m^2, s, V, rpm/V, ...).
+
+        Returns
+        -------
+        Parameters
+            The copy (this one is unchanged).
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) on an unknown key or a value out of the field's range.
+        """
         section, _, name = key.partition(".")
         if section not in _SECTIONS or not name:
             raise ParameterError(key, value, f"a key of the form section.field with section in {_SECTIONS}")
@@ -277,12 +296,36 @@ class Parameters:
         return dataclasses.replace(self, **{section: dataclasses.replace(sub, **{name: value})})
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
-        """Sections as plain dicts (None for the modelled inertias); inverse of `from_dict`."""
+        """Sections as plain dicts (None for the modelled inertias); inverse of `from_dict`.
+
+        Returns
+        -------
+        dict of str to dict
+            {"airframe": {...}, "propeller": {...}, "motor": {...}}, SI units.
+        """
         return {s: dataclasses.asdict(getattr(self, s)) for s in _SECTIONS}
 
     @classmethod
     def from_dict(cls, data: dict[str, dict[str, Any]], *, where: str = "") -> Parameters:
-        """Build from sections of plain values; unknown keys raise ParameterError (never dropped)."""
+        """Build from sections of plain values; unknown keys raise ParameterError (never dropped).
+
+        Parameters
+        ----------
+        data : dict of str to dict
+            Sections airframe, propeller, motor (each optional: defaults fill in), SI units.
+        where : str
+            Prefix for the field names in errors (e.g. a preset file's section).
+
+        Returns
+        -------
+        Parameters
+            The validated plant.
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) on an unknown key or a value out of range.
+        """
         kinds = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
         parts = {}
         for s, kind in kinds.items():
