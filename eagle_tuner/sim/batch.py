@@ -72,15 +72,53 @@ class BatchResult:
         return len(self.params)
 
     def metric(self, name: str, axis: str) -> np.ndarray:
+        """One metric of one axis over all runs.
+
+        Parameters
+        ----------
+        name : str
+            A field of METRIC_FIELDS (rise_s in s, overshoot_pct in %, ... as METRIC_UNITS says).
+        axis : {"roll", "pitch", "yaw"}
+            The axis.
+
+        Returns
+        -------
+        ndarray (P,)
+            The metric per run, NaN where undefined or the design failed.
+
+        Raises
+        ------
+        SimError
+            On an unknown field or axis.
+        """
         if name not in METRIC_FIELDS or axis not in AXES:
             raise SimError("metric", f"{name}/{axis}", f"a field of {METRIC_FIELDS} and an axis of {AXES}")
         return self.metrics[:, AXES.index(axis), METRIC_FIELDS.index(name)]
 
     def run_metrics(self, i: int):
+        """The metrics of run `i` as a Metrics object.
+
+        Parameters
+        ----------
+        i : int
+            Index into the parameter sets.
+
+        Returns
+        -------
+        Metrics
+            Per axis, None where undefined.
+        """
         return from_array(self.metrics[i])
 
     def spread(self) -> dict:
-        """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran."""
+        """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran.
+
+        Returns
+        -------
+        dict
+            Per axis and metric the min, median and max (units of METRIC_UNITS; None if no run had a
+            value) and the count of runs where it was undefined.
+        """
         ok = np.array([v != "design_failed" for v in self.verdict])
         out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
@@ -97,7 +135,14 @@ class BatchResult:
         return out
 
     def worst(self) -> dict:
-        """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants)."""
+        """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants).
+
+        Returns
+        -------
+        dict
+            Per axis and metric the worst value (units of METRIC_UNITS; None if undefined there) and
+            the index of its run (None if every design failed).
+        """
         ok = np.array([v != "design_failed" for v in self.verdict])
         out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
@@ -116,6 +161,7 @@ class BatchResult:
 
     @property
     def n_diverged(self) -> int:
+        """Number of runs that diverged."""
         return sum(v == "diverged" for v in self.verdict)
 
 

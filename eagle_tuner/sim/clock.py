@@ -50,7 +50,18 @@ class FixedRateClock:
         self._resyncs = 0
 
     def wait(self, stop: threading.Event | None = None) -> bool:
-        """Block until the next deadline; False if ``stop`` was set meanwhile."""
+        """Block until the next deadline; False if ``stop`` was set meanwhile.
+
+        Parameters
+        ----------
+        stop : threading.Event, optional
+            Ends the wait early when set.
+
+        Returns
+        -------
+        bool
+            True at the deadline (the caller runs its sample); False once `stop` is set.
+        """
         now = self._now()
         if self._t0 is None:
             self._t0 = now
@@ -78,6 +89,7 @@ class FixedRateClock:
 
     @property
     def stats(self) -> ClockStats:
+        """Samples so far, missed deadlines, the largest lateness (s), resyncs and the period (s)."""
         return ClockStats(
             samples=self._k,
             missed=self._missed,
@@ -88,4 +100,5 @@ class FixedRateClock:
 
     @property
     def missed(self) -> int:
+        """Deadlines missed so far (samples that started more than a period late)."""
         return self._missed

@@ -99,17 +99,27 @@ class Metrics:
 
     @property
     def axes(self) -> tuple[AxisMetrics, AxisMetrics, AxisMetrics]:
+        """(roll, pitch, yaw) metrics."""
         return (self.roll, self.pitch, self.yaw)
 
     @property
     def saturated(self) -> bool:
+        """Whether any axis's input was limited during the run."""
         return any(a.saturated for a in self.axes)
 
     @property
     def peak_u(self) -> float:
+        """Largest |u| over all axes (fraction of full throttle)."""
         return max(a.peak_u for a in self.axes)
 
     def as_dict(self) -> dict:
+        """JSON-ready metrics.
+
+        Returns
+        -------
+        dict
+            {axis: {field: value}}, units of METRIC_UNITS, None where undefined.
+        """
         return {name: asdict(a) for name, a in zip(AXES, self.axes)}
 
 

@@ -51,6 +51,7 @@ class Outcome:
 
     @property
     def metrics(self):
+        """The run's step metrics (sim/metrics.py)."""
         return self.result.metrics
 
 
@@ -63,11 +64,35 @@ class NamedScenario:
     options: SimOptions
 
     def describe(self, observer_form: str | None = None) -> str:
-        """One line: name, references, duration, noise, feedback, limits (module doc)."""
+        """One line: name, references, duration, noise, feedback, limits (module doc).
+
+        Parameters
+        ----------
+        observer_form : str, optional
+            "predictor" or "current", named when the observer is in the loop.
+
+        Returns
+        -------
+        str
+            E.g. "tune-step: ...; 1.5 s; noise off; observer in the loop; ...".
+        """
         return f"{self.name}: {describe_scenario(self.scenario)}; {describe_options(self.options, observer_form)}"
 
     def run(self, params, controller) -> Outcome:
-        """simulate() this scenario and judge it (sim.verdict)."""
+        """simulate() this scenario and judge it (sim.verdict).
+
+        Parameters
+        ----------
+        params : Parameters
+            The plant (SI units).
+        controller : Controller or Design
+            The gains flown.
+
+        Returns
+        -------
+        Outcome
+            The scenario, the SimResult and its Verdict.
+        """
         r = simulate(params, controller, self.scenario, self.options)
         return Outcome(self, r, judge(r))
 

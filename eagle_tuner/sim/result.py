@@ -60,10 +60,23 @@ class SimResult:
 
     @property
     def any_saturated(self) -> bool:
+        """Whether any axis's input was limited at any sample."""
         return bool(self.saturation_bits.any())
 
     def to_dict(self, *, arrays: bool = True) -> dict:
-        """JSON-ready: t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict."""
+        """JSON-ready: t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict.
+
+        Parameters
+        ----------
+        arrays : bool
+            Include the per-sample arrays (t in s, omega in rad/s, n and motor_speeds in rev/s, u in
+            fractions of full throttle); False: the verdict and metrics only.
+
+        Returns
+        -------
+        dict
+            Plain lists and numbers, with the metrics' units.
+        """
         out = {
             "verdict": self.verdict,
             "diverged_at_s": self.diverged_at_s,

@@ -53,6 +53,7 @@ class Verdict:
 
     @property
     def fine(self) -> bool:
+        """Whether the run settled without a problem."""
         return self.kind == "fine"
 
     @property
@@ -70,7 +71,13 @@ class Verdict:
 
     def brief_saturation(self) -> str:
         """'roll 0.6 % (8 ms), ...': share of samples limited (longest stretch) of the axes with brief
-        saturation, else ''."""
+        saturation, else ''.
+
+        Returns
+        -------
+        str
+            Per briefly saturated axis its share (%) and longest stretch (ms), comma-separated.
+        """
         parts = [
             f"{a} {100 * s.share:.1f} % ({1000 * s.longest_s:.0f} ms)"
             for a, s in zip(AXES, self.saturation)
@@ -79,6 +86,14 @@ class Verdict:
         return ", ".join(parts)
 
     def as_dict(self) -> dict:
+        """JSON-ready verdict.
+
+        Returns
+        -------
+        dict
+            kind, at_s (s), axis, detail, band_deg (deg) and per axis the saturation share [1],
+            longest_s (s) and lost_at_s (s).
+        """
         return {
             "kind": self.kind,
             "at_s": self.at_s,
