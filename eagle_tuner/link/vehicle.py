@@ -30,13 +30,17 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .audit import vehicle_event
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
 from .identity import Signer
+
+if TYPE_CHECKING:  # zenoh is imported where a session opens, not at import
+    import zenoh
+
 from .messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
@@ -121,10 +125,11 @@ class VehicleNode:
         self._previous_id = ""
         self._t0 = time.monotonic()
         self.airframe.apply(controller)
-        self._session = None
+        # Opened and declared by start(); the handlers and _on_sample run only after that.
+        self._session: zenoh.Session | None = None
         self._entities: list = []
-        self._telemetry_pub = None
-        self._active_pub = None
+        self._telemetry_pub: zenoh.Publisher | None = None
+        self._active_pub: zenoh.Publisher | None = None
         self.stats = {
             "applied": 0,
             "rejected": 0,
@@ -405,6 +410,7 @@ class VehicleNode:
             self.stats["applied"] += 1
             vehicle_event(self, "push", controller.id, "applied", author=obj.get("author"))
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
+            assert self._active_pub is not None, "start() declares it before the queryables"
             self._signer.put(self._active_pub, self._active_bytes)
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
@@ -426,6 +432,7 @@ class VehicleNode:
                 elif cmd.cmd == "set_ref":
                     a.set_reference(cmd.q_ref)
                 elif cmd.cmd == "kick":
+                    assert cmd.torque is not None and cmd.duration is not None  # parse_cmd sets both
                     a.kick(cmd.torque, cmd.duration)
                 elif cmd.cmd == "reset":
                     a.reset()

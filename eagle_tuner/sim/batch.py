@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, design
+from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.quaternion import to_rpy
 from . import kernel
@@ -71,17 +72,55 @@ class BatchResult:
         return len(self.params)
 
     def metric(self, name: str, axis: str) -> np.ndarray:
+        """One metric of one axis over all runs.
+
+        Parameters
+        ----------
+        name : str
+            A field of METRIC_FIELDS (rise_s in s, overshoot_pct in %, ... as METRIC_UNITS says).
+        axis : {"roll", "pitch", "yaw"}
+            The axis.
+
+        Returns
+        -------
+        ndarray (P,)
+            The metric per run, NaN where undefined or the design failed.
+
+        Raises
+        ------
+        SimError
+            On an unknown field or axis.
+        """
         if name not in METRIC_FIELDS or axis not in AXES:
             raise SimError("metric", f"{name}/{axis}", f"a field of {METRIC_FIELDS} and an axis of {AXES}")
         return self.metrics[:, AXES.index(axis), METRIC_FIELDS.index(name)]
 
     def run_metrics(self, i: int):
+        """The metrics of run `i` as a Metrics object.
+
+        Parameters
+        ----------
+        i : int
+            Index into the parameter sets.
+
+        Returns
+        -------
+        Metrics
+            Per axis, None where undefined.
+        """
         return from_array(self.metrics[i])
 
     def spread(self) -> dict:
-        """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran."""
+        """{axis: {field: {"min", "median", "max", "undefined"}}} over the runs that ran.
+
+        Returns
+        -------
+        dict
+            Per axis and metric the min, median and max (units of METRIC_UNITS; None if no run had a
+            value) and the count of runs where it was undefined.
+        """
         ok = np.array([v != "design_failed" for v in self.verdict])
-        out = {}
+        out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
             out[axis] = {}
             for f, name in enumerate(METRIC_FIELDS):
@@ -96,9 +135,16 @@ class BatchResult:
         return out
 
     def worst(self) -> dict:
-        """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants)."""
+        """{axis: {field: {"value", "index"}}}: the worst run per metric (module constants).
+
+        Returns
+        -------
+        dict
+            Per axis and metric the worst value (units of METRIC_UNITS; None if undefined there) and
+            the index of its run (None if every design failed).
+        """
         ok = np.array([v != "design_failed" for v in self.verdict])
-        out = {}
+        out: dict[str, dict[str, dict]] = {}
         for a, axis in enumerate(AXES):
             out[axis] = {}
             for f, name in enumerate(METRIC_FIELDS):
@@ -115,6 +161,7 @@ class BatchResult:
 
     @property
     def n_diverged(self) -> int:
+        """Number of runs that diverged."""
         return sum(v == "diverged" for v in self.verdict)
 
 
@@ -203,10 +250,39 @@ def simulate_batch(
 ) -> BatchResult:
     """The same scenario for every parameter set (module doc).
 
-    controller: a Controller or Design (fixed: the gains every plant gets; redesign: a Design whose
-    ControlSpec/ObserverSpec are reused unless control/observer are given), or a sequence of one
-    Controller per set. keep="angles" also returns every set's roll/pitch/yaw (deg) and u, (P, N, 3)
-    each, NaN after a divergence (for envelopes in a plot; 8 bytes x 6 x N per set).
+    Parameters
+    ----------
+    params_list : sequence of Parameters
+        The P plants (SI units), at least one.
+    controller : Controller, Design or sequence of Controller
+        Fixed mode: the gains every plant gets (a Design or Controller), or one Controller per set
+        (all of one fs and observer form). Redesign mode: a Design whose ControlSpec/ObserverSpec
+        are reused unless `control` / `observer` are given.
+    scenario : Scenario, optional
+        Setpoints, kicks and duration (s); Scenario() if None.
+    options : SimOptions, optional
+        Noise (common random numbers: every set gets the same draws), observer, saturation, delay;
+        SimOptions() if None.
+    mode : {"fixed", "redesign"}
+        "redesign": each plant gets its own design (a failed design is reported, not raised).
+    control : ControlSpec, optional
+        Redesign mode: the LQR weights, fs (Hz) and u_max to design with.
+    observer : ObserverSpec, optional
+        Redesign mode: the Kalman variances and form.
+    keep : {"metrics", "angles"}
+        "angles" also returns every set's roll/pitch/yaw (deg) and u, (P, N, 3) each, NaN after a
+        divergence (for envelopes in a plot; 8 bytes x 6 x N per set).
+
+    Returns
+    -------
+    BatchResult
+        Per set the step metrics (P, 3, 7) (units of METRIC_UNITS), the verdict ("stable",
+        "diverged", "design_failed"), the divergence time (s) and the design errors.
+
+    Raises
+    ------
+    SimError
+        (field, value, expected) on a bad argument, or if every design failed.
     """
     if keep not in ("metrics", "angles"):
         raise SimError("keep", keep, "'metrics' or 'angles'")
@@ -224,6 +300,7 @@ def simulate_batch(
     ctrls = np.empty((P, CTRL_SIZE))
     for i, p in enumerate(params_list):
         pcs[i] = pack_plant(p)
+    c0: Controller | None  # the first controller: its fs and observer form hold for the whole batch
     if mode == "fixed":
         if isinstance(controller, (list, tuple)):
             if len(controller) != P:
@@ -329,10 +406,10 @@ def simulate_batch(
     if keep_all:
         angles = np.full((P, n, 3), np.nan)
         u = np.full((P, n, 3), np.nan)
-        for j, i in enumerate(idx):
-            m = sub_r[j]
-            angles[i, :m] = Yall[j, :, :m].T
-            u[i, :m] = Uall[j, :, :m].T
+        for j, i in enumerate(idx.tolist()):
+            ran = int(sub_r[j])  # samples this set flew before it ended or diverged
+            angles[i, :ran] = Yall[j, :, :ran].T
+            u[i, :ran] = Uall[j, :, :ran].T
     return BatchResult(
         params=params_list,
         metrics=metrics,

@@ -51,6 +51,7 @@ class Outcome:
 
     @property
     def metrics(self):
+        """The run's step metrics (sim/metrics.py)."""
         return self.result.metrics
 
 
@@ -63,11 +64,35 @@ class NamedScenario:
     options: SimOptions
 
     def describe(self, observer_form: str | None = None) -> str:
-        """One line: name, references, duration, noise, feedback, limits (module doc)."""
+        """One line: name, references, duration, noise, feedback, limits (module doc).
+
+        Parameters
+        ----------
+        observer_form : str, optional
+            "predictor" or "current", named when the observer is in the loop.
+
+        Returns
+        -------
+        str
+            E.g. "tune-step: ...; 1.5 s; noise off; observer in the loop; ...".
+        """
         return f"{self.name}: {describe_scenario(self.scenario)}; {describe_options(self.options, observer_form)}"
 
     def run(self, params, controller) -> Outcome:
-        """simulate() this scenario and judge it (sim.verdict)."""
+        """simulate() this scenario and judge it (sim.verdict).
+
+        Parameters
+        ----------
+        params : Parameters
+            The plant (SI units).
+        controller : Controller or Design
+            The gains flown.
+
+        Returns
+        -------
+        Outcome
+            The scenario, the SimResult and its Verdict.
+        """
         r = simulate(params, controller, self.scenario, self.options)
         return Outcome(self, r, judge(r))
 
@@ -102,7 +127,20 @@ def describe_scenario(sc: Scenario) -> str:
 
 
 def describe_options(o: SimOptions, observer_form: str | None = None) -> str:
-    """'noise off; predictor observer in the loop; limits u_max then motors (the vehicle's)'..."""
+    """'noise off; predictor observer in the loop; limits u_max then motors (the vehicle's)'...
+
+    Parameters
+    ----------
+    o : SimOptions
+        The options to describe (noise kinds and seed, observer, saturation, delay).
+    observer_form : str, optional
+        "predictor" or "current", named in the text when the observer is in the loop.
+
+    Returns
+    -------
+    str
+        One line for a person, parts separated by "; ".
+    """
     if o.noise or o.process_noise:
         kinds = " + ".join(k for k, on in (("measurement", o.noise), ("process", o.process_noise)) if on)
         noise = f"{kinds} noise on (seed {o.seed})" + (
@@ -128,7 +166,33 @@ def tune_step(
     delay: bool = False,
     substeps: int = 4,
 ) -> NamedScenario:
-    """The Tune page's and auto-tune's scenario (module doc); steps (roll, pitch, yaw) in deg."""
+    """The Tune page's and auto-tune's scenario (module doc); steps (roll, pitch, yaw) in deg.
+
+    Parameters
+    ----------
+    step_deg : (float, float, float)
+        Step size per axis (roll, pitch, yaw) in deg, all at t = 0; 0 leaves an axis still.
+    duration : float
+        Simulated time (s).
+    saturation : {"both", "u_max", "physical", "none"}
+        Where the input is limited (sim/kernel.py, step 4).
+    observer : bool
+        Fly on the observer's estimate (True) or on the true state.
+    delay : bool
+        Apply u one sample late (the computation delay).
+    substeps : int
+        RK4 steps per control sample.
+
+    Returns
+    -------
+    NamedScenario
+        "tune-step": the scenario and its noise-free options.
+
+    Raises
+    ------
+    SimError
+        If `step_deg` is not three finite angles.
+    """
     steps = tuple(float(v) for v in step_deg)
     if len(steps) != 3 or not all(math.isfinite(v) for v in steps):
         raise SimError("step_deg", step_deg, "three finite angles (roll, pitch, yaw) in deg")
