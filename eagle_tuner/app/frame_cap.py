@@ -26,8 +26,8 @@ CAP_CHOICES = ("auto", "off", "15", "20", "30", "60")
 
 def parse_cap(text: str) -> CapMode:
     """A dropdown or CLI value as a cap; ValueError naming the value and what is expected."""
-    if text in ("auto", "off"):
-        return text
+    if text == "auto" or text == "off":  # narrowed to the Literal for the type checker
+        return "auto" if text == "auto" else "off"
     try:
         fps = int(text)
     except (TypeError, ValueError):

@@ -29,7 +29,7 @@ class LiveSim:
         self._stepper = sim.LoopStepper(design.params, design.controller(), seed=seed)
         self._design = design
         self._q_ref = np.array([1.0, 0.0, 0.0, 0.0])
-        self._hist = deque(maxlen=int(HISTORY_S * design.fs))
+        self._hist: deque = deque(maxlen=int(HISTORY_S * design.fs))
         self.latest = None
         self.steps = 0
         self.armed = True

@@ -118,7 +118,7 @@ class NonlinearPreview:
         self.scenario = self.named.scenario
         self.options = self.named.options
         self.band_sets = band_sets
-        self._cache = None  # (params, plants) of the last band
+        self._cache: tuple | None = None  # (params, plants) of the last band
 
     def _plants(self, params):
         # Drawing the set builds BAND_SETS validated Parameters (~2 ms); a weight edit keeps the

@@ -69,7 +69,8 @@ def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006):
     flat strips: a few hundred opaque pixels to draw, where viser's shader grid computes every pixel
     of its plane and cost about a third of a frame in a browser without a GPU (bench_app.py)."""
     ticks = np.arange(-half, half + 1e-9, cell)
-    verts, faces = [], []
+    verts: list[tuple[float, float, float]] = []
+    faces: list[tuple[int, int, int]] = []
     for v in ticks:
         for a, b in (
             ((v - width / 2, -half), (v + width / 2, half)),

@@ -35,7 +35,7 @@ import numpy as np
 
 from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
-from .params import ParameterError, Parameters
+from .params import Airframe, Motor, ParameterError, Parameters, Propeller
 
 __all__ = [
     "PresetError",
@@ -209,11 +209,14 @@ def _from_data(data: dict, path=None) -> Preset:
     meta = _section(data, "meta", _META_KEYS, path)
     phys: dict[str, dict] = {}
     for sec in ("airframe", "propeller", "motor"):
-        kind = {
-            "airframe": Parameters().airframe,
-            "propeller": Parameters().propeller,
-            "motor": Parameters().motor,
-        }[sec]
+        nominal = Parameters()
+        kind: Airframe | Propeller | Motor = (
+            nominal.airframe
+            if sec == "airframe"
+            else nominal.propeller
+            if sec == "propeller"
+            else nominal.motor
+        )
         names = tuple(f.name for f in dataclasses.fields(kind))
         values = dict(_section(data, sec, names, path))
         for dotted, word in _MODELLED.items():

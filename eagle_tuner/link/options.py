@@ -70,7 +70,7 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
             connect = (DEFAULT_ENDPOINT,)
         else:
             listen = (DEFAULT_ENDPOINT,)
-    mode = "router" if role == "router" else args.mode
+    mode: Literal["peer", "client", "router"] | None = "router" if role == "router" else args.mode
     try:
         lc = LinkConfig(
             mode=mode,
