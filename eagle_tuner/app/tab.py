@@ -232,7 +232,13 @@ class Tab:
             panel.on_link_event(kind, name, data)
 
     def scene_source(self):
-        """(q, motor speeds rps) the scene shows now: a selected vehicle's telemetry, else the live sim."""
+        """(q, motor speeds rps) the scene shows now: the Review tab's replay while it has the view,
+        a selected vehicle's telemetry, else the live sim."""
+        review = self.panels.get("Review")
+        if review is not None:
+            src = review.scene_source()
+            if src is not None:
+                return src
         vehicle = self.panels.get("Vehicle")
         if vehicle is not None:
             src = vehicle.scene_source()

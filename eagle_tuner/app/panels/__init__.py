@@ -44,6 +44,7 @@ def _fit(tab):
 def extra_panels():
     from .fly import FlyPanel
     from .presets import PresetsPanel
+    from .review import ReviewPanel
     from .vehicle import VehiclePanel
 
     return [
@@ -52,4 +53,5 @@ def extra_panels():
         ("Presets", PresetsPanel),
         ("Auto-tune", _autotune),
         ("Fit", _fit),
+        ("Review", ReviewPanel),
     ]
