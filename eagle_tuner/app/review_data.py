@@ -181,7 +181,7 @@ def _pair(f) -> tuple[int, int]:
 
 def window_stride(dt: float, half_s: float, points: int) -> int:
     """Every how many samples a window of +-half_s keeps at most `points` (stable per recording)."""
-    return max(1, math.ceil(2.0 * half_s / max(dt, 1e-6) / max(points, 2)))
+    return max(1, math.ceil(2.0 * half_s / max(dt, 1e-6) / max(points, 2) - 1e-9))  # 200/50 is 4, not 5
 
 
 def chart_window(

@@ -69,7 +69,14 @@ class Tab:
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
-        frame_cap.answer_inputs(client, self.tuning.input_ids(), self.tuning.answer_ids())
+        inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
+        for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
+            ids = getattr(panel, "answer_ids", None)
+            if ids is not None:
+                more_inputs, more_marks = ids()
+                inputs += more_inputs
+                marks += more_marks
+        frame_cap.answer_inputs(client, inputs, marks)
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
 
     # -- callbacks (pool threads) ------------------------------------------------------------

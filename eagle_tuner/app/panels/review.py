@@ -68,6 +68,7 @@ class ReviewPanel:
         self.whatif = None  # the last what-if result for this track and flight
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
+        self._answered = float("nan")  # the slider value the last scrub answered
 
         self.source = gui.add_markdown("**no recording open**: open one below")
         self.open_latest = gui.add_button("Open newest recording (Vehicle tab)")
@@ -327,7 +328,10 @@ class ReviewPanel:
         with self._lock:
             if self.track is None:
                 return
-            self.cursor = float(self.slider.value)  # the newest value (see the module doc)
+            value = float(self.slider.value)  # the newest value (see the module doc)
+            if value == self._answered and not self.playing:
+                return  # a drag's burst: an earlier callback already answered this value
+            self.cursor = self._answered = value
             self.following = False
             self._render()
             self.answers += 1
@@ -438,7 +442,18 @@ class ReviewPanel:
             self.scene_state.content = text
 
     # -- rendering (under the lock) ----------------------------------------------------------------
+    def answer_ids(self) -> tuple[list[str], list[str]]:
+        """For the page's frame scheduling (app/frame_cap.py): a scrub of the slider holds 3D frames
+        until its answer (the time line, sent in one batch with the charts and the pose) is painted;
+        a software-rendered frame started before it would delay the answer by 20-40 ms."""
+        return [self.slider._impl.uuid], [self.time_label._impl.uuid]
+
     def _render(self, *, charts: bool = True) -> None:
+        """Time line, charts, pose and ghost at the cursor, as one batch (under the lock)."""
+        with self.tab.client.atomic():
+            self._render_parts(charts)
+
+    def _render_parts(self, charts: bool) -> None:
         tr = self.track
         self._show_scene_state()
         if tr is None:
@@ -456,10 +471,9 @@ class ReviewPanel:
         if charts:
             self.charts.show(self.cursor)
         fly = self._fly()
-        if fly is not None and self.drives_scene():
-            with self.tab.client.atomic():
-                fly.scene.root.wxyz = tr.q[i]
-                fly.scene.ghost.wxyz = tr.q_ref[i]
+        if fly is not None and self.show3d.value:
+            fly.scene.root.wxyz = tr.q[i]
+            fly.scene.ghost.wxyz = tr.q_ref[i]
 
     # -- what if -----------------------------------------------------------------------------------
     def start_whatif(self) -> bool:
