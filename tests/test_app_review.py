@@ -11,7 +11,6 @@ import pytest
 from browser_helpers import chromium_context, field_input, have_chromium, open_app, type_value, wait_for
 from review_records import FLIGHTS, flight_records
 
-from eagle_tuner import review
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -154,7 +153,6 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     page.get_by_text(f"t = {stopped:.2f} s", exact=False).first.wait_for(timeout=10_000)
 
 
-@pytest.mark.skipif(not hasattr(review, "what_if"), reason="eagle_tuner.review.what_if not in this build yet")
 def test_what_if_overlay_and_metrics(page_tab):
     """On the synthetic log opened by the test before: the tab's design on the flight's references."""
     page, tab = page_tab
@@ -168,8 +166,19 @@ def test_what_if_overlay_and_metrics(page_tab):
     page.get_by_text("saturated samples (%)").first.wait_for(timeout=10_000)
     wi = rv.whatif
     assert wi is not None
+    # Recorded and what-if side by side per axis, as the page shows them (deg, -, %).
+    for key, fmt, scale in (
+        ("rms_err_deg", "{:.2f}", 1),
+        ("peak_err_deg", "{:.2f}", 1),
+        ("saturated_share", "{:.1f}", 100),
+    ):
+        rec, sim = getattr(wi.recorded, key)[0] * scale, getattr(wi.simulated, key)[0] * scale
+        page.get_by_text(f"{fmt.format(rec)} / {fmt.format(sim)}", exact=True).first.wait_for(timeout=10_000)
+    assert 5.0 < wi.recorded.peak_err_deg[0] < 10.5 and 5.0 < wi.simulated.peak_err_deg[0] < 10.5  # the step
+    page.get_by_text("what-if on flight 1", exact=False).first.wait_for(timeout=10_000)
     type_value(page, _uuid(rv.slider), f"{t_step:.2f}")
-    sim_roll = float(np.interp(round(t_step, 2), wi.t, wi.rpy_deg[:, 0]))
+    # the overlay is drawn at the recording's samples, as the recorded lines are
+    sim_roll = float(np.interp(round(t_step, 2), tr.t, wi.on_samples(tr.t)["rpy_deg"][:, 0]))
     wait_for(
         lambda: (
             (s := at_cursor(page, att)) is not None

@@ -20,14 +20,14 @@ __all__ = ["WhatIf", "run", "metrics_table"]
 @dataclass(frozen=True, eq=False)
 class WhatIf:
     """t (M,) s on the recording's clock; rpy_deg, w (rad/s), u (-) (M, 3) of the simulated response;
-    recorded and simulated: per-axis metrics {name: (3,) array}; summary and table: markdown."""
+    recorded and simulated: eagle_tuner.review Tracking (per-axis metrics); summary and table: markdown."""
 
     t: np.ndarray
     rpy_deg: np.ndarray
     w: np.ndarray
     u: np.ndarray
-    recorded: dict
-    simulated: dict
+    recorded: Any
+    simulated: Any
     summary: str
     table: str
 
@@ -45,44 +45,61 @@ class WhatIf:
         return out
 
 
-#: (metric key, label with unit, scale) in table order.
+#: (Tracking field, label with unit, scale, format) in table order (eagle_tuner.review.whatif).
 ROWS = (
-    ("rms_error_deg", "RMS tracking error (deg)", 1.0, "{:.2f}"),
-    ("peak_error_deg", "peak tracking error (deg)", 1.0, "{:.2f}"),
+    ("rms_err_deg", "RMS tracking error (deg)", 1.0, "{:.2f}"),
+    ("peak_err_deg", "peak tracking error (deg)", 1.0, "{:.2f}"),
     ("rms_u", "RMS input u (-)", 1.0, "{:.4f}"),
-    ("saturated", "saturated samples (%)", 100.0, "{:.1f}"),
+    ("saturated_share", "saturated samples (%)", 100.0, "{:.1f}"),
 )
 
 
-def metrics_table(recorded: dict, simulated: dict) -> str:
-    """Markdown: one row per metric, recorded / what-if per axis (roll, pitch, yaw)."""
-    lines = ["| recorded / what-if | roll | pitch | yaw |", "|---|---|---|---|"]
+def metrics_table(recorded, simulated) -> str:
+    """Markdown: one row per metric, recorded / what-if per axis (roll, pitch, yaw); recorded and
+    simulated are eagle_tuner.review Tracking objects (per-axis arrays)."""
+    lines = ["| recorded / **what-if** | roll | pitch | yaw |", "|---|---|---|---|"]
     for key, label, scale, fmt in ROWS:
-        if key not in recorded and key not in simulated:
-            continue
-        r = np.asarray(recorded.get(key, [np.nan] * 3), dtype=float) * scale
-        s = np.asarray(simulated.get(key, [np.nan] * 3), dtype=float) * scale
+        r = np.asarray(getattr(recorded, key), dtype=float) * scale
+        s = np.asarray(getattr(simulated, key), dtype=float) * scale
         cells = [f"{fmt.format(a)} / **{fmt.format(b)}**" for a, b in zip(r, s)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def run(track: Track, flight: int | None, preset) -> WhatIf:
-    """The what-if of `preset`'s design on flight `flight` of `track` (None: the whole recording)."""
-    from .. import review
+def run(track: Track, flight: int | None, preset, design) -> WhatIf:
+    """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
+    of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
+    from ..core import quaternion as quat
+    from ..review.whatif import what_if
 
-    fn = getattr(review, "what_if", None)
-    if fn is None:
-        raise ValueError("what-if = unavailable: expected eagle_tuner.review.what_if (not in this build)")
     log: Any = track.source
     if log is None:
-        raise ValueError(f"{track.name}: no flight data behind this track")
+        raise ValueError(f"what-if of {track.name}: no flight data behind it (a non-finite sample?)")
+    span = "the whole recording"
     if flight is not None:
         a, b = track.flights[flight]  # the page's list: indices into the same samples
         log = log.slice(a, b)
-    r = fn(log, preset)
-    return from_result(r)
-
-
-def from_result(r) -> WhatIf:
-    raise NotImplementedError
+        span = f"flight {flight + 1}"
+    r = what_if(log, preset.params, design)
+    verdict = (
+        "stable"
+        if r.verdict == "stable"
+        else f"**{r.verdict}** at t = {r.diverged_at_s:.2f} s"
+        if r.diverged_at_s is not None
+        else f"**{r.verdict}**"
+    )
+    summary = (
+        f"what-if on {span} ({r.t[-1] - r.t[0]:.1f} s, {r.t.size} samples at {design.fs:g} Hz): "
+        f"this tab's design ({preset.meta.name or 'unsaved'}), same start attitude and reference "
+        f"sequence; {verdict}. Dotted in the charts."
+    )
+    return WhatIf(
+        t=np.asarray(r.t, dtype=float),
+        rpy_deg=np.degrees(quat.to_rpy(np.asarray(r.q))),
+        w=np.asarray(r.omega, dtype=float),
+        u=np.asarray(r.u, dtype=float),
+        recorded=r.recorded,
+        simulated=r.simulated,
+        summary=summary,
+        table=metrics_table(r.recorded, r.simulated),
+    )

@@ -68,7 +68,6 @@ class ReviewPanel:
         self.whatif = None  # the last what-if result for this track and flight
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
-        self._answered = float("nan")  # the slider value the last scrub answered
 
         self.source = gui.add_markdown("**no recording open**: open one below")
         self.open_latest = gui.add_button("Open newest recording (Vehicle tab)")
@@ -329,9 +328,9 @@ class ReviewPanel:
             if self.track is None:
                 return
             value = float(self.slider.value)  # the newest value (see the module doc)
-            if value == self._answered and not self.playing:
+            if value == self.cursor:
                 return  # a drag's burst: an earlier callback already answered this value
-            self.cursor = self._answered = value
+            self.cursor = value
             self.following = False
             self._render()
             self.answers += 1
@@ -484,16 +483,16 @@ class ReviewPanel:
             if self._job.running:
                 self._notify("Busy", "still working on the previous request", "yellow")
                 return False
-            preset = self.tab.session.snapshot()[0]
+            preset, design, _ = self.tab.session.snapshot()
             self.whatif_state.content = "flying this tab's design on the recorded references…"
-            self._job.start(self._run_whatif, self.track, self.flight, preset)
+            self._job.start(self._run_whatif, self.track, self.flight, preset, design)
             return True
 
-    def _run_whatif(self, track: Track, flight: int | None, preset) -> None:
+    def _run_whatif(self, track: Track, flight: int | None, preset, design) -> None:
         from .. import review_whatif
 
         try:
-            result = review_whatif.run(track, flight, preset)
+            result = review_whatif.run(track, flight, preset, design)
         except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on
             msg = str(e) if isinstance(e, ValueError) else f"{type(e).__name__}: {e}"
             with self._lock:
