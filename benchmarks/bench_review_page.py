@@ -178,7 +178,7 @@ def peers(app, name, content, n):
 
 
 def screenshot(app, name, content, path: str) -> None:
-    with chromium_context(width=1400, height=900) as ctx:
+    with chromium_context(width=1440, height=1500) as ctx:
         page, tab, rv = open_review(app, ctx, name, content)
         page.get_by_role("button", name="What if: fly this tab's design on these references").click()
         try:

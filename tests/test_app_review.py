@@ -5,6 +5,8 @@ live review of the embedded simulated vehicle's telemetry (scrub back, jump to l
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -147,7 +149,7 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     rv.speed.value = "4x"
     page.get_by_role("button", name="▶ Play").click()
     wait_for(lambda: rv.cursor > t_step + 1.0, 10.0)
-    page.get_by_role("button", name="⏸ Pause").click()
+    page.get_by_role("button", name="Pause", exact=True).click()
     wait_for(lambda: not rv.playing, 5.0)
     stopped = rv.cursor
     page.get_by_text(f"t = {stopped:.2f} s", exact=False).first.wait_for(timeout=10_000)
@@ -204,7 +206,7 @@ def test_a_real_eagle_log_replays_by_flight(page_tab):
     page.get_by_role("option", name=rv._flight_names[2]).click()
     wait_for(lambda: rv.flight == 1, 10.0)
     a, b = rv.track.span(1)
-    assert rv.slider.min == pytest.approx(a) and rv.slider.max == pytest.approx(b)
+    assert rv.slider.min == pytest.approx(a, abs=0.01) and rv.slider.max == pytest.approx(b, abs=0.01)
     mid = round(0.5 * (a + b), 2)
     type_value(page, _uuid(rv.slider), f"{mid:.2f}")
     page.get_by_text(f"t = {mid:.2f} s (flight 2", exact=False).first.wait_for(timeout=10_000)
@@ -228,13 +230,15 @@ def test_live_review_scrubs_back_and_jumps_to_live(app, page_tab):
     page.get_by_text("live: sim-1", exact=False).first.wait_for(timeout=10_000)
     page.get_by_text("following the newest sample", exact=False).first.wait_for(timeout=10_000)
     # It grows: the timeline's end moves on, and the cursor with it.
-    end0 = rv.slider.max
+    with rv._lock:  # the slider's range is set under the panel's lock, after the track
+        end0 = rv.slider.max
     wait_for(lambda: rv.slider.max > end0 + 1.0 and rv.cursor > end0 + 1.0, 15.0)
     # Scrub back during the flight: the cursor stays there while the recording grows.
     back = round(end0, 2)
     type_value(page, _uuid(rv.slider), f"{back:.2f}")
     page.get_by_text("scrubbed back", exact=False).first.wait_for(timeout=10_000)
-    end1 = rv.slider.max
+    with rv._lock:
+        end1 = rv.slider.max
     wait_for(lambda: rv.slider.max > end1 + 1.0, 15.0)
     assert rv.cursor == pytest.approx(back, abs=0.01)
     page.get_by_text(f"t = {back:.2f} s", exact=False).first.wait_for(timeout=10_000)
@@ -242,3 +246,27 @@ def test_live_review_scrubs_back_and_jumps_to_live(app, page_tab):
     page.get_by_role("button", name="Jump to live").click()
     page.get_by_text("following the newest sample", exact=False).first.wait_for(timeout=10_000)
     wait_for(lambda: rv.cursor > end1, 10.0)
+
+
+def test_open_the_newest_recording_made_on_the_page(app, page_tab):
+    page, tab = page_tab
+    rv, vehicle = tab.panels["Review"], tab.panels["Vehicle"]
+    wait_for(lambda: vehicle.vehicle() == "sim-1", 20.0)
+    page.get_by_role("tab", name="Vehicle", exact=True).click()
+    page.get_by_role("button", name="Start", exact=True).click()
+    page.get_by_text("recording sim-1 telemetry", exact=False).first.wait_for(timeout=10_000)
+    time.sleep(2.0)
+    page.get_by_role("button", name="Stop + download").click()
+    wait_for(lambda: vehicle.last_recording is not None, 10.0)
+    page.get_by_role("tab", name="Review", exact=True).click()
+    page.get_by_role("button", name="Open newest recording (Vehicle tab)").click()
+    name = os.path.basename(vehicle.last_recording)
+    wait_for(lambda: rv.track is not None and rv.track.name == name, 15.0)
+    assert rv.live is None  # opening a file ends the live review
+    page.get_by_text(name, exact=False).first.wait_for(timeout=10_000)
+    tr = rv.track
+    assert len(tr) > 200 and tr.dt == pytest.approx(1 / 238, rel=0.05)  # the link's 238 Hz telemetry
+    assert tr.motors is None and not rv.charts.handles["motors"].visible  # telemetry has no motor commands
+    mid = round(float(tr.t[len(tr) // 2]), 2)
+    type_value(page, _uuid(rv.slider), f"{mid:.2f}")
+    page.get_by_text(f"t = {mid:.2f} s", exact=False).first.wait_for(timeout=10_000)

@@ -48,7 +48,7 @@ class ReviewCharts:
         axes = ("roll", "pitch", "yaw")
         self._spec = {
             "attitude": (
-                "attitude (deg): solid measured, dashed reference, dotted what-if",
+                "attitude (deg) vs s from the cursor: roll red, pitch green, yaw blue; dashed reference, dotted what-if",
                 x
                 + [_s(a, c) for a, c in zip(axes, _RGB)]
                 + [_s(f"{a} ref", c, dash=(6, 4), width=1.0) for a, c in zip(axes, _RGB)]
@@ -56,26 +56,26 @@ class ReviewCharts:
                 1.0,
             ),
             "rates": (
-                "body rates (rad/s), dotted what-if",
+                "body rates (rad/s): wx red, wy green, wz blue; dotted what-if",
                 x
                 + [_s(n, c) for n, c in zip(("wx", "wy", "wz"), _RGB)]
                 + [_s(f"{n} what-if", c, dash=(2, 3), width=1.2) for n, c in zip(("wx", "wy", "wz"), _RGB)],
                 0.05,
             ),
             "inputs": (
-                "inputs u (-), dotted what-if",
+                "inputs u (-): ux red, uy green, uz blue; dotted what-if",
                 x
                 + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
                 + [_s(f"{n} what-if", c, dash=(2, 3), width=1.2) for n, c in zip(("ux", "uy", "uz"), _RGB)],
                 0.02,
             ),
             "n_hat": (
-                "observer motor-speed deviations n_hat (rps)",
+                "observer n_hat (rps): n_x red, n_y green, n_z blue",
                 x + [_s(n, c) for n, c in zip(("n_x", "n_y", "n_z"), _RGB)],
                 1.0,
             ),
             "motors": (
-                "motor commands (PWM duty, 0..1)",
+                "motor commands (PWM duty, 0..1): m0 red, m1 green, m2 blue, m3 purple",
                 x + [_s(f"m{i}", c) for i, c in enumerate(_RGB)],
                 0.1,
             ),
@@ -103,6 +103,8 @@ class ReviewCharts:
             height=self._height,
             aspect=2.0,
             scales={"x": {"time": False, "range": (-self.half_s, self.half_s)}},
+            # The legend of 11-14 series would be taller than the chart: the title names the colours.
+            legend={"show": False},
         )
 
     # -- what to show --------------------------------------------------------------------------

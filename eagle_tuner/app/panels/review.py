@@ -21,6 +21,7 @@ cursor at PLAY_HZ (charts at CHART_HZ) while playing or following live.
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -70,19 +71,20 @@ class ReviewPanel:
         self.answers = 0  # scrubs answered (tests, benchmark)
 
         self.source = gui.add_markdown("**no recording open**: open one below")
-        self.open_latest = gui.add_button("Open newest recording (Vehicle tab)")
-        self.upload = gui.add_upload_button(
-            "Open a .mcap or .dat file",
-            mime_type="*/*",
-            hint=f"an MCAP recording or an original EAGLE log, at most {MAX_UPLOAD_BYTES // 2**20} MB",
-        )
-        self.live_button = gui.add_button_group("live telemetry", ("Review live", "Jump to live"))
+        with gui.add_folder("Open a recording"):
+            self.open_latest = gui.add_button("Open newest recording (Vehicle tab)")
+            self.upload = gui.add_upload_button(
+                "Open a .mcap or .dat file",
+                mime_type="*/*",
+                hint=f"an MCAP recording or an original EAGLE log, at most {MAX_UPLOAD_BYTES // 2**20} MB",
+            )
+            self.live_button = gui.add_button_group("live telemetry", ("Review live", "Jump to live"))
         self.flights = gui.add_dropdown("flight", (NONE,), initial_value=NONE)
         self.time_label = gui.add_markdown("t = - s")
         self.slider = gui.add_slider(
             "time (s)", min=0.0, max=1.0, step=0.01, initial_value=0.0, disabled=True
         )
-        self.play = gui.add_button_group("playback", ("▶ Play", "⏸ Pause"))
+        self.play = gui.add_button_group("playback", ("▶ Play", "Pause"))
         self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
         self.window = gui.add_dropdown("chart window (s)", WINDOWS_S, initial_value="10")
         self.show3d = gui.add_checkbox(
@@ -94,7 +96,7 @@ class ReviewPanel:
         )
         self.whatif_state = gui.add_markdown("")
         self.metrics = gui.add_markdown("")
-        self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0)
+        self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0, height=130)
 
         self.open_latest.on_click(lambda _e: self.open_latest_recording())
         self.upload.on_upload(lambda e: self.open_bytes(e.target.value.name, e.target.value.content))
@@ -205,9 +207,7 @@ class ReviewPanel:
         tr = self.track
         if tr is None:
             return
-        a, b = tr.span(self.flight)
-        if b <= a:
-            b = a + 0.01
+        a, b = _slider_range(*tr.span(self.flight))
         # Order matters: widen before narrowing so the slider's value always lies in its range.
         self.slider.min = min(self.slider.min, a)
         self.slider.max = max(self.slider.max, b)
@@ -288,7 +288,7 @@ class ReviewPanel:
             self._flight_names = names
             self.flights.options = tuple(names)
             self.flights.value = names[0 if self.flight is None else min(self.flight + 1, len(names) - 1)]
-        a, b = track.span(self.flight)
+        a, b = _slider_range(*track.span(self.flight))
         self.source.content = (
             f"**live: {buf.vehicle}** ({'following the newest sample' if self.following else 'scrubbed back'}): "
             f"{len(track)} samples, {_fmt_span(float(track.t[0]), float(track.t[-1]))}, "
@@ -296,7 +296,7 @@ class ReviewPanel:
         )
         if self.following:
             self.cursor = b
-        self.slider.max = max(b, a + 0.01)
+        self.slider.max = b
         self.slider.min = a
         self.slider.value = round(min(max(self.cursor, a), b), 2)
         span = (0, len(track)) if self.flight is None else track.flights[self.flight]
@@ -560,6 +560,12 @@ class ReviewPanel:
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         self._job.wait(10.0)
+
+
+def _slider_range(a: float, b: float) -> tuple[float, float]:
+    """The slider's ends: the span rounded outward to its 0.01 s step (the page shows them)."""
+    lo, hi = math.floor(a * 100.0) / 100.0, math.ceil(b * 100.0) / 100.0
+    return lo, max(hi, lo + 0.01)
 
 
 def _summary(flight) -> str:
