@@ -8,6 +8,8 @@ shows the new t, and the browser's uPlot attitude chart and motor chart hold the
 cursor (their values at the cursor rows checked against the recording). Target: p95 <= 100 ms.
 
 Peers measured in the same run:
+- ``tune``: a typed weight change in the Tune tab of the same page, timed as bench_app.py times it
+  (the figure the project already meets), so a busy machine shows in both;
 - ``render``: ReviewPanel.seek on the server (the Python work of a scrub: slicing the window of
   five charts, the time line, the pose), no transport;
 - ``socket``: the same scrub sent over viser's websocket by a Python client, until the new time
@@ -143,9 +145,44 @@ def browser_run(app, name, content, n, fps, playing):
             else:
                 lat.append(ms / 1e3)
             time.sleep(0.3)
+        if playing:
+            page.get_by_role("button", name="Pause", exact=True).click()
+        tune = tune_peer(app, page, tab, max(10, n // 2))
         page.close()
     wait_for(lambda: len(app.shared.each_tab()) == 0, 10.0)
-    return lat, misses
+    return lat, misses, tune
+
+
+def tune_peer(app, page, tab, n):
+    """The Tune tab's typed weight change in the same page, timed as bench_app.py times it (K and
+    the attitude preview on the page): the figure the project already meets, measured under the
+    same load as the scrubs, so the two can be read against each other."""
+    import bench_app
+
+    from eagle_tuner.app import render
+    from eagle_tuner.app.session import TuningSession
+
+    page.get_by_role("tab", name="Tune", exact=True).click()
+    preset = tab.session.loaded
+    chart = tab.tuning.preview.attitude._impl.uuid
+    box = field_input(page, tab.tuning.handles[bench_app.KEY]._impl.uuid)
+    lat = []
+    for i in range(n):
+        v = 2.0 + 0.05 * (i % 20)
+        up = TuningSession(preset, previewer=app.shared.previewer()).set(bench_app.KEY, 10**v)
+        k_text = f"{up.design.K[0, 0]:.4g}"
+        last = float(np.asarray(up.preview.angles_deg)[-1, 0])
+        svg = render.poles_svg(up.design.poles, up.design.observer_poles)
+        pole_title = svg.split("<title>", 1)[1].split("</title>", 1)[0]
+        page.evaluate(bench_app._ARM, [k_text, chart, last, pole_title, 5000])
+        box.fill(f"{v:g}")
+        page.wait_for_function("window.__benchDetails !== undefined", timeout=10_000)
+        ms = page.evaluate("window.__benchResult")
+        if ms >= 0:
+            lat.append(ms / 1e3)
+        time.sleep(0.7)
+    page.get_by_role("tab", name="Review", exact=True).click()
+    return lat
 
 
 def peers(app, name, content, n):
@@ -233,15 +270,19 @@ def main() -> int:
     print(f"recording: {name} ({len(content)} bytes), scrubbing its second flight")
     print(line("render", t_render))
     print(line("socket", t_socket))
-    for label, lat, misses in results:
+    for label, lat, misses, tune in results:
         print(f"-- browser, {label}")
         if lat:
             print(line("browser", lat) + "   (target p95 <= 100 ms)")
+            if tune:
+                print(line("tune", tune) + "   (peer: a Tune-tab edit in the same page, as bench_app.py)")
             print(
                 f"   ratios (median): browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x, "
                 f"browser/render {statistics.median(lat) / statistics.median(t_render):.1f}x"
+                + (f", browser/tune {statistics.median(lat) / statistics.median(tune):.2f}x" if tune else "")
             )
         print(f"   misses (no answer within 5 s): {misses}")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores)")
     return 0
 
 

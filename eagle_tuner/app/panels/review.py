@@ -390,10 +390,12 @@ class ReviewPanel:
 
     def _motor_rps(self, tr: Track, i: int) -> np.ndarray:
         """Absolute motor speeds (rps) for the props' spin: hover speed + the observer's n_hat mixed
-        to the four motors (as the Vehicle tab does), zero on the ground."""
+        to the four motors (as the Vehicle tab does); zero on the ground, and while the replay stands
+        still: time is stopped, and a static scene is not re-rendered, so a scrub's answer does not
+        wait behind software-rendered frames (benchmarks/bench_review_page.py)."""
         from ...core.params import MOTOR_MIX
 
-        if not tr.armed[i]:
+        if not tr.armed[i] or not (self.playing or self.following):
             return np.zeros(4)
         n_h = self.tab.session.design.params.derived.n_h
         return n_h + MOTOR_MIX @ tr.n_hat[i]
