@@ -145,6 +145,21 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     np.testing.assert_allclose(tab.scene_source()[0], tr.q[i])
     assert want_roll > 5.0
 
+    # Drag the slider: every move is answered, the charts at most 30 times a second, and the last
+    # position always (the charts end on the cursor where the drag stopped).
+    box = page.locator(f"[id='{_uuid(rv.slider)}']").bounding_box()
+    y = box["y"] + box["height"] / 2
+    page.mouse.move(box["x"] + 0.2 * box["width"], y)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 0.8 * box["width"], y, steps=40)  # back to back, as a quick drag
+    page.mouse.up()
+    wait_for(lambda: rv.cursor == float(rv.slider.value) and rv.cursor > float(tr.t[a]) + 1.0, 10.0)
+    time.sleep(0.2)  # the last chart update follows the last move within 1/30 s
+    dragged = rv.cursor
+    want = float(np.interp(dragged, tr.t, tr.rpy_deg[:, 0]))
+    wait_for(lambda: (s := at_cursor(page, att)) is not None and abs(s["values"][0] - want) < 1e-6, 10.0)
+    page.get_by_text(f"t = {dragged:.2f} s", exact=False).first.wait_for(timeout=10_000)
+
     # Play at 4x: the cursor moves on the page; pause stops it.
     rv.speed.value = "4x"
     page.get_by_role("button", name="▶ Play").click()

@@ -40,7 +40,8 @@ MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 WINDOWS_S = ("2", "5", "10", "20", "60")
 PLAY_HZ = 30.0
-CHART_HZ = 10.0
+CHART_HZ = 10.0  #: chart updates per second while playing
+SCRUB_CHART_HZ = 30.0  #: at most this many chart updates per second during a drag
 #: How often a live track is rebuilt from the buffer (timeline end, flights): following the newest
 #: sample, and scrubbed back (where only the timeline's end moves).
 LIVE_REFRESH_S = (0.2, 1.0)
@@ -69,6 +70,8 @@ class ReviewPanel:
         self.whatif = None  # the last what-if result for this track and flight
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
+        self._charts_at = 0.0  # perf_counter time of the last scrub's chart update
+        self._trailing: threading.Timer | None = None  # a drag's last chart update, pending
 
         self.source = gui.add_markdown("**no recording open**: open one below")
         with gui.add_folder("Open a recording"):
@@ -96,7 +99,7 @@ class ReviewPanel:
         )
         self.whatif_state = gui.add_markdown("")
         self.metrics = gui.add_markdown("")
-        self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0, height=130)
+        self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0, height=150)
 
         self.open_latest.on_click(lambda _e: self.open_latest_recording())
         self.upload.on_upload(lambda e: self.open_bytes(e.target.value.name, e.target.value.content))
@@ -332,9 +335,34 @@ class ReviewPanel:
                 return  # a drag's burst: an earlier callback already answered this value
             self.cursor = value
             self.following = False
-            self._render()
+            # A drag sends a value per pointer move: the time line and the pose answer each one, the
+            # charts (five uPlot redraws) at most SCRUB_CHART_HZ, the last one always.
+            now = time.perf_counter()
+            charts = now - self._charts_at >= 1.0 / SCRUB_CHART_HZ
+            if charts:
+                self._charts_at = now
+            else:
+                self._trailing_charts(1.0 / SCRUB_CHART_HZ - (now - self._charts_at))
+            self._render(charts=charts)
             self.answers += 1
         self.tab.client.flush()
+
+    def _trailing_charts(self, delay: float) -> None:
+        if self._trailing is not None:
+            return  # one is pending: it draws the newest cursor when it fires
+
+        def fire() -> None:
+            with self._lock:
+                self._trailing = None
+                if self._stop.is_set() or self.track is None:
+                    return
+                self._charts_at = time.perf_counter()
+                self.charts.show(self.cursor)
+            self.tab.client.flush()
+
+        self._trailing = threading.Timer(max(0.0, delay), fire)
+        self._trailing.daemon = True
+        self._trailing.start()
 
     def seek(self, t: float) -> None:
         """Move the cursor to t (s) as a scrub does (tests)."""
@@ -557,6 +585,8 @@ class ReviewPanel:
     def close(self) -> None:
         self._stop.set()
         self._wake.set()
+        if self._trailing is not None:
+            self._trailing.cancel()
         with self._lock:
             self._detach_live()
         if self._thread is not threading.current_thread():
