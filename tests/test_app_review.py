@@ -105,6 +105,10 @@ def test_a_bad_file_is_refused_and_nothing_is_open(page_tab):
     page.get_by_text("cannot open short.dat").first.wait_for(timeout=10_000)
     page.get_by_text("a multiple of 208 bytes", exact=False).first.wait_for(timeout=10_000)
     assert rv.track is None
+    _upload(page, "broken.mcap", b"\x89MCAP0\r\n" + bytes(range(256)) * 4)  # magic, then garbage
+    page.get_by_text("cannot open broken.mcap", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("expected telemetry messages", exact=False).first.wait_for(timeout=10_000)
+    assert rv.track is None
     _upload(page, "notes.txt", b"hello")
     page.get_by_text("expected a .mcap or .dat file", exact=False).first.wait_for(timeout=10_000)
     assert rv.track is None

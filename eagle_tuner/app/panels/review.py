@@ -45,6 +45,7 @@ SCRUB_CHART_HZ = 30.0  #: at most this many chart updates per second during a dr
 #: How often a live track is rebuilt from the buffer (timeline end, flights): following the newest
 #: sample, and scrubbed back (where only the timeline's end moves).
 LIVE_REFRESH_S = (0.2, 1.0)
+LIVE_SLIDER_S = 1.0  #: while following live, the slider (end and value) moves this often
 WHOLE = "whole recording"
 NONE = "(nothing open)"
 
@@ -71,6 +72,7 @@ class ReviewPanel:
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
         self._charts_at = 0.0  # perf_counter time of the last scrub's chart update
+        self._slider_at = 0.0  # perf_counter time the live slider was last moved
         self._trailing: threading.Timer | None = None  # a drag's last chart update, pending
 
         self.source = gui.add_markdown("**no recording open**: open one below")
@@ -162,10 +164,13 @@ class ReviewPanel:
             return True
 
     def _load(self, src, name: str) -> None:
-        from ...review import FlightError, load
+        from ...review import FlightError, load, load_mcap
 
         try:
-            flight = load(src)
+            # By the name for .mcap (a damaged recording then says "an MCAP file", not "208-byte
+            # records"); otherwise by the content, so an imported log renamed .dat still opens.
+            is_mcap = (src if isinstance(src, str) else name).lower().endswith(".mcap")
+            flight = load_mcap(src) if is_mcap else load(src)
             track = Track.from_flight(flight, name)
         except (FlightError, ValueError) as e:
             self._refuse(f"cannot open {name}", str(e))
@@ -299,9 +304,14 @@ class ReviewPanel:
         )
         if self.following:
             self.cursor = b
-        self.slider.max = b
-        self.slider.min = a
-        self.slider.value = round(min(max(self.cursor, a), b), 2)
+        now = time.perf_counter()
+        if first or not self.following or now - self._slider_at >= LIVE_SLIDER_S:
+            # Each update redraws the slider's box: while following, seldom, so that a time being
+            # typed into it is not overwritten before it is sent.
+            self._slider_at = now
+            self.slider.max = b
+            self.slider.min = a
+            self.slider.value = round(min(max(self.cursor, a), b), 2)
         span = (0, len(track)) if self.flight is None else track.flights[self.flight]
         self.charts.set_track(track, span, self._whatif_columns())
 
