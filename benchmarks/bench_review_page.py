@@ -230,6 +230,11 @@ def screenshot(app, name, content, path: str) -> None:
         time.sleep(1.5)
         page.mouse.move(10, 450)
         dismiss_notices(page)
+        # the upload's "File uploaded successfully" notice too: nothing over the 3D view
+        page.evaluate(
+            "() => document.querySelectorAll('.mantine-Notification-root button').forEach(b => b.click())"
+        )
+        time.sleep(0.5)
         page.screenshot(path=path)
         page.close()
     print(f"wrote {path}")
