@@ -23,7 +23,19 @@ def test_push_exit_codes(vehicle, tmp_path):
         "push", "--vehicle", "cli-1", "--preset", "aggressive", "--set", "control.fs=200", "--connect", ep
     )
     assert r.returncode == 1 and "rate" in r.stdout
-    r = run_cli("push", "--vehicle", "ghost", "--connect", ep, "--timeout", "0.5", "--connect-wait", "0.5")
+    r = run_cli(
+        "push",
+        "--vehicle",
+        "ghost",
+        "--preset",
+        "aggressive",
+        "--connect",
+        ep,
+        "--timeout",
+        "0.5",
+        "--connect-wait",
+        "0.5",
+    )
     assert r.returncode == 3 and r.stdout.startswith("unreachable")
     f = tmp_path / "gs.json"
     f.write_text(json.dumps(gainset("first-flight")))
@@ -34,6 +46,19 @@ def test_push_exit_codes(vehicle, tmp_path):
     f.write_text(json.dumps(rehash(bad)))
     r = run_cli("push", "--vehicle", "cli-1", "--gains", str(f), "--connect", ep)
     assert r.returncode == 1 and "observer_unstable" in r.stdout
+
+
+def test_push_without_preset_or_gains_is_refused_and_changes_nothing(vehicle):
+    # As the issue found it: `push --vehicle v2 --connect ...` with neither flag silently pushed
+    # eagle-2018. Now it is a usage error (exit 2) before any link is opened.
+    ep, _ = vehicle
+    before = json.loads(run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--json").stdout)
+    assert before["gains_id"] != gainset("eagle-2018")["id"]  # so a silent default push would show
+    r = run_cli("push", "--vehicle", "cli-1", "--connect", ep)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "--preset" in r.stderr and "--gains" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    after = json.loads(run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--json").stdout)
+    assert after["gains_id"] == before["gains_id"]
 
 
 @pytest.mark.parametrize(
@@ -168,7 +193,17 @@ def test_vehicle_takes_commands_on_stdin():
 def test_no_router_and_taken_port_are_one_line_errors():
     from link_helpers import raw_session
 
-    r = run_cli("push", "--vehicle", "x", "--mode", "client", "--connect", free_loopback_endpoint())
+    r = run_cli(
+        "push",
+        "--vehicle",
+        "x",
+        "--preset",
+        "aggressive",
+        "--mode",
+        "client",
+        "--connect",
+        free_loopback_endpoint(),
+    )
     assert r.returncode == 3 and r.stdout.startswith("unreachable") and "Traceback" not in r.stderr
     ep = free_loopback_endpoint()
     with raw_session(listen=(ep,)):  # the port is taken
@@ -176,3 +211,57 @@ def test_no_router_and_taken_port_are_one_line_errors():
     assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, (
         r.stderr
     )
+
+
+def test_a_model_update_from_the_cli_is_explicit_refused_armed_and_then_judges_pushes(tmp_path):
+    """After a fit, `vehicles --set-model` is the one way to change what a vehicle judges sets on."""
+    import os
+    import subprocess
+    import sys
+
+    from link_helpers import REPO
+
+    from eagle_tuner.core import presets
+
+    p = presets.load("eagle-2018")
+    fitted = p.with_meta(name="fitted", group="lab")
+    fitted = presets.Preset(
+        meta=fitted.meta,
+        params=p.params.replace("airframe.Ixx", 0.040),
+        control=p.control,
+        observer=p.observer,
+    )
+    store = tmp_path / "presets"
+    presets.PresetStore(store, readonly=()).save(fitted)
+    env = dict(os.environ, EAGLE_TUNER_PRESETS=str(store))
+
+    def cli(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "eagle_tuner", *args],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=str(REPO),
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
+
+    ep = free_loopback_endpoint()
+    with spawn_cli(
+        "vehicle", "--name", "cm-1", "--listen", ep, "--duration", "60", ready="vehicle cm-1 up"
+    ) as v:
+        r = cli("push", "--vehicle", "cm-1", "--preset", "lab/fitted", "--connect", ep)
+        assert r.returncode == 1 and "model" in r.stdout, r.stdout + r.stderr  # a push never updates it
+        assert cli("vehicles", "--vehicle", "cm-1", "--arm", "--connect", ep).returncode == 0
+        r = cli("vehicles", "--vehicle", "cm-1", "--set-model", "lab/fitted", "--connect", ep)
+        assert r.returncode == 1 and "armed" in r.stdout, r.stdout + r.stderr
+        assert cli("vehicles", "--vehicle", "cm-1", "--disarm", "--connect", ep).returncode == 0
+        r = cli("vehicles", "--vehicle", "cm-1", "--set-model", "lab/fitted", "--connect", ep)
+        assert r.returncode == 0 and "model updated from preset lab/fitted" in r.stdout, r.stdout + r.stderr
+        r = cli("push", "--vehicle", "cm-1", "--preset", "lab/fitted", "--connect", ep)
+        assert r.returncode == 0 and r.stdout.startswith("applied"), r.stdout + r.stderr
+        r = cli("vehicles", "--vehicle", "cm-1", "--json", "--connect", ep)
+        row = json.loads(r.stdout.splitlines()[0])
+        assert row["model_updates"] == 1 and row["model_source"] == "set_model: preset lab/fitted"
+        v.stop()
+    assert "model updated by cmd" in v.output()  # the vehicle's log

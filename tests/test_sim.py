@@ -1,5 +1,6 @@
 """simulate(): the compiled loop against the readable reference, the linear model and the seed's claims."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -45,6 +46,12 @@ def test_fast_path_matches_reference(eagle, opts):
     params, d = eagle
     pr = prepare(params, d, BUSY, opts)
     fast, ref = run_prepared(pr), simulate_reference(pr)
+    if fast.twin is not None:  # a noisy run's metrics are its noise-free twin's (sim/metrics.py)
+        quiet = dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False)
+        assert fast.metrics == fast.twin.metrics
+        np.testing.assert_allclose(fast.twin.q, simulate_reference(quiet).q, rtol=0, atol=1e-9)
+        _same_metrics(fast.twin.metrics, simulate_reference(quiet).metrics)
+        fast = run_prepared(dataclasses.replace(pr, twin=False))
     assert fast.t.size == ref.t.size == 239
     for name in ("q", "omega", "n", "xhat", "u", "motor_speeds"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0, atol=1e-9, err_msg=name)
@@ -243,3 +250,21 @@ def test_bad_inputs_are_clear_errors(eagle):
     with pytest.raises(SimError, match="controller.L"):
         simulate(params, _with(d.controller(), L=np.zeros((6, 9))), Scenario())
     assert issubclass(SimError, ValueError)
+
+
+@pytest.mark.parametrize("observer", [False, True])
+def test_a_long_noise_free_run_never_computes_on_subnormal_floats(eagle, observer):
+    # Found as: a 505 s noise-free run cost 36x per second what a 5 s run did, because the decaying
+    # state reached subnormal floats (below 2.2e-308). Entries below kernel.TINY are flushed to zero.
+    from eagle_tuner.sim.kernel import TINY
+
+    params, d = eagle
+    sc = Scenario(duration=505.0, q0=Scenario.tilt([0.02, -0.01, 0.005]).q0)
+    r = simulate(params, d, sc, SimOptions(noise=False, observer=observer))
+    assert r.verdict == "stable" and r.t[-1] == pytest.approx(505.0, abs=2 / d.fs)
+    for name in ("q", "omega", "n", "xhat"):
+        a = np.abs(getattr(r, name))
+        assert np.all((a == 0.0) | (a >= TINY)), f"{name} holds an entry in (0, {TINY})"
+    # the flush acts only on what is physically zero: the start of the run is untouched
+    short = simulate(params, d, Scenario(duration=5.0, q0=sc.q0), SimOptions(noise=False, observer=observer))
+    np.testing.assert_array_equal(short.q, r.q[: short.t.size])

@@ -64,8 +64,9 @@ def run(args) -> int:
             holdout=args.holdout,
             fs=preset.control.fs,
         )
-    except FitError as e:
-        raise usage_error(f"fit: {e}") from None
+    except FitError as e:  # one line naming the file (unless the error is about the file itself)
+        where = "" if e.field == "recording" else f"{args.recording}: "
+        raise usage_error(f"fit: {where}{e}") from None
     flight = result.flight
     prop = proposal(result, preset)
     out = result.as_dict()

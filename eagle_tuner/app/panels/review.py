@@ -10,8 +10,9 @@ Timeline: play/pause, speed 0.25x-4x, a time slider (scrub), the flights (armed 
 list that limits the timeline to one flight. Charts (app/review_plots.py) show a window around the
 cursor. The 3D view: while "show in the 3D view" is ticked the tab's quadcopter flies the recorded
 attitude and the green ghost shows the recorded reference (`scene_source`, asked first by
-Tab.scene_source; the Fly tab's render loop draws it); ticking it unticks the Vehicle tab's "show it
-in the 3D scene" and the other way round, and the panel says which source the view shows.
+Tab.scene_source; the Fly tab's render loop draws it); otherwise it flies the tab's live
+simulation, and a vehicle the Vehicle tab follows has its own quadcopter beside it. The panel says
+which source the view shows.
 
 Threading: every change (scrub, play tick, a load finishing) runs under `self._lock`; a scrub reads
 the slider's value under it (viser runs a burst's callbacks in any order, as in Tab._on_field) and
@@ -113,7 +114,7 @@ class ReviewPanel:
         self.show3d.on_update(self._on_show3d)
         self.whatif_button.on_click(lambda _e: self.start_whatif())
         vehicle = tab.panels.get("Vehicle")
-        if vehicle is not None:
+        if getattr(vehicle, "follow", None) is not None:
             vehicle.follow.on_update(self._on_vehicle_follow)
         self._show_scene_state()
         self._stop = threading.Event()
@@ -445,10 +446,6 @@ class ReviewPanel:
 
     def _on_show3d_changed(self, on: bool) -> None:
         fly = self._fly()
-        if on:
-            vehicle = self.tab.panels.get("Vehicle")
-            if vehicle is not None and vehicle.follow.value:
-                vehicle.follow.value = False  # one source at a time: the last ticked wins
         if fly is not None:
             fly.scene.gizmo.visible = not on  # the gizmo sets the Fly reference, not the replay's
             if not on:
@@ -457,13 +454,7 @@ class ReviewPanel:
             self._render()
 
     def _on_vehicle_follow(self, event) -> None:
-        if event.client is None:
-            return
-        if event.target.value and self.show3d.value:
-            self.show3d.value = False
-            self._on_show3d_changed(False)
-        else:
-            self._show_scene_state()
+        self._show_scene_state()
 
     def _show_scene_state(self) -> None:
         vehicle = self.tab.panels.get("Vehicle")
@@ -473,10 +464,11 @@ class ReviewPanel:
                 f"**3D view: this replay** ({tr.name}): the quadcopter flies the recorded "
                 "attitude, the green ghost is the recorded reference"
             )
-        elif vehicle is not None and vehicle.follow.value and vehicle.vehicle():
-            text = f"3D view: the Vehicle tab's **{vehicle.vehicle()}** telemetry"
         else:
-            text = "3D view: the Fly tab's **live simulation**"
+            text = "3D view: the Fly tab's **live simulation** (tick the box to replay here)"
+        followed = getattr(vehicle, "follow", None)
+        if followed is not None and followed.value and vehicle.vehicle():
+            text += f"; the Vehicle tab's **{vehicle.vehicle()}** flies beside it"
         if self.scene_state.content != text:
             self.scene_state.content = text
 
