@@ -115,7 +115,7 @@ def test_gui_updates_queued_behind_a_pose_are_applied_before_the_next_frame():
             # Right after a frame, the next one is >= 5 s away: anything applied before then was
             # applied without a frame.
             r0 = page.evaluate(_STATE)["renders"]
-            wait_for(lambda: page.evaluate(_STATE)["renders"] > r0, 20.0, interval=0.01)
+            wait_for(lambda r0=r0: page.evaluate(_STATE)["renders"] > r0, 20.0, interval=0.01)
             rendered = page.evaluate(_STATE)["renders"]
             first = page.evaluate("() => window.__eagleFrameCap.guiFirst")
             page.evaluate(_WATCH, f"probe answer {n}")
