@@ -83,7 +83,14 @@ class Tab:
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
                 self.panels[name] = builder(self)
-        frame_cap.answer_inputs(client, self.tuning.input_ids(), self.tuning.answer_ids())
+        inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
+        for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
+            ids = getattr(panel, "answer_ids", None)
+            if ids is not None:
+                more_inputs, more_marks = ids()
+                inputs += more_inputs
+                marks += more_marks
+        frame_cap.answer_inputs(client, inputs, marks)
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
         self._identity = gui.add_text("browser tab", "", visible=False)
         self._identity.on_update(self._on_identity)
@@ -375,8 +382,14 @@ class Tab:
             panel.on_link_event(kind, name, data)
 
     def scene_source(self):
-        """(q, motor speeds rps) of the scene's main quadcopter: the live sim, always (a followed
-        vehicle gets its own quadcopter beside it: panels/fly.py)."""
+        """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has
+        the view, else the live sim (a followed vehicle gets its own quadcopter beside it:
+        panels/fly.py)."""
+        review = self.panels.get("Review")
+        if review is not None:
+            src = review.scene_source()
+            if src is not None:
+                return src
         live = self.live
         s = live.latest if live is not None else None
         if s is None:

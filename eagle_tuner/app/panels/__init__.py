@@ -38,6 +38,7 @@ def _fit(tab):
 def extra_panels():
     from .fly import FlyPanel
     from .presets import PresetsPanel
+    from .review import ReviewPanel
     from .vehicle import VehiclePanel
 
     return [
@@ -46,4 +47,5 @@ def extra_panels():
         ("Presets", PresetsPanel),
         ("Auto-tune", _autotune),
         ("Fit", _fit),
+        ("Review", ReviewPanel),
     ]

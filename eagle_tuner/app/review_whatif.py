@@ -1,0 +1,105 @@
+"""The Review tab's what-if: this tab's design flown by the simulator on a recording's references,
+as the panel shows it (overlay columns on the recording's samples, a metrics table with units).
+
+`run(track, flight, preset) -> WhatIf` calls eagle_tuner.review's what-if on the flight (or the
+whole recording) and keeps what the page needs; the simulation itself is eagle_tuner.review's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .review_data import Track
+
+__all__ = ["WhatIf", "run", "metrics_table"]
+
+
+@dataclass(frozen=True, eq=False)
+class WhatIf:
+    """t (M,) s on the recording's clock; rpy_deg, w (rad/s), u (-) (M, 3) of the simulated response;
+    recorded and simulated: eagle_tuner.review Tracking (per-axis metrics); summary and table: markdown."""
+
+    t: np.ndarray
+    rpy_deg: np.ndarray
+    w: np.ndarray
+    u: np.ndarray
+    recorded: Any
+    simulated: Any
+    summary: str
+    table: str
+
+    def on_samples(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """The response at the recording's sample times t (N,), NaN outside the simulated span."""
+        t = np.asarray(t, dtype=float)
+        out = {}
+        inside = (t >= self.t[0]) & (t <= self.t[-1])
+        for k in ("rpy_deg", "w", "u"):
+            v = getattr(self, k)
+            a = np.full((t.size, 3), np.nan)
+            for j in range(3):
+                a[inside, j] = np.interp(t[inside], self.t, v[:, j])
+            out[k] = a
+        return out
+
+
+#: (Tracking field, label with unit, scale, format) in table order (eagle_tuner.review.whatif).
+ROWS = (
+    ("rms_err_deg", "RMS tracking error (deg)", 1.0, "{:.2f}"),
+    ("peak_err_deg", "peak tracking error (deg)", 1.0, "{:.2f}"),
+    ("rms_u", "RMS input u (-)", 1.0, "{:.4f}"),
+    ("saturated_share", "saturated samples (%)", 100.0, "{:.1f}"),
+)
+
+
+def metrics_table(recorded, simulated) -> str:
+    """Markdown: one row per metric, recorded / what-if per axis (roll, pitch, yaw); recorded and
+    simulated are eagle_tuner.review Tracking objects (per-axis arrays)."""
+    lines = ["| recorded / **what-if** | roll | pitch | yaw |", "|---|---|---|---|"]
+    for key, label, scale, fmt in ROWS:
+        r = np.asarray(getattr(recorded, key), dtype=float) * scale
+        s = np.asarray(getattr(simulated, key), dtype=float) * scale
+        cells = [f"{fmt.format(a)} / **{fmt.format(b)}**" for a, b in zip(r, s)]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def run(track: Track, flight: int | None, preset, design) -> WhatIf:
+    """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
+    of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
+    from ..core import quaternion as quat
+    from ..review.whatif import what_if
+
+    log: Any = track.source
+    if log is None:
+        raise ValueError(f"what-if of {track.name}: no flight data behind it (a non-finite sample?)")
+    span = "the whole recording"
+    if flight is not None:
+        a, b = track.flights[flight]  # the page's list: indices into the same samples
+        log = log.slice(a, b)
+        span = f"flight {flight + 1}"
+    r = what_if(log, preset.params, design)
+    verdict = (
+        "stable"
+        if r.verdict == "stable"
+        else f"**{r.verdict}** at t = {r.diverged_at_s:.2f} s"
+        if r.diverged_at_s is not None
+        else f"**{r.verdict}**"
+    )
+    summary = (
+        f"what-if on {span} ({r.t[-1] - r.t[0]:.1f} s, {r.t.size} samples at {design.fs:g} Hz): "
+        f"this tab's design ({preset.meta.name or 'unsaved'}), same start attitude and reference "
+        f"sequence; {verdict}. Dotted in the charts."
+    )
+    return WhatIf(
+        t=np.asarray(r.t, dtype=float),
+        rpy_deg=np.degrees(quat.to_rpy(np.asarray(r.q))),
+        w=np.asarray(r.omega, dtype=float),
+        u=np.asarray(r.u, dtype=float),
+        recorded=r.recorded,
+        simulated=r.simulated,
+        summary=summary,
+        table=metrics_table(r.recorded, r.simulated),
+    )
