@@ -146,9 +146,9 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
     with _app_in_browser(preset) as (app, page, tab):
         wait_for(lambda: tab.live is not None, 30.0)
         review_inputs = tab.panels["Review"].answer_ids()[0]  # the Review tab's time slider too
-        assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(tab.tuning.input_ids()) + len(
-            review_inputs
-        )
+        assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(
+            tab.tuning.input_ids()
+        ) + len(review_inputs)
         # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
         box = field_input(page, tab.tuning.typed["control.Q[0]"]._impl.uuid)  # committed on Enter
