@@ -309,7 +309,7 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         wait_for(lambda: node.active_id == first_id, 10.0)
         # Record about half a second of telemetry and download it as MCAP.
         _click(sock, panel.record, "Start")
-        wait_for(lambda: panel._recorder is not None, 10.0)
+        wait_for(lambda: panel.recording(), 10.0)
         time.sleep(0.6)
         _click(sock, panel.record, "Stop + download")
         start = wait_for(lambda: next(iter(sock.of_type("FileTransferStartDownload")), None), 10.0)
@@ -333,9 +333,14 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         assert topics.count("eagle/sim-1/telemetry") > 50  # ~140 at 238 Hz
         assert "eagle/sim-1/gains/active" in topics
         # The newest recording stays on disk for the Fit tab, with the same bytes.
+        path = panel.last_recording
+        assert open(path, "rb").read() == data
         fit = tab.panels["Fit"]
-        path = fit._get_path()
-        assert path == panel.last_recording and open(path, "rb").read() == data
+        assert fit.start()  # "Fit latest recording" fits that file
+        assert fit.wait(30.0)
+        # Disarmed half a second is no flight: the fit says so about exactly the recorded samples.
+        n_tm = topics.count("eagle/sim-1/telemetry")
+        assert fit.error is not None and f"in {n_tm} samples" in fit.error, fit.error
     finally:
         sock.close()
 

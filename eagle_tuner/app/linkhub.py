@@ -12,11 +12,19 @@ to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link
 from __future__ import annotations
 
 import collections
+import os
+import tempfile
 import threading
+import time
+from dataclasses import dataclass
+from typing import Any
 
 from ..core import gainset as gs_mod
 
-__all__ = ["LinkHub", "Feed", "start_link", "SIM_VEHICLE"]
+__all__ = ["LinkHub", "Feed", "Recording", "start_link", "SIM_VEHICLE", "COMMANDS"]
+
+#: The vehicle commands a panel may send through `LinkHub.command`, by the name the page uses.
+COMMANDS = ("arm", "disarm", "set_reference", "kick")
 
 SIM_VEHICLE = "sim-1"
 PUMP_S = 0.03
@@ -38,6 +46,26 @@ class Feed:
 
     def latest(self):
         return self.stream.latest()
+
+    def attach(self, sink) -> None:
+        """Give `sink.write_telemetry(tm)` every sample the pump drains from now on."""
+        with self.lock:
+            self.recorders.add(sink)
+
+    def detach(self, sink) -> None:
+        """Stop feeding `sink`; once this returns the pump writes nothing more to it."""
+        with self.lock:
+            self.recorders.discard(sink)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """An MCAP recording in progress (`LinkHub.start_recording`): its recorder, file and vehicle."""
+
+    recorder: Any  #: link.Recorder
+    path: str
+    vehicle: str
+    started: float  #: wall-clock time (s since the epoch) of the start
 
 
 class LinkHub:
@@ -138,6 +166,62 @@ class LinkHub:
                 f = Feed(self.client.subscribe_telemetry(name, capacity=4096))
                 self._feeds[name] = f
             return f
+
+    # -- operations for the panels (pool threads) ---------------------------------------------------
+    def active_gains(self, name: str, *, refresh: bool = False, timeout: float = 1.0) -> dict | None:
+        """The vehicle's active GainSet: the link's cache, or asked for when `refresh`."""
+        return self.client.active_gains(name, refresh=refresh, timeout=timeout)
+
+    def last_known_good(self, name: str) -> dict | None:
+        """The set `revert` would put back (the one active before this app's last applied push)."""
+        return self.client.last_known_good(name)
+
+    def command(self, name: str, cmd: str, **fields) -> dict:
+        """Send one of `COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError."""
+        client = self.client
+        if cmd == "arm":
+            return client.arm(name)
+        if cmd == "disarm":
+            return client.disarm(name)
+        if cmd == "set_reference":
+            return client.set_reference(name, fields["q_ref"])
+        if cmd == "kick":
+            return client.kick(name, fields["torque"], fields["duration"])
+        raise ValueError(f"command = {cmd!r} refused: expected one of {', '.join(COMMANDS)}")
+
+    def push(self, name: str, gs: dict, *, by: str, timeout: float = 2.0, retries: int = 2):
+        """Push `gs` to `name`, noted in the push history as done `by` (e.g. "tab 3"); a PushResult."""
+        self.history.expect(name, gs, by)
+        try:
+            return self.client.push(name, gs, timeout=timeout, retries=retries)
+        finally:
+            self.history.done(name, gs)
+
+    def revert(self, name: str, good: dict, *, by: str, timeout: float = 2.0):
+        """Put the last known good set `good` back on `name`, noted as done `by`; a PushResult."""
+        self.history.expect(name, good, by)
+        try:
+            return self.client.revert(name, timeout=timeout)
+        finally:
+            self.history.done(name, good)
+
+    def start_recording(self, name: str) -> Recording:
+        """Record `name`'s telemetry (and its active set first) to a new temporary MCAP file."""
+        from ..link import Recorder
+
+        fd, path = tempfile.mkstemp(prefix=f"eagle-{name}-", suffix=".mcap")
+        os.close(fd)
+        rec = Recorder(path, prefix=self.client.prefix, metadata={"vehicle": name})
+        active = self.active_gains(name)
+        if active:
+            rec.write_gains(name, active)
+        self.feed(name).attach(rec)
+        return Recording(rec, path, name, time.time())
+
+    def stop_recording(self, recording: Recording) -> None:
+        """Stop feeding the recording and close its file (which the caller then owns)."""
+        self.feed(recording.vehicle).detach(recording.recorder)
+        recording.recorder.close()
 
     # -- the pump --------------------------------------------------------------------------------
     def _run(self) -> None:

@@ -17,6 +17,7 @@ import time
 from ..core.presets import Preset
 from . import frame_cap
 from .fields import BY_KEY
+from .panels.context import PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget
 from .session import TuningSession, Update
 
@@ -66,11 +67,51 @@ class Tab:
                 form=self.session.current.observer.form,
             )
         self.tuning.margins_button.on_click(self._on_margins)
+        self.values = TabValues()  #: what one panel publishes for the others (panels/context.py)
+        self.context = self._context()
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
-                self.panels[name] = builder(self)
+                # A panel gets the context, never this tab (panels/context.py); the not yet
+                # converted ones (marked by panels/__init__.py) still get the tab.
+                self.panels[name] = (
+                    builder(self) if getattr(builder, "wants_tab", False) else builder(self.context)
+                )
         frame_cap.answer_inputs(client, self.tuning.input_ids(), self.tuning.answer_ids())
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
+
+    def _context(self) -> PanelContext:
+        client, shared = self.client, self.shared
+        return PanelContext(
+            gui=client.gui,
+            scene=client.scene,
+            client=client,
+            client_id=client.client_id,
+            options=shared.options,
+            store=shared.store,
+            snapshot=self.session.snapshot,
+            loaded=lambda: self.session.loaded,
+            load=self.load,
+            hub=lambda: shared.link,
+            live=lambda: self.live,
+            scene_held=self.scene_held,
+            scene_source=self.scene_source,
+            atomic=client.atomic,
+            download=client.send_file_download,
+            presets_changed=self._presets_changed,
+            add_notification=client.add_notification,
+            values=self.values,
+        )
+
+    def _presets_changed(self) -> None:
+        """Presets on disk are shared: every tab's panels hear that they changed."""
+        for tab in self.shared.each_tab():
+            tab.on_presets_changed()
+
+    def on_presets_changed(self) -> None:
+        for panel in self.panels.values():
+            hook = getattr(panel, "on_presets_changed", None)
+            if hook is not None:
+                hook()
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
@@ -214,9 +255,7 @@ class Tab:
                 from .live import LiveSim
 
                 self.live = LiveSim(self.shared.sim, self.session.design, seed=self.client.client_id)
-                fly = self.panels.get("Fly")
-                if fly is not None:
-                    self.live.set_reference(fly.q_ref)
+                self.live.set_reference(self.values.reference.get())
             self.tuning.warming.content = "" if error is None else f"⚠️ warm-up failed: {error}"
             for panel in self.panels.values():
                 hook = getattr(panel, "on_ready", None)
@@ -227,9 +266,10 @@ class Tab:
         """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
         if self.closed:
             return
-        panel = self.panels.get("Vehicle")
-        if panel is not None:
-            panel.on_link_event(kind, name, data)
+        for panel in list(self.panels.values()):
+            hook = getattr(panel, "on_link_event", None)
+            if hook is not None:
+                hook(kind, name, data)
 
     def scene_source(self):
         """(q, motor speeds rps) of the scene's main quadcopter: the live sim, always (a followed

@@ -1,44 +1,56 @@
-"""Panels besides tuning, one module each; `extra_panels()` lists (tab title, builder(tab))."""
+"""Panels besides tuning, one module each; `extra_panels()` lists (tab title, builder(ctx)).
+
+Every builder takes the tab's `PanelContext` (panels/context.py), never the tab.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 
-__all__ = ["extra_panels"]
+from .context import PanelContext
+
+__all__ = ["extra_panels", "PanelContext"]
 
 
-def _autotune(tab):
+def _autotune(ctx: PanelContext):
     from ...core.design import ControlSpec
     from ..panels_autotune import build_autotune_panel
 
-    def current():
-        return tab.session.snapshot()[0]
-
     def apply_weights(weights):
-        p = current()
-        tab.load(
+        p = ctx.preset()
+        ctx.load(
             dataclasses.replace(
                 p, control=ControlSpec(fs=p.control.fs, weights=weights, u_max=p.control.u_max)
             )
         )
 
     return build_autotune_panel(
-        tab.client.gui,
-        get_preset=current,
+        ctx.gui,
+        get_preset=ctx.preset,
         apply_weights=apply_weights,
-        save_preset=lambda preset: tab.shared.store.save(preset),
+        save_preset=ctx.store.save,
     )
 
 
-def _fit(tab):
+def _fit(ctx: PanelContext):
     from ..panels_fit import build_fit_panel
 
     return build_fit_panel(
-        tab.client.gui,
-        get_preset=lambda: tab.session.snapshot()[0],
-        get_recording_path=lambda: getattr(tab.panels.get("Vehicle"), "last_recording", None),
-        apply_preset=tab.load,
+        ctx.gui,
+        get_preset=ctx.preset,
+        get_recording_path=ctx.values.recording.get,
+        apply_preset=ctx.load,
     )
+
+
+def _legacy(builder):
+    """A panel not yet on the contract: built from the tab (until its owner's work lands)."""
+
+    def build(tab):
+        return builder(tab)
+
+    build.wants_tab = True  # type: ignore[attr-defined]
+    return build
 
 
 def extra_panels():
@@ -49,7 +61,7 @@ def extra_panels():
     return [
         ("Fly", FlyPanel),
         ("Vehicle", VehiclePanel),
-        ("Presets", PresetsPanel),
+        ("Presets", _legacy(PresetsPanel)),
         ("Auto-tune", _autotune),
         ("Fit", _fit),
     ]

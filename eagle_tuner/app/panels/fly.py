@@ -15,10 +15,13 @@ import time
 import numpy as np
 
 from ...core import quaternion as quat
+from ...core.params import MOTOR_MIX
 from .. import frame_cap
 from ..live import HISTORY_S
 from ..plots import LIVE_POINTS, TimePlots
 from ..scene import QuadScene
+from .context import PanelContext
+from .kick import KICK_SECONDS, KICK_TORQUE
 
 __all__ = ["FlyPanel"]
 
@@ -26,13 +29,12 @@ PLOT_HZ = 5.0
 
 
 class FlyPanel:
-    def __init__(self, tab):
-        self.tab = tab
-        gui = tab.client.gui
+    def __init__(self, ctx: PanelContext):
+        self.ctx = ctx
+        gui = ctx.gui
         self._lock = threading.RLock()  # re-entered if a gizmo update fires while the reference is set
-        self.q_ref = quat.IDENTITY.copy()
         self.frames = 0
-        self.scene = QuadScene(tab.client.scene, on_gizmo=self._on_gizmo)
+        self.scene = QuadScene(ctx.scene, on_gizmo=self._on_gizmo)
         self.state = gui.add_markdown("⏳ warming up the simulator…")
         self.legend = gui.add_markdown("")
         self._shown_vehicle: str | None = None
@@ -47,7 +49,7 @@ class FlyPanel:
         self.actions = row
         # A browser without a GPU renders every pose change in software (~50-100 ms a frame here):
         # the user can trade animation smoothness for a snappier panel.
-        fps = tab.shared.options.scene_fps
+        fps = ctx.options.scene_fps
         choices = ("0", "5", "10", "20", "30", "60")
         self.rate = gui.add_dropdown(
             "scene updates (Hz)",
@@ -57,7 +59,7 @@ class FlyPanel:
         )
         self._fps = float(fps)
         self.rate.on_update(self._on_rate)
-        cap = tab.shared.options.frame_cap
+        cap = ctx.options.frame_cap
         choices = (
             frame_cap.CAP_CHOICES
             if str(cap) in frame_cap.CAP_CHOICES
@@ -70,7 +72,7 @@ class FlyPanel:
             hint="auto: 30 fps only where WebGL runs without a GPU (web_assets/frame_cap.js)",
         )
         self.cap.on_update(self._on_cap)
-        frame_cap.install(tab.client, cap)
+        frame_cap.install(ctx.client, cap)
         self.plots = TimePlots(
             gui, "Live sim", window=HISTORY_S, relative=True, height=150, points=LIVE_POINTS
         )
@@ -79,6 +81,11 @@ class FlyPanel:
         self._thread.start()
 
     # -- reference ---------------------------------------------------------------------------
+    @property
+    def q_ref(self) -> np.ndarray:
+        """The reference attitude (w, x, y, z) the tab's simulation flies (and the Vehicle tab sends)."""
+        return self.ctx.values.reference.get()
+
     def _rpy_deg(self) -> np.ndarray:
         return np.array([float(s.value) for s in self.sliders])
 
@@ -89,9 +96,9 @@ class FlyPanel:
             if rpy_deg is None:
                 rpy_deg = self._rpy_deg()
             q = quat.from_rpy(*np.radians(rpy_deg))
-            self.q_ref = q
+            self.ctx.values.reference.set(q)
             self.scene.set_reference(q, move_gizmo=not from_gizmo)
-            live = self.tab.live
+            live = self.ctx.live()
             if live is not None:
                 live.set_reference(q)
 
@@ -109,19 +116,15 @@ class FlyPanel:
             self.set_reference_rpy(rpy, from_gizmo=True)
 
     def _on_action(self, event) -> None:
-        live = self.tab.live
+        live = self.ctx.live()
         which = event.target.value
         if which == "Level":
             for s in self.sliders:
                 s.value = 0.0
             self.set_reference_rpy(np.zeros(3))
         elif live is None:
-            self.tab.client.add_notification(
-                "Not ready", "the simulator is still warming up", auto_close_seconds=3.0
-            )
+            self.ctx.notify("Not ready", "the simulator is still warming up", seconds=3.0)
         elif which == "Kick":
-            from .kick import KICK_SECONDS, KICK_TORQUE
-
             live.kick(KICK_TORQUE, KICK_SECONDS)  # the Vehicle tab's default kick, within a vehicle's limit
         elif which == "Restart sim":
             live.reset()
@@ -138,14 +141,13 @@ class FlyPanel:
         try:
             mode = frame_cap.parse_cap(event.target.value)
         except ValueError as e:  # not one of the choices (a hand-made message): keep the current cap
-            self.tab.client.add_notification("Frame cap refused", str(e), color="red", auto_close_seconds=6.0)
+            self.ctx.notify("Frame cap refused", str(e), "red", seconds=6.0)
             return
-        frame_cap.set_cap(self.tab.client, mode)
+        frame_cap.set_cap(self.ctx.client, mode)
 
     def on_ready(self, error: str | None) -> None:
         self.state.content = (
-            f"**live simulation** at {self.tab.session.design.fs:g} Hz (your gains; drag the gizmo "
-            "or the sliders)"
+            f"**live simulation** at {self.ctx.design().fs:g} Hz (your gains; drag the gizmo or the sliders)"
             if error is None
             else f"⚠️ live simulation unavailable: {error}"
         )
@@ -161,7 +163,7 @@ class FlyPanel:
             now = time.perf_counter()
             dt, last = now - last, now
             try:
-                if self.tab.scene_held():
+                if self.ctx.scene_held():
                     continue  # a Tune edit's answer is on its way to the browser (tab.SCENE_HOLD_S)
                 if self._fps > 0:
                     self._frame(dt)
@@ -174,10 +176,9 @@ class FlyPanel:
                 time.sleep(0.2)
 
     def _frame(self, dt: float) -> None:
-        src = self.tab.scene_source()
-        vpanel = self.tab.panels.get("Vehicle")
-        vsrc = vpanel.scene_source() if vpanel is not None else None
-        name = vpanel.vehicle() if vsrc is not None else None
+        src = self.ctx.scene_source()
+        vsrc = self._vehicle_source()
+        name = vsrc[0] if vsrc is not None else None
         if name != self._shown_vehicle:
             self._shown_vehicle = name
             self.scene.show_vehicle(name)
@@ -189,15 +190,28 @@ class FlyPanel:
             )
         if src is None and vsrc is None:
             return
-        with self.tab.client.atomic():  # bodies and props move together
+        with self.ctx.atomic():  # bodies and props move together
             if src is not None:
                 self.scene.update(src[0], src[1], dt)
             if vsrc is not None and self.scene.vehicle is not None:
-                self.scene.vehicle.update(vsrc[0], vsrc[1], dt)
+                self.scene.vehicle.update(vsrc[1], vsrc[2], dt)
         self.frames += 1
 
+    def _vehicle_source(self) -> tuple[str, np.ndarray, np.ndarray] | None:
+        """(name, q, motor speeds rps) of the vehicle the Vehicle tab shows in the scene, from its
+        newest telemetry; None when none is shown or it has not sent any."""
+        name = self.ctx.values.followed.get()
+        hub = self.ctx.hub()
+        if name is None or hub is None:
+            return None
+        tm = hub.feed(name).latest()
+        if tm is None:
+            return None
+        n_h = self.ctx.design().params.derived.n_h
+        return name, np.asarray(tm.q), n_h + MOTOR_MIX @ np.asarray(tm.n_hat)
+
     def _plots(self) -> None:
-        live = self.tab.live
+        live = self.ctx.live()
         if live is None:
             return
         h = live.history()
@@ -213,7 +227,7 @@ class FlyPanel:
             np.array([s.omega for s in h]),
             np.array([s.motor_speeds for s in h]),
             np.array([s.u for s in h]),
-            self.tab.session.design.u_max,
+            self.ctx.design().u_max,
         )
 
     def close(self) -> None:

@@ -12,7 +12,6 @@ a notification, never as an exception in the server.
 from __future__ import annotations
 
 import os
-import tempfile
 import threading
 import time
 
@@ -20,10 +19,15 @@ import numpy as np
 
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
-from ..linkhub import HISTORY_S
+from ...core.params import MOTOR_MIX
+from ...link.tuner import CommandRejected, Unreachable
+from ..linkhub import HISTORY_S, Recording
 from ..plots import LIVE_POINTS, TimePlots
 from . import kick as kick_mod
+from .context import PanelContext
 from .push import checks_markdown, diff_markdown, predict, verdict_markdown
+from .vehicle_history import HistorySection
+from .vehicle_step import StepSection
 
 __all__ = ["VehiclePanel"]
 
@@ -34,13 +38,12 @@ MISSED_WINDOW_S = 10.0  #: missed deadlines are shown as a total and as the grow
 
 
 class VehiclePanel:
-    def __init__(self, tab):
-        self.tab = tab
-        gui = tab.client.gui
+    def __init__(self, ctx: PanelContext):
+        self.ctx = ctx
+        gui = ctx.gui
         self.gui = gui
         self._lock = threading.Lock()
-        self._recorder = None
-        self.last_recording: str | None = None  # newest finished MCAP file, kept for the Fit tab
+        self._recording: Recording | None = None
         self._modal = None
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
@@ -50,6 +53,7 @@ class VehiclePanel:
             False,
             hint="a second, labelled quadcopter beside your simulation's, posed from this vehicle's telemetry",
         )
+        self.follow.on_update(lambda _e: self._publish_followed())
         self.status = gui.add_markdown("")
         self.arming = gui.add_button_group("motors", ("Arm", "Disarm"))
         self.arming.on_click(self._on_arming)
@@ -91,9 +95,6 @@ class VehiclePanel:
             height=150,
             points=LIVE_POINTS,
         )
-        from .vehicle_history import HistorySection
-        from .vehicle_step import StepSection
-
         self.step = StepSection(self, gui)
         self.history = HistorySection(self, gui)
         self._missed: list[tuple[float, int]] = []  # (monotonic s, missed) for the growth window
@@ -105,24 +106,35 @@ class VehiclePanel:
     def _on_select(self, event) -> None:
         with self._lock:
             self._missed = []
+        self._publish_followed()
         self.refresh_status()
+
+    def _publish_followed(self) -> None:
+        """Tell the tab's 3D scene (the Fly panel) which vehicle to show beside the simulation."""
+        shown = self.follow.value and self.hub is not None
+        self.ctx.values.followed.set(self.vehicle() if shown else None)
 
     # -- helpers -----------------------------------------------------------------------------
     @property
     def hub(self):
-        return self.tab.shared.link
+        return self.ctx.hub()
+
+    @property
+    def last_recording(self) -> str | None:
+        """The newest finished MCAP file of this tab (kept for the Fit tab), or None."""
+        return self.ctx.values.recording.get()
 
     def vehicle(self) -> str | None:
         v = self.select.value
         return None if v == NONE else v
 
-    def _notify(self, title: str, body: str, color: str | None = None) -> None:
-        self.tab.client.add_notification(title, body, color=color, auto_close_seconds=8.0)
+    def notify(self, title: str, body: str, color: str | None = None) -> None:
+        self.ctx.notify(title, body, color)
 
-    def _need(self) -> str | None:
+    def need_vehicle(self) -> str | None:
         name = self.vehicle()
         if self.hub is None or name is None:
-            self._notify(
+            self.notify(
                 "No vehicle", "select an alive vehicle first (the link may still be starting)", "yellow"
             )
             return None
@@ -130,29 +142,20 @@ class VehiclePanel:
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
-        meta = self.tab.session.current.meta
+        preset, design, _ = self.ctx.snapshot()
+        meta = preset.meta
         return gs_mod.build(
-            self.tab.session.design,
+            design,
             preset=meta.name,
-            author=meta.author or f"tab-{self.tab.client.client_id}",
+            author=meta.author or f"tab-{self.ctx.client_id}",
             allow_in_flight=bool(self.allow.value),
         )
 
     def active(self, name: str) -> dict | None:
         """The vehicle's active set: from the link's cache, asked for once when a late joiner lacks it."""
-        gs = self.hub.client.active_gains(name, refresh=False)
-        return gs if gs is not None else self.hub.client.active_gains(name, refresh=True, timeout=0.5)
-
-    def scene_source(self):
-        if not self.follow.value or self.hub is None or self.vehicle() is None:
-            return None
-        tm = self.hub.feed(self.vehicle()).latest()
-        if tm is None:
-            return None
-        d = self.tab.session.design.params.derived
-        from ...core.params import MOTOR_MIX
-
-        return np.asarray(tm.q), d.n_h + MOTOR_MIX @ np.asarray(tm.n_hat)
+        hub = self.hub
+        gs = hub.active_gains(name, refresh=False)
+        return gs if gs is not None else hub.active_gains(name, refresh=True, timeout=0.5)
 
     # -- link events (Zenoh threads via the hub; quick) ----------------------------------------
     def on_ready(self, error) -> None:
@@ -171,7 +174,7 @@ class VehiclePanel:
         if kind == "vehicles":
             self._refresh_choices()
         elif kind == "gains":
-            self._notify(
+            self.notify(
                 f"{name}: new active gains",
                 f"GainSet {data.get('id')} (by {data.get('author') or '?'}, "
                 f"preset {data.get('preset') or '?'})",
@@ -241,6 +244,7 @@ class VehiclePanel:
                 if self.hub is None or name is None:
                     self.status.content = "no vehicle selected"
                     continue
+                self._publish_followed()
                 self.refresh_status()
                 self.history.refresh(name)
                 h = self.hub.feed(name).snapshot()
@@ -249,19 +253,17 @@ class VehiclePanel:
                 now = time.monotonic()
                 if now - last_predict >= PREDICT_S:
                     last_predict = now
-                    self._prediction = predict(self.tab.session.design.params, self.active(name), h)
+                    self._prediction = predict(self.ctx.design().params, self.active(name), h)
                 self._plot(h)
             except Exception:
                 if self._stop.is_set():
                     return
 
     def _plot(self, h) -> None:
-        from ...core.params import MOTOR_MIX
-
         t = np.array([tm.t for tm in h])
         q = np.array([tm.q for tm in h])
         qr = np.array([tm.q_ref for tm in h])
-        n_h = self.tab.session.design.params.derived.n_h
+        n_h = self.ctx.design().params.derived.n_h
         model = None
         pred = self._prediction
         if pred is not None:
@@ -269,7 +271,7 @@ class VehiclePanel:
             model = np.column_stack(
                 [np.interp(t, pt, pdeg[:, j], left=np.nan, right=np.nan) for j in range(3)]
             )
-        active = self.hub.client.active_gains(self.vehicle(), refresh=False)
+        active = self.hub.active_gains(self.vehicle(), refresh=False)
         u_max = active.get("u_max", [0.2, 0.2, 0.1]) if active else [0.2, 0.2, 0.1]
         self.plots.update(
             t,
@@ -292,13 +294,13 @@ class VehiclePanel:
         )
 
     def _on_arming(self, event) -> None:
-        name = self._need()
+        name = self.need_vehicle()
         if name is None:
             return
         self._command(name, "arm" if event.target.value == "Arm" else "disarm")
 
     def _on_command(self, event) -> None:
-        name = self._need()
+        name = self.need_vehicle()
         if name is None:
             return
         if event.target.value == "Kick":
@@ -307,28 +309,25 @@ class VehiclePanel:
                     self.kick_torque.value, self.kick_duration.value, self.hub.info(name)
                 )
             except kick_mod.KickError as e:
-                self._notify(f"{name}: kick refused", str(e), "red")
+                self.notify(f"{name}: kick refused", str(e), "red")
                 return
             self._command(name, "kick", torque=torque, duration=duration)
         else:
-            fly = self.tab.panels.get("Fly")
-            self._command(name, "set_reference", q_ref=fly.q_ref if fly is not None else quat.IDENTITY)
+            self._command(name, "set_reference", q_ref=self.ctx.values.reference.get())
 
     def _command(self, name: str, cmd: str, **kw) -> None:
-        from ...link.tuner import CommandRejected, Unreachable
-
         try:
-            getattr(self.hub.client, cmd)(name, **kw)
+            self.hub.command(name, cmd, **kw)
         except CommandRejected as e:
-            self._notify(f"{name}: {cmd} rejected", f"{e.code}: {e.reason}", "red")
+            self.notify(f"{name}: {cmd} rejected", f"{e.code}: {e.reason}", "red")
         except (Unreachable, ValueError) as e:
-            self._notify(f"{name}: {cmd} failed", str(e), "red")
+            self.notify(f"{name}: {cmd} failed", str(e), "red")
         else:
-            self._notify(f"{name}: {cmd} done", "", "green")
+            self.notify(f"{name}: {cmd} done", "", "green")
         self.refresh_status()
 
     def _on_push(self, event) -> None:
-        name = self._need()
+        name = self.need_vehicle()
         if name is None:
             return
         self.confirm_push(name, self.gainset())
@@ -338,11 +337,11 @@ class VehiclePanel:
     ) -> None:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
         on the confirming click (default: push `gs` from this tab)."""
-        active = self.hub.client.active_gains(name, refresh=True)
+        active = self.hub.active_gains(name, refresh=True)
         info = self.hub.info(name)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
-        gui = self.tab.client.gui
+        gui = self.ctx.gui
         modal = gui.add_modal(title or f"Push gains to {name}?")
         with modal:
             if note:
@@ -352,7 +351,7 @@ class VehiclePanel:
             # The nonlinear verdict of this tab's design: one that is not "fine" needs a tick before
             # Push. Only for this tab's own design (on_go None): a re-push or revert of an earlier
             # set has no verdict here.
-            verdict = self.tab.session.snapshot()[2].verdict if on_go is None else None
+            verdict = self.ctx.snapshot()[2].verdict if on_go is None else None
             warn = verdict_markdown(verdict)
             if warn is not None:
                 gui.add_markdown(warn)
@@ -370,39 +369,34 @@ class VehiclePanel:
             if ack is not None and not ack.value:
                 return
             modal.close()
-            (on_go or (lambda: self._do_push(name, gs)))()
+            (on_go or (lambda: self.do_push(name, gs)))()
 
         @cancel.on_click
         def _(_e) -> None:
             modal.close()
 
     def tab_label(self) -> str:
-        return f"tab {self.tab.client.client_id}"
+        return f"tab {self.ctx.client_id}"
 
-    def _do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
-        history = self.hub.history
-        history.expect(name, gs, by or self.tab_label())
-        try:
-            r = self.hub.client.push(name, gs, timeout=2.0, retries=2)
-        finally:
-            history.done(name, gs)
+    def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
+        r = self.hub.push(name, gs, by=by or self.tab_label())
         if r.status == "applied":
-            self._notify(
+            self.notify(
                 f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green"
             )
         elif r.status == "rejected":
-            self._notify(f"{name}: rejected ({r.code})", r.reason, "red")
+            self.notify(f"{name}: rejected ({r.code})", r.reason, "red")
         else:
-            self._notify(f"{name}: unreachable", r.reason, "red")
+            self.notify(f"{name}: unreachable", r.reason, "red")
         self.refresh_status()
 
     def _on_revert(self, event) -> None:
-        name = self._need()
+        name = self.need_vehicle()
         if name is None:
             return
-        good = self.hub.client.last_known_good(name)
+        good = self.hub.last_known_good(name)
         if good is None:
-            self._notify(f"{name}: nothing to revert to", "this app has not replaced a set on it", "yellow")
+            self.notify(f"{name}: nothing to revert to", "this app has not replaced a set on it", "yellow")
             return
         self.confirm_push(
             name,
@@ -414,69 +408,63 @@ class VehiclePanel:
         )
 
     def _do_revert(self, name: str, good: dict) -> None:
-        history = self.hub.history
-        history.expect(name, good, f"{self.tab_label()} (revert)")
-        try:
-            r = self.hub.client.revert(name, timeout=2.0)
-        finally:
-            history.done(name, good)
+        r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)")
         if r.status == "applied":
-            self._notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
+            self.notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
         else:
-            self._notify(f"{name}: revert {r.status}", f"{r.code}: {r.reason}" if r.code else r.reason, "red")
+            self.notify(f"{name}: revert {r.status}", f"{r.code}: {r.reason}" if r.code else r.reason, "red")
 
     def _on_record(self, event) -> None:
-        name = self._need()
+        name = self.need_vehicle()
         if name is None:
             return
-        feed = self.hub.feed(name)
         if event.target.value == "Start":
-            if self._recorder is not None:
-                return
-            from ...link import Recorder
-
-            fd, path = tempfile.mkstemp(prefix=f"eagle-{name}-", suffix=".mcap")
-            os.close(fd)
-            rec = Recorder(path, prefix=self.hub.client.prefix, metadata={"vehicle": name})
-            active = self.hub.client.active_gains(name, refresh=False)
-            if active:
-                rec.write_gains(name, active)
-            self._recorder = (rec, path, name, time.time())
-            with feed.lock:
-                feed.recorders.add(rec)
+            with self._lock:
+                if self._recording is not None:
+                    return
+                self._recording = self.hub.start_recording(name)
             self.record_state.content = f"● recording {name} telemetry…"
             return
-        if self._recorder is None:
-            self._notify("Not recording", "press Start first", "yellow")
+        with self._lock:
+            rec, self._recording = self._recording, None
+        if rec is None:
+            self.notify("Not recording", "press Start first", "yellow")
             return
-        rec, path, rname, t0 = self._recorder
-        self._recorder = None
-        with self.hub.feed(rname).lock:
-            self.hub.feed(rname).recorders.discard(rec)
-        rec.close()
-        with open(path, "rb") as f:
+        self.hub.stop_recording(rec)
+        with open(rec.path, "rb") as f:
             data = f.read()
         # Keep the newest recording (only) so the Fit tab can identify the model from it.
-        previous, self.last_recording = self.last_recording, path
-        if previous and previous != path and os.path.exists(previous):
+        previous = self.ctx.values.recording.get()
+        self.ctx.values.recording.set(rec.path)
+        if previous and previous != rec.path and os.path.exists(previous):
             os.unlink(previous)
-        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(t0))
-        self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data)
-        self.record_state.content = f"recorded {rec.messages} messages ({len(data)} bytes)"
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(rec.started))
+        self.ctx.download(f"eagle-{rec.vehicle}-{stamp}.mcap", data)
+        self.record_state.content = f"recorded {rec.recorder.messages} messages ({len(data)} bytes)"
+
+    def recording(self) -> bool:
+        """Whether this tab is recording a vehicle's telemetry now."""
+        with self._lock:
+            return self._recording is not None
 
     def close(self) -> None:
         self._stop.set()
         self.step.close()
-        if self.last_recording and os.path.exists(self.last_recording):
-            os.unlink(self.last_recording)
-        self.last_recording = None
+        last = self.ctx.values.recording.get()
+        self.ctx.values.recording.set(None)
+        if last and os.path.exists(last):
+            os.unlink(last)
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
-        if self._recorder is not None:
-            rec, path, name, _ = self._recorder
-            self._recorder = None
+        with self._lock:
+            rec, self._recording = self._recording, None
+        if rec is not None:
             try:
-                rec.close()
+                hub = self.hub
+                if hub is not None:
+                    hub.stop_recording(rec)
+                else:
+                    rec.recorder.close()
             finally:
-                if os.path.exists(path):
-                    os.unlink(path)
+                if os.path.exists(rec.path):
+                    os.unlink(rec.path)

@@ -49,7 +49,7 @@ class HistorySection:
         if hub is None or name is None:
             return
         entries = hub.history.entries(name)
-        active = hub.client.active_gains(name, refresh=False)
+        active = hub.active_gains(name, refresh=False)
         aid = active.get("id") if active else None
         shown = (name, aid, tuple((e.id, e.since) for e in entries))
         if shown == self._shown:
@@ -64,13 +64,13 @@ class HistorySection:
 
     def _on_repush(self, event) -> None:
         panel = self.panel
-        name = panel._need()
+        name = panel.need_vehicle()
         if name is None:
             return
         entries = panel.hub.history.entries(name)
         pick = next((e for i, e in enumerate(entries, 1) if self._key(e, i) == self.choice.value), None)
         if pick is None:
-            panel._notify("Choose a set first", "pick an earlier set in the history's list", "yellow")
+            panel.notify("Choose a set first", "pick an earlier set in the history's list", "yellow")
             return
         gs = pick.gainset
         panel.confirm_push(
@@ -80,5 +80,5 @@ class HistorySection:
             button=f"Re-push {gs['id']} to {name}",
             note=f"Re-push the set made active at {_when(pick.since)} by {pick.by} "
             f"(preset {pick.preset or '-'}, author {pick.author or '-'}).",
-            on_go=lambda: panel._do_push(name, gs, by=f"{panel.tab_label()} (re-push)"),
+            on_go=lambda: panel.do_push(name, gs, by=f"{panel.tab_label()} (re-push)"),
         )

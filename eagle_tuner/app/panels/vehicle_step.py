@@ -8,6 +8,7 @@ import threading
 
 import numpy as np
 
+from ...link.tuner import CommandRejected, Unreachable
 from ..plots import fit_range
 from . import step as step_mod
 
@@ -59,13 +60,13 @@ class StepSection:
     # -- the run -------------------------------------------------------------------------------
     def _on_step(self, event) -> None:
         panel = self.panel
-        name = panel._need()
+        name = panel.need_vehicle()
         if name is None:
             return
         try:
             req = step_mod.StepRequest(str(self.axis.value), self.size.value, self.duration.value)
         except step_mod.StepError as e:
-            panel._notify(f"{name}: step refused", str(e), "red")
+            panel.notify(f"{name}: step refused", str(e), "red")
             return
         tm = panel.hub.feed(name).latest()
         reason = None
@@ -74,11 +75,11 @@ class StepSection:
         elif not tm.armed:
             reason = f"{name} is disarmed: a step needs the loop closed in flight; Arm it first"
         if reason is not None:
-            panel._notify(f"{name}: step refused", reason, "red")
+            panel.notify(f"{name}: step refused", reason, "red")
             self.state.content = f"**Step refused:** {reason}"
             return
         if not self._busy.acquire(blocking=False):
-            panel._notify(f"{name}: step refused", "a step is already running on this tab", "yellow")
+            panel.notify(f"{name}: step refused", "a step is already running on this tab", "yellow")
             return
         self.state.content = f"⏳ stepping {name}: {req.axis} {req.size_deg:+g} deg for {req.duration_s:g} s…"
         self._thread = threading.Thread(
@@ -87,8 +88,6 @@ class StepSection:
         self._thread.start()
 
     def _run(self, name: str, req: step_mod.StepRequest, q_base: np.ndarray) -> None:
-        from ...link.tuner import CommandRejected, Unreachable
-
         panel = self.panel
         hub = panel.hub
         feed = hub.feed(name)
@@ -96,16 +95,15 @@ class StepSection:
         q_step = step_mod.stepped_reference(q_base, req.axis, req.size_deg)
         sent = False
         try:
-            with feed.lock:
-                feed.recorders.add(cap)
+            feed.attach(cap)
             if self._stop.wait(step_mod.PRE_S):
                 return
             try:
-                hub.client.set_reference(name, q_step)
+                hub.command(name, "set_reference", q_ref=q_step)
                 sent = True
                 if self._stop.wait(req.duration_s):
                     return
-                hub.client.set_reference(name, q_base)
+                hub.command(name, "set_reference", q_ref=q_base)
                 sent = False
             except CommandRejected as e:  # e.g. beyond the vehicle's tilt bound: its own reason
                 self._refused(name, f"{e.code}: {e.reason}")
@@ -119,11 +117,10 @@ class StepSection:
             if self._stop.wait(step_mod.TAIL_S):
                 return
         finally:
-            with feed.lock:
-                feed.recorders.discard(cap)
+            feed.detach(cap)
             if sent:  # interrupted with the step applied: put the reference back
                 try:
-                    hub.client.set_reference(name, q_base)
+                    hub.command(name, "set_reference", q_ref=q_base)
                 except Exception:
                     pass
             self._busy.release()
@@ -133,21 +130,20 @@ class StepSection:
             self.state.content = f"**Step not analysed:** {type(e).__name__}: {e}"
 
     def _refused(self, name: str, reason: str) -> None:
-        self.panel._notify(f"{name}: step refused", reason, "red")
+        self.panel.notify(f"{name}: step refused", reason, "red")
         self.state.content = f"**Step refused by {name}:** {reason}"
 
     def _finish(self, name: str, req, samples: list, q_step) -> None:
         panel = self.panel
         info = panel.hub.info(name)
-        fs = info.fs if info is not None else panel.tab.session.design.fs
+        design = panel.ctx.design()
+        fs = info.fs if info is not None else design.fs
         active = panel.active(name)
         try:
-            r = step_mod.analyse(
-                req, name, samples, q_step, params=panel.tab.session.design.params, active=active, fs=fs
-            )
+            r = step_mod.analyse(req, name, samples, q_step, params=design.params, active=active, fs=fs)
         except step_mod.StepError as e:
             self.state.content = f"**Step not measured:** {e}"
-            panel._notify(f"{name}: step not measured", str(e), "red")
+            panel.notify(f"{name}: step not measured", str(e), "red")
             return
         self.result = r
         pred = r.predicted_deg if r.predicted_deg is not None else np.full_like(r.t, np.nan)
@@ -160,17 +156,17 @@ class StepSection:
         self.chart.data = tuple(np.ascontiguousarray(c, dtype=float) for c in cols)
         self.table.content = step_mod.metrics_markdown(r)
         self.state.content = f"step on {name} done: {len(samples)} samples recorded"
-        panel._notify(
+        panel.notify(
             f"{name}: step measured", f"{req.axis} {req.size_deg:+g} deg, {len(samples)} samples", "green"
         )
 
     def _on_download(self, event) -> None:
         r = self.result
         if r is None:
-            self.panel._notify("No step yet", "press Step on the vehicle first", "yellow")
+            self.panel.notify("No step yet", "press Step on the vehicle first", "yellow")
             return
         data = json.dumps(step_mod.as_json(r), indent=1).encode()
-        self.panel.tab.client.send_file_download(f"eagle-{r.vehicle}-step-{r.request.axis}.json", data)
+        self.panel.ctx.download(f"eagle-{r.vehicle}-step-{r.request.axis}.json", data)
 
     def close(self) -> None:
         self._stop.set()

@@ -1,0 +1,106 @@
+"""The one contract every panel is built on: ``Panel(ctx: PanelContext)``.
+
+A panel gets this small, frozen context from its tab instead of the tab itself, so what a panel
+may touch is written down here: the tab's viser client parts (gui, scene, notifications,
+downloads), the tab's tuning session through `snapshot()` (taken under the session's lock, so a
+panel thread never reads half an edit) and `load()`, the shared link hub's operations (`hub()`:
+push, command, recording, active gains, feeds; None until the link is up), and a few typed values
+the tab's panels share (`TabValues`), which replace looking another panel up by its title.
+
+A panel may also define any of these hooks; the tab calls them when they exist:
+``on_design(design)`` after every accepted design, ``on_ready(error)`` when warm-up ends,
+``on_link_event(kind, name, data)`` (Zenoh's threads: quick, no network calls),
+``on_presets_changed()`` when any tab saved a preset, ``close()`` when the tab closes.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+import numpy as np
+
+from ...core import quaternion as quat
+
+if TYPE_CHECKING:
+    from ...core.design import Design
+    from ...core.presets import Preset, PresetStore
+    from ..linkhub import LinkHub
+    from ..live import LiveSim
+    from ..preview import Preview
+    from ..server import AppOptions
+    from ..session import Update
+
+__all__ = ["PanelContext", "TabValues", "Value", "NOTIFY_S"]
+
+T = TypeVar("T")
+
+NOTIFY_S = 8.0  #: how long a panel's notification stays up unless it says otherwise (s)
+
+
+class Value(Generic[T]):
+    """One value shared by a tab's panels and threads: set by its owner, read by anyone."""
+
+    def __init__(self, initial: T):
+        self._lock = threading.Lock()
+        self._value = initial
+
+    def get(self) -> T:
+        with self._lock:
+            return self._value
+
+    def set(self, value: T) -> None:
+        with self._lock:
+            self._value = value
+
+
+@dataclass(frozen=True)
+class TabValues:
+    """What one panel of a tab publishes for the others (each has one writer, named here)."""
+
+    #: the reference attitude (w, x, y, z) the tab's live simulation flies; written by the Fly panel
+    reference: Value[np.ndarray] = field(default_factory=lambda: Value(quat.IDENTITY.copy()))
+    #: the vehicle shown beside the simulation in the 3D scene, or None; written by the Vehicle panel
+    followed: Value[str | None] = field(default_factory=lambda: Value(None))
+    #: the newest finished MCAP recording of this tab (a path), or None; written by the Vehicle panel
+    recording: Value[str | None] = field(default_factory=lambda: Value(None))
+
+
+@dataclass(frozen=True)
+class PanelContext:
+    """What a panel may use of its tab and of the app (see the module doc)."""
+
+    gui: Any  #: the tab's viser GuiApi (panels add their controls to it)
+    scene: Any  #: the tab's viser SceneApi
+    client: Any  #: the tab's viser ClientHandle, for the page-level helpers (frame_cap) only
+    client_id: int  #: viser's id of the tab ("tab N" in the push history)
+    options: AppOptions
+    store: PresetStore  #: presets on disk, shared by every tab
+    #: (preset, design, preview) of the tab's session, read together under its lock
+    snapshot: Callable[[], tuple[Preset, Design, Preview]]
+    loaded: Callable[[], Preset]  #: the preset the tab loaded last (what "reset" returns to)
+    load: Callable[[Preset], Update]  #: load a preset into the tab (renders it)
+    hub: Callable[[], LinkHub | None]  #: the shared link, None until (or unless) it is up
+    live: Callable[[], LiveSim | None]  #: the tab's live simulation, None until warm
+    scene_held: Callable[[], bool]  #: True while a Tune edit's answer is on its way (tab.SCENE_HOLD_S)
+    scene_source: Callable[[], tuple[np.ndarray, np.ndarray] | None]  #: (q, motor rps) of the simulation
+    atomic: Callable[[], AbstractContextManager]  #: viser's atomic(): updates sent together
+    download: Callable[[str, bytes], None]  #: send a file to this tab's browser
+    presets_changed: Callable[[], None]  #: tell every tab that presets on disk changed
+    add_notification: Callable[..., Any]  #: viser's client.add_notification (use `notify`)
+    values: TabValues = field(default_factory=TabValues)
+
+    def notify(self, title: str, body: str, color: str | None = None, seconds: float = NOTIFY_S) -> None:
+        """A notification on this tab's page (closes itself after `seconds`)."""
+        self.add_notification(title, body, color=color, auto_close_seconds=seconds)
+
+    def design(self) -> Design:
+        """The tab's current design (from one snapshot)."""
+        return self.snapshot()[1]
+
+    def preset(self) -> Preset:
+        """The tab's current preset (the values being edited, from one snapshot)."""
+        return self.snapshot()[0]
