@@ -19,7 +19,7 @@ def test_the_band_is_the_min_max_of_single_runs_on_the_same_plants(preset):
     d = preset.design()
     pv = NonlinearPreview(sim)
     p = pv(d)
-    plants = pv._plants(d.params)
+    plants = pv.plants(d.params)
     assert len(plants) == BAND_SETS
     runs = [np.degrees(quat.to_rpy(sim.simulate(q, d, pv.scenario, pv.options).q)) for q in plants]
     stack = np.stack(runs + [p.angles_deg])
@@ -33,11 +33,11 @@ def test_the_band_is_the_min_max_of_single_runs_on_the_same_plants(preset):
 def test_the_plant_set_is_kept_for_weight_edits_and_redrawn_for_physics(preset):
     pv = NonlinearPreview(sim)
     d = preset.design()
-    first = pv._plants(d.params)
+    first = pv.plants(d.params)
     heavier_q = with_value(preset, "control.Q[0]", 2.0 * preset.control.weights.Q[0])
-    assert pv._plants(heavier_q.params) is first
+    assert pv.plants(heavier_q.params) is first
     slower = with_value(preset, "motor.tau", preset.params.motor.tau * 1.2)
-    redrawn = pv._plants(slower.params)
+    redrawn = pv.plants(slower.params)
     assert redrawn is not first
     assert all(q.motor.tau != p.motor.tau for q, p in zip(redrawn, first))
 

@@ -1,7 +1,5 @@
 """The auto-tune panel (eagle_tuner/app/panels_autotune.py) on a real viser server bound to 127.0.0.1."""
 
-import threading
-
 import numpy as np
 import pytest
 
@@ -49,21 +47,14 @@ def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
     )
 
 
-def test_stop_button_ends_the_search_with_the_best_so_far(server):
+def test_stop_button_ends_the_search_with_the_best_so_far(server, wait_for):
     preset = presets.load("eagle-2018")
     panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
     panel.rise_rp.value = 0.03  # unreachable: only Stop ends it before the budget
     panel.max_time.value = 60.0
-    seen = threading.Event()
-    orig = panel._progress
-
-    def spy(p):
-        orig(p)
-        seen.set()
-
-    panel._progress = spy
     assert panel.start()
-    assert seen.wait(20.0)
+    # The search has reported progress (what the page shows) before Stop is pressed.
+    wait_for(lambda: "iteration" in panel.status.content, 20.0)
     panel.stop()
     assert panel.wait(10.0)
     assert panel.result.reason == "stopped" and not panel.result.met
@@ -79,14 +70,8 @@ def test_bad_input_shows_an_error_and_changes_nothing(server):
     assert panel.result is None and not panel.apply()
 
 
-def test_a_headless_browser_click_starts_it_and_sees_progress(server):
+def test_a_headless_browser_click_starts_it_and_sees_progress(server, viser_socket, wait_for, handle_id):
     """viser's websocket protocol from Python: Start clicked as a browser does; updates reach it."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from browser_helpers import ViserSocket, wait_for
-
     preset = presets.load("eagle-2018")
     built = []
 
@@ -96,23 +81,22 @@ def test_a_headless_browser_click_starts_it_and_sees_progress(server):
         )
 
     server.on_client_connect(on_connect)
-    sock = ViserSocket(server.get_port())
+    sock = viser_socket(server.get_port())
     try:
         wait_for(lambda: built, 10.0)
         panel = built[0]
         panel.max_time.value = 60.0
-        start_uuid = panel.start_button._impl.uuid
+        start_uuid = handle_id(panel.start_button)
         wait_for(lambda: any(m.get("uuid") == start_uuid for m in sock.of_type("GuiButtonMessage")), 5.0)
         sock.set_value(start_uuid, True)
         wait_for(lambda: panel.result is not None, 90.0)
         assert panel.result.met
-        bar = panel.progress._impl.uuid
+        bar = handle_id(panel.progress)
         wait_for(lambda: [u["value"] for u in sock.updates_of(bar) if "value" in u][-1:] == [100.0], 5.0)
-        status = panel.status._impl.uuid
+        status = handle_id(panel.status)
         wait_for(lambda: any("spec met" in str(u.get("_markdown", "")) for u in sock.updates_of(status)), 5.0)
-        plot = panel.plot._impl.uuid
+        plot = handle_id(panel.plot)
         assert sock.updates_of(plot)  # the preview's data reached the browser
     finally:
-        sock.close()
         for p in built:
             p.close()

@@ -5,23 +5,19 @@ The simulated vehicle publishes its true rates (no gyro noise in the telemetry),
 close to exact; tests/test_fit.py covers noisy telemetry. About 8 s of real-time flight.
 """
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("zenoh")
 pytest.importorskip("eagle_tuner.link.recorder")
-sys.path.insert(0, str(Path(__file__).parent))
-
-from link_helpers import free_loopback_endpoint  # noqa: E402
 
 from eagle_tuner.core import gainset as gs_mod  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
 from eagle_tuner.core.quaternion import from_rpy  # noqa: E402
 from eagle_tuner.fit import fit, load_mcap  # noqa: E402
+from eagle_tuner.link import free_loopback_endpoint  # noqa: E402
 
 
 def test_fit_from_a_recording_of_the_simulated_vehicle_over_zenoh(tmp_path):

@@ -120,7 +120,8 @@ class NonlinearPreview:
         self.band_sets = band_sets
         self._cache = None  # (params, plants) of the last band
 
-    def _plants(self, params):
+    def plants(self, params):
+        """The plant set (Parameters) the band flies for `params`: kept while the airframe is unchanged."""
         # Drawing the set builds BAND_SETS validated Parameters (~2 ms); a weight edit keeps the
         # airframe, so the set of the last parameters is kept (Parameters is frozen and compares by value).
         cached = self._cache
@@ -149,7 +150,7 @@ class NonlinearPreview:
         ref_deg = np.asarray(self.step_deg)
         u_max = np.asarray(design.u_max)
         band = None
-        plants = self._plants(design.params) if self.band_sets else []
+        plants = self.plants(design.params) if self.band_sets else []
         if plants:
             Q, diverged = sim.simulate_attitudes(plants, design, self.scenario, self.options)
             runs = np.degrees(quat.to_rpy(Q[~diverged]))
