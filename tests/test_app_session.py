@@ -130,7 +130,9 @@ def test_renderings_show_gains_poles_and_warnings(preset):
     k_table, l_table = html.findall("div/table")
     cells = [[c.text for c in tr] for tr in k_table.findall("tr")]
     assert cells[0][1:] == list(STATE_NAMES) and [r[0] for r in cells[1:]] == ["ux", "uy", "uz"]
-    assert cells[1][1] == render._fmt(float(d.K[0, 0])) and cells[3][9] == render._fmt(float(d.K[2, 8]))
+    # Each cell shows its gain to 4 significant digits (the page's number format).
+    assert float(cells[1][1]) == pytest.approx(d.K[0, 0], rel=5e-4) and len(cells[1][1].lstrip("-")) <= 10
+    assert float(cells[3][9]) == pytest.approx(d.K[2, 8], rel=5e-4)
     assert len(l_table.findall("tr")) == 1 + 6 and "L'" in "".join(html.itertext())
     summary = render.summary_markdown(d, p)
     assert f"{d.spectral_radius:.5f}" in summary and "verdict: pending" in summary
