@@ -6,6 +6,8 @@ test asks for what it needs by name instead of importing a helper module by its 
   closed when the test ends.
 - `chromium`: a fresh headless Chromium context (skipped when /usr/bin/chromium is missing).
 - `handle_id(handle)`: the id viser gives a GUI control on the page (for the websocket and DOM).
+- `panel_context(client, session, **fields)`: a PanelContext (app/panels/context.py) on a viser
+  client without a Tab, for building one panel alone; notifications are kept in `.notes`.
 """
 
 from __future__ import annotations
@@ -44,3 +46,46 @@ def chromium():
 @pytest.fixture()
 def handle_id():
     return browser_helpers.handle_id
+
+
+class _Notes(list):
+    """(title, body) of every notification a context's panel gave."""
+
+    def __call__(self, title, body, **_kw) -> None:
+        self.append((title, body))
+
+
+@pytest.fixture()
+def panel_context(tmp_path):
+    from eagle_tuner.app.panels.context import PanelContext, TabValues
+    from eagle_tuner.app.server import AppOptions
+    from eagle_tuner.core import presets
+
+    def make(client, session, **fields) -> PanelContext:
+        notes = _Notes()
+        base = dict(
+            gui=client.gui,
+            scene=client.scene,
+            client=client,
+            client_id=client.client_id,
+            options=AppOptions(scene_fps=0.0),
+            store=presets.PresetStore(tmp_path / "presets"),
+            snapshot=session.snapshot,
+            loaded=lambda: session.loaded,
+            load=session.load,
+            hub=lambda: None,
+            live=lambda: None,
+            scene_held=lambda: False,
+            scene_source=lambda: None,
+            atomic=client.atomic,
+            download=client.send_file_download,
+            presets_changed=lambda: None,
+            add_notification=notes,
+            values=TabValues(),
+        )
+        base.update(fields)
+        ctx = PanelContext(**base)
+        object.__setattr__(ctx, "notes", base["add_notification"])  # the test reads what was said
+        return ctx
+
+    return make

@@ -10,9 +10,7 @@ import numpy as np
 import pytest
 
 from eagle_tuner.app import panels as panels_pkg
-from eagle_tuner.app.panels.context import PanelContext, TabValues
 from eagle_tuner.app.panels.fly import FlyPanel
-from eagle_tuner.app.server import AppOptions
 from eagle_tuner.app.session import TuningSession
 from eagle_tuner.core import presets
 from eagle_tuner.core import quaternion as quat
@@ -66,35 +64,16 @@ def test_every_listed_builder_takes_a_context():
         assert params and params[0].name == "ctx", f"{title}: built from {params[0].name if params else '?'}"
 
 
-def test_the_fly_panel_works_from_a_context_alone(viser_socket, wait_for, handle_id):
+def test_the_fly_panel_works_from_a_context_alone(viser_socket, wait_for, handle_id, panel_context):
     """No Tab at all: a real viser server, the panel built from a PanelContext, a slider moved as a
     browser does; the reference it publishes is what the other panels read."""
     viser = pytest.importorskip("viser")
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    built, notes = [], []
+    built = []
     session = TuningSession(presets.load("eagle-2018"))
 
     def on_connect(client):
-        ctx = PanelContext(
-            gui=client.gui,
-            scene=client.scene,
-            client=client,
-            client_id=client.client_id,
-            options=AppOptions(scene_fps=0.0),
-            store=presets.PresetStore(),
-            snapshot=session.snapshot,
-            loaded=lambda: session.loaded,
-            load=session.load,
-            hub=lambda: None,
-            live=lambda: None,
-            scene_held=lambda: False,
-            scene_source=lambda: None,
-            atomic=client.atomic,
-            download=client.send_file_download,
-            presets_changed=lambda: None,
-            add_notification=lambda *a, **kw: notes.append(a),
-            values=TabValues(),
-        )
+        ctx = panel_context(client, session)
         built.append((ctx, FlyPanel(ctx)))
 
     server.on_client_connect(on_connect)
@@ -109,7 +88,7 @@ def test_the_fly_panel_works_from_a_context_alone(viser_socket, wait_for, handle
         assert np.allclose(fly.q_ref, want)
         # Kick before the simulator is warm: said on the page through the context, nothing raised.
         sock.set_value(handle_id(fly.actions), "Kick")
-        wait_for(lambda: any(n[0] == "Not ready" for n in notes), 10.0)
+        wait_for(lambda: any(title == "Not ready" for title, _ in ctx.notes), 10.0)
     finally:
         for _, fly in built:
             with contextlib.suppress(Exception):
