@@ -8,6 +8,7 @@ import pytest
 from browser_helpers import (
     chromium_context,
     dismiss_notices,
+    handle_id,
     have_chromium,
     open_app,
     type_value,
@@ -65,7 +66,7 @@ def _tab_of(app, known: set):
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return handle_id(h)  # viser's id, read through the app's fence around its internals
 
 
 def test_tune_push_and_watch_telemetry(app, first):

@@ -6,7 +6,7 @@ import contextlib
 import time
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, wait_for
+from browser_helpers import chromium_context, handle_id, have_chromium, open_app, wait_for
 
 from eagle_tuner.app.frame_cap import CAP_CHOICES, parse_cap
 from eagle_tuner.app.server import AppOptions, start_app
@@ -148,7 +148,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         assert page.evaluate("() => window.__eagleFrameCap.answerIdCount") == len(tab.tuning.handles)
         # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
-        box = field_input(page, tab.tuning.handles["control.Q[0]"]._impl.uuid)
+        box = field_input(page, handle_id(tab.tuning.handles["control.Q[0]"]))
         for n, log_q in enumerate((2.3, 2.6)):
             k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', 10**log_q).design.K[0, 0]:.4g}"
             wait_for(lambda: _renders_per_s(page, 0.5) > 2.0, 20.0)  # the scene is animating again
@@ -174,7 +174,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         # An edit the server does not answer with a design (the roll reference moves the ghost) holds nothing.
         page.get_by_role("tab", name="Fly").click()
         held0 = page.evaluate("() => window.__eagleFrameCap.held")
-        field_input(page, tab.panels["Fly"].sliders[0]._impl.uuid).fill("5")
+        field_input(page, handle_id(tab.panels["Fly"].sliders[0])).fill("5")
         wait_for(lambda: tab.panels["Fly"].sliders[0].value == 5.0, 10.0)
         assert not page.evaluate("() => window.__eagleFrameCap.holding()")
         assert page.evaluate("() => window.__eagleFrameCap.held") == held0

@@ -8,7 +8,7 @@ import urllib.request
 
 import numpy as np
 import pytest
-from browser_helpers import ViserSocket, wait_for
+from browser_helpers import ViserSocket, handle_id, wait_for
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -43,7 +43,7 @@ def sock(app):
 
 
 def _uuid(handle) -> str:
-    return handle._impl.uuid
+    return handle_id(handle)  # viser's id, read through the app's fence around its internals
 
 
 def _contents(sock, handle) -> list[str]:

@@ -9,7 +9,15 @@ import re
 
 import numpy as np
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, type_value, uplot_state, wait_for
+from browser_helpers import (
+    chromium_context,
+    handle_id,
+    have_chromium,
+    open_app,
+    type_value,
+    uplot_state,
+    wait_for,
+)
 from link_helpers import free_loopback_endpoint, spawn_cli
 
 from eagle_tuner.app.server import AppOptions, start_app
@@ -24,7 +32,7 @@ pytestmark = [
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return handle_id(h)  # viser's id, read through the app's fence around its internals
 
 
 @pytest.fixture(scope="module")

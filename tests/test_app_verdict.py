@@ -9,7 +9,7 @@ once); and Q roll = 1e6 swung the preview by tens of degrees while the push dial
 from __future__ import annotations
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, type_value, wait_for
+from browser_helpers import chromium_context, handle_id, have_chromium, open_app, type_value, wait_for
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -56,7 +56,7 @@ def _shown(page, text: str, timeout_s: float = 10.0) -> None:
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return handle_id(h)  # viser's id, read through the app's fence around its internals
 
 
 def _tune_table(page) -> dict[str, dict[str, str]]:
