@@ -13,7 +13,7 @@ import pytest
 from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, spawn_cli, vehicle_node
 
 from eagle_tuner.core import gainset as core_gainset
-from eagle_tuner.link.airframe import Airframe, AirframeSample
+from eagle_tuner.link.airframe import Airframe, AirframeSample, SimulatedAirframe
 from eagle_tuner.link.config import LinkConfig
 from eagle_tuner.link.stream import TelemetryStream
 from eagle_tuner.link.vehicle import VehicleNode
@@ -229,30 +229,34 @@ def test_bad_messages_never_stall_the_loop(vehicle, raw):
         st.close()
 
 
-class CheckedNode(VehicleNode):
-    """A node that checks, on the loop thread, each sample's gains_id against the controller the stepper ran."""
+class CheckedAirframe(SimulatedAirframe):
+    """Checks, on the loop thread, each sample's gains_id against the controller the stepper ran
+    (`running`), through the Airframe interface's sample callback."""
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.seen, self.mismatches = [], []
 
-    def _on_sample(self, sample):
-        ran = self.airframe._stepper.controller
-        if ran.id != sample.gains_id:
-            self.mismatches.append((sample.seq, ran.id, sample.gains_id))
-        self.seen.append(sample.gains_id)
-        super()._on_sample(sample)
+    def start(self, on_sample):
+        def checked(sample):
+            ran = self.running
+            if ran.id != sample.gains_id:
+                self.mismatches.append((sample.seq, ran.id, sample.gains_id))
+            self.seen.append(sample.gains_id)
+            on_sample(sample)
+
+        super().start(checked)
 
 
 def test_swap_is_atomic_at_a_sample_boundary():
     """During 40 alternating pushes, every sample ran entirely on the set its telemetry names."""
     from eagle_tuner.core import presets
-    from eagle_tuner.link.airframe import SimulatedAirframe
 
     ep = free_loopback_endpoint()
     p = presets.load("eagle-2018")
-    node = CheckedNode(
-        SimulatedAirframe(p.params),
+    airframe = CheckedAirframe(p.params)
+    node = VehicleNode(
+        airframe,
         gainset(),
         name="veh-a",
         policy="in_flight",
@@ -271,8 +275,8 @@ def test_swap_is_atomic_at_a_sample_boundary():
             time.sleep(0.05)
     finally:
         node.close()
-    assert not node.mismatches
-    switches = sum(1 for x, y in zip(node.seen, node.seen[1:]) if x != y)
+    assert not airframe.mismatches
+    switches = sum(1 for x, y in zip(airframe.seen, airframe.seen[1:]) if x != y)
     assert switches >= 10  # the pushes really landed between samples
 
 

@@ -189,6 +189,13 @@ class SimulatedAirframe(Airframe):
     def clock(self) -> ClockStats:
         return self._clock.stats
 
+    @property
+    def running(self) -> Controller | None:
+        """The controller the loop's stepper flies now (None before start): read inside the
+        on_sample callback (the loop's thread) it is the one that produced that sample."""
+        stepper = self._stepper
+        return stepper.controller if stepper is not None else None
+
     def apply(self, controller: Controller) -> None:
         with self._lock:
             if self._controller is None:
