@@ -73,6 +73,8 @@ def panel_context(tmp_path):
             snapshot=session.snapshot,
             loaded=lambda: session.loaded,
             load=session.load,
+            apply_preset=session.apply,
+            provenance=lambda: (session.loaded.meta.name, session.loaded.meta.author),
             hub=lambda: None,
             live=lambda: None,
             scene_held=lambda: False,

@@ -20,8 +20,8 @@ PANELS = sorted((APP / "panels").glob("*.py"))
 #: Panels whose owners' work had not landed when the contract was introduced (still built from the
 #: tab through panels/__init__.py's `_legacy`); each leaves this list when it is converted.
 NOT_YET = {"presets.py", "review.py"}
-#: viser's private `_impl` is fenced in app/_viser_private.py; tuning.py's two ids move there with it.
-IMPL_NOT_YET = {"tuning.py"}
+#: viser's private `_impl` is fenced in app/_viser_private.py (element_id and the rest).
+IMPL_NOT_YET: set[str] = set()
 
 
 def _attrs(path: Path):

@@ -5,24 +5,18 @@ Every builder takes the tab's `PanelContext` (panels/context.py), never the tab.
 
 from __future__ import annotations
 
-import dataclasses
-
 from .context import PanelContext
 
 __all__ = ["extra_panels", "PanelContext"]
 
 
 def _autotune(ctx: PanelContext):
-    from ...core.design import ControlSpec
     from ..panels_autotune import build_autotune_panel
 
     def apply_weights(weights):
-        p = ctx.preset()
-        ctx.load(
-            dataclasses.replace(
-                p, control=ControlSpec(fs=p.control.fs, weights=weights, u_max=p.control.u_max)
-            )
-        )
+        # Applied on top of the loaded preset, not loaded as a new one: Compare and Reset still
+        # refer to the file (issue 12 item 7).
+        ctx.apply_preset(ctx.preset().with_value("control.Q", weights.Q).with_value("control.R", weights.R))
 
     return build_autotune_panel(
         ctx.gui,
@@ -39,7 +33,7 @@ def _fit(ctx: PanelContext):
         ctx.gui,
         get_preset=ctx.preset,
         get_recording_path=ctx.values.recording.get,
-        apply_preset=ctx.load,
+        apply_preset=ctx.apply_preset,  # on top of the loaded preset, as auto-tune's weights
     )
 
 

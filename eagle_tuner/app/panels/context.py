@@ -83,12 +83,16 @@ class PanelContext:
     snapshot: Callable[[], tuple[Preset, Design, Preview]]
     loaded: Callable[[], Preset]  #: the preset the tab loaded last (what "reset" returns to)
     load: Callable[[Preset], Update]  #: load a preset into the tab (renders it)
+    #: design with another preset's numbers, keeping the loaded one (Compare and Reset refer to it)
+    apply_preset: Callable[[Preset], Update]
+    #: (preset name, author) to announce with the tab's design (a modified design is the user's)
+    provenance: Callable[[], tuple[str, str]]
     hub: Callable[[], LinkHub | None]  #: the shared link, None until (or unless) it is up
     live: Callable[[], LiveSim | None]  #: the tab's live simulation, None until warm
     scene_held: Callable[[], bool]  #: True while a Tune edit's answer is on its way (tab.SCENE_HOLD_S)
     scene_source: Callable[[], tuple[np.ndarray, np.ndarray] | None]  #: (q, motor rps) of the simulation
     atomic: Callable[[], AbstractContextManager]  #: viser's atomic(): updates sent together
-    download: Callable[[str, bytes], None]  #: send a file to this tab's browser
+    download: Callable[..., Any]  #: send_file_download(name, bytes, save_immediately=...) to this tab
     presets_changed: Callable[[], None]  #: tell every tab that presets on disk changed
     add_notification: Callable[..., Any]  #: viser's client.add_notification (use `notify`)
     values: TabValues = field(default_factory=TabValues)

@@ -142,12 +142,11 @@ class VehiclePanel:
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
-        preset, design, _ = self.ctx.snapshot()
-        meta = preset.meta
+        preset, author = self.ctx.provenance()  # a modified design is the user's (issue 12 item 12)
         return gs_mod.build(
-            design,
-            preset=meta.name,
-            author=meta.author or f"tab-{self.ctx.client_id}",
+            self.ctx.design(),
+            preset=preset,
+            author=author,
             allow_in_flight=bool(self.allow.value),
         )
 
@@ -439,7 +438,8 @@ class VehiclePanel:
         if previous and previous != rec.path and os.path.exists(previous):
             os.unlink(previous)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(rec.started))
-        self.ctx.download(f"eagle-{rec.vehicle}-{stamp}.mcap", data)
+        # save_immediately: a real download, and its toast closes itself (issue 12 item 14)
+        self.ctx.download(f"eagle-{rec.vehicle}-{stamp}.mcap", data, save_immediately=True)
         self.record_state.content = f"recorded {rec.recorder.messages} messages ({len(data)} bytes)"
 
     def recording(self) -> bool:
