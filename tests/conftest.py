@@ -8,9 +8,14 @@ test asks for what it needs by name instead of importing a helper module by its 
 - `handle_id(handle)`: the id viser gives a GUI control on the page (for the websocket and DOM).
 - `panel_context(client, session, **fields)`: a PanelContext (app/panels/context.py) on a viser
   client without a Tab, for building one panel alone; notifications are kept in `.notes`.
+
+Session-wide: audit logs (link/audit.py) go to a temporary folder, never to the user's
+~/.local/share, also for the processes the tests start (they inherit the environment).
 """
 
 from __future__ import annotations
+
+import os
 
 import browser_helpers
 import pytest
@@ -91,3 +96,14 @@ def panel_context(tmp_path):
         return ctx
 
     return make
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _audit_in_a_temporary_folder(tmp_path_factory):
+    old = os.environ.get("EAGLE_TUNER_AUDIT")
+    os.environ["EAGLE_TUNER_AUDIT"] = str(tmp_path_factory.mktemp("audit"))
+    yield
+    if old is None:
+        os.environ.pop("EAGLE_TUNER_AUDIT", None)
+    else:
+        os.environ["EAGLE_TUNER_AUDIT"] = old

@@ -15,6 +15,7 @@ from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, s
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample, SimulatedAirframe
 from eagle_tuner.link.config import LinkConfig
+from eagle_tuner.link.identity import Verifier
 from eagle_tuner.link.stream import TelemetryStream
 from eagle_tuner.link.vehicle import VehicleNode
 
@@ -76,6 +77,7 @@ def _rejected(raw, node, payload: bytes, code: str):
 
 def _subscribe(raw, node):
     st = TelemetryStream(node.name)
+    st.set_identity("verified", Verifier(node._signer.public))  # believe what this node signed
     st._subscriber = raw.declare_subscriber(node.keys.telemetry, st._on_sample)
     return st
 
@@ -311,7 +313,10 @@ def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
         assert not ok and r["code"] == "schema"
         ok, r = cmd(cmd="disarm")
         assert ok and r["armed"] is False
-        time.sleep(0.05)
+        # a sample is believed once its batch's signature arrived (link/identity.py: up to ~20 ms)
+        end = time.monotonic() + 2.0
+        while st.latest().armed and time.monotonic() < end:
+            time.sleep(0.01)
         assert st.latest().armed is False and st.latest().u == (0.0, 0.0, 0.0)
         assert st.stats().lost == 0
     finally:

@@ -122,6 +122,7 @@ class LinkHub:
     def __init__(self, shared):
         from ..link import LinkConfig, TunerClient, VehicleNode, free_loopback_endpoint
         from ..link.airframe import SimulatedAirframe
+        from ..link.audit import AuditLog, default_path
         from ..link.config import DEFAULT_ENDPOINT, LinkConfigError
 
         opts = shared.options
@@ -165,7 +166,9 @@ class LinkHub:
             TunerClient(
                 LinkConfig(
                     connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config
-                )
+                ),
+                audit=AuditLog(default_path("app")),  # the page's push history: client.audit.recent(...)
+                source="app",
             )
         )
         from .push_history import PushHistory

@@ -15,6 +15,11 @@ vehicle; `revert(name)` pushes that one back (a stack, so repeated reverts walk 
 
 Callbacks (`on_gains_changed`, `on_vehicles_changed`) run on Zenoh's threads: keep them quick and
 thread-safe (post to your own queue).
+
+Identity (link/identity.py): for every vehicle that comes alive the client asks ``info`` (all
+answers, not one) for the key the vehicle announced, and hands it to that vehicle's telemetry
+streams, which then drop what that key did not sign (counted as spoofed). A ``gains/active`` put
+that the known key did not sign is ignored too (counted in `spoofed_gains`).
 """
 
 from __future__ import annotations
@@ -25,7 +30,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .config import DEFAULT_ENDPOINT, LinkConfig, is_connected, open_session, wait_connected
+from .audit import AUDITED_COMMANDS, AuditLog
+from .config import DEFAULT_ENDPOINT, LinkConfig, build_config, is_connected, open_session, wait_connected
+from .identity import Verifier, attachment_bytes, identity_of
 from .messages import (
     Ack,
     Keys,
@@ -79,7 +86,9 @@ class TunerClient:
     GainSet, so several tuners (or app tabs) learn of each other's pushes.
     """
 
-    def __init__(self, link: LinkConfig | None = None):
+    def __init__(self, link: LinkConfig | None = None, *, audit: AuditLog | None = None, source: str = "api"):
+        """``audit``: where push, revert and command results are recorded (link/audit.py);
+        ``source``: who drives this client, recorded with each ("cli", "api"; a tab passes its own)."""
         import zenoh
 
         self.link = link if link is not None else LinkConfig(connect=(DEFAULT_ENDPOINT,))
@@ -93,9 +102,19 @@ class TunerClient:
         self._gains_cbs: list[Callable[[str, dict], None]] = []
         self._vehicle_cbs: list[Callable[[str, bool], None]] = []
         self._streams: list[TelemetryStream] = []
+        self._idents: dict[str, tuple[str, Verifier | None]] = {}  # name -> (state, verifier)
+        self._ident_busy: set[str] = set()  # names with a refresh running
+        self._ident_last: dict[str, float] = {}  # name -> monotonic time of the last refresh
+        self.spoofed_gains: dict[str, int] = {}  # name -> gains/active puts ignored (bad signature)
+        self._closed = False
+        self._closing = threading.Event()
+        self._ident_threads: list[threading.Thread] = []
         self._alive_event = threading.Condition(self._lock)
         self.session = open_session(self.link)
         self._zenoh = zenoh
+        self.audit = audit
+        self.source = source
+        self.login = _login_of(self.link)
         self._entities = [
             self.session.liveliness().declare_subscriber(self._all.alive, self._on_alive, history=True),
             self.session.declare_subscriber(self._all.gains_active, self._on_gains_active),
@@ -103,6 +122,12 @@ class TunerClient:
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def close(self) -> None:
+        self._closed = True
+        self._closing.set()
+        with self._lock:
+            pending = list(self._ident_threads)
+        for t in pending:  # a thread inside a Zenoh get when the interpreter exits aborts the process
+            t.join(timeout=2.0)
         for st in list(self._streams):
             st.close()  # removes itself from _streams
         for e in self._entities:
@@ -140,9 +165,97 @@ class TunerClient:
             (self._alive.add if up else self._alive.discard)(name)
             self._alive_event.notify_all()
             cbs = list(self._vehicle_cbs)
+        if up:
+            with self._lock:  # only where it is used: one-shot tools (push, vehicles) start no thread
+                wanted = name in self._idents or any(st.name == name for st in self._streams)
+            if wanted:
+                self._refresh_identity_soon(name)  # a (re)started vehicle: a new session, a new key
+        else:
+            # Keep the key for the samples still in flight from the session that left; what it did
+            # not sign now counts as unverified, not spoofed (a restarted vehicle has a new key).
+            with self._lock:
+                state, verifier = self._idents.get(name, ("unknown", None))
+            if state == "verified":
+                self._set_identity(name, ("ended", verifier))
         if changed:
             for cb in cbs:
                 _safe(cb, name, up)
+
+    # -- identity (module doc) -----------------------------------------------------------------------
+    def identity(self, name: str) -> str:
+        """``verified``, ``ended`` (its token left), ``unsigned``, ``conflict`` or ``unknown`` (link/stream.py)."""
+        with self._lock:
+            return self._idents.get(name, ("unknown", None))[0]
+
+    def _set_identity(self, name: str, ident: tuple[str, Verifier | None]) -> None:
+        with self._lock:
+            self._idents[name] = ident
+            streams = [st for st in self._streams if st.name == name]
+        for st in streams:
+            st.set_identity(*ident)
+
+    def refresh_identity(self, name: str, *, timeout: float = 0.5) -> str:
+        """Ask every ``info`` queryable of ``name`` for its announced key (blocking: not on Zenoh's thread)."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        self._ident_last[name] = time.monotonic()
+        found: set[str | None] = set()
+        try:
+            replies = self.session.get(
+                keys.info,
+                timeout=timeout,
+                target=self._zenoh.QueryTarget.ALL,
+                consolidation=self._zenoh.ConsolidationMode.NONE,  # two answers must both be seen
+            )
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    info = parse_info(reply.ok.payload.to_bytes())
+                except MessageError:
+                    continue
+                if info.vehicle == name:
+                    found.add(identity_of(dict(info.extra or {})))
+        except Exception:  # a closed session, a link fault: nothing learnt
+            return self.identity(name)
+        if not found:
+            ident: tuple[str, Verifier | None] = ("unknown", None)
+        elif len(found) > 1:
+            ident = ("conflict", None)
+        else:
+            key = next(iter(found))
+            ident = ("unsigned", None) if key is None else ("verified", Verifier(key))
+        self._set_identity(name, ident)
+        return ident[0]
+
+    def _refresh_identity_soon(self, name: str, *, min_interval: float = 0.0) -> None:
+        """`refresh_identity` on a thread of its own (called from Zenoh's threads), one at a time per name."""
+        with self._lock:
+            if self._closed or name in self._ident_busy:
+                return
+            if time.monotonic() - self._ident_last.get(name, -1e9) < min_interval:
+                return
+            self._ident_busy.add(name)
+            self._ident_last[name] = time.monotonic()
+
+        def run():
+            try:
+                # An alive vehicle that did not answer (a busy machine, a link coming up) is asked
+                # again: until then its stream keeps its samples and shows none.
+                for _ in range(_IDENTITY_TRIES):
+                    if self._closed or self.refresh_identity(name, timeout=1.0) != "unknown":
+                        break
+                    with self._lock:
+                        alive = name in self._alive
+                    if not alive or self._closing.wait(0.5):
+                        break
+            finally:
+                with self._lock:
+                    self._ident_busy.discard(name)
+
+        t = threading.Thread(target=run, name=f"identity-{name}", daemon=True)
+        with self._lock:
+            self._ident_threads = [x for x in self._ident_threads if x.is_alive()] + [t]
+        t.start()
 
     def vehicles(self) -> list[str]:
         """Names of the vehicles whose liveliness token is present, sorted."""
@@ -239,8 +352,21 @@ class TunerClient:
         name = self._all.vehicle_of(str(sample.key_expr))
         if name is None:
             return
+        with self._lock:
+            state, verifier = self._idents.get(name, ("unknown", None))
+        raw = sample.payload.to_bytes()
+        # Only while the key is current: a restarted vehicle's first put (before its token, so before
+        # we know its new key) must not be refused as a forgery.
+        if (
+            state == "verified"
+            and verifier is not None
+            and not verifier.verify(raw, attachment_bytes(sample))
+        ):
+            with self._lock:
+                self.spoofed_gains[name] = self.spoofed_gains.get(name, 0) + 1
+            return
         try:
-            gs = decode(sample.payload.to_bytes())
+            gs = decode(raw)
         except MessageError:
             return
         self._remember_active(name, gs, notify=True)
@@ -251,9 +377,53 @@ class TunerClient:
             self._gains_cbs.append(callback)
 
     def push(
-        self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2, _record: bool = True
+        self,
+        name: str,
+        gainset: dict,
+        *,
+        timeout: float = 2.0,
+        retries: int = 2,
+        source: str | None = None,
+        _record: bool = True,
     ) -> PushResult:
-        """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer."""
+        """Send ``gainset`` and wait for the verdict (module doc). Never raises for the vehicle's answer.
+        The result is recorded on `audit` (``source`` defaults to the client's)."""
+        result = self._push(name, gainset, timeout=timeout, retries=retries, _record=_record)
+        self._audit("push" if _record else "revert", name, result.id, result, gainset, source)
+        return result
+
+    def _audit(self, action: str, name: str, gid: str, result, gainset: Any, source: str | None) -> None:
+        if self.audit is None:
+            return
+        author = gainset.get("author", "") if isinstance(gainset, dict) else ""
+        status, code, detail = (
+            (
+                result.status,
+                result.code,
+                result.reason or (f"previous {result.previous_id}" if result.previous_id else ""),
+            )
+            if isinstance(result, PushResult)
+            else result
+        )
+        try:
+            self.audit.record(
+                side="tuner",
+                action=action,
+                vehicle=name,
+                gainset_id=gid,
+                result=status,
+                code=code,
+                login=self.login,
+                author=author,
+                source=source or self.source,
+                detail=detail,
+            )
+        except Exception:  # the audit must never fail the push it records
+            import logging
+
+            logging.getLogger(__name__).exception("audit record failed")
+
+    def _push(self, name: str, gainset: dict, *, timeout: float, retries: int, _record: bool) -> PushResult:
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not isinstance(gainset, dict):
             raise TypeError(f"gainset = {type(gainset).__name__}: expected a GainSet dict")
@@ -334,12 +504,16 @@ class TunerClient:
             hist = self._history.get(name)
             return hist[-1] if hist else None
 
-    def revert(self, name: str, *, timeout: float = 2.0, retries: int = 2) -> PushResult:
+    def revert(
+        self, name: str, *, timeout: float = 2.0, retries: int = 2, source: str | None = None
+    ) -> PushResult:
         """Push the last known good set back; ``rejected`` with code ``none`` if there is none."""
         good = self.last_known_good(name)
         if good is None:
-            return PushResult("rejected", "", code="none", reason=f"no earlier GainSet known for {name!r}")
-        result = self.push(name, good, timeout=timeout, retries=retries, _record=False)
+            r = PushResult("rejected", "", code="none", reason=f"no earlier GainSet known for {name!r}")
+            self._audit("revert", name, "", r, None, source)
+            return r
+        result = self.push(name, good, timeout=timeout, retries=retries, source=source, _record=False)
         if result.status == "applied":
             with self._lock:
                 hist = self._history.get(name)
@@ -348,16 +522,38 @@ class TunerClient:
         return result
 
     # -- commands (extension) ------------------------------------------------------------------------
-    def command(self, name: str, cmd: str, *, timeout: float = 1.0, **fields: Any) -> dict:
-        """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable."""
+    def command(
+        self, name: str, cmd: str, *, timeout: float = 1.0, audit_source: str | None = None, **fields: Any
+    ) -> dict:
+        """Send an ``eagle.cmd/1``; returns the ``eagle.cmd_ack/1``; raises CommandRejected / Unreachable.
+        arm, disarm, reset, kick, set_model are recorded on `audit` (``audit_source`` names the tab;
+        not ``source``, which is a field of set_model); set_ref, a stream, is not."""
         keys = Keys(self.prefix, check_vehicle_name(name))
+        logged = cmd in AUDITED_COMMANDS
+        with self._lock:
+            gid = (self._active.get(name) or {}).get("id", "")
         r = self._get(keys.cmd, payload=encode(cmd_message(cmd, **fields)), timeout=timeout)
         if r is None:
+            if logged:
+                self._audit(
+                    cmd, name, gid, ("unreachable", "", f"no answer within {timeout:g} s"), None, audit_source
+                )
             raise Unreachable(f"vehicle {name!r} did not answer on {keys.cmd} within {timeout:g} s")
         ok, body = r
         obj = decode(body)
         if not ok:
+            if logged:
+                self._audit(
+                    cmd,
+                    name,
+                    gid,
+                    ("rejected", str(obj.get("code")), str(obj.get("reason"))),
+                    None,
+                    audit_source,
+                )
             raise CommandRejected(str(obj.get("code")), str(obj.get("reason")))
+        if logged:
+            self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, audit_source)
         return obj
 
     def arm(self, name: str, **kw) -> dict:
@@ -378,10 +574,33 @@ class TunerClient:
         """A `TelemetryStream` fed by a subscriber on ``<prefix>/<name>/telemetry`` (close it when done)."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         stream = TelemetryStream(name, capacity=capacity)
+        # A failed signature may mean the vehicle restarted unseen: look again, at most once a second.
+        stream._gate.on_spoof = lambda: self._refresh_identity_soon(name, min_interval=1.0)
+        with self._lock:
+            self._streams.append(stream)
+            known = self._idents.get(name)
+        if known is not None:
+            stream.set_identity(*known)
+        if known is None or known[0] != "verified":
+            # On a thread: this may be called from a Zenoh callback, where a blocking get could stall
+            # the session. Until it answers (ms) the stream counts samples as unverified.
+            self._refresh_identity_soon(name)
         stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
-        self._streams.append(stream)
         stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
         return stream
+
+
+_IDENTITY_TRIES = 20  #: info queries for a vehicle that is alive but has not answered yet
+
+
+def _login_of(lc: LinkConfig) -> str:
+    """The usrpwd user this session logs in as (a lab group's login), "" without one."""
+    import json
+
+    try:
+        return json.loads(build_config(lc).get_json("transport/auth/usrpwd/user")) or ""
+    except Exception:
+        return ""
 
 
 def _safe(cb, *args) -> None:

@@ -34,7 +34,9 @@ from typing import Any, Literal
 
 from ..core import gainset as gs_mod
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .audit import vehicle_event
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+from .identity import Signer
 from .messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
@@ -134,6 +136,7 @@ class VehicleNode:
             "u_max_violations": 0,
         }
         self.rejects: dict[str, int] = {}
+        self.audit = None  #: an AuditLog (link/audit.py) recording pushes and commands, or None
 
     @classmethod
     def simulated(
@@ -171,6 +174,7 @@ class VehicleNode:
         if self._session is not None:
             raise RuntimeError(f"vehicle {self.name!r} is already started")
         self._session = open_session(self.link)
+        self._signer = Signer()  # a new key per session (link/identity.py)
         s, k = self._session, self.keys
         self._active_pub = s.declare_publisher(
             k.gains_active, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK
@@ -183,12 +187,13 @@ class VehicleNode:
         self._telemetry_pub = s.declare_publisher(
             k.telemetry, encoding=_JSON, congestion_control=zenoh.CongestionControl.DROP
         )
+        self._signed_telemetry = self._signer.stream(self._telemetry_pub)  # one signature per few samples
         self._entities = [
             s.declare_queryable(k.info, self._guard(self._on_info), complete=True),
             s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),
             s.declare_queryable(k.cmd, self._guard(self._on_cmd), complete=True),
         ]
-        self._active_pub.put(self._active_bytes)
+        self._signer.put(self._active_pub, self._active_bytes)
         self.airframe.start(self._on_sample)
         # Liveliness last: a tuner that sees the vehicle alive can use every key at once.
         self._entities.append(s.liveliness().declare_token(k.alive))
@@ -197,6 +202,8 @@ class VehicleNode:
     def close(self) -> None:
         try:
             self.airframe.stop()
+            if self._session is not None:
+                self._signed_telemetry.seal()  # the last samples stay believable (link/identity.py)
         finally:
             for e in reversed(self._entities):
                 try:
@@ -238,10 +245,12 @@ class VehicleNode:
     def arm(self) -> None:
         with self._lock:
             self.airframe.arm()
+        vehicle_event(self, "arm", self.active_id, "ok", source="local")
 
     def disarm(self) -> None:
         with self._lock:
             self.airframe.disarm()
+        vehicle_event(self, "disarm", self.active_id, "ok", source="local")
 
     def set_reference(self, q_ref) -> None:
         with self._lock:
@@ -289,6 +298,9 @@ class VehicleNode:
             self.model_log.append(entry)
             del self.model_log[:-100]
             self.stats["model_updates"] += 1
+        vehicle_event(
+            self, "model", model.id, "ok", source=origin, detail=f"from {entry['old_id']} ({model.source})"
+        )
         log.warning(
             "%s: model updated by %s (%s): %s -> %s",
             self.name,
@@ -316,7 +328,8 @@ class VehicleNode:
 
         return run
 
-    def _reject(self, query, code: str, reason: str, gid: str = "") -> None:
+    def _reject(self, query, code: str, reason: str, gid: str = "", action: str = "push") -> None:
+        vehicle_event(self, action, gid, "rejected", code=code, detail=reason)
         self.stats["rejected"] += 1
         self.rejects[code] = self.rejects.get(code, 0) + 1
         query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
@@ -353,6 +366,7 @@ class VehicleNode:
             # The bounds parse_cmd checks a kick against, so a tuner offers only kicks we accept.
             max_kick_torque=MAX_KICK_TORQUE,
             max_kick_duration=MAX_KICK_DURATION,
+            identity=self._signer.announcement(),
         )
         query.reply(self.keys.info, encode(msg), encoding=_JSON)
 
@@ -375,6 +389,7 @@ class VehicleNode:
                     return self._reject(query, r.code, r.reason, r.id)
             if controller is None or controller.id == self._active["id"]:
                 self.stats["idempotent"] += 1
+                vehicle_event(self, "push", self._active["id"], "applied", author=obj.get("author"))
                 ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
                 return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
             self.airframe.apply(controller)
@@ -388,8 +403,9 @@ class VehicleNode:
             # reach other parsers (which may keep the first) with numbers we never validated.
             self._active_bytes = encode(obj)
             self.stats["applied"] += 1
+            vehicle_event(self, "push", controller.id, "applied", author=obj.get("author"))
             ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
-            self._active_pub.put(self._active_bytes)
+            self._signer.put(self._active_pub, self._active_bytes)
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
     def _on_cmd(self, query) -> None:
@@ -399,7 +415,7 @@ class VehicleNode:
                 raise MessageError("payload", None, "an eagle.cmd/1 request")
             cmd = parse_cmd(obj)
         except MessageError as e:
-            return self._reject(query, e.code, str(e))
+            return self._reject(query, e.code, str(e), action="cmd")
         a = self.airframe
         with self._lock:
             try:
@@ -416,12 +432,13 @@ class VehicleNode:
                 elif cmd.cmd == "set_model":
                     entry = self._set_model_from(cmd, query)
             except Unsupported as e:
-                return self._reject(query, "unsupported", str(e))
+                return self._reject(query, "unsupported", str(e), action=cmd.cmd)
             except ModelUpdateRefused as e:
-                return self._reject(query, e.code, str(e))
+                return self._reject(query, e.code, str(e), action=cmd.cmd)
             reply = cmd_ack_message(cmd=cmd.cmd, armed=a.armed, q_ref=a.q_ref, t=self.vehicle_time)
             if cmd.cmd == "set_model":
                 reply.update(model_id=entry["new_id"], previous_model_id=entry["old_id"])
+        vehicle_event(self, cmd.cmd, self.active_id, "ok", detail=f"armed={a.armed}")
         query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
 
     def _set_model_from(self, cmd, query) -> dict:
@@ -456,7 +473,7 @@ class VehicleNode:
         if s.seq % self.decimation:
             return
         try:
-            self._telemetry_pub.put(
+            self._signed_telemetry.put(
                 telemetry_bytes(
                     vehicle=self.name,
                     seq=s.seq // self.decimation,
@@ -472,7 +489,7 @@ class VehicleNode:
                     stamp=time.time(),
                     missed=s.missed,
                     saturated=s.saturated,
-                )
+                ),
             )
             self.stats["published"] += 1
         except Exception:

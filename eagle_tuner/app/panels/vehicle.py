@@ -212,6 +212,7 @@ class VehiclePanel:
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
             f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}\n\n"
             f"{self._missed_text(tm)}"
+            + (f"\n\n**{st.identity_note}**" if st.identity_note else "")  # spoofing (link/identity.py)
         )
         if active is not None:
             self.hub.history.seed(name, active)  # the set a vehicle runs when first seen
