@@ -51,6 +51,16 @@ class Feed:
     def latest(self):
         return clean_obj(self.stream.latest())
 
+    def attach(self, sink) -> None:
+        """Give `sink.write_telemetry(tm)` every sample the pump drains from now on."""
+        with self.lock:
+            self.recorders.add(sink)
+
+    def detach(self, sink) -> None:
+        """Stop feeding `sink`; once this returns the pump writes nothing more to it."""
+        with self.lock:
+            self.recorders.discard(sink)
+
 
 class PageClient:
     """The hub's `TunerClient` as the tabs use it: every answer, error and event with its network
@@ -96,16 +106,6 @@ class PageClient:
 
     def on_gains_changed(self, callback) -> None:
         self._client.on_gains_changed(lambda name, gs: is_clean(name) and callback(name, clean_obj(gs)))
-
-    def attach(self, sink) -> None:
-        """Give `sink.write_telemetry(tm)` every sample the pump drains from now on."""
-        with self.lock:
-            self.recorders.add(sink)
-
-    def detach(self, sink) -> None:
-        """Stop feeding `sink`; once this returns the pump writes nothing more to it."""
-        with self.lock:
-            self.recorders.discard(sink)
 
 
 @dataclass(frozen=True)
