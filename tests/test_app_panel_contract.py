@@ -19,7 +19,7 @@ APP = Path(__file__).resolve().parent.parent / "eagle_tuner" / "app"
 PANELS = sorted((APP / "panels").glob("*.py"))
 #: Panels whose owners' work had not landed when the contract was introduced (still built from the
 #: tab through panels/__init__.py's `_legacy`); each leaves this list when it is converted.
-NOT_YET = {"presets.py", "review.py"}
+NOT_YET = {"review.py"}
 #: viser's private `_impl` is fenced in app/_viser_private.py (element_id and the rest).
 IMPL_NOT_YET: set[str] = set()
 

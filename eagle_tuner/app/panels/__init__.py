@@ -55,7 +55,7 @@ def extra_panels():
     return [
         ("Fly", FlyPanel),
         ("Vehicle", VehiclePanel),
-        ("Presets", _legacy(PresetsPanel)),
+        ("Presets", PresetsPanel),
         ("Auto-tune", _autotune),
         ("Fit", _fit),
     ]

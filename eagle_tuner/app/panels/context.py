@@ -82,6 +82,10 @@ class PanelContext:
     #: (preset, design, preview) of the tab's session, read together under its lock
     snapshot: Callable[[], tuple[Preset, Design, Preview]]
     loaded: Callable[[], Preset]  #: the preset the tab loaded last (what "reset" returns to)
+    modified: Callable[[], bool]  #: whether the design differs from the loaded preset
+    #: (key, loaded value, current value) of every field that differs from the loaded preset
+    diff_from_loaded: Callable[[], list[tuple[str, float, float]]]
+    saved_as: Callable[[Preset], None]  #: Save as wrote the design as this preset (now the loaded one)
     load: Callable[[Preset], Update]  #: load a preset into the tab (renders it)
     #: design with another preset's numbers, keeping the loaded one (Compare and Reset refer to it)
     apply_preset: Callable[[Preset], Update]

@@ -17,6 +17,7 @@ from ...core.model import STATE_NAMES
 from ...core.params import ParameterError
 from ..fields import BY_KEY
 from ..render import matrix_html, matrix_markdown
+from .context import PanelContext
 
 __all__ = ["PresetsPanel", "compare_markdown", "compare_parts", "listing_markdown"]
 
@@ -30,9 +31,15 @@ def listing_markdown(entries) -> str:
     return "\n".join(f"- **{g}**: {', '.join(names)}" for g, names in sorted(groups.items()))
 
 
+def _of(session) -> tuple:
+    """(loaded, changed fields, current preset, design) of a TuningSession, read together."""
+    current, design, _ = session.snapshot()
+    return session.loaded, session.diff_from_loaded(), current, design
+
+
 def compare_markdown(session) -> str:
     """The comparison as markdown with the K difference as a markdown table (text only)."""
-    text, d0, d1 = _compare(session)
+    text, d0, d1 = _compare(*_of(session))
     if d0 is None:
         return text
     return (
@@ -44,26 +51,28 @@ def compare_markdown(session) -> str:
 
 def compare_parts(session) -> tuple[str, str]:
     """(markdown, HTML of the K difference): the page shows the matrix as an HTML table that fits."""
-    text, d0, d1 = _compare(session)
+    return _parts(*_of(session))
+
+
+def _parts(loaded, diff, current, design) -> tuple[str, str]:
+    text, d0, d1 = _compare(loaded, diff, current, design)
     if d0 is None:
         return text, ""
     dK = matrix_html(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
     return text, "<div><b>K current - K loaded</b></div>" + dK
 
 
-def _compare(session):
+def _compare(loaded, diff, current, design):
     """Current design against the loaded preset's file: changed fields (values, not log10),
     observer form, spectral radius, K difference."""
-    loaded = session.loaded
-    diff = session.diff_from_loaded()
     name = f"{loaded.meta.group}/{loaded.meta.name}"
-    form0, form1 = loaded.observer.form, session.current.observer.form
+    form0, form1 = loaded.observer.form, current.observer.form
     if not diff and form0 == form1:
         return f"The current design equals the loaded preset **{name}**.", None, None
     rows = "".join(f"|{BY_KEY[k].name} (`{k}`)|{a:.6g}|{b:.6g}|\n" for k, a, b in diff)
     if form0 != form1:
         rows += f"|observer form|{form0}|{form1}|\n"
-    d0, d1 = loaded.design(), session.design
+    d0, d1 = loaded.design(), design
     text = (
         f"Changed from **{name}** (its file):\n\n|field|loaded|current|\n|---|---|---|\n{rows}\n"
         f"spectral radius {d0.spectral_radius:.5f} -> {d1.spectral_radius:.5f}"
@@ -72,10 +81,10 @@ def _compare(session):
 
 
 class PresetsPanel:
-    def __init__(self, tab):
-        self.tab = tab
-        gui = tab.client.gui
-        self.store = tab.shared.store
+    def __init__(self, ctx: PanelContext):
+        self.ctx = ctx
+        gui = ctx.gui
+        self.store = ctx.store
         self.loaded = gui.add_markdown("")
         self.choice = gui.add_dropdown("preset", ("-",), initial_value="-")
         self.load = gui.add_button("Load")
@@ -84,7 +93,7 @@ class PresetsPanel:
         with gui.add_folder("Save as"):
             # Not the loaded preset's author and group: a modified design is the user's. The
             # page fills in the author and group this browser last saved with (on_identity).
-            meta = tab.session.loaded.meta
+            meta = ctx.loaded().meta
             self.name = gui.add_text("name", f"{meta.name}-tuned")
             self.group = gui.add_text("lab group", "", hint="your lab group, e.g. group-3")
             self.author = gui.add_text("author", "", hint="you: remembered by this browser")
@@ -107,7 +116,7 @@ class PresetsPanel:
 
     def on_design(self, design) -> None:
         """After every edit (tab.py): say in the "loaded" line once the design is modified."""
-        modified = self.tab.session.modified()
+        modified = self.ctx.modified()
         if modified != getattr(self, "_modified", None):
             self._modified = modified
             self.refresh()
@@ -120,18 +129,22 @@ class PresetsPanel:
             self.group.value = group
 
     def _notify(self, title: str, body: str, color: str | None = None) -> None:
-        self.tab.client.add_notification(title, body, color=color, auto_close_seconds=8.0)
+        self.ctx.notify(title, body, color)
+
+    def on_presets_changed(self) -> None:
+        """A tab saved a preset: the list on disk changed."""
+        self.refresh()
 
     def refresh(self) -> None:
         entries = self.store.entries()
         refs = tuple(f"{e.group}/{e.name}" for e in entries) or ("-",)
         current = self.choice.value
         self.choice.options = refs
-        m = self.tab.session.loaded.meta
+        m = self.ctx.loaded().meta
         mine = f"{m.group}/{m.name}"
         self.choice.value = current if current in refs else (mine if mine in refs else refs[0])
         self.listing.content = listing_markdown(entries)
-        mod = " - **modified** in this tab (not saved)" if self.tab.session.modified() else ""
+        mod = " - **modified** in this tab (not saved)" if self.ctx.modified() else ""
         self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}{mod}"
 
     # -- actions (pool threads) --------------------------------------------------------------
@@ -139,7 +152,7 @@ class PresetsPanel:
         ref = self.choice.value
         try:
             preset = self.store.load(ref)
-            self.tab.load(preset)
+            self.ctx.load(preset)
         except (presets_mod.PresetError, DesignError, ParameterError) as e:
             self._notify("Preset not loaded", str(e), "red")
             return
@@ -147,7 +160,7 @@ class PresetsPanel:
         self._notify("Preset loaded", ref, "green")
 
     def _on_save(self, event) -> None:
-        current = self.tab.session.current
+        current = self.ctx.preset()
         try:
             meta = presets_mod.PresetMeta(
                 name=self.name.value.strip(),
@@ -173,7 +186,7 @@ class PresetsPanel:
         except (OSError, UnicodeDecodeError, presets_mod.PresetError) as e:
             what = f"unreadable: {e}"
         ref = f"{preset.meta.group}/{preset.meta.name}"
-        gui = client.gui if client is not None else self.tab.client.gui
+        gui = client.gui if client is not None else self.ctx.gui
         with gui.add_modal(f"Overwrite {ref}?") as modal:
             gui.add_markdown(f"**{ref}** exists ({what}).\n\nReplace it with the current design?")
             yes = gui.add_button(f"Overwrite {ref}", color="red")
@@ -195,23 +208,22 @@ class PresetsPanel:
             return
         # The saved design is now the loaded preset of this tab (Compare and Reset refer to it),
         # and this browser remembers who saved it and for which group.
-        self.tab.saved_as(preset)
-        for tab in self.tab.shared.each_tab():  # presets on disk are shared: every tab's list changes
-            panel = tab.panels.get("Presets")
-            if panel is not None:
-                panel.refresh()
+        self.ctx.saved_as(preset)
+        self.ctx.presets_changed()  # presets on disk are shared: every tab's list changes
         verb = "overwritten" if overwrite else "saved"
         self._notify(f"Preset {verb}", f"{meta.group}/{meta.name} -> {path}", "green")
 
     def _on_compare(self, event) -> None:
-        self.comparison.content, self.comparison_k.content = compare_parts(self.tab.session)
+        current, design, _ = self.ctx.snapshot()
+        parts = _parts(self.ctx.loaded(), self.ctx.diff_from_loaded(), current, design)
+        self.comparison.content, self.comparison_k.content = parts
 
     def _on_upload(self, event) -> None:
         f = event.target.value
         try:
             text = f.content.decode("utf-8")
             preset = presets_mod.loads(text, path=f.name)
-            self.tab.load(preset)
+            self.ctx.load(preset)
         except UnicodeDecodeError:
             self._notify("Upload refused", f"{f.name}: expected a UTF-8 TOML preset file", "red")
             return
@@ -225,16 +237,16 @@ class PresetsPanel:
 
     def _on_download(self, event) -> None:
         which = event.target.value
-        current = self.tab.session.current
+        current, design, _ = self.ctx.snapshot()
         name = current.meta.name
         # save_immediately: the browser saves the file and the toast closes itself (viser's
         # default leaves a link in a toast that never closes, stacking over the 3D view).
-        send = self.tab.client.send_file_download
+        send = self.ctx.download
         if which == "Preset .toml":
             send(f"{name}.toml", presets_mod.dumps(current).encode("utf-8"), save_immediately=True)
             return
-        preset, author = self.tab.provenance()
-        gs = gs_mod.build(self.tab.session.design, preset=preset, author=author)
+        preset, author = self.ctx.provenance()
+        gs = gs_mod.build(design, preset=preset, author=author)
         if which == "GainSet .json":
             send(f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8"), save_immediately=True)
         else:
