@@ -78,7 +78,7 @@ def _rejected(raw, node, payload: bytes, code: str):
 def _subscribe(raw, node):
     st = TelemetryStream(node.name)
     st.set_identity("verified", Verifier(node._signer.public))  # believe what this node signed
-    st._subscriber = raw.declare_subscriber(node.keys.telemetry, st._on_sample)
+    st.listen(lambda cb: raw.declare_subscriber(node.keys.telemetry, cb))
     return st
 
 

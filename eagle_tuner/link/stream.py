@@ -101,6 +101,22 @@ class TelemetryStream:
         self._on_close: Callable[[], None] | None = None
         self._closed = False
 
+    # -- wiring (the owner: link/tuner.py, or a test with a raw session) -----------------------------
+    def listen(
+        self, declare: Callable[[Callable[[Any], None]], Any], *, on_close: Callable[[], None] | None = None
+    ) -> None:
+        """Start receiving: ``declare(callback)`` declares the Zenoh subscriber that feeds this
+        stream (e.g. ``lambda cb: session.declare_subscriber(key, cb)``). The stream owns it and
+        undeclares it on `close()`, then calls `on_close()`."""
+        if self._subscriber is not None:
+            raise RuntimeError(f"telemetry stream {self.name!r} already listens")
+        self._on_close = on_close
+        self._subscriber = declare(self._on_sample)
+
+    def on_spoof(self, callback: Callable[[], None] | None) -> None:
+        """Call `callback()` (Zenoh's thread: quick) whenever a sample fails its signature check."""
+        self._gate.on_spoof = callback
+
     # -- producer side (Zenoh's thread) --------------------------------------------------------------
     def set_identity(self, state: str, verifier: Verifier | None) -> None:
         """What the tuner learnt from the vehicle's info (link/tuner.py). Samples kept while the key was

@@ -575,7 +575,7 @@ class TunerClient:
         keys = Keys(self.prefix, check_vehicle_name(name))
         stream = TelemetryStream(name, capacity=capacity)
         # A failed signature may mean the vehicle restarted unseen: look again, at most once a second.
-        stream._gate.on_spoof = lambda: self._refresh_identity_soon(name, min_interval=1.0)
+        stream.on_spoof(lambda: self._refresh_identity_soon(name, min_interval=1.0))
         with self._lock:
             self._streams.append(stream)
             known = self._idents.get(name)
@@ -585,8 +585,10 @@ class TunerClient:
             # On a thread: this may be called from a Zenoh callback, where a blocking get could stall
             # the session. Until it answers (ms) the stream counts samples as unverified.
             self._refresh_identity_soon(name)
-        stream._subscriber = self.session.declare_subscriber(keys.telemetry, stream._on_sample)
-        stream._on_close = lambda: self._streams.remove(stream) if stream in self._streams else None
+        stream.listen(
+            lambda cb: self.session.declare_subscriber(keys.telemetry, cb),
+            on_close=lambda: self._streams.remove(stream) if stream in self._streams else None,
+        )
         return stream
 
 
