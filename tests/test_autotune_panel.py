@@ -1,11 +1,11 @@
-"""The auto-tune panel (eagle_tuner/app/panels_autotune.py) on a real viser server bound to 127.0.0.1."""
+"""The auto-tune panel (eagle_tuner/app/panels/autotune.py) on a real viser server bound to 127.0.0.1."""
 
 import numpy as np
 import pytest
 
 viser = pytest.importorskip("viser")
 
-from eagle_tuner.app.panels_autotune import build_autotune_panel  # noqa: E402
+from eagle_tuner.app.panels.autotune import build_autotune_panel  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
 from eagle_tuner.core.design import Weights  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""The model-fit panel (eagle_tuner/app/panels_fit.py) on a real viser server and a real MCAP file."""
+"""The model-fit panel (eagle_tuner/app/panels/fit.py) on a real viser server and a real MCAP file."""
 
 import os
 
@@ -8,7 +8,7 @@ import pytest
 viser = pytest.importorskip("viser")
 pytest.importorskip("eagle_tuner.link.recorder")
 
-from eagle_tuner.app.panels_fit import build_fit_panel  # noqa: E402
+from eagle_tuner.app.panels.fit import build_fit_panel  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
 from eagle_tuner.core.quaternion import from_rpy  # noqa: E402
 from eagle_tuner.link.messages import Telemetry  # noqa: E402

@@ -117,7 +117,7 @@ def test_the_fit_command_takes_a_firmware_log(tmp_path, capsys):
 @pytest.mark.skipif(not FLIGHTS.is_dir(), reason="../shared/flights not present")
 def test_the_fit_tab_takes_an_uploaded_firmware_log(eagle):
     viser = pytest.importorskip("viser")
-    from eagle_tuner.app.panels_fit import build_fit_panel
+    from eagle_tuner.app.panels.fit import build_fit_panel
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:

@@ -164,7 +164,7 @@ def _tls_context(options: AppOptions):
     return ctx
 
 
-#: Largest upload any control accepts (the Fit tab's MCAP is the big one: app/panels_fit.py). An
+#: Largest upload any control accepts (the Fit tab's MCAP is the big one: app/panels/fit.py). An
 #: upload declaring more is dropped before viser buffers any of it.
 MAX_UPLOAD_BYTES = 64 * 2**20
 

@@ -19,9 +19,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ._job import BackgroundJob
+from .._job import BackgroundJob
+from .context import PanelContext
 
-__all__ = ["AutotunePanel", "build_autotune_panel"]
+__all__ = ["AutotunePanel", "build_autotune_panel", "autotune_panel"]
 
 _PREVIEW_EVERY = 0.3  # s between preview re-simulations
 
@@ -87,7 +88,7 @@ class AutotunePanel:
 
     # -- what the buttons do ----------------------------------------------------------------------
     def spec(self):
-        from ..autotune import AxisSpec, Robustness, Spec
+        from ...autotune import AxisSpec, Robustness, Spec
 
         rp = dict(
             rise=float(self.rise_rp.value),
@@ -103,7 +104,7 @@ class AutotunePanel:
 
     def start(self) -> bool:
         """Start a search on the panel's thread; False if one is running or the inputs are bad."""
-        from ..autotune import AutotuneError, Evaluator
+        from ...autotune import AutotuneError, Evaluator
 
         with self._lock:
             if self._job.running:
@@ -164,7 +165,7 @@ class AutotunePanel:
 
     # -- the search thread --------------------------------------------------------------------------
     def _run(self, preset, spec, robust, method, budget) -> None:
-        from ..autotune import AutotuneError, autotune
+        from ...autotune import AutotuneError, autotune
 
         try:
             r = autotune(
@@ -272,4 +273,17 @@ def build_autotune_panel(
     """
     return AutotunePanel(
         gui, get_preset=get_preset, apply_weights=apply_weights, save_preset=save_preset, folder=folder
+    )
+
+
+def autotune_panel(ctx: PanelContext) -> AutotunePanel:
+    """The page's Auto-tune tab, built from its tab's PanelContext (panels/context.py): the tab's
+    current preset, Apply on top of the loaded preset (Compare and Reset still refer to the file,
+    issue 12 item 7), Save as into the shared preset store."""
+
+    def apply_weights(weights) -> None:
+        ctx.apply_preset(ctx.preset().with_value("control.Q", weights.Q).with_value("control.R", weights.R))
+
+    return AutotunePanel(
+        ctx.gui, get_preset=ctx.preset, apply_weights=apply_weights, save_preset=ctx.store.save
     )

@@ -22,10 +22,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
-from .text import clean
+from .._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
+from ..text import clean
+from .context import PanelContext
 
-__all__ = ["FitPanel", "build_fit_panel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
+__all__ = ["FitPanel", "build_fit_panel", "fit_panel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
 
 #: Largest MCAP accepted from the browser: an hour of 238 Hz telemetry records to about 200 MB
 #: uncompressed, far less with zstd; viser holds an upload in memory until it is complete.
@@ -38,8 +39,8 @@ def _fit_file(path: str, preset, vehicle):
     """The worker's job: load, fit, propose, draw (all of it in the limited process).
 
     The file is an .mcap recording (full rate) or a firmware .dat log (review.fitting.fit_file)."""
-    from ..fit import image, proposal
-    from ..review.fitting import fit_file
+    from ...fit import image, proposal
+    from ...review.fitting import fit_file
 
     r = fit_file(path, preset.params, vehicle=vehicle, fs=preset.control.fs)
     return r.flight.duration, r.flight.vehicle, r, proposal(r, preset), image(r)
@@ -224,4 +225,15 @@ def build_fit_panel(
         get_recording_path=get_recording_path,
         apply_preset=apply_preset,
         folder=folder,
+    )
+
+
+def fit_panel(ctx: PanelContext) -> FitPanel:
+    """The page's Fit tab, built from its tab's PanelContext (panels/context.py): the newest
+    recording of the tab's Vehicle panel, Apply on top of the loaded preset (as auto-tune's)."""
+    return FitPanel(
+        ctx.gui,
+        get_preset=ctx.preset,
+        get_recording_path=ctx.values.recording.get,
+        apply_preset=ctx.apply_preset,
     )
