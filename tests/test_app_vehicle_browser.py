@@ -225,10 +225,10 @@ def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     if node.airframe.armed:
         _set_armed(page, app, False)
     ids = []
-    for value in ("2.5", "3"):  # two designs: Q roll 10^2.5, then 10^3
+    for value in ("316", "1000"):  # two designs: Q roll 316, then 1000 (typed as values, Tune tab)
         page.get_by_role("tab", name="Tune", exact=True).click()
-        type_value(page, _uuid(tab.tuning.handles["control.Q[0]"]), value)
-        wait_for(lambda v=value: tab.session.values()["control.Q[0]"] == pytest.approx(10 ** float(v)), 10.0)
+        type_value(page, _uuid(tab.tuning.typed["control.Q[0]"]), value)
+        wait_for(lambda v=value: tab.session.values()["control.Q[0]"] == pytest.approx(float(v)), 10.0)
         page.get_by_role("tab", name="Vehicle", exact=True).click()
         gid = vehicle.gainset()["id"]
         page.get_by_role("button", name="Push current design…").click()

@@ -115,7 +115,7 @@ def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
 def test_q_roll_1e6_is_not_fine_and_the_push_dialog_asks_for_confirmation(app, page_and_tab):
     page, tab = page_and_tab
     page.get_by_role("tab", name="Tune", exact=True).click()
-    type_value(page, _uuid(tab.tuning.handles["control.Q[0]"]), "6")  # log10: Q roll = 1e6 (pitch linked)
+    type_value(page, _uuid(tab.tuning.typed["control.Q[0]"]), "1000000")  # Q roll = 1e6 (pitch linked)
     wait_for(lambda: tab.session.values()["control.Q[0]"] == pytest.approx(1e6), 10.0)
     wait_for(lambda: tab.session.preview.source == "nonlinear", 10.0)
     p = tab.session.preview
