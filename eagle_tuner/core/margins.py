@@ -51,9 +51,9 @@ def _frequency_response(A, B, C, D_feed, z):
     return C[None] @ X + (D_feed if D_feed is not None else 0.0)
 
 
-def _channel(l: np.ndarray, f: np.ndarray) -> ChannelMargins:
-    mag = np.abs(l)
-    phase = np.unwrap(np.angle(l))
+def _channel(loop_tf: np.ndarray, f: np.ndarray) -> ChannelMargins:
+    mag = np.abs(loop_tf)
+    phase = np.unwrap(np.angle(loop_tf))
     gm = math.inf
     for i in range(len(f) - 1):
         # Crossings of -180 degrees (mod 360) of the unwrapped phase.
@@ -80,7 +80,30 @@ def _channel(l: np.ndarray, f: np.ndarray) -> ChannelMargins:
 
 
 def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
-    """Margins of `design` (a core.design.Design) for the ``state`` or ``observer`` loop."""
+    """Margins of `design` (a core.design.Design) for the ``state`` or ``observer`` loop.
+
+    Parameters
+    ----------
+    design : Design
+        Its Ad, Bd, Cd, K, L and fs (Hz); the loop is broken at the plant input u.
+    loop : {"state", "observer"}
+        "state": u = -K x with the true state (LQR loop); "observer": the loop as flown, through
+        the Kalman observer and the sensors y = Cd x of (2.16).
+    points : int
+        Number of log-spaced frequencies from fs / 1e4 to just below Nyquist (Hz).
+
+    Returns
+    -------
+    Margins
+        Per channel the classical gain margin (dB), phase margin (deg), crossover (Hz) and delay
+        margin (ms); the disk margin alpha = min sigma_min(I + L) with the simultaneous gain range
+        (dB) and phase tolerance (deg) it guarantees.
+
+    Raises
+    ------
+    ValueError
+        If `loop` is neither "state" nor "observer".
+    """
     Ad, Bd, Cd, K = design.Ad, design.Bd, design.Cd, design.K
     fs = design.fs
     f = np.logspace(math.log10(fs / 1e4), math.log10(fs / 2 * 0.999), points)
@@ -97,10 +120,10 @@ def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
         Lz = Cz @ Pz
     else:
         raise ValueError(f"loop = {loop!r}: expected 'state' or 'observer'")
-    I = np.eye(3)[None]
-    S = np.linalg.inv(I + Lz)
+    eye = np.eye(3)[None]
+    S = np.linalg.inv(eye + Lz)
     chans = tuple(_channel(1.0 / S[:, j, j] - 1.0, f) for j in range(3))
-    alpha = float(np.min(np.linalg.svd(I + Lz, compute_uv=False)[:, -1]))
+    alpha = float(np.min(np.linalg.svd(eye + Lz, compute_uv=False)[:, -1]))
     a = min(alpha, 0.999999)
     gain = (20 * math.log10(1 / (1 + a)), 20 * math.log10(1 / (1 - a)))
     phase = math.degrees(2 * math.asin(min(a / 2, 1.0)))

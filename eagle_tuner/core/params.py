@@ -200,7 +200,21 @@ class Derived:
 
 
 def derive(p: Parameters) -> Derived:
-    """Derived constants (2.2), (2.4), (2.7) of the seed from the physical parameters."""
+    """Derived constants (2.2), (2.4), (2.7) of the seed from the physical parameters.
+
+    Parameters
+    ----------
+    p : Parameters
+        Airframe (mass kg, arm m, inertia kg m^2), propeller (diameter m, thrust and power
+        coefficients) and motor (voltages V, Kv rpm/V, time constant s), SI units.
+
+    Returns
+    -------
+    Derived
+        k1 (rev/s per unit input) (2.2a), k2 (1/s) (2.2b), k3 (1/s^2 per rev/s) (2.2c-e), k4 (rad
+        per rev) (2.2f-g), the hover speed n_h (rev/s) (2.4), Gamma_n (rad/s^2 per rev/s) and
+        Gamma_u (rad/s^2 per unit input) (2.7), inertia (kg m^2).
+    """
     a, pr, m = p.airframe, p.propeller, p.motor
     N, D = float(a.motors), pr.diameter
     k1 = (m.V_max - m.V_min) / 60.0 * m.Kv
@@ -249,10 +263,29 @@ class Parameters:
 
     @property
     def derived(self) -> Derived:
+        """The model constants (2.2), (2.4), (2.7) of this plant, computed once at construction."""
         return self.__dict__["_derived"]
 
     def replace(self, key: str, value: Any) -> Parameters:
-        """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result."""
+        """A copy with one field changed, by dotted name (``"motor.tau"``); validates the result.
+
+        Parameters
+        ----------
+        key : str
+            "section.field" with section airframe, propeller or motor.
+        value : object
+            The new value, in the field's unit (kg, m, kg m^2, s, V, rpm/V, ...).
+
+        Returns
+        -------
+        Parameters
+            The copy (this one is unchanged).
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) on an unknown key or a value out of the field's range.
+        """
         section, _, name = key.partition(".")
         if section not in _SECTIONS or not name:
             raise ParameterError(key, value, f"a key of the form section.field with section in {_SECTIONS}")
@@ -263,12 +296,36 @@ class Parameters:
         return dataclasses.replace(self, **{section: dataclasses.replace(sub, **{name: value})})
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
-        """Sections as plain dicts (None for the modelled inertias); inverse of `from_dict`."""
+        """Sections as plain dicts (None for the modelled inertias); inverse of `from_dict`.
+
+        Returns
+        -------
+        dict of str to dict
+            {"airframe": {...}, "propeller": {...}, "motor": {...}}, SI units.
+        """
         return {s: dataclasses.asdict(getattr(self, s)) for s in _SECTIONS}
 
     @classmethod
     def from_dict(cls, data: dict[str, dict[str, Any]], *, where: str = "") -> Parameters:
-        """Build from sections of plain values; unknown keys raise ParameterError (never dropped)."""
+        """Build from sections of plain values; unknown keys raise ParameterError (never dropped).
+
+        Parameters
+        ----------
+        data : dict of str to dict
+            Sections airframe, propeller, motor (each optional: defaults fill in), SI units.
+        where : str
+            Prefix for the field names in errors (e.g. a preset file's section).
+
+        Returns
+        -------
+        Parameters
+            The validated plant.
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) on an unknown key or a value out of range.
+        """
         kinds = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
         parts = {}
         for s, kind in kinds.items():
