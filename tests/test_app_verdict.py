@@ -79,7 +79,7 @@ def _seconds(cell: str) -> float:
 def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
     page, tab = page_and_tab
     page.get_by_role("tab", name="Auto-tune", exact=True).click()
-    page.get_by_text("Auto-tune", exact=True).last.click()  # open the folder
+    # The folder is open by default (a collapsed tab looked empty): clicking its title would close it.
     panel = tab.panels["Auto-tune"]
     type_value(page, _uuid(panel.max_time), "60")
     wait_for(lambda: panel.max_time.value == 60.0, 10.0)
