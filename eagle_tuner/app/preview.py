@@ -118,7 +118,7 @@ class NonlinearPreview:
         self.scenario = self.named.scenario
         self.options = self.named.options
         self.band_sets = band_sets
-        self._cache = None  # (params, plants) of the last band
+        self._cache: tuple | None = None  # (params, plants) of the last band
 
     def plants(self, params):
         """The plant set (Parameters) the band flies for `params`: kept while the airframe is unchanged."""
