@@ -211,10 +211,8 @@ def uplot_state(page, uuid: str) -> dict | None:
 
 
 def handle_id(handle) -> str:
-    """viser's id of a GUI control on the page (websocket messages, DOM ids): read through the app's
-    one fence around viser's internals (app/_viser_private.py) where it exists."""
-    try:
-        from eagle_tuner.app._viser_private import element_id
-    except ImportError:  # before that module: viser 1.1.1 keeps the id on the handle's private state
-        return handle._impl.uuid
+    """viser's id of a GUI control on the page (websocket messages, DOM ids), read through the
+    app's one fence around viser's internals (app/_viser_private.py)."""
+    from eagle_tuner.app._viser_private import element_id
+
     return element_id(handle)
