@@ -1,9 +1,104 @@
-"""Session-wide test settings: audit logs (link/audit.py) go to a temporary folder, never to the
-user's ~/.local/share, also for the processes the tests start (they inherit the environment)."""
+"""Shared fixtures of the test suite: the page helpers (tests/browser_helpers.py) as fixtures, so a
+test asks for what it needs by name instead of importing a helper module by its path.
+
+- `wait_for(predicate, timeout_s)`: poll until `predicate()` is truthy; its value, or TimeoutError.
+- `viser_socket(port)`: a headless "browser" on viser's websocket (browser_helpers.ViserSocket),
+  closed when the test ends.
+- `chromium`: a fresh headless Chromium context (skipped when /usr/bin/chromium is missing).
+- `handle_id(handle)`: the id viser gives a GUI control on the page (for the websocket and DOM).
+- `panel_context(client, session, **fields)`: a PanelContext (app/panels/context.py) on a viser
+  client without a Tab, for building one panel alone; notifications are kept in `.notes`.
+
+Session-wide: audit logs (link/audit.py) go to a temporary folder, never to the user's
+~/.local/share, also for the processes the tests start (they inherit the environment).
+"""
+
+from __future__ import annotations
 
 import os
 
+import browser_helpers
 import pytest
+
+
+@pytest.fixture()
+def wait_for():
+    return browser_helpers.wait_for
+
+
+@pytest.fixture()
+def viser_socket():
+    socks = []
+
+    def connect(port: int) -> browser_helpers.ViserSocket:
+        s = browser_helpers.ViserSocket(port)
+        socks.append(s)
+        return s
+
+    yield connect
+    for s in socks:
+        s.close()
+
+
+@pytest.fixture()
+def chromium():
+    if not browser_helpers.have_chromium():
+        pytest.skip(f"{browser_helpers.CHROMIUM} is missing")
+    with browser_helpers.chromium_context() as ctx:
+        yield ctx
+
+
+@pytest.fixture()
+def handle_id():
+    return browser_helpers.handle_id
+
+
+class _Notes(list):
+    """(title, body) of every notification a context's panel gave."""
+
+    def __call__(self, title, body, **_kw) -> None:
+        self.append((title, body))
+
+
+@pytest.fixture()
+def panel_context(tmp_path):
+    from eagle_tuner.app.panels.context import PanelContext, TabValues
+    from eagle_tuner.app.server import AppOptions
+    from eagle_tuner.core import presets
+
+    def make(client, session, **fields) -> PanelContext:
+        notes = _Notes()
+        base = dict(
+            gui=client.gui,
+            scene=client.scene,
+            client=client,
+            client_id=client.client_id,
+            options=AppOptions(scene_fps=0.0),
+            store=presets.PresetStore(tmp_path / "presets"),
+            snapshot=session.snapshot,
+            loaded=lambda: session.loaded,
+            modified=session.modified,
+            diff_from_loaded=session.diff_from_loaded,
+            saved_as=session.saved_as,
+            load=session.load,
+            apply_preset=session.apply,
+            provenance=lambda: (session.loaded.meta.name, session.loaded.meta.author),
+            hub=lambda: None,
+            live=lambda: None,
+            scene_held=lambda: False,
+            scene_source=lambda: None,
+            atomic=client.atomic,
+            download=client.send_file_download,
+            presets_changed=lambda: None,
+            add_notification=notes,
+            values=TabValues(),
+        )
+        base.update(fields)
+        ctx = PanelContext(**base)
+        object.__setattr__(ctx, "notes", base["add_notification"])  # the test reads what was said
+        return ctx
+
+    return make
 
 
 @pytest.fixture(autouse=True, scope="session")

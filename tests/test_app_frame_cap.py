@@ -6,7 +6,7 @@ import contextlib
 import time
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, wait_for
+from browser_helpers import chromium_context, handle_id, have_chromium, open_app, wait_for
 
 from eagle_tuner.app.frame_cap import CAP_CHOICES, parse_cap
 from eagle_tuner.app.server import AppOptions, start_app
@@ -151,7 +151,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         ) + len(review_inputs)
         # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
-        box = field_input(page, tab.tuning.typed["control.Q[0]"]._impl.uuid)  # committed on Enter
+        box = field_input(page, handle_id(tab.tuning.typed["control.Q[0]"]))  # committed on Enter
         for n, log_q in enumerate((2.3, 2.6)):
             text = f"{10**log_q:g}"
             k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', text).design.K[0, 0]:.4g}"
@@ -179,7 +179,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         # An edit the server does not answer with a design (the roll reference moves the ghost) holds nothing.
         page.get_by_role("tab", name="Fly").click()
         held0 = page.evaluate("() => window.__eagleFrameCap.held")
-        field_input(page, tab.panels["Fly"].sliders[0]._impl.uuid).fill("5")
+        field_input(page, handle_id(tab.panels["Fly"].sliders[0])).fill("5")
         wait_for(lambda: tab.panels["Fly"].sliders[0].value == 5.0, 10.0)
         assert not page.evaluate("() => window.__eagleFrameCap.holding()")
         assert page.evaluate("() => window.__eagleFrameCap.held") == held0

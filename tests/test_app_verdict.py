@@ -9,7 +9,7 @@ once); and Q roll = 1e6 swung the preview by tens of degrees while the push dial
 from __future__ import annotations
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, type_value, wait_for
+from browser_helpers import chromium_context, handle_id, have_chromium, open_app, type_value, wait_for
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -56,7 +56,7 @@ def _shown(page, text: str, timeout_s: float = 10.0) -> None:
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return handle_id(h)  # viser's id, read through the app's fence around its internals
 
 
 def _tune_table(page) -> dict[str, dict[str, str]]:
@@ -79,7 +79,7 @@ def _seconds(cell: str) -> float:
 def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
     page, tab = page_and_tab
     page.get_by_role("tab", name="Auto-tune", exact=True).click()
-    page.get_by_text("Auto-tune", exact=True).last.click()  # open the folder
+    # The folder is open by default (a collapsed tab looked empty): clicking its title would close it.
     panel = tab.panels["Auto-tune"]
     type_value(page, _uuid(panel.max_time), "60")
     wait_for(lambda: panel.max_time.value == 60.0, 10.0)
@@ -115,7 +115,7 @@ def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
 def test_q_roll_1e6_is_not_fine_and_the_push_dialog_asks_for_confirmation(app, page_and_tab):
     page, tab = page_and_tab
     page.get_by_role("tab", name="Tune", exact=True).click()
-    type_value(page, _uuid(tab.tuning.handles["control.Q[0]"]), "6")  # log10: Q roll = 1e6 (pitch linked)
+    type_value(page, _uuid(tab.tuning.typed["control.Q[0]"]), "1000000")  # Q roll = 1e6 (pitch linked)
     wait_for(lambda: tab.session.values()["control.Q[0]"] == pytest.approx(1e6), 10.0)
     wait_for(lambda: tab.session.preview.source == "nonlinear", 10.0)
     p = tab.session.preview

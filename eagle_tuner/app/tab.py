@@ -22,6 +22,7 @@ from . import drafts, frame_cap, typed
 from ._viser_private import element_id
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY
+from .panels.context import PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
 
@@ -80,9 +81,15 @@ class Tab:
         typed.install(
             client, self.tuning.text_ids(), self.tuning.slider_ids(), keep_in_view=("Preview step",)
         )
+        self.values = TabValues()  #: what one panel publishes for the others (panels/context.py)
+        self.context = self._context()
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
-                self.panels[name] = builder(self)
+                # A panel gets the context, never this tab (panels/context.py); the not yet
+                # converted ones (marked by panels/__init__.py) still get the tab.
+                self.panels[name] = (
+                    builder(self) if getattr(builder, "wants_tab", False) else builder(self.context)
+                )
         inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
         for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
             ids = getattr(panel, "answer_ids", None)
@@ -95,6 +102,45 @@ class Tab:
         self._identity = gui.add_text("browser tab", "", visible=False)
         self._identity.on_update(self._on_identity)
         drafts.install_identity(client, element_id(self._identity))
+
+    def _context(self) -> PanelContext:
+        client, shared = self.client, self.shared
+        return PanelContext(
+            gui=client.gui,
+            scene=client.scene,
+            client=client,
+            client_id=client.client_id,
+            options=shared.options,
+            store=shared.store,
+            snapshot=self.session.snapshot,
+            loaded=lambda: self.session.loaded,
+            modified=self.session.modified,
+            diff_from_loaded=self.session.diff_from_loaded,
+            saved_as=self.saved_as,
+            load=self.load,
+            apply_preset=self.apply_preset,
+            provenance=self.provenance,
+            hub=lambda: shared.link,
+            live=lambda: self.live,
+            scene_held=self.scene_held,
+            scene_source=self.scene_source,
+            atomic=client.atomic,
+            download=client.send_file_download,
+            presets_changed=self._presets_changed,
+            add_notification=client.add_notification,
+            values=self.values,
+        )
+
+    def _presets_changed(self) -> None:
+        """Presets on disk are shared: every tab's panels hear that they changed."""
+        for tab in self.shared.each_tab():
+            tab.on_presets_changed()
+
+    def on_presets_changed(self) -> None:
+        for panel in self.panels.values():
+            hook = getattr(panel, "on_presets_changed", None)
+            if hook is not None:
+                hook()
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
@@ -364,9 +410,7 @@ class Tab:
                 from .live import LiveSim
 
                 self.live = LiveSim(self.shared.sim, self.session.design, seed=self.client.client_id)
-                fly = self.panels.get("Fly")
-                if fly is not None:
-                    self.live.set_reference(fly.q_ref)
+                self.live.set_reference(self.values.reference.get())
             self.tuning.warming.content = "" if error is None else f"⚠️ warm-up failed: {error}"
             for panel in self.panels.values():
                 hook = getattr(panel, "on_ready", None)
@@ -377,9 +421,10 @@ class Tab:
         """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
         if self.closed:
             return
-        panel = self.panels.get("Vehicle")
-        if panel is not None:
-            panel.on_link_event(kind, name, data)
+        for panel in list(self.panels.values()):
+            hook = getattr(panel, "on_link_event", None)
+            if hook is not None:
+                hook(kind, name, data)
 
     def scene_source(self):
         """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has

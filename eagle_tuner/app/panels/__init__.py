@@ -1,41 +1,28 @@
-"""Panels besides tuning, one module each; `extra_panels()` lists (tab title, builder(tab))."""
+"""The page's panels besides tuning, one module each; `extra_panels()` lists (tab title, builder(ctx)).
+
+Every builder takes the tab's `PanelContext` (panels/context.py), never the tab.
+"""
 
 from __future__ import annotations
 
-__all__ = ["extra_panels"]
+from .context import PanelContext
+
+__all__ = ["extra_panels", "PanelContext"]
 
 
-def _autotune(tab):
-    from ..panels_autotune import build_autotune_panel
+def _legacy(builder):
+    """A panel not yet on the contract: built from the tab (until its owner's work lands)."""
 
-    def current():
-        return tab.session.snapshot()[0]
+    def build(tab):
+        return builder(tab)
 
-    def apply_weights(weights):
-        # Applied on top of the loaded preset, not loaded as a new one: Compare and Reset still
-        # refer to the file (issue 12 item 7).
-        tab.apply_preset(current().with_value("control.Q", weights.Q).with_value("control.R", weights.R))
-
-    return build_autotune_panel(
-        tab.client.gui,
-        get_preset=current,
-        apply_weights=apply_weights,
-        save_preset=lambda preset: tab.shared.store.save(preset),
-    )
-
-
-def _fit(tab):
-    from ..panels_fit import build_fit_panel
-
-    return build_fit_panel(
-        tab.client.gui,
-        get_preset=lambda: tab.session.snapshot()[0],
-        get_recording_path=lambda: getattr(tab.panels.get("Vehicle"), "last_recording", None),
-        apply_preset=tab.apply_preset,  # on top of the loaded preset, as auto-tune's weights
-    )
+    build.wants_tab = True  # type: ignore[attr-defined]
+    return build
 
 
 def extra_panels():
+    from .autotune import autotune_panel
+    from .fit import fit_panel
     from .fly import FlyPanel
     from .presets import PresetsPanel
     from .review import ReviewPanel
@@ -45,7 +32,7 @@ def extra_panels():
         ("Fly", FlyPanel),
         ("Vehicle", VehiclePanel),
         ("Presets", PresetsPanel),
-        ("Auto-tune", _autotune),
-        ("Fit", _fit),
-        ("Review", ReviewPanel),
+        ("Auto-tune", autotune_panel),
+        ("Fit", fit_panel),
+        ("Review", _legacy(ReviewPanel)),
     ]
