@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core.presets import Preset, PresetStore
+from .frame_cap import CapMode
 from .preview import linear_step
 
 __all__ = ["AppOptions", "AppHandle", "start_app"]
@@ -34,7 +35,7 @@ class AppOptions:
     live_sim: bool = True  #: run a live simulation per tab
     scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
     #: the browser's 3D frame cap (app/frame_cap.py): "auto" (30 fps on a GPU-less renderer), "off", or fps
-    frame_cap: str | int = "auto"
+    frame_cap: CapMode = "auto"
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
     allow_remote: bool = False  #: allow non-loopback Zenoh endpoints in `connect`
     #: a json5 Zenoh config for the tuner's session (lab logins, TLS: docs/lab/tuner.json5)

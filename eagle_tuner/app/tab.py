@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from ..core.design import DesignError
 from ..core.params import ParameterError
@@ -25,6 +26,9 @@ from .fields import BY_KEY
 from .panels.context import PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
+
+if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
+    from .live import LiveSim
 
 __all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
@@ -61,7 +65,7 @@ class Tab:
         # pixels to render, which is what a frame costs in a browser without a GPU (bench_app.py).
         gui.main_panel.dock_right()
         self.tabs = gui.add_tab_group()
-        self.live = None
+        self.live: LiveSim | None = None
         self.scene = None
         self.panels = {}
         with self.tabs.add_tab("Tune"):
@@ -306,6 +310,7 @@ class Tab:
             current = self.session.current
             if not update.ok:
                 err = update.error
+                assert err is not None, "a refused update carries its error"
                 # Put the field back to the last valid value in every view of it, say why at the
                 # field and in a notification.
                 key = edited if edited in BY_KEY else err.field

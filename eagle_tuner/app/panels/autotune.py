@@ -16,11 +16,15 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._job import BackgroundJob
 from .context import PanelContext
+
+if TYPE_CHECKING:  # the search itself is imported when a run starts
+    from ...autotune import AutotuneResult, Evaluator
 
 __all__ = ["AutotunePanel", "build_autotune_panel", "autotune_panel"]
 
@@ -32,9 +36,9 @@ class AutotunePanel:
         self,
         gui,
         *,
-        get_preset: Callable[[], object],
+        get_preset: Callable[[], Any],
         apply_weights: Callable[[object], None],
-        save_preset: Callable[[object], object] | None = None,
+        save_preset: Callable[..., object] | None = None,
         folder: str = "Auto-tune",
     ):
         self.gui = gui
@@ -45,8 +49,8 @@ class AutotunePanel:
         self._job = BackgroundJob("autotune-panel")
         self._stop = threading.Event()
         self._last_preview = 0.0
-        self._evaluator = None
-        self.result = None
+        self._evaluator: Evaluator | None = None
+        self.result: AutotuneResult | None = None
         self.error: str | None = None
         with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
             gui.add_markdown("Limits for 10 deg steps, worst case over the plants when robust.")

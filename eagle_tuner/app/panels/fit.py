@@ -19,6 +19,7 @@ import os
 import tempfile
 import threading
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,7 @@ class FitPanel:
         *,
         get_preset: Callable[[], object],
         get_recording_path: Callable[[], object],
-        apply_preset: Callable[[object], None] | None = None,
+        apply_preset: Callable[[Any], object] | None = None,
         folder: str = "Model fit",
     ):
         self.gui = gui

@@ -50,7 +50,7 @@ class FlyPanel:
         # A browser without a GPU renders every pose change in software (~50-100 ms a frame here):
         # the user can trade animation smoothness for a snappier panel.
         fps = ctx.options.scene_fps
-        choices = ("0", "5", "10", "20", "30", "60")
+        choices: tuple[str, ...] = ("0", "5", "10", "20", "30", "60")
         self.rate = gui.add_dropdown(
             "scene updates (Hz)",
             choices if f"{fps:g}" in choices else choices + (f"{fps:g}",),

@@ -12,6 +12,7 @@ handles and renders; `Tab` decides what a change means.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from .._viser_private import element_id
 from ..bryson import BRYSON
@@ -70,9 +71,9 @@ class TuningPanel:
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
         self.draft = gui.add_markdown("")  # modified from which preset; kept across a reload
-        self.handles: dict[str, object] = {}
-        self.typed: dict[str, object] = {}
-        self.bryson: dict[str, object] = {}
+        self.handles: dict[str, Any] = {}  # viser slider / number handles by key
+        self.typed: dict[str, Any] = {}  # viser text handles by key
+        self.bryson: dict[str, Any] = {}  # viser text handles by key
         self.link = None
         for group in ("weights", "observer", "airframe", "motor", "propeller", "sampling"):
             with gui.add_folder(_TITLES[group], expand_by_default=group == "weights"):
