@@ -376,7 +376,7 @@ def _good(k, **over):
         (_good(5, seq=[5]), "eagle/sim-1/telemetry[5].seq"),
         (_good(5, seq=1e30), "eagle/sim-1/telemetry[5].seq"),
         (_good(5, seq=10**400), "eagle/sim-1/telemetry[5].seq"),
-        (_good(5, u=[10**400, 0, 0]), "u"),
+        (_good(5, u=[10**400, 0, 0]), "eagle/sim-1/telemetry[5].u"),
     ],
     ids=["deep-json", "seq-string", "seq-list", "seq-1e30", "seq-400-digits", "u-400-digits"],
 )

@@ -27,12 +27,16 @@ stream reader, chunk by chunk, under bounds (a file is untrusted input, e.g. a p
 from __future__ import annotations
 
 import io
-import json
 import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import zstandard
+from mcap.records import Channel, Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from ..protocol.messages import MessageError, decode, telemetry_fields
 
 __all__ = [
     "FitError",
@@ -193,9 +197,6 @@ class _Budget:
 
 def _inflate(chunk, budget: _Budget, path: str) -> list:
     """The records of one chunk, decompressed through a bounded stream (module doc)."""
-    from mcap.records import Chunk
-    from mcap.stream_reader import breakup_chunk
-
     size = chunk.uncompressed_size
     if size > MAX_CHUNK_BYTES or size > budget.left:
         raise FitError(
@@ -205,8 +206,6 @@ def _inflate(chunk, budget: _Budget, path: str) -> list:
             f"{MAX_CHUNK_BYTES >> 20} MiB (a chunk declares {size} bytes: refused before inflating it)",
         )
     if chunk.compression == "zstd":
-        import zstandard
-
         try:
             with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as r:
                 data = r.read(size + 1)  # never more than declared (+1 to see a lie)
@@ -232,9 +231,6 @@ def _inflate(chunk, budget: _Budget, path: str) -> list:
 
 def _records(f, path: str, budget: _Budget, notes: list[str]):
     """Every record of the file, chunks opened under the budget; a cut-short file ends with a note."""
-    from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader
-
     reader = StreamReader(f, emit_chunks=True, record_size_limit=MAX_CHUNK_BYTES + (1 << 16))
     it = iter(reader.records)
     while True:
@@ -251,22 +247,17 @@ def _records(f, path: str, budget: _Budget, notes: list[str]):
             yield rec
 
 
-def _telemetry_row(obj: Any, where: str) -> dict:
-    """The fields a fit uses, checked (seq an integer) or a FitError naming the message and field."""
-    if not isinstance(obj, dict) or obj.get("schema") != "eagle.telemetry/1":
-        raise FitError(
-            f"{where}.schema", obj.get("schema") if isinstance(obj, dict) else obj, "eagle.telemetry/1"
-        )
-    row = {}
-    for k in ("seq", "t", "u", "q", "w", "n_hat"):
-        if k not in obj:
-            raise FitError(f"{where}.{k}", None, "present (eagle.telemetry/1)")
-        row[k] = obj[k]
-    seq = row["seq"]
-    if type(seq) is not int or not 0 <= seq < _INT64:
-        raise FitError(f"{where}.seq", seq, "an integer in [0, 2^63)")
-    row["armed"] = obj.get("armed") is True
-    return row
+#: What a fit reads of each ``eagle.telemetry/1`` message (protocol.messages checks each by its rule).
+_FIT_FIELDS = ("seq", "t", "u", "q", "w", "n_hat", "armed")
+
+
+def _telemetry_row(data: bytes, where: str) -> dict:
+    """The fields a fit uses, by the protocol's rules, or a FitError naming the message and field."""
+    try:
+        return telemetry_fields(decode(data, field=where, max_bytes=MAX_MESSAGE_BYTES), _FIT_FIELDS)
+    except MessageError as e:
+        field = where if e.field in (where, "payload") else f"{where}.{e.field}"
+        raise FitError(field, e.value, e.expected) from None
 
 
 def load_mcap(
@@ -282,8 +273,6 @@ def load_mcap(
     armed_only: keep the longest stretch of consecutive armed samples (on the ground the motors are
     off and the model, deviations from hover, does not hold). max_bytes: decompressed bytes at most.
     """
-    from mcap.records import Channel, Message
-
     path = os.fspath(path)
     rows: dict[str, list[dict]] = {}
     notes: list[str] = []
@@ -314,13 +303,7 @@ def load_mcap(
                 count += 1
                 if count > MAX_MESSAGES:
                     raise FitError("recording", path, f"at most {MAX_MESSAGES} telemetry messages")
-                try:
-                    obj = json.loads(rec.data)
-                except (ValueError, UnicodeDecodeError, RecursionError) as e:
-                    raise FitError(
-                        where, bytes(rec.data[:40]), f"a JSON object ({type(e).__name__})"
-                    ) from None
-                rows.setdefault(parts[1], []).append(_telemetry_row(obj, where))
+                rows.setdefault(parts[1], []).append(_telemetry_row(rec.data, where))
     except OSError as e:
         raise FitError("recording", path, f"a readable MCAP file ({e.strerror})") from None
     except FitError:

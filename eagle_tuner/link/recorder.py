@@ -23,7 +23,10 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-from .messages import Telemetry
+from mcap.writer import CompressionType, Writer
+
+from ..protocol.messages import TELEMETRY, Telemetry
+from ..protocol.schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
 
 __all__ = ["Recorder", "RecordError", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
 
@@ -62,91 +65,6 @@ def _json_bytes(obj: Any) -> bytes:
         raise RecordError("message", type(obj).__name__, f"strict JSON ({type(e).__name__})") from None
 
 
-_VEC = lambda n: {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}  # noqa: E731
-_MATRIX = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
-
-TELEMETRY_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "eagle.telemetry/1",
-    "type": "object",
-    "properties": {
-        "schema": {"const": "eagle.telemetry/1"},
-        "vehicle": {"type": "string"},
-        "seq": {"type": "integer"},
-        "t": {"type": "number", "description": "vehicle clock, s"},
-        "q": {**_VEC(4), "description": "attitude quaternion (w, x, y, z)"},
-        "w": {**_VEC(3), "description": "body rates, rad/s"},
-        "n_hat": {**_VEC(3), "description": "estimated motor-speed deviations, rps"},
-        "u": {**_VEC(3), "description": "command after saturation"},
-        "q_ref": {**_VEC(4), "description": "reference quaternion (w, x, y, z)"},
-        "gains_id": {"type": "string"},
-        "armed": {"type": "boolean"},
-        "thrust": {"type": "number"},
-        "stamp": {"type": "number", "description": "vehicle Unix time at publication, s"},
-        "recv": {"type": "number", "description": "tuner Unix time at reception, s"},
-        "missed": {"type": "integer"},
-        "saturated": {"type": "boolean"},
-    },
-    "required": [
-        "schema",
-        "vehicle",
-        "seq",
-        "t",
-        "q",
-        "w",
-        "n_hat",
-        "u",
-        "q_ref",
-        "gains_id",
-        "armed",
-        "thrust",
-    ],
-}
-
-GAINS_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "eagle.gains/1",
-    "type": "object",
-    "properties": {
-        "schema": {"const": "eagle.gains/1"},
-        "id": {"type": "string"},
-        "fs": {"type": "number"},
-        "Ad": _MATRIX,
-        "Bd": _MATRIX,
-        "Cd": _MATRIX,
-        "K": _MATRIX,
-        "L": _MATRIX,
-        "observer": {"enum": ["predictor", "current"]},
-        "u_max": _VEC(3),
-        "allow_in_flight": {"type": "boolean"},
-    },
-    "required": ["schema", "id", "fs", "Ad", "Bd", "Cd", "K", "L", "observer", "u_max"],
-}
-
-
-def telemetry_dict(tm: Telemetry) -> dict:
-    d = {
-        "schema": "eagle.telemetry/1",
-        "vehicle": tm.vehicle,
-        "seq": tm.seq,
-        "t": tm.t,
-        "q": list(tm.q),
-        "w": list(tm.w),
-        "n_hat": list(tm.n_hat),
-        "u": list(tm.u),
-        "q_ref": list(tm.q_ref),
-        "gains_id": tm.gains_id,
-        "armed": tm.armed,
-        "thrust": tm.thrust,
-        "recv": tm.recv,
-    }
-    for k in ("stamp", "missed", "saturated"):
-        v = getattr(tm, k)
-        if v is not None:
-            d[k] = v
-    return d
-
-
 class Recorder:
     """``with Recorder("flight.mcap", prefix="eagle") as rec: rec.write_telemetry(tm)``."""
 
@@ -158,8 +76,6 @@ class Recorder:
         flush_interval: float = 0.5,
         metadata: Mapping[str, str] | None = None,
     ):
-        from mcap.writer import CompressionType, Writer
-
         if not 0.01 <= flush_interval <= 1.0:
             raise ValueError(
                 f"flush_interval = {flush_interval!r}: expected (0.01, 1] s (a crash loses at most 1 s)"
@@ -179,7 +95,7 @@ class Recorder:
             self._writer.add_metadata("eagle_tuner", {str(k): str(v) for k, v in metadata.items()})
         self._schemas = {
             "telemetry": self._writer.register_schema(
-                "eagle.telemetry/1", "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode()
+                TELEMETRY, "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode()
             ),
             "gains": self._writer.register_schema(
                 "eagle.gains/1", "jsonschema", json.dumps(GAINS_SCHEMA).encode()
@@ -221,7 +137,7 @@ class Recorder:
         try:
             log_ns = _ns("recv", tm.recv or time.time())
             pub_ns = _ns("stamp", tm.stamp) if tm.stamp is not None else log_ns
-            data = _json_bytes(telemetry_dict(tm))
+            data = _json_bytes(tm.message())
         except RecordError as e:
             return self._skip(e)
         self._add(f"{self.prefix}/{tm.vehicle}/telemetry", "telemetry", data, log_ns, pub_ns)

@@ -33,6 +33,12 @@ from struct import error as struct_error
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+
+from ..protocol.messages import MessageError, decode, telemetry_fields
 
 __all__ = [
     "FlightError",
@@ -483,7 +489,8 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
 
 # -- the project's MCAP -------------------------------------------------------------------------------
 
-_TELEMETRY_KEYS = ("t", "q", "w", "u", "n_hat", "q_ref", "armed")
+#: What the review reads of each ``eagle.telemetry/1`` message (protocol.messages checks each by its rule).
+_TELEMETRY_KEYS = ("seq", "t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust")
 
 
 def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
@@ -519,50 +526,28 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     if len(tele) > 1:
         raise FlightError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
     vname, raw = next(iter(tele.items()))
-    try:
-        msgs = [json.loads(b) for b in raw]
-    except (ValueError, UnicodeDecodeError):
-        raise FlightError(
-            f"{prefix}/{vname}/telemetry", "not JSON", "eagle.telemetry/1 JSON objects"
-        ) from None
-    n = len(msgs)
-    cols: dict[str, list] = {k: [] for k in (*_TELEMETRY_KEYS, "thrust", "seq")}
-    for i, m in enumerate(msgs):
-        if not isinstance(m, dict) or m.get("schema") != "eagle.telemetry/1":
-            raise FlightError(
-                f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1"
-            )
+    n = len(raw)
+    cols: dict[str, list] = {k: [] for k in _TELEMETRY_KEYS}
+    for i, b in enumerate(raw):
+        where = f"telemetry[{i}]"
+        try:
+            m = telemetry_fields(decode(b, field=where), _TELEMETRY_KEYS)
+        except MessageError as e:
+            field = where if e.field in (where, "payload") else f"{where}.{e.field}"
+            raise FlightError(field, e.value, e.expected) from None
         for k in _TELEMETRY_KEYS:
-            if k not in m:
-                raise FlightError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
             cols[k].append(m[k])
-        cols["thrust"].append(m.get("thrust", 0.0))
-        cols["seq"].append(m.get("seq", i))
-    try:
-        t = np.array(cols["t"], dtype=float)
-        arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
-        seq = np.array(cols["seq"], dtype=np.int64)
-    except (TypeError, ValueError):
-        raise FlightError(
-            f"{prefix}/{vname}/telemetry", "ragged or non-numeric fields", "eagle.telemetry/1"
-        ) from None
-    armed = np.array([a is True for a in cols["armed"]], dtype=bool)
-    for k, c in (("q", 4), ("w", 3), ("u", 3), ("n_hat", 3), ("q_ref", 4)):
-        if arr[k].shape != (n, c):
-            raise FlightError(f"telemetry.{k}", list(arr[k].shape), f"({n}, {c})")
+    # every number is finite and every vector of its length (the protocol's rules), so these are
+    # (n,) and (n, k) float arrays
+    t = np.array(cols["t"], dtype=float)
+    arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
+    seq = np.array(cols["seq"], dtype=np.int64)
+    armed = np.array(cols["armed"], dtype=bool)
     order = np.lexsort((seq, t))
-    nq = np.linalg.norm(arr["q"], axis=1)
-    finite = np.isfinite(t) & np.all(
-        [np.isfinite(v).reshape(n, -1).all(axis=1) for v in arr.values()], axis=0
-    )
-    unit = finite & (np.abs(nq - 1.0) < UNIT_TOL)
+    unit = np.abs(np.linalg.norm(arr["q"], axis=1) - 1.0) < UNIT_TOL
     skipped: dict[str, int] = {}
-    if (~finite).any():
-        skipped["non-finite numbers"] = int(np.count_nonzero(~finite))
-    if (finite & ~unit).any():
-        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(
-            np.count_nonzero(finite & ~unit)
-        )
+    if (~unit).any():
+        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(np.count_nonzero(~unit))
     order = order[unit[order]]
     motors = _log_motors(logs.get(vname), t[order])
     return _make(
@@ -589,11 +574,6 @@ def _mcap_messages(data: bytes, name: str) -> list[tuple[str, str, bytes]]:
     """(topic, message encoding, data) of every message. A recording still being written (no summary
     yet, a chunk cut off) is read as a stream up to its last complete record: the link's recorder
     finishes a chunk at least every 0.5 s, so a live recording is readable while it grows."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
-
     try:
         return [
             (ch.topic, ch.message_encoding, m.data)

@@ -26,7 +26,10 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+from mcap.writer import CompressionType, Writer
 
+from ..protocol.messages import TELEMETRY, TELEMETRY_TEMPLATE, VEHICLE_RE
+from ..protocol.schemas import TELEMETRY_SCHEMA
 from .flight import (
     RECORD_DTYPE,
     RECORD_FIELDS,
@@ -40,8 +43,6 @@ from .flight import (
 )
 
 __all__ = ["ImportReport", "import_dat", "EAGLE_LOG_SCHEMA", "default_vehicle"]
-
-_VEHICLE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # one key chunk (docs/protocol.md)
 
 
 def _field_schema(kind: str, n: int) -> dict:
@@ -128,10 +129,6 @@ def _log_template() -> str:
 
 
 _LOG_TEMPLATE = _log_template()
-_TELEMETRY_TEMPLATE = (
-    '{"schema":"eagle.telemetry/1","vehicle":%s,"seq":%d,"t":%r,"q":[%r,%r,%r,%r],"w":[%r,%r,%r],'
-    '"n_hat":[%r,%r,%r],"u":[%r,%r,%r],"q_ref":[%r,%r,%r,%r],"gains_id":%s,"armed":%s,"thrust":%r}'
-)
 
 
 def _json_float(x: float):
@@ -160,17 +157,13 @@ def import_dat(
 ) -> ImportReport:
     """Convert a firmware log to MCAP at `output` (module doc); FlightError before anything is written
     when the log is refused (size not a multiple of 208 bytes, frametime not finite or backwards)."""
-    from mcap.writer import CompressionType, Writer
-
-    from ..link.recorder import TELEMETRY_SCHEMA
-
     name = "" if isinstance(src, (bytes, bytearray, memoryview)) else os.fspath(src)
     rec = read_records(src)
     if rec.size == 0:
         raise FlightError("log", name or "<0 bytes>", "at least one record")
     check_time(rec["frametime"])
     vehicle = default_vehicle(name or "eagle") if vehicle is None else vehicle
-    if not _VEHICLE_RE.match(vehicle):
+    if not VEHICLE_RE.match(vehicle):
         raise FlightError("vehicle", vehicle, "1 to 64 characters of [A-Za-z0-9_-] (one key chunk)")
     log = log_from_records(rec, vehicle=vehicle, source=name or f"<{rec.size * RECORD_SIZE} bytes>")
 
@@ -205,9 +198,7 @@ def import_dat(
                 "format": "EAGLE firmware log",
             },
         )
-        sch_t = writer.register_schema(
-            "eagle.telemetry/1", "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode()
-        )
+        sch_t = writer.register_schema(TELEMETRY, "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode())
         sch_l = writer.register_schema(
             "eagle.eagle_log/1", "jsonschema", json.dumps(EAGLE_LOG_SCHEMA).encode()
         )
@@ -218,7 +209,7 @@ def import_dat(
         thrust, seq, armed = log.thrust.tolist(), log.seq.tolist(), log.armed.tolist()
         tele_ns = [t_ns[k] for k in log.record.tolist()]
         for i, row in enumerate(tq):
-            data = _TELEMETRY_TEMPLATE % (
+            data = TELEMETRY_TEMPLATE % (
                 vjson,
                 seq[i],
                 *row,

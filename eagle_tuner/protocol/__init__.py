@@ -1,0 +1,17 @@
+"""The tuner-vehicle protocol's message types (docs/protocol.md), in one zenoh-free module.
+
+Layer: above core, below sim's users and the link (core < protocol < sim < link, fit, autotune,
+review < app < cli); imports neither viser nor zenoh (tests/test_architecture.py), so the fit and
+the flight review read recordings with the same rules the link's both ends use on the wire.
+
+- `messages`: `Telemetry`, `VehicleInfo`, `Ack`, `Reject`, `Command`, their builders and parsers,
+  `MessageError`, `Keys`; ``eagle.telemetry/1``'s one encoder (`telemetry_message`) and decoders
+  (`parse_telemetry` for one payload, `telemetry_fields` for readers of recordings).
+- `schemas`: the JSON Schemas an MCAP recording carries for its channels (Foxglove, PlotJuggler).
+"""
+
+from .messages import *  # noqa: F403 - the package is its modules' union
+from .messages import __all__ as _messages_all
+from .schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
+
+__all__ = [*_messages_all, "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]

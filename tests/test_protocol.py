@@ -1,0 +1,124 @@
+"""protocol/: one encoder and one set of decoding rules for eagle.telemetry/1 (issue 13 item 3)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from mcap.writer import CompressionType, Writer
+
+from eagle_tuner import fit, review
+from eagle_tuner.protocol import (
+    TELEMETRY_SCHEMA,
+    TELEMETRY_TEMPLATE,
+    TELEMETRY_VECTORS,
+    MessageError,
+    Telemetry,
+    parse_telemetry,
+    telemetry_bytes,
+    telemetry_fields,
+    telemetry_message,
+)
+
+SAMPLE = dict(
+    vehicle="hop-1",
+    seq=7,
+    t=0.125,
+    q=(0.9998, 0.0175, -0.0087, 0.0044),
+    w=(0.1, -0.2, 0.3),
+    n_hat=(1.5, -2.5, 0.25),
+    u=(0.01, -0.02, 0.03),
+    q_ref=(1.0, 0.0, 0.0, 0.0),
+    gains_id="firmware-3",
+    armed=True,
+    thrust=0.55,
+)
+
+
+def test_the_fast_template_writes_what_telemetry_message_writes():
+    s = SAMPLE
+    text = TELEMETRY_TEMPLATE % (
+        json.dumps(s["vehicle"]),
+        s["seq"],
+        s["t"],
+        *s["q"],
+        *s["w"],
+        *s["n_hat"],
+        *s["u"],
+        *s["q_ref"],
+        json.dumps(s["gains_id"]),
+        "true",
+        s["thrust"],
+    )
+    assert json.loads(text) == telemetry_message(**s)
+    assert parse_telemetry(text.encode()) == parse_telemetry(telemetry_bytes(**s))
+
+
+def test_a_sample_round_trips_and_the_recorded_form_adds_recv_only():
+    tm = parse_telemetry(telemetry_bytes(**SAMPLE, stamp=1.7e9, missed=2, saturated=False), recv=1.7e9 + 0.01)
+    assert isinstance(tm, Telemetry)
+    msg = tm.message()
+    assert msg["recv"] == pytest.approx(1.7e9 + 0.01) and set(msg) - set(tm.message(recv=False)) == {"recv"}
+    assert parse_telemetry(json.dumps(msg).encode(), recv=tm.recv) == tm
+
+
+def test_the_recording_schema_has_the_messages_vectors():
+    props = TELEMETRY_SCHEMA["properties"]
+    for k, n in TELEMETRY_VECTORS.items():
+        assert props[k]["minItems"] == props[k]["maxItems"] == n
+    assert set(TELEMETRY_SCHEMA["required"]) == set(telemetry_message(**SAMPLE))
+
+
+@pytest.mark.parametrize(
+    "over, field",
+    [({"armed": "yes"}, "armed"), ({"q": [1.0, 0.0, 0.0]}, "q"), ({"t": 10**400}, "t"), ({"seq": -1}, "seq")],
+)
+def test_telemetry_fields_applies_parse_telemetrys_rules(over, field):
+    obj = {**json.loads(telemetry_bytes(**SAMPLE)), **over}
+    with pytest.raises(MessageError) as live:
+        parse_telemetry(json.dumps(obj).encode())
+    with pytest.raises(MessageError) as rec:
+        telemetry_fields(obj, ("seq", "t", "q", "armed"))
+    assert live.value.field == rec.value.field == field
+    with pytest.raises(MessageError, match="present"):
+        telemetry_fields({"schema": "eagle.telemetry/1"}, ("thrust",))
+
+
+def _mcap(path, payloads):
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start()
+        ch = w.register_channel(
+            "eagle/hop-1/telemetry", "json", w.register_schema("eagle.telemetry/1", "jsonschema", b"{}")
+        )
+        for i, p in enumerate(payloads):
+            w.add_message(ch, log_time=i, publish_time=i, data=p, sequence=i)
+        w.finish()
+
+
+def test_fit_and_review_refuse_what_the_link_refuses(tmp_path):
+    """Before, fit/data.py and review/flight.py decoded telemetry by hand: an "armed": "yes" sample
+    (refused by the link) was read as disarmed by both, silently."""
+    msgs = [dict(SAMPLE, seq=k, t=k / 238) for k in range(2400)]
+    payloads = [telemetry_bytes(**m) for m in msgs]
+    payloads[100] = json.dumps({**json.loads(payloads[100]), "armed": "yes"}).encode()
+    path = tmp_path / "bad.mcap"
+    _mcap(path, payloads)
+    with pytest.raises(MessageError) as live:
+        parse_telemetry(payloads[100])
+    with pytest.raises(fit.FitError) as f:
+        fit.load_mcap(path)
+    with pytest.raises(review.FlightError) as r:
+        review.load_mcap(path)
+    assert live.value.field == "armed"
+    assert f.value.field == "eagle/hop-1/telemetry[100].armed" and r.value.field == "telemetry[100].armed"
+
+
+def test_the_protocol_loads_neither_zenoh_nor_viser():
+    code = (
+        "import sys, eagle_tuner.protocol; print(sorted(m for m in ('viser', 'zenoh') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert out.stdout.strip() == "[]"
