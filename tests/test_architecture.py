@@ -1,31 +1,134 @@
-"""The layering of docs/architecture.md: the core imports neither viser nor zenoh."""
+"""The layering of docs/architecture.md, checked on every import of every module.
+
+Every ``import`` and ``from ... import`` is read from the source (module level and inside functions,
+relative ones resolved against the module's package) and checked against LAYERS: a package imports
+only itself and the packages listed for it. The layers point down:
+
+    core (+ the top-level resources, __version__)  <  protocol, sim  <  link, fit, autotune, review
+    <  app  <  cli
+
+and core, protocol, sim, fit, review import neither viser nor zenoh (statically, and loaded).
+"""
 
 import ast
 import subprocess
 import sys
 from pathlib import Path
 
-CORE = Path(__file__).resolve().parent.parent / "eagle_tuner" / "core"
+import pytest
+
+PKG = Path(__file__).resolve().parent.parent / "eagle_tuner"
+
+_BASE = {"core", "resources", "eagle_tuner"}  # eagle_tuner: the package's own __init__ (__version__)
+#: package -> the packages of eagle_tuner it may import (besides itself).
+LAYERS = {
+    "core": {"resources", "eagle_tuner"},
+    "resources": set(),
+    "protocol": _BASE,
+    "sim": _BASE,
+    "link": _BASE | {"protocol", "sim"},
+    "fit": _BASE | {"protocol", "sim"},
+    "autotune": _BASE | {"sim"},
+    "review": _BASE | {"protocol", "sim", "fit"},  # the review fits models to real flights
+    "app": _BASE | {"protocol", "sim", "link", "fit", "autotune", "review"},
+    "cli": _BASE | {"protocol", "sim", "link", "fit", "autotune", "review", "app"},
+    "__main__": {"cli"},
+}
+#: Upward imports kept for a stated reason, each to be removed (module -> the package it reaches).
+SHIMS = {
+    # moved to cli/signals.py; kept until cli/router.py (h3-lab's, running on 2026-12-15) imports it there
+    "link/cli_util.py": "cli",
+}
+NO_UI_OR_NETWORK = ("core", "protocol", "sim", "fit", "review")
 
 
-def test_core_sources_do_not_import_ui_or_network():
-    for path in CORE.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            for n in names:
-                assert n.split(".")[0] not in ("viser", "zenoh", "eagle_tuner"), f"{path.name} imports {n}"
+def _imports(path: Path):
+    """(line, absolute module name) of every import in the file, relative ones resolved."""
+    rel = path.relative_to(PKG.parent).with_suffix("")
+    package = list(rel.parts[:-1])  # a/b/c.py and a/b/__init__.py both resolve `.` to a.b
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield node.lineno, a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - (node.level - 1)]
+                assert base, f"{rel}: relative import beyond the top-level package"
+                head = ".".join(base)
+                if node.module:
+                    yield node.lineno, f"{head}.{node.module}"
+                else:  # from .. import sim: each name may be a module
+                    for a in node.names:
+                        yield node.lineno, f"{head}.{a.name}"
+            else:
+                yield node.lineno, node.module
 
 
-def test_importing_the_core_loads_neither():
+def _layer(path: Path) -> str:
+    rel = path.relative_to(PKG)
+    return rel.parts[0] if len(rel.parts) > 1 else rel.stem if rel.stem != "__init__" else "eagle_tuner"
+
+
+def _target(name: str) -> str | None:
+    parts = name.split(".")
+    if parts[0] != "eagle_tuner":
+        return None
+    if len(parts) == 1 or parts[1].startswith("__"):  # eagle_tuner, eagle_tuner.__version__
+        return "eagle_tuner"
+    return parts[1]
+
+
+SOURCES = sorted(PKG.rglob("*.py"))
+
+
+def test_the_import_reader_sees_relative_and_function_level_imports():
+    found = dict((n, line) for line, n in _imports(PKG / "app" / "warmup.py"))
+    assert (
+        "eagle_tuner.sim" in found or "eagle_tuner.sim.warm" in found
+    )  # `from .. import sim`, in a function
+    found = {n for _, n in _imports(PKG / "review" / "flight.py")}
+    assert "eagle_tuner.protocol.messages" in found and "numpy" in found
+
+
+def test_every_package_is_in_the_layer_table():
+    layers = {_layer(p) for p in SOURCES} - {"eagle_tuner"}
+    assert layers <= set(LAYERS), f"not in LAYERS: {sorted(layers - set(LAYERS))}"
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(PKG)))
+def test_imports_point_down_the_layers(path):
+    layer = _layer(path)
+    if layer == "eagle_tuner":
+        return
+    allowed = LAYERS[layer] | {layer}
+    shim = SHIMS.get(str(path.relative_to(PKG)))
+    bad = []
+    for line, name in _imports(path):
+        target = _target(name)
+        if target is None:
+            if layer in NO_UI_OR_NETWORK and name.split(".")[0] in ("viser", "zenoh"):
+                bad.append(f"line {line}: {name} (no viser or zenoh in {layer})")
+            continue
+        if target not in allowed and target != shim:
+            bad.append(f"line {line}: {name} ({layer} may import {sorted(allowed)})")
+    assert not bad, f"{path.relative_to(PKG)}: " + "; ".join(bad)
+
+
+def test_importing_the_lower_layers_loads_neither_viser_nor_zenoh():
+    mods = [
+        f"eagle_tuner.{p.relative_to(PKG).with_suffix('').as_posix().replace('/', '.')}".removesuffix(
+            ".__init__"
+        )
+        for p in SOURCES
+        if _layer(p) in NO_UI_OR_NETWORK
+    ]
     code = (
-        "import sys, eagle_tuner.core.presets, eagle_tuner.core.design, eagle_tuner.core.gainset, "
-        "eagle_tuner.core.margins, eagle_tuner.core.export; "
+        "import importlib, sys\n"
+        f"for m in {mods!r}: importlib.import_module(m)\n"
         "print(sorted(m for m in ('viser', 'zenoh') if m in sys.modules))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+    )
     assert out.stdout.strip() == "[]"
