@@ -111,7 +111,10 @@ def test_fit_and_review_refuse_what_the_link_refuses(tmp_path):
     with pytest.raises(review.FlightError) as r:
         review.load_mcap(path)
     assert live.value.field == "armed"
-    assert f.value.field == "eagle/hop-1/telemetry[100].armed" and r.value.field == "telemetry[100].armed"
+    assert (
+        f.value.field == "eagle/hop-1/telemetry[100].armed"
+        and r.value.field == "eagle/hop-1/telemetry[100].armed"
+    )
 
 
 def test_the_protocol_loads_neither_zenoh_nor_viser():

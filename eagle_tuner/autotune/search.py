@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.design import ControlSpec, Weights
+from ..core.design import Weights
 from ..core.presets import Preset
 from . import cost as _cost
 from .evaluate import Evaluator
@@ -79,7 +79,6 @@ class AutotuneResult:
     ) -> Preset:
         """The starting preset with the tuned weights and new metadata (save with PresetStore.save)."""
         p = self.preset
-        control = ControlSpec(fs=p.control.fs, weights=self.weights, u_max=p.control.u_max)
         desc = (
             description
             if description is not None
@@ -91,7 +90,9 @@ class AutotuneResult:
         meta = dataclasses.replace(
             p.meta, name=name, group=group or p.meta.group, author=author, description=desc, created=""
         )
-        return dataclasses.replace(p, meta=meta, control=control)
+        # The key paths of core/keypath.py, as the CLI's --set and the page use them.
+        tuned = p.with_value("control.Q", self.weights.Q).with_value("control.R", self.weights.R)
+        return dataclasses.replace(tuned, meta=meta)
 
     def rows(self) -> list[dict]:
         """One row per constrained (axis, metric): value, limit, unit, ratio, binding, ok."""
@@ -270,7 +271,8 @@ def autotune(
     # cost can rank a point with one slight violation above one that meets every limit inside the
     # margin band; a candidate that met the spec is preferred.
     sims_before = ev.sims
-    x_best = res.x
+    # Nothing evaluated (the stop flag was already set): the report is the starting point's.
+    x_best = start if res.x is None else res.x
     K, _ = ev.gains(space.axis_weights(x_best))
     r, v = _cost.ratios(ev.evaluate(K), spec, ev.u_max)
     if not np.all(np.nan_to_num(r[0], nan=0.0) <= 1.0) and best_met[1] is not None:

@@ -29,15 +29,11 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from struct import error as struct_error
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Message
-from mcap.stream_reader import StreamReader
 
+from ..fit.data import FitError, mcap_messages
 from ..protocol.messages import MessageError, decode, telemetry_fields
 
 __all__ = [
@@ -112,7 +108,13 @@ class FlightError(ValueError):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
+        try:
+            shown = repr(value)
+        except ValueError:  # an integer too long to print
+            shown = f"<{type(value).__name__}>"
+        if len(shown) > 80:  # the value came from a file: never echo megabytes of it
+            shown = shown[:77] + "..."
+        super().__init__(f"{field} = {shown}: expected {expected}")
 
 
 @dataclass(frozen=True)
@@ -529,7 +531,7 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     n = len(raw)
     cols: dict[str, list] = {k: [] for k in _TELEMETRY_KEYS}
     for i, b in enumerate(raw):
-        where = f"telemetry[{i}]"
+        where = f"{prefix}/{vname}/telemetry[{i}]"
         try:
             m = telemetry_fields(decode(b, field=where), _TELEMETRY_KEYS)
         except MessageError as e:
@@ -571,30 +573,17 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
 
 
 def _mcap_messages(data: bytes, name: str) -> list[tuple[str, str, bytes]]:
-    """(topic, message encoding, data) of every message. A recording still being written (no summary
-    yet, a chunk cut off) is read as a stream up to its last complete record: the link's recorder
-    finishes a chunk at least every 0.5 s, so a live recording is readable while it grows."""
-    try:
-        return [
-            (ch.topic, ch.message_encoding, m.data)
-            for _s, ch, m in make_reader(io.BytesIO(data)).iter_messages()
-        ]
-    except (McapError, ValueError, KeyError, EOFError, struct_error) as e:
-        first = e
+    """(topic, message encoding, data) of every message, read under fit.data's bounds (decompressed
+    size, chunk size, message count and size: a zip bomb is refused before it is inflated). A
+    recording still being written (no summary yet, a chunk cut off) is read up to its last complete
+    record: the link's recorder finishes a chunk at least every 0.5 s, so a live recording is
+    readable while it grows."""
     if not data.startswith(MCAP_MAGIC):
-        raise FlightError("recording", name, f"an MCAP file ({type(first).__name__}: {first})") from None
-    channels: dict[int, Channel] = {}
-    out: list[tuple[str, str, bytes]] = []
+        raise FlightError("recording", name, "an MCAP file (it does not start with the MCAP magic)")
     try:
-        for rec in StreamReader(io.BytesIO(data), emit_chunks=False).records:
-            if isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                ch = channels[rec.channel_id]
-                out.append((ch.topic, ch.message_encoding, rec.data))
-    except (McapError, ValueError, KeyError, EOFError, struct_error):
-        pass  # the cut-off end of a recording in progress
-    return out
+        return [(ch.topic, ch.message_encoding, m.data) for ch, m in mcap_messages(io.BytesIO(data), name)]
+    except FitError as e:
+        raise FlightError(e.field, e.value, e.expected) from None
 
 
 def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:

@@ -130,11 +130,11 @@ class VehiclePanel:
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
-        meta = self.tab.session.current.meta
+        preset, author = self.tab.provenance()  # a modified design is the user's (issue 12 item 12)
         return gs_mod.build(
             self.tab.session.design,
-            preset=meta.name,
-            author=meta.author or f"tab-{self.tab.client.client_id}",
+            preset=preset,
+            author=author,
             allow_in_flight=bool(self.allow.value),
         )
 
@@ -210,6 +210,7 @@ class VehiclePanel:
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
             f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}\n\n"
             f"{self._missed_text(tm)}"
+            + (f"\n\n**{st.identity_note}**" if st.identity_note else "")  # spoofing (link/identity.py)
         )
         if active is not None:
             self.hub.history.seed(name, active)  # the set a vehicle runs when first seen
@@ -461,7 +462,8 @@ class VehiclePanel:
         if previous and previous != path and os.path.exists(previous):
             os.unlink(previous)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(t0))
-        self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data)
+        # save_immediately: a real download, and its toast closes itself (issue 12 item 14)
+        self.tab.client.send_file_download(f"eagle-{rname}-{stamp}.mcap", data, save_immediately=True)
         self.record_state.content = f"recorded {rec.messages} messages ({len(data)} bytes)"
 
     def close(self) -> None:
