@@ -5,27 +5,16 @@ from __future__ import annotations
 __all__ = ["warm_up"]
 
 
-def _warm_stepper(sim) -> None:
-    """Compile the one kernel the live view needs by stepping a throw-away loop once."""
-    from ..core.presets import Preset
-
-    d = Preset().design()
-    sim.LoopStepper(d.params, d.controller()).step()
-
-
 def warm_up(shared) -> None:
+    # Imported here, in the warm-up thread, on purpose: `import eagle_tuner.sim` costs ~1.3 s and
+    # the link brings zenoh (`python -X importtime -c "import eagle_tuner.sim"`, 2 loaded cores,
+    # 2026-12-15), which would otherwise delay the first page by as much.
     from .. import sim
+    from .linkhub import start_link
 
-    try:
-        sim.warm_up()
-    except ImportError:  # simulate/batch not importable: the live view still works
-        _warm_stepper(sim)
+    sim.warm_up()
     shared.sim = sim
     if shared.stopping.is_set():
-        return
-    try:
-        from .linkhub import start_link
-    except ImportError:  # the link layer is not there yet: the tuner works without vehicles
         return
     link = start_link(shared)
     if shared.stopping.is_set():  # the app was stopped while the link came up: do not leak it

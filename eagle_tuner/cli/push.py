@@ -91,8 +91,8 @@ def _gainset(args) -> dict:
 
 
 def run(args) -> int:
-    from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
+    from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
 
     try:

@@ -39,11 +39,11 @@ def _safe_text(v: str, limit: int = 64) -> str:
 def run(args) -> int:
     import time
 
-    from ..link.cli_util import stop_on_signals
-    from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
     from ..link.recorder import Recorder
+    from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
+    from .signals import stop_on_signals
 
     try:
         check_vehicle_name(args.vehicle)

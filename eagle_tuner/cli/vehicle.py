@@ -102,13 +102,13 @@ def run(args) -> int:
     from ..core import gainset
     from ..core.design import DesignError
     from ..link.airframe import SimulatedAirframe
-    from ..link.cli_util import stop_on_signals
     from ..link.config import LinkConfigError
-    from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import audit_log, link_config
     from ..link.vehicle import VehicleNode
+    from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
     from ._common import load_preset
+    from .signals import stop_on_signals
 
     try:
         check_vehicle_name(args.name)

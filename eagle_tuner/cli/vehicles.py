@@ -54,9 +54,9 @@ def run(args) -> int:
     import math
     import time
 
-    from ..link.messages import MessageError, check_vehicle_name
     from ..link.options import open_tuner
     from ..link.tuner import CommandRejected, Unreachable
+    from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
 
     acting = (

@@ -1,20 +1,10 @@
-"""Small helpers the link subcommands share: a stop event for SIGINT/SIGTERM."""
+"""Moved to `eagle_tuner.cli.signals` (issue 13 item 5: CLI helpers live in cli/).
 
-from __future__ import annotations
+Kept ONLY because cli/router.py (h3-lab's, running on 2026-12-15) imports it from here; the lead
+points that import at ``..cli.signals`` after merging and deletes this file (the one upward import
+tests/test_architecture.py allows, in SHIMS).
+"""
 
-import signal
-import threading
+from ..cli.signals import stop_on_signals  # noqa: F401
 
 __all__ = ["stop_on_signals"]
-
-
-def stop_on_signals() -> threading.Event:
-    """An Event set by SIGINT or SIGTERM, so a node closes its session cleanly (tests stop it by pid)."""
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
-    return stop
