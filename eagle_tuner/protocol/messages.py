@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, overload
 
@@ -431,15 +431,22 @@ def _armed(o: Mapping[str, Any]) -> bool:
 
 
 #: The rule of each telemetry field, as parse_telemetry applies it (which inlines them for speed).
-_TELEMETRY_RULES = {
+_TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "vehicle": lambda o: check_vehicle_name(o.get("vehicle")),
     "seq": lambda o: _count(o, "seq"),
     "t": lambda o: float(_num(o, "t")),
-    **{k: (lambda o, k=k, n=n: _vec(o, k, n)) for k, n in TELEMETRY_VECTORS.items()},
+    "q": lambda o: _vec(o, "q", 4),  # lengths as TELEMETRY_VECTORS (asserted below)
+    "w": lambda o: _vec(o, "w", 3),
+    "n_hat": lambda o: _vec(o, "n_hat", 3),
+    "u": lambda o: _vec(o, "u", 3),
+    "q_ref": lambda o: _vec(o, "q_ref", 4),
     "gains_id": _gains_id,
     "armed": _armed,
     "thrust": lambda o: float(_num(o, "thrust")),
 }
+
+
+assert TELEMETRY_VECTORS == {"q": 4, "w": 3, "n_hat": 3, "u": 3, "q_ref": 4}
 
 
 def telemetry_fields(obj: Any, fields: tuple[str, ...]) -> dict[str, Any]:
