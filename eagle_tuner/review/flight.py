@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..fit.data import FitError, mcap_messages
+from ..protocol.messages import MessageError, decode, telemetry_fields
 
 __all__ = [
     "FlightError",
@@ -490,7 +491,8 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
 
 # -- the project's MCAP -------------------------------------------------------------------------------
 
-_TELEMETRY_KEYS = ("t", "q", "w", "u", "n_hat", "q_ref", "armed")
+#: What the review reads of each ``eagle.telemetry/1`` message (protocol.messages checks each by its rule).
+_TELEMETRY_KEYS = ("seq", "t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust")
 
 
 def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
@@ -526,55 +528,28 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     if len(tele) > 1:
         raise FlightError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
     vname, raw = next(iter(tele.items()))
-    msgs = []
+    n = len(raw)
+    cols: dict[str, list] = {k: [] for k in _TELEMETRY_KEYS}
     for i, b in enumerate(raw):
+        where = f"{prefix}/{vname}/telemetry[{i}]"
         try:
-            msgs.append(json.loads(b))
-        except (ValueError, UnicodeDecodeError, RecursionError) as e:  # deep nesting: RecursionError
-            raise FlightError(
-                f"{prefix}/{vname}/telemetry[{i}]", bytes(b[:40]), f"a JSON object ({type(e).__name__})"
-            ) from None
-    n = len(msgs)
-    cols: dict[str, list] = {k: [] for k in (*_TELEMETRY_KEYS, "thrust", "seq")}
-    for i, m in enumerate(msgs):
-        if not isinstance(m, dict) or m.get("schema") != "eagle.telemetry/1":
-            raise FlightError(
-                f"telemetry[{i}].schema", m.get("schema") if isinstance(m, dict) else m, "eagle.telemetry/1"
-            )
+            m = telemetry_fields(decode(b, field=where), _TELEMETRY_KEYS)
+        except MessageError as e:
+            field = where if e.field in (where, "payload") else f"{where}.{e.field}"
+            raise FlightError(field, e.value, e.expected) from None
         for k in _TELEMETRY_KEYS:
-            if k not in m:
-                raise FlightError(f"telemetry[{i}].{k}", None, "present (eagle.telemetry/1)")
             cols[k].append(m[k])
-        cols["thrust"].append(m.get("thrust", 0.0))
-        seq_i = m.get("seq", i)
-        if type(seq_i) is not int or not 0 <= seq_i < 1 << 63:
-            raise FlightError(f"{prefix}/{vname}/telemetry[{i}].seq", seq_i, "an integer in [0, 2^63)")
-        cols["seq"].append(seq_i)
-    try:
-        t = np.array(cols["t"], dtype=float)
-        arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
-        seq = np.array(cols["seq"], dtype=np.int64)
-    except (TypeError, ValueError, OverflowError):
-        raise FlightError(
-            f"{prefix}/{vname}/telemetry", "ragged, non-numeric or out-of-range fields", "eagle.telemetry/1"
-        ) from None
-    armed = np.array([a is True for a in cols["armed"]], dtype=bool)
-    for k, c in (("q", 4), ("w", 3), ("u", 3), ("n_hat", 3), ("q_ref", 4)):
-        if arr[k].shape != (n, c):
-            raise FlightError(f"telemetry.{k}", list(arr[k].shape), f"({n}, {c})")
+    # every number is finite and every vector of its length (the protocol's rules), so these are
+    # (n,) and (n, k) float arrays
+    t = np.array(cols["t"], dtype=float)
+    arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
+    seq = np.array(cols["seq"], dtype=np.int64)
+    armed = np.array(cols["armed"], dtype=bool)
     order = np.lexsort((seq, t))
-    nq = np.linalg.norm(arr["q"], axis=1)
-    finite = np.isfinite(t) & np.all(
-        [np.isfinite(v).reshape(n, -1).all(axis=1) for v in arr.values()], axis=0
-    )
-    unit = finite & (np.abs(nq - 1.0) < UNIT_TOL)
+    unit = np.abs(np.linalg.norm(arr["q"], axis=1) - 1.0) < UNIT_TOL
     skipped: dict[str, int] = {}
-    if (~finite).any():
-        skipped["non-finite numbers"] = int(np.count_nonzero(~finite))
-    if (finite & ~unit).any():
-        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(
-            np.count_nonzero(finite & ~unit)
-        )
+    if (~unit).any():
+        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(np.count_nonzero(~unit))
     order = order[unit[order]]
     motors = _log_motors(logs.get(vname), t[order])
     return _make(
