@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from ..core import keypath
-from ..core.design import DesignError
-from ..core.params import ParameterError
 from . import usage_error
+
+# core.keypath and core.design import scipy.linalg: 0.9 s of a `--help` that took 45 ms without
+# them (python -X importtime, 2 cores), so the functions that parse --set import them when called.
 
 __all__ = ["add_preset_args", "load_preset", "apply_overrides", "DEFAULT_PRESET"]
 
@@ -40,6 +40,8 @@ def _number(text: str, key: str) -> float:
 
 def _parse(key: str, text: str):
     """The typed text as the value `Preset.with_value` takes for `key` (core/keypath.py owns the keys)."""
+    from ..core import keypath
+
     section, name, index = keypath.parse_key(key, text)
     if (section, name) == ("observer", "form"):
         return text
@@ -54,6 +56,9 @@ def _parse(key: str, text: str):
 
 def apply_overrides(preset, overrides: list[str]):
     """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
+    from ..core.design import DesignError
+    from ..core.params import ParameterError
+
     for item in overrides:
         key, eq, text = item.partition("=")
         key, text = key.strip(), text.strip()
