@@ -512,7 +512,8 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
             raise FlightError("recording", name, f"a readable MCAP file ({e.strerror})") from None
     tele: dict[str, list[bytes]] = {}
     logs: dict[str, list[bytes]] = {}
-    for topic, encoding, payload in _mcap_messages(data, name):
+    notes: list[str] = []  # a file cut short (kill -9 of the recorder) says so here
+    for topic, encoding, payload in _mcap_messages(data, name, notes):
         parts = topic.split("/")
         if len(parts) != 3 or parts[0] != prefix or parts[2] not in ("telemetry", "eagle_log"):
             continue
@@ -565,23 +566,26 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         seq=seq[order],
         record=order.astype(np.int64),
         vehicle=vname,
-        source=name,
+        source=f"{name} (recovered {n} messages of a file cut short: {notes[0]})" if notes else name,
         fs=_loop_rate(seq[order], t[order]),
         records=n,
         skipped=skipped,
     )
 
 
-def _mcap_messages(data: bytes, name: str) -> list[tuple[str, str, bytes]]:
+def _mcap_messages(data: bytes, name: str, notes: list[str]) -> list[tuple[str, str, bytes]]:
     """(topic, message encoding, data) of every message, read under fit.data's bounds (decompressed
     size, chunk size, message count and size: a zip bomb is refused before it is inflated). A
     recording still being written (no summary yet, a chunk cut off) is read up to its last complete
     record: the link's recorder finishes a chunk at least every 0.5 s, so a live recording is
-    readable while it grows."""
+    readable while it grows; where the file ends early, `notes` gets why."""
     if not data.startswith(MCAP_MAGIC):
         raise FlightError("recording", name, "an MCAP file (it does not start with the MCAP magic)")
     try:
-        return [(ch.topic, ch.message_encoding, m.data) for ch, m in mcap_messages(io.BytesIO(data), name)]
+        return [
+            (ch.topic, ch.message_encoding, m.data)
+            for ch, m in mcap_messages(io.BytesIO(data), name, notes=notes)
+        ]
     except FitError as e:
         raise FlightError(e.field, e.value, e.expected) from None
 
