@@ -92,8 +92,12 @@ def test_vehicles_lists_and_commands(vehicle):
     assert [row["vehicle"] for row in rows] == ["cli-1"] and rows[0]["kind"] == "simulated"
     r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--arm")
     assert r.returncode == 0 and "armed=True" in r.stdout
-    r = run_cli("push", "--vehicle", "cli-1", "--preset", "eagle-2018", "--connect", ep)
-    assert r.returncode == 1 and "armed" in r.stdout
+    # A set other than the active one (re-sending the active id is answered "applied" and changes
+    # nothing, per the protocol): refused while armed.
+    r = run_cli(
+        "push", "--vehicle", "cli-1", "--preset", "eagle-2018", "--set", "control.R=10", "--connect", ep
+    )
+    assert r.returncode == 1 and "armed" in r.stdout, r.stdout
     r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--ref", "5,0,0")
     assert r.returncode == 0 and "set_ref ok" in r.stdout
     r = run_cli("vehicles", "--connect", ep, "--vehicle", "cli-1", "--ref", "90,0,0")
