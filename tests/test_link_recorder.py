@@ -194,7 +194,21 @@ def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_p
 
     ep = free_loopback_endpoint()
     path = tmp_path / "spoof.mcap"
+    from eagle_tuner.protocol.messages import encode, info_message
+
+    # A base-protocol vehicle that checks nothing: it answers info (no signing key, so the tuner
+    # believes its unsigned telemetry and flags it, link/identity.py) and publishes bad fields.
+    info = info_message(
+        vehicle="spoof-1",
+        fs=238.0,
+        apply_policy="disarmed_only",
+        k_limit=1000.0,
+        kind="hardware",
+        version="fw",
+    )
     with raw_session(listen=(ep,)) as pub_s:
+        info_q = pub_s.declare_queryable("eagle/spoof-1/info", lambda q: q.reply(q.key_expr, encode(info)))
+        alive = pub_s.liveliness().declare_token("eagle/spoof-1/alive")
         pub = pub_s.declare_publisher("eagle/spoof-1/telemetry", encoding=zenoh.Encoding.APPLICATION_JSON)
         with spawn_cli(
             "telemetry", "--vehicle", "spoof-1", "--record", str(path), "--duration", "3", "--connect", ep
@@ -210,6 +224,8 @@ def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_p
                 time.sleep(0.01)
             rc = proc.p.wait(timeout=20)
             out = proc.p.stdout.read()
+        alive.undeclare()
+        info_q.undeclare()
     assert rc == 0, out
     summary = [line for line in out.splitlines() if line.startswith("summary spoof-1")]
     assert summary, out
