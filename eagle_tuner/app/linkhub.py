@@ -131,6 +131,19 @@ class LinkHub:
             self._infos[name] = info
         return info
 
+    def refresh_info(self, name: str):
+        """The vehicle's VehicleInfo asked afresh (its model id changes on a ``set_model``), kept as
+        the cached one; None if it does not answer (the cache is then left as it was)."""
+        from ..link import tuner
+
+        try:
+            info = self.client.info(name, timeout=1.0)
+        except (tuner.Unreachable, ValueError):
+            return None
+        with self._lock:
+            self._infos[name] = info
+        return info
+
     def feed(self, name: str) -> Feed:
         with self._lock:
             f = self._feeds.get(name)

@@ -19,8 +19,9 @@ CHECKS = (
     ("integrity", "id = SHA-256 of the content"),
     ("rate", "fs equals the vehicle's loop rate"),
     ("limit", "every |K|, |L| entry within the vehicle's bound"),
-    ("unstable", "spectral radius of Ad - Bd K < 1"),
-    ("observer_unstable", "estimator error dynamics strictly stable"),
+    ("model", "Ad, Bd, Cd equal the vehicle's own model (within 1e-6, relative)"),
+    ("unstable", "spectral radius of Ad - Bd K < 1, on the vehicle's model"),
+    ("observer_unstable", "estimator error dynamics strictly stable, on the vehicle's model"),
     ("armed", "not armed, or policy in_flight and allow_in_flight"),
 )
 
@@ -56,23 +57,50 @@ def diff_markdown(new: dict, active: dict | None) -> str:
     return f"{table}\n**K new - K active**\n\n{dK}\nmax abs change of L: {np.max(np.abs(L1 - L0)):.4g}"
 
 
-def checks_markdown(gs: dict, info, armed: bool) -> str:
-    """The vehicle's checks and how this set fares against them with what we know of the vehicle."""
+def checks_markdown(gs: dict, info, armed: bool, model=None) -> str:
+    """The vehicle's checks and how this set fares against them with what we know of the vehicle.
+
+    ``model`` (app.model_check.ModelCheck): the set's model against the vehicle's announced one;
+    the set is validated on the vehicle's model when the tuner can rebuild it, and a model the
+    tuner cannot rebuild but knows to differ is reported as the ``model`` refusal it will be."""
     lines = ["**The vehicle will check, in order:**"] + [
         f"{i + 1}. `{c}`: {d}" for i, (c, d) in enumerate(CHECKS)
     ]
     if info is None:
         lines.append("\nThe vehicle did not answer its info query: its rules are unknown.")
         return "\n".join(lines)
-    rules = gs_mod.VehicleRules(fs=info.fs, k_limit=info.k_limit, policy=info.apply_policy, armed=armed)
+    vm = model.model if model is not None else None
+    rules = gs_mod.VehicleRules(
+        fs=info.fs, k_limit=info.k_limit, policy=info.apply_policy, armed=armed, model=vm
+    )
+    before_model = {c for c, _ in CHECKS[: [c for c, _ in CHECKS].index("model")]}
     try:
         gs_mod.validate(gs, rules)
+        code = None
         verdict = "passes every check"
     except gs_mod.Rejected as r:
+        code = r.code
         verdict = f"⚠️ expected **rejected `{r.code}`**: {r.reason}"
+    if model is not None and model.matches is False and vm is None and code not in before_model:
+        # The vehicle's model differs and its parameters are unknown here: it refuses `model`.
+        verdict = (
+            f"⚠️ expected **rejected `model`**: the vehicle's model `{model.vehicle.id}` is not "
+            f"this set's `{model.set_id}`"
+        )
+    if model is None or model.vehicle is None:
+        how = (
+            "the vehicle does not announce its model: checked on the set's own matrices "
+            "(it may still refuse `model`)"
+        )
+    else:
+        same = "the same" if model.matches else "**different**"
+        how = (
+            f"its model `{model.vehicle.id}` ({model.vehicle.source or 'source not given'}), "
+            f"this set's `{model.set_id}`: {same}"
+        )
     lines.append(
         f"\nVehicle: {info.kind}, fs {info.fs:g} Hz, bound {info.k_limit:g}, policy `{info.apply_policy}`, "
-        f"{'armed' if armed else 'disarmed'}.\n\nChecked here against those rules: {verdict}"
+        f"{'armed' if armed else 'disarmed'}; {how}.\n\nChecked here against those rules: {verdict}"
     )
     return "\n".join(lines)
 

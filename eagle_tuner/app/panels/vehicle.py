@@ -79,6 +79,9 @@ class VehiclePanel:
         self.push.on_click(self._on_push)
         self.revert = gui.add_button("Revert to last known good")
         self.revert.on_click(self._on_revert)
+        from .vehicle_model import ModelSection
+
+        self.model_section = ModelSection(self, gui)  # the vehicle's own model against this tab's
         self.record = gui.add_button_group("record MCAP", ("Start", "Stop + download"))
         self.record.on_click(self._on_record)
         self.record_state = gui.add_markdown("")
@@ -208,6 +211,7 @@ class VehiclePanel:
         self.status.content = (
             f"**{name}**: {'online' if alive else 'OFFLINE'}, {'ARMED' if tm is not None and tm.armed else 'disarmed'}\n\n"
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
+            f"{self.model_section.status_text(name)}\n\n"
             f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}\n\n"
             f"{self._missed_text(tm)}"
         )
@@ -241,6 +245,7 @@ class VehiclePanel:
                 if self.hub is None or name is None:
                     self.status.content = "no vehicle selected"
                     continue
+                self.model_section.poll(name)
                 self.refresh_status()
                 self.history.refresh(name)
                 h = self.hub.feed(name).snapshot()
@@ -339,7 +344,8 @@ class VehiclePanel:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
         on the confirming click (default: push `gs` from this tab)."""
         active = self.hub.client.active_gains(name, refresh=True)
-        info = self.hub.info(name)
+        info = self.hub.refresh_info(name) or self.hub.info(name)  # fresh: its model may have changed
+        model = self.model_section.check(gs, info)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
         gui = self.tab.client.gui
@@ -348,7 +354,8 @@ class VehiclePanel:
             if note:
                 gui.add_markdown(note)
             gui.add_markdown(diff_markdown(gs, active))
-            gui.add_markdown(checks_markdown(gs, info, armed))
+            gui.add_markdown(checks_markdown(gs, info, armed, model))
+            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model)
             # The nonlinear verdict of this tab's design: one that is not "fine" needs a tick before
             # Push. Only for this tab's own design (on_go None): a re-push or revert of an earlier
             # set has no verdict here.

@@ -1,6 +1,6 @@
 """The Vehicle tab's push history: which GainSet was active on the selected vehicle when, pushed by
-which tab and author, from which preset (app/push_history.py keeps it for all tabs), with a
-re-push of an earlier set through the same confirmation as Push."""
+which tab and author, from which preset (app/push_history.py keeps it for all tabs), the
+vehicle's model updates between them, with a re-push of an earlier set through the same confirmation as Push."""
 
 from __future__ import annotations
 
@@ -15,19 +15,35 @@ def _when(t: float) -> str:
     return time.strftime("%H:%M:%S", time.localtime(t))
 
 
-def history_markdown(entries, active_id: str | None, me: str) -> str:
-    """Oldest first, one row per time a set became active; `me` marks this tab's own pushes."""
-    if not entries:
+def history_markdown(entries, active_id: str | None, me: str, models=()) -> str:
+    """Oldest first, one row per time a set became active, and one per model update of the
+    vehicle (`models`: push_history.ModelEntry), in time order; `me` marks this tab's own actions."""
+    if not entries and not models:
         return "no push seen yet on this vehicle"
+
+    def who(by: str) -> str:
+        return f"{by} (this tab)" if by.split(" (")[0] == me else by
+
     rows = []
     for i, e in enumerate(entries, 1):
-        by = f"{e.by} (this tab)" if e.by.split(" (")[0] == me else e.by
         now = " ← active" if i == len(entries) and e.id == active_id else ""
         rows.append(
-            f"| {i} | {_when(e.since)} | `{e.id}`{now} | {e.preset or '-'} | {e.author or '-'} | {by} |"
+            (
+                e.since,
+                f"| {i} | {_when(e.since)} | `{e.id}`{now} | {e.preset or '-'} | {e.author or '-'} | {who(e.by)} |",
+            )
         )
+    for m in models:
+        rows.append(
+            (
+                m.since,
+                f"| model | {_when(m.since)} | **model update** `{m.previous_id or '?'}` → `{m.model_id}` "
+                f"| {m.source or '-'} | - | {who(m.by)} |",
+            )
+        )
+    rows.sort(key=lambda r: r[0])  # stable: a set and a model update of the same instant keep order
     head = "| # | active since | GainSet | preset | author | pushed by |\n|---|---|---|---|---|---|\n"
-    return head + "\n".join(rows)
+    return head + "\n".join(r for _, r in rows)
 
 
 class HistorySection:
@@ -49,13 +65,19 @@ class HistorySection:
         if hub is None or name is None:
             return
         entries = hub.history.entries(name)
+        models = hub.history.models(name)
         active = hub.client.active_gains(name, refresh=False)
         aid = active.get("id") if active else None
-        shown = (name, aid, tuple((e.id, e.since) for e in entries))
+        shown = (
+            name,
+            aid,
+            tuple((e.id, e.since) for e in entries),
+            tuple((m.model_id, m.since) for m in models),
+        )
         if shown == self._shown:
             return
         self._shown = shown
-        self.table.content = history_markdown(entries, aid, self.panel.tab_label())
+        self.table.content = history_markdown(entries, aid, self.panel.tab_label(), models)
         keys = [self._key(e, i) for i, e in enumerate(entries, 1)]
         current = self.choice.value
         self.choice.options = (NONE, *reversed(keys))  # newest first: the likely choice is recent
