@@ -99,28 +99,33 @@ def test_changed_inertia_warns_model_then_update_then_push_applied(app, page_tab
     node = app.shared.link.node
     vehicle = tab.panels["Vehicle"]
     _to(page, "Vehicle")
-    _text(page, "= this tab's parameters", 15.0)  # the status line: the vehicle's model is the tab's
     if node.airframe.armed:
         _set_armed(page, app, False)
     model0, active0 = node.model.id, node.active_id
     # Tune: Ixx 0.0321 -> 0.035, as a fit or a student would.
     _type_param(page, tab, "airframe.Ixx", "0.035")
     mine = model_check.model_of_params(tab.session.design.params, tab.session.design.fs).id
-    assert mine != model0
+    assert model0 == model_check.model_of_params(app.shared.preset.params, node.airframe.fs).id != mine
     _to(page, "Vehicle")
-    _text(page, "this tab's design is refused", 15.0)  # the status line says so before any push
-    _text(page, mine)
     # The push dialog warns ahead, naming the change against the vehicle's model (preset eagle-2018).
     gid = vehicle.gainset()["id"]
     page.get_by_role("button", name="Push current design…").click()
     dlg = _dialog(page)
+    dlg.get_by_text("Checked here against those rules", exact=False).first.wait_for(timeout=10_000)
+    # Before: "passes every check", and the vehicle then answered `rejected (model)`.
+    assert "passes every check" not in dlg.inner_text()
     dlg.get_by_text("sim-1 will refuse this set", exact=False).first.wait_for(timeout=10_000)
     dlg.get_by_text("expected rejected", exact=False).first.wait_for(timeout=10_000)
     dlg.get_by_text("airframe.Ixx", exact=False).first.wait_for(timeout=10_000)
     dlg.get_by_text("0.0321", exact=False).first.wait_for(timeout=10_000)
-    assert "passes every check" not in dlg.inner_text()
     assert node.model.id == model0 and node.active_id == active0  # nothing sent yet
-    # The offered action: a confirmation listing the change, then the vehicle's set_model.
+    dlg.get_by_role("button", name="Cancel").click()
+    # The status line says it too, with the vehicle's model id and this tab's.
+    _text(page, "this tab's design is refused", 15.0)
+    _text(page, mine)
+    # The action the dialog offers: a confirmation listing the change, then the vehicle's set_model.
+    page.get_by_role("button", name="Push current design…").click()
+    dlg = _dialog(page)
     dlg.get_by_role("button", name=UPDATE).click()
     dlg = _dialog(page)
     dlg.get_by_text("Update sim-1's model?", exact=False).first.wait_for(timeout=10_000)

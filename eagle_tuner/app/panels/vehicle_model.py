@@ -16,6 +16,7 @@ import os
 import threading
 import time
 
+from ...core.params import Parameters
 from .. import model_check as mc_mod
 
 __all__ = ["ModelSection", "POLL_S"]
@@ -31,7 +32,7 @@ class ModelSection:
         self.panel = panel
         self._lock = threading.Lock()
         self._polled = 0.0
-        self._store_cache: dict[str, tuple[float, object]] = {}
+        self._store_cache: dict[str, tuple[float, Parameters | None]] = {}
         self.button = gui.add_button(
             "Update the vehicle's model to this tab's parameters…",
             hint="the vehicle judges every push against its own model; after a fit (or an edited "
@@ -67,12 +68,12 @@ class ModelSection:
         if v is not None:
             self.panel.hub.history.observe_model(name, v.id, v.source, updates=v.updates)
 
-    def candidates(self) -> list[tuple[str, object]]:
+    def candidates(self) -> list[tuple[str, Parameters]]:
         """(label, Parameters) whose model the vehicle's may be: what this app sent with set_model,
         this tab's parameters and loaded preset, the app's start preset, the store's presets."""
-        from ...core.params import ParameterError, Parameters
+        from ...core.params import ParameterError
 
-        out: list[tuple[str, object]] = []
+        out: list[tuple[str, Parameters]] = []
         for _, params in self.panel.hub.history.sent_params():
             try:
                 out.append(
@@ -88,11 +89,11 @@ class ModelSection:
         out.extend(self._store_presets())
         return out
 
-    def _store_presets(self) -> list[tuple[str, object]]:
+    def _store_presets(self) -> list[tuple[str, Parameters]]:
         store = getattr(self.tab.shared, "store", None)
         if store is None:
             return []
-        out = []
+        out: list[tuple[str, Parameters]] = []
         try:
             entries = store.entries()[:_STORE_MAX]
         except OSError:
@@ -106,6 +107,7 @@ class ModelSection:
             with self._lock:
                 hit = self._store_cache.get(key)
             if hit is None or hit[0] != mtime:
+                params: Parameters | None
                 try:
                     params = store.load(f"{e.group}/{e.name}").params
                 except Exception:  # a broken preset file is simply not a candidate
@@ -167,7 +169,7 @@ class ModelSection:
     def add_to_push_dialog(self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck) -> None:
         """Inside the push modal: when the set's model is not the vehicle's, say it will be refused
         and (for a set designed on this tab's parameters) offer the model update."""
-        if check.matches is not False:
+        if check.matches is not False or check.vehicle is None:
             return
         gui.add_markdown(
             f"⚠️ **{name} will refuse this set (`model`)**: its model `{check.vehicle.id}` is not "
