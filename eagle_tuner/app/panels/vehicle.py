@@ -2,6 +2,7 @@
 arm/disarm/reference, a kick within the vehicle's limits, Push with a confirmation (diff + the
 vehicle's checks), revert with the same confirmation, a step on the vehicle against the model's
 prediction (panels/vehicle_step.py), the push history with re-push (panels/vehicle_history.py),
+the vehicle's own model against this tab's and its explicit update (panels/vehicle_model.py),
 MCAP recording, and telemetry charts with the model's prediction overlaid.
 
 Network calls (push, info, commands) run on the pool thread of the click that asked for them;
