@@ -2,6 +2,7 @@
 arm/disarm/reference, a kick within the vehicle's limits, Push with a confirmation (diff + the
 vehicle's checks), revert with the same confirmation, a step on the vehicle against the model's
 prediction (panels/vehicle_step.py), the push history with re-push (panels/vehicle_history.py),
+the vehicle's own model against this tab's and its explicit update (panels/vehicle_model.py),
 MCAP recording, and telemetry charts with the model's prediction overlaid.
 
 Network calls (push, info, commands) run on the pool thread of the click that asked for them;
@@ -83,6 +84,9 @@ class VehiclePanel:
         self.push.on_click(self._on_push)
         self.revert = gui.add_button("Revert to last known good")
         self.revert.on_click(self._on_revert)
+        from .vehicle_model import ModelSection
+
+        self.model_section = ModelSection(self, gui)  # the vehicle's own model against this tab's
         self.record = gui.add_button_group("record MCAP", ("Start", "Stop + download"))
         self.record.on_click(self._on_record)
         self.record_state = gui.add_markdown("")
@@ -210,6 +214,7 @@ class VehiclePanel:
         self.status.content = (
             f"**{name}**: {'online' if alive else 'OFFLINE'}, {'ARMED' if tm is not None and tm.armed else 'disarmed'}\n\n"
             f"active gains `{aid or '?'}`{' (= this tab)' if aid == mine else ''}; this tab's design `{mine}`\n\n"
+            f"{self.model_section.status_text(name)}\n\n"
             f"telemetry {st.rate_hz:.0f} Hz, {st.received} received, gaps {st.lost}, latency p50 {lat}\n\n"
             f"{self._missed_text(tm)}"
             + (f"\n\n**{st.identity_note}**" if st.identity_note else "")  # spoofing (link/identity.py)
@@ -245,6 +250,7 @@ class VehiclePanel:
                     self.status.content = "no vehicle selected"
                     continue
                 self._publish_followed()
+                self.model_section.poll(name)
                 self.refresh_status()
                 self.history.refresh(name)
                 h = self.hub.feed(name).snapshot()
@@ -338,7 +344,8 @@ class VehiclePanel:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
         on the confirming click (default: push `gs` from this tab)."""
         active = self.hub.active_gains(name, refresh=True)
-        info = self.hub.info(name)
+        info = self.hub.refresh_info(name) or self.hub.info(name)  # fresh: its model may have changed
+        model = self.model_section.check(gs, info)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
         gui = self.ctx.gui
@@ -347,7 +354,8 @@ class VehiclePanel:
             if note:
                 gui.add_markdown(note)
             gui.add_markdown(diff_markdown(gs, active))
-            gui.add_markdown(checks_markdown(gs, info, armed))
+            gui.add_markdown(checks_markdown(gs, info, armed, model))
+            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model)
             # The nonlinear verdict of this tab's design: one that is not "fine" needs a tick before
             # Push. Only for this tab's own design (on_go None): a re-push or revert of an earlier
             # set has no verdict here.
