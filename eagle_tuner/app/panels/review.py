@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from .._job import BackgroundJob
+from .._viser_private import element_id
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
 
@@ -477,7 +478,7 @@ class ReviewPanel:
         """For the page's frame scheduling (app/frame_cap.py): a scrub of the slider holds 3D frames
         until its answer (the time line, sent in one batch with the charts and the pose) is painted;
         a software-rendered frame started before it would delay the answer by 20-40 ms."""
-        return [self.slider._impl.uuid], [self.time_label._impl.uuid]
+        return [element_id(self.slider)], [element_id(self.time_label)]
 
     def _render(self, *, charts: bool = True) -> None:
         """Time line, charts, pose and ghost at the cursor, as one batch (under the lock)."""
