@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from _timing import fmt, median_seconds  # noqa: E402
 
 from eagle_tuner.link.identity import SampleGate, Signer, Verifier  # noqa: E402
-from eagle_tuner.link.messages import parse_telemetry, telemetry_bytes  # noqa: E402
+from eagle_tuner.protocol.messages import parse_telemetry, telemetry_bytes  # noqa: E402
 
 
 def main() -> int:

@@ -13,7 +13,7 @@ from link_helpers import free_loopback_endpoint, vehicle_node
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import LinkConfig, open_session
-from eagle_tuner.link.messages import telemetry_bytes
+from eagle_tuner.protocol.messages import telemetry_bytes
 
 pytestmark = pytest.mark.timeout(180)
 

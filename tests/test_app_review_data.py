@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from eagle_tuner.app.review_data import LiveBuffer, Track, chart_window, window_stride
-from eagle_tuner.link.messages import Telemetry
+from eagle_tuner.protocol.messages import Telemetry
 
 
 def _track(n=1000, dt=0.01, armed_from=100):

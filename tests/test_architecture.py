@@ -35,10 +35,7 @@ LAYERS = {
     "__main__": {"cli"},
 }
 #: Upward imports kept for a stated reason, each to be removed (module -> the package it reaches).
-SHIMS = {
-    # moved to cli/signals.py; kept until cli/router.py (h3-lab's, running on 2026-12-15) imports it there
-    "link/cli_util.py": "cli",
-}
+SHIMS: dict[str, str] = {}  # a module allowed one upward import while code moves (none now)
 NO_UI_OR_NETWORK = ("core", "protocol", "sim", "fit", "review")
 
 

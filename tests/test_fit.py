@@ -145,8 +145,8 @@ def test_free_model_finds_no_roll_pitch_feedthrough(eagle, recorded):
 
 
 def _record(path, recorded, vehicles=("sim-1",), drop=None, armed=True):
-    from eagle_tuner.link.messages import Telemetry
     from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.protocol.messages import Telemetry
 
     r = recorded
     with Recorder(path, prefix="eagle") as rec:

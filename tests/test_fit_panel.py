@@ -11,8 +11,8 @@ pytest.importorskip("eagle_tuner.link.recorder")
 from eagle_tuner.app.panels.fit import build_fit_panel  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
 from eagle_tuner.core.quaternion import from_rpy  # noqa: E402
-from eagle_tuner.link.messages import Telemetry  # noqa: E402
 from eagle_tuner.link.recorder import Recorder  # noqa: E402
+from eagle_tuner.protocol.messages import Telemetry  # noqa: E402
 from eagle_tuner.sim import Scenario, SimOptions, simulate  # noqa: E402
 
 

@@ -18,8 +18,8 @@ from link_helpers import free_loopback_endpoint, gainset, run_cli, spawn_cli, tu
 
 from eagle_tuner.link.audit import AuditLog
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
-from eagle_tuner.link.messages import ack_message, encode, telemetry_bytes
 from eagle_tuner.link.tuner import Unreachable
+from eagle_tuner.protocol.messages import ack_message, encode, telemetry_bytes
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -15,8 +15,8 @@ from link_helpers import free_loopback_endpoint, gainset, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, open_session
 from eagle_tuner.link.identity import SampleGate, Signer, Verifier
-from eagle_tuner.link.messages import encode, info_message, telemetry_bytes
 from eagle_tuner.link.tuner import TunerClient
+from eagle_tuner.protocol.messages import encode, info_message, telemetry_bytes
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -8,8 +8,8 @@ import time
 import pytest
 from link_helpers import Proc, free_loopback_endpoint, gainset, vehicle_node
 
-from eagle_tuner.link.messages import Telemetry
 from eagle_tuner.link.recorder import Recorder
+from eagle_tuner.protocol.messages import Telemetry
 
 
 def _tm(seq):

@@ -9,7 +9,7 @@ import pytest
 from link_helpers import REPO, free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
-from eagle_tuner.link.messages import telemetry_bytes
+from eagle_tuner.protocol.messages import telemetry_bytes
 
 LAB = REPO / "docs" / "lab"
 

@@ -7,9 +7,9 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 from link_helpers import free_loopback_endpoint, gainset, rehash, tuner, vehicle_node
 
-from eagle_tuner.link.messages import Telemetry
 from eagle_tuner.link.stream import TelemetryStream
 from eagle_tuner.link.tuner import CommandRejected, PushResult, Unreachable
+from eagle_tuner.protocol.messages import Telemetry
 
 
 @pytest.fixture(scope="module")

@@ -107,8 +107,8 @@ def test_review_of_a_full_rate_recording_of_the_simulated_vehicle(tmp_path, caps
 
     from eagle_tuner.core import presets
     from eagle_tuner.core.quaternion import from_rpy
-    from eagle_tuner.link.messages import Telemetry
     from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.protocol.messages import Telemetry
     from eagle_tuner.sim import Scenario, SimOptions, simulate
 
     eagle = presets.load("eagle-2018")

@@ -119,8 +119,8 @@ def test_the_shared_logs_load_with_their_flights(name, records, flights):
 
 def test_a_recording_of_the_link_recorder_loads_with_its_flights(tmp_path):
     """What the page's Vehicle tab and `eagle-tuner telemetry --record` write (full rate, no motors)."""
-    from eagle_tuner.link.messages import Telemetry
     from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.protocol.messages import Telemetry
     from eagle_tuner.review import load_mcap
 
     path = tmp_path / "rec.mcap"
@@ -153,8 +153,8 @@ def test_a_recording_of_the_link_recorder_loads_with_its_flights(tmp_path):
 
 
 def test_a_recording_still_being_written_reads_up_to_its_last_finished_chunk(tmp_path):
-    from eagle_tuner.link.messages import Telemetry
     from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.protocol.messages import Telemetry
     from eagle_tuner.review import load_mcap
 
     def tm(k):

@@ -10,7 +10,7 @@ from eagle_tuner.app.panels import kick, step
 from eagle_tuner.core import gainset as gs_mod
 from eagle_tuner.core import presets
 from eagle_tuner.core import quaternion as quat
-from eagle_tuner.link.messages import MAX_KICK_TORQUE, Telemetry, VehicleInfo
+from eagle_tuner.protocol.messages import MAX_KICK_TORQUE, Telemetry, VehicleInfo
 
 
 @pytest.mark.parametrize(

@@ -252,7 +252,7 @@ class LiveBuffer:
         return self._n
 
     def write_telemetry(self, tm) -> None:
-        """One `link.messages.Telemetry` (called by the feed's pump; quick). A sample out of time
+        """One `protocol.messages.Telemetry` (called by the feed's pump; quick). A sample out of time
         order or whose q is not a unit quaternion is skipped: the review's time must increase."""
         with self._lock:
             c, n = self._cols, self._n

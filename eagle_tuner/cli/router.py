@@ -24,10 +24,10 @@ def register(sub) -> None:
 def run(args) -> int:
     import time
 
-    from ..link.cli_util import stop_on_signals
     from ..link.config import LinkConfigError, open_session
     from ..link.options import link_config
     from . import ArgumentError
+    from .signals import stop_on_signals
 
     if args.router_config is not None:
         if args.zenoh_config is not None:

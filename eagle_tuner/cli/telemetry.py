@@ -1,6 +1,6 @@
 """`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record MCAP.
 
-Every field from the network is checked before use (link.messages.parse_telemetry): a bad message
+Every field from the network is checked before use (protocol.messages.parse_telemetry): a bad message
 is counted ("bad" in the summary) and skipped, never fatal; one the recorder cannot store is counted
 as "skipped". Text from the network is printed ASCII-escaped, so no string can break the terminal.
 """

@@ -1,9 +1,9 @@
-"""Zenoh link between the tuner and a vehicle (docs/protocol.md): config, messages, both ends.
+"""Zenoh link between the tuner and a vehicle (docs/protocol.md): config, both ends, recording.
 
 Public API:
 - `LinkConfig`, `LinkConfigError`, `open_session`, `wait_connected`, `free_loopback_endpoint` (config)
 - `TunerClient`, `PushResult`, `Unreachable`, `CommandRejected` (tuner)
-- `TelemetryStream`, `StreamStats` (stream); `Telemetry`, `VehicleInfo`, `MessageError` (messages)
+- `TelemetryStream`, `StreamStats` (stream); the messages themselves are `eagle_tuner.protocol`'s
 - `VehicleNode` (vehicle); `Airframe`, `AirframeSample`, `SimulatedAirframe`, `Unsupported` (airframe)
 - `Recorder` (recorder: MCAP)
 Imports are lazy so that `import eagle_tuner.link` stays cheap (no zenoh/numba until used).
@@ -26,9 +26,6 @@ _EXPORTS = {
     "CommandRejected": "tuner",
     "TelemetryStream": "stream",
     "StreamStats": "stream",
-    "Telemetry": "messages",
-    "VehicleInfo": "messages",
-    "MessageError": "messages",
     "VehicleNode": "vehicle",
     "Airframe": "airframe",
     "AirframeSample": "airframe",

@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from ..protocol.messages import Telemetry, parse_telemetry
 from .identity import SampleGate, Verifier, attachment_bytes
-from .messages import Telemetry, parse_telemetry
 
 __all__ = ["TelemetryStream", "StreamStats"]
 

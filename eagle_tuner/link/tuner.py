@@ -30,10 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .audit import AUDITED_COMMANDS, AuditLog
-from .config import DEFAULT_ENDPOINT, LinkConfig, build_config, is_connected, open_session, wait_connected
-from .identity import Verifier, attachment_bytes, identity_of
-from .messages import (
+from ..protocol.messages import (
     Ack,
     Keys,
     MessageError,
@@ -45,6 +42,9 @@ from .messages import (
     parse_info,
     parse_push_reply,
 )
+from .audit import AUDITED_COMMANDS, AuditLog
+from .config import DEFAULT_ENDPOINT, LinkConfig, build_config, is_connected, open_session, wait_connected
+from .identity import Verifier, attachment_bytes, identity_of
 from .stream import TelemetryStream
 
 __all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected"]

@@ -41,7 +41,7 @@ from .identity import Signer
 if TYPE_CHECKING:  # zenoh is imported where a session opens, not at import
     import zenoh
 
-from .messages import (
+from ..protocol.messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
     MAX_PAYLOAD,

@@ -1,6 +1,6 @@
 """The torque kick the page gives, in the Fly tab's simulation and to a vehicle: one default, one limit.
 
-The limit is the vehicle's: `link.messages.MAX_KICK_TORQUE` / `MAX_KICK_DURATION` are what every
+The limit is the vehicle's: `protocol.messages.MAX_KICK_TORQUE` / `MAX_KICK_DURATION` are what every
 `VehicleNode` checks a `kick` command against, and what our vehicle announces in its info
 (`max_kick_torque`, `max_kick_duration`). The page reads a vehicle's announced limits (a vehicle of
 another make may announce others) and falls back to the constants, so a kick the page offers is one
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from ...link.messages import MAX_KICK_DURATION, MAX_KICK_TORQUE
+from ...protocol.messages import MAX_KICK_DURATION, MAX_KICK_TORQUE
 
 __all__ = ["KICK_TORQUE", "KICK_SECONDS", "KickError", "limits", "check_kick"]
 

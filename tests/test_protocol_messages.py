@@ -1,11 +1,11 @@
-"""link/messages.py: keys, telemetry/info/ack/reject/cmd builders and their parsers."""
+"""protocol/messages.py: keys, telemetry/info/ack/reject/cmd builders and their parsers."""
 
 import json
 import math
 
 import pytest
 
-from eagle_tuner.link import messages as m
+from eagle_tuner.protocol import messages as m
 
 
 def _telemetry(**over):
@@ -149,7 +149,7 @@ def test_integers_beyond_the_float_range_are_message_errors():
     """JSON has no limit on integers: 10**400 once raised OverflowError out of the parsers."""
     import json
 
-    from eagle_tuner.link.messages import MessageError, parse_info, parse_telemetry, telemetry_bytes
+    from eagle_tuner.protocol.messages import MessageError, parse_info, parse_telemetry, telemetry_bytes
 
     base = json.loads(
         telemetry_bytes(
