@@ -30,10 +30,13 @@ If viser is upgraded, this is the file to re-check against viser/infra/_infra.py
 from __future__ import annotations
 
 import dataclasses
+import logging
 import re
 import threading
 from collections.abc import Callable
 from typing import Any
+
+_log = logging.getLogger(__name__)  # library code logs; with no handler set, warnings reach stderr
 
 __all__ = ["start_server", "run_javascript", "element_id", "guard_text", "GuardUnavailable"]
 
@@ -134,7 +137,7 @@ def _note_refusal(connection, reason: str) -> None:
             peer = connection.remote_address[0]
         except (AttributeError, IndexError, TypeError):
             peer = "?"
-        print(f"eagle_tuner: refused a request from {peer}: {reason} ({n} refused so far)", flush=True)
+        _log.warning("refused a request from %s: %s (%d refused so far)", peer, reason, n)
 
 
 def refusals() -> int:
@@ -261,7 +264,7 @@ def run_javascript(client, source: str) -> bool:
 
         client.gui._websock_interface.queue_message(_messages.RunJavascriptMessage(source=source))
     except (ImportError, AttributeError) as e:  # a viser without these internals: no script
-        print(f"eagle-tuner: page script unavailable with this viser ({e})")
+        _log.warning("page script unavailable with this viser (%s)", e)
         return False
     return True
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ..link.options import add_link_args
     from ._common import add_preset_args
+    from .link_options import add_link_args
 
     p = sub.add_parser("push", help="push gains (from a preset or a GainSet file) to a vehicle; exit 0/1/3")
     p.add_argument("--vehicle", required=True, help="vehicle name")
@@ -91,9 +91,9 @@ def _gainset(args) -> dict:
 
 
 def run(args) -> int:
-    from ..link.options import open_tuner
     from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
+    from .link_options import open_tuner
 
     try:
         check_vehicle_name(args.vehicle)

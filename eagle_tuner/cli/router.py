@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ..link.options import add_link_args
+    from .link_options import add_link_args
 
     p = sub.add_parser(
         "router", help="run a Zenoh router (default tcp/127.0.0.1:7447; --config docs/lab/router.json5)"
@@ -25,8 +25,8 @@ def run(args) -> int:
     import time
 
     from ..link.config import LinkConfigError, open_session
-    from ..link.options import link_config
     from . import ArgumentError
+    from .link_options import link_config
     from .signals import stop_on_signals
 
     if args.router_config is not None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ..link.options import add_link_args
+    from .link_options import add_link_args
 
     p = sub.add_parser(
         "telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap"
@@ -39,10 +39,10 @@ def _safe_text(v: str, limit: int = 64) -> str:
 def run(args) -> int:
     import time
 
-    from ..link.options import open_tuner
     from ..link.recorder import Recorder
     from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
+    from .link_options import open_tuner
     from .signals import stop_on_signals
 
     try:

@@ -12,8 +12,8 @@ import time
 
 
 def register(sub) -> None:
-    from ..link.options import add_link_args
     from ._common import add_preset_args
+    from .link_options import add_link_args
 
     p = sub.add_parser("vehicle", help="run a simulated vehicle that speaks the link protocol")
     p.add_argument(
@@ -103,11 +103,11 @@ def run(args) -> int:
     from ..core.design import DesignError
     from ..link.airframe import SimulatedAirframe
     from ..link.config import LinkConfigError
-    from ..link.options import audit_log, link_config
     from ..link.vehicle import VehicleNode
     from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
     from ._common import load_preset
+    from .link_options import audit_log, link_config
     from .signals import stop_on_signals
 
     try:

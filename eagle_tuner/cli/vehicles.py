@@ -7,7 +7,7 @@ from typing import Any
 
 
 def register(sub) -> None:
-    from ..link.options import add_link_args
+    from .link_options import add_link_args
 
     p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
     p.add_argument("--wait", type=float, default=1.5, help="seconds to listen for vehicles (default 1.5)")
@@ -54,10 +54,10 @@ def run(args) -> int:
     import math
     import time
 
-    from ..link.options import open_tuner
     from ..link.tuner import CommandRejected, Unreachable
     from ..protocol.messages import MessageError, check_vehicle_name
     from . import ArgumentError
+    from .link_options import open_tuner
 
     acting = (
         args.arm or args.disarm or args.ref is not None or args.kick is not None or args.set_model is not None
