@@ -8,6 +8,7 @@ from __future__ import annotations
 import pytest
 from browser_helpers import chromium_context, dismiss_notices, have_chromium, open_app, wait_for
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -60,7 +61,7 @@ def _open(app, browser, page=None):
 
 
 def _box(page, handle):
-    uuid = handle._impl.uuid
+    uuid = element_id(handle)
     return (
         page.locator(f"label[for='{uuid}']")
         .locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
@@ -104,7 +105,7 @@ def test_compare_and_reset_refer_to_the_file_after_auto_tune_applies(app, browse
     file_q = presets.load("eagle-2018").control.weights.Q[0]
     page.get_by_role("tab", name="Auto-tune", exact=True).click()
     panel = tab.panels["Auto-tune"]
-    box = page.locator(f"[id='{panel.max_time._impl.uuid}']")
+    box = page.locator(f"[id='{element_id(panel.max_time)}']")
     box.fill("1")  # a short search
     box.press("Enter")
     wait_for(lambda: panel.max_time.value == 1.0, 10.0)

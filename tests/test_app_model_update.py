@@ -15,6 +15,7 @@ from browser_helpers import chromium_context, have_chromium, open_app, type_valu
 from link_helpers import free_loopback_endpoint, run_cli
 
 from eagle_tuner.app import model_check
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -28,7 +29,7 @@ UPDATE = "Update the vehicle's model to this tab's parameters…"
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return element_id(h)
 
 
 @pytest.fixture(scope="module")

@@ -17,6 +17,7 @@ import pytest
 from browser_helpers import ViserSocket, wait_for
 from link_helpers import gainset, raw_session
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import free_loopback_endpoint
@@ -104,7 +105,7 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
                 assert "<style" not in note  # a tag from the network is never markup on the page
             # Push on one tab: the confirmation shows the vehicle's preset; the tab stays.
             tab = socks[0].tab
-            socks[0].set_value(tab.panels["Vehicle"].push._impl.uuid, True)
+            socks[0].set_value(element_id(tab.panels["Vehicle"].push), True)
             wait_for(lambda: any("|preset|\ufffd" in m for m in _markdowns(socks[0])), 10.0)
             time.sleep(0.5)
             assert all(s.alive for s in socks)
@@ -159,7 +160,7 @@ def test_a_message_viser_cannot_encode_never_drops_the_tab():
         wait_for(lambda: any("to everyone \ufffd" in m for m in _markdowns(socks[1])), 10.0)
         time.sleep(0.5)
         assert all(s.alive for s in socks), [s.closed_by for s in socks]
-        assert any(m.get("uuid") == md._impl.uuid for m in socks[0].of_type("GuiMarkdownMessage"))
+        assert any(m.get("uuid") == element_id(md) for m in socks[0].of_type("GuiMarkdownMessage"))
     finally:
         for s in socks:
             s.close()

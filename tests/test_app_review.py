@@ -13,6 +13,7 @@ import pytest
 from browser_helpers import chromium_context, field_input, have_chromium, open_app, type_value, wait_for
 from review_records import FLIGHTS, flight_records
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -76,7 +77,7 @@ def page_tab(app):
 
 
 def _uuid(h) -> str:
-    return h._impl.uuid
+    return element_id(h)
 
 
 def _upload(page, name: str, content: bytes) -> None:

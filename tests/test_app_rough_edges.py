@@ -8,6 +8,7 @@ from __future__ import annotations
 import pytest
 from browser_helpers import chromium_context, have_chromium, open_app, wait_for
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -44,7 +45,7 @@ _CHART_BOX = """(prefix) => { const t = Array.from(document.querySelectorAll('.u
 def test_the_step_preview_stays_in_view_while_motor_fields_are_edited(page_and_tab):
     page, tab = page_and_tab
     page.get_by_text("Motor", exact=True).first.click()  # open the folder
-    tau = page.locator(f"[id='{tab.tuning.handles['motor.tau']._impl.uuid}']")
+    tau = page.locator(f"[id='{element_id(tab.tuning.handles['motor.tau'])}']")
     tau.scroll_into_view_if_needed()
     tau.click()
     tau.fill("0.04")
@@ -77,7 +78,7 @@ def test_auto_tune_and_fit_open_expanded_and_the_chart_x_axis_is_seconds(page_an
     page, tab = page_and_tab
     page.get_by_role("tab", name="Auto-tune", exact=True).click()
     page.get_by_role("button", name="Start auto-tune").wait_for(state="visible", timeout=10_000)
-    uuid = tab.panels["Auto-tune"].plot._impl.uuid
+    uuid = element_id(tab.panels["Auto-tune"].plot)
     x_is_time = page.evaluate("(u) => window.__viserTestpoints.uplots[u].chart.scales.x.time", uuid)
     assert x_is_time is False  # uPlot's default time axis printed 1970
     page.get_by_role("tab", name="Fit", exact=True).click()

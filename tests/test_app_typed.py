@@ -11,6 +11,7 @@ import time
 import pytest
 from browser_helpers import chromium_context, have_chromium, open_app, wait_for
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -44,7 +45,7 @@ def page_and_tab(tmp_path_factory):
 
 def _box(page, handle):
     """The <input> of a viser text field (its id is on the label of its row)."""
-    uuid = handle._impl.uuid
+    uuid = element_id(handle)
     return (
         page.locator(f"label[for='{uuid}']")
         .locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
@@ -116,7 +117,7 @@ def test_a_bad_typed_weight_is_refused_aloud_and_changes_nothing(page_and_tab, t
 
 def test_the_slider_number_box_that_clamps_is_not_offered(page_and_tab):
     page, tab = page_and_tab
-    uuid = tab.tuning.handles[ROLL]._impl.uuid
+    uuid = element_id(tab.tuning.handles[ROLL])
     box = page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
     assert box.count() == 1 and not box.first.is_visible()
 
@@ -144,7 +145,7 @@ def test_the_responsiveness_master_scales_q_against_r(page_and_tab):
     page, tab = page_and_tab
     Q0 = tab.session.current.control.weights.Q.copy()
     R0 = tab.session.current.control.weights.R.copy()
-    thumb = page.locator(f"[id='{tab.tuning.master._impl.uuid}']").locator("[role=slider]").first
+    thumb = page.locator(f"[id='{element_id(tab.tuning.master)}']").locator("[role=slider]").first
     thumb.focus()
     thumb.press("End")  # x10
     wait_for(lambda: tab.session.responsiveness == pytest.approx(10.0), 10.0)

@@ -21,6 +21,7 @@ import pytest
 import zstandard
 from browser_helpers import ViserSocket, wait_for
 
+from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import MAX_UPLOAD_BYTES, AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -117,10 +118,10 @@ def _upload(sock, button_uuid: str, name: str, data: bytes, *, declared: int | N
 
 def _round_trip(sock, tab, value: float) -> float:
     """Seconds from a weight edit sent to its K table received by that tab's socket."""
-    gains = tab.tuning.gains._impl.uuid
+    gains = element_id(tab.tuning.gains)
     n = len(sock.updates_of(gains))
     t0 = time.perf_counter()
-    sock.set_value(tab.tuning.handles["control.Q[2]"]._impl.uuid, value)
+    sock.set_value(element_id(tab.tuning.handles["control.Q[2]"]), value)
     wait_for(lambda: len(sock.updates_of(gains)) > n, 15.0, interval=0.002)
     return time.perf_counter() - t0
 
@@ -152,7 +153,7 @@ def test_a_zip_bomb_upload_is_refused_and_the_other_tab_keeps_its_answers(app):
         fit = uploader.tab.panels["Fit"]
         quiet = [_round_trip(other, other.tab, 1.0 + 0.01 * (i % 2)) for i in range(10)]
         rss0 = _rss_mb()
-        _upload(uploader, fit.upload._impl.uuid, "bomb.mcap", data)
+        _upload(uploader, element_id(fit.upload), "bomb.mcap", data)
         wait_for(lambda: "fitting" in fit.status.content, 10.0)
         during, peak = [], rss0
         while fit._job.running:
@@ -179,7 +180,7 @@ def test_an_upload_declaring_more_than_the_limit_is_dropped_with_a_notice(app):
     try:
         fit = sock.tab.panels["Fit"]
         status = fit.status.content
-        _upload(sock, fit.upload._impl.uuid, "huge.mcap", b"x" * 1000, declared=MAX_UPLOAD_BYTES + 1)
+        _upload(sock, element_id(fit.upload), "huge.mcap", b"x" * 1000, declared=MAX_UPLOAD_BYTES + 1)
         note = wait_for(
             lambda: next(
                 (
@@ -203,7 +204,7 @@ def test_closing_the_tab_ends_its_upload_worker(app):
 
     sock = _tab(app)
     fit = sock.tab.panels["Fit"]
-    _upload(sock, fit.upload._impl.uuid, "bomb.mcap", bomb_mcap())
+    _upload(sock, element_id(fit.upload), "bomb.mcap", bomb_mcap())
     wait_for(lambda: fit._job.running and multiprocessing.active_children(), 20.0)
     sock.close()
     wait_for(lambda: not fit._job.running, 20.0)
