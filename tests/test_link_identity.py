@@ -153,6 +153,34 @@ def test_two_sessions_claiming_the_name_is_a_conflict_nobody_is_believed(net):
         impostor.close()
 
 
+def test_a_conflict_ends_when_the_second_claimant_leaves(net):
+    # Found on the page: a second app's sim-1 seen once left this app's own sim-1 "not believed"
+    # for good (telemetry 0 Hz) after the other app was gone. The tuner asks again while in conflict.
+    node, client, ep_t = net
+    impostor = open_session(LinkConfig(connect=(ep_t,)))
+    info = info_message(
+        vehicle="sim-1",
+        fs=238.0,
+        apply_policy="disarmed_only",
+        k_limit=1000.0,
+        kind="simulated",
+        version="x",
+        identity=Signer().announcement(),
+    )
+    q = impostor.declare_queryable(
+        "eagle/sim-1/info", lambda query: query.reply(query.key_expr, encode(info))
+    )
+    time.sleep(0.5)
+    with client.subscribe_telemetry("sim-1") as st:
+        try:
+            assert _wait(lambda: st.stats().identity == "conflict")
+        finally:
+            q.undeclare()
+            impostor.close()
+        assert _wait(lambda: st.stats().identity == "verified", 10.0), st.stats()
+        assert st.wait_for(20, 5)  # the real vehicle's telemetry is believed again
+
+
 def test_a_restarted_vehicle_is_believed_again_with_its_new_key():
     ep_v = free_loopback_endpoint()
     with TunerClient(LinkConfig(connect=(ep_v,))) as client:
@@ -208,8 +236,13 @@ def test_a_vehicle_that_announces_no_key_is_believed_but_flagged():
             assert client.wait_for_vehicle("base-1", 5)
             st = client.subscribe_telemetry("base-1")
             assert _wait(lambda: st.stats().identity == "unsigned")
-            for i in range(20):
+            # Published until 20 arrived (bounded): a put right after a remote subscriber was
+            # declared can be lost (field notes), which made a fixed burst of 20 flaky.
+            for i in range(400):
                 base.put("eagle/base-1/telemetry", _armed("base-1", i, gains_id="g"))
+                if st.stats().received >= 20:
+                    break
+                time.sleep(0.01)
             assert st.wait_for(20, 5)
             assert "unsigned" in st.stats().identity_note and st.stats().spoofed == 0
     finally:

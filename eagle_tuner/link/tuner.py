@@ -241,12 +241,22 @@ class TunerClient:
             try:
                 # An alive vehicle that did not answer (a busy machine, a link coming up) is asked
                 # again: until then its stream keeps its samples and shows none.
-                for _ in range(_IDENTITY_TRIES):
-                    if self._closed or self.refresh_identity(name, timeout=1.0) != "unknown":
-                        break
+                tries = 0
+                while not self._closed:
+                    state = self.refresh_identity(name, timeout=1.0)
                     with self._lock:
                         alive = name in self._alive
-                    if not alive or self._closing.wait(0.5):
+                    if not alive:
+                        break
+                    if state == "conflict":
+                        # Two sessions claimed the name (a second app or vehicle on the machine):
+                        # nothing is believed until one leaves, so ask again until it resolves
+                        # rather than stay blind for good once the impostor is gone.
+                        if self._closing.wait(_CONFLICT_RECHECK_S):
+                            break
+                        continue
+                    tries += 1
+                    if state != "unknown" or tries >= _IDENTITY_TRIES or self._closing.wait(0.5):
                         break
             finally:
                 with self._lock:
@@ -592,6 +602,7 @@ class TunerClient:
         return stream
 
 
+_CONFLICT_RECHECK_S = 2.0  # s between re-asks while two sessions claim one name
 _IDENTITY_TRIES = 20  #: info queries for a vehicle that is alive but has not answered yet
 
 
