@@ -17,9 +17,6 @@ from eagle_tuner.core import quaternion as quat
 
 APP = Path(__file__).resolve().parent.parent / "eagle_tuner" / "app"
 PANELS = sorted((APP / "panels").glob("*.py"))
-#: Panels whose owners' work had not landed when the contract was introduced (still built from the
-#: tab through panels/__init__.py's `_legacy`); each leaves this list when it is converted.
-NOT_YET = {"review.py"}
 #: viser's private `_impl` is fenced in app/_viser_private.py (element_id and the rest).
 IMPL_NOT_YET: set[str] = set()
 
@@ -43,8 +40,6 @@ def test_a_panel_reaches_nothing_but_its_context(path):
     for attr, line in _attrs(path):
         if attr == "_impl" and path.name not in IMPL_NOT_YET:
             found.append((line, "viser's private _impl (app/_viser_private.py owns it)"))
-        if path.name in NOT_YET:
-            continue
         if attr == "panels":
             found.append((line, "another panel looked up through the tab's panels"))
         if attr == "recorders":
@@ -58,8 +53,6 @@ def test_a_panel_reaches_nothing_but_its_context(path):
 
 def test_every_listed_builder_takes_a_context():
     for title, builder in panels_pkg.extra_panels():
-        if getattr(builder, "wants_tab", False):
-            continue  # a NOT_YET panel
         params = list(inspect.signature(builder).parameters.values())
         assert params and params[0].name == "ctx", f"{title}: built from {params[0].name if params else '?'}"
 

@@ -51,9 +51,13 @@ class Feed:
     def latest(self):
         return clean_obj(self.stream.latest())
 
-    def attach(self, sink) -> None:
-        """Give `sink.write_telemetry(tm)` every sample the pump drains from now on."""
+    def attach(self, sink, *, history: bool = False) -> None:
+        """Give `sink.write_telemetry(tm)` every sample the pump drains from now on; with `history`,
+        first the last few seconds the page already has (under the same lock: none lost or doubled)."""
         with self.lock:
+            if history:
+                for tm in self.history:
+                    sink.write_telemetry(tm)
             self.recorders.add(sink)
 
     def detach(self, sink) -> None:

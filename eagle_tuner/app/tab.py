@@ -85,11 +85,8 @@ class Tab:
         self.context = self._context()
         for name, builder in shared.extra_panels():
             with self.tabs.add_tab(name):
-                # A panel gets the context, never this tab (panels/context.py); the not yet
-                # converted ones (marked by panels/__init__.py) still get the tab.
-                self.panels[name] = (
-                    builder(self) if getattr(builder, "wants_tab", False) else builder(self.context)
-                )
+                # A panel gets the context, never this tab (panels/context.py).
+                self.panels[name] = builder(self.context)
         inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
         for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
             ids = getattr(panel, "answer_ids", None)
@@ -430,11 +427,9 @@ class Tab:
         """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has
         the view, else the live sim (a followed vehicle gets its own quadcopter beside it:
         panels/fly.py)."""
-        review = self.panels.get("Review")
-        if review is not None:
-            src = review.scene_source()
-            if src is not None:
-                return src
+        replay = self.values.replay.get()  # written by the Review panel (panels/context.py)
+        if replay is not None:
+            return replay.q, replay.motor_rps
         live = self.live
         s = live.latest if live is not None else None
         if s is None:

@@ -10,16 +10,6 @@ from .context import PanelContext
 __all__ = ["extra_panels", "PanelContext"]
 
 
-def _legacy(builder):
-    """A panel not yet on the contract: built from the tab (until its owner's work lands)."""
-
-    def build(tab):
-        return builder(tab)
-
-    build.wants_tab = True  # type: ignore[attr-defined]
-    return build
-
-
 def extra_panels():
     from .autotune import autotune_panel
     from .fit import fit_panel
@@ -34,5 +24,5 @@ def extra_panels():
         ("Presets", PresetsPanel),
         ("Auto-tune", autotune_panel),
         ("Fit", fit_panel),
-        ("Review", _legacy(ReviewPanel)),
+        ("Review", ReviewPanel),
     ]

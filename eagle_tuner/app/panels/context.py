@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ..server import AppOptions
     from ..session import Update
 
-__all__ = ["PanelContext", "TabValues", "Value", "NOTIFY_S"]
+__all__ = ["PanelContext", "Replay", "TabValues", "Value", "NOTIFY_S"]
 
 T = TypeVar("T")
 
@@ -42,19 +42,39 @@ NOTIFY_S = 8.0  #: how long a panel's notification stays up unless it says other
 
 
 class Value(Generic[T]):
-    """One value shared by a tab's panels and threads: set by its owner, read by anyone."""
+    """One value shared by a tab's panels and threads: set by its owner, read or watched by anyone."""
 
     def __init__(self, initial: T):
         self._lock = threading.Lock()
         self._value = initial
+        self._watchers: list[Callable[[T], None]] = []
 
     def get(self) -> T:
         with self._lock:
             return self._value
 
     def set(self, value: T) -> None:
+        """Store `value`, then call every watcher with it on the caller's thread (so a watcher's
+        page updates join the writer's batch, e.g. inside its `atomic()`)."""
         with self._lock:
             self._value = value
+            watchers = tuple(self._watchers)
+        for fn in watchers:
+            fn(value)
+
+    def watch(self, fn: Callable[[T], None]) -> None:
+        """Call `fn(value)` after every `set` (quick, no network calls: any thread may be setting)."""
+        with self._lock:
+            self._watchers.append(fn)
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The pose the Review panel's replay shows in the 3D view at its cursor."""
+
+    q: np.ndarray  #: recorded attitude (w, x, y, z)
+    motor_rps: np.ndarray  #: the four motors' absolute speeds (rps), zero while the replay stands still
+    q_ref: np.ndarray  #: recorded reference attitude (w, x, y, z), drawn as the ghost
 
 
 @dataclass(frozen=True)
@@ -67,6 +87,12 @@ class TabValues:
     followed: Value[str | None] = field(default_factory=lambda: Value(None))
     #: the newest finished MCAP recording of this tab (a path), or None; written by the Vehicle panel
     recording: Value[str | None] = field(default_factory=lambda: Value(None))
+    #: the vehicle picked in the Vehicle tab's dropdown (followed or not), or None; written by the
+    #: Vehicle panel
+    selected: Value[str | None] = field(default_factory=lambda: Value(None))
+    #: the replay's pose while the Review panel drives the 3D view, else None; written by the Review
+    #: panel, drawn by the Fly panel (it owns the scene) and Tab.scene_source
+    replay: Value[Replay | None] = field(default_factory=lambda: Value(None))
 
 
 @dataclass(frozen=True)
@@ -75,7 +101,7 @@ class PanelContext:
 
     gui: Any  #: the tab's viser GuiApi (panels add their controls to it)
     scene: Any  #: the tab's viser SceneApi
-    client: Any  #: the tab's viser ClientHandle, for the page-level helpers (frame_cap) only
+    client: Any  #: the tab's viser ClientHandle, for the page-level helpers (frame_cap, flush) only
     client_id: int  #: viser's id of the tab ("tab N" in the push history)
     options: AppOptions
     store: PresetStore  #: presets on disk, shared by every tab

@@ -20,7 +20,7 @@ from .. import frame_cap
 from ..live import HISTORY_S
 from ..plots import LIVE_POINTS, TimePlots
 from ..scene import QuadScene
-from .context import PanelContext
+from .context import PanelContext, Replay
 from .kick import KICK_SECONDS, KICK_TORQUE
 
 __all__ = ["FlyPanel"]
@@ -76,6 +76,8 @@ class FlyPanel:
         self.plots = TimePlots(
             gui, "Live sim", window=HISTORY_S, relative=True, height=150, points=LIVE_POINTS
         )
+        self._replaying = False  # the Review panel's replay has the 3D view (ctx.values.replay)
+        ctx.values.replay.watch(self._on_replay)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-render", daemon=True)
         self._thread.start()
@@ -151,6 +153,22 @@ class FlyPanel:
             if error is None
             else f"⚠️ live simulation unavailable: {error}"
         )
+
+    def _on_replay(self, replay: Replay | None) -> None:
+        """The Review panel moved its replay (on its thread, inside its batch): the pose and the
+        recorded reference's ghost are drawn at once, so a scrub's answer carries them; the gizmo
+        (it sets this panel's reference, not the replay's) is hidden while the replay has the view."""
+        if replay is None:
+            if self._replaying:
+                self._replaying = False
+                self.scene.gizmo.visible = True
+                self.scene.set_reference(self.q_ref, move_gizmo=False)
+            return
+        if not self._replaying:
+            self._replaying = True
+            self.scene.gizmo.visible = False
+        self.scene.root.wxyz = replay.q
+        self.scene.ghost.wxyz = replay.q_ref
 
     # -- render loop -------------------------------------------------------------------------
     def _loop(self) -> None:

@@ -9,10 +9,15 @@ the open recording stays), or the live telemetry of the Vehicle tab's vehicle wh
 Timeline: play/pause, speed 0.25x-4x, a time slider (scrub), the flights (armed stretches) as a
 list that limits the timeline to one flight. Charts (app/review_plots.py) show a window around the
 cursor. The 3D view: while "show in the 3D view" is ticked the tab's quadcopter flies the recorded
-attitude and the green ghost shows the recorded reference (`scene_source`, asked first by
-Tab.scene_source; the Fly tab's render loop draws it); otherwise it flies the tab's live
-simulation, and a vehicle the Vehicle tab follows has its own quadcopter beside it. The panel says
-which source the view shows.
+attitude and the green ghost shows the recorded reference: the panel publishes the pose at its
+cursor as the tab's `values.replay` (panels/context.py; the Fly panel, which owns the scene, draws
+it inside this panel's batch, and Tab.scene_source gives it to the Fly tab's render loop);
+otherwise it flies the tab's live simulation, and a vehicle the Vehicle tab follows
+(`values.followed`) has its own quadcopter beside it. The panel says which source the view shows.
+
+Built like every panel from the tab's `PanelContext` (panels/context.py), never from the tab: the
+newest recording is `values.recording`, the Vehicle tab's vehicle `values.selected`, the design
+comes from `ctx.snapshot()`, the link from `ctx.hub()`.
 
 Threading: every change (scrub, play tick, a load finishing) runs under `self._lock`; a scrub reads
 the slider's value under it (viser runs a burst's callbacks in any order, as in Tab._on_field) and
@@ -26,12 +31,19 @@ import math
 import os
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._job import BackgroundJob
+from .._viser_private import element_id
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
+from .context import PanelContext, Replay
+
+if TYPE_CHECKING:
+    from ..linkhub import Feed
+    from ..review_whatif import WhatIf
 
 __all__ = ["ReviewPanel", "MAX_UPLOAD_BYTES", "SPEEDS", "WINDOWS_S"]
 
@@ -56,9 +68,9 @@ def _fmt_span(a: float, b: float) -> str:
 
 
 class ReviewPanel:
-    def __init__(self, tab):
-        self.tab = tab
-        gui = tab.client.gui
+    def __init__(self, ctx: PanelContext):
+        self.ctx = ctx
+        gui = ctx.gui
         self.gui = gui
         self._lock = threading.RLock()
         self._job = BackgroundJob("review-panel")
@@ -67,9 +79,9 @@ class ReviewPanel:
         self.cursor = 0.0
         self.playing = False
         self.live: LiveBuffer | None = None
-        self._live_feed = None
+        self._live_feed: Feed | None = None
         self.following = False  # live: the cursor stays on the newest sample
-        self.whatif = None  # the last what-if result for this track and flight
+        self.whatif: WhatIf | None = None  # the last what-if result for this track and flight
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
         self._charts_at = 0.0  # perf_counter time of the last scrub's chart update
@@ -113,9 +125,7 @@ class ReviewPanel:
         self.window.on_update(self._on_window)
         self.show3d.on_update(self._on_show3d)
         self.whatif_button.on_click(lambda _e: self.start_whatif())
-        vehicle = tab.panels.get("Vehicle")
-        if getattr(vehicle, "follow", None) is not None:
-            vehicle.follow.on_update(self._on_vehicle_follow)
+        ctx.values.followed.watch(self._on_vehicle_follow)
         self._show_scene_state()
         self._stop = threading.Event()
         self._wake = threading.Event()
@@ -124,10 +134,10 @@ class ReviewPanel:
 
     # -- opening ---------------------------------------------------------------------------------
     def _notify(self, title: str, body: str, color: str | None = None) -> None:
-        self.tab.client.add_notification(title, body, color=color, auto_close_seconds=8.0)
+        self.ctx.notify(title, body, color)
 
     def open_latest_recording(self) -> bool:
-        path = getattr(self.tab.panels.get("Vehicle"), "last_recording", None)
+        path = self.ctx.values.recording.get()
         if not path or not os.path.exists(path):
             self._refuse("no recording yet", "record telemetry in the Vehicle tab first (Start, then Stop)")
             return False
@@ -183,7 +193,7 @@ class ReviewPanel:
             self._detach_live()
             self.error = None
             self._set_track(track, summary=_summary(flight))
-        self.tab.client.flush()
+        self.ctx.client.flush()
 
     def _set_track(self, track: Track, *, summary: str = "", keep_cursor: bool = False) -> None:
         """Show `track` (under the lock): flights list, timeline, charts, 3D."""
@@ -236,23 +246,20 @@ class ReviewPanel:
             self.jump_to_live()
 
     def start_live(self) -> bool:
-        vehicle = self.tab.panels.get("Vehicle")
-        name = vehicle.vehicle() if vehicle is not None else None
-        hub = self.tab.shared.link
+        name = self.ctx.values.selected.get()
+        hub = self.ctx.hub()
         if hub is None or name is None:
             self._refuse("no vehicle", "select an alive vehicle in the Vehicle tab first")
             return False
         with self._lock:
             self._detach_live()
-            buf = LiveBuffer(name, fs=self.tab.session.design.fs)
+            buf = LiveBuffer(name, fs=self.ctx.design().fs)
             feed = hub.feed(name)
-            with feed.lock:
-                for tm in feed.history:  # the last few seconds the page already has
-                    buf.write_telemetry(tm)
-                feed.recorders.add(buf)
+            feed.attach(buf, history=True)  # from the last few seconds the page already has
             self.live, self._live_feed = buf, feed
             self.following = True
             self.track = None
+            self._publish_replay()
             self.source.content = f"**live: {name}**: waiting for telemetry…"
         self._wake.set()
         return True
@@ -271,8 +278,7 @@ class ReviewPanel:
         buf, self.live = self.live, None
         self.following = False
         if feed is not None and buf is not None:
-            with feed.lock:
-                feed.recorders.discard(buf)
+            feed.detach(buf)
 
     def _refresh_live(self) -> None:
         """Rebuild the live track from the buffer (timeline end grows); follow the newest if asked."""
@@ -333,7 +339,7 @@ class ReviewPanel:
             self.metrics.content = ""
             self.whatif_state.content = ""
             self._apply_span()
-        self.tab.client.flush()
+        self.ctx.client.flush()
 
     def _on_scrub(self, event) -> None:
         if event.client is None:
@@ -356,7 +362,7 @@ class ReviewPanel:
                 self._trailing_charts(1.0 / SCRUB_CHART_HZ - (now - self._charts_at))
             self._render(charts=charts)
             self.answers += 1
-        self.tab.client.flush()
+        self.ctx.client.flush()
 
     def _trailing_charts(self, delay: float) -> None:
         if self._trailing is not None:
@@ -369,7 +375,7 @@ class ReviewPanel:
                     return
                 self._charts_at = time.perf_counter()
                 self.charts.show(self.cursor)
-            self.tab.client.flush()
+            self.ctx.client.flush()
 
         self._trailing = threading.Timer(max(0.0, delay), fire)
         self._trailing.daemon = True
@@ -394,6 +400,7 @@ class ReviewPanel:
                 if self.cursor >= b - 1e-6:
                     self.cursor = a  # played to the end: again from the start
                 self.following = False
+            self._publish_replay()  # the props spin while playing only
         self._wake.set()
 
     def _speed(self) -> float:
@@ -412,20 +419,23 @@ class ReviewPanel:
             self._render()
 
     # -- 3D ----------------------------------------------------------------------------------------
-    def _fly(self):
-        return self.tab.panels.get("Fly")
-
     def drives_scene(self) -> bool:
         return bool(self.show3d.value) and self.track is not None
 
     def scene_source(self):
         """(q, motor speeds rps) at the cursor while the replay has the 3D view, else None."""
-        with self._lock:
-            tr = self.track
-            if tr is None or not self.show3d.value:
-                return None
+        replay = self.ctx.values.replay.get()
+        return None if replay is None else (replay.q, replay.motor_rps)
+
+    def _publish_replay(self) -> None:
+        """The pose at the cursor as the tab's `values.replay` (under the lock), None while the
+        replay does not have the 3D view; the Fly panel draws it at once (in this batch)."""
+        tr = self.track
+        replay = None
+        if tr is not None and self.show3d.value:
             i = tr.index_at(self.cursor)
-            return tr.q[i], self._motor_rps(tr, i)
+            replay = Replay(tr.q[i], self._motor_rps(tr, i), tr.q_ref[i])
+        self.ctx.values.replay.set(replay)
 
     def _motor_rps(self, tr: Track, i: int) -> np.ndarray:
         """Absolute motor speeds (rps) for the props' spin: hover speed + the observer's n_hat mixed
@@ -436,7 +446,7 @@ class ReviewPanel:
 
         if not tr.armed[i] or not (self.playing or self.following):
             return np.zeros(4)
-        n_h = self.tab.session.design.params.derived.n_h
+        n_h = self.ctx.design().params.derived.n_h
         return n_h + MOTOR_MIX @ tr.n_hat[i]
 
     def _on_show3d(self, event) -> None:
@@ -445,19 +455,13 @@ class ReviewPanel:
         self._on_show3d_changed(bool(event.target.value))
 
     def _on_show3d_changed(self, on: bool) -> None:
-        fly = self._fly()
-        if fly is not None:
-            fly.scene.gizmo.visible = not on  # the gizmo sets the Fly reference, not the replay's
-            if not on:
-                fly.scene.set_reference(fly.q_ref, move_gizmo=False)
         with self._lock:
-            self._render()
+            self._render()  # publishes the replay (or None): the Fly panel shows it or its reference
 
-    def _on_vehicle_follow(self, event) -> None:
+    def _on_vehicle_follow(self, _followed: str | None) -> None:
         self._show_scene_state()
 
     def _show_scene_state(self) -> None:
-        vehicle = self.tab.panels.get("Vehicle")
         tr = self.track
         if tr is not None and self.show3d.value:
             text = (
@@ -466,9 +470,9 @@ class ReviewPanel:
             )
         else:
             text = "3D view: the Fly tab's **live simulation** (tick the box to replay here)"
-        followed = getattr(vehicle, "follow", None)
-        if followed is not None and followed.value and vehicle.vehicle():
-            text += f"; the Vehicle tab's **{vehicle.vehicle()}** flies beside it"
+        followed = self.ctx.values.followed.get()
+        if followed:
+            text += f"; the Vehicle tab's **{followed}** flies beside it"
         if self.scene_state.content != text:
             self.scene_state.content = text
 
@@ -477,17 +481,18 @@ class ReviewPanel:
         """For the page's frame scheduling (app/frame_cap.py): a scrub of the slider holds 3D frames
         until its answer (the time line, sent in one batch with the charts and the pose) is painted;
         a software-rendered frame started before it would delay the answer by 20-40 ms."""
-        return [self.slider._impl.uuid], [self.time_label._impl.uuid]
+        return [element_id(self.slider)], [element_id(self.time_label)]
 
     def _render(self, *, charts: bool = True) -> None:
         """Time line, charts, pose and ghost at the cursor, as one batch (under the lock)."""
-        with self.tab.client.atomic():
+        with self.ctx.atomic():
             self._render_parts(charts)
 
     def _render_parts(self, charts: bool) -> None:
         tr = self.track
         self._show_scene_state()
         if tr is None:
+            self._publish_replay()
             return
         i = tr.index_at(self.cursor)
         a, _b = tr.span(self.flight)
@@ -501,10 +506,7 @@ class ReviewPanel:
         )
         if charts:
             self.charts.show(self.cursor)
-        fly = self._fly()
-        if fly is not None and self.show3d.value:
-            fly.scene.root.wxyz = tr.q[i]
-            fly.scene.ghost.wxyz = tr.q_ref[i]
+        self._publish_replay()
 
     # -- what if -----------------------------------------------------------------------------------
     def start_whatif(self) -> bool:
@@ -515,7 +517,7 @@ class ReviewPanel:
             if self._job.running:
                 self._notify("Busy", "still working on the previous request", "yellow")
                 return False
-            preset, design, _ = self.tab.session.snapshot()
+            preset, design, _ = self.ctx.snapshot()
             self.whatif_state.content = "flying this tab's design on the recorded references…"
             self._job.start(self._run_whatif, self.track, self.flight, preset, design)
             return True
@@ -540,7 +542,7 @@ class ReviewPanel:
             span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
             self.charts.set_track(tr, span, self._whatif_columns())
             self._render()
-        self.tab.client.flush()
+        self.ctx.client.flush()
 
     def _whatif_columns(self):
         wi, tr = self.whatif, self.track
@@ -591,6 +593,7 @@ class ReviewPanel:
             self._trailing.cancel()
         with self._lock:
             self._detach_live()
+            self.ctx.values.replay.set(None)
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         self._job.wait(10.0)

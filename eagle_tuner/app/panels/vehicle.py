@@ -112,6 +112,7 @@ class VehiclePanel:
     def _publish_followed(self) -> None:
         """Tell the tab's 3D scene (the Fly panel) which vehicle to show beside the simulation."""
         shown = self.follow.value and self.hub is not None
+        self.ctx.values.selected.set(self.vehicle())  # the Review panel's live review reads it
         self.ctx.values.followed.set(self.vehicle() if shown else None)
 
     # -- helpers -----------------------------------------------------------------------------
@@ -188,6 +189,7 @@ class VehiclePanel:
         self.select.options = (NONE, *names)
         if current is None and names:
             self.select.value = names[0]  # the first vehicle to appear is the one a new user wants
+            self.ctx.values.selected.set(names[0])
         elif current is not None and current not in names:
             self.select.options = (NONE, current, *names)  # keep it selectable: shown offline
         # The status line is refreshed by this panel's own loop: never query the link from here,
