@@ -87,3 +87,67 @@ def test_the_fly_panel_works_from_a_context_alone(viser_socket, wait_for, handle
             with contextlib.suppress(Exception):
                 fly.close()
         server.stop()
+
+
+def _roll_q(deg: float) -> tuple[float, float, float, float]:
+    a = np.radians(deg)
+    return (float(np.cos(a / 2)), float(np.sin(a / 2)), 0.0, 0.0)
+
+
+def test_the_review_panel_works_from_a_context_alone(viser_socket, wait_for, handle_id, panel_context):
+    """No Tab: the Review and Fly panels built from one PanelContext on a real viser server. The
+    replay's pose is published as ctx.values.replay and drawn by the Fly panel at once (its render
+    loop is off here: scene_fps=0), the gizmo hidden; unticking the box as a browser does hands the
+    view back (None, gizmo shown, the ghost on the Fly reference). The newest recording and the
+    selected vehicle come from ctx.values, refusals are said through ctx."""
+    from review_records import flight_records
+
+    from eagle_tuner.app.panels.review import ReviewPanel
+
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    built = []
+    session = TuningSession(presets.load("eagle-2018"))
+
+    def on_connect(client):
+        ctx = panel_context(client, session)
+        fly = FlyPanel(ctx)
+        built.append((ctx, fly, ReviewPanel(ctx)))
+
+    server.on_client_connect(on_connect)
+    try:
+        sock = viser_socket(server.get_port())
+        ctx, fly, rv = wait_for(lambda: built and built[0], 10.0)
+        assert ctx.values.replay.get() is None
+        # Nothing recorded yet / no vehicle selected: one line each, nothing opened.
+        assert not rv.open_latest_recording()
+        assert not rv.start_live()
+        wait_for(lambda: {"No recording yet", "No vehicle"} <= {t for t, _ in ctx.notes}, 5.0)
+        assert rv.track is None and rv.live is None
+
+        log = flight_records(300, armed_from=50, q=lambda k: _roll_q(0.05 * k), q_ref=lambda k: _roll_q(10.0))
+        assert rv.open_bytes("synthetic.dat", log)
+        wait_for(lambda: rv.track is not None and ctx.values.replay.get() is not None, 15.0)
+        tr = rv.track
+        t = float(tr.t[200])
+        rv.seek(t)
+        i = tr.index_at(t)
+        replay = ctx.values.replay.get()
+        np.testing.assert_allclose(replay.q, tr.q[i])
+        np.testing.assert_allclose(replay.q_ref, tr.q_ref[i])
+        assert np.all(replay.motor_rps == 0.0)  # standing still: the props do not spin
+        np.testing.assert_allclose(fly.scene.root.wxyz, tr.q[i])  # drawn by the Fly panel, in the batch
+        np.testing.assert_allclose(fly.scene.ghost.wxyz, tr.q_ref[i])
+        assert not fly.scene.gizmo.visible
+
+        sock.set_value(handle_id(rv.show3d), False)
+        wait_for(lambda: ctx.values.replay.get() is None, 10.0)
+        assert fly.scene.gizmo.visible
+        np.testing.assert_allclose(fly.scene.ghost.wxyz, ctx.values.reference.get())
+    finally:
+        for _, fly, rv in built:
+            with contextlib.suppress(Exception):
+                rv.close()
+            with contextlib.suppress(Exception):
+                fly.close()
+        server.stop()
