@@ -593,7 +593,6 @@ class ReviewPanel:
             self._trailing.cancel()
         with self._lock:
             self._detach_live()
-            self.ctx.values.replay.set(None)
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         self._job.wait(10.0)
