@@ -125,6 +125,7 @@ class ReviewPanel:
         self.window.on_update(self._on_window)
         self.show3d.on_update(self._on_show3d)
         self.whatif_button.on_click(lambda _e: self.start_whatif())
+        self._followed_seen = ctx.values.followed.get()
         ctx.values.followed.watch(self._on_vehicle_follow)
         self._show_scene_state()
         self._stop = threading.Event()
@@ -458,8 +459,11 @@ class ReviewPanel:
         with self._lock:
             self._render()  # publishes the replay (or None): the Fly panel shows it or its reference
 
-    def _on_vehicle_follow(self, _followed: str | None) -> None:
-        self._show_scene_state()
+    def _on_vehicle_follow(self, followed: str | None) -> None:
+        """The Vehicle panel republishes `followed` every status refresh: answer changes only."""
+        if followed != self._followed_seen:
+            self._followed_seen = followed
+            self._show_scene_state()
 
     def _show_scene_state(self) -> None:
         tr = self.track
