@@ -140,6 +140,12 @@ def test_the_review_panel_works_from_a_context_alone(viser_socket, wait_for, han
         np.testing.assert_allclose(fly.scene.ghost.wxyz, tr.q_ref[i])
         assert not fly.scene.gizmo.visible
 
+        # The Vehicle panel follows a vehicle (its one writer): the line under the box says so at once.
+        ctx.values.followed.set("eagle-7")
+        assert "the Vehicle tab's **eagle-7** flies beside it" in rv.scene_state.content
+        ctx.values.followed.set(None)
+        assert "flies beside it" not in rv.scene_state.content
+
         sock.set_value(handle_id(rv.show3d), False)
         wait_for(lambda: ctx.values.replay.get() is None, 10.0)
         assert fly.scene.gizmo.visible
