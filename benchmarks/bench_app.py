@@ -41,6 +41,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
 from browser_helpers import ViserSocket, chromium_context, field_input, open_app, wait_for  # noqa: E402
 
+from eagle_tuner.app._viser_private import element_id  # noqa: E402
+
 KEY = "control.Q[0]"
 
 # Armed before the value is typed, so that Playwright's own actionability waits after typing are
@@ -109,8 +111,8 @@ def _browser(app, preset, values, fps, query, cap):
         cap_state = page.evaluate(
             "() => { const c = window.__eagleFrameCap; return [c.fps, c.dpr, c.renderer]; }"
         )
-        chart = tab.tuning.preview.attitude._impl.uuid
-        box = field_input(page, tab.tuning.typed[KEY]._impl.uuid)  # a typed value, committed on Enter
+        chart = element_id(tab.tuning.preview.attitude)
+        box = field_input(page, element_id(tab.tuning.typed[KEY]))  # a typed value, committed on Enter
         lat, details, misses = [], [], 0
         frames0, tf0 = fly.frames, time.perf_counter()
         for v in values:
@@ -217,7 +219,7 @@ def main() -> int:
         sock = ViserSocket(app.port)
         try:
             tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
-            uuid_s, uuid_md = tab.tuning.handles[KEY]._impl.uuid, tab.tuning.gains._impl.uuid
+            uuid_s, uuid_md = element_id(tab.tuning.handles[KEY]), element_id(tab.tuning.gains)
             for v in values[: max(10, args.changes // 2)]:
                 n0 = len(sock.updates_of(uuid_md))
                 t0 = time.perf_counter()

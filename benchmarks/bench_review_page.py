@@ -47,6 +47,8 @@ from browser_helpers import (  # noqa: E402
     wait_for,
 )
 
+from eagle_tuner.app._viser_private import element_id  # noqa: E402
+
 FLIGHTS = Path(os.environ.get("EAGLE_SHARED_FLIGHTS") or HERE.parent.parent / "shared" / "flights")
 if not FLIGHTS.is_dir():
     FLIGHTS = Path("/work/shared/flights")
@@ -103,7 +105,7 @@ def open_review(app, ctx, name: str, content: bytes, flight: int = 1):
     fc.value.set_files({"name": name, "mimeType": "application/octet-stream", "buffer": content})
     wait_for(lambda: rv.track is not None, 30.0)
     if len(rv.track.flights) > flight:
-        field_input(page, rv.flights._impl.uuid).click()
+        field_input(page, element_id(rv.flights)).click()
         page.get_by_role("option", name=rv._flight_names[flight + 1]).click()
         wait_for(lambda: rv.flight == flight, 10.0)
     dismiss_notices(page)
@@ -119,9 +121,9 @@ def targets(rv, n: int) -> list[float]:
 
 def expected(rv, v: float):
     tr = rv.track
-    charts = [[rv.charts.attitude._impl.uuid, float(np.interp(v, tr.t, tr.rpy_deg[:, 0]))]]
+    charts = [[element_id(rv.charts.attitude), float(np.interp(v, tr.t, tr.rpy_deg[:, 0]))]]
     if tr.motors is not None:
-        charts.append([rv.charts.handles["motors"]._impl.uuid, float(np.interp(v, tr.t, tr.motors[:, 0]))])
+        charts.append([element_id(rv.charts.handles["motors"]), float(np.interp(v, tr.t, tr.motors[:, 0]))])
     return f"t = {v:.2f} s", charts
 
 
@@ -130,7 +132,7 @@ def browser_run(app, name, content, n, fps, playing):
         page, tab, rv = open_review(app, ctx, name, content)
         tab.panels["Fly"].rate.value = f"{fps:g}"
         time.sleep(2.0)
-        box = field_input(page, rv.slider._impl.uuid)
+        box = field_input(page, element_id(rv.slider))
         if playing:
             page.get_by_role("button", name="▶ Play").click()
         lat, misses = [], 0
@@ -164,18 +166,20 @@ def tune_peer(app, page, tab, n):
 
     page.get_by_role("tab", name="Tune", exact=True).click()
     preset = tab.session.loaded
-    chart = tab.tuning.preview.attitude._impl.uuid
-    box = field_input(page, tab.tuning.handles[bench_app.KEY]._impl.uuid)
+    chart = element_id(tab.tuning.preview.attitude)
+    box = field_input(page, element_id(tab.tuning.typed[bench_app.KEY]))  # the typed value, as a user does
     lat = []
     for i in range(n):
         v = 2.0 + 0.05 * (i % 20)
-        up = TuningSession(preset, previewer=app.shared.previewer()).set(bench_app.KEY, 10**v)
+        text = f"{10**v:g}"
+        up = TuningSession(preset, previewer=app.shared.previewer()).set(bench_app.KEY, text)
         k_text = f"{up.design.K[0, 0]:.4g}"
         last = float(np.asarray(up.preview.angles_deg)[-1, 0])
         svg = render.poles_svg(up.design.poles, up.design.observer_poles)
         pole_title = svg.split("<title>", 1)[1].split("</title>", 1)[0]
         page.evaluate(bench_app._ARM, [k_text, chart, last, pole_title, 5000])
-        box.fill(f"{v:g}")
+        box.fill(text)
+        box.press("Enter")  # a typed value is sent when it is committed
         page.wait_for_function("window.__benchDetails !== undefined", timeout=10_000)
         ms = page.evaluate("window.__benchResult")
         if ms >= 0:
@@ -189,7 +193,8 @@ def peers(app, name, content, n):
     """(render s, socket s) of n scrubs: the server's work alone, and over the websocket."""
     sock = ViserSocket(app.port)
     try:
-        tab = wait_for(lambda: next(iter(app.shared.each_tab()), None), 20.0)
+        # a tab counts once its panels are built (the Review panel is the last one)
+        tab = wait_for(lambda: next((t for t in app.shared.each_tab() if "Review" in t.panels), None), 30.0)
         rv = tab.panels["Review"]
         rv.open_bytes(name, content)
         wait_for(lambda: rv.track is not None, 30.0)
@@ -199,7 +204,7 @@ def peers(app, name, content, n):
             t0 = time.perf_counter()
             rv.seek(v)
             t_render.append(time.perf_counter() - t0)
-        uuid_s, uuid_l = rv.slider._impl.uuid, rv.time_label._impl.uuid
+        uuid_s, uuid_l = element_id(rv.slider), element_id(rv.time_label)
         t_socket = []
         for v in reversed(vs):
             n0 = len(sock.updates_of(uuid_l))
@@ -224,7 +229,7 @@ def screenshot(app, name, content, path: str) -> None:
             print("note: no what-if shown")
         a, b = rv.track.span(rv.flight)
         v = min(max(214.0, a), b)
-        box = field_input(page, rv.slider._impl.uuid)
+        box = field_input(page, element_id(rv.slider))
         box.fill(f"{v:.2f}")
         page.get_by_text(f"t = {v:.2f} s", exact=False).first.wait_for(timeout=10_000)
         time.sleep(1.5)
