@@ -21,6 +21,7 @@ from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import free_loopback_endpoint
+from eagle_tuner.protocol.messages import encode, info_message
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -69,6 +70,17 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
     ep = free_loopback_endpoint()
     with raw_session(listen=[ep]) as z:
         token = z.liveliness().declare_token(f"eagle/{VEHICLE}/alive")
+        # A base-protocol vehicle answers info (without a signing key its telemetry is believed and
+        # flagged, link/identity.py); it checks none of its strings.
+        info = info_message(
+            vehicle=VEHICLE,
+            fs=238.0,
+            apply_policy="disarmed_only",
+            k_limit=1000.0,
+            kind="hardware",
+            version="fw",
+        )
+        info_q = z.declare_queryable(f"eagle/{VEHICLE}/info", lambda q: q.reply(q.key_expr, encode(info)))
         current = {"payload": _bad_gainset(1)}
         queryable = z.declare_queryable(
             f"eagle/{VEHICLE}/gains", lambda q: q.reply(q.key_expr, current["payload"])
@@ -109,14 +121,17 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
             wait_for(lambda: any("|preset|\ufffd" in m for m in _markdowns(socks[0])), 10.0)
             time.sleep(0.5)
             assert all(s.alive for s in socks)
-            # Telemetry's text reaches the tabs cleaned as well.
+            # Telemetry whose gains_id is not printable text is refused where it is parsed
+            # (protocol.messages.parse_telemetry): counted as bad, never on the page, tabs alive.
             tm = handle.shared.link.feed(VEHICLE).latest()
-            assert tm is not None and tm.gains_id == "\ufffd [2J"
+            assert tm is None or "\ud800" not in tm.gains_id
+            assert all(s.alive for s in socks)
         finally:
             for s in socks:
                 s.close()
             handle.stop()
             queryable.undeclare()
+            info_q.undeclare()
             token.undeclare()
 
 
