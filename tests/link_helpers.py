@@ -182,6 +182,27 @@ class Proc:
 
 
 @contextlib.contextmanager
+def base_protocol_vehicle(session, name: str):
+    """`name` as a vehicle of the base protocol on `session`: alive, answering info without a
+    signing key, so a tuner believes its unsigned telemetry and flags it (link/identity.py). The
+    caller publishes whatever it wants on `eagle/<name>/...`; nothing it sends is checked."""
+    from eagle_tuner.protocol.messages import encode, info_message
+
+    info = info_message(
+        vehicle=name, fs=238.0, apply_policy="disarmed_only", k_limit=1000.0, kind="hardware", version="fw"
+    )
+    q = session.declare_queryable(
+        f"eagle/{name}/info", lambda query: query.reply(query.key_expr, encode(info))
+    )
+    token = session.liveliness().declare_token(f"eagle/{name}/alive")
+    try:
+        yield
+    finally:
+        token.undeclare()
+        q.undeclare()
+
+
+@contextlib.contextmanager
 def spawn(args: list[str], *, ready: str | None = None, timeout: float = 30.0):
     proc = Proc(args)
     try:

@@ -15,13 +15,12 @@ import time
 
 import pytest
 from browser_helpers import ViserSocket, wait_for
-from link_helpers import gainset, raw_session
+from link_helpers import base_protocol_vehicle, gainset, raw_session
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import free_loopback_endpoint
-from eagle_tuner.protocol.messages import encode, info_message
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -68,19 +67,8 @@ def _markdowns(sock) -> list[str]:
 
 def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
     ep = free_loopback_endpoint()
-    with raw_session(listen=[ep]) as z:
-        token = z.liveliness().declare_token(f"eagle/{VEHICLE}/alive")
-        # A base-protocol vehicle answers info (without a signing key its telemetry is believed and
-        # flagged, link/identity.py); it checks none of its strings.
-        info = info_message(
-            vehicle=VEHICLE,
-            fs=238.0,
-            apply_policy="disarmed_only",
-            k_limit=1000.0,
-            kind="hardware",
-            version="fw",
-        )
-        info_q = z.declare_queryable(f"eagle/{VEHICLE}/info", lambda q: q.reply(q.key_expr, encode(info)))
+    # A base-protocol vehicle that checks none of its strings (link_helpers).
+    with raw_session(listen=[ep]) as z, base_protocol_vehicle(z, VEHICLE):
         current = {"payload": _bad_gainset(1)}
         queryable = z.declare_queryable(
             f"eagle/{VEHICLE}/gains", lambda q: q.reply(q.key_expr, current["payload"])
@@ -131,8 +119,6 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
                 s.close()
             handle.stop()
             queryable.undeclare()
-            info_q.undeclare()
-            token.undeclare()
 
 
 def test_clean_rules():

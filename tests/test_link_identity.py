@@ -11,7 +11,7 @@ import json
 import time
 
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, vehicle_node
+from link_helpers import base_protocol_vehicle, free_loopback_endpoint, gainset, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, open_session
 from eagle_tuner.link.identity import SampleGate, Signer, Verifier
@@ -219,20 +219,8 @@ def test_a_vehicle_that_announces_no_key_is_believed_but_flagged():
     """A base-protocol vehicle (no ``identity`` in its info, unsigned telemetry): shown as before, with a note."""
     ep = free_loopback_endpoint()
     base = open_session(LinkConfig(listen=(ep,)))
-    info = info_message(
-        vehicle="base-1",
-        fs=238.0,
-        apply_policy="disarmed_only",
-        k_limit=1000.0,
-        kind="hardware",
-        version="fw",
-    )
-    entities = [
-        base.declare_queryable("eagle/base-1/info", lambda q: q.reply(q.key_expr, encode(info))),
-        base.liveliness().declare_token("eagle/base-1/alive"),
-    ]
     try:
-        with TunerClient(LinkConfig(connect=(ep,))) as client:
+        with base_protocol_vehicle(base, "base-1"), TunerClient(LinkConfig(connect=(ep,))) as client:
             assert client.wait_for_vehicle("base-1", 5)
             st = client.subscribe_telemetry("base-1")
             assert _wait(lambda: st.stats().identity == "unsigned")
@@ -246,8 +234,6 @@ def test_a_vehicle_that_announces_no_key_is_believed_but_flagged():
             assert st.wait_for(20, 5)
             assert "unsigned" in st.stats().identity_note and st.stats().spoofed == 0
     finally:
-        for e in entities:
-            e.undeclare()
         base.close()
 
 

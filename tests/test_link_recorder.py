@@ -189,26 +189,13 @@ def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_p
     """`eagle-tuner telemetry --record` once died of "stamp": 1e12 (struct.error, no index) and of a
     gains_id "\\ud800" in its status line. Every bad message is now counted; the MCAP stays valid."""
     import zenoh
-    from link_helpers import raw_session, spawn_cli
+    from link_helpers import base_protocol_vehicle, raw_session, spawn_cli
     from mcap.reader import make_reader
 
     ep = free_loopback_endpoint()
     path = tmp_path / "spoof.mcap"
-    from eagle_tuner.protocol.messages import encode, info_message
-
-    # A base-protocol vehicle that checks nothing: it answers info (no signing key, so the tuner
-    # believes its unsigned telemetry and flags it, link/identity.py) and publishes bad fields.
-    info = info_message(
-        vehicle="spoof-1",
-        fs=238.0,
-        apply_policy="disarmed_only",
-        k_limit=1000.0,
-        kind="hardware",
-        version="fw",
-    )
-    with raw_session(listen=(ep,)) as pub_s:
-        info_q = pub_s.declare_queryable("eagle/spoof-1/info", lambda q: q.reply(q.key_expr, encode(info)))
-        alive = pub_s.liveliness().declare_token("eagle/spoof-1/alive")
+    # A base-protocol vehicle that checks nothing publishes bad fields (link_helpers).
+    with raw_session(listen=(ep,)) as pub_s, base_protocol_vehicle(pub_s, "spoof-1"):
         pub = pub_s.declare_publisher("eagle/spoof-1/telemetry", encoding=zenoh.Encoding.APPLICATION_JSON)
         with spawn_cli(
             "telemetry", "--vehicle", "spoof-1", "--record", str(path), "--duration", "3", "--connect", ep
@@ -224,8 +211,6 @@ def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_p
                 time.sleep(0.01)
             rc = proc.p.wait(timeout=20)
             out = proc.p.stdout.read()
-        alive.undeclare()
-        info_q.undeclare()
     assert rc == 0, out
     summary = [line for line in out.splitlines() if line.startswith("summary spoof-1")]
     assert summary, out
