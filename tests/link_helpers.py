@@ -182,6 +182,30 @@ class Proc:
 
 
 @contextlib.contextmanager
+def embedded_app(presets_root, *, scene_fps: float, ready_s: float = 60.0, preset: str = "eagle-2018"):
+    """The app with its embedded sim-1 on a free loopback port (never 7447: other runs on this
+    machine may want it), presets saved under `presets_root`; stopped afterwards."""
+    from eagle_tuner.app.server import AppOptions, start_app
+    from eagle_tuner.core import presets
+
+    handle = start_app(
+        presets.load(preset),
+        options=AppOptions(
+            port=0,
+            connect=(),
+            scene_fps=scene_fps,
+            sim_listen=free_loopback_endpoint(),
+            presets_root=str(presets_root),
+        ),
+    )
+    try:
+        assert handle.wait_ready(ready_s) and handle.shared.warm_error is None, handle.shared.warm_error
+        yield handle
+    finally:
+        handle.stop()
+
+
+@contextlib.contextmanager
 def base_protocol_vehicle(session, name: str):
     """`name` as a vehicle of the base protocol on `session`: alive, answering info without a
     signing key, so a tuner believes its unsigned telemetry and flags it (link/identity.py). The

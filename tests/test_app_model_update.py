@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import pytest
 from browser_helpers import chromium_context, have_chromium, open_app, type_value, wait_for
-from link_helpers import free_loopback_endpoint, run_cli
+from link_helpers import embedded_app, run_cli
 
 from eagle_tuner.app import model_check
 from eagle_tuner.app._viser_private import element_id
-from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
 pytestmark = [
@@ -28,27 +27,10 @@ pytestmark = [
 UPDATE = "Update the vehicle's model to this tab's parameters…"
 
 
-def _uuid(h) -> str:
-    return element_id(h)
-
-
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0,
-            connect=(),
-            scene_fps=5.0,
-            sim_listen=free_loopback_endpoint(),  # not 7447: other runs on this machine may want it
-            presets_root=str(tmp_path_factory.mktemp("presets")),
-        ),
-    )
-    try:
-        assert handle.wait_ready(180.0) and handle.shared.warm_error is None, handle.shared.warm_error
+    with embedded_app(tmp_path_factory.mktemp("presets"), scene_fps=5.0, ready_s=180.0) as handle:
         yield handle
-    finally:
-        handle.stop()
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +64,7 @@ def _set_armed(page, app, armed: bool) -> None:
 def _type_param(page, tab, key: str, value: str) -> None:
     """Type a parameter on the Tune tab, opening its folder first if it is collapsed."""
     _to(page, "Tune")
-    uuid = _uuid(tab.tuning.handles[key])
+    uuid = element_id(tab.tuning.handles[key])
     box = page.locator(f"[id='{uuid}']")
     if not box.is_visible():
         page.get_by_text("Airframe", exact=True).first.click()

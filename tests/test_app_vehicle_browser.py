@@ -18,7 +18,7 @@ from browser_helpers import (
     uplot_state,
     wait_for,
 )
-from link_helpers import free_loopback_endpoint, spawn_cli
+from link_helpers import embedded_app, free_loopback_endpoint, spawn_cli
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -37,21 +37,8 @@ def _uuid(h) -> str:
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0,
-            connect=(),
-            scene_fps=10.0,
-            sim_listen=free_loopback_endpoint(),  # not 7447: other runs on this machine may want it
-            presets_root=str(tmp_path_factory.mktemp("presets")),
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0) and handle.shared.warm_error is None, handle.shared.warm_error
+    with embedded_app(tmp_path_factory.mktemp("presets"), scene_fps=10.0, ready_s=60.0) as handle:
         yield handle
-    finally:
-        handle.stop()
 
 
 @pytest.fixture(scope="module")
