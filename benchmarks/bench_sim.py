@@ -163,39 +163,48 @@ def main() -> int:
     )
     print("warm-up in this process:", {k: round(v, 3) for k, v in sim.warm_up().items()}, "s")
 
-    ours = median_time(lambda: sim.simulate(p.params, d, sc, opts), 200, "ours")
-    twin = median_time(lambda: sim.simulate(p.params, d, sc, sim.SimOptions()), 200)
     pr = prepare(p.params, d, sc, opts)
     n = pr.t.size
     bufs = (np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, np.uint8))
-    kern = median_time(
-        lambda: kernel.run(
-            pr.x0,
-            pr.xh0,
-            pr.ctrl,
-            pr.pc,
-            pr.obs,
-            pr.sat,
-            pr.delay,
-            pr.substeps,
-            pr.Ts,
-            pr.omega_limit,
-            pr.qref,
-            pr.noise,
-            pr.torque,
-            *bufs,
-        ),
-        200,
-    )
+    kargs = (pr.x0, pr.xh0, pr.ctrl, pr.pc, pr.obs, pr.sat, pr.delay, pr.substeps, pr.Ts, pr.omega_limit)
+    kargs += (pr.qref, pr.noise, pr.torque)
+    M = np.empty((3, kernel.N_METRICS))
+    # In rounds: 20 rounds of 50 calls of each in turn. Bursts of other work on the host (these are
+    # shared virtual machines) then hit all four alike, so the shares below are taken under one
+    # load, while each block runs back to back as a slider drag does (one call after another:
+    # interleaving single calls instead made each call pay for the others' cache misses).
+    calls = {
+        "ours": lambda: sim.simulate(p.params, d, sc, opts),
+        "twin": lambda: sim.simulate(p.params, d, sc, sim.SimOptions()),
+        "kern": lambda: kernel.run(*kargs, *bufs),
+        "measured": lambda: kernel.run_measured(*kargs, *bufs, M),
+    }
+    laps: dict[str, list[float]] = {k: [] for k in calls}
+    for _ in range(20):
+        for k, f in calls.items():
+            for _ in range(50):
+                t0 = time.perf_counter()
+                f()
+                laps[k].append(time.perf_counter() - t0)
+    ours, twin, kern, measured = (statistics.median(laps[k]) for k in calls)
+    MINIMA["ours"] = min(laps["ours"])
+    p10 = float(np.percentile(laps["ours"], 10))
     t_pc = median_time(peer_python_control(d), args.repeat)
     t_ivp = median_time(peer_solve_ivp(d), args.repeat)
     print("\n== one 5 s closed loop, 238 Hz, 4 RK4 substeps, observer + noise (median) ==")
     print(
-        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 1 ms  (fastest {1e3 * MINIMA['ours']:.3f} ms)"
+        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 0.4 ms (issue 13; first <= 1 ms)  "
+        f"(fastest {1e3 * MINIMA['ours']:.3f} ms, p10 {1e3 * p10:.3f} ms)"
     )
     print(
-        f"  of which kernel.run              {1e3 * kern:9.3f} ms   ({100 * kern / ours:.0f} % of the call; "
-        f"the rest: prepare, metrics, result)   target <= 0.4 ms for the whole call"
+        f"  of which kernel.run (the flight) {1e3 * kern:9.3f} ms   ({100 * kern / ours:.0f} % of the call)"
+    )
+    print(
+        f"  of which the metrics            {1e3 * (measured - kern):9.3f} ms   ({100 * (measured - kern) / ours:.0f} %; "
+        "kernel.run_measured minus kernel.run)"
+    )
+    print(
+        f"  the rest (prepare, result)       {1e3 * (ours - measured):9.3f} ms   ({100 * (ours - measured) / ours:.0f} %, Python)"
     )
     print(
         f"  default metrics_on='twin'        {1e3 * twin:9.3f} ms   ({twin / ours:.2f}x: the noise-free twin "

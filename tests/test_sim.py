@@ -12,7 +12,7 @@ from eagle_tuner.core.model import reduce_state
 from eagle_tuner.core.quaternion import from_rpy, to_rpy
 from eagle_tuner.sim import LoopStepper, Scenario, SimError, SimOptions, simulate
 from eagle_tuner.sim.reference import simulate_reference
-from eagle_tuner.sim.runner import prepare, run_prepared
+from eagle_tuner.sim.runner import prepare, run_prepared, zero_noise
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_fast_path_matches_reference(eagle, opts):
     pr = prepare(params, d, BUSY, opts)
     fast, ref = run_prepared(pr), simulate_reference(pr)
     if fast.twin is not None:  # a noisy run's metrics are its noise-free twin's (sim/metrics.py)
-        quiet = dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False)
+        quiet = dataclasses.replace(pr, noise=zero_noise(pr.t.size), twin=False)
         assert fast.metrics == fast.twin.metrics
         np.testing.assert_allclose(fast.twin.q, simulate_reference(quiet).q, rtol=0, atol=1e-9)
         _same_metrics(fast.twin.metrics, simulate_reference(quiet).metrics)
@@ -216,6 +216,24 @@ def test_options_change_the_flight(eagle):
     assert np.allclose(
         base.motor_speeds,
         params.derived.n_h + base.n @ np.array([[1, -1, 1], [1, 1, -1], [-1, 1, 1], [-1, -1, -1]]).T,
+    )
+
+
+def test_noise_blocks_are_cached_read_only(eagle):
+    # simulate caches its scaled noise (a slider drag re-runs the same seed many times a second):
+    # a caller must not be able to change what the next run draws
+    params, d = eagle
+    sc = Scenario.tilt([0.02, 0.0, 0.0], duration=1.0)
+    noisy, quiet = prepare(params, d, sc), prepare(params, d, sc, SimOptions(noise=False))
+    for pr in (noisy, quiet):
+        with pytest.raises(ValueError, match="read-only"):
+            pr.noise[0, 0] = 1.0
+    assert np.any(noisy.noise[:, :6]) and not np.any(noisy.noise[:, 6:]) and not np.any(quiet.noise)
+    assert prepare(params, d, sc).noise is noisy.noise  # the cached block, not a copy
+    np.testing.assert_array_equal(simulate(params, d, sc).q, simulate(params, d, sc).q)
+    other = prepare(params, d, sc, SimOptions(sensor_var=(1e-4,) * 6))
+    np.testing.assert_allclose(
+        other.noise[:, 0] / noisy.noise[:, 0], math.sqrt(1e-4 / d.observer_spec.sensor[0])
     )
 
 

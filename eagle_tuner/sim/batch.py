@@ -38,7 +38,7 @@ from .plant import (
     pack_plant,
     saturation_code,
 )
-from .runner import as_controller, initial_states, noise_block
+from .runner import as_controller, initial_states, noise_block, zero_noise
 from .scenario import AXES, Scenario, sample_scenario
 
 __all__ = ["simulate_batch", "sample_params", "BatchResult"]
@@ -396,7 +396,7 @@ def simulate_batch(
     if options.metrics_on == "twin" and np.any(noise):
         # The metrics of the noise-free twins, as `simulate` takes them (sim/metrics.py).
         one = np.full((1, 3, 1), np.nan)
-        launch(np.zeros_like(noise), False, one, one, sub_m, np.zeros_like(sub_r), np.zeros_like(sub_d))
+        launch(zero_noise(n), False, one, one, sub_m, np.zeros_like(sub_r), np.zeros_like(sub_d))
     metrics[idx], rows[idx], diverged[idx] = sub_m, sub_r, sub_d
     verdict = tuple(
         "design_failed" if not ok[i] else ("diverged" if diverged[i] else "stable") for i in range(P)

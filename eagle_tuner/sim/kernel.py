@@ -43,6 +43,7 @@ __all__ = [
     "run_batch",
     "axis_metrics",
     "run_metrics",
+    "run_measured",
     "rpy_deg",
     "N_METRICS",
     "TINY",
@@ -51,94 +52,119 @@ __all__ = [
 
 N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
 TINY = 1e-100  # module doc, step 8
-WS_SIZE = (
-    86  # scratch floats sample_step needs: RK4 stages (50), y, xe, next xhat, throttles, innovation (36)
-)
+WS_SIZE = 34  # scratch floats sample_step needs: y, xe, next xhat, throttles, innovation
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
 _JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
-@njit(**_JIT)
-def rhs(x, xo, u0, u1, u2, t0, t1, t2, pc, dx, do):
+@njit(inline="always", **_JIT)
+def rhs(x, u, tq, pc):
     """(2.8a) qdot = 1/2 q (x) (0, w); (2.9) wdot = Gn n + Gu u - I^-1 (w x I w) + I^-1 tau; (2.6a).
 
-    Reads the state at x[xo:xo+10] and writes the derivative to dx[do:do+10]: offsets into one
-    scratch vector rather than slices, since each slice (a new array view) costs atomic
-    reference-count updates.
+    Tuples in and out: the RK4 stages live in registers, not in a scratch array (storing and
+    reloading the stages cost 7 % of a run). Inlined into `_integrate` at numba's level.
 
     Parameters
     ----------
-    x : ndarray
-        Holds the full state (q0..q3, w in rad/s, n in rev/s) at x[xo:xo+10].
-    xo : int
-        Offset of the state in `x`.
-    u0, u1, u2 : float
+    x : tuple of 10 float
+        The state (q0..q3, w in rad/s, n in rev/s).
+    u : tuple of 3 float
         Inputs (fractions of full throttle), held over the sample.
-    t0, t1, t2 : float
+    tq : tuple of 3 float
         Body disturbance torque (N m).
     pc : ndarray (28,)
         Plant vector of sim/plant.py.
-    dx : ndarray
-        Receives the derivative (1/s, rad/s^2, rev/s^2) at dx[do:do+10].
-    do : int
-        Offset of the derivative in `dx`.
 
     Returns
     -------
-    None
-        The derivative is written to `dx`.
+    tuple of 10 float
+        The derivative (1/s for q, rad/s^2, rev/s^2), in the state's order.
     """
-    q0, q1, q2, q3 = x[xo], x[xo + 1], x[xo + 2], x[xo + 3]
-    wx, wy, wz = x[xo + 4], x[xo + 5], x[xo + 6]
-    dx[do] = 0.5 * (-(q1 * wx + q2 * wy + q3 * wz))
-    dx[do + 1] = 0.5 * (q0 * wx + (q2 * wz - q3 * wy))
-    dx[do + 2] = 0.5 * (q0 * wy + (q3 * wx - q1 * wz))
-    dx[do + 3] = 0.5 * (q0 * wz + (q1 * wy - q2 * wx))
+    q0, q1, q2, q3, wx, wy, wz, n0, n1, n2 = x
     hx, hy, hz = pc[6] * wx, pc[7] * wy, pc[8] * wz
     k21 = pc[10] * pc[9]
     k2 = pc[10]
     # pc[25:28] = 1 / I: a multiply instead of six divisions per stage
-    dx[do + 4] = pc[0] * x[xo + 7] + pc[3] * u0 + (t0 - (wy * hz - wz * hy)) * pc[25]
-    dx[do + 5] = pc[1] * x[xo + 8] + pc[4] * u1 + (t1 - (wz * hx - wx * hz)) * pc[26]
-    dx[do + 6] = pc[2] * x[xo + 9] + pc[5] * u2 + (t2 - (wx * hy - wy * hx)) * pc[27]
-    dx[do + 7] = k21 * u0 - k2 * x[xo + 7]
-    dx[do + 8] = k21 * u1 - k2 * x[xo + 8]
-    dx[do + 9] = k21 * u2 - k2 * x[xo + 9]
+    return (
+        0.5 * (-(q1 * wx + q2 * wy + q3 * wz)),
+        0.5 * (q0 * wx + (q2 * wz - q3 * wy)),
+        0.5 * (q0 * wy + (q3 * wx - q1 * wz)),
+        0.5 * (q0 * wz + (q1 * wy - q2 * wx)),
+        pc[0] * n0 + pc[3] * u[0] + (tq[0] - (wy * hz - wz * hy)) * pc[25],
+        pc[1] * n1 + pc[4] * u[1] + (tq[1] - (wz * hx - wx * hz)) * pc[26],
+        pc[2] * n2 + pc[5] * u[2] + (tq[2] - (wx * hy - wy * hx)) * pc[27],
+        k21 * u[0] - k2 * n0,
+        k21 * u[1] - k2 * n1,
+        k21 * u[2] - k2 * n2,
+    )
 
 
-@njit(**_JIT)
-def _integrate(x, u0, u1, u2, t0, t1, t2, pc, Ts, substeps, ws):
+@njit(inline="always", **_JIT)
+def _stage(x, c, d):
+    """The RK4 stage state x + c d (10-tuples)."""
+    return (
+        x[0] + c * d[0],
+        x[1] + c * d[1],
+        x[2] + c * d[2],
+        x[3] + c * d[3],
+        x[4] + c * d[4],
+        x[5] + c * d[5],
+        x[6] + c * d[6],
+        x[7] + c * d[7],
+        x[8] + c * d[8],
+        x[9] + c * d[9],
+    )
+
+
+@njit(inline="always", **_JIT)
+def _rk4_sum(x, c, d1, d2, d3, d4):
+    """x + c (d1 + 2 d2 + 2 d3 + d4) (10-tuples)."""
+    return (
+        x[0] + c * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0]),
+        x[1] + c * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1]),
+        x[2] + c * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2]),
+        x[3] + c * (d1[3] + 2.0 * d2[3] + 2.0 * d3[3] + d4[3]),
+        x[4] + c * (d1[4] + 2.0 * d2[4] + 2.0 * d3[4] + d4[4]),
+        x[5] + c * (d1[5] + 2.0 * d2[5] + 2.0 * d3[5] + d4[5]),
+        x[6] + c * (d1[6] + 2.0 * d2[6] + 2.0 * d3[6] + d4[6]),
+        x[7] + c * (d1[7] + 2.0 * d2[7] + 2.0 * d3[7] + d4[7]),
+        x[8] + c * (d1[8] + 2.0 * d2[8] + 2.0 * d3[8] + d4[8]),
+        x[9] + c * (d1[9] + 2.0 * d2[9] + 2.0 * d3[9] + d4[9]),
+    )
+
+
+@njit(inline="always", **_JIT)
+def _integrate(x, u, tq, pc, Ts, substeps):
     """Classical RK4, `substeps` fixed steps over Ts with u held (ZOH); q renormalised at the end.
 
-    Scratch ws: stages k1..k4 at offsets 0, 10, 20, 30, the stage state at 40.
+    x (10,) is updated in place; u and tq are 3-tuples (fractions of full throttle, N m).
     """
     h = Ts / substeps
+    a = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
     for _ in range(substeps):
-        rhs(x, 0, u0, u1, u2, t0, t1, t2, pc, ws, 0)
-        for i in range(10):
-            ws[40 + i] = x[i] + 0.5 * h * ws[i]
-        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 10)
-        for i in range(10):
-            ws[40 + i] = x[i] + 0.5 * h * ws[10 + i]
-        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 20)
-        for i in range(10):
-            ws[40 + i] = x[i] + h * ws[20 + i]
-        rhs(ws, 40, u0, u1, u2, t0, t1, t2, pc, ws, 30)
-        for i in range(10):
-            x[i] = x[i] + h / 6.0 * (ws[i] + 2.0 * ws[10 + i] + 2.0 * ws[20 + i] + ws[30 + i])
-    nq = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+        d1 = rhs(a, u, tq, pc)
+        d2 = rhs(_stage(a, 0.5 * h, d1), u, tq, pc)
+        d3 = rhs(_stage(a, 0.5 * h, d2), u, tq, pc)
+        d4 = rhs(_stage(a, h, d3), u, tq, pc)
+        a = _rk4_sum(a, h / 6.0, d1, d2, d3, d4)
+    nq = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3])
     for i in range(4):
-        x[i] = x[i] / nq
+        x[i] = a[i] / nq
+    for i in range(4, 10):
+        x[i] = a[i]
 
 
-# Scratch offsets in ws (after the RK4 block 0:50): measurement y, estimate used, next estimate,
-# throttles, innovation y - Cd xhat[k|k-1] (formed once: both observer forms use it in every row)
-_Y, _XE, _XN, _THR, _INN = 50, 56, 65, 74, 80
+# Scratch offsets in ws: measurement y, estimate used, next estimate, throttles, innovation
+# y - Cd xhat[k|k-1] (formed once: both observer forms use it in every row)
+_Y, _XE, _XN, _THR, _INN = 0, 6, 15, 24, 28
 
 
-@njit(**_JIT)
+# _nrt=False (numba's own string code uses it the same way): this function allocates nothing, and
+# without the runtime numba wraps every call in atomic reference-count updates of its eight array
+# arguments. Those updates were a fifth of a 5 s run (0.36 -> 0.28 ms, bench_sim.py).
+@njit(_nrt=False, **_JIT)
 def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, k, rec, ws):
     """One control sample (module doc, steps 1-8) with row k of qref (., 4), noise (., 9), tq (., 3).
 
@@ -280,19 +306,8 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, 
     else:
         a0, a1, a2 = u0, u1, u2
     up[0], up[1], up[2] = u0, u1, u2
-    _integrate(
-        x,
-        a0 + noise[k, 6],
-        a1 + noise[k, 7],
-        a2 + noise[k, 8],
-        tq[k, 0],
-        tq[k, 1],
-        tq[k, 2],
-        pc,
-        Ts,
-        substeps,
-        ws,
-    )
+    u = (a0 + noise[k, 6], a1 + noise[k, 7], a2 + noise[k, 8])
+    _integrate(x, u, (tq[k, 0], tq[k, 1], tq[k, 2]), pc, Ts, substeps)
     # 7. divergence; 8. flush entries that are physically zero (module doc)
     for i in range(10):
         if not math.isfinite(x[i]):
@@ -353,28 +368,31 @@ def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tor
     return n, False
 
 
-@njit(**_JIT)
-def rpy_deg(q0, q1, q2, q3, out):
+@njit(inline="always", **_JIT)
+def rpy_deg(q0, q1, q2, q3):
     """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit).
+
+    A tuple rather than an output array: called once a row, an array argument cost two atomic
+    reference-count updates per call (sample_step says why).
 
     Parameters
     ----------
     q0, q1, q2, q3 : float
         Unit quaternion (w, x, y, z).
-    out : ndarray (3,)
-        Receives (roll, pitch, yaw) in deg.
 
     Returns
     -------
-    None
-        The angles are written to `out`.
+    tuple of 3 float
+        (roll, pitch, yaw) in deg.
     """
-    out[0] = math.degrees(math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)))
-    out[1] = math.degrees(math.asin(min(1.0, max(-1.0, 2.0 * (q0 * q2 - q3 * q1)))))
-    out[2] = math.degrees(math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)))
+    return (
+        math.degrees(math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))),
+        math.degrees(math.asin(min(1.0, max(-1.0, 2.0 * (q0 * q2 - q3 * q1))))),
+        math.degrees(math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))),
+    )
 
 
-@njit(**_JIT)
+@njit(_nrt=False, **_JIT)  # allocates nothing (sample_step says why)
 def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
 
@@ -402,61 +420,66 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     None
         The metrics are written to `out`.
     """
+    # Two passes (this runs three times per simulate; five passes cost a tenth of a 5 s call):
+    # 1. over all rows: the last setpoint change ke, the peak input, whether the axis saturated
     ke = 0
-    for k in range(1, n):
-        # a tolerance, not !=: changing one axis's setpoint moves the others' angles by rounding
-        if abs(r[k] - r[k - 1]) > 1e-6:
-            ke = k
-    y0 = y[ke]
-    r1 = r[n - 1]
-    step = r1 - y0
-    nan = np.nan
     peak_u = 0.0
     satd = 0.0
+    bit = 1 << axis
     for k in range(n):
+        # a tolerance, not !=: changing one axis's setpoint moves the others' angles by rounding
+        if k > 0 and abs(r[k] - r[k - 1]) > 1e-6:
+            ke = k
         a = abs(u[k])
         if a > peak_u:
             peak_u = a
-        if (int(sbits[k]) >> axis) & 1:
+        if int(sbits[k]) & bit:
             satd = 1.0
+    # 2. from ke: peak error, the tail's mean error, and (with a step) rise, overshoot, settling
+    y0 = y[ke]
+    r1 = r[n - 1]
+    step = r1 - y0
+    has_step = abs(step) >= 1e-3
+    tail = max(1, (n - ke) // 10)  # <= n - ke: the tail lies inside pass 2
+    k_tail = n - tail
+    band = 0.02 * abs(step)
     peak_err = 0.0
-    for k in range(ke, n):
-        e = abs(r[k] - y[k])
-        if e > peak_err:
-            peak_err = e
-    tail = max(1, (n - ke) // 10)
     acc = 0.0
-    for k in range(n - tail, n):
-        acc += r1 - y[k]
-    out[3] = acc / tail
-    out[4] = peak_err
-    out[5] = peak_u
-    out[6] = satd
-    if abs(step) < 1e-3:
-        out[0] = nan
-        out[1] = nan
-        out[2] = nan
-        return
     k10 = -1
     k90 = -1
     over = 0.0
     klast = -1
-    band = 0.02 * abs(step)
     for k in range(ke, n):
-        f = (y[k] - y0) / step
-        if k10 < 0 and f >= 0.1:
-            k10 = k
-        if k90 < 0 and f >= 0.9:
-            k90 = k
-        o = (y[k] - r1) / step
-        if o > over:
-            over = o
-        if abs(y[k] - r1) > band:
-            klast = k
-    out[0] = (k90 - k10) * Ts if (k10 >= 0 and k90 >= 0) else nan
+        yk = y[k]
+        e = abs(r[k] - yk)
+        if e > peak_err:
+            peak_err = e
+        if k >= k_tail:
+            acc += r1 - yk
+        if has_step:
+            f = (yk - y0) / step
+            if k10 < 0 and f >= 0.1:
+                k10 = k
+            if k90 < 0 and f >= 0.9:
+                k90 = k
+            o = (yk - r1) / step
+            if o > over:
+                over = o
+            if abs(yk - r1) > band:
+                klast = k
+    out[3] = acc / tail
+    out[4] = peak_err
+    out[5] = peak_u
+    out[6] = satd
+    if not has_step:
+        out[0] = np.nan
+        out[1] = np.nan
+        out[2] = np.nan
+        return
+    out[0] = (k90 - k10) * Ts if (k10 >= 0 and k90 >= 0) else np.nan
     out[1] = 100.0 * over
     if klast == n - 1:
-        out[2] = nan
+        out[2] = np.nan
     elif klast < 0:
         out[2] = 0.0
     else:
@@ -535,13 +558,12 @@ def run_batch(
             Y = np.empty((3, n))
             U = np.empty((3, n))
         Sb = np.empty(n)
-        ang = np.empty(3)
         ctrl = ctrls[p]
         pc = pcs[p]
         m = n
         bad = False
         for k in range(n):
-            rpy_deg(x[0], x[1], x[2], x[3], ang)
+            ang = rpy_deg(x[0], x[1], x[2], x[3])
             for a in range(3):
                 Y[a, k] = ang[a]
             bad = sample_step(
@@ -586,9 +608,8 @@ def run_metrics(q, qref, U, S, Ts, out):
     R = np.empty((3, n))
     Uc = np.empty((3, n))
     Sb = np.empty(n)
-    ang = np.empty(3)
     for k in range(n):
-        rpy_deg(q[k, 0], q[k, 1], q[k, 2], q[k, 3], ang)
+        ang = rpy_deg(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
         for a in range(3):
             Y[a, k] = ang[a]
         # References are held for many samples: convert a row only when it differs from the last
@@ -600,7 +621,7 @@ def run_metrics(q, qref, U, S, Ts, out):
             or qref[k, 2] != qref[k - 1, 2]
             or qref[k, 3] != qref[k - 1, 3]
         ):
-            rpy_deg(qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3], ang)
+            ang = rpy_deg(qref[k, 0], qref[k, 1], qref[k, 2], qref[k, 3])
             for a in range(3):
                 R[a, k] = ang[a]
         else:
@@ -611,6 +632,27 @@ def run_metrics(q, qref, U, S, Ts, out):
         Sb[k] = S[k]
     for a in range(3):
         axis_metrics(Y[a], R[a], Uc[a], Sb, a, n, Ts, out[a])
+
+
+@njit(**_JIT)
+def run_measured(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S, M):
+    """`run`, then `run_metrics` of the rows flown into M (3, 7): what `sim.simulate` calls.
+
+    One compiled call instead of two: the second call's dispatch and the copies that made its
+    inputs contiguous cost 3 % of a 5 s run.
+
+    Returns
+    -------
+    rows : int
+        Rows written.
+    diverged : bool
+        Whether the loop diverged.
+    """
+    rows, diverged = run(
+        x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S
+    )
+    run_metrics(X[:rows, 0:4], qref[:rows], U[:rows], S[:rows], Ts, M)
+    return rows, diverged
 
 
 # One float buffer for LoopStepper: dispatching a numba call costs ~0.3 us per argument, so the

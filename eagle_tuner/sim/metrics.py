@@ -124,7 +124,7 @@ class Metrics:
 
 
 def _opt(v: float) -> float | None:
-    return None if math.isnan(v) else float(v)
+    return None if math.isnan(v) else v
 
 
 def from_array(m: np.ndarray) -> Metrics:
@@ -141,9 +141,10 @@ def from_array(m: np.ndarray) -> Metrics:
     Metrics
         The same numbers per axis, None where the metric is not defined.
     """
+    # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate
     axes = [
-        AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), float(r[3]), float(r[4]), float(r[5]), bool(r[6]))
-        for r in m
+        AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), r[3], r[4], r[5], bool(r[6]))
+        for r in np.asarray(m, dtype=float).tolist()
     ]
     return Metrics(*axes)
 

@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
+import threading
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +37,7 @@ __all__ = [
     "as_controller",
     "initial_states",
     "noise_block",
+    "zero_noise",
 ]
 
 
@@ -89,19 +93,91 @@ def as_controller(controller) -> tuple[Controller, ObserverSpec]:
     )
 
 
-_CACHE_ROWS = 24_000  # 100 s at 238 Hz: 1.7 MB per cached block, at most 8 blocks
+_CACHE_ROWS = 24_000  # 100 s at 238 Hz: 1.7 MB per cached block, at most 8 + 8 + 4 blocks
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """`a` itself if read-only, else a read-only view of it (the caller's array stays writable)."""
+    if not a.flags.writeable:
+        return a
+    v = a.view()
+    v.setflags(write=False)
+    return v
+
+
+# What `prepare` derives from its immutable inputs is kept with them: a slider drag simulates one
+# design several times (the step preview, its noise-free twin, the robustness band's plants), and
+# packing the controller, the plant and the scenario cost 35 us of a 0.4 ms call with the caches
+# cold. Design arrays are read-only (core.design), Parameters are hashable values, and Scenarios are
+# immutable, so nothing cached can go stale; what is cached is read-only so that no caller changes
+# it for the next run. Keyed weakly: a dropped design takes its entry with it.
+_cache_lock = threading.Lock()
+_designs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_scenarios: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+@functools.lru_cache(maxsize=64)
+def _plant_vector(params: Parameters) -> np.ndarray:
+    return _frozen(pack_plant(params))
+
+
+def _controller_parts(controller) -> tuple[Controller, ObserverSpec, np.ndarray]:
+    """as_controller and pack_controller, remembered per Design (a bare Controller is packed anew:
+    its arrays may be the caller's, writable)."""
+    if isinstance(controller, Design):
+        with _cache_lock:
+            hit = _designs.get(controller)
+        if hit is not None:
+            return hit
+    c, spec = as_controller(controller)
+    parts = (c, spec, _frozen(pack_controller(c)))
+    if isinstance(controller, Design):
+        with _cache_lock:
+            _designs[controller] = parts
+    return parts
+
+
+def _sampled(scenario: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sample_scenario, remembered per Scenario and rate, read-only."""
+    with _cache_lock:
+        hit = _scenarios.get(scenario, {}).get(fs)
+    if hit is not None:
+        return hit
+    arrays = tuple(_frozen(a) for a in sample_scenario(scenario, fs))
+    with _cache_lock:
+        _scenarios.setdefault(scenario, {})[fs] = arrays
+    return arrays  # type: ignore[return-value]
 
 
 @functools.lru_cache(maxsize=8)
 def _standard_normal(seed: int, n: int) -> np.ndarray:
     # Cached: a slider drag re-simulates with the same seed and length many times a second.
-    z = np.random.default_rng(seed).standard_normal((n, 9))
-    z.setflags(write=False)
-    return z
+    return _frozen(np.random.default_rng(seed).standard_normal((n, 9)))
+
+
+@functools.lru_cache(maxsize=8)
+def _scaled(seed: int, n: int, std: tuple[float, ...]) -> np.ndarray:
+    # Cached too: the (n, 9) x (9,) product alone cost 10 us, 3 % of a 5 s run.
+    return _frozen(_standard_normal(seed, n) * np.array(std))
+
+
+@functools.lru_cache(maxsize=4)
+def zero_noise(n: int) -> np.ndarray:
+    """A read-only (n, 9) block of zeros: the noise of a noise-free run or twin.
+
+    Every noise block the kernels get is read-only, so that each kernel is compiled for one array
+    type (numba specialises on writability) and a cached block cannot be changed by a caller.
+    """
+    return _frozen(np.zeros((n, 9)))
 
 
 def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
-    """(n, 9) noise: the seeded standard-normal block times the standard deviations (module doc).
+    """(n, 9) read-only noise: the seeded standard-normal block times the standard deviations.
 
     Parameters
     ----------
@@ -114,20 +190,19 @@ def noise_block(options: SimOptions, spec: ObserverSpec, n: int) -> np.ndarray:
 
     Returns
     -------
-    ndarray (n, 9)
+    ndarray (n, 9), read-only
         Per sample the sensor noise (q1..q3, rad/s for w) and the process noise on u (fractions
-        of full throttle); zeros when both kinds are off.
+        of full throttle); zeros when both kinds are off (module doc).
     """
-    sv = np.asarray(options.sensor_var if options.sensor_var is not None else spec.sensor, dtype=float)
-    pv = np.asarray(options.process_var if options.process_var is not None else spec.process, dtype=float)
-    std = np.concatenate(
-        [np.sqrt(sv) if options.noise else np.zeros(6), np.sqrt(pv) if options.process_noise else np.zeros(3)]
-    )
-    if not np.any(std > 0):
-        return np.zeros((n, 9))
+    sv = options.sensor_var if options.sensor_var is not None else spec.sensor
+    pv = options.process_var if options.process_var is not None else spec.process
+    std = tuple(math.sqrt(v) for v in sv) if options.noise else (0.0,) * 6
+    std += tuple(math.sqrt(v) for v in pv) if options.process_noise else (0.0,) * 3
+    if not any(v > 0 for v in std):
+        return zero_noise(int(n))
     if n > _CACHE_ROWS:  # long runs: draw afresh rather than keep megabytes in the cache
-        return np.random.default_rng(options.seed).standard_normal((n, 9)) * std
-    return _standard_normal(int(options.seed), int(n)) * std
+        return _frozen(np.random.default_rng(options.seed).standard_normal((n, 9)) * np.array(std))
+    return _scaled(int(options.seed), int(n), std)
 
 
 def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray, np.ndarray]:
@@ -191,11 +266,12 @@ def prepare(
         raise SimError("scenario", type(scenario).__name__, "a sim.Scenario")
     if not isinstance(options, SimOptions):
         raise SimError("options", type(options).__name__, "a sim.SimOptions")
-    c, spec = as_controller(controller)
-    pc = pack_plant(params)
-    ctrl = pack_controller(c)
+    if not isinstance(params, Parameters):
+        raise SimError("params", type(params).__name__, "a core.params.Parameters")
+    c, spec, ctrl = _controller_parts(controller)
+    pc = _plant_vector(params)
     fs = float(c.fs)
-    t, qref, torque = sample_scenario(scenario, fs)
+    t, qref, torque = _sampled(scenario, fs)
     x0, xh0 = initial_states(scenario, options)
     return Prepared(
         params=params,
@@ -219,49 +295,45 @@ def prepare(
 
 
 def _run_kernel(
-    pr: Prepared, pc: np.ndarray
-) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """kernel.run on fresh output rows (X, XH, U, S) for plant constants `pc`: (rows, diverged, X, XH, U, S)."""
+    pr: Prepared, pc: np.ndarray, *, measure: bool = False
+) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """kernel.run on fresh output rows for plant constants `pc`: (rows, diverged, X, XH, U, S, M).
+
+    With `measure` the same compiled call also computes the (3, 7) metric array M of the rows
+    flown (kernel.run_measured); else M is None.
+    """
     n = pr.t.size
     X = np.empty((n, 10))
     XH = np.empty((n, 9))
     U = np.empty((n, 3))
     S = np.empty(n, dtype=np.uint8)
-    rows, diverged = kernel.run(
-        pr.x0,
-        pr.xh0,
-        pr.ctrl,
-        pc,
-        pr.obs,
-        pr.sat,
-        pr.delay,
-        pr.substeps,
-        pr.Ts,
-        pr.omega_limit,
-        pr.qref,
-        pr.noise,
-        pr.torque,
-        X,
-        XH,
-        U,
-        S,
-    )
-    return int(rows), bool(diverged), X, XH, U, S
+    # Inputs read-only, whoever made them (prepare's caches, a what-if's own reference): numba
+    # compiles a kernel once per array type, and a writable variant would be compiled on first use.
+    args = (pr.x0, pr.xh0, _read_only(pr.ctrl), _read_only(pc), pr.obs, pr.sat, pr.delay, pr.substeps)
+    args += (pr.Ts, pr.omega_limit, _read_only(pr.qref), _read_only(pr.noise), _read_only(pr.torque))
+    if measure:
+        M = np.empty((3, kernel.N_METRICS))
+        rows, diverged = kernel.run_measured(*args, X, XH, U, S, M)
+        return int(rows), bool(diverged), X, XH, U, S, M
+    rows, diverged = kernel.run(*args, X, XH, U, S)
+    return int(rows), bool(diverged), X, XH, U, S, None
 
 
 def run_prepared(pr: Prepared) -> SimResult:
-    rows, diverged, X, XH, U, S = _run_kernel(pr, pr.pc)
-    r = make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged)
+    """Fly a Prepared run (and, with `twin`, its noise-free twin for the metrics): `simulate`'s body."""
+    rows, diverged, X, XH, U, S, M = _run_kernel(pr, pr.pc, measure=True)
+    r = make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged, M)
     if pr.twin:  # metrics on the noise-free twin (sim/metrics.py: noise makes settling meaningless)
-        twin = run_prepared(dataclasses.replace(pr, noise=np.zeros_like(pr.noise), twin=False))
+        twin = run_prepared(dataclasses.replace(pr, noise=zero_noise(pr.t.size), twin=False))
         r = dataclasses.replace(r, metrics=twin.metrics, twin=twin)
     return r
 
 
-def make_result(pr: Prepared, X, XH, U, S, diverged: bool) -> SimResult:
+def make_result(pr: Prepared, X, XH, U, S, diverged: bool, metrics: np.ndarray | None = None) -> SimResult:
+    """The SimResult of rows X, XH, U, S of `pr`; `metrics` (3, 7) if the kernel already computed them."""
     rows = X.shape[0]
     q = X[:, 0:4]
-    m = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
+    m = metric_array(q, pr.qref[:rows], U, S, pr.Ts) if metrics is None else metrics
     return SimResult(
         t=pr.t[:rows],
         q=q,
@@ -350,6 +422,7 @@ def simulate_attitudes(
     Q = np.full((len(params_list), pr.t.size, 4), np.nan)
     diverged = np.zeros(len(params_list), dtype=bool)
     for i, p in enumerate(params_list):
-        rows, diverged[i], X, *_ = _run_kernel(pr, pack_plant(p))
+        pc = _plant_vector(p) if isinstance(p, Parameters) else pack_plant(p)  # pack_plant: SimError
+        rows, diverged[i], X, *_ = _run_kernel(pr, pc)
         Q[i, :rows] = X[:rows, 0:4]
     return Q, diverged
