@@ -57,6 +57,8 @@ WS_SIZE = 34  # scratch floats sample_step needs: y, xe, next xhat, throttles, i
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.
 _JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+# Functions that allocate nothing compile without numba's runtime (sample_step says why).
+_NO_RUNTIME: dict[str, Any] = dict(_JIT, _nrt=False)
 
 
 @njit(inline="always", **_JIT)
@@ -164,7 +166,7 @@ _Y, _XE, _XN, _THR, _INN = 0, 6, 15, 24, 28
 # _nrt=False (numba's own string code uses it the same way): this function allocates nothing, and
 # without the runtime numba wraps every call in atomic reference-count updates of its eight array
 # arguments. Those updates were a fifth of a 5 s run (0.36 -> 0.28 ms, bench_sim.py).
-@njit(_nrt=False, **_JIT)
+@njit(**_NO_RUNTIME)
 def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, tq, k, rec, ws):
     """One control sample (module doc, steps 1-8) with row k of qref (., 4), noise (., 9), tq (., 3).
 
@@ -392,7 +394,7 @@ def rpy_deg(q0, q1, q2, q3):
     )
 
 
-@njit(_nrt=False, **_JIT)  # allocates nothing (sample_step says why)
+@njit(**_NO_RUNTIME)
 def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
     """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
 

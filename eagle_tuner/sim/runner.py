@@ -310,12 +310,12 @@ def _run_kernel(
     # Inputs read-only, whoever made them (prepare's caches, a what-if's own reference): numba
     # compiles a kernel once per array type, and a writable variant would be compiled on first use.
     args = (pr.x0, pr.xh0, _read_only(pr.ctrl), _read_only(pc), pr.obs, pr.sat, pr.delay, pr.substeps)
-    args += (pr.Ts, pr.omega_limit, _read_only(pr.qref), _read_only(pr.noise), _read_only(pr.torque))
+    args2 = (pr.Ts, pr.omega_limit, _read_only(pr.qref), _read_only(pr.noise), _read_only(pr.torque))
     if measure:
         M = np.empty((3, kernel.N_METRICS))
-        rows, diverged = kernel.run_measured(*args, X, XH, U, S, M)
+        rows, diverged = kernel.run_measured(*args, *args2, X, XH, U, S, M)
         return int(rows), bool(diverged), X, XH, U, S, M
-    rows, diverged = kernel.run(*args, X, XH, U, S)
+    rows, diverged = kernel.run(*args, *args2, X, XH, U, S)
     return int(rows), bool(diverged), X, XH, U, S, None
 
 
