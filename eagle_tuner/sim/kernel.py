@@ -643,6 +643,14 @@ def run_measured(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, n
     One compiled call instead of two: the second call's dispatch and the copies that made its
     inputs contiguous cost 3 % of a 5 s run.
 
+    Parameters
+    ----------
+    x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S
+        As for `run` (Ts in s, wlim in rad/s).
+    M : ndarray (3, 7)
+        Receives the metrics per axis of the rows flown (as `axis_metrics`: s, %, s, deg, deg,
+        fraction of full throttle, 0/1).
+
     Returns
     -------
     rows : int

@@ -172,6 +172,16 @@ def zero_noise(n: int) -> np.ndarray:
 
     Every noise block the kernels get is read-only, so that each kernel is compiled for one array
     type (numba specialises on writability) and a cached block cannot be changed by a caller.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+
+    Returns
+    -------
+    ndarray (n, 9), read-only
+        Zeros (sensor noise in 1 and rad/s, process noise in fractions of full throttle).
     """
     return _frozen(np.zeros((n, 9)))
 
