@@ -129,3 +129,99 @@ def test_importing_the_lower_layers_loads_neither_viser_nor_zenoh():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
     )
     assert out.stdout.strip() == "[]"
+
+
+#: The marker a function-level import carries (docs/architecture.md, "Imports and start-up").
+LAZY = "# lazy:"
+
+
+def _function_imports(path: Path):
+    """(line, import statement node) of every import inside a function of the file."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    seen = set()
+    for fn in ast.walk(tree):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Import | ast.ImportFrom) and node.lineno not in seen:
+                    seen.add(node.lineno)
+                    yield node.lineno, node
+
+
+def _says_why(lines: list[str], import_lines: set[int], line: int) -> bool:
+    """A `# lazy:` comment on the import's line, or above it over a run of imports and comments.
+
+    One comment may so cover a block of imports that share its reason, and may go on over
+    several comment lines.
+    """
+    if LAZY in lines[line - 1]:
+        return True
+    i = line - 1  # 1-based: the line above
+    while i >= 1:
+        text = lines[i - 1].strip()
+        if text.startswith("#"):
+            if text.startswith(LAZY):
+                return True
+        elif i not in import_lines:
+            return False
+        i -= 1
+    return False
+
+
+def _lazy_offences(path: Path) -> list[str]:
+    lines = path.read_text().splitlines()
+    found = list(_function_imports(path))
+    import_lines = {n for _, node in found for n in range(node.lineno, (node.end_lineno or node.lineno) + 1)}
+    return [
+        f"line {line}: {lines[line - 1].strip()}"
+        for line, _ in found
+        if not _says_why(lines, import_lines, line)
+    ]
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(PKG)))
+def test_a_function_level_import_says_why_it_is_not_at_module_level(path):
+    """Imports go at module level; one inside a function carries ``# lazy: <measured reason>``."""
+    bad = _lazy_offences(path)
+    assert not bad, f"{path.relative_to(PKG)}: function-level import without a `{LAZY}` reason: " + "; ".join(
+        bad
+    )
+
+
+def test_the_lazy_rule_sees_a_bare_import_and_accepts_a_commented_block(tmp_path):
+    src = tmp_path / "m.py"
+    src.write_text(
+        "def f():\n"
+        "    # lazy: numpy costs 0.1 s (measured)\n"
+        "    #   and so on\n"
+        "    import numpy\n"
+        "    from os import (\n"
+        "        path,\n"
+        "    )\n"
+        "    import json  # lazy: a reason\n"
+        "\n"
+        "def g():\n"
+        "    x = 1\n"
+        "    import sys\n"
+    )
+    assert _lazy_offences(src) == ["line 12: import sys"]
+
+
+#: Packages that are library code: they log (logging.getLogger(__name__)) or return, never print.
+LIBRARY = sorted(set(LAYERS) - {"cli", "__main__"})
+
+
+def _prints(path: Path) -> list[int]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    return [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print"
+    ]
+
+
+@pytest.mark.parametrize(
+    "path", [p for p in SOURCES if _layer(p) in LIBRARY], ids=lambda p: str(p.relative_to(PKG))
+)
+def test_library_code_does_not_print(path):
+    lines = _prints(path)
+    assert not lines, f"{path.relative_to(PKG)}: print() at lines {lines} (library code logs or returns)"

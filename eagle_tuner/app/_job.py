@@ -12,6 +12,9 @@ run at once in the app, so uploads from many tabs queue nowhere: the next is ref
 from __future__ import annotations
 
 import multiprocessing
+import os
+import resource
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -65,9 +68,6 @@ class WorkerFailed(RuntimeError):
 
 
 def _child(conn, target, args, limits: WorkerLimits) -> None:
-    import os
-    import resource
-
     try:
         os.nice(limits.nice)
         resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
@@ -145,8 +145,6 @@ def run_in_worker(
 
 def _died(code, limits: WorkerLimits) -> str:
     if code is not None and code < 0:
-        import signal
-
         sig = -code
         if sig in (signal.SIGXCPU, signal.SIGKILL):
             return (

@@ -36,6 +36,13 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+import viser
+import websockets.asyncio.server as ws_server
+from viser import _messages
+from viser.infra import _messages as infra_messages
+from websockets.datastructures import Headers
+from websockets.http11 import Response
+
 _log = logging.getLogger(__name__)  # library code logs; with no handler set, warnings reach stderr
 
 __all__ = ["start_server", "run_javascript", "element_id", "guard_text", "GuardUnavailable"]
@@ -66,11 +73,6 @@ def start_server(
     `on_upload_refused(client_id, filename, size_bytes)` is called (on viser's event loop: quick).
     Raises GuardUnavailable (the server stopped) if viser did not bind through the wrapper.
     """
-    import viser
-    import websockets.asyncio.server as ws_server
-    from websockets.datastructures import Headers
-    from websockets.http11 import Response
-
     real_serve = ws_server.serve
     used: list[bool] = []
 
@@ -198,8 +200,6 @@ _guard_lock = threading.Lock()
 
 def guard_text() -> None:
     """Install the send-time guard (module doc) once per process; idempotent."""
-    from viser.infra import _messages as infra_messages
-
     with _guard_lock:
         original = infra_messages.Message.as_serializable_dict
         if getattr(original, "__eagle_guarded__", False):
@@ -219,7 +219,6 @@ def guard_text() -> None:
 
 def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):
     """viser's incoming-message dispatch, dropping uploads that declare more than `max_bytes`."""
-    from viser import _messages
 
     async def guarded(client_id, message) -> None:
         if isinstance(message, _messages.FileTransferStartUpload) and message.size_bytes > max_bytes:
@@ -260,10 +259,8 @@ def _guard_connections(server, max_upload_bytes, on_upload_refused) -> None:
 def run_javascript(client, source: str) -> bool:
     """Run `source` in one browser tab; False (one line said) with a viser that has no such message."""
     try:
-        from viser import _messages
-
         client.gui._websock_interface.queue_message(_messages.RunJavascriptMessage(source=source))
-    except (ImportError, AttributeError) as e:  # a viser without these internals: no script
+    except AttributeError as e:  # a viser without this message or queue: no script
         _log.warning("page script unavailable with this viser (%s)", e)
         return False
     return True

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 from typing import Literal
 
+from ._viser_private import run_javascript
 from .assets import read_asset
 
 __all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs", "run_script"]
@@ -38,8 +39,6 @@ def parse_cap(text: str) -> CapMode:
 
 
 def _run(client, source: str) -> bool:
-    from ._viser_private import run_javascript
-
     return run_javascript(client, source)
 
 

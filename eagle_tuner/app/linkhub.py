@@ -23,6 +23,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core import gainset as gs_mod
+from ..link import LinkConfig, Recorder, TunerClient, VehicleNode, free_loopback_endpoint, tuner
+from ..link.airframe import SimulatedAirframe
+from ..link.audit import AuditLog, default_path
+from ..link.config import DEFAULT_ENDPOINT, LinkConfigError
+from .push_history import PushHistory
 from .text import clean_obj, is_clean
 
 __all__ = ["LinkHub", "Feed", "PageClient", "Recording", "start_link", "SIM_VEHICLE", "COMMANDS"]
@@ -124,11 +129,6 @@ class Recording:
 
 class LinkHub:
     def __init__(self, shared):
-        from ..link import LinkConfig, TunerClient, VehicleNode, free_loopback_endpoint
-        from ..link.airframe import SimulatedAirframe
-        from ..link.audit import AuditLog, default_path
-        from ..link.config import DEFAULT_ENDPOINT, LinkConfigError
-
         opts = shared.options
         self.shared = shared
         self.node = None
@@ -175,7 +175,6 @@ class LinkHub:
                 source="app",
             )
         )
-        from .push_history import PushHistory
 
         self.history = PushHistory()  #: which set was active on each vehicle when, pushed by whom
         self._feeds: dict[str, Feed] = {}
@@ -206,8 +205,6 @@ class LinkHub:
 
     def info(self, name: str):
         """The vehicle's VehicleInfo (cached while it stays alive); None if it does not answer."""
-        from ..link import tuner
-
         with self._lock:
             cached = self._infos.get(name)
         if cached is not None:
@@ -223,8 +220,6 @@ class LinkHub:
     def refresh_info(self, name: str):
         """The vehicle's VehicleInfo asked afresh (its model id changes on a ``set_model``), kept as
         the cached one; None if it does not answer (the cache is then left as it was)."""
-        from ..link import tuner
-
         try:
             info = self.client.info(name, timeout=1.0)
         except (tuner.Unreachable, ValueError):
@@ -281,8 +276,6 @@ class LinkHub:
 
     def start_recording(self, name: str) -> Recording:
         """Record `name`'s telemetry (and its active set first) to a new temporary MCAP file."""
-        from ..link import Recorder
-
         fd, path = tempfile.mkstemp(prefix=f"eagle-{name}-", suffix=".mcap")
         os.close(fd)
         rec = Recorder(path, prefix=self.client.prefix, metadata={"vehicle": name})

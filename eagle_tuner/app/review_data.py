@@ -45,6 +45,8 @@ def flights_of(
 ) -> tuple[tuple[int, int], ...]:
     """The flights as eagle_tuner.review finds them (armed stretches of at least its MIN_FLIGHT_S
     that reach flight throttle), as [start, stop) index pairs: one definition for page and CLI."""
+    # lazy: eagle_tuner.review costs ~0.5 s after the app's first tab (-X importtime, 2026-12-15);
+    # this module is loaded with every page, the review package once a flight is reviewed
     from ..review import find_flights
 
     return tuple(
@@ -292,6 +294,7 @@ class LiveBuffer:
         a = self.arrays()
         if a["t"].size < 2:
             return None
+        # lazy: eagle_tuner.review, ~0.5 s (see flights_of)
         from ..review import FlightError, from_arrays
 
         try:

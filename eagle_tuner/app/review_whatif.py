@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import quaternion as quat
 from .review_data import Track
 
 __all__ = ["WhatIf", "run", "metrics_table"]
@@ -69,7 +70,8 @@ def metrics_table(recorded, simulated) -> str:
 def run(track: Track, flight: int | None, preset, design) -> WhatIf:
     """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
     of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
-    from ..core import quaternion as quat
+    # lazy: review.whatif costs ~0.6 s after the app's first tab (-X importtime, 2026-12-15), paid
+    # by the first what-if, not by every page (this module loads with the Review panel)
     from ..review.whatif import what_if
 
     log: Any = track.source

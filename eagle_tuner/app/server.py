@@ -7,6 +7,7 @@ the simulator's JIT and the Zenoh link come up in a background thread while each
 
 from __future__ import annotations
 
+import ssl
 import threading
 import time
 import warnings
@@ -15,8 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core.presets import Preset, PresetStore
+from ._viser_private import start_server
+from .access import Gate
 from .frame_cap import CapMode
-from .preview import linear_step
+from .panels import extra_panels
+from .preview import NonlinearPreview, linear_step
+from .tab import Tab
+from .text import clean
+from .warmup import warm_up
 
 __all__ = ["AppOptions", "AppHandle", "start_app"]
 
@@ -72,13 +79,10 @@ class Shared:
         """The nonlinear simulator once warm (one per tab: it keeps the last band's plant set), else linear."""
         if self.sim is None:
             return linear_step
-        from .preview import NonlinearPreview
 
         return NonlinearPreview(self.sim)
 
     def extra_panels(self):
-        from .panels import extra_panels
-
         return extra_panels()
 
     def each_tab(self):
@@ -135,8 +139,6 @@ class AppHandle:
 
 def _warm_up(shared: Shared) -> None:
     """Import and compile the simulator, then bring up the link; tabs are told when done."""
-    from .warmup import warm_up
-
     try:
         warm_up(shared)
     except Exception as e:  # a failed warm-up leaves a working tuner without live parts
@@ -152,7 +154,6 @@ def _tls_context(options: AppOptions):
         return None
     if not (options.tls_cert and options.tls_key):
         raise ValueError("tls: expected both a certificate (--tls-cert) and a key (--tls-key), got one")
-    import ssl
 
     ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
     ctx.minimum_version = ssl.TLSVersion.TLSv1_2
@@ -171,8 +172,6 @@ MAX_UPLOAD_BYTES = 64 * 2**20
 
 
 def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> None:
-    from .text import clean
-
     with shared.tabs_lock:
         tab = shared.tabs.get(client_id)
     if tab is None:
@@ -190,10 +189,6 @@ def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> Non
 
 def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandle:
     """Serve the page; ValueError for bad access/TLS options, OSError if the port is taken."""
-    from ._viser_private import start_server
-    from .access import Gate
-    from .tab import Tab
-
     # A tab's render loop or details timer may send once more while its browser closes; viser then
     # warns that the message will not be delivered, which for a closed tab is what should happen.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)

@@ -409,6 +409,8 @@ class Tab:
                 and self.live is None
                 and self.shared.options.live_sim
             ):
+                # lazy: app.live loads eagle_tuner.sim, +0.15 s on app.server's imports (-X importtime,
+                # 2026-12-15); tab.py is imported before the server binds, the simulator after
                 from .live import LiveSim
 
                 self.live = LiveSim(self.shared.sim, self.session.design, seed=self.client.client_id)

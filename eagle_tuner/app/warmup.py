@@ -6,9 +6,9 @@ __all__ = ["warm_up"]
 
 
 def warm_up(shared) -> None:
-    # Imported here, in the warm-up thread, on purpose: `import eagle_tuner.sim` costs ~1.3 s and
-    # the link brings zenoh (`python -X importtime -c "import eagle_tuner.sim"`, 2 loaded cores,
-    # 2026-12-15), which would otherwise delay the first page by as much.
+    # lazy: imported here, in the warm-up thread, on purpose: `import eagle_tuner.sim` costs
+    # 0.15 s (warm file cache) to ~1.3 s (2 loaded cores) after app.server's imports and the link
+    # brings zenoh (`python -X importtime`, 2026-12-15), which would otherwise delay the first page.
     from .. import sim
     from .linkhub import start_link
 

@@ -26,6 +26,8 @@ from typing import Literal
 
 import numpy as np
 
+from .spec import AutotuneError
+
 __all__ = ["Method", "METHODS", "OptResult", "minimise", "GA_POPULATION", "GA_GENERATIONS"]
 
 Method = Literal["cmaes", "nelder-mead", "ga"]
@@ -159,6 +161,8 @@ def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
 
 
 def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+    # lazy: scipy.optimize costs ~130 ms on top of eagle_tuner.autotune (python -X importtime,
+    # 2026-12-15) and only this non-default method uses it
     import scipy.optimize
 
     n = x0.size
@@ -231,8 +235,6 @@ def minimise(
     when the target is reached; it runs on the caller's thread.
     """
     if method not in _IMPLS:
-        from .spec import AutotuneError
-
         raise AutotuneError("method", method, f"one of {METHODS}")
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)

@@ -1,11 +1,15 @@
 """`eagle-tuner`: one entry point, one module per subcommand.
 
 Each module in COMMANDS defines ``register(subparsers)`` (adds its parser and sets
-``func=run``) and ``run(args) -> int``. Modules import their heavy dependencies inside ``run``
-so that ``eagle-tuner --help`` and argument errors answer at once: measured with
-``python -X importtime -m eagle_tuner --help`` (2 loaded cores, 2026-12-15) the help imports
-~45 ms (numpy the largest), while ``eagle_tuner.sim`` alone costs ~1.3 s, ``eagle_tuner.fit``
-~2.5 s and ``eagle_tuner.link.vehicle`` ~3.6 s (``-X importtime -c "import ..."``).
+``func=run``) and ``run(args) -> int``. `build_parser` imports every one of them, so what a cli
+module imports at module level ``eagle-tuner --help`` pays too. They import at module level what
+is cheap (the standard library, cli helpers, core.params/quaternion/export/margins,
+protocol.messages, link.config/audit/lab, app.access) and inside ``run`` (each with a
+``# lazy:`` comment) what is not, measured on top of what the help already loads
+(``python -X importtime``, best of 5, 2026-12-15): core.design or core.presets (scipy) ~0.2-0.26 s,
+``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, link.vehicle ~0.53 s, app.server ~0.44 s,
+fit ~0.74 s, review ~0.85-0.98 s, link.tuner and link.recorder ~0.05 s each. The help itself
+takes ~0.2 s wall (numpy ~0.12 s of it).
 """
 
 from __future__ import annotations

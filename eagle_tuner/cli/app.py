@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import os
+import socket
 import threading
 
+from ..app.access import is_loopback
+from ..link.config import DEFAULT_ENDPOINT, LinkConfigError, check_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
@@ -22,6 +27,7 @@ def _port(text: str) -> int:
 
 
 def _frame_cap(text: str):
+    # lazy: app.frame_cap loads viser, ~0.16 s; --help imports every cli module
     from ..app.frame_cap import parse_cap
 
     try:
@@ -118,8 +124,6 @@ def _announce_ready(handle) -> None:
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
     if node is not None and getattr(link, "sim_default_busy", False):
-        from ..link.config import DEFAULT_ENDPOINT
-
         ep = node.link.listen[0]
         print(
             f"eagle_tuner: {DEFAULT_ENDPOINT} (the CLI's default) is busy, taken by another vehicle, "
@@ -131,9 +135,6 @@ def _announce_ready(handle) -> None:
 
 def _refuse_busy_port(host: str, port: int) -> None:
     """Exit 2 when someone already listens on host:port (viser would quietly take port + 1)."""
-    import errno
-    import socket
-
     if not port:
         return
     try:
@@ -155,8 +156,6 @@ def _refuse_busy_port(host: str, port: int) -> None:
 
 def _announce_page(handle, preset, args) -> None:
     """Where the page is; beyond loopback a warning and the login URL (the token is in it)."""
-    from ..app.access import is_loopback
-
     print(
         f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
         flush=True,
@@ -180,8 +179,6 @@ def _announce_page(handle, preset, args) -> None:
             "",
             "::",
         ):  # every interface: the address others use is this machine's name
-            import socket
-
             url = url.replace("127.0.0.1", socket.gethostname(), 1)
         print(f"eagle_tuner: login URL (keep it private): {url}", flush=True)
 
@@ -189,29 +186,20 @@ def _announce_page(handle, preset, args) -> None:
 def run(args: argparse.Namespace) -> int:
     preset = load_preset(args)
     endpoints = tuple(args.connect) or None
-    if endpoints:
+    for e in endpoints or ():
         try:
-            from ..link.config import LinkConfigError, check_endpoint
-        except ImportError:  # pragma: no cover - link layer absent
-            pass
-        else:
-            for e in endpoints or ():
-                try:
-                    check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
-                except LinkConfigError as err:
-                    raise ArgumentError(f"eagle-tuner app: error: {err}") from None
+            check_endpoint(e, field="--connect", allow_remote=args.allow_remote)
+        except LinkConfigError as err:
+            raise ArgumentError(f"eagle-tuner app: error: {err}") from None
     if args.sim_listen is not None:
-        from ..link.config import LinkConfigError, check_endpoint
-
         try:
             check_endpoint(args.sim_listen, field="--sim-listen")
         except LinkConfigError as err:
             raise ArgumentError(f"eagle-tuner app: error: {err}") from None
     if args.zenoh_config is not None:
-        import os
-
         if not os.path.isfile(args.zenoh_config):
             raise ArgumentError(f"eagle-tuner app: error: --zenoh-config {args.zenoh_config}: no such file")
+    # lazy: app.server (viser, core) costs ~0.44 s; --help imports every cli module
     from ..app.server import AppOptions, serve_forever, start_app
 
     _refuse_busy_port(args.host, args.port)

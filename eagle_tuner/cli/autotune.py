@@ -70,9 +70,11 @@ def _triple(flag: str, text: str | None) -> list[float] | None:
 
 
 def run(args) -> int:
+    # lazy: eagle_tuner.autotune (sim, numba, scipy) costs ~0.48 s; --help imports every cli module
     from ..autotune import AutotuneError, AxisSpec, Robustness, Spec, autotune, load_spec
     from ..autotune.search import DEFAULT_METHOD
     from ..core.presets import PresetError, PresetStore
+    from ..sim import warm_up
 
     preset = load_preset(args)
     if args.max_time is not None and not args.max_time > 0:
@@ -120,8 +122,6 @@ def run(args) -> int:
             file=sys.stderr,
             flush=True,
         )
-
-    from ..sim import warm_up
 
     warm_up()
     try:

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 
+from ..core.margins import margins
 from ._common import add_preset_args, load_design
 
 
@@ -18,8 +19,6 @@ def register(sub) -> None:
 
 def design_report(d) -> dict:
     """The design as plain JSON-ready values (keys documented in the README)."""
-    from ..core.margins import margins
-
     der = d.derived
     m = margins(d)
     return {

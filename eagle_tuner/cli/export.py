@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
+from ..core.export import c_header, gainset_json
 from . import usage_error
 from ._common import add_preset_args, load_design
 
@@ -20,8 +21,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    # lazy: core.gainset with core.design (scipy), ~0.2 s; --help imports every cli module
     from ..core import gainset
-    from ..core.export import c_header, gainset_json
 
     preset, d = load_design(args)
     gs = gainset.build(d, preset=preset.meta.name, author=args.author, allow_in_flight=args.allow_in_flight)

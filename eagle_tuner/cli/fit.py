@@ -46,6 +46,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    # lazy: eagle_tuner.fit and review.fitting cost ~0.75 s; --help imports every cli module
     from ..core.presets import PresetError, PresetStore
     from ..fit import FitError, plot, proposal, table
     from ..review.fitting import fit_file

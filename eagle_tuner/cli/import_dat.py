@@ -11,6 +11,8 @@ import os
 import sys
 from collections.abc import Iterable
 
+import numpy as np
+
 from . import usage_error
 
 
@@ -50,8 +52,7 @@ def _ranges(idx: Iterable[int]) -> str:
 
 
 def run(args) -> int:
-    import numpy as np
-
+    # lazy: eagle_tuner.review costs ~0.85 s; --help imports every cli module
     from ..review.flight import FlightError, read_records, record_validity
     from ..review.importer import default_vehicle, import_dat
 

@@ -21,6 +21,10 @@ import os
 import secrets
 from pathlib import Path
 
+from ..link.config import LinkConfig, LinkConfigError, check_endpoint
+from ..link.lab import PASSWORD_BYTES, client_config, make_logins, parse_plan, router_config
+from . import usage_error
+
 _HEADER = "// written by `eagle-tuner lab init` ({what}); see INSTRUCTIONS.md and docs/lab/README.md\n"
 
 
@@ -59,8 +63,6 @@ def register(sub) -> None:
 
 
 def _no_action() -> int:
-    from . import usage_error
-
     raise usage_error("lab: give an action: init")
 
 
@@ -72,10 +74,6 @@ def _write(path: Path, text: str, *, secret: bool) -> None:
 
 
 def run_init(args) -> int:
-    from ..link.config import LinkConfig, LinkConfigError, check_endpoint
-    from ..link.lab import PASSWORD_BYTES, client_config, make_logins, parse_plan, router_config
-    from . import usage_error
-
     try:
         LinkConfig(prefix=args.prefix)  # the prefix's own check
         plan = parse_plan(args.groups, args.vehicles, prefix=args.prefix)

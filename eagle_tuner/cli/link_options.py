@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 from typing import Literal
 
-from ..link.config import DEFAULT_ENDPOINT, DEFAULT_PREFIX, LinkConfig, LinkConfigError
+from ..link.audit import AuditLog, default_path
+from ..link.config import DEFAULT_ENDPOINT, DEFAULT_PREFIX, LinkConfig, LinkConfigError, build_config
 
 __all__ = ["add_link_args", "link_config"]
 
@@ -80,7 +81,6 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
             prefix=args.prefix,
             allow_remote=args.allow_remote,
         )
-        from ..link.config import build_config
 
         build_config(lc)  # reads and checks the json5 file now, not later in a thread
         return lc
@@ -90,8 +90,6 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
 
 def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = ValueError):
     """The AuditLog the command writes to (``--audit FILE``, else link/audit.py's default), or None with ``--no-audit``."""
-    from ..link.audit import AuditLog, default_path
-
     if getattr(args, "no_audit", False):
         return None
     path = getattr(args, "audit", None) or default_path(role)
@@ -107,6 +105,7 @@ def open_tuner(args: argparse.Namespace, *, error: type[Exception] = ValueError)
     """(TunerClient or None, LinkConfig) for a tuner-side command; None after printing "unreachable"
     when the session cannot open (e.g. client mode with no router answering): the caller exits 3.
     (A CLI helper: it prints for the command line, which is why it lives in cli/.)"""
+    # lazy: link.tuner costs ~50 ms (a quarter of --help); --help imports every cli module
     from ..link.tuner import TunerClient
 
     lc = link_config(args, role="tuner", error=error)

@@ -15,6 +15,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    # lazy: core.presets (+ core.design, scipy) costs ~0.26 s; --help imports every cli module
     from ..core.design import DesignError
     from ..core.presets import PresetError, PresetStore, dumps
 

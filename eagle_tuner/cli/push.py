@@ -6,11 +6,15 @@ Exit codes: 0 applied, 1 rejected (code and reason printed), 3 unreachable, 2 ba
 
 from __future__ import annotations
 
+import json
+
+from ..protocol.messages import MessageError, check_vehicle_name
+from . import ArgumentError
+from ._common import add_preset_args, load_preset
+from .link_options import add_link_args, open_tuner
+
 
 def register(sub) -> None:
-    from ._common import add_preset_args
-    from .link_options import add_link_args
-
     p = sub.add_parser("push", help="push gains (from a preset or a GainSet file) to a vehicle; exit 0/1/3")
     p.add_argument("--vehicle", required=True, help="vehicle name")
     p.add_argument(
@@ -45,11 +49,9 @@ def register(sub) -> None:
 
 
 def _gainset(args) -> dict:
-    import json
-
+    # lazy: core.gainset with core.design (scipy), ~0.2 s; --help imports every cli module
     from ..core import gainset
-    from . import ArgumentError
-    from ._common import load_preset
+    from ..core.design import DesignError
 
     if args.gains is not None:
         if args.preset is not None or args.overrides:
@@ -81,8 +83,6 @@ def _gainset(args) -> dict:
             "(a preset, optionally with --set) or --gains FILE (a GainSet JSON)"
         )
     preset = load_preset(args)
-    from ..core.design import DesignError
-
     try:
         d = preset.design()
     except DesignError as e:
@@ -91,10 +91,6 @@ def _gainset(args) -> dict:
 
 
 def run(args) -> int:
-    from ..protocol.messages import MessageError, check_vehicle_name
-    from . import ArgumentError
-    from .link_options import open_tuner
-
     try:
         check_vehicle_name(args.vehicle)
     except MessageError as e:

@@ -45,6 +45,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    # lazy: eagle_tuner.review costs ~0.95 s; --help imports every cli module
     from ..core.design import DesignError
     from ..review.flight import FlightError, load
     from ..review.report import format_review, review_log

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import json
+import os
+import time
+
+from ..link.config import LinkConfigError, build_config, open_session
+from . import ArgumentError
+from .link_options import add_link_args, link_config
+from .signals import stop_on_signals
+
 
 def register(sub) -> None:
-    from .link_options import add_link_args
-
     p = sub.add_parser(
         "router", help="run a Zenoh router (default tcp/127.0.0.1:7447; --config docs/lab/router.json5)"
     )
@@ -22,13 +29,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import time
-
-    from ..link.config import LinkConfigError, open_session
-    from . import ArgumentError
-    from .link_options import link_config
-    from .signals import stop_on_signals
-
     if args.router_config is not None:
         if args.zenoh_config is not None:
             raise ArgumentError("eagle-tuner router: error: give --config or --zenoh-config, not both")
@@ -63,11 +63,6 @@ def weak_dictionary(lc) -> str | None:
     A router that accepted ``CHANGE-ME`` or ``tuner:tuner`` would let anyone who read the docs in;
     passwords come from `eagle-tuner lab init`. The message names the line, never the password.
     """
-    import json
-    import os
-
-    from ..link.config import build_config
-
     path = json.loads(build_config(lc).get_json("transport/auth/usrpwd/dictionary_file"))
     if not path:
         return None  # no usrpwd: a loopback router without logins (the default)

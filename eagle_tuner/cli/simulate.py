@@ -15,6 +15,8 @@ import math
 import re
 import sys
 
+import numpy as np
+
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
@@ -85,6 +87,7 @@ def _floats(text: str, what: str, n: int) -> list[float]:
 
 
 def _scenario(args):
+    # lazy: eagle_tuner.sim (numba) costs ~0.35 s; --help imports every cli module
     from ..sim import Scenario, SimError
 
     steps = []
@@ -127,6 +130,7 @@ def _fmt(v) -> str:
 
 def metrics_table(result, header: str, verdict=None, scenario: str = "") -> str:
     """The header, the scenario line, the metrics (and with a verdict the saturation) per axis."""
+    # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..sim import AXES, METRIC_FIELDS
 
     lines = [header] + ([f"scenario {scenario}"] if scenario else [])
@@ -149,8 +153,6 @@ def metrics_table(result, header: str, verdict=None, scenario: str = "") -> str:
 
 
 def _write_csv(path: str, r) -> None:
-    import numpy as np
-
     cols = [
         "t",
         "q0",
@@ -180,6 +182,7 @@ def _write_csv(path: str, r) -> None:
 
 
 def run(args) -> int:
+    # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..core.design import DesignError
     from ..sim import NamedScenario, SimError, SimOptions, judge, simulate
 

@@ -7,10 +7,15 @@ as "skipped". Text from the network is printed ASCII-escaped, so no string can b
 
 from __future__ import annotations
 
+import time
+
+from ..protocol.messages import MessageError, check_vehicle_name
+from . import ArgumentError
+from .link_options import add_link_args, open_tuner
+from .signals import stop_on_signals
+
 
 def register(sub) -> None:
-    from .link_options import add_link_args
-
     p = sub.add_parser(
         "telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap"
     )
@@ -37,13 +42,8 @@ def _safe_text(v: str, limit: int = 64) -> str:
 
 
 def run(args) -> int:
-    import time
-
+    # lazy: link.recorder (mcap, link.tuner) costs ~55 ms; --help imports every cli module
     from ..link.recorder import Recorder
-    from ..protocol.messages import MessageError, check_vehicle_name
-    from . import ArgumentError
-    from .link_options import open_tuner
-    from .signals import stop_on_signals
 
     try:
         check_vehicle_name(args.vehicle)

@@ -6,15 +6,22 @@ While it runs, lines on stdin control it: ``arm``, ``disarm``, ``ref ROLL PITCH 
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
+from dataclasses import replace
+
+from ..core import quaternion
+from ..link.config import LinkConfigError
+from ..protocol.messages import MessageError, check_vehicle_name
+from . import ArgumentError
+from ._common import add_preset_args, load_preset
+from .link_options import add_link_args, audit_log, link_config
+from .signals import stop_on_signals
 
 
 def register(sub) -> None:
-    from ._common import add_preset_args
-    from .link_options import add_link_args
-
     p = sub.add_parser("vehicle", help="run a simulated vehicle that speaks the link protocol")
     p.add_argument(
         "--name", default="sim-1", help="vehicle name, one key chunk of [A-Za-z0-9_-] (default sim-1)"
@@ -52,8 +59,6 @@ def register(sub) -> None:
 
 
 def _stdin_commands(node, stop: threading.Event) -> None:
-    from ..core import quaternion
-
     for line in sys.stdin:
         words = line.split()
         if not words:
@@ -64,8 +69,6 @@ def _stdin_commands(node, stop: threading.Event) -> None:
             elif words[0] == "disarm":
                 node.disarm()
             elif words[0] == "ref" and len(words) == 4:
-                import math
-
                 r, p, y = (math.radians(float(w)) for w in words[1:])
                 node.set_reference(tuple(quaternion.from_rpy(r, p, y)))
             elif words[0] == "kick" and len(words) == 5:
@@ -93,22 +96,16 @@ def _stdin_commands(node, stop: threading.Event) -> None:
 
 def _design_on(believed, preset):
     """--preset's weights and observer designed on the believed model's parameters."""
-    from dataclasses import replace
-
     return replace(preset, params=believed.params).design()
 
 
 def run(args) -> int:
+    # lazy: link.vehicle (sim, numba; core.design, scipy) costs ~0.53 s; --help imports every cli module
     from ..core import gainset
     from ..core.design import DesignError
+    from ..core.presets import PresetError, load
     from ..link.airframe import SimulatedAirframe
-    from ..link.config import LinkConfigError
     from ..link.vehicle import VehicleNode
-    from ..protocol.messages import MessageError, check_vehicle_name
-    from . import ArgumentError
-    from ._common import load_preset
-    from .link_options import audit_log, link_config
-    from .signals import stop_on_signals
 
     try:
         check_vehicle_name(args.name)
@@ -126,8 +123,6 @@ def run(args) -> int:
         raise ArgumentError(f"eagle-tuner vehicle: error: {e}") from None
     model = None
     if args.model is not None:
-        from ..core.presets import PresetError, load
-
         try:
             believed = load(args.model)
         except PresetError as e:

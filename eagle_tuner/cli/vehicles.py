@@ -3,12 +3,18 @@ update its model (``--set-model PRESET``: the explicit, logged action after a fi
 
 from __future__ import annotations
 
+import json
+import math
+import time
 from typing import Any
+
+from ..core import quaternion
+from ..protocol.messages import MessageError, check_vehicle_name
+from . import ArgumentError
+from .link_options import add_link_args, open_tuner
 
 
 def register(sub) -> None:
-    from .link_options import add_link_args
-
     p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
     p.add_argument("--wait", type=float, default=1.5, help="seconds to listen for vehicles (default 1.5)")
     p.add_argument("--json", action="store_true", help="one JSON object per vehicle")
@@ -36,8 +42,6 @@ def register(sub) -> None:
 
 
 def _numbers(text: str, n: int, flag: str) -> list[float]:
-    from . import ArgumentError
-
     try:
         vals = [float(x) for x in text.split(",")]
     except ValueError:
@@ -50,14 +54,8 @@ def _numbers(text: str, n: int, flag: str) -> list[float]:
 
 
 def run(args) -> int:
-    import json
-    import math
-    import time
-
+    # lazy: link.tuner costs ~50 ms (a quarter of --help); --help imports every cli module
     from ..link.tuner import CommandRejected, Unreachable
-    from ..protocol.messages import MessageError, check_vehicle_name
-    from . import ArgumentError
-    from .link_options import open_tuner
 
     acting = (
         args.arm or args.disarm or args.ref is not None or args.kick is not None or args.set_model is not None
@@ -75,14 +73,13 @@ def run(args) -> int:
         raise ArgumentError("eagle-tuner vehicles: error: --wait: expected seconds in (0, 60]")
     fields: dict[str, Any] = {}
     if args.ref is not None:
-        from ..core import quaternion
-
         r, p, y = (math.radians(v) for v in _numbers(args.ref, 3, "--ref"))
         fields = {"q_ref": [float(x) for x in quaternion.from_rpy(r, p, y)]}
     if args.kick is not None:
         k = _numbers(args.kick, 4, "--kick")
         fields = {"torque": k[:3], "duration": k[3]}
     if args.set_model is not None:
+        # lazy: core.presets ~0.26 s, paid only with --set-model (and not by --help)
         from ..core.presets import PresetError, load
 
         try:

@@ -26,16 +26,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 import scipy.linalg
 
+from .gainset import Controller
 from .model import C_D, linearise
 from .params import Derived, Parameters
-
-if TYPE_CHECKING:  # for the annotation only; gainset imports design lazily, so the import stays lazy too
-    from .gainset import Controller
 
 __all__ = [
     "DesignError",
@@ -339,8 +337,6 @@ class Design:
         Controller
             fs (Hz), Ad, Bd, Cd, K, L, the observer form and u_max (fractions of full throttle).
         """
-        from .gainset import Controller
-
         return Controller(
             fs=self.fs,
             Ad=self.Ad,

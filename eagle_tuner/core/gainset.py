@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .model import STATE_NAMES
+from .model import C_D, STATE_NAMES, linearise
 
 __all__ = [
     "SCHEMA",
@@ -148,8 +148,8 @@ class VehicleModel:
         VehicleModel
             Ad (9, 9), Bd (9, 3), Cd (6, 9) at Ts = 1/fs.
         """
+        # lazy: an import cycle: design imports gainset (Design.controller returns a Controller)
         from .design import discretise
-        from .model import C_D, linearise
 
         A, B = linearise(params.derived)
         Ad, Bd = discretise(A, B, 1.0 / float(fs))

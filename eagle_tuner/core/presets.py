@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ..resources import presets_dir
 from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
 from .params import Airframe, Motor, ParameterError, Parameters, Propeller
@@ -361,8 +362,6 @@ def dumps(p: Preset) -> str:
 
 def builtin_root() -> Path:
     """The shipped presets: the repository's presets/ in a checkout, the packaged copy when installed."""
-    from ..resources import presets_dir
-
     return presets_dir()
 
 

@@ -116,6 +116,7 @@ def plot(result: FitResult, path, *, seconds: float = 4.0) -> None:
 
 def image(result: FitResult, *, seconds: float = 4.0, dpi: int = 70) -> np.ndarray:
     """The same figure as an (H, W, 3) uint8 array (for viser's add_image)."""
+    # lazy: matplotlib.backends.backend_agg costs ~180 ms after eagle_tuner.fit (-X importtime, 2026-12-15)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     fig = figure(result, seconds=seconds, dpi=dpi)
@@ -126,6 +127,8 @@ def image(result: FitResult, *, seconds: float = 4.0, dpi: int = 70) -> np.ndarr
 
 def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100):
     """The fit-quality figure (a matplotlib Figure, no pyplot state, Agg-safe)."""
+    # lazy: matplotlib.figure costs ~280 ms after eagle_tuner.fit (-X importtime, 2026-12-15), and
+    # the fits and reviews that draw no figure (`eagle-tuner fit` without --plot, `review`) skip it
     from matplotlib.figure import Figure
 
     p = result.prediction

@@ -27,16 +27,14 @@ import abc
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
+from ..sim import LoopStepper
 from .realtime import ClockStats, FixedRateClock
-
-if TYPE_CHECKING:  # numba: the stepper module is imported in start(), not at import
-    from ..sim import LoopStepper
 
 __all__ = ["Airframe", "AirframeSample", "SimulatedAirframe", "Unsupported"]
 
@@ -233,8 +231,6 @@ class SimulatedAirframe(Airframe):
             raise RuntimeError("apply() a controller before start()")
         if self._thread is not None:
             raise RuntimeError("the simulated airframe is already running")
-        from ..sim import LoopStepper  # numba: loaded here, not at import
-
         stepper = LoopStepper(
             self._params,
             self._controller,

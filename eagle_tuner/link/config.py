@@ -23,9 +23,12 @@ from __future__ import annotations
 import json
 import os
 import re
+import socket
 import time
 from dataclasses import dataclass, replace
 from typing import Literal
+
+import zenoh
 
 __all__ = [
     "LinkConfigError",
@@ -157,8 +160,6 @@ def _resolve_relative(cfg, base: str) -> None:
 
 def build_config(lc: LinkConfig):
     """A `zenoh.Config` for ``lc`` (see the module doc for what is forced and why)."""
-    import zenoh
-
     if lc.config_file is not None:
         try:
             cfg = zenoh.Config.from_file(lc.config_file)
@@ -201,8 +202,6 @@ def build_config(lc: LinkConfig):
 
 def open_session(lc: LinkConfig):
     """Open a Zenoh session for ``lc``. Returns at once; use `wait_connected` before claiming a link."""
-    import zenoh
-
     cfg = build_config(lc)
     try:
         return zenoh.open(cfg)
@@ -216,8 +215,6 @@ def open_session(lc: LinkConfig):
 
 def free_loopback_endpoint() -> str:
     """``tcp/127.0.0.1:<a port free right now>``, for tests and embedded nodes (never a fixed port)."""
-    import socket
-
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"

@@ -33,12 +33,17 @@ Cost: benchmarks/bench_identity.py.
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 __all__ = [
     "Signer",
@@ -66,9 +71,6 @@ class Signer:
     """A vehicle session's key pair (new for every session: a restart cannot be replayed into)."""
 
     def __init__(self) -> None:
-        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-        from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
-
         self._key = Ed25519PrivateKey.generate()
         self.public = self._key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw).hex()
 
@@ -138,13 +140,9 @@ class Verifier:
     key: str
 
     def __post_init__(self) -> None:
-        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
-
         object.__setattr__(self, "_pub", Ed25519PublicKey.from_public_bytes(bytes.fromhex(self.key)))
 
     def _ok(self, sig: bytes, data: bytes) -> bool:
-        from cryptography.exceptions import InvalidSignature
-
         try:
             self._pub.verify(sig, data)  # type: ignore[attr-defined]
         except InvalidSignature:
@@ -209,8 +207,6 @@ class SampleGate:
     """
 
     def __init__(self, believe, *, hold_max: int = 256, early_max: int = 1024):
-        import collections
-
         self._believe = believe
         self.state = "unknown"
         self.verifier: Verifier | None = None

@@ -24,11 +24,15 @@ that the known key did not sign is ignored too (counted in `spoofed_gains`).
 
 from __future__ import annotations
 
+import json
+import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
+
+import zenoh
 
 from ..protocol.messages import (
     Ack,
@@ -89,8 +93,6 @@ class TunerClient:
     def __init__(self, link: LinkConfig | None = None, *, audit: AuditLog | None = None, source: str = "api"):
         """``audit``: where push, revert and command results are recorded (link/audit.py);
         ``source``: who drives this client, recorded with each ("cli", "api"; a tab passes its own)."""
-        import zenoh
-
         self.link = link if link is not None else LinkConfig(connect=(DEFAULT_ENDPOINT,))
         self.prefix = self.link.prefix
         self._all = Keys(self.prefix, "*")
@@ -429,8 +431,6 @@ class TunerClient:
                 detail=detail,
             )
         except Exception:  # the audit must never fail the push it records
-            import logging
-
             logging.getLogger(__name__).exception("audit record failed")
 
     def _push(self, name: str, gainset: dict, *, timeout: float, retries: int, _record: bool) -> PushResult:
@@ -608,8 +608,6 @@ _IDENTITY_TRIES = 20  #: info queries for a vehicle that is alive but has not an
 
 def _login_of(lc: LinkConfig) -> str:
     """The usrpwd user this session logs in as (a lab group's login), "" without one."""
-    import json
-
     try:
         return json.loads(build_config(lc).get_json("transport/auth/usrpwd/user")) or ""
     except Exception:
@@ -620,6 +618,4 @@ def _safe(cb, *args) -> None:
     try:
         cb(*args)
     except Exception:  # a subscriber's bug must not kill Zenoh's callback thread
-        import logging
-
         logging.getLogger(__name__).exception("callback %r failed", cb)

@@ -30,17 +30,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
+
+import zenoh
 
 from ..core import gainset as gs_mod
-from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
-from .audit import vehicle_event
-from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
-from .identity import Signer
-
-if TYPE_CHECKING:  # zenoh is imported where a session opens, not at import
-    import zenoh
-
+from ..core import presets
+from ..core.design import is_controllable, is_observable
+from ..core.params import ParameterError, Parameters
 from ..protocol.messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
@@ -57,6 +54,10 @@ from ..protocol.messages import (
     reject_message,
     telemetry_bytes,
 )
+from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .audit import vehicle_event
+from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+from .identity import Signer
 
 __all__ = ["VehicleNode", "VERSION", "ModelUpdateRefused"]
 
@@ -157,8 +158,6 @@ class VehicleNode:
         decimation: int = 1,
     ) -> VehicleNode:
         """A node with a SimulatedAirframe flying ``preset``'s design (its params and its gains)."""
-        from ..core import presets
-
         p = presets.load(preset)
         d = p.design()
         initial = gs_mod.build(d, preset=p.meta.name, author="vehicle")
@@ -174,8 +173,6 @@ class VehicleNode:
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> VehicleNode:
-        import zenoh
-
         if self._session is not None:
             raise RuntimeError(f"vehicle {self.name!r} is already started")
         self._session = open_session(self.link)
@@ -450,9 +447,6 @@ class VehicleNode:
 
     def _set_model_from(self, cmd, query) -> dict:
         """The ``set_model`` command: parameters -> the vehicle's new model (update_model)."""
-        from ..core.design import is_controllable, is_observable
-        from ..core.params import ParameterError, Parameters
-
         try:
             params = Parameters.from_dict(dict(cmd.params))
             model = gs_mod.VehicleModel.from_params(

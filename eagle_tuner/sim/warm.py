@@ -15,6 +15,13 @@ import time
 
 import numpy as np
 
+from ..core.design import ControlSpec, design
+from ..core.params import Parameters
+from .batch import simulate_batch
+from .runner import simulate
+from .scenario import Scenario
+from .stepper import LoopStepper
+
 __all__ = ["warm_up", "warm_up_async"]
 
 _lock = threading.Lock()
@@ -39,12 +46,6 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
     with _lock:
         if _done and ("batch" in _done or not batch):
             return dict(_done)
-        from ..core.design import ControlSpec, design
-        from ..core.params import Parameters
-        from .batch import simulate_batch
-        from .runner import simulate
-        from .scenario import Scenario
-        from .stepper import LoopStepper
 
         p = Parameters()
         c = design(p, ControlSpec()).controller()

@@ -11,6 +11,9 @@ __all__ = ["extra_panels", "PanelContext"]
 
 
 def extra_panels():
+    # lazy: the panels load eagle_tuner.sim (fly -> live -> sim.clock), +0.15 s after app.server's
+    # imports (python -X importtime, 2026-12-15); here they load when the first tab is built, after
+    # the server is bound, instead of before it (app/server.py imports this package)
     from .autotune import autotune_panel
     from .fit import fit_panel
     from .fly import FlyPanel

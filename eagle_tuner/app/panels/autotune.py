@@ -16,15 +16,14 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import viser.uplot as uplot
 
+from ...autotune import AutotuneError, AutotuneResult, AxisSpec, Evaluator, Robustness, Spec, autotune
 from .._job import BackgroundJob
 from .context import PanelContext
-
-if TYPE_CHECKING:  # the search itself is imported when a run starts
-    from ...autotune import AutotuneResult, Evaluator
 
 __all__ = ["AutotunePanel", "build_autotune_panel", "autotune_panel"]
 
@@ -92,8 +91,6 @@ class AutotunePanel:
 
     # -- what the buttons do ----------------------------------------------------------------------
     def spec(self):
-        from ...autotune import AxisSpec, Robustness, Spec
-
         rp = dict(
             rise=float(self.rise_rp.value),
             settling=float(self.settle_rp.value),
@@ -108,8 +105,6 @@ class AutotunePanel:
 
     def start(self) -> bool:
         """Start a search on the panel's thread; False if one is running or the inputs are bad."""
-        from ...autotune import AutotuneError, Evaluator
-
         with self._lock:
             if self._job.running:
                 return False
@@ -169,8 +164,6 @@ class AutotunePanel:
 
     # -- the search thread --------------------------------------------------------------------------
     def _run(self, preset, spec, robust, method, budget) -> None:
-        from ...autotune import AutotuneError, autotune
-
         try:
             r = autotune(
                 preset,
@@ -227,8 +220,6 @@ class AutotunePanel:
 
 
 def _series():
-    import viser.uplot as uplot
-
     return (
         uplot.Series(label="t (s)"),
         uplot.Series(label="roll", stroke="#1f77b4", width=2),

@@ -40,6 +40,8 @@ def _fit_file(path: str, preset, vehicle):
     """The worker's job: load, fit, propose, draw (all of it in the limited process).
 
     The file is an .mcap recording (full rate) or a firmware .dat log (review.fitting.fit_file)."""
+    # lazy: this runs in the fit worker process (app/_job.py); eagle_tuner.fit and review.fitting
+    # cost ~0.65 s after the app's modules (-X importtime, 2026-12-15), which the app never pays
     from ...fit import image, proposal
     from ...review.fitting import fit_file
 

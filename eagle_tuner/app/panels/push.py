@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import sim
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ...core.model import STATE_NAMES
@@ -124,8 +125,6 @@ def predict(params, active: dict | None, history: list):
     if active is None or len(history) < 2:
         return None
     try:
-        from ... import sim
-
         c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
         stepper = sim.LoopStepper(params, c, noise=False)
         first = history[0]

@@ -35,15 +35,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...core.params import MOTOR_MIX
+from .. import review_whatif
 from .._job import BackgroundJob
 from .._viser_private import element_id
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
+from ..review_whatif import WhatIf
 from .context import PanelContext, Replay
 
 if TYPE_CHECKING:
     from ..linkhub import Feed
-    from ..review_whatif import WhatIf
 
 __all__ = ["ReviewPanel", "MAX_UPLOAD_BYTES", "SPEEDS", "WINDOWS_S"]
 
@@ -176,6 +178,8 @@ class ReviewPanel:
             return True
 
     def _load(self, src, name: str) -> None:
+        # lazy: eagle_tuner.review costs ~0.5 s after the app's first tab (-X importtime, 2026-12-15),
+        # paid by the tab that first opens a file, on its job thread, not by every page
         from ...review import FlightError, load, load_mcap
 
         try:
@@ -443,8 +447,6 @@ class ReviewPanel:
         to the four motors (as the Vehicle tab does); zero on the ground, and while the replay stands
         still: time is stopped, and a static scene is not re-rendered, so a scrub's answer does not
         wait behind software-rendered frames (benchmarks/bench_review_page.py)."""
-        from ...core.params import MOTOR_MIX
-
         if not tr.armed[i] or not (self.playing or self.following):
             return np.zeros(4)
         n_h = self.ctx.design().params.derived.n_h
@@ -527,8 +529,6 @@ class ReviewPanel:
             return True
 
     def _run_whatif(self, track: Track, flight: int | None, preset, design) -> None:
-        from .. import review_whatif
-
         try:
             result = review_whatif.run(track, flight, preset, design)
         except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on

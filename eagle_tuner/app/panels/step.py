@@ -20,16 +20,15 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ... import sim
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
-
-if TYPE_CHECKING:  # sim.metrics loads numba kernels: not at import
-    from ...sim.metrics import AxisMetrics
+from ...sim import METRIC_FIELDS, METRIC_UNITS
+from ...sim.metrics import AxisMetrics, compute_metrics
 
 __all__ = [
     "AXES",
@@ -141,8 +140,6 @@ def _sat_bits(u: np.ndarray, u_max) -> np.ndarray:
 
 def _predict(params, active: dict, q0, w0, q_ref: np.ndarray, decimation: int):
     """The model's (q (n, 4), u (n, 3)) flying `active` through q_ref from (q0, w0), noise off."""
-    from ... import sim
-
     c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
     st = sim.LoopStepper(params, c, noise=False)
     st.reset(np.asarray(q0, dtype=float), np.asarray(w0, dtype=float))
@@ -162,8 +159,6 @@ def analyse(
 ) -> StepResult:
     """Measured and predicted step response from captured telemetry (module doc); StepError if
     the record does not hold the step."""
-    from ...sim.metrics import compute_metrics
-
     if len(samples) < 10:
         raise StepError("telemetry", len(samples), "at least 10 samples during the step (is it publishing?)")
     t = np.array([tm.t for tm in samples], dtype=float)
@@ -232,8 +227,6 @@ def _fmt(v) -> str:
 
 def metrics_markdown(r: StepResult) -> str:
     """The step's two metric tables side by side: measured on the vehicle | predicted by the model."""
-    from ...sim import METRIC_FIELDS, METRIC_UNITS
-
     q = r.request
     head = (
         f"**Step {q.axis} {q.size_deg:+g} deg for {q.duration_s:g} s on {r.vehicle}**, gains "
@@ -252,7 +245,6 @@ def metrics_markdown(r: StepResult) -> str:
 
 def as_json(r: StepResult) -> dict:
     """The record of a step (for download): request, samples of the axis, both metric tables."""
-    from dataclasses import asdict
 
     def clean(a):
         return None if a is None else [float(x) if np.isfinite(x) else None for x in a]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ...core.margins import margins
 from .._viser_private import element_id
 from ..bryson import BRYSON
 from ..fields import FIELDS, Field, format_value
@@ -202,8 +203,6 @@ class TuningPanel:
         self.handles[key].hint = f"{key}; current value {values[key]:.6g}"
 
     def show_margins(self, design) -> None:
-        from ...core.margins import margins
-
         self.margins.content = margins_markdown(margins(design))
 
     def show_design(self, design, preview) -> None:

@@ -28,6 +28,7 @@ from . import kick as kick_mod
 from .context import PanelContext
 from .push import checks_markdown, diff_markdown, predict, verdict_markdown
 from .vehicle_history import HistorySection
+from .vehicle_model import ModelSection
 from .vehicle_step import StepSection
 
 __all__ = ["VehiclePanel"]
@@ -84,7 +85,6 @@ class VehiclePanel:
         self.push.on_click(self._on_push)
         self.revert = gui.add_button("Revert to last known good")
         self.revert.on_click(self._on_revert)
-        from .vehicle_model import ModelSection
 
         self.model_section = ModelSection(self, gui)  # the vehicle's own model against this tab's
         self.record = gui.add_button_group("record MCAP", ("Start", "Stop + download"))

@@ -16,7 +16,8 @@ import os
 import threading
 import time
 
-from ...core.params import Parameters
+from ...core.params import ParameterError, Parameters
+from ...link.tuner import CommandRejected, Unreachable
 from .. import model_check as mc_mod
 
 __all__ = ["ModelSection", "POLL_S"]
@@ -71,8 +72,6 @@ class ModelSection:
     def candidates(self) -> list[tuple[str, Parameters]]:
         """(label, Parameters) whose model the vehicle's may be: what this app sent with set_model,
         this tab's parameters and loaded preset, the app's start preset, the store's presets."""
-        from ...core.params import ParameterError
-
         out: list[tuple[str, Parameters]] = []
         for _, params in self.panel.hub.history.sent_params():
             try:
@@ -266,8 +265,6 @@ class ModelSection:
         return (found, mc_mod.model_of_params(found[1], float(info.fs)) if found else None)
 
     def _do_update(self, name: str, params, source: str, new_id: str) -> None:
-        from ...link.tuner import CommandRejected, Unreachable
-
         hub = self.panel.hub
         by = self.panel.tab_label()
         tm = hub.feed(name).latest()
