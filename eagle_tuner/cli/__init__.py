@@ -4,7 +4,7 @@ Each module in COMMANDS defines ``register(subparsers)`` (adds its parser and se
 ``func=run``) and ``run(args) -> int``. `build_parser` imports every one of them, so what a cli
 module imports at module level ``eagle-tuner --help`` pays too. They import at module level what
 is cheap (the standard library, cli helpers, core.params/quaternion/export/margins,
-protocol.messages, link.config/audit/lab, app.access) and inside ``run`` (each with a
+protocol.messages, link.config/audit/lab) and inside ``run`` (each with a
 ``# lazy:`` comment) what is not, measured on top of what the help already loads
 (``python -X importtime``, best of 5, 2026-12-15): core.design or core.presets (scipy) ~0.2-0.26 s,
 ``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, link.vehicle ~0.53 s, app.server ~0.44 s,

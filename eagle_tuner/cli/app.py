@@ -8,7 +8,6 @@ import os
 import socket
 import threading
 
-from ..app.access import is_loopback
 from ..link.config import DEFAULT_ENDPOINT, LinkConfigError, check_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
@@ -156,6 +155,10 @@ def _refuse_busy_port(host: str, port: int) -> None:
 
 def _announce_page(handle, preset, args) -> None:
     """Where the page is; beyond loopback a warning and the login URL (the token is in it)."""
+    # lazy: app.access (http.cookies, hmac) adds ~15 ms to --help, 7 % of it; here app.server has
+    # loaded it already
+    from ..app.access import is_loopback
+
     print(
         f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
         flush=True,
