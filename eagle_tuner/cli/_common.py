@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from ..core.params import ParameterError
 from . import usage_error
 
 # core.keypath and core.design import scipy.linalg: 0.9 s of a `--help` that took 45 ms without
@@ -60,6 +59,7 @@ def apply_overrides(preset, overrides: list[str]):
     """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
     # lazy: core.design (scipy) costs ~0.2 s; --help imports every cli module
     from ..core.design import DesignError
+    from ..core.params import ParameterError
 
     for item in overrides:
         key, eq, text = item.partition("=")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 
-from ..protocol.messages import MessageError, check_vehicle_name
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 from .link_options import add_link_args, open_tuner
@@ -91,6 +90,9 @@ def _gainset(args) -> dict:
 
 
 def run(args) -> int:
+    # lazy: protocol.messages adds ~10 ms to --help (5 %); open_tuner's link.tuner loads it anyway
+    from ..protocol.messages import MessageError, check_vehicle_name
+
     try:
         check_vehicle_name(args.vehicle)
     except MessageError as e:

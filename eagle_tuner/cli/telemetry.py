@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 
-from ..protocol.messages import MessageError, check_vehicle_name
 from . import ArgumentError
 from .link_options import add_link_args, open_tuner
 from .signals import stop_on_signals
@@ -42,8 +41,10 @@ def _safe_text(v: str, limit: int = 64) -> str:
 
 
 def run(args) -> int:
-    # lazy: link.recorder (mcap, link.tuner) costs ~55 ms; --help imports every cli module
+    # lazy: link.recorder (mcap, link.tuner, protocol.messages) costs ~55 ms; --help imports every
+    # cli module
     from ..link.recorder import Recorder
+    from ..protocol.messages import MessageError, check_vehicle_name
 
     try:
         check_vehicle_name(args.vehicle)

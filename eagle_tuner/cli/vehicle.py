@@ -14,7 +14,6 @@ from dataclasses import replace
 
 from ..core import quaternion
 from ..link.config import LinkConfigError
-from ..protocol.messages import MessageError, check_vehicle_name
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 from .link_options import add_link_args, audit_log, link_config
@@ -106,6 +105,7 @@ def run(args) -> int:
     from ..core.presets import PresetError, load
     from ..link.airframe import SimulatedAirframe
     from ..link.vehicle import VehicleNode
+    from ..protocol.messages import MessageError, check_vehicle_name
 
     try:
         check_vehicle_name(args.name)

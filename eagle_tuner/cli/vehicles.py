@@ -9,7 +9,6 @@ import time
 from typing import Any
 
 from ..core import quaternion
-from ..protocol.messages import MessageError, check_vehicle_name
 from . import ArgumentError
 from .link_options import add_link_args, open_tuner
 
@@ -54,8 +53,10 @@ def _numbers(text: str, n: int, flag: str) -> list[float]:
 
 
 def run(args) -> int:
-    # lazy: link.tuner costs ~50 ms (a quarter of --help); --help imports every cli module
+    # lazy: link.tuner (with protocol.messages) costs ~50 ms (a quarter of --help); --help imports
+    # every cli module
     from ..link.tuner import CommandRejected, Unreachable
+    from ..protocol.messages import MessageError, check_vehicle_name
 
     acting = (
         args.arm or args.disarm or args.ref is not None or args.kick is not None or args.set_model is not None
