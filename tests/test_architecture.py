@@ -8,6 +8,11 @@ only itself and the packages listed for it. The layers point down:
     <  app  <  cli
 
 and core, protocol, sim, fit, review import neither viser nor zenoh (statically, and loaded).
+
+Imports go at module level: one inside a function carries a ``# lazy:`` comment with the measured
+cost it avoids or the cycle it breaks (docs/architecture.md, Conventions), and the two start-up
+paths those comments protect are checked by loading them (``--help``, the app's server module).
+Library packages (all but cli) never call print().
 """
 
 import ast
@@ -225,3 +230,25 @@ def _prints(path: Path) -> list[int]:
 def test_library_code_does_not_print(path):
     lines = _prints(path)
     assert not lines, f"{path.relative_to(PKG)}: print() at lines {lines} (library code logs or returns)"
+
+
+def _loaded_after(code: str, watch: tuple[str, ...]) -> list[str]:
+    """Which of `watch` a fresh interpreter has loaded after running `code`."""
+    probe = f"import sys\n{code}\nprint(sorted(m for m in {watch!r} if m in sys.modules))"
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=300
+    )
+    return eval(out.stdout.strip())  # a printed list of module names
+
+
+def test_the_help_loads_none_of_what_the_cli_defers():
+    """`eagle-tuner --help` builds every subcommand's parser: the cli's `# lazy:` imports keep it
+    from loading scipy, numba, viser, matplotlib and the layers built on them."""
+    watch = ("scipy", "numba", "viser", "matplotlib", "eagle_tuner.sim", "eagle_tuner.core.design")
+    assert _loaded_after("from eagle_tuner.cli import build_parser; build_parser()", watch) == []
+
+
+def test_the_app_server_module_loads_no_simulator():
+    """The page is served before the simulator loads (app/warmup.py): importing app.server, as
+    `eagle-tuner app` does before it binds, loads neither eagle_tuner.sim nor numba."""
+    assert _loaded_after("import eagle_tuner.app.server", ("numba", "eagle_tuner.sim")) == []
