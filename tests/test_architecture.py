@@ -238,7 +238,7 @@ def _loaded_after(code: str, watch: tuple[str, ...]) -> list[str]:
     out = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=300
     )
-    return eval(out.stdout.strip())  # a printed list of module names
+    return ast.literal_eval(out.stdout.strip())  # a printed list of module names
 
 
 def test_the_help_loads_none_of_what_the_cli_defers():
