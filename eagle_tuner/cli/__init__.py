@@ -2,15 +2,15 @@
 
 Each module in COMMANDS defines ``register(subparsers)`` (adds its parser and sets
 ``func=run``) and ``run(args) -> int``. `build_parser` imports every one of them, so what a cli
-module imports at module level ``eagle-tuner --help`` pays too. They import at module level what
-is cheap (the standard library, cli helpers, core.params/quaternion/export/margins,
-link.config/audit/lab) and inside ``run`` (each with a
-``# lazy:`` comment) what is not, measured on top of what the help already loads
-(``python -X importtime``, best of 5, 2026-12-15): core.design or core.presets (scipy) ~0.2-0.26 s,
-``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, link.vehicle ~0.53 s, app.server ~0.44 s,
-fit ~0.74 s, review ~0.85-0.98 s, link.tuner and link.recorder ~0.05 s each, protocol.messages
-~10 ms (link.tuner loads it anyway). The help itself
-takes ~0.2 s wall (numpy ~0.12 s of it).
+module imports at module level ``eagle-tuner --help`` pays too. At module level they import what
+is cheap (the standard library, the cli helpers, core.quaternion/export/margins,
+link.config/audit/lab); inside ``run``, each with a ``# lazy:`` comment, what is not, measured on
+top of what the help already loads (``python -X importtime``, best of 5, 2026-12-15):
+core.design or core.presets (scipy) ~0.2-0.26 s, ``eagle_tuner.sim`` (numba) ~0.35 s, autotune
+~0.48 s, app.server ~0.44 s, link.vehicle ~0.53 s, fit ~0.74 s, review ~0.85-0.98 s, link.tuner
+and link.recorder ~0.05 s each, protocol.messages ~10 ms (link.tuner loads it anyway). The help
+itself takes ~0.2 s (numpy about half of it); tests/test_architecture.py checks that it loads
+none of scipy, numba, viser or matplotlib.
 """
 
 from __future__ import annotations
