@@ -18,7 +18,7 @@ import numpy as np
 from ..core.design import ControlSpec, design
 from ..core.params import Parameters
 from .batch import simulate_batch
-from .runner import simulate
+from .runner import simulate, simulate_attitudes
 from .scenario import Scenario
 from .stepper import LoopStepper
 
@@ -52,7 +52,8 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
         sc = Scenario(duration=0.05)
         if "run" not in _done:
             t0 = time.perf_counter()
-            simulate(p, c, sc)
+            simulate(p, c, sc)  # kernel.run_measured: the flight and its metrics
+            simulate_attitudes([p], c, sc)  # kernel.run alone: the robustness band
             _done["run"] = time.perf_counter() - t0
         if "sample_step" not in _done:
             t0 = time.perf_counter()
