@@ -101,7 +101,7 @@ def test_tune_push_and_watch_telemetry(app, first, shots):
 
     # An invalid typed value is refused at the field with the reason.
     page.get_by_text("Motor", exact=True).first.click()  # open the folder
-    type_value(page, _uuid(tab.tuning.handles["motor.tau"]), "-1")
+    type_value(page, _uuid(tab.tuning.typed["motor.tau"]), "-1")
     page.get_by_text("Refused:").first.wait_for(timeout=10_000)
     assert tab.session.values()["motor.tau"] == 0.035
 
@@ -129,7 +129,7 @@ def test_tune_push_and_watch_telemetry(app, first, shots):
 def test_save_and_reload_a_preset(app, first):
     page, tab = first["page"], first["tab"]
     page.get_by_role("tab", name="Tune", exact=True).click()
-    type_value(page, _uuid(tab.tuning.handles["motor.tau"]), "0.05")
+    type_value(page, _uuid(tab.tuning.typed["motor.tau"]), "0.05")
     wait_for(lambda: tab.session.values()["motor.tau"] == 0.05, 10.0)
     page.get_by_role("tab", name="Presets", exact=True).click()
     panel = tab.panels["Presets"]

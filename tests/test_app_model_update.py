@@ -11,7 +11,7 @@ the vehicle answered `rejected (model)`.
 from __future__ import annotations
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, type_value, wait_for
+from browser_helpers import chromium_context, field_input, have_chromium, open_app, type_value, wait_for
 from link_helpers import embedded_app, run_cli
 
 from eagle_tuner.app import model_check
@@ -64,8 +64,8 @@ def _set_armed(page, app, armed: bool) -> None:
 def _type_param(page, tab, key: str, value: str) -> None:
     """Type a parameter on the Tune tab, opening its folder first if it is collapsed."""
     _to(page, "Tune")
-    uuid = element_id(tab.tuning.handles[key])
-    box = page.locator(f"[id='{uuid}']")
+    uuid = element_id(tab.tuning.typed[key])
+    box = field_input(page, uuid)
     if not box.is_visible():
         page.get_by_text("Airframe", exact=True).first.click()
         box.wait_for(state="visible", timeout=10_000)

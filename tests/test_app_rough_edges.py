@@ -6,7 +6,7 @@ download is a real download whose toast closes itself."""
 from __future__ import annotations
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, wait_for
+from browser_helpers import chromium_context, field_input, have_chromium, open_app, wait_for
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
@@ -45,7 +45,7 @@ _CHART_BOX = """(prefix) => { const t = Array.from(document.querySelectorAll('.u
 def test_the_step_preview_stays_in_view_while_motor_fields_are_edited(page_and_tab):
     page, tab = page_and_tab
     page.get_by_text("Motor", exact=True).first.click()  # open the folder
-    tau = page.locator(f"[id='{element_id(tab.tuning.handles['motor.tau'])}']")
+    tau = field_input(page, element_id(tab.tuning.typed["motor.tau"]))  # the typed value
     tau.scroll_into_view_if_needed()
     tau.click()
     tau.fill("0.04")

@@ -110,6 +110,7 @@ def test_log_widgets_round_trip():
     assert to_widget(f, 1e30) == f.hi  # clamped to the slider, never outside it
     lin = BY_KEY["motor.tau"]
     assert to_widget(lin, 0.035) == 0.035 == from_widget(lin, 0.035)
+    assert to_widget(lin, 3.0) == lin.hi  # the linear slider too; the typed field shows 3.0
 
 
 def test_linear_preview_reaches_the_step_and_leaves_metrics_to_the_simulator(preset):
@@ -193,6 +194,53 @@ def test_typed_text_outside_the_range_is_refused_not_clamped(preset, text):
     up = s.set("control.Q[0]", text)
     assert not up.ok and s.values() == before
     assert up.error.message == f"control.Q[0] = {text!r} refused: expected a number in [1e-06, 1e+06] or 0"
+
+
+@pytest.mark.parametrize(
+    "key,text,want",
+    [
+        ("airframe.Ixx", "3.4e-2", 0.034),
+        ("motor.tau", "35e-3", 0.035),
+        ("motor.tau", " 1e-3 ", 0.001),
+        ("control.fs", "500", 500.0),
+        ("motor.V_min", "0", 0.0),
+    ],
+)
+def test_a_typed_parameter_is_applied_exactly(preset, key, text, want):
+    s = TuningSession(preset.with_value("motor.tau", 0.05))
+    up = s.set(key, text)
+    assert up.ok and up.values[key] == want
+
+
+@pytest.mark.parametrize(
+    "key,text,message",
+    [
+        ("airframe.Ixx", "abc", "airframe.Ixx = 'abc' refused: expected a number in [0.001, 0.5] kg m^2"),
+        ("motor.tau", "-1", "motor.tau = '-1' refused: expected a number in [0.001, 0.5] s"),
+        ("motor.tau", "1000", "motor.tau = '1000' refused: expected a number in [0.001, 0.5] s"),
+        ("motor.tau", "inf", "motor.tau = 'inf' refused: expected a number in [0.001, 0.5] s"),
+        ("propeller.CT", "", "propeller.CT = '' refused: expected a number in [0.001, 1]"),
+        ("control.u_max[0]", "0", "control.u_max[0] = '0' refused: expected a number in [0.01, 1]"),
+        # In range, refused by the core: its reason, naming the other field when it is another.
+        (
+            "airframe.Ixx",
+            "0.1",
+            "airframe.Ixx = '0.1' refused: expected at most the sum of the other two principal "
+            "inertias (0.0915 kg m^2; triangle inequality)",
+        ),
+        (
+            "motor.V_max",
+            "1",
+            "motor.V_max = '1' refused: motor.V_min = 1.11 would fail, expected less than motor.V_max = 1 V",
+        ),
+    ],
+)
+def test_a_typed_parameter_outside_its_range_is_refused_not_clamped(preset, key, text, message):
+    s = TuningSession(preset)
+    before, design = s.values(), s.design
+    up = s.set(key, text)
+    assert not up.ok and s.values() == before and s.design is design
+    assert up.error.message == message
 
 
 def test_responsiveness_scales_q_against_r_and_refuses_nonsense(preset):

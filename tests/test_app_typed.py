@@ -1,7 +1,9 @@
-"""Typed weights in real headless Chromium (issue 12 items 1, 2): what a student types into a Q/R
-field is applied exactly and shown, or refused aloud naming the field, the value and the range;
-never clamped; roll and pitch stay linked. Typed key by key, committed by Enter, Tab or a click
-elsewhere, as a user does. Bryson entries and the responsiveness master set the same weights."""
+"""Typed values in real headless Chromium (issue 12 items 1, 2): what a student types into a Q/R
+field or a physical parameter (Ixx, tau, ...) is applied exactly and shown, or refused aloud
+naming the field, the value and the range (or the core's reason: the triangle inequality of the
+inertias); never clamped; roll and pitch stay linked. Typed key by key, committed by Enter, Tab or
+a click elsewhere, as a user does. Bryson entries and the responsiveness master set the same
+weights; a parameter's linear slider drags it and its typed value follows."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import pytest
 from browser_helpers import chromium_context, have_chromium, open_app, wait_for
 
 from eagle_tuner.app._viser_private import element_id
+from eagle_tuner.app.fields import format_value
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -156,3 +159,130 @@ def test_the_responsiveness_master_scales_q_against_r(page_and_tab):
     thumb.press("Home")  # x0.1
     wait_for(lambda: tab.session.responsiveness == pytest.approx(0.1), 10.0)
     assert tab.session.current.control.weights.Q == pytest.approx(0.1 * Q0, rel=1e-12)
+
+
+# -- physical parameters, fs and u_max: the same typed field, with a linear slider under it -------
+
+IXX, TAU = "airframe.Ixx", "motor.tau"
+_FOLDER = {
+    "airframe": "Airframe",
+    "motor": "Motor",
+    "propeller": "Propeller",
+    "sampling": "Sampling and input limits",
+}
+
+
+@pytest.fixture
+def fresh(page_and_tab):
+    """The page on the preset as in its file, with the folder of every field used here open."""
+    page, tab = page_and_tab
+    tab.load(presets.load("eagle-2018"))
+    for key in (IXX, TAU):
+        if not _box(page, tab.tuning.typed[key]).is_visible():
+            page.get_by_text(_FOLDER[key.split(".")[0]], exact=True).first.click()
+            _box(page, tab.tuning.typed[key]).wait_for(state="visible", timeout=10_000)
+    page.locator(".mantine-Notification-root button").evaluate_all("bs => bs.forEach(b => b.click())")
+    return page, tab
+
+
+@pytest.mark.parametrize(
+    "key,start,text,commit,want",
+    [
+        (IXX, None, "3.4e-2", "Enter", 0.034),
+        (IXX, None, "0.034", "click", 0.034),
+        (TAU, 0.05, "35e-3", "Enter", 0.035),
+        (TAU, None, "1e-3", "Tab", 0.001),
+        (TAU, None, "0.5", "click", 0.5),
+    ],
+)
+def test_a_typed_parameter_is_applied_exactly_as_typed(fresh, key, start, text, commit, want):
+    page, tab = fresh
+    if start is not None:  # 35e-3 is the file's tau: start elsewhere so the edit shows
+        tab.apply(key, start)
+    before = tab.session.values()[key]
+    assert before != want
+    box = _box(page, tab.tuning.typed[key])
+    box.click()
+    box.press("Control+a")
+    box.press_sequentially(text, delay=30)
+    time.sleep(0.3)
+    assert tab.session.values()[key] == before  # keystrokes are not edits ("35e-3" is not 3, 35, 35e)
+    assert box.input_value() == text  # nothing dropped the "e" while typing
+    if commit == "click":
+        page.get_by_text("responsiveness: Q x").first.click()
+    else:
+        box.press(commit)
+    wait_for(lambda: tab.session.values()[key] == want, 10.0)  # exactly, not to the slider's step
+    assert tab.session.current.design().K == pytest.approx(tab.session.design.K, rel=1e-12)
+    # The page: the text as typed, the slider at the value, the hint with the value in force.
+    assert _box(page, tab.tuning.typed[key]).input_value() == text
+    wait_for(lambda: tab.tuning.handles[key].value == pytest.approx(want), 10.0)
+    assert f"current value {want:.6g}" in tab.tuning.handles[key].hint
+
+
+@pytest.mark.parametrize("text", ["abc", "-1", "1000", "", "0.0005"])
+@pytest.mark.parametrize("key,unit", [(IXX, "kg m^2"), (TAU, "s")])
+def test_a_bad_typed_parameter_is_refused_aloud_and_the_field_restored(fresh, key, unit, text):
+    page, tab = fresh
+    before = tab.session.values()
+    design = tab.session.design
+    _type(page, tab.tuning.typed[key], text, "Enter")
+    _toast(page, f"{key} = {text!r} refused: expected a number in [0.001, 0.5] {unit}")
+    assert tab.session.values() == before and tab.session.design is design
+    # The field shows the value in force again (not the text, not a clamp to 0.5 or 0.001).
+    wait_for(lambda: _box(page, tab.tuning.typed[key]).input_value() == format_value(before[key]), 10.0)
+    assert f"**{key}** = `{text!r}` refused: expected a number in" in tab.tuning.status.content
+
+
+@pytest.mark.parametrize(
+    "key,text,message",
+    [
+        (
+            IXX,
+            "0.1",
+            "airframe.Ixx = '0.1' refused: expected at most the sum of the other two principal inertias "
+            "(0.0915 kg m^2; triangle inequality)",
+        ),
+        (  # the core names the inertia that breaks it, which is not the one typed
+            "airframe.Izz",
+            "0.001",
+            "airframe.Izz = '0.001' refused: airframe.Iyy = 0.034 would fail, expected at most the sum "
+            "of the other two principal inertias (0.0331 kg m^2; triangle inequality)",
+        ),
+    ],
+)
+def test_an_inertia_that_breaks_the_triangle_inequality_is_refused_with_the_cores_reason(
+    fresh, key, text, message
+):
+    page, tab = fresh
+    before = tab.session.values()
+    _type(page, tab.tuning.typed[key], text, "Tab")
+    _toast(page, message)
+    assert tab.session.values() == before
+    wait_for(lambda: _box(page, tab.tuning.typed[key]).input_value() == format_value(before[key]), 10.0)
+
+
+def test_escape_puts_the_shown_parameter_back_and_applies_nothing(fresh):
+    page, tab = fresh
+    box = _box(page, tab.tuning.typed[TAU])
+    box.click()
+    box.press("Control+a")
+    box.press_sequentially("0.2", delay=30)
+    box.press("Escape")
+    assert box.input_value() == "0.035"
+    page.get_by_text("responsiveness: Q x").first.click()  # the blur commits nothing
+    time.sleep(0.5)
+    assert tab.session.values()[TAU] == 0.035
+
+
+def test_the_linear_slider_drags_the_parameter_and_its_typed_value_follows(fresh):
+    page, tab = fresh
+    uuid = element_id(tab.tuning.handles[IXX])
+    # Its own number box (which drops the "e" and clamps) is not offered; the thumb is.
+    box = page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
+    assert box.count() == 1 and not box.first.is_visible()
+    thumb = page.locator(f"[id='{uuid}']").locator("[role=slider]").first
+    thumb.focus()
+    thumb.press("ArrowRight")  # one step, 0.0001 kg m^2
+    wait_for(lambda: tab.session.values()[IXX] == pytest.approx(0.0322, abs=1e-12), 10.0)
+    wait_for(lambda: _box(page, tab.tuning.typed[IXX]).input_value() == "0.0322", 10.0)

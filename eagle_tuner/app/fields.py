@@ -26,36 +26,54 @@ class Field:
     label: str  #: shown on the page, unit included
     group: Literal["weights", "observer", "airframe", "motor", "propeller", "sampling"]
     scale: Literal["log", "linear"]
-    lo: float  #: slider range (log: of log10 value); linear fields' typed entry is checked by the core
+    #: The slider's range (log: of the log10 value), which is also the range a typed value must be
+    #: in: outside it the slider could not show the value. The core checks its own limits after.
+    lo: float
     hi: float
     step: float
     zero_ok: bool = False  #: a log field that also takes 0 (a state with no weight, a noiseless input)
 
     @property
     def name(self) -> str:
-        """The label without the slider's "(log10)"."""
+        """The typed field's label: without the log slider's "(log10)"; a linear field's keeps its
+        unit ("tau (s)")."""
         return self.label.removesuffix(" (log10)")
 
+    @property
+    def slider_label(self) -> str:
+        """The label of the slider under the typed field: "Q q1 roll (log10)", "tau (drag)"."""
+        return self.label if self.scale == "log" else self.label.rsplit(" (", 1)[0] + " (drag)"
+
+    @property
+    def unit(self) -> str:
+        """A linear field's unit, from its label ("kg m^2"; "" for a dimensionless "(-)")."""
+        if self.scale == "log" or not self.label.endswith(")"):
+            return ""
+        unit = self.label.rsplit(" (", 1)[1].removesuffix(")")
+        return "" if unit == "-" else unit
+
+    def bounds(self) -> tuple[float, float]:
+        """The range a typed value must be in, in the field's unit (the slider's range)."""
+        return (10.0**self.lo, 10.0**self.hi) if self.scale == "log" else (self.lo, self.hi)
+
     def expected(self) -> str:
-        """What a typed value of a log field must be (the slider's range: outside it the design's
+        """What a typed value must be: a number in the slider's range (outside it the design's
         numbers stop meaning anything a user can see, and the slider could not show it)."""
-        rng = f"a number in [{10.0**self.lo:g}, {10.0**self.hi:g}]"
+        lo, hi = self.bounds()
+        rng = f"a number in [{lo:g}, {hi:g}]" + (f" {self.unit}" if self.unit else "")
         return rng + (" or 0" if self.zero_ok else "")
 
     def parse(self, text) -> float:
         """A typed value of this field as a float, exactly as typed (``1e2``, `` 1000 ``, ``12``);
-        ParameterError naming the key, the text and the accepted range otherwise. Never clamps."""
+        ParameterError naming the key, the text and the accepted range otherwise. Never clamps.
+        Within the range the core may still refuse it (tau > 0, the triangle inequality of the
+        inertias, V_min < V_max): TuningSession.set reports that refusal the same way."""
         try:
             v = float(str(text).strip())
         except ValueError:
-            raise ParameterError(
-                self.key, text, self.expected() if self.scale == "log" else "a number"
-            ) from None
-        if not math.isfinite(v):
-            raise ParameterError(
-                self.key, text, self.expected() if self.scale == "log" else "a finite number"
-            )
-        if self.scale == "log" and not ((v == 0.0 and self.zero_ok) or 10.0**self.lo <= v <= 10.0**self.hi):
+            raise ParameterError(self.key, text, self.expected()) from None
+        lo, hi = self.bounds()
+        if not (math.isfinite(v) and ((v == 0.0 and self.zero_ok) or lo <= v <= hi)):
             raise ParameterError(self.key, text, self.expected())
         return v
 
@@ -112,9 +130,9 @@ FIELDS: tuple[Field, ...] = tuple(
         Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
         Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
         Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
-        Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.0, 1.0, 0.01),
-        Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.0, 1.0, 0.01),
-        Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.0, 1.0, 0.01),
+        Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.01, 1.0, 0.01),
+        Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.01, 1.0, 0.01),
+        Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.01, 1.0, 0.01),
     ]
 )
 

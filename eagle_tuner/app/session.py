@@ -30,10 +30,33 @@ class FieldError:
     value: object
     expected: str
     core_field: str  #: what the core named (may be a derived check, e.g. "control.Q")
+    #: Another field the core refused because of this edit ("motor.V_min = 1.11" when V_max was
+    #: typed below it, "airframe.Ixx = 0.0321" when Izz broke the triangle inequality), else "".
+    cause: str = ""
+
+    @property
+    def reason(self) -> str:
+        """Why, after "refused: ": what was expected, and of which field when it was another."""
+        return (
+            f"{self.cause} would fail, expected {self.expected}"
+            if self.cause
+            else f"expected {self.expected}"
+        )
 
     @property
     def message(self) -> str:
-        return f"{self.field} = {self.value!r} refused: expected {self.expected}"
+        return f"{self.field} = {self.value!r} refused: {self.reason}"
+
+
+def _cause(key: str, e: ParameterError | DesignError) -> str:
+    """The other field a refusal is about, with its value ("" when it is the edited field itself
+    or a check on its whole vector, e.g. control.Q for control.Q[0])."""
+    if e.field == key or key.startswith(e.field + "["):
+        return ""
+    v = e.value
+    if isinstance(v, (int, float, np.floating)) and not isinstance(v, bool):
+        return f"{e.field} = {float(v):g}"
+    return e.field
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,7 +147,9 @@ class TuningSession:
         """Change one field (and its linked twin); on refusal nothing changes.
 
         `value` is a number, or the text a user typed (parsed by `Field.parse`: exactly as typed,
-        or refused naming the accepted range; never clamped).
+        or refused naming the accepted range; never clamped). A refusal names what was given (the
+        text as typed) and, when the core refused another field because of it (V_min < V_max, the
+        triangle inequality of the inertias), that field and its value.
         """
         if key not in BY_KEY:
             raise KeyError(key)
@@ -133,6 +158,7 @@ class TuningSession:
             twin = LINKED.get(key)
             if self.link_roll_pitch and twin is not None:
                 keys.append(twin)
+            given = value
             try:
                 if isinstance(value, str):  # typed text: parsed as typed, refused outside the range
                     value = BY_KEY[key].parse(value)
@@ -143,7 +169,7 @@ class TuningSession:
                     candidate = candidate.with_value(k, float(value))
                 return self._commit(candidate)
             except (ParameterError, DesignError) as e:
-                err = FieldError(key, value, e.expected, e.field)
+                err = FieldError(key, given, e.expected, e.field, _cause(key, e))
                 return Update(False, self.values(), (), self.design, self.preview, err)
 
     def set_responsiveness(self, factor) -> Update:

@@ -319,7 +319,7 @@ class Tab:
                     self.tuning.form.value = current.observer.form
                 self.tuning.show_weights(current, self.session.responsiveness)
                 self.tuning.status.content = (
-                    f"**Refused:** **{err.field}** = `{err.value!r}` refused: expected {err.expected}"
+                    f"**Refused:** **{err.field}** = `{err.value!r}` refused: {err.reason}"
                 )
                 self.client.add_notification(
                     "Value refused", err.message, color="red", auto_close_seconds=6.0

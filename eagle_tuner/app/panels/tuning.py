@@ -1,12 +1,12 @@
 """The tuning panel of one tab: a control per field, the design readout and the preview plots.
 
-A log-scale field (weights, variances) is a typed value, the source of truth, with a log10 slider
-under it for dragging: `typed[key]` is a text field committed on Enter, Tab or clicking away
-(app/typed.py) that takes ``12``, ``1e2``, ``1000`` exactly as typed; `handles[key]` is the
-slider, whose own number box is hidden because viser's clamps silently to the slider's range.
-The weights also have Bryson entries (`bryson[key]`, app/bryson.py) and one "responsiveness"
-master. Physical parameters are typed number fields with their units. The panel only builds
-handles and renders; `Tab` decides what a change means.
+Every field is a typed value, the source of truth, with a slider under it for dragging:
+`typed[key]` is a text field committed on Enter, Tab or clicking away (app/typed.py) that takes
+``12``, ``1e2``, ``3.4e-2`` exactly as typed; `handles[key]` is the slider (log10 for weights and
+variances, linear for the physical parameters, fs and u_max), whose own number box is hidden
+because viser's drops the ``e`` of ``1e2`` and clamps silently to the slider's range. The weights
+also have Bryson entries (`bryson[key]`, app/bryson.py) and one "responsiveness" master. The
+panel only builds handles and renders; `Tab` decides what a change means.
 """
 
 from __future__ import annotations
@@ -34,10 +34,11 @@ _TITLES = {
 
 
 def to_widget(f: Field, value: float) -> float:
-    """What the control shows for a value: log10 (clamped to the slider) or the value itself."""
+    """Where the slider shows a value: at its log10 or at the value, clamped to the slider (the
+    typed field above it shows the value itself)."""
     if f.scale == "log":
         return float(min(f.hi, max(f.lo, round(math.log10(value), 4)))) if value > 0 else f.lo
-    return float(value)
+    return float(min(f.hi, max(f.lo, value)))
 
 
 def from_widget(f: Field, shown) -> float:
@@ -71,7 +72,7 @@ class TuningPanel:
         self.summary = gui.add_markdown("")
         self.status = gui.add_markdown("")
         self.draft = gui.add_markdown("")  # modified from which preset; kept across a reload
-        self.handles: dict[str, Any] = {}  # viser slider / number handles by key
+        self.handles: dict[str, Any] = {}  # viser slider handles by key
         self.typed: dict[str, Any] = {}  # viser text handles by key
         self.bryson: dict[str, Any] = {}  # viser text handles by key
         self.link = None
@@ -93,8 +94,7 @@ class TuningPanel:
                     if on_form is not None:
                         self.form.on_update(on_form)
                 for f in (f for f in FIELDS if f.group == group):
-                    if f.scale == "log":
-                        self.typed[f.key] = self._typed(gui, f, values[f.key], on_typed)
+                    self.typed[f.key] = self._typed(gui, f, values[f.key], on_typed)
                     self.handles[f.key] = self._control(gui, f, values[f.key], on_field)
         self.reset = gui.add_button(
             "Reset to loaded preset", hint="back to the values in the loaded preset's file"
@@ -143,7 +143,7 @@ class TuningPanel:
         return h
 
     def slider_ids(self) -> list[str]:
-        """The log10 sliders (their own number boxes are hidden on the page)."""
+        """The sliders (their own number boxes are hidden on the page)."""
         return [element_id(self.handles[k]) for k in self.typed] + [element_id(self.master)]
 
     def text_ids(self) -> list[str]:
@@ -173,12 +173,9 @@ class TuningPanel:
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):
         hint = f"{f.key}; current value {value:.6g}"
-        if f.scale == "log":
-            h = gui.add_slider(
-                f.label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint
-            )
-        else:
-            h = gui.add_number(f.label, initial_value=float(value), step=f.step, hint=hint)
+        h = gui.add_slider(
+            f.slider_label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint
+        )
         h.on_update(lambda event, key=f.key: on_field(event, key))
         return h
 
@@ -191,12 +188,11 @@ class TuningPanel:
             f = by_key[k]
             h.value = to_widget(f, values[k])
             h.hint = f"{k}; current value {values[k]:.6g}"
-            if typed and k in self.typed:
+            if typed:
                 self.typed[k].value = format_value(values[k])
 
     def typed_value(self, values: dict[str, float], key: str) -> None:
-        if key in self.typed:
-            self.typed[key].value = format_value(values[key])
+        self.typed[key].value = format_value(values[key])
 
     def show_hint(self, values: dict[str, float], key: str) -> None:
         self.handles[key].hint = f"{key}; current value {values[key]:.6g}"
