@@ -5,7 +5,8 @@
 // Why: viser's text input sends its value on every keystroke, so typing "1000" would redesign
 // with 1, 10, 100 and 1000, and "1e2" would be refused at "1e". Its number inputs (Mantine) drop
 // an "e" as it is typed ("1e2" becomes "12") and clamp to the slider's range when the field loses
-// focus (typed 1000 became 6 = 1e6, issue 12). Here input and change events of the registered
+// focus (typed 1000 became 6 = 1e6, issue 12); the physical parameters' number boxes sent every
+// keystroke, so typing 3.4e-2 into tau applied 3.42 s. Here input and change events of the registered
 // text fields are stopped before React sees them; a commit dispatches one input event that React
 // does see, so viser's own onChange sends the whole text and React's state agrees with the DOM.
 // The server then applies the value exactly as typed or refuses it aloud and puts the last valid
