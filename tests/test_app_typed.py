@@ -286,3 +286,18 @@ def test_the_linear_slider_drags_the_parameter_and_its_typed_value_follows(fresh
     thumb.press("ArrowRight")  # one step, 0.0001 kg m^2
     wait_for(lambda: tab.session.values()[IXX] == pytest.approx(0.0322, abs=1e-12), 10.0)
     wait_for(lambda: _box(page, tab.tuning.typed[IXX]).input_value() == "0.0322", 10.0)
+
+
+def test_reset_and_an_applied_preset_show_in_the_typed_parameters(fresh):
+    page, tab = fresh
+    _type(page, tab.tuning.typed[TAU], "0.06", "Enter")
+    wait_for(lambda: tab.session.values()[TAU] == 0.06, 10.0)
+    # Another panel's Apply (the fit's proposed update goes this way): typed field and slider follow.
+    tab.apply_preset(tab.session.current.with_value(IXX, 0.03439))
+    wait_for(lambda: _box(page, tab.tuning.typed[IXX]).input_value() == "0.03439", 10.0)
+    assert tab.tuning.handles[IXX].value == 0.03439
+    page.get_by_role("button", name="Reset to loaded preset").click()
+    wait_for(lambda: tab.session.values()[TAU] == 0.035 and tab.session.values()[IXX] == 0.0321, 10.0)
+    wait_for(lambda: _box(page, tab.tuning.typed[TAU]).input_value() == "0.035", 10.0)
+    assert _box(page, tab.tuning.typed[IXX]).input_value() == "0.0321"
+    assert tab.tuning.handles[TAU].value == 0.035
