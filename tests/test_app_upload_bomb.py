@@ -161,7 +161,9 @@ def test_a_zip_bomb_upload_is_refused_and_the_other_tab_keeps_its_answers(app):
             peak = max(peak, _rss_mb())
             time.sleep(0.05)
             assert len(during) < 3000, "the fit did not end"
-        assert fit.error is not None and "cannot fit" in fit.status.content
+        assert fit.wait(30.0), "the fit's thread did not end"
+        assert fit.error is not None, f"no refusal: status {fit.status.content!r}, result {fit.result!r}"
+        assert "cannot fit" in fit.status.content, fit.status.content
         print(
             f"\nround trip of the other tab: median {statistics.median(quiet) * 1e3:.1f} ms quiet, "
             f"{statistics.median(during) * 1e3:.1f} ms during the upload's fit ({len(during)} edits); "

@@ -101,3 +101,24 @@ def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path):
     assert not panel.fit_bytes("junk.mcap", b"junk") or (
         panel.wait(10.0) and "cannot fit" in panel.status.content
     )
+
+
+def test_an_upload_refused_at_once_keeps_its_refusal_on_the_status_line(server, tmp_path):
+    # Found reading fit_bytes: it wrote "fitting uploaded ..." after the job had started, so a job
+    # that ended at once (here: the app's one worker slot is busy with another panel's fit) could
+    # have its "cannot fit" overwritten, and the page said "fitting" for ever. The race needs the
+    # job's thread to finish before start() returns, so this guards the outcome rather than
+    # reproducing the race every time (it passed on the old code here).
+    preset = presets.load("eagle-2018")
+    path = tmp_path / "flight.mcap"
+    _flight(path, preset, duration=12.0)
+    first = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: path)
+    second = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: None)
+    assert first.start()
+    try:
+        assert second.fit_bytes("flight.mcap", path.read_bytes())
+        assert second.wait(10.0)
+        assert "cannot fit" in second.status.content and "another upload" in second.status.content
+        assert second.error is not None and "fitting" not in second.status.content
+    finally:
+        first.wait(30.0)

@@ -93,9 +93,11 @@ class FitPanel:
         self.upload.on_upload(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
         self.apply_button.on_click(lambda _e: self.apply())
 
-    def start(self, path=None, *, cleanup: bool = False) -> bool:
+    def start(self, path=None, *, cleanup: bool = False, label: str | None = None) -> bool:
         """Fit `path` (default: get_recording_path()) on the panel's thread; False if busy or no file.
-        cleanup: delete the file when done (an upload's temporary copy)."""
+        cleanup: delete the file when done (an upload's temporary copy); label: the status line
+        while it runs (default "fitting `path`…"), set before the job starts so that a job which
+        ends at once (refused, or the worker slot taken) is never overwritten by it."""
         with self._lock:
             if self._job.running:
                 return False
@@ -105,7 +107,7 @@ class FitPanel:
                 return False
             self.fit_button.disabled = True
             self.apply_button.disabled = True
-            self.status.content = f"fitting `{path}`…"
+            self.status.content = f"fitting `{path}`…" if label is None else label
             self._job.start(
                 self._run, str(path), self._get_preset(), str(self.vehicle.value).strip() or None, cleanup
             )
@@ -123,10 +125,9 @@ class FitPanel:
         fd, tmp = tempfile.mkstemp(prefix="eagle-upload-", suffix=".mcap")
         with os.fdopen(fd, "wb") as f:
             f.write(content)
-        if not self.start(tmp, cleanup=True):
+        if not self.start(tmp, cleanup=True, label=f"fitting uploaded `{clean(name, 80)}`…"):
             os.unlink(tmp)
             return False
-        self.status.content = f"fitting uploaded `{clean(name, 80)}`…"
         return True
 
     def wait(self, timeout: float | None = None) -> bool:
