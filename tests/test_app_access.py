@@ -222,18 +222,23 @@ def test_a_busy_port_is_refused_not_moved(app):
         start_app(presets.load("eagle-2018"), options=_options(port=app.port))
 
 
-def test_the_command_prints_the_warning_and_the_login_url(login_app, capsys):
+def test_the_command_prints_the_warning_and_the_login_url(login_app):
     import argparse
+    import io
 
     from eagle_tuner.cli.app import _announce_page
 
+    # Its own stream, not capsys: in one full CI run (2026-12-15) capsys read nothing while these
+    # lines reached pytest's report, so sys.stdout had been swapped under it (by what, not found)
     preset = presets.load("eagle-2018")
-    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert=None))
-    out = capsys.readouterr().out
+    buf = io.StringIO()
+    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert=None), out=buf)
+    out = buf.getvalue()
     assert "WARNING: the page is served on lab-pc" in out and "NOT encrypted" in out
     assert f"login URL (keep it private): {login_app.login_url}" in out
-    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert="c.pem"))
-    assert "NOT encrypted" not in capsys.readouterr().out
+    buf = io.StringIO()
+    _announce_page(login_app, preset, argparse.Namespace(host="lab-pc", tls_cert="c.pem"), out=buf)
+    assert "NOT encrypted" not in buf.getvalue() and "WARNING" in buf.getvalue()
 
 
 def test_a_bad_allow_origin_is_one_line_and_exit_2():

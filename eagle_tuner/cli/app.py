@@ -6,7 +6,9 @@ import argparse
 import errno
 import os
 import socket
+import sys
 import threading
+from typing import TextIO
 
 from ..link.config import DEFAULT_ENDPOINT, LinkConfigError, check_endpoint
 from . import ArgumentError
@@ -153,14 +155,18 @@ def _refuse_busy_port(host: str, port: int) -> None:
                 ) from None
 
 
-def _announce_page(handle, preset, args) -> None:
-    """Where the page is; beyond loopback a warning and the login URL (the token is in it)."""
+def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
+    """Where the page is; beyond loopback a warning and the login URL (the token is in it).
+
+    Printed to `out` (default: sys.stdout at the time of the call)."""
     # lazy: app.access (http.cookies, hmac) adds ~15 ms to --help, 7 % of it; here app.server has
     # loaded it already
     from ..app.access import is_loopback
 
+    out = sys.stdout if out is None else out
     print(
         f"eagle_tuner: tuning page at {handle.url}  (preset {preset.meta.group}/{preset.meta.name}; Ctrl-C to stop)",
+        file=out,
         flush=True,
     )
     if not is_loopback(args.host):
@@ -173,6 +179,7 @@ def _announce_page(handle, preset, args) -> None:
                 if plain
                 else ""
             ),
+            file=out,
             flush=True,
         )
     if handle.gate.token:
@@ -183,7 +190,11 @@ def _announce_page(handle, preset, args) -> None:
             "::",
         ):  # every interface: the address others use is this machine's name
             url = url.replace("127.0.0.1", socket.gethostname(), 1)
-        print(f"eagle_tuner: login URL (keep it private): {url}", flush=True)
+        print(
+            f"eagle_tuner: login URL (keep it private): {url}",
+            file=out,
+            flush=True,
+        )
 
 
 def run(args: argparse.Namespace) -> int:
