@@ -156,7 +156,9 @@ def test_a_zip_bomb_upload_is_refused_and_the_other_tab_keeps_its_answers(app):
         _upload(uploader, element_id(fit.upload), "bomb.mcap", data)
         wait_for(lambda: "fitting" in fit.status.content, 10.0)
         during, peak = [], rss0
-        while fit._job.running:
+        # Until the outcome is there, not while the job runs: the status says "fitting" a moment
+        # before the job's thread exists, and a loop on `running` could end before it began (CI)
+        while fit.error is None and fit.result is None:
             during.append(_round_trip(other, other.tab, 1.0 + 0.01 * (len(during) % 2)))
             peak = max(peak, _rss_mb())
             time.sleep(0.05)
