@@ -24,6 +24,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint  # noqa: E402
+from eagle_tuner.protocol.messages import telemetry_bytes  # noqa: E402
 
 __all__ = [
     "free_loopback_endpoint",
@@ -224,6 +225,23 @@ def base_protocol_vehicle(session, name: str):
     finally:
         token.undeclare()
         q.undeclare()
+
+
+def fake_telemetry(name: str, gains_id: str) -> bytes:
+    """An unsigned telemetry sample as an impostor would put it under eagle/<name>/telemetry."""
+    return telemetry_bytes(
+        vehicle=name,
+        seq=10**9,
+        t=0.0,
+        q=(1, 0, 0, 0),
+        w=(0, 0, 0),
+        n_hat=(0, 0, 0),
+        u=(0, 0, 0),
+        q_ref=(1, 0, 0, 0),
+        gains_id=gains_id,
+        armed=True,
+        thrust=0.0,
+    )
 
 
 @contextlib.contextmanager

@@ -14,30 +14,22 @@ import stat
 import time
 
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
+from link_helpers import (
+    fake_telemetry,
+    free_loopback_endpoint,
+    gainset,
+    run_cli,
+    spawn_cli,
+    tuner,
+    vehicle_node,
+)
 
 from eagle_tuner.link.audit import AuditLog
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
 from eagle_tuner.link.tuner import Unreachable
-from eagle_tuner.protocol.messages import ack_message, encode, telemetry_bytes
+from eagle_tuner.protocol.messages import ack_message, encode
 
 pytestmark = pytest.mark.timeout(180)
-
-
-def _fake_telemetry(name: str, gains_id: str) -> bytes:
-    return telemetry_bytes(
-        vehicle=name,
-        seq=10**9,
-        t=0.0,
-        q=(1, 0, 0, 0),
-        w=(0, 0, 0),
-        n_hat=(0, 0, 0),
-        u=(0, 0, 0),
-        q_ref=(1, 0, 0, 0),
-        gains_id=gains_id,
-        armed=True,
-        thrust=0.0,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +118,7 @@ def test_an_impostor_with_v1s_login_cannot_pass_for_another_vehicle(lab):
             with g2.subscribe_telemetry("v3") as st, viewer.subscribe_telemetry("v3") as vst:
                 assert st.wait_for(20, 5)
                 for _ in range(50):
-                    imp.put("eagle/v3/telemetry", _fake_telemetry("v3", "fake-v3"))
+                    imp.put("eagle/v3/telemetry", fake_telemetry("v3", "fake-v3"))
                     time.sleep(0.004)
                 time.sleep(0.5)
                 seen = {tm.gains_id for tm in st.drain()} | {tm.gains_id for tm in vst.drain()}

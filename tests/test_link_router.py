@@ -6,28 +6,20 @@ import subprocess
 import time
 
 import pytest
-from link_helpers import REPO, free_loopback_endpoint, gainset, run_cli, spawn_cli, tuner, vehicle_node
+from link_helpers import (
+    REPO,
+    fake_telemetry,
+    free_loopback_endpoint,
+    gainset,
+    run_cli,
+    spawn_cli,
+    tuner,
+    vehicle_node,
+)
 
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
-from eagle_tuner.protocol.messages import telemetry_bytes
 
 LAB = REPO / "docs" / "lab"
-
-
-def _fake_telemetry(name: str, gains_id: str) -> bytes:
-    return telemetry_bytes(
-        vehicle=name,
-        seq=10**9,
-        t=0.0,
-        q=(1, 0, 0, 0),
-        w=(0, 0, 0),
-        n_hat=(0, 0, 0),
-        u=(0, 0, 0),
-        q_ref=(1, 0, 0, 0),
-        gains_id=gains_id,
-        armed=True,
-        thrust=0.0,
-    )
 
 
 def test_two_vehicles_and_two_tuners_meet_at_a_router():
@@ -212,7 +204,7 @@ def test_only_vehicles_publish_telemetry(lab):
                 time.sleep(0.5)  # the forgers learn of the watcher's subscription
                 for role, s in forgers.items():
                     for _ in range(20):
-                        s.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", f"fake-{role}"))
+                        s.put("eagle/lab-1/telemetry", fake_telemetry("lab-1", f"fake-{role}"))
                         time.sleep(0.005)
                 time.sleep(0.3)
                 ids = {tm.gains_id for tm in st.drain()}
@@ -226,7 +218,7 @@ def test_only_vehicles_publish_telemetry(lab):
         assert "fake-tuner" not in ids and "fake-vehicle" not in ids
         assert spoofed == 20
         with tuner(link=LinkConfig(connect=(ep,))) as anon:
-            anon.session.put("eagle/lab-1/telemetry", _fake_telemetry("lab-1", "fake-anon"))
+            anon.session.put("eagle/lab-1/telemetry", fake_telemetry("lab-1", "fake-anon"))
             assert not anon.connected()
 
 
