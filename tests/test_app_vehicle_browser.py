@@ -177,8 +177,13 @@ def _check_step(page, tab, name: str) -> None:
         lambda: (st := uplot_state(page, _uuid(s.chart))) is not None and st["n"] > 100 and st, 10.0
     )
     assert state["xmin"] < 0.0 < state["xmax"]  # the pre-roll and the step, on the page's chart
+    # The page shows the measured rise time in the step's own table (the Tune tab's hidden preview
+    # table can hold the same figure, so the cell is looked up in the visible step table's row).
     rise = f"{r.measured.rise_s:.3g}"
-    page.get_by_text(re.compile(rf"\b{re.escape(rise)}\b")).first.wait_for(timeout=10_000)
+    table = page.locator("table").filter(has_text=f"measured on {name}").filter(visible=True).first
+    row = table.locator("tr").filter(has_text="rise_s").first
+    row.wait_for(timeout=10_000)
+    assert row.locator("td").nth(1).inner_text().strip() == rise, row.inner_text()
 
 
 def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
