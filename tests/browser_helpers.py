@@ -61,7 +61,7 @@ def open_app(ctx, url: str, *, timeout_s: float = 30.0):
     """A new page on the app, after the tuning panel has rendered (its summary shows a spectral radius)."""
     page = ctx.new_page()
     page.goto(url)
-    page.get_by_text("spectral radius").first.wait_for(timeout=timeout_s * 1000)
+    page.get_by_text("spectral radius").filter(visible=True).first.wait_for(timeout=timeout_s * 1000)
     dismiss_notices(page)
     return page
 

@@ -82,7 +82,7 @@ def _press_arm(page, timeout_ms: int) -> bool:
     """Open the Vehicle tab and press Arm, as the attacking page's user (or script) would."""
     try:
         page.get_by_role("tab", name="Vehicle", exact=True).click(timeout=timeout_ms)
-        page.get_by_text("sim-1", exact=False).first.wait_for(timeout=timeout_ms)
+        page.get_by_text("sim-1", exact=False).filter(visible=True).first.wait_for(timeout=timeout_ms)
         page.get_by_role("button", name="Arm", exact=True).click(timeout=timeout_ms)
     except Exception:  # noqa: BLE001 - playwright's TimeoutError: nothing to press
         return False

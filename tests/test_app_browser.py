@@ -82,14 +82,14 @@ def test_tune_push_and_watch_telemetry(app, first, shots):
     # The live simulation animates the scene; the first page shows the tuned preset.
     wait_for(lambda: tab.live is not None and tab.panels["Fly"].frames > 10, 20.0)
     k_old = f"{tab.session.design.K[0, 0]:.4g}"
-    page.get_by_text(k_old, exact=True).first.wait_for(timeout=10_000)
+    page.get_by_text(k_old, exact=True).filter(visible=True).first.wait_for(timeout=10_000)
 
     # Change the roll weight by typing its value: K and the preview change on the page.
     type_value(page, _uuid(tab.tuning.typed["control.Q[0]"]), "1000")
     wait_for(lambda: tab.session.values()["control.Q[0]"] == pytest.approx(1000.0), 10.0)
     k_new = f"{tab.session.design.K[0, 0]:.4g}"
     assert k_new != k_old
-    page.get_by_text(k_new, exact=True).first.wait_for(timeout=10_000)
+    page.get_by_text(k_new, exact=True).filter(visible=True).first.wait_for(timeout=10_000)
     chart = _uuid(tab.tuning.preview.attitude)
     final_roll = float(tab.session.preview.angles_deg[-1, 0])
     wait_for(
@@ -102,26 +102,28 @@ def test_tune_push_and_watch_telemetry(app, first, shots):
     # An invalid typed value is refused at the field with the reason.
     page.get_by_text("Motor", exact=True).first.click()  # open the folder
     type_value(page, _uuid(tab.tuning.typed["motor.tau"]), "-1")
-    page.get_by_text("Refused:").first.wait_for(timeout=10_000)
+    page.get_by_text("Refused:").filter(visible=True).first.wait_for(timeout=10_000)
     assert tab.session.values()["motor.tau"] == 0.035
 
     # Push to the embedded simulated vehicle through the confirmation.
     page.get_by_role("tab", name="Vehicle", exact=True).click()
     vehicle = tab.panels["Vehicle"]
     wait_for(lambda: vehicle.vehicle() == "sim-1", 20.0)
-    page.get_by_text("telemetry", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("telemetry", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     page.get_by_role("button", name="Push current design…").click()
     page.get_by_text("The vehicle will check, in order").wait_for(timeout=10_000)
     want = vehicle.gainset()["id"]
     page.get_by_role("button", name=f"Push {want} to sim-1").click()
-    page.get_by_text("sim-1: applied").first.wait_for(timeout=10_000)
+    page.get_by_text("sim-1: applied").filter(visible=True).first.wait_for(timeout=10_000)
     assert app.shared.link.node.active_id == want
     # Telemetry from the vehicle arrives, runs the pushed gains and is charted.
     feed = app.shared.link.feed("sim-1")
     wait_for(lambda: (tm := feed.latest()) is not None and tm.gains_id == want, 10.0)
     tchart = _uuid(vehicle.plots.attitude)
     wait_for(lambda: (s := uplot_state(page, tchart)) is not None and s["n"] > 100, 10.0)
-    page.get_by_text(f"active gains {want} (= this tab)", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"active gains {want} (= this tab)", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     dismiss_notices(page)
     page.screenshot(path=os.path.join(shots, "vehicle.png"))
 
@@ -137,7 +139,7 @@ def test_save_and_reload_a_preset(app, first):
     type_value(page, _uuid(panel.group), "group-7")
     wait_for(lambda: panel.name.value == "slow-motors" and panel.group.value == "group-7", 10.0)
     page.get_by_role("button", name="Save preset").click()
-    page.get_by_text("Preset saved").first.wait_for(timeout=10_000)
+    page.get_by_text("Preset saved").filter(visible=True).first.wait_for(timeout=10_000)
     assert (
         presets.PresetStore(app.shared.options.presets_root, readonly=())
         .load("group-7/slow-motors")
@@ -153,14 +155,14 @@ def test_save_and_reload_a_preset(app, first):
     page.get_by_role("button", name="Load", exact=True).click()
     wait_for(lambda: tab.session.loaded.meta.name == "slow-motors", 10.0)
     assert tab.session.values()["motor.tau"] == 0.05
-    page.get_by_text("loaded: group-7/slow-motors").first.wait_for(timeout=10_000)
+    page.get_by_text("loaded: group-7/slow-motors").filter(visible=True).first.wait_for(timeout=10_000)
 
     # Upload: a broken file is refused with the field that is wrong; a good one is loaded in this tab.
     upload = page.locator("input[type=file]").first
     bad = presets.dumps(presets.load("eagle-2018")).replace("tau = 0.035", "tau = -3.0")
     upload.set_input_files({"name": "broken.toml", "mimeType": "text/plain", "buffer": bad.encode()})
-    page.get_by_text("motor.tau").first.wait_for(timeout=10_000)
-    page.get_by_text("Upload refused").first.wait_for(timeout=10_000)
+    page.get_by_text("motor.tau").filter(visible=True).first.wait_for(timeout=10_000)
+    page.get_by_text("Upload refused").filter(visible=True).first.wait_for(timeout=10_000)
     assert tab.session.values()["motor.tau"] == 0.05
     good = presets.dumps(presets.load("eagle-2018").with_meta(name="uploaded", group="group-8"))
     upload.set_input_files(
@@ -184,7 +186,7 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     wait_for(lambda: t1.session.values()["control.R[2]"] == 31.6, 10.0)
     assert t2.session.values()["control.R[2]"] == 8.0
     k2 = f"{t2.session.design.K[2, 2]:.4g}"
-    p2.get_by_text(k2, exact=True).first.wait_for(timeout=10_000)
+    p2.get_by_text(k2, exact=True).filter(visible=True).first.wait_for(timeout=10_000)
     # A push from tab 1 is announced in tab 2.
     v1 = t1.panels["Vehicle"]
     wait_for(lambda: v1.vehicle() == "sim-1", 20.0)
@@ -195,5 +197,5 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     assert t1.session.set("motor.tau", 0.035).ok
     r = app.shared.link.client.push("sim-1", v1.gainset(), timeout=3.0)
     assert r.status == "applied", r
-    p2.get_by_text("sim-1: new active gains").first.wait_for(timeout=10_000)
+    p2.get_by_text("sim-1: new active gains").filter(visible=True).first.wait_for(timeout=10_000)
     p2.close()

@@ -53,7 +53,7 @@ def _open(app, browser, page=None):
         page = open_app(browser, app.url)
     else:
         page.reload()
-        page.get_by_text("spectral radius").first.wait_for(timeout=30_000)
+        page.get_by_text("spectral radius").filter(visible=True).first.wait_for(timeout=30_000)
         dismiss_notices(page)
     tab = _new_tab(app, known)
     wait_for(lambda: tab.browser_id is not None, 15.0)
@@ -82,7 +82,9 @@ def test_a_reload_keeps_the_unsaved_tuning_and_says_so(app, browser):
     page, tab = _open(app, browser)
     _type(page, tab.tuning.typed[ROLL], "500")
     wait_for(lambda: tab.session.values()[ROLL] == 500.0, 10.0)
-    page.get_by_text("modified from eagle/eagle-2018", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("modified from eagle/eagle-2018", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     first_id = tab.browser_id
 
     page, tab2 = _open(app, browser, page)
@@ -90,7 +92,9 @@ def test_a_reload_keeps_the_unsaved_tuning_and_says_so(app, browser):
     wait_for(lambda: tab2.session.values()[ROLL] == 500.0, 10.0)
     assert tab2.session.values()["control.Q[1]"] == 500.0
     assert tab2.session.loaded.meta.name == "eagle-2018"  # still "modified from" the file
-    page.get_by_text("restored after the reload", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("restored after the reload", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     wait_for(lambda: _box(page, tab2.tuning.typed[ROLL]).input_value() == "500", 10.0)
     # A second browser tab is a tab of its own: it starts from the preset.
     other, tab3 = _open(app, browser)
@@ -152,7 +156,7 @@ def test_a_modified_design_is_the_users_and_save_as_asks_before_overwriting(app,
     _type(page, panel.author, "Ada Lovelace", "Tab")
     wait_for(lambda: panel.author.value == "Ada Lovelace" and panel.group.value == "group-3", 10.0)
     page.get_by_role("button", name="Save preset").click()
-    page.get_by_text("Preset saved").first.wait_for(timeout=10_000)
+    page.get_by_text("Preset saved").filter(visible=True).first.wait_for(timeout=10_000)
     saved = presets.PresetStore(app.shared.options.presets_root, readonly=()).load("group-3/mine")
     assert saved.meta.author == "Ada Lovelace" and saved.control.weights.R[0] == 4.0
     assert tab.provenance() == ("mine", "Ada Lovelace")
@@ -164,13 +168,13 @@ def test_a_modified_design_is_the_users_and_save_as_asks_before_overwriting(app,
     assert tab.provenance() == ("mine (modified)", "Ada Lovelace")
     page.get_by_role("tab", name="Presets", exact=True).click()
     page.get_by_role("button", name="Save preset").click()
-    page.get_by_text("Overwrite group-3/mine?").first.wait_for(timeout=10_000)
+    page.get_by_text("Overwrite group-3/mine?").filter(visible=True).first.wait_for(timeout=10_000)
     page.get_by_role("button", name="Cancel").click()
     store = presets.PresetStore(app.shared.options.presets_root, readonly=())
     assert store.load("group-3/mine").control.weights.R[0] == 4.0
     page.get_by_role("button", name="Save preset").click()
     page.get_by_role("button", name="Overwrite group-3/mine").click()
-    page.get_by_text("Preset overwritten").first.wait_for(timeout=10_000)
+    page.get_by_text("Preset overwritten").filter(visible=True).first.wait_for(timeout=10_000)
     assert store.load("group-3/mine").control.weights.R[0] == 5.0
 
     # The browser remembers who it saved as: a new page prefills the author and group.

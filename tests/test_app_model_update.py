@@ -51,7 +51,7 @@ def _to(page, name: str) -> None:
 
 
 def _text(page, text: str, timeout_s: float = 10.0) -> None:
-    page.get_by_text(text, exact=False).first.wait_for(timeout=timeout_s * 1000)
+    page.get_by_text(text, exact=False).filter(visible=True).first.wait_for(timeout=timeout_s * 1000)
 
 
 def _set_armed(page, app, armed: bool) -> None:
@@ -94,13 +94,17 @@ def test_changed_inertia_warns_model_then_update_then_push_applied(app, page_tab
     gid = vehicle.gainset()["id"]
     page.get_by_role("button", name="Push current design…").click()
     dlg = _dialog(page)
-    dlg.get_by_text("Checked here against those rules", exact=False).first.wait_for(timeout=10_000)
+    dlg.get_by_text("Checked here against those rules", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     # Before: "passes every check", and the vehicle then answered `rejected (model)`.
     assert "passes every check" not in dlg.inner_text()
-    dlg.get_by_text("sim-1 will refuse this set", exact=False).first.wait_for(timeout=10_000)
-    dlg.get_by_text("expected rejected", exact=False).first.wait_for(timeout=10_000)
-    dlg.get_by_text("airframe.Ixx", exact=False).first.wait_for(timeout=10_000)
-    dlg.get_by_text("0.0321", exact=False).first.wait_for(timeout=10_000)
+    dlg.get_by_text("sim-1 will refuse this set", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
+    dlg.get_by_text("expected rejected", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    dlg.get_by_text("airframe.Ixx", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    dlg.get_by_text("0.0321", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     assert node.model.id == model0 and node.active_id == active0  # nothing sent yet
     dlg.get_by_role("button", name="Cancel").click()
     # The status line says it too, with the vehicle's model id and this tab's.
@@ -111,8 +115,8 @@ def test_changed_inertia_warns_model_then_update_then_push_applied(app, page_tab
     dlg = _dialog(page)
     dlg.get_by_role("button", name=UPDATE).click()
     dlg = _dialog(page)
-    dlg.get_by_text("Update sim-1's model?", exact=False).first.wait_for(timeout=10_000)
-    dlg.get_by_text("airframe.Ixx", exact=False).first.wait_for(timeout=10_000)
+    dlg.get_by_text("Update sim-1's model?", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    dlg.get_by_text("airframe.Ixx", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     assert node.model.id == model0  # still nothing before the confirmation
     dlg.get_by_role("button", name=f"Update sim-1's model to {mine}").click()
     wait_for(lambda: node.model.id == mine, 10.0)
@@ -128,7 +132,7 @@ def test_changed_inertia_warns_model_then_update_then_push_applied(app, page_tab
     # Now the tab's design passes the pre-check and the vehicle applies it.
     page.get_by_role("button", name="Push current design…").click()
     dlg = _dialog(page)
-    dlg.get_by_text("passes every check", exact=False).first.wait_for(timeout=10_000)
+    dlg.get_by_text("passes every check", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     assert "will refuse this set" not in dlg.inner_text()
     dlg.get_by_role("button", name=f"Push {gid} to sim-1").click()
     wait_for(lambda: node.active_id == gid, 10.0)
@@ -198,6 +202,6 @@ def test_cli_set_model_against_the_embedded_vehicle_shows_on_the_page(app, page_
     # The push dialog names the parameters behind the vehicle's model (the store's preset).
     page.get_by_role("button", name="Push current design…").click()
     dlg = _dialog(page)
-    dlg.get_by_text("preset lab/ixx-fit", exact=False).first.wait_for(timeout=10_000)
-    dlg.get_by_text("0.0333", exact=False).first.wait_for(timeout=10_000)
+    dlg.get_by_text("preset lab/ixx-fit", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    dlg.get_by_text("0.0333", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     dlg.get_by_role("button", name="Cancel").click()

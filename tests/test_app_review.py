@@ -103,15 +103,23 @@ def test_a_bad_file_is_refused_and_nothing_is_open(page_tab):
     page, tab = page_tab
     rv = tab.panels["Review"]
     _upload(page, "short.dat", b"\x00" * 300)
-    page.get_by_text("cannot open short.dat").first.wait_for(timeout=10_000)
-    page.get_by_text("a multiple of 208 bytes", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("cannot open short.dat").filter(visible=True).first.wait_for(timeout=10_000)
+    page.get_by_text("a multiple of 208 bytes", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     assert rv.track is None
     _upload(page, "broken.mcap", b"\x89MCAP0\r\n" + bytes(range(256)) * 4)  # magic, then garbage
-    page.get_by_text("cannot open broken.mcap", exact=False).first.wait_for(timeout=10_000)
-    page.get_by_text("expected telemetry messages", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("cannot open broken.mcap", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
+    page.get_by_text("expected telemetry messages", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     assert rv.track is None
     _upload(page, "notes.txt", b"hello")
-    page.get_by_text("expected a .mcap or .dat file", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("expected a .mcap or .dat file", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     assert rv.track is None
 
 
@@ -119,7 +127,7 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     page, tab = page_tab
     rv = tab.panels["Review"]
     _upload(page, "synthetic.dat", synthetic_log())
-    page.get_by_text("synthetic.dat", exact=False).first.wait_for(timeout=15_000)
+    page.get_by_text("synthetic.dat", exact=False).filter(visible=True).first.wait_for(timeout=15_000)
     wait_for(lambda: rv.track is not None, 10.0)
     tr = rv.track
     assert len(tr) == 600 and len(tr.flights) == 1
@@ -130,14 +138,14 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
         "() => Array.from(document.querySelectorAll('input')).some(e => e.value.startsWith('flight 1:'))",
         timeout=10_000,
     )
-    page.get_by_text("3D view: this replay", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("3D view: this replay", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     assert tab.scene_source() is not None
     np.testing.assert_allclose(tab.scene_source()[0], tr.q[a])
 
     # Scrub: type a time into the slider's box; the page's time line, chart cursor and 3D pose follow.
     t_step = float(tr.t[260])  # inside the reference step
     type_value(page, _uuid(rv.slider), f"{t_step:.2f}")
-    page.get_by_text(f"t = {t_step:.2f} s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {t_step:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     i = tr.index_at(round(t_step, 2))
     want_roll = float(np.interp(round(t_step, 2), tr.t, tr.rpy_deg[:, 0]))
     att = rv.charts.attitude
@@ -163,7 +171,7 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     dragged = rv.cursor
     want = float(np.interp(dragged, tr.t, tr.rpy_deg[:, 0]))
     wait_for(lambda: (s := at_cursor(page, att)) is not None and abs(s["values"][0] - want) < 1e-6, 10.0)
-    page.get_by_text(f"t = {dragged:.2f} s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {dragged:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
 
     # Play at 4x: the cursor moves on the page; pause stops it.
     rv.speed.value = "4x"
@@ -172,7 +180,7 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     page.get_by_role("button", name="Pause", exact=True).click()
     wait_for(lambda: not rv.playing, 5.0)
     stopped = rv.cursor
-    page.get_by_text(f"t = {stopped:.2f} s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {stopped:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
 
 
 def test_what_if_overlay_and_metrics(page_tab):
@@ -184,8 +192,8 @@ def test_what_if_overlay_and_metrics(page_tab):
     att = rv.charts.attitude
     t_step = float(tr.t[260])
     page.get_by_role("button", name="What if: fly this tab's design on these references").click()
-    page.get_by_text("RMS tracking error (deg)").first.wait_for(timeout=30_000)
-    page.get_by_text("saturated samples (%)").first.wait_for(timeout=10_000)
+    page.get_by_text("RMS tracking error (deg)").filter(visible=True).first.wait_for(timeout=30_000)
+    page.get_by_text("saturated samples (%)").filter(visible=True).first.wait_for(timeout=10_000)
     wi = rv.whatif
     assert wi is not None
     # Recorded and what-if side by side per axis, as the page shows them (deg, -, %).
@@ -195,9 +203,11 @@ def test_what_if_overlay_and_metrics(page_tab):
         ("saturated_share", "{:.1f}", 100),
     ):
         rec, sim = getattr(wi.recorded, key)[0] * scale, getattr(wi.simulated, key)[0] * scale
-        page.get_by_text(f"{fmt.format(rec)} / {fmt.format(sim)}", exact=True).first.wait_for(timeout=10_000)
+        page.get_by_text(f"{fmt.format(rec)} / {fmt.format(sim)}", exact=True).filter(
+            visible=True
+        ).first.wait_for(timeout=10_000)
     assert 5.0 < wi.recorded.peak_err_deg[0] < 10.5 and 5.0 < wi.simulated.peak_err_deg[0] < 10.5  # the step
-    page.get_by_text("what-if on flight 1", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("what-if on flight 1", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     type_value(page, _uuid(rv.slider), f"{t_step:.2f}")
     # the overlay is drawn at the recording's samples, as the recorded lines are
     sim_roll = float(np.interp(round(t_step, 2), tr.t, wi.on_samples(tr.t)["rpy_deg"][:, 0]))
@@ -217,10 +227,12 @@ def test_a_real_eagle_log_replays_by_flight(page_tab):
     page, tab = page_tab
     rv = tab.panels["Review"]
     _upload(page, "eagle1.dat", (FLIGHTS / "eagle1.dat").read_bytes())
-    page.get_by_text("eagle1.dat", exact=False).first.wait_for(timeout=15_000)
+    page.get_by_text("eagle1.dat", exact=False).filter(visible=True).first.wait_for(timeout=15_000)
     wait_for(lambda: rv.track is not None and rv.track.name == "eagle1.dat", 10.0)
     assert len(rv.track.flights) == 3
-    page.get_by_text("skipped", exact=False).first.wait_for(timeout=10_000)  # IMU-not-ready records
+    page.get_by_text("skipped", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )  # IMU-not-ready records
     # Pick the second flight: the timeline spans it; the motor chart is shown (the log has them).
     field_input(page, _uuid(rv.flights)).click()
     page.get_by_role("option", name=rv._flight_names[2]).click()
@@ -229,7 +241,9 @@ def test_a_real_eagle_log_replays_by_flight(page_tab):
     assert rv.slider.min == pytest.approx(a, abs=0.01) and rv.slider.max == pytest.approx(b, abs=0.01)
     mid = round(0.5 * (a + b), 2)
     type_value(page, _uuid(rv.slider), f"{mid:.2f}")
-    page.get_by_text(f"t = {mid:.2f} s (flight 2", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {mid:.2f} s (flight 2", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     want = float(np.interp(mid, rv.track.t, rv.track.motors[:, 0]))
     wait_for(
         lambda: (
@@ -247,8 +261,10 @@ def test_live_review_scrubs_back_and_jumps_to_live(app, page_tab):
     wait_for(lambda: vehicle.vehicle() == "sim-1", 20.0)
     page.get_by_role("button", name="Review live").click()
     wait_for(lambda: rv.live is not None and rv.track is not None and rv.track.name == "live: sim-1", 15.0)
-    page.get_by_text("live: sim-1", exact=False).first.wait_for(timeout=10_000)
-    page.get_by_text("following the newest sample", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("live: sim-1", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    page.get_by_text("following the newest sample", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     # It grows: the timeline's end moves on, and the cursor with it.
     with rv._lock:  # the slider's range is set under the panel's lock, after the track
         end0 = rv.slider.max
@@ -256,15 +272,17 @@ def test_live_review_scrubs_back_and_jumps_to_live(app, page_tab):
     # Scrub back during the flight: the cursor stays there while the recording grows.
     back = round(end0, 2)
     type_value(page, _uuid(rv.slider), f"{back:.2f}")
-    page.get_by_text("scrubbed back", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("scrubbed back", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     with rv._lock:
         end1 = rv.slider.max
     wait_for(lambda: rv.slider.max > end1 + 1.0, 15.0)
     assert rv.cursor == pytest.approx(back, abs=0.01)
-    page.get_by_text(f"t = {back:.2f} s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {back:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     # Jump to live: the cursor is on the newest sample again.
     page.get_by_role("button", name="Jump to live").click()
-    page.get_by_text("following the newest sample", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("following the newest sample", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     wait_for(lambda: rv.cursor > end1, 10.0)
 
 
@@ -274,7 +292,9 @@ def test_open_the_newest_recording_made_on_the_page(app, page_tab):
     wait_for(lambda: vehicle.vehicle() == "sim-1", 20.0)
     page.get_by_role("tab", name="Vehicle", exact=True).click()
     page.get_by_role("button", name="Start", exact=True).click()
-    page.get_by_text("recording sim-1 telemetry", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("recording sim-1 telemetry", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     time.sleep(2.0)
     page.get_by_role("button", name="Stop + download").click()
     wait_for(lambda: vehicle.last_recording is not None, 10.0)
@@ -283,10 +303,10 @@ def test_open_the_newest_recording_made_on_the_page(app, page_tab):
     name = os.path.basename(vehicle.last_recording)
     wait_for(lambda: rv.track is not None and rv.track.name == name, 15.0)
     assert rv.live is None  # opening a file ends the live review
-    page.get_by_text(name, exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(name, exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     tr = rv.track
     assert len(tr) > 200 and tr.dt == pytest.approx(1 / 238, rel=0.05)  # the link's 238 Hz telemetry
     assert tr.motors is None and not rv.charts.handles["motors"].visible  # telemetry has no motor commands
     mid = round(float(tr.t[len(tr) // 2]), 2)
     type_value(page, _uuid(rv.slider), f"{mid:.2f}")
-    page.get_by_text(f"t = {mid:.2f} s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"t = {mid:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)

@@ -64,7 +64,7 @@ def test_the_step_preview_stays_in_view_while_motor_fields_are_edited(page_and_t
 def test_k_and_l_tables_fit_the_panel(page_and_tab):
     page, tab = page_and_tab
     page.get_by_text("Design: K, L, poles, metrics").first.click()
-    page.get_by_text("nz").first.wait_for(timeout=10_000)
+    page.get_by_text("nz").filter(visible=True).first.wait_for(timeout=10_000)
     widths = page.evaluate(
         """() => Array.from(document.querySelectorAll('table')).filter(t => t.textContent.includes('nz'))
         .map(t => [t.scrollWidth, t.parentElement.clientWidth])"""

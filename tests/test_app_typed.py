@@ -127,13 +127,17 @@ def test_the_slider_number_box_that_clamps_is_not_offered(page_and_tab):
 
 def test_bryson_entries_set_the_weights_and_show_them(page_and_tab):
     page, tab = page_and_tab
-    page.get_by_text("Bryson: largest acceptable", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("Bryson: largest acceptable", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     # Max roll error 5 deg: q1 ~ roll/2, so Q = 1 / (2.5 deg in rad)^2; pitch is linked.
     _type(page, tab.tuning.bryson[ROLL], "5", "Enter")
     want = 1.0 / math.radians(2.5) ** 2
     wait_for(lambda: tab.session.values()[ROLL] == pytest.approx(want, rel=1e-12), 10.0)
     assert tab.session.values()[PITCH] == pytest.approx(want, rel=1e-12)
-    page.get_by_text(f"Q = diag({want:.6g}, {want:.6g},", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"Q = diag({want:.6g}, {want:.6g},", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     # Max ux = half of u_max: R = 1 / (0.5 u_max)^2.
     u_max = float(tab.session.current.control.u_max[0])
     _type(page, tab.tuning.bryson["control.R[0]"], "0.5", "Tab")
@@ -155,7 +159,7 @@ def test_the_responsiveness_master_scales_q_against_r(page_and_tab):
     Q1 = tab.session.current.control.weights.Q
     assert Q1 == pytest.approx(10.0 * Q0, rel=1e-12)
     assert list(tab.session.current.control.weights.R) == list(R0)
-    page.get_by_text("responsiveness: Q x 10 against R").first.wait_for(timeout=10_000)
+    page.get_by_text("responsiveness: Q x 10 against R").filter(visible=True).first.wait_for(timeout=10_000)
     thumb.press("Home")  # x0.1
     wait_for(lambda: tab.session.responsiveness == pytest.approx(0.1), 10.0)
     assert tab.session.current.control.weights.Q == pytest.approx(0.1 * Q0, rel=1e-12)

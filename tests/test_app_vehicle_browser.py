@@ -66,7 +66,7 @@ def first(app, browser):
 
 
 def _note(page, text: str, timeout_s: float = 10.0) -> None:
-    page.get_by_text(text).first.wait_for(timeout=timeout_s * 1000)
+    page.get_by_text(text).filter(visible=True).first.wait_for(timeout=timeout_s * 1000)
 
 
 def _set_armed(page, app, armed: bool) -> None:
@@ -111,9 +111,11 @@ def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     wait_for(lambda: float(vehicle.kick_torque.value[0]) == 2.5, 10.0)
     page.get_by_role("button", name="Kick", exact=True).click()
     _note(page, "sim-1: kick refused")
-    page.get_by_text("<= 2 N m (the vehicle's limit)", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("<= 2 N m (the vehicle's limit)", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     # Missed control deadlines are on the page (the vehicle reports them in its telemetry).
-    page.get_by_text(re.compile(r"missed deadlines \d+")).first.wait_for(timeout=10_000)
+    page.get_by_text(re.compile(r"missed deadlines \d+")).filter(visible=True).first.wait_for(timeout=10_000)
 
 
 def test_the_vehicle_is_shown_beside_the_simulation_not_instead(app, first):
@@ -130,7 +132,7 @@ def test_the_vehicle_is_shown_beside_the_simulation_not_instead(app, first):
     page.get_by_role("tab", name="Fly", exact=True).click()
     page.get_by_text("is **sim-1** from its telemetry", exact=False).or_(
         page.get_by_text("from its telemetry", exact=False)
-    ).first.wait_for(timeout=10_000)
+    ).filter(visible=True).first.wait_for(timeout=10_000)
 
     def poses():
         return page.evaluate(
@@ -166,7 +168,7 @@ def _step(page, tab, *, size: str = "10", duration: str = "1.5") -> None:
 def _check_step(page, tab, name: str) -> None:
     s = tab.panels["Vehicle"].step
     _note(page, f"step on {name} done", 30.0)
-    page.get_by_text(f"measured on {name}", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"measured on {name}", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     r = s.result
     assert r is not None and r.predicted is not None, r and r.notes
     # Both tables have a rise time, and the model (the same airframe) predicts the vehicle closely.
@@ -192,7 +194,9 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     _set_armed(page, app, False)
     _step(page, tab)
     _note(page, "sim-1: step refused")
-    page.get_by_text("is disarmed: a step needs the loop closed", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("is disarmed: a step needs the loop closed", exact=False).filter(
+        visible=True
+    ).first.wait_for(timeout=10_000)
     _set_armed(page, app, True)
     feed = app.shared.link.feed("sim-1")
     # Beyond the vehicle's own tilt bound (60 deg): its refusal and reason reach the page.
@@ -201,7 +205,9 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     wait_for(lambda: np.allclose(feed.latest().q_ref, q40, atol=1e-9), 10.0)
     _step(page, tab, size="25")
     _note(page, "step refused by sim-1", 15.0)
-    page.get_by_text("a tilt of at most 60 degrees", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("a tilt of at most 60 degrees", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
     assert np.allclose(app.shared.link.node.airframe.q_ref, q40, atol=1e-9)  # nothing changed
     app.shared.link.client.set_reference("sim-1", quat.IDENTITY)
     page.wait_for_timeout(1500)  # settle
@@ -236,14 +242,14 @@ def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     for r in pushed:
         assert f"{me} (this tab)" in r and "eagle-2018" in r and vehicle.gainset()["author"] in r, r
     assert "← active" in pushed[1]
-    page.get_by_text(f"{me} (this tab)", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text(f"{me} (this tab)", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     # Re-push the first: choose it in the list, confirm, and it is active again.
     key = next(o for o in vehicle.history.choice.options if ids[0] in o)
     page.locator(f"[id='{_uuid(vehicle.history.choice)}']").click()
     page.get_by_role("option", name=key).click()
     wait_for(lambda: vehicle.history.choice.value == key, 10.0)
     page.get_by_role("button", name="Re-push selected set…").click()
-    page.get_by_text("The vehicle will check, in order").first.wait_for(timeout=10_000)
+    page.get_by_text("The vehicle will check, in order").filter(visible=True).first.wait_for(timeout=10_000)
     assert node.active_id == ids[1]  # nothing before the confirmation
     page.get_by_role("button", name=f"Re-push {ids[0]} to sim-1").click()
     wait_for(lambda: node.active_id == ids[0], 10.0)
