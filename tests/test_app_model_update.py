@@ -121,6 +121,9 @@ def test_changed_inertia_warns_model_then_update_then_push_applied(app, page_tab
     dlg.get_by_role("button", name=f"Update sim-1's model to {mine}").click()
     wait_for(lambda: node.model.id == mine, 10.0)
     _text(page, "sim-1: model updated")
+    # The app's audit log names this tab as the one that changed the vehicle's model.
+    rec = app.shared.link.client.audit.recent(vehicle="sim-1", action="set_model")[-1]
+    assert rec.result == "ok" and rec.source == f"tab:{vehicle.ctx.client_id}", rec
     entry = node.model_log[-1]
     assert entry["old_id"] == model0 and entry["new_id"] == mine and "airframe.Ixx" in entry["source"]
     # In the push history as a model update by this tab; the status line matches again.

@@ -5,7 +5,9 @@ and on a separately started `eagle-tuner vehicle`), and the push history with a 
 
 from __future__ import annotations
 
+import json
 import re
+import time
 
 import numpy as np
 import pytest
@@ -78,9 +80,17 @@ def _set_armed(page, app, armed: bool) -> None:
     wait_for(lambda: (tm := feed.latest()) is not None and tm.armed == armed, 10.0)
 
 
+def _audit_since(app, t0: float) -> list[dict]:
+    """The app's audit log file (what a lab's instructor reads), its tuner records since `t0`."""
+    path = app.shared.link.client.audit.path
+    rows = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    return [r for r in rows if r["side"] == "tuner" and r["time"] >= t0]
+
+
 def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     # As the issue found it: Arm, then Kick, was always "kick rejected | torque = [2.4, 1.5, 0.3]".
     page, tab = first
+    t0 = time.time()
     feed = app.shared.link.feed("sim-1")
     _set_armed(page, app, True)
     wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
@@ -95,6 +105,10 @@ def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     peak = max(np.linalg.norm(tm.w) for tm in after)
     tilt = max(np.degrees(np.max(np.abs(quat.to_rpy(np.asarray(tm.q))))) for tm in after)
     assert peak > 0.5 and peak > 5 * quiet and tilt > 3.0, (peak, quiet, tilt)
+    # The app's audit log names the tab that armed and kicked (not just "app").
+    got = {(r["action"], r["result"], r["source"]) for r in _audit_since(app, t0)}
+    me = f"tab:{tab.panels['Vehicle'].ctx.client_id}"
+    assert {("arm", "ok", me), ("kick", "ok", me)} <= got, got
     # Strength is settable; beyond the vehicle's announced limit the page refuses, naming it.
     vehicle = tab.panels["Vehicle"]
     box = page.locator(f"[id='{_uuid(vehicle.kick_torque)}']").locator("input").first
@@ -217,6 +231,7 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
 
 def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     page, tab = first
+    t0 = time.time()
     node = app.shared.link.node
     vehicle = tab.panels["Vehicle"]
     page.get_by_role("tab", name="Vehicle", exact=True).click()
@@ -263,6 +278,14 @@ def test_push_history_in_order_and_repush_of_an_earlier_set(app, first):
     page.get_by_role("button", name=f"Revert sim-1 to {ids[1]}").click()
     wait_for(lambda: node.active_id == ids[1], 10.0)
     wait_for(lambda: "(revert)" in table.content.splitlines()[-1], 10.0)
+    # The app's audit log: the two pushes, the re-push and the revert, each applied, each by this tab.
+    rows = [(r["action"], r["gainset_id"], r["result"], r["source"]) for r in _audit_since(app, t0)]
+    rows = [r for r in rows if r[0] in ("push", "revert")]
+    src = f"tab:{vehicle.ctx.client_id}"
+    want = [("push", ids[0]), ("push", ids[1]), ("push", ids[0]), ("revert", ids[1])]
+    assert [(a, g) for a, g, _, _ in rows] == want and {(res, s) for _, _, res, s in rows} == {
+        ("applied", src)
+    }, rows
 
 
 def test_step_on_a_separately_started_vehicle(browser, tmp_path):

@@ -245,32 +245,43 @@ class LinkHub:
         """The set `revert` would put back (the one active before this app's last applied push)."""
         return self.client.last_known_good(name)
 
-    def command(self, name: str, cmd: str, **fields) -> dict:
-        """Send one of `COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError."""
+    def command(self, name: str, cmd: str, *, source: str | None = None, **fields) -> dict:
+        """Send one of `COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError.
+        ``source`` (e.g. "tab:3") is who sent it in the app's audit log (arm, disarm, kick)."""
         client = self.client
         if cmd == "arm":
-            return client.arm(name)
+            return client.arm(name, audit_source=source)
         if cmd == "disarm":
-            return client.disarm(name)
-        if cmd == "set_reference":
+            return client.disarm(name, audit_source=source)
+        if cmd == "set_reference":  # a stream, not audited
             return client.set_reference(name, fields["q_ref"])
         if cmd == "kick":
-            return client.kick(name, fields["torque"], fields["duration"])
+            return client.kick(name, fields["torque"], fields["duration"], audit_source=source)
         raise ValueError(f"command = {cmd!r} refused: expected one of {', '.join(COMMANDS)}")
 
-    def push(self, name: str, gs: dict, *, by: str, timeout: float = 2.0, retries: int = 2):
-        """Push `gs` to `name`, noted in the push history as done `by` (e.g. "tab 3"); a PushResult."""
+    def push(
+        self,
+        name: str,
+        gs: dict,
+        *,
+        by: str,
+        source: str | None = None,
+        timeout: float = 2.0,
+        retries: int = 2,
+    ):
+        """Push `gs` to `name`, noted in the push history as done `by` (e.g. "tab 3") and in the
+        app's audit log as sent by `source` (e.g. "tab:3"; default the client's, "app"); a PushResult."""
         self.history.expect(name, gs, by)
         try:
-            return self.client.push(name, gs, timeout=timeout, retries=retries)
+            return self.client.push(name, gs, timeout=timeout, retries=retries, source=source)
         finally:
             self.history.done(name, gs)
 
-    def revert(self, name: str, good: dict, *, by: str, timeout: float = 2.0):
-        """Put the last known good set `good` back on `name`, noted as done `by`; a PushResult."""
+    def revert(self, name: str, good: dict, *, by: str, source: str | None = None, timeout: float = 2.0):
+        """Put the last known good set `good` back on `name`, noted as done `by` (audit: `source`)."""
         self.history.expect(name, good, by)
         try:
-            return self.client.revert(name, timeout=timeout)
+            return self.client.revert(name, timeout=timeout, source=source)
         finally:
             self.history.done(name, good)
 

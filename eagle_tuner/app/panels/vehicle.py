@@ -325,7 +325,7 @@ class VehiclePanel:
 
     def _command(self, name: str, cmd: str, **kw) -> None:
         try:
-            self.hub.command(name, cmd, **kw)
+            self.hub.command(name, cmd, source=self.audit_source(), **kw)
         except CommandRejected as e:
             self.notify(f"{name}: {cmd} rejected", f"{e.code}: {e.reason}", "red")
         except (Unreachable, ValueError) as e:
@@ -388,8 +388,12 @@ class VehiclePanel:
     def tab_label(self) -> str:
         return f"tab {self.ctx.client_id}"
 
+    def audit_source(self) -> str:
+        """Who sent a push or command, in the app's audit log (link/audit.py: "tab:<n>")."""
+        return f"tab:{self.ctx.client_id}"
+
     def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
-        r = self.hub.push(name, gs, by=by or self.tab_label())
+        r = self.hub.push(name, gs, by=by or self.tab_label(), source=self.audit_source())
         if r.status == "applied":
             self.notify(
                 f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green"
@@ -418,7 +422,7 @@ class VehiclePanel:
         )
 
     def _do_revert(self, name: str, good: dict) -> None:
-        r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)")
+        r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)", source=self.audit_source())
         if r.status == "applied":
             self.notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
         else:

@@ -278,7 +278,14 @@ class ModelSection:
         sent = params.as_dict()
         hub.history.expect_model(name, new_id, by, sent)
         try:
-            ack = hub.client.command(name, "set_model", params=sent, source=source, timeout=2.0)
+            ack = hub.client.command(
+                name,
+                "set_model",
+                params=sent,
+                source=source,
+                timeout=2.0,
+                audit_source=self.panel.audit_source(),
+            )
             got = ack.get("model_id") if isinstance(ack.get("model_id"), str) else new_id
             if got != new_id:  # another implementation's id: attribute that one to this tab
                 hub.history.expect_model(name, got, by, sent)
