@@ -102,11 +102,15 @@ def panel_context(tmp_path):
 
 
 @pytest.fixture(autouse=True, scope="session")
-def _audit_in_a_temporary_folder(tmp_path_factory):
-    old = os.environ.get("EAGLE_TUNER_AUDIT")
+def _audit_and_drafts_in_temporary_folders(tmp_path_factory):
+    # The audit logs and the app's drafts files (app/drafts.py) of every test and every CLI it
+    # starts go to temporary folders, never to the user's ~/.local/share.
+    olds = {k: os.environ.get(k) for k in ("EAGLE_TUNER_AUDIT", "EAGLE_TUNER_DRAFTS")}
     os.environ["EAGLE_TUNER_AUDIT"] = str(tmp_path_factory.mktemp("audit"))
+    os.environ["EAGLE_TUNER_DRAFTS"] = str(tmp_path_factory.mktemp("drafts"))
     yield
-    if old is None:
-        os.environ.pop("EAGLE_TUNER_AUDIT", None)
-    else:
-        os.environ["EAGLE_TUNER_AUDIT"] = old
+    for key, old in olds.items():
+        if old is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = old

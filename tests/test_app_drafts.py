@@ -1,9 +1,12 @@
 """Real headless Chromium, as a student uses the page (issue 12 items 7, 12, 13): a reload keeps the
 tab's unsaved tuning and says so; Compare and Reset refer to the loaded file after auto-tune's
 "Apply best weights"; a modified design is the user's, Save as is not prefilled with the shipped
-preset's author and asks before overwriting; the browser remembers its author."""
+preset's author and asks before overwriting; the browser remembers its author; a tab left open while
+the app restarts gets its unsaved tuning back from the drafts file."""
 
 from __future__ import annotations
+
+import socket
 
 import pytest
 from browser_helpers import chromium_context, dismiss_notices, have_chromium, open_app, wait_for
@@ -19,6 +22,13 @@ pytestmark = [
 ]
 
 ROLL = "control.Q[0]"
+
+
+def free_tcp_port() -> int:
+    """A loopback TCP port nobody listens on now (the restart test needs the same port twice)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -183,3 +193,45 @@ def test_a_modified_design_is_the_users_and_save_as_asks_before_overwriting(app,
     wait_for(lambda: panel2.author.value == "Ada Lovelace" and panel2.group.value == "group-3", 10.0)
     page2.close()
     page.close()
+
+
+def test_a_tab_left_open_while_the_app_restarts_gets_its_unsaved_tuning_back(browser, tmp_path):
+    # As found using it: the page reconnects on its own after a restart of the app, and then showed
+    # the preset's values again, silently. With a drafts file the tab's own tuning comes back.
+    file = tmp_path / "drafts.json"
+    port = free_tcp_port()
+    opts = AppOptions(
+        port=port,
+        connect=(),
+        sim_vehicle=False,
+        scene_fps=10.0,
+        presets_root=str(tmp_path),
+        drafts_file=str(file),
+    )
+    first = start_app(presets.load("eagle-2018"), options=opts)
+    try:
+        assert first.wait_ready(60.0)
+        page, tab = _open(first, browser)
+        _type(page, tab.tuning.typed[ROLL], "750")
+        wait_for(lambda: tab.session.values()[ROLL] == 750.0, 10.0)
+        page.get_by_text("kept if you reload this tab or restart the app", exact=False).filter(
+            visible=True
+        ).first.wait_for(timeout=10_000)
+        tab_id = tab.browser_id
+    finally:
+        first.stop()
+    assert tab_id in file.read_text(encoding="utf-8")  # stop() wrote what was pending
+    second = start_app(presets.load("eagle-2018"), options=opts)
+    try:
+        assert second.wait_ready(60.0)
+        # The same page, never reloaded by the test: viser reconnects it to the new app.
+        tab2 = wait_for(lambda: next(iter(second.shared.each_tab()), None), 30.0)
+        wait_for(lambda: tab2.browser_id == tab_id, 15.0)
+        wait_for(lambda: tab2.session.values()[ROLL] == 750.0, 10.0)
+        page.get_by_text("restored after the app restarted", exact=False).filter(visible=True).first.wait_for(
+            timeout=10_000
+        )
+        wait_for(lambda: _box(page, tab2.tuning.typed[ROLL]).input_value() == "750", 10.0)
+        page.close()
+    finally:
+        second.stop()

@@ -1,28 +1,57 @@
-"""A tab's unsaved tuning, kept across a reload of the page (issue 12 item 13).
+"""A tab's unsaved tuning, kept across a reload of the page and a restart of the app (issue 12 item 13).
 
 Each browser tab has an id of its own that survives a reload (web_assets/identity.js keeps it
 in the tab's sessionStorage and sends it once per page load, with the author and lab group the
 browser last saved with). After every change a tab stores (loaded preset, current preset,
-responsiveness) under that id here; a page that reconnects with the id gets them back. Drafts
-live in the app's memory, one store per app, at most `LIMIT` of them (the oldest goes first):
-they survive a reload, not a restart of the app (Save as keeps a design for good).
+responsiveness) under that id here; a page that reconnects with the id gets them back. The store
+keeps at most `LIMIT` drafts (the oldest goes first) in the app's memory and, when the app was
+given a file (`eagle-tuner app` does by default: `default_path`), in that file too: a tab left
+open while the app restarts reconnects to its own tuning instead of the preset's values.
+
+The file (JSON, written whole to a temporary file and renamed, so a crash leaves the old one):
+``{"format": "eagle_tuner.drafts/1", "drafts": [{"id", "saved" (unix s), "loaded", "current"
+(preset TOML, core.presets.dumps), "responsiveness"}]}``, oldest first. Writes follow a change
+by at most `WRITE_DELAY_S` (many changes a second cost one write) and `close()` writes what is
+pending. A file that cannot be read is moved aside (``<name>.unreadable-<unix s>``, logged) and
+the app starts with no drafts; an entry that no longer loads (a preset rule changed) is skipped
+and logged. Drafts older than `MAX_AGE_S` are not loaded. Save as keeps a design for good.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import math
+import os
+import tempfile
 import threading
+import time
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
-from ..core.presets import Preset
+from ..core.presets import Preset, dumps, loads
 from . import frame_cap
 from .assets import read_asset
 
-__all__ = ["Draft", "DraftStore", "store_for", "install_identity", "parse_identity", "remember"]
+__all__ = [
+    "Draft",
+    "DraftStore",
+    "default_path",
+    "store_for",
+    "close_store",
+    "install_identity",
+    "parse_identity",
+    "remember",
+]
+
+log = logging.getLogger(__name__)
 
 LIMIT = 256
+FORMAT = "eagle_tuner.drafts/1"
+WRITE_DELAY_S = 0.5  #: a change reaches the file at most this long after it was made
+MAX_AGE_S = 30 * 86400.0  #: drafts not touched for 30 days are not loaded again
 
 
 @dataclass(frozen=True)
@@ -30,24 +59,168 @@ class Draft:
     loaded: Preset
     current: Preset
     responsiveness: float = 1.0
+    #: read from the app's file at start (the app restarted since the tab last changed it)
+    from_file: bool = False
+
+
+def default_path(port: int) -> Path:
+    """``$EAGLE_TUNER_DRAFTS/app-<port>.json`` if set, else under the user's data dir
+    (``$XDG_DATA_HOME``, ``~/.local/share``) ``eagle_tuner/drafts/app-<port>.json``: one file per
+    port, so two apps on one machine never write over each other's drafts."""
+    env = os.environ.get("EAGLE_TUNER_DRAFTS")
+    if env:
+        root = Path(env)
+    else:
+        base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+        root = Path(base) / "eagle_tuner" / "drafts"
+    return root / f"app-{int(port)}.json"
 
 
 class DraftStore:
-    def __init__(self, limit: int = LIMIT):
+    """The drafts of one app, by browser tab id; kept in `path` too when given (module doc)."""
+
+    def __init__(self, limit: int = LIMIT, *, path: str | os.PathLike | None = None):
         self._lock = threading.Lock()
-        self._drafts: OrderedDict[str, Draft] = OrderedDict()
+        self._drafts: OrderedDict[str, tuple[Draft, float]] = OrderedDict()  # id -> (draft, saved)
         self._limit = limit
+        self.path = None if path is None else Path(path)
+        self._dirty = threading.Event()
+        self._closed = threading.Event()
+        self._writer: threading.Thread | None = None
+        if self.path is not None:
+            self._read()
+            self._writer = threading.Thread(target=self._write_loop, name="eagle-drafts", daemon=True)
+            self._writer.start()
 
     def put(self, tab_id: str, draft: Draft) -> None:
         with self._lock:
-            self._drafts[tab_id] = draft
+            old = self._drafts.get(tab_id)
+            self._drafts[tab_id] = (replace(draft, from_file=False), time.time())
             self._drafts.move_to_end(tab_id)
             while len(self._drafts) > self._limit:
                 self._drafts.popitem(last=False)
+        if self.path is not None and (old is None or not _same(old[0], draft)):
+            self._dirty.set()
 
     def get(self, tab_id: str) -> Draft | None:
         with self._lock:
-            return self._drafts.get(tab_id)
+            got = self._drafts.get(tab_id)
+            return None if got is None else got[0]
+
+    def close(self) -> None:
+        """Write what is pending and stop the writer (the app's stop)."""
+        self._closed.set()
+        self._dirty.set()
+        if self._writer is not None:
+            self._writer.join(timeout=5.0)
+
+    # -- the file ----------------------------------------------------------------------------------
+    def _read(self) -> None:
+        assert self.path is not None
+        try:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+            if not isinstance(data, dict) or data.get("format") != FORMAT:
+                raise ValueError(f"format = {_short(data)}: expected {FORMAT!r}")
+            entries = data.get("drafts")
+            if not isinstance(entries, list):
+                raise ValueError(f"drafts = {_short(entries)}: expected a list")
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            aside = self.path.with_name(f"{self.path.name}.unreadable-{int(time.time())}")
+            try:
+                os.replace(self.path, aside)
+            except OSError:
+                aside = self.path
+            log.warning(
+                "drafts file %s: cannot read it (%s); kept as %s, starting with none", self.path, e, aside
+            )
+            return
+        now, skipped = time.time(), 0
+        for i, entry in enumerate(entries):
+            try:
+                tab_id, saved, draft = _entry(entry, i)
+            except (ValueError, TypeError) as e:  # PresetError is a ValueError
+                skipped += 1
+                log.warning("drafts file %s: drafts[%d] skipped: %s", self.path, i, e)
+                continue
+            if now - saved <= MAX_AGE_S:
+                self._drafts[tab_id] = (draft, saved)
+                self._drafts.move_to_end(tab_id)
+        while len(self._drafts) > self._limit:
+            self._drafts.popitem(last=False)
+        if skipped:
+            self._dirty.set()  # rewrite without what no longer loads
+
+    def _write_loop(self) -> None:
+        while True:
+            self._dirty.wait()
+            if not self._closed.is_set():
+                self._closed.wait(WRITE_DELAY_S)  # changes within the delay share one write
+            self._dirty.clear()
+            self._write()
+            if self._closed.is_set():
+                return
+
+    def _write(self) -> None:
+        assert self.path is not None
+        with self._lock:
+            entries = [
+                {
+                    "id": tab_id,
+                    "saved": saved,
+                    "loaded": dumps(d.loaded),
+                    "current": dumps(d.current),
+                    "responsiveness": d.responsiveness,
+                }
+                for tab_id, (d, saved) in self._drafts.items()
+            ]
+        text = json.dumps({"format": FORMAT, "drafts": entries}, ensure_ascii=False)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8") as f:
+                    f.write(text)
+                os.replace(tmp, self.path)
+            except BaseException:
+                os.unlink(tmp)
+                raise
+        except OSError as e:  # a full or read-only disk: the drafts stay in memory, said once a write
+            log.error("drafts file %s: write failed (%s); drafts kept in memory only", self.path, e)
+
+
+def _same(a: Draft, b: Draft) -> bool:
+    return (
+        a.responsiveness == b.responsiveness
+        and dumps(a.current) == dumps(b.current)
+        and (dumps(a.loaded) == dumps(b.loaded))
+    )
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:59] + "…"
+
+
+def _entry(entry, i: int) -> tuple[str, float, Draft]:
+    """(tab id, saved, Draft) of one entry of the file; ValueError naming the field otherwise."""
+    if not isinstance(entry, dict):
+        raise ValueError(f"drafts[{i}] = {_short(entry)}: expected an object")
+    tab_id, saved, resp = entry.get("id"), entry.get("saved"), entry.get("responsiveness")
+    if not isinstance(tab_id, str) or not 0 < len(tab_id) <= 100:
+        raise ValueError(f"drafts[{i}].id = {_short(tab_id)}: expected a tab id (1-100 characters)")
+    if isinstance(saved, bool) or not isinstance(saved, (int, float)) or not math.isfinite(saved):
+        raise ValueError(f"drafts[{i}].saved = {_short(saved)}: expected unix seconds")
+    if isinstance(resp, bool) or not isinstance(resp, (int, float)) or not (math.isfinite(resp) and resp > 0):
+        raise ValueError(f"drafts[{i}].responsiveness = {_short(resp)}: expected a positive number")
+    presets = []
+    for key in ("loaded", "current"):
+        text = entry.get(key)
+        if not isinstance(text, str):
+            raise ValueError(f"drafts[{i}].{key} = {_short(text)}: expected preset TOML text")
+        presets.append(loads(text, path=f"drafts[{i}].{key}"))
+    return tab_id, float(saved), Draft(presets[0], presets[1], float(resp), from_file=True)
 
 
 _STORES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -55,12 +228,20 @@ _STORES_LOCK = threading.Lock()
 
 
 def store_for(shared) -> DraftStore:
-    """The draft store of one app (its `Shared`); made on first use."""
+    """The draft store of one app (its `Shared`, whose options name the file); made on first use."""
     with _STORES_LOCK:
         store = _STORES.get(shared)
         if store is None:
-            store = _STORES[shared] = DraftStore()
+            store = _STORES[shared] = DraftStore(path=shared.options.drafts_file)
         return store
+
+
+def close_store(shared) -> None:
+    """Write the app's pending drafts and stop its writer (the app's stop); no-op if none was made."""
+    with _STORES_LOCK:
+        store = _STORES.get(shared)
+    if store is not None:
+        store.close()
 
 
 def install_identity(client, uuid: str) -> bool:

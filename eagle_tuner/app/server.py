@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core.presets import Preset, PresetStore
+from . import drafts
 from ._viser_private import start_server
 from .access import Gate
 from .frame_cap import CapMode
@@ -44,6 +45,8 @@ class AppOptions:
     #: the browser's 3D frame cap (app/frame_cap.py): "auto" (30 fps on a GPU-less renderer), "off", or fps
     frame_cap: CapMode = "auto"
     presets_root: str | None = None  #: where "save as" writes (default: core.presets.user_root())
+    #: where tabs' unsaved tuning is kept across a restart (app/drafts.py); None = in memory only
+    drafts_file: str | None = None
     allow_remote: bool = False  #: allow non-loopback Zenoh endpoints in `connect`
     #: a json5 Zenoh config for the tuner's session (lab logins, TLS: docs/lab/tuner.json5)
     zenoh_config: str | None = None
@@ -126,6 +129,7 @@ class AppHandle:
         for tab in self.shared.each_tab():
             tab.close()
         self._warm.join(timeout=5.0)  # a daemon thread: a compile in progress does not hold up Ctrl-C
+        drafts.close_store(self.shared)  # the last changes reach the drafts file
         if self.shared.link is not None:
             self.shared.link.close()
         self.server.stop()
@@ -211,6 +215,7 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     server.initial_camera.position = (0.75, -0.95, 1.05)
     server.initial_camera.look_at = (0.0, 0.0, 0.6)
     shared = Shared(server, preset, options)
+    drafts.store_for(shared)  # read the drafts file now (a tab left open reconnects to its draft)
 
     @server.on_client_connect
     def _(client) -> None:

@@ -58,7 +58,8 @@ class Tab:
         self._details_timer: threading.Timer | None = None
         self.browser_id: str | None = None  #: this browser tab's id (drafts.py), once the page sent it
         self.author = ""  #: who this browser last saved as; the author of its modified designs
-        self.restored = False  #: the tab's tuning came back from a draft after a reload
+        #: after what the tab's tuning came back from a draft ("the reload", "the app restarted"); "" if not
+        self.restored = ""
         gui = client.gui
         gui.configure_theme(control_width="large", dark_mode=False)
         # Docked beside the 3D view rather than floating over it: the view then has about 30 % fewer
@@ -220,7 +221,7 @@ class Tab:
                 except (ParameterError, DesignError):
                     update = None  # e.g. a draft that no longer designs: the preset as loaded
                 if update is not None:
-                    self.restored = True
+                    self.restored = "the app restarted" if draft.from_file else "the reload"
                     self.render(update)
             self._keep_draft()
             for panel in self.panels.values():
@@ -362,13 +363,20 @@ class Tab:
         s = self.session
         m = s.loaded.meta
         ref = f"{m.group}/{m.name}"
-        kept = " (kept if you reload this tab)" if self.browser_id is not None else ""
+        kept = ""
+        if self.browser_id is not None:
+            on_file = drafts.store_for(self.shared).path is not None
+            kept = (
+                " (kept if you reload this tab or restart the app)"
+                if on_file
+                else " (kept if you reload this tab)"
+            )
         if s.modified():
-            again = "restored after the reload; " if self.restored else ""
+            again = f"restored after {self.restored}; " if self.restored else ""
             text = f"✎ **modified from {ref}**, not saved: {again}yours{kept}. Presets → Save as keeps it."
         else:
             text = f"preset **{ref}** as in its file" + (
-                " (restored after the reload)" if self.restored else ""
+                f" (restored after {self.restored})" if self.restored else ""
             )
         set_content(self.tuning.draft, text)
 

@@ -100,6 +100,14 @@ def register(subparsers) -> None:
     p.add_argument("--tls-key", default=None, metavar="PEM", help="the private key of --tls-cert")
     p.add_argument("--presets-dir", default=None, metavar="DIR", help="where 'save as' writes presets")
     p.add_argument(
+        "--drafts",
+        default=None,
+        metavar="FILE|off",
+        help="where each open tab's unsaved tuning is kept, so that it survives a restart of the app "
+        "(default: ~/.local/share/eagle_tuner/drafts/app-<port>.json, or $EAGLE_TUNER_DRAFTS/; "
+        "with --port 0 or 'off', in memory only: kept across a reload, lost with the app)",
+    )
+    p.add_argument(
         "--frame-cap",
         type=_frame_cap,
         default="auto",
@@ -217,6 +225,19 @@ def run(args: argparse.Namespace) -> int:
     from ..app.server import AppOptions, serve_forever, start_app
 
     _refuse_busy_port(args.host, args.port)
+    if args.drafts == "off" or (args.drafts is None and not args.port):
+        drafts_file = None
+    elif args.drafts is not None:
+        if os.path.isdir(args.drafts):
+            raise ArgumentError(
+                f"eagle-tuner app: error: --drafts {args.drafts}: a folder; expected a file or 'off'"
+            )
+        drafts_file = args.drafts
+    else:
+        # lazy: app.drafts loads viser (~0.16 s); --help imports every cli module
+        from ..app.drafts import default_path
+
+        drafts_file = str(default_path(args.port))
     try:
         handle = start_app(
             preset,
@@ -227,6 +248,7 @@ def run(args: argparse.Namespace) -> int:
                 sim_vehicle=args.sim_vehicle,
                 sim_listen=args.sim_listen,
                 presets_root=args.presets_dir,
+                drafts_file=drafts_file,
                 allow_remote=args.allow_remote,
                 zenoh_config=args.zenoh_config,
                 frame_cap=args.frame_cap,
