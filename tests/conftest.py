@@ -7,10 +7,12 @@ test asks for what it needs by name instead of importing a helper module by its 
 - `chromium`: a fresh headless Chromium context (skipped when /usr/bin/chromium is missing).
 - `handle_id(handle)`: the id viser gives a GUI control on the page (for the websocket and DOM).
 - `panel_context(client, session, **fields)`: a PanelContext (app/panels/context.py) on a viser
-  client without a Tab, for building one panel alone; notifications are kept in `.notes`.
+  client (or a ViserServer, whose shared gui needs no connected page) without a Tab, for building
+  one panel alone, the way the tab builds it; notifications are kept in `.notes`.
 
-Session-wide: audit logs (link/audit.py) go to a temporary folder, never to the user's
-~/.local/share, also for the processes the tests start (they inherit the environment).
+Session-wide: audit logs (link/audit.py) and the app's drafts files (app/drafts.py) go to temporary
+folders, never to the user's ~/.local/share, also for the processes the tests start (they inherit
+the environment).
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ def panel_context(tmp_path):
             gui=client.gui,
             scene=client.scene,
             client=client,
-            client_id=client.client_id,
+            client_id=getattr(client, "client_id", 0),  # a ViserServer (its shared gui) has none
             options=AppOptions(scene_fps=0.0),
             store=presets.PresetStore(tmp_path / "presets"),
             snapshot=session.snapshot,

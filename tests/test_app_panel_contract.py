@@ -21,11 +21,32 @@ PANELS = sorted((APP / "panels").glob("*.py"))
 IMPL_NOT_YET: set[str] = set()
 
 
+def _on_hub(path: Path, line: int) -> bool:
+    """Whether the attribute on `line` is read from a hub (`hub.x`, `self.hub.x`, `panel.hub.x`)."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.lineno == line and node.attr in ("history", "client"):
+            base = node.value
+            if (isinstance(base, ast.Name) and base.id == "hub") or (
+                isinstance(base, ast.Attribute) and base.attr == "hub"
+            ):
+                return True
+    return False
+
+
 def _attrs(path: Path):
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute):
             yield node.attr, node.lineno
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Name)
+            and node.func.id == "getattr"
+            and node.args
+            and "hub" in ast.unparse(node.args[0])
+        ):
+            yield "getattr(hub)", node.lineno
         elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "getattr":
             # a method of the link chosen by a computed name (a metric field by name is fine)
             target = ast.unparse(node.args[0]) if node.args else ""
@@ -48,6 +69,10 @@ def test_a_panel_reaches_nothing_but_its_context(path):
             found.append((line, "the raw tab (a panel gets a PanelContext)"))
         if attr == "getattr(<computed name>)":
             found.append((line, "a method called by a computed name (LinkHub.command)"))
+        if attr in ("history", "client") and _on_hub(path, line):
+            found.append((line, f"the hub's {attr} reached past its operations (docs/architecture.md)"))
+        if attr == "getattr(hub)":
+            found.append((line, "a hub attribute read by name (LinkHub defines every one)"))
     assert not found, f"{path.name}: " + "; ".join(f"line {n}: {why}" for n, why in found)
 
 

@@ -170,10 +170,13 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
         return math.degrees(quat.to_rpy(tab.live.latest.q)[0])
 
     wait_for(lambda: abs(roll() - 10.0) < 2.0, 10.0)
-    n0 = tab.live.steps
-    time.sleep(0.5)
-    rate = (tab.live.steps - n0) / 0.5
-    assert 150 < rate < 330  # real time at 238 Hz, loosely (shared machine)
+    # Paced by the clock at 238 Hz: neither free-running nor stalled. Loose, over 1.5 s, because
+    # a busy machine makes a live loop drop late samples (the 0.5 s, > 150 Hz check failed once
+    # with other test runs beside it).
+    n0, t0 = tab.live.steps, time.perf_counter()
+    time.sleep(1.5)
+    rate = (tab.live.steps - n0) / (time.perf_counter() - t0)
+    assert 80 < rate < 330, rate
     # Kick: the live vehicle is knocked off the reference and comes back.
     sock.set_value(_uuid(fly.actions), "Kick")
     wait_for(lambda: abs(roll() - 10.0) > 3.0, 5.0, interval=0.005)

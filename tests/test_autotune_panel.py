@@ -1,13 +1,14 @@
-"""The auto-tune panel (eagle_tuner/app/panels/autotune.py) on a real viser server bound to 127.0.0.1."""
+"""The auto-tune panel (eagle_tuner/app/panels/autotune.py) on a real viser server bound to 127.0.0.1,
+built like every panel from a PanelContext (tests/conftest.py's panel_context) over a real session."""
 
 import numpy as np
 import pytest
 
 viser = pytest.importorskip("viser")
 
-from eagle_tuner.app.panels.autotune import build_autotune_panel  # noqa: E402
+from eagle_tuner.app.panels.autotune import AutotunePanel  # noqa: E402
+from eagle_tuner.app.session import TuningSession  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
-from eagle_tuner.core.design import Weights  # noqa: E402
 
 
 @pytest.fixture()
@@ -17,16 +18,10 @@ def server():
     s.stop()
 
 
-def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
-    preset = presets.load("eagle-2018")
-    applied, saved = [], []
-    store = presets.PresetStore(tmp_path, readonly=())
-    panel = build_autotune_panel(
-        server.gui,
-        get_preset=lambda: preset,
-        apply_weights=applied.append,
-        save_preset=lambda p: saved.append(store.save(p)) or saved[-1],
-    )
+def test_panel_runs_a_search_previews_applies_and_saves(server, panel_context):
+    session = TuningSession(presets.load("eagle-2018"))
+    ctx = panel_context(server, session)
+    panel = AutotunePanel(ctx)
     panel.max_time.value = 60.0  # a budget: the search stops as soon as the spec is met
     assert panel.stop_button.disabled and panel.apply_button.disabled
     assert panel.start()
@@ -38,18 +33,21 @@ def test_panel_runs_a_search_previews_applies_and_saves(server, tmp_path):
     t, roll, roll_ref, yaw, yaw_ref = panel.plot.data
     assert t.size > 200 and roll_ref[-1] == pytest.approx(10.0) and abs(roll[-1] - 10.0) < 0.5
     assert not panel.apply_button.disabled and panel.stop_button.disabled and not panel.start_button.disabled
-    assert panel.apply() and isinstance(applied[0], Weights) and np.array_equal(applied[0].Q, r.weights.Q)
+    # Apply: the tab's session flies the tuned weights, still "modified from" the loaded file.
+    assert panel.apply()
+    assert np.array_equal(session.current.control.weights.Q, r.weights.Q)
+    assert np.array_equal(session.current.control.weights.R, r.weights.R)
+    assert session.loaded.meta.name == "eagle-2018" and session.modified()
     panel.name.value = "panel-tuned"
     path = panel.save()
     assert (
-        path == saved[0]
-        and store.load("eagle/panel-tuned").control.weights.Q.tolist() == r.weights.Q.tolist()
+        path is not None
+        and ctx.store.load("eagle/panel-tuned").control.weights.Q.tolist() == r.weights.Q.tolist()
     )
 
 
-def test_stop_button_ends_the_search_with_the_best_so_far(server, wait_for):
-    preset = presets.load("eagle-2018")
-    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
+def test_stop_button_ends_the_search_with_the_best_so_far(server, wait_for, panel_context):
+    panel = AutotunePanel(panel_context(server, TuningSession(presets.load("eagle-2018"))))
     panel.rise_rp.value = 0.03  # unreachable: only Stop ends it before the budget
     panel.max_time.value = 60.0
     assert panel.start()
@@ -61,24 +59,23 @@ def test_stop_button_ends_the_search_with_the_best_so_far(server, wait_for):
     assert "NOT met" in panel.status.content and "(stopped)" in panel.status.content
 
 
-def test_bad_input_shows_an_error_and_changes_nothing(server):
-    preset = presets.load("eagle-2018")
-    panel = build_autotune_panel(server.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
+def test_bad_input_shows_an_error_and_changes_nothing(server, panel_context):
+    panel = AutotunePanel(panel_context(server, TuningSession(presets.load("eagle-2018"))))
     panel.step.value = 0.0  # viser clamps to min on the client; Python may still set it
     assert not panel.start()
     assert panel.error and "step_deg" in panel.error and "cannot start" in panel.status.content
     assert panel.result is None and not panel.apply()
 
 
-def test_a_headless_browser_click_starts_it_and_sees_progress(server, viser_socket, wait_for, handle_id):
+def test_a_headless_browser_click_starts_it_and_sees_progress(
+    server, viser_socket, wait_for, handle_id, panel_context
+):
     """viser's websocket protocol from Python: Start clicked as a browser does; updates reach it."""
-    preset = presets.load("eagle-2018")
+    session = TuningSession(presets.load("eagle-2018"))
     built = []
 
     def on_connect(client):
-        built.append(
-            build_autotune_panel(client.gui, get_preset=lambda: preset, apply_weights=lambda w: None)
-        )
+        built.append(AutotunePanel(panel_context(client, session)))
 
     server.on_client_connect(on_connect)
     sock = viser_socket(server.get_port())

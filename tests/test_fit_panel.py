@@ -8,7 +8,8 @@ import pytest
 viser = pytest.importorskip("viser")
 pytest.importorskip("eagle_tuner.link.recorder")
 
-from eagle_tuner.app.panels.fit import build_fit_panel  # noqa: E402
+from eagle_tuner.app.panels.fit import FitPanel  # noqa: E402
+from eagle_tuner.app.session import TuningSession  # noqa: E402
 from eagle_tuner.core import presets  # noqa: E402
 from eagle_tuner.core.quaternion import from_rpy  # noqa: E402
 from eagle_tuner.link.recorder import Recorder  # noqa: E402
@@ -21,6 +22,13 @@ def server():
     s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     yield s
     s.stop()
+
+
+def _ctx(panel_context, server, preset, recording):
+    """A panel context over a fresh session of `preset` whose newest recording is `recording`."""
+    ctx = panel_context(server, TuningSession(preset))
+    ctx.values.recording.set(None if recording is None else str(recording))
+    return ctx
 
 
 def _flight(path, preset, *, duration=20.0, excite=True):
@@ -53,46 +61,43 @@ def _flight(path, preset, *, duration=20.0, excite=True):
             )
 
 
-def test_fit_panel_fits_the_latest_recording_and_applies(server, tmp_path):
+def test_fit_panel_fits_the_latest_recording_and_applies(server, tmp_path, panel_context):
     preset = presets.load("eagle-2018")
     path = tmp_path / "flight.mcap"
     _flight(path, preset)
-    latest = [None]
-    applied = []
-    panel = build_fit_panel(
-        server.gui,
-        get_preset=lambda: preset,
-        get_recording_path=lambda: latest[0],
-        apply_preset=applied.append,
-    )
+    session = TuningSession(preset)
+    ctx = panel_context(server, session)
+    panel = FitPanel(ctx)
     assert not panel.start() and "no recording" in panel.status.content
-    latest[0] = path
+    ctx.values.recording.set(str(path))  # what the Vehicle panel publishes when a recording stops
     assert panel.start()
     assert panel.wait(30.0)
     assert panel.error is None and panel.result.tau.value == pytest.approx(0.045, rel=0.05)
     assert "tau (ms)" in panel.table.content and "proposed" in panel.table.content
     assert panel.image.image.shape[2] == 3 and panel.image.image.shape[0] > 200
     assert not panel.apply_button.disabled and panel.apply()
-    assert applied[0].params.motor.tau == pytest.approx(0.045, rel=0.05)
+    # Applied on top of the loaded preset: the session flies the fitted tau, "modified from" its file.
+    assert session.current.params.motor.tau == pytest.approx(0.045, rel=0.05)
+    assert session.loaded.meta.name == "eagle-2018" and session.modified()
 
 
-def test_fit_panel_reports_bad_data(server, tmp_path):
+def test_fit_panel_reports_bad_data(server, tmp_path, panel_context):
     preset = presets.load("eagle-2018")
     path = tmp_path / "hover.mcap"
     _flight(path, preset, duration=8.0, excite=False)
-    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: path)
+    panel = FitPanel(_ctx(panel_context, server, preset, path))
     assert panel.start() and panel.wait(30.0)
     assert panel.result is None and "cannot fit" in panel.status.content and "excitation" in panel.error
     assert panel.apply_button.disabled and not panel.apply()
 
 
-def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path):
+def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path, panel_context):
     import tempfile
 
     preset = presets.load("eagle-2018")
     path = tmp_path / "flight.mcap"
     _flight(path, preset, duration=12.0)
-    panel = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: None)
+    panel = FitPanel(_ctx(panel_context, server, preset, None))
     before = set(os.listdir(tempfile.gettempdir()))
     assert panel.fit_bytes("flight.mcap", path.read_bytes())
     assert panel.wait(30.0) and panel.error is None and panel.result.flight.vehicle == "sim-1"
@@ -103,7 +108,7 @@ def test_fit_panel_fits_an_upload_and_deletes_its_copy(server, tmp_path):
     )
 
 
-def test_an_upload_refused_at_once_keeps_its_refusal_on_the_status_line(server, tmp_path):
+def test_an_upload_refused_at_once_keeps_its_refusal_on_the_status_line(server, tmp_path, panel_context):
     # Found reading fit_bytes: it wrote "fitting uploaded ..." after the job had started, so a job
     # that ended at once (here: the app's one worker slot is busy with another panel's fit) could
     # have its "cannot fit" overwritten, and the page said "fitting" for ever. The race needs the
@@ -112,8 +117,8 @@ def test_an_upload_refused_at_once_keeps_its_refusal_on_the_status_line(server, 
     preset = presets.load("eagle-2018")
     path = tmp_path / "flight.mcap"
     _flight(path, preset, duration=12.0)
-    first = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: path)
-    second = build_fit_panel(server.gui, get_preset=lambda: preset, get_recording_path=lambda: None)
+    first = FitPanel(_ctx(panel_context, server, preset, path))
+    second = FitPanel(_ctx(panel_context, server, preset, None))
     assert first.start()
     try:
         assert second.fit_bytes("flight.mcap", path.read_bytes())

@@ -115,13 +115,14 @@ def test_the_fit_command_takes_a_firmware_log(tmp_path, capsys):
 
 
 @pytest.mark.skipif(not FLIGHTS.is_dir(), reason="../shared/flights not present")
-def test_the_fit_tab_takes_an_uploaded_firmware_log(eagle):
+def test_the_fit_tab_takes_an_uploaded_firmware_log(eagle, panel_context):
     viser = pytest.importorskip("viser")
-    from eagle_tuner.app.panels.fit import build_fit_panel
+    from eagle_tuner.app.panels.fit import FitPanel
+    from eagle_tuner.app.session import TuningSession
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        panel = build_fit_panel(server.gui, get_preset=lambda: eagle, get_recording_path=lambda: None)
+        panel = FitPanel(panel_context(server, TuningSession(eagle)))
         assert panel.fit_bytes("eagle3.dat", (FLIGHTS / "eagle3.dat").read_bytes())
         assert panel.wait(60.0) and panel.error is None, panel.error
         assert panel.result.decimated and "note: tau not identifiable" in panel.table.content

@@ -285,6 +285,47 @@ class LinkHub:
         finally:
             self.history.done(name, good)
 
+    def set_model(
+        self, name: str, params: dict, *, source: str, new_id: str, by: str, audit_source: str | None = None
+    ) -> dict:
+        """Send ``set_model`` with `params` (Parameters.as_dict) to `name`; the push history then
+        notes the model change as done `by` (e.g. "tab 3"), the audit log as sent by `audit_source`.
+        `new_id` is the model id this app expects (the vehicle's ack may name another
+        implementation's); returns the ack; raises CommandRejected / Unreachable / ValueError."""
+        self.history.expect_model(name, new_id, by, params)
+        try:
+            ack = self.client.command(
+                name, "set_model", params=params, source=source, timeout=2.0, audit_source=audit_source
+            )
+            got = ack.get("model_id") if isinstance(ack.get("model_id"), str) else new_id
+            if got != new_id:  # another implementation's id: attribute that one to this tab
+                self.history.expect_model(name, got, by, params)
+            self.history.observe_model(name, got, f"set_model: {source}")
+        finally:
+            self.history.model_done(name, new_id)
+        self.refresh_info(name)
+        return {**ack, "model_id": got}
+
+    def pushes(self, name: str) -> list:
+        """The push history of `name` (push_history.HistoryEntry), oldest first."""
+        return self.history.entries(name)
+
+    def models(self, name: str) -> list:
+        """The model updates seen on `name` (push_history.ModelEntry), oldest first."""
+        return self.history.models(name)
+
+    def sent_params(self) -> list[tuple[str, dict]]:
+        """(model id, parameters) of every model update this app sent, newest first."""
+        return self.history.sent_params()
+
+    def note_active(self, name: str, gainset: dict | None) -> None:
+        """The set `name` runs, as a panel saw it first (the push history's first entry)."""
+        self.history.seed(name, gainset)
+
+    def note_model(self, name: str, model_id: str, source: str = "", *, updates: int | None = None) -> None:
+        """The model `name` announces now (from its info): a change becomes a push-history entry."""
+        self.history.observe_model(name, model_id, source, updates=updates)
+
     def start_recording(self, name: str) -> Recording:
         """Record `name`'s telemetry (and its active set first) to a new temporary MCAP file."""
         fd, path = tempfile.mkstemp(prefix=f"eagle-{name}-", suffix=".mcap")

@@ -14,8 +14,8 @@ def extra_panels():
     # lazy: the panels load eagle_tuner.sim (fly -> live -> sim.clock), +0.15 s after app.server's
     # imports (python -X importtime, 2026-12-15); here they load when the first tab is built, after
     # the server is bound, instead of before it (app/server.py imports this package)
-    from .autotune import autotune_panel
-    from .fit import fit_panel
+    from .autotune import AutotunePanel
+    from .fit import FitPanel
     from .fly import FlyPanel
     from .presets import PresetsPanel
     from .review import ReviewPanel
@@ -25,7 +25,7 @@ def extra_panels():
         ("Fly", FlyPanel),
         ("Vehicle", VehiclePanel),
         ("Presets", PresetsPanel),
-        ("Auto-tune", autotune_panel),
-        ("Fit", fit_panel),
+        ("Auto-tune", AutotunePanel),
+        ("Fit", FitPanel),
         ("Review", ReviewPanel),
     ]

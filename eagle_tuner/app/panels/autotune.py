@@ -1,10 +1,11 @@
 """Auto-tune panel: a spec form, Start/Stop, a progress bar, a live best-so-far preview, Apply/Save.
 
-    panel = build_autotune_panel(client.gui, get_preset=tab.current_preset, apply_weights=tab.apply_weights,
-                                 save_preset=tab.save_preset)          # in on_client_connect
-    ...  panel.close()                                                  # in on_client_disconnect
+    panel = AutotunePanel(ctx)   # the tab's PanelContext (panels/context.py), like every panel
+    ...  panel.close()           # when the tab closes
 
-Self-contained: the search (eagle_tuner.autotune.autotune) runs on one daemon thread per panel; its
+It tunes the tab's current preset (`ctx.preset()`); Apply puts the weights on top of the loaded
+preset (`ctx.apply_preset`: Compare and Reset still refer to the file, issue 12 item 7); Save as
+writes into the shared preset store (`ctx.store`). Self-contained: the search (eagle_tuner.autotune.autotune) runs on one daemon thread per panel; its
 progress callback (about 10 per second) moves the progress bar and, at most every 0.3 s, re-simulates
 the best-so-far gains' roll and yaw steps for the preview plot. Stop sets the search's stop flag; the
 best found so far is kept. Callbacks from the browser run on viser's thread pool, so the panel's
@@ -25,25 +26,17 @@ from ...autotune import AutotuneError, AutotuneResult, AxisSpec, Evaluator, Robu
 from .._job import BackgroundJob
 from .context import PanelContext
 
-__all__ = ["AutotunePanel", "build_autotune_panel", "autotune_panel"]
+__all__ = ["AutotunePanel"]
 
 _PREVIEW_EVERY = 0.3  # s between preview re-simulations
 
 
 class AutotunePanel:
-    def __init__(
-        self,
-        gui,
-        *,
-        get_preset: Callable[[], Any],
-        apply_weights: Callable[[object], None],
-        save_preset: Callable[..., object] | None = None,
-        folder: str = "Auto-tune",
-    ):
-        self.gui = gui
-        self._get_preset = get_preset
-        self._apply_weights = apply_weights
-        self._save_preset = save_preset
+    def __init__(self, ctx: PanelContext, *, folder: str = "Auto-tune"):
+        self.ctx = ctx
+        gui = self.gui = ctx.gui
+        self._get_preset: Callable[[], Any] = ctx.preset
+        self._save_preset: Callable[..., object] = ctx.store.save
         self._lock = threading.Lock()
         self._job = BackgroundJob("autotune-panel")
         self._stop = threading.Event()
@@ -81,9 +74,7 @@ class AutotunePanel:
             self.table = gui.add_markdown("")
             self.apply_button = gui.add_button("Apply best weights", disabled=True)
             self.name = gui.add_text("preset name", "autotuned")
-            self.save_button = gui.add_button(
-                "Save as preset", disabled=True, visible=save_preset is not None
-            )
+            self.save_button = gui.add_button("Save as preset", disabled=True)
         self.start_button.on_click(lambda _e: self.start())
         self.stop_button.on_click(lambda _e: self.stop())
         self.apply_button.on_click(lambda _e: self.apply())
@@ -146,13 +137,16 @@ class AutotunePanel:
         r = self.result
         if r is None:
             return False
-        self._apply_weights(r.weights)
+        ctx = self.ctx
+        ctx.apply_preset(
+            ctx.preset().with_value("control.Q", r.weights.Q).with_value("control.R", r.weights.R)
+        )
         self.status.content = f"applied the tuned weights ({'spec met' if r.met else 'spec NOT met'})"
         return True
 
     def save(self):
         r = self.result
-        if r is None or self._save_preset is None:
+        if r is None:
             return None
         try:
             out = self._save_preset(r.to_preset(str(self.name.value).strip() or "autotuned"))
@@ -191,7 +185,7 @@ class AutotunePanel:
                     f"{r.sims} simulations, {r.elapsed_s:.1f} s ({r.reason})"
                 )
                 self.apply_button.disabled = False
-                self.save_button.disabled = self._save_preset is None
+                self.save_button.disabled = False
 
     def _progress(self, p) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
@@ -255,30 +249,3 @@ def _markdown(r) -> str:
         + ")"
     )
     return "\n".join(lines)
-
-
-def build_autotune_panel(
-    gui, *, get_preset, apply_weights, save_preset=None, folder: str = "Auto-tune"
-) -> AutotunePanel:
-    """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
-
-    get_preset() -> core.presets.Preset: the tab's current preset (parameters, weights, u_max).
-    apply_weights(core.design.Weights): put the tuned weights into the tab (redesign, preview).
-    save_preset(Preset) -> path or str, optional: store it (e.g. PresetStore().save); shows the button.
-    """
-    return AutotunePanel(
-        gui, get_preset=get_preset, apply_weights=apply_weights, save_preset=save_preset, folder=folder
-    )
-
-
-def autotune_panel(ctx: PanelContext) -> AutotunePanel:
-    """The page's Auto-tune tab, built from its tab's PanelContext (panels/context.py): the tab's
-    current preset, Apply on top of the loaded preset (Compare and Reset still refer to the file,
-    issue 12 item 7), Save as into the shared preset store."""
-
-    def apply_weights(weights) -> None:
-        ctx.apply_preset(ctx.preset().with_value("control.Q", weights.Q).with_value("control.R", weights.R))
-
-    return AutotunePanel(
-        ctx.gui, get_preset=ctx.preset, apply_weights=apply_weights, save_preset=ctx.store.save
-    )

@@ -10,7 +10,13 @@ the tab's panels share (`TabValues`), which replace looking another panel up by 
 A panel may also define any of these hooks; the tab calls them when they exist:
 ``on_design(design)`` after every accepted design, ``on_ready(error)`` when warm-up ends,
 ``on_link_event(kind, name, data)`` (Zenoh's threads: quick, no network calls),
-``on_presets_changed()`` when any tab saved a preset, ``close()`` when the tab closes.
+``on_presets_changed()`` when any tab saved a preset, ``on_identity(author, group)`` once per page
+load (the browser's remembered author and lab group), ``answer_ids() -> (inputs, marks)`` (the
+controls whose edits the page answers at once, app/frame_cap.py), ``close()`` when the tab closes.
+
+Every panel class is its own builder, ``Panel(ctx)`` (panels/__init__.py lists them). The hub's
+operations a panel may use are listed in docs/architecture.md ("The panel contract"); the Tune
+tab's form (panels/tuning.py) is the one exception, the tab's own view of its session.
 """
 
 from __future__ import annotations

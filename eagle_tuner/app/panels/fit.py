@@ -1,15 +1,16 @@
 """Model-fit panel: fit tau, Gamma_n, Gamma_u (and inertias) to the latest recording; offer the update.
 
-    panel = build_fit_panel(client.gui, get_preset=tab.current_preset,
-                            get_recording_path=app.latest_recording, apply_preset=tab.load_preset)
+    panel = FitPanel(ctx)   # the tab's PanelContext (panels/context.py), like every panel
 
-"Fit latest recording" asks get_recording_path() for an MCAP file of the link's recorder ("Fit an
+"Fit latest recording" takes the newest recording of the tab's Vehicle panel
+(`ctx.values.recording`), an MCAP file of the link's recorder ("Fit an
 .mcap file" takes an upload from the browser instead, at most MAX_UPLOAD_BYTES), fits it in a
 limited worker process (app/_job.py: a file from the browser may be a decompression bomb, and its
 work must not slow the other tabs; eagle_tuner.fit takes a fraction of a second for a minute of
 telemetry, the worker's start about a second), shows its progress, and shows the
 estimates with their 95 % intervals, the held-out prediction figure and the proposed preset update;
-"Apply proposed update" hands the updated Preset to apply_preset. Bad data (too short, no
+"Apply proposed update" puts the updated Preset on top of the loaded one (`ctx.apply_preset`, as
+auto-tune's Apply: Compare and Reset still refer to the file). Bad data (too short, no
 excitation, gaps in seq, NaN) shows the FitError's one line and changes nothing.
 """
 
@@ -27,7 +28,7 @@ from .._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
 from ..text import clean
 from .context import PanelContext
 
-__all__ = ["FitPanel", "build_fit_panel", "fit_panel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
+__all__ = ["FitPanel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
 
 #: Largest MCAP accepted from the browser: an hour of 238 Hz telemetry records to about 200 MB
 #: uncompressed, far less with zstd; viser holds an upload in memory until it is complete.
@@ -50,19 +51,12 @@ def _fit_file(path: str, preset, vehicle):
 
 
 class FitPanel:
-    def __init__(
-        self,
-        gui,
-        *,
-        get_preset: Callable[[], object],
-        get_recording_path: Callable[[], object],
-        apply_preset: Callable[[Any], object] | None = None,
-        folder: str = "Model fit",
-    ):
-        self.gui = gui
-        self._get_preset = get_preset
-        self._get_path = get_recording_path
-        self._apply = apply_preset
+    def __init__(self, ctx: PanelContext, *, folder: str = "Model fit"):
+        self.ctx = ctx
+        gui = self.gui = ctx.gui
+        self._get_preset: Callable[[], object] = ctx.preset
+        self._get_path: Callable[[], object] = ctx.values.recording.get
+        self._apply: Callable[[Any], object] = ctx.apply_preset
         self._lock = threading.Lock()
         self._job = BackgroundJob("fit-panel")
         self._cancel = threading.Event()  # set when the tab closes: its worker is killed
@@ -86,9 +80,7 @@ class FitPanel:
             self.image = gui.add_image(
                 np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png"
             )
-            self.apply_button = gui.add_button(
-                "Apply proposed update", disabled=True, visible=apply_preset is not None
-            )
+            self.apply_button = gui.add_button("Apply proposed update", disabled=True)
         self.fit_button.on_click(lambda _e: self.start())
         self.upload.on_upload(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
         self.apply_button.on_click(lambda _e: self.apply())
@@ -138,7 +130,7 @@ class FitPanel:
         self.wait(10.0)
 
     def apply(self) -> bool:
-        if self.proposal is None or self._apply is None or not self.proposal.changes:
+        if self.proposal is None or not self.proposal.changes:
             return False
         self._apply(self.proposal.preset)
         self.status.content = "applied: " + ", ".join(
@@ -212,32 +204,3 @@ def _markdown(r, prop) -> str:
     for note in getattr(r, "notes", ()):
         lines.append(f"\nnote: {note}")
     return "\n".join(lines)
-
-
-def build_fit_panel(
-    gui, *, get_preset, get_recording_path, apply_preset=None, folder: str = "Model fit"
-) -> FitPanel:
-    """Build the panel into `gui` (a viser GuiApi: client.gui or server.gui); see the module doc.
-
-    get_preset() -> core.presets.Preset: the tab's current preset (the fit's starting parameters).
-    get_recording_path() -> str | Path | None: the latest MCAP recording (None: nothing recorded yet).
-    apply_preset(Preset), optional: load the proposed preset into the tab (shows the Apply button).
-    """
-    return FitPanel(
-        gui,
-        get_preset=get_preset,
-        get_recording_path=get_recording_path,
-        apply_preset=apply_preset,
-        folder=folder,
-    )
-
-
-def fit_panel(ctx: PanelContext) -> FitPanel:
-    """The page's Fit tab, built from its tab's PanelContext (panels/context.py): the newest
-    recording of the tab's Vehicle panel, Apply on top of the loaded preset (as auto-tune's)."""
-    return FitPanel(
-        ctx.gui,
-        get_preset=ctx.preset,
-        get_recording_path=ctx.values.recording.get,
-        apply_preset=ctx.apply_preset,
-    )

@@ -167,9 +167,9 @@ class VehiclePanel:
         if hub is None:
             self.link_state.content = f"⚠️ link unavailable: {error or 'not started'}"
         else:
-            ep = getattr(hub, "sim_endpoint", None)
+            ep = hub.sim_endpoint
             where = f"; embedded vehicle sim-1 listens on `{ep}`" if ep else ""
-            if ep and getattr(hub, "sim_default_busy", False):
+            if ep and hub.sim_default_busy:
                 where += " (the CLI's default tcp/127.0.0.1:7447 was busy: give the CLI `--connect` it)"
             self.link_state.content = f"link up{where}"
         self._refresh_choices()
@@ -222,7 +222,7 @@ class VehiclePanel:
             + (f"\n\n**{st.identity_note}**" if st.identity_note else "")  # spoofing (link/identity.py)
         )
         if active is not None:
-            self.hub.history.seed(name, active)  # the set a vehicle runs when first seen
+            self.hub.note_active(name, active)  # the set a vehicle runs when first seen
 
     def _missed_text(self, tm) -> str:
         """The vehicle's missed control deadlines (telemetry extension): total and recent growth."""

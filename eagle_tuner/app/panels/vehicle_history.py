@@ -64,8 +64,8 @@ class HistorySection:
         hub = self.panel.hub
         if hub is None or name is None:
             return
-        entries = hub.history.entries(name)
-        models = hub.history.models(name)
+        entries = hub.pushes(name)
+        models = hub.models(name)
         active = hub.active_gains(name, refresh=False)
         aid = active.get("id") if active else None
         shown = (
@@ -89,7 +89,7 @@ class HistorySection:
         name = panel.need_vehicle()
         if name is None:
             return
-        entries = panel.hub.history.entries(name)
+        entries = panel.hub.pushes(name)
         pick = next((e for i, e in enumerate(entries, 1) if self._key(e, i) == self.choice.value), None)
         if pick is None:
             panel.notify("Choose a set first", "pick an earlier set in the history's list", "yellow")

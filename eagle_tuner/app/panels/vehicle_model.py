@@ -67,13 +67,13 @@ class ModelSection:
     def _observe(self, name: str, info) -> None:
         v = mc_mod.announced(info) if info is not None else None
         if v is not None:
-            self.panel.hub.history.observe_model(name, v.id, v.source, updates=v.updates)
+            self.panel.hub.note_model(name, v.id, v.source, updates=v.updates)
 
     def candidates(self) -> list[tuple[str, Parameters]]:
         """(label, Parameters) whose model the vehicle's may be: what this app sent with set_model,
         this tab's parameters and loaded preset, the app's start preset, the store's presets."""
         out: list[tuple[str, Parameters]] = []
-        for _, params in self.panel.hub.history.sent_params():
+        for _, params in self.panel.hub.sent_params():
             try:
                 out.append(
                     ("the parameters this app sent with its last model update", Parameters.from_dict(params))
@@ -275,21 +275,15 @@ class ModelSection:
                 "red",
             )
             return
-        sent = params.as_dict()
-        hub.history.expect_model(name, new_id, by, sent)
         try:
-            ack = hub.client.command(
+            ack = hub.set_model(
                 name,
-                "set_model",
-                params=sent,
+                params.as_dict(),
                 source=source,
-                timeout=2.0,
+                new_id=new_id,
+                by=by,
                 audit_source=self.panel.audit_source(),
             )
-            got = ack.get("model_id") if isinstance(ack.get("model_id"), str) else new_id
-            if got != new_id:  # another implementation's id: attribute that one to this tab
-                hub.history.expect_model(name, got, by, sent)
-            hub.history.observe_model(name, got, f"set_model: {source}")
         except CommandRejected as e:
             log.warning("%s: model update by %s refused: %s: %s", name, by, e.code, e.reason)
             self.panel.notify(f"{name}: model update refused", f"{e.code}: {e.reason}", "red")
@@ -298,9 +292,7 @@ class ModelSection:
             log.warning("%s: model update by %s failed: %s", name, by, e)
             self.panel.notify(f"{name}: model update failed", str(e), "red")
             return
-        finally:
-            hub.history.model_done(name, new_id)
-        hub.refresh_info(name)
+        got = ack["model_id"]
         log.warning(
             "%s: model updated by %s (%s): %s -> %s", name, by, source, ack.get("previous_model_id"), got
         )
