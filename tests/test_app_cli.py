@@ -64,6 +64,7 @@ def test_the_default_command_serves_the_page_on_loopback_and_stops_on_ctrl_c():
         (["app", "--zenoh-config", "no/such/tuner.json5"], "zenoh-config"),
         (["app", "--frame-cap", "fast"], "frame cap 'fast'"),
         (["app", "--frame-cap", "0"], "1..240"),
+        (["app", "--port", "0", "--drafts", "/"], "--drafts /: a folder; expected a file or 'off'"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(args, needle):

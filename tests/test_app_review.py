@@ -235,7 +235,7 @@ def test_a_real_eagle_log_replays_by_flight(page_tab):
     )  # IMU-not-ready records
     # Pick the second flight: the timeline spans it; the motor chart is shown (the log has them).
     field_input(page, _uuid(rv.flights)).click()
-    page.get_by_role("option", name=rv._flight_names[2]).click()
+    page.get_by_role("option", name=rv.flights.options[2]).click()
     wait_for(lambda: rv.flight == 1, 10.0)
     a, b = rv.track.span(1)
     assert rv.slider.min == pytest.approx(a, abs=0.01) and rv.slider.max == pytest.approx(b, abs=0.01)
@@ -266,15 +266,13 @@ def test_live_review_scrubs_back_and_jumps_to_live(app, page_tab):
         timeout=10_000
     )
     # It grows: the timeline's end moves on, and the cursor with it.
-    with rv._lock:  # the slider's range is set under the panel's lock, after the track
-        end0 = rv.slider.max
+    end0 = rv.slider.max
     wait_for(lambda: rv.slider.max > end0 + 1.0 and rv.cursor > end0 + 1.0, 15.0)
     # Scrub back during the flight: the cursor stays there while the recording grows.
     back = round(end0, 2)
     type_value(page, _uuid(rv.slider), f"{back:.2f}")
     page.get_by_text("scrubbed back", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
-    with rv._lock:
-        end1 = rv.slider.max
+    end1 = rv.slider.max
     wait_for(lambda: rv.slider.max > end1 + 1.0, 15.0)
     assert rv.cursor == pytest.approx(back, abs=0.01)
     page.get_by_text(f"t = {back:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)

@@ -198,7 +198,7 @@ def test_an_upload_declaring_more_than_the_limit_is_dropped_with_a_notice(app):
         )
         assert "huge.mcap" in note["props"]["body"] and "at most 64 MiB" in note["props"]["body"]
         time.sleep(0.5)
-        assert fit.status.content == status and not fit._job.running  # nothing was fitted
+        assert fit.status.content == status and not fit.busy  # nothing was fitted
     finally:
         sock.close()
 
@@ -209,8 +209,8 @@ def test_closing_the_tab_ends_its_upload_worker(app):
     sock = _tab(app)
     fit = sock.tab.panels["Fit"]
     _upload(sock, element_id(fit.upload), "bomb.mcap", bomb_mcap())
-    wait_for(lambda: fit._job.running and multiprocessing.active_children(), 20.0)
+    wait_for(lambda: fit.busy and multiprocessing.active_children(), 20.0)
     sock.close()
-    wait_for(lambda: not fit._job.running, 20.0)
+    wait_for(lambda: not fit.busy, 20.0)
     wait_for(lambda: not multiprocessing.active_children(), 10.0)
     assert "cancelled" in fit.status.content

@@ -122,6 +122,11 @@ class FitPanel:
             return False
         return True
 
+    @property
+    def busy(self) -> bool:
+        """Whether a fit (its worker process) is running for this panel."""
+        return self._job.running
+
     def wait(self, timeout: float | None = None) -> bool:
         return self._job.wait(timeout)
 
