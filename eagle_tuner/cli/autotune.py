@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ..core.params import INERTIA_RANGE_XY
 from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
@@ -34,7 +35,7 @@ def register(sub) -> None:
         "--robust",
         type=int,
         metavar="N",
-        help="worst case over N plants with I_xx, I_yy in 0.032-0.034 kg m^2",
+        help="worst case over N plants with I_xx, I_yy in {:g}-{:g} kg m^2".format(*INERTIA_RANGE_XY),
     )
     p.add_argument(
         "--method",

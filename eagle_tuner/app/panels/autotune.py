@@ -23,6 +23,7 @@ import numpy as np
 import viser.uplot as uplot
 
 from ...autotune import AutotuneError, AutotuneResult, AxisSpec, Evaluator, Robustness, Spec, autotune
+from ...core.params import INERTIA_RANGE_XY
 from .._job import BackgroundJob
 from .context import PanelContext
 
@@ -53,7 +54,9 @@ class AutotunePanel:
             self.overshoot = gui.add_number("overshoot (%)", 5.0, min=0.1, max=100.0, step=0.1)
             self.peak_u = gui.add_number("peak input (x u_max)", 1.0, min=0.05, max=5.0, step=0.05)
             self.step = gui.add_number("step (deg)", 10.0, min=0.5, max=45.0, step=0.5)
-            self.robust = gui.add_checkbox("robust (Ixx, Iyy 0.032-0.034)", False)
+            self.robust = gui.add_checkbox(
+                "robust (Ixx, Iyy {:g}-{:g} kg m^2)".format(*INERTIA_RANGE_XY), False
+            )
             self.samples = gui.add_number("robust plants", 8, min=2, max=64, step=1)
             self.method = gui.add_dropdown("optimiser", ("cmaes", "nelder-mead", "ga"), initial_value="cmaes")
             self.max_time = gui.add_number("time budget (s)", 10.0, min=0.5, max=300.0, step=0.5)
