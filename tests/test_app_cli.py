@@ -74,3 +74,32 @@ def test_bad_arguments_are_one_line_and_exit_2(args, needle):
     assert r.returncode == 2, (args, r.stderr)
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_drafts_file_named_by_mistake_is_refused_and_left_alone(tmp_path):
+    # `--drafts` given a file that is not a drafts file (a preset, a log): refused before the app
+    # starts, the file untouched (the app's own unreadable drafts file is moved aside instead).
+    wrong = tmp_path / "eagle-2018.toml"
+    wrong.write_text("[meta]\nname = 'mine'\n", encoding="utf-8")
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "eagle_tuner",
+            "app",
+            "--port",
+            "0",
+            "--no-sim-vehicle",
+            "--drafts",
+            str(wrong),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert r.returncode == 2 and "not a drafts file" in r.stderr and "eagle_tuner.drafts/1" in r.stderr, (
+        r.stderr
+    )
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert wrong.read_text(encoding="utf-8") == "[meta]\nname = 'mine'\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eagle-2018.toml"]

@@ -39,6 +39,7 @@ __all__ = [
     "Draft",
     "DraftStore",
     "default_path",
+    "check_file",
     "store_for",
     "close_store",
     "install_identity",
@@ -74,6 +75,24 @@ def default_path(port: int) -> Path:
         base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
         root = Path(base) / "eagle_tuner" / "drafts"
     return root / f"app-{int(port)}.json"
+
+
+def check_file(path: str | os.PathLike) -> None:
+    """ValueError unless `path` is absent or a drafts file (its ``format``): a file the user named
+    by mistake (a preset, a log) is refused before the app starts, never moved aside."""
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{p}: a folder; expected a file or 'off'")
+    if not p.exists():
+        return
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise ValueError(
+            f"{p}: not a drafts file ({e}); expected format {FORMAT!r}, another file or 'off'"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ValueError(f"{p}: not a drafts file; expected format {FORMAT!r}, another file or 'off'")
 
 
 class DraftStore:

@@ -227,17 +227,16 @@ def run(args: argparse.Namespace) -> int:
     _refuse_busy_port(args.host, args.port)
     if args.drafts == "off" or (args.drafts is None and not args.port):
         drafts_file = None
-    elif args.drafts is not None:
-        if os.path.isdir(args.drafts):
-            raise ArgumentError(
-                f"eagle-tuner app: error: --drafts {args.drafts}: a folder; expected a file or 'off'"
-            )
-        drafts_file = args.drafts
     else:
         # lazy: app.drafts loads viser (~0.16 s); --help imports every cli module
-        from ..app.drafts import default_path
+        from ..app.drafts import check_file, default_path
 
-        drafts_file = str(default_path(args.port))
+        if args.drafts is not None:
+            try:
+                check_file(args.drafts)  # a file named by mistake is refused, not moved aside
+            except ValueError as e:
+                raise ArgumentError(f"eagle-tuner app: error: --drafts {e}") from None
+        drafts_file = args.drafts if args.drafts is not None else str(default_path(args.port))
     try:
         handle = start_app(
             preset,
