@@ -34,7 +34,33 @@ _SCALARS = {"control": ("fs",), "observer": ("form",)}
 
 
 def parse_key(key: Any, value: Any = None) -> tuple[str, str, int | None]:
-    """(section, name, index or None) of a key; ParameterError naming the key if it is not one."""
+    """(section, name, index or None) of a key; ParameterError naming the key if it is not one.
+
+    Parameters
+    ----------
+    key : str
+        A key path, e.g. ``"motor.tau"``, ``"control.fs"``, ``"control.Q[0]"`` or
+        ``"observer.form"``; surrounding whitespace is ignored. Anything else (not a string
+        included) is refused.
+    value : object, optional
+        The value meant for the key; only echoed in the error, so a refused ``--set KEY=VALUE``
+        names both.
+
+    Returns
+    -------
+    tuple of (str, str, int or None)
+        The section (``"airframe"``, ``"propeller"``, ``"motor"``, ``"control"`` or
+        ``"observer"``), the field name and the vector index: ``("control", "Q", 0)`` for
+        ``"control.Q[0]"``, ``("motor", "tau", None)`` for ``"motor.tau"``.
+
+    Raises
+    ------
+    ParameterError
+        (field, value, expected) if the key is not ``section.name`` or ``section.name[i]``, the
+        section is unknown, a control/observer name is unknown, a scalar or physical field has
+        an index, or the index is outside the vector (0..8 for ``control.Q``). Physical field
+        names (``motor.tau``) are checked by `get_value` / `with_value`, not here.
+    """
     m = _KEY.match(key.strip()) if isinstance(key, str) else None
     if not m:
         raise ParameterError(str(key), value, "a key SECTION.NAME or SECTION.NAME[i], e.g. control.Q[0]")
@@ -67,7 +93,33 @@ def _vectors(preset: Preset, section: str) -> dict[str, Any]:
 
 
 def get_value(preset: Preset, key: str) -> Any:
-    """The value at `key`: a float, a string (observer.form) or, for a whole vector, a float array."""
+    """The value at `key`: a float, a string (observer.form) or, for a whole vector, a float array.
+
+    Parameters
+    ----------
+    preset : Preset
+        The preset to read (core/presets.py); not changed.
+    key : str
+        A key path as for `parse_key`: ``"motor.tau"``, ``"airframe.mass"``, ``"control.Q[0]"``,
+        ``"control.u_max"``, ``"observer.form"``.
+
+    Returns
+    -------
+    float, int, str, numpy.ndarray or None
+        A physical field as a float in its SI unit (``"motor.tau"``: 0.035 s, ``"airframe.mass"``
+        in kg), or None for a modelled inertia (``"propeller.inertia"``, ``"motor.rotor_inertia"``
+        left to the thin-rod / thin-ring model) and the int ``airframe.motors``; ``control.fs``
+        in Hz; one vector entry as a float (``"control.Q[0]"``); a whole vector as a new float
+        array (``"control.Q"``: (9,), ``"control.u_max"``: (3,) fractions of full throttle;
+        ``"observer.sensor"``: (6,) variances in rad^2 and (rad/s)^2); ``observer.form`` as
+        ``"predictor"`` or ``"current"``.
+
+    Raises
+    ------
+    ParameterError
+        (field, value, expected) if `key` is not a key path (`parse_key`) or names no field of
+        its physical section.
+    """
     section, name, i = parse_key(key)
     if section in PHYSICAL_SECTIONS:
         sub = getattr(preset.params, section)
@@ -83,7 +135,37 @@ def get_value(preset: Preset, key: str) -> Any:
 
 
 def with_value(preset: Preset, key: str, value: Any) -> Preset:
-    """The preset with one key changed; validated by the core (ParameterError / DesignError)."""
+    """The preset with one key changed; validated by the core (ParameterError / DesignError).
+
+    Parameters
+    ----------
+    preset : Preset
+        The preset to start from; not changed.
+    key : str
+        A key path as for `parse_key`: ``"motor.tau"``, ``"control.fs"``, ``"control.Q[0]"``,
+        ``"control.R"`` (a whole vector), ``"observer.form"``.
+    value : object
+        The new value in the field's unit: SI for the physical sections (``motor.tau`` in s,
+        ``airframe.mass`` in kg), Hz for ``control.fs``, fractions of full throttle for
+        ``control.u_max``; a number for one vector entry; for a whole vector either one number
+        (every entry) or a sequence of its length (``control.Q``: 9, ``control.R``: 3);
+        ``"predictor"`` or ``"current"`` for ``observer.form``.
+
+    Returns
+    -------
+    Preset
+        A copy with the one value changed and the section rebuilt (and so validated); the
+        metadata is kept.
+
+    Raises
+    ------
+    ParameterError
+        (field, value, expected) if `key` is not a key path, a physical field is unknown or out
+        of its range, or a vector value is not a number or has the wrong length.
+    DesignError
+        (field, value, expected) if the control or observer section refuses the value (e.g.
+        ``control.fs`` outside [1, 10000] Hz, a negative weight, an unknown ``observer.form``).
+    """
     section, name, i = parse_key(key, value)
     if section in PHYSICAL_SECTIONS:
         return dataclasses.replace(preset, params=preset.params.replace(key, value))

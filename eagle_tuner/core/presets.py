@@ -127,7 +127,26 @@ def _check_values(data: dict, path) -> None:
 
 
 def check_name(kind: str, value: Any) -> str:
-    """A preset or group name: 1-64 of [A-Za-z0-9_.-], not starting with a dot (cannot leave the folder)."""
+    """A preset or group name: 1-64 of [A-Za-z0-9_.-], not starting with a dot (cannot leave the folder).
+
+    Parameters
+    ----------
+    kind : str
+        ``"name"`` or ``"group"``: which meta field is checked, for the error (``meta.name``).
+    value : object
+        The proposed name, e.g. ``"eagle-2018"`` or ``"eagle"``.
+
+    Returns
+    -------
+    str
+        `value` unchanged when acceptable (so it can be used inline).
+
+    Raises
+    ------
+    PresetError
+        (field, value, expected) if `value` is not a string, has characters outside
+        A-Z a-z 0-9 _ . -, starts with another character, is longer than 64 or contains ``..``.
+    """
     if not isinstance(value, str) or not _NAME.match(value) or ".." in value:
         raise PresetError(
             None,
@@ -140,6 +159,8 @@ def check_name(kind: str, value: Any) -> str:
 
 @dataclass(frozen=True)
 class PresetMeta:
+    """The ``[meta]`` section: name and group (`check_name`), author, description, created (ISO 8601 UTC)."""
+
     name: str = "untitled"
     group: str = "default"
     author: str = ""
@@ -164,21 +185,110 @@ class Preset:
     observer: ObserverSpec = field(default_factory=ObserverSpec)
 
     def design(self) -> Design:
+        """The LQR and observer design of this preset (`core.design.design`).
+
+        Returns
+        -------
+        Design
+            Ad, Bd, Cd at Ts = 1/fs, the gain K (3, 9), the observer gain L (9, 6) and the poles,
+            from this preset's parameters, control spec and observer spec.
+
+        Raises
+        ------
+        DesignError
+            (field, value, expected) if the design cannot be made: no stabilising DARE
+            solution, not controllable or observable, or an unstable loop (`core.design.design`).
+        """
         return design(self.params, self.control, self.observer)
 
     def with_meta(self, **changes: Any) -> Preset:
+        """A copy with some metadata fields changed (``name="mine"``, ``group="lab"``).
+
+        Parameters
+        ----------
+        **changes : str
+            New values of `PresetMeta` fields: name, group, author, description, created.
+
+        Returns
+        -------
+        Preset
+            The copy; parameters, control and observer are shared (they are frozen).
+
+        Raises
+        ------
+        PresetError
+            (field, value, expected) if a name or group fails `check_name` or a field is not a
+            string.
+        TypeError
+            If a keyword is not a field of `PresetMeta`.
+        """
         return dataclasses.replace(self, meta=dataclasses.replace(self.meta, **changes))
 
     def get(self, key: str) -> Any:
-        """The value at a key path (``motor.tau``, ``control.Q[0]``; core/keypath.py)."""
+        """The value at a key path (``motor.tau``, ``control.Q[0]``; core/keypath.py).
+
+        Parameters
+        ----------
+        key : str
+            A key path: ``"motor.tau"``, ``"airframe.mass"``, ``"control.fs"``,
+            ``"control.Q[0]"``, ``"control.u_max"``, ``"observer.form"``.
+
+        Returns
+        -------
+        float, int, str, numpy.ndarray or None
+            As `core.keypath.get_value`: a physical field in SI units (``"motor.tau"``: 0.035 s),
+            None for a modelled inertia, ``control.fs`` in Hz, one vector entry as a float, a
+            whole vector as a new float array, ``observer.form`` as a string.
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) if `key` is not a key path of a preset.
+        """
         return keypath.get_value(self, key)
 
     def with_value(self, key: str, value: Any) -> Preset:
-        """A copy with one key path changed, validated (ParameterError / DesignError; core/keypath.py)."""
+        """A copy with one key path changed, validated (ParameterError / DesignError; core/keypath.py).
+
+        Parameters
+        ----------
+        key : str
+            A key path: ``"motor.tau"``, ``"control.fs"``, ``"control.Q[0]"``, ``"control.R"``
+            (a whole vector), ``"observer.form"``.
+        value : object
+            The new value in the field's unit (``motor.tau`` in s, ``control.fs`` in Hz,
+            ``control.u_max`` in fractions of full throttle); for a whole vector one number or a
+            sequence of its length.
+
+        Returns
+        -------
+        Preset
+            The copy (this preset is unchanged), metadata kept.
+
+        Raises
+        ------
+        ParameterError
+            (field, value, expected) if `key` is not a key path or a physical value is refused.
+        DesignError
+            (field, value, expected) if the control or observer section refuses the value.
+        """
         return keypath.with_value(self, key, value)
 
     def same_meaning(self, other: Preset) -> bool:
-        """Equal parameters, weights and observer (numbers compared exactly) and metadata."""
+        """Equal parameters, weights and observer (numbers compared exactly) and metadata.
+
+        Parameters
+        ----------
+        other : Preset
+            The preset to compare with (e.g. one loaded back from the file this one was saved to).
+
+        Returns
+        -------
+        bool
+            True if both would be written as the same file by `dumps`: every number equal
+            (no tolerance), the same modelled inertias and the same metadata. (``==`` on presets
+            raises ValueError: their numpy arrays compare element-wise.)
+        """
         return _as_data(self) == _as_data(other)
 
 
@@ -252,7 +362,28 @@ def _from_data(data: dict, path=None) -> Preset:
 
 
 def loads(text: str, *, path=None) -> Preset:
-    """Parse preset TOML text; `path` only names the source in errors."""
+    """Parse preset TOML text; `path` only names the source in errors.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text (module doc: sections, SI units, ``"thin-rod"`` / ``"thin-ring"``),
+        at most `MAX_FILE_BYTES` characters; missing sections and keys take the defaults.
+    path : str or os.PathLike, optional
+        The file the text came from, named in the errors; never opened.
+
+    Returns
+    -------
+    Preset
+        The preset, validated by `core.params` and `core.design`'s specs.
+
+    Raises
+    ------
+    PresetError
+        (file, field, value, expected) for text that is too long, not TOML, beyond the bounds of
+        the module doc, has an unknown section or key, or a value the core refuses. Never
+        anything else.
+    """
     if len(text) > MAX_FILE_BYTES:
         raise PresetError(
             path, "file", f"<{len(text)} characters>", f"a preset of at most {MAX_FILE_BYTES} bytes"
@@ -346,7 +477,21 @@ _UNITS = {
 
 
 def dumps(p: Preset) -> str:
-    """The preset as TOML text, with units as comments."""
+    """The preset as TOML text, with units as comments.
+
+    Parameters
+    ----------
+    p : Preset
+        The preset to write.
+
+    Returns
+    -------
+    str
+        TOML with the sections ``[meta]``, ``[airframe]``, ``[propeller]``, ``[motor]``,
+        ``[control]`` and ``[observer]``, each value followed by its unit (``tau = 0.035  # s``);
+        floats in their shortest round-trip form, so ``loads(dumps(p))`` has the same meaning
+        as `p` (`Preset.same_meaning`).
+    """
     lines = []
     for sec, values in _as_data(p).items():
         lines.append(f"[{sec}]")
@@ -361,12 +506,25 @@ def dumps(p: Preset) -> str:
 
 
 def builtin_root() -> Path:
-    """The shipped presets: the repository's presets/ in a checkout, the packaged copy when installed."""
+    """The shipped presets: the repository's presets/ in a checkout, the packaged copy when installed.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder holding ``<group>/<name>.toml`` (e.g. ``eagle/eagle-2018.toml``); read only.
+    """
     return presets_dir()
 
 
 def user_root() -> Path:
-    """Where presets are saved: $EAGLE_TUNER_PRESETS, else ~/.local/share/eagle_tuner/presets."""
+    """Where presets are saved: $EAGLE_TUNER_PRESETS, else ~/.local/share/eagle_tuner/presets.
+
+    Returns
+    -------
+    pathlib.Path
+        $EAGLE_TUNER_PRESETS if set, else ``$XDG_DATA_HOME/eagle_tuner/presets`` (XDG_DATA_HOME
+        defaulting to ~/.local/share). Not created here: `PresetStore.save` creates it.
+    """
     env = os.environ.get("EAGLE_TUNER_PRESETS")
     if env:
         return Path(env)
@@ -376,6 +534,8 @@ def user_root() -> Path:
 
 @dataclass(frozen=True)
 class PresetEntry:
+    """One preset file found by a `PresetStore`: its group and name, its path, and if it is shipped."""
+
     group: str
     name: str
     path: Path
@@ -383,13 +543,29 @@ class PresetEntry:
 
 
 class PresetStore:
-    """Presets found under a writable root (saved ones) and read-only roots (shipped ones)."""
+    """Presets found under a writable root (saved ones) and read-only roots (shipped ones).
+
+    Parameters
+    ----------
+    root : pathlib.Path or str, optional
+        The writable folder, ``<root>/<group>/<name>.toml``; `user_root` if None.
+    readonly : tuple of pathlib.Path or str, optional
+        Folders of shipped presets, searched after `root`; ``(builtin_root(),)`` if None.
+    """
 
     def __init__(self, root: Path | str | None = None, readonly: tuple[Path | str, ...] | None = None):
         self.root = Path(root) if root is not None else user_root()
         self.readonly = tuple(Path(r) for r in (readonly if readonly is not None else (builtin_root(),)))
 
     def entries(self) -> list[PresetEntry]:
+        """Every preset of the store, one entry per group/name.
+
+        Returns
+        -------
+        list of PresetEntry
+            Sorted by group, then name. A saved preset hides a shipped one of the same
+            group/name (`root` is searched first); folders that do not exist are skipped.
+        """
         seen: dict[tuple[str, str], PresetEntry] = {}
         for root, builtin in [(self.root, False)] + [(r, True) for r in self.readonly]:
             if not root.is_dir():
@@ -400,7 +576,26 @@ class PresetStore:
         return sorted(seen.values(), key=lambda e: (e.group, e.name))
 
     def find(self, ref: str) -> Path:
-        """A preset by "name", "group/name" or a path to a .toml file."""
+        """A preset by "name", "group/name" or a path to a .toml file.
+
+        Parameters
+        ----------
+        ref : str
+            ``"eagle-2018"`` (unique across groups), ``"eagle/eagle-2018"``, or a path ending in
+            ``.toml`` (or containing a path separator and existing).
+
+        Returns
+        -------
+        pathlib.Path
+            The file (not read here).
+
+        Raises
+        ------
+        PresetError
+            (field, value, expected) if `ref` is empty or not a string, a given path is not a
+            file, no preset has that name (the known ones are listed), or a bare name is in
+            several groups.
+        """
         if not isinstance(ref, str) or not ref:
             raise PresetError(None, "preset", ref, "a preset name, group/name or a path to a .toml file")
         p = Path(ref)
@@ -428,6 +623,25 @@ class PresetStore:
         return any(real.is_relative_to(r.resolve()) for r in (self.root, *self.readonly) if r.is_dir())
 
     def load(self, ref: str) -> Preset:
+        """Find (`find`) and read a preset, bounded to `MAX_FILE_BYTES`.
+
+        Parameters
+        ----------
+        ref : str
+            ``"eagle-2018"``, ``"eagle/eagle-2018"`` or a path to a .toml file.
+
+        Returns
+        -------
+        Preset
+            The preset, validated (`loads`).
+
+        Raises
+        ------
+        PresetError
+            (file, field, value, expected) if `ref` finds no preset, a preset found by name is a
+            symlink out of the store's folders, the file is over `MAX_FILE_BYTES`, unreadable or
+            not UTF-8, or its content is refused (`loads`).
+        """
         path = self.find(ref)
         explicit = ref.endswith(".toml") or os.sep in ref and Path(ref).exists()
         if not explicit and not self._inside_a_root(path):
@@ -451,7 +665,29 @@ class PresetStore:
         return loads(text, path=path)
 
     def save(self, preset: Preset, *, overwrite: bool = False) -> Path:
-        """Write `preset` to root/<group>/<name>.toml atomically; refuses to overwrite unless asked."""
+        """Write `preset` to root/<group>/<name>.toml atomically; refuses to overwrite unless asked.
+
+        Parameters
+        ----------
+        preset : Preset
+            The preset; its ``meta.group`` and ``meta.name`` give the file. An empty
+            ``meta.created`` is set to now (UTC, ISO 8601, e.g. ``2026-12-15T14:56:54Z``).
+        overwrite : bool, optional
+            Replace an existing file of that group/name (default False: refuse).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written (temporary file in the same folder, fsync, then rename).
+
+        Raises
+        ------
+        PresetError
+            (file, field, value, expected) if the name or group fails `check_name`, the group
+            folder resolves outside `root` (a symlink), or the file exists and not `overwrite`.
+        OSError
+            If the folder cannot be created or written; no partial file is left.
+        """
         group, name = check_name("group", preset.meta.group), check_name("name", preset.meta.name)
         folder = self.root / group
         target = folder / f"{name}.toml"
@@ -480,17 +716,79 @@ class PresetStore:
 
 
 def default_store() -> PresetStore:
+    """The store `load`, `save` and `list_presets` use when given none.
+
+    Returns
+    -------
+    PresetStore
+        Saved presets under `user_root` (read at each call, so $EAGLE_TUNER_PRESETS set later
+        counts), then the shipped ones under `builtin_root`.
+    """
     return PresetStore()
 
 
 def load(ref: str, store: PresetStore | None = None) -> Preset:
-    """Load a preset by name ("eagle-2018"), "group/name" or path."""
+    """Load a preset by name ("eagle-2018"), "group/name" or path.
+
+    Parameters
+    ----------
+    ref : str
+        ``"eagle-2018"``, ``"eagle/eagle-2018"`` or a path to a .toml file.
+    store : PresetStore, optional
+        Where names are looked up; `default_store` if None.
+
+    Returns
+    -------
+    Preset
+        The preset, validated (`PresetStore.load`).
+
+    Raises
+    ------
+    PresetError
+        (file, field, value, expected) if no such preset is found or the file is refused.
+    """
     return (store or default_store()).load(ref)
 
 
 def save(preset: Preset, store: PresetStore | None = None, *, overwrite: bool = False) -> Path:
+    """Save a preset as ``<group>/<name>.toml`` in a store (`PresetStore.save`).
+
+    Parameters
+    ----------
+    preset : Preset
+        The preset; ``meta.group`` and ``meta.name`` give the file.
+    store : PresetStore, optional
+        Where to write; `default_store` (under `user_root`) if None.
+    overwrite : bool, optional
+        Replace an existing file of that group/name (default False: refuse).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Raises
+    ------
+    PresetError
+        (file, field, value, expected) on a bad name or group, or an existing file without
+        `overwrite`.
+    OSError
+        If the folder cannot be created or written.
+    """
     return (store or default_store()).save(preset, overwrite=overwrite)
 
 
 def list_presets(store: PresetStore | None = None) -> list[PresetEntry]:
+    """The presets of a store (`PresetStore.entries`).
+
+    Parameters
+    ----------
+    store : PresetStore, optional
+        The store to list; `default_store` if None.
+
+    Returns
+    -------
+    list of PresetEntry
+        Sorted by group, then name; a saved preset hides a shipped one of the same group/name.
+    """
     return (store or default_store()).entries()
