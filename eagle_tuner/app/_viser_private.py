@@ -109,11 +109,11 @@ def start_server(
         return real_serve(handler, *args, process_request=process_request, **kwargs)
 
     with _SERVE_LOCK:
-        ws_server.serve = serve  # type: ignore[assignment,misc]
+        ws_server.serve = serve  # type: ignore[assignment,misc]  # the patch: websockets' serve is a class, ours a function
         try:
             server = viser.ViserServer(host=host, port=port, label=label, verbose=verbose)
         finally:
-            ws_server.serve = real_serve  # type: ignore[misc]
+            ws_server.serve = real_serve  # type: ignore[misc]  # restores websockets' class; mypy refuses assigning to a type
     if not used:
         server.stop()
         raise GuardUnavailable(
@@ -212,9 +212,9 @@ def guard_text() -> None:
             except Exception:  # noqa: BLE001 - never lose a message to the guard itself
                 return out
 
-        as_serializable_dict.__eagle_guarded__ = True  # type: ignore[attr-defined]
-        as_serializable_dict.__wrapped__ = original  # type: ignore[attr-defined]
-        infra_messages.Message.as_serializable_dict = as_serializable_dict  # type: ignore[method-assign]
+        as_serializable_dict.__eagle_guarded__ = True  # type: ignore[attr-defined]  # marker against a double patch; mypy allows no attributes on a def
+        as_serializable_dict.__wrapped__ = original  # type: ignore[attr-defined]  # functools' unwrap convention, same reason
+        infra_messages.Message.as_serializable_dict = as_serializable_dict  # type: ignore[method-assign]  # the patch of viser's method
 
 
 def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):

@@ -58,20 +58,20 @@ def is_clean(value: str, limit: int = MAX_CHARS) -> bool:
 def clean_obj(obj: T, depth: int = 0) -> T:
     """`obj` with every string in it cleaned; the very same object when none changed."""
     if isinstance(obj, str):
-        return clean(obj)  # type: ignore[return-value]
+        return clean(obj)  # type: ignore[return-value]  # obj is a str, so str is T: mypy does not narrow a TypeVar
     if depth > 8 or obj is None or isinstance(obj, (int, float, bool, bytes)):
         return obj
     if isinstance(obj, dict):
         out = {clean(k) if isinstance(k, str) else k: clean_obj(v, depth + 1) for k, v in obj.items()}
         same = len(out) == len(obj) and all(k in out and out[k] is v for k, v in obj.items())
-        return obj if same else out  # type: ignore[return-value]
+        return obj if same else out  # type: ignore[return-value]  # a dict for a dict T: mypy does not narrow a TypeVar
     if isinstance(obj, (list, tuple)):
         items = [clean_obj(v, depth + 1) for v in obj]
         if all(a is b for a, b in zip(items, obj)):
             return obj
         if isinstance(obj, list):
-            return items  # type: ignore[return-value]
-        return type(obj)(*items) if hasattr(obj, "_fields") else tuple(items)  # type: ignore[return-value]
+            return items  # type: ignore[return-value]  # a list for a list T: mypy does not narrow a TypeVar
+        return type(obj)(*items) if hasattr(obj, "_fields") else tuple(items)  # type: ignore[return-value]  # obj's own (named)tuple type: mypy does not narrow T
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         changes = {}
         for f in dataclasses.fields(obj):

@@ -127,4 +127,4 @@ def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
     a = min(alpha, 0.999999)
     gain = (20 * math.log10(1 / (1 + a)), 20 * math.log10(1 / (1 - a)))
     phase = math.degrees(2 * math.asin(min(a / 2, 1.0)))
-    return Margins(loop, chans, alpha, gain, phase)  # type: ignore[arg-type]
+    return Margins(loop, chans, alpha, gain, phase)  # type: ignore[arg-type]  # chans: range(3); tuple(gen) has no length for mypy

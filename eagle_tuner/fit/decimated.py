@@ -449,7 +449,7 @@ def fit_decimated(
         tau=tau_est,
         Gamma_n=est["Gamma_n"],
         Gamma_u=est["Gamma_u"],
-        inertia=tuple(inertia_est),  # type: ignore[arg-type]
+        inertia=tuple(inertia_est),  # type: ignore[arg-type]  # 3 entries (one per axis); tuple(list) has no length for mypy
         Izz_from_k4=None,
         prediction=pred,
         residual_std=np.std(res[train], axis=0),

@@ -144,7 +144,7 @@ class Verifier:
 
     def _ok(self, sig: bytes, data: bytes) -> bool:
         try:
-            self._pub.verify(sig, data)  # type: ignore[attr-defined]
+            self._pub.verify(sig, data)  # type: ignore[attr-defined]  # set in __post_init__ (frozen): not a declared field
         except InvalidSignature:
             return False
         return True

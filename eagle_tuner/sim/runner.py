@@ -151,7 +151,7 @@ def _sampled(scenario: Scenario, fs: float) -> tuple[np.ndarray, np.ndarray, np.
     arrays = tuple(_frozen(a) for a in sample_scenario(scenario, fs))
     with _cache_lock:
         _scenarios.setdefault(scenario, {})[fs] = arrays
-    return arrays  # type: ignore[return-value]
+    return arrays  # type: ignore[return-value]  # sample_scenario's 3 arrays; tuple(gen) has no length for mypy
 
 
 @functools.lru_cache(maxsize=8)
