@@ -89,16 +89,17 @@ def test_coupled_fallback_agrees_with_axis_split(d):
         np.stack([d.Ad]), np.stack([(d.Bd / d.control.weights.R) @ d.Bd.T]), np.stack([Q])
     )[0]
     np.testing.assert_allclose(X, d.P, rtol=1e-9, atol=1e-9 * np.abs(X).max())
+    assert dm.splits_per_axis(d.Ad, d.Bd)  # so design() took the per-axis path for d.P
     Ad = d.Ad.copy()
     Ad[0, 1] = 1e-9  # a tiny coupling: no axis split any more
-    assert dm._axis_blocks(Ad, d.Bd) is None
+    assert not dm.splits_per_axis(Ad, d.Bd)
 
 
 def test_design_is_immutable(d):
     with pytest.raises(ValueError, match="read-only"):
         d.K[0, 0] = 1.0
     with pytest.raises(dataclasses.FrozenInstanceError):
-        d.K = None  # type: ignore[misc]
+        d.K = None  # type: ignore[misc]  # the point: a frozen field refuses assignment
 
 
 @pytest.mark.parametrize(

@@ -46,6 +46,7 @@ __all__ = [
     "solve_dare_stack",
     "is_controllable",
     "is_observable",
+    "splits_per_axis",
 ]
 
 ObserverForm = Literal["predictor", "current"]
@@ -364,6 +365,26 @@ def _axis_blocks(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray
     if np.count_nonzero(Ad) != np.count_nonzero(a) or np.count_nonzero(b[~mask]) != 0:
         return None
     return a, b[np.arange(3), :, np.arange(3)][:, :, None]
+
+
+def splits_per_axis(Ad: np.ndarray, Bd: np.ndarray) -> bool:
+    """Whether `design` solves the Riccati equations of (Ad, Bd) as three per-axis 3-state problems.
+
+    Parameters
+    ----------
+    Ad : numpy.ndarray
+        (9, 9) discrete state matrix of (2.15) on x = (q1..q3, wx..wz, nx..nz).
+    Bd : numpy.ndarray
+        (9, 3) discrete input matrix of (2.15) on u = (ux, uy, uz), fractions of full throttle.
+
+    Returns
+    -------
+    bool
+        True if every entry coupling two axes is exactly zero (diagonal inertia, Gamma_n, Gamma_u),
+        so the per-axis solution is exact (with the measurement matrix of (2.16)); False for any
+        coupling, however small: then the coupled 9x9 pair is solved.
+    """
+    return _axis_blocks(Ad, Bd) is not None
 
 
 _AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])
