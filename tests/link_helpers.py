@@ -19,12 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint
+from eagle_tuner.protocol.messages import telemetry_bytes
 
-from eagle_tuner.link.config import LinkConfig, free_loopback_endpoint  # noqa: E402
-from eagle_tuner.protocol.messages import telemetry_bytes  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 __all__ = [
     "free_loopback_endpoint",
@@ -119,7 +117,10 @@ class Proc:
     """A subprocess we started, ended by its pid (SIGTERM, then SIGKILL) when the test is done."""
 
     def __init__(self, args: list[str], **kw):
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # A script started by path (this file's fleet) imports the checkout's package, as `python -m`
+        # with cwd=REPO does, also where the package is not installed from this checkout.
+        path = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=path)
         self.args = args
         self.p = subprocess.Popen(
             args,
