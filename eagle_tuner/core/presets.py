@@ -664,6 +664,27 @@ class PresetStore:
             raise PresetError(path, "file", "...", f"a readable UTF-8 file ({why})") from None
         return loads(text, path=path)
 
+    def path_of(self, group: str, name: str) -> Path:
+        """Where `save` writes the preset `group`/`name` (the file may not exist yet).
+
+        Parameters
+        ----------
+        group, name : str
+            The preset's ``meta.group`` and ``meta.name`` (checked by `check_name`).
+
+        Returns
+        -------
+        pathlib.Path
+            ``root/<group>/<name>.toml``.
+
+        Raises
+        ------
+        PresetError
+            If the group or the name is not a valid preset name.
+        """
+        group, name = check_name("group", group), check_name("name", name)
+        return self.root / group / f"{name}.toml"
+
     def save(self, preset: Preset, *, overwrite: bool = False) -> Path:
         """Write `preset` to root/<group>/<name>.toml atomically; refuses to overwrite unless asked.
 
@@ -688,9 +709,8 @@ class PresetStore:
         OSError
             If the folder cannot be created or written; no partial file is left.
         """
-        group, name = check_name("group", preset.meta.group), check_name("name", preset.meta.name)
-        folder = self.root / group
-        target = folder / f"{name}.toml"
+        target = self.path_of(preset.meta.group, preset.meta.name)
+        folder, group, name = target.parent, preset.meta.group, preset.meta.name
         # Names are checked above; resolving as well guards against a symlinked group folder.
         folder.mkdir(parents=True, exist_ok=True)
         if self.root.resolve() not in target.resolve().parents:

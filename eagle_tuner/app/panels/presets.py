@@ -172,7 +172,7 @@ class PresetsPanel:
             self._notify("Preset not saved", str(e), "red")
             return
         preset = dataclasses.replace(current, meta=meta)
-        existing = self.store.root / meta.group / f"{meta.name}.toml"
+        existing = self.store.path_of(meta.group, meta.name)
         if existing.exists():
             self._confirm_overwrite(preset, existing, event.client)
             return
