@@ -80,7 +80,7 @@ def panel_context(tmp_path):
             snapshot=session.snapshot,
             loaded=lambda: session.loaded,
             modified=session.modified,
-            diff_from_loaded=session.diff_from_loaded,
+            comparison=session.comparison,
             saved_as=session.saved_as,
             load=session.load,
             apply_preset=session.apply,

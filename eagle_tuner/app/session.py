@@ -223,6 +223,12 @@ class TuningSession:
         with self._lock:
             return self.current, self.design, self.preview
 
+    def comparison(self) -> tuple[Preset, list[tuple[str, float, float]], Preset, Design]:
+        """(loaded preset, `diff_from_loaded`, current preset, design), read together under the
+        lock: Compare never mixes an edit's new values with the fields of the one before."""
+        with self._lock:
+            return self.loaded, self.diff_from_loaded(), self.current, self.design
+
     def modified(self) -> bool:
         """The current design differs from the loaded preset's file (any field or the observer form)."""
         with self._lock:

@@ -117,7 +117,7 @@ class Tab:
             snapshot=self.session.snapshot,
             loaded=lambda: self.session.loaded,
             modified=self.session.modified,
-            diff_from_loaded=self.session.diff_from_loaded,
+            comparison=self.session.comparison,
             saved_as=self.saved_as,
             load=self.load,
             apply_preset=self.apply_preset,

@@ -115,8 +115,9 @@ class PanelContext:
     snapshot: Callable[[], tuple[Preset, Design, Preview]]
     loaded: Callable[[], Preset]  #: the preset the tab loaded last (what "reset" returns to)
     modified: Callable[[], bool]  #: whether the design differs from the loaded preset
-    #: (key, loaded value, current value) of every field that differs from the loaded preset
-    diff_from_loaded: Callable[[], list[tuple[str, float, float]]]
+    #: (loaded preset, (key, loaded value, current value) of every field that differs from it,
+    #: current preset, design), read together under the session's lock (Compare)
+    comparison: Callable[[], tuple[Preset, list[tuple[str, float, float]], Preset, Design]]
     saved_as: Callable[[Preset], None]  #: Save as wrote the design as this preset (now the loaded one)
     load: Callable[[Preset], Update]  #: load a preset into the tab (renders it)
     #: design with another preset's numbers, keeping the loaded one (Compare and Reset refer to it)

@@ -33,8 +33,7 @@ def listing_markdown(entries) -> str:
 
 def _of(session) -> tuple:
     """(loaded, changed fields, current preset, design) of a TuningSession, read together."""
-    current, design, _ = session.snapshot()
-    return session.loaded, session.diff_from_loaded(), current, design
+    return session.comparison()
 
 
 def compare_markdown(session) -> str:
@@ -214,8 +213,7 @@ class PresetsPanel:
         self._notify(f"Preset {verb}", f"{meta.group}/{meta.name} -> {path}", "green")
 
     def _on_compare(self, event) -> None:
-        current, design, _ = self.ctx.snapshot()
-        parts = _parts(self.ctx.loaded(), self.ctx.diff_from_loaded(), current, design)
+        parts = _parts(*self.ctx.comparison())
         self.comparison.content, self.comparison_k.content = parts
 
     def _on_upload(self, event) -> None:
