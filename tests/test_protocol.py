@@ -12,6 +12,7 @@ from eagle_tuner.protocol import (
     TELEMETRY_SCHEMA,
     TELEMETRY_TEMPLATE,
     TELEMETRY_VECTORS,
+    Keys,
     MessageError,
     Telemetry,
     parse_telemetry,
@@ -19,6 +20,8 @@ from eagle_tuner.protocol import (
     telemetry_fields,
     telemetry_message,
 )
+from eagle_tuner.protocol.messages import encode
+from eagle_tuner.protocol.recording import NOT_UNIT_REASON, read_telemetry
 
 SAMPLE = dict(
     vehicle="hop-1",
@@ -115,6 +118,56 @@ def test_fit_and_review_refuse_what_the_link_refuses(tmp_path):
         f.value.field == "eagle/hop-1/telemetry[100].armed"
         and r.value.field == "eagle/hop-1/telemetry[100].armed"
     )
+
+
+def test_fit_and_review_read_a_recording_by_one_set_of_rules(tmp_path):
+    """fit/data.py sorted by seq and kept a q off the unit sphere; review/flight.py sorted by t and
+    skipped it: one recording gave two sample sets. Now both read through protocol.recording."""
+    msgs = [dict(SAMPLE, seq=k, t=k / 238, armed=k >= 20) for k in range(2400)]
+    for k in range(5):  # IMU not ready on the ground: q = 0, outside the armed stretch
+        msgs[k]["q"] = (0.0, 0.0, 0.0, 0.0)
+    payloads = [telemetry_bytes(**m) for m in msgs]
+    payloads[300], payloads[301] = payloads[301], payloads[300]  # arrival order is not sample order
+    path = tmp_path / "rules.mcap"
+    _mcap(path, payloads)
+    with open(path, "rb") as f:
+        rec = read_telemetry(f, str(path), fields=("armed",))
+    assert rec.messages == 2400 and len(rec) == 2395 and sorted(rec.dropped.tolist()) == [0, 1, 2, 3, 4]
+    assert rec.columns["seq"].tolist() == list(range(5, 2400))
+    flight, log = fit.load_mcap(path), review.load_mcap(path)
+    assert log.skipped == {NOT_UNIT_REASON: 5} and log.seq.tolist() == list(range(5, 2400))
+    armed = log.armed
+    assert flight.seq.tolist() == log.seq[armed].tolist() and flight.t.tolist() == log.t[armed].tolist()
+    # In the stretch a fit needs every sample: the skipped message is named, not a "lost sample".
+    bad = list(payloads)
+    bad[500] = telemetry_bytes(**dict(msgs[500], q=(0.5, 0.5, 0.5, 0.6)))
+    _mcap(path, bad)
+    with pytest.raises(fit.FitError) as e:
+        fit.load_mcap(path)
+    assert e.value.field == "eagle/hop-1/telemetry[500].q" and "unit quaternion" in e.value.expected
+    assert review.load_mcap(path).skipped == {NOT_UNIT_REASON: 6}
+
+
+def test_the_recorder_writes_the_protocols_encoding_on_the_protocols_keys(tmp_path):
+    """The recorder had its own json.dumps (ensure_ascii=False, the wire's encode escaped non-ASCII)
+    and wrote any vehicle string into its topic (``eagle/a/b/gains/active``)."""
+    from mcap.reader import make_reader
+
+    from eagle_tuner.link.recorder import Recorder
+
+    tm = parse_telemetry(telemetry_bytes(**SAMPLE), recv=1.7e9)
+    gains = {"schema": "eagle.gains/1", "author": "Jörg", "K": [[1.0]]}
+    assert encode(gains) == json.dumps(gains, separators=(",", ":"), ensure_ascii=False).encode()
+    with pytest.raises(ValueError):
+        encode({"author": "\ud800"})  # not text: every receiver refuses it, so it is never sent
+    path = tmp_path / "r.mcap"
+    with Recorder(path) as rec:
+        assert rec.write_telemetry(tm) and rec.write_gains("hop-1", gains, t=1.7e9)
+        assert not rec.write_gains("a/b", gains, t=1.7e9) and rec.skipped == 1 and "vehicle" in rec.last_skip
+    with open(path, "rb") as f:
+        got = {c.topic: m.data for _s, c, m in make_reader(f).iter_messages()}
+    keys = Keys("eagle", "hop-1")
+    assert got == {keys.telemetry: encode(tm.message()), keys.gains_active: encode(gains)}
 
 
 def test_the_protocol_loads_neither_zenoh_nor_viser():

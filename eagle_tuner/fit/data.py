@@ -9,35 +9,23 @@ body rates rad/s, n_hat (N, 3) the observer's motor-speed estimates rps. Every c
 - seq increasing by exactly one (a gap means lost samples: the model's integrals would be wrong);
 - t increasing, with steps within 25 % of the median step (the loop rate, fs = 1 / median step).
 
-MCAP files (eagle_tuner/link/recorder.py): channel topic ``<prefix>/<vehicle>/telemetry``, message
-encoding ``json``, one ``eagle.telemetry/1`` object per message; read with the ``mcap`` package's
-stream reader, chunk by chunk, under bounds (a file is untrusted input, e.g. a page upload):
-
-- a chunk declaring more than `MAX_CHUNK_BYTES` decompressed, or a file whose chunks add up to more
-  than ``max_bytes`` (default `MAX_DECOMPRESSED_BYTES`), is refused before it is inflated; a chunk
-  is inflated through a bounded stream, so one that lies about its size cannot grow past it
-  (a 33 KB file that inflates to 1 GiB is refused in milliseconds);
-- at most `MAX_MESSAGES` telemetry messages of at most `MAX_MESSAGE_BYTES` each;
-- corrupt data (a bit-flipped chunk, deep or broken JSON, a seq that is not an integer) is a
-  `FitError` naming the field; nothing raises anything else;
-- a file cut short (a recorder killed with kill -9 writes no index) gives the messages before the
-  cut, and `Flight.source` says so.
+MCAP files (eagle_tuner/link/recorder.py) are read by the protocol's one reader of recordings
+(`eagle_tuner.protocol.recording.read_telemetry`: its bounds for an untrusted file, its order and its
+rule that a sample's q is a rotation); a file cut short gives the messages before the cut, and
+`Flight.source` says so. A fit needs every sample of its stretch, so a message in it that the reader
+skips (q not a unit quaternion) is a `FitError` naming that message.
 """
 
 from __future__ import annotations
 
-import io
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import zstandard
-from mcap.records import Channel, Chunk, Message
-from mcap.stream_reader import StreamReader, breakup_chunk
 
-from ..protocol.messages import MessageError, decode, telemetry_fields
+from ..protocol.messages import MessageError
+from ..protocol.recording import MAX_DECOMPRESSED_BYTES, UNIT_TOL, read_telemetry
 
 __all__ = [
     "FitError",
@@ -45,22 +33,10 @@ __all__ = [
     "from_arrays",
     "load_mcap",
     "MIN_SECONDS",
-    "MAX_DECOMPRESSED_BYTES",
-    "MAX_CHUNK_BYTES",
-    "MAX_MESSAGES",
-    "MAX_MESSAGE_BYTES",
-    "mcap_messages",
 ]
 
 #: Shortest record accepted: the motor time constant needs many input changes to be seen.
 MIN_SECONDS = 5.0
-#: Reading bounds (module doc). A telemetry message is ~450 bytes, so 256 MiB is ~10 h at 238 Hz;
-#: the message cap (about 70 min at 238 Hz) bounds the arrays and the work of a fit.
-MAX_DECOMPRESSED_BYTES = 256 << 20
-MAX_CHUNK_BYTES = 32 << 20  # our recorder writes a chunk at least every 0.5 s: ~60 KB
-MAX_MESSAGES = 1_000_000
-MAX_MESSAGE_BYTES = 64 << 10
-_INT64 = 2**63
 
 
 class FitError(ValueError):
@@ -189,110 +165,8 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
     return Flight(t=t, seq=seq_a, u=u, q=q, w=w, n_hat=n_hat, fs=1.0 / step, vehicle=vehicle, source=source)
 
 
-class _Budget:
-    """What a recording may still cost: decompressed bytes and messages (module doc)."""
-
-    def __init__(self, max_bytes: int):
-        self.left = max_bytes
-        self.max_bytes = max_bytes
-
-
-def _inflate(chunk, budget: _Budget, path: str) -> list:
-    """The records of one chunk, decompressed through a bounded stream (module doc)."""
-    size = chunk.uncompressed_size
-    if size > MAX_CHUNK_BYTES or size > budget.left:
-        raise FitError(
-            "recording",
-            path,
-            f"an MCAP file of at most {budget.max_bytes >> 20} MiB decompressed, chunks of at most "
-            f"{MAX_CHUNK_BYTES >> 20} MiB (a chunk declares {size} bytes: refused before inflating it)",
-        )
-    if chunk.compression == "zstd":
-        try:
-            with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as r:
-                data = r.read(size + 1)  # never more than declared (+1 to see a lie)
-        except zstandard.ZstdError as e:
-            raise FitError("recording", path, f"intact zstd chunks (corrupt chunk: {str(e)[:60]})") from None
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise FitError("recording.compression", chunk.compression, "zstd or none (what eagle-tuner writes)")
-    if len(data) != size:
-        raise FitError("recording", path, f"chunks of their declared size ({size} bytes, got {len(data)})")
-    budget.left -= size
-    plain = Chunk(
-        compression="",
-        data=data,
-        message_end_time=chunk.message_end_time,
-        message_start_time=chunk.message_start_time,
-        uncompressed_crc=0,
-        uncompressed_size=size,
-    )
-    return breakup_chunk(plain)
-
-
-def _records(f, path: str, budget: _Budget, notes: list[str]):
-    """Every record of the file, chunks opened under the budget; a cut-short file ends with a note."""
-    reader = StreamReader(f, emit_chunks=True, record_size_limit=MAX_CHUNK_BYTES + (1 << 16))
-    it = iter(reader.records)
-    while True:
-        try:
-            rec = next(it)
-        except StopIteration:
-            return
-        except Exception as e:  # mcap raises EndOfFile, struct.error, ValueError, ... for a cut file
-            notes.append(f"{type(e).__name__} at byte {f.tell()}")
-            return
-        if isinstance(rec, Chunk):
-            yield from _inflate(rec, budget, path)
-        else:
-            yield rec
-
-
-def mcap_messages(
-    f, path: str, *, max_bytes: int = MAX_DECOMPRESSED_BYTES, notes: list[str] | None = None
-) -> Iterator[tuple[Any, Any]]:
-    """(channel, message) of every message of the MCAP stream `f`, read under the module's bounds.
-
-    The one way this project reads a recording it did not write itself (fit, review, the page's
-    uploads): chunks are inflated through a bounded stream, never beyond their declared size, and
-    at most `max_bytes` in all; a message larger than MAX_MESSAGE_BYTES or more than MAX_MESSAGES
-    messages are a FitError naming the file. A file cut short (kill -9 while recording) ends with
-    a note appended to `notes` instead of an error.
-    """
-    budget = _Budget(max_bytes)
-    notes = [] if notes is None else notes
-    channels: dict[int, Channel] = {}
-    count = 0
-    for rec in _records(f, path, budget, notes):
-        if isinstance(rec, Channel):
-            channels[rec.id] = rec
-            continue
-        if not isinstance(rec, Message):
-            continue
-        channel = channels.get(rec.channel_id)
-        if channel is None:
-            continue
-        if len(rec.data) > MAX_MESSAGE_BYTES:
-            where = f"{channel.topic}[{rec.sequence}]"
-            raise FitError(where, f"<{len(rec.data)} bytes>", f"at most {MAX_MESSAGE_BYTES} bytes")
-        count += 1
-        if count > MAX_MESSAGES:
-            raise FitError("recording", path, f"at most {MAX_MESSAGES} messages")
-        yield channel, rec
-
-
 #: What a fit reads of each ``eagle.telemetry/1`` message (protocol.messages checks each by its rule).
 _FIT_FIELDS = ("seq", "t", "u", "q", "w", "n_hat", "armed")
-
-
-def _telemetry_row(data: bytes, where: str) -> dict:
-    """The fields a fit uses, by the protocol's rules, or a FitError naming the message and field."""
-    try:
-        return telemetry_fields(decode(data, field=where, max_bytes=MAX_MESSAGE_BYTES), _FIT_FIELDS)
-    except MessageError as e:
-        field = where if e.field in (where, "payload") else f"{where}.{e.field}"
-        raise FitError(field, e.value, e.expected) from None
 
 
 def load_mcap(
@@ -309,40 +183,23 @@ def load_mcap(
     off and the model, deviations from hover, does not hold). max_bytes: decompressed bytes at most.
     """
     path = os.fspath(path)
-    rows: dict[str, list[dict]] = {}
-    notes: list[str] = []
     try:
         with open(path, "rb") as f:
-            for channel, rec in mcap_messages(f, path, max_bytes=max_bytes, notes=notes):
-                parts = channel.topic.split("/")
-                if len(parts) != 3 or parts[0] != prefix or parts[2] != "telemetry":
-                    continue
-                if vehicle is not None and parts[1] != vehicle:
-                    continue
-                where = f"{channel.topic}[{rec.sequence}]"
-                if channel.message_encoding != "json":
-                    raise FitError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
-                rows.setdefault(parts[1], []).append(_telemetry_row(rec.data, where))
+            rec = read_telemetry(
+                f, path, vehicle=vehicle, prefix=prefix, fields=_FIT_FIELDS, max_bytes=max_bytes
+            )
     except OSError as e:
         raise FitError("recording", path, f"a readable MCAP file ({e.strerror})") from None
-    except FitError:
-        raise
-    except Exception as e:  # anything else a corrupt file provokes: one line, never a traceback
-        raise FitError("recording", path, f"an MCAP file ({type(e).__name__}: {str(e)[:80]})") from None
-    if not rows:
-        if notes:
-            raise FitError("recording", path, f"an MCAP file ({notes[0]}, before any telemetry)")
-        want = f"{prefix}/{vehicle or '<vehicle>'}/telemetry"
-        raise FitError("recording", path, f"telemetry messages on {want}")
-    if len(rows) > 1:
-        raise FitError("vehicle", None, f"one of {sorted(rows)} (the recording has several; pick one)")
-    name, msgs = next(iter(rows.items()))
-    order = np.argsort(np.array([m["seq"] for m in msgs], dtype=np.int64), kind="stable")
+    except MessageError as e:  # the reader's RecordingError, a bad vehicle name
+        raise FitError(e.field, e.value, e.expected) from None
+    cols = rec.columns
+    n = len(rec)
     source = path
-    if notes:
-        source = f"{path} (recovered {len(msgs)} messages of a file cut short: {notes[0]})"
+    if rec.notes:
+        source = f"{path} (recovered {rec.messages} messages of a file cut short: {rec.notes[0]})"
+    start, stop = 0, n
     if armed_only:
-        armed = np.array([msgs[i]["armed"] for i in order])
+        armed = cols["armed"]
         if not armed.any():
             raise FitError(
                 "armed",
@@ -352,11 +209,20 @@ def load_mcap(
         edges = np.flatnonzero(np.diff(np.concatenate([[0], armed.astype(int), [0]])))
         starts, stops = edges[::2], edges[1::2]
         i = int(np.argmax(stops - starts))
-        if starts[i] > 0 or stops[i] < armed.size:
-            source = f"{source} (armed samples {starts[i]}..{stops[i] - 1} of {armed.size})"
-        order = order[starts[i] : stops[i]]
-    pick = lambda k: [msgs[i][k] for i in order]  # noqa: E731
-    seq = np.asarray(pick("seq"), dtype=np.int64)
+        start, stop = int(starts[i]), int(stops[i])
+        if start > 0 or stop < n:
+            source = f"{source} (armed samples {start}..{stop - 1} of {n})"
+    seq = cols["seq"][start:stop]
+    if seq.size and rec.dropped.size:
+        inside = (rec.dropped_seq >= seq.min()) & (rec.dropped_seq <= seq.max())
+        if inside.any():
+            k = int(rec.dropped[np.argmax(inside)])
+            raise FitError(
+                f"{rec.topic}[{k}].q",
+                f"{int(np.count_nonzero(inside))} message(s) of the stretch",
+                f"a unit quaternion (| |q| - 1 | < {UNIT_TOL:g}) in every sample of a fit",
+            )
+    pick = lambda k: cols[k][start:stop]  # noqa: E731
     return from_arrays(
-        pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=name, source=source
+        pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=rec.vehicle, source=source
     )

@@ -1,6 +1,7 @@
 """MCAP recording of telemetry and gain changes, readable by Foxglove Studio and PlotJuggler.
 
-Channels use the Zenoh keys as topics (``eagle/sim-1/telemetry``, ``eagle/sim-1/gains/active``),
+Channels use the Zenoh keys as topics (`protocol.Keys`: ``eagle/sim-1/telemetry``,
+``eagle/sim-1/gains/active``),
 message encoding ``json`` and a JSON Schema per message type (schema encoding ``jsonschema``),
 which is what both viewers need to plot fields by name.
 
@@ -11,7 +12,8 @@ stream readers and ``mcap recover``. `close()` writes the summary (index) for fa
 Not thread-safe: one thread writes (the telemetry CLI's consumer loop).
 
 Bad input is never fatal: a message whose times do not fit MCAP's unsigned 64-bit nanoseconds, or
-that is not strict JSON text (a non-finite number, a lone surrogate), is counted in ``skipped``
+that the protocol's encoder refuses (a non-finite number, a lone surrogate), or whose vehicle is not
+a key chunk, is counted in ``skipped``
 (with the first reason in ``last_skip``) and left out; the file stays valid.
 """
 
@@ -25,7 +27,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from ..protocol.messages import TELEMETRY, Telemetry
+from ..protocol.messages import TELEMETRY, Keys, MessageError, Telemetry, encode
 from ..protocol.schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
 
 __all__ = ["Recorder", "RecordError", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
@@ -56,11 +58,9 @@ def _ns(field: str, seconds: float) -> int:
 
 
 def _json_bytes(obj: Any) -> bytes:
+    """The protocol's encoding of a message (`protocol.messages.encode`, what goes on the wire)."""
     try:
-        # ensure_ascii=False so that a lone surrogate fails the UTF-8 encoding here instead of being
-        # written as a "\\ud800" escape that a viewer's decoder may refuse.
-        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
-        return text.encode("utf-8")
+        return encode(obj)
     except (ValueError, TypeError, RecursionError) as e:
         raise RecordError("message", type(obj).__name__, f"strict JSON ({type(e).__name__})") from None
 
@@ -102,6 +102,7 @@ class Recorder:
             ),
         }
         self._channels: dict[str, int] = {}
+        self._keys: dict[str, Keys] = {}  # vehicle -> its keys (one name check per vehicle, not per sample)
         self._seq: dict[int, int] = {}
         self._last_flush = time.monotonic()
         self.messages = 0
@@ -116,6 +117,13 @@ class Recorder:
             ch = self._writer.register_channel(topic, "json", self._schemas[kind])
             self._channels[topic] = ch
         return ch
+
+    def _keys_of(self, vehicle: str) -> Keys:
+        """The protocol's keys of a vehicle (MessageError for a name that is not one key chunk)."""
+        keys = self._keys.get(vehicle)
+        if keys is None:
+            keys = self._keys[vehicle] = Keys(self.prefix, vehicle)
+        return keys
 
     def _add(self, topic: str, kind: str, data: bytes, log_ns: int, pub_ns: int) -> None:
         ch = self._channel(topic, kind)
@@ -138,9 +146,10 @@ class Recorder:
             log_ns = _ns("recv", tm.recv or time.time())
             pub_ns = _ns("stamp", tm.stamp) if tm.stamp is not None else log_ns
             data = _json_bytes(tm.message())
-        except RecordError as e:
+            topic = self._keys_of(tm.vehicle).telemetry
+        except (RecordError, MessageError) as e:
             return self._skip(e)
-        self._add(f"{self.prefix}/{tm.vehicle}/telemetry", "telemetry", data, log_ns, pub_ns)
+        self._add(topic, "telemetry", data, log_ns, pub_ns)
         return True
 
     def write_gains(self, vehicle: str, gainset: Mapping[str, Any], *, t: float | None = None) -> bool:
@@ -148,9 +157,10 @@ class Recorder:
         try:
             ns = _ns("t", time.time() if t is None else t)
             data = _json_bytes(dict(gainset))
-        except RecordError as e:
+            topic = self._keys_of(vehicle).gains_active
+        except (RecordError, MessageError) as e:
             return self._skip(e)
-        self._add(f"{self.prefix}/{vehicle}/gains/active", "gains", data, ns, ns)
+        self._add(topic, "gains", data, ns, ns)
         return True
 
     def tick(self) -> None:

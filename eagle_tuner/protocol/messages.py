@@ -146,6 +146,11 @@ class Keys:
     def cmd(self) -> str:
         return self._k("cmd")
 
+    @property
+    def eagle_log(self) -> str:
+        """The MCAP topic of an imported firmware log's records (``eagle-tuner import``; never on the wire)."""
+        return self._k("eagle_log")
+
     def vehicle_of(self, key: str) -> str | None:
         """The vehicle chunk of a key under this prefix, or None."""
         head = self.prefix + "/"
@@ -159,8 +164,13 @@ class Keys:
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
-    """Compact UTF-8 JSON; NaN/inf are not JSON and are refused."""
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    """Compact UTF-8 JSON, the one encoding of the wire and of recordings (link/recorder.py).
+
+    NaN/inf are not JSON and are refused (ValueError); so is a lone surrogate (UnicodeEncodeError, a
+    ValueError): it is not text, every receiver of this protocol refuses it (docs/protocol.md), and
+    written as JSON's ``"\\ud800"`` escape it would reach decoders that refuse it too.
+    """
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
 
 
 def _reject_constant(name: str):

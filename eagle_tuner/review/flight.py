@@ -10,7 +10,8 @@ quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders gi
   refused (`FlightError`, naming the record) when its size is not a multiple of 208 bytes, when a
   frametime is not finite, or when frametime runs backwards.
 - `load_mcap(path_or_bytes)`: ``eagle.telemetry/1`` messages (docs/protocol.md) on
-  ``<prefix>/<vehicle>/telemetry``, as the link's recorder and ``eagle-tuner import`` write them;
+  ``<prefix>/<vehicle>/telemetry``, as the link's recorder and ``eagle-tuner import`` write them,
+  read by the protocol's one reader of recordings (`eagle_tuner.protocol.recording`, the fit's too);
   motor commands from ``<prefix>/<vehicle>/eagle_log`` when the recording was imported from a log.
 - `load(path_or_bytes)`: either, by the MCAP magic bytes.
 - `from_arrays(...)`: plain arrays (a live recording as it grows).
@@ -29,12 +30,12 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-from ..fit.data import FitError, mcap_messages
-from ..protocol.messages import MessageError, decode, telemetry_fields
+from ..protocol.messages import MessageError
+from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
 
 __all__ = [
     "FlightError",
@@ -65,9 +66,6 @@ LOOP_HZ = 238.0
 MIN_FLIGHT_S = 1.0
 #: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
 FLIGHT_MOTOR = 0.3
-#: A measured quaternion is a rotation when | |q| - 1 | < UNIT_TOL.
-UNIT_TOL = 1e-3
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 #: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
 RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
@@ -438,7 +436,7 @@ def record_validity(rec: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
     skipped: dict[str, int] = {}
     for reason, mask in (
         ("q = (0, 0, 0, 0): IMU not ready", zero),
-        (f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})", off),
+        (NOT_UNIT_REASON, off),
         ("non-finite q_ref, w, u, n_hat, motors or thrust", ~zero & ~off & ~finite),
         ("same frametime as the record before", ~zero & ~off & finite & repeat),
     ):
@@ -498,96 +496,48 @@ _TELEMETRY_KEYS = ("seq", "t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust
 def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
     """A FlightLog from the telemetry of one vehicle in an MCAP recording (module doc).
 
-    Samples are ordered by t; messages whose q is not a unit quaternion are counted in `skipped`.
+    Read by `eagle_tuner.protocol.recording.read_telemetry` (fit's reader too): samples in time
+    order (t, then seq); messages whose q is not a unit quaternion are counted in `skipped`. A
+    recording still being written (no summary yet, a chunk cut off) is read up to its last complete
+    record: the link's recorder finishes a chunk at least every 0.5 s, so a live recording is
+    readable while it grows; the source says where a file cut short ended.
     """
     if isinstance(src, (bytes, bytearray, memoryview)):
-        data = bytes(src)
+        stream: IO[bytes] = io.BytesIO(bytes(src))
         name = f"<{len(src)} bytes>"
     else:
         name = os.fspath(src)
         try:
-            with open(name, "rb") as f:
-                data = f.read()
+            stream = open(name, "rb")
         except OSError as e:
             raise FlightError("recording", name, f"a readable MCAP file ({e.strerror})") from None
-    tele: dict[str, list[bytes]] = {}
-    logs: dict[str, list[bytes]] = {}
-    notes: list[str] = []  # a file cut short (kill -9 of the recorder) says so here
-    for topic, encoding, payload in _mcap_messages(data, name, notes):
-        parts = topic.split("/")
-        if len(parts) != 3 or parts[0] != prefix or parts[2] not in ("telemetry", "eagle_log"):
-            continue
-        if vehicle is not None and parts[1] != vehicle:
-            continue
-        if encoding != "json":
-            raise FlightError(f"{topic}.message_encoding", encoding, "json")
-        (tele if parts[2] == "telemetry" else logs).setdefault(parts[1], []).append(payload)
-    if not tele:
-        raise FlightError(
-            "recording", name, f"telemetry messages on {prefix}/{vehicle or '<vehicle>'}/telemetry"
-        )
-    if len(tele) > 1:
-        raise FlightError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
-    vname, raw = next(iter(tele.items()))
-    n = len(raw)
-    cols: dict[str, list] = {k: [] for k in _TELEMETRY_KEYS}
-    for i, b in enumerate(raw):
-        where = f"{prefix}/{vname}/telemetry[{i}]"
-        try:
-            m = telemetry_fields(decode(b, field=where), _TELEMETRY_KEYS)
-        except MessageError as e:
-            field = where if e.field in (where, "payload") else f"{where}.{e.field}"
-            raise FlightError(field, e.value, e.expected) from None
-        for k in _TELEMETRY_KEYS:
-            cols[k].append(m[k])
-    # every number is finite and every vector of its length (the protocol's rules), so these are
-    # (n,) and (n, k) float arrays
-    t = np.array(cols["t"], dtype=float)
-    arr = {k: np.array(cols[k], dtype=float) for k in ("q", "w", "u", "n_hat", "q_ref", "thrust")}
-    seq = np.array(cols["seq"], dtype=np.int64)
-    armed = np.array(cols["armed"], dtype=bool)
-    order = np.lexsort((seq, t))
-    unit = np.abs(np.linalg.norm(arr["q"], axis=1) - 1.0) < UNIT_TOL
-    skipped: dict[str, int] = {}
-    if (~unit).any():
-        skipped[f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"] = int(np.count_nonzero(~unit))
-    order = order[unit[order]]
-    motors = _log_motors(logs.get(vname), t[order])
-    return _make(
-        t=t[order],
-        q=arr["q"][order],
-        w=arr["w"][order],
-        u=arr["u"][order],
-        n_hat=arr["n_hat"][order],
-        q_ref=arr["q_ref"][order],
-        armed=armed[order],
-        thrust=arr["thrust"][order],
-        motors=motors,
-        seq=seq[order],
-        record=order.astype(np.int64),
-        vehicle=vname,
-        source=f"{name} (recovered {n} messages of a file cut short: {notes[0]})" if notes else name,
-        fs=_loop_rate(seq[order], t[order]),
-        records=n,
-        skipped=skipped,
-    )
-
-
-def _mcap_messages(data: bytes, name: str, notes: list[str]) -> list[tuple[str, str, bytes]]:
-    """(topic, message encoding, data) of every message, read under fit.data's bounds (decompressed
-    size, chunk size, message count and size: a zip bomb is refused before it is inflated). A
-    recording still being written (no summary yet, a chunk cut off) is read up to its last complete
-    record: the link's recorder finishes a chunk at least every 0.5 s, so a live recording is
-    readable while it grows; where the file ends early, `notes` gets why."""
-    if not data.startswith(MCAP_MAGIC):
-        raise FlightError("recording", name, "an MCAP file (it does not start with the MCAP magic)")
     try:
-        return [
-            (ch.topic, ch.message_encoding, m.data)
-            for ch, m in mcap_messages(io.BytesIO(data), name, notes=notes)
-        ]
-    except FitError as e:
+        with stream:
+            rec = read_telemetry(
+                stream, name, vehicle=vehicle, prefix=prefix, fields=_TELEMETRY_KEYS, eagle_log=True
+            )
+    except MessageError as e:  # the reader's RecordingError, a bad vehicle name
         raise FlightError(e.field, e.value, e.expected) from None
+    c = rec.columns
+    n = rec.messages
+    return _make(
+        t=c["t"],
+        q=c["q"],
+        w=c["w"],
+        u=c["u"],
+        n_hat=c["n_hat"],
+        q_ref=c["q_ref"],
+        armed=c["armed"],
+        thrust=c["thrust"],
+        motors=_log_motors(list(rec.eagle_log), c["t"]),
+        seq=c["seq"],
+        record=rec.record,
+        vehicle=rec.vehicle,
+        source=f"{name} (recovered {n} messages of a file cut short: {rec.notes[0]})" if rec.notes else name,
+        fs=_loop_rate(c["seq"], c["t"]),
+        records=n,
+        skipped=dict(rec.skipped),
+    )
 
 
 def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:

@@ -7,7 +7,7 @@ plot fields by name):
   whose measured quaternion is a rotation (review.flight's rules): t = frametime (s), q, w (rad/s),
   u, n_hat, q_ref, armed (the attitude loop running), thrust, seq = round((t - t_first) 238) the
   238 Hz sample index, gains_id ``firmware-<configuration word>``.
-- ``<prefix>/<vehicle>/eagle_log``: every record, valid or not, whole: its index ``record`` and all
+- ``<prefix>/<vehicle>/eagle_log`` (`Keys.eagle_log`): every record, valid or not, whole: its index ``record`` and all
   52 words by the names of the format table (RECORD_FIELDS; uint32 words as integers, float32 words
   as the exact float, a non-finite float as the string "NaN", "Infinity" or "-Infinity").
 
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from ..protocol.messages import TELEMETRY, TELEMETRY_TEMPLATE, VEHICLE_RE
+from ..protocol.messages import TELEMETRY, TELEMETRY_TEMPLATE, VEHICLE_RE, Keys
 from ..protocol.schemas import TELEMETRY_SCHEMA
 from .flight import (
     RECORD_DTYPE,
@@ -202,8 +202,9 @@ def import_dat(
         sch_l = writer.register_schema(
             "eagle.eagle_log/1", "jsonschema", json.dumps(EAGLE_LOG_SCHEMA).encode()
         )
-        ch_t = writer.register_channel(f"{prefix}/{vehicle}/telemetry", "json", sch_t)
-        ch_l = writer.register_channel(f"{prefix}/{vehicle}/eagle_log", "json", sch_l)
+        keys = Keys(prefix, vehicle)
+        ch_t = writer.register_channel(keys.telemetry, "json", sch_t)
+        ch_l = writer.register_channel(keys.eagle_log, "json", sch_l)
         # telemetry, from the FlightLog's float64 columns (the same numbers review.load_dat gives)
         tq = np.column_stack([log.t, log.q, log.w, log.n_hat, log.u, log.q_ref]).tolist()
         thrust, seq, armed = log.thrust.tolist(), log.seq.tolist(), log.armed.tolist()
