@@ -1,5 +1,6 @@
 """protocol/: one encoder and one set of decoding rules for eagle.telemetry/1 (issue 13 item 3)."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -85,6 +86,32 @@ def test_telemetry_fields_applies_parse_telemetrys_rules(over, field):
     assert live.value.field == rec.value.field == field
     with pytest.raises(MessageError, match="present"):
         telemetry_fields({"schema": "eagle.telemetry/1"}, ("thrust",))
+
+
+def test_each_required_telemetry_field_has_one_rule_for_the_wire_and_for_recordings():
+    """messages.py wrote the rules twice (inline in parse_telemetry and in _TELEMETRY_RULES) and its
+    "check" of the vector lengths compared TELEMETRY_VECTORS with a literal copy of itself."""
+    required = set(TELEMETRY_SCHEMA["required"]) - {"schema"}
+    assert required == set(telemetry_message(**SAMPLE)) - {"schema"}
+    good = json.loads(telemetry_bytes(**SAMPLE))
+    assert telemetry_fields(good, tuple(sorted(required))) == {
+        k: v
+        for k, v in dataclasses.asdict(parse_telemetry(telemetry_bytes(**SAMPLE))).items()
+        if k in required
+    }
+    for k in sorted(required):
+        bad = [None]
+        if k in TELEMETRY_VECTORS:
+            n = TELEMETRY_VECTORS[k]
+            bad += [[0.0] * (n - 1), [0.0] * (n + 1)]
+            telemetry_fields({**good, k: [1.0] + [0.0] * (n - 1)}, (k,))  # its length is accepted
+        for value in bad:
+            obj = {**good, k: value}
+            with pytest.raises(MessageError) as live:
+                parse_telemetry(json.dumps(obj).encode())
+            with pytest.raises(MessageError) as rec:
+                telemetry_fields(obj, (k,))
+            assert live.value.field == rec.value.field == k, (k, value)
 
 
 def _mcap(path, payloads):

@@ -74,3 +74,65 @@ def test_every_metric_has_a_unit_and_dict_form():
     m = _roll_signal(np.zeros(10), np.zeros(10))
     d = m.as_dict()
     assert set(d) == {"roll", "pitch", "yaw"} and set(d["roll"]) == set(METRIC_FIELDS)
+
+
+def _by_definition(y, r1, u, bits, ts):
+    """The metrics of one axis stepping from y[0] to r1 at k = 0, by the definitions in plain numpy."""
+    step = r1 - y[0]
+    f = (y - y[0]) / step
+    k10, k90 = int(np.argmax(f >= 0.1)), int(np.argmax(f >= 0.9))
+    out_of_band = np.flatnonzero(np.abs(y - r1) > 0.02 * abs(step))
+    tail = max(1, y.size // 10)
+    return {
+        "rise_s": (k90 - k10) * ts,
+        "overshoot_pct": 100.0 * max(0.0, float(np.max((y - r1) / step))),
+        "settling_s": (out_of_band[-1] + 1) * ts,
+        "sse_deg": float(np.mean(r1 - y[-tail:])),
+        "peak_err_deg": float(np.max(np.abs(r1 - y))),
+        "peak_u": float(np.max(np.abs(u))),
+        "saturated": bool(np.any(bits)),
+    }
+
+
+def test_each_metric_column_holds_the_metric_of_its_name():
+    """The column order was written in three places (the kernel's positional writes, METRIC_FIELDS,
+    from_array's positions) and auto-tune indexed by METRIC_FIELDS.index: reordering one of them
+    silently gave auto-tune the wrong metric. Now sim/kernel.py states it once; here every metric
+    has a distinct value, computed by its definition, and is read back by name from each reader."""
+    from eagle_tuner.sim import metrics
+
+    zeta, wn = 0.4, 20.0
+    t = np.arange(0, 3.0, TS)
+    wd = wn * math.sqrt(1 - zeta**2)
+    y = 4.95 * (
+        1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    )
+    n = t.size
+    u = np.zeros((n, 3))
+    u[100, 0] = -0.42
+    bits = np.zeros(n, dtype=np.uint8)
+    bits[100] = 0b001
+    want = _by_definition(y, 5.0, u[:, 0], bits, TS)
+    assert len(set(want.values())) == len(METRIC_FIELDS)  # distinct: a swapped column cannot pass
+    q = np.array([from_rpy(math.radians(a), 0.0, 0.0) for a in y])
+    r = np.tile(from_rpy(math.radians(5.0), 0.0, 0.0), (n, 1))
+    arr = metrics.metric_array(q, r, u, bits, TS)
+    roll = metrics.from_array(arr).roll
+    columns = {
+        name: getattr(metrics, "M_" + const)
+        for name, const in (
+            ("rise_s", "RISE"),
+            ("overshoot_pct", "OVERSHOOT"),
+            ("settling_s", "SETTLING"),
+            ("sse_deg", "SSE"),
+            ("peak_err_deg", "PEAK_ERR"),
+            ("peak_u", "PEAK_U"),
+            ("saturated", "SATURATED"),
+        )
+    }
+    assert sorted(columns.values()) == list(range(len(METRIC_FIELDS)))
+    for name, value in want.items():
+        assert arr[0, METRIC_FIELDS.index(name)] == pytest.approx(float(value), abs=1e-9), name
+        assert arr[0, columns[name]] == pytest.approx(float(value), abs=1e-9), name  # auto-tune's index
+        assert getattr(roll, name) == pytest.approx(float(value), abs=1e-9), name
+    assert list(roll.__dataclass_fields__) == list(METRIC_FIELDS)

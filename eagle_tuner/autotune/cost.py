@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .evaluate import M_OVERSHOOT, M_PEAK_U, M_RISE, M_SETTLING, Evaluation
+from ..sim.metrics import M_OVERSHOOT, M_PEAK_U, M_RISE, M_SETTLING
+from .evaluate import Evaluation
 from .spec import AXES, METRICS, Spec
 
 __all__ = ["ratios", "cost", "binding", "DIVERGED_RATIO"]

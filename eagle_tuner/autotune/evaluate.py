@@ -43,12 +43,8 @@ __all__ = ["Evaluator", "sample_plants", "axis_weights"]
 
 _AX = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])  # per axis: indices of (q_j, w_j, n_j) in x
 _SERIAL_MAX = 4  # at most this many runs go through sim.simulate instead of the batch
-#: columns of the metric arrays: sim.metrics.METRIC_FIELDS's order (the one definition), not restated
+#: columns of the metric arrays: sim's (sim/kernel.py states their order once; sim.metrics.M_* index them)
 N_M = len(METRIC_FIELDS)
-M_RISE, M_OVERSHOOT, M_SETTLING, M_SSE, M_PEAK_ERR, M_PEAK_U, M_SATURATED = (
-    METRIC_FIELDS.index(f)
-    for f in ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
-)
 
 
 def axis_weights(Q: np.ndarray) -> np.ndarray:

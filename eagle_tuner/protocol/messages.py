@@ -228,6 +228,8 @@ _NUMBER_TYPES = (int, float)
 def _vec(obj: Mapping[str, Any], key: str, n: Literal[3]) -> tuple[float, float, float]: ...
 @overload
 def _vec(obj: Mapping[str, Any], key: str, n: Literal[4]) -> tuple[float, float, float, float]: ...
+@overload
+def _vec(obj: Mapping[str, Any], key: str, n: int) -> tuple[float, ...]: ...
 def _vec(obj: Mapping[str, Any], key: str, n: int) -> tuple[float, ...]:
     # Hot path (8 vehicles x 238 Hz at one tuner): exact type checks (bool is not a number here) and one
     # isfinite on the sum (a non-finite entry makes it non-finite; JSON has no NaN, but 1e400 is inf).
@@ -407,32 +409,6 @@ def _gains_id(o: Mapping[str, Any]) -> str:
     return v
 
 
-def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
-    """Validate and convert a telemetry payload; `MessageError` names the first bad field."""
-    o = _obj(decode(payload), TELEMETRY)
-    armed = _armed(o)
-    stamp = o.get("stamp")
-    missed = o.get("missed")
-    sat = o.get("saturated")
-    return Telemetry(
-        vehicle=check_vehicle_name(o.get("vehicle")),
-        seq=_count(o, "seq"),
-        t=float(_num(o, "t")),
-        q=_vec(o, "q", 4),
-        w=_vec(o, "w", 3),
-        n_hat=_vec(o, "n_hat", 3),
-        u=_vec(o, "u", 3),
-        q_ref=_vec(o, "q_ref", 4),
-        gains_id=_gains_id(o),
-        armed=armed,
-        thrust=float(_num(o, "thrust")),
-        stamp=_stamp(stamp) if stamp is not None else None,
-        missed=_count(o, "missed") if missed is not None else None,
-        saturated=sat if isinstance(sat, bool) else None,
-        recv=recv,
-    )
-
-
 def _armed(o: Mapping[str, Any]) -> bool:
     armed = o.get("armed")
     if not isinstance(armed, bool):
@@ -440,23 +416,39 @@ def _armed(o: Mapping[str, Any]) -> bool:
     return armed
 
 
-#: The rule of each telemetry field, as parse_telemetry applies it (which inlines them for speed).
+def _vector_rule(key: str, n: int) -> Callable[[Mapping[str, Any]], tuple[float, ...]]:
+    return lambda o: _vec(o, key, n)
+
+
+#: The one statement of each required telemetry field's rule (parse_telemetry for the wire,
+#: telemetry_fields for recordings); vector lengths from TELEMETRY_VECTORS. tests/test_protocol.py
+#: checks the table against the recording's JSON Schema and each rule against a bad value.
 _TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "vehicle": lambda o: check_vehicle_name(o.get("vehicle")),
     "seq": lambda o: _count(o, "seq"),
     "t": lambda o: float(_num(o, "t")),
-    "q": lambda o: _vec(o, "q", 4),  # lengths as TELEMETRY_VECTORS (asserted below)
-    "w": lambda o: _vec(o, "w", 3),
-    "n_hat": lambda o: _vec(o, "n_hat", 3),
-    "u": lambda o: _vec(o, "u", 3),
-    "q_ref": lambda o: _vec(o, "q_ref", 4),
+    **{k: _vector_rule(k, n) for k, n in TELEMETRY_VECTORS.items()},
     "gains_id": _gains_id,
     "armed": _armed,
     "thrust": lambda o: float(_num(o, "thrust")),
 }
+_RULES = tuple(_TELEMETRY_RULES.items())
 
 
-assert TELEMETRY_VECTORS == {"q": 4, "w": 3, "n_hat": 3, "u": 3, "q_ref": 4}
+def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
+    """Validate and convert a telemetry payload; `MessageError` names the first bad field."""
+    o = _obj(decode(payload), TELEMETRY)
+    fields = {k: rule(o) for k, rule in _RULES}
+    stamp = o.get("stamp")
+    missed = o.get("missed")
+    sat = o.get("saturated")
+    return Telemetry(
+        **fields,
+        stamp=_stamp(stamp) if stamp is not None else None,
+        missed=_count(o, "missed") if missed is not None else None,
+        saturated=sat if isinstance(sat, bool) else None,
+        recv=recv,
+    )
 
 
 def telemetry_fields(obj: Any, fields: tuple[str, ...]) -> dict[str, Any]:

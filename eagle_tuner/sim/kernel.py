@@ -45,12 +45,32 @@ __all__ = [
     "run_metrics",
     "run_measured",
     "rpy_deg",
+    "METRIC_FIELDS",
     "N_METRICS",
+    "M_RISE",
+    "M_OVERSHOOT",
+    "M_SETTLING",
+    "M_SSE",
+    "M_PEAK_ERR",
+    "M_PEAK_U",
+    "M_SATURATED",
     "TINY",
     "WS_SIZE",
 ]
 
-N_METRICS = 7  # rise_s, overshoot_pct, settling_s, sse_deg, peak_err_deg, peak_u, saturated
+#: The columns of a metric array (per axis), the one statement of their order: `axis_metrics` writes
+#: them by the indices below, `sim.metrics` (which exports this tuple), `from_array`, sim/batch.py
+#: and auto-tune read them by the same names. Defined here, not imported: numba compiles the
+#: indices into the cached machine code, and that cache is invalidated by changes to this file only.
+METRIC_FIELDS = ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
+N_METRICS = len(METRIC_FIELDS)
+M_RISE = METRIC_FIELDS.index("rise_s")
+M_OVERSHOOT = METRIC_FIELDS.index("overshoot_pct")
+M_SETTLING = METRIC_FIELDS.index("settling_s")
+M_SSE = METRIC_FIELDS.index("sse_deg")
+M_PEAK_ERR = METRIC_FIELDS.index("peak_err_deg")
+M_PEAK_U = METRIC_FIELDS.index("peak_u")
+M_SATURATED = METRIC_FIELDS.index("saturated")
 TINY = 1e-100  # module doc, step 8
 WS_SIZE = 34  # scratch floats sample_step needs: y, xe, next xhat, throttles, innovation
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
@@ -412,9 +432,9 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
         Number of rows to use.
     Ts : float
         Sample period (s).
-    out : ndarray (7,)
-        Receives rise_s (s), overshoot_pct (%), settling_s (s), sse_deg (deg), peak_err_deg (deg),
-        peak_u (fraction of full throttle), saturated (0/1); NaN marks a metric that is not defined
+    out : ndarray (N_METRICS,)
+        Receives, in the columns of METRIC_FIELDS: rise_s (s), overshoot_pct (%), settling_s (s),
+        sse_deg (deg), peak_err_deg (deg), peak_u (fraction of full throttle), saturated (0/1); NaN marks a metric that is not defined
         (no step on this axis, never reached 90 %, not settled).
 
     Returns
@@ -469,23 +489,23 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
                 over = o
             if abs(yk - r1) > band:
                 klast = k
-    out[3] = acc / tail
-    out[4] = peak_err
-    out[5] = peak_u
-    out[6] = satd
+    out[M_SSE] = acc / tail
+    out[M_PEAK_ERR] = peak_err
+    out[M_PEAK_U] = peak_u
+    out[M_SATURATED] = satd
     if not has_step:
-        out[0] = np.nan
-        out[1] = np.nan
-        out[2] = np.nan
+        out[M_RISE] = np.nan
+        out[M_OVERSHOOT] = np.nan
+        out[M_SETTLING] = np.nan
         return
-    out[0] = (k90 - k10) * Ts if (k10 >= 0 and k90 >= 0) else np.nan
-    out[1] = 100.0 * over
+    out[M_RISE] = (k90 - k10) * Ts if (k10 >= 0 and k90 >= 0) else np.nan
+    out[M_OVERSHOOT] = 100.0 * over
     if klast == n - 1:
-        out[2] = np.nan
+        out[M_SETTLING] = np.nan
     elif klast < 0:
-        out[2] = 0.0
+        out[M_SETTLING] = 0.0
     else:
-        out[2] = (klast + 1 - ke) * Ts
+        out[M_SETTLING] = (klast + 1 - ke) * Ts
     return
 
 

@@ -55,6 +55,13 @@ __all__ = [
     "Metrics",
     "METRIC_FIELDS",
     "METRIC_UNITS",
+    "M_RISE",
+    "M_OVERSHOOT",
+    "M_SETTLING",
+    "M_SSE",
+    "M_PEAK_ERR",
+    "M_PEAK_U",
+    "M_SATURATED",
     "compute_metrics",
     "from_array",
     "AxisSaturation",
@@ -66,7 +73,16 @@ __all__ = [
     "MIN_BAND_DEG",
 ]
 
-METRIC_FIELDS = ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
+#: The metric columns' order is stated once, in sim/kernel.py where the compiled code writes them;
+#: the M_* constants are their indices (auto-tune indexes its arrays with them).
+METRIC_FIELDS = kernel.METRIC_FIELDS
+M_RISE, M_OVERSHOOT, M_SETTLING = kernel.M_RISE, kernel.M_OVERSHOOT, kernel.M_SETTLING
+M_SSE, M_PEAK_ERR, M_PEAK_U, M_SATURATED = (
+    kernel.M_SSE,
+    kernel.M_PEAK_ERR,
+    kernel.M_PEAK_U,
+    kernel.M_SATURATED,
+)
 METRIC_UNITS = {
     "rise_s": "s",
     "overshoot_pct": "%",
@@ -132,8 +148,8 @@ def from_array(m: np.ndarray) -> Metrics:
 
     Parameters
     ----------
-    m : ndarray (3, 7)
-        Per axis (roll, pitch, yaw): rise_s (s), overshoot_pct (%), settling_s (s), sse_deg (deg),
+    m : ndarray (3, N_METRICS)
+        Per axis (roll, pitch, yaw), in the columns of METRIC_FIELDS: rise_s (s), overshoot_pct (%), settling_s (s), sse_deg (deg),
         peak_err_deg (deg), peak_u (fraction of full throttle), saturated (0 or 1).
 
     Returns
@@ -141,9 +157,18 @@ def from_array(m: np.ndarray) -> Metrics:
     Metrics
         The same numbers per axis, None where the metric is not defined.
     """
-    # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate
+    # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate. Each field
+    # by its column's name (kernel.METRIC_FIELDS), never by position.
     axes = [
-        AxisMetrics(_opt(r[0]), _opt(r[1]), _opt(r[2]), r[3], r[4], r[5], bool(r[6]))
+        AxisMetrics(
+            rise_s=_opt(r[M_RISE]),
+            overshoot_pct=_opt(r[M_OVERSHOOT]),
+            settling_s=_opt(r[M_SETTLING]),
+            sse_deg=r[M_SSE],
+            peak_err_deg=r[M_PEAK_ERR],
+            peak_u=r[M_PEAK_U],
+            saturated=bool(r[M_SATURATED]),
+        )
         for r in np.asarray(m, dtype=float).tolist()
     ]
     return Metrics(*axes)
