@@ -198,3 +198,40 @@ def test_set_params_changes_the_plant(eagle):
     qb = [b.step().q for _ in range(30)][-1]
     assert abs(qa[1] - qb[1]) > 1e-4  # heavier roll inertia: slower recovery
     assert qb[1] > qa[1]
+
+
+def test_a_reset_flies_what_simulate_flies_from_the_same_initial_state(eagle):
+    """LoopStepper.reset built x0/xh0 itself (the same sign rule as runner.initial_states, written
+    again); both now come from runner.initial_state. From q0 with w < 0 (the other side of (2.12))
+    and nonzero rates, the live stepper and simulate() fly the same samples."""
+    from eagle_tuner.sim import Scenario, SimOptions, simulate
+
+    params, d = eagle
+    q0 = -np.asarray(from_rpy(0.05, -0.03, 0.02))
+    w0 = [0.2, -0.1, 0.05]
+    s = LoopStepper(params, d.controller(), noise=False, omega_limit=50.0)
+    s.reset(q0, w0)
+    live = [s.step() for _ in range(120)]
+    r = simulate(params, d.controller(), Scenario(duration=0.5, q0=q0, omega0=w0), SimOptions(noise=False))
+    assert np.allclose([x.q for x in live], r.q[:120], atol=1e-12)
+    assert np.allclose([x.u for x in live], r.u[:120], atol=1e-12)
+    assert np.allclose([x.n_hat for x in live], r.xhat[:120, 6:9], atol=1e-12)
+
+
+def test_one_quaternion_rule_for_scenarios_and_the_live_stepper(eagle):
+    """sim/scenario.py and sim/stepper.py each checked a given quaternion, with other words."""
+    from eagle_tuner.sim import Scenario, Setpoint
+
+    params, d = eagle
+    s = LoopStepper(params, d.controller(), noise=False)
+    for bad in ([0.0, 0.0, 0.0, 0.0], np.zeros(4), [np.nan, 0, 0, 1], [0.9, 0.9, 0.0], "q", [1.0, 0.0]):
+        with pytest.raises(SimError) as live:
+            s.step(bad)
+        with pytest.raises(SimError) as scen:
+            Setpoint(0.0, bad)
+        assert live.value.field == "q_ref" and scen.value.field == "setpoint.q"
+        assert live.value.expected == scen.value.expected, bad
+    for good in ([2.0, 0.0, 0.0, 0.0], np.array([0.0, 3.0, 0.0, 0.0]), [0.1, 0.0, 0.0]):
+        assert np.allclose(s.step(good).q_ref, Setpoint(0.0, good).q)
+    s.reset([0.0, 0.1, 0.0])
+    assert np.allclose(s.step().q, Scenario(q0=[0.0, 0.1, 0.0]).q0)

@@ -36,6 +36,7 @@ __all__ = [
     "Prepared",
     "as_controller",
     "initial_states",
+    "initial_state",
     "noise_block",
     "zero_noise",
 ]
@@ -233,11 +234,35 @@ def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray,
     xh0 : ndarray (9,)
         (q1, q2, q3, wx, wy, wz, nx, ny, nz).
     """
-    q0 = np.array(scenario.q0, dtype=float)
-    x0 = np.concatenate([q0, scenario.omega0, np.zeros(3)])
-    if options.observer_init == "true":
-        s = 1.0 if q0[0] >= 0 else -1.0
-        xh0 = np.concatenate([s * q0[1:], scenario.omega0, np.zeros(3)])
+    return initial_state(scenario.q0, scenario.omega0, observer_init=options.observer_init)
+
+
+def initial_state(q0, omega0, *, observer_init: str = "true") -> tuple[np.ndarray, np.ndarray]:
+    """The one builder of (x0, xh0) from an attitude and rates: `initial_states` and LoopStepper.reset.
+
+    Parameters
+    ----------
+    q0 : array_like (4,)
+        Unit attitude quaternion (w, x, y, z).
+    omega0 : array_like (3,)
+        Body rates (rad/s); the motors start at hover (n = 0, rps).
+    observer_init : {"true", "zero"}
+        "true": the estimate starts at the true reduced state, on the q0 >= 0 side of (2.12);
+        "zero": at the equilibrium.
+
+    Returns
+    -------
+    x0 : ndarray (10,)
+        (q0, q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    xh0 : ndarray (9,)
+        (q1, q2, q3, wx, wy, wz, nx, ny, nz).
+    """
+    q = np.array(q0, dtype=float)
+    w = np.asarray(omega0, dtype=float)
+    x0 = np.concatenate([q, w, np.zeros(3)])
+    if observer_init == "true":
+        s = 1.0 if q[0] >= 0 else -1.0
+        xh0 = np.concatenate([s * q[1:], w, np.zeros(3)])
     else:
         xh0 = np.zeros(9)
     return x0, xh0

@@ -19,7 +19,7 @@ import numpy as np
 from ..core.quaternion import from_rpy
 from .plant import SimError
 
-__all__ = ["Scenario", "Setpoint", "Kick", "Axis", "AXES", "sample_scenario"]
+__all__ = ["Scenario", "Setpoint", "Kick", "Axis", "AXES", "sample_scenario", "unit_quaternion"]
 
 MAX_SAMPLES = 2_000_001  # about 2.3 h at 238 Hz; a SimResult row is ~40 floats
 Axis = Literal["roll", "pitch", "yaw"]
@@ -38,7 +38,34 @@ def _time(field_name: str, v, *, positive: bool = False) -> float:
     return float(v)
 
 
-def _quaternion(field_name: str, q) -> np.ndarray:
+def unit_quaternion(field_name: str, q) -> np.ndarray:
+    """The one rule for a quaternion given to the simulator (scenarios, setpoints, the live stepper).
+
+    Parameters
+    ----------
+    field_name : str
+        What a SimError calls the value (``q0``, ``setpoint.q``, ``q_ref``).
+    q : array_like (4,) or (3,)
+        (w, x, y, z), any finite non-zero length; or a vector part (x, y, z) with |q| <= 1, whose
+        q0 = +sqrt(1 - |q|^2) as in (2.12).
+
+    Returns
+    -------
+    ndarray (4,), read-only
+        The unit quaternion (w, x, y, z).
+
+    Raises
+    ------
+    SimError
+        Naming the field, the value and what was expected.
+    """
+    if type(q) is np.ndarray and q.shape == (4,) and q.dtype == np.float64:
+        # the live stepper's 238 Hz case: a float array, checked without building arrays first
+        nrm = math.sqrt(float(q @ q))
+        if math.isfinite(nrm) and nrm >= _MIN_NORM:
+            a = q / nrm
+            a.setflags(write=False)
+            return a
     try:
         a = np.array(q, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -48,11 +75,14 @@ def _quaternion(field_name: str, q) -> np.ndarray:
         if not math.isfinite(s) or s > 1.0:
             raise SimError(field_name, a.tolist(), "a quaternion vector part with |q| <= 1")
         a = np.concatenate([[math.sqrt(1.0 - s)], a])
-    if a.shape != (4,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-6:
+    if a.shape != (4,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < _MIN_NORM:
         raise SimError(field_name, a.tolist(), "a finite non-zero quaternion (w, x, y, z)")
     a = a / np.linalg.norm(a)
     a.setflags(write=False)
     return a
+
+
+_MIN_NORM = 1e-6  # below this a quaternion has no direction to normalise to
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +94,7 @@ class Setpoint:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "t", _time("setpoint.t", self.t))
-        object.__setattr__(self, "q", _quaternion("setpoint.q", self.q))
+        object.__setattr__(self, "q", unit_quaternion("setpoint.q", self.q))
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +131,7 @@ class Scenario:
         if d > 3600.0:
             raise SimError("duration", d, "at most 3600 s")
         object.__setattr__(self, "duration", d)
-        object.__setattr__(self, "q0", _quaternion("q0", self.q0))
+        object.__setattr__(self, "q0", unit_quaternion("q0", self.q0))
         w = np.array(self.omega0, dtype=float).reshape(-1)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise SimError("omega0", self.omega0, "3 finite numbers in rad/s")

@@ -21,6 +21,8 @@ from ..core.gainset import Controller
 from ..core.params import Parameters
 from . import kernel
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
+from .runner import initial_state
+from .scenario import unit_quaternion
 
 __all__ = ["LoopStepper", "Sample"]
 
@@ -48,25 +50,6 @@ class Sample:
     thrust: float
     saturated: bool
     diverged: bool = False
-
-
-def _unit_quaternion(field: str, q) -> np.ndarray:
-    try:
-        a = np.asarray(q, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise SimError(field, q, "4 numbers (w, x, y, z)") from None
-    if a.shape == (3,):
-        # A vector part alone: q0 = +sqrt(1 - |q|^2) as in (2.12).
-        s = float(a @ a)
-        if not math.isfinite(s) or s > 1.0:
-            raise SimError(field, a.tolist(), "a vector part with |q| <= 1")
-        return np.concatenate([[math.sqrt(1.0 - s)], a])
-    if a.shape != (4,):
-        raise SimError(field, a.tolist(), "4 numbers (w, x, y, z) or a vector part (x, y, z)")
-    nrm = float(np.sqrt(a @ a))
-    if not math.isfinite(nrm) or nrm < 1e-6:
-        raise SimError(field, a.tolist(), "a finite, non-zero quaternion (w, x, y, z)")
-    return a / nrm
 
 
 class LoopStepper:
@@ -264,15 +247,15 @@ class LoopStepper:
         SimError
             If q0 is not a non-zero quaternion or omega0 not 3 finite numbers.
         """
-        q = np.array([1.0, 0.0, 0.0, 0.0]) if q0 is None else _unit_quaternion("q0", q0)
+        q = _IDENTITY if q0 is None else unit_quaternion("q0", q0)
         w = np.zeros(3) if omega0 is None else np.asarray(omega0, dtype=float).reshape(-1)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise SimError("omega0", omega0, "3 finite numbers in rad/s")
+        # The estimate starts at the true state: a live view should not open with an observer transient.
+        x0, xh0 = initial_state(q, w, observer_init="true")
         with self._lock:
-            self._x[:] = np.concatenate([q, w, np.zeros(3)])
-            s = 1.0 if q[0] >= 0 else -1.0
-            # The estimate starts at the true state: a live view should not open with an observer transient.
-            self._xh[:] = np.concatenate([s * q[1:], w, np.zeros(3)])
+            self._x[:] = x0
+            self._xh[:] = xh0
             self._up[:] = 0.0
             self._k = 0
             self._kick_left = 0
@@ -309,16 +292,7 @@ class LoopStepper:
         SimError
             If q_ref is not a non-zero quaternion.
         """
-        if q_ref is None:
-            qr = _IDENTITY
-        elif type(q_ref) is np.ndarray and q_ref.shape == (4,) and q_ref.dtype == np.float64:
-            # the common case on the 238 Hz path: a float array; checked without building new arrays
-            nrm = math.sqrt(float(q_ref @ q_ref))
-            if not (math.isfinite(nrm) and nrm >= 1e-6):
-                raise SimError("q_ref", q_ref.tolist(), "a finite, non-zero quaternion (w, x, y, z)")
-            qr = q_ref / nrm
-        else:
-            qr = _unit_quaternion("q_ref", q_ref)
+        qr = _IDENTITY if q_ref is None else unit_quaternion("q_ref", q_ref)
         with self._lock:
             if self._pending_ctrl is not None:
                 self._ctrl, self._obs, self.controller = self._pending_ctrl
