@@ -59,3 +59,34 @@ def test_the_cli_and_the_page_agree_on_every_key(preset):
         assert via_cli.same_meaning(preset.with_value(f.key, v))
     whole = apply_overrides(preset, ["control.R=4,5,6"])
     np.testing.assert_array_equal(whole.control.weights.R, [4.0, 5.0, 6.0])
+
+
+def test_a_key_reads_and_writes_with_the_same_stripping(preset):
+    """Preset.get(" motor.tau") read 0.035, but with_value(" motor.tau", 0.04) raised: keypath
+    stripped the key and Parameters.replace, given it unstripped, parsed it again by hand."""
+    from eagle_tuner.core.params import Parameters
+
+    assert preset.get(" motor.tau") == preset.get("motor.tau")
+    assert preset.with_value(" motor.tau", 0.04).get("motor.tau") == 0.04
+    assert preset.params.replace(" motor.tau ", 0.04) == preset.params.replace("motor.tau", 0.04)
+    assert Parameters.section_field(" airframe.Ixx") == ("airframe", "Ixx")
+    for key, expected in (
+        ("motor.tau[0]", "without an index"),
+        ("motor", "a key SECTION.NAME"),
+        ("control.fs", "section in"),
+        ("motor.nope", "one of motor."),
+    ):
+        with pytest.raises(ParameterError) as e:
+            preset.params.replace(key, 0.04)
+        assert e.value.field == key and expected in e.value.expected, (key, e.value.expected)
+
+
+@pytest.mark.parametrize("key", ["motor.tau[0]", "control.fs", "motor.nope", "motor", 7])
+def test_autotune_robust_ranges_take_the_keys_parameters_take(key):
+    """autotune/spec.py checked range keys by hand (partition + dataclass fields)."""
+    from eagle_tuner.autotune.spec import AutotuneError, Robustness
+
+    with pytest.raises(AutotuneError) as e:
+        Robustness(samples=4, ranges={key: (0.03, 0.04)})
+    assert e.value.field == f"robust.ranges.{key}" and "section.field" in e.value.expected
+    assert Robustness(samples=4, ranges={" motor.tau": (0.03, 0.04)}).ranges == {" motor.tau": (0.03, 0.04)}

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..core.params import INERTIA_RANGE_XY, Parameters
+from ..core.params import INERTIA_RANGE_XY, ParameterError, Parameters
 from ..sim.named import TUNE_DURATION_S
 
 __all__ = [
@@ -177,7 +177,6 @@ class Spec:
         }
 
 
-_SECTIONS = ("airframe", "propeller", "motor")
 _AXIS_KEYS = ("rise", "overshoot", "settling", "peak_u", "step_deg")
 
 
@@ -197,7 +196,6 @@ class Robustness:
         if not isinstance(self.ranges, Mapping) or not self.ranges:
             raise AutotuneError("robust.ranges", self.ranges, 'a table of "section.field" = [lo, hi]')
         clean = {}
-        base = Parameters()
         for key, rng in self.ranges.items():
             try:
                 lo, hi = (float(v) for v in rng)
@@ -205,15 +203,14 @@ class Robustness:
                 raise AutotuneError(f"robust.ranges.{key}", rng, "[lo, hi], two numbers") from None
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
                 raise AutotuneError(f"robust.ranges.{key}", list(rng), "[lo, hi] finite with lo <= hi")
-            section, _, name = str(key).partition(".")
-            if section not in _SECTIONS or name not in {
-                f.name for f in dataclasses.fields(getattr(base, section))
-            }:
+            try:  # the key syntax is core.keypath's, the field names core.params'
+                Parameters.section_field(key, list(rng))
+            except ParameterError:
                 raise AutotuneError(
                     f"robust.ranges.{key}",
                     list(rng),
                     'a parameter "section.field", e.g. "airframe.Ixx" or "motor.tau"',
-                )
+                ) from None
             if not lo > 0.0:
                 raise AutotuneError(f"robust.ranges.{key}", list(rng), "a positive range")
             clean[key] = (lo, hi)

@@ -240,6 +240,7 @@ def derive(p: Parameters) -> Derived:
 
 
 _SECTIONS = ("airframe", "propeller", "motor")
+_KINDS = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
 
 
 @dataclass(frozen=True)
@@ -272,7 +273,8 @@ class Parameters:
         Parameters
         ----------
         key : str
-            "section.field" with section airframe, propeller or motor.
+            "section.field" with section airframe, propeller or motor (core.keypath's syntax,
+            surrounding blanks ignored).
         value : object
             The new value, in the field's unit (kg, m, kg m^2, s, V, rpm/V, ...).
 
@@ -286,14 +288,42 @@ class Parameters:
         ParameterError
             (field, value, expected) on an unknown key or a value out of the field's range.
         """
-        section, _, name = key.partition(".")
-        if section not in _SECTIONS or not name:
-            raise ParameterError(key, value, f"a key of the form section.field with section in {_SECTIONS}")
+        section, name = self.section_field(key, value)
         sub = getattr(self, section)
-        names = {f.name for f in dataclasses.fields(sub)}
+        return dataclasses.replace(self, **{section: dataclasses.replace(sub, **{name: value})})
+
+    @staticmethod
+    def section_field(key: str, value: Any = None) -> tuple[str, str]:
+        """The (section, field) a key names, by core.keypath's syntax (surrounding blanks ignored).
+
+        Parameters
+        ----------
+        key : str
+            "section.field" with section airframe, propeller or motor, e.g. "motor.tau".
+        value : object, optional
+            The value meant for it, shown in the error.
+
+        Returns
+        -------
+        tuple of str
+            (section, field), e.g. ("motor", "tau").
+
+        Raises
+        ------
+        ParameterError
+            (key, value, expected) when the key is not of that syntax or names no field.
+        """
+        # lazy: core.keypath imports this module (ParameterError) and core.design, which imports it
+        # too: at module level the import is a cycle. keypath owns the key syntax (issue 13 item 2).
+        from .keypath import parse_key
+
+        section, name, _ = parse_key(key, value)
+        if section not in _SECTIONS:
+            raise ParameterError(key, value, f"a key of the form section.field with section in {_SECTIONS}")
+        names = {f.name for f in dataclasses.fields(_KINDS[section])}
         if name not in names:
             raise ParameterError(key, value, f"one of {section}.{{{', '.join(sorted(names))}}}")
-        return dataclasses.replace(self, **{section: dataclasses.replace(sub, **{name: value})})
+        return section, name
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """Sections as plain dicts (None for the modelled inertias); inverse of `from_dict`.
@@ -326,9 +356,8 @@ class Parameters:
         ParameterError
             (field, value, expected) on an unknown key or a value out of range.
         """
-        kinds = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
         parts = {}
-        for s, kind in kinds.items():
+        for s, kind in _KINDS.items():
             values = dict(data.get(s, {}))
             names = {f.name for f in dataclasses.fields(kind)}
             for key in values:
