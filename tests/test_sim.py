@@ -286,3 +286,19 @@ def test_a_long_noise_free_run_never_computes_on_subnormal_floats(eagle, observe
     # the flush acts only on what is physically zero: the start of the run is untouched
     short = simulate(params, d, Scenario(duration=5.0, q0=sc.q0), SimOptions(noise=False, observer=observer))
     np.testing.assert_array_equal(short.q, r.q[: short.t.size])
+
+
+def test_the_reference_flushes_what_the_kernel_flushes(eagle):
+    """sim/reference.py was called the kernel's readable twin but lacked its step 8 (entries below
+    TINY flushed to zero): from a state near TINY the kernel held exact zeros the twin did not."""
+    from eagle_tuner.sim.kernel import TINY
+
+    params, d = eagle
+    tiny = Scenario(duration=0.5, q0=[1.0, 3 * TINY, -2 * TINY, TINY], omega0=[TINY, 0.0, 0.0])
+    pr = prepare(params, d, tiny, SimOptions(noise=False))
+    fast, ref = run_prepared(pr), simulate_reference(pr)
+    for name in ("q", "omega", "n", "xhat"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        assert (a == 0.0).any(), name  # the run reaches the flush
+        assert np.array_equal(a == 0.0, b == 0.0), name
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=0.0, err_msg=name)

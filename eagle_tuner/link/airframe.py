@@ -34,7 +34,7 @@ import numpy as np
 from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
 from ..sim import LoopStepper
-from .realtime import ClockStats, FixedRateClock
+from ..sim.clock import ClockStats, FixedRateClock
 
 __all__ = ["Airframe", "AirframeSample", "SimulatedAirframe", "Unsupported"]
 

@@ -100,5 +100,6 @@ class FixedRateClock:
 
     @property
     def missed(self) -> int:
-        """Deadlines missed so far (samples that started more than a period late)."""
+        """Deadlines missed so far: samples that started more than Ts/2 late, plus slots skipped
+        after a stall (the module's one catch-up rule)."""
         return self._missed

@@ -3,7 +3,9 @@
 It uses core.model.full_dynamics for (2.8a), (2.9), (2.6a) (plus the disturbance torque I^-1 tau),
 core.quaternion.error for the attitude error and core.params.MOTOR_MIX for the physical limit, and
 takes the very same `simulate.Prepared` inputs (noise drawn outside), so the compiled path can be
-held to it at 1e-9. About 1000x slower: never used on a hot path.
+held to it at 1e-9. Every step of the kernel's module doc is here, step 8 too (entries below
+`kernel.TINY` flushed to zero), so both hold the same exact zeros. About 1000x slower: never used
+on a hot path.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 from ..core.model import C_D, full_dynamics
 from ..core.params import MOTOR_MIX
 from ..core.quaternion import error
+from .kernel import TINY
 from .plant import SATURATION_MODES
 from .result import SimResult
 from .runner import Prepared, make_result
@@ -126,6 +129,9 @@ def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
         u_prev = u
         x = _rk4(x, applied + pr.noise[k, 6:9], pr.torque[k], d, pr.Ts, pr.substeps)
         bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(xh)))
+        if not bad:  # kernel step 8: entries below TINY are physically zero and are flushed to it
+            x[np.abs(x) < TINY] = 0.0
+            xh[np.abs(xh) < TINY] = 0.0
         if bad or (omega_check and np.linalg.norm(x[4:7]) > pr.omega_limit):
             return make_result(pr, X[: k + 1], XH[: k + 1], U[: k + 1], S[: k + 1], True)
     return make_result(pr, X, XH, U, S, False)

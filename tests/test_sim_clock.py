@@ -1,4 +1,4 @@
-"""link/realtime.py: absolute deadlines (no drift), missed-deadline counting and resync, on a fake clock
+"""sim/clock.py: absolute deadlines (no drift), missed-deadline counting and resync, on a fake clock
 and on the real one."""
 
 import threading
@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from eagle_tuner.link.realtime import FixedRateClock
+from eagle_tuner.sim.clock import FixedRateClock
 
 
 class FakeTime:
