@@ -22,6 +22,7 @@ import re
 import secrets
 from dataclasses import dataclass
 
+from ..protocol.messages import Keys
 from .config import DEFAULT_PREFIX, LinkConfigError, check_endpoint
 
 __all__ = [
@@ -122,42 +123,36 @@ def make_logins(plan: LabPlan, *, password=None) -> list[Login]:
 
 
 def _vehicle_rules(prefix: str, v: str) -> list[dict]:
-    k = f"{prefix}/{v}"
+    k, every = Keys(prefix, v), Keys(prefix, "*")
     return [
         {  # what vehicle v sends in: only under its own name
             "id": f"vehicle-{v}-out",
             "permission": "allow",
             "flows": ["ingress"],
             "messages": ["put", "declare_queryable", "reply", "liveliness_token"],
-            "key_exprs": [
-                f"{k}/telemetry",
-                f"{k}/gains/active",
-                f"{k}/info",
-                f"{k}/gains",
-                f"{k}/cmd",
-                f"{k}/alive",
-            ],
+            "key_exprs": [k.telemetry, k.gains_active, k.info, k.gains, k.cmd, k.alive],
         },
         {  # what it receives: queries to it, and the subscriptions that make its publishers send
             "id": f"vehicle-{v}-in",
             "permission": "allow",
             "flows": ["egress"],
             "messages": ["query"],
-            "key_exprs": [f"{k}/info", f"{k}/gains", f"{k}/cmd"],
+            "key_exprs": [k.info, k.gains, k.cmd],
         },
         {
             "id": f"vehicle-{v}-subs",
             "permission": "allow",
             "flows": ["egress"],
             "messages": ["declare_subscriber"],
-            "key_exprs": [
-                f"{k}/telemetry",
-                f"{k}/gains/active",
-                f"{prefix}/*/gains/active",
-                f"{prefix}/*/telemetry",
-            ],
+            "key_exprs": [k.telemetry, k.gains_active, every.gains_active, every.telemetry],
         },
     ]
+
+
+def _watched(prefix: str) -> list[str]:
+    """The keys a wildcard watcher (a tuner's vehicle list, the viewer) subscribes to."""
+    every = Keys(prefix, "*")
+    return [every.alive, every.gains_active, every.telemetry]
 
 
 def _group_rules(prefix: str, g: str, vehicles: tuple[str, ...]) -> list[dict]:
@@ -167,18 +162,18 @@ def _group_rules(prefix: str, g: str, vehicles: tuple[str, ...]) -> list[dict]:
             "permission": "allow",
             "flows": ["ingress"],
             "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-            "key_exprs": [f"{prefix}/*/alive", f"{prefix}/*/gains/active", f"{prefix}/*/telemetry"],
+            "key_exprs": _watched(prefix),
         }
     ]
     if vehicles:
-        own = [f"{prefix}/{v}" for v in vehicles]
+        own = [Keys(prefix, v) for v in vehicles]
         rules += [
             {  # push, read gains, info and commands: the group's vehicles only
                 "id": f"tuner-{g}-out",
                 "permission": "allow",
                 "flows": ["ingress"],
                 "messages": ["query"],
-                "key_exprs": [f"{k}/{leaf}" for k in own for leaf in ("info", "gains", "cmd")],
+                "key_exprs": [key for k in own for key in (k.info, k.gains, k.cmd)],
             },
             {  # delivered to the group: its vehicles' telemetry, active gains, replies and tokens
                 "id": f"tuner-{g}-in",
@@ -186,9 +181,7 @@ def _group_rules(prefix: str, g: str, vehicles: tuple[str, ...]) -> list[dict]:
                 "flows": ["egress"],
                 "messages": ["put", "reply", "liveliness_token"],
                 "key_exprs": [
-                    f"{k}/{leaf}"
-                    for k in own
-                    for leaf in ("telemetry", "gains/active", "info", "gains", "cmd", "alive")
+                    key for k in own for key in (k.telemetry, k.gains_active, k.info, k.gains, k.cmd, k.alive)
                 ],
             },
         ]
@@ -196,7 +189,7 @@ def _group_rules(prefix: str, g: str, vehicles: tuple[str, ...]) -> list[dict]:
 
 
 def _viewer_rules(prefix: str) -> list[dict]:
-    watched = [f"{prefix}/*/alive", f"{prefix}/*/gains/active", f"{prefix}/*/telemetry"]
+    watched = _watched(prefix)
     return [
         {
             "id": "viewer-watch",
