@@ -8,6 +8,9 @@ the flight review read recordings with the same rules the link's both ends use o
   `MessageError`, `Keys`; ``eagle.telemetry/1``'s one encoder (`telemetry_message`) and decoders
   (`parse_telemetry` for one payload, `telemetry_fields` for readers of recordings).
 - `schemas`: the JSON Schemas an MCAP recording carries for its channels (Foxglove, PlotJuggler).
+- `recording`: ``eagle.telemetry/1`` read back from an MCAP file (`read_telemetry`, under bounds:
+  the one reader of the fit and the review). Imported by its users, not here: it loads the
+  ``mcap`` reader, which the link's vehicles and tuners never need.
 """
 
 from .messages import *  # noqa: F403 - the package is its modules' union
