@@ -70,6 +70,7 @@ def test_a_key_reads_and_writes_with_the_same_stripping(preset):
     assert preset.with_value(" motor.tau", 0.04).get("motor.tau") == 0.04
     assert preset.params.replace(" motor.tau ", 0.04) == preset.params.replace("motor.tau", 0.04)
     assert Parameters.section_field(" airframe.Ixx") == ("airframe", "Ixx")
+    assert preset.params.get(" motor.tau") == preset.params.motor.tau == preset.get("motor.tau")
     for key, expected in (
         ("motor.tau[0]", "without an index"),
         ("motor", "a key SECTION.NAME"),

@@ -292,6 +292,27 @@ class Parameters:
         sub = getattr(self, section)
         return dataclasses.replace(self, **{section: dataclasses.replace(sub, **{name: value})})
 
+    def get(self, key: str) -> Any:
+        """The value of one field, by dotted name (``"motor.tau"``), as `replace` takes it.
+
+        Parameters
+        ----------
+        key : str
+            "section.field" with section airframe, propeller or motor (core.keypath's syntax).
+
+        Returns
+        -------
+        object
+            The field's value in its unit (kg, m, kg m^2, s, V, ...); None for a modelled inertia.
+
+        Raises
+        ------
+        ParameterError
+            (key, None, expected) when the key is not of that syntax or names no field.
+        """
+        section, name = self.section_field(key)
+        return getattr(getattr(self, section), name)
+
     @staticmethod
     def section_field(key: str, value: Any = None) -> tuple[str, str]:
         """The (section, field) a key names, by core.keypath's syntax (surrounding blanks ignored).
