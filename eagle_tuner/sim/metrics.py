@@ -157,17 +157,18 @@ def from_array(m: np.ndarray) -> Metrics:
     Metrics
         The same numbers per axis, None where the metric is not defined.
     """
-    # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate. Each field
-    # by its column's name (kernel.METRIC_FIELDS), never by position.
+    # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate. Each column
+    # by its name's index (kernel.METRIC_FIELDS); AxisMetrics declares its fields in that order
+    # (tests/test_sim_metrics.py checks it), positional because keywords cost 1 us more per call.
     axes = [
         AxisMetrics(
-            rise_s=_opt(r[M_RISE]),
-            overshoot_pct=_opt(r[M_OVERSHOOT]),
-            settling_s=_opt(r[M_SETTLING]),
-            sse_deg=r[M_SSE],
-            peak_err_deg=r[M_PEAK_ERR],
-            peak_u=r[M_PEAK_U],
-            saturated=bool(r[M_SATURATED]),
+            _opt(r[M_RISE]),
+            _opt(r[M_OVERSHOOT]),
+            _opt(r[M_SETTLING]),
+            r[M_SSE],
+            r[M_PEAK_ERR],
+            r[M_PEAK_U],
+            bool(r[M_SATURATED]),
         )
         for r in np.asarray(m, dtype=float).tolist()
     ]
