@@ -285,9 +285,8 @@ def read_telemetry(
     except Exception as e:  # anything else a corrupt file provokes: one line, never a traceback
         raise RecordingError("recording", name, f"an MCAP file ({type(e).__name__}: {str(e)[:80]})") from None
     if not tele:
-        if notes:
-            raise RecordingError("recording", name, f"an MCAP file ({notes[0]}, before any telemetry)")
-        raise RecordingError("recording", name, f"telemetry messages on {want.telemetry}")
+        cut = f" (the file ends before any: {notes[0]})" if notes else ""
+        raise RecordingError("recording", name, f"telemetry messages on {want.telemetry}{cut}")
     if len(tele) > 1:
         raise RecordingError("vehicle", None, f"one of {sorted(tele)} (the recording has several; pick one)")
     vname, raw = next(iter(tele.items()))
