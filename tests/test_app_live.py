@@ -9,7 +9,6 @@ from eagle_tuner import sim
 from eagle_tuner.app.live import LiveSim
 from eagle_tuner.core import presets
 from eagle_tuner.core.design import design
-from eagle_tuner.link import realtime
 from eagle_tuner.sim.clock import FixedRateClock
 
 
@@ -23,7 +22,7 @@ def _wait(pred, timeout=10.0):
 
 
 def test_the_live_loop_is_the_shared_clock_and_follows_a_new_rate():
-    assert realtime.FixedRateClock is FixedRateClock is sim.FixedRateClock  # one clock, re-exported
+    assert FixedRateClock is sim.FixedRateClock  # one clock (sim.clock), exported by sim
     p = presets.load("eagle-2018")
     live = LiveSim(sim, p.design())
     try:

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core import quaternion as quat
-from ..core.keypath import parse_key
 from ..core.params import MOTOR_MIX
 
 if TYPE_CHECKING:  # types only: importing sim loads numba (0.4-0.7 s), which the page must not wait for
@@ -135,8 +134,7 @@ class NonlinearPreview:
     def _draw_plants(self, params):
         ranges = {}
         for key, (lo, hi) in BAND_RANGES.items():
-            section, name, _ = parse_key(key)  # physical keys only: airframe / propeller / motor
-            v = getattr(getattr(params, section), name)
+            v = params.get(key)  # core.keypath's syntax, through Parameters
             ranges[key] = (v * lo, v * hi)
         try:
             return self.sim.sample_params(params, ranges, self.band_sets, seed=1, include_nominal=False)

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ..protocol import Keys
 from . import usage_error
 
 
@@ -83,12 +84,13 @@ def run(args) -> int:
         print(json.dumps(d, indent=1))
         return 0
     log = report.log
+    keys = Keys(args.prefix, vehicle)  # the topics the recording holds (protocol.Keys)
     print(
         f"{args.log}: {report.records} records of 208 bytes, span {d['span_s']:.1f} s "
         f"(frametime {d['start_s']:.2f} .. {d['end_s']:.2f} s)"
     )
     print(
-        f"  {report.telemetry} telemetry messages on {args.prefix}/{vehicle}/telemetry"
+        f"  {report.telemetry} telemetry messages on {keys.telemetry}"
         + (f" ({d['telemetry_start_s']:.2f} .. {d['telemetry_end_s']:.2f} s)" if len(log) else "")
     )
     if report.skipped:
@@ -98,7 +100,7 @@ def run(args) -> int:
         print(f"  {sum(report.skipped.values())} records skipped (records {_ranges(bad)}): {reasons}")
     else:
         print("  0 records skipped")
-    print(f"  {report.records} records whole on {args.prefix}/{vehicle}/eagle_log (all 52 fields)")
+    print(f"  {report.records} records whole on {keys.eagle_log} (all 52 fields)")
     fl = log.flights
     print(f"  {len(fl)} flight{'s' if len(fl) != 1 else ''} (armed, reaching flight throttle):")
     for f in fl:
