@@ -228,11 +228,13 @@ def base_protocol_vehicle(session, name: str):
         q.undeclare()
 
 
-def fake_telemetry(name: str, gains_id: str) -> bytes:
-    """An unsigned telemetry sample as an impostor would put it under eagle/<name>/telemetry."""
+def fake_telemetry(name: str, gains_id: str, *, seq: int = 10**9, stamp: float | None = None) -> bytes:
+    """An unsigned, armed telemetry sample as an impostor would put it under eagle/<name>/telemetry
+    (`stamp`: the optional send time, unix s)."""
+    extra = {} if stamp is None else {"stamp": stamp}
     return telemetry_bytes(
         vehicle=name,
-        seq=10**9,
+        seq=seq,
         t=0.0,
         q=(1, 0, 0, 0),
         w=(0, 0, 0),
@@ -242,6 +244,7 @@ def fake_telemetry(name: str, gains_id: str) -> bytes:
         gains_id=gains_id,
         armed=True,
         thrust=0.0,
+        **extra,
     )
 
 

@@ -8,12 +8,11 @@ import time
 
 import pytest
 from browser_helpers import ViserSocket, wait_for
-from link_helpers import free_loopback_endpoint, vehicle_node
+from link_helpers import fake_telemetry, free_loopback_endpoint, vehicle_node
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 from eagle_tuner.link.config import LinkConfig, open_session
-from eagle_tuner.protocol.messages import telemetry_bytes
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -46,19 +45,7 @@ def test_the_vehicle_tab_counts_spoofed_telemetry_and_shows_the_real_state(tmp_p
                     for i in range(472):  # one second at 472 Hz, status ARMED
                         spoofer.put(
                             "eagle/spf-1/telemetry",
-                            telemetry_bytes(
-                                vehicle="spf-1",
-                                seq=10**6 + i,
-                                t=0.0,
-                                q=(1, 0, 0, 0),
-                                w=(0, 0, 0),
-                                n_hat=(0, 0, 0),
-                                u=(0, 0, 0),
-                                q_ref=(1, 0, 0, 0),
-                                gains_id="spoofed",
-                                armed=True,
-                                thrust=0.0,
-                            ),
+                            fake_telemetry("spf-1", "spoofed", seq=10**6 + i),
                         )
                         time.sleep(1 / 472)
                     wait_for(lambda: "spoofed message(s) dropped" in panel.status.content, 10.0)

@@ -11,31 +11,18 @@ import json
 import time
 
 import pytest
-from link_helpers import base_protocol_vehicle, free_loopback_endpoint, gainset, vehicle_node
+from link_helpers import base_protocol_vehicle, fake_telemetry, free_loopback_endpoint, gainset, vehicle_node
 
 from eagle_tuner.link.config import LinkConfig, open_session
 from eagle_tuner.link.identity import SampleGate, Signer, Verifier
 from eagle_tuner.link.tuner import TunerClient
-from eagle_tuner.protocol.messages import encode, info_message, telemetry_bytes
+from eagle_tuner.protocol.messages import encode, info_message
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def _armed(name: str, seq: int, gains_id: str = "spoofed") -> bytes:
-    return telemetry_bytes(
-        vehicle=name,
-        seq=seq,
-        t=0.0,
-        q=(1, 0, 0, 0),
-        w=(0, 0, 0),
-        n_hat=(0, 0, 0),
-        u=(0, 0, 0),
-        q_ref=(1, 0, 0, 0),
-        gains_id=gains_id,
-        armed=True,
-        thrust=0.0,
-        stamp=time.time(),
-    )
+    return fake_telemetry(name, gains_id, seq=seq, stamp=time.time())
 
 
 @pytest.fixture
