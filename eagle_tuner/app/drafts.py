@@ -102,6 +102,10 @@ class DraftStore:
         self._lock = threading.Lock()
         self._drafts: OrderedDict[str, tuple[Draft, float]] = OrderedDict()  # id -> (draft, saved)
         self._limit = limit
+        # The writer thread's own cache: id -> (draft, loaded TOML, current TOML), so a write
+        # serializes only the drafts that changed since the last one, off the caller's thread.
+        self._texts: dict[str, tuple[Draft, str, str]] = {}
+        self._last_text: str | None = None  # what the file holds (skip a write that changes nothing)
         self.path = None if path is None else Path(path)
         self._dirty = threading.Event()
         self._closed = threading.Event()
@@ -113,13 +117,12 @@ class DraftStore:
 
     def put(self, tab_id: str, draft: Draft) -> None:
         with self._lock:
-            old = self._drafts.get(tab_id)
             self._drafts[tab_id] = (replace(draft, from_file=False), time.time())
             self._drafts.move_to_end(tab_id)
             while len(self._drafts) > self._limit:
                 self._drafts.popitem(last=False)
-        if self.path is not None and (old is None or not _same(old[0], draft)):
-            self._dirty.set()
+        if self.path is not None:
+            self._dirty.set()  # the writer serializes it (a slider drag pays nothing here)
 
     def get(self, tab_id: str) -> Draft | None:
         with self._lock:
@@ -166,6 +169,7 @@ class DraftStore:
             if now - saved <= MAX_AGE_S:
                 self._drafts[tab_id] = (draft, saved)
                 self._drafts.move_to_end(tab_id)
+                self._texts[tab_id] = (draft, entry["loaded"], entry["current"])
         while len(self._drafts) > self._limit:
             self._drafts.popitem(last=False)
         if skipped:
@@ -184,17 +188,26 @@ class DraftStore:
     def _write(self) -> None:
         assert self.path is not None
         with self._lock:
-            entries = [
+            items = [(tab_id, d, saved) for tab_id, (d, saved) in self._drafts.items()]
+        texts, entries = {}, []
+        for tab_id, d, saved in items:
+            cached = self._texts.get(tab_id)
+            if cached is None or cached[0] is not d:
+                cached = (d, dumps(d.loaded), dumps(d.current))
+            texts[tab_id] = cached
+            entries.append(
                 {
                     "id": tab_id,
                     "saved": saved,
-                    "loaded": dumps(d.loaded),
-                    "current": dumps(d.current),
+                    "loaded": cached[1],
+                    "current": cached[2],
                     "responsiveness": d.responsiveness,
                 }
-                for tab_id, (d, saved) in self._drafts.items()
-            ]
+            )
+        self._texts = texts  # drafts gone from the store leave the cache too
         text = json.dumps({"format": FORMAT, "drafts": entries}, ensure_ascii=False)
+        if text == self._last_text:
+            return
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
@@ -202,19 +215,12 @@ class DraftStore:
                 with os.fdopen(fd, "w", encoding="utf-8") as f:
                     f.write(text)
                 os.replace(tmp, self.path)
+                self._last_text = text
             except BaseException:
                 os.unlink(tmp)
                 raise
         except OSError as e:  # a full or read-only disk: the drafts stay in memory, said once a write
             log.error("drafts file %s: write failed (%s); drafts kept in memory only", self.path, e)
-
-
-def _same(a: Draft, b: Draft) -> bool:
-    return (
-        a.responsiveness == b.responsiveness
-        and dumps(a.current) == dumps(b.current)
-        and (dumps(a.loaded) == dumps(b.loaded))
-    )
 
 
 def _short(value) -> str:
