@@ -365,10 +365,9 @@ class Tab:
         ref = f"{m.group}/{m.name}"
         kept = ""
         if self.browser_id is not None:
-            on_file = drafts.store_for(self.shared).path is not None
             kept = (
                 " (kept if you reload this tab or restart the app)"
-                if on_file
+                if self.shared.options.drafts_file is not None
                 else " (kept if you reload this tab)"
             )
         if s.modified():
