@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import scipy.linalg
 
 from .gainset import Controller
 from .model import C_D, linearise
@@ -43,6 +42,7 @@ __all__ = [
     "Design",
     "design",
     "discretise",
+    "expm",
     "solve_dare_stack",
     "is_controllable",
     "is_observable",
@@ -166,8 +166,63 @@ def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
-    E = scipy.linalg.expm(M * Ts)
+    E = expm(M * Ts)
     return E[:n, :n], E[:n, n:]
+
+
+#: Pade 13 coefficients and the largest 1-norm it serves unscaled (Higham 2005, Table 2.3).
+_PADE13 = (
+    64764752532480000.0,
+    32382376266240000.0,
+    7771770303897600.0,
+    1187353796428800.0,
+    129060195264000.0,
+    10559470521600.0,
+    670442572800.0,
+    33522128640.0,
+    1323241920.0,
+    40840800.0,
+    960960.0,
+    16380.0,
+    182.0,
+    1.0,
+)
+_THETA13 = 5.371920351148152
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """The matrix exponential by scaling and squaring with the [13/13] Pade approximant.
+
+    Higham (2005), "The scaling and squaring method for the matrix exponential revisited", the
+    algorithm scipy.linalg.expm also starts from; here in numpy so that a design (and everything
+    that needs one: the review, the fit's presets) does not import scipy.linalg (~0.35 s CPU).
+    Agrees with scipy.linalg.expm to ~1e-15 relative on the (2.15) blocks (tests/test_design.py).
+
+    Parameters
+    ----------
+    M : ndarray (n, n)
+        A square matrix (here [A B; 0 0] Ts, dimensionless).
+
+    Returns
+    -------
+    ndarray (n, n)
+        exp(M).
+    """
+    M = np.asarray(M, dtype=float)
+    norm = float(np.max(np.sum(np.abs(M), axis=0))) if M.size else 0.0
+    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    A = M / 2.0**s
+    b = _PADE13
+    eye = np.eye(A.shape[0])
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    E = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 def _rank(M: np.ndarray) -> int:

@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from ..core.params import Parameters
 from .data import FitError, Flight
@@ -52,6 +51,7 @@ from .estimate import (
     honest_intervals,
     implied_inertia,
 )
+from .numeric import first_order
 
 __all__ = ["RateModel", "fit_decimated", "predict_rates", "MIN_INPUT_ACF", "FLAT_PROFILE"]
 
@@ -183,8 +183,7 @@ def _rebuild_n(t, u, segments, tau: float, k1: float) -> np.ndarray:
         grid = np.arange(ts[0], ts[-1] + 0.5 * step, step)
         ug = np.column_stack([np.interp(grid, ts, u[s:e, j]) for j in range(3)])
         a = math.exp(-step / tau)
-        ng = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], ug, axis=0, zi=(k1 * ug[:1]) * a)[0]
-        ng[0] = k1 * ug[0]
+        ng = first_order(ug, a, (1.0 - a) * k1, k1 * ug[0])
         n[s:e] = np.column_stack([np.interp(ts, grid, ng[:, j]) for j in range(3)])
     return n
 

@@ -48,12 +48,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
-import scipy.stats
 
 from ..core.params import Parameters
 from .data import FitError, Flight
+from .numeric import chi2_sf, first_order, fminbound, t_ppf
 
 __all__ = [
     "Estimate",
@@ -199,9 +197,7 @@ def _finite(obj):
 def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n (N, 3), N (N, 3) the integral of n over each sample) for trial tau (module doc)."""
     a = math.exp(-Ts / tau)
-    n = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], u, axis=0, zi=np.asarray(n0, float)[None, :])[
-        0
-    ]
+    n = first_order(u, a, (1.0 - a) * k1, np.asarray(n0, float))
     integral = k1 * u * Ts + (n - k1 * u) * tau * (1.0 - a)
     return n, integral
 
@@ -288,8 +284,7 @@ class _Problem:
             a, b = grid[i - 1], grid[i + 1]
         else:
             a, b = math.log(around) - 0.7, math.log(around) + 0.7
-        r = scipy.optimize.minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-5})
-        return math.exp(r.x)
+        return math.exp(fminbound(f, a, b, xatol=1e-5))
 
 
 def implied_inertia(
@@ -329,7 +324,7 @@ def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.nda
     """(lo, hi, se) 95 % intervals around `full` from leave-one-block-out replicates (B, ...)."""
     B = values.shape[0]
     se = np.sqrt((B - 1) / B * np.sum((values - values.mean(axis=0)) ** 2, axis=0))
-    t = scipy.stats.t.ppf(0.975, B - 1)
+    t = t_ppf(0.975, B - 1)
     return full - t * se, full + t * se, se
 
 
@@ -570,7 +565,7 @@ def _ljung_box(e: np.ndarray, lags: int = 10) -> tuple[float, float]:
         return 0.0, 1.0
     r = np.array([float(e[:-k] @ e[k:]) / den for k in range(1, lags + 1)])
     q = n * (n + 2) * float(np.sum(r**2 / (n - np.arange(1, lags + 1))))
-    return float(r[0]), float(scipy.stats.chi2.sf(q, lags))
+    return float(r[0]), float(chi2_sf(q, lags))
 
 
 def honest_intervals(
