@@ -51,6 +51,7 @@ from .estimate import (
     honest_intervals,
     implied_inertia,
 )
+from .identify import judge
 from .numeric import first_order
 
 __all__ = ["RateModel", "fit_decimated", "predict_rates", "MIN_INPUT_ACF", "FLAT_PROFILE"]
@@ -257,10 +258,12 @@ def fit_decimated(
     model: str = "seed",
     vehicle: str = "",
     source: str = "",
+    cross_check: bool = True,
 ) -> FitResult:
     """Fit Gamma_n, Gamma_u and a constant disturbance per axis to records at an irregular ~34 Hz
     (module doc); tau only when the data identify it. t (N,) s, u (N, 3), w (N, 3) rad/s,
-    n_hat (N, 3) rps; segments: [(start, stop), ...] record ranges of the flights (default: all)."""
+    n_hat (N, 3) rps; segments: [(start, stop), ...] record ranges of the flights (default: all).
+    cross_check: fit each half of the records too and judge the estimates (fit.identify)."""
     t = np.asarray(t, dtype=float)
     u, w, n_hat = (np.asarray(a, dtype=float) for a in (u, w, n_hat))
     N = t.size
@@ -312,6 +315,7 @@ def fit_decimated(
             f"[{tau0 / 3 * 1e3:.0f}, {3 * tau0 * 1e3:.0f}] ms"
         )
     tau_identified = not why
+    tau_why = ""
     if tau_identified:
         tau_fit = float(_TAU_GRID[i])
         notes.append(
@@ -319,10 +323,11 @@ def fit_decimated(
             f"{step * 1e3:.0f} ms apart"
         )
     else:
+        tau_why = f"{1 / step:.0f} Hz records: " + "; ".join(why)
         notes.append(
-            f"tau not identifiable from {1 / step:.0f} Hz records: " + "; ".join(why) + f". Kept the "
-            f"preset's {tau0 * 1e3:.0f} ms; fitted Gamma_n, Gamma_u and a constant disturbance on the "
-            "vehicle's own n_hat (computed at the full loop rate)"
+            f"tau not identifiable from {tau_why}. Kept the preset's {tau0 * 1e3:.0f} ms; fitted "
+            "Gamma_n, Gamma_u and a constant disturbance on the vehicle's own n_hat (computed at the "
+            "full loop rate)"
         )
         tau_fit = tau0
 
@@ -333,6 +338,10 @@ def fit_decimated(
         if not np.std(XN[train, j]) > 0:
             raise FitError(f"n_hat[{AXES[j]}]", "constant", "varying motor-speed estimates (excitation)")
     coef, res = _solve(y, XN, XU, XT, model, train)
+    checks["regressor_corr"] = [
+        float(np.corrcoef(XN[train, j], XU[train, j])[0, 1]) if 1 in _columns(j, model) else 0.0
+        for j in range(3)
+    ]
     nt = int(np.count_nonzero(train))
     edges = np.linspace(0, nt, blocks + 1).astype(int)
     idx_train = np.flatnonzero(train)
@@ -366,22 +375,29 @@ def fit_decimated(
     checks["coef_left_right"] = [c.tolist() for c in spread]
     acf_n = _acf1(n_hat, segments)
     checks["n_hat_acf1"] = acf_n.tolist()
+    why_n = ["", "", ""]
     for j in range(3):
         if acf_n[j] < MIN_INPUT_ACF:
             lo[j, :2], hi[j, :2] = -math.inf, math.inf
-            notes.append(
-                f"{AXES[j]}: Gamma_n,{AXES[j]}{' and Gamma_u,' + AXES[j] if 1 in _columns(j, model) else ''}"
-                " not identifiable at this rate: n_hat decorrelates between records (lag-1 "
-                f"autocorrelation {acf_n[j]:.2f} < {MIN_INPUT_ACF:g}), so its integral between records is "
-                "unknown and least squares is biased (left/right-point sums give "
+            why_n[j] = (
+                f"n_hat_{AXES[j]} decorrelates between records (lag-1 autocorrelation {acf_n[j]:.2f} < "
+                f"{MIN_INPUT_ACF:g} at {step * 1e3:.0f} ms), so its integral between records is unknown and "
+                "least squares is biased (left/right-point sums give "
                 + "/".join(f"{c[j, 0]:.3g}" for c in spread)
-                + f" against {coef[j, 0]:.3g}); shown as fitted, interval unbounded"
+                + f" against {coef[j, 0]:.3g})"
             )
 
     names = (("Gamma_n", "rad/s^2/rps"), ("Gamma_u", "rad/s^2"), ("disturbance", "rad/s^2"))
     est: dict[str, Any] = {
         name: tuple(
-            Estimate(float(coef[j, c]), float(lo[j, c]), float(hi[j, c]), float(se[j, c]), unit)
+            Estimate(
+                float(coef[j, c]),
+                float(lo[j, c]),
+                float(hi[j, c]),
+                float(se[j, c]),
+                unit,
+                why_n[j] if c < 2 else "",
+            )
             if c in _columns(j, model)
             else Estimate(0.0, 0.0, 0.0, 0.0, f"{unit} (fixed by 2.2f)")
             for j in range(3)
@@ -389,7 +405,7 @@ def fit_decimated(
         for c, (name, unit) in enumerate(names)
     }
     tau_est = (
-        Estimate(tau_fit, math.nan, math.nan, math.nan, "s (preset's: not identifiable)")
+        Estimate(tau_fit, math.nan, math.nan, math.nan, "s (the preset's)", tau_why)
         if not tau_identified
         else Estimate(tau_fit, math.nan, math.nan, math.nan, "s (grid value, no interval)")
     )
@@ -444,7 +460,7 @@ def fit_decimated(
         vehicle=vehicle,
         source=source,
     )
-    return FitResult(
+    result = FitResult(
         tau=tau_est,
         Gamma_n=est["Gamma_n"],
         Gamma_u=est["Gamma_u"],
@@ -467,3 +483,46 @@ def fit_decimated(
         decimated=True,
         checks=checks,
     )
+    if not cross_check:
+        return result
+    halves, why_none = [], ""
+    try:
+        for part in _halves(segments):
+            halves.append(
+                fit_decimated(
+                    t,
+                    u,
+                    w,
+                    n_hat,
+                    params,
+                    segments=part,
+                    holdout=0.05,
+                    window_s=window_s,
+                    horizon_s=horizon_s,
+                    blocks=blocks,
+                    model=model,
+                    cross_check=False,
+                )
+            )
+    except FitError as e:
+        halves, why_none = [], f"a half of the log is too short to fit ({e})"
+    return judge(result, halves, halves_note=why_none)
+
+
+def _halves(segments: list[tuple[int, int]]) -> list[list[tuple[int, int]]]:
+    """The segments' records split in two at the middle record (by count, so by time)."""
+    total = sum(b - a for a, b in segments)
+    mid, seen = total // 2, 0
+    first: list[tuple[int, int]] = []
+    second: list[tuple[int, int]] = []
+    for a, b in segments:
+        if seen + (b - a) <= mid:
+            first.append((a, b))
+        elif seen >= mid:
+            second.append((a, b))
+        else:
+            c = a + (mid - seen)
+            first.append((a, c))
+            second.append((c, b))
+        seen += b - a
+    return [first, second]

@@ -75,22 +75,40 @@ _MIN_U_STD = 1e-4  # below this the axis' input carries no information (a vehicl
 
 @dataclass(frozen=True)
 class Estimate:
-    """A value with its 95 % confidence interval and jackknife standard error."""
+    """A value with its 95 % confidence interval and jackknife standard error; `why` says, when not
+    empty, why the data do not identify it (fit.identify: no bounded interval, a value that is not
+    physically possible, halves of the log that disagree); the value is then least squares' only."""
 
     value: float
     lo: float
     hi: float
     se: float
     unit: str = ""
+    why: str = ""
+
+    @property
+    def identified(self) -> bool:
+        """The data bound it and it is physically possible (a bounded interval, no reason against)."""
+        return not self.why and math.isfinite(self.lo) and math.isfinite(self.hi)
 
     @property
     def rel_halfwidth(self) -> float:
         return 0.5 * (self.hi - self.lo) / abs(self.value) if self.value else math.inf
 
+    def refused(self, why: str) -> Estimate:
+        """This estimate marked not identifiable, for `why` (the interval dropped)."""
+        return Estimate(self.value, -math.inf, math.inf, math.nan, self.unit, why)
+
     def as_dict(self) -> dict:
-        """JSON-ready; an interval that does not exist (not identifiable, unbounded) is None."""
+        """JSON-ready; an interval that does not exist (not identifiable, unbounded) is None, and a
+        value that is not identified is None too (its least-squares number as "least_squares")."""
         f = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
-        return {"value": f(self.value), "ci95": [f(self.lo), f(self.hi)], "se": f(self.se), "unit": self.unit}
+        out = {"value": f(self.value), "ci95": [f(self.lo), f(self.hi)], "se": f(self.se), "unit": self.unit}
+        if not self.identified:
+            out.update(value=None, least_squares=f(self.value), ci95=[None, None], se=None)
+        out["identified"] = self.identified
+        out["why"] = self.why
+        return out
 
 
 @dataclass(frozen=True)
@@ -243,28 +261,44 @@ class _Problem:
         cu = np.vstack([np.zeros(3), np.cumsum(self.u * self.Ts, axis=0)])
         self.su = cu[self.ks + m] - cu[self.ks]
 
-    def design(self, tau: float) -> np.ndarray:
-        """Regressors (windows, 3 axes, 2): sum of N and sum of u Ts per window."""
+    def _sn(self, tau: float) -> np.ndarray:
+        """The sum of N over each window (windows, 3) for trial tau."""
         _, integral = _motor(self.u, tau, self.k1, self.Ts, self.n0)
         ci = np.vstack([np.zeros(3), np.cumsum(integral, axis=0)])
-        sn = ci[self.ks + self.m] - ci[self.ks]
-        return np.stack([sn, self.su], axis=2)
+        return ci[self.ks + self.m] - ci[self.ks]
+
+    def design(self, tau: float) -> np.ndarray:
+        """Regressors (windows, 3 axes, 2): sum of N and sum of u Ts per window."""
+        return np.stack([self._sn(tau), self.su], axis=2)
 
     def solve(self, tau: float, mask: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
-        """(total RSS, Gamma_n (3,), Gamma_u (3,)) for tau over the windows in mask."""
-        X = self.design(tau)
-        y = self.y
+        """(total RSS, Gamma_n (3,), Gamma_u (3,)) for tau over the windows in mask.
+
+        One or two regressors per axis: the normal equations in closed form (this runs ~500 times a
+        fit; numpy's lstsq per axis cost 3x more)."""
+        sn, su, y = self._sn(tau), self.su, self.y
         if mask is not None:
-            X, y = X[mask], y[mask]
-        rss, gn, gu = 0.0, np.zeros(3), np.zeros(3)
+            sn, su, y = sn[mask], su[mask], y[mask]
+        dot = lambda a, b: np.einsum("kj,kj->j", a, b)  # noqa: E731
+        snn, sny = dot(sn, sn), dot(sn, y)
+        gn, gu = np.zeros(3), np.zeros(3)
+        rss = 0.0
         for j in range(3):
-            cols = [0] if (self.model == "seed" and j < 2) else [0, 1]
-            A = X[:, j, cols]
-            coef, *_ = np.linalg.lstsq(A, y[:, j], rcond=None)
-            r = y[:, j] - A @ coef
+            if self.model == "seed" and j < 2:
+                gn[j] = sny[j] / snn[j] if snn[j] > 0 else 0.0
+                r = y[:, j] - gn[j] * sn[:, j]
+            else:
+                suu, snu, suy = (
+                    float(su[:, j] @ su[:, j]),
+                    float(sn[:, j] @ su[:, j]),
+                    float(su[:, j] @ y[:, j]),
+                )
+                det = snn[j] * suu - snu * snu
+                if det > 0:
+                    gn[j] = (suu * sny[j] - snu * suy) / det
+                    gu[j] = (snn[j] * suy - snu * sny[j]) / det
+                r = y[:, j] - gn[j] * sn[:, j] - gu[j] * su[:, j]
             rss += float(r @ r)
-            gn[j] = coef[0]
-            gu[j] = coef[1] if len(cols) == 2 else 0.0
         return rss, gn, gu
 
     def best_tau(self, mask=None, around: float | None = None) -> float:
@@ -341,8 +375,12 @@ def fit(
     stride: Literal["sample", "window"] = "sample",
     fs: float | None = None,
     delay: int | Literal["auto"] = "auto",
+    cross_check: bool = True,
 ) -> FitResult:
     """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
+
+    cross_check: fit each half of the flight too and judge every estimate (fit.identify: bounded,
+    physically possible, halves agreeing); off for the halves themselves.
 
     fs: the vehicle's loop rate (Hz, e.g. the preset's control.fs); a recording whose sample rate
     differs by more than 1 % is refused (decimated telemetry: the inputs between samples are unknown).
@@ -435,6 +473,11 @@ def fit(
     notes, checks, k1_mismatch = _full_rate_checks(
         flight, params, prob, est, tau, gn, gu, split, m, model, delay_samples
     )
+    Xd = prob.design(tau)
+    checks["regressor_corr"] = [
+        float(np.corrcoef(Xd[:, j, 0], Xd[:, j, 1])[0, 1]) if not (model == "seed" and j < 2) else 0.0
+        for j in range(3)
+    ]
     rss_axes = []
     X = prob.design(tau)
     for j in range(3):
@@ -458,7 +501,7 @@ def fit(
         fit=p_fit,
         preset=p_pre,
     )
-    return FitResult(
+    result = FitResult(
         tau=est[0],
         Gamma_n=(est[1], est[2], est[3]),
         Gamma_u=(est[4], est[5], est[6]),
@@ -479,6 +522,32 @@ def fit(
         checks=checks,
         k1_mismatch=k1_mismatch,
     )
+    if not cross_check:
+        return result
+    # lazy: fit.identify imports this module (Estimate, FitResult); importing it here breaks the cycle
+    from .identify import judge
+
+    halves, why_none = [], ""
+    try:
+        for a, b in ((0, N // 2), (N // 2, N)):
+            halves.append(
+                fit(
+                    flight.slice(a, b),
+                    params,
+                    holdout=0.1,
+                    window_s=window_s,
+                    model=model,
+                    blocks=blocks,
+                    horizon_s=horizon_s,
+                    burn_s=burn_s if a == 0 else 0.0,
+                    stride=stride,
+                    delay=delay_samples,
+                    cross_check=False,
+                )
+            )
+    except FitError as e:
+        halves, why_none = [], f"a half of the flight is too short to fit ({e})"
+    return judge(result, halves, halves_note=why_none)
 
 
 def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay):

@@ -34,6 +34,9 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
         candidates.append((f"airframe.{name}", est, getattr(params.airframe, name)))
     changes, kept = {}, {}
     for key, est, old in candidates:
+        if est.why:
+            kept[key] = f"not identifiable from this log: {est.why}"
+            continue
         if key == "motor.tau" and not result.tau_identified:
             kept[key] = "not identifiable from this flight (see the notes)"
             continue

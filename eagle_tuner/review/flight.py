@@ -19,11 +19,22 @@ quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders gi
 Armed: in a log, the attitude loop running (some u != 0; the firmware holds u = 0 on the ground
 with the motors off); in telemetry, the message's ``armed``. A flight is an armed stretch of at
 least `MIN_FLIGHT_S` that, when motor commands are known, reaches flight throttle (a motor command
->= `FLIGHT_MOTOR`): spinning the props up on the ground is not a flight.
+>= `FLIGHT_MOTOR`): spinning the props up on the ground is not a flight. Its airborne part
+(`FlightSpan.air_start`, `air_stop`) runs from the first to the last sample whose mean motor
+command is at least `AIRBORNE_SHARE` of the flight's median (about the hover throttle): the pilot's
+throttle ramp on the ground before lift-off (6-13 s in the shared logs) and the landing are left
+out. Without motor commands the whole flight counts as airborne.
+
+Frame changes (`frame_jumps`, `without_frame_jumps`): some firmware revisions rotate the logged
+attitude and reference together by a yaw offset (eagle3.dat: 12 jumps of 17 deg); between two
+records the measured attitude then turns by more than the gyro says. The tracking error does not
+change (q_ref* (x) q is the same in both frames), but a simulator flying the logged reference would
+see a 17 deg step; `without_frame_jumps` undoes them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -34,6 +45,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from ..core import quaternion as quat
 from ..protocol.messages import MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
 
@@ -54,6 +66,10 @@ __all__ = [
     "load",
     "from_arrays",
     "find_flights",
+    "frame_jumps",
+    "without_frame_jumps",
+    "AIRBORNE_SHARE",
+    "FRAME_JUMP_DEG",
 ]
 
 Source = str | os.PathLike | bytes | bytearray | memoryview
@@ -66,6 +82,12 @@ LOOP_HZ = 238.0
 MIN_FLIGHT_S = 1.0
 #: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
 FLIGHT_MOTOR = 0.3
+#: Airborne: the mean motor command at least this share of the flight's median (module doc).
+AIRBORNE_SHARE = 0.9
+#: A frame change: the attitude turns between records by this much more than the gyro says, about
+#: an axis within FRAME_JUMP_AXIS_DEG of the vertical (a yaw offset), deg.
+FRAME_JUMP_DEG = 5.0
+FRAME_JUMP_AXIS_DEG = 25.0
 
 #: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
 RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
@@ -117,13 +139,22 @@ class FlightError(ValueError):
 
 @dataclass(frozen=True)
 class FlightSpan:
-    """One flight: samples start..stop-1 of its FlightLog, from start_s to end_s (s, the log's clock)."""
+    """One flight: samples start..stop-1 of its FlightLog, from start_s to end_s (s, the log's clock);
+    airborne from sample air_start to air_stop - 1 (module doc; -1: the whole flight)."""
 
     index: int  #: 0-based number of the flight in its log
     start: int  #: first sample (index into the FlightLog's arrays)
     stop: int  #: one past the last sample
     start_s: float  #: t of the first sample, s
     end_s: float  #: t of the last sample, s
+    air_start: int = -1  #: first airborne sample (index into the FlightLog's arrays)
+    air_stop: int = -1  #: one past the last airborne sample
+
+    def __post_init__(self) -> None:
+        if self.air_start < 0:
+            object.__setattr__(self, "air_start", self.start)
+        if self.air_stop < 0:
+            object.__setattr__(self, "air_stop", self.stop)
 
     @property
     def duration_s(self) -> float:
@@ -142,6 +173,8 @@ class FlightSpan:
             "end_s": self.end_s,
             "duration_s": self.duration_s,
             "samples": self.samples,
+            "air_start": self.air_start,
+            "air_stop": self.air_stop,
         }
 
 
@@ -253,7 +286,8 @@ class FlightLog:
 def find_flights(
     t: np.ndarray, armed: np.ndarray, motors: np.ndarray | None = None
 ) -> tuple[FlightSpan, ...]:
-    """The flights of the module doc: armed stretches >= MIN_FLIGHT_S reaching FLIGHT_MOTOR."""
+    """The flights of the module doc: armed stretches >= MIN_FLIGHT_S reaching FLIGHT_MOTOR, with
+    their airborne parts when the motor commands are known."""
     a = np.asarray(armed, dtype=bool)
     if a.size == 0:
         return ()
@@ -265,8 +299,61 @@ def find_flights(
             continue
         if motors is not None and not np.max(motors[s:e]) >= FLIGHT_MOTOR:
             continue
-        out.append(FlightSpan(len(out), s, e, float(t[s]), float(t[e - 1])))
+        up, down = (s, e) if motors is None else _airborne(np.asarray(motors[s:e]), s)
+        out.append(FlightSpan(len(out), s, e, float(t[s]), float(t[e - 1]), up, down))
     return tuple(out)
+
+
+def _airborne(motors: np.ndarray, offset: int) -> tuple[int, int]:
+    """[first, last + 1) of the samples at AIRBORNE_SHARE of the median mean motor command."""
+    level = np.mean(motors, axis=1)
+    up = np.flatnonzero(level >= AIRBORNE_SHARE * float(np.median(level)))
+    if up.size == 0:
+        return offset, offset + motors.shape[0]
+    return offset + int(up[0]), offset + int(up[-1]) + 1
+
+
+def frame_jumps(t: np.ndarray, q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k (J,), D (J, 4)): the records k whose attitude q[k] differs from q[k-1] turned by the gyro
+    (the mean of w[k-1] and w[k] over the step) by a rotation D (world frame, (w, x, y, z)) of more
+    than FRAME_JUMP_DEG about a near-vertical axis (module doc). q (N, 4) unit, w (N, 3) rad/s."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[0] < 2:
+        return np.zeros(0, np.int64), np.zeros((0, 4))
+    dt = np.diff(np.asarray(t, dtype=float))
+    v = 0.5 * (w[1:] + w[:-1]) * dt[:, None]
+    ang = np.sqrt(np.einsum("ij,ij->i", v, v))
+    half = 0.5 * ang
+    scale = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+    delta = np.column_stack([np.cos(half), v * scale[:, None]])
+    D = quat.multiply(q[1:], quat.conjugate(quat.multiply(q[:-1], delta)))
+    D = np.where(D[:, :1] < 0, -D, D)
+    vn = np.sqrt(np.einsum("ij,ij->i", D[:, 1:], D[:, 1:]))
+    turned = 2.0 * np.degrees(np.arctan2(vn, D[:, 0]))
+    vertical = np.abs(D[:, 3]) >= math.cos(math.radians(FRAME_JUMP_AXIS_DEG)) * vn
+    k = np.flatnonzero((turned > FRAME_JUMP_DEG) & vertical)
+    return (k + 1).astype(np.int64), D[k]
+
+
+def without_frame_jumps(log: FlightLog) -> tuple[FlightLog, int]:
+    """(log with its frame changes undone, how many): q and q_ref of every record after a jump
+    rotated back by the jumps so far (module doc); the same log when there is none."""
+    k, D = frame_jumps(log.t, log.q, log.w)
+    if k.size == 0:
+        return log, 0
+    R = np.tile(quat.IDENTITY, (len(log), 1)).astype(float)
+    acc = np.array(quat.IDENTITY, dtype=float)
+    bounds = list(k) + [len(log)]
+    for j in range(k.size):
+        acc = quat.multiply(D[j], acc)
+        R[bounds[j] : bounds[j + 1]] = acc
+    inv = quat.conjugate(R)
+    fixed = dataclasses.replace(
+        log,
+        q=_ro(quat.normalise(quat.multiply(inv, log.q))),
+        q_ref=_ro(quat.multiply(inv, log.q_ref)),
+    )
+    return fixed, int(k.size)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

@@ -1,0 +1,496 @@
+"""A predictor of the body rates that earns its place: fitted at the horizon it is judged on, judged
+held out, against "rates stay as they are" (persistence) and the physics models.
+
+Direct multi-step least squares (one model per horizon h, in records): per axis j,
+
+    w_j[k+h] - w_j[k]  =  c_j . phi(k),
+    phi(k) = (w(k), w(k-1), n_hat(k), n_hat(k-1), u(k), e(k), roll(k), pitch(k), 1)   (all axes)
+
+with w the measured rates (rad/s), n_hat the vehicle observer's motor-speed deviations (rps), u
+the applied inputs, e the attitude error (the rotation vector of q_ref* (x) q, rad, body axes: what
+the controller acts on) and roll, pitch the measured tilt (rad: the pilot flies back to level).
+The variant "arx+w_hat" adds the observer's rates w_hat(k) where the log has them (the firmware's
+.dat logs do, the protocol's telemetry does not). Everything in phi is known at record k: the
+predictor is causal, unlike the physics models (`fit.decimated.predict_rates`), which are driven
+by the recorded inputs between k and k + h.
+
+Judged held out (`validate`): the records of the flights' airborne parts in time order, the first
+`1 - holdout` (75 %) to train, the rest to test; no training target reaches into the test part.
+Which model an axis uses is chosen inside the training part (its first 75 % fitted, the rest to
+validate): a candidate must beat persistence there by `MARGIN`, else the axis uses persistence.
+The held-out figures of the chosen model are therefore honest: the test part chose nothing. Where
+the chosen model still loses to persistence held out, the note says so and `Horizon.deployed`
+(what a model fitted on this log uses from then on) falls back to persistence on that axis.
+
+Across logs (`cross_validate`): trained on whole logs, tested on a whole other log; the choice is
+made by leave-one-log-out among the training logs (or, with one, on its last 25 %).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .data import FitError
+
+__all__ = [
+    "RateRecord",
+    "Horizon",
+    "Validation",
+    "DirectModel",
+    "fit_direct",
+    "validate",
+    "cross_validate",
+    "HORIZONS_S",
+    "MARGIN",
+    "AXES",
+]
+
+AXES = ("roll", "pitch", "yaw")
+#: The horizons the review and the fit judge (s): about one record, 0.1 s and 0.25 s.
+HORIZONS_S = (0.03, 0.1, 0.25)
+#: A candidate replaces persistence on an axis only if it validates at least this much better.
+MARGIN = 0.02
+#: Fewest training and test rows a horizon needs before its figures mean anything.
+MIN_ROWS = 200
+_KINDS = ("arx", "arx+w_hat")
+
+
+@dataclass(frozen=True, eq=False)
+class RateRecord:
+    """The records a predictor reads (module doc): t (N,) s; w, n_hat, u, err (N, 3) in rad/s, rps,
+    -, rad; tilt (N, 2) roll and pitch, rad; w_hat (N, 3) rad/s or None; segments: [(start, stop),
+    ...] the stretches to use (the flights' airborne parts), records in each consecutive."""
+
+    t: np.ndarray
+    w: np.ndarray
+    n_hat: np.ndarray
+    u: np.ndarray
+    err: np.ndarray
+    tilt: np.ndarray
+    w_hat: np.ndarray | None = None
+    segments: tuple[tuple[int, int], ...] = ()
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.t).shape[0]
+        for k, cols in (("w", 3), ("n_hat", 3), ("u", 3), ("err", 3), ("tilt", 2), ("w_hat", 3)):
+            v = getattr(self, k)
+            if v is None:
+                continue
+            a = np.asarray(v, dtype=float)
+            if a.shape != (n, cols):
+                raise FitError(f"{k}.shape", list(a.shape), f"({n}, {cols})")
+            if not np.all(np.isfinite(a)):
+                raise FitError(k, "non-finite values", "finite numbers")
+            object.__setattr__(self, k, a)
+        object.__setattr__(self, "t", np.asarray(self.t, dtype=float))
+        segs = self.segments or ((0, n),)
+        object.__setattr__(self, "segments", tuple((int(a), int(b)) for a, b in segs))
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def step_s(self) -> float:
+        """Median record spacing inside the segments, s."""
+        d = np.concatenate([np.diff(self.t[a:b]) for a, b in self.segments] or [np.zeros(0)])
+        return float(np.median(d)) if d.size else math.nan
+
+
+def _rows(rec: RateRecord, h: int) -> np.ndarray:
+    """The record indices k with k - 1 and k + h inside k's segment, in time order."""
+    ks = [np.arange(a + 1, b - h) for a, b in rec.segments if b - h > a + 1]
+    return np.concatenate(ks).astype(np.int64) if ks else np.zeros(0, np.int64)
+
+
+def _features(rec: RateRecord, ks: np.ndarray, with_w_hat: bool) -> np.ndarray:
+    cols = [rec.w[ks], rec.w[ks - 1], rec.n_hat[ks], rec.n_hat[ks - 1], rec.u[ks], rec.err[ks], rec.tilt[ks]]
+    if with_w_hat:
+        assert rec.w_hat is not None  # the caller offers the variant only where the log has w_hat
+        cols.append(rec.w_hat[ks])
+    return np.hstack(cols)
+
+
+def feature_names(with_w_hat: bool) -> tuple[str, ...]:
+    """The columns of phi(k) (module doc), the constant last."""
+    names = []
+    for g in ("w(k)", "w(k-1)", "n_hat(k)", "n_hat(k-1)", "u(k)", "e(k)"):
+        names += [f"{g}{a}" for a in "xyz"]
+    names += ["roll(k)", "pitch(k)"]
+    if with_w_hat:
+        names += [f"w_hat(k){a}" for a in "xyz"]
+    return tuple(names) + ("1",)
+
+
+@dataclass(frozen=True, eq=False)
+class DirectModel:
+    """w[k+h] - w[k] = ((phi(k) - mean) / scale, 1) @ coef per axis (module doc); coef (P + 1, 3)."""
+
+    h: int
+    with_w_hat: bool
+    mean: np.ndarray
+    scale: np.ndarray
+    coef: np.ndarray
+
+    @property
+    def kind(self) -> str:
+        return _KINDS[int(self.with_w_hat)]
+
+    def predict(self, rec: RateRecord, ks: np.ndarray) -> np.ndarray:
+        """Predicted w[ks + h] (K, 3), rad/s, from what is known at records ks."""
+        Z = (_features(rec, ks, self.with_w_hat) - self.mean) / self.scale
+        return rec.w[ks] + np.einsum("kp,pj->kj", Z, self.coef[:-1]) + self.coef[-1]
+
+
+def fit_direct(
+    parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, *, with_w_hat: bool = False
+) -> DirectModel:
+    """Least squares of the module doc on the rows `ks` of each (record, ks) in `parts`.
+
+    Parameters
+    ----------
+    parts : sequence of (RateRecord, ndarray (K,) of int)
+        The records and the rows k to fit (targets w[k + h] inside each record's segment).
+    h : int
+        Horizon, records.
+    with_w_hat : bool
+        Add the observer's rates w_hat(k) to phi (every record must have them).
+
+    Returns
+    -------
+    DirectModel
+        The fitted model (standardised regressors; an all-constant column gets scale 1).
+    """
+    X = np.vstack([_features(r, k, with_w_hat) for r, k in parts])
+    Y = np.vstack([r.w[k + h] - r.w[k] for r, k in parts])
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0)
+    scale[scale <= 1e-12 * np.maximum(1.0, np.abs(mean))] = 1.0
+    Z = np.column_stack([(X - mean) / scale, np.ones(X.shape[0])])
+    # Normal equations by einsum (C loops, not BLAS): threaded BLAS on these thin matrices spent
+    # 40x the CPU time of one thread on a loaded 2-core machine (1.6 s against 0.04 s a log). The
+    # columns are standardised; a ridge of 1e-9 of the diagonal keeps a collinear pair (w, w_hat)
+    # or a constant column solvable without changing a well-posed answer.
+    G = np.einsum("ki,kj->ij", Z, Z)
+    G[np.diag_indices_from(G)] *= 1.0 + 1e-9
+    G[np.diag_indices_from(G)] += 1e-12
+    coef = np.linalg.solve(G, np.einsum("ki,kj->ij", Z, Y))
+    return DirectModel(h, with_w_hat, mean, scale, coef)
+
+
+def _rms(e: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(e**2, axis=0)) if e.shape[0] else np.full(3, math.nan)
+
+
+@dataclass(frozen=True, eq=False)
+class Horizon:
+    """Held-out figures at one horizon: rms[name] (3,) rad/s per axis (roll, pitch, yaw) for
+    "persistence", each candidate ("arx", "arx+w_hat"), each physics model given, and "fitted" (per
+    axis the candidate chosen inside the training part, or persistence); chosen (3,) its kind per
+    axis; deployed (3,) what a model of this log uses (persistence where "fitted" lost held out)."""
+
+    horizon_s: float  #: median actual horizon of the test rows, s
+    h: int  #: records
+    train_rows: int
+    test_rows: int
+    rms: dict[str, np.ndarray]
+    chosen: tuple[str, str, str]
+    deployed: tuple[str, str, str]
+    validation: dict[str, np.ndarray] = field(default_factory=dict)  #: inside the training part
+    notes: tuple[str, ...] = ()
+    #: held-out traces for the figure: t (K,), measured (K, 3), fitted (K, 3), persistence (K, 3)
+    traces: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def ratio(self, name: str) -> np.ndarray:
+        """rms[name] / rms["persistence"] per axis (below 1: better than persistence)."""
+        return self.rms[name] / self.rms["persistence"]
+
+    def as_dict(self) -> dict:
+        """JSON-ready (finite numbers or None)."""
+        f = lambda v: [float(x) if math.isfinite(x) else None for x in v]  # noqa: E731
+        return {
+            "horizon_s": self.horizon_s,
+            "horizon_records": self.h,
+            "train_rows": self.train_rows,
+            "test_rows": self.test_rows,
+            "rms": {k: f(v) for k, v in self.rms.items()},
+            "ratio_to_persistence": {k: f(self.ratio(k)) for k in self.rms},
+            "validation_rms": {k: f(v) for k, v in self.validation.items()},
+            "chosen": list(self.chosen),
+            "deployed": list(self.deployed),
+            "notes": list(self.notes),
+            "unit": "rad/s",
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Validation:
+    """A predictor judged held out at several horizons (module doc); `refused` the reason there
+    are no figures (too few airborne records), else None."""
+
+    horizons: tuple[Horizon, ...]
+    name: str = ""
+    split_s: float = math.nan  #: the first test record's time, s (the log's clock)
+    holdout: float = 0.25
+    refused: str | None = None
+    method: str = "held out: first 75 % trained, rest tested"
+
+    def at(self, horizon_s: float) -> Horizon | None:
+        """The horizon nearest horizon_s (s), or None."""
+        if not self.horizons:
+            return None
+        return min(self.horizons, key=lambda z: abs(z.horizon_s - horizon_s))
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        return tuple(n for z in self.horizons for n in z.notes)
+
+    def as_dict(self) -> dict:
+        """JSON-ready."""
+        return {
+            "name": self.name,
+            "method": self.method,
+            "holdout": self.holdout,
+            "split_s": self.split_s if math.isfinite(self.split_s) else None,
+            "refused": self.refused,
+            "horizons": [z.as_dict() for z in self.horizons],
+        }
+
+
+def _candidates(recs: Sequence[RateRecord]) -> tuple[str, ...]:
+    return _KINDS if all(r.w_hat is not None for r in recs) else _KINDS[:1]
+
+
+def _choose(val: dict[str, np.ndarray]) -> tuple[str, str, str]:
+    """Per axis the candidate with the smallest validation RMS if it beats persistence by MARGIN."""
+    out = []
+    for j in range(3):
+        best, best_v = "persistence", float(val["persistence"][j]) * (1.0 - MARGIN)
+        for k in _KINDS:
+            if k in val and float(val[k][j]) < best_v:
+                best, best_v = k, float(val[k][j])
+        out.append(best)
+    return (out[0], out[1], out[2])
+
+
+def _combine(chosen: tuple[str, ...], preds: dict[str, np.ndarray], hold: np.ndarray) -> np.ndarray:
+    out = np.array(hold, dtype=float)
+    for j, k in enumerate(chosen):
+        if k != "persistence":
+            out[:, j] = preds[k][:, j]
+    return out
+
+
+def _notes(name: str, hz: float, chosen, ratio: np.ndarray, val: dict[str, np.ndarray]) -> list[str]:
+    notes = []
+    for j, a in enumerate(AXES):
+        if chosen[j] == "persistence":
+            best = min((float(val[k][j] / val["persistence"][j]), k) for k in _KINDS if k in val)
+            notes.append(
+                f"{name}{a}, {hz:.2f} s: persistence (the fitted predictor was {best[0]:.2f}x persistence "
+                f"inside the training part: it did not earn its place)"
+            )
+        elif not ratio[j] < 1.0:
+            notes.append(
+                f"{name}{a}, {hz:.2f} s: the fitted predictor ({chosen[j]}) loses to persistence held out "
+                f"({ratio[j]:.2f}x); a model of this log uses persistence on {a} at this horizon"
+            )
+    return notes
+
+
+def validate(
+    rec: RateRecord,
+    horizons_s: Sequence[float] = HORIZONS_S,
+    *,
+    holdout: float = 0.25,
+    physics: dict | None = None,
+    traces_at: float | None = 0.25,
+) -> Validation:
+    """Held-out figures of the module doc for each horizon (s).
+
+    Parameters
+    ----------
+    rec : RateRecord
+        The log's records and the stretches to use.
+    horizons_s : sequence of float
+        Horizons, s (each rounded to whole records, at least one).
+    holdout : float
+        Share of the records tested, in [0.1, 0.5].
+    physics : dict of str to callable, optional
+        name -> f(h) returning (idx (K,), predicted w[idx] (K, 3)) for rows k = idx - h: physics
+        models shown beside (e.g. "preset's model" by fit.decimated.predict_rates).
+    traces_at : float or None
+        Keep the held-out traces of the horizon nearest this (s) for a figure.
+
+    Returns
+    -------
+    Validation
+        Per horizon the held-out RMS per axis and the choices; `refused` says why there are none.
+    """
+    if not 0.1 <= holdout <= 0.5:
+        raise FitError("holdout", holdout, "a share in [0.1, 0.5]")
+    step = rec.step_s
+    out: list[Horizon] = []
+    split_s = math.nan
+    cands = _candidates([rec])
+    hs = [max(1, int(round(H / step))) if math.isfinite(step) and step > 0 else 1 for H in horizons_s]
+    keep = None if traces_at is None else int(np.argmin([abs(H - traces_at) for H in horizons_s]))
+    for i, (H, h) in enumerate(zip(horizons_s, hs)):
+        ks = _rows(rec, h)
+        if ks.size < 4 * MIN_ROWS:
+            return Validation(
+                (),
+                rec.name,
+                refused=f"{ks.size} airborne records with a {H:g} s horizon: at least {4 * MIN_ROWS} "
+                f"needed to train, validate and test (about {4 * MIN_ROWS * step:.0f} s of flight)",
+                holdout=holdout,
+            )
+        cut = ks[int(round(ks.size * (1.0 - holdout)))]
+        split_s = float(rec.t[cut])
+        train = ks[ks + h < cut]
+        test = ks[ks >= cut]
+        icut = train[int(round(train.size * 0.75))]
+        inner, val_rows = train[train + h < icut], train[train >= icut]
+        hold_val = rec.w[val_rows]
+        target_val = rec.w[val_rows + h]
+        val = {"persistence": _rms(hold_val - target_val)}
+        for k in cands:
+            m = fit_direct([(rec, inner)], h, with_w_hat=k == "arx+w_hat")
+            val[k] = _rms(m.predict(rec, val_rows) - target_val)
+        chosen = _choose(val)
+        target = rec.w[test + h]
+        rms = {"persistence": _rms(rec.w[test] - target)}
+        preds = {}
+        for k in cands:
+            m = fit_direct([(rec, train)], h, with_w_hat=k == "arx+w_hat")
+            preds[k] = m.predict(rec, test)
+            rms[k] = _rms(preds[k] - target)
+        fitted = _combine(chosen, preds, rec.w[test])
+        rms["fitted"] = _rms(fitted - target)
+        for name, fn in (physics or {}).items():
+            idx, p = fn(h)
+            pos = {int(x): n for n, x in enumerate(np.asarray(idx) - h)}
+            sel = [pos.get(int(k), -1) for k in test]
+            if min(sel, default=-1) < 0:
+                continue  # the model could not predict every test row (a segment's edge)
+            rms[name] = _rms(np.asarray(p)[sel] - target)
+        ratio = rms["fitted"] / rms["persistence"]
+        deployed = tuple(
+            c if (c == "persistence" or ratio[j] < 1.0) else "persistence" for j, c in enumerate(chosen)
+        )
+        hz = float(np.median(rec.t[test + h] - rec.t[test]))
+        traces = {}
+        if keep == i:
+            traces = {"t": rec.t[test + h], "measured": target, "fitted": fitted, "persistence": rec.w[test]}
+        out.append(
+            Horizon(
+                horizon_s=hz,
+                h=h,
+                train_rows=int(train.size),
+                test_rows=int(test.size),
+                rms=rms,
+                chosen=chosen,
+                deployed=(deployed[0], deployed[1], deployed[2]),
+                validation=val,
+                notes=tuple(_notes("", hz, chosen, ratio, val)),
+                traces=traces,
+            )
+        )
+    return Validation(tuple(out), rec.name, split_s=split_s, holdout=holdout)
+
+
+def cross_validate(
+    train: Sequence[RateRecord], test: RateRecord, horizons_s: Sequence[float] = HORIZONS_S
+) -> Validation:
+    """Trained on whole logs `train`, tested on the whole log `test` (module doc).
+
+    Parameters
+    ----------
+    train : sequence of RateRecord
+        The training logs (their segments).
+    test : RateRecord
+        The log never seen in training.
+    horizons_s : sequence of float
+        Horizons, s.
+
+    Returns
+    -------
+    Validation
+        Per horizon the RMS per axis on the test log; the choice made among the training logs.
+    """
+    if not train:
+        raise FitError("train", "no logs", "at least one training log")
+    step = test.step_s
+    for r in train:
+        if not abs(r.step_s - step) <= 0.1 * step:
+            raise FitError(
+                f"{r.name or 'train'}.step_s",
+                round(r.step_s, 4),
+                f"records {step * 1e3:.1f} ms apart as in the test log (a model at h records is one "
+                "horizon in seconds only at one record spacing)",
+            )
+    # The measured signals only: w_hat is the firmware observer's estimate, and its relation to w
+    # changes with that build's observer gains (across the shared logs a model with it went from
+    # 0.87x to 1.6x persistence on one axis).
+    cands = _KINDS[:1]
+    out: list[Horizon] = []
+    for H in horizons_s:
+        h = max(1, int(round(H / step)))
+        rows = [(r, _rows(r, h)) for r in train]
+        ks = _rows(test, h)
+        if ks.size < MIN_ROWS or any(k.size < MIN_ROWS for _, k in rows):
+            return Validation(
+                (), test.name, refused=f"too few airborne records for a {H:g} s horizon", method="across logs"
+            )
+        # choose among the training logs: leave one out, or the last 25 % of a single log
+        folds = []
+        if len(rows) >= 2:
+            for i in range(len(rows)):
+                folds.append(([p for j, p in enumerate(rows) if j != i], rows[i]))
+        else:
+            r, k = rows[0]
+            icut = k[int(round(k.size * 0.75))]
+            folds.append(([(r, k[k + h < icut])], (r, k[k >= icut])))
+        # each candidate judged by its worst fold relative to persistence: a model that fails on one
+        # unseen log is not trusted on the next
+        val: dict[str, np.ndarray] = {"persistence": np.ones(3), **{c: np.zeros(3) for c in cands}}
+        for fit_parts, (vr, vk) in folds:
+            tgt = vr.w[vk + h]
+            base = _rms(vr.w[vk] - tgt)
+            for c in cands:
+                m = fit_direct(fit_parts, h, with_w_hat=c == "arx+w_hat")
+                val[c] = np.maximum(val[c], _rms(m.predict(vr, vk) - tgt) / base)
+        chosen = _choose(val)
+        target = test.w[ks + h]
+        rms = {"persistence": _rms(test.w[ks] - target)}
+        preds = {}
+        for c in cands:
+            m = fit_direct(rows, h, with_w_hat=c == "arx+w_hat")
+            preds[c] = m.predict(test, ks)
+            rms[c] = _rms(preds[c] - target)
+        fitted = _combine(chosen, preds, test.w[ks])
+        rms["fitted"] = _rms(fitted - target)
+        ratio = rms["fitted"] / rms["persistence"]
+        hz = float(np.median(test.t[ks + h] - test.t[ks]))
+        deployed = tuple(
+            c if (c == "persistence" or ratio[j] < 1.0) else "persistence" for j, c in enumerate(chosen)
+        )
+        out.append(
+            Horizon(
+                horizon_s=hz,
+                h=h,
+                train_rows=int(sum(k.size for _, k in rows)),
+                test_rows=int(ks.size),
+                rms=rms,
+                chosen=chosen,
+                deployed=(deployed[0], deployed[1], deployed[2]),
+                validation=val,
+                notes=tuple(_notes(f"{test.name}: ", hz, chosen, ratio, val)),
+            )
+        )
+    names = ", ".join(r.name or "?" for r in train)
+    return Validation(tuple(out), test.name, holdout=1.0, method=f"across logs: trained on {names}")
