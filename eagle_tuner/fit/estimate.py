@@ -52,6 +52,7 @@ import numpy as np
 from ..core.params import Parameters
 from .data import FitError, Flight
 from .numeric import chi2_sf, first_order, fminbound, t_ppf
+from .predictor import Validation
 
 __all__ = [
     "Estimate",
@@ -156,6 +157,8 @@ class FitResult:
     decimated: bool = False  #: fitted on records of a decimated log (fit.decimated)
     checks: dict = dataclasses.field(default_factory=dict)  #: the numbers behind the notes
     k1_mismatch: bool = False  #: n_hat disagrees with the preset's k1 (module doc): inertias unreliable
+    #: the rate predictor judged held out (fit.predictor.validate), when the caller ran it
+    predictor: Validation | None = None
 
     def as_dict(self) -> dict:
         p = self.prediction
@@ -196,6 +199,7 @@ class FitResult:
             "decimated": self.decimated,
             "k1_mismatch": self.k1_mismatch,
             "checks": _finite(self.checks),
+            "predictor": None if self.predictor is None else self.predictor.as_dict(),
         }
 
 

@@ -6,21 +6,39 @@ the review call it.
 - A decimated one (the original firmware's ~34 Hz log, or telemetry recorded with gaps) goes to
   `fit.decimated.fit_decimated` on all its flights (tau only when identifiable; a constant
   disturbance per axis).
+
+Both are judged by fit.identify (an interval only where the data bound it and the value is
+physically possible, cross-checked on the halves of the log), and `fit_log` adds the rate predictor
+judged held out (`predict_log`: fit.predictor.validate on the flights' airborne records, beside
+"persistence", the preset's model and, where its Gamma_n are identified, the fitted one).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
+from ..core import quaternion as quat
 from ..core.params import Parameters
 from ..fit import FitError, FitResult, fit, from_arrays
-from ..fit.decimated import RateModel, fit_decimated
+from ..fit.decimated import RateModel, fit_decimated, predict_rates
+from ..fit.predictor import HORIZONS_S, RateRecord, Validation, validate
 from .flight import FlightError, FlightLog, Source, load
+from .whatif import tracking_error_deg
 
-__all__ = ["fit_log", "fit_file", "is_decimated", "load_for_fit", "RateModel"]
+__all__ = [
+    "fit_log",
+    "fit_file",
+    "is_decimated",
+    "load_for_fit",
+    "RateModel",
+    "rate_record",
+    "predict_log",
+]
 
 
 def is_decimated(log: FlightLog) -> bool:
@@ -45,8 +63,19 @@ def fit_log(
     model: Literal["seed", "free"] = "seed",
     holdout: float = 0.25,
     fs: float | None = None,
+    horizons_s: Sequence[float] = HORIZONS_S,
 ) -> FitResult:
-    """Fit `log` (module doc); FitError with the reason when its data cannot give a fit."""
+    """Fit `log` (module doc) and judge the rate predictor at `horizons_s` (s; empty: none);
+    FitError with the reason when its data cannot give a fit."""
+    result = _fit_parameters(log, params, model=model, holdout=holdout, fs=fs)
+    if not horizons_s:
+        return result
+    return dataclasses.replace(
+        result, predictor=predict_log(log, params, result, horizons_s, holdout=holdout)
+    )
+
+
+def _fit_parameters(log: FlightLog, params: Parameters, *, model, holdout: float, fs) -> FitResult:
     if not log.flights:
         raise FitError(
             "flights",
@@ -76,6 +105,51 @@ def fit_log(
     return fit(flight, params, model=model, holdout=holdout, fs=fs)
 
 
+def rate_record(log: FlightLog, *, airborne: bool = True) -> RateRecord:
+    """The predictor's records of `log` (fit.predictor): its flights' airborne parts (or the whole
+    flights), the attitude error in rad and the measured roll and pitch."""
+    spans = tuple((f.air_start, f.air_stop) if airborne else (f.start, f.stop) for f in log.flights)
+    err = np.radians(tracking_error_deg(log.q_ref, log.q))
+    tilt = quat.to_rpy(np.asarray(log.q, dtype=float))[:, :2]
+    w_hat = log.w_hat
+    if w_hat is not None and not np.all(np.isfinite(w_hat)):
+        w_hat = None
+    return RateRecord(
+        log.t,
+        log.w,
+        log.n_hat,
+        log.u,
+        err,
+        tilt,
+        w_hat=w_hat,
+        segments=spans or ((0, len(log)),),
+        name=log.vehicle,
+    )
+
+
+def predict_log(
+    log: FlightLog,
+    params: Parameters,
+    result: FitResult | None = None,
+    horizons_s: Sequence[float] = HORIZONS_S,
+    *,
+    holdout: float = 0.25,
+) -> Validation:
+    """The rate predictor of `log` judged held out (fit.predictor.validate), with the preset's
+    model and, where `result` identifies every Gamma_n, the fitted one beside it (both open loop,
+    driven by the recorded inputs: fit.decimated.predict_rates)."""
+    rec = rate_record(log)
+    models = {"preset's model": RateModel.from_params(params, "preset")}
+    if result is not None and all(e.identified for e in result.Gamma_n):
+        models["fitted model"] = RateModel.from_fit(result, "fitted")
+    segs = list(rec.segments)
+
+    def runner(m):
+        return lambda h: predict_rates(log.t, log.u, log.w, log.n_hat, m, h, segs)[:2]
+
+    return validate(rec, horizons_s, holdout=holdout, physics={k: runner(m) for k, m in models.items()})
+
+
 def _source(log: FlightLog, f) -> str:
     if len(log.flights) == 1 and f.start == 0 and f.stop == len(log):
         return log.source
@@ -91,8 +165,14 @@ def fit_file(
     model: Literal["seed", "free"] = "seed",
     holdout: float = 0.25,
     fs: float | None = None,
+    horizons_s: Sequence[float] = HORIZONS_S,
 ) -> FitResult:
     """Load a .dat log or an .mcap recording (path or bytes) and fit it (module doc)."""
     return fit_log(
-        load_for_fit(src, vehicle=vehicle, prefix=prefix), params, model=model, holdout=holdout, fs=fs
+        load_for_fit(src, vehicle=vehicle, prefix=prefix),
+        params,
+        model=model,
+        holdout=holdout,
+        fs=fs,
+        horizons_s=horizons_s,
     )

@@ -192,7 +192,8 @@ class FlightLog:
     `fs` (a log: round((t - t[0]) * 238), so gaps of ~7 samples between records are visible).
     flights: the armed stretches (FlightSpan, module doc). record (N,) int64: the sample's record
     (a log) or message (MCAP) index in the source. records: records/messages read; skipped:
-    reason -> how many records were not made samples.
+    reason -> how many records were not made samples. w_hat (N, 3): the observer's rates, rad/s,
+    where the source has them (a firmware log, an MCAP imported from one), else None.
     """
 
     t: np.ndarray
@@ -212,6 +213,7 @@ class FlightLog:
     record: np.ndarray | None = None
     records: int = 0
     skipped: Mapping[str, int] = field(default_factory=dict)
+    w_hat: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -242,6 +244,7 @@ class FlightLog:
             motors=None if self.motors is None else self.motors[start:stop],
             seq=self.seq[start:stop],
             record=None if self.record is None else self.record[start:stop],
+            w_hat=None if self.w_hat is None else self.w_hat[start:stop],
             vehicle=self.vehicle,
             source=self.source,
             fs=self.fs,
@@ -362,7 +365,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def _make(**kw) -> FlightLog:
-    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record")
+    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record", "w_hat")
     for k in arrays:
         if kw.get(k) is not None:
             kw[k] = _ro(np.ascontiguousarray(kw[k]))
@@ -564,6 +567,7 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
         armed=np.any(u != 0.0, axis=1),
         thrust=f64("thrust"),
         motors=f64("motors"),
+        w_hat=f64("w_hat"),
         seq=seq,
         record=idx.astype(np.int64),
         vehicle=vehicle,
@@ -616,7 +620,7 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         q_ref=c["q_ref"],
         armed=c["armed"],
         thrust=c["thrust"],
-        motors=_log_motors(list(rec.eagle_log), c["t"]),
+        **_log_columns(list(rec.eagle_log), c["t"]),
         seq=c["seq"],
         record=rec.record,
         vehicle=rec.vehicle,
@@ -635,24 +639,30 @@ def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:
     return fs if math.isfinite(fs) and fs > 0 else LOOP_HZ
 
 
-def _log_motors(raw: list[bytes] | None, t: np.ndarray) -> np.ndarray | None:
-    """Motor commands (N, 4) from imported eagle_log messages at the samples' times, or None."""
+def _log_columns(raw: list[bytes] | None, t: np.ndarray) -> dict[str, np.ndarray | None]:
+    """{"motors": (N, 4), "w_hat": (N, 3)} from imported eagle_log messages at the samples' times
+    (each None where the messages do not give it for every sample)."""
+    out: dict[str, np.ndarray | None] = {"motors": None, "w_hat": None}
     if not raw:
-        return None
+        return out
     try:
         rows = [json.loads(b) for b in raw]
         lt = np.array([r["frametime"] for r in rows], dtype=float)
-        lm = np.array([r["motors"] for r in rows], dtype=float)
     except (ValueError, KeyError, TypeError):
-        return None
-    if lm.ndim != 2 or lm.shape[1] != 4:
-        return None
+        return out
     order = np.argsort(lt, kind="stable")
-    lt, lm = lt[order], lm[order]
+    lt = lt[order]
     i = np.clip(np.searchsorted(lt, t), 0, lt.size - 1)
     if not np.all(lt[i] == t):
-        return None  # not the log these samples were imported from
-    return lm[i]
+        return out  # not the log these samples were imported from
+    for name, cols in (("motors", 4), ("w_hat", 3)):
+        try:
+            v = np.array([rows[k][name] for k in order], dtype=float)
+        except (ValueError, KeyError, TypeError):
+            continue
+        if v.ndim == 2 and v.shape[1] == cols and np.all(np.isfinite(v[i])):
+            out[name] = v[i]
+    return out
 
 
 def load(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:

@@ -1,14 +1,27 @@
 """The review of a recorded flight: what `eagle-tuner review` prints and the Review tab can show.
 
 `review_log(log, preset)` gives one JSON-ready dict (finite numbers only; None where a number does
-not exist): the log's summary and flights; a model fitted on the log (review.fitting: the
-decimated fit for a firmware log) with its notes, or the reason there is none; and per flight:
+not exist):
 
-- `what_if`: the recorded and the simulated tracking metrics per axis (review.whatif: the preset's
-  design flown by the nonlinear simulator on the flight's own references);
-- `prediction`: the open-loop prediction of the rates `horizon_s` ahead from the recorded inputs
-  (fit.decimated.predict_rates) against the measured rates, RMS rad/s per axis, for the preset's
-  model, the fitted one and "rates stay as they are".
+- the log's summary and flights (each with its airborne part: review.flight);
+- `fit`: the model fitted on the log (review.fitting: the decimated fit for a firmware log), each
+  parameter with its interval only where the data identify it, else None and the reason
+  (fit.identify), and its notes; or `fit_error`, the reason there is none;
+- `prediction`: the rate predictor judged held out on the log's airborne records (fit.predictor:
+  the first 75 % trained, the rest tested) at 0.03, 0.1 and 0.25 s (and the review's horizon):
+  RMS per axis for "persistence" (rates stay as they are), the preset's model and the fitted
+  predictor (persistence where it does not earn its place); never in-sample figures;
+- per flight: `bias` (the constant tracking error per axis and the RMS of what remains), `trim`
+  (the hover n_hat offsets as a motor imbalance in % of the hover speed: review.trim), `what_if`
+  (the preset's design flown by the nonlinear simulator on the flight's references, whole flight:
+  review.whatif) and `airborne` (recorded against what-if tracking metrics over the airborne part:
+  the ground spin-up has no counterpart in a simulation that starts flying at once);
+- with `disturbance`: the constant body torque estimated together with the plant it is added to
+  (review.trim: the what-if then has the recorded bias), and each flight's what-if with it
+  (`with_disturbance`).
+
+Before the what-if the log's frame changes are undone (review.flight.without_frame_jumps: eagle3's
+yaw offset of 17 deg would otherwise be a reference step the real vehicle never flew).
 """
 
 from __future__ import annotations
@@ -21,15 +34,18 @@ import numpy as np
 from ..core.presets import Preset
 from ..fit import FitError, FitResult
 from ..fit.decimated import RateModel, predict_rates
+from ..fit.predictor import HORIZONS_S, Validation
 from ..sim import SimOptions
-from .fitting import fit_log, is_decimated
-from .flight import FlightLog
-from .whatif import AXES, what_if
+from .fitting import fit_log, is_decimated, predict_log
+from .flight import FlightLog, without_frame_jumps
+from .trim import airborne, bias, bias_of_errors, closed_loop_gain, disturbance_torque, trim
+from .whatif import AXES, WhatIf, recorded_saturation, tracking, tracking_error_deg, what_if
 
-__all__ = ["review_log", "prediction", "format_review", "finite"]
+__all__ = ["review_log", "prediction", "format_review", "finite", "flight_what_if", "AirborneWhatIf"]
 
 DEFAULT_HORIZON_S = 0.25
 BODY = ("x", "y", "z")  #: the fit's axis names (body x, y, z = roll, pitch, yaw)
+PRESET_MODEL = "preset's model"  #: review.fitting.predict_log's name of the preset's physics model
 
 
 def finite(obj: Any) -> Any:
@@ -50,8 +66,9 @@ def finite(obj: Any) -> Any:
 
 
 def prediction(flight: FlightLog, models: list[RateModel], horizon_s: float = DEFAULT_HORIZON_S) -> dict:
-    """RMS (rad/s, per axis) of the open-loop `horizon_s`-ahead rate prediction of each model and of
-    "rates stay as they are", over the whole flight (module doc)."""
+    """In-sample check of physics models (not what the review shows): RMS (rad/s, per axis) of the
+    open-loop `horizon_s`-ahead rate prediction of each model and of "rates stay as they are", over
+    the whole flight. The review's figures are held out (`review_log`'s `prediction`)."""
     step = flight.median_step_s
     h = max(1, int(round(horizon_s / step))) if step > 0 else 1
     out: dict = {"horizon_s": None, "horizon_records": h, "unit": "rad/s", "models": {}}
@@ -72,10 +89,85 @@ def prediction(flight: FlightLog, models: list[RateModel], horizon_s: float = DE
     return out
 
 
-def _disturbance_Nm(result: FitResult | None, params) -> np.ndarray | None:
-    if result is None or result.disturbance is None:
-        return None
-    return np.array([e.value for e in result.disturbance]) * np.asarray(params.derived.inertia)
+class AirborneWhatIf:
+    """One flight's what-if with its airborne comparison: `wi` (review.whatif.WhatIf, the whole
+    flight), `recorded` / `simulated` (Tracking over the airborne part), `sim_bias_deg` (3,) the
+    what-if's mean error there, `start_s` / `end_s` the airborne part, `frame_jumps` undone."""
+
+    def __init__(self, flight: FlightLog, wi: WhatIf, jumps: int, u_max):
+        a, b = airborne(flight)
+        self.wi = wi
+        self.frame_jumps = jumps
+        self.start_s, self.end_s = float(flight.t[a]), float(flight.t[b - 1])
+        sat = recorded_saturation(flight, np.asarray(u_max))
+        self.recorded = tracking(flight.q_ref[a:b], flight.q[a:b], flight.u[a:b], sat[a:b], flight.t[a:b])
+        k = (wi.t >= self.start_s) & (wi.t <= self.end_s)
+        self.simulated = tracking(wi.q_ref[k], wi.q[k], wi.u[k], wi.saturated[k], wi.t[k])
+        e = tracking_error_deg(wi.q_ref[k], wi.q[k])
+        self.sim_bias = bias_of_errors(wi.t[k], e)
+
+    def as_dict(self) -> dict:
+        """JSON-ready: the airborne part and both Tracking tables."""
+        return {
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "recorded": self.recorded.as_dict(),
+            "simulated": self.simulated.as_dict(),
+            "simulated_bias_deg": [float(x) for x in self.sim_bias.mean],
+            "frame_jumps_undone": self.frame_jumps,
+            "verdict": self.wi.verdict,
+        }
+
+
+def flight_what_if(
+    flight: FlightLog, params, design, *, options: SimOptions | None = None, disturbance_Nm=None
+) -> AirborneWhatIf:
+    """review.whatif.what_if of one flight with its frame changes undone, compared over its airborne
+    part (module doc).
+
+    Parameters
+    ----------
+    flight : FlightLog
+        One flight (`log.flight(i)`).
+    params : Parameters
+        The plant simulated.
+    design : Design or Controller
+        The gains flown.
+    options : SimOptions, optional
+        The simulator's options (review.whatif's defaults when None).
+    disturbance_Nm : array_like (3,), optional
+        Constant body torque added to the plant, N m.
+
+    Returns
+    -------
+    AirborneWhatIf
+        The what-if and the airborne comparison.
+    """
+    fl, jumps = without_frame_jumps(flight)
+    wi = what_if(fl, params, design, options=options, disturbance_Nm=disturbance_Nm)
+    return AirborneWhatIf(fl, wi, jumps, design.u_max)  # a Design's or a Controller's limits
+
+
+def _fit_dict(result: FitResult) -> dict:
+    return {
+        "Gamma_n": {a: e.as_dict() for a, e in zip(BODY, result.Gamma_n)},
+        "Gamma_u": {a: e.as_dict() for a, e in zip(BODY, result.Gamma_u)},
+        "inertia": {f"I{a}{a}": e.as_dict() for a, e in zip(BODY, result.inertia)},
+        "disturbance": None
+        if result.disturbance is None
+        else {a: e.as_dict() for a, e in zip(BODY, result.disturbance)},
+        "tau": result.tau.as_dict(),
+        "tau_identified": result.tau_identified,
+        "decimated": result.decimated,
+        "notes": list(result.notes),
+    }
+
+
+def _horizons(horizon_s: float) -> tuple[float, ...]:
+    hs = list(HORIZONS_S)
+    if all(abs(h - horizon_s) > 1e-9 for h in hs):
+        hs.append(horizon_s)
+    return tuple(sorted(hs))
 
 
 def review_log(
@@ -88,9 +180,9 @@ def review_log(
     fit: bool = True,
     disturbance: bool = False,
 ) -> dict:
-    """The review of the module doc. flight: one flight number (0-based) or all; fit: fit a model on
-    the log (its flights) for the prediction table; disturbance: add the fitted constant disturbance
-    (as a torque, d I) to the what-if's plant (the airframe's imbalance)."""
+    """The review of the module doc. flight: one flight number (0-based) or all; fit: fit a model
+    and judge the rate predictor on the log (its flights); disturbance: estimate the constant
+    disturbance torque with the preset's plant and fly each what-if with it too."""
     selected = list(range(len(log.flights))) if flight is None else [flight]
     flights = [log.flight(i) for i in selected]  # FlightError for a wrong number, before any work
     spans = [log.flights[i] for i in selected]
@@ -103,45 +195,61 @@ def review_log(
         "decimated": is_decimated(log),
         "fit": None,
         "fit_error": None,
+        "prediction": None,
+        "prediction_error": None if fit else "not run (--no-fit)",
+        "disturbance": None,
         "flights": [],
     }
-    models = [RateModel.from_params(preset.params, "preset")]
     result = None
-    if fit:
+    if fit and log.flights:
         try:
-            result = fit_log(log, preset.params)
+            result = fit_log(log, preset.params, horizons_s=())
         except FitError as e:
             out["fit_error"] = str(e)
-    if result is not None:
-        models.append(RateModel.from_fit(result, "fitted"))
-        out["fit"] = {
-            "Gamma_n": {a: e.as_dict() for a, e in zip(BODY, result.Gamma_n)},
-            "Gamma_u": {a: e.as_dict() for a, e in zip(BODY, result.Gamma_u)},
-            "disturbance": None
-            if result.disturbance is None
-            else {a: e.as_dict() for a, e in zip(BODY, result.disturbance)},
-            "tau": result.tau.as_dict(),
-            "tau_identified": result.tau_identified,
-            "notes": list(result.notes),
-            "held_out": {
-                "horizon_s": result.prediction.horizon_s,
-                "rms_fit": result.prediction.rms_fit.tolist(),
-                "rms_preset": result.prediction.rms_preset.tolist(),
-                "rms_hold": result.prediction.rms_hold.tolist(),
-                "unit": "rad/s",
-            },
+        if result is not None:
+            out["fit"] = _fit_dict(result)
+        try:
+            val = predict_log(log, preset.params, result, _horizons(horizon_s))
+            out["prediction"] = val.as_dict()
+            out["prediction_error"] = val.refused
+        except FitError as e:
+            out["prediction_error"] = str(e)
+    elif fit:
+        out["fit_error"] = out["prediction_error"] = "no flight in the log"
+    runs = [flight_what_if(fl, preset.params, design, options=options) for fl in flights]
+    torque = None
+    if disturbance and runs:
+        G = closed_loop_gain(preset.params, design, options)
+        weights = np.array([r.recorded.samples for r in runs], dtype=float)
+        rec = np.array([bias(fl).mean for fl in flights])
+        sim = np.array([r.sim_bias.mean for r in runs])
+        diff = (weights[:, None] * (rec - sim)).sum(axis=0) / max(weights.sum(), 1.0)
+        torque = disturbance_torque(diff, np.zeros(3), G)
+        per_flight = [disturbance_torque(rec[i], sim[i], G) for i in range(len(runs))]
+        out["disturbance"] = {
+            "torque_Nm": torque.tolist(),
+            "per_flight_Nm": [x.tolist() for x in per_flight],
+            "gain_deg_per_Nm": G.tolist(),
+            "method": (
+                "the constant body torque that gives the preset's plant, flown by the preset's design, "
+                "the recorded tracking bias (airborne, weighted by records over the flights reviewed)"
+            ),
         }
-    dist = _disturbance_Nm(result, preset.params) if disturbance else None
-    out["what_if_disturbance_Nm"] = None if dist is None else dist.tolist()
-    for span, fl in zip(spans, flights):
-        wi = what_if(fl, preset.params, design, options=options, disturbance_Nm=dist)
-        out["flights"].append(
-            {
-                "flight": span.as_dict(),
-                "what_if": wi.as_dict(),
-                "prediction": prediction(fl, models, horizon_s),
-            }
-        )
+    out["what_if_disturbance_Nm"] = None if torque is None else torque.tolist()
+    for span, fl, run in zip(spans, flights, runs):
+        entry = {
+            "flight": span.as_dict(),
+            "bias": bias(fl).as_dict(),
+            "trim": trim(fl, preset.params).as_dict(),
+            "what_if": run.wi.as_dict(),
+            "airborne": run.as_dict(),
+            "with_disturbance": None,
+        }
+        if torque is not None:
+            entry["with_disturbance"] = flight_what_if(
+                fl, preset.params, design, options=options, disturbance_Nm=torque
+            ).as_dict()
+        out["flights"].append(entry)
     return finite(out)
 
 
@@ -149,8 +257,51 @@ def _f(x, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+def _signed(x, fmt: str = "+.2f") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _cell(z: dict, name: str, j: int) -> str:
+    """'RMS (ratio x)' of model `name` on axis j of one horizon's dict, '-' where it has none."""
+    rms, ratio = z["rms"], z["ratio_to_persistence"]
+    if name not in rms or rms[name][j] is None:
+        return "-"
+    return f"{rms[name][j]:.3f} ({ratio[name][j]:.2f}x)"
+
+
+def format_prediction(p: dict | None, error: str | None) -> list[str]:
+    """The held-out prediction table's lines (from review_log's or FitResult's predictor dict)."""
+    if p is None or not p.get("horizons"):
+        return [f"rate prediction: cannot, because {error or 'no prediction was made'}"]
+    lines = [
+        "rate prediction, held out (airborne records; the first 75 % trained, the rest tested): RMS error of w "
+        "(rad/s) and x persistence",
+        f"  {'horizon':>8} {'axis':6} {'persistence':>12} {'preset model':>20} {'fitted model':>20} "
+        f"{'fitted predictor':>26}",
+    ]
+    for z in p["horizons"]:
+        for j, a in enumerate(AXES):
+            kind = z["chosen"][j]
+            lines.append(
+                f"  {z['horizon_s'] * 1e3:6.0f} ms {a:6} {_f(z['rms']['persistence'][j], '12.3f')} "
+                f"{_cell(z, PRESET_MODEL, j):>20} {_cell(z, 'fitted model', j):>20} "
+                f"{_cell(z, 'fitted', j) + ' ' + kind:>26}"
+            )
+    for z in p["horizons"]:
+        for n in z["notes"]:
+            lines.append(f"  note: {n}")
+    return lines
+
+
+def _param_line(name: str, e: dict, unit: str) -> str:
+    if e.get("identified"):
+        lo, hi = e["ci95"]
+        return f"{name} {e['value']:.4g} [{lo:.4g}, {hi:.4g}] {unit}"
+    return f"{name}: not identifiable from this log ({e.get('why') or 'no bounded interval'})"
+
+
 def format_review(d: dict) -> str:
-    """The text table of `eagle-tuner review` from review_log's dict."""
+    """The text of `eagle-tuner review` from review_log's dict."""
     s = d["log"]
     lines = [
         f"{d['source']}: vehicle {d['vehicle']}, {s['samples']} samples of {s['records']} records, "
@@ -168,52 +319,94 @@ def format_review(d: dict) -> str:
         lines.append(f"  #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s)")
     if d["fit"] is not None:
         ft = d["fit"]
+        known = [_param_line(f"Gamma_n,{a}", ft["Gamma_n"][a], "rad/s^2/rps") for a in BODY] + [
+            _param_line("Gamma_u,z", ft["Gamma_u"]["z"], "rad/s^2")
+        ]
+        known += [_param_line(k, v, "kg m^2") for k, v in ft["inertia"].items()]
+        ok = [x for x in known if "not identifiable" not in x]
         lines.append(
             "fitted model (all flights): "
-            + ", ".join(f"Gamma_n,{a} {_f(ft['Gamma_n'][a]['value'], '.3g')}" for a in ("x", "y", "z"))
-            + f", Gamma_u,z {_f(ft['Gamma_u']['z']['value'], '.3g')}"
-            + (
-                ", d "
-                + "/".join(_f(ft["disturbance"][a]["value"], ".2f") for a in ("x", "y", "z"))
-                + " rad/s^2"
-                if ft["disturbance"]
-                else ""
-            )
+            + ("; ".join(ok) if ok else "no parameter is identifiable from this log (fit says why)")
         )
-        for n in ft["notes"]:
-            lines.append(f"  note: {n}")
     elif d["fit_error"]:
         lines.append(f"no fitted model: {d['fit_error']}")
+    lines += format_prediction(d["prediction"], d["prediction_error"])
+    dist = d.get("disturbance")
+    if dist is not None:
+        lines.append(
+            "disturbance torque for the preset's plant (gives its what-if the recorded bias): "
+            + ", ".join(f"{a} {x:+.4f}" for a, x in zip(AXES, dist["torque_Nm"]))
+            + " N m"
+        )
     for fr in d["flights"]:
-        f, wi, pr = fr["flight"], fr["what_if"], fr["prediction"]
+        f, wi, air, b, tr = fr["flight"], fr["what_if"], fr["airborne"], fr["bias"], fr["trim"]
         lines.append("")
         lines.append(
             f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
-            f"{f['samples']} samples); what-if with {d['preset']}: {wi['verdict']}"
+            f"{f['samples']} samples); airborne {air['start_s']:.2f} .. {air['end_s']:.2f} s; what-if with "
+            f"{d['preset']}: {wi['verdict']}"
             + (f" at {wi['diverged_at_s']:.2f} s" if wi["diverged_at_s"] is not None else "")
+            + (
+                f"; {air['frame_jumps_undone']} frame change(s) of the log undone"
+                if air["frame_jumps_undone"]
+                else ""
+            )
         )
         lines.append(
-            f"  {'':6} {'tracking error RMS / peak (deg)':>32} {'RMS input':>16} {'saturated %':>14}"
+            "  tracking bias (mean error, airborne): "
+            + ", ".join(
+                f"{a} {_signed(b[a]['mean_deg'])} deg [{_signed(b[a]['ci95_deg'][0])}, {_signed(b[a]['ci95_deg'][1])}]"
+                for a in AXES
+            )
+            + "; RMS of the rest "
+            + " / ".join(_f(b[a]["rms_rest_deg"], ".2f") for a in AXES)
+            + " deg"
+        )
+        if tr["refused"]:
+            lines.append(f"  trim: cannot, because {tr['refused']}")
+        else:
+            pct = tr["n_hat_pct_of_hover"]
+            lines.append(
+                f"  trim in hover ({tr['duration_s']:.0f} s): n_hat "
+                + ", ".join(f"{a} {x:+.2f}" for a, x in zip(BODY, tr["n_hat_rps"]))
+                + " rps = "
+                + ", ".join(f"{x:+.1f} %" for x in pct)
+                + f" of the hover speed {tr['hover_speed_rps']:.1f} rps; per motor "
+                + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["per_motor_pct_of_hover"].items())
+            )
+            if tr["motor_commands_pct_of_mean"] is not None:
+                lines.append(
+                    "  motor commands in hover (of their mean): "
+                    + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["motor_commands_pct_of_mean"].items())
+                )
+        wd = fr.get("with_disturbance")
+        head = f"  {'':6} {'tracking error RMS / peak (deg), airborne':>44}"
+        lines.append(
+            head + (f" {'with disturbance':>18}" if wd else "") + f" {'RMS input':>16} {'saturated %':>12}"
         )
         lines.append(
-            f"  {'axis':6} {'recorded':>16} {'what-if':>15} {'rec':>8} {'sim':>7} {'rec':>7} {'sim':>6}"
+            f"  {'axis':6} {'recorded':>22} {'what-if':>21}"
+            + (f" {'what-if':>18}" if wd else "")
+            + f" {'rec':>8} {'sim':>7} {'rec':>6} {'sim':>5}"
         )
         for a in AXES:
-            r, m = wi["recorded"][a], wi["simulated"][a]
-            lines.append(
-                f"  {a:6} {_f(r['rms_err_deg'], '7.2f')} / {_f(r['peak_err_deg'], '5.1f')}"
-                f"  {_f(m['rms_err_deg'], '6.2f')} / {_f(m['peak_err_deg'], '5.1f')}"
+            r, m = air["recorded"][a], air["simulated"][a]
+            row = (
+                f"  {a:6} {_f(r['rms_err_deg'], '13.2f')} / {_f(r['peak_err_deg'], '5.1f')}"
+                f"  {_f(m['rms_err_deg'], '12.2f')} / {_f(m['peak_err_deg'], '5.1f')}"
+            )
+            if wd:
+                x = wd["simulated"][a]
+                row += f"  {_f(x['rms_err_deg'], '9.2f')} / {_f(x['peak_err_deg'], '5.1f')}"
+            row += (
                 f"  {_f(r['rms_u'], '7.3f')} {_f(m['rms_u'], '7.3f')}"
                 f"  {_f(None if r['saturated_share'] is None else 100 * r['saturated_share'], '5.1f')}"
                 f"  {_f(None if m['saturated_share'] is None else 100 * m['saturated_share'], '5.1f')}"
             )
-        names = list(pr["models"])
-        hs = pr["horizon_s"]
-        lines.append(
-            f"  open-loop rate prediction {_f(None if hs is None else hs * 1e3, '.0f')} ms ahead, RMS error "
-            f"(rad/s): " + ", ".join(names) + ", rates stay"
-        )
-        for a in AXES:
-            vals = [(pr["models"][n] or {}).get(a) for n in names] + [(pr.get("hold") or {}).get(a)]
-            lines.append(f"  {a:6} " + "  ".join(_f(v, "8.3f") for v in vals))
+            lines.append(row)
     return "\n".join(lines)
+
+
+def validation_table(v: Validation) -> list[str]:
+    """format_prediction of a fit.predictor.Validation (the `fit` command's table)."""
+    return format_prediction(v.as_dict(), v.refused)
