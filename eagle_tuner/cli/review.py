@@ -1,9 +1,11 @@
 """`eagle-tuner review FLIGHT(.dat|.mcap) [--preset P] [--flight N] [--json]` (docs/review.md).
 
-Prints the flights found and, per flight and axis, the recorded and the what-if tracking metrics
-(the preset's design flown by the nonlinear simulator on the flight's references) and the
-open-loop rate prediction errors of the preset's model, a model fitted on the log and "rates stay
-as they are". --json: the same as one JSON object, finite numbers only (None where there is none).
+Prints the flights found, what the fit identifies, the rate predictor judged held out beside
+"persistence" and the preset's model, and per flight the tracking bias, the hover trim and, over the
+airborne part, the recorded and the what-if tracking metrics (the preset's design flown by the
+nonlinear simulator on the flight's references; with --with-disturbance also with the disturbance
+torque estimated for the preset's plant). --json: the same as one JSON object, finite numbers only
+(None where there is none).
 Exit codes: 0 reviewed; 1 the recording cannot be read (the reason on one line); 2 a bad argument.
 """
 
@@ -37,9 +39,14 @@ def register(sub) -> None:
     p.add_argument(
         "--with-disturbance",
         action="store_true",
-        help="add the fitted constant disturbance torque (the airframe's imbalance) to the what-if",
+        help="estimate the constant disturbance torque (the airframe's imbalance) with the preset's plant, "
+        "from the recorded tracking bias, and fly the what-if with it too",
     )
-    p.add_argument("--no-fit", action="store_true", help="skip the fitted model (preset's model only)")
+    p.add_argument(
+        "--no-fit",
+        action="store_true",
+        help="skip the fitted model and the rate predictor (the what-if only)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (finite numbers only)")
     p.set_defaults(func=run)
 

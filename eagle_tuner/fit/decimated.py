@@ -444,10 +444,11 @@ def fit_decimated(
     better = [AXES[j] for j in range(3) if pred.rms_fit[j] < 0.95 * pred.rms_hold[j]]
     if len(better) < 3:
         notes.append(
-            "held out, the fitted model predicts w no better than 'rates stay as they are' on "
+            "held out, the fitted physics model (open loop from the recorded inputs) predicts w no better "
+            "than 'rates stay as they are' on "
             + "/".join(a for a in AXES if a not in better)
-            + f" ({pred.horizon_s * 1e3:.0f} ms ahead): most of the rate change between records is not "
-            "explained by the recorded inputs (sensor noise, vibration, the unknown inputs between records)"
+            + f" ({pred.horizon_s * 1e3:.0f} ms ahead): the inputs between records are unknown, and the "
+            "model's Gamma are not identified (the rate predictor fitted at its horizon does better)"
         )
     fl = Flight(
         t=t,

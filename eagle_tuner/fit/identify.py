@@ -23,7 +23,7 @@ reason (`Estimate.why`; the interval dropped, the least-squares value kept for t
 - the cross-check: the same fit on each half of the log (`halves`, by time); where the halves'
   intervals exclude each other the full-log interval is not reported either.
 
-The notes say which were refused and why (`result.notes`).
+Each refused estimate carries its reason (`Estimate.why`); fit.report.table lists them.
 """
 
 from __future__ import annotations
@@ -96,12 +96,10 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
     """
     params = result.params
     notes = list(result.notes)
-    refused: list[str] = []
 
     def mark(e: Estimate, name: str, why: str) -> Estimate:
         if e.why or _fixed(e):
             return e
-        refused.append(f"{name}: {why}")
         return e.refused(why)
 
     def split(e: Estimate, name: str, pick) -> Estimate:
@@ -224,8 +222,6 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
             "cross-checked on the log's halves by time: an interval is reported only where the halves' "
             "intervals overlap"
         )
-    if refused:
-        notes.append("not identifiable from this log: " + "; ".join(refused))
     checks = dict(result.checks)
     checks["inertia_limit_kg_m2"] = limit
     return dataclasses.replace(

@@ -14,6 +14,11 @@ The variant "arx+w_hat" adds the observer's rates w_hat(k) where the log has the
 predictor is causal, unlike the physics models (`fit.decimated.predict_rates`), which are driven
 by the recorded inputs between k and k + h.
 
+Two baselines: "persistence" (w[k+h] = w[k], rates stay as they are) and "mean" (w[k+h] = the
+training records' mean rate: rates return to their average). On the shared logs the mean is as good
+as the fitted model at 0.25 s (both ~0.7x persistence: at that horizon the rates hardly depend on
+the state at k), while up to ~0.1 s the model beats both; the figures say which.
+
 Judged held out (`validate`): the records of the flights' airborne parts in time order, the first
 `1 - holdout` (75 %) to train, the rest to test; no training target reaches into the test part.
 Which model an axis uses is chosen inside the training part (its first 75 % fitted, the rest to
@@ -56,7 +61,7 @@ HORIZONS_S = (0.03, 0.1, 0.25)
 MARGIN = 0.02
 #: Fewest training and test rows a horizon needs before its figures mean anything.
 MIN_ROWS = 200
-_KINDS = ("arx", "arx+w_hat")
+_KINDS = ("arx", "arx+w_hat", "mean")
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,7 +195,8 @@ def _rms(e: np.ndarray) -> np.ndarray:
 class Horizon:
     """Held-out figures at one horizon: rms[name] (3,) rad/s per axis (roll, pitch, yaw) for
     "persistence", each candidate ("arx", "arx+w_hat"), each physics model given, and "fitted" (per
-    axis the candidate chosen inside the training part, or persistence); chosen (3,) its kind per
+    axis the candidate chosen inside the training part, or persistence), "mean" (the training mean
+    rate); chosen (3,) its kind per
     axis; deployed (3,) what a model of this log uses (persistence where "fitted" lost held out)."""
 
     horizon_s: float  #: median actual horizon of the test rows, s
@@ -262,7 +268,19 @@ class Validation:
 
 
 def _candidates(recs: Sequence[RateRecord]) -> tuple[str, ...]:
-    return _KINDS if all(r.w_hat is not None for r in recs) else _KINDS[:1]
+    if all(r.w_hat is not None for r in recs):
+        return _KINDS
+    return tuple(k for k in _KINDS if k != "arx+w_hat")
+
+
+def _fit_predict(
+    kind: str, parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, rec: RateRecord, ks: np.ndarray
+):
+    """Predictions of w[ks + h] (K, 3) by candidate `kind` fitted on `parts`."""
+    if kind == "mean":
+        mean = np.vstack([r.w[k + h] for r, k in parts]).mean(axis=0)
+        return np.broadcast_to(mean, (ks.size, 3))
+    return fit_direct(parts, h, with_w_hat=kind == "arx+w_hat").predict(rec, ks)
 
 
 def _choose(val: dict[str, np.ndarray]) -> tuple[str, str, str]:
@@ -291,10 +309,15 @@ def _notes(name: str, hz: float, chosen, ratio: np.ndarray, val: dict[str, np.nd
         if chosen[j] == "persistence":
             best = min((float(val[k][j] / val["persistence"][j]), k) for k in _KINDS if k in val)
             notes.append(
-                f"{name}{a}, {hz:.2f} s: persistence (the fitted predictor was {best[0]:.2f}x persistence "
-                f"inside the training part: it did not earn its place)"
+                f"{name}{a}, {hz:.2f} s: persistence (the best candidate, {best[1]}, was {best[0]:.2f}x "
+                "persistence inside the training part: it did not earn its place)"
             )
-        elif not ratio[j] < 1.0:
+        elif chosen[j] == "mean":
+            notes.append(
+                f"{name}{a}, {hz:.2f} s: the rates' mean (rates return to their average) validated as well as "
+                "the model: at this horizon the records add nothing to it"
+            )
+        if chosen[j] != "persistence" and not ratio[j] < 1.0:
             notes.append(
                 f"{name}{a}, {hz:.2f} s: the fitted predictor ({chosen[j]}) loses to persistence held out "
                 f"({ratio[j]:.2f}x); a model of this log uses persistence on {a} at this horizon"
@@ -359,15 +382,13 @@ def validate(
         target_val = rec.w[val_rows + h]
         val = {"persistence": _rms(hold_val - target_val)}
         for k in cands:
-            m = fit_direct([(rec, inner)], h, with_w_hat=k == "arx+w_hat")
-            val[k] = _rms(m.predict(rec, val_rows) - target_val)
+            val[k] = _rms(_fit_predict(k, [(rec, inner)], h, rec, val_rows) - target_val)
         chosen = _choose(val)
         target = rec.w[test + h]
         rms = {"persistence": _rms(rec.w[test] - target)}
         preds = {}
         for k in cands:
-            m = fit_direct([(rec, train)], h, with_w_hat=k == "arx+w_hat")
-            preds[k] = m.predict(rec, test)
+            preds[k] = _fit_predict(k, [(rec, train)], h, rec, test)
             rms[k] = _rms(preds[k] - target)
         fitted = _combine(chosen, preds, rec.w[test])
         rms["fitted"] = _rms(fitted - target)
@@ -436,7 +457,7 @@ def cross_validate(
     # The measured signals only: w_hat is the firmware observer's estimate, and its relation to w
     # changes with that build's observer gains (across the shared logs a model with it went from
     # 0.87x to 1.6x persistence on one axis).
-    cands = _KINDS[:1]
+    cands = ("arx", "mean")
     out: list[Horizon] = []
     for H in horizons_s:
         h = max(1, int(round(H / step)))
@@ -462,15 +483,13 @@ def cross_validate(
             tgt = vr.w[vk + h]
             base = _rms(vr.w[vk] - tgt)
             for c in cands:
-                m = fit_direct(fit_parts, h, with_w_hat=c == "arx+w_hat")
-                val[c] = np.maximum(val[c], _rms(m.predict(vr, vk) - tgt) / base)
+                val[c] = np.maximum(val[c], _rms(_fit_predict(c, fit_parts, h, vr, vk) - tgt) / base)
         chosen = _choose(val)
         target = test.w[ks + h]
         rms = {"persistence": _rms(test.w[ks] - target)}
         preds = {}
         for c in cands:
-            m = fit_direct(rows, h, with_w_hat=c == "arx+w_hat")
-            preds[c] = m.predict(test, ks)
+            preds[c] = _fit_predict(c, rows, h, test, ks)
             rms[c] = _rms(preds[c] - target)
         fitted = _combine(chosen, preds, test.w[ks])
         rms["fitted"] = _rms(fitted - target)

@@ -34,7 +34,8 @@ import numpy as np
 from ..core.presets import Preset
 from ..fit import FitError, FitResult
 from ..fit.decimated import RateModel, predict_rates
-from ..fit.predictor import HORIZONS_S, Validation
+from ..fit.predictor import HORIZONS_S
+from ..fit.report import prediction_lines
 from ..sim import SimOptions
 from .fitting import fit_log, is_decimated, predict_log
 from .flight import FlightLog, without_frame_jumps
@@ -45,7 +46,6 @@ __all__ = ["review_log", "prediction", "format_review", "finite", "flight_what_i
 
 DEFAULT_HORIZON_S = 0.25
 BODY = ("x", "y", "z")  #: the fit's axis names (body x, y, z = roll, pitch, yaw)
-PRESET_MODEL = "preset's model"  #: review.fitting.predict_log's name of the preset's physics model
 
 
 def finite(obj: Any) -> Any:
@@ -261,36 +261,9 @@ def _signed(x, fmt: str = "+.2f") -> str:
     return "-" if x is None else format(x, fmt)
 
 
-def _cell(z: dict, name: str, j: int) -> str:
-    """'RMS (ratio x)' of model `name` on axis j of one horizon's dict, '-' where it has none."""
-    rms, ratio = z["rms"], z["ratio_to_persistence"]
-    if name not in rms or rms[name][j] is None:
-        return "-"
-    return f"{rms[name][j]:.3f} ({ratio[name][j]:.2f}x)"
-
-
 def format_prediction(p: dict | None, error: str | None) -> list[str]:
-    """The held-out prediction table's lines (from review_log's or FitResult's predictor dict)."""
-    if p is None or not p.get("horizons"):
-        return [f"rate prediction: cannot, because {error or 'no prediction was made'}"]
-    lines = [
-        "rate prediction, held out (airborne records; the first 75 % trained, the rest tested): RMS error of w "
-        "(rad/s) and x persistence",
-        f"  {'horizon':>8} {'axis':6} {'persistence':>12} {'preset model':>20} {'fitted model':>20} "
-        f"{'fitted predictor':>26}",
-    ]
-    for z in p["horizons"]:
-        for j, a in enumerate(AXES):
-            kind = z["chosen"][j]
-            lines.append(
-                f"  {z['horizon_s'] * 1e3:6.0f} ms {a:6} {_f(z['rms']['persistence'][j], '12.3f')} "
-                f"{_cell(z, PRESET_MODEL, j):>20} {_cell(z, 'fitted model', j):>20} "
-                f"{_cell(z, 'fitted', j) + ' ' + kind:>26}"
-            )
-    for z in p["horizons"]:
-        for n in z["notes"]:
-            lines.append(f"  note: {n}")
-    return lines
+    """The held-out prediction table's lines (fit.report.prediction_lines of review_log's dict)."""
+    return prediction_lines(p, error)
 
 
 def _param_line(name: str, e: dict, unit: str) -> str:
@@ -366,8 +339,10 @@ def format_review(d: dict) -> str:
             lines.append(f"  trim: cannot, because {tr['refused']}")
         else:
             pct = tr["n_hat_pct_of_hover"]
+            ref = tr["reference_roll_pitch_deg"]
             lines.append(
-                f"  trim in hover ({tr['duration_s']:.0f} s): n_hat "
+                f"  trim in hover ({tr['duration_s']:.0f} s; the reference held at roll {ref[0]:+.1f}, pitch "
+                f"{ref[1]:+.1f} deg): n_hat "
                 + ", ".join(f"{a} {x:+.2f}" for a, x in zip(BODY, tr["n_hat_rps"]))
                 + " rps = "
                 + ", ".join(f"{x:+.1f} %" for x in pct)
@@ -405,8 +380,3 @@ def format_review(d: dict) -> str:
             )
             lines.append(row)
     return "\n".join(lines)
-
-
-def validation_table(v: Validation) -> list[str]:
-    """format_prediction of a fit.predictor.Validation (the `fit` command's table)."""
-    return format_prediction(v.as_dict(), v.refused)

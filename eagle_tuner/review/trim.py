@@ -8,8 +8,10 @@ action leaves as a steady error. Its RMS hides it; here it is told apart:
   axis (roll, pitch, yaw) the mean tracking error in deg with a 95 % interval from one-second block
   means (neighbouring records are correlated), and the RMS of what remains (the error minus its
   mean), beside the RMS of the whole error;
-- `trim(flight, params)`: in hover (airborne, the reference within `HOVER_TILT_DEG` of level, rates
-  below `HOVER_RATE`), the mean of the vehicle observer's n_hat per axis (rps): the motor-speed
+- `trim(flight, params)`: in hover (airborne, the reference's roll and pitch within `HOVER_TILT_DEG`
+  of their medians over the airborne part, rates below `HOVER_RATE`; not "within 5 deg of level": on
+  the shared logs the pilot's reference sits 6-9 deg off level throughout, the stick trim, which is
+  reported too), the mean of the vehicle observer's n_hat per axis (rps): the motor-speed
   offsets it needs to hold attitude, as a motor imbalance in % of the preset's hover speed n_h, per
   axis and per motor (core.params.MOTOR_MIX); and, where the log has them, the mean motor commands
   per motor in % of their mean (the same imbalance seen directly);
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX, Parameters
 from ..fit.numeric import t_ppf
 from ..sim import Scenario, SimOptions
@@ -50,7 +53,7 @@ __all__ = [
     "MOTORS",
 ]
 
-#: Hover: the reference within this tilt of level (deg) ...
+#: Hover: the reference's roll and pitch within this of their medians (deg) ...
 HOVER_TILT_DEG = 5.0
 #: ... and every body rate below this (rad/s).
 HOVER_RATE = 0.5
@@ -162,7 +165,8 @@ class Trim:
     """The hover trim of a flight (module doc): n_hat (3,) rps mean per axis and n_hat_pct (3,) in %
     of n_h; per_motor_pct (4,) MOTOR_MIX @ n_hat in % of n_h; motors_pct (4,) the mean motor
     commands in % of their mean, or None; n_h the preset's hover speed, rps; samples / duration_s
-    of hover records; `refused` why there is no trim (too little hover), else None."""
+    of hover records; ref_deg (2,) the reference's median roll and pitch over the airborne part (the
+    pilot's stick trim), deg; `refused` why there is no trim (too little hover), else None."""
 
     n_hat: np.ndarray
     n_hat_pct: np.ndarray
@@ -172,6 +176,7 @@ class Trim:
     n_h: float
     samples: int
     duration_s: float
+    ref_deg: np.ndarray | None = None
     refused: str | None = None
 
     def as_dict(self) -> dict:
@@ -189,6 +194,7 @@ class Trim:
             "motor_commands_mean": None
             if self.motors_mean is None
             else dict(zip(MOTORS, f(self.motors_mean) or [])),
+            "reference_roll_pitch_deg": f(self.ref_deg),
             "hover_speed_rps": self.n_h,
             "samples": self.samples,
             "duration_s": self.duration_s,
@@ -216,10 +222,9 @@ def trim(flight: FlightLog, params: Parameters, *, min_s: float = 2.0) -> Trim:
     a, b = airborne(flight)
     n_h = float(params.derived.n_h)
     ref = np.asarray(flight.q_ref[a:b], dtype=float)
-    ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
-    # tilt of the reference: the angle between its body z axis and the vertical
-    cos_tilt = 1.0 - 2.0 * (ref[:, 1] ** 2 + ref[:, 2] ** 2)
-    level = cos_tilt >= math.cos(math.radians(HOVER_TILT_DEG))
+    rp = np.degrees(quat.to_rpy(ref / np.linalg.norm(ref, axis=1, keepdims=True)))[:, :2]
+    ref_deg = np.median(rp, axis=0) if rp.shape[0] else np.full(2, math.nan)
+    level = np.all(np.abs(rp - ref_deg) <= HOVER_TILT_DEG, axis=1)
     calm = np.all(np.abs(flight.w[a:b]) < HOVER_RATE, axis=1)
     sel = np.flatnonzero(level & calm) + a
     nan3, nan4 = np.full(3, math.nan), np.full(4, math.nan)
@@ -252,6 +257,7 @@ def trim(flight: FlightLog, params: Parameters, *, min_s: float = 2.0) -> Trim:
         n_h=n_h,
         samples=int(sel.size),
         duration_s=dur,
+        ref_deg=ref_deg,
     )
 
 

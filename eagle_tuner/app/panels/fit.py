@@ -33,6 +33,8 @@ __all__ = ["FitPanel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
 #: Largest MCAP accepted from the browser: an hour of 238 Hz telemetry records to about 200 MB
 #: uncompressed, far less with zstd; viser holds an upload in memory until it is complete.
 MAX_UPLOAD_BYTES = 64 * 2**20  # the same as app/server.py's limit for every upload
+#: The predictor's name for the preset's physics model (review.fitting.predict_log).
+PRESET = "preset's model"
 #: The fit worker's limits (app/_job.py): memory, CPU seconds, wall seconds.
 FIT_LIMITS = WorkerLimits()
 
@@ -66,7 +68,9 @@ class FitPanel:
         with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
             gui.add_markdown(
                 "Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
-                "flight with steps or a chirp on every axis."
+                "flight with steps or a chirp on every axis. A number is shown with its interval only "
+                "where the data identify it; a firmware log (~34 Hz) supports the trim, the bias and a "
+                "rate predictor, not tau or the inertias: record at the full 238 Hz for those."
             )
             self.vehicle = gui.add_text("vehicle (if several)", "")
             self.fit_button = gui.add_button("Fit latest recording")
@@ -184,20 +188,58 @@ class FitPanel:
 
 
 def _markdown(r, prop) -> str:
+    """The panel's table: a number with its interval only where the fit identifies it (fit.identify),
+    "not identifiable from this log" and the reason otherwise; the held-out rate prediction beside
+    persistence and the preset's model; what the log's rate can and cannot support."""
+    # lazy: fit.report (and its rate statement) is loaded with the fit, in the worker and here
+    # when the first result arrives, not with every page
+    from ...fit.report import rate_statement
+
     d = r.params.derived
     rows = [("tau (ms)", r.tau, 1e3, r.params.motor.tau)]
     rows += [(f"Gamma_n,{a}", e, 1.0, d.Gamma_n[j]) for j, (a, e) in enumerate(zip("xyz", r.Gamma_n))]
     rows += [("Gamma_u,z", r.Gamma_u[2], 1.0, d.Gamma_u[2])]
     rows += [(f"I{a}{a} (kg m^2)", e, 1.0, d.inertia[j]) for j, (a, e) in enumerate(zip("xyz", r.inertia))]
     lines = ["| | fitted | 95 % interval | preset |", "|---|---|---|---|"]
+    refused = []
     for name, e, s, pv in rows:
-        lines.append(f"| {name} | {e.value * s:.4g} | {e.lo * s:.4g} .. {e.hi * s:.4g} | {pv * s:.4g} |")
-    p = r.prediction
-    lines.append("")
-    lines.append(
-        f"{p.horizon_s * 1e3:.0f} ms-ahead RMS of w (rad/s), fitted / preset: "
-        + ", ".join(f"{a} {f:.3f} / {q:.3f}" for a, f, q in zip("xyz", p.rms_fit, p.rms_preset))
-    )
+        if e.why:
+            refused.append((name, e.why))
+            lines.append(f"| {name} | - | not identifiable from this log | {pv * s:.4g} |")
+        elif not (np.isfinite(e.lo) and np.isfinite(e.hi)):
+            lines.append(f"| {name} | {e.value * s:.4g} | (no interval) | {pv * s:.4g} |")
+        else:
+            lines.append(f"| {name} | {e.value * s:.4g} | {e.lo * s:.4g} .. {e.hi * s:.4g} | {pv * s:.4g} |")
+    for name, why in refused:
+        lines.append(f"\n**{name}** not identifiable from this log: {why}")
+    v = getattr(r, "predictor", None)
+    if v is not None and v.refused:
+        lines.append(f"\nrate prediction: cannot, because {v.refused}")
+    elif v is not None:
+        lines.append("")
+        lines.append(
+            "rate prediction **held out** (airborne records; first 75 % trained, the rest tested), RMS of w "
+            "(rad/s) and x persistence:"
+        )
+        lines.append("")
+        lines.append("| horizon | axis | persistence | preset's model | fitted predictor |")
+        lines.append("|---|---|---|---|---|")
+        for z in v.horizons:
+            for j, a in enumerate(("roll", "pitch", "yaw")):
+                pre = f"{z.rms[PRESET][j]:.3f} ({z.ratio(PRESET)[j]:.2f}x)" if PRESET in z.rms else "-"
+                lines.append(
+                    f"| {z.horizon_s * 1e3:.0f} ms | {a} | {z.rms['persistence'][j]:.3f} | {pre} | "
+                    f"{z.rms['fitted'][j]:.3f} ({z.ratio('fitted')[j]:.2f}x, {z.chosen[j]}) |"
+                )
+        for n in v.notes:
+            lines.append(f"\nnote: {n}")
+    if not r.decimated:
+        p = r.prediction
+        lines.append("")
+        lines.append(
+            f"physics model, {p.horizon_s * 1e3:.0f} ms-ahead RMS of w held out (rad/s), fitted / preset: "
+            + ", ".join(f"{a} {f:.3f} / {q:.3f}" for a, f, q in zip("xyz", p.rms_fit, p.rms_preset))
+        )
     if prop.changes:
         lines.append("")
         lines.append(
@@ -208,4 +250,5 @@ def _markdown(r, prop) -> str:
         lines.append(f"\nkept {k}: {why}")
     for note in getattr(r, "notes", ()):
         lines.append(f"\nnote: {note}")
+    lines.append(f"\n**What this log can support:** {rate_statement(r)}")
     return "\n".join(lines)
