@@ -43,8 +43,13 @@ def test_review_prints_flights_tracking_what_if_and_prediction(hop, capsys):
     assert "1 flight(s) found:" in out and "#0:" in out
     assert "what-if with eagle/eagle-2018: stable" in out
     for axis in ("roll", "pitch", "yaw"):
-        assert out.count(f"  {axis} ") == 2  # the metrics row and the prediction row
-    assert "open-loop rate prediction" in out and "preset, rates stay" in out
+        assert out.count(f"  {axis} ") == 1  # the metrics row (airborne)
+    assert "rate prediction: cannot, because not run (--no-fit)" in out
+    assert "tracking bias (mean error, airborne): roll" in out and "RMS of the rest" in out
+    # 10 s of flight is too little to train, validate and test a predictor: said, not printed as figures
+    assert main(["review", str(hop)]) == 0
+    out = capsys.readouterr().out
+    assert "rate prediction: cannot, because" in out and "airborne records with a 0.03 s horizon" in out
 
 
 def test_review_json_is_one_object_of_finite_numbers_and_the_mcap_import_gives_the_same(
@@ -61,7 +66,8 @@ def test_review_json_is_one_object_of_finite_numbers_and_the_mcap_import_gives_t
         "rms_u",
         "saturated_share",
     }
-    assert f["prediction"]["models"]["preset"]["roll"] is not None
+    assert a["prediction"] is None and a["prediction_error"] == "not run (--no-fit)"
+    assert f["bias"]["roll"]["mean_deg"] is not None and f["airborne"]["recorded"]["roll"]["rms_err_deg"] > 0
     mcap = tmp_path / "hop.mcap"
     assert main(["import", str(hop), "-o", str(mcap)]) == 0
     capsys.readouterr()
@@ -89,12 +95,16 @@ def test_review_of_the_shared_eagle1_log(capsys):
     assert len(d["flights"]) == 3 and d["fit"] is not None
     assert any("tau not identifiable" in n for n in d["fit"]["notes"])
     for f in d["flights"]:
-        wi, pr = f["what_if"], f["prediction"]
+        wi = f["what_if"]
         assert wi["verdict"] == "stable"
         for a in ("roll", "pitch", "yaw"):
             assert 0.5 < wi["recorded"][a]["rms_err_deg"] < 10
-            # the preset's model without the airframe's disturbance predicts worse than "rates stay"
-            assert pr["models"]["preset"][a] > pr["hold"][a]
+    z = d["prediction"]["horizons"][-1]  # 0.25 s, held out
+    assert z["horizon_s"] == pytest.approx(0.25, abs=0.02)
+    for j in range(3):
+        # the preset's model without the airframe's disturbance predicts worse than "rates stay"
+        assert z["ratio_to_persistence"]["preset's model"][j] > 1.0
+        assert z["ratio_to_persistence"]["fitted"][j] < 0.95
     assert main(["review", str(FLIGHTS / "eagle1.dat"), "--flight", "2"]) == 0
     out = capsys.readouterr().out
     assert "flight #2: 273.27 .. 300.50 s" in out and "flight #0:" not in out
@@ -144,6 +154,8 @@ def test_review_of_a_full_rate_recording_of_the_simulated_vehicle(tmp_path, caps
     for a in ("roll", "pitch", "yaw"):
         rec_e, sim_e = wi["recorded"][a]["rms_err_deg"], wi["simulated"][a]["rms_err_deg"]
         assert sim_e == pytest.approx(rec_e, rel=0.1)  # same design, plant and references
-    pr = d["flights"][0]["prediction"]
-    for a in ("roll", "pitch", "yaw"):  # at the full rate the model predicts far better than "rates stay"
-        assert pr["models"]["preset"][a] < 0.5 * pr["hold"][a]
+    # at the full rate the preset's model (the plant's own) predicts far better than "rates stay"
+    for z in d["prediction"]["horizons"]:
+        for j in range(3):
+            assert z["ratio_to_persistence"]["preset's model"][j] < 0.5
+    assert all(e["identified"] for e in d["fit"]["inertia"].values())

@@ -335,11 +335,13 @@ def implied_inertia(
     dthrust = 2.0 * pr.CT * a.rho * d.n_h * D**4
     ddrag = 2.0 * pr.CP * a.rho * d.n_h * D**5 / (2.0 * math.pi)
     k2 = 1.0 / tau
-    ixx = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[0])
-    iyy = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[1])
-    k4z = gamma_u[2] / (k2 * d.k1)
-    k3z = gamma_n[2] + k4z * k2
-    izz = ddrag * N / k3z
+    gn = np.asarray(gamma_n, dtype=float)
+    k4z = float(gamma_u[2]) / (k2 * d.k1)
+    k3 = np.array([gn[0], gn[1], gn[2] + k4z * k2])
+    num = np.array([dthrust * N * a.arm_length / math.sqrt(2.0)] * 2 + [ddrag * N])
+    # a Gamma of exactly 0 (an axis the flight never moved) implies no finite inertia: inf, no warning
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ixx, iyy, izz = num / k3
     izz_k4 = 2.0 * math.pi * N * (pr.inertia_value + mo.rotor_inertia_value) / k4z if k4z != 0 else math.nan
     return np.array([ixx, iyy, izz]), izz_k4
 
