@@ -294,3 +294,31 @@ def test_a_yaw_offset_in_the_log_is_found_and_undone(eagle):
     assert n == 1
     np.testing.assert_allclose(np.abs(np.sum(fixed.q * log.q, axis=1)), 1.0, atol=1e-6)
     assert frame_jumps(log.t, log.q, log.w)[0].size == 0  # the flight itself has none
+
+
+@shared
+def test_the_review_page_shows_the_bias_and_trim_and_an_airborne_what_if(eagle, panel_context):
+    viser = pytest.importorskip("viser")
+    from eagle_tuner.app.panels.review import ReviewPanel
+    from eagle_tuner.app.session import TuningSession
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    panel = None
+    try:
+        panel = ReviewPanel(panel_context(server, TuningSession(eagle)))
+        assert panel.open_bytes("eagle3.dat", (FLIGHTS / "eagle3.dat").read_bytes())
+        assert panel._job.wait(60.0) and panel.error is None, panel.error
+        text = panel.trim.content  # the first flight is selected on opening
+        assert "tracking bias, mean error (deg)" in text and "RMS of the rest (deg)" in text
+        b = bias(load_dat(FLIGHTS / "eagle3.dat").flight(0))
+        assert f"{b.mean[0]:+.2f} [" in text and "% of hover speed" in text and "rear-right" in text
+        assert panel.start_whatif() and panel._job.wait(120.0)
+        assert "metrics airborne" in panel.whatif_state.content
+        assert "12 frame change(s) of the log undone" in panel.whatif_state.content
+        # the yaw offsets undone, the what-if's yaw tracks as the recording did (not 3x worse)
+        wi = panel.whatif
+        assert wi is not None and wi.simulated.rms_err_deg[2] < 2.0 * wi.recorded.rms_err_deg[2]
+    finally:
+        if panel is not None:
+            panel.close()
+        server.stop()

@@ -2,7 +2,10 @@
 as the panel shows it (overlay columns on the recording's samples, a metrics table with units).
 
 `run(track, flight, preset) -> WhatIf` calls eagle_tuner.review's what-if on the flight (or the
-whole recording) and keeps what the page needs; the simulation itself is eagle_tuner.review's.
+whole recording) and keeps what the page needs; the simulation itself is eagle_tuner.review's. On
+a flight the metrics are over its airborne part and the log's frame changes are undone first
+(review.report.flight_what_if, as `eagle-tuner review` does). `trim_markdown(log, params)` is the
+flight's constant tracking bias and hover trim (review.trim) as the page shows them.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numpy as np
 from ..core import quaternion as quat
 from .review_data import Track
 
-__all__ = ["WhatIf", "run", "metrics_table"]
+__all__ = ["WhatIf", "run", "metrics_table", "trim_markdown"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,17 +75,26 @@ def run(track: Track, flight: int | None, preset, design) -> WhatIf:
     of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
     # lazy: review.whatif costs ~0.6 s after the app's first tab (-X importtime, 2026-12-15), paid
     # by the first what-if, not by every page (this module loads with the Review panel)
+    from ..review.report import flight_what_if
     from ..review.whatif import what_if
 
     log: Any = track.source
     if log is None:
         raise ValueError(f"what-if of {track.name}: no flight data behind it (a non-finite sample?)")
     span = "the whole recording"
+    recorded = simulated = None
     if flight is not None:
         a, b = track.flights[flight]  # the page's list: indices into the same samples
         log = log.slice(a, b)
         span = f"flight {flight + 1}"
-    r = what_if(log, preset.params, design)
+        run_ = flight_what_if(log, preset.params, design)
+        r, recorded, simulated = run_.wi, run_.recorded, run_.simulated
+        span += f" (metrics airborne, {run_.start_s:.1f}-{run_.end_s:.1f} s" + (
+            f"; {run_.frame_jumps} frame change(s) of the log undone)" if run_.frame_jumps else ")"
+        )
+    else:
+        r = what_if(log, preset.params, design)
+        recorded, simulated = r.recorded, r.simulated
     verdict = (
         "stable"
         if r.verdict == "stable"
@@ -100,8 +112,57 @@ def run(track: Track, flight: int | None, preset, design) -> WhatIf:
         rpy_deg=np.degrees(quat.to_rpy(np.asarray(r.q))),
         w=np.asarray(r.omega, dtype=float),
         u=np.asarray(r.u, dtype=float),
-        recorded=r.recorded,
-        simulated=r.simulated,
+        recorded=recorded,
+        simulated=simulated,
         summary=summary,
-        table=metrics_table(r.recorded, r.simulated),
+        table=metrics_table(recorded, simulated),
     )
+
+
+def trim_markdown(log, params) -> str:
+    """Markdown: the flight's constant tracking bias per axis (mean error, deg, 95 % interval) apart
+    from the RMS of what remains, and the hover trim (n_hat offsets in % of the hover speed, per
+    axis and per motor; the motor commands where logged). `log` is one flight (a FlightLog)."""
+    # lazy: review.trim loads with the review package's what-if (sim): the first flight shown pays it
+    from ..review.trim import MOTORS, airborne, bias, trim
+
+    b = bias(log)
+    tr = trim(log, params)
+    a, z = airborne(log)
+    lines = [
+        f"**Bias and trim** (airborne {float(log.t[a]):.1f}-{float(log.t[z - 1]):.1f} s)",
+        "",
+        "| | roll | pitch | yaw |",
+        "|---|---|---|---|",
+        "| tracking bias, mean error (deg) | "
+        + " | ".join(f"{m:+.2f} [{lo:+.2f}, {hi:+.2f}]" for m, lo, hi in zip(b.mean, b.lo, b.hi))
+        + " |",
+        "| RMS of the rest (deg) | " + " | ".join(f"{x:.2f}" for x in b.rms_rest) + " |",
+        "| RMS of the error (deg) | " + " | ".join(f"{x:.2f}" for x in b.rms) + " |",
+    ]
+    if tr.refused:
+        lines.append("")
+        lines.append(f"trim: cannot, because {tr.refused}")
+        return "\n".join(lines)
+    lines.append(
+        "| trim: n_hat in hover (rps, % of hover speed) | "
+        + " | ".join(f"{n:+.2f} ({p:+.1f} %)" for n, p in zip(tr.n_hat, tr.n_hat_pct))
+        + " |"
+    )
+    lines.append("")
+    lines.append(
+        f"motor imbalance in hover ({tr.duration_s:.0f} s; % of the hover speed {tr.n_h:.1f} rps): "
+        + ", ".join(f"{m} {p:+.1f} %" for m, p in zip(MOTORS, tr.per_motor_pct))
+    )
+    if tr.motors_pct is not None:
+        lines.append("")
+        lines.append(
+            "motor commands in hover (% of their mean): "
+            + ", ".join(f"{m} {p:+.1f} %" for m, p in zip(MOTORS, tr.motors_pct))
+        )
+    if tr.ref_deg is not None:
+        lines.append("")
+        lines.append(
+            f"the reference held at roll {tr.ref_deg[0]:+.1f}, pitch {tr.ref_deg[1]:+.1f} deg (the pilot's trim)"
+        )
+    return "\n".join(lines)

@@ -17,7 +17,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# One BLAS thread for the command line, set before numpy loads: its linear algebra is small (9x9
+# designs, least squares on a few thousand rows), where OpenBLAS's worker threads spin on a shared
+# machine (the rate predictor's fits took 40x the CPU time of one thread on a loaded 2-core machine,
+# 1.6 s against 0.04 s a log). A user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __all__ = ["main", "ArgumentError", "Parser", "usage_error"]
 
@@ -40,6 +47,8 @@ COMMANDS = (
     "presets",
 )
 DEFAULT_COMMAND = "app"
+#: The subcommand a module registers, where it is not the module's name.
+_COMMAND_OF = {"import_dat": "import"}
 
 
 class ArgumentError(Exception):
@@ -58,17 +67,20 @@ class Parser(argparse.ArgumentParser):
         raise ArgumentError(f"{self.prog}: error: {message}")
 
 
-def _available_commands():
+def _available_commands(only: str | None = None):
     for name in COMMANDS:
-        yield name, importlib.import_module(f"eagle_tuner.cli.{name}")
+        if only is None or _COMMAND_OF.get(name, name) == only:
+            yield name, importlib.import_module(f"eagle_tuner.cli.{name}")
 
 
-def build_parser() -> Parser:
+def build_parser(only: str | None = None) -> Parser:
+    """The parser of every subcommand, or of subcommand `only` alone (its module alone imported:
+    `eagle-tuner review F` does not pay for the link, lab and design modules' imports, ~0.1 s)."""
     parser = Parser(
         prog="eagle-tuner", description="LQR gain tuning, simulation and telemetry for the EAGLE quadcopter."
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
-    for _, module in _available_commands():
+    for _, module in _available_commands(only):
         module.register(sub)
     return parser
 
@@ -83,7 +95,8 @@ def _command_names(parser: argparse.ArgumentParser) -> set[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    known = {_COMMAND_OF.get(n, n) for n in COMMANDS}
+    parser = build_parser(argv[0] if argv and argv[0] in known else None)
     names = _command_names(parser)
     if (not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help")) and DEFAULT_COMMAND in names:
         argv = [DEFAULT_COMMAND] + argv

@@ -22,6 +22,7 @@ __all__ = [
     "from_rpy",
     "to_rpy",
     "from_axis_angle",
+    "rotation_vector",
     "IDENTITY",
 ]
 
@@ -153,6 +154,28 @@ def error(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
     """
     qe = multiply(conjugate(q_ref), q)
     return np.where(qe[..., :1] < 0.0, -qe, qe)
+
+
+def rotation_vector(q: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of unit quaternions, the short way round.
+
+    Parameters
+    ----------
+    q : array_like (..., 4)
+        Unit quaternions (w, x, y, z); q and -q give the same vector.
+
+    Returns
+    -------
+    ndarray (..., 3)
+        angle * axis with angle in [0, pi], rad (e.g. of `error`: the attitude error per body axis).
+    """
+    q = np.asarray(q, dtype=float)
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    v = q[..., 1:]
+    s = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    small = s < 1e-12
+    return v * np.where(small, 2.0, angle / np.where(small, 1.0, s))
 
 
 def from_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:

@@ -300,24 +300,31 @@ def fit_decimated(
             + f" at {step * 1e3:.0f} ms; the loop changes it every {1e3 / 238:.1f} ms): the motor speed "
             "cannot be rebuilt from the recorded u"
         )
-    prof = _tau_profile(t, u, w, params, segments, m, model)
-    i = int(np.argmin(prof))
     tau0 = params.motor.tau
-    near = (_TAU_GRID >= tau0 / 3) & (_TAU_GRID <= 3 * tau0)
-    flat = float((prof[near].max() - prof[near].min()) / prof[near].min()) if prof[near].min() > 0 else 0.0
-    checks["tau_profile_change"] = flat
-    checks["tau_profile_min_ms"] = float(_TAU_GRID[i] * 1e3)
-    if i in (0, _TAU_GRID.size - 1):
-        why.append(f"the residual is smallest at the edge of [5, 500] ms ({_TAU_GRID[i] * 1e3:.3g} ms)")
-    if flat < FLAT_PROFILE:
-        why.append(
-            f"the residual changes by only {100 * flat:.1f} % for tau in "
-            f"[{tau0 / 3 * 1e3:.0f}, {3 * tau0 * 1e3:.0f}] ms"
+    if aliased:
+        # tau is refused already; the residual profile over 41 trial taus (most of a decimated fit's
+        # time) would only add reasons
+        checks["tau_profile_change"] = None
+    else:
+        prof = _tau_profile(t, u, w, params, segments, m, model)
+        i = int(np.argmin(prof))
+        near = (_TAU_GRID >= tau0 / 3) & (_TAU_GRID <= 3 * tau0)
+        flat = (
+            float((prof[near].max() - prof[near].min()) / prof[near].min()) if prof[near].min() > 0 else 0.0
         )
+        checks["tau_profile_change"] = flat
+        checks["tau_profile_min_ms"] = float(_TAU_GRID[i] * 1e3)
+        if i in (0, _TAU_GRID.size - 1):
+            why.append(f"the residual is smallest at the edge of [5, 500] ms ({_TAU_GRID[i] * 1e3:.3g} ms)")
+        if flat < FLAT_PROFILE:
+            why.append(
+                f"the residual changes by only {100 * flat:.1f} % for tau in "
+                f"[{tau0 / 3 * 1e3:.0f}, {3 * tau0 * 1e3:.0f}] ms"
+            )
     tau_identified = not why
     tau_why = ""
     if tau_identified:
-        tau_fit = float(_TAU_GRID[i])
+        tau_fit = float(_TAU_GRID[int(np.argmin(prof))])
         notes.append(
             f"tau {tau_fit * 1e3:.0f} ms from the residual profile (grid), not refined: records are "
             f"{step * 1e3:.0f} ms apart"

@@ -28,7 +28,6 @@ from ..fit import FitError, FitResult, fit, from_arrays
 from ..fit.decimated import RateModel, fit_decimated, predict_rates
 from ..fit.predictor import HORIZONS_S, RateRecord, Validation, validate
 from .flight import FlightError, FlightLog, Source, load
-from .whatif import tracking_error_deg
 
 __all__ = [
     "fit_log",
@@ -109,7 +108,10 @@ def rate_record(log: FlightLog, *, airborne: bool = True) -> RateRecord:
     """The predictor's records of `log` (fit.predictor): its flights' airborne parts (or the whole
     flights), the attitude error in rad and the measured roll and pitch."""
     spans = tuple((f.air_start, f.air_stop) if airborne else (f.start, f.stop) for f in log.flights)
-    err = np.radians(tracking_error_deg(log.q_ref, log.q))
+    q_ref = np.asarray(log.q_ref, dtype=float)
+    # the controller's error (as review.whatif.tracking_error_deg, in rad); not imported from there:
+    # review.whatif loads the simulator (numba, ~0.3 s), which a fit does not need
+    err = quat.rotation_vector(quat.error(q_ref / np.linalg.norm(q_ref, axis=1, keepdims=True), log.q))
     tilt = quat.to_rpy(np.asarray(log.q, dtype=float))[:, :2]
     w_hat = log.w_hat
     if w_hat is not None and not np.all(np.isfinite(w_hat)):

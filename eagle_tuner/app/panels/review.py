@@ -31,7 +31,7 @@ import math
 import os
 import threading
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -116,6 +116,7 @@ class ReviewPanel:
         )
         self.whatif_state = gui.add_markdown("")
         self.metrics = gui.add_markdown("")
+        self.trim = gui.add_markdown("")  # the flight's tracking bias and hover trim (review.trim)
         self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0, height=150)
 
         self.open_latest.on_click(lambda _e: self.open_latest_recording())
@@ -241,7 +242,24 @@ class ReviewPanel:
         self.slider.min, self.slider.max = a, b
         span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
         self.charts.set_track(tr, span, self._whatif_columns())
+        self._show_trim()
         self._render()
+
+    def _show_trim(self) -> None:
+        """The selected flight's bias and trim (under the lock); a live or whole recording says how."""
+        tr = self.track
+        if tr is None or self.live is not None or tr.source is None:
+            self.trim.content = ""
+            return
+        if self.flight is None:
+            self.trim.content = "bias and trim: pick a flight" if tr.flights else ""
+            return
+        a, b = tr.flights[self.flight]
+        log: Any = tr.source  # the review.FlightLog the track was made from (Track.from_flight)
+        try:
+            self.trim.content = review_whatif.trim_markdown(log.slice(a, b), self.ctx.design().params)
+        except (ValueError, IndexError) as e:  # a flight too short for its statistics: said, not raised
+            self.trim.content = f"bias and trim: cannot, because {e}"
 
     # -- live ------------------------------------------------------------------------------------
     def _on_live(self, event) -> None:
