@@ -1,6 +1,8 @@
-"""Flight review speed: the import of a firmware log, the what-if of a whole flight, the review.
+"""Flight review speed: the import of a firmware log, the what-if of a whole flight, the review,
+and the commands `review`, `fit` and `import` on a 30 s flight from the shell against the same calls
+from Python.
 
-    python benchmarks/bench_review.py [--repeat N] [--log FLIGHT.dat]
+    python benchmarks/bench_review.py [--repeat N] [--log FLIGHT.dat] [--cli-only]
 
 The log is ../shared/flights/eagle1.dat (12,738 records, 364 s) when present, else a synthetic log
 of the same size. Peers, measured in the same run:
@@ -11,7 +13,13 @@ of the same size. Peers, measured in the same run:
   `sim.simulate` of a Scenario with the same number of samples and no reference (the simulator's
   own cost), and the flight's references as a `Scenario.sequence` of one setpoint per record
   (measured on the shortest flight only: it costs O(setpoints x samples));
-- `review_log` of the whole log (fit, and a what-if and prediction per flight).
+- `review_log` of the whole log (fit, and a what-if and prediction per flight);
+- the commands (target < 1 s CPU each on one log, a 30 s flight: the first 42 s of records of the
+  shared eagle-altitude.dat, 2.5 s on the ground, 9 s of throttle ramp, 30 s flight; a synthetic log
+  of that shape without it): `python -m eagle_tuner review|fit|import` in a fresh process, CPU time
+  (user + sys of the child, what contention changes least) and wall time, against the same call
+  from Python in this process once its modules are loaded (review_log, fit_file, import_dat), and
+  the floor every command pays, `python -c "import numpy"`; the difference is start-up.
 Prints medians and ratios.
 """
 
@@ -105,6 +113,95 @@ def naive_import(data: bytes, out: str, vehicle: str = "eagle1") -> None:
         w.finish()
 
 
+def cli_seconds(argv: list[str], *, repeat: int) -> tuple[float, float]:
+    """(median CPU s of the child, user + sys; median wall s) of `python argv` in a fresh process."""
+    import resource
+    import statistics
+    import subprocess
+    import time
+
+    cpu, wall = [], []
+    env = dict(os.environ)
+    for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, *argv], check=True, stdout=subprocess.DEVNULL, env=env)
+        wall.append(time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
+    return statistics.median(cpu), statistics.median(wall)
+
+
+#: What every command that runs the simulator pays before its own work: numba's import, then its
+#: first use (numba imports scipy.linalg to find BLAS and loads its lowering registries), and the
+#: cached kernel itself.
+SIM_FLOOR = (
+    "import eagle_tuner.sim as s; from eagle_tuner.core.params import Parameters; "
+    "from eagle_tuner.core.design import ControlSpec, design; "
+    "p = Parameters(); s.simulate(p, design(p, ControlSpec()), s.Scenario(duration=0.05))"
+)
+
+
+def flight_30s(path: str | None) -> bytes:
+    """One log with one 30 s flight (module doc)."""
+    from eagle_tuner.review.flight import read_records
+
+    src = path or (
+        str(SHARED.parent / "eagle-altitude.dat") if (SHARED.parent / "eagle-altitude.dat").exists() else None
+    )
+    if src is None:
+        return synthetic_log(2200)  # 30 s on the ground, then ~30 s of flight
+    rec = read_records(src)
+    t = rec["frametime"]
+    return rec[t < t[0] + 42.0].tobytes()
+
+
+def bench_commands(repeat: int, log: str | None) -> None:
+    """The three commands from the shell against the same calls from Python (module doc)."""
+    from eagle_tuner.core.presets import load as load_preset
+    from eagle_tuner.review import load_dat
+    from eagle_tuner.review.fitting import fit_file
+    from eagle_tuner.review.importer import import_dat
+    from eagle_tuner.review.report import review_log
+
+    data = flight_30s(log)
+    preset = load_preset("eagle-2018")
+    with tempfile.TemporaryDirectory() as tmp:
+        dat = os.path.join(tmp, "flight30.dat")
+        Path(dat).write_bytes(data)
+        fl = load_dat(dat)
+        spans = ", ".join(f"{f.duration_s:.1f} s" for f in fl.flights)
+        print(
+            f"commands on one log: {len(data) // 208} records, flights {spans}; load average {os.getloadavg()[0]:.1f}"
+        )
+        floor_cpu, floor_wall = cli_seconds(["-c", "import numpy"], repeat=repeat)
+        print(f"  floor: python -c 'import numpy'          CPU {floor_cpu:6.3f} s  wall {floor_wall:6.3f} s")
+        sim_cpu, sim_wall = cli_seconds(["-c", SIM_FLOOR], repeat=repeat)
+        print(
+            f"  floor of a command that simulates: import eagle_tuner.sim + one 0.05 s simulate (numba's import "
+            f"and its first cached kernel) CPU {sim_cpu:6.3f} s  wall {sim_wall:6.3f} s"
+        )
+        calls = {
+            "review": (["-m", "eagle_tuner", "review", dat], lambda: review_log(load_dat(dat), preset)),
+            "fit": (
+                ["-m", "eagle_tuner", "fit", dat],
+                lambda: fit_file(dat, preset.params, fs=preset.control.fs),
+            ),
+            "import": (
+                ["-m", "eagle_tuner", "import", dat, "-o", os.path.join(tmp, "o.mcap")],
+                lambda: import_dat(dat, os.path.join(tmp, "p.mcap"), vehicle="flight30"),
+            ),
+        }
+        for name, (argv, call) in calls.items():
+            cpu, wall = cli_seconds(argv, repeat=repeat)
+            py = cpu_seconds(call, repeat=repeat)
+            verdict = "met" if cpu < 1.0 else "NOT met"
+            print(
+                f"  {name:7} from the shell CPU {cpu:6.3f} s  wall {wall:6.3f} s (target < 1 s CPU: {verdict}); "
+                f"from Python {py:6.3f} s CPU; start-up {cpu - py:6.3f} s ({(cpu - py) / cpu:.0%})"
+            )
+
+
 def cpu_seconds(fn, *, repeat: int) -> float:
     """Median CPU time of this process (what contention on a shared machine does not change)."""
     import statistics
@@ -123,7 +220,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--log", default=None, help="a firmware log (default: the shared eagle1.dat)")
+    ap.add_argument("--cli-only", action="store_true", help="only the commands on a 30 s flight")
     args = ap.parse_args()
+    bench_commands(max(3, args.repeat), None)
+    if args.cli_only:
+        return
 
     from eagle_tuner.core.presets import load as load_preset
     from eagle_tuner.review import load_dat

@@ -1,13 +1,16 @@
 """`eagle-tuner`: one entry point, one module per subcommand.
 
 Each module in COMMANDS defines ``register(subparsers)`` (adds its parser and sets
-``func=run``) and ``run(args) -> int``. `build_parser` imports every one of them, so what a cli
-module imports at module level ``eagle-tuner --help`` pays too. At module level they import what
+``func=run``) and ``run(args) -> int``. `build_parser` imports every one of them for ``--help`` (and
+only the one named for ``eagle-tuner <command> ...``), so what a cli module imports at module level
+``eagle-tuner --help`` pays too. At module level they import what
 is cheap (the standard library, the cli helpers, core.quaternion/export/margins,
 link.config/audit/lab); inside ``run``, each with a ``# lazy:`` comment, what is not, measured on
 top of what the help already loads (``python -X importtime``, best of 5, 2026-12-15):
-core.design or core.presets (scipy) ~0.2-0.26 s, ``eagle_tuner.sim`` (numba) ~0.35 s, autotune
-~0.48 s, app.server ~0.44 s, link.vehicle ~0.53 s, fit ~0.74 s, review ~0.85-0.98 s, link.tuner
+core.design or core.presets ~0.05-0.08 s since their expm is numpy's (2026-12-21; 0.2-0.26 s
+with scipy), ``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, app.server ~0.44 s,
+link.vehicle ~0.53 s, review.fitting ~0.24 s since fit.numeric (0.74 s with scipy), review.report
+(the simulator) ~0.8 s on a loaded machine, link.tuner
 and link.recorder ~0.05 s each, protocol.messages ~10 ms (link.tuner loads it anyway). The help
 itself takes ~0.2 s (numpy about half of it); tests/test_architecture.py checks that it loads
 none of scipy, numba, viser or matplotlib.

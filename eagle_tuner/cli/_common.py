@@ -40,7 +40,7 @@ def _number(text: str, key: str) -> float:
 
 def _parse(key: str, text: str):
     """The typed text as the value `Preset.with_value` takes for `key` (core/keypath.py owns the keys)."""
-    # lazy: core.keypath loads core.design (scipy), ~0.25 s; --help imports every cli module
+    # lazy: core.keypath loads core.design, ~0.05 s CPU; the help must not load it (test_architecture)
     from ..core import keypath
 
     section, name, index = keypath.parse_key(key, text)
@@ -57,7 +57,7 @@ def _parse(key: str, text: str):
 
 def apply_overrides(preset, overrides: list[str]):
     """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
-    # lazy: core.design (scipy) costs ~0.2 s; --help imports every cli module
+    # lazy: core.design costs ~0.05 s CPU; the help must not load it (test_architecture)
     from ..core.design import DesignError
     from ..core.params import ParameterError
 
@@ -75,7 +75,7 @@ def apply_overrides(preset, overrides: list[str]):
 
 def load_preset(args: argparse.Namespace):
     """The preset named by ``--preset`` with the ``--set`` overrides applied."""
-    # lazy: core.presets (+ core.design, scipy) costs ~0.26 s; --help imports every cli module
+    # lazy: core.presets (+ core.design, TOML) costs ~0.08 s CPU; --help imports every cli module
     from ..core.presets import PresetError, load
 
     try:
@@ -87,7 +87,7 @@ def load_preset(args: argparse.Namespace):
 
 def load_design(args: argparse.Namespace):
     """(preset, design) for ``--preset``/``--set``; a design that cannot be made is one error line."""
-    # lazy: core.design (scipy) costs ~0.2 s; --help imports every cli module
+    # lazy: core.design costs ~0.05 s CPU; the help must not load it (test_architecture)
     from ..core.design import DesignError
 
     preset = load_preset(args)
@@ -99,7 +99,7 @@ def load_design(args: argparse.Namespace):
 
 def check_save_target(args: argparse.Namespace) -> None:
     """Validate ``--save NAME [--group G]`` before any long work starts."""
-    # lazy: core.presets ~0.26 s (see load_preset)
+    # lazy: core.presets ~0.08 s CPU (see load_preset)
     from ..core.presets import PresetError, check_name
 
     if args.save is not None:

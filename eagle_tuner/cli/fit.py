@@ -46,7 +46,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    # lazy: eagle_tuner.fit and review.fitting cost ~0.75 s; --help imports every cli module
+    # lazy: review.fitting (fit, review.flight, core.presets) costs ~0.24 s CPU on a loaded machine
+    # (2026-12-21; no scipy since fit.numeric); --help imports every cli module
     from ..core.presets import PresetError, PresetStore
     from ..fit import FitError, plot, proposal, table
     from ..review.fitting import fit_file

@@ -53,7 +53,8 @@ def _ranges(idx: Iterable[int]) -> str:
 
 
 def run(args) -> int:
-    # lazy: eagle_tuner.review costs ~0.85 s; --help imports every cli module
+    # lazy: review.importer and review.flight (mcap, protocol) cost ~0.13 s CPU on a loaded machine
+    # (2026-12-21); --help imports every cli module
     from ..review.flight import FlightError, read_records, record_validity
     from ..review.importer import default_vehicle, import_dat
 

@@ -52,7 +52,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    # lazy: eagle_tuner.review costs ~0.95 s; --help imports every cli module
+    # lazy: review.report loads the simulator (numba), ~0.8 s CPU on a loaded machine (2026-12-21);
+    # --help imports every cli module
     from ..core.design import DesignError
     from ..review.flight import FlightError, load
     from ..review.report import format_review, review_log

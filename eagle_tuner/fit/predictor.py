@@ -344,8 +344,8 @@ def validate(
     holdout : float
         Share of the records tested, in [0.1, 0.5].
     physics : dict of str to callable, optional
-        name -> f(h) returning (idx (K,), predicted w[idx] (K, 3)) for rows k = idx - h: physics
-        models shown beside (e.g. "preset's model" by fit.decimated.predict_rates).
+        name -> f(h, start) returning (idx (K,), predicted w[idx] (K, 3)) for rows k = idx - h >= start:
+        physics models shown beside (e.g. "preset's model" by fit.decimated.predict_rates).
     traces_at : float or None
         Keep the held-out traces of the horizon nearest this (s) for a figure.
 
@@ -393,7 +393,7 @@ def validate(
         fitted = _combine(chosen, preds, rec.w[test])
         rms["fitted"] = _rms(fitted - target)
         for name, fn in (physics or {}).items():
-            idx, p = fn(h)
+            idx, p = fn(h, int(test[0]))
             pos = {int(x): n for n, x in enumerate(np.asarray(idx) - h)}
             sel = [pos.get(int(k), -1) for k in test]
             if min(sel, default=-1) < 0:

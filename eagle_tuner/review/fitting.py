@@ -147,7 +147,7 @@ def predict_log(
     segs = list(rec.segments)
 
     def runner(m):
-        return lambda h: predict_rates(log.t, log.u, log.w, log.n_hat, m, h, segs)[:2]
+        return lambda h, start: predict_rates(log.t, log.u, log.w, log.n_hat, m, h, segs, start)[:2]
 
     return validate(rec, horizons_s, holdout=holdout, physics={k: runner(m) for k, m in models.items()})
 
