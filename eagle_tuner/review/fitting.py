@@ -69,9 +69,11 @@ def fit_log(
     result = _fit_parameters(log, params, model=model, holdout=holdout, fs=fs)
     if not horizons_s:
         return result
-    return dataclasses.replace(
-        result, predictor=predict_log(log, params, result, horizons_s, holdout=holdout)
-    )
+    try:
+        pred = predict_log(log, params, result, horizons_s, holdout=holdout)
+    except FitError as e:  # records the predictor cannot use (a reference that is not a rotation...)
+        pred = Validation((), log.vehicle, refused=str(e), holdout=holdout)
+    return dataclasses.replace(result, predictor=pred)
 
 
 def _fit_parameters(log: FlightLog, params: Parameters, *, model, holdout: float, fs) -> FitResult:

@@ -299,7 +299,11 @@ def format_review(d: dict) -> str:
         ok = [x for x in known if "not identifiable" not in x]
         lines.append(
             "fitted model (all flights): "
-            + ("; ".join(ok) if ok else "no parameter is identifiable from this log (eagle-tuner fit says why)")
+            + (
+                "; ".join(ok)
+                if ok
+                else "no parameter is identifiable from this log (eagle-tuner fit says why)"
+            )
         )
     elif d["fit_error"]:
         lines.append(f"no fitted model: {d['fit_error']}")
