@@ -97,17 +97,17 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
     params = result.params
     notes = list(result.notes)
 
-    def mark(e: Estimate, name: str, why: str) -> Estimate:
+    def mark(e: Estimate, why: str) -> Estimate:
         if e.why or _fixed(e):
             return e
         return e.refused(why)
 
-    def split(e: Estimate, name: str, pick) -> Estimate:
+    def split(e: Estimate, pick) -> Estimate:
         if len(halves) != 2 or e.why or _fixed(e):
             return e
         a, b = pick(halves[0]), pick(halves[1])
         if _exclusive(a, b):
-            return mark(e, name, f"the log's halves disagree: first half {_fmt(a)}, second half {_fmt(b)}")
+            return mark(e, f"the log's halves disagree: first half {_fmt(a)}, second half {_fmt(b)}")
         return e
 
     gn = list(result.Gamma_n)
@@ -121,49 +121,47 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
                 f"Gamma_n,{a} and Gamma_u,{a} are told apart by the motor's lag (Gamma_u u acts at once, "
                 "Gamma_n n after tau), which these records do not resolve (tau is not identifiable)"
             )
-            gn[j] = mark(gn[j], f"Gamma_n,{a}", why)
-            gu[j] = mark(gu[j], f"Gamma_u,{a}", why)
+            gn[j] = mark(gn[j], why)
+            gu[j] = mark(gu[j], why)
         elif not _fixed(gu[j]) and vif > MAX_VIF:
             why = (
                 f"Gamma_n,{a} and Gamma_u,{a} are not separately identifiable: their regressors (the window "
                 f"integrals of n_hat_{a} and u_{a}) correlate r = {r:.3f} (variance inflation {vif:.0f} > "
                 f"{MAX_VIF:g})"
             )
-            gn[j] = mark(gn[j], f"Gamma_n,{a}", why)
-            gu[j] = mark(gu[j], f"Gamma_u,{a}", why)
-        gn[j] = split(gn[j], f"Gamma_n,{a}", lambda r, j=j: r.Gamma_n[j])
-        gu[j] = split(gu[j], f"Gamma_u,{a}", lambda r, j=j: r.Gamma_u[j])
+            gn[j] = mark(gn[j], why)
+            gu[j] = mark(gu[j], why)
+        gn[j] = split(gn[j], lambda r, j=j: r.Gamma_n[j])
+        gu[j] = split(gu[j], lambda r, j=j: r.Gamma_u[j])
         e = gn[j]
         if not e.why and not _bounded(e):
-            gn[j] = mark(e, f"Gamma_n,{a}", "the data do not bound it (no finite 95 % interval)")
+            gn[j] = mark(e, "the data do not bound it (no finite 95 % interval)")
         elif j < 2 and not e.why and not e.lo > 0:
             gn[j] = mark(
                 e,
-                f"Gamma_n,{a}",
                 f"its interval {_fmt(e)} reaches 0 or below; Gamma_n,{a} = k3 (2.2c, 2.7) is positive",
             )
         e = gu[j]
         if not _fixed(e) and not e.why:
             if not _bounded(e):
-                gu[j] = mark(e, f"Gamma_u,{a}", "the data do not bound it (no finite 95 % interval)")
+                gu[j] = mark(e, "the data do not bound it (no finite 95 % interval)")
             elif j == 2 and not e.lo > 0:
                 gu[j] = mark(
                     e,
-                    f"Gamma_u,{a}",
                     f"its interval {_fmt(e)} reaches 0 or below; Gamma_u,z = k4 k2 k1 (2.2g, 2.7) is positive",
                 )
     tau = result.tau
     if result.tau_identified and _bounded(tau):
-        tau = split(tau, "tau", lambda r: r.tau)
+        tau = split(tau, lambda r: r.tau)
         if not tau.why and not tau.lo > 0:
-            tau = mark(tau, "tau", f"its interval {_fmt(tau)} reaches 0 or below")
+            tau = mark(tau, f"its interval {_fmt(tau)} reaches 0 or below")
     tau_ok = result.tau_identified and not tau.why
 
     limit = inertia_limit(params)
     inertia = list(result.inertia)
     for j, a in enumerate(AXES):
         name = f"I{a}{a}"
-        e = split(inertia[j], name, lambda r, j=j: r.inertia[j])
+        e = split(inertia[j], lambda r, j=j: r.inertia[j])
         if e.why:
             inertia[j] = e
             continue
@@ -171,15 +169,15 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
         bad = [x for x in needs if x.why]
         if bad:
             src = f"Gamma_n,{a}" if gn[j].why else "Gamma_u,z"
-            inertia[j] = mark(e, name, f"it follows from {src}, which is not identifiable from this log")
+            inertia[j] = mark(e, f"it follows from {src}, which is not identifiable from this log")
             continue
         if j == 2 and not tau_ok:
             inertia[j] = mark(
-                e, name, "I_zz needs tau too (k4 = Gamma_u,z / (k2 k1), 2.2g), which is not identifiable"
+                e, "I_zz needs tau too (k4 = Gamma_u,z / (k2 k1), 2.2g), which is not identifiable"
             )
             continue
         if not _bounded(e):
-            inertia[j] = mark(e, name, "the data do not bound it (no finite 95 % interval)")
+            inertia[j] = mark(e, "the data do not bound it (no finite 95 % interval)")
             continue
         why = ""
         for end, v in (("value", e.value), ("lower end", e.lo), ("upper end", e.hi)):
@@ -194,25 +192,24 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
             except ParameterError as err:
                 why = f"its {end} {v:.4g} kg m^2 fails the preset's range check ({err})"
                 break
-        inertia[j] = mark(e, name, why) if why else e
+        inertia[j] = mark(e, why) if why else e
     izz_k4 = result.Izz_from_k4
     if izz_k4 is not None and (inertia[2].why or not tau_ok):
-        izz_k4 = mark(izz_k4, "Izz (2.2g)", "it needs Gamma_u,z and tau, not both identifiable")
+        izz_k4 = mark(izz_k4, "it needs Gamma_u,z and tau, not both identifiable")
     dist = None
     if result.disturbance is not None:
         dl = list(result.disturbance)
         for j, a in enumerate(AXES):
-            e = split(dl[j], f"d,{a}", lambda r, j=j: (r.disturbance or dl)[j])
+            e = split(dl[j], lambda r, j=j: (r.disturbance or dl)[j])
             if not e.why and gn[j].why:
                 e = mark(
                     e,
-                    f"d,{a}",
                     f"fitted together with Gamma_n,{a}, which is not identifiable, so it is that wrong "
                     "model's offset (the review estimates the disturbance torque on the plant it is "
                     "added to: review --with-disturbance)",
                 )
             elif not e.why and not _bounded(e):
-                e = mark(e, f"d,{a}", "the data do not bound it (no finite 95 % interval)")
+                e = mark(e, "the data do not bound it (no finite 95 % interval)")
             dl[j] = e
         dist = (dl[0], dl[1], dl[2])
     if len(halves) != 2:
