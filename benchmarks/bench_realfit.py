@@ -1,13 +1,15 @@
 """The rate predictor on real logs, held out: log x axis x horizon, persistence, the rates' mean,
 the preset's model and the fitted predictor; within each log and trained on the other logs.
 
-    python benchmarks/bench_realfit.py [--logs DIR] [--markdown]
+    python benchmarks/bench_realfit.py [--logs DIR] [--markdown] [--windows]
 
 Within a log (fit.predictor.validate): the airborne records in time order, the first 75 % trained
 (the model for each axis chosen inside them), the rest tested. Across logs (cross_validate): trained
 on every other log, tested on the whole log. RMS error of the body rates in rad/s and its ratio to
 persistence ("rates stay as they are"); below 1 the predictor earns its place. Also the fit's
-verdict per parameter (identified or not) and the CPU time of one validation. The logs are
+verdict per parameter (identified or not) and the CPU time of one validation. --windows: short
+logs cut from every flight (1000, 1200 and 2000 records, half-overlapping), each validated as a log of
+its own: how often the predictor is worse than persistence held out where it was not developed. The logs are
 ../shared/flights/*.dat (EAGLE_SHARED_FLIGHTS overrides); without them the script says so.
 """
 
@@ -64,6 +66,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--logs", default=str(SHARED), help="folder of firmware logs (*.dat)")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    ap.add_argument("--windows", action="store_true", help="also validate short windows of every flight")
     args = ap.parse_args()
     logs = sorted(Path(args.logs).glob("*.dat"))
     if not logs:
@@ -118,6 +121,24 @@ def main() -> int:
     print(
         f"worst held-out ratio of the fitted predictor to persistence, any log, axis, horizon: {worst:.2f}x"
     )
+    if args.windows:
+        ratios, refused = [], 0
+        for log in loaded.values():
+            for f in log.flights:
+                for n in (1000, 1200, 2000):
+                    for a in range(f.start, f.stop - n, max(n // 2, 300)):
+                        part = log.slice(a, a + n)
+                        if not part.flights:
+                            continue
+                        v = predict_log(part, preset.params)
+                        refused += v.refused is not None
+                        ratios += [float(max(z.ratio("fitted"))) for z in v.horizons]
+        r = sorted(ratios)
+        print(
+            f"windows: {len(r)} (window, horizon) cases, {refused} windows refused (under 25 s airborne); worst "
+            f"axis {r[-1]:.3f}x persistence, {sum(x > 1.0 for x in r)} above 1.0x, {sum(x > 1.05 for x in r)} "
+            f"above 1.05x; median of the worst axis {r[len(r) // 2]:.2f}x"
+        )
     return 0
 
 

@@ -180,7 +180,7 @@ def test_the_predictor_falls_back_to_persistence_where_nothing_recorded_explains
         np.testing.assert_allclose(z.ratio("fitted"), 1.0)
         assert np.all(z.ratio("mean") > 1.5)  # a random walk does not return to its mean
     assert any("did not earn its place" in n for n in v.notes)
-    short = validate(_record(500, np.random.default_rng(2), predictable=True))
+    short = validate(_record(300, np.random.default_rng(2), predictable=True))
     assert short.refused is not None and "needed to train, validate and test" in short.refused
 
 

@@ -14,6 +14,11 @@ The variant "arx+w_hat" adds the observer's rates w_hat(k) where the log has the
 predictor is causal, unlike the physics models (`fit.decimated.predict_rates`), which are driven
 by the recorded inputs between k and k + h.
 
+The fit is ridge least squares on standardised regressors, the ridge (relative to the rows, one of
+`RIDGES`) chosen per axis inside the training part, and the predicted change clipped to the range
+of the training targets: a 30 s log without them had coefficients +28 / -28 on the collinear pair
+w, w_hat, which cancel in training and gave 15x persistence held out.
+
 Two baselines: "persistence" (w[k+h] = w[k], rates stay as they are) and "mean" (w[k+h] = the
 training records' mean rate: rates return to their average). On the shared logs the mean is as good
 as the fitted model at 0.25 s (both ~0.7x persistence: at that horizon the rates hardly depend on
@@ -23,7 +28,10 @@ Judged held out (`validate`): the records of the flights' airborne parts in time
 `1 - holdout` (75 %) to train, the rest to test; no training target reaches into the test part.
 Which model an axis uses is chosen inside the training part (its first 75 % fitted, the rest to
 validate): a candidate must beat persistence there by `MARGIN`, else the axis uses persistence.
-The held-out figures of the chosen model are therefore honest: the test part chose nothing. Where
+It must also beat it significantly there: its mean squared-error advantage over `Z_SIGNIFICANT`
+(2) standard errors from block means (blocks of the horizon or 1 s), since a few seconds of
+validation records (a short log) would otherwise pick a model by chance. The held-out figures of
+the chosen model are therefore honest: the test part chose nothing. Where
 the chosen model still loses to persistence held out, the note says so and `Horizon.deployed`
 (what a model fitted on this log uses from then on) falls back to persistence on that axis.
 
@@ -59,8 +67,16 @@ AXES = ("roll", "pitch", "yaw")
 HORIZONS_S = (0.03, 0.1, 0.25)
 #: A candidate replaces persistence on an axis only if it validates at least this much better.
 MARGIN = 0.02
-#: Fewest training and test rows a horizon needs before its figures mean anything.
-MIN_ROWS = 200
+#: Ridges tried (relative to the rows, on standardised columns): the one that validates best on
+#: each axis is kept. Without one, the collinear pair w(k), w_hat(k) got coefficients of +28 and
+#: -28 that cancel in training and made a 30 s log's held-out roll error 15x persistence's.
+RIDGES = (1e-4, 1e-3, 1e-2, 1e-1)
+#: A candidate replaces persistence only if its validation advantage is this many standard errors.
+Z_SIGNIFICANT = 2.0
+#: Fewest training and test rows a horizon needs before its figures mean anything ...
+MIN_ROWS = 100
+#: ... and the least airborne time, s (the test part then spans >= 6 s, the validation >= 4.5 s).
+MIN_SPAN_S = 25.0
 _KINDS = ("arx", "arx+w_hat", "mean")
 
 
@@ -133,13 +149,18 @@ def feature_names(with_w_hat: bool) -> tuple[str, ...]:
 
 @dataclass(frozen=True, eq=False)
 class DirectModel:
-    """w[k+h] - w[k] = ((phi(k) - mean) / scale, 1) @ coef per axis (module doc); coef (P + 1, 3)."""
+    """w[k+h] - w[k] = ((phi(k) - mean) / scale, 1) @ coef per axis (module doc); coef (P + 1, 3);
+    the predicted change clipped to [lo, hi] (3,), the range of the training targets (a direct model
+    never extrapolates past what it was fitted on); ridge (3,) per axis, relative (module doc)."""
 
     h: int
     with_w_hat: bool
     mean: np.ndarray
     scale: np.ndarray
     coef: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ridge: np.ndarray
 
     @property
     def kind(self) -> str:
@@ -148,13 +169,45 @@ class DirectModel:
     def predict(self, rec: RateRecord, ks: np.ndarray) -> np.ndarray:
         """Predicted w[ks + h] (K, 3), rad/s, from what is known at records ks."""
         Z = (_features(rec, ks, self.with_w_hat) - self.mean) / self.scale
-        return rec.w[ks] + np.einsum("kp,pj->kj", Z, self.coef[:-1]) + self.coef[-1]
+        change = np.einsum("kp,pj->kj", Z, self.coef[:-1]) + self.coef[-1]
+        return rec.w[ks] + np.clip(change, self.lo, self.hi)
+
+
+class _Normal:
+    """The normal equations of one fit (standardised columns and the constant), solvable for several
+    ridges: (G + ridge n I') c = Z'Y with I' the identity but for the constant (not shrunk)."""
+
+    def __init__(self, parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, with_w_hat: bool):
+        X = np.vstack([_features(r, k, with_w_hat) for r, k in parts])
+        Y = np.vstack([r.w[k + h] - r.w[k] for r, k in parts])
+        self.mean = X.mean(axis=0)
+        self.scale = X.std(axis=0)
+        self.scale[self.scale <= 1e-12 * np.maximum(1.0, np.abs(self.mean))] = 1.0
+        Z = np.column_stack([(X - self.mean) / self.scale, np.ones(X.shape[0])])
+        # Normal equations by einsum (C loops, not BLAS): threaded BLAS on these thin matrices spent
+        # 40x the CPU time of one thread on a loaded 2-core machine (1.6 s against 0.04 s a log).
+        self.G = np.einsum("ki,kj->ij", Z, Z)
+        self.ZY = np.einsum("ki,kj->ij", Z, Y)
+        self.n = X.shape[0]
+        self.lo, self.hi = Y.min(axis=0), Y.max(axis=0)
+        self.h, self.with_w_hat = h, with_w_hat
+
+    def solve(self, ridge) -> DirectModel:
+        r = np.broadcast_to(np.asarray(ridge, dtype=float), (3,))
+        coef = np.zeros_like(self.ZY)
+        pen = np.ones(self.G.shape[0])
+        pen[-1] = 0.0
+        for lam in np.unique(r):
+            A = self.G + np.diag(pen * (lam * self.n + 1e-12))
+            cols = r == lam
+            coef[:, cols] = np.linalg.solve(A, self.ZY[:, cols])
+        return DirectModel(self.h, self.with_w_hat, self.mean, self.scale, coef, self.lo, self.hi, r.copy())
 
 
 def fit_direct(
-    parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, *, with_w_hat: bool = False
+    parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, *, with_w_hat: bool = False, ridge=RIDGES[0]
 ) -> DirectModel:
-    """Least squares of the module doc on the rows `ks` of each (record, ks) in `parts`.
+    """Ridge least squares of the module doc on the rows `ks` of each (record, ks) in `parts`.
 
     Parameters
     ----------
@@ -164,27 +217,15 @@ def fit_direct(
         Horizon, records.
     with_w_hat : bool
         Add the observer's rates w_hat(k) to phi (every record must have them).
+    ridge : float or array_like (3,)
+        Ridge per axis relative to the rows (the standardised columns' penalty is ridge x rows).
 
     Returns
     -------
     DirectModel
         The fitted model (standardised regressors; an all-constant column gets scale 1).
     """
-    X = np.vstack([_features(r, k, with_w_hat) for r, k in parts])
-    Y = np.vstack([r.w[k + h] - r.w[k] for r, k in parts])
-    mean = X.mean(axis=0)
-    scale = X.std(axis=0)
-    scale[scale <= 1e-12 * np.maximum(1.0, np.abs(mean))] = 1.0
-    Z = np.column_stack([(X - mean) / scale, np.ones(X.shape[0])])
-    # Normal equations by einsum (C loops, not BLAS): threaded BLAS on these thin matrices spent
-    # 40x the CPU time of one thread on a loaded 2-core machine (1.6 s against 0.04 s a log). The
-    # columns are standardised; a ridge of 1e-9 of the diagonal keeps a collinear pair (w, w_hat)
-    # or a constant column solvable without changing a well-posed answer.
-    G = np.einsum("ki,kj->ij", Z, Z)
-    G[np.diag_indices_from(G)] *= 1.0 + 1e-9
-    G[np.diag_indices_from(G)] += 1e-12
-    coef = np.linalg.solve(G, np.einsum("ki,kj->ij", Z, Y))
-    return DirectModel(h, with_w_hat, mean, scale, coef)
+    return _Normal(parts, h, with_w_hat).solve(ridge)
 
 
 def _rms(e: np.ndarray) -> np.ndarray:
@@ -273,26 +314,53 @@ def _candidates(recs: Sequence[RateRecord]) -> tuple[str, ...]:
     return tuple(k for k in _KINDS if k != "arx+w_hat")
 
 
-def _fit_predict(
-    kind: str, parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, rec: RateRecord, ks: np.ndarray
-):
-    """Predictions of w[ks + h] (K, 3) by candidate `kind` fitted on `parts`."""
-    if kind == "mean":
-        mean = np.vstack([r.w[k + h] for r, k in parts]).mean(axis=0)
-        return np.broadcast_to(mean, (ks.size, 3))
-    return fit_direct(parts, h, with_w_hat=kind == "arx+w_hat").predict(rec, ks)
+def _mean_prediction(parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, ks: np.ndarray) -> np.ndarray:
+    """The "mean" candidate: the training targets' mean rate, for every row in ks (K, 3)."""
+    mean = np.vstack([r.w[k + h] for r, k in parts]).mean(axis=0)
+    return np.broadcast_to(mean, (ks.size, 3))
 
 
-def _choose(val: dict[str, np.ndarray]) -> tuple[str, str, str]:
-    """Per axis the candidate with the smallest validation RMS if it beats persistence by MARGIN."""
+def _folds_ridge(folds, h: int, with_w_hat: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(ridge per axis, its validation RMS relative to persistence, the worst over the folds): per
+    axis the ridge of RIDGES with the smallest worst-fold ratio. folds: [(fit parts, (rec, rows))]."""
+    worst = np.zeros((len(RIDGES), 3))
+    for fit_parts, (vr, vk) in folds:
+        ne = _Normal(fit_parts, h, with_w_hat)
+        tgt = vr.w[vk + h]
+        base = _rms(vr.w[vk] - tgt)
+        for i, lam in enumerate(RIDGES):
+            worst[i] = np.maximum(worst[i], _rms(ne.solve(lam).predict(vr, vk) - tgt) / base)
+    best = np.argmin(worst, axis=0)
+    return np.array([RIDGES[b] for b in best]), worst[best, np.arange(3)]
+
+
+def _choose(val: dict[str, np.ndarray], sig: dict[str, np.ndarray] | None = None) -> tuple[str, str, str]:
+    """Per axis the candidate with the smallest validation RMS if it beats persistence by MARGIN
+    and, where `sig` is given, significantly (`_significant`)."""
     out = []
     for j in range(3):
         best, best_v = "persistence", float(val["persistence"][j]) * (1.0 - MARGIN)
         for k in _KINDS:
-            if k in val and float(val[k][j]) < best_v:
+            if k in val and float(val[k][j]) < best_v and (sig is None or bool(sig[k][j])):
                 best, best_v = k, float(val[k][j])
         out.append(best)
     return (out[0], out[1], out[2])
+
+
+def _significant(t: np.ndarray, e_cand: np.ndarray, e_pers: np.ndarray, block_s: float) -> np.ndarray:
+    """(3,) bool: the candidate's squared errors below persistence's by more than Z_SIGNIFICANT
+    standard errors of the mean difference, from block means of `block_s` (neighbouring rows are
+    correlated; with a few seconds of validation records the comparison is not trusted blindly)."""
+    d = e_pers**2 - e_cand**2
+    block = np.floor((t - t[0]) / block_s).astype(np.int64)
+    counts = np.bincount(block)
+    keep = counts > 0
+    means = np.column_stack([np.bincount(block, weights=d[:, j])[keep] / counts[keep] for j in range(3)])
+    b = means.shape[0]
+    if b < 4:
+        return np.zeros(3, dtype=bool)
+    se = means.std(axis=0, ddof=1) / math.sqrt(b)
+    return means.mean(axis=0) > Z_SIGNIFICANT * se
 
 
 def _combine(chosen: tuple[str, ...], preds: dict[str, np.ndarray], hold: np.ndarray) -> np.ndarray:
@@ -364,12 +432,15 @@ def validate(
     keep = None if traces_at is None else int(np.argmin([abs(H - traces_at) for H in horizons_s]))
     for i, (H, h) in enumerate(zip(horizons_s, hs)):
         ks = _rows(rec, h)
-        if ks.size < 4 * MIN_ROWS:
+        span = float(np.sum([rec.t[b - 1] - rec.t[a] for a, b in rec.segments if b > a]))
+        if ks.size < 4 * MIN_ROWS or span < MIN_SPAN_S:
             return Validation(
                 (),
                 rec.name,
-                refused=f"{ks.size} airborne records with a {H:g} s horizon: at least {4 * MIN_ROWS} "
-                f"needed to train, validate and test (about {4 * MIN_ROWS * step:.0f} s of flight)",
+                refused=f"{span:.1f} s of airborne records ({ks.size} with a {H:g} s horizon): at least "
+                f"{MIN_SPAN_S:g} s and {4 * MIN_ROWS} records needed to train, validate and test (with less, "
+                "2 of 183 windows cut from the shared logs chose a model by chance and were 1.09-1.25x "
+                "persistence held out)",
                 holdout=holdout,
             )
         cut = ks[int(round(ks.size * (1.0 - holdout)))]
@@ -381,14 +452,31 @@ def validate(
         hold_val = rec.w[val_rows]
         target_val = rec.w[val_rows + h]
         val = {"persistence": _rms(hold_val - target_val)}
+        sig = {}
+        ridges = {}
+        block_s = max(1.0, float(np.median(rec.t[val_rows + h] - rec.t[val_rows])))
         for k in cands:
-            val[k] = _rms(_fit_predict(k, [(rec, inner)], h, rec, val_rows) - target_val)
-        chosen = _choose(val)
+            if k == "mean":
+                p_val = _mean_prediction([(rec, inner)], h, val_rows)
+            else:
+                ne = _Normal([(rec, inner)], h, k == "arx+w_hat")
+                tries = [ne.solve(lam).predict(rec, val_rows) for lam in RIDGES]
+                best = np.argmin([_rms(x - target_val) for x in tries], axis=0)
+                ridges[k] = np.array([RIDGES[b] for b in best])
+                p_val = np.column_stack([tries[b][:, j] for j, b in enumerate(best)])
+            val[k] = _rms(p_val - target_val)
+            sig[k] = _significant(rec.t[val_rows], p_val - target_val, hold_val - target_val, block_s)
+        chosen = _choose(val, sig)
         target = rec.w[test + h]
         rms = {"persistence": _rms(rec.w[test] - target)}
         preds = {}
         for k in cands:
-            preds[k] = _fit_predict(k, [(rec, train)], h, rec, test)
+            if k == "mean":
+                preds[k] = _mean_prediction([(rec, train)], h, test)
+            else:
+                preds[k] = fit_direct(
+                    [(rec, train)], h, with_w_hat=k == "arx+w_hat", ridge=ridges[k]
+                ).predict(rec, test)
             rms[k] = _rms(preds[k] - target)
         fitted = _combine(chosen, preds, rec.w[test])
         rms["fitted"] = _rms(fitted - target)
@@ -478,18 +566,21 @@ def cross_validate(
             folds.append(([(r, k[k + h < icut])], (r, k[k >= icut])))
         # each candidate judged by its worst fold relative to persistence: a model that fails on one
         # unseen log is not trusted on the next
-        val: dict[str, np.ndarray] = {"persistence": np.ones(3), **{c: np.zeros(3) for c in cands}}
+        val: dict[str, np.ndarray] = {"persistence": np.ones(3)}
+        ridge, val["arx"] = _folds_ridge(folds, h, False)
+        val["mean"] = np.zeros(3)
         for fit_parts, (vr, vk) in folds:
             tgt = vr.w[vk + h]
-            base = _rms(vr.w[vk] - tgt)
-            for c in cands:
-                val[c] = np.maximum(val[c], _rms(_fit_predict(c, fit_parts, h, vr, vk) - tgt) / base)
+            val["mean"] = np.maximum(
+                val["mean"], _rms(_mean_prediction(fit_parts, h, vk) - tgt) / _rms(vr.w[vk] - tgt)
+            )
         chosen = _choose(val)
         target = test.w[ks + h]
         rms = {"persistence": _rms(test.w[ks] - target)}
         preds = {}
+        preds["arx"] = fit_direct(rows, h, ridge=ridge).predict(test, ks)
+        preds["mean"] = _mean_prediction(rows, h, ks)
         for c in cands:
-            preds[c] = _fit_predict(c, rows, h, test, ks)
             rms[c] = _rms(preds[c] - target)
         fitted = _combine(chosen, preds, test.w[ks])
         rms["fitted"] = _rms(fitted - target)
