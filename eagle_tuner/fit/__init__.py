@@ -5,6 +5,12 @@
   `Estimate`s (value, 95 % interval), the held-out `Prediction`, `as_dict()`.
 - `report.table(result)`, `report.plot(result, "fit.png")`, `report.proposal(result, preset) -> Proposal`.
 - `FitError(ValueError)`: bad data, with .field, .value, .expected.
+- `fit.identify.judge(result, halves)`: an interval only where the data bound it and the value is
+  physically possible, cross-checked on the log's halves (`Estimate.why` otherwise).
+- `fit.predictor`: the rate predictor fitted at its horizon, judged held out (`validate`) and
+  across logs (`cross_validate`) against persistence and the rates' mean.
+- `fit.numeric`: the first-order filter, bounded minimiser and t / chi-square the fit needs,
+  without scipy.
 """
 
 from .data import MIN_SECONDS, FitError, Flight, from_arrays, load_mcap

@@ -6,6 +6,8 @@ Layer: above sim, core and fit; below app and cli; imports neither viser nor zen
   `load_dat(path_or_bytes)`, `load_mcap(path_or_bytes)`, `load(path_or_bytes)`, `from_arrays(...)`;
   `FlightError(ValueError)` with .field, .value, .expected.
 - `RECORD_DTYPE`, `RECORD_FIELDS`, `RECORD_SIZE`, `read_records`: the firmware's 208-byte records.
+- `review.trim`: a flight's tracking bias and hover trim, the disturbance torque for a plant;
+  `review.report.review_log`: the review (`eagle-tuner review`); `review.fitting`: fit and predictor.
 """
 
 from .flight import (
