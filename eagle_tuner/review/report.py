@@ -148,6 +148,34 @@ def flight_what_if(
     return AirborneWhatIf(fl, wi, jumps, design.u_max)  # a Design's or a Controller's limits
 
 
+def _disturbance(preset: Preset, design, options, flights, runs) -> tuple[np.ndarray | None, dict]:
+    """(torque (3,) N m or None, the review's dict): the constant body torque that gives the preset's
+    plant, flown by `design`, the recorded tracking bias, the flights weighted by their airborne
+    records (module doc); refused where the design leaves no steady error per torque."""
+    G = closed_loop_gain(preset.params, design, options)
+    if not (np.all(np.diag(G) > 0) and np.linalg.cond(G) < 1e6):
+        return None, {
+            "torque_Nm": None,
+            "refused": "the design leaves no steady tracking error per N m of torque (G = "
+            f"{np.round(G, 3).tolist()} deg/N m): a constant disturbance cannot be told from the bias",
+        }
+    weights = np.array([r.recorded.samples for r in runs], dtype=float)
+    rec = np.array([bias(fl).mean for fl in flights])
+    sim = np.array([r.sim_bias.mean for r in runs])
+    diff = (weights[:, None] * (rec - sim)).sum(axis=0) / max(weights.sum(), 1.0)
+    torque = disturbance_torque(diff, np.zeros(3), G)
+    return torque, {
+        "torque_Nm": torque.tolist(),
+        "per_flight_Nm": [disturbance_torque(rec[i], sim[i], G).tolist() for i in range(len(runs))],
+        "gain_deg_per_Nm": G.tolist(),
+        "method": (
+            "the constant body torque that gives the preset's plant, flown by the preset's design, "
+            "the recorded tracking bias (airborne, weighted by records over the flights reviewed)"
+        ),
+        "refused": None,
+    }
+
+
 def _fit_dict(result: FitResult) -> dict:
     return {
         "Gamma_n": {a: e.as_dict() for a, e in zip(BODY, result.Gamma_n)},
@@ -219,22 +247,7 @@ def review_log(
     runs = [flight_what_if(fl, preset.params, design, options=options) for fl in flights]
     torque = None
     if disturbance and runs:
-        G = closed_loop_gain(preset.params, design, options)
-        weights = np.array([r.recorded.samples for r in runs], dtype=float)
-        rec = np.array([bias(fl).mean for fl in flights])
-        sim = np.array([r.sim_bias.mean for r in runs])
-        diff = (weights[:, None] * (rec - sim)).sum(axis=0) / max(weights.sum(), 1.0)
-        torque = disturbance_torque(diff, np.zeros(3), G)
-        per_flight = [disturbance_torque(rec[i], sim[i], G) for i in range(len(runs))]
-        out["disturbance"] = {
-            "torque_Nm": torque.tolist(),
-            "per_flight_Nm": [x.tolist() for x in per_flight],
-            "gain_deg_per_Nm": G.tolist(),
-            "method": (
-                "the constant body torque that gives the preset's plant, flown by the preset's design, "
-                "the recorded tracking bias (airborne, weighted by records over the flights reviewed)"
-            ),
-        }
+        torque, out["disturbance"] = _disturbance(preset, design, options, flights, runs)
     out["what_if_disturbance_Nm"] = None if torque is None else torque.tolist()
     for span, fl, run in zip(spans, flights, runs):
         entry = {
@@ -309,7 +322,9 @@ def format_review(d: dict) -> str:
         lines.append(f"no fitted model: {d['fit_error']}")
     lines += format_prediction(d["prediction"], d["prediction_error"])
     dist = d.get("disturbance")
-    if dist is not None:
+    if dist is not None and dist.get("refused"):
+        lines.append(f"disturbance torque: cannot, because {dist['refused']}")
+    elif dist is not None:
         lines.append(
             "disturbance torque for the preset's plant (gives its what-if the recorded bias): "
             + ", ".join(f"{a} {x:+.4f}" for a, x in zip(AXES, dist["torque_Nm"]))
