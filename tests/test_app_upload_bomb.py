@@ -21,7 +21,7 @@ import pytest
 import zstandard
 from browser_helpers import ViserSocket, wait_for
 
-from eagle_tuner.app._viser_private import element_id
+from eagle_tuner.app._viser_private import element_id, upload_ledger
 from eagle_tuner.app.server import MAX_UPLOAD_BYTES, AppOptions, start_app
 from eagle_tuner.core import presets
 
@@ -214,3 +214,153 @@ def test_closing_the_tab_ends_its_upload_worker(app):
     wait_for(lambda: not fit.busy, 20.0)
     wait_for(lambda: not multiprocessing.active_children(), 10.0)
     assert "cancelled" in fit.status.content
+
+
+# -- bounded by what arrives, not by what is declared ----------------------------------------------
+
+MiB = 2**20
+
+
+def _start(sock, button: str, tid: str, name: str, size: int, parts: int) -> None:
+    sock.send(
+        {
+            "type": "FileTransferStartUpload",
+            "source_component_uuid": button,
+            "transfer_uuid": tid,
+            "filename": name,
+            "mime_type": "application/octet-stream",
+            "part_count": parts,
+            "size_bytes": size,
+        }
+    )
+
+
+def _part(sock, button: str, tid: str, index: int, content: bytes) -> None:
+    sock.send(
+        {
+            "type": "FileTransferPart",
+            "source_component_uuid": button,
+            "transfer_uuid": tid,
+            "part_index": index,
+            "content": content,
+        }
+    )
+
+
+def _refusals(sock, name: str) -> list[str]:
+    return [
+        n["props"]["body"]
+        for n in sock.of_type("NotificationShowMessage")
+        if n["props"]["title"] == "Upload refused" and name in n["props"]["body"]
+    ]
+
+
+class _Peak:
+    """The app's (this process's) largest RSS while it runs, sampled every 20 ms."""
+
+    def __init__(self):
+        import threading
+
+        self.peak = _rss_mb()
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.wait(0.02):
+            self.peak = max(self.peak, _rss_mb())
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._t.join()
+        return max(self.peak, _rss_mb())
+
+
+@pytest.mark.parametrize(
+    "declared, parts, why",
+    [
+        (1000, 301, "expected parts of 1024 B or more"),  # the attack as found: refused at its start
+        (1000, 1, "sent more than the 1000 B it declared"),  # dropped at its first part
+        (8 * MiB, 300, f"sent more than the {8 * MiB} B it declared"),  # dropped at the 9th part
+    ],
+    ids=["1000B-in-301-parts", "1000B-in-1-part", "8MiB-in-300-parts"],
+)
+def test_parts_beyond_what_was_declared_are_dropped_and_their_memory_freed(app, declared, parts, why):
+    # The attack as found: declare 1000 bytes, then send 300 parts of 1 MiB and never the
+    # last. viser buffered every part (app RSS 231 -> 537 MB, 529 MB after the tab closed).
+    sock = _tab(app)
+    try:
+        fit = sock.tab.panels["Fit"]
+        button = element_id(fit.upload)
+        buffers = sock.tab.client.gui._current_file_upload_states  # viser's, read to see them freed
+        cid = sock.tab.client.client_id
+        status = fit.status.content
+        name = f"attack-{declared}-{parts}.mcap"
+        tid = str(uuid.uuid4())
+        block = b"\xa5" * MiB  # one object sent 300 times: the test itself holds 1 MiB
+        _round_trip(sock, sock.tab, 1.0)
+        rss0 = _rss_mb()
+        peak = _Peak()
+        _start(sock, button, tid, name, declared, parts)
+        for i in range(300):
+            _part(sock, button, tid, i, block)
+            if i == 4 and declared > 1000:  # while it is within what it declared, viser holds it
+                wait_for(lambda: tid in buffers, 10.0)
+        _round_trip(sock, sock.tab, 1.01)  # answered after every part before it was handled
+        grown = peak.stop() - rss0
+        print(f"\n{name}: app RSS {rss0:.0f} MB, peak +{grown:.0f} MB while 300 MiB arrived")
+        assert grown < 60, (
+            f"the app grew by {grown:.0f} MB while 300 MiB of parts beyond the declaration arrived"
+        )
+        assert tid not in buffers, "the dropped transfer's parts are still held by viser"
+        body = wait_for(lambda: _refusals(sock, name), 10.0)[0]
+        assert why in body, body
+        ledger = upload_ledger(app.server)
+        assert ledger is not None and ledger.in_flight(cid) == 0
+        assert sock.alive and fit.status.content == status and not fit.busy  # nothing was fitted
+    finally:
+        sock.close()
+
+
+def test_unfinished_uploads_of_one_tab_add_up_to_the_limit_at_most(app):
+    # Each within the limit, together beyond it: the second start is refused before any part.
+    sock = _tab(app)
+    try:
+        review = sock.tab.panels["Review"]
+        button = element_id(review.upload)
+        buffers = sock.tab.client.gui._current_file_upload_states
+        first, second = str(uuid.uuid4()), str(uuid.uuid4())
+        _start(sock, button, first, "first.mcap", 40 * MiB, 40)
+        _part(sock, button, first, 0, b"\0" * MiB)
+        _start(sock, button, second, "second.mcap", 40 * MiB, 40)
+        body = wait_for(lambda: _refusals(sock, "second.mcap"), 10.0)[0]
+        assert "still arriving" in body and "at most 64 MiB in all" in body, body
+        assert first in buffers and second not in buffers
+        assert not _refusals(sock, "first.mcap")
+    finally:
+        sock.close()
+    # Closing the tab forgets its unfinished upload (and viser frees it).
+    ledger = upload_ledger(app.server)
+    wait_for(lambda: ledger.transfers() == 0, 10.0)
+
+
+def test_a_complete_upload_in_parts_of_the_browsers_size_still_arrives(app, tmp_path):
+    # What viser's own client sends (512 KiB parts, the last shorter): counted, and let through.
+    sock = _tab(app)
+    try:
+        review = sock.tab.panels["Review"]
+        button = element_id(review.upload)
+        data = b"not a recording " * 50_000  # 800 kB: two parts
+        tid = str(uuid.uuid4())
+        step = 512 * 1024
+        chunks = [data[i : i + step] for i in range(0, len(data), step)]
+        _start(sock, button, tid, "two-parts.dat", len(data), len(chunks))
+        for i, c in enumerate(chunks):
+            _part(sock, button, tid, i, c)
+        wait_for(
+            lambda: "two-parts.dat" in review.source.content and "cannot open" in review.source.content, 20.0
+        )
+        assert not _refusals(sock, "two-parts.dat")
+        assert upload_ledger(app.server).in_flight(sock.tab.client.client_id) == 0
+    finally:
+        sock.close()

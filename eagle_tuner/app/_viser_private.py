@@ -17,10 +17,16 @@ Why they are needed, each a thing viser 1.1 has no public call for:
   text at its sources; this is the last line, installed once on that method (at send time, since
   viser mutates a queued message's props in place when a handle changes), so one bad string is
   replaced rather than disconnecting anyone. Integers beyond msgpack's 64 bits become floats.
-- `limit_uploads`: viser buffers an upload's parts in memory until the declared size arrived, with
-  no limit; the app drops a ``FileTransferStartUpload`` declaring more than its limit, at the
-  connection's incoming-message dispatch, so the parts that follow are ignored (viser drops parts
-  of unknown transfers) and never buffered; the tab is told.
+- `limit_uploads` / `UploadLedger`: viser buffers an upload's parts in memory until every part
+  arrived, comparing them with neither the declared size nor any limit (declare 1000 bytes, send
+  300 parts of 1 MiB and never the last: +300 MB held). The app judges every upload message at the
+  incoming-message dispatch, before viser's handler sees it (the server's, for controls of
+  ``server.gui``, and each connection's, for ``client.gui``): a start declaring more than the limit,
+  too many parts for its size, or more than the limit together with the tab's other unfinished
+  uploads is dropped (viser then ignores its parts); a part is counted against its start's declared
+  size, and the first one beyond it drops the transfer and frees what viser buffered of it
+  (``GuiApi._current_file_upload_states``, found through the dispatcher's registered handlers).
+  The tab is told each time.
 - `run_javascript`: viser's `RunJavascriptMessage` (how it loads plotly) runs web_assets/frame_cap.js.
 - `element_id`: a GUI handle's element id (``handle._impl.uuid``), which frame_cap.js needs.
 
@@ -45,7 +51,16 @@ from websockets.http11 import Response
 
 _log = logging.getLogger(__name__)  # library code logs; with no handler set, warnings reach stderr
 
-__all__ = ["start_server", "run_javascript", "element_id", "guard_text", "GuardUnavailable"]
+__all__ = [
+    "start_server",
+    "run_javascript",
+    "element_id",
+    "guard_text",
+    "GuardUnavailable",
+    "UploadLedger",
+    "upload_ledger",
+    "MIN_PART_BYTES",
+]
 
 _SERVE_LOCK = threading.Lock()
 _SURROGATE = re.compile("[\ud800-\udfff]")
@@ -64,13 +79,14 @@ def start_server(
     gate,
     ssl_context=None,
     max_upload_bytes: int | None = None,
-    on_upload_refused: Callable[[int, str, int], None] | None = None,
+    on_upload_refused: Callable[[int, str, str], None] | None = None,
 ):
     """A started `viser.ViserServer` whose handshakes `gate` (app/access.py) decides first.
 
     `ssl_context`: an `ssl.SSLContext` to serve https/wss on the same port (None: plain http).
-    `max_upload_bytes`: uploads declaring more are dropped before any part is buffered, and
-    `on_upload_refused(client_id, filename, size_bytes)` is called (on viser's event loop: quick).
+    `max_upload_bytes`: every upload on the page is bounded by it, by what arrives (`UploadLedger`);
+    `on_upload_refused(client_id, filename, reason)` is called for each one refused or dropped (on
+    viser's event loop: quick).
     Raises GuardUnavailable (the server stopped) if viser did not bind through the wrapper.
     """
     real_serve = ws_server.serve
@@ -217,17 +233,168 @@ def guard_text() -> None:
         infra_messages.Message.as_serializable_dict = as_serializable_dict  # type: ignore[method-assign]  # the patch of viser's method
 
 
-def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):
-    """viser's incoming-message dispatch, dropping uploads that declare more than `max_bytes`."""
+# -- uploads: bounded by what arrives -------------------------------------------------------------
+
+
+def _upload_guis(dispatcher) -> list:
+    """The GuiApis that buffer uploads for `dispatcher` (viser's server or one connection): the
+    owners of its FileTransferStartUpload handlers (bound methods of GuiApi)."""
+    out = []
+    for cb in dispatcher._incoming_handlers.get(_messages.FileTransferStartUpload, ()):
+        gui = getattr(cb, "__self__", None)
+        if gui is not None and hasattr(gui, "_current_file_upload_states"):
+            out.append(gui)
+    return out
+
+
+@dataclasses.dataclass
+class _Transfer:
+    gui: Any  #: the GuiApi buffering it (viser's `_current_file_upload_states[transfer_uuid]`)
+    tid: str  #: the transfer's id
+    filename: str
+    declared: int  #: bytes the start message declared
+    part_count: int
+    arrived: int = 0  #: bytes of the parts passed to viser so far
+    seen: set[int] = dataclasses.field(default_factory=set)
+
+
+#: The smallest mean part an upload may declare: a start whose part_count exceeds
+#: size / MIN_PART_BYTES + 1 is refused (viser's client sends 512 KiB parts; a million empty
+#: parts would fill viser's index of parts with nothing the size limit counts).
+MIN_PART_BYTES = 1024
+
+
+class UploadLedger:
+    """What the uploads of one server may still send, decided before viser buffers a part.
+
+    Per transfer: the bytes that arrived against the size its start declared; the first part that
+    would go beyond it drops the transfer (viser's buffer for it is freed at once) and the tab is
+    told. Per client: the declared sizes of its unfinished uploads add up to at most `max_bytes`,
+    so many small declarations cannot add up to more. On viser's event loop only (one thread)."""
+
+    def __init__(self, max_bytes: int, on_refused: Callable[[int, str, str], None] | None = None):
+        self.max_bytes = max_bytes
+        self._on_refused = on_refused
+        self._transfers: dict[tuple[int, str], _Transfer] = {}
+        self._in_flight: dict[int, int] = {}  # client id -> declared bytes of its unfinished uploads
+        self.dropped = 0  #: transfers dropped after their start was accepted (tests, logs)
+        self.refused = 0  #: starts refused
+
+    def in_flight(self, client_id: int) -> int:
+        """Declared bytes of `client_id`'s unfinished uploads (tests)."""
+        return self._in_flight.get(client_id, 0)
+
+    def transfers(self) -> int:
+        """Unfinished uploads being counted (tests)."""
+        return len(self._transfers)
+
+    def _tell(self, client_id: int, filename: str, reason: str) -> None:
+        if self._on_refused is None:
+            return
+        try:
+            self._on_refused(client_id, filename, reason)
+        except Exception:  # noqa: BLE001 - a failed notice must not break the dispatch
+            pass
+
+    def _forget(self, key: tuple[int, str]) -> _Transfer | None:
+        tr = self._transfers.pop(key, None)
+        if tr is not None:
+            left = self._in_flight.get(key[0], 0) - tr.declared
+            if left > 0:
+                self._in_flight[key[0]] = left
+            else:
+                self._in_flight.pop(key[0], None)
+        return tr
+
+    def start(self, client_id: int, message, guis: list) -> bool:
+        """Whether viser may see this FileTransferStartUpload (False: refused, the tab told)."""
+        uuid = message.source_component_uuid
+        owner = next((g for g in guis if uuid in g._gui_input_handle_from_uuid), None)
+        if owner is None:
+            return True  # not this dispatcher's control: viser ignores it too
+        name = str(message.filename)[:200]
+        size, parts, tid = message.size_bytes, message.part_count, message.transfer_uuid
+        if type(tid) is not str:
+            self.refused += 1
+            self._tell(client_id, name, f"transfer id {str(tid)[:40]!r}: expected text")
+            return False
+        key = (client_id, tid)
+        self._forget(key)  # a start reusing a transfer id replaces it (viser's buffer does too)
+        reason = None
+        if type(size) is not int or type(parts) is not int or size < 0 or parts < 0:
+            reason = f"size {size!r} B in {parts!r} parts: expected whole numbers"
+        elif size > self.max_bytes:
+            reason = f"is {size / 2**20:.1f} MiB; expected at most {self.max_bytes // 2**20} MiB"
+        elif parts > size // MIN_PART_BYTES + 1:
+            reason = (
+                f"declares {size} B in {parts} parts; expected parts of {MIN_PART_BYTES} B or more "
+                f"(at most {size // MIN_PART_BYTES + 1} parts)"
+            )
+        elif self.in_flight(client_id) + size > self.max_bytes:
+            reason = (
+                f"is {size / 2**20:.1f} MiB while {self.in_flight(client_id) / 2**20:.1f} MiB of this "
+                f"tab's other uploads are still arriving; expected at most {self.max_bytes // 2**20} MiB in all"
+            )
+        if reason is not None:
+            self.refused += 1
+            self._tell(client_id, name, reason)
+            return False
+        self._transfers[key] = _Transfer(owner, tid, name, size, parts)
+        self._in_flight[client_id] = self.in_flight(client_id) + size
+        return True
+
+    def part(self, client_id: int, message, guis: list) -> bool:
+        """Whether viser may buffer this FileTransferPart (False: ignored, or its transfer dropped)."""
+        tid = message.transfer_uuid
+        if type(tid) is not str:
+            return False  # no start with such an id was let through
+        key = (client_id, tid)
+        tr = self._transfers.get(key)
+        if tr is None or not any(g is tr.gui for g in guis):
+            return True  # a transfer viser does not know (it ignores the part) or another dispatcher's
+        index, content = message.part_index, message.content
+        if type(index) is not int or not 0 <= index < tr.part_count or index in tr.seen:
+            return False  # viser would ignore it too; never let it count
+        if not isinstance(content, bytes) or tr.arrived + len(content) > tr.declared:
+            self.drop(key, f"sent more than the {tr.declared} B it declared; dropped")
+            return False
+        tr.arrived += len(content)
+        tr.seen.add(index)
+        if len(tr.seen) == tr.part_count:
+            if tr.arrived != tr.declared:
+                self.drop(key, f"sent {tr.arrived} B in all, not the {tr.declared} B it declared; dropped")
+                return False
+            self._forget(key)  # complete: viser assembles it and frees its buffer
+        return True
+
+    def drop(self, key: tuple[int, str], reason: str) -> None:
+        """Forget an upload and free what viser buffered of it; the tab is told `reason`."""
+        tr = self._forget(key)
+        if tr is None:
+            return
+        tr.gui._current_file_upload_states.pop(tr.tid, None)
+        self.dropped += 1
+        self._tell(key[0], tr.filename, reason)
+
+    def forget_client(self, client_id: int) -> None:
+        """A closed connection: viser drops its buffers, the ledger its counts."""
+        for key in [k for k in self._transfers if k[0] == client_id]:
+            tr = self._forget(key)
+            if tr is not None:  # viser frees a client's buffers only once it had a ClientHandle
+                tr.gui._current_file_upload_states.pop(tr.tid, None)
+
+
+def limit_uploads(handle_incoming, dispatcher, ledger: UploadLedger):
+    """viser's incoming-message dispatch of `dispatcher` (the server, or one connection), with the
+    upload messages judged by `ledger` first: what it refuses never reaches viser's buffers."""
 
     async def guarded(client_id, message) -> None:
-        if isinstance(message, _messages.FileTransferStartUpload) and message.size_bytes > max_bytes:
-            if on_refused is not None:
-                try:
-                    on_refused(int(client_id), str(message.filename), int(message.size_bytes))
-                except Exception:  # noqa: BLE001 - a failed notice must not break the dispatch
-                    pass
-            return
+        if isinstance(message, _messages.FileTransferStartUpload):
+            if not ledger.start(int(client_id), message, _upload_guis(dispatcher)):
+                return
+        elif isinstance(message, _messages.FileTransferPart):
+            if not ledger.part(int(client_id), message, _upload_guis(dispatcher)):
+                return
         await handle_incoming(client_id, message)
 
     return guarded
@@ -236,21 +403,26 @@ def limit_uploads(handle_incoming, max_bytes: int, on_refused=None):
 def _guard_connections(server, max_upload_bytes, on_upload_refused) -> None:
     ws = server._websock_server
     guard_text()
-    if max_upload_bytes is not None:
-        ws._handle_incoming_message = limit_uploads(
-            ws._handle_incoming_message, max_upload_bytes, on_upload_refused
-        )
-
     if max_upload_bytes is None:
         return
+    ledger = UploadLedger(max_upload_bytes, on_upload_refused)
+    server._eagle_upload_ledger = ledger  # tests read its counts through upload_ledger()
+    ws._handle_incoming_message = limit_uploads(ws._handle_incoming_message, ws, ledger)
 
     async def on_connect(conn) -> None:
         # First of viser's own connect callbacks: before its ClientHandle (and our Tab) exist.
-        conn._handle_incoming_message = limit_uploads(
-            conn._handle_incoming_message, max_upload_bytes, on_upload_refused
-        )
+        conn._handle_incoming_message = limit_uploads(conn._handle_incoming_message, conn, ledger)
+
+    def on_disconnect(conn) -> None:
+        ledger.forget_client(int(conn.client_id))
 
     ws._client_connect_cb.insert(0, on_connect)
+    ws._client_disconnect_cb.append(on_disconnect)
+
+
+def upload_ledger(server) -> UploadLedger | None:
+    """The upload ledger `start_server` installed (None without an upload limit)."""
+    return getattr(server, "_eagle_upload_ledger", None)
 
 
 # -- small internals used by the page's script and its element ids -------------------------------

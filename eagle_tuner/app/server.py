@@ -170,12 +170,13 @@ def _tls_context(options: AppOptions):
     return ctx
 
 
-#: Largest upload any control accepts (the Fit tab's MCAP is the big one: app/panels/fit.py). An
-#: upload declaring more is dropped before viser buffers any of it.
+#: Largest upload any control accepts (the Fit tab's MCAP is the big one: app/panels/fit.py), by
+#: what arrives: an upload declaring more, sending more than it declared, or with the tab's other
+#: unfinished uploads above it is dropped (app/_viser_private.UploadLedger).
 MAX_UPLOAD_BYTES = 64 * 2**20
 
 
-def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> None:
+def _upload_refused(shared: Shared, client_id: int, name: str, reason: str) -> None:
     with shared.tabs_lock:
         tab = shared.tabs.get(client_id)
     if tab is None:
@@ -184,7 +185,7 @@ def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> Non
         target=tab.client.add_notification,
         args=(
             "Upload refused",
-            f"{clean(name, 80)} is {size / 2**20:.1f} MiB; expected at most {MAX_UPLOAD_BYTES // 2**20} MiB",
+            f"{clean(name, 80)} {reason}",
         ),
         kwargs={"color": "red", "auto_close_seconds": 10.0},
         daemon=True,
@@ -205,7 +206,7 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
         gate=gate,
         ssl_context=_tls_context(options),
         max_upload_bytes=MAX_UPLOAD_BYTES,
-        on_upload_refused=lambda cid, name, size: _upload_refused(shared, cid, name, size),
+        on_upload_refused=lambda cid, name, reason: _upload_refused(shared, cid, name, reason),
     )
     if options.port != 0 and server.get_port() != options.port:
         # viser moves to the next free port on its own; a lab's bookmarks and proxy would then miss.
