@@ -11,6 +11,7 @@ run at once in the app, so uploads from many tabs queue nowhere: the next is ref
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import resource
@@ -22,25 +23,46 @@ from dataclasses import dataclass
 
 __all__ = ["BackgroundJob", "WorkerLimits", "WorkerFailed", "run_in_worker", "MAX_WORKERS"]
 
+_log = logging.getLogger(__name__)
+
 #: Limited worker processes running at once in one app (two cores: one stays for the tabs).
 MAX_WORKERS = 1
 _slots = threading.BoundedSemaphore(MAX_WORKERS)
 
 
 class BackgroundJob:
-    """Runs `target(*args)` on one daemon thread; a second start while it runs is refused."""
+    """Runs `target(*args)` on one daemon thread; a second start while it runs is refused.
 
-    def __init__(self, name: str):
+    A target that raises does not end silently: `on_error(exception)` is called on the job's thread
+    (the panel shows it on the page) and one line is logged. The panels catch what they expect;
+    this is for what nobody expected (an OverflowError from a recording's extreme times)."""
+
+    def __init__(self, name: str, *, on_error: Callable[[Exception], None] | None = None):
         self._name = name
+        self._on_error = on_error
         self._thread: threading.Thread | None = None
+        self.failures = 0  #: targets that raised (tests)
 
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
     def start(self, target: Callable[..., object], *args) -> None:
-        self._thread = threading.Thread(target=target, args=args, name=self._name, daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(target, args), name=self._name, daemon=True)
         self._thread.start()
+
+    def _run(self, target: Callable[..., object], args: tuple) -> None:
+        try:
+            target(*args)
+        except Exception as e:  # noqa: BLE001 - told to the page, never a silent dead thread
+            _log.warning("%s: the job failed: %s: %s", self._name, type(e).__name__, str(e)[:200])
+            _log.debug("%s: the job's traceback", self._name, exc_info=True)
+            if self._on_error is not None:
+                try:
+                    self._on_error(e)
+                except Exception as e2:  # noqa: BLE001 - a closed tab cannot be told
+                    _log.warning("%s: could not show the failure: %s: %s", self._name, type(e2).__name__, e2)
+            self.failures += 1
 
     def wait(self, timeout: float | None = None) -> bool:
         """Join the job (tests, shutdown); True when none is running."""

@@ -8,7 +8,9 @@ Counting, per the protocol's ``seq`` (one per control sample):
 - ``lost``: seq jumped forward (seq - expected samples never arrived);
 - ``restarts``: seq went backwards, or the samples come under a new key (the vehicle restarted);
   counting continues from the new seq;
-- ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread);
+- ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread), and samples
+  whose ``t`` runs ahead of the vehicle's clock so far faster than the protocol allows
+  (`protocol.messages.ClockCheck`);
 - ``spoofed``: samples not from the vehicle's own session (link/identity.py `SampleGate`): no
   signature by the key the vehicle announced covers them, or a replay (a seq not after the last one
   believed). They are dropped: never in the ring, never ``latest()``;
@@ -37,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..protocol.messages import Telemetry, parse_telemetry
+from ..protocol.messages import ClockCheck, Telemetry, parse_telemetry
 from .identity import SampleGate, Verifier, attachment_bytes
 
 __all__ = ["TelemetryStream", "StreamStats"]
@@ -93,6 +95,7 @@ class TelemetryStream:
         self.bad = 0
         self.overflowed = 0
         self._gate = SampleGate(self._believe)  # link/identity.py: which samples to believe
+        self._clock = ClockCheck()  # the vehicle's t advances at most ~real time (protocol.messages)
         self._signed_seq: int | None = None  # last seq believed under the key of generation _seq_gen
         self._seq_gen = -1
         self._session_start = False  # the next sample starts a new session: no gap counted to it
@@ -165,6 +168,9 @@ class TelemetryStream:
                 with self._cond:
                     self.restarts += 1
                     self._session_start = True
+        if self._clock.check(tm.t, recv) is not None:
+            self.bad += 1  # a t far ahead of the vehicle's clock so far: not a sample to show
+            return True
         self._hold.append(time.time() - recv)
         self.feed(tm, mono=time.monotonic())
         return True

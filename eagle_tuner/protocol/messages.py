@@ -51,6 +51,11 @@ __all__ = [
     "telemetry_fields",
     "TELEMETRY_VECTORS",
     "TELEMETRY_TEMPLATE",
+    "STAMP_RANGE",
+    "T_RANGE",
+    "T_RATE_MAX",
+    "T_SLACK_S",
+    "ClockCheck",
     "info_message",
     "parse_info",
     "ack_message",
@@ -265,6 +270,17 @@ def _printable(v: str) -> bool:
 STAMP_RANGE = (0.0, 1.8e10)
 _GAINS_ID_MAX = 64
 
+#: The vehicle's clock ``t`` (s; telemetry, and the ack of a push) outside this range is refused:
+#: from 0 (a clock started at boot) to the same end as a stamp (a Unix time fits too, and so does
+#: what MCAP's uint64 ns hold). Past it a review's arithmetic overflowed (t = 1e308: its timeline's
+#: ends in 0.01 s steps are beyond the float range) while the protocol believed it.
+T_RANGE = STAMP_RANGE
+#: Per vehicle, where the stream is read (`ClockCheck`): ``t`` advances at most T_RATE_MAX s per
+#: s of the receiver's clock since the stream's first sample (or the vehicle's restart), plus
+#: T_SLACK_S (delivery jitter: that first sample may itself have arrived late); further is refused.
+T_RATE_MAX = 2.0
+T_SLACK_S = 5.0
+
 
 # -- telemetry -------------------------------------------------------------------------------------
 
@@ -402,6 +418,49 @@ def _stamp(v: Any) -> float:
     return float(v)
 
 
+def _clock(o: Mapping[str, Any], key: str) -> float:
+    """The vehicle's clock in s (T_RANGE)."""
+    v = o.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not T_RANGE[0] <= v <= T_RANGE[1]:
+        raise MessageError(key, v, f"the vehicle's clock in s, in [{T_RANGE[0]:g}, {T_RANGE[1]:g}]")
+    return float(v)
+
+
+class ClockCheck:
+    """One vehicle's ``t``, sample after sample, against the receiver's clock (T_RATE_MAX, T_SLACK_S).
+
+    The first sample anchors the clock: (its t, its arrival). A later sample's t may be at most
+    T_RATE_MAX x (its arrival - the anchor's) + T_SLACK_S past the anchor's t, so no sample, and no
+    run of samples each a little ahead, moves a vehicle's clock faster than T_RATE_MAX times real
+    time. A t going back (below the last one believed) is what a restarted vehicle sends: believed,
+    and it anchors the clock anew. `check(t, recv)` (recv: arrival, receiver's Unix s) says why a
+    sample is refused, None when it is believed. `t` is in T_RANGE already (the message rules).
+    Not thread-safe: the caller keeps its stream's order.
+    """
+
+    __slots__ = ("_anchor", "_recv", "_last")
+
+    def __init__(self) -> None:
+        self._anchor: float | None = None
+        self._recv = 0.0
+        self._last = 0.0
+
+    def check(self, t: float, recv: float) -> str | None:
+        if self._anchor is None or t < self._last:
+            self._anchor, self._recv, self._last = t, recv, t
+            return None
+        elapsed = max(0.0, recv - self._recv)  # a receiver clock set back counts as no time
+        limit = T_RATE_MAX * elapsed + T_SLACK_S
+        if t - self._anchor > limit:
+            return (
+                f"t = {t!r}: {t - self._anchor:.4g} s after the vehicle's clock read {self._anchor!r} s, "
+                f"{elapsed:.3g} s ago by the receiver's; expected at most {limit:.4g} s "
+                f"({T_RATE_MAX:g} x {elapsed:.3g} s + {T_SLACK_S:g} s)"
+            )
+        self._last = t
+        return None
+
+
 def _gains_id(o: Mapping[str, Any]) -> str:
     v = o.get("gains_id")
     if not isinstance(v, str) or len(v) > _GAINS_ID_MAX or not _printable(v):
@@ -426,7 +485,7 @@ def _vector_rule(key: str, n: int) -> Callable[[Mapping[str, Any]], tuple[float,
 _TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "vehicle": lambda o: check_vehicle_name(o.get("vehicle")),
     "seq": lambda o: _count(o, "seq"),
-    "t": lambda o: float(_num(o, "t")),
+    "t": lambda o: _clock(o, "t"),
     **{k: _vector_rule(k, n) for k, n in TELEMETRY_VECTORS.items()},
     "gains_id": _gains_id,
     "armed": _armed,
@@ -555,7 +614,7 @@ def parse_push_reply(payload: bytes, *, ok: bool) -> Ack | Reject:
         return Ack(
             id=_str(o, "id"),
             previous_id=_str(o, "previous_id") if o.get("previous_id") is not None else "",
-            t=float(_num(o, "t")),
+            t=_clock(o, "t"),
         )
     o = _obj(decode(payload), REJECT)
     rid = o.get("id")

@@ -7,7 +7,7 @@ and ``eagle-tuner import`` both register them. Field names and units follow docs
 
 from __future__ import annotations
 
-from .messages import TELEMETRY, TELEMETRY_VECTORS
+from .messages import T_RANGE, TELEMETRY, TELEMETRY_VECTORS
 
 __all__ = ["TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
 
@@ -22,7 +22,12 @@ TELEMETRY_SCHEMA = {
         "schema": {"const": TELEMETRY},
         "vehicle": {"type": "string"},
         "seq": {"type": "integer"},
-        "t": {"type": "number", "description": "vehicle clock, s"},
+        "t": {
+            "type": "number",
+            "minimum": T_RANGE[0],
+            "maximum": T_RANGE[1],
+            "description": "vehicle clock, s",
+        },
         "q": {**_VEC(TELEMETRY_VECTORS["q"]), "description": "attitude quaternion (w, x, y, z)"},
         "w": {**_VEC(TELEMETRY_VECTORS["w"]), "description": "body rates, rad/s"},
         "n_hat": {**_VEC(TELEMETRY_VECTORS["n_hat"]), "description": "estimated motor-speed deviations, rps"},

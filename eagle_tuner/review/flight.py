@@ -8,7 +8,8 @@ quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders gi
   A record becomes a sample when its measured quaternion is a rotation (| |q| - 1 | < 1e-3) and its
   numbers are finite; the others are counted in `FlightLog.skipped` with the reason. The file is
   refused (`FlightError`, naming the record) when its size is not a multiple of 208 bytes, when a
-  frametime is not finite, or when frametime runs backwards.
+  frametime is not finite or outside the vehicle clock's range (`protocol.messages.T_RANGE`), or
+  when frametime runs backwards.
 - `load_mcap(path_or_bytes)`: ``eagle.telemetry/1`` messages (docs/protocol.md) on
   ``<prefix>/<vehicle>/telemetry``, as the link's recorder and ``eagle-tuner import`` write them,
   read by the protocol's one reader of recordings (`eagle_tuner.protocol.recording`, the fit's too);
@@ -34,7 +35,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..protocol.messages import MessageError
+from ..protocol.messages import T_RANGE, MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
 
 __all__ = [
@@ -336,6 +337,7 @@ def from_arrays(
     armed_a = _array("armed", armed, None, n, dtype=bool)
     thrust_a = np.zeros(n) if thrust is None else _array("thrust", thrust, None, n)
     motors_a = None if motors is None else _array("motors", motors, 4, n)
+    _check_range("t", t)
     dt = np.diff(t)
     if np.any(dt < 0):
         k = int(np.argmax(dt < 0)) + 1
@@ -403,6 +405,7 @@ def check_time(frametime: np.ndarray) -> None:
     if bad.any():
         k = int(np.argmax(bad))
         raise FlightError(f"record {k} frametime", float(t[k]), "a finite time in s (a float32 word)")
+    _check_range("frametime", t, record=True)
     back = np.diff(t) < 0
     if back.any():
         k = int(np.argmax(back)) + 1
@@ -411,6 +414,19 @@ def check_time(frametime: np.ndarray) -> None:
             _f32(t[k]),
             f">= {_f32(t[k - 1])!r} s of record {k - 1} (frametime running forwards; byte offset "
             f"{k * RECORD_SIZE})",
+        )
+
+
+def _check_range(name: str, t: np.ndarray, *, record: bool = False) -> None:
+    """Refuse a time outside the protocol's range of a vehicle's clock (protocol.messages.T_RANGE:
+    a t of 3e38 s, which a float32 word holds, overflowed the review's arithmetic)."""
+    out = (t < T_RANGE[0]) | (t > T_RANGE[1])
+    if out.any():
+        k = int(np.argmax(out))
+        raise FlightError(
+            f"record {k} {name}" if record else f"{name}[{k}]",
+            float(t[k]),
+            f"a time in s in [{T_RANGE[0]:g}, {T_RANGE[1]:g}] (the vehicle's clock, docs/protocol.md)",
         )
 
 

@@ -5,7 +5,8 @@ not exist): the log's summary and flights; a model fitted on the log (review.fit
 decimated fit for a firmware log) with its notes, or the reason there is none; and per flight:
 
 - `what_if`: the recorded and the simulated tracking metrics per axis (review.whatif: the preset's
-  design flown by the nonlinear simulator on the flight's own references);
+  design flown by the nonlinear simulator on the flight's own references); None, with the reason
+  in `what_if_error`, for a flight the simulator cannot fly (longer than `whatif.MAX_SPAN_S`);
 - `prediction`: the open-loop prediction of the rates `horizon_s` ahead from the recorded inputs
   (fit.decimated.predict_rates) against the measured rates, RMS rad/s per axis, for the preset's
   model, the fitted one and "rates stay as they are".
@@ -23,7 +24,7 @@ from ..fit import FitError, FitResult
 from ..fit.decimated import RateModel, predict_rates
 from ..sim import SimOptions
 from .fitting import fit_log, is_decimated
-from .flight import FlightLog
+from .flight import FlightError, FlightLog
 from .whatif import AXES, what_if
 
 __all__ = ["review_log", "prediction", "format_review", "finite"]
@@ -134,11 +135,18 @@ def review_log(
     dist = _disturbance_Nm(result, preset.params) if disturbance else None
     out["what_if_disturbance_Nm"] = None if dist is None else dist.tolist()
     for span, fl in zip(spans, flights):
-        wi = what_if(fl, preset.params, design, options=options, disturbance_Nm=dist)
+        try:
+            wi: dict | None = what_if(
+                fl, preset.params, design, options=options, disturbance_Nm=dist
+            ).as_dict()
+            why = None
+        except FlightError as e:  # a flight the simulator cannot fly: said, the rest still reviewed
+            wi, why = None, str(e)
         out["flights"].append(
             {
                 "flight": span.as_dict(),
-                "what_if": wi.as_dict(),
+                "what_if": wi,
+                "what_if_error": why,
                 "prediction": prediction(fl, models, horizon_s),
             }
         )
@@ -147,6 +155,26 @@ def review_log(
 
 def _f(x, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
+
+
+def _what_if_lines(lines: list[str], d: dict, f: dict, wi: dict) -> None:
+    """One flight's what-if line and its table of the recorded and the simulated tracking."""
+    lines.append(
+        f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
+        f"{f['samples']} samples); what-if with {d['preset']}: {wi['verdict']}"
+        + (f" at {wi['diverged_at_s']:.2f} s" if wi["diverged_at_s"] is not None else "")
+    )
+    lines.append(f"  {'':6} {'tracking error RMS / peak (deg)':>32} {'RMS input':>16} {'saturated %':>14}")
+    lines.append(f"  {'axis':6} {'recorded':>16} {'what-if':>15} {'rec':>8} {'sim':>7} {'rec':>7} {'sim':>6}")
+    for a in AXES:
+        r, m = wi["recorded"][a], wi["simulated"][a]
+        lines.append(
+            f"  {a:6} {_f(r['rms_err_deg'], '7.2f')} / {_f(r['peak_err_deg'], '5.1f')}"
+            f"  {_f(m['rms_err_deg'], '6.2f')} / {_f(m['peak_err_deg'], '5.1f')}"
+            f"  {_f(r['rms_u'], '7.3f')} {_f(m['rms_u'], '7.3f')}"
+            f"  {_f(None if r['saturated_share'] is None else 100 * r['saturated_share'], '5.1f')}"
+            f"  {_f(None if m['saturated_share'] is None else 100 * m['saturated_share'], '5.1f')}"
+        )
 
 
 def format_review(d: dict) -> str:
@@ -187,26 +215,13 @@ def format_review(d: dict) -> str:
     for fr in d["flights"]:
         f, wi, pr = fr["flight"], fr["what_if"], fr["prediction"]
         lines.append("")
-        lines.append(
-            f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
-            f"{f['samples']} samples); what-if with {d['preset']}: {wi['verdict']}"
-            + (f" at {wi['diverged_at_s']:.2f} s" if wi["diverged_at_s"] is not None else "")
-        )
-        lines.append(
-            f"  {'':6} {'tracking error RMS / peak (deg)':>32} {'RMS input':>16} {'saturated %':>14}"
-        )
-        lines.append(
-            f"  {'axis':6} {'recorded':>16} {'what-if':>15} {'rec':>8} {'sim':>7} {'rec':>7} {'sim':>6}"
-        )
-        for a in AXES:
-            r, m = wi["recorded"][a], wi["simulated"][a]
+        if wi is None:
             lines.append(
-                f"  {a:6} {_f(r['rms_err_deg'], '7.2f')} / {_f(r['peak_err_deg'], '5.1f')}"
-                f"  {_f(m['rms_err_deg'], '6.2f')} / {_f(m['peak_err_deg'], '5.1f')}"
-                f"  {_f(r['rms_u'], '7.3f')} {_f(m['rms_u'], '7.3f')}"
-                f"  {_f(None if r['saturated_share'] is None else 100 * r['saturated_share'], '5.1f')}"
-                f"  {_f(None if m['saturated_share'] is None else 100 * m['saturated_share'], '5.1f')}"
+                f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
+                f"{f['samples']} samples); what-if: cannot, because {fr.get('what_if_error')}"
             )
+        else:
+            _what_if_lines(lines, d, f, wi)
         names = list(pr["models"])
         hs = pr["horizon_s"]
         lines.append(

@@ -41,9 +41,22 @@ from ..sim.result import SimResult
 from ..sim.runner import as_controller, prepare, run_prepared
 from .flight import FlightError, FlightLog
 
-__all__ = ["Tracking", "WhatIf", "what_if", "tracking", "tracking_error_deg", "recorded_saturation", "AXES"]
+__all__ = [
+    "Tracking",
+    "WhatIf",
+    "what_if",
+    "tracking",
+    "tracking_error_deg",
+    "recorded_saturation",
+    "AXES",
+    "MAX_SPAN_S",
+]
 
 AXES = ("roll", "pitch", "yaw")
+#: The longest flight the what-if simulates: the simulator's longest scenario (sim.Scenario's
+#: duration limit; tests/test_review_time_bounds.py checks that the two agree). A longer one is
+#: refused in one line (FlightError) naming its span, not a SimError traceback.
+MAX_SPAN_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -190,6 +203,13 @@ def what_if(
         raise FlightError("flight", type(flight).__name__, "a review.FlightLog")
     if len(flight) < 2 or flight.span_s <= 0:
         raise FlightError("flight", f"{len(flight)} samples", "at least two samples spanning time")
+    if flight.span_s > MAX_SPAN_S:
+        raise FlightError(
+            "flight span (s)",
+            float(f"{flight.span_s:.6g}"),
+            f"at most {MAX_SPAN_S:g} s to simulate (the simulator's limit; this one from t = "
+            f"{float(flight.t[0]):.6g} to {float(flight.t[-1]):.6g} s): review one flight or a shorter part",
+        )
     if np.linalg.norm(flight.q_ref, axis=1).min() < 1e-6:
         k = int(np.argmin(np.linalg.norm(flight.q_ref, axis=1)))
         raise FlightError(f"q_ref[{k}]", flight.q_ref[k].tolist(), "a non-zero reference quaternion")

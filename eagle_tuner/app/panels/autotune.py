@@ -39,7 +39,7 @@ class AutotunePanel:
         self._get_preset: Callable[[], Any] = ctx.preset
         self._save_preset: Callable[..., object] = ctx.store.save
         self._lock = threading.Lock()
-        self._job = BackgroundJob("autotune-panel")
+        self._job = BackgroundJob("autotune-panel", on_error=self._job_failed)
         self._stop = threading.Event()
         self._last_preview = 0.0
         self._evaluator: Evaluator | None = None
@@ -189,6 +189,14 @@ class AutotunePanel:
                 )
                 self.apply_button.disabled = False
                 self.save_button.disabled = False
+
+    def _job_failed(self, e: Exception) -> None:
+        """What the search raised that nobody expected: said on the page, the buttons usable again."""
+        with self._lock:
+            self.error = f"{type(e).__name__}: {e}"
+            self.status.content = f"**failed:** {self.error}"
+            self.start_button.disabled = False
+            self.stop_button.disabled = True
 
     def _progress(self, p) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0

@@ -58,7 +58,7 @@ class FitPanel:
         self._get_path: Callable[[], object] = ctx.values.recording.get
         self._apply: Callable[[Any], object] = ctx.apply_preset
         self._lock = threading.Lock()
-        self._job = BackgroundJob("fit-panel")
+        self._job = BackgroundJob("fit-panel", on_error=self._job_failed)
         self._cancel = threading.Event()  # set when the tab closes: its worker is killed
         self.result = None
         self.proposal = None
@@ -181,6 +181,14 @@ class FitPanel:
             )
             self.fit_button.disabled = False
             self.apply_button.disabled = not prop.changes
+
+    def _job_failed(self, e: Exception) -> None:
+        """What showing a fit raised that nobody expected: said on the page, Fit usable again."""
+        msg = clean(f"{type(e).__name__}: {e}")
+        with self._lock:
+            self.error, self.result, self.proposal = msg, None, None
+            self.status.content = f"**cannot fit:** {msg}"
+            self.fit_button.disabled = False
 
 
 def _markdown(r, prop) -> str:

@@ -75,7 +75,7 @@ class ReviewPanel:
         gui = ctx.gui
         self.gui = gui
         self._lock = threading.RLock()
-        self._job = BackgroundJob("review-panel")
+        self._job = BackgroundJob("review-panel", on_error=self._job_failed)
         self.track: Track | None = None
         self.flight: int | None = None  # index into track.flights, None = whole recording
         self.cursor = 0.0
@@ -195,10 +195,24 @@ class ReviewPanel:
             self._refuse(f"cannot open {name}", f"{type(e).__name__}: {e}")
             return
         with self._lock:
-            self._detach_live()
-            self.error = None
-            self._set_track(track, summary=_summary(flight))
+            previous = self.track
+            try:
+                self._detach_live()
+                self.error = None
+                self._set_track(track, summary=_summary(flight))
+            except Exception as e:  # noqa: BLE001 - showing it failed: say so, keep what was open
+                self.track = previous
+                if previous is not None:
+                    self._set_track(previous, keep_cursor=True)
+                self._refuse(f"cannot show {name}", f"{type(e).__name__}: {e}")
+                return
         self.ctx.client.flush()
+
+    def _job_failed(self, e: Exception) -> None:
+        """What a load or a what-if raised that nobody expected: one line on the page."""
+        with self._lock:
+            self.whatif_state.content = ""
+            self._refuse("review failed", f"{type(e).__name__}: {e}")
 
     def _set_track(self, track: Track, *, summary: str = "", keep_cursor: bool = False) -> None:
         """Show `track` (under the lock): flights list, timeline, charts, 3D."""
@@ -532,21 +546,30 @@ class ReviewPanel:
         try:
             result = review_whatif.run(track, flight, preset, design)
         except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on
-            msg = str(e) if isinstance(e, ValueError) else f"{type(e).__name__}: {e}"
-            with self._lock:
-                self.whatif_state.content = f"**what-if failed:** {msg}"
+            self._whatif_failed(e)
             return
         with self._lock:
             if track is not self.track and not (self.live is not None and self.track is not None):
                 return  # another recording was opened meanwhile
-            self.whatif = result
-            self.whatif_state.content = result.summary
-            self.metrics.content = result.table
-            tr = self.track
-            span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
-            self.charts.set_track(tr, span, self._whatif_columns())
-            self._render()
+            try:
+                self.whatif = result
+                self.whatif_state.content = result.summary
+                self.metrics.content = result.table
+                tr = self.track
+                span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
+                self.charts.set_track(tr, span, self._whatif_columns())
+                self._render()
+            except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on
+                self.whatif = None
+                self.metrics.content = ""
+                self._whatif_failed(e)
+                return
         self.ctx.client.flush()
+
+    def _whatif_failed(self, e: Exception) -> None:
+        msg = str(e) if isinstance(e, ValueError) else f"{type(e).__name__}: {e}"
+        with self._lock:
+            self.whatif_state.content = f"**what-if failed:** {msg}"
 
     def _whatif_columns(self):
         wi, tr = self.whatif, self.track
