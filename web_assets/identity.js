@@ -1,17 +1,14 @@
-// eagle_tuner's browser-side identity (app/drafts.py): an id for this browser tab that survives a
-// reload (sessionStorage is per tab), and the author and lab group this browser last saved with
-// (localStorage). Sent once per page load to a hidden text control, whose id the server passes;
-// the server restores the tab's unsaved tuning kept under that id and prefills Save as.
+// eagle_tuner's browser-side identity (app/drafts.py): the draft id the server issued this browser
+// tab, which survives a reload (sessionStorage is per tab), and the author and lab group this
+// browser last saved with (localStorage). Sent once per page load to a hidden text control, whose
+// id the server passes; the server restores the tab's unsaved tuning kept under that id when it
+// belongs to this browser's session (an HttpOnly cookie), and otherwise stores a fresh id here.
+// The page never makes up an id.
 ((uuid) => {
-  const key = "eagle_tuner.tab";
   let id = null;
   try {
-    id = sessionStorage.getItem(key);
-    if (!id) {
-      id = (crypto.randomUUID && crypto.randomUUID()) || String(Math.random()).slice(2) + Date.now();
-      sessionStorage.setItem(key, id);
-    }
-  } catch (e) { id = null; } // storage refused (privacy mode): no draft is kept for this tab
+    id = sessionStorage.getItem("eagle_tuner.tab");
+  } catch (e) { id = null; } // storage refused (privacy mode): no draft comes back after a reload
   let author = "", group = "";
   try {
     author = localStorage.getItem("eagle_tuner.author") || "";

@@ -27,6 +27,11 @@ Why they are needed, each a thing viser 1.1 has no public call for:
   size, and the first one beyond it drops the transfer and frees what viser buffered of it
   (``GuiApi._current_file_upload_states``, found through the dispatcher's registered handlers).
   The tab is told each time.
+- `handshake_session`: which browser session a tab belongs to (app/drafts.py binds drafts to it).
+  viser keeps each websocket (``WebsockServer._live_connections``) with its handshake request, whose
+  cookie is the session the app's page gave the browser; the page's HTML responses get that cookie
+  in the same ``process_request`` wrapper (`_give_session`), as viser's HTTP handler builds no
+  headers of ours.
 - `run_javascript`: viser's `RunJavascriptMessage` (how it loads plotly) runs web_assets/frame_cap.js.
 - `element_id`: a GUI handle's element id (``handle._impl.uuid``), which frame_cap.js needs.
 
@@ -49,6 +54,8 @@ from viser.infra import _messages as infra_messages
 from websockets.datastructures import Headers
 from websockets.http11 import Response
 
+from .access import session_cookie, set_session_cookie
+
 _log = logging.getLogger(__name__)  # library code logs; with no handler set, warnings reach stderr
 
 __all__ = [
@@ -60,6 +67,7 @@ __all__ = [
     "UploadLedger",
     "upload_ledger",
     "MIN_PART_BYTES",
+    "handshake_session",
 ]
 
 _SERVE_LOCK = threading.Lock()
@@ -116,7 +124,10 @@ def start_server(
                 refused = answer(connection, request)
                 if refused is not None:
                     return refused
-                return inner(connection, request) if inner is not None else None
+                response = inner(connection, request) if inner is not None else None
+                if response is not None:
+                    _give_session(connection, request, response, secure=ssl_context is not None)
+                return response
 
             process_request = guarded
             if ssl_context is not None:
@@ -138,6 +149,32 @@ def start_server(
         )
     _guard_connections(server, max_upload_bytes, on_upload_refused)
     return server
+
+
+def _give_session(connection, request, response, *, secure: bool) -> None:
+    """A page (HTML) sent to a browser without a session gets one (app/access.py): the cookie its
+    websocket then carries, to which app/drafts.py binds the tab's draft."""
+    if response.status_code != 200 or not response.headers.get("Content-Type", "").startswith("text/html"):
+        return
+    try:
+        port_here = connection.local_address[1]
+    except (AttributeError, IndexError, TypeError):
+        return
+    if session_cookie(request.headers, port_here) is None:
+        response.headers["Set-Cookie"] = set_session_cookie(port_here, secure=secure)
+
+
+def handshake_session(client) -> str | None:
+    """The browser session (cookie value, app/access.py) of a viser client's websocket handshake,
+    None when it carried none (a program, or a browser refusing cookies)."""
+    try:
+        ws = client._viser_server._websock_server
+        connection = ws._live_connections.get(client.client_id)
+        if connection is None:
+            return None
+        return session_cookie(connection.request.headers, connection.local_address[1])
+    except (AttributeError, IndexError, TypeError):
+        return None
 
 
 _REASONS = {303: "See Other", 403: "Forbidden"}

@@ -37,7 +37,18 @@ from dataclasses import dataclass, field
 from http.cookies import CookieError, SimpleCookie
 from urllib.parse import parse_qs, urlsplit
 
-__all__ = ["Gate", "Verdict", "is_loopback", "new_token", "parse_origin", "LOOPBACK_NAMES"]
+__all__ = [
+    "Gate",
+    "Verdict",
+    "is_loopback",
+    "new_token",
+    "new_session",
+    "session_cookie",
+    "session_cookie_name",
+    "set_session_cookie",
+    "parse_origin",
+    "LOOPBACK_NAMES",
+]
 
 LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
 WILDCARDS = frozenset({"0.0.0.0", "::", ""})
@@ -47,6 +58,43 @@ TOKEN_PARAM = "token"
 def new_token() -> str:
     """A per-launch login token: 192 random bits, URL-safe (Jupyter uses 192 too)."""
     return secrets.token_urlsafe(24)
+
+
+def new_session() -> str:
+    """A browser session's id (app/drafts.py binds each tab's draft to it): 128 random bits."""
+    return secrets.token_urlsafe(16)
+
+
+def session_cookie_name(port: int) -> str:
+    # Per port, like the token's: cookies are not told apart by port.
+    return f"eagle_tuner_session_{port}"
+
+
+_SESSION_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_")
+
+
+def session_cookie(headers: Mapping[str, str], port: int) -> str | None:
+    """The browser session a request carries (its cookie), None when it has none or a malformed one."""
+    raw = headers.get("Cookie")
+    if not raw:
+        return None
+    jar: SimpleCookie = SimpleCookie()
+    try:
+        jar.load(raw)
+    except CookieError:
+        return None
+    morsel = jar.get(session_cookie_name(port))
+    if morsel is None or not 16 <= len(morsel.value) <= 64 or not set(morsel.value) <= _SESSION_CHARS:
+        return None
+    return morsel.value
+
+
+def set_session_cookie(port: int, *, secure: bool) -> str:
+    """A Set-Cookie value giving the browser a fresh session: HttpOnly (no script reads it),
+    SameSite=Strict, for the browser's session (it ends when the browser closes)."""
+    return f"{session_cookie_name(port)}={new_session()}; HttpOnly; SameSite=Strict; Path=/" + (
+        "; Secure" if secure else ""
+    )
 
 
 def is_loopback(host: str) -> bool:

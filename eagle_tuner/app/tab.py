@@ -20,7 +20,7 @@ from ..core.design import DesignError
 from ..core.params import ParameterError
 from ..core.presets import Preset
 from . import drafts, frame_cap, typed
-from ._viser_private import element_id
+from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY
 from .panels.context import PanelContext, TabValues
@@ -56,7 +56,11 @@ class Tab:
         self.scene_hold_until = 0.0  # perf_counter time before which the render loop sends nothing
         self._details_gen = 0  # the newest render's number: older pending details are dropped
         self._details_timer: threading.Timer | None = None
-        self.browser_id: str | None = None  #: this browser tab's id (drafts.py), once the page sent it
+        self.browser_id: str | None = None  #: this tab's draft id (drafts.py), once the page asked for it
+        #: the browser session its draft is bound to (drafts.session_key of the session cookie its
+        #: websocket carried); None: no cookie, no draft
+        self.session_key = drafts.session_key(handshake_session(client))
+        self._identified = False  # the page sent its identity (once per page load)
         self.author = ""  #: who this browser last saved as; the author of its modified designs
         #: after what the tab's tuning came back from a draft ("the reload", "the app restarted"); "" if not
         self.restored = ""
@@ -206,34 +210,49 @@ class Tab:
         self.hold_scene()
 
     def _on_identity(self, event) -> None:
-        """The page's tab id (and remembered author, group): restore a draft kept before a reload."""
+        """The page's draft id (and remembered author, group): restore the draft kept before a
+        reload if that id is this browser session's; otherwise the server issues the tab one."""
         if event.client is None or self.closed:
             return
         tab_id, author, group = drafts.parse_identity(event.target.value)
         with self._lock:
-            if self.browser_id is not None or tab_id is None:
-                return  # once per page load
-            self.browser_id, self.author = tab_id, author
-            draft = drafts.store_for(self.shared).get(tab_id)
-            if draft is not None:
-                try:
-                    update = self.session.restore(draft.loaded, draft.current, draft.responsiveness)
-                except (ParameterError, DesignError):
-                    update = None  # e.g. a draft that no longer designs: the preset as loaded
-                if update is not None:
-                    self.restored = "the app restarted" if draft.from_file else "the reload"
-                    self.render(update)
+            if self._identified:
+                return  # once per page load (set at the end, under the lock: then it is done)
+            self.author = author
+            session = self.session_key
+            if session is not None:
+                store = drafts.store_for(self.shared)
+                draft = store.get(tab_id, session)
+                if draft is not None:
+                    assert tab_id is not None
+                    self.browser_id = tab_id
+                    try:
+                        update = self.session.restore(draft.loaded, draft.current, draft.responsiveness)
+                    except (ParameterError, DesignError):
+                        update = None  # e.g. a draft that no longer designs: the preset as loaded
+                    if update is not None:
+                        self.restored = "the app restarted" if draft.from_file else "the reload"
+                        self.render(update)
+                else:  # none sent, or not this session's (unknown, evicted, another browser's)
+                    s = self.session
+                    self.browser_id = store.issue(
+                        session, drafts.Draft(s.loaded, s.current, s.responsiveness)
+                    )
+                    drafts.assign_id(self.client, self.browser_id)
+                    self._show_provenance()
+                store.hold(self.browser_id)
             self._keep_draft()
             for panel in self.panels.values():
                 hook = getattr(panel, "on_identity", None)
                 if hook is not None:
                     hook(author, group)
+            self._identified = True
 
     def _keep_draft(self) -> None:
-        if self.browser_id is not None:
+        if self.browser_id is not None and self.session_key is not None:
             s = self.session
             drafts.store_for(self.shared).put(
-                self.browser_id, drafts.Draft(s.loaded, s.current, s.responsiveness)
+                self.browser_id, self.session_key, drafts.Draft(s.loaded, s.current, s.responsiveness)
             )
 
     def provenance(self) -> tuple[str, str]:
@@ -454,6 +473,8 @@ class Tab:
         with self._lock:
             self.closed = True
             live, self.live = self.live, None
+            if self.browser_id is not None and self.session_key is not None:
+                drafts.store_for(self.shared).release(self.browser_id)
             if self._details_timer is not None:
                 self._details_timer.cancel()
         if live is not None:
