@@ -247,3 +247,33 @@ def test_a_bad_allow_origin_is_one_line_and_exit_2():
     r = run_cli("app", "--port", "0", "--no-sim-vehicle", "--allow-origin", "lab-pc")
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1].startswith("eagle-tuner app: error: --allow-origin 'lab-pc'")
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "lab-pc"])
+def test_without_the_login_the_warning_says_no_token_is_needed_and_names_no_login_url(app, host):
+    # As found: `--host 0.0.0.0 --no-login` served everything with no token while the warning said
+    # "whoever has the login URL can arm and push", and there was no login URL.
+    import argparse
+    import io
+
+    from eagle_tuner.cli.app import _announce_page
+
+    assert app.gate.token is None  # what --no-login gives, whatever the host
+    buf = io.StringIO()
+    _announce_page(app, presets.load("eagle-2018"), argparse.Namespace(host=host, tls_cert=None), out=buf)
+    out = buf.getvalue()
+    print("\n" + out)
+    assert f"WARNING: the page is served on {host}, beyond this machine, with NO LOGIN (--no-login)" in out
+    assert "no token needed" in out and "NOT encrypted" in out
+    assert "login URL" not in out and "token=" not in out
+    # ... and it is true: a program with no token and no Origin gets a tab and every control.
+    assert _tabs_after(app, lambda: ViserSocket(app.port)) == 1
+    if host == "0.0.0.0":
+        # the wildcard bind's gate with no token: a program passes, a browser elsewhere does not
+        from eagle_tuner.app.access import Gate
+
+        g = Gate.for_host("0.0.0.0", login=False)
+        ws = {"Upgrade": "websocket", "Host": "lab-pc:8080"}
+        assert g.check("/", ws, 8080).allow
+        assert g.check("/", {**ws, "Origin": "http://lab-pc:8080"}, 8080).status == 403
+        assert "browsers on other machines are refused by the Origin check" in out

@@ -47,7 +47,7 @@ def register(subparsers) -> None:
         "--host",
         default="127.0.0.1",
         help="address to bind (default 127.0.0.1: this machine only); any other needs the login URL "
-        "printed at start",
+        "printed at start (unless --no-login: then no token is needed, and the warning says so)",
     )
     p.add_argument(
         "--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)"
@@ -163,6 +163,9 @@ def _refuse_busy_port(host: str, port: int) -> None:
                 ) from None
 
 
+_WILDCARDS = ("0.0.0.0", "", "::")
+
+
 def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
     """Where the page is; beyond loopback a warning and the login URL (the token is in it).
 
@@ -179,9 +182,23 @@ def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
     )
     if not is_loopback(args.host):
         plain = not args.tls_cert
+        if handle.gate.token:
+            who = ": whoever has the login URL can arm and push to vehicles"
+        elif args.host in _WILDCARDS:
+            # access.Gate: with no token, only a loopback or --allow-origin Origin passes on a
+            # wildcard bind; a program sends none and needs nothing.
+            who = (
+                f", with NO LOGIN (--no-login): any program that reaches port {handle.port} of this "
+                "machine can arm and push to vehicles, no token needed (browsers on other machines "
+                "are refused by the Origin check unless --allow-origin names the address they open)"
+            )
+        else:
+            who = (
+                f", with NO LOGIN (--no-login): anyone who reaches {args.host}:{handle.port} (a browser "
+                "or any program) can arm and push to vehicles, no token needed"
+            )
         print(
-            f"eagle_tuner: WARNING: the page is served on {args.host}, beyond this machine: whoever "
-            "has the login URL can arm and push to vehicles"
+            f"eagle_tuner: WARNING: the page is served on {args.host}, beyond this machine{who}"
             + (
                 "; traffic is NOT encrypted (use --tls-cert/--tls-key or a TLS proxy, docs/app.md)"
                 if plain
@@ -192,11 +209,7 @@ def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
         )
     if handle.gate.token:
         url = handle.login_url
-        if args.host in (
-            "0.0.0.0",
-            "",
-            "::",
-        ):  # every interface: the address others use is this machine's name
+        if args.host in _WILDCARDS:  # every interface: the address others use is this machine's name
             url = url.replace("127.0.0.1", socket.gethostname(), 1)
         print(
             f"eagle_tuner: login URL (keep it private): {url}",
