@@ -216,15 +216,14 @@ class Tab:
             return
         tab_id, author, group = drafts.parse_identity(event.target.value)
         with self._lock:
-            if self._identified:
+            if self._identified or self.closed:
                 return  # once per page load (set at the end, under the lock: then it is done)
             self.author = author
             session = self.session_key
             if session is not None:
                 store = drafts.store_for(self.shared)
                 draft = store.get(tab_id, session)
-                if draft is not None:
-                    assert tab_id is not None
+                if draft is not None and tab_id is not None:
                     self.browser_id = tab_id
                     try:
                         update = self.session.restore(draft.loaded, draft.current, draft.responsiveness)
