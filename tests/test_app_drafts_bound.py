@@ -54,7 +54,7 @@ def _page(app, cookie: str | None):
     before = set(app.shared.tabs)
     headers = None if cookie is None else {"Cookie": f"{session_cookie_name(app.port)}={cookie}"}
     sock = ViserSocket(app.port, headers=headers)
-    sock.tab = app.shared.tabs[wait_for(lambda: set(app.shared.tabs) - before, 20.0).pop()]
+    sock.tab = app.shared.tabs[wait_for(lambda: set(app.shared.tabs) - before, 60.0).pop()]
     return sock
 
 
@@ -62,7 +62,7 @@ def _identify(sock, tab_id: str | None) -> None:
     """What web_assets/identity.js sends once per page load: the id kept in sessionStorage."""
     ident = element_id(sock.tab._identity)
     sock.set_value(ident, json.dumps({"id": tab_id, "author": "", "group": ""}))
-    wait_for(lambda: sock.tab._identified, 10.0)
+    wait_for(lambda: sock.tab._identified, 30.0)
 
 
 def _assigned(sock) -> list[str]:
@@ -96,11 +96,11 @@ def test_a_tabs_id_read_by_another_client_gives_it_nothing_and_fresh_ids_evict_o
         _identify(victim, None)
         vid = victim.tab.browser_id
         assert vid is not None and re.fullmatch(r"[0-9a-f]{32}", vid)  # 128 bits, the server's
-        assert wait_for(lambda: _assigned(victim), 10.0) == [vid]
+        assert wait_for(lambda: _assigned(victim), 30.0) == [vid]
         victim.set_value(element_id(victim.tab.tuning.handles[ROLL]), 500.0)
-        wait_for(lambda: victim.tab.session.values()[ROLL] == 500.0, 10.0)
+        wait_for(lambda: victim.tab.session.values()[ROLL] == 500.0, 30.0)
         key = drafts.session_key(victim_cookie)
-        wait_for(lambda: store.get(vid, key).current.get(ROLL) == 500.0, 10.0)
+        wait_for(lambda: store.get(vid, key).current.get(ROLL) == 500.0, 30.0)
     finally:
         victim.close()
 

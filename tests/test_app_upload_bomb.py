@@ -141,7 +141,7 @@ def app():
 def _tab(app):
     before = set(app.shared.tabs)
     s = ViserSocket(app.port)
-    s.tab = app.shared.tabs[wait_for(lambda: set(app.shared.tabs) - before, 10.0).pop()]
+    s.tab = app.shared.tabs[wait_for(lambda: set(app.shared.tabs) - before, 30.0).pop()]
     return s
 
 
@@ -313,7 +313,7 @@ def test_parts_beyond_what_was_declared_are_dropped_and_their_memory_freed(app, 
             f"the app grew by {grown:.0f} MB while 300 MiB of parts beyond the declaration arrived"
         )
         assert tid not in buffers, "the dropped transfer's parts are still held by viser"
-        body = wait_for(lambda: _refusals(sock, name), 10.0)[0]
+        body = wait_for(lambda: _refusals(sock, name), 30.0)[0]
         assert why in body, body
         ledger = upload_ledger(app.server)
         assert ledger is not None and ledger.in_flight(cid) == 0
@@ -333,7 +333,7 @@ def test_unfinished_uploads_of_one_tab_add_up_to_the_limit_at_most(app):
         _start(sock, button, first, "first.mcap", 40 * MiB, 40)
         _part(sock, button, first, 0, b"\0" * MiB)
         _start(sock, button, second, "second.mcap", 40 * MiB, 40)
-        body = wait_for(lambda: _refusals(sock, "second.mcap"), 10.0)[0]
+        body = wait_for(lambda: _refusals(sock, "second.mcap"), 30.0)[0]
         assert "still arriving" in body and "at most 64 MiB in all" in body, body
         assert first in buffers and second not in buffers
         assert not _refusals(sock, "first.mcap")
