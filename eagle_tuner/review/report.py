@@ -15,7 +15,9 @@ not exist):
   (the hover n_hat offsets as a motor imbalance in % of the hover speed: review.trim), `what_if`
   (the preset's design flown by the nonlinear simulator on the flight's references, whole flight:
   review.whatif) and `airborne` (recorded against what-if tracking metrics over the airborne part:
-  the ground spin-up has no counterpart in a simulation that starts flying at once);
+  the ground spin-up has no counterpart in a simulation that starts flying at once); both None,
+  with the reason in `what_if_error`, for a flight the simulator cannot fly (longer than
+  `whatif.MAX_SPAN_S`), whose bias and trim are still reviewed;
 - with `disturbance`: the constant body torque estimated together with the plant it is added to
   (review.trim: the what-if then has the recorded bias), and each flight's what-if with it
   (`with_disturbance`).
@@ -38,7 +40,7 @@ from ..fit.predictor import HORIZONS_S
 from ..fit.report import prediction_lines
 from ..sim import SimOptions
 from .fitting import fit_log, is_decimated, predict_log
-from .flight import FlightLog, without_frame_jumps
+from .flight import FlightError, FlightLog, without_frame_jumps
 from .trim import airborne, bias, bias_of_errors, closed_loop_gain, disturbance_torque, trim
 from .whatif import AXES, WhatIf, recorded_saturation, tracking, tracking_error_deg, what_if
 
@@ -244,21 +246,33 @@ def review_log(
             out["prediction_error"] = str(e)
     elif fit:
         out["fit_error"] = out["prediction_error"] = "no flight in the log"
-    runs = [flight_what_if(fl, preset.params, design, options=options) for fl in flights]
+    runs: list[AirborneWhatIf | None] = []
+    errors: list[str | None] = []
+    for fl in flights:
+        try:
+            runs.append(flight_what_if(fl, preset.params, design, options=options))
+            errors.append(None)
+        except FlightError as e:  # a flight the simulator cannot fly: said, the rest still reviewed
+            runs.append(None)
+            errors.append(str(e))
+    flown = [(fl, r) for fl, r in zip(flights, runs) if r is not None]
     torque = None
-    if disturbance and runs:
-        torque, out["disturbance"] = _disturbance(preset, design, options, flights, runs)
+    if disturbance and flown:
+        torque, out["disturbance"] = _disturbance(
+            preset, design, options, [fl for fl, _ in flown], [r for _, r in flown]
+        )
     out["what_if_disturbance_Nm"] = None if torque is None else torque.tolist()
-    for span, fl, run in zip(spans, flights, runs):
+    for span, fl, run, why in zip(spans, flights, runs, errors):
         entry = {
             "flight": span.as_dict(),
             "bias": bias(fl).as_dict(),
             "trim": trim(fl, preset.params).as_dict(),
-            "what_if": run.wi.as_dict(),
-            "airborne": run.as_dict(),
+            "what_if": None if run is None else run.wi.as_dict(),
+            "what_if_error": why,
+            "airborne": None if run is None else run.as_dict(),
             "with_disturbance": None,
         }
-        if torque is not None:
+        if torque is not None and run is not None:
             entry["with_disturbance"] = flight_what_if(
                 fl, preset.params, design, options=options, disturbance_Nm=torque
             ).as_dict()
@@ -284,6 +298,39 @@ def _param_line(name: str, e: dict, unit: str) -> str:
         lo, hi = e["ci95"]
         return f"{name} {e['value']:.4g} [{lo:.4g}, {hi:.4g}] {unit}"
     return f"{name}: not identifiable from this log ({e.get('why') or 'no bounded interval'})"
+
+
+def _bias_trim_lines(lines: list[str], b: dict, tr: dict) -> None:
+    """One flight's tracking bias and hover trim lines (review_log's dicts)."""
+    lines.append(
+        "  tracking bias (mean error, airborne): "
+        + ", ".join(
+            f"{a} {_signed(b[a]['mean_deg'])} deg [{_signed(b[a]['ci95_deg'][0])}, {_signed(b[a]['ci95_deg'][1])}]"
+            for a in AXES
+        )
+        + "; RMS of the rest "
+        + " / ".join(_f(b[a]["rms_rest_deg"], ".2f") for a in AXES)
+        + " deg"
+    )
+    if tr["refused"]:
+        lines.append(f"  trim: cannot, because {tr['refused']}")
+    else:
+        pct = tr["n_hat_pct_of_hover"]
+        ref = tr["reference_roll_pitch_deg"]
+        lines.append(
+            f"  trim in hover ({tr['duration_s']:.0f} s; the reference held at roll {ref[0]:+.1f}, pitch "
+            f"{ref[1]:+.1f} deg): n_hat "
+            + ", ".join(f"{a} {x:+.2f}" for a, x in zip(BODY, tr["n_hat_rps"]))
+            + " rps = "
+            + ", ".join(f"{x:+.1f} %" for x in pct)
+            + f" of the hover speed {tr['hover_speed_rps']:.1f} rps; per motor "
+            + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["per_motor_pct_of_hover"].items())
+        )
+        if tr["motor_commands_pct_of_mean"] is not None:
+            lines.append(
+                "  motor commands in hover (of their mean): "
+                + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["motor_commands_pct_of_mean"].items())
+            )
 
 
 def format_review(d: dict) -> str:
@@ -333,6 +380,13 @@ def format_review(d: dict) -> str:
     for fr in d["flights"]:
         f, wi, air, b, tr = fr["flight"], fr["what_if"], fr["airborne"], fr["bias"], fr["trim"]
         lines.append("")
+        if wi is None or air is None:
+            lines.append(
+                f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
+                f"{f['samples']} samples); what-if: cannot, because {fr.get('what_if_error')}"
+            )
+            _bias_trim_lines(lines, b, tr)
+            continue
         lines.append(
             f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
             f"{f['samples']} samples); airborne {air['start_s']:.2f} .. {air['end_s']:.2f} s; what-if with "
@@ -344,35 +398,7 @@ def format_review(d: dict) -> str:
                 else ""
             )
         )
-        lines.append(
-            "  tracking bias (mean error, airborne): "
-            + ", ".join(
-                f"{a} {_signed(b[a]['mean_deg'])} deg [{_signed(b[a]['ci95_deg'][0])}, {_signed(b[a]['ci95_deg'][1])}]"
-                for a in AXES
-            )
-            + "; RMS of the rest "
-            + " / ".join(_f(b[a]["rms_rest_deg"], ".2f") for a in AXES)
-            + " deg"
-        )
-        if tr["refused"]:
-            lines.append(f"  trim: cannot, because {tr['refused']}")
-        else:
-            pct = tr["n_hat_pct_of_hover"]
-            ref = tr["reference_roll_pitch_deg"]
-            lines.append(
-                f"  trim in hover ({tr['duration_s']:.0f} s; the reference held at roll {ref[0]:+.1f}, pitch "
-                f"{ref[1]:+.1f} deg): n_hat "
-                + ", ".join(f"{a} {x:+.2f}" for a, x in zip(BODY, tr["n_hat_rps"]))
-                + " rps = "
-                + ", ".join(f"{x:+.1f} %" for x in pct)
-                + f" of the hover speed {tr['hover_speed_rps']:.1f} rps; per motor "
-                + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["per_motor_pct_of_hover"].items())
-            )
-            if tr["motor_commands_pct_of_mean"] is not None:
-                lines.append(
-                    "  motor commands in hover (of their mean): "
-                    + ", ".join(f"{k} {v:+.1f} %" for k, v in tr["motor_commands_pct_of_mean"].items())
-                )
+        _bias_trim_lines(lines, b, tr)
         wd = fr.get("with_disturbance")
         head = f"  {'':6} {'tracking error RMS / peak (deg), airborne':>44}"
         lines.append(
