@@ -49,7 +49,11 @@ def test_review_prints_flights_tracking_what_if_and_prediction(hop, capsys):
     # 10 s of flight is too little to train, validate and test a predictor: said, not printed as figures
     assert main(["review", str(hop)]) == 0
     out = capsys.readouterr().out
-    assert "rate prediction: cannot, because" in out and "s of airborne records" in out and "at least 25 s" in out
+    assert (
+        "rate prediction: cannot, because" in out
+        and "s of airborne records" in out
+        and "at least 25 s" in out
+    )
 
 
 def test_review_json_is_one_object_of_finite_numbers_and_the_mcap_import_gives_the_same(
