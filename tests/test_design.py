@@ -33,21 +33,6 @@ def test_zoh_discretisation_is_exact(d):
     np.testing.assert_allclose(d.Bd, np.trapezoid(integrand, s, axis=0), rtol=1e-6, atol=1e-12)
 
 
-def test_expm_agrees_with_scipy_from_tiny_to_large_norms():
-    """core.design's own expm (numpy, so that a design does not import scipy.linalg)."""
-    rng = np.random.default_rng(0)
-    for scale in (0.0, 1e-3, 0.1, 1.0, 5.0, 20.0, 100.0):
-        M = rng.standard_normal((12, 12)) * scale
-        ref = sl.expm(M)
-        np.testing.assert_allclose(dm.expm(M), ref, rtol=0, atol=1e-13 * np.max(np.abs(ref)))
-    # the block a design exponentiates: [A B; 0 0] Ts of (2.15), at 238 Hz and at 34 Hz
-    A, B = linearise(Parameters().derived)
-    for Ts in (1 / 238, 7 / 238):
-        M = np.zeros((12, 12))
-        M[:9, :9], M[:9, 9:] = A * Ts, B * Ts
-        np.testing.assert_allclose(dm.expm(M), sl.expm(M), rtol=1e-13, atol=1e-15)
-
-
 def test_seed_claims_controllable_and_observable(d):
     # below (2.15): (A, B) and (Ad, Bd) controllable; below (2.16): (Cd, Ad) observable
     assert d.controllable and d.observable

@@ -7,8 +7,8 @@ only the one named for ``eagle-tuner <command> ...``), so what a cli module impo
 is cheap (the standard library, the cli helpers, core.quaternion/export/margins,
 link.config/audit/lab); inside ``run``, each with a ``# lazy:`` comment, what is not, measured on
 top of what the help already loads (``python -X importtime``, best of 5, 2026-12-15):
-core.design or core.presets ~0.05-0.08 s since their expm is numpy's (2026-12-21; 0.2-0.26 s
-with scipy), ``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, app.server ~0.44 s,
+core.design or core.presets ~0.05-0.08 s since core.design imports scipy.linalg only in a design
+(2026-12-21; 0.2-0.26 s before), ``eagle_tuner.sim`` (numba) ~0.35 s, autotune ~0.48 s, app.server ~0.44 s,
 link.vehicle ~0.53 s, review.fitting ~0.24 s since fit.numeric (0.74 s with scipy), review.report
 (the simulator) ~0.8 s on a loaded machine, link.tuner
 and link.recorder ~0.05 s each, protocol.messages ~10 ms (link.tuner loads it anyway). The help

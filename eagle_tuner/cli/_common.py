@@ -87,7 +87,8 @@ def load_preset(args: argparse.Namespace):
 
 def load_design(args: argparse.Namespace):
     """(preset, design) for ``--preset``/``--set``; a design that cannot be made is one error line."""
-    # lazy: core.design costs ~0.05 s CPU; the help must not load it (test_architecture)
+    # lazy: core.design costs ~0.05 s CPU (its design then imports scipy.linalg, ~0.35 s); the help
+    # must not load it (test_architecture)
     from ..core.design import DesignError
 
     preset = load_preset(args)

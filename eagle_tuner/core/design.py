@@ -42,7 +42,6 @@ __all__ = [
     "Design",
     "design",
     "discretise",
-    "expm",
     "solve_dare_stack",
     "is_controllable",
     "is_observable",
@@ -166,63 +165,14 @@ def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
-    E = expm(M * Ts)
+    # lazy: scipy.linalg costs ~0.35 s CPU (2026-12-21); a fit or a review of a log loads the presets
+    # (and this module) for their parameters, and only a design needs the exponential. A numpy Pade
+    # expm agreed to 1e-15 but moved the integrators' eigenvalue 1 of Ad below 1, which the
+    # vehicle's "observer spectral radius < 1" rule then let pass for L = 0 (tests/test_link_cli.py)
+    import scipy.linalg
+
+    E = scipy.linalg.expm(M * Ts)
     return E[:n, :n], E[:n, n:]
-
-
-#: Pade 13 coefficients and the largest 1-norm it serves unscaled (Higham 2005, Table 2.3).
-_PADE13 = (
-    64764752532480000.0,
-    32382376266240000.0,
-    7771770303897600.0,
-    1187353796428800.0,
-    129060195264000.0,
-    10559470521600.0,
-    670442572800.0,
-    33522128640.0,
-    1323241920.0,
-    40840800.0,
-    960960.0,
-    16380.0,
-    182.0,
-    1.0,
-)
-_THETA13 = 5.371920351148152
-
-
-def expm(M: np.ndarray) -> np.ndarray:
-    """The matrix exponential by scaling and squaring with the [13/13] Pade approximant.
-
-    Higham (2005), "The scaling and squaring method for the matrix exponential revisited", the
-    algorithm scipy.linalg.expm also starts from; here in numpy so that a design (and everything
-    that needs one: the review, the fit's presets) does not import scipy.linalg (~0.35 s CPU).
-    Agrees with scipy.linalg.expm to ~1e-15 relative on the (2.15) blocks (tests/test_design.py).
-
-    Parameters
-    ----------
-    M : ndarray (n, n)
-        A square matrix (here [A B; 0 0] Ts, dimensionless).
-
-    Returns
-    -------
-    ndarray (n, n)
-        exp(M).
-    """
-    M = np.asarray(M, dtype=float)
-    norm = float(np.max(np.sum(np.abs(M), axis=0))) if M.size else 0.0
-    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
-    A = M / 2.0**s
-    b = _PADE13
-    eye = np.eye(A.shape[0])
-    A2 = A @ A
-    A4 = A2 @ A2
-    A6 = A4 @ A2
-    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
-    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
-    E = np.linalg.solve(V - U, V + U)
-    for _ in range(s):
-        E = E @ E
-    return E
 
 
 def _rank(M: np.ndarray) -> int:
