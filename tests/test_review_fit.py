@@ -36,7 +36,12 @@ def _steps(seed: int, duration: float, every: float = 0.25) -> Scenario:
 @pytest.fixture(scope="module")
 def vehicle_700(eagle):
     """The simulated vehicle (Kv 700, its gains from eagle-2018), recorded as it publishes: true rates."""
-    r = simulate(eagle.params, eagle.design(), _steps(0, 15.0), SimOptions(noise=True, seed=0))
+    # Motors-only limits, as these intervals were checked with: under the vehicle's u_max too (the
+    # simulator's default) yaw sits at u_max_z for part of the steps and the decimated fit's yaw
+    # Gamma_n interval (-1.917 .. -1.217) misses the truth (-1.936).
+    r = simulate(
+        eagle.params, eagle.design(), _steps(0, 15.0), SimOptions(noise=True, seed=0, saturation="physical")
+    )
     assert r.verdict == "stable"
     return r
 

@@ -95,14 +95,16 @@ def test_seed_claim_tilt_decays_without_saturating(eagle):
 
 def test_large_tilt_saturates_reports_and_recovers(eagle):
     params, d = eagle
-    r = simulate(
-        params, d, Scenario.tilt(from_rpy(math.radians(60), math.radians(-30), 0)), SimOptions(noise=False)
-    )
+    tilt = Scenario.tilt(from_rpy(math.radians(60), math.radians(-30), 0))
+    r = simulate(params, d, tilt, SimOptions(noise=False, saturation="physical"))
     assert r.verdict == "stable"
     assert r.metrics.roll.saturated and r.saturated[:10, 0].all()
     assert r.metrics.roll.peak_u == pytest.approx(0.5)  # both sides of the X clipped: the physical limit
     assert np.max(np.abs(r.q[-1, 1:])) < 1e-3
     assert r.metrics.roll.settling_s is not None and r.metrics.roll.settling_s < 3.0
+    # The default is the vehicle's loop: u_max first, then the motors
+    vehicle = simulate(params, d, tilt, SimOptions(noise=False))
+    assert SimOptions().saturation == "both" and vehicle.metrics.roll.peak_u == pytest.approx(d.u_max[0])
     u_max = simulate(params, d, Scenario.tilt([0.4, 0, 0]), SimOptions(noise=False, saturation="u_max"))
     assert u_max.metrics.roll.peak_u == pytest.approx(d.u_max[0]) and u_max.metrics.roll.saturated
     free = simulate(params, d, Scenario.tilt([0.4, 0, 0]), SimOptions(noise=False, saturation="none"))

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX
+from ..core.vehicle_loop import TUNE_DURATION_S, TUNE_STEP_DEG
 
 if TYPE_CHECKING:  # types only: importing sim loads numba (0.4-0.7 s), which the page must not wait for
     from ..sim.metrics import Metrics
@@ -38,10 +39,10 @@ __all__ = [
     "BAND_SETS",
 ]
 
-# The Tune scenario's steps and length (sim.named; repeated here so the page does not import the
-# simulator, which compiles, before it is warm).
-STEP_DEG = (10.0, 10.0, 10.0)  # roll, pitch, yaw step of the preview (degrees)
-DURATION = 1.5  # s
+# The Tune scenario's steps and length, from core.vehicle_loop (which sim.tune_step reads too):
+# the page draws the linear preview before the simulator, which compiles, has loaded.
+STEP_DEG = TUNE_STEP_DEG  # roll, pitch, yaw step of the preview (deg)
+DURATION = TUNE_DURATION_S  # s
 BAND_SETS = 12
 #: Relative ranges of the robustness band: the seed's I_xx/I_yy spread (0.032-0.034 is +-3 %),
 #: and what a lab group typically does not know better than this (tau, C_T, battery sag).

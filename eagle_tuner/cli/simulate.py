@@ -6,10 +6,14 @@ twin's), how each input was limited, and the nonlinear verdict (sim.judge); --js
 object with t, q (w,x,y,z rows), omega, n, u, xhat, q_ref, motor_speeds, metrics, verdict,
 scenario and nonlinear_verdict; --csv FILE also writes the trajectory. Exit code 0 unless the
 nonlinear verdict is "diverged" (1), 2 for bad arguments.
+
+The loop is the vehicle's by default, as in every other tool (sim.named.vehicle_options: u_max,
+then the motors; the observer in the loop); --saturation and --full-state change it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -17,6 +21,7 @@ import sys
 
 import numpy as np
 
+from ..core.vehicle_loop import VEHICLE_SATURATION
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
@@ -61,9 +66,12 @@ def register(sub) -> None:
     p.add_argument("--process-noise", action="store_true", help="add process noise on the input")
     p.add_argument(
         "--saturation",
-        choices=("physical", "u_max", "both", "none"),
-        default="physical",
-        help="input limits (default physical: motor throttles in [0, 1])",
+        choices=("both", "u_max", "physical", "none"),
+        default=VEHICLE_SATURATION,
+        help=(
+            f"input limits (default {VEHICLE_SATURATION}, the vehicle's: u_max, then the motor throttles "
+            "in [0, 1]; physical: the motors only; u_max: u_max only; none)"
+        ),
     )
     p.add_argument("--delay", action="store_true", help="one-sample computation delay")
     p.add_argument("--substeps", type=int, default=4, help="RK4 substeps per sample (default 4)")
@@ -184,19 +192,22 @@ def _write_csv(path: str, r) -> None:
 def run(args) -> int:
     # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..core.design import DesignError
-    from ..sim import NamedScenario, SimError, SimOptions, judge, simulate
+    from ..sim import NamedScenario, SimError, judge, simulate, vehicle_options
 
     preset = load_preset(args)
     sc = _scenario(args)
     try:
-        opts = SimOptions(
-            substeps=args.substeps,
-            observer=not args.full_state,
-            noise=not args.no_noise,
+        # The named scenarios' options (sim.named.vehicle_options), with what the flags change.
+        opts = dataclasses.replace(
+            vehicle_options(
+                noise=not args.no_noise,
+                delay=args.delay,
+                substeps=args.substeps,
+                seed=args.seed,
+                saturation=args.saturation,
+                observer=not args.full_state,
+            ),
             process_noise=args.process_noise,
-            saturation=args.saturation,
-            delay=args.delay,
-            seed=args.seed,
         )
         d = preset.design()
         r = simulate(preset.params, d, sc, opts)

@@ -3,11 +3,12 @@
 `what_if(flight, params, controller)` simulates (eagle_tuner.sim, docs/simulator.md) from the
 flight's first attitude and rates, with the reference the flight recorded held between records
 (q_ref[k] on the 238 Hz grid is the last record's at or before t_k), for the flight's duration;
-measurement noise, observer and saturation as `SimOptions` (default: the simulator's defaults:
-noise on, the design's observer, physical motor limits), plus an optional constant disturbance
-torque (N m; a fitted one says what the airframe's imbalance does to the design).
+measurement noise, observer and saturation as `SimOptions` (default: the named scenario
+`sim.replay`'s, the vehicle's loop as every tool flies it: noise on, the design's observer, u_max
+then the motor limits), plus an optional constant disturbance torque (N m; a fitted one says
+what the airframe's imbalance does to the design).
 
-The scenario is the simulator's `Scenario(duration, q0, omega0)`; the reference sequence is put on
+The scenario is `sim.replay(duration, q0, omega0)`'s; the reference sequence is put on
 its prepared grid directly (`sim.runner.prepare` then the reference array) because a
 `Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample.
 
@@ -36,7 +37,7 @@ import numpy as np
 from ..core.design import Design
 from ..core.gainset import Controller
 from ..core.params import Parameters
-from ..sim import Scenario, SimOptions
+from ..sim import SimOptions, replay
 from ..sim.result import SimResult
 from ..sim.runner import as_controller, prepare, run_prepared
 from .flight import FlightError, FlightLog
@@ -197,8 +198,10 @@ def what_if(
     if tau.shape != (3,) or not np.all(np.isfinite(tau)):
         raise FlightError("disturbance_Nm", disturbance_Nm, "3 finite torques in N m")
     t0 = float(flight.t[0])
-    sc = Scenario(duration=flight.span_s, q0=flight.q[0], omega0=flight.w[0], name="what-if")
-    pr = prepare(params, controller, sc, options)
+    # The named replay scenario: the vehicle's loop (u_max then the motors, its observer) with
+    # noise on, as every tool flies it unless `options` says otherwise.
+    named = replay(flight.span_s, flight.q[0], flight.w[0], noise=True)
+    pr = prepare(params, controller, named.scenario, named.options if options is None else options)
     qref = reference_on_grid(flight, t0 + pr.t)
     torque = pr.torque + tau[None, :] if np.any(tau) else pr.torque
     res = run_prepared(dataclasses.replace(pr, qref=qref, torque=torque))

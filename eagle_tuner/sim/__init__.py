@@ -11,8 +11,10 @@ Imports only the core and numba (never viser or zenoh). Public API:
   -> BatchResult`, `sample_params(base, ranges, n, *, seed=0)`.
 - `judge(result) -> Verdict`: the nonlinear verdict (fine / slow / saturation-limited /
   oscillating / diverged, with the time); `AxisSaturation` (brief saturation vs tracking lost).
-- `NamedScenario`, `tune_step()`: what a metrics table was measured on, with `describe()`; `run()`
-  flies and judges it (the Tune page's and auto-tune's scenario is `tune_step()`).
+- `NamedScenario`, `tune_step()`, `axis_step()`, `replay()`, `vehicle_options()`: what a metrics
+  table was measured on, with `describe()`; `run()` flies and judges it, `stepper()` flies its
+  options sample by sample. Every tool takes its limits and observer from these (the vehicle's:
+  u_max then the motors, the observer in the loop; sim/named.py).
 - `FixedRateClock` (sim.clock): the fixed-rate loop of the live view and the simulated vehicles.
 - `warm_up()` / `warm_up_async()`: compile or load the kernels off the request path.
 - `SimError(ValueError)`: bad input, with .field, .value, .expected.
@@ -21,7 +23,16 @@ Imports only the core and numba (never viser or zenoh). Public API:
 from .batch import BatchResult, sample_params, simulate_batch
 from .clock import ClockStats, FixedRateClock
 from .metrics import METRIC_FIELDS, METRIC_UNITS, AxisMetrics, AxisSaturation, Metrics
-from .named import TUNE_DURATION_S, TUNE_STEP_DEG, NamedScenario, Outcome, tune_step
+from .named import (
+    TUNE_DURATION_S,
+    TUNE_STEP_DEG,
+    NamedScenario,
+    Outcome,
+    axis_step,
+    replay,
+    tune_step,
+    vehicle_options,
+)
 from .options import SimOptions
 from .plant import SimError
 from .result import SimResult
@@ -59,6 +70,9 @@ __all__ = [
     "NamedScenario",
     "Outcome",
     "tune_step",
+    "axis_step",
+    "replay",
+    "vehicle_options",
     "TUNE_STEP_DEG",
     "TUNE_DURATION_S",
     "FixedRateClock",

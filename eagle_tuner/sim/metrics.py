@@ -89,7 +89,7 @@ METRIC_UNITS = {
     "settling_s": "s",
     "sse_deg": "deg",
     "peak_err_deg": "deg",
-    "peak_u": "1 (throttle)",
+    "peak_u": "fraction of full throttle",
     "saturated": "bool",
 }
 

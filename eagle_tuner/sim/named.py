@@ -5,12 +5,20 @@ for how long, with noise or not, the observer in the loop or full-state feedback
 limits. `NamedScenario` carries all of it and `describe()` says it in one line; the Tune page, the
 CLI and auto-tune print that line beside their tables.
 
-`tune_step()` is the scenario of the Tune page's table and of auto-tune, so that a design auto-tune
-calls "met" is "met" in the Tune table after Apply: roll, pitch and yaw stepped together (each by
-its own angle, 10 deg by default) at t = 0 from hover, 1.5 s, no noise, the design's observer in
-the loop, the vehicle's limits (u_max, then the motors). Together rather than one at a time: the
-four motors are shared, so three simultaneous steps are the harder and the realistic case, and
-one run yields all three axes' metrics.
+One scenario definition, one default. Every tool that flies a design takes its options from here,
+and `vehicle_options()` gives them the vehicle's loop (core.vehicle_loop: u_max then the motors,
+the design's observer in the loop), so the same design gives the same numbers in each:
+
+- `tune_step()`: roll, pitch and yaw stepped together (each by its own angle, 10 deg by default)
+  at t = 0 from hover, 1.5 s, no noise: the Tune page's table and verdict (and so the push
+  dialog's), auto-tune's combined case, `eagle-tuner simulate` with the same steps. Together
+  rather than one at a time: the four motors are shared, so three simultaneous steps are the
+  harder and the realistic case, and one run yields all three axes' metrics.
+- `axis_step(axis)`: one axis stepped alone, the other two held: auto-tune's per-axis cases and
+  what the Vehicle tab's "Step on the vehicle" does.
+- `replay(duration, q0, omega0)`: a recorded reference flown from a recorded start: the Vehicle
+  tab's predictions (noise off) and the review's what-if (noise on). `NamedScenario.stepper()` flies
+  a scenario's options one sample at a time (sim.LoopStepper) through such a reference.
 """
 
 from __future__ import annotations
@@ -21,24 +29,32 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.quaternion import to_rpy
+from ..core.vehicle_loop import (
+    TUNE_DURATION_S,
+    TUNE_STEP_DEG,
+    VEHICLE_OBSERVER,
+    VEHICLE_SATURATION,
+    describe_limits,
+)
 from .options import SimOptions
 from .plant import SaturationMode, SimError
 from .result import SimResult
 from .runner import simulate
 from .scenario import AXES, Scenario
+from .stepper import LoopStepper
 from .verdict import Verdict, judge
 
-__all__ = ["NamedScenario", "Outcome", "tune_step", "TUNE_STEP_DEG", "TUNE_DURATION_S", "describe_options"]
-
-TUNE_STEP_DEG = (10.0, 10.0, 10.0)  #: roll, pitch, yaw steps of the Tune scenario (deg)
-TUNE_DURATION_S = 1.5  #: simulated seconds of the Tune scenario
-
-_SATURATION = {
-    "both": "limits u_max then motors (the vehicle's)",
-    "u_max": "limits u_max only",
-    "physical": "limits motors only (throttle in [0, 1])",
-    "none": "no input limits",
-}
+__all__ = [
+    "NamedScenario",
+    "Outcome",
+    "tune_step",
+    "axis_step",
+    "replay",
+    "vehicle_options",
+    "TUNE_STEP_DEG",
+    "TUNE_DURATION_S",
+    "describe_options",
+]
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,40 @@ class NamedScenario:
         r = simulate(params, controller, self.scenario, self.options)
         return Outcome(self, r, judge(r))
 
+    def stepper(self, params, controller) -> LoopStepper:
+        """A LoopStepper with this scenario's options, at rest at the scenario's start.
+
+        Parameters
+        ----------
+        params : Parameters
+            The plant (SI units).
+        controller : Controller or Design
+            The gains flown.
+
+        Returns
+        -------
+        LoopStepper
+            Substeps, observer, noise, limits, delay, seed and omega limit of `options`; stepped
+            with the same references it flies what `run` flies (tests/test_sim_named.py).
+        """
+        o = self.options
+        st = LoopStepper(
+            params,
+            controller,
+            substeps=o.substeps,
+            observer=o.observer,
+            noise=o.noise,
+            process_noise=o.process_noise,
+            saturation=o.saturation,
+            delay=o.delay,
+            seed=o.seed,
+            sensor_var=o.sensor_var,
+            process_var=o.process_var,
+            omega_limit=o.omega_limit,
+        )
+        st.reset(self.scenario.q0, self.scenario.omega0)
+        return st
+
 
 def _deg(v: float) -> str:
     return f"{v:g}" if abs(v - round(v)) > 1e-9 else f"{round(v):d}"
@@ -103,6 +153,8 @@ def _deg(v: float) -> str:
 
 def describe_scenario(sc: Scenario) -> str:
     """'step to roll 10, pitch 10, yaw 10 deg at 0 s; 1.5 s' and the like (Z-Y-X angles per setpoint)."""
+    if sc.name == "replay":
+        return f"the recorded reference from the recorded start; {sc.duration:g} s"
     parts = []
     q0 = np.asarray(sc.q0)
     if np.any(np.abs(q0[1:]) > 0):
@@ -154,19 +206,70 @@ def describe_options(o: SimOptions, observer_form: str | None = None) -> str:
         else "full-state feedback"
     )
     extra = ["one-sample delay"] if o.delay else []
-    return "; ".join([noise, fb, _SATURATION[o.saturation], *extra])
+    return "; ".join([noise, fb, describe_limits(o.saturation), *extra])
+
+
+def vehicle_options(
+    *,
+    noise: bool = False,
+    delay: bool = False,
+    substeps: int = 4,
+    seed: int = 0,
+    saturation: SaturationMode = VEHICLE_SATURATION,
+    observer: bool = VEHICLE_OBSERVER,
+) -> SimOptions:
+    """The options of every named scenario: the vehicle's loop unless told otherwise (module doc).
+
+    Parameters
+    ----------
+    noise : bool
+        Measurement noise (the metrics are then the noise-free twin's, sim/metrics.py).
+    delay : bool
+        Apply u one sample late (the computation delay `fit` measures).
+    substeps : int
+        RK4 steps per control sample.
+    seed : int
+        The noise generator's seed.
+    saturation : {"both", "u_max", "physical", "none"}
+        Where the input is limited; default the vehicle's (u_max, then the motors).
+    observer : bool
+        Fly on the observer's estimate (default, as the vehicle does) or on the true state.
+
+    Returns
+    -------
+    SimOptions
+        Noise off by default, process noise off.
+    """
+    return SimOptions(
+        substeps=substeps,
+        observer=observer,
+        noise=noise,
+        saturation=saturation,
+        delay=bool(delay),
+        seed=seed,
+    )
+
+
+def _angles(step_deg) -> tuple[float, float, float]:
+    try:
+        steps = tuple(float(v) for v in step_deg)
+    except (TypeError, ValueError):
+        steps = ()
+    if len(steps) != 3 or not all(math.isfinite(v) for v in steps):
+        raise SimError("step_deg", step_deg, "three finite angles (roll, pitch, yaw) in deg")
+    return steps
 
 
 def tune_step(
     step_deg=TUNE_STEP_DEG,
     *,
     duration: float = TUNE_DURATION_S,
-    saturation: SaturationMode = "both",
-    observer: bool = True,
+    saturation: SaturationMode = VEHICLE_SATURATION,
+    observer: bool = VEHICLE_OBSERVER,
     delay: bool = False,
     substeps: int = 4,
 ) -> NamedScenario:
-    """The Tune page's and auto-tune's scenario (module doc); steps (roll, pitch, yaw) in deg.
+    """The Tune page's scenario and auto-tune's combined case (module doc); steps in deg.
 
     Parameters
     ----------
@@ -175,9 +278,9 @@ def tune_step(
     duration : float
         Simulated time (s).
     saturation : {"both", "u_max", "physical", "none"}
-        Where the input is limited (sim/kernel.py, step 4).
+        Where the input is limited (sim/kernel.py, step 4); default the vehicle's.
     observer : bool
-        Fly on the observer's estimate (True) or on the true state.
+        Fly on the observer's estimate (True, the vehicle's) or on the true state.
     delay : bool
         Apply u one sample late (the computation delay).
     substeps : int
@@ -193,11 +296,85 @@ def tune_step(
     SimError
         If `step_deg` is not three finite angles.
     """
-    steps = tuple(float(v) for v in step_deg)
-    if len(steps) != 3 or not all(math.isfinite(v) for v in steps):
-        raise SimError("step_deg", step_deg, "three finite angles (roll, pitch, yaw) in deg")
+    steps = _angles(step_deg)
     sc = Scenario.steps([(a, v, 0.0) for a, v in zip(AXES, steps) if v != 0.0], duration=duration)
-    opts = SimOptions(
-        substeps=substeps, observer=observer, noise=False, saturation=saturation, delay=bool(delay)
-    )
+    opts = vehicle_options(substeps=substeps, observer=observer, saturation=saturation, delay=delay)
     return NamedScenario("tune-step", sc, opts)
+
+
+def axis_step(
+    axis: str,
+    step_deg: float = 10.0,
+    *,
+    duration: float = TUNE_DURATION_S,
+    saturation: SaturationMode = VEHICLE_SATURATION,
+    observer: bool = VEHICLE_OBSERVER,
+    delay: bool = False,
+    substeps: int = 4,
+) -> NamedScenario:
+    """One axis stepped alone at t = 0 from hover, the others held (module doc).
+
+    Parameters
+    ----------
+    axis : {"roll", "pitch", "yaw"}
+        The axis stepped.
+    step_deg : float
+        Its step (deg).
+    duration : float
+        Simulated time (s).
+    saturation : {"both", "u_max", "physical", "none"}
+        Where the input is limited; default the vehicle's.
+    observer : bool
+        Fly on the observer's estimate (True, the vehicle's) or on the true state.
+    delay : bool
+        Apply u one sample late (the computation delay).
+    substeps : int
+        RK4 steps per control sample.
+
+    Returns
+    -------
+    NamedScenario
+        "<axis>-step" with noise-free options; `describe()` says "step to roll 10 deg at 0 s; ...".
+
+    Raises
+    ------
+    SimError
+        On an unknown axis or an angle that is not finite.
+    """
+    if axis not in AXES:
+        raise SimError("axis", axis, f"one of {AXES}")
+    angles = [0.0, 0.0, 0.0]
+    angles[AXES.index(axis)] = float(step_deg)
+    one = tune_step(
+        angles, duration=duration, saturation=saturation, observer=observer, delay=delay, substeps=substeps
+    )
+    return NamedScenario(f"{axis}-step", one.scenario, one.options)
+
+
+def replay(duration: float, q0=None, omega0=None, *, noise: bool = False, seed: int = 0) -> NamedScenario:
+    """A recorded reference flown from a recorded start, in the vehicle's loop (module doc).
+
+    The reference itself is the recording's: `stepper()` is given it sample by sample (the
+    Vehicle tab's predictions), or review.whatif puts it on the prepared grid.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time (s).
+    q0 : array_like (4,), optional
+        Start attitude (w, x, y, z); upright if None.
+    omega0 : array_like (3,), optional
+        Start body rates (rad/s); at rest if None.
+    noise : bool
+        Measurement noise (the what-if: a flight has it; a prediction beside a measured curve not).
+    seed : int
+        The noise generator's seed.
+
+    Returns
+    -------
+    NamedScenario
+        "replay", no setpoints of its own.
+    """
+    start = {k: v for k, v in (("q0", q0), ("omega0", omega0)) if v is not None}
+    sc = Scenario(duration=duration, name="replay", **start)
+    return NamedScenario("replay", sc, vehicle_options(noise=noise, seed=seed))

@@ -8,6 +8,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
 from .plant import SATURATION_MODES, SaturationMode, SimError
 
 __all__ = ["SimOptions"]
@@ -32,8 +33,9 @@ class SimOptions:
     substeps: fixed RK4 steps per control sample (ZOH input); observer: the Kalman observer of the
     controller in the loop (False: full-state feedback on the true state); noise: Gaussian
     measurement noise on y = (q1..q3, w) at sensor_var; process_noise: Gaussian noise added to the
-    applied input at process_var; saturation: "physical" (motor throttles in [0, 1]), "u_max"
-    (symmetric), "both" or "none"; delay: u[k] acts one sample late (computation delay, unknown to the
+    applied input at process_var; saturation: "both" (the default and the vehicle's: u_max,
+    then the motor throttles, core.vehicle_loop), "physical" (motor throttles in [0, 1] only),
+    "u_max" (symmetric) or "none"; delay: u[k] acts one sample late (computation delay, unknown to the
     observer); seed: the noise generator's seed; omega_limit: |w| in rad/s beyond which the run is
     "diverged" and stops; observer_init: "true" starts the estimate at the true initial state,
     "zero" at hover. sensor_var (6,) / process_var (3,): None takes them from the Design's
@@ -43,10 +45,10 @@ class SimOptions:
     """
 
     substeps: int = 4
-    observer: bool = True
+    observer: bool = VEHICLE_OBSERVER
     noise: bool = True
     process_noise: bool = False
-    saturation: SaturationMode = "physical"
+    saturation: SaturationMode = VEHICLE_SATURATION
     delay: bool = False
     seed: int = 0
     omega_limit: float = 50.0

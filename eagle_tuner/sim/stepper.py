@@ -19,6 +19,7 @@ import numpy as np
 from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
 from ..core.params import Parameters
+from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
 from . import kernel
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .runner import initial_state
@@ -57,7 +58,7 @@ class LoopStepper:
 
     Options (keyword-only): substeps (RK4 steps per sample), observer (False = full-state feedback on
     the true state), noise (measurement noise at `sensor_var`), process_noise (on the input, at
-    `process_var`), saturation, delay (one-sample computation delay), seed, omega_limit (rad/s).
+    `process_var`), saturation (default the vehicle's, core.vehicle_loop: u_max then the motors), delay (one-sample computation delay), seed, omega_limit (rad/s).
     controller: a core.gainset.Controller, or a Design (whose ObserverSpec then gives the default
     variances; otherwise they default to core.design.ObserverSpec()'s). set_controller also takes either.
     """
@@ -68,10 +69,10 @@ class LoopStepper:
         controller,
         *,
         substeps: int = 4,
-        observer: bool = True,
+        observer: bool = VEHICLE_OBSERVER,
         noise: bool = True,
         process_noise: bool = False,
-        saturation: SaturationMode = "physical",
+        saturation: SaturationMode = VEHICLE_SATURATION,
         delay: bool = False,
         seed: int = 0,
         sensor_var=None,

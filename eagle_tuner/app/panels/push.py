@@ -121,15 +121,17 @@ def verdict_markdown(verdict) -> str | None:
 
 def predict(params, active: dict | None, history: list):
     """(t, attitude deg (n, 3)) of the model flying the vehicle's active gains through the same
-    reference history, from the first telemetry sample's attitude and rate; None if not possible."""
+    reference history, from the first telemetry sample's attitude and rate, in the vehicle's loop
+    (`sim.replay`, noise off); None if not possible."""
     if active is None or len(history) < 2:
         return None
     try:
         c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
-        stepper = sim.LoopStepper(params, c, noise=False)
         first = history[0]
-        stepper.reset(np.asarray(first.q), np.asarray(first.w))
         t = np.array([tm.t for tm in history])
+        # The vehicle's loop (u_max, then the motors; its observer), as every named scenario flies it.
+        span = max(float(t[-1] - t[0]), 1.0 / c.fs)
+        stepper = sim.replay(span, np.asarray(first.q), np.asarray(first.w)).stepper(params, c)
         q = np.empty((len(history), 4))
         for i, tm in enumerate(history):
             q[i] = stepper.step(np.asarray(tm.q_ref)).q

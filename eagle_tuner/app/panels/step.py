@@ -5,10 +5,11 @@ Z-Y-X Euler angle of the vehicle's current reference plus `size_deg` degrees for
 seconds, then back to the reference it had. Telemetry from PRE_S before the step to TAIL_S after
 the return is captured from the link (`StepCapture`, fed by the app's telemetry pump).
 
-The prediction is this tab's model (its parameters; the nonlinear simulator of the Tune preview,
-`sim.LoopStepper`, sensor noise off) flying the GainSet that is active on the vehicle through the
-same recorded reference, from the first captured sample's attitude and rate, so the two curves
-start together and differ only by what the model gets wrong (and the vehicle's noise).
+The prediction is this tab's model (its parameters; the nonlinear simulator of the Tune preview)
+flying the GainSet that is active on the vehicle through the same recorded reference, from the
+first captured sample's attitude and rate, in the vehicle's loop (`sim.replay`: the set's u_max,
+then the motors, its observer; sensor noise off), so the two curves start together and differ
+only by what the model gets wrong (and the vehicle's noise).
 
 Metrics: sim.metrics (one definition for every table of the app) on the part of the record up to
 the return, so the event each metric is measured from is the step itself; the measured and the
@@ -141,9 +142,12 @@ def _sat_bits(u: np.ndarray, u_max) -> np.ndarray:
 def _predict(params, active: dict, q0, w0, q_ref: np.ndarray, decimation: int):
     """The model's (q (n, 4), u (n, 3)) flying `active` through q_ref from (q0, w0), noise off."""
     c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
-    st = sim.LoopStepper(params, c, noise=False)
-    st.reset(np.asarray(q0, dtype=float), np.asarray(w0, dtype=float))
     n = len(q_ref)
+    # The vehicle's loop (u_max, then the motors; its observer), as every named scenario flies it.
+    named = sim.replay(
+        max(n * decimation, 1) / c.fs, np.asarray(q0, dtype=float), np.asarray(w0, dtype=float)
+    )
+    st = named.stepper(params, c)
     q, u = np.empty((n, 4)), np.empty((n, 3))
     for i in range(n):
         r = np.ascontiguousarray(q_ref[i], dtype=float)
@@ -231,7 +235,7 @@ def metrics_markdown(r: StepResult) -> str:
     head = (
         f"**Step {q.axis} {q.size_deg:+g} deg for {q.duration_s:g} s on {r.vehicle}**, gains "
         f"`{r.gains_id}`. Prediction: this tab's model flying the same gains through the recorded "
-        "reference from the recorded start (nonlinear simulator, noise off).\n\n"
+        "reference from the recorded start (nonlinear simulator, the vehicle's u_max then motor limits, noise off).\n\n"
     )
     rows = "".join(
         f"| {f} ({METRIC_UNITS[f]}) | {_fmt(getattr(r.measured, f))} | "
