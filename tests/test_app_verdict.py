@@ -101,15 +101,20 @@ def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
         assert _seconds(rows[axis]["rise"]) <= a.rise, (axis, rows[axis])
         assert _seconds(rows[axis]["settling"]) <= a.settling, (axis, rows[axis])
         assert float(rows[axis]["overshoot"].split()[0]) <= a.overshoot, (axis, rows[axis])
-    # ... and the numbers are auto-tune's own (the same scenario, so the same run's beginning).
+    # ... and the numbers are auto-tune's own for the three together (the same scenario, so the
+    # same run's beginning); each axis alone met them too (the Vehicle tab's step).
     for j, axis in enumerate(("roll", "pitch", "yaw")):
-        assert _seconds(rows[axis]["rise"]) == pytest.approx(r.values[j, 0], rel=2e-3, abs=1e-3)
-        assert _seconds(rows[axis]["settling"]) == pytest.approx(r.values[j, 2], rel=2e-3, abs=1e-3)
+        together = r.per_case(j, 0)["together"], r.per_case(j, 2)["together"]
+        assert _seconds(rows[axis]["rise"]) == pytest.approx(together[0], rel=2e-3, abs=1e-3)
+        assert _seconds(rows[axis]["settling"]) == pytest.approx(together[1], rel=2e-3, abs=1e-3)
+        assert r.per_case(j, 0)[axis] <= r.spec.axes[j].rise
     _shown(page, "nonlinear verdict: fine")
     _shown(page, "Scenario tune-step:")
-    # The auto-tune table names the same scenario: the Tune page's steps, all three axes at once.
+    # The auto-tune table names the same scenario: the Tune page's steps, all three axes at once,
+    # and each axis alone.
     page.get_by_role("tab", name="Auto-tune", exact=True).click()
-    _shown(page, "tune-step: step to roll 10, pitch 10, yaw 10 deg at 0 s")
+    _shown(page, "each stepped alone (roll-step, pitch-step, yaw-step) and the three together (tune-step)")
+    _shown(page, "step to roll 10, pitch 10, yaw 10 deg at 0 s")
 
 
 def test_q_roll_1e6_is_not_fine_and_the_push_dialog_asks_for_confirmation(app, page_and_tab):

@@ -10,18 +10,19 @@ For P candidates the 3P per-axis control Riccati equations
 are solved by one call of `core.design.solve_dare_stack`; tests/test_autotune.py holds the result to
 `core.design.design(...).K` to 1e-9.
 
-Responses. The scenario is the Tune page's, `sim.tune_step()`: roll, pitch and yaw stepped together
-(each by its spec.AxisSpec.step_deg) at t = 0, so a design "met" here is "met" in the Tune table
-after Apply (sim/named.py). One call of the simulator's batch mode `sim.simulate_batch` (compiled,
-parallel over the cores) flies it for every (candidate, plant) pair: the nonlinear plant (2.8a),
-(2.9), (2.6a) with RK4, the sampled LQR, the observer in the preset's form. No noise, so a
-candidate's cost is a deterministic function of its weights; `delay` simulates the vehicle's
-one-sample computation delay (what `fit` reports as delay_samples = 1).
+Responses. Each case of the spec (spec.py: each axis stepped alone, `sim.axis_step`, and the
+three together, `sim.tune_step`, the Tune page's scenario) is flown by one call of the
+simulator's batch mode `sim.simulate_batch` (compiled, parallel over the cores) for every
+(candidate, plant) pair: the nonlinear plant (2.8a), (2.9), (2.6a) with RK4, the sampled LQR,
+the observer in the preset's form. No noise, so a candidate's cost is a deterministic function
+of its weights; `delay` simulates the vehicle's one-sample computation delay (what `fit` reports
+as delay_samples = 1). A case measures the axes it steps: its own axis alone, all three together.
 
-Limits: the vehicle's ("both": u_max, then the motors), as on the Tune page. When every axis has a
-peak_u limit <= 1 the motors-only limit ("physical") is flown instead, so that a demand above
-u_max shows in peak_u and is penalised by its size; a candidate that meets those limits never
-reaches u_max, so both modes fly it the same and the Tune table shows the same numbers.
+Limits: the vehicle's (u_max, then the motors; sim.named.vehicle_options), in every case, as the
+Tune page, `eagle-tuner simulate` and the Vehicle tab's prediction fly them, so a design "met"
+here is met there: peak_u is the input the vehicle sends, at most u_max. The cost (cost.py) also
+sees the loop's demand at the step (`Evaluation.demand`, -K e(0) before the clamp), so a
+candidate whose input sits at u_max is told by how much it asks for more.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.presets import Preset
 from ..core.quaternion import to_rpy
-from ..sim import METRIC_FIELDS, sample_params, simulate, simulate_batch, tune_step
-from .spec import AXES, AutotuneError, Robustness, Spec
+from ..sim import METRIC_FIELDS, NamedScenario, axis_step, sample_params, simulate, simulate_batch, tune_step
+from .spec import AXES, CASES, AutotuneError, Robustness, Spec
 
 __all__ = ["Evaluator", "sample_plants", "axis_weights"]
 
@@ -71,12 +72,16 @@ def sample_plants(base: Parameters, robust: Robustness | None, *, seed: int = 0)
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Metrics (P, M plants, 3 axes, METRIC_FIELDS), and which runs diverged (P, M, 3; the same for
-    the three axes, which share one run)."""
+    """Metrics (P, M plants, C cases, 3 axes, METRIC_FIELDS), NaN where a case does not step the
+    axis (`measured` False); which runs diverged (P, M, C)."""
 
     metrics: np.ndarray
     diverged: np.ndarray
     seconds: float
+    measured: np.ndarray  #: (C, 3) bool: case c steps axis j (its own axis alone, all three together)
+    #: (P, C, 3) |u| the loop asks for at the step (t = 0, before any limit): -K e(0), e(0) the
+    #: attitude error of the case's reference from hover (the estimate starts at the true state)
+    demand: np.ndarray | None = None
 
 
 class Evaluator:
@@ -104,16 +109,23 @@ class Evaluator:
         self._a = d.Ad[_AX[:, :, None], _AX[:, None, :]]  # (3, 3, 3)
         self._b = d.Bd[_AX, np.arange(3)[:, None]][:, :, None]  # (3, 3, 1): Bd[(q_j, w_j, n_j), j]
         self.plants = sample_plants(preset.params, robust, seed=seed)
-        # The limits of the module doc: "physical" only where meeting the spec keeps |u| <= u_max.
-        capped = all(a.peak_u is not None and a.peak_u <= 1.0 for a in spec.axes)
-        self.named = tune_step(
-            tuple(a.step_deg for a in spec.axes),
-            duration=spec.sim_duration(),
-            saturation="physical" if capped else "both",
-            observer=observer,
-            delay=delay,
-            substeps=substeps,
+        steps = tuple(a.step_deg for a in spec.axes)
+        dur = spec.sim_duration()
+        self.case_names: tuple[str, ...] = spec.cases
+        self.cases: tuple[NamedScenario, ...] = tuple(
+            tune_step(steps, duration=dur, observer=observer, delay=delay, substeps=substeps)
+            if c == "together"
+            else axis_step(
+                c, steps[AXES.index(c)], duration=dur, observer=observer, delay=delay, substeps=substeps
+            )
+            for c in spec.cases
         )
+        self.measured = np.array([[c in (a, "together") for a in AXES] for c in spec.cases])
+        # Each case's reference vector part (its one setpoint, at t = 0): the error at the step is
+        # q_ref* (x) identity, vector part -q_ref[1:], so the loop's first demand is K[:, :3] @ q_ref[1:].
+        self._ref_vec = np.array([np.asarray(c.scenario.setpoints[-1].q)[1:] for c in self.cases])  # (C, 3)
+        # The run the previews and response() show: the three together when it is a case.
+        self.named = self.cases[-1] if spec.cases[-1] == "together" else self.cases[0]
         self.scenario = self.named.scenario
         self.options = self.named.options
         self.sims = 0
@@ -167,35 +179,55 @@ class Evaluator:
         )
 
     def evaluate(self, K: np.ndarray) -> Evaluation:
-        """Step-response metrics of every gain K (P, 3, 9) on every plant: one `sim.simulate_batch`
-        call over all P x M (candidate, plant) pairs, all three axes from the one run."""
+        """Step-response metrics of every gain K (P, 3, 9) on every plant in every case: per case one
+        `sim.simulate_batch` call over all P x M (candidate, plant) pairs."""
         t0 = time.perf_counter()
         K = np.asarray(K, dtype=float)
-        P, M = K.shape[0], len(self.plants)
+        P, M, C = K.shape[0], len(self.plants), len(self.cases)
         ctrls = [self.controller(k) for k in K for _ in range(M)]
         plants = self.plants * P
-        if P * M <= _SERIAL_MAX:
-            # A parallel launch costs ~1-3 ms here; a few single runs are cheaper one by one.
-            out = np.full((P * M, 3, N_M), np.nan)
-            div = np.zeros(P * M, dtype=bool)
-            for i, (pl, c) in enumerate(zip(plants, ctrls)):
-                r = simulate(pl, c, self.scenario, self.options)
-                out[i] = [[np.nan if v is None else float(v) for v in astuple(a)] for a in r.metrics.axes]
-                div[i] = r.verdict == "diverged"
-        else:
-            res = simulate_batch(plants, ctrls, self.scenario, self.options)
-            out = res.metrics
-            div = np.array([v == "diverged" for v in res.verdict])
-        self.sims += P * M
+        out = np.full((C, P * M, 3, N_M), np.nan)
+        div = np.zeros((C, P * M), dtype=bool)
+        for c, named in enumerate(self.cases):
+            if P * M <= _SERIAL_MAX:
+                # A parallel launch costs ~1-3 ms here; a few single runs are cheaper one by one.
+                for i, (pl, ct) in enumerate(zip(plants, ctrls)):
+                    r = simulate(pl, ct, named.scenario, named.options)
+                    out[c, i] = [
+                        [np.nan if v is None else float(v) for v in astuple(a)] for a in r.metrics.axes
+                    ]
+                    div[c, i] = r.verdict == "diverged"
+            else:
+                res = simulate_batch(plants, ctrls, named.scenario, named.options)
+                out[c] = res.metrics
+                div[c] = [v == "diverged" for v in res.verdict]
+        out[~np.broadcast_to(self.measured[:, None, :], out.shape[:3])] = np.nan
+        self.sims += P * M * C
         return Evaluation(
-            metrics=out.reshape(P, M, 3, N_M),
-            diverged=np.repeat(div.reshape(P, M, 1), 3, axis=2),
+            metrics=np.moveaxis(out.reshape(C, P, M, 3, N_M), 0, 2),
+            diverged=np.moveaxis(div.reshape(C, P, M), 0, 2),
             seconds=time.perf_counter() - t0,
+            measured=self.measured,
+            demand=np.abs(np.einsum("pij,cj->pci", K[:, :, :3], self._ref_vec)),
         )
 
     def describe(self) -> str:
-        """The line naming the scenario of this evaluator's metrics (sim.NamedScenario.describe)."""
-        return self.named.describe(self.design.observer)
+        """The line naming the cases of this evaluator's metrics (sim.NamedScenario.describe)."""
+        obs = self.design.observer
+        alone = [c for c in self.case_names if c != "together"]
+        parts = []
+        if alone:
+            parts.append(f"{', '.join(alone)} each stepped alone ({', '.join(f'{a}-step' for a in alone)})")
+        if "together" in self.case_names:
+            parts.append("the three together (tune-step)")
+        return f"cases: {' and '.join(parts)}; {self.named.describe(obs).split(': ', 1)[1]}"
+
+    def run_cases(self, K: np.ndarray, *, plant: int = 0) -> dict:
+        """Each case flown by its NamedScenario.run (simulate + judge: what the other tools do).
+
+        Returns {case name: sim.Outcome} for the gain K (3, 9) on plant `plant`."""
+        c = self.controller(K)
+        return {name: named.run(self.plants[plant], c) for name, named in zip(self.case_names, self.cases)}
 
     def response(self, K: np.ndarray, axis: int, *, plant: int = 0) -> dict[str, np.ndarray]:
         """One axis' step response as time series (previews): t, angle_deg, ref_deg, u, u_max."""
@@ -211,3 +243,4 @@ class Evaluator:
 
 
 AXIS_NAMES = AXES
+CASE_NAMES = CASES

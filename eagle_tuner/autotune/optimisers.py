@@ -4,6 +4,9 @@
   eqs. of the "purecma" reference) with IPOP restarts (population doubled after stagnation). Each
   generation's lambda points go to f in one batch. Points outside the box are evaluated at their
   projection plus the squared distance to it (a smooth boundary penalty).
+- ``pycma``: the same strategy from pycma (``cma``, N. Hansen's own implementation: active
+  covariance update, bounds by its BoundTransform), with the same IPOP restarts and our seeded
+  generator; one generation per batch.
 - ``nelder-mead``: scipy.optimize.minimize(method="Nelder-Mead") with bounds; one point per call.
 - ``ga``: a real-coded genetic algorithm with the original EAGLE team's settings, population 1024
   and 50 generations, operators as MATLAB's ``ga`` defaults: 5 % elite, crossover fraction 0.8
@@ -30,14 +33,16 @@ from .spec import AutotuneError
 
 __all__ = ["Method", "METHODS", "OptResult", "minimise", "GA_POPULATION", "GA_GENERATIONS"]
 
-Method = Literal["cmaes", "nelder-mead", "ga"]
-METHODS: tuple[str, ...] = ("cmaes", "nelder-mead", "ga")
+Method = Literal["cmaes", "pycma", "nelder-mead", "ga"]
+METHODS: tuple[str, ...] = ("cmaes", "pycma", "nelder-mead", "ga")
 GA_POPULATION = 1024
 GA_GENERATIONS = 50
 #: IPOP stops doubling here so one generation stays short (a stop button answers within ~0.2 s)
 _LAMBDA_CAP = 128
 
-StopReason = Literal["target", "time", "evals", "stopped", "finished"]
+StopReason = Literal["target", "time", "evals", "stopped", "stagnated", "finished"]
+#: Stagnation (see `minimise`): an improvement smaller than this share of the best cost does not count
+STALL_TOL = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,9 +63,12 @@ class _Stop(Exception):
 
 
 class _Driver:
-    def __init__(self, f, *, max_time, max_evals, target, stop, on_iter, min_interval):
+    def __init__(self, f, *, max_time, max_evals, target, stop, on_iter, min_interval, stall_evals=None):
         self.f, self.max_time, self.max_evals, self.target = f, max_time, max_evals, target
         self.stop, self.on_iter, self.min_interval = stop, on_iter, min_interval
+        self.stall_evals = stall_evals
+        self._ref_f = math.inf  # the best cost at the last improvement by more than STALL_TOL
+        self._ref_evals = 0
         self.t0 = time.perf_counter()
         self.evals = 0
         self.calls = 0
@@ -102,6 +110,13 @@ class _Driver:
             self.on_iter(self.calls, self.best_x, self.best_f, self.evals)
         if hit:
             self.reason = "target"
+            raise _Stop
+        if self.best_f < self._ref_f * (1.0 - STALL_TOL) or not math.isfinite(self._ref_f):
+            self._ref_f, self._ref_evals = self.best_f, self.evals
+        elif self.stall_evals is not None and self.evals - self._ref_evals >= max(
+            self.stall_evals, self._ref_evals
+        ):
+            self.reason = "stagnated"
             raise _Stop
         return F
 
@@ -160,6 +175,45 @@ def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
         start = lo + (hi - lo) * rng.random(n)
 
 
+def _cma():
+    """pycma, imported on first use (before the search's clock starts, so the budget is the search's)."""
+    # lazy: `import cma` loads scipy.stats and matplotlib.pyplot, 1.3 s on a quiet host and 4-13 s
+    # at load 15-25 here (measured 2026-12-21 after numpy and scipy.linalg); only this method needs it
+    import cma
+
+    return cma
+
+
+def _pycma(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+    cma = _cma()
+    n = x0.size
+    lam0 = popsize or max(16, 4 + int(3 * math.log(n)))
+    lam = lam0
+    start = x0.copy()
+    while True:
+        es = cma.CMAEvolutionStrategy(
+            start,
+            float(sigma0),
+            {
+                "popsize": lam,
+                "bounds": [lo.tolist(), hi.tolist()],
+                # our generator, so no global numpy seed is set or read (and a seed replays)
+                "randn": lambda *shape: rng.standard_normal(shape),
+                "verbose": -9,
+                "verb_log": 0,
+                "verb_disp": 0,
+                "signals_filename": "",  # no signals file is read from the working directory
+                "tolx": 1e-6,
+            },
+        )
+        while not es.stop():
+            X = np.asarray(es.ask())
+            F = f(X)
+            es.tell(list(X), np.where(np.isfinite(F), F, 1e300).tolist())
+        lam = min(2 * lam, max(lam0, _LAMBDA_CAP))  # IPOP restart from a random point of the box
+        start = lo + (hi - lo) * rng.random(n)
+
+
 def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
     # lazy: scipy.optimize costs ~130 ms on top of eagle_tuner.autotune (python -X importtime,
     # 2026-12-15) and only this non-default method uses it
@@ -210,7 +264,7 @@ def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS
         pop = np.vstack([elite, kids, mutants])
 
 
-_IMPLS = {"cmaes": _cmaes, "nelder-mead": _nelder_mead, "ga": _ga}
+_IMPLS = {"cmaes": _cmaes, "pycma": _pycma, "nelder-mead": _nelder_mead, "ga": _ga}
 
 
 def minimise(
@@ -228,17 +282,23 @@ def minimise(
     stop: threading.Event | None = None,
     on_iter: Callable[[int, np.ndarray, float, int], None] | None = None,
     min_interval: float = 0.1,
+    stall_evals: int | None = None,
 ) -> OptResult:
     """Minimise the batch cost f over the box `bounds` = (lo, hi) from x0 (module doc).
 
     on_iter(iteration, best_x, best_f, evals) is called at most every `min_interval` seconds and
-    when the target is reached; it runs on the caller's thread.
+    when the target is reached; it runs on the caller's thread. stall_evals: stop with reason
+    "stagnated" once the best cost has not improved by more than STALL_TOL (1 %) of itself for
+    max(stall_evals, evaluations before that last improvement) evaluations (so a plateau must
+    last as long as the search that reached it); None never stops for that.
     """
     if method not in _IMPLS:
         raise AutotuneError("method", method, f"one of {METHODS}")
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
     rng = np.random.default_rng(seed)
+    if method == "pycma":
+        _cma()
     drv = _Driver(
         f,
         max_time=max_time,
@@ -247,6 +307,7 @@ def minimise(
         stop=stop,
         on_iter=on_iter,
         min_interval=min_interval,
+        stall_evals=stall_evals,
     )
     try:
         drv(x0[None, :])

@@ -1,9 +1,12 @@
 """What an auto-tune run has to achieve: a step-response specification per axis, and robustness ranges.
 
-The three axes (roll, pitch, yaw) are stepped together from upright, each by its ``step_deg``
-degrees, in the Tune page's scenario `sim.tune_step()` (sim/named.py), and the closed loop (nonlinear
-plant (2.8a), (2.9), (2.6a) under the sampled LQR + observer) must satisfy per axis, with the
-metrics of `sim.metrics` (the one definition; docs/simulator.md):
+Each axis is stepped from upright by its ``step_deg`` degrees in every *case* of the spec
+(``cases``, default all four): "roll", "pitch", "yaw" step that axis alone (`sim.axis_step`, what
+the Vehicle tab's "Step on the vehicle" does), "together" steps the three at once (`sim.tune_step`,
+the Tune page's scenario), all in the vehicle's loop (u_max, then the motors; the observer;
+sim/named.py). The closed loop (nonlinear plant (2.8a), (2.9), (2.6a) under the sampled LQR +
+observer) must satisfy per axis, in every case that steps the axis, with the metrics of
+`sim.metrics` (the one definition; docs/simulator.md):
 
     rise time (10 % -> 90 % of the step)          rise_s          <= rise      [s]
     overshoot  max_t (y - r) / step               overshoot_pct   <= overshoot [%]
@@ -17,6 +20,7 @@ Table 1; `core.params.INERTIA_RANGE_XY`).
 Spec files are TOML::
 
     margin = 0.05            # aim 5 % inside every limit
+    cases = ["roll", "pitch", "yaw", "together"]   # the default: each axis alone and the three together
     [all]                    # defaults for every axis
     rise = 0.25              # s
     overshoot = 5.0          # %
@@ -44,6 +48,7 @@ from ..core.params import INERTIA_RANGE_XY, ParameterError, Parameters
 from ..sim.named import TUNE_DURATION_S
 
 __all__ = [
+    "CASES",
     "AutotuneError",
     "AxisSpec",
     "Spec",
@@ -55,6 +60,8 @@ __all__ = [
 ]
 
 AXES = ("roll", "pitch", "yaw")
+#: The step cases (module doc): each axis alone, then the three together.
+CASES = ("roll", "pitch", "yaw", "together")
 #: Constrained metrics, their units and what they mean (one place for tables and the app).
 METRICS = {
     "rise": ("s", "rise time 10-90 % (sim.metrics rise_s)"),
@@ -126,11 +133,30 @@ class Spec:
     margin: float = 0.05
     #: simulated seconds of the step run; None: see sim_duration
     duration: float | None = None
+    #: the step cases a limit must hold in (module doc), in the order of CASES
+    cases: tuple[str, ...] = CASES
 
     def __post_init__(self) -> None:
         for name in AXES:
             if not isinstance(getattr(self, name), AxisSpec):
                 raise AutotuneError(f"spec.{name}", getattr(self, name), "an AxisSpec")
+        cases = self.cases
+        if (
+            isinstance(cases, str)
+            or not isinstance(cases, (tuple, list))
+            or not cases
+            or any(c not in CASES for c in cases)
+            or len(set(cases)) != len(cases)
+        ):
+            raise AutotuneError("spec.cases", cases, f"a non-empty list of distinct names from {list(CASES)}")
+        object.__setattr__(self, "cases", tuple(c for c in CASES if c in cases))
+        for axis, a in zip(AXES, self.axes):
+            if any(v is not None for v in a.limits().values()) and not self.steps(axis):
+                raise AutotuneError(
+                    "spec.cases",
+                    list(self.cases),
+                    f'a case that steps {axis} ("{axis}" or "together"): {axis} has limits',
+                )
         m = self.margin
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m < 0.5:
             raise AutotuneError("spec.margin", m, "a fraction in [0, 0.5)")
@@ -146,8 +172,12 @@ class Spec:
     def axes(self) -> tuple[AxisSpec, AxisSpec, AxisSpec]:
         return (self.roll, self.pitch, self.yaw)
 
+    def steps(self, axis: str) -> tuple[str, ...]:
+        """The cases that step `axis` (its own and "together", as far as they are in `cases`)."""
+        return tuple(c for c in self.cases if c in (axis, "together"))
+
     def sim_duration(self, axis: int | None = None) -> float:
-        """Simulated seconds of the step run (all axes at once; `axis` is accepted and ignored):
+        """Simulated seconds of every case's run (`axis` is accepted and ignored):
         `duration`, else the Tune scenario's 1.5 s or 1.6 x the largest settling limit if longer -
         long enough to see every response stay in its band. The Tune table's 1.5 s run is then the
         same run or its beginning, so its metrics equal these whenever the settling limits hold
@@ -170,6 +200,7 @@ class Spec:
         return {
             "margin": self.margin,
             "duration": self.duration,
+            "cases": list(self.cases),
             **{
                 name: {k: v for k, v in dataclasses.asdict(a).items() if k != "axis"}
                 for name, a in zip(AXES, self.axes)
@@ -219,7 +250,7 @@ class Robustness:
 
 def spec_from_dict(data: Mapping[str, Any], *, where: str = "") -> tuple[Spec, Robustness | None]:
     """Parse the TOML structure of the module doc; unknown keys are errors (never dropped)."""
-    allowed = {"margin", "duration", "all", "robust", *AXES}
+    allowed = {"margin", "duration", "cases", "all", "robust", *AXES}
     for key in data:
         if key not in allowed:
             raise AutotuneError(f"{where}{key}", data[key], f"one of {sorted(allowed)} (unknown key)")
@@ -240,7 +271,14 @@ def spec_from_dict(data: Mapping[str, Any], *, where: str = "") -> tuple[Spec, R
             raise AutotuneError(where + e.field, e.value, e.expected) from None
     try:
         roll, pitch, yaw = axes  # one per name of AXES, in that order
-        spec = Spec(roll, pitch, yaw, margin=data.get("margin", 0.05), duration=data.get("duration"))
+        spec = Spec(
+            roll,
+            pitch,
+            yaw,
+            margin=data.get("margin", 0.05),
+            duration=data.get("duration"),
+            cases=data.get("cases", CASES),
+        )
     except AutotuneError as e:
         raise AutotuneError(where + e.field, e.value, e.expected) from None
     robust = None

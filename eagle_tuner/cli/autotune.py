@@ -1,7 +1,12 @@
-"""`eagle-tuner autotune`: search the LQR weights of a preset for a step-response specification."""
+"""`eagle-tuner autotune`: search the LQR weights of a preset for a step-response specification.
+
+Every limit must hold in each case (each axis stepped alone, the three together) in the vehicle's
+loop, as `eagle-tuner simulate` and the page fly them; a spec that cannot be met stops when the
+search stagnates and the table ends with why (docs/autotune.md)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 
@@ -9,7 +14,7 @@ from ..core.params import INERTIA_RANGE_XY
 from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
-_METHODS = ("cmaes", "nelder-mead", "ga")
+_METHODS = ("cmaes", "pycma", "nelder-mead", "ga")
 
 
 def register(sub) -> None:
@@ -30,6 +35,14 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--step", default="10", metavar="DEG", help="step size, deg (one value or three; default 10)"
+    )
+    p.add_argument(
+        "--cases",
+        metavar="C,C,...",
+        help=(
+            "the steps every limit must hold in: roll, pitch, yaw (that axis stepped alone) and together "
+            "(the three at once, the Tune page's); default all four"
+        ),
     )
     p.add_argument(
         "--robust",
@@ -106,6 +119,8 @@ def run(args) -> int:
                 for j, name in enumerate(("roll", "pitch", "yaw"))
             )
             spec = Spec(roll, pitch, yaw)
+        if args.cases is not None:
+            spec = dataclasses.replace(spec, cases=tuple(c.strip() for c in args.cases.split(",")))
         if args.robust is not None:
             robust = Robustness(samples=args.robust, **({"ranges": robust.ranges} if robust else {}))
     except AutotuneError as e:

@@ -22,7 +22,18 @@ from typing import Any
 import numpy as np
 import viser.uplot as uplot
 
-from ...autotune import AutotuneError, AutotuneResult, AxisSpec, Evaluator, Robustness, Spec, autotune
+from ...autotune import (
+    METHODS,
+    AutotuneError,
+    AutotuneResult,
+    AxisSpec,
+    Evaluator,
+    Robustness,
+    Spec,
+    autotune,
+)
+from ...autotune.search import DEFAULT_METHOD
+from ...autotune.spec import METRICS
 from ...core.params import INERTIA_RANGE_XY
 from .._job import BackgroundJob
 from .context import PanelContext
@@ -46,7 +57,10 @@ class AutotunePanel:
         self.result: AutotuneResult | None = None
         self.error: str | None = None
         with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
-            gui.add_markdown("Limits for 10 deg steps, worst case over the plants when robust.")
+            gui.add_markdown(
+                "Limits for 10 deg steps, each axis alone and the three together in the vehicle's loop "
+                "(u_max, then the motors), worst case over the plants when robust."
+            )
             self.rise_rp = gui.add_number("rise roll/pitch (s)", 0.2, min=0.01, max=10.0, step=0.01)
             self.rise_y = gui.add_number("rise yaw (s)", 0.5, min=0.01, max=10.0, step=0.01)
             self.settle_rp = gui.add_number("settling roll/pitch (s)", 0.4, min=0.01, max=20.0, step=0.01)
@@ -58,7 +72,10 @@ class AutotunePanel:
                 "robust (Ixx, Iyy {:g}-{:g} kg m^2)".format(*INERTIA_RANGE_XY), False
             )
             self.samples = gui.add_number("robust plants", 8, min=2, max=64, step=1)
-            self.method = gui.add_dropdown("optimiser", ("cmaes", "nelder-mead", "ga"), initial_value="cmaes")
+            # Not "pycma": importing it loads scipy.stats and matplotlib (1.3-5 s), on the search
+            # thread but under the import lock and the GIL, so every tab of the page would wait.
+            methods = tuple(m for m in METHODS if m != "pycma")
+            self.method = gui.add_dropdown("optimiser", methods, initial_value=DEFAULT_METHOD)
             self.max_time = gui.add_number("time budget (s)", 10.0, min=0.5, max=300.0, step=0.5)
             self.start_button = gui.add_button("Start auto-tune")
             self.stop_button = gui.add_button("Stop", disabled=True, color="red")
@@ -229,21 +246,32 @@ def _series():
 def _markdown(r) -> str:
     lines = (
         [
-            f"**Scenario** {r.scenario}. The Tune table flies these steps for 1.5 s with the vehicle's limits: "
-            "the same numbers whenever every limit here is met.",
+            f"**Scenario** {r.scenario}. The Tune table flies the three together for 1.5 s with the vehicle's "
+            "limits, the Vehicle tab's step one axis alone: the same numbers whenever every limit here is met.",
             "",
         ]
         if r.scenario
         else []
     )
-    lines += ["| axis | metric | value | limit | ratio | |", "|---|---|---|---|---|---|"]
+    lines += [
+        "| axis | metric | worst | alone | together | limit | ratio | |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for row in r.rows():
         mark = ("ok" if row["ok"] else "**violated**") + (", binds" if row["binding"] else "")
+        cases = r.per_case(("roll", "pitch", "yaw").index(row["axis"]), list(METRICS).index(row["metric"]))
+        alone = next((f"{v:.3g}" for c, v in cases.items() if c != "together"), "-")
+        both = f"{cases['together']:.3g}" if "together" in cases else "-"
         lines.append(
-            f"| {row['axis']} | {row['metric']} | {row['value']:.3g} {row['unit']} | {row['limit']:.3g} | "
-            f"{row['ratio']:.2f} | {mark} |"
+            f"| {row['axis']} | {row['metric']} | {row['value']:.3g} {row['unit']} | {alone} | {both} | "
+            f"{row['limit']:.3g} | {row['ratio']:.2f} | {mark} |"
         )
     lines.append("")
+    for case, kind, detail in r.verdicts:
+        if kind != "fine":
+            lines += [f"⚠️ nonlinear verdict of {case}: **{kind}** - {detail}", ""]
+    for d in r.diagnosis:
+        lines += [f"**Why not met:** {d}", ""]
     lines.append(
         "Q = diag("
         + ", ".join(f"{v:.4g}" for v in r.weights.Q)
