@@ -97,3 +97,18 @@ def test_a_headless_browser_click_starts_it_and_sees_progress(
     finally:
         for p in built:
             p.close()
+
+
+def test_a_spec_the_vehicle_cannot_meet_says_why_on_the_panel(server, panel_context):
+    panel = AutotunePanel(panel_context(server, TuningSession(presets.load("eagle-2018"))))
+    assert "pycma" not in panel.method.options  # its import would hold every tab for seconds
+    panel.rise_y.value = 0.12  # yaw cannot rise that fast at its u_max (0.143 s at full input)
+    panel.max_time.value = 120.0
+    assert panel.start()
+    assert panel.wait(150.0)
+    r = panel.result
+    assert r is not None and not r.met and r.reason == "stagnated"
+    assert "(stagnated)" in panel.status.content and "NOT met" in panel.status.content
+    table = panel.table.content
+    assert "| alone | together |" in table and "**Why not met:** yaw rise" in table
+    assert "yaw rise needs more u_max" in table
