@@ -188,6 +188,9 @@ def _check_step(page, tab, name: str) -> None:
     # Both tables have a rise time, and the model (the same airframe) predicts the vehicle closely.
     assert r.measured.rise_s is not None and r.predicted.rise_s is not None
     assert abs(r.measured.rise_s - r.predicted.rise_s) < 0.5 * r.predicted.rise_s, (r.measured, r.predicted)
+    # The prediction flies the vehicle's loop (the set's u_max, then the motors): a 10 deg step asks
+    # more than u_max of eagle-2018, and both peaks are the clamp (the model once predicted 0.374).
+    assert abs(r.predicted.peak_u - r.measured.peak_u) < 0.01, (r.measured, r.predicted)
     assert 8.0 < float(np.max(r.measured_deg) - r.measured_deg[0]) < 13.0
     state = wait_for(
         lambda: (st := uplot_state(page, _uuid(s.chart))) is not None and st["n"] > 100 and st, 10.0
@@ -200,6 +203,7 @@ def _check_step(page, tab, name: str) -> None:
     row = table.locator("tr").filter(has_text="rise_s").first
     row.wait_for(timeout=10_000)
     assert row.locator("td").nth(1).inner_text().strip() == rise, row.inner_text()
+    table.locator("tr").filter(has_text="peak_u (fraction of full throttle)").first.wait_for(timeout=10_000)
 
 
 def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):

@@ -267,6 +267,8 @@ def test_cli_bad_arguments_exit_2_with_one_line(tmp_path):
         ["--rise", "-1"],
         ["--rise", "0.2", "--group", "g"],
         ["--rise", "0.2", "--save", "../x"],
+        ["--rise", "0.2", "--cases", "roll,sideways"],
+        ["--rise", "0.2", "--cases", "roll"],  # pitch and yaw have limits but no case steps them
     ):
         p = _cli(*args, env_root=tmp_path)
         assert p.returncode == 2, (args, p.stderr)
