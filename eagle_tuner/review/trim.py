@@ -34,7 +34,7 @@ import numpy as np
 from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX, Parameters
 from ..fit.numeric import t_ppf
-from ..sim import Scenario, SimOptions
+from ..sim import SimOptions, replay
 from ..sim.runner import prepare, run_prepared
 from .flight import FlightLog
 from .whatif import AXES, tracking_error_deg
@@ -271,7 +271,8 @@ def closed_loop_gain(params: Parameters, design, options: SimOptions | None = No
     design : Design or Controller
         The gains flown.
     options : SimOptions, optional
-        The what-if's options (noise is switched off here).
+        The what-if's options (default: the named scenario sim.replay's, as review.whatif; noise is
+        switched off here).
 
     Returns
     -------
@@ -279,9 +280,11 @@ def closed_loop_gain(params: Parameters, design, options: SimOptions | None = No
         Column k: the error of a unit torque about body axis k, from the second half of 4 s of
         hover with 0.01 N m (the loop stays linear).
     """
-    opts = dataclasses.replace(options or SimOptions(), noise=False, process_noise=False)
+    # the what-if's own loop (sim.replay: the vehicle's limits and observer) unless told otherwise
+    named = replay(4.0)
+    opts = dataclasses.replace(options or named.options, noise=False, process_noise=False)
     G = np.zeros((3, 3))
-    pr = prepare(params, design, Scenario(duration=4.0, name="closed-loop gain"), opts)
+    pr = prepare(params, design, named.scenario, opts)
     for k in range(3):
         tq = np.zeros(3)
         tq[k] = _TEST_TORQUE
