@@ -57,12 +57,12 @@ class BackgroundJob:
         except Exception as e:  # noqa: BLE001 - told to the page, never a silent dead thread
             _log.warning("%s: the job failed: %s: %s", self._name, type(e).__name__, str(e)[:200])
             _log.debug("%s: the job's traceback", self._name, exc_info=True)
+            self.failures += 1  # counted before the page is told: whoever sees the message sees the count
             if self._on_error is not None:
                 try:
                     self._on_error(e)
                 except Exception as e2:  # noqa: BLE001 - a closed tab cannot be told
                     _log.warning("%s: could not show the failure: %s: %s", self._name, type(e2).__name__, e2)
-            self.failures += 1
 
     def wait(self, timeout: float | None = None) -> bool:
         """Join the job (tests, shutdown); True when none is running."""
