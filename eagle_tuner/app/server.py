@@ -69,8 +69,6 @@ class Shared:
         self.options = options
         self.store = PresetStore(options.presets_root) if options.presets_root else PresetStore()
         self.tabs: dict[int, Any] = {}  #: client id -> Tab
-        #: clients whose disconnect ran before their tab was registered: the tab is closed at once
-        self.gone: set[int] = set()
         self.tabs_lock = threading.Lock()
         self.ready = threading.Event()
         self.warm_error: str | None = None
@@ -191,6 +189,51 @@ def _upload_refused(shared: Shared, client_id: int, name: str, size: int) -> Non
     ).start()
 
 
+def _connected(shared: Shared, client_id: int) -> bool:
+    """Whether viser still counts the client as connected (False once it has begun its disconnect)."""
+    return client_id in shared.server.get_clients()
+
+
+def _open_tab(shared: Shared, client) -> None:
+    """viser's connect callback: build the client's tab and register it while the client is connected.
+
+    viser 1.1.1 registers a client at its first camera message, then submits this callback to its
+    thread pool; on close it removes the client from `get_clients()` and only then submits
+    `_close_tab`, and only for a client it had registered. The two run on different pool threads
+    in either order, and `_close_tab` may run while the tab is built (0.2 s, seconds under load).
+    So the tab is registered under `tabs_lock` only if viser still lists the client then: listed,
+    its `_close_tab` has yet to take the lock and will close the tab; not listed, this closes it.
+    Nothing is remembered about a client without a tab, so no order leaves anything behind.
+    """
+    cid = client.client_id
+    if shared.stopping.is_set() or not _connected(shared, cid):
+        return  # closed (or the app stopped) before its tab was started: no tab to build
+    try:
+        tab = Tab(client, shared, shared.preset)
+    except Exception as e:  # never let one tab's failure take the server down
+        client.add_notification("This tab could not be built", f"{type(e).__name__}: {e}", color="red")
+        raise
+    with shared.tabs_lock:
+        # `stop()` sets `stopping` before it takes this lock to close the registered tabs.
+        keep = not shared.stopping.is_set() and _connected(shared, cid)
+        if keep:
+            shared.tabs[cid] = tab
+    if not keep:  # its socket closed while the tab was built: nobody else would close it
+        tab.close()
+        return
+    if shared.ready.is_set():
+        tab.on_ready()
+
+
+def _close_tab(shared: Shared, client) -> None:
+    """viser's disconnect callback: close the client's tab if it was registered (else `_open_tab`
+    will see the client gone and close or skip it itself)."""
+    with shared.tabs_lock:
+        tab = shared.tabs.pop(client.client_id, None)
+    if tab is not None:
+        tab.close()
+
+
 def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandle:
     """Serve the page; ValueError for bad access/TLS options, OSError if the port is taken."""
     # A tab's render loop or details timer may send once more while its browser closes; viser then
@@ -217,41 +260,9 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     shared = Shared(server, preset, options)
     drafts.store_for(shared)  # read the drafts file now (a tab left open reconnects to its draft)
 
-    @server.on_client_connect
-    def _(client) -> None:
-        cid = client.client_id
-        with shared.tabs_lock:
-            if cid in shared.gone:  # closed before its tab was even started
-                shared.gone.discard(cid)
-                return
-        try:
-            tab = Tab(client, shared, shared.preset)
-        except Exception as e:  # never let one tab's failure take the server down
-            with shared.tabs_lock:
-                shared.gone.discard(cid)
-            client.add_notification("This tab could not be built", f"{type(e).__name__}: {e}", color="red")
-            raise
-        with shared.tabs_lock:
-            # The disconnect may have run while the tab was built (a socket closed within ~0.2 s):
-            # then nobody would ever close this tab, its live simulation would run on (issue 11 item 5).
-            orphan = cid in shared.gone
-            shared.gone.discard(cid)
-            if not orphan:
-                shared.tabs[cid] = tab
-        if orphan:
-            tab.close()
-            return
-        if shared.ready.is_set():
-            tab.on_ready()
-
-    @server.on_client_disconnect
-    def _(client) -> None:
-        with shared.tabs_lock:
-            tab = shared.tabs.pop(client.client_id, None)
-            if tab is None:
-                shared.gone.add(client.client_id)
-        if tab is not None:
-            tab.close()
+    # Module-level functions looked up at each call (tests drive them in the orders viser allows).
+    server.on_client_connect(lambda client: _open_tab(shared, client))
+    server.on_client_disconnect(lambda client: _close_tab(shared, client))
 
     warm = threading.Thread(target=_warm_up, args=(shared,), name="eagle-warmup", daemon=True)
     warm.start()
