@@ -85,6 +85,23 @@ def wait_for(predicate, timeout_s: float = 10.0, interval: float = 0.05):
         time.sleep(interval)
 
 
+#: A FixedRateClock's default max_lag (sim/clock.py): the most a late loop catches up back to back.
+MAX_LAG_S = 0.25  # not imported: this module stays free of the app's imports
+
+
+def assert_paced(steps, fs: float, *, seconds: float = 1.0, timeout: float = 30.0) -> None:
+    """A loop paced by its clock at `fs`: it advances (`seconds` of samples arrive within
+    `timeout`, however slow the machine) and never runs ahead of its deadlines (sample k waits for
+    t0 + k/fs, so no interval holds more than its own samples plus a catch-up of at most
+    MAX_LAG_S). Neither bound depends on how loaded the machine is."""
+    n0, t0 = steps(), time.monotonic()
+    wait_for(lambda: steps() >= n0 + seconds * fs, timeout)
+    n, elapsed = steps() - n0, time.monotonic() - t0
+    assert n <= (elapsed + MAX_LAG_S) * fs + 2, (
+        f"{n} samples in {elapsed:.2f} s at {fs} Hz: ahead of its clock"
+    )
+
+
 class ViserSocket:
     """A headless "browser": viser's websocket protocol driven from Python (field notes).
 
@@ -216,3 +233,87 @@ def handle_id(handle) -> str:
     from eagle_tuner.app._viser_private import element_id
 
     return element_id(handle)
+
+
+class CallbackWatch:
+    """How many callbacks viser has queued on its thread pool and not finished, so a test can wait
+    for "every callback of what was sent has run" instead of sleeping a guess.
+
+    viser 1.1.1 runs sync callbacks (GUI updates, connect/disconnect) on one ThreadPoolExecutor,
+    its private `_thread_executor` (tests only: the app's own viser internals are fenced in
+    app/_viser_private.py); this wraps its `submit`. Callbacks queued before the watch was made are
+    not counted: make it before sending. A message's handler queues its callbacks on viser's event
+    loop in arrival order, so once the server has handled the last message sent (a value it set,
+    `page_barrier`), `drain()` returns after every callback of every earlier message, too.
+    """
+
+    def __init__(self, server):
+        import threading
+
+        pool = server._thread_executor
+        self._idle = threading.Condition()
+        self._pending = 0
+        self.submitted = 0  #: callbacks counted so far (a test can check the watch saw its burst)
+        submit = pool.submit
+
+        def counted(fn, /, *args, **kwargs):
+            with self._idle:
+                self._pending += 1
+                self.submitted += 1
+            try:
+                future = submit(fn, *args, **kwargs)
+            except BaseException:
+                self._done(None)
+                raise
+            future.add_done_callback(self._done)
+            return future
+
+        pool.submit = counted
+        self._undo = lambda: setattr(pool, "submit", submit) if pool.submit is counted else None
+
+    def _done(self, _future) -> None:
+        with self._idle:
+            self._pending -= 1
+            self._idle.notify_all()
+
+    def drain(self, timeout_s: float = 10.0) -> None:
+        """Return once no counted callback is queued or running; TimeoutError after `timeout_s`."""
+        with self._idle:
+            if not self._idle.wait_for(lambda: self._pending == 0, timeout_s):
+                raise TimeoutError(f"{self._pending} viser callback(s) still pending after {timeout_s} s")
+
+    def close(self) -> None:
+        self._undo()
+
+
+_probes = iter(range(10**6))
+
+
+def page_barrier(page, client, timeout_s: float = 10.0) -> None:
+    """Return once the server has handled every message `page` sent before this call.
+
+    The page sends a camera message carrying a marker (its image height) through viser's own socket
+    (`window.__viserMutable.sendMessage`, viser's hook for its browser tests); viser handles one
+    client's messages in order, so when the server's camera state shows the marker, every earlier
+    message was handled (their callbacks queued: `CallbackWatch.drain` waits for those). The other
+    camera fields are sent as the server has them; the page's next camera move overwrites the marker.
+    """
+    marker = 100_000 + next(_probes)
+    cam = client.camera
+    page.evaluate(
+        """(m) => window.__viserMutable.sendMessage({type: "ViewerCameraMessage", wxyz: m.wxyz,
+            position: m.position, fov: m.fov, near: m.near, far: m.far, image_height: m.marker,
+            image_width: m.width, look_at: m.look_at, up_direction: m.up})""",
+        {
+            "wxyz": [float(x) for x in cam.wxyz],
+            "position": [float(x) for x in cam.position],
+            "fov": float(cam.fov),
+            "near": float(cam.near),
+            "far": float(cam.far),
+            "marker": marker,
+            "width": int(cam.image_width),
+            "look_at": [float(x) for x in cam.look_at],
+            "up": [float(x) for x in cam.up_direction],
+        },
+    )
+    wait_for(lambda: client.camera.image_height == marker, timeout_s)

@@ -34,6 +34,7 @@ __all__ = [
     "spawn_cli",
     "raw_session",
     "REPO",
+    "wait_subscribed",
 ]
 
 
@@ -321,3 +322,19 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["fleet"]:
         sys.exit(_fleet(sys.argv[2:]))
     sys.exit(f"usage: {sys.argv[0]} fleet --connect EP --names a,b --duration S")
+
+
+def wait_subscribed(session, key: str, timeout: float = 10.0) -> bool:
+    """Whether `session` learns within `timeout` of a subscriber matching `key`; from then on its
+    puts on `key` reach it (a put before that can be lost: field notes). Zenoh's matching status of
+    a publisher declared for the question, instead of a sleep."""
+    pub = session.declare_publisher(key)
+    try:
+        end = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.005)
+        return True
+    finally:
+        pub.undeclare()

@@ -4,6 +4,7 @@ import dataclasses
 import time
 
 import pytest
+from browser_helpers import assert_paced
 
 from eagle_tuner import sim
 from eagle_tuner.app.live import LiveSim
@@ -34,9 +35,8 @@ def test_the_live_loop_is_the_shared_clock_and_follows_a_new_rate():
         slow = design(p.params, dataclasses.replace(p.control, fs=100.0), p.observer)
         live.set_design(slow)
         _wait(lambda: live.clock.period == pytest.approx(0.01) and live.clock.samples > 5)
-        t0, n0 = time.monotonic(), live.clock.samples
-        time.sleep(0.5)
-        rate = (live.clock.samples - n0) / (time.monotonic() - t0)
-        assert rate == pytest.approx(100.0, rel=0.4)  # real time at 100 Hz, loosely (shared machine)
+        # Real time at 100 Hz: half a second of samples arrives, and never ahead of the new clock
+        # (bounds a loaded machine cannot break, where a rate measured over 0.5 s could).
+        assert_paced(lambda: live.clock.samples, 100.0, seconds=0.5)
     finally:
         live.stop()

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-import time
 import urllib.request
 
 import numpy as np
 import pytest
-from browser_helpers import ViserSocket, handle_id, wait_for
+from browser_helpers import CallbackWatch, ViserSocket, assert_paced, handle_id, wait_for
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -40,6 +39,29 @@ def sock(app):
         yield s
     finally:
         s.close()
+
+
+@pytest.fixture
+def callbacks(app):
+    """Counts the callbacks viser has yet to run (browser_helpers.CallbackWatch): made before a
+    burst is sent, `callbacks.drain()` returns once every callback of the burst has run."""
+    watch = CallbackWatch(app.server)
+    try:
+        yield watch
+    finally:
+        watch.close()
+
+
+def _socket_barrier(sock, client, timeout: float = 10.0) -> None:
+    """Return once `sock` has received everything the server queued for `client` before this call:
+    a hidden markdown queued after it arrives after it (one client's messages go out in order)."""
+    probe = client.gui.add_markdown("", visible=False)
+    try:
+        wait_for(
+            lambda: any(m.get("uuid") == _uuid(probe) for m in sock.of_type("GuiMarkdownMessage")), timeout
+        )
+    finally:
+        probe.remove()
 
 
 def _uuid(handle) -> str:
@@ -77,7 +99,7 @@ def test_a_weight_update_from_the_socket_redesigns_and_reaches_the_client(app, s
     wait_for(lambda: any(u.get("value") == pytest.approx(3.0) for u in sock.updates_of(_uuid(twin))), 10.0)
 
 
-def test_a_fast_burst_on_one_slider_ends_on_its_last_value(app, sock):
+def test_a_fast_burst_on_one_slider_ends_on_its_last_value(app, sock, callbacks):
     """viser runs a client's callbacks on a pool in any order; the session must still end where the
     user left the control (the tab reads the handle's value under its lock)."""
     tab = sock.tab
@@ -87,12 +109,13 @@ def test_a_fast_burst_on_one_slider_ends_on_its_last_value(app, sock):
         sock.set_value(slider, v)
     want = 10 ** values[-1]
     wait_for(lambda: tab.session.values()["control.Q[5]"] == pytest.approx(want), 10.0)
-    time.sleep(0.3)  # any straggling callback has run by now
+    callbacks.drain()  # every callback of the burst has run, the stragglers too
+    assert callbacks.submitted >= len(values)
     assert tab.session.values()["control.Q[5]"] == pytest.approx(want)
     np.testing.assert_array_equal(tab.session.design.K, tab.session.snapshot()[0].design().K)
 
 
-def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
+def test_details_follow_the_newest_edit_only(app, sock, monkeypatch, callbacks):
     """K goes out at once; the metrics and the pole chart once a burst pauses, for its last design."""
     from eagle_tuner.app import render
     from eagle_tuner.app import tab as tab_module
@@ -101,7 +124,12 @@ def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
     monkeypatch.setattr(tab_module, "DETAILS_DELAY_S", 2.0)
     tab = sock.tab
     slider = _uuid(tab.tuning.handles["control.R[2]"])
-    time.sleep(0.2)
+    # The new tab's own renders (its build, and warm-up's, which starts the live simulation) and
+    # their details (timers of the old 60 ms) are on the socket before counting.
+    assert app.wait_ready(60.0) and app.shared.warm_error is None, app.shared.warm_error
+    wait_for(lambda: tab.live is not None, 20.0)
+    wait_for(lambda: tab._details_timer is not None and not tab._details_timer.is_alive(), 10.0)
+    _socket_barrier(sock, tab.client)
     gains0, poles0 = len(_contents(sock, tab.tuning.gains)), len(_contents(sock, tab.tuning.poles))
     values = [0.1 + 0.02 * i for i in range(12)]
     for v in values:  # back to back
@@ -113,7 +141,11 @@ def test_details_follow_the_newest_edit_only(app, sock, monkeypatch):
     assert len(_contents(sock, tab.tuning.poles)) == poles0  # K is on the page before any detail
     final_svg = render.poles_svg(final.poles, final.observer_poles)
     wait_for(lambda: any(final_svg in c for c in _contents(sock, tab.tuning.poles)), 10.0)
-    time.sleep(0.3)
+    # Every edit of the burst applied (each cancelled the details timer before it), the last
+    # timer done, and all the tab queued meanwhile received: no later details can come.
+    callbacks.drain()
+    wait_for(lambda: not tab._details_timer.is_alive(), 10.0)
+    _socket_barrier(sock, tab.client)
     poles = _contents(sock, tab.tuning.poles)[poles0:]
     assert poles == [poles[-1]] and final_svg in poles[-1]  # the details once, for the last design
 
@@ -170,13 +202,10 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
         return math.degrees(quat.to_rpy(tab.live.latest.q)[0])
 
     wait_for(lambda: abs(roll() - 10.0) < 2.0, 10.0)
-    # Paced by the clock at 238 Hz: neither free-running nor stalled. Loose, over 1.5 s, because
-    # a busy machine makes a live loop drop late samples (the 0.5 s, > 150 Hz check failed once
-    # with other test runs beside it).
-    n0, t0 = tab.live.steps, time.perf_counter()
-    time.sleep(1.5)
-    rate = (tab.live.steps - n0) / (time.perf_counter() - t0)
-    assert 80 < rate < 330, rate
+    # Paced by the clock at 238 Hz: neither free-running nor stalled (bounds a busy machine cannot
+    # break: a rate measured over a window once failed with other test runs beside it).
+    assert tab.live.clock.period == pytest.approx(1 / 238.0)
+    assert_paced(lambda: tab.live.steps, 238.0)
     # Kick: the live vehicle is knocked off the reference and comes back.
     sock.set_value(_uuid(fly.actions), "Kick")
     wait_for(lambda: abs(roll() - 10.0) > 3.0, 5.0, interval=0.005)
@@ -186,7 +215,7 @@ def test_the_live_simulation_follows_the_reference_slider(app, sock):
     assert frames and np.linalg.norm(frames[-1]["wxyz"]) == pytest.approx(1.0, abs=1e-6)
 
 
-def test_a_fast_burst_on_the_reference_slider_ends_on_its_last_value(app, sock):
+def test_a_fast_burst_on_the_reference_slider_ends_on_its_last_value(app, sock, callbacks):
     from eagle_tuner.core import quaternion as quat
 
     tab = sock.tab
@@ -197,7 +226,8 @@ def test_a_fast_burst_on_the_reference_slider_ends_on_its_last_value(app, sock):
         sock.set_value(_uuid(fly.sliders[0]), v)
     want = quat.from_rpy(math.radians(values[-1]), 0.0, 0.0)
     wait_for(lambda: np.allclose(fly.q_ref, want), 10.0)
-    time.sleep(0.3)  # any straggling callback has run by now
+    callbacks.drain()  # every callback of the burst has run, the stragglers too
+    assert callbacks.submitted >= len(values)
     np.testing.assert_allclose(fly.q_ref, want)
     np.testing.assert_allclose(fly.scene.ghost.wxyz, want, atol=1e-12)  # the ghost shows it too
     sock.set_value(_uuid(fly.sliders[0]), 0.0)
@@ -313,7 +343,9 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         # Record about half a second of telemetry and download it as MCAP.
         _click(sock, panel.record, "Start")
         wait_for(lambda: panel.recording(), 10.0)
-        time.sleep(0.6)
+        # about half a second of it (telemetry at 238 Hz): counted, not slept, so a slow machine
+        # still records that much
+        wait_for(lambda: panel._recording is not None and panel._recording.recorder.messages >= 120, 20.0)
         _click(sock, panel.record, "Stop + download")
         start = wait_for(lambda: next(iter(sock.of_type("FileTransferStartDownload")), None), 10.0)
         assert start["filename"].startswith("eagle-sim-1-") and start["filename"].endswith(".mcap")
