@@ -185,6 +185,17 @@ class ViserSocket:
     def updates_of(self, uuid: str) -> list[dict]:
         return [m["updates"] for m in self.of_type("GuiUpdateMessage") if m.get("uuid") == uuid]
 
+    def barrier(self, client, timeout: float = 10.0) -> None:
+        """Return once this socket has received everything the server queued for `client` (this
+        socket's tab) before the call: a hidden markdown queued after it arrives after it (one
+        client's messages go out in order); TimeoutError if the server dropped the connection."""
+        probe = client.gui.add_markdown("", visible=False)
+        try:
+            uuid = handle_id(probe)
+            wait_for(lambda: any(m.get("uuid") == uuid for m in self.of_type("GuiMarkdownMessage")), timeout)
+        finally:
+            probe.remove()
+
     def close(self) -> None:
         self._closed = True
         try:

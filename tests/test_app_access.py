@@ -11,7 +11,6 @@ from __future__ import annotations
 import http.client
 import ssl
 import subprocess
-import time
 import urllib.error
 import urllib.request
 
@@ -64,7 +63,8 @@ def _tabs_after(app, sock_factory) -> int:
     try:
         s = sock_factory()
     except InvalidStatus:
-        time.sleep(0.5)
+        # Refused at the HTTP handshake: no websocket, so viser never sees a client to connect and
+        # no tab can come later (nothing to wait for).
         return len(app.shared.tabs) - before
     try:
         wait_for(lambda: len(app.shared.tabs) > before, 10.0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import time
 
 import pytest
 from browser_helpers import chromium_context, handle_id, have_chromium, open_app, wait_for
@@ -26,10 +25,24 @@ _STATE = """() => { const c = window.__eagleFrameCap; const d = window.__viserTe
                  renders: window.__viserTestpoints ? window.__viserTestpoints.rendererInfo.render.frame : -1}; }"""
 
 
+# Renders over a window timed on the page's own clock: a late timer or a slow round trip to the
+# test lengthens the window it measures, never counts frames outside it.
+_WINDOW = """(ms) => new Promise((done) => { const r = () => window.__viserTestpoints.rendererInfo.render.frame;
+    const r0 = r(), t0 = performance.now();
+    setTimeout(() => done([r() - r0, (performance.now() - t0) / 1000]), ms); })"""
+
+
 def _renders_per_s(page, seconds: float = 3.0) -> float:
-    r0, t0 = page.evaluate(_STATE)["renders"], time.perf_counter()
-    time.sleep(seconds)
-    return (page.evaluate(_STATE)["renders"] - r0) / (time.perf_counter() - t0)
+    """The most frames a second the page rendered over `seconds` (for a cap's upper bound)."""
+    n, elapsed = page.evaluate(_WINDOW, seconds * 1000)
+    return n / elapsed
+
+
+def _animates(page, frames: int = 3, timeout: float = 20.0) -> None:
+    """The 3D view renders `frames` more frames within `timeout` (a frozen one renders none):
+    however slowly a loaded machine renders, which a rate threshold would not survive."""
+    r0 = page.evaluate(_STATE)["renders"]
+    wait_for(lambda: page.evaluate(_STATE)["renders"] >= r0 + frames, timeout)
 
 
 def _choose(page, label: str, option: str) -> None:
@@ -61,13 +74,14 @@ def test_auto_caps_a_software_renderer_and_the_user_can_change_it():
         st = page.evaluate(_STATE)
         assert st["dpr"] is None and st["viserDpr"] is None  # an explicit cap leaves the resolution alone
         wait_for(lambda: next(iter(app.shared.each_tab())).live is not None, 30.0)
-        rate = _renders_per_s(page)  # the scene moves at 30 Hz meanwhile (the live simulation)
-        assert 1.0 <= rate <= 15.0 * 1.1 + 0.5, rate  # spaced at least 1/15 s apart, and still animating
+        _animates(page)  # still animating: the scene moves at 30 Hz meanwhile (the live simulation)
+        rate = _renders_per_s(page)
+        assert rate <= 15.0 * 1.1 + 0.5, rate  # spaced at least 1/15 s apart
 
         _choose(page, "3D frame cap (fps)", "off")
         wait_for(lambda: page.evaluate(_STATE)["fps"] == 0, 10.0)
         assert page.evaluate(_STATE)["mode"] == "off"
-        assert _renders_per_s(page, 2.0) >= 1.0
+        _animates(page)
         page.close()
 
 
@@ -155,7 +169,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         for n, log_q in enumerate((2.3, 2.6)):
             text = f"{10**log_q:g}"
             k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', text).design.K[0, 0]:.4g}"
-            wait_for(lambda: _renders_per_s(page, 0.5) > 2.0, 20.0)  # the scene is animating again
+            _animates(page)  # the scene is animating again
             held0 = page.evaluate("() => window.__eagleFrameCap.held")
             page.evaluate(_WATCH, k_text)
             page.evaluate(
@@ -174,7 +188,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
             # and the hold ends once the answer is painted (a browser frame later), not by the wait
             wait_for(lambda: not page.evaluate("() => window.__eagleFrameCap.holding()"), 5.0, interval=0.01)
         # Frames go on after the answer (the scene resumes after tab.SCENE_HOLD_S).
-        assert wait_for(lambda: _renders_per_s(page, 1.0) > 5.0, 20.0)
+        _animates(page, frames=6)
 
         # An edit the server does not answer with a design (the roll reference moves the ghost) holds nothing.
         page.get_by_role("tab", name="Fly").click()
@@ -196,11 +210,19 @@ def test_a_hold_without_an_answer_ends_after_the_wait():
         page.evaluate("""() => { const c = window.__eagleFrameCap; c.answerWaitMs = 1500;
             const el = document.createElement('input'); el.id = 'eagle-test-unanswered'; document.body.appendChild(el);
             c.answerInputs(['eagle-test-unanswered']); }""")
-        held_since = page.evaluate("""() => { document.getElementById('eagle-test-unanswered').dispatchEvent(new Event('input', {bubbles: true}));
+        held_since = page.evaluate("""() => { window.__heldFrom = performance.now();
+            document.getElementById('eagle-test-unanswered').dispatchEvent(new Event('input', {bubbles: true}));
             return [window.__eagleFrameCap.holding(), window.__eagleFrameCap.held]; }""")
-        t0 = time.perf_counter()
         assert held_since[0] is True
-        wait_for(lambda: not page.evaluate("() => window.__eagleFrameCap.holding()"), 10.0, interval=0.02)
-        assert time.perf_counter() - t0 >= 0.5  # held for the wait, not dropped at once
+        # How long the hold lasted, on the page's clock from just before the input: a slow round
+        # trip to the test can only make it look longer, never shorter.
+        held_ms = wait_for(
+            lambda: page.evaluate(
+                "() => !window.__eagleFrameCap.holding() && Math.max(performance.now() - window.__heldFrom, 1e-3)"
+            ),
+            10.0,
+            interval=0.02,
+        )
+        assert held_ms >= 500.0, held_ms  # held for the wait, not dropped at once
         assert page.evaluate("() => window.__eagleFrameCap.held") > held_since[1]  # the scene's frames waited
-        assert _renders_per_s(page, 1.0) > 2.0  # and the 3D view animates again
+        _animates(page)  # and the 3D view animates again

@@ -8,7 +8,7 @@ import time
 
 import pytest
 from browser_helpers import ViserSocket, wait_for
-from link_helpers import fake_telemetry, free_loopback_endpoint, vehicle_node
+from link_helpers import fake_telemetry, free_loopback_endpoint, vehicle_node, wait_subscribed
 
 from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
@@ -41,13 +41,14 @@ def test_the_vehicle_tab_counts_spoofed_telemetry_and_shows_the_real_state(tmp_p
                     panel = tab.panels["Vehicle"]
                     wait_for(lambda: panel.vehicle() == "spf-1", 20.0)
                     wait_for(lambda: "online" in panel.status.content, 10.0)
-                    time.sleep(0.5)  # the spoofer learns of the app's subscription
+                    # the spoofer learns of the app's subscription (a put before that is lost)
+                    assert wait_subscribed(spoofer, "eagle/spf-1/telemetry", 10.0)
                     for i in range(472):  # one second at 472 Hz, status ARMED
                         spoofer.put(
                             "eagle/spf-1/telemetry",
                             fake_telemetry("spf-1", "spoofed", seq=10**6 + i),
                         )
-                        time.sleep(1 / 472)
+                        time.sleep(1 / 472)  # the flood's pace, not a synchronisation
                     wait_for(lambda: "spoofed message(s) dropped" in panel.status.content, 10.0)
                     status = panel.status.content
                     assert "disarmed" in status and "ARMED" not in status, status

@@ -15,7 +15,7 @@ import time
 
 import pytest
 from browser_helpers import ViserSocket, wait_for
-from link_helpers import base_protocol_vehicle, gainset, raw_session
+from link_helpers import base_protocol_vehicle, gainset, raw_session, wait_subscribed
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import AppOptions, start_app
@@ -95,9 +95,15 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
                 n += 1
                 time.sleep(0.3)
                 assert n < 40, "no notification of the new active set"
+            stream = handle.shared.link.feed(VEHICLE).stream
+            bad0 = stream.stats().bad
+            assert wait_subscribed(z, f"eagle/{VEHICLE}/telemetry")  # the app's feed hears them
             for i in range(20):
                 z.put(f"eagle/{VEHICLE}/telemetry", _telemetry(i))
-            time.sleep(1.0)
+            # all 20 parsed (and refused), then whatever that sent each tab has reached it
+            wait_for(lambda: stream.stats().bad >= bad0 + 20, 10.0)
+            for s in socks:
+                s.barrier(s.tab.client)
             for s in socks:
                 assert s.alive, f"a tab was disconnected: {s.closed_by!r}"
                 note = next(x for x in _notes(s) if "new active gains" in x)
@@ -107,7 +113,8 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
             tab = socks[0].tab
             socks[0].set_value(element_id(tab.panels["Vehicle"].push), True)
             wait_for(lambda: any("|preset|\ufffd" in m for m in _markdowns(socks[0])), 10.0)
-            time.sleep(0.5)
+            for s in socks:  # everything queued for each tab since has reached it
+                s.barrier(s.tab.client)
             assert all(s.alive for s in socks)
             # Telemetry whose gains_id is not printable text is refused where it is parsed
             # (protocol.messages.parse_telemetry): counted as bad, never on the page, tabs alive.
@@ -159,7 +166,8 @@ def test_a_message_viser_cannot_encode_never_drops_the_tab():
         handle.server.gui.add_markdown("to everyone \ud800")  # the broadcast
         wait_for(lambda: any("\ufffd" in x for x in _notes(socks[0])), 10.0)
         wait_for(lambda: any("to everyone \ufffd" in m for m in _markdowns(socks[1])), 10.0)
-        time.sleep(0.5)
+        for s in socks:  # the huge number and all else queued for each tab has reached it
+            s.barrier(s.tab.client)
         assert all(s.alive for s in socks), [s.closed_by for s in socks]
         assert any(m.get("uuid") == element_id(md) for m in socks[0].of_type("GuiMarkdownMessage"))
     finally:

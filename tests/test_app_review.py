@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 
 import numpy as np
 import pytest
@@ -166,8 +165,13 @@ def test_open_a_log_scrub_play_and_what_if(page_tab):
     page.mouse.down()
     page.mouse.move(box["x"] + 0.8 * box["width"], y, steps=40)  # back to back, as a quick drag
     page.mouse.up()
-    wait_for(lambda: rv.cursor == float(rv.slider.value) and rv.cursor > float(tr.t[a]) + 1.0, 10.0)
-    time.sleep(0.2)  # the last chart update follows the last move within 1/30 s
+    # Where the page's slider stopped, as its number box shows it; once the server's cursor is
+    # there, every move of the drag has been answered (one client's messages are handled in order).
+    stopped = float(field_input(page, _uuid(rv.slider)).input_value())
+    wait_for(
+        lambda: rv.cursor == pytest.approx(stopped, abs=1e-9) and rv.cursor == float(rv.slider.value), 10.0
+    )
+    assert rv.cursor > float(tr.t[a]) + 1.0
     dragged = rv.cursor
     want = float(np.interp(dragged, tr.t, tr.rpy_deg[:, 0]))
     wait_for(lambda: (s := at_cursor(page, att)) is not None and abs(s["values"][0] - want) < 1e-6, 10.0)
@@ -293,7 +297,8 @@ def test_open_the_newest_recording_made_on_the_page(app, page_tab):
     page.get_by_text("recording sim-1 telemetry", exact=False).filter(visible=True).first.wait_for(
         timeout=10_000
     )
-    time.sleep(2.0)
+    # About two seconds of telemetry at 238 Hz: counted, not slept, so a slow machine records as much.
+    wait_for(lambda: vehicle._recording is not None and vehicle._recording.recorder.messages >= 2 * 238, 30.0)
     page.get_by_role("button", name="Stop + download").click()
     wait_for(lambda: vehicle.last_recording is not None, 10.0)
     page.get_by_role("tab", name="Review", exact=True).click()

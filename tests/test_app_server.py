@@ -52,18 +52,6 @@ def callbacks(app):
         watch.close()
 
 
-def _socket_barrier(sock, client, timeout: float = 10.0) -> None:
-    """Return once `sock` has received everything the server queued for `client` before this call:
-    a hidden markdown queued after it arrives after it (one client's messages go out in order)."""
-    probe = client.gui.add_markdown("", visible=False)
-    try:
-        wait_for(
-            lambda: any(m.get("uuid") == _uuid(probe) for m in sock.of_type("GuiMarkdownMessage")), timeout
-        )
-    finally:
-        probe.remove()
-
-
 def _uuid(handle) -> str:
     return handle_id(handle)  # viser's id, read through the app's fence around its internals
 
@@ -129,7 +117,7 @@ def test_details_follow_the_newest_edit_only(app, sock, monkeypatch, callbacks):
     assert app.wait_ready(60.0) and app.shared.warm_error is None, app.shared.warm_error
     wait_for(lambda: tab.live is not None, 20.0)
     wait_for(lambda: tab._details_timer is not None and not tab._details_timer.is_alive(), 10.0)
-    _socket_barrier(sock, tab.client)
+    sock.barrier(tab.client)
     gains0, poles0 = len(_contents(sock, tab.tuning.gains)), len(_contents(sock, tab.tuning.poles))
     values = [0.1 + 0.02 * i for i in range(12)]
     for v in values:  # back to back
@@ -145,7 +133,7 @@ def test_details_follow_the_newest_edit_only(app, sock, monkeypatch, callbacks):
     # timer done, and all the tab queued meanwhile received: no later details can come.
     callbacks.drain()
     wait_for(lambda: not tab._details_timer.is_alive(), 10.0)
-    _socket_barrier(sock, tab.client)
+    sock.barrier(tab.client)
     poles = _contents(sock, tab.tuning.poles)[poles0:]
     assert poles == [poles[-1]] and final_svg in poles[-1]  # the details once, for the last design
 
