@@ -35,6 +35,7 @@ __all__ = [
     "raw_session",
     "REPO",
     "wait_subscribed",
+    "wait_repliers",
 ]
 
 
@@ -338,3 +339,21 @@ def wait_subscribed(session, key: str, timeout: float = 10.0) -> bool:
         return True
     finally:
         pub.undeclare()
+
+
+def wait_repliers(session, key: str, n: int, timeout: float = 10.0) -> bool:
+    """Whether a get on `key` from `session` is answered by at least `n` distinct sessions within
+    `timeout` (asked again until then): from then on `session` reaches all their queryables."""
+    import zenoh  # lazy: as in raw_session, the module's other helpers need no zenoh import
+
+    end = time.monotonic() + timeout
+    while True:
+        replies = session.get(
+            key, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE, timeout=1.0
+        )
+        repliers = {str(r.replier_id) for r in replies if r.ok is not None}
+        if len(repliers) >= n:
+            return True
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.02)

@@ -8,10 +8,9 @@ weights; a parameter's linear slider drags it and its typed value follows."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
-from browser_helpers import chromium_context, have_chromium, open_app, wait_for
+from browser_helpers import CallbackWatch, chromium_context, have_chromium, open_app, page_barrier, wait_for
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.fields import format_value
@@ -41,9 +40,20 @@ def page_and_tab(tmp_path_factory):
             page = open_app(ctx, handle.url)
             tab = wait_for(lambda: next(iter(handle.shared.each_tab()), None), 15.0)
             wait_for(lambda: page.evaluate("() => !!window.__eagleTyped"), 10.0)
-            yield page, tab
+            watch = CallbackWatch(handle.server)
+            try:
+                yield page, tab, watch
+            finally:
+                watch.close()
     finally:
         handle.stop()
+
+
+def _settled(page, tab, watch) -> None:
+    """Everything the page sent until now has been handled by the server and every callback it
+    queued has run: what was not applied by now was never going to be (instead of a sleep)."""
+    page_barrier(page, tab.client)
+    watch.drain()
 
 
 def _box(page, handle):
@@ -81,13 +91,13 @@ def _toast(page, text: str) -> None:
     [("12", "Enter", 12.0), ("1e2", "Tab", 100.0), ("1000", "click", 1000.0), ("0.5", "Enter", 0.5)],
 )
 def test_a_typed_weight_is_applied_exactly_as_typed_and_stays_linked(page_and_tab, text, commit, want):
-    page, tab = page_and_tab
+    page, tab, watch = page_and_tab
     before = tab.session.values()[ROLL]
     box = _box(page, tab.tuning.typed[ROLL])
     box.click()
     box.press("Control+a")
     box.press_sequentially(text, delay=30)
-    time.sleep(0.3)
+    _settled(page, tab, watch)
     # Keystrokes are not edits: nothing was applied before the commit ("1000" is not 1, 10, 100).
     assert tab.session.values()[ROLL] == before
     if commit == "click":
@@ -107,7 +117,7 @@ def test_a_typed_weight_is_applied_exactly_as_typed_and_stays_linked(page_and_ta
 
 @pytest.mark.parametrize("text", ["abc", "-7", "", "1e7"])
 def test_a_bad_typed_weight_is_refused_aloud_and_changes_nothing(page_and_tab, text):
-    page, tab = page_and_tab
+    page, tab, _ = page_and_tab
     before = tab.session.values()
     shown = _box(page, tab.tuning.typed[ROLL]).input_value()
     _type(page, tab.tuning.typed[ROLL], text, "Enter")
@@ -119,14 +129,14 @@ def test_a_bad_typed_weight_is_refused_aloud_and_changes_nothing(page_and_tab, t
 
 
 def test_the_slider_number_box_that_clamps_is_not_offered(page_and_tab):
-    page, tab = page_and_tab
+    page, tab, _ = page_and_tab
     uuid = element_id(tab.tuning.handles[ROLL])
     box = page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
     assert box.count() == 1 and not box.first.is_visible()
 
 
 def test_bryson_entries_set_the_weights_and_show_them(page_and_tab):
-    page, tab = page_and_tab
+    page, tab, _ = page_and_tab
     page.get_by_text("Bryson: largest acceptable", exact=False).filter(visible=True).first.wait_for(
         timeout=10_000
     )
@@ -149,7 +159,7 @@ def test_bryson_entries_set_the_weights_and_show_them(page_and_tab):
 
 
 def test_the_responsiveness_master_scales_q_against_r(page_and_tab):
-    page, tab = page_and_tab
+    page, tab, _ = page_and_tab
     Q0 = tab.session.current.control.weights.Q.copy()
     R0 = tab.session.current.control.weights.R.copy()
     thumb = page.locator(f"[id='{element_id(tab.tuning.master)}']").locator("[role=slider]").first
@@ -179,14 +189,14 @@ _FOLDER = {
 @pytest.fixture
 def fresh(page_and_tab):
     """The page on the preset as in its file, with the folder of every field used here open."""
-    page, tab = page_and_tab
+    page, tab, watch = page_and_tab
     tab.load(presets.load("eagle-2018"))
     for key in (IXX, TAU):
         if not _box(page, tab.tuning.typed[key]).is_visible():
             page.get_by_text(_FOLDER[key.split(".")[0]], exact=True).first.click()
             _box(page, tab.tuning.typed[key]).wait_for(state="visible", timeout=10_000)
     page.locator(".mantine-Notification-root button").evaluate_all("bs => bs.forEach(b => b.click())")
-    return page, tab
+    return page, tab, watch
 
 
 @pytest.mark.parametrize(
@@ -200,7 +210,7 @@ def fresh(page_and_tab):
     ],
 )
 def test_a_typed_parameter_is_applied_exactly_as_typed(fresh, key, start, text, commit, want):
-    page, tab = fresh
+    page, tab, watch = fresh
     if start is not None:  # 35e-3 is the file's tau: start elsewhere so the edit shows
         tab.apply(key, start)
     before = tab.session.values()[key]
@@ -209,7 +219,7 @@ def test_a_typed_parameter_is_applied_exactly_as_typed(fresh, key, start, text, 
     box.click()
     box.press("Control+a")
     box.press_sequentially(text, delay=30)
-    time.sleep(0.3)
+    _settled(page, tab, watch)
     assert tab.session.values()[key] == before  # keystrokes are not edits ("35e-3" is not 3, 35, 35e)
     assert box.input_value() == text  # nothing dropped the "e" while typing
     if commit == "click":
@@ -227,7 +237,7 @@ def test_a_typed_parameter_is_applied_exactly_as_typed(fresh, key, start, text, 
 @pytest.mark.parametrize("text", ["abc", "-1", "1000", "", "0.0005"])
 @pytest.mark.parametrize("key,unit", [(IXX, "kg m^2"), (TAU, "s")])
 def test_a_bad_typed_parameter_is_refused_aloud_and_the_field_restored(fresh, key, unit, text):
-    page, tab = fresh
+    page, tab, _ = fresh
     before = tab.session.values()
     design = tab.session.design
     _type(page, tab.tuning.typed[key], text, "Enter")
@@ -258,7 +268,7 @@ def test_a_bad_typed_parameter_is_refused_aloud_and_the_field_restored(fresh, ke
 def test_an_inertia_that_breaks_the_triangle_inequality_is_refused_with_the_cores_reason(
     fresh, key, text, message
 ):
-    page, tab = fresh
+    page, tab, _ = fresh
     before = tab.session.values()
     _type(page, tab.tuning.typed[key], text, "Tab")
     _toast(page, message)
@@ -267,7 +277,7 @@ def test_an_inertia_that_breaks_the_triangle_inequality_is_refused_with_the_core
 
 
 def test_escape_puts_the_shown_parameter_back_and_applies_nothing(fresh):
-    page, tab = fresh
+    page, tab, watch = fresh
     box = _box(page, tab.tuning.typed[TAU])
     box.click()
     box.press("Control+a")
@@ -275,12 +285,12 @@ def test_escape_puts_the_shown_parameter_back_and_applies_nothing(fresh):
     box.press("Escape")
     assert box.input_value() == "0.035"
     page.get_by_text("responsiveness: Q x").first.click()  # the blur commits nothing
-    time.sleep(0.5)
+    _settled(page, tab, watch)
     assert tab.session.values()[TAU] == 0.035
 
 
 def test_the_linear_slider_drags_the_parameter_and_its_typed_value_follows(fresh):
-    page, tab = fresh
+    page, tab, _ = fresh
     uuid = element_id(tab.tuning.handles[IXX])
     # Its own number box (which drops the "e" and clamps) is not offered; the thumb is.
     box = page.locator(f"[id='{uuid}']").locator("xpath=..").locator("input.mantine-NumberInput-input")
@@ -293,7 +303,7 @@ def test_the_linear_slider_drags_the_parameter_and_its_typed_value_follows(fresh
 
 
 def test_reset_and_an_applied_preset_show_in_the_typed_parameters(fresh):
-    page, tab = fresh
+    page, tab, _ = fresh
     _type(page, tab.tuning.typed[TAU], "0.06", "Enter")
     wait_for(lambda: tab.session.values()[TAU] == 0.06, 10.0)
     # Another panel's Apply (the fit's proposed update goes this way): typed field and slider follow.

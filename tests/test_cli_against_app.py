@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import queue
 import re
 import signal
 import socket
@@ -20,6 +19,7 @@ import threading
 import time
 
 import pytest
+from browser_helpers import wait_for
 from link_helpers import REPO, free_loopback_endpoint, raw_session, run_cli
 
 pytestmark = pytest.mark.timeout(120)
@@ -52,20 +52,16 @@ def running_app(*args: str):
         env=env,
         cwd=str(REPO),
     )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in p.stdout], daemon=True).start()
+    # Every line the app prints, appended as it comes (also after the yield: a busy-port notice
+    # follows the ready line, and the test waits for it rather than for a guessed delay).
     seen: list[str] = []
+    threading.Thread(target=lambda: [seen.append(x) for x in p.stdout], daemon=True).start()
     try:
         end = time.monotonic() + 90
         while not any("link ready" in x or "warm-up failed" in x for x in seen):
             assert p.poll() is None, "".join(seen)
             assert time.monotonic() < end, "".join(seen)
-            with contextlib.suppress(queue.Empty):
-                seen.append(lines.get(timeout=0.5))
-        time.sleep(0.3)  # a busy-port notice follows the ready line
-        with contextlib.suppress(queue.Empty):
-            while True:
-                seen.append(lines.get_nowait())
+            time.sleep(0.05)
         yield seen, p
     finally:
         if p.poll() is None:
@@ -123,6 +119,8 @@ def test_a_busy_default_endpoint_is_said_and_the_app_listens_elsewhere():
         with running_app("--connect", free_loopback_endpoint()) as (lines, _):
             where = _listening_on(lines)
             assert where != DEFAULT
+            with contextlib.suppress(TimeoutError):  # the assert below says what was printed
+                wait_for(lambda: any("is busy" in x for x in lines), 30.0)
             notice = next((x for x in lines if "is busy" in x), None)
             assert notice is not None and DEFAULT in notice and f"--connect {where}" in notice, "".join(lines)
             r = run_cli("vehicles", "--connect", where, "--json")

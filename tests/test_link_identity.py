@@ -11,7 +11,15 @@ import json
 import time
 
 import pytest
-from link_helpers import base_protocol_vehicle, fake_telemetry, free_loopback_endpoint, gainset, vehicle_node
+from link_helpers import (
+    base_protocol_vehicle,
+    fake_telemetry,
+    free_loopback_endpoint,
+    gainset,
+    vehicle_node,
+    wait_repliers,
+    wait_subscribed,
+)
 
 from eagle_tuner.link.config import LinkConfig, open_session
 from eagle_tuner.link.identity import SampleGate, Signer, Verifier
@@ -64,7 +72,8 @@ def test_a_second_session_publishing_armed_at_472_hz_is_not_believed(net):
         assert st.wait_for(20, 5) and st.stats().identity == "verified"
         spoofer = open_session(LinkConfig(connect=(ep_t,)))
         try:
-            time.sleep(0.5)  # the spoofer learns of the tuner's subscription
+            # the spoofer learns of the tuner's subscription (a put before that is lost)
+            assert wait_subscribed(spoofer, "eagle/sim-1/telemetry")
             seq0 = st.latest().seq + 1
             before = st.received
             sent = _flood(spoofer, "eagle/sim-1/telemetry", (_armed("sim-1", seq0 + i) for i in range(472)))
@@ -93,8 +102,10 @@ def test_a_copied_signature_or_a_replay_is_not_believed(net):
         )
         try:
             assert _wait(lambda: len(real) >= 50)
-            time.sleep(0.2)  # the tuner has seen them all by now
             payload, att = real[-1]
+            newest = json.loads(payload)["seq"]
+            # the tuner has seen them all (the replays below are older than what it believed)
+            assert _wait(lambda: st.latest() is not None and st.latest().seq >= newest)
             forged = json.loads(payload)
             forged.update(armed=True, seq=forged["seq"] + 1000, gains_id="spoofed")
             n = _flood(spoofer, "eagle/sim-1/telemetry", [encode(forged)] * 20, attachment=lambda p: att)
@@ -126,9 +137,11 @@ def test_two_sessions_claiming_the_name_is_a_conflict_nobody_is_believed(net):
         "eagle/sim-1/info", lambda query: query.reply(query.key_expr, encode(info))
     )
     try:
-        time.sleep(0.5)
+        # the tuner's session reaches both claimants' info (the vehicle's and the impostor's)
+        assert wait_repliers(client.session, "eagle/sim-1/info", 2)
         with client.subscribe_telemetry("sim-1") as st:
             assert _wait(lambda: st.stats().identity == "conflict")
+            assert wait_subscribed(impostor, "eagle/sim-1/telemetry")  # its samples reach the tuner
             for i in range(50):  # the impostor signs with its own key
                 fake.put(impostor.declare_publisher("eagle/sim-1/telemetry"), _armed("sim-1", 10**6 + i))
             time.sleep(0.5)
@@ -157,7 +170,7 @@ def test_a_conflict_ends_when_the_second_claimant_leaves(net):
     q = impostor.declare_queryable(
         "eagle/sim-1/info", lambda query: query.reply(query.key_expr, encode(info))
     )
-    time.sleep(0.5)
+    assert wait_repliers(client.session, "eagle/sim-1/info", 2)  # both claimants reach the tuner
     with client.subscribe_telemetry("sim-1") as st:
         try:
             assert _wait(lambda: st.stats().identity == "conflict")
@@ -194,7 +207,7 @@ def test_a_forged_gains_active_does_not_change_the_known_active_set(net):
         active = client.active_gains("sim-1")["id"]
         spoofer = open_session(LinkConfig(connect=(ep_t,)))
         try:
-            time.sleep(0.5)
+            assert wait_subscribed(spoofer, "eagle/sim-1/gains/active")  # it reaches the tuner
             spoofer.put("eagle/sim-1/gains/active", encode(gainset("aggressive")))
             assert _wait(lambda: client.spoofed_gains.get("sim-1", 0) == 1)
         finally:
@@ -286,7 +299,7 @@ def test_a_vehicle_whose_first_info_goes_unanswered_is_asked_again():
         with TunerClient(LinkConfig(connect=(ep,))) as client:
             assert client.wait_for_vehicle("slow-1", 5)
             st = client.subscribe_telemetry("slow-1")
-            time.sleep(0.5)  # the vehicle's session learns of the subscription
+            assert wait_subscribed(veh, "eagle/slow-1/telemetry")  # the vehicle's session knows the tuner's
             stream = signer.stream(pub, batch=1)
             for i in range(20):
                 stream.put(_armed("slow-1", i, gains_id="real"))

@@ -2,7 +2,6 @@
 and on the real one."""
 
 import threading
-import time
 
 import pytest
 
@@ -64,13 +63,27 @@ def test_a_long_stall_moves_the_schedule_instead_of_bursting():
 
 
 def test_stop_event_ends_the_wait():
-    clock = FixedRateClock(1.0)  # a 1 s period
-    stop = threading.Event()
+    class Stop(threading.Event):
+        """Says when the clock has begun waiting on it, so it is set during the wait, on purpose."""
+
+        def __init__(self):
+            super().__init__()
+            self.waiting = threading.Event()
+
+        def wait(self, timeout=None):
+            self.waiting.set()
+            return super().wait(timeout)
+
+    clock = FixedRateClock(1 / 3600)  # an hour's period: only the stop can end the second wait
+    stop = Stop()
     assert clock.wait(stop)
-    threading.Timer(0.05, stop.set).start()
-    t0 = time.monotonic()
-    assert clock.wait(stop) is False
-    assert time.monotonic() - t0 < 0.9
+    result = []
+    waiter = threading.Thread(target=lambda: result.append(clock.wait(stop)), daemon=True)
+    waiter.start()
+    assert stop.waiting.wait(60.0)
+    stop.set()
+    waiter.join(60.0)  # far below the period, however loaded the machine
+    assert not waiter.is_alive() and result == [False]
 
 
 def test_bad_rate():
