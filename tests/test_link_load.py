@@ -51,7 +51,13 @@ def test_eight_vehicles_at_238_hz_for_20_s_lose_nothing():
         finally:
             for f in fleets:
                 f.stop()
-        time.sleep(0.5)
+        # Until each vehicle's last published sample has arrived (bounded), not a guessed delay:
+        # the assertions below then see everything that will ever come.
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and any(
+            streams[n].stats().last_seq != reports[n]["published"] - 1 for n in NAMES
+        ):
+            time.sleep(0.05)
         for n in NAMES:
             s = streams[n].stats()
             published = reports[n]["published"]

@@ -78,7 +78,12 @@ def test_an_independent_client_pushes_and_receives_telemetry():
             s.declare_subscriber(
                 "eagle/indep-1/telemetry", lambda smp: samples.append(json.loads(smp.payload.to_bytes()))
             )
-            time.sleep(0.3)
+            # The vehicle knows both subscriptions once telemetry arrives (declared later, on the
+            # same link): its gains/active announcement of the push below reaches this session.
+            end = time.monotonic() + 10.0
+            while not samples and time.monotonic() < end:
+                time.sleep(0.02)
+            assert samples, "no telemetry reached the independent client"
 
             ok, ack = ask(s, "eagle/indep-1/gains", new)
             assert ok, ack
@@ -106,7 +111,11 @@ def test_an_independent_client_pushes_and_receives_telemetry():
             ok, rej = ask(s, "eagle/indep-1/gains", tampered)
             assert not ok and rej["code"] == "integrity"
 
-            time.sleep(0.5)
+            end = time.monotonic() + 10.0  # the announcement of the set, and telemetry since
+            while not (actives and actives[-1]["id"] == new["id"] and len(samples) > 50):
+                if time.monotonic() > end:
+                    break
+                time.sleep(0.02)
             assert actives and actives[-1]["id"] == new["id"]
             assert len(samples) > 50
             last = samples[-1]

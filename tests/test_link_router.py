@@ -15,6 +15,7 @@ from link_helpers import (
     spawn_cli,
     tuner,
     vehicle_node,
+    wait_subscribed,
 )
 
 from eagle_tuner.link.config import LinkConfig, LinkConfigError, open_session
@@ -37,7 +38,9 @@ def test_two_vehicles_and_two_tuners_meet_at_a_router():
                 streams = [t.subscribe_telemetry(n) for t in (t1, t2) for n in ("r-1", "r-2")]
                 seen = []
                 t2.on_gains_changed(lambda name, gs: seen.append((name, gs["id"])))
-                time.sleep(0.3)
+                # Telemetry reaching each tuner means the router knows its subscriptions, gains/active
+                # too (declared before, on the same link): the announcements below reach t2.
+                assert all(s.wait_for(1, 10) for s in streams)
                 a, b = gainset("aggressive"), gainset("first-flight")
                 assert t1.push("r-1", a).status == "applied"
                 assert t2.push("r-2", b).status == "applied"
@@ -201,12 +204,18 @@ def test_only_vehicles_publish_telemetry(lab):
                 s = open_session(_role(ep, role))
                 forgers[role] = s
             try:
-                time.sleep(0.5)  # the forgers learn of the watcher's subscription
+                # the forgers learn of the watcher's subscription (a put before that is lost)
+                print(
+                    "tuner forger matched:", wait_subscribed(forgers["tuner"], "eagle/lab-1/telemetry", 3.0)
+                )
+                assert wait_subscribed(forgers["vehicle"], "eagle/lab-1/telemetry")
                 for role, s in forgers.items():
                     for _ in range(20):
                         s.put("eagle/lab-1/telemetry", fake_telemetry("lab-1", f"fake-{role}"))
-                        time.sleep(0.005)
-                time.sleep(0.3)
+                        time.sleep(0.005)  # the forgery's pace, not a synchronisation
+                end = time.monotonic() + 10.0  # the control's 20 (the vehicle login's) have all come
+                while st.stats().spoofed < 20 and time.monotonic() < end:
+                    time.sleep(0.02)
                 ids = {tm.gains_id for tm in st.drain()}
                 spoofed = st.stats().spoofed
             finally:

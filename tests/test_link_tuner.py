@@ -5,11 +5,18 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, rehash, tuner, vehicle_node
+from link_helpers import free_loopback_endpoint, gainset, rehash, tuner, vehicle_node, wait_subscribed
 
 from eagle_tuner.link.stream import TelemetryStream
 from eagle_tuner.link.tuner import CommandRejected, PushResult, Unreachable
 from eagle_tuner.protocol.messages import Telemetry
+
+
+def _vehicle_knows(other, name: str) -> None:
+    """The vehicle has learnt of `other`'s subscriptions (its gains/active announcements reach
+    `other`): telemetry subscribed after them arrives, and declarations travel in order on one link."""
+    with other.subscribe_telemetry(name) as st:
+        assert st.wait_for(1, 10.0), f"no telemetry of {name} reached the second tuner"
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +106,7 @@ def test_other_tuners_learn_of_changes(endpoint, client, fresh):
         changes = []
         got = threading.Event()
         other.on_gains_changed(lambda name, gs: (changes.append((name, gs["id"])), got.set()))
-        time.sleep(0.2)
+        _vehicle_knows(other, "tun-1")
         new = gainset("aggressive")
         assert client.push("tun-1", new).status == "applied"
         assert got.wait(3.0)
@@ -174,7 +181,7 @@ def test_hundred_concurrent_pushes_from_two_tuners_end_consistent(endpoint, clie
     ]
     with tuner(endpoint) as other:
         assert other.wait_for_vehicle("tun-1", 5.0)
-        time.sleep(0.2)
+        _vehicle_knows(other, "tun-1")
         tuners = [client, other]
         with ThreadPoolExecutor(max_workers=20) as pool:
             results: list[PushResult] = list(
@@ -209,7 +216,9 @@ def test_garbage_from_the_network_is_counted_never_raised():
             assert st.wait_for(10, 3.0)
             active = c.active_gains("gbg-1")["id"]
             with raw_session(connect=(ep,)) as raw:
-                time.sleep(0.5)  # the raw session learns of the client's subscriptions
+                # the raw session learns of the client's subscriptions (a put before that is lost)
+                assert wait_subscribed(raw, "eagle/gbg-1/telemetry")
+                assert wait_subscribed(raw, "eagle/gbg-1/gains/active")
                 for payload in (
                     b"\xff\xfe",
                     b"{",
@@ -220,8 +229,16 @@ def test_garbage_from_the_network_is_counted_never_raised():
                     raw.put("eagle/gbg-1/gains/active", payload)
                 raw.put("eagle/gbg-1/gains/active", b'{"no": "id"}')
                 token = raw.liveliness().declare_token("eagle/not a name/alive")
-                time.sleep(0.5)
+                # A good token declared after it on the same link reaches the client after it: once
+                # the client lists the probe, the bad token has been handled (and listed nothing).
+                probe = raw.liveliness().declare_token("eagle/probe-1/alive")
+                assert c.wait_for_vehicle("probe-1", 10.0)
+                probe.undeclare()
+                assert c.wait_for_vehicle("probe-1", 10.0, alive=False)
                 token.undeclare()
+                end = time.monotonic() + 10.0  # the four telemetry puts have all been counted
+                while st.stats().spoofed + st.stats().bad < 4 and time.monotonic() < end:
+                    time.sleep(0.02)
             s = st.stats()
             # unsigned (link/identity.py): dropped as spoofed before they are even parsed
             assert (s.spoofed, s.bad) == (4, 0)
