@@ -204,10 +204,8 @@ def test_only_vehicles_publish_telemetry(lab):
                 s = open_session(_role(ep, role))
                 forgers[role] = s
             try:
-                # the forgers learn of the watcher's subscription (a put before that is lost)
-                print(
-                    "tuner forger matched:", wait_subscribed(forgers["tuner"], "eagle/lab-1/telemetry", 3.0)
-                )
+                # The vehicle login's forger learns of the watcher's subscription (a put before that
+                # is lost); the tuner login never does (the router shares no telemetry route with it).
                 assert wait_subscribed(forgers["vehicle"], "eagle/lab-1/telemetry")
                 for role, s in forgers.items():
                     for _ in range(20):
