@@ -36,6 +36,7 @@ __all__ = [
     "REPO",
     "wait_subscribed",
     "wait_repliers",
+    "wait_queryable",
 ]
 
 
@@ -357,3 +358,18 @@ def wait_repliers(session, key: str, n: int, timeout: float = 10.0) -> bool:
         if time.monotonic() > end:
             return False
         time.sleep(0.02)
+
+
+def wait_queryable(session, key: str, timeout: float = 10.0) -> bool:
+    """Whether `session` learns within `timeout` of a queryable matching `key` (a get before that
+    returns at once with no reply: field notes). Zenoh's matching status of a querier."""
+    querier = session.declare_querier(key)
+    try:
+        end = time.monotonic() + timeout
+        while not querier.matching_status.matching:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.005)
+        return True
+    finally:
+        querier.undeclare()

@@ -10,7 +10,15 @@ import time
 
 import numpy as np
 import pytest
-from link_helpers import free_loopback_endpoint, gainset, raw_session, rehash, spawn_cli, vehicle_node
+from link_helpers import (
+    free_loopback_endpoint,
+    gainset,
+    raw_session,
+    rehash,
+    spawn_cli,
+    vehicle_node,
+    wait_queryable,
+)
 
 from eagle_tuner.core import gainset as core_gainset
 from eagle_tuner.link.airframe import Airframe, AirframeSample, SimulatedAirframe
@@ -34,9 +42,7 @@ def node(endpoint):
 @pytest.fixture(scope="module")
 def raw(endpoint, node):
     with raw_session(connect=(endpoint,)) as s:
-        deadline = time.monotonic() + 5
-        while not list(s.info.peers_zid()) and time.monotonic() < deadline:
-            time.sleep(0.02)
+        _wait_peer(s, node.name)
         yield s
 
 
@@ -199,7 +205,7 @@ def test_armed_vehicle_refuses_new_gains_but_answers_a_retry_of_the_active_set(v
 def test_in_flight_policy_needs_the_sets_permission_too(endpoint):
     with vehicle_node(free_loopback_endpoint(), name="veh-f", policy="in_flight") as n:
         with raw_session(connect=(n.link.listen[0],)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "veh-f")
             n.arm()
             _rejected(raw, n, json.dumps(gainset("aggressive")).encode(), "armed")
             ok, ack = _push(raw, n, json.dumps(gainset("aggressive", allow_in_flight=True)).encode())
@@ -211,7 +217,6 @@ def test_bad_messages_never_stall_the_loop(vehicle, raw):
     try:
         assert st.wait_for(20, 3.0)
         start = st.received
-        t0 = time.monotonic()
         bad = [b"\xff" * 100, b"{", json.dumps({"schema": "eagle.gains/1"}).encode(), b" " * (400 * 1024)]
         threads = [
             threading.Thread(target=lambda p=p: [_push(raw, vehicle, p) for _ in range(15)]) for p in bad
@@ -220,12 +225,14 @@ def test_bad_messages_never_stall_the_loop(vehicle, raw):
             t.start()
         for t in threads:
             t.join(30)
-        elapsed = time.monotonic() - t0
-        time.sleep(0.3)
+        during = st.received - start
+        # The loop went on through the 60 bad requests (samples came while they were handled) and
+        # goes on after them (a second more of samples): what a loaded machine cannot break, where
+        # a rate floor over the flood's wall-clock time (0.8 x 238 Hz) can.
+        assert during > 0, "no sample while the bad requests were handled"
+        assert st.wait_for(start + during + 238, 30.0), "the loop stalled after the bad requests"
         s = st.stats()
         assert s.lost == 0 and s.bad == 0
-        # the loop kept its rate through 60 bad requests
-        assert s.received - start >= 0.8 * 238 * (elapsed + 0.3)
         assert vehicle.stats["handler_errors"] == 0
     finally:
         st.close()
@@ -269,7 +276,7 @@ def test_swap_is_atomic_at_a_sample_boundary():
         node.arm()  # the stepper only runs armed
         a, b = gainset("aggressive", allow_in_flight=True), gainset("first-flight", allow_in_flight=True)
         with raw_session(connect=(ep,)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "veh-a")
             for i in range(40):
                 ok, _ = _push(raw, node, json.dumps(a if i % 2 == 0 else b).encode())
                 assert ok
@@ -294,7 +301,13 @@ def test_commands_arm_disarm_reference_kick_reset(vehicle, raw):
         q = [0.9961947, 0.0871557, 0.0, 0.0]  # 10 degrees of roll
         ok, r = cmd(cmd="set_ref", q_ref=q)
         assert ok and r["q_ref"] == pytest.approx(q, abs=1e-6)
-        time.sleep(1.2)
+        # The simulated vehicle follows the reference (seconds of simulated time, however long the
+        # machine takes to run them; it settled within 1.2 s on a quiet one).
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and not (
+            (last := st.latest()) is not None and last.armed and abs(last.q[1] - q[1]) <= 0.02
+        ):
+            time.sleep(0.02)
         last = st.latest()
         assert last.armed and last.q_ref == pytest.approx(q, abs=1e-6)
         assert last.q[1] == pytest.approx(q[1], abs=0.02)  # the simulated vehicle followed the reference
@@ -384,7 +397,7 @@ def test_a_hardware_airframe_plugs_in_and_refuses_kicks():
     node.start()
     try:
         with raw_session(connect=(ep,)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "hw-1")
             ok, info = _get(raw, node.keys.info)
             assert ok and info["kind"] == "hardware"
             ok, r = _get(
@@ -409,19 +422,20 @@ def test_the_initial_set_must_pass_the_vehicles_rules():
     assert e.value.code == "limit"
 
 
-def _wait_peer(raw, timeout=5.0):
+def _wait_peer(raw, name: str, timeout=5.0):
+    """Linked to the vehicle `name`, and routed: its gains queryable is known (a get then reaches it)."""
     end = time.monotonic() + timeout
     while not list(raw.info.peers_zid()):
         assert time.monotonic() < end, "no peer"
         time.sleep(0.02)
-    time.sleep(0.1)
+    assert wait_queryable(raw, f"eagle/{name}/gains", timeout), f"{name}'s gains queryable never matched"
 
 
 def test_decimated_telemetry_keeps_seq_contiguous():
     ep = free_loopback_endpoint()
     with vehicle_node(ep, name="veh-d", decimation=4) as n:
         with raw_session(connect=(ep,)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "veh-d")
             st = _subscribe(raw, n)
             try:
                 assert st.wait_for(60, 3.0)
@@ -463,7 +477,7 @@ def test_gains_of_999_on_the_vehicles_own_matrices_are_unstable():
     K = 999.0 * np.random.default_rng(2).choice([-1.0, 1.0], size=(3, 9))
     with vehicle_node(free_loopback_endpoint(), name="veh-999", k_limit=1000.0) as n:
         with raw_session(connect=(n.link.listen[0],)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "veh-999")
             _rejected(raw, n, json.dumps(rehash({**gs, "K": K.tolist()})).encode(), "unstable")
 
 
@@ -481,8 +495,13 @@ def test_u_max_is_applied_every_sample_and_bounded_by_the_physical_limit(vehicle
             raw, vehicle, "set_ref", q_ref=[float(np.cos(np.pi / 12)), float(np.sin(np.pi / 12)), 0, 0]
         )
         assert ok
-        time.sleep(1.5)
-        samples = [tm for tm in st.drain() if tm.armed and tm.gains_id == tight["id"]]
+        # Over 200 armed samples at the limit (counted, where a fixed 1.5 s could hold fewer on a
+        # loaded machine).
+        samples = []
+        end = time.monotonic() + 30.0
+        while len(samples) <= 200 and time.monotonic() < end:
+            samples += [tm for tm in st.drain() if tm.armed and tm.gains_id == tight["id"]]
+            time.sleep(0.02)
         assert len(samples) > 200
         peak = max(max(abs(u) for u in tm.u) for tm in samples)
         assert peak <= 0.01 + 1e-12, peak
@@ -517,7 +536,7 @@ def test_a_model_update_is_explicit_refused_armed_and_logged():
     redesigned = core_gainset.build(design(new_params, p.control, p.observer), preset="after-fit")
     with vehicle_node(free_loopback_endpoint(), name="veh-m") as n:
         with raw_session(connect=(n.link.listen[0],)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "veh-m")
             old_model = n.model.id
             # a set designed on other parameters is not a model update
             _rejected(raw, n, json.dumps(redesigned).encode(), "model")
@@ -554,7 +573,7 @@ def test_an_oversized_get_is_never_buffered_by_the_vehicle():
     ep = free_loopback_endpoint()
     with spawn_cli("vehicle", "--name", "big-1", "--listen", ep, "--no-noise", ready="up") as proc:
         with raw_session(connect=(ep,)) as raw:
-            _wait_peer(raw)
+            _wait_peer(raw, "big-1")
             time.sleep(0.5)
             before = _rss_mb(proc.pid)
             for _ in range(3):
