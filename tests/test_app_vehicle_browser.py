@@ -179,6 +179,17 @@ def _step(page, tab, *, size: str = "10", duration: str = "1.5") -> None:
     page.get_by_role("button", name="Step on the vehicle", exact=True).click()
 
 
+def _at_rest(feed, *, deg: float = 1.0, seconds: float = 0.5) -> bool:
+    """The vehicle has held its reference within `deg` for the last `seconds` of its telemetry:
+    a settle measured before a step (instead of a fixed wait that a loaded machine outlasts)."""
+    recent = feed.snapshot()[-int(seconds * 238) :]
+    if len(recent) < int(seconds * 238):
+        return False
+    return all(
+        np.degrees(2.0 * np.arccos(min(1.0, abs(float(np.dot(tm.q, tm.q_ref)))))) < deg for tm in recent
+    )
+
+
 def _check_step(page, tab, name: str) -> None:
     s = tab.panels["Vehicle"].step
     _note(page, f"step on {name} done", 30.0)
@@ -224,7 +235,7 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     )
     assert np.allclose(app.shared.link.node.airframe.q_ref, q40, atol=1e-9)  # nothing changed
     app.shared.link.client.set_reference("sim-1", quat.IDENTITY)
-    page.wait_for_timeout(1500)  # settle
+    wait_for(lambda: np.allclose(feed.latest().q_ref, quat.IDENTITY, atol=1e-9) and _at_rest(feed), 30.0)
     _step(page, tab)
     _check_step(page, tab, "sim-1")
 
@@ -304,7 +315,7 @@ def test_step_on_a_separately_started_vehicle(browser, tmp_path):
                 feed = other.shared.link.feed("v2")
                 page.get_by_role("button", name="Arm", exact=True).click()
                 wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
-                page.wait_for_timeout(1500)
+                wait_for(lambda: _at_rest(feed), 30.0)  # settled after arming
                 _step(page, tab)
                 _check_step(page, tab, "v2")
             finally:

@@ -46,7 +46,8 @@ def test_fit_from_a_recording_of_the_simulated_vehicle_over_zenoh(tmp_path):
         client = TunerClient(LinkConfig(connect=(ep,)))
         assert client.wait_for_vehicle("sim-1", 10.0)
         stream = client.subscribe_telemetry("sim-1", capacity=100_000)
-        time.sleep(0.3)  # a few disarmed samples first: the loader keeps the armed stretch
+        # a few disarmed samples first (about 0.3 s of them): the loader keeps the armed stretch
+        assert stream.wait_for(70, 10.0)
         client.arm("sim-1")
         rng = np.random.default_rng(0)
         ang = np.zeros(3)
