@@ -185,6 +185,13 @@ class ViserSocket:
     def updates_of(self, uuid: str) -> list[dict]:
         return [m["updates"] for m in self.of_type("GuiUpdateMessage") if m.get("uuid") == uuid]
 
+    def handled(self, client, timeout: float = 10.0) -> None:
+        """Return once the server has handled every message this socket sent before the call (the
+        camera marker of `page_barrier`, sent on this socket; `client` is this socket's tab's)."""
+        marker, message = _camera_probe(client)
+        self.send(message)
+        wait_for(lambda: client.camera.image_height == marker, timeout)
+
     def barrier(self, client, timeout: float = 10.0) -> None:
         """Return once this socket has received everything the server queued for `client` (this
         socket's tab) before the call: a hidden markdown queued after it arrives after it (one
@@ -300,6 +307,24 @@ class CallbackWatch:
 _probes = iter(range(10**6))
 
 
+def _camera_probe(client) -> tuple[int, dict]:
+    """A camera message as the server has `client`'s camera, its image height a fresh marker."""
+    marker = 100_000 + next(_probes)
+    cam = client.camera
+    return marker, {
+        "type": "ViewerCameraMessage",
+        "wxyz": [float(x) for x in cam.wxyz],
+        "position": [float(x) for x in cam.position],
+        "fov": float(cam.fov),
+        "near": float(cam.near),
+        "far": float(cam.far),
+        "image_height": marker,
+        "image_width": int(cam.image_width),
+        "look_at": [float(x) for x in cam.look_at],
+        "up_direction": [float(x) for x in cam.up_direction],
+    }
+
+
 def page_barrier(page, client, timeout_s: float = 10.0) -> None:
     """Return once the server has handled every message `page` sent before this call.
 
@@ -309,22 +334,6 @@ def page_barrier(page, client, timeout_s: float = 10.0) -> None:
     message was handled (their callbacks queued: `CallbackWatch.drain` waits for those). The other
     camera fields are sent as the server has them; the page's next camera move overwrites the marker.
     """
-    marker = 100_000 + next(_probes)
-    cam = client.camera
-    page.evaluate(
-        """(m) => window.__viserMutable.sendMessage({type: "ViewerCameraMessage", wxyz: m.wxyz,
-            position: m.position, fov: m.fov, near: m.near, far: m.far, image_height: m.marker,
-            image_width: m.width, look_at: m.look_at, up_direction: m.up})""",
-        {
-            "wxyz": [float(x) for x in cam.wxyz],
-            "position": [float(x) for x in cam.position],
-            "fov": float(cam.fov),
-            "near": float(cam.near),
-            "far": float(cam.far),
-            "marker": marker,
-            "width": int(cam.image_width),
-            "look_at": [float(x) for x in cam.look_at],
-            "up": [float(x) for x in cam.up_direction],
-        },
-    )
+    marker, message = _camera_probe(client)
+    page.evaluate("(m) => window.__viserMutable.sendMessage(m)", message)
     wait_for(lambda: client.camera.image_height == marker, timeout_s)

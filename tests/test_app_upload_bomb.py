@@ -19,7 +19,7 @@ import uuid
 
 import pytest
 import zstandard
-from browser_helpers import ViserSocket, wait_for
+from browser_helpers import CallbackWatch, ViserSocket, wait_for
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.server import MAX_UPLOAD_BYTES, AppOptions, start_app
@@ -181,6 +181,7 @@ def test_a_zip_bomb_upload_is_refused_and_the_other_tab_keeps_its_answers(app):
 
 def test_an_upload_declaring_more_than_the_limit_is_dropped_with_a_notice(app):
     sock = _tab(app)
+    watch = CallbackWatch(app.server)
     try:
         fit = sock.tab.panels["Fit"]
         status = fit.status.content
@@ -197,9 +198,13 @@ def test_an_upload_declaring_more_than_the_limit_is_dropped_with_a_notice(app):
             10.0,
         )
         assert "huge.mcap" in note["props"]["body"] and "at most 64 MiB" in note["props"]["body"]
-        time.sleep(0.5)
+        # Every message of the upload handled, and every callback that queued run: whatever the
+        # upload was going to start has started by now.
+        sock.handled(sock.tab.client)
+        watch.drain()
         assert fit.status.content == status and not fit.busy  # nothing was fitted
     finally:
+        watch.close()
         sock.close()
 
 

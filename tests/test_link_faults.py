@@ -77,9 +77,19 @@ def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_suc
     try:
         with tuner(link=LinkConfig(connect=(ep,))) as client:
             assert client.wait_for_vehicle("kill-2", 5.0)
-            # Freeze the vehicle so the push is certainly in flight, then kill it during the push.
+            # Freeze the vehicle so the push is certainly in flight, then kill it during the push:
+            # once the push's first request has gone out (seen by wrapping the client's get).
             os.kill(proc.pid, signal.SIGSTOP)
             result = {}
+            sent = threading.Event()
+            get = client._get
+
+            def get_and_say(key, *, payload, timeout):
+                if payload is not None:
+                    sent.set()
+                return get(key, payload=payload, timeout=timeout)
+
+            client._get = get_and_say
             t0 = time.monotonic()
             th = threading.Thread(
                 target=lambda: result.update(
@@ -87,7 +97,7 @@ def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_suc
                 )
             )
             th.start()
-            time.sleep(0.3)
+            assert sent.wait(10.0), "the push never sent its request"
             proc.kill()  # SIGKILL also ends a stopped process
             th.join(5)
             elapsed = time.monotonic() - t0
