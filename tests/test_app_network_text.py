@@ -11,7 +11,6 @@ from Python); both tabs stay connected and show the text cleaned (U+FFFD).
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 from browser_helpers import ViserSocket, wait_for
@@ -87,14 +86,12 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
                 socks.append(s)
             for s in socks:
                 wait_for(lambda s=s: s.tab.panels["Vehicle"].vehicle() == VEHICLE, 20.0)
-            # The new active set is announced to every tab.
-            n = 2
-            while not all(any("new active gains" in x for x in _notes(s)) for s in socks):
-                current["payload"] = _bad_gainset(n)
-                z.put(f"eagle/{VEHICLE}/gains/active", current["payload"])
-                n += 1
-                time.sleep(0.3)
-                assert n < 40, "no notification of the new active set"
+            # The new active set is announced to every tab (once the app's subscription is known
+            # here: a put before that would be lost).
+            assert wait_subscribed(z, f"eagle/{VEHICLE}/gains/active")
+            current["payload"] = _bad_gainset(2)
+            z.put(f"eagle/{VEHICLE}/gains/active", current["payload"])
+            wait_for(lambda: all(any("new active gains" in x for x in _notes(s)) for s in socks), 20.0)
             stream = handle.shared.link.feed(VEHICLE).stream
             bad0 = stream.stats().bad
             assert wait_subscribed(z, f"eagle/{VEHICLE}/telemetry")  # the app's feed hears them
