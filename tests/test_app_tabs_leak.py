@@ -51,6 +51,14 @@ def _own_threads() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if not t.name.startswith("ThreadPoolExecutor")]
 
 
+def _idle_cpu(seconds: float = 2.0) -> float:
+    """This process's CPU time per wall-clock second over `seconds` (printed, not asserted: it
+    follows the machine's load, 25.2 % of one core here at load 23 against 16 % quiet)."""
+    c0, t0 = time.process_time(), time.monotonic()
+    time.sleep(seconds)  # a measurement window, not a synchronisation
+    return (time.process_time() - c0) / (time.monotonic() - t0)
+
+
 def _bookkeeping(shared) -> dict[str, int]:
     """The size of every container the app's shared state holds: what a forgotten id would grow."""
     return {k: len(v) for k, v in vars(shared).items() if isinstance(v, (dict, set, list, tuple))}
@@ -234,6 +242,7 @@ def test_fifty_quick_connect_close_leave_no_tab_thread_or_load(monkeypatch):
         # Started here, so the tabs below are the first ones built, the slow builds the attack raced.
         _start_shared_feed(handle)
         threads_before, bookkeeping = len(_own_threads()), _bookkeeping(handle.shared)
+        cpu_before = _idle_cpu()
         camera = msgspec.msgpack.encode(CAMERA)
         for i in range(50):
             ws = connect(f"ws://127.0.0.1:{handle.port}", subprotocols=[f"viser-v{viser.__version__}"])
@@ -251,13 +260,18 @@ def test_fifty_quick_connect_close_leave_no_tab_thread_or_load(monkeypatch):
         assert _bookkeeping(handle.shared) == bookkeeping, "a disconnect left an entry behind"
         wait_for(lambda: len(_own_threads()) <= threads_before, 20.0)
         assert len(_own_threads()) <= threads_before, [t.name for t in _own_threads()]
-        # Idle: the process uses a small fraction of one core with no client (a leaked tab's
-        # simulation at 238 Hz alone took about a third of one). CPU time of this process over a
-        # 2 s window: other load on the machine can only lower it.
-        c0, t0 = time.process_time(), time.monotonic()
-        time.sleep(2.0)
-        cpu = (time.process_time() - c0) / (time.monotonic() - t0)
-        print(f"idle CPU after 50 quick tabs: {cpu * 100:.1f} % of one core ({len(cbs.tabs)} tabs built)")
-        assert cpu < 0.25
+        # Idle: what made the app busy with nobody connected was a leaked tab's 238 Hz live
+        # simulation (about a third of one core each), on its own thread: none runs, and no tab
+        # holds one. Checked by the threads themselves; the CPU time over a window, which follows
+        # the machine's load (an absolute 25 % bound failed at load 23), is printed beside the
+        # same app's before the tabs.
+        assert not [t for t in threading.enumerate() if t.name == "eagle-live-sim"], (
+            "a live simulation runs on"
+        )
+        assert all(tab.live is None for tab in cbs.tabs)
+        print(
+            f"idle CPU after 50 quick tabs: {_idle_cpu() * 100:.1f} % of one core, before them "
+            f"{cpu_before * 100:.1f} % ({len(cbs.tabs)} tabs built)"
+        )
     finally:
         handle.stop()
