@@ -94,6 +94,12 @@ _WATCH = """(text) => { window.__seen = undefined;
     obs.observe(document.body, {childList: true, subtree: true, characterData: true}); }"""
 
 
+# Resolves once the page's hold has ended: the ms since the input that began it (window.__atInputT).
+_HOLD_ENDS = """() => new Promise((done) => { const c = window.__eagleFrameCap;
+    const check = () => c.holding() ? setTimeout(check, 5) : done(performance.now() - window.__atInputT);
+    check(); })"""
+
+
 @contextlib.contextmanager
 def _app_in_browser(preset=None):
     """The app (no embedded vehicle), one Chromium page on it with the script running, its tab."""
@@ -173,7 +179,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
             held0 = page.evaluate("() => window.__eagleFrameCap.held")
             page.evaluate(_WATCH, k_text)
             page.evaluate(
-                "() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; }, {capture: true, once: true}); }"
+                "() => { document.addEventListener('input', () => { window.__atInput = window.__viserTestpoints.rendererInfo.render.frame; window.__atInputT = performance.now(); }, {capture: true, once: true}); }"
             )
             box.fill(text)
             box.press("Enter")
@@ -185,8 +191,10 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
             assert (
                 page.evaluate("() => window.__eagleFrameCap.held") > held0
             )  # frames were requested and held
-            # and the hold ends once the answer is painted (a browser frame later), not by the wait
-            wait_for(lambda: not page.evaluate("() => window.__eagleFrameCap.holding()"), 5.0, interval=0.01)
+            # and the hold ends once the answer is painted (a browser frame later), not by the wait:
+            # sooner than the wait after the input, on the page's clock (however slow the answer)
+            held_ms = page.evaluate(_HOLD_ENDS)
+            assert held_ms < 20000, f"edit {n}: the hold lasted {held_ms:.0f} ms, ended by the wait"
         # Frames go on after the answer (the scene resumes after tab.SCENE_HOLD_S).
         _animates(page, frames=6)
 
