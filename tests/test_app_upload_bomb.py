@@ -29,6 +29,7 @@ pytestmark = pytest.mark.timeout(240)
 
 MAGIC = b"\x89MCAP0\r\n"
 INFLATED = 2**30  # what the chunk decompresses to
+MiB = 2**20
 
 
 def _s(text: str) -> bytes:
@@ -40,8 +41,13 @@ def _record(op: int, body: bytes) -> bytes:
     return struct.pack("<BQ", op, len(body)) + body
 
 
-def bomb_mcap() -> bytes:
-    """A small MCAP whose one zstd chunk holds INFLATED bytes of telemetry messages (MCAP spec)."""
+def bomb_mcap(*, inflated: int = INFLATED, chunk_bytes: int | None = None) -> bytes:
+    """A small MCAP whose zstd chunks hold `inflated` bytes of telemetry messages (MCAP spec).
+
+    One chunk by default (refused before inflating: it declares more than a chunk may); with
+    `chunk_bytes`, chunks of at most that size, each one allowed, so the reader must inflate and
+    parse them: the slow kind of upload.
+    """
     tm = json.dumps(
         {
             "schema": "eagle.telemetry/1",
@@ -60,24 +66,23 @@ def bomb_mcap() -> bytes:
     ).encode()
     message = _record(0x05, struct.pack("<HIQQ", 1, 0, 0, 0) + tm)
     block = message * (2**20 // len(message))  # about 1 MiB of whole records
-    n_blocks = INFLATED // len(block) + 1
-    cctx = zstandard.ZstdCompressor(level=3).compressobj()
-    parts = [cctx.compress(block) for _ in range(n_blocks)]
-    compressed = b"".join(parts) + cctx.flush()
-    size = len(block) * n_blocks
-    chunk = struct.pack("<QQQI", 0, 0, size, 0) + _s("zstd") + struct.pack("<Q", len(compressed)) + compressed
-    channel = _record(0x04, struct.pack("<HH", 1, 0) + _s("eagle/sim-1/telemetry") + _s("json") + b"\0\0\0\0")
-    return b"".join(
-        [
-            MAGIC,
-            _record(0x01, _s("") + _s("bomb")),
-            channel,
-            _record(0x06, chunk),
-            _record(0x0F, b"\0\0\0\0"),
-            _record(0x02, struct.pack("<QQI", 0, 0, 0)),
-            MAGIC,
-        ]
+    per_chunk = inflated if chunk_bytes is None else chunk_bytes
+    blocks_per_chunk = max(1, per_chunk // len(block)) + (1 if chunk_bytes is None else 0)
+    n_chunks = max(1, -(-inflated // (blocks_per_chunk * len(block))))
+    records = [MAGIC, _record(0x01, _s("") + _s("bomb"))]
+    records.append(
+        _record(0x04, struct.pack("<HH", 1, 0) + _s("eagle/sim-1/telemetry") + _s("json") + b"\0\0\0\0")
     )
+    for _ in range(n_chunks):
+        cctx = zstandard.ZstdCompressor(level=3).compressobj()
+        compressed = b"".join(cctx.compress(block) for _ in range(blocks_per_chunk)) + cctx.flush()
+        size = len(block) * blocks_per_chunk
+        chunk = (
+            struct.pack("<QQQI", 0, 0, size, 0) + _s("zstd") + struct.pack("<Q", len(compressed)) + compressed
+        )
+        records.append(_record(0x06, chunk))
+    records += [_record(0x0F, b"\0\0\0\0"), _record(0x02, struct.pack("<QQI", 0, 0, 0)), MAGIC]
+    return b"".join(records)
 
 
 def _rss_mb() -> float:
@@ -213,7 +218,9 @@ def test_closing_the_tab_ends_its_upload_worker(app):
 
     sock = _tab(app)
     fit = sock.tab.panels["Fit"]
-    _upload(sock, element_id(fit.upload), "bomb.mcap", bomb_mcap())
+    # Allowed chunks (30 MiB each, 8 of them) that the worker must inflate and parse: still
+    # working when the tab closes (a one-chunk bomb is now refused before inflating, too fast)
+    _upload(sock, element_id(fit.upload), "slow.mcap", bomb_mcap(inflated=224 * MiB, chunk_bytes=30 * MiB))
     wait_for(lambda: fit.busy and multiprocessing.active_children(), 20.0)
     sock.close()
     wait_for(lambda: not fit.busy, 20.0)
@@ -222,8 +229,6 @@ def test_closing_the_tab_ends_its_upload_worker(app):
 
 
 # -- bounded by what arrives, not by what is declared ----------------------------------------------
-
-MiB = 2**20
 
 
 def _start(sock, button: str, tid: str, name: str, size: int, parts: int) -> None:

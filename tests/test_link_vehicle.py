@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from browser_helpers import wait_for
 from link_helpers import (
     free_loopback_endpoint,
     gainset,
@@ -214,27 +215,40 @@ def test_in_flight_policy_needs_the_sets_permission_too(endpoint):
 
 def test_bad_messages_never_stall_the_loop(vehicle, raw):
     st = _subscribe(raw, vehicle)
+    bad = [b"\xff" * 100, b"{", json.dumps({"schema": "eagle.gains/1"}).encode(), b" " * (400 * 1024)]
+    sent = [0] * len(bad)
+    stop = threading.Event()
+
+    def flood(i: int, payload: bytes) -> None:
+        while not stop.is_set() and sent[i] < 5000:  # bounded in count as well as in time
+            _push(raw, vehicle, payload)
+            sent[i] += 1
+
+    threads = [threading.Thread(target=flood, args=(i, p)) for i, p in enumerate(bad)]
     try:
         assert st.wait_for(20, 3.0)
-        start = st.received
-        bad = [b"\xff" * 100, b"{", json.dumps({"schema": "eagle.gains/1"}).encode(), b" " * (400 * 1024)]
-        threads = [
-            threading.Thread(target=lambda p=p: [_push(raw, vehicle, p) for _ in range(15)]) for p in bad
-        ]
         for t in threads:
             t.start()
+        wait_for(lambda: sum(sent) >= 20, 30.0)
+        # While the bad requests go on, the loop goes on: 238 samples (a second of them) arrive
+        # while the flood still runs. Judged on what arrives, not on a rate over wall-clock time,
+        # which a loaded machine can break (and samples in flight when a short flood ends, too).
+        before_samples, before_sent = st.received, sum(sent)
+        assert st.wait_for(before_samples + 238, 30.0), "the loop stalled while bad requests were handled"
+        assert sum(sent) > before_sent, "the flood was over before the samples came"
+        print(f"\n{sum(sent)} bad requests; {sum(sent) - before_sent} while the 238 samples came")
+        stop.set()
         for t in threads:
             t.join(30)
-        during = st.received - start
-        # The loop went on through the 60 bad requests (samples came while they were handled) and
-        # goes on after them (a second more of samples): what a loaded machine cannot break, where
-        # a rate floor over the flood's wall-clock time (0.8 x 238 Hz) can.
-        assert during > 0, "no sample while the bad requests were handled"
-        assert st.wait_for(start + during + 238, 30.0), "the loop stalled after the bad requests"
+        assert st.wait_for(st.received + 238, 30.0), "the loop stalled after the bad requests"
         s = st.stats()
         assert s.lost == 0 and s.bad == 0
         assert vehicle.stats["handler_errors"] == 0
     finally:
+        stop.set()
+        for t in threads:
+            if t.is_alive():
+                t.join(30)
         st.close()
 
 

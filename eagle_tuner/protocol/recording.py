@@ -117,11 +117,18 @@ def _inflate(chunk: Chunk, budget: _Budget, name: str) -> list:
     """The records of one chunk, decompressed through a bounded stream (module doc)."""
     size = chunk.uncompressed_size
     if size > MAX_CHUNK_BYTES or size > budget.left:
+        # Say which of the two limits this chunk passes: one chunk too big, or the file's total
+        why = (
+            f"a chunk declares {size} bytes"
+            if size > MAX_CHUNK_BYTES
+            else f"the chunks read so far take {(budget.max_bytes - budget.left) / 2**20:.0f} MiB and the "
+            f"next declares {size / 2**20:.0f} MiB more"
+        )
         raise RecordingError(
             "recording",
             name,
             f"an MCAP file of at most {budget.max_bytes >> 20} MiB decompressed, chunks of at most "
-            f"{MAX_CHUNK_BYTES >> 20} MiB (a chunk declares {size} bytes: refused before inflating it)",
+            f"{MAX_CHUNK_BYTES >> 20} MiB ({why}: refused before inflating it)",
         )
     if chunk.compression == "zstd":
         try:
