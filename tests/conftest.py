@@ -10,9 +10,10 @@ test asks for what it needs by name instead of importing a helper module by its 
   client (or a ViserServer, whose shared gui needs no connected page) without a Tab, for building
   one panel alone, the way the tab builds it; notifications are kept in `.notes`.
 
-Session-wide: audit logs (link/audit.py) and the app's drafts files (app/drafts.py) go to temporary
-folders, never to the user's ~/.local/share, also for the processes the tests start (they inherit
-the environment).
+Session-wide: audit logs (link/audit.py), the app's drafts files (app/drafts.py) and the registry of
+this user's sessions (link/registry.py) go to temporary folders, never to the user's ~/.local/share
+or runtime folder, also for the processes the tests start (they inherit the environment): a test
+never finds the vehicle of an app someone else runs on this machine.
 """
 
 from __future__ import annotations
@@ -104,12 +105,13 @@ def panel_context(tmp_path):
 
 
 @pytest.fixture(autouse=True, scope="session")
-def _audit_and_drafts_in_temporary_folders(tmp_path_factory):
+def _audit_drafts_and_registry_in_temporary_folders(tmp_path_factory):
     # The audit logs and the app's drafts files (app/drafts.py) of every test and every CLI it
     # starts go to temporary folders, never to the user's ~/.local/share.
-    olds = {k: os.environ.get(k) for k in ("EAGLE_TUNER_AUDIT", "EAGLE_TUNER_DRAFTS")}
+    olds = {k: os.environ.get(k) for k in ("EAGLE_TUNER_AUDIT", "EAGLE_TUNER_DRAFTS", "EAGLE_TUNER_RUN")}
     os.environ["EAGLE_TUNER_AUDIT"] = str(tmp_path_factory.mktemp("audit"))
     os.environ["EAGLE_TUNER_DRAFTS"] = str(tmp_path_factory.mktemp("drafts"))
+    os.environ["EAGLE_TUNER_RUN"] = str(tmp_path_factory.mktemp("run"))
     yield
     for key, old in olds.items():
         if old is None:

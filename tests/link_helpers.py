@@ -116,11 +116,11 @@ def raw_session(*, connect=(), listen=(), extra: dict | None = None):
 class Proc:
     """A subprocess we started, ended by its pid (SIGTERM, then SIGKILL) when the test is done."""
 
-    def __init__(self, args: list[str], **kw):
+    def __init__(self, args: list[str], env: dict | None = None, **kw):
         # A script started by path (this file's fleet) imports the checkout's package, as `python -m`
         # with cwd=REPO does, also where the package is not installed from this checkout.
         path = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
-        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=path)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=path, **(env or {}))
         self.args = args
         self.p = subprocess.Popen(
             args,
@@ -228,6 +228,53 @@ def base_protocol_vehicle(session, name: str):
         q.undeclare()
 
 
+class Decoy:
+    """A TCP listener on 127.0.0.1:``port`` that counts the connections it accepts (and closes them)."""
+
+    def __init__(self, port: int):
+        import socket
+        import threading
+
+        self.port = port
+        self.accepted = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._sock.bind(("127.0.0.1", port))  # OSError if someone holds it
+        self._sock.listen(16)
+        self._sock.settimeout(0.1)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._sock.accept()
+            except OSError:  # the timeout, or the socket closed
+                continue
+            self.accepted += 1
+            conn.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._sock.close()
+
+
+@contextlib.contextmanager
+def decoy_on(port: int):
+    """A `Decoy` on ``port``, or None when that port is taken (by another run on this machine)."""
+    try:
+        d = Decoy(port)
+    except OSError:
+        yield None
+        return
+    try:
+        yield d
+    finally:
+        d.close()
+
+
 def fake_telemetry(name: str, gains_id: str, *, seq: int = 10**9, stamp: float | None = None) -> bytes:
     """An unsigned, armed telemetry sample as an impostor would put it under eagle/<name>/telemetry
     (`stamp`: the optional send time, unix s)."""
@@ -249,8 +296,8 @@ def fake_telemetry(name: str, gains_id: str, *, seq: int = 10**9, stamp: float |
 
 
 @contextlib.contextmanager
-def spawn(args: list[str], *, ready: str | None = None, timeout: float = 30.0):
-    proc = Proc(args)
+def spawn(args: list[str], *, ready: str | None = None, timeout: float = 30.0, env: dict | None = None):
+    proc = Proc(args, env=env)
     try:
         if ready is not None:
             proc.wait_line(ready, timeout)
@@ -259,11 +306,12 @@ def spawn(args: list[str], *, ready: str | None = None, timeout: float = 30.0):
         proc.stop()
 
 
-def spawn_cli(*args: str, ready: str | None = None, timeout: float = 30.0):
-    return spawn([sys.executable, "-m", "eagle_tuner", *args], ready=ready, timeout=timeout)
+def spawn_cli(*args: str, ready: str | None = None, timeout: float = 30.0, env: dict | None = None):
+    return spawn([sys.executable, "-m", "eagle_tuner", *args], ready=ready, timeout=timeout, env=env)
 
 
-def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def run_cli(*args: str, timeout: float = 60.0, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``eagle-tuner ARGS`` in a subprocess; ``env``: variables set for it on top of ours."""
     return subprocess.run(
         [sys.executable, "-m", "eagle_tuner", *args],
         capture_output=True,
@@ -271,6 +319,7 @@ def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
         timeout=timeout,
         cwd=str(REPO),
         stdin=subprocess.DEVNULL,
+        env=None if env is None else {**os.environ, **env},
     )
 
 

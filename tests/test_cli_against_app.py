@@ -1,9 +1,10 @@
-"""The README's link commands against a running app (issue 12 item 10): `eagle-tuner vehicles` and
-`eagle-tuner push --vehicle sim-1 --preset aggressive` reach the app's embedded vehicle.
+"""The README's link commands against a running app: `eagle-tuner vehicles` and
+`eagle-tuner push --vehicle sim-1 --preset aggressive`, without --connect, reach the app's embedded
+vehicle through this user's registry (link/registry.py), and only this user's: two users' apps on
+one machine stay apart, and nothing goes to tcp/127.0.0.1:7447.
 
-Real processes on loopback only: the app in a subprocess, the CLI in others. The default path
-(the embedded vehicle on the CLI's default tcp/127.0.0.1:7447, commands without --connect) runs
-when 7447 is free on this machine and is skipped otherwise; the other tests pick free ports.
+Real processes on loopback only: the app in a subprocess, the CLI in others; each "user" is a
+registry folder of its own (``EAGLE_TUNER_RUN``), as two logins have two runtime folders.
 """
 
 from __future__ import annotations
@@ -13,37 +14,23 @@ import json
 import queue
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 
 import pytest
-from link_helpers import REPO, free_loopback_endpoint, raw_session, run_cli
+from link_helpers import REPO, decoy_on, free_loopback_endpoint, gainset, run_cli, spawn_cli
 
-pytestmark = pytest.mark.timeout(120)
-
-DEFAULT = "tcp/127.0.0.1:7447"
-
-
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        # As Zenoh binds: connections of a just-stopped listener in TIME_WAIT do not make it busy.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-        return True
+pytestmark = pytest.mark.timeout(240)
 
 
 @contextlib.contextmanager
-def running_app(*args: str):
+def running_app(*args: str, env: dict | None = None):
     """`eagle-tuner app --port 0 ARGS` until its link is up: yields (the lines it printed so far, proc)."""
     import os
 
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
     p = subprocess.Popen(
         [sys.executable, "-m", "eagle_tuner", "app", "--port", "0", *args],
         stdout=subprocess.PIPE,
@@ -56,16 +43,13 @@ def running_app(*args: str):
     threading.Thread(target=lambda: [lines.put(x) for x in p.stdout], daemon=True).start()
     seen: list[str] = []
     try:
-        end = time.monotonic() + 90
-        while not any("link ready" in x or "warm-up failed" in x for x in seen):
+        end = time.monotonic() + 150
+        # the ready line, then the one saying where the CLI finds sim-1
+        while not any("without --connect" in x or "warm-up failed" in x or "reach it" in x for x in seen):
             assert p.poll() is None, "".join(seen)
             assert time.monotonic() < end, "".join(seen)
             with contextlib.suppress(queue.Empty):
                 seen.append(lines.get(timeout=0.5))
-        time.sleep(0.3)  # a busy-port notice follows the ready line
-        with contextlib.suppress(queue.Empty):
-            while True:
-                seen.append(lines.get_nowait())
         yield seen, p
     finally:
         if p.poll() is None:
@@ -85,45 +69,98 @@ def _listening_on(lines: list[str]) -> str:
     return m.group(1)
 
 
-def test_the_readme_commands_reach_the_app_on_the_default_endpoint():
-    if not _port_free(7447):
-        pytest.skip("tcp/127.0.0.1:7447 is in use on this machine (another vehicle, router or app)")
-    with running_app() as (lines, _):
+def _user(tmp_path, name: str) -> dict:
+    d = tmp_path / f"run-{name}"
+    return {"EAGLE_TUNER_RUN": str(d)}
+
+
+def _gains_id(env: dict) -> str:
+    r = run_cli("vehicles", "--vehicle", "sim-1", "--json", env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout)["gains_id"]
+
+
+def test_the_readme_commands_reach_the_app_without_connect_and_nothing_goes_to_7447(tmp_path):
+    user = _user(tmp_path, "ana")
+    with decoy_on(7447) as decoy, running_app(env=user) as (lines, _):
         where = _listening_on(lines)
-        if where != DEFAULT:
-            assert not _port_free(7447), f"7447 is free, yet the app's vehicle listens on {where}"
-            pytest.skip(f"7447 was taken meanwhile by someone else; the app listened on {where}")
+        assert where != "tcp/127.0.0.1:7447"
+        assert any("without --connect find sim-1" in x for x in lines), "".join(lines)
         # Exactly as the README writes them: no --connect.
-        r = run_cli("vehicles", "--json")
+        r = run_cli("vehicles", "--json", env=user)
         assert r.returncode == 0, r.stdout + r.stderr
         rows = [json.loads(x) for x in r.stdout.splitlines()]
-        assert "sim-1" in [row["vehicle"] for row in rows], r.stdout
-        r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive")
+        assert [row["vehicle"] for row in rows] == ["sim-1"] and "error" not in rows[0], r.stdout
+        r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive", env=user)
         assert r.returncode == 0 and r.stdout.startswith("applied "), r.stdout + r.stderr
+        assert _gains_id(user) == gainset("aggressive")["id"]
+        r = run_cli("telemetry", "--vehicle", "sim-1", "--duration", "1.5", env=user)
+        assert r.returncode == 0 and "spoofed" not in r.stdout, r.stdout + r.stderr
+    if decoy is not None:
+        assert decoy.accepted == 0, "a session went to tcp/127.0.0.1:7447 although nobody asked"
 
 
-def test_push_and_vehicles_reach_the_app_where_it_says_it_listens():
+def test_two_users_apps_on_one_machine_stay_apart(tmp_path):
+    ana, ben = _user(tmp_path, "ana"), _user(tmp_path, "ben")
+    with running_app(env=ana) as (a_lines, _), running_app(env=ben) as (b_lines, _):
+        assert _listening_on(a_lines) != _listening_on(b_lines)
+        before = _gains_id(ben)
+        r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive", env=ana)
+        assert r.returncode == 0 and r.stdout.startswith("applied "), r.stdout + r.stderr
+        assert _gains_id(ana) == gainset("aggressive")["id"]
+        assert _gains_id(ben) == before  # ana's push reached ana's sim-1 only
+        for env in (ana, ben):  # each user sees one sim-1, not two sessions claiming the name
+            r = run_cli("vehicles", "--json", env=env)
+            assert [json.loads(x)["vehicle"] for x in r.stdout.splitlines()] == ["sim-1"], r.stdout
+            r = run_cli("telemetry", "--vehicle", "sim-1", "--duration", "1.5", env=env)
+            assert r.returncode == 0, r.stdout + r.stderr
+            assert "two sessions claim" not in r.stdout
+
+
+def test_push_and_vehicles_reach_the_app_where_it_says_it_listens(tmp_path):
     ep = free_loopback_endpoint()
-    with running_app("--sim-listen", ep, "--connect", free_loopback_endpoint()) as (lines, _):
+    user = _user(tmp_path, "ana")
+    with running_app("--sim-listen", ep, "--connect", free_loopback_endpoint(), env=user) as (lines, _):
         assert _listening_on(lines) == ep
-        r = run_cli("vehicles", "--connect", ep, "--json")
+        other = _user(tmp_path, "nobody")  # an empty registry: only --connect says where
+        r = run_cli("vehicles", "--connect", ep, "--json", env=other)
         assert r.returncode == 0, r.stdout + r.stderr
         assert [json.loads(x)["vehicle"] for x in r.stdout.splitlines()] == ["sim-1"]
-        r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive", "--connect", ep)
+        r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive", "--connect", ep, env=other)
         assert r.returncode == 0 and r.stdout.startswith("applied "), r.stdout + r.stderr
-        r = run_cli("vehicles", "--connect", ep, "--vehicle", "sim-1", "--json")
-        from link_helpers import gainset
+        assert (
+            json.loads(
+                run_cli("vehicles", "--connect", ep, "--vehicle", "sim-1", "--json", env=other).stdout
+            )["gains_id"]
+            == gainset("aggressive")["id"]
+        )
 
-        assert json.loads(r.stdout)["gains_id"] == gainset("aggressive")["id"]
+
+def test_with_nothing_running_the_cli_says_where_it_looked(tmp_path):
+    user = _user(tmp_path, "ana")
+    r = run_cli("push", "--vehicle", "sim-1", "--preset", "aggressive", "--connect-wait", "0.5", env=user)
+    assert r.returncode == 3 and "no vehicle of yours runs on this machine" in r.stdout, r.stdout + r.stderr
+    assert user["EAGLE_TUNER_RUN"] in r.stdout
 
 
-def test_a_busy_default_endpoint_is_said_and_the_app_listens_elsewhere():
-    # Take 7447 ourselves if it is free (if it is not, someone else already has it: same case).
-    with raw_session(listen=(DEFAULT,)) if _port_free(7447) else contextlib.nullcontext():
-        with running_app("--connect", free_loopback_endpoint()) as (lines, _):
-            where = _listening_on(lines)
-            assert where != DEFAULT
-            notice = next((x for x in lines if "is busy" in x), None)
-            assert notice is not None and DEFAULT in notice and f"--connect {where}" in notice, "".join(lines)
-            r = run_cli("vehicles", "--connect", where, "--json")
-            assert r.returncode == 0 and "sim-1" in r.stdout, r.stdout + r.stderr
+def test_a_vehicle_started_after_the_app_joins_its_page(tmp_path, monkeypatch):
+    from eagle_tuner.app.server import AppOptions, start_app
+    from eagle_tuner.core import presets
+
+    user = _user(tmp_path, "ana")
+    monkeypatch.setenv("EAGLE_TUNER_RUN", user["EAGLE_TUNER_RUN"])
+    handle = start_app(presets.load("eagle-2018"), options=AppOptions(port=0, live_sim=False))
+    try:
+        assert handle.wait_ready(120.0) and handle.shared.link is not None, handle.shared.warm_error
+        client = handle.shared.link.client
+        assert client.wait_for_vehicle("sim-1", 10.0)
+        # README's terminal 1, started after the app, without link options
+        with spawn_cli(
+            "vehicle", "--name", "late-1", "--duration", "60", ready="vehicle late-1 up", env=user
+        ):
+            assert client.wait_for_vehicle("late-1", 15.0)
+            assert client.push("late-1", gainset("aggressive")).status == "applied"
+            r = run_cli("vehicles", "--json", env=user)  # and the CLI sees both
+            assert sorted(json.loads(x)["vehicle"] for x in r.stdout.splitlines()) == ["late-1", "sim-1"]
+    finally:
+        handle.stop()

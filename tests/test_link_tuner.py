@@ -19,7 +19,8 @@ def endpoint():
 
 @pytest.fixture(scope="module")
 def node(endpoint):
-    with vehicle_node(endpoint, name="tun-1") as n:
+    # 100 concurrent pushes below: ordering is tested here, the rate limit in test_link_attacks.py
+    with vehicle_node(endpoint, name="tun-1", rate_limits=None) as n:
         yield n
 
 

@@ -27,7 +27,8 @@ def endpoint():
 
 @pytest.fixture(scope="module")
 def node(endpoint):
-    with vehicle_node(endpoint, name="veh-t", k_limit=500.0) as n:
+    # Many pushes by many tests: this vehicle takes them all (the rate limit: test_link_attacks.py).
+    with vehicle_node(endpoint, name="veh-t", k_limit=500.0, rate_limits=None) as n:
         yield n
 
 
@@ -263,6 +264,7 @@ def test_swap_is_atomic_at_a_sample_boundary():
         name="veh-a",
         policy="in_flight",
         link=LinkConfig(listen=(ep,)),
+        rate_limits=None,  # 40 pushes in quick succession: the swap is tested, not the limit
     )
     node.start()
     try:

@@ -7,9 +7,15 @@ Zenoh's callback threads only post: liveliness and gains/active changes are forw
 Text from the network reaches the tabs only through app/text.py's `clean` (issue 11 item 6): the
 tabs see the client through `PageClient`, which cleans every answer, exception and callback,
 and vehicle names that are not clean text are not listed (they could not be shown or addressed).
-Network rule: the embedded vehicle listens on the CLI's default endpoint tcp/127.0.0.1:7447 when
-that is free (else on a free 127.0.0.1 port: `sim_default_busy`), and the client connects to it and
-to the endpoints the user named (default tcp/127.0.0.1:7447), scouting off (link/config.py).
+Where the link goes (scouting off, 127.0.0.1 only: link/config.py): the embedded vehicle listens on
+``--sim-listen`` or a free 127.0.0.1 port, registered for this user's own commands
+(link/registry.py), so `eagle-tuner push --vehicle sim-1` finds it and another user's app does not.
+The tuner session connects to: the endpoints of ``--zenoh-config`` exactly as written, plus
+``--connect`` when given; without either, to every vehicle this user runs on this machine (the
+registry); and to the embedded vehicle when the session is a peer (a client of a lab router
+talks to its router only, so there sim-1 is not linked: `sim_linked`). Without a config file the
+tuner session also listens on a registered free port, so a vehicle this user starts later joins.
+Nothing adds tcp/127.0.0.1:7447.
 """
 
 from __future__ import annotations
@@ -23,10 +29,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core import gainset as gs_mod
-from ..link import LinkConfig, Recorder, TunerClient, VehicleNode, free_loopback_endpoint, tuner
+from ..link import LinkConfig, Recorder, TunerClient, VehicleNode, free_loopback_endpoint, registry, tuner
 from ..link.airframe import SimulatedAirframe
 from ..link.audit import AuditLog, default_path
-from ..link.config import DEFAULT_ENDPOINT, LinkConfigError
+from ..link.config import LinkConfigError, session_mode
 from .push_history import PushHistory
 from .text import clean_obj, is_clean
 
@@ -132,9 +138,10 @@ class LinkHub:
         opts = shared.options
         self.shared = shared
         self.node = None
-        connect = list(opts.connect if opts.connect is not None else (DEFAULT_ENDPOINT,))
         self.sim_endpoint: str | None = None  #: where the embedded vehicle listens
-        self.sim_default_busy = False  #: the CLI's default endpoint was taken by someone else
+        self.sim_linked = False  #: the page's session reaches the embedded vehicle (module doc)
+        self.registry_note = ""  #: why this app's sessions are not registered, if they are not
+        self._registrations: list[registry.Registration] = []
         if opts.sim_vehicle:
             p = shared.preset
             d = p.design()
@@ -149,32 +156,36 @@ class LinkHub:
                 )
                 return node.start()
 
-            # The CLI's default endpoint when it is free, so `eagle-tuner push --vehicle sim-1` and
-            # `eagle-tuner vehicles` reach the embedded vehicle as written (issue 12 item 10); else
-            # (another vehicle, router or app has it) a free port, and the app says so.
-            wanted = opts.sim_listen or DEFAULT_ENDPOINT
-            try:
-                self.node = node_on(wanted)
-                ep = wanted
-            except LinkConfigError:
-                if opts.sim_listen is not None:
-                    raise
-                self.sim_default_busy = True
-                ep = free_loopback_endpoint()
-                self.node = node_on(ep)
-            self.sim_endpoint = ep
-            if ep in connect:
-                connect.remove(ep)  # the tuner reaches it once
-            connect.insert(0, ep)
-        self.client = PageClient(
-            TunerClient(
-                LinkConfig(
-                    connect=tuple(connect), allow_remote=opts.allow_remote, config_file=opts.zenoh_config
-                ),
-                audit=AuditLog(default_path("app")),  # the page's push history: client.audit.recent(...)
-                source="app",
+            self.node, self.sim_endpoint = _on_free_port(node_on, opts.sim_listen)
+            self._register("vehicle", self.sim_endpoint, SIM_VEHICLE)
+        file = opts.zenoh_config
+        if opts.connect is not None:
+            connect = list(opts.connect)
+        elif file is None:
+            connect = list(registry.endpoints("vehicle"))  # this user's vehicles, started before us
+        else:
+            connect = []  # the file's endpoints, as written
+        base = LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=file)
+        if self.sim_endpoint is not None and session_mode(base) == "peer":
+            connect = [self.sim_endpoint] + [c for c in connect if c != self.sim_endpoint]
+            self.sim_linked = True
+        if file is None:
+            # Listen too, registered, so that a vehicle this user starts later connects to us.
+            def client_on(ep: str):
+                return TunerClient(
+                    base.with_(connect=tuple(connect), listen=(ep,)),
+                    audit=AuditLog(default_path("app")),
+                    source="app",
+                )
+
+            client, tuner_ep = _on_free_port(client_on, None)
+            self._register("tuner", tuner_ep, "")
+        else:
+            client = TunerClient(
+                base.with_(connect=tuple(connect)), audit=AuditLog(default_path("app")), source="app"
             )
-        )
+        # the page's push history: client.audit.recent(...)
+        self.client = PageClient(client)
 
         self.history = PushHistory()  #: which set was active on each vehicle when, pushed by whom
         self._feeds: dict[str, Feed] = {}
@@ -361,14 +372,37 @@ class LinkHub:
                         except Exception:  # a failed recorder is dropped, telemetry goes on
                             f.recorders.discard(rec)
 
+    def _register(self, role: registry.Role, endpoint: str, name: str) -> None:
+        try:
+            self._registrations.append(registry.register(role, endpoint, name=name))
+        except OSError as e:  # a read-only home: the app runs on, the CLI then needs --connect
+            self.registry_note = f"not registered in {registry.run_dir()} ({e.strerror or e})"
+
     def close(self) -> None:
         self._stop.set()
         self._pump.join(timeout=2.0)
+        for r in self._registrations:
+            r.close()
         try:
             self.client.close()
         finally:
             if self.node is not None:
                 self.node.close()
+
+
+def _on_free_port(start, wanted: str | None, tries: int = 3):
+    """(start(endpoint), endpoint): on ``wanted``, else on a free 127.0.0.1 port, another one if
+    the port picked was taken before we bound it."""
+    if wanted is not None:
+        return start(wanted), wanted
+    for attempt in range(tries):
+        ep = free_loopback_endpoint()
+        try:
+            return start(ep), ep
+        except LinkConfigError:
+            if attempt == tries - 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def start_link(shared) -> LinkHub:

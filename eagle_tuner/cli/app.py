@@ -10,7 +10,8 @@ import sys
 import threading
 from typing import TextIO
 
-from ..link.config import DEFAULT_ENDPOINT, LinkConfigError, check_endpoint
+from ..link import registry
+from ..link.config import LinkConfigError, check_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
@@ -58,7 +59,8 @@ def register(subparsers) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh endpoint of a router or vehicle, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="Zenoh endpoint of a router or vehicle (repeatable); added to --zenoh-config's; "
+        "default without a config file: the vehicles this user runs on this machine",
     )
     p.add_argument(
         "--no-sim-vehicle",
@@ -70,8 +72,8 @@ def register(subparsers) -> None:
         "--sim-listen",
         default=None,
         metavar="ENDPOINT",
-        help="where the embedded vehicle listens (default tcp/127.0.0.1:7447, the CLI's default, "
-        "when free; else a free port, and the app says so)",
+        help="where the embedded vehicle listens (default a free 127.0.0.1 port, registered so "
+        "that this user's eagle-tuner commands find it without --connect)",
     )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
     p.add_argument(
@@ -132,12 +134,21 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
-    if node is not None and getattr(link, "sim_default_busy", False):
-        ep = node.link.listen[0]
+    if node is None:
+        return
+    ep = node.link.listen[0]
+    if not link.sim_linked:
         print(
-            f"eagle_tuner: {DEFAULT_ENDPOINT} (the CLI's default) is busy, taken by another vehicle, "
-            f"router or app; reach {node.name} with --connect {ep}, e.g. "
-            f"eagle-tuner vehicles --connect {ep}",
+            f"eagle_tuner: {node.name} is not linked to the page: the --zenoh-config session is a "
+            "client of its router (start the app with --no-sim-vehicle there)",
+            flush=True,
+        )
+    elif link.registry_note:
+        print(f"eagle_tuner: {node.name} {link.registry_note}; reach it with --connect {ep}", flush=True)
+    else:
+        print(
+            f"eagle_tuner: `eagle-tuner push|vehicles|telemetry` without --connect find {node.name} "
+            f"(registered for this user in {registry.run_dir()})",
             flush=True,
         )
 

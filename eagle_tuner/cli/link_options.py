@@ -3,8 +3,12 @@
 ``--listen EP`` / ``--connect EP`` (repeatable), ``--mode peer|client``, ``--zenoh-config FILE``
 (a json5 Zenoh config, e.g. docs/lab/tuner.json5), ``--prefix P``, ``--allow-remote``, and for
 vehicles and tuners ``--audit FILE`` / ``--no-audit`` (link/audit.py).
-Defaults by role: a vehicle or router listens on tcp/127.0.0.1:7447, a tuner connects to it;
-with ``--zenoh-config`` the file's endpoints are used unless ``--listen``/``--connect`` are given.
+Defaults: with ``--zenoh-config`` the file's endpoints, exactly (``--listen``/``--connect`` add to
+them). Without any of the three, this user's own sessions on this machine (link/registry.py): a
+tuner command connects to every vehicle this user runs (``eagle-tuner vehicle``, the app's sim-1);
+a vehicle listens on a free 127.0.0.1 port, registers it, and connects to this user's running app.
+A router listens on tcp/127.0.0.1:7447 (`DEFAULT_ENDPOINT`). Nothing else is added: in particular no
+session goes to 7447 unless told, so one user's commands never reach another user's vehicle there.
 """
 
 from __future__ import annotations
@@ -12,10 +16,18 @@ from __future__ import annotations
 import argparse
 from typing import Literal
 
+from ..link import registry
 from ..link.audit import AuditLog, default_path
-from ..link.config import DEFAULT_ENDPOINT, DEFAULT_PREFIX, LinkConfig, LinkConfigError, build_config
+from ..link.config import (
+    DEFAULT_ENDPOINT,
+    DEFAULT_PREFIX,
+    LinkConfig,
+    LinkConfigError,
+    build_config,
+    free_loopback_endpoint,
+)
 
-__all__ = ["add_link_args", "link_config"]
+__all__ = ["add_link_args", "link_config", "uses_registry", "unreachable_hint"]
 
 Role = Literal["vehicle", "tuner", "router"]
 
@@ -27,7 +39,13 @@ def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help=f"accept connections on ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role != 'tuner' else 'default none'})",
+        help="accept connections on ENDPOINT (repeatable; default "
+        + {
+            "router": DEFAULT_ENDPOINT,
+            "vehicle": "a free 127.0.0.1 port, registered for this user's commands",
+            "tuner": "none",
+        }[role]
+        + ")",
     )
     if role != "router":
         g.add_argument(
@@ -35,7 +53,13 @@ def add_link_args(parser: argparse.ArgumentParser, *, role: Role) -> None:
             action="append",
             default=[],
             metavar="ENDPOINT",
-            help=f"connect to ENDPOINT (repeatable; {'default ' + DEFAULT_ENDPOINT if role == 'tuner' else 'default none'})",
+            help="connect to ENDPOINT (repeatable; default: "
+            + (
+                "this user's running vehicles (eagle-tuner vehicle, the app's sim-1)"
+                if role == "tuner"
+                else "this user's running app"
+            )
+            + ", none with --zenoh-config)",
         )
         g.add_argument(
             "--mode",
@@ -66,11 +90,14 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
     """The LinkConfig of parsed args; a bad value raises ``error`` with one line."""
     listen = tuple(args.listen)
     connect = tuple(getattr(args, "connect", []) or [])
-    if args.zenoh_config is None and not listen and not connect:
+    if role == "router":
+        listen = listen or (() if args.zenoh_config is not None else (DEFAULT_ENDPOINT,))
+    elif uses_registry(args):
         if role == "tuner":
-            connect = (DEFAULT_ENDPOINT,)
+            connect = registry.endpoints("vehicle")
         else:
-            listen = (DEFAULT_ENDPOINT,)
+            listen = (free_loopback_endpoint(),)
+            connect = registry.endpoints("tuner")
     mode: Literal["peer", "client", "router"] | None = "router" if role == "router" else args.mode
     try:
         lc = LinkConfig(
@@ -86,6 +113,21 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         return lc
     except LinkConfigError as e:
         raise error(f"eagle-tuner: error: {e}") from None
+
+
+def uses_registry(args: argparse.Namespace) -> bool:
+    """True when no link option was given: the command works with this user's own sessions."""
+    return args.zenoh_config is None and not args.listen and not (getattr(args, "connect", None) or [])
+
+
+def unreachable_hint(args: argparse.Namespace, lc: LinkConfig) -> str:
+    """What to add to an "unreachable" line when the command had nowhere to go (module doc)."""
+    if not uses_registry(args) or lc.connect:
+        return ""
+    return (
+        f" (no vehicle of yours runs on this machine: none registered in {registry.run_dir()}; start "
+        "`eagle-tuner vehicle` or the app, or give --connect / --zenoh-config)"
+    )
 
 
 def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = ValueError):

@@ -10,7 +10,7 @@ import json
 
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
-from .link_options import add_link_args, open_tuner
+from .link_options import add_link_args, open_tuner, unreachable_hint
 
 
 def register(sub) -> None:
@@ -117,5 +117,5 @@ def run(args) -> int:
     elif r.status == "rejected":
         print(f"rejected {r.id or '-'} by {args.vehicle}: {r.code}: {r.reason}")
     else:
-        print(f"unreachable: {r.reason}")
+        print(f"unreachable: {r.reason}{unreachable_hint(args, lc)}")
     return r.exit_code

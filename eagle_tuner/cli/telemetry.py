@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 from . import ArgumentError
-from .link_options import add_link_args, open_tuner
+from .link_options import add_link_args, open_tuner, unreachable_hint
 from .signals import stop_on_signals
 
 
@@ -124,4 +124,7 @@ def run(args) -> int:
         ),
         flush=True,
     )
+    hint = unreachable_hint(args, lc)
+    if not s.received and hint:
+        print(f"nothing received{hint}", flush=True)
     return 0 if s.received else 3

@@ -13,10 +13,11 @@ import time
 from dataclasses import replace
 
 from ..core import quaternion
-from ..link.config import LinkConfigError
+from ..link import registry
+from ..link.config import LinkConfigError, free_loopback_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
-from .link_options import add_link_args, audit_log, link_config
+from .link_options import add_link_args, audit_log, link_config, uses_registry
 from .signals import stop_on_signals
 
 
@@ -154,17 +155,30 @@ def run(args) -> int:
         ) from None
     node.audit = audit_log(args, role=f"vehicle-{args.name}", error=ArgumentError)  # link/audit.py
     stop = stop_on_signals()
-    try:
-        node.start()
-    except LinkConfigError as e:  # e.g. the listen port is taken
-        node.close()
-        hint = (
-            "; the port is busy (a running `eagle-tuner app` puts its sim-1 on tcp/127.0.0.1:7447): "
-            "pick another --listen and start the app with --connect to it"
-            if "in use" in str(e)
-            else ""
-        )
-        raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
+    chosen = uses_registry(args)  # the port is ours to choose: another one if it was taken meanwhile
+    for attempt in range(3):
+        try:
+            node.start()
+            break
+        except LinkConfigError as e:  # e.g. the listen port is taken
+            node.close()
+            if chosen and attempt < 2:
+                node.link = lc = lc.with_(listen=(free_loopback_endpoint(),))
+                continue
+            hint = "; the port is busy: pick another --listen" if "in use" in str(e) else ""
+            raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
+    registrations = []
+    for ep in lc.listen:  # where this user's own commands find it (link/registry.py)
+        try:
+            registrations.append(registry.register("vehicle", ep, name=args.name))
+        except LinkConfigError:  # not on this machine (--allow-remote): not for local commands
+            pass
+        except OSError as e:
+            print(
+                f"vehicle {args.name}: not registered for this user's commands ({e}); "
+                f"reach it with --connect {ep}",
+                flush=True,
+            )
     try:
         if args.arm:
             node.arm()
@@ -180,6 +194,8 @@ def run(args) -> int:
             if end is not None and time.monotonic() >= end:
                 break
     finally:
+        for r in registrations:
+            r.close()
         node.close()
     c = airframe.clock
     print(

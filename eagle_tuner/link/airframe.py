@@ -153,6 +153,7 @@ class SimulatedAirframe(Airframe):
         self._seed, self._noise, self._substeps, self._saturation = seed, noise, substeps, saturation
         self._lock = threading.Lock()
         self._pending: Controller | None = None
+        self._pending_posted = False  # the pending controller was already posted to the stepper
         self._controller: Controller | None = None
         self._armed = False
         self._arm_changed = False
@@ -198,11 +199,17 @@ class SimulatedAirframe(Airframe):
         return stepper.controller if stepper is not None else None
 
     def apply(self, controller: Controller) -> None:
+        # Packed for the kernel here, on the caller's thread (the node's query handler), and only
+        # posted to the stepper: the loop's thread takes it at the next sample without that work.
+        st = self._stepper
+        if st is not None:
+            st.set_controller(controller)
         with self._lock:
             if self._controller is None:
                 self._controller = controller
             else:
                 self._pending = controller
+                self._pending_posted = st is not None
 
     def arm(self) -> None:
         with self._lock:
@@ -266,7 +273,8 @@ class SimulatedAirframe(Airframe):
             try:
                 with self._lock:  # take everything posted since the last sample, at the boundary
                     if self._pending is not None:
-                        st.set_controller(self._pending)
+                        if not self._pending_posted:  # applied before start()
+                            st.set_controller(self._pending)
                         self._controller, self._pending = self._pending, None
                     ctrl = self._controller
                     assert ctrl is not None, "start() refuses to run without a controller"
@@ -288,7 +296,7 @@ class SimulatedAirframe(Airframe):
                         n_hat=_t(s.n_hat),
                         u=_t(s.u),
                         q_ref=q_ref,
-                        gains_id=gains_id,
+                        gains_id=st.controller.id,  # the one that ran this sample (apply posts early)
                         armed=True,
                         thrust=s.thrust,
                         saturated=s.saturated,

@@ -16,6 +16,10 @@ caps ``transport/link/rx/max_message_size`` at `MAX_MESSAGE_BYTES`; Zenoh drops 
 while defragmenting, without buffering the rest. The protocol's largest message, a GainSet, is
 about 20 KB (the vehicle refuses over 256 KiB), so 1 MiB leaves room and bounds what any query or
 put can cost a vehicle. A config file may set a smaller value, never a larger one.
+
+Endpoints: a config file's are used as written; ``listen`` and ``connect`` given beside it add to
+them, never replace them, and nothing else is added (no default port: link/registry.py is where a
+command without any link option looks).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ __all__ = [
     "DEFAULT_ENDPOINT",
     "DEFAULT_PREFIX",
     "build_config",
+    "session_mode",
     "open_session",
     "free_loopback_endpoint",
     "is_connected",
@@ -44,6 +49,9 @@ __all__ = [
     "MAX_MESSAGE_BYTES",
 ]
 
+#: Where `eagle-tuner router` listens and `lab init` puts the router unless told otherwise. No other
+#: session goes there by itself: without link options a command uses this user's own sessions
+#: (link/registry.py), with a config file the file's endpoints.
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_MESSAGE_BYTES = 1 << 20  #: largest message a session reassembles (module doc)
 DEFAULT_PREFIX = "eagle"
@@ -140,6 +148,14 @@ def _endpoints_in(cfg, key: str) -> list[str]:
     return list(raw or [])
 
 
+def _merged(cfg, key: str, extra: tuple[str, ...]) -> list[str]:
+    """The file's endpoints for this session's mode, then ``extra`` (each once, in that order)."""
+    raw = json.loads(cfg.get_json(key))
+    if isinstance(raw, dict):
+        raw = raw.get(json.loads(cfg.get_json("mode")) or "peer")
+    return list(dict.fromkeys([*(raw or []), *extra]))
+
+
 _FILE_KEYS = (
     "transport/auth/usrpwd/dictionary_file",
     "transport/link/tls/root_ca_certificate",
@@ -177,12 +193,18 @@ def build_config(lc: LinkConfig):
     # The network rule: never scout by multicast, never gossip other peers' addresses around.
     ins("scouting/multicast/enabled", "false")
     ins("scouting/gossip/enabled", "false")
-    if lc.listen or lc.config_file is None or isinstance(json.loads(cfg.get_json("listen/endpoints")), dict):
+    # A config file's endpoints are used as written; `listen` and `connect` add to them, never
+    # replace them (a lab file names its router: nothing may quietly take its place).
+    if lc.config_file is None or isinstance(json.loads(cfg.get_json("listen/endpoints")), dict):
         # Without an explicit listen endpoint Zenoh's per-mode default applies: tcp/[::]:0 or
         # tcp/[::]:7447, every interface. An empty list keeps the session a pure connector.
         ins("listen/endpoints", json.dumps(list(lc.listen)))
-    if lc.connect or lc.config_file is None:
+    elif lc.listen:
+        ins("listen/endpoints", json.dumps(_merged(cfg, "listen/endpoints", lc.listen)))
+    if lc.config_file is None:
         ins("connect/endpoints", json.dumps(list(lc.connect)))
+    elif lc.connect:
+        ins("connect/endpoints", json.dumps(_merged(cfg, "connect/endpoints", lc.connect)))
     for key in ("listen/endpoints", "connect/endpoints"):
         for ep in _endpoints_in(cfg, key):
             check_endpoint(ep, field=f"{lc.config_file or 'config'}: {key}", allow_remote=lc.allow_remote)
@@ -198,6 +220,11 @@ def build_config(lc: LinkConfig):
         ins("transport/auth/usrpwd/user", json.dumps(lc.user))
         ins("transport/auth/usrpwd/password", json.dumps(lc.password))
     return cfg
+
+
+def session_mode(lc: LinkConfig) -> str:
+    """The mode the session of ``lc`` runs in: its own, else its config file's, else ``peer``."""
+    return json.loads(build_config(lc).get_json("mode")) or "peer"
 
 
 def open_session(lc: LinkConfig):

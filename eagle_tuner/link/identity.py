@@ -15,10 +15,29 @@ session id at all. So a vehicle proves its samples itself:
   ``E2`` + n(1) + n x SHA-256(32) + sig   signs the n held payloads' digests and this payload's:
                                           sig = Ed25519(``E2`` + n + digests + SHA-256(payload)).
 
+  ``E3`` + seq(8) + sig(64)                an announcement: sig = Ed25519(``E3`` + seq + topic + 0x00
+                                          + payload), seq a big-endian counter of the session.
+
   Telemetry is signed in batches (`SignedStream`): one signature per ``batch`` samples, or sooner
   when the oldest held sample is ``max_hold`` s old, so signing and verifying cost a fraction of a
   signature per sample, and a sample is believed at most ``max_hold`` (+ one period) after it was
   sent. An ``E2`` with an empty payload seals the last held samples when the vehicle stops.
+
+  Announcements, the other messages that change what a tuner shows (``gains/active`` puts and the
+  replies of ``gains`` and ``info``: active set, arm state, model), carry ``E3``: one counter per
+  session, taken under the lock that orders the vehicle's own state, so a larger seq is a later
+  state. ``topic`` (``gains/active``, ``gains``, ``info``) keeps one kind from being replayed as
+  another. A tuner believes an announcement only from the verified key and only when its seq is
+  newer than the last one it believed of that kind (link/tuner.py): a replayed old ``gains/active``
+  can no longer put an old active set back on the page.
+
+Held samples wait in the tuner's `SampleGate` per claimed sender: the Zenoh source id a sample
+carries (the vehicle puts its telemetry publisher's), so a flood of unsigned samples claiming any
+other sender (or none) fills only its own bounded share and cannot push the vehicle's held samples
+out before their signature arrives. A sender whose signature verified keeps its share; the others
+share ``max_senders`` shares, the least recently used given up first. What remains: a flood that
+also copies the vehicle's own source id (it is in every sample) shares the vehicle's share, whose
+bound (``hold_max``) is then the margin.
 
 A tuner takes the key from ``info`` (`Verifier`) and believes a sample only when a signature by that
 key covers it; what no signature covers is counted as spoofed and dropped (link/stream.py). A
@@ -41,6 +60,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import zenoh
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
@@ -53,14 +73,16 @@ __all__ = [
     "ALG",
     "SIG_LEN",
     "identity_of",
+    "sender_of",
     "attachment_bytes",
     "digest",
 ]
 
 ALG = "ed25519"
 SIG_LEN = 64
-SINGLE, HELD, BATCH = b"E1", b"E0", b"E2"
+SINGLE, HELD, BATCH, ANNOUNCE = b"E1", b"E0", b"E2", b"E3"
 MAX_BATCH = 255  #: n fits one byte
+_SEQ_LEN = 8
 
 
 def digest(payload: bytes) -> bytes:
@@ -73,6 +95,8 @@ class Signer:
     def __init__(self) -> None:
         self._key = Ed25519PrivateKey.generate()
         self.public = self._key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw).hex()
+        self._seq = 0
+        self._seq_lock = threading.Lock()
 
     def announcement(self) -> dict:
         """The ``identity`` field of the vehicle's info reply."""
@@ -83,8 +107,16 @@ class Signer:
         return SINGLE + self._key.sign(payload)
 
     def put(self, publisher, payload: bytes) -> None:
-        """``publisher.put(payload)`` signed alone (rare puts: ``gains/active``)."""
+        """``publisher.put(payload)`` signed alone (``E1``: no order; announcements use `announce`)."""
         publisher.put(payload, attachment=self.sign(payload))
+
+    def announce(self, topic: str, payload: bytes) -> bytes:
+        """The ``E3`` attachment of an announcement on ``topic`` (module doc), with the next seq.
+        Call it under the lock that orders the state ``payload`` describes."""
+        with self._seq_lock:
+            self._seq += 1
+            seq = self._seq.to_bytes(_SEQ_LEN, "big")
+        return ANNOUNCE + seq + self._key.sign(ANNOUNCE + seq + _topic(topic) + payload)
 
     def stream(self, publisher, *, batch: int = 8, max_hold: float = 0.020) -> SignedStream:
         """Batched signing for a high-rate publisher (telemetry); see the module doc."""
@@ -108,6 +140,16 @@ class SignedStream:
         self._held: list[bytes] = []
         self._t_first = 0.0
         self._lock = threading.Lock()
+        # Every put claims this publisher as its sender, so the tuner holds it apart (module doc).
+        self._source = getattr(publisher, "id", None)
+        self._sn = 0
+
+    def _put(self, payload: bytes, att: bytes) -> None:
+        if self._source is None:
+            self._pub.put(payload, attachment=att)
+            return
+        self._sn = (self._sn + 1) & 0xFFFFFFFF
+        self._pub.put(payload, attachment=att, source_info=zenoh.SourceInfo(self._source, self._sn))
 
     def put(self, payload: bytes) -> None:
         with self._lock:
@@ -119,13 +161,13 @@ class SignedStream:
                     self._t_first = now
                 self._held.append(digest(payload))
                 att = HELD
-            self._pub.put(payload, attachment=att)
+            self._put(payload, att)
 
     def seal(self) -> None:
         """Sign what is held with an empty payload (the vehicle stops: its last samples stay believable)."""
         with self._lock:
             if self._held:
-                self._pub.put(b"", attachment=self._batch_attachment(b""))
+                self._put(b"", self._batch_attachment(b""))
 
     def _batch_attachment(self, payload: bytes) -> bytes:
         head = BATCH + bytes([len(self._held)]) + b"".join(self._held)
@@ -155,6 +197,19 @@ class Verifier:
             return False  # cheap refusals first: a forger without the key usually sends nothing
         return self._ok(attachment[2:], payload)
 
+    def announcement(self, topic: str, payload: bytes, attachment: bytes | None) -> int | None:
+        """The seq of a valid ``E3`` announcement of ``payload`` on ``topic`` by this key, else None."""
+        if (
+            attachment is None
+            or len(attachment) != 2 + _SEQ_LEN + SIG_LEN
+            or not attachment.startswith(ANNOUNCE)
+        ):
+            return None
+        head = attachment[: 2 + _SEQ_LEN]
+        if not self._ok(attachment[2 + _SEQ_LEN :], head + _topic(topic) + payload):
+            return None
+        return int.from_bytes(head[2:], "big")
+
     def covered(self, payload: bytes, attachment: bytes | None) -> list[bytes] | None:
         """For an ``E2`` attachment with a valid signature: the digests of the held payloads it covers
         (oldest first); None if it is not a valid ``E2`` by this key."""
@@ -167,6 +222,10 @@ class Verifier:
         if not self._ok(attachment[3 + 32 * n :], head + digest(payload)):
             return None
         return [head[3 + 32 * i : 3 + 32 * (i + 1)] for i in range(n)]
+
+
+def _topic(topic: str) -> bytes:
+    return topic.encode("ascii") + b"\0"
 
 
 def identity_of(info_extra: Any) -> str | None:
@@ -182,6 +241,18 @@ def identity_of(info_extra: Any) -> str | None:
     except ValueError:
         return None
     return key
+
+
+def sender_of(sample) -> tuple[str, int] | None:
+    """The sender a Zenoh sample claims: its source id (session zid, entity id), or None."""
+    try:
+        info = sample.source_info
+        if info is None:
+            return None
+        sid = info.source_id
+        return (str(sid.zid), int(sid.eid))
+    except Exception:
+        return None
 
 
 def attachment_bytes(sample) -> bytes | None:
@@ -204,9 +275,23 @@ class SampleGate:
     kept, bounded, until a key is known), ``verified``, ``ended`` (the vehicle's token left: a
     sample its key does not cover is kept for the restarted vehicle's key), ``unsigned``,
     ``conflict`` (two keys announced: nothing is believed).
+
+    Held samples (``E0``) wait per claimed sender (`sender_of`), at most ``hold_max`` each; a sender
+    whose signature verified is *proven* and keeps its share, the others share ``max_senders``
+    shares (least recently used given up first). A batch signature judges its own sender's held
+    samples, and the other senders' held longer than ``max_age`` s (never covered: forgeries); a
+    signature seen before (a replayed ``E2``: Ed25519 is deterministic) judges nothing.
     """
 
-    def __init__(self, believe, *, hold_max: int = 256, early_max: int = 1024):
+    def __init__(
+        self,
+        believe,
+        *,
+        hold_max: int = 256,
+        early_max: int = 1024,
+        max_senders: int = 8,
+        max_age: float = 0.25,
+    ):
         self._believe = believe
         self.state = "unknown"
         self.verifier: Verifier | None = None
@@ -216,10 +301,16 @@ class SampleGate:
         self.on_spoof: Callable[[], None] | None = (
             None  #: called (Zenoh's thread) when a sample was refused under a known key
         )
-        # digest -> [payload, key generation, copies, arrival]: identical bytes are held once, counted each
-        self._held: collections.OrderedDict[bytes, list] = collections.OrderedDict()
+        # sender -> digest -> [payload, key generation, copies, arrival]: identical bytes are held
+        # once, counted each
+        self._held: dict[Any, collections.OrderedDict[bytes, list]] = {}
+        self._proven: set = set()  # senders whose batch signature verified under the current key
+        self._unproven: collections.OrderedDict[Any, None] = collections.OrderedDict()  # LRU order
         self._hold_max = hold_max
-        self._early: collections.deque[tuple[bytes, bytes | None, float]] = collections.deque()
+        self._max_senders = max_senders
+        self._max_age = max_age  #: s a held sample of another sender waits (`_expire`)
+        self._seen_sigs: collections.OrderedDict[bytes, None] = collections.OrderedDict()
+        self._early: collections.deque[tuple[bytes, bytes | None, float, Any]] = collections.deque()
         self._early_max = early_max
         self._lock = threading.RLock()
 
@@ -227,19 +318,28 @@ class SampleGate:
         with self._lock:
             if verifier != self.verifier:
                 self.gen += 1
+                self._proven.clear()  # a new key: nobody has signed with it yet
+                self._seen_sigs.clear()
             self.state, self.verifier = state, verifier
             if state in ("verified", "unsigned") and self._early:
                 early = list(self._early)
                 self._early.clear()
-                for raw, att, recv in early:
-                    self._take(raw, att, recv)
+                for raw, att, recv, sender in early:
+                    self._take(raw, att, recv, sender)
 
-    def offer(self, raw: bytes, att: bytes | None, recv: float) -> None:
-        """One sample as it arrived (``recv``: its arrival time, handed on to ``believe``)."""
+    def offer(self, raw: bytes, att: bytes | None, recv: float, sender: Any = None) -> None:
+        """One sample as it arrived (``recv``: its arrival time, handed on to ``believe``;
+        ``sender``: who it claims to come from, `sender_of`)."""
         with self._lock:
-            self._take(raw, att, recv)
+            self._take(raw, att, recv, sender)
 
-    def _take(self, raw: bytes, att: bytes | None, recv: float) -> None:
+    @property
+    def held(self) -> int:
+        """Samples held now, waiting for a signature (all senders)."""
+        with self._lock:
+            return sum(len(h) for h in self._held.values())
+
+    def _take(self, raw: bytes, att: bytes | None, recv: float, sender: Any) -> None:
         state, v = self.state, self.verifier
         if state == "unsigned":
             self._believe(raw, recv)
@@ -248,58 +348,104 @@ class SampleGate:
             self.unverified += 1
             return
         if state == "unknown" or v is None:
-            return self._stash(raw, att, recv)
+            return self._stash(raw, att, recv, sender)
         kind = att[:2] if att else b""
         if kind == SINGLE:
             if v.verify(raw, att):
                 self._accept(raw, recv)
             else:
-                self._refused(raw, att, recv)
+                self._refused(raw, att, recv, sender)
         elif kind == BATCH:
             cover = v.covered(raw, att)
             if cover is None:
-                return self._refused(raw, att, recv)
+                return self._refused(raw, att, recv, sender)
+            assert att is not None  # covered() refuses None
+            sig = att[-SIG_LEN:]
+            if sig in self._seen_sigs:  # a replayed batch: its samples were judged when it came
+                self._spoof()
+                return
+            self._seen_sigs[sig] = None
+            if len(self._seen_sigs) > 4 * self._hold_max:
+                self._seen_sigs.popitem(last=False)
+            self._prove(sender)
+            held: dict[bytes, list] = self._held.pop(sender, {})
             for d in cover:
-                entry = self._held.pop(d, None)
+                entry = held.pop(d, None)
                 if entry is not None:
                     self._accept(entry[0], entry[3])
                     self.spoofed += entry[2] - 1  # copies of a real sample: replays
-            # Held before this signature and not covered by it: the vehicle's samples arrive in the
-            # order it sent them, so no later signature will cover these. Forgeries.
-            for _, gen, copies, _ in self._held.values():
+            # Held from this sender before this signature and not covered by it: a publisher's
+            # samples arrive in the order it sent them, so no later signature will cover these.
+            for _, gen, copies, _ in held.values():
                 if gen == self.gen and state == "verified":
                     self.spoofed += copies - 1
                     self._spoof()
                 else:  # from before a key change: not provably anyone's
                     self.unverified += copies
-            self._held.clear()
             if raw:  # an empty payload only seals what was held (the vehicle stopped)
                 self._accept(raw, recv)
+            self._expire(recv - self._max_age)
         else:
-            d = digest(raw)
-            entry = self._held.get(d)
-            if entry is not None:
-                entry[2] += 1
-            else:
-                self._held[d] = [raw, self.gen, 1, recv]
-                if len(self._held) > self._hold_max:
-                    self.unverified += self._held.popitem(last=False)[1][2]
+            self._hold(raw, recv, sender)
+
+    def _expire(self, before: float) -> None:
+        """Other senders' samples held since ``before``: the vehicle signs within ``max_hold`` of
+        sending, so no signature will come for them. Forgeries under a known key, else unverified."""
+        for sender in list(self._held):
+            held = self._held[sender]
+            while held:
+                d, entry = next(iter(held.items()))
+                if entry[3] > before:
+                    break
+                del held[d]
+                if entry[1] == self.gen and self.state == "verified":
+                    self.spoofed += entry[2] - 1
+                    self._spoof()
+                else:
+                    self.unverified += entry[2]
+            if not held:
+                del self._held[sender]
+                self._unproven.pop(sender, None)
+
+    def _hold(self, raw: bytes, recv: float, sender: Any) -> None:
+        held = self._held.get(sender)
+        if held is None:
+            held = self._held[sender] = collections.OrderedDict()
+        if sender not in self._proven:
+            self._unproven[sender] = None
+            self._unproven.move_to_end(sender)
+            while len(self._unproven) > self._max_senders:  # the least recently heard share goes
+                old, _ = self._unproven.popitem(last=False)
+                for gone in self._held.pop(old, {}).values():
+                    self.unverified += gone[2]
+        d = digest(raw)
+        entry = held.get(d)
+        if entry is not None:
+            entry[2] += 1
+            return
+        held[d] = [raw, self.gen, 1, recv]
+        if len(held) > self._hold_max:
+            self.unverified += held.popitem(last=False)[1][2]
+
+    def _prove(self, sender: Any) -> None:
+        self._proven.add(sender)
+        self._unproven.pop(sender, None)
 
     def _accept(self, raw: bytes, recv: float) -> None:
         if not self._believe(raw, recv):
             self._spoof()
 
-    def _refused(self, raw: bytes, att: bytes | None, recv: float) -> None:
+    def _refused(self, raw: bytes, att: bytes | None, recv: float, sender: Any) -> None:
         if self.state == "ended":  # perhaps the restarted vehicle's: tried again with its key
-            self._stash(raw, att, recv)
+            self._stash(raw, att, recv, sender)
         else:
             self._spoof()
 
-    def _stash(self, raw: bytes, att: bytes | None, recv: float) -> None:
+    def _stash(self, raw: bytes, att: bytes | None, recv: float, sender: Any) -> None:
         if len(self._early) >= self._early_max:
             self._early.popleft()
             self.unverified += 1
-        self._early.append((raw, att, recv))
+        self._early.append((raw, att, recv, sender))
 
     def _spoof(self) -> None:
         self.spoofed += 1

@@ -5,9 +5,11 @@ The subscriber callback (Zenoh's thread) parses, counts and appends to a `collec
 in ``overflowed``), so the newest state is always there. Consumers `drain()` or read `latest()`.
 
 Counting, per the protocol's ``seq`` (one per control sample):
-- ``lost``: seq jumped forward (seq - expected samples never arrived);
-- ``restarts``: seq went backwards, or the samples come under a new key (the vehicle restarted);
-  counting continues from the new seq;
+- ``lost``: seq jumped forward (seq - expected samples never arrived), by at most what the time
+  since the previous sample allows (`MAX_RATE_HZ`, plus `GAP_SLACK`);
+- ``restarts``: seq went backwards, jumped further forward than that (a seq no vehicle could have
+  reached: a reboot that does not count from 0, or bad data, never "2.9e20 lost"), or the samples
+  come under a new key (the vehicle restarted); counting continues from the new seq;
 - ``bad``: payloads that are not valid telemetry (never raised into Zenoh's thread);
 - ``spoofed``: samples not from the vehicle's own session (link/identity.py `SampleGate`): no
   signature by the key the vehicle announced covers them, or a replay (a seq not after the last one
@@ -38,9 +40,12 @@ from typing import Any
 import numpy as np
 
 from ..protocol.messages import Telemetry, parse_telemetry
-from .identity import SampleGate, Verifier, attachment_bytes
+from .identity import SampleGate, Verifier, attachment_bytes, sender_of
 
-__all__ = ["TelemetryStream", "StreamStats"]
+__all__ = ["TelemetryStream", "StreamStats", "MAX_RATE_HZ", "GAP_SLACK"]
+
+MAX_RATE_HZ = 1000.0  #: fastest control loop a gap is counted for (EAGLE's is 238 Hz)
+GAP_SLACK = 1000  #: samples a gap may exceed MAX_RATE_HZ x the time since the previous sample by
 
 
 @dataclass(frozen=True)
@@ -141,7 +146,7 @@ class TelemetryStream:
         except Exception:  # a payload Zenoh could not hand over: never raise into Zenoh
             self.bad += 1
             return
-        self._gate.offer(raw, attachment_bytes(sample), time.time())
+        self._gate.offer(raw, attachment_bytes(sample), time.time(), sender_of(sample))
 
     def _believe(self, raw: bytes, recv: float) -> bool:
         """A sample the gate lets through (under its lock, in order); False if it is a replay."""
@@ -174,16 +179,21 @@ class TelemetryStream:
         with self._cond:
             last = None if self._session_start else self._last
             self._session_start = False
+            now = time.monotonic() if mono is None else mono
             if last is not None:
                 expected = last.seq + 1
                 if tm.seq > expected:
-                    self.lost += tm.seq - expected
+                    since = now - self._arrivals[-1] if self._arrivals else 0.0
+                    if tm.seq - expected <= MAX_RATE_HZ * max(0.0, since) + GAP_SLACK:
+                        self.lost += tm.seq - expected
+                    else:  # no loop runs that fast: not a gap (module doc)
+                        self.restarts += 1
                 elif tm.seq < expected:
                     self.restarts += 1
             if len(self._ring) == self._ring.maxlen:
                 self.overflowed += 1
             self._ring.append(tm)
-            self._arrivals.append(time.monotonic() if mono is None else mono)
+            self._arrivals.append(now)
             lat = tm.latency
             if lat is not None:
                 self._latency.append(lat)

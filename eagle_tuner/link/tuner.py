@@ -18,12 +18,24 @@ thread-safe (post to your own queue).
 
 Identity (link/identity.py): for every vehicle that comes alive the client asks ``info`` (all
 answers, not one) for the key the vehicle announced, and hands it to that vehicle's telemetry
-streams, which then drop what that key did not sign (counted as spoofed). A ``gains/active`` put
-that the known key did not sign is ignored too (counted in `spoofed_gains`).
+streams, which then drop what that key did not sign (counted as spoofed).
+
+Announcements (``gains/active`` puts, the replies of ``gains`` and ``info``: what the page shows as
+the active set, the arm state and the model) are believed only from the verified key and only
+when their signed seq is newer than the last one believed of that kind (``active`` for the first
+two, ``info``): anything else is ignored and counted in `spoofed_gains` / `spoofed_info`, a
+replayed old ``gains/active`` included. Until the key is known, ``gains/active`` puts wait (the
+last `STASH` per vehicle) and are judged once it is; a vehicle that announces no key (the base
+protocol) is believed as before, as its telemetry is. When a vehicle comes back with a new key its
+active set is asked afresh, so a put missed meanwhile is not missed for good.
+
+``busy`` (the vehicle's rate limit): a push or command waits the reject's ``retry_after_s`` and
+tries again while its timeout allows (not counted as a retry); otherwise it is the answer.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import threading
@@ -45,13 +57,17 @@ from ..protocol.messages import (
     encode,
     parse_info,
     parse_push_reply,
+    retry_after,
 )
+from . import registry
 from .audit import AUDITED_COMMANDS, AuditLog
-from .config import DEFAULT_ENDPOINT, LinkConfig, build_config, is_connected, open_session, wait_connected
+from .config import LinkConfig, build_config, is_connected, open_session, wait_connected
 from .identity import Verifier, attachment_bytes, identity_of
 from .stream import TelemetryStream
 
-__all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected"]
+__all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected", "STASH"]
+
+STASH = 8  #: gains/active puts kept per vehicle while its key is not known yet
 
 _JSON = "application/json"
 
@@ -61,9 +77,10 @@ class Unreachable(ConnectionError):
 
 
 class CommandRejected(ValueError):
-    def __init__(self, code: str, reason: str):
+    def __init__(self, code: str, reason: str, retry_after_s: float | None = None):
         self.code = code
         self.reason = reason
+        self.retry_after_s = retry_after_s  #: with code ``busy``: s until the vehicle takes one
         super().__init__(f"{code}: {reason}")
 
 
@@ -76,6 +93,7 @@ class PushResult:
     previous_id: str = ""
     attempts: int = 0
     rtt: float | None = None  #: s, send to reply of the answered attempt
+    retry_after_s: float | None = None  #: with code ``busy``: s until the vehicle takes one again
 
     @property
     def exit_code(self) -> int:
@@ -84,7 +102,8 @@ class PushResult:
 
 
 class TunerClient:
-    """A tuner's session on the link. ``link`` defaults to connecting to tcp/127.0.0.1:7447.
+    """A tuner's session on the link. ``link`` defaults to connecting to the vehicles this user runs
+    on this machine (link/registry.py).
 
     Keeps, from liveliness and ``gains/active``, the set of alive vehicles and each one's active
     GainSet, so several tuners (or app tabs) learn of each other's pushes.
@@ -93,7 +112,9 @@ class TunerClient:
     def __init__(self, link: LinkConfig | None = None, *, audit: AuditLog | None = None, source: str = "api"):
         """``audit``: where push, revert and command results are recorded (link/audit.py);
         ``source``: who drives this client, recorded with each ("cli", "api"; a tab passes its own)."""
-        self.link = link if link is not None else LinkConfig(connect=(DEFAULT_ENDPOINT,))
+        if link is None:
+            link = LinkConfig(connect=registry.endpoints("vehicle"))
+        self.link = link
         self.prefix = self.link.prefix
         self._all = Keys(self.prefix, "*")
         self._lock = threading.Lock()
@@ -107,7 +128,11 @@ class TunerClient:
         self._idents: dict[str, tuple[str, Verifier | None]] = {}  # name -> (state, verifier)
         self._ident_busy: set[str] = set()  # names with a refresh running
         self._ident_last: dict[str, float] = {}  # name -> monotonic time of the last refresh
-        self.spoofed_gains: dict[str, int] = {}  # name -> gains/active puts ignored (bad signature)
+        self.spoofed_gains: dict[str, int] = {}  #: name -> active-set announcements ignored (module doc)
+        self.spoofed_info: dict[str, int] = {}  #: name -> info replies ignored (module doc)
+        self._ann: dict[tuple[str, str], tuple[str, int]] = {}  # (name, kind) -> (key, last seq believed)
+        self._infos: dict[str, VehicleInfo] = {}  # name -> the newest info believed
+        self._stash: dict[str, collections.deque] = {}  # name -> gains/active puts awaiting its key
         self._closed = False
         self._closing = threading.Event()
         self._ident_threads: list[threading.Thread] = []
@@ -193,41 +218,74 @@ class TunerClient:
         with self._lock:
             self._idents[name] = ident
             streams = [st for st in self._streams if st.name == name]
+            stash = self._stash.pop(name, None) if ident[0] in ("verified", "unsigned") else None
         for st in streams:
             st.set_identity(*ident)
+        for raw, att in stash or ():  # judged now that the key is known
+            self._judge_active_put(name, raw, att)
+
+    def _ask_info(self, name: str, timeout: float):
+        """A get on ``name``'s info asking every queryable (two answers must both be seen)."""
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        return self.session.get(
+            keys.info,
+            timeout=timeout,
+            target=self._zenoh.QueryTarget.ALL,
+            consolidation=self._zenoh.ConsolidationMode.NONE,
+        )
+
+    @staticmethod
+    def _collect_info(name: str, replies) -> list[tuple[VehicleInfo, str | None, bytes, bytes | None]]:
+        """(info, announced key, payload, attachment) of each well-formed reply for ``name``."""
+        found = []
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            data = reply.ok.payload.to_bytes()
+            try:
+                info = parse_info(data)
+            except MessageError:
+                continue
+            if info.vehicle == name:
+                found.append((info, identity_of(dict(info.extra or {})), data, attachment_bytes(reply.ok)))
+        return found
+
+    def _settle_identity(self, name: str, found) -> tuple[str, Verifier | None]:
+        """The identity the info replies ``found`` give (one key: verified, none: unsigned, two:
+        conflict, no reply: unknown); set for ``name``'s streams."""
+        keys = {key for _, key, _, _ in found}
+        if not found:
+            ident: tuple[str, Verifier | None] = ("unknown", None)
+        elif len(keys) > 1:
+            ident = ("conflict", None)
+        else:
+            key = next(iter(keys))
+            ident = ("unsigned", None) if key is None else ("verified", Verifier(key))
+        self._set_identity(name, ident)
+        return ident
 
     def refresh_identity(self, name: str, *, timeout: float = 0.5) -> str:
         """Ask every ``info`` queryable of ``name`` for its announced key (blocking: not on Zenoh's thread)."""
-        keys = Keys(self.prefix, check_vehicle_name(name))
         self._ident_last[name] = time.monotonic()
-        found: set[str | None] = set()
         try:
-            replies = self.session.get(
-                keys.info,
-                timeout=timeout,
-                target=self._zenoh.QueryTarget.ALL,
-                consolidation=self._zenoh.ConsolidationMode.NONE,  # two answers must both be seen
-            )
-            for reply in replies:
-                if reply.ok is None:
-                    continue
-                try:
-                    info = parse_info(reply.ok.payload.to_bytes())
-                except MessageError:
-                    continue
-                if info.vehicle == name:
-                    found.add(identity_of(dict(info.extra or {})))
+            found = self._collect_info(name, self._ask_info(name, timeout))
         except Exception:  # a closed session, a link fault: nothing learnt
             return self.identity(name)
-        if not found:
-            ident: tuple[str, Verifier | None] = ("unknown", None)
-        elif len(found) > 1:
-            ident = ("conflict", None)
-        else:
-            key = next(iter(found))
-            ident = ("unsigned", None) if key is None else ("verified", Verifier(key))
-        self._set_identity(name, ident)
-        return ident[0]
+        return self._settle_identity(name, found)[0]
+
+    def _newer(self, name: str, kind: str, key: str, seq: int) -> bool:
+        """True (and remembered) when ``seq`` is newer than the last ``kind`` announcement believed
+        from ``name`` under ``key`` (a new key is a new vehicle session: its counter starts again)."""
+        with self._lock:
+            last = self._ann.get((name, kind))
+            if last is not None and last[0] == key and seq <= last[1]:
+                return False
+            self._ann[(name, kind)] = (key, seq)
+            return True
+
+    def _count(self, counter: dict[str, int], name: str) -> None:
+        with self._lock:
+            counter[name] = counter.get(name, 0) + 1
 
     def _refresh_identity_soon(self, name: str, *, min_interval: float = 0.0) -> None:
         """`refresh_identity` on a thread of its own (called from Zenoh's threads), one at a time per name."""
@@ -245,7 +303,12 @@ class TunerClient:
                 # again: until then its stream keeps its samples and shows none.
                 tries = 0
                 while not self._closed:
+                    before = self._idents.get(name, ("unknown", None))[1]
                     state = self.refresh_identity(name, timeout=1.0)
+                    now = self._idents.get(name, ("unknown", None))[1]
+                    if state == "verified" and now != before and self._gains_cbs:
+                        # A new key: its first gains/active may have come before we knew it.
+                        self.active_gains(name, timeout=1.0, notify=True)
                     with self._lock:
                         alive = name in self._alive
                     if not alive:
@@ -301,41 +364,136 @@ class TunerClient:
             self._vehicle_cbs.append(callback)
 
     # -- queries -------------------------------------------------------------------------------------
-    def _get(self, key: str, *, payload: bytes | None, timeout: float):
-        """First reply (ok, bytes) or None if nobody answered within timeout."""
+    def _get(self, key: str, *, payload: bytes | None, timeout: float, accept=None):
+        """First reply (ok, bytes, attachment) or None if nobody answered within timeout.
+
+        ``accept(bytes, attachment)``: an ok reply it refuses is skipped (the get then asks every
+        queryable, so that the vehicle's own answer is among them)."""
         kwargs: dict[str, Any] = {"timeout": timeout}
         if payload is not None:
             kwargs.update(payload=payload, encoding=_JSON)
+        if accept is not None:
+            kwargs.update(
+                target=self._zenoh.QueryTarget.ALL, consolidation=self._zenoh.ConsolidationMode.NONE
+            )
         for reply in self.session.get(key, **kwargs):
             if reply.ok is not None:
-                return True, reply.ok.payload.to_bytes()
+                data, att = reply.ok.payload.to_bytes(), attachment_bytes(reply.ok)
+                if accept is not None and not accept(data, att):
+                    continue
+                return True, data, att
             err = reply.err.payload.to_bytes()
             if err == b"Timeout":  # Zenoh's own reply when the queryable was too slow
                 continue
-            return False, err
+            return False, err, None
         return None
 
     def info(self, name: str, *, timeout: float = 1.0) -> VehicleInfo:
-        """The vehicle's VehicleInfo; `Unreachable` if nobody answers."""
-        keys = Keys(self.prefix, check_vehicle_name(name))
-        r = self._get(keys.info, payload=None, timeout=timeout)
-        if r is None or not r[0]:
-            raise Unreachable(f"vehicle {name!r} did not answer on {keys.info} within {timeout:g} s")
-        return parse_info(r[1])
+        """The vehicle's VehicleInfo: the newest one signed by its key (module doc); `Unreachable`
+        if nobody answers, or nobody with the vehicle's key."""
+        return self._info_from(name, self._collect_info(name, self._ask_info(name, timeout)), timeout)
 
-    def active_gains(self, name: str, *, timeout: float = 1.0, refresh: bool = True) -> dict | None:
-        """The vehicle's active GainSet (asked afresh, or from the gains/active cache); None if unknown."""
+    def infos(self, names, *, timeout: float = 1.0) -> dict[str, VehicleInfo | Exception]:
+        """`info` of every name at once: all the gets are sent before any answer is awaited, so
+        300 names take one timeout, not 300. Each value is the info or the exception `info` raises."""
+        pending = {}
+        for name in names:
+            try:
+                pending[name] = self._ask_info(name, timeout)
+            except Exception as e:  # a bad name: its own answer
+                pending[name] = e
+        out: dict[str, VehicleInfo | Exception] = {}
+        for name, replies in pending.items():
+            if isinstance(replies, Exception):
+                out[name] = replies
+                continue
+            try:
+                out[name] = self._info_from(name, self._collect_info(name, replies), timeout)
+            except (Unreachable, MessageError) as e:
+                out[name] = e
+        return out
+
+    def _info_from(self, name: str, found, timeout: float) -> VehicleInfo:
+        keys = Keys(self.prefix, check_vehicle_name(name))
+        if not found:
+            raise Unreachable(f"vehicle {name!r} did not answer on {keys.info} within {timeout:g} s")
+        with self._lock:
+            state, verifier = self._idents.get(name, ("unknown", None))
+        if state != "verified":  # not known yet (or ended, contested): the replies say who it is
+            state, verifier = self._settle_identity(name, found)
+        elif verifier is not None and not any(key == verifier.key for _, key, _, _ in found):
+            # Only other keys answered: a restart, or an impostor while the vehicle was slow. Not
+            # decided here but by the identity refresh, as for a failed telemetry signature.
+            self._refresh_identity_soon(name, min_interval=1.0)
+            raise Unreachable(f"vehicle {name!r}: no answer on {keys.info} signed by its key")
+        if state == "unsigned":
+            return found[0][0]
+        if state == "conflict" or verifier is None:
+            raise Unreachable(
+                f"vehicle {name!r}: two sessions answer on {keys.info} with different keys: neither is believed"
+            )
+        best = None
+        for info, _, data, att in found:
+            seq = verifier.announcement("info", data, att)
+            if seq is None:
+                self._count(self.spoofed_info, name)
+            elif best is None or seq > best[0]:
+                best = (seq, info)
+        if best is None:
+            raise Unreachable(f"vehicle {name!r}: no answer on {keys.info} signed by its key")
+        if self._newer(name, "info", verifier.key, best[0]):
+            with self._lock:
+                self._infos[name] = best[1]
+            return best[1]
+        with self._lock:  # an older answer than one already believed: the newer one stands
+            return self._infos.get(name, best[1])
+
+    def _active_verifier(self, name: str, timeout: float) -> tuple[str, Verifier | None]:
+        """The identity to judge ``name``'s active set by, asked first when not known yet."""
+        with self._lock:
+            ident = self._idents.get(name, ("unknown", None))
+        if ident[0] in ("unknown", "ended"):
+            self.refresh_identity(name, timeout=timeout)
+            with self._lock:
+                ident = self._idents.get(name, ("unknown", None))
+        return ident
+
+    def active_gains(
+        self, name: str, *, timeout: float = 1.0, refresh: bool = True, notify: bool = False
+    ) -> dict | None:
+        """The vehicle's active GainSet (asked afresh, or from the gains/active cache); None if unknown.
+        Asked afresh, only an answer signed by the vehicle's key with a newer seq is believed (module
+        doc); ``notify``: tell `on_gains_changed` if it differs from what was known."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         if refresh:
             with self._lock:
                 gen = self._gen.get(name, 0)
-            r = self._get(keys.gains, payload=None, timeout=timeout)
+            state, verifier = self._active_verifier(name, min(timeout, 0.5))
+            if state == "conflict":
+                return None
+            accept = None
+            if state == "verified" and verifier is not None:
+                v = verifier
+
+                def accept(data, att):
+                    ok = v.announcement("gains", data, att) is not None
+                    if not ok:
+                        self._count(self.spoofed_gains, name)
+                    return ok
+
+            r = self._get(keys.gains, payload=None, timeout=timeout, accept=accept)
             if r is not None and r[0]:
                 try:
                     gs = decode(r[1])
                 except MessageError:
                     return None
-                self._remember_active(name, gs, notify=False, unless_newer_since=gen)
+                if accept is not None and verifier is not None:
+                    seq = verifier.announcement("gains", r[1], r[2])
+                    assert seq is not None  # accept() checked it
+                    if not self._newer(name, "active", verifier.key, seq):
+                        with self._lock:  # a gains/active newer than this answer came first
+                            return self._active.get(name)
+                self._remember_active(name, gs, notify=notify, unless_newer_since=gen)
                 return gs
             if r is None:
                 return None
@@ -364,19 +522,35 @@ class TunerClient:
         name = self._all.vehicle_of(str(sample.key_expr))
         if name is None:
             return
+        try:
+            raw = sample.payload.to_bytes()
+        except Exception:
+            return
+        self._judge_active_put(name, raw, attachment_bytes(sample))
+
+    def _judge_active_put(self, name: str, raw: bytes, att: bytes | None) -> None:
+        """A ``gains/active`` put: believed, refused, or kept until the key is known (module doc)."""
         with self._lock:
             state, verifier = self._idents.get(name, ("unknown", None))
-        raw = sample.payload.to_bytes()
-        # Only while the key is current: a restarted vehicle's first put (before its token, so before
-        # we know its new key) must not be refused as a forgery.
-        if (
-            state == "verified"
-            and verifier is not None
-            and not verifier.verify(raw, attachment_bytes(sample))
-        ):
-            with self._lock:
-                self.spoofed_gains[name] = self.spoofed_gains.get(name, 0) + 1
+            if state in ("unknown", "ended"):
+                # A restarted vehicle's first put comes before its token, so before we know its
+                # new key: kept, and judged by that key once it is known.
+                self._stash.setdefault(name, collections.deque(maxlen=STASH)).append((raw, att))
+                wanted = bool(self._gains_cbs) or name in self._idents
+        if state in ("unknown", "ended"):
+            if wanted:
+                self._refresh_identity_soon(name)
             return
+        if state == "conflict":
+            self._count(self.spoofed_gains, name)
+            return
+        if state == "verified" and verifier is not None:
+            seq = verifier.announcement("gains/active", raw, att)
+            if seq is None or not self._newer(name, "active", verifier.key, seq):
+                self._count(self.spoofed_gains, name)  # a forgery, or a replay of an older one
+                if seq is None:
+                    self._refresh_identity_soon(name, min_interval=1.0)  # or a restart unseen
+                return
         try:
             gs = decode(raw)
         except MessageError:
@@ -457,7 +631,8 @@ class TunerClient:
         end = time.monotonic() + timeout
         per_try = timeout / (retries + 1)
         attempts = 0
-        while attempts <= retries:
+        busy = 0  # answers `busy` waited out: not retries (module doc)
+        while attempts - busy <= retries:
             left = end - time.monotonic()
             if left <= 0:
                 break
@@ -469,10 +644,10 @@ class TunerClient:
                 # No queryable matched (get returns at once) or the attempt timed out: the vehicle may
                 # be reconnecting; wait out the rest of this attempt's slot before trying again.
                 rest = per_try - rtt
-                if rest > 0 and attempts <= retries:
+                if rest > 0 and attempts - busy <= retries:
                     time.sleep(min(rest, max(0.0, end - time.monotonic()), 0.1))
                 continue
-            ok, body = r
+            ok, body, _ = r
             try:
                 verdict = parse_push_reply(body, ok=ok)
             except MessageError as e:
@@ -493,6 +668,11 @@ class TunerClient:
                 return PushResult(
                     "applied", verdict.id, previous_id=verdict.previous_id, attempts=attempts, rtt=rtt
                 )
+            wait = verdict.retry_after_s if verdict.code == "busy" else None
+            if wait is not None and time.monotonic() + wait < end:
+                busy += 1
+                time.sleep(wait)
+                continue
             return PushResult(
                 "rejected",
                 verdict.id or gid,
@@ -500,6 +680,7 @@ class TunerClient:
                 reason=verdict.reason,
                 attempts=attempts,
                 rtt=rtt,
+                retry_after_s=wait,
             )
         return PushResult(
             "unreachable",
@@ -542,15 +723,29 @@ class TunerClient:
         logged = cmd in AUDITED_COMMANDS
         with self._lock:
             gid = (self._active.get(name) or {}).get("id", "")
-        r = self._get(keys.cmd, payload=encode(cmd_message(cmd, **fields)), timeout=timeout)
+        payload = encode(cmd_message(cmd, **fields))
+        end = time.monotonic() + timeout
+        while True:
+            r = self._get(keys.cmd, payload=payload, timeout=max(0.01, end - time.monotonic()))
+            if r is None or r[0]:
+                break
+            try:
+                wait = retry_after(decode(r[1])) if b'"busy"' in r[1] else None
+            except MessageError:
+                wait = None
+            if wait is None or time.monotonic() + wait >= end:
+                break
+            time.sleep(wait)  # the vehicle's rate limit: wait as it says, while the timeout allows
         if r is None:
             if logged:
                 self._audit(
                     cmd, name, gid, ("unreachable", "", f"no answer within {timeout:g} s"), None, audit_source
                 )
             raise Unreachable(f"vehicle {name!r} did not answer on {keys.cmd} within {timeout:g} s")
-        ok, body = r
+        ok, body, _ = r
         obj = decode(body)
+        if not isinstance(obj, dict):
+            raise CommandRejected("schema", f"unreadable reply from the vehicle: {type(obj).__name__}")
         if not ok:
             if logged:
                 self._audit(
@@ -561,7 +756,7 @@ class TunerClient:
                     None,
                     audit_source,
                 )
-            raise CommandRejected(str(obj.get("code")), str(obj.get("reason")))
+            raise CommandRejected(str(obj.get("code")), str(obj.get("reason")), retry_after(obj))
         if logged:
             self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, audit_source)
         return obj

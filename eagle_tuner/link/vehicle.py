@@ -4,20 +4,29 @@ Declares, under ``<prefix>/<name>/``: the liveliness token ``alive``; queryables
 and ``cmd`` (extension); publishers ``telemetry`` (one message per control sample) and
 ``gains/active`` (put at start and after every change).
 
-Applying gains (the ``gains`` queryable), in this order, all under one lock so that arming and
-applying never interleave:
+Applying gains (the ``gains`` queryable), in this order:
 
+0. more pushes than the rate limit allows (`RateLimits`: a burst of 10, then 2 per second, for all
+   senders together: the vehicle cannot tell them apart) -> reject ``busy`` with ``retry_after_s``,
+   before the payload is even read;
 1. payload over MAX_PAYLOAD bytes -> reject ``schema`` unread; not UTF-8 JSON -> reject ``schema``
    (Zenoh itself drops any message over ``link.config.MAX_MESSAGE_BYTES`` before it is buffered);
 2. ``core.gainset.validate(obj, VehicleRules(fs, k_limit, policy, armed, model))`` -> the protocol's
-   codes, judged on the vehicle's OWN model (``model``), never on the set's matrices;
+   codes, judged on the vehicle's OWN model (``model``), never on the set's matrices. This runs on
+   Zenoh's query thread and holds no lock: the armed state and the model are read first, and
+   checked again under the node's lock before the swap (validated again if either changed), so
+   arming and applying never interleave and nothing waits for a validation;
 3. the id equals the active id -> ``applied`` again with the same previous_id, nothing changes
    (a retry whose ack was lost; also when only the ``armed`` rule failed, since nothing would change);
-4. otherwise hand the Controller to the airframe (taken at the next sample boundary), put the set on
-   ``gains/active``, answer ``applied``.
+4. otherwise hand the Controller to the airframe (packed on this thread, taken at the next sample
+   boundary), put the set on ``gains/active``, answer ``applied``.
 
-Every handler catches everything: a bad message is answered with a reject and never reaches the
-control loop, which runs on the airframe's own thread and only reads what the lock hands it.
+Commands (``cmd``) have a limit of their own (a burst of 20, then 10 per second). Every handler
+catches everything: a bad message is answered with a reject and never reaches the control loop,
+which runs on the airframe's own thread and takes no lock a handler holds for more than a swap.
+
+Announcements (``gains/active`` puts, ``gains`` and ``info`` replies) are signed with a sequence
+(link/identity.py, ``E3``) under the node's lock, so their order is the order of the state.
 
 The vehicle's model (`core.gainset.VehicleModel`) is, in this order: the ``model`` given to the
 node, the airframe's own (`Airframe.model`, from its parameters), or the matrices of the initial
@@ -30,6 +39,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import zenoh
@@ -56,10 +66,10 @@ from ..protocol.messages import (
 )
 from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
 from .audit import vehicle_event
-from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
+from .config import LinkConfig, free_loopback_endpoint, open_session
 from .identity import Signer
 
-__all__ = ["VehicleNode", "VERSION", "ModelUpdateRefused"]
+__all__ = ["VehicleNode", "VERSION", "ModelUpdateRefused", "RateLimits", "TokenBucket"]
 
 VERSION = "eagle_tuner-link/1"
 _JSON = "application/json"
@@ -72,6 +82,50 @@ class ModelUpdateRefused(ValueError):
     def __init__(self, code: str, reason: str):
         self.code = code
         super().__init__(reason)
+
+
+@dataclass(frozen=True)
+class RateLimits:
+    """How many pushes and commands a vehicle takes (all senders together), as token buckets:
+    ``*_burst`` at once, then ``*_per_s`` per second. Beyond that: reject ``busy`` with
+    ``retry_after_s``. A person pushes a few sets a minute and clicks a few commands a second; a
+    flood of 300 pushes in 14 s (the attack run) gets its first 10 and then 2 a second."""
+
+    push_per_s: float = 2.0
+    push_burst: int = 10
+    cmd_per_s: float = 10.0
+    cmd_burst: int = 20
+
+    def __post_init__(self) -> None:
+        for name in ("push_per_s", "cmd_per_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1e6:
+                raise ValueError(f"{name} = {v!r}: expected a rate in (0, 1e6] per s")
+        for name in ("push_burst", "cmd_burst"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 1_000_000:
+                raise ValueError(f"{name} = {v!r}: expected an integer in [1, 1000000]")
+
+
+class TokenBucket:
+    """``burst`` tokens, refilled at ``per_s``; `take` spends one. Thread-safe."""
+
+    def __init__(self, per_s: float, burst: int, *, now=time.monotonic):
+        self.per_s, self.burst, self._now = float(per_s), int(burst), now
+        self._tokens = float(burst)
+        self._t = now()
+        self._lock = threading.Lock()
+
+    def take(self) -> float:
+        """0.0 if a token was spent, else the seconds until one will be there (nothing spent)."""
+        with self._lock:
+            t = self._now()
+            self._tokens = min(float(self.burst), self._tokens + (t - self._t) * self.per_s)
+            self._t = t
+            if self._tokens >= 1.0:
+                self._tokens -= 1.0
+                return 0.0
+            return (1.0 - self._tokens) / self.per_s
 
 
 class VehicleNode:
@@ -96,14 +150,18 @@ class VehicleNode:
         k_limit: float = 1000.0,
         decimation: int = 1,
         model: gs_mod.VehicleModel | None = None,
+        rate_limits: RateLimits | None = RateLimits(),
     ):
+        """``rate_limits``: pushes and commands taken per second (`RateLimits`); None takes all
+        (tests of ordering under many concurrent pushes)."""
         self.name = check_vehicle_name(name)
         if policy not in ("disarmed_only", "in_flight"):
             raise ValueError(f"policy = {policy!r}: expected 'disarmed_only' or 'in_flight'")
         if isinstance(decimation, bool) or not isinstance(decimation, int) or not 1 <= decimation <= 1000:
             raise ValueError(f"decimation = {decimation!r}: expected an integer in [1, 1000]")
         self.airframe = airframe
-        self.link = link if link is not None else LinkConfig(listen=(DEFAULT_ENDPOINT,))
+        # No fixed port by default: one user's vehicle must not take (or be found at) another's.
+        self.link = link if link is not None else LinkConfig(listen=(free_loopback_endpoint(),))
         self.policy = policy
         self.k_limit = float(k_limit)
         self.decimation = decimation
@@ -140,9 +198,18 @@ class VehicleNode:
             "handler_errors": 0,
             "model_updates": 0,
             "u_max_violations": 0,
+            "busy": 0,
         }
         self.rejects: dict[str, int] = {}
         self.audit = None  #: an AuditLog (link/audit.py) recording pushes and commands, or None
+        self.rate_limits = rate_limits
+        self._push_bucket = (
+            None if rate_limits is None else TokenBucket(rate_limits.push_per_s, rate_limits.push_burst)
+        )
+        self._cmd_bucket = (
+            None if rate_limits is None else TokenBucket(rate_limits.cmd_per_s, rate_limits.cmd_burst)
+        )
+        self._busy_logged = -1e9
 
     @classmethod
     def simulated(
@@ -156,6 +223,7 @@ class VehicleNode:
         seed: int = 0,
         noise: bool = True,
         decimation: int = 1,
+        rate_limits: RateLimits | None = RateLimits(),
     ) -> VehicleNode:
         """A node with a SimulatedAirframe flying ``preset``'s design (its params and its gains)."""
         p = presets.load(preset)
@@ -169,6 +237,7 @@ class VehicleNode:
             policy=policy,
             k_limit=k_limit,
             decimation=decimation,
+            rate_limits=rate_limits,
         )
 
     # -- lifecycle ---------------------------------------------------------------------------------
@@ -195,7 +264,8 @@ class VehicleNode:
             s.declare_queryable(k.gains, self._guard(self._on_gains), complete=True),
             s.declare_queryable(k.cmd, self._guard(self._on_cmd), complete=True),
         ]
-        self._signer.put(self._active_pub, self._active_bytes)
+        with self._lock:
+            self._announce_active()
         self.airframe.start(self._on_sample)
         # Liveliness last: a tuner that sees the vehicle alive can use every key at once.
         self._entities.append(s.liveliness().declare_token(k.alive))
@@ -336,6 +406,27 @@ class VehicleNode:
         self.rejects[code] = self.rejects.get(code, 0) + 1
         query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
 
+    def _limited(self, query, bucket: TokenBucket | None, what: str) -> bool:
+        """True (and answered ``busy``) when ``bucket`` has no token left: the cheapest refusal,
+        before anything is read; not audited one by one (a flood would fill the disk), counted."""
+        wait = bucket.take() if bucket is not None else 0.0
+        if wait <= 0.0:
+            return False
+        self.stats["busy"] += 1
+        self.rejects["busy"] = self.rejects.get("busy", 0) + 1
+        now = time.monotonic()
+        if now - self._busy_logged >= 10.0:
+            self._busy_logged = now
+            log.warning("%s: %s refused busy (rate limit); %d so far", self.name, what, self.stats["busy"])
+        retry = round(max(wait, 0.001), 3)
+        msg = reject_message(
+            code="busy",
+            reason=f"more {what} than this vehicle takes (rate limit): retry after {retry:g} s",
+        )
+        msg["retry_after_s"] = retry
+        query.reply_err(encode(msg), encoding=_JSON)
+        return True
+
     def _payload(self, query) -> tuple[Any, bytes]:
         """(decoded JSON, raw bytes), (None, b"") for a get without payload; MessageError if bad."""
         payload = query.payload
@@ -347,71 +438,108 @@ class VehicleNode:
         raw = payload.to_bytes()
         return decode(raw), raw
 
+    def _announce_active(self) -> None:
+        """Put the active set on ``gains/active``, signed with the next seq (under the node's lock)."""
+        assert self._active_pub is not None, "start() declares it before anything announces"
+        data = self._active_bytes
+        self._active_pub.put(data, attachment=self._signer.announce("gains/active", data))
+
     def _on_info(self, query) -> None:
         a = self.airframe
-        msg = info_message(
-            vehicle=self.name,
-            fs=a.fs,
-            apply_policy=self.policy,
-            k_limit=self.k_limit,
-            kind=a.kind,
-            version=VERSION,
-            armed=a.armed,
-            gains_id=self.active_id,
-            q_ref=list(a.q_ref),
-            missed=a.missed,
-            decimation=self.decimation,
-            uptime=self.vehicle_time,
-            model_id=self._model.id,
-            model_source=self._model.source,
-            model_updates=self.stats["model_updates"],
-            # The bounds parse_cmd checks a kick against, so a tuner offers only kicks we accept.
-            max_kick_torque=MAX_KICK_TORQUE,
-            max_kick_duration=MAX_KICK_DURATION,
-            identity=self._signer.announcement(),
-        )
-        query.reply(self.keys.info, encode(msg), encoding=_JSON)
+        with self._lock:  # the state and its seq together (module doc)
+            msg = info_message(
+                vehicle=self.name,
+                fs=a.fs,
+                apply_policy=self.policy,
+                k_limit=self.k_limit,
+                kind=a.kind,
+                version=VERSION,
+                armed=a.armed,
+                gains_id=self.active_id,
+                q_ref=list(a.q_ref),
+                missed=a.missed,
+                decimation=self.decimation,
+                uptime=self.vehicle_time,
+                model_id=self._model.id,
+                model_source=self._model.source,
+                model_updates=self.stats["model_updates"],
+                # The bounds parse_cmd checks a kick against, so a tuner offers only kicks we accept.
+                max_kick_torque=MAX_KICK_TORQUE,
+                max_kick_duration=MAX_KICK_DURATION,
+                identity=self._signer.announcement(),
+            )
+            data = encode(msg)
+            att = self._signer.announce("info", data)
+        query.reply(self.keys.info, data, encoding=_JSON, attachment=att)
 
     def _on_gains(self, query) -> None:
+        if query.payload is None:  # a plain get: the active set, signed with its seq
+            with self._lock:
+                data = self._active_bytes
+                att = self._signer.announce("gains", data)
+            return query.reply(self.keys.gains, data, encoding=_JSON, attachment=att)
+        if self._limited(query, self._push_bucket, "pushes"):
+            return None
         try:
             obj, _ = self._payload(query)
         except MessageError as e:
             return self._reject(query, "schema", str(e))
-        if obj is None:  # a plain get: the active set
-            with self._lock:
-                data = self._active_bytes
-            return query.reply(self.keys.gains, data, encoding=_JSON)
+        # Validated on this thread without a lock (module doc, step 2), then swapped under it.
         with self._lock:
-            try:
-                controller = gs_mod.validate(obj, self._rules(armed=self.airframe.armed))
-            except gs_mod.Rejected as r:
-                if r.code == "armed" and r.id == self._active["id"]:
-                    controller = None  # everything but the armed rule passed, and nothing would change
+            armed, model = self.airframe.armed, self._model
+        result = self._validate(obj, armed, model)
+        with self._lock:
+            if self.airframe.armed != armed or self._model is not model:  # changed meanwhile
+                armed, model = self.airframe.armed, self._model
+                result = self._validate(obj, armed, model)
+            if isinstance(result, _Refusal):
+                r = result
+            else:
+                r = None
+                controller = result
+                if controller is None or controller.id == self._active["id"]:
+                    self.stats["idempotent"] += 1
+                    gid = self._active["id"]
+                    ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
                 else:
-                    return self._reject(query, r.code, r.reason, r.id)
-            if controller is None or controller.id == self._active["id"]:
-                self.stats["idempotent"] += 1
-                vehicle_event(self, "push", self._active["id"], "applied", author=obj.get("author"))
-                ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
-                return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
-            self.airframe.apply(controller)
-            self._u_max = {
-                self._active["id"]: self._u_max.get(self._active["id"], ()),
-                controller.id: tuple(controller.u_max.tolist()),
-            }
-            self._previous_id = self._active["id"]
-            self._active = dict(obj)
-            # Re-encoded, not the bytes as received: a payload with duplicate keys would otherwise
-            # reach other parsers (which may keep the first) with numbers we never validated.
-            self._active_bytes = encode(obj)
-            self.stats["applied"] += 1
-            vehicle_event(self, "push", controller.id, "applied", author=obj.get("author"))
-            ack = ack_message(id=controller.id, previous_id=self._previous_id, t=self.vehicle_time)
-            assert self._active_pub is not None, "start() declares it before the queryables"
-            self._signer.put(self._active_pub, self._active_bytes)
+                    self.airframe.apply(controller)
+                    self._u_max = {
+                        self._active["id"]: self._u_max.get(self._active["id"], ()),
+                        controller.id: tuple(controller.u_max.tolist()),
+                    }
+                    self._previous_id = self._active["id"]
+                    self._active = dict(obj)
+                    # Re-encoded, not the bytes as received: a payload with duplicate keys would
+                    # otherwise reach other parsers (which may keep the first) with numbers we
+                    # never validated.
+                    self._active_bytes = encode(obj)
+                    self.stats["applied"] += 1
+                    gid = controller.id
+                    ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
+                    self._announce_active()
+        if r is not None:
+            return self._reject(query, r.code, r.reason, r.id)
+        vehicle_event(self, "push", gid, "applied", author=obj.get("author"))
         query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
+    def _validate(self, obj, armed: bool, model):
+        """The Controller of ``obj`` under these rules; None when only the armed rule failed on the
+        active set (nothing would change); the reject's fields (`_Refusal`) otherwise."""
+        rules = gs_mod.VehicleRules(
+            fs=self.airframe.fs, k_limit=self.k_limit, policy=self.policy, armed=armed, model=model
+        )
+        try:
+            return gs_mod.validate(obj, rules)
+        except gs_mod.Rejected as r:
+            if r.code == "armed" and r.id == self._active["id"]:
+                return None
+            # Its fields, not the exception: the frames its traceback (and context) hold would keep
+            # the query alive, and Zenoh ends a get only when the last reference to its query goes.
+            return _Refusal(r.code, r.reason, r.id)
+
     def _on_cmd(self, query) -> None:
+        if self._limited(query, self._cmd_bucket, "commands"):
+            return None
         try:
             obj, _ = self._payload(query)
             if obj is None:
@@ -420,6 +548,12 @@ class VehicleNode:
         except MessageError as e:
             return self._reject(query, e.code, str(e), action="cmd")
         a = self.airframe
+        entry = None
+        if cmd.cmd == "set_model":  # the model is built before the lock (the costly part)
+            try:
+                built = self._model_from(cmd)
+            except ModelUpdateRefused as e:
+                return self._reject(query, e.code, str(e), action=cmd.cmd)
         with self._lock:
             try:
                 if cmd.cmd == "arm":
@@ -434,19 +568,19 @@ class VehicleNode:
                 elif cmd.cmd == "reset":
                     a.reset()
                 elif cmd.cmd == "set_model":
-                    entry = self._set_model_from(cmd, query)
+                    entry = self.update_model(built, origin=_origin(query))
             except Unsupported as e:
                 return self._reject(query, "unsupported", str(e), action=cmd.cmd)
             except ModelUpdateRefused as e:
                 return self._reject(query, e.code, str(e), action=cmd.cmd)
             reply = cmd_ack_message(cmd=cmd.cmd, armed=a.armed, q_ref=a.q_ref, t=self.vehicle_time)
-            if cmd.cmd == "set_model":
+            if entry is not None:
                 reply.update(model_id=entry["new_id"], previous_model_id=entry["old_id"])
         vehicle_event(self, cmd.cmd, self.active_id, "ok", detail=f"armed={a.armed}")
         query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
 
-    def _set_model_from(self, cmd, query) -> dict:
-        """The ``set_model`` command: parameters -> the vehicle's new model (update_model)."""
+    def _model_from(self, cmd) -> gs_mod.VehicleModel:
+        """The ``set_model`` command's parameters -> the vehicle's new model (update_model takes it)."""
         try:
             params = Parameters.from_dict(dict(cmd.params))
             model = gs_mod.VehicleModel.from_params(
@@ -457,14 +591,7 @@ class VehicleNode:
         A = model.Ad
         if not (is_controllable(A, model.Bd) and is_observable(model.Cd, A)):
             raise ModelUpdateRefused("value", "params give an uncontrollable or unobservable model")
-        origin = "cmd"
-        try:
-            zid = query.source_info.source_id if query.source_info is not None else None
-            if zid is not None:
-                origin = f"cmd from {zid}"
-        except Exception:
-            pass
-        return self.update_model(model, origin=origin)
+        return model
 
     def _on_sample(self, s: AirframeSample) -> None:
         """Called by the airframe's loop thread once per sample: publish, never raise, never block."""
@@ -495,3 +622,19 @@ class VehicleNode:
             self.stats["published"] += 1
         except Exception:
             self.stats["publish_errors"] += 1
+
+
+@dataclass(frozen=True)
+class _Refusal:
+    code: str
+    reason: str
+    id: str
+
+
+def _origin(query) -> str:
+    """Who sent a command, as far as Zenoh says (the session id it claims), for the model log."""
+    try:
+        zid = query.source_info.source_id if query.source_info is not None else None
+    except Exception:
+        zid = None
+    return "cmd" if zid is None else f"cmd from {zid}"

@@ -56,6 +56,8 @@ __all__ = [
     "ack_message",
     "reject_message",
     "parse_push_reply",
+    "retry_after",
+    "MAX_RETRY_AFTER_S",
     "cmd_message",
     "parse_cmd",
     "cmd_ack_message",
@@ -69,8 +71,9 @@ CMD = "eagle.cmd/1"
 CMD_ACK = "eagle.cmd_ack/1"
 CMD_NAMES = ("arm", "disarm", "set_ref", "kick", "reset", "set_model")
 #: reject codes of the cmd extension: `schema` (unparseable / wrong fields), `value` (a number out of
-#: range), `unsupported` (this airframe cannot do it, e.g. `kick` on hardware).
-CMD_CODES = ("schema", "value", "unsupported", "armed")
+#: range), `unsupported` (this airframe cannot do it, e.g. `kick` on hardware), `armed`, `busy` (the
+#: vehicle's command rate limit; the reject carries `retry_after_s`).
+CMD_CODES = ("schema", "value", "unsupported", "armed", "busy")
 
 #: Largest payload a vehicle reads (a GainSet is ~3-8 KiB): anything bigger is rejected unread.
 MAX_PAYLOAD = 256 * 1024
@@ -536,6 +539,7 @@ class Reject:
     id: str
     code: str
     reason: str
+    retry_after_s: float | None = None  #: with code ``busy``: when the vehicle takes one again (s)
 
 
 def ack_message(*, id: str, previous_id: str, t: float) -> dict:
@@ -559,7 +563,25 @@ def parse_push_reply(payload: bytes, *, ok: bool) -> Ack | Reject:
         )
     o = _obj(decode(payload), REJECT)
     rid = o.get("id")
-    return Reject(id=rid if isinstance(rid, str) else "", code=_str(o, "code"), reason=_str(o, "reason"))
+    return Reject(
+        id=rid if isinstance(rid, str) else "",
+        code=_str(o, "code"),
+        reason=_str(o, "reason"),
+        retry_after_s=retry_after(o),
+    )
+
+
+#: The longest ``retry_after_s`` a tuner waits for; a larger one is read as this.
+MAX_RETRY_AFTER_S = 60.0
+
+
+def retry_after(o: Mapping[str, Any]) -> float | None:
+    """A reject's ``retry_after_s`` (s) if it is a number in [0, MAX_RETRY_AFTER_S] (larger: the
+    maximum), else None: a vehicle cannot make a tuner wait longer, or wait on garbage."""
+    v = o.get("retry_after_s")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v < 0:
+        return None
+    return float(min(v, MAX_RETRY_AFTER_S))
 
 
 # -- commands (extension) --------------------------------------------------------------------------
@@ -587,7 +609,9 @@ def cmd_message(cmd: str, **fields: Any) -> dict:
 
 def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
     """Validate an ``eagle.cmd/1`` request (bytes or decoded). `MessageError.code` is `schema` or `value`."""
-    o = _obj(payload if isinstance(payload, Mapping) else decode(payload), CMD)
+    # Decoded JSON that is not an object (a string, a number, a list) is refused by _obj like any
+    # other bad payload; only bytes are decoded here.
+    o = _obj(decode(payload) if isinstance(payload, (bytes, bytearray, memoryview)) else payload, CMD)
     cmd = o.get("cmd")
     if cmd not in CMD_NAMES:
         raise MessageError("cmd", cmd, f"one of {', '.join(CMD_NAMES)}")

@@ -169,8 +169,10 @@ class VehiclePanel:
         else:
             ep = hub.sim_endpoint
             where = f"; embedded vehicle sim-1 listens on `{ep}`" if ep else ""
-            if ep and hub.sim_default_busy:
-                where += " (the CLI's default tcp/127.0.0.1:7447 was busy: give the CLI `--connect` it)"
+            if ep and not hub.sim_linked:
+                where += " (not linked to this page: its config makes it a client of a router)"
+            elif ep and hub.registry_note:
+                where += f" ({hub.registry_note}: give the CLI `--connect {ep}`)"
             self.link_state.content = f"link up{where}"
         self._refresh_choices()
 
