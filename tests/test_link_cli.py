@@ -10,7 +10,7 @@ from link_helpers import free_loopback_endpoint, gainset, rehash, run_cli, spawn
 def vehicle():
     ep = free_loopback_endpoint()
     with spawn_cli(
-        "vehicle", "--name", "cli-1", "--listen", ep, "--duration", "60", ready="vehicle cli-1 up"
+        "vehicle", "--name", "cli-1", "--listen", ep, "--duration", "600", ready="vehicle cli-1 up"
     ) as p:
         yield ep, p
 

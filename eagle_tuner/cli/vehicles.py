@@ -10,12 +10,18 @@ from typing import Any
 
 from ..core import quaternion
 from . import ArgumentError
-from .link_options import add_link_args, open_tuner
+from .link_options import add_link_args, open_tuner, unreachable_hint
 
 
 def register(sub) -> None:
     p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
-    p.add_argument("--wait", type=float, default=1.5, help="seconds to listen for vehicles (default 1.5)")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=5.0,
+        help="at most this many seconds for the link and for every vehicle that announced itself "
+        "to answer (default 5; done as soon as they have)",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per vehicle")
     p.add_argument(
         "--vehicle", default=None, help="the vehicle to command (with --arm, --disarm, --ref, --kick)"
@@ -127,16 +133,20 @@ def run(args) -> int:
             else:
                 print(f"{args.vehicle}: {cmd} ok, armed={ack['armed']}, q_ref={ack['q_ref']}")
             return 0
+        end = time.monotonic() + args.wait
         if args.vehicle is not None:
             client.wait_for_vehicle(args.vehicle, timeout=args.wait)
             names = [args.vehicle] if args.vehicle in client.vehicles() else []
         else:
-            client.wait_connected(args.wait)
-            time.sleep(min(0.3, args.wait))  # liveliness history arrives just after the link
-            names = sorted(set(client.vehicles()) | set(client.query_vehicles(timeout=0.5)))
+            names = _announced(client, lc, end)
+        # Every vehicle asked at once (one get each, all sent before any answer is awaited), and
+        # done as soon as all answered: 300 names cost one wait, not 300 (bounded by --wait).
+        infos = client.infos(names, timeout=max(0.5, end - time.monotonic())) if names else {}
         for name in names:
-            try:
-                info = client.info(name)
+            info = infos.get(name)
+            if isinstance(info, Exception) or info is None:
+                row = {"vehicle": name, "error": str(info or "no answer")}
+            else:
                 row = {
                     "vehicle": name,
                     "kind": info.kind,
@@ -145,8 +155,6 @@ def run(args) -> int:
                     "k_limit": info.k_limit,
                     **(info.extra or {}),
                 }
-            except (Unreachable, MessageError) as e:
-                row = {"vehicle": name, "error": str(e)}
             if args.json:
                 print(json.dumps(row))
             else:
@@ -160,6 +168,31 @@ def run(args) -> int:
                     f"{row.get('apply_policy', '?'):13s} {extra}"
                 )
         if not names:
-            print("no vehicles alive" if args.vehicle is None else f"vehicle {args.vehicle!r} is not alive")
+            hint = unreachable_hint(args, lc)
+            print(
+                ("no vehicles alive" if args.vehicle is None else f"vehicle {args.vehicle!r} is not alive")
+                + hint
+            )
             return 3 if args.vehicle is not None else 0
     return 0
+
+
+def _announced(client, lc, end: float) -> list[str]:
+    """The vehicles whose liveliness token is present, once the link is up (bounded by ``end``).
+
+    The link: as many peers as endpoints were named (a router or a config file: one); the tokens:
+    a liveliness query, which ends when every linked session answered, and the subscriber's own
+    (the history it receives as links come up), waited for until none came for `_SETTLE_S`."""
+    expected = len(lc.connect) if lc.connect and lc.config_file is None else 1
+    client.wait_links(expected, max(0.0, end - time.monotonic()))
+    names = set(client.query_vehicles(timeout=max(0.1, min(2.0, end - time.monotonic()))))
+    seen, quiet_since = set(client.vehicles()), time.monotonic()
+    while time.monotonic() < end and time.monotonic() - quiet_since < _SETTLE_S:
+        time.sleep(0.02)
+        now = set(client.vehicles())
+        if now != seen:
+            seen, quiet_since = now, time.monotonic()
+    return sorted(names | seen)
+
+
+_SETTLE_S = 0.15  #: s without a new token before the list counts as complete

@@ -181,6 +181,16 @@ class TunerClient:
     def wait_connected(self, timeout: float = 5.0) -> bool:
         return wait_connected(self.session, timeout)
 
+    def wait_links(self, count: int, timeout: float) -> int:
+        """Wait up to ``timeout`` s until ``count`` peers or routers are linked; how many are."""
+        end = time.monotonic() + timeout
+        while True:
+            info = self.session.info
+            n = len(list(info.peers_zid())) + len(list(info.routers_zid()))
+            if n >= count or time.monotonic() >= end or self._closed:
+                return n
+            time.sleep(0.02)
+
     # -- who is alive --------------------------------------------------------------------------------
     def _on_alive(self, sample) -> None:
         name = self._all.vehicle_of(str(sample.key_expr))
