@@ -234,15 +234,19 @@ class TunerClient:
         for raw, att in stash or ():  # judged now that the key is known
             self._judge_active_put(name, raw, att)
 
-    def _ask_info(self, name: str, timeout: float):
-        """A get on ``name``'s info asking every queryable (two answers must both be seen)."""
+    def _ask_info(self, name: str, timeout: float) -> _Replies:
+        """A get on ``name``'s info asking every queryable (two answers must both be seen); sent
+        now, its replies gathered as they come (`_Replies.wait`)."""
         keys = Keys(self.prefix, check_vehicle_name(name))
-        return self.session.get(
+        out = _Replies()
+        self.session.get(
             keys.info,
+            handler=out.handler(),
             timeout=timeout,
             target=self._zenoh.QueryTarget.ALL,
             consolidation=self._zenoh.ConsolidationMode.NONE,
         )
+        return out
 
     @staticmethod
     def _collect_info(name: str, replies) -> list[tuple[VehicleInfo, str | None, bytes, bytes | None]]:
@@ -278,7 +282,7 @@ class TunerClient:
         """Ask every ``info`` queryable of ``name`` for its announced key (blocking: not on Zenoh's thread)."""
         self._ident_last[name] = time.monotonic()
         try:
-            found = self._collect_info(name, self._ask_info(name, timeout))
+            found = self._collect_info(name, self._ask_info(name, timeout).wait(timeout))
         except Exception:  # a closed session, a link fault: nothing learnt
             return self.identity(name)
         return self._settle_identity(name, found)[0]
@@ -350,7 +354,9 @@ class TunerClient:
     def query_vehicles(self, timeout: float = 1.0) -> list[str]:
         """A fresh liveliness query (for one-shot tools that just opened their session)."""
         names = set()
-        for reply in self.session.liveliness().get(self._all.alive, timeout=timeout):
+        replies = _Replies()
+        self.session.liveliness().get(self._all.alive, handler=replies.handler(), timeout=timeout)
+        for reply in replies.wait(timeout):
             if reply.ok is not None:
                 n = self._all.vehicle_of(str(reply.ok.key_expr))
                 if n:
@@ -386,7 +392,9 @@ class TunerClient:
             kwargs.update(
                 target=self._zenoh.QueryTarget.ALL, consolidation=self._zenoh.ConsolidationMode.NONE
             )
-        for reply in self.session.get(key, **kwargs):
+        replies = _Replies()
+        self.session.get(key, handler=replies.handler(), **kwargs)
+        for reply in replies.wait(timeout):
             if reply.ok is not None:
                 data, att = reply.ok.payload.to_bytes(), attachment_bytes(reply.ok)
                 if accept is not None and not accept(data, att):
@@ -401,12 +409,14 @@ class TunerClient:
     def info(self, name: str, *, timeout: float = 1.0) -> VehicleInfo:
         """The vehicle's VehicleInfo: the newest one signed by its key (module doc); `Unreachable`
         if nobody answers, or nobody with the vehicle's key."""
-        return self._info_from(name, self._collect_info(name, self._ask_info(name, timeout)), timeout)
+        found = self._collect_info(name, self._ask_info(name, timeout).wait(timeout))
+        return self._info_from(name, found, timeout)
 
     def infos(self, names, *, timeout: float = 1.0) -> dict[str, VehicleInfo | Exception]:
         """`info` of every name at once: all the gets are sent before any answer is awaited, so
         300 names take one timeout, not 300. Each value is the info or the exception `info` raises."""
-        pending = {}
+        pending: dict[str, _Replies | Exception] = {}
+        end = time.monotonic() + timeout
         for name in names:
             try:
                 pending[name] = self._ask_info(name, timeout)
@@ -418,7 +428,8 @@ class TunerClient:
                 out[name] = replies
                 continue
             try:
-                out[name] = self._info_from(name, self._collect_info(name, replies), timeout)
+                found = self._collect_info(name, replies.wait(max(0.0, end - time.monotonic())))
+                out[name] = self._info_from(name, found, timeout)
             except (Unreachable, MessageError) as e:
                 out[name] = e
         return out
@@ -426,7 +437,9 @@ class TunerClient:
     def _info_from(self, name: str, found, timeout: float) -> VehicleInfo:
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not found:
-            raise Unreachable(f"vehicle {name!r} did not answer on {keys.info} within {timeout:g} s")
+            raise Unreachable(
+                f"vehicle {name!r} did not answer on {keys.info} (waited at most {timeout:.3g} s)"
+            )
         with self._lock:
             state, verifier = self._idents.get(name, ("unknown", None))
         if state != "verified":  # not known yet (or ended, contested): the replies say who it is
@@ -807,6 +820,37 @@ class TunerClient:
         return stream
 
 
+class _Replies:
+    """The replies of one get, gathered by a callback instead of Zenoh's default channel.
+
+    The default handler is a channel of 256 replies, and a get answered more often than that never
+    ended here (zenoh-python 1.10.2: the iteration blocked past the timeout; 300 liveliness tokens
+    were enough). A callback never blocks the sender; at most `MAX_REPLIES` are kept."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self.extra = 0  #: replies beyond MAX_REPLIES, dropped
+        self._done = threading.Event()
+
+    def handler(self):
+        def add(reply) -> None:
+            if len(self.items) < MAX_REPLIES:
+                self.items.append(reply)
+            else:
+                self.extra += 1
+
+        # indirect=False: run on Zenoh's own thread, no Python thread per get (300 gets: 0.4 s
+        # instead of 1.6 s here); `add` only appends.
+        return zenoh.handlers.Callback(add, self._done.set, indirect=False)
+
+    def wait(self, timeout: float) -> list:
+        """The replies once the get ended (every queryable answered, or its timeout), at most
+        ``timeout`` (+ a margin for Zenoh's own timeout reply) from now."""
+        self._done.wait(timeout + 0.5)
+        return list(self.items)
+
+
+MAX_REPLIES = 4096  #: replies kept per get (module doc of `_Replies`)
 _CONFLICT_RECHECK_S = 2.0  # s between re-asks while two sessions claim one name
 _IDENTITY_TRIES = 20  #: info queries for a vehicle that is alive but has not answered yet
 
