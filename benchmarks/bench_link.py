@@ -1,6 +1,7 @@
 """Speed of the Zenoh link on loopback, against a raw zenoh peer measured in the same run.
 
-    python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10]
+    python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10] \
+        [--flood-seconds 10] [--rounds 2] [--only push|latency|cpu|flood]
 
 1. push-to-ack round trip (target p99 <= 5 ms): TunerClient.push to a vehicle process (validation,
    swap, gains/active put, ack) vs a raw `get` with the same payload to a raw queryable process that
@@ -10,6 +11,11 @@
    stamp -> raw subscriber.
 3. CPU share of the tuner while it receives 8 x 238 Hz (two fleet processes of 4 simulated vehicles)
    through 8 TelemetryStreams, vs raw subscribers that only count.
+4. the control loop under a push flood: missed deadlines of an armed vehicle (policy in_flight, so
+   every push is validated and applied) while nothing is sent, vs while one session pushes as fast
+   as it can (16 requests in flight, two real sets alternating), for the default rate limit and
+   for a vehicle without one (``--push-limit 1000000``), all three measured in the same rounds
+   with both vehicles running throughout (``--flood-seconds``, ``--rounds``).
 
 Everything binds 127.0.0.1 on ports picked at runtime; every process started is ended by its pid.
 Medians/percentiles are printed with ratios ours/raw; on a shared 2-core machine compare ratios.
@@ -131,7 +137,10 @@ def bench_push(n: int) -> tuple[list[float], list[float]]:
     ep_v, ep_r = free_loopback_endpoint(), free_loopback_endpoint()
     sets = [gainset.build(presets.load(p).design(), preset=p) for p in ("aggressive", "first-flight")]
     size = len(json.dumps(sets[0]).encode())
-    veh = spawn(["-m", "eagle_tuner", "vehicle", "--name", "bench-1", "--listen", ep_v])
+    # the RTT is measured, not the rate limit (section 4): a limit no loop of pushes reaches
+    veh = spawn(
+        ["-m", "eagle_tuner", "vehicle", "--name", "bench-1", "--listen", ep_v, "--push-limit", "1000000"]
+    )
     raw = spawn([__file__, "--serve-raw", ep_r, "--size", str(size)])
     try:
         ours, theirs = [], []
@@ -244,11 +253,74 @@ def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
     return ours, theirs, n_ours, n_raw
 
 
+def _missed(s, name: str) -> int:
+    replies = list(s.get(f"eagle/{name}/info", timeout=5.0))
+    return int(json.loads(replies[0].ok.payload.to_bytes())["missed"])
+
+
+def _flood(s, name: str, sets: list[bytes], seconds: float) -> tuple[int, int]:
+    """Push as fast as 16 requests in flight allow, for ``seconds``; (answers, applied)."""
+    answers = applied = 0
+    end = time.monotonic() + seconds
+    k = 0
+    while time.monotonic() < end:
+        pending = [s.get(f"eagle/{name}/gains", payload=sets[(k + i) % 2], timeout=5.0) for i in range(16)]
+        k += 16
+        for h in pending:
+            for r in h:
+                answers += 1
+                applied += r.ok is not None
+    return answers, applied
+
+
+def bench_flood(seconds: float, rounds: int) -> dict:
+    from eagle_tuner.core import gainset, presets
+
+    sets = [
+        json.dumps(gainset.build(presets.load(p).design(), preset=p, allow_in_flight=True)).encode()
+        for p in ("aggressive", "first-flight")
+    ]
+    ep_l, ep_o = free_loopback_endpoint(), free_loopback_endpoint()
+    common = ["--policy", "in_flight", "--arm", "--no-audit"]
+    out: dict = {"quiet-lim": [], "quiet-open": [], "flood-lim": [], "flood-open": [], "pushes": {}}
+    vehicle = ("-m", "eagle_tuner", "vehicle", "--listen")
+    procs = []
+    try:
+        procs.append(spawn([*vehicle, ep_l, "--name", "fl-lim", *common]))
+        procs.append(spawn([*vehicle, ep_o, "--name", "fl-open", *common, "--push-limit", "1000000"]))
+        s = open_session(LinkConfig(connect=(ep_l, ep_o)))
+        try:
+            end = time.monotonic() + 10
+            while len(list(s.info.peers_zid())) < 2 and time.monotonic() < end:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            for _ in range(rounds):
+                m = (_missed(s, "fl-lim"), _missed(s, "fl-open"))
+                time.sleep(seconds)
+                out["quiet-lim"].append(_missed(s, "fl-lim") - m[0])
+                out["quiet-open"].append(_missed(s, "fl-open") - m[1])
+                for name, key in (("fl-lim", "flood-lim"), ("fl-open", "flood-open")):
+                    m0 = _missed(s, name)
+                    answers, applied = _flood(s, name, sets, seconds)
+                    out[key].append(_missed(s, name) - m0)
+                    a, b = out["pushes"].get(key, (0, 0))
+                    out["pushes"][key] = (a + answers, b + applied)
+        finally:
+            s.close()
+    finally:
+        for p in procs:
+            stop(p)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pushes", type=int, default=400)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--cpu-seconds", type=float, default=10.0)
+    ap.add_argument("--flood-seconds", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--only", choices=("push", "latency", "cpu", "flood"), default=None)
     ap.add_argument("--serve-raw", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--size", type=int, default=400, help=argparse.SUPPRESS)
     ap.add_argument("--fleet", default=None, help=argparse.SUPPRESS)
@@ -264,14 +336,27 @@ def main() -> None:
         f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
         "ratios = ours / raw zenoh peer"
     )
-    ours, theirs = bench_push(a.pushes)
-    print(f"1. push-to-ack RTT ({a.pushes} pushes, alternating two real sets, vehicle in its own process)")
+    if a.only in (None, "push"):
+        print_push(a.pushes)
+    if a.only in (None, "latency"):
+        print_latency(a.seconds)
+    if a.only in (None, "cpu"):
+        print_cpu(a.cpu_seconds)
+    if a.only in (None, "flood"):
+        print_flood(a.flood_seconds, a.rounds)
+
+
+def print_push(pushes: int) -> None:
+    ours, theirs = bench_push(pushes)
+    print(f"1. push-to-ack RTT ({pushes} pushes, alternating two real sets, vehicle in its own process)")
     print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
     print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw get -> fixed reply)")
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
-    ours, theirs = bench_latency(a.seconds)
-    print(f"2. telemetry end-to-end latency ({a.seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
+
+def print_latency(seconds: float) -> None:
+    ours, theirs = bench_latency(seconds)
+    print(f"2. telemetry end-to-end latency ({seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
     print(
         f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)"
     )
@@ -280,13 +365,41 @@ def main() -> None:
     )
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
-    cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(a.cpu_seconds)
-    print(f"3. tuner CPU share receiving 8 x 238 Hz for {a.cpu_seconds:g} s (share of one core)")
+
+def print_cpu(cpu_seconds: float) -> None:
+    cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(cpu_seconds)
+    print(f"3. tuner CPU share receiving 8 x 238 Hz for {cpu_seconds:g} s (share of one core)")
     print(
-        f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / a.cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)"
+        f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)"
     )
-    print(f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / a.cpu_seconds:.0f} msg/s, counting callback)")
+    print(f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / cpu_seconds:.0f} msg/s, counting callback)")
     print(f"   ratio {cpu_ours / max(cpu_raw, 1e-9):.2f}x")
+
+
+def print_flood(seconds: float, rounds: int) -> None:
+    f = bench_flood(seconds, rounds)
+    total = seconds * rounds
+    med = {k: float(np.median(v)) for k, v in f.items() if k != "pushes"}
+    print(
+        f"4. missed deadlines of an armed 238 Hz vehicle, median of {rounds} rounds of {seconds:g} s "
+        f"(load average {os.getloadavg()[0]:.1f})"
+    )
+    for key, what in (
+        ("quiet-lim", "quiet, default limit      "),
+        ("quiet-open", "quiet, no limit           "),
+        ("flood-lim", "flooded, default limit    "),
+        ("flood-open", "flooded, no limit         "),
+    ):
+        line = f"   {what} {med[key]:7.1f} per {seconds:g} s  (rounds: {f[key]})"
+        if key in f["pushes"]:
+            answers, applied = f["pushes"][key]
+            line += f"; {answers / total:.0f} pushes answered/s, {applied / total:.1f} applied/s"
+        print(line)
+    q = max(med["quiet-lim"], 1.0)
+    print(
+        f"   ratio flooded/quiet: default limit {med['flood-lim'] / q:.2f}x, "
+        f"no limit {med['flood-open'] / max(med['quiet-open'], 1.0):.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -47,6 +47,18 @@ def register(sub) -> None:
         "parameters); e.g. a preset that differs from the simulated truth",
     )
     p.add_argument(
+        "--push-limit",
+        metavar="PER_S[,BURST]",
+        default=None,
+        help="pushes taken per second, and at once (default 2,10); beyond: reject busy with retry_after_s",
+    )
+    p.add_argument(
+        "--cmd-limit",
+        metavar="PER_S[,BURST]",
+        default=None,
+        help="commands taken per second, and at once (default 10,20)",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -94,6 +106,23 @@ def _stdin_commands(node, stop: threading.Event) -> None:
             print(f"error: {e}", flush=True)
 
 
+def _limit(text: str | None, flag: str, default: tuple[float, int]) -> tuple[float, int]:
+    """``PER_S[,BURST]`` as (rate per s, burst); the burst defaults to 5 s of the rate."""
+    if text is None:
+        return default
+    parts = text.split(",")
+    try:
+        rate = float(parts[0])
+        burst = int(parts[1]) if len(parts) == 2 else max(1, min(1_000_000, int(5 * rate)))
+        if len(parts) > 2:
+            raise ValueError
+    except ValueError:
+        raise ArgumentError(
+            f"eagle-tuner vehicle: error: {flag} {text!r}: expected PER_S[,BURST], e.g. 2,10"
+        ) from None
+    return rate, burst
+
+
 def _design_on(believed, preset):
     """--preset's weights and observer designed on the believed model's parameters."""
     return replace(preset, params=believed.params).design()
@@ -105,7 +134,7 @@ def run(args) -> int:
     from ..core.design import DesignError
     from ..core.presets import PresetError, load
     from ..link.airframe import SimulatedAirframe
-    from ..link.vehicle import VehicleNode
+    from ..link.vehicle import RateLimits, VehicleNode
     from ..protocol.messages import MessageError, check_vehicle_name
 
     try:
@@ -116,6 +145,13 @@ def run(args) -> int:
         raise ArgumentError("eagle-tuner vehicle: error: --decimation: expected an integer in [1, 1000]")
     if args.duration is not None and not args.duration > 0:
         raise ArgumentError("eagle-tuner vehicle: error: --duration: expected seconds > 0")
+    d0 = RateLimits()
+    push = _limit(args.push_limit, "--push-limit", (d0.push_per_s, d0.push_burst))
+    cmd = _limit(args.cmd_limit, "--cmd-limit", (d0.cmd_per_s, d0.cmd_burst))
+    try:
+        limits = RateLimits(push_per_s=push[0], push_burst=push[1], cmd_per_s=cmd[0], cmd_burst=cmd[1])
+    except ValueError as e:
+        raise ArgumentError(f"eagle-tuner vehicle: error: --push-limit/--cmd-limit: {e}") from None
     lc = link_config(args, role="vehicle", error=ArgumentError)
     preset = load_preset(args)
     try:
@@ -148,6 +184,7 @@ def run(args) -> int:
             k_limit=args.k_limit,
             decimation=args.decimation,
             model=model,
+            rate_limits=limits,
         )
     except (gainset.Rejected, ValueError) as e:
         raise ArgumentError(
