@@ -33,12 +33,12 @@ __all__ = ["AppOptions", "AppHandle", "start_app"]
 class AppOptions:
     host: str = "127.0.0.1"
     port: int = 8080  #: 0 picks a free port (tests)
-    #: Zenoh endpoints of vehicles/routers to reach; None = tcp/127.0.0.1:7447, where a separately
-    #: started `eagle-tuner vehicle` listens by default.
+    #: Zenoh endpoints of vehicles/routers to reach, added to `zenoh_config`'s; None = none with a
+    #: config file, else the vehicles this user runs on this machine (link/registry.py)
     connect: tuple[str, ...] | None = None
     sim_vehicle: bool = True  #: start the embedded simulated vehicle
-    #: where the embedded vehicle listens; None = the CLI's default tcp/127.0.0.1:7447 when free,
-    #: else a free loopback port (app/linkhub.py)
+    #: where the embedded vehicle listens; None = a free loopback port, registered for this user's
+    #: commands (app/linkhub.py)
     sim_listen: str | None = None
     live_sim: bool = True  #: run a live simulation per tab
     scene_fps: float = 30.0  #: pose updates per second sent to each tab's 3D scene
