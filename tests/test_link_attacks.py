@@ -177,6 +177,10 @@ def test_three_hundred_pushes_get_busy_beyond_the_limit_and_the_loop_keeps_its_r
         published = node.stats["published"] - published0
     applied = [a for a in answers if a.get("status") == "applied"]
     busy = [a for a in answers if a.get("code") == "busy"]
+    print(
+        f"push flood: 300 answered in {elapsed:.2f} s, {len(applied)} applied, {len(busy)} busy; "
+        f"telemetry {published} samples ({published / elapsed:.0f} Hz)"
+    )
     assert len(answers) == 300 and len(applied) + len(busy) == 300
     assert 1 <= len(applied) <= limits.push_burst + limits.push_per_s * elapsed + 1
     assert all(0 < b["retry_after_s"] <= 1.0 / limits.push_per_s + 1e-6 for b in busy)
@@ -243,6 +247,11 @@ def test_a_flood_of_unsigned_held_samples_does_not_push_the_vehicles_out(net):
         time.sleep(0.5)  # the last real batch is signed
         s1, published = st.stats(), node.stats["published"] - p0
     believed = s1.received - s0.received
+    print(
+        f"flood: {n} held samples in {time.monotonic() - t0 - 0.5:.2f} s; vehicle published {published}, "
+        f"believed {believed}, lost {s1.lost - s0.lost}, dropped unverified {s1.unverified - s0.unverified}, "
+        f"peak held {peak}"
+    )
     assert n >= 5000, f"the flood reached only {n} samples"
     assert s1.unverified > s0.unverified  # the flood did reach the verifier, and was dropped
     assert not any(tm.gains_id == "forged" for tm in st.drain())

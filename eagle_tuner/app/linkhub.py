@@ -162,7 +162,14 @@ class LinkHub:
         if opts.connect is not None:
             connect = list(opts.connect)
         elif file is None:
-            connect = list(registry.endpoints("vehicle"))  # this user's vehicles, started before us
+            # This user's vehicles, started before us; not another app's sim-1 beside our own (two
+            # sessions under one name: neither would be believed).
+            own = {SIM_VEHICLE} if opts.sim_vehicle else set()
+            connect = [
+                e.endpoint
+                for e in registry.entries("vehicle")
+                if e.name not in own and e.endpoint != self.sim_endpoint
+            ]
         else:
             connect = []  # the file's endpoints, as written
         base = LinkConfig(connect=tuple(connect), allow_remote=opts.allow_remote, config_file=file)

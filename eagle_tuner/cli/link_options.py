@@ -14,6 +14,7 @@ session goes to 7447 unless told, so one user's commands never reach another use
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Literal
 
 from ..link import registry
@@ -94,7 +95,9 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         listen = listen or (() if args.zenoh_config is not None else (DEFAULT_ENDPOINT,))
     elif uses_registry(args):
         if role == "tuner":
-            connect = registry.endpoints("vehicle")
+            found = registry.entries("vehicle")
+            connect = tuple(dict.fromkeys(e.endpoint for e in found))
+            _warn_duplicates(found)
         else:
             listen = (free_loopback_endpoint(),)
             connect = registry.endpoints("tuner")
@@ -113,6 +116,21 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         return lc
     except LinkConfigError as e:
         raise error(f"eagle-tuner: error: {e}") from None
+
+
+def _warn_duplicates(found) -> None:
+    """Say so when two of this user's sessions run a vehicle under one name (two apps' sim-1):
+    the tuner would see a ``conflict`` and believe neither."""
+    by_name: dict[str, list[str]] = {}
+    for e in found:
+        by_name.setdefault(e.name, []).append(e.endpoint)
+    for name, eps in by_name.items():
+        if len(eps) > 1:
+            print(
+                f"eagle-tuner: warning: {len(eps)} of your sessions run a vehicle named {name!r} "
+                f"({', '.join(eps)}); give --connect ENDPOINT to reach one of them",
+                file=sys.stderr,
+            )
 
 
 def uses_registry(args: argparse.Namespace) -> bool:

@@ -243,14 +243,15 @@ def identity_of(info_extra: Any) -> str | None:
     return key
 
 
-def sender_of(sample) -> tuple[str, int] | None:
-    """The sender a Zenoh sample claims: its source id (session zid, entity id), or None."""
+def sender_of(sample) -> tuple[Any, int] | None:
+    """The sender a Zenoh sample claims: its source id (session zid, entity id), or None. The zid
+    object itself is the key (hashable, equal across samples; its str() costs twice as much)."""
     try:
         info = sample.source_info
         if info is None:
             return None
         sid = info.source_id
-        return (str(sid.zid), int(sid.eid))
+        return (sid.zid, sid.eid)
     except Exception:
         return None
 

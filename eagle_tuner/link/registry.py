@@ -48,7 +48,7 @@ from .config import LinkConfigError, check_endpoint
 try:  # POSIX only; module doc for the fallback
     import fcntl
 except ImportError:  # pragma: no cover - not on the Linux machines this runs on
-    fcntl = None  # type: ignore[assignment]
+    fcntl = None  # type: ignore[assignment]  # no flock off POSIX: the fallback of the module doc
 
 __all__ = ["Role", "Entry", "Registration", "run_dir", "register", "entries", "endpoints", "SCHEMA"]
 
