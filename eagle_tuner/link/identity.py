@@ -389,11 +389,12 @@ class SampleGate:
         else:
             self._hold(raw, recv, sender)
 
-    def _expire(self, before: float) -> None:
-        """Other senders' samples held since ``before``: the vehicle signs within ``max_hold`` of
-        sending, so no signature will come for them. Forgeries under a known key, else unverified."""
-        for sender in list(self._held):
-            held = self._held[sender]
+    def _expire(self, before: float, senders=None) -> None:
+        """Samples of ``senders`` (default: all but the one just judged) held since ``before``: the
+        vehicle signs within ``max_hold`` of sending, so no signature will come for them.
+        Forgeries under a known key, else unverified."""
+        for sender in list(self._held) if senders is None else senders:
+            held = self._held.get(sender)
             while held:
                 d, entry = next(iter(held.items()))
                 if entry[3] > before:
@@ -404,11 +405,13 @@ class SampleGate:
                     self._spoof()
                 else:
                     self.unverified += entry[2]
-            if not held:
+            if held is not None and not held:
                 del self._held[sender]
                 self._unproven.pop(sender, None)
 
     def _hold(self, raw: bytes, recv: float, sender: Any) -> None:
+        if sender not in self._proven:  # judged by age as they come, not only at the vehicle's next batch
+            self._expire(recv - self._max_age, (sender,))
         held = self._held.get(sender)
         if held is None:
             held = self._held[sender] = collections.OrderedDict()
