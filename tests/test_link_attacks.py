@@ -249,11 +249,11 @@ def test_a_flood_of_unsigned_held_samples_does_not_push_the_vehicles_out(net):
     believed = s1.received - s0.received
     print(
         f"flood: {n} held samples in {time.monotonic() - t0 - 0.5:.2f} s; vehicle published {published}, "
-        f"believed {believed}, lost {s1.lost - s0.lost}, dropped unverified {s1.unverified - s0.unverified}, "
+        f"believed {believed}, lost {s1.lost - s0.lost}, dropped as spoofed {s1.spoofed - s0.spoofed}, "
         f"peak held {peak}"
     )
     assert n >= 5000, f"the flood reached only {n} samples"
-    assert s1.unverified > s0.unverified  # the flood did reach the verifier, and was dropped
+    assert s1.spoofed - s0.spoofed > 1000  # the flood did reach the verifier, and was dropped as forged
     assert not any(tm.gains_id == "forged" for tm in st.drain())
     # every real sample of the window believed (a few may still wait for their signature)
     assert believed >= published - 16 and s1.lost == s0.lost, (believed, published, s1.lost - s0.lost)

@@ -421,7 +421,7 @@ class SampleGate:
             while len(self._unproven) > self._max_senders:  # the least recently heard share goes
                 old, _ = self._unproven.popitem(last=False)
                 for gone in self._held.pop(old, {}).values():
-                    self.unverified += gone[2]
+                    self._drop_held(gone)
         d = digest(raw)
         entry = held.get(d)
         if entry is not None:
@@ -429,7 +429,21 @@ class SampleGate:
             return
         held[d] = [raw, self.gen, 1, recv]
         if len(held) > self._hold_max:
-            self.unverified += held.popitem(last=False)[1][2]
+            gone = held.popitem(last=False)[1]
+            if sender in self._proven:
+                self.unverified += gone[2]
+            else:
+                self._drop_held(gone)
+
+    def _drop_held(self, entry: list) -> None:
+        """A held sample of a sender not proven, given up for room: a forgery once the vehicle has
+        been seen signing under the current key (its own samples wait in its own share), else
+        unverified."""
+        if entry[1] == self.gen and self.state == "verified" and self._proven:
+            self.spoofed += entry[2] - 1
+            self._spoof()
+        else:
+            self.unverified += entry[2]
 
     def _prove(self, sender: Any) -> None:
         self._proven.add(sender)
