@@ -15,7 +15,8 @@
    every push is validated and applied) while nothing is sent, vs while one session pushes as fast
    as it can (16 requests in flight, two real sets alternating), for the default rate limit and
    for a vehicle without one (``--push-limit 1000000``), all three measured in the same rounds
-   with both vehicles running throughout (``--flood-seconds``, ``--rounds``).
+   with both vehicles running throughout (``--flood-seconds``, ``--rounds``); and each vehicle
+   process's CPU share (Linux /proc), less at the mercy of other jobs than deadlines are.
 
 Everything binds 127.0.0.1 on ports picked at runtime; every process started is ended by its pid.
 Medians/percentiles are printed with ratios ours/raw; on a shared 2-core machine compare ratios.
@@ -258,6 +259,13 @@ def _missed(s, name: str) -> int:
     return int(json.loads(replies[0].ok.payload.to_bytes())["missed"])
 
 
+def _cpu(pid: int) -> float:
+    """CPU seconds (user + system) the process has used so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _flood(s, name: str, sets: list[bytes], seconds: float) -> tuple[int, int]:
     """Push as fast as 16 requests in flight allow, for ``seconds``; (answers, applied)."""
     answers = applied = 0
@@ -282,7 +290,14 @@ def bench_flood(seconds: float, rounds: int) -> dict:
     ]
     ep_l, ep_o = free_loopback_endpoint(), free_loopback_endpoint()
     common = ["--policy", "in_flight", "--arm", "--no-audit"]
-    out: dict = {"quiet-lim": [], "quiet-open": [], "flood-lim": [], "flood-open": [], "pushes": {}}
+    out: dict = {
+        "quiet-lim": [],
+        "quiet-open": [],
+        "flood-lim": [],
+        "flood-open": [],
+        "pushes": {},
+        "cpu": {},
+    }
     vehicle = ("-m", "eagle_tuner", "vehicle", "--listen")
     procs = []
     try:
@@ -294,15 +309,22 @@ def bench_flood(seconds: float, rounds: int) -> dict:
             while len(list(s.info.peers_zid())) < 2 and time.monotonic() < end:
                 time.sleep(0.05)
             time.sleep(1.0)
+            pid = {"fl-lim": procs[0].pid, "fl-open": procs[1].pid}
+            cpu = out["cpu"]
             for _ in range(rounds):
                 m = (_missed(s, "fl-lim"), _missed(s, "fl-open"))
+                c = (_cpu(pid["fl-lim"]), _cpu(pid["fl-open"]), time.monotonic())
                 time.sleep(seconds)
                 out["quiet-lim"].append(_missed(s, "fl-lim") - m[0])
                 out["quiet-open"].append(_missed(s, "fl-open") - m[1])
+                wall = time.monotonic() - c[2]
+                cpu.setdefault("quiet-lim", []).append((_cpu(pid["fl-lim"]) - c[0]) / wall)
+                cpu.setdefault("quiet-open", []).append((_cpu(pid["fl-open"]) - c[1]) / wall)
                 for name, key in (("fl-lim", "flood-lim"), ("fl-open", "flood-open")):
-                    m0 = _missed(s, name)
+                    m0, c0, t0 = _missed(s, name), _cpu(pid[name]), time.monotonic()
                     answers, applied = _flood(s, name, sets, seconds)
                     out[key].append(_missed(s, name) - m0)
+                    cpu.setdefault(key, []).append((_cpu(pid[name]) - c0) / (time.monotonic() - t0))
                     a, b = out["pushes"].get(key, (0, 0))
                     out["pushes"][key] = (a + answers, b + applied)
         finally:
@@ -379,7 +401,8 @@ def print_cpu(cpu_seconds: float) -> None:
 def print_flood(seconds: float, rounds: int) -> None:
     f = bench_flood(seconds, rounds)
     total = seconds * rounds
-    med = {k: float(np.median(v)) for k, v in f.items() if k != "pushes"}
+    med = {k: float(np.median(v)) for k, v in f.items() if k not in ("pushes", "cpu")}
+    cpu = {k: float(np.median(v)) for k, v in f["cpu"].items()}
     print(
         f"4. missed deadlines of an armed 238 Hz vehicle, median of {rounds} rounds of {seconds:g} s "
         f"(load average {os.getloadavg()[0]:.1f})"
@@ -390,7 +413,7 @@ def print_flood(seconds: float, rounds: int) -> None:
         ("flood-lim", "flooded, default limit    "),
         ("flood-open", "flooded, no limit         "),
     ):
-        line = f"   {what} {med[key]:7.1f} per {seconds:g} s  (rounds: {f[key]})"
+        line = f"   {what} {med[key]:7.1f} per {seconds:g} s  (rounds: {f[key]}), vehicle CPU {cpu[key] * 100:.0f} %"
         if key in f["pushes"]:
             answers, applied = f["pushes"][key]
             line += f"; {answers / total:.0f} pushes answered/s, {applied / total:.1f} applied/s"
@@ -398,7 +421,8 @@ def print_flood(seconds: float, rounds: int) -> None:
     q = max(med["quiet-lim"], 1.0)
     print(
         f"   ratio flooded/quiet: default limit {med['flood-lim'] / q:.2f}x, "
-        f"no limit {med['flood-open'] / max(med['quiet-open'], 1.0):.2f}x"
+        f"no limit {med['flood-open'] / max(med['quiet-open'], 1.0):.2f}x; vehicle CPU "
+        f"{cpu['flood-lim'] / cpu['quiet-lim']:.2f}x and {cpu['flood-open'] / cpu['quiet-open']:.2f}x"
     )
 
 
