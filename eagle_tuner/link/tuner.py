@@ -133,6 +133,8 @@ class TunerClient:
         self._ann: dict[tuple[str, str], tuple[str, int]] = {}  # (name, kind) -> (key, last seq believed)
         self._infos: dict[str, VehicleInfo] = {}  # name -> the newest info believed
         self._stash: dict[str, collections.deque] = {}  # name -> gains/active puts awaiting its key
+        self._asked: dict[str, int] = {}  # name -> info questions asked (epochs)
+        self._settled: dict[str, int] = {}  # name -> epoch of the answers the identity comes from
         self._closed = False
         self._closing = threading.Event()
         self._ident_threads: list[threading.Thread] = []
@@ -239,6 +241,8 @@ class TunerClient:
         now, its replies gathered as they come (`_Replies.wait`)."""
         keys = Keys(self.prefix, check_vehicle_name(name))
         out = _Replies()
+        with self._lock:  # answers of an older question must not undo those of a newer one
+            out.epoch = self._asked[name] = self._asked.get(name, 0) + 1
         self.session.get(
             keys.info,
             handler=out.handler(),
@@ -264,13 +268,21 @@ class TunerClient:
                 found.append((info, identity_of(dict(info.extra or {})), data, attachment_bytes(reply.ok)))
         return found
 
-    def _settle_identity(self, name: str, found) -> tuple[str, Verifier | None]:
+    def _settle_identity(self, name: str, found, epoch: int = 0) -> tuple[str, Verifier | None]:
         """The identity the info replies ``found`` give (one key: verified, none: unsigned, two:
-        conflict, no reply: unknown); set for ``name``'s streams."""
+        conflict), set for ``name``'s streams; no reply changes nothing."""
         keys = {key for _, key, _, _ in found}
-        if not found:
-            ident: tuple[str, Verifier | None] = ("unknown", None)
-        elif len(keys) > 1:
+        with self._lock:
+            stale = epoch < self._settled.get(name, 0)
+            if found and not stale:
+                self._settled[name] = epoch
+        if not found or stale:
+            # Nothing learnt, or learnt before what is known now (the answers of a question asked
+            # before another one that was already settled): what is known stays.
+            with self._lock:
+                return self._idents.get(name, ("unknown", None))
+        ident: tuple[str, Verifier | None]
+        if len(keys) > 1:
             ident = ("conflict", None)
         else:
             key = next(iter(keys))
@@ -282,10 +294,11 @@ class TunerClient:
         """Ask every ``info`` queryable of ``name`` for its announced key (blocking: not on Zenoh's thread)."""
         self._ident_last[name] = time.monotonic()
         try:
-            found = self._collect_info(name, self._ask_info(name, timeout).wait(timeout))
+            asked = self._ask_info(name, timeout)
+            found = self._collect_info(name, asked.wait(timeout))
         except Exception:  # a closed session, a link fault: nothing learnt
             return self.identity(name)
-        return self._settle_identity(name, found)[0]
+        return self._settle_identity(name, found, asked.epoch)[0]
 
     def _newer(self, name: str, kind: str, key: str, seq: int) -> bool:
         """True (and remembered) when ``seq`` is newer than the last ``kind`` announcement believed
@@ -409,8 +422,8 @@ class TunerClient:
     def info(self, name: str, *, timeout: float = 1.0) -> VehicleInfo:
         """The vehicle's VehicleInfo: the newest one signed by its key (module doc); `Unreachable`
         if nobody answers, or nobody with the vehicle's key."""
-        found = self._collect_info(name, self._ask_info(name, timeout).wait(timeout))
-        return self._info_from(name, found, timeout)
+        asked = self._ask_info(name, timeout)
+        return self._info_from(name, self._collect_info(name, asked.wait(timeout)), timeout, asked.epoch)
 
     def infos(self, names, *, timeout: float = 1.0) -> dict[str, VehicleInfo | Exception]:
         """`info` of every name at once: all the gets are sent before any answer is awaited, so
@@ -429,12 +442,12 @@ class TunerClient:
                 continue
             try:
                 found = self._collect_info(name, replies.wait(max(0.0, end - time.monotonic())))
-                out[name] = self._info_from(name, found, timeout)
+                out[name] = self._info_from(name, found, timeout, replies.epoch)
             except (Unreachable, MessageError) as e:
                 out[name] = e
         return out
 
-    def _info_from(self, name: str, found, timeout: float) -> VehicleInfo:
+    def _info_from(self, name: str, found, timeout: float, epoch: int = 0) -> VehicleInfo:
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not found:
             raise Unreachable(
@@ -443,7 +456,7 @@ class TunerClient:
         with self._lock:
             state, verifier = self._idents.get(name, ("unknown", None))
         if state != "verified":  # not known yet (or ended, contested): the replies say who it is
-            state, verifier = self._settle_identity(name, found)
+            state, verifier = self._settle_identity(name, found, epoch)
         elif verifier is not None and not any(key == verifier.key for _, key, _, _ in found):
             # Only other keys answered: a restart, or an impostor while the vehicle was slow. Not
             # decided here but by the identity refresh, as for a failed telemetry signature.
@@ -830,6 +843,7 @@ class _Replies:
     def __init__(self) -> None:
         self.items: list = []
         self.extra = 0  #: replies beyond MAX_REPLIES, dropped
+        self.epoch = 0  #: the order of this question among the client's info questions to a name
         self._done = threading.Event()
 
     def handler(self):
