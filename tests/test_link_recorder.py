@@ -200,7 +200,8 @@ def test_the_recorder_counts_and_skips_bad_telemetry_from_a_real_publisher(tmp_p
         with spawn_cli(
             "telemetry", "--vehicle", "spoof-1", "--record", str(path), "--duration", "3", "--connect", ep
         ) as proc:
-            end = time.monotonic() + 2.5
+            # Until the CLI has run its 3 s (its start takes seconds on a loaded machine), at most 30 s.
+            end = time.monotonic() + 30.0
             seq = 0
             while time.monotonic() < end and proc.p.poll() is None:
                 pub.put(_telemetry(seq))
