@@ -34,6 +34,9 @@ __all__ = [
     "spawn_cli",
     "raw_session",
     "REPO",
+    "wait_subscribed",
+    "wait_repliers",
+    "wait_queryable",
 ]
 
 
@@ -370,3 +373,52 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["fleet"]:
         sys.exit(_fleet(sys.argv[2:]))
     sys.exit(f"usage: {sys.argv[0]} fleet --connect EP --names a,b --duration S")
+
+
+def wait_subscribed(session, key: str, timeout: float = 10.0) -> bool:
+    """Whether `session` learns within `timeout` of a subscriber matching `key`; from then on its
+    puts on `key` reach it (a put before that can be lost: field notes). Zenoh's matching status of
+    a publisher declared for the question, instead of a sleep."""
+    pub = session.declare_publisher(key)
+    try:
+        end = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.005)
+        return True
+    finally:
+        pub.undeclare()
+
+
+def wait_repliers(session, key: str, n: int, timeout: float = 10.0) -> bool:
+    """Whether a get on `key` from `session` is answered by at least `n` distinct sessions within
+    `timeout` (asked again until then): from then on `session` reaches all their queryables."""
+    import zenoh  # lazy: as in raw_session, the module's other helpers need no zenoh import
+
+    end = time.monotonic() + timeout
+    while True:
+        replies = session.get(
+            key, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE, timeout=1.0
+        )
+        repliers = {str(r.replier_id) for r in replies if r.ok is not None}
+        if len(repliers) >= n:
+            return True
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.02)
+
+
+def wait_queryable(session, key: str, timeout: float = 10.0) -> bool:
+    """Whether `session` learns within `timeout` of a queryable matching `key` (a get before that
+    returns at once with no reply: field notes). Zenoh's matching status of a querier."""
+    querier = session.declare_querier(key)
+    try:
+        end = time.monotonic() + timeout
+        while not querier.matching_status.matching:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.005)
+        return True
+    finally:
+        querier.undeclare()

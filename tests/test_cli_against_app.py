@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import queue
 import re
 import signal
 import subprocess
@@ -39,17 +38,16 @@ def running_app(*args: str, env: dict | None = None):
         env=env,
         cwd=str(REPO),
     )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in p.stdout], daemon=True).start()
+    # Every line the app prints, appended as it comes (also after the yield).
     seen: list[str] = []
+    threading.Thread(target=lambda: [seen.append(x) for x in p.stdout], daemon=True).start()
     try:
         end = time.monotonic() + 150
         # the ready line, then the one saying where the CLI finds sim-1
         while not any("without --connect" in x or "warm-up failed" in x or "reach it" in x for x in seen):
             assert p.poll() is None, "".join(seen)
             assert time.monotonic() < end, "".join(seen)
-            with contextlib.suppress(queue.Empty):
-                seen.append(lines.get(timeout=0.5))
+            time.sleep(0.05)
         yield seen, p
     finally:
         if p.poll() is None:
