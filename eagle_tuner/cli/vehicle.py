@@ -13,10 +13,11 @@ import time
 from dataclasses import replace
 
 from ..core import quaternion
-from ..link.config import LinkConfigError
+from ..link import registry
+from ..link.config import LinkConfigError, free_loopback_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
-from .link_options import add_link_args, audit_log, link_config
+from .link_options import add_link_args, audit_log, link_config, uses_registry
 from .signals import stop_on_signals
 
 
@@ -44,6 +45,18 @@ def register(sub) -> None:
         default=None,
         help="the model this vehicle judges pushed sets on (default: the airframe's own, --preset's "
         "parameters); e.g. a preset that differs from the simulated truth",
+    )
+    p.add_argument(
+        "--push-limit",
+        metavar="PER_S[,BURST]",
+        default=None,
+        help="pushes taken per second, and at once (default 2,10); beyond: reject busy with retry_after_s",
+    )
+    p.add_argument(
+        "--cmd-limit",
+        metavar="PER_S[,BURST]",
+        default=None,
+        help="commands taken per second, and at once (default 10,20)",
     )
     p.add_argument(
         "--duration",
@@ -93,6 +106,23 @@ def _stdin_commands(node, stop: threading.Event) -> None:
             print(f"error: {e}", flush=True)
 
 
+def _limit(text: str | None, flag: str, default: tuple[float, int]) -> tuple[float, int]:
+    """``PER_S[,BURST]`` as (rate per s, burst); the burst defaults to 5 s of the rate."""
+    if text is None:
+        return default
+    parts = text.split(",")
+    try:
+        rate = float(parts[0])
+        burst = int(parts[1]) if len(parts) == 2 else max(1, min(1_000_000, int(5 * rate)))
+        if len(parts) > 2:
+            raise ValueError
+    except ValueError:
+        raise ArgumentError(
+            f"eagle-tuner vehicle: error: {flag} {text!r}: expected PER_S[,BURST], e.g. 2,10"
+        ) from None
+    return rate, burst
+
+
 def _design_on(believed, preset):
     """--preset's weights and observer designed on the believed model's parameters."""
     return replace(preset, params=believed.params).design()
@@ -104,7 +134,7 @@ def run(args) -> int:
     from ..core.design import DesignError
     from ..core.presets import PresetError, load
     from ..link.airframe import SimulatedAirframe
-    from ..link.vehicle import VehicleNode
+    from ..link.vehicle import RateLimits, VehicleNode
     from ..protocol.messages import MessageError, check_vehicle_name
 
     try:
@@ -115,6 +145,13 @@ def run(args) -> int:
         raise ArgumentError("eagle-tuner vehicle: error: --decimation: expected an integer in [1, 1000]")
     if args.duration is not None and not args.duration > 0:
         raise ArgumentError("eagle-tuner vehicle: error: --duration: expected seconds > 0")
+    d0 = RateLimits()
+    push = _limit(args.push_limit, "--push-limit", (d0.push_per_s, d0.push_burst))
+    cmd = _limit(args.cmd_limit, "--cmd-limit", (d0.cmd_per_s, d0.cmd_burst))
+    try:
+        limits = RateLimits(push_per_s=push[0], push_burst=push[1], cmd_per_s=cmd[0], cmd_burst=cmd[1])
+    except ValueError as e:
+        raise ArgumentError(f"eagle-tuner vehicle: error: --push-limit/--cmd-limit: {e}") from None
     lc = link_config(args, role="vehicle", error=ArgumentError)
     preset = load_preset(args)
     try:
@@ -147,6 +184,7 @@ def run(args) -> int:
             k_limit=args.k_limit,
             decimation=args.decimation,
             model=model,
+            rate_limits=limits,
         )
     except (gainset.Rejected, ValueError) as e:
         raise ArgumentError(
@@ -154,17 +192,30 @@ def run(args) -> int:
         ) from None
     node.audit = audit_log(args, role=f"vehicle-{args.name}", error=ArgumentError)  # link/audit.py
     stop = stop_on_signals()
-    try:
-        node.start()
-    except LinkConfigError as e:  # e.g. the listen port is taken
-        node.close()
-        hint = (
-            "; the port is busy (a running `eagle-tuner app` puts its sim-1 on tcp/127.0.0.1:7447): "
-            "pick another --listen and start the app with --connect to it"
-            if "in use" in str(e)
-            else ""
-        )
-        raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
+    chosen = uses_registry(args)  # the port is ours to choose: another one if it was taken meanwhile
+    for attempt in range(3):
+        try:
+            node.start()
+            break
+        except LinkConfigError as e:  # e.g. the listen port is taken
+            node.close()
+            if chosen and attempt < 2:
+                node.link = lc = lc.with_(listen=(free_loopback_endpoint(),))
+                continue
+            hint = "; the port is busy: pick another --listen" if "in use" in str(e) else ""
+            raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
+    registrations = []
+    for ep in lc.listen:  # where this user's own commands find it (link/registry.py)
+        try:
+            registrations.append(registry.register("vehicle", ep, name=args.name))
+        except LinkConfigError:  # not on this machine (--allow-remote): not for local commands
+            pass
+        except OSError as e:
+            print(
+                f"vehicle {args.name}: not registered for this user's commands ({e}); "
+                f"reach it with --connect {ep}",
+                flush=True,
+            )
     try:
         if args.arm:
             node.arm()
@@ -180,6 +231,8 @@ def run(args) -> int:
             if end is not None and time.monotonic() >= end:
                 break
     finally:
+        for r in registrations:
+            r.close()
         node.close()
     c = airframe.clock
     print(
