@@ -84,10 +84,10 @@ def test_vehicle_killed_mid_push_is_unreachable_then_next_push_after_restart_suc
             sent = threading.Event()
             get = client._get
 
-            def get_and_say(key, *, payload, timeout):
+            def get_and_say(key, *, payload, timeout, **kw):
                 if payload is not None:
                     sent.set()
-                return get(key, payload=payload, timeout=timeout)
+                return get(key, payload=payload, timeout=timeout, **kw)
 
             client._get = get_and_say
             t0 = time.monotonic()
