@@ -4,7 +4,9 @@ Public API:
 - `LinkConfig`, `LinkConfigError`, `open_session`, `wait_connected`, `free_loopback_endpoint` (config)
 - `TunerClient`, `PushResult`, `Unreachable`, `CommandRejected` (tuner)
 - `TelemetryStream`, `StreamStats` (stream); the messages themselves are `eagle_tuner.protocol`'s
-- `VehicleNode` (vehicle); `Airframe`, `AirframeSample`, `SimulatedAirframe`, `Unsupported` (airframe)
+- `VehicleNode` (vehicle); `Airframe`, `AirframeSample`, `SimulatedAirframe`, `Unsupported`,
+  `FlightControllerUnreachable` (airframe); `SerialAirframe` (a flight controller on a serial line);
+  `HilVehicle` (hil: the C flight controller, a simulated airframe and the serial bridge)
 - `Recorder` (recorder: MCAP)
 Imports are lazy so that `import eagle_tuner.link` stays cheap (no zenoh/numba until used).
 """
@@ -31,6 +33,9 @@ _EXPORTS = {
     "AirframeSample": "airframe",
     "SimulatedAirframe": "airframe",
     "Unsupported": "airframe",
+    "FlightControllerUnreachable": "airframe",
+    "SerialAirframe": "serial_airframe",
+    "HilVehicle": "hil",
     "Recorder": "recorder",
 }
 __all__ = sorted(_EXPORTS)

@@ -18,7 +18,12 @@ no protocol knowledge. What an implementation must guarantee:
   over the network).
 
 A hardware airframe typically forwards `apply` to the flight controller over its serial link,
-and calls ``on_sample`` from the thread that reads the flight controller's state stream.
+and calls ``on_sample`` from the thread that reads the flight controller's state stream
+(`link.serial_airframe.SerialAirframe`). Such an `apply` may refuse: it raises
+`core.gainset.Rejected` when the flight controller's own check rejects the set (the node answers
+that reject), or `FlightControllerUnreachable` when the flight controller did not answer (the
+node answers nothing, so the tuner reports the vehicle unreachable); either way the set flying
+before keeps flying. `arm`, `disarm` and `set_reference` may raise `FlightControllerUnreachable` too.
 """
 
 from __future__ import annotations
@@ -36,11 +41,17 @@ from ..core.params import Parameters
 from ..sim import LoopStepper
 from ..sim.clock import ClockStats, FixedRateClock
 
-__all__ = ["Airframe", "AirframeSample", "SimulatedAirframe", "Unsupported"]
+__all__ = ["Airframe", "AirframeSample", "FlightControllerUnreachable", "SimulatedAirframe", "Unsupported"]
+
+Kind = Literal["simulated", "hardware", "hardware-in-the-loop"]
 
 
 class Unsupported(NotImplementedError):
     """This airframe cannot do that (e.g. `kick` on hardware)."""
+
+
+class FlightControllerUnreachable(ConnectionError):
+    """The flight controller behind the airframe did not answer (its serial line is down)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +75,7 @@ class AirframeSample:
 class Airframe(abc.ABC):
     """What a vehicle node drives (module doc). ``kind`` is reported in VehicleInfo."""
 
-    kind: Literal["simulated", "hardware"] = "hardware"
+    kind: Kind = "hardware"
 
     @property
     @abc.abstractmethod
@@ -132,7 +143,7 @@ class SimulatedAirframe(Airframe):
     that a vehicle applies u_max every sample.
     """
 
-    kind = "simulated"
+    kind: Kind = "simulated"
 
     def __init__(
         self,

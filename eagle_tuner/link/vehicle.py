@@ -54,7 +54,7 @@ from ..protocol.messages import (
     reject_message,
     telemetry_bytes,
 )
-from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .airframe import Airframe, AirframeSample, FlightControllerUnreachable, SimulatedAirframe, Unsupported
 from .audit import vehicle_event
 from .config import DEFAULT_ENDPOINT, LinkConfig, open_session
 from .identity import Signer
@@ -317,6 +317,10 @@ class VehicleNode:
         def run(query):
             try:
                 handler(query)
+            except FlightControllerUnreachable as e:
+                # No answer at all: the tuner reports the vehicle unreachable, which it is.
+                self.stats["fc_unreachable"] = self.stats.get("fc_unreachable", 0) + 1
+                log.warning("%s: %s", self.name, e)
             except Exception as e:  # a handler bug must not leave a query unanswered
                 self.stats["handler_errors"] += 1
                 log.exception("%s: handler failed", self.name)
@@ -394,7 +398,10 @@ class VehicleNode:
                 vehicle_event(self, "push", self._active["id"], "applied", author=obj.get("author"))
                 ack = ack_message(id=self._active["id"], previous_id=self._previous_id, t=self.vehicle_time)
                 return query.reply(self.keys.gains, encode(ack), encoding=_JSON)
-            self.airframe.apply(controller)
+            try:
+                self.airframe.apply(controller)
+            except gs_mod.Rejected as r:  # the flight controller's own check (airframe module doc)
+                return self._reject(query, r.code, r.reason, r.id or controller.id)
             self._u_max = {
                 self._active["id"]: self._u_max.get(self._active["id"], ()),
                 controller.id: tuple(controller.u_max.tolist()),
