@@ -4,10 +4,10 @@ Every ``import`` and ``from ... import`` is read from the source (module level a
 relative ones resolved against the module's package) and checked against LAYERS: a package imports
 only itself and the packages listed for it. The layers point down:
 
-    core (+ the top-level resources, __version__)  <  protocol, sim  <  link, fit, autotune, review
-    <  app  <  cli
+    core (+ the top-level resources, __version__)  <  protocol, sim, firmware  <  link, fit,
+    autotune, review  <  app  <  cli
 
-and core, protocol, sim, fit, review import neither viser nor zenoh (statically, and loaded).
+and core, protocol, sim, firmware, fit, review import neither viser nor zenoh (statically, and loaded).
 
 Imports go at module level: one inside a function carries a ``# lazy:`` comment with the measured
 cost it avoids or the cycle it breaks (docs/architecture.md, Conventions), and the two start-up
@@ -31,17 +31,18 @@ LAYERS = {
     "resources": set(),
     "protocol": _BASE,
     "sim": _BASE,
-    "link": _BASE | {"protocol", "sim"},
+    "firmware": _BASE,  # the C flight controller's sources, their generated config, its wire codec
+    "link": _BASE | {"protocol", "sim", "firmware"},
     "fit": _BASE | {"protocol", "sim"},
     "autotune": _BASE | {"sim"},
     "review": _BASE | {"protocol", "sim", "fit"},  # the review fits models to real flights
     "app": _BASE | {"protocol", "sim", "link", "fit", "autotune", "review"},
-    "cli": _BASE | {"protocol", "sim", "link", "fit", "autotune", "review", "app"},
+    "cli": _BASE | {"protocol", "sim", "firmware", "link", "fit", "autotune", "review", "app"},
     "__main__": {"cli"},
 }
 #: Upward imports kept for a stated reason, each to be removed (module -> the package it reaches).
 SHIMS: dict[str, str] = {}  # a module allowed one upward import while code moves (none now)
-NO_UI_OR_NETWORK = ("core", "protocol", "sim", "fit", "review")
+NO_UI_OR_NETWORK = ("core", "protocol", "sim", "firmware", "fit", "review")
 
 
 def _imports(path: Path):

@@ -1,7 +1,10 @@
-"""`eagle-tuner vehicle`: a simulated vehicle on the Zenoh link (docs/protocol.md).
+"""`eagle-tuner vehicle`: a simulated vehicle on the Zenoh link (docs/protocol.md), or with
+``--serial PORT [--baud B]`` a flight controller running the C core (docs/firmware.md) on a serial
+line, put on Zenoh by the same VehicleNode.
 
 While it runs, lines on stdin control it: ``arm``, ``disarm``, ``ref ROLL PITCH YAW`` (degrees),
 ``kick TX TY TZ SECONDS``, ``status``, ``quit``. Remote tuners do the same over the ``cmd`` key.
+`serve` is the part `eagle-tuner hil` shares.
 """
 
 from __future__ import annotations
@@ -52,6 +55,21 @@ def register(sub) -> None:
         metavar="S",
         help="exit after S seconds (default: run until stopped)",
     )
+    fc = p.add_argument_group("a flight controller on a serial line (docs/firmware.md)")
+    fc.add_argument(
+        "--serial",
+        metavar="PORT",
+        default=None,
+        help="fly the flight controller on PORT (a device such as /dev/ttyUSB0, or a pyserial URL) "
+        "instead of the simulated airframe; --preset is the airframe's model and the set it starts with",
+    )
+    fc.add_argument(
+        "--baud",
+        type=int,
+        default=921600,
+        metavar="B",
+        help="the line's rate in bit/s (default 921600; the 238 Hz state stream needs at least 460800)",
+    )
     add_preset_args(p)
     add_link_args(p, role="vehicle")
     p.set_defaults(func=run)
@@ -89,8 +107,57 @@ def _stdin_commands(node, stop: threading.Event) -> None:
                 f"missed={a.missed}",
                 flush=True,
             )
-        except (ValueError, NotImplementedError) as e:
+        except (ValueError, NotImplementedError, ConnectionError) as e:
             print(f"error: {e}", flush=True)
+
+
+def print_results(airframe) -> None:
+    """Print every answer of the flight controller to an upload (a SerialAirframe's on_result)."""
+
+    def show(r) -> None:
+        if r.applied:
+            print(
+                f"flight controller applied {r.gains_id}: it computed {r.wire_id} over the bytes it "
+                f"received (previous {r.previous_id})",
+                flush=True,
+            )
+        else:
+            print(f"flight controller rejected {r.gains_id}: {r.code}", flush=True)
+
+    airframe.on_result = show
+
+
+def serve(node, lc, args, *, what: str, error) -> None:
+    """Start ``node`` (printing ``what`` in its up line), take stdin commands, run until a signal,
+    ``quit`` or ``--duration``; then close it. ``error``: the ArgumentError to raise on a bad link."""
+    stop = stop_on_signals()
+    try:
+        node.start()
+    except LinkConfigError as e:  # e.g. the listen port is taken
+        node.close()
+        hint = (
+            "; the port is busy (a running `eagle-tuner app` puts its sim-1 on tcp/127.0.0.1:7447): "
+            "pick another --listen and start the app with --connect to it"
+            if "in use" in str(e)
+            else ""
+        )
+        raise error(f"eagle-tuner {args.command}: error: {e}{hint}") from None
+    try:
+        if args.arm:
+            node.arm()
+        where = ", ".join(lc.listen) or "(config file)"
+        print(
+            f"{what} up: prefix {lc.prefix}, listen {where}, connect {', '.join(lc.connect) or '-'}, "
+            f"policy {args.policy}, gains {node.active_id}, model {node.model.id} ({node.model.source})",
+            flush=True,
+        )
+        threading.Thread(target=_stdin_commands, args=(node, stop), daemon=True).start()
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while not stop.wait(0.2):
+            if end is not None and time.monotonic() >= end:
+                break
+    finally:
+        node.close()
 
 
 def _design_on(believed, preset):
@@ -136,6 +203,8 @@ def run(args) -> int:
         except DesignError as e:
             raise ArgumentError(f"eagle-tuner vehicle: error: --model: {e}") from None
     initial = gainset.build(d, preset=preset.meta.name, author=f"vehicle {args.name}")
+    if args.serial is not None:
+        return _run_serial(args, lc, preset, initial, model)
     airframe = SimulatedAirframe(preset.params, fs=d.fs, seed=args.seed, noise=not args.no_noise)
     try:
         node = VehicleNode(
@@ -153,34 +222,7 @@ def run(args) -> int:
             f"eagle-tuner vehicle: error: the preset's own gains fail this vehicle's rules: {e}"
         ) from None
     node.audit = audit_log(args, role=f"vehicle-{args.name}", error=ArgumentError)  # link/audit.py
-    stop = stop_on_signals()
-    try:
-        node.start()
-    except LinkConfigError as e:  # e.g. the listen port is taken
-        node.close()
-        hint = (
-            "; the port is busy (a running `eagle-tuner app` puts its sim-1 on tcp/127.0.0.1:7447): "
-            "pick another --listen and start the app with --connect to it"
-            if "in use" in str(e)
-            else ""
-        )
-        raise ArgumentError(f"eagle-tuner vehicle: error: {e}{hint}") from None
-    try:
-        if args.arm:
-            node.arm()
-        where = ", ".join(lc.listen) or "(config file)"
-        print(
-            f"vehicle {args.name} up: prefix {lc.prefix}, listen {where}, connect {', '.join(lc.connect) or '-'}, "
-            f"policy {args.policy}, gains {node.active_id}, model {node.model.id} ({node.model.source})",
-            flush=True,
-        )
-        threading.Thread(target=_stdin_commands, args=(node, stop), daemon=True).start()
-        end = None if args.duration is None else time.monotonic() + args.duration
-        while not stop.wait(0.2):
-            if end is not None and time.monotonic() >= end:
-                break
-    finally:
-        node.close()
+    serve(node, lc, args, what=f"vehicle {args.name}", error=ArgumentError)
     c = airframe.clock
     print(
         f"vehicle {args.name} stopped: {c.samples} samples, {c.missed} missed deadlines, "
@@ -188,3 +230,72 @@ def run(args) -> int:
         flush=True,
     )
     return 0
+
+
+def _run_serial(args, lc, preset, initial, model) -> int:
+    """``--serial``: the flight controller on PORT behind the same node (module doc)."""
+    # lazy: pyserial and link.serial_airframe (with link.vehicle, ~0.55 s) only for --serial
+    from ..core import gainset
+    from ..link.airframe import FlightControllerUnreachable
+    from ..link.serial_airframe import SerialAirframe
+    from ..link.vehicle import VehicleNode
+
+    if not 50 <= args.baud <= 20_000_000:
+        raise ArgumentError("eagle-tuner vehicle: error: --baud: expected a rate in [50, 20000000] bit/s")
+    if model is None:
+        model = gainset.VehicleModel.from_params(
+            preset.params, float(initial["fs"]), source=f"preset {preset.meta.group}/{preset.meta.name}"
+        )
+    try:
+        airframe = SerialAirframe(args.serial, baud=args.baud, model=model)
+    except FlightControllerUnreachable as e:
+        raise ArgumentError(f"eagle-tuner vehicle: error: --serial {args.serial}: {e}") from None
+    print_results(airframe)
+    info = airframe.info
+    try:
+        node = VehicleNode(
+            airframe,
+            initial,
+            name=args.name,
+            link=lc,
+            policy=args.policy,
+            k_limit=args.k_limit,
+            decimation=args.decimation,
+        )
+    except (gainset.Rejected, ValueError, FlightControllerUnreachable) as e:
+        airframe.close()
+        raise ArgumentError(
+            f"eagle-tuner vehicle: error: the flight controller on {args.serial} refused --preset's gains: {e}"
+        ) from None
+    node.audit = audit_log(args, role=f"vehicle-{args.name}", error=ArgumentError)
+    if info is not None and info.model_id != wire_model_id(model):
+        print(
+            f"warning: the flight controller's own model ({info.model_id}) is not --preset's "
+            f"({wire_model_id(model)}): it will refuse sets designed on --preset (`model`)",
+            flush=True,
+        )
+    try:
+        serve(
+            node,
+            lc,
+            args,
+            what=f"vehicle {args.name} (flight controller on {args.serial})",
+            error=ArgumentError,
+        )
+    finally:
+        airframe.close()
+    st = airframe.link_stats()
+    print(
+        f"vehicle {args.name} stopped: {st['state_frames']} state frames, {st['lost_frames']} lost, "
+        f"{st['crc_errors']} CRC errors, {node.stats['applied']} pushes applied, {node.stats['rejected']} rejected",
+        flush=True,
+    )
+    return 0
+
+
+def wire_model_id(model) -> str:
+    """The id a flight controller reports for ``model`` (firmware.wire.model_id)."""
+    # lazy: firmware.wire with numpy and core.gainset, only once a serial controller is up
+    from ..firmware.wire import model_id
+
+    return model_id(model)

@@ -156,7 +156,7 @@ def run(args) -> int:
                     else row["error"]
                 )
                 print(
-                    f"{name:16s} {row.get('kind', '?'):9s} {row.get('fs', 0):6.1f} Hz "
+                    f"{name:16s} {row.get('kind', '?'):20s} {row.get('fs', 0):6.1f} Hz "
                     f"{row.get('apply_policy', '?'):13s} {extra}"
                 )
         if not names:

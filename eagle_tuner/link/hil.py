@@ -289,6 +289,18 @@ class HilVehicle:
         self._sock: socket.socket | None = None
 
     def start(self) -> HilVehicle:
+        """`prepare` and start the node (returns once it is on the link)."""
+        node = self.prepare()
+        try:
+            node.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def prepare(self) -> VehicleNode:
+        """Start the controller process, the simulator and the bridge; return the node, not yet
+        started (`eagle-tuner hil` starts it itself, as `eagle-tuner vehicle` does its own)."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = ours
         try:
@@ -321,11 +333,10 @@ class HilVehicle:
                 k_limit=self._k_limit,
                 decimation=self._decimation,
             )
-            self.node.start()
         except BaseException:
             self.close()
             raise
-        return self
+        return self.node
 
     def _wait_pty(self, timeout: float) -> str:
         assert self.proc is not None and self.proc.stdout is not None, "start() opened the process"

@@ -99,6 +99,8 @@ class SerialAirframe(Airframe):
             state_frames=0, lost_frames=0, replies=0, unparsed=0, reconnects=0, sample_errors=0
         )
         self.last_result: wire.Result | None = None  #: the controller's answer to the last upload
+        #: called with every RESULT the controller sends (quick; the CLI prints them)
+        self.on_result: Callable[[wire.Result], None] | None = None
         self.results: list[wire.Result] = []  #: its last 100 answers, oldest first
         self._reader = threading.Thread(target=self._read_loop, name="eagle-serial-reader", daemon=True)
         self._reader.start()
@@ -318,6 +320,11 @@ class SerialAirframe(Airframe):
                 self.last_result = r
                 self.results.append(r)
                 del self.results[:-100]
+                if self.on_result is not None:
+                    try:
+                        self.on_result(r)
+                    except Exception:
+                        log.exception("on_result")
                 return r
             raise FlightControllerUnreachable(
                 f"the flight controller did not finish the upload within {self.upload_timeout:g} s"

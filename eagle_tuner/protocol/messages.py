@@ -28,6 +28,7 @@ __all__ = [
     "MessageError",
     "MAX_PAYLOAD",
     "VEHICLE_RE",
+    "VEHICLE_KINDS",
     "Keys",
     "check_vehicle_name",
     "TELEMETRY",
@@ -479,12 +480,14 @@ class VehicleInfo:
     fs: float
     apply_policy: Literal["disarmed_only", "in_flight"]
     k_limit: float
-    kind: Literal["simulated", "hardware"]
+    kind: Literal["simulated", "hardware", "hardware-in-the-loop"]
     version: str
     extra: Mapping[str, Any] | None = None  #: fields beyond the protocol's (armed, missed, ...)
 
 
 _INFO_FIELDS = ("schema", "vehicle", "fs", "apply_policy", "k_limit", "kind", "version")
+#: What a vehicle is: our simulation, hardware, or a flight controller flying a simulated airframe.
+VEHICLE_KINDS = ("simulated", "hardware", "hardware-in-the-loop")
 
 
 def info_message(
@@ -508,8 +511,8 @@ def parse_info(payload: bytes) -> VehicleInfo:
     if policy not in ("disarmed_only", "in_flight"):
         raise MessageError("apply_policy", policy, "'disarmed_only' or 'in_flight'")
     kind = o.get("kind")
-    if kind not in ("simulated", "hardware"):
-        raise MessageError("kind", kind, "'simulated' or 'hardware'")
+    if kind not in VEHICLE_KINDS:
+        raise MessageError("kind", kind, "'simulated', 'hardware' or 'hardware-in-the-loop'")
     return VehicleInfo(
         vehicle=check_vehicle_name(o.get("vehicle")),
         fs=float(_num(o, "fs")),
