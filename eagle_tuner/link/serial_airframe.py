@@ -279,14 +279,16 @@ class SerialAirframe(Airframe):
         """The last INFO (what the controller said about itself)."""
         return self._info
 
-    def upload(self, blob: bytes, *, timeout: float | None = None) -> wire.Result:
+    def upload(self, blob: bytes, *, timeout: float | None = None, claimed: bytes | None = None) -> wire.Result:
         """Send gain-set bytes and wait for the controller's RESULT (applied or rejected).
 
         Busy answers are waited out within ``timeout`` (default ``upload_timeout``); silence
-        raises `FlightControllerUnreachable`. Used by `apply`; tests send forged bytes with it.
+        raises `FlightControllerUnreachable`. ``claimed``: the SHA-256 prefix announced in BEGIN
+        (default: the bytes' own). Used by `apply`; tests send forged bytes and claims with it.
         """
         deadline = time.monotonic() + (self.upload_timeout if timeout is None else timeout)
-        claimed = bytes.fromhex(wire.wire_id(blob))
+        if claimed is None:
+            claimed = bytes.fromhex(wire.wire_id(blob))
         with self._upload_lock:
             self._check_alive("upload")
             token = next(self._tokens) & 0xFFFF
