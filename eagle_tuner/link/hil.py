@@ -301,6 +301,31 @@ class HilVehicle:
     def prepare(self) -> VehicleNode:
         """Start the controller process, the simulator and the bridge; return the node, not yet
         started (`eagle-tuner hil` starts it itself, as `eagle-tuner vehicle` does its own)."""
+        pty = self.start_controller()
+        try:
+            port = self._line(pty) if self._line is not None else pty
+            model = gs_mod.VehicleModel.from_params(
+                self.preset.params, self.fs, source="hil airframe parameters"
+            )
+            assert self.plant is not None, "start_controller() started it"
+            self.airframe = HilAirframe(port, plant=self.plant, model=model)
+            self.node = VehicleNode(
+                self.airframe,
+                self.initial,
+                name=self.name,
+                link=self._link,
+                policy=self._policy,
+                k_limit=self._k_limit,
+                decimation=self._decimation,
+            )
+        except BaseException:
+            self.close()
+            raise
+        return self.node
+
+    def start_controller(self) -> str:
+        """Only the controller process and the simulated airframe it flies: returns the path of
+        its serial line (for any companion, e.g. ``eagle-tuner vehicle --serial PATH``)."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = ours
         try:
@@ -319,24 +344,10 @@ class HilVehicle:
             threading.Thread(target=self._drain, name="eagle-fc-output", daemon=True).start()
             self.plant = HilPlant(self.preset.params, ours, fs=self.fs, seed=self._seed, noise=self._noise)
             self.plant.start()
-            port = self._line(self.pty) if self._line is not None else self.pty
-            model = gs_mod.VehicleModel.from_params(
-                self.preset.params, self.fs, source="hil airframe parameters"
-            )
-            self.airframe = HilAirframe(port, plant=self.plant, model=model)
-            self.node = VehicleNode(
-                self.airframe,
-                self.initial,
-                name=self.name,
-                link=self._link,
-                policy=self._policy,
-                k_limit=self._k_limit,
-                decimation=self._decimation,
-            )
         except BaseException:
             self.close()
             raise
-        return self.node
+        return self.pty
 
     def _wait_pty(self, timeout: float) -> str:
         assert self.proc is not None and self.proc.stdout is not None, "start() opened the process"

@@ -279,7 +279,9 @@ class SerialAirframe(Airframe):
         """The last INFO (what the controller said about itself)."""
         return self._info
 
-    def upload(self, blob: bytes, *, timeout: float | None = None, claimed: bytes | None = None) -> wire.Result:
+    def upload(
+        self, blob: bytes, *, timeout: float | None = None, claimed: bytes | None = None
+    ) -> wire.Result:
         """Send gain-set bytes and wait for the controller's RESULT (applied or rejected).
 
         Busy answers are waited out within ``timeout`` (default ``upload_timeout``); silence
