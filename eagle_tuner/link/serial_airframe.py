@@ -39,12 +39,15 @@ log = logging.getLogger(__name__)
 #: 238 state frames of 101 bytes are 24 kB/s, 240 kbit/s with start and stop bits: 460800 baud is
 #: the smallest standard rate that carries them (52 % busy); 921600 leaves room for uploads.
 DEFAULT_BAUD = 921600
+#: Gain-set bytes in flight during an upload: 4 chunks (~0.9 kB of frames) fit a 1 kB receive ring.
+_WINDOW = 4 * wire.CHUNK_MAX
 _CMD_NAMES = {wire.Msg.ARM: "arm", wire.Msg.DISARM: "disarm", wire.Msg.REFERENCE: "reference"}
 
 
 class LinkStats(dict):
     """Counters of the serial line (a dict: frames, crc_errors, cobs_errors, overflows, bytes,
-    state_frames, lost_frames, replies, unparsed, reconnects, last_rx_age_s)."""
+    state_frames, lost_frames, replies, unparsed, reconnects, busy_waits (uploads the controller
+    asked to retry later), last_rx_age_s)."""
 
 
 class SerialAirframe(Airframe):
@@ -96,7 +99,7 @@ class SerialAirframe(Airframe):
         self._q_ref: tuple = (1.0, 0.0, 0.0, 0.0)
         self._fs = 238.0
         self.stats = LinkStats(
-            state_frames=0, lost_frames=0, replies=0, unparsed=0, reconnects=0, sample_errors=0
+            state_frames=0, lost_frames=0, replies=0, unparsed=0, reconnects=0, sample_errors=0, busy_waits=0
         )
         self.last_result: wire.Result | None = None  #: the controller's answer to the last upload
         #: called with every RESULT the controller sends (quick; the CLI prints them)
@@ -291,36 +294,55 @@ class SerialAirframe(Airframe):
         deadline = time.monotonic() + (self.upload_timeout if timeout is None else timeout)
         if claimed is None:
             claimed = bytes.fromhex(wire.wire_id(blob))
+        total = len(blob)
         with self._upload_lock:
             self._check_alive("upload")
             token = next(self._tokens) & 0xFFFF
             key = (wire.Msg.CHUNK_ACK, token)
-            offset = None
+            acked: int | None = None  # bytes the controller has in order (None: BEGIN not acked yet)
+            sent = 0  # bytes sent of this upload (go back to `acked` on a loss)
+            rewound_at = -1
             while time.monotonic() < deadline:
-                if offset is None:  # BEGIN (again)
-                    self._write(wire.begin(token, len(blob), claimed))
+                if acked is None:  # BEGIN (again)
+                    self._write(wire.begin(token, total, claimed))
                     r = self._expect(key, self._step(deadline), error_type=wire.Msg.BEGIN)
-                elif offset < len(blob):
-                    self._write(wire.chunk(token, offset, blob[offset : offset + wire.CHUNK_MAX]))
+                elif acked < total:  # keep a window of chunks in flight
+                    while sent < total and sent - acked < _WINDOW:
+                        self._write(wire.chunk(token, sent, blob[sent : sent + wire.CHUNK_MAX]))
+                        sent = min(total, sent + wire.CHUNK_MAX)
                     r = self._expect(key, self._step(deadline), error_type=wire.Msg.CHUNK)
                 else:
                     self._write(wire.commit(token))
                     r = self._expect(key, self._step(deadline, 0.3), error_type=wire.Msg.COMMIT)
                 if r is None:
                     self._check_alive("upload")
-                    continue  # resend the same message
+                    if acked is not None:
+                        sent = acked  # silence: send again from what arrived
+                    continue
                 if isinstance(r, wire.WireErrorReply):
                     raise gs_mod.Rejected(
                         "schema", f"the flight controller could not read the upload ({r.code})"
                     )
                 if isinstance(r, wire.ChunkAck):
-                    offset = None if r.next == 0xFFFF else min(r.next, len(blob))
+                    if r.next == 0xFFFF:  # it has no upload of this token (any more): begin again
+                        acked, sent = None, 0
+                    elif acked is None or r.next > acked:
+                        acked = min(r.next, total)
+                        sent = max(sent, acked)
+                    elif sent > acked and rewound_at != acked:
+                        rewound_at, sent = acked, acked  # no progress: a chunk was lost, go back once
+                    continue
+                if (
+                    isinstance(r, wire.Result)
+                    and r.code == "busy"
+                    and time.monotonic() + r.retry_after_s < deadline
+                ):
+                    self.stats["busy_waits"] += 1
+                    time.sleep(max(r.retry_after_s, 0.002))
+                    if acked is not None and acked < total:
+                        acked, sent = None, 0
                     continue
                 assert isinstance(r, wire.Result), r
-                if r.code == "busy" and time.monotonic() + r.retry_after_s < deadline:
-                    time.sleep(max(r.retry_after_s, 0.002))
-                    offset = None if offset is None or offset < len(blob) else offset
-                    continue
                 self.last_result = r
                 self.results.append(r)
                 del self.results[:-100]

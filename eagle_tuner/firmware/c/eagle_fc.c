@@ -88,6 +88,7 @@ void eagle_fc_init(eagle_fc_t *fc) {
     for (i = 0; i < NX * NX; i++) fc->Ad[i] = (eagle_real_t)eagle_config_Ad[i];
     for (i = 0; i < NX * NU; i++) fc->Bd[i] = (eagle_real_t)eagle_config_Bd[i];
     fc->u_hover = (eagle_real_t)EAGLE_CONFIG_U_HOVER;
+    for (i = 0; i < 12; i++) fc->mix[i] = (eagle_real_t)eagle_config_mix[i];
     fc->policy_in_flight = EAGLE_CONFIG_POLICY_IN_FLIGHT;
     load_gains(&fc->slot[0], eagle_config_K, eagle_config_L, eagle_config_u_max, EAGLE_CONFIG_INITIAL_OBSERVER,
                EAGLE_CONFIG_INITIAL_ALLOW_IN_FLIGHT, eagle_config_zid, zero);
@@ -255,9 +256,7 @@ void eagle_fc_step(eagle_fc_t *fc, const eagle_sensors_t *s, eagle_output_t *out
     }
     uh = fc->u_hover;
     for (m = 0; m < 4; m++) {
-        eagle_real_t t = uh + (eagle_real_t)eagle_config_mix[3 * m] * u[0] +
-                         (eagle_real_t)eagle_config_mix[3 * m + 1] * u[1] +
-                         (eagle_real_t)eagle_config_mix[3 * m + 2] * u[2];
+        eagle_real_t t = uh + fc->mix[3 * m] * u[0] + fc->mix[3 * m + 1] * u[1] + fc->mix[3 * m + 2] * u[2];
         if (t > 1) {
             t = 1;
             clipped = 1;
@@ -270,7 +269,7 @@ void eagle_fc_step(eagle_fc_t *fc, const eagle_sensors_t *s, eagle_output_t *out
     if (clipped) {
         for (a = 0; a < NU; a++) {
             acc = 0;
-            for (m = 0; m < 4; m++) acc += (eagle_real_t)eagle_config_mix[3 * m + a] * (thr[m] - uh);
+            for (m = 0; m < 4; m++) acc += fc->mix[3 * m + a] * (thr[m] - uh);
             acc = (eagle_real_t)0.25 * acc;
             if (RABS(acc - u[a]) > (eagle_real_t)1e-12) bits |= (uint8_t)(1u << a);
             u[a] = acc;

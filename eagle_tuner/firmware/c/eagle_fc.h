@@ -107,6 +107,7 @@ typedef struct {
     eagle_real_t Ad[EAGLE_NX * EAGLE_NX];
     eagle_real_t Bd[EAGLE_NX * EAGLE_NU];
     eagle_real_t u_hover;
+    eagle_real_t mix[12];        /* motor m's throttle = u_hover + mix[3m..3m+2] . u (X layout) */
     eagle_gains_t slot[2];
     volatile uint8_t active;     /* the slot the step flies */
     volatile uint8_t swap;       /* 1: slot[active ^ 1] is checked, the next step swaps; 2: refused armed */
