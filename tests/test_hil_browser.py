@@ -29,7 +29,7 @@ from eagle_tuner.firmware import wire
 
 pytestmark = [
     pytest.mark.browser,
-    pytest.mark.timeout(300),
+    pytest.mark.timeout(600),
     pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium (CI installs it)"),
     pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (CI installs gcc)"),
 ]
@@ -83,28 +83,35 @@ def test_push_telemetry_step_and_revert_on_a_hardware_in_the_loop_vehicle(tmp_pa
         line = hil.wait_line(f"flight controller applied {gid}", 20.0)
         assert f"it computed {_computed_by_the_controller(gs)} over the bytes" in line, line
         wait_for(lambda: feed.latest().gains_id == gid, 10.0)  # the controller's own telemetry says so
-        page.get_by_text(f"active gains `{gid}` (= this tab)", exact=False).filter(
-            visible=True
-        ).first.wait_for(timeout=15_000)
+        page.get_by_text(f"active gains {gid} (= this tab)", exact=False).filter(visible=True).first.wait_for(
+            timeout=15_000
+        )
 
         # Its telemetry, at the controller's 238 Hz, on the page's chart.
-        status = page.get_by_text(re.compile(r"telemetry 2[23]\d Hz")).filter(visible=True).first
+        # (the page prints the rate it receives, which a loaded machine's scheduling bends; the
+        # samples' own clock and seq below say the controller streams every one of its 238 a second)
+        status = page.get_by_text(re.compile(r"telemetry \d+ Hz, \d+ received")).filter(visible=True).first
         status.wait_for(timeout=15_000)
         chart = vehicle.plots.attitude
         st = wait_for(lambda: (s := uplot_state(page, _uuid(chart))) is not None and s["n"] > 100 and s, 15.0)
         assert st["xmin"] < -1.0 <= 0.0 <= st["xmax"]  # seconds of history up to now
-        assert feed.stream.stats().rate_hz > 200.0
+        h = feed.snapshot()[-400:]  # what the chart draws from: every sample, 1/238 s apart
+        seq = np.array([tm.seq for tm in h])
+        assert np.median(np.diff([tm.t for tm in h])) == pytest.approx(1 / 238.0, abs=1e-9)
+        assert np.mean(np.diff(seq) == 1) > 0.95, np.diff(seq)
 
         # A step on the vehicle, measured against the model's prediction.
         page.get_by_role("button", name="Arm", exact=True).click()
-        wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
-        page.wait_for_timeout(1500)  # on its feet: the estimate and the loop settled
+        # (generous waits: on a loaded 2-core machine a click, a Zenoh get and the serial line each
+        # take their turn behind Chromium's software rendering)
+        armed_at = wait_for(lambda: (tm := feed.latest()) is not None and tm.armed and tm.seq, 30.0)
+        wait_for(lambda: feed.latest().seq > armed_at + 300, 20.0)  # 1.3 s of flight: settled
         s = vehicle.step
         type_value(page, _uuid(s.size), "10")
         type_value(page, _uuid(s.duration), "1.5")
         wait_for(lambda: float(s.size.value) == 10.0 and float(s.duration.value) == 1.5, 10.0)
         page.get_by_role("button", name="Step on the vehicle", exact=True).click()
-        _note(page, "step on hil-1 done", 30.0)
+        _note(page, "step on hil-1 done", 60.0)
         page.get_by_text("measured on hil-1", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
         r = s.result
         assert r is not None and r.predicted is not None, r and r.notes
@@ -121,9 +128,11 @@ def test_push_telemetry_step_and_revert_on_a_hardware_in_the_loop_vehicle(tmp_pa
 
         # Revert from the page: the controller flies the old set again.
         page.get_by_role("button", name="Disarm", exact=True).click()
-        wait_for(lambda: not feed.latest().armed, 10.0)
+        wait_for(lambda: not feed.latest().armed, 30.0)
         page.get_by_role("button", name="Revert to last known good").click()
-        page.get_by_role("button", name=f"Revert hil-1 to {old}").click()
+        confirm = page.get_by_role("button", name=f"Revert hil-1 to {old}")
+        confirm.wait_for(timeout=60_000)
+        confirm.click()
         hil.wait_line(f"flight controller applied {old}", 20.0)
         wait_for(lambda: feed.latest().gains_id == old, 10.0)
         page.close()
