@@ -98,6 +98,7 @@ class HilPlant:
         self.samples = 0  #: samples simulated
         self.late = 0  #: samples whose motor command did not come within 3/4 of a period
         self.crashes = 0  #: times the airframe left the flyable region (|w| beyond the limit)
+        self.errors = 0  #: samples that raised (logged; the loop goes on)
         self.armed = False  #: what the last motor command said
 
     @property
@@ -146,8 +147,11 @@ class HilPlant:
                 return None
             try:
                 data = self._sock.recv(256)
-            except BlockingIOError:
+            except (BlockingIOError, InterruptedError):
                 continue
+            except OSError:  # the controller's end is gone: no airframe without its controller
+                self._stop.set()
+                return None
             if not data:
                 self._stop.set()
                 return None
@@ -167,36 +171,47 @@ class HilPlant:
         k = 0
         try:
             while self.clock.wait(self._stop):
-                with self._lock:
-                    if self._reset or not armed:
-                        self._ground()
-                        self._reset = False
-                    x = self._x
-                    s = 1.0 if x[0] >= 0.0 else -1.0
-                    v = self._rng.standard_normal(6) * self._std
-                    q = (s * x[0], s * x[1] + v[0], s * x[2] + v[1], s * x[3] + v[2])
-                    gyro = x[4:7] + v[3:6]
                 try:
-                    sock.send(_SENSOR.pack(b"EGS1", k & 0xFFFFFFFF, *q, *gyro))
-                except (BlockingIOError, BrokenPipeError, ConnectionError, OSError):
-                    if self._stop.is_set():
-                        break
-                got = self._answer(k, sel, 0.75 * self.Ts)
-                if got is None:
-                    self.late += 1
-                else:
-                    now_armed, u = got
-                    if now_armed and not armed:
-                        with self._lock:
-                            self._ground()  # arming: upright at rest, motors at hover
-                    armed = now_armed
-                self.armed = armed
-                if armed:
-                    self._integrate(u)
-                self.samples += 1
-                k += 1
+                    armed, u, k = self._sample(sock, sel, armed, u, k)
+                except Exception:  # the loop never dies of one bad sample; count it instead
+                    self.errors += 1
+                    log.exception("hil plant sample %d", k)
+                    k += 1
         finally:
             sel.close()
+
+    def _sample(self, sock, sel, armed: bool, u: np.ndarray, k: int) -> tuple[bool, np.ndarray, int]:
+        """One sample: measure, send, wait for the command of this sample, integrate."""
+        with self._lock:
+            if self._reset or not armed:
+                self._ground()
+                self._reset = False
+            x = self._x
+            s = 1.0 if x[0] >= 0.0 else -1.0
+            v = self._rng.standard_normal(6) * self._std
+            q = (s * x[0], s * x[1] + v[0], s * x[2] + v[1], s * x[3] + v[2])
+            gyro = x[4:7] + v[3:6]
+        try:
+            sock.send(_SENSOR.pack(b"EGS1", k & 0xFFFFFFFF, *q, *gyro))
+        except (BlockingIOError, InterruptedError):
+            pass  # the controller is behind: this sample's command will be late
+        except OSError:
+            self._stop.set()
+            return armed, u, k
+        got = self._answer(k, sel, 0.75 * self.Ts)
+        if got is None:
+            self.late += 1
+        else:
+            now_armed, u = got
+            if now_armed and not armed:
+                with self._lock:
+                    self._ground()  # arming: upright at rest, motors at hover
+            armed = now_armed
+        self.armed = armed
+        if armed:
+            self._integrate(u)
+        self.samples += 1
+        return armed, u, k + 1
 
     def _integrate(self, u: np.ndarray) -> None:
         """One sample of the plant under the command u (held): the kernel with K = 0 and full-state
