@@ -246,8 +246,9 @@ def test_the_line_cut_mid_upload_keeps_the_old_set(cache):
         t0 = time.monotonic()
         with pytest.raises(FlightControllerUnreachable):
             a.apply(c)
-        assert time.monotonic() - t0 < 3.0  # told within the line's timeout, not the upload's
-        with pytest.raises(FlightControllerUnreachable):  # and at once while the line is down
+        assert time.monotonic() - t0 < 3.0  # told within the upload's timeout (1.5 s)
+        wait_for(lambda: not a.line_up, 5.0, "the line counted as down")
+        with pytest.raises(FlightControllerUnreachable, match="silent for"):  # then at once, nothing sent
             a.apply(c)
         line.heal()
         wait_for(lambda: a.line_up, 5.0, "the line back")

@@ -68,6 +68,12 @@ def test_push_telemetry_step_and_revert_on_a_hardware_in_the_loop_vehicle(tmp_pa
         feed = app.shared.link.feed("hil-1")
         wait_for(lambda: feed.latest() is not None, 15.0)
         old = feed.latest().gains_id
+        # The app's client knows what the vehicle flies before the push (its gains/active was put
+        # before the app joined): what the page's revert will put back.
+        client = app.shared.link.client
+        wait_for(
+            lambda: (a := client.active_gains("hil-1", timeout=2.0)) is not None and a["id"] == old, 60.0
+        )
 
         # Push a new design from the page: applied by the C core, which computed the id of the bytes.
         page.get_by_role("tab", name="Tune", exact=True).click()
@@ -83,6 +89,7 @@ def test_push_telemetry_step_and_revert_on_a_hardware_in_the_loop_vehicle(tmp_pa
         line = hil.wait_line(f"flight controller applied {gid}", 20.0)
         assert f"it computed {_computed_by_the_controller(gs)} over the bytes" in line, line
         wait_for(lambda: feed.latest().gains_id == gid, 10.0)  # the controller's own telemetry says so
+        assert client.last_known_good("hil-1")["id"] == old
         page.get_by_text(f"active gains {gid} (= this tab)", exact=False).filter(visible=True).first.wait_for(
             timeout=15_000
         )

@@ -24,7 +24,9 @@ from .signals import stop_on_signals
 
 
 def register(sub) -> None:
-    p = sub.add_parser("vehicle", help="run a simulated vehicle that speaks the link protocol")
+    p = sub.add_parser(
+        "vehicle", help="run a vehicle on the link: simulated, or a flight controller on --serial PORT"
+    )
     p.add_argument(
         "--name", default="sim-1", help="vehicle name, one key chunk of [A-Za-z0-9_-] (default sim-1)"
     )

@@ -56,7 +56,9 @@ class SerialAirframe(Airframe):
     Parameters (keyword-only after ``port``): ``baud`` (ignored by a pseudo-terminal),
     ``model`` (the companion's model of the airframe, e.g. ``VehicleModel.from_params``; the node
     judges pushes on it and the controller reports whether its own is the same), ``kind``,
-    ``link_timeout`` (s of silence after which the line counts as down), ``upload_timeout`` (s
+    ``link_timeout`` (s of silence after which the line counts as down: 2 s is 476 missing state
+    frames, and long enough that a loaded companion computer's late reader is not taken for a cut
+    cable), ``upload_timeout`` (s
     one apply may take), ``connect_timeout`` (s to wait for the controller's INFO).
     ``port`` is a device path, a pyserial URL, or an open pyserial-like object (read/write/close).
     """
@@ -70,7 +72,7 @@ class SerialAirframe(Airframe):
         baud: int = DEFAULT_BAUD,
         model: gs_mod.VehicleModel | None = None,
         kind: Kind = "hardware",
-        link_timeout: float = 0.5,
+        link_timeout: float = 2.0,
         upload_timeout: float = 1.5,
         connect_timeout: float = 5.0,
     ):
