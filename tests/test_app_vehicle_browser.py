@@ -179,6 +179,17 @@ def _step(page, tab, *, size: str = "10", duration: str = "1.5") -> None:
     page.get_by_role("button", name="Step on the vehicle", exact=True).click()
 
 
+def _at_rest(feed, *, deg: float = 1.0, seconds: float = 0.5) -> bool:
+    """The vehicle has held its reference within `deg` for the last `seconds` of its telemetry:
+    a settle measured before a step (instead of a fixed wait that a loaded machine outlasts)."""
+    recent = feed.snapshot()[-int(seconds * 238) :]
+    if len(recent) < int(seconds * 238):
+        return False
+    return all(
+        np.degrees(2.0 * np.arccos(min(1.0, abs(float(np.dot(tm.q, tm.q_ref)))))) < deg for tm in recent
+    )
+
+
 def _check_step(page, tab, name: str) -> None:
     s = tab.panels["Vehicle"].step
     _note(page, f"step on {name} done", 30.0)
@@ -188,6 +199,9 @@ def _check_step(page, tab, name: str) -> None:
     # Both tables have a rise time, and the model (the same airframe) predicts the vehicle closely.
     assert r.measured.rise_s is not None and r.predicted.rise_s is not None
     assert abs(r.measured.rise_s - r.predicted.rise_s) < 0.5 * r.predicted.rise_s, (r.measured, r.predicted)
+    # The prediction flies the vehicle's loop (the set's u_max, then the motors): a 10 deg step asks
+    # more than u_max of eagle-2018, and both peaks are the clamp (the model once predicted 0.374).
+    assert abs(r.predicted.peak_u - r.measured.peak_u) < 0.01, (r.measured, r.predicted)
     assert 8.0 < float(np.max(r.measured_deg) - r.measured_deg[0]) < 13.0
     state = wait_for(
         lambda: (st := uplot_state(page, _uuid(s.chart))) is not None and st["n"] > 100 and st, 10.0
@@ -200,6 +214,7 @@ def _check_step(page, tab, name: str) -> None:
     row = table.locator("tr").filter(has_text="rise_s").first
     row.wait_for(timeout=10_000)
     assert row.locator("td").nth(1).inner_text().strip() == rise, row.inner_text()
+    table.locator("tr").filter(has_text="peak_u (fraction of full throttle)").first.wait_for(timeout=10_000)
 
 
 def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
@@ -224,7 +239,7 @@ def test_step_on_the_embedded_vehicle_against_the_prediction(app, first):
     )
     assert np.allclose(app.shared.link.node.airframe.q_ref, q40, atol=1e-9)  # nothing changed
     app.shared.link.client.set_reference("sim-1", quat.IDENTITY)
-    page.wait_for_timeout(1500)  # settle
+    wait_for(lambda: np.allclose(feed.latest().q_ref, quat.IDENTITY, atol=1e-9) and _at_rest(feed), 30.0)
     _step(page, tab)
     _check_step(page, tab, "sim-1")
 
@@ -304,7 +319,7 @@ def test_step_on_a_separately_started_vehicle(browser, tmp_path):
                 feed = other.shared.link.feed("v2")
                 page.get_by_role("button", name="Arm", exact=True).click()
                 wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
-                page.wait_for_timeout(1500)
+                wait_for(lambda: _at_rest(feed), 30.0)  # settled after arming
                 _step(page, tab)
                 _check_step(page, tab, "v2")
             finally:

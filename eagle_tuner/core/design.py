@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import scipy.linalg
 
 from .gainset import Controller
 from .model import C_D, linearise
@@ -166,6 +165,12 @@ def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
+    # lazy: scipy.linalg costs ~0.35 s CPU (2026-12-21); a fit or a review of a log loads the presets
+    # (and this module) for their parameters, and only a design needs the exponential. A numpy Pade
+    # expm agreed to 1e-15 but moved the integrators' eigenvalue 1 of Ad below 1, which the
+    # vehicle's "observer spectral radius < 1" rule then let pass for L = 0 (tests/test_link_cli.py)
+    import scipy.linalg
+
     E = scipy.linalg.expm(M * Ts)
     return E[:n, :n], E[:n, n:]
 

@@ -48,12 +48,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
-import scipy.stats
 
 from ..core.params import Parameters
 from .data import FitError, Flight
+from .numeric import chi2_sf, first_order, fminbound, t_ppf
+from .predictor import Validation
 
 __all__ = [
     "Estimate",
@@ -77,22 +76,40 @@ _MIN_U_STD = 1e-4  # below this the axis' input carries no information (a vehicl
 
 @dataclass(frozen=True)
 class Estimate:
-    """A value with its 95 % confidence interval and jackknife standard error."""
+    """A value with its 95 % confidence interval and jackknife standard error; `why` says, when not
+    empty, why the data do not identify it (fit.identify: no bounded interval, a value that is not
+    physically possible, halves of the log that disagree); the value is then least squares' only."""
 
     value: float
     lo: float
     hi: float
     se: float
     unit: str = ""
+    why: str = ""
+
+    @property
+    def identified(self) -> bool:
+        """The data bound it and it is physically possible (a bounded interval, no reason against)."""
+        return not self.why and math.isfinite(self.lo) and math.isfinite(self.hi)
 
     @property
     def rel_halfwidth(self) -> float:
         return 0.5 * (self.hi - self.lo) / abs(self.value) if self.value else math.inf
 
+    def refused(self, why: str) -> Estimate:
+        """This estimate marked not identifiable, for `why` (the interval dropped)."""
+        return Estimate(self.value, -math.inf, math.inf, math.nan, self.unit, why)
+
     def as_dict(self) -> dict:
-        """JSON-ready; an interval that does not exist (not identifiable, unbounded) is None."""
+        """JSON-ready; an interval that does not exist (not identifiable, unbounded) is None, and a
+        value that is not identified is None too (its least-squares number as "least_squares")."""
         f = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
-        return {"value": f(self.value), "ci95": [f(self.lo), f(self.hi)], "se": f(self.se), "unit": self.unit}
+        out = {"value": f(self.value), "ci95": [f(self.lo), f(self.hi)], "se": f(self.se), "unit": self.unit}
+        if not self.identified:
+            out.update(value=None, least_squares=f(self.value), ci95=[None, None], se=None)
+        out["identified"] = self.identified
+        out["why"] = self.why
+        return out
 
 
 @dataclass(frozen=True)
@@ -140,6 +157,8 @@ class FitResult:
     decimated: bool = False  #: fitted on records of a decimated log (fit.decimated)
     checks: dict = dataclasses.field(default_factory=dict)  #: the numbers behind the notes
     k1_mismatch: bool = False  #: n_hat disagrees with the preset's k1 (module doc): inertias unreliable
+    #: the rate predictor judged held out (fit.predictor.validate), when the caller ran it
+    predictor: Validation | None = None
 
     def as_dict(self) -> dict:
         p = self.prediction
@@ -180,6 +199,7 @@ class FitResult:
             "decimated": self.decimated,
             "k1_mismatch": self.k1_mismatch,
             "checks": _finite(self.checks),
+            "predictor": None if self.predictor is None else self.predictor.as_dict(),
         }
 
 
@@ -199,9 +219,7 @@ def _finite(obj):
 def _motor(u: np.ndarray, tau: float, k1: float, Ts: float, n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n (N, 3), N (N, 3) the integral of n over each sample) for trial tau (module doc)."""
     a = math.exp(-Ts / tau)
-    n = scipy.signal.lfilter([0.0, (1.0 - a) * k1], [1.0, -a], u, axis=0, zi=np.asarray(n0, float)[None, :])[
-        0
-    ]
+    n = first_order(u, a, (1.0 - a) * k1, np.asarray(n0, float))
     integral = k1 * u * Ts + (n - k1 * u) * tau * (1.0 - a)
     return n, integral
 
@@ -247,28 +265,44 @@ class _Problem:
         cu = np.vstack([np.zeros(3), np.cumsum(self.u * self.Ts, axis=0)])
         self.su = cu[self.ks + m] - cu[self.ks]
 
-    def design(self, tau: float) -> np.ndarray:
-        """Regressors (windows, 3 axes, 2): sum of N and sum of u Ts per window."""
+    def _sn(self, tau: float) -> np.ndarray:
+        """The sum of N over each window (windows, 3) for trial tau."""
         _, integral = _motor(self.u, tau, self.k1, self.Ts, self.n0)
         ci = np.vstack([np.zeros(3), np.cumsum(integral, axis=0)])
-        sn = ci[self.ks + self.m] - ci[self.ks]
-        return np.stack([sn, self.su], axis=2)
+        return ci[self.ks + self.m] - ci[self.ks]
+
+    def design(self, tau: float) -> np.ndarray:
+        """Regressors (windows, 3 axes, 2): sum of N and sum of u Ts per window."""
+        return np.stack([self._sn(tau), self.su], axis=2)
 
     def solve(self, tau: float, mask: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
-        """(total RSS, Gamma_n (3,), Gamma_u (3,)) for tau over the windows in mask."""
-        X = self.design(tau)
-        y = self.y
+        """(total RSS, Gamma_n (3,), Gamma_u (3,)) for tau over the windows in mask.
+
+        One or two regressors per axis: the normal equations in closed form (this runs ~500 times a
+        fit; numpy's lstsq per axis cost 3x more)."""
+        sn, su, y = self._sn(tau), self.su, self.y
         if mask is not None:
-            X, y = X[mask], y[mask]
-        rss, gn, gu = 0.0, np.zeros(3), np.zeros(3)
+            sn, su, y = sn[mask], su[mask], y[mask]
+        dot = lambda a, b: np.einsum("kj,kj->j", a, b)  # noqa: E731
+        snn, sny = dot(sn, sn), dot(sn, y)
+        gn, gu = np.zeros(3), np.zeros(3)
+        rss = 0.0
         for j in range(3):
-            cols = [0] if (self.model == "seed" and j < 2) else [0, 1]
-            A = X[:, j, cols]
-            coef, *_ = np.linalg.lstsq(A, y[:, j], rcond=None)
-            r = y[:, j] - A @ coef
+            if self.model == "seed" and j < 2:
+                gn[j] = sny[j] / snn[j] if snn[j] > 0 else 0.0
+                r = y[:, j] - gn[j] * sn[:, j]
+            else:
+                suu, snu, suy = (
+                    float(su[:, j] @ su[:, j]),
+                    float(sn[:, j] @ su[:, j]),
+                    float(su[:, j] @ y[:, j]),
+                )
+                det = snn[j] * suu - snu * snu
+                if det > 0:
+                    gn[j] = (suu * sny[j] - snu * suy) / det
+                    gu[j] = (snn[j] * suy - snu * sny[j]) / det
+                r = y[:, j] - gn[j] * sn[:, j] - gu[j] * su[:, j]
             rss += float(r @ r)
-            gn[j] = coef[0]
-            gu[j] = coef[1] if len(cols) == 2 else 0.0
         return rss, gn, gu
 
     def best_tau(self, mask=None, around: float | None = None) -> float:
@@ -288,8 +322,7 @@ class _Problem:
             a, b = grid[i - 1], grid[i + 1]
         else:
             a, b = math.log(around) - 0.7, math.log(around) + 0.7
-        r = scipy.optimize.minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-5})
-        return math.exp(r.x)
+        return math.exp(fminbound(f, a, b, xatol=1e-5))
 
 
 def implied_inertia(
@@ -302,11 +335,13 @@ def implied_inertia(
     dthrust = 2.0 * pr.CT * a.rho * d.n_h * D**4
     ddrag = 2.0 * pr.CP * a.rho * d.n_h * D**5 / (2.0 * math.pi)
     k2 = 1.0 / tau
-    ixx = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[0])
-    iyy = dthrust * N * a.arm_length / (math.sqrt(2.0) * gamma_n[1])
-    k4z = gamma_u[2] / (k2 * d.k1)
-    k3z = gamma_n[2] + k4z * k2
-    izz = ddrag * N / k3z
+    gn = np.asarray(gamma_n, dtype=float)
+    k4z = float(gamma_u[2]) / (k2 * d.k1)
+    k3 = np.array([gn[0], gn[1], gn[2] + k4z * k2])
+    num = np.array([dthrust * N * a.arm_length / math.sqrt(2.0)] * 2 + [ddrag * N])
+    # a Gamma of exactly 0 (an axis the flight never moved) implies no finite inertia: inf, no warning
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ixx, iyy, izz = num / k3
     izz_k4 = 2.0 * math.pi * N * (pr.inertia_value + mo.rotor_inertia_value) / k4z if k4z != 0 else math.nan
     return np.array([ixx, iyy, izz]), izz_k4
 
@@ -329,7 +364,7 @@ def _jackknife(values: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.nda
     """(lo, hi, se) 95 % intervals around `full` from leave-one-block-out replicates (B, ...)."""
     B = values.shape[0]
     se = np.sqrt((B - 1) / B * np.sum((values - values.mean(axis=0)) ** 2, axis=0))
-    t = scipy.stats.t.ppf(0.975, B - 1)
+    t = t_ppf(0.975, B - 1)
     return full - t * se, full + t * se, se
 
 
@@ -346,8 +381,12 @@ def fit(
     stride: Literal["sample", "window"] = "sample",
     fs: float | None = None,
     delay: int | Literal["auto"] = "auto",
+    cross_check: bool = True,
 ) -> FitResult:
     """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
+
+    cross_check: fit each half of the flight too and judge every estimate (fit.identify: bounded,
+    physically possible, halves agreeing); off for the halves themselves.
 
     fs: the vehicle's loop rate (Hz, e.g. the preset's control.fs); a recording whose sample rate
     differs by more than 1 % is refused (decimated telemetry: the inputs between samples are unknown).
@@ -440,6 +479,11 @@ def fit(
     notes, checks, k1_mismatch = _full_rate_checks(
         flight, params, prob, est, tau, gn, gu, split, m, model, delay_samples
     )
+    Xd = prob.design(tau)
+    checks["regressor_corr"] = [
+        float(np.corrcoef(Xd[:, j, 0], Xd[:, j, 1])[0, 1]) if not (model == "seed" and j < 2) else 0.0
+        for j in range(3)
+    ]
     rss_axes = []
     X = prob.design(tau)
     for j in range(3):
@@ -463,7 +507,7 @@ def fit(
         fit=p_fit,
         preset=p_pre,
     )
-    return FitResult(
+    result = FitResult(
         tau=est[0],
         Gamma_n=(est[1], est[2], est[3]),
         Gamma_u=(est[4], est[5], est[6]),
@@ -484,6 +528,32 @@ def fit(
         checks=checks,
         k1_mismatch=k1_mismatch,
     )
+    if not cross_check:
+        return result
+    # lazy: fit.identify imports this module (Estimate, FitResult); importing it here breaks the cycle
+    from .identify import judge
+
+    halves, why_none = [], ""
+    try:
+        for a, b in ((0, N // 2), (N // 2, N)):
+            halves.append(
+                fit(
+                    flight.slice(a, b),
+                    params,
+                    holdout=0.1,
+                    window_s=window_s,
+                    model=model,
+                    blocks=blocks,
+                    horizon_s=horizon_s,
+                    burn_s=burn_s if a == 0 else 0.0,
+                    stride=stride,
+                    delay=delay_samples,
+                    cross_check=False,
+                )
+            )
+    except FitError as e:
+        halves, why_none = [], f"a half of the flight is too short to fit ({e})"
+    return judge(result, halves, halves_note=why_none)
 
 
 def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay):
@@ -570,7 +640,7 @@ def _ljung_box(e: np.ndarray, lags: int = 10) -> tuple[float, float]:
         return 0.0, 1.0
     r = np.array([float(e[:-k] @ e[k:]) / den for k in range(1, lags + 1)])
     q = n * (n + 2) * float(np.sum(r**2 / (n - np.arange(1, lags + 1))))
-    return float(r[0]), float(scipy.stats.chi2.sf(q, lags))
+    return float(r[0]), float(chi2_sf(q, lags))
 
 
 def honest_intervals(

@@ -8,7 +8,8 @@ quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders gi
   A record becomes a sample when its measured quaternion is a rotation (| |q| - 1 | < 1e-3) and its
   numbers are finite; the others are counted in `FlightLog.skipped` with the reason. The file is
   refused (`FlightError`, naming the record) when its size is not a multiple of 208 bytes, when a
-  frametime is not finite, or when frametime runs backwards.
+  frametime is not finite or outside the vehicle clock's range (`protocol.messages.T_RANGE`), or
+  when frametime runs backwards.
 - `load_mcap(path_or_bytes)`: ``eagle.telemetry/1`` messages (docs/protocol.md) on
   ``<prefix>/<vehicle>/telemetry``, as the link's recorder and ``eagle-tuner import`` write them,
   read by the protocol's one reader of recordings (`eagle_tuner.protocol.recording`, the fit's too);
@@ -19,11 +20,22 @@ quaternion), with their flights (`FlightSpan`: armed stretches). Both loaders gi
 Armed: in a log, the attitude loop running (some u != 0; the firmware holds u = 0 on the ground
 with the motors off); in telemetry, the message's ``armed``. A flight is an armed stretch of at
 least `MIN_FLIGHT_S` that, when motor commands are known, reaches flight throttle (a motor command
->= `FLIGHT_MOTOR`): spinning the props up on the ground is not a flight.
+>= `FLIGHT_MOTOR`): spinning the props up on the ground is not a flight. Its airborne part
+(`FlightSpan.air_start`, `air_stop`) runs from the first to the last sample whose mean motor
+command is at least `AIRBORNE_SHARE` of the flight's median (about the hover throttle): the pilot's
+throttle ramp on the ground before lift-off (6-13 s in the shared logs) and the landing are left
+out. Without motor commands the whole flight counts as airborne.
+
+Frame changes (`frame_jumps`, `without_frame_jumps`): some firmware revisions rotate the logged
+attitude and reference together by a yaw offset (eagle3.dat: 12 jumps of 17 deg); between two
+records the measured attitude then turns by more than the gyro says. The tracking error does not
+change (q_ref* (x) q is the same in both frames), but a simulator flying the logged reference would
+see a 17 deg step; `without_frame_jumps` undoes them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -34,7 +46,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..protocol.messages import MessageError
+from ..core import quaternion as quat
+from ..protocol.messages import T_RANGE, MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
 
 __all__ = [
@@ -54,6 +67,10 @@ __all__ = [
     "load",
     "from_arrays",
     "find_flights",
+    "frame_jumps",
+    "without_frame_jumps",
+    "AIRBORNE_SHARE",
+    "FRAME_JUMP_DEG",
 ]
 
 Source = str | os.PathLike | bytes | bytearray | memoryview
@@ -66,6 +83,12 @@ LOOP_HZ = 238.0
 MIN_FLIGHT_S = 1.0
 #: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
 FLIGHT_MOTOR = 0.3
+#: Airborne: the mean motor command at least this share of the flight's median (module doc).
+AIRBORNE_SHARE = 0.9
+#: A frame change: the attitude turns between records by this much more than the gyro says, about
+#: an axis within FRAME_JUMP_AXIS_DEG of the vertical (a yaw offset), deg.
+FRAME_JUMP_DEG = 5.0
+FRAME_JUMP_AXIS_DEG = 25.0
 
 #: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
 RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
@@ -117,13 +140,22 @@ class FlightError(ValueError):
 
 @dataclass(frozen=True)
 class FlightSpan:
-    """One flight: samples start..stop-1 of its FlightLog, from start_s to end_s (s, the log's clock)."""
+    """One flight: samples start..stop-1 of its FlightLog, from start_s to end_s (s, the log's clock);
+    airborne from sample air_start to air_stop - 1 (module doc; -1: the whole flight)."""
 
     index: int  #: 0-based number of the flight in its log
     start: int  #: first sample (index into the FlightLog's arrays)
     stop: int  #: one past the last sample
     start_s: float  #: t of the first sample, s
     end_s: float  #: t of the last sample, s
+    air_start: int = -1  #: first airborne sample (index into the FlightLog's arrays)
+    air_stop: int = -1  #: one past the last airborne sample
+
+    def __post_init__(self) -> None:
+        if self.air_start < 0:
+            object.__setattr__(self, "air_start", self.start)
+        if self.air_stop < 0:
+            object.__setattr__(self, "air_stop", self.stop)
 
     @property
     def duration_s(self) -> float:
@@ -142,6 +174,8 @@ class FlightSpan:
             "end_s": self.end_s,
             "duration_s": self.duration_s,
             "samples": self.samples,
+            "air_start": self.air_start,
+            "air_stop": self.air_stop,
         }
 
 
@@ -159,7 +193,8 @@ class FlightLog:
     `fs` (a log: round((t - t[0]) * 238), so gaps of ~7 samples between records are visible).
     flights: the armed stretches (FlightSpan, module doc). record (N,) int64: the sample's record
     (a log) or message (MCAP) index in the source. records: records/messages read; skipped:
-    reason -> how many records were not made samples.
+    reason -> how many records were not made samples. w_hat (N, 3): the observer's rates, rad/s,
+    where the source has them (a firmware log, an MCAP imported from one), else None.
     """
 
     t: np.ndarray
@@ -179,6 +214,7 @@ class FlightLog:
     record: np.ndarray | None = None
     records: int = 0
     skipped: Mapping[str, int] = field(default_factory=dict)
+    w_hat: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -209,6 +245,7 @@ class FlightLog:
             motors=None if self.motors is None else self.motors[start:stop],
             seq=self.seq[start:stop],
             record=None if self.record is None else self.record[start:stop],
+            w_hat=None if self.w_hat is None else self.w_hat[start:stop],
             vehicle=self.vehicle,
             source=self.source,
             fs=self.fs,
@@ -253,7 +290,8 @@ class FlightLog:
 def find_flights(
     t: np.ndarray, armed: np.ndarray, motors: np.ndarray | None = None
 ) -> tuple[FlightSpan, ...]:
-    """The flights of the module doc: armed stretches >= MIN_FLIGHT_S reaching FLIGHT_MOTOR."""
+    """The flights of the module doc: armed stretches >= MIN_FLIGHT_S reaching FLIGHT_MOTOR, with
+    their airborne parts when the motor commands are known."""
     a = np.asarray(armed, dtype=bool)
     if a.size == 0:
         return ()
@@ -265,8 +303,61 @@ def find_flights(
             continue
         if motors is not None and not np.max(motors[s:e]) >= FLIGHT_MOTOR:
             continue
-        out.append(FlightSpan(len(out), s, e, float(t[s]), float(t[e - 1])))
+        up, down = (s, e) if motors is None else _airborne(np.asarray(motors[s:e]), s)
+        out.append(FlightSpan(len(out), s, e, float(t[s]), float(t[e - 1]), up, down))
     return tuple(out)
+
+
+def _airborne(motors: np.ndarray, offset: int) -> tuple[int, int]:
+    """[first, last + 1) of the samples at AIRBORNE_SHARE of the median mean motor command."""
+    level = np.mean(motors, axis=1)
+    up = np.flatnonzero(level >= AIRBORNE_SHARE * float(np.median(level)))
+    if up.size == 0:
+        return offset, offset + motors.shape[0]
+    return offset + int(up[0]), offset + int(up[-1]) + 1
+
+
+def frame_jumps(t: np.ndarray, q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k (J,), D (J, 4)): the records k whose attitude q[k] differs from q[k-1] turned by the gyro
+    (the mean of w[k-1] and w[k] over the step) by a rotation D (world frame, (w, x, y, z)) of more
+    than FRAME_JUMP_DEG about a near-vertical axis (module doc). q (N, 4) unit, w (N, 3) rad/s."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[0] < 2:
+        return np.zeros(0, np.int64), np.zeros((0, 4))
+    dt = np.diff(np.asarray(t, dtype=float))
+    v = 0.5 * (w[1:] + w[:-1]) * dt[:, None]
+    ang = np.sqrt(np.einsum("ij,ij->i", v, v))
+    half = 0.5 * ang
+    scale = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+    delta = np.column_stack([np.cos(half), v * scale[:, None]])
+    D = quat.multiply(q[1:], quat.conjugate(quat.multiply(q[:-1], delta)))
+    D = np.where(D[:, :1] < 0, -D, D)
+    vn = np.sqrt(np.einsum("ij,ij->i", D[:, 1:], D[:, 1:]))
+    turned = 2.0 * np.degrees(np.arctan2(vn, D[:, 0]))
+    vertical = np.abs(D[:, 3]) >= math.cos(math.radians(FRAME_JUMP_AXIS_DEG)) * vn
+    k = np.flatnonzero((turned > FRAME_JUMP_DEG) & vertical)
+    return (k + 1).astype(np.int64), D[k]
+
+
+def without_frame_jumps(log: FlightLog) -> tuple[FlightLog, int]:
+    """(log with its frame changes undone, how many): q and q_ref of every record after a jump
+    rotated back by the jumps so far (module doc); the same log when there is none."""
+    k, D = frame_jumps(log.t, log.q, log.w)
+    if k.size == 0:
+        return log, 0
+    R = np.tile(quat.IDENTITY, (len(log), 1)).astype(float)
+    acc = np.array(quat.IDENTITY, dtype=float)
+    bounds = list(k) + [len(log)]
+    for j in range(k.size):
+        acc = quat.multiply(D[j], acc)
+        R[bounds[j] : bounds[j + 1]] = acc
+    inv = quat.conjugate(R)
+    fixed = dataclasses.replace(
+        log,
+        q=_ro(quat.normalise(quat.multiply(inv, log.q))),
+        q_ref=_ro(quat.multiply(inv, log.q_ref)),
+    )
+    return fixed, int(k.size)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -275,7 +366,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def _make(**kw) -> FlightLog:
-    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record")
+    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record", "w_hat")
     for k in arrays:
         if kw.get(k) is not None:
             kw[k] = _ro(np.ascontiguousarray(kw[k]))
@@ -336,6 +427,7 @@ def from_arrays(
     armed_a = _array("armed", armed, None, n, dtype=bool)
     thrust_a = np.zeros(n) if thrust is None else _array("thrust", thrust, None, n)
     motors_a = None if motors is None else _array("motors", motors, 4, n)
+    _check_range("t", t)
     dt = np.diff(t)
     if np.any(dt < 0):
         k = int(np.argmax(dt < 0)) + 1
@@ -403,6 +495,7 @@ def check_time(frametime: np.ndarray) -> None:
     if bad.any():
         k = int(np.argmax(bad))
         raise FlightError(f"record {k} frametime", float(t[k]), "a finite time in s (a float32 word)")
+    _check_range("frametime", t, record=True)
     back = np.diff(t) < 0
     if back.any():
         k = int(np.argmax(back)) + 1
@@ -411,6 +504,19 @@ def check_time(frametime: np.ndarray) -> None:
             _f32(t[k]),
             f">= {_f32(t[k - 1])!r} s of record {k - 1} (frametime running forwards; byte offset "
             f"{k * RECORD_SIZE})",
+        )
+
+
+def _check_range(name: str, t: np.ndarray, *, record: bool = False) -> None:
+    """Refuse a time outside the protocol's range of a vehicle's clock (protocol.messages.T_RANGE:
+    a t of 3e38 s, which a float32 word holds, overflowed the review's arithmetic)."""
+    out = (t < T_RANGE[0]) | (t > T_RANGE[1])
+    if out.any():
+        k = int(np.argmax(out))
+        raise FlightError(
+            f"record {k} {name}" if record else f"{name}[{k}]",
+            float(t[k]),
+            f"a time in s in [{T_RANGE[0]:g}, {T_RANGE[1]:g}] (the vehicle's clock, docs/protocol.md)",
         )
 
 
@@ -477,6 +583,7 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
         armed=np.any(u != 0.0, axis=1),
         thrust=f64("thrust"),
         motors=f64("motors"),
+        w_hat=f64("w_hat"),
         seq=seq,
         record=idx.astype(np.int64),
         vehicle=vehicle,
@@ -529,7 +636,7 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         q_ref=c["q_ref"],
         armed=c["armed"],
         thrust=c["thrust"],
-        motors=_log_motors(list(rec.eagle_log), c["t"]),
+        **_log_columns(list(rec.eagle_log), c["t"]),
         seq=c["seq"],
         record=rec.record,
         vehicle=rec.vehicle,
@@ -548,24 +655,30 @@ def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:
     return fs if math.isfinite(fs) and fs > 0 else LOOP_HZ
 
 
-def _log_motors(raw: list[bytes] | None, t: np.ndarray) -> np.ndarray | None:
-    """Motor commands (N, 4) from imported eagle_log messages at the samples' times, or None."""
+def _log_columns(raw: list[bytes] | None, t: np.ndarray) -> dict[str, np.ndarray | None]:
+    """{"motors": (N, 4), "w_hat": (N, 3)} from imported eagle_log messages at the samples' times
+    (each None where the messages do not give it for every sample)."""
+    out: dict[str, np.ndarray | None] = {"motors": None, "w_hat": None}
     if not raw:
-        return None
+        return out
     try:
         rows = [json.loads(b) for b in raw]
         lt = np.array([r["frametime"] for r in rows], dtype=float)
-        lm = np.array([r["motors"] for r in rows], dtype=float)
     except (ValueError, KeyError, TypeError):
-        return None
-    if lm.ndim != 2 or lm.shape[1] != 4:
-        return None
+        return out
     order = np.argsort(lt, kind="stable")
-    lt, lm = lt[order], lm[order]
+    lt = lt[order]
     i = np.clip(np.searchsorted(lt, t), 0, lt.size - 1)
     if not np.all(lt[i] == t):
-        return None  # not the log these samples were imported from
-    return lm[i]
+        return out  # not the log these samples were imported from
+    for name, cols in (("motors", 4), ("w_hat", 3)):
+        try:
+            v = np.array([rows[k][name] for k in order], dtype=float)
+        except (ValueError, KeyError, TypeError):
+            continue
+        if v.ndim == 2 and v.shape[1] == cols and np.all(np.isfinite(v[i])):
+            out[name] = v[i]
+    return out
 
 
 def load(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
