@@ -24,6 +24,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, overload
 
+import msgspec
+
 __all__ = [
     "MessageError",
     "MAX_PAYLOAD",
@@ -498,8 +500,105 @@ _TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
 _RULES = tuple(_TELEMETRY_RULES.items())
 
 
+class _TelemetryWire(msgspec.Struct, forbid_unknown_fields=True):
+    """What a vehicle of this protocol sends, as msgspec decodes it in one compiled pass: the types
+    only. It is the fast path of `parse_telemetry`, never its judge (see there)."""
+
+    schema: str
+    vehicle: str
+    seq: int
+    t: float
+    q: tuple[float, float, float, float]
+    w: tuple[float, float, float]
+    n_hat: tuple[float, float, float]
+    u: tuple[float, float, float]
+    q_ref: tuple[float, float, float, float]
+    gains_id: str
+    armed: bool
+    thrust: float
+    stamp: float | None = None
+    missed: int | None = None
+    saturated: bool | None = None
+
+
+_WIRE = msgspec.json.Decoder(_TelemetryWire)
+_INT63 = 2**63
+#: A vector whose float sum is this large goes the slow way: only there can int literals summed
+#: exactly (the rules' sum) and as floats (msgspec's) disagree on finiteness.
+_VEC_SUM_MAX = 1e300
+_new_telemetry = object.__new__
+
+
+def _fast_telemetry(payload: bytes, recv: float) -> Telemetry | None:
+    """``payload`` as `Telemetry` when it is a well-formed sample this path can judge, else None.
+
+    Accepts only what the rules (`_TELEMETRY_RULES`) accept, giving the same values: msgspec checks
+    the types (bool is not a number, an int no float, no NaN/Infinity literal, UTF-8, no trailing
+    bytes, no number beyond the float range; duplicate keys: the last, as json.loads), the lines
+    below the rest. Anything else (an unknown field, a null vector, a value out of range) returns
+    None and the rules themselves judge it, so every refusal names the same field as before.
+    """
+    try:
+        m = _WIRE.decode(payload)
+    except (msgspec.DecodeError, RecursionError):  # ValidationError is a DecodeError
+        return None
+    if m.schema != TELEMETRY or not VEHICLE_RE.match(m.vehicle):
+        return None
+    if not 0 <= m.seq < _INT63 or not T_RANGE[0] <= m.t <= T_RANGE[1]:
+        return None
+    q, w, n_hat, u, q_ref = m.q, m.w, m.n_hat, m.u, m.q_ref
+    for v in (q, w, n_hat, u, q_ref):
+        if not -_VEC_SUM_MAX < sum(v) < _VEC_SUM_MAX:
+            return None
+    thrust = m.thrust
+    if not -math.inf < thrust < math.inf:
+        return None
+    gid = m.gains_id
+    if len(gid) > _GAINS_ID_MAX or not _printable(gid):
+        return None
+    stamp, missed = m.stamp, m.missed
+    if stamp is not None and not STAMP_RANGE[0] <= stamp <= STAMP_RANGE[1]:
+        return None
+    if missed is not None and not 0 <= missed < _INT63:
+        return None
+    # A frozen dataclass's __init__ sets each field through object.__setattr__; this sets them at once
+    # (the same fields, the same values; tests/test_protocol_fastpath.py compares the two ways).
+    tm = _new_telemetry(Telemetry)
+    tm.__dict__.update(
+        vehicle=m.vehicle,
+        seq=m.seq,
+        t=m.t,
+        q=q,
+        w=w,
+        n_hat=n_hat,
+        u=u,
+        q_ref=q_ref,
+        gains_id=gid,
+        armed=m.armed,
+        thrust=thrust,
+        stamp=stamp,
+        missed=missed,
+        saturated=m.saturated,
+        recv=recv,
+    )
+    return tm
+
+
 def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
-    """Validate and convert a telemetry payload; `MessageError` names the first bad field."""
+    """Validate and convert a telemetry payload; `MessageError` names the first bad field.
+
+    A well-formed sample takes the compiled fast path (`_fast_telemetry`: one msgspec pass, ~5x
+    cheaper); whatever it does not accept goes through the rules below, which refuse or accept it
+    exactly as they always did."""
+    if type(payload) is bytes and len(payload) <= MAX_PAYLOAD:
+        tm = _fast_telemetry(payload, recv)
+        if tm is not None:
+            return tm
+    return _rules_telemetry(payload, recv)
+
+
+def _rules_telemetry(payload: bytes, recv: float) -> Telemetry:
+    """`parse_telemetry` by the rules alone (`_TELEMETRY_RULES`, json.loads): the judge of the fast path."""
     o = _obj(decode(payload), TELEMETRY)
     fields = {k: rule(o) for k, rule in _RULES}
     stamp = o.get("stamp")
