@@ -97,7 +97,7 @@ def serve_raw(ep: str, size: int) -> None:
     s.close()
 
 
-def fleet(ep: str, names: list[str], *, raw: bool) -> None:
+def fleet(ep: str, names: list[str], *, raw: bool, light: bool = False) -> None:
     """Simulated vehicles (or raw 238 Hz publishers of the same size) connecting to the tuner at ep."""
     stopped = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stopped.set())
@@ -116,6 +116,8 @@ def fleet(ep: str, names: list[str], *, raw: bool) -> None:
                 stopped.wait(left)
         s.close()
         return
+    if light:
+        return _light_fleet(ep, names, stopped)
     from eagle_tuner.link.vehicle import VehicleNode
 
     nodes = [VehicleNode.simulated(n, link=LinkConfig(connect=(ep,)), seed=i) for i, n in enumerate(names)]
@@ -126,6 +128,69 @@ def fleet(ep: str, names: list[str], *, raw: bool) -> None:
     stopped.wait()
     for n in nodes:
         n.close()
+
+
+def _light_fleet(ep: str, names: list[str], stopped: threading.Event) -> None:
+    """Vehicles without a simulation: what a vehicle puts on the wire at 238 Hz (its encoder, its
+    session key, batched signatures, its source id), its liveliness token and its signed info, so
+    that 32 of them fit on a shared 2-core machine. The tuner cannot tell them from VehicleNodes."""
+    import zenoh
+
+    from eagle_tuner.link.identity import Signer
+    from eagle_tuner.protocol.messages import Keys, encode, info_message, telemetry_bytes
+
+    s = open_session(LinkConfig(connect=(ep,)))
+    out, keep = [], []
+    for n in names:
+        k, signer = Keys("eagle", n), Signer()
+        info = encode(
+            info_message(
+                vehicle=n,
+                fs=238.0,
+                apply_policy="disarmed_only",
+                k_limit=1000.0,
+                kind="simulated",
+                version="bench",
+                identity=signer.announcement(),
+            )
+        )
+
+        def on_info(query, key=k.info, info=info, signer=signer):
+            query.reply(key, info, attachment=signer.announce("info", info))
+
+        pub = s.declare_publisher(k.telemetry, congestion_control=zenoh.CongestionControl.DROP)
+        keep += [pub, s.declare_queryable(k.info, on_info, complete=True)]
+        keep.append(s.liveliness().declare_token(k.alive))
+        out.append((n, signer.stream(pub)))
+    print("fleet up", flush=True)
+    k, t0 = 0, time.monotonic()
+    while not stopped.is_set():
+        for n, signed in out:
+            signed.put(
+                telemetry_bytes(
+                    vehicle=n,
+                    seq=k,
+                    t=k / 238.0,
+                    q=(1.0, 0.001, -0.002, 0.0005),
+                    w=(0.01, -0.02, 0.003),
+                    n_hat=(0.5, -0.25, 0.125),
+                    u=(0.01, 0.02, -0.01),
+                    q_ref=(1.0, 0.0, 0.0, 0.0),
+                    gains_id="0123456789abcdef",
+                    armed=True,
+                    thrust=0.5,
+                    stamp=time.time(),
+                    missed=0,
+                    saturated=False,
+                )
+            )
+        k += 1
+        left = t0 + k / 238.0 - time.monotonic()
+        if left > 0:
+            stopped.wait(left)
+    for signed in (x for _, x in out):
+        signed.seal()
+    s.close()
 
 
 # -- measurements ------------------------------------------------------------------------------------
@@ -203,25 +268,37 @@ def bench_latency(seconds: float) -> tuple[np.ndarray, np.ndarray]:
         stop(raw)
 
 
-def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
+def _parts(names: list[str], n: int) -> list[list[str]]:
+    return [names[i::n] for i in range(n)]
+
+
+def bench_cpu(seconds: float, vehicles: int = 8, light: bool = False) -> tuple[float, float, int, int]:
     from eagle_tuner.link.tuner import TunerClient
 
-    names = [f"cpu-{i}" for i in range(8)]
-    # ours: TelemetryStreams (parse, count, ring) for 8 simulated vehicles
+    names = [f"cpu-{i}" for i in range(vehicles)]
+    procs = 2 if vehicles <= 8 else 4
+    # ours: TelemetryStreams (receive, verify, parse, count, ring) for simulated (or light) vehicles
     ep = free_loopback_endpoint()
     with TunerClient(LinkConfig(listen=(ep,))) as c:
         streams = [c.subscribe_telemetry(n, capacity=100_000) for n in names]
         fleets = [
-            spawn([__file__, "--fleet", ep, "--names", ",".join(part)]) for part in (names[:4], names[4:])
+            spawn([__file__, "--fleet", ep, "--names", ",".join(part), *(["--light"] if light else [])])
+            for part in _parts(names, procs)
         ]
         try:
             assert all(c.wait_for_vehicle(n, 15) for n in names)
+            end = time.monotonic() + 15
+            while not all(s.identity == "verified" for s in streams) and time.monotonic() < end:
+                time.sleep(0.05)
             time.sleep(1.0)
             r0 = sum(s.received for s in streams)
             c0, w0 = time.process_time(), time.monotonic()
             time.sleep(seconds)
             ours = (time.process_time() - c0) / (time.monotonic() - w0)
             n_ours = sum(s.received for s in streams) - r0
+            spoofed = sum(s.spoofed + s.unverified + s.bad for s in streams)
+            if spoofed:
+                print(f"   (ours: {spoofed} samples not believed: spoofed, unverified or bad)")
         finally:
             for f in fleets:
                 stop(f)
@@ -235,8 +312,7 @@ def bench_cpu(seconds: float) -> tuple[float, float, int, int]:
 
     subs = [s.declare_subscriber(f"raw/{n}/telemetry", on) for n in names]
     fleets = [
-        spawn([__file__, "--fleet", ep, "--names", ",".join(part), "--raw"])
-        for part in (names[:4], names[4:])
+        spawn([__file__, "--fleet", ep, "--names", ",".join(part), "--raw"]) for part in _parts(names, procs)
     ]
     try:
         time.sleep(1.5)
@@ -348,11 +424,13 @@ def main() -> None:
     ap.add_argument("--fleet", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--names", default="", help=argparse.SUPPRESS)
     ap.add_argument("--raw", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--light", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--vehicles", type=int, default=32, help="the second CPU row's fleet (light vehicles)")
     a = ap.parse_args()
     if a.serve_raw:
         return serve_raw(a.serve_raw, a.size)
     if a.fleet:
-        return fleet(a.fleet, a.names.split(","), raw=a.raw)
+        return fleet(a.fleet, a.names.split(","), raw=a.raw, light=a.light)
 
     print(
         f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
@@ -364,6 +442,7 @@ def main() -> None:
         print_latency(a.seconds)
     if a.only in (None, "cpu"):
         print_cpu(a.cpu_seconds)
+        print_cpu(a.cpu_seconds, vehicles=a.vehicles, light=True)
     if a.only in (None, "flood"):
         print_flood(a.flood_seconds, a.rounds)
 
@@ -388,14 +467,27 @@ def print_latency(seconds: float) -> None:
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
 
-def print_cpu(cpu_seconds: float) -> None:
-    cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(cpu_seconds)
-    print(f"3. tuner CPU share receiving 8 x 238 Hz for {cpu_seconds:g} s (share of one core)")
+def print_cpu(cpu_seconds: float, *, vehicles: int = 8, light: bool = False) -> None:
+    cpu_ours, cpu_raw, n_ours, n_raw = bench_cpu(cpu_seconds, vehicles, light)
+    nominal = vehicles * 238.0
+    what = "light vehicles (no simulation)" if light else "simulated vehicles"
     print(
-        f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / cpu_seconds:.0f} msg/s, TelemetryStream parse + ring)"
+        f"3. tuner CPU share receiving {vehicles} x 238 Hz, {what}, for {cpu_seconds:g} s (share of one core)"
     )
-    print(f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / cpu_seconds:.0f} msg/s, counting callback)")
-    print(f"   ratio {cpu_ours / max(cpu_raw, 1e-9):.2f}x")
+    # A loaded machine delays the publishers (fewer msg/s than nominal): CPU per message, and the share
+    # at the nominal rate, compare what each side spends on the same work.
+    per_ours, per_raw = cpu_ours / max(n_ours / cpu_seconds, 1e-9), cpu_raw / max(n_raw / cpu_seconds, 1e-9)
+    print(
+        f"   ours  {cpu_ours * 100:.1f} %  ({n_ours / cpu_seconds:.0f} msg/s; {per_ours * 1e6:.1f} us/msg, "
+        f"{per_ours * nominal * 100:.1f} % at {nominal:.0f} msg/s; receive, verify, parse, ring)"
+    )
+    print(
+        f"   raw   {cpu_raw * 100:.1f} %  ({n_raw / cpu_seconds:.0f} msg/s; {per_raw * 1e6:.1f} us/msg, "
+        f"{per_raw * nominal * 100:.1f} % at {nominal:.0f} msg/s; counting callback)"
+    )
+    print(
+        f"   ratio {cpu_ours / max(cpu_raw, 1e-9):.2f}x as measured, {per_ours / max(per_raw, 1e-12):.2f}x per message"
+    )
 
 
 def print_flood(seconds: float, rounds: int) -> None:

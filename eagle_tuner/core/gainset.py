@@ -393,6 +393,9 @@ def _shown(value: str) -> str:
     return repr(r) + ("..." if len(value) > 40 else "")
 
 
+_NUMBERS = frozenset((float, int))
+
+
 def _check_text(gs: Mapping[str, Any], gid: str) -> None:
     """Every string in the set (keys and values, nested) is sane text (module rules); schema otherwise."""
     for key in _TEXT_FIELDS:
@@ -409,6 +412,10 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
         where, node, depth = stack.pop()
         if depth > _MAX_DEPTH:
             raise Rejected("schema", f"{where or 'the set'} is nested deeper than {_MAX_DEPTH} levels", gid)
+        # The matrices' rows of numbers: an exact float or int is never text or a container (the
+        # type set is taken in C; the ABC check of Mapping per number made a push's validation slow).
+        if type(node) is list and _NUMBERS.issuperset(map(type, node)):
+            continue
         if isinstance(node, str):
             why = _bad_text(node, TEXT_LONG, multiline=True)
             if why:
@@ -426,7 +433,8 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
                     stack.append((name[:80], v, depth + 1))
         elif isinstance(node, list):
             for i, v in enumerate(node):
-                if isinstance(v, (str, list, Mapping)):
+                tv = type(v)
+                if tv is not float and tv is not int and isinstance(v, (str, list, Mapping)):
                     stack.append((f"{where}[{i}]", v, depth + 1))
 
 

@@ -19,7 +19,8 @@ Applying gains (the ``gains`` queryable), in this order:
 3. the id equals the active id -> ``applied`` again with the same previous_id, nothing changes
    (a retry whose ack was lost; also when only the ``armed`` rule failed, since nothing would change);
 4. otherwise hand the Controller to the airframe (packed on this thread, taken at the next sample
-   boundary), put the set on ``gains/active``, answer ``applied``.
+   boundary), answer ``applied``, put the set on ``gains/active`` (the answer first: the pusher's
+   tuner would otherwise verify the announcement before it reads its ack).
 
 Commands (``cmd``) have a limit of their own (a burst of 20, then 10 per second). Every handler
 catches everything: a bad message is answered with a reject and never reaches the control loop,
@@ -524,11 +525,16 @@ class VehicleNode:
                         self.stats["applied"] += 1
                         gid = controller.id
                         ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
+                        # The ack first: the pusher's round trip does not wait for its own check of
+                        # the announcement (both go down one link, in order); still under the lock.
+                        query.reply(self.keys.gains, encode(ack), encoding=_JSON)
+                        ack = None
                         self._announce_active()
         if r is not None:
             return self._reject(query, r.code, r.reason, r.id)
         vehicle_event(self, "push", gid, "applied", author=obj.get("author"))
-        query.reply(self.keys.gains, encode(ack), encoding=_JSON)
+        if ack is not None:
+            query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
     def _validate(self, obj, armed: bool, model):
         """The Controller of ``obj`` under these rules; None when only the armed rule failed on the
