@@ -1,16 +1,21 @@
 """Speed of the Zenoh link on loopback, against a raw zenoh peer measured in the same run.
 
-    python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10] \
+    python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10] [--vehicles 32] \
         [--flood-seconds 10] [--rounds 2] [--only push|latency|cpu|flood]
 
-1. push-to-ack round trip (target p99 <= 5 ms): TunerClient.push to a vehicle process (validation,
-   swap, gains/active put, ack) vs a raw `get` with the same payload to a raw queryable process that
-   answers a fixed ack.
-2. telemetry end-to-end latency (target p99 <= 5 ms): vehicle process -> TelemetryStream, from the
-   message's "stamp" (publisher wall clock) to reception, vs raw `put` of a same-sized JSON with a
-   stamp -> raw subscriber.
+1. push-to-ack round trip (target p99 <= 1 ms and <= 2x raw): TunerClient.push to a vehicle
+   process (validation, swap, ack, gains/active put) vs a raw `get` with the same payload to a raw
+   queryable process that answers a fixed ack.
+2. telemetry end-to-end latency (target p99 <= 1.2x raw): vehicle process -> TelemetryStream, from
+   the message's "stamp" (publisher wall clock) to reception, vs raw `put` of a same-sized JSON with
+   a stamp -> raw subscriber.
 3. CPU share of the tuner while it receives 8 x 238 Hz (two fleet processes of 4 simulated vehicles)
-   through 8 TelemetryStreams, vs raw subscribers that only count.
+   through 8 TelemetryStreams (received, signatures verified, parsed, ring-buffered), vs raw
+   subscribers that only count (target <= 15 % of a core and <= 2x raw); then ``--vehicles`` (32)
+   light vehicles in four processes: each puts what a vehicle puts (its encoder, its session key and
+   batched signatures, its liveliness token and signed info) without simulating, so 32 fit on the
+   machine. A loaded machine delays the publishers, so CPU per message and the share at the
+   nominal rate are printed beside the share as measured.
 4. the control loop under a push flood: missed deadlines of an armed vehicle (policy in_flight, so
    every push is validated and applied) while nothing is sent, vs while one session pushes as fast
    as it can (16 requests in flight, two real sets alternating), for the default rate limit and
@@ -292,11 +297,12 @@ def bench_cpu(seconds: float, vehicles: int = 8, light: bool = False) -> tuple[f
                 time.sleep(0.05)
             time.sleep(1.0)
             r0 = sum(s.received for s in streams)
+            x0 = sum(s.spoofed + s.unverified + s.bad for s in streams)
             c0, w0 = time.process_time(), time.monotonic()
             time.sleep(seconds)
             ours = (time.process_time() - c0) / (time.monotonic() - w0)
             n_ours = sum(s.received for s in streams) - r0
-            spoofed = sum(s.spoofed + s.unverified + s.bad for s in streams)
+            spoofed = sum(s.spoofed + s.unverified + s.bad for s in streams) - x0
             if spoofed:
                 print(f"   (ours: {spoofed} samples not believed: spoofed, unverified or bad)")
         finally:
@@ -450,7 +456,9 @@ def main() -> None:
 def print_push(pushes: int) -> None:
     ours, theirs = bench_push(pushes)
     print(f"1. push-to-ack RTT ({pushes} pushes, alternating two real sets, vehicle in its own process)")
-    print(f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)")
+    print(
+        f"   ours  p50 {pct(ours, 50):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 1 ms, <= 2x raw)"
+    )
     print(f"   raw   p50 {pct(theirs, 50):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw get -> fixed reply)")
     print(f"   ratio p50 {pct(ours, 50) / pct(theirs, 50):.2f}x  p99 {pct(ours, 99) / pct(theirs, 99):.2f}x")
 
@@ -459,7 +467,7 @@ def print_latency(seconds: float) -> None:
     ours, theirs = bench_latency(seconds)
     print(f"2. telemetry end-to-end latency ({seconds:g} s at 238 Hz, stamp -> TelemetryStream)")
     print(
-        f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 5 ms)"
+        f"   ours  p50 {pct(ours, 50):.3f} ms  p90 {pct(ours, 90):.3f} ms  p99 {pct(ours, 99):.3f} ms   (target p99 <= 1.2x raw)"
     )
     print(
         f"   raw   p50 {pct(theirs, 50):.3f} ms  p90 {pct(theirs, 90):.3f} ms  p99 {pct(theirs, 99):.3f} ms   (raw put -> raw subscriber)"
