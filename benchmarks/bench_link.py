@@ -1,8 +1,10 @@
 """Speed of the Zenoh link on loopback, against a raw zenoh peer measured in the same run.
 
     python benchmarks/bench_link.py [--pushes 400] [--seconds 5] [--cpu-seconds 10] [--vehicles 32] \
-        [--flood-seconds 10] [--rounds 2] [--only push|latency|cpu|flood]
+        [--flood-seconds 10] [--rounds 2] [--only parse|push|latency|cpu|flood]
 
+0. the tuner's per-sample work without the transport (``--only parse``): the compiled parse vs the
+   rules it defers to, and the batch's one signature verification per sample.
 1. push-to-ack round trip (target p99 <= 1 ms and <= 2x raw): TunerClient.push to a vehicle
    process (validation, swap, ack, gains/active put) vs a raw `get` with the same payload to a raw
    queryable process that answers a fixed ack.
@@ -424,7 +426,7 @@ def main() -> None:
     ap.add_argument("--cpu-seconds", type=float, default=10.0)
     ap.add_argument("--flood-seconds", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--only", choices=("push", "latency", "cpu", "flood"), default=None)
+    ap.add_argument("--only", choices=("push", "latency", "cpu", "flood", "parse"), default=None)
     ap.add_argument("--serve-raw", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--size", type=int, default=400, help=argparse.SUPPRESS)
     ap.add_argument("--fleet", default=None, help=argparse.SUPPRESS)
@@ -442,6 +444,8 @@ def main() -> None:
         f"bench_link: loopback, {os.cpu_count()} cores (shared, load average {os.getloadavg()[0]:.1f}); "
         "ratios = ours / raw zenoh peer"
     )
+    if a.only in (None, "parse"):
+        print_parse()
     if a.only in (None, "push"):
         print_push(a.pushes)
     if a.only in (None, "latency"):
@@ -451,6 +455,33 @@ def main() -> None:
         print_cpu(a.cpu_seconds, vehicles=a.vehicles, light=True)
     if a.only in (None, "flood"):
         print_flood(a.flood_seconds, a.rounds)
+
+
+def print_parse() -> None:
+    """The tuner's per-sample work without the transport: the parse (compiled fast path vs the rules
+    it defers to) and the batch's one signature verification, per sample of a batch of 8."""
+    import timeit
+
+    from eagle_tuner.link.identity import Signer, Verifier
+    from eagle_tuner.protocol.messages import _rules_telemetry, parse_telemetry, telemetry_bytes
+
+    raw = telemetry_bytes(
+        vehicle="cpu-0", seq=5, t=1.0, q=(1.0, 0.0, 0.0, 0.001), w=(0.1, 0.2, 0.3), n_hat=(1.0, 2.0, 3.0),
+        u=(0.01, 0.02, 0.03), q_ref=(1.0, 0.0, 0.0, 0.0), gains_id="0123456789abcdef", armed=True,
+        thrust=0.5, stamp=time.time(), missed=0, saturated=False,
+    )  # fmt: skip
+    signer = Signer()
+    verifier, sig = Verifier(signer.public), signer.sign(raw)
+
+    def best(f, n):
+        return min(timeit.repeat(f, number=n, repeat=5)) / n * 1e6
+
+    rules = best(lambda: _rules_telemetry(raw, 1.0), 2000)
+    fast = best(lambda: parse_telemetry(raw, recv=1.0), 2000)
+    verify = best(lambda: verifier.verify(raw, sig), 200)
+    print("0. per telemetry sample, in this process (best of 5)")
+    print(f"   parse  {fast:.1f} us  (the rules alone, json.loads: {rules:.1f} us; {rules / fast:.1f}x)")
+    print(f"   verify {verify / 8:.1f} us  (one Ed25519 verification {verify:.0f} us per batch of 8)")
 
 
 def print_push(pushes: int) -> None:
