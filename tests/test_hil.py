@@ -15,6 +15,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 import threading
 import time
 
@@ -223,6 +224,20 @@ def test_eagle_tuner_firmware_writes_sources_that_build(tmp_path):
     assert f"gains={gs['id']}" in info.stdout, info.stdout
     bad = run_cli("firmware", str(tmp_path / "x"), "--k-limit", "1")  # |K| reaches 3.6: refused
     assert bad.returncode == 2 and "initial" in bad.stderr and "limit" in bad.stderr, bad.stderr
+
+
+def test_eagle_tuner_firmware_builds_in_a_directory_named_relative_to_the_shell(tmp_path):
+    # what a student types: `eagle-tuner firmware fw --build` in their own directory
+    r = subprocess.run(
+        [sys.executable, "-m", "eagle_tuner", "firmware", "fw", "--build"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=str(tmp_path),
+        stdin=subprocess.DEVNULL,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "fw" / "eagle-fc-host").is_file(), r.stderr
 
 
 def test_eagle_tuner_vehicle_serial_puts_a_flight_controller_on_the_link(cache, tmp_path):

@@ -121,7 +121,10 @@ def compile(
     """
     if real not in ("float", "double"):
         raise FirmwareError("real", real, "'float' or 'double'")
-    d = Path(directory)
+    # Absolute: the compiler runs in another directory (cwd below), where a relative path the user
+    # typed ("fw") would name nothing
+    d = Path(directory).resolve()
+    output = Path(output).resolve()
     args = [cc, *CFLAGS, *(["-DEAGLE_REAL_DOUBLE"] if real == "double" else []), *flags, "-I", str(d)]
     if objects_only:
         Path(output).mkdir(parents=True, exist_ok=True)
