@@ -1,4 +1,5 @@
-"""`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record MCAP.
+"""`eagle-tuner telemetry`: receive a vehicle's telemetry, print rate/gaps/latency, optionally record
+MCAP (--record) and serve it live to Foxglove (--foxglove [HOST:PORT], link/foxglove_live.py).
 
 Every field from the network is checked before use (protocol.messages.parse_telemetry): a bad message
 is counted ("bad" in the summary) and skipped, never fatal; one the recorder cannot store is counted
@@ -21,6 +22,15 @@ def register(sub) -> None:
     p.add_argument("--vehicle", required=True, help="vehicle name")
     p.add_argument(
         "--record", metavar="FILE.mcap", default=None, help="record telemetry and gain changes to MCAP"
+    )
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="HOST:PORT",
+        help="serve the telemetry and active gains live over Foxglove's WebSocket protocol "
+        "(default 127.0.0.1:8765; port 0 picks a free one; a remote host needs --allow-remote)",
     )
     p.add_argument(
         "--duration",
@@ -52,15 +62,40 @@ def run(args) -> int:
         raise ArgumentError(f"eagle-tuner telemetry: error: --vehicle: {e}") from None
     if args.duration is not None and not args.duration > 0:
         raise ArgumentError("eagle-tuner telemetry: error: --duration: expected seconds > 0")
+    fox_addr = None
+    if args.foxglove is not None:
+        # lazy: the Foxglove SDK costs ~0.1 s to import (-X importtime, 2026-12-21), only with --foxglove
+        from ..link.foxglove_live import FoxgloveError, parse_address
+
+        try:
+            fox_addr = parse_address(args.foxglove, allow_remote=args.allow_remote)
+        except FoxgloveError as e:
+            raise ArgumentError(f"eagle-tuner telemetry: error: --foxglove: {e}") from None
     client, lc = open_tuner(args, error=ArgumentError)
     if client is None:
         return 3
+    fox = None
+    if fox_addr is not None:
+        from ..link.foxglove_live import FoxgloveBridge, FoxgloveError  # lazy: as above
+
+        try:
+            fox = FoxgloveBridge(*fox_addr, prefix=lc.prefix, allow_remote=args.allow_remote)
+        except FoxgloveError as e:
+            client.close()
+            raise ArgumentError(f"eagle-tuner telemetry: error: --foxglove: {e}") from None
+        print(
+            f"foxglove: serving {lc.prefix}/{args.vehicle}/telemetry and gains/active on {fox.url} "
+            "(open it in Foxglove: Open connection, Foxglove WebSocket)",
+            flush=True,
+        )
     rec = None
     if args.record is not None:
         try:
             rec = Recorder(args.record, prefix=lc.prefix, metadata={"vehicle": args.vehicle})
         except ValueError as e:
             client.close()
+            if fox is not None:
+                fox.close()
             raise ArgumentError(f"eagle-tuner telemetry: error: --record: {e}") from None
     stop = stop_on_signals()
     pending_gains: list = []
@@ -73,17 +108,28 @@ def run(args) -> int:
         end = None if args.duration is None else t0 + args.duration
         next_print = t0 + 1.0
         try:
-            if rec is not None:
+            if rec is not None or fox is not None:
                 gs = client.active_gains(args.vehicle, timeout=1.0)
                 if gs is not None:
-                    rec.write_gains(args.vehicle, gs)
-            while not stop.wait(0.05):
+                    for sink in (rec, fox):
+                        if sink is not None:
+                            sink.write_gains(args.vehicle, gs)
+            while not stop.wait(0.05 if fox is None else 0.01):
                 now = time.monotonic()
                 batch = stream.drain()
+                if fox is not None:
+                    if rec is None:
+                        while pending_gains:
+                            t, name, gs = pending_gains.pop(0)
+                            fox.write_gains(name, gs, t=t)
+                    for tm in batch:
+                        fox.write_telemetry(tm)
                 if rec is not None:
                     while pending_gains:
                         t, name, gs = pending_gains.pop(0)
                         rec.write_gains(name, gs, t=t)
+                        if fox is not None:
+                            fox.write_gains(name, gs, t=t)
                     for tm in batch:
                         rec.write_telemetry(tm)
                     rec.tick()
@@ -111,6 +157,8 @@ def run(args) -> int:
                     rec.write_telemetry(tm)
             if rec is not None:
                 rec.close()
+            if fox is not None:
+                fox.close()
         s = stream.stats()
     lat = f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms" if s.latency_p50 is not None else "-"
     print(
@@ -121,7 +169,9 @@ def run(args) -> int:
             + (f", skipped {rec.skipped} ({_safe_text(rec.last_skip)})" if rec.skipped else "")
             if rec
             else ""
-        ),
+        )
+        + (f", served {fox.messages} messages to Foxglove" if fox else "")
+        + (f" (skipped {fox.skipped}: {_safe_text(fox.last_skip)})" if fox and fox.skipped else ""),
         flush=True,
     )
     return 0 if s.received else 3
