@@ -185,6 +185,21 @@ class LinkHub:
         self.client.on_gains_changed(self._on_gains)
         self._pump = threading.Thread(target=self._run, name="eagle-telemetry-pump", daemon=True)
         self._pump.start()
+        self.foxglove: Any = None  #: app/foxglove_feed.LiveFoxglove with the --foxglove option
+        self.foxglove_error: str | None = None  #: why it is not serving (its port taken...)
+        if getattr(opts, "foxglove", None) is not None:
+            self._start_foxglove(opts.foxglove, opts.allow_remote)
+
+    def _start_foxglove(self, address: str, allow_remote: bool) -> None:
+        # lazy: the Foxglove SDK costs ~0.1 s to import (-X importtime, 2026-12-21), only with --foxglove
+        from ..link.foxglove_live import FoxgloveError, parse_address
+        from .foxglove_feed import LiveFoxglove
+
+        try:
+            host, port = parse_address(address, allow_remote=allow_remote)
+            self.foxglove = LiveFoxglove(self, host, port, allow_remote=allow_remote)
+        except FoxgloveError as e:  # the link works without it: said where the app announces itself
+            self.foxglove_error = str(e)
 
     # -- Zenoh threads: forward only -------------------------------------------------------------
     def _on_vehicles(self, name: str, alive: bool) -> None:
@@ -362,6 +377,8 @@ class LinkHub:
                             f.recorders.discard(rec)
 
     def close(self) -> None:
+        if self.foxglove is not None:
+            self.foxglove.close()
         self._stop.set()
         self._pump.join(timeout=2.0)
         try:

@@ -58,6 +58,8 @@ class AppOptions:
     #: PEM certificate chain and key: serve https/wss on `port` (docs/app.md, "Security")
     tls_cert: str | None = None
     tls_key: str | None = None
+    #: serve the link's live telemetry to Foxglove on this "HOST:PORT" (app/foxglove_feed.py); None = off
+    foxglove: str | None = None
 
 
 class Shared:

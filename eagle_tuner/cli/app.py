@@ -108,6 +108,15 @@ def register(subparsers) -> None:
         "with --port 0 or 'off', in memory only: kept across a reload, lost with the app)",
     )
     p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="HOST:PORT",
+        help="also serve every vehicle's live telemetry and active gains over Foxglove's WebSocket "
+        "protocol (default 127.0.0.1:8765; a remote host needs --allow-remote)",
+    )
+    p.add_argument(
         "--frame-cap",
         type=_frame_cap,
         default="auto",
@@ -132,6 +141,14 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
+    fox = getattr(link, "foxglove", None)
+    if fox is not None:
+        print(
+            f"eagle_tuner: foxglove: serving the vehicles' telemetry and gains/active on {fox.url}",
+            flush=True,
+        )
+    elif getattr(link, "foxglove_error", None):
+        print(f"eagle_tuner: foxglove: not serving: {link.foxglove_error}", flush=True)
     if node is not None and getattr(link, "sim_default_busy", False):
         ep = node.link.listen[0]
         print(
@@ -142,7 +159,7 @@ def _announce_ready(handle) -> None:
         )
 
 
-def _refuse_busy_port(host: str, port: int) -> None:
+def _refuse_busy_port(host: str, port: int, option: str = "--port") -> None:
     """Exit 2 when someone already listens on host:port (viser would quietly take port + 1)."""
     if not port:
         return
@@ -158,8 +175,8 @@ def _refuse_busy_port(host: str, port: int) -> None:
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
                 raise ArgumentError(
-                    f"eagle-tuner app: error: --port {port}: already in use on {host} "
-                    "(choose another port, or --port 0 for any free one)"
+                    f"eagle-tuner app: error: {option} {port}: already in use on {host} "
+                    f"(choose another port, or {option} 0 for any free one)"
                 ) from None
 
 
@@ -234,6 +251,15 @@ def run(args: argparse.Namespace) -> int:
     if args.zenoh_config is not None:
         if not os.path.isfile(args.zenoh_config):
             raise ArgumentError(f"eagle-tuner app: error: --zenoh-config {args.zenoh_config}: no such file")
+    if args.foxglove is not None:
+        # lazy: the Foxglove SDK costs ~0.1 s to import (-X importtime, 2026-12-21), only with --foxglove
+        from ..link.foxglove_live import FoxgloveError, parse_address
+
+        try:
+            fox_host, fox_port = parse_address(args.foxglove, allow_remote=args.allow_remote)
+        except FoxgloveError as err:
+            raise ArgumentError(f"eagle-tuner app: error: --foxglove: {err}") from None
+        _refuse_busy_port(fox_host, fox_port, option="--foxglove")
     # lazy: app.server (viser, core) costs ~0.44 s; --help imports every cli module
     from ..app.server import AppOptions, serve_forever, start_app
 
@@ -268,6 +294,7 @@ def run(args: argparse.Namespace) -> int:
                 allow_origins=tuple(args.allow_origin),
                 tls_cert=args.tls_cert,
                 tls_key=args.tls_key,
+                foxglove=args.foxglove,
             ),
         )
     except ValueError as e:
