@@ -194,7 +194,9 @@ class FlightLog:
     flights: the armed stretches (FlightSpan, module doc). record (N,) int64: the sample's record
     (a log) or message (MCAP) index in the source. records: records/messages read; skipped:
     reason -> how many records were not made samples. w_hat (N, 3): the observer's rates, rad/s,
-    where the source has them (a firmware log, an MCAP imported from one), else None.
+    where the source has them (a firmware log, an MCAP imported from one), else None. gains_id
+    (N,) str: the gains each sample was flown with (telemetry's gains_id; a firmware log's
+    "firmware-<configuration word>", the compiled set its RC knob selected), or None.
     """
 
     t: np.ndarray
@@ -215,6 +217,7 @@ class FlightLog:
     records: int = 0
     skipped: Mapping[str, int] = field(default_factory=dict)
     w_hat: np.ndarray | None = None
+    gains_id: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -246,6 +249,7 @@ class FlightLog:
             seq=self.seq[start:stop],
             record=None if self.record is None else self.record[start:stop],
             w_hat=None if self.w_hat is None else self.w_hat[start:stop],
+            gains_id=None if self.gains_id is None else self.gains_id[start:stop],
             vehicle=self.vehicle,
             source=self.source,
             fs=self.fs,
@@ -366,7 +370,21 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def _make(**kw) -> FlightLog:
-    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record", "w_hat")
+    arrays = (
+        "t",
+        "q",
+        "w",
+        "u",
+        "n_hat",
+        "q_ref",
+        "armed",
+        "thrust",
+        "motors",
+        "seq",
+        "record",
+        "w_hat",
+        "gains_id",
+    )
     for k in arrays:
         if kw.get(k) is not None:
             kw[k] = _ro(np.ascontiguousarray(kw[k]))
@@ -413,6 +431,7 @@ def from_arrays(
     fs: float = LOOP_HZ,
     vehicle: str = "",
     source: str = "arrays",
+    gains_id=None,
 ) -> FlightLog:
     """A FlightLog from plain arrays (shapes and units as FlightLog's), validated.
 
@@ -452,6 +471,7 @@ def from_arrays(
         motors=motors_a,
         seq=seq_a,
         record=np.arange(n, dtype=np.int64),
+        gains_id=None if gains_id is None else _gains_ids(gains_id, n),
         vehicle=vehicle,
         source=source,
         fs=float(fs),
@@ -584,6 +604,7 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
         thrust=f64("thrust"),
         motors=f64("motors"),
         w_hat=f64("w_hat"),
+        gains_id=firmware_gains_ids(r["configuration"]),
         seq=seq,
         record=idx.astype(np.int64),
         vehicle=vehicle,
@@ -597,7 +618,7 @@ def log_from_records(rec: np.ndarray, *, vehicle: str, source: str) -> FlightLog
 # -- the project's MCAP -------------------------------------------------------------------------------
 
 #: What the review reads of each ``eagle.telemetry/1`` message (protocol.messages checks each by its rule).
-_TELEMETRY_KEYS = ("seq", "t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust")
+_TELEMETRY_KEYS = ("seq", "t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "gains_id")
 
 
 def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle") -> FlightLog:
@@ -638,6 +659,7 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         thrust=c["thrust"],
         **_log_columns(list(rec.eagle_log), c["t"]),
         seq=c["seq"],
+        gains_id=c["gains_id"],
         record=rec.record,
         vehicle=rec.vehicle,
         source=f"{name} (recovered {n} messages of a file cut short: {rec.notes[0]})" if rec.notes else name,
@@ -645,6 +667,19 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         records=n,
         skipped=dict(rec.skipped),
     )
+
+
+def firmware_gains_ids(configuration: np.ndarray) -> np.ndarray:
+    """(N,) str "firmware-<word>" of a firmware log's configuration words (the import's gains_id)."""
+    words, inverse = np.unique(np.asarray(configuration), return_inverse=True)
+    return np.array([f"firmware-{int(w)}" for w in words], dtype=object)[inverse.reshape(-1)]
+
+
+def _gains_ids(value, n: int) -> np.ndarray:
+    a = np.array([str(v) for v in value], dtype=object)
+    if a.shape != (n,):
+        raise FlightError("gains_id", f"{a.size} values", f"one gains id per sample ({n})")
+    return a
 
 
 def _loop_rate(seq: np.ndarray, t: np.ndarray) -> float:

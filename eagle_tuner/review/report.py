@@ -18,6 +18,9 @@ not exist):
   the ground spin-up has no counterpart in a simulation that starts flying at once); both None,
   with the reason in `what_if_error`, for a flight the simulator cannot fly (longer than
   `whatif.MAX_SPAN_S`), whose bias and trim are still reviewed;
+- with `step`: per flight `step`, the attitude step response estimated from the flight with its
+  95 % band, beside the step the preset's design predicts (review.step), or per axis the reason
+  the flight cannot support it;
 - with `disturbance`: the constant body torque estimated together with the plant it is added to
   (review.trim: the what-if then has the recorded bias), and each flight's what-if with it
   (`with_disturbance`).
@@ -41,6 +44,7 @@ from ..fit.report import prediction_lines
 from ..sim import SimOptions
 from .fitting import fit_log, is_decimated, predict_log
 from .flight import FlightError, FlightLog, without_frame_jumps
+from .step import flight_step, format_step, from_dict, with_prediction
 from .trim import airborne, bias, bias_of_errors, closed_loop_gain, disturbance_torque, trim
 from .whatif import AXES, WhatIf, recorded_saturation, tracking, tracking_error_deg, what_if
 
@@ -209,10 +213,12 @@ def review_log(
     options: SimOptions | None = None,
     fit: bool = True,
     disturbance: bool = False,
+    step: bool = False,
 ) -> dict:
     """The review of the module doc. flight: one flight number (0-based) or all; fit: fit a model
     and judge the rate predictor on the log (its flights); disturbance: estimate the constant
-    disturbance torque with the preset's plant and fly each what-if with it too."""
+    disturbance torque with the preset's plant and fly each what-if with it too; step: estimate
+    each flight's attitude step response (review.step)."""
     selected = list(range(len(log.flights))) if flight is None else [flight]
     flights = [log.flight(i) for i in selected]  # FlightError for a wrong number, before any work
     spans = [log.flights[i] for i in selected]
@@ -271,7 +277,10 @@ def review_log(
             "what_if_error": why,
             "airborne": None if run is None else run.as_dict(),
             "with_disturbance": None,
+            "step": None,
         }
+        if step:
+            entry["step"] = with_prediction(flight_step(fl), preset.params, design).as_dict()
         if torque is not None and run is not None:
             entry["with_disturbance"] = flight_what_if(
                 fl, preset.params, design, options=options, disturbance_Nm=torque
@@ -386,6 +395,8 @@ def format_review(d: dict) -> str:
                 f"{f['samples']} samples); what-if: cannot, because {fr.get('what_if_error')}"
             )
             _bias_trim_lines(lines, b, tr)
+            if fr.get("step"):
+                lines += format_step(from_dict(fr["step"]))
             continue
         lines.append(
             f"flight #{f['index']}: {f['start_s']:.2f} .. {f['end_s']:.2f} s ({f['duration_s']:.1f} s, "
@@ -424,4 +435,6 @@ def format_review(d: dict) -> str:
                 f"  {_f(None if m['saturated_share'] is None else 100 * m['saturated_share'], '5.1f')}"
             )
             lines.append(row)
+        if fr.get("step"):
+            lines += format_step(from_dict(fr["step"]))
     return "\n".join(lines)
