@@ -66,7 +66,11 @@ BLOCK_S = 2.0  #: bootstrap block (s): longer than the response, so a block keep
 N_BOOT = 200
 MIN_SPAN_S = 10.0  #: at least this much airborne flight
 MIN_MOVE_DEG = 0.15  #: the reference must change by at least this RMS between records (deg)
-MAX_HALF_WIDTH = 0.15  #: refused when the 95 % band is wider than +-0.15 of the step at any lag
+#: The bootstrap's band is widened by this factor: on 24 simulated flights (tests/step_flights.py,
+#: seeds 0-11, roll and pitch) the largest error over the lags reached 1.44x the bootstrap's own
+#: simultaneous 95 % half-width at the 95th percentile (a block bootstrap of ~15 blocks is narrow).
+BAND_SCALE = 1.5
+MAX_HALF_WIDTH = 0.25  #: refused when the 95 % band is wider than +-0.25 of the step at any lag
 LAMBDAS = tuple(10.0**k for k in np.arange(-3.0, 4.01, 0.5))  #: the penalty weights tried
 
 
@@ -341,7 +345,7 @@ def estimate_step(
     lags = dt * (np.arange(L) + 0.5)  # a grid step under linear interpolation is a ramp centred dt/2 early
     # A simultaneous band: the whole curve, not each lag alone (the lags' errors move together).
     sd = np.maximum(boots.std(axis=0), 1e-9)
-    c = float(np.percentile(np.max(np.abs(boots - step) / sd, axis=1), 95.0))
+    c = BAND_SCALE * float(np.percentile(np.max(np.abs(boots - step) / sd, axis=1), 95.0))
     lo, hi = step - c * sd, step + c * sd
     half = len(tg) // 2
     halves = None
@@ -364,8 +368,8 @@ def estimate_step(
     if width > MAX_HALF_WIDTH:
         why = (
             f"{axis}: the 95 % band is +-{width:.2f} of the step (at most +-{MAX_HALF_WIDTH} supported): "
-            f"the reference moved {move:.2f} deg RMS between records over {span:.0f} s, too little "
-            "for its response to stand out of the rest of the motion"
+            f"the reference moved {move:.2f} deg RMS between records over {span:.0f} s airborne: too "
+            "little flight or stick for its response to stand out of the rest of the motion"
         )
     return AxisStep(axis, lags, step, lo, hi, halves, metrics, ci, why, span, n, move, dt, lam)
 
