@@ -56,3 +56,28 @@ def decimated_flight(duration: float, rms_deg=(2.0, 2.0, 0.0), *, seed: int = 0,
         seq=k,
     )
     return p, d, log
+
+
+def write_mcap(log, path, *, gains_id: str = "abc", vehicle: str = "sim-1") -> None:
+    """The log as the link's recorder writes telemetry (an MCAP the review and the page open)."""
+    from eagle_tuner.link.recorder import Recorder
+    from eagle_tuner.protocol.messages import Telemetry
+
+    with Recorder(path) as rec:
+        for k in range(len(log)):
+            rec.write_telemetry(
+                Telemetry(
+                    vehicle=vehicle,
+                    seq=int(log.seq[k]),
+                    t=float(log.t[k]),
+                    q=tuple(log.q[k]),
+                    w=tuple(log.w[k]),
+                    n_hat=tuple(log.n_hat[k]),
+                    u=tuple(log.u[k]),
+                    q_ref=tuple(log.q_ref[k]),
+                    gains_id=gains_id,
+                    armed=True,
+                    thrust=0.5,
+                    recv=1e9 + k,
+                )  # fmt: skip
+            )

@@ -10,7 +10,15 @@ import time
 
 import numpy as np
 import pytest
-from browser_helpers import chromium_context, field_input, have_chromium, open_app, type_value, wait_for
+from browser_helpers import (
+    chromium_context,
+    field_input,
+    have_chromium,
+    open_app,
+    type_value,
+    uplot_state,
+    wait_for,
+)
 from review_records import FLIGHTS, flight_records
 
 from eagle_tuner.app._viser_private import element_id
@@ -308,3 +316,30 @@ def test_open_the_newest_recording_made_on_the_page(app, page_tab):
     mid = round(float(tr.t[len(tr) // 2]), 2)
     type_value(page, _uuid(rv.slider), f"{mid:.2f}")
     page.get_by_text(f"t = {mid:.2f} s", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+
+
+def test_compare_flights_and_the_step_response_on_the_page(page_tab, tmp_path):
+    """A simulated flight decimated like the firmware's: added to the comparison (its table and
+    overlay chart reach the browser), then its step response from the flight beside the design."""
+    from step_flights import decimated_flight, write_mcap
+
+    page, tab = page_tab
+    rv = tab.panels["Review"]
+    _p, _d, log = decimated_flight(25.0, (2.0, 2.0, 0.0), seed=9)
+    write_mcap(log, tmp_path / "stepsim.mcap", gains_id="set-page")
+    _upload(page, "stepsim.mcap", (tmp_path / "stepsim.mcap").read_bytes())
+    wait_for(lambda: rv.track is not None and rv.track.name == "stepsim.mcap" and rv.flight == 0, 30.0)
+    page.get_by_text("Compare flights · step response", exact=True).click()
+    page.get_by_role("button", name="Add this flight to the comparison").click()
+    page.get_by_text("set-page", exact=False).filter(visible=True).first.wait_for(timeout=60_000)
+    sec = rv.compare
+    state = wait_for(lambda: uplot_state(page, _uuid(sec.chart)), 20.0)
+    assert state["n"] == len(sec.chart.data[0]) and state["xmin"] == pytest.approx(0.0, abs=1e-6)
+    page.get_by_role("button", name="Step response of this flight (estimated from it)").click()
+    page.get_by_text("Step response of stepsim.mcap", exact=False).filter(visible=True).first.wait_for(
+        timeout=90_000
+    )
+    page.get_by_text("cannot, because the reference moved 0.000 deg RMS", exact=False).filter(
+        visible=True
+    ).first.wait_for(timeout=10_000)
+    wait_for(lambda: (s := uplot_state(page, _uuid(sec.step_chart))) is not None and s["n"] > 100, 20.0)

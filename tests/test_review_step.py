@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 from review_records import FLIGHTS
-from step_flights import decimated_flight
+from step_flights import decimated_flight, write_mcap
 
 from eagle_tuner.review.flight import load_dat
 from eagle_tuner.review.step import (
@@ -125,28 +125,8 @@ def test_the_shared_logs_support_roll_and_pitch_and_not_yaw(name):
 
 def test_review_step_on_the_command_line(tmp_path):
     _p, _d, log = decimated_flight(20.0, (2.0, 2.0, 0.0), seed=6)
-    from eagle_tuner.link.recorder import Recorder
-    from eagle_tuner.protocol.messages import Telemetry
-
     path = tmp_path / "sim.mcap"
-    with Recorder(path) as rec:
-        for k in range(len(log)):
-            rec.write_telemetry(
-                Telemetry(
-                    vehicle="sim-1",
-                    seq=int(log.seq[k]),
-                    t=float(log.t[k]),
-                    q=tuple(log.q[k]),
-                    w=tuple(log.w[k]),
-                    n_hat=tuple(log.n_hat[k]),
-                    u=tuple(log.u[k]),
-                    q_ref=tuple(log.q_ref[k]),
-                    gains_id="abc",
-                    armed=True,
-                    thrust=0.5,
-                    recv=1e9 + k,
-                )  # fmt: skip
-            )
+    write_mcap(log, path)
     png = tmp_path / "step.png"
     run = lambda *a: subprocess.run(  # noqa: E731
         [sys.executable, "-m", "eagle_tuner", "review", str(path), "--no-fit", *a],

@@ -19,6 +19,10 @@ Built like every panel from the tab's `PanelContext` (panels/context.py), never 
 newest recording is `values.recording`, the Vehicle tab's vehicle `values.selected`, the design
 comes from `ctx.snapshot()`, the link from `ctx.hub()`.
 
+"Compare flights · step response" (app/review_compare.py): the flight shown added to a comparison
+on one time base with one table of gains and metrics, and its step response estimated from the
+flight beside this tab's design (review.compare, review.step).
+
 Threading: every change (scrub, play tick, a load finishing) runs under `self._lock`; a scrub reads
 the slider's value under it (viser runs a burst's callbacks in any order, as in Tab._on_field) and
 answers at once: charts, time line, pose and ghost, then a flush. One playback thread advances the
@@ -39,6 +43,7 @@ from ...core.params import MOTOR_MIX
 from .. import review_whatif
 from .._job import BackgroundJob
 from .._viser_private import element_id
+from ..review_compare import CompareSection
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
 from ..review_whatif import WhatIf
@@ -118,6 +123,8 @@ class ReviewPanel:
         self.metrics = gui.add_markdown("")
         self.trim = gui.add_markdown("")  # the flight's tracking bias and hover trim (review.trim)
         self.charts = ReviewCharts(gui, half_s=float(self.window.value) / 2.0, height=150)
+        # flights side by side and the step response from a flight (app/review_compare.py)
+        self.compare = CompareSection(self)
 
         self.open_latest.on_click(lambda _e: self.open_latest_recording())
         self.upload.on_upload(lambda e: self.open_bytes(e.target.value.name, e.target.value.content))
@@ -641,6 +648,7 @@ class ReviewPanel:
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         self._job.wait(10.0)
+        self.compare.close()
 
 
 def _slider_range(a: float, b: float) -> tuple[float, float]:
