@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 
 from . import ArgumentError
-from .link_options import add_link_args, open_tuner
+from .link_options import add_link_args, open_tuner, unreachable_hint
 from .signals import stop_on_signals
 
 
@@ -174,4 +174,7 @@ def run(args) -> int:
         + (f" (skipped {fox.skipped}: {_safe_text(fox.last_skip)})" if fox and fox.skipped else ""),
         flush=True,
     )
+    hint = unreachable_hint(args, lc)
+    if not s.received and hint:
+        print(f"nothing received{hint}", flush=True)
     return 0 if s.received else 3
