@@ -54,6 +54,23 @@ def _tm(seq: int, **kw) -> Telemetry:
     return Telemetry(**fields)
 
 
+def test_the_vehicles_given_are_advertised_before_any_sample():
+    # made before the server starts, so a client connecting as the first sample comes cannot meet
+    # the SDK's advertise/subscribe race (module doc)
+    with FoxgloveBridge("127.0.0.1", 0, vehicles=("sim-1",)) as fx:
+        assert fx.channels() == ["eagle/sim-1/gains/active", "eagle/sim-1/telemetry"]
+        fox = FoxgloveClient(fx.url)
+        try:
+            ch = fox.wait_channel("eagle/sim-1/telemetry", 30.0)
+            assert json.loads(ch["schema"]) == TELEMETRY_SCHEMA
+            assert "eagle/sim-1/gains/active" in fox.channels
+        finally:
+            fox.close()
+    with pytest.raises(FoxgloveError) as e:
+        FoxgloveBridge("127.0.0.1", 0, vehicles=("no/such",))
+    assert e.value.field == "vehicle" and e.value.value == "no/such"
+
+
 def test_a_bad_sample_is_counted_and_skipped_not_fatal():
     with FoxgloveBridge("127.0.0.1", 0) as fx:
         assert fx.write_telemetry(_tm(1))  # nobody subscribed: counted as idle, not encoded

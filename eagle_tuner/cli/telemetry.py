@@ -79,7 +79,9 @@ def run(args) -> int:
         from ..link.foxglove_live import FoxgloveBridge, FoxgloveError  # lazy: as above
 
         try:
-            fox = FoxgloveBridge(*fox_addr, prefix=lc.prefix, allow_remote=args.allow_remote)
+            fox = FoxgloveBridge(
+                *fox_addr, prefix=lc.prefix, allow_remote=args.allow_remote, vehicles=(args.vehicle,)
+            )
         except FoxgloveError as e:
             client.close()
             raise ArgumentError(f"eagle-tuner telemetry: error: --foxglove: {e}") from None

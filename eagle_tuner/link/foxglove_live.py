@@ -18,7 +18,15 @@ loop, the app's feed pump) and `write_gains(vehicle, gainset)`. A message is enc
 client is subscribed to its channel (`Channel.has_sinks`), so an idle bridge costs one check per
 sample. The active gains change seldom: a client that subscribes to them later gets the newest set
 with the next sample the bridge handles (the protocol itself keeps no last message). Bad input is
-never fatal: a sample the protocol's encoder refuses, or whose vehicle name is not a key chunk, is counted in ``skipped`` (the first reason in ``last_skip``) and left out.
+never fatal: a sample the protocol's encoder refuses, or whose vehicle name is not a key chunk, is
+counted in ``skipped`` (the first reason in ``last_skip``) and left out.
+
+Channels known in advance (``vehicles=``, the telemetry command's one vehicle) are made before the
+server starts: foxglove-sdk 0.30 sometimes advertises a channel made while a client's handshake is
+under way and then answers that client's subscription with "Unknown channel ID" (seen about one
+run in three of the telemetry command, a client connecting as the first sample arrived). A channel
+that appears later (a vehicle the app discovers) can still meet that race; the client then sees the
+topic without data until it reconnects.
 
 Binds 127.0.0.1 by default; another host only where the caller asks (`allow_remote`), since the
 protocol has no authentication: anyone who reaches the port sees the telemetry.
@@ -139,6 +147,7 @@ class FoxgloveBridge:
         prefix: str = "eagle",
         name: str = "eagle_tuner",
         allow_remote: bool = False,
+        vehicles: tuple[str, ...] = (),
     ):
         host, port = parse_address(f"{host}:{port}", allow_remote=allow_remote)
         self.prefix = prefix
@@ -153,6 +162,13 @@ class FoxgloveBridge:
         self.skipped = 0
         self.last_skip = ""
         self._closed = False
+        try:
+            for v in vehicles:
+                keys = self._keys_of(v)
+                self._channel(keys.telemetry, "telemetry")
+                self._channel(keys.gains_active, "gains")
+        except (MessageError, ValueError) as e:
+            raise FoxgloveError("vehicle", v, f"a vehicle name that is one key chunk ({e})") from None
         try:
             self._server = foxglove.start_server(
                 name=name,
