@@ -22,7 +22,7 @@ def test_compare_two_recordings_and_the_step_response_of_one(panel_context, tmp_
     from eagle_tuner.app.session import TuningSession
 
     p, _d, a = decimated_flight(25.0, (2.0, 2.0, 0.0), seed=7)
-    _p, _d, b = decimated_flight(20.0, (3.0, 1.0, 0.0), seed=8)
+    _p, _d, b = decimated_flight(25.0, (3.0, 1.0, 0.0), seed=8)
     write_mcap(a, tmp_path / "a.mcap", gains_id="set-a")
     write_mcap(b, tmp_path / "b.mcap", gains_id="set-b")
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

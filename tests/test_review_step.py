@@ -63,22 +63,29 @@ def test_a_known_response_is_recovered_within_its_band_from_decimated_flights():
 def test_the_band_narrows_with_more_flight_and_more_stick():
     """What it needs: the band's half-width shrinks with the airborne time and the stick's motion."""
     widths = {}
-    for dur, rms in ((15.0, 1.0), (60.0, 1.0), (60.0, 3.0)):
+    for dur, rms in ((25.0, 2.0), (60.0, 2.0), (60.0, 3.0)):
         _p, _d, log = decimated_flight(dur, (rms, rms, 0.0), seed=3)
         widths[dur, rms] = flight_step(log).axes["roll"].half_width
-    assert widths[60.0, 1.0] < widths[15.0, 1.0]
-    assert widths[60.0, 3.0] < widths[60.0, 1.0]
+    assert widths[60.0, 2.0] < widths[25.0, 2.0]
+    assert widths[60.0, 3.0] < widths[60.0, 2.0]
 
 
 def test_cannot_because_too_short_too_still_or_too_uncertain():
     t = np.arange(0, 8.0, 0.03)
     r = np.sin(t)
     short = estimate_step(t, r, r, axis="roll")
-    assert short.refused and "8.0 s airborne: expected at least 10 s" in short.refused
+    assert short.refused and "8.0 s airborne: expected at least 20 s" in short.refused
     t = np.arange(0, 60.0, 0.03)
     still = estimate_step(t, 0.01 * np.sin(t), np.zeros_like(t), axis="pitch")
     assert still.refused and "moved" in still.refused and "expected at least 0.15 deg" in still.refused
     rng = np.random.default_rng(0)
+    t40 = np.arange(0, 40.0, 0.03)
+    r = np.cumsum(rng.standard_normal(t40.size)) * 0.18  # moves 0.18 deg between records for 40 s
+    little = estimate_step(t40, r, r, axis="roll")  # a perfect response, but too little of it
+    assert little.refused and "(1.3 deg^2 s): expected at least 2 deg^2 s" in little.refused
+    assert estimate_step(t40, 2 * r, 2 * r, axis="roll").refused is None  # 0.36 deg: 5.2 deg^2 s
+    with pytest.raises(ValueError, match="boot = 0: expected at least 20"):
+        estimate_step(t40, r, r, boot=0)
     r = np.cumsum(rng.standard_normal(t.size)) * 0.3  # the reference moves...
     noisy = estimate_step(t, r, 50.0 * rng.standard_normal(t.size), axis="roll")  # ...the attitude ignores it
     assert noisy.refused and "95 % band" in noisy.refused and noisy.half_width > MAX_HALF_WIDTH
@@ -94,8 +101,9 @@ def test_the_predicted_step_is_the_design_in_the_vehicles_loop():
 
 
 def test_a_step_survives_its_json():
-    p, d, log = decimated_flight(20.0, (2.0, 2.0, 0.0), seed=4)
+    p, d, log = decimated_flight(25.0, (2.0, 2.0, 0.0), seed=4)
     fs = with_prediction(flight_step(log, boot=50), p.params, d)
+    assert fs.axes["roll"].refused is None and fs.axes["roll"].step.size > 40
     from eagle_tuner.review.report import finite
 
     back = from_dict(json.loads(json.dumps(finite(fs.as_dict()))))
@@ -124,7 +132,7 @@ def test_the_shared_logs_support_roll_and_pitch_and_not_yaw(name):
 
 
 def test_review_step_on_the_command_line(tmp_path):
-    _p, _d, log = decimated_flight(20.0, (2.0, 2.0, 0.0), seed=6)
+    _p, _d, log = decimated_flight(25.0, (2.0, 2.0, 0.0), seed=6)
     path = tmp_path / "sim.mcap"
     write_mcap(log, path)
     png = tmp_path / "step.png"

@@ -18,10 +18,13 @@ airborne part:
 
 Where the flight cannot support it the estimate is refused with the reason ("cannot, because"):
 fewer than `MIN_SPAN_S` of airborne flight, a reference that moves less than `MIN_MOVE_DEG` RMS
-(its changes between records), or a band wider than +-`MAX_HALF_WIDTH` of the step. What it
-needs, measured on simulated flights decimated like the firmware's (tests/test_review_step.py,
-docs/review.md): roughly 20 s airborne with the pilot's stick moving the reference by about 1 deg
-between records, which the shared logs have on roll and pitch and not on yaw.
+(its changes between records), too little of both (`MIN_EXCITATION`: the move squared times the
+airborne time), or a band wider than +-`MAX_HALF_WIDTH` of the step. What it needs, measured on
+simulated flights decimated like the firmware's (benchmarks/bench_step.py, docs/review.md): with
+less than 20 s airborne, or with a move of ~0.18 deg between records (1 deg RMS of stick) over
+20-40 s, the true step left the stated band on 2-7 of 16 curves where a 95 % band should lose
+about one; from 20 s at ~0.36 deg (2 deg RMS of stick), 30 s at ~0.27 deg, or 160 s at ~0.18 deg,
+on 0-1 of 16. The shared logs have that on roll and pitch and not on yaw.
 
 What the ~34 Hz log supports: the shape of the response at 29 ms lags (a rise time of 0.1-0.3 s
 spans 4-10 lags; a figure finer than one lag is not claimed), its steady gain and overshoot. It
@@ -58,14 +61,19 @@ __all__ = [
     "LENGTH_S",
     "MIN_SPAN_S",
     "MIN_MOVE_DEG",
+    "MIN_EXCITATION",
     "MAX_HALF_WIDTH",
 ]
 
 LENGTH_S = 1.5  #: the response estimated: lags 0 .. 1.5 s (the eagle-2018 design settles in ~0.8 s)
 BLOCK_S = 2.0  #: bootstrap block (s): longer than the response, so a block keeps its correlations
 N_BOOT = 200
-MIN_SPAN_S = 10.0  #: at least this much airborne flight
+MIN_BOOT = 20  #: fewer resamples have no 95th percentile worth the name
+MIN_SPAN_S = 20.0  #: at least this much airborne flight (s; with 15 s the band held on 9 of 16 curves)
 MIN_MOVE_DEG = 0.15  #: the reference must change by at least this RMS between records (deg)
+#: move_deg**2 * span_s at least this (deg^2 s): 0.18 deg over 30-40 s (1.0-1.3) lost the truth on
+#: 4 and 2 of 16 simulated curves, 0.36 deg over 20 s (2.6) and 0.27 deg over 30 s (2.2) on 1 of 16
+MIN_EXCITATION = 2.0
 #: The bootstrap's band is widened by this factor: on 24 simulated flights (tests/step_flights.py,
 #: seeds 0-11, roll and pitch) the largest error over the lags reached 1.44x the bootstrap's own
 #: simultaneous 95 % half-width at the 95th percentile (a block bootstrap of ~15 blocks is narrow).
@@ -300,7 +308,7 @@ def estimate_step(
     dt : float, optional
         The grid spacing, s; default the records' median spacing.
     boot : int
-        Bootstrap resamples.
+        Bootstrap resamples, at least `MIN_BOOT` (the band is their 95th percentile).
     seed : int
         The bootstrap's generator seed (the result is reproducible).
 
@@ -308,7 +316,16 @@ def estimate_step(
     -------
     AxisStep
         The estimate, its band, halves and metrics, or `refused` with the reason.
+
+    Raises
+    ------
+    ValueError
+        On `boot` below `MIN_BOOT`.
     """
+    if not isinstance(boot, int) or boot < MIN_BOOT:
+        raise ValueError(
+            f"boot = {boot!r}: expected at least {MIN_BOOT} resamples (the band is their 95th percentile)"
+        )
     t = np.asarray(t, dtype=float)
     r = np.asarray(r_deg, dtype=float)
     y = np.asarray(y_deg, dtype=float)
@@ -335,6 +352,13 @@ def estimate_step(
         return refused(
             f"{axis}: the reference moved {move:.3f} deg RMS between records: expected at least "
             f"{MIN_MOVE_DEG} deg (the pilot hardly moved this axis's stick; nothing to deconvolve)"
+        )
+    if move**2 * span < MIN_EXCITATION:
+        return refused(
+            f"{axis}: the reference moved {move:.2f} deg RMS between records over {span:.0f} s airborne "
+            f"({move**2 * span:.1f} deg^2 s): expected at least {MIN_EXCITATION:g} deg^2 s (with less, "
+            f"on simulated flights, the true step left the 95 % band far more often than 1 in 20); "
+            f"{MIN_EXCITATION / move**2:.0f} s of such flight would do"
         )
     tg = _grid(t, dt)
     rg = np.interp(tg, t, r)
