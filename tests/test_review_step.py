@@ -115,7 +115,8 @@ def test_a_step_survives_its_json():
 @shared
 @pytest.mark.parametrize("name", sorted(LOGS))
 def test_the_shared_logs_support_roll_and_pitch_and_not_yaw(name):
-    """Every flight: roll and pitch estimated with a band within +-0.25 (MAX_HALF_WIDTH) whose halves agree with it
+    """Every flight of 40 s or more airborne (the 20 s one may be refused, for its band alone): roll
+    and pitch estimated with a band within +-0.25 (MAX_HALF_WIDTH) whose halves agree with it
     (each half's curve inside the whole flight's band widened by its own spread), a steady gain of
     0.8-1.05 and a rise time of 0.15-0.45 s; yaw refused: the pilot did not move the yaw stick."""
     log = load_dat(FLIGHTS / f"{name}.dat")
@@ -124,6 +125,9 @@ def test_the_shared_logs_support_roll_and_pitch_and_not_yaw(name):
         fs = flight_step(log.flight(i), boot=100)
         for axis in ("roll", "pitch"):
             s = fs.axes[axis]
+            if s.span_s < 30.0 and s.refused:  # eagle1 #2, 20 s airborne: its band may be too wide
+                assert "95 % band is +-0." in s.refused and "at most +-0.25" in s.refused, s.refused
+                continue
             assert s.refused is None, s.refused
             assert s.half_width <= MAX_HALF_WIDTH
             assert 0.8 <= s.metrics["final"] <= 1.05 and 0.15 <= s.metrics["rise_s"] <= 0.45

@@ -74,10 +74,11 @@ MIN_MOVE_DEG = 0.15  #: the reference must change by at least this RMS between r
 #: move_deg**2 * span_s at least this (deg^2 s): 0.18 deg over 30-40 s (1.0-1.3) lost the truth on
 #: 4 and 2 of 16 simulated curves, 0.36 deg over 20 s (2.6) and 0.27 deg over 30 s (2.2) on 1 of 16
 MIN_EXCITATION = 2.0
-#: The bootstrap's band is widened by this factor: on 24 simulated flights (tests/step_flights.py,
-#: seeds 0-11, roll and pitch) the largest error over the lags reached 1.44x the bootstrap's own
-#: simultaneous 95 % half-width at the 95th percentile (a block bootstrap of ~15 blocks is narrow).
-BAND_SCALE = 1.5
+#: The bootstrap's simultaneous band is widened by this factor (a block bootstrap of ~15 blocks is
+#: narrow, and it does not see the penalty's bias). Set on simulated flights (tests/step_flights.py,
+#: roll and pitch, seeds 100-115 at 25-35 s and 2-4 deg of stick: x1.5 lost the true step at some
+#: lag on 17 of 160 curves, x2 on 5); held out on seeds 200-215 (bench_step.py, docs/review.md).
+BAND_SCALE = 2.0
 MAX_HALF_WIDTH = 0.25  #: refused when the 95 % band is wider than +-0.25 of the step at any lag
 LAMBDAS = tuple(10.0**k for k in np.arange(-3.0, 4.01, 0.5))  #: the penalty weights tried
 
