@@ -20,11 +20,11 @@ Where the flight cannot support it the estimate is refused with the reason ("can
 fewer than `MIN_SPAN_S` of airborne flight, a reference that moves less than `MIN_MOVE_DEG` RMS
 (its changes between records), too little of both (`MIN_EXCITATION`: the move squared times the
 airborne time), or a band wider than +-`MAX_HALF_WIDTH` of the step. What it needs, measured on
-simulated flights decimated like the firmware's (benchmarks/bench_step.py, docs/review.md): with
-less than 20 s airborne, or with a move of ~0.18 deg between records (1 deg RMS of stick) over
-20-40 s, the true step left the stated band on 2-7 of 16 curves where a 95 % band should lose
-about one; from 20 s at ~0.36 deg (2 deg RMS of stick), 30 s at ~0.27 deg, or 160 s at ~0.18 deg,
-on 0-1 of 16. The shared logs have that on roll and pitch and not on yaw.
+simulated flights decimated like the firmware's (benchmarks/bench_step.py, docs/review.md): about
+25 s airborne with the reference moving ~0.36 deg between records (2 deg RMS of stick), 40 s at
+~0.27 deg, 80 s at ~0.18 deg; there the band held the true step on 214 of 215 curves held out,
+while shorter or stiller flights lost it on 2-7 of 16 (band x1.5; why they are refused). The shared
+logs have that on roll and pitch and not on yaw.
 
 What the ~34 Hz log supports: the shape of the response at 29 ms lags (a rise time of 0.1-0.3 s
 spans 4-10 lags; a figure finer than one lag is not claimed), its steady gain and overshoot. It
