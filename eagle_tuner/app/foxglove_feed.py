@@ -24,9 +24,15 @@ log = logging.getLogger(__name__)
 class LiveFoxglove:
     """The bridge of the module doc, bound on construction (FoxgloveError if it cannot bind)."""
 
-    def __init__(self, hub, host: str, port: int, *, allow_remote: bool = False):
+    def __init__(
+        self, hub, host: str, port: int, *, allow_remote: bool = False, vehicles: tuple[str, ...] = ()
+    ):
         self.hub = hub
-        self.bridge = FoxgloveBridge(host, port, prefix=hub.client.prefix, allow_remote=allow_remote)
+        # the embedded vehicle's channels before the server starts (link/foxglove_live.py: a channel
+        # made during a client's handshake may be answered "Unknown channel ID")
+        self.bridge = FoxgloveBridge(
+            host, port, prefix=hub.client.prefix, allow_remote=allow_remote, vehicles=vehicles
+        )
         self._attached: set[str] = set()
         self._gains_ids: dict[str, str] = {}
         self._stop = threading.Event()

@@ -215,7 +215,8 @@ class LinkHub:
 
         try:
             host, port = parse_address(address, allow_remote=allow_remote)
-            self.foxglove = LiveFoxglove(self, host, port, allow_remote=allow_remote)
+            own = (self.node.name,) if self.node is not None else ()
+            self.foxglove = LiveFoxglove(self, host, port, allow_remote=allow_remote, vehicles=own)
         except FoxgloveError as e:  # the link works without it: said where the app announces itself
             self.foxglove_error = str(e)
 
