@@ -279,7 +279,7 @@ class CompareSection:
 
     def _compare(self, entries, how: str) -> None:
         from ..review.compare import overlay, table  # lazy: as in add_current
-        from ..review.flight import FlightError
+        from ..review.flight import FlightError  # lazy: as in add_current
 
         try:
             ov = overlay(entries, how)
