@@ -256,6 +256,9 @@ def test_the_review_tab_says_what_it_cannot_open_or_fly_and_a_failing_loader_tel
         assert rv.open_bytes("extreme.mcap", extreme.read_bytes())
         wait_for(lambda: rv.error is not None, 15.0)
         assert "cannot open extreme.mcap" in rv.source.content and "[7].t = 1e+300" in rv.source.content
+        # The refusal is on the page a moment before its job's thread ends; a file opened in that
+        # moment is (rightly) answered "still opening the previous file"
+        assert rv._job.wait(5.0)
 
         assert rv.open_bytes("long.mcap", long.read_bytes())
         wait_for(lambda: rv.track is not None and rv.error is None, 15.0)
