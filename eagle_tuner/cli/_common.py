@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from ..core import keypath
 from . import usage_error
 
-# core.keypath and core.design import scipy.linalg: 0.9 s of a `--help` that took 45 ms without
-# them (python -X importtime, 2 cores), so the functions that parse --set import them when called.
+# core.design and core.presets load numpy and the design (test_architecture keeps them out of
+# `--help`), so the functions that apply --set import them when called; core.keypath, the key
+# syntax alone, loads neither (~10 ms, python -X importtime).
 
 __all__ = ["add_preset_args", "load_preset", "apply_overrides", "DEFAULT_PRESET"]
 
@@ -40,9 +42,6 @@ def _number(text: str, key: str) -> float:
 
 def _parse(key: str, text: str):
     """The typed text as the value `Preset.with_value` takes for `key` (core/keypath.py owns the keys)."""
-    # lazy: core.keypath loads core.design, ~0.05 s CPU; the help must not load it (test_architecture)
-    from ..core import keypath
-
     section, name, index = keypath.parse_key(key, text)
     if (section, name) == ("observer", "form"):
         return text

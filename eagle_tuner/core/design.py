@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from .gainset import Controller
-from .model import C_D, linearise
+from .model import C_D, discretise, linearise
 from .params import Derived, Parameters
 
 __all__ = [
@@ -41,7 +41,6 @@ __all__ = [
     "ControlSpec",
     "Design",
     "design",
-    "discretise",
     "solve_dare_stack",
     "is_controllable",
     "is_observable",
@@ -140,39 +139,6 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
-
-
-def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation by the matrix exponential of the augmented system.
-
-    Parameters
-    ----------
-    A : ndarray (n, n)
-        Continuous-time state matrix (1/s), e.g. the A of (2.15).
-    B : ndarray (n, m)
-        Continuous-time input matrix (state units per second per input unit), e.g. the B of (2.15).
-    Ts : float
-        Sample period (s).
-
-    Returns
-    -------
-    Ad : ndarray (n, n)
-        expm(A Ts): the state transition over one sample (dimensionless per sample).
-    Bd : ndarray (n, m)
-        The integral of expm(A s) B over one sample, the input held constant (ZOH).
-    """
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    # lazy: scipy.linalg costs ~0.35 s CPU (2026-12-21); a fit or a review of a log loads the presets
-    # (and this module) for their parameters, and only a design needs the exponential. A numpy Pade
-    # expm agreed to 1e-15 but moved the integrators' eigenvalue 1 of Ad below 1, which the
-    # vehicle's "observer spectral radius < 1" rule then let pass for L = 0 (tests/test_link_cli.py)
-    import scipy.linalg
-
-    E = scipy.linalg.expm(M * Ts)
-    return E[:n, :n], E[:n, n:]
 
 
 def _rank(M: np.ndarray) -> int:

@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .model import C_D, STATE_NAMES, linearise
+from .model import C_D, STATE_NAMES, discretise, linearise
 
 __all__ = [
     "SCHEMA",
@@ -148,9 +148,6 @@ class VehicleModel:
         VehicleModel
             Ad (9, 9), Bd (9, 3), Cd (6, 9) at Ts = 1/fs.
         """
-        # lazy: an import cycle: design imports gainset (Design.controller returns a Controller)
-        from .design import discretise
-
         A, B = linearise(params.derived)
         Ad, Bd = discretise(A, B, 1.0 / float(fs))
         return cls(Ad=Ad, Bd=Bd, Cd=np.array(C_D), fs=float(fs), source=source)

@@ -13,6 +13,9 @@ Reduced model (2.14), state x = (q, w, n) with q the vector part and q0 = +sqrt(
 Linearisation at q = 0, w = 0, n = 0, u = 0 (2.15) and the measurement matrix (2.16):
 
     A = [[0, I/2, 0], [0, 0, Gamma_n], [0, 0, -k2 I]],  B = [[0], [Gamma_u], [k2 k1 I]],  C = [I6 0]
+
+and its zero-order-hold discretisation at a loop's sample period (`discretise`), the plant the
+design (core/design.py) and the vehicle's own model check (core/gainset.py) both start from.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ __all__ = [
     "reduced_dynamics",
     "M_matrix",
     "linearise",
+    "discretise",
     "C_D",
     "reduce_state",
     "expand_state",
@@ -139,6 +143,39 @@ def linearise(d: Derived) -> tuple[np.ndarray, np.ndarray]:
     B[3:6, :] = np.diag(d.Gamma_u)
     B[6:9, :] = d.k2 * d.k1 * np.eye(3)
     return A, B
+
+
+def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation by the matrix exponential of the augmented system.
+
+    Parameters
+    ----------
+    A : ndarray (n, n)
+        Continuous-time state matrix (1/s), e.g. the A of (2.15).
+    B : ndarray (n, m)
+        Continuous-time input matrix (state units per second per input unit), e.g. the B of (2.15).
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    Ad : ndarray (n, n)
+        expm(A Ts): the state transition over one sample (dimensionless per sample).
+    Bd : ndarray (n, m)
+        The integral of expm(A s) B over one sample, the input held constant (ZOH).
+    """
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    # lazy: scipy.linalg costs ~0.35 s CPU (2026-12-21); a fit or a review of a log loads this module
+    # and the presets for their parameters, and only a design or a model check needs the exponential. A numpy Pade
+    # expm agreed to 1e-15 but moved the integrators' eigenvalue 1 of Ad below 1, which the
+    # vehicle's "observer spectral radius < 1" rule then let pass for L = 0 (tests/test_link_cli.py)
+    import scipy.linalg
+
+    E = scipy.linalg.expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
 
 
 def reduce_state(x_full: np.ndarray) -> np.ndarray:

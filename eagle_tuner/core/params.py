@@ -26,6 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ParameterError
+from .keypath import parse_key
+
 __all__ = [
     "ParameterError",
     "Airframe",
@@ -58,16 +61,6 @@ MOTOR_MIX.setflags(write=False)
 #: +1 = spins counter-clockwise seen from above (angular momentum along +z).
 MOTOR_SPIN = -MOTOR_MIX[:, 2].copy()
 MOTOR_SPIN.setflags(write=False)
-
-
-class ParameterError(ValueError):
-    """A parameter is outside its physical range; carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def _meta(unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = True) -> dict:
@@ -334,10 +327,6 @@ class Parameters:
         ParameterError
             (key, value, expected) when the key is not of that syntax or names no field.
         """
-        # lazy: core.keypath imports this module (ParameterError) and core.design, which imports it
-        # too: at module level the import is a cycle. keypath owns the key syntax (issue 13 item 2).
-        from .keypath import parse_key
-
         section, name, _ = parse_key(key, value)
         if section not in _SECTIONS:
             raise ParameterError(key, value, f"a key of the form section.field with section in {_SECTIONS}")

@@ -236,16 +236,33 @@ class Preset:
         Returns
         -------
         float, int, str, numpy.ndarray or None
-            As `core.keypath.get_value`: a physical field in SI units (``"motor.tau"``: 0.035 s),
-            None for a modelled inertia, ``control.fs`` in Hz, one vector entry as a float, a
-            whole vector as a new float array, ``observer.form`` as a string.
+            A physical field as a float in its SI unit (``"motor.tau"``: 0.035 s,
+            ``"airframe.mass"`` in kg), or None for a modelled inertia (``"propeller.inertia"``,
+            ``"motor.rotor_inertia"`` left to the thin-rod / thin-ring model) and the int
+            ``airframe.motors``; ``control.fs`` in Hz; one vector entry as a float
+            (``"control.Q[0]"``); a whole vector as a new float array (``"control.Q"``: (9,),
+            ``"control.u_max"``: (3,) fractions of full throttle; ``"observer.sensor"``: (6,)
+            variances in rad^2 and (rad/s)^2); ``observer.form`` as ``"predictor"`` or
+            ``"current"``.
 
         Raises
         ------
         ParameterError
-            (field, value, expected) if `key` is not a key path of a preset.
+            (field, value, expected) if `key` is not a key path (`core.keypath.parse_key`) or
+            names no field of its physical section.
         """
-        return keypath.get_value(self, key)
+        section, name, i = keypath.parse_key(key)
+        if section in keypath.PHYSICAL_SECTIONS:
+            sub = getattr(self.params, section)
+            if name not in {f.name for f in dataclasses.fields(sub)}:
+                names = ", ".join(sorted(f.name for f in dataclasses.fields(sub)))
+                raise ParameterError(key, None, f"one of {section}.{{{names}}}")
+            v = getattr(sub, name)
+            return v if v is None or name == "motors" else float(v)  # None: a modelled inertia
+        v = _vectors(self, section)[name]
+        if i is not None:
+            return float(v[i])
+        return np.array(v, dtype=float) if isinstance(v, np.ndarray) else v
 
     def with_value(self, key: str, value: Any) -> Preset:
         """A copy with one key path changed, validated (ParameterError / DesignError; core/keypath.py).
@@ -268,11 +285,30 @@ class Preset:
         Raises
         ------
         ParameterError
-            (field, value, expected) if `key` is not a key path or a physical value is refused.
+            (field, value, expected) if `key` is not a key path, a physical field is unknown or
+            out of its range, or a vector value is not a number or has the wrong length.
         DesignError
-            (field, value, expected) if the control or observer section refuses the value.
+            (field, value, expected) if the control or observer section refuses the value (e.g.
+            ``control.fs`` outside [1, 10000] Hz, a negative weight, an unknown ``observer.form``).
         """
-        return keypath.with_value(self, key, value)
+        section, name, i = keypath.parse_key(key, value)
+        if section in keypath.PHYSICAL_SECTIONS:
+            return dataclasses.replace(self, params=self.params.replace(key, value))
+        cur = dict(_vectors(self, section))
+        if name in keypath.VECTORS[section]:
+            vec = np.array(cur[name], dtype=float)
+            if i is not None:
+                vec[i] = _number(key, value)
+            else:
+                vec = _whole(key, value, vec.size)
+            cur[name] = vec
+        else:
+            cur[name] = value
+        if section == "control":
+            spec = ControlSpec(fs=cur["fs"], weights=Weights(cur["Q"], cur["R"]), u_max=cur["u_max"])
+            return dataclasses.replace(self, control=spec)
+        ospec = ObserverSpec(process=cur["process"], sensor=cur["sensor"], form=cur["form"])
+        return dataclasses.replace(self, observer=ospec)
 
     def same_meaning(self, other: Preset) -> bool:
         """Equal parameters, weights and observer (numbers compared exactly) and metadata.
@@ -290,6 +326,33 @@ class Preset:
             raises ValueError: their numpy arrays compare element-wise.)
         """
         return _as_data(self) == _as_data(other)
+
+
+def _vectors(preset: Preset, section: str) -> dict[str, Any]:
+    """The control or observer section's values by key-path name."""
+    if section == "control":
+        c = preset.control
+        return {"Q": c.weights.Q, "R": c.weights.R, "u_max": c.u_max, "fs": c.fs}
+    o = preset.observer
+    return {"process": o.process, "sensor": o.sensor, "form": o.form}
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(key, value, "a number")
+    return float(value)
+
+
+def _whole(key: str, value: Any, n: int) -> np.ndarray:
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return np.full(n, float(value))
+    try:
+        arr = np.array([_number(key, v) for v in value], dtype=float)
+    except TypeError:
+        raise ParameterError(key, value, f"a number or {n} numbers") from None
+    if arr.size != n:
+        raise ParameterError(key, value, f"1 or {n} numbers, got {arr.size}")
+    return arr
 
 
 # -- reading ----------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 
 from ..core.params import ParameterError, Parameters
-from .estimate import AXES, Estimate, FitResult
+from .result import AXES, Estimate, FitResult
 
 __all__ = ["judge", "inertia_limit", "MAX_VIF"]
 

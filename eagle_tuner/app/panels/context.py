@@ -36,8 +36,8 @@ if TYPE_CHECKING:
     from ...core.presets import Preset, PresetStore
     from ..linkhub import LinkHub
     from ..live import LiveSim
+    from ..options import AppOptions
     from ..preview import Preview
-    from ..server import AppOptions
     from ..session import Update
 
 __all__ = ["PanelContext", "Replay", "TabValues", "Value", "NOTIFY_S"]
