@@ -39,7 +39,7 @@ from urllib.parse import parse_qs, urlsplit
 
 __all__ = [
     "Gate",
-    "Verdict",
+    "AccessVerdict",
     "is_loopback",
     "new_token",
     "new_session",
@@ -120,7 +120,7 @@ def parse_origin(text: str) -> tuple[str, str, int] | None:
 
 
 @dataclass(frozen=True)
-class Verdict:
+class AccessVerdict:
     """What to do with one request: pass it to viser (`allow`), or answer `status` with `body`.
     `headers` go on the answer (the login's Set-Cookie and redirect)."""
 
@@ -130,7 +130,7 @@ class Verdict:
     headers: tuple[tuple[str, str], ...] = ()
 
 
-ALLOW = Verdict(True)
+ALLOW = AccessVerdict(True)
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,7 @@ class Gate:
 
     # -- the decisions ---------------------------------------------------------------------------
 
-    def check(self, path: str, headers: Mapping[str, str], port: int) -> Verdict:
+    def check(self, path: str, headers: Mapping[str, str], port: int) -> AccessVerdict:
         """Decide one HTTP request to the app's port (`port`: the one it was received on)."""
         if headers.get("Upgrade", "").lower() == "websocket":
             return self._websocket(path, headers, port)
@@ -187,35 +187,35 @@ class Gate:
             return f"{host}:{oport}" == _host_port(headers.get("Host", ""), origin[0])
         return False
 
-    def _websocket(self, path: str, headers: Mapping[str, str], port: int) -> Verdict:
+    def _websocket(self, path: str, headers: Mapping[str, str], port: int) -> AccessVerdict:
         origin_text = headers.get("Origin")
         if origin_text is not None:
             origin = parse_origin(origin_text)
             if origin is None or not self._own_origin(origin, headers, port):
-                return Verdict(
+                return AccessVerdict(
                     False,
                     403,
                     f"websocket refused: Origin {_short(origin_text)} is not this page's own; "
                     "expected the page served on this port (or an --allow-origin)",
                 )
         if self.token is not None and not self._has_token(path, headers, port):
-            return Verdict(
+            return AccessVerdict(
                 False, 403, "websocket refused: login required (open the login URL printed at start)"
             )
         return ALLOW
 
-    def _page(self, path: str, headers: Mapping[str, str], port: int) -> Verdict:
+    def _page(self, path: str, headers: Mapping[str, str], port: int) -> AccessVerdict:
         if self.token is None:
             return ALLOW
         given = _query_token(path)
         if given is not None:
             if not hmac.compare_digest(given.encode(), self.token.encode()):
-                return Verdict(False, 403, "wrong login token: open the login URL printed at start")
+                return AccessVerdict(False, 403, "wrong login token: open the login URL printed at start")
             cookie = f"{self.cookie_name(port)}={self.token}; HttpOnly; SameSite=Strict; Path=/"
-            return Verdict(False, 303, "logged in", (("Location", "/"), ("Set-Cookie", cookie)))
+            return AccessVerdict(False, 303, "logged in", (("Location", "/"), ("Set-Cookie", cookie)))
         if self._cookie_token(headers, port):
             return ALLOW
-        return Verdict(
+        return AccessVerdict(
             False,
             403,
             "eagle_tuner: login required. Open the login URL printed where `eagle-tuner app` was "

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.errors import FieldError
 from ..core.params import INERTIA_RANGE_XY, ParameterError, Parameters
 from ..sim.named import TUNE_DURATION_S
 
@@ -71,14 +72,8 @@ METRICS = {
 }
 
 
-class AutotuneError(ValueError):
+class AutotuneError(FieldError, ValueError):
     """Bad auto-tune input: carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def _limit(name: str, value: Any, lo: float, hi: float, unit: str, *, optional: bool = True) -> float | None:

@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from .errors import FieldError
 from .gainset import Controller
 from .model import C_D, discretise, linearise
 from .params import Derived, Parameters
@@ -51,14 +52,8 @@ ObserverForm = Literal["predictor", "current"]
 OBSERVER_FORMS: tuple[str, ...] = ("predictor", "current")
 
 
-class DesignError(ValueError):
+class DesignError(FieldError, ValueError):
     """The design cannot be made: carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def _vector(name: str, value, n: int, *, positive: bool, allow_zero: bool = False) -> np.ndarray:

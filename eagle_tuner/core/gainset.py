@@ -384,7 +384,7 @@ def _short(v: Any) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
-def _shown(value: str) -> str:
+def _quoted(value: str) -> str:
     """A short, safe rendering of a bad string for a reason sentence."""
     r = value[:40].encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
     return repr(r) + ("..." if len(value) > 40 else "")
@@ -399,7 +399,7 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
                 raise Rejected("schema", f"{key} must be a string", gid)
             why = _bad_text(v, TEXT_MAX, multiline=False)
             if why:
-                raise Rejected("schema", f"{key} = {_shown(v)}: {why}", gid)
+                raise Rejected("schema", f"{key} = {_quoted(v)}: {why}", gid)
     # Everything else, iteratively (no recursion on untrusted depth).
     stack: list[tuple[str, Any, int]] = [("", gs, 0)]
     while stack:
@@ -409,13 +409,13 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
         if isinstance(node, str):
             why = _bad_text(node, TEXT_LONG, multiline=True)
             if why:
-                raise Rejected("schema", f"{where} = {_shown(node)}: {why}", gid)
+                raise Rejected("schema", f"{where} = {_quoted(node)}: {why}", gid)
         elif isinstance(node, Mapping):
             for k, v in node.items():
                 if isinstance(k, str):
                     why = _bad_text(k, TEXT_MAX, multiline=False)
                     if why:
-                        raise Rejected("schema", f"a key {_shown(k)} in {where or 'the set'}: {why}", gid)
+                        raise Rejected("schema", f"a key {_quoted(k)} in {where or 'the set'}: {why}", gid)
                 if depth == 0 and k in _TEXT_FIELDS:
                     continue
                 name = f"{where}.{k}" if where else str(k)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 import json
 import os
 import re
@@ -36,6 +37,7 @@ import numpy as np
 from ..resources import presets_dir
 from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
+from .errors import FieldError, cut, shown
 from .params import Airframe, Motor, ParameterError, Parameters, Propeller
 
 __all__ = [
@@ -69,33 +71,23 @@ _CONTROL_KEYS = ("fs", "Q", "R", "u_max")
 _OBSERVER_KEYS = ("process", "sensor", "form")
 
 
-class PresetError(ValueError):
-    """A preset file or name is not acceptable: names the file, the field, the value and what was expected."""
+class PresetError(FieldError, ValueError):
+    """A preset file or name is not acceptable: names the file, the field, the value and what was expected.
+
+    The value came from a file (a 10 MB array, a 400-digit integer, a deep list): shown bounded,
+    and so is the expected text (it may quote the file)."""
+
+    _show = staticmethod(functools.partial(shown, most=9, noun=" entries", arrays=True))
 
     def __init__(self, path: str | os.PathLike | None, field: str, value: Any, expected: str):
         self.path = str(path) if path is not None else None
-        self.field = field
-        self.value = value
-        self.expected = expected
-        where = f"{self.path}: " if self.path else ""
-        super().__init__(f"{where}{field} = {_shown(value)}: expected {_cut(str(expected), 300)}")
+        super().__init__(field, value, expected)
 
+    def _where(self) -> str:
+        return f"{self.path}: " if self.path else ""
 
-def _cut(text: str, limit: int) -> str:
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _shown(value: Any, limit: int = 80) -> str:
-    """A short ASCII repr that cannot fail (a 10 MB array, a 400-digit integer, a deep list)."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > 9:
-        return f"<{type(value).__name__} of {len(value)} entries>"
-    if isinstance(value, np.ndarray) and value.size > 9:
-        return f"<array of shape {list(value.shape)}>"
-    try:
-        shown = ascii(value.tolist() if isinstance(value, np.ndarray) else value)
-    except (ValueError, RecursionError):  # int -> str beyond 4300 digits, nesting
-        shown = f"<{type(value).__name__}>"
-    return _cut(shown, limit)
+    def _expected_text(self) -> str:
+        return cut(str(self.expected), 300)
 
 
 def _check_values(data: dict, path) -> None:
@@ -366,7 +358,7 @@ def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
         if key not in allowed:
             raise PresetError(  # the value is not echoed: it may come from a file that is not a preset
                 path,
-                f"{name}.{_cut(key, 40)}",
+                f"{name}.{cut(key, 40)}",
                 "...",
                 f"one of {name}.{{{', '.join(allowed)}}} (unknown key)",
             )
@@ -377,7 +369,7 @@ def _from_data(data: dict, path=None) -> Preset:
     for key in data:
         if key not in _SECTIONS:
             raise PresetError(  # never echo the value: a symlinked secret would be printed
-                path, _cut(key, 40), "...", f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
+                path, cut(key, 40), "...", f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
             )
     _check_values(data, path)
     meta = _section(data, "meta", _META_KEYS, path)
@@ -419,7 +411,7 @@ def _from_data(data: dict, path=None) -> Preset:
     except (TypeError, ValueError, OverflowError, RecursionError) as e:
         # a wrong type that the dataclasses did not catch by name
         raise PresetError(
-            path, "preset", "...", f"well-typed values ({type(e).__name__}: {_cut(str(e), 120)})"
+            path, "preset", "...", f"well-typed values ({type(e).__name__}: {cut(str(e), 120)})"
         ) from None
     return Preset(meta=pmeta, params=params, control=cspec, observer=ospec)
 
@@ -454,7 +446,7 @@ def loads(text: str, *, path=None) -> Preset:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise PresetError(path, "toml", _cut(str(e), 120), "valid TOML") from None
+        raise PresetError(path, "toml", cut(str(e), 120), "valid TOML") from None
     except RecursionError:
         raise PresetError(
             path, "toml", "<nested too deep>", "valid TOML arrays nested one level deep"

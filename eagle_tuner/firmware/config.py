@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..core import gainset as gs_mod
+from ..core.errors import FieldError
 from ..core.params import MOTOR_MIX, Parameters
 
 __all__ = ["FirmwareConfig", "FirmwareError", "config_header", "GYRO_MAX"]
@@ -27,12 +28,8 @@ __all__ = ["FirmwareConfig", "FirmwareError", "config_header", "GYRO_MAX"]
 GYRO_MAX = 200.0
 
 
-class FirmwareError(ValueError):
+class FirmwareError(FieldError, ValueError):
     """A firmware configuration that cannot be built: carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field, self.value, self.expected = field, value, expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 @dataclass(frozen=True, eq=False)

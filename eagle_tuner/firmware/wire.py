@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import gainset as gs_mod
+from ..core.errors import FieldError
 
 __all__ = [
     "FRAME_MAX",
@@ -87,12 +88,8 @@ CODES = {
 }
 
 
-class WireError(ValueError):
+class WireError(FieldError, ValueError):
     """Bytes that are not a valid message: the field, the value and what was expected."""
-
-    def __init__(self, field: str, value, expected: str):
-        self.field, self.value, self.expected = field, value, expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def crc16(data: bytes) -> int:

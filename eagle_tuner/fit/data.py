@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from ..core.errors import FieldError, shown
 from ..protocol.messages import MessageError
 from ..protocol.recording import MAX_DECOMPRESSED_BYTES, UNIT_TOL, read_telemetry
 
@@ -39,25 +39,12 @@ __all__ = [
 MIN_SECONDS = 5.0
 
 
-class FitError(ValueError):
-    """The data cannot give a fit: carries the field, the value and what was expected."""
+class FitError(FieldError, ValueError):
+    """The data cannot give a fit: carries the field, the value and what was expected.
 
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {_shown(value)}: expected {expected}")
+    Values may come from a corrupt file (huge integers, deep lists, bytes): shown bounded."""
 
-
-def _shown(value: Any, limit: int = 80) -> str:
-    """A short ASCII repr that cannot fail (huge integers, deep lists, bytes from a corrupt file)."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
-        return f"<{type(value).__name__} of {len(value)}>"
-    try:
-        shown = ascii(value)
-    except (ValueError, RecursionError):
-        shown = f"<{type(value).__name__}>"
-    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
+    _show = staticmethod(shown)
 
 
 @dataclass(frozen=True, eq=False)

@@ -34,6 +34,8 @@ from typing import Literal
 
 import zenoh
 
+from ..core.errors import FieldError
+
 __all__ = [
     "LinkConfigError",
     "LinkConfig",
@@ -62,14 +64,8 @@ _ENDPOINT_RE = re.compile(
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
-class LinkConfigError(ValueError):
+class LinkConfigError(FieldError, ValueError):
     """A bad link option: carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def check_endpoint(endpoint: str, *, field: str = "endpoint", allow_remote: bool = False) -> str:

@@ -27,6 +27,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
+from ..core.errors import FieldError
 from ..protocol.messages import TELEMETRY, Keys, MessageError, Telemetry, encode
 from ..protocol.schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
 
@@ -35,15 +36,10 @@ __all__ = ["Recorder", "RecordError", "TELEMETRY_SCHEMA", "GAINS_SCHEMA"]
 _NS_MAX = 2**64 - 1  # MCAP log_time / publish_time: uint64 nanoseconds
 
 
-class RecordError(ValueError):
+class RecordError(FieldError, ValueError):
     """One message that cannot be recorded: the field, the value and what was expected."""
 
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        shown = ascii(value)
-        super().__init__(f"{field} = {shown[:60]}: expected {expected}")
+    _show = staticmethod(lambda value: ascii(value)[:60])
 
 
 def _ns(field: str, seconds: float) -> int:

@@ -24,6 +24,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, overload
 
+from ..core.errors import FieldError, shown
+
 __all__ = [
     "MessageError",
     "MAX_PAYLOAD",
@@ -86,28 +88,17 @@ MAX_PAYLOAD = 256 * 1024
 VEHICLE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
-def _shown(value: Any, limit: int = 80) -> str:
-    """An ASCII repr of a received value, at most ``limit`` characters, that cannot itself fail
-    (deep lists, 5000-digit integers and lone surrogates are all received from the network)."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
-        return f"<{type(value).__name__} of {len(value)}>"
-    try:
-        shown = ascii(value)
-    except (ValueError, RecursionError):
-        shown = f"<{type(value).__name__}>"
-    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
+class MessageError(FieldError, ValueError):
+    """A message that does not follow the protocol: the field, the value and what was expected.
 
+    The value came from the network: the message shows it bounded (`core.errors.shown`: deep
+    lists, 5000-digit integers and lone surrogates are all received)."""
 
-class MessageError(ValueError):
-    """A message that does not follow the protocol: the field, the value and what was expected."""
+    _show = staticmethod(shown)
 
     def __init__(self, field: str, value: Any, expected: str, *, code: str = "schema"):
-        self.field = field
-        self.value = value
-        self.expected = expected
         self.code = code
-        shown = _shown(value)
-        super().__init__(f"{field} = {shown}: expected {expected}")
+        super().__init__(field, value, expected)
 
 
 def check_vehicle_name(name: Any) -> str:

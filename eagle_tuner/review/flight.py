@@ -47,6 +47,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.errors import FieldError, cut
 from ..protocol.messages import T_RANGE, MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
 
@@ -122,20 +123,19 @@ RECORD_DTYPE = np.dtype(
 assert RECORD_DTYPE.itemsize == RECORD_SIZE
 
 
-class FlightError(ValueError):
+def _repr80(value: Any) -> str:
+    """repr of a value read from a file, at most 80 characters: never echo megabytes of it."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer too long to print
+        text = f"<{type(value).__name__}>"
+    return cut(text, 80)
+
+
+class FlightError(FieldError, ValueError):
     """A log or recording that cannot be read: carries the field, the value and what was expected."""
 
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        try:
-            shown = repr(value)
-        except ValueError:  # an integer too long to print
-            shown = f"<{type(value).__name__}>"
-        if len(shown) > 80:  # the value came from a file: never echo megabytes of it
-            shown = shown[:77] + "..."
-        super().__init__(f"{field} = {shown}: expected {expected}")
+    _show = staticmethod(_repr80)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..core.errors import FieldError
 from ..core.params import MOTOR_MIX, Parameters
 
 __all__ = [
@@ -42,14 +43,8 @@ SATURATION_MODES: tuple[str, ...] = ("none", "u_max", "physical", "both")  # ind
 _OBSERVER_CODES = {"full-state": 0, "predictor": 1, "current": 2}
 
 
-class SimError(ValueError):
+class SimError(FieldError, ValueError):
     """Bad simulator input: carries the field, the value and what was expected (like core errors)."""
-
-    def __init__(self, field: str, value, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def pack_plant(params: Parameters) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+from ...core.errors import FieldError
 from ...protocol.messages import MAX_KICK_DURATION, MAX_KICK_TORQUE
 
 __all__ = ["KICK_TORQUE", "KICK_SECONDS", "KickError", "limits", "check_kick"]
@@ -22,12 +23,10 @@ KICK_TORQUE = (1.6, 1.0, 0.2)
 KICK_SECONDS = 0.12
 
 
-class KickError(ValueError):
+class KickError(FieldError, ValueError):
     """A kick the vehicle would refuse: the field, the value and what is accepted."""
 
-    def __init__(self, field: str, value, expected: str):
-        self.field, self.value, self.expected = field, value, expected
-        super().__init__(f"{field} = {value!r} refused: expected {expected}")
+    after_value = " refused"
 
 
 def _positive(v, default: float) -> float:

@@ -28,6 +28,7 @@ import numpy as np
 from ... import sim
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
+from ...core.errors import FieldError
 from ...sim import METRIC_FIELDS, METRIC_UNITS
 from ...sim.metrics import AxisMetrics, compute_metrics
 
@@ -52,12 +53,10 @@ MAX_SIZE_DEG = 30.0  #: a bigger step is a flight manoeuvre, not a tuning test
 DURATION_S = (0.2, 5.0)  #: long enough to settle, short enough to hold in view
 
 
-class StepError(ValueError):
+class StepError(FieldError, ValueError):
     """A step that cannot be made or analysed: the field, the value and what was expected."""
 
-    def __init__(self, field: str, value, expected: str):
-        self.field, self.value, self.expected = field, value, expected
-        super().__init__(f"{field} = {value!r} refused: expected {expected}")
+    after_value = " refused"
 
 
 @dataclass(frozen=True)
