@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core import gainset as gs_mod
+from ..core.vehicle_loop import LOOP_HZ
 from ..link import LinkConfig, Recorder, TunerClient, VehicleNode, free_loopback_endpoint, registry, tuner
 from ..link.airframe import SimulatedAirframe
 from ..link.audit import AuditLog, default_path
@@ -49,7 +50,7 @@ HISTORY_S = 6.0
 class Feed:
     """One vehicle's telemetry as every tab sees it."""
 
-    def __init__(self, stream, fs: float = 238.0):
+    def __init__(self, stream, fs: float = LOOP_HZ):
         self.stream = stream
         self.history: collections.deque = collections.deque(maxlen=int(HISTORY_S * fs))
         self.recorders: set = set()

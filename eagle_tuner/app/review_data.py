@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.vehicle_loop import LOOP_HZ
 
 __all__ = [
     "Track",
@@ -230,7 +231,7 @@ class LiveBuffer:
     dropped (a copy of the rest), so an append stays O(1) on average.
     """
 
-    def __init__(self, vehicle: str, *, fs: float = 238.0, max_s: float = LIVE_MAX_S):
+    def __init__(self, vehicle: str, *, fs: float = LOOP_HZ, max_s: float = LIVE_MAX_S):
         self.vehicle = vehicle
         self.capacity = max(16, int(max_s * fs))
         self._lock = threading.Lock()

@@ -9,6 +9,7 @@ stdin commands as there (``kick`` goes to the simulated airframe).
 
 from __future__ import annotations
 
+from ..core.vehicle_loop import LOOP_HZ
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 from .link_options import add_link_args, audit_log, link_config
@@ -30,7 +31,9 @@ def register(sub) -> None:
     p.add_argument(
         "--k-limit", type=float, default=1000.0, help="largest |entry| of K or L accepted (default 1000)"
     )
-    p.add_argument("--decimation", type=int, default=1, help="publish every Nth sample (default 1: 238 Hz)")
+    p.add_argument(
+        "--decimation", type=int, default=1, help=f"publish every Nth sample (default 1: {LOOP_HZ:.0f} Hz)"
+    )
     p.add_argument(
         "--real", choices=("float", "double"), default="float", help="the controller's loop precision"
     )

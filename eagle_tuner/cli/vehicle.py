@@ -16,6 +16,7 @@ import time
 from dataclasses import replace
 
 from ..core import quaternion
+from ..core.vehicle_loop import LOOP_HZ
 from ..link import registry
 from ..link.config import LinkConfigError, free_loopback_endpoint
 from . import ArgumentError
@@ -40,7 +41,9 @@ def register(sub) -> None:
     p.add_argument(
         "--k-limit", type=float, default=1000.0, help="largest |entry| of K or L accepted (default 1000)"
     )
-    p.add_argument("--decimation", type=int, default=1, help="publish every Nth sample (default 1: 238 Hz)")
+    p.add_argument(
+        "--decimation", type=int, default=1, help=f"publish every Nth sample (default 1: {LOOP_HZ:.0f} Hz)"
+    )
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument("--arm", action="store_true", help="start armed")
@@ -83,7 +86,7 @@ def register(sub) -> None:
         type=int,
         default=921600,
         metavar="B",
-        help="the line's rate in bit/s (default 921600; the 238 Hz state stream needs at least 460800)",
+        help=f"the line's rate in bit/s (default 921600; the {LOOP_HZ:.0f} Hz state stream needs at least 460800)",
     )
     add_preset_args(p)
     add_link_args(p, role="vehicle")

@@ -34,6 +34,7 @@ from .errors import FieldError
 from .gainset import Controller
 from .model import C_D, discretise, linearise
 from .params import Derived, Parameters
+from .vehicle_loop import LOOP_HZ
 
 __all__ = [
     "DesignError",
@@ -91,7 +92,7 @@ class Weights:
 class ControlSpec:
     """Sampling rate fs (Hz), LQR weights and the symmetric input limits u_max (3,) the vehicle saturates to."""
 
-    fs: float = 238.0
+    fs: float = LOOP_HZ
     weights: Weights = field(default_factory=lambda: Weights(np.ones(9), np.ones(3)))
     u_max: np.ndarray = field(default_factory=lambda: np.array([0.2, 0.2, 0.1]))
 

@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .model import C_D, STATE_NAMES, discretise, linearise
+from .vehicle_loop import LOOP_HZ
 
 __all__ = [
     "SCHEMA",
@@ -206,7 +207,7 @@ class VehicleRules:
     matrices are then used. A vehicle always passes its model.
     """
 
-    fs: float = 238.0
+    fs: float = LOOP_HZ
     k_limit: float = 1000.0
     policy: Literal["disarmed_only", "in_flight"] = "disarmed_only"
     armed: bool = False

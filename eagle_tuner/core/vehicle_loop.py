@@ -9,7 +9,10 @@ number one tool prints is the number the next one prints for the same design:
   sample (docs/protocol.md, "u_max every sample"), then each motor's throttle to [0, 1] (the
   hardware; the simulated airframe of link/airframe.py does the same);
 - `VEHICLE_OBSERVER` = True: the vehicle flies on its Kalman estimate, in the set's form;
-- `TUNE_STEP_DEG`, `TUNE_DURATION_S`: the Tune page's step (roll, pitch, yaw together).
+- `TUNE_STEP_DEG`, `TUNE_DURATION_S`: the Tune page's step (roll, pitch, yaw together);
+- `LOOP_HZ` = 238: EAGLE's control loop rate, the default of every rate (a design's `fs`, the
+  simulated and hardware-in-the-loop airframes, the vehicle's model check, a firmware log's
+  sample index, the page's live buffers).
 
 Plain data in core rather than in sim: the page's first answer (the linear preview of
 app/preview.py, the Tune charts' time axis) reads them before the simulator (numba) has loaded.
@@ -20,6 +23,7 @@ from __future__ import annotations
 from typing import Final
 
 __all__ = [
+    "LOOP_HZ",
     "VEHICLE_SATURATION",
     "VEHICLE_OBSERVER",
     "TUNE_STEP_DEG",
@@ -28,6 +32,7 @@ __all__ = [
     "describe_limits",
 ]
 
+LOOP_HZ: Final = 238.0  #: EAGLE's control loop rate (Hz): one sample every 4.2 ms
 VEHICLE_SATURATION: Final = "both"  #: u_max per axis, then the motors' throttle range (module doc)
 VEHICLE_OBSERVER: Final = True  #: the loop runs on the observer's estimate, not on the true state
 TUNE_STEP_DEG = (10.0, 10.0, 10.0)  #: roll, pitch, yaw steps of the Tune scenario (deg)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..core.params import Parameters
+from ..core.vehicle_loop import LOOP_HZ
 from .data import FitError, Flight
 from .estimate import (
     AXES,
@@ -297,7 +298,7 @@ def fit_decimated(
         why.append(
             f"the input u_{'/'.join(aliased)} decorrelates between records (lag-1 autocorrelation "
             + ", ".join(f"{acf[j]:.2f}" for j in range(3) if AXES[j] in aliased)
-            + f" at {step * 1e3:.0f} ms; the loop changes it every {1e3 / 238:.1f} ms): the motor speed "
+            + f" at {step * 1e3:.0f} ms; the loop changes it every {1e3 / LOOP_HZ:.1f} ms): the motor speed "
             "cannot be rebuilt from the recorded u"
         )
     tau0 = params.motor.tau

@@ -21,12 +21,12 @@ import numpy as np
 
 from ..core.params import ParameterError
 from ..core.presets import Preset
+from ..core.vehicle_loop import LOOP_HZ
 from .estimate import AXES, Estimate, FitResult
 
 __all__ = ["Proposal", "proposal", "table", "plot", "figure", "image", "rate_statement", "prediction_lines"]
 
 #: The loop rate of the EAGLE firmware and of the project's recordings, Hz.
-LOOP_HZ = 238.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,7 +136,7 @@ def rate_statement(result: FitResult) -> str:
             + (", ".join(no) if no else "nothing refused here")
             + ": the motor time constant (~35 ms) is about one record interval and the loop changes u every "
             f"{1e3 / LOOP_HZ:.1f} ms, so the inputs between records, and with them the motor dynamics and "
-            "the inertias, are unknown. What would: the full loop rate (238 Hz, one record per control "
+            f"the inertias, are unknown. What would: the full loop rate ({LOOP_HZ:.0f} Hz, one record per control "
             "sample: eagle-tuner telemetry --record, the project's recorder), from which 30 s of reference "
             "steps give tau and the inertias within 1-2 % (docs/fit.md); in simulated flights Gamma_n and "
             "the roll/pitch inertias come out within 1 % from every 3rd sample (79 Hz) under smooth (1 Hz "

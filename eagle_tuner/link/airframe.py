@@ -38,6 +38,7 @@ import numpy as np
 
 from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
+from ..core.vehicle_loop import LOOP_HZ
 from ..sim import LoopStepper
 from ..sim.clock import ClockStats, FixedRateClock
 
@@ -149,7 +150,7 @@ class SimulatedAirframe(Airframe):
         self,
         params: Parameters,
         *,
-        fs: float = 238.0,
+        fs: float = LOOP_HZ,
         seed: int = 0,
         noise: bool = True,
         substeps: int = 4,

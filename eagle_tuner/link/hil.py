@@ -33,6 +33,7 @@ from ..core import gainset as gs_mod
 from ..core import presets
 from ..core.design import ObserverSpec
 from ..core.params import Parameters
+from ..core.vehicle_loop import LOOP_HZ
 from ..firmware import FirmwareConfig, host_program
 from ..sim import kernel
 from ..sim.clock import FixedRateClock
@@ -65,7 +66,7 @@ class HilPlant:
         params: Parameters,
         sock: socket.socket,
         *,
-        fs: float = 238.0,
+        fs: float = LOOP_HZ,
         seed: int = 0,
         noise: bool = True,
         substeps: int = 4,

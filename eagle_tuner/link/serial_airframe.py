@@ -29,6 +29,7 @@ import numpy as np
 import serial  # pyserial
 
 from ..core import gainset as gs_mod
+from ..core.vehicle_loop import LOOP_HZ
 from ..firmware import wire
 from .airframe import Airframe, AirframeSample, FlightControllerUnreachable, Kind
 
@@ -99,7 +100,7 @@ class SerialAirframe(Airframe):
         self._last_seq: int | None = None
         self._armed = False
         self._q_ref: tuple = (1.0, 0.0, 0.0, 0.0)
-        self._fs = 238.0
+        self._fs = LOOP_HZ
         self.stats = LinkStats(
             state_frames=0, lost_frames=0, replies=0, unparsed=0, reconnects=0, sample_errors=0, busy_waits=0
         )

@@ -5,7 +5,8 @@ Layer: above sim, core and fit; below app and cli; imports neither viser nor zen
 - `FlightLog` (t, q, w, u, n_hat, q_ref, armed, thrust, motors, seq, flights), `FlightSpan`;
   `load_dat(path_or_bytes)`, `load_mcap(path_or_bytes)`, `load(path_or_bytes)`, `from_arrays(...)`;
   `FlightError(ValueError)` with .field, .value, .expected.
-- `RECORD_DTYPE`, `RECORD_FIELDS`, `RECORD_SIZE`, `read_records`: the firmware's 208-byte records.
+- `RECORD_DTYPE`, `RECORD_FIELDS`, `RECORD_SIZE`, `read_records`: the firmware's 208-byte records;
+  `review.eagle_log`: their layout and their JSON form ``eagle.eagle_log/1`` (`encode`, `decode`).
 - `review.trim`: a flight's tracking bias and hover trim, the disturbance torque for a plant;
   `review.report.review_log`: the review (`eagle-tuner review`); `review.fitting`: fit and predictor.
 """

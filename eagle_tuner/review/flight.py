@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import math
 import os
 from collections.abc import Mapping
@@ -48,8 +47,11 @@ import numpy as np
 
 from ..core import quaternion as quat
 from ..core.errors import FieldError, cut
+from ..core.vehicle_loop import LOOP_HZ
 from ..protocol.messages import T_RANGE, MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
+from . import eagle_log
+from .eagle_log import RECORD_DTYPE, RECORD_FIELDS, RECORD_SIZE
 
 __all__ = [
     "FlightError",
@@ -76,10 +78,6 @@ __all__ = [
 
 Source = str | os.PathLike | bytes | bytearray | memoryview
 
-#: Bytes per record of the firmware's log (52 four-byte words).
-RECORD_SIZE = 208
-#: The firmware's control loop rate, Hz: seq counts its samples.
-LOOP_HZ = 238.0
 #: Shortest armed stretch that counts as a flight, s.
 MIN_FLIGHT_S = 1.0
 #: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
@@ -90,37 +88,6 @@ AIRBORNE_SHARE = 0.9
 #: an axis within FRAME_JUMP_AXIS_DEG of the vertical (a yaw offset), deg.
 FRAME_JUMP_DEG = 5.0
 FRAME_JUMP_AXIS_DEG = 25.0
-
-#: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
-RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
-    ("mode", "u", 1),
-    ("frametime", "f", 1),
-    ("tuning", "f", 1),
-    ("size", "u", 1),
-    ("q_ref", "f", 4),
-    ("q", "f", 4),
-    ("w", "f", 3),
-    ("u", "f", 3),
-    ("q_hat", "f", 4),
-    ("w_hat", "f", 3),
-    ("n_hat", "f", 3),
-    ("motors", "f", 4),
-    ("h_ref", "f", 1),
-    ("h", "f", 1),
-    ("u_t", "f", 1),
-    ("n_hat_alt", "f", 1),
-    ("h_hat", "f", 1),
-    ("v_hat", "f", 1),
-    ("thrust", "f", 1),
-    ("yaw_offset", "f", 1),
-    ("rc", "f", 4),
-    ("configuration", "u", 1),
-    ("counters", "u", 7),
-)
-RECORD_DTYPE = np.dtype(
-    [(name, f"<{kind}4", (n,)) if n > 1 else (name, f"<{kind}4") for name, kind, n in RECORD_FIELDS]
-)
-assert RECORD_DTYPE.itemsize == RECORD_SIZE
 
 
 def _repr80(value: Any) -> str:
@@ -662,7 +629,7 @@ def _log_columns(raw: list[bytes] | None, t: np.ndarray) -> dict[str, np.ndarray
     if not raw:
         return out
     try:
-        rows = [json.loads(b) for b in raw]
+        rows = [eagle_log.decode(b) for b in raw]
         lt = np.array([r["frametime"] for r in rows], dtype=float)
     except (ValueError, KeyError, TypeError):
         return out

@@ -12,15 +12,14 @@ plot fields by name):
   as the exact float, a non-finite float as the string "NaN", "Infinity" or "-Infinity").
 
 Log and publish times are frametime in ns (the flight controller's clock since boot). The records
-are decoded with one numpy structured dtype and turned into text column-wise (numpy -> lists once,
-then one %-format per message); most of the remaining time is the mcap writer's own per-message
-work (benchmarks/bench_review.py).
+are decoded with one numpy structured dtype; review/eagle_log.py owns the record's layout and its
+JSON form (the encoder turns the records into text column-wise); most of the remaining time is the
+mcap writer's own per-message work (benchmarks/bench_review.py).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -30,10 +29,9 @@ from mcap.writer import CompressionType, Writer
 
 from ..protocol.messages import TELEMETRY, TELEMETRY_TEMPLATE, VEHICLE_RE, Keys
 from ..protocol.schemas import TELEMETRY_SCHEMA
+from . import eagle_log
+from .eagle_log import EAGLE_LOG_SCHEMA, RECORD_DTYPE, RECORD_SIZE
 from .flight import (
-    RECORD_DTYPE,
-    RECORD_FIELDS,
-    RECORD_SIZE,
     FlightError,
     FlightLog,
     Source,
@@ -43,29 +41,6 @@ from .flight import (
 )
 
 __all__ = ["ImportReport", "import_dat", "EAGLE_LOG_SCHEMA", "default_vehicle"]
-
-
-def _field_schema(kind: str, n: int) -> dict:
-    one: dict = (
-        {"type": "integer", "minimum": 0, "maximum": 2**32 - 1}
-        if kind == "u"
-        else {"type": ["number", "string"], "description": "float32; NaN/Infinity/-Infinity as strings"}
-    )
-    return one if n == 1 else {"type": "array", "items": one, "minItems": n, "maxItems": n}
-
-
-EAGLE_LOG_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "eagle.eagle_log/1",
-    "description": "one record of the original EAGLE firmware's 208-byte log, every word by its name",
-    "type": "object",
-    "properties": {
-        "schema": {"const": "eagle.eagle_log/1"},
-        "record": {"type": "integer", "description": "0-based record index in the log"},
-        **{name: _field_schema(kind, n) for name, kind, n in RECORD_FIELDS},
-    },
-    "required": ["schema", "record", *(name for name, _, _ in RECORD_FIELDS)],
-}
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,47 +82,6 @@ def default_vehicle(path: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "-", stem)[:64]
 
 
-def _columns(rec: np.ndarray) -> list[list]:
-    """One Python list per word (52) of all records: float32 words as floats, uint32 as ints."""
-    words = np.ascontiguousarray(rec).view(np.uint32).reshape(rec.size, 52)
-    floats = words.view(np.float32).astype(np.float64)
-    out = []
-    w = 0
-    for _name, kind, n in RECORD_FIELDS:
-        for i in range(n):
-            out.append(words[:, w + i].tolist() if kind == "u" else floats[:, w + i].tolist())
-        w += n
-    return out
-
-
-def _log_template() -> str:
-    parts = ['{"schema":"eagle.eagle_log/1","record":%d']
-    for name, kind, n in RECORD_FIELDS:
-        one = "%d" if kind == "u" else "%r"
-        parts.append(f',"{name}":' + (one if n == 1 else "[" + ",".join([one] * n) + "]"))
-    return "".join(parts) + "}"
-
-
-_LOG_TEMPLATE = _log_template()
-
-
-def _json_float(x: float):
-    if math.isfinite(x):
-        return x
-    return "NaN" if math.isnan(x) else ("Infinity" if x > 0 else "-Infinity")
-
-
-def _log_json(k: int, row: tuple) -> bytes:
-    """A record with a non-finite word, the slow and careful way (json.dumps, strings for non-finite)."""
-    obj: dict = {"schema": "eagle.eagle_log/1", "record": k}
-    w = 0
-    for name, kind, n in RECORD_FIELDS:
-        vals = [v if kind == "u" else _json_float(v) for v in row[w : w + n]]
-        obj[name] = vals[0] if n == 1 else vals
-        w += n
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-
-
 def import_dat(
     src: Source,
     output: str | os.PathLike,
@@ -167,14 +101,6 @@ def import_dat(
         raise FlightError("vehicle", vehicle, "1 to 64 characters of [A-Za-z0-9_-] (one key chunk)")
     log = log_from_records(rec, vehicle=vehicle, source=name or f"<{rec.size * RECORD_SIZE} bytes>")
 
-    cols = _columns(rec)
-    rows = list(zip(*cols))
-    words = np.ascontiguousarray(rec).view(np.uint32).reshape(rec.size, 52)
-    fl = words.view(np.float32)
-    float_words = [
-        w for w, kind in enumerate(k for _, k, n in RECORD_FIELDS for _ in range(n)) if kind == "f"
-    ]
-    nonfinite = np.asarray(~np.isfinite(fl[:, float_words]).all(axis=1), dtype=bool)
     t_ns = np.round(rec["frametime"].astype(np.float64) * 1e9).astype(np.int64)
     t_ns = np.maximum(t_ns, 0).tolist()
 
@@ -199,9 +125,7 @@ def import_dat(
             },
         )
         sch_t = writer.register_schema(TELEMETRY, "jsonschema", json.dumps(TELEMETRY_SCHEMA).encode())
-        sch_l = writer.register_schema(
-            "eagle.eagle_log/1", "jsonschema", json.dumps(EAGLE_LOG_SCHEMA).encode()
-        )
+        sch_l = writer.register_schema(eagle_log.SCHEMA, "jsonschema", json.dumps(EAGLE_LOG_SCHEMA).encode())
         keys = Keys(prefix, vehicle)
         ch_t = writer.register_channel(keys.telemetry, "json", sch_t)
         ch_l = writer.register_channel(keys.eagle_log, "json", sch_l)
@@ -221,9 +145,7 @@ def import_dat(
             writer.add_message(
                 ch_t, log_time=tele_ns[i], data=data.encode(), publish_time=tele_ns[i], sequence=i
             )
-        bad = [bool(b) for b in nonfinite]
-        for k, row in enumerate(rows):
-            data_b = _log_json(k, row) if bad[k] else (_LOG_TEMPLATE % (k, *row)).encode()
+        for k, data_b in enumerate(eagle_log.encode(rec)):
             writer.add_message(ch_l, log_time=t_ns[k], data=data_b, publish_time=t_ns[k], sequence=k)
         writer.finish()
     return ImportReport(

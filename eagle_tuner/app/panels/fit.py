@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ...core.vehicle_loop import LOOP_HZ
 from .._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
 from ..text import clean
 from .context import PanelContext
@@ -70,7 +71,7 @@ class FitPanel:
                 "Fit the motor time constant and Gamma_n, Gamma_u (seed 2.6a, 2.9) to a recorded "
                 "flight with steps or a chirp on every axis. A number is shown with its interval only "
                 "where the data identify it; a firmware log (~34 Hz) supports the trim, the bias and a "
-                "rate predictor, not tau or the inertias: record at the full 238 Hz for those."
+                f"rate predictor, not tau or the inertias: record at the full {LOOP_HZ:.0f} Hz for those."
             )
             self.vehicle = gui.add_text("vehicle (if several)", "")
             self.fit_button = gui.add_button("Fit latest recording")
