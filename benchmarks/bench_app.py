@@ -1,4 +1,4 @@
-"""Responsiveness of the tuning page in a real browser (issue 5, item 8). Prints medians, p95 and ratios.
+"""Responsiveness of the tuning page in a real browser. Prints medians, p95 and ratios.
 
 What is timed: a user types a new weight into the typed "Q q1 roll" field of a real headless
 Chromium page and presses Enter (the 3D scene animating from the live simulation meanwhile), from

@@ -1,4 +1,4 @@
-"""Scrubbing the Review tab in a real browser (issue 14, item 2). Prints medians, p95 and ratios.
+"""Scrubbing the Review tab in a real browser. Prints medians, p95 and ratios.
 
 What is timed: a real EAGLE flight (../shared/flights/eagle1.dat, or a synthetic log of the same
 format and length when absent) is open in the Review tab of a headless Chromium page, and a user

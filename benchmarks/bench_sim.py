@@ -1,4 +1,4 @@
-"""Speed of the sampled-data simulator against its peers, measured in one run (issue 3).
+"""Speed of the sampled-data simulator against its peers, measured in one run.
 
     python benchmarks/bench_sim.py            # warm figures and peer ratios (~20 s)
     python benchmarks/bench_sim.py --cold     # plus compile-from-scratch and read-only-install cache
@@ -193,7 +193,7 @@ def main() -> int:
     t_ivp = median_time(peer_solve_ivp(d), args.repeat)
     print("\n== one 5 s closed loop, 238 Hz, 4 RK4 substeps, observer + noise (median) ==")
     print(
-        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 0.4 ms (issue 13; first <= 1 ms)  "
+        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 0.4 ms (first <= 1 ms)  "
         f"(fastest {1e3 * MINIMA['ours']:.3f} ms, p10 {1e3 * p10:.3f} ms)"
     )
     print(
@@ -210,7 +210,7 @@ def main() -> int:
         f"  default metrics_on='twin'        {1e3 * twin:9.3f} ms   ({twin / ours:.2f}x: the noise-free twin "
         "flown for the metrics, docs/simulator.md)"
     )
-    # Cost per 5 s of flight must not depend on the run's length (issue 13, item 8): a noise-free
+    # Cost per 5 s of flight must not depend on the run's length: a noise-free
     # full-state run decays towards subnormal floats unless the kernel flushes them (sim/kernel.py).
     # CPU time of this thread, not wall time: a 0.15 s run is preempted by other processes far more
     # often than a 0.4 ms one, which skewed the ratio on a loaded machine (5x at load 8, 1.2x idle).

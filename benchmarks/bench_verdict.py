@@ -1,4 +1,4 @@
-"""What one metric definition and the nonlinear verdict cost (issue 12 items 3 and 5), in one run.
+"""What one metric definition and the nonlinear verdict cost, in one run.
 
     python benchmarks/bench_verdict.py        # ~10 s
 

@@ -3,7 +3,7 @@
     python benchmarks/screenshots.py
 
 The test suite (and .ci/run) writes its screenshots to a temporary folder and never rewrites the
-tracked ones (issue 12 item 15). This runs the browser journey that takes them
+tracked ones. This runs the browser journey that takes them
 (tests/test_app_browser.py::test_tune_push_and_watch_telemetry, real headless Chromium) with
 EAGLE_TUNER_SCREENSHOTS pointing at docs/screenshots, so the pictures show what the test checked.
 """

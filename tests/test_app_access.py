@@ -1,4 +1,4 @@
-"""Who may drive the page (issue 11 item 4), through the app's real viser server and raw websockets.
+"""Who may drive the page, through the app's real viser server and raw websockets.
 
 Written the way the attack found it: a websocket from a foreign Origin drove the tab. Here a
 foreign Origin, ``Origin: null`` and a DNS-rebinding name are refused at the handshake (HTTP 403,

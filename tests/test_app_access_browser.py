@@ -1,4 +1,4 @@
-"""A foreign web page cannot drive the app (issue 11 item 4), in real headless Chromium.
+"""A foreign web page cannot drive the app, in real headless Chromium.
 
 The attack: a page on another origin, open in the user's browser, opened a websocket to the app
 and pressed Arm (the vehicle armed). Here a second small http server on another loopback port

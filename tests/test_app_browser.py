@@ -190,7 +190,7 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     # A push from tab 1 is announced in tab 2.
     v1 = t1.panels["Vehicle"]
     wait_for(lambda: v1.vehicle() == "sim-1", 20.0)
-    # A design on other parameters (tau = 0.06 s) is not the vehicle's own model: refused (issue 11).
+    # A design on other parameters (tau = 0.06 s) is not the vehicle's own model: refused.
     assert t1.session.set("motor.tau", 0.06).ok  # the session directly: the field may be folded away
     r = app.shared.link.client.push("sim-1", v1.gainset(), timeout=3.0)
     assert r.status == "rejected" and r.code == "model", r

@@ -1,4 +1,4 @@
-"""`eagle-tuner app --port P` with P taken: refused (exit 2), never moved quietly to P + 1 (issue 11)."""
+"""`eagle-tuner app --port P` with P taken: refused (exit 2), never moved quietly to P + 1."""
 
 from __future__ import annotations
 

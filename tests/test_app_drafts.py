@@ -1,4 +1,4 @@
-"""Real headless Chromium, as a student uses the page (issue 12 items 7, 12, 13): a reload keeps the
+"""Real headless Chromium, as a student uses the page: a reload keeps the
 tab's unsaved tuning and says so; Compare and Reset refer to the loaded file after auto-tune's
 "Apply best weights"; a modified design is the user's, Save as is not prefilled with the shipped
 preset's author and asks before overwriting; the browser remembers its author; a tab left open while

@@ -1,4 +1,4 @@
-"""The page says when telemetry is spoofed (issue 11 item 8): a second Zenoh session floods the vehicle's
+"""The page says when telemetry is spoofed: a second Zenoh session floods the vehicle's
 telemetry key with ARMED; the Vehicle tab keeps showing the real, disarmed vehicle and a count of
 the spoofed messages it dropped. Real viser server, a real websocket client, real Zenoh sessions."""
 

@@ -1,4 +1,4 @@
-"""app/live.py runs on sim.clock.FixedRateClock, the one fixed-rate clock (issue 13 item 1)."""
+"""app/live.py runs on sim.clock.FixedRateClock, the one fixed-rate clock."""
 
 import dataclasses
 import time

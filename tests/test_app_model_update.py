@@ -1,5 +1,5 @@
-"""The vehicle's own model on the page, in real headless Chromium against the app's embedded sim-1
-(issue 11 item 1 on the page; issue 12 items 6, 16, 17): a student who changes an inertia is told
+"""The vehicle's own model on the page, in real headless Chromium against the app's embedded sim-1:
+a student who changes an inertia is told
 before the push that the vehicle will refuse it (`model`), updates the vehicle's model explicitly
 (a confirmation listing the change, refused while armed), and then the push is applied; a model
 update made with the CLI (`eagle-tuner vehicles --set-model`) shows up on the page.

@@ -1,4 +1,4 @@
-"""One string from the network must not kick everyone (issue 11 item 6).
+"""One string from the network must not kick everyone.
 
 The attack: a GainSet with ``"author": "\\ud800"`` (a lone surrogate, valid JSON) was applied; the
 notification of the new active set made viser's encoder raise and every tab was disconnected

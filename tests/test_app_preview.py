@@ -51,7 +51,7 @@ def test_nonlinear_and_linear_previews_agree_on_a_small_step(preset):
 
 
 def test_the_preview_shows_what_simulate_returned_and_names_its_scenario(preset):
-    """Issue 13 item 1: the app's metrics are sim.simulate()'s, its verdict sim.judge()'s."""
+    """The app's metrics are sim.simulate()'s, its verdict sim.judge()'s."""
     d = preset.design()
     pv = NonlinearPreview(sim, band_sets=0)
     p = pv(d)

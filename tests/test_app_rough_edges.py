@@ -1,4 +1,4 @@
-"""Rough edges of the page found by a new user (issue 12 item 14), in real headless Chromium: the
+"""Rough edges of the page found by a new user, in real headless Chromium: the
 step preview stays in view while the motor fields are edited; K and L' fit the panel; the
 Auto-tune and Fit tabs open expanded; the auto-tune chart's x axis is seconds, not dates; a
 download is a real download whose toast closes itself."""

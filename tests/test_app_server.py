@@ -315,7 +315,7 @@ def test_push_reject_apply_revert_and_record_on_the_simulated_vehicle(vapp):
         assert node.active_id == gid
         feed = vapp.shared.link.feed("sim-1")
         wait_for(lambda: feed.latest() is not None and feed.latest().gains_id == gid, 10.0)
-        # Revert asks first (issue 12 item 14), then puts the last known good set back.
+        # Revert asks first, then puts the last known good set back.
         n = len(sock.of_type("GuiButtonMessage"))
         _click(sock, panel.revert)
         label = f"Revert sim-1 to {first_id}"

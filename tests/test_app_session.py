@@ -164,7 +164,7 @@ def test_the_observer_form_switches_and_bad_forms_are_refused(preset):
 
 def test_apply_keeps_the_loaded_file_for_compare_and_reset(preset):
     """The fit's "Apply proposed update" and auto-tune's Apply change the design, not the loaded
-    preset: Compare lists what changed against the file, Reset returns to the file (issue 12 item 7)."""
+    preset: Compare lists what changed against the file, Reset returns to the file."""
     from eagle_tuner.app.panels.presets import compare_parts
 
     s = TuningSession(preset)

@@ -1,4 +1,4 @@
-"""Typed values in real headless Chromium (issue 12 items 1, 2): what a student types into a Q/R
+"""Typed values in real headless Chromium: what a student types into a Q/R
 field or a physical parameter (Ixx, tau, ...) is applied exactly and shown, or refused aloud
 naming the field, the value and the range (or the core's reason: the triangle inequality of the
 inertias); never clamped; roll and pitch stay linked. Typed key by key, committed by Enter, Tab or

@@ -1,4 +1,4 @@
-"""An upload must not hurt the other users (issue 11 item 7).
+"""An upload must not hurt the other users.
 
 The attack: a 33 KB MCAP whose zstd chunk inflates to 1 GiB, uploaded to the Fit tab, added 1 GB
 to the app and other tabs' round trips rose from 13 ms to 90-350 ms while `fit` ran for > 90 s.

@@ -1,5 +1,5 @@
-"""The Vehicle tab closing the loop, in real headless Chromium against real vehicles (issue 12 items
-8, 9, 14, 16, 17): a kick the vehicle accepts, the vehicle beside the simulation in the 3D view,
+"""The Vehicle tab closing the loop, in real headless Chromium against real vehicles:
+a kick the vehicle accepts, the vehicle beside the simulation in the 3D view,
 missed deadlines, a step on the vehicle against the model's prediction (on the embedded sim-1
 and on a separately started `eagle-tuner vehicle`), and the push history with a re-push."""
 

@@ -1,4 +1,4 @@
-"""One verdict per design, the same everywhere (issue 12 items 3 and 5), in real headless Chromium.
+"""One verdict per design, the same everywhere, in real headless Chromium.
 
 The way the issue found it: auto-tune said "spec met", "Apply best weights" and the Tune table then
 showed a roll rise above the limit (auto-tune stepped one axis at a time, the page all three at

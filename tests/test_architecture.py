@@ -16,6 +16,7 @@ Library packages (all but cli) never call print().
 """
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -253,3 +254,19 @@ def test_the_app_server_module_loads_no_simulator():
     """The page is served before the simulator loads (app/warmup.py): importing app.server, as
     `eagle-tuner app` does before it binds, loads neither eagle_tuner.sim nor numba."""
     assert _loaded_after("import eagle_tuner.app.server", ("numba", "eagle_tuner.sim")) == []
+
+
+#: A pointer into a tracker the reader does not have ("issue N item M"): a comment says why instead.
+TRACKER = re.compile(r"\b(issue|item)s? \d", re.IGNORECASE)
+
+
+@pytest.mark.parametrize("root", ["eagle_tuner", "tests", "benchmarks"])
+def test_no_comment_points_at_a_tracker(root):
+    base = PKG.parent / root
+    found = [
+        f"{p.relative_to(PKG.parent)}:{i}: {line.strip()}"
+        for p in sorted(base.rglob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if TRACKER.search(line)
+    ]
+    assert not found, "say why, not which ticket: " + "; ".join(found)

@@ -266,7 +266,7 @@ def test_a_one_sample_computation_delay_is_found_not_absorbed_into_tau(eagle, re
     assert e.value.field == "delay"
 
 
-# -- issue 11 items 7 and 10: a recording is untrusted input --------------------------------------
+# -- a recording is untrusted input --------------------------------------
 
 
 def _fit_cli(path, tmp_path):

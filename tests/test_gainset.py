@@ -147,7 +147,7 @@ def test_armed_policy(gs):
     assert validate(copy.deepcopy(gs), VehicleRules(armed=False)).id == gs["id"]
 
 
-# -- issue 11: the vehicle judges a set on its own model, u_max within its physical limit, sane text
+# -- the vehicle judges a set on its own model, u_max within its physical limit, sane text
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +157,7 @@ def own_model():
 
 
 def test_forged_model_is_refused_on_the_vehicles_own_model(gs, own_model):
-    """The attack of issue 11: Ad = 0.99 Ad, Bd = 0, K = -K_good passes on its own matrices."""
+    """The attack: Ad = 0.99 Ad, Bd = 0, K = -K_good passes on its own matrices."""
     g = copy.deepcopy(gs)
     g["Ad"] = (0.99 * np.array(g["Ad"])).tolist()
     g["Bd"] = np.zeros((9, 3)).tolist()

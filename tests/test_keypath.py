@@ -1,5 +1,5 @@
 """Key paths into a preset (core/keypath.py): one owner for ``control.Q[0]``-style keys, used by
-the CLI's --set, the page's fields and auto-tune (issue 13 item 2)."""
+the CLI's --set, the page's fields and auto-tune."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """`eagle-tuner lab init` and the lab it writes, through the real router (`eagle-tuner router --config`).
 
-Issue 11 item 11, the way it was found: with a vehicle's login one could declare
+The hole, the way it was found: with a vehicle's login one could declare
 ``eagle/ghost-9/alive``, publish another vehicle's telemetry and declare a ``gains`` queryable that
 captured pushes. Here an impostor holds vehicle v1's real login and tries each; group g2's tuner
 tries to push to g1's vehicle.
@@ -183,7 +183,7 @@ def test_init_refuses_to_overwrite(tmp_path):
 
 
 def test_fifty_wrong_passwords_are_refused_and_the_router_still_serves(lab):
-    """Issue 11 item 12, bounded: 50 guesses in a row at a group's login (loopback). None gets in;
+    """Guessing a login, bounded: 50 guesses in a row at a group's login (loopback). None gets in;
     the router neither falls over nor locks the real login out (benchmarks/bench_login.py measures
     the rate; docs/lab/README.md gives what it means for a 128-bit generated password)."""
     refused = 0

@@ -1,4 +1,4 @@
-"""The audit log (issue 11 item 13): every push, revert, arm, disarm is recorded with time, login,
+"""The audit log: every push, revert, arm, disarm is recorded with time, login,
 source, vehicle, GainSet id and result, on the tuner side and on the vehicle side (link/audit.py).
 Real files, real Zenoh sessions, the real CLI."""
 

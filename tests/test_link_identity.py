@@ -1,4 +1,4 @@
-"""Spoofed telemetry (issue 11 item 8), the way it was found: a second, real Zenoh session publishes on
+"""Spoofed telemetry, the way it was found: a second, real Zenoh session publishes on
 ``eagle/sim-1/telemetry`` at 472 Hz with status ARMED. The tuner must not believe it and must count
 it (link/identity.py, link/stream.py).
 

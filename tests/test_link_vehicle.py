@@ -465,7 +465,7 @@ def test_decimated_telemetry_keeps_seq_contiguous():
         VehicleNode(FixedAirframe(), gainset(), name="veh-e", decimation=0)
 
 
-# -- issue 11: a vehicle that cannot be talked into flipping ---------------------------------------
+# -- a vehicle that cannot be talked into flipping ---------------------------------------
 
 
 def _cmd(raw, node, cmd, **fields):

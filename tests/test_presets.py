@@ -134,7 +134,7 @@ def test_presets_ship_inside_a_non_editable_wheel(tmp_path):
     assert 0 < float(res.stdout) < 1
 
 
-# -- issue 11 item 10: a preset file is untrusted input -------------------------------------------
+# -- a preset file is untrusted input -------------------------------------------
 
 SECRET = "hunter2-do-not-print"
 

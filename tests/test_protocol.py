@@ -1,4 +1,4 @@
-"""protocol/: one encoder and one set of decoding rules for eagle.telemetry/1 (issue 13 item 3)."""
+"""protocol/: one encoder and one set of decoding rules for eagle.telemetry/1."""
 
 import dataclasses
 import json

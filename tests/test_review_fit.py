@@ -1,5 +1,5 @@
 """Fit on real, decimated flights (review.fitting, fit.decimated) and intervals honest about model
-mismatch (issue 12 item 6: a wrong Kv in the preset gave a zero-width interval)."""
+mismatch (a wrong Kv in the preset gave a zero-width interval)."""
 
 from __future__ import annotations
 

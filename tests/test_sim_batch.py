@@ -148,7 +148,7 @@ def test_attitudes_are_nan_after_a_divergence(eagle):
 
 
 def test_latin_sampling_puts_one_draw_in_each_stratum():
-    # One sampler for batches and auto-tune (issue 13, item 3): method="latin" stratifies each key.
+    # One sampler for batches and auto-tune: method="latin" stratifies each key.
     base = presets.load("eagle-2018").params
     ps = sample_params(base, {"motor.tau": (0.03, 0.04)}, 11, seed=5, method="latin")
     assert ps[0] is base

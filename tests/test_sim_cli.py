@@ -85,7 +85,7 @@ def test_real_process_bad_argument():
 
 
 def test_noise_does_not_make_settling_meaningless(capsys):
-    """Issue 12 item 3: noise on (the default) reported settling 4.38 s; the response settles at ~0.74 s."""
+    """Noise on (the default) reported settling 4.38 s; the response settles at ~0.74 s."""
     assert main(["simulate", "--step", "roll:10@0.5"]) == 0
     out = capsys.readouterr().out
     roll = next(line for line in out.splitlines() if line.startswith("roll")).split()

@@ -1,4 +1,4 @@
-"""sim.judge, sim.metrics' saturation profile and the named scenarios (issue 12 items 3, 4, 5)."""
+"""sim.judge, sim.metrics' saturation profile and the named scenarios."""
 
 import dataclasses
 
@@ -29,7 +29,7 @@ def _with_q(p, q_roll, q_pitch):
 
 @pytest.mark.parametrize("name", ["eagle-2018", "first-flight", "aggressive"])
 def test_shipped_presets_fly_their_own_preview_without_a_warning(name):
-    """Item 4: the saturation warning fired on every shipped preset; their limited stretches are
+    """The saturation warning fired on every shipped preset; their limited stretches are
     a few samples at the step while the error shrinks (brief saturation, tracking kept)."""
     d = presets.load(name).design()
     p = NonlinearPreview(sim, band_sets=0)(d)
@@ -41,7 +41,7 @@ def test_shipped_presets_fly_their_own_preview_without_a_warning(name):
 
 
 def test_q_roll_1e6_is_not_fine(eagle):
-    """Item 5: Q roll = 1e6 (pitch linked, as on the page) swings the preview; the verdict says when."""
+    """Q roll = 1e6 (pitch linked, as on the page) swings the preview; the verdict says when."""
     d = _with_q(eagle, 1e6, 1e6)
     out = sim.tune_step().run(d.params, d)
     assert out.result.verdict == "stable"  # the simulator's own stop never triggers ...
@@ -96,7 +96,7 @@ def test_saturation_profile_tells_brief_saturation_from_tracking_lost():
 
 
 def test_noisy_runs_take_their_metrics_on_the_noise_free_twin(eagle):
-    """Item 3: with noise on, settling was the last jitter out of a 0.2 deg band (4.38 s)."""
+    """With noise on, settling was the last jitter out of a 0.2 deg band (4.38 s)."""
     d = eagle.design()
     sc = sim.Scenario.step("roll", 10.0, at=0.5)
     quiet = sim.simulate(d.params, d, sc, sim.SimOptions(noise=False))

@@ -3,7 +3,7 @@
 `BackgroundJob` runs one job at a time on a daemon thread. `run_in_worker` runs a function in a
 separate, limited process: what a file from the browser makes us do (an uploaded MCAP's
 decompression and fit) must not take the memory, the GIL or the cores the other tabs' answers
-need (issue 11 item 7: a 33 KB upload that inflates to 1 GiB added 1 GB to the app and other tabs'
+need (a 33 KB upload that inflates to 1 GiB added 1 GB to the app and other tabs'
 round trips rose from 13 ms to 90-350 ms). The worker is a fresh interpreter (spawn), at the lowest priority,
 with an address-space and a CPU-time limit, killed at a wall-clock limit; at most `MAX_WORKERS`
 run at once in the app, so uploads from many tabs queue nowhere: the next is refused at once.

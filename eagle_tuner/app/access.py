@@ -1,6 +1,6 @@
 """Who may drive the page: the websocket's Origin check and, beyond loopback, a per-launch login token.
 
-The attack this answers (issue 11 item 4): any web page the user visits can open a websocket to
+The attack this answers: any web page the user visits can open a websocket to
 ``ws://127.0.0.1:8080`` and press Arm, because a browser lets a page on one origin connect a
 websocket to any other; only the server can refuse, by the ``Origin`` header the browser sets and a
 page cannot forge. The rules, decided here as pure functions of the request (app/_viser_private.py

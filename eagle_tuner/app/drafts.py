@@ -1,4 +1,4 @@
-"""A tab's unsaved tuning, kept across a reload of the page and a restart of the app (issue 12 item 13).
+"""A tab's unsaved tuning, kept across a reload of the page and a restart of the app.
 
 Each browser tab has a draft id that survives a reload (web_assets/identity.js keeps it in the
 tab's sessionStorage and sends it once per page load, with the author and lab group the browser

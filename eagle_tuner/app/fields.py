@@ -1,7 +1,8 @@
 """The tunable fields of a session: key, label with unit, group and how the UI edits them.
 
-Keys use the `--set` syntax of cli/_common.py (``motor.tau``, ``control.Q[0]``) so a value read
-off the page can be typed on the command line unchanged. This module knows nothing about viser.
+Keys are core/keypath.py's key paths (``motor.tau``, ``control.Q[0]``), the syntax the CLI's
+``--set`` takes too, so a value read off the page can be typed on the command line unchanged. This
+module knows nothing about viser.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ telemetry feed per vehicle (history ring + MCAP recorders), pumped by one thread
 Zenoh's callback threads only post: liveliness and gains/active changes are forwarded to the tabs
 (whose handlers only set GUI values), and telemetry goes through the link's bounded ring
 (`TelemetryStream`), drained here every `PUMP_S` into a shared history that tabs copy from.
-Text from the network reaches the tabs only through app/text.py's `clean` (issue 11 item 6): the
+Text from the network reaches the tabs only through app/text.py's `clean` (one bad string must not
+disconnect every tab): the
 tabs see the client through `PageClient`, which cleans every answer, exception and callback,
 and vehicle names that are not clean text are not listed (they could not be shown or addressed).
 Where the link goes (scouting off, 127.0.0.1 only: link/config.py): the embedded vehicle listens on
@@ -192,7 +193,7 @@ class LinkHub:
             client = TunerClient(
                 base.with_(connect=tuple(connect)), audit=AuditLog(default_path("app")), source="app"
             )
-        # the page's push history: client.audit.recent(...)
+        # the audit log keeps what this app sent; the page's push history is self.history
         self.client = PageClient(client)
 
         self.history = PushHistory()  #: which set was active on each vehicle when, pushed by whom

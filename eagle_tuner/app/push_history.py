@@ -1,6 +1,6 @@
 """Which GainSet was active on each vehicle, when, and who put it there: the page's push history.
 
-Built from what this app knows (issue 12 item 17): pushes made through it (`expect` before a push,
+Built from what this app knows: pushes made through it (`expect` before a push,
 with the tab that made it) and every active set the vehicles announce (`observe`, from
 `gains/active` and from queries). A set the app did not push is attributed to "elsewhere" (the
 CLI or another tuner); the set a vehicle already ran when first seen says so. Entries are in the

@@ -40,7 +40,7 @@ _TABLE = (
     '<table style="border-collapse: collapse; font-size: 0.6em; font-variant-numeric: tabular-nums; '
     'white-space: nowrap">'
 )
-# Narrow cells: ten columns of K and L' fit the docked panel without scrolling (issue 12 item 14).
+# Narrow cells: ten columns of K and L' fit the docked panel without scrolling.
 _CELL = 'style="border: 1px solid #dee2e6; padding: 1px 2px; text-align: right"'
 
 

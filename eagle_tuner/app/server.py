@@ -2,7 +2,7 @@
 
 ``start_app(preset, options=...)`` returns an `AppHandle` at once with the page already served;
 the simulator's JIT and the Zenoh link come up in a background thread while each tab shows a
-"warming up" notice (issue 5: the page within 3 s of the command, heavy work after).
+"warming up" notice: the page is up within seconds of the command, the heavy work comes after.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 A vehicle (or anyone who can publish on the link) chooses the strings the page shows: vehicle
 names, GainSet ``author``/``preset``/``id``, reject codes and reasons, telemetry ``vehicle`` and
-``gains_id``, info fields. Issue 11 item 6: a lone surrogate (``"\\ud800"``, valid JSON) in one of
+``gains_id``, info fields. A lone surrogate (``"\\ud800"``, valid JSON) in one of
 them made viser's msgpack encoder raise and every tab was disconnected. `clean` makes any such
 value safe before it reaches a GUI call:
 

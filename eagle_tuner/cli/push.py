@@ -76,7 +76,7 @@ def _gainset(args) -> dict:
         return gs
     if args.preset is None:
         # Never a silent default: pushing eagle-2018 because a flag was forgotten would replace a
-        # vehicle's gains with a design nobody chose (issue 12 item 11).
+        # vehicle's gains with a design nobody chose.
         raise ArgumentError(
             "eagle-tuner push: error: --preset/--gains: neither given; expected --preset NAME "
             "(a preset, optionally with --set) or --gains FILE (a GainSet JSON)"

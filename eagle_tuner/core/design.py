@@ -437,7 +437,7 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
         with np.errstate(over="ignore", invalid="ignore"):  # extreme weights: an error below, no warning
             P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
     except (RuntimeError, np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
-        # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf (issue 11)
+        # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf; a refusal, not a crash
         raise DesignError(
             "control.Q",
             Q.tolist(),

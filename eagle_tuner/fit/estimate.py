@@ -510,7 +510,7 @@ def honest_intervals(
     names: tuple[str, ...] = ("Gamma_n", "Gamma_u", "d"),
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Widen the jackknife intervals (lo, hi (3 axes, P)) of `coef` where the residuals show model
-    mismatch, and say why (issue 12 item 6). res (K, 3): window residuals of the fitted model on every
+    mismatch, and say why (a wrong Kv in the preset gave a zero-width interval otherwise). res (K, 3): window residuals of the fitted model on every
     window; train/test (K,) masks. Per axis:
 
     - held-out residual RMS over fitted > HELDOUT_RATIO: the half-width is multiplied by the ratio;

@@ -1,8 +1,10 @@
 """The tuner-vehicle protocol's message types (docs/protocol.md), in one zenoh-free module.
 
-Layer: above core, below sim's users and the link (core < protocol < sim < link, fit, autotune,
-review < app < cli); imports neither viser nor zenoh (tests/test_architecture.py), so the fit and
-the flight review read recordings with the same rules the link's both ends use on the wire.
+Layer: above core (of which it uses only the error base, core.errors), beside sim and firmware
+(neither imports the other), below the link, the fit and the review (core < protocol, sim, firmware
+< link, fit, autotune, review < app < cli); imports neither viser nor zenoh
+(tests/test_architecture.py), so the fit and the flight review read recordings with the same rules
+the link's both ends use on the wire.
 
 - `messages`: `Telemetry`, `VehicleInfo`, `Ack`, `Reject`, `Command`, their builders and parsers,
   `MessageError`, `Keys`; ``eagle.telemetry/1``'s one encoder (`telemetry_message`) and decoders

@@ -1,8 +1,9 @@
 """Key expressions and the JSON messages of docs/protocol.md, other than the GainSet itself.
 
-The one owner of the protocol's message types (issue 13 item 3): the link's both ends, the recorder,
-the fit and the flight review all encode and decode ``eagle.telemetry/1`` here, so this module
-imports neither zenoh nor viser (tests/test_architecture.py) and nothing of the package above core.
+The one owner of the protocol's message types: the link's both ends, the recorder, the fit and the
+flight review all encode and decode ``eagle.telemetry/1`` here (one encoder and one set of rules, so
+what one side writes the others read alike), so this module imports neither zenoh nor viser
+(tests/test_architecture.py) and of the package only core.errors (the error base).
 The GainSet's schema, id and every validation rule live in `eagle_tuner.core.gainset`; this module
 only wraps its verdicts into ``eagle.ack/1`` / ``eagle.reject/1`` replies. Everything here is pure:
 builders return JSON-ready dicts or bytes, parsers take bytes and return frozen dataclasses or raise

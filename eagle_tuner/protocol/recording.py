@@ -3,8 +3,8 @@
 The link's recorder and ``eagle-tuner import`` write one channel per vehicle on the protocol's key
 (`Keys.telemetry`, ``<prefix>/<vehicle>/telemetry``), message encoding ``json``, one
 ``eagle.telemetry/1`` object per message; an import adds `Keys.eagle_log`. `read_telemetry` gives
-one vehicle's samples by one set of rules (issue 13 item 3: fit/data.py and review/flight.py had
-two, with different orders and quaternion checks):
+one vehicle's samples by one set of rules (so the fit and the review, which read the same
+recordings, cannot disagree on their order or on which quaternions count):
 
 - each message is decoded by the protocol's own rules (`telemetry_fields`, as `parse_telemetry`
   applies them on the wire); a bad one is a `RecordingError` naming ``<topic>[<i>].<field>``, with

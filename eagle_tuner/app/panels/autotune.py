@@ -4,7 +4,7 @@
     ...  panel.close()           # when the tab closes
 
 It tunes the tab's current preset (`ctx.preset()`); Apply puts the weights on top of the loaded
-preset (`ctx.apply_preset`: Compare and Reset still refer to the file, issue 12 item 7); Save as
+preset (`ctx.apply_preset`: Compare and Reset still refer to the file, so the user can see and undo it); Save as
 writes into the shared preset store (`ctx.store`). Self-contained: the search (eagle_tuner.autotune.autotune) runs on one daemon thread per panel; its
 progress callback (about 10 per second) moves the progress bar and, at most every 0.3 s, re-simulates
 the best-so-far gains' roll and yaw steps for the preview plot. Stop sets the search's stop flag; the

@@ -1,4 +1,4 @@
-"""A reference step on a vehicle, measured, beside what the model predicts (issue 12 item 16).
+"""A reference step on a vehicle, measured, beside what the model predicts.
 
 The Vehicle tab's "Step on the vehicle" sends the selected vehicle a reference step: the axis's
 Z-Y-X Euler angle of the vehicle's current reference plus `size_deg` degrees for `duration_s`

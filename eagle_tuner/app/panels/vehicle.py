@@ -147,7 +147,7 @@ class VehiclePanel:
 
     def gainset(self) -> dict:
         """The GainSet of this tab's current design, as Push would send it (so ids compare)."""
-        preset, author = self.ctx.provenance()  # a modified design is the user's (issue 12 item 12)
+        preset, author = self.ctx.provenance()  # a modified design is the user's, not the preset author's
         return gs_mod.build(
             self.ctx.design(),
             preset=preset,
@@ -455,7 +455,7 @@ class VehiclePanel:
         if previous and previous != rec.path and os.path.exists(previous):
             os.unlink(previous)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(rec.started))
-        # save_immediately: a real download, and its toast closes itself (issue 12 item 14)
+        # save_immediately: a real download, and its toast closes itself
         self.ctx.download(f"eagle-{rec.vehicle}-{stamp}.mcap", data, save_immediately=True)
         self.record_state.content = f"recorded {rec.recorder.messages} messages ({len(data)} bytes)"
 
