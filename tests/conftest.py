@@ -6,6 +6,10 @@ test asks for what it needs by name instead of importing a helper module by its 
   closed when the test ends.
 - `chromium`: a fresh headless Chromium context (skipped when /usr/bin/chromium is missing).
 - `handle_id(handle)`: the id viser gives a GUI control on the page (for the websocket and DOM).
+- `running_app`: the app started on the eagle-2018 preset on a free loopback port, without a link to
+  other vehicles (`connect=()`), saving presets to a temporary folder, warm (the simulator loaded,
+  no warm-up error), shared by the tests of one module and stopped after them. A module changes
+  the options by a module-level ``APP_OPTIONS = {"scene_fps": 5.0}`` (fields of `AppOptions`).
 - `panel_context(client, session, **fields)`: a PanelContext (app/panels/context.py) on a viser
   client (or a ViserServer, whose shared gui needs no connected page) without a Tab, for building
   one panel alone, the way the tab builds it; notifications are kept in `.notes`.
@@ -61,6 +65,30 @@ class _Notes(list):
 
     def __call__(self, title, body, **_kw) -> None:
         self.append((title, body))
+
+
+#: The `running_app` options a module does not set: a free port, no link to other vehicles.
+RUNNING_APP_DEFAULTS = {"port": 0, "connect": (), "scene_fps": 10.0}
+
+
+@pytest.fixture(scope="module")
+def running_app(request, tmp_path_factory):
+    # Set up, yield, restore (python-control's `editsdefaults` is the model): the app the module's
+    # tests share, stopped (its server, link and threads) however the module ends.
+    from eagle_tuner.app.server import AppOptions, start_app
+    from eagle_tuner.core import presets
+
+    options = {
+        **RUNNING_APP_DEFAULTS,
+        "presets_root": str(tmp_path_factory.mktemp("presets")),
+        **getattr(request.module, "APP_OPTIONS", {}),
+    }
+    handle = start_app(presets.load("eagle-2018"), options=AppOptions(**options))
+    try:
+        assert handle.wait_ready(90.0) and handle.shared.warm_error is None, handle.shared.warm_error
+        yield handle
+    finally:
+        handle.stop()
 
 
 @pytest.fixture()

@@ -16,7 +16,6 @@ from browser_helpers import (
     wait_for,
 )
 
-from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
 pytestmark = [
@@ -37,18 +36,9 @@ def shots(tmp_path_factory) -> str:
 
 
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0) and handle.shared.warm_error is None, handle.shared.warm_error
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")

@@ -32,18 +32,9 @@ def free_tcp_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0)
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")

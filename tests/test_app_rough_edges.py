@@ -9,7 +9,6 @@ import pytest
 from browser_helpers import chromium_context, field_input, have_chromium, open_app, wait_for
 
 from eagle_tuner.app._viser_private import element_id
-from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
 pytestmark = [
@@ -20,21 +19,11 @@ pytestmark = [
 
 
 @pytest.fixture(scope="module")
-def page_and_tab(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0)
-        with chromium_context() as ctx:
-            page = open_app(ctx, handle.url)
-            tab = wait_for(lambda: next(iter(handle.shared.each_tab()), None), 15.0)
-            yield page, tab
-    finally:
-        handle.stop()
+def page_and_tab(running_app):
+    with chromium_context() as ctx:
+        page = open_app(ctx, running_app.url)
+        tab = wait_for(lambda: next(iter(running_app.shared.each_tab()), None), 15.0)
+        yield page, tab
 
 
 _CHART_BOX = """(prefix) => { const t = Array.from(document.querySelectorAll('.u-title'))

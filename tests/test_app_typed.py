@@ -14,7 +14,6 @@ from browser_helpers import CallbackWatch, chromium_context, have_chromium, open
 
 from eagle_tuner.app._viser_private import element_id
 from eagle_tuner.app.fields import format_value
-from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
 pytestmark = [
@@ -27,26 +26,16 @@ ROLL, PITCH = "control.Q[0]", "control.Q[1]"
 
 
 @pytest.fixture(scope="module")
-def page_and_tab(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0)
-        with chromium_context() as ctx:
-            page = open_app(ctx, handle.url)
-            tab = wait_for(lambda: next(iter(handle.shared.each_tab()), None), 15.0)
-            wait_for(lambda: page.evaluate("() => !!window.__eagleTyped"), 10.0)
-            watch = CallbackWatch(handle.server)
-            try:
-                yield page, tab, watch
-            finally:
-                watch.close()
-    finally:
-        handle.stop()
+def page_and_tab(running_app):
+    with chromium_context() as ctx:
+        page = open_app(ctx, running_app.url)
+        tab = wait_for(lambda: next(iter(running_app.shared.each_tab()), None), 15.0)
+        wait_for(lambda: page.evaluate("() => !!window.__eagleTyped"), 10.0)
+        watch = CallbackWatch(running_app.server)
+        try:
+            yield page, tab, watch
+        finally:
+            watch.close()
 
 
 def _settled(page, tab, watch) -> None:

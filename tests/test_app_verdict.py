@@ -11,9 +11,6 @@ from __future__ import annotations
 import pytest
 from browser_helpers import chromium_context, handle_id, have_chromium, open_app, type_value, wait_for
 
-from eagle_tuner.app.server import AppOptions, start_app
-from eagle_tuner.core import presets
-
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.timeout(240),
@@ -21,19 +18,13 @@ pytestmark = [
 ]
 
 
+APP_OPTIONS = {"scene_fps": 5.0}  #: tests/conftest.py `running_app`
+
+
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=5.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(90.0) and handle.shared.warm_error is None, handle.shared.warm_error
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")
