@@ -1,7 +1,7 @@
 """The Review tab's what-if: this tab's design flown by the simulator on a recording's references,
 as the panel shows it (overlay columns on the recording's samples, a metrics table with units).
 
-`run(track, flight, preset) -> WhatIf` calls eagle_tuner.review's what-if on the flight (or the
+`run(track, flight, preset) -> PageWhatIf` calls eagle_tuner.review's what-if on the flight (or the
 whole recording) and keeps what the page needs; the simulation itself is eagle_tuner.review's. On
 a flight the metrics are over its airborne part and the log's frame changes are undone first
 (review.report.flight_what_if, as `eagle-tuner review` does). `trim_markdown(log, params)` is the
@@ -18,12 +18,14 @@ import numpy as np
 from ..core import quaternion as quat
 from .review_data import Track
 
-__all__ = ["WhatIf", "run", "metrics_table", "trim_markdown"]
+__all__ = ["PageWhatIf", "run", "metrics_table", "trim_markdown"]
 
 
 @dataclass(frozen=True, eq=False)
-class WhatIf:
-    """t (M,) s on the recording's clock; rpy_deg, w (rad/s), u (-) (M, 3) of the simulated response;
+class PageWhatIf:
+    """The what-if as the page shows it (review.whatif.WhatIf is the simulated flight it comes from).
+
+    t (M,) s on the recording's clock; rpy_deg, w (rad/s), u (-) (M, 3) of the simulated response;
     recorded and simulated: eagle_tuner.review Tracking (per-axis metrics); summary and table: markdown."""
 
     t: np.ndarray
@@ -70,7 +72,7 @@ def metrics_table(recorded, simulated) -> str:
     return "\n".join(lines)
 
 
-def run(track: Track, flight: int | None, preset, design) -> WhatIf:
+def run(track: Track, flight: int | None, preset, design) -> PageWhatIf:
     """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
     of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
     # lazy: review.whatif costs ~0.6 s after the app's first tab (-X importtime, 2026-12-15), paid
@@ -107,7 +109,7 @@ def run(track: Track, flight: int | None, preset, design) -> WhatIf:
         f"this tab's design ({preset.meta.name or 'unsaved'}), same start attitude and reference "
         f"sequence; {verdict}. Dotted in the charts."
     )
-    return WhatIf(
+    return PageWhatIf(
         t=np.asarray(r.t, dtype=float),
         rpy_deg=np.degrees(quat.to_rpy(np.asarray(r.q))),
         w=np.asarray(r.omega, dtype=float),

@@ -41,7 +41,7 @@ from .._job import BackgroundJob
 from .._viser_private import element_id
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
-from ..review_whatif import WhatIf
+from ..review_whatif import PageWhatIf
 from .context import PanelContext, Replay
 
 if TYPE_CHECKING:
@@ -83,7 +83,7 @@ class ReviewPanel:
         self.live: LiveBuffer | None = None
         self._live_feed: Feed | None = None
         self.following = False  # live: the cursor stays on the newest sample
-        self.whatif: WhatIf | None = None  # the last what-if result for this track and flight
+        self.whatif: PageWhatIf | None = None  # the last what-if result for this track and flight
         self.error: str | None = None
         self.answers = 0  # scrubs answered (tests, benchmark)
         self._charts_at = 0.0  # perf_counter time of the last scrub's chart update
