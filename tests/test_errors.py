@@ -63,6 +63,7 @@ ERRORS = [
     ("eagle_tuner.autotune.spec", "AutotuneError"),
     ("eagle_tuner.link.config", "LinkConfigError"),
     ("eagle_tuner.link.recorder", "RecordError"),
+    ("eagle_tuner.link.foxglove_live", "FoxgloveError"),
     ("eagle_tuner.firmware.config", "FirmwareError"),
     ("eagle_tuner.firmware.wire", "WireError"),
     ("eagle_tuner.app.panels.kick", "KickError"),
