@@ -16,7 +16,6 @@ from browser_helpers import (
     wait_for,
 )
 
-from eagle_tuner.app.server import AppOptions, start_app
 from eagle_tuner.core import presets
 
 pytestmark = [
@@ -37,18 +36,9 @@ def shots(tmp_path_factory) -> str:
 
 
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0) and handle.shared.warm_error is None, handle.shared.warm_error
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +180,7 @@ def test_two_tabs_tune_independently_and_hear_of_pushes(app, browser, first):
     # A push from tab 1 is announced in tab 2.
     v1 = t1.panels["Vehicle"]
     wait_for(lambda: v1.vehicle() == "sim-1", 20.0)
-    # A design on other parameters (tau = 0.06 s) is not the vehicle's own model: refused (issue 11).
+    # A design on other parameters (tau = 0.06 s) is not the vehicle's own model: refused.
     assert t1.session.set("motor.tau", 0.06).ok  # the session directly: the field may be folded away
     r = app.shared.link.client.push("sim-1", v1.gainset(), timeout=3.0)
     assert r.status == "rejected" and r.code == "model", r

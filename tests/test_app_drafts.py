@@ -1,4 +1,4 @@
-"""Real headless Chromium, as a student uses the page (issue 12 items 7, 12, 13): a reload keeps the
+"""Real headless Chromium, as a student uses the page: a reload keeps the
 tab's unsaved tuning and says so; Compare and Reset refer to the loaded file after auto-tune's
 "Apply best weights"; a modified design is the user's, Save as is not prefilled with the shipped
 preset's author and asks before overwriting; the browser remembers its author; a tab left open while
@@ -32,18 +32,9 @@ def free_tcp_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=10.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(60.0)
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")

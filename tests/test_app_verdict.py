@@ -1,4 +1,4 @@
-"""One verdict per design, the same everywhere (issue 12 items 3 and 5), in real headless Chromium.
+"""One verdict per design, the same everywhere, in real headless Chromium.
 
 The way the issue found it: auto-tune said "spec met", "Apply best weights" and the Tune table then
 showed a roll rise above the limit (auto-tune stepped one axis at a time, the page all three at
@@ -11,9 +11,6 @@ from __future__ import annotations
 import pytest
 from browser_helpers import chromium_context, handle_id, have_chromium, open_app, type_value, wait_for
 
-from eagle_tuner.app.server import AppOptions, start_app
-from eagle_tuner.core import presets
-
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.timeout(240),
@@ -21,19 +18,13 @@ pytestmark = [
 ]
 
 
+APP_OPTIONS = {"scene_fps": 5.0}  #: tests/conftest.py `running_app`
+
+
 @pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    handle = start_app(
-        presets.load("eagle-2018"),
-        options=AppOptions(
-            port=0, connect=(), scene_fps=5.0, presets_root=str(tmp_path_factory.mktemp("presets"))
-        ),
-    )
-    try:
-        assert handle.wait_ready(90.0) and handle.shared.warm_error is None, handle.shared.warm_error
-        yield handle
-    finally:
-        handle.stop()
+def app(running_app):
+    """The module's app (tests/conftest.py `running_app`)."""
+    return running_app
 
 
 @pytest.fixture(scope="module")

@@ -30,9 +30,11 @@ from typing import Literal
 
 import numpy as np
 
+from .errors import FieldError
 from .gainset import Controller
-from .model import C_D, linearise
+from .model import C_D, discretise, linearise
 from .params import Derived, Parameters
+from .vehicle_loop import LOOP_HZ
 
 __all__ = [
     "DesignError",
@@ -41,7 +43,6 @@ __all__ = [
     "ControlSpec",
     "Design",
     "design",
-    "discretise",
     "solve_dare_stack",
     "is_controllable",
     "is_observable",
@@ -52,14 +53,8 @@ ObserverForm = Literal["predictor", "current"]
 OBSERVER_FORMS: tuple[str, ...] = ("predictor", "current")
 
 
-class DesignError(ValueError):
+class DesignError(FieldError, ValueError):
     """The design cannot be made: carries the field, the value and what was expected."""
-
-    def __init__(self, field: str, value, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {value!r}: expected {expected}")
 
 
 def _vector(name: str, value, n: int, *, positive: bool, allow_zero: bool = False) -> np.ndarray:
@@ -97,7 +92,7 @@ class Weights:
 class ControlSpec:
     """Sampling rate fs (Hz), LQR weights and the symmetric input limits u_max (3,) the vehicle saturates to."""
 
-    fs: float = 238.0
+    fs: float = LOOP_HZ
     weights: Weights = field(default_factory=lambda: Weights(np.ones(9), np.ones(3)))
     u_max: np.ndarray = field(default_factory=lambda: np.array([0.2, 0.2, 0.1]))
 
@@ -140,39 +135,6 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
-
-
-def discretise(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation by the matrix exponential of the augmented system.
-
-    Parameters
-    ----------
-    A : ndarray (n, n)
-        Continuous-time state matrix (1/s), e.g. the A of (2.15).
-    B : ndarray (n, m)
-        Continuous-time input matrix (state units per second per input unit), e.g. the B of (2.15).
-    Ts : float
-        Sample period (s).
-
-    Returns
-    -------
-    Ad : ndarray (n, n)
-        expm(A Ts): the state transition over one sample (dimensionless per sample).
-    Bd : ndarray (n, m)
-        The integral of expm(A s) B over one sample, the input held constant (ZOH).
-    """
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    # lazy: scipy.linalg costs ~0.35 s CPU (2026-12-21); a fit or a review of a log loads the presets
-    # (and this module) for their parameters, and only a design needs the exponential. A numpy Pade
-    # expm agreed to 1e-15 but moved the integrators' eigenvalue 1 of Ad below 1, which the
-    # vehicle's "observer spectral radius < 1" rule then let pass for L = 0 (tests/test_link_cli.py)
-    import scipy.linalg
-
-    E = scipy.linalg.expm(M * Ts)
-    return E[:n, :n], E[:n, n:]
 
 
 def _rank(M: np.ndarray) -> int:
@@ -475,7 +437,7 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
         with np.errstate(over="ignore", invalid="ignore"):  # extreme weights: an error below, no warning
             P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
     except (RuntimeError, np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
-        # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf (issue 11)
+        # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf; a refusal, not a crash
         raise DesignError(
             "control.Q",
             Q.tolist(),

@@ -24,7 +24,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .model import C_D, STATE_NAMES, linearise
+from .model import C_D, STATE_NAMES, discretise, linearise
+from .vehicle_loop import LOOP_HZ
 
 __all__ = [
     "SCHEMA",
@@ -148,9 +149,6 @@ class VehicleModel:
         VehicleModel
             Ad (9, 9), Bd (9, 3), Cd (6, 9) at Ts = 1/fs.
         """
-        # lazy: an import cycle: design imports gainset (Design.controller returns a Controller)
-        from .design import discretise
-
         A, B = linearise(params.derived)
         Ad, Bd = discretise(A, B, 1.0 / float(fs))
         return cls(Ad=Ad, Bd=Bd, Cd=np.array(C_D), fs=float(fs), source=source)
@@ -209,7 +207,7 @@ class VehicleRules:
     matrices are then used. A vehicle always passes its model.
     """
 
-    fs: float = 238.0
+    fs: float = LOOP_HZ
     k_limit: float = 1000.0
     policy: Literal["disarmed_only", "in_flight"] = "disarmed_only"
     armed: bool = False
@@ -387,7 +385,7 @@ def _short(v: Any) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
-def _shown(value: str) -> str:
+def _quoted(value: str) -> str:
     """A short, safe rendering of a bad string for a reason sentence."""
     r = value[:40].encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
     return repr(r) + ("..." if len(value) > 40 else "")
@@ -405,7 +403,7 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
                 raise Rejected("schema", f"{key} must be a string", gid)
             why = _bad_text(v, TEXT_MAX, multiline=False)
             if why:
-                raise Rejected("schema", f"{key} = {_shown(v)}: {why}", gid)
+                raise Rejected("schema", f"{key} = {_quoted(v)}: {why}", gid)
     # Everything else, iteratively (no recursion on untrusted depth).
     stack: list[tuple[str, Any, int]] = [("", gs, 0)]
     while stack:
@@ -419,13 +417,13 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
         if isinstance(node, str):
             why = _bad_text(node, TEXT_LONG, multiline=True)
             if why:
-                raise Rejected("schema", f"{where} = {_shown(node)}: {why}", gid)
+                raise Rejected("schema", f"{where} = {_quoted(node)}: {why}", gid)
         elif isinstance(node, Mapping):
             for k, v in node.items():
                 if isinstance(k, str):
                     why = _bad_text(k, TEXT_MAX, multiline=False)
                     if why:
-                        raise Rejected("schema", f"a key {_shown(k)} in {where or 'the set'}: {why}", gid)
+                        raise Rejected("schema", f"a key {_quoted(k)} in {where or 'the set'}: {why}", gid)
                 if depth == 0 and k in _TEXT_FIELDS:
                     continue
                 name = f"{where}.{k}" if where else str(k)

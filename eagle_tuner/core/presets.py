@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 import json
 import os
 import re
@@ -36,6 +37,7 @@ import numpy as np
 from ..resources import presets_dir
 from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
+from .errors import FieldError, cut, shown
 from .params import Airframe, Motor, ParameterError, Parameters, Propeller
 
 __all__ = [
@@ -69,33 +71,23 @@ _CONTROL_KEYS = ("fs", "Q", "R", "u_max")
 _OBSERVER_KEYS = ("process", "sensor", "form")
 
 
-class PresetError(ValueError):
-    """A preset file or name is not acceptable: names the file, the field, the value and what was expected."""
+class PresetError(FieldError, ValueError):
+    """A preset file or name is not acceptable: names the file, the field, the value and what was expected.
+
+    The value came from a file (a 10 MB array, a 400-digit integer, a deep list): shown bounded,
+    and so is the expected text (it may quote the file)."""
+
+    _show = staticmethod(functools.partial(shown, most=9, noun=" entries", arrays=True))
 
     def __init__(self, path: str | os.PathLike | None, field: str, value: Any, expected: str):
         self.path = str(path) if path is not None else None
-        self.field = field
-        self.value = value
-        self.expected = expected
-        where = f"{self.path}: " if self.path else ""
-        super().__init__(f"{where}{field} = {_shown(value)}: expected {_cut(str(expected), 300)}")
+        super().__init__(field, value, expected)
 
+    def _where(self) -> str:
+        return f"{self.path}: " if self.path else ""
 
-def _cut(text: str, limit: int) -> str:
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _shown(value: Any, limit: int = 80) -> str:
-    """A short ASCII repr that cannot fail (a 10 MB array, a 400-digit integer, a deep list)."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > 9:
-        return f"<{type(value).__name__} of {len(value)} entries>"
-    if isinstance(value, np.ndarray) and value.size > 9:
-        return f"<array of shape {list(value.shape)}>"
-    try:
-        shown = ascii(value.tolist() if isinstance(value, np.ndarray) else value)
-    except (ValueError, RecursionError):  # int -> str beyond 4300 digits, nesting
-        shown = f"<{type(value).__name__}>"
-    return _cut(shown, limit)
+    def _expected_text(self) -> str:
+        return cut(str(self.expected), 300)
 
 
 def _check_values(data: dict, path) -> None:
@@ -236,16 +228,33 @@ class Preset:
         Returns
         -------
         float, int, str, numpy.ndarray or None
-            As `core.keypath.get_value`: a physical field in SI units (``"motor.tau"``: 0.035 s),
-            None for a modelled inertia, ``control.fs`` in Hz, one vector entry as a float, a
-            whole vector as a new float array, ``observer.form`` as a string.
+            A physical field as a float in its SI unit (``"motor.tau"``: 0.035 s,
+            ``"airframe.mass"`` in kg), or None for a modelled inertia (``"propeller.inertia"``,
+            ``"motor.rotor_inertia"`` left to the thin-rod / thin-ring model) and the int
+            ``airframe.motors``; ``control.fs`` in Hz; one vector entry as a float
+            (``"control.Q[0]"``); a whole vector as a new float array (``"control.Q"``: (9,),
+            ``"control.u_max"``: (3,) fractions of full throttle; ``"observer.sensor"``: (6,)
+            variances in rad^2 and (rad/s)^2); ``observer.form`` as ``"predictor"`` or
+            ``"current"``.
 
         Raises
         ------
         ParameterError
-            (field, value, expected) if `key` is not a key path of a preset.
+            (field, value, expected) if `key` is not a key path (`core.keypath.parse_key`) or
+            names no field of its physical section.
         """
-        return keypath.get_value(self, key)
+        section, name, i = keypath.parse_key(key)
+        if section in keypath.PHYSICAL_SECTIONS:
+            sub = getattr(self.params, section)
+            if name not in {f.name for f in dataclasses.fields(sub)}:
+                names = ", ".join(sorted(f.name for f in dataclasses.fields(sub)))
+                raise ParameterError(key, None, f"one of {section}.{{{names}}}")
+            v = getattr(sub, name)
+            return v if v is None or name == "motors" else float(v)  # None: a modelled inertia
+        v = _vectors(self, section)[name]
+        if i is not None:
+            return float(v[i])
+        return np.array(v, dtype=float) if isinstance(v, np.ndarray) else v
 
     def with_value(self, key: str, value: Any) -> Preset:
         """A copy with one key path changed, validated (ParameterError / DesignError; core/keypath.py).
@@ -268,11 +277,30 @@ class Preset:
         Raises
         ------
         ParameterError
-            (field, value, expected) if `key` is not a key path or a physical value is refused.
+            (field, value, expected) if `key` is not a key path, a physical field is unknown or
+            out of its range, or a vector value is not a number or has the wrong length.
         DesignError
-            (field, value, expected) if the control or observer section refuses the value.
+            (field, value, expected) if the control or observer section refuses the value (e.g.
+            ``control.fs`` outside [1, 10000] Hz, a negative weight, an unknown ``observer.form``).
         """
-        return keypath.with_value(self, key, value)
+        section, name, i = keypath.parse_key(key, value)
+        if section in keypath.PHYSICAL_SECTIONS:
+            return dataclasses.replace(self, params=self.params.replace(key, value))
+        cur = dict(_vectors(self, section))
+        if name in keypath.VECTORS[section]:
+            vec = np.array(cur[name], dtype=float)
+            if i is not None:
+                vec[i] = _number(key, value)
+            else:
+                vec = _whole(key, value, vec.size)
+            cur[name] = vec
+        else:
+            cur[name] = value
+        if section == "control":
+            spec = ControlSpec(fs=cur["fs"], weights=Weights(cur["Q"], cur["R"]), u_max=cur["u_max"])
+            return dataclasses.replace(self, control=spec)
+        ospec = ObserverSpec(process=cur["process"], sensor=cur["sensor"], form=cur["form"])
+        return dataclasses.replace(self, observer=ospec)
 
     def same_meaning(self, other: Preset) -> bool:
         """Equal parameters, weights and observer (numbers compared exactly) and metadata.
@@ -292,6 +320,33 @@ class Preset:
         return _as_data(self) == _as_data(other)
 
 
+def _vectors(preset: Preset, section: str) -> dict[str, Any]:
+    """The control or observer section's values by key-path name."""
+    if section == "control":
+        c = preset.control
+        return {"Q": c.weights.Q, "R": c.weights.R, "u_max": c.u_max, "fs": c.fs}
+    o = preset.observer
+    return {"process": o.process, "sensor": o.sensor, "form": o.form}
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(key, value, "a number")
+    return float(value)
+
+
+def _whole(key: str, value: Any, n: int) -> np.ndarray:
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return np.full(n, float(value))
+    try:
+        arr = np.array([_number(key, v) for v in value], dtype=float)
+    except TypeError:
+        raise ParameterError(key, value, f"a number or {n} numbers") from None
+    if arr.size != n:
+        raise ParameterError(key, value, f"1 or {n} numbers, got {arr.size}")
+    return arr
+
+
 # -- reading ----------------------------------------------------------------------------------
 
 
@@ -303,7 +358,7 @@ def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
         if key not in allowed:
             raise PresetError(  # the value is not echoed: it may come from a file that is not a preset
                 path,
-                f"{name}.{_cut(key, 40)}",
+                f"{name}.{cut(key, 40)}",
                 "...",
                 f"one of {name}.{{{', '.join(allowed)}}} (unknown key)",
             )
@@ -314,7 +369,7 @@ def _from_data(data: dict, path=None) -> Preset:
     for key in data:
         if key not in _SECTIONS:
             raise PresetError(  # never echo the value: a symlinked secret would be printed
-                path, _cut(key, 40), "...", f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
+                path, cut(key, 40), "...", f"one of the sections {', '.join(_SECTIONS)} (unknown section)"
             )
     _check_values(data, path)
     meta = _section(data, "meta", _META_KEYS, path)
@@ -356,7 +411,7 @@ def _from_data(data: dict, path=None) -> Preset:
     except (TypeError, ValueError, OverflowError, RecursionError) as e:
         # a wrong type that the dataclasses did not catch by name
         raise PresetError(
-            path, "preset", "...", f"well-typed values ({type(e).__name__}: {_cut(str(e), 120)})"
+            path, "preset", "...", f"well-typed values ({type(e).__name__}: {cut(str(e), 120)})"
         ) from None
     return Preset(meta=pmeta, params=params, control=cspec, observer=ospec)
 
@@ -391,7 +446,7 @@ def loads(text: str, *, path=None) -> Preset:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise PresetError(path, "toml", _cut(str(e), 120), "valid TOML") from None
+        raise PresetError(path, "toml", cut(str(e), 120), "valid TOML") from None
     except RecursionError:
         raise PresetError(
             path, "toml", "<nested too deep>", "valid TOML arrays nested one level deep"

@@ -42,6 +42,7 @@ from typing import Any
 
 import foxglove
 
+from ..core.errors import FieldError
 from ..protocol.messages import TELEMETRY, Keys, MessageError, Telemetry, encode
 from ..protocol.schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
 
@@ -55,14 +56,10 @@ DEFAULT_ADDRESS = f"{DEFAULT_HOST}:{DEFAULT_PORT}"
 SUBPROTOCOL = "foxglove.sdk.v1"
 
 
-class FoxgloveError(ValueError):
+class FoxgloveError(FieldError, ValueError):
     """A bad bridge option: the field, the value and what was expected."""
 
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field} = {ascii(value)[:80]}: expected {expected}")
+    _show = staticmethod(lambda value: ascii(value)[:80])
 
 
 def _is_loopback(host: str) -> bool:

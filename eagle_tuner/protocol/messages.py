@@ -1,8 +1,9 @@
 """Key expressions and the JSON messages of docs/protocol.md, other than the GainSet itself.
 
-The one owner of the protocol's message types (issue 13 item 3): the link's both ends, the recorder,
-the fit and the flight review all encode and decode ``eagle.telemetry/1`` here, so this module
-imports neither zenoh nor viser (tests/test_architecture.py) and nothing of the package above core.
+The one owner of the protocol's message types: the link's both ends, the recorder, the fit and the
+flight review all encode and decode ``eagle.telemetry/1`` here (one encoder and one set of rules, so
+what one side writes the others read alike), so this module imports neither zenoh nor viser
+(tests/test_architecture.py) and of the package only core.errors (the error base).
 The GainSet's schema, id and every validation rule live in `eagle_tuner.core.gainset`; this module
 only wraps its verdicts into ``eagle.ack/1`` / ``eagle.reject/1`` replies. Everything here is pure:
 builders return JSON-ready dicts or bytes, parsers take bytes and return frozen dataclasses or raise
@@ -25,6 +26,8 @@ from dataclasses import dataclass
 from typing import Any, Literal, overload
 
 import msgspec
+
+from ..core.errors import FieldError, shown
 
 __all__ = [
     "MessageError",
@@ -88,28 +91,17 @@ MAX_PAYLOAD = 256 * 1024
 VEHICLE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
-def _shown(value: Any, limit: int = 80) -> str:
-    """An ASCII repr of a received value, at most ``limit`` characters, that cannot itself fail
-    (deep lists, 5000-digit integers and lone surrogates are all received from the network)."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
-        return f"<{type(value).__name__} of {len(value)}>"
-    try:
-        shown = ascii(value)
-    except (ValueError, RecursionError):
-        shown = f"<{type(value).__name__}>"
-    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
+class MessageError(FieldError, ValueError):
+    """A message that does not follow the protocol: the field, the value and what was expected.
 
+    The value came from the network: the message shows it bounded (`core.errors.shown`: deep
+    lists, 5000-digit integers and lone surrogates are all received)."""
 
-class MessageError(ValueError):
-    """A message that does not follow the protocol: the field, the value and what was expected."""
+    _show = staticmethod(shown)
 
     def __init__(self, field: str, value: Any, expected: str, *, code: str = "schema"):
-        self.field = field
-        self.value = value
-        self.expected = expected
         self.code = code
-        shown = _shown(value)
-        super().__init__(f"{field} = {shown}: expected {expected}")
+        super().__init__(field, value, expected)
 
 
 def check_vehicle_name(name: Any) -> str:

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import math
 import os
 from collections.abc import Mapping
@@ -47,8 +46,12 @@ from typing import IO, Any
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.errors import FieldError, cut
+from ..core.vehicle_loop import LOOP_HZ
 from ..protocol.messages import T_RANGE, MessageError
 from ..protocol.recording import MCAP_MAGIC, NOT_UNIT_REASON, UNIT_TOL, read_telemetry
+from . import eagle_log
+from .eagle_log import RECORD_DTYPE, RECORD_FIELDS, RECORD_SIZE
 
 __all__ = [
     "FlightError",
@@ -75,10 +78,6 @@ __all__ = [
 
 Source = str | os.PathLike | bytes | bytearray | memoryview
 
-#: Bytes per record of the firmware's log (52 four-byte words).
-RECORD_SIZE = 208
-#: The firmware's control loop rate, Hz: seq counts its samples.
-LOOP_HZ = 238.0
 #: Shortest armed stretch that counts as a flight, s.
 MIN_FLIGHT_S = 1.0
 #: A flight reaches this motor command (PWM duty) at least once; ground spin-ups stay near 0.1.
@@ -90,52 +89,20 @@ AIRBORNE_SHARE = 0.9
 FRAME_JUMP_DEG = 5.0
 FRAME_JUMP_AXIS_DEG = 25.0
 
-#: (name, type, words) in record order, by the names of the format table (f = float32, u = uint32).
-RECORD_FIELDS: tuple[tuple[str, str, int], ...] = (
-    ("mode", "u", 1),
-    ("frametime", "f", 1),
-    ("tuning", "f", 1),
-    ("size", "u", 1),
-    ("q_ref", "f", 4),
-    ("q", "f", 4),
-    ("w", "f", 3),
-    ("u", "f", 3),
-    ("q_hat", "f", 4),
-    ("w_hat", "f", 3),
-    ("n_hat", "f", 3),
-    ("motors", "f", 4),
-    ("h_ref", "f", 1),
-    ("h", "f", 1),
-    ("u_t", "f", 1),
-    ("n_hat_alt", "f", 1),
-    ("h_hat", "f", 1),
-    ("v_hat", "f", 1),
-    ("thrust", "f", 1),
-    ("yaw_offset", "f", 1),
-    ("rc", "f", 4),
-    ("configuration", "u", 1),
-    ("counters", "u", 7),
-)
-RECORD_DTYPE = np.dtype(
-    [(name, f"<{kind}4", (n,)) if n > 1 else (name, f"<{kind}4") for name, kind, n in RECORD_FIELDS]
-)
-assert RECORD_DTYPE.itemsize == RECORD_SIZE
+
+def _repr80(value: Any) -> str:
+    """repr of a value read from a file, at most 80 characters: never echo megabytes of it."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer too long to print
+        text = f"<{type(value).__name__}>"
+    return cut(text, 80)
 
 
-class FlightError(ValueError):
+class FlightError(FieldError, ValueError):
     """A log or recording that cannot be read: carries the field, the value and what was expected."""
 
-    def __init__(self, field: str, value: Any, expected: str):
-        self.field = field
-        self.value = value
-        self.expected = expected
-        try:
-            shown = repr(value)
-        except ValueError:  # an integer too long to print
-            shown = f"<{type(value).__name__}>"
-        if len(shown) > 80:  # the value came from a file: never echo megabytes of it
-            shown = shown[:77] + "..."
-        super().__init__(f"{field} = {shown}: expected {expected}")
+    _show = staticmethod(_repr80)
 
 
 @dataclass(frozen=True)
@@ -697,7 +664,7 @@ def _log_columns(raw: list[bytes] | None, t: np.ndarray) -> dict[str, np.ndarray
     if not raw:
         return out
     try:
-        rows = [json.loads(b) for b in raw]
+        rows = [eagle_log.decode(b) for b in raw]
         lt = np.array([r["frametime"] for r in rows], dtype=float)
     except (ValueError, KeyError, TypeError):
         return out
