@@ -76,7 +76,9 @@ def test_held_out_prediction_beats_the_preset_and_the_hold(result):
 
 def test_proposal_table_and_plot(result, eagle, tmp_path):
     prop = proposal(result, eagle)
-    assert set(prop.changes) == {"motor.tau", "airframe.Ixx", "airframe.Iyy", "airframe.Izz"}
+    # Iyy and Izz are the preset's own (true) values: the flight agrees, so no no-op proposal
+    assert set(prop.changes) == {"motor.tau", "airframe.Ixx"}, prop.changes
+    assert "the flight agrees with 0.034 kg m^2" in prop.kept["airframe.Iyy"]
     assert prop.preset.params.motor.tau == pytest.approx(TRUE_TAU, rel=0.05)
     assert prop.preset.params.airframe.Ixx == pytest.approx(TRUE_IXX, rel=0.05)
     tight = proposal(result, eagle, max_rel_ci=1e-6)

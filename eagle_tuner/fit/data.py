@@ -14,18 +14,29 @@ MCAP files (eagle_tuner/link/recorder.py) are read by the protocol's one reader 
 rule that a sample's q is a rotation); a file cut short gives the messages before the cut, and
 `Flight.source` says so. A fit needs every sample of its stretch, so a message in it that the reader
 skips (q not a unit quaternion) is a `FitError` naming that message.
+
+The vehicle's model. A vehicle's observer (its n_hat) runs on the model its active set was
+accepted against, and the vehicle accepts a set only when the set's Ad, Bd, Cd are its own model
+(docs/protocol.md, code ``model``). A recording of the link's recorder holds the sets the vehicle
+announced (``gains/active``) and each sample names the set that produced it (``gains_id``); when one
+set flew the whole stretch and its provenance carries the parameters it was designed on, and those
+parameters rebuild the set's own Ad, Bd, Cd (the same model id), they are the parameters of the
+vehicle's model: `Flight.model_params`. Otherwise `Flight.model_note` says why they are unknown.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..protocol.messages import MessageError
-from ..protocol.recording import MAX_DECOMPRESSED_BYTES, UNIT_TOL, read_telemetry
+from ..core import gainset as gs_mod
+from ..core.params import ParameterError, Parameters
+from ..protocol.messages import MessageError, decode
+from ..protocol.recording import MAX_DECOMPRESSED_BYTES, MAX_MESSAGE_BYTES, UNIT_TOL, read_telemetry
 
 __all__ = [
     "FitError",
@@ -33,6 +44,8 @@ __all__ = [
     "from_arrays",
     "load_mcap",
     "MIN_SECONDS",
+    "model_params_of",
+    "vehicle_model",
 ]
 
 #: Shortest record accepted: the motor time constant needs many input changes to be seen.
@@ -71,6 +84,10 @@ class Flight:
     fs: float
     vehicle: str = ""
     source: str = ""
+    #: the parameters behind the vehicle's model while it flew this record (module doc), or None
+    model_params: Parameters | None = None
+    #: why model_params is None, or which set it comes from
+    model_note: str = ""
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -90,6 +107,8 @@ class Flight:
             self.fs,
             self.vehicle,
             self.source,
+            self.model_params,
+            self.model_note,
         )
 
 
@@ -169,6 +188,68 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
 _FIT_FIELDS = ("seq", "t", "u", "q", "w", "n_hat", "armed")
 
 
+def model_params_of(gainset: Any) -> Parameters | None:
+    """The parameters a GainSet was designed on, when its provenance carries them and they rebuild
+    the set's own Ad, Bd, Cd at its fs (the same `core.gainset.VehicleModel` id); else None.
+
+    Parameters
+    ----------
+    gainset : dict
+        An ``eagle.gains/1`` set (docs/protocol.md) with ``provenance.params`` (core.params sections).
+
+    Returns
+    -------
+    Parameters or None
+        The parameters of the model the set was designed (and, on a vehicle, accepted) on.
+    """
+    try:
+        params = Parameters.from_dict(dict(gainset["provenance"]["params"]))
+        own = gs_mod.VehicleModel.from_gainset(gainset)
+        rebuilt = gs_mod.VehicleModel.from_params(params, own.fs)
+    except (KeyError, TypeError, ValueError, ParameterError):
+        return None
+    return params if rebuilt.id == own.id else None
+
+
+def vehicle_model(sets: tuple[bytes, ...], ids) -> tuple[Parameters | None, str]:
+    """The parameters of the vehicle's model over a stretch of samples, from a recording (module doc).
+
+    Parameters
+    ----------
+    sets : tuple of bytes
+        The recording's raw ``gains/active`` payloads (GainSets the vehicle announced).
+    ids : array_like of str
+        The ``gains_id`` of every sample of the stretch.
+
+    Returns
+    -------
+    (Parameters or None, str)
+        The parameters when one set flew the stretch and carries them (`model_params_of`), and a
+        note saying which set they come from or why they are unknown.
+    """
+    flown = sorted({str(i) for i in ids})
+    if len(flown) != 1:
+        return None, f"the vehicle's model is not known: {len(flown)} sets flew this stretch"
+    known: dict[str, Any] = {}
+    for i, data in enumerate(sets):
+        try:
+            gs = decode(data, field=f"gains/active[{i}]", max_bytes=MAX_MESSAGE_BYTES)
+        except MessageError:
+            continue
+        if isinstance(gs, dict) and isinstance(gs.get("id"), str):
+            known[gs["id"]] = gs
+    gs = known.get(flown[0])
+    if gs is None:
+        return None, f"the vehicle's model is not known: the recording lacks the set {flown[0]} it flew"
+    params = model_params_of(gs)
+    if params is None:
+        return (
+            None,
+            f"the vehicle's model is not known: set {flown[0]} does not carry the parameters of its model",
+        )
+    return params, f"the vehicle's model: the parameters of its active set {flown[0]}"
+
+
 def load_mcap(
     path: str | os.PathLike,
     *,
@@ -186,7 +267,7 @@ def load_mcap(
     try:
         with open(path, "rb") as f:
             rec = read_telemetry(
-                f, path, vehicle=vehicle, prefix=prefix, fields=_FIT_FIELDS, max_bytes=max_bytes
+                f, path, vehicle=vehicle, prefix=prefix, fields=_FIT_FIELDS, gains=True, max_bytes=max_bytes
             )
     except OSError as e:
         raise FitError("recording", path, f"a readable MCAP file ({e.strerror})") from None
@@ -223,6 +304,8 @@ def load_mcap(
                 f"a unit quaternion (| |q| - 1 | < {UNIT_TOL:g}) in every sample of a fit",
             )
     pick = lambda k: cols[k][start:stop]  # noqa: E731
-    return from_arrays(
+    fl = from_arrays(
         pick("t"), pick("u"), pick("q"), pick("w"), pick("n_hat"), seq=seq, vehicle=rec.vehicle, source=source
     )
+    model, note = vehicle_model(rec.gains, pick("gains_id") if "gains_id" in cols else ())
+    return dataclasses.replace(fl, model_params=model, model_note=note)

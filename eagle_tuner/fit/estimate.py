@@ -346,6 +346,7 @@ def fit(
     stride: Literal["sample", "window"] = "sample",
     fs: float | None = None,
     delay: int | Literal["auto"] = "auto",
+    vehicle_params: Parameters | None = None,
 ) -> FitResult:
     """Estimate tau, Gamma_n, Gamma_u (and the inertias they imply) from `flight` (module doc).
 
@@ -353,6 +354,9 @@ def fit(
     differs by more than 1 % is refused (decimated telemetry: the inputs between samples are unknown).
     delay: samples between a command and its effect (a computation delay); "auto" picks the one of
     0, 1, 2 with the smallest residual.
+    vehicle_params: the parameters of the vehicle's model while it flew (its observer runs on them);
+    default `flight.model_params` (from the recording's active set, fit.data). The k1 check names
+    what differs from them instead of guessing at Kv and V_max.
     """
     if not isinstance(flight, Flight):
         raise FitError("flight", type(flight).__name__, "a fit.Flight (fit.from_arrays or fit.load_mcap)")
@@ -437,8 +441,9 @@ def fit(
     fixed = [j for j in range(3) if model == "seed" and j < 2]
     for j in fixed:
         est[4 + j] = Estimate(0.0, 0.0, 0.0, 0.0, "rad/s^2 (fixed by 2.2f)")
+    vehicle = vehicle_params if vehicle_params is not None else flight.model_params
     notes, checks, k1_mismatch = _full_rate_checks(
-        flight, params, prob, est, tau, gn, gu, split, m, model, delay_samples
+        flight, params, prob, est, tau, gn, gu, split, m, model, delay_samples, vehicle
     )
     rss_axes = []
     X = prob.design(tau)
@@ -486,7 +491,7 @@ def fit(
     )
 
 
-def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay):
+def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay, vehicle_params):
     """Honest intervals for the full-rate fit (module doc of honest_intervals, and the k1 check):
     widens `est` in place; returns (notes, checks, k1_mismatch).
 
@@ -527,22 +532,21 @@ def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, d
     d = params.derived
     n_re, _ = _motor(prob.u, params.motor.tau, d.k1, prob.Ts, prob.n0)
     nh = np.asarray(flight.n_hat[: prob.u.shape[0]])
-    xs, ys = [], []
+    xs, ys, per_axis = [], [], []
     for j in range(3):
-        xs.append(n_re[:, j] - n_re[:, j].mean())
-        ys.append(nh[:, j] - nh[:, j].mean())
+        xj, yj = n_re[:, j] - n_re[:, j].mean(), nh[:, j] - nh[:, j].mean()
+        xs.append(xj)
+        ys.append(yj)
+        per_axis.append(float(xj @ yj / (xj @ xj)) if xj @ xj > 0 else 1.0)
     x, y = np.concatenate(xs), np.concatenate(ys)
     s = float(x @ y / (x @ x)) if x @ x > 0 else 1.0
     checks["n_hat_over_rebuilt_n"] = s
+    checks["n_hat_over_rebuilt_n_axes"] = per_axis
     k1_mismatch = abs(s - 1.0) > K1_TOLERANCE
     if k1_mismatch:
-        mo = params.motor
-        notes.append(
-            f"the preset's k1 disagrees with the flight: the vehicle's n_hat is {s:.3f} x the motor speed "
-            f"rebuilt with the preset's k1 = {d.k1:.4g} rps (the vehicle's observer implies k1 = "
-            f"{s * d.k1:.4g} rps): fit k1 too, or check Kv ({mo.Kv:g} rpm/V) and V_max ({mo.V_max:g} V). "
-            "Gamma_n and the inertias are widened to cover the values with the vehicle's k1"
-        )
+        note, k1_mismatch = _k1_note(params, vehicle_params, s, est)
+        notes.append(note)
+    if k1_mismatch:
         for j in range(3):
             e = est[1 + j]
             alt = e.value / s
@@ -551,6 +555,74 @@ def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, d
             alt = e.value * s
             est[7 + j] = Estimate(e.value, min(e.lo, alt), max(e.hi, alt), e.se, e.unit)
     return notes, checks, k1_mismatch
+
+
+#: The parameters k1 (2.2a) is made of, with their units: what a k1 disagreement can point at.
+_K1_FIELDS = (("motor.Kv", "rpm/V"), ("motor.V_max", "V"), ("motor.V_min", "V"))
+
+
+def _k1_note(params: Parameters, vehicle: Parameters | None, s: float, est: list) -> tuple[str, bool]:
+    """(the note on n_hat / rebuilt n = s off 1, whether k1 is to blame) (module doc of the check).
+
+    With the parameters of the vehicle's model known (`vehicle`, from the recording's active set),
+    the note names what differs: the k1 parameters when they differ between the vehicle's model and
+    this preset (k1 is then to blame), else the inertias where the flight departs from the vehicle's
+    model; k1 is then not to blame and the inertias are not held back for it. Unknown: the old rule.
+    """
+    d = params.derived
+    head = (
+        f"the vehicle's n_hat is {s:.3f} x the motor speed rebuilt from the recorded input with this "
+        f"preset's k1 = {d.k1:.4g} rps"
+    )
+    if vehicle is None:
+        mo = params.motor
+        return (
+            f"the preset's k1 disagrees with the flight: {head} (the vehicle's observer implies k1 = "
+            f"{s * d.k1:.4g} rps): fit k1 too, or check Kv ({mo.Kv:g} rpm/V) and V_max ({mo.V_max:g} V). "
+            "Gamma_n and the inertias are widened to cover the values with the vehicle's k1 (the "
+            "recording does not say which parameters the vehicle's model had)",
+            True,
+        )
+    kv = vehicle.derived.k1
+    if not math.isclose(kv, d.k1, rel_tol=1e-9):
+        diff = [
+            f"{key} = {vehicle.get(key):g} {unit} there, {params.get(key):g} {unit} here"
+            for key, unit in _K1_FIELDS
+            if not math.isclose(float(vehicle.get(key)), float(params.get(key)), rel_tol=1e-12)
+        ]
+        return (
+            f"the preset's k1 disagrees with the vehicle's model: {head}, and the vehicle's model (its "
+            f"active set's parameters) has k1 = {kv:.4g} rps: {'; '.join(diff)}. Which is right is a "
+            "question for the motor's data sheet and the battery: Gamma_n and the inertias are widened "
+            "to cover both",
+            True,
+        )
+    mo = vehicle.motor
+    same = (
+        f"{head}, the same k1 as the vehicle's own model (Kv {mo.Kv:g} rpm/V, V_max {mo.V_max:g} V, "
+        f"V_min {mo.V_min:g} V there and here): not a k1 error, so the inertias are not held back for it"
+    )
+    off = []
+    for j, name in enumerate(("Ixx", "Iyy", "Izz")):
+        e, model_value = est[7 + j], float(getattr(vehicle.airframe, name))
+        if math.isfinite(e.lo) and math.isfinite(e.hi) and not e.lo <= model_value <= e.hi:
+            off.append(
+                f"airframe.{name} = {model_value:.4g} kg m^2 in the vehicle's model, {e.value:.4g} "
+                f"[{e.lo:.4g}, {e.hi:.4g}] in this flight"
+            )
+    why = (
+        "the vehicle's observer runs on its model, and its model departs from this flight in "
+        + "; ".join(off)
+        + ": an observer on a wrong inertia explains part of the rates by motor speed"
+        if off
+        else "its model agrees with this flight within the intervals"
+    )
+    return (
+        f"{same}. n_hat is the observer's estimate: {why}; it also departs from the motor speed when "
+        "the inputs are small against the sensor noise (a hover) or torques the model lacks act (a "
+        "kick, a disturbance)",
+        False,
+    )
 
 
 def _scale(est: list, i: int, factor: float) -> None:

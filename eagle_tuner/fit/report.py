@@ -2,7 +2,9 @@
 
 `proposal(result)` changes motor.tau and the inertias I_xx, I_yy, I_zz (implied through (2.2c)-(2.2e),
 (2.7)) to the fitted values, but only those whose 95 % interval is tighter than `max_rel_ci`
-(default +-10 %) and that the parameter checks accept; the rest stay and are listed with the reason.
+(default +-10 %), whose interval excludes the preset's value (a value the flight agrees with is not
+a change: no "0.035 -> 0.035") and that the parameter checks accept; the rest stay and are listed
+with the reason.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
             kept[key] = "not identifiable from this flight (see the notes)"
             continue
         if key.startswith("airframe.") and result.k1_mismatch:
-            kept[key] = "the preset's k1 disagrees with the flight: fit k1 too, or check Kv"
+            kept[key] = "the preset's k1 disagrees with the flight: fit k1 too, or check Kv (see the notes)"
             continue
         if not (math.isfinite(est.lo) and math.isfinite(est.hi)):
             kept[key] = "no finite 95 % interval (the data do not bound it)"
@@ -46,6 +48,13 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
         if not est.rel_halfwidth <= max_rel_ci:
             kept[key] = (
                 f"95 % interval +-{100 * est.rel_halfwidth:.1f} % is wider than +-{100 * max_rel_ci:g} %"
+            )
+            continue
+        if est.lo <= old <= est.hi or f"{old:.4g}" == f"{est.value:.4g}":
+            unit, scale = ("ms", 1e3) if key == "motor.tau" else ("kg m^2", 1.0)
+            kept[key] = (
+                f"the flight agrees with {old * scale:.4g} {unit} (95 % interval "
+                f"{est.lo * scale:.4g} .. {est.hi * scale:.4g} {unit}): nothing to change"
             )
             continue
         try:

@@ -87,7 +87,8 @@ class TelemetryRecording:
     (w, x, y, z), ... as asked); ``record`` (N,) int64: each sample's message index on ``topic``;
     ``messages``: telemetry messages read; ``dropped``: message indices that are not samples, for
     ``skipped`` (reason -> count); ``dropped_seq`` their seq; ``notes``: where a file cut short
-    ended; ``eagle_log``: the raw payloads on `Keys.eagle_log` when asked for.
+    ended; ``eagle_log``: the raw payloads on `Keys.eagle_log` when asked for; ``gains``: the raw
+    payloads on `Keys.gains_active` (the sets the vehicle announced active) when asked for.
     """
 
     vehicle: str
@@ -100,6 +101,7 @@ class TelemetryRecording:
     skipped: Mapping[str, int]
     notes: tuple[str, ...] = ()
     eagle_log: tuple[bytes, ...] = ()
+    gains: tuple[bytes, ...] = ()
 
     def __len__(self) -> int:
         return int(self.record.size)
@@ -204,20 +206,15 @@ def mcap_messages(
 
 
 def _leaf(channel: Channel, prefix: str, keys: dict[str, tuple[str, str] | None]) -> tuple[str, str] | None:
-    """(vehicle, 'telemetry' or 'eagle_log') of a channel on the protocol's keys, else None."""
+    """(vehicle, 'telemetry', 'eagle_log' or 'gains') of a channel on the protocol's keys, else None."""
     topic = channel.topic
     if topic not in keys:
         vehicle = Keys(prefix, "*").vehicle_of(topic)
         found = None
         if vehicle is not None:
             k = Keys(prefix, vehicle)
-            found = (
-                (vehicle, "telemetry")
-                if topic == k.telemetry
-                else (vehicle, "eagle_log")
-                if topic == k.eagle_log
-                else None
-            )
+            leaves = {k.telemetry: "telemetry", k.eagle_log: "eagle_log", k.gains_active: "gains"}
+            found = (vehicle, leaves[topic]) if topic in leaves else None
         keys[topic] = found
     return keys[topic]
 
@@ -230,6 +227,7 @@ def read_telemetry(
     prefix: str = "eagle",
     fields: tuple[str, ...] = _ALWAYS,
     eagle_log: bool = False,
+    gains: bool = False,
     max_bytes: int = MAX_DECOMPRESSED_BYTES,
 ) -> TelemetryRecording:
     """One vehicle's telemetry samples from the MCAP stream `f` (module doc: rules and bounds).
@@ -249,6 +247,10 @@ def read_telemetry(
         without one of them is a RecordingError naming it.
     eagle_log : bool
         Also collect the vehicle's raw ``eagle_log`` payloads (an imported firmware log).
+    gains : bool
+        Also collect the raw ``gains/active`` payloads (the GainSets the vehicle ran), in order, and
+        each sample's ``gains_id`` into ``columns["gains_id"]`` ("" where a message lacks a valid
+        one: the set is then unknown, the sample is still a sample).
     max_bytes : int
         Decompressed bytes at most.
 
@@ -267,6 +269,7 @@ def read_telemetry(
     want = Keys(prefix, vehicle if vehicle is not None else "*")
     tele: dict[str, list[bytes]] = {}
     logs: list[bytes] = []
+    sets: dict[str, list[bytes]] = {}
     notes: list[str] = []
     seen: dict[str, tuple[str, str] | None] = {}
     try:
@@ -278,8 +281,10 @@ def read_telemetry(
                 raise RecordingError(f"{channel.topic}.message_encoding", channel.message_encoding, "json")
             if found[1] == "telemetry":
                 tele.setdefault(found[0], []).append(rec.data)
-            elif eagle_log:
+            elif found[1] == "eagle_log" and eagle_log:
                 logs.append(rec.data)
+            elif found[1] == "gains" and gains:
+                sets.setdefault(found[0], []).append(rec.data)
     except MessageError:
         raise
     except Exception as e:  # anything else a corrupt file provokes: one line, never a traceback
@@ -293,15 +298,24 @@ def read_telemetry(
     topic = Keys(prefix, vname).telemetry
     names = tuple(dict.fromkeys((*_ALWAYS, *fields)))
     rows: dict[str, list] = {k: [] for k in names}
+    lenient = gains and "gains_id" not in names  # read where valid, "" elsewhere (module doc)
+    if lenient:
+        rows["gains_id"] = []
     for i, data in enumerate(raw):
         where = f"{topic}[{i}]"
         try:
-            m = telemetry_fields(decode(data, field=where, max_bytes=MAX_MESSAGE_BYTES), names)
+            obj = decode(data, field=where, max_bytes=MAX_MESSAGE_BYTES)
+            m = telemetry_fields(obj, names)
         except MessageError as e:
             field = where if e.field in (where, "payload") else f"{where}.{e.field}"
             raise RecordingError(field, e.value, e.expected) from None
         for k in names:
             rows[k].append(m[k])
+        if lenient:
+            try:
+                rows["gains_id"].append(telemetry_fields(obj, ("gains_id",))["gains_id"])
+            except MessageError:
+                rows["gains_id"].append("")
     # The protocol's rules hold for every message: numbers finite, vectors of their length.
     cols = {k: np.array(v, dtype=_DTYPES.get(k, float)) for k, v in rows.items()}
     unit = np.abs(np.linalg.norm(cols["q"], axis=1) - 1.0) < UNIT_TOL
@@ -319,6 +333,7 @@ def read_telemetry(
         skipped={NOT_UNIT_REASON: int(dropped.size)} if dropped.size else {},
         notes=tuple(notes),
         eagle_log=tuple(logs),
+        gains=tuple(sets.get(vname, ())),
     )
 
 

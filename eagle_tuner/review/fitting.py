@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.params import Parameters
 from ..fit import FitError, FitResult, fit, from_arrays
+from ..fit.data import vehicle_model
 from ..fit.decimated import RateModel, fit_decimated
 from .flight import FlightError, FlightLog, Source, load
 
@@ -73,7 +74,9 @@ def fit_log(
     flight = from_arrays(
         fl.t, fl.u, fl.q, fl.w, fl.n_hat, seq=fl.seq, vehicle=log.vehicle, source=_source(log, longest)
     )
-    return fit(flight, params, model=model, holdout=holdout, fs=fs)
+    # The parameters the vehicle's observer ran on, from the recording's active set (fit.data)
+    vehicle = vehicle_model(fl.gainsets, fl.gains_id)[0] if fl.gains_id is not None else None
+    return fit(flight, params, model=model, holdout=holdout, fs=fs, vehicle_params=vehicle)
 
 
 def _source(log: FlightLog, f) -> str:

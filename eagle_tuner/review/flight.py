@@ -180,6 +180,10 @@ class FlightLog:
     record: np.ndarray | None = None
     records: int = 0
     skipped: Mapping[str, int] = field(default_factory=dict)
+    #: (N,) the id of the GainSet that produced each sample (a recording of the link), else None
+    gains_id: np.ndarray | None = None
+    #: the raw ``gains/active`` payloads of the recording (the sets the vehicle announced)
+    gainsets: tuple[bytes, ...] = ()
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -215,6 +219,8 @@ class FlightLog:
             fs=self.fs,
             records=stop - start,
             skipped={},
+            gains_id=None if self.gains_id is None else self.gains_id[start:stop],
+            gainsets=self.gainsets,
         )
 
     def flight(self, index: int) -> FlightLog:
@@ -276,7 +282,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def _make(**kw) -> FlightLog:
-    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record")
+    arrays = ("t", "q", "w", "u", "n_hat", "q_ref", "armed", "thrust", "motors", "seq", "record", "gains_id")
     for k in arrays:
         if kw.get(k) is not None:
             kw[k] = _ro(np.ascontiguousarray(kw[k]))
@@ -530,7 +536,13 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     try:
         with stream:
             rec = read_telemetry(
-                stream, name, vehicle=vehicle, prefix=prefix, fields=_TELEMETRY_KEYS, eagle_log=True
+                stream,
+                name,
+                vehicle=vehicle,
+                prefix=prefix,
+                fields=_TELEMETRY_KEYS,
+                eagle_log=True,
+                gains=True,
             )
     except MessageError as e:  # the reader's RecordingError, a bad vehicle name
         raise FlightError(e.field, e.value, e.expected) from None
@@ -553,6 +565,8 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         fs=_loop_rate(c["seq"], c["t"]),
         records=n,
         skipped=dict(rec.skipped),
+        gains_id=c.get("gains_id"),
+        gainsets=rec.gains,
     )
 
 
