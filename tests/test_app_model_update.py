@@ -208,3 +208,67 @@ def test_cli_set_model_against_the_embedded_vehicle_shows_on_the_page(app, page_
     dlg.get_by_text("preset lab/ixx-fit", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     dlg.get_by_text("0.0333", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
     dlg.get_by_role("button", name="Cancel").click()
+
+
+def _setup_stale(page, app, tab, ixx: str):
+    node, hub = app.shared.link.node, app.shared.link
+    vehicle = tab.panels["Vehicle"]
+    _to(page, "Vehicle")
+    if node.airframe.armed:
+        _set_armed(page, app, False)
+    before = dict(hub.active_gains("sim-1", refresh=True))
+    _type_param(page, tab, "airframe.Ixx", ixx)
+    d = tab.session.design
+    mine = model_check.model_of_params(d.params, d.fs).id
+    hub.set_model("sim-1", d.params.as_dict(), source="test: the tab's parameters", new_id=mine, by="test")
+    assert node.model.id == mine
+    r = hub.push("sim-1", vehicle.gainset(), by="test")
+    assert r.status == "applied", r
+    good = hub.last_known_good("sim-1")
+    assert good["id"] == before["id"] and model_check.set_model_id(good) != node.model.id
+    _to(page, "Vehicle")
+    return good, model_check.set_model_id(good)
+
+
+def test_revert_after_a_model_change_offers_the_redesign_and_it_is_applied(app, page_tab):
+    page, tab = page_tab
+    node = app.shared.link.node
+    good, good_model = _setup_stale(page, app, tab, "0.0345")
+    good_ixx = good["provenance"]["params"]["airframe"]["Ixx"]
+    page.get_by_role("button", name="Revert to last known good").click()
+    dlg = _dialog(page)
+    dlg.get_by_text("Two ways out", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    text = dlg.inner_text()
+    # As found: "no parameter differs" (the tab against the vehicle, both 0.0345), "the nonlinear
+    # preview has not run yet (the simulator is warming up)" long after warm-up, and a Revert
+    # button whose click the vehicle refused `model` with nothing said about what to do.
+    assert "no parameter differs" not in text and "warming up" not in text, text
+    assert "sim-1 will refuse this set" in text and "airframe.Ixx" in text, text
+    assert f"{good_ixx:.6g}" in text and "0.0345" in text, text  # the set's value and the model's
+    assert "The nonlinear preview of this set on this tab's parameters" in text, text
+    assert dlg.get_by_role("button", name=f"Revert sim-1 to {good['id']}").count() == 0
+    assert dlg.get_by_role("button", name=f"Restore sim-1's model {good_model}, then revert").count() == 1
+    dlg.get_by_role("button", name="Redesign these weights on sim-1's model…").click()
+    # The weights of the good set on the vehicle's model, in the Tune tab, then its push dialog.
+    wait_for(lambda: list(tab.session.design.control.weights.Q) == good["provenance"]["Q"], 10.0)
+    assert tab.session.design.params.airframe.Ixx == pytest.approx(0.0345)
+    gid = tab.panels["Vehicle"].gainset()["id"]
+    dlg = _dialog(page)
+    dlg.get_by_text("passes every check", exact=False).filter(visible=True).first.wait_for(timeout=10_000)
+    dlg.get_by_role("button", name=f"Push {gid} to sim-1").click()
+    wait_for(lambda: node.active_id == gid, 10.0)
+    assert model_check.set_model_id(app.shared.link.active_gains("sim-1", refresh=True)) == node.model.id
+
+
+def test_revert_after_a_model_change_can_restore_the_old_model_first(app, page_tab):
+    page, tab = page_tab
+    node = app.shared.link.node
+    good, good_model = _setup_stale(page, app, tab, "0.0333")
+    page.get_by_role("button", name="Revert to last known good").click()
+    dlg = _dialog(page)
+    dlg.get_by_role("button", name=f"Restore sim-1's model {good_model}, then revert").click()
+    wait_for(lambda: node.model.id == good_model, 10.0)
+    wait_for(lambda: node.active_id == good["id"], 10.0)
+    _text(page, "sim-1: reverted")
+    entry = node.model_log[-1]
+    assert entry["new_id"] == good_model and f"the model of set {good['id']} (revert)" in entry["source"]

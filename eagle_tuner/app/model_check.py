@@ -16,13 +16,18 @@ loaded preset instead.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..core import gainset as gs_mod
+from ..core.design import ControlSpec, DesignError, ObserverSpec, Weights
 from ..core.params import Parameters
+from ..core.presets import Preset
 
 __all__ = [
     "ModelCheck",
@@ -34,6 +39,8 @@ __all__ = [
     "param_changes",
     "known_params",
     "changes_markdown",
+    "set_params",
+    "redesigned",
 ]
 
 #: Parameters whose relative change below this is printing noise, not a change worth listing.
@@ -115,6 +122,33 @@ def changes_markdown(changes: list[tuple[str, object, object]], old: str, new: s
         return "no parameter differs"
     rows = "".join(f"| {k} | {_fmt(u)} | {_fmt(v)} |\n" for k, u, v in changes)
     return f"| parameter | {old} | {new} |\n|---|---|---|\n{rows}"
+
+
+def set_params(gs: dict) -> Parameters | None:
+    """The parameters a stored set was designed on (its provenance, verified against its own Ad, Bd,
+    Cd: `core.gainset.design_params`), or None when it does not carry them."""
+    return gs_mod.design_params(gs)
+
+
+def redesigned(gs: dict, params: Parameters, base: Preset) -> tuple[Preset | None, str]:
+    """(`base` with `gs`'s weights, observer variances and form, fs and u_max on `params`, "") or
+    (None, why not): the last good weights redesigned on another model (the revert dialog)."""
+    got = gs.get("provenance")
+    prov: dict = got if isinstance(got, dict) else {}
+    try:
+        control = ControlSpec(
+            fs=float(gs["fs"]),
+            weights=Weights(np.asarray(prov["Q"], dtype=float), np.asarray(prov["R"], dtype=float)),
+            u_max=np.asarray(gs["u_max"], dtype=float),
+        )
+        observer = ObserverSpec(
+            np.asarray(prov["process"], dtype=float), np.asarray(prov["sensor"], dtype=float), gs["observer"]
+        )
+    except KeyError as e:
+        return None, f"the set does not carry its weights (provenance has no {e.args[0]})"
+    except (DesignError, TypeError, ValueError) as e:
+        return None, f"the set's weights are not usable here: {e}"
+    return dataclasses.replace(base, params=params, control=control, observer=observer), ""
 
 
 @dataclass(frozen=True)

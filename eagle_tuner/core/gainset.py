@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .model import C_D, STATE_NAMES, linearise
+from .params import ParameterError, Parameters
 
 __all__ = [
     "SCHEMA",
@@ -40,6 +41,7 @@ __all__ = [
     "gainset_id",
     "validate",
     "canonical_json",
+    "design_params",
 ]
 
 SCHEMA = "eagle.gains/1"
@@ -320,6 +322,32 @@ def default_provenance(design) -> dict:
         "sensor": _rows(design.observer_spec.sensor),
         "spectral_radius": design.spectral_radius,
     }
+
+
+def design_params(gainset: Any) -> Parameters | None:
+    """The parameters a GainSet was designed on, when its provenance carries them and they rebuild
+    the set's own Ad, Bd, Cd at its fs (the same `VehicleModel` id); else None.
+
+    A vehicle accepts only a set whose matrices are its own model, so for a set a vehicle ran these
+    are the parameters of the vehicle's model at the time (the fit's k1 check, the revert dialog).
+
+    Parameters
+    ----------
+    gainset : mapping
+        An ``eagle.gains/1`` set with ``provenance.params`` (core.params sections, SI units).
+
+    Returns
+    -------
+    Parameters or None
+        The parameters, or None when absent, invalid, or not the set's own model.
+    """
+    try:
+        params = Parameters.from_dict(dict(gainset["provenance"]["params"]))
+        own = VehicleModel.from_gainset(gainset)
+        rebuilt = VehicleModel.from_params(params, own.fs)
+    except (KeyError, TypeError, ValueError, AttributeError, ParameterError):
+        return None
+    return params if rebuilt.id == own.id else None
 
 
 def _matrix(gs: Mapping[str, Any], key: str, gid: str) -> np.ndarray:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..core import gainset as gs_mod
-from ..core.params import ParameterError, Parameters
+from ..core.params import Parameters
 from ..protocol.messages import MessageError, decode
 from ..protocol.recording import MAX_DECOMPRESSED_BYTES, MAX_MESSAGE_BYTES, UNIT_TOL, read_telemetry
 
@@ -188,27 +188,8 @@ def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str =
 _FIT_FIELDS = ("seq", "t", "u", "q", "w", "n_hat", "armed")
 
 
-def model_params_of(gainset: Any) -> Parameters | None:
-    """The parameters a GainSet was designed on, when its provenance carries them and they rebuild
-    the set's own Ad, Bd, Cd at its fs (the same `core.gainset.VehicleModel` id); else None.
-
-    Parameters
-    ----------
-    gainset : dict
-        An ``eagle.gains/1`` set (docs/protocol.md) with ``provenance.params`` (core.params sections).
-
-    Returns
-    -------
-    Parameters or None
-        The parameters of the model the set was designed (and, on a vehicle, accepted) on.
-    """
-    try:
-        params = Parameters.from_dict(dict(gainset["provenance"]["params"]))
-        own = gs_mod.VehicleModel.from_gainset(gainset)
-        rebuilt = gs_mod.VehicleModel.from_params(params, own.fs)
-    except (KeyError, TypeError, ValueError, ParameterError):
-        return None
-    return params if rebuilt.id == own.id else None
+#: The parameters a GainSet was designed on, verified against its own matrices (core.gainset).
+model_params_of = gs_mod.design_params
 
 
 def vehicle_model(sets: tuple[bytes, ...], ids) -> tuple[Parameters | None, str]:

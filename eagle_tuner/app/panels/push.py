@@ -10,7 +10,15 @@ from ...core import quaternion as quat
 from ...core.model import STATE_NAMES
 from ..render import matrix_markdown
 
-__all__ = ["diff_markdown", "checks_markdown", "predict", "CHECKS", "verdict_markdown"]
+__all__ = [
+    "diff_markdown",
+    "checks_markdown",
+    "predict",
+    "CHECKS",
+    "verdict_markdown",
+    "stored_verdict",
+    "stored_verdict_markdown",
+]
 
 #: The vehicle's checks in the protocol's order (docs/protocol.md, "Applying gains").
 CHECKS = (
@@ -116,6 +124,31 @@ def verdict_markdown(verdict) -> str | None:
     return (
         f"⚠️ **The vehicle's checks are linear; the nonlinear preview {verdict.headline}.** "
         f"{verdict.detail}. Tick the box to push it anyway."
+    )
+
+
+def stored_verdict(gs: dict, params):
+    """sim.judge of a stored set (a revert's or a re-push's) flying the Tune step on `params`, in
+    the vehicle's loop (`sim.tune_step`, as the tab's own preview); None if the set cannot fly."""
+    try:
+        c = gs_mod.validate(gs, gs_mod.VehicleRules(fs=float(gs["fs"]), k_limit=float("inf")))
+        return sim.tune_step().run(params, c).verdict
+    except (gs_mod.Rejected, ValueError, KeyError, TypeError):
+        return None
+
+
+def stored_verdict_markdown(verdict, warm: bool) -> str:
+    """The dialog's line on a stored set's nonlinear verdict (`stored_verdict`, on this tab's
+    parameters); `warm`: whether the simulator has loaded (the tab's own preview is nonlinear)."""
+    if not warm:
+        return "The simulator is still warming up: this set's nonlinear verdict is not known yet."
+    if verdict is None:
+        return "⚠️ This set cannot be flown in the simulator here: its nonlinear verdict is unknown."
+    if verdict.fine:
+        return f"The nonlinear preview of this set on this tab's parameters: **{verdict.headline}**."
+    return (
+        f"⚠️ **The vehicle's checks are linear; the nonlinear preview of this set on this tab's "
+        f"parameters {verdict.headline}.** {verdict.detail}. Tick the box to push it anyway."
     )
 
 

@@ -26,7 +26,14 @@ from ..linkhub import HISTORY_S, Recording
 from ..plots import LIVE_POINTS, TimePlots
 from . import kick as kick_mod
 from .context import PanelContext
-from .push import checks_markdown, diff_markdown, predict, verdict_markdown
+from .push import (
+    checks_markdown,
+    diff_markdown,
+    predict,
+    stored_verdict,
+    stored_verdict_markdown,
+    verdict_markdown,
+)
 from .vehicle_history import HistorySection
 from .vehicle_model import ModelSection
 from .vehicle_step import StepSection
@@ -341,15 +348,38 @@ class VehiclePanel:
         self.confirm_push(name, self.gainset())
 
     def confirm_push(
-        self, name: str, gs: dict, *, title: str = "", button: str = "", note: str = "", on_go=None
+        self,
+        name: str,
+        gs: dict,
+        *,
+        title: str = "",
+        button: str = "",
+        note: str = "",
+        on_go=None,
+        action: str = "re-push",
     ) -> None:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
-        on the confirming click (default: push `gs` from this tab)."""
+        on the confirming click (default: push `gs` from this tab). A stored set (`on_go` given: a
+        revert, a re-push; `action` names it) designed for another model than the vehicle's has no
+        Push button, which could only be refused `model`: the dialog offers the two ways out
+        instead (panels/vehicle_model.py: redesign its weights on the vehicle's model, or restore
+        the model it was designed for first, then `on_go`)."""
         active = self.hub.active_gains(name, refresh=True)
         info = self.hub.refresh_info(name) or self.hub.info(name)  # fresh: its model may have changed
         model = self.model_section.check(gs, info)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
+        own = on_go is None  # this tab's design, whose nonlinear preview the Tune tab shows
+        if own:
+            verdict = self.ctx.snapshot()[2].verdict
+            warn = verdict_markdown(verdict)
+        else:
+            # A stored set has no preview of its own: judged here on this tab's parameters, once
+            # the simulator is warm (the tab's live simulation exists from then on).
+            warm = self.ctx.live() is not None
+            verdict = stored_verdict(gs, self.ctx.design().params) if warm else None
+            warn = stored_verdict_markdown(verdict, warm)
+        stale = not own and model.matches is False
         gui = self.ctx.gui
         modal = gui.add_modal(title or f"Push gains to {name}?")
         with modal:
@@ -357,29 +387,31 @@ class VehiclePanel:
                 gui.add_markdown(note)
             gui.add_markdown(diff_markdown(gs, active))
             gui.add_markdown(checks_markdown(gs, info, armed, model))
-            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model)
-            # The nonlinear verdict of this tab's design: one that is not "fine" needs a tick before
-            # Push. Only for this tab's own design (on_go None): a re-push or revert of an earlier
-            # set has no verdict here.
-            verdict = self.ctx.snapshot()[2].verdict if on_go is None else None
-            warn = verdict_markdown(verdict)
+            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model, own=own)
             if warn is not None:
                 gui.add_markdown(warn)
-            ack = None
-            if verdict is not None and not verdict.fine:
-                ack = gui.add_checkbox("push anyway", False)
-            go = gui.add_button(button or f"Push {gs['id']} to {name}", color="red", disabled=ack is not None)
-            if ack is not None:
-                ack.on_update(lambda _e: setattr(go, "disabled", not ack.value))
+            go = ack = None
+            if stale:
+                self.model_section.add_ways_out(gui, modal, name, gs, info, model, then=on_go, action=action)
+            else:
+                if verdict is not None and not verdict.fine:
+                    ack = gui.add_checkbox("push anyway", False)
+                go = gui.add_button(
+                    button or f"Push {gs['id']} to {name}", color="red", disabled=ack is not None
+                )
             cancel = gui.add_button("Cancel")
         self._modal = modal
+        if go is not None:
+            if ack is not None:
+                box = ack
+                box.on_update(lambda _e: setattr(go, "disabled", not box.value))
 
-        @go.on_click
-        def _(_e) -> None:
-            if ack is not None and not ack.value:
-                return
-            modal.close()
-            (on_go or (lambda: self.do_push(name, gs)))()
+            @go.on_click
+            def _(_e) -> None:
+                if ack is not None and not ack.value:
+                    return
+                modal.close()
+                (on_go or (lambda: self.do_push(name, gs)))()
 
         @cancel.on_click
         def _(_e) -> None:
@@ -419,6 +451,7 @@ class VehiclePanel:
             button=f"Revert {name} to {good['id']}",
             note=f"Revert **{name}** to the set that was active before this app's last push.",
             on_go=lambda: self._do_revert(name, good),
+            action="revert",
         )
 
     def _do_revert(self, name: str, good: dict) -> None:

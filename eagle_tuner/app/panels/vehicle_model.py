@@ -163,23 +163,122 @@ class ModelSection:
             )
         return "\n\n".join(notes)
 
-    def add_to_push_dialog(self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck) -> None:
+    def stored_differs(self, gs: dict, check: mc_mod.ModelCheck) -> str:
+        """Markdown naming what differs between the model a stored set (a revert's, a re-push's) was
+        designed for and the vehicle's model now: the set's own parameters against those behind the
+        vehicle's model, never this tab's (they may be neither)."""
+        mine = mc_mod.set_params(gs)
+        if mine is None:
+            return (
+                "The set does not carry the parameters it was designed on (or they do not rebuild its "
+                "matrices): what differs cannot be named here."
+            )
+        if check.vehicle_params is None:
+            src = check.vehicle.source if check.vehicle is not None else ""
+            return (
+                f"The parameters behind the vehicle's model ({src or 'source not given'}) are not known "
+                "here. The set's parameters against this tab's:\n\n"
+                + mc_mod.changes_markdown(
+                    mc_mod.param_changes(mine, self.tab_params()), "this set", "this tab"
+                )
+            )
+        label, params = check.vehicle_params
+        return (
+            f"The vehicle's model is that of **{label}**; the set was designed on other parameters:\n\n"
+            + mc_mod.changes_markdown(mc_mod.param_changes(mine, params), "this set", "vehicle's model")
+        )
+
+    def add_to_push_dialog(
+        self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck, *, own: bool = True
+    ) -> None:
         """Inside the push modal: when the set's model is not the vehicle's, say it will be refused
-        and (for a set designed on this tab's parameters) offer the model update."""
+        and (for a set designed on this tab's parameters) offer the model update. `own`: the set is
+        this tab's design (else a stored set: a revert's or a re-push's)."""
         if check.matches is not False or check.vehicle is None:
             return
+        differs = self.what_differs(info, check) if own else self.stored_differs(gs, check)
         gui.add_markdown(
             f"⚠️ **{name} will refuse this set (`model`)**: its model `{check.vehicle.id}` is not "
             f"this set's `{check.set_id}`. The vehicle changes its model only by an explicit update.\n\n"
-            + self.what_differs(info, check)
+            + differs
         )
-        if check.set_id == self.tab_model_id():
+        if own and check.set_id == self.tab_model_id():
             offer = gui.add_button("Update the vehicle's model to this tab's parameters…")
 
             @offer.on_click
             def _(_e) -> None:
                 modal.close()
                 self.confirm(name)
+
+    def add_ways_out(
+        self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck, *, then, action: str
+    ) -> None:
+        """The two ways out for a stored set designed for another model (a revert, a re-push):
+        redesign its weights on the vehicle's model (into this tab, then the push dialog of that
+        design), or restore the model it was designed for and then `then()` (the revert itself).
+        A way that cannot be taken is said, with the reason, instead of its button."""
+        lines = [f"**Two ways out** (the {action} as it stands would only be refused `model`):"]
+        redo = None
+        if check.vehicle_params is None:
+            lines.append(
+                "- Redesign its weights on the vehicle's model: not possible here, the parameters "
+                "behind the vehicle's model are not known."
+            )
+        else:
+            label, params = check.vehicle_params
+            redo, why = mc_mod.redesigned(gs, params, self.ctx.preset())
+            lines.append(
+                f"- **Redesign its weights on the vehicle's model** ({label}): its Q, R, observer "
+                "variances, fs and u_max go into this tab's Tune form on the vehicle's parameters, "
+                "then the push dialog of that design opens."
+                if redo is not None
+                else f"- Redesign its weights on the vehicle's model: not possible, {why}."
+            )
+        old = mc_mod.set_params(gs)
+        old_id = check.set_id or ""
+        lines.append(
+            f"- **Restore the model it was designed for** (`{old_id}`), then {action}: the "
+            "vehicle's model goes back by an explicit, logged update (on the ground only); this tab's "
+            "design is then refused `model` until the model is updated again."
+            if old is not None
+            else "- Restore the model it was designed for: not possible, the set does not carry the "
+            "parameters it was designed on."
+        )
+        gui.add_markdown("\n".join(lines))
+        if redo is not None:
+            preset = redo
+            b = gui.add_button(f"Redesign these weights on {name}'s model…", color="red")
+
+            @b.on_click
+            def _(_e) -> None:
+                modal.close()
+                self.ctx.apply_preset(preset)
+                self.panel.notify(
+                    "Redesigned", f"the {action}'s weights on {name}'s model are in the Tune tab", "blue"
+                )
+                self.panel.confirm_push(name, self.panel.gainset())
+
+        if old is not None:
+            params = old
+            r = gui.add_button(f"Restore {name}'s model {old_id}, then {action}", color="red")
+
+            @r.on_click
+            def _(_e) -> None:
+                modal.close()
+                if self.restore(name, params, gs, old_id, action):
+                    then()
+
+    def restore(self, name: str, params: Parameters, gs: dict, model_id: str, action: str) -> bool:
+        """Put the model `params` (the one `gs` was designed for, id `model_id`) back on `name`;
+        True when the vehicle took it. Refused while armed, like any model update."""
+        hub = self.panel.hub
+        info = hub.refresh_info(name) or hub.info(name)
+        if info is None or self._armed(name, info):
+            why = "the vehicle does not answer" if info is None else "armed: the vehicle is armed"
+            self.panel.notify(f"{name}: model not restored", f"{why}; nothing sent", "red")
+            return False
+        source = f"{self.panel.tab_label()} of the app: the model of set {gs.get('id')} ({action})"
+        return self._do_update(name, params, source, model_id, then=f"{action} next")
 
     # -- the update --------------------------------------------------------------------------------
     def _on_click(self, event) -> None:
@@ -264,7 +363,9 @@ class ModelSection:
         found = mc_mod.known_params(v.id, float(info.fs), self.candidates())
         return (found, mc_mod.model_of_params(found[1], float(info.fs)) if found else None)
 
-    def _do_update(self, name: str, params, source: str, new_id: str) -> None:
+    def _do_update(
+        self, name: str, params, source: str, new_id: str, *, then: str = "push this tab's design next"
+    ) -> bool:
         hub = self.panel.hub
         by = self.panel.tab_label()
         tm = hub.feed(name).latest()
@@ -274,7 +375,7 @@ class ModelSection:
                 "armed: the vehicle is armed, and its model changes only on the ground (disarm first)",
                 "red",
             )
-            return
+            return False
         try:
             ack = hub.set_model(
                 name,
@@ -287,18 +388,19 @@ class ModelSection:
         except CommandRejected as e:
             log.warning("%s: model update by %s refused: %s: %s", name, by, e.code, e.reason)
             self.panel.notify(f"{name}: model update refused", f"{e.code}: {e.reason}", "red")
-            return
+            return False
         except (Unreachable, ValueError) as e:
             log.warning("%s: model update by %s failed: %s", name, by, e)
             self.panel.notify(f"{name}: model update failed", str(e), "red")
-            return
+            return False
         got = ack["model_id"]
         log.warning(
             "%s: model updated by %s (%s): %s -> %s", name, by, source, ack.get("previous_model_id"), got
         )
         self.panel.notify(
             f"{name}: model updated",
-            f"{ack.get('previous_model_id') or '?'} → {got}: push this tab's design next",
+            f"{ack.get('previous_model_id') or '?'} → {got}: {then}",
             "green",
         )
         self.panel.refresh_status()
+        return True
