@@ -106,6 +106,14 @@ def test_a_reload_keeps_the_unsaved_tuning_and_says_so(app, browser):
         timeout=10_000
     )
     wait_for(lambda: _box(page, tab2.tuning.typed[ROLL]).input_value() == "500", 10.0)
+    # The next edit makes it this session's own: "restored" goes (as found, it stayed for good).
+    _type(page, tab2.tuning.typed["control.R[0]"], "3")
+    wait_for(lambda: tab2.session.values()["control.R[0]"] == 3.0, 10.0)
+    wait_for(lambda: "restored after" not in tab2.tuning.draft.content, 10.0)
+    page.get_by_text("modified from eagle/eagle-2018", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
+    assert page.get_by_text("restored after the reload", exact=False).filter(visible=True).count() == 0
     # A second browser tab is a tab of its own: it starts from the preset.
     other, tab3 = _open(app, browser)
     assert tab3.browser_id != first_id
@@ -143,6 +151,7 @@ def test_compare_and_reset_refer_to_the_file_after_auto_tune_applies(app, browse
 
     page.get_by_role("tab", name="Tune", exact=True).click()
     page.get_by_role("button", name="Reset to loaded preset").click()
+    page.get_by_role("dialog").last.get_by_role("button", name="Reset to eagle/eagle-2018").click()
     wait_for(lambda: tab.session.values()[ROLL] == file_q, 10.0)
     assert tab.session.values() == {k: presets.load("eagle-2018").get(k) for k in tab.session.values()}
     page.close()

@@ -220,6 +220,18 @@ def test_what_if_overlay_and_metrics(page_tab):
         10.0,
     )
     assert sim_roll > 3.0  # the design follows the 10 deg step too
+    page.get_by_text("this tab's design (eagle-2018)", exact=False).filter(visible=True).first.wait_for(
+        timeout=10_000
+    )
+    # A modified design is the user's, not the preset's (as found: it was called "eagle-2018").
+    before = rv.whatif
+    tab.apply("control.R[0]", 4.0)
+    page.get_by_role("button", name="What if: fly this tab's design on these references").click()
+    wait_for(lambda: rv.whatif is not before, 30.0)
+    page.get_by_text("this tab's design (eagle-2018 (modified))", exact=False).filter(
+        visible=True
+    ).first.wait_for(timeout=10_000)
+    tab.apply("control.R[0]", float(presets.load("eagle-2018").control.weights.R[0]))
 
 
 @pytest.mark.skipif(not (FLIGHTS / "eagle1.dat").is_file(), reason="../shared/flights/eagle1.dat not present")

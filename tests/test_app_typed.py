@@ -118,6 +118,16 @@ def test_a_bad_typed_weight_is_refused_aloud_and_changes_nothing(page_and_tab, t
     assert float(shown) == pytest.approx(before[ROLL], rel=1e-5)
 
 
+def test_a_comma_as_the_decimal_mark_is_refused_saying_the_mark_is_a_point(page_and_tab):
+    page, tab = page_and_tab
+    before = tab.session.values()
+    # As found: "3,5" refused with only the range, which a student who typed 3.5 reads as "in range".
+    _type(page, tab.tuning.typed["control.R[0]"], "3,5", "Enter")
+    _toast(page, "the decimal mark is a point: 3.5, not 3,5")
+    assert tab.session.values() == before
+    assert "the decimal mark is a point: 3.5, not 3,5" in tab.tuning.status.content
+
+
 def test_the_slider_number_box_that_clamps_is_not_offered(page_and_tab):
     page, tab = page_and_tab
     uuid = element_id(tab.tuning.handles[ROLL])
@@ -301,6 +311,16 @@ def test_reset_and_an_applied_preset_show_in_the_typed_parameters(fresh):
     wait_for(lambda: _box(page, tab.tuning.typed[IXX]).input_value() == "0.03439", 10.0)
     assert tab.tuning.handles[IXX].value == 0.03439
     page.get_by_role("button", name="Reset to loaded preset").click()
+    # It asks first, listing what would be lost (as found: the tuning was gone at one click).
+    dlg = page.get_by_role("dialog").last
+    dlg.get_by_text("loses 2 change(s)", exact=False).wait_for(timeout=10_000)
+    rows = dlg.locator("tr").all_inner_texts()
+    assert any("motor.tau" in r and "0.035" in r and "0.06" in r for r in rows), rows
+    assert any("airframe.Ixx" in r and "0.03439" in r for r in rows), rows
+    dlg.get_by_role("button", name="Cancel").click()
+    assert tab.session.values()[TAU] == 0.06  # Cancel keeps the tuning
+    page.get_by_role("button", name="Reset to loaded preset").click()
+    page.get_by_role("dialog").last.get_by_role("button", name="Reset to eagle/eagle-2018").click()
     wait_for(lambda: tab.session.values()[TAU] == 0.035 and tab.session.values()[IXX] == 0.0321, 10.0)
     wait_for(lambda: _box(page, tab.tuning.typed[TAU]).input_value() == "0.035", 10.0)
     assert _box(page, tab.tuning.typed[IXX]).input_value() == "0.0321"

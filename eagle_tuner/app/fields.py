@@ -71,11 +71,23 @@ class Field:
         try:
             v = float(str(text).strip())
         except ValueError:
-            raise ParameterError(self.key, text, self.expected()) from None
+            raise ParameterError(self.key, text, self.expected() + _decimal_hint(text)) from None
         lo, hi = self.bounds()
         if not (math.isfinite(v) and ((v == 0.0 and self.zero_ok) or lo <= v <= hi)):
             raise ParameterError(self.key, text, self.expected())
         return v
+
+
+def _decimal_hint(text) -> str:
+    """What to say about a comma typed as the decimal mark ("3,5"): the page reads a point."""
+    t = str(text).strip()
+    if "," not in t:
+        return ""
+    try:
+        float(t.replace(",", "."))
+    except ValueError:
+        return "; the decimal mark is a point, and no commas (e.g. 1500, not 1,500)"
+    return f"; the decimal mark is a point: {t.replace(',', '.')}, not {t}"
 
 
 _STATES = ("q1 roll", "q2 pitch", "q3 yaw", "wx", "wy", "wz", "nx", "ny", "nz")

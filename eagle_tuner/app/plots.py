@@ -19,13 +19,17 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["TimePlots", "decimate", "fit_range", "LIVE_POINTS"]
+__all__ = ["TimePlots", "decimate", "fit_range", "series", "COLOURS", "AXIS_COLOURS", "LIVE_POINTS"]
 
 #: Points per series of the rolling 6 s charts (one per 25 ms): each update resends them all, five
 #: times a second, and the page applies them even while their tab is hidden.
 LIVE_POINTS = 240
 
-_RGB = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
+#: The page's one palette (every chart takes its colours from here): roll / x red, pitch / y green,
+#: yaw / z blue, a fourth series (motor 3) purple. Before, the auto-tune chart drew roll blue.
+COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
+AXIS_COLOURS = dict(zip(("roll", "pitch", "yaw"), COLOURS))
+_RGB = COLOURS
 _AXES = ("roll", "pitch", "yaw")
 
 
@@ -66,11 +70,16 @@ def fit_range(current: tuple[float, float] | None, columns, min_span: float) -> 
     return _nice(mid - half, up=False), _nice(mid + half, up=True)
 
 
-def _s(label, colour, *, dash=None, width=1.5):
+def series(label: str, colour: str, *, dash=None, width: float = 1.5) -> dict:
+    """One uPlot series as every chart of the page draws it (no point markers). Give every series
+    a label: uPlot names an unlabelled one "Value" in the legend."""
     s = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
     if dash:
         s["dash"] = dash
     return s
+
+
+_s = series
 
 
 class TimePlots:
@@ -159,8 +168,9 @@ class TimePlots:
             "motor speeds (rps)",
         )
         useries = [_s("t (s)", "#000")] + [_s(n, c) for n, c in zip(("ux", "uy", "uz"), _RGB)]
-        useries += [_s(f"±{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
-        useries += [_s("", c, dash=(3, 3), width=0.8) for c in _RGB[:3]]
+        # Both limits of each input, each with its name: unlabelled, the legend read "Value Value Value".
+        useries += [_s(f"+{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
+        useries += [_s(f"-{n} max", c, dash=(3, 3), width=0.8) for n, c in zip(("ux", "uy", "uz"), _RGB)]
         self.inputs = self._chart(gui, "inputs", useries, "inputs (-)")
 
     def _scales(self, y: tuple[float, float] | None) -> dict:

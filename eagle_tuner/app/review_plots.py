@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import plots
 from .plots import fit_range
 from .review_data import Track, chart_window, window_stride
 
@@ -24,14 +25,8 @@ __all__ = ["ReviewCharts", "POINTS"]
 #: At most this many points per series in a window: each scrub resends them (field notes: ~1000).
 POINTS = 400
 
-_RGB = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd")
-
-
-def _s(label, colour, *, dash=None, width=1.5):
-    s = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
-    if dash:
-        s["dash"] = dash
-    return s
+_RGB = plots.COLOURS  # the page's one palette (app/plots.py)
+_s = plots.series
 
 
 _CURSOR = _s("cursor", "#444", width=1.0)

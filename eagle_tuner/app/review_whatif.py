@@ -67,9 +67,11 @@ def metrics_table(recorded, simulated) -> str:
     return "\n".join(lines)
 
 
-def run(track: Track, flight: int | None, preset, design) -> WhatIf:
+def run(track: Track, flight: int | None, preset, design, label: str | None = None) -> WhatIf:
     """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
-    of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown."""
+    of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown.
+    `label` names the design in the summary (the tab's provenance: "eagle-2018 (modified)" for a
+    modified one); default the preset's name."""
     # lazy: review.whatif costs ~0.6 s after the app's first tab (-X importtime, 2026-12-15), paid
     # by the first what-if, not by every page (this module loads with the Review panel)
     from ..review.whatif import what_if
@@ -92,7 +94,7 @@ def run(track: Track, flight: int | None, preset, design) -> WhatIf:
     )
     summary = (
         f"what-if on {span} ({r.t[-1] - r.t[0]:.1f} s, {r.t.size} samples at {design.fs:g} Hz): "
-        f"this tab's design ({preset.meta.name or 'unsaved'}), same start attitude and reference "
+        f"this tab's design ({label or preset.meta.name or 'unsaved'}), same start attitude and reference "
         f"sequence; {verdict}. Dotted in the charts."
     )
     return WhatIf(

@@ -22,7 +22,7 @@ from ..core.presets import Preset
 from . import drafts, frame_cap, typed
 from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
-from .fields import BY_KEY
+from .fields import BY_KEY, format_value
 from .panels.context import PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
@@ -230,8 +230,7 @@ class Tab:
                     except (ParameterError, DesignError):
                         update = None  # e.g. a draft that no longer designs: the preset as loaded
                     if update is not None:
-                        self.restored = "the app restarted" if draft.from_file else "the reload"
-                        self.render(update)
+                        self.render(update, restored="the app restarted" if draft.from_file else "the reload")
                 else:  # none sent, or not this session's (unknown, evicted, another browser's)
                     s = self.session
                     self.browser_id = store.issue(
@@ -283,10 +282,46 @@ class Tab:
             self.tuning.show_margins(self.session.design)
 
     def _on_reset(self, event) -> None:
-        self.hold_scene()
-        with self._lock:
-            self.render(self.session.reset())
-        self.hold_scene()
+        """Ask before a reset that would lose changes (the fields and their values, and the form);
+        with nothing changed there is nothing to lose, and it is said."""
+        s = self.session
+        loaded, diff, current, _ = s.comparison()
+        ref = f"{loaded.meta.group}/{loaded.meta.name}"
+        form = current.observer.form != loaded.observer.form
+        if not diff and not form:
+            self.client.add_notification(
+                "Nothing to reset",
+                f"the design is preset {ref} as in its file",
+                color="blue",
+                auto_close_seconds=4.0,
+            )
+            return
+        gui = self.client.gui
+        rows = "".join(f"| {k} | {format_value(a)} | {format_value(b)} |\n" for k, a, b in diff)
+        if form:
+            rows += f"| observer.form | {loaded.observer.form} | {current.observer.form} |\n"
+        n = len(diff) + int(form)
+        modal = gui.add_modal(f"Reset to {ref}?")
+        with modal:
+            gui.add_markdown(
+                f"This puts back the values in the file of **{ref}** and loses {n} change(s) of this tab "
+                "(Presets → Save as keeps them first):\n\n"
+                f"| field | in the file | now |\n|---|---|---|\n{rows}"
+            )
+            go = gui.add_button(f"Reset to {ref}", color="red")
+            cancel = gui.add_button("Cancel")
+
+        @go.on_click
+        def _reset(_e) -> None:
+            modal.close()
+            self.hold_scene()
+            with self._lock:
+                self.render(self.session.reset())
+            self.hold_scene()
+
+        @cancel.on_click
+        def _cancel(_e) -> None:
+            modal.close()
 
     # -- actions -----------------------------------------------------------------------------
 
@@ -319,9 +354,13 @@ class Tab:
             self._show_provenance()
             self._keep_draft()
 
-    def render(self, update: Update, *, edited: str | None = None, via: str | None = None) -> None:
+    def render(
+        self, update: Update, *, edited: str | None = None, via: str | None = None, restored: str = ""
+    ) -> None:
         """Show an update; `via` is the view the user edited (slider, typed, bryson): a typed field
-        keeps the text that was applied, the others show the value."""
+        keeps the text that was applied, the others show the value. `restored`: the update is a
+        draft restored after a reload or restart (said on the provenance line until the next
+        change, which makes the design this session's own)."""
         with self._lock:
             current = self.session.current
             if not update.ok:
@@ -344,6 +383,7 @@ class Tab:
                     "Value refused", err.message, color="red", auto_close_seconds=6.0
                 )
                 return
+            self.restored = restored
             others = [k for k in update.changed if k != edited]
             if others:
                 self.tuning.show_values(update.values, others)

@@ -46,6 +46,7 @@ __all__ = [
     "load",
     "loads",
     "dumps",
+    "now_stamp",
     "save",
     "list_presets",
     "builtin_root",
@@ -476,6 +477,17 @@ _UNITS = {
 }
 
 
+def now_stamp() -> str:
+    """Now as a preset's ``meta.created`` writes it: ISO 8601 UTC to the second.
+
+    Returns
+    -------
+    str
+        E.g. ``2026-12-15T14:56:54Z``.
+    """
+    return _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+
 def dumps(p: Preset) -> str:
     """The preset as TOML text, with units as comments.
 
@@ -718,8 +730,7 @@ class PresetStore:
         if target.exists() and not overwrite:
             raise PresetError(target, "meta.name", name, "a name not used yet in this group (or overwrite)")
         if not preset.meta.created:
-            now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
-            preset = preset.with_meta(created=now)
+            preset = preset.with_meta(created=now_stamp())
         text = dumps(preset)
         fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
         try:

@@ -20,7 +20,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import viser.uplot as uplot
 
 from ...autotune import (
     METHODS,
@@ -36,6 +35,7 @@ from ...autotune.search import DEFAULT_METHOD
 from ...autotune.spec import METRICS
 from ...core.params import INERTIA_RANGE_XY
 from .._job import BackgroundJob
+from ..plots import AXIS_COLOURS, series
 from .context import PanelContext
 
 __all__ = ["AutotunePanel"]
@@ -242,12 +242,14 @@ class AutotunePanel:
 
 
 def _series():
+    # The Tune preview's colours (app/plots.py owns the palette): roll red, yaw blue, dashed refs.
+    roll, yaw = AXIS_COLOURS["roll"], AXIS_COLOURS["yaw"]
     return (
-        uplot.Series(label="t (s)"),
-        uplot.Series(label="roll", stroke="#1f77b4", width=2),
-        uplot.Series(label="roll ref", stroke="#1f77b4", dash=(4, 4), width=1),
-        uplot.Series(label="yaw", stroke="#2ca02c", width=2),
-        uplot.Series(label="yaw ref", stroke="#2ca02c", dash=(4, 4), width=1),
+        series("t (s)", "#000"),
+        series("roll", roll, width=2),
+        series("roll ref", roll, dash=(6, 4), width=1),
+        series("yaw", yaw, width=2),
+        series("yaw ref", yaw, dash=(6, 4), width=1),
     )
 
 

@@ -240,10 +240,16 @@ class PresetsPanel:
         # save_immediately: the browser saves the file and the toast closes itself (viser's
         # default leaves a link in a toast that never closes, stacking over the 3D view).
         send = self.ctx.download
-        if which == "Preset .toml":
-            send(f"{name}.toml", presets_mod.dumps(current).encode("utf-8"), save_immediately=True)
-            return
         preset, author = self.ctx.provenance()
+        if which == "Preset .toml":
+            # The file is made now, of this design: `created` says when (an applied auto-tune or
+            # fit result carried created = ""), and a modified design is the user's.
+            meta = {"created": presets_mod.now_stamp()}
+            if self.ctx.modified():
+                meta["author"] = author
+            text = presets_mod.dumps(current.with_meta(**meta))
+            send(f"{name}.toml", text.encode("utf-8"), save_immediately=True)
+            return
         gs = gs_mod.build(design, preset=preset, author=author)
         if which == "GainSet .json":
             send(f"gains-{gs['id']}.json", export.gainset_json(gs).encode("utf-8"), save_immediately=True)

@@ -8,7 +8,7 @@ from ... import sim
 from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ...core.model import STATE_NAMES
-from ..render import matrix_markdown
+from ..render import matrix_html
 
 __all__ = [
     "diff_markdown",
@@ -40,15 +40,16 @@ def _rho(gs: dict) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
 
 
-def diff_markdown(new: dict, active: dict | None) -> str:
-    """The change a push makes: ids, fs, observer, spectral radius, and K with its change."""
+def diff_markdown(new: dict, active: dict | None) -> tuple[str, str]:
+    """The change a push makes: (markdown: ids, fs, observer, spectral radius, |K|, |L|; HTML: the
+    K table, new or its change). K is a narrow HTML table (render.matrix_html, as the Tune tab's):
+    as a markdown table its last columns (ny, nz) were cut off at the dialog's right edge."""
+    states = STATE_NAMES
     if active is None:
-        head = f"The vehicle's active set is **unknown**; pushing `{new['id']}`.\n\n"
-        return (
-            head + "**K** (new)\n\n" + matrix_markdown(np.asarray(new["K"]), ("ux", "uy", "uz"), STATE_NAMES)
-        )
+        head = f"The vehicle's active set is **unknown**; pushing `{new['id']}`."
+        return head, "<b>K</b> (new)" + matrix_html(np.asarray(new["K"]), ("ux", "uy", "uz"), states)
     if active.get("id") == new["id"]:
-        return f"The vehicle already runs `{new['id']}`: pushing it again changes nothing."
+        return f"The vehicle already runs `{new['id']}`: pushing it again changes nothing.", ""
     K1, K0 = np.asarray(new["K"], dtype=float), np.asarray(active["K"], dtype=float)
     L1, L0 = np.asarray(new["L"], dtype=float), np.asarray(active["L"], dtype=float)
     rows = [
@@ -62,8 +63,8 @@ def diff_markdown(new: dict, active: dict | None) -> str:
         ("allow in flight", active.get("allow_in_flight"), new.get("allow_in_flight")),
     ]
     table = "|  | active | new |\n|---|---|---|\n" + "".join(f"|{a}|{b}|{c}|\n" for a, b, c in rows)
-    dK = matrix_markdown(K1 - K0, ("ux", "uy", "uz"), STATE_NAMES)
-    return f"{table}\n**K new - K active**\n\n{dK}\nmax abs change of L: {np.max(np.abs(L1 - L0)):.4g}"
+    table += f"\nmax abs change of L: {np.max(np.abs(L1 - L0)):.4g}"
+    return table, "<b>K new - K active</b>" + matrix_html(K1 - K0, ("ux", "uy", "uz"), states)
 
 
 def checks_markdown(gs: dict, info, armed: bool, model=None) -> str:

@@ -538,13 +538,14 @@ class ReviewPanel:
                 self._notify("Busy", "still working on the previous request", "yellow")
                 return False
             preset, design, _ = self.ctx.snapshot()
+            label = self.ctx.provenance()[0]  # a modified design is the user's, not the preset's
             self.whatif_state.content = "flying this tab's design on the recorded references…"
-            self._job.start(self._run_whatif, self.track, self.flight, preset, design)
+            self._job.start(self._run_whatif, self.track, self.flight, preset, design, label)
             return True
 
-    def _run_whatif(self, track: Track, flight: int | None, preset, design) -> None:
+    def _run_whatif(self, track: Track, flight: int | None, preset, design, label: str = "") -> None:
         try:
-            result = review_whatif.run(track, flight, preset, design)
+            result = review_whatif.run(track, flight, preset, design, label)
         except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on
             self._whatif_failed(e)
             return

@@ -44,6 +44,7 @@ NONE = "(none)"
 REFRESH_S = 0.25
 PREDICT_S = 1.0
 MISSED_WINDOW_S = 10.0  #: missed deadlines are shown as a total and as the growth over this window
+OWN_PUSH_S = 10.0  #: how long this tab's own push is expected to be announced (then others' again)
 
 
 class VehiclePanel:
@@ -54,6 +55,9 @@ class VehiclePanel:
         self._lock = threading.Lock()
         self._recording: Recording | None = None
         self._modal = None
+        #: (vehicle, set id) -> monotonic s: sets this tab is pushing, whose gains/active announcement
+        #: is not toasted here again (the push's own "applied" says it: one push, one toast)
+        self._mine: dict[tuple[str, str], float] = {}
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
         self.select.on_update(self._on_select)
@@ -185,6 +189,13 @@ class VehiclePanel:
         if kind == "vehicles":
             self._refresh_choices()
         elif kind == "gains":
+            with self._lock:
+                now = time.monotonic()
+                for k in [k for k, t in self._mine.items() if now - t > OWN_PUSH_S]:
+                    del self._mine[k]
+                mine = self._mine.pop((name, str(data.get("id"))), None) is not None
+            if mine:
+                return
             self.notify(
                 f"{name}: new active gains",
                 f"GainSet {data.get('id')} (by {data.get('author') or '?'}, "
@@ -385,7 +396,10 @@ class VehiclePanel:
         with modal:
             if note:
                 gui.add_markdown(note)
-            gui.add_markdown(diff_markdown(gs, active))
+            text, k_table = diff_markdown(gs, active)
+            gui.add_markdown(text)
+            if k_table:
+                gui.add_html(k_table)
             gui.add_markdown(checks_markdown(gs, info, armed, model))
             self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model, own=own)
             if warn is not None:
@@ -424,7 +438,12 @@ class VehiclePanel:
         """Who sent a push or command, in the app's audit log (link/audit.py: "tab:<n>")."""
         return f"tab:{self.ctx.client_id}"
 
+    def _expect_own(self, name: str, gs: dict) -> None:
+        with self._lock:
+            self._mine[(name, str(gs.get("id")))] = time.monotonic()
+
     def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
+        self._expect_own(name, gs)
         r = self.hub.push(name, gs, by=by or self.tab_label(), source=self.audit_source())
         if r.status == "applied":
             self.notify(
@@ -455,6 +474,7 @@ class VehiclePanel:
         )
 
     def _do_revert(self, name: str, good: dict) -> None:
+        self._expect_own(name, good)
         r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)", source=self.audit_source())
         if r.status == "applied":
             self.notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")

@@ -9,17 +9,13 @@ import threading
 import numpy as np
 
 from ...link.tuner import CommandRejected, Unreachable
-from ..plots import fit_range
+from ..plots import COLOURS, fit_range, series
 from . import step as step_mod
 
 __all__ = ["StepSection"]
 
 
-def _s(label, colour, *, dash=None, width=1.5):
-    s = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
-    if dash:
-        s["dash"] = dash
-    return s
+_s = series  # the page's one series style and palette (app/plots.py)
 
 
 class StepSection:
@@ -44,8 +40,8 @@ class StepSection:
                 (
                     _s("t from the step (s)", "#000"),
                     _s("reference", "#555", dash=(6, 4), width=1.0),
-                    _s("measured", "#d62728"),
-                    _s("predicted", "#1f77b4", dash=(2, 3)),
+                    _s("measured", COLOURS[0]),
+                    _s("predicted", COLOURS[2], dash=(2, 3)),
                 ),
                 title="step on the vehicle: angle (deg)",
                 height=170,
