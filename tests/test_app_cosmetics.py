@@ -95,7 +95,9 @@ def test_no_chart_legend_reads_value(page_tab):
     page, tab = page_tab
     _to(page, "Vehicle")
     page.get_by_text("Vehicle telemetry: inputs", exact=False).first.wait_for(timeout=10_000)
-    legends = page.evaluate("() => Array.from(document.querySelectorAll('.u-legend')).map(e => e.textContent)")
+    legends = page.evaluate(
+        "() => Array.from(document.querySelectorAll('.u-legend')).map(e => e.textContent)"
+    )
     assert legends and not [t for t in legends if "Value" in t], legends
     assert any("-ux max" in t for t in legends), legends
 

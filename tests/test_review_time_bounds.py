@@ -221,7 +221,7 @@ def test_a_flight_longer_than_the_simulator_flies_is_refused_in_one_line(tmp_pat
     line = next(s for s in text.splitlines() if s.startswith("flight #0"))
     print("\n" + line)
     assert "what-if: cannot, because flight span (s) = 3999.0: expected at most 3600 s" in line
-    assert "open-loop rate prediction" in text  # the rest of the review is there
+    assert "tracking bias (mean error, airborne)" in text  # the rest of the review is there
     code, text, _ = _review(str(path), "--no-fit", "--json")
     fl = json.loads(text)["flights"][0]
     assert fl["what_if"] is None and "at most 3600 s" in fl["what_if_error"]
