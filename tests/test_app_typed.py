@@ -129,7 +129,7 @@ def test_a_bad_typed_weight_is_refused_aloud_and_changes_nothing(page_and_tab, t
 
 
 def test_a_comma_as_the_decimal_mark_is_refused_saying_the_mark_is_a_point(page_and_tab):
-    page, tab = page_and_tab
+    page, tab, _ = page_and_tab
     before = tab.session.values()
     # As found: "3,5" refused with only the range, which a student who typed 3.5 reads as "in range".
     _type(page, tab.tuning.typed["control.R[0]"], "3,5", "Enter")
