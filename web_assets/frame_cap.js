@@ -22,6 +22,12 @@
 //   been applied and painted, at most state.answerWaitMs (150 ms); the tab names both with
 //   `answerInputs`. The server sends no poses meanwhile (tab.SCENE_HOLD_S), so the frames held
 //   would have shown an unchanged scene. Together: p95 128 -> 76 ms while the scene animates.
+//
+// And one for a page that cannot keep up (eagle_tuner/app/pacing.py): the server sends its
+// streamed updates (poses, live charts) with a token behind them, the value of a hidden control;
+// when viser applies a queue holding a token, the next browser frame acknowledges it (the token
+// sent back to that control as "ack:N"). The server sends no more while two tokens are unacknowledged, so
+// a busy page gets fewer updates instead of a backlog that every click would wait behind.
 (() => {
   if (window.__eagleFrameCap) return;
   const raf = window.requestAnimationFrame.bind(window);
@@ -130,9 +136,17 @@
       const drain = m.drainMessageQueue;
       const wrapped = () => {
         const answered = performance.now() < holdUntil && m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && answerMarks.has(msg.uuid));
+        if (paceUuid !== null) notePace(m.messageQueue);
+        if (poseName !== null) notePoses(m.messageQueue);
         drain();
         // The answer's React commit runs in this task's microtasks: frames may go on after it.
         if (answered) answeredAt = performance.now();
+        if (paceSeen > paceAcked && !paceScheduled) {
+          // Acknowledged from the next browser frame on: the update has then been painted, and a
+          // page whose main thread is busy acknowledges late, which is what paces the server.
+          paceScheduled = true;
+          raf(() => setTimeout(sendPace, 0));
+        }
       };
       wrapped.__eagle = true;
       m.drainMessageQueue = wrapped;
@@ -152,6 +166,57 @@
       m.requestRender = wrapped;
     }
   };
+
+  // -- pacing (app/pacing.py) -------------------------------------------------------------------
+  let paceUuid = null; // the hidden control that carries the server's tokens
+  let paceSeen = 0; // the newest token applied
+  let paceAcked = 0; // the newest token acknowledged
+  let paceScheduled = false;
+  let paceBacklog = 0; // the most tokens one drain applied: the paced batches the page had waiting
+  const notePace = (queue) => {
+    let tokens = 0;
+    for (const msg of queue) {
+      if (msg.type === "GuiUpdateMessage" && msg.uuid === paceUuid && msg.updates) {
+        const n = parseInt(msg.updates.value, 10);
+        if (n > paceSeen) paceSeen = n;
+        if (n > 0) tokens++;
+      }
+    }
+    if (tokens > paceBacklog) paceBacklog = tokens;
+  };
+  // For the tests: the most orientations of one scene node a drain applied (poses the page had
+  // waiting), counted with or without pacing.
+  let poseName = null;
+  let poseBacklog = 0;
+  const notePoses = (queue) => {
+    let n = 0;
+    for (const msg of queue) if (msg.name === poseName && msg.type === "SetOrientationMessage") n++;
+    if (n > poseBacklog) poseBacklog = n;
+  };
+  state.watchPoses = (name) => { poseName = name; poseBacklog = 0; hook(); };
+  state.poseBacklog = () => poseBacklog;
+  const sendValue = (value, tries) => {
+    const m = window.__viserMutable;
+    if (m && typeof m.sendMessage === "function") {
+      // "ack:N", not "N": viser runs no callback for a value equal to the control's current one,
+      // which the server's own token N is.
+      m.sendMessage({ type: "GuiUpdateMessage", uuid: paceUuid, updates: { value: `ack:${value}` } });
+      return true;
+    }
+    if (tries > 0) setTimeout(() => sendValue(value, tries - 1), 100);
+    return false;
+  };
+  const sendPace = () => {
+    paceScheduled = false;
+    if (paceSeen > paceAcked && sendValue(paceSeen, 0)) paceAcked = paceSeen;
+  };
+  state.pace = (uuid) => {
+    paceUuid = uuid;
+    hook();
+    sendValue(0, 100); // hello: this page acknowledges from now on
+  };
+  state.paced = () => ({ seen: paceSeen, acked: paceAcked, backlog: paceBacklog });
+  state.resetBacklog = () => { paceBacklog = 0; };
 
   // -- answer before frames -------------------------------------------------------------------
   // viser puts a control's id on its element (the slider's root for a slider, whose number box

@@ -34,6 +34,8 @@ Why they are needed, each a thing viser 1.1 has no public call for:
   headers of ours.
 - `run_javascript`: viser's `RunJavascriptMessage` (how it loads plotly) runs web_assets/frame_cap.js.
 - `element_id`: a GUI handle's element id (``handle._impl.uuid``), which frame_cap.js needs.
+- `backlog`: what the server holds for one tab (its per-client buffer and socket write buffer),
+  which viser does not report; for the tests and benchmarks of app/pacing.py.
 
 If viser is upgraded, this is the file to re-check against viser/infra/_infra.py and _viser.py.
 """
@@ -68,6 +70,7 @@ __all__ = [
     "upload_ledger",
     "MIN_PART_BYTES",
     "handshake_session",
+    "backlog",
 ]
 
 _SERVE_LOCK = threading.Lock()
@@ -478,3 +481,19 @@ def run_javascript(client, source: str) -> bool:
 def element_id(handle) -> str:
     """The element id viser gives a GUI handle in the page's DOM."""
     return handle._impl.uuid
+
+
+def backlog(server, client_id: int) -> tuple[int, int]:
+    """What the server holds for one tab, not yet taken by its websocket: (messages in viser's
+    per-client buffer, bytes in the connection's write buffer); (0, 0) for a tab that is gone.
+    viser keeps only the newest of each element's property updates in that buffer, and its sender
+    waits for the socket to drain, so both stay bounded for a tab that never reads
+    (tests/test_app_pacing.py checks it). Read from ``WebsockServer._client_state_from_id`` and
+    ``_live_connections`` (the websockets ServerConnection's asyncio transport)."""
+    ws = server._websock_server
+    state = ws._client_state_from_id.get(client_id)
+    conn = ws._live_connections.get(client_id)
+    messages = 0 if state is None else len(state.message_buffer.message_from_id)
+    transport = getattr(conn, "transport", None)
+    written = 0 if transport is None or transport.is_closing() else int(transport.get_write_buffer_size())
+    return messages, written

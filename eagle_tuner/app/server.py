@@ -72,6 +72,8 @@ class Shared:
         self.tabs_lock = threading.Lock()
         self.ready = threading.Event()
         self.warm_error: str | None = None
+        #: what the page says while warming up, and how long it takes (app/warmup.py); "" until known
+        self.warm_note = ""
         self.sim = None  #: eagle_tuner.sim once imported and compiled
         self.link = None  #: a LinkHub once the link is up (app/linkhub.py)
         self.stopping = threading.Event()

@@ -23,6 +23,7 @@ from . import drafts, frame_cap, typed
 from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY, format_value
+from .pacing import Pacer
 from .panels.context import PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
@@ -69,6 +70,8 @@ class Tab:
         # Docked beside the 3D view rather than floating over it: the view then has about 30 % fewer
         # pixels to render, which is what a frame costs in a browser without a GPU (bench_app.py).
         gui.main_panel.dock_right()
+        #: streamed updates to this page paced by its own rendering (app/pacing.py)
+        self.pacer = Pacer(client)
         self.tabs = gui.add_tab_group()
         self.live: LiveSim | None = None
         self.scene = None
@@ -87,6 +90,8 @@ class Tab:
                 on_master=self._on_master,
             )
         self.tuning.margins_button.on_click(self._on_margins)
+        if self.shared.warm_note and not self.shared.ready.is_set():
+            self.tuning.warming.content = self.shared.warm_note
         typed.install(
             client, self.tuning.text_ids(), self.tuning.slider_ids(), keep_in_view=("Preview step",)
         )
@@ -108,6 +113,7 @@ class Tab:
         self._identity = gui.add_text("browser tab", "", visible=False)
         self._identity.on_update(self._on_identity)
         drafts.install_identity(client, element_id(self._identity))
+        self.pacer.install()  # after the Fly panel sent frame_cap.js (messages to a tab arrive in order)
 
     def _context(self) -> PanelContext:
         client, shared = self.client, self.shared
@@ -134,6 +140,7 @@ class Tab:
             download=client.send_file_download,
             presets_changed=self._presets_changed,
             add_notification=client.add_notification,
+            pacer=self.pacer,
             values=self.values,
         )
 
@@ -456,6 +463,12 @@ class Tab:
         self.client.flush()
 
     # -- live parts ---------------------------------------------------------------------------
+
+    def show_warming(self) -> None:
+        """Say what the warm-up does and how long it takes (shared.warm_note), until it is done."""
+        with self._lock:
+            if not self.closed and not self.shared.ready.is_set() and self.shared.warm_note:
+                self.tuning.warming.content = self.shared.warm_note
 
     def on_ready(self) -> None:
         """Warm-up finished (pool or warm-up thread): start this tab's live simulation."""

@@ -2,7 +2,20 @@
 
 from __future__ import annotations
 
-__all__ = ["warm_up"]
+__all__ = ["warm_up", "warming_note"]
+
+
+def warming_note(cached: bool | None, compile_s: tuple[float, float]) -> str:
+    """The page's warming-up line: what is happening and how long it takes (sim.warm.cache_ready)."""
+    if cached:
+        return "⏳ **warming up**: loading the compiled simulator (about a second) and the link…"
+    lo, hi = (round(x / 60) for x in compile_s)
+    return (
+        "⏳ **warming up**: compiling the simulator (numba), the first start only: about "
+        f"{lo}-{hi} min on a shared 2-core machine (25 s of CPU time). Tuning works "
+        "meanwhile (linear preview); the live simulation, the nonlinear verdicts and sim-1 follow. "
+        "`eagle-tuner warm` does this once ahead of time."
+    )
 
 
 def warm_up(shared) -> None:
@@ -12,6 +25,9 @@ def warm_up(shared) -> None:
     from .. import sim
     from .linkhub import start_link
 
+    shared.warm_note = warming_note(sim.warm.cache_ready(), sim.warm.COMPILE_S)
+    for tab in shared.each_tab():
+        tab.show_warming()
     sim.warm_up()
     shared.sim = sim
     if shared.stopping.is_set():

@@ -48,6 +48,7 @@ COMMANDS = (
     "import_dat",
     "review",
     "presets",
+    "warm",
 )
 DEFAULT_COMMAND = "app"
 #: The subcommand a module registers, where it is not the module's name.

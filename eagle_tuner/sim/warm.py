@@ -17,12 +17,21 @@ import numpy as np
 
 from ..core.design import ControlSpec, design
 from ..core.params import Parameters
+from . import kernel
 from .batch import simulate_batch
 from .runner import simulate, simulate_attitudes
 from .scenario import Scenario
 from .stepper import LoopStepper
 
-__all__ = ["warm_up", "warm_up_async"]
+__all__ = ["warm_up", "warm_up_async", "cache_ready", "COMPILE_S"]
+
+#: The first compile of every kernel (no numba cache yet), s of wall-clock time: 64 s measured with
+#: `eagle-tuner warm` on a fresh NUMBA_CACHE_DIR on this project's 2-core machine at load 5-7
+#: (24 s of CPU time), 2.5-3 min reported at load 10-13 (README, "First start"); what the page
+#: says the first start takes. Loading the cache afterwards takes about a second.
+COMPILE_S = (60.0, 180.0)
+#: The kernels `warm_up` compiles (sim/kernel.py's entry points; the rest are inlined into them)
+_ENTRY_KERNELS = ("run_measured", "run", "sample_step", "run_batch")
 
 _lock = threading.Lock()
 _done: dict[str, float] = {}
@@ -64,6 +73,20 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
             simulate_batch([p, p], c, sc)
             _done["batch"] = time.perf_counter() - t0
         return dict(_done)
+
+
+def cache_ready() -> bool | None:
+    """Whether numba's cache holds every kernel of the package, valid for these sources (True: a
+    start loads them in about a second; False: it compiles them, `COMPILE_S`); None if this numba
+    does not say. Reads each dispatcher's cache index (numba's FunctionCache, private to numba;
+    its index is stamped with the source file's time and size, so an edited kernel reads False)."""
+    try:
+        for name in _ENTRY_KERNELS:  # what warm_up calls; the inlined helpers have no cache entry
+            if not getattr(kernel, name)._cache._cache_file._load_index():
+                return False
+        return True
+    except Exception:  # another numba: unknown, not an error
+        return None
 
 
 def warm_up_async(*, batch: bool = True) -> threading.Thread:

@@ -132,6 +132,9 @@ class PanelContext:
     download: Callable[..., Any]  #: send_file_download(name, bytes, save_immediately=...) to this tab
     presets_changed: Callable[[], None]  #: tell every tab that presets on disk changed
     add_notification: Callable[..., Any]  #: viser's client.add_notification (use `notify`)
+    #: the tab's stream pacing (app/pacing.py): a streamed update (poses, live charts) is sent only
+    #: when `pacer.ready()`, followed by `pacer.mark()`; answers to the user's edits never ask
+    pacer: Any = None
     values: TabValues = field(default_factory=TabValues)
 
     def notify(self, title: str, body: str, color: str | None = None, seconds: float = NOTIFY_S) -> None:

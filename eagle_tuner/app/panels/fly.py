@@ -33,7 +33,8 @@ class FlyPanel:
         self.ctx = ctx
         gui = ctx.gui
         self._lock = threading.RLock()  # re-entered if a gizmo update fires while the reference is set
-        self.frames = 0
+        self.frames = 0  #: scene updates sent
+        self.skipped = 0  #: ticks without an update because the page was behind (app/pacing.py)
         self.scene = QuadScene(ctx.scene, on_gizmo=self._on_gizmo)
         self.state = gui.add_markdown("⏳ warming up the simulator…")
         self.legend = gui.add_markdown("")
@@ -174,26 +175,40 @@ class FlyPanel:
     def _loop(self) -> None:
         last_plot = 0.0
         last = time.perf_counter()
+        dt_skipped = 0.0
         while True:
             period = 1.0 / self._fps if self._fps > 0 else 0.2
             if self._stop.wait(max(0.0, period - (time.perf_counter() - last))):
                 return
             now = time.perf_counter()
-            dt, last = now - last, now
+            dt, last = dt_skipped + now - last, now
+            dt_skipped = 0.0
             try:
                 if self.ctx.scene_held():
                     continue  # a Tune edit's answer is on its way to the browser (tab.SCENE_HOLD_S)
-                if self._fps > 0:
-                    self._frame(dt)
-                if now - last_plot >= 1.0 / PLOT_HZ:
-                    last_plot = now
-                    self._plots()
+                pacer = self.ctx.pacer
+                if pacer is not None and not pacer.ready():
+                    # The page has not painted what it was sent (app/pacing.py): skip this tick's
+                    # update, a newer pose follows; the props turn by the time that passed.
+                    self.skipped += 1
+                    dt_skipped = dt
+                    continue
+                try:
+                    if self._fps > 0:
+                        self._frame(dt)
+                    if now - last_plot >= 1.0 / PLOT_HZ:
+                        last_plot = now
+                        self._plots()
+                finally:
+                    if pacer is not None:
+                        pacer.mark()  # behind the update (a token alone when there was none)
             except Exception:  # a closing websocket must not kill the loop before stop() is seen
                 if self._stop.is_set():
                     return
                 time.sleep(0.2)
 
-    def _frame(self, dt: float) -> None:
+    def _frame(self, dt: float) -> bool:
+        """Move the scene by one tick; whether anything was sent."""
         src = self.ctx.scene_source()
         vsrc = self._vehicle_source()
         name = vsrc[0] if vsrc is not None else None
@@ -207,13 +222,14 @@ class FlyPanel:
                 f"one to its right, labelled, is **{name}** from its telemetry (the Vehicle tab's charts)."
             )
         if src is None and vsrc is None:
-            return
+            return False
         with self.ctx.atomic():  # bodies and props move together
             if src is not None:
                 self.scene.update(src[0], src[1], dt)
             if vsrc is not None and self.scene.vehicle is not None:
                 self.scene.vehicle.update(vsrc[1], vsrc[2], dt)
         self.frames += 1
+        return True
 
     def _vehicle_source(self) -> tuple[str, np.ndarray, np.ndarray] | None:
         """(name, q, motor speeds rps) of the vehicle the Vehicle tab shows in the scene, from its
@@ -228,13 +244,14 @@ class FlyPanel:
         n_h = self.ctx.design().params.derived.n_h
         return name, np.asarray(tm.q), n_h + MOTOR_MIX @ np.asarray(tm.n_hat)
 
-    def _plots(self) -> None:
+    def _plots(self) -> bool:
+        """Redraw the live charts; whether anything was sent."""
         live = self.ctx.live()
         if live is None:
-            return
+            return False
         h = live.history()
         if len(h) < 2:
-            return
+            return False
         t = np.array([s.t for s in h])
         q = np.array([s.q for s in h])
         qr = np.array([s.q_ref for s in h])
@@ -247,6 +264,7 @@ class FlyPanel:
             np.array([s.u for s in h]),
             self.ctx.design().u_max,
         )
+        return True
 
     def close(self) -> None:
         self._stop.set()

@@ -282,7 +282,14 @@ class VehiclePanel:
                 if now - last_predict >= PREDICT_S:
                     last_predict = now
                     self._prediction = predict(self.ctx.design().params, self.active(name), h)
-                self._plot(h)
+                pacer = self.ctx.pacer
+                if pacer is not None and not pacer.ready():
+                    continue  # the page is behind (app/pacing.py): the next refresh draws newer data
+                try:
+                    self._plot(h)
+                finally:
+                    if pacer is not None:
+                        pacer.mark()
             except Exception:
                 if self._stop.is_set():
                     return
