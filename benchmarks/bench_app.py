@@ -3,7 +3,7 @@
 What is timed: a user types a new weight into the typed "Q q1 roll" field of a real headless
 Chromium page and presses Enter (the 3D scene animating from the live simulation meanwhile), from
 the browser's ``input`` event of the commit (web_assets/typed_fields.js) to the moment the page holds both the new K[0, 0] in the gains table and the new
-preview in the attitude chart (polled every 4 ms by a timer in the page). Target: p95 <= 100 ms.
+preview in the attitude chart (polled every 4 ms by a timer in the page). Targets: p95 <= 50 ms for K + preview, <= 100 ms for the details.
 
 Peers measured in the same run, to read the browser figure against:
 - ``design``: core.design.design alone (the numerical floor);
@@ -254,9 +254,11 @@ def main() -> int:
     for label, lat, details, misses, page_fps, renders, scene_rate, (cap_fps, cap_dpr, _) in results:
         print(f"-- browser, {label}: cap {cap_fps:g} fps, fixed DPR {cap_dpr}")
         if lat:
-            print(line("browser", lat) + "   (target p95 <= 100 ms)")
+            print(line("browser", lat) + "   (target p95 <= 50 ms)")
             if details:
-                print(line("details", details) + "   (metrics and pole chart shown too)")
+                print(
+                    line("details", details) + "   (metrics and pole chart shown too; target p95 <= 100 ms)"
+                )
             print(
                 f"   ratios (median): browser/session {statistics.median(lat) / statistics.median(t_session):.1f}x, "
                 f"browser/socket {statistics.median(lat) / statistics.median(t_socket):.1f}x"
