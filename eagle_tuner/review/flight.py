@@ -183,8 +183,11 @@ class FlightLog:
     record: np.ndarray | None = None
     records: int = 0
     skipped: Mapping[str, int] = field(default_factory=dict)
-    w_hat: np.ndarray | None = None
+    #: (N,) the id of the GainSet that produced each sample (a recording of the link), else None
     gains_id: np.ndarray | None = None
+    #: the raw ``gains/active`` payloads of the recording (the sets the vehicle announced)
+    gainsets: tuple[bytes, ...] = ()
+    w_hat: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -222,6 +225,7 @@ class FlightLog:
             fs=self.fs,
             records=stop - start,
             skipped={},
+            gainsets=self.gainsets,
         )
 
     def flight(self, index: int) -> FlightLog:
@@ -609,7 +613,13 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
     try:
         with stream:
             rec = read_telemetry(
-                stream, name, vehicle=vehicle, prefix=prefix, fields=_TELEMETRY_KEYS, eagle_log=True
+                stream,
+                name,
+                vehicle=vehicle,
+                prefix=prefix,
+                fields=_TELEMETRY_KEYS,
+                eagle_log=True,
+                gains=True,
             )
     except MessageError as e:  # the reader's RecordingError, a bad vehicle name
         raise FlightError(e.field, e.value, e.expected) from None
@@ -633,6 +643,7 @@ def load_mcap(src: Source, *, vehicle: str | None = None, prefix: str = "eagle")
         fs=_loop_rate(c["seq"], c["t"]),
         records=n,
         skipped=dict(rec.skipped),
+        gainsets=rec.gains,
     )
 
 

@@ -26,7 +26,14 @@ from ..linkhub import HISTORY_S, Recording
 from ..plots import LIVE_POINTS, TimePlots
 from . import kick as kick_mod
 from .context import PanelContext
-from .push import checks_markdown, diff_markdown, predict, verdict_markdown
+from .push import (
+    checks_markdown,
+    diff_markdown,
+    predict,
+    stored_verdict,
+    stored_verdict_markdown,
+    verdict_markdown,
+)
 from .vehicle_history import HistorySection
 from .vehicle_model import ModelSection
 from .vehicle_step import StepSection
@@ -37,6 +44,7 @@ NONE = "(none)"
 REFRESH_S = 0.25
 PREDICT_S = 1.0
 MISSED_WINDOW_S = 10.0  #: missed deadlines are shown as a total and as the growth over this window
+OWN_PUSH_S = 10.0  #: how long this tab's own push is expected to be announced (then others' again)
 
 
 class VehiclePanel:
@@ -47,6 +55,9 @@ class VehiclePanel:
         self._lock = threading.Lock()
         self._recording: Recording | None = None
         self._modal = None
+        #: (vehicle, set id) -> monotonic s: sets this tab is pushing, whose gains/active announcement
+        #: is not toasted here again (the push's own "applied" says it: one push, one toast)
+        self._mine: dict[tuple[str, str], float] = {}
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
         self.select.on_update(self._on_select)
@@ -180,6 +191,13 @@ class VehiclePanel:
         if kind == "vehicles":
             self._refresh_choices()
         elif kind == "gains":
+            with self._lock:
+                now = time.monotonic()
+                for k in [k for k, t in self._mine.items() if now - t > OWN_PUSH_S]:
+                    del self._mine[k]
+                mine = self._mine.pop((name, str(data.get("id"))), None) is not None
+            if mine:
+                return
             self.notify(
                 f"{name}: new active gains",
                 f"GainSet {data.get('id')} (by {data.get('author') or '?'}, "
@@ -264,7 +282,14 @@ class VehiclePanel:
                 if now - last_predict >= PREDICT_S:
                     last_predict = now
                     self._prediction = predict(self.ctx.design().params, self.active(name), h)
-                self._plot(h)
+                pacer = self.ctx.pacer
+                if pacer is not None and not pacer.ready():
+                    continue  # the page is behind (app/pacing.py): the next refresh draws newer data
+                try:
+                    self._plot(h)
+                finally:
+                    if pacer is not None:
+                        pacer.mark()
             except Exception:
                 if self._stop.is_set():
                     return
@@ -343,45 +368,73 @@ class VehiclePanel:
         self.confirm_push(name, self.gainset())
 
     def confirm_push(
-        self, name: str, gs: dict, *, title: str = "", button: str = "", note: str = "", on_go=None
+        self,
+        name: str,
+        gs: dict,
+        *,
+        title: str = "",
+        button: str = "",
+        note: str = "",
+        on_go=None,
+        action: str = "re-push",
     ) -> None:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
-        on the confirming click (default: push `gs` from this tab)."""
+        on the confirming click (default: push `gs` from this tab). A stored set (`on_go` given: a
+        revert, a re-push; `action` names it) designed for another model than the vehicle's has no
+        Push button, which could only be refused `model`: the dialog offers the two ways out
+        instead (panels/vehicle_model.py: redesign its weights on the vehicle's model, or restore
+        the model it was designed for first, then `on_go`)."""
         active = self.hub.active_gains(name, refresh=True)
         info = self.hub.refresh_info(name) or self.hub.info(name)  # fresh: its model may have changed
         model = self.model_section.check(gs, info)
         tm = self.hub.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
+        own = on_go is None  # this tab's design, whose nonlinear preview the Tune tab shows
+        if own:
+            verdict = self.ctx.snapshot()[2].verdict
+            warn = verdict_markdown(verdict)
+        else:
+            # A stored set has no preview of its own: judged here on this tab's parameters, once
+            # the simulator is warm (the tab's live simulation exists from then on).
+            warm = self.ctx.live() is not None
+            verdict = stored_verdict(gs, self.ctx.design().params) if warm else None
+            warn = stored_verdict_markdown(verdict, warm)
+        stale = not own and model.matches is False
         gui = self.ctx.gui
         modal = gui.add_modal(title or f"Push gains to {name}?")
         with modal:
             if note:
                 gui.add_markdown(note)
-            gui.add_markdown(diff_markdown(gs, active))
+            text, k_table = diff_markdown(gs, active)
+            gui.add_markdown(text)
+            if k_table:
+                gui.add_html(k_table)
             gui.add_markdown(checks_markdown(gs, info, armed, model))
-            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model)
-            # The nonlinear verdict of this tab's design: one that is not "fine" needs a tick before
-            # Push. Only for this tab's own design (on_go None): a re-push or revert of an earlier
-            # set has no verdict here.
-            verdict = self.ctx.snapshot()[2].verdict if on_go is None else None
-            warn = verdict_markdown(verdict)
+            self.model_section.add_to_push_dialog(gui, modal, name, gs, info, model, own=own)
             if warn is not None:
                 gui.add_markdown(warn)
-            ack = None
-            if verdict is not None and not verdict.fine:
-                ack = gui.add_checkbox("push anyway", False)
-            go = gui.add_button(button or f"Push {gs['id']} to {name}", color="red", disabled=ack is not None)
-            if ack is not None:
-                ack.on_update(lambda _e: setattr(go, "disabled", not ack.value))
+            go = ack = None
+            if stale:
+                self.model_section.add_ways_out(gui, modal, name, gs, info, model, then=on_go, action=action)
+            else:
+                if verdict is not None and not verdict.fine:
+                    ack = gui.add_checkbox("push anyway", False)
+                go = gui.add_button(
+                    button or f"Push {gs['id']} to {name}", color="red", disabled=ack is not None
+                )
             cancel = gui.add_button("Cancel")
         self._modal = modal
+        if go is not None:
+            if ack is not None:
+                box = ack
+                box.on_update(lambda _e: setattr(go, "disabled", not box.value))
 
-        @go.on_click
-        def _(_e) -> None:
-            if ack is not None and not ack.value:
-                return
-            modal.close()
-            (on_go or (lambda: self.do_push(name, gs)))()
+            @go.on_click
+            def _(_e) -> None:
+                if ack is not None and not ack.value:
+                    return
+                modal.close()
+                (on_go or (lambda: self.do_push(name, gs)))()
 
         @cancel.on_click
         def _(_e) -> None:
@@ -394,7 +447,12 @@ class VehiclePanel:
         """Who sent a push or command, in the app's audit log (link/audit.py: "tab:<n>")."""
         return f"tab:{self.ctx.client_id}"
 
+    def _expect_own(self, name: str, gs: dict) -> None:
+        with self._lock:
+            self._mine[(name, str(gs.get("id")))] = time.monotonic()
+
     def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
+        self._expect_own(name, gs)
         r = self.hub.push(name, gs, by=by or self.tab_label(), source=self.audit_source())
         if r.status == "applied":
             self.notify(
@@ -421,9 +479,11 @@ class VehiclePanel:
             button=f"Revert {name} to {good['id']}",
             note=f"Revert **{name}** to the set that was active before this app's last push.",
             on_go=lambda: self._do_revert(name, good),
+            action="revert",
         )
 
     def _do_revert(self, name: str, good: dict) -> None:
+        self._expect_own(name, good)
         r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)", source=self.audit_source())
         if r.status == "applied":
             self.notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
