@@ -387,7 +387,9 @@ def splits_per_axis(Ad: np.ndarray, Bd: np.ndarray) -> bool:
     return _axis_blocks(Ad, Bd) is not None
 
 
-_AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])
+_AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])  # axis j's states (q_j, w_j, n_j)
+_Y_AXES = np.array([[0, 3], [1, 4], [2, 5]])  # axis j's measurements (q_j, w_j) in y
+_AXIS_ROWS = np.arange(3)[:, None]
 _C_AXIS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # y_j = (q_j, w_j) of one axis, from (2.16)
 
 
@@ -397,40 +399,121 @@ def _scatter_axes(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _riccati(Ad, Bd, Cd, Q, R, W, V):
-    """(P, S, controllable, observable): control and estimator Riccati solutions (module doc)."""
-    blocks = _axis_blocks(Ad, Bd)
-    if blocks is not None and np.array_equal(Cd, C_D):
-        a, b = blocks
-        c = np.broadcast_to(_C_AXIS, (3, 2, 3))
-        at = np.swapaxes(a, 1, 2)
-        ctrb = np.concatenate([b, a @ b, a @ a @ b], axis=2)
-        obsv = np.concatenate([c, c @ a, c @ a @ a], axis=1)
-        s_c = np.linalg.svd(ctrb / np.linalg.norm(ctrb, axis=1, keepdims=True), compute_uv=False)
-        s_o = np.linalg.svd(obsv, compute_uv=False)
-        controllable = bool(np.all(s_c[:, -1] > s_c[:, 0] * 1e-11))
-        observable = bool(np.all(s_o[:, -1] > s_o[:, 0] * 1e-11))
-        if not (controllable and observable):
-            return None, None, controllable, observable
-        qa = Q.reshape(3, 3).T  # per axis: (q_j, w_j, n_j) weights
-        va = V.reshape(2, 3).T
-        eye3 = np.eye(3)
-        G = np.concatenate(
-            [b @ np.swapaxes(b, 1, 2) / R[:, None, None], (np.swapaxes(c, 1, 2) / va[:, None, :]) @ c]
-        )
-        H = np.concatenate([qa[:, :, None] * eye3, b @ np.swapaxes(b, 1, 2) * W[:, None, None]])
-        X = solve_dare_stack(np.concatenate([a, at]), G, H)
-        return _scatter_axes(X[:3]), _scatter_axes(X[3:]), True, True
-    controllable = is_controllable(Ad, Bd)
-    observable = is_observable(Cd, Ad)
+def _lag_integrals(x: float) -> tuple[float, float, float]:
+    """f1, f2, f3 of x = k2 Ts: the iterated integrals of the motor lag e^(-k2 s) over a sample, / Ts^n.
+
+    f1 = (1 - e^-x) / x, f2 = (x - 1 + e^-x) / x^2, f3 = (x^2/2 - x + 1 - e^-x) / x^3. The closed
+    forms cancel to a few digits for the small x of a fast loop (238 Hz, tau = 35 ms: x = 0.12), so
+    below x = 1 they are summed as their Taylor series (f_m = sum_j (-x)^j / (j + m)!, 20 terms:
+    the first one left out is below 1e-19 of the sum).
+    """
+    if x >= 1.0:
+        em1 = math.expm1(-x)
+        return -em1 / x, (x + em1) / (x * x), (0.5 * x * x - x - em1) / (x * x * x)
+    f1 = f2 = f3 = 0.0
+    term = 1.0  # (-x)^j / j!
+    for j in range(20):
+        f1 += term / (j + 1)
+        f2 += term / ((j + 1) * (j + 2))
+        f3 += term / ((j + 1) * (j + 2) * (j + 3))
+        term *= -x / (j + 1)
+    return f1, f2, f3
+
+
+def discretise_axes(d: Derived, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact ZOH of (2.15) in closed form, per axis: what `discretise` computes, without expm.
+
+    Each axis j is the chain q_j <- w_j <- n_j <- u_j (qdot = w/2, wdot = Gamma_n n + Gamma_u u,
+    ndot = -k2 n + k2 k1 u), whose matrix exponential is exact in terms of e^(-k2 Ts) and the
+    integrals of `_lag_integrals`: with phi_m = Ts^m f_m,
+    Ad_j = [[1, Ts/2, Gamma_n phi_2 / 2], [0, 1, Gamma_n phi_1], [0, 0, e^(-k2 Ts)]] and
+    Bd_j = [Gamma_u Ts^2 / 4 + Gamma_n k2 k1 phi_3 / 2, Gamma_u Ts + Gamma_n k2 k1 phi_2, k1 (1 - e^(-k2 Ts))].
+    Agrees with `discretise` to 1e-15 (tests/test_design.py) at a tenth of its cost.
+
+    Parameters
+    ----------
+    d : Derived
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), k1 (rev/s per unit input),
+        k2 (1/s).
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    a : ndarray (3, 3, 3)
+        Per axis (roll, pitch, yaw) the block of Ad on (q_j, w_j, n_j).
+    b : ndarray (3, 3)
+        Per axis the column of Bd on (q_j, w_j, n_j) for u_j.
+    """
+    x = d.k2 * Ts
+    f1, f2, f3 = _lag_integrals(x)
+    g = np.asarray(d.Gamma_n, dtype=float)
+    gu = np.asarray(d.Gamma_u, dtype=float)
+    a = np.zeros((3, 3, 3))
+    a[:, 0, 0] = a[:, 1, 1] = 1.0
+    a[:, 0, 1] = 0.5 * Ts
+    a[:, 0, 2] = 0.5 * Ts * Ts * f2 * g
+    a[:, 1, 2] = Ts * f1 * g
+    a[:, 2, 2] = 1.0 - x * f1  # e^-x
+    b = np.empty((3, 3))
+    k1 = d.k1
+    b[:, 0] = 0.25 * Ts * Ts * gu + 0.5 * k1 * x * Ts * Ts * f3 * g
+    b[:, 1] = Ts * gu + k1 * x * Ts * f2 * g
+    b[:, 2] = k1 * x * f1
+    return a, b
+
+
+def _design_axes(a, b, Q, R, W, V, form: str):
+    """Both Riccati equations, the gains and the poles of the three per-axis chains, batched.
+
+    Returns (controllable, observable, P, S, K, L_predictor, L_current, poles, observer_poles) with
+    per-axis arrays: P, S (3, 3, 3), K (3, 3), L (3, 3, 2) on y_j = (q_j, w_j), poles (9,) each;
+    P and the rest None when the pair is not controllable or not observable, the poles None when a
+    gain is not finite.
+    """
+    bc = b[:, :, None]
+    ab = a @ bc
+    ctrb = np.concatenate([bc, ab, a @ ab], axis=2)
+    c = _C_AXIS
+    obsv = np.concatenate([np.broadcast_to(c, (3, 2, 3)), c @ a, c @ a @ a], axis=1)
+    s_c = np.linalg.svd(ctrb / np.linalg.norm(ctrb, axis=1, keepdims=True), compute_uv=False)
+    s_o = np.linalg.svd(obsv, compute_uv=False)
+    controllable = bool(np.all(s_c[:, -1] > s_c[:, 0] * 1e-11))
+    observable = bool(np.all(s_o[:, -1] > s_o[:, 0] * 1e-11))
     if not (controllable and observable):
-        return None, None, controllable, observable
-    X = solve_dare_stack(
-        np.stack([Ad, Ad.T]),
-        np.stack([(Bd / R) @ Bd.T, (Cd.T / V) @ Cd]),
-        np.stack([np.diag(Q), (Bd * W) @ Bd.T]),
-    )
-    return X[0], X[1], True, True
+        return controllable, observable, None, None, None, None, None, None, None
+    at = np.swapaxes(a, 1, 2)
+    bb = bc * b[:, None, :]  # b b' per axis
+    qa = Q.reshape(3, 3).T  # per axis: (q_j, w_j, n_j) weights
+    va = V.reshape(2, 3).T  # per axis: (q_j, w_j) sensor variances
+    G = np.zeros((6, 3, 3))
+    G[:3] = bb / R[:, None, None]
+    G[3:, 0, 0], G[3:, 1, 1] = 1.0 / va[:, 0], 1.0 / va[:, 1]  # C' V^-1 C
+    H = np.zeros((6, 3, 3))
+    H[:3, _I3, _I3] = qa
+    H[3:] = bb * W[:, None, None]
+    X = solve_dare_stack(np.concatenate([a, at]), G, H)
+    P, S = X[:3], X[3:]
+    Pb = P @ bc  # (3, 3, 1)
+    K = (np.swapaxes(Pb, 1, 2) @ a)[:, 0, :] / (R + (b[:, None, :] @ Pb)[:, 0, 0])[:, None]
+    innov = S[:, :2, :2] + va[:, :, None] * _I2  # Cd S Cd' + V per axis
+    L_current = np.swapaxes(np.linalg.solve(innov, np.swapaxes(S[:, :, :2], 1, 2)), 1, 2)
+    L_predictor = a @ L_current
+    if not (np.isfinite(K).all() and np.isfinite(L_current).all()):
+        return True, True, P, S, K, L_predictor, L_current, None, None
+    closed = np.empty((6, 3, 3))
+    closed[:3] = a - bc * K[:, None, :]
+    if form == "predictor":
+        closed[3:] = a
+        closed[3:, :, :2] -= L_predictor  # Ad - L Cd
+    else:
+        closed[3:] = a - L_current @ a[:, :2, :]  # (I - L Cd) Ad
+    ev = np.linalg.eigvals(closed)
+    return True, True, P, S, K, L_predictor, L_current, ev[:3].reshape(-1), ev[3:].reshape(-1)
+
+
+_I2 = np.eye(2)
+_I3 = np.arange(3)
 
 
 def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | None = None) -> Design:
@@ -461,14 +544,16 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
         not stable.
     """
     observer = observer if observer is not None else ObserverSpec()
-    A, B = linearise(params.derived)
-    Ad, Bd = discretise(A, B, 1.0 / control.fs)
-    Cd = np.array(C_D)
+    d = params.derived
+    A, B = linearise(d)
+    a, b = discretise_axes(d, 1.0 / control.fs)
     Q, R = control.weights.Q, control.weights.R
     V = observer.sensor
     try:
         with np.errstate(over="ignore", invalid="ignore"):  # extreme weights: an error below, no warning
-            P, S, controllable, observable = _riccati(Ad, Bd, Cd, Q, R, observer.process, V)
+            controllable, observable, P, S, Ka, Lp, Lc, poles, observer_poles = _design_axes(
+                a, b, Q, R, observer.process, V, observer.form
+            )
     except (RuntimeError, np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         # LinAlgError: weights like Q = 1e308 overflow the Hamiltonian to inf (issue 11)
         raise DesignError(
@@ -482,40 +567,36 @@ def design(params: Parameters, control: ControlSpec, observer: ObserverSpec | No
         )
     if not observable:
         raise DesignError("params", "(Cd, Ad)", "an observable pair (2.16)")
-    BtP = Bd.T @ P
-    K = np.linalg.solve(np.diag(R) + BtP @ Bd, BtP @ Ad)
-    innov = Cd @ S @ Cd.T + np.diag(V)
-    L_current = np.linalg.solve(innov, Cd @ S).T  # S Cd' innov^-1 (innov and S symmetric)
-    L_predictor = Ad @ L_current
-    if observer.form == "predictor":
-        L = L_predictor
-        err = Ad - L_predictor @ Cd
-    else:
-        L = L_current
-        err = (np.eye(9) - L_current @ Cd) @ Ad
-    if not (np.isfinite(K).all() and np.isfinite(L).all()):
+    if poles is None:
         raise DesignError("control.Q", Q.tolist(), "weights that give finite gains")
-    poles = np.linalg.eigvals(Ad - Bd @ K)
-    observer_poles = np.linalg.eigvals(err)
     if np.max(np.abs(poles)) >= 1.0:
         raise DesignError("control.Q", Q.tolist(), "weights that give a stable closed loop")
     if np.max(np.abs(observer_poles)) >= 1.0:
         raise DesignError("observer.sensor", V.tolist(), "variances that give a stable observer")
+    K = np.zeros((3, 9))
+    K[_AXIS_ROWS, _AXES] = Ka
+    L_predictor, L_current = np.zeros((9, 6)), np.zeros((9, 6))
+    L_predictor[_AXES[:, :, None], _Y_AXES[:, None, :]] = Lp
+    L_current[_AXES[:, :, None], _Y_AXES[:, None, :]] = Lc
+    L = L_predictor if observer.form == "predictor" else L_current
+    Bd = np.zeros((9, 3))
+    Bd[_AXES, _AXIS_ROWS] = b
+    Cd = np.array(C_D)
     return Design(
         params=params,
         control=control,
         observer_spec=observer,
         A=_frozen(A),
         B=_frozen(B),
-        Ad=_frozen(Ad),
+        Ad=_frozen(_scatter_axes(a)),
         Bd=_frozen(Bd),
         Cd=_frozen(Cd),
         K=_frozen(K),
         L=_frozen(L),
         L_predictor=_frozen(L_predictor),
         L_current=_frozen(L_current),
-        P=_frozen(P),
-        S=_frozen(S),
+        P=_frozen(_scatter_axes(P)),
+        S=_frozen(_scatter_axes(S)),
         poles=_frozen(poles),
         observer_poles=_frozen(observer_poles),
         controllable=controllable,
