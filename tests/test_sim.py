@@ -197,6 +197,67 @@ def test_kick_scenario(eagle):
     assert r.metrics.pitch.rise_s is None
 
 
+def _aggressive(params):
+    p = presets.load("eagle-2018")
+    from eagle_tuner.core.design import ControlSpec, Weights, design
+
+    w = Weights([1e4, 1e4, 1e3, 1, 1, 1, 0.01, 0.01, 0.01], [1, 1, 1])
+    return design(params, ControlSpec(fs=p.control.fs, weights=w, u_max=p.control.u_max), p.observer)
+
+
+@pytest.mark.parametrize("case", ["busy-process-noise", "tune-step-aggressive", "tilt-60deg-saturating"])
+def test_integrator_agrees_with_the_former_rk4(eagle, case):
+    # The kernel solves the motors and the rates' linear part exactly and integrates the rest with
+    # RK4 in one step per sample (sim/kernel.py, step 6). Documented tolerance (docs/simulator.md):
+    # within 1e-8 in q of the former classical RK4 at 4 substeps (as 16 of those agreed with 4),
+    # 1e-7 rad/s in w and 1e-7 of max|n| in n; against a converged solution (RK4, 32 substeps)
+    # 5e-9 in q, with w and n errors no larger than twice those of the former 4-substep RK4.
+    from eagle_tuner.sim import tune_step
+
+    params, d = eagle
+    ts = tune_step()
+    sc, ctrl, opts = {
+        "busy-process-noise": (BUSY, d, SimOptions(process_noise=True, metrics_on="flight")),
+        "tune-step-aggressive": (ts.scenario, _aggressive(params), ts.options),
+        "tilt-60deg-saturating": (
+            Scenario.tilt(from_rpy(math.radians(60), math.radians(-30), 0), duration=1.0),
+            d,
+            SimOptions(noise=False),
+        ),
+    }[case]
+    pr = dataclasses.replace(prepare(params, ctrl, sc, opts), substeps=SimOptions().substeps, twin=False)
+    assert pr.substeps == 1
+    fast = run_prepared(pr)
+    old4 = simulate_reference(dataclasses.replace(pr, substeps=4), integrator="rk4")
+    exact = simulate_reference(dataclasses.replace(pr, substeps=32), integrator="rk4")
+    assert fast.t.size == old4.t.size == exact.t.size and fast.verdict == "stable"
+    n_max = np.abs(exact.n).max()
+
+    def err(a, b):
+        return tuple(float(np.abs(getattr(a, f) - getattr(b, f)).max()) for f in ("q", "omega", "n"))
+
+    q, w, n = err(fast, old4)
+    assert q <= 1e-8 and w <= 1e-7 and n <= 1e-7 * n_max, (q, w, n)
+    q, w, n = err(fast, exact)
+    q4, w4, n4 = err(old4, exact)
+    assert q <= 5e-9 and w <= max(2 * w4, 1e-9) and n <= max(2 * n4, 1e-9 * n_max), (q, w, n, q4, w4, n4)
+
+
+def test_twin_flown_alongside_equals_separate_runs(eagle):
+    # simulate flies a noisy run and its noise-free twin in one compiled loop (kernel.run_twin):
+    # each must be exactly what flying it alone gives
+    params, d = eagle
+    sc = Scenario.step("roll", 10.0, at=0.2, duration=1.0)
+    both = simulate(params, d, sc, SimOptions(process_noise=True))
+    noisy = simulate(params, d, sc, SimOptions(process_noise=True, metrics_on="flight"))
+    quiet = simulate(params, d, sc, SimOptions(noise=False))
+    for name in ("q", "omega", "n", "xhat", "u", "saturation_bits"):
+        assert np.array_equal(getattr(both, name), getattr(noisy, name)), name
+        assert np.array_equal(getattr(both.twin, name), getattr(quiet, name)), name
+    assert both.metrics == quiet.metrics == both.twin.metrics and both.metrics != noisy.metrics
+    assert both.twin.twin is None and both.verdict == both.twin.verdict == "stable"
+
+
 def test_options_change_the_flight(eagle):
     params, d = eagle
     sc = Scenario.step("roll", 10.0, at=0.2, duration=2.0)

@@ -66,7 +66,9 @@ def register(sub) -> None:
         help="input limits (default physical: motor throttles in [0, 1])",
     )
     p.add_argument("--delay", action="store_true", help="one-sample computation delay")
-    p.add_argument("--substeps", type=int, default=4, help="RK4 substeps per sample (default 4)")
+    p.add_argument(
+        "--substeps", type=int, default=1, help="integration steps per sample (default 1, docs/simulator.md)"
+    )
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--csv", metavar="FILE", help="also write the trajectory as CSV")
@@ -220,7 +222,7 @@ def run(args) -> int:
         fb = "full-state" if args.full_state else f"{d.observer} observer"
         head = (
             f"{preset.meta.name}: {r.t[-1]:.3f} s at {d.fs:g} Hz, {fb}, noise {'off' if args.no_noise else 'on'}, "
-            f"saturation {args.saturation}, {args.substeps} RK4 substeps -> {r.verdict}"
+            f"saturation {args.saturation}, {args.substeps} integration substep(s) -> {r.verdict}"
         )
         print(metrics_table(r, head, verdict, scenario))
         if args.csv:

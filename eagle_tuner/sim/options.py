@@ -29,7 +29,9 @@ def _variances(field: str, value, n: int):
 class SimOptions:
     """How the loop is simulated.
 
-    substeps: fixed RK4 steps per control sample (ZOH input); observer: the Kalman observer of the
+    substeps: integration steps per control sample (ZOH input; the motor and rate dynamics are
+    solved exactly, RK4 integrates the attitude and the gyroscopic term: 1 agrees with 16 and with
+    the former 4-step RK4 to 4e-9 in q, docs/simulator.md); observer: the Kalman observer of the
     controller in the loop (False: full-state feedback on the true state); noise: Gaussian
     measurement noise on y = (q1..q3, w) at sensor_var; process_noise: Gaussian noise added to the
     applied input at process_var; saturation: "physical" (motor throttles in [0, 1]), "u_max"
@@ -42,7 +44,7 @@ class SimOptions:
     `simulate` flies alongside (sim/metrics.py says why); "flight" on the noisy run itself.
     """
 
-    substeps: int = 4
+    substeps: int = 1
     observer: bool = True
     noise: bool = True
     process_noise: bool = False

@@ -4,12 +4,17 @@ The kernels take a few contiguous float64 vectors instead of many objects, which
 dispatch cheap (the live stepper calls a kernel once per sample) and makes a controller swap a single
 reference assignment.
 
-Plant vector (28,), from `core.params.Derived` (seed (2.2), (2.4), (2.7)) and the motor layout:
-    [Gamma_n (3), Gamma_u (3), I_xx I_yy I_zz, k1, k2, n_h, u_h = n_h / k1, MOTOR_MIX 4x3 (12), 1/I_xx 1/I_yy 1/I_zz]
+Plant vector (34,), from `core.params.Derived` (seed (2.2), (2.4), (2.7)) and the motor layout:
+    [Gamma_n (3), Gamma_u (3), I_xx I_yy I_zz, k1, k2, n_h, u_h = n_h / k1, MOTOR_MIX 4x3 (12), 1/I_xx 1/I_yy 1/I_zz,
+     the gyroscopic coefficients (I_yy - I_zz)/I_xx, (I_zz - I_xx)/I_yy, (I_xx - I_yy)/I_zz, Gamma_n / k2 (3)]
+The last six are the integrator's (sim/kernel.py, step 6): -I^-1 (w x I w) = (g_x wy wz, g_y wz wx, g_z wx wy).
 The mix travels with the plant (rather than as a numba global) so a cached kernel can never keep
 a stale copy of `core.params.MOTOR_MIX`.
-Controller vector (192,), from `core.gainset.Controller`, row-major:
-    [Ad 9x9 (81), Bd 9x3 (27), K 3x9 (27), L 9x6 (54), u_max (3)]
+Controller vector (193,), from `core.gainset.Controller`, row-major:
+    [Ad 9x9 (81), Bd 9x3 (27), K 3x9 (27), L 9x6 (54), u_max (3), per-axis flag]
+The flag is 1.0 when every entry of Ad, Bd, K and L coupling two axes is exactly zero (what
+core.design gives: three independent chains q_j <- w_j <- n_j <- u_j), else 0.0; the kernel then
+sums only over each axis's own states, a third of the products (sim/kernel.py).
 """
 
 from __future__ import annotations
@@ -33,8 +38,8 @@ __all__ = [
     "SimError",
 ]
 
-PLANT_SIZE = 28
-CTRL_SIZE = 192
+PLANT_SIZE = 34
+CTRL_SIZE = 193
 
 ObserverMode = Literal["full-state", "predictor", "current"]
 SaturationMode = Literal["physical", "u_max", "both", "none"]
@@ -53,7 +58,7 @@ class SimError(ValueError):
 
 
 def pack_plant(params: Parameters) -> np.ndarray:
-    """The 28 plant constants of the module doc, from `params.derived`.
+    """The 34 plant constants of the module doc, from `params.derived`.
 
     Parameters
     ----------
@@ -62,10 +67,11 @@ def pack_plant(params: Parameters) -> np.ndarray:
 
     Returns
     -------
-    ndarray (28,)
+    ndarray (34,)
         Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input) (2.7), inertias (kg m^2),
         k1 (rev/s per unit input), k2 (1/s) (2.2), n_h (rev/s) (2.4), u_h (fraction of full
-        throttle), MOTOR_MIX (4x3) and the inverse inertias (1/(kg m^2)).
+        throttle), MOTOR_MIX (4x3), the inverse inertias (1/(kg m^2)), the gyroscopic
+        coefficients (1) and Gamma_n / k2 (rad/s per rev/s).
     """
     if not isinstance(params, Parameters):
         raise SimError("params", type(params).__name__, "a core.params.Parameters")
@@ -80,14 +86,29 @@ def pack_plant(params: Parameters) -> np.ndarray:
     v[12] = d.u_hover
     v[13:25] = MOTOR_MIX.reshape(-1)
     v[25:28] = 1.0 / d.inertia
+    ix, iy, iz = (float(i) for i in d.inertia)
+    v[28:31] = ((iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz)
+    v[31:34] = d.Gamma_n / d.k2
     return v
 
 
 _SHAPES = (("Ad", (9, 9)), ("Bd", (9, 3)), ("K", (3, 9)), ("L", (9, 6)), ("u_max", (3,)))
+# Which packed entries couple two axes: state i and measurement c belong to axis i % 3 and c % 3.
+_i9, _i3, _i6 = np.arange(9) % 3, np.arange(3), np.arange(6) % 3
+_CROSS_AXIS = np.flatnonzero(
+    np.concatenate(
+        [
+            (_i9[:, None] != _i9[None, :]).ravel(),  # Ad
+            (_i9[:, None] != _i3[None, :]).ravel(),  # Bd
+            (_i3[:, None] != _i9[None, :]).ravel(),  # K
+            (_i9[:, None] != _i6[None, :]).ravel(),  # L
+        ]
+    )
+)
 
 
 def pack_controller(controller) -> np.ndarray:
-    """The 192 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry.
+    """The 193 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry.
 
     Parameters
     ----------
@@ -96,8 +117,8 @@ def pack_controller(controller) -> np.ndarray:
 
     Returns
     -------
-    ndarray (192,)
-        [Ad, Bd, K, L, u_max], each row-major.
+    ndarray (193,)
+        [Ad, Bd, K, L, u_max], each row-major, and the per-axis flag (module doc).
 
     Raises
     ------
@@ -123,7 +144,7 @@ def pack_controller(controller) -> np.ndarray:
         raise SimError(f"controller.{name}", "non-finite entries", "finite numbers")
     if np.any(parts[-1] <= 0.0):
         raise SimError("controller.u_max", parts[-1].tolist(), "positive limits")
-    return ctrl
+    return np.append(ctrl, 0.0 if ctrl[_CROSS_AXIS].any() else 1.0)
 
 
 def observer_code(observer: bool, form: str | None) -> int:

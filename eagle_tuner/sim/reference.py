@@ -14,13 +14,13 @@ import numpy as np
 
 from ..core.model import C_D, full_dynamics
 from ..core.params import MOTOR_MIX
-from ..core.quaternion import error
+from ..core.quaternion import error, multiply
 from .kernel import TINY
 from .plant import SATURATION_MODES
 from .result import SimResult
 from .runner import Prepared, make_result
 
-__all__ = ["simulate_reference", "saturate"]
+__all__ = ["simulate_reference", "saturate", "integrate_exact_linear", "integrate_rk4", "INTEGRATORS"]
 
 
 def saturate(u: np.ndarray, mode: str, u_max: np.ndarray, u_hover: float) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +61,85 @@ def saturate(u: np.ndarray, mode: str, u_max: np.ndarray, u_hover: float) -> tup
     return u, hit
 
 
-def _rk4(x, u, tau, d, Ts, substeps):
+def integrate_exact_linear(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray:
+    """One sample of (2.8a), (2.9), (2.6a), u and tau held: the kernel's integrator (its step 6).
+
+    The linear part is solved exactly: the motors relax towards a = k1 u, n(s) = a + (n - a) e^(-k2 s),
+    and the rates without their gyroscopic term follow w_lin(s) = w + c s + Gamma_n (n - a)
+    (1 - e^(-k2 s)) / k2 with c = Gamma_n a + Gamma_u u + I^-1 tau. Classical RK4 integrates the
+    rest, q and the gyroscopic part z = w - w_lin (z(0) = 0), in `substeps` steps; q is renormalised.
+
+    Parameters
+    ----------
+    x : ndarray (10,)
+        (q0..q3, w in rad/s, n in rev/s) at the start of the sample.
+    u : ndarray (3,)
+        Applied input (fractions of full throttle).
+    tau : ndarray (3,)
+        Disturbance torque (N m).
+    d : Derived
+        The plant's constants.
+    Ts : float
+        Sample period (s).
+    substeps : int
+        RK4 steps over Ts.
+
+    Returns
+    -------
+    ndarray (10,)
+        The state at the end of the sample.
+    """
+    inv_i = 1.0 / d.inertia
+    a = d.k1 * u
+    c = d.Gamma_n * a + d.Gamma_u * u + tau * inv_i
+    h = Ts / substeps
+    q, w, n = x[0:4], x[4:7], x[7:10]
+    for _ in range(substeps):
+
+        def w_lin(s, w=w, n=n):
+            return w + c * s + d.Gamma_n * (n - a) / d.k2 * -np.expm1(-d.k2 * s)
+
+        def f(s, q, z):
+            ws = w_lin(s) + z
+            return 0.5 * multiply(q, np.concatenate([[0.0], ws])), -np.cross(ws, d.inertia * ws) * inv_i
+
+        z = np.zeros(3)
+        k1q, k1z = f(0.0, q, z)
+        k2q, k2z = f(0.5 * h, q + 0.5 * h * k1q, z + 0.5 * h * k1z)
+        k3q, k3z = f(0.5 * h, q + 0.5 * h * k2q, z + 0.5 * h * k2z)
+        k4q, k4z = f(h, q + h * k3q, z + h * k3z)
+        q = q + h / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+        z = z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
+        w, n = w_lin(h) + z, a + (n - a) * np.exp(-d.k2 * h)
+    return np.concatenate([q / np.linalg.norm(q), w, n])
+
+
+def integrate_rk4(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray:
+    """The integrator before `integrate_exact_linear`: classical RK4 on all ten states.
+
+    Kept to measure the kernel's integrator against (tests/test_sim.py, docs/simulator.md): at
+    4 substeps it was the simulator's default. Arguments and result as `integrate_exact_linear`.
+
+    Parameters
+    ----------
+    x : ndarray (10,)
+        (q0..q3, w in rad/s, n in rev/s) at the start of the sample.
+    u : ndarray (3,)
+        Applied input (fractions of full throttle).
+    tau : ndarray (3,)
+        Disturbance torque (N m).
+    d : Derived
+        The plant's constants.
+    Ts : float
+        Sample period (s).
+    substeps : int
+        RK4 steps over Ts.
+
+    Returns
+    -------
+    ndarray (10,)
+        The state at the end of the sample.
+    """
     inv_i = 1.0 / d.inertia
 
     def f(z):
@@ -80,7 +158,12 @@ def _rk4(x, u, tau, d, Ts, substeps):
     return x
 
 
-def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
+INTEGRATORS = {"exact-linear": integrate_exact_linear, "rk4": integrate_rk4}
+
+
+def simulate_reference(
+    pr: Prepared, *, omega_check: bool = True, integrator: str = "exact-linear"
+) -> SimResult:
     """The loop of sim/kernel.py's module doc, written for reading.
 
     The numpy twin of the compiled kernel: the tests hold the two to 1e-9 on the same inputs.
@@ -91,12 +174,16 @@ def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
         A run assembled by `sim.runner.prepare` (plant, controller, reference, noise, options).
     omega_check : bool
         Count the run as diverged once |w| exceeds the options' rate limit (rad/s), as the kernel does.
+    integrator : {"exact-linear", "rk4"}
+        "exact-linear" is the kernel's (`integrate_exact_linear`); "rk4" the classical RK4 it
+        replaced (`integrate_rk4`), to measure the kernel against.
 
     Returns
     -------
     SimResult
         The same fields as `sim.simulate` returns for `pr`.
     """
+    step = INTEGRATORS[integrator]
     d = pr.params.derived
     c = pr.controller
     Ad, Bd, K, L = (np.asarray(a, dtype=float) for a in (c.Ad, c.Bd, c.K, c.L))
@@ -127,7 +214,7 @@ def simulate_reference(pr: Prepared, *, omega_check: bool = True) -> SimResult:
             xh = xe
         applied = u_prev if pr.delay else u
         u_prev = u
-        x = _rk4(x, applied + pr.noise[k, 6:9], pr.torque[k], d, pr.Ts, pr.substeps)
+        x = step(x, applied + pr.noise[k, 6:9], pr.torque[k], d, pr.Ts, pr.substeps)
         bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(xh)))
         if not bad:  # kernel step 8: entries below TINY are physically zero and are flushed to it
             x[np.abs(x) < TINY] = 0.0

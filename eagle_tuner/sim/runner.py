@@ -10,7 +10,6 @@ stepper and `simulate` with the same seed fly the same flight.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import threading
@@ -23,7 +22,7 @@ from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
 from ..core.params import Parameters
 from . import kernel
-from .metrics import from_array, metric_array
+from .metrics import Metrics, from_array, metric_array
 from .options import SimOptions
 from .plant import SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .result import SimResult
@@ -50,8 +49,8 @@ class Prepared:
     controller: Controller
     x0: np.ndarray  # (10,) q0..q3, w, n
     xh0: np.ndarray  # (9,)
-    ctrl: np.ndarray  # (192,)
-    pc: np.ndarray  # (25,)
+    ctrl: np.ndarray  # (193,)
+    pc: np.ndarray  # (34,)
     obs: int
     sat: int
     delay: bool
@@ -329,6 +328,18 @@ def prepare(
     )
 
 
+def _rows(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fresh output rows X, XH, U, S for a run of n samples."""
+    return np.empty((n, 10)), np.empty((n, 9)), np.empty((n, 3)), np.empty(n, dtype=np.uint8)
+
+
+def _kernel_args(pr: Prepared, pc: np.ndarray) -> tuple[tuple, tuple]:
+    # Inputs read-only, whoever made them (prepare's caches, a what-if's own reference): numba
+    # compiles a kernel once per array type, and a writable variant would be compiled on first use.
+    args = (pr.x0, pr.xh0, _read_only(pr.ctrl), _read_only(pc), pr.obs, pr.sat, pr.delay, pr.substeps)
+    return args, (pr.Ts, pr.omega_limit, _read_only(pr.qref))
+
+
 def _run_kernel(
     pr: Prepared, pc: np.ndarray, *, measure: bool = False
 ) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
@@ -337,15 +348,9 @@ def _run_kernel(
     With `measure` the same compiled call also computes the (3, 7) metric array M of the rows
     flown (kernel.run_measured); else M is None.
     """
-    n = pr.t.size
-    X = np.empty((n, 10))
-    XH = np.empty((n, 9))
-    U = np.empty((n, 3))
-    S = np.empty(n, dtype=np.uint8)
-    # Inputs read-only, whoever made them (prepare's caches, a what-if's own reference): numba
-    # compiles a kernel once per array type, and a writable variant would be compiled on first use.
-    args = (pr.x0, pr.xh0, _read_only(pr.ctrl), _read_only(pc), pr.obs, pr.sat, pr.delay, pr.substeps)
-    args2 = (pr.Ts, pr.omega_limit, _read_only(pr.qref), _read_only(pr.noise), _read_only(pr.torque))
+    X, XH, U, S = _rows(pr.t.size)
+    args, args2 = _kernel_args(pr, pc)
+    args2 += (_read_only(pr.noise), _read_only(pr.torque))
     if measure:
         M = np.empty((3, kernel.N_METRICS))
         rows, diverged = kernel.run_measured(*args, *args2, X, XH, U, S, M)
@@ -355,20 +360,35 @@ def _run_kernel(
 
 
 def run_prepared(pr: Prepared) -> SimResult:
-    """Fly a Prepared run (and, with `twin`, its noise-free twin for the metrics): `simulate`'s body."""
-    rows, diverged, X, XH, U, S, M = _run_kernel(pr, pr.pc, measure=True)
-    r = make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged, M)
-    if pr.twin:  # metrics on the noise-free twin (sim/metrics.py: noise makes settling meaningless)
-        twin = run_prepared(dataclasses.replace(pr, noise=zero_noise(pr.t.size), twin=False))
-        r = dataclasses.replace(r, metrics=twin.metrics, twin=twin)
-    return r
+    """Fly a Prepared run (and, with `twin`, its noise-free twin for the metrics): `simulate`'s body.
+
+    The twin is flown in the same compiled call as the noisy flight (kernel.run_twin), whose two
+    independent loops the processor overlaps; only the twin's metrics are computed.
+    """
+    if not pr.twin:
+        rows, diverged, X, XH, U, S, M = _run_kernel(pr, pr.pc, measure=True)
+        return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged, M)
+    n = pr.t.size
+    X, XH, U, S = _rows(n)
+    X2, XH2, U2, S2 = _rows(n)
+    M = np.empty((3, kernel.N_METRICS))
+    args, args2 = _kernel_args(pr, pr.pc)
+    args2 += (_read_only(pr.noise), zero_noise(n), _read_only(pr.torque))
+    rows, diverged, rows2, diverged2 = kernel.run_twin(*args, *args2, X, XH, U, S, X2, XH2, U2, S2, M)
+    # make_result reads only the grid, reference and plant of `pr`, which the twin shares
+    twin = make_result(pr, X2[:rows2], XH2[:rows2], U2[:rows2], S2[:rows2], bool(diverged2), M)
+    return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], bool(diverged), twin.metrics, twin)
 
 
-def make_result(pr: Prepared, X, XH, U, S, diverged: bool, metrics: np.ndarray | None = None) -> SimResult:
-    """The SimResult of rows X, XH, U, S of `pr`; `metrics` (3, 7) if the kernel already computed them."""
+def make_result(
+    pr: Prepared, X, XH, U, S, diverged: bool, metrics=None, twin: SimResult | None = None
+) -> SimResult:
+    """The SimResult of rows X, XH, U, S of `pr`; `metrics` if already computed: the kernel's (3, 7)
+    array, or the Metrics of another result (a noisy run takes its `twin`'s)."""
     rows = X.shape[0]
     q = X[:, 0:4]
-    m = metric_array(q, pr.qref[:rows], U, S, pr.Ts) if metrics is None else metrics
+    if metrics is None:
+        metrics = metric_array(q, pr.qref[:rows], U, S, pr.Ts)
     return SimResult(
         t=pr.t[:rows],
         q=q,
@@ -378,12 +398,13 @@ def make_result(pr: Prepared, X, XH, U, S, diverged: bool, metrics: np.ndarray |
         u=U,
         q_ref=pr.qref[:rows],
         saturation_bits=S,
-        metrics=from_array(m),
+        metrics=metrics if isinstance(metrics, Metrics) else from_array(metrics),
         verdict="diverged" if diverged else "stable",
         diverged_at_s=float(rows * pr.Ts) if diverged else None,
         Ts=pr.Ts,
         n_hover=float(pr.pc[11]),
         motor_mix=pr.pc[13:25].reshape(4, 3),
+        twin=twin,
     )
 
 

@@ -55,7 +55,7 @@ class Sample:
 class LoopStepper:
     """The sampled-data loop stepped by the caller; see the module doc.
 
-    Options (keyword-only): substeps (RK4 steps per sample), observer (False = full-state feedback on
+    Options (keyword-only): substeps (integration steps per sample, SimOptions), observer (False = full-state feedback on
     the true state), noise (measurement noise at `sensor_var`), process_noise (on the input, at
     `process_var`), saturation, delay (one-sample computation delay), seed, omega_limit (rad/s).
     controller: a core.gainset.Controller, or a Design (whose ObserverSpec then gives the default
@@ -67,7 +67,7 @@ class LoopStepper:
         params: Parameters,
         controller,
         *,
-        substeps: int = 4,
+        substeps: int = 1,
         observer: bool = True,
         noise: bool = True,
         process_noise: bool = False,
@@ -125,7 +125,7 @@ class LoopStepper:
         self._qref = self._st[K.ST_QREF : K.ST_NOISE]
         self._noise_row = self._st[K.ST_NOISE : K.ST_TQ]
         self._tq = self._st[K.ST_TQ : K.ST_REC]
-        self._rec = self._st[K.ST_REC : K.ST_WS]
+        self._rec = self._st[K.ST_REC : K.ST_SIZE]
         self._cfg = np.array([self._obs, self._sat, float(self._delay), self._substeps, self.Ts, self._wlim])
         self._kick_tq = np.zeros(3)
         self._kick_left = 0
