@@ -10,7 +10,8 @@ import sys
 import threading
 from typing import TextIO
 
-from ..link.config import DEFAULT_ENDPOINT, LinkConfigError, check_endpoint
+from ..link import registry
+from ..link.config import LinkConfigError, check_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
@@ -47,7 +48,7 @@ def register(subparsers) -> None:
         "--host",
         default="127.0.0.1",
         help="address to bind (default 127.0.0.1: this machine only); any other needs the login URL "
-        "printed at start",
+        "printed at start (unless --no-login: then no token is needed, and the warning says so)",
     )
     p.add_argument(
         "--port", type=_port, default=8080, help="HTTP/websocket port (default 8080; 0 = any free port)"
@@ -58,7 +59,8 @@ def register(subparsers) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh endpoint of a router or vehicle, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="Zenoh endpoint of a router or vehicle (repeatable); added to --zenoh-config's; "
+        "default without a config file: the vehicles this user runs on this machine",
     )
     p.add_argument(
         "--no-sim-vehicle",
@@ -70,8 +72,8 @@ def register(subparsers) -> None:
         "--sim-listen",
         default=None,
         metavar="ENDPOINT",
-        help="where the embedded vehicle listens (default tcp/127.0.0.1:7447, the CLI's default, "
-        "when free; else a free port, and the app says so)",
+        help="where the embedded vehicle listens (default a free 127.0.0.1 port, registered so "
+        "that this user's eagle-tuner commands find it without --connect)",
     )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback Zenoh endpoints")
     p.add_argument(
@@ -132,12 +134,21 @@ def _announce_ready(handle) -> None:
     node = getattr(link, "node", None)
     where = f"; simulated vehicle {node.name} listening on {node.link.listen[0]}" if node is not None else ""
     print(f"eagle_tuner: simulator and link ready{where}", flush=True)
-    if node is not None and getattr(link, "sim_default_busy", False):
-        ep = node.link.listen[0]
+    if node is None:
+        return
+    ep = node.link.listen[0]
+    if not link.sim_linked:
         print(
-            f"eagle_tuner: {DEFAULT_ENDPOINT} (the CLI's default) is busy, taken by another vehicle, "
-            f"router or app; reach {node.name} with --connect {ep}, e.g. "
-            f"eagle-tuner vehicles --connect {ep}",
+            f"eagle_tuner: {node.name} is not linked to the page: the --zenoh-config session is a "
+            "client of its router (start the app with --no-sim-vehicle there)",
+            flush=True,
+        )
+    elif link.registry_note:
+        print(f"eagle_tuner: {node.name} {link.registry_note}; reach it with --connect {ep}", flush=True)
+    else:
+        print(
+            f"eagle_tuner: `eagle-tuner push|vehicles|telemetry` without --connect find {node.name} "
+            f"(registered for this user in {registry.run_dir()})",
             flush=True,
         )
 
@@ -163,6 +174,9 @@ def _refuse_busy_port(host: str, port: int) -> None:
                 ) from None
 
 
+_WILDCARDS = ("0.0.0.0", "", "::")
+
+
 def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
     """Where the page is; beyond loopback a warning and the login URL (the token is in it).
 
@@ -179,9 +193,23 @@ def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
     )
     if not is_loopback(args.host):
         plain = not args.tls_cert
+        if handle.gate.token:
+            who = ": whoever has the login URL can arm and push to vehicles"
+        elif args.host in _WILDCARDS:
+            # access.Gate: with no token, only a loopback or --allow-origin Origin passes on a
+            # wildcard bind; a program sends none and needs nothing.
+            who = (
+                f", with NO LOGIN (--no-login): any program that reaches port {handle.port} of this "
+                "machine can arm and push to vehicles, no token needed (browsers on other machines "
+                "are refused by the Origin check unless --allow-origin names the address they open)"
+            )
+        else:
+            who = (
+                f", with NO LOGIN (--no-login): anyone who reaches {args.host}:{handle.port} (a browser "
+                "or any program) can arm and push to vehicles, no token needed"
+            )
         print(
-            f"eagle_tuner: WARNING: the page is served on {args.host}, beyond this machine: whoever "
-            "has the login URL can arm and push to vehicles"
+            f"eagle_tuner: WARNING: the page is served on {args.host}, beyond this machine{who}"
             + (
                 "; traffic is NOT encrypted (use --tls-cert/--tls-key or a TLS proxy, docs/app.md)"
                 if plain
@@ -192,11 +220,7 @@ def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
         )
     if handle.gate.token:
         url = handle.login_url
-        if args.host in (
-            "0.0.0.0",
-            "",
-            "::",
-        ):  # every interface: the address others use is this machine's name
+        if args.host in _WILDCARDS:  # every interface: the address others use is this machine's name
             url = url.replace("127.0.0.1", socket.gethostname(), 1)
         print(
             f"eagle_tuner: login URL (keep it private): {url}",

@@ -3,11 +3,12 @@
 `what_if(flight, params, controller)` simulates (eagle_tuner.sim, docs/simulator.md) from the
 flight's first attitude and rates, with the reference the flight recorded held between records
 (q_ref[k] on the 238 Hz grid is the last record's at or before t_k), for the flight's duration;
-measurement noise, observer and saturation as `SimOptions` (default: the simulator's defaults:
-noise on, the design's observer, physical motor limits), plus an optional constant disturbance
-torque (N m; a fitted one says what the airframe's imbalance does to the design).
+measurement noise, observer and saturation as `SimOptions` (default: the named scenario
+`sim.replay`'s, the vehicle's loop as every tool flies it: noise on, the design's observer, u_max
+then the motor limits), plus an optional constant disturbance torque (N m; a fitted one says
+what the airframe's imbalance does to the design).
 
-The scenario is the simulator's `Scenario(duration, q0, omega0)`; the reference sequence is put on
+The scenario is `sim.replay(duration, q0, omega0)`'s; the reference sequence is put on
 its prepared grid directly (`sim.runner.prepare` then the reference array) because a
 `Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample.
 
@@ -36,14 +37,27 @@ import numpy as np
 from ..core.design import Design
 from ..core.gainset import Controller
 from ..core.params import Parameters
-from ..sim import Scenario, SimOptions
+from ..sim import SimOptions, replay
 from ..sim.result import SimResult
 from ..sim.runner import as_controller, prepare, run_prepared
 from .flight import FlightError, FlightLog
 
-__all__ = ["Tracking", "WhatIf", "what_if", "tracking", "tracking_error_deg", "recorded_saturation", "AXES"]
+__all__ = [
+    "Tracking",
+    "WhatIf",
+    "what_if",
+    "tracking",
+    "tracking_error_deg",
+    "recorded_saturation",
+    "AXES",
+    "MAX_SPAN_S",
+]
 
 AXES = ("roll", "pitch", "yaw")
+#: The longest flight the what-if simulates: the simulator's longest scenario (sim.Scenario's
+#: duration limit; tests/test_review_time_bounds.py checks that the two agree). A longer one is
+#: refused in one line (FlightError) naming its span, not a SimError traceback.
+MAX_SPAN_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -190,6 +204,13 @@ def what_if(
         raise FlightError("flight", type(flight).__name__, "a review.FlightLog")
     if len(flight) < 2 or flight.span_s <= 0:
         raise FlightError("flight", f"{len(flight)} samples", "at least two samples spanning time")
+    if flight.span_s > MAX_SPAN_S:
+        raise FlightError(
+            "flight span (s)",
+            float(f"{flight.span_s:.6g}"),
+            f"at most {MAX_SPAN_S:g} s to simulate (the simulator's limit; this one from t = "
+            f"{float(flight.t[0]):.6g} to {float(flight.t[-1]):.6g} s): review one flight or a shorter part",
+        )
     if np.linalg.norm(flight.q_ref, axis=1).min() < 1e-6:
         k = int(np.argmin(np.linalg.norm(flight.q_ref, axis=1)))
         raise FlightError(f"q_ref[{k}]", flight.q_ref[k].tolist(), "a non-zero reference quaternion")
@@ -197,8 +218,10 @@ def what_if(
     if tau.shape != (3,) or not np.all(np.isfinite(tau)):
         raise FlightError("disturbance_Nm", disturbance_Nm, "3 finite torques in N m")
     t0 = float(flight.t[0])
-    sc = Scenario(duration=flight.span_s, q0=flight.q[0], omega0=flight.w[0], name="what-if")
-    pr = prepare(params, controller, sc, options)
+    # The named replay scenario: the vehicle's loop (u_max then the motors, its observer) with
+    # noise on, as every tool flies it unless `options` says otherwise.
+    named = replay(flight.span_s, flight.q[0], flight.w[0], noise=True)
+    pr = prepare(params, controller, named.scenario, named.options if options is None else options)
     qref = reference_on_grid(flight, t0 + pr.t)
     torque = pr.torque + tau[None, :] if np.any(tau) else pr.torque
     res = run_prepared(dataclasses.replace(pr, qref=qref, torque=torque))

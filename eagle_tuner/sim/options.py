@@ -8,9 +8,16 @@ from typing import Literal
 
 import numpy as np
 
+from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
 from .plant import SATURATION_MODES, SaturationMode, SimError
 
-__all__ = ["SimOptions"]
+__all__ = ["SimOptions", "SUBSTEPS"]
+
+#: Integration steps per control sample, the default of every tool that flies the loop (SimOptions,
+#: LoopStepper, the named scenarios, auto-tune, the simulated vehicle): the exact solution of the
+#: linear part leaves RK4 only the attitude and the gyroscopic term, and one step is within 1e-8 in q
+#: of the former four-step RK4 on all ten states (docs/simulator.md, tests/test_sim.py).
+SUBSTEPS = 1
 
 
 def _variances(field: str, value, n: int):
@@ -34,8 +41,9 @@ class SimOptions:
     the former 4-step RK4 to 4e-9 in q, docs/simulator.md); observer: the Kalman observer of the
     controller in the loop (False: full-state feedback on the true state); noise: Gaussian
     measurement noise on y = (q1..q3, w) at sensor_var; process_noise: Gaussian noise added to the
-    applied input at process_var; saturation: "physical" (motor throttles in [0, 1]), "u_max"
-    (symmetric), "both" or "none"; delay: u[k] acts one sample late (computation delay, unknown to the
+    applied input at process_var; saturation: "both" (the default and the vehicle's: u_max,
+    then the motor throttles, core.vehicle_loop), "physical" (motor throttles in [0, 1] only),
+    "u_max" (symmetric) or "none"; delay: u[k] acts one sample late (computation delay, unknown to the
     observer); seed: the noise generator's seed; omega_limit: |w| in rad/s beyond which the run is
     "diverged" and stops; observer_init: "true" starts the estimate at the true initial state,
     "zero" at hover. sensor_var (6,) / process_var (3,): None takes them from the Design's
@@ -44,11 +52,11 @@ class SimOptions:
     `simulate` flies alongside (sim/metrics.py says why); "flight" on the noisy run itself.
     """
 
-    substeps: int = 1
-    observer: bool = True
+    substeps: int = SUBSTEPS
+    observer: bool = VEHICLE_OBSERVER
     noise: bool = True
     process_noise: bool = False
-    saturation: SaturationMode = "physical"
+    saturation: SaturationMode = VEHICLE_SATURATION
     delay: bool = False
     seed: int = 0
     omega_limit: float = 50.0

@@ -19,7 +19,9 @@ import numpy as np
 from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
 from ..core.params import Parameters
+from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
 from . import kernel
+from .options import SUBSTEPS
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .runner import initial_state
 from .scenario import unit_quaternion
@@ -57,7 +59,7 @@ class LoopStepper:
 
     Options (keyword-only): substeps (integration steps per sample, SimOptions), observer (False = full-state feedback on
     the true state), noise (measurement noise at `sensor_var`), process_noise (on the input, at
-    `process_var`), saturation, delay (one-sample computation delay), seed, omega_limit (rad/s).
+    `process_var`), saturation (default the vehicle's, core.vehicle_loop: u_max then the motors), delay (one-sample computation delay), seed, omega_limit (rad/s).
     controller: a core.gainset.Controller, or a Design (whose ObserverSpec then gives the default
     variances; otherwise they default to core.design.ObserverSpec()'s). set_controller also takes either.
     """
@@ -67,11 +69,11 @@ class LoopStepper:
         params: Parameters,
         controller,
         *,
-        substeps: int = 1,
-        observer: bool = True,
+        substeps: int = SUBSTEPS,
+        observer: bool = VEHICLE_OBSERVER,
         noise: bool = True,
         process_noise: bool = False,
-        saturation: SaturationMode = "physical",
+        saturation: SaturationMode = VEHICLE_SATURATION,
         delay: bool = False,
         seed: int = 0,
         sensor_var=None,
