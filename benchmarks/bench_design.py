@@ -7,7 +7,8 @@ Peers, on the same eagle-2018 inputs:
 - python-control default: control.c2d + control.dlqr + control.dlqe with their default methods
   (slycot when it is installed);
 - python-control scipy: the same with method="scipy".
-Prints medians and the ratio of each peer to eagle_tuner. Target: eagle_tuner median <= 1 ms.
+Prints medians and the ratio of each peer to eagle_tuner. Targets: eagle_tuner median <= 1 ms,
+>= 10x faster than python-control's default (issue 24).
 """
 
 from __future__ import annotations
@@ -73,7 +74,11 @@ def main() -> None:
     print(
         f"  eagle_tuner core.design            {fmt(t_ours)}   1.0x   (target <= 1 ms: {'met' if t_ours <= 1e-3 else 'MISSED'})"
     )
-    print(f"  {default_name:<34} {fmt(t_default)}  {t_default / t_ours:5.1f}x slower")
+    ratio = t_default / t_ours
+    print(
+        f"  {default_name:<34} {fmt(t_default)}  {ratio:5.1f}x slower   "
+        f"(target >= 10x: {'met' if ratio >= 10 else 'MISSED'})"
+    )
     print(f"  python-control method='scipy'      {fmt(t_scipy)}  {t_scipy / t_ours:5.1f}x slower")
 
 

@@ -3,9 +3,11 @@
     python benchmarks/bench_sim.py            # warm figures and peer ratios (~20 s)
     python benchmarks/bench_sim.py --cold     # plus compile-from-scratch and read-only-install cache
 
-Scenario for every single-run figure: eagle-2018, 5 s at 238 Hz, 4 RK4 substeps, predictor Kalman
-observer in the loop, measurement noise, physical saturation, initial tilt q = (0.02, -0.01, 0.005).
-Peers, same loop and the same RK4 where they integrate:
+Scenario for every single-run figure: eagle-2018, 5 s at 238 Hz, the simulator's default integration
+(sim.SUBSTEPS = 1 step a sample: motors and rates' linear part exact, RK4 on the rest; within 1e-8
+in q of the 4-substep RK4 the peers use, docs/simulator.md), predictor Kalman observer in the loop,
+measurement noise, the vehicle's saturation, initial tilt q = (0.02, -0.01, 0.005).
+Peers, same loop, integrating with classical RK4 at 4 substeps (the simulator's integrator before):
   (a) python-control: one discrete `control.nlsys` whose update runs controller, observer and 4 RK4
       substeps of core.model.full_dynamics over Ts, simulated by `control.input_output_response`;
   (b) `scipy.integrate.solve_ivp` (RK45, default tolerances) restarted at every sample.
@@ -155,7 +157,7 @@ def main() -> int:
     p = presets.load("eagle-2018")
     d = p.design()
     sc = sim.Scenario.tilt(Q0)
-    # observer in the loop, noise, physical saturation, 4 substeps; metrics on this run itself: the
+    # observer in the loop, noise, the vehicle's saturation, default substeps; metrics on this run itself: the
     # default ("twin") flies the noise-free twin too for its metrics, timed separately below
     opts = sim.SimOptions(metrics_on="flight")
     print(
@@ -191,9 +193,11 @@ def main() -> int:
     p10 = float(np.percentile(laps["ours"], 10))
     t_pc = median_time(peer_python_control(d), args.repeat)
     t_ivp = median_time(peer_solve_ivp(d), args.repeat)
-    print("\n== one 5 s closed loop, 238 Hz, 4 RK4 substeps, observer + noise (median) ==")
     print(
-        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 0.4 ms (issue 13; first <= 1 ms)  "
+        f"\n== one 5 s closed loop, 238 Hz, {pr.substeps} integration step(s) a sample, observer + noise (median) =="
+    )
+    print(
+        f"sim.simulate (arrays + metrics)    {1e3 * ours:9.3f} ms   target <= 0.3 ms (issue 24; 13: 0.4 ms)  "
         f"(fastest {1e3 * MINIMA['ours']:.3f} ms, p10 {1e3 * p10:.3f} ms)"
     )
     print(
@@ -208,7 +212,7 @@ def main() -> int:
     )
     print(
         f"  default metrics_on='twin'        {1e3 * twin:9.3f} ms   ({twin / ours:.2f}x: the noise-free twin "
-        "flown for the metrics, docs/simulator.md)"
+        "flown in the same loop for the metrics; target < 2x, issue 24)"
     )
     # Cost per 5 s of flight must not depend on the run's length (issue 13, item 8): a noise-free
     # full-state run decays towards subnormal floats unless the kernel flushes them (sim/kernel.py).
@@ -252,7 +256,7 @@ def main() -> int:
     t_red = median_time(lambda: sim.simulate_batch(ps, d, sc, opts, mode="redesign"), 3)
     print("\n== 1000 parameter sets x 5 s (Ixx, Iyy, tau, CT, V_max sampled; median) ==")
     print(
-        f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.3 s; "
+        f"simulate_batch fixed gains         {t_batch:9.3f} s    target <= 0.15 s wall on 2 cores (issue 24); "
         f"{1e3 * t_batch / 1000:.3f} ms/run = {1000 * ours / t_batch:.2f}x the single-run rate "
         f"(fastest {MINIMA['batch']:.3f} s)"
     )

@@ -33,6 +33,24 @@ def test_zoh_discretisation_is_exact(d):
     np.testing.assert_allclose(d.Bd, np.trapezoid(integrand, s, axis=0), rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.parametrize("fs", [1e4, 238.0, 50.0, 28.5, 10.0, 1.0])
+def test_closed_form_zoh_equals_the_matrix_exponential(d, fs):
+    # design() discretises each axis chain in closed form (dm.discretise_axes); k2 Ts spans both
+    # sides of 1, where the lag integrals switch from their Taylor series to the closed forms
+    A, B = linearise(d.derived)
+    Ad, Bd = dm.discretise(A, B, 1.0 / fs)
+    a, b = dm.discretise_axes(d.derived, 1.0 / fs)
+    axes = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])
+    for j in range(3):
+        np.testing.assert_allclose(a[j], Ad[np.ix_(axes[j], axes[j])], rtol=0, atol=1e-15 * np.abs(Ad).max())
+        np.testing.assert_allclose(b[j], Bd[axes[j], j], rtol=0, atol=1e-15 * np.abs(Bd).max())
+    # the integrators' eigenvalue stays exactly 1 (the vehicle's observer rule relies on it)
+    assert np.all(a[:, 0, 0] == 1.0) and np.all(a[:, 1, 1] == 1.0)
+    if fs == d.control.fs:  # design() builds its 9x9 Ad, Bd from these blocks
+        np.testing.assert_allclose(d.Ad, Ad, rtol=0, atol=1e-15 * np.abs(Ad).max())
+        np.testing.assert_allclose(d.Bd, Bd, rtol=0, atol=1e-15 * np.abs(Bd).max())
+
+
 def test_seed_claims_controllable_and_observable(d):
     # below (2.15): (A, B) and (Ad, Bd) controllable; below (2.16): (Cd, Ad) observable
     assert d.controllable and d.observable
@@ -83,13 +101,13 @@ def test_kalman_gains_both_forms(preset, d):
 
 
 def test_coupled_fallback_agrees_with_axis_split(d):
-    # the general 9x9 path (used when the model does not split per axis) gives the same solutions
+    # one 9x9 Riccati solve (what a model coupling the axes would need) gives the per-axis solutions
     Q = np.diag(d.control.weights.Q)
     X = dm.solve_dare_stack(
         np.stack([d.Ad]), np.stack([(d.Bd / d.control.weights.R) @ d.Bd.T]), np.stack([Q])
     )[0]
     np.testing.assert_allclose(X, d.P, rtol=1e-9, atol=1e-9 * np.abs(X).max())
-    assert dm.splits_per_axis(d.Ad, d.Bd)  # so design() took the per-axis path for d.P
+    assert dm.splits_per_axis(d.Ad, d.Bd)  # the structure design() relies on (linearise always gives it)
     Ad = d.Ad.copy()
     Ad[0, 1] = 1e-9  # a tiny coupling: no axis split any more
     assert not dm.splits_per_axis(Ad, d.Bd)

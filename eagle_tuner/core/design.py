@@ -2,7 +2,8 @@
 
 Pipeline (one call of `design`, fast enough to run on every slider event):
 
-1. ZOH discretisation at fs: ``[Ad Bd; 0 I] = expm([A B; 0 0] Ts)``, Ts = 1/fs.
+1. ZOH discretisation at fs: ``[Ad Bd; 0 I] = expm([A B; 0 0] Ts)``, Ts = 1/fs, written out in closed
+   form per axis chain (`discretise_axes`; `discretise` is the matrix exponential itself).
 2. Controllability of (Ad, Bd) and observability of (Cd, Ad), which the seed claims below (2.15)
    and (2.16).
 3. LQR: X = Ad' X Ad - Ad' X Bd (R + Bd' X Bd)^-1 Bd' X Ad + Q,  K = (R + Bd' X Bd)^-1 Bd' X Ad,
@@ -18,7 +19,8 @@ Pipeline (one call of `design`, fast enough to run on every slider event):
 With diagonal weights the model is three independent axes, so both Riccati equations split into six
 3x3 problems, solved together by one batched symplectic eigendecomposition (`solve_dare_stack`):
 about 0.1 ms where two calls of `scipy.linalg.solve_discrete_are` take 1.4 ms, agreeing with them
-to ~1e-12 (tests/test_design.py). A pair that is not stabilisable, or weights that are not positive
+to ~1e-12 (tests/test_design.py). The gains, the checks of step 2 and the poles are computed on
+the three 3-state chains too (`_design_axes`) and scattered into the 9-state matrices at the end. A pair that is not stabilisable, or weights that are not positive
 (semi)definite, raise `DesignError` rather than return a NaN gain.
 """
 
