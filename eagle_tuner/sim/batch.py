@@ -309,8 +309,14 @@ def simulate_batch(
         else:
             pairs = [as_controller(controller)] * P
         c0, spec = pairs[0]
+        # one controller for many plants (the usual case): packed and checked once, not per set
+        # (1000 packs were 0.09 s of serial Python beside a 0.25 s CPU batch)
+        packed: dict[int, np.ndarray] = {}
         for i, (c, _) in enumerate(pairs):
-            ctrls[i] = pack_controller(c)
+            v = packed.get(id(c))
+            if v is None:
+                v = packed[id(c)] = pack_controller(c)
+            ctrls[i] = v
             if abs(c.fs - c0.fs) > 1e-9 * c0.fs or c.observer != c0.observer:
                 raise SimError(
                     f"controller[{i}]",

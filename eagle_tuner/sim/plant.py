@@ -76,20 +76,19 @@ def pack_plant(params: Parameters) -> np.ndarray:
     if not isinstance(params, Parameters):
         raise SimError("params", type(params).__name__, "a core.params.Parameters")
     d = params.derived
-    v = np.empty(PLANT_SIZE)
-    v[0:3] = d.Gamma_n
-    v[3:6] = d.Gamma_u
-    v[6:9] = d.inertia
-    v[9] = d.k1
-    v[10] = d.k2
-    v[11] = d.n_h
-    v[12] = d.u_hover
-    v[13:25] = MOTOR_MIX.reshape(-1)
-    v[25:28] = 1.0 / d.inertia
-    ix, iy, iz = (float(i) for i in d.inertia)
-    v[28:31] = ((iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz)
-    v[31:34] = d.Gamma_n / d.k2
-    return v
+    gx, gy, gz = d.Gamma_n.tolist()
+    ix, iy, iz = d.inertia.tolist()
+    k2 = d.k2
+    # one array from a tuple of floats: a batch packs a plant per set, and eleven slice
+    # assignments cost twice as much (21 -> 9 us; the same numbers bit for bit)
+    return np.array(
+        (gx, gy, gz, *d.Gamma_u.tolist(), ix, iy, iz, d.k1, k2, d.n_h, d.u_hover, *_MIX)
+        + (1.0 / ix, 1.0 / iy, 1.0 / iz, (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz)
+        + (gx / k2, gy / k2, gz / k2)
+    )
+
+
+_MIX = tuple(MOTOR_MIX.reshape(-1).tolist())
 
 
 _SHAPES = (("Ad", (9, 9)), ("Bd", (9, 3)), ("K", (3, 9)), ("L", (9, 6)), ("u_max", (3,)))
