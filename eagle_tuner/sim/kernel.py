@@ -17,8 +17,10 @@ One control sample k (plant state x = (q0..q3, w, n) at t_k, vectors of `sim/pla
 5. Observer update: predictor xhat[k+1] = Ad xhat + Bd u + L (y - Cd xhat); current
    xhat[k+1|k] = Ad xhat[k|k] + Bd u. The observer is fed the saturated u, the command really sent.
 6. Apply u (or u[k-1] with the one-sample computation delay) plus process noise w[k], held (ZOH) over
-   [t_k, t_k+1) with the torque disturbance; RK4 with `substeps` fixed steps on (2.8a), (2.9), (2.6a);
-   renormalise q.
+   [t_k, t_k+1) with the torque disturbance, integrating (2.8a), (2.9), (2.6a): the motors and the
+   rates' linear part in closed form, classical RK4 in `substeps` fixed steps on q and the
+   gyroscopic part of w (`_integrate`; within 1e-8 in q of RK4 on all ten states at 4 substeps,
+   docs/simulator.md); renormalise q.
 7. Diverged if any state or estimate is not finite or |w| exceeds the limit.
 8. Flush to zero every state and estimate entry below TINY (1e-100) in magnitude. A noise-free run
    decays towards the equilibrium geometrically; left alone its entries reach subnormal floats
@@ -82,10 +84,24 @@ _NO_RUNTIME: dict[str, Any] = dict(_JIT, _nrt=False)
 
 @njit(inline="always", **_JIT)
 def integration_constants(pc, Ts, substeps):
-    """(h, e1, e2) of a plant and step: h = Ts / substeps (s), e1 = 1 - exp(-k2 h/2), e2 = 1 - exp(-k2 h).
+    """The integration step and the motor-lag factors of a plant, formed once per run.
 
-    The motors' first-order lag (2.6a) over a half and a whole step, formed once per run (two exp
-    calls per sample would cost a fifth of the integration). expm1 keeps them exact for small k2 h.
+    The motors' first-order lag (2.6a) over a half and a whole step: two exp calls per sample would
+    cost a fifth of the integration. expm1 keeps them exact for small k2 h.
+
+    Parameters
+    ----------
+    pc : ndarray (34,)
+        Plant vector (sim/plant.py); pc[10] is k2 (1/s).
+    Ts : float
+        Sample period (s).
+    substeps : int
+        Integration steps per sample.
+
+    Returns
+    -------
+    tuple of 3 float
+        h = Ts / substeps (s), e1 = 1 - exp(-k2 h / 2), e2 = 1 - exp(-k2 h).
     """
     h = Ts / substeps
     return h, -math.expm1(-0.5 * pc[10] * h), -math.expm1(-pc[10] * h)

@@ -227,7 +227,7 @@ def vehicle_options(
     delay : bool
         Apply u one sample late (the computation delay `fit` measures).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
     seed : int
         The noise generator's seed.
     saturation : {"both", "u_max", "physical", "none"}
@@ -284,7 +284,7 @@ def tune_step(
     delay : bool
         Apply u one sample late (the computation delay).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
 
     Returns
     -------
@@ -329,7 +329,7 @@ def axis_step(
     delay : bool
         Apply u one sample late (the computation delay).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
 
     Returns
     -------

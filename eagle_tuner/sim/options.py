@@ -37,8 +37,8 @@ class SimOptions:
     """How the loop is simulated.
 
     substeps: integration steps per control sample (ZOH input; the motor and rate dynamics are
-    solved exactly, RK4 integrates the attitude and the gyroscopic term: 1 agrees with 16 and with
-    the former 4-step RK4 to 4e-9 in q, docs/simulator.md); observer: the Kalman observer of the
+    solved exactly, RK4 integrates the attitude and the gyroscopic term; the default `SUBSTEPS`
+    stays within 1e-8 in q of the former 4-step RK4, docs/simulator.md); observer: the Kalman observer of the
     controller in the loop (False: full-state feedback on the true state); noise: Gaussian
     measurement noise on y = (q1..q3, w) at sensor_var; process_noise: Gaussian noise added to the
     applied input at process_var; saturation: "both" (the default and the vehicle's: u_max,

@@ -422,7 +422,7 @@ def simulate(
     scenario : Scenario, optional
         Setpoints (w, x, y, z), kicks (N m, s), initial state and duration (s); Scenario() if None.
     options : SimOptions, optional
-        Noise, observer, saturation, delay and RK4 substeps; SimOptions() if None.
+        Noise, observer, saturation, delay and integration substeps; SimOptions() if None.
 
     Returns
     -------
