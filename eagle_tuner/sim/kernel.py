@@ -211,8 +211,10 @@ def _flush(v):
 # arguments. Those updates were a fifth of a 5 s run (0.36 -> 0.28 ms, bench_sim.py). Every
 # intermediate is a scalar or a tuple, never a scratch array: LLVM cannot tell that two arrays do
 # not overlap, so each value stored to scratch and read back cost a store-to-load round trip on
-# the sample's dependent chain (measurement -> estimate -> u -> integration).
-@njit(inline="always", **_NO_RUNTIME)
+# the sample's dependent chain (measurement -> estimate -> u -> integration). Not inlined at numba's
+# level: compiled once and called by the five kernels below, it kept the first compile at 35 s
+# (inlined into each: 200 s; the code before: 81 s, all at load 8-13) for 2 % of a 5 s run.
+@njit(**_NO_RUNTIME)
 def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, ic, wlim, qref, noise, tq, k, rec):
     """One control sample (module doc, steps 1-8) with row k of qref (., 4), noise (., 9), tq (., 3).
 
