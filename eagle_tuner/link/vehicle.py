@@ -64,7 +64,7 @@ from ..protocol.messages import (
     reject_message,
     telemetry_bytes,
 )
-from .airframe import Airframe, AirframeSample, SimulatedAirframe, Unsupported
+from .airframe import Airframe, AirframeSample, FlightControllerUnreachable, SimulatedAirframe, Unsupported
 from .audit import vehicle_event
 from .config import LinkConfig, free_loopback_endpoint, open_session
 from .identity import Signer
@@ -387,6 +387,10 @@ class VehicleNode:
         def run(query):
             try:
                 handler(query)
+            except FlightControllerUnreachable as e:
+                # No answer at all: the tuner reports the vehicle unreachable, which it is.
+                self.stats["fc_unreachable"] = self.stats.get("fc_unreachable", 0) + 1
+                log.warning("%s: %s", self.name, e)
             except Exception as e:  # a handler bug must not leave a query unanswered
                 self.stats["handler_errors"] += 1
                 log.exception("%s: handler failed", self.name)
@@ -502,21 +506,25 @@ class VehicleNode:
                     gid = self._active["id"]
                     ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
                 else:
-                    self.airframe.apply(controller)
-                    self._u_max = {
-                        self._active["id"]: self._u_max.get(self._active["id"], ()),
-                        controller.id: tuple(controller.u_max.tolist()),
-                    }
-                    self._previous_id = self._active["id"]
-                    self._active = dict(obj)
-                    # Re-encoded, not the bytes as received: a payload with duplicate keys would
-                    # otherwise reach other parsers (which may keep the first) with numbers we
-                    # never validated.
-                    self._active_bytes = encode(obj)
-                    self.stats["applied"] += 1
-                    gid = controller.id
-                    ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
-                    self._announce_active()
+                    try:
+                        self.airframe.apply(controller)
+                    except gs_mod.Rejected as rej:  # the flight controller's own check (airframe doc)
+                        r = _Refusal(rej.code, rej.reason, rej.id or controller.id)
+                    else:
+                        self._u_max = {
+                            self._active["id"]: self._u_max.get(self._active["id"], ()),
+                            controller.id: tuple(controller.u_max.tolist()),
+                        }
+                        self._previous_id = self._active["id"]
+                        self._active = dict(obj)
+                        # Re-encoded, not the bytes as received: a payload with duplicate keys would
+                        # otherwise reach other parsers (which may keep the first) with numbers we
+                        # never validated.
+                        self._active_bytes = encode(obj)
+                        self.stats["applied"] += 1
+                        gid = controller.id
+                        ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
+                        self._announce_active()
         if r is not None:
             return self._reject(query, r.code, r.reason, r.id)
         vehicle_event(self, "push", gid, "applied", author=obj.get("author"))
