@@ -37,7 +37,16 @@ from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.presets import Preset
 from ..core.quaternion import to_rpy
-from ..sim import METRIC_FIELDS, NamedScenario, axis_step, sample_params, simulate, simulate_batch, tune_step
+from ..sim import (
+    METRIC_FIELDS,
+    SUBSTEPS,
+    NamedScenario,
+    axis_step,
+    sample_params,
+    simulate,
+    simulate_batch,
+    tune_step,
+)
 from .spec import AXES, CASES, AutotuneError, Robustness, Spec
 
 __all__ = ["Evaluator", "sample_plants", "axis_weights"]
@@ -94,7 +103,7 @@ class Evaluator:
         *,
         robust: Robustness | None = None,
         seed: int = 0,
-        substeps: int = 4,
+        substeps: int = SUBSTEPS,
         observer: bool = True,
         delay: bool = False,
     ):

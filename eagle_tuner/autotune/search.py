@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.design import Weights
 from ..core.presets import Preset
+from ..sim import SUBSTEPS
 from . import cost as _cost
 from .diagnose import Reach, explain
 from .evaluate import Evaluator
@@ -234,7 +235,7 @@ def autotune(
     tie_roll_pitch: bool = True,
     popsize: int | None = None,
     sigma0: float = 1.0,
-    substeps: int = 4,
+    substeps: int = SUBSTEPS,
     progress: Callable[[Progress], None] | None = None,
     stop: threading.Event | None = None,
     x0: np.ndarray | None = None,

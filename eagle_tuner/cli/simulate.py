@@ -74,7 +74,12 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("--delay", action="store_true", help="one-sample computation delay")
-    p.add_argument("--substeps", type=int, default=4, help="RK4 substeps per sample (default 4)")
+    p.add_argument(
+        "--substeps",
+        type=int,
+        default=None,
+        help="integration steps per sample (default: the simulator's, sim.SUBSTEPS = 1; docs/simulator.md)",
+    )
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--csv", metavar="FILE", help="also write the trajectory as CSV")
@@ -192,7 +197,7 @@ def _write_csv(path: str, r) -> None:
 def run(args) -> int:
     # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..core.design import DesignError
-    from ..sim import NamedScenario, SimError, judge, simulate, vehicle_options
+    from ..sim import SUBSTEPS, NamedScenario, SimError, judge, simulate, vehicle_options
 
     preset = load_preset(args)
     sc = _scenario(args)
@@ -202,7 +207,7 @@ def run(args) -> int:
             vehicle_options(
                 noise=not args.no_noise,
                 delay=args.delay,
-                substeps=args.substeps,
+                substeps=SUBSTEPS if args.substeps is None else args.substeps,
                 seed=args.seed,
                 saturation=args.saturation,
                 observer=not args.full_state,
@@ -231,7 +236,7 @@ def run(args) -> int:
         fb = "full-state" if args.full_state else f"{d.observer} observer"
         head = (
             f"{preset.meta.name}: {r.t[-1]:.3f} s at {d.fs:g} Hz, {fb}, noise {'off' if args.no_noise else 'on'}, "
-            f"saturation {args.saturation}, {args.substeps} RK4 substeps -> {r.verdict}"
+            f"saturation {args.saturation}, {opts.substeps} integration substep(s) -> {r.verdict}"
         )
         print(metrics_table(r, head, verdict, scenario))
         if args.csv:

@@ -39,7 +39,7 @@ import numpy as np
 from ..core.gainset import Controller, VehicleModel
 from ..core.params import Parameters
 from ..core.vehicle_loop import LOOP_HZ
-from ..sim import LoopStepper
+from ..sim import SUBSTEPS, LoopStepper
 from ..sim.clock import ClockStats, FixedRateClock
 
 __all__ = ["Airframe", "AirframeSample", "FlightControllerUnreachable", "SimulatedAirframe", "Unsupported"]
@@ -153,7 +153,7 @@ class SimulatedAirframe(Airframe):
         fs: float = LOOP_HZ,
         seed: int = 0,
         noise: bool = True,
-        substeps: int = 4,
+        substeps: int = SUBSTEPS,
         saturation: Literal["both", "u_max"] = "both",
     ):
         if saturation not in ("both", "u_max"):

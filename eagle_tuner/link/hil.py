@@ -35,7 +35,7 @@ from ..core.design import ObserverSpec
 from ..core.params import Parameters
 from ..core.vehicle_loop import LOOP_HZ
 from ..firmware import FirmwareConfig, host_program
-from ..sim import kernel
+from ..sim import SUBSTEPS, kernel
 from ..sim.clock import FixedRateClock
 from ..sim.plant import CTRL_SIZE, pack_plant
 from .config import LinkConfig
@@ -69,7 +69,7 @@ class HilPlant:
         fs: float = LOOP_HZ,
         seed: int = 0,
         noise: bool = True,
-        substeps: int = 4,
+        substeps: int = SUBSTEPS,
         sensor_var=None,
         omega_limit: float = 200.0,
     ):
@@ -79,6 +79,7 @@ class HilPlant:
         self._pc = pack_plant(params)
         self._ctrl = np.zeros(CTRL_SIZE)  # K = 0, full-state: the kernel's input is its noise row (below)
         self._substeps = int(substeps)
+        self._ic = kernel.integration_constants(self._pc, self.Ts, self._substeps)
         self._wlim = float(omega_limit)
         var = np.asarray(ObserverSpec().sensor if sensor_var is None else sensor_var, dtype=float)
         self._std = np.sqrt(var) if noise else np.zeros(6)
@@ -92,7 +93,7 @@ class HilPlant:
         self._xh, self._up = np.zeros(9), np.zeros(3)
         self._qref = np.array([[1.0, 0.0, 0.0, 0.0]])
         self._noise, self._tq = np.zeros((1, 9)), np.zeros((1, 3))
-        self._rec, self._ws = np.zeros(13), np.zeros(kernel.WS_SIZE)
+        self._rec = np.zeros(13)
         self._kick = np.zeros(3)
         self._kick_left = 0
         self._reset = False
@@ -227,8 +228,8 @@ class HilPlant:
                 self._tq[0] = 0.0
             before = self._x.copy()
             bad = kernel.sample_step(
-                self._x, self._xh, self._up, self._ctrl, self._pc, 0, 0, False, self._substeps, self.Ts,
-                self._wlim, self._qref, self._noise, self._tq, 0, self._rec, self._ws,
+                self._x, self._xh, self._up, self._ctrl, self._pc, 0, 0, False, self._substeps, self._ic,
+                self._wlim, self._qref, self._noise, self._tq, 0, self._rec,
             )  # fmt: skip
             if bad:  # left the flyable region: it crashed; back on the ground, upright
                 self.crashes += 1

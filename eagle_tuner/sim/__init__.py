@@ -33,7 +33,7 @@ from .named import (
     tune_step,
     vehicle_options,
 )
-from .options import SimOptions
+from .options import SUBSTEPS, SimOptions
 from .plant import SimError
 from .result import SimResult
 from .runner import simulate, simulate_attitudes
@@ -47,6 +47,7 @@ __all__ = [
     "simulate_attitudes",
     "SimResult",
     "SimOptions",
+    "SUBSTEPS",
     "Scenario",
     "Setpoint",
     "Kick",

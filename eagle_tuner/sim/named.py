@@ -36,7 +36,7 @@ from ..core.vehicle_loop import (
     VEHICLE_SATURATION,
     describe_limits,
 )
-from .options import SimOptions
+from .options import SUBSTEPS, SimOptions
 from .plant import SaturationMode, SimError
 from .result import SimResult
 from .runner import simulate
@@ -213,7 +213,7 @@ def vehicle_options(
     *,
     noise: bool = False,
     delay: bool = False,
-    substeps: int = 4,
+    substeps: int = SUBSTEPS,
     seed: int = 0,
     saturation: SaturationMode = VEHICLE_SATURATION,
     observer: bool = VEHICLE_OBSERVER,
@@ -227,7 +227,7 @@ def vehicle_options(
     delay : bool
         Apply u one sample late (the computation delay `fit` measures).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
     seed : int
         The noise generator's seed.
     saturation : {"both", "u_max", "physical", "none"}
@@ -267,7 +267,7 @@ def tune_step(
     saturation: SaturationMode = VEHICLE_SATURATION,
     observer: bool = VEHICLE_OBSERVER,
     delay: bool = False,
-    substeps: int = 4,
+    substeps: int = SUBSTEPS,
 ) -> NamedScenario:
     """The Tune page's scenario and auto-tune's combined case (module doc); steps in deg.
 
@@ -284,7 +284,7 @@ def tune_step(
     delay : bool
         Apply u one sample late (the computation delay).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
 
     Returns
     -------
@@ -310,7 +310,7 @@ def axis_step(
     saturation: SaturationMode = VEHICLE_SATURATION,
     observer: bool = VEHICLE_OBSERVER,
     delay: bool = False,
-    substeps: int = 4,
+    substeps: int = SUBSTEPS,
 ) -> NamedScenario:
     """One axis stepped alone at t = 0 from hover, the others held (module doc).
 
@@ -329,7 +329,7 @@ def axis_step(
     delay : bool
         Apply u one sample late (the computation delay).
     substeps : int
-        RK4 steps per control sample.
+        Integration steps per control sample (default `SUBSTEPS`, sim/options.py).
 
     Returns
     -------

@@ -11,7 +11,13 @@ import numpy as np
 from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
 from .plant import SATURATION_MODES, SaturationMode, SimError
 
-__all__ = ["SimOptions"]
+__all__ = ["SimOptions", "SUBSTEPS"]
+
+#: Integration steps per control sample, the default of every tool that flies the loop (SimOptions,
+#: LoopStepper, the named scenarios, auto-tune, the simulated vehicle): the exact solution of the
+#: linear part leaves RK4 only the attitude and the gyroscopic term, and one step is within 1e-8 in q
+#: of the former four-step RK4 on all ten states (docs/simulator.md, tests/test_sim.py).
+SUBSTEPS = 1
 
 
 def _variances(field: str, value, n: int):
@@ -30,7 +36,9 @@ def _variances(field: str, value, n: int):
 class SimOptions:
     """How the loop is simulated.
 
-    substeps: fixed RK4 steps per control sample (ZOH input); observer: the Kalman observer of the
+    substeps: integration steps per control sample (ZOH input; the motor and rate dynamics are
+    solved exactly, RK4 integrates the attitude and the gyroscopic term; the default `SUBSTEPS`
+    stays within 1e-8 in q of the former 4-step RK4, docs/simulator.md); observer: the Kalman observer of the
     controller in the loop (False: full-state feedback on the true state); noise: Gaussian
     measurement noise on y = (q1..q3, w) at sensor_var; process_noise: Gaussian noise added to the
     applied input at process_var; saturation: "both" (the default and the vehicle's: u_max,
@@ -44,7 +52,7 @@ class SimOptions:
     `simulate` flies alongside (sim/metrics.py says why); "flight" on the noisy run itself.
     """
 
-    substeps: int = 4
+    substeps: int = SUBSTEPS
     observer: bool = VEHICLE_OBSERVER
     noise: bool = True
     process_noise: bool = False
