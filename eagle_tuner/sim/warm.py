@@ -76,10 +76,17 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
 
 
 def cache_ready() -> bool | None:
-    """Whether numba's cache holds every kernel of the package, valid for these sources (True: a
-    start loads them in about a second; False: it compiles them, `COMPILE_S`); None if this numba
-    does not say. Reads each dispatcher's cache index (numba's FunctionCache, private to numba;
-    its index is stamped with the source file's time and size, so an edited kernel reads False)."""
+    """Whether numba's cache holds every kernel of the package, valid for these sources.
+
+    Reads each dispatcher's cache index (numba's FunctionCache, private to numba; its index is
+    stamped with the source file's time and size, so an edited kernel reads False).
+
+    Returns
+    -------
+    bool or None
+        True: a start loads them in about a second; False: it compiles them (`COMPILE_S`); None if
+        this numba does not say.
+    """
     try:
         for name in _ENTRY_KERNELS:  # what warm_up calls; the inlined helpers have no cache entry
             if not getattr(kernel, name)._cache._cache_file._load_index():
