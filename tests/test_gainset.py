@@ -239,3 +239,14 @@ def test_string_entries_and_huge_integers_get_messages_that_say_so(gs):
     r = _expect(_reid(dict(g, K=K)), "non_finite")
     assert "K" in r.reason
     _expect(_reid(dict(copy.deepcopy(gs), fs=10**400)), "non_finite")
+
+
+@pytest.mark.parametrize("name", ["eagle-2018", "aggressive", "first-flight"])
+def test_the_vehicle_model_of_parameters_is_the_designs_own_to_the_bit(name):
+    # A model id hashes the exact numbers: the tab's model check, the vehicle's own model and a
+    # pushed set's Ad, Bd must come from one discretisation, not from two that agree to 1e-15
+    p = load(name).with_value("airframe.Ixx", 0.0321)
+    d = p.design()
+    model = gainset.VehicleModel.from_params(p.params, d.fs)
+    assert np.array_equal(model.Ad, d.Ad) and np.array_equal(model.Bd, d.Bd)
+    assert gainset.VehicleModel.from_gainset(gainset.build(d, preset=name)).id == model.id

@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import FieldError
 from .gainset import Controller
-from .model import C_D, linearise
+from .model import _AXES, _AXIS_ROWS, C_D, _scatter_axes, discretise_axes, linearise
 from .params import Derived, Parameters
 from .vehicle_loop import LOOP_HZ
 
@@ -356,80 +356,8 @@ def splits_per_axis(Ad: np.ndarray, Bd: np.ndarray) -> bool:
     return _axis_blocks(Ad, Bd) is not None
 
 
-_AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])  # axis j's states (q_j, w_j, n_j)
 _Y_AXES = np.array([[0, 3], [1, 4], [2, 5]])  # axis j's measurements (q_j, w_j) in y
-_AXIS_ROWS = np.arange(3)[:, None]
 _C_AXIS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # y_j = (q_j, w_j) of one axis, from (2.16)
-
-
-def _scatter_axes(X: np.ndarray) -> np.ndarray:
-    out = np.zeros((9, 9))
-    out[_AXES[:, :, None], _AXES[:, None, :]] = X
-    return out
-
-
-def _lag_integrals(x: float) -> tuple[float, float, float]:
-    """f1, f2, f3 of x = k2 Ts: the iterated integrals of the motor lag e^(-k2 s) over a sample, / Ts^n.
-
-    f1 = (1 - e^-x) / x, f2 = (x - 1 + e^-x) / x^2, f3 = (x^2/2 - x + 1 - e^-x) / x^3. The closed
-    forms cancel to a few digits for the small x of a fast loop (238 Hz, tau = 35 ms: x = 0.12), so
-    below x = 1 they are summed as their Taylor series (f_m = sum_j (-x)^j / (j + m)!, 20 terms:
-    the first one left out is below 1e-19 of the sum).
-    """
-    if x >= 1.0:
-        em1 = math.expm1(-x)
-        return -em1 / x, (x + em1) / (x * x), (0.5 * x * x - x - em1) / (x * x * x)
-    f1 = f2 = f3 = 0.0
-    term = 1.0  # (-x)^j / j!
-    for j in range(20):
-        f1 += term / (j + 1)
-        f2 += term / ((j + 1) * (j + 2))
-        f3 += term / ((j + 1) * (j + 2) * (j + 3))
-        term *= -x / (j + 1)
-    return f1, f2, f3
-
-
-def discretise_axes(d: Derived, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """The exact ZOH of (2.15) in closed form, per axis: what `discretise` computes, without expm.
-
-    Each axis j is the chain q_j <- w_j <- n_j <- u_j (qdot = w/2, wdot = Gamma_n n + Gamma_u u,
-    ndot = -k2 n + k2 k1 u), whose matrix exponential is exact in terms of e^(-k2 Ts) and the
-    integrals of `_lag_integrals`: with phi_m = Ts^m f_m,
-    Ad_j = [[1, Ts/2, Gamma_n phi_2 / 2], [0, 1, Gamma_n phi_1], [0, 0, e^(-k2 Ts)]] and
-    Bd_j = [Gamma_u Ts^2 / 4 + Gamma_n k2 k1 phi_3 / 2, Gamma_u Ts + Gamma_n k2 k1 phi_2, k1 (1 - e^(-k2 Ts))].
-    Agrees with `discretise` to 1e-15 (tests/test_design.py) at a tenth of its cost.
-
-    Parameters
-    ----------
-    d : Derived
-        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), k1 (rev/s per unit input),
-        k2 (1/s).
-    Ts : float
-        Sample period (s).
-
-    Returns
-    -------
-    a : ndarray (3, 3, 3)
-        Per axis (roll, pitch, yaw) the block of Ad on (q_j, w_j, n_j).
-    b : ndarray (3, 3)
-        Per axis the column of Bd on (q_j, w_j, n_j) for u_j.
-    """
-    x = d.k2 * Ts
-    f1, f2, f3 = _lag_integrals(x)
-    g = np.asarray(d.Gamma_n, dtype=float)
-    gu = np.asarray(d.Gamma_u, dtype=float)
-    a = np.zeros((3, 3, 3))
-    a[:, 0, 0] = a[:, 1, 1] = 1.0
-    a[:, 0, 1] = 0.5 * Ts
-    a[:, 0, 2] = 0.5 * Ts * Ts * f2 * g
-    a[:, 1, 2] = Ts * f1 * g
-    a[:, 2, 2] = 1.0 - x * f1  # e^-x
-    b = np.empty((3, 3))
-    k1 = d.k1
-    b[:, 0] = 0.25 * Ts * Ts * gu + 0.5 * k1 * x * Ts * Ts * f3 * g
-    b[:, 1] = Ts * gu + k1 * x * Ts * f2 * g
-    b[:, 2] = k1 * x * f1
-    return a, b
 
 
 def _design_axes(a, b, Q, R, W, V, form: str):

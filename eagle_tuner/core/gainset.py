@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .model import C_D, STATE_NAMES, discretise, linearise
+from .model import C_D, STATE_NAMES, discretise_params
 from .params import ParameterError, Parameters
 from .vehicle_loop import LOOP_HZ
 
@@ -151,8 +151,8 @@ class VehicleModel:
         VehicleModel
             Ad (9, 9), Bd (9, 3), Cd (6, 9) at Ts = 1/fs.
         """
-        A, B = linearise(params.derived)
-        Ad, Bd = discretise(A, B, 1.0 / float(fs))
+        # the design's own discretisation (core.model), so that a model id names the same numbers
+        Ad, Bd = discretise_params(params.derived, 1.0 / float(fs))
         return cls(Ad=Ad, Bd=Bd, Cd=np.array(C_D), fs=float(fs), source=source)
 
     @classmethod

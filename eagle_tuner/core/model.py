@@ -20,6 +20,8 @@ design (core/design.py) and the vehicle's own model check (core/gainset.py) both
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .params import Derived
@@ -33,6 +35,8 @@ __all__ = [
     "M_matrix",
     "linearise",
     "discretise",
+    "discretise_axes",
+    "discretise_params",
     "C_D",
     "reduce_state",
     "expand_state",
@@ -212,3 +216,105 @@ def expand_state(x: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     q0 = np.sqrt(max(0.0, 1.0 - float(x[0:3] @ x[0:3])))
     return np.concatenate([[q0], x])
+
+
+# -- the closed-form ZOH of (2.15), per axis chain -------------------------------------------------
+# One discretisation of the seed's model for the design and for every VehicleModel built from
+# parameters (the vehicle's own, the tab's): a model id hashes the exact numbers, so the two must
+# come from one function, not from two that agree to 1e-15.
+
+_AXES = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8]])  # axis j's states (q_j, w_j, n_j)
+_AXIS_ROWS = np.arange(3)[:, None]
+
+
+def _scatter_axes(X: np.ndarray) -> np.ndarray:
+    out = np.zeros((9, 9))
+    out[_AXES[:, :, None], _AXES[:, None, :]] = X
+    return out
+
+
+def _lag_integrals(x: float) -> tuple[float, float, float]:
+    """f1, f2, f3 of x = k2 Ts: the iterated integrals of the motor lag e^(-k2 s) over a sample, / Ts^n.
+
+    f1 = (1 - e^-x) / x, f2 = (x - 1 + e^-x) / x^2, f3 = (x^2/2 - x + 1 - e^-x) / x^3. The closed
+    forms cancel to a few digits for the small x of a fast loop (238 Hz, tau = 35 ms: x = 0.12), so
+    below x = 1 they are summed as their Taylor series (f_m = sum_j (-x)^j / (j + m)!, 20 terms:
+    the first one left out is below 1e-19 of the sum).
+    """
+    if x >= 1.0:
+        em1 = math.expm1(-x)
+        return -em1 / x, (x + em1) / (x * x), (0.5 * x * x - x - em1) / (x * x * x)
+    f1 = f2 = f3 = 0.0
+    term = 1.0  # (-x)^j / j!
+    for j in range(20):
+        f1 += term / (j + 1)
+        f2 += term / ((j + 1) * (j + 2))
+        f3 += term / ((j + 1) * (j + 2) * (j + 3))
+        term *= -x / (j + 1)
+    return f1, f2, f3
+
+
+def discretise_axes(d: Derived, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact ZOH of (2.15) in closed form, per axis: what `discretise` computes, without expm.
+
+    Each axis j is the chain q_j <- w_j <- n_j <- u_j (qdot = w/2, wdot = Gamma_n n + Gamma_u u,
+    ndot = -k2 n + k2 k1 u), whose matrix exponential is exact in terms of e^(-k2 Ts) and the
+    integrals of `_lag_integrals`: with phi_m = Ts^m f_m,
+    Ad_j = [[1, Ts/2, Gamma_n phi_2 / 2], [0, 1, Gamma_n phi_1], [0, 0, e^(-k2 Ts)]] and
+    Bd_j = [Gamma_u Ts^2 / 4 + Gamma_n k2 k1 phi_3 / 2, Gamma_u Ts + Gamma_n k2 k1 phi_2, k1 (1 - e^(-k2 Ts))].
+    Agrees with `discretise` to 1e-15 (tests/test_design.py) at a tenth of its cost.
+
+    Parameters
+    ----------
+    d : Derived
+        Gamma_n (rad/s^2 per rev/s), Gamma_u (rad/s^2 per unit input), k1 (rev/s per unit input),
+        k2 (1/s).
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    a : ndarray (3, 3, 3)
+        Per axis (roll, pitch, yaw) the block of Ad on (q_j, w_j, n_j).
+    b : ndarray (3, 3)
+        Per axis the column of Bd on (q_j, w_j, n_j) for u_j.
+    """
+    x = d.k2 * Ts
+    f1, f2, f3 = _lag_integrals(x)
+    g = np.asarray(d.Gamma_n, dtype=float)
+    gu = np.asarray(d.Gamma_u, dtype=float)
+    a = np.zeros((3, 3, 3))
+    a[:, 0, 0] = a[:, 1, 1] = 1.0
+    a[:, 0, 1] = 0.5 * Ts
+    a[:, 0, 2] = 0.5 * Ts * Ts * f2 * g
+    a[:, 1, 2] = Ts * f1 * g
+    a[:, 2, 2] = 1.0 - x * f1  # e^-x
+    b = np.empty((3, 3))
+    k1 = d.k1
+    b[:, 0] = 0.25 * Ts * Ts * gu + 0.5 * k1 * x * Ts * Ts * f3 * g
+    b[:, 1] = Ts * gu + k1 * x * Ts * f2 * g
+    b[:, 2] = k1 * x * f1
+    return a, b
+
+
+def discretise_params(d: Derived, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ad, Bd of (2.15) at Ts by the closed form of `discretise_axes`, as full matrices.
+
+    Parameters
+    ----------
+    d : Derived
+        Gamma_n, Gamma_u, k1, k2 of the airframe (SI units, as `discretise_axes`).
+    Ts : float
+        Sample period (s).
+
+    Returns
+    -------
+    Ad : ndarray (9, 9)
+        The state transition over one sample.
+    Bd : ndarray (9, 3)
+        The input matrix over one sample, the input held constant (ZOH).
+    """
+    a, b = discretise_axes(d, Ts)
+    Bd = np.zeros((9, 3))
+    Bd[_AXES, _AXIS_ROWS] = b
+    return _scatter_axes(a), Bd
