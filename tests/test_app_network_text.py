@@ -86,6 +86,8 @@ def test_lone_surrogates_from_a_foreign_vehicle_keep_every_tab_connected():
                 socks.append(s)
             for s in socks:
                 wait_for(lambda s=s: s.tab.panels["Vehicle"].vehicle() == VEHICLE, 20.0)
+                # the tab knows the vehicle's set (its status shows it): the put below is a change
+                wait_for(lambda s=s: f"`{1:016x}`" in s.tab.panels["Vehicle"].status.content, 20.0)
             # The new active set is announced to every tab (once the app's subscription is known
             # here: a put before that would be lost).
             assert wait_subscribed(z, f"eagle/{VEHICLE}/gains/active")

@@ -58,6 +58,9 @@ class VehiclePanel:
         #: (vehicle, set id) -> monotonic s: sets this tab is pushing, whose gains/active announcement
         #: is not toasted here again (the push's own "applied" says it: one push, one toast)
         self._mine: dict[tuple[str, str], float] = {}
+        #: vehicle -> the active set id this tab knows of: the link learning a vehicle's set for the
+        #: first time (at start, or a vehicle appearing) is no "new active gains", only a change is
+        self._seen_active: dict[str, str] = {}
         self.link_state = gui.add_markdown("⏳ link starting…")
         self.select = gui.add_dropdown("vehicle", (NONE,), initial_value=NONE)
         self.select.on_update(self._on_select)
@@ -170,7 +173,11 @@ class VehiclePanel:
         """The vehicle's active set: from the link's cache, asked for once when a late joiner lacks it."""
         hub = self.hub
         gs = hub.active_gains(name, refresh=False)
-        return gs if gs is not None else hub.active_gains(name, refresh=True, timeout=0.5)
+        gs = gs if gs is not None else hub.active_gains(name, refresh=True, timeout=0.5)
+        if gs is not None:
+            with self._lock:  # what this tab has seen: a later change of it is "new active gains"
+                self._seen_active.setdefault(name, str(gs.get("id")))
+        return gs
 
     # -- link events (Zenoh threads via the hub; quick) ----------------------------------------
     def on_ready(self, error) -> None:
@@ -195,8 +202,11 @@ class VehiclePanel:
                 now = time.monotonic()
                 for k in [k for k, t in self._mine.items() if now - t > OWN_PUSH_S]:
                     del self._mine[k]
-                mine = self._mine.pop((name, str(data.get("id"))), None) is not None
-            if mine:
+                gid = str(data.get("id"))
+                mine = self._mine.pop((name, gid), None) is not None
+                before = self._seen_active.get(name)
+                self._seen_active[name] = gid
+            if mine or before is None or before == gid:
                 return
             self.notify(
                 f"{name}: new active gains",
@@ -209,6 +219,11 @@ class VehiclePanel:
         if self.hub is None:
             return
         names = self.hub.vehicles()
+        for n in names:  # what the link already knew before this tab: no toast for it later
+            known = self.hub.active_gains(n)  # the link's cache only: no query on this thread
+            with self._lock:
+                if known is not None and n not in self._seen_active:
+                    self._seen_active[n] = str(known.get("id"))
         current = self.vehicle()
         self.select.options = (NONE, *names)
         if current is None and names:
