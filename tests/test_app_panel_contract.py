@@ -82,6 +82,74 @@ def test_every_listed_builder_takes_a_context():
         assert params and params[0].name == "ctx", f"{title}: built from {params[0].name if params else '?'}"
 
 
+def _hook_typos(cls: type) -> list[str]:
+    """Methods of a panel class named almost like a `Panel` hook (a typo: the tab would never call it)."""
+    import difflib
+
+    from eagle_tuner.app.panels.context import HOOKS
+
+    found = []
+    for klass in cls.__mro__:
+        if klass is object:
+            continue
+        for name, member in vars(klass).items():
+            if not callable(member) or name in HOOKS or name.startswith("_"):
+                continue
+            near = difflib.get_close_matches(name, HOOKS, n=1, cutoff=0.8)
+            if near:
+                found.append(f"{klass.__name__}.{name} (meant {near[0]}?)")
+    return found
+
+
+def test_every_panel_declares_its_hooks_through_panel_hooks_and_spells_them_right():
+    """Every listed panel is a PanelHooks (so each Panel hook exists, doing nothing unless the panel
+    overrides it) and no method of it is named almost like a hook (a misspelled hook is never called)."""
+    from eagle_tuner.app.panels.context import HOOKS, Panel, PanelHooks
+
+    protocol_hooks = {n for n in vars(Panel) if not n.startswith("_")}
+    assert protocol_hooks == set(HOOKS)
+    assert {n for n in vars(PanelHooks) if not n.startswith("_")} == set(HOOKS)
+    for title, builder in panels_pkg.extra_panels():
+        assert isinstance(builder, type) and issubclass(builder, PanelHooks), title
+        assert not _hook_typos(builder), f"{title}: {_hook_typos(builder)}"
+        for hook in HOOKS:  # an override keeps the hook's parameters (the tab calls them by position)
+            mine = inspect.signature(getattr(builder, hook))
+            want = inspect.signature(getattr(PanelHooks, hook))
+            assert len(mine.parameters) == len(want.parameters), f"{title}.{hook}{mine}"
+
+
+def test_the_typo_check_sees_a_misspelled_hook():
+    from eagle_tuner.app.panels.context import PanelHooks
+
+    class Typo(PanelHooks):
+        def on_desing(self, design) -> None:
+            pass
+
+        def on_presets_change(self) -> None:
+            pass
+
+        def refresh(self) -> None:  # not a hook, not near one
+            pass
+
+    assert _hook_typos(Typo) == [
+        "Typo.on_desing (meant on_design?)",
+        "Typo.on_presets_change (meant on_presets_changed?)",
+    ]
+
+
+def test_the_tab_calls_its_panels_hooks_directly():
+    """tab.py dispatches through the Panel protocol: no hook looked up by name (getattr/hasattr)."""
+    tree = ast.parse((APP / "tab.py").read_text())
+    found = [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Name)
+        and node.func.id in ("getattr", "hasattr")
+    ]
+    assert not found, f"tab.py looks attributes up by name on lines {found}"
+
+
 def test_the_fly_panel_works_from_a_context_alone(viser_socket, wait_for, handle_id, panel_context):
     """No Tab at all: a real viser server, the panel built from a PanelContext, a slider moved as a
     browser does; the reference it publishes is what the other panels read."""

@@ -24,7 +24,7 @@ from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY, format_value
 from .pacing import Pacer
-from .panels.context import PanelContext, TabValues
+from .panels.context import Panel, PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
 
@@ -75,7 +75,7 @@ class Tab:
         self.tabs = gui.add_tab_group()
         self.live: LiveSim | None = None
         self.scene = None
-        self.panels = {}
+        self.panels: dict[str, Panel] = {}
         with self.tabs.add_tab("Tune"):
             self.tuning = TuningPanel(
                 gui,
@@ -103,11 +103,9 @@ class Tab:
                 self.panels[name] = builder(self.context)
         inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
         for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
-            ids = getattr(panel, "answer_ids", None)
-            if ids is not None:
-                more_inputs, more_marks = ids()
-                inputs += more_inputs
-                marks += more_marks
+            more_inputs, more_marks = panel.answer_ids()
+            inputs += more_inputs
+            marks += more_marks
         frame_cap.answer_inputs(client, inputs, marks)
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
         self._identity = gui.add_text("browser tab", "", visible=False)
@@ -151,9 +149,7 @@ class Tab:
 
     def on_presets_changed(self) -> None:
         for panel in self.panels.values():
-            hook = getattr(panel, "on_presets_changed", None)
-            if hook is not None:
-                hook()
+            panel.on_presets_changed()
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
@@ -248,9 +244,7 @@ class Tab:
                 store.hold(self.browser_id)
             self._keep_draft()
             for panel in self.panels.values():
-                hook = getattr(panel, "on_identity", None)
-                if hook is not None:
-                    hook(author, group)
+                panel.on_identity(author, group)
             self._identified = True
 
     def _keep_draft(self) -> None:
@@ -420,9 +414,7 @@ class Tab:
             if self.live is not None:
                 self.live.set_design(update.design)
             for panel in self.panels.values():
-                hook = getattr(panel, "on_design", None)
-                if hook is not None:
-                    hook(update.design)
+                panel.on_design(update.design)
 
     def _show_provenance(self) -> None:
         s = self.session
@@ -495,18 +487,14 @@ class Tab:
                 self.live.set_reference(self.values.reference.get())
             self.tuning.warming.content = "" if error is None else f"⚠️ warm-up failed: {error}"
             for panel in self.panels.values():
-                hook = getattr(panel, "on_ready", None)
-                if hook is not None:
-                    hook(error)
+                panel.on_ready(error)
 
     def on_link_event(self, kind: str, name: str, data) -> None:
         """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
         if self.closed:
             return
         for panel in list(self.panels.values()):
-            hook = getattr(panel, "on_link_event", None)
-            if hook is not None:
-                hook(kind, name, data)
+            panel.on_link_event(kind, name, data)
 
     def scene_source(self):
         """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has
@@ -532,6 +520,4 @@ class Tab:
         if live is not None:
             live.stop()
         for panel in self.panels.values():
-            hook = getattr(panel, "close", None)
-            if hook is not None:
-                hook()
+            panel.close()

@@ -36,14 +36,14 @@ from ...autotune.spec import METRICS
 from ...core.params import INERTIA_RANGE_XY
 from .._job import BackgroundJob
 from ..plots import AXIS_COLOURS, series
-from .context import PanelContext
+from .context import PanelContext, PanelHooks, returns_none
 
 __all__ = ["AutotunePanel"]
 
 _PREVIEW_EVERY = 0.3  # s between preview re-simulations
 
 
-class AutotunePanel:
+class AutotunePanel(PanelHooks):
     def __init__(self, ctx: PanelContext, *, folder: str = "Auto-tune"):
         self.ctx = ctx
         gui = self.gui = ctx.gui
@@ -95,9 +95,9 @@ class AutotunePanel:
             self.apply_button = gui.add_button("Apply best weights", disabled=True)
             self.name = gui.add_text("preset name", "autotuned")
             self.save_button = gui.add_button("Save as preset", disabled=True)
-        self.start_button.on_click(lambda _e: self.start())
+        self.start_button.on_click(returns_none(lambda _e: self.start()))
         self.stop_button.on_click(lambda _e: self.stop())
-        self.apply_button.on_click(lambda _e: self.apply())
+        self.apply_button.on_click(returns_none(lambda _e: self.apply()))
         self.save_button.on_click(lambda _e: self.save())
 
     # -- what the buttons do ----------------------------------------------------------------------
@@ -137,7 +137,7 @@ class AutotunePanel:
             self.stop_button.disabled = False
             self.apply_button.disabled = True
             self.save_button.disabled = True
-            self.progress.value = 0.0
+            self.progress.value = 0.0  # type: ignore[misc]
             self.status.content = "starting…"
             self._job.start(self._run, preset, spec, robust, method, budget)
             return True
@@ -197,7 +197,7 @@ class AutotunePanel:
             self.start_button.disabled = False
             self.stop_button.disabled = True
             if r is not None:
-                self.progress.value = 100.0
+                self.progress.value = 100.0  # type: ignore[misc]
                 self._preview(r.K)
                 self.table.content = _markdown(r)
                 self.status.content = (
@@ -217,7 +217,7 @@ class AutotunePanel:
 
     def _progress(self, p) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
-        self.progress.value = round(100.0 * frac, 1)
+        self.progress.value = round(100.0 * frac, 1)  # type: ignore[misc]
         self.status.content = (
             f"iteration {p.iteration}, best cost {p.best_cost:.4g}, {p.sims} simulations, {p.elapsed_s:.1f} s"
         )

@@ -7,7 +7,9 @@ panel thread never reads half an edit) and `load()`, the shared link hub's opera
 push, command, recording, active gains, feeds; None until the link is up), and a few typed values
 the tab's panels share (`TabValues`), which replace looking another panel up by its title.
 
-A panel may also define any of these hooks; the tab calls them when they exist:
+A panel is a `Panel` (the Protocol below): it subclasses `PanelHooks` and overrides the hooks it
+needs; the tab calls every hook on every panel, the defaults do nothing (a hook name a panel
+misspells is a test failure, tests/test_app_panel_contract.py, not a hook silently never called):
 ``on_design(design)`` after every accepted design, ``on_ready(error)`` when warm-up ends,
 ``on_link_event(kind, name, data)`` (Zenoh's threads: quick, no network calls),
 ``on_presets_changed()`` when any tab saved a preset, ``on_identity(author, group)`` once per page
@@ -17,6 +19,11 @@ controls whose edits the page answers at once, app/frame_cap.py), ``close()`` wh
 Every panel class is its own builder, ``Panel(ctx)`` (panels/__init__.py lists them). The hub's
 operations a panel may use are listed in docs/architecture.md ("The panel contract"); the Tune
 tab's form (panels/tuning.py) is the one exception, the tab's own view of its session.
+
+Typing viser: a handle's ``value = ...`` carries ``# type: ignore[misc]`` because mypy cannot see
+viser 1.1.1's setter of ``_GuiInputHandle.value`` (a method sits between the property and its
+setter), and a callback whose work returns a value is wrapped in `returns_none` (viser's callback
+type allows only None or a coroutine).
 """
 
 from __future__ import annotations
@@ -25,26 +32,49 @@ import threading
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
 from ...core import quaternion as quat
 
 if TYPE_CHECKING:
+    from viser import ClientHandle, GuiApi, SceneApi
+
     from ...core.design import Design
     from ...core.presets import Preset, PresetStore
     from ..linkhub import LinkHub
     from ..live import LiveSim
     from ..options import AppOptions
+    from ..pacing import Pacer
     from ..preview import Preview
     from ..session import Update
 
-__all__ = ["PanelContext", "Replay", "TabValues", "Value", "NOTIFY_S"]
+__all__ = [
+    "HOOKS",
+    "NOTIFY_S",
+    "Panel",
+    "PanelContext",
+    "PanelHooks",
+    "Replay",
+    "TabValues",
+    "Value",
+    "returns_none",
+]
 
 T = TypeVar("T")
+E = TypeVar("E")
 
 NOTIFY_S = 8.0  #: how long a panel's notification stays up unless it says otherwise (s)
+
+
+def returns_none(fn: Callable[[E], object]) -> Callable[[E], None]:
+    """`fn` as a viser callback: called with the event, its result dropped."""
+
+    def callback(event: E) -> None:
+        fn(event)
+
+    return callback
 
 
 class Value(Generic[T]):
@@ -105,9 +135,9 @@ class TabValues:
 class PanelContext:
     """What a panel may use of its tab and of the app (see the module doc)."""
 
-    gui: Any  #: the tab's viser GuiApi (panels add their controls to it)
-    scene: Any  #: the tab's viser SceneApi
-    client: Any  #: the tab's viser ClientHandle, for the page-level helpers (frame_cap, flush) only
+    gui: GuiApi  #: the tab's viser GuiApi (panels add their controls to it)
+    scene: SceneApi  #: the tab's viser SceneApi
+    client: ClientHandle  #: the tab's viser ClientHandle, for the page-level helpers (frame_cap, flush) only
     client_id: int  #: viser's id of the tab ("tab N" in the push history)
     options: AppOptions
     store: PresetStore  #: presets on disk, shared by every tab
@@ -134,7 +164,7 @@ class PanelContext:
     add_notification: Callable[..., Any]  #: viser's client.add_notification (use `notify`)
     #: the tab's stream pacing (app/pacing.py): a streamed update (poses, live charts) is sent only
     #: when `pacer.ready()`, followed by `pacer.mark()`; answers to the user's edits never ask
-    pacer: Any = None
+    pacer: Pacer | None = None
     values: TabValues = field(default_factory=TabValues)
 
     def notify(self, title: str, body: str, color: str | None = None, seconds: float = NOTIFY_S) -> None:
@@ -148,3 +178,65 @@ class PanelContext:
     def preset(self) -> Preset:
         """The tab's current preset (the values being edited, from one snapshot)."""
         return self.snapshot()[0]
+
+
+class Panel(Protocol):
+    """What a tab calls on each of its panels (`PanelHooks` is every hook doing nothing)."""
+
+    def answer_ids(self) -> tuple[list[str], list[str]]:
+        """(inputs, marks): the controls whose edits the page answers at once (app/frame_cap.py)."""
+        ...
+
+    def on_design(self, design: Design) -> None:
+        """After every design the tab accepted."""
+        ...
+
+    def on_ready(self, error: str | None) -> None:
+        """Warm-up ended (`error` is why it failed, else None)."""
+        ...
+
+    def on_link_event(self, kind: str, name: str, data: Any) -> None:
+        """A vehicle appeared or vanished ("vehicles", alive) or published gains ("gains", gain
+        set); on Zenoh's threads: quick, no network calls."""
+        ...
+
+    def on_presets_changed(self) -> None:
+        """Some tab changed the presets on disk."""
+        ...
+
+    def on_identity(self, author: str, group: str) -> None:
+        """The browser's remembered author and lab group (once per page load)."""
+        ...
+
+    def close(self) -> None:
+        """The tab closed: stop the panel's threads."""
+        ...
+
+
+#: the names of the hooks of `Panel` (a panel method named like one of them but not exactly is a typo)
+HOOKS = ("answer_ids", "on_design", "on_ready", "on_link_event", "on_presets_changed", "on_identity", "close")
+
+
+class PanelHooks:
+    """Every `Panel` hook doing nothing: a panel subclasses this and overrides the ones it needs."""
+
+    def answer_ids(self) -> tuple[list[str], list[str]]:
+        return [], []
+
+    def on_design(self, design: Design) -> None:
+        pass
+
+    def on_ready(self, error: str | None) -> None:
+        pass
+
+    def on_link_event(self, kind: str, name: str, data: Any) -> None:
+        pass
+
+    def on_presets_changed(self) -> None:
+        pass
+
+    def on_identity(self, author: str, group: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

@@ -27,7 +27,7 @@ import numpy as np
 from ...core.vehicle_loop import LOOP_HZ
 from .._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
 from ..text import clean
-from .context import PanelContext
+from .context import PanelContext, PanelHooks, returns_none
 
 __all__ = ["FitPanel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
 
@@ -53,7 +53,7 @@ def _fit_file(path: str, preset, vehicle):
     return r.flight.duration, r.flight.vehicle, r, proposal(r, preset), image(r)
 
 
-class FitPanel:
+class FitPanel(PanelHooks):
     def __init__(self, ctx: PanelContext, *, folder: str = "Model fit"):
         self.ctx = ctx
         gui = self.gui = ctx.gui
@@ -86,9 +86,11 @@ class FitPanel:
                 np.full((60, 120, 3), 255, np.uint8), label="held-out prediction", format="png"
             )
             self.apply_button = gui.add_button("Apply proposed update", disabled=True)
-        self.fit_button.on_click(lambda _e: self.start())
-        self.upload.on_upload(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
-        self.apply_button.on_click(lambda _e: self.apply())
+        self.fit_button.on_click(returns_none(lambda _e: self.start()))
+        self.upload.on_upload(
+            returns_none(lambda e: self.fit_bytes(e.target.value.name, e.target.value.content))
+        )
+        self.apply_button.on_click(returns_none(lambda _e: self.apply()))
 
     def start(self, path=None, *, cleanup: bool = False, label: str | None = None) -> bool:
         """Fit `path` (default: get_recording_path()) on the panel's thread; False if busy or no file.

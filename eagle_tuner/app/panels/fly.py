@@ -20,7 +20,7 @@ from .. import frame_cap
 from ..live import HISTORY_S
 from ..plots import LIVE_POINTS, TimePlots
 from ..scene import QuadScene
-from .context import PanelContext, Replay
+from .context import PanelContext, PanelHooks, Replay
 from .kick import KICK_SECONDS, KICK_TORQUE
 
 __all__ = ["FlyPanel"]
@@ -28,7 +28,7 @@ __all__ = ["FlyPanel"]
 PLOT_HZ = 5.0
 
 
-class FlyPanel:
+class FlyPanel(PanelHooks):
     def __init__(self, ctx: PanelContext):
         self.ctx = ctx
         gui = ctx.gui
@@ -115,7 +115,8 @@ class FlyPanel:
             rpy = np.degrees(quat.to_rpy(np.asarray(event.target.wxyz)))
             rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
             for s, v in zip(self.sliders, rpy):
-                s.value = float(round(v * 2.0) / 2.0)  # programmatic: _on_slider ignores it
+                # programmatic: _on_slider ignores it
+                s.value = float(round(v * 2.0) / 2.0)  # type: ignore[misc]
             self.set_reference_rpy(rpy, from_gizmo=True)
 
     def _on_action(self, event) -> None:
@@ -123,7 +124,7 @@ class FlyPanel:
         which = event.target.value
         if which == "Level":
             for s in self.sliders:
-                s.value = 0.0
+                s.value = 0.0  # type: ignore[misc]
             self.set_reference_rpy(np.zeros(3))
         elif live is None:
             self.ctx.notify("Not ready", "the simulator is still warming up", seconds=3.0)

@@ -17,7 +17,7 @@ from ...core.model import STATE_NAMES
 from ...core.params import ParameterError
 from ..fields import BY_KEY
 from ..render import matrix_html, matrix_markdown
-from .context import PanelContext
+from .context import PanelContext, PanelHooks
 
 __all__ = ["PresetsPanel", "compare_markdown", "compare_parts", "listing_markdown"]
 
@@ -79,7 +79,7 @@ def _compare(loaded, diff, current, design):
     return text, d0, d1
 
 
-class PresetsPanel:
+class PresetsPanel(PanelHooks):
     def __init__(self, ctx: PanelContext):
         self.ctx = ctx
         gui = ctx.gui
@@ -123,9 +123,9 @@ class PresetsPanel:
     def on_identity(self, author: str, group: str) -> None:
         """The author and group this browser last saved with (tab.py): prefill what is still empty."""
         if author and not self.author.value:
-            self.author.value = author
+            self.author.value = author  # type: ignore[misc]
         if group and not self.group.value:
-            self.group.value = group
+            self.group.value = group  # type: ignore[misc]
 
     def _notify(self, title: str, body: str, color: str | None = None) -> None:
         self.ctx.notify(title, body, color)
@@ -141,7 +141,7 @@ class PresetsPanel:
         self.choice.options = refs
         m = self.ctx.loaded().meta
         mine = f"{m.group}/{m.name}"
-        self.choice.value = current if current in refs else (mine if mine in refs else refs[0])
+        self.choice.value = current if current in refs else (mine if mine in refs else refs[0])  # type: ignore[misc]
         self.listing.content = listing_markdown(entries)
         mod = " - **modified** in this tab (not saved)" if self.ctx.modified() else ""
         self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}{mod}"

@@ -47,7 +47,7 @@ from ..review_compare import CompareSection
 from ..review_data import LiveBuffer, Track
 from ..review_plots import ReviewCharts
 from ..review_whatif import PageWhatIf
-from .context import PanelContext, Replay
+from .context import PanelContext, PanelHooks, Replay, returns_none
 
 if TYPE_CHECKING:
     from ..linkhub import Feed
@@ -74,7 +74,7 @@ def _fmt_span(a: float, b: float) -> str:
     return f"{a:.1f}-{b:.1f} s ({b - a:.1f} s)"
 
 
-class ReviewPanel:
+class ReviewPanel(PanelHooks):
     def __init__(self, ctx: PanelContext):
         self.ctx = ctx
         gui = ctx.gui
@@ -126,15 +126,17 @@ class ReviewPanel:
         # flights side by side and the step response from a flight (app/review_compare.py)
         self.compare = CompareSection(self)
 
-        self.open_latest.on_click(lambda _e: self.open_latest_recording())
-        self.upload.on_upload(lambda e: self.open_bytes(e.target.value.name, e.target.value.content))
+        self.open_latest.on_click(returns_none(lambda _e: self.open_latest_recording()))
+        self.upload.on_upload(
+            returns_none(lambda e: self.open_bytes(e.target.value.name, e.target.value.content))
+        )
         self.live_button.on_click(self._on_live)
         self.flights.on_update(self._on_flight)
         self.slider.on_update(self._on_scrub)
         self.play.on_click(self._on_play)
         self.window.on_update(self._on_window)
         self.show3d.on_update(self._on_show3d)
-        self.whatif_button.on_click(lambda _e: self.start_whatif())
+        self.whatif_button.on_click(returns_none(lambda _e: self.start_whatif()))
         self._followed_seen = ctx.values.followed.get()
         ctx.values.followed.watch(self._on_vehicle_follow)
         self._show_scene_state()
@@ -237,7 +239,7 @@ class ReviewPanel:
         self.flights.options = tuple(names)
         # The first flight when there is one: the ground time before it is rarely what one reviews.
         self.flight = 0 if track.flights and not keep_cursor else None
-        self.flights.value = names[0 if self.flight is None else 1]
+        self.flights.value = names[0 if self.flight is None else 1]  # type: ignore[misc]
         self.source.content = (
             f"**{track.name}**: {len(track)} samples, {_fmt_span(float(track.t[0]), float(track.t[-1]))}, "
             f"{len(track.flights)} flight(s)" + (f"; {summary}" if summary else "")
@@ -246,7 +248,8 @@ class ReviewPanel:
         self.slider.disabled = False
         self._apply_span(keep_cursor=keep_cursor)
         if not self.show3d.value:
-            self.show3d.value = True  # programmatic: the handler ignores it
+            # programmatic: the handler ignores it
+            self.show3d.value = True  # type: ignore[misc]
             self._on_show3d_changed(True)
 
     def _apply_span(self, *, keep_cursor: bool = False) -> None:
@@ -259,7 +262,7 @@ class ReviewPanel:
         self.slider.max = max(self.slider.max, b)
         if not keep_cursor or not (a <= self.cursor <= b):
             self.cursor = a
-        self.slider.value = round(self.cursor, 2)
+        self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
         self.slider.min, self.slider.max = a, b
         span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
         self.charts.set_track(tr, span, self._whatif_columns())
@@ -337,7 +340,7 @@ class ReviewPanel:
         if first:
             self._set_track(track, summary="growing", keep_cursor=True)
             self.flight = None
-            self.flights.value = self._flight_names[0]
+            self.flights.value = self._flight_names[0]  # type: ignore[misc]
         names = [WHOLE + " " + _fmt_span(float(track.t[0]), float(track.t[-1]))]
         names += [
             f"flight {i + 1}: {_fmt_span(float(track.t[a]), float(track.t[b - 1]))}"
@@ -346,7 +349,7 @@ class ReviewPanel:
         if names != self._flight_names:
             self._flight_names = names
             self.flights.options = tuple(names)
-            self.flights.value = names[0 if self.flight is None else min(self.flight + 1, len(names) - 1)]
+            self.flights.value = names[0 if self.flight is None else min(self.flight + 1, len(names) - 1)]  # type: ignore[misc]
         a, b = _slider_range(*track.span(self.flight))
         self.source.content = (
             f"**live: {buf.vehicle}** ({'following the newest sample' if self.following else 'scrubbed back'}): "
@@ -362,7 +365,7 @@ class ReviewPanel:
             self._slider_at = now
             self.slider.max = b
             self.slider.min = a
-            self.slider.value = round(min(max(self.cursor, a), b), 2)
+            self.slider.value = round(min(max(self.cursor, a), b), 2)  # type: ignore[misc]
         span = (0, len(track)) if self.flight is None else track.flights[self.flight]
         self.charts.set_track(track, span, self._whatif_columns())
 
@@ -433,7 +436,7 @@ class ReviewPanel:
             a, b = self.track.span(self.flight)
             self.cursor = min(max(float(t), a), b)
             self.following = False
-            self.slider.value = round(self.cursor, 2)
+            self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
             self._render()
 
     def _on_play(self, event) -> None:
@@ -629,7 +632,7 @@ class ReviewPanel:
                     self.cursor = min(self.cursor + dt * self._speed(), b)
                     if self.cursor >= b:
                         self.playing = False
-                    self.slider.value = round(self.cursor, 2)
+                    self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
                     charts = now - last_chart >= 1.0 / CHART_HZ or not self.playing
                     if charts:
                         last_chart = now

@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from ...link.tuner import CommandRejected, Unreachable
 from ..linkhub import HISTORY_S, Recording
 from ..plots import LIVE_POINTS, TimePlots
 from . import kick as kick_mod
-from .context import PanelContext
+from .context import PanelContext, PanelHooks
 from .push import (
     checks_markdown,
     diff_markdown,
@@ -38,6 +39,9 @@ from .vehicle_history import HistorySection
 from .vehicle_model import ModelSection
 from .vehicle_step import StepSection
 
+if TYPE_CHECKING:
+    from viser._gui_handles import GuiModalHandle
+
 __all__ = ["VehiclePanel"]
 
 NONE = "(none)"
@@ -47,14 +51,14 @@ MISSED_WINDOW_S = 10.0  #: missed deadlines are shown as a total and as the grow
 OWN_PUSH_S = 10.0  #: how long this tab's own push is expected to be announced (then others' again)
 
 
-class VehiclePanel:
+class VehiclePanel(PanelHooks):
     def __init__(self, ctx: PanelContext):
         self.ctx = ctx
         gui = ctx.gui
         self.gui = gui
         self._lock = threading.Lock()
         self._recording: Recording | None = None
-        self._modal = None
+        self._modal: GuiModalHandle | None = None
         #: (vehicle, set id) -> monotonic s: sets this tab is pushing, whose gains/active announcement
         #: is not toasted here again (the push's own "applied" says it: one push, one toast)
         self._mine: dict[tuple[str, str], float] = {}
@@ -212,7 +216,8 @@ class VehiclePanel:
         current = self.vehicle()
         self.select.options = (NONE, *names)
         if current is None and names:
-            self.select.value = names[0]  # the first vehicle to appear is the one a new user wants
+            # the first vehicle to appear is the one a new user wants
+            self.select.value = names[0]  # type: ignore[misc]
             self.ctx.values.selected.set(names[0])
         elif current is not None and current not in names:
             self.select.options = (NONE, current, *names)  # keep it selectable: shown offline
