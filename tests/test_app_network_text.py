@@ -141,6 +141,45 @@ def test_clean_rules():
     assert bad == {"id": "ab", "meta": {"who": ["\ufffd"]}}
 
 
+def test_the_page_client_writes_out_each_method_of_the_tuner_it_passes_on():
+    """PageClient proxies nothing by name: each method it offers is written out (typed, cleaned
+    where the network's text comes back), calls the TunerClient method of the same name, and takes
+    parameters that method has; so a call the app makes that the client lacks is a mypy error."""
+    import inspect
+
+    from eagle_tuner.app.linkhub import PageClient
+    from eagle_tuner.link.tuner import TunerClient
+
+    assert "__getattr__" not in vars(PageClient)
+    offered = [n for n, m in vars(PageClient).items() if callable(m) and not n.startswith("_")]
+    assert {"push", "revert", "info", "active_gains", "command", "vehicles", "close"} <= set(offered)
+    for name in offered:
+        theirs = inspect.signature(getattr(TunerClient, name)).parameters
+        ours = inspect.signature(getattr(PageClient, name)).parameters
+        extra = [p for p in ours if p not in theirs and ours[p].kind != inspect.Parameter.VAR_KEYWORD]
+        kw = any(p.kind == inspect.Parameter.VAR_KEYWORD for p in theirs.values())
+        assert kw or not extra, f"PageClient.{name} takes {extra}, TunerClient.{name} does not"
+
+
+def test_the_page_client_cleans_answers_and_errors():
+    from eagle_tuner.app.linkhub import PageClient
+    from eagle_tuner.link.tuner import Unreachable
+
+    class Tuner:  # the two ways text reaches the page: an answer, an exception's message
+        prefix = "eagle"
+
+        def last_known_good(self, name):
+            return {"id": "\ud800", "author": name}
+
+        def info(self, name, *, timeout=1.0):
+            raise Unreachable(f"{name}: no answer \udfff")
+
+    page = PageClient(Tuner())
+    assert page.last_known_good("sim-1") == {"id": "\ufffd", "author": "sim-1"}
+    with pytest.raises(Unreachable, match="no answer \ufffd"):
+        page.info("sim-1")
+
+
 def test_a_message_viser_cannot_encode_never_drops_the_tab():
     """The last line (app/_viser_private.guard_text): whatever path a bad string or a huge integer
     takes to a tab, that tab and the others stay connected."""

@@ -16,6 +16,7 @@ Library packages (all but cli) never call print().
 """
 
 import ast
+import importlib
 import re
 import subprocess
 import sys
@@ -270,3 +271,21 @@ def test_no_comment_points_at_a_tracker(root):
         if TRACKER.search(line)
     ]
     assert not found, "say why, not which ticket: " + "; ".join(found)
+
+
+def test_the_links_lazy_exports_are_the_names_mypy_sees():
+    """link/__init__ exports lazily (start-up) and imports the same names under TYPE_CHECKING (so
+    mypy types them); the two lists are one: each name from the module that serves it, and __all__."""
+    import eagle_tuner.link as link
+
+    tree = ast.parse((PKG / "link" / "__init__.py").read_text())
+    typed: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
+            for imp in node.body:
+                assert isinstance(imp, ast.ImportFrom) and imp.level == 1 and imp.module
+                typed.update({a.name: imp.module for a in imp.names})
+    assert typed == link._EXPORTS
+    assert sorted(link.__all__) == sorted(link._EXPORTS)
+    for name, module in link._EXPORTS.items():
+        assert getattr(link, name) is getattr(importlib.import_module(f"eagle_tuner.link.{module}"), name)

@@ -26,8 +26,9 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from ..core import gainset as gs_mod
 from ..core.vehicle_loop import LOOP_HZ
@@ -37,6 +38,13 @@ from ..link.audit import AuditLog, default_path
 from ..link.config import LinkConfigError, session_mode
 from .push_history import PushHistory
 from .text import clean_obj, is_clean
+
+if TYPE_CHECKING:
+    from ..core.presets import Preset
+    from ..link.stream import TelemetryStream
+    from ..link.tuner import PushResult
+    from ..protocol.messages import VehicleInfo
+    from .options import AppOptions
 
 __all__ = ["LinkHub", "Feed", "PageClient", "Recording", "start_link", "SIM_VEHICLE", "COMMANDS"]
 
@@ -51,7 +59,7 @@ HISTORY_S = 6.0
 class Feed:
     """One vehicle's telemetry as every tab sees it."""
 
-    def __init__(self, stream, fs: float = LOOP_HZ):
+    def __init__(self, stream: TelemetryStream, fs: float = LOOP_HZ):
         self.stream = stream
         self.history: collections.deque = collections.deque(maxlen=int(HISTORY_S * fs))
         self.recorders: set = set()
@@ -81,65 +89,140 @@ class Feed:
 
 class PageClient:
     """The hub's `TunerClient` as the tabs use it: every answer, error and event with its network
-    text cleaned (app/text.py), and vehicles whose names are not clean text left out."""
+    text cleaned (app/text.py), and vehicles whose names are not clean text left out. Each method
+    the app uses is written out (typed, and nothing of the client reached by accident)."""
 
-    _CLEANED = (
-        "info",
-        "active_gains",
-        "push",
-        "revert",
-        "last_known_good",
-        "command",
-        "arm",
-        "disarm",
-        "set_reference",
-        "kick",
-    )
-
-    def __init__(self, client):
+    def __init__(self, client: TunerClient):
         self._client = client
+        self.prefix: str = client.prefix  #: the key prefix of the link (recorders, Foxglove)
 
-    def __getattr__(self, name: str):
-        attr = getattr(self._client, name)
-        if name not in self._CLEANED:
-            return attr
+    @property
+    def audit(self) -> AuditLog | None:
+        """The app's audit log (what it sent), or None."""
+        return self._client.audit
 
-        def cleaned(*args, **kwargs):
-            try:
-                return clean_obj(attr(*args, **kwargs))
-            except Exception as e:
-                raise clean_obj(e)  # noqa: B904 - the same exception, its text made safe
+    # -- answers and errors, cleaned ---------------------------------------------------------------
+    def info(self, name: str, *, timeout: float = 1.0) -> VehicleInfo:
+        return _cleaned(self._client.info, name, timeout=timeout)
 
-        return cleaned
+    def active_gains(self, name: str, *, timeout: float = 1.0, refresh: bool = True) -> dict | None:
+        return _cleaned(self._client.active_gains, name, timeout=timeout, refresh=refresh)
 
+    def push(
+        self, name: str, gainset: dict, *, timeout: float = 2.0, retries: int = 2, source: str | None = None
+    ) -> PushResult:
+        return _cleaned(self._client.push, name, gainset, timeout=timeout, retries=retries, source=source)
+
+    def revert(
+        self, name: str, *, timeout: float = 2.0, retries: int = 2, source: str | None = None
+    ) -> PushResult:
+        return _cleaned(self._client.revert, name, timeout=timeout, retries=retries, source=source)
+
+    def last_known_good(self, name: str) -> dict | None:
+        return _cleaned(self._client.last_known_good, name)
+
+    def command(
+        self, name: str, cmd: str, *, timeout: float = 1.0, audit_source: str | None = None, **fields: Any
+    ) -> dict:
+        return _cleaned(self._client.command, name, cmd, timeout=timeout, audit_source=audit_source, **fields)
+
+    def arm(self, name: str, *, audit_source: str | None = None) -> dict:
+        return _cleaned(self._client.arm, name, audit_source=audit_source)
+
+    def disarm(self, name: str, *, audit_source: str | None = None) -> dict:
+        return _cleaned(self._client.disarm, name, audit_source=audit_source)
+
+    def set_reference(self, name: str, q_ref: Iterable[float]) -> dict:
+        return _cleaned(self._client.set_reference, name, q_ref)
+
+    def kick(
+        self,
+        name: str,
+        torque: Iterable[float],
+        duration: float,
+        *,
+        audit_source: str | None = None,
+    ) -> dict:
+        return _cleaned(self._client.kick, name, torque, duration, audit_source=audit_source)
+
+    # -- vehicles, their names clean ---------------------------------------------------------------
     def vehicles(self) -> list[str]:
         return [n for n in self._client.vehicles() if is_clean(n)]
 
-    def query_vehicles(self, *args, **kwargs) -> list[str]:
-        return [n for n in self._client.query_vehicles(*args, **kwargs) if is_clean(n)]
+    def query_vehicles(self, timeout: float = 1.0) -> list[str]:
+        return [n for n in self._client.query_vehicles(timeout) if is_clean(n)]
 
-    def on_vehicles_changed(self, callback) -> None:
-        self._client.on_vehicles_changed(lambda name, alive: is_clean(name) and callback(name, alive))
+    def wait_for_vehicle(self, name: str, timeout: float = 5.0, *, alive: bool = True) -> bool:
+        return self._client.wait_for_vehicle(name, timeout, alive=alive)
 
-    def on_gains_changed(self, callback) -> None:
-        self._client.on_gains_changed(lambda name, gs: is_clean(name) and callback(name, clean_obj(gs)))
+    def on_vehicles_changed(self, callback: Callable[[str, bool], None]) -> None:
+        def forward(name: str, alive: bool) -> None:
+            if is_clean(name):
+                callback(name, alive)
+
+        self._client.on_vehicles_changed(forward)
+
+    def on_gains_changed(self, callback: Callable[[str, dict], None]) -> None:
+        def forward(name: str, gs: dict) -> None:
+            if is_clean(name):
+                callback(name, clean_obj(gs))
+
+        self._client.on_gains_changed(forward)
+
+    # -- telemetry and lifetime (no text of the network in them) -----------------------------------
+    def subscribe_telemetry(self, name: str, *, capacity: int = 4096) -> TelemetryStream:
+        return self._client.subscribe_telemetry(name, capacity=capacity)
+
+    def connected(self) -> bool:
+        """Whether the tuner's session has a link (a router or a peer)."""
+        return self._client.connected()
+
+    def close(self) -> None:
+        self._client.close()
+
+
+R = TypeVar("R")
+
+
+def _cleaned(fn: Callable[..., R], *args: Any, **kwargs: Any) -> R:
+    """`fn(*args, **kwargs)` with the text of its answer, or of the exception it raises, cleaned."""
+    try:
+        return clean_obj(fn(*args, **kwargs))
+    except Exception as e:
+        raise clean_obj(e)  # noqa: B904 - the same exception, its text made safe
 
 
 @dataclass(frozen=True)
 class Recording:
     """An MCAP recording in progress (`LinkHub.start_recording`): its recorder, file and vehicle."""
 
-    recorder: Any  #: link.Recorder
+    recorder: Recorder
     path: str
     vehicle: str
     started: float  #: wall-clock time (s since the epoch) of the start
 
 
+class LinkListener(Protocol):
+    """A tab as the hub tells it of the link (app/tab.py's Tab)."""
+
+    def on_link_event(self, kind: str, name: str, data: Any) -> None: ...
+
+
+class HubHost(Protocol):
+    """What the hub uses of the app (server.Shared; a Protocol: the server's warm-up starts the hub)."""
+
+    @property
+    def options(self) -> AppOptions: ...
+    @property
+    def preset(self) -> Preset: ...
+    def each_tab(self) -> Sequence[LinkListener]: ...
+
+
 class LinkHub:
-    def __init__(self, shared):
+    def __init__(self, shared: HubHost):
         opts = shared.options
         self.shared = shared
-        self.node = None
+        self.node: VehicleNode | None = None
         self.sim_endpoint: str | None = None  #: where the embedded vehicle listens
         self.sim_linked = False  #: the page's session reaches the embedded vehicle (module doc)
         self.registry_note = ""  #: why this app's sessions are not registered, if they are not
@@ -198,7 +281,7 @@ class LinkHub:
 
         self.history = PushHistory()  #: which set was active on each vehicle when, pushed by whom
         self._feeds: dict[str, Feed] = {}
-        self._infos: dict[str, object] = {}
+        self._infos: dict[str, VehicleInfo] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.client.on_vehicles_changed(self._on_vehicles)
@@ -207,7 +290,7 @@ class LinkHub:
         self._pump.start()
         self.foxglove: Any = None  #: app/foxglove_feed.LiveFoxglove with the --foxglove option
         self.foxglove_error: str | None = None  #: why it is not serving (its port taken...)
-        if getattr(opts, "foxglove", None) is not None:
+        if opts.foxglove is not None:
             self._start_foxglove(opts.foxglove, opts.allow_remote)
 
     def _start_foxglove(self, address: str, allow_remote: bool) -> None:
@@ -239,7 +322,7 @@ class LinkHub:
     def vehicles(self) -> list[str]:
         return self.client.vehicles()
 
-    def info(self, name: str):
+    def info(self, name: str) -> VehicleInfo | None:
         """The vehicle's VehicleInfo (cached while it stays alive); None if it does not answer."""
         with self._lock:
             cached = self._infos.get(name)
@@ -253,7 +336,7 @@ class LinkHub:
             self._infos[name] = info
         return info
 
-    def refresh_info(self, name: str):
+    def refresh_info(self, name: str) -> VehicleInfo | None:
         """The vehicle's VehicleInfo asked afresh (its model id changes on a ``set_model``), kept as
         the cached one; None if it does not answer (the cache is then left as it was)."""
         try:
@@ -304,7 +387,7 @@ class LinkHub:
         source: str | None = None,
         timeout: float = 2.0,
         retries: int = 2,
-    ):
+    ) -> PushResult:
         """Push `gs` to `name`, noted in the push history as done `by` (e.g. "tab 3") and in the
         app's audit log as sent by `source` (e.g. "tab:3"; default the client's, "app"); a PushResult."""
         self.history.expect(name, gs, by)
@@ -313,7 +396,9 @@ class LinkHub:
         finally:
             self.history.done(name, gs)
 
-    def revert(self, name: str, good: dict, *, by: str, source: str | None = None, timeout: float = 2.0):
+    def revert(
+        self, name: str, good: dict, *, by: str, source: str | None = None, timeout: float = 2.0
+    ) -> PushResult:
         """Put the last known good set `good` back on `name`, noted as done `by` (audit: `source`)."""
         self.history.expect(name, good, by)
         try:
@@ -333,7 +418,8 @@ class LinkHub:
             ack = self.client.command(
                 name, "set_model", params=params, source=source, timeout=2.0, audit_source=audit_source
             )
-            got = ack.get("model_id") if isinstance(ack.get("model_id"), str) else new_id
+            announced = ack.get("model_id")
+            got = announced if isinstance(announced, str) else new_id
             if got != new_id:  # another implementation's id: attribute that one to this tab
                 self.history.expect_model(name, got, by, params)
             self.history.observe_model(name, got, f"set_model: {source}")
@@ -432,5 +518,5 @@ def _on_free_port(start, wanted: str | None, tries: int = 3):
     raise AssertionError("unreachable")
 
 
-def start_link(shared) -> LinkHub:
+def start_link(shared: HubHost) -> LinkHub:
     return LinkHub(shared)

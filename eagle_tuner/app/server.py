@@ -12,7 +12,8 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from typing import Any
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from ..core.presets import Preset, PresetStore
 from . import drafts
@@ -25,38 +26,44 @@ from .tab import Tab
 from .text import clean
 from .warmup import warm_up
 
+if TYPE_CHECKING:
+    import viser
+
+    from .linkhub import LinkHub
+    from .panels import Panel, PanelContext
+
 __all__ = ["AppOptions", "AppHandle", "start_app"]
 
 
 class Shared:
     """What every tab shares: presets on disk, the link and vehicles, warm-up state, the tabs."""
 
-    def __init__(self, server, preset: Preset, options: AppOptions):
+    def __init__(self, server: viser.ViserServer, preset: Preset, options: AppOptions):
         self.server = server
         self.preset = preset
         self.options = options
         self.store = PresetStore(options.presets_root) if options.presets_root else PresetStore()
-        self.tabs: dict[int, Any] = {}  #: client id -> Tab
+        self.tabs: dict[int, Tab] = {}  #: client id -> Tab
         self.tabs_lock = threading.Lock()
         self.ready = threading.Event()
         self.warm_error: str | None = None
         #: what the page says while warming up, and how long it takes (app/warmup.py); "" until known
         self.warm_note = ""
-        self.sim = None  #: eagle_tuner.sim once imported and compiled
-        self.link = None  #: a LinkHub once the link is up (app/linkhub.py)
+        self.sim: ModuleType | None = None  #: eagle_tuner.sim once imported and compiled
+        self.link: LinkHub | None = None  #: once the link is up (app/linkhub.py)
         self.stopping = threading.Event()
 
-    def previewer(self) -> Callable:
+    def previewer(self) -> Callable[..., Any]:
         """The nonlinear simulator once warm (one per tab: it keeps the last band's plant set), else linear."""
         if self.sim is None:
             return linear_step
 
         return NonlinearPreview(self.sim)
 
-    def extra_panels(self):
+    def extra_panels(self) -> list[tuple[str, Callable[[PanelContext], Panel]]]:
         return extra_panels()
 
-    def each_tab(self):
+    def each_tab(self) -> list[Tab]:
         with self.tabs_lock:
             return list(self.tabs.values())
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Protocol
 
 from ..core.design import DesignError
 from ..core.params import ParameterError
@@ -23,15 +25,20 @@ from . import drafts, frame_cap, typed
 from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY, format_value
+from .options import AppOptions
 from .pacing import Pacer
 from .panels.context import Panel, PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
 
 if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
+    from viser import ClientHandle
+
+    from ..core.presets import PresetStore
+    from .linkhub import LinkHub
     from .live import LiveSim
 
-__all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
+__all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
 #: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
 #: this long: every pose asks the page for frames, and in a browser without a GPU each costs
@@ -47,8 +54,24 @@ SCENE_HOLD_S = 0.3
 DETAILS_DELAY_S = 0.06
 
 
+class TabHost(Protocol):
+    """What a tab uses of the app (server.Shared; a Protocol because the server imports this module)."""
+
+    options: AppOptions
+    store: PresetStore
+    link: LinkHub | None
+    sim: ModuleType | None
+    warm_note: str
+    warm_error: str | None
+    ready: threading.Event
+
+    def previewer(self) -> Callable[..., Any]: ...
+    def extra_panels(self) -> Sequence[tuple[str, Callable[[PanelContext], Panel]]]: ...
+    def each_tab(self) -> Sequence[Tab]: ...
+
+
 class Tab:
-    def __init__(self, client, shared, preset: Preset):
+    def __init__(self, client: ClientHandle, shared: TabHost, preset: Preset):
         self.client = client
         self.shared = shared
         self._lock = threading.RLock()
