@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -59,7 +59,7 @@ class DesignError(FieldError, ValueError):
     """The design cannot be made: carries the field, the value and what was expected."""
 
 
-def _vector(name: str, value, n: int, *, positive: bool, allow_zero: bool = False) -> np.ndarray:
+def _vector(name: str, value: object, n: int, *, positive: bool, allow_zero: bool = False) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -432,7 +432,9 @@ def discretise_axes(d: Derived, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _design_axes(a, b, Q, R, W, V, form: str):
+def _design_axes(
+    a: np.ndarray, b: np.ndarray, Q: np.ndarray, R: np.ndarray, W: np.ndarray, V: np.ndarray, form: str
+) -> tuple[Any, ...]:
     """Both Riccati equations, the gains and the poles of the three per-axis chains, batched.
 
     Returns (controllable, observable, P, S, K, L_predictor, L_current, poles, observer_poles) with

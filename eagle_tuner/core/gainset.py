@@ -134,7 +134,9 @@ class VehicleModel:
             raise ValueError(f"model.fs = {self.fs!r}: expected a positive loop rate in Hz")
 
     @classmethod
-    def from_params(cls, params, fs: float, *, source: str = "airframe parameters") -> VehicleModel:
+    def from_params(
+        cls, params: Parameters, fs: float, *, source: str = "airframe parameters"
+    ) -> VehicleModel:
         """The linearised model (2.15), (2.16) of ``params`` (core.params.Parameters), ZOH at ``fs`` Hz.
 
         Parameters
@@ -256,7 +258,7 @@ def _rows(a: np.ndarray) -> list:
 
 
 def build(
-    design,
+    design: Any,  # a core.design.Design (not named: core.design imports this module)
     *,
     preset: str = "",
     author: str = "",
@@ -310,7 +312,7 @@ def build(
     return gs
 
 
-def default_provenance(design) -> dict:
+def default_provenance(design: Any) -> dict:  # a core.design.Design, as in `build`
     """The parameters and weights a design came from (free form in the protocol)."""
     return {
         "params": design.params.as_dict(),

@@ -20,8 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .design import Design
 
 __all__ = ["ChannelMargins", "Margins", "margins"]
 
@@ -43,7 +47,9 @@ class Margins:
     disk_phase_deg: float  #: simultaneous phase tolerance guaranteed, degrees
 
 
-def _frequency_response(A, B, C, D_feed, z):
+def _frequency_response(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D_feed: np.ndarray | None, z: np.ndarray
+) -> np.ndarray:
     """C (zI - A)^-1 B (+ D) for each z; (nf, p, m) complex."""
     n = A.shape[0]
     M = z[:, None, None] * np.eye(n)[None] - A[None]
@@ -79,7 +85,7 @@ def _channel(loop_tf: np.ndarray, f: np.ndarray) -> ChannelMargins:
     return ChannelMargins(float(gm), float(pm), float(fc), float(delay))
 
 
-def margins(design, *, loop: str = "observer", points: int = 600) -> Margins:
+def margins(design: Design, *, loop: str = "observer", points: int = 600) -> Margins:
     """Margins of `design` (a core.design.Design) for the ``state`` or ``observer`` loop.
 
     Parameters

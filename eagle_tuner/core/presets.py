@@ -91,7 +91,7 @@ class PresetError(FieldError, ValueError):
         return cut(str(self.expected), 300)
 
 
-def _check_values(data: dict, path) -> None:
+def _check_values(data: dict, path: str | os.PathLike | None) -> None:
     """Bounds on every value of parsed TOML (module doc), walked without recursion."""
     stack: list[tuple[str, Any, int]] = [(k, v, 1) for k, v in data.items()]
     while stack:
@@ -351,7 +351,7 @@ def _whole(key: str, value: Any, n: int) -> np.ndarray:
 # -- reading ----------------------------------------------------------------------------------
 
 
-def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
+def _section(data: dict, name: str, allowed: tuple[str, ...], path: str | os.PathLike | None) -> dict:
     sec = data.get(name, {})
     if not isinstance(sec, dict):
         raise PresetError(path, name, f"<{type(sec).__name__}>", "a [section] table")
@@ -366,7 +366,7 @@ def _section(data: dict, name: str, allowed: tuple[str, ...], path) -> dict:
     return sec
 
 
-def _from_data(data: dict, path=None) -> Preset:
+def _from_data(data: dict, path: str | os.PathLike | None = None) -> Preset:
     for key in data:
         if key not in _SECTIONS:
             raise PresetError(  # never echo the value: a symlinked secret would be printed
@@ -417,7 +417,7 @@ def _from_data(data: dict, path=None) -> Preset:
     return Preset(meta=pmeta, params=params, control=cspec, observer=ospec)
 
 
-def loads(text: str, *, path=None) -> Preset:
+def loads(text: str, *, path: str | os.PathLike | None = None) -> Preset:
     """Parse preset TOML text; `path` only names the source in errors.
 
     Parameters

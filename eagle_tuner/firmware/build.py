@@ -152,7 +152,12 @@ def cache_dir() -> Path:
 
 
 def host_program(
-    cfg: FirmwareConfig, *, real: Real = "float", cc: str = "cc", flags: Sequence[str] = (), cache=None
+    cfg: FirmwareConfig,
+    *,
+    real: Real = "float",
+    cc: str = "cc",
+    flags: Sequence[str] = (),
+    cache: str | os.PathLike | None = None,
 ) -> Path:
     """The host build of ``cfg`` (eagle-fc-host), compiled once per sources, config and flags.
 

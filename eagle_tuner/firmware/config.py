@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from .. import __version__
 from ..core import gainset as gs_mod
@@ -91,7 +92,7 @@ def _num(x: float) -> str:
     return r if ("e" in r or "." in r or "inf" in r or "nan" in r) else r + ".0"
 
 
-def _array(ctype: str, name: str, values) -> str:
+def _array(ctype: str, name: str, values: npt.ArrayLike) -> str:
     flat = [_num(v) for v in np.asarray(values, dtype=float).reshape(-1)]
     rows = [", ".join(flat[i : i + 6]) for i in range(0, len(flat), 6)]
     return f"static const {ctype} {name}[{len(flat)}] = {{\n    " + ",\n    ".join(rows) + "\n};\n"

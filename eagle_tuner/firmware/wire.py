@@ -14,10 +14,11 @@ import binascii
 import hashlib
 import math
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core import gainset as gs_mod
 from ..core.errors import FieldError
@@ -188,7 +189,7 @@ class Deframer:
 # -- the gain-set bytes ---------------------------------------------------------------------------
 
 
-def _f64(a, n: int) -> bytes:
+def _f64(a: npt.ArrayLike, n: int) -> bytes:
     v = np.asarray(a, dtype="<f8").reshape(-1)
     if v.size != n:
         raise WireError("matrix", list(np.shape(a)), f"{n} entries")
@@ -274,7 +275,7 @@ def disarm(token: int) -> bytes:
     return frame(Msg.DISARM, struct.pack("<H", token & 0xFFFF))
 
 
-def reference(token: int, q) -> bytes:
+def reference(token: int, q: Iterable[float]) -> bytes:
     """REFERENCE: token u16, q_ref (w, x, y, z) float64 x 4, unit."""
     return frame(Msg.REFERENCE, struct.pack("<H4d", token & 0xFFFF, *(float(x) for x in q)))
 
@@ -374,14 +375,16 @@ def _hex(b: bytes) -> str:
     return bytes(b).hex()
 
 
-def _tuple(values) -> tuple:
+def _tuple(values: Iterable[float]) -> tuple:
     return tuple(float(x) for x in values)
 
 
 _SIZES = {Msg.INFO: 96, Msg.CHUNK_ACK: 4, Msg.RESULT: 39, Msg.CMD_ACK: 5, Msg.STATE: 95, Msg.ERROR: 3}
 
 
-def parse(msg_type: int, version: int, p: bytes):
+def parse(
+    msg_type: int, version: int, p: bytes
+) -> State | ChunkAck | Result | CmdAck | WireErrorReply | Info:
     """A controller's message as its dataclass; WireError for another version, type or length."""
     if version != VERSION:
         raise WireError("version", version, f"{VERSION} for type 0x{msg_type:02x}")

@@ -21,9 +21,9 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, overload
+from typing import Any, Literal, NoReturn, overload
 
 import msgspec
 
@@ -176,7 +176,7 @@ def encode(obj: Mapping[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
 
 
-def _reject_constant(name: str):
+def _reject_constant(name: str) -> NoReturn:
     raise ValueError(f"{name} is not JSON")
 
 
@@ -330,7 +330,7 @@ class Telemetry:
         )
 
 
-def _r(v) -> list[float]:
+def _r(v: Iterable[float]) -> list[float]:
     return [float(x) for x in v]
 
 
@@ -344,11 +344,11 @@ def telemetry_message(
     vehicle: str,
     seq: int,
     t: float,
-    q,
-    w,
-    n_hat,
-    u,
-    q_ref,
+    q: Iterable[float],
+    w: Iterable[float],
+    n_hat: Iterable[float],
+    u: Iterable[float],
+    q_ref: Iterable[float],
     gains_id: str,
     armed: bool,
     thrust: float,
@@ -808,5 +808,5 @@ def parse_cmd(payload: bytes | Mapping[str, Any]) -> Command:
     return Command(cmd=cmd)
 
 
-def cmd_ack_message(*, cmd: str, armed: bool, q_ref, t: float) -> dict:
+def cmd_ack_message(*, cmd: str, armed: bool, q_ref: Iterable[float], t: float) -> dict:
     return {"schema": CMD_ACK, "cmd": cmd, "armed": bool(armed), "q_ref": _r(q_ref), "t": float(t)}

@@ -162,7 +162,7 @@ def _inflate(chunk: Chunk, budget: _Budget, name: str) -> list:
     return breakup_chunk(plain)
 
 
-def _records(f: IO[bytes], name: str, budget: _Budget, notes: list[str]):
+def _records(f: IO[bytes], name: str, budget: _Budget, notes: list[str]) -> Iterator[Any]:
     """Every record of the file, chunks opened under the budget; a cut-short file ends with a note."""
     reader = StreamReader(f, emit_chunks=True, record_size_limit=MAX_CHUNK_BYTES + (1 << 16))
     it = iter(reader.records)
