@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 __all__ = ["FixedRateClock", "ClockStats"]
@@ -36,7 +37,14 @@ class ClockStats:
 class FixedRateClock:
     """``wait()`` returns at each sample's absolute deadline (see the module doc)."""
 
-    def __init__(self, fs: float, *, max_lag: float = 0.25, now=time.monotonic, sleep=time.sleep):
+    def __init__(
+        self,
+        fs: float,
+        *,
+        max_lag: float = 0.25,
+        now: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
         if not (isinstance(fs, (int, float)) and 0 < fs <= 100_000):
             raise ValueError(f"fs = {fs!r}: expected a rate in (0, 100000] Hz")
         self.period = 1.0 / float(fs)

@@ -194,7 +194,9 @@ def metric_array(
     return out
 
 
-def compute_metrics(q, q_ref, u, sat_bits, Ts) -> Metrics:
+def compute_metrics(
+    q: np.ndarray, q_ref: np.ndarray, u: np.ndarray, sat_bits: np.ndarray, Ts: float
+) -> Metrics:
     """The step metrics of a run's rows (module doc), as the kernel computes them.
 
     Parameters

@@ -20,7 +20,7 @@ __all__ = ["SimOptions", "SUBSTEPS"]
 SUBSTEPS = 1
 
 
-def _variances(field: str, value, n: int):
+def _variances(field: str, value: object, n: int) -> tuple[float, ...] | None:
     if value is None:
         return None
     try:

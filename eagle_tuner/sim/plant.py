@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from ..core.errors import FieldError
+from ..core.gainset import Controller
 from ..core.params import MOTOR_MIX, Parameters
 
 __all__ = [
@@ -101,7 +102,7 @@ _CROSS_AXIS = np.flatnonzero(
 )
 
 
-def pack_controller(controller) -> np.ndarray:
+def pack_controller(controller: Controller) -> np.ndarray:
     """The 193 controller numbers of the module doc; SimError on a wrong shape or a non-finite entry.
 
     Parameters

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.model import C_D, full_dynamics
-from ..core.params import MOTOR_MIX
+from ..core.params import MOTOR_MIX, Derived
 from ..core.quaternion import error, multiply
 from .kernel import TINY
 from .plant import SATURATION_MODES
@@ -61,7 +61,9 @@ def saturate(u: np.ndarray, mode: str, u_max: np.ndarray, u_hover: float) -> tup
     return u, hit
 
 
-def integrate_exact_linear(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray:
+def integrate_exact_linear(
+    x: np.ndarray, u: np.ndarray, tau: np.ndarray, d: Derived, Ts: float, substeps: int
+) -> np.ndarray:
     """One sample of (2.8a), (2.9), (2.6a), u and tau held: the kernel's integrator (its step 6).
 
     The linear part is solved exactly: the motors relax towards a = k1 u, n(s) = a + (n - a) e^(-k2 s),
@@ -96,10 +98,10 @@ def integrate_exact_linear(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray
     q, w, n = x[0:4], x[4:7], x[7:10]
     for _ in range(substeps):
 
-        def w_lin(s, w=w, n=n):
+        def w_lin(s: float, w: np.ndarray = w, n: np.ndarray = n) -> np.ndarray:
             return w + c * s + d.Gamma_n * (n - a) / d.k2 * -np.expm1(-d.k2 * s)
 
-        def f(s, q, z):
+        def f(s: float, q: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             ws = w_lin(s) + z
             return 0.5 * multiply(q, np.concatenate([[0.0], ws])), -np.cross(ws, d.inertia * ws) * inv_i
 
@@ -114,7 +116,9 @@ def integrate_exact_linear(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray
     return np.concatenate([q / np.linalg.norm(q), w, n])
 
 
-def integrate_rk4(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray:
+def integrate_rk4(
+    x: np.ndarray, u: np.ndarray, tau: np.ndarray, d: Derived, Ts: float, substeps: int
+) -> np.ndarray:
     """The integrator before `integrate_exact_linear`: classical RK4 on all ten states.
 
     Kept to measure the kernel's integrator against (tests/test_sim.py, docs/simulator.md): at
@@ -142,7 +146,7 @@ def integrate_rk4(x, u, tau, d, Ts: float, substeps: int) -> np.ndarray:
     """
     inv_i = 1.0 / d.inertia
 
-    def f(z):
+    def f(z: np.ndarray) -> np.ndarray:
         dz = full_dynamics(z, u, d)
         dz[4:7] += tau * inv_i  # a torque disturbance on (2.9)
         return dz

@@ -14,9 +14,11 @@ import functools
 import math
 import threading
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
@@ -64,7 +66,7 @@ class Prepared:
     twin: bool = False  # fly the noise-free twin too and take the metrics on it (SimOptions.metrics_on)
 
 
-def as_controller(controller) -> tuple[Controller, ObserverSpec]:
+def as_controller(controller: Controller | Design) -> tuple[Controller, ObserverSpec]:
     """A Controller and the ObserverSpec whose variances the noise uses (a Design's own, else defaults).
 
     Parameters
@@ -126,7 +128,7 @@ def _plant_vector(params: Parameters) -> np.ndarray:
     return _frozen(pack_plant(params))
 
 
-def _controller_parts(controller) -> tuple[Controller, ObserverSpec, np.ndarray]:
+def _controller_parts(controller: Controller | Design) -> tuple[Controller, ObserverSpec, np.ndarray]:
     """as_controller and pack_controller, remembered per Design (a bare Controller is packed anew:
     its arrays may be the caller's, writable)."""
     if isinstance(controller, Design):
@@ -236,7 +238,9 @@ def initial_states(scenario: Scenario, options: SimOptions) -> tuple[np.ndarray,
     return initial_state(scenario.q0, scenario.omega0, observer_init=options.observer_init)
 
 
-def initial_state(q0, omega0, *, observer_init: str = "true") -> tuple[np.ndarray, np.ndarray]:
+def initial_state(
+    q0: npt.ArrayLike, omega0: npt.ArrayLike, *, observer_init: str = "true"
+) -> tuple[np.ndarray, np.ndarray]:
     """The one builder of (x0, xh0) from an attitude and rates: `initial_states` and LoopStepper.reset.
 
     Parameters
@@ -268,7 +272,10 @@ def initial_state(q0, omega0, *, observer_init: str = "true") -> tuple[np.ndarra
 
 
 def prepare(
-    params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+    params: Parameters,
+    controller: Controller | Design,
+    scenario: Scenario | None = None,
+    options: SimOptions | None = None,
 ) -> Prepared:
     """Check and assemble everything one run needs (the arrays the kernel reads), without flying it.
 
@@ -381,7 +388,14 @@ def run_prepared(pr: Prepared) -> SimResult:
 
 
 def make_result(
-    pr: Prepared, X, XH, U, S, diverged: bool, metrics=None, twin: SimResult | None = None
+    pr: Prepared,
+    X: np.ndarray,
+    XH: np.ndarray,
+    U: np.ndarray,
+    S: np.ndarray,
+    diverged: bool,
+    metrics: np.ndarray | Metrics | None = None,
+    twin: SimResult | None = None,
 ) -> SimResult:
     """The SimResult of rows X, XH, U, S of `pr`; `metrics` if already computed: the kernel's (3, 7)
     array, or the Metrics of another result (a noisy run takes its `twin`'s)."""
@@ -409,7 +423,10 @@ def make_result(
 
 
 def simulate(
-    params: Parameters, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+    params: Parameters,
+    controller: Controller | Design,
+    scenario: Scenario | None = None,
+    options: SimOptions | None = None,
 ) -> SimResult:
     """One closed-loop run (sim/kernel.py) of `scenario` under `options`; controller: Controller or Design.
 
@@ -440,7 +457,10 @@ def simulate(
 
 
 def simulate_attitudes(
-    params_list, controller, scenario: Scenario | None = None, options: SimOptions | None = None
+    params_list: Sequence[Parameters],
+    controller: Controller | Design,
+    scenario: Scenario | None = None,
+    options: SimOptions | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The attitude trajectories of one controller on several plants: what a robustness band needs.
 

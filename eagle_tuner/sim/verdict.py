@@ -138,7 +138,7 @@ def judge(result: SimResult) -> Verdict:
     band = band_deg(steps, errors)
     sat = saturation_profile(r.saturated, errors, Ts, band)
 
-    def verdict(kind, at, axis, detail) -> Verdict:
+    def verdict(kind: VerdictKind, at: float | None, axis: str | None, detail: str) -> Verdict:
         return Verdict(kind, at, axis, detail, band, sat)
 
     for run, what in ((result, "the run"), (r, "its noise-free twin")):  # the flight stopping counts too
