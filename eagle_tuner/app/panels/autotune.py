@@ -137,7 +137,7 @@ class AutotunePanel(PanelHooks):
             self.stop_button.disabled = False
             self.apply_button.disabled = True
             self.save_button.disabled = True
-            self.progress.value = 0.0  # type: ignore[misc]
+            self.progress.value = 0.0  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.status.content = "starting…"
             self._job.start(self._run, preset, spec, robust, method, budget)
             return True
@@ -197,7 +197,7 @@ class AutotunePanel(PanelHooks):
             self.start_button.disabled = False
             self.stop_button.disabled = True
             if r is not None:
-                self.progress.value = 100.0  # type: ignore[misc]
+                self.progress.value = 100.0  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
                 self._preview(r.K)
                 self.table.content = _markdown(r)
                 self.status.content = (
@@ -217,7 +217,7 @@ class AutotunePanel(PanelHooks):
 
     def _progress(self, p) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
-        self.progress.value = round(100.0 * frac, 1)  # type: ignore[misc]
+        self.progress.value = round(100.0 * frac, 1)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         self.status.content = (
             f"iteration {p.iteration}, best cost {p.best_cost:.4g}, {p.sims} simulations, {p.elapsed_s:.1f} s"
         )

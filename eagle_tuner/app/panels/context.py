@@ -20,7 +20,7 @@ Every panel class is its own builder, ``Panel(ctx)`` (panels/__init__.py lists t
 operations a panel may use are listed in docs/architecture.md ("The panel contract"); the Tune
 tab's form (panels/tuning.py) is the one exception, the tab's own view of its session.
 
-Typing viser: a handle's ``value = ...`` carries ``# type: ignore[misc]`` because mypy cannot see
+Typing viser: a handle's ``value = ...`` carries an ignore of mypy's ``misc`` code: mypy cannot see
 viser 1.1.1's setter of ``_GuiInputHandle.value`` (a method sits between the property and its
 setter), and a callback whose work returns a value is wrapped in `returns_none` (viser's callback
 type allows only None or a coroutine).

@@ -116,7 +116,7 @@ class FlyPanel(PanelHooks):
             rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
             for s, v in zip(self.sliders, rpy):
                 # programmatic: _on_slider ignores it
-                s.value = float(round(v * 2.0) / 2.0)  # type: ignore[misc]
+                s.value = float(round(v * 2.0) / 2.0)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.set_reference_rpy(rpy, from_gizmo=True)
 
     def _on_action(self, event) -> None:
@@ -124,7 +124,7 @@ class FlyPanel(PanelHooks):
         which = event.target.value
         if which == "Level":
             for s in self.sliders:
-                s.value = 0.0  # type: ignore[misc]
+                s.value = 0.0  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.set_reference_rpy(np.zeros(3))
         elif live is None:
             self.ctx.notify("Not ready", "the simulator is still warming up", seconds=3.0)

@@ -123,9 +123,9 @@ class PresetsPanel(PanelHooks):
     def on_identity(self, author: str, group: str) -> None:
         """The author and group this browser last saved with (tab.py): prefill what is still empty."""
         if author and not self.author.value:
-            self.author.value = author  # type: ignore[misc]
+            self.author.value = author  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         if group and not self.group.value:
-            self.group.value = group  # type: ignore[misc]
+            self.group.value = group  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
 
     def _notify(self, title: str, body: str, color: str | None = None) -> None:
         self.ctx.notify(title, body, color)
@@ -141,7 +141,7 @@ class PresetsPanel(PanelHooks):
         self.choice.options = refs
         m = self.ctx.loaded().meta
         mine = f"{m.group}/{m.name}"
-        self.choice.value = current if current in refs else (mine if mine in refs else refs[0])  # type: ignore[misc]
+        self.choice.value = current if current in refs else (mine if mine in refs else refs[0])  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         self.listing.content = listing_markdown(entries)
         mod = " - **modified** in this tab (not saved)" if self.ctx.modified() else ""
         self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}{mod}"

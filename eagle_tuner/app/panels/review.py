@@ -239,7 +239,7 @@ class ReviewPanel(PanelHooks):
         self.flights.options = tuple(names)
         # The first flight when there is one: the ground time before it is rarely what one reviews.
         self.flight = 0 if track.flights and not keep_cursor else None
-        self.flights.value = names[0 if self.flight is None else 1]  # type: ignore[misc]
+        self.flights.value = names[0 if self.flight is None else 1]  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         self.source.content = (
             f"**{track.name}**: {len(track)} samples, {_fmt_span(float(track.t[0]), float(track.t[-1]))}, "
             f"{len(track.flights)} flight(s)" + (f"; {summary}" if summary else "")
@@ -249,7 +249,7 @@ class ReviewPanel(PanelHooks):
         self._apply_span(keep_cursor=keep_cursor)
         if not self.show3d.value:
             # programmatic: the handler ignores it
-            self.show3d.value = True  # type: ignore[misc]
+            self.show3d.value = True  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self._on_show3d_changed(True)
 
     def _apply_span(self, *, keep_cursor: bool = False) -> None:
@@ -262,7 +262,7 @@ class ReviewPanel(PanelHooks):
         self.slider.max = max(self.slider.max, b)
         if not keep_cursor or not (a <= self.cursor <= b):
             self.cursor = a
-        self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
+        self.slider.value = round(self.cursor, 2)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         self.slider.min, self.slider.max = a, b
         span = (0, len(tr)) if self.flight is None else tr.flights[self.flight]
         self.charts.set_track(tr, span, self._whatif_columns())
@@ -340,7 +340,7 @@ class ReviewPanel(PanelHooks):
         if first:
             self._set_track(track, summary="growing", keep_cursor=True)
             self.flight = None
-            self.flights.value = self._flight_names[0]  # type: ignore[misc]
+            self.flights.value = self._flight_names[0]  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         names = [WHOLE + " " + _fmt_span(float(track.t[0]), float(track.t[-1]))]
         names += [
             f"flight {i + 1}: {_fmt_span(float(track.t[a]), float(track.t[b - 1]))}"
@@ -349,7 +349,7 @@ class ReviewPanel(PanelHooks):
         if names != self._flight_names:
             self._flight_names = names
             self.flights.options = tuple(names)
-            self.flights.value = names[0 if self.flight is None else min(self.flight + 1, len(names) - 1)]  # type: ignore[misc]
+            self.flights.value = names[0 if self.flight is None else min(self.flight + 1, len(names) - 1)]  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         a, b = _slider_range(*track.span(self.flight))
         self.source.content = (
             f"**live: {buf.vehicle}** ({'following the newest sample' if self.following else 'scrubbed back'}): "
@@ -365,7 +365,7 @@ class ReviewPanel(PanelHooks):
             self._slider_at = now
             self.slider.max = b
             self.slider.min = a
-            self.slider.value = round(min(max(self.cursor, a), b), 2)  # type: ignore[misc]
+            self.slider.value = round(min(max(self.cursor, a), b), 2)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         span = (0, len(track)) if self.flight is None else track.flights[self.flight]
         self.charts.set_track(track, span, self._whatif_columns())
 
@@ -436,7 +436,7 @@ class ReviewPanel(PanelHooks):
             a, b = self.track.span(self.flight)
             self.cursor = min(max(float(t), a), b)
             self.following = False
-            self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
+            self.slider.value = round(self.cursor, 2)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self._render()
 
     def _on_play(self, event) -> None:
@@ -632,7 +632,7 @@ class ReviewPanel(PanelHooks):
                     self.cursor = min(self.cursor + dt * self._speed(), b)
                     if self.cursor >= b:
                         self.playing = False
-                    self.slider.value = round(self.cursor, 2)  # type: ignore[misc]
+                    self.slider.value = round(self.cursor, 2)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
                     charts = now - last_chart >= 1.0 / CHART_HZ or not self.playing
                     if charts:
                         last_chart = now

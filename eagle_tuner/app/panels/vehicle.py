@@ -217,7 +217,7 @@ class VehiclePanel(PanelHooks):
         self.select.options = (NONE, *names)
         if current is None and names:
             # the first vehicle to appear is the one a new user wants
-            self.select.value = names[0]  # type: ignore[misc]
+            self.select.value = names[0]  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.ctx.values.selected.set(names[0])
         elif current is not None and current not in names:
             self.select.options = (NONE, current, *names)  # keep it selectable: shown offline
