@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Protocol
 
 from ..core.design import DesignError
 from ..core.params import ParameterError
@@ -23,15 +25,20 @@ from . import drafts, frame_cap, typed
 from ._viser_private import element_id, handshake_session
 from .bryson import BRYSON_BY_KEY
 from .fields import BY_KEY, format_value
+from .options import AppOptions
 from .pacing import Pacer
-from .panels.context import PanelContext, TabValues
+from .panels.context import Panel, PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldError, TuningSession, Update
 
 if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
+    from viser import ClientHandle
+
+    from ..core.presets import PresetStore
+    from .linkhub import LinkHub
     from .live import LiveSim
 
-__all__ = ["Tab", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
+__all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
 
 #: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
 #: this long: every pose asks the page for frames, and in a browser without a GPU each costs
@@ -47,8 +54,24 @@ SCENE_HOLD_S = 0.3
 DETAILS_DELAY_S = 0.06
 
 
+class TabHost(Protocol):
+    """What a tab uses of the app (server.Shared; a Protocol because the server imports this module)."""
+
+    options: AppOptions
+    store: PresetStore
+    link: LinkHub | None
+    sim: ModuleType | None
+    warm_note: str
+    warm_error: str | None
+    ready: threading.Event
+
+    def previewer(self) -> Callable[..., Any]: ...
+    def extra_panels(self) -> Sequence[tuple[str, Callable[[PanelContext], Panel]]]: ...
+    def each_tab(self) -> Sequence[Tab]: ...
+
+
 class Tab:
-    def __init__(self, client, shared, preset: Preset):
+    def __init__(self, client: ClientHandle, shared: TabHost, preset: Preset):
         self.client = client
         self.shared = shared
         self._lock = threading.RLock()
@@ -75,7 +98,7 @@ class Tab:
         self.tabs = gui.add_tab_group()
         self.live: LiveSim | None = None
         self.scene = None
-        self.panels = {}
+        self.panels: dict[str, Panel] = {}
         with self.tabs.add_tab("Tune"):
             self.tuning = TuningPanel(
                 gui,
@@ -103,11 +126,9 @@ class Tab:
                 self.panels[name] = builder(self.context)
         inputs, marks = list(self.tuning.input_ids()), list(self.tuning.answer_ids())
         for panel in self.panels.values():  # other panels whose edits are answered at once (Review)
-            ids = getattr(panel, "answer_ids", None)
-            if ids is not None:
-                more_inputs, more_marks = ids()
-                inputs += more_inputs
-                marks += more_marks
+            more_inputs, more_marks = panel.answer_ids()
+            inputs += more_inputs
+            marks += more_marks
         frame_cap.answer_inputs(client, inputs, marks)
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
         self._identity = gui.add_text("browser tab", "", visible=False)
@@ -151,9 +172,7 @@ class Tab:
 
     def on_presets_changed(self) -> None:
         for panel in self.panels.values():
-            hook = getattr(panel, "on_presets_changed", None)
-            if hook is not None:
-                hook()
+            panel.on_presets_changed()
 
     # -- callbacks (pool threads) ------------------------------------------------------------
 
@@ -248,9 +267,7 @@ class Tab:
                 store.hold(self.browser_id)
             self._keep_draft()
             for panel in self.panels.values():
-                hook = getattr(panel, "on_identity", None)
-                if hook is not None:
-                    hook(author, group)
+                panel.on_identity(author, group)
             self._identified = True
 
     def _keep_draft(self) -> None:
@@ -420,9 +437,7 @@ class Tab:
             if self.live is not None:
                 self.live.set_design(update.design)
             for panel in self.panels.values():
-                hook = getattr(panel, "on_design", None)
-                if hook is not None:
-                    hook(update.design)
+                panel.on_design(update.design)
 
     def _show_provenance(self) -> None:
         s = self.session
@@ -495,18 +510,14 @@ class Tab:
                 self.live.set_reference(self.values.reference.get())
             self.tuning.warming.content = "" if error is None else f"⚠️ warm-up failed: {error}"
             for panel in self.panels.values():
-                hook = getattr(panel, "on_ready", None)
-                if hook is not None:
-                    hook(error)
+                panel.on_ready(error)
 
     def on_link_event(self, kind: str, name: str, data) -> None:
         """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
         if self.closed:
             return
         for panel in list(self.panels.values()):
-            hook = getattr(panel, "on_link_event", None)
-            if hook is not None:
-                hook(kind, name, data)
+            panel.on_link_event(kind, name, data)
 
     def scene_source(self):
         """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has
@@ -532,6 +543,4 @@ class Tab:
         if live is not None:
             live.stop()
         for panel in self.panels.values():
-            hook = getattr(panel, "close", None)
-            if hook is not None:
-                hook()
+            panel.close()
