@@ -17,8 +17,11 @@ import numpy as np
 
 from ..core.design import ControlSpec, design
 from ..core.params import Parameters
+from ..core.vehicle_loop import LOOP_HZ
 from . import kernel
 from .batch import simulate_batch
+from .metrics import metric_array
+from .options import SimOptions
 from .runner import simulate, simulate_attitudes
 from .scenario import Scenario
 from .stepper import LoopStepper
@@ -31,7 +34,9 @@ __all__ = ["warm_up", "warm_up_async", "cache_ready", "COMPILE_S"]
 #: says the first start takes. Loading the cache afterwards takes about a second.
 COMPILE_S = (60.0, 180.0)
 #: The kernels `warm_up` compiles (sim/kernel.py's entry points; the rest are inlined into them)
-_ENTRY_KERNELS = ("run_measured", "run", "sample_step", "run_batch")
+#: The kernels the package calls from Python (each has its own cache entry; the helpers they call
+#: are compiled into them): what warm_up compiles and cache_ready checks.
+_ENTRY_KERNELS = ("run_twin", "run_measured", "run", "run_metrics", "step_packed", "run_batch")
 
 _lock = threading.Lock()
 _done: dict[str, float] = {}
@@ -61,8 +66,16 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
         sc = Scenario(duration=0.05)
         if "run" not in _done:
             t0 = time.perf_counter()
-            simulate(p, c, sc)  # kernel.run_measured: the flight and its metrics
+            simulate(p, c, sc)  # kernel.run_twin: the default, metrics on the noise-free twin
+            simulate(p, c, sc, SimOptions(metrics_on="flight"))  # kernel.run_measured
             simulate_attitudes([p], c, sc)  # kernel.run alone: the robustness band
+            metric_array(
+                np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)),
+                np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)),
+                np.zeros((3, 3)),
+                np.zeros(3, np.uint8),
+                1.0 / LOOP_HZ,
+            )  # kernel.run_metrics
             _done["run"] = time.perf_counter() - t0
         if "sample_step" not in _done:
             t0 = time.perf_counter()
@@ -88,7 +101,7 @@ def cache_ready() -> bool | None:
         this numba does not say.
     """
     try:
-        for name in _ENTRY_KERNELS:  # what warm_up calls; the inlined helpers have no cache entry
+        for name in _ENTRY_KERNELS:
             if not getattr(kernel, name)._cache._cache_file._load_index():
                 return False
         return True
