@@ -172,6 +172,7 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
         # Generous, so a loaded machine's slow answer still ends the hold rather than the wait.
         page.evaluate("() => { window.__eagleFrameCap.answerWaitMs = 20000; }")
         box = field_input(page, handle_id(tab.tuning.typed["control.Q[0]"]))  # committed on Enter
+        held_total = 0
         for n, log_q in enumerate((2.3, 2.6)):
             text = f"{10**log_q:g}"
             k_text = f"{TuningSession(preset, previewer=app.shared.previewer()).set('control.Q[0]', text).design.K[0, 0]:.4g}"
@@ -188,13 +189,14 @@ def test_an_edit_of_a_tuning_field_holds_frames_until_its_answer_and_other_input
             assert at_answer == at_input, (
                 f"edit {n}: {at_answer - at_input} frames rendered before the answer"
             )
-            assert (
-                page.evaluate("() => window.__eagleFrameCap.held") > held0
-            )  # frames were requested and held
+            # frames requested meanwhile were held (none at all when the answer came before the
+            # next frame was due: judged over the two edits below)
+            held_total += page.evaluate("() => window.__eagleFrameCap.held") - held0
             # and the hold ends once the answer is painted (a browser frame later), not by the wait:
             # sooner than the wait after the input, on the page's clock (however slow the answer)
             held_ms = page.evaluate(_HOLD_ENDS)
             assert held_ms < 20000, f"edit {n}: the hold lasted {held_ms:.0f} ms, ended by the wait"
+        assert held_total > 0, "no frame was held during either edit"
         # Frames go on after the answer (the scene resumes after tab.SCENE_HOLD_S).
         _animates(page, frames=6)
 

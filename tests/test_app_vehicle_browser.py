@@ -95,6 +95,8 @@ def test_kick_is_accepted_and_the_vehicle_is_disturbed(app, first):
     _set_armed(page, app, True)
     wait_for(lambda: (tm := feed.latest()) is not None and tm.armed, 10.0)
     wait_for(lambda: len(feed.snapshot()) > 400, 10.0)
+    # armed samples in the buffer itself, not only the latest one (the buffer may lag it)
+    wait_for(lambda: sum(tm.armed for tm in feed.snapshot()[-200:]) >= 50, 10.0)
     quiet = max(np.linalg.norm(tm.w) for tm in feed.snapshot()[-200:] if tm.armed)
     seq0 = feed.latest().seq
     page.get_by_role("button", name="Kick", exact=True).click()
