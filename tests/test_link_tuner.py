@@ -105,12 +105,20 @@ def test_other_tuners_learn_of_changes(endpoint, client, fresh):
     with tuner(endpoint) as other:
         assert other.wait_for_vehicle("tun-1", 5.0)
         changes = []
-        got = threading.Event()
-        other.on_gains_changed(lambda name, gs: (changes.append((name, gs["id"])), got.set()))
-        _vehicle_knows(other, "tun-1")
         new = gainset("aggressive")
+        got = threading.Event()
+
+        def changed(name, gs):
+            changes.append((name, gs["id"]))
+            if gs["id"] == new["id"]:
+                got.set()
+
+        # (the first set this tuner learns of the vehicle, found when its key is verified, may be
+        # told here too, before or after the push: the push's set must be told, and be the last)
+        other.on_gains_changed(changed)
+        _vehicle_knows(other, "tun-1")
         assert client.push("tun-1", new).status == "applied"
-        assert got.wait(3.0)
+        assert got.wait(3.0), changes
         assert changes[-1] == ("tun-1", new["id"])
         assert other.active_gains("tun-1", refresh=False)["id"] == new["id"]
         assert other.active_gains("tun-1")["id"] == new["id"]
