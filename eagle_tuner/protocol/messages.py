@@ -18,9 +18,11 @@ Extensions of this project (all documented in docs/protocol.md, all optional for
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
+import typing
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, NoReturn, overload
@@ -492,28 +494,25 @@ _TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
 _RULES = tuple(_TELEMETRY_RULES.items())
 
 
-class _TelemetryWire(msgspec.Struct, forbid_unknown_fields=True):
+def _wire_struct() -> type:
     """What a vehicle of this protocol sends, as msgspec decodes it in one compiled pass: the types
-    only. It is the fast path of `parse_telemetry`, never its judge (see there)."""
-
-    schema: str
-    vehicle: str
-    seq: int
-    t: float
-    q: tuple[float, float, float, float]
-    w: tuple[float, float, float]
-    n_hat: tuple[float, float, float]
-    u: tuple[float, float, float]
-    q_ref: tuple[float, float, float, float]
-    gains_id: str
-    armed: bool
-    thrust: float
-    stamp: float | None = None
-    missed: int | None = None
-    saturated: bool | None = None
+    only. It is the fast path of `parse_telemetry`, never its judge (see there). Derived from
+    `Telemetry`'s fields (the schema field first, the receiver's `recv` left out), so a new
+    telemetry field is added in one place."""
+    hints = typing.get_type_hints(Telemetry)
+    fields: list[tuple] = [("schema", str)]
+    for f in dataclasses.fields(Telemetry):
+        if f.name == "recv":
+            continue
+        if f.default is dataclasses.MISSING:
+            fields.append((f.name, hints[f.name]))
+        else:
+            fields.append((f.name, hints[f.name], f.default))
+    return msgspec.defstruct("_TelemetryWire", fields, forbid_unknown_fields=True)
 
 
-_WIRE = msgspec.json.Decoder(_TelemetryWire)
+_TelemetryWire = _wire_struct()
+_WIRE: msgspec.json.Decoder[Any] = msgspec.json.Decoder(_TelemetryWire)
 _INT63 = 2**63
 #: A vector whose float sum is this large goes the slow way: only there can int literals summed
 #: exactly (the rules' sum) and as floats (msgspec's) disagree on finiteness.
