@@ -7,6 +7,8 @@ signing it alone and batched (the vehicle's added cost: `SignedStream`, one sign
 samples), parsing it (the tuner's usual cost), verifying it alone and through the batched
 `SampleGate` (the tuner's added cost), and refusing a forged sample without an attachment. The
 share of a 238 Hz sample period is printed for the vehicle's and the tuner's added work.
+Beside the link's Ed25519 (libsodium, through PyNaCl), the same signature signed and verified by
+OpenSSL's (the `cryptography` package, the link's library before), when it is installed.
 """
 
 from __future__ import annotations
@@ -83,6 +85,17 @@ def main() -> int:
     per["refuse unsigned"] = (
         median_seconds(lambda: [ver.verify(payload, None) for _ in range(n)], repeat=5) / n
     )
+    try:  # the peer: OpenSSL's Ed25519 on the same bytes (a test extra, not a dependency)
+        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+    except ImportError:
+        Ed25519PrivateKey = None
+    if Ed25519PrivateKey is not None:
+        ossl = Ed25519PrivateKey.generate()
+        ossl_pub, ossl_sig = ossl.public_key(), ossl.sign(payload)
+        per["sign, OpenSSL"] = median_seconds(lambda: [ossl.sign(payload) for _ in range(n)], repeat=5) / n
+        per["verify, OpenSSL"] = (
+            median_seconds(lambda: [ossl_pub.verify(ossl_sig, payload) for _ in range(n)], repeat=5) / n
+        )
     period = 1 / 238.0
     print(f"per message ({len(payload)} bytes of telemetry), median of 5 batches of {n}:")
     for k, v in per.items():
@@ -95,6 +108,11 @@ def main() -> int:
         f"tuner:   batched gate / parse = {per['gate batched'] / per['parse']:.2f}x "
         f"(alone {per['verify alone'] / per['parse']:.2f}x); batched = {per['gate batched'] / period:.2%} of a period per stream"
     )
+    if "verify, OpenSSL" in per:
+        print(
+            f"libsodium / OpenSSL: verify {per['verify alone'] / per['verify, OpenSSL']:.2f}x, "
+            f"sign {per['sign alone'] / per['sign, OpenSSL']:.2f}x (lower is faster)"
+        )
     return 0
 
 

@@ -250,3 +250,54 @@ def test_the_vehicle_model_of_parameters_is_the_designs_own_to_the_bit(name):
     model = gainset.VehicleModel.from_params(p.params, d.fs)
     assert np.array_equal(model.Ad, d.Ad) and np.array_equal(model.Bd, d.Bd)
     assert gainset.VehicleModel.from_gainset(gainset.build(d, preset=name)).id == model.id
+
+
+def _bad_text_by_loop(value: str, limit: int, *, multiline: bool):
+    """The text rule as one loop over the characters (what `_bad_text` did before its regex pass)."""
+    if len(value) > limit:
+        return f"{len(value)} characters (at most {limit})"
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        return "not valid UTF-8 text (a lone surrogate)"
+    allowed = "\t\n" if multiline else ""
+    for c in value:
+        if (c < " " and c not in allowed) or "\x7f" <= c <= "\x9f":
+            return f"a control character U+{ord(c):04X}"
+    return None
+
+
+def test_the_text_rule_refuses_exactly_what_the_character_loop_refuses():
+    """`_bad_text` answers most strings with one compiled search; its verdicts and reasons are the
+    loop's, for every character below U+3000, the surrogates, the astral planes and the length bound."""
+    from eagle_tuner.core.gainset import _bad_text
+
+    chars = [chr(c) for c in (*range(0x3000), *range(0xD800, 0xE000), 0xFFFD, 0x10000, 0x1F600, 0x10FFFF)]
+    strings = [f"ab{c}cd" for c in chars] + [c for c in chars]
+    strings += ["", "x" * 200, "x" * 201, "\ud800" * 201, "ok\t\n", "\x7f" + "\ud800", "\ud800\x01", "é\x85"]
+    for s in strings:
+        for multiline, limit in ((False, 200), (True, 2000)):
+            assert _bad_text(s, limit, multiline=multiline) == _bad_text_by_loop(
+                s, limit, multiline=multiline
+            ), ascii(s)
+
+
+def test_text_anywhere_in_a_set_is_still_refused(gs):
+    """The walk over the set after its exact-type shortcuts: keys, nested values, list items."""
+    for where in ("key", "value", "item", "deep"):
+        g = copy.deepcopy(gs)
+        if where == "key":
+            g["provenance"]["bad\x01key"] = 1
+        elif where == "value":
+            g["provenance"]["note"] = "a\x02b"
+        elif where == "item":
+            g["provenance"]["notes"] = [1.0, True, None, "x\x7f"]
+        else:
+            g["provenance"]["a"] = {"b": [{"c": ["\ud800"]}]}
+        with pytest.raises(Rejected) as e:
+            validate(_reid(g))
+        assert e.value.code == "schema", where
+    ok = copy.deepcopy(gs)
+    ok["provenance"]["note"] = "line one\n\tline two"
+    ok["provenance"]["flags"] = [True, None, 1, 2.5, {"k": None}]
+    validate(_reid(ok))

@@ -310,3 +310,42 @@ def test_a_vehicle_whose_first_info_goes_unanswered_is_asked_again():
         for e in entities:
             e.undeclare()
         veh.close()
+
+
+def test_signatures_are_plain_ed25519_both_ways_and_forgeries_are_refused():
+    """The wire's signatures are RFC 8032 Ed25519 whichever library makes them: a vehicle of another
+    implementation (OpenSSL, through `cryptography`) is believed, ours verifies there, and every
+    forgery is refused: other bytes, another key, a bit flipped, a truncated signature, and the
+    "universal" signature of a small-order key, which OpenSSL accepts for any message."""
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+    from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+
+    from eagle_tuner.link.identity import ANNOUNCE, SINGLE
+
+    payload = _armed("sim-1", 7)
+    ours = Signer()
+    att = ours.sign(payload)
+    Ed25519PublicKey.from_public_bytes(bytes.fromhex(ours.public)).verify(att[2:], payload)
+    theirs = Ed25519PrivateKey.generate()
+    key = theirs.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw).hex()
+    assert Verifier(key).verify(payload, SINGLE + theirs.sign(payload))
+    ann = ours.announce("gains/active", payload)
+    assert Verifier(ours.public).announcement("gains/active", payload, ann) == 1
+    v = Verifier(ours.public)
+    assert v.verify(payload, att)
+    flipped = bytearray(att)
+    flipped[10] ^= 1
+    assert not v.verify(payload, bytes(flipped))
+    assert not v.verify(payload + b" ", att)
+    assert not v.verify(payload, att[:-1])
+    assert not v.verify(payload, None)
+    assert not Verifier(Signer().public).verify(payload, att)
+    assert v.announcement("gains", payload, ann) is None  # another topic
+    assert v.announcement("gains/active", payload, ann[:-1] + bytes([ann[-1] ^ 1])) is None
+    assert ann.startswith(ANNOUNCE)
+    small = bytes([1]) + bytes(31)  # the identity point: [S]B = R + [k]A holds for R = A, S = 0
+    universal = small + bytes(32)
+    Ed25519PublicKey.from_public_bytes(small).verify(universal, payload)  # OpenSSL believes it
+    assert not Verifier(small.hex()).verify(payload, SINGLE + universal)
+    with pytest.raises(ValueError):
+        Verifier("ab" * 31)

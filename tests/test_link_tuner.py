@@ -255,3 +255,49 @@ def test_garbage_from_the_network_is_counted_never_raised():
             assert c.vehicles() == ["gbg-1"]
             n = st.received
             assert st.wait_for(n + 20, 3.0)  # and telemetry keeps flowing
+
+
+def test_a_push_returns_with_the_ack_not_when_the_vehicles_handler_ends():
+    """The vehicle answers, then announces the change and returns; the pusher's round trip ends with
+    the ack. Zenoh's default consolidation held every reply until the query ended, so a push waited
+    for all the work its vehicle did after answering (here: until the test lets the handler go)."""
+    import json as _json
+
+    from link_helpers import raw_session, wait_queryable
+
+    from eagle_tuner.protocol.messages import ack_message
+
+    gs = gainset("aggressive")
+    release, handler_done = threading.Event(), threading.Event()
+
+    def on_gains(query):
+        if query.payload is None:  # the pusher's look at the active set first: none known
+            query.reply_err(b'{"schema":"eagle.reject/1","id":"","code":"schema","reason":"none"}')
+            return
+        ack = ack_message(id=gs["id"], previous_id="0" * 16, t=1.0)
+        query.reply("eagle/slow-1/gains", _json.dumps(ack).encode())
+        release.wait(30.0)  # the announcement, the audit, ...: after the answer
+        handler_done.set()
+
+    ep = free_loopback_endpoint()
+    with raw_session(listen=(ep,)) as v:
+        q = v.declare_queryable("eagle/slow-1/gains", on_gains, complete=True)
+        with tuner(ep) as c:
+            assert wait_queryable(c.session, "eagle/slow-1/gains")
+            out: list[PushResult] = []
+            pushed = threading.Event()
+
+            def push():
+                out.append(c.push("slow-1", gs, timeout=20.0, retries=0))
+                pushed.set()
+
+            t = threading.Thread(target=push, daemon=True)
+            t.start()
+            try:
+                assert pushed.wait(10.0), "the push waited for the vehicle's handler to end"
+                assert not handler_done.is_set()
+                assert out[0].status == "applied" and out[0].id == gs["id"]
+            finally:
+                release.set()
+                t.join(30.0)
+        q.undeclare()

@@ -14,7 +14,7 @@ import random
 import time
 
 import pytest
-from link_helpers import raw_session, wait_subscribed
+from link_helpers import gainset, raw_session, wait_subscribed
 
 from eagle_tuner.link.config import free_loopback_endpoint
 from eagle_tuner.link.identity import Signer, Verifier
@@ -241,3 +241,105 @@ def test_the_stream_keeps_the_fast_paths_telemetry_as_the_rules_would():
     (kept,) = stream.drain()
     assert kept == _rules_telemetry(raw, 2.0)
     assert all(type(x) is float for x in (*kept.q, kept.thrust, kept.t))
+
+
+def _decoded(f, raw):
+    try:
+        v = f(raw)
+    except MessageError as e:
+        return ("refused", e.field, ascii(e.value), e.expected)
+    return ("ok", _typed(v))
+
+
+def _typed(v):
+    """A value with its exact types spelt out (1 and 1.0 and True compare equal; -0.0 and 0.0 too)."""
+    if isinstance(v, dict):
+        return ("dict", [(k, _typed(x)) for k, x in v.items()])
+    if isinstance(v, list):
+        return ("list", [_typed(x) for x in v])
+    return (type(v).__name__, repr(v))
+
+
+def _random_json(r: random.Random, depth: int = 0):
+    k = r.random()
+    if depth < 4 and k < 0.25:
+        return {_random_text(r): _random_json(r, depth + 1) for _ in range(r.randint(0, 4))}
+    if depth < 4 and k < 0.45:
+        return [_random_json(r, depth + 1) for _ in range(r.randint(0, 5))]
+    if k < 0.6:
+        return r.uniform(-1, 1) * 10.0 ** r.randint(-320, 300)
+    if k < 0.7:
+        return r.choice([0, -1, 2**63, -(2**64) - 1, 10**40, True, False, None])
+    return _random_text(r)
+
+
+def _random_text(r: random.Random) -> str:
+    alphabet = 'az09 "\\/\t\n\x00\x1f\x7f\x9f\u00e9\u2028\U0001f600'
+    return "".join(r.choice(alphabet) for _ in range(r.randint(0, 6)))
+
+
+def test_decode_gives_what_json_loads_gives_or_refuses_as_it_did():
+    """`decode`'s compiled pass (msgspec) against `_loads` (json.loads, the decoder of old): the same
+    values with the same types, or the same refusal, for good and bad payloads alike."""
+    from eagle_tuner.protocol.messages import _FAST_NESTING, _loads, decode
+
+    gs = json.dumps(gainset()).encode()
+    good = json.dumps(_sample())
+    cases = [
+        gs,
+        good.encode(),
+        b"",
+        b"null",
+        b'{"a":1,"a":2}',  # duplicate keys: the last, in both
+        b'{"a":NaN}',
+        b'{"a":-Infinity}',
+        b'{"a":1e400}',  # inf in json.loads (refused later as non_finite): so it stays
+        b'{"a":' + b"9" * 5000 + b"}",
+        b'{"a":"\\ud800"}',  # a lone surrogate escape: json.loads takes it (the rules refuse it later)
+        b'{"a":"\\ud83d\\ude00"}',
+        b'{"a":"\t"}',  # a raw control character inside a string: refused by both
+        b'{"a":"\xff"}',
+        b"\xef\xbb\xbf{}",
+        b'{"a":1} x',
+        b'{"a":01}',
+        b'{"a":.5}',
+        b'{"a":-0.0,"b":-0,"c":1E5,"d":5e-324,"e":1e-400}',
+        b" \n\t{}\r\n",
+        b"[" * 200 + b"]" * 200,
+        b"[" * (_FAST_NESTING + 1) + b"]" * (_FAST_NESTING + 1),
+        b"[" * 5000 + b"]" * 5000,
+        gs[: len(gs) // 2],
+    ]
+    r = random.Random(24)
+    cases += [json.dumps(_random_json(r), ensure_ascii=r.random() < 0.5).encode() for _ in range(400)]
+    for raw in cases:
+        assert _decoded(decode, raw) == _decoded(_loads, raw), raw[:80]
+        assert _decoded(decode, bytearray(raw)) == _decoded(_loads, raw)
+        assert _decoded(decode, memoryview(raw)) == _decoded(_loads, raw)
+
+
+def test_a_received_gainset_is_judged_alike_after_either_decoder():
+    """The vehicle's verdict on a pushed set is the same whichever pass decoded it."""
+    from eagle_tuner.core import gainset as gs_mod
+    from eagle_tuner.protocol.messages import _loads, decode
+
+    good = gainset()
+    variants = [
+        json.dumps(good).encode(),
+        json.dumps({**good, "fs": 1e400}).replace("Infinity", "1e400").encode(),
+        json.dumps(good).replace('"eagle-2018"', '"eagle\\ud800"', 1).encode(),
+        json.dumps({**good, "author": "x" * 300}).encode(),
+        json.dumps({**good, "provenance": {"note": "a\tb\nc"}}).encode(),
+    ]
+
+    def verdict(raw, dec):
+        try:
+            c = gs_mod.validate(dec(raw), gs_mod.VehicleRules())
+        except gs_mod.Rejected as e:
+            return (e.code, e.reason)
+        return ("ok", c.id)
+
+    for raw in variants:
+        assert verdict(raw, decode) == verdict(raw, _loads)
+    assert verdict(variants[0], decode) == ("ok", good["id"])
+    assert verdict(variants[2], decode)[0] == "schema"

@@ -18,6 +18,7 @@ import datetime as _dt
 import hashlib
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -389,8 +390,16 @@ def _all_numbers(value: Any) -> bool:
     return True
 
 
+#: What `_bad_text` refuses, as one character class (a lone surrogate, a control character): a
+#: string it does not find is sane text at once, in C; one it finds gets its reason from the loop.
+_BAD_LINE = re.compile("[\x00-\x1f\x7f-\x9f\ud800-\udfff]")
+_BAD_MULTILINE = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\ud800-\udfff]")
+
+
 def _bad_text(value: str, limit: int, *, multiline: bool) -> str | None:
     """Why ``value`` is not sane text (None if it is): UTF-8 encodable, no control characters, short."""
+    if len(value) <= limit and (_BAD_MULTILINE if multiline else _BAD_LINE).search(value) is None:
+        return None
     if len(value) > limit:
         return f"{len(value)} characters (at most {limit})"
     try:
@@ -422,6 +431,7 @@ def _quoted(value: str) -> str:
 
 
 _NUMBERS = frozenset((float, int))
+_SCALARS = frozenset((float, int, bool, type(None)))
 
 
 def _check_text(gs: Mapping[str, Any], gid: str) -> None:
@@ -440,15 +450,17 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
         where, node, depth = stack.pop()
         if depth > _MAX_DEPTH:
             raise Rejected("schema", f"{where or 'the set'} is nested deeper than {_MAX_DEPTH} levels", gid)
-        # The matrices' rows of numbers: an exact float or int is never text or a container (the
-        # type set is taken in C; the ABC check of Mapping per number made a push's validation slow).
-        if type(node) is list and _NUMBERS.issuperset(map(type, node)):
+        # The exact JSON types are tested first (a float, int or bool is never text or a container,
+        # a dict is a Mapping): the ABC check of Mapping per value made a push's validation slow.
+        # The matrices' rows of numbers are skipped whole (the type set is taken in C).
+        tn = type(node)
+        if tn is list and _NUMBERS.issuperset(map(type, node)):
             continue
-        if isinstance(node, str):
+        if tn is str or (tn is not list and tn is not dict and isinstance(node, str)):
             why = _bad_text(node, TEXT_LONG, multiline=True)
             if why:
                 raise Rejected("schema", f"{where} = {_quoted(node)}: {why}", gid)
-        elif isinstance(node, Mapping):
+        elif tn is dict or (tn is not list and isinstance(node, Mapping)):
             for k, v in node.items():
                 if isinstance(k, str):
                     why = _bad_text(k, TEXT_MAX, multiline=False)
@@ -456,13 +468,16 @@ def _check_text(gs: Mapping[str, Any], gid: str) -> None:
                         raise Rejected("schema", f"a key {_quoted(k)} in {where or 'the set'}: {why}", gid)
                 if depth == 0 and k in _TEXT_FIELDS:
                     continue
-                name = f"{where}.{k}" if where else str(k)
-                if isinstance(v, (str, list, Mapping)):
+                tv = type(v)
+                if tv in _SCALARS:
+                    continue
+                if tv is str or tv is list or tv is dict or isinstance(v, (str, list, Mapping)):
+                    name = f"{where}.{k}" if where else str(k)
                     stack.append((name[:80], v, depth + 1))
         elif isinstance(node, list):
             for i, v in enumerate(node):
                 tv = type(v)
-                if tv is not float and tv is not int and isinstance(v, (str, list, Mapping)):
+                if tv not in _SCALARS and isinstance(v, (str, list, Mapping)):
                     stack.append((f"{where}[{i}]", v, depth + 1))
 
 

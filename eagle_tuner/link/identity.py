@@ -61,9 +61,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import zenoh
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+from nacl.bindings import crypto_sign, crypto_sign_keypair, crypto_sign_open
+from nacl.exceptions import BadSignatureError
 
 __all__ = [
     "Signer",
@@ -93,8 +92,8 @@ class Signer:
     """A vehicle session's key pair (new for every session: a restart cannot be replayed into)."""
 
     def __init__(self) -> None:
-        self._key = Ed25519PrivateKey.generate()
-        self.public = self._key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw).hex()
+        public, self._secret = crypto_sign_keypair()
+        self.public = public.hex()
         self._seq = 0
         self._seq_lock = threading.Lock()
 
@@ -104,7 +103,7 @@ class Signer:
 
     def sign(self, payload: bytes) -> bytes:
         """The ``E1`` attachment for ``payload`` (66 bytes)."""
-        return SINGLE + self._key.sign(payload)
+        return SINGLE + self._sign_raw(payload)
 
     def put(self, publisher, payload: bytes) -> None:
         """``publisher.put(payload)`` signed alone (``E1``: no order; announcements use `announce`)."""
@@ -116,14 +115,16 @@ class Signer:
         with self._seq_lock:
             self._seq += 1
             seq = self._seq.to_bytes(_SEQ_LEN, "big")
-        return ANNOUNCE + seq + self._key.sign(ANNOUNCE + seq + _topic(topic) + payload)
+        return ANNOUNCE + seq + self._sign_raw(ANNOUNCE + seq + _topic(topic) + payload)
 
     def stream(self, publisher, *, batch: int = 8, max_hold: float = 0.020) -> SignedStream:
         """Batched signing for a high-rate publisher (telemetry); see the module doc."""
         return SignedStream(self, publisher, batch=batch, max_hold=max_hold)
 
     def _sign_raw(self, data: bytes) -> bytes:
-        return self._key.sign(data)
+        # libsodium's combined form is signature + message; Ed25519 is deterministic, so these are
+        # the bytes any Ed25519 implementation signs ``data`` with under this key.
+        return crypto_sign(data, self._secret)[:SIG_LEN]
 
 
 class SignedStream:
@@ -182,12 +183,18 @@ class Verifier:
     key: str
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_pub", Ed25519PublicKey.from_public_bytes(bytes.fromhex(self.key)))
+        raw = bytes.fromhex(self.key)
+        if len(raw) != 32:
+            raise ValueError(f"key = {self.key!r}: expected an Ed25519 public key (64 hex digits)")
+        object.__setattr__(self, "_pub", raw)
 
     def _ok(self, sig: bytes, data: bytes) -> bool:
+        # libsodium (benchmarks/bench_identity.py: about twice as fast as OpenSSL's Ed25519 here).
+        # Its check is RFC 8032's, and stricter where they differ: it also refuses a non-canonical
+        # or small-order key or R. A signature by a session's own key verifies in both.
         try:
-            self._pub.verify(sig, data)  # type: ignore[attr-defined]  # set in __post_init__ (frozen): not a declared field
-        except InvalidSignature:
+            crypto_sign_open(sig + data, self._pub)  # type: ignore[attr-defined]  # set in __post_init__ (frozen): not a declared field
+        except BadSignatureError:
             return False
         return True
 

@@ -398,16 +398,17 @@ class TunerClient:
 
         ``accept(bytes, attachment)``: an ok reply it refuses is skipped (the get then asks every
         queryable, so that the vehicle's own answer is among them)."""
-        kwargs: dict[str, Any] = {"timeout": timeout}
+        # Consolidation NONE: each reply is handed over as it arrives. Zenoh's default (latest per
+        # key) holds every reply until the query ends, i.e. until the vehicle's handler has also
+        # announced the change and returned: a push's ack would wait for work done after it.
+        kwargs: dict[str, Any] = {"timeout": timeout, "consolidation": self._zenoh.ConsolidationMode.NONE}
         if payload is not None:
             kwargs.update(payload=payload, encoding=_JSON)
         if accept is not None:
-            kwargs.update(
-                target=self._zenoh.QueryTarget.ALL, consolidation=self._zenoh.ConsolidationMode.NONE
-            )
+            kwargs.update(target=self._zenoh.QueryTarget.ALL)
         replies = _Replies()
         self.session.get(key, handler=replies.handler(), **kwargs)
-        for reply in replies.wait(timeout):
+        for reply in replies.each(timeout):
             if reply.ok is not None:
                 data, att = reply.ok.payload.to_bytes(), attachment_bytes(reply.ok)
                 if accept is not None and not accept(data, att):
@@ -845,23 +846,50 @@ class _Replies:
         self.extra = 0  #: replies beyond MAX_REPLIES, dropped
         self.epoch = 0  #: the order of this question among the client's info questions to a name
         self._done = threading.Event()
+        self._arrived = threading.Condition(threading.Lock())
 
     def handler(self):
         def add(reply) -> None:
-            if len(self.items) < MAX_REPLIES:
-                self.items.append(reply)
-            else:
-                self.extra += 1
+            with self._arrived:
+                if len(self.items) < MAX_REPLIES:
+                    self.items.append(reply)
+                else:
+                    self.extra += 1
+                self._arrived.notify_all()
+
+        def done() -> None:
+            with self._arrived:
+                self._done.set()
+                self._arrived.notify_all()
 
         # indirect=False: run on Zenoh's own thread, no Python thread per get (300 gets: 0.4 s
         # instead of 1.6 s here); `add` only appends.
-        return zenoh.handlers.Callback(add, self._done.set, indirect=False)
+        return zenoh.handlers.Callback(add, done, indirect=False)
 
     def wait(self, timeout: float) -> list:
         """The replies once the get ended (every queryable answered, or its timeout), at most
         ``timeout`` (+ a margin for Zenoh's own timeout reply) from now."""
         self._done.wait(timeout + 0.5)
         return list(self.items)
+
+    def each(self, timeout: float):
+        """The replies one by one as they arrive (a caller may stop at the one it wanted), until the
+        get ended or ``timeout`` (+ the margin of `wait`) from now."""
+        end = time.monotonic() + timeout + 0.5
+        seen = 0
+        while True:
+            with self._arrived:
+                while len(self.items) == seen and not self._done.is_set():
+                    left = end - time.monotonic()
+                    if left <= 0:
+                        return
+                    self._arrived.wait(left)
+                fresh = self.items[seen:]
+                ended = self._done.is_set()
+            seen += len(fresh)
+            yield from fresh
+            if ended and seen == len(self.items):
+                return
 
 
 MAX_REPLIES = 4096  #: replies kept per get (module doc of `_Replies`)

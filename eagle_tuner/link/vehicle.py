@@ -518,17 +518,19 @@ class VehicleNode:
                         }
                         self._previous_id = self._active["id"]
                         self._active = dict(obj)
+                        self.stats["applied"] += 1
+                        gid = controller.id
+                        ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
+                        # The ack first, as soon as the set is handed over: the pusher's round trip
+                        # waits neither for the re-encoding below nor for its own check of the
+                        # announcement (both go down one link, in order). Still under the lock, so
+                        # no other answer or announcement comes between.
+                        query.reply(self.keys.gains, encode(ack), encoding=_JSON)
+                        ack = None
                         # Re-encoded, not the bytes as received: a payload with duplicate keys would
                         # otherwise reach other parsers (which may keep the first) with numbers we
                         # never validated.
                         self._active_bytes = encode(obj)
-                        self.stats["applied"] += 1
-                        gid = controller.id
-                        ack = ack_message(id=gid, previous_id=self._previous_id, t=self.vehicle_time)
-                        # The ack first: the pusher's round trip does not wait for its own check of
-                        # the announcement (both go down one link, in order); still under the lock.
-                        query.reply(self.keys.gains, encode(ack), encoding=_JSON)
-                        ack = None
                         self._announce_active()
         if r is not None:
             return self._reject(query, r.code, r.reason, r.id)

@@ -178,6 +178,11 @@ def encode(obj: Mapping[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
 
 
+_JSON_DECODER = msgspec.json.Decoder()
+#: A payload with more brackets than this is decoded by json.loads alone (see `decode`).
+_FAST_NESTING = 256
+
+
 def _reject_constant(name: str) -> NoReturn:
     raise ValueError(f"{name} is not JSON")
 
@@ -185,17 +190,37 @@ def _reject_constant(name: str) -> NoReturn:
 def decode(
     payload: bytes | bytearray | memoryview | None, *, field: str = "payload", max_bytes: int = MAX_PAYLOAD
 ) -> Any:
-    """Parse a payload as strict JSON (no NaN/Infinity), refusing anything over ``max_bytes`` unread."""
+    """Parse a payload as strict JSON (no NaN/Infinity), refusing anything over ``max_bytes`` unread.
+
+    The compiled pass (msgspec) first, ~4x faster on a GainSet: where it accepts a payload it gives
+    what json.loads gives (tests/test_protocol_fastpath.py). Everything it refuses (NaN, 1e400, a
+    lone surrogate escape, bad UTF-8, trailing bytes) is judged by `_loads`, the json.loads of old, so
+    every value and every refusal stays as it was. Deep nesting goes there too: both stop at Python's
+    recursion limit, but a few levels apart.
+    """
     if payload is None:
         raise MessageError(field, None, "a JSON payload")
     n = len(payload)
     if n > max_bytes:
         raise MessageError(field, f"<{n} bytes>", f"at most {max_bytes} bytes")
+    data = payload if isinstance(payload, (bytes, bytearray)) else bytes(payload)
+    if data.count(b"[") + data.count(b"{") <= _FAST_NESTING:
+        try:
+            return _JSON_DECODER.decode(data)
+        except (msgspec.DecodeError, RecursionError):
+            pass
+    return _loads(data, field=field)
+
+
+def _loads(payload: bytes | bytearray, *, field: str = "payload") -> Any:
+    """`decode` by json.loads alone: the judge of its compiled pass."""
     try:
         text = bytes(payload).decode("utf-8")
         return json.loads(text, parse_constant=_reject_constant)
     except (UnicodeDecodeError, ValueError, RecursionError) as e:
-        raise MessageError(field, f"<{n} bytes>", f"UTF-8 JSON ({type(e).__name__}: {str(e)[:60]})") from None
+        raise MessageError(
+            field, f"<{len(payload)} bytes>", f"UTF-8 JSON ({type(e).__name__}: {str(e)[:60]})"
+        ) from None
 
 
 def _obj(obj: Any, schema: str) -> Mapping[str, Any]:
