@@ -301,3 +301,56 @@ def test_text_anywhere_in_a_set_is_still_refused(gs):
     ok["provenance"]["note"] = "line one\n\tline two"
     ok["provenance"]["flags"] = [True, None, 1, 2.5, {"k": None}]
     validate(_reid(ok))
+
+
+def _text_verdict(check, g):
+    try:
+        check(g, "")
+    except Rejected as e:
+        return (e.code, e.reason)
+    return None
+
+
+def test_the_quick_text_pass_judges_every_set_as_the_full_walk(gs):
+    """`_check_text` first gathers the strings and searches them at once; whatever it passes, the
+    walk string by string passes too, and whatever it doubts the walk judges (the same reasons)."""
+    import random
+
+    from eagle_tuner.core.gainset import _check_text, _check_text_walk, _texts_sane
+
+    r = random.Random(24)
+    pieces = ["ok", "a\tb", "a\nb", "\x01", "\x7f", "\x9f", "\ud800", "é", "x" * 201, "y" * 2001, ""]
+
+    def value(depth):
+        k = r.random()
+        if depth < 20 and k < 0.3:
+            return {r.choice(pieces[:8]): value(depth + 1) for _ in range(r.randint(0, 3))}
+        if depth < 20 and k < 0.5:
+            return [value(depth + 1) for _ in range(r.randint(0, 3))]
+        if k < 0.7:
+            return r.choice([1.5, 2, True, None, -0.0])
+        return r.choice(pieces)
+
+    sets = [copy.deepcopy(gs)]
+    for _ in range(600):
+        g = copy.deepcopy(gs)
+        g["provenance"] = value(0)
+        if r.random() < 0.2:
+            g[r.choice(["author", "preset", "created"])] = r.choice([*pieces, 5, None, ["x"]])
+        sets.append(g)
+    deep = copy.deepcopy(gs)
+    node = deep["provenance"] = {}
+    for _ in range(15):
+        node["n"] = {}
+        node = node["n"]
+    node["s"] = "at depth 17"
+    sets.append(deep)
+    passed = 0
+    for g in sets:
+        quick = _text_verdict(_check_text, g)
+        assert quick == _text_verdict(_check_text_walk, g)
+        if _texts_sane(g):
+            assert quick is None
+            passed += 1
+    assert passed > 50 and _texts_sane(gs)
+    assert _text_verdict(_check_text, deep)[0] == "schema"

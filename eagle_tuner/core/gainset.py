@@ -434,8 +434,64 @@ _NUMBERS = frozenset((float, int))
 _SCALARS = frozenset((float, int, bool, type(None)))
 
 
+def _texts_sane(gs: Any) -> bool:
+    """True when `_check_text` would find nothing, told by one quick walk: the strings are gathered
+    and searched at once (two compiled searches instead of one call per string). False means only
+    "not sure": the full walk then judges, and names the first bad string as it always did."""
+    if type(gs) is not dict:
+        return False
+    lines: list[str] = []  # keys and the top-level text fields: one line, at most TEXT_MAX
+    texts: list[str] = []  # every other string value: tab and newline allowed, at most TEXT_LONG
+    stack: list[tuple[Any, int]] = [(gs, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > _MAX_DEPTH:
+            return False
+        if type(node) is dict:
+            for k, v in node.items():
+                if type(k) is not str:
+                    return False
+                lines.append(k)
+                tv = type(v)
+                if depth == 0 and k in _TEXT_FIELDS and tv is not str:
+                    return False  # "must be a string": the walk says so
+                if tv is str:
+                    if depth + 1 > _MAX_DEPTH:
+                        return False
+                    (lines if depth == 0 and k in _TEXT_FIELDS else texts).append(v)
+                elif tv is list or tv is dict:
+                    stack.append((v, depth + 1))
+                elif tv not in _SCALARS:
+                    return False
+        elif type(node) is list:
+            if _NUMBERS.issuperset(map(type, node)):
+                continue
+            for v in node:
+                tv = type(v)
+                if tv is str:
+                    if depth + 1 > _MAX_DEPTH:
+                        return False
+                    texts.append(v)
+                elif tv is list or tv is dict:
+                    stack.append((v, depth + 1))
+                elif tv not in _SCALARS:
+                    return False
+        else:
+            return False
+    if any(len(x) > TEXT_MAX for x in lines) or any(len(x) > TEXT_LONG for x in texts):
+        return False
+    return _BAD_LINE.search("".join(lines)) is None and _BAD_MULTILINE.search("".join(texts)) is None
+
+
 def _check_text(gs: Mapping[str, Any], gid: str) -> None:
     """Every string in the set (keys and values, nested) is sane text (module rules); schema otherwise."""
+    if _texts_sane(gs):
+        return
+    _check_text_walk(gs, gid)
+
+
+def _check_text_walk(gs: Mapping[str, Any], gid: str) -> None:
+    """`_check_text` string by string, in the set's order: the first bad one is named."""
     for key in _TEXT_FIELDS:
         if key in gs:
             v = gs[key]
