@@ -57,7 +57,11 @@ class FlightControllerUnreachable(ConnectionError):
 
 @dataclass(frozen=True)
 class AirframeSample:
-    """One control sample as the node publishes it (vectors are tuples of floats, q in (w, x, y, z))."""
+    """One control sample as the node publishes it (vectors are tuples of floats, q in (w, x, y, z)).
+
+    Each field is a telemetry field of the protocol's table (`protocol.messages.TELEMETRY_FIELDS`,
+    same name and meaning), and the node forwards each by its name: an airframe that measures an
+    extension field of the table adds it here (default None) and it is published."""
 
     seq: int
     t: float  #: the vehicle's clock, s

@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Literal
 
 import zenoh
@@ -53,6 +53,7 @@ from ..protocol.messages import (
     MAX_KICK_DURATION,
     MAX_KICK_TORQUE,
     MAX_PAYLOAD,
+    TELEMETRY_FIELDS,
     Keys,
     MessageError,
     ack_message,
@@ -75,6 +76,13 @@ __all__ = ["VehicleNode", "VERSION", "ModelUpdateRefused", "RateLimits", "TokenB
 VERSION = "eagle_tuner-link/1"
 _JSON = "application/json"
 log = logging.getLogger(__name__)
+#: What the node publishes of an airframe's sample: each of its fields that is a telemetry field (the
+#: protocol's table), seq renumbered by the decimation; the node adds vehicle and stamp.
+_FORWARDED = tuple(
+    f.name
+    for f in fields(AirframeSample)
+    if f.name in {r.name for r in TELEMETRY_FIELDS} and f.name not in ("seq", "vehicle", "stamp")
+)
 
 
 class ModelUpdateRefused(ValueError):
@@ -615,23 +623,9 @@ class VehicleNode:
         if s.seq % self.decimation:
             return
         try:
+            sample = {k: getattr(s, k) for k in _FORWARDED}
             self._signed_telemetry.put(
-                telemetry_bytes(
-                    vehicle=self.name,
-                    seq=s.seq // self.decimation,
-                    t=s.t,
-                    q=s.q,
-                    w=s.w,
-                    n_hat=s.n_hat,
-                    u=s.u,
-                    q_ref=s.q_ref,
-                    gains_id=s.gains_id,
-                    armed=s.armed,
-                    thrust=s.thrust,
-                    stamp=time.time(),
-                    missed=s.missed,
-                    saturated=s.saturated,
-                ),
+                telemetry_bytes(**sample, vehicle=self.name, seq=s.seq // self.decimation, stamp=time.time()),
             )
             self.stats["published"] += 1
         except Exception:

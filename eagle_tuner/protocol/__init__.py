@@ -7,8 +7,10 @@ Layer: above core (of which it uses only the error base, core.errors), beside si
 the link's both ends use on the wire.
 
 - `messages`: `Telemetry`, `VehicleInfo`, `Ack`, `Reject`, `Command`, their builders and parsers,
-  `MessageError`, `Keys`; ``eagle.telemetry/1``'s one encoder (`telemetry_message`) and decoders
-  (`parse_telemetry` for one payload, `telemetry_fields` for readers of recordings).
+  `MessageError`, `Keys`; ``eagle.telemetry/1``'s one table of fields (`Telemetry`'s fields, as
+  `TELEMETRY_FIELDS`) and what is derived from it (`TelemetryCodec`): the one encoder
+  (`telemetry_message`) and decoders (`parse_telemetry` for one payload, `telemetry_fields` for
+  readers of recordings).
 - `schemas`: the JSON Schemas an MCAP recording carries for its channels (Foxglove, PlotJuggler).
 - `recording`: ``eagle.telemetry/1`` read back from an MCAP file (`read_telemetry`, under bounds:
   the one reader of the fit and the review). Imported by its users, not here: it loads the

@@ -1,8 +1,9 @@
 """Key expressions and the JSON messages of docs/protocol.md, other than the GainSet itself.
 
 The one owner of the protocol's message types: the link's both ends, the recorder, the fit and the
-flight review all encode and decode ``eagle.telemetry/1`` here (one encoder and one set of rules, so
-what one side writes the others read alike), so this module imports neither zenoh nor viser
+flight review all encode and decode ``eagle.telemetry/1`` here (one table of fields, `TELEMETRY_FIELDS`,
+from which one encoder and one set of rules are derived, so what one side writes the others read
+alike), so this module imports neither zenoh nor viser
 (tests/test_architecture.py) and of the package only core.errors (the error base).
 The GainSet's schema, id and every validation rule live in `eagle_tuner.core.gainset`; this module
 only wraps its verdicts into ``eagle.ack/1`` / ``eagle.reject/1`` replies. Everything here is pure:
@@ -22,9 +23,11 @@ import dataclasses
 import json
 import math
 import re
+import sys
+import types
 import typing
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal, NoReturn, overload
 
 import msgspec
@@ -57,6 +60,12 @@ __all__ = [
     "telemetry_bytes",
     "parse_telemetry",
     "telemetry_fields",
+    "telemetry_texts",
+    "telemetry_table",
+    "TelemetryCodec",
+    "TelemetryField",
+    "TELEMETRY_FIELDS",
+    "COUNT_MAX",
     "TELEMETRY_VECTORS",
     "TELEMETRY_TEMPLATE",
     "STAMP_RANGE",
@@ -282,150 +291,6 @@ T_RATE_MAX = 2.0
 T_SLACK_S = 5.0
 
 
-# -- telemetry -------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Telemetry:
-    """One control sample as the tuner receives it. ``recv`` is the receiver's Unix time (s)."""
-
-    vehicle: str
-    seq: int
-    t: float
-    q: tuple[float, float, float, float]
-    w: tuple[float, float, float]
-    n_hat: tuple[float, float, float]
-    u: tuple[float, float, float]
-    q_ref: tuple[float, float, float, float]
-    gains_id: str
-    armed: bool
-    thrust: float
-    stamp: float | None = None
-    missed: int | None = None
-    saturated: bool | None = None
-    recv: float = 0.0
-
-    @property
-    def latency(self) -> float | None:
-        """recv - stamp (s): meaningful when both clocks agree (same machine, or NTP)."""
-        return None if self.stamp is None or not self.recv else self.recv - self.stamp
-
-    def message(self, *, recv: bool = True) -> dict:
-        """This sample as an ``eagle.telemetry/1`` object; with ``recv`` (s) when asked and known
-        (the recorder keeps the reception time beside the vehicle's fields)."""
-        return telemetry_message(
-            vehicle=self.vehicle,
-            seq=self.seq,
-            t=self.t,
-            q=self.q,
-            w=self.w,
-            n_hat=self.n_hat,
-            u=self.u,
-            q_ref=self.q_ref,
-            gains_id=self.gains_id,
-            armed=self.armed,
-            thrust=self.thrust,
-            stamp=self.stamp,
-            missed=self.missed,
-            saturated=self.saturated,
-            recv=self.recv if recv else None,
-        )
-
-
-def _r(v: Iterable[float]) -> list[float]:
-    return [float(x) for x in v]
-
-
-#: The vector fields of ``eagle.telemetry/1`` and their lengths: q and q_ref (w, x, y, z), w body
-#: rates rad/s, n_hat motor-speed deviations rps, u the command after saturation.
-TELEMETRY_VECTORS = {"q": 4, "w": 3, "n_hat": 3, "u": 3, "q_ref": 4}
-
-
-def telemetry_message(
-    *,
-    vehicle: str,
-    seq: int,
-    t: float,
-    q: Iterable[float],
-    w: Iterable[float],
-    n_hat: Iterable[float],
-    u: Iterable[float],
-    q_ref: Iterable[float],
-    gains_id: str,
-    armed: bool,
-    thrust: float,
-    stamp: float | None = None,
-    missed: int | None = None,
-    saturated: bool | None = None,
-    recv: float | None = None,
-) -> dict:
-    """An ``eagle.telemetry/1`` object (hot path: one per sample, so no validation here).
-
-    ``recv`` (tuner Unix time at reception, s) is what a recording adds; a vehicle never sends it.
-    """
-    msg: dict[str, Any] = {
-        "schema": TELEMETRY,
-        "vehicle": vehicle,
-        "seq": int(seq),
-        "t": float(t),
-        "q": _r(q),
-        "w": _r(w),
-        "n_hat": _r(n_hat),
-        "u": _r(u),
-        "q_ref": _r(q_ref),
-        "gains_id": gains_id,
-        "armed": bool(armed),
-        "thrust": float(thrust),
-    }
-    if stamp is not None:
-        msg["stamp"] = float(stamp)
-    if missed is not None:
-        msg["missed"] = int(missed)
-    if saturated is not None:
-        msg["saturated"] = bool(saturated)
-    if recv is not None:
-        msg["recv"] = float(recv)
-    return msg
-
-
-def telemetry_bytes(**fields: Any) -> bytes:
-    """`telemetry_message` as a payload (compact JSON; NaN/inf refused)."""
-    return encode(telemetry_message(**fields))
-
-
-#: `telemetry_message`'s fields in its order as a %-template, for writers of many messages at once
-#: (``eagle-tuner import``: ~3x faster than a dict and json.dumps per record). Arguments: vehicle
-#: and gains_id as JSON strings, seq, t, q (4), w (3), n_hat (3), u (3), q_ref (4), armed as
-#: ``true``/``false``, thrust; every number finite (%r of a float is its JSON text).
-#: tests/test_protocol.py checks it against telemetry_message.
-TELEMETRY_TEMPLATE = (
-    '{"schema":"eagle.telemetry/1","vehicle":%s,"seq":%d,"t":%r,"q":[%r,%r,%r,%r],"w":[%r,%r,%r],'
-    '"n_hat":[%r,%r,%r],"u":[%r,%r,%r],"q_ref":[%r,%r,%r,%r],"gains_id":%s,"armed":%s,"thrust":%r}'
-)
-
-
-def _count(o: Mapping[str, Any], key: str) -> int:
-    """A non-negative integer below 2^63 (seq, missed): what an int64 array and an MCAP field hold."""
-    v = o.get(key)
-    if type(v) is not int or not 0 <= v < 2**63:
-        raise MessageError(key, v, "an integer in [0, 2^63)")
-    return v
-
-
-def _stamp(v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not STAMP_RANGE[0] <= v <= STAMP_RANGE[1]:
-        raise MessageError("stamp", v, f"a Unix time in s in [{STAMP_RANGE[0]:g}, {STAMP_RANGE[1]:g}]")
-    return float(v)
-
-
-def _clock(o: Mapping[str, Any], key: str) -> float:
-    """The vehicle's clock in s (T_RANGE)."""
-    v = o.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not T_RANGE[0] <= v <= T_RANGE[1]:
-        raise MessageError(key, v, f"the vehicle's clock in s, in [{T_RANGE[0]:g}, {T_RANGE[1]:g}]")
-    return float(v)
-
-
 class ClockCheck:
     """One vehicle's ``t``, sample after sample, against the receiver's clock (T_RATE_MAX, T_SLACK_S).
 
@@ -461,147 +326,544 @@ class ClockCheck:
         return None
 
 
-def _gains_id(o: Mapping[str, Any]) -> str:
-    v = o.get("gains_id")
-    if not isinstance(v, str) or len(v) > _GAINS_ID_MAX or not _printable(v):
-        raise MessageError("gains_id", v, f"printable text of at most {_GAINS_ID_MAX} characters")
+# -- telemetry: the table --------------------------------------------------------------------------
+
+#: A telemetry field's JSON type (JSON Schema's names); an "array" is a list of ``length`` numbers.
+FieldType = Literal["string", "integer", "number", "boolean", "array"]
+#: ``required``: every sample has it; ``extension``: a vehicle may send it, a receiver may ignore it;
+#: ``recording``: what a recording adds beside the vehicle's fields (never sent by a vehicle).
+Presence = Literal["required", "extension", "recording"]
+#: A field's rule: (decoded object, key) -> the value, or a `MessageError` naming the key.
+Rule = Callable[[Mapping[str, Any], str], Any]
+#: The largest count (seq, missed): what an int64 array and an MCAP field hold.
+COUNT_MAX = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class TelemetryField:
+    """One row of the telemetry table (`TELEMETRY_FIELDS`, read from `Telemetry`'s fields)."""
+
+    name: str
+    type: FieldType
+    length: int | None  #: an array's number of entries; None otherwise
+    unit: str  #: "" for a number without one (a quaternion's entries)
+    bounds: tuple[float, float] | None  #: the closed range of a number; None: any finite one
+    description: str
+    presence: Presence
+    rule: Rule = dataclasses.field(repr=False, compare=False)
+    pattern: re.Pattern[str] | None = None  #: what a string matches (else: printable text)
+
+
+def _meta(
+    description: str,
+    *,
+    unit: str = "",
+    bounds: tuple[float, float] | None = None,
+    rule: Rule | None = None,
+    pattern: re.Pattern[str] | None = None,
+    recording: bool = False,
+) -> dict[str, Any]:
+    """The ``metadata`` of one of `Telemetry`'s fields: the rest of its row in the table (the name
+    and the type are the field's; required unless it has a default, then an extension)."""
+    return {
+        "telemetry": {
+            "description": description,
+            "unit": unit,
+            "bounds": bounds,
+            "rule": rule,
+            "pattern": pattern,
+            "recording": recording,
+        }
+    }
+
+
+def _vehicle_rule(o: Mapping[str, Any], key: str) -> str:
+    return check_vehicle_name(o.get(key))
+
+
+def _integer(o: Mapping[str, Any], key: str, lo: int, hi: int) -> int:
+    v = o.get(key)
+    if type(v) is not int or not lo <= v <= hi:
+        span = "[0, 2^63)" if (lo, hi) == (0, COUNT_MAX) else f"[{lo}, {hi}]"
+        raise MessageError(key, v, f"an integer in {span}")
     return v
 
 
-def _armed(o: Mapping[str, Any]) -> bool:
-    armed = o.get("armed")
-    if not isinstance(armed, bool):
-        raise MessageError("armed", armed, "true or false")
-    return armed
+def _clock(o: Mapping[str, Any], key: str) -> float:
+    """The vehicle's clock in s (T_RANGE)."""
+    v = o.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not T_RANGE[0] <= v <= T_RANGE[1]:
+        raise MessageError(key, v, f"the vehicle's clock in s, in [{T_RANGE[0]:g}, {T_RANGE[1]:g}]")
+    return float(v)
 
 
-def _vector_rule(key: str, n: int) -> Callable[[Mapping[str, Any]], tuple[float, ...]]:
-    return lambda o: _vec(o, key, n)
+def _stamp(o: Mapping[str, Any], key: str) -> float:
+    v = o.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not STAMP_RANGE[0] <= v <= STAMP_RANGE[1]:
+        raise MessageError(key, v, f"a Unix time in s in [{STAMP_RANGE[0]:g}, {STAMP_RANGE[1]:g}]")
+    return float(v)
 
 
-#: The one statement of each required telemetry field's rule (parse_telemetry for the wire,
-#: telemetry_fields for recordings); vector lengths from TELEMETRY_VECTORS. tests/test_protocol.py
-#: checks the table against the recording's JSON Schema and each rule against a bad value.
-_TELEMETRY_RULES: dict[str, Callable[[Mapping[str, Any]], Any]] = {
-    "vehicle": lambda o: check_vehicle_name(o.get("vehicle")),
-    "seq": lambda o: _count(o, "seq"),
-    "t": lambda o: _clock(o, "t"),
-    **{k: _vector_rule(k, n) for k, n in TELEMETRY_VECTORS.items()},
-    "gains_id": _gains_id,
-    "armed": _armed,
-    "thrust": lambda o: float(_num(o, "thrust")),
+def _ranged(o: Mapping[str, Any], key: str, lo: float, hi: float, unit: str) -> float:
+    v = o.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+        raise MessageError(key, v, f"a number in [{lo:g}, {hi:g}]" + (f" {unit}" if unit else ""))
+    return float(v)
+
+
+def _number(o: Mapping[str, Any], key: str) -> float:
+    return float(_num(o, key))
+
+
+def _text(o: Mapping[str, Any], key: str) -> str:
+    v = o.get(key)
+    if not isinstance(v, str) or len(v) > _GAINS_ID_MAX or not _printable(v):
+        raise MessageError(key, v, f"printable text of at most {_GAINS_ID_MAX} characters")
+    return v
+
+
+def _flag(o: Mapping[str, Any], key: str) -> bool:
+    v = o.get(key)
+    if not isinstance(v, bool):
+        raise MessageError(key, v, "true or false")
+    return v
+
+
+def _lenient_flag(o: Mapping[str, Any], key: str) -> bool | None:
+    """``saturated`` as receivers always read it: anything but true or false is not known (None)."""
+    v = o.get(key)
+    return v if isinstance(v, bool) else None
+
+
+def _default_rule(
+    kind: FieldType,
+    length: int | None,
+    bounds: tuple[float, float] | None,
+    unit: str,
+    pattern: re.Pattern[str] | None,
+) -> Rule:
+    """The rule of a field that names none, from its type, length and bounds."""
+    if kind == "array":
+        n = length or 0
+        return lambda o, k: _vec(o, k, n)
+    if kind == "boolean":
+        return _flag
+    if kind == "string":
+        if pattern is None:
+            return _text
+        rx = pattern
+
+        def _match(o: Mapping[str, Any], k: str) -> str:
+            v = o.get(k)
+            if not isinstance(v, str) or not rx.match(v):
+                raise MessageError(k, v, f"text matching {rx.pattern}")
+            return v
+
+        return _match
+    if kind == "integer":
+        lo, hi = (int(b) for b in bounds or (0, COUNT_MAX))
+        return lambda o, k: _integer(o, k, lo, hi)
+    if bounds is None:
+        return _number
+    blo, bhi = bounds
+    return lambda o, k: _ranged(o, k, blo, bhi, unit)
+
+
+_NONE = type(None)
+_PY_TYPES: dict[Any, FieldType] = {str: "string", bool: "boolean", int: "integer", float: "number"}
+_JSON_PY: dict[str, Any] = {"string": str, "boolean": bool, "integer": int, "number": float}
+
+
+def _json_type(hint: Any, where: str) -> tuple[FieldType, int | None, bool]:
+    """(JSON type, array length, optional) of a field's annotation."""
+    args = typing.get_args(hint)
+    optional = False
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and _NONE in args:
+        rest = [a for a in args if a is not _NONE]
+        if len(rest) == 1:
+            hint, optional = rest[0], True
+            args = typing.get_args(hint)
+    if hint in _PY_TYPES:
+        return _PY_TYPES[hint], None, optional
+    if typing.get_origin(hint) is tuple and args and all(a is float for a in args):
+        return "array", len(args), optional
+    raise TypeError(
+        f"{where}: {hint!r}: expected str, bool, int, float or a tuple of floats (or with | None)"
+    )
+
+
+def telemetry_table(cls: type) -> tuple[TelemetryField, ...]:
+    """The rows of a telemetry dataclass (`Telemetry`, or one extended by a test): each field's name,
+    its JSON type and array length from its annotation, the rest from its ``metadata`` (`_meta`)."""
+    hints = typing.get_type_hints(cls)
+    rows = []
+    for f in dataclasses.fields(cls):
+        where = f"{cls.__name__}.{f.name}"
+        meta = f.metadata.get("telemetry")
+        if meta is None:
+            raise TypeError(f"{where}: expected a row of the telemetry table (metadata=_meta(...))")
+        kind, length, optional = _json_type(hints[f.name], where)
+        has_default = f.default is not dataclasses.MISSING
+        presence: Presence = "recording" if meta["recording"] else "extension" if has_default else "required"
+        if presence == "extension" and (f.default is not None or not optional):
+            raise TypeError(f"{where}: an extension field is optional: expected '| None = None'")
+        rule = meta["rule"] or _default_rule(kind, length, meta["bounds"], meta["unit"], meta["pattern"])
+        rows.append(
+            TelemetryField(
+                name=f.name,
+                type=kind,
+                length=length,
+                unit=meta["unit"],
+                bounds=meta["bounds"],
+                description=meta["description"],
+                presence=presence,
+                rule=rule,
+                pattern=meta["pattern"],
+            )
+        )
+    return tuple(rows)
+
+
+# -- telemetry -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One control sample as the tuner receives it. ``recv`` is the receiver's Unix time (s).
+
+    Its fields are the protocol's table of telemetry fields (`TELEMETRY_FIELDS`): each one's name,
+    type, length, unit, bounds and rule. The codec (message, rules, the compiled fast path, the
+    bulk template), the recording's JSON Schema (schemas.py), the node's forwarding of an
+    airframe's sample, the recorder, the importer and the table of docs/protocol.md are derived
+    from it, so a new field is one line here (tests/test_protocol_table.py adds one).
+    """
+
+    vehicle: str = field(metadata=_meta("the vehicle's name", rule=_vehicle_rule, pattern=VEHICLE_RE))
+    seq: int = field(
+        metadata=_meta(
+            "sample counter: +1 per published sample (a gap is lost samples)", bounds=(0, COUNT_MAX)
+        )
+    )
+    t: float = field(metadata=_meta("the vehicle's clock", unit="s", bounds=T_RANGE, rule=_clock))
+    q: tuple[float, float, float, float] = field(metadata=_meta("attitude quaternion (w, x, y, z)"))
+    w: tuple[float, float, float] = field(metadata=_meta("body rates", unit="rad/s"))
+    n_hat: tuple[float, float, float] = field(
+        metadata=_meta("estimated motor-speed deviations from hover", unit="rps")
+    )
+    u: tuple[float, float, float] = field(
+        metadata=_meta("command after saturation (differential throttle; 1 = full)", unit="throttle")
+    )
+    q_ref: tuple[float, float, float, float] = field(metadata=_meta("reference quaternion (w, x, y, z)"))
+    gains_id: str = field(metadata=_meta("id of the GainSet this sample ran on"))
+    armed: bool = field(metadata=_meta("the attitude loop is closed (motors on)"))
+    thrust: float = field(metadata=_meta("the hover throttle held (0 disarmed)", unit="throttle"))
+    stamp: float | None = field(
+        default=None,
+        metadata=_meta(
+            "the vehicle's Unix wall clock at publication", unit="s", bounds=STAMP_RANGE, rule=_stamp
+        ),
+    )
+    missed: int | None = field(
+        default=None,
+        metadata=_meta("control deadlines the vehicle's loop missed so far", bounds=(0, COUNT_MAX)),
+    )
+    saturated: bool | None = field(
+        default=None, metadata=_meta("the command was limited this sample", rule=_lenient_flag)
+    )
+    recv: float = field(
+        default=0.0, metadata=_meta("the tuner's Unix time at reception", unit="s", recording=True)
+    )
+
+    @property
+    def latency(self) -> float | None:
+        """recv - stamp (s): meaningful when both clocks agree (same machine, or NTP)."""
+        return None if self.stamp is None or not self.recv else self.recv - self.stamp
+
+    def message(self, *, recv: bool = True) -> dict:
+        """This sample as an ``eagle.telemetry/1`` object; with ``recv`` (s) when asked (the
+        recorder keeps the reception time beside the vehicle's fields)."""
+        values = dict(self.__dict__)
+        if not recv:
+            values["recv"] = None
+        return _CODEC.message(**values)
+
+
+def _r(v: Iterable[float]) -> list[float]:
+    return [float(x) for x in v]
+
+
+_CONVERT: dict[str, Callable[[Any], Any]] = {
+    "string": lambda v: v,
+    "integer": int,
+    "number": float,
+    "boolean": bool,
+    "array": _r,
 }
-_RULES = tuple(_TELEMETRY_RULES.items())
-
-
-def _wire_struct() -> type:
-    """What a vehicle of this protocol sends, as msgspec decodes it in one compiled pass: the types
-    only. It is the fast path of `parse_telemetry`, never its judge (see there). Derived from
-    `Telemetry`'s fields (the schema field first, the receiver's `recv` left out), so a new
-    telemetry field is added in one place."""
-    hints = typing.get_type_hints(Telemetry)
-    fields: list[tuple] = [("schema", str)]
-    for f in dataclasses.fields(Telemetry):
-        if f.name == "recv":
-            continue
-        if f.default is dataclasses.MISSING:
-            fields.append((f.name, hints[f.name]))
-        else:
-            fields.append((f.name, hints[f.name], f.default))
-    return msgspec.defstruct("_TelemetryWire", fields, forbid_unknown_fields=True)
-
-
-_TelemetryWire = _wire_struct()
-_WIRE: msgspec.json.Decoder[Any] = msgspec.json.Decoder(_TelemetryWire)
-_INT63 = 2**63
+#: How the bulk template writes each type (see `TelemetryCodec.template`).
+_TEMPLATE_FORMAT = {"string": "%s", "integer": "%d", "number": "%r", "boolean": "%s"}
 #: A vector whose float sum is this large goes the slow way: only there can int literals summed
 #: exactly (the rules' sum) and as floats (msgspec's) disagree on finiteness.
 _VEC_SUM_MAX = 1e300
-_new_telemetry = object.__new__
+_FLOAT_MAX = sys.float_info.max
+_new_object = object.__new__
+
+T = typing.TypeVar("T")
 
 
-def _fast_telemetry(payload: bytes, recv: float) -> Telemetry | None:
-    """``payload`` as `Telemetry` when it is a well-formed sample this path can judge, else None.
+class TelemetryCodec(typing.Generic[T]):
+    """Everything the protocol does with a telemetry sample, derived from one table (the fields of
+    ``cls``, `telemetry_table`): the message builder, the rules, the compiled fast path and the
+    bulk template. The module's functions are those of ``TelemetryCodec(Telemetry)``."""
 
-    Accepts only what the rules (`_TELEMETRY_RULES`) accept, giving the same values: msgspec checks
-    the types (bool is not a number, an int no float, no NaN/Infinity literal, UTF-8, no trailing
-    bytes, no number beyond the float range; duplicate keys: the last, as json.loads), the lines
-    below the rest. Anything else (an unknown field, a null vector, a value out of range) returns
-    None and the rules themselves judge it, so every refusal names the same field as before.
-    """
-    try:
-        m = _WIRE.decode(payload)
-    except (msgspec.DecodeError, RecursionError):  # ValidationError is a DecodeError
-        return None
-    if m.schema != TELEMETRY or not VEHICLE_RE.match(m.vehicle):
-        return None
-    if not 0 <= m.seq < _INT63 or not T_RANGE[0] <= m.t <= T_RANGE[1]:
-        return None
-    q, w, n_hat, u, q_ref = m.q, m.w, m.n_hat, m.u, m.q_ref
-    for v in (q, w, n_hat, u, q_ref):
-        if not -_VEC_SUM_MAX < sum(v) < _VEC_SUM_MAX:
-            return None
-    thrust = m.thrust
-    if not -math.inf < thrust < math.inf:
-        return None
-    gid = m.gains_id
-    if len(gid) > _GAINS_ID_MAX or not _printable(gid):
-        return None
-    stamp, missed = m.stamp, m.missed
-    if stamp is not None and not STAMP_RANGE[0] <= stamp <= STAMP_RANGE[1]:
-        return None
-    if missed is not None and not 0 <= missed < _INT63:
-        return None
-    # A frozen dataclass's __init__ sets each field through object.__setattr__; this sets them at once
-    # (the same fields, the same values; tests/test_protocol_fastpath.py compares the two ways).
-    tm = _new_telemetry(Telemetry)
-    tm.__dict__.update(
-        vehicle=m.vehicle,
-        seq=m.seq,
-        t=m.t,
-        q=q,
-        w=w,
-        n_hat=n_hat,
-        u=u,
-        q_ref=q_ref,
-        gains_id=gid,
-        armed=m.armed,
-        thrust=thrust,
-        stamp=stamp,
-        missed=missed,
-        saturated=m.saturated,
-        recv=recv,
-    )
-    return tm
+    def __init__(self, cls: type[T]) -> None:
+        self.cls = cls
+        self.fields = telemetry_table(cls)
+        rows = self.fields
+        self.names = tuple(r.name for r in rows)
+        self.required = tuple(r for r in rows if r.presence == "required")
+        self.vectors = {r.name: r.length or 0 for r in rows if r.type == "array"}
+        self.rules: dict[str, Rule] = {r.name: r.rule for r in self.required}
+        self._required_rules = tuple(self.rules.items())
+        self._extension_rules = tuple((r.name, r.rule) for r in rows if r.presence == "extension")
+        self._out = tuple((r.name, _CONVERT[r.type], r.presence == "required") for r in rows)
+        sent = [r for r in rows if r.presence != "recording"]
+        self._sent = tuple(r.name for r in sent)
+        self._recv = "recv" in self.names
+        # the fast path's checks beyond the types (`fast`), by kind
+        self._ranges = tuple(
+            (r.name, *(r.bounds or (-_FLOAT_MAX, _FLOAT_MAX)))
+            for r in sent
+            if r.type in ("integer", "number")
+        )
+        self._vector_names = tuple(r.name for r in sent if r.type == "array")
+        self._patterns = tuple(
+            (r.name, r.pattern) for r in sent if r.type == "string" and r.pattern is not None
+        )
+        self._texts = tuple(r.name for r in sent if r.type == "string" and r.pattern is None)
+        self.template = self.template_of(r.name for r in self.required)
+        self.wire = self._wire_struct(sent)
+        self._decoder: msgspec.json.Decoder[Any] = msgspec.json.Decoder(self.wire)
+        #: An ``eagle.telemetry/1`` object from the fields as keywords (hot path: one per sample, so
+        #: no validation here); an optional field given None is left out.
+        self.message: Callable[..., dict[str, Any]] = self._compile_message()
+        #: ``(payload, recv)`` -> a sample when it is a well-formed one this path can judge, else
+        #: None (`_compile_fast`).
+        self.fast: Callable[[bytes, float], T | None] = self._compile_fast(sent)
+
+    @staticmethod
+    def _wire_struct(sent: list[TelemetryField]) -> type:
+        """What a vehicle of this protocol sends, as msgspec decodes it in one compiled pass: the
+        types only. It is the fast path of `parse`, never its judge (see `fast`)."""
+        fields: list[tuple] = [("schema", str)]
+        for r in sent:
+            py: Any = (
+                _JSON_PY[r.type] if r.type != "array" else tuple.__class_getitem__((float,) * (r.length or 0))
+            )
+            if r.presence == "required":
+                fields.append((r.name, py))
+            else:
+                fields.append((r.name, py | None, None))
+        return msgspec.defstruct("_TelemetryWire", fields, forbid_unknown_fields=True)
+
+    # The message builder and the fast path are compiled from the table, as `dataclasses` compiles
+    # an __init__: one line per field, as fast as the hand-written functions they replace (a loop
+    # over the table cost ~2.5x per message, benchmarks/bench_link.py's hot path).
+    def _compile_message(self) -> Callable[..., dict[str, Any]]:
+        required = [n for n, _, req in self._out if req]
+        optional = [n for n, _, req in self._out if not req]
+        env: dict[str, Any] = {"TELEMETRY": TELEMETRY}
+        items = ['"schema": TELEMETRY']
+        lines = []
+        for r in self.fields:
+            env[f"_c_{r.name}"] = _CONVERT[r.type]
+            value = f"[float(x) for x in {r.name}]" if r.type == "array" else f"_c_{r.name}({r.name})"
+            if r.type == "string":
+                value = r.name
+            if r.presence == "required":
+                items.append(f"{r.name!r}: {value}")
+            else:
+                lines.append(f"    if {r.name} is not None:\n        msg[{r.name!r}] = {value}")
+        args = ", ".join([*required, *(f"{n}=None" for n in optional)])
+        src = f"def telemetry_message(*, {args}):\n    msg = {{{', '.join(items)}}}\n"
+        src += "".join(line + "\n" for line in lines) + "    return msg\n"
+        exec(src, env)  # noqa: S102 - the source is built from the table's identifiers only
+        fn = env["telemetry_message"]
+        fn.__module__ = __name__
+        fn.__doc__ = f"An ``{TELEMETRY}`` object of {self.cls.__name__}'s fields (`TelemetryCodec`)."
+        return typing.cast(Callable[..., dict[str, Any]], fn)
+
+    def _compile_fast(self, sent: list[TelemetryField]) -> Callable[[bytes, float], T | None]:
+        """Accepts only what the rules (`by_rules`) accept, giving the same values: msgspec checks
+        the types (bool is not a number, an int no float, no NaN/Infinity literal, UTF-8, no
+        trailing bytes, no number beyond the float range; duplicate keys: the last, as json.loads),
+        the lines below the rest from the table (bounds, patterns, printable text). Anything else
+        (an unknown field, a null vector, a value out of range) returns None and the rules
+        themselves judge it, so every refusal names the same field as before."""
+        env: dict[str, Any] = {
+            "_decode": self._decoder.decode,
+            "_errors": (msgspec.DecodeError, RecursionError),  # ValidationError is a DecodeError
+            "TELEMETRY": TELEMETRY,
+            "_new": _new_object,
+            "_cls": self.cls,
+            "_printable": _printable,
+            "_TEXT_MAX": _GAINS_ID_MAX,
+            "_VEC": _VEC_SUM_MAX,
+        }
+        body = [
+            "    try:",
+            "        m = _decode(payload)",
+            "    except _errors:",
+            "        return None",
+            "    if m.schema != TELEMETRY:",
+            "        return None",
+        ]
+        for r in sent:
+            n = r.name
+            body.append(f"    {n} = m.{n}")
+            guard = "" if r.presence == "required" else f"{n} is not None and "
+            if r.type in ("integer", "number"):
+                env[f"_lo_{n}"], env[f"_hi_{n}"] = r.bounds or (-_FLOAT_MAX, _FLOAT_MAX)
+                test = f"not _lo_{n} <= {n} <= _hi_{n}"
+            elif r.type == "array":
+                test = f"not -_VEC < sum({n}) < _VEC"
+            elif r.type == "string" and r.pattern is not None:
+                env[f"_rx_{n}"] = r.pattern.match
+                test = f"not _rx_{n}({n})"
+            elif r.type == "string":
+                test = f"(len({n}) > _TEXT_MAX or not _printable({n}))"
+            else:
+                continue  # a boolean: its type is all there is to check
+            body.append(f"    if {guard}{test}:\n        return None")
+        # A frozen dataclass's __init__ sets each field through object.__setattr__; this sets them at
+        # once (the same fields, the same values; tests/test_protocol_fastpath.py compares the two).
+        values = [f"{r.name}={r.name}" for r in sent]
+        if self._recv:
+            values.append("recv=recv")
+        body += ["    tm = _new(_cls)", f"    tm.__dict__.update({', '.join(values)})", "    return tm"]
+        src = "def fast_telemetry(payload, recv):\n" + "\n".join(body) + "\n"
+        exec(src, env)  # noqa: S102 - the source is built from the table's identifiers only
+        fn = env["fast_telemetry"]
+        fn.__module__ = __name__
+        fn.__doc__ = self._compile_fast.__doc__
+        return typing.cast(Callable[[bytes, float], "T | None"], fn)
+
+    def template_of(self, names: Iterable[str]) -> str:
+        """The messages of these fields (in the table's order) as a %-template: strings as JSON text,
+        booleans as ``true``/``false``, numbers finite (%r of a float is its JSON text)."""
+        want = set(names)
+        parts = [f'"schema":"{TELEMETRY}"']
+        for r in self.fields:
+            if r.name in want:
+                fmt = (
+                    "[" + ",".join(["%r"] * (r.length or 0)) + "]"
+                    if r.type == "array"
+                    else _TEMPLATE_FORMAT[r.type]
+                )
+                parts.append(f'"{r.name}":{fmt}')
+        return "{" + ",".join(parts) + "}"
+
+    def texts(self, columns: Mapping[str, Any]) -> list[str]:
+        """One message text per record from columns (field -> one value per record; an array's
+        column has one row of its length per record; a numpy array is read by ``tolist``): every
+        required field and the optional ones given. ~3x faster than a dict and json.dumps each."""
+        unknown = sorted(set(columns) - set(self.names))
+        missing = [r.name for r in self.required if r.name not in columns]
+        if unknown or missing:
+            raise ValueError(f"columns: {unknown or missing}: expected every required field of {TELEMETRY}")
+        flat: list[Iterable[Any]] = []
+        for r in self.fields:
+            if r.name not in columns:
+                continue
+            col = columns[r.name]
+            col = col.tolist() if hasattr(col, "tolist") else list(col)
+            if r.type == "array":
+                flat.extend(zip(*col, strict=True) if col else [()] * (r.length or 0))
+            elif r.type == "string":
+                text = {v: json.dumps(v, ensure_ascii=False) for v in set(col)}
+                flat.append([text[v] for v in col])
+            elif r.type == "boolean":
+                flat.append(["true" if v else "false" for v in col])
+            else:
+                flat.append(col)
+        template = self.template_of(columns)
+        return [template % args for args in zip(*flat, strict=True)]
+
+    def by_rules(self, payload: bytes, recv: float) -> T:
+        """`parse` by the rules alone (json.loads and each field's rule): the judge of the fast path."""
+        o = _obj(decode(payload), TELEMETRY)
+        values = {k: rule(o, k) for k, rule in self._required_rules}
+        for k, rule in self._extension_rules:
+            values[k] = None if o.get(k) is None else rule(o, k)
+        if self._recv:
+            values["recv"] = recv
+        return self.cls(**values)
+
+    def parse(self, payload: bytes, *, recv: float = 0.0) -> T:
+        """Validate and convert a payload: the fast path when it takes it, else the rules."""
+        if type(payload) is bytes and len(payload) <= MAX_PAYLOAD:
+            tm = self.fast(payload, recv)
+            if tm is not None:
+                return tm
+        return self.by_rules(payload, recv)
+
+    def fields_of(self, obj: Any, fields: tuple[str, ...]) -> dict[str, Any]:
+        """The named required fields of one decoded object, by the rules (`telemetry_fields`)."""
+        o = _obj(obj, TELEMETRY)
+        out: dict[str, Any] = {}
+        for k in fields:
+            rule = self.rules.get(k)
+            if rule is None:
+                raise ValueError(f"fields = {k!r}: expected one of {', '.join(self.rules)}")
+            if k not in o:
+                raise MessageError(k, None, f"present ({TELEMETRY})")
+            out[k] = rule(o, k)
+        return out
+
+
+_CODEC = TelemetryCodec(Telemetry)
+#: The protocol's table of telemetry fields (`Telemetry`'s fields; docs/protocol.md shows it).
+TELEMETRY_FIELDS = _CODEC.fields
+#: The vector fields of ``eagle.telemetry/1`` and their lengths (from the table).
+TELEMETRY_VECTORS = _CODEC.vectors
+#: The one statement of each required field's rule (parse_telemetry for the wire, telemetry_fields
+#: for recordings), from the table. tests/test_protocol.py checks each rule against a bad value.
+_TELEMETRY_RULES = _CODEC.rules
+#: The required fields in the table's order as a %-template, for writers of many messages at once
+#: (``eagle-tuner import`` through `telemetry_texts`). Arguments: vehicle and gains_id as JSON
+#: strings, seq, t, q (4), w (3), n_hat (3), u (3), q_ref (4), armed as ``true``/``false``, thrust.
+TELEMETRY_TEMPLATE = _CODEC.template
+_TelemetryWire = _CODEC.wire
+_fast_telemetry = _CODEC.fast
+_rules_telemetry = _CODEC.by_rules
+
+
+#: An ``eagle.telemetry/1`` object from the table's fields as keywords (hot path: one per sample,
+#: so no validation here; compiled from the table, `TelemetryCodec`). ``recv`` (tuner Unix time at
+#: reception, s) is what a recording adds; a vehicle never sends it.
+telemetry_message: Callable[..., dict[str, Any]] = _CODEC.message
+
+
+def telemetry_bytes(**fields: Any) -> bytes:
+    """`telemetry_message` as a payload (compact JSON; NaN/inf refused)."""
+    return encode(_CODEC.message(**fields))
+
+
+def telemetry_texts(columns: Mapping[str, Any]) -> list[str]:
+    """Many messages at once from columns (`TelemetryCodec.texts`; ``eagle-tuner import``)."""
+    return _CODEC.texts(columns)
 
 
 def parse_telemetry(payload: bytes, *, recv: float = 0.0) -> Telemetry:
     """Validate and convert a telemetry payload; `MessageError` names the first bad field.
 
     A well-formed sample takes the compiled fast path (`_fast_telemetry`: one msgspec pass, ~5x
-    cheaper); whatever it does not accept goes through the rules below, which refuse or accept it
-    exactly as they always did."""
+    cheaper); whatever it does not accept goes through the rules, which refuse or accept it exactly
+    as they always did."""
     if type(payload) is bytes and len(payload) <= MAX_PAYLOAD:
         tm = _fast_telemetry(payload, recv)
         if tm is not None:
             return tm
     return _rules_telemetry(payload, recv)
-
-
-def _rules_telemetry(payload: bytes, recv: float) -> Telemetry:
-    """`parse_telemetry` by the rules alone (`_TELEMETRY_RULES`, json.loads): the judge of the fast path."""
-    o = _obj(decode(payload), TELEMETRY)
-    fields = {k: rule(o) for k, rule in _RULES}
-    stamp = o.get("stamp")
-    missed = o.get("missed")
-    sat = o.get("saturated")
-    return Telemetry(
-        **fields,
-        stamp=_stamp(stamp) if stamp is not None else None,
-        missed=_count(o, "missed") if missed is not None else None,
-        saturated=sat if isinstance(sat, bool) else None,
-        recv=recv,
-    )
 
 
 def telemetry_fields(obj: Any, fields: tuple[str, ...]) -> dict[str, Any]:
@@ -611,16 +873,7 @@ def telemetry_fields(obj: Any, fields: tuple[str, ...]) -> dict[str, Any]:
     required (a missing one is a `MessageError` naming it), the others are not looked at. Vectors
     come back as tuples of floats, seq as an int, armed as a bool.
     """
-    o = _obj(obj, TELEMETRY)
-    out: dict[str, Any] = {}
-    for k in fields:
-        rule = _TELEMETRY_RULES.get(k)
-        if rule is None:
-            raise ValueError(f"fields = {k!r}: expected one of {', '.join(_TELEMETRY_RULES)}")
-        if k not in o:
-            raise MessageError(k, None, f"present ({TELEMETRY})")
-        out[k] = rule(o)
-    return out
+    return _CODEC.fields_of(obj, fields)
 
 
 # -- vehicle info ----------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ import zstandard
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from .messages import Keys, MessageError, decode, telemetry_fields
+from .messages import TELEMETRY_FIELDS, Keys, MessageError, decode, telemetry_fields
 
 __all__ = [
     "RecordingError",
@@ -68,8 +68,10 @@ MAX_MESSAGE_BYTES = 64 << 10
 
 #: Fields every sample has whatever a reader asks for: the order (t, seq) and the rotation check (q).
 _ALWAYS = ("seq", "t", "q")
-#: Column dtypes of the fields that are not float (vectors and the other numbers are float64).
-_DTYPES: dict[str, Any] = {"seq": np.int64, "missed": np.int64, "armed": bool, "gains_id": object}
+#: Column dtypes of the fields that are not float (vectors and the other numbers are float64), from
+#: the protocol's table of telemetry fields.
+_NP_TYPES: dict[str, Any] = {"integer": np.int64, "boolean": bool, "string": object}
+_DTYPES: dict[str, Any] = {r.name: _NP_TYPES[r.type] for r in TELEMETRY_FIELDS if r.type in _NP_TYPES}
 #: The reason a message with a q off the unit sphere is skipped (``skipped``'s key; the review's
 #: .dat reader says the same of such a record).
 NOT_UNIT_REASON = f"q not a unit quaternion (| |q| - 1 | >= {UNIT_TOL:g})"

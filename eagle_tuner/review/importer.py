@@ -13,7 +13,8 @@ plot fields by name):
 
 Log and publish times are frametime in ns (the flight controller's clock since boot). The records
 are decoded with one numpy structured dtype; review/eagle_log.py owns the record's layout and its
-JSON form (the encoder turns the records into text column-wise); most of the remaining time is the
+JSON form (the encoder turns the records into text column-wise), protocol.messages the telemetry's
+(`telemetry_texts`, from the table of telemetry fields); most of the remaining time is the
 mcap writer's own per-message work (benchmarks/bench_review.py).
 """
 
@@ -23,11 +24,12 @@ import json
 import os
 import re
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from ..protocol.messages import TELEMETRY, TELEMETRY_TEMPLATE, VEHICLE_RE, Keys
+from ..protocol.messages import TELEMETRY, TELEMETRY_FIELDS, VEHICLE_RE, Keys, telemetry_texts
 from ..protocol.schemas import TELEMETRY_SCHEMA
 from . import eagle_log
 from .eagle_log import EAGLE_LOG_SCHEMA, RECORD_DTYPE, RECORD_SIZE
@@ -104,10 +106,17 @@ def import_dat(
     t_ns = np.round(rec["frametime"].astype(np.float64) * 1e9).astype(np.int64)
     t_ns = np.maximum(t_ns, 0).tolist()
 
-    vjson = json.dumps(vehicle)
     assert log.record is not None
-    gid = {c: json.dumps(f"firmware-{c}") for c in np.unique(rec["configuration"]).tolist()}
+    gid = {c: f"firmware-{c}" for c in np.unique(rec["configuration"]).tolist()}
     cfg = [gid[c] for c in rec["configuration"][log.record].tolist()]
+    # telemetry, from the FlightLog's float64 columns (the same numbers review.load_dat gives): every
+    # field of the protocol's table the log has a column of, by its name
+    columns: dict[str, Any] = {"vehicle": [vehicle] * len(log), "gains_id": cfg}
+    for row in TELEMETRY_FIELDS:
+        col = getattr(log, row.name, None)
+        if row.name not in columns and isinstance(col, np.ndarray):
+            columns[row.name] = col
+    texts = telemetry_texts(columns)
     out_path = os.fspath(output)
     try:
         f = open(out_path, "wb")
@@ -129,19 +138,8 @@ def import_dat(
         keys = Keys(prefix, vehicle)
         ch_t = writer.register_channel(keys.telemetry, "json", sch_t)
         ch_l = writer.register_channel(keys.eagle_log, "json", sch_l)
-        # telemetry, from the FlightLog's float64 columns (the same numbers review.load_dat gives)
-        tq = np.column_stack([log.t, log.q, log.w, log.n_hat, log.u, log.q_ref]).tolist()
-        thrust, seq, armed = log.thrust.tolist(), log.seq.tolist(), log.armed.tolist()
         tele_ns = [t_ns[k] for k in log.record.tolist()]
-        for i, row in enumerate(tq):
-            data = TELEMETRY_TEMPLATE % (
-                vjson,
-                seq[i],
-                *row,
-                cfg[i],
-                "true" if armed[i] else "false",
-                thrust[i],
-            )
+        for i, data in enumerate(texts):
             writer.add_message(
                 ch_t, log_time=tele_ns[i], data=data.encode(), publish_time=tele_ns[i], sequence=i
             )
