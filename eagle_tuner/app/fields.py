@@ -1,4 +1,6 @@
-"""The tunable fields of a session: key, label with unit, group and how the UI edits them.
+"""The tunable fields of a session as the page shows them: key, label with unit, group and how the
+UI edits them, each built from core/tunables.py's table (the physical parameters' labels, units
+and ranges are core/params.py's metadata; the states' names core/model.py's).
 
 Keys are core/keypath.py's key paths (``motor.tau``, ``control.Q[0]``), the syntax the CLI's
 ``--set`` takes too, so a value read off the page can be typed on the command line unchanged. This
@@ -9,9 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 from ..core.params import ParameterError
+from ..core.tunables import GROUPS, TUNABLES, Group, Scale, Tunable
 
 __all__ = ["Field", "FIELDS", "BY_KEY", "GROUPS", "LINKED", "format_value"]
 
@@ -25,8 +27,8 @@ def format_value(v: float) -> str:
 class Field:
     key: str
     label: str  #: shown on the page, unit included
-    group: Literal["weights", "observer", "airframe", "motor", "propeller", "sampling"]
-    scale: Literal["log", "linear"]
+    group: Group
+    scale: Scale
     #: The slider's range (log: of the log10 value), which is also the range a typed value must be
     #: in: outside it the slider could not show the value. The core checks its own limits after.
     lo: float
@@ -91,66 +93,19 @@ def _decimal_hint(text) -> str:
     return f"; the decimal mark is a point: {t.replace(',', '.')}, not {t}"
 
 
-_STATES = ("q1 roll", "q2 pitch", "q3 yaw", "wx", "wy", "wz", "nx", "ny", "nz")
+def _field(t: Tunable) -> Field:
+    """The page's field of a tunable: the unit after the label, "(-)" for a dimensionless linear
+    one; a log field's label says "(log10)"."""
+    if t.scale == "log":
+        label = f"{t.label} {t.unit} (log10)" if t.unit else f"{t.label} (log10)"
+    else:
+        label = f"{t.label} ({t.unit or '-'})"
+    return Field(t.key, label, t.group, t.scale, t.lo, t.hi, t.step, zero_ok=t.zero_ok)
 
 
-def _weights() -> list[Field]:
-    out = []
-    for i, s in enumerate(_STATES):
-        lo, hi = (-12.0, 6.0) if i >= 6 else (-6.0, 6.0)
-        out.append(Field(f"control.Q[{i}]", f"Q {s} (log10)", "weights", "log", lo, hi, 0.01, zero_ok=True))
-    for i, s in enumerate(("ux", "uy", "uz")):
-        out.append(Field(f"control.R[{i}]", f"R {s} (log10)", "weights", "log", -4.0, 6.0, 0.01))
-    return out
-
-
-def _observer() -> list[Field]:
-    out = [
-        Field(
-            f"observer.process[{i}]",
-            f"process var {s} (log10)",
-            "observer",
-            "log",
-            -12.0,
-            2.0,
-            0.01,
-            zero_ok=True,
-        )
-        for i, s in enumerate(("ux", "uy", "uz"))
-    ]
-    out += [
-        Field(f"observer.sensor[{i}]", f"sensor var {s} (log10)", "observer", "log", -12.0, 2.0, 0.01)
-        for i, s in enumerate(("q1", "q2", "q3", "wx rad^2/s^2", "wy rad^2/s^2", "wz rad^2/s^2"))
-    ]
-    return out
-
-
-FIELDS: tuple[Field, ...] = tuple(
-    _weights()
-    + _observer()
-    + [
-        Field("airframe.mass", "mass (kg)", "airframe", "linear", 0.1, 10.0, 0.01),
-        Field("airframe.arm_length", "arm L (m)", "airframe", "linear", 0.05, 1.0, 0.001),
-        Field("airframe.Ixx", "Ixx (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-        Field("airframe.Iyy", "Iyy (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-        Field("airframe.Izz", "Izz (kg m^2)", "airframe", "linear", 0.001, 0.5, 0.0001),
-        Field("motor.Kv", "Kv (rpm/V)", "motor", "linear", 100.0, 5000.0, 1.0),
-        Field("motor.tau", "tau (s)", "motor", "linear", 0.001, 0.5, 0.001),
-        Field("motor.V_max", "V_max (V)", "motor", "linear", 1.0, 60.0, 0.01),
-        Field("motor.V_min", "V_min (V)", "motor", "linear", 0.0, 30.0, 0.01),
-        Field("propeller.CT", "C_T (-)", "propeller", "linear", 0.001, 1.0, 0.001),
-        Field("propeller.CP", "C_P (-)", "propeller", "linear", 0.001, 1.0, 0.001),
-        Field("propeller.diameter", "diameter D (m)", "propeller", "linear", 0.05, 1.0, 0.0001),
-        Field("propeller.mass", "mass m_p (kg)", "propeller", "linear", 0.001, 0.5, 0.001),
-        Field("control.fs", "fs (Hz)", "sampling", "linear", 10.0, 2000.0, 1.0),
-        Field("control.u_max[0]", "u_max ux (-)", "sampling", "linear", 0.01, 1.0, 0.01),
-        Field("control.u_max[1]", "u_max uy (-)", "sampling", "linear", 0.01, 1.0, 0.01),
-        Field("control.u_max[2]", "u_max uz (-)", "sampling", "linear", 0.01, 1.0, 0.01),
-    ]
-)
+FIELDS: tuple[Field, ...] = tuple(_field(t) for t in TUNABLES)
 
 BY_KEY = {f.key: f for f in FIELDS}
-GROUPS = ("weights", "observer", "airframe", "motor", "propeller", "sampling")
 
 #: Roll and pitch are the same physics on a near-symmetric frame: by default a change to one weight
 #: moves its twin, so a user tunes "tilt" with one slider and the two axes never drift apart unnoticed.

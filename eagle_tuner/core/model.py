@@ -29,6 +29,9 @@ from .quaternion import multiply
 
 __all__ = [
     "STATE_NAMES",
+    "STATE_LABELS",
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
     "FULL_STATE_NAMES",
     "full_dynamics",
     "reduced_dynamics",
@@ -44,6 +47,15 @@ __all__ = [
 
 STATE_NAMES = ("q1", "q2", "q3", "wx", "wy", "wz", "nx", "ny", "nz")
 FULL_STATE_NAMES = ("q0",) + STATE_NAMES
+#: Each state as a person reads it: the attitude states with the rotation they measure ("q1 roll").
+STATE_LABELS = (
+    tuple(f"{s} {axis}" for s, axis in zip(STATE_NAMES[:3], ("roll", "pitch", "yaw"), strict=True))
+    + STATE_NAMES[3:]
+)
+#: The inputs u (differential throttle per axis, fractions of full throttle).
+INPUT_NAMES = ("ux", "uy", "uz")
+#: The measured outputs y = C_D x (2.16): the attitude and the body rates.
+OUTPUT_NAMES = STATE_NAMES[:6]
 
 C_D = np.hstack([np.eye(6), np.zeros((6, 3))])  # (2.16)
 C_D.setflags(write=False)

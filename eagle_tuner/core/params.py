@@ -63,8 +63,25 @@ MOTOR_SPIN = -MOTOR_MIX[:, 2].copy()
 MOTOR_SPIN.setflags(write=False)
 
 
-def _meta(unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = True) -> dict:
-    return {"unit": unit, "range": (lo, hi), "lo_open": lo_open, "doc": doc}
+def _meta(
+    unit: str,
+    lo: float,
+    hi: float,
+    doc: str,
+    *,
+    lo_open: bool = True,
+    label: str | None = None,
+    tune: tuple[float, float, float] | None = None,
+) -> dict:
+    """A field's unit, the range it must be in, its description; for a field a user tunes, its
+    short ``label`` and ``tune`` = (lo, hi, step), the range a UI offers (inside the valid range;
+    core/tunables.py, the page's fields)."""
+    meta: dict[str, Any] = {"unit": unit, "range": (lo, hi), "lo_open": lo_open, "doc": doc}
+    if label is not None:
+        meta["label"] = label
+    if tune is not None:
+        meta["tune"] = tune
+    return meta
 
 
 def _check_ranges(obj: Any, prefix: str) -> None:
@@ -87,17 +104,41 @@ def _check_ranges(obj: Any, prefix: str) -> None:
         object.__setattr__(obj, f.name, v)
 
 
+#: The range a UI offers for each principal inertia (kg m^2; lo, hi, step).
+_INERTIA_TUNE = (0.001, 0.5, 0.0001)
+
+
 @dataclass(frozen=True)
 class Airframe:
     """Table 1: general properties of the EAGLE quadcopter."""
 
-    mass: float = field(default=1.85, metadata=_meta("kg", 0.0, 100.0, "total mass m"))
-    arm_length: float = field(
-        default=0.27, metadata=_meta("m", 0.0, 5.0, "arm length L, centre to motor axis")
+    mass: float = field(
+        default=1.85, metadata=_meta("kg", 0.0, 100.0, "total mass m", label="mass", tune=(0.1, 10.0, 0.01))
     )
-    Ixx: float = field(default=0.0321, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body x"))
-    Iyy: float = field(default=0.0340, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body y"))
-    Izz: float = field(default=0.0575, metadata=_meta("kg m^2", 0.0, 100.0, "moment of inertia about body z"))
+    arm_length: float = field(
+        default=0.27,
+        metadata=_meta(
+            "m", 0.0, 5.0, "arm length L, centre to motor axis", label="arm L", tune=(0.05, 1.0, 0.001)
+        ),
+    )
+    Ixx: float = field(
+        default=0.0321,
+        metadata=_meta(
+            "kg m^2", 0.0, 100.0, "moment of inertia about body x", label="Ixx", tune=_INERTIA_TUNE
+        ),
+    )
+    Iyy: float = field(
+        default=0.0340,
+        metadata=_meta(
+            "kg m^2", 0.0, 100.0, "moment of inertia about body y", label="Iyy", tune=_INERTIA_TUNE
+        ),
+    )
+    Izz: float = field(
+        default=0.0575,
+        metadata=_meta(
+            "kg m^2", 0.0, 100.0, "moment of inertia about body z", label="Izz", tune=_INERTIA_TUNE
+        ),
+    )
     motors: int = 4
     rho: float = field(default=1.225, metadata=_meta("kg/m^3", 0.0, 5.0, "air density"))
     g: float = field(default=9.81, metadata=_meta("m/s^2", 0.0, 30.0, "gravitational acceleration"))
@@ -122,10 +163,24 @@ class Airframe:
 class Propeller:
     """Table 2: propeller (12x4.5 thin electric, like an APC 12x4.5MR)."""
 
-    CT: float = field(default=0.1, metadata=_meta("-", 0.0, 1.0, "thrust coefficient C_T"))
-    CP: float = field(default=0.04, metadata=_meta("-", 0.0, 1.0, "power coefficient C_P"))
-    mass: float = field(default=0.020, metadata=_meta("kg", 0.0, 1.0, "propeller mass m_p"))
-    diameter: float = field(default=0.3048, metadata=_meta("m", 0.0, 2.0, "propeller diameter D (12 in)"))
+    CT: float = field(
+        default=0.1,
+        metadata=_meta("-", 0.0, 1.0, "thrust coefficient C_T", label="C_T", tune=(0.001, 1.0, 0.001)),
+    )
+    CP: float = field(
+        default=0.04,
+        metadata=_meta("-", 0.0, 1.0, "power coefficient C_P", label="C_P", tune=(0.001, 1.0, 0.001)),
+    )
+    mass: float = field(
+        default=0.020,
+        metadata=_meta("kg", 0.0, 1.0, "propeller mass m_p", label="mass m_p", tune=(0.001, 0.5, 0.001)),
+    )
+    diameter: float = field(
+        default=0.3048,
+        metadata=_meta(
+            "m", 0.0, 2.0, "propeller diameter D (12 in)", label="diameter D", tune=(0.05, 1.0, 0.0001)
+        ),
+    )
     #: None: modelled as a thin rod, m_p D^2 / 12.
     inertia: float | None = field(
         default=None, metadata=_meta("kg m^2", 0.0, 1.0, "propeller inertia I_prop")
@@ -144,14 +199,28 @@ class Propeller:
 class Motor:
     """Table 3: motor (3508-700KV Turnigy Multistar) and the battery voltage range the seed leaves open."""
 
-    Kv: float = field(default=700.0, metadata=_meta("rpm/V", 0.0, 1e5, "motor speed constant K_v"))
-    tau: float = field(default=0.035, metadata=_meta("s", 0.0, 10.0, "motor time constant tau_m"))
+    Kv: float = field(
+        default=700.0,
+        metadata=_meta("rpm/V", 0.0, 1e5, "motor speed constant K_v", label="Kv", tune=(100.0, 5000.0, 1.0)),
+    )
+    tau: float = field(
+        default=0.035,
+        metadata=_meta("s", 0.0, 10.0, "motor time constant tau_m", label="tau", tune=(0.001, 0.5, 0.001)),
+    )
     rotor_mass: float = field(default=0.042, metadata=_meta("kg", 0.0, 10.0, "rotor mass m_r"))
     rotor_radius: float = field(default=0.019, metadata=_meta("m", 0.0, 1.0, "rotor radius R_r"))
     mass: float = field(default=0.102, metadata=_meta("kg", 0.0, 10.0, "total motor mass m_m"))
-    V_max: float = field(default=11.1, metadata=_meta("V", 0.0, 1000.0, "voltage at full throttle (3S)"))
+    V_max: float = field(
+        default=11.1,
+        metadata=_meta(
+            "V", 0.0, 1000.0, "voltage at full throttle (3S)", label="V_max", tune=(1.0, 60.0, 0.01)
+        ),
+    )
     V_min: float = field(
-        default=1.11, metadata=_meta("V", 0.0, 1000.0, "voltage at zero throttle", lo_open=False)
+        default=1.11,
+        metadata=_meta(
+            "V", 0.0, 1000.0, "voltage at zero throttle", lo_open=False, label="V_min", tune=(0.0, 30.0, 0.01)
+        ),
     )
     #: None: modelled as a thin ring, m_r R_r^2.
     rotor_inertia: float | None = field(default=None, metadata=_meta("kg m^2", 0.0, 1.0, "rotor inertia I_m"))

@@ -38,6 +38,7 @@ from ..resources import presets_dir
 from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
 from .errors import FieldError, cut, shown
+from .model import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 from .params import Airframe, Motor, ParameterError, Parameters, Propeller
 
 __all__ = [
@@ -497,36 +498,23 @@ def _as_data(p: Preset) -> dict:
     }
 
 
-_UNITS = {
-    "airframe": {
-        "mass": "kg",
-        "arm_length": "m",
-        "Ixx": "kg m^2",
-        "Iyy": "kg m^2",
-        "Izz": "kg m^2",
-        "rho": "kg/m^3",
-        "g": "m/s^2",
-    },
-    "propeller": {"mass": "kg", "diameter": "m", "inertia": "kg m^2"},
-    "motor": {
-        "Kv": "rpm/V",
-        "tau": "s",
-        "rotor_mass": "kg",
-        "rotor_radius": "m",
-        "mass": "kg",
-        "V_max": "V",
-        "V_min": "V",
-        "rotor_inertia": "kg m^2",
-    },
+#: The unit a preset file writes after each value: the physical sections' from core/params.py's
+#: metadata (dimensionless ones get none), the control and observer entries' stated here.
+_UNITS: dict[str, dict[str, str]] = {
+    section: {
+        f.name: f.metadata["unit"] for f in dataclasses.fields(kind) if f.metadata.get("unit", "-") != "-"
+    }
+    for section, kind in (("airframe", Airframe), ("propeller", Propeller), ("motor", Motor))
+} | {
     "control": {
         "fs": "Hz",
-        "Q": "on q1 q2 q3 wx wy wz nx ny nz",
-        "R": "on ux uy uz",
+        "Q": "on " + " ".join(STATE_NAMES),
+        "R": "on " + " ".join(INPUT_NAMES),
         "u_max": "fraction of full throttle",
     },
     "observer": {
-        "process": "variances on ux uy uz (through G = Bd)",
-        "sensor": "variances on q1 q2 q3 wx wy wz",
+        "process": f"variances on {' '.join(INPUT_NAMES)} (through G = Bd)",
+        "sensor": "variances on " + " ".join(OUTPUT_NAMES),
         "form": "predictor | current",
     },
 }
