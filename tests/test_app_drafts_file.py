@@ -128,5 +128,5 @@ def test_a_file_that_cannot_be_written_keeps_the_drafts_in_memory(tmp_path, capl
 
 def test_the_default_file_is_one_per_port_under_the_drafts_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("EAGLE_TUNER_DRAFTS", str(tmp_path))
-    assert drafts.default_path(8080) == tmp_path / "app-8080.json"
-    assert drafts.default_path(8081) != drafts.default_path(8080)
+    assert drafts.default_drafts_path(8080) == tmp_path / "app-8080.json"
+    assert drafts.default_drafts_path(8081) != drafts.default_drafts_path(8080)

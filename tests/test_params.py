@@ -8,7 +8,7 @@ import pytest
 from eagle_tuner.core.params import (
     MOTOR_MIX,
     MOTOR_SPIN,
-    Airframe,
+    AirframeParams,
     Motor,
     ParameterError,
     Parameters,
@@ -93,14 +93,14 @@ def test_voltage_range_and_triangle_inequality():
         Motor(V_min=11.1, V_max=11.1)
     assert e.value.field == "motor.V_min"
     with pytest.raises(ParameterError) as e:
-        Airframe(Ixx=0.01, Iyy=0.01, Izz=0.05)
+        AirframeParams(Ixx=0.01, Iyy=0.01, Izz=0.05)
     assert e.value.field == "airframe.Izz" and "triangle" in e.value.expected
-    Airframe(Ixx=0.01, Iyy=0.04, Izz=0.05)  # a flat plate is fine
+    AirframeParams(Ixx=0.01, Iyy=0.04, Izz=0.05)  # a flat plate is fine
 
 
 def test_too_heavy_to_hover_is_refused():
     with pytest.raises(ParameterError) as e:
-        Parameters(airframe=Airframe(mass=50.0))
+        Parameters(airframe=AirframeParams(mass=50.0))
     assert e.value.field == "airframe.mass"
 
 

@@ -15,7 +15,7 @@ After every change a tab stores (loaded preset, current preset, responsiveness) 
 store keeps at most `PER_SESSION` drafts per browser session and `LIMIT` in all (the oldest go
 first; the session holding the most gives first, so one client opening tab after tab evicts its
 own drafts, not anyone else's; a draft whose tab is open is never evicted), in the app's memory
-and, when the app was given a file (`eagle-tuner app` does by default: `default_path`), in that
+and, when the app was given a file (`eagle-tuner app` does by default: `default_drafts_path`), in that
 file too: a tab left open while the app restarts reconnects to its own tuning instead of the
 preset's values.
 
@@ -53,7 +53,7 @@ from .assets import read_asset
 __all__ = [
     "Draft",
     "DraftStore",
-    "default_path",
+    "default_drafts_path",
     "check_file",
     "store_for",
     "close_store",
@@ -84,7 +84,7 @@ class Draft:
     from_file: bool = False
 
 
-def default_path(port: int) -> Path:
+def default_drafts_path(port: int) -> Path:
     """``$EAGLE_TUNER_DRAFTS/app-<port>.json`` if set, else under the user's data dir
     (``$XDG_DATA_HOME``, ``~/.local/share``) ``eagle_tuner/drafts/app-<port>.json``: one file per
     port, so two apps on one machine never write over each other's drafts."""

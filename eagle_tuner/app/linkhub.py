@@ -46,10 +46,10 @@ if TYPE_CHECKING:
     from ..protocol.messages import VehicleInfo
     from .options import AppOptions
 
-__all__ = ["LinkHub", "Feed", "PageClient", "Recording", "start_link", "SIM_VEHICLE", "COMMANDS"]
+__all__ = ["LinkHub", "Feed", "PageClient", "Recording", "start_link", "SIM_VEHICLE", "VEHICLE_COMMANDS"]
 
 #: The vehicle commands a panel may send through `LinkHub.command`, by the name the page uses.
-COMMANDS = ("arm", "disarm", "set_reference", "kick")
+VEHICLE_COMMANDS = ("arm", "disarm", "set_reference", "kick")
 
 SIM_VEHICLE = "sim-1"
 PUMP_S = 0.03
@@ -365,7 +365,7 @@ class LinkHub:
         return self.client.last_known_good(name)
 
     def command(self, name: str, cmd: str, *, source: str | None = None, **fields) -> dict:
-        """Send one of `COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError.
+        """Send one of `VEHICLE_COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError.
         ``source`` (e.g. "tab:3") is who sent it in the app's audit log (arm, disarm, kick)."""
         client = self.client
         if cmd == "arm":
@@ -376,7 +376,7 @@ class LinkHub:
             return client.set_reference(name, fields["q_ref"])
         if cmd == "kick":
             return client.kick(name, fields["torque"], fields["duration"], audit_source=source)
-        raise ValueError(f"command = {cmd!r} refused: expected one of {', '.join(COMMANDS)}")
+        raise ValueError(f"command = {cmd!r} refused: expected one of {', '.join(VEHICLE_COMMANDS)}")
 
     def push(
         self,

@@ -24,7 +24,7 @@ from .panels import extra_panels
 from .preview import NonlinearPreview, linear_step
 from .tab import Tab
 from .text import clean
-from .warmup import warm_up
+from .warmup import warm_app
 
 if TYPE_CHECKING:
     import viser
@@ -116,10 +116,10 @@ class AppHandle:
         self.stop()
 
 
-def _warm_up(shared: Shared) -> None:
+def _warm_app(shared: Shared) -> None:
     """Import and compile the simulator, then bring up the link; tabs are told when done."""
     try:
-        warm_up(shared)
+        warm_app(shared)
     except Exception as e:  # a failed warm-up leaves a working tuner without live parts
         shared.warm_error = f"{type(e).__name__}: {e}"
     finally:
@@ -242,7 +242,7 @@ def start_app(preset: Preset, *, options: AppOptions = AppOptions()) -> AppHandl
     server.on_client_connect(lambda client: _open_tab(shared, client))
     server.on_client_disconnect(lambda client: _close_tab(shared, client))
 
-    warm = threading.Thread(target=_warm_up, args=(shared,), name="eagle-warmup", daemon=True)
+    warm = threading.Thread(target=_warm_app, args=(shared,), name="eagle-warmup", daemon=True)
     warm.start()
     return AppHandle(server, shared, warm, gate)
 

@@ -21,11 +21,11 @@ from ..core.presets import Preset
 from .fields import BY_KEY, LINKED
 from .preview import Preview, linear_step
 
-__all__ = ["FieldError", "Update", "TuningSession"]
+__all__ = ["FieldRefusal", "Update", "TuningSession"]
 
 
 @dataclass(frozen=True)
-class FieldError:
+class FieldRefusal:
     field: str  #: the key the user edited
     value: object
     expected: str
@@ -66,7 +66,7 @@ class Update:
     changed: tuple[str, ...]  #: keys whose value changed (a linked twin included)
     design: Design
     preview: Preview
-    error: FieldError | None = None
+    error: FieldRefusal | None = None
 
 
 class TuningSession:
@@ -169,7 +169,7 @@ class TuningSession:
                     candidate = candidate.with_value(k, float(value))
                 return self._commit(candidate)
             except (ParameterError, DesignError) as e:
-                err = FieldError(key, given, e.expected, e.field, _cause(key, e))
+                err = FieldRefusal(key, given, e.expected, e.field, _cause(key, e))
                 return Update(False, self.values(), (), self.design, self.preview, err)
 
     def set_responsiveness(self, factor) -> Update:
@@ -186,7 +186,7 @@ class TuningSession:
                 return up
             except (ParameterError, DesignError, TypeError, ValueError) as e:
                 expected = getattr(e, "expected", "a factor in [0.01, 100]")
-                err = FieldError("responsiveness", factor, expected, getattr(e, "field", "responsiveness"))
+                err = FieldRefusal("responsiveness", factor, expected, getattr(e, "field", "responsiveness"))
                 return Update(False, self.values(), (), self.design, self.preview, err)
 
     def _commit(self, candidate: Preset) -> Update:
@@ -214,7 +214,7 @@ class TuningSession:
                     (),
                     self.design,
                     self.preview,
-                    FieldError("observer.form", form, e.expected, e.field),
+                    FieldRefusal("observer.form", form, e.expected, e.field),
                 )
             self.current, self.design, self.preview = candidate, d, p
             return Update(True, self.values(), (), d, p)

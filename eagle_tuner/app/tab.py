@@ -29,7 +29,7 @@ from .options import AppOptions
 from .pacing import Pacer
 from .panels.context import Panel, PanelContext, TabValues
 from .panels.tuning import TuningPanel, from_widget, set_content
-from .session import FieldError, TuningSession, Update
+from .session import FieldRefusal, TuningSession, Update
 
 if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
     from viser import ClientHandle
@@ -220,7 +220,7 @@ class Tab:
                 weight = BRYSON_BY_KEY[key].parse(text, self.session.current.control.u_max)
             except ParameterError as e:
                 s = self.session
-                err = FieldError(e.field, text, e.expected, key)
+                err = FieldRefusal(e.field, text, e.expected, key)
                 self.render(Update(False, s.values(), (), s.design, s.preview, err), edited=key, via="bryson")
             else:
                 self.render(self.session.set(key, weight), edited=key, via="bryson")

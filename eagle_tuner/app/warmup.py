@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["warm_up", "warming_note"]
+__all__ = ["warm_app", "warming_note"]
 
 
 def warming_note(cached: bool | None, compile_s: tuple[float, float]) -> str:
@@ -18,7 +18,8 @@ def warming_note(cached: bool | None, compile_s: tuple[float, float]) -> str:
     )
 
 
-def warm_up(shared) -> None:
+def warm_app(shared) -> None:
+    """Compile or load the simulator (`sim.warm_up`), then start the link: the app's warm-up thread."""
     # lazy: imported here, in the warm-up thread, on purpose: `import eagle_tuner.sim` costs
     # 0.15 s (warm file cache) to ~1.3 s (2 loaded cores) after app.server's imports and the link
     # brings zenoh (`python -X importtime`, 2026-12-15), which would otherwise delay the first page.

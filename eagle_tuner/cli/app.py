@@ -279,14 +279,14 @@ def run(args: argparse.Namespace) -> int:
         drafts_file = None
     else:
         # lazy: app.drafts loads viser (~0.16 s); --help imports every cli module
-        from ..app.drafts import check_file, default_path
+        from ..app.drafts import check_file, default_drafts_path
 
         if args.drafts is not None:
             try:
                 check_file(args.drafts)  # a file named by mistake is refused, not moved aside
             except ValueError as e:
                 raise ArgumentError(f"eagle-tuner app: error: --drafts {e}") from None
-        drafts_file = args.drafts if args.drafts is not None else str(default_path(args.port))
+        drafts_file = args.drafts if args.drafts is not None else str(default_drafts_path(args.port))
     try:
         handle = start_app(
             preset,

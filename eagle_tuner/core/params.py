@@ -31,7 +31,7 @@ from .keypath import parse_key
 
 __all__ = [
     "ParameterError",
-    "Airframe",
+    "AirframeParams",
     "Propeller",
     "Motor",
     "Parameters",
@@ -109,7 +109,7 @@ _INERTIA_TUNE = (0.001, 0.5, 0.0001)
 
 
 @dataclass(frozen=True)
-class Airframe:
+class AirframeParams:
     """Table 1: general properties of the EAGLE quadcopter."""
 
     mass: float = field(
@@ -302,14 +302,14 @@ def derive(p: Parameters) -> Derived:
 
 
 _SECTIONS = ("airframe", "propeller", "motor")
-_KINDS = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}
+_KINDS = {"airframe": AirframeParams, "propeller": Propeller, "motor": Motor}
 
 
 @dataclass(frozen=True)
 class Parameters:
     """All physical parameters: airframe (Table 1), propeller (Table 2), motor (Table 3)."""
 
-    airframe: Airframe = field(default_factory=Airframe)
+    airframe: AirframeParams = field(default_factory=AirframeParams)
     propeller: Propeller = field(default_factory=Propeller)
     motor: Motor = field(default_factory=Motor)
 
@@ -453,7 +453,7 @@ class Parameters:
 
 def field_info(section: str, name: str) -> dict:
     """Unit, range and description of a parameter field (for UIs and CLI help)."""
-    kind = {"airframe": Airframe, "propeller": Propeller, "motor": Motor}[section]
+    kind = {"airframe": AirframeParams, "propeller": Propeller, "motor": Motor}[section]
     for f in dataclasses.fields(kind):
         if f.name == name:
             return dict(f.metadata)

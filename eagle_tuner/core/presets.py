@@ -39,7 +39,7 @@ from . import keypath
 from .design import ControlSpec, Design, DesignError, ObserverSpec, Weights, design
 from .errors import FieldError, cut, shown
 from .model import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
-from .params import Airframe, Motor, ParameterError, Parameters, Propeller
+from .params import AirframeParams, Motor, ParameterError, Parameters, Propeller
 
 __all__ = [
     "PresetError",
@@ -378,7 +378,7 @@ def _from_data(data: dict, path: str | os.PathLike | None = None) -> Preset:
     phys: dict[str, dict] = {}
     for sec in ("airframe", "propeller", "motor"):
         nominal = Parameters()
-        kind: Airframe | Propeller | Motor = (
+        kind: AirframeParams | Propeller | Motor = (
             nominal.airframe
             if sec == "airframe"
             else nominal.propeller
@@ -504,7 +504,7 @@ _UNITS: dict[str, dict[str, str]] = {
     section: {
         f.name: f.metadata["unit"] for f in dataclasses.fields(kind) if f.metadata.get("unit", "-") != "-"
     }
-    for section, kind in (("airframe", Airframe), ("propeller", Propeller), ("motor", Motor))
+    for section, kind in (("airframe", AirframeParams), ("propeller", Propeller), ("motor", Motor))
 } | {
     "control": {
         "fs": "Hz",
