@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core import gainset as gs_mod
 from ..core.errors import FieldError, shown
@@ -100,7 +102,7 @@ class Flight:
         )
 
 
-def _array(name: str, value, cols: int | None, n: int | None) -> np.ndarray:
+def _array(name: str, value: npt.ArrayLike, cols: int | None, n: int | None) -> np.ndarray:
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError, OverflowError, RecursionError):
@@ -121,7 +123,17 @@ def _array(name: str, value, cols: int | None, n: int | None) -> np.ndarray:
     return a
 
 
-def from_arrays(t, u, q, w, n_hat, *, seq=None, vehicle: str = "", source: str = "arrays") -> Flight:
+def from_arrays(
+    t: npt.ArrayLike,
+    u: npt.ArrayLike,
+    q: npt.ArrayLike,
+    w: npt.ArrayLike,
+    n_hat: npt.ArrayLike,
+    *,
+    seq: npt.ArrayLike | None = None,
+    vehicle: str = "",
+    source: str = "arrays",
+) -> Flight:
     """Validate plain arrays (module doc) into a Flight; seq defaults to 0..N-1."""
     t = _array("t", t, None, None)
     n = t.size
@@ -180,7 +192,7 @@ _FIT_FIELDS = ("seq", "t", "u", "q", "w", "n_hat", "armed")
 model_params_of = gs_mod.design_params
 
 
-def vehicle_model(sets: tuple[bytes, ...], ids) -> tuple[Parameters | None, str]:
+def vehicle_model(sets: tuple[bytes, ...], ids: Iterable[Any]) -> tuple[Parameters | None, str]:
     """The parameters of the vehicle's model over a stretch of samples, from a recording (module doc).
 
     Parameters

@@ -35,10 +35,12 @@ for the fitted model, the preset's model (no disturbance) and "rates stay as the
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.params import Parameters
 from ..core.vehicle_loop import LOOP_HZ
@@ -118,7 +120,15 @@ def _cumtrapz(x: np.ndarray, dt: np.ndarray, rule: str = "trapezoid") -> np.ndar
 class _Integrals:
     """Running integrals of one concatenation of segments (indices never cross a segment's end)."""
 
-    def __init__(self, t, u, w, n_hat, inertia, rule: str = "trapezoid"):
+    def __init__(
+        self,
+        t: np.ndarray,
+        u: np.ndarray,
+        w: np.ndarray,
+        n_hat: np.ndarray,
+        inertia: np.ndarray,
+        rule: str = "trapezoid",
+    ) -> None:
         dt = np.diff(t)
         self.t = t
         self.w = w
@@ -128,14 +138,14 @@ class _Integrals:
         g = np.cross(w, w * inertia) / inertia
         self.cG = _cumtrapz(g, dt)
 
-    def windows(self, ks: np.ndarray, m: int):
+    def windows(self, ks: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(y (K, 3), XN (K, 3), XU (K, 3), XT (K,)) of the windows k..k+m (module doc)."""
         e = ks + m
         y = self.w[e] - self.w[ks] + self.cG[e] - self.cG[ks]
         return y, self.cN[e] - self.cN[ks], self.cU[e] - self.cU[ks], self.cT[e] - self.cT[ks]
 
 
-def _starts(segments: list[tuple[int, int]], m: int) -> np.ndarray:
+def _starts(segments: Sequence[tuple[int, int]], m: int) -> np.ndarray:
     return np.concatenate(
         [np.arange(a, b - m) for a, b in segments if b - m > a] or [np.zeros(0, int)]
     ).astype(np.int64)
@@ -146,7 +156,14 @@ def _columns(j: int, model: str) -> tuple[int, ...]:
     return (0, 1, 2) if (model == "free" or j == 2) else (0, 2)
 
 
-def _solve(y, XN, XU, XT, model: str, mask=None):
+def _solve(
+    y: np.ndarray,
+    XN: np.ndarray,
+    XU: np.ndarray,
+    XT: np.ndarray,
+    model: str,
+    mask: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(coef (3 axes, 3: Gamma_n, Gamma_u, d), residuals (K, 3)) by least squares per axis."""
     coef = np.zeros((3, 3))
     res = np.zeros_like(y)
@@ -163,7 +180,7 @@ def _solve(y, XN, XU, XT, model: str, mask=None):
     return coef, res
 
 
-def _acf1(x: np.ndarray, segments) -> np.ndarray:
+def _acf1(x: np.ndarray, segments: Sequence[tuple[int, int]]) -> np.ndarray:
     """Lag-1 autocorrelation per column of x within segments (records, not seconds)."""
     a = np.concatenate([x[s : e - 1] for s, e in segments])
     b = np.concatenate([x[s + 1 : e] for s, e in segments])
@@ -174,7 +191,9 @@ def _acf1(x: np.ndarray, segments) -> np.ndarray:
     return out
 
 
-def _rebuild_n(t, u, segments, tau: float, k1: float) -> np.ndarray:
+def _rebuild_n(
+    t: np.ndarray, u: np.ndarray, segments: Sequence[tuple[int, int]], tau: float, k1: float
+) -> np.ndarray:
     """n from the recorded u for a trial tau (the full-rate fit's method), per segment: u linear
     between records resampled on a uniform grid at the median record step, the exact ZOH filter of
     (2.6a) there, read back at the records' times (a guess between records, module doc)."""
@@ -190,7 +209,15 @@ def _rebuild_n(t, u, segments, tau: float, k1: float) -> np.ndarray:
     return n
 
 
-def _tau_profile(t, u, w, params: Parameters, segments, m: int, model: str) -> np.ndarray:
+def _tau_profile(
+    t: np.ndarray,
+    u: np.ndarray,
+    w: np.ndarray,
+    params: Parameters,
+    segments: Sequence[tuple[int, int]],
+    m: int,
+    model: str,
+) -> np.ndarray:
     """Summed residual of the rebuilt-n regression (the full-rate method) over _TAU_GRID."""
     d = params.derived
     ks = _starts(segments, m)
@@ -244,14 +271,14 @@ def predict_rates(
 
 
 def fit_decimated(
-    t,
-    u,
-    w,
-    n_hat,
+    t: npt.ArrayLike,
+    u: npt.ArrayLike,
+    w: npt.ArrayLike,
+    n_hat: npt.ArrayLike,
     params: Parameters,
     *,
     segments: list[tuple[int, int]] | None = None,
-    q=None,
+    q: npt.ArrayLike | None = None,
     holdout: float = 0.25,
     window_s: float = 0.1,
     horizon_s: float = 0.2,

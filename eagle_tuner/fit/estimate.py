@@ -43,7 +43,7 @@ measurement for the fitted model, the preset's model and the naive w[k+h] = w[k]
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -161,7 +161,7 @@ class _Problem:
             rss += float(r @ r)
         return rss, gn, gu
 
-    def best_tau(self, mask=None, around: float | None = None) -> float:
+    def best_tau(self, mask: np.ndarray | None = None, around: float | None = None) -> float:
         f = lambda lt: self.solve(math.exp(lt), mask)[0]  # noqa: E731
         lo, hi = math.log(TAU_BOUNDS[0]), math.log(TAU_BOUNDS[1])
         if around is None:
@@ -203,7 +203,15 @@ def implied_inertia(
 
 
 def _predict(
-    fl: Flight, tau: float, gn, gu, inertia, k1: float, start: int, h: int, delay: int = 0
+    fl: Flight,
+    tau: float,
+    gn: np.ndarray,
+    gu: np.ndarray,
+    inertia: np.ndarray,
+    k1: float,
+    start: int,
+    h: int,
+    delay: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """h-step predictions of w[k+h] for k >= start from w[k] and the inputs (module doc)."""
     Ts = 1.0 / fl.fs
@@ -415,7 +423,20 @@ def fit(
     return judge(result, halves, halves_note=why_none)
 
 
-def _full_rate_checks(flight, params, prob, est, tau, gn, gu, split, m, model, delay, vehicle_params):
+def _full_rate_checks(
+    flight: Flight,
+    params: Parameters,
+    prob: _Problem,
+    est: list[Estimate],
+    tau: float,
+    gn: np.ndarray,
+    gu: np.ndarray,
+    split: int,
+    m: int,
+    model: str,
+    delay: int,
+    vehicle_params: Parameters | None,
+) -> tuple[list[str], dict[str, Any], bool]:
     """Honest intervals for the full-rate fit (module doc of honest_intervals, and the k1 check):
     widens `est` in place; returns (notes, checks, k1_mismatch).
 

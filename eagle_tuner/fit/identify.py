@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from ..core.params import ParameterError, Parameters
 from .result import AXES, Estimate, FitResult
@@ -102,7 +102,7 @@ def judge(result: FitResult, halves: Sequence[FitResult] = (), *, halves_note: s
             return e
         return e.refused(why)
 
-    def split(e: Estimate, pick) -> Estimate:
+    def split(e: Estimate, pick: Callable[..., Estimate]) -> Estimate:
         if len(halves) != 2 or e.why or _fixed(e):
             return e
         a, b = pick(halves[0]), pick(halves[1])

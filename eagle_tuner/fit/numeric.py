@@ -24,7 +24,7 @@ import numpy as np
 __all__ = ["first_order", "fminbound", "t_ppf", "t_cdf", "chi2_sf"]
 
 
-def first_order(x: np.ndarray, a: float, b: float, y0) -> np.ndarray:
+def first_order(x: np.ndarray, a: float, b: float, y0: float | np.ndarray) -> np.ndarray:
     """y[0] = y0, y[n] = a y[n-1] + b x[n-1] along axis 0 of x (N,) or (N, C), 0 <= a < 1.
 
     Parameters

@@ -46,6 +46,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from .data import FitError
 
@@ -192,7 +193,7 @@ class _Normal:
         self.lo, self.hi = Y.min(axis=0), Y.max(axis=0)
         self.h, self.with_w_hat = h, with_w_hat
 
-    def solve(self, ridge) -> DirectModel:
+    def solve(self, ridge: npt.ArrayLike) -> DirectModel:
         r = np.broadcast_to(np.asarray(ridge, dtype=float), (3,))
         coef = np.zeros_like(self.ZY)
         pen = np.ones(self.G.shape[0])
@@ -205,7 +206,11 @@ class _Normal:
 
 
 def fit_direct(
-    parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, *, with_w_hat: bool = False, ridge=RIDGES[0]
+    parts: Sequence[tuple[RateRecord, np.ndarray]],
+    h: int,
+    *,
+    with_w_hat: bool = False,
+    ridge: npt.ArrayLike = RIDGES[0],
 ) -> DirectModel:
     """Ridge least squares of the module doc on the rows `ks` of each (record, ks) in `parts`.
 
@@ -320,7 +325,11 @@ def _mean_prediction(parts: Sequence[tuple[RateRecord, np.ndarray]], h: int, ks:
     return np.broadcast_to(mean, (ks.size, 3))
 
 
-def _folds_ridge(folds, h: int, with_w_hat: bool) -> tuple[np.ndarray, np.ndarray]:
+def _folds_ridge(
+    folds: Sequence[tuple[Sequence[tuple[RateRecord, np.ndarray]], tuple[RateRecord, np.ndarray]]],
+    h: int,
+    with_w_hat: bool,
+) -> tuple[np.ndarray, np.ndarray]:
     """(ridge per axis, its validation RMS relative to persistence, the worst over the folds): per
     axis the ridge of RIDGES with the smallest worst-fold ratio. folds: [(fit parts, (rec, rows))]."""
     worst = np.zeros((len(RIDGES), 3))
@@ -371,7 +380,9 @@ def _combine(chosen: tuple[str, ...], preds: dict[str, np.ndarray], hold: np.nda
     return out
 
 
-def _notes(name: str, hz: float, chosen, ratio: np.ndarray, val: dict[str, np.ndarray]) -> list[str]:
+def _notes(
+    name: str, hz: float, chosen: Sequence[str], ratio: np.ndarray, val: dict[str, np.ndarray]
+) -> list[str]:
     notes = []
     for j, a in enumerate(AXES):
         if chosen[j] == "persistence":

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +26,9 @@ from ..core.params import ParameterError
 from ..core.presets import Preset
 from ..core.vehicle_loop import LOOP_HZ
 from .estimate import AXES, Estimate, FitResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["Proposal", "proposal", "table", "plot", "figure", "image", "rate_statement", "prediction_lines"]
 
@@ -83,7 +88,7 @@ def proposal(result: FitResult, preset: Preset, *, max_rel_ci: float = 0.10) -> 
     return Proposal(preset=updated, changes=changes, kept=kept)
 
 
-def _row(name: str, est, unit: str, preset_value: float | None, scale: float = 1.0) -> str:
+def _row(name: str, est: Estimate, unit: str, preset_value: float | None, scale: float = 1.0) -> str:
     pv = "" if preset_value is None else f"{preset_value * scale:10.4g}"
     if est.why:
         return f"{name:12} {'-':>10}  {'not identifiable (below)':>24}  {unit:12} {pv:>10}"
@@ -234,7 +239,7 @@ def table(result: FitResult) -> str:
     return "\n".join(lines)
 
 
-def plot(result: FitResult, path, *, seconds: float = 4.0) -> None:
+def plot(result: FitResult, path: str | os.PathLike[str] | IO[bytes], *, seconds: float = 4.0) -> None:
     """PNG: held-out w per axis, measured against the fitted and the preset model's predictions."""
     figure(result, seconds=seconds).savefig(path, format="png")
 
@@ -250,7 +255,7 @@ def image(result: FitResult, *, seconds: float = 4.0, dpi: int = 70) -> np.ndarr
     return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
 
-def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100):
+def figure(result: FitResult, *, seconds: float = 4.0, dpi: int = 100) -> Figure:
     """The fit-quality figure (a matplotlib Figure, no pyplot state, Agg-safe): held out, the measured
     rates against the rate predictor and "rates stay as they are" (a decimated log; with the
     predictor's RMS per axis beside persistence and the preset's model), or against the fitted and

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -149,7 +150,7 @@ class FitResult:
         }
 
 
-def _finite(obj):
+def _finite(obj: Any) -> Any:
     """JSON-ready copy with NaN/inf as None (intervals that do not exist)."""
     if isinstance(obj, dict):
         return {k: _finite(v) for k, v in obj.items()}
