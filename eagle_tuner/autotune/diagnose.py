@@ -27,8 +27,10 @@ reason that holds:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.params import MOTOR_MIX
 from .cost import DIVERGED_RATIO
@@ -80,7 +82,7 @@ class Reach:
 
 
 def fastest_rise_s(
-    Ad: np.ndarray, Bd: np.ndarray, u_max, axis: int, step_deg: float, fs: float
+    Ad: np.ndarray, Bd: np.ndarray, u_max: Sequence[float] | np.ndarray, axis: int, step_deg: float, fs: float
 ) -> float | None:
     """10-90 % rise of a step of `step_deg` on `axis` under full u_max from rest: the linear model
     (Ad, Bd of the design, (2.15)) with u_j = +u_max_j held, angle = 2 asin(q_j), first sample at
@@ -116,7 +118,7 @@ def explain(
     *,
     Ad: np.ndarray,
     Bd: np.ndarray,
-    u_max,
+    u_max: npt.ArrayLike,
     fs: float,
     u_hover: float,
     sims: int,

@@ -25,9 +25,10 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from .spec import AutotuneError
 
@@ -63,7 +64,18 @@ class _Stop(Exception):
 
 
 class _Driver:
-    def __init__(self, f, *, max_time, max_evals, target, stop, on_iter, min_interval, stall_evals=None):
+    def __init__(
+        self,
+        f: Callable[[np.ndarray], np.ndarray],
+        *,
+        max_time: float | None,
+        max_evals: int | None,
+        target: float | None,
+        stop: threading.Event | None,
+        on_iter: Callable[..., None] | None,
+        min_interval: float,
+        stall_evals: int | None = None,
+    ) -> None:
         self.f, self.max_time, self.max_evals, self.target = f, max_time, max_evals, target
         self.stop, self.on_iter, self.min_interval = stop, on_iter, min_interval
         self.stall_evals = stall_evals
@@ -121,7 +133,15 @@ class _Driver:
         return F
 
 
-def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+def _cmaes(
+    f: _Driver,
+    x0: np.ndarray,
+    sigma0: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rng: np.random.Generator,
+    popsize: int | None,
+) -> None:
     n = x0.size
     lam0 = popsize or max(16, 4 + int(3 * math.log(n)))
     lam = lam0
@@ -175,7 +195,7 @@ def _cmaes(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
         start = lo + (hi - lo) * rng.random(n)
 
 
-def _cma():
+def _cma() -> Any:
     """pycma, imported on first use (before the search's clock starts, so the budget is the search's)."""
     # lazy: `import cma` loads scipy.stats and matplotlib.pyplot, 1.3 s on a quiet host and 4-13 s
     # at load 15-25 here (measured 2026-12-21 after numpy and scipy.linalg); only this method needs it
@@ -184,7 +204,15 @@ def _cma():
     return cma
 
 
-def _pycma(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+def _pycma(
+    f: _Driver,
+    x0: np.ndarray,
+    sigma0: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rng: np.random.Generator,
+    popsize: int | None,
+) -> None:
     cma = _cma()
     n = x0.size
     lam0 = popsize or max(16, 4 + int(3 * math.log(n)))
@@ -214,7 +242,15 @@ def _pycma(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
         start = lo + (hi - lo) * rng.random(n)
 
 
-def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
+def _nelder_mead(
+    f: _Driver,
+    x0: np.ndarray,
+    sigma0: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rng: np.random.Generator,
+    popsize: int | None,
+) -> None:
     # lazy: scipy.optimize costs ~130 ms on top of eagle_tuner.autotune (python -X importtime,
     # 2026-12-15) and only this non-default method uses it
     import scipy.optimize
@@ -238,7 +274,16 @@ def _nelder_mead(f: _Driver, x0, sigma0, lo, hi, rng, popsize):
         x0 = lo + (hi - lo) * rng.random(n)  # converged without reaching the target: restart
 
 
-def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS):
+def _ga(
+    f: _Driver,
+    x0: np.ndarray,
+    sigma0: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rng: np.random.Generator,
+    popsize: int | None,
+    generations: int = GA_GENERATIONS,
+) -> None:
     N = popsize or GA_POPULATION
     n = x0.size
     pop = lo + (hi - lo) * rng.random((N, n))
@@ -251,7 +296,7 @@ def _ga(f: _Driver, x0, sigma0, lo, hi, rng, popsize, generations=GA_GENERATIONS
         order = np.argsort(F)
 
         # pop and F are this generation's: bound as defaults so pick never sees a later generation.
-        def pick(k, pop=pop, F=F):
+        def pick(k: int, pop: np.ndarray = pop, F: np.ndarray = F) -> np.ndarray:
             a, b = rng.integers(0, N, k), rng.integers(0, N, k)
             return pop[np.where(F[a] <= F[b], a, b)]
 
@@ -269,8 +314,8 @@ _IMPLS = {"cmaes": _cmaes, "pycma": _pycma, "nelder-mead": _nelder_mead, "ga": _
 
 def minimise(
     f: Callable[[np.ndarray], np.ndarray],
-    x0,
-    bounds,
+    x0: npt.ArrayLike,
+    bounds: tuple[npt.ArrayLike, npt.ArrayLike],
     *,
     method: Method = "cmaes",
     sigma0: float = 1.0,
@@ -295,7 +340,7 @@ def minimise(
     if method not in _IMPLS:
         raise AutotuneError("method", method, f"one of {METHODS}")
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
-    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    start = np.clip(np.asarray(x0, dtype=float), lo, hi)
     rng = np.random.default_rng(seed)
     if method == "pycma":
         _cma()
@@ -310,8 +355,8 @@ def minimise(
         stall_evals=stall_evals,
     )
     try:
-        drv(x0[None, :])
-        _IMPLS[method](drv, x0, sigma0, lo, hi, rng, popsize)
+        drv(start[None, :])
+        _IMPLS[method](drv, start, sigma0, lo, hi, rng, popsize)
     except _Stop:
         pass
     if on_iter is not None and drv.best_x is not None:

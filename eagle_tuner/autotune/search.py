@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -215,7 +216,9 @@ class AutotuneResult:
         }
 
 
-def _check_budget(name, value, lo, kind):
+def _check_budget(
+    name: str, value: Any, lo: float, kind: type[int] | type[float] | tuple[type[int], type[float]]
+) -> Any:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, kind) or not value > lo:
@@ -292,7 +295,7 @@ def autotune(
                 best_met[:] = [float(c[i]), np.array(X[i])]
         return np.where(ok, c, np.inf)
 
-    def on_iter(it, x, fbest, evals):
+    def on_iter(it: int, x: np.ndarray, fbest: float, evals: int) -> None:
         if progress is None:
             return
         K, _ = ev.gains(space.axis_weights(x))
@@ -334,7 +337,7 @@ def autotune(
     # Nothing evaluated (the stop flag was already set): the report is the starting point's.
     x_best = start if res.x is None else res.x
 
-    def report(x):
+    def report(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         K, _ = ev.gains(space.axis_weights(x))
         e = ev.evaluate(K)
         rc, vc = _cost.case_ratios(e, spec, ev.u_max)

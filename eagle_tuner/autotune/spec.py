@@ -184,11 +184,22 @@ class Spec:
 
     @classmethod
     def uniform(
-        cls, *, rise=None, overshoot=None, settling=None, peak_u=None, step_deg=10.0, margin: float = 0.05
+        cls,
+        *,
+        rise: float | None = None,
+        overshoot: float | None = None,
+        settling: float | None = None,
+        peak_u: float | None = None,
+        step_deg: float = 10.0,
+        margin: float = 0.05,
     ) -> Spec:
         """The same limits on every axis (what the CLI's --rise/--overshoot/... options build)."""
-        kw = dict(rise=rise, overshoot=overshoot, settling=settling, peak_u=peak_u, step_deg=step_deg)
-        roll, pitch, yaw = (AxisSpec(axis=a, **kw) for a in AXES)
+        roll, pitch, yaw = (
+            AxisSpec(
+                axis=a, rise=rise, overshoot=overshoot, settling=settling, peak_u=peak_u, step_deg=step_deg
+            )
+            for a in AXES
+        )
         return cls(roll, pitch, yaw, margin=margin)
 
     def as_dict(self) -> dict:
