@@ -26,13 +26,18 @@ import math
 import re
 import struct
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.params import Parameters
 from .flight import FlightError, FlightLog, without_frame_jumps
 from .trim import airborne, bias, trim
 from .whatif import AXES, tracking_error_deg
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "Entry",
@@ -204,7 +209,7 @@ def gains_of(flight: FlightLog) -> str:
     return " -> ".join(_config_word(x) for x in seen)
 
 
-def table(entries: list[Entry], params, how: str = "arm") -> list[dict]:
+def table(entries: list[Entry], params: Parameters, how: str = "arm") -> list[dict]:
     """One JSON-ready row per flight (module doc): label, gains, aligned_at_s, duration_s,
     airborne (start_s, end_s), bias_deg / ci95 / rms_rest_deg / rms_deg per axis, trim
     (n_hat in % of the hover speed per axis, or the reason there is none)."""
@@ -287,7 +292,7 @@ def format_table(rows: list[dict], how: str, steps: dict[str, dict] | None = Non
     return lines
 
 
-def figure(ov: Overlay, *, dpi: int = 100):
+def figure(ov: Overlay, *, dpi: int = 100) -> Figure:
     """Matplotlib Figure (Agg-safe): per axis the flights' attitudes (solid) and references (dotted)
     on the common time base, and their tracking errors."""
     # lazy: matplotlib.figure costs ~280 ms (-X importtime, 2026-12-15); only a plot draws it

@@ -104,7 +104,7 @@ def _log_template() -> str:
 _LOG_TEMPLATE = _log_template()
 
 
-def _json_float(x: float):
+def _json_float(x: float) -> float | str:
     if math.isfinite(x):
         return x
     return "NaN" if math.isnan(x) else ("Infinity" if x > 0 else "-Infinity")

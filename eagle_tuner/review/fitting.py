@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -28,7 +28,7 @@ from ..fit import FitError, FitResult, fit, from_arrays
 from ..fit.data import vehicle_model
 from ..fit.decimated import RateModel, fit_decimated, predict_rates
 from ..fit.predictor import HORIZONS_S, RateRecord, Validation, validate
-from .flight import FlightError, FlightLog, Source, load
+from .flight import FlightError, FlightLog, FlightSpan, Source, load
 
 __all__ = [
     "fit_log",
@@ -77,7 +77,9 @@ def fit_log(
     return dataclasses.replace(result, predictor=pred)
 
 
-def _fit_parameters(log: FlightLog, params: Parameters, *, model, holdout: float, fs) -> FitResult:
+def _fit_parameters(
+    log: FlightLog, params: Parameters, *, model: Literal["seed", "free"], holdout: float, fs: float | None
+) -> FitResult:
     if not log.flights:
         raise FitError(
             "flights",
@@ -151,13 +153,13 @@ def predict_log(
         models["fitted model"] = RateModel.from_fit(result, "fitted")
     segs = list(rec.segments)
 
-    def runner(m):
+    def runner(m: RateModel) -> Callable[[int, int], tuple[np.ndarray, np.ndarray]]:
         return lambda h, start: predict_rates(log.t, log.u, log.w, log.n_hat, m, h, segs, start)[:2]
 
     return validate(rec, horizons_s, holdout=holdout, physics={k: runner(m) for k, m in models.items()})
 
 
-def _source(log: FlightLog, f) -> str:
+def _source(log: FlightLog, f: FlightSpan) -> str:
     if len(log.flights) == 1 and f.start == 0 and f.stop == len(log):
         return log.source
     return f"{log.source} (flight #{f.index}, {f.start_s:.2f} .. {f.end_s:.2f} s)"

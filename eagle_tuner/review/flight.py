@@ -39,11 +39,12 @@ import dataclasses
 import io
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core import quaternion as quat
 from ..core.errors import FieldError, cut
@@ -340,7 +341,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _make(**kw) -> FlightLog:
+def _make(**kw: Any) -> FlightLog:
     arrays = (
         "t",
         "q",
@@ -366,7 +367,9 @@ def _make(**kw) -> FlightLog:
 # -- plain arrays ------------------------------------------------------------------------------------
 
 
-def _array(name: str, value, cols: int | None, n: int | None, dtype=float) -> np.ndarray:
+def _array(
+    name: str, value: npt.ArrayLike, cols: int | None, n: int | None, dtype: npt.DTypeLike = float
+) -> np.ndarray:
     try:
         a = np.array(value, dtype=dtype)
     except (TypeError, ValueError):
@@ -388,21 +391,21 @@ def _array(name: str, value, cols: int | None, n: int | None, dtype=float) -> np
 
 
 def from_arrays(
-    t,
-    q,
-    w,
-    u,
-    n_hat,
-    q_ref,
-    armed,
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    w: npt.ArrayLike,
+    u: npt.ArrayLike,
+    n_hat: npt.ArrayLike,
+    q_ref: npt.ArrayLike,
+    armed: npt.ArrayLike,
     *,
-    thrust=None,
-    motors=None,
-    seq=None,
+    thrust: npt.ArrayLike | None = None,
+    motors: npt.ArrayLike | None = None,
+    seq: npt.ArrayLike | None = None,
     fs: float = LOOP_HZ,
     vehicle: str = "",
     source: str = "arrays",
-    gains_id=None,
+    gains_id: Iterable[Any] | None = None,
 ) -> FlightLog:
     """A FlightLog from plain arrays (shapes and units as FlightLog's), validated.
 
@@ -511,7 +514,7 @@ def _check_range(name: str, t: np.ndarray, *, record: bool = False) -> None:
         )
 
 
-def _f32(x) -> float:
+def _f32(x: float) -> float:
     """A float32 word as the shortest decimal that reads back to it (4.36, not 4.360000133514404)."""
     return float(np.format_float_positional(np.float32(x), unique=True, trim="-"))
 
@@ -653,7 +656,7 @@ def firmware_gains_ids(configuration: np.ndarray) -> np.ndarray:
     return np.array([f"firmware-{int(w)}" for w in words], dtype=object)[inverse.reshape(-1)]
 
 
-def _gains_ids(value, n: int) -> np.ndarray:
+def _gains_ids(value: Iterable[Any], n: int) -> np.ndarray:
     a = np.array([str(v) for v in value], dtype=object)
     if a.shape != (n,):
         raise FlightError("gains_id", f"{a.size} values", f"one gains id per sample ({n})")

@@ -32,10 +32,15 @@ yaw offset of 17 deg would otherwise be a reference step the real vehicle never 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
+from ..core.design import Design
+from ..core.gainset import Controller
+from ..core.params import Parameters
 from ..core.presets import Preset
 from ..fit import FitError, FitResult
 from ..fit.decimated import RateModel, predict_rates
@@ -100,7 +105,7 @@ class AirborneWhatIf:
     flight), `recorded` / `simulated` (Tracking over the airborne part), `sim_bias_deg` (3,) the
     what-if's mean error there, `start_s` / `end_s` the airborne part, `frame_jumps` undone."""
 
-    def __init__(self, flight: FlightLog, wi: WhatIf, jumps: int, u_max):
+    def __init__(self, flight: FlightLog, wi: WhatIf, jumps: int, u_max: npt.ArrayLike) -> None:
         a, b = airborne(flight)
         self.wi = wi
         self.frame_jumps = jumps
@@ -126,7 +131,12 @@ class AirborneWhatIf:
 
 
 def flight_what_if(
-    flight: FlightLog, params, design, *, options: SimOptions | None = None, disturbance_Nm=None
+    flight: FlightLog,
+    params: Parameters,
+    design: Design | Controller,
+    *,
+    options: SimOptions | None = None,
+    disturbance_Nm: npt.ArrayLike | None = None,
 ) -> AirborneWhatIf:
     """review.whatif.what_if of one flight with its frame changes undone, compared over its airborne
     part (module doc).
@@ -154,7 +164,13 @@ def flight_what_if(
     return AirborneWhatIf(fl, wi, jumps, design.u_max)  # a Design's or a Controller's limits
 
 
-def _disturbance(preset: Preset, design, options, flights, runs) -> tuple[np.ndarray | None, dict]:
+def _disturbance(
+    preset: Preset,
+    design: Design | Controller,
+    options: SimOptions | None,
+    flights: Sequence[FlightLog],
+    runs: Sequence[AirborneWhatIf],
+) -> tuple[np.ndarray | None, dict]:
     """(torque (3,) N m or None, the review's dict): the constant body torque that gives the preset's
     plant, flown by `design`, the recorded tracking bias, the flights weighted by their airborne
     records (module doc); refused where the design leaves no steady error per torque."""
@@ -289,11 +305,11 @@ def review_log(
     return finite(out)
 
 
-def _f(x, fmt: str) -> str:
+def _f(x: float | None, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
-def _signed(x, fmt: str = "+.2f") -> str:
+def _signed(x: float | None, fmt: str = "+.2f") -> str:
     return "-" if x is None else format(x, fmt)
 
 

@@ -37,15 +37,24 @@ moves the estimate, not whether it is there.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core import quaternion as quat
+from ..core.design import Design
+from ..core.gainset import Controller
+from ..core.params import Parameters
 from ..sim.named import axis_step
 from .flight import FlightLog, without_frame_jumps
 from .trim import airborne
 from .whatif import AXES
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "AxisStep",
@@ -264,7 +273,9 @@ def _choose_lambda(blocks: _Blocks, P: np.ndarray, scale: float) -> float:
     return best
 
 
-def _fit(r: np.ndarray, y: np.ndarray, L: int, dt: float, *, lam: float | None, boot: int, seed: int):
+def _fit(
+    r: np.ndarray, y: np.ndarray, L: int, dt: float, *, lam: float | None, boot: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, float]:
     """(step (L,), boot steps (B, L), lam): the deconvolution of the module doc on one grid."""
     X = _regressors(r, L)
     yk = y[L - 1 :]
@@ -284,9 +295,9 @@ def _fit(r: np.ndarray, y: np.ndarray, L: int, dt: float, *, lam: float | None, 
 
 
 def estimate_step(
-    t,
-    r_deg,
-    y_deg,
+    t: npt.ArrayLike,
+    r_deg: npt.ArrayLike,
+    y_deg: npt.ArrayLike,
     *,
     axis: str = "",
     length_s: float = LENGTH_S,
@@ -336,7 +347,7 @@ def estimate_step(
     move = float(np.sqrt(np.mean(np.diff(r) ** 2))) if n > 1 else 0.0
     L = int(round(length_s / dt)) + 1 if dt > 0 else 0
 
-    def refused(why: str, **arrays) -> AxisStep:
+    def refused(why: str, **arrays: Any) -> AxisStep:
         e = np.zeros(0)
         return AxisStep(
             axis, arrays.get("t", e), arrays.get("step", e), arrays.get("lo", e), arrays.get("hi", e),
@@ -439,7 +450,14 @@ def flight_step(
     return FlightStep(axes, float(t[0]) if t.size else math.nan, float(t[-1]) if t.size else math.nan)
 
 
-def predicted_step(params, design, axis: str, *, length_s: float = LENGTH_S, step_deg: float = 10.0):
+def predicted_step(
+    params: Parameters,
+    design: Design | Controller,
+    axis: str,
+    *,
+    length_s: float = LENGTH_S,
+    step_deg: float = 10.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """(t (M,) s, step (M,)): the design's response to a `step_deg` step of one axis, in the
     vehicle's loop (sim.named.axis_step: u_max then the motors, the observer, noise off), as a
     fraction of the step.
@@ -467,7 +485,7 @@ def predicted_step(params, design, axis: str, *, length_s: float = LENGTH_S, ste
     return np.asarray(res.t, dtype=float), np.degrees(quat.to_rpy(np.asarray(res.q)))[:, j] / step_deg
 
 
-def with_prediction(fs: FlightStep, params, design) -> FlightStep:
+def with_prediction(fs: FlightStep, params: Parameters, design: Design | Controller) -> FlightStep:
     """`fs` with the design's predicted step per axis and how the estimate compares (FlightStep)."""
     predicted: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     against: dict[str, dict | None] = {}
@@ -488,7 +506,7 @@ def with_prediction(fs: FlightStep, params, design) -> FlightStep:
     return FlightStep(fs.axes, fs.start_s, fs.end_s, predicted, against)
 
 
-def _ci(ci) -> str:
+def _ci(ci: Sequence[float] | None) -> str:
     return "" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
@@ -539,11 +557,11 @@ def format_step(fs: FlightStep, *, indent: str = "  ") -> list[str]:
     return lines
 
 
-def _num(x, fmt: str) -> str:
+def _num(x: float | None, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
-def figure(steps: list[tuple[str, FlightStep]], *, dpi: int = 100):
+def figure(steps: list[tuple[str, FlightStep]], *, dpi: int = 100) -> Figure:
     """Matplotlib Figure (Agg-safe, no pyplot state): per axis, each flight's estimated step with
     its band, and the design's prediction (dashed)."""
     # lazy: matplotlib.figure costs ~280 ms (-X importtime, 2026-12-15); only a plot draws it
@@ -577,7 +595,7 @@ def figure(steps: list[tuple[str, FlightStep]], *, dpi: int = 100):
 def from_dict(d: dict) -> FlightStep:
     """The FlightStep of its `as_dict()` (after review.report.finite: None back to NaN)."""
 
-    def arr(v) -> np.ndarray:
+    def arr(v: Iterable[float | None] | None) -> np.ndarray:
         return np.array([math.nan if x is None else x for x in (v or [])], dtype=float)
 
     axes = {}

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.design import Design
+from ..core.gainset import Controller
 from ..core.params import MOTOR_MIX, Parameters
 from ..fit.numeric import t_ppf
 from ..sim import SimOptions, replay
@@ -261,7 +263,9 @@ def trim(flight: FlightLog, params: Parameters, *, min_s: float = 2.0) -> Trim:
     )
 
 
-def closed_loop_gain(params: Parameters, design, options: SimOptions | None = None) -> np.ndarray:
+def closed_loop_gain(
+    params: Parameters, design: Design | Controller, options: SimOptions | None = None
+) -> np.ndarray:
     """G (3, 3): steady tracking error (deg, roll/pitch/yaw) per N m of constant body torque.
 
     Parameters

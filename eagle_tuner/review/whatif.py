@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.design import Design
 from ..core.gainset import Controller
@@ -86,7 +87,7 @@ class Tracking:
         return out
 
 
-def _num(x) -> float | None:
+def _num(x: float) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
 
@@ -114,7 +115,13 @@ def tracking_error_deg(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.column_stack([ex * scale, ey * scale, ez * scale])
 
 
-def tracking(q_ref, q, u, saturated, t=None) -> Tracking:
+def tracking(
+    q_ref: np.ndarray,
+    q: np.ndarray,
+    u: np.ndarray,
+    saturated: np.ndarray,
+    t: np.ndarray | None = None,
+) -> Tracking:
     """Tracking metrics of the module doc from (N, 4) q_ref, q, (N, 3) u and saturated flags."""
     e = tracking_error_deg(q_ref, q)
     n = e.shape[0]
@@ -192,7 +199,7 @@ def what_if(
     controller: Design | Controller,
     *,
     options: SimOptions | None = None,
-    disturbance_Nm=None,
+    disturbance_Nm: npt.ArrayLike | None = None,
 ) -> WhatIf:
     """Fly `controller` on `params` with the flight's references (module doc).
 
