@@ -22,6 +22,9 @@ import argparse
 import importlib
 import os
 import sys
+from collections.abc import Iterator
+from types import ModuleType
+from typing import NoReturn
 
 # One BLAS thread for the command line, set before numpy loads: its linear algebra is small (9x9
 # designs, least squares on a few thousand rows), where OpenBLAS's worker threads spin on a shared
@@ -69,11 +72,11 @@ def usage_error(message: str) -> ArgumentError:
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage dump, no traceback) and exit code 2."""
 
-    def error(self, message: str):  # noqa: D401 - argparse API
+    def error(self, message: str) -> NoReturn:  # noqa: D401 - argparse API
         raise ArgumentError(f"{self.prog}: error: {message}")
 
 
-def _available_commands(only: str | None = None):
+def _available_commands(only: str | None = None) -> Iterator[tuple[str, ModuleType]]:
     for name in COMMANDS:
         if only is None or _COMMAND_OF.get(name, name) == only:
             yield name, importlib.import_module(f"eagle_tuner.cli.{name}")

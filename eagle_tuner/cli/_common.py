@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from ..core import keypath
 from . import usage_error
+
+if TYPE_CHECKING:
+    from ..core.design import Design
+    from ..core.presets import Preset
 
 # core.design and core.presets load numpy and the design (test_architecture keeps them out of
 # `--help`), so the functions that apply --set import them when called; core.keypath, the key
@@ -40,7 +45,7 @@ def _number(text: str, key: str) -> float:
         raise usage_error(f"--set {key}={text}: expected a number") from None
 
 
-def _parse(key: str, text: str):
+def _parse(key: str, text: str) -> str | int | float | list[float]:
     """The typed text as the value `Preset.with_value` takes for `key` (core/keypath.py owns the keys)."""
     section, name, index = keypath.parse_key(key, text)
     if (section, name) == ("observer", "form"):
@@ -54,7 +59,7 @@ def _parse(key: str, text: str):
     return _number(text, key)
 
 
-def apply_overrides(preset, overrides: list[str]):
+def apply_overrides(preset: Preset, overrides: list[str]) -> Preset:
     """The preset with each ``section.key=value`` applied; every error is one usage_error line (exit 2)."""
     # lazy: core.design costs ~0.05 s CPU; the help must not load it (test_architecture)
     from ..core.design import DesignError
@@ -72,7 +77,7 @@ def apply_overrides(preset, overrides: list[str]):
     return preset
 
 
-def load_preset(args: argparse.Namespace):
+def load_preset(args: argparse.Namespace) -> Preset:
     """The preset named by ``--preset`` with the ``--set`` overrides applied."""
     # lazy: core.presets (+ core.design, TOML) costs ~0.08 s CPU; --help imports every cli module
     from ..core.presets import PresetError, load
@@ -84,7 +89,7 @@ def load_preset(args: argparse.Namespace):
     return apply_overrides(preset, getattr(args, "overrides", []))
 
 
-def load_design(args: argparse.Namespace):
+def load_design(args: argparse.Namespace) -> tuple[Preset, Design]:
     """(preset, design) for ``--preset``/``--set``; a design that cannot be made is one error line."""
     # lazy: core.design costs ~0.05 s CPU (its design then imports scipy.linalg, ~0.35 s); the help
     # must not load it (test_architecture)

@@ -8,12 +8,17 @@ import os
 import socket
 import sys
 import threading
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from ..link import registry
 from ..link.config import LinkConfigError, check_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
+
+if TYPE_CHECKING:
+    from ..app.frame_cap import CapMode
+    from ..app.server import AppHandle
+    from ..core.presets import Preset
 
 __all__ = ["register", "run"]
 
@@ -28,7 +33,7 @@ def _port(text: str) -> int:
     return port
 
 
-def _frame_cap(text: str):
+def _frame_cap(text: str) -> CapMode:
     # lazy: app.frame_cap loads viser, ~0.16 s; --help imports every cli module
     from ..app.frame_cap import parse_cap
 
@@ -38,7 +43,7 @@ def _frame_cap(text: str):
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "app",
         help="start the tuning page (the default command)",
@@ -129,7 +134,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _announce_ready(handle) -> None:
+def _announce_ready(handle: AppHandle) -> None:
     """One line once the simulator and the link are up: where other tools find the embedded vehicle."""
     if not handle.wait_ready(300.0):
         return
@@ -149,10 +154,11 @@ def _announce_ready(handle) -> None:
             f"eagle_tuner: foxglove: serving the vehicles' telemetry and gains/active on {fox.url}",
             flush=True,
         )
-    elif getattr(link, "foxglove_error", None):
-        print(f"eagle_tuner: foxglove: not serving: {link.foxglove_error}", flush=True)
+    elif fox_error := getattr(link, "foxglove_error", None):
+        print(f"eagle_tuner: foxglove: not serving: {fox_error}", flush=True)
     if node is None:
         return
+    assert link is not None  # the node is the link's
     ep = node.link.listen[0]
     if not link.sim_linked:
         print(
@@ -194,7 +200,9 @@ def _refuse_busy_port(host: str, port: int, option: str = "--port") -> None:
 _WILDCARDS = ("0.0.0.0", "", "::")
 
 
-def _announce_page(handle, preset, args, *, out: TextIO | None = None) -> None:
+def _announce_page(
+    handle: AppHandle, preset: Preset, args: argparse.Namespace, *, out: TextIO | None = None
+) -> None:
     """Where the page is; beyond loopback a warning and the login URL (the token is in it).
 
     Printed to `out` (default: sys.stdout at the time of the call)."""

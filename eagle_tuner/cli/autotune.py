@@ -6,18 +6,23 @@ search stagnates and the table ends with why (docs/autotune.md)."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from ..core.params import INERTIA_RANGE_XY
 from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
+if TYPE_CHECKING:
+    from ..autotune.search import Progress
+
 _METHODS = ("cmaes", "pycma", "nelder-mead", "ga")
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "autotune", help="search Q (log space) until rise/overshoot/settling/peak-input limits hold"
     )
@@ -83,7 +88,7 @@ def _triple(flag: str, text: str | None) -> list[float] | None:
     return vals * 3 if len(vals) == 1 else vals
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: eagle_tuner.autotune (sim, numba, scipy) costs ~0.48 s; --help imports every cli module
     from ..autotune import AutotuneError, AxisSpec, Robustness, Spec, autotune, load_spec
     from ..autotune.search import DEFAULT_METHOD
@@ -126,7 +131,7 @@ def run(args) -> int:
     except AutotuneError as e:
         raise usage_error(f"spec: {e}") from None
 
-    def show(pr):
+    def show(pr: Progress) -> None:
         if args.json:
             return
         frac = min(1.0, pr.elapsed_s / pr.max_time_s) if pr.max_time_s else 0.0

@@ -2,22 +2,28 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.margins import margins
 from ._common import add_preset_args, load_design
 
+if TYPE_CHECKING:
+    from ..core.design import Design
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("design", help="print the derived constants, Ad, Bd, Cd, K, L, poles and margins")
     add_preset_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=run)
 
 
-def design_report(d) -> dict:
+def design_report(d: Design) -> dict:
     """The design as plain JSON-ready values (keys documented in the README)."""
     der = d.derived
     m = margins(d)
@@ -60,13 +66,13 @@ def design_report(d) -> dict:
     }
 
 
-def _matrix(name: str, a) -> str:
+def _matrix(name: str, a: npt.ArrayLike) -> str:
     a = np.asarray(a)
     rows = [" ".join(f"{v:11.4g}" for v in row) for row in a]
     return f"{name} ({a.shape[0]}x{a.shape[1]}):\n  " + "\n  ".join(rows)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     preset, d = load_design(args)
     r = design_report(d)
     r["preset"] = preset.meta.name

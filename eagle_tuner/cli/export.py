@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -10,7 +11,7 @@ from . import usage_error
 from ._common import add_preset_args, load_design
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write the GainSet (JSON per docs/protocol.md) or a C header")
     add_preset_args(p)
     p.add_argument("--format", choices=("json", "c-header"), default="json")
@@ -20,7 +21,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: core.gainset with core.design (scipy), ~0.2 s; --help imports every cli module
     from ..core import gainset
 

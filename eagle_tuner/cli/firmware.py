@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -10,7 +11,7 @@ from . import ArgumentError
 from ._common import add_preset_args, load_design
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("firmware", help="write the C flight-controller core with this design's header")
     p.add_argument("directory", metavar="DIR", help="where to write the sources (created if missing)")
     p.add_argument(
@@ -30,7 +31,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: core.gainset with core.design (scipy), ~0.2 s; --help imports every cli module
     from ..core import gainset
     from ..firmware import BuildError, FirmwareConfig, FirmwareError, compile, write

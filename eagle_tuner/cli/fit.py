@@ -7,13 +7,14 @@ eagle_tuner.review.fitting picks the method (docs/fit.md).
 
 from __future__ import annotations
 
+import argparse
 import json
 
 from . import usage_error
 from ._common import add_preset_args, check_save_target, load_preset
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fit", help="fit the motor time constant, Gamma_n, Gamma_u (and inertias) to a recorded flight"
     )
@@ -45,7 +46,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: review.fitting (fit, review.flight, core.presets) costs ~0.24 s CPU on a loaded machine
     # (2026-12-21; no scipy since fit.numeric); --help imports every cli module
     from ..core.presets import PresetError, PresetStore

@@ -9,6 +9,8 @@ stdin commands as there (``kick`` goes to the simulated airframe).
 
 from __future__ import annotations
 
+import argparse
+
 from ..core.vehicle_loop import LOOP_HZ
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
@@ -16,7 +18,7 @@ from .link_options import add_link_args, audit_log, link_config
 from .vehicle import print_results, serve
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "hil",
         help="the C flight controller flying the simulated airframe, on the link (hardware in the loop)",
@@ -47,7 +49,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: link.hil (link.vehicle, sim with numba, core.design with scipy) costs ~0.6 s; --help
     # imports every cli module
     from ..link.hil import HilError, HilVehicle

@@ -6,6 +6,7 @@ or running backwards: the record is named) and nothing is written; 2 a bad argum
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -17,7 +18,7 @@ from ..protocol import Keys
 from . import usage_error
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "import",
         help="convert an original EAGLE firmware log (.dat, 208-byte records) to the project's MCAP",
@@ -52,7 +53,7 @@ def _ranges(idx: Iterable[int]) -> str:
     return ", ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: review.importer and review.flight (mcap, protocol) cost ~0.13 s CPU on a loaded machine
     # (2026-12-21); --help imports every cli module
     from ..review.flight import FlightError, read_records, record_validity

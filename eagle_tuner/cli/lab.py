@@ -16,13 +16,14 @@ An existing non-empty folder is refused (a second run would silently change ever
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import secrets
 from pathlib import Path
 
 from ..link.config import LinkConfig, LinkConfigError, check_endpoint
-from ..link.lab import PASSWORD_BYTES, client_config, make_logins, parse_plan, router_config
+from ..link.lab import PASSWORD_BYTES, LabPlan, client_config, make_logins, parse_plan, router_config
 from . import usage_error
 
 _HEADER = "// written by `eagle-tuner lab init` ({what}); see INSTRUCTIONS.md and docs/lab/README.md\n"
@@ -31,7 +32,7 @@ _HEADER = "// written by `eagle-tuner lab init` ({what}); see INSTRUCTIONS.md an
 _FOLDERS = {"vehicle": "vehicles", "tuner": "tuners", "viewer": "."}
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("lab", help="set up a lab: logins and access control for a router (lab init)")
     lab_sub = p.add_subparsers(dest="lab_command", metavar="ACTION")
     init = lab_sub.add_parser(
@@ -73,7 +74,7 @@ def _write(path: Path, text: str, *, secret: bool) -> None:
         f.write(text)
 
 
-def run_init(args) -> int:
+def run_init(args: argparse.Namespace) -> int:
     try:
         LinkConfig(prefix=args.prefix)  # the prefix's own check
         plan = parse_plan(args.groups, args.vehicles, prefix=args.prefix)
@@ -111,7 +112,7 @@ def run_init(args) -> int:
     return 0
 
 
-def _instructions(plan, args) -> str:
+def _instructions(plan: LabPlan, args: argparse.Namespace) -> str:
     remote = " --allow-remote" if args.allow_remote else ""
     lines = [
         "# Your EAGLE lab (written by `eagle-tuner lab init`)",

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Literal
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Literal
 
 from ..link import registry
 from ..link.audit import AuditLog, default_path
@@ -27,6 +28,9 @@ from ..link.config import (
     build_config,
     free_loopback_endpoint,
 )
+
+if TYPE_CHECKING:
+    from ..link.tuner import TunerClient
 
 __all__ = ["add_link_args", "link_config", "uses_registry", "unreachable_hint"]
 
@@ -118,7 +122,7 @@ def link_config(args: argparse.Namespace, *, role: Role, error: type[Exception] 
         raise error(f"eagle-tuner: error: {e}") from None
 
 
-def _warn_duplicates(found) -> None:
+def _warn_duplicates(found: Iterable[registry.Entry]) -> None:
     """Say so when two of this user's sessions run a vehicle under one name (two apps' sim-1):
     the tuner would see a ``conflict`` and believe neither."""
     by_name: dict[str, list[str]] = {}
@@ -148,7 +152,7 @@ def unreachable_hint(args: argparse.Namespace, lc: LinkConfig) -> str:
     )
 
 
-def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = ValueError):
+def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = ValueError) -> AuditLog | None:
     """The AuditLog the command writes to (``--audit FILE``, else link/audit.py's default), or None with ``--no-audit``."""
     if getattr(args, "no_audit", False):
         return None
@@ -161,7 +165,9 @@ def audit_log(args: argparse.Namespace, *, role: str, error: type[Exception] = V
         ) from None
 
 
-def open_tuner(args: argparse.Namespace, *, error: type[Exception] = ValueError):
+def open_tuner(
+    args: argparse.Namespace, *, error: type[Exception] = ValueError
+) -> tuple[TunerClient | None, LinkConfig]:
     """(TunerClient or None, LinkConfig) for a tuner-side command; None after printing "unreachable"
     when the session cannot open (e.g. client mode with no router answering): the caller exits 3.
     (A CLI helper: it prints for the command line, which is why it lives in cli/.)"""

@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from . import usage_error
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("presets", help="list presets by lab group, show one, or check a file")
     p.add_argument("action", nargs="?", choices=("list", "show", "check"), default="list")
     p.add_argument("name", nargs="?", help="preset name, group/name or .toml path (show, check)")
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: core.presets (+ core.design, scipy) costs ~0.26 s; --help imports every cli module
     from ..core.design import DesignError
     from ..core.presets import PresetError, PresetStore, dumps

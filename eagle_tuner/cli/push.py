@@ -6,6 +6,7 @@ Exit codes: 0 applied, 1 rejected (code and reason printed), 3 unreachable, 2 ba
 
 from __future__ import annotations
 
+import argparse
 import json
 
 from . import ArgumentError
@@ -13,7 +14,7 @@ from ._common import add_preset_args, load_preset
 from .link_options import add_link_args, open_tuner, unreachable_hint
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("push", help="push gains (from a preset or a GainSet file) to a vehicle; exit 0/1/3")
     p.add_argument("--vehicle", required=True, help="vehicle name")
     p.add_argument(
@@ -47,7 +48,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _gainset(args) -> dict:
+def _gainset(args: argparse.Namespace) -> dict:
     # lazy: core.gainset with core.design (scipy), ~0.2 s; --help imports every cli module
     from ..core import gainset
     from ..core.design import DesignError
@@ -89,7 +90,7 @@ def _gainset(args) -> dict:
     return gainset.build(d, preset=preset.meta.name, author=args.author, allow_in_flight=args.allow_in_flight)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: protocol.messages adds ~10 ms to --help (5 %); open_tuner's link.tuner loads it anyway
     from ..protocol.messages import MessageError, check_vehicle_name
 
@@ -112,7 +113,7 @@ def run(args) -> int:
     if r.status == "applied":
         print(
             f"applied {r.id} on {args.vehicle} (previous {r.previous_id or '-'}, "
-            f"{r.attempts} attempt(s), {r.rtt * 1e3:.2f} ms)"
+            f"{r.attempts} attempt(s), " + (f"{r.rtt * 1e3:.2f} ms)" if r.rtt is not None else "-)")
         )
     elif r.status == "rejected":
         print(f"rejected {r.id or '-'} by {args.vehicle}: {r.code}: {r.reason}")

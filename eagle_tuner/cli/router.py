@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import time
 
-from ..link.config import LinkConfigError, build_config, open_session
+from ..link.config import LinkConfig, LinkConfigError, build_config, open_session
 from . import ArgumentError
 from .link_options import add_link_args, link_config
 from .signals import stop_on_signals
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "router", help="run a Zenoh router (default tcp/127.0.0.1:7447; --config docs/lab/router.json5)"
     )
@@ -28,7 +29,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     if args.router_config is not None:
         if args.zenoh_config is not None:
             raise ArgumentError("eagle-tuner router: error: give --config or --zenoh-config, not both")
@@ -57,7 +58,7 @@ def run(args) -> int:
 MIN_PASSWORD_CHARS = 16
 
 
-def weak_dictionary(lc) -> str | None:
+def weak_dictionary(lc: LinkConfig) -> str | None:
     """Why the router's usrpwd dictionary must not be used (missing, a placeholder, a short password), or None.
 
     A router that accepted ``CHANGE-ME`` or ``tuner:tuner`` would let anyone who read the docs in;

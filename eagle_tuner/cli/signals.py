@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import threading
+from types import FrameType
 
 __all__ = ["stop_on_signals"]
 
@@ -12,7 +13,7 @@ def stop_on_signals() -> threading.Event:
     """An Event set by SIGINT or SIGTERM, so a node closes its session cleanly (tests stop it by pid)."""
     stop = threading.Event()
 
-    def handler(signum, frame):
+    def handler(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):

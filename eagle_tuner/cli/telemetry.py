@@ -8,6 +8,7 @@ as "skipped". Text from the network is printed ASCII-escaped, so no string can b
 
 from __future__ import annotations
 
+import argparse
 import time
 
 from . import ArgumentError
@@ -15,7 +16,7 @@ from .link_options import add_link_args, open_tuner, unreachable_hint
 from .signals import stop_on_signals
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "telemetry", help="stream a vehicle's telemetry (rate, gaps, latency); --record F.mcap"
     )
@@ -50,7 +51,7 @@ def _safe_text(v: str, limit: int = 64) -> str:
     return shown if len(shown) <= limit else shown[: limit - 3] + "..."
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: link.recorder (mcap, link.tuner, protocol.messages) costs ~55 ms; --help imports every
     # cli module
     from ..link.recorder import Recorder
@@ -141,7 +142,7 @@ def run(args) -> int:
                     last = stream.latest()
                     lat = (
                         f"{s.latency_p50 * 1e3:.2f}/{s.latency_p99 * 1e3:.2f} ms"
-                        if s.latency_p50 is not None
+                        if s.latency_p50 is not None and s.latency_p99 is not None
                         else "-"
                     )
                     armed = "-" if last is None else ("armed" if last.armed else "disarmed")
@@ -162,7 +163,11 @@ def run(args) -> int:
             if fox is not None:
                 fox.close()
         s = stream.stats()
-    lat = f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms" if s.latency_p50 is not None else "-"
+    lat = (
+        f"{s.latency_p50 * 1e3:.3f}/{s.latency_p99 * 1e3:.3f} ms"
+        if s.latency_p50 is not None and s.latency_p99 is not None
+        else "-"
+    )
     print(
         f"summary {args.vehicle}: received {s.received}, lost {s.lost}, restarts {s.restarts}, bad {s.bad}, "
         f"latency p50/p99 {lat}"

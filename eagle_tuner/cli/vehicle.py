@@ -9,23 +9,33 @@ While it runs, lines on stdin control it: ``arm``, ``disarm``, ``ref ROLL PITCH 
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import threading
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 from ..core import quaternion
 from ..core.vehicle_loop import LOOP_HZ
 from ..link import registry
-from ..link.config import LinkConfigError, free_loopback_endpoint
+from ..link.config import LinkConfig, LinkConfigError, free_loopback_endpoint
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 from .link_options import add_link_args, audit_log, link_config, uses_registry
 from .signals import stop_on_signals
 
+if TYPE_CHECKING:
+    from ..core.design import Design
+    from ..core.gainset import VehicleModel
+    from ..core.presets import Preset
+    from ..firmware import wire
+    from ..link.serial_airframe import SerialAirframe
+    from ..link.vehicle import RateLimits, VehicleNode
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "vehicle", help="run a vehicle on the link: simulated, or a flight controller on --serial PORT"
     )
@@ -93,7 +103,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _stdin_commands(node, stop: threading.Event) -> None:
+def _stdin_commands(node: VehicleNode, stop: threading.Event) -> None:
     for line in sys.stdin:
         words = line.split()
         if not words:
@@ -146,10 +156,10 @@ def _limit(text: str | None, flag: str, default: tuple[float, int]) -> tuple[flo
     return rate, burst
 
 
-def print_results(airframe) -> None:
+def print_results(airframe: SerialAirframe) -> None:
     """Print every answer of the flight controller to an upload (a SerialAirframe's on_result)."""
 
-    def show(r) -> None:
+    def show(r: wire.Result) -> None:
         if r.applied:
             print(
                 f"flight controller applied {r.gains_id}: it computed {r.wire_id} over the bytes it "
@@ -162,7 +172,9 @@ def print_results(airframe) -> None:
     airframe.on_result = show
 
 
-def serve(node, lc, args, *, what: str, error) -> None:
+def serve(
+    node: VehicleNode, lc: LinkConfig, args: argparse.Namespace, *, what: str, error: type[Exception]
+) -> None:
     """Start ``node`` (printing ``what`` in its up line), register it for this user's commands, take
     stdin commands, run until a signal, ``quit`` or ``--duration``; then close it. ``error``: the
     ArgumentError to raise on a bad link."""
@@ -210,12 +222,12 @@ def serve(node, lc, args, *, what: str, error) -> None:
         node.close()
 
 
-def _design_on(believed, preset):
+def _design_on(believed: Preset, preset: Preset) -> Design:
     """--preset's weights and observer designed on the believed model's parameters."""
     return replace(preset, params=believed.params).design()
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: link.vehicle (sim, numba; core.design, scipy) costs ~0.53 s; --help imports every cli module
     from ..core import gainset
     from ..core.design import DesignError
@@ -290,7 +302,14 @@ def run(args) -> int:
     return 0
 
 
-def _run_serial(args, lc, preset, initial, model, limits) -> int:
+def _run_serial(
+    args: argparse.Namespace,
+    lc: LinkConfig,
+    preset: Preset,
+    initial: dict[str, Any],
+    model: VehicleModel | None,
+    limits: RateLimits,
+) -> int:
     """``--serial``: the flight controller on PORT behind the same node (module doc)."""
     # lazy: pyserial and link.serial_airframe (with link.vehicle, ~0.55 s) only for --serial
     from ..core import gainset
@@ -352,7 +371,7 @@ def _run_serial(args, lc, preset, initial, model, limits) -> int:
     return 0
 
 
-def wire_model_id(model) -> str:
+def wire_model_id(model: VehicleModel) -> str:
     """The id a flight controller reports for ``model`` (firmware.wire.model_id)."""
     # lazy: firmware.wire with numpy and core.gainset, only once a serial controller is up
     from ..firmware.wire import model_id

@@ -3,17 +3,22 @@ update its model (``--set-model PRESET``: the explicit, logged action after a fi
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core import quaternion
 from . import ArgumentError
 from .link_options import add_link_args, open_tuner, unreachable_hint
 
+if TYPE_CHECKING:
+    from ..link.config import LinkConfig
+    from ..link.tuner import TunerClient
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("vehicles", help="list the vehicles alive on the link (or command one with --vehicle)")
     p.add_argument(
         "--wait",
@@ -58,7 +63,7 @@ def _numbers(text: str, n: int, flag: str) -> list[float]:
     return vals
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: link.tuner (with protocol.messages) costs ~50 ms (a quarter of --help); --help imports
     # every cli module
     from ..link.tuner import CommandRejected, Unreachable
@@ -177,7 +182,7 @@ def run(args) -> int:
     return 0
 
 
-def _announced(client, lc, end: float) -> list[str]:
+def _announced(client: TunerClient, lc: LinkConfig, end: float) -> list[str]:
     """The vehicles whose liveliness token is present, once the link is up (bounded by ``end``).
 
     The link: as many peers as endpoints were named (a router or a config file: one); the tokens:

@@ -67,7 +67,7 @@ from ..protocol.messages import (
     telemetry_bytes,
 )
 from .airframe import Airframe, AirframeSample, FlightControllerUnreachable, SimulatedAirframe, Unsupported
-from .audit import vehicle_event
+from .audit import AuditLog, vehicle_event
 from .config import LinkConfig, free_loopback_endpoint, open_session
 from .identity import Signer
 
@@ -210,7 +210,7 @@ class VehicleNode:
             "busy": 0,
         }
         self.rejects: dict[str, int] = {}
-        self.audit = None  #: an AuditLog (link/audit.py) recording pushes and commands, or None
+        self.audit: AuditLog | None = None  #: recording pushes and commands (link/audit.py), or None
         self.rate_limits = rate_limits
         self._push_bucket = (
             None if rate_limits is None else TokenBucket(rate_limits.push_per_s, rate_limits.push_burst)
