@@ -3,18 +3,22 @@ replayed by the simulator on its own references."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+from review_records import FLIGHTS
 
 from eagle_tuner.core import presets
 from eagle_tuner.core.quaternion import from_rpy
 from eagle_tuner.fit.decimated import RateModel
-from eagle_tuner.review import FlightError, from_arrays
+from eagle_tuner.review import FlightError, from_arrays, load_dat
+from eagle_tuner.review import whatif as whatif_module
 from eagle_tuner.review.report import prediction
 from eagle_tuner.review.whatif import tracking_error_deg, what_if
-from eagle_tuner.sim import Scenario, SimOptions, simulate
+from eagle_tuner.sim import Scenario, SimOptions, native, simulate
+from eagle_tuner.sim import runner as sim_runner
 
 DECIMATION = 7  # one record per 7 control samples, as the firmware's log
 
@@ -95,6 +99,48 @@ def test_another_design_and_a_disturbance_change_the_answer(eagle, flown):
     grew = pushed.simulated.rms_err_deg - base.simulated.rms_err_deg
     assert grew[0] > 0.2 and abs(grew[2]) < grew[0]  # a roll torque: a roll error the LQR leaves
     np.testing.assert_allclose(pushed.disturbance_Nm, [0.2, 0, 0])
+
+
+def _what_ifs_by_c_and_numba(monkeypatch, flight, eagle, **kw):
+    """(by sim.native's C loop, by numba's kernel) of the same what-if."""
+    assert native.status().startswith("c: "), native.status()
+    by_c = what_if(flight, eagle.params, eagle.design(), **kw)
+    with monkeypatch.context() as m:
+        m.setattr(whatif_module, "run_prepared", sim_runner.run_prepared)
+        by_numba = what_if(flight, eagle.params, eagle.design(), **kw)
+    return by_c, by_numba
+
+
+def _assert_same_what_if(a, b):
+    for name in ("t", "q", "omega", "u", "q_ref", "saturated"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12, err_msg=name)
+    assert a.verdict == b.verdict and a.diverged_at_s == b.diverged_at_s
+    for name in ("rms_err_deg", "peak_err_deg", "rms_u", "saturated_share"):
+        np.testing.assert_allclose(
+            getattr(a.simulated, name), getattr(b.simulated, name), rtol=1e-12, atol=1e-12
+        )
+        np.testing.assert_array_equal(getattr(a.recorded, name), getattr(b.recorded, name))
+    for ax in ("roll", "pitch", "yaw"):
+        ma, mb = getattr(a.sim.metrics, ax), getattr(b.sim.metrics, ax)
+        for k, v in dataclasses.asdict(ma).items():
+            w = getattr(mb, k)
+            assert (v is None and w is None) or w == pytest.approx(v, abs=1e-9), (ax, k, v, w)
+
+
+def test_the_what_if_flown_in_c_is_the_one_numba_flies(monkeypatch, eagle, flown):
+    r, _ = flown
+    log = _log(r)
+    _assert_same_what_if(*_what_ifs_by_c_and_numba(monkeypatch, log, eagle))  # noise on: with its twin
+    _assert_same_what_if(
+        *_what_ifs_by_c_and_numba(monkeypatch, log, eagle, disturbance_Nm=[0.02, -0.01, 0.0])
+    )
+
+
+@pytest.mark.skipif(not (FLIGHTS / "eagle-altitude.dat").is_file(), reason="../shared/flights not present")
+def test_the_what_if_of_a_real_flight_flown_in_c_is_the_one_numba_flies(monkeypatch, eagle):
+    log = load_dat(str(FLIGHTS / "eagle-altitude.dat"))
+    for i in range(len(log.flights)):
+        _assert_same_what_if(*_what_ifs_by_c_and_numba(monkeypatch, log.flight(i), eagle))
 
 
 def test_bad_input_is_refused_with_the_field(eagle, flown):

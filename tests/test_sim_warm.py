@@ -10,7 +10,7 @@ from eagle_tuner.sim import warm_up, warm_up_async
 
 def test_warm_up_reports_each_kernel_and_is_idempotent():
     first = warm_up()
-    assert set(first) == {"run", "sample_step", "batch"}
+    assert set(first) == {"run", "sample_step", "native", "batch"}
     assert all(v >= 0.0 for v in first.values())
     assert warm_up() == first
 
@@ -33,4 +33,4 @@ def test_sim_imports_neither_viser_nor_zenoh_and_loads_cached_kernels():
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert not data["viser"] and not data["zenoh"] and not data["control"]
-    assert set(data["warm"]) == {"run", "sample_step"}
+    assert set(data["warm"]) == {"run", "sample_step", "native"}

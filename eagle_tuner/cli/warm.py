@@ -1,5 +1,6 @@
 """`eagle-tuner warm`: build numba's cache of the simulator's kernels, so the app's first start
-loads them (about a second) instead of compiling them (minutes on a loaded 2-core machine)."""
+loads them (about a second) instead of compiling them (minutes on a loaded 2-core machine), and
+the simulator's C library that `review` flies its what-ifs with (sim.native)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     t0 = time.perf_counter()
-    # lazy: numba and the simulator (~0.35 s), which only this command and the app's warm-up load
-    from ..sim import warm
+    # lazy: the simulator (~0.35 s) and numba, which only this command and the app's warm-up load
+    from ..sim import native, warm
 
     where = (
         os.environ.get("NUMBA_CACHE_DIR")
@@ -37,6 +38,8 @@ def run(args) -> int:
     parts = warm.warm_up(batch=True)
     total = time.perf_counter() - t0
     print(", ".join(f"{k} {v:.1f} s" for k, v in parts.items()) + f"; {total:.1f} s in all")
+    # what flies the what-ifs of `review` and the Review tab
+    print(f"the C build of the simulator (sim.native): {native.status()}")
     if warm.cache_ready() is False:
         print(
             "the cache could not be written (a read-only install?): set NUMBA_CACHE_DIR to a writable directory"

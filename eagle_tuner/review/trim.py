@@ -35,7 +35,8 @@ from ..core import quaternion as quat
 from ..core.params import MOTOR_MIX, Parameters
 from ..fit.numeric import t_ppf
 from ..sim import SimOptions, replay
-from ..sim.runner import prepare, run_prepared
+from ..sim.native import run_prepared
+from ..sim.runner import prepare
 from .flight import FlightLog
 from .whatif import AXES, tracking_error_deg
 

@@ -10,7 +10,9 @@ what the airframe's imbalance does to the design).
 
 The scenario is `sim.replay(duration, q0, omega0)`'s; the reference sequence is put on
 its prepared grid directly (`sim.runner.prepare` then the reference array) because a
-`Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample.
+`Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample. It is flown by
+`sim.native` (the simulator's loop built from C; numba where no C compiler is found): a command that
+reviews one log then does not pay numba's start, ~1.2 s of CPU for 0.1 s of work.
 
 Tracking metrics (`Tracking`, per body axis roll/pitch/yaw), for the recording and the simulation:
 
@@ -38,8 +40,9 @@ from ..core.design import Design
 from ..core.gainset import Controller
 from ..core.params import Parameters
 from ..sim import SimOptions, replay
+from ..sim.native import run_prepared
 from ..sim.result import SimResult
-from ..sim.runner import as_controller, prepare, run_prepared
+from ..sim.runner import as_controller, prepare
 from .flight import FlightError, FlightLog
 
 __all__ = [

@@ -19,14 +19,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
 
 from ..core.design import ControlSpec, Design, DesignError, ObserverSpec, design
 from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.quaternion import to_rpy
-from . import kernel
+from .columns import N_METRICS
 from .metrics import METRIC_FIELDS, from_array
 from .options import SimOptions
 from .plant import (
@@ -356,11 +355,11 @@ def simulate_batch(
     noise = noise_block(options, spec, n)
     ref_deg = np.ascontiguousarray(np.degrees(to_rpy(qref)).T)
     x0, xh0 = initial_states(scenario, options)
-    metrics = np.full((P, 3, kernel.N_METRICS), np.nan)
+    metrics = np.full((P, 3, N_METRICS), np.nan)
     rows = np.zeros(P, dtype=np.int64)
     diverged = np.zeros(P, dtype=np.bool_)
     idx = np.flatnonzero(ok)
-    sub_m = np.empty((idx.size, 3, kernel.N_METRICS))
+    sub_m = np.empty((idx.size, 3, N_METRICS))
     sub_r = np.zeros(idx.size, dtype=np.int64)
     sub_d = np.zeros(idx.size, dtype=np.bool_)
     keep_all = keep == "angles"
@@ -368,6 +367,10 @@ def simulate_batch(
     Uall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
 
     def launch(noise, keep_all, Yall, Uall, sub_m, sub_r, sub_d) -> None:
+        import numba  # lazy: numba + its first kernel load, ~1.2 s CPU, paid where a batch is flown
+
+        from . import kernel  # lazy: as numba above
+
         with _batch_lock:
             # Chunks of 16 sets handed out on demand rather than one static half per core: when another
             # process holds a core (4 engineers share 2 here) the free thread takes over more of the work.

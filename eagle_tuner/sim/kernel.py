@@ -38,6 +38,19 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from .columns import (
+    M_OVERSHOOT,
+    M_PEAK_ERR,
+    M_PEAK_U,
+    M_RISE,
+    M_SATURATED,
+    M_SETTLING,
+    M_SSE,
+    METRIC_FIELDS,
+    N_METRICS,
+    TINY,
+)
+
 __all__ = [
     "integration_constants",
     "sample_step",
@@ -60,20 +73,19 @@ __all__ = [
     "TINY",
 ]
 
-#: The columns of a metric array (per axis), the one statement of their order: `axis_metrics` writes
-#: them by the indices below, `sim.metrics` (which exports this tuple), `from_array`, sim/batch.py
-#: and auto-tune read them by the same names. Defined here, not imported: numba compiles the
-#: indices into the cached machine code, and that cache is invalidated by changes to this file only.
-METRIC_FIELDS = ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated")
-N_METRICS = len(METRIC_FIELDS)
-M_RISE = METRIC_FIELDS.index("rise_s")
-M_OVERSHOOT = METRIC_FIELDS.index("overshoot_pct")
-M_SETTLING = METRIC_FIELDS.index("settling_s")
-M_SSE = METRIC_FIELDS.index("sse_deg")
-M_PEAK_ERR = METRIC_FIELDS.index("peak_err_deg")
-M_PEAK_U = METRIC_FIELDS.index("peak_u")
-M_SATURATED = METRIC_FIELDS.index("saturated")
-TINY = 1e-100  # module doc, step 8
+# The metric columns and TINY are stated in sim/columns.py (numba-free: sim.metrics and the C
+# kernel read them too). numba compiles them into the cached machine code and keys that cache on
+# this file alone, so they are checked here: a change there fails at import until this file, and
+# with it the cache, changes too.
+_CACHED_WITH = (
+    ("rise_s", "overshoot_pct", "settling_s", "sse_deg", "peak_err_deg", "peak_u", "saturated"),
+    1e-100,
+)
+if (METRIC_FIELDS, TINY) != _CACHED_WITH:
+    raise ImportError(
+        f"sim/columns.py states {(METRIC_FIELDS, TINY)}, sim/kernel.py was cached with {_CACHED_WITH}: "
+        "update _CACHED_WITH in sim/kernel.py (numba's cache is keyed on that file)"
+    )
 # nogil: a 0.4 ms run (or eight simulated vehicles on their threads) does not hold up the app's other
 # threads. error_model="numpy": no zero-division checks and branches in the RK4 stages. fastmath is
 # limited to FMA contraction: full fastmath would let LLVM assume no NaN and drop the isfinite checks.

@@ -47,7 +47,17 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..core.quaternion import to_rpy
-from . import kernel
+from .columns import (
+    M_OVERSHOOT,
+    M_PEAK_ERR,
+    M_PEAK_U,
+    M_RISE,
+    M_SATURATED,
+    M_SETTLING,
+    M_SSE,
+    METRIC_FIELDS,
+    N_METRICS,
+)
 from .scenario import AXES
 
 __all__ = [
@@ -73,16 +83,6 @@ __all__ = [
     "MIN_BAND_DEG",
 ]
 
-#: The metric columns' order is stated once, in sim/kernel.py where the compiled code writes them;
-#: the M_* constants are their indices (auto-tune indexes its arrays with them).
-METRIC_FIELDS = kernel.METRIC_FIELDS
-M_RISE, M_OVERSHOOT, M_SETTLING = kernel.M_RISE, kernel.M_OVERSHOOT, kernel.M_SETTLING
-M_SSE, M_PEAK_ERR, M_PEAK_U, M_SATURATED = (
-    kernel.M_SSE,
-    kernel.M_PEAK_ERR,
-    kernel.M_PEAK_U,
-    kernel.M_SATURATED,
-)
 METRIC_UNITS = {
     "rise_s": "s",
     "overshoot_pct": "%",
@@ -158,7 +158,7 @@ def from_array(m: np.ndarray) -> Metrics:
         The same numbers per axis, None where the metric is not defined.
     """
     # tolist() first: indexing numpy scalars one by one cost 6 us of a 0.35 ms simulate. Each column
-    # by its name's index (kernel.METRIC_FIELDS); AxisMetrics declares its fields in that order
+    # by its name's index (METRIC_FIELDS); AxisMetrics declares its fields in that order
     # (tests/test_sim_metrics.py checks it), positional because keywords cost 1 us more per call.
     axes = [
         AxisMetrics(
@@ -182,7 +182,9 @@ def metric_array(
 
     Angles by kernel.rpy_deg, the formulas of core.quaternion.to_rpy, compiled (numpy costs 0.2 ms).
     """
-    out = np.empty((3, kernel.N_METRICS))
+    from . import kernel  # lazy: numba + its first kernel load, ~1.2 s CPU; sim.native's users skip it
+
+    out = np.empty((3, N_METRICS))
     kernel.run_metrics(
         np.ascontiguousarray(q, dtype=float),
         np.ascontiguousarray(q_ref, dtype=float),

@@ -15,7 +15,7 @@ import numpy as np
 from ..core.model import C_D, full_dynamics
 from ..core.params import MOTOR_MIX, Derived
 from ..core.quaternion import error, multiply
-from .kernel import TINY
+from .columns import TINY
 from .plant import SATURATION_MODES
 from .result import SimResult
 from .runner import Prepared, make_result

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
 from ..core.params import Parameters
-from . import kernel
+from .columns import N_METRICS
 from .metrics import Metrics, from_array, metric_array
 from .options import SimOptions
 from .plant import SimError, observer_code, pack_controller, pack_plant, saturation_code
@@ -355,11 +355,13 @@ def _run_kernel(
     With `measure` the same compiled call also computes the (3, 7) metric array M of the rows
     flown (kernel.run_measured); else M is None.
     """
+    from . import kernel  # lazy: numba + its first kernel load, ~1.2 s CPU; sim.native's users skip it
+
     X, XH, U, S = _rows(pr.t.size)
     args, args2 = _kernel_args(pr, pc)
     args2 += (_read_only(pr.noise), _read_only(pr.torque))
     if measure:
-        M = np.empty((3, kernel.N_METRICS))
+        M = np.empty((3, N_METRICS))
         rows, diverged = kernel.run_measured(*args, *args2, X, XH, U, S, M)
         return int(rows), bool(diverged), X, XH, U, S, M
     rows, diverged = kernel.run(*args, *args2, X, XH, U, S)
@@ -375,10 +377,12 @@ def run_prepared(pr: Prepared) -> SimResult:
     if not pr.twin:
         rows, diverged, X, XH, U, S, M = _run_kernel(pr, pr.pc, measure=True)
         return make_result(pr, X[:rows], XH[:rows], U[:rows], S[:rows], diverged, M)
+    from . import kernel  # lazy: numba + its first kernel load, ~1.2 s CPU; sim.native's users skip it
+
     n = pr.t.size
     X, XH, U, S = _rows(n)
     X2, XH2, U2, S2 = _rows(n)
-    M = np.empty((3, kernel.N_METRICS))
+    M = np.empty((3, N_METRICS))
     args, args2 = _kernel_args(pr, pr.pc)
     args2 += (_read_only(pr.noise), zero_noise(n), _read_only(pr.torque))
     rows, diverged, rows2, diverged2 = kernel.run_twin(*args, *args2, X, XH, U, S, X2, XH2, U2, S2, M)

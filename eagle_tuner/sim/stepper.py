@@ -20,7 +20,6 @@ from ..core.design import Design, ObserverSpec
 from ..core.gainset import Controller
 from ..core.params import Parameters
 from ..core.vehicle_loop import VEHICLE_OBSERVER, VEHICLE_SATURATION
-from . import kernel
 from .options import SUBSTEPS
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .runner import initial_state
@@ -119,7 +118,9 @@ class LoopStepper:
         self._install_controller(controller)
         self._install_params(params)
         # Everything the kernel touches lives in one buffer (kernel.step_packed); these are views.
-        K = kernel
+        from . import kernel as K  # lazy: numba's import (~0.5 s) stays out of `import eagle_tuner.sim`
+
+        self._step_packed = K.step_packed
         self._st = np.zeros(K.ST_SIZE)
         self._x = self._st[K.ST_X : K.ST_XH]
         self._xh = self._st[K.ST_XH : K.ST_UP]
@@ -317,7 +318,7 @@ class LoopStepper:
                 else:
                     self._tq[:] = 0.0
                 self._qref[:] = qr
-                bad = kernel.step_packed(self._st, self._ctrl, self._pc, self._cfg)
+                bad = self._step_packed(self._st, self._ctrl, self._pc, self._cfg)
                 rec = self._rec
                 if bad:
                     # Hold the last good state (the one returned now): NaN never leaves the stepper;

@@ -1,4 +1,4 @@
-"""Compile or load the numba kernels off the request path: `warm_up()`.
+"""Compile or load the numba kernels (and build sim.native's C library) off the request path: `warm_up()`.
 
 With ``cache=True`` numba stores machine code next to the sources (``eagle_tuner/sim/__pycache__``)
 or, when the installed package directory is not writable (a non-editable install into a system
@@ -18,7 +18,7 @@ import numpy as np
 from ..core.design import ControlSpec, design
 from ..core.params import Parameters
 from ..core.vehicle_loop import LOOP_HZ
-from . import kernel
+from . import native
 from .batch import simulate_batch
 from .metrics import metric_array
 from .options import SimOptions
@@ -55,7 +55,9 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
     Returns
     -------
     dict of str to float
-        The seconds each took (s), e.g. ``{"run": 0.2, "sample_step": 0.05, "batch": 0.3}``.
+        The seconds each took (s), e.g. ``{"run": 0.2, "sample_step": 0.05, "native": 0.01,
+        "batch": 0.3}``; "native" is the C library of sim.native (built on the first call ever,
+        about a second; `native.status()` says whether it is in use).
     """
     with _lock:
         if _done and ("batch" in _done or not batch):
@@ -81,6 +83,10 @@ def warm_up(*, batch: bool = True) -> dict[str, float]:
             t0 = time.perf_counter()
             LoopStepper(p, c).step(np.array([1.0, 0.0, 0.0, 0.0]))
             _done["sample_step"] = time.perf_counter() - t0
+        if "native" not in _done:
+            t0 = time.perf_counter()
+            native.library()  # built once per machine into the user cache; None where no compiler is found
+            _done["native"] = time.perf_counter() - t0
         if batch and "batch" not in _done:
             t0 = time.perf_counter()
             simulate_batch([p, p], c, sc)
@@ -100,6 +106,8 @@ def cache_ready() -> bool | None:
         True: a start loads them in about a second; False: it compiles them (`COMPILE_S`); None if
         this numba does not say.
     """
+    from . import kernel  # lazy: numba's import, ~0.5 s; `import eagle_tuner.sim` stays without it
+
     try:
         for name in _ENTRY_KERNELS:
             if not getattr(kernel, name)._cache._cache_file._load_index():
