@@ -19,7 +19,10 @@ of the same size. Peers, measured in the same run:
   of that shape without it): `python -m eagle_tuner review|fit|import` in a fresh process, CPU time
   (user + sys of the child, what contention changes least) and wall time, against the same call
   from Python in this process once its modules are loaded (review_log, fit_file, import_dat), and
-  the floor every command pays, `python -c "import numpy"`; the difference is start-up.
+  the floor every command pays, `python -c "import numpy"`; the difference is start-up. Where
+  PYTHONDONTWRITEBYTECODE is set (this machine's shells), each command is measured a second time
+  with its bytecode cached (in a temporary PYTHONPYCACHEPREFIX), as an installed package runs;
+- what-if of the whole log flown by sim.native's C loop (review's) against numba's kernel.
 Prints medians and ratios.
 """
 
@@ -113,15 +116,18 @@ def naive_import(data: bytes, out: str, vehicle: str = "eagle1") -> None:
         w.finish()
 
 
-def cli_seconds(argv: list[str], *, repeat: int) -> tuple[float, float]:
-    """(median CPU s of the child, user + sys; median wall s) of `python argv` in a fresh process."""
+def cli_seconds(argv: list[str], *, repeat: int, env: dict | None = None) -> tuple[float, float]:
+    """(median CPU s of the child, user + sys; median wall s) of `python argv` in a fresh process
+    (environment `env`, default this one's; one unmeasured run first when it caches bytecode)."""
     import resource
     import statistics
     import subprocess
     import time
 
     cpu, wall = [], []
-    env = dict(os.environ)
+    env = dict(os.environ) if env is None else env
+    if "PYTHONPYCACHEPREFIX" in env:
+        subprocess.run([sys.executable, *argv], check=True, stdout=subprocess.DEVNULL, env=env)
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -132,13 +138,19 @@ def cli_seconds(argv: list[str], *, repeat: int) -> tuple[float, float]:
     return statistics.median(cpu), statistics.median(wall)
 
 
-#: What every command that runs the simulator pays before its own work: numba's import, then its
-#: first use (numba imports scipy.linalg to find BLAS and loads its lowering registries), and the
-#: cached kernel itself.
+#: What a command that flies numba's kernel (sim.simulate) pays before its own work: numba's import,
+#: then its first use (numba imports scipy.linalg to find BLAS and loads its lowering registries),
+#: and the cached kernel itself. `review` flies sim.native's C loop instead (NATIVE_FLOOR).
 SIM_FLOOR = (
     "import eagle_tuner.sim as s; from eagle_tuner.core.params import Parameters; "
     "from eagle_tuner.core.design import ControlSpec, design; "
     "p = Parameters(); s.simulate(p, design(p, ControlSpec()), s.Scenario(duration=0.05))"
+)
+#: The same run flown by sim.native (the C library, built and cached by an earlier run).
+NATIVE_FLOOR = (
+    "import eagle_tuner.sim as s; from eagle_tuner.sim import native; from eagle_tuner.sim.runner import prepare; "
+    "from eagle_tuner.core.params import Parameters; from eagle_tuner.core.design import ControlSpec, design; "
+    "p = Parameters(); native.run_prepared(prepare(p, design(p, ControlSpec()), s.Scenario(duration=0.05)))"
 )
 
 
@@ -178,9 +190,17 @@ def bench_commands(repeat: int, log: str | None) -> None:
         print(f"  floor: python -c 'import numpy'          CPU {floor_cpu:6.3f} s  wall {floor_wall:6.3f} s")
         sim_cpu, sim_wall = cli_seconds(["-c", SIM_FLOOR], repeat=repeat)
         print(
-            f"  floor of a command that simulates: import eagle_tuner.sim + one 0.05 s simulate (numba's import "
-            f"and its first cached kernel) CPU {sim_cpu:6.3f} s  wall {sim_wall:6.3f} s"
+            f"  floor of a command that flies numba's kernel: import eagle_tuner.sim + one 0.05 s simulate (numba's "
+            f"import and its first cached kernel) CPU {sim_cpu:6.3f} s  wall {sim_wall:6.3f} s"
         )
+        try:
+            nat_cpu, nat_wall = cli_seconds(["-c", NATIVE_FLOOR], repeat=repeat)
+            print(
+                f"  floor of one flown by sim.native (review's): the same run in the C loop "
+                f"CPU {nat_cpu:6.3f} s  wall {nat_wall:6.3f} s"
+            )
+        except Exception as e:  # the code before sim.native (a bench of an older tree)
+            print(f"  floor of one flown by sim.native: not measured ({type(e).__name__})")
         calls = {
             "review": (["-m", "eagle_tuner", "review", dat], lambda: review_log(load_dat(dat), preset)),
             "fit": (
@@ -192,6 +212,14 @@ def bench_commands(repeat: int, log: str | None) -> None:
                 lambda: import_dat(dat, os.path.join(tmp, "p.mcap"), vehicle="flight30"),
             ),
         }
+        # Bytecode: an installed package has its .pyc files; this machine's shells set
+        # PYTHONDONTWRITEBYTECODE, so every fresh process there compiles the project's sources first
+        # (~0.1-0.2 s). Measured both ways; the cached one keeps its .pyc files in a temporary prefix,
+        # never in the source tree.
+        pyc = os.path.join(tmp, "pycache")
+        cached_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        cached_env["PYTHONPYCACHEPREFIX"] = pyc
+        no_pyc = bool(os.environ.get("PYTHONDONTWRITEBYTECODE"))
         for name, (argv, call) in calls.items():
             cpu, wall = cli_seconds(argv, repeat=repeat)
             py = cpu_seconds(call, repeat=repeat)
@@ -199,7 +227,14 @@ def bench_commands(repeat: int, log: str | None) -> None:
             print(
                 f"  {name:7} from the shell CPU {cpu:6.3f} s  wall {wall:6.3f} s (target < 1 s CPU: {verdict}); "
                 f"from Python {py:6.3f} s CPU; start-up {cpu - py:6.3f} s ({(cpu - py) / cpu:.0%})"
+                + ("; no bytecode cache (PYTHONDONTWRITEBYTECODE)" if no_pyc else "")
             )
+            if no_pyc:
+                cpu_c, wall_c = cli_seconds(argv, repeat=repeat, env=cached_env)
+                print(
+                    f"  {name:7} with its bytecode cached, as installed: CPU {cpu_c:6.3f} s  wall {wall_c:6.3f} s "
+                    f"(target < 1 s CPU: {'met' if cpu_c < 1.0 else 'NOT met'})"
+                )
 
 
 def cpu_seconds(fn, *, repeat: int) -> float:
@@ -231,7 +266,7 @@ def main() -> None:
     from eagle_tuner.review.importer import import_dat
     from eagle_tuner.review.report import review_log
     from eagle_tuner.review.whatif import reference_on_grid, what_if
-    from eagle_tuner.sim import Scenario, simulate, warm_up
+    from eagle_tuner.sim import Scenario, native, simulate, warm_up
 
     path = args.log or (str(SHARED) if SHARED.exists() else None)
     data = Path(path).read_bytes() if path else synthetic_log()
@@ -264,7 +299,23 @@ def main() -> None:
     c_wi = cpu_seconds(lambda: what_if(log, preset.params, design), repeat=args.repeat)
     c_sim = cpu_seconds(lambda: simulate(preset.params, design, sc), repeat=args.repeat)
     print(
-        f"what-if, whole log ({log.span_s:.0f} s, {n} samples)    {fmt(t_wi)}   (CPU {fmt(c_wi)}; target < 0.2 s)"
+        f"what-if, whole log ({log.span_s:.0f} s, {n} samples)    {fmt(t_wi)}   (CPU {fmt(c_wi)}; target < 0.2 s; "
+        f"flown by {native.status().split(':')[0]})"
+    )
+    # the same what-if flown by numba's kernel (what it was before sim.native): the C loop's peer
+    import eagle_tuner.review.whatif as whatif_module
+    from eagle_tuner.sim import runner
+
+    by_c = whatif_module.run_prepared
+    whatif_module.run_prepared = runner.run_prepared
+    try:
+        t_nb = median_seconds(lambda: what_if(log, preset.params, design), repeat=args.repeat)
+        c_nb = cpu_seconds(lambda: what_if(log, preset.params, design), repeat=args.repeat)
+    finally:
+        whatif_module.run_prepared = by_c
+    print(
+        f"  peer: the same what-if flown by numba's kernel {fmt(t_nb)}   (CPU {fmt(c_nb)}; C / numba "
+        f"{t_wi / t_nb:.2f} wall, {c_wi / c_nb:.2f} CPU)"
     )
     print(
         f"  peer: sim.simulate, same samples, no reference {fmt(t_sim)}   (CPU {fmt(c_sim)}; what-if / simulate "

@@ -43,6 +43,8 @@ import numpy as np
 
 from ..core import quaternion as quat
 from ..sim.named import axis_step
+from ..sim.native import run_prepared
+from ..sim.runner import prepare
 from .flight import FlightLog, without_frame_jumps
 from .trim import airborne
 from .whatif import AXES
@@ -463,7 +465,9 @@ def predicted_step(params, design, axis: str, *, length_s: float = LENGTH_S, ste
         Sample times and the angle over the step.
     """
     j = AXES.index(axis)
-    res = axis_step(axis, step_deg, duration=length_s).run(params, design).result
+    # sim.native: the flight `axis_step(...).run` would fly, without numba's start in a command
+    named = axis_step(axis, step_deg, duration=length_s)
+    res = run_prepared(prepare(params, design, named.scenario, named.options))
     return np.asarray(res.t, dtype=float), np.degrees(quat.to_rpy(np.asarray(res.q)))[:, j] / step_deg
 
 
