@@ -37,6 +37,7 @@ def test_warm_with_a_complete_cache_loads_it_and_says_so():
     )
     assert out.returncode == 0, out.stderr
     assert "complete; loading it" in out.stdout and "s in all" in out.stdout, out.stdout
+    assert "the C build of the simulator (sim.native): c: " in out.stdout, out.stdout  # review's what-ifs
 
 
 def test_the_page_says_how_long_warming_takes():

@@ -2,14 +2,16 @@
 
 `run_prepared(pr)` flies a `runner.Prepared` as `runner.run_prepared` does (the noisy flight and,
 with ``pr.twin``, its noise-free twin; the metrics on the twin) and returns the same SimResult,
-within 1e-9 (tests/test_sim_native.py); `runner.run_prepared` flies numba (sim/kernel.py).
+within 1e-12 in every row and 1e-9 in the metrics (tests/test_sim_native.py);
+`runner.run_prepared` flies numba (sim/kernel.py).
 
 Why a second build of one loop: a fresh process pays about 1.2 s of CPU before numba's first cached
 kernel has run (numba's import ~0.5 s, then its lowering registries and the cached machine code
-~0.7 s, measured with cProfile on this project's machine), and a command such as `eagle-tuner
-review` flies one what-if of a 30 s flight and a few 4 s runs, 0.1 s of work. The C library loads
-in about a millisecond and flies a run as fast as numba does (benchmarks/bench_review.py). The app
-and everything that flies many runs (the live stepper, batches, auto-tune) keep numba.
+~0.7 s, measured with cProfile on this project's machine), and `eagle-tuner review` of a 30 s
+flight flies one what-if and, with the disturbance, three 4 s runs: 0.03 s of work. The C library
+loads in about a millisecond and flies a what-if as fast as numba does (benchmarks/bench_review.py).
+The review flies it (review.whatif, review.trim, review.step), in the shell and in the app's Review
+tab; everything else (the Tune page, the live stepper, batches, auto-tune) keeps numba.
 
 The library is built on first use with the system C compiler (``$CC``, else ``cc``; C99,
 ``-Wall -Wextra -Werror -O3``; tests also build it under ``-fsanitize=address,undefined``) into the
@@ -57,10 +59,10 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).resolve().parent / "c" / "eagle_sim.c"
 #: The flags of every build: the project's C standard (firmware/build.py's), a shared library, and
-#: -O3 -fno-math-errno (sqrt without errno's branch), which fly a whole 341 s log as fast as numba
-#: does (~32 ms; -O2: ~35 ms, at load 3, benchmarks/bench_review.py). No -march=native and no
-#: contraction into FMA: one build serves every machine that shares the cache, and C99's default
-#: evaluation order is what keeps it within 1e-15 of numba's.
+#: -O3 -fno-math-errno (sqrt without errno's branch), which fly a whole 341 s log's what-if as fast
+#: as numba does (benchmarks/bench_review.py; -O2 was ~10 % slower). No -march=native: one build
+#: serves every machine that shares the cache. ISO C99 contracts nothing into FMA, numba's kernel
+#: does: the two differ in the last bits (1e-15 on the shared logs' what-ifs).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O3", "-fno-math-errno", "-shared", "-fPIC")
 #: The interface version the library must answer (eagle_sim_abi in the C source).
 ABI = 1

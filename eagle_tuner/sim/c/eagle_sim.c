@@ -2,9 +2,10 @@
  * processes that fly a few runs and should not pay numba's start (sim/native.py says when).
  *
  * The same arithmetic as sim/kernel.py, written in the same order (the module doc there states the
- * loop, steps 1-8, and the vectors of sim/plant.py); tests/test_sim_native.py holds the two to 1e-9
- * on the same inputs. The metric columns and TINY come from sim/columns.py as -D flags, so that
- * they are stated once. Nothing here allocates: the caller passes every buffer.
+ * loop, steps 1-8, and the vectors of sim/plant.py); tests/test_sim_native.py holds the two to
+ * 1e-12 (rows) and 1e-9 (metrics) on the same inputs. The metric columns and TINY come from
+ * sim/columns.py as -D flags, so that they are stated once. Nothing here allocates: the caller
+ * passes every buffer.
  */
 #include <math.h>
 #include <stdint.h>
