@@ -22,15 +22,18 @@ def test_warm_up_async_returns_a_started_thread():
     assert not t.is_alive()
 
 
-def test_sim_imports_neither_viser_nor_zenoh_and_loads_cached_kernels():
+def test_sim_imports_neither_viser_nor_zenoh_nor_numba_and_loads_cached_kernels():
     code = (
         "import sys, json, time; t0 = time.perf_counter(); import eagle_tuner.sim as s; "
-        "w = s.warm_up(batch=False); "
+        "numba_at_import = 'numba' in sys.modules; w = s.warm_up(batch=False); "
         "print(json.dumps({'viser': 'viser' in sys.modules, 'zenoh': 'zenoh' in sys.modules, "
-        "'control': 'control' in sys.modules, 'warm': w}))"
+        "'control': 'control' in sys.modules, 'warm': w, 'numba_at_import': numba_at_import, "
+        "'numba_after_warm_up': 'numba' in sys.modules}))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert not data["viser"] and not data["zenoh"] and not data["control"]
     assert set(data["warm"]) == {"run", "sample_step", "native"}
+    # numba is loaded where a numba kernel is first called, not by the import (sim.native's users skip it)
+    assert not data["numba_at_import"] and data["numba_after_warm_up"]
