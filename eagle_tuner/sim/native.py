@@ -91,7 +91,13 @@ def _defines() -> tuple[str, ...]:
 
 
 def cache_dir() -> Path:
-    """Where the built library is kept: ``$EAGLE_TUNER_CACHE/sim``, else ``~/.cache/eagle_tuner/sim``."""
+    """Where the built library is kept: ``$EAGLE_TUNER_CACHE/sim``, else ``~/.cache/eagle_tuner/sim``.
+
+    Returns
+    -------
+    Path
+        The directory (not created here; `build` creates it).
+    """
     env = os.environ.get("EAGLE_TUNER_CACHE")
     if env:
         return Path(env) / "sim"
@@ -176,7 +182,14 @@ _state: dict[str, object] = {}
 
 
 def library() -> ctypes.CDLL | None:
-    """The loaded library (built on first use), or None where it cannot be (`status` says why)."""
+    """The loaded library (built on first use), or None where it cannot be (`status` says why).
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        The C simulator, loaded once per process; None when there is no compiler, the build
+        failed or ``EAGLE_TUNER_NATIVE=0`` (numba flies instead).
+    """
     lib = _state.get("lib")
     if lib is not None or "why" in _state:
         return lib  # type: ignore[return-value]  # a CDLL or None, set below
@@ -194,7 +207,13 @@ def library() -> ctypes.CDLL | None:
 
 
 def status() -> str:
-    """`c: <path>` when the C library flies `run_prepared`, else `numba: <the reason>`."""
+    """Which simulator flies `run_prepared`, for `eagle-tuner warm` and the logs.
+
+    Returns
+    -------
+    str
+        ``c: <path of the library>`` when the C library flies, else ``numba: <the reason>``.
+    """
     lib = library()
     return f"c: {lib._name}" if lib is not None else f"numba: {_state.get('why')}"
 
@@ -246,7 +265,19 @@ def fly(pr: Prepared, lib: ctypes.CDLL) -> SimResult:
 
 
 def run_prepared(pr: Prepared) -> SimResult:
-    """`runner.run_prepared(pr)`, flown by the C library where it is available, else by numba."""
+    """`runner.run_prepared(pr)`, flown by the C library where it is available, else by numba.
+
+    Parameters
+    ----------
+    pr : runner.Prepared
+        The prepared run (`runner.prepare`): parameters, gains, grid, references and noise.
+
+    Returns
+    -------
+    SimResult
+        The same result as `runner.run_prepared(pr)` (equal to 1e-12 per sample,
+        tests/test_sim_native.py).
+    """
     lib = library()
     if lib is None or pr.t.size == 0:
         return run_prepared_numba(pr)
