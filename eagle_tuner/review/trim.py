@@ -32,10 +32,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import quaternion as quat
+from ..core.design import Design
+from ..core.gainset import Controller
 from ..core.params import MOTOR_MIX, Parameters
 from ..fit.numeric import t_ppf
 from ..sim import SimOptions, replay
-from ..sim.runner import prepare, run_prepared
+from ..sim.native import run_prepared
+from ..sim.runner import prepare
 from .flight import FlightLog
 from .whatif import AXES, tracking_error_deg
 
@@ -261,7 +264,9 @@ def trim(flight: FlightLog, params: Parameters, *, min_s: float = 2.0) -> Trim:
     )
 
 
-def closed_loop_gain(params: Parameters, design, options: SimOptions | None = None) -> np.ndarray:
+def closed_loop_gain(
+    params: Parameters, design: Design | Controller, options: SimOptions | None = None
+) -> np.ndarray:
     """G (3, 3): steady tracking error (deg, roll/pitch/yaw) per N m of constant body torque.
 
     Parameters

@@ -10,7 +10,9 @@ what the airframe's imbalance does to the design).
 
 The scenario is `sim.replay(duration, q0, omega0)`'s; the reference sequence is put on
 its prepared grid directly (`sim.runner.prepare` then the reference array) because a
-`Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample.
+`Scenario.sequence` of ~10^4 setpoints costs O(setpoints x samples) to sample. It is flown by
+`sim.native` (the simulator's loop built from C; numba where no C compiler is found): a command that
+reviews one log then does not pay numba's start, ~1.2 s of CPU for 0.1 s of work.
 
 Tracking metrics (`Tracking`, per body axis roll/pitch/yaw), for the recording and the simulation:
 
@@ -33,13 +35,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.design import Design
 from ..core.gainset import Controller
 from ..core.params import Parameters
 from ..sim import SimOptions, replay
+from ..sim.native import run_prepared
 from ..sim.result import SimResult
-from ..sim.runner import as_controller, prepare, run_prepared
+from ..sim.runner import as_controller, prepare
 from .flight import FlightError, FlightLog
 
 __all__ = [
@@ -86,7 +90,7 @@ class Tracking:
         return out
 
 
-def _num(x) -> float | None:
+def _num(x: float) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
 
@@ -114,7 +118,13 @@ def tracking_error_deg(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.column_stack([ex * scale, ey * scale, ez * scale])
 
 
-def tracking(q_ref, q, u, saturated, t=None) -> Tracking:
+def tracking(
+    q_ref: np.ndarray,
+    q: np.ndarray,
+    u: np.ndarray,
+    saturated: np.ndarray,
+    t: np.ndarray | None = None,
+) -> Tracking:
     """Tracking metrics of the module doc from (N, 4) q_ref, q, (N, 3) u and saturated flags."""
     e = tracking_error_deg(q_ref, q)
     n = e.shape[0]
@@ -192,7 +202,7 @@ def what_if(
     controller: Design | Controller,
     *,
     options: SimOptions | None = None,
-    disturbance_Nm=None,
+    disturbance_Nm: npt.ArrayLike | None = None,
 ) -> WhatIf:
     """Fly `controller` on `params` with the flight's references (module doc).
 
