@@ -121,7 +121,7 @@ def test_linear_preview_reaches_the_step_and_leaves_metrics_to_the_simulator(pre
     assert np.all(np.abs(p.u) <= d.u_max + 1e-12) and np.any(np.abs(p.u) >= d.u_max * (1 - 1e-9))
     # One owner of metrics (sim.metrics): the linear stand-in has none of its own, and says so.
     assert p.metrics is None and p.verdict is None and "simulator is warm" in p.scenario
-    assert "simulator is warm" in render.metrics_markdown(p)
+    assert "simulator is warm" in render.metrics_html(p)
 
 
 def test_renderings_show_gains_poles_and_warnings(preset):

@@ -227,10 +227,11 @@ def test_a_typed_parameter_is_applied_exactly_as_typed(fresh, key, start, text, 
         box.press(commit)
     wait_for(lambda: tab.session.values()[key] == want, 10.0)  # exactly, not to the slider's step
     assert tab.session.current.design().K == pytest.approx(tab.session.design.K, rel=1e-12)
-    # The page: the text as typed, the slider at the value, the hint with the value in force.
+    # The page: the text as typed, the slider at the value, the hint with the value in force (the
+    # slider and its hint follow with the design's details).
     assert _box(page, tab.tuning.typed[key]).input_value() == text
-    wait_for(lambda: tab.tuning.handles[key].value == pytest.approx(want), 10.0)
-    assert f"current value {want:.6g}" in tab.tuning.handles[key].hint
+    wait_for(lambda: f"current value {want:.6g}" in tab.tuning.handles[key].hint, 10.0)
+    assert tab.tuning.handles[key].value == pytest.approx(want)
 
 
 @pytest.mark.parametrize("text", ["abc", "-1", "1000", "", "0.0005"])

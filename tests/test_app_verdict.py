@@ -86,7 +86,7 @@ def test_auto_tune_met_is_met_in_the_tune_table_after_apply(page_and_tab):
     wait_for(lambda: tab.session.preview.source == "nonlinear", 20.0)
     k = f"{tab.session.design.K[0, 0]:.4g}"
     page.get_by_text(k, exact=True).filter(visible=True).first.wait_for(timeout=10_000)
-    wait_for(lambda: tab.tuning.metrics.content.count("|") > 20, 10.0)
+    wait_for(lambda: tab.tuning.metrics.content.count("<td") > 20, 10.0)
     rows = _tune_table(page)
     for axis, a in zip(("roll", "pitch", "yaw"), r.spec.axes):
         assert _seconds(rows[axis]["rise"]) <= a.rise, (axis, rows[axis])

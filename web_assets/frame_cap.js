@@ -20,8 +20,21 @@
 // - Answer before frames: while the cap is on, an edit of an input the server answers with a
 //   new design holds frames until that answer (an update of one of the answer elements) has
 //   been applied and painted, at most state.answerWaitMs (150 ms); the tab names both with
-//   `answerInputs`. The server sends no poses meanwhile (tab.SCENE_HOLD_S), so the frames held
-//   would have shown an unchanged scene. Together: p95 128 -> 76 ms while the scene animates.
+//   `answerInputs`. Where the tab names the elements of the answer's details too (the metrics,
+//   the pole chart: sent once the page has painted the answer), frames wait for those as well,
+//   at most state.detailsWaitMs (150 ms) more. The server sends no poses meanwhile
+//   (tab.SCENE_HOLD_S), so the frames held would have shown an unchanged scene. Together:
+//   p95 128 -> 76 ms while the scene animates.
+//
+// Render on change (while the cap is on): viser's scheduler keeps rendering for 250 ms after each
+// request, for the asynchronous tails of a scene change (a texture upload, a mesh loaded). A pose
+// update has none: poses arriving at 14/s then cost 28 software renders a second, half of them of
+// an unchanged scene, each holding the page's main thread 20-30 ms while the canvas is read back.
+// Here three.js draws a frame only when something asked for one since the last drawn frame (a
+// message batch of the scene, an asset loaded: viser's requestRender), the camera or the canvas
+// size changed, the user is using the 3D view (pointer, wheel or keys on it, then for 500 ms), a
+// batch brought anything but poses (the 250 ms tail as viser has it), or 1 s passed. An undrawn
+// frame leaves the canvas showing the last drawn one. state.skipped counts the frames not drawn.
 //
 // And one for a page that cannot keep up (eagle_tuner/app/pacing.py): the server sends its
 // streamed updates (poses, live charts) with a token behind them, the value of a hidden control;
@@ -48,6 +61,9 @@
   state.answerWaitMs = 150; // the longest a hold waits for its answer
   let answerIds = new Set(); // inputs whose edits are answered with a design
   let answerMarks = new Set(); // elements every such answer updates (K and L', the summary, the status)
+  let detailMarks = new Set(); // elements the answer's details update, sent once it is painted (metrics, poles)
+  let stage = 0; // what a hold waits for: 0 the answer, 1 its details
+  state.detailsWaitMs = 150; // the longest a hold waits for the details, from the answer
   let holdUntil = 0; // performance.now() before which frames wait for an answer
   let answeredAt = 0; // when the answer was applied (0: not yet)
   let paintT = null; // the browser frame that paints it
@@ -128,6 +144,8 @@
   // drain that applies it and the request for a frame. Both functions are looked up by name at
   // each use, so wrapping them is enough; they are re-wrapped if viser installs new ones.
   const isGuiUpdate = (msg) => msg.type === "GuiUpdateMessage" || msg.type.startsWith("Notification");
+  // A message that only moves a scene node: its frame has no asynchronous tail.
+  const isPose = (msg) => msg.type === "SetOrientationMessage" || msg.type === "SetPositionMessage";
   let draining = false;
   const hook = () => {
     const m = window.__viserMutable;
@@ -135,9 +153,23 @@
     if (typeof m.drainMessageQueue === "function" && !m.drainMessageQueue.__eagle) {
       const drain = m.drainMessageQueue;
       const wrapped = () => {
-        const answered = performance.now() < holdUntil && m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && answerMarks.has(msg.uuid));
+        let answered = false;
+        if (performance.now() < holdUntil) {
+          const has = (marks) => m.messageQueue.some((msg) => msg.type === "GuiUpdateMessage" && marks.has(msg.uuid));
+          if (stage === 0 && has(answerMarks)) {
+            if (detailMarks.size > 0 && answerUuid !== null && has(new Set([answerUuid])) && !has(detailMarks)) {
+              // A numbered answer alone (the Tune tab's design; the details follow it): frames keep
+              // waiting for its details (the server sends them once this page has painted the
+              // answer), which a 3D frame would otherwise delay.
+              stage = 1;
+              holdUntil = Math.max(holdUntil, performance.now() + state.detailsWaitMs);
+            } else answered = true;
+          } else if (stage === 1 && has(detailMarks)) answered = true;
+        }
         if (paceUuid !== null) notePace(m.messageQueue);
         if (poseName !== null) notePoses(m.messageQueue);
+        noteScene(m.messageQueue);
+        if (answerUuid !== null) noteAnswer(m.messageQueue);
         drain();
         // The answer's React commit runs in this task's microtasks: frames may go on after it.
         if (answered) answeredAt = performance.now();
@@ -155,6 +187,7 @@
     if (typeof m.requestRender === "function" && !m.requestRender.__eagle) {
       const request = m.requestRender;
       const wrapped = () => {
+        renderAsked = true;
         if (!draining && m.getRenderRequestState === "ready" && typeof m.drainMessageQueue === "function"
             && m.messageQueue.some(isGuiUpdate)) {
           draining = true;
@@ -165,7 +198,61 @@
       wrapped.__eagle = true;
       m.requestRender = wrapped;
     }
+    hookRender(m);
   };
+
+  // -- render on change -----------------------------------------------------------------------
+  let renderAsked = true; // something asked for a frame since the last drawn one
+  let tailUntil = 0; // performance.now() until which every frame is drawn (a change with a tail)
+  let drawnAt = -Infinity;
+  let drawnView = null; // the camera and canvas size of the last drawn frame
+  state.onDemand = true;
+  state.skipped = 0;
+  state.drawn = 0;
+  const noteScene = (queue) => {
+    for (const msg of queue) {
+      if (!isGuiUpdate(msg) && !isPose(msg)) { tailUntil = performance.now() + 250; return; }
+    }
+  };
+  const viewOf = (camera, gl) => {
+    const c = gl.domElement;
+    return [c.width, c.height, ...camera.position.toArray(), ...camera.quaternion.toArray(), ...camera.projectionMatrix.elements];
+  };
+  const sameView = (a, b) => a !== null && a.length === b.length && a.every((v, i) => v === b[i]);
+  // The three.js renderer, from react-three-fiber's store on viser's scene (viser 1.1's viewer state).
+  const hookRender = (m) => {
+    const root = m.scene && m.scene.__r3f && m.scene.__r3f.root;
+    const gl = root && typeof root.getState === "function" ? root.getState().gl : null;
+    if (!gl || typeof gl.render !== "function" || gl.render.__eagle) return;
+    const render = gl.render.bind(gl);
+    const wrapped = (scene, camera) => {
+      const now = performance.now();
+      const view = viewOf(camera, gl);
+      // Off without the cap (viser as it is), and for viser's own captures (get_render).
+      const draw = !state.onDemand || gapMs <= 0 || m.getRenderRequestState !== "ready" || renderAsked
+        || now < tailUntil || now - drawnAt > 1000 || !sameView(drawnView, view);
+      if (!draw) { state.skipped++; return; }
+      renderAsked = false;
+      drawnAt = now;
+      drawnView = view;
+      state.drawn++;
+      render(scene, camera);
+    };
+    wrapped.__eagle = true;
+    gl.render = wrapped;
+  };
+  // The user using the 3D view (orbiting, dragging the gizmo, moving with the keys): every frame
+  // is drawn meanwhile and for 500 ms after, whatever the controls ask for or not.
+  const onView = (event) => {
+    const m = window.__viserMutable;
+    const canvas = m && m.canvas;
+    if (!canvas) return;
+    const inView = event.target === canvas || (event.target instanceof Node && canvas.parentElement && canvas.parentElement.contains(event.target));
+    if (inView || (event.type.startsWith("key") && document.activeElement === document.body)) tailUntil = Math.max(tailUntil, performance.now() + 500);
+  };
+  for (const type of ["pointerdown", "pointermove", "pointerup", "wheel", "keydown", "keyup"]) {
+    window.addEventListener(type, onView, { capture: true, passive: true });
+  }
 
   // -- pacing (app/pacing.py) -------------------------------------------------------------------
   let paceUuid = null; // the hidden control that carries the server's tokens
@@ -218,6 +305,38 @@
   state.paced = () => ({ seen: paceSeen, acked: paceAcked, backlog: paceBacklog });
   state.resetBacklog = () => { paceBacklog = 0; };
 
+  // -- the answer's paint, acknowledged ---------------------------------------------------------
+  // The server numbers each answer to an edit (a hidden control's value in the answer's batch);
+  // once a browser frame has run after the batch was applied (it has painted it), the number goes
+  // back as "painted:N", and the server sends that design's details then (app/tab.py) rather than
+  // after a fixed delay: no sooner than the page can take them, no later than it is free.
+  let answerUuid = null;
+  let answerSeen = 0;
+  let answerAcked = 0;
+  let answerScheduled = false;
+  const sendAnswer = () => {
+    answerScheduled = false;
+    const m = window.__viserMutable;
+    if (answerSeen > answerAcked && m && typeof m.sendMessage === "function") {
+      answerAcked = answerSeen;
+      m.sendMessage({ type: "GuiUpdateMessage", uuid: answerUuid, updates: { value: `painted:${answerSeen}` } });
+    }
+  };
+  const noteAnswer = (queue) => {
+    for (const msg of queue) {
+      if (msg.type === "GuiUpdateMessage" && msg.uuid === answerUuid && msg.updates && msg.updates.value !== undefined) {
+        const n = parseInt(msg.updates.value, 10);
+        if (n > answerSeen) answerSeen = n;
+      }
+    }
+    if (answerSeen > answerAcked && !answerScheduled) {
+      answerScheduled = true;
+      raf(() => setTimeout(sendAnswer, 0));
+    }
+  };
+  state.answerAck = (uuid) => { answerUuid = uuid; hook(); };
+  state.answers = () => ({ seen: answerSeen, acked: answerAcked });
+
   // -- answer before frames -------------------------------------------------------------------
   // viser puts a control's id on its element (the slider's root for a slider, whose number box
   // is a sibling; a text field's label): look a few levels up from the event's target.
@@ -240,14 +359,16 @@
       holdUntil = performance.now() + state.answerWaitMs;
       answeredAt = 0; // a newer edit waits for its own answer
       paintT = null;
+      stage = 0;
     }
   };
   for (const type of ["input", "keydown", "pointerdown", "pointermove"]) {
     document.addEventListener(type, onEdit, true);
   }
-  state.answerInputs = (inputs, marks) => {
+  state.answerInputs = (inputs, marks, details) => {
     answerIds = new Set(inputs);
     answerMarks = new Set(marks);
+    detailMarks = new Set(details || []);
     state.answerIdCount = answerIds.size;
     hook();
   };

@@ -18,7 +18,16 @@ from typing import Literal
 from ._viser_private import run_javascript
 from .assets import read_asset
 
-__all__ = ["CapMode", "CAP_CHOICES", "install", "set_cap", "parse_cap", "answer_inputs", "run_script"]
+__all__ = [
+    "CapMode",
+    "CAP_CHOICES",
+    "install",
+    "set_cap",
+    "parse_cap",
+    "answer_inputs",
+    "answer_ack",
+    "run_script",
+]
 
 CapMode = Literal["auto", "off"] | int
 #: What the Fly panel offers: auto caps at 30 fps only on a software (GPU-less) WebGL renderer.
@@ -57,9 +66,16 @@ def set_cap(client, mode: CapMode) -> bool:
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.set({json.dumps(mode)});")
 
 
-def answer_inputs(client, inputs, marks) -> bool:
+def answer_inputs(client, inputs, marks, details=()) -> bool:
     """Tell the page which controls (`inputs`, viser element ids) the server answers with a new
-    design, and which elements every answer updates (`marks`): while the cap is on, an edit of one
-    holds 3D frames until the answer is applied (frame_cap.js, "answer before frames")."""
-    args = f"{json.dumps(list(inputs))}, {json.dumps(list(marks))}"
+    design, which elements every answer updates (`marks`) and which its details update once the
+    answer is painted (`details`): while the cap is on, an edit of one holds 3D frames until the
+    answer and its details are applied (frame_cap.js, "answer before frames")."""
+    args = f"{json.dumps(list(inputs))}, {json.dumps(list(marks))}, {json.dumps(list(details))}"
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.answerInputs({args});")
+
+
+def answer_ack(client, uuid: str) -> bool:
+    """Tell the page which hidden control numbers the answers to its edits: once a browser frame has
+    painted answer N the page sends "painted:N" to it (frame_cap.js, "the answer's paint")."""
+    return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.answerAck({json.dumps(uuid)});")

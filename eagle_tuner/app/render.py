@@ -1,8 +1,15 @@
-"""Pure renderings of a design for the page: markdown tables, warnings and the pole chart (SVG)."""
+"""Pure renderings of a design for the page: HTML tables and lines, warnings and the pole chart (SVG).
+
+What the Tune tab shows after every edit is HTML, not markdown: viser's page parses markdown into
+components (react-markdown, a Mantine component per paragraph, cell and bold run) on each update,
+where an HTML string is set as it is (benchmarks/bench_app.py).
+"""
 
 from __future__ import annotations
 
+import html
 import math
+import re
 
 import numpy as np
 
@@ -12,10 +19,12 @@ __all__ = [
     "matrix_markdown",
     "matrix_html",
     "gains_html",
-    "metrics_markdown",
+    "metrics_html",
     "warnings",
     "poles_svg",
     "summary_markdown",
+    "summary_html",
+    "inline_html",
     "margins_markdown",
     "verdict_line",
 ]
@@ -73,21 +82,65 @@ def _num(v, unit: str = "") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g}{unit}"
 
 
-def metrics_markdown(preview) -> str:
+_BOLD = re.compile(r"\*\*(.+?)\*\*")
+_CODE = re.compile(r"`([^`]+)`")
+#: A line of text as viser's markdown shows one (Mantine's "sm" text, its padding).
+_P = '<p style="font-size: 0.875rem; margin: 0 0 0.45em 0; overflow-wrap: anywhere">'
+
+
+def inline_html(text: str) -> str:
+    """One line of the page's markdown-like text as HTML: escaped, **bold** and `code` kept."""
+    out = _BOLD.sub(r"<b>\1</b>", html.escape(text, quote=False))
+    return _CODE.sub(r"<code>\1</code>", out)
+
+
+def _lines_html(lines) -> str:
+    return '<div style="padding: 0 0.75em">' + "".join(f"{_P}{inline_html(x)}</p>" for x in lines) + "</div>"
+
+
+_MCELL = 'style="border: 1px solid #dee2e6; padding: 1px 4px; text-align: right"'
+
+
+def metrics_html(preview) -> str:
     """The Tune table: sim.simulate()'s metrics of the preview run, under the line naming its scenario."""
-    head = f"**Scenario** {preview.scenario}\n\n"
+    head = f"**Scenario** {preview.scenario}"
     if preview.metrics is None:
-        return head + "Metrics and the nonlinear verdict appear when the simulator is warm."
+        return _lines_html([head, "Metrics and the nonlinear verdict appear when the simulator is warm."])
+    cols = ("axis", "rise", "overshoot", "settling", "peak abs u", "limited", "longest limited")
     rows = "".join(
-        f"|{axis}|{_num(m.rise_s, ' s')}|{_num(m.overshoot_pct, ' %')}|{_num(m.settling_s, ' s')}|"
-        f"{_num(m.peak_u)}|{_num(100 * s.share, ' %')}|{_num(1000 * s.longest_s, ' ms')}|\n"
+        "<tr>"
+        + "".join(
+            f"<td {_MCELL}>{c}</td>"
+            for c in (
+                axis,
+                _num(m.rise_s, " s"),
+                _num(m.overshoot_pct, " %"),
+                _num(m.settling_s, " s"),
+                _num(m.peak_u),
+                _num(100 * s.share, " %"),
+                _num(1000 * s.longest_s, " ms"),
+            )
+        )
+        + "</tr>"
         for axis, m, s in zip(("roll", "pitch", "yaw"), preview.metrics.axes, preview.verdict.saturation)
     )
+    table = (
+        '<div style="overflow-x: auto; margin: 0 0.75em 0.6em"><table style="border-collapse: collapse; '
+        'font-size: 0.75rem; font-variant-numeric: tabular-nums; white-space: nowrap"><thead><tr>'
+        + "".join(f"<th {_MCELL}>{c}</th>" for c in cols)
+        + f"</tr></thead><tbody>{rows}</tbody></table></div>"
+    )
+    v = preview.verdict
     return (
-        head + "|axis|rise|overshoot|settling|peak abs u|limited|longest limited|\n"
-        "|---|---|---|---|---|---|---|\n" + rows + f"\nnonlinear verdict: **{preview.verdict.kind}** - "
-        f"{preview.verdict.detail}\n\n(- = not defined: no step on the axis, 90 % never reached, or not settled; "
-        "definitions in docs/simulator.md)"
+        _lines_html([head])
+        + table
+        + _lines_html(
+            [
+                f"nonlinear verdict: **{v.kind}** - {v.detail}",
+                "(- = not defined: no step on the axis, 90 % never reached, or not settled; "
+                "definitions in docs/simulator.md)",
+            ]
+        )
     )
 
 
@@ -133,6 +186,11 @@ def summary_markdown(design, preview) -> str:
         lines.append(verdict_line(preview))
     lines += [f"⚠️ {x}" for x in w]
     return "\n\n".join(lines)
+
+
+def summary_html(design, preview) -> str:
+    """`summary_markdown` as HTML (what the page shows after every edit)."""
+    return _lines_html(summary_markdown(design, preview).split("\n\n"))
 
 
 def _pole_window(allp: np.ndarray, zoom: bool) -> tuple[float, float, float]:

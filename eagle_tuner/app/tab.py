@@ -5,8 +5,10 @@ Threading: viser runs this tab's callbacks concurrently on a pool. Every change 
 of order or half-apply. Values set from Python fire the callbacks synchronously with
 ``event.client is None``; those are ignored, which is what keeps a preset load or a refused value
 from feeding back into the session. The details of a design (metrics, pole chart, secondary
-charts) are sent by a timer thread DETAILS_DELAY_S after its K, under the same lock, only if no
-newer design was rendered meanwhile.
+charts) follow its K once the page has painted K (it acknowledges the answer's number,
+web_assets/frame_cap.js), or after a timer (DETAILS_DELAY_S for a page that never acknowledged,
+DETAILS_FALLBACK_S for one that did), under the same lock, only if no newer design was rendered
+meanwhile.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
     from .linkhub import LinkHub
     from .live import LiveSim
 
-__all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S"]
+__all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S", "DETAILS_FALLBACK_S"]
 
 #: After a user's edit in the Tune tab the render loop sends no scene poses (nor live charts) for
 #: this long: every pose asks the page for frames, and in a browser without a GPU each costs
@@ -52,6 +54,10 @@ SCENE_HOLD_S = 0.3
 #: GPU applies all of it before showing K (bench_app.py); during a slider drag only what the drag
 #: is for is redrawn, and the details settle when it pauses.
 DETAILS_DELAY_S = 0.06
+#: A page that acknowledges painted answers gets the details on that acknowledgement, at once: it
+#: can take them then, and a slider drag's next edit has arrived before it (none are sent for a
+#: superseded design). This timer only covers an acknowledgement that does not come (a hidden tab).
+DETAILS_FALLBACK_S = 0.25
 
 
 class TabHost(Protocol):
@@ -80,6 +86,9 @@ class Tab:
         self.scene_hold_until = 0.0  # perf_counter time before which the render loop sends nothing
         self._details_gen = 0  # the newest render's number: older pending details are dropped
         self._details_timer: threading.Timer | None = None
+        self._details_pending: tuple | None = None  # (generation, design, preview) not yet sent
+        self._sliders_pending: set[str] = set()  # fields whose sliders follow with the next details
+        self.answers_painted = 0  #: answers the page acknowledged as painted (for tests and benchmarks)
         self.browser_id: str | None = None  #: this tab's draft id (drafts.py), once the page asked for it
         #: the browser session its draft is bound to (drafts.session_key of the session cookie its
         #: websocket carried); None: no cookie, no draft
@@ -129,7 +138,11 @@ class Tab:
             more_inputs, more_marks = panel.answer_ids()
             inputs += more_inputs
             marks += more_marks
-        frame_cap.answer_inputs(client, inputs, marks)
+        frame_cap.answer_inputs(client, inputs, marks, self.tuning.detail_ids())
+        # The answers' numbers: the page acknowledges each once painted, and gets the details then.
+        self._answer = gui.add_text("answer", "0", visible=False)
+        self._answer.on_update(self._on_answer_painted)
+        frame_cap.answer_ack(client, element_id(self._answer))
         self.render(Update(True, self.session.values(), (), self.session.design, self.session.preview))
         self._identity = gui.add_text("browser tab", "", visible=False)
         self._identity.on_update(self._on_identity)
@@ -234,6 +247,26 @@ class Tab:
             factor = 10.0 ** float(event.target.value)
             self.render(self.session.set_responsiveness(factor), edited="responsiveness", via="slider")
         self.hold_scene()
+
+    def _on_answer_painted(self, event) -> None:
+        """The page painted answer N ("painted:N"): its details now, if it is still the newest."""
+        if event.client is None or self.closed:
+            return  # our own number going out
+        text = str(event.target.value)
+        try:
+            if not text.startswith("painted:"):
+                raise ValueError(text)
+            n = int(text[8:])
+        except (TypeError, ValueError):
+            return  # not an acknowledgement: a hand-made message changes nothing
+        with self._lock:
+            self.answers_painted += 1
+            pending = self._details_pending
+            if pending is None or pending[0] != n:
+                return  # sent already (the timer was first), or a newer edit is on its way
+            if self._details_timer is not None:
+                self._details_timer.cancel()
+            self._show_details(*pending)
 
     def _on_identity(self, event) -> None:
         """The page's draft id (and remembered author, group): restore the draft kept before a
@@ -385,59 +418,70 @@ class Tab:
         keeps the text that was applied, the others show the value. `restored`: the update is a
         draft restored after a reload or restart (said on the provenance line until the next
         change, which makes the design this session's own)."""
-        with self._lock:
-            current = self.session.current
-            if not update.ok:
-                err = update.error
-                assert err is not None, "a refused update carries its error"
-                # Put the field back to the last valid value in every view of it, say why at the
-                # field and in a notification.
-                key = edited if edited in BY_KEY else err.field
-                if key in BY_KEY:
-                    self.tuning.show_values(update.values, [key])
-                elif key == "responsiveness":
-                    self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
-                else:
-                    self.tuning.form.value = current.observer.form
-                self.tuning.show_weights(current, self.session.responsiveness)
-                self.tuning.status.content = (
-                    f"**Refused:** **{err.field}** = `{err.value!r}` refused: {err.reason}"
-                )
-                self.client.add_notification(
-                    "Value refused", err.message, color="red", auto_close_seconds=6.0
-                )
-                return
-            self.restored = restored
-            others = [k for k in update.changed if k != edited]
-            if others:
-                self.tuning.show_values(update.values, others)
-            if edited in BY_KEY:
-                if via == "slider":  # the slider is where it was dragged; its typed value follows
-                    self.tuning.typed_value(update.values, edited)
-                else:  # a typed field keeps the text applied as typed; the slider follows
-                    self.tuning.show_values(update.values, [edited], typed=via != "typed")
-                self.tuning.show_hint(update.values, edited)
-            self.tuning.show_weights(
-                current, self.session.responsiveness, skip=edited if via == "bryson" else None
-            )
-            if edited is None:
+        # One batch: everything an edit changes reaches the page together and is applied in one
+        # React commit (viser would otherwise send what is set before the design in a window of its own).
+        with self._lock, self.client.atomic():
+            self._render(update, edited, via, restored)
+        self.client.flush()
+
+    def _render(self, update: Update, edited: str | None, via: str | None, restored: str) -> None:
+        current = self.session.current
+        if not update.ok:
+            err = update.error
+            assert err is not None, "a refused update carries its error"
+            # Put the field back to the last valid value in every view of it, say why at the
+            # field and in a notification.
+            key = edited if edited in BY_KEY else err.field
+            if key in BY_KEY:
+                self.tuning.show_values(update.values, [key])
+            elif key == "responsiveness":
                 self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
-            if edited is None:  # a load or reset: the form may have changed too
-                self.tuning.form.value = self.session.current.observer.form
-            if edited is not None:
-                self.tuning.status.content = ""
-            # K, L and the attitude preview as one batch sent at once (flush skips viser's ~16 ms
-            # windowing); the details DETAILS_DELAY_S later.
-            with self.client.atomic():
-                self.tuning.show_design(update.design, update.preview)
-            self.client.flush()
-            self._schedule_details(update.design, update.preview)
-            self._show_provenance()
-            self._keep_draft()
-            if self.live is not None:
-                self.live.set_design(update.design)
-            for panel in self.panels.values():
-                panel.on_design(update.design)
+            else:
+                self.tuning.form.value = current.observer.form
+            self.tuning.show_weights(current, self.session.responsiveness)
+            self.tuning.status.content = (
+                f"**Refused:** **{err.field}** = `{err.value!r}` refused: {err.reason}"
+            )
+            self.client.add_notification("Value refused", err.message, color="red", auto_close_seconds=6.0)
+            return
+        self.restored = restored
+        others = [k for k in update.changed if k != edited]
+        # A typed edit's sliders (the edited field's and the linked ones) follow with the details:
+        # a slider is the costliest control to redraw in a browser without a GPU (~9 ms each), and
+        # not what the user typed for. A dragged slider's linked sliders follow at once (live).
+        defer = via in ("typed", "bryson")
+        if others:
+            self.tuning.show_values(update.values, others, sliders=not defer)
+        if edited in BY_KEY:
+            if via == "slider":  # the slider is where it was dragged; its typed value follows
+                self.tuning.typed_value(update.values, edited)
+            else:  # a typed field keeps the text applied as typed; the slider follows
+                self.tuning.show_values(update.values, [edited], typed=via != "typed", sliders=not defer)
+            if not defer:
+                self.tuning.show_hint(update.values, edited)
+        if defer:
+            self._sliders_pending.update(others + ([edited] if edited in BY_KEY else []))
+        self.tuning.show_weights(
+            current, self.session.responsiveness, skip=edited if via == "bryson" else None
+        )
+        if edited is None:
+            self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
+        if edited is None:  # a load or reset: the form may have changed too
+            self.tuning.form.value = self.session.current.observer.form
+        if edited is not None:
+            self.tuning.status.content = ""
+        # K, L and the attitude preview in the same batch, sent at once (the caller flushes:
+        # no ~16 ms windowing), numbered; the details once the page has painted it.
+        self._details_gen += 1
+        self._answer.value = str(self._details_gen)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
+        self.tuning.show_design(update.design, update.preview)
+        self._schedule_details(update.design, update.preview)
+        self._show_provenance()
+        self._keep_draft()
+        if self.live is not None:
+            self.live.set_design(update.design)
+        for panel in self.panels.values():
+            panel.on_design(update.design)
 
     def _show_provenance(self) -> None:
         s = self.session
@@ -460,10 +504,9 @@ class Tab:
         set_content(self.tuning.draft, text)
 
     def _schedule_details(self, design, preview) -> None:
-        self._details_gen += 1
-        timer = threading.Timer(
-            DETAILS_DELAY_S, self._show_details, args=(self._details_gen, design, preview)
-        )
+        self._details_pending = (self._details_gen, design, preview)
+        delay = DETAILS_FALLBACK_S if self.answers_painted else DETAILS_DELAY_S
+        timer = threading.Timer(delay, self._show_details, args=self._details_pending)
         timer.daemon = True
         previous, self._details_timer = self._details_timer, timer
         if previous is not None:
@@ -472,9 +515,15 @@ class Tab:
 
     def _show_details(self, generation: int, design, preview) -> None:
         with self._lock:
-            if self.closed or generation != self._details_gen:
-                return  # the tab closed, or a newer edit scheduled its own details
-            self.tuning.show_details(design, preview)
+            pending = self._details_pending
+            if self.closed or generation != self._details_gen or pending is None or pending[0] != generation:
+                return  # the tab closed, a newer edit scheduled its own details, or these went out
+            self._details_pending = None
+            with self.client.atomic():
+                if self._sliders_pending:  # the values in force now (a later edit may have moved them)
+                    self.tuning.show_sliders(self.session.values(), sorted(self._sliders_pending))
+                    self._sliders_pending.clear()
+                self.tuning.show_details(design, preview)
         self.client.flush()
 
     # -- live parts ---------------------------------------------------------------------------

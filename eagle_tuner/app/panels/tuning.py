@@ -20,7 +20,7 @@ from ..bryson import BRYSON
 from ..fields import FIELDS, Field, format_value
 from ..plots import TimePlots
 from ..preview import DURATION
-from ..render import gains_html, margins_markdown, metrics_markdown, poles_svg, summary_markdown
+from ..render import gains_html, inline_html, margins_markdown, metrics_html, poles_svg, summary_html
 
 __all__ = ["TuningPanel", "to_widget", "from_widget"]
 
@@ -70,7 +70,7 @@ class TuningPanel:
         self.preview = TimePlots(
             gui, "Preview step", window=DURATION, band=True, split=True, height=170, points=180
         )
-        self.summary = gui.add_markdown("")
+        self.summary = gui.add_html("")  # HTML: set after every edit (render.py says why)
         self.status = gui.add_markdown("")
         self.draft = gui.add_markdown("")  # modified from which preset; kept across a reload
         self.handles: dict[str, Any] = {}  # viser slider handles by key
@@ -102,7 +102,7 @@ class TuningPanel:
         )
         self.reset.on_click(on_reset)
         with gui.add_folder("Design: K, L, poles, metrics"):
-            self.metrics = gui.add_markdown("")
+            self.metrics = gui.add_html("")
             self.poles = gui.add_html("")
             self.gains = gui.add_html("")
             # core.margins costs ~8 ms: on request, not on every slider event.
@@ -124,7 +124,7 @@ class TuningPanel:
         )
         if on_master is not None:
             self.master.on_update(on_master)
-        self.master_text = gui.add_markdown("")
+        self.master_text = gui.add_html("")
         with gui.add_folder("Bryson: largest acceptable error per state and input"):
             gui.add_markdown(
                 "Q_ii = 1/x_max², R_jj = 1/u_max² (roll error: q1 ≈ roll/2; inputs as a fraction of u_max)."
@@ -134,7 +134,7 @@ class TuningPanel:
                 if on_bryson is not None:
                     h.on_update(lambda event, key=b.key: on_bryson(event, key))
                 self.bryson[b.key] = h
-            self.weights_text = gui.add_markdown("")
+            self.weights_text = gui.add_html("")
 
     @staticmethod
     def _typed(gui, f: Field, value: float, on_typed):
@@ -162,14 +162,18 @@ class TuningPanel:
             if b.key != skip:
                 self.bryson[b.key].value = format_value(b.x_max(preset.get(b.key), u_max))
         Q, R = preset.control.weights.Q, preset.control.weights.R
-        text = "Q = diag(" + ", ".join(format_value(v) for v in Q) + ")  \nR = diag("
-        text += ", ".join(format_value(v) for v in R) + ")"
-        set_content(self.weights_text, text)
-        set_content(self.master_text, f"responsiveness: Q x {responsiveness:.3g} against R")
+        q = "Q = diag(" + ", ".join(format_value(v) for v in Q) + ")"
+        r = "R = diag(" + ", ".join(format_value(v) for v in R) + ")"
+        set_content(self.weights_text, _text_html(q, r))
+        set_content(self.master_text, _text_html(f"responsiveness: Q x {responsiveness:.3g} against R"))
 
     def answer_ids(self) -> list[str]:
         """Elements every answer to such an edit updates: K and L, the summary, or the refusal."""
         return [element_id(h) for h in (self.gains, self.summary, self.status)]
+
+    def detail_ids(self) -> list[str]:
+        """Elements the details of every such answer update (sent once the answer is painted)."""
+        return [element_id(h) for h in (self.metrics, self.poles)]
 
     @staticmethod
     def _control(gui, f: Field, value: float, on_field):
@@ -180,17 +184,25 @@ class TuningPanel:
         h.on_update(lambda event, key=f.key: on_field(event, key))
         return h
 
-    def show_values(self, values: dict[str, float], keys, *, typed: bool = True) -> None:
+    def show_values(
+        self, values: dict[str, float], keys, *, typed: bool = True, sliders: bool = True
+    ) -> None:
         """Put values into the controls (programmatic: callbacks see client None and ignore it);
-        with ``typed=False`` a typed field keeps what the user typed (it was applied as typed)."""
+        with ``typed=False`` a typed field keeps what the user typed (it was applied as typed), with
+        ``sliders=False`` the sliders are left for `show_sliders`."""
+        if sliders:
+            self.show_sliders(values, keys)
+        if typed:
+            for k in keys:
+                self.typed[k].value = format_value(values[k])
+
+    def show_sliders(self, values: dict[str, float], keys) -> None:
+        """The sliders (and their hints, which name the value) of `keys` at `values`."""
         by_key = {f.key: f for f in FIELDS}
         for k in keys:
             h = self.handles[k]
-            f = by_key[k]
-            h.value = to_widget(f, values[k])
             h.hint = f"{k}; current value {values[k]:.6g}"
-            if typed:
-                self.typed[k].value = format_value(values[k])
+            h.value = to_widget(by_key[k], values[k])
 
     def typed_value(self, values: dict[str, float], key: str) -> None:
         self.typed[key].value = format_value(values[key])
@@ -208,12 +220,12 @@ class TuningPanel:
         the three secondary charts: as much again to apply in the page) tab.DETAILS_DELAY_S later.
         """
         self.margins.content = ""  # belonged to the previous design
-        self.summary.content = summary_markdown(design, preview)
+        self.summary.content = summary_html(design, preview)
         self.gains.content = gains_html(design)
         self._preview(preview, "attitude")
 
     def show_details(self, design, preview) -> None:
-        self.metrics.content = metrics_markdown(preview)
+        self.metrics.content = metrics_html(preview)
         self.poles.content = _POLES_CAPTION + poles_svg(design.poles, design.observer_poles)
         self._preview(preview, "secondary")
 
@@ -229,6 +241,12 @@ class TuningPanel:
             band=preview.band,
             part=part,
         )
+
+
+def _text_html(*lines: str) -> str:
+    """Short lines as the page's markdown shows them (size and padding), in one paragraph."""
+    body = "<br>".join(inline_html(x) for x in lines)
+    return f'<p style="font-size: 0.875rem; margin: 0 0 0.45em 0; padding: 0 0.75em">{body}</p>'
 
 
 def set_content(handle, text: str) -> None:
