@@ -80,6 +80,7 @@ class TuningSession:
     def __init__(self, preset: Preset, *, previewer: Callable[[Design], Preview] = linear_step):
         self._lock = threading.RLock()
         self._previewer = previewer
+        self._values_cache: dict[int, tuple[Preset, dict[str, float]]] = {}  # see _values_of
         self.link_roll_pitch = True
         #: The "responsiveness" master: Q is this many times the Q the user last set entry by entry.
         self.responsiveness = 1.0
@@ -141,7 +142,20 @@ class TuningSession:
 
     def values(self) -> dict[str, float]:
         with self._lock:
-            return {k: self.current.get(k) for k in BY_KEY}
+            return dict(self._values_of(self.current))
+
+    def _values_of(self, preset: Preset) -> dict[str, float]:
+        # Every field of a preset (Preset.get parses each key path, ~0.2 ms for all): asked several
+        # times per edit, of the same two frozen presets (current and loaded), so kept for them.
+        cache = self._values_cache
+        hit = cache.get(id(preset))
+        if hit is not None and hit[0] is preset:
+            return hit[1]
+        values = {k: preset.get(k) for k in BY_KEY}
+        if len(cache) > 4:
+            cache.clear()
+        cache[id(preset)] = (preset, values)
+        return values
 
     def set(self, key: str, value) -> Update:
         """Change one field (and its linked twin); on refusal nothing changes.
@@ -237,8 +251,5 @@ class TuningSession:
     def diff_from_loaded(self) -> list[tuple[str, float, float]]:
         """(key, loaded value, current value) for every field that differs from the loaded preset."""
         with self._lock:
-            return [
-                (k, self.loaded.get(k), self.current.get(k))
-                for k in BY_KEY
-                if self.loaded.get(k) != self.current.get(k)
-            ]
+            loaded, current = self._values_of(self.loaded), self._values_of(self.current)
+            return [(k, loaded[k], current[k]) for k in BY_KEY if loaded[k] != current[k]]

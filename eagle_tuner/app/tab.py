@@ -505,7 +505,9 @@ class Tab:
 
     def _schedule_details(self, design, preview) -> None:
         self._details_pending = (self._details_gen, design, preview)
-        delay = DETAILS_FALLBACK_S if self.answers_painted else DETAILS_DELAY_S
+        # A page whose script runs (it acknowledged a painted answer, or said hello to the pacer)
+        # acknowledges this answer too: the timer is only a fallback then.
+        delay = DETAILS_FALLBACK_S if self.answers_painted or self.pacer.active else DETAILS_DELAY_S
         timer = threading.Timer(delay, self._show_details, args=self._details_pending)
         timer.daemon = True
         previous, self._details_timer = self._details_timer, timer
