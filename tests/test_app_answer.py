@@ -154,7 +154,7 @@ _FRAMES = """(ms) => new Promise((done) => { const r = () => window.__viserTestp
 
 
 @pytest.mark.timeout(180)
-def test_the_3d_view_draws_a_frame_per_scene_change_not_per_animation_frame():
+def test_the_3d_view_draws_a_frame_per_scene_change_and_none_while_a_tuning_field_is_typed_in():
     # A slow scene: viser alone draws every frame for 250 ms after each pose, so at 5 poses a second
     # it renders as fast as the cap allows (30/s here); drawn on change, about 5 a second.
     with _page() as (app, page, tab):
@@ -169,6 +169,29 @@ def test_the_3d_view_draws_a_frame_per_scene_change_not_per_animation_frame():
         wait_for(
             lambda: page.evaluate("() => window.__viserTestpoints.rendererInfo.render.frame") >= r0 + 3, 20.0
         )
+        # Typing into a tuning field (keystrokes, before its Enter) pauses the drawing: the Enter
+        # then finds no software frame under way. It resumes once the field loses focus.
+        tab.panels["Fly"].rate.value = "30"
+        wait_for(lambda: page.evaluate(_FRAMES, 500)["renders"] >= 2, 30.0)
+        box = field_input(page, handle_id(tab.tuning.typed["control.Q[2]"]))
+        box.click()
+        renders = (
+            "() => [window.__viserTestpoints.rendererInfo.render.frame, window.__eagleFrameCap.typingHeld]"
+        )
+        page.evaluate(
+            """() => { window.__typing = []; window.addEventListener('beforeinput',
+                () => window.__typing.push(window.__viserTestpoints.rendererInfo.render.frame), true); }"""
+        )
+        held0 = page.evaluate(renders)[1]
+        box.press_sequentially("123", delay=150)
+        at_keys = page.evaluate("() => window.__typing")
+        r1, held1 = page.evaluate(renders)
+        # From the first keystroke to the last (0.3 s, ~9 frames at 30 Hz): none drawn, on the
+        # page's own record (one may have been under way at the first).
+        assert len(at_keys) == 3 and at_keys[-1] - at_keys[0] <= 1 and held1 > held0, (at_keys, held0, held1)
+        box.press("Escape")  # the shown value back, nothing committed
+        page.get_by_text("responsiveness: Q x").first.click()  # somewhere that is not a control
+        wait_for(lambda: page.evaluate(renders)[0] >= r1 + 3, 20.0)
         # With the cap off the page is viser's own: every frame is drawn.
         page.evaluate("() => window.__eagleFrameCap.set('off')")
         off = page.evaluate(_FRAMES, 3000)

@@ -36,6 +36,10 @@
 // batch brought anything but poses (the 250 ms tail as viser has it), or 1 s passed. An undrawn
 // frame leaves the canvas showing the last drawn one. state.skipped counts the frames not drawn.
 //
+// Typing into a tuning field pauses the 3D view too (frames run, three.js draws none), for 1 s after
+// each keystroke (state.typingPauseMs): the Enter then finds no software frame under way (a user
+// typing is looking at the field).
+//
 // And one for a page that cannot keep up (eagle_tuner/app/pacing.py): the server sends its
 // streamed updates (poses, live charts) with a token behind them, the value of a hidden control;
 // when viser applies a queue holding a token, the next browser frame acknowledges it (the token
@@ -232,6 +236,7 @@
       const draw = !state.onDemand || gapMs <= 0 || m.getRenderRequestState !== "ready" || renderAsked
         || now < tailUntil || now - drawnAt > 1000 || !sameView(drawnView, view);
       if (!draw) { state.skipped++; return; }
+      if (gapMs > 0 && now < typingUntil && m.getRenderRequestState === "ready") { state.typingHeld++; return; }
       renderAsked = false;
       drawnAt = now;
       drawnView = view;
@@ -360,8 +365,23 @@
       answeredAt = 0; // a newer edit waits for its own answer
       paintT = null;
       stage = 0;
+      typingUntil = 0; // the commit's hold decides from here
     }
   };
+  // Typing into a tuning field (not an edit yet: the server hears of it on Enter, Tab or a click
+  // away, app/typed.py) pauses the 3D drawing (hookRender) until state.typingPauseMs after the
+  // last keystroke, or until the field loses focus or its value is committed:
+  // a software frame that starts just before the Enter delays its answer by up to a frame's
+  // cost, and the view is paused 0.3 s after the commit anyway (tab.SCENE_HOLD_S). typed_fields.js
+  // keeps keystrokes (keydown, input) from the page; beforeinput reaches this listener.
+  let typingUntil = 0;
+  state.typingPauseMs = 1000;
+  state.typingHeld = 0;
+  window.addEventListener("beforeinput", (event) => {
+    if (gapMs <= 0 || answerIds.size === 0 || !state.hooked) return;
+    if (isAnswerInput(event.target)) typingUntil = performance.now() + state.typingPauseMs;
+  }, true);
+  window.addEventListener("focusout", () => { typingUntil = 0; }, true);
   for (const type of ["input", "keydown", "pointerdown", "pointermove"]) {
     document.addEventListener(type, onEdit, true);
   }
