@@ -17,14 +17,20 @@ requestAnimationFrame callbacks per second) and the scene pose updates the serve
 while the changes were made.
 
 Configurations (`CONFIGS`): the 30 Hz scene with the page's 3D frame cap on "auto" (the default:
-on a GPU-less WebGL renderer, as here, 30 fps at half resolution, and an edit of a tuning field
-holds frames until its answer is applied; web_assets/frame_cap.js), the same with the cap off
+on a GPU-less WebGL renderer, as here, 30 fps at half resolution, frames drawn only when the scene
+changed, typing into a tuning field pauses the drawing until 1 s after the last keystroke, and an
+edit of a tuning field holds frames until its answer and details are applied; web_assets/frame_cap.js;
+the value is filled in and Enter pressed at once, so the commit lands in that typing pause, as a
+user's Enter within 1 s of the last keystroke does), the same with the cap off
 (viser renders as fast as it can while the scene moves, nothing is held; GUI updates are still
 applied without waiting for a frame), and the scene paused. Here the browser renders WebGL in
 software (SwiftShader) on the same two cores as the server, so how much the 3D view renders, and
 when, decides the latency.
 
-Run: python benchmarks/bench_app.py [--changes 40] [--quick]
+``--enter-after 1.2`` presses Enter 1.2 s after filling the value in: the typing pause has ended
+and the edit lands on an animating scene (a user who waits before pressing Enter).
+
+Run: python benchmarks/bench_app.py [--changes 40] [--quick] [--enter-after S]
 """
 
 from __future__ import annotations
@@ -49,7 +55,7 @@ KEY = "control.Q[0]"
 # not counted: the clock starts at the page's first `input` event and stops, polled every 4 ms by a
 # timer (not by animation frames, which a busy software renderer delays), when the page's DOM holds
 # the new K entry and the browser's uPlot chart holds the new preview; a second time is taken when
-# the details (the pole chart, sent tab.DETAILS_DELAY_S later) show the new design too.
+# the details (the pole chart, sent once the page acknowledged the painted answer) show the new design too.
 _ARM = """([markdownText, chartUuid, expectedLast, detailsText, timeoutMs]) => {
     window.__benchInputAt = undefined; window.__benchResult = undefined; window.__benchDetails = undefined;
     if (!window.__benchListening) { window.__benchListening = true;
@@ -91,7 +97,7 @@ CONFIGS = (
 _RENDERS = "() => window.__viserTestpoints ? window.__viserTestpoints.rendererInfo.render.frame : -1"
 
 
-def _browser(app, preset, values, fps, query, cap):
+def _browser(app, preset, values, fps, query, cap, enter_after=0.0):
     """Latencies (s), misses, page fps, 3D renders per second, scene update rate and the cap's state."""
     from eagle_tuner.app import frame_cap, render
     from eagle_tuner.app.session import TuningSession
@@ -124,6 +130,8 @@ def _browser(app, preset, values, fps, query, cap):
             pole_title = svg.split("<title>", 1)[1].split("</title>", 1)[0]
             page.evaluate(_ARM, [k_text, chart, last, pole_title, 5000])
             box.fill(text)
+            if enter_after:  # the Enter after the typing pause (frame_cap.js) ended: the scene animating
+                time.sleep(enter_after)
             box.press("Enter")  # the page sends the typed value when it is committed
             page.wait_for_function("window.__benchDetails !== undefined", timeout=10_000)
             ms, ms_details = page.evaluate("[window.__benchResult, window.__benchDetails]")
@@ -193,6 +201,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--changes", type=int, default=40)
     ap.add_argument("--quick", action="store_true", help="only the default configuration")
+    ap.add_argument(
+        "--enter-after",
+        type=float,
+        default=0.0,
+        help="seconds between filling in the value and Enter (1.2: after the page's typing pause)",
+    )
     args = ap.parse_args()
 
     from eagle_tuner.app.server import AppOptions, start_app
@@ -236,7 +250,7 @@ def main() -> int:
         for label, fps, query, cap in CONFIGS:
             if args.quick and results:
                 break
-            results.append((label, *_browser(app, preset, values, fps, query, cap)))
+            results.append((label, *_browser(app, preset, values, fps, query, cap, args.enter_after)))
 
     def line(name, xs):
         return f"{name:<10} n={len(xs):3d}  median {statistics.median(xs) * 1e3:8.2f} ms   p95 {pct(xs, 95) * 1e3:8.2f} ms"
