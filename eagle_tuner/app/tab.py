@@ -50,9 +50,10 @@ __all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S", "DETAILS_FALLBAC
 SCENE_HOLD_S = 0.3
 
 #: The metrics table, the pole chart and the secondary preview charts follow an edit's K and
-#: attitude preview by this long, and only for the newest edit: sent together, a browser without a
-#: GPU applies all of it before showing K (bench_app.py); during a slider drag only what the drag
-#: is for is redrawn, and the details settle when it pauses.
+#: attitude preview, and only for the newest edit: sent together, a browser without a GPU applies
+#: all of it before showing K (bench_app.py); during a slider drag only what the drag is for is
+#: redrawn, and the details settle when it pauses. They follow by this long for a page whose script
+#: does not acknowledge painted answers (a Python client; DETAILS_FALLBACK_S below otherwise).
 DETAILS_DELAY_S = 0.06
 #: A page that acknowledges painted answers gets the details on that acknowledgement, at once: it
 #: can take them then, and a slider drag's next edit has arrived before it (none are sent for a
