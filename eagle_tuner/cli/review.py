@@ -14,15 +14,23 @@ Exit codes: 0 reviewed; 1 the recording cannot be read (the reason on one line);
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from . import usage_error
 from ._common import add_preset_args, load_preset
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def register(sub) -> None:
+    from ..review import flight
+
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "review",
         help="review a recorded flight (.dat firmware log or .mcap): tracking, what-if, model prediction",
@@ -81,7 +89,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _check_args(args) -> None:
+def _check_args(args: argparse.Namespace) -> None:
     if not 0.0 < args.horizon <= 2.0:
         raise usage_error(f"--horizon {args.horizon}: expected seconds in (0, 2]")
     if args.flight is not None and args.flight < 0:
@@ -96,7 +104,12 @@ def _check_args(args) -> None:
         raise usage_error(f"--plot {args.plot}: expected a .png file name")
 
 
-def _load(path: str, args, FlightError, load):
+def _load(
+    path: str,
+    args: argparse.Namespace,
+    FlightError: type[flight.FlightError],
+    load: Callable[..., flight.FlightLog],
+) -> flight.FlightLog | None:
     """The FlightLog of `path` (exit 1 on a bad file, 2 on a missing argument); None after printing."""
     if not os.path.isfile(path):
         raise usage_error(f"review: {path}: expected an existing .dat or .mcap file")
@@ -109,7 +122,7 @@ def _load(path: str, args, FlightError, load):
         return None
 
 
-def _save(fig, path: str) -> bool:
+def _save(fig: Figure, path: str) -> bool:
     try:
         fig.savefig(path, format="png")
     except OSError as e:
@@ -118,7 +131,7 @@ def _save(fig, path: str) -> bool:
     return True
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: review.report loads the simulator (numba), ~0.8 s CPU on a loaded machine (2026-12-21);
     # --help imports every cli module
     from ..core.design import DesignError
@@ -175,7 +188,7 @@ def run(args) -> int:
     return 0
 
 
-def _run_overlay(args) -> int:
+def _run_overlay(args: argparse.Namespace) -> int:
     """--overlay: the flights of every FLIGHT spec side by side (review.compare)."""
     # lazy: review.compare loads the review package and the simulator (numba), ~0.8 s CPU on a
     # loaded machine (2026-12-21); --help imports every cli module

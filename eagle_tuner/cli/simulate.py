@@ -13,11 +13,13 @@ then the motors; the observer in the loop); --saturation and --full-state change
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
 import re
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,11 +27,14 @@ from ..core.vehicle_loop import VEHICLE_SATURATION
 from . import ArgumentError
 from ._common import add_preset_args, load_preset
 
+if TYPE_CHECKING:
+    from ..sim import Scenario, SimResult, Verdict
+
 _STEP = re.compile(r"^(roll|pitch|yaw):([-+]?[0-9.eE+-]+)@([0-9.eE+-]+)$")
 _KICK = re.compile(r"^([^@]+)@([0-9.eE+-]+)$")
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate", help="simulate the closed loop (nonlinear plant, sampled controller) and print metrics"
     )
@@ -99,7 +104,7 @@ def _floats(text: str, what: str, n: int) -> list[float]:
     return vals
 
 
-def _scenario(args):
+def _scenario(args: argparse.Namespace) -> Scenario:
     # lazy: eagle_tuner.sim (numba) costs ~0.35 s; --help imports every cli module
     from ..sim import Scenario, SimError
 
@@ -133,7 +138,7 @@ def _scenario(args):
     return sc
 
 
-def _fmt(v) -> str:
+def _fmt(v: float | bool | None) -> str:
     if v is None:
         return "-"
     if isinstance(v, bool):
@@ -141,7 +146,7 @@ def _fmt(v) -> str:
     return f"{v:.4g}"
 
 
-def metrics_table(result, header: str, verdict=None, scenario: str = "") -> str:
+def metrics_table(result: SimResult, header: str, verdict: Verdict | None = None, scenario: str = "") -> str:
     """The header, the scenario line, the metrics (and with a verdict the saturation) per axis."""
     # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..sim import AXES, METRIC_FIELDS
@@ -165,7 +170,7 @@ def metrics_table(result, header: str, verdict=None, scenario: str = "") -> str:
     return "\n".join(lines)
 
 
-def _write_csv(path: str, r) -> None:
+def _write_csv(path: str, r: SimResult) -> None:
     cols = [
         "t",
         "q0",
@@ -194,7 +199,7 @@ def _write_csv(path: str, r) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     # lazy: eagle_tuner.sim ~0.35 s (see _scenario)
     from ..core.design import DesignError
     from ..sim import SUBSTEPS, NamedScenario, SimError, judge, simulate, vehicle_options

@@ -4,11 +4,12 @@ the simulator's C library that `review` flies its what-ifs with (sim.native)."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "warm",
         help="compile the simulator's kernels into numba's cache (once; the app then starts warm)",
@@ -16,7 +17,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     # lazy: the simulator (~0.35 s) and numba, which only this command and the app's warm-up load
     from ..sim import native, warm

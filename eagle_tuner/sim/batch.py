@@ -26,7 +26,7 @@ from ..core.gainset import Controller
 from ..core.params import ParameterError, Parameters
 from ..core.quaternion import to_rpy
 from .columns import N_METRICS
-from .metrics import METRIC_FIELDS, from_array
+from .metrics import METRIC_FIELDS, Metrics, from_array
 from .options import SimOptions
 from .plant import (
     CTRL_SIZE,
@@ -94,7 +94,7 @@ class BatchResult:
             raise SimError("metric", f"{name}/{axis}", f"a field of {METRIC_FIELDS} and an axis of {AXES}")
         return self.metrics[:, AXES.index(axis), METRIC_FIELDS.index(name)]
 
-    def run_metrics(self, i: int):
+    def run_metrics(self, i: int) -> Metrics:
         """The metrics of run `i` as a Metrics object.
 
         Parameters
@@ -238,7 +238,7 @@ def sample_params(
 
 def simulate_batch(
     params_list: Sequence[Parameters],
-    controller,
+    controller: Controller | Design | list[Controller] | tuple[Controller, ...],
     scenario: Scenario | None = None,
     options: SimOptions | None = None,
     *,
@@ -366,7 +366,15 @@ def simulate_batch(
     Yall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
     Uall = np.full((idx.size, 3, n) if keep_all else (1, 3, 1), np.nan)
 
-    def launch(noise, keep_all, Yall, Uall, sub_m, sub_r, sub_d) -> None:
+    def launch(
+        noise: np.ndarray,
+        keep_all: bool,
+        Yall: np.ndarray,
+        Uall: np.ndarray,
+        sub_m: np.ndarray,
+        sub_r: np.ndarray,
+        sub_d: np.ndarray,
+    ) -> None:
         import numba  # lazy: numba + its first kernel load, ~1.2 s CPU, paid where a batch is flown
 
         from . import kernel  # lazy: as numba above

@@ -33,7 +33,7 @@ One control sample k (plant state x = (q0..q3, w, n) at t_k, vectors of `sim/pla
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit, prange
@@ -73,6 +73,19 @@ __all__ = [
     "TINY",
 ]
 
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    #: A float array (the plant, controller, state and noise vectors and the output rows).
+    F64 = NDArray[np.float64]
+    #: Saturation bits, as uint8 rows or as the float copy the metrics pass take.
+    Bits = NDArray[np.uint8] | NDArray[np.float64]
+    F3 = tuple[float, float, float]
+    F4 = tuple[float, float, float, float]
+    F6 = tuple[float, float, float, float, float, float]
+    F9 = tuple[float, float, float, float, float, float, float, float, float]
+    F10 = tuple[float, float, float, float, float, float, float, float, float, float]
+
 # The metric columns and TINY are stated in sim/columns.py (numba-free: sim.metrics and the C
 # kernel read them too). numba compiles them into the cached machine code and keys that cache on
 # this file alone, so they are checked here: a change there fails at import until this file, and
@@ -95,7 +108,7 @@ _NO_RUNTIME: dict[str, Any] = dict(_JIT, _nrt=False)
 
 
 @njit(inline="always", **_JIT)
-def integration_constants(pc, Ts, substeps):
+def integration_constants(pc: F64, Ts: float, substeps: int) -> F3:
     """The integration step and the motor-lag factors of a plant, formed once per run.
 
     The motors' first-order lag (2.6a) over a half and a whole step: two exp calls per sample would
@@ -120,7 +133,7 @@ def integration_constants(pc, Ts, substeps):
 
 
 @njit(inline="always", **_JIT)
-def _qdot(q0, q1, q2, q3, wx, wy, wz):
+def _qdot(q0: float, q1: float, q2: float, q3: float, wx: float, wy: float, wz: float) -> F4:
     """(2.8a) qdot = 1/2 q (x) (0, w)."""
     return (
         0.5 * (-(q1 * wx + q2 * wy + q3 * wz)),
@@ -131,7 +144,7 @@ def _qdot(q0, q1, q2, q3, wx, wy, wz):
 
 
 @njit(inline="always", **_JIT)
-def _integrate(x, u, tq, pc, substeps, ic):
+def _integrate(x: F64, u: F3, tq: F3, pc: F64, substeps: int, ic: F3) -> F10:
     """One sample of (2.8a), (2.9), (2.6a) with u and tq held (ZOH): module doc, step 6.
 
     The linear part is solved exactly: with a = k1 u the motors' target, n(s) = a + (n - a) e^(-k2 s)
@@ -187,19 +200,19 @@ def _integrate(x, u, tq, pc, substeps, ic):
 
 
 @njit(inline="always", **_JIT)
-def _dot3(a, o, v0, v1, v2):
+def _dot3(a: F64, o: int, v0: float, v1: float, v2: float) -> float:
     """a[o] v0 + a[o+1] v1 + a[o+2] v2."""
     return a[o] * v0 + a[o + 1] * v1 + a[o + 2] * v2
 
 
 @njit(inline="always", **_JIT)
-def _dot6(a, o, v):
+def _dot6(a: F64, o: int, v: F6) -> float:
     """a[o:o+6] . v (v a 6-tuple) as two partial sums: half the dependent chain of one."""
     return _dot3(a, o, v[0], v[1], v[2]) + _dot3(a, o + 3, v[3], v[4], v[5])
 
 
 @njit(inline="always", **_JIT)
-def _dot9(a, o, v):
+def _dot9(a: F64, o: int, v: F9) -> float:
     """a[o:o+9] . v (v a 9-tuple) as three partial sums."""
     return (_dot3(a, o, v[0], v[1], v[2]) + _dot3(a, o + 3, v[3], v[4], v[5])) + _dot3(
         a, o + 6, v[6], v[7], v[8]
@@ -207,13 +220,13 @@ def _dot9(a, o, v):
 
 
 @njit(inline="always", **_JIT)
-def _then3(acc, a, o, v0, v1, v2):
+def _then3(acc: float, a: F64, o: int, v0: float, v1: float, v2: float) -> float:
     """acc + a[o:o+3] . (v0, v1, v2), the v terms added last (they arrive last: the input u)."""
     return ((acc + a[o] * v0) + a[o + 1] * v1) + a[o + 2] * v2
 
 
 @njit(inline="always", **_JIT)
-def _flush(v):
+def _flush(v: float) -> float:
     """0 for an entry below TINY in magnitude (module doc, step 8), else the entry."""
     return 0.0 if abs(v) < TINY else v
 
@@ -227,7 +240,24 @@ def _flush(v):
 # level: compiled once and called by the five kernels below, it kept the first compile at 35 s
 # (inlined into each: 200 s; the code before: 81 s, all at load 8-13) for 2 % of a 5 s run.
 @njit(**_NO_RUNTIME)
-def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, ic, wlim, qref, noise, tq, k, rec):
+def sample_step(
+    x: F64,
+    xh: F64,
+    up: F64,
+    ctrl: F64,
+    pc: F64,
+    obs: int,
+    sat: int,
+    delay: bool,
+    substeps: int,
+    ic: F3,
+    wlim: float,
+    qref: F64,
+    noise: F64,
+    tq: F64,
+    k: int,
+    rec: F64,
+) -> bool:
     """One control sample (module doc, steps 1-8) with row k of qref (., 4), noise (., 9), tq (., 3).
 
     Updates x, xh, up in place. ctrl: Ad [0:81], Bd [81:108], K [108:135], L [135:189],
@@ -494,7 +524,25 @@ def sample_step(x, xh, up, ctrl, pc, obs, sat, delay, substeps, ic, wlim, qref, 
 
 
 @njit(**_JIT)
-def run(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S):
+def run(
+    x0: F64,
+    xh0: F64,
+    ctrl: F64,
+    pc: F64,
+    obs: int,
+    sat: int,
+    delay: bool,
+    substeps: int,
+    Ts: float,
+    wlim: float,
+    qref: F64,
+    noise: F64,
+    torque: F64,
+    X: F64,
+    XH: F64,
+    U: F64,
+    S: NDArray[np.uint8],
+) -> tuple[int, bool]:
     """Samples k = 0..N-1 (N = len(qref)); rows of X, XH, U, S at t_k.
 
     Parameters
@@ -562,7 +610,7 @@ _AT_T3P8 = 2.41421356237309504880  # tan(3 pi/8)
 
 
 @njit(inline="always", **_JIT)
-def _atan_nonneg(t):
+def _atan_nonneg(t: float) -> float:
     """atan(t) for 0 <= t <= 1 (the caller reduces larger ones)."""
     if t > 0.66:
         y0, z, more = 0.25 * math.pi, (t - 1.0) / (t + 1.0), 0.5 * _AT_MOREBITS
@@ -575,7 +623,7 @@ def _atan_nonneg(t):
 
 
 @njit(inline="always", **_JIT)
-def atan2(y, x):
+def atan2(y: float, x: float) -> float:
     """math.atan2 for finite (y, x), signed zeros included, within 2 ulp (the constants above)."""
     ay, ax = abs(y), abs(x)
     if ax == ay:
@@ -590,7 +638,7 @@ def atan2(y, x):
 
 
 @njit(inline="always", **_JIT)
-def rpy_deg(q0, q1, q2, q3):
+def rpy_deg(q0: float, q1: float, q2: float, q3: float) -> F3:
     """Z-Y-X roll, pitch, yaw in degrees, the formulas of core.quaternion.to_rpy (q unit).
 
     A tuple rather than an output array: called once a row, an array argument cost two atomic
@@ -615,7 +663,7 @@ def rpy_deg(q0, q1, q2, q3):
 
 
 @njit(**_NO_RUNTIME)
-def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
+def axis_metrics(y: F64, r: F64, u: F64, sbits: Bits, axis: int, n: int, Ts: float, out: F64) -> None:
     """Step metrics of one axis over rows 0..n-1 (see sim/metrics.py for the definitions).
 
     Parameters
@@ -711,27 +759,27 @@ def axis_metrics(y, r, u, sbits, axis, n, Ts, out):
 
 @njit(parallel=True, **_JIT)
 def run_batch(
-    x0,
-    xh0,
-    ctrls,
-    pcs,
-    obs,
-    sat,
-    delay,
-    substeps,
-    Ts,
-    wlim,
-    qref,
-    ref_deg,
-    noise,
-    torque,
-    metrics,
-    rows,
-    diverged,
-    keep,
-    Yall,
-    Uall,
-):
+    x0: F64,
+    xh0: F64,
+    ctrls: F64,
+    pcs: F64,
+    obs: int,
+    sat: int,
+    delay: bool,
+    substeps: int,
+    Ts: float,
+    wlim: float,
+    qref: F64,
+    ref_deg: F64,
+    noise: F64,
+    torque: F64,
+    metrics: F64,
+    rows: NDArray[np.int64],
+    diverged: NDArray[np.bool_],
+    keep: bool,
+    Yall: F64,
+    Uall: F64,
+) -> None:
     """The same scenario for P (controller, plant) pairs at once; per set only the metrics are kept.
 
     Noise and torque are shared by all sets (common random numbers: differences between sets come
@@ -804,7 +852,7 @@ def run_batch(
 
 
 @njit(**_JIT)
-def run_metrics(q, qref, U, S, Ts, out):
+def run_metrics(q: F64, qref: F64, U: F64, S: Bits, Ts: float, out: F64) -> None:
     """Metrics (3, 7) of a run's rows.
 
     Parameters
@@ -857,7 +905,26 @@ def run_metrics(q, qref, U, S, Ts, out):
 
 
 @njit(**_JIT)
-def run_measured(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, noise, torque, X, XH, U, S, M):
+def run_measured(
+    x0: F64,
+    xh0: F64,
+    ctrl: F64,
+    pc: F64,
+    obs: int,
+    sat: int,
+    delay: bool,
+    substeps: int,
+    Ts: float,
+    wlim: float,
+    qref: F64,
+    noise: F64,
+    torque: F64,
+    X: F64,
+    XH: F64,
+    U: F64,
+    S: NDArray[np.uint8],
+    M: F64,
+) -> tuple[int, bool]:
     """`run`, then `run_metrics` of the rows flown into M (3, 7): what `sim.simulate` calls.
 
     One compiled call instead of two: the second call's dispatch and the copies that made its
@@ -887,30 +954,30 @@ def run_measured(x0, xh0, ctrl, pc, obs, sat, delay, substeps, Ts, wlim, qref, n
 
 @njit(**_JIT)
 def run_twin(
-    x0,
-    xh0,
-    ctrl,
-    pc,
-    obs,
-    sat,
-    delay,
-    substeps,
-    Ts,
-    wlim,
-    qref,
-    noise,
-    quiet,
-    torque,
-    X,
-    XH,
-    U,
-    S,
-    X2,
-    XH2,
-    U2,
-    S2,
-    M,
-):
+    x0: F64,
+    xh0: F64,
+    ctrl: F64,
+    pc: F64,
+    obs: int,
+    sat: int,
+    delay: bool,
+    substeps: int,
+    Ts: float,
+    wlim: float,
+    qref: F64,
+    noise: F64,
+    quiet: F64,
+    torque: F64,
+    X: F64,
+    XH: F64,
+    U: F64,
+    S: NDArray[np.uint8],
+    X2: F64,
+    XH2: F64,
+    U2: F64,
+    S2: NDArray[np.uint8],
+    M: F64,
+) -> tuple[int, bool, int, bool]:
     """`run` of a noisy flight and of its noise-free twin side by side, and `run_metrics` of the twin into M.
 
     What `sim.simulate` calls for a noisy run (the metrics are the twin's, sim/metrics.py). The two
@@ -982,7 +1049,7 @@ ST_X, ST_XH, ST_UP, ST_QREF, ST_NOISE, ST_TQ, ST_REC, ST_SIZE = 0, 10, 19, 22, 2
 
 
 @njit(**_JIT)
-def step_packed(st, ctrl, pc, cfg):
+def step_packed(st: F64, ctrl: F64, pc: F64, cfg: F64) -> bool:
     """sample_step on the packed buffer st (offsets ST_*); cfg = (obs, sat, delay, substeps, Ts, wlim)."""
     return sample_step(
         st[ST_X:ST_XH],

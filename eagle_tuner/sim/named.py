@@ -24,7 +24,9 @@ the design's observer in the loop), so the same design gives the same numbers in
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -43,6 +45,14 @@ from .runner import simulate
 from .scenario import AXES, Scenario
 from .stepper import LoopStepper
 from .verdict import Verdict, judge
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from ..core.design import Design
+    from ..core.gainset import Controller
+    from ..core.params import Parameters
+    from .metrics import Metrics
 
 __all__ = [
     "NamedScenario",
@@ -66,7 +76,7 @@ class Outcome:
     verdict: Verdict
 
     @property
-    def metrics(self):
+    def metrics(self) -> Metrics:
         """The run's step metrics (sim/metrics.py)."""
         return self.result.metrics
 
@@ -94,7 +104,7 @@ class NamedScenario:
         """
         return f"{self.name}: {describe_scenario(self.scenario)}; {describe_options(self.options, observer_form)}"
 
-    def run(self, params, controller) -> Outcome:
+    def run(self, params: Parameters, controller: Controller | Design) -> Outcome:
         """simulate() this scenario and judge it (sim.verdict).
 
         Parameters
@@ -112,7 +122,7 @@ class NamedScenario:
         r = simulate(params, controller, self.scenario, self.options)
         return Outcome(self, r, judge(r))
 
-    def stepper(self, params, controller) -> LoopStepper:
+    def stepper(self, params: Parameters, controller: Controller | Design) -> LoopStepper:
         """A LoopStepper with this scenario's options, at rest at the scenario's start.
 
         Parameters
@@ -250,7 +260,7 @@ def vehicle_options(
     )
 
 
-def _angles(step_deg) -> tuple[float, float, float]:
+def _angles(step_deg: Iterable[float]) -> tuple[float, float, float]:
     try:
         steps = tuple(float(v) for v in step_deg)
     except (TypeError, ValueError):
@@ -261,7 +271,7 @@ def _angles(step_deg) -> tuple[float, float, float]:
 
 
 def tune_step(
-    step_deg=TUNE_STEP_DEG,
+    step_deg: Iterable[float] = TUNE_STEP_DEG,
     *,
     duration: float = TUNE_DURATION_S,
     saturation: SaturationMode = VEHICLE_SATURATION,
@@ -351,7 +361,14 @@ def axis_step(
     return NamedScenario(f"{axis}-step", one.scenario, one.options)
 
 
-def replay(duration: float, q0=None, omega0=None, *, noise: bool = False, seed: int = 0) -> NamedScenario:
+def replay(
+    duration: float,
+    q0: npt.ArrayLike | None = None,
+    omega0: npt.ArrayLike | None = None,
+    *,
+    noise: bool = False,
+    seed: int = 0,
+) -> NamedScenario:
     """A recorded reference flown from a recorded start, in the vehicle's loop (module doc).
 
     The reference itself is the recording's: `stepper()` is given it sample by sample (the
@@ -375,6 +392,14 @@ def replay(duration: float, q0=None, omega0=None, *, noise: bool = False, seed: 
     NamedScenario
         "replay", no setpoints of its own.
     """
-    start = {k: v for k, v in (("q0", q0), ("omega0", omega0)) if v is not None}
-    sc = Scenario(duration=duration, name="replay", **start)
+    # None keeps Scenario's default (upright, at rest); __post_init__ validates an array-like into
+    # the ndarray its field holds.
+    sc = Scenario(duration=duration, name="replay")
+    if q0 is not None or omega0 is not None:
+        sc = Scenario(
+            duration=duration,
+            q0=sc.q0 if q0 is None else cast(np.ndarray, q0),
+            omega0=sc.omega0 if omega0 is None else cast(np.ndarray, omega0),
+            name="replay",
+        )
     return NamedScenario("replay", sc, vehicle_options(noise=noise, seed=seed))

@@ -34,6 +34,7 @@ import tempfile
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -178,7 +179,14 @@ def load(path: str | os.PathLike) -> ctypes.CDLL:
 
 
 _lock = threading.Lock()
-_state: dict[str, object] = {}
+
+
+class _State(TypedDict, total=False):
+    lib: ctypes.CDLL  #: the loaded library, once built and loaded
+    why: str  #: why there is none (no compiler, a failed build, EAGLE_TUNER_NATIVE=0)
+
+
+_state: _State = {}
 
 
 def library() -> ctypes.CDLL | None:
@@ -192,7 +200,7 @@ def library() -> ctypes.CDLL | None:
     """
     lib = _state.get("lib")
     if lib is not None or "why" in _state:
-        return lib  # type: ignore[return-value]  # a CDLL or None, set below
+        return lib
     with _lock:
         if "lib" not in _state and "why" not in _state:
             if os.environ.get("EAGLE_TUNER_NATIVE", "1") == "0":
@@ -203,7 +211,7 @@ def library() -> ctypes.CDLL | None:
                 except NativeError as e:
                     _state["why"] = str(e)
                     log.warning("the simulator's C library is not available, numba flies instead: %s", e)
-    return _state.get("lib")  # type: ignore[return-value]
+    return _state.get("lib")
 
 
 def status() -> str:

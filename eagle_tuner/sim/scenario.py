@@ -12,12 +12,15 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Literal, cast
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 
 from ..core.quaternion import from_rpy
 from .plant import SimError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = ["Scenario", "Setpoint", "Kick", "Axis", "AXES", "sample_scenario", "unit_quaternion"]
 
@@ -26,7 +29,7 @@ Axis = Literal["roll", "pitch", "yaw"]
 AXES: tuple[str, ...] = ("roll", "pitch", "yaw")
 
 
-def _time(field_name: str, v, *, positive: bool = False) -> float:
+def _time(field_name: str, v: object, *, positive: bool = False) -> float:
     if (
         isinstance(v, bool)
         or not isinstance(v, (int, float, np.floating, np.integer))
@@ -38,7 +41,7 @@ def _time(field_name: str, v, *, positive: bool = False) -> float:
     return float(v)
 
 
-def unit_quaternion(field_name: str, q) -> np.ndarray:
+def unit_quaternion(field_name: str, q: npt.ArrayLike) -> np.ndarray:
     """The one rule for a quaternion given to the simulator (scenarios, setpoints, the live stepper).
 
     Parameters
@@ -150,7 +153,7 @@ class Scenario:
 
     # -- constructors for the common cases ------------------------------------------------------------
     @classmethod
-    def tilt(cls, q_vec, *, duration: float = 5.0) -> Scenario:
+    def tilt(cls, q_vec: npt.ArrayLike, *, duration: float = 5.0) -> Scenario:
         """Release from the attitude with vector part q_vec (q0 = +sqrt(1 - |q|^2)) towards upright.
 
         Parameters
@@ -165,10 +168,17 @@ class Scenario:
         Scenario
             Named "tilt", reference upright throughout.
         """
-        return cls(duration=duration, q0=q_vec, name="tilt")
+        # __post_init__ turns the array-like into the validated (4,) ndarray the q0 field holds.
+        return cls(duration=duration, q0=cast(np.ndarray, q_vec), name="tilt")
 
     @classmethod
-    def steps(cls, steps: Iterable[tuple[str, float, float]], *, duration: float = 5.0, q0=None) -> Scenario:
+    def steps(
+        cls,
+        steps: Iterable[tuple[str, float, float]],
+        *,
+        duration: float = 5.0,
+        q0: npt.ArrayLike | None = None,
+    ) -> Scenario:
         """Reference steps (axis, degrees, at_s): the axis's reference angle becomes `degrees` at `at_s`.
 
         Parameters
@@ -205,8 +215,10 @@ class Scenario:
                 raise SimError(f"steps[{i}].degrees", deg, "an angle in [-180, 180] deg")
             angles[axis] = float(deg)
             setpoints.append(Setpoint(at, from_rpy(*(math.radians(angles[a]) for a in AXES))))
-        kw = {} if q0 is None else {"q0": q0}
-        return cls(duration=duration, setpoints=tuple(setpoints), name="steps", **kw)
+        if q0 is None:
+            return cls(duration=duration, setpoints=tuple(setpoints), name="steps")
+        # As in `tilt`: __post_init__ validates the array-like q0 into the (4,) ndarray.
+        return cls(duration=duration, q0=cast(np.ndarray, q0), setpoints=tuple(setpoints), name="steps")
 
     @classmethod
     def step(cls, axis: Axis, degrees: float, *, at: float = 0.5, duration: float = 5.0) -> Scenario:
@@ -255,7 +267,7 @@ class Scenario:
         points = tuple(Setpoint(t, cast(np.ndarray, q)) for t, q in setpoints)
         return cls(duration=duration, setpoints=points, name="sequence")
 
-    def with_kick(self, t: float, duration: float, torque) -> Scenario:
+    def with_kick(self, t: float, duration: float, torque: npt.ArrayLike) -> Scenario:
         """This scenario with one more torque disturbance.
 
         Parameters
@@ -277,7 +289,8 @@ class Scenario:
             q0=self.q0,
             omega0=self.omega0,
             setpoints=self.setpoints,
-            kicks=self.kicks + (Kick(t, duration, torque),),
+            # Kick.__post_init__ turns the array-like torque into the validated (3,) ndarray.
+            kicks=self.kicks + (Kick(t, duration, cast(np.ndarray, torque)),),
             name=self.name or "kick",
         )
 

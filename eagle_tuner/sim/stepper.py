@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from .options import SUBSTEPS
 from .plant import SaturationMode, SimError, observer_code, pack_controller, pack_plant, saturation_code
 from .runner import initial_state
 from .scenario import unit_quaternion
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = ["LoopStepper", "Sample"]
 
@@ -66,7 +70,7 @@ class LoopStepper:
     def __init__(
         self,
         params: Parameters,
-        controller,
+        controller: Controller | Design,
         *,
         substeps: int = SUBSTEPS,
         observer: bool = VEHICLE_OBSERVER,
@@ -75,11 +79,11 @@ class LoopStepper:
         saturation: SaturationMode = VEHICLE_SATURATION,
         delay: bool = False,
         seed: int = 0,
-        sensor_var=None,
-        process_var=None,
+        sensor_var: npt.ArrayLike | None = None,
+        process_var: npt.ArrayLike | None = None,
         omega_limit: float = 200.0,
-        q0=None,
-    ):
+        q0: npt.ArrayLike | None = None,
+    ) -> None:
         if (
             isinstance(substeps, bool)
             or not isinstance(substeps, (int, np.integer))
@@ -135,7 +139,7 @@ class LoopStepper:
         self.reset(q0)
 
     # -- configuration, posted and taken at the next sample boundary ---------------------------------
-    def _packed_controller(self, c):
+    def _packed_controller(self, c: Controller | Design) -> tuple[np.ndarray, int, float]:
         if isinstance(c, Design):
             c = c.controller()
         ctrl = pack_controller(c)
@@ -145,18 +149,18 @@ class LoopStepper:
             raise SimError("controller.fs", fs, "a positive sample rate in Hz")
         return ctrl, obs, float(fs)
 
-    def _install_controller(self, c) -> None:
+    def _install_controller(self, c: Controller | Design) -> None:
         self._ctrl, self._obs, self.fs = self._packed_controller(c)
         c = c.controller() if isinstance(c, Design) else c
         self.Ts = 1.0 / self.fs
         self.controller = c
 
-    def _install_params(self, p) -> None:
+    def _install_params(self, p: Parameters) -> None:
         self._pc = pack_plant(p)
         self.params = p
         self._mix = self._pc[13:25].reshape(4, 3)
 
-    def set_controller(self, controller) -> None:
+    def set_controller(self, controller: Controller | Design) -> None:
         """Validate now (SimError, nothing changes), swap at the start of the next step.
 
         Parameters
@@ -197,7 +201,7 @@ class LoopStepper:
         with self._lock:
             self._pending_params = (pc, params)
 
-    def kick(self, torque_Nm, duration_s: float) -> None:
+    def kick(self, torque_Nm: npt.ArrayLike, duration_s: float) -> None:
         """Add a body torque (3,) N m for duration_s (rounded up to whole samples) from the next step.
 
         Parameters
@@ -229,7 +233,7 @@ class LoopStepper:
             self._kick_tq = tq.copy()
             self._kick_left = max(1, int(math.ceil(duration_s * self.fs - 1e-9)))
 
-    def reset(self, q0=None, omega0=None) -> None:
+    def reset(self, q0: npt.ArrayLike | None = None, omega0: npt.ArrayLike | None = None) -> None:
         """Restart at attitude q0 ((4,) wxyz or a (3,) vector part; default upright) at rest, t = 0.
 
         The estimate starts at the true state and the motors at hover.
@@ -275,7 +279,7 @@ class LoopStepper:
         self._noise_row[:] = self._noise[self._ni]
         self._ni += 1
 
-    def step(self, q_ref=None) -> Sample:
+    def step(self, q_ref: npt.ArrayLike | None = None) -> Sample:
         """Run one control sample towards q_ref ((4,) wxyz; default upright) and return it.
 
         Parameters
