@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import abc
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -125,14 +125,15 @@ class Airframe(abc.ABC):
         """The airframe's own model from its parameters, or None (module doc)."""
         return None
 
-    def kick(self, torque, duration: float) -> None:
+    def kick(self, torque: Sequence[float], duration: float) -> None:
+        """Add a body torque (3,) N m for ``duration`` s (optional: the default raises `Unsupported`)."""
         raise Unsupported(f"a {self.kind} airframe cannot be kicked")
 
     def reset(self) -> None:
         raise Unsupported(f"a {self.kind} airframe cannot be reset")
 
 
-def _t(a) -> tuple:
+def _t(a: Iterable[float]) -> tuple[float, ...]:
     return tuple(float(x) for x in a)
 
 
@@ -159,7 +160,7 @@ class SimulatedAirframe(Airframe):
         noise: bool = True,
         substeps: int = SUBSTEPS,
         saturation: Literal["both", "u_max"] = "both",
-    ):
+    ) -> None:
         if saturation not in ("both", "u_max"):
             raise ValueError(
                 f"saturation = {saturation!r}: expected 'both' or 'u_max' (u_max is always applied)"
@@ -173,7 +174,7 @@ class SimulatedAirframe(Airframe):
         self._controller: Controller | None = None
         self._armed = False
         self._arm_changed = False
-        self._q_ref = (1.0, 0.0, 0.0, 0.0)
+        self._q_ref: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
         self._kick: tuple | None = None
         self._reset = False
         self._stop = threading.Event()
@@ -237,11 +238,11 @@ class SimulatedAirframe(Airframe):
         with self._lock:
             self._armed = False
 
-    def set_reference(self, q_ref) -> None:
+    def set_reference(self, q_ref: Sequence[float]) -> None:
         with self._lock:
             self._q_ref = _t(q_ref)
 
-    def kick(self, torque, duration: float) -> None:
+    def kick(self, torque: Sequence[float], duration: float) -> None:
         with self._lock:
             self._kick = (_t(torque), float(duration))
 
@@ -278,7 +279,7 @@ class SimulatedAirframe(Airframe):
         self._thread = None
 
     # -- the loop ----------------------------------------------------------------------------------
-    def _run(self, on_sample) -> None:
+    def _run(self, on_sample: Callable[[AirframeSample], None]) -> None:
         st = self._stepper
         assert st is not None, "start() builds the stepper before it starts this thread"
         seq = 0

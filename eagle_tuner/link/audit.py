@@ -28,7 +28,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 __all__ = ["AuditRecord", "AuditLog", "default_path", "vehicle_event", "AUDITED_COMMANDS"]
 
@@ -159,11 +159,18 @@ class AuditLog:
     def __enter__(self) -> AuditLog:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def vehicle_event(node, action: str, gainset_id: str, result: str, **kw: Any) -> None:
+class AuditedNode(Protocol):
+    """What `vehicle_event` reads of a vehicle node (link.vehicle.VehicleNode)."""
+
+    name: str
+    audit: AuditLog | None
+
+
+def vehicle_event(node: AuditedNode, action: str, gainset_id: str, result: str, **kw: Any) -> None:
     """The vehicle side's one-line hook: record on ``node.audit`` if it has one; never raises."""
     audit = getattr(node, "audit", None)
     if audit is None or (action not in AUDITED_COMMANDS and action not in ("push", "model", "cmd")):

@@ -30,7 +30,7 @@ import re
 import socket
 import time
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -133,18 +133,20 @@ class LinkConfig:
         if not (isinstance(self.retry_ms, int) and 50 <= self.retry_ms <= 60_000):
             raise LinkConfigError("retry_ms", self.retry_ms, "an integer in [50, 60000] ms")
 
-    def with_(self, **changes) -> LinkConfig:
+    # Any: each change has its own field's type; dataclasses.replace checks the names and
+    # __post_init__ the values.
+    def with_(self, **changes: Any) -> LinkConfig:
         return replace(self, **changes)
 
 
-def _endpoints_in(cfg, key: str) -> list[str]:
+def _endpoints_in(cfg: zenoh.Config, key: str) -> list[str]:
     raw = json.loads(cfg.get_json(key))
     if isinstance(raw, dict):  # per-mode form {"router": [...], "peer": [...]}
         return [e for v in raw.values() for e in (v or [])]
     return list(raw or [])
 
 
-def _merged(cfg, key: str, extra: tuple[str, ...]) -> list[str]:
+def _merged(cfg: zenoh.Config, key: str, extra: tuple[str, ...]) -> list[str]:
     """The file's endpoints for this session's mode, then ``extra`` (each once, in that order)."""
     raw = json.loads(cfg.get_json(key))
     if isinstance(raw, dict):
@@ -162,7 +164,7 @@ _FILE_KEYS = (
 )
 
 
-def _resolve_relative(cfg, base: str) -> None:
+def _resolve_relative(cfg: zenoh.Config, base: str) -> None:
     """Paths in a config file (credentials, TLS keys) are relative to that file, not to the cwd."""
     for key in _FILE_KEYS:
         value = json.loads(cfg.get_json(key))
@@ -170,7 +172,7 @@ def _resolve_relative(cfg, base: str) -> None:
             cfg.insert_json5(key, json.dumps(os.path.join(base, value)))
 
 
-def build_config(lc: LinkConfig):
+def build_config(lc: LinkConfig) -> zenoh.Config:
     """A `zenoh.Config` for ``lc`` (see the module doc for what is forced and why)."""
     if lc.config_file is not None:
         try:
@@ -223,7 +225,7 @@ def session_mode(lc: LinkConfig) -> str:
     return json.loads(build_config(lc).get_json("mode")) or "peer"
 
 
-def open_session(lc: LinkConfig):
+def open_session(lc: LinkConfig) -> zenoh.Session:
     """Open a Zenoh session for ``lc``. Returns at once; use `wait_connected` before claiming a link."""
     cfg = build_config(lc)
     try:
@@ -243,13 +245,13 @@ def free_loopback_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def is_connected(session) -> bool:
+def is_connected(session: zenoh.Session) -> bool:
     """True only when at least one peer or router is actually linked to this session."""
     info = session.info
     return bool(list(info.peers_zid()) or list(info.routers_zid()))
 
 
-def wait_connected(session, timeout: float = 5.0, *, poll: float = 0.02) -> bool:
+def wait_connected(session: zenoh.Session, timeout: float = 5.0, *, poll: float = 0.02) -> bool:
     """Wait up to ``timeout`` s for `is_connected`; False if nobody is there."""
     end = time.monotonic() + timeout
     while True:

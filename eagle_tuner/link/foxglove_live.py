@@ -38,13 +38,16 @@ import ipaddress
 import threading
 import time
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import foxglove
 
 from ..core.errors import FieldError
 from ..protocol.messages import TELEMETRY, Keys, MessageError, Telemetry, encode
 from ..protocol.schemas import GAINS_SCHEMA, TELEMETRY_SCHEMA
+
+if TYPE_CHECKING:
+    from foxglove.websocket import ChannelView, Client
 
 __all__ = ["FoxgloveBridge", "FoxgloveError", "parse_address", "DEFAULT_ADDRESS", "SUBPROTOCOL"]
 
@@ -120,7 +123,7 @@ class _Subscriptions(foxglove.ServerListener):
         self.fresh: set[str] = set()
         self.lock = threading.Lock()
 
-    def on_subscribe(self, client, channel) -> None:
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         with self.lock:
             self.fresh.add(str(channel.topic))
 
@@ -272,5 +275,5 @@ class FoxgloveBridge:
     def __enter__(self) -> FoxgloveBridge:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -24,8 +24,8 @@ import struct
 import subprocess
 import threading
 import time
-from collections.abc import Callable
-from typing import Literal
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -39,8 +39,11 @@ from ..sim import SUBSTEPS, kernel
 from ..sim.clock import FixedRateClock
 from ..sim.plant import CTRL_SIZE, pack_plant
 from .config import LinkConfig
-from .serial_airframe import SerialAirframe
+from .serial_airframe import SerialAirframe, SerialLine
 from .vehicle import VehicleNode
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 __all__ = ["HilPlant", "HilAirframe", "HilVehicle", "HilError"]
 
@@ -70,9 +73,9 @@ class HilPlant:
         seed: int = 0,
         noise: bool = True,
         substeps: int = SUBSTEPS,
-        sensor_var=None,
+        sensor_var: npt.ArrayLike | None = None,
         omega_limit: float = 200.0,
-    ):
+    ) -> None:
         self.fs = float(fs)
         self.Ts = 1.0 / self.fs
         self._sock = sock
@@ -109,7 +112,7 @@ class HilPlant:
         with self._lock:
             return self._x.copy()
 
-    def kick(self, torque, duration: float) -> None:
+    def kick(self, torque: npt.ArrayLike, duration: float) -> None:
         """Add a body torque (3,) N m for ``duration`` s (whole samples) from the next sample."""
         tq = np.asarray(torque, dtype=float).reshape(-1)
         if tq.shape != (3,) or not np.all(np.isfinite(tq)) or not 0 < float(duration) <= 60:
@@ -140,7 +143,7 @@ class HilPlant:
         self._x[:] = 0.0
         self._x[0] = 1.0
 
-    def _answer(self, k: int, sel: selectors.BaseSelector, wait: float):
+    def _answer(self, k: int, sel: selectors.BaseSelector, wait: float) -> tuple[bool, np.ndarray] | None:
         """The motor command of sample k, or None if it did not come within ``wait`` s."""
         end = time.monotonic() + wait
         while True:
@@ -182,7 +185,9 @@ class HilPlant:
         finally:
             sel.close()
 
-    def _sample(self, sock, sel, armed: bool, u: np.ndarray, k: int) -> tuple[bool, np.ndarray, int]:
+    def _sample(
+        self, sock: socket.socket, sel: selectors.BaseSelector, armed: bool, u: np.ndarray, k: int
+    ) -> tuple[bool, np.ndarray, int]:
         """One sample: measure, send, wait for the command of this sample, integrate."""
         with self._lock:
             if self._reset or not armed:
@@ -241,7 +246,8 @@ class HilAirframe(SerialAirframe):
     """A `SerialAirframe` whose airframe is a `HilPlant`: kind ``hardware-in-the-loop``; a kick or
     a reset goes to the simulator (it is the airframe), everything else to the flight controller."""
 
-    def __init__(self, port, *, plant: HilPlant, **kw):
+    # Any: SerialAirframe's keyword options (baud, model, timeouts), each of its own type.
+    def __init__(self, port: str | SerialLine, *, plant: HilPlant, **kw: Any) -> None:
         self.plant = plant
         super().__init__(port, kind="hardware-in-the-loop", **kw)
 
@@ -250,7 +256,7 @@ class HilAirframe(SerialAirframe):
         """Samples the controller lost plus commands that came too late for the simulator."""
         return super().missed + self.plant.late
 
-    def kick(self, torque, duration: float) -> None:
+    def kick(self, torque: Sequence[float], duration: float) -> None:
         self.plant.kick(torque, duration)
 
     def reset(self) -> None:
@@ -280,9 +286,9 @@ class HilVehicle:
         seed: int = 0,
         noise: bool = True,
         line: Callable[[str], str] | None = None,
-        cache=None,
+        cache: str | os.PathLike | None = None,
         cc: str = "cc",
-    ):
+    ) -> None:
         self.name = name
         self.preset = presets.load(preset) if isinstance(preset, str) else preset
         d = self.preset.design()
@@ -418,5 +424,5 @@ class HilVehicle:
     def __enter__(self) -> HilVehicle:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

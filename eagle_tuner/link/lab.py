@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import re
 import secrets
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..protocol.messages import Keys
@@ -113,7 +114,7 @@ def parse_plan(groups: str, vehicles: list[str], *, prefix: str = DEFAULT_PREFIX
     return LabPlan(groups=tuple(names), vehicles=tuple((g, tuple(by_group[g])) for g in names), prefix=prefix)
 
 
-def make_logins(plan: LabPlan, *, password=None) -> list[Login]:
+def make_logins(plan: LabPlan, *, password: Callable[[], str] | None = None) -> list[Login]:
     """One login per vehicle and per group; ``password()`` defaults to `secrets.token_urlsafe`."""
     gen = password or (lambda: secrets.token_urlsafe(PASSWORD_BYTES))
     out = [Login(tuner_user(g), gen(), "tuner", g) for g in plan.groups]

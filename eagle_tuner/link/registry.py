@@ -105,7 +105,7 @@ class Registration:
     def __enter__(self) -> Registration:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

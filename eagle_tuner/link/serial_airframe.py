@@ -22,8 +22,8 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import numpy as np
 import serial  # pyserial
@@ -43,6 +43,21 @@ DEFAULT_BAUD = 921600
 #: Gain-set bytes in flight during an upload: 4 chunks (~0.9 kB of frames) fit a 1 kB receive ring.
 _WINDOW = 4 * wire.CHUNK_MAX
 _CMD_NAMES = {wire.Msg.ARM: "arm", wire.Msg.DISARM: "disarm", wire.Msg.REFERENCE: "reference"}
+
+
+#: What the reader files under a (type, token) key for a waiting request (never a State).
+_Reply = wire.Info | wire.ChunkAck | wire.Result | wire.CmdAck | wire.WireErrorReply
+
+
+class SerialLine(Protocol):
+    """What `SerialAirframe` uses of an open line: a pyserial ``Serial`` (pyserial has no types) or a
+    test's stand-in."""
+
+    def read(self, size: int = 1, /) -> bytes: ...
+
+    def write(self, data: bytes, /) -> int | None: ...
+
+    def close(self) -> None: ...
 
 
 class LinkStats(dict):
@@ -68,7 +83,7 @@ class SerialAirframe(Airframe):
 
     def __init__(
         self,
-        port: Any,
+        port: str | SerialLine,
         *,
         baud: int = DEFAULT_BAUD,
         model: gs_mod.VehicleModel | None = None,
@@ -76,7 +91,7 @@ class SerialAirframe(Airframe):
         link_timeout: float = 2.0,
         upload_timeout: float = 1.5,
         connect_timeout: float = 5.0,
-    ):
+    ) -> None:
         if isinstance(baud, bool) or not isinstance(baud, int) or not 50 <= baud <= 20_000_000:
             raise ValueError(f"baud = {baud!r}: expected an integer rate in [50, 20000000] bit/s")
         self.kind = kind
@@ -89,7 +104,7 @@ class SerialAirframe(Airframe):
         self._write_lock = threading.Lock()
         self._upload_lock = threading.Lock()
         self._cond = threading.Condition()
-        self._replies: dict[tuple[int, int], Any] = {}
+        self._replies: dict[tuple[int, int], _Reply] = {}
         self._tokens = itertools.count(1)
         self._deframer = wire.Deframer()
         self._stop = threading.Event()
@@ -127,7 +142,7 @@ class SerialAirframe(Airframe):
             )
 
     # -- the line ----------------------------------------------------------------------------------
-    def _open(self, port: Any):
+    def _open(self, port: str | SerialLine) -> SerialLine:
         if not isinstance(port, str):
             return port
         try:
@@ -234,7 +249,9 @@ class SerialAirframe(Airframe):
         except Exception:  # the node's callback never raises; if it did, the line keeps being read
             self.stats["sample_errors"] += 1
 
-    def _expect(self, key: tuple[int, int], timeout: float, *, error_type: int | None = None):
+    def _expect(
+        self, key: tuple[int, int], timeout: float, *, error_type: int | None = None
+    ) -> _Reply | None:
         """The reply filed under ``key`` within ``timeout`` s (taken), or None."""
         end = time.monotonic() + timeout
         with self._cond:
@@ -363,7 +380,7 @@ class SerialAirframe(Airframe):
     def _step(deadline: float, most: float = 0.1) -> float:
         return max(0.0, min(most, deadline - time.monotonic()))
 
-    def _command(self, msg_type: int, q=None) -> wire.CmdAck:
+    def _command(self, msg_type: int, q: np.ndarray | None = None) -> wire.CmdAck | wire.WireErrorReply:
         name = _CMD_NAMES[msg_type]
         self._check_alive(name)
         token = next(self._tokens) & 0xFFFF
@@ -371,6 +388,7 @@ class SerialAirframe(Airframe):
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             if msg_type == wire.Msg.REFERENCE:
+                assert q is not None, "set_reference passes the quaternion of a REFERENCE"
                 self._write(wire.reference(token, q))
             else:
                 self._write(wire.arm(token) if msg_type == wire.Msg.ARM else wire.disarm(token))
@@ -383,6 +401,8 @@ class SerialAirframe(Airframe):
                     self._armed = ack.armed
                     if ack.code:
                         log.warning("flight controller refused %s: %s", name, ack.code)
+                # the reader files only a CMD_ACK under its key and an ERROR under (ERROR, msg_type)
+                assert isinstance(ack, (wire.CmdAck, wire.WireErrorReply)), ack
                 return ack
         raise FlightControllerUnreachable(f"the flight controller did not acknowledge {name} within 1 s")
 
@@ -488,7 +508,7 @@ class SerialAirframe(Airframe):
     def disarm(self) -> None:
         self._command(wire.Msg.DISARM)
 
-    def set_reference(self, q_ref) -> None:
+    def set_reference(self, q_ref: Sequence[float]) -> None:
         q = np.asarray(q_ref, dtype=float).reshape(-1)
         q = q / np.linalg.norm(q)
         ack = self._command(wire.Msg.REFERENCE, q)

@@ -37,12 +37,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..protocol.messages import ClockCheck, Telemetry, parse_telemetry
 from .identity import SampleGate, Verifier, attachment_bytes, sender_of
+
+if TYPE_CHECKING:
+    import zenoh
 
 __all__ = ["TelemetryStream", "StreamStats", "MAX_RATE_HZ", "GAP_SLACK"]
 
@@ -143,7 +146,7 @@ class TelemetryStream:
     def unverified(self) -> int:
         return self._gate.unverified
 
-    def _on_sample(self, sample) -> None:
+    def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
             raw = sample.payload.to_bytes()
         except Exception:  # a payload Zenoh could not hand over: never raise into Zenoh
@@ -277,5 +280,5 @@ class TelemetryStream:
     def __enter__(self) -> TelemetryStream:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
