@@ -20,6 +20,8 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import TypeVar
 
 __all__ = ["BackgroundJob", "WorkerLimits", "WorkerFailed", "run_in_worker", "MAX_WORKERS"]
 
@@ -47,7 +49,7 @@ class BackgroundJob:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def start(self, target: Callable[..., object], *args) -> None:
+    def start(self, target: Callable[..., object], *args: object) -> None:
         self._thread = threading.Thread(target=self._run, args=(target, args), name=self._name, daemon=True)
         self._thread.start()
 
@@ -89,7 +91,9 @@ class WorkerFailed(RuntimeError):
         self.kind = kind
 
 
-def _child(conn, target, args, limits: WorkerLimits) -> None:
+def _child(
+    conn: Connection, target: Callable[..., object], args: tuple[object, ...], limits: WorkerLimits
+) -> None:
     try:
         os.nice(limits.nice)
         resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
@@ -115,13 +119,16 @@ def _child(conn, target, args, limits: WorkerLimits) -> None:
 _NO_MEMORY = 3
 
 
+R = TypeVar("R")
+
+
 def run_in_worker(
-    target: Callable[..., object],
-    *args,
+    target: Callable[..., R],
+    *args: object,
     limits: WorkerLimits = WorkerLimits(),
     progress: Callable[[float], None] | None = None,
     cancel: threading.Event | None = None,
-):
+) -> R:
     """`target(*args)` in a limited worker process (module doc); its result, or its exception
     re-raised here, or WorkerFailed with a one-line reason. `target` and `args` must pickle
     (a module-level function). `progress(seconds)` is called about once a second while it runs;
@@ -165,7 +172,7 @@ def run_in_worker(
     raise WorkerFailed(value[1], value[0])
 
 
-def _died(code, limits: WorkerLimits) -> str:
+def _died(code: int | None, limits: WorkerLimits) -> str:
     if code is not None and code < 0:
         sig = -code
         if sig in (signal.SIGXCPU, signal.SIGKILL):

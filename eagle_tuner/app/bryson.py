@@ -10,8 +10,11 @@ an input fraction f of u_max_j gives R = 1/(f u_max_j)^2. Pure: no viser.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
+
+import numpy as np
 
 from ..core.params import ParameterError
 from .fields import BY_KEY
@@ -19,6 +22,7 @@ from .fields import BY_KEY
 __all__ = ["BrysonEntry", "BRYSON", "BRYSON_BY_KEY"]
 
 _DEG = math.pi / 180.0
+UMax = Sequence[float] | np.ndarray  #: the design's input limits per axis (fractions of full throttle)
 
 
 @dataclass(frozen=True)
@@ -27,7 +31,7 @@ class BrysonEntry:
     label: str  #: shown on the page, unit included
     kind: Literal["angle", "rate", "speed", "input"]
 
-    def _unit(self, u_max) -> float:
+    def _unit(self, u_max: UMax) -> float:
         """The entry's unit in the state's own SI unit (what 1 typed means)."""
         i = int(self.key[-2])
         return {
@@ -37,15 +41,15 @@ class BrysonEntry:
             "input": float(u_max[i]) if self.kind == "input" else 1.0,
         }[self.kind]
 
-    def weight(self, x_max: float, u_max) -> float:
+    def weight(self, x_max: float, u_max: UMax) -> float:
         """Q_ii or R_jj for a largest acceptable value x_max (in this entry's unit)."""
         return 1.0 / (x_max * self._unit(u_max)) ** 2
 
-    def x_max(self, weight: float, u_max) -> float:
+    def x_max(self, weight: float, u_max: UMax) -> float:
         """The largest acceptable value a weight means (inf for a zero weight)."""
         return math.inf if weight <= 0.0 else 1.0 / (math.sqrt(weight) * self._unit(u_max))
 
-    def parse(self, text, u_max) -> float:
+    def parse(self, text: object, u_max: UMax) -> float:
         """The weight a typed x_max sets; ParameterError naming the entry, the text and the range."""
         f = BY_KEY[self.key]
         lo, hi = self.x_max(10.0**f.hi, u_max), self.x_max(10.0**f.lo, u_max)

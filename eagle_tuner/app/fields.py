@@ -66,7 +66,7 @@ class Field:
         rng = f"a number in [{lo:g}, {hi:g}]" + (f" {self.unit}" if self.unit else "")
         return rng + (" or 0" if self.zero_ok else "")
 
-    def parse(self, text) -> float:
+    def parse(self, text: object) -> float:
         """A typed value of this field as a float, exactly as typed (``1e2``, `` 1000 ``, ``12``);
         ParameterError naming the key, the text and the accepted range otherwise. Never clamps.
         Within the range the core may still refuse it (tau > 0, the triangle inequality of the
@@ -81,7 +81,7 @@ class Field:
         return v
 
 
-def _decimal_hint(text) -> str:
+def _decimal_hint(text: object) -> str:
     """What to say about a comma typed as the decimal mark ("3,5"): the page reads a point."""
     t = str(text).strip()
     if "," not in t:

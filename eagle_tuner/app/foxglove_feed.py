@@ -12,8 +12,29 @@ from __future__ import annotations
 
 import logging
 import threading
+from typing import TYPE_CHECKING, Protocol
 
 from ..link.foxglove_live import FoxgloveBridge
+
+if TYPE_CHECKING:  # Protocols, not app.linkhub's classes: the hub starts this bridge (no import circle)
+
+    class _Prefixed(Protocol):
+        @property
+        def prefix(self) -> str: ...
+
+    class _Feed(Protocol):
+        def attach(self, sink: FoxgloveBridge, *, history: bool = False) -> None: ...
+        def detach(self, sink: FoxgloveBridge) -> None: ...
+
+    class FeedHub(Protocol):
+        """What the bridge uses of the page's link (app/linkhub.py's LinkHub)."""
+
+        @property
+        def client(self) -> _Prefixed: ...
+        def vehicles(self) -> list[str]: ...
+        def feed(self, name: str) -> _Feed: ...
+        def active_gains(self, name: str, *, refresh: bool = False, timeout: float = 1.0) -> dict | None: ...
+
 
 __all__ = ["LiveFoxglove", "SCAN_S"]
 
@@ -25,8 +46,14 @@ class LiveFoxglove:
     """The bridge of the module doc, bound on construction (FoxgloveError if it cannot bind)."""
 
     def __init__(
-        self, hub, host: str, port: int, *, allow_remote: bool = False, vehicles: tuple[str, ...] = ()
-    ):
+        self,
+        hub: FeedHub,
+        host: str,
+        port: int,
+        *,
+        allow_remote: bool = False,
+        vehicles: tuple[str, ...] = (),
+    ) -> None:
         self.hub = hub
         # the embedded vehicle's channels before the server starts (link/foxglove_live.py: a channel
         # made during a client's handshake may be answered "Unknown channel ID")

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from ..core.presets import Preset
     from ..link.stream import TelemetryStream
     from ..link.tuner import PushResult
-    from ..protocol.messages import VehicleInfo
+    from ..protocol.messages import Telemetry, VehicleInfo
     from .options import AppOptions
 
 __all__ = ["LinkHub", "Feed", "PageClient", "Recording", "start_link", "SIM_VEHICLE", "VEHICLE_COMMANDS"]
@@ -56,23 +56,29 @@ PUMP_S = 0.03
 HISTORY_S = 6.0
 
 
+class TelemetrySink(Protocol):
+    """What a feed writes each sample to (a link.Recorder, the Foxglove bridge, a review recording)."""
+
+    def write_telemetry(self, tm: Telemetry) -> object: ...  # what it returns is not read
+
+
 class Feed:
     """One vehicle's telemetry as every tab sees it."""
 
     def __init__(self, stream: TelemetryStream, fs: float = LOOP_HZ):
         self.stream = stream
         self.history: collections.deque = collections.deque(maxlen=int(HISTORY_S * fs))
-        self.recorders: set = set()
+        self.recorders: set[TelemetrySink] = set()
         self.lock = threading.Lock()
 
     def snapshot(self) -> list:
         with self.lock:
             return list(self.history)
 
-    def latest(self):
+    def latest(self) -> Telemetry | None:
         return clean_obj(self.stream.latest())
 
-    def attach(self, sink, *, history: bool = False) -> None:
+    def attach(self, sink: TelemetrySink, *, history: bool = False) -> None:
         """Give `sink.write_telemetry(tm)` every sample the pump drains from now on; with `history`,
         first the last few seconds the page already has (under the same lock: none lost or doubled)."""
         with self.lock:
@@ -81,7 +87,7 @@ class Feed:
                     sink.write_telemetry(tm)
             self.recorders.add(sink)
 
-    def detach(self, sink) -> None:
+    def detach(self, sink: TelemetrySink) -> None:
         """Stop feeding `sink`; once this returns the pump writes nothing more to it."""
         with self.lock:
             self.recorders.discard(sink)
@@ -232,7 +238,7 @@ class LinkHub:
             d = p.design()
             initial = gs_mod.build(d, preset=p.meta.name, author="embedded vehicle")
 
-            def node_on(ep: str):
+            def node_on(ep: str) -> VehicleNode:
                 node = VehicleNode(
                     SimulatedAirframe(p.params, fs=d.fs, seed=0),
                     initial,
@@ -263,7 +269,7 @@ class LinkHub:
             self.sim_linked = True
         if file is None:
             # Listen too, registered, so that a vehicle this user starts later connects to us.
-            def client_on(ep: str):
+            def client_on(ep: str) -> TunerClient:
                 return TunerClient(
                     base.with_(connect=tuple(connect), listen=(ep,)),
                     audit=AuditLog(default_path("app")),
@@ -364,7 +370,8 @@ class LinkHub:
         """The set `revert` would put back (the one active before this app's last applied push)."""
         return self.client.last_known_good(name)
 
-    def command(self, name: str, cmd: str, *, source: str | None = None, **fields) -> dict:
+    # Any: each command's own fields (q_ref, torque, duration), checked by the client's call.
+    def command(self, name: str, cmd: str, *, source: str | None = None, **fields: Any) -> dict:
         """Send one of `VEHICLE_COMMANDS`; returns the ack; raises CommandRejected / Unreachable / ValueError.
         ``source`` (e.g. "tab:3") is who sent it in the app's audit log (arm, disarm, kick)."""
         client = self.client
@@ -503,7 +510,7 @@ class LinkHub:
                 self.node.close()
 
 
-def _on_free_port(start, wanted: str | None, tries: int = 3):
+def _on_free_port(start: Callable[[str], R], wanted: str | None, tries: int = 3) -> tuple[R, str]:
     """(start(endpoint), endpoint): on ``wanted``, else on a free 127.0.0.1 port, another one if
     the port picked was taken before we bound it."""
     if wanted is not None:

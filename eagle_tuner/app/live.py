@@ -10,10 +10,18 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..sim.clock import ClockStats, FixedRateClock
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from ..core.design import Design
 
 __all__ = ["LiveSim", "KICK_TORQUE", "KICK_SECONDS"]
 
@@ -23,7 +31,8 @@ HISTORY_S = 6.0
 
 
 class LiveSim:
-    def __init__(self, sim, design, *, seed: int = 0):
+    # sim: the eagle_tuner.sim module once warm (Shared.sim; importing it here would load numba)
+    def __init__(self, sim: ModuleType, design: Design, *, seed: int = 0) -> None:
         self._sim = sim
         self._lock = threading.Lock()
         self._stepper = sim.LoopStepper(design.params, design.controller(), seed=seed)
@@ -38,7 +47,7 @@ class LiveSim:
         self._thread = threading.Thread(target=self._run, name="eagle-live-sim", daemon=True)
         self._thread.start()
 
-    def set_design(self, design) -> None:
+    def set_design(self, design: Design) -> None:
         """Take a new design at the next sample; a new fs needs a new stepper (the loop rate changes)."""
         with self._lock:
             if design is self._design:
@@ -53,11 +62,11 @@ class LiveSim:
                 self._stepper.set_controller(design.controller())
             self._design = design
 
-    def set_reference(self, q_ref) -> None:
+    def set_reference(self, q_ref: npt.ArrayLike) -> None:
         with self._lock:
             self._q_ref = np.asarray(q_ref, dtype=float).copy()
 
-    def kick(self, torque=KICK_TORQUE, duration: float = KICK_SECONDS) -> None:
+    def kick(self, torque: Sequence[float] = KICK_TORQUE, duration: float = KICK_SECONDS) -> None:
         with self._lock:
             self._stepper.kick(np.asarray(torque, dtype=float), duration)
 

@@ -28,6 +28,7 @@ from ..core import gainset as gs_mod
 from ..core.design import ControlSpec, DesignError, ObserverSpec, Weights
 from ..core.params import Parameters
 from ..core.presets import Preset
+from ..protocol.messages import VehicleInfo
 
 __all__ = [
     "ModelCheck",
@@ -71,7 +72,7 @@ class VehicleModelInfo:
     updates: int | None
 
 
-def announced(info) -> VehicleModelInfo | None:
+def announced(info: VehicleInfo) -> VehicleModelInfo | None:
     """The model a VehicleInfo announces; None when the vehicle does not announce one (older
     vehicles, other implementations), or announces nonsense."""
     extra = getattr(info, "extra", None) or {}
@@ -112,7 +113,7 @@ def known_params(
     return None
 
 
-def _fmt(v) -> str:
+def _fmt(v: object) -> str:
     return f"{v:.6g}" if isinstance(v, float) else "modelled" if v is None else str(v)
 
 
@@ -173,7 +174,9 @@ class ModelCheck:
         return self.vehicle.id == self.set_id
 
 
-def check(gs: dict, info, candidates: Iterable[tuple[str, Parameters]] = ()) -> ModelCheck:
+def check(
+    gs: dict, info: VehicleInfo | None, candidates: Iterable[tuple[str, Parameters]] = ()
+) -> ModelCheck:
     """The model check of ``gs`` against the vehicle whose VehicleInfo is ``info``."""
     v = announced(info) if info is not None else None
     sid = set_model_id(gs)
@@ -181,6 +184,7 @@ def check(gs: dict, info, candidates: Iterable[tuple[str, Parameters]] = ()) -> 
         return ModelCheck(v, sid)
     if v.id == sid:
         return ModelCheck(v, sid, model=gs_mod.VehicleModel.from_gainset(gs, source=v.source))
+    assert info is not None, "v is what info announces"
     found = known_params(v.id, float(info.fs), candidates)
     model = model_of_params(found[1], float(info.fs)) if found is not None else None
     return ModelCheck(v, sid, vehicle_params=found, model=model)

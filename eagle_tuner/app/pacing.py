@@ -34,9 +34,13 @@ import json
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from ._viser_private import element_id
 from .frame_cap import run_script
+
+if TYPE_CHECKING:
+    import viser
 
 __all__ = ["Pacer", "WINDOW", "PROBE_S"]
 
@@ -51,8 +55,13 @@ class Pacer:
     """The tab's paced streams' credits (module doc); thread-safe, one per tab."""
 
     def __init__(
-        self, client, *, window: int = WINDOW, probe_s: float = PROBE_S, clock: Callable = time.monotonic
-    ):
+        self,
+        client: viser.ClientHandle,
+        *,
+        window: int = WINDOW,
+        probe_s: float = PROBE_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self._lock = threading.Lock()
         self._clock = clock
         self.window = int(window)
@@ -101,10 +110,11 @@ class Pacer:
         with self._lock:
             self._reserved = max(0, self._reserved - 1)
             n = self.sent
-        self.control.value = str(n)  # fires _on_ack with client None: ignored
+        # fires _on_ack with client None: ignored
+        self.control.value = str(n)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         return n
 
-    def _on_ack(self, event) -> None:
+    def _on_ack(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
         if event.client is None:
             return  # our own token going out
         text = str(event.target.value)

@@ -16,7 +16,9 @@ Two previewers with one result type:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,6 +28,8 @@ from ..core.params import MOTOR_MIX
 from ..core.vehicle_loop import TUNE_DURATION_S, TUNE_STEP_DEG
 
 if TYPE_CHECKING:  # types only: importing sim loads numba (0.4-0.7 s), which the page must not wait for
+    from ..core.design import Design
+    from ..core.params import Parameters
     from ..sim.metrics import Metrics
     from ..sim.verdict import Verdict
 
@@ -72,7 +76,9 @@ class Preview:
     band: tuple[np.ndarray, np.ndarray] | None = None  #: (min (n, 3), max (n, 3)) attitude over the plant set
 
 
-def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Preview:
+def linear_step(
+    design: Design, *, step_deg: Iterable[float] = STEP_DEG, duration: float = DURATION
+) -> Preview:
     """Closed loop of (Ad, Bd, K) with input saturation, from hover to a step in roll/pitch/yaw."""
     Ad, Bd, K, u_max = design.Ad, design.Bd, design.K, np.asarray(design.u_max)
     n = int(round(duration * design.fs)) + 1
@@ -112,7 +118,15 @@ def linear_step(design, *, step_deg=STEP_DEG, duration: float = DURATION) -> Pre
 class NonlinearPreview:
     """Callable previewer on the simulator (module doc); `band_sets=0` turns the band off."""
 
-    def __init__(self, sim, *, step_deg=STEP_DEG, duration: float = DURATION, band_sets: int = BAND_SETS):
+    # sim: the eagle_tuner.sim module once warm (Shared.sim; importing it here would load numba)
+    def __init__(
+        self,
+        sim: ModuleType,
+        *,
+        step_deg: Iterable[float] = STEP_DEG,
+        duration: float = DURATION,
+        band_sets: int = BAND_SETS,
+    ) -> None:
         self.sim = sim
         self.step_deg = tuple(float(v) for v in step_deg)
         self.named = sim.tune_step(self.step_deg, duration=duration)
@@ -121,7 +135,7 @@ class NonlinearPreview:
         self.band_sets = band_sets
         self._cache: tuple | None = None  # (params, plants) of the last band
 
-    def plants(self, params):
+    def plants(self, params: Parameters) -> list[Parameters]:
         """The plant set (Parameters) the band flies for `params`: kept while the airframe is unchanged."""
         # Drawing the set builds BAND_SETS validated Parameters (~2 ms); a weight edit keeps the
         # airframe, so the set of the last parameters is kept (Parameters is frozen and compares by value).
@@ -132,7 +146,7 @@ class NonlinearPreview:
         self._cache = (params, plants)
         return plants
 
-    def _draw_plants(self, params):
+    def _draw_plants(self, params: Parameters) -> list[Parameters]:
         ranges = {}
         for key, (lo, hi) in BAND_RANGES.items():
             v = params.get(key)  # core.keypath's syntax, through Parameters
@@ -142,7 +156,7 @@ class NonlinearPreview:
         except ValueError:  # a range leaves the valid region (e.g. V_max near V_min): no band
             return []
 
-    def __call__(self, design) -> Preview:
+    def __call__(self, design: Design) -> Preview:
         sim = self.sim
         out = self.named.run(design.params, design)
         r = out.result

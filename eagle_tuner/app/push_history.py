@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 __all__ = ["HistoryEntry", "ModelEntry", "PushHistory", "FIRST_SEEN", "ELSEWHERE", "RESTARTED"]
@@ -60,7 +61,7 @@ class ModelEntry:
 class PushHistory:
     """Per-vehicle history, oldest first, at most `limit` entries a vehicle."""
 
-    def __init__(self, limit: int = 100, clock=time.time):
+    def __init__(self, limit: int = 100, clock: Callable[[], float] = time.time) -> None:
         self._limit = int(limit)
         self._clock = clock
         self._lock = threading.Lock()

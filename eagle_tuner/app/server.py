@@ -71,7 +71,7 @@ class Shared:
 class AppHandle:
     """A running app; `stop()` (or leaving the `with` block) ends the server and every thread."""
 
-    def __init__(self, server, shared: Shared, warm: threading.Thread, gate):
+    def __init__(self, server: viser.ViserServer, shared: Shared, warm: threading.Thread, gate: Gate) -> None:
         self.server = server
         self.shared = shared
         self._warm = warm
@@ -112,7 +112,7 @@ class AppHandle:
     def __enter__(self) -> AppHandle:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
@@ -128,7 +128,7 @@ def _warm_app(shared: Shared) -> None:
             tab.on_ready()
 
 
-def _tls_context(options: AppOptions):
+def _tls_context(options: AppOptions) -> ssl.SSLContext | None:
     if options.tls_cert is None and options.tls_key is None:
         return None
     if not (options.tls_cert and options.tls_key):
@@ -172,7 +172,7 @@ def _connected(shared: Shared, client_id: int) -> bool:
     return client_id in shared.server.get_clients()
 
 
-def _open_tab(shared: Shared, client) -> None:
+def _open_tab(shared: Shared, client: viser.ClientHandle) -> None:
     """viser's connect callback: build the client's tab and register it while the client is connected.
 
     viser 1.1.1 registers a client at its first camera message, then submits this callback to its
@@ -203,7 +203,7 @@ def _open_tab(shared: Shared, client) -> None:
         tab.on_ready()
 
 
-def _close_tab(shared: Shared, client) -> None:
+def _close_tab(shared: Shared, client: viser.ClientHandle) -> None:
     """viser's disconnect callback: close the client's tab if it was registered (else `_open_tab`
     will see the client gone and close or skip it itself)."""
     with shared.tabs_lock:

@@ -8,14 +8,24 @@ clamps to the slider's range without saying so; the typed field beside it is the
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 from . import frame_cap
 from .assets import read_asset
 
+if TYPE_CHECKING:
+    import viser
+
 __all__ = ["install"]
 
 
-def install(client, text_ids, slider_ids=(), keep_in_view=()) -> bool:
+def install(
+    client: viser.ClientHandle,
+    text_ids: Iterable[str],
+    slider_ids: Iterable[str] = (),
+    keep_in_view: Iterable[str] = (),
+) -> bool:
     """Also keeps the charts whose titles start with one of `keep_in_view` at the top of the
     panel while the fields under them scroll."""
     script = read_asset("typed_fields.js").decode("utf-8")

@@ -2,6 +2,31 @@
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:  # types only: app.linkhub brings the link (zenoh), which the first page must not wait for
+    from .linkhub import HubHost, LinkHub, LinkListener
+
+    class WarmTab(LinkListener, Protocol):
+        """What the warm-up tells a tab (app/tab.py's Tab)."""
+
+        def show_warming(self) -> None: ...
+
+    class WarmHost(HubHost, Protocol):
+        """What the warm-up uses of the app (server.Shared; a Protocol because the server imports
+        this module); the link it starts uses the rest (linkhub.HubHost)."""
+
+        warm_note: str
+        sim: ModuleType | None
+        link: LinkHub | None
+        stopping: threading.Event
+
+        def each_tab(self) -> Sequence[WarmTab]: ...
+
+
 __all__ = ["warm_app", "warming_note"]
 
 
@@ -18,7 +43,7 @@ def warming_note(cached: bool | None, compile_s: tuple[float, float]) -> str:
     )
 
 
-def warm_app(shared) -> None:
+def warm_app(shared: WarmHost) -> None:
     """Compile or load the simulator (`sim.warm_up`), then start the link: the app's warm-up thread."""
     # lazy: imported here, in the warm-up thread, on purpose: `import eagle_tuner.sim` costs
     # 0.15 s (warm file cache) to ~1.3 s (2 loaded cores) after app.server's imports and the link
