@@ -45,9 +45,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
+import ssl
 import threading
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Coroutine
+from typing import TYPE_CHECKING, Any
 
 import viser
 import websockets.asyncio.server as ws_server
@@ -57,6 +58,19 @@ from websockets.datastructures import Headers
 from websockets.http11 import Response
 
 from .access import session_cookie, set_session_cookie
+
+if TYPE_CHECKING:
+    from viser._gui_handles import _GuiHandle
+    from viser.infra import WebsockClientConnection, WebsockMessageHandler
+    from websockets.asyncio.server import ServerConnection
+    from websockets.http11 import Request
+
+    from .access import Gate
+
+    #: viser's incoming-message dispatch (WebsockMessageHandler._handle_incoming_message)
+    Dispatch = Callable[[Any, infra_messages.Message], Coroutine[Any, Any, None]]
+    #: websockets' process_request hook as viser's server gives it (synchronous)
+    ProcessRequest = Callable[[ServerConnection, Request], Response | None]
 
 _log = logging.getLogger(__name__)  # library code logs; with no handler set, warnings reach stderr
 
@@ -87,11 +101,11 @@ def start_server(
     port: int,
     label: str,
     verbose: bool,
-    gate,
-    ssl_context=None,
+    gate: Gate,
+    ssl_context: ssl.SSLContext | None = None,
     max_upload_bytes: int | None = None,
     on_upload_refused: Callable[[int, str, str], None] | None = None,
-):
+) -> viser.ViserServer:
     """A started `viser.ViserServer` whose handshakes `gate` (app/access.py) decides first.
 
     `ssl_context`: an `ssl.SSLContext` to serve https/wss on the same port (None: plain http).
@@ -103,7 +117,7 @@ def start_server(
     real_serve = ws_server.serve
     used: list[bool] = []
 
-    def answer(connection, request):
+    def answer(connection: ServerConnection, request: Request) -> Response | None:
         try:
             port_here = connection.local_address[1]
         except (AttributeError, IndexError, TypeError):
@@ -119,11 +133,14 @@ def start_server(
         headers["Content-Length"] = str(len(body))
         return Response(verdict.status, _REASONS.get(verdict.status, "Refused"), headers, body)
 
-    def serve(handler, *args, process_request=None, **kwargs):
+    # Any: websockets' serve arguments as viser passes them, handed on unchanged.
+    def serve(
+        handler: Callable[..., Any], *args: Any, process_request: ProcessRequest | None = None, **kwargs: Any
+    ) -> ws_server.serve:
         if getattr(handler, "__qualname__", "").startswith("WebsockServer._background_worker"):
             inner = process_request
 
-            def guarded(connection, request):
+            def guarded(connection: ServerConnection, request: Request) -> Response | None:
                 refused = answer(connection, request)
                 if refused is not None:
                     return refused
@@ -154,7 +171,9 @@ def start_server(
     return server
 
 
-def _give_session(connection, request, response, *, secure: bool) -> None:
+def _give_session(
+    connection: ServerConnection, request: Request, response: Response, *, secure: bool
+) -> None:
     """A page (HTML) sent to a browser without a session gets one (app/access.py): the cookie its
     websocket then carries, to which app/drafts.py binds the tab's draft."""
     if response.status_code != 200 or not response.headers.get("Content-Type", "").startswith("text/html"):
@@ -167,13 +186,13 @@ def _give_session(connection, request, response, *, secure: bool) -> None:
         response.headers["Set-Cookie"] = set_session_cookie(port_here, secure=secure)
 
 
-def handshake_session(client) -> str | None:
+def handshake_session(client: viser.ClientHandle) -> str | None:
     """The browser session (cookie value, app/access.py) of a viser client's websocket handshake,
     None when it carried none (a program, or a browser refusing cookies)."""
     try:
         ws = client._viser_server._websock_server
         connection = ws._live_connections.get(client.client_id)
-        if connection is None:
+        if connection is None or connection.request is None:
             return None
         return session_cookie(connection.request.headers, connection.local_address[1])
     except (AttributeError, IndexError, TypeError):
@@ -185,7 +204,7 @@ _refusals = {"count": 0}
 _refusal_lock = threading.Lock()
 
 
-def _note_refusal(connection, reason: str) -> None:
+def _note_refusal(connection: ServerConnection, reason: str) -> None:
     """One line for the first refusals, then every 100th: a flood must not flood the terminal."""
     with _refusal_lock:
         _refusals["count"] += 1
@@ -261,7 +280,9 @@ def guard_text() -> None:
         if getattr(original, "__eagle_guarded__", False):
             return
 
-        def as_serializable_dict(self, binary_buffers=None):
+        def as_serializable_dict(
+            self: infra_messages.Message, binary_buffers: list[memoryview] | None = None
+        ) -> dict[str, Any]:
             out = original(self, binary_buffers)
             try:
                 return _clean(out)
@@ -276,7 +297,7 @@ def guard_text() -> None:
 # -- uploads: bounded by what arrives -------------------------------------------------------------
 
 
-def _upload_guis(dispatcher) -> list:
+def _upload_guis(dispatcher: WebsockMessageHandler) -> list[viser.GuiApi]:
     """The GuiApis that buffer uploads for `dispatcher` (viser's server or one connection): the
     owners of its FileTransferStartUpload handlers (bound methods of GuiApi)."""
     out = []
@@ -346,7 +367,9 @@ class UploadLedger:
                 self._in_flight.pop(key[0], None)
         return tr
 
-    def start(self, client_id: int, message, guis: list) -> bool:
+    def start(
+        self, client_id: int, message: _messages.FileTransferStartUpload, guis: list[viser.GuiApi]
+    ) -> bool:
         """Whether viser may see this FileTransferStartUpload (False: refused, the tab told)."""
         uuid = message.source_component_uuid
         owner = next((g for g in guis if uuid in g._gui_input_handle_from_uuid), None)
@@ -383,7 +406,7 @@ class UploadLedger:
         self._in_flight[client_id] = self.in_flight(client_id) + size
         return True
 
-    def part(self, client_id: int, message, guis: list) -> bool:
+    def part(self, client_id: int, message: _messages.FileTransferPart, guis: list[viser.GuiApi]) -> bool:
         """Whether viser may buffer this FileTransferPart (False: ignored, or its transfer dropped)."""
         tid = message.transfer_uuid
         if type(tid) is not str:
@@ -424,11 +447,13 @@ class UploadLedger:
                 tr.gui._current_file_upload_states.pop(tr.tid, None)
 
 
-def limit_uploads(handle_incoming, dispatcher, ledger: UploadLedger):
+def limit_uploads(
+    handle_incoming: Dispatch, dispatcher: WebsockMessageHandler, ledger: UploadLedger
+) -> Dispatch:
     """viser's incoming-message dispatch of `dispatcher` (the server, or one connection), with the
     upload messages judged by `ledger` first: what it refuses never reaches viser's buffers."""
 
-    async def guarded(client_id, message) -> None:
+    async def guarded(client_id: Any, message: infra_messages.Message) -> None:  # Any: viser's ClientId
         if isinstance(message, _messages.FileTransferStartUpload):
             if not ledger.start(int(client_id), message, _upload_guis(dispatcher)):
                 return
@@ -440,27 +465,31 @@ def limit_uploads(handle_incoming, dispatcher, ledger: UploadLedger):
     return guarded
 
 
-def _guard_connections(server, max_upload_bytes, on_upload_refused) -> None:
+def _guard_connections(
+    server: viser.ViserServer,
+    max_upload_bytes: int | None,
+    on_upload_refused: Callable[[int, str, str], None] | None,
+) -> None:
     ws = server._websock_server
     guard_text()
     if max_upload_bytes is None:
         return
     ledger = UploadLedger(max_upload_bytes, on_upload_refused)
     server._eagle_upload_ledger = ledger  # tests read its counts through upload_ledger()
-    ws._handle_incoming_message = limit_uploads(ws._handle_incoming_message, ws, ledger)
+    ws._handle_incoming_message = limit_uploads(ws._handle_incoming_message, ws, ledger)  # type: ignore[method-assign,assignment]  # the patch of viser's dispatch (an instance attribute over its method)
 
-    async def on_connect(conn) -> None:
+    async def on_connect(conn: WebsockClientConnection) -> None:
         # First of viser's own connect callbacks: before its ClientHandle (and our Tab) exist.
-        conn._handle_incoming_message = limit_uploads(conn._handle_incoming_message, conn, ledger)
+        conn._handle_incoming_message = limit_uploads(conn._handle_incoming_message, conn, ledger)  # type: ignore[method-assign,assignment]  # the patch of viser's dispatch (an instance attribute over its method), per connection
 
-    def on_disconnect(conn) -> None:
+    def on_disconnect(conn: WebsockClientConnection) -> None:
         ledger.forget_client(int(conn.client_id))
 
     ws._client_connect_cb.insert(0, on_connect)
     ws._client_disconnect_cb.append(on_disconnect)
 
 
-def upload_ledger(server) -> UploadLedger | None:
+def upload_ledger(server: viser.ViserServer) -> UploadLedger | None:
     """The upload ledger `start_server` installed (None without an upload limit)."""
     return getattr(server, "_eagle_upload_ledger", None)
 
@@ -468,7 +497,7 @@ def upload_ledger(server) -> UploadLedger | None:
 # -- small internals used by the page's script and its element ids -------------------------------
 
 
-def run_javascript(client, source: str) -> bool:
+def run_javascript(client: viser.ClientHandle, source: str) -> bool:
     """Run `source` in one browser tab; False (one line said) with a viser that has no such message."""
     try:
         client.gui._websock_interface.queue_message(_messages.RunJavascriptMessage(source=source))
@@ -478,12 +507,12 @@ def run_javascript(client, source: str) -> bool:
     return True
 
 
-def element_id(handle) -> str:
+def element_id(handle: _GuiHandle[Any]) -> str:
     """The element id viser gives a GUI handle in the page's DOM."""
     return handle._impl.uuid
 
 
-def backlog(server, client_id: int) -> tuple[int, int]:
+def backlog(server: viser.ViserServer, client_id: int) -> tuple[int, int]:
     """What the server holds for one tab, not yet taken by its websocket: (messages in viser's
     per-client buffer, bytes in the connection's write buffer); (0, 0) for a tab that is gone.
     viser keeps only the newest of each element's property updates in that buffer, and its sender

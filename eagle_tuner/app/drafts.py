@@ -45,10 +45,16 @@ import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 from ..core.presets import Preset, dumps, loads
 from . import frame_cap
 from .assets import read_asset
+
+if TYPE_CHECKING:
+    import viser
+
+    from .options import AppOptions
 
 __all__ = [
     "Draft",
@@ -345,12 +351,12 @@ class DraftStore:
             log.error("drafts file %s: write failed (%s); drafts kept in memory only", self.path, e)
 
 
-def _short(value) -> str:
+def _short(value: object) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:59] + "…"
 
 
-def _entry(entry, i: int) -> tuple[str, str, float, Draft]:
+def _entry(entry: object, i: int) -> tuple[str, str, float, Draft]:
     """(id, session, saved, Draft) of one entry of the file; ValueError naming the field otherwise."""
     if not isinstance(entry, dict):
         raise ValueError(f"drafts[{i}] = {_short(entry)}: expected an object")
@@ -378,11 +384,18 @@ def _entry(entry, i: int) -> tuple[str, str, float, Draft]:
     return tab_id, session, float(saved), Draft(presets[0], presets[1], float(resp), from_file=True)
 
 
-_STORES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+class DraftHost(Protocol):
+    """What the draft store uses of the app (server.Shared, a Protocol: the server imports this module)."""
+
+    @property
+    def options(self) -> AppOptions: ...
+
+
+_STORES: weakref.WeakKeyDictionary[DraftHost, DraftStore] = weakref.WeakKeyDictionary()
 _STORES_LOCK = threading.Lock()
 
 
-def store_for(shared) -> DraftStore:
+def store_for(shared: DraftHost) -> DraftStore:
     """The draft store of one app (its `Shared`, whose options name the file); made on first use."""
     with _STORES_LOCK:
         store = _STORES.get(shared)
@@ -391,7 +404,7 @@ def store_for(shared) -> DraftStore:
         return store
 
 
-def close_store(shared) -> None:
+def close_store(shared: DraftHost) -> None:
     """Write the app's pending drafts and stop its writer (the app's stop); no-op if none was made."""
     with _STORES_LOCK:
         store = _STORES.get(shared)
@@ -399,13 +412,13 @@ def close_store(shared) -> None:
         store.close()
 
 
-def install_identity(client, uuid: str) -> bool:
+def install_identity(client: viser.ClientHandle, uuid: str) -> bool:
     """Ask the page for its tab id, remembered author and group (sent to the text control `uuid`)."""
     script = read_asset("identity.js").decode("utf-8")
     return frame_cap.run_script(client, f"({script})({json.dumps(uuid)});")
 
 
-def parse_identity(text) -> tuple[str | None, str, str]:
+def parse_identity(text: str | bytes) -> tuple[str | None, str, str]:
     """(tab id or None, author, group) from what identity.js sent; anything else gives (None, "", "")."""
     try:
         data = json.loads(text)
@@ -423,14 +436,14 @@ def parse_identity(text) -> tuple[str | None, str, str]:
     )
 
 
-def assign_id(client, tab_id: str) -> bool:
+def assign_id(client: viser.ClientHandle, tab_id: str) -> bool:
     """Give the page the draft id the server issued it (kept in the tab's sessionStorage)."""
     return frame_cap.run_script(
         client, "try { sessionStorage.setItem('eagle_tuner.tab', " + json.dumps(tab_id) + "); } catch (e) {}"
     )
 
 
-def remember(client, author: str, group: str) -> bool:
+def remember(client: viser.ClientHandle, author: str, group: str) -> bool:
     """Have this browser remember the author and group it saved with (localStorage)."""
     a, g = json.dumps(author), json.dumps(group)
     return frame_cap.run_script(

@@ -15,9 +15,15 @@ client rebuild the chart with the current data.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    import viser
+    from viser.uplot import Series
 
 __all__ = ["TimePlots", "decimate", "fit_range", "series", "COLOURS", "AXIS_COLOURS", "LIVE_POINTS"]
 
@@ -47,7 +53,9 @@ def _nice(v: float, up: bool) -> float:
     return (math.ceil if up else math.floor)(v / e) * e
 
 
-def fit_range(current: tuple[float, float] | None, columns, min_span: float) -> tuple[float, float] | None:
+def fit_range(
+    current: tuple[float, float] | None, columns: Sequence[npt.ArrayLike], min_span: float
+) -> tuple[float, float] | None:
     """A new (lo, hi) for the data, or None to keep `current`.
 
     Kept while the data fits inside and fills at least a quarter of it (no flicker on noise);
@@ -70,10 +78,10 @@ def fit_range(current: tuple[float, float] | None, columns, min_span: float) -> 
     return _nice(mid - half, up=False), _nice(mid + half, up=True)
 
 
-def series(label: str, colour: str, *, dash=None, width: float = 1.5) -> dict:
+def series(label: str, colour: str, *, dash: tuple[float, ...] | None = None, width: float = 1.5) -> Series:
     """One uPlot series as every chart of the page draws it (no point markers). Give every series
     a label: uPlot names an unlabelled one "Value" in the legend."""
-    s = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
+    s: Series = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
     if dash:
         s["dash"] = dash
     return s
@@ -93,7 +101,7 @@ class TimePlots:
 
     def __init__(
         self,
-        gui,
+        gui: viser.GuiApi,
         title: str,
         *,
         window: float,
@@ -103,7 +111,7 @@ class TimePlots:
         split: bool = False,
         height: int = 170,
         points: int = 400,
-    ):
+    ) -> None:
         self._overlay = overlay
         self._band = band
         self._points = int(points)
@@ -135,11 +143,16 @@ class TimePlots:
         self.attitude = self._chart(
             gui, "attitude", att, unit, bands=bands, legend={"show": False} if band else None
         )
-        self.rates = self.motors = self.inputs = None
+        self.rates: viser.GuiUplotHandle | None = None
+        self.motors: viser.GuiUplotHandle | None = None
+        self.inputs: viser.GuiUplotHandle | None = None
         if not split:
             self.add_secondary(gui)
 
-    def _chart(self, gui, name, series, unit, **kw):
+    # Any: add_uplot's own options (bands, legend), passed through.
+    def _chart(
+        self, gui: viser.GuiApi, name: str, series: list[Series], unit: str, **kw: Any
+    ) -> viser.GuiUplotHandle:
         self._y[name] = None
         t = np.array(self._x)
         z = np.zeros(2)
@@ -153,7 +166,7 @@ class TimePlots:
             **kw,
         )
 
-    def add_secondary(self, gui) -> None:
+    def add_secondary(self, gui: viser.GuiApi) -> None:
         """Rates, motor speeds and inputs, in `gui`'s current container (e.g. a folder further down)."""
         self.rates = self._chart(
             gui,
@@ -179,7 +192,9 @@ class TimePlots:
             scales["y"] = {"range": y}
         return scales
 
-    def _set(self, name: str, handle, cols, min_span: float) -> None:
+    def _set(
+        self, name: str, handle: viser.GuiUplotHandle, cols: Sequence[npt.ArrayLike], min_span: float
+    ) -> None:
         handle.data = tuple(np.ascontiguousarray(c, dtype=float) for c in cols)
         new = fit_range(self._y[name], cols[1:], min_span)
         if new is not None:
@@ -188,16 +203,16 @@ class TimePlots:
 
     def update(
         self,
-        t,
-        angles_deg,
-        ref_deg,
-        omega,
-        motor_rps,
-        u,
-        u_max,
+        t: np.ndarray,
+        angles_deg: npt.ArrayLike,
+        ref_deg: npt.ArrayLike,
+        omega: npt.ArrayLike,
+        motor_rps: npt.ArrayLike,
+        u: npt.ArrayLike,
+        u_max: npt.ArrayLike,
         *,
-        model_deg=None,
-        band=None,
+        model_deg: npt.ArrayLike | None = None,
+        band: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
         part: Literal["all", "attitude", "secondary"] = "all",
     ) -> None:
         """Arrays (n,), (n,3), (n,3) or (3,), (n,3), (n,4), (n,3), (3,); optional model (n,3), band (min, max).
@@ -214,6 +229,7 @@ class TimePlots:
             self._attitude(t, sl, n, angles_deg, ref_deg, model_deg, band)
         if self.rates is None or part == "attitude":
             return
+        assert self.motors is not None and self.inputs is not None, "add_secondary adds the three"
         w = np.asarray(omega)[sl]
         self._set("rates", self.rates, [t] + [w[:, j] for j in range(3)], 0.05)
         mo = np.asarray(motor_rps)[sl]
@@ -231,7 +247,16 @@ class TimePlots:
             0.05,
         )
 
-    def _attitude(self, t, sl, n, angles_deg, ref_deg, model_deg, band) -> None:
+    def _attitude(
+        self,
+        t: np.ndarray,
+        sl: slice,
+        n: int,
+        angles_deg: npt.ArrayLike,
+        ref_deg: npt.ArrayLike,
+        model_deg: npt.ArrayLike | None,
+        band: tuple[npt.ArrayLike, npt.ArrayLike] | None,
+    ) -> None:
         a = np.asarray(angles_deg)[sl]
         r = np.broadcast_to(np.asarray(ref_deg, dtype=float), (n, 3))[sl]
         cols = [t] + [a[:, j] for j in range(3)] + [r[:, j] for j in range(3)]

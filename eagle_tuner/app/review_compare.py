@@ -17,11 +17,41 @@ one line on the page, and what was shown stays.
 from __future__ import annotations
 
 import threading
-from typing import Any
+from contextlib import AbstractContextManager
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from ._job import BackgroundJob
+
+if TYPE_CHECKING:
+    import viser
+    from viser.uplot import Series
+
+    from ..core.design import Design
+    from ..core.params import Parameters
+    from ..review.compare import Entry, Overlay
+    from ..review.flight import FlightLog
+    from ..review.step import FlightStep
+    from .panels.context import PanelContext
+    from .review_data import Track
+
+
+class ComparePanel(Protocol):
+    """What the section uses of the Review panel (panels/review.py's ReviewPanel, which builds it:
+    a Protocol, not an import of that module)."""
+
+    @property
+    def gui(self) -> viser.GuiApi: ...
+    @property
+    def ctx(self) -> PanelContext: ...
+    @property
+    def _lock(self) -> AbstractContextManager[Any]: ...
+    @property
+    def track(self) -> Track | None: ...
+    @property
+    def flight(self) -> int | None: ...
+
 
 __all__ = ["CompareSection", "COLOURS", "overlay_columns", "step_columns", "table_markdown", "step_markdown"]
 
@@ -32,14 +62,14 @@ POINTS = 1200  #: at most this many points per overlay series (uPlot resends the
 AXES = ("roll", "pitch", "yaw")
 
 
-def _s(label: str, colour: str, *, dash=None, width: float = 1.5) -> dict:
-    s: dict = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
+def _s(label: str, colour: str, *, dash: tuple[float, ...] | None = None, width: float = 1.5) -> Series:
+    s: Series = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
     if dash:
         s["dash"] = dash
     return s
 
 
-def overlay_columns(ov, axis: str) -> tuple[np.ndarray, ...]:
+def overlay_columns(ov: Overlay, axis: str) -> tuple[np.ndarray, ...]:
     """(x, then per slot of MAX_FLIGHTS: attitude, reference) in deg on the common grid, thinned to
     at most POINTS; unused slots NaN (the chart's series are fixed when it is made)."""
     j = AXES.index(axis)
@@ -54,7 +84,7 @@ def overlay_columns(ov, axis: str) -> tuple[np.ndarray, ...]:
     return tuple(np.ascontiguousarray(c, dtype=float) for c in cols)
 
 
-def step_columns(fs) -> tuple[np.ndarray, ...]:
+def step_columns(fs: FlightStep) -> tuple[np.ndarray, ...]:
     """(x, then per axis: estimate, band low, band high, the design's prediction) on the
     prediction's grid (the estimate between its lags drawn as lines; NaN where refused)."""
     tp = next(iter(fs.predicted.values()))[0] if fs.predicted else np.linspace(0, 1.5, 200)
@@ -98,11 +128,11 @@ def table_markdown(rows: list[dict], how: str) -> str:
     return "\n".join(lines)
 
 
-def _ci(ci, fmt: str) -> str:
+def _ci(ci: tuple[float, float] | None, fmt: str) -> str:
     return "" if ci is None else f" [{format(ci[0], fmt)}, {format(ci[1], fmt)}]"
 
 
-def step_markdown(fs, label: str) -> str:
+def step_markdown(fs: FlightStep, label: str) -> str:
     """The step responses' metrics per axis with their 95 % intervals, the design's beside them,
     and "cannot, because" for an axis the flight does not support."""
     lag = next((s.dt for s in fs.axes.values() if s.dt > 0), float("nan"))
@@ -142,15 +172,15 @@ def step_markdown(fs, label: str) -> str:
 class CompareSection:
     """The section of the module doc, in the Review panel's gui (its current folder)."""
 
-    def __init__(self, panel):
+    def __init__(self, panel: ComparePanel) -> None:
         self.panel = panel
         gui = panel.gui
         self._lock = threading.RLock()
         self._job = BackgroundJob("review-compare", on_error=self._failed)
         self.entries: list[Any] = []  #: review.compare.Entry of the flights compared
-        self.overlay = None  #: the last review.compare.Overlay shown
+        self.overlay: Overlay | None = None  #: the last review.compare.Overlay shown
         self.rows: list[dict] = []
-        self.step = None  #: the last review.step.FlightStep shown
+        self.step: FlightStep | None = None  #: the last review.step.FlightStep shown
         with gui.add_folder("Compare flights · step response", expand_by_default=False):
             self.add_button = gui.add_button("Add this flight to the comparison")
             self.clear_button = gui.add_button("Clear the comparison")
@@ -199,23 +229,31 @@ class CompareSection:
                 legend={"show": False},
                 visible=False,
             )
-        self.add_button.on_click(lambda _e: self.add_current())
+        self.add_button.on_click(self._on_add)
         self.clear_button.on_click(lambda _e: self.clear())
         self.align.on_update(self._on_align)
         self.axis.on_update(self._on_axis)
-        self.step_button.on_click(lambda _e: self.start_step())
+        self.step_button.on_click(self._on_step)
 
-    def _on_align(self, event) -> None:
+    # viser's click callbacks return None: these drop what add_current / start_step return (their
+    # False is said on the page already)
+    def _on_add(self, _event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        self.add_current()
+
+    def _on_step(self, _event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        self.start_step()
+
+    def _on_align(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
         if event.client is not None:
             self.refresh()
 
-    def _on_axis(self, event) -> None:
+    def _on_axis(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         if event.client is not None:
             self.redraw()
             self.panel.ctx.client.flush()
 
     # -- what the panel shows ---------------------------------------------------------------------
-    def _current(self):
+    def _current(self) -> tuple[str, FlightLog] | tuple[None, str]:
         """(label, FlightLog of the selected flight) or (None, reason)."""
         p = self.panel
         with p._lock:
@@ -241,10 +279,11 @@ class CompareSection:
         # lazy: review.compare loads the review package's what-if (sim); the first comparison pays it
         from ..review.compare import Entry
 
-        label, fl = self._current()
-        if label is None:
-            self.state.content = f"**cannot add:** {fl}"
+        got = self._current()
+        if got[0] is None:
+            self.state.content = f"**cannot add:** {got[1]}"
             return False
+        label, fl = got
         with self._lock:
             if any(e.label == label for e in self.entries):
                 self.state.content = f"**{label}** is compared already"
@@ -277,7 +316,7 @@ class CompareSection:
             self._job.start(self._compare, entries, how)
             return True
 
-    def _compare(self, entries, how: str) -> None:
+    def _compare(self, entries: list[Entry], how: str) -> None:
         from ..review.compare import overlay, table  # lazy: as in add_current
         from ..review.flight import FlightError  # lazy: as in add_current
 
@@ -316,10 +355,11 @@ class CompareSection:
 
     # -- step response ----------------------------------------------------------------------------
     def start_step(self) -> bool:
-        label, fl = self._current()
-        if label is None:
-            self.step_state.content = f"**cannot estimate:** {fl}"
+        got = self._current()
+        if got[0] is None:
+            self.step_state.content = f"**cannot estimate:** {got[1]}"
             return False
+        label, fl = got
         with self._lock:
             if self._busy():
                 return False
@@ -328,7 +368,7 @@ class CompareSection:
             self._job.start(self._step, label, fl, preset.params, design)
             return True
 
-    def _step(self, label: str, fl, params, design) -> None:
+    def _step(self, label: str, fl: FlightLog, params: Parameters, design: Design) -> None:
         # lazy: review.step loads the simulator for the prediction; paid by the first estimate
         from ..review.step import flight_step, with_prediction
 

@@ -20,12 +20,20 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from ..core import quaternion as quat
 from ..core.vehicle_loop import LOOP_HZ
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from ..protocol.messages import Telemetry
+    from ..review.flight import FlightLog, FlightSpan
 
 __all__ = [
     "Track",
@@ -102,18 +110,18 @@ class Track:
         cls,
         name: str,
         *,
-        t,
-        q,
-        q_ref,
-        w,
-        u,
-        n_hat,
-        armed,
-        motors=None,
-        flights=None,
-        source=None,
-        rpy_deg=None,
-        ref_deg=None,
+        t: npt.ArrayLike,
+        q: npt.ArrayLike,
+        q_ref: npt.ArrayLike,
+        w: npt.ArrayLike,
+        u: npt.ArrayLike,
+        n_hat: npt.ArrayLike,
+        armed: npt.ArrayLike,
+        motors: npt.ArrayLike | None = None,
+        flights: Iterable[tuple[int, int]] | None = None,
+        source: object = None,
+        rpy_deg: npt.ArrayLike | None = None,
+        ref_deg: npt.ArrayLike | None = None,
     ) -> Track:
         """Validated arrays (shapes of the module doc); rpy_deg/ref_deg when already computed."""
         t = np.asarray(t, dtype=float)
@@ -124,7 +132,7 @@ class Track:
             k = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
             raise ValueError(f"{name}: t[{k}] = {t[k]:.6g} s runs backwards: expected time increasing")
 
-        def arr(field, v, cols):
+        def arr(field: str, v: npt.ArrayLike, cols: int) -> np.ndarray:
             a = np.asarray(v, dtype=float)
             if a.shape != (n, cols):
                 raise ValueError(f"{name}: {field} has shape {a.shape}: expected ({n}, {cols})")
@@ -152,7 +160,7 @@ class Track:
         )
 
     @classmethod
-    def from_flight(cls, flight, name: str) -> Track:
+    def from_flight(cls, flight: FlightLog, name: str) -> Track:
         """From an `eagle_tuner.review.Flight` (h4-review's loaders: .dat and MCAP)."""
         flights = getattr(flight, "flights", None)
         if flights is not None:
@@ -175,10 +183,11 @@ class Track:
         )
 
 
-def _pair(f) -> tuple[int, int]:
+def _pair(f: FlightSpan | tuple[int, int]) -> tuple[int, int]:
     if hasattr(f, "start") and hasattr(f, "stop"):
-        return int(f.start), int(f.stop)
-    a, b = f
+        span = cast("FlightSpan", f)  # mypy does not narrow by hasattr
+        return int(span.start), int(span.stop)
+    a, b = cast("tuple[int, int]", f)
     return int(a), int(b)
 
 
@@ -254,7 +263,7 @@ class LiveBuffer:
     def __len__(self) -> int:
         return self._n
 
-    def write_telemetry(self, tm) -> None:
+    def write_telemetry(self, tm: Telemetry) -> None:
         """One `protocol.messages.Telemetry` (called by the feed's pump; quick). A sample out of time
         order or whose q is not a unit quaternion is skipped: the review's time must increase."""
         with self._lock:

@@ -14,11 +14,17 @@ whole shown span, so they do not jump while scrubbing either.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import plots
 from .plots import fit_range
 from .review_data import Track, chart_window, window_stride
+
+if TYPE_CHECKING:
+    import viser
+    from viser.uplot import Series
 
 __all__ = ["ReviewCharts", "POINTS"]
 
@@ -35,7 +41,9 @@ _CURSOR = _s("cursor", "#444", width=1.0)
 class ReviewCharts:
     """The charts in `gui`'s current container; `show(track, t_cursor)` redraws them around t_cursor."""
 
-    def __init__(self, gui, *, half_s: float = 5.0, height: int = 150, points: int = POINTS):
+    def __init__(
+        self, gui: viser.GuiApi, *, half_s: float = 5.0, height: int = 150, points: int = POINTS
+    ) -> None:
         self.half_s = float(half_s)
         self.points = int(points)
         self._height = height
@@ -86,10 +94,10 @@ class ReviewCharts:
         self._span: tuple[int, int] = (0, 0)
 
     @property
-    def attitude(self):
+    def attitude(self) -> viser.GuiUplotHandle:
         return self.handles["attitude"]
 
-    def _chart(self, gui, title, series):
+    def _chart(self, gui: viser.GuiApi, title: str, series: list[Series]) -> viser.GuiUplotHandle:
         z = np.zeros(2)
         return gui.add_uplot(
             tuple([np.array([-self.half_s, self.half_s])] + [z] * (len(series) - 1)),

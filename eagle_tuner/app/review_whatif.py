@@ -11,12 +11,19 @@ flight's constant tracking bias and hover trim (review.trim) as the page shows t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..core import quaternion as quat
 from .review_data import Track
+
+if TYPE_CHECKING:
+    from ..core.design import Design
+    from ..core.params import Parameters
+    from ..core.presets import Preset
+    from ..review.flight import FlightLog
+    from ..review.whatif import Tracking
 
 __all__ = ["PageWhatIf", "run", "metrics_table", "trim_markdown"]
 
@@ -60,7 +67,7 @@ ROWS = (
 )
 
 
-def metrics_table(recorded, simulated) -> str:
+def metrics_table(recorded: Tracking, simulated: Tracking) -> str:
     """Markdown: one row per metric, recorded / what-if per axis (roll, pitch, yaw); recorded and
     simulated are eagle_tuner.review Tracking objects (per-axis arrays)."""
     lines = ["| recorded / **what-if** | roll | pitch | yaw |", "|---|---|---|---|"]
@@ -72,7 +79,9 @@ def metrics_table(recorded, simulated) -> str:
     return "\n".join(lines)
 
 
-def run(track: Track, flight: int | None, preset, design, label: str | None = None) -> PageWhatIf:
+def run(
+    track: Track, flight: int | None, preset: Preset, design: Design, label: str | None = None
+) -> PageWhatIf:
     """The what-if of `design` (the tab's current one, on `preset`'s parameters) on flight `flight`
     of `track` (None: the whole recording); ValueError (FlightError) if the data cannot be flown.
     `label` names the design in the summary (the tab's provenance: "eagle-2018 (modified)" for a
@@ -123,7 +132,7 @@ def run(track: Track, flight: int | None, preset, design, label: str | None = No
     )
 
 
-def trim_markdown(log, params) -> str:
+def trim_markdown(log: FlightLog, params: Parameters) -> str:
     """Markdown: the flight's constant tracking bias per axis (mean error, deg, 95 % interval) apart
     from the RMS of what remains, and the hover trim (n_hat offsets in % of the hover speed, per
     axis and per motor; the motor commands where logged). `log` is one flight (a FlightLog)."""

@@ -11,12 +11,17 @@ rps would alias at 30-60 fps; faster motors still visibly spin faster.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core import quaternion as quat
 from ..core.params import MOTOR_SPIN
 from .assets import read_asset
+
+if TYPE_CHECKING:
+    import viser
 
 __all__ = ["QuadScene", "VehicleQuad", "HOVER_Z", "VISUAL_SPIN", "VEHICLE_OFFSET", "grid_mesh"]
 
@@ -34,7 +39,15 @@ _LABEL_DZ = 0.3  # m above a quad's centre
 class _Quad:
     """Body GLB and four spinning props under `root`."""
 
-    def _build(self, scene, path: str, position, *, axes_length: float, visible: bool = True):
+    def _build(
+        self,
+        scene: viser.SceneApi,
+        path: str,
+        position: tuple[float, float, float],
+        *,
+        axes_length: float,
+        visible: bool = True,
+    ) -> None:
         self._angles = np.zeros(4)
         self.root = scene.add_frame(
             path,
@@ -64,7 +77,7 @@ class _Quad:
             frame.wxyz = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), float(a))
 
 
-def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006):
+def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and faces of a square ground grid (2 m either side, a line every `cell`) as thin
     flat strips: a few hundred opaque pixels to draw, where viser's shader grid computes every pixel
     of its plane and cost about a third of a frame in a browser without a GPU (bench_app.py)."""
@@ -85,7 +98,12 @@ def grid_mesh(half: float = 2.0, cell: float = 0.5, width: float = 0.006):
 class QuadScene(_Quad):
     """Scene nodes of one tab (client.scene); `update` is called by the tab's render loop."""
 
-    def __init__(self, scene, *, on_gizmo=None):
+    def __init__(
+        self,
+        scene: viser.SceneApi,
+        *,
+        on_gizmo: Callable[[viser.TransformControlsEvent], None] | None = None,
+    ) -> None:
         self._scene = scene
         scene.set_up_direction("+z")
         # No shadow maps: they roughly double the cost of every frame, which is what decides the
@@ -156,7 +174,7 @@ class VehicleQuad(_Quad):
     """The selected vehicle's quadcopter, posed from its telemetry, at VEHICLE_OFFSET beside the
     simulation's, with a label naming the vehicle."""
 
-    def __init__(self, scene):
+    def __init__(self, scene: viser.SceneApi) -> None:
         x, y = VEHICLE_OFFSET
         self.name: str | None = None
         self._build(scene, "/vehicle_quad", (x, y, HOVER_Z), axes_length=0.3, visible=False)
