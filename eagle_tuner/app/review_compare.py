@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ._job import BackgroundJob
+from .panels.context import returns_none
 
 if TYPE_CHECKING:
     import viser
@@ -229,19 +230,11 @@ class CompareSection:
                 legend={"show": False},
                 visible=False,
             )
-        self.add_button.on_click(self._on_add)
+        self.add_button.on_click(returns_none(lambda _e: self.add_current()))
         self.clear_button.on_click(lambda _e: self.clear())
         self.align.on_update(self._on_align)
         self.axis.on_update(self._on_axis)
-        self.step_button.on_click(self._on_step)
-
-    # viser's click callbacks return None: these drop what add_current / start_step return (their
-    # False is said on the page already)
-    def _on_add(self, _event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-        self.add_current()
-
-    def _on_step(self, _event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-        self.start_step()
+        self.step_button.on_click(returns_none(lambda _e: self.start_step()))
 
     def _on_align(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
         if event.client is not None:

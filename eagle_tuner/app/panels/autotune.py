@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -37,6 +37,13 @@ from ...core.params import INERTIA_RANGE_XY
 from .._job import BackgroundJob
 from ..plots import AXIS_COLOURS, series
 from .context import PanelContext, PanelHooks, returns_none
+
+if TYPE_CHECKING:
+    from viser.uplot import Series
+
+    from ...autotune.optimisers import Method
+    from ...autotune.search import Progress
+    from ...core.presets import Preset
 
 __all__ = ["AutotunePanel"]
 
@@ -98,10 +105,10 @@ class AutotunePanel(PanelHooks):
         self.start_button.on_click(returns_none(lambda _e: self.start()))
         self.stop_button.on_click(lambda _e: self.stop())
         self.apply_button.on_click(returns_none(lambda _e: self.apply()))
-        self.save_button.on_click(lambda _e: self.save())
+        self.save_button.on_click(returns_none(lambda _e: self.save()))
 
     # -- what the buttons do ----------------------------------------------------------------------
-    def spec(self):
+    def spec(self) -> tuple[Spec, Robustness | None]:
         rp = dict(
             rise=float(self.rise_rp.value),
             settling=float(self.settle_rp.value),
@@ -164,7 +171,7 @@ class AutotunePanel(PanelHooks):
         self.status.content = f"applied the tuned weights ({'spec met' if r.met else 'spec NOT met'})"
         return True
 
-    def save(self):
+    def save(self) -> object:
         r = self.result
         if r is None:
             return None
@@ -177,13 +184,13 @@ class AutotunePanel(PanelHooks):
         return out
 
     # -- the search thread --------------------------------------------------------------------------
-    def _run(self, preset, spec, robust, method, budget) -> None:
+    def _run(self, preset: Preset, spec: Spec, robust: Robustness | None, method: str, budget: float) -> None:
         try:
             r = autotune(
                 preset,
                 spec,
                 robust=robust,
-                method=method,
+                method=cast("Method", method),  # the page's choice; autotune refuses another name
                 max_time=budget,
                 progress=self._progress,
                 stop=self._stop,
@@ -215,7 +222,7 @@ class AutotunePanel(PanelHooks):
             self.start_button.disabled = False
             self.stop_button.disabled = True
 
-    def _progress(self, p) -> None:
+    def _progress(self, p: Progress) -> None:
         frac = min(1.0, p.elapsed_s / p.max_time_s) if p.max_time_s else 0.0
         self.progress.value = round(100.0 * frac, 1)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         self.status.content = (
@@ -226,7 +233,7 @@ class AutotunePanel(PanelHooks):
             self._last_preview = now
             self._preview(p.best_K)
 
-    def _preview(self, K) -> None:
+    def _preview(self, K: np.ndarray) -> None:
         ev = self._evaluator
         if ev is None:
             return
@@ -241,7 +248,7 @@ class AutotunePanel(PanelHooks):
         )
 
 
-def _series():
+def _series() -> tuple[Series, ...]:
     # The Tune preview's colours (app/plots.py owns the palette): roll red, yaw blue, dashed refs.
     roll, yaw = AXIS_COLOURS["roll"], AXIS_COLOURS["yaw"]
     return (
@@ -253,7 +260,7 @@ def _series():
     )
 
 
-def _markdown(r) -> str:
+def _markdown(r: AutotuneResult) -> str:
     lines = (
         [
             f"**Scenario** {r.scenario}. The Tune table flies the three together for 1.5 s with the vehicle's "

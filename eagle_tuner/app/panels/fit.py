@@ -20,7 +20,7 @@ import os
 import tempfile
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,11 @@ from ...core.vehicle_loop import LOOP_HZ
 from .._job import BackgroundJob, WorkerFailed, WorkerLimits, run_in_worker
 from ..text import clean
 from .context import PanelContext, PanelHooks, returns_none
+
+if TYPE_CHECKING:
+    from ...core.presets import Preset
+    from ...fit import FitResult
+    from ...fit.report import Proposal
 
 __all__ = ["FitPanel", "MAX_UPLOAD_BYTES", "FIT_LIMITS"]
 
@@ -40,7 +45,9 @@ PRESET = "preset's model"
 FIT_LIMITS = WorkerLimits()
 
 
-def _fit_file(path: str, preset, vehicle):
+def _fit_file(
+    path: str, preset: Preset, vehicle: str | None
+) -> tuple[float, str, FitResult, Proposal, np.ndarray]:
     """The worker's job: load, fit, propose, draw (all of it in the limited process).
 
     The file is an .mcap recording (full rate) or a firmware .dat log (review.fitting.fit_file)."""
@@ -63,8 +70,8 @@ class FitPanel(PanelHooks):
         self._lock = threading.Lock()
         self._job = BackgroundJob("fit-panel", on_error=self._job_failed)
         self._cancel = threading.Event()  # set when the tab closes: its worker is killed
-        self.result = None
-        self.proposal = None
+        self.result: FitResult | None = None
+        self.proposal: Proposal | None = None
         self.error: str | None = None
         with gui.add_folder(folder, expand_by_default=True):  # a collapsed tab looked empty
             gui.add_markdown(
@@ -92,7 +99,7 @@ class FitPanel(PanelHooks):
         )
         self.apply_button.on_click(returns_none(lambda _e: self.apply()))
 
-    def start(self, path=None, *, cleanup: bool = False, label: str | None = None) -> bool:
+    def start(self, path: object = None, *, cleanup: bool = False, label: str | None = None) -> bool:
         """Fit `path` (default: get_recording_path()) on the panel's thread; False if busy or no file.
         cleanup: delete the file when done (an upload's temporary copy); label: the status line
         while it runs (default "fitting `path`…"), set before the job starts so that a job which
@@ -150,7 +157,7 @@ class FitPanel(PanelHooks):
         )
         return True
 
-    def _run(self, path: str, preset, vehicle, cleanup: bool) -> None:
+    def _run(self, path: str, preset: Preset, vehicle: str | None, cleanup: bool) -> None:
         what = self.status.content
 
         def progress(seconds: float) -> None:
@@ -198,7 +205,7 @@ class FitPanel(PanelHooks):
             self.fit_button.disabled = False
 
 
-def _markdown(r, prop) -> str:
+def _markdown(r: FitResult, prop: Proposal) -> str:
     """The panel's table: a number with its interval only where the fit identifies it (fit.identify),
     "not identifiable from this log" and the reason otherwise; the held-out rate prediction beside
     persistence and the preset's model; what the log's rate can and cannot support."""

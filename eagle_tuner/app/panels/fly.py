@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,10 @@ from ..plots import LIVE_POINTS, TimePlots
 from ..scene import QuadScene
 from .context import PanelContext, PanelHooks, Replay
 from .kick import KICK_SECONDS, KICK_TORQUE
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    import viser
 
 __all__ = ["FlyPanel"]
 
@@ -92,7 +97,7 @@ class FlyPanel(PanelHooks):
     def _rpy_deg(self) -> np.ndarray:
         return np.array([float(s.value) for s in self.sliders])
 
-    def set_reference_rpy(self, rpy_deg=None, *, from_gizmo: bool = False) -> None:
+    def set_reference_rpy(self, rpy_deg: npt.ArrayLike | None = None, *, from_gizmo: bool = False) -> None:
         """Fly `rpy_deg` (deg), or what the three sliders show now (read under the lock: see
         Tab._on_field; callbacks of one burst run in any order)."""
         with self._lock:
@@ -105,12 +110,12 @@ class FlyPanel(PanelHooks):
             if live is not None:
                 live.set_reference(q)
 
-    def _on_slider(self, event) -> None:
+    def _on_slider(self, event: viser.GuiEvent[viser.GuiSliderHandle[float]]) -> None:
         if event.client is None:
             return
         self.set_reference_rpy()
 
-    def _on_gizmo(self, event) -> None:
+    def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         with self._lock:  # the gizmo's newest pose, as for the sliders
             rpy = np.degrees(quat.to_rpy(np.asarray(event.target.wxyz)))
             rpy = np.clip(rpy, [-45.0, -45.0, -180.0], [45.0, 45.0, 180.0])
@@ -119,7 +124,7 @@ class FlyPanel(PanelHooks):
                 s.value = float(round(v * 2.0) / 2.0)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.set_reference_rpy(rpy, from_gizmo=True)
 
-    def _on_action(self, event) -> None:
+    def _on_action(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         live = self.ctx.live()
         which = event.target.value
         if which == "Level":
@@ -133,13 +138,13 @@ class FlyPanel(PanelHooks):
         elif which == "Restart sim":
             live.reset()
 
-    def _on_rate(self, event) -> None:
+    def _on_rate(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         try:
             self._fps = max(0.0, min(60.0, float(event.target.value)))
         except (TypeError, ValueError):
             pass  # not one of the choices: keep the current rate
 
-    def _on_cap(self, event) -> None:
+    def _on_cap(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         if event.client is None:
             return
         try:

@@ -11,9 +11,14 @@ bound and every Vehicle-tab kick was refused.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 from ...core.errors import FieldError
 from ...protocol.messages import MAX_KICK_DURATION, MAX_KICK_TORQUE
+
+if TYPE_CHECKING:
+    from ...protocol.messages import VehicleInfo
 
 __all__ = ["KICK_TORQUE", "KICK_SECONDS", "KickError", "limits", "check_kick"]
 
@@ -29,7 +34,8 @@ class KickError(FieldError, ValueError):
     after_value = " refused"
 
 
-def _positive(v, default: float) -> float:
+# Any here and in check_kick: whatever a page or a vehicle's info sent; float() and the checks decide.
+def _positive(v: Any, default: float) -> float:
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -37,7 +43,7 @@ def _positive(v, default: float) -> float:
     return x if math.isfinite(x) and x > 0 else default
 
 
-def limits(info=None) -> tuple[float, float]:
+def limits(info: VehicleInfo | None = None) -> tuple[float, float]:
     """(max |torque entry| in N m, max duration in s) of a vehicle: announced in its info, else ours."""
     extra = getattr(info, "extra", None) or {}
     return (
@@ -46,7 +52,9 @@ def limits(info=None) -> tuple[float, float]:
     )
 
 
-def check_kick(torque, duration, info=None) -> tuple[tuple[float, float, float], float]:
+def check_kick(
+    torque: Iterable[Any], duration: Any, info: VehicleInfo | None = None
+) -> tuple[tuple[float, float, float], float]:
     """(torque, duration) as floats if the vehicle described by `info` accepts them; KickError if not."""
     t_max, d_max = limits(info)
     try:

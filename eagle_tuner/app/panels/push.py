@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ... import sim
@@ -9,6 +11,11 @@ from ...core import gainset as gs_mod
 from ...core import quaternion as quat
 from ...core.model import STATE_NAMES
 from ..render import matrix_html
+
+if TYPE_CHECKING:
+    from ...core.params import Parameters
+    from ...protocol.messages import Telemetry, VehicleInfo
+    from ..model_check import ModelCheck
 
 __all__ = [
     "diff_markdown",
@@ -67,7 +74,7 @@ def diff_markdown(new: dict, active: dict | None) -> tuple[str, str]:
     return table, "<b>K new - K active</b>" + matrix_html(K1 - K0, ("ux", "uy", "uz"), states)
 
 
-def checks_markdown(gs: dict, info, armed: bool, model=None) -> str:
+def checks_markdown(gs: dict, info: VehicleInfo | None, armed: bool, model: ModelCheck | None = None) -> str:
     """The vehicle's checks and how this set fares against them with what we know of the vehicle.
 
     ``model`` (app.model_check.ModelCheck): the set's model against the vehicle's announced one;
@@ -91,7 +98,13 @@ def checks_markdown(gs: dict, info, armed: bool, model=None) -> str:
     except gs_mod.Rejected as r:
         code = r.code
         verdict = f"⚠️ expected **rejected `{r.code}`**: {r.reason}"
-    if model is not None and model.matches is False and vm is None and code not in before_model:
+    if (
+        model is not None
+        and model.matches is False
+        and model.vehicle is not None  # always so when matches is False
+        and vm is None
+        and code not in before_model
+    ):
         # The vehicle's model differs and its parameters are unknown here: it refuses `model`.
         verdict = (
             f"⚠️ expected **rejected `model`**: the vehicle's model `{model.vehicle.id}` is not "
@@ -115,7 +128,7 @@ def checks_markdown(gs: dict, info, armed: bool, model=None) -> str:
     return "\n".join(lines)
 
 
-def verdict_markdown(verdict) -> str | None:
+def verdict_markdown(verdict: sim.Verdict | None) -> str | None:
     """The push dialog's line on the design's nonlinear verdict (sim.judge of the Tune preview):
     None when it is fine (nothing to confirm), else a warning the user must acknowledge."""
     if verdict is None:
@@ -128,7 +141,7 @@ def verdict_markdown(verdict) -> str | None:
     )
 
 
-def stored_verdict(gs: dict, params):
+def stored_verdict(gs: dict, params: Parameters) -> sim.Verdict | None:
     """sim.judge of a stored set (a revert's or a re-push's) flying the Tune step on `params`, in
     the vehicle's loop (`sim.tune_step`, as the tab's own preview); None if the set cannot fly."""
     try:
@@ -138,7 +151,7 @@ def stored_verdict(gs: dict, params):
         return None
 
 
-def stored_verdict_markdown(verdict, warm: bool) -> str:
+def stored_verdict_markdown(verdict: sim.Verdict | None, warm: bool) -> str:
     """The dialog's line on a stored set's nonlinear verdict (`stored_verdict`, on this tab's
     parameters); `warm`: whether the simulator has loaded (the tab's own preview is nonlinear)."""
     if not warm:
@@ -153,7 +166,9 @@ def stored_verdict_markdown(verdict, warm: bool) -> str:
     )
 
 
-def predict(params, active: dict | None, history: list):
+def predict(
+    params: Parameters, active: dict | None, history: list[Telemetry]
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(t, attitude deg (n, 3)) of the model flying the vehicle's active gains through the same
     reference history, from the first telemetry sample's attitude and rate, in the vehicle's loop
     (`sim.replay`, noise off); None if not possible."""

@@ -120,7 +120,7 @@ class VehiclePanel(PanelHooks):
         self.step = StepSection(self, gui)
         self.history = HistorySection(self, gui)
         self._missed: list[tuple[float, int]] = []  # (monotonic s, missed) for the growth window
-        self._prediction = None
+        self._prediction: tuple[np.ndarray, np.ndarray] | None = None  # (t, attitude deg) of the model
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="eagle-vehicle-panel", daemon=True)
         self._thread.start()
