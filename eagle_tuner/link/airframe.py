@@ -108,7 +108,7 @@ class Airframe(abc.ABC):
     def disarm(self) -> None: ...
 
     @abc.abstractmethod
-    def set_reference(self, q_ref) -> None:
+    def set_reference(self, q_ref: Sequence[float]) -> None:
         """Attitude reference (w, x, y, z), unit, already checked by the node."""
 
     @property

@@ -309,6 +309,7 @@ class HilVehicle:
         self.node: VehicleNode | None = None
         self.pty = ""
         self.fc_lines: list[str] = []  #: what the controller process printed
+        self._drainer: threading.Thread | None = None  # reads the process output after start-up
         self._sock: socket.socket | None = None
 
     def start(self) -> HilVehicle:
@@ -364,7 +365,8 @@ class HilVehicle:
             theirs.close()
         try:
             self.pty = self._wait_pty(10.0)
-            threading.Thread(target=self._drain, name="eagle-fc-output", daemon=True).start()
+            self._drainer = threading.Thread(target=self._drain, name="eagle-fc-output", daemon=True)
+            self._drainer.start()
             self.plant = HilPlant(self.preset.params, ours, fs=self.fs, seed=self._seed, noise=self._noise)
             self.plant.start()
         except BaseException:
@@ -416,6 +418,11 @@ class HilVehicle:
             except subprocess.TimeoutExpired:
                 os.kill(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(timeout=5.0)
+        # The controller's last lines ("eagle-fc: stopped (signal)") are read by the drainer after
+        # the process exits (its stdout then ends): wait for them, so whoever prints fc_lines after
+        # close() sees the whole of them.
+        if self._drainer is not None and self._drainer is not threading.current_thread():
+            self._drainer.join(timeout=2.0)
         if self._sock is not None:
             self._sock.close()
             self._sock = None

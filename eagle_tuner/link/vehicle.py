@@ -585,6 +585,7 @@ class VehicleNode:
                 elif cmd.cmd == "disarm":
                     a.disarm()
                 elif cmd.cmd == "set_ref":
+                    assert cmd.q_ref is not None  # parse_cmd sets it for set_ref
                     a.set_reference(cmd.q_ref)
                 elif cmd.cmd == "kick":
                     assert cmd.torque is not None and cmd.duration is not None  # parse_cmd sets both
