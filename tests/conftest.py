@@ -85,7 +85,8 @@ def running_app(request, tmp_path_factory):
     }
     handle = start_app(presets.load("eagle-2018"), options=AppOptions(**options))
     try:
-        assert handle.wait_ready(90.0) and handle.shared.warm_error is None, handle.shared.warm_error
+        # Bounded by pytest's own 300 s timeout; a cold numba compile takes 70-150 s on 2 loaded cores.
+        assert handle.wait_ready(240.0) and handle.shared.warm_error is None, handle.shared.warm_error
         yield handle
     finally:
         handle.stop()
