@@ -56,7 +56,7 @@ import collections
 import hashlib
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,7 +105,7 @@ class Signer:
         """The ``E1`` attachment for ``payload`` (66 bytes)."""
         return SINGLE + self._sign_raw(payload)
 
-    def put(self, publisher, payload: bytes) -> None:
+    def put(self, publisher: zenoh.Publisher, payload: bytes) -> None:
         """``publisher.put(payload)`` signed alone (``E1``: no order; announcements use `announce`)."""
         publisher.put(payload, attachment=self.sign(payload))
 
@@ -117,7 +117,7 @@ class Signer:
             seq = self._seq.to_bytes(_SEQ_LEN, "big")
         return ANNOUNCE + seq + self._sign_raw(ANNOUNCE + seq + _topic(topic) + payload)
 
-    def stream(self, publisher, *, batch: int = 8, max_hold: float = 0.020) -> SignedStream:
+    def stream(self, publisher: zenoh.Publisher, *, batch: int = 8, max_hold: float = 0.020) -> SignedStream:
         """Batched signing for a high-rate publisher (telemetry); see the module doc."""
         return SignedStream(self, publisher, batch=batch, max_hold=max_hold)
 
@@ -131,7 +131,7 @@ class SignedStream:
     """One publisher's batched signatures. ``put`` is called from one thread (the control loop);
     ``seal`` when it has stopped. A lock makes a late put and the seal safe anyway."""
 
-    def __init__(self, signer: Signer, publisher, *, batch: int, max_hold: float):
+    def __init__(self, signer: Signer, publisher: zenoh.Publisher, *, batch: int, max_hold: float):
         if not 1 <= batch <= MAX_BATCH:
             raise ValueError(f"batch = {batch!r}: expected an integer in [1, {MAX_BATCH}]")
         self._signer = signer
@@ -250,7 +250,7 @@ def identity_of(info_extra: Any) -> str | None:
     return key
 
 
-def sender_of(sample) -> tuple[Any, int] | None:
+def sender_of(sample: zenoh.Sample) -> tuple[Any, int] | None:
     """The sender a Zenoh sample claims: its source id (session zid, entity id), or None. The zid
     object itself is the key (hashable, equal across samples; its str() costs twice as much)."""
     try:
@@ -263,7 +263,7 @@ def sender_of(sample) -> tuple[Any, int] | None:
         return None
 
 
-def attachment_bytes(sample) -> bytes | None:
+def attachment_bytes(sample: zenoh.Sample) -> bytes | None:
     """A Zenoh sample's attachment as bytes, or None."""
     att = sample.attachment
     if att is None:
@@ -293,7 +293,7 @@ class SampleGate:
 
     def __init__(
         self,
-        believe,
+        believe: Callable[[bytes, float], bool],
         *,
         hold_max: int = 256,
         early_max: int = 1024,
@@ -396,7 +396,7 @@ class SampleGate:
         else:
             self._hold(raw, recv, sender)
 
-    def _expire(self, before: float, senders=None) -> None:
+    def _expire(self, before: float, senders: Iterable[Any] | None = None) -> None:
         """Samples of ``senders`` (default: all but the one just judged) held since ``before``: the
         vehicle signs within ``max_hold`` of sending, so no signature will come for them.
         Forgeries under a known key, else unverified."""

@@ -40,9 +40,9 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeAlias
 
 import zenoh
 
@@ -68,6 +68,9 @@ from .stream import TelemetryStream
 __all__ = ["TunerClient", "PushResult", "Unreachable", "CommandRejected", "STASH"]
 
 STASH = 8  #: gains/active puts kept per vehicle while its key is not known yet
+
+#: (info, announced key, payload, attachment) of one well-formed info reply
+_Found: TypeAlias = tuple[VehicleInfo, str | None, bytes, bytes | None]
 
 _JSON = "application/json"
 
@@ -173,7 +176,7 @@ class TunerClient:
     def __enter__(self) -> TunerClient:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def connected(self) -> bool:
@@ -194,7 +197,7 @@ class TunerClient:
             time.sleep(0.02)
 
     # -- who is alive --------------------------------------------------------------------------------
-    def _on_alive(self, sample) -> None:
+    def _on_alive(self, sample: zenoh.Sample) -> None:
         name = self._all.vehicle_of(str(sample.key_expr))
         if name is None:
             return
@@ -253,9 +256,9 @@ class TunerClient:
         return out
 
     @staticmethod
-    def _collect_info(name: str, replies) -> list[tuple[VehicleInfo, str | None, bytes, bytes | None]]:
+    def _collect_info(name: str, replies: Iterable[zenoh.Reply]) -> list[_Found]:
         """(info, announced key, payload, attachment) of each well-formed reply for ``name``."""
-        found = []
+        found: list[_Found] = []
         for reply in replies:
             if reply.ok is None:
                 continue
@@ -268,7 +271,7 @@ class TunerClient:
                 found.append((info, identity_of(dict(info.extra or {})), data, attachment_bytes(reply.ok)))
         return found
 
-    def _settle_identity(self, name: str, found, epoch: int = 0) -> tuple[str, Verifier | None]:
+    def _settle_identity(self, name: str, found: list[_Found], epoch: int = 0) -> tuple[str, Verifier | None]:
         """The identity the info replies ``found`` give (one key: verified, none: unsigned, two:
         conflict), set for ``name``'s streams; no reply changes nothing."""
         keys = {key for _, key, _, _ in found}
@@ -324,7 +327,7 @@ class TunerClient:
             self._ident_busy.add(name)
             self._ident_last[name] = time.monotonic()
 
-        def run():
+        def run() -> None:
             try:
                 # An alive vehicle that did not answer (a busy machine, a link coming up) is asked
                 # again: until then its stream keeps its samples and shows none.
@@ -393,7 +396,14 @@ class TunerClient:
             self._vehicle_cbs.append(callback)
 
     # -- queries -------------------------------------------------------------------------------------
-    def _get(self, key: str, *, payload: bytes | None, timeout: float, accept=None):
+    def _get(
+        self,
+        key: str,
+        *,
+        payload: bytes | None,
+        timeout: float,
+        accept: Callable[[bytes, bytes | None], bool] | None = None,
+    ) -> tuple[bool, bytes, bytes | None] | None:
         """First reply (ok, bytes, attachment) or None if nobody answered within timeout.
 
         ``accept(bytes, attachment)``: an ok reply it refuses is skipped (the get then asks every
@@ -414,6 +424,7 @@ class TunerClient:
                 if accept is not None and not accept(data, att):
                     continue
                 return True, data, att
+            assert reply.err is not None  # a reply is either ok or err
             err = reply.err.payload.to_bytes()
             if err == b"Timeout":  # Zenoh's own reply when the queryable was too slow
                 continue
@@ -426,7 +437,7 @@ class TunerClient:
         asked = self._ask_info(name, timeout)
         return self._info_from(name, self._collect_info(name, asked.wait(timeout)), timeout, asked.epoch)
 
-    def infos(self, names, *, timeout: float = 1.0) -> dict[str, VehicleInfo | Exception]:
+    def infos(self, names: Iterable[str], *, timeout: float = 1.0) -> dict[str, VehicleInfo | Exception]:
         """`info` of every name at once: all the gets are sent before any answer is awaited, so
         300 names take one timeout, not 300. Each value is the info or the exception `info` raises."""
         pending: dict[str, _Replies | Exception] = {}
@@ -448,7 +459,7 @@ class TunerClient:
                 out[name] = e
         return out
 
-    def _info_from(self, name: str, found, timeout: float, epoch: int = 0) -> VehicleInfo:
+    def _info_from(self, name: str, found: list[_Found], timeout: float, epoch: int = 0) -> VehicleInfo:
         keys = Keys(self.prefix, check_vehicle_name(name))
         if not found:
             raise Unreachable(
@@ -512,7 +523,7 @@ class TunerClient:
             if state == "verified" and verifier is not None:
                 v = verifier
 
-                def accept(data, att):
+                def accept(data: bytes, att: bytes | None) -> bool:
                     ok = v.announcement("gains", data, att) is not None
                     if not ok:
                         self._count(self.spoofed_gains, name)
@@ -555,7 +566,7 @@ class TunerClient:
         for cb in cbs:
             _safe(cb, name, gs)
 
-    def _on_gains_active(self, sample) -> None:
+    def _on_gains_active(self, sample: zenoh.Sample) -> None:
         name = self._all.vehicle_of(str(sample.key_expr))
         if name is None:
             return
@@ -615,7 +626,15 @@ class TunerClient:
         self._audit("push" if _record else "revert", name, result.id, result, gainset, source)
         return result
 
-    def _audit(self, action: str, name: str, gid: str, result, gainset: Any, source: str | None) -> None:
+    def _audit(
+        self,
+        action: str,
+        name: str,
+        gid: str,
+        result: PushResult | tuple[str, str, str],
+        gainset: Any,  # whatever the caller pushed (a dict when well formed): only its author is read
+        source: str | None,
+    ) -> None:
         if self.audit is None:
             return
         author = gainset.get("author", "") if isinstance(gainset, dict) else ""
@@ -798,17 +817,17 @@ class TunerClient:
             self._audit(cmd, name, gid, ("ok", "", f"armed={obj.get('armed')}"), None, audit_source)
         return obj
 
-    def arm(self, name: str, **kw) -> dict:
+    def arm(self, name: str, **kw: Any) -> dict:
         return self.command(name, "arm", **kw)
 
-    def disarm(self, name: str, **kw) -> dict:
+    def disarm(self, name: str, **kw: Any) -> dict:
         return self.command(name, "disarm", **kw)
 
-    def set_reference(self, name: str, q_ref, **kw) -> dict:
+    def set_reference(self, name: str, q_ref: Iterable[float], **kw: Any) -> dict:
         """Attitude reference, a unit quaternion (w, x, y, z)."""
         return self.command(name, "set_ref", q_ref=[float(x) for x in q_ref], **kw)
 
-    def kick(self, name: str, torque, duration: float, **kw) -> dict:
+    def kick(self, name: str, torque: Iterable[float], duration: float, **kw: Any) -> dict:
         return self.command(name, "kick", torque=[float(x) for x in torque], duration=float(duration), **kw)
 
     # -- telemetry -----------------------------------------------------------------------------------
@@ -842,14 +861,14 @@ class _Replies:
     were enough). A callback never blocks the sender; at most `MAX_REPLIES` are kept."""
 
     def __init__(self) -> None:
-        self.items: list = []
+        self.items: list[zenoh.Reply] = []
         self.extra = 0  #: replies beyond MAX_REPLIES, dropped
         self.epoch = 0  #: the order of this question among the client's info questions to a name
         self._done = threading.Event()
         self._arrived = threading.Condition(threading.Lock())
 
-    def handler(self):
-        def add(reply) -> None:
+    def handler(self) -> zenoh.handlers.Callback[zenoh.Reply]:
+        def add(reply: zenoh.Reply) -> None:
             with self._arrived:
                 if len(self.items) < MAX_REPLIES:
                     self.items.append(reply)
@@ -866,13 +885,13 @@ class _Replies:
         # instead of 1.6 s here); `add` only appends.
         return zenoh.handlers.Callback(add, done, indirect=False)
 
-    def wait(self, timeout: float) -> list:
+    def wait(self, timeout: float) -> list[zenoh.Reply]:
         """The replies once the get ended (every queryable answered, or its timeout), at most
         ``timeout`` (+ a margin for Zenoh's own timeout reply) from now."""
         self._done.wait(timeout + 0.5)
         return list(self.items)
 
-    def each(self, timeout: float):
+    def each(self, timeout: float) -> Iterator[zenoh.Reply]:
         """The replies one by one as they arrive (a caller may stop at the one it wanted), until the
         get ended or ``timeout`` (+ the margin of `wait`) from now."""
         end = time.monotonic() + timeout + 0.5
@@ -905,7 +924,8 @@ def _login_of(lc: LinkConfig) -> str:
         return ""
 
 
-def _safe(cb, *args) -> None:
+def _safe(cb: Callable[..., object], *args: object) -> None:
+
     try:
         cb(*args)
     except Exception:  # a subscriber's bug must not kill Zenoh's callback thread

@@ -40,6 +40,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
@@ -54,6 +55,7 @@ from ..protocol.messages import (
     MAX_KICK_TORQUE,
     MAX_PAYLOAD,
     TELEMETRY_FIELDS,
+    Command,
     Keys,
     MessageError,
     ack_message,
@@ -119,7 +121,7 @@ class RateLimits:
 class TokenBucket:
     """``burst`` tokens, refilled at ``per_s``; `take` spends one. Thread-safe."""
 
-    def __init__(self, per_s: float, burst: int, *, now=time.monotonic):
+    def __init__(self, per_s: float, burst: int, *, now: Callable[[], float] = time.monotonic) -> None:
         self.per_s, self.burst, self._now = float(per_s), int(burst), now
         self._tokens = float(burst)
         self._t = now()
@@ -301,11 +303,11 @@ class VehicleNode:
     def __enter__(self) -> VehicleNode:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
-    def session(self):
+    def session(self) -> zenoh.Session | None:
         return self._session
 
     @property
@@ -333,7 +335,7 @@ class VehicleNode:
             self.airframe.disarm()
         vehicle_event(self, "disarm", self.active_id, "ok", source="local")
 
-    def set_reference(self, q_ref) -> None:
+    def set_reference(self, q_ref: Sequence[float]) -> None:
         with self._lock:
             self.airframe.set_reference(q_ref)
 
@@ -392,8 +394,8 @@ class VehicleNode:
         )
         return entry
 
-    def _guard(self, handler):
-        def run(query):
+    def _guard(self, handler: Callable[[zenoh.Query], None]) -> Callable[[zenoh.Query], None]:
+        def run(query: zenoh.Query) -> None:
             try:
                 handler(query)
             except FlightControllerUnreachable as e:
@@ -413,13 +415,15 @@ class VehicleNode:
 
         return run
 
-    def _reject(self, query, code: str, reason: str, gid: str = "", action: str = "push") -> None:
+    def _reject(
+        self, query: zenoh.Query, code: str, reason: str, gid: str = "", action: str = "push"
+    ) -> None:
         vehicle_event(self, action, gid, "rejected", code=code, detail=reason)
         self.stats["rejected"] += 1
         self.rejects[code] = self.rejects.get(code, 0) + 1
         query.reply_err(encode(reject_message(code=code, reason=reason, id=gid)), encoding=_JSON)
 
-    def _limited(self, query, bucket: TokenBucket | None, what: str) -> bool:
+    def _limited(self, query: zenoh.Query, bucket: TokenBucket | None, what: str) -> bool:
         """True (and answered ``busy``) when ``bucket`` has no token left: the cheapest refusal,
         before anything is read; not audited one by one (a flood would fill the disk), counted."""
         wait = bucket.take() if bucket is not None else 0.0
@@ -440,7 +444,7 @@ class VehicleNode:
         query.reply_err(encode(msg), encoding=_JSON)
         return True
 
-    def _payload(self, query) -> tuple[Any, bytes]:
+    def _payload(self, query: zenoh.Query) -> tuple[Any, bytes]:
         """(decoded JSON, raw bytes), (None, b"") for a get without payload; MessageError if bad."""
         payload = query.payload
         if payload is None:
@@ -457,7 +461,7 @@ class VehicleNode:
         data = self._active_bytes
         self._active_pub.put(data, attachment=self._signer.announce("gains/active", data))
 
-    def _on_info(self, query) -> None:
+    def _on_info(self, query: zenoh.Query) -> None:
         a = self.airframe
         with self._lock:  # the state and its seq together (module doc)
             msg = info_message(
@@ -485,7 +489,7 @@ class VehicleNode:
             att = self._signer.announce("info", data)
         query.reply(self.keys.info, data, encoding=_JSON, attachment=att)
 
-    def _on_gains(self, query) -> None:
+    def _on_gains(self, query: zenoh.Query) -> None:
         if query.payload is None:  # a plain get: the active set, signed with its seq
             with self._lock:
                 data = self._active_bytes
@@ -546,7 +550,9 @@ class VehicleNode:
         if ack is not None:
             query.reply(self.keys.gains, encode(ack), encoding=_JSON)
 
-    def _validate(self, obj, armed: bool, model):
+    def _validate(
+        self, obj: Any, armed: bool, model: gs_mod.VehicleModel | None
+    ) -> gs_mod.Controller | _Refusal | None:
         """The Controller of ``obj`` under these rules; None when only the armed rule failed on the
         active set (nothing would change); the reject's fields (`_Refusal`) otherwise."""
         rules = gs_mod.VehicleRules(
@@ -561,7 +567,7 @@ class VehicleNode:
             # the query alive, and Zenoh ends a get only when the last reference to its query goes.
             return _Refusal(r.code, r.reason, r.id)
 
-    def _on_cmd(self, query) -> None:
+    def _on_cmd(self, query: zenoh.Query) -> None:
         if self._limited(query, self._cmd_bucket, "commands"):
             return None
         try:
@@ -604,8 +610,9 @@ class VehicleNode:
         vehicle_event(self, cmd.cmd, self.active_id, "ok", detail=f"armed={a.armed}")
         query.reply(self.keys.cmd, encode(reply), encoding=_JSON)
 
-    def _model_from(self, cmd) -> gs_mod.VehicleModel:
+    def _model_from(self, cmd: Command) -> gs_mod.VehicleModel:
         """The ``set_model`` command's parameters -> the vehicle's new model (update_model takes it)."""
+        assert cmd.params is not None  # parse_cmd sets it for set_model
         try:
             params = Parameters.from_dict(dict(cmd.params))
             model = gs_mod.VehicleModel.from_params(
@@ -642,7 +649,7 @@ class _Refusal:
     id: str
 
 
-def _origin(query) -> str:
+def _origin(query: zenoh.Query) -> str:
     """Who sent a command, as far as Zenoh says (the session id it claims), for the model log."""
     try:
         zid = query.source_info.source_id if query.source_info is not None else None
