@@ -13,10 +13,14 @@ state moves, the script keeps the cap and skips the other two rules.
 from __future__ import annotations
 
 import json
-from typing import Literal
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Literal
 
 from ._viser_private import run_javascript
 from .assets import read_asset
+
+if TYPE_CHECKING:
+    from viser import ClientHandle
 
 __all__ = [
     "CapMode",
@@ -47,26 +51,28 @@ def parse_cap(text: str) -> CapMode:
     return fps
 
 
-def _run(client, source: str) -> bool:
+def _run(client: ClientHandle, source: str) -> bool:
     return run_javascript(client, source)
 
 
-def run_script(client, source: str) -> bool:
+def run_script(client: ClientHandle, source: str) -> bool:
     """Run a script in one browser tab (viser's RunJavascriptMessage; False if this viser lacks it)."""
     return _run(client, source)
 
 
-def install(client, mode: CapMode = "auto") -> bool:
+def install(client: ClientHandle, mode: CapMode = "auto") -> bool:
     """Send the cap script to one browser tab and set its mode (the script is idempotent)."""
     script = read_asset("frame_cap.js").decode("utf-8")
     return _run(client, script + f"\nwindow.__eagleFrameCap.set({json.dumps(mode)});")
 
 
-def set_cap(client, mode: CapMode) -> bool:
+def set_cap(client: ClientHandle, mode: CapMode) -> bool:
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.set({json.dumps(mode)});")
 
 
-def answer_inputs(client, inputs, marks, details=()) -> bool:
+def answer_inputs(
+    client: ClientHandle, inputs: Iterable[str], marks: Iterable[str], details: Iterable[str] = ()
+) -> bool:
     """Tell the page which controls (`inputs`, viser element ids) the server answers with a new
     design, which elements every answer updates (`marks`) and which its details update once the
     answer is painted (`details`): while the cap is on, an edit of one holds 3D frames until the
@@ -75,7 +81,7 @@ def answer_inputs(client, inputs, marks, details=()) -> bool:
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.answerInputs({args});")
 
 
-def answer_ack(client, uuid: str) -> bool:
+def answer_ack(client: ClientHandle, uuid: str) -> bool:
     """Tell the page which hidden control numbers the answers to its edits: once a browser frame has
     painted answer N the page sends "painted:N" to it (frame_cap.js, "the answer's paint")."""
     return _run(client, f"window.__eagleFrameCap && window.__eagleFrameCap.answerAck({json.dumps(uuid)});")

@@ -10,10 +10,17 @@ from __future__ import annotations
 import html
 import math
 import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.model import STATE_NAMES
+
+if TYPE_CHECKING:
+    from ..core.design import Design
+    from ..core.margins import Margins
+    from .preview import Preview
 
 __all__ = [
     "matrix_markdown",
@@ -39,7 +46,7 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}" if 1e-3 <= a < 1e5 else f"{v:.3e}"
 
 
-def matrix_markdown(M: np.ndarray, rows, cols) -> str:
+def matrix_markdown(M: np.ndarray, rows: Sequence[str], cols: Sequence[str]) -> str:
     head = "| |" + "|".join(cols) + "|\n|" + "---|" * (len(cols) + 1) + "\n"
     body = "".join(f"|**{r}**|" + "|".join(_fmt(float(x)) for x in row) + "|\n" for r, row in zip(rows, M))
     return head + body
@@ -53,7 +60,7 @@ _TABLE = (
 _CELL = 'style="border: 1px solid #dee2e6; padding: 1px 2px; text-align: right"'
 
 
-def matrix_html(M: np.ndarray, rows, cols) -> str:
+def matrix_html(M: np.ndarray, rows: Sequence[str], cols: Sequence[str]) -> str:
     """A matrix as a plain HTML table (what the browser shows of K and L on every slider event).
 
     HTML rather than markdown: viser's page parses markdown and builds a component per cell on each
@@ -68,7 +75,7 @@ def matrix_html(M: np.ndarray, rows, cols) -> str:
     return '<div style="overflow-x: auto; margin-bottom: 0.6em">' + _TABLE + head + body + "</table></div>"
 
 
-def gains_html(design) -> str:
+def gains_html(design: Design) -> str:
     """K (3x9) and L (9x6, transposed to 6 rows so it fits the panel) as tables."""
     k = matrix_html(design.K, ("ux", "uy", "uz"), STATE_NAMES)
     lt = matrix_html(design.L.T, _Y, STATE_NAMES)
@@ -78,7 +85,7 @@ def gains_html(design) -> str:
     )
 
 
-def _num(v, unit: str = "") -> str:
+def _num(v: float | None, unit: str = "") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g}{unit}"
 
 
@@ -94,17 +101,17 @@ def inline_html(text: str) -> str:
     return _CODE.sub(r"<code>\1</code>", out)
 
 
-def _lines_html(lines) -> str:
+def _lines_html(lines: Sequence[str]) -> str:
     return '<div style="padding: 0 0.75em">' + "".join(f"{_P}{inline_html(x)}</p>" for x in lines) + "</div>"
 
 
 _MCELL = 'style="border: 1px solid #dee2e6; padding: 1px 4px; text-align: right"'
 
 
-def metrics_html(preview) -> str:
+def metrics_html(preview: Preview) -> str:
     """The Tune table: sim.simulate()'s metrics of the preview run, under the line naming its scenario."""
     head = f"**Scenario** {preview.scenario}"
-    if preview.metrics is None:
+    if preview.metrics is None or preview.verdict is None:  # both or neither (the simulator's)
         return _lines_html([head, "Metrics and the nonlinear verdict appear when the simulator is warm."])
     cols = ("axis", "rise", "overshoot", "settling", "peak abs u", "limited", "longest limited")
     rows = "".join(
@@ -144,7 +151,7 @@ def metrics_html(preview) -> str:
     )
 
 
-def warnings(design, preview) -> list[str]:
+def warnings(design: Design, preview: Preview) -> list[str]:
     """What is wrong with a design: the linear checks, then the nonlinear verdict when it is not fine."""
     out = []
     rho = design.spectral_radius
@@ -164,7 +171,7 @@ def warnings(design, preview) -> list[str]:
     return out
 
 
-def verdict_line(preview) -> str:
+def verdict_line(preview: Preview) -> str:
     """The summary's verdict line for a design whose preview is fine (or not yet simulated)."""
     v = preview.verdict
     if v is None:
@@ -175,7 +182,7 @@ def verdict_line(preview) -> str:
     )
 
 
-def summary_markdown(design, preview) -> str:
+def summary_markdown(design: Design, preview: Preview) -> str:
     w = warnings(design, preview)
     lines = [
         f"spectral radius **{design.spectral_radius:.5f}** (observer {design.observer_spectral_radius:.5f}), "
@@ -188,7 +195,7 @@ def summary_markdown(design, preview) -> str:
     return "\n\n".join(lines)
 
 
-def summary_html(design, preview) -> str:
+def summary_html(design: Design, preview: Preview) -> str:
     """`summary_markdown` as HTML (what the page shows after every edit)."""
     return _lines_html(summary_markdown(design, preview).split("\n\n"))
 
@@ -239,10 +246,11 @@ def poles_svg(
     return "".join(parts)
 
 
-def margins_markdown(m) -> str:
+def margins_markdown(m: Margins) -> str:
     """core.margins.Margins as a table: per input channel (others closed) and the disk margin."""
 
-    def f(v, unit=""):
+    def f(v: float, unit: str = "") -> str:
+
         return (
             "inf" if v == math.inf else ("-" if isinstance(v, float) and math.isnan(v) else f"{v:.3g}{unit}")
         )

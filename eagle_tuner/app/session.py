@@ -12,10 +12,11 @@ import dataclasses
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
-from ..core.design import Design, DesignError, ObserverSpec, design
+from ..core.design import Design, DesignError, ObserverForm, ObserverSpec, design
 from ..core.params import ParameterError
 from ..core.presets import Preset
 from .fields import BY_KEY, LINKED
@@ -157,7 +158,7 @@ class TuningSession:
         cache[id(preset)] = (preset, values)
         return values
 
-    def set(self, key: str, value) -> Update:
+    def set(self, key: str, value: object) -> Update:
         """Change one field (and its linked twin); on refusal nothing changes.
 
         `value` is a number, or the text a user typed (parsed by `Field.parse`: exactly as typed,
@@ -186,7 +187,7 @@ class TuningSession:
                 err = FieldRefusal(key, given, e.expected, e.field, _cause(key, e))
                 return Update(False, self.values(), (), self.design, self.preview, err)
 
-    def set_responsiveness(self, factor) -> Update:
+    def set_responsiveness(self, factor: float | str) -> Update:
         """The master: Q scaled by factor / the current factor (R kept), so Q weighs against R
         `factor` times as much as the entries the user set; refused like a field if not in [0.01, 100]."""
         with self._lock:
@@ -212,12 +213,13 @@ class TuningSession:
         changed = tuple(k for k in after if after[k] != before[k])
         return Update(True, after, changed, d, p)
 
-    def set_observer_form(self, form) -> Update:
+    def set_observer_form(self, form: str) -> Update:
         """Predictor or current observer (docs/protocol.md); refused like any field if not one of them."""
         with self._lock:
             o = self.current.observer
             try:
-                spec = ObserverSpec(process=o.process, sensor=o.sensor, form=form)
+                # Any text: ObserverSpec refuses one that is not an ObserverForm.
+                spec = ObserverSpec(process=o.process, sensor=o.sensor, form=cast(ObserverForm, form))
                 candidate = dataclasses.replace(self.current, observer=spec)
                 d = design(candidate.params, candidate.control, candidate.observer)
                 p = self._previewer(d)

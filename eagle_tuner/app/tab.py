@@ -34,11 +34,15 @@ from .panels.tuning import TuningPanel, from_widget, set_content
 from .session import FieldRefusal, TuningSession, Update
 
 if TYPE_CHECKING:  # the live simulation is imported once the simulator is warm
+    import numpy as np
+    import viser
     from viser import ClientHandle
 
+    from ..core.design import Design
     from ..core.presets import PresetStore
     from .linkhub import LinkHub
     from .live import LiveSim
+    from .preview import Preview
 
 __all__ = ["Tab", "TabHost", "SCENE_HOLD_S", "DETAILS_DELAY_S", "DETAILS_FALLBACK_S"]
 
@@ -197,7 +201,7 @@ class Tab:
     def scene_held(self) -> bool:
         return time.perf_counter() < self.scene_hold_until
 
-    def _on_field(self, event, key: str) -> None:
+    def _on_field(self, event: viser.GuiEvent[viser.GuiSliderHandle[float]], key: str) -> None:
         if event.client is None or self.closed:
             return  # programmatic set: not a user edit
         self.hold_scene()  # from the moment the edit arrives: no pose update queued ahead of the answer
@@ -214,7 +218,7 @@ class Tab:
             self.apply(key, value, via="slider")
         self.hold_scene()  # and for a while after the answer was queued
 
-    def _on_typed(self, event, key: str) -> None:
+    def _on_typed(self, event: viser.GuiEvent[viser.GuiTextHandle], key: str) -> None:
         """A committed typed value (app/typed.py): applied exactly as typed or refused aloud."""
         if event.client is None or self.closed:
             return
@@ -223,7 +227,7 @@ class Tab:
             self.apply(key, str(event.target.value), via="typed")
         self.hold_scene()
 
-    def _on_bryson(self, event, key: str) -> None:
+    def _on_bryson(self, event: viser.GuiEvent[viser.GuiTextHandle], key: str) -> None:
         """A committed Bryson entry: the weight it means, or refused naming the entry and range."""
         if event.client is None or self.closed:
             return
@@ -240,7 +244,7 @@ class Tab:
                 self.render(self.session.set(key, weight), edited=key, via="bryson")
         self.hold_scene()
 
-    def _on_master(self, event) -> None:
+    def _on_master(self, event: viser.GuiEvent[viser.GuiSliderHandle[float]]) -> None:
         if event.client is None or self.closed:
             return
         self.hold_scene()
@@ -249,7 +253,7 @@ class Tab:
             self.render(self.session.set_responsiveness(factor), edited="responsiveness", via="slider")
         self.hold_scene()
 
-    def _on_answer_painted(self, event) -> None:
+    def _on_answer_painted(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
         """The page painted answer N ("painted:N"): its details now, if it is still the newest."""
         if event.client is None or self.closed:
             return  # our own number going out
@@ -269,7 +273,7 @@ class Tab:
                 self._details_timer.cancel()
             self._show_details(*pending)
 
-    def _on_identity(self, event) -> None:
+    def _on_identity(self, event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
         """The page's draft id (and remembered author, group): restore the draft kept before a
         reload if that id is this browser session's; otherwise the server issues the tab one."""
         if event.client is None or self.closed:
@@ -321,13 +325,13 @@ class Tab:
             return f"{meta.name} (modified)", mine
         return meta.name, meta.author or mine
 
-    def _on_link(self, event) -> None:
+    def _on_link(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
         if event.client is None:
             return
         with self._lock:
             self.session.link_roll_pitch = bool(event.target.value)
 
-    def _on_form(self, event) -> None:
+    def _on_form(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         if event.client is None:
             return
         self.hold_scene()
@@ -335,11 +339,11 @@ class Tab:
             self.render(self.session.set_observer_form(event.target.value), edited="observer.form")
         self.hold_scene()
 
-    def _on_margins(self, event) -> None:
+    def _on_margins(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         with self._lock:
             self.tuning.show_margins(self.session.design)
 
-    def _on_reset(self, event) -> None:
+    def _on_reset(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         """Ask before a reset that would lose changes (the fields and their values, and the form);
         with nothing changed there is nothing to lose, and it is said."""
         s = self.session
@@ -370,7 +374,7 @@ class Tab:
             cancel = gui.add_button("Cancel")
 
         @go.on_click
-        def _reset(_e) -> None:
+        def _reset(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
             self.hold_scene()
             with self._lock:
@@ -378,12 +382,12 @@ class Tab:
             self.hold_scene()
 
         @cancel.on_click
-        def _cancel(_e) -> None:
+        def _cancel(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
 
     # -- actions -----------------------------------------------------------------------------
 
-    def apply(self, key: str, value, *, via: str = "slider") -> Update:
+    def apply(self, key: str, value: object, *, via: str = "slider") -> Update:
         with self._lock:
             update = self.session.set(key, value)
             self.render(update, edited=key, via=via)
@@ -436,9 +440,9 @@ class Tab:
             if key in BY_KEY:
                 self.tuning.show_values(update.values, [key])
             elif key == "responsiveness":
-                self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
+                self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             else:
-                self.tuning.form.value = current.observer.form
+                self.tuning.form.value = current.observer.form  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self.tuning.show_weights(current, self.session.responsiveness)
             self.tuning.status.content = (
                 f"**Refused:** **{err.field}** = `{err.value!r}` refused: {err.reason}"
@@ -466,9 +470,9 @@ class Tab:
             current, self.session.responsiveness, skip=edited if via == "bryson" else None
         )
         if edited is None:
-            self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)
+            self.tuning.master.value = round(math.log10(self.session.responsiveness), 4)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         if edited is None:  # a load or reset: the form may have changed too
-            self.tuning.form.value = self.session.current.observer.form
+            self.tuning.form.value = self.session.current.observer.form  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
         if edited is not None:
             self.tuning.status.content = ""
         # K, L and the attitude preview in the same batch, sent at once (the caller flushes:
@@ -504,7 +508,7 @@ class Tab:
             )
         set_content(self.tuning.draft, text)
 
-    def _schedule_details(self, design, preview) -> None:
+    def _schedule_details(self, design: Design, preview: Preview) -> None:
         self._details_pending = (self._details_gen, design, preview)
         # A page whose script runs (it acknowledged a painted answer, or said hello to the pacer)
         # acknowledges this answer too: the timer is only a fallback then.
@@ -516,7 +520,7 @@ class Tab:
             previous.cancel()
         timer.start()
 
-    def _show_details(self, generation: int, design, preview) -> None:
+    def _show_details(self, generation: int, design: Design, preview: Preview) -> None:
         with self._lock:
             pending = self._details_pending
             if self.closed or generation != self._details_gen or pending is None or pending[0] != generation:
@@ -564,14 +568,15 @@ class Tab:
             for panel in self.panels.values():
                 panel.on_ready(error)
 
-    def on_link_event(self, kind: str, name: str, data) -> None:
+    # data: the vehicle's alive flag ("vehicles") or its announced gainset ("gains"), as the panels take it
+    def on_link_event(self, kind: str, name: str, data: Any) -> None:
         """A vehicle appeared/vanished or published new gains (called from Zenoh's threads; quick)."""
         if self.closed:
             return
         for panel in list(self.panels.values()):
             panel.on_link_event(kind, name, data)
 
-    def scene_source(self):
+    def scene_source(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(q, motor speeds rps) of the scene's main quadcopter: the Review tab's replay while it has
         the view, else the live sim (a followed vehicle gets its own quadcopter beside it:
         panels/fly.py)."""

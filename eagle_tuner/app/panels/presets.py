@@ -8,6 +8,8 @@ and names end as a notification naming the field and what was expected; nothing 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 from ...core import export
 from ...core import gainset as gs_mod
@@ -19,10 +21,21 @@ from ..fields import BY_KEY
 from ..render import matrix_html, matrix_markdown
 from .context import PanelContext, PanelHooks
 
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import viser
+
+    from ...core.design import Design
+    from ..session import TuningSession
+
+    #: (loaded preset, (key, loaded value, current value) of each changed field, current preset, design)
+    Comparison = tuple[presets_mod.Preset, list[tuple[str, float, float]], presets_mod.Preset, Design]
+
 __all__ = ["PresetsPanel", "compare_markdown", "compare_parts", "listing_markdown"]
 
 
-def listing_markdown(entries) -> str:
+def listing_markdown(entries: Iterable[presets_mod.PresetEntry]) -> str:
     groups: dict[str, list[str]] = {}
     for e in entries:
         groups.setdefault(e.group, []).append(e.name + (" (shipped)" if e.builtin else ""))
@@ -31,15 +44,15 @@ def listing_markdown(entries) -> str:
     return "\n".join(f"- **{g}**: {', '.join(names)}" for g, names in sorted(groups.items()))
 
 
-def _of(session) -> tuple:
+def _of(session: TuningSession) -> Comparison:
     """(loaded, changed fields, current preset, design) of a TuningSession, read together."""
     return session.comparison()
 
 
-def compare_markdown(session) -> str:
+def compare_markdown(session: TuningSession) -> str:
     """The comparison as markdown with the K difference as a markdown table (text only)."""
     text, d0, d1 = _compare(*_of(session))
-    if d0 is None:
+    if d0 is None or d1 is None:  # both or neither
         return text
     return (
         text
@@ -48,20 +61,30 @@ def compare_markdown(session) -> str:
     )
 
 
-def compare_parts(session) -> tuple[str, str]:
+def compare_parts(session: TuningSession) -> tuple[str, str]:
     """(markdown, HTML of the K difference): the page shows the matrix as an HTML table that fits."""
     return _parts(*_of(session))
 
 
-def _parts(loaded, diff, current, design) -> tuple[str, str]:
+def _parts(
+    loaded: presets_mod.Preset,
+    diff: list[tuple[str, float, float]],
+    current: presets_mod.Preset,
+    design: Design,
+) -> tuple[str, str]:
     text, d0, d1 = _compare(loaded, diff, current, design)
-    if d0 is None:
+    if d0 is None or d1 is None:  # both or neither
         return text, ""
     dK = matrix_html(d1.K - d0.K, ("ux", "uy", "uz"), STATE_NAMES)
     return text, "<div><b>K current - K loaded</b></div>" + dK
 
 
-def _compare(loaded, diff, current, design):
+def _compare(
+    loaded: presets_mod.Preset,
+    diff: list[tuple[str, float, float]],
+    current: presets_mod.Preset,
+    design: Design,
+) -> tuple[str, Design | None, Design | None]:
     """Current design against the loaded preset's file: changed fields (values, not log10),
     observer form, spectral radius, K difference."""
     name = f"{loaded.meta.group}/{loaded.meta.name}"
@@ -113,7 +136,7 @@ class PresetsPanel(PanelHooks):
         self.downloads.on_click(self._on_download)
         self.refresh()
 
-    def on_design(self, design) -> None:
+    def on_design(self, design: Design) -> None:
         """After every edit (tab.py): say in the "loaded" line once the design is modified."""
         modified = self.ctx.modified()
         if modified != getattr(self, "_modified", None):
@@ -147,7 +170,7 @@ class PresetsPanel(PanelHooks):
         self.loaded.content = f"loaded: **{mine}** ({m.author or 'no author'}): {m.description}{mod}"
 
     # -- actions (pool threads) --------------------------------------------------------------
-    def _on_load(self, event) -> None:
+    def _on_load(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         ref = self.choice.value
         try:
             preset = self.store.load(ref)
@@ -158,7 +181,7 @@ class PresetsPanel(PanelHooks):
         self.refresh()
         self._notify("Preset loaded", ref, "green")
 
-    def _on_save(self, event) -> None:
+    def _on_save(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         current = self.ctx.preset()
         try:
             meta = presets_mod.PresetMeta(
@@ -177,7 +200,9 @@ class PresetsPanel(PanelHooks):
             return
         self._save(preset, overwrite=False)
 
-    def _confirm_overwrite(self, preset, path, client) -> None:
+    def _confirm_overwrite(
+        self, preset: presets_mod.Preset, path: Path, client: viser.ClientHandle | None
+    ) -> None:
         """Saving over an existing name: ask first, with what is there now."""
         try:
             old = presets_mod.loads(path.read_text(encoding="utf-8"), path=path).meta
@@ -191,14 +216,14 @@ class PresetsPanel(PanelHooks):
             yes = gui.add_button(f"Overwrite {ref}", color="red")
             no = gui.add_button("Cancel")
 
-        def _yes(_e) -> None:
+        def _yes(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
             self._save(preset, overwrite=True)
 
         yes.on_click(_yes)
         no.on_click(lambda _e: modal.close())
 
-    def _save(self, preset, *, overwrite: bool) -> None:
+    def _save(self, preset: presets_mod.Preset, *, overwrite: bool) -> None:
         meta = preset.meta
         try:
             path = self.store.save(preset, overwrite=overwrite)
@@ -212,11 +237,11 @@ class PresetsPanel(PanelHooks):
         verb = "overwritten" if overwrite else "saved"
         self._notify(f"Preset {verb}", f"{meta.group}/{meta.name} -> {path}", "green")
 
-    def _on_compare(self, event) -> None:
+    def _on_compare(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         parts = _parts(*self.ctx.comparison())
         self.comparison.content, self.comparison_k.content = parts
 
-    def _on_upload(self, event) -> None:
+    def _on_upload(self, event: viser.GuiEvent[viser.GuiUploadButtonHandle]) -> None:
         f = event.target.value
         try:
             text = f.content.decode("utf-8")
@@ -233,7 +258,8 @@ class PresetsPanel(PanelHooks):
             "Preset uploaded", f"{f.name}: {preset.meta.group}/{preset.meta.name} loaded in this tab", "green"
         )
 
-    def _on_download(self, event) -> None:
+    def _on_download(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
+
         which = event.target.value
         current, design, _ = self.ctx.snapshot()
         name = current.meta.name

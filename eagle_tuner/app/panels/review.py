@@ -50,6 +50,11 @@ from ..review_whatif import PageWhatIf
 from .context import PanelContext, PanelHooks, Replay, returns_none
 
 if TYPE_CHECKING:
+    import viser
+
+    from ...core.design import Design
+    from ...core.presets import Preset
+    from ...review.flight import FlightLog
     from ..linkhub import Feed
 
 __all__ = ["ReviewPanel", "MAX_UPLOAD_BYTES", "SPEEDS", "WINDOWS_S"]
@@ -178,7 +183,7 @@ class ReviewPanel(PanelHooks):
         )
         self._notify(title.capitalize(), message, "red")
 
-    def _start_load(self, src, name: str) -> bool:
+    def _start_load(self, src: str | bytes, name: str) -> bool:
         with self._lock:
             if self._job.running:
                 self._notify("Busy", "still opening the previous file", "yellow")
@@ -187,7 +192,7 @@ class ReviewPanel(PanelHooks):
             self._job.start(self._load, src, name)
             return True
 
-    def _load(self, src, name: str) -> None:
+    def _load(self, src: str | bytes, name: str) -> None:
         # lazy: eagle_tuner.review costs ~0.5 s after the app's first tab (-X importtime, 2026-12-15),
         # paid by the tab that first opens a file, on its job thread, not by every page
         from ...review import FlightError, load, load_mcap
@@ -286,7 +291,7 @@ class ReviewPanel(PanelHooks):
             self.trim.content = f"bias and trim: cannot, because {e}"
 
     # -- live ------------------------------------------------------------------------------------
-    def _on_live(self, event) -> None:
+    def _on_live(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         if event.target.value == "Review live":
             self.start_live()
         else:
@@ -370,7 +375,7 @@ class ReviewPanel(PanelHooks):
         self.charts.set_track(track, span, self._whatif_columns())
 
     # -- timeline ---------------------------------------------------------------------------------
-    def _on_flight(self, event) -> None:
+    def _on_flight(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         if event.client is None:
             return
         with self._lock:
@@ -388,7 +393,7 @@ class ReviewPanel(PanelHooks):
             self._apply_span()
         self.ctx.client.flush()
 
-    def _on_scrub(self, event) -> None:
+    def _on_scrub(self, event: viser.GuiEvent[viser.GuiSliderHandle[float]]) -> None:
         if event.client is None:
             return  # set from Python (playback): not a scrub
         with self._lock:
@@ -439,7 +444,7 @@ class ReviewPanel(PanelHooks):
             self.slider.value = round(self.cursor, 2)  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
             self._render()
 
-    def _on_play(self, event) -> None:
+    def _on_play(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         with self._lock:
             self.playing = event.target.value.endswith("Play") and self.track is not None
             if self.playing and self.track is not None:
@@ -456,7 +461,7 @@ class ReviewPanel(PanelHooks):
         except ValueError:
             return 1.0
 
-    def _on_window(self, event) -> None:
+    def _on_window(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         try:
             half = float(event.target.value) / 2.0
         except (TypeError, ValueError):
@@ -469,7 +474,7 @@ class ReviewPanel(PanelHooks):
     def drives_scene(self) -> bool:
         return bool(self.show3d.value) and self.track is not None
 
-    def scene_source(self):
+    def scene_source(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(q, motor speeds rps) at the cursor while the replay has the 3D view, else None."""
         replay = self.ctx.values.replay.get()
         return None if replay is None else (replay.q, replay.motor_rps)
@@ -494,7 +499,7 @@ class ReviewPanel(PanelHooks):
         n_h = self.ctx.design().params.derived.n_h
         return n_h + MOTOR_MIX @ tr.n_hat[i]
 
-    def _on_show3d(self, event) -> None:
+    def _on_show3d(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
         if event.client is None:
             return
         self._on_show3d_changed(bool(event.target.value))
@@ -571,7 +576,9 @@ class ReviewPanel(PanelHooks):
             self._job.start(self._run_whatif, self.track, self.flight, preset, design, label)
             return True
 
-    def _run_whatif(self, track: Track, flight: int | None, preset, design, label: str = "") -> None:
+    def _run_whatif(
+        self, track: Track, flight: int | None, preset: Preset, design: Design, label: str = ""
+    ) -> None:
         try:
             result = review_whatif.run(track, flight, preset, design, label)
         except Exception as e:  # noqa: BLE001 - shown on the page, the tab goes on
@@ -600,7 +607,7 @@ class ReviewPanel(PanelHooks):
         with self._lock:
             self.whatif_state.content = f"**what-if failed:** {msg}"
 
-    def _whatif_columns(self):
+    def _whatif_columns(self) -> dict[str, np.ndarray] | None:
         wi, tr = self.whatif, self.track
         if wi is None or tr is None:
             return None
@@ -661,7 +668,7 @@ def _slider_range(a: float, b: float) -> tuple[float, float]:
     return lo, max(hi, lo + 0.01)
 
 
-def _summary(flight) -> str:
+def _summary(flight: FlightLog) -> str:
     """What the loader read: records, skipped and why (an EAGLE log's IMU-not-ready records)."""
     records = getattr(flight, "records", 0)
     skipped = dict(getattr(flight, "skipped", {}) or {})

@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ... import sim
 from ...core import gainset as gs_mod
@@ -31,6 +34,10 @@ from ...core import quaternion as quat
 from ...core.errors import FieldError
 from ...sim import METRIC_FIELDS, METRIC_UNITS
 from ...sim.metrics import AxisMetrics, compute_metrics
+
+if TYPE_CHECKING:
+    from ...core.params import Parameters
+    from ...protocol.messages import Telemetry
 
 __all__ = [
     "AXES",
@@ -89,7 +96,7 @@ class StepRequest:
         return AXES.index(self.axis)
 
 
-def stepped_reference(q_base, axis: str, size_deg: float) -> np.ndarray:
+def stepped_reference(q_base: ArrayLike, axis: str, size_deg: float) -> np.ndarray:
     """q_base (w, x, y, z) with `size_deg` added to its `axis` Euler angle (Z-Y-X, core.quaternion)."""
     rpy = np.array(quat.to_rpy(np.asarray(q_base, dtype=float)), dtype=float)
     rpy[AXES.index(axis)] += math.radians(size_deg)
@@ -99,15 +106,15 @@ def stepped_reference(q_base, axis: str, size_deg: float) -> np.ndarray:
 class StepCapture:
     """A sink for the app's telemetry pump (it calls `write_telemetry` as it does for recorders)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._samples: list = []
+        self._samples: list[Telemetry] = []
 
-    def write_telemetry(self, tm) -> None:
+    def write_telemetry(self, tm: Telemetry) -> None:
         with self._lock:
             self._samples.append(tm)
 
-    def samples(self) -> list:
+    def samples(self) -> list[Telemetry]:
         with self._lock:
             return list(self._samples)
 
@@ -131,14 +138,16 @@ def _same(q: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.abs(q @ target) > 1.0 - 1e-9
 
 
-def _sat_bits(u: np.ndarray, u_max) -> np.ndarray:
+def _sat_bits(u: np.ndarray, u_max: ArrayLike) -> np.ndarray:
     """Bit j set where axis j's input sits at its limit (the telemetry has one flag for all axes)."""
     lim = np.asarray(u_max, dtype=float).reshape(1, 3) * (1.0 - 1e-6)
     at = np.abs(u) >= lim
     return (at[:, 0] * 1 + at[:, 1] * 2 + at[:, 2] * 4).astype(np.uint8)
 
 
-def _predict(params, active: dict, q0, w0, q_ref: np.ndarray, decimation: int):
+def _predict(
+    params: Parameters, active: dict, q0: ArrayLike, w0: ArrayLike, q_ref: np.ndarray, decimation: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The model's (q (n, 4), u (n, 3)) flying `active` through q_ref from (q0, w0), noise off."""
     c = gs_mod.validate(active, gs_mod.VehicleRules(fs=float(active["fs"]), k_limit=float("inf")))
     n = len(q_ref)
@@ -158,7 +167,14 @@ def _predict(params, active: dict, q0, w0, q_ref: np.ndarray, decimation: int):
 
 
 def analyse(
-    request: StepRequest, vehicle: str, samples: list, q_step, *, params, active: dict | None, fs: float
+    request: StepRequest,
+    vehicle: str,
+    samples: list[Telemetry],
+    q_step: ArrayLike,
+    *,
+    params: Parameters,
+    active: dict | None,
+    fs: float,
 ) -> StepResult:
     """Measured and predicted step response from captured telemetry (module doc); StepError if
     the record does not hold the step."""
@@ -220,7 +236,7 @@ def analyse(
     )
 
 
-def _fmt(v) -> str:
+def _fmt(v: float | None) -> str:
     if v is None:
         return "-"
     if isinstance(v, (bool, np.bool_)):
@@ -249,7 +265,8 @@ def metrics_markdown(r: StepResult) -> str:
 def as_json(r: StepResult) -> dict:
     """The record of a step (for download): request, samples of the axis, both metric tables."""
 
-    def clean(a):
+    def clean(a: Iterable[float] | None) -> list[float | None] | None:
+
         return None if a is None else [float(x) if np.isfinite(x) else None for x in a]
 
     return {

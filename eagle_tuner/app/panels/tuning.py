@@ -12,7 +12,15 @@ panel only builds handles and renders; `Tab` decides what a change means.
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
+
+if TYPE_CHECKING:
+    import viser
+
+    from ...core.design import Design
+    from ...core.presets import Preset
+    from ..preview import Preview
 
 from ...core.margins import margins
 from .._viser_private import element_id
@@ -42,25 +50,37 @@ def to_widget(f: Field, value: float) -> float:
     return float(min(f.hi, max(f.lo, value)))
 
 
-def from_widget(f: Field, shown) -> float:
+def from_widget(f: Field, shown: float | str) -> float:
     return float(10.0 ** float(shown)) if f.scale == "log" else float(shown)
+
+
+_E = TypeVar("_E")  # a viser GuiEvent
+
+
+def _with_key(on: Callable[[_E, str], None], key: str) -> Callable[[_E], None]:
+    """``on(event, key)`` as a viser callback of the control of ``key``."""
+
+    def handler(event: _E) -> None:
+        on(event, key)
+
+    return handler
 
 
 class TuningPanel:
     def __init__(
         self,
-        gui,
+        gui: viser.GuiApi,
         values: dict[str, float],
         *,
-        on_field,
-        on_link,
-        on_reset,
-        on_form=None,
-        form="predictor",
-        on_typed=None,
-        on_bryson=None,
-        on_master=None,
-    ):
+        on_field: Callable[[viser.GuiEvent[viser.GuiSliderHandle[float]], str], None],
+        on_link: Callable[[viser.GuiEvent[viser.GuiCheckboxHandle]], None],
+        on_reset: Callable[[viser.GuiEvent[viser.GuiButtonHandle]], None],
+        on_form: Callable[[viser.GuiEvent[viser.GuiDropdownHandle[str]]], None] | None = None,
+        form: str = "predictor",
+        on_typed: Callable[[viser.GuiEvent[viser.GuiTextHandle], str], None] | None = None,
+        on_bryson: Callable[[viser.GuiEvent[viser.GuiTextHandle], str], None] | None = None,
+        on_master: Callable[[viser.GuiEvent[viser.GuiSliderHandle[float]]], None] | None = None,
+    ) -> None:
         # Layout: what a slider changes (attitude preview, summary) sits above the sliders; the
         # gains, poles and remaining charts follow. K, L and poles are open by default.
         self.gui = gui
@@ -111,7 +131,13 @@ class TuningPanel:
         with gui.add_folder("Preview: rates, motors, inputs", expand_by_default=False):
             self.preview.add_secondary(gui)
 
-    def _weights_header(self, gui, values, on_bryson, on_master) -> None:
+    def _weights_header(
+        self,
+        gui: viser.GuiApi,
+        values: dict[str, float],
+        on_bryson: Callable[[viser.GuiEvent[viser.GuiTextHandle], str], None] | None,
+        on_master: Callable[[viser.GuiEvent[viser.GuiSliderHandle[float]]], None] | None,
+    ) -> None:
         # Betaflight's master multiplier is the model: one control for a first tuning.
         self.master = gui.add_slider(
             "responsiveness",
@@ -132,15 +158,20 @@ class TuningPanel:
             for b in BRYSON:
                 h = gui.add_text(b.label, "", hint=f"sets {b.key}")
                 if on_bryson is not None:
-                    h.on_update(lambda event, key=b.key: on_bryson(event, key))
+                    h.on_update(_with_key(on_bryson, b.key))
                 self.bryson[b.key] = h
             self.weights_text = gui.add_html("")
 
     @staticmethod
-    def _typed(gui, f: Field, value: float, on_typed):
+    def _typed(
+        gui: viser.GuiApi,
+        f: Field,
+        value: float,
+        on_typed: Callable[[viser.GuiEvent[viser.GuiTextHandle], str], None] | None,
+    ) -> viser.GuiTextHandle:
         h = gui.add_text(f.name, format_value(value), hint=f"{f.key}; {f.expected()}; Enter applies")
         if on_typed is not None:
-            h.on_update(lambda event, key=f.key: on_typed(event, key))
+            h.on_update(_with_key(on_typed, f.key))
         return h
 
     def slider_ids(self) -> list[str]:
@@ -155,7 +186,7 @@ class TuningPanel:
         """viser's element ids of the controls whose edits are answered with a new design."""
         return [element_id(h) for h in self.handles.values()] + self.text_ids() + [element_id(self.master)]
 
-    def show_weights(self, preset, responsiveness: float, skip: str | None = None) -> None:
+    def show_weights(self, preset: Preset, responsiveness: float, skip: str | None = None) -> None:
         """Bryson entries, the resulting Q and R, and the master's factor, from the current preset."""
         u_max = preset.control.u_max
         for b in BRYSON:
@@ -176,16 +207,21 @@ class TuningPanel:
         return [element_id(h) for h in (self.metrics, self.poles)]
 
     @staticmethod
-    def _control(gui, f: Field, value: float, on_field):
+    def _control(
+        gui: viser.GuiApi,
+        f: Field,
+        value: float,
+        on_field: Callable[[viser.GuiEvent[viser.GuiSliderHandle[float]], str], None],
+    ) -> viser.GuiSliderHandle[float]:
         hint = f"{f.key}; current value {value:.6g}"
         h = gui.add_slider(
             f.slider_label, min=f.lo, max=f.hi, step=f.step, initial_value=to_widget(f, value), hint=hint
         )
-        h.on_update(lambda event, key=f.key: on_field(event, key))
+        h.on_update(_with_key(on_field, f.key))
         return h
 
     def show_values(
-        self, values: dict[str, float], keys, *, typed: bool = True, sliders: bool = True
+        self, values: dict[str, float], keys: Iterable[str], *, typed: bool = True, sliders: bool = True
     ) -> None:
         """Put values into the controls (programmatic: callbacks see client None and ignore it);
         with ``typed=False`` a typed field keeps what the user typed (it was applied as typed), with
@@ -196,7 +232,7 @@ class TuningPanel:
             for k in keys:
                 self.typed[k].value = format_value(values[k])
 
-    def show_sliders(self, values: dict[str, float], keys) -> None:
+    def show_sliders(self, values: dict[str, float], keys: Iterable[str]) -> None:
         """The sliders (and their hints, which name the value) of `keys` at `values`."""
         by_key = {f.key: f for f in FIELDS}
         for k in keys:
@@ -210,10 +246,10 @@ class TuningPanel:
     def show_hint(self, values: dict[str, float], key: str) -> None:
         self.handles[key].hint = f"{key}; current value {values[key]:.6g}"
 
-    def show_margins(self, design) -> None:
+    def show_margins(self, design: Design) -> None:
         self.margins.content = margins_markdown(margins(design))
 
-    def show_design(self, design, preview) -> None:
+    def show_design(self, design: Design, preview: Preview) -> None:
         """What a slider edit is for, sent first: the summary, K and L, and the attitude preview.
 
         `Tab.render` flushes these to the browser at once and `show_details` (metrics, pole chart,
@@ -224,12 +260,12 @@ class TuningPanel:
         self.gains.content = gains_html(design)
         self._preview(preview, "attitude")
 
-    def show_details(self, design, preview) -> None:
+    def show_details(self, design: Design, preview: Preview) -> None:
         self.metrics.content = metrics_html(preview)
         self.poles.content = _POLES_CAPTION + poles_svg(design.poles, design.observer_poles)
         self._preview(preview, "secondary")
 
-    def _preview(self, preview, part) -> None:
+    def _preview(self, preview: Preview, part: Literal["attitude", "secondary"]) -> None:
         self.preview.update(
             preview.t,
             preview.angles_deg,
@@ -249,7 +285,7 @@ def _text_html(*lines: str) -> str:
     return f'<p style="font-size: 0.875rem; margin: 0 0 0.45em 0; padding: 0 0.75em">{body}</p>'
 
 
-def set_content(handle, text: str) -> None:
+def set_content(handle: viser.GuiMarkdownHandle | viser.GuiHtmlHandle, text: str) -> None:
     """Set a markdown's content only when it changes: viser resends a content on every assignment,
     and these lines are set after every edit, ahead of the answer the user waits for."""
     if handle.content != text:

@@ -15,7 +15,8 @@ from __future__ import annotations
 import os
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,7 +41,11 @@ from .vehicle_model import ModelSection
 from .vehicle_step import StepSection
 
 if TYPE_CHECKING:
+    import viser
     from viser._gui_handles import GuiModalHandle
+
+    from ...protocol.messages import Telemetry
+    from ..linkhub import LinkHub
 
 __all__ = ["VehiclePanel"]
 
@@ -125,7 +130,7 @@ class VehiclePanel(PanelHooks):
         self._thread = threading.Thread(target=self._loop, name="eagle-vehicle-panel", daemon=True)
         self._thread.start()
 
-    def _on_select(self, event) -> None:
+    def _on_select(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         with self._lock:
             self._missed = []
         self._publish_followed()
@@ -139,8 +144,15 @@ class VehiclePanel(PanelHooks):
 
     # -- helpers -----------------------------------------------------------------------------
     @property
-    def hub(self):
+    def hub(self) -> LinkHub | None:
         return self.ctx.hub()
+
+    @property
+    def link(self) -> LinkHub:
+        """The hub where it must be up: after `need_vehicle` found it (it stays up once up)."""
+        hub = self.ctx.hub()
+        assert hub is not None, "the link is up once a vehicle was selected"
+        return hub
 
     @property
     def last_recording(self) -> str | None:
@@ -175,7 +187,7 @@ class VehiclePanel(PanelHooks):
 
     def active(self, name: str) -> dict | None:
         """The vehicle's active set: from the link's cache, asked for once when a late joiner lacks it."""
-        hub = self.hub
+        hub = self.link
         gs = hub.active_gains(name, refresh=False)
         gs = gs if gs is not None else hub.active_gains(name, refresh=True, timeout=0.5)
         if gs is not None:
@@ -184,7 +196,7 @@ class VehiclePanel(PanelHooks):
         return gs
 
     # -- link events (Zenoh threads via the hub; quick) ----------------------------------------
-    def on_ready(self, error) -> None:
+    def on_ready(self, error: str | None) -> None:
         hub = self.hub
         if hub is None:
             self.link_state.content = f"⚠️ link unavailable: {error or 'not started'}"
@@ -198,7 +210,8 @@ class VehiclePanel(PanelHooks):
             self.link_state.content = f"link up{where}"
         self._refresh_choices()
 
-    def on_link_event(self, kind: str, name: str, data) -> None:
+    # data: the vehicle's alive flag ("vehicles") or its announced GainSet dict ("gains")
+    def on_link_event(self, kind: str, name: str, data: Any) -> None:
         if kind == "vehicles":
             self._refresh_choices()
         elif kind == "gains":
@@ -264,7 +277,7 @@ class VehiclePanel(PanelHooks):
         if active is not None:
             self.hub.note_active(name, active)  # the set a vehicle runs when first seen
 
-    def _missed_text(self, tm) -> str:
+    def _missed_text(self, tm: Telemetry | None) -> str:
         """The vehicle's missed control deadlines (telemetry extension): total and recent growth."""
         if tm is None or tm.missed is None:
             return "missed deadlines: not reported by this vehicle"
@@ -314,7 +327,7 @@ class VehiclePanel(PanelHooks):
                 if self._stop.is_set():
                     return
 
-    def _plot(self, h) -> None:
+    def _plot(self, h: Sequence[Telemetry]) -> None:
         t = np.array([tm.t for tm in h])
         q = np.array([tm.q for tm in h])
         qr = np.array([tm.q_ref for tm in h])
@@ -326,7 +339,10 @@ class VehiclePanel(PanelHooks):
             model = np.column_stack(
                 [np.interp(t, pt, pdeg[:, j], left=np.nan, right=np.nan) for j in range(3)]
             )
-        active = self.hub.active_gains(self.vehicle(), refresh=False)
+        name = self.vehicle()
+        if name is None:  # deselected since the loop looked: nothing to draw
+            return
+        active = self.link.active_gains(name, refresh=False)
         u_max = active.get("u_max", [0.2, 0.2, 0.1]) if active else [0.2, 0.2, 0.1]
         self.plots.update(
             t,
@@ -340,7 +356,7 @@ class VehiclePanel(PanelHooks):
         )
 
     # -- actions (pool threads) --------------------------------------------------------------
-    def _on_allow(self, event) -> None:
+    def _on_allow(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
         self.allow_warning.content = (
             "⚠️ **allow in flight is on**: the vehicle may swap gains while flying "
             "(if its policy is `in_flight`). Stand clear and keep a hand on the kill switch."
@@ -348,20 +364,20 @@ class VehiclePanel(PanelHooks):
             else ""
         )
 
-    def _on_arming(self, event) -> None:
+    def _on_arming(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         name = self.need_vehicle()
         if name is None:
             return
         self._command(name, "arm" if event.target.value == "Arm" else "disarm")
 
-    def _on_command(self, event) -> None:
+    def _on_command(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         name = self.need_vehicle()
         if name is None:
             return
         if event.target.value == "Kick":
             try:  # refused here, aloud, with the vehicle's own limits, rather than sent to be refused
                 torque, duration = kick_mod.check_kick(
-                    self.kick_torque.value, self.kick_duration.value, self.hub.info(name)
+                    self.kick_torque.value, self.kick_duration.value, self.link.info(name)
                 )
             except kick_mod.KickError as e:
                 self.notify(f"{name}: kick refused", str(e), "red")
@@ -370,9 +386,9 @@ class VehiclePanel(PanelHooks):
         else:
             self._command(name, "set_reference", q_ref=self.ctx.values.reference.get())
 
-    def _command(self, name: str, cmd: str, **kw) -> None:
+    def _command(self, name: str, cmd: str, **kw: Any) -> None:
         try:
-            self.hub.command(name, cmd, source=self.audit_source(), **kw)
+            self.link.command(name, cmd, source=self.audit_source(), **kw)
         except CommandRejected as e:
             self.notify(f"{name}: {cmd} rejected", f"{e.code}: {e.reason}", "red")
         except (Unreachable, ValueError) as e:
@@ -381,7 +397,7 @@ class VehiclePanel(PanelHooks):
             self.notify(f"{name}: {cmd} done", "", "green")
         self.refresh_status()
 
-    def _on_push(self, event) -> None:
+    def _on_push(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         name = self.need_vehicle()
         if name is None:
             return
@@ -395,7 +411,7 @@ class VehiclePanel(PanelHooks):
         title: str = "",
         button: str = "",
         note: str = "",
-        on_go=None,
+        on_go: Callable[[], None] | None = None,
         action: str = "re-push",
     ) -> None:
         """The push confirmation (difference to the active set, the vehicle's checks); `on_go` runs
@@ -404,10 +420,10 @@ class VehiclePanel(PanelHooks):
         Push button, which could only be refused `model`: the dialog offers the two ways out
         instead (panels/vehicle_model.py: redesign its weights on the vehicle's model, or restore
         the model it was designed for first, then `on_go`)."""
-        active = self.hub.active_gains(name, refresh=True)
-        info = self.hub.refresh_info(name) or self.hub.info(name)  # fresh: its model may have changed
+        active = self.link.active_gains(name, refresh=True)
+        info = self.link.refresh_info(name) or self.link.info(name)  # fresh: its model may have changed
         model = self.model_section.check(gs, info)
-        tm = self.hub.feed(name).latest()
+        tm = self.link.feed(name).latest()
         armed = bool(tm.armed) if tm is not None else False
         own = on_go is None  # this tab's design, whose nonlinear preview the Tune tab shows
         if own:
@@ -435,6 +451,7 @@ class VehiclePanel(PanelHooks):
                 gui.add_markdown(warn)
             go = ack = None
             if stale:
+                assert on_go is not None  # stale: a stored set, whose own on_go was given
                 self.model_section.add_ways_out(gui, modal, name, gs, info, model, then=on_go, action=action)
             else:
                 if verdict is not None and not verdict.fine:
@@ -450,14 +467,14 @@ class VehiclePanel(PanelHooks):
                 box.on_update(lambda _e: setattr(go, "disabled", not box.value))
 
             @go.on_click
-            def _(_e) -> None:
+            def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
                 if ack is not None and not ack.value:
                     return
                 modal.close()
                 (on_go or (lambda: self.do_push(name, gs)))()
 
         @cancel.on_click
-        def _(_e) -> None:
+        def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
 
     def tab_label(self) -> str:
@@ -473,7 +490,7 @@ class VehiclePanel(PanelHooks):
 
     def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None:
         self._expect_own(name, gs)
-        r = self.hub.push(name, gs, by=by or self.tab_label(), source=self.audit_source())
+        r = self.link.push(name, gs, by=by or self.tab_label(), source=self.audit_source())
         if r.status == "applied":
             self.notify(
                 f"{name}: applied", f"GainSet {r.id} is active (previous {r.previous_id or '-'})", "green"
@@ -484,11 +501,11 @@ class VehiclePanel(PanelHooks):
             self.notify(f"{name}: unreachable", r.reason, "red")
         self.refresh_status()
 
-    def _on_revert(self, event) -> None:
+    def _on_revert(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         name = self.need_vehicle()
         if name is None:
             return
-        good = self.hub.last_known_good(name)
+        good = self.link.last_known_good(name)
         if good is None:
             self.notify(f"{name}: nothing to revert to", "this app has not replaced a set on it", "yellow")
             return
@@ -504,13 +521,14 @@ class VehiclePanel(PanelHooks):
 
     def _do_revert(self, name: str, good: dict) -> None:
         self._expect_own(name, good)
-        r = self.hub.revert(name, good, by=f"{self.tab_label()} (revert)", source=self.audit_source())
+        r = self.link.revert(name, good, by=f"{self.tab_label()} (revert)", source=self.audit_source())
         if r.status == "applied":
             self.notify(f"{name}: reverted", f"GainSet {r.id} is active again", "green")
         else:
             self.notify(f"{name}: revert {r.status}", f"{r.code}: {r.reason}" if r.code else r.reason, "red")
 
-    def _on_record(self, event) -> None:
+    def _on_record(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
+
         name = self.need_vehicle()
         if name is None:
             return
@@ -518,7 +536,7 @@ class VehiclePanel(PanelHooks):
             with self._lock:
                 if self._recording is not None:
                     return
-                self._recording = self.hub.start_recording(name)
+                self._recording = self.link.start_recording(name)
             self.record_state.content = f"● recording {name} telemetry…"
             return
         with self._lock:
@@ -526,7 +544,7 @@ class VehiclePanel(PanelHooks):
         if rec is None:
             self.notify("Not recording", "press Start first", "yellow")
             return
-        self.hub.stop_recording(rec)
+        self.link.stop_recording(rec)
         with open(rec.path, "rb") as f:
             data = f.read()
         # Keep the newest recording (only) so the Fit tab can identify the model from it.

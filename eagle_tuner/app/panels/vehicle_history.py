@@ -5,6 +5,38 @@ vehicle's model updates between them, with a re-push of an earlier set through t
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    import viser
+
+    from ..linkhub import LinkHub
+    from ..push_history import HistoryEntry, ModelEntry
+
+
+class HistoryPanel(Protocol):
+    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
+    a Protocol, not an import of that module)."""
+
+    @property
+    def hub(self) -> LinkHub | None: ...
+    def tab_label(self) -> str: ...
+    def need_vehicle(self) -> str | None: ...
+    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
+    def confirm_push(
+        self,
+        name: str,
+        gs: dict,
+        *,
+        title: str = "",
+        button: str = "",
+        note: str = "",
+        on_go: Callable[[], None] | None = None,
+        action: str = "re-push",
+    ) -> None: ...
+    def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None: ...
+
 
 __all__ = ["HistorySection", "history_markdown"]
 
@@ -15,7 +47,9 @@ def _when(t: float) -> str:
     return time.strftime("%H:%M:%S", time.localtime(t))
 
 
-def history_markdown(entries, active_id: str | None, me: str, models=()) -> str:
+def history_markdown(
+    entries: Sequence[HistoryEntry], active_id: str | None, me: str, models: Sequence[ModelEntry] = ()
+) -> str:
     """Oldest first, one row per time a set became active, and one per model update of the
     vehicle (`models`: push_history.ModelEntry), in time order; `me` marks this tab's own actions."""
     if not entries and not models:
@@ -47,7 +81,7 @@ def history_markdown(entries, active_id: str | None, me: str, models=()) -> str:
 
 
 class HistorySection:
-    def __init__(self, panel, gui):
+    def __init__(self, panel: HistoryPanel, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._shown: tuple = ()
         with gui.add_folder("Push history", expand_by_default=True):
@@ -56,7 +90,7 @@ class HistorySection:
             self.repush = gui.add_button("Re-push selected set…")
         self.repush.on_click(self._on_repush)
 
-    def _key(self, e, i: int) -> str:
+    def _key(self, e: HistoryEntry, i: int) -> str:
         return f"#{i} {e.id} ({e.preset or '-'}, {e.by})"
 
     def refresh(self, name: str | None) -> None:
@@ -82,14 +116,16 @@ class HistorySection:
         current = self.choice.value
         self.choice.options = (NONE, *reversed(keys))  # newest first: the likely choice is recent
         if current in keys:
-            self.choice.value = current
+            self.choice.value = current  # type: ignore[misc]  # viser 1.1.1: mypy misses its value setter
 
-    def _on_repush(self, event) -> None:
+    def _on_repush(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         panel = self.panel
         name = panel.need_vehicle()
-        if name is None:
+        hub = panel.hub
+        if name is None or hub is None:  # need_vehicle said why
             return
-        entries = panel.hub.pushes(name)
+        entries = hub.pushes(name)
+
         pick = next((e for i, e in enumerate(entries, 1) if self._key(e, i) == self.choice.value), None)
         if pick is None:
             panel.notify("Choose a set first", "pick an earlier set in the history's list", "yellow")

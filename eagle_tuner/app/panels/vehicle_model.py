@@ -15,10 +15,49 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol
 
 from ...core.params import ParameterError, Parameters
 from ...link.tuner import CommandRejected, Unreachable
 from .. import model_check as mc_mod
+
+if TYPE_CHECKING:
+    import viser
+    from viser._gui_handles import GuiModalHandle
+
+    from ...core import gainset as gs_mod
+    from ...protocol.messages import VehicleInfo
+    from ..linkhub import LinkHub
+    from .context import PanelContext
+
+
+class ModelPanel(Protocol):
+    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
+    a Protocol, not an import of that module)."""
+
+    @property
+    def ctx(self) -> PanelContext: ...
+    @property
+    def hub(self) -> LinkHub | None: ...
+    def need_vehicle(self) -> str | None: ...
+    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
+    def tab_label(self) -> str: ...
+    def audit_source(self) -> str: ...
+    def refresh_status(self) -> None: ...
+    def gainset(self) -> dict: ...
+    def confirm_push(
+        self,
+        name: str,
+        gs: dict,
+        *,
+        title: str = "",
+        button: str = "",
+        note: str = "",
+        on_go: Callable[[], None] | None = None,
+        action: str = "re-push",
+    ) -> None: ...
+
 
 __all__ = ["ModelSection", "POLL_S"]
 
@@ -29,7 +68,7 @@ _STORE_MAX = 64  #: presets of the store considered when naming the parameters b
 
 
 class ModelSection:
-    def __init__(self, panel, gui):
+    def __init__(self, panel: ModelPanel, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._lock = threading.Lock()
         self._polled = 0.0
@@ -40,14 +79,21 @@ class ModelSection:
             "inertia) update it explicitly, on the ground",
         )
         self.button.on_click(self._on_click)
-        self._modal = None
+        self._modal: GuiModalHandle | None = None
 
     # -- what the tab and the vehicle believe -----------------------------------------------------
     @property
-    def ctx(self):
+    def ctx(self) -> PanelContext:
         return self.panel.ctx  # the tab's PanelContext (panels/context.py), never the tab
 
-    def tab_params(self):
+    @property
+    def hub(self) -> LinkHub:
+        """The link: every use of this section comes after the panel's `need_vehicle` found it up."""
+        hub = self.panel.hub
+        assert hub is not None, "the model section is used only with the link up"
+        return hub
+
+    def tab_params(self) -> Parameters:
         return self.ctx.design().params
 
     def tab_model_id(self, fs: float | None = None) -> str:
@@ -61,19 +107,19 @@ class ModelSection:
         if now - self._polled < POLL_S:
             return
         self._polled = now
-        info = self.panel.hub.refresh_info(name)
+        info = self.hub.refresh_info(name)
         self._observe(name, info)
 
-    def _observe(self, name: str, info) -> None:
+    def _observe(self, name: str, info: VehicleInfo | None) -> None:
         v = mc_mod.announced(info) if info is not None else None
         if v is not None:
-            self.panel.hub.note_model(name, v.id, v.source, updates=v.updates)
+            self.hub.note_model(name, v.id, v.source, updates=v.updates)
 
     def candidates(self) -> list[tuple[str, Parameters]]:
         """(label, Parameters) whose model the vehicle's may be: what this app sent with set_model,
         this tab's parameters and loaded preset, the app's start preset, the store's presets."""
         out: list[tuple[str, Parameters]] = []
-        for _, params in self.panel.hub.sent_params():
+        for _, params in self.hub.sent_params():
             try:
                 out.append(
                     ("the parameters this app sent with its last model update", Parameters.from_dict(params))
@@ -116,14 +162,14 @@ class ModelSection:
                 out.append((f"preset {e.group}/{e.name}", hit[1]))
         return out
 
-    def check(self, gs: dict, info) -> mc_mod.ModelCheck:
+    def check(self, gs: dict, info: VehicleInfo | None) -> mc_mod.ModelCheck:
         return mc_mod.check(gs, info, self.candidates())
 
     # -- the status line ---------------------------------------------------------------------------
     def status_text(self, name: str) -> str:
-        info = self.panel.hub.info(name)
+        info = self.hub.info(name)
         v = mc_mod.announced(info) if info is not None else None
-        if v is None:
+        if info is None or v is None:
             return "vehicle's model: not announced by this vehicle (a push may still be refused `model`)"
         mine = self.tab_model_id(info.fs)
         src = v.source or "source not given"
@@ -136,7 +182,7 @@ class ModelSection:
         )
 
     # -- the push dialog ---------------------------------------------------------------------------
-    def what_differs(self, info, check: mc_mod.ModelCheck) -> str:
+    def what_differs(self, info: VehicleInfo | None, check: mc_mod.ModelCheck) -> str:
         """Markdown naming what differs between the vehicle's model and this tab's parameters."""
         tab = self.tab_params()
         notes = []
@@ -189,7 +235,15 @@ class ModelSection:
         )
 
     def add_to_push_dialog(
-        self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck, *, own: bool = True
+        self,
+        gui: viser.GuiApi,
+        modal: GuiModalHandle,
+        name: str,
+        gs: dict,
+        info: VehicleInfo | None,
+        check: mc_mod.ModelCheck,
+        *,
+        own: bool = True,
     ) -> None:
         """Inside the push modal: when the set's model is not the vehicle's, say it will be refused
         and (for a set designed on this tab's parameters) offer the model update. `own`: the set is
@@ -206,12 +260,21 @@ class ModelSection:
             offer = gui.add_button("Update the vehicle's model to this tab's parameters…")
 
             @offer.on_click
-            def _(_e) -> None:
+            def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
                 modal.close()
                 self.confirm(name)
 
     def add_ways_out(
-        self, gui, modal, name: str, gs: dict, info, check: mc_mod.ModelCheck, *, then, action: str
+        self,
+        gui: viser.GuiApi,
+        modal: GuiModalHandle,
+        name: str,
+        gs: dict,
+        info: VehicleInfo | None,
+        check: mc_mod.ModelCheck,
+        *,
+        then: Callable[[], object],
+        action: str,
     ) -> None:
         """The two ways out for a stored set designed for another model (a revert, a re-push):
         redesign its weights on the vehicle's model (into this tab, then the push dialog of that
@@ -250,7 +313,7 @@ class ModelSection:
             b = gui.add_button(f"Redesign these weights on {name}'s model…", color="red")
 
             @b.on_click
-            def _(_e) -> None:
+            def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
                 modal.close()
                 self.ctx.apply_preset(preset)
                 self.panel.notify(
@@ -263,7 +326,7 @@ class ModelSection:
             r = gui.add_button(f"Restore {name}'s model {old_id}, then {action}", color="red")
 
             @r.on_click
-            def _(_e) -> None:
+            def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
                 modal.close()
                 if self.restore(name, params, gs, old_id, action):
                     then()
@@ -271,7 +334,7 @@ class ModelSection:
     def restore(self, name: str, params: Parameters, gs: dict, model_id: str, action: str) -> bool:
         """Put the model `params` (the one `gs` was designed for, id `model_id`) back on `name`;
         True when the vehicle took it. Refused while armed, like any model update."""
-        hub = self.panel.hub
+        hub = self.hub
         info = hub.refresh_info(name) or hub.info(name)
         if info is None or self._armed(name, info):
             why = "the vehicle does not answer" if info is None else "armed: the vehicle is armed"
@@ -281,13 +344,13 @@ class ModelSection:
         return self._do_update(name, params, source, model_id, then=f"{action} next")
 
     # -- the update --------------------------------------------------------------------------------
-    def _on_click(self, event) -> None:
+    def _on_click(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         name = self.panel.need_vehicle()
         if name is not None:
             self.confirm(name)
 
-    def _armed(self, name: str, info) -> bool:
-        tm = self.panel.hub.feed(name).latest()
+    def _armed(self, name: str, info: VehicleInfo) -> bool:
+        tm = self.hub.feed(name).latest()
         if tm is not None:
             return bool(tm.armed)
         extra = getattr(info, "extra", None) or {}
@@ -305,7 +368,7 @@ class ModelSection:
     def confirm(self, name: str) -> None:
         """The confirmation listing the parameter changes; refused at once, with the reason, while
         the vehicle is armed (it would refuse too) or when its model is already this tab's."""
-        hub = self.panel.hub
+        hub = self.hub
         info = hub.refresh_info(name) or hub.info(name)
         self._observe(name, info)
         if info is None:
@@ -349,24 +412,32 @@ class ModelSection:
         self._modal = modal
 
         @go.on_click
-        def _(_e) -> None:
+        def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
             self._do_update(name, params, source, new_id)
 
         @cancel.on_click
-        def _(_e) -> None:
+        def _(_e: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
             modal.close()
 
-    def _known(self, v, info):
+    def _known(
+        self, v: mc_mod.VehicleModelInfo | None, info: VehicleInfo
+    ) -> tuple[tuple[str, Parameters] | None, gs_mod.VehicleModel | None]:
         if v is None:
             return (None, None)
         found = mc_mod.known_params(v.id, float(info.fs), self.candidates())
         return (found, mc_mod.model_of_params(found[1], float(info.fs)) if found else None)
 
     def _do_update(
-        self, name: str, params, source: str, new_id: str, *, then: str = "push this tab's design next"
+        self,
+        name: str,
+        params: Parameters,
+        source: str,
+        new_id: str,
+        *,
+        then: str = "push this tab's design next",
     ) -> bool:
-        hub = self.panel.hub
+        hub = self.hub
         by = self.panel.tab_label()
         tm = hub.feed(name).latest()
         if tm is not None and tm.armed:  # armed between the dialog and the click

@@ -5,12 +5,35 @@ from __future__ import annotations
 
 import json
 import threading
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ...link.tuner import CommandRejected, Unreachable
 from ..plots import COLOURS, fit_range, series
 from . import step as step_mod
+
+if TYPE_CHECKING:
+    import viser
+    from viser.uplot import Scale
+
+    from ...protocol.messages import Telemetry
+    from ..linkhub import LinkHub
+    from .context import PanelContext
+
+
+class StepPanel(Protocol):
+    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
+    a Protocol, not an import of that module)."""
+
+    @property
+    def ctx(self) -> PanelContext: ...
+    @property
+    def hub(self) -> LinkHub | None: ...
+    def need_vehicle(self) -> str | None: ...
+    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
+    def active(self, name: str) -> dict | None: ...
+
 
 __all__ = ["StepSection"]
 
@@ -19,7 +42,7 @@ _s = series  # the page's one series style and palette (app/plots.py)
 
 
 class StepSection:
-    def __init__(self, panel, gui):
+    def __init__(self, panel: StepPanel, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._busy = threading.Lock()
         self._stop = threading.Event()
@@ -54,17 +77,18 @@ class StepSection:
         self.download.on_click(self._on_download)
 
     # -- the run -------------------------------------------------------------------------------
-    def _on_step(self, event) -> None:
+    def _on_step(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         panel = self.panel
         name = panel.need_vehicle()
-        if name is None:
+        hub = panel.hub
+        if name is None or hub is None:  # need_vehicle said why
             return
         try:
             req = step_mod.StepRequest(str(self.axis.value), self.size.value, self.duration.value)
         except step_mod.StepError as e:
             panel.notify(f"{name}: step refused", str(e), "red")
             return
-        tm = panel.hub.feed(name).latest()
+        tm = hub.feed(name).latest()
         reason = None
         if tm is None:
             reason = f"no telemetry from {name} yet: the step could not be measured"
@@ -77,6 +101,7 @@ class StepSection:
         if not self._busy.acquire(blocking=False):
             panel.notify(f"{name}: step refused", "a step is already running on this tab", "yellow")
             return
+        assert tm is not None  # refused above without telemetry
         self.state.content = f"⏳ stepping {name}: {req.axis} {req.size_deg:+g} deg for {req.duration_s:g} s…"
         self._thread = threading.Thread(
             target=self._run, args=(name, req, np.asarray(tm.q_ref, dtype=float)), daemon=True
@@ -86,6 +111,7 @@ class StepSection:
     def _run(self, name: str, req: step_mod.StepRequest, q_base: np.ndarray) -> None:
         panel = self.panel
         hub = panel.hub
+        assert hub is not None  # _on_step starts the run only with the link up
         feed = hub.feed(name)
         cap = step_mod.StepCapture()
         q_step = step_mod.stepped_reference(q_base, req.axis, req.size_deg)
@@ -129,9 +155,13 @@ class StepSection:
         self.panel.notify(f"{name}: step refused", reason, "red")
         self.state.content = f"**Step refused by {name}:** {reason}"
 
-    def _finish(self, name: str, req, samples: list, q_step) -> None:
+    def _finish(
+        self, name: str, req: step_mod.StepRequest, samples: list[Telemetry], q_step: np.ndarray
+    ) -> None:
         panel = self.panel
-        info = panel.hub.info(name)
+        hub = panel.hub
+        assert hub is not None  # _on_step starts the run only with the link up
+        info = hub.info(name)
         design = panel.ctx.design()
         fs = info.fs if info is not None else design.fs
         active = panel.active(name)
@@ -145,7 +175,7 @@ class StepSection:
         pred = r.predicted_deg if r.predicted_deg is not None else np.full_like(r.t, np.nan)
         cols = [r.t, r.ref_deg, r.measured_deg, pred]
         y = fit_range(None, cols[1:], 1.0)
-        scales = {"x": {"time": False, "range": (float(r.t[0]), float(r.t[-1]))}}
+        scales: dict[str, Scale] = {"x": {"time": False, "range": (float(r.t[0]), float(r.t[-1]))}}
         if y is not None:
             scales["y"] = {"range": y}
         self.chart.scales = scales
@@ -156,7 +186,8 @@ class StepSection:
             f"{name}: step measured", f"{req.axis} {req.size_deg:+g} deg, {len(samples)} samples", "green"
         )
 
-    def _on_download(self, event) -> None:
+    def _on_download(self, event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+
         r = self.result
         if r is None:
             self.panel.notify("No step yet", "press Step on the vehicle first", "yellow")
