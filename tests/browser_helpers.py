@@ -125,7 +125,9 @@ class ViserSocket:
             f"{'wss' if ssl is not None else 'ws'}://127.0.0.1:{port}{path}",
             subprotocols=[f"viser-v{viser.__version__}"],
             max_size=None,
-            open_timeout=10,
+            # A bound, not a pace: a fresh app's first handshake waited >10 s once in a full CI run
+            # (its start-up threads loading the simulator); nothing waits it out when it answers.
+            open_timeout=30,
             origin=origin,
             additional_headers=headers,
             ssl=ssl,

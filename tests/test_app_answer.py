@@ -175,8 +175,11 @@ def test_the_3d_view_draws_a_frame_per_scene_change_and_none_while_a_tuning_fiel
         wait_for(lambda: page.evaluate(_FRAMES, 500)["renders"] >= 2, 30.0)
         box = field_input(page, handle_id(tab.tuning.typed["control.Q[2]"]))
         box.click()
+        # Frames the page ran but did not draw, whichever rule caught them first: the typing pause,
+        # the answer's hold, or "nothing changed" (the server may send no pose in those 0.3 s).
         renders = (
-            "() => [window.__viserTestpoints.rendererInfo.render.frame, window.__eagleFrameCap.typingHeld]"
+            "() => [window.__viserTestpoints.rendererInfo.render.frame, window.__eagleFrameCap.typingHeld"
+            " + window.__eagleFrameCap.held + window.__eagleFrameCap.skipped]"
         )
         page.evaluate(
             """() => { window.__typing = []; window.addEventListener('beforeinput',
