@@ -5,37 +5,14 @@ vehicle's model updates between them, with a re-push of an earlier set through t
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import viser
 
-    from ..linkhub import LinkHub
     from ..push_history import HistoryEntry, ModelEntry
-
-
-class HistoryPanel(Protocol):
-    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
-    a Protocol, not an import of that module)."""
-
-    @property
-    def hub(self) -> LinkHub | None: ...
-    def tab_label(self) -> str: ...
-    def need_vehicle(self) -> str | None: ...
-    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
-    def confirm_push(
-        self,
-        name: str,
-        gs: dict,
-        *,
-        title: str = "",
-        button: str = "",
-        note: str = "",
-        on_go: Callable[[], None] | None = None,
-        action: str = "re-push",
-    ) -> None: ...
-    def do_push(self, name: str, gs: dict, *, by: str | None = None) -> None: ...
+    from .vehicle_host import VehicleHost
 
 
 __all__ = ["HistorySection", "history_markdown"]
@@ -81,7 +58,7 @@ def history_markdown(
 
 
 class HistorySection:
-    def __init__(self, panel: HistoryPanel, gui: viser.GuiApi) -> None:
+    def __init__(self, panel: VehicleHost, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._shown: tuple = ()
         with gui.add_folder("Push history", expand_by_default=True):

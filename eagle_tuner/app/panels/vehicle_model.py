@@ -16,7 +16,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 from ...core.params import ParameterError, Parameters
 from ...link.tuner import CommandRejected, Unreachable
@@ -30,33 +30,7 @@ if TYPE_CHECKING:
     from ...protocol.messages import VehicleInfo
     from ..linkhub import LinkHub
     from .context import PanelContext
-
-
-class ModelPanel(Protocol):
-    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
-    a Protocol, not an import of that module)."""
-
-    @property
-    def ctx(self) -> PanelContext: ...
-    @property
-    def hub(self) -> LinkHub | None: ...
-    def need_vehicle(self) -> str | None: ...
-    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
-    def tab_label(self) -> str: ...
-    def audit_source(self) -> str: ...
-    def refresh_status(self) -> None: ...
-    def gainset(self) -> dict: ...
-    def confirm_push(
-        self,
-        name: str,
-        gs: dict,
-        *,
-        title: str = "",
-        button: str = "",
-        note: str = "",
-        on_go: Callable[[], None] | None = None,
-        action: str = "re-push",
-    ) -> None: ...
+    from .vehicle_host import VehicleHost
 
 
 __all__ = ["ModelSection", "POLL_S"]
@@ -68,7 +42,7 @@ _STORE_MAX = 64  #: presets of the store considered when naming the parameters b
 
 
 class ModelSection:
-    def __init__(self, panel: ModelPanel, gui: viser.GuiApi) -> None:
+    def __init__(self, panel: VehicleHost, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._lock = threading.Lock()
         self._polled = 0.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import threading
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,21 +18,7 @@ if TYPE_CHECKING:
     from viser.uplot import Scale
 
     from ...protocol.messages import Telemetry
-    from ..linkhub import LinkHub
-    from .context import PanelContext
-
-
-class StepPanel(Protocol):
-    """What the section uses of the Vehicle panel (panels/vehicle.py's VehiclePanel, which builds it:
-    a Protocol, not an import of that module)."""
-
-    @property
-    def ctx(self) -> PanelContext: ...
-    @property
-    def hub(self) -> LinkHub | None: ...
-    def need_vehicle(self) -> str | None: ...
-    def notify(self, title: str, body: str, color: str | None = None) -> None: ...
-    def active(self, name: str) -> dict | None: ...
+    from .vehicle_host import VehicleHost
 
 
 __all__ = ["StepSection"]
@@ -42,7 +28,7 @@ _s = series  # the page's one series style and palette (app/plots.py)
 
 
 class StepSection:
-    def __init__(self, panel: StepPanel, gui: viser.GuiApi) -> None:
+    def __init__(self, panel: VehicleHost, gui: viser.GuiApi) -> None:
         self.panel = panel
         self._busy = threading.Lock()
         self._stop = threading.Event()
